@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from fopidlab.diagnosis import DiagnosisSettings, Fitter, ModelSimulator, load_data, load_model, nrmse_fit
-from fopidlab.nonlinearities import DeadZone
-from fopidlab.plants import TransferFunctionPlant
-from fopidlab.simulation import Loop
+from fopidlab.models.nonlinearities import DeadZone
+from fopidlab.models.plants import TransferFunctionPlant
+from fopidlab.sim.engine import Loop
 
 DATA = Path("../shared/realdata")
 

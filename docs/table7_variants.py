@@ -32,8 +32,8 @@ import numpy as np
 
 import fopidlab.studies  # noqa: F401 (registers study: tuning)
 from fopidlab.config import load_config
-from fopidlab.costs import outcome_specs, zlg_value
-from fopidlab.simulation import SimulationSettings, simulate
+from fopidlab.sim.engine import SimulationSettings, simulate
+from fopidlab.tuning.costs import outcome_specs, zlg_value
 
 ROOT = Path(__file__).resolve().parents[1]
 REF = json.loads((ROOT / "fopidlab" / "reference" / "dakua_pati_tuning.json").read_text())

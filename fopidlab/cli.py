@@ -19,8 +19,8 @@ from typing import Annotated, Any
 
 import typer
 
-from . import __version__
-from .errors import ConfigError
+from fopidlab import __version__
+from fopidlab.errors import ConfigError
 
 EXIT_USER_ERROR = 2
 
@@ -197,8 +197,8 @@ def simulate(
     ] = None,
 ) -> None:
     """Simulate the config's loop once: response.csv (t, r, e, u, v, y), response.png and a summary."""
-    from .config import load_config
-    from .studies.simulate import simulate_study
+    from fopidlab.config import load_config
+    from fopidlab.studies.simulate import simulate_study
 
     cfg = load_config(config)
     _print_summary(simulate_study(cfg, _out_dir(out, cfg), csv_every=every))
@@ -216,8 +216,8 @@ def run(
     """Run the study the config names (its "study:" key, default simulate) and print its summary."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .config import load_config
-    from .studies import run_study
+    from fopidlab.config import load_config
+    from fopidlab.studies import run_study
 
     cfg = load_config(config)
     # The progress bar goes to stderr and only to a terminal: piped or captured output stays clean.
@@ -250,7 +250,7 @@ def bench(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the random candidates.")] = 0,
 ) -> None:
     """Time the batched kernel on the paper's PID and FOPID loops (single thread, compile call excluded)."""
-    from .bench import run_bench
+    from fopidlab.sim.bench import run_bench
 
     result = run_bench(population, repeats=repeats, seed=seed)
     if as_json:
@@ -280,7 +280,7 @@ def stats(
 ) -> None:
     """Print a tuning run's tables; per cost Friedman's test, mean ranks, pairwise Wilcoxon (Holm) and the
     best optimiser with its significance; writes stats.csv and stats_pairwise.csv into RUN_DIR."""
-    from .stats import run_stats
+    from fopidlab.tuning.stats import run_stats
 
     res = run_stats(run_dir, alpha=alpha, digits=digits)
 
@@ -332,7 +332,7 @@ def diagnose(
     quick: Annotated[bool, typer.Option("--quick", help="Coarser grids and a smaller re-tuning.")] = False,
 ) -> None:
     """What the model gets wrong on measured data, the cause (a fitted model extension) and the gain."""
-    from .diagnosis import format_summary, load_model, resolve_data_path, run_diagnosis
+    from fopidlab.diagnosis import format_summary, load_model, resolve_data_path, run_diagnosis
 
     loop, settings, name = load_model(model)
     if data is None:
@@ -370,8 +370,8 @@ def realize(
 ) -> None:
     """Realize the config's controller: realization.json (Oustaloup tf/zpk/ss or the discrete w coefficients)
     and a self-contained C file (state struct + step function) for a microcontroller."""
-    from .config import load_config
-    from .realize import realize as realize_controller
+    from fopidlab.config import load_config
+    from fopidlab.models.realize import realize as realize_controller
 
     cfg = load_config(config)
     data = realize_controller(cfg, _out_dir(out, cfg), ts=ts)
@@ -401,8 +401,8 @@ def stability(
     q: Annotated[float, typer.Option("--q", help="Commensurate order q = 1/n (sigma = s^q).")] = 0.01,
 ) -> None:
     """Matignon's stability test of the config's loop (plant + continuous FOPID) and its gain crossover."""
-    from .config import load_config
-    from .stability import stability_report
+    from fopidlab.analysis.stability import stability_report
+    from fopidlab.config import load_config
 
     cfg = load_config(config)
     rep = stability_report(cfg.loop.plant, cfg.loop.controller, q=q)
@@ -450,7 +450,7 @@ def identify(
 ) -> None:
     """Identify an ARX model (S&B sec. II); writes model.yaml (a config 'plant' section), identification.json
     and comparison.csv (default folder runs/identify_<data stem>/)."""
-    from .identification import identify as identify_arx
+    from fopidlab.sysid.arx import identify as identify_arx
 
     out_dir = out if out is not None else Path("runs") / f"identify_{Path(data).stem}"
     rep = identify_arx(data, na=na, nb=nb, delay=delay, forgetting=forgetting, method=method, ts=ts,

@@ -18,7 +18,7 @@ ones)::
       type: fopid                   #   none | pid: kp, ki, kd, N_F, derivative_on
       kp: 3.8581                    #   fopid: kp, ki, kd, lam, mu, N_F, derivative_on,
       ...                           #          approximation: {method: oustaloup, N: 5, band: [1e-3, 1e3]}
-    simulation:                     # optional; defaults from fopidlab.simulation (t_final 20 s, dt 1e-3 s,
+    simulation:                     # optional; defaults from fopidlab.sim.engine (t_final 20 s, dt 1e-3 s,
       t_final: 20                   #   unit step)
       dt: 1.0e-3
       reference: step               #   step | zero
@@ -57,13 +57,13 @@ from typing import Any
 import numpy as np
 import yaml
 
-from . import controllers as _controllers
-from . import discrete as _discrete  # noqa: F401 (registers the discrete_fopid controller)
-from . import nonlinearities as _nonlinearities
-from . import plants as _plants
-from . import simulation as _simulation
-from .errors import ConfigError
-from .simulation import Loop, SimulationSettings
+from fopidlab.errors import ConfigError
+from fopidlab.models import controllers as _controllers
+from fopidlab.models import discrete as _discrete  # noqa: F401 (registers the discrete_fopid controller)
+from fopidlab.models import nonlinearities as _nonlinearities
+from fopidlab.models import plants as _plants
+from fopidlab.sim import engine as _simulation
+from fopidlab.sim.engine import Loop, SimulationSettings
 
 __all__ = [
     "Config",
@@ -427,7 +427,7 @@ def _controller(value: Any) -> _controllers.Controller:
     return ctrl
 
 
-#: keys of the ``simulation`` section (defaults: fopidlab.simulation.SimulationSettings)
+#: keys of the ``simulation`` section (defaults: fopidlab.sim.engine.SimulationSettings)
 SIMULATION_KEYS = ("t_final", "dt", "reference", "amplitude", "initial_output", "substeps")
 REFERENCES = ("step", "zero")
 

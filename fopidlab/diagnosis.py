@@ -33,17 +33,17 @@ Simulation of the record, and the choices made there (one place):
   the modified z-transform: two input matrices, :func:`discretize`). ``hold: foh`` treats the input as
   piecewise linear between samples instead (a smooth analogue input), with the delayed input interpolated
   linearly. The input nonlinearity chain acts on the held samples (exact for a held input), through the
-  library's single operator definition :func:`fopidlab.nonlinearities.nl_step_scalar`. Every candidate
+  library's single operator definition :func:`fopidlab.models.nonlinearities.nl_step_scalar`. Every candidate
   model has its own discretized matrices, so a whole parameter grid is one compiled call
   (:func:`_open_loop_kernel`). The record starts at rest: zero state, zero input before the first sample.
 * **Closed loop**, continuous controller: :func:`simulate_closed_loop`, a batched kernel (every candidate its
   own plant, dead time and nonlinearity chain; one controller) with the discretization of
-  :func:`fopidlab.simulation.simulate` -- exact FOH modes, the reference through the ZOH gain, the dead time
+  :func:`fopidlab.sim.engine.simulate` -- exact FOH modes, the reference through the ZOH gain, the dead time
   as an interpolated input history, the same start-transient sub-stepping -- at ``dt / substeps``; for a
   single reference step it equals ``simulate`` to round-off (tested), so the extended model runs here as
   ``fopidlab simulate`` runs it. The reference may change several times (a later step's derivative kick is
   then resolved at the base step only). A *sampled* controller (``discrete_fopid``) goes through
-  :func:`fopidlab.simulation.simulate` (its sampled kernel), one call per plant variant, and needs a single
+  :func:`fopidlab.sim.engine.simulate` (its sampled kernel), one call per plant variant, and needs a single
   reference step. The simulation starts at the first reference change, at rest at the output offset.
 
 Deviation variables: ``y - y_offset`` and ``u - u_offset`` (a number, or ``initial``: the mean output before
@@ -82,9 +82,9 @@ import numpy as np
 import scipy.linalg
 import scipy.stats
 
-from .controllers import NoController
-from .errors import ConfigError
-from .nonlinearities import (
+from fopidlab.errors import ConfigError
+from fopidlab.models.controllers import NoController
+from fopidlab.models.nonlinearities import (
     N_PARAMS,
     Backlash,
     DeadZone,
@@ -93,9 +93,9 @@ from .nonlinearities import (
     Saturation,
     nl_step_scalar,
 )
-from .plants import ArxPlant, DcMotorPlant, Plant, TransferFunctionPlant
-from .simulation import Loop, SimulationSettings, foh_matrices, mode_coefficients, phi12, simulate
-from .specs import step_info
+from fopidlab.models.plants import ArxPlant, DcMotorPlant, Plant, TransferFunctionPlant
+from fopidlab.sim.engine import Loop, SimulationSettings, foh_matrices, mode_coefficients, phi12, simulate
+from fopidlab.sim.specs import step_info
 
 __all__ = [
     "CAUSES",
@@ -887,7 +887,7 @@ def discretize(plant: Plant, h: float, hold: str = "zoh") -> tuple[np.ndarray, .
     ``y[k] = C x[k] + sum_j H[j] v[k-D-1+j]``, where ``L = (D + f) h``. ZOH: the delayed held input switches
     from ``v[k-D-1]`` to ``v[k-D]`` at ``f h`` into the sample (``G[0] = e^{A(1-f)h} Gamma(f h)``,
     ``G[1] = Gamma((1-f) h)``). FOH: the delayed input is the linear interpolation of the samples, and the
-    ramp-invariant pair (G0, G1) of :func:`fopidlab.simulation.foh_matrices` is spread over three samples.
+    ramp-invariant pair (G0, G1) of :func:`fopidlab.sim.engine.foh_matrices` is spread over three samples.
     """
     return _discretize(*_ss_phi(plant, h), float(plant.delay), h, hold)
 
@@ -1101,7 +1101,7 @@ def _closed_loop_kernel(
 ):  # pragma: no cover - compiled
     """Every candidate p (own plant matrices per stage, own dead time, own nonlinearity chain) in the loop
     with one controller (modes ``m*_s``, direct terms ``d_e``, ``d_y``), driven by the piecewise-constant
-    reference ``r`` (one value per record sample). Same discretization as :mod:`fopidlab.simulation`: FOH
+    reference ``r`` (one value per record sample). Same discretization as :mod:`fopidlab.sim.engine`: FOH
     for plant and controller modes, the reference through the exact ZOH gain, the dead time as a history of
     the plant input read with linear interpolation (zero before t = 0; at the jump at t = 0 a step ending
     there uses the left limit, a step starting there the right one; a dead time shorter than the step holds
@@ -1215,15 +1215,15 @@ _FOH_CACHE: dict[tuple[str, float], tuple[np.ndarray, ...]] = {}
 def _mode_coefficients(modes: Any, h: float) -> tuple[np.ndarray, ...]:
     """Per controller mode (a, b_r, b_y0, b_y1) with x[k+1] = a x[k] + b_r r + b_y0 y[k] + b_y1 y[k+1]: the
     exact step for a piecewise-linear y (FOH) and a piecewise-constant r (ZOH) of
-    :func:`fopidlab.simulation.mode_coefficients`, which gives it in the shifted form g = a b1 + b0."""
+    :func:`fopidlab.sim.engine.mode_coefficients`, which gives it in the shifted form g = a b1 + b0."""
     a, g, b_r, b1 = mode_coefficients(modes, h)
     return a, b_r, g - a * b1, b1
 
 
 def _foh(A: np.ndarray, B: np.ndarray, modal: Any, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact FOH (ramp-invariant) matrices Phi, G0, G1 at step h, as :func:`fopidlab.simulation.foh_matrices`,
+    """Exact FOH (ramp-invariant) matrices Phi, G0, G1 at step h, as :func:`fopidlab.sim.engine.foh_matrices`,
     modally when the eigenbasis is well conditioned: G1 = V diag(h phi2(lambda h)) V^-1 B and
-    G0 = V diag(h phi1(lambda h)) V^-1 B - G1 (phi1, phi2 of fopidlab.simulation)."""
+    G0 = V diag(h phi1(lambda h)) V^-1 B - G1 (phi1, phi2 of fopidlab.sim.engine)."""
     if modal is None:
         Phi, G0, G1 = foh_matrices(A, B, h)
         return Phi, G0[:, 0], G1[:, 0]
@@ -1241,11 +1241,11 @@ def simulate_closed_loop(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(y, u), each (P, N): every loop (one shared controller, own plant and nonlinearities) on the record's
     reference ``r`` (piecewise constant, one value per sample of step ``dt``), simulated at ``dt / substeps``
-    with the start-transient sub-stepping schedule of :func:`fopidlab.simulation.stage_schedule`. For a
-    single reference step this is the computation :func:`fopidlab.simulation.simulate` does (tests check the
+    with the start-transient sub-stepping schedule of :func:`fopidlab.sim.engine.stage_schedule`. For a
+    single reference step this is the computation :func:`fopidlab.sim.engine.simulate` does (tests check the
     agreement); a later reference step is resolved at the base step only (its derivative kick is spread over
     one step of ``dt / substeps``)."""
-    from .simulation import stage_schedule, start_level
+    from fopidlab.sim.engine import stage_schedule, start_level
 
     r = np.ascontiguousarray(r, dtype=float)
     P, N = len(loops), r.size
@@ -1394,7 +1394,7 @@ class ModelSimulator:
         return y + off, (u if want_u else None)
 
     def _sampled(self, loops: list[Loop]) -> tuple[np.ndarray, np.ndarray]:
-        """A sampled (discrete-time) controller: :func:`fopidlab.simulation.simulate` (its sampled kernel),
+        """A sampled (discrete-time) controller: :func:`fopidlab.sim.engine.simulate` (its sampled kernel),
         one call per plant variant, the nonlinearity parameters batched. Its reference is one step."""
         d, st = self.data, self.step
         if st.n_changes > (0 if st.index == 0 else 1):
@@ -1575,7 +1575,7 @@ def _step_metrics(t: np.ndarray, y: np.ndarray, amplitude: float, t0: float, y_f
 
 
 def _oscillation_metrics(t: np.ndarray, y: np.ndarray) -> dict | None:
-    from .response import measure_oscillation
+    from fopidlab.sim.response import measure_oscillation
 
     osc = measure_oscillation(t, y, settle_fraction=0.5)
     if not math.isfinite(osc["frequency"]):
@@ -2132,9 +2132,9 @@ def retune_on(
     """
     import pandas as pd
 
-    from .config import config_from_dict
-    from .costs import get_cost
-    from .studies.tuning import run_tuning
+    from fopidlab.config import config_from_dict
+    from fopidlab.studies.tuning import run_tuning
+    from fopidlab.tuning.costs import get_cost
 
     ctrl = nominal.controller
     if not r.enabled or isinstance(ctrl, NoController):
@@ -2178,8 +2178,8 @@ def retune_on(
         # A step-characteristics cost (J_RT, ZLG) is evaluated with yfinal = the set point (see _spec_of):
         # with the last sample instead, a loop that does not track "settles" at once and wins
         # (docs/reproduction.md). The tuning study's costs use the last sample, so it is not used for them.
-        from .optimizers import get_optimizer
-        from .studies.tuning import run_key, seed_of
+        from fopidlab.studies.tuning import run_key, seed_of
+        from fopidlab.tuning.optimizers import get_optimizer
 
         def f(th: np.ndarray) -> np.ndarray:
             out = simulate(loop, th, sim)
@@ -2673,7 +2673,7 @@ MODEL_KEYS = ("name", "description", "study", "plant", "nonlinearity", "controll
 def load_model(path: str | Path) -> tuple[Loop, DiagnosisSettings, str]:
     """MODEL.yaml -> (nominal loop, diagnose settings, name): the config schema's plant / nonlinearity /
     controller, plus an optional ``diagnose`` section (columns, offsets, options)."""
-    from .config import _locate, loop_from_dict, parse_yaml
+    from fopidlab.config import _locate, loop_from_dict, parse_yaml
 
     p = Path(path)
     label = str(path)

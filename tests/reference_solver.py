@@ -1,5 +1,6 @@
 """An independent converged reference for the linear loop: scipy's Radau at tight tolerance, dead time by the
-method of steps, controller realized from :mod:`fopidlab.fractional`'s cascade form (not the simulator's
+method of steps, controller realized from :mod:`fopidlab.models.fractional`'s cascade form (not the
+simulator's
 modal form). Used by tests/test_simulation.py to prove the kernel's discretization converged."""
 
 from __future__ import annotations
@@ -7,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.integrate
 
-from fopidlab.fractional import RationalApprox, fractional_power, oustaloup
+from fopidlab.models.fractional import RationalApprox, fractional_power, oustaloup
 
 
 def _power(order: float) -> RationalApprox:

@@ -24,11 +24,11 @@ from fopidlab.config import (
     parse_yaml,
     settings_from_dict,
 )
-from fopidlab.controllers import FOPID, PID, NoController
 from fopidlab.errors import ConfigError
-from fopidlab.nonlinearities import Backlash, Saturation
-from fopidlab.plants import ArxPlant, DcMotorPlant, TransferFunctionPlant
-from fopidlab.simulation import DEFAULT_DT, DEFAULT_T_FINAL
+from fopidlab.models.controllers import FOPID, PID, NoController
+from fopidlab.models.nonlinearities import Backlash, Saturation
+from fopidlab.models.plants import ArxPlant, DcMotorPlant, TransferFunctionPlant
+from fopidlab.sim.engine import DEFAULT_DT, DEFAULT_T_FINAL
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((REPO / "configs").glob("*.yaml"))

@@ -8,9 +8,9 @@ fractions, eigenvalues of the fractional filter's closed loop) must reproduce it
 import numpy as np
 import pytest
 
-from fopidlab.controllers import FOPID, PID, NoController
 from fopidlab.errors import ConfigError
-from fopidlab.fractional import fractional_power, oustaloup
+from fopidlab.models.controllers import FOPID, PID, NoController
+from fopidlab.models.fractional import fractional_power, oustaloup
 
 W = np.logspace(-3, 3, 61)
 

@@ -1,4 +1,4 @@
-"""Tests of fopidlab.costs with fake simulation outcomes."""
+"""Tests of fopidlab.tuning.costs with fake simulation outcomes."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from fopidlab.costs import (
+from fopidlab.tuning.costs import (
     COSTS,
     JITSE,
     JITSE_PENALTY,

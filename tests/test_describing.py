@@ -1,4 +1,4 @@
-"""Limit cycles by the describing function (fopidlab.describing) and the limit_cycle study.
+"""Limit cycles by the describing function (fopidlab.analysis.describing) and the limit_cycle study.
 
 References:
 * [DP24] Dakua & Pati (2024), Int. J. Automotive Sci. Tech. 8(4): sec. 4, Table 2 (X0 = 0.1794, w0 = 0.1512
@@ -24,20 +24,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import fopidlab.studies  # noqa: F401  (registers study: limit_cycle, as the CLI does before loading a config)
-from fopidlab.config import config_from_dict, load_config, parse_yaml
-from fopidlab.controllers import FOPID, PID
-from fopidlab.describing import (
+from fopidlab.analysis.describing import (
     find_limit_cycles,
     graphical_limit_cycles,
     loop_gain_for,
     simulated_limit_cycle,
     simulated_limit_cycles,
 )
+from fopidlab.config import config_from_dict, load_config, parse_yaml
 from fopidlab.errors import ConfigError
-from fopidlab.fractional import exact_power_response
-from fopidlab.nonlinearities import Backlash, Saturation
-from fopidlab.plants import DcMotorPlant, TransferFunctionPlant
-from fopidlab.simulation import Loop
+from fopidlab.models.controllers import FOPID, PID
+from fopidlab.models.fractional import exact_power_response
+from fopidlab.models.nonlinearities import Backlash, Saturation
+from fopidlab.models.plants import DcMotorPlant, TransferFunctionPlant
+from fopidlab.sim.engine import Loop
 
 REPO = Path(__file__).resolve().parents[1]
 REF = json.loads((REPO / "fopidlab" / "reference" / "dakua_pati_tables.json").read_text())

@@ -6,7 +6,7 @@ plant -- the nominal model plus that effect -- and hands fopidlab only the nomin
 record: the true output plus Gaussian noise of 1 % of its standard deviation, quantized to 0.2 % of its
 range. The truth is simulated independently of the diagnosis' own simulators: open loop by scipy's ``lsim``
 on a 20 x finer zero-order-hold grid (the dead time a shift on that grid), closed loop by
-:func:`fopidlab.simulation.simulate` at a 40 x finer step (the diagnosis runs its own batched kernel at a
+:func:`fopidlab.sim.engine.simulate` at a 40 x finer step (the diagnosis runs its own batched kernel at a
 10 x finer step). The diagnosis must name the cause and estimate its parameter within the stated tolerance
 (the issue's: a dead time within one sample or 10 %, whichever is larger; a backlash H within 20 %).
 
@@ -44,7 +44,6 @@ from typer.testing import CliRunner
 
 from fopidlab.cli import app
 from fopidlab.config import load_config
-from fopidlab.controllers import FOPID, PID
 from fopidlab.diagnosis import (
     Data,
     DiagnosisSettings,
@@ -60,11 +59,12 @@ from fopidlab.diagnosis import (
     simulate_closed_loop,
     simulate_open_loop,
 )
-from fopidlab.discrete import DiscreteFOPID
 from fopidlab.errors import ConfigError
-from fopidlab.nonlinearities import Backlash, DeadZone, Saturation
-from fopidlab.plants import ArxPlant, DcMotorPlant, TransferFunctionPlant
-from fopidlab.simulation import Loop, SimulationSettings, simulate
+from fopidlab.models.controllers import FOPID, PID
+from fopidlab.models.discrete import DiscreteFOPID
+from fopidlab.models.nonlinearities import Backlash, DeadZone, Saturation
+from fopidlab.models.plants import ArxPlant, DcMotorPlant, TransferFunctionPlant
+from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 
 runner = CliRunner()
 REALDATA = Path(__file__).resolve().parents[2] / "shared" / "realdata"
@@ -328,7 +328,7 @@ def test_discretize_splits_a_fractional_dead_time():
     ids=["pid_measurement", "pid_error_saturation", "fopid_eq59", "short_delay"],
 )
 def test_closed_loop_kernel_matches_simulate(loop):
-    """The batched closed-loop kernel is the computation of fopidlab.simulation.simulate (same FOH
+    """The batched closed-loop kernel is the computation of fopidlab.sim.engine.simulate (same FOH
     discretization, stage schedule and dead-time interpolation): agreement to round-off. The FOPID is
     Dakua & Pati eq. 59."""
     dt, sub, N = 0.01, 10, 801

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from fopidlab.config import config_from_dict
-from fopidlab.controllers import REGISTRY
-from fopidlab.discrete import (
+from fopidlab.errors import ConfigError
+from fopidlab.models.controllers import REGISTRY
+from fopidlab.models.discrete import (
     DiscreteFOPID,
     incremental_law,
     round_half_away,
@@ -22,7 +23,6 @@ from fopidlab.discrete import (
     tustin_series,
     w_coefficients,
 )
-from fopidlab.errors import ConfigError
 
 # S&B Table II (the J_RT optimum) and the crossover of section VII-A
 TABLE2 = dict(kp=0.0063584, ki=0.084473, kd=0.098577, lam=0.97507, mu=0.6848)

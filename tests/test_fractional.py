@@ -1,9 +1,9 @@
-"""fopidlab.fractional: Oustaloup approximation of s^alpha (Dakua & Pati 2024, eqs. 11-14, 87-89)."""
+"""fopidlab.models.fractional: Oustaloup approximation of s^alpha (Dakua & Pati 2024, eqs. 11-14, 87-89)."""
 
 import numpy as np
 import pytest
 
-from fopidlab.fractional import (
+from fopidlab.models.fractional import (
     RationalApprox,
     exact_power_response,
     fractional_power,

@@ -8,7 +8,7 @@ import pytest
 
 from fopidlab.config import config_from_dict, parse_yaml
 from fopidlab.errors import ConfigError
-from fopidlab.identification import (
+from fopidlab.sysid.arx import (
     LFSR_TAPS,
     ArxModel,
     continuous_to_discrete_zoh,

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from fopidlab.config import config_from_dict, load_config, parse_yaml
-from fopidlab.costs import JRT
 from fopidlab.errors import ConfigError
-from fopidlab.optimizers import PSO
-from fopidlab.simulation import simulate
+from fopidlab.sim.engine import simulate
 from fopidlab.studies import run_study
 from fopidlab.studies.incubator import IncubatorSpec, step_specs
+from fopidlab.tuning.costs import JRT
+from fopidlab.tuning.optimizers import PSO
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = np.array([0.0063584, 0.084473, 0.098577, 0.97507, 0.6848])  # S&B Table II

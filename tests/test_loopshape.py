@@ -1,6 +1,7 @@
 """Loop shaping (Dakua & Pati 2024, sec. 5.2, eqs. 60-81, Tables 11-16).
 
-The acceptance check evaluates every converged design *independently* of :mod:`fopidlab.loopshape`: the
+The acceptance check evaluates every converged design *independently* of :mod:`fopidlab.analysis.loopshape`:
+the
 plant from the printed coefficients of eq. 21, the backlash describing function from eq. 17 written out
 again, s^a as w^a e^{j a pi/2}, and the phase slope by a central difference of the unwrapped phase.
 """
@@ -14,8 +15,8 @@ import math
 import numpy as np
 import pytest
 
+from fopidlab.analysis.loopshape import LoopSpec, design, evaluate
 from fopidlab.config import config_from_dict, load_config
-from fopidlab.loopshape import LoopSpec, design, evaluate
 from fopidlab.studies.loop_shaping import REFERENCE_FILE, run_loop_shaping
 
 REF = json.loads(REFERENCE_FILE.read_text())["tables"]
@@ -170,10 +171,10 @@ def test_table17_loop_shaping_pid(tmp_path):
 def test_loop_margins_exact():
     """Margins of the linear loop (backlash removed) for eq. 71 (Table 11 row 5): the crossover found has
     |L| = 1 and the stated phase; adding the delay margin to L = 0.01 s puts the loop at PM = 0."""
-    from fopidlab.controllers import PID
-    from fopidlab.describing import loop_gain_for
-    from fopidlab.loopshape import loop_margins
-    from fopidlab.plants import DcMotorPlant
+    from fopidlab.analysis.describing import loop_gain_for
+    from fopidlab.analysis.loopshape import loop_margins
+    from fopidlab.models.controllers import PID
+    from fopidlab.models.plants import DcMotorPlant
 
     pid = PID(kp=56.3399, ki=0.005, kd=74.9992, N_F=1000, derivative_on="measurement")  # eq. 71
     m = loop_margins(loop_gain_for(DcMotorPlant(delay=0.01), pid))

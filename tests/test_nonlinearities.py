@@ -1,4 +1,4 @@
-"""Tests for fopidlab.nonlinearities: operators, analytic and numeric describing functions.
+"""Tests for fopidlab.models.nonlinearities: operators, analytic and numeric describing functions.
 
 References used below:
 * [DP24]  Dakua & Pati (2024), Int. J. Automotive Sci. Tech. 8(4), sec. 2.5, eqs. 17-19 (backlash DF).
@@ -25,7 +25,7 @@ import numba
 import numpy as np
 import pytest
 
-from fopidlab.nonlinearities import (
+from fopidlab.models.nonlinearities import (
     N_PARAMS,
     NL_BACKLASH,
     NL_DEAD_ZONE,

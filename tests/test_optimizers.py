@@ -1,4 +1,4 @@
-"""Tests of fopidlab.optimizers (ALO, PSO, GWO, WOA, MFO).
+"""Tests of fopidlab.tuning.optimizers (ALO, PSO, GWO, WOA, MFO).
 
 Tolerances were set after measuring (numpy PCG64 streams, seeds as below; 30 agents x 100 iterations):
 
@@ -17,7 +17,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fopidlab.optimizers import ALO, GWO, MFO, PSO, REGISTRY, WOA, Optimizer, OptimResult, get_optimizer
+from fopidlab.tuning.optimizers import (
+    ALO,
+    GWO,
+    MFO,
+    PSO,
+    REGISTRY,
+    WOA,
+    Optimizer,
+    OptimResult,
+    get_optimizer,
+)
 
 NAMES = ["ALO", "PSO", "GWO", "WOA", "MFO"]
 SHIFT5 = np.array([1.3, -2.1, 0.7, 2.9, -0.4])

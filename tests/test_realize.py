@@ -1,4 +1,5 @@
-"""Controller realizations (fopidlab.realize): Dakua & Pati eqs. 87-88 from a config, the JSON forms, and
+"""Controller realizations (fopidlab.models.realize): Dakua & Pati eqs. 87-88 from a config, the JSON forms,
+and
 the generated C compiled with ``cc -c -Wall -Werror`` and run against double-precision references."""
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ import pytest
 import scipy.signal
 
 from fopidlab.config import config_from_dict, load_config
-from fopidlab.discrete import incremental_law, round_half_away
 from fopidlab.errors import ConfigError
-from fopidlab.fractional import fractional_power
-from fopidlab.realize import c_source, modal_state_space, realize, realize_controller
+from fopidlab.models.discrete import incremental_law, round_half_away
+from fopidlab.models.fractional import fractional_power
+from fopidlab.models.realize import c_source, modal_state_space, realize, realize_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 CC = shutil.which("cc") or shutil.which("gcc")

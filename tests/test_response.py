@@ -1,4 +1,4 @@
-"""Steady-oscillation measurement and response summaries (fopidlab.response)."""
+"""Steady-oscillation measurement and response summaries (fopidlab.sim.response)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from fopidlab.config import load_config
-from fopidlab.response import measure_oscillation, response_summary, response_table
-from fopidlab.simulation import simulate
+from fopidlab.sim.engine import simulate
+from fopidlab.sim.response import measure_oscillation, response_summary, response_table
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -1,4 +1,4 @@
-"""The sampled-controller kernel (fopidlab.sampled) against an independent step-by-step reference.
+"""The sampled-controller kernel (fopidlab.sim.sampled) against an independent step-by-step reference.
 
 Reference: the plant discretized by ``scipy.signal.cont2discrete(..., method="zoh")`` at the controller
 period T (exact for the held input), a plain Python loop of S&B eq. 29 with the MCU's limits (quantized
@@ -14,12 +14,12 @@ import pytest
 import scipy.linalg
 import scipy.signal
 
-from fopidlab.costs import JITSE, JRT
-from fopidlab.discrete import DiscreteFOPID, round_half_away
-from fopidlab.nonlinearities import Saturation
-from fopidlab.plants import TransferFunctionPlant
-from fopidlab.sampled import record_stride, simulate_sampled
-from fopidlab.simulation import Loop, SimulationSettings, simulate
+from fopidlab.models.discrete import DiscreteFOPID, round_half_away
+from fopidlab.models.nonlinearities import Saturation
+from fopidlab.models.plants import TransferFunctionPlant
+from fopidlab.sim.engine import Loop, SimulationSettings, simulate
+from fopidlab.sim.sampled import record_stride, simulate_sampled
+from fopidlab.tuning.costs import JITSE, JRT
 
 # S&B eq. 31 (denominator read as s^2 + 0.0005834 s + 1.282e-8, papers/README.md) and Table II
 EQ31 = dict(num=[0.0044, 6.99e-5, 3.30e-9], den=[1.0, 0.0005834, 1.282e-8])

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from reference_solver import reference_step
 
-from fopidlab.controllers import FOPID, PID, NoController
-from fopidlab.nonlinearities import Backlash, Saturation
-from fopidlab.plants import DcMotorPlant, TransferFunctionPlant
-from fopidlab.simulation import STATUS_DIVERGED, Loop, SimulationSettings, foh_matrices, simulate
-from fopidlab.specs import step_info
+from fopidlab.models.controllers import FOPID, PID, NoController
+from fopidlab.models.nonlinearities import Backlash, Saturation
+from fopidlab.models.plants import DcMotorPlant, TransferFunctionPlant
+from fopidlab.sim.engine import STATUS_DIVERGED, Loop, SimulationSettings, foh_matrices, simulate
+from fopidlab.sim.specs import step_info
 
 PLANT = DcMotorPlant()  # eq. 21, L = 0.01 s
 # Controllers of the paper: Table 7 ISE row (PI-D), eq. 58 (PD), eq. 59 (FOPID), Table 10 IAE-1 row.

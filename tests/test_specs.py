@@ -1,4 +1,4 @@
-"""Tests of fopidlab.specs.step_info (MATLAB stepinfo definitions on sampled data)."""
+"""Tests of fopidlab.sim.specs.step_info (MATLAB stepinfo definitions on sampled data)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.signal as sg
 
-from fopidlab.specs import StepSpecs, step_info
+from fopidlab.sim.specs import StepSpecs, step_info
 
 
 def _first_order(t, tau=2.0):

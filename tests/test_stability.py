@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fopidlab.controllers import FOPID, PID, NoController
-from fopidlab.discrete import DiscreteFOPID
+from fopidlab.analysis.stability import matignon, stability_report
 from fopidlab.errors import ConfigError
-from fopidlab.plants import ArxPlant, TransferFunctionPlant
-from fopidlab.simulation import Loop, SimulationSettings, simulate
-from fopidlab.stability import matignon, stability_report
+from fopidlab.models.controllers import FOPID, PID, NoController
+from fopidlab.models.discrete import DiscreteFOPID
+from fopidlab.models.plants import ArxPlant, TransferFunctionPlant
+from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 
 # S&B Table II, eq. 30 (ARX at Ts = 1000 s), eq. 31 (its continuous ZOH equivalent, as printed)
 TABLE2 = dict(kp=0.0063584, ki=0.084473, kd=0.098577, lam=0.97507, mu=0.6848)

@@ -17,11 +17,8 @@ import pandas as pd
 import pytest
 
 from fopidlab.config import config_from_dict, load_config, parse_yaml
-from fopidlab.costs import get_cost, outcome_specs
 from fopidlab.errors import ConfigError
-from fopidlab.optimizers import REGISTRY, get_optimizer
-from fopidlab.simulation import SimulationSettings, simulate
-from fopidlab.stats import compare_optimizers, holm
+from fopidlab.sim.engine import SimulationSettings, simulate
 from fopidlab.studies.tuning import (
     expand_groups,
     parse_tuning,
@@ -31,6 +28,9 @@ from fopidlab.studies.tuning import (
     run_tuning,
     seed_of,
 )
+from fopidlab.tuning.costs import get_cost, outcome_specs
+from fopidlab.tuning.optimizers import REGISTRY, get_optimizer
+from fopidlab.tuning.stats import compare_optimizers, holm
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = json.loads((ROOT / "fopidlab" / "reference" / "dakua_pati_tuning.json").read_text())

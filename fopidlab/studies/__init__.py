@@ -14,8 +14,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..config import STUDY_SECTIONS, Config
-from ..errors import ConfigError
+from fopidlab.config import STUDY_SECTIONS, Config
+from fopidlab.errors import ConfigError
 
 __all__ = ["RUNNERS", "Runner", "register_runner", "run_study"]
 
@@ -50,9 +50,9 @@ def run_study(
 
 
 # Study modules register themselves on import.
-from . import diagnose as _diagnose  # noqa: E402, F401
-from . import incubator as _incubator  # noqa: E402, F401
-from . import limit_cycle as _limit_cycle  # noqa: E402, F401
-from . import loop_shaping as _loop_shaping  # noqa: E402, F401
-from . import simulate as _simulate  # noqa: E402, F401
-from . import tuning as _tuning  # noqa: E402, F401
+from fopidlab.studies import diagnose as _diagnose  # noqa: E402, F401
+from fopidlab.studies import incubator as _incubator  # noqa: E402, F401
+from fopidlab.studies import limit_cycle as _limit_cycle  # noqa: E402, F401
+from fopidlab.studies import loop_shaping as _loop_shaping  # noqa: E402, F401
+from fopidlab.studies import simulate as _simulate  # noqa: E402, F401
+from fopidlab.studies import tuning as _tuning  # noqa: E402, F401

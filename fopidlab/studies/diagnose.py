@@ -36,8 +36,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..config import Config, register_study
-from ..diagnosis import (
+from fopidlab.config import Config, register_study
+from fopidlab.diagnosis import (
     DiagnosisSettings,
     compact_summary,
     parse_diagnose_section,
@@ -45,8 +45,8 @@ from ..diagnosis import (
     run_diagnosis,
     run_spec_match,
 )
-from ..errors import ConfigError
-from . import register_runner
+from fopidlab.errors import ConfigError
+from fopidlab.studies import register_runner
 
 __all__ = ["diagnose_runner"]
 

@@ -22,7 +22,8 @@ config's values are ignored), its T, M, wc and limits are fixed. An ``incubator`
 
 Seeds: realization r of cost c has the seed of ``cost=<c>,realization=<r>,study=<name>`` (SHA-256, as in
 :mod:`fopidlab.studies.tuning`); the 20 realizations of a cost run in lockstep
-(:meth:`~fopidlab.optimizers.base.Optimizer.minimize_many`), one simulation of 200 candidates per iteration.
+(:meth:`~fopidlab.tuning.optimizers.base.Optimizer.minimize_many`), one simulation of 200 candidates per
+iteration.
 
 Outputs: ``tableI.csv`` (rise time, settling time, overshoot, steady-state error and both costs of the best
 controller per cost, with S&B's values), ``tableII.csv`` (the best parameters per cost, S&B's J_RT row),
@@ -43,15 +44,15 @@ from typing import Any
 
 import numpy as np
 
-from ..config import Config, register_study
-from ..costs import Cost, get_cost
-from ..errors import ConfigError
-from ..io import write_rows_csv
-from ..optimizers import get_optimizer
-from ..simulation import Loop, Outcome, SimulationSettings, simulate
-from ..specs import StepSpecs, step_info
-from . import register_runner
-from .tuning import run_key, seed_of
+from fopidlab.config import Config, register_study
+from fopidlab.errors import ConfigError
+from fopidlab.io import write_rows_csv
+from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
+from fopidlab.sim.specs import StepSpecs, step_info
+from fopidlab.studies import register_runner
+from fopidlab.studies.tuning import run_key, seed_of
+from fopidlab.tuning.costs import Cost, get_cost
+from fopidlab.tuning.optimizers import get_optimizer
 
 __all__ = ["IncubatorSpec", "parse_incubator", "run_incubator", "PAPER"]
 

@@ -1,5 +1,6 @@
 """``study: limit_cycle`` — Dakua & Pati (2024) section 4 (Tables 2-4, Figs. 4-12) and the quench of
-section 5 (Fig. 25), by three independent methods (:mod:`fopidlab.describing`). Writes into the output folder:
+section 5 (Fig. 25), by three independent methods (:mod:`fopidlab.analysis.describing`). Writes into the
+output folder:
 
 * ``table02.csv`` — method, amplitude, frequency_rad_s for the config's loop (Fig. 1: L = 0.01 s, H = 0.05);
 * ``table03.csv`` — delay_s, method, amplitude, frequency_rad_s for every ``limit_cycle.delays``;
@@ -33,9 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import controllers as _controllers
-from ..config import Config, config_from_dict, register_study, section_mapping
-from ..describing import (
+from fopidlab.analysis.describing import (
     LimitCycle,
     SimulatedCycle,
     find_limit_cycles,
@@ -44,10 +43,12 @@ from ..describing import (
     loop_gain_for,
     simulated_limit_cycles,
 )
-from ..errors import ConfigError
-from ..nonlinearities import Backlash
-from ..simulation import Loop, SimulationSettings, simulate
-from . import register_runner
+from fopidlab.config import Config, config_from_dict, register_study, section_mapping
+from fopidlab.errors import ConfigError
+from fopidlab.models import controllers as _controllers
+from fopidlab.models.nonlinearities import Backlash
+from fopidlab.sim.engine import Loop, SimulationSettings, simulate
+from fopidlab.studies import register_runner
 
 __all__ = ["DEFAULTS", "parse_limit_cycle_section", "run_limit_cycle", "REFERENCE_FILE"]
 

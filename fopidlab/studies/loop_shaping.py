@@ -1,5 +1,5 @@
 """``study: loop_shaping`` — Dakua & Pati (2024) section 5.2 (eqs. 60-81, Tables 11-16) with
-:mod:`fopidlab.loopshape`. Writes into the output folder, for every entry of ``loop_shaping.tables``:
+:mod:`fopidlab.analysis.loopshape`. Writes into the output folder, for every entry of ``loop_shaping.tables``:
 
 * ``<table>.csv`` — one row per (start, objective form): the start (``source`` = ``paper_start`` for the
   paper's initial guesses, ``multistart`` for the best converged random start, ``paper_reported`` for the
@@ -27,16 +27,16 @@ from typing import Any
 
 import numpy as np
 
-from .. import controllers as _controllers
-from ..config import Config, config_from_dict, register_study, section_mapping
-from ..describing import simulated_limit_cycles
-from ..errors import ConfigError
-from ..io import write_rows_csv
-from ..loopshape import ACCEPT, PARAMS, LoopSpec, design, evaluate, is_feasible, multistart
-from ..nonlinearities import Backlash
-from ..simulation import Loop, SimulationSettings, simulate
-from ..specs import step_info
-from . import register_runner
+from fopidlab.analysis.describing import simulated_limit_cycles
+from fopidlab.analysis.loopshape import ACCEPT, PARAMS, LoopSpec, design, evaluate, is_feasible, multistart
+from fopidlab.config import Config, config_from_dict, register_study, section_mapping
+from fopidlab.errors import ConfigError
+from fopidlab.io import write_rows_csv
+from fopidlab.models import controllers as _controllers
+from fopidlab.models.nonlinearities import Backlash
+from fopidlab.sim.engine import Loop, SimulationSettings, simulate
+from fopidlab.sim.specs import step_info
+from fopidlab.studies import register_runner
 
 __all__ = ["DEFAULTS", "parse_loop_shaping_section", "run_loop_shaping", "REFERENCE_FILE"]
 
@@ -418,8 +418,8 @@ def _robustness(cfg: Config, sec: dict[str, Any], out_dir: Path) -> list[dict[st
     y(0) = 1, the describing-function cycles (exact s^alpha, :func:`find_limit_cycles`), IAE and settling
     time of the unit step, and the margins and M_s of the linear loop C(jw) G(jw) (backlash removed, N = 1,
     exact delay and s^alpha), which is what "margins computed exactly" can mean for a loop with backlash."""
-    from ..describing import find_limit_cycles, loop_gain_for
-    from ..loopshape import loop_margins
+    from fopidlab.analysis.describing import find_limit_cycles, loop_gain_for
+    from fopidlab.analysis.loopshape import loop_margins
 
     k = cfg.loop.nonlinearities[0].k
     rows = []

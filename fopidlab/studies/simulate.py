@@ -5,7 +5,8 @@
   decimated to at most :data:`MAX_CSV_ROWS` rows (every k-th sample, k reported in the summary) unless a
   stride is given;
 * ``response.png``: y and r on top, u and v below;
-* ``summary.json``: the summary (:func:`fopidlab.response.response_summary` plus file names and the stride).
+* ``summary.json``: the summary (:func:`fopidlab.sim.response.response_summary` plus file names and the
+stride).
 """
 
 from __future__ import annotations
@@ -17,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from ..config import Config
-from ..errors import ConfigError
-from ..response import response_summary, response_table
-from ..simulation import Loop, simulate
-from . import register_runner
+from fopidlab.config import Config
+from fopidlab.errors import ConfigError
+from fopidlab.sim.engine import Loop, simulate
+from fopidlab.sim.response import response_summary, response_table
+from fopidlab.studies import register_runner
 
 __all__ = ["MAX_CSV_ROWS", "describe_loop", "simulate_study"]
 

@@ -25,7 +25,8 @@ order, the grid's other members or the number of workers. There is no global ran
 
 Lockstep. The batched simulator is slow per candidate on tiny populations (its per-step overhead is paid per
 call), so the ``repeats`` runs of one (bounds, cost, optimizer) *group* are driven together by
-:meth:`~fopidlab.optimizers.base.Optimizer.minimize_many`: one simulation of 10 x 30 = 300 candidates per
+:meth:`~fopidlab.tuning.optimizers.base.Optimizer.minimize_many`: one simulation of 10 x 30 = 300 candidates
+per
 iteration instead of ten of 30 (5-9 times the throughput). Each run keeps its own generator and state and a
 candidate's simulated cost does not depend on the other candidates of the call, so the results are those of
 ten separate :meth:`minimize` calls (tested).
@@ -67,16 +68,16 @@ from typing import Any
 
 import numpy as np
 
-from .. import __version__
-from ..config import Config, load_config, register_study
-from ..config import _locate as _locate_error
-from ..costs import COSTS, Cost, get_cost, outcome_specs
-from ..errors import ConfigError
-from ..io import atomic_write
-from ..optimizers import REGISTRY as OPTIMIZERS
-from ..optimizers import get_optimizer
-from ..simulation import Loop, SimulationSettings, simulate
-from . import register_runner
+from fopidlab import __version__
+from fopidlab.config import Config, load_config, register_study
+from fopidlab.config import _locate as _locate_error
+from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_write
+from fopidlab.sim.engine import Loop, SimulationSettings, simulate
+from fopidlab.studies import register_runner
+from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
+from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
+from fopidlab.tuning.optimizers import get_optimizer
 
 __all__ = [
     "QuickBudget",

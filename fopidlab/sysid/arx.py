@@ -21,7 +21,7 @@ free-run simulation from the measured input; residual whiteness (autocorrelation
 independence from the input (cross-correlation at lags 0..L) against the 99 % band 2.58 / sqrt(N).
 
 ZOH conversions between the ARX (discrete) and the continuous model: :func:`continuous_to_discrete_zoh`
-and :func:`fopidlab.plants.discrete_to_continuous_zoh` (S&B eq. 30 <-> eq. 31).
+and :func:`fopidlab.models.plants.discrete_to_continuous_zoh` (S&B eq. 30 <-> eq. 31).
 """
 
 from __future__ import annotations
@@ -37,8 +37,8 @@ import numpy as np
 import scipy.signal
 import yaml
 
-from .errors import ConfigError
-from .plants import ArxPlant, discrete_to_continuous_zoh
+from fopidlab.errors import ConfigError
+from fopidlab.models.plants import ArxPlant, discrete_to_continuous_zoh
 
 __all__ = [
     "ArxModel",
@@ -257,7 +257,7 @@ def residual_checks(residuals: np.ndarray, u: np.ndarray, max_lag: int = 25) -> 
 
 def continuous_to_discrete_zoh(num: np.ndarray, den: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
     """ZOH equivalent at ``ts`` of num/den (descending powers of s) as (b, a) in powers of z^-1, a[0] = 1
-    (S&B eq. 31 -> eq. 30); the inverse is :func:`fopidlab.plants.discrete_to_continuous_zoh`."""
+    (S&B eq. 31 -> eq. 30); the inverse is :func:`fopidlab.models.plants.discrete_to_continuous_zoh`."""
     numd, dend, _ = scipy.signal.cont2discrete((np.asarray(num, float), np.asarray(den, float)), ts, "zoh")
     numd = np.atleast_1d(np.squeeze(numd))
     b = np.zeros(dend.size)

@@ -13,7 +13,7 @@ Every cost maps a batched simulation outcome (see :class:`SimOutcome`) to a (P,)
 * ``JITSE``: Sousa & Barreto eq. (26), ``J = sum_{k=0}^{N} kT e^2[k]``, a plain sum over the controller's
   sampling instants kT (not multiplied by T, so ``JITSE ~= ITSE / T``).
 
-Step characteristics for ``ZLG`` and ``JRT`` are MATLAB ``stepinfo`` definitions (:mod:`fopidlab.specs`)
+Step characteristics for ``ZLG`` and ``JRT`` are MATLAB ``stepinfo`` definitions (:mod:`fopidlab.sim.specs`)
 evaluated on the decimated record ``t_rec``/``y_rec`` with the peak tracked at full resolution merged in;
 ``yfinal`` is the last recorded sample and ``Ess = reference - yfinal``.
 
@@ -29,7 +29,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from fopidlab.specs import StepSpecs, step_info
+from fopidlab.sim.specs import StepSpecs, step_info
 
 __all__ = [
     "PENALTY",

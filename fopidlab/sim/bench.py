@@ -21,10 +21,10 @@ from typing import Any
 import numba
 import numpy as np
 
-from .controllers import FOPID, PID
-from .nonlinearities import Backlash
-from .plants import DcMotorPlant
-from .simulation import DEFAULT_DT, DEFAULT_T_FINAL, Loop, SimulationSettings, simulate
+from fopidlab.models.controllers import FOPID, PID
+from fopidlab.models.nonlinearities import Backlash
+from fopidlab.models.plants import DcMotorPlant
+from fopidlab.sim.engine import DEFAULT_DT, DEFAULT_T_FINAL, Loop, SimulationSettings, simulate
 
 __all__ = ["BOUNDS", "bench_loop", "run_bench"]
 

@@ -20,7 +20,7 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
-from .errors import ConfigError
+from fopidlab.errors import ConfigError
 
 
 def _as_float_list(value: Any, name: str) -> list[float]:

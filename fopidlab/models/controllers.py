@@ -5,7 +5,7 @@ A continuous controller is a sum of branches, each a proper SISO transfer functi
 
 * PID (Dakua & Pati eq. 83): ``u = kp e + ki/s e + kd N s/(s + N) d``;
 * FOPID (eq. 85): ``u = kp e + ki s^-lam e + kd s^mu N/(s^mu + N) d``, with ``s^gamma`` realized by
-  Oustaloup's filter (:mod:`fopidlab.fractional`);
+  Oustaloup's filter (:mod:`fopidlab.models.fractional`);
 
 where ``d`` is ``e`` or ``-y``. Each branch is decomposed into first-order modes ``z' = p z + in`` with output
 ``sum(c z) + d_direct in`` (complex poles come in conjugate pairs, kept once with their weight doubled). Modes
@@ -28,7 +28,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .errors import ConfigError
+from fopidlab.errors import ConfigError
 
 
 @dataclass
@@ -141,7 +141,7 @@ def negative_power_zpk(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Vectorized zero/pole/gain of s^-order for orders sharing one structure (see :func:`_power_structure`).
 
-    Uses the same formulas as :func:`fopidlab.fractional.oustaloup` (eqs. 12-14) on an array of orders.
+    Uses the same formulas as :func:`fopidlab.models.fractional.oustaloup` (eqs. 12-14) on an array of orders.
     """
     orders = np.asarray(orders, dtype=float)
     n, f0 = _power_structure(float(orders[0]))

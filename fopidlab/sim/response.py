@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from .simulation import Outcome, SimulationSettings
-from .specs import step_info
+from fopidlab.sim.engine import Outcome, SimulationSettings
+from fopidlab.sim.specs import step_info
 
 __all__ = ["measure_oscillation", "response_summary", "response_table"]
 

@@ -27,7 +27,7 @@ Streaming: with ``record="costs"`` only the integral costs (ISE, IAE, ITSE, ITAE
 the full resolution), the peak, its time and a decimated output record (at most ~2000 samples, for step
 specifications) are kept; no P x steps array is ever allocated. A candidate whose output leaves
 ``divergence_limit`` or turns non-finite is frozen and flagged (status 1); its costs become a finite penalty
-in :mod:`fopidlab.costs`.
+in :mod:`fopidlab.tuning.costs`.
 """
 
 from __future__ import annotations
@@ -39,9 +39,9 @@ import numba
 import numpy as np
 import scipy.linalg
 
-from .controllers import Controller, ModeSet, NoController
-from .errors import ConfigError
-from .nonlinearities import (
+from fopidlab.errors import ConfigError
+from fopidlab.models.controllers import Controller, ModeSet, NoController
+from fopidlab.models.nonlinearities import (
     N_PARAMS,
     NL_BACKLASH,
     NL_DEAD_ZONE,
@@ -51,7 +51,7 @@ from .nonlinearities import (
     Nonlinearity,
     nl_step_scalar,
 )
-from .plants import Plant
+from fopidlab.models.plants import Plant
 
 #: Paper defaults that neither paper states (Dakua & Pati give no horizon, solver or step). Chosen here, used
 #: everywhere a config leaves them out: unit step, 20 s horizon (every Table 7 / Table 10 response has settled
@@ -538,7 +538,7 @@ def simulate(
     thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
     if getattr(loop.controller, "sampled", False):
         # A sampled (discrete-time) controller in the continuous loop has its own kernel.
-        from .sampled import simulate_sampled
+        from fopidlab.sim.sampled import simulate_sampled
 
         return simulate_sampled(loop, thetas, s, full=full, nl_params=nl_params)
     P = thetas.shape[0]

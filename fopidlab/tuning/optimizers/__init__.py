@@ -2,7 +2,7 @@
 
 Each algorithm follows its original paper (DOI in its class docstring) and evaluates the whole
 population in ONE call of a vectorised cost ``(P, D) -> (P,)``. The base class
-(:class:`~fopidlab.optimizers.base.Optimizer`) owns the loop, the budget ``n_agents * (n_iter + 1)``,
+(:class:`~fopidlab.tuning.optimizers.base.Optimizer`) owns the loop, the budget ``n_agents * (n_iter + 1)``,
 bounds handling, best-so-far tracking and the history; each algorithm only writes its update.
 
 Note on mealpy: mealpy's "Original" PSO/GWO/WOA/MFO add a greedy replacement (an agent keeps its old
@@ -12,7 +12,7 @@ and neither do the implementations here. mealpy is used in the tests only as a q
 
 Usage::
 
-    from fopidlab.optimizers import get_optimizer
+    from fopidlab.tuning.optimizers import get_optimizer
     opt = get_optimizer("PSO", n_agents=30, n_iter=100)           # Table 5 defaults
     res = opt.minimize(cost, lower, upper, np.random.default_rng(seed))
     res.best_x, res.best_cost, res.history, res.n_evals
@@ -24,12 +24,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from .alo import ALO
-from .base import CostFn, Optimizer, OptimResult, State
-from .gwo import GWO
-from .mfo import MFO
-from .pso import PSO
-from .woa import WOA
+from fopidlab.tuning.optimizers.alo import ALO
+from fopidlab.tuning.optimizers.base import CostFn, Optimizer, OptimResult, State
+from fopidlab.tuning.optimizers.gwo import GWO
+from fopidlab.tuning.optimizers.mfo import MFO
+from fopidlab.tuning.optimizers.pso import PSO
+from fopidlab.tuning.optimizers.woa import WOA
 
 REGISTRY: dict[str, type[Optimizer]] = {cls.name: cls for cls in (ALO, PSO, GWO, WOA, MFO)}
 

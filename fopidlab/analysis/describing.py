@@ -24,7 +24,8 @@ i.e. the Nyquist curve ``L(jw)`` meets the critical locus ``C(X) = -1/N(X)``. Th
     ``|N(X)| = 1/|L(jw0)|`` (eqs. 38-39) by root finding, as the paper does.
 :func:`simulated_limit_cycles` (sec. 4.3)
     The zero-input response from ``y(0) = 1`` (the plant at rest), measured on its settled part by
-    :func:`fopidlab.response.measure_oscillation` (first-harmonic amplitude of the nonlinearity's input, the
+    :func:`fopidlab.sim.response.measure_oscillation` (first-harmonic amplitude of the nonlinearity's input,
+    the
     describing function's ``X``; frequency from the mean period; a settled check between the two halves of
     the window, with a message when it fails).
 
@@ -55,9 +56,9 @@ from typing import Any
 import numpy as np
 import scipy.optimize
 
-from .controllers import FOPID, Controller, NoController
-from .fractional import exact_power_response
-from .plants import Plant
+from fopidlab.models.controllers import FOPID, Controller, NoController
+from fopidlab.models.fractional import exact_power_response
+from fopidlab.models.plants import Plant
 
 __all__ = [
     "LimitCycle",
@@ -146,7 +147,8 @@ class SimulatedCycle:
 
 
 def describing_function_of(nonlinearity: Any) -> Callable[[np.ndarray], np.ndarray]:
-    """``X -> N(X)`` (complex, vectorised) from a :class:`~fopidlab.nonlinearities.Nonlinearity`, any object
+    """``X -> N(X)`` (complex, vectorised) from a :class:`~fopidlab.models.nonlinearities.Nonlinearity`, any
+    object
     with a ``describing_function`` method, or a plain callable."""
     if hasattr(nonlinearity, "describing_function"):
         f = nonlinearity.describing_function
@@ -172,7 +174,7 @@ def loop_gain_for(
     the controller acts on ``e = -y`` through both of its inputs, so the derivative-on-measurement PI-D
     form has the same loop gain as the derivative-on-error one). For a FOPID with ``exact_fractional`` the
     powers are exact, ``kp + ki (jw)^-lam + kd (jw)^mu N_F / ((jw)^mu + N_F)`` (eq. 85 with
-    :func:`~fopidlab.fractional.exact_power_response`); otherwise (and for every other controller) the
+    :func:`~fopidlab.models.fractional.exact_power_response`); otherwise (and for every other controller) the
     controller's realization (Oustaloup filters for a FOPID) through its modal frequency response.
     """
     ctrl = NoController() if controller is None else controller
@@ -571,8 +573,8 @@ def simulated_limit_cycles(
     """Zero-input responses from ``y(0) = initial_output`` (plant at rest) and their steady oscillations.
 
     One kernel call for the whole population (``thetas`` rows for the controller, ``nl_params`` to vary the
-    nonlinearity per candidate, as in :func:`fopidlab.simulation.simulate`). The first ``settle_fraction``
-    of the record is discarded; on the rest :func:`fopidlab.response.measure_oscillation` measures the
+    nonlinearity per candidate, as in :func:`fopidlab.sim.engine.simulate`). The first ``settle_fraction``
+    of the record is discarded; on the rest :func:`fopidlab.sim.response.measure_oscillation` measures the
     nonlinearity's input ``u`` (the describing function's ``X``) and the output ``y``.
 
     Quench: ``residual_oscillation`` is the half peak-to-peak of ``y`` over the analysed part after removing a
@@ -584,10 +586,10 @@ def simulated_limit_cycles(
 
     For the Fig. 1 loop (backlash H = 0.05) the cycle needs ~500 s to settle from y(0) = 1, so t_final must
     be >= 1500 s with the default settle fraction. Returns (cycles, the
-    :class:`~fopidlab.simulation.Outcome`).
+    :class:`~fopidlab.sim.engine.Outcome`).
     """
-    from .response import measure_oscillation
-    from .simulation import SimulationSettings, simulate
+    from fopidlab.sim.engine import SimulationSettings, simulate
+    from fopidlab.sim.response import measure_oscillation
 
     settings = SimulationSettings(t_final=t_final, dt=dt, reference="zero", initial_output=initial_output)
     if thetas is None:

@@ -1,7 +1,8 @@
 """Realizations of a config's controller for implementation: JSON data and a self-contained C file.
 
 * Continuous ``fopid`` / ``pid`` (Dakua & Pati eqs. 83-89): every fractional element s^lam and s^mu as
-  Oustaloup realizes it (:func:`fopidlab.fractional.fractional_power`: transfer-function coefficients in
+  Oustaloup realizes it (:func:`fopidlab.models.fractional.fractional_power`: transfer-function coefficients
+  in
   descending powers of s, as printed in eqs. 87-89, zeros/poles/gain and a cascade state space), the two
   branches as the simulator realizes them (ki s^-lam with an exact integrator for lam >= 1; the filtered
   derivative kd s^mu N_F / (s^mu + N_F)), and the whole controller as a real modal state space
@@ -26,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from .controllers import FOPID, PID, Controller, Modes, negative_power_zpk
-from .discrete import DiscreteFOPID
-from .errors import ConfigError
-from .fractional import RationalApprox, fractional_power
+from fopidlab.errors import ConfigError
+from fopidlab.models.controllers import FOPID, PID, Controller, Modes, negative_power_zpk
+from fopidlab.models.discrete import DiscreteFOPID
+from fopidlab.models.fractional import RationalApprox, fractional_power
 
 __all__ = ["realize_controller", "c_source", "realize"]
 

@@ -31,9 +31,9 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
-from .fractional import exact_power_response
-from .nonlinearities import Backlash
-from .plants import DcMotorPlant
+from fopidlab.models.fractional import exact_power_response
+from fopidlab.models.nonlinearities import Backlash
+from fopidlab.models.plants import DcMotorPlant
 
 __all__ = [
     "LoopSpec",

@@ -38,8 +38,8 @@ import numpy as np
 import pandas as pd
 import scipy.stats
 
-from .errors import ConfigError
-from .io import atomic_write
+from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_write
 
 __all__ = ["holm", "compare_optimizers", "load_results", "run_stats"]
 

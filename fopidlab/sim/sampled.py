@@ -6,7 +6,8 @@ The loop of Sousa & Barreto (S&B) Fig. 3, every candidate of a population in one
         -^                                                                                            |
          '-- [A/D quantizer] <-- y(kT^-) <-- sample <-- y0 + G(s) e^{-Ls} <---------------------------'
 
-* The controller runs every ``T`` seconds (:class:`fopidlab.discrete.DiscreteFOPID`, S&B eq. 29): it samples
+* The controller runs every ``T`` seconds (:class:`fopidlab.models.discrete.DiscreteFOPID`, S&B eq. 29): it
+samples
   the output just before the instant (``y(kT^-)``: a biproper plant's output jumps with its input, and the
   MCU reads the A/D converter before it writes the new command), quantizes it, updates u and holds it.
 * The loop's nonlinearities (``nonlinearity:`` in the config, e.g. the actuator's saturation) act on the held
@@ -19,12 +20,13 @@ The loop of Sousa & Barreto (S&B) Fig. 3, every candidate of a population in one
   at rest and zero input history before t = 0. For an incremental model around ambient (S&B eq. 31 relates
   the heater command to the temperature) y0 is the initial (ambient) temperature. (For a plant with an
   integrator this is the continuous kernel's "at rest at y0"; for other plants the continuous kernel starts
-  from a state with output y0 instead, see :meth:`fopidlab.plants.Plant.initial_state`.)
+  from a state with output y0 instead, see :meth:`fopidlab.models.plants.Plant.initial_state`.)
 
-Costs stream like :mod:`fopidlab.simulation`: ISE/IAE/ITSE/ITAE by the trapezoidal rule on the fine grid
+Costs stream like :mod:`fopidlab.sim.engine`: ISE/IAE/ITSE/ITAE by the trapezoidal rule on the fine grid
 (right limit at a step's start, left limit at its end, so the output's jumps at the hold instants are exact),
 the peak and its time, and a decimated record whose spacing divides T or is a multiple of it, so that the
-sampling instants kT are always in it (:class:`fopidlab.costs.JITSE` reads y(kT) there). The record holds
+sampling instants kT are always in it (:class:`fopidlab.tuning.costs.JITSE` reads y(kT) there). The record
+holds
 y(t^-), the value the controller samples. A candidate whose output leaves ``divergence_limit`` or turns
 non-finite is frozen and flagged (status 1).
 """
@@ -37,9 +39,9 @@ import numba
 import numpy as np
 import scipy.linalg
 
-from .errors import ConfigError
-from .nonlinearities import N_PARAMS, nl_step_scalar
-from .simulation import STATUS_DIVERGED, Loop, Outcome, SimulationSettings
+from fopidlab.errors import ConfigError
+from fopidlab.models.nonlinearities import N_PARAMS, nl_step_scalar
+from fopidlab.sim.engine import STATUS_DIVERGED, Loop, Outcome, SimulationSettings
 
 __all__ = ["simulate_sampled", "zoh_matrices", "record_stride"]
 
@@ -210,7 +212,7 @@ def simulate_sampled(
 ) -> Outcome:
     """Simulate a sampled controller (``loop.controller.sampled``) for every row of ``thetas`` (P x 5).
 
-    Same contract as :func:`fopidlab.simulation.simulate` (same :class:`~fopidlab.simulation.Outcome`, so the
+    Same contract as :func:`fopidlab.sim.engine.simulate` (same :class:`~fopidlab.sim.engine.Outcome`, so the
     costs work unchanged); the record is y(t^-) at a spacing that divides T or is a multiple of it.
     """
     s = settings

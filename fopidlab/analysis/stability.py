@@ -9,7 +9,7 @@ polynomial Q(sigma) (eq. 14); the system is stable if and only if every root sat
 Commensurate order: the controller's orders are rounded to the nearest multiple of q (0.97507 and 0.6848
 become 0.98 and 0.68 for q = 0.01); the rounded orders are reported. With them, S&B's Table II gives
 min |arg sigma| = 0.0177942 with the plant of eq. 30 converted exactly (as
-:class:`~fopidlab.plants.ArxPlant` does): S&B's 0.017794 to the printed digits; eq. 31's rounded
+:class:`~fopidlab.models.plants.ArxPlant` does): S&B's 0.017794 to the printed digits; eq. 31's rounded
 coefficients give 0.0177953.
 
 The controller, as the loop simulates it, in its continuous form:
@@ -36,9 +36,9 @@ import numpy as np
 import scipy.optimize
 import scipy.signal
 
-from .controllers import FOPID, PID, Controller
-from .errors import ConfigError
-from .plants import Plant
+from fopidlab.errors import ConfigError
+from fopidlab.models.controllers import FOPID, PID, Controller
+from fopidlab.models.plants import Plant
 
 __all__ = ["continuous_controller", "matignon", "gain_crossovers", "stability_report"]
 
@@ -177,7 +177,7 @@ def gain_crossovers(
 
 
 def _discrete_check(plant: Plant, ctrl: Controller) -> dict[str, Any]:
-    """Closed-loop poles of the sampled loop as :mod:`fopidlab.sampled` simulates it: C(z) = W(z^-1) /
+    """Closed-loop poles of the sampled loop as :mod:`fopidlab.sim.sampled` simulates it: C(z) = W(z^-1) /
     (1 - z^-1) (eq. 22) fed by y(kT^-), i.e. the plant's ZOH equivalent G(z) = Cd (zI - Ad)^-1 Bd + D with its
     feedthrough delayed by one sample, G(z) - D (1 - z^-1), and the dead time (a multiple of T) as z^-d."""
     T = ctrl.T
