@@ -437,6 +437,29 @@ def stability(
 
 
 @app.command()
+def analyze(
+    config: ConfigArg,
+    out: OutOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Margins of the linear loop (every crossing), describing-function limit cycles, the simulated cycle
+    beside them, Bode / Nyquist / step figures: analysis.json, CSV tables and PNGs in DIR."""
+    import fopidlab.studies  # noqa: F401 (registers every study, so any config loads)
+    from fopidlab.analysis.analyze import analyze_loop
+    from fopidlab.config import load_config
+
+    cfg = load_config(config)
+    result = analyze_loop(cfg)
+    files = result.write(_out_dir(out, cfg))
+    if as_json:
+        typer.echo(result.to_json().rstrip())
+        return
+    for line in result.report_lines():
+        typer.echo(line)
+    typer.echo(f"  wrote {', '.join(str(p) for p in files)}")
+
+
+@app.command()
 def identify(
     data: Annotated[Path, typer.Option("--data", help="CSV with columns u, y (and t, or give --ts).")],
     na: Annotated[int, typer.Option("--na", help="Order of A(z^-1).")] = 2,

@@ -49,7 +49,7 @@ The library is silent: it returns data and never prints or plots.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -58,6 +58,7 @@ import scipy.optimize
 
 from fopidlab.models.controllers import FOPID, Controller, NoController
 from fopidlab.models.fractional import exact_power_response
+from fopidlab.models.nonlinearities import Nonlinearity
 from fopidlab.models.plants import Plant
 
 __all__ = [
@@ -70,6 +71,10 @@ __all__ = [
     "simulated_limit_cycles",
     "simulated_limit_cycle",
     "describing_function_of",
+    "chain_describing_function",
+    "tabulated_describing_function",
+    "has_analytic_describing_function",
+    "amplitude_box",
 ]
 
 LoopGain = Callable[[np.ndarray], np.ndarray]
@@ -163,6 +168,85 @@ def describing_function_of(nonlinearity: Any) -> Callable[[np.ndarray], np.ndarr
         return np.asarray(f(np.asarray(X, dtype=float)), dtype=complex)
 
     return df
+
+
+def chain_describing_function(
+    nonlinearities: Sequence[Nonlinearity], n_samples: int = 8192
+) -> Callable[[np.ndarray], np.ndarray]:
+    """``X -> N(X)`` of a chain of nonlinearities applied in order: the chain's own operator (each element's
+    :meth:`~fopidlab.models.nonlinearities.Nonlinearity.apply`, i.e. the simulator's :func:`nl_step`) runs on
+    ``X sin(theta)`` for one warm-up period (the memories settle onto the periodic orbit) and one measured
+    period of ``n_samples`` points, and ``N = (b1 + j a1) / X`` from the output's first harmonic (the same
+    quadrature as ``describing_function_numeric``; a DC bias is ignored). A chain of one is that method."""
+    chain = list(nonlinearities)
+    if not chain:
+        raise ValueError("chain_describing_function needs at least one nonlinearity")
+    if len(chain) == 1:
+        nl = chain[0]
+        return lambda X: np.asarray(nl.describing_function_numeric(X, n_samples), dtype=complex)
+    theta = 2.0 * np.pi * np.arange(2 * n_samples) / n_samples
+    sin_t, cos_t = np.sin(theta[n_samples:]), np.cos(theta[n_samples:])
+    sin2 = np.sin(theta)
+
+    def df(X: np.ndarray) -> np.ndarray:
+        arr = np.asarray(X, dtype=float)
+        out = np.empty(arr.size, dtype=complex)
+        for i, x in enumerate(arr.ravel()):
+            v = x * sin2
+            for nl in chain:
+                v = nl.apply(v)
+            v = v[n_samples:]
+            out[i] = complex(2.0 / n_samples * (v @ sin_t), 2.0 / n_samples * (v @ cos_t)) / x
+        return out.reshape(arr.shape)
+
+    return df
+
+
+def tabulated_describing_function(
+    df: Callable[[np.ndarray], np.ndarray], X_grid: np.ndarray
+) -> Callable[[np.ndarray], np.ndarray]:
+    """``df`` tabulated once on the increasing ``X_grid`` and interpolated linearly in log X (real and
+    imaginary parts; constant beyond the ends): a numeric DF costs one period of the operator per
+    amplitude, and the global search evaluates N at ~10^5 amplitudes."""
+    Xg = np.asarray(X_grid, dtype=float)
+    lg = np.log(Xg)
+    N = np.asarray(df(Xg), dtype=complex)
+
+    def interp(X: np.ndarray) -> np.ndarray:
+        lx = np.log(np.asarray(X, dtype=float))
+        return np.interp(lx, lg, N.real) + 1j * np.interp(lx, lg, N.imag)
+
+    return interp
+
+
+def has_analytic_describing_function(nl: Nonlinearity) -> bool:
+    """Whether ``nl.describing_function`` is implemented for it (asymmetric saturation's is not)."""
+    try:
+        nl.describing_function(np.array([1.0]))
+    except NotImplementedError:
+        return False
+    return True
+
+
+def amplitude_box(
+    nonlinearities: Sequence[Nonlinearity], decades: float = 4.0
+) -> tuple[tuple[float, float], np.ndarray]:
+    """A search box for ``X`` from the chain's characteristic amplitudes (its parameters other than the
+    slopes ``k``: play, limits, widths, hysteresis, relay level, quantizer step): from 1e-3 of the smallest
+    to ``10**decades`` times the largest, and extra points just above each of them (a DF that starts at a
+    threshold, like backlash's at X = H, has its branch start there)."""
+    scales = sorted(
+        {
+            abs(float(v))
+            for nl in nonlinearities
+            for k, v in nl.to_dict().items()
+            if k not in ("type", "k") and isinstance(v, (int, float)) and not isinstance(v, bool) and v
+        }
+    )
+    if not scales:
+        scales = [1.0]
+    extra = np.array([a * (1.0 + e) for a in scales for e in (1e-9, 1e-7, 1e-5, 1e-3, 1e-2)])
+    return (1e-3 * scales[0], 10.0**decades * scales[-1]), extra
 
 
 def loop_gain_for(
@@ -307,6 +391,7 @@ def find_limit_cycles(
     n_w: int = 6000,
     residual_tol: float = 1e-7,
     dedup_rtol: float = 1e-6,
+    X_points: np.ndarray | None = None,
 ) -> list[LimitCycle]:
     """Every solution of ``1 + N(X) L(jw) = 0`` with ``X`` in ``X_range`` and ``w`` in ``w_range``.
 
@@ -315,12 +400,17 @@ def find_limit_cycles(
     the branch detection of ``|N|`` and the phase scan; the phase residual may change by less than pi
     between neighbouring frequencies (6000 points on 8 decades resolve a 0.5 s delay up to ~2e3 rad/s).
     Returns the de-duplicated cycles sorted by frequency, each classified by Loeb's criterion; ``[]``
-    when the Nyquist curve does not meet the locus inside the box.
+    when the Nyquist curve does not meet the locus inside the box. ``X_points``: extra amplitudes added to
+    the branch grid (e.g. just above a threshold where ``N`` starts, :func:`amplitude_box`), so that a branch
+    starting there is not cut at the first grid point.
     """
     X_lo, X_hi = _check_range(X_range, "X_range")
     w_lo, w_hi = _check_range(w_range, "w_range")
     df = describing_function_of(nonlinearity)
     Xg = np.geomspace(X_lo, X_hi, int(n_X))
+    if X_points is not None:
+        extra = np.asarray(X_points, dtype=float)
+        Xg = np.unique(np.concatenate([Xg, extra[(extra > X_lo) & (extra < X_hi)]]))
     mag = np.abs(df(Xg))
     wg = np.geomspace(w_lo, w_hi, int(n_w))
     Lg = np.asarray(loop_gain(wg), dtype=complex)

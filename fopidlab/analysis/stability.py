@@ -40,7 +40,7 @@ from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import FOPID, PID, Controller
 from fopidlab.models.plants import Plant
 
-__all__ = ["continuous_controller", "matignon", "gain_crossovers", "stability_report"]
+__all__ = ["continuous_controller", "matignon", "gain_crossovers", "sampled_plant", "stability_report"]
 
 #: Largest degree of Q(sigma) accepted (root finding of a companion matrix of that size takes ~1 s).
 MAX_DEGREE = 3000
@@ -176,20 +176,30 @@ def gain_crossovers(
     return out
 
 
-def _discrete_check(plant: Plant, ctrl: Controller) -> dict[str, Any]:
-    """Closed-loop poles of the sampled loop as :mod:`fopidlab.sim.sampled` simulates it: C(z) = W(z^-1) /
-    (1 - z^-1) (eq. 22) fed by y(kT^-), i.e. the plant's ZOH equivalent G(z) = Cd (zI - Ad)^-1 Bd + D with its
-    feedthrough delayed by one sample, G(z) - D (1 - z^-1), and the dead time (a multiple of T) as z^-d."""
-    T = ctrl.T
+def sampled_plant(plant: Plant, T: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(num, den) in descending powers of z of the plant as the sampled controller sees it (fed by y(kT^-)):
+    the ZOH equivalent G(z) = Cd (zI - Ad)^-1 Bd + D with its feedthrough delayed by one sample,
+    G(z) - D (1 - z^-1), and the dead time as z^-d; None when the dead time is not a multiple of T."""
     d = plant.delay / T
     if abs(d - round(d)) > 1e-9:
-        return {"checked": False, "reason": "the plant's dead time is not a multiple of T"}
+        return None
     A, B, C, D = plant.state_space()
     numd, dend, _ = scipy.signal.cont2discrete((*scipy.signal.ss2tf(A, B, C, D),), T, method="zoh")
     numd = np.atleast_1d(np.squeeze(numd))
     Dp = float(D.ravel()[0]) if D.size else 0.0
     gn = np.polysub(np.polymul([1.0, 0.0], numd), Dp * np.polymul([1.0, -1.0], dend))  # z (G - D) + D
     gd = np.concatenate([np.polymul([1.0, 0.0], dend), np.zeros(int(round(d)))])  # z dend z^d
+    return gn, gd
+
+
+def _discrete_check(plant: Plant, ctrl: Controller) -> dict[str, Any]:
+    """Closed-loop poles of the sampled loop as :mod:`fopidlab.sim.sampled` simulates it: C(z) = W(z^-1) /
+    (1 - z^-1) (eq. 22) times :func:`sampled_plant`."""
+    T = ctrl.T
+    gz = sampled_plant(plant, T)
+    if gz is None:
+        return {"checked": False, "reason": "the plant's dead time is not a multiple of T"}
+    gn, gd = gz
     w = np.asarray(ctrl.coefficients(), dtype=float)
     cd = np.zeros(w.size)  # z^(M+1) - z^M
     cd[0], cd[1] = 1.0, -1.0

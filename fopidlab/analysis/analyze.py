@@ -1,0 +1,507 @@
+"""Analysis of any loop the config schema describes: linear margins, describing-function limit cycles, the
+simulated cycle beside the prediction, and the figures (``fopidlab analyze CONFIG``).
+
+:func:`analyze_loop` takes a loaded config (or a :class:`~fopidlab.sim.engine.Loop`) with any plant (its
+dead time kept exact), any controller (none, pid, fopid, discrete_fopid) and any chain of nonlinearities (or
+none), and returns an :class:`AnalysisResult`:
+
+* **margins** of the linear loop (nonlinearities removed; :mod:`fopidlab.analysis.margins`), for each
+  *variant* of the loop gain: ``exact`` (exact delay; for a fractional controller exact ``s^alpha``, and
+  ``oustaloup``, the realization the simulator runs, beside it); for a sampled controller ``sampled`` (the
+  plant's ZOH equivalent at T with ``C(z)``, ``z = e^{jwT}``, as :mod:`fopidlab.analysis.stability` checks
+  it; ``w < pi/T``) and ``continuous`` (the FOPID it approximates, S&B eq. 1, the form whose crossover S&B
+  quote), both on ``(w_low, pi/T)``;
+* **describing-function limit cycles** (:func:`fopidlab.analysis.describing.find_limit_cycles`, every
+  solution in the box with Loeb's criterion) with the analytic DF of a single nonlinearity, or, for a chain
+  or a nonlinearity without an analytic DF, the numeric DF of the chain's own operator
+  (:func:`~fopidlab.analysis.describing.chain_describing_function`, tabulated in X); an empty list is the
+  honest "no limit cycle in the box", and the box is part of the result;
+* the **simulated zero-input response** (:func:`fopidlab.analysis.describing.simulated_limit_cycles`: the
+  first harmonic of the nonlinearity's input with the settled check) from the config's initial output, or,
+  when it is 0, from the predicted stable cycle's output amplitude (a small start would leave a relay with
+  hysteresis unswitched), beside each predicted stable cycle;
+* the **step response** (y and r, u and v).
+
+The frequency band is found from the loop (:func:`frequency_band`) unless given. The library is silent;
+:meth:`AnalysisResult.write` writes ``analysis.json`` (no NaN or Infinity: null), the tables as CSV and the
+figures ``bode.png``, ``nyquist.png``, ``step.png`` and ``zero_input.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fopidlab.analysis.analyze_plots import write_figures
+from fopidlab.analysis.describing import (
+    LimitCycle,
+    SimulatedCycle,
+    amplitude_box,
+    chain_describing_function,
+    describing_function_of,
+    find_limit_cycles,
+    has_analytic_describing_function,
+    loop_gain_for,
+    simulated_limit_cycles,
+    tabulated_describing_function,
+)
+from fopidlab.analysis.margins import Margins, loop_margins, margin_grid_size, sampled_loop_gain
+from fopidlab.analysis.stability import continuous_controller, controller_response
+from fopidlab.config import Config
+from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_write, write_rows_csv
+from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
+from fopidlab.sim.response import response_summary, response_table
+
+__all__ = ["AnalysisResult", "LoopVariant", "analyze_loop", "frequency_band", "loop_variants"]
+
+LoopGain = Callable[[np.ndarray], np.ndarray]
+
+#: steps of one zero-input simulation at most (the horizon is shortened, never the step refined, beyond)
+MAX_SIM_STEPS = 3_000_000
+#: periods of the slowest predicted stable cycle the zero-input simulation covers at least
+SIM_PERIODS = 40
+
+
+@dataclass
+class LoopVariant:
+    """One form of the linear loop gain: its name, ``w -> L(jw)`` and the band it is searched on."""
+
+    name: str
+    L: LoopGain
+    w_range: tuple[float, float]
+    description: str
+
+
+# --------------------------------------------------------------------------------------------------------
+# the loop's frequency band and its loop-gain variants
+# --------------------------------------------------------------------------------------------------------
+
+
+def _corner_frequencies(loop: Loop) -> list[float]:
+    """Frequencies where the loop's behaviour changes: the plant's poles and zeros, 1/L, and the controller's
+    corners (ki/kp)^(1/lam) and (kp/kd)^(1/mu). The derivative filter N_F is left out: far above the
+    crossovers it only bends a |L| that is already small."""
+    num, den = loop.plant.transfer_function()
+    roots = np.concatenate([np.roots(num) if len(num) > 1 else [], np.roots(den) if len(den) > 1 else []])
+    out = [float(abs(r)) for r in roots if abs(r) > 1e-12]
+    if loop.plant.delay > 0:
+        out.append(1.0 / loop.plant.delay)
+    c = loop.controller
+    kp, ki, kd = (abs(float(getattr(c, k, 0.0))) for k in ("kp", "ki", "kd"))
+    lam, mu = float(getattr(c, "lam", 1.0)), float(getattr(c, "mu", 1.0))
+    if kp > 0 and ki > 0 and lam > 0:
+        out.append((ki / kp) ** (1.0 / lam))
+    if kp > 0 and kd > 0 and mu > 0:
+        out.append((kp / kd) ** (1.0 / mu))
+    return [w for w in out if math.isfinite(w) and w > 0] or [1.0]
+
+
+def frequency_band(loop: Loop, L: LoopGain | None = None) -> tuple[float, float]:
+    """``(w_low, w_high)``: 1e-3 of the lowest corner frequency to 1e2 of the highest, widened by decades
+    (up to 1e8 rad/s) while ``|L(j w_high)|`` is still above 0.3 (no gain crossover may lie beyond); for a
+    sampled controller the top is just below the Nyquist frequency pi/T."""
+    corners = _corner_frequencies(loop)
+    lo, hi = 1e-3 * min(corners), 1e2 * max(corners)
+    if getattr(loop.controller, "sampled", False):
+        nyq = math.pi / float(loop.controller.T)
+        return min(lo, 1e-3 * nyq), nyq * (1.0 - 1e-6)
+    if L is not None:
+        while hi < 1e8 and abs(complex(L(np.array([hi]))[0])) > 0.3:
+            hi *= 10.0
+    return lo, hi
+
+
+def loop_variants(loop: Loop, w_range: tuple[float, float] | None = None) -> list[LoopVariant]:
+    """The loop gains analysed (module docstring); the first is the primary one."""
+    plant, ctrl = loop.plant, loop.controller
+    if getattr(ctrl, "sampled", False):
+        band = w_range or frequency_band(loop)
+        c = continuous_controller(ctrl)
+
+        def continuous(w: np.ndarray) -> np.ndarray:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return controller_response(c, w) * plant.freq_response(w)
+
+        out = []
+        Ls = sampled_loop_gain(plant, ctrl)
+        if Ls is not None:
+            out.append(LoopVariant("sampled", Ls, band, f"C(z) G_zoh(z), z = e^(jwT), T = {ctrl.T:g} s"))
+        out.append(LoopVariant("continuous", continuous, band, "kp + ki s^-lam + kd s^mu (S&B eq. 1)"))
+        return out
+    exact = loop_gain_for(plant, ctrl, exact_fractional=True)
+    band = w_range or frequency_band(loop, exact)
+    if hasattr(ctrl, "approximation"):  # a fractional controller: exact s^alpha and its realization
+        realized = loop_gain_for(plant, ctrl, exact_fractional=False)
+        return [
+            LoopVariant("exact", exact, band, "exact s^alpha and exact delay"),
+            LoopVariant("oustaloup", realized, band, "Oustaloup realization (as simulated), exact delay"),
+        ]
+    return [LoopVariant("exact", exact, band, "exact delay (rational controller)")]
+
+
+# --------------------------------------------------------------------------------------------------------
+# the result
+# --------------------------------------------------------------------------------------------------------
+
+
+def _jsonable(v: Any) -> Any:
+    """Plain JSON data: NaN and infinities become None, numpy scalars Python ones, complex [re, im]."""
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(float(v)) else None
+    if isinstance(v, (complex, np.complexfloating)):
+        return [_jsonable(v.real), _jsonable(v.imag)]
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, Path):
+        return str(v)
+    return v
+
+
+@dataclass
+class AnalysisResult:
+    """Everything :func:`analyze_loop` found. ``data``: the JSON document; ``tables``: name -> rows."""
+
+    name: str
+    data: dict[str, Any]
+    tables: dict[str, list[dict[str, Any]]]
+    variants: list[LoopVariant] = field(repr=False, default_factory=list)
+    margins: list[Margins] = field(repr=False, default_factory=list)
+    cycles: dict[str, list[LimitCycle]] = field(repr=False, default_factory=dict)
+    simulated: SimulatedCycle | None = field(repr=False, default=None)
+    zero_input: Outcome | None = field(repr=False, default=None)
+    step: Outcome | None = field(repr=False, default=None)
+    df: Callable[[np.ndarray], np.ndarray] | None = field(repr=False, default=None)
+    X_range: tuple[float, float] = (math.nan, math.nan)
+
+    def to_json(self) -> str:
+        return json.dumps(_jsonable(self.data), indent=2, allow_nan=False) + "\n"
+
+    def write(self, out_dir: str | Path) -> list[Path]:
+        """analysis.json, one CSV per table and the figures into ``out_dir``; returns the paths."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        files = []
+        for name, rows in self.tables.items():
+            path = out / f"{name}.csv"
+            write_rows_csv(path, [{k: _csv(v) for k, v in r.items()} for r in rows])
+            files.append(path)
+        files += write_figures(self, out)
+        path = out / "analysis.json"
+        self.data["files"] = [p.name for p in files] + [path.name]
+        atomic_write(path, self.to_json())
+        return [*files, path]
+
+    def report_lines(self) -> list[str]:
+        """A short human-readable report (what the CLI prints)."""
+        d = self.data
+        lines = [f"{self.name}: {d['loop_line']}"]
+        for s in d["margins"]:
+            lines.append(
+                f"  margins [{s['variant']}] on [{_g(s['w_min_rad_s'])}, {_g(s['w_max_rad_s'])}] rad/s: "
+                f"GM {_g(s['gain_margin'])} ({_g(s['gain_margin_db'], 4)} dB) at "
+                f"{_g(s['phase_crossover_rad_s'])} rad/s, PM {_g(s['phase_margin_deg'], 4)} deg at "
+                f"{_g(s['gain_crossover_rad_s'])} rad/s, "
+                f"delay margin {_g(s['delay_margin_s'])} s"
+            )
+            lines.append(
+                f"    Ms {_g(s['Ms'], 4)}, Mt {_g(s['Mt'], 4)}, bandwidth {_g(s['bandwidth_rad_s'])} rad/s; "
+                f"{s['n_gain_crossings']} gain and {s['n_phase_crossings']} phase crossing(s) (margins.csv)"
+            )
+        df = d["describing_function"]
+        if df["method"] == "none":
+            lines.append("  describing function: the loop has no nonlinearity")
+        else:
+            lines.append(
+                f"  describing function ({df['method']}), "
+                f"X in [{_g(df['X_range'][0])}, {_g(df['X_range'][1])}]:"
+            )
+            for variant, cycles in d["limit_cycles"].items():
+                if not cycles:
+                    lines.append(
+                        f"    [{variant}] none: the Nyquist curve misses the -1/N(X) locus in the box"
+                    )
+                for c in cycles:
+                    st = "stable" if c["stable"] else "unstable"
+                    lines.append(
+                        f"    [{variant}] X = {_g(c['amplitude'])}, "
+                        f"w = {_g(c['frequency_rad_s'])} rad/s ({st})"
+                    )
+        sim = d.get("simulation")
+        if sim:
+            head = f"  simulated from y(0) = {_g(sim['initial_output'])}, {_g(sim['t_final'])} s: "
+            if sim["oscillating"]:
+                lines.append(
+                    head + f"X = {_g(sim['amplitude'])}, w = {_g(sim['frequency_rad_s'])} rad/s (settled)"
+                )
+            else:
+                lines.append(head + (sim["message"] or "no oscillation"))
+            for r in d["comparison"]:
+                lines.append(
+                    f"    [{r['variant']}] prediction vs simulation: "
+                    f"amplitude {_g(r['amplitude_diff_pct'], 3)} %, "
+                    f"frequency {_g(r['frequency_diff_pct'], 3)} %"
+                )
+        for note in d["notes"]:
+            lines.append(f"  note: {note}")
+        return lines
+
+
+def _g(v: Any, digits: int = 5) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    if isinstance(v, float):
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def _csv(v: Any) -> Any:
+    if isinstance(v, (float, np.floating)) and not math.isfinite(float(v)):
+        return ""
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    return "" if v is None else v
+
+
+# --------------------------------------------------------------------------------------------------------
+# the analysis
+# --------------------------------------------------------------------------------------------------------
+
+
+def _describe(loop: Loop) -> dict[str, Any]:
+    num, den = loop.plant.transfer_function()
+    ctrl = loop.controller
+    return {
+        "plant": {
+            "type": loop.plant.type_name, "num": list(num), "den": list(den), "delay": loop.plant.delay,
+        },
+        "nonlinearity": [nl.to_dict() for nl in loop.nonlinearities],
+        "controller": {"type": ctrl.type_name, **dataclasses.asdict(ctrl)},
+    }  # fmt: skip
+
+
+def _loop_line(loop: Loop) -> str:
+    ctrl = loop.controller.type_name
+    nls = " + ".join(nl.type_name for nl in loop.nonlinearities) or "no nonlinearity"
+    return f"{ctrl} controller -> {nls} -> {loop.plant.type_name} plant (delay {loop.plant.delay:g} s)"
+
+
+def _describing_function(loop: Loop, n_X: int):
+    """(df, method, X_range, extra X points) of the loop's chain, or None without a nonlinearity."""
+    nls = loop.nonlinearities
+    if not nls:
+        return None
+    X_range, extra = amplitude_box(nls)
+    if len(nls) == 1 and has_analytic_describing_function(nls[0]):
+        return describing_function_of(nls[0]), f"analytic ({nls[0].type_name})", X_range, extra
+    grid = np.unique(np.concatenate([np.geomspace(*X_range, 2 * n_X), extra]))
+    df = tabulated_describing_function(chain_describing_function(nls), grid)
+    what = " -> ".join(nl.type_name for nl in nls)
+    return df, f"numeric (first harmonic of the operator {what})", X_range, extra
+
+
+def _output_amplitude(loop: Loop, df, c: LimitCycle) -> float:
+    """The output's first harmonic on a predicted cycle: |G(jw)| |N(X)| X."""
+    G = abs(complex(loop.plant.freq_response(np.array([c.w]))[0]))
+    return float(G * abs(complex(df(np.array([c.X]))[0])) * c.X)
+
+
+def _simulate_zero_input(loop, settings, df, stable: list[LimitCycle], settle_fraction: float):
+    y0 = settings.initial_output
+    t_final, dt = settings.t_final, settings.dt
+    if stable:
+        w_slow = min(c.w for c in stable)
+        t_final = max(t_final, SIM_PERIODS * 2.0 * math.pi / w_slow)
+        dt = min(dt, 2.0 * math.pi / max(c.w for c in stable) / 400.0)
+        if y0 == 0.0:
+            y0 = max(_output_amplitude(loop, df, c) for c in stable)
+    if y0 == 0.0:
+        y0 = 1.0
+    if t_final / dt > MAX_SIM_STEPS:
+        t_final = dt * MAX_SIM_STEPS
+    (sim,), out = simulated_limit_cycles(
+        loop, t_final=t_final, dt=dt, initial_output=y0, settle_fraction=settle_fraction
+    )
+    return sim, out, {"initial_output": y0, "t_final": t_final, "dt": dt, "settle_fraction": settle_fraction}
+
+
+def _nearest_stable(cycles: list[LimitCycle], sim: SimulatedCycle) -> LimitCycle | None:
+    """The predicted stable cycle the simulation settled on (nearest in log amplitude and log frequency),
+    or the largest stable one when the simulation does not oscillate; None without a stable cycle."""
+    stable = [c for c in cycles if c.stable]
+    if not stable:
+        return None
+    if not sim.oscillating:
+        return max(stable, key=lambda c: c.X)
+    return min(stable, key=lambda c: abs(math.log(c.X / sim.amplitude)) + abs(math.log(c.w / sim.frequency)))
+
+
+def _pct(ours: float, ref: float) -> float:
+    return 100.0 * (ours - ref) / ref if ref and math.isfinite(ours) and math.isfinite(ref) else math.nan
+
+
+def analyze_loop(
+    config: Config | Loop,
+    *,
+    settings: SimulationSettings | None = None,
+    name: str | None = None,
+    w_range: tuple[float, float] | None = None,
+    n_X: int = 2000,
+    simulate_cycle: bool = True,
+    simulate_step: bool = True,
+    settle_fraction: float = 2.0 / 3.0,
+) -> AnalysisResult:
+    """Margins, describing-function limit cycles, the simulated cycle and the step response of the loop.
+
+    ``config``: a loaded :class:`~fopidlab.config.Config` (its loop, settings and name) or a bare
+    :class:`~fopidlab.sim.engine.Loop` (``settings`` default :class:`SimulationSettings`). ``w_range``
+    overrides :func:`frequency_band`; ``n_X`` is the amplitude grid of the DF search."""
+    if isinstance(config, Config):
+        loop, settings, name = config.loop, settings or config.settings, name or config.name
+    elif isinstance(config, Loop):
+        loop, settings, name = config, settings or SimulationSettings(), name or "loop"
+    else:
+        raise ConfigError(f"analyze: expected a config or a loop, got {type(config).__name__}")
+    if w_range is not None and not 0 < w_range[0] < w_range[1]:
+        raise ConfigError(f"analyze: w_range must satisfy 0 < low < high, got {w_range!r}")
+    variants = loop_variants(loop, w_range)
+    notes = []
+    if getattr(loop.controller, "sampled", False):
+        if variants[0].name != "sampled":
+            notes.append("the dead time is not a multiple of T: the sampled loop is not analysed")
+        limits = [
+            k for k in ("u_min", "u_max", "adc_step", "decimals") if getattr(loop.controller, k) is not None
+        ]
+        if limits:
+            notes.append(
+                f"the controller's own limits ({', '.join(limits)}) are in the simulation only, not in the "
+                "margins or the describing function"
+            )
+    delay = float(loop.plant.delay)
+    margins = [loop_margins(v.L, v.w_range, variant=v.name, delay=delay) for v in variants]
+    rows_margins = [r for m in margins for r in m.rows()]
+    data: dict[str, Any] = {
+        "name": name,
+        "loop": _describe(loop),
+        "loop_line": _loop_line(loop),
+        "variants": [
+            {"name": v.name, "description": v.description, "w_range": list(v.w_range)} for v in variants
+        ],
+        "margins": [m.summary() for m in margins],
+        "crossings": rows_margins,
+    }
+    result = AnalysisResult(name, data, {}, variants, margins)
+
+    # ---- describing function
+    dfinfo = _describing_function(loop, n_X)
+    cycle_rows: list[dict[str, Any]] = []
+    if dfinfo is None:
+        data["describing_function"] = {"method": "none", "X_range": None}
+        data["limit_cycles"] = {}
+    else:
+        df, method, X_range, extra = dfinfo
+        result.df, result.X_range = df, X_range
+        data["describing_function"] = {"method": method, "X_range": list(X_range)}
+        for v in variants:
+            n_w = max(6000, margin_grid_size(v.w_range, delay, per_decade=600))
+            cycles = find_limit_cycles(
+                v.L, df, X_range=X_range, w_range=v.w_range, n_X=n_X, n_w=n_w, X_points=extra
+            )
+            result.cycles[v.name] = cycles
+            for c in cycles:
+                cycle_rows.append({"variant": v.name, **c.as_dict()})
+            if not cycles:
+                cycle_rows.append(
+                    {"variant": v.name, "method": "analytical", "stable": None,
+                     "criterion": f"no limit cycle: the Nyquist curve misses the -1/N(X) locus for X in "
+                     f"[{X_range[0]:.6g}, {X_range[1]:.6g}], "
+                     f"w in [{v.w_range[0]:.6g}, {v.w_range[1]:.6g}] rad/s"}
+                )  # fmt: skip
+        data["limit_cycles"] = {k: [c.as_dict() for c in cs] for k, cs in result.cycles.items()}
+
+    # ---- simulation from a zero-input start
+    comparison: list[dict[str, Any]] = []
+    if simulate_cycle:
+        # the simulator runs the realization: compare with the variant it runs (the last one listed for a
+        # fractional controller, the sampled loop for a discrete one)
+        sim_variant = variants[-1].name if hasattr(loop.controller, "approximation") else variants[0].name
+        stable = [c for c in result.cycles.get(sim_variant, []) if c.stable]
+        df = result.df if result.df is not None else (lambda X: np.ones_like(np.asarray(X, dtype=complex)))
+        sim, out, sim_settings = _simulate_zero_input(loop, settings, df, stable, settle_fraction)
+        result.simulated, result.zero_input = sim, out
+        data["simulation"] = {
+            **sim_settings,
+            "oscillating": sim.oscillating,
+            "settled": sim.settled,
+            "amplitude": sim.amplitude,
+            "frequency_rad_s": sim.frequency,
+            "half_peak_to_peak": sim.half_p2p,
+            "output_amplitude": sim.output_amplitude,
+            "residual_oscillation": sim.residual_oscillation,
+            "window": list(sim.window),
+            "message": sim.message,
+        }
+        for vname, cycles in result.cycles.items():
+            c = _nearest_stable(cycles, sim)
+            if c is not None:
+                comparison.append(
+                    {
+                        "variant": vname,
+                        "predicted_amplitude": c.X,
+                        "predicted_frequency_rad_s": c.w,
+                        "simulated_amplitude": sim.amplitude if sim.oscillating else math.nan,
+                        "simulated_frequency_rad_s": sim.frequency if sim.oscillating else math.nan,
+                        "amplitude_diff_pct": _pct(c.X, sim.amplitude) if sim.oscillating else math.nan,
+                        "frequency_diff_pct": _pct(c.w, sim.frequency) if sim.oscillating else math.nan,
+                        "simulated_with": sim_variant,
+                        "settled": sim.settled,
+                    }
+                )
+        if not comparison:
+            comparison.append(
+                {"variant": "none predicted",
+                 "simulated_amplitude": sim.amplitude if sim.oscillating else 0.0,
+                 "simulated_frequency_rad_s": sim.frequency if sim.oscillating else math.nan,
+                 "settled": sim.settled, "note": sim.message or "no sustained oscillation"}
+            )  # fmt: skip
+    data["comparison"] = [r for r in comparison if "amplitude_diff_pct" in r]
+
+    # ---- step response
+    if simulate_step:
+        st = dataclasses.replace(settings, reference="step", initial_output=0.0)
+        if settings.reference != "step":
+            st = dataclasses.replace(st, amplitude=1.0)
+        result.step = simulate(loop, settings=st, full=True)
+        data["step_response"] = {
+            "t_final": st.t_final, "dt": st.dt, "amplitude": st.amplitude,
+            **response_summary(result.step, st),
+        }  # fmt: skip
+    notes.append("disturbance response: not included (the engine has no disturbance input on this branch)")
+    data["notes"] = notes
+    result.tables = {
+        "margins": rows_margins,
+        "margins_summary": data["margins"],
+        "limit_cycles": cycle_rows,
+        "prediction_vs_simulation": comparison,
+    }
+    if result.step is not None:
+        result.tables["step_response"] = [
+            dict(zip(("t", "r", "e", "u", "v", "y"), row, strict=True))
+            for row in np.column_stack(list(response_table(result.step).values()))[
+                :: max(1, result.step.t_rec.size // 2000)
+            ]
+        ]
+    return result
