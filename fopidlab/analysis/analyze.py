@@ -57,6 +57,7 @@ from fopidlab.analysis.stability import continuous_controller, controller_respon
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, write_rows_csv
+from fopidlab.models.plants import Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.response import response_summary, response_table
 
@@ -119,9 +120,16 @@ def frequency_band(loop: Loop, L: LoopGain | None = None) -> tuple[float, float]
     return lo, hi
 
 
+def _frequency_plant(plant: Plant) -> Plant:
+    """The plant's transfer function computed once, as a plain transfer-function plant with the same delay:
+    an ARX plant recomputes its continuous equivalent (a matrix logarithm) on every frequency response."""
+    num, den = plant.transfer_function()
+    return TransferFunctionPlant(list(num), list(den), delay=float(plant.delay))
+
+
 def loop_variants(loop: Loop, w_range: tuple[float, float] | None = None) -> list[LoopVariant]:
     """The loop gains analysed (module docstring); the first is the primary one."""
-    plant, ctrl = loop.plant, loop.controller
+    plant, ctrl = _frequency_plant(loop.plant), loop.controller
     if getattr(ctrl, "sampled", False):
         band = w_range or frequency_band(loop)
         c = continuous_controller(ctrl)
@@ -323,15 +331,16 @@ def _simulate_zero_input(loop, settings, df, stable: list[LimitCycle], settle_fr
     y0 = settings.initial_output
     t_final, dt = settings.t_final, settings.dt
     if stable:
-        w_slow = min(c.w for c in stable)
-        t_final = max(t_final, SIM_PERIODS * 2.0 * math.pi / w_slow)
-        dt = min(dt, 2.0 * math.pi / max(c.w for c in stable) / 400.0)
+        t_final = max(t_final, SIM_PERIODS * 2.0 * math.pi / min(c.w for c in stable))
+        dt_cycle = 2.0 * math.pi / max(c.w for c in stable) / 400.0  # 400 samples per period
+        dt = min(dt, dt_cycle)
+        if t_final / dt > MAX_SIM_STEPS:  # coarser, down to 400 samples per period, then shorter
+            dt = min(dt_cycle, t_final / MAX_SIM_STEPS)
         if y0 == 0.0:
             y0 = max(_output_amplitude(loop, df, c) for c in stable)
     if y0 == 0.0:
         y0 = 1.0
-    if t_final / dt > MAX_SIM_STEPS:
-        t_final = dt * MAX_SIM_STEPS
+    t_final = min(t_final, dt * MAX_SIM_STEPS)
     (sim,), out = simulated_limit_cycles(
         loop, t_final=t_final, dt=dt, initial_output=y0, settle_fraction=settle_fraction
     )
