@@ -45,6 +45,7 @@ from fopidlab.analysis.describing import (
     SimulatedCycle,
     amplitude_box,
     chain_describing_function,
+    characteristic_amplitudes,
     describing_function_of,
     find_limit_cycles,
     has_analytic_describing_function,
@@ -88,21 +89,25 @@ class LoopVariant:
 
 def _corner_frequencies(loop: Loop) -> list[float]:
     """Frequencies where the loop's behaviour changes: the plant's poles and zeros, 1/L, and the controller's
-    corners (ki/kp)^(1/lam) and (kp/kd)^(1/mu). The derivative filter N_F is left out: far above the
-    crossovers it only bends a |L| that is already small."""
+    corners (ki/kp)^(1/lam) and (kp/kd)^(1/mu), these clipped to two decades around the plant's (an order
+    like lam = 0.0058 puts its corner at 1e-130 rad/s, where nothing happens). The derivative filter N_F is
+    left out: far above the crossovers it only bends a |L| that is already small."""
     num, den = loop.plant.transfer_function()
     roots = np.concatenate([np.roots(num) if len(num) > 1 else [], np.roots(den) if len(den) > 1 else []])
     out = [float(abs(r)) for r in roots if abs(r) > 1e-12]
     if loop.plant.delay > 0:
         out.append(1.0 / loop.plant.delay)
+    out = out or [1.0]
+    lo, hi = 1e-2 * min(out), 1e2 * max(out)
     c = loop.controller
     kp, ki, kd = (abs(float(getattr(c, k, 0.0))) for k in ("kp", "ki", "kd"))
     lam, mu = float(getattr(c, "lam", 1.0)), float(getattr(c, "mu", 1.0))
-    if kp > 0 and ki > 0 and lam > 0:
-        out.append((ki / kp) ** (1.0 / lam))
-    if kp > 0 and kd > 0 and mu > 0:
-        out.append((kp / kd) ** (1.0 / mu))
-    return [w for w in out if math.isfinite(w) and w > 0] or [1.0]
+    with np.errstate(over="ignore", divide="ignore"):
+        if kp > 0 and ki > 0 and lam > 0:
+            out.append(min(max((ki / kp) ** (1.0 / lam), lo), hi))
+        if kp > 0 and kd > 0 and mu > 0:
+            out.append(min(max((kp / kd) ** (1.0 / mu), lo), hi))
+    return out
 
 
 def frequency_band(loop: Loop, L: LoopGain | None = None) -> tuple[float, float]:
@@ -258,6 +263,11 @@ class AnalysisResult:
             else:
                 lines.append(head + (sim["message"] or "no oscillation"))
             for r in d["comparison"]:
+                if not sim["oscillating"]:
+                    lines.append(
+                        f"    [{r['variant']}] the predicted stable cycle is not reached from this start"
+                    )
+                    continue
                 lines.append(
                     f"    [{r['variant']}] prediction vs simulation: "
                     f"amplitude {_g(r['amplitude_diff_pct'], 3)} %, "
@@ -347,6 +357,14 @@ def _simulate_zero_input(loop, settings, df, stable: list[LimitCycle], settle_fr
     return sim, out, {"initial_output": y0, "t_final": t_final, "dt": dt, "settle_fraction": settle_fraction}
 
 
+def _at_threshold(c: LimitCycle, thresholds: list[float]) -> float | None:
+    """The characteristic amplitude of the chain that ``c.X`` lies within 0.1 % above, if any: there
+    N(X) -> 0 and the locus runs off to infinity, where a loop gain that grows without bound (an integrator)
+    meets it at a vanishing frequency; such a "cycle" is an artefact of the limit, not an oscillation a
+    simulation can show (Dakua & Pati's Fig. 1 loop below 1e-4 rad/s, configs/limit_cycle.yaml)."""
+    return next((a for a in thresholds if a < c.X < a * 1.001), None)
+
+
 def _nearest_stable(cycles: list[LimitCycle], sim: SimulatedCycle) -> LimitCycle | None:
     """The predicted stable cycle the simulation settled on (nearest in log amplitude and log frequency),
     or the largest stable one when the simulation does not oscillate; None without a stable cycle."""
@@ -387,7 +405,8 @@ def analyze_loop(
     if w_range is not None and not 0 < w_range[0] < w_range[1]:
         raise ConfigError(f"analyze: w_range must satisfy 0 < low < high, got {w_range!r}")
     variants = loop_variants(loop, w_range)
-    notes = []
+    notes: list[str] = []
+    artefacts: list[LimitCycle] = []  # predicted at a threshold of the chain (see _at_threshold)
     if getattr(loop.controller, "sampled", False):
         if variants[0].name != "sampled":
             notes.append("the dead time is not a multiple of T: the sampled loop is not analysed")
@@ -424,6 +443,7 @@ def analyze_loop(
         df, method, X_range, extra = dfinfo
         result.df, result.X_range = df, X_range
         data["describing_function"] = {"method": method, "X_range": list(X_range)}
+        thresholds = characteristic_amplitudes(loop.nonlinearities)
         for v in variants:
             n_w = max(6000, margin_grid_size(v.w_range, delay, per_decade=600))
             cycles = find_limit_cycles(
@@ -431,7 +451,15 @@ def analyze_loop(
             )
             result.cycles[v.name] = cycles
             for c in cycles:
-                cycle_rows.append({"variant": v.name, **c.as_dict()})
+                at = _at_threshold(c, thresholds)
+                cycle_rows.append({"variant": v.name, **c.as_dict(), "threshold_artefact": at is not None})
+                if at is not None:
+                    artefacts.append(c)
+                    notes.append(
+                        f"[{v.name}] the cycle X = {c.X:.6g}, w = {c.w:.4g} rad/s lies within 0.1 % "
+                        f"above the threshold {at:.6g} where N(X) -> 0: an artefact of that limit, not an oscillation "
+                        "(not simulated)"
+                    )
             if not cycles:
                 cycle_rows.append(
                     {"variant": v.name, "method": "analytical", "stable": None,
@@ -439,7 +467,10 @@ def analyze_loop(
                      f"[{X_range[0]:.6g}, {X_range[1]:.6g}], "
                      f"w in [{v.w_range[0]:.6g}, {v.w_range[1]:.6g}] rad/s"}
                 )  # fmt: skip
-        data["limit_cycles"] = {k: [c.as_dict() for c in cs] for k, cs in result.cycles.items()}
+        data["limit_cycles"] = {
+            k: [{**c.as_dict(), "threshold_artefact": c in artefacts} for c in cs]
+            for k, cs in result.cycles.items()
+        }
 
     # ---- simulation from a zero-input start
     comparison: list[dict[str, Any]] = []
@@ -447,7 +478,7 @@ def analyze_loop(
         # the simulator runs the realization: compare with the variant it runs (the last one listed for a
         # fractional controller, the sampled loop for a discrete one)
         sim_variant = variants[-1].name if hasattr(loop.controller, "approximation") else variants[0].name
-        stable = [c for c in result.cycles.get(sim_variant, []) if c.stable]
+        stable = [c for c in result.cycles.get(sim_variant, []) if c.stable and c not in artefacts]
         df = result.df if result.df is not None else (lambda X: np.ones_like(np.asarray(X, dtype=complex)))
         sim, out, sim_settings = _simulate_zero_input(loop, settings, df, stable, settle_fraction)
         result.simulated, result.zero_input = sim, out
@@ -464,7 +495,7 @@ def analyze_loop(
             "message": sim.message,
         }
         for vname, cycles in result.cycles.items():
-            c = _nearest_stable(cycles, sim)
+            c = _nearest_stable([c for c in cycles if c not in artefacts], sim)
             if c is not None:
                 comparison.append(
                     {

@@ -65,7 +65,7 @@ def _nyquist_panel(ax, res: Any, r: float, title: str, colors: list[str]) -> Non
         col = colors[i % len(colors)]
         z = np.asarray(v.L(_grid(v.w_range, 20000)), dtype=complex)
         ax.plot(z.real, z.imag, "-" if i == 0 else "--", color=col, label=f"L(jω) [{v.name}]")
-        for c in res.cycles.get(v.name, []):
+        for k, c in enumerate(res.cycles.get(v.name, [])):
             if max(abs(c.point.real), abs(c.point.imag)) > r:
                 continue
             ax.plot(c.point.real, c.point.imag, "o", color=col, mfc=col if c.stable else "none", ms=8)
@@ -73,7 +73,7 @@ def _nyquist_panel(ax, res: Any, r: float, title: str, colors: list[str]) -> Non
                 f"X={c.X:.4g}, ω={c.w:.4g}" + ("" if c.stable else " (unstable)"),
                 (c.point.real, c.point.imag),
                 textcoords="offset points",
-                xytext=(6, 6),
+                xytext=(6, 6 + 11 * (k % 3) + 33 * i),
                 fontsize=7,
                 color=col,
             )
@@ -95,24 +95,26 @@ def _nyquist_panel(ax, res: Any, r: float, title: str, colors: list[str]) -> Non
 
 
 def _nyquist(res: Any, path: Path) -> None:
-    """Two panels: around -1 and the stable cycles, and wide enough for every predicted cycle."""
+    """Panels at the scales that matter: around -1 (the margins), around the predicted stable cycles, and
+    wide enough for every predicted cycle (each only when its scale differs by more than 1.5x)."""
     plt = _plt()
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     cycles = [c for cs in res.cycles.values() for c in cs]
-    near = (
-        [1.0]
-        + [abs(c.point) for c in cycles if c.stable]
-        + [abs(g.L) for m in res.margins for g in m.gain_crossings]
-    )
-    r_near = max(2.0, 1.5 * max(near))
-    r_all = max([r_near] + [1.3 * max(abs(c.point.real), abs(c.point.imag)) for c in cycles])
-    wide = r_all > 1.01 * r_near
-    fig, axs = plt.subplots(1, 2 if wide else 1, figsize=(15 if wide else 8, 7), constrained_layout=True)
+    stable = [abs(c.point) for c in cycles if c.stable]
+    wanted = [(1.6, "around -1")]
+    if stable:
+        wanted.append((1.5 * max(stable), "around the predicted stable cycles"))
+    if cycles:
+        wanted.append((1.3 * max(max(abs(c.point.real), abs(c.point.imag)) for c in cycles), "every cycle"))
+    panels: list[tuple[float, str]] = []
+    for r, what in sorted(wanted):
+        if not panels or r > 1.5 * panels[-1][0]:
+            panels.append((r, what))
+    fig, axs = plt.subplots(1, len(panels), figsize=(7.5 * len(panels), 7), constrained_layout=True)
     axs = np.atleast_1d(axs)
-    head = f"{res.name}: Nyquist curve, -1/N(X) and the predicted cycles (filled: stable)"
-    _nyquist_panel(axs[0], res, r_near, head, colors)
-    if wide:
-        _nyquist_panel(axs[1], res, r_all, "every predicted cycle", colors)
+    for ax, (r, what) in zip(axs, panels, strict=True):
+        _nyquist_panel(ax, res, r, what, colors)
+    fig.suptitle(f"{res.name}: Nyquist curve, -1/N(X) and the predicted cycles (filled: stable)", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

@@ -75,6 +75,7 @@ __all__ = [
     "tabulated_describing_function",
     "has_analytic_describing_function",
     "amplitude_box",
+    "characteristic_amplitudes",
 ]
 
 LoopGain = Callable[[np.ndarray], np.ndarray]
@@ -228,14 +229,10 @@ def has_analytic_describing_function(nl: Nonlinearity) -> bool:
     return True
 
 
-def amplitude_box(
-    nonlinearities: Sequence[Nonlinearity], decades: float = 4.0
-) -> tuple[tuple[float, float], np.ndarray]:
-    """A search box for ``X`` from the chain's characteristic amplitudes (its parameters other than the
-    slopes ``k``: play, limits, widths, hysteresis, relay level, quantizer step): from 1e-3 of the smallest
-    to ``10**decades`` times the largest, and extra points just above each of them (a DF that starts at a
-    threshold, like backlash's at X = H, has its branch start there)."""
-    scales = sorted(
+def characteristic_amplitudes(nonlinearities: Sequence[Nonlinearity]) -> list[float]:
+    """The chain's parameters other than the slopes ``k`` (play, limits, widths, hysteresis, relay level,
+    quantizer step), sorted: the amplitudes where its describing function changes character."""
+    return sorted(
         {
             abs(float(v))
             for nl in nonlinearities
@@ -243,8 +240,15 @@ def amplitude_box(
             if k not in ("type", "k") and isinstance(v, (int, float)) and not isinstance(v, bool) and v
         }
     )
-    if not scales:
-        scales = [1.0]
+
+
+def amplitude_box(
+    nonlinearities: Sequence[Nonlinearity], decades: float = 4.0
+) -> tuple[tuple[float, float], np.ndarray]:
+    """A search box for ``X`` from the chain's :func:`characteristic_amplitudes`: from 1e-3 of the smallest
+    to ``10**decades`` times the largest, and extra points just above each of them (a DF that starts at a
+    threshold, like backlash's at X = H, has its branch start there)."""
+    scales = characteristic_amplitudes(nonlinearities) or [1.0]
     extra = np.array([a * (1.0 + e) for a in scales for e in (1e-9, 1e-7, 1e-5, 1e-3, 1e-2)])
     return (1e-3 * scales[0], 10.0**decades * scales[-1]), extra
 
