@@ -457,8 +457,8 @@ def analyze_loop(
                     artefacts.append(c)
                     notes.append(
                         f"[{v.name}] the cycle X = {c.X:.6g}, w = {c.w:.4g} rad/s lies within 0.1 % "
-                        f"above the threshold {at:.6g} where N(X) -> 0: an artefact of that limit, not an oscillation "
-                        "(not simulated)"
+                        f"above the threshold {at:.6g} where N(X) -> 0: an artefact of that limit, not an "
+                        "oscillation (not simulated)"
                     )
             if not cycles:
                 cycle_rows.append(
