@@ -1,0 +1,545 @@
+"""Fitting the extensions, scoring them on held-out data, and selecting the cause (:func:`diagnose`).
+
+Fit / held-out split (``split: blocks``, default): the record is cut into ``blocks`` contiguous blocks (16)
+and alternate blocks are fitted and held out. Why not "first part / rest": a single-step record carries its
+information in the transient at its start, so a time split would hold out only the steady state, where dead
+time, lag and gain errors leave almost no trace. The simulation always runs over the whole record (it is a
+simulation-error model); only the squared errors are counted on one part or the other. ``split: time`` fits
+the first ``fit_fraction`` and holds out the rest (for long multi-step records).
+
+Significance (why this test): under the null hypothesis (nominal model right, white noise) a 1-parameter
+extension fitted elsewhere lowers the held-out SSE by O(1/N) only, so ``F = (SSE0 - SSE1) / (SSE1 / (N_eff -
+1))`` is F(1, N_eff - 1)-distributed at most; ``N_eff = N_heldout / (1 + 2 sum rho_k)`` (the integrated
+autocorrelation time of the candidate's residuals, summed while significant) keeps the test honest on
+coloured residuals. A cause is named only when the test passes *and* the held-out SSE drops by a minimum
+relative amount *and* the size is one the record resolves (:func:`fopidlab.diagnosis.extensions.resolvable`).
+
+Selection: ties within 2 % go to the more parsimonious explanation (:data:`PARSIMONY`); static input
+nonlinearities are not tried on a two-level input, where each is a gain error. A second effect is added by
+forward selection with a beam (every extension on top of each of the 3 best single effects, the best pairs
+refined jointly by Nelder-Mead) and the same test; when no single effect is significant, pairs are still
+tried (two effects that only show together).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.optimize
+import scipy.stats
+
+from fopidlab.diagnosis.data import Data
+from fopidlab.diagnosis.export import finite_or_none
+from fopidlab.diagnosis.extensions import EXTENSIONS, extended_loop, resolvable
+from fopidlab.diagnosis.settings import DiagnosisSettings
+from fopidlab.diagnosis.simulate import ModelSimulator
+from fopidlab.errors import ConfigError
+from fopidlab.sim.engine import Loop
+from fopidlab.sim.response import measure_oscillation
+from fopidlab.sim.specs import step_info
+from fopidlab.sysid.residuals import nrmse_fit, residual_tests, tau_int
+from fopidlab.threads import one_blas_thread
+
+
+def _step_metrics(t: np.ndarray, y: np.ndarray, amplitude: float, t0: float, y_final: float | None) -> dict:
+    sel = t >= t0
+    specs = step_info(t[sel] - t0, y[sel], reference=amplitude, y_final=y_final)
+    row = specs.row(0)
+    keys = ("overshoot_pct", "rise_time", "settling_time", "peak", "peak_time", "y_final")
+    return {k: (float(row[k]) if math.isfinite(row[k]) else None) for k in keys}
+
+
+def _oscillation_metrics(t: np.ndarray, y: np.ndarray) -> dict | None:
+
+    osc = measure_oscillation(t, y, settle_fraction=0.5)
+    if not math.isfinite(osc["frequency"]):
+        return None
+    return {
+        "amplitude": float(osc["amplitude"]),
+        "frequency": float(osc["frequency"]),
+        "period": float(osc["period"]),
+        "mean": float(osc["mean"]),
+    }
+
+
+@dataclass
+class Candidate:
+    effects: dict[str, float]
+    sse_fit: float
+    sse_hold: float
+    fit_hold: float
+    f_stat: float = math.nan
+    p_value: float = math.nan
+    rel_improvement: float = math.nan
+    n_eff: float = math.nan
+    bic: float = math.nan
+    significant: bool = False
+    base: tuple[str, ...] = ()
+    resolvable: bool = True
+
+    def to_dict(self) -> dict[str, Any]:
+        def f(v: float) -> float | None:
+            return float(v) if math.isfinite(v) else None
+
+        return {
+            "extension": [k for k in self.effects if k not in self.base],
+            "on_top_of": list(self.base),
+            "parameters": {k: f(v) for k, v in self.effects.items()},
+            "fit_heldout": f(self.fit_hold),
+            "sse_fit": f(self.sse_fit),
+            "sse_heldout": f(self.sse_hold),
+            "relative_improvement": f(self.rel_improvement),
+            "f_statistic": f(self.f_stat),
+            "p_value": f(self.p_value),
+            "n_eff": f(self.n_eff),
+            "bic_heldout": f(self.bic),
+            "resolvable": bool(self.resolvable),
+            "significant": bool(self.significant),
+        }
+
+
+class Fitter:
+    """Fits extension parameters on the fit mask and scores models on the held-out mask."""
+
+    def __init__(self, sim: ModelSimulator, settings: DiagnosisSettings) -> None:
+        self.sim = sim
+        self.s = settings
+        self.y = sim.data.y
+        n = self.y.size
+        if settings.split == "time":
+            cut = int(round(settings.fit_fraction * n))
+            self.fit_mask = np.arange(n) < cut
+        else:
+            block = np.minimum((np.arange(n) * settings.blocks) // n, settings.blocks - 1)
+            self.fit_mask = block % 2 == 0
+        self.hold_mask = ~self.fit_mask
+
+    def sse(self, yhat: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        e = (self.y[None, :] - yhat)[:, mask]
+        out = np.sum(e * e, axis=1)
+        return np.where(np.isfinite(out), out, np.inf)
+
+    def _offset_closed_form(self, effects_list: list[dict[str, float]]) -> list[dict[str, float]]:
+        """Offset is linear: its least-squares value on the fit mask given the other effects."""
+        if not any("offset" in e for e in effects_list):
+            return effects_list
+        base = [{k: v for k, v in e.items() if k != "offset"} for e in effects_list]
+        yh, _ = self.sim.run(base)
+        out = []
+        for e, b, row in zip(effects_list, base, yh, strict=True):
+            if "offset" in e:
+                c = float(np.mean((self.y - row)[self.fit_mask])) if np.all(np.isfinite(row)) else 0.0
+                b = {**b, "offset": c}
+            out.append(b if "offset" in e else e)
+        return out
+
+    def evaluate(self, effects_list: list[dict[str, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        yh, _ = self.sim.run(effects_list)
+        return self.sse(yh, self.fit_mask), self.sse(yh, self.hold_mask), yh
+
+    def fit_one(self, base: dict[str, float], name: str, rounds: int = 3) -> dict[str, float]:
+        """Best value of extension ``name`` on top of ``base``: a grid over its whole range, then zooming into
+        the bracket around the best grid point (each round one batched simulation)."""
+        if name == "offset":
+            return self._offset_closed_form([{**base, "offset": 0.0}])[0]
+        ext = EXTENSIONS[name]
+        grid = np.sort(np.unique(ext.grid(self.sim.ctx, self.s.grid)))
+        best = self._search(base, name, grid)
+        best = self._zoom(base, name, grid, best, rounds)
+        _, hi_b = ext.bounds(self.sim.ctx)
+        if name == "saturation" and best >= 0.999 * hi_b:
+            best = math.inf
+        return {**base, name: float(best)}
+
+    def _zoom(self, base: dict[str, float], name: str, grid: np.ndarray, best: float, rounds: int) -> float:
+        for _ in range(rounds):
+            g = np.sort(np.unique(grid))
+            i = int(np.argmin(np.abs(g - best)))
+            a = g[max(i - 1, 0)]
+            b = g[min(i + 1, g.size - 1)]
+            if not b > a:
+                break
+            grid = np.linspace(a, b, 9)
+            best = self._search(base, name, grid, incumbent=best)
+            grid = np.concatenate([grid, [best]])
+        return best
+
+    def _search(
+        self, base: dict[str, float], name: str, grid: np.ndarray, incumbent: float | None = None
+    ) -> float:
+        vals = list(grid) + ([incumbent] if incumbent is not None else [])
+        cands = self._offset_closed_form([{**base, name: float(v)} for v in vals])
+        sse_fit, _, _ = self.evaluate(cands)
+        return float(vals[int(np.argmin(sse_fit))]) if np.any(np.isfinite(sse_fit)) else float(vals[0])
+
+    def refine(self, effects: dict[str, float], max_evals: int = 150) -> dict[str, float]:
+        """Joint local refinement of several effects' parameters: Nelder-Mead on the parameters scaled by
+        their magnitude (each evaluation one simulation). Why not coordinate descent: two effects can trade
+        off along a narrow curved valley (a dead zone against a dead time on an integrating plant), where
+        one-at-a-time searches stall; the simplex follows the valley."""
+
+        names = [k for k, v in effects.items() if k != "offset" and math.isfinite(v)]
+        if not names:
+            return self._offset_closed_form([dict(effects)])[0] if "offset" in effects else dict(effects)
+        scale = {}
+        for k in names:
+            g = np.sort(np.unique(EXTENSIONS[k].grid(self.sim.ctx, self.s.grid)))
+            first = float(g[g > 0][0]) if np.any(g > 0) else 1.0
+            scale[k] = abs(effects[k]) if effects[k] != 0 else first
+        floor = {k: (1e-9 if k in ("gain", "saturation") else 0.0) for k in names}
+
+        def make(x: np.ndarray) -> dict[str, float]:
+            c = dict(effects)
+            for k, xi in zip(names, x, strict=True):
+                c[k] = max(floor[k], float(xi) * scale[k])
+            return self._offset_closed_form([c])[0]
+
+        def f(x: np.ndarray) -> float:
+            sse = float(self.evaluate([make(x)])[0][0])
+            return sse if math.isfinite(sse) else 1e300
+
+        x0 = np.array([effects[k] / scale[k] for k in names])
+        simplex = [x0] + [x0 + 0.1 * np.eye(len(names))[i] for i in range(len(names))]
+        res = scipy.optimize.minimize(
+            f,
+            x0,
+            method="Nelder-Mead",
+            options={"initial_simplex": np.array(simplex), "xatol": 1e-4, "fatol": 0.0, "maxfev": max_evals},
+        )
+        best = make(res.x) if res.fun <= f(x0) else make(x0)
+        return {k: best[k] for k in effects}
+
+    def score(
+        self, effects: dict[str, float], ref_sse: float, base: tuple[str, ...] = (), k: int = 1
+    ) -> Candidate:
+        sse_fit, sse_hold, yh = self.evaluate([effects])
+        s1 = float(sse_hold[0])
+        yhat = yh[0]
+        fit = (
+            nrmse_fit(self.y[self.hold_mask], yhat[self.hold_mask])
+            if np.all(np.isfinite(yhat))
+            else -math.inf
+        )
+        c = Candidate(effects=dict(effects), sse_fit=float(sse_fit[0]), sse_hold=s1, fit_hold=fit, base=base)
+        n_h = int(self.hold_mask.sum())
+        if np.all(np.isfinite(yhat)):
+            e = (self.y - yhat)[self.hold_mask]
+            n_eff = max(float(k) + 2.0, n_h / tau_int(e, self.s.max_lag))
+        else:
+            n_eff = float(n_h)
+        c.n_eff = n_eff
+        if math.isfinite(s1) and s1 > 0 and math.isfinite(ref_sse):
+            c.rel_improvement = (ref_sse - s1) / ref_sse
+            c.f_stat = ((ref_sse - s1) / k) / (s1 / (n_eff - k))
+            c.p_value = float(scipy.stats.f.sf(c.f_stat, k, n_eff - k)) if c.f_stat > 0 else 1.0
+            c.bic = n_eff * math.log(s1 / n_h) + (len(effects)) * math.log(n_eff)
+            c.significant = bool(c.p_value < self.s.alpha and c.rel_improvement >= self.s.min_improvement)
+            c.resolvable = all(resolvable(n, v, self.sim.ctx) for n, v in effects.items())
+            c.significant = c.significant and c.resolvable
+        elif math.isfinite(s1) and s1 == 0.0:
+            c.rel_improvement, c.p_value, c.significant = 1.0, 0.0, True
+        return c
+
+
+@dataclass
+class Diagnosis:
+    """The result of :func:`diagnose` (plain data plus the predictions for figures)."""
+
+    cause: str | list[str]
+    parameters: dict[str, float]
+    fit_before: float
+    fit_after: float
+    candidates: list[Candidate]
+    residual_nominal: dict[str, Any]
+    residual_extended: dict[str, Any]
+    metrics: dict[str, Any]
+    y_nominal: np.ndarray
+    y_extended: np.ndarray
+    u_nominal: np.ndarray | None
+    u_extended: np.ndarray | None
+    extended: Loop
+    offset: float
+    hold_mask: np.ndarray
+    data: Data
+    nominal: Loop
+    settings: DiagnosisSettings
+    steps: list[str] = field(default_factory=list)
+    retune: dict[str, Any] | None = None
+
+    @property
+    def gain(self) -> float:
+        return self.fit_after - self.fit_before
+
+    @property
+    def effects(self) -> dict[str, float]:
+        return dict(self.parameters)
+
+
+@one_blas_thread
+def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = None) -> Diagnosis:
+    """Diagnose the discrepancy between ``nominal`` and ``data`` (see the module docstring)."""
+    s = settings or DiagnosisSettings()
+    sim = ModelSimulator(nominal, data, s)
+    fitter = Fitter(sim, s)
+    names = list(s.extensions or EXTENSIONS)
+    steps: list[str] = []
+    skipped = _unidentifiable(data, names)
+    if skipped:
+        names = [n for n in names if n not in skipped]
+        steps.append(
+            f"not tried: {', '.join(skipped)} -- the input takes at most two levels, on which every static "
+            "input nonlinearity acts as a gain error (not identifiable from this record)"
+        )
+    _, sse_hold0, yh0 = fitter.evaluate([{}])
+    if not np.all(np.isfinite(yh0[0])):
+        raise ConfigError(
+            "the nominal model's simulation of the record diverged; check the model and the data"
+        )
+    ref0 = float(sse_hold0[0])
+    candidates: list[Candidate] = []
+    # stage 1: every extension alone
+    stage1 = []
+    for name in names:
+        eff = fitter.fit_one({}, name)
+        c = fitter.score(eff, ref0)
+        candidates.append(c)
+        stage1.append(c)
+    chosen: Candidate | None = None
+    sig = [c for c in stage1 if c.significant]
+    if sig and s.max_effects >= 1:
+        chosen = _pick(sig)
+        steps.append(
+            f"best single extension: {next(iter(chosen.effects))} "
+            f"(held-out SSE -{100 * chosen.rel_improvement:.1f} %,"
+            f" p = {chosen.p_value:.2g})"
+        )
+    else:
+        steps.append("no single extension improves the held-out fit significantly")
+        if s.max_effects >= 2:
+            pair = _pairs_without_single(fitter, stage1, names, ref0, s, candidates)
+            if pair is not None:
+                steps.append(
+                    f"but a pair does: {' + '.join(pair.effects)} "
+                    f"(held-out SSE -{100 * pair.rel_improvement:.1f} %, "
+                    f"p = {pair.p_value:.2g}, 2 parameters): effects that only show together"
+                )
+                chosen = pair
+    # stage 2: forward selection of a second effect with a beam: every extension is added to each of the
+    # ``beam`` best significant single effects (a wrong first pick -- a lag standing in for dead time plus
+    # backlash -- is not a trap), and the best pair is tested against the best single effect.
+    if chosen is not None and s.max_effects >= 2 and len(chosen.effects) == 1:
+        first = next(iter(chosen.effects))
+        stage2 = []
+        seen: set[frozenset[str]] = set()
+        prelim: list[tuple[float, dict[str, float], str]] = []
+        heads = [c for c in sorted(sig, key=lambda c: c.sse_hold) if c.sse_hold <= 5.0 * chosen.sse_hold]
+        for single in heads[: s.beam]:
+            head = next(iter(single.effects))
+            for name in names:
+                if name == head or frozenset((head, name)) in seen:
+                    continue
+                seen.add(frozenset((head, name)))
+                eff = fitter.fit_one(dict(single.effects), name)
+                prelim.append((float(fitter.evaluate([eff])[0][0]), eff, head))
+        # the pairs that fit best are refined jointly (the others keep their one-dimensional fit)
+        prelim.sort(key=lambda t: t[0])
+        for rank, (sse_fit, eff, head) in enumerate(prelim):
+            # a pair whose one-dimensional fit is not even half-way to a significant reduction is left as is
+            if rank < 3 and sse_fit < chosen.sse_fit * (1.0 - 0.5 * s.min_improvement):
+                eff = fitter.refine(eff)
+            c = fitter.score(eff, chosen.sse_hold, base=(first,) if head == first else (head,))
+            candidates.append(c)
+            stage2.append(c)
+        sig2 = [c for c in stage2 if c.significant]
+        if sig2:
+            pair = _pick(sig2)
+            names2 = list(pair.effects)
+            steps.append(
+                f"second effect: {' + '.join(names2)} together "
+                f"(held-out SSE -{100 * pair.rel_improvement:.1f} % "
+                f"below {first} alone, p = {pair.p_value:.2g})"
+            )
+            chosen = pair
+        else:
+            steps.append(f"no second effect improves on {first} significantly")
+    effects = dict(chosen.effects) if chosen is not None else {}
+    # order the effects by selection, report
+    y_ext, u_ext = sim.run([effects], want_u=True)
+    y_nom, u_nom = sim.run([{}], want_u=True)
+    y_ext, y_nom = y_ext[0], y_nom[0]
+    hold = fitter.hold_mask
+    fit_before = nrmse_fit(data.y[hold], y_nom[hold])
+    fit_after = nrmse_fit(data.y[hold], y_ext[hold]) if effects else fit_before
+    cause: str | list[str]
+    if not effects:
+        cause = "none"
+    elif len(effects) == 1:
+        cause = next(iter(effects))
+    else:
+        cause = list(effects)
+    inp = data.input
+    res_nom = residual_tests(data.y - y_nom, inp, s.max_lag, data.kind)
+    res_ext = residual_tests(data.y - y_ext, inp, s.max_lag, data.kind)
+    metrics = _metrics(data, sim, y_nom, y_ext, fitter, u_nom, u_ext)
+    ext_loop, offset = extended_loop(nominal, effects, gain_in_plant=True)
+    return Diagnosis(
+        cause=cause,
+        parameters={k: float(v) for k, v in effects.items()},
+        fit_before=fit_before,
+        fit_after=fit_after,
+        candidates=candidates,
+        residual_nominal=res_nom,
+        residual_extended=res_ext,
+        metrics=metrics,
+        y_nominal=y_nom,
+        y_extended=y_ext,
+        u_nominal=None if u_nom is None else u_nom[0],
+        u_extended=None if u_ext is None else u_ext[0],
+        extended=ext_loop,
+        offset=offset,
+        hold_mask=hold,
+        data=data,
+        nominal=nominal,
+        settings=s,
+        steps=steps,
+    )
+
+
+def _pairs_without_single(
+    fitter: Fitter,
+    stage1: list[Candidate],
+    names: list[str],
+    ref0: float,
+    s: DiagnosisSettings,
+    candidates: list[Candidate],
+) -> Candidate | None:
+    """Look-ahead for two effects neither of which is significant alone (a dead zone plus a dead time in a
+    loop: each alone explains part of the error but leaves a coloured residual, together they explain it).
+    Pairs are grown from the ``beam`` singles that improved most, fitted and refined like stage 2, and
+    tested against the nominal model with 2 parameters."""
+    heads = [c for c in sorted(stage1, key=lambda c: c.sse_hold) if c.rel_improvement > 0][: s.beam]
+    prelim: list[tuple[float, dict[str, float], str]] = []
+    seen: set[frozenset[str]] = set()
+    for single in heads:
+        head = next(iter(single.effects))
+        for name in names:
+            if name == head or frozenset((head, name)) in seen:
+                continue
+            seen.add(frozenset((head, name)))
+            eff = fitter.fit_one(dict(single.effects), name)
+            prelim.append((float(fitter.evaluate([eff])[0][0]), eff, head))
+    if not prelim:
+        return None
+    prelim.sort(key=lambda t: t[0])
+    sse_fit0 = float(fitter.evaluate([{}])[0][0])
+    pairs = []
+    for rank, (sse_fit, eff, _head) in enumerate(prelim):
+        if sse_fit >= sse_fit0 * (1.0 - s.min_improvement):
+            break  # sorted: the rest improve the fit even less
+        if rank < 3:
+            eff = fitter.refine(eff)
+        c = fitter.score(eff, ref0, base=(), k=2)
+        candidates.append(c)
+        pairs.append(c)
+    sig = [c for c in pairs if c.significant]
+    return _pick(sig) if sig else None
+
+
+#: Tie-break among candidates that explain the held-out data equally well (held-out SSE within
+#: :data:`TIE_TOLERANCE` of the best): the simpler, more common explanation first.
+PARSIMONY = ("gain", "offset", "dead_time", "lag", "dead_zone", "saturation", "backlash", "quantization")
+
+TIE_TOLERANCE = 0.02
+
+
+def _pick(cands: list[Candidate]) -> Candidate:
+    """The best significant candidate; among those within 2 % of the best held-out SSE, the most parsimonious
+    (a gain error before an input quantizer that mimics it on a two-level input, ...)."""
+    best = min(c.sse_hold for c in cands)
+    close = [c for c in cands if c.sse_hold <= best * (1.0 + TIE_TOLERANCE)]
+
+    def rank(c: Candidate) -> int:
+        new = [k for k in c.effects if k not in c.base]
+        return PARSIMONY.index(new[0]) if new and new[0] in PARSIMONY else len(PARSIMONY)
+
+    return min(close, key=rank)
+
+
+def _unidentifiable(data: Data, names: list[str]) -> list[str]:
+    """Static input nonlinearities cannot be told from a gain error when an open-loop input takes at most two
+    distinct levels (a single step, or a PRBS): then each maps every level to a scaled copy of itself."""
+    if data.kind != "open" or data.u is None:
+        return []
+    levels = np.unique(np.round(data.u, 12))
+    if levels.size > 2:
+        return []
+    return [n for n in ("backlash", "dead_zone", "saturation", "quantization") if n in names]
+
+
+def _is_step_like(data: Data) -> bool:
+    if data.kind == "closed":
+        return True
+    assert data.u is not None
+    changes = np.flatnonzero(np.abs(np.diff(data.u)) > 0)
+    return changes.size == 1 or (changes.size == 0 and data.u[0] != 0)
+
+
+def _metrics(
+    data: Data,
+    sim: ModelSimulator,
+    y_nom: np.ndarray,
+    y_ext: np.ndarray,
+    fitter: Fitter,
+    u_nom: Any,
+    u_ext: Any,
+) -> dict[str, Any]:
+    y = data.y
+    out: dict[str, Any] = {}
+    for label, mask in (
+        ("all", np.ones(y.size, bool)),
+        ("heldout", fitter.hold_mask),
+        ("fit", fitter.fit_mask),
+    ):
+        out[label] = {
+            "fit_nominal": finite_or_none(nrmse_fit(y[mask], y_nom[mask])),
+            "fit_extended": finite_or_none(nrmse_fit(y[mask], y_ext[mask])),
+            "rmse_nominal": float(np.sqrt(np.mean((y - y_nom)[mask] ** 2))),
+            "rmse_extended": float(np.sqrt(np.mean((y - y_ext)[mask] ** 2))),
+        }
+    if _is_step_like(data):
+        if data.kind == "closed":
+            i0, amp = sim.step.index, sim.step.amplitude
+        else:
+            assert data.u is not None
+            ch = np.flatnonzero(np.abs(np.diff(data.u)) > 0)
+            i0 = int(ch[0]) + 1 if ch.size else 0
+            amp = float(np.mean(y[-max(1, y.size // 20) :]))
+        t0 = float(data.t[i0])
+        tail = max(1, y.size // 20)
+        yf_meas = float(np.mean(y[-tail:]))
+        step = {
+            "measured": _step_metrics(data.t, y, amp, t0, yf_meas),
+            "nominal": _step_metrics(data.t, y_nom, amp, t0, None),
+            "extended": _step_metrics(data.t, y_ext, amp, t0, None),
+            "step_time": t0,
+            "amplitude": amp,
+        }
+        out["step"] = step
+    osc = _oscillation_metrics(data.t, y)
+    if osc is not None:
+        resid_rms = float(np.sqrt(np.mean((y - y_ext) ** 2)))
+        if osc["amplitude"] > 3.0 * resid_rms or data.kind == "closed":
+            out["oscillation"] = {
+                "measured": osc,
+                "nominal": _oscillation_metrics(data.t, y_nom),
+                "extended": _oscillation_metrics(data.t, y_ext),
+            }
+    if data.kind == "closed" and data.u is not None and u_nom is not None and u_ext is not None:
+        out["u"] = {
+            "rmse_nominal": float(np.sqrt(np.mean((data.u - u_nom[0]) ** 2))),
+            "rmse_extended": float(np.sqrt(np.mean((data.u - u_ext[0]) ** 2))),
+        }
+    return out

@@ -1,0 +1,90 @@
+"""Entry points: the model file, the data path and one diagnosis run from record to written outputs.
+
+``fopidlab diagnose`` and ``study: diagnose`` both come through here, so both read the same model file
+schema and write the same outputs.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any
+
+from fopidlab.config import _locate, loop_from_dict, parse_yaml
+from fopidlab.diagnosis.data import load_data
+from fopidlab.diagnosis.fit import diagnose
+from fopidlab.diagnosis.report import write_outputs
+from fopidlab.diagnosis.retune import retune_controller
+from fopidlab.diagnosis.settings import DiagnosisSettings, parse_diagnose_section
+from fopidlab.errors import ConfigError
+from fopidlab.models.controllers import NoController
+from fopidlab.sim.engine import Loop
+from fopidlab.threads import one_blas_thread
+
+MODEL_KEYS = ("name", "description", "study", "plant", "nonlinearity", "controller", "simulation", "diagnose")
+
+
+def load_model(path: str | Path) -> tuple[Loop, DiagnosisSettings, str]:
+    """MODEL.yaml -> (nominal loop, diagnose settings, name): the config schema's plant / nonlinearity /
+    controller, plus an optional ``diagnose`` section (columns, offsets, options)."""
+
+    p = Path(path)
+    label = str(path)
+    if not p.exists():
+        raise ConfigError(f"{label}: no such model file")
+    if p.is_dir():
+        raise ConfigError(f"{label}: is a directory, not a model file")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{label}: cannot be read ({exc})") from None
+    doc = parse_yaml(text, label)
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{label}: expected a mapping with at least a 'plant' section")
+    for key in doc:
+        if key not in MODEL_KEYS:
+            raise ConfigError(
+                _locate(
+                    f"{key}: unknown top-level key for a model (allowed: {', '.join(MODEL_KEYS)})", doc, label
+                )
+            )
+    loop = loop_from_dict(doc, label)
+    try:
+        settings = parse_diagnose_section(doc.get("diagnose"))
+    except ConfigError as exc:
+        raise ConfigError(_locate(str(exc), doc, label)) from None
+    name = doc.get("name", p.stem)
+    return loop, settings, str(name)
+
+
+def resolve_data_path(data: str | Path, base: Path | None) -> Path:
+    """A data path as given (absolute, or relative to the working directory), else relative to ``base`` (the
+    config's folder)."""
+    p = Path(data)
+    if p.is_absolute() or p.exists() or base is None:
+        return p
+    alt = base / p
+    return alt if alt.exists() else p
+
+
+@one_blas_thread
+def run_diagnosis(
+    nominal: Loop,
+    settings: DiagnosisSettings,
+    data_path: str | Path,
+    out_dir: str | Path,
+    name: str,
+    *,
+    quick: bool = False,
+) -> dict[str, Any]:
+    """Load the record, diagnose, re-tune (closed loop with a controller), write every output."""
+    kind = "open" if isinstance(nominal.controller, NoController) else "closed"
+    s = copy.deepcopy(settings)
+    if quick:
+        s.grid = min(s.grid, 17)
+        s.retune.agents = min(s.retune.agents, 6)
+        s.retune.iterations = min(s.retune.iterations, 5)
+    data = load_data(data_path, kind, s)
+    diag = diagnose(nominal, data, s)
+    diag.retune = retune_controller(diag, Path(out_dir), name)
+    return write_outputs(diag, Path(out_dir), name)

@@ -1,0 +1,143 @@
+"""Residual statistics shared by the ARX identification and the model-discrepancy diagnosis.
+
+One implementation of what MATLAB's ``compare`` and ``resid`` report: the NRMSE fit
+``100 (1 - ||y - yhat|| / ||y - mean(y)||)`` %, the normalised residual autocorrelation and input-residual
+cross-correlation (means removed) against the 99 % band ``2.58 / sqrt(N)``, and the integrated
+autocorrelation time that corrects a test's sample size for coloured residuals. The two callers differ in
+what they conclude, not in what they compute: :func:`residual_tests` (diagnosis) names any lag outside the
+band and reads the pattern as a hint; :func:`residual_checks` (``fopidlab identify``) tolerates the ~1 % of
+lags a white sequence leaves outside the 99 % band (5 %, at least one).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+BOUND_99 = 2.58  # 99 % two-sided normal quantile, as MATLAB's resid draws its confidence band
+
+
+def nrmse_fit(y: np.ndarray, yhat: np.ndarray) -> float:
+    """MATLAB ``compare`` fit in percent: ``100 (1 - ||y - yhat|| / ||y - mean(y)||)``."""
+    den = float(np.linalg.norm(y - np.mean(y)))
+    if not np.all(np.isfinite(yhat)):
+        return -math.inf
+    if den == 0.0:
+        return math.nan
+    return 100.0 * (1.0 - float(np.linalg.norm(y - yhat)) / den)
+
+
+def cross_correlation(e: np.ndarray, u: np.ndarray, max_lag: int) -> np.ndarray:
+    """Normalised cross-correlation ``R_eu(k) = sum_t e(t) u(t-k) / sqrt(sum e^2 sum u^2)``, k = -K..K
+    (means removed): positive k relates the residual to *past* inputs (unmodelled input dynamics), negative
+    k to *future* inputs (feedback from the output to the input, as in closed loop)."""
+    e = e - e.mean()
+    u = u - u.mean()
+    N = e.size
+    den = math.sqrt(float(np.dot(e, e)) * float(np.dot(u, u)))
+    out = np.zeros(2 * max_lag + 1)
+    if den == 0.0:
+        return out
+    for i, k in enumerate(range(-max_lag, max_lag + 1)):
+        if k >= 0:
+            out[i] = float(np.dot(e[k:], u[: N - k])) / den
+        else:
+            out[i] = float(np.dot(e[: N + k], u[-k:])) / den
+    return out
+
+
+def autocorrelation(e: np.ndarray, max_lag: int) -> np.ndarray:
+    """Normalised autocorrelation of ``e`` at lags 0..K (mean removed), as MATLAB's ``resid``."""
+    e = e - e.mean()
+    den = float(np.dot(e, e))
+    if den == 0.0:
+        return np.zeros(max_lag + 1)
+    return np.array([float(np.dot(e[k:], e[: e.size - k])) / den for k in range(max_lag + 1)])
+
+
+def tau_int(e: np.ndarray, max_lag: int) -> float:
+    """Integrated autocorrelation time 1 + 2 sum rho_k, summed while rho_k stays above the 99 % bound."""
+    rho = autocorrelation(e, max_lag)
+    bound = BOUND_99 / math.sqrt(max(e.size, 1))
+    tot = 1.0
+    for k in range(1, rho.size):
+        if rho[k] <= bound:
+            break
+        tot += 2.0 * rho[k]
+    return tot
+
+
+def residual_tests(e: np.ndarray, u: np.ndarray, max_lag: int, kind: str) -> dict[str, Any]:
+    """MATLAB-``resid``-style tests: residual autocorrelation (lags 1..K) and input-residual
+    cross-correlation (lags -K..K) against the 99 % band ``2.58 / sqrt(N)``, and what the pattern suggests.
+    """
+    N = e.size
+    K = int(min(max_lag, max(1, N // 4)))
+    acf = autocorrelation(e, K)
+    ccf = cross_correlation(e, u, K)
+    bound = BOUND_99 / math.sqrt(N)
+    lags = np.arange(-K, K + 1)
+    acf_out = [int(k) for k in range(1, K + 1) if abs(acf[k]) > bound]
+    ccf_out = [int(k) for k, c in zip(lags, ccf, strict=True) if abs(c) > bound]
+    pos = ccf[lags > 0]
+    uabs = np.abs(u - np.median(u))
+    ccf_abs = cross_correlation(e, uabs, K)
+    level_dep = bool(np.max(np.abs(ccf_abs)) > bound and np.max(np.abs(ccf_abs)) > np.max(np.abs(ccf)))
+    hints: list[str] = []
+    white = not acf_out
+    independent = not [k for k in ccf_out if k >= 0]
+    if white and independent:
+        hints.append(
+            "residuals are white and uncorrelated with past inputs: the model explains the data up to noise"
+        )
+    if not independent:
+        kpk = int(lags[np.argmax(np.abs(ccf))])
+        sign = "negative" if ccf[np.argmax(np.abs(ccf))] < 0 else "positive"
+        short = pos[: max(1, K // 5)]
+        if np.max(np.abs(short)) > bound and np.max(np.abs(pos[K // 2 :])) < 0.5 * np.max(np.abs(short)):
+            hints.append(
+                f"the residual correlates with recent inputs only (peak at lag {kpk}, {sign}): the timing of "
+                "the response is wrong - a missing dead time or an extra lag"
+            )
+        else:
+            hints.append(
+                f"the residual correlates with inputs over many lags "
+                f"(peak at lag {kpk}, {sign}): the model's "
+                "gain or slow dynamics are wrong (gain error, extra lag, or an input nonlinearity)"
+            )
+    if level_dep:
+        hints.append(
+            "the residual depends on the input's level more than on its value (correlation with |u|): a "
+            "level-dependent actuator effect - dead zone, saturation or quantization"
+        )
+    if not white and independent:
+        hints.append(
+            "the residual is coloured but not explained by the input: an output offset, a disturbance or "
+            "coloured measurement noise"
+        )
+    if [k for k in ccf_out if k < 0]:
+        hints.append(
+            "correlation with future inputs (negative lags)"
+            + (
+                ": expected in closed loop (the controller reacts to the output)"
+                if kind == "closed"
+                else ": feedback in the data, or an input so autocorrelated (long steps) that the "
+                "correlation spreads to both sides (MATLAB's resid has the same caveat)"
+            )
+        )
+    return {
+        "n": int(N),
+        "max_lag": K,
+        "bound_99": float(bound),
+        "autocorrelation": [float(v) for v in acf],
+        "cross_correlation": [float(v) for v in ccf],
+        "cross_correlation_lags": [int(k) for k in lags],
+        "autocorrelation_outside": acf_out,
+        "cross_correlation_outside": ccf_out,
+        "white": bool(white),
+        "independent_of_past_input": bool(independent),
+        "level_dependent": level_dep,
+        "suggestions": hints,
+    }
