@@ -18,7 +18,8 @@ RMSE 0.0675. Their data are not published, so the tests recover a known ARX from
 Quality measures (as MATLAB's ``compare`` and ``resid``): the NRMSE fit
 100 (1 - ||y - y_hat|| / ||y - mean(y)||) % and the RMSE, both for the one-step-ahead prediction and for the
 free-run simulation from the measured input; residual whiteness (autocorrelation at lags 1..L) and
-independence from the input (cross-correlation at lags 0..L) against the 99 % band 2.58 / sqrt(N).
+independence from the input (cross-correlation at lags 0..L) against the 99 % band 2.58 / sqrt(N), computed
+by :mod:`fopidlab.sysid.residuals` (the same statistics the diagnosis uses).
 
 ZOH conversions between the ARX (discrete) and the continuous model: :func:`continuous_to_discrete_zoh`
 and :func:`fopidlab.models.plants.discrete_to_continuous_zoh` (S&B eq. 30 <-> eq. 31).
@@ -39,6 +40,7 @@ import yaml
 
 from fopidlab.errors import ConfigError
 from fopidlab.models.plants import ArxPlant, discrete_to_continuous_zoh
+from fopidlab.sysid.residuals import nrmse_fit, residual_checks
 
 __all__ = [
     "ArxModel",
@@ -60,9 +62,6 @@ LFSR_TAPS: dict[int, tuple[int, ...]] = {
     10: (10, 7), 11: (11, 9), 12: (12, 6, 4, 1), 13: (13, 4, 3, 1), 14: (14, 5, 3, 1), 15: (15, 14),
     16: (16, 15, 13, 4),
 }  # fmt: skip
-
-#: 99 % band of a white sequence's normalized correlation, 2.58 / sqrt(N)
-RESIDUAL_Z = 2.58
 
 
 def prbs(
@@ -213,46 +212,10 @@ def rls_arx(
 
 
 def fit_metrics(y: np.ndarray, y_hat: np.ndarray) -> dict[str, float]:
-    """NRMSE fit in % (MATLAB ``compare``: 100 (1 - ||y - y_hat|| / ||y - mean y||)) and the RMSE."""
+    """NRMSE fit in % (MATLAB ``compare``, :func:`fopidlab.sysid.residuals.nrmse_fit`) and the RMSE."""
     y = np.asarray(y, dtype=float)
-    e = y - np.asarray(y_hat, dtype=float)
-    denom = float(np.linalg.norm(y - y.mean()))
-    fit = 100.0 * (1.0 - float(np.linalg.norm(e)) / denom) if denom > 0 else math.nan
-    return {"fit_percent": fit, "rmse": float(np.sqrt(np.mean(e**2)))}
-
-
-def _xcorr(a: np.ndarray, b: np.ndarray, lags: np.ndarray) -> np.ndarray:
-    """Normalized cross-correlation r_ab(tau) = sum a[k] b[k - tau] / (N std a std b), means removed."""
-    a = a - a.mean()
-    b = b - b.mean()
-    N = a.size
-    scale = N * a.std() * b.std()
-    if scale == 0:
-        return np.zeros(lags.size)
-    return np.array([np.dot(a[t:], b[: N - t]) / scale for t in lags])
-
-
-def residual_checks(residuals: np.ndarray, u: np.ndarray, max_lag: int = 25) -> dict[str, Any]:
-    """Whiteness of the residuals (autocorrelation, lags 1..L) and their independence from the input
-    (cross-correlation with u at lags 0..L, u leading), against the 99 % band 2.58 / sqrt(N)."""
-    e = np.asarray(residuals, dtype=float)
-    u = np.asarray(u, dtype=float)[-e.size :]
-    L = int(min(max_lag, e.size // 4))
-    band = RESIDUAL_Z / math.sqrt(e.size)
-    r_ee = _xcorr(e, e, np.arange(1, L + 1))
-    r_eu = _xcorr(e, u, np.arange(0, L + 1))
-    return {
-        "n": int(e.size),
-        "max_lag": L,
-        "band_99": band,
-        "autocorr_max": float(np.abs(r_ee).max()) if L else 0.0,
-        "autocorr_outside": int(np.sum(np.abs(r_ee) > band)),
-        "crosscorr_max": float(np.abs(r_eu).max()),
-        "crosscorr_outside": int(np.sum(np.abs(r_eu) > band)),
-        # a white sequence leaves ~1 % of the lags outside the 99 % band: allow 5 %, at least one
-        "white": bool(np.sum(np.abs(r_ee) > band) <= max(1, int(0.05 * L))),
-        "independent": bool(np.sum(np.abs(r_eu) > band) <= max(1, int(0.05 * (L + 1)))),
-    }
+    y_hat = np.asarray(y_hat, dtype=float)
+    return {"fit_percent": nrmse_fit(y, y_hat), "rmse": float(np.sqrt(np.mean((y - y_hat) ** 2)))}
 
 
 def continuous_to_discrete_zoh(num: np.ndarray, den: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:

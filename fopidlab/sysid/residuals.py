@@ -141,3 +141,28 @@ def residual_tests(e: np.ndarray, u: np.ndarray, max_lag: int, kind: str) -> dic
         "level_dependent": level_dep,
         "suggestions": hints,
     }
+
+
+def residual_checks(residuals: np.ndarray, u: np.ndarray, max_lag: int = 25) -> dict[str, Any]:
+    """Whiteness of the residuals (autocorrelation, lags 1..L) and their independence from the input
+    (cross-correlation with u at lags 0..L, u leading), against the 99 % band 2.58 / sqrt(N): the summary
+    ``fopidlab identify`` reports. Same correlations as :func:`residual_tests`; the verdicts tolerate the
+    lags a white sequence leaves outside the band by chance."""
+    e = np.asarray(residuals, dtype=float)
+    u = np.asarray(u, dtype=float)[-e.size :]
+    L = int(min(max_lag, e.size // 4))
+    band = BOUND_99 / math.sqrt(e.size)
+    r_ee = autocorrelation(e, L)[1:]
+    r_eu = cross_correlation(e, u, L)[L:]  # lags 0..L
+    return {
+        "n": int(e.size),
+        "max_lag": L,
+        "band_99": band,
+        "autocorr_max": float(np.abs(r_ee).max()) if L else 0.0,
+        "autocorr_outside": int(np.sum(np.abs(r_ee) > band)),
+        "crosscorr_max": float(np.abs(r_eu).max()),
+        "crosscorr_outside": int(np.sum(np.abs(r_eu) > band)),
+        # a white sequence leaves ~1 % of the lags outside the 99 % band: allow 5 %, at least one
+        "white": bool(np.sum(np.abs(r_ee) > band) <= max(1, int(0.05 * L))),
+        "independent": bool(np.sum(np.abs(r_eu) > band) <= max(1, int(0.05 * (L + 1)))),
+    }
