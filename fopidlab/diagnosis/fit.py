@@ -333,19 +333,9 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     if chosen is not None and s.max_effects >= 2 and len(chosen.effects) == 1:
         first = next(iter(chosen.effects))
         stage2 = []
-        seen: set[frozenset[str]] = set()
-        prelim: list[tuple[float, dict[str, float], str]] = []
         heads = [c for c in sorted(sig, key=lambda c: c.sse_hold) if c.sse_hold <= 5.0 * chosen.sse_hold]
-        for single in heads[: s.beam]:
-            head = next(iter(single.effects))
-            for name in names:
-                if name == head or frozenset((head, name)) in seen:
-                    continue
-                seen.add(frozenset((head, name)))
-                eff = fitter.fit_one(dict(single.effects), name)
-                prelim.append((float(fitter.evaluate([eff])[0][0]), eff, head))
         # the pairs that fit best are refined jointly (the others keep their one-dimensional fit)
-        prelim.sort(key=lambda t: t[0])
+        prelim = _grow_pairs(fitter, heads[: s.beam], names)
         for rank, (sse_fit, eff, head) in enumerate(prelim):
             # a pair whose one-dimensional fit is not even half-way to a significant reduction is left as is
             if rank < 3 and sse_fit < chosen.sse_fit * (1.0 - 0.5 * s.min_improvement):
@@ -408,6 +398,25 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     )
 
 
+def _grow_pairs(
+    fitter: Fitter, heads: list[Candidate], names: list[str]
+) -> list[tuple[float, dict[str, float], str]]:
+    """Every extension in ``names`` added to each single effect in ``heads`` (each pair once), fitted in one
+    dimension on top of the head's fit: (fit-part SSE, effects, head), best fit first."""
+    prelim: list[tuple[float, dict[str, float], str]] = []
+    seen: set[frozenset[str]] = set()
+    for single in heads:
+        head = next(iter(single.effects))
+        for name in names:
+            if name == head or frozenset((head, name)) in seen:
+                continue
+            seen.add(frozenset((head, name)))
+            eff = fitter.fit_one(dict(single.effects), name)
+            prelim.append((float(fitter.evaluate([eff])[0][0]), eff, head))
+    prelim.sort(key=lambda t: t[0])
+    return prelim
+
+
 def _pairs_without_single(
     fitter: Fitter,
     stage1: list[Candidate],
@@ -421,19 +430,9 @@ def _pairs_without_single(
     Pairs are grown from the ``beam`` singles that improved most, fitted and refined like stage 2, and
     tested against the nominal model with 2 parameters."""
     heads = [c for c in sorted(stage1, key=lambda c: c.sse_hold) if c.rel_improvement > 0][: s.beam]
-    prelim: list[tuple[float, dict[str, float], str]] = []
-    seen: set[frozenset[str]] = set()
-    for single in heads:
-        head = next(iter(single.effects))
-        for name in names:
-            if name == head or frozenset((head, name)) in seen:
-                continue
-            seen.add(frozenset((head, name)))
-            eff = fitter.fit_one(dict(single.effects), name)
-            prelim.append((float(fitter.evaluate([eff])[0][0]), eff, head))
+    prelim = _grow_pairs(fitter, heads, names)
     if not prelim:
         return None
-    prelim.sort(key=lambda t: t[0])
     sse_fit0 = float(fitter.evaluate([{}])[0][0])
     pairs = []
     for rank, (sse_fit, eff, _head) in enumerate(prelim):

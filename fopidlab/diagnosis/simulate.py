@@ -26,7 +26,7 @@ Both kernels live here together so that they can be replaced by the core engine 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numba
@@ -41,6 +41,7 @@ from fopidlab.models.nonlinearities import N_PARAMS, nl_step_scalar
 from fopidlab.models.plants import ArxPlant, Plant, TransferFunctionPlant
 from fopidlab.sim.engine import (
     Loop,
+    Outcome,
     SimulationSettings,
     foh_matrices,
     mode_coefficients,
@@ -484,6 +485,29 @@ def simulate_closed_loop(
     return y, u
 
 
+def simulate_variants(
+    loops: Sequence[Loop], settings: SimulationSettings, *, full: bool = False
+) -> Iterator[tuple[list[int], Outcome]]:
+    """Run ``loops`` through :func:`fopidlab.sim.engine.simulate`, one batched call per plant variant and
+    chain of operator kinds (the operators' parameters and the controller batched): yields (the indices into
+    ``loops`` of a group, its outcome). Why: the engine batches parameter sets of one loop, and a grid of
+    nonlinearity sizes is one loop with many parameter sets."""
+    groups: dict[tuple, list[int]] = {}
+    for i, lp in enumerate(loops):
+        groups.setdefault((plant_key(lp.plant), tuple(nl.code for nl in lp.nonlinearities)), []).append(i)
+    for idx in groups.values():
+        lp = loops[idx[0]]
+        S = len(lp.nonlinearities)
+        nl_params = None
+        if S:
+            nl_params = np.zeros((S, len(idx), N_PARAMS))
+            for j, i in enumerate(idx):
+                for s_, nl in enumerate(loops[i].nonlinearities):
+                    nl_params[s_, j] = nl.params()
+        thetas = np.repeat(lp.controller.theta()[None, :], len(idx), axis=0)
+        yield idx, simulate(lp, thetas, settings, full=full, nl_params=nl_params)
+
+
 class ModelSimulator:
     """Simulates candidate models (effect sets) on one record: predictions of y (and u) at its samples."""
 
@@ -562,20 +586,7 @@ class ModelSimulator:
         P = len(loops)
         y = np.zeros((P, n_after))
         u = np.zeros((P, n_after))
-        groups: dict[tuple, list[int]] = {}
-        for i, lp in enumerate(loops):
-            groups.setdefault((plant_key(lp.plant), tuple(nl.code for nl in lp.nonlinearities)), []).append(i)
-        for idx in groups.values():
-            lp = loops[idx[0]]
-            S = len(lp.nonlinearities)
-            nl_params = None
-            if S:
-                nl_params = np.zeros((S, len(idx), N_PARAMS))
-                for j, i in enumerate(idx):
-                    for s_, nl in enumerate(loops[i].nonlinearities):
-                        nl_params[s_, j] = nl.params()
-            thetas = np.repeat(lp.controller.theta()[None, :], len(idx), axis=0)
-            out = simulate(lp, thetas, settings, full=True, nl_params=nl_params)
+        for idx, out in simulate_variants(loops, settings, full=True):
             tt = d.t[st.index :] - d.t[st.index]
             pos = np.searchsorted(out.t_rec, tt - 1e-6 * h)
             pos = np.clip(pos, 0, out.t_rec.size - 1)

@@ -21,8 +21,7 @@ from fopidlab.diagnosis.extensions import EXTENSIONS, Context, extended_loop
 from fopidlab.diagnosis.report import fmt, pyplot
 from fopidlab.diagnosis.retune import retune_on, spec_of
 from fopidlab.diagnosis.settings import DiagnosisSettings, SpecTarget
-from fopidlab.diagnosis.simulate import plant_key
-from fopidlab.models.nonlinearities import N_PARAMS
+from fopidlab.diagnosis.simulate import simulate_variants
 from fopidlab.models.plants import ArxPlant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.threads import one_blas_thread
@@ -43,20 +42,7 @@ def _spec_eval(
     """Step characteristics of each effect set (one simulation per plant variant, nonlinearities batched)."""
     loops = [extended_loop(nominal, e, gain_in_plant=False)[0] for e in effects]
     out_specs: list[tuple[float, float]] = [(math.nan, math.nan)] * len(loops)
-    groups: dict[tuple, list[int]] = {}
-    for i, lp in enumerate(loops):
-        groups.setdefault((plant_key(lp.plant), tuple(nl.code for nl in lp.nonlinearities)), []).append(i)
-    for idx in groups.values():
-        lp = loops[idx[0]]
-        S = len(lp.nonlinearities)
-        nl_params = None
-        if S:
-            nl_params = np.zeros((S, len(idx), N_PARAMS))
-            for j, i in enumerate(idx):
-                for s_, nl in enumerate(loops[i].nonlinearities):
-                    nl_params[s_, j] = nl.params()
-        thetas = np.repeat(lp.controller.theta()[None, :], len(idx), axis=0)
-        out = simulate(lp, thetas, settings, nl_params=nl_params)
+    for idx, out in simulate_variants(loops, settings):
         for j, i in enumerate(idx):
             out_specs[i] = spec_of(out, j, settings)
     return out_specs
