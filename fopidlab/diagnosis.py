@@ -91,6 +91,7 @@ from fopidlab.models.nonlinearities import (
     Nonlinearity,
     Quantizer,
     Saturation,
+    kernel_for,
     nl_step_scalar,
 )
 from fopidlab.models.plants import ArxPlant, DcMotorPlant, Plant, TransferFunctionPlant
@@ -973,7 +974,9 @@ def _open_loop_kernel(u, codes, prm, Phi, G, C, H, Dint, y_out, v_out):  # pragm
         for k in range(N):
             val = u[k]
             for s in range(S):
-                val, st[s] = nl_step_scalar(codes[p, s], prm[p, s, 0], prm[p, s, 1], val, st[s])
+                val, st[s] = nl_step_scalar(
+                    codes[p, s], prm[p, s, 0], prm[p, s, 1], prm[p, s, 2], prm[p, s, 3], val, st[s]
+                )
             v_out[p, k] = val
         for i in range(n):
             x[i] = 0.0
@@ -1022,7 +1025,7 @@ def simulate_open_loop(loops: Sequence[Loop], u: np.ndarray, dt: float, hold: st
     H = np.zeros((P, 3))
     Dint = np.zeros(P, dtype=np.int64)
     codes = np.zeros((P, S), dtype=np.int64)
-    prm = np.zeros((P, S, 2))
+    prm = np.zeros((P, S, N_PARAMS))
     for p, (lp, (Ph, Gp, Cp, Hp, Dp)) in enumerate(zip(loops, mats, strict=True)):
         m = Ph.shape[0]
         Phi[p, :m, :m] = Ph
@@ -1032,10 +1035,10 @@ def simulate_open_loop(loops: Sequence[Loop], u: np.ndarray, dt: float, hold: st
         Dint[p] = Dp
         for s, nl in enumerate(lp.nonlinearities):
             codes[p, s] = nl.code
-            prm[p, s] = nl.params()[:2]
+            prm[p, s] = nl.params()
     y = np.zeros((P, N))
     v = np.zeros((P, N))
-    _open_loop_kernel(u, codes, prm, Phi, G, C, H, Dint, y, v)
+    kernel_for(_open_loop_kernel, codes)(u, codes, prm, Phi, G, C, H, Dint, y, v)
     return y
 
 
@@ -1128,7 +1131,9 @@ def _closed_loop_kernel(
         uu = d_e * r[0]
         val = uu
         for s in range(S):
-            val, st[s] = nl_step_scalar(codes[p, s], prm[p, s, 0], prm[p, s, 1], val, st[s])
+            val, st[s] = nl_step_scalar(
+                codes[p, s], prm[p, s, 0], prm[p, s, 1], prm[p, s, 2], prm[p, s, 3], val, st[s]
+            )
         v_hist[0] = val
         t_hist[0] = 0.0
         nh = 1
@@ -1187,7 +1192,9 @@ def _closed_loop_kernel(
                         uu += xm[m].real
                     val = uu
                     for s in range(S):
-                        val, st[s] = nl_step_scalar(codes[p, s], prm[p, s, 0], prm[p, s, 1], val, st[s])
+                        val, st[s] = nl_step_scalar(
+                            codes[p, s], prm[p, s, 0], prm[p, s, 1], prm[p, s, 2], prm[p, s, 3], val, st[s]
+                        )
                     v_hist[nh] = val
                     t_hist[nh] = t_new
                     nh += 1
@@ -1295,16 +1302,16 @@ def simulate_closed_loop(
         )
     S = max(1, max(len(lp.nonlinearities) for lp in loops))
     codes = np.zeros((P, S), dtype=np.int64)
-    prm = np.zeros((P, S, 2))
+    prm = np.zeros((P, S, N_PARAMS))
     for p, lp in enumerate(loops):
         for s_, nl in enumerate(lp.nonlinearities):
             codes[p, s_] = nl.code
-            prm[p, s_] = nl.params()[:2]
+            prm[p, s_] = nl.params()
     total = int(np.sum(stage_M * stage_n)) + 2
     y = np.zeros((P, N))
     u = np.zeros((P, N))
     cplx = np.complex128
-    _closed_loop_kernel(
+    kernel_for(_closed_loop_kernel, codes)(
         r,
         int(substeps),
         stage_M,

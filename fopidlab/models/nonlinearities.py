@@ -1,15 +1,45 @@
-"""Plug-in nonlinearities: a numba time-domain operator plus a describing function for each.
+"""Plug-in nonlinearities: one class each, holding its numba time-domain operator and its describing function.
 
-Every nonlinearity has
+The plug-in interface. A nonlinearity is ONE class, decorated with :func:`register_nonlinearity`::
 
-* one time-domain operator, whose single source of truth is the numba scalar step function
-  :func:`nl_step` (``code``, packed parameters ``prm``, input ``u``, memory ``state``) -> ``(v, state)``.
-  The closed-loop population kernels call it directly (it is ``inline="always"``); the Python classes
-  below call it through a numba loop (:meth:`Nonlinearity.apply`), so there is no second implementation;
-* an analytic (textbook) describing function :meth:`Nonlinearity.describing_function`, vectorised over
-  the amplitude ``X`` of the sinusoidal input ``X sin(theta)``;
-* a numeric Fourier fallback :meth:`Nonlinearity.describing_function_numeric` that runs the operator
-  itself and extracts the first harmonic, ``N = (b1 + j a1) / X``.
+    @register_nonlinearity
+    @dataclass(frozen=True)
+    class Coulomb(Nonlinearity):
+        F: float                                   # config keys = the constructor's arguments
+        type_name: ClassVar[str] = "coulomb"       # the config's ``type``
+        param_names: ClassVar[tuple[str, ...]] = ("F",)       # packed as p0 (at most N_PARAMS = 4)
+        param_rules: ClassVar[dict[str, str]] = {"F": "nonneg"}  # "real" | "nonneg" | "pos"
+
+        @staticmethod
+        @numba.njit(inline="always", cache=True)
+        def operator(p0, p1, p2, p3, u, state):   # -> (output v, new state); all floats
+            return p0 * np.sign(u), state
+
+        def _df(self, X):                           # optional: analytic N(X); default: the numeric DF
+            return 4 * self.F / (np.pi * X) + 0j
+
+That is all: config parsing (:func:`nonlinearity_from_dict`, hence ``nonlinearity:`` in every config),
+:meth:`~Nonlinearity.params`, :meth:`~Nonlinearity.initial_state` (0 unless overridden),
+:meth:`~Nonlinearity.to_dict`, :meth:`~Nonlinearity.apply`, the numeric describing function and the
+closed-loop kernels all follow from the class. ``code`` (the kernel's integer tag) is assigned by the
+registry unless the class fixes one (the builtins do, 1..5); ``is_static = False`` marks an operator with
+memory, and a class whose constructor is not its parameter list writes its own ``__init__`` (see
+:class:`Saturation`).
+
+Kernel dispatch. The compiled simulators call :func:`nl_step_scalar` ``(code, p0, p1, p2, p3, u, state)``,
+an explicit, cached, inlined branch per *builtin* class that calls that class's operator. Its fall-through
+returns NaN (the candidate is then flagged as diverged), never a silent identity; code 0 (:data:`NL_NONE`) is
+the explicit "no nonlinearity" used to pad chains. Front ends call :func:`kernel_for` before a kernel: it
+refuses unregistered codes with a clear error and, when a chain uses a plug-in, returns a variant of the
+kernel compiled once per registry version with ``nl_step_scalar`` re-bound to :func:`make_dispatch`'s
+generated dispatcher (builtins + plug-ins). The Python-side :meth:`Nonlinearity.apply` and
+:meth:`Nonlinearity.describing_function_numeric` run the same operator through the same mechanism, so there
+is no second implementation of any operator.
+
+Each builtin has an analytic (textbook) describing function :meth:`Nonlinearity.describing_function`,
+vectorised over the amplitude ``X`` of the sinusoidal input ``X sin(theta)``, and every class has the numeric
+Fourier fallback :meth:`Nonlinearity.describing_function_numeric` (first harmonic of the operator's output,
+``N = (b1 + j a1) / X``).
 
 Parameter packing (``prm`` is float64 of length :data:`N_PARAMS`; unused slots are 0):
 
@@ -22,8 +52,6 @@ dead_zone       3       width (half-width)    k (slope)           unused
 relay           4       M (output level)      hysteresis h        last output (0 = not switched yet)
 quantizer       5       step q                --                  unused
 ==============  ======  ====================  ==================  =======
-
-Code 0 (:data:`NL_NONE`) and any other unknown code pass the input through unchanged.
 
 Conventions (they matter when comparing with other tools):
 
@@ -51,13 +79,17 @@ References: Gelb & Vander Velde, *Multiple-Input Describing Functions and Nonlin
 
 from __future__ import annotations
 
+import inspect
 import math
-from abc import ABC, abstractmethod
+import types
+from abc import ABC
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
 
 import numba
 import numpy as np
+from numba.core.registry import CPUDispatcher
 
 __all__ = [
     "NL_NONE",
@@ -67,7 +99,9 @@ __all__ = [
     "NL_RELAY",
     "NL_QUANTIZER",
     "N_PARAMS",
+    "BUILTIN_CODES",
     "nl_step",
+    "nl_step_scalar",
     "Nonlinearity",
     "Backlash",
     "Saturation",
@@ -75,88 +109,23 @@ __all__ = [
     "Relay",
     "Quantizer",
     "REGISTRY",
+    "register_nonlinearity",
+    "unregister_nonlinearity",
+    "registry_version",
+    "check_codes",
+    "make_dispatch",
+    "rebind_globals",
+    "kernel_for",
     "nonlinearity_from_dict",
 ]
 
 NL_NONE = 0
 NL_BACKLASH, NL_SATURATION, NL_DEAD_ZONE, NL_RELAY, NL_QUANTIZER = 1, 2, 3, 4, 5
 N_PARAMS = 4
+#: codes the registry hands out to plug-ins that do not fix their own (the builtins keep 1..15 free)
+PLUGIN_CODE_START = 16
 
-
-# --------------------------------------------------------------------------------------------------------
-# numba kernels: the single source of truth of every time-domain operator
-# --------------------------------------------------------------------------------------------------------
-@numba.njit(inline="always", cache=True, fastmath=False)
-def nl_step_scalar(code: int, p0: float, p1: float, u: float, state: float) -> tuple[float, float]:
-    """One sample of the nonlinearity ``code`` with its first two packed parameters ``p0``, ``p1``.
-
-    Input ``u`` and memory ``state`` (one float; returned unchanged by the memoryless kinds) ->
-    ``(output v, new state)``. The selected branch is branchless (min/max/select) where cheap, and the
-    parameters arrive as scalars so that the simulator's per-candidate loop vectorizes.
-    Unknown codes (including :data:`NL_NONE`) pass ``u`` through.
-    """
-    if code == NL_BACKLASH:
-        z = min(max(state, u - p0), u + p0)
-        return p1 * z, z
-    elif code == NL_SATURATION:
-        return min(max(u, p0), p1), state
-    elif code == NL_DEAD_ZONE:
-        return p1 * (u - min(max(u, -p0), p0)), state
-    elif code == NL_RELAY:
-        v = p0 if u > p1 else (-p0 if u < -p1 else state)
-        return v, v
-    elif code == NL_QUANTIZER:
-        return p0 * np.floor(u / p0 + 0.5), state
-    return u, state
-
-
-@numba.njit(inline="always", cache=True, fastmath=False)
-def nl_step(code: int, prm: np.ndarray, u: float, state: float) -> tuple[float, float]:
-    """:func:`nl_step_scalar` with the packed parameter array ``prm`` (length :data:`N_PARAMS`)."""
-    return nl_step_scalar(code, prm[0], prm[1], u, state)
-
-
-@numba.njit(cache=True, fastmath=False)
-def _apply_kernel(code, prm, u, state):
-    out = np.empty(u.shape[0])
-    s = state
-    for i in range(u.shape[0]):
-        v, s = nl_step(code, prm, u[i], s)
-        out[i] = v
-    return out, s
-
-
-@numba.njit(cache=True, fastmath=False)
-def _df_numeric_kernel(code, prm, amplitudes, n_samples, state0):
-    """First harmonic of the operator's response to X sin(theta), for every X.
-
-    One warm-up period (memory settles onto the periodic orbit) then one period of n_samples points
-    theta_j = 2 pi j / n (rectangle rule, exact for trigonometric polynomials of degree < n - 1).
-    """
-    nx = amplitudes.shape[0]
-    out = np.empty(nx, dtype=np.complex128)
-    dtheta = 2.0 * np.pi / n_samples
-    sin_t = np.empty(n_samples)
-    cos_t = np.empty(n_samples)
-    for j in range(n_samples):
-        sin_t[j] = np.sin(j * dtheta)
-        cos_t[j] = np.cos(j * dtheta)
-    for i in range(nx):
-        x = amplitudes[i]
-        s = state0
-        for j in range(n_samples):  # warm-up period
-            _, s = nl_step(code, prm, x * sin_t[j], s)
-        b1 = 0.0
-        a1 = 0.0
-        for j in range(n_samples):
-            v, s = nl_step(code, prm, x * sin_t[j], s)
-            b1 += v * sin_t[j]
-            a1 += v * cos_t[j]
-        b1 *= 2.0 / n_samples
-        a1 *= 2.0 / n_samples
-        out[i] = complex(b1, a1) / x
-    return out
-
+_NL_OPTIONS = {"inline": "always", "cache": True, "fastmath": False}
 
 # --------------------------------------------------------------------------------------------------------
 # validation helpers
@@ -187,6 +156,10 @@ def _pos(name: str, value: Any) -> float:
     return v
 
 
+#: the parameter rules a class may declare in ``param_rules``
+RULES: dict[str, Callable[[str, Any], float]] = {"real": _real, "nonneg": _nonneg, "pos": _pos}
+
+
 def _amplitudes(X) -> tuple[np.ndarray, bool]:
     arr = np.asarray(X, dtype=float)
     if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
@@ -201,21 +174,105 @@ def _asin_term(r: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------------------------
+# the registry
+# --------------------------------------------------------------------------------------------------------
+REGISTRY: dict[str, type[Nonlinearity]] = {}
+_BY_CODE: dict[int, type[Nonlinearity]] = {}
+_version = 0
+
+
+def registry_version() -> int:
+    """Incremented by every (un)registration: compiled plug-in dispatchers are cached per version."""
+    return _version
+
+
+def register_nonlinearity(cls: type[Nonlinearity]) -> type[Nonlinearity]:
+    """Class decorator: add ``cls`` to :data:`REGISTRY` (config ``type``) and to the kernels' codes.
+
+    Checks the interface (``type_name``, at most :data:`N_PARAMS` ``param_names``, a numba ``operator``)
+    and assigns ``cls.code`` from :data:`PLUGIN_CODE_START` on when the class does not fix one.
+    """
+    global _version
+    name = getattr(cls, "type_name", None)
+    if not isinstance(name, str) or not name:
+        raise TypeError(f"{cls.__name__}: a nonlinearity needs a type_name (its config 'type')")
+    if name in REGISTRY and REGISTRY[name] is not cls:
+        raise ValueError(f"nonlinearity type {name!r} is already registered by {REGISTRY[name].__name__}")
+    names = tuple(cls.param_names)
+    if len(names) > N_PARAMS:
+        raise TypeError(f"{cls.__name__}: at most {N_PARAMS} param_names, got {names}")
+    if not isinstance(inspect.getattr_static(cls, "operator", None), staticmethod) or not isinstance(
+        cls.operator, CPUDispatcher
+    ):
+        raise TypeError(f"{cls.__name__}.operator must be a @staticmethod @numba.njit function")
+    if "code" in cls.__dict__:
+        code = int(cls.code)
+        if code == NL_NONE or (code in _BY_CODE and _BY_CODE[code] is not cls):
+            raise ValueError(f"{cls.__name__}: nonlinearity code {code} is reserved or taken")
+    else:
+        code = max(PLUGIN_CODE_START - 1, *_BY_CODE) + 1
+        cls.code = code
+    REGISTRY[name] = cls
+    _BY_CODE[code] = cls
+    _version += 1
+    return cls
+
+
+def unregister_nonlinearity(cls: type[Nonlinearity]) -> None:
+    """Remove a plug-in (tests register throw-away classes); builtins cannot be removed."""
+    global _version
+    if cls.code in BUILTIN_CODES:
+        raise ValueError(f"{cls.__name__} is a builtin nonlinearity")
+    if REGISTRY.get(cls.type_name) is cls:
+        del REGISTRY[cls.type_name]
+        del _BY_CODE[cls.code]
+        _version += 1
+
+
+def check_codes(codes: Iterable[int]) -> list[int]:
+    """The codes as ints, after refusing any that no registered class (or :data:`NL_NONE`) owns."""
+    out = [int(c) for c in np.asarray(list(codes), dtype=np.int64).ravel()]
+    for c in out:
+        if c != NL_NONE and c not in _BY_CODE:
+            raise ValueError(
+                f"nonlinearity code {c} is not registered (known: {sorted(_BY_CODE)}); decorate its class "
+                "with @register_nonlinearity"
+            )
+    return out
+
+
+# --------------------------------------------------------------------------------------------------------
 # Python-side interface
 # --------------------------------------------------------------------------------------------------------
 class Nonlinearity(ABC):
-    """One plug-in nonlinearity: time-domain operator (via :func:`nl_step`) and describing function."""
+    """One plug-in nonlinearity: its operator (a numba njit ``operator``) and its describing function.
+
+    Subclasses are frozen dataclasses whose constructor arguments are the config keys; see the module
+    docstring for what a class must define.
+    """
 
     type_name: ClassVar[str]
     code: ClassVar[int]
+    #: the parameters packed into p0..p3 of :attr:`operator`, in that order
+    param_names: ClassVar[tuple[str, ...]] = ()
+    #: validation rule of each parameter (a key of :data:`RULES`), applied by ``__post_init__``
+    param_rules: ClassVar[dict[str, str]] = {}
+    #: ``op(p0, p1, p2, p3, u, state) -> (v, state)``, a ``@staticmethod @numba.njit`` function
+    operator: ClassVar[Any]
     is_static: ClassVar[bool] = True  # memoryless (state unused)
 
-    @abstractmethod
+    def __post_init__(self) -> None:
+        for name, rule in self.param_rules.items():
+            object.__setattr__(self, name, RULES[rule](name, getattr(self, name)))
+
     def params(self) -> np.ndarray:
-        """Packed float64 parameters of length :data:`N_PARAMS` for :func:`nl_step`."""
+        """Packed float64 parameters of length :data:`N_PARAMS` for :attr:`operator` (unused slots 0)."""
+        out = np.zeros(N_PARAMS)
+        out[: len(self.param_names)] = [float(getattr(self, n)) for n in self.param_names]
+        return out
 
     def initial_state(self) -> float:
-        """Memory at rest (0 for every kind: backlash at the centre, relay not yet switched)."""
+        """Memory at rest (0 for every builtin: backlash at the centre, relay not yet switched)."""
         return 0.0
 
     @property
@@ -230,19 +287,21 @@ class Nonlinearity(ABC):
         """
         arr = np.asarray(u, dtype=np.float64)
         s0 = self.initial_state() if state is None else float(state)
-        out, s = _apply_kernel(self.code, self.params(), np.ascontiguousarray(arr.ravel()), s0)
+        kernel = kernel_for(_apply_kernel, [self.code])
+        out, s = kernel(self.code, self.params(), np.ascontiguousarray(arr.ravel()), s0)
         out = out.reshape(arr.shape)
         return (out, float(s)) if return_state else out
 
     def __call__(self, u, state: float | None = None):
         return self.apply(u, state)
 
-    @abstractmethod
     def _df(self, X: np.ndarray) -> np.ndarray:
-        """Analytic DF on a float array of amplitudes > 0."""
+        """Analytic DF on a float array of amplitudes > 0; without one, the numeric fallback."""
+        return self.describing_function_numeric(X)
 
     def describing_function(self, X):
-        """Analytic describing function N(X) (complex), vectorised over amplitudes ``X > 0``.
+        """Describing function N(X) (complex), vectorised over amplitudes ``X > 0``: analytic where the
+        class knows it, else :meth:`describing_function_numeric`.
 
         A scalar ``X`` gives a numpy complex scalar, an array gives a complex array of the same shape.
         """
@@ -253,8 +312,8 @@ class Nonlinearity(ABC):
     def describing_function_numeric(self, X, n_samples: int = 4096):
         """Numeric DF: first harmonic of the operator's response to ``X sin(theta)``.
 
-        The operator (i.e. :func:`nl_step`) starts from :meth:`initial_state`, runs one warm-up period so
-        that any memory settles, then one period of ``n_samples`` points gives
+        The operator starts from :meth:`initial_state`, runs one warm-up period so that any memory
+        settles, then one period of ``n_samples`` points gives
         ``b1 = (1/pi) int v sin``, ``a1 = (1/pi) int v cos`` and ``N = (b1 + j a1) / X``. A DC bias of the
         output (asymmetric nonlinearities) is ignored. Discontinuous operators (relay, quantizer) carry
         an O(1/n_samples) quadrature error.
@@ -263,7 +322,8 @@ class Nonlinearity(ABC):
             raise ValueError(f"n_samples must be an integer >= 8, got {n_samples!r}")
         arr, scalar = _amplitudes(X)
         flat = np.ascontiguousarray(np.atleast_1d(arr).ravel())
-        out = _df_numeric_kernel(self.code, self.params(), flat, int(n_samples), self.initial_state())
+        kernel = kernel_for(_df_numeric_kernel, [self.code])
+        out = kernel(self.code, self.params(), flat, int(n_samples), self.initial_state())
         out = out.reshape(arr.shape)
         return out[()] if scalar else out
 
@@ -276,6 +336,7 @@ class Nonlinearity(ABC):
         return d
 
 
+@register_nonlinearity
 @dataclass(frozen=True)
 class Backlash(Nonlinearity):
     """Backlash / gear play (play operator), Dakua & Pati (2024) sec. 2.5.
@@ -289,14 +350,15 @@ class Backlash(Nonlinearity):
 
     type_name: ClassVar[str] = "backlash"
     code: ClassVar[int] = NL_BACKLASH
+    param_names: ClassVar[tuple[str, ...]] = ("H", "k")
+    param_rules: ClassVar[dict[str, str]] = {"H": "nonneg", "k": "pos"}
     is_static: ClassVar[bool] = False
 
-    def __post_init__(self):
-        object.__setattr__(self, "H", _nonneg("H", self.H))
-        object.__setattr__(self, "k", _pos("k", self.k))
-
-    def params(self) -> np.ndarray:
-        return np.array([self.H, self.k, 0.0, 0.0])
+    @staticmethod
+    @numba.njit(**_NL_OPTIONS)
+    def operator(p0, p1, p2, p3, u, state):
+        z = min(max(state, u - p0), u + p0)
+        return p1 * z, z
 
     def _df(self, X):
         # eq. 17: N = (k/pi) [(pi/2 + b + 0.5 sin 2b) - j cos^2 b], b = asin(1 - 2H/X), N = 0 for X < H.
@@ -308,6 +370,7 @@ class Backlash(Nonlinearity):
         return out
 
 
+@register_nonlinearity
 @dataclass(frozen=True, init=False)
 class Saturation(Nonlinearity):
     """Saturation ``clip(u, lower, upper)`` (slope 1).
@@ -321,6 +384,12 @@ class Saturation(Nonlinearity):
 
     type_name: ClassVar[str] = "saturation"
     code: ClassVar[int] = NL_SATURATION
+    param_names: ClassVar[tuple[str, ...]] = ("lower", "upper")
+
+    @staticmethod
+    @numba.njit(**_NL_OPTIONS)
+    def operator(p0, p1, p2, p3, u, state):
+        return min(max(u, p0), p1), state
 
     def __init__(self, lower: float | None = None, upper: float | None = None, limit: float | None = None):
         if limit is not None:
@@ -349,9 +418,6 @@ class Saturation(Nonlinearity):
     def is_odd_static(self) -> bool:
         return self.is_symmetric
 
-    def params(self) -> np.ndarray:
-        return np.array([self.lower, self.upper, 0.0, 0.0])
-
     def _df(self, X):
         if not self.is_symmetric:
             raise NotImplementedError(
@@ -367,6 +433,7 @@ class Saturation(Nonlinearity):
         return {"type": self.type_name, "lower": self.lower, "upper": self.upper}
 
 
+@register_nonlinearity
 @dataclass(frozen=True)
 class DeadZone(Nonlinearity):
     """Dead zone of half-width ``width`` >= 0 and slope ``k`` > 0: ``k (u - clip(u, -width, width))``."""
@@ -376,19 +443,20 @@ class DeadZone(Nonlinearity):
 
     type_name: ClassVar[str] = "dead_zone"
     code: ClassVar[int] = NL_DEAD_ZONE
+    param_names: ClassVar[tuple[str, ...]] = ("width", "k")
+    param_rules: ClassVar[dict[str, str]] = {"width": "nonneg", "k": "pos"}
 
-    def __post_init__(self):
-        object.__setattr__(self, "width", _nonneg("width", self.width))
-        object.__setattr__(self, "k", _pos("k", self.k))
-
-    def params(self) -> np.ndarray:
-        return np.array([self.width, self.k, 0.0, 0.0])
+    @staticmethod
+    @numba.njit(**_NL_OPTIONS)
+    def operator(p0, p1, p2, p3, u, state):
+        return p1 * (u - min(max(u, -p0), p0)), state
 
     def _df(self, X):
         # Gelb & Vander Velde (1968): N = k (1 - f(d/X)) for X > d, 0 otherwise
         return (self.k * (1.0 - _asin_term(self.width / X))).astype(np.complex128)
 
 
+@register_nonlinearity
 @dataclass(frozen=True)
 class Relay(Nonlinearity):
     """Relay with hysteresis: ``+M`` once ``u > h``, ``-M`` once ``u < -h``, else holds (state).
@@ -402,14 +470,15 @@ class Relay(Nonlinearity):
 
     type_name: ClassVar[str] = "relay"
     code: ClassVar[int] = NL_RELAY
+    param_names: ClassVar[tuple[str, ...]] = ("M", "hysteresis")
+    param_rules: ClassVar[dict[str, str]] = {"M": "pos", "hysteresis": "nonneg"}
     is_static: ClassVar[bool] = False
 
-    def __post_init__(self):
-        object.__setattr__(self, "M", _pos("M", self.M))
-        object.__setattr__(self, "hysteresis", _nonneg("hysteresis", self.hysteresis))
-
-    def params(self) -> np.ndarray:
-        return np.array([self.M, self.hysteresis, 0.0, 0.0])
+    @staticmethod
+    @numba.njit(**_NL_OPTIONS)
+    def operator(p0, p1, p2, p3, u, state):
+        v = p0 if u > p1 else (-p0 if u < -p1 else state)
+        return v, v
 
     def _df(self, X):
         # Atherton (1975) / Slotine & Li (1991): N = (4M/(pi X)) (sqrt(1 - (h/X)^2) - j h/X) for X > h;
@@ -422,6 +491,7 @@ class Relay(Nonlinearity):
         return out
 
 
+@register_nonlinearity
 @dataclass(frozen=True)
 class Quantizer(Nonlinearity):
     """Midtread quantizer ``q floor(u / q + 0.5)`` with step ``q`` > 0 (half steps round up)."""
@@ -430,16 +500,17 @@ class Quantizer(Nonlinearity):
 
     type_name: ClassVar[str] = "quantizer"
     code: ClassVar[int] = NL_QUANTIZER
+    param_names: ClassVar[tuple[str, ...]] = ("step",)
+    param_rules: ClassVar[dict[str, str]] = {"step": "pos"}
 
-    def __post_init__(self):
-        object.__setattr__(self, "step", _pos("step", self.step))
+    @staticmethod
+    @numba.njit(**_NL_OPTIONS)
+    def operator(p0, p1, p2, p3, u, state):
+        return p0 * np.floor(u / p0 + 0.5), state
 
     @property
     def is_odd_static(self) -> bool:
         return True  # odd up to the half-step tie points (measure zero)
-
-    def params(self) -> np.ndarray:
-        return np.array([self.step, 0.0, 0.0, 0.0])
 
     def _df(self, X):
         # Sum of ideal relays with dead zone (Gelb & Vander Velde 1968): thresholds d_i = (2i-1) q/2 < X,
@@ -457,28 +528,185 @@ class Quantizer(Nonlinearity):
         return out
 
 
-REGISTRY: dict[str, type[Nonlinearity]] = {
-    "backlash": Backlash,
-    "saturation": Saturation,
-    "dead_zone": DeadZone,
-    "relay": Relay,
-    "quantizer": Quantizer,
-}
+#: the codes :func:`nl_step_scalar` dispatches explicitly (the classes registered with this module)
+BUILTIN_CODES = frozenset(_BY_CODE)
 
-# keys accepted by nonlinearity_from_dict, and which are required (saturation is checked by its __init__)
-_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "backlash": (("H", "k"), ("H",)),
-    "saturation": (("lower", "upper", "limit"), ()),
-    "dead_zone": (("width", "k"), ("width",)),
-    "relay": (("M", "hysteresis"), ("M",)),
-    "quantizer": (("step",), ("step",)),
-}
+# --------------------------------------------------------------------------------------------------------
+# numba kernels: the builtin dispatcher, the generated one for plug-ins, and the Python side's loops
+# --------------------------------------------------------------------------------------------------------
+_backlash_op = Backlash.operator
+_saturation_op = Saturation.operator
+_dead_zone_op = DeadZone.operator
+_relay_op = Relay.operator
+_quantizer_op = Quantizer.operator
+
+
+@numba.njit(**_NL_OPTIONS)
+def nl_step_scalar(
+    code: int, p0: float, p1: float, p2: float, p3: float, u: float, state: float
+) -> tuple[float, float]:
+    """One sample of the builtin nonlinearity ``code`` with its packed parameters ``p0 .. p3``.
+
+    Input ``u`` and memory ``state`` (one float; returned unchanged by the memoryless kinds) ->
+    ``(output v, new state)``. Each branch calls its class's ``operator`` (inlined); the parameters arrive
+    as scalars so that the simulator's per-candidate loop vectorizes. :data:`NL_NONE` passes ``u`` through;
+    any other code is not a builtin and gives NaN (a plug-in's code reaches a kernel only through
+    :func:`kernel_for`, which re-binds this name to the generated dispatcher).
+    """
+    if code == NL_BACKLASH:
+        return _backlash_op(p0, p1, p2, p3, u, state)
+    elif code == NL_SATURATION:
+        return _saturation_op(p0, p1, p2, p3, u, state)
+    elif code == NL_DEAD_ZONE:
+        return _dead_zone_op(p0, p1, p2, p3, u, state)
+    elif code == NL_RELAY:
+        return _relay_op(p0, p1, p2, p3, u, state)
+    elif code == NL_QUANTIZER:
+        return _quantizer_op(p0, p1, p2, p3, u, state)
+    elif code == NL_NONE:
+        return u, state
+    return np.nan, state
+
+
+@numba.njit(**_NL_OPTIONS)
+def nl_step(code: int, prm: np.ndarray, u: float, state: float) -> tuple[float, float]:
+    """:func:`nl_step_scalar` with the packed parameter array ``prm`` (length :data:`N_PARAMS`)."""
+    return nl_step_scalar(code, prm[0], prm[1], prm[2], prm[3], u, state)
+
+
+def make_dispatch(classes: Iterable[type[Nonlinearity]]) -> CPUDispatcher:
+    """An njit ``(code, p0, p1, p2, p3, u, state) -> (v, state)`` over the builtins plus ``classes``.
+
+    Generated source (one ``if code == c`` branch per class, calling its operator; NaN fall-through, like
+    :func:`nl_step_scalar`), compiled per process: a generated function has no file for numba's cache.
+    """
+    by_code = {c: _BY_CODE[c] for c in sorted(BUILTIN_CODES)}
+    for cls in classes:
+        by_code[int(cls.code)] = cls
+    lines = [
+        "def dispatch(code, p0, p1, p2, p3, u, state):",
+        f"    if code == {NL_NONE}:",
+        "        return u, state",
+    ]
+    namespace: dict[str, Any] = {"nan": np.nan}
+    for code, cls in by_code.items():
+        namespace[f"op_{code}"] = cls.operator
+        lines += [f"    elif code == {code}:", f"        return op_{code}(p0, p1, p2, p3, u, state)"]
+    lines.append("    return nan, state")
+    exec(compile("\n".join(lines), f"<nonlinearity dispatch {sorted(by_code)}>", "exec"), namespace)
+    return numba.njit(inline="always", fastmath=False)(namespace["dispatch"])
+
+
+def rebind_globals(kernel: CPUDispatcher, names: dict[str, Any]) -> CPUDispatcher:
+    """A fresh (uncached) njit of ``kernel``'s Python function with some of its globals replaced.
+
+    Numba resolves a global call at compile time, so this is how a compiled kernel is pointed at another
+    dispatcher without a second copy of its source. Not cached on disk: the cache entry is keyed by the
+    function's name and file, which the original already owns.
+    """
+    py = kernel.py_func
+    fn = types.FunctionType(
+        py.__code__, {**py.__globals__, **names}, py.__name__, py.__defaults__, py.__closure__
+    )
+    fn.__qualname__ = py.__qualname__
+    fn.__module__ = py.__module__
+    return numba.njit(**kernel.targetoptions)(fn)
+
+
+_DISPATCH: dict[int, CPUDispatcher] = {}
+_VARIANTS: dict[tuple[int, int], CPUDispatcher] = {}
+
+
+def registry_dispatch() -> CPUDispatcher:
+    """:func:`make_dispatch` of every registered class, compiled once per registry version."""
+    if _version not in _DISPATCH:
+        _DISPATCH.clear()
+        _DISPATCH[_version] = make_dispatch(_BY_CODE.values())
+    return _DISPATCH[_version]
+
+
+def kernel_for(
+    kernel: CPUDispatcher,
+    codes: Iterable[int],
+    extra: Callable[[CPUDispatcher], dict[str, Any]] | None = None,
+) -> CPUDispatcher:
+    """The kernel to run for a chain of nonlinearity ``codes``: ``kernel`` itself (cached, builtin dispatch)
+    when every code is a builtin, else its variant with ``nl_step_scalar`` re-bound to
+    :func:`registry_dispatch` (plus the globals ``extra(dispatch)`` returns, for helper functions that call
+    ``nl_step_scalar`` themselves), compiled once per registry version. Unregistered codes raise
+    ``ValueError`` before any kernel runs.
+    """
+    used = set(check_codes(codes))
+    if used <= BUILTIN_CODES | {NL_NONE}:
+        return kernel
+    key = (id(kernel), _version)
+    if key not in _VARIANTS:
+        disp = registry_dispatch()
+        _VARIANTS[key] = rebind_globals(kernel, {"nl_step_scalar": disp, **(extra(disp) if extra else {})})
+    return _VARIANTS[key]
+
+
+@numba.njit(cache=True, fastmath=False)
+def _apply_kernel(code, prm, u, state):
+    out = np.empty(u.shape[0])
+    s = state
+    p0, p1, p2, p3 = prm[0], prm[1], prm[2], prm[3]
+    for i in range(u.shape[0]):
+        v, s = nl_step_scalar(code, p0, p1, p2, p3, u[i], s)
+        out[i] = v
+    return out, s
+
+
+@numba.njit(cache=True, fastmath=False)
+def _df_numeric_kernel(code, prm, amplitudes, n_samples, state0):
+    """First harmonic of the operator's response to X sin(theta), for every X.
+
+    One warm-up period (memory settles onto the periodic orbit) then one period of n_samples points
+    theta_j = 2 pi j / n (rectangle rule, exact for trigonometric polynomials of degree < n - 1).
+    """
+    nx = amplitudes.shape[0]
+    out = np.empty(nx, dtype=np.complex128)
+    dtheta = 2.0 * np.pi / n_samples
+    sin_t = np.empty(n_samples)
+    cos_t = np.empty(n_samples)
+    p0, p1, p2, p3 = prm[0], prm[1], prm[2], prm[3]
+    for j in range(n_samples):
+        sin_t[j] = np.sin(j * dtheta)
+        cos_t[j] = np.cos(j * dtheta)
+    for i in range(nx):
+        x = amplitudes[i]
+        s = state0
+        for j in range(n_samples):  # warm-up period
+            _, s = nl_step_scalar(code, p0, p1, p2, p3, x * sin_t[j], s)
+        b1 = 0.0
+        a1 = 0.0
+        for j in range(n_samples):
+            v, s = nl_step_scalar(code, p0, p1, p2, p3, x * sin_t[j], s)
+            b1 += v * sin_t[j]
+            a1 += v * cos_t[j]
+        b1 *= 2.0 / n_samples
+        a1 *= 2.0 / n_samples
+        out[i] = complex(b1, a1) / x
+    return out
+
+
+# --------------------------------------------------------------------------------------------------------
+# config
+# --------------------------------------------------------------------------------------------------------
+def _config_keys(cls: type[Nonlinearity]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(allowed, required) config keys of a class: its constructor's arguments, required = no default."""
+    sig = inspect.signature(cls.__init__)
+    ps = [p for name, p in sig.parameters.items() if name != "self"]
+    allowed = tuple(p.name for p in ps)
+    required = tuple(p.name for p in ps if p.default is inspect.Parameter.empty)
+    return allowed, required
 
 
 def nonlinearity_from_dict(d: dict) -> Nonlinearity:
-    """Build a nonlinearity from ``{"type": "backlash", "H": 0.05, "k": 1}``-style mappings.
+    """Build a registered nonlinearity from ``{"type": "backlash", "H": 0.05, "k": 1}``-style mappings.
 
-    Unknown type, unknown key, missing key or wrongly typed value -> ``ValueError`` naming the field.
+    The keys are the class's constructor arguments. Unknown type, unknown key, missing key or wrongly typed
+    value -> ``ValueError`` naming the field.
     """
     if not isinstance(d, dict):
         raise ValueError(f"{_PREFIX} must be a mapping with a 'type' key, got {d!r}")
@@ -487,7 +715,7 @@ def nonlinearity_from_dict(d: dict) -> Nonlinearity:
     t = d["type"]
     if not isinstance(t, str) or t not in REGISTRY:
         raise ValueError(f"{_PREFIX}.type must be one of {sorted(REGISTRY)}, got {t!r}")
-    allowed, required = _KEYS[t]
+    allowed, required = _config_keys(REGISTRY[t])
     kwargs = {k: v for k, v in d.items() if k != "type"}
     for key in kwargs:
         if key not in allowed:

@@ -49,7 +49,9 @@ from fopidlab.models.nonlinearities import (
     NL_RELAY,
     NL_SATURATION,
     Nonlinearity,
+    kernel_for,
     nl_step_scalar,
+    rebind_globals,
 )
 from fopidlab.models.plants import Plant
 
@@ -173,25 +175,39 @@ def mode_coefficients(modes: ModeSet, h: float) -> tuple[np.ndarray, ...]:
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
-def _nl_stage(code, p0, p1, v, state, nb):
-    """Apply one nonlinearity to a block in place. The dispatch on ``code`` is hoisted out of the loop and
-    each loop calls the single operator definition with a literal code, so every loop is branch-free and
-    vectorizes."""
+def _nl_stage(code, prm, v, state, nb):
+    """Apply one nonlinearity (parameters ``prm``, shape (N_PARAMS, nb)) to a block in place. The dispatch on
+    a builtin ``code`` is hoisted out of the loop and each loop calls the single operator definition with a
+    literal code, so every loop is branch-free and vectorizes; any other code goes through the per-sample
+    dispatch (NaN for an unknown code, the plug-in's operator in :func:`kernel_for_codes`'s variant)."""
     if code == NL_BACKLASH:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_BACKLASH, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_BACKLASH, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
     elif code == NL_SATURATION:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_SATURATION, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_SATURATION, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
     elif code == NL_DEAD_ZONE:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_DEAD_ZONE, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_DEAD_ZONE, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
     elif code == NL_RELAY:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_RELAY, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_RELAY, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
     elif code == NL_QUANTIZER:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_QUANTIZER, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_QUANTIZER, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
+    else:
+        for j in range(nb):
+            v[j], state[j] = nl_step_scalar(code, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j])
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -257,7 +273,9 @@ def _kernel(
             uu = drb[j] * r - dyb[j] * yy
             u[j] = uu
             for s in range(S):
-                uu, st = nl_step_scalar(codes[s], prm_b[s, 0, j], prm_b[s, 1, j], uu, nls[s, j])
+                uu, st = nl_step_scalar(
+                    codes[s], prm_b[s, 0, j], prm_b[s, 1, j], prm_b[s, 2, j], prm_b[s, 3, j], uu, nls[s, j]
+                )
                 nls[s, j] = st
             v[j] = uu
             ring[0, j] = uu
@@ -387,7 +405,7 @@ def _kernel(
                 for j in range(nb):
                     v[j] = u[j]
                 for s in range(S):
-                    _nl_stage(codes[s], prm_b[s, 0], prm_b[s, 1], v, nls[s], nb)
+                    _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
                 kidx += 1
                 slot = kidx % R
                 for j in range(nb):
@@ -436,6 +454,15 @@ def _kernel(
                 out_acc[a, b0 + j] = acc[a, j]
             out_yfin[b0 + j] = y[j]
             out_status[b0 + j] = 0 if alive[j] else 1
+
+
+def kernel_for_codes(codes: np.ndarray):
+    """The kernel for a nonlinearity chain: the cached :func:`_kernel` when every code is a builtin, else its
+    variant (compiled once per registry version) whose ``nl_step_scalar`` and ``_nl_stage`` dispatch the
+    registered plug-ins too. Unregistered codes raise ``ValueError`` here, before any kernel runs."""
+    return kernel_for(
+        _kernel, codes, lambda disp: {"_nl_stage": rebind_globals(_nl_stage, {"nl_step_scalar": disp})}
+    )
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -650,7 +677,7 @@ def _simulate_group(
     def c(x) -> np.ndarray:
         return np.ascontiguousarray(np.asarray(x), dtype=float)
 
-    _kernel(
+    kernel_for_codes(codes)(
         block, float(s.r), float(s.dt),
         np.array([m for m, _ in stages], dtype=np.int64), np.array([k for _, k in stages], dtype=np.int64),
         c(Phi_s), c(G0_s), c(G1_s), c(C.ravel()), Dp, c(xp0), c(real_s), c(cplx_s),

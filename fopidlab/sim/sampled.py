@@ -40,7 +40,7 @@ import numpy as np
 import scipy.linalg
 
 from fopidlab.errors import ConfigError
-from fopidlab.models.nonlinearities import N_PARAMS, nl_step_scalar
+from fopidlab.models.nonlinearities import N_PARAMS, kernel_for, nl_step_scalar
 from fopidlab.sim.engine import STATUS_DIVERGED, Loop, Outcome, SimulationSettings
 
 __all__ = ["simulate_sampled", "zoh_matrices", "record_stride"]
@@ -125,7 +125,10 @@ def _kernel(
                 for j in range(nb):
                     vv = u[j]
                     for s in range(S):
-                        vv, st = nl_step_scalar(codes[s], prm[s, 0, b0 + j], prm[s, 1, b0 + j], vv, nls[s, j])
+                        c = b0 + j
+                        vv, st = nl_step_scalar(
+                            codes[s], prm[s, 0, c], prm[s, 1, c], prm[s, 2, c], prm[s, 3, c], vv, nls[s, j]
+                        )
                         nls[s, j] = st
                     v[j] = vv
             slot = k % R
@@ -270,7 +273,7 @@ def simulate_sampled(
     def c(x) -> np.ndarray:
         return np.ascontiguousarray(np.asarray(x), dtype=float)
 
-    _kernel(
+    kernel_for(_kernel, codes)(
         block, float(s.r), float(s.initial_output), n_total, n_sub, c(Phi), c(Ga), c(Gb), c(C.ravel()), Dp,
         Di, bool(split), c(w_pad), scale, float(ctrl.adc_step or 0.0),
         -np.inf if ctrl.u_min is None else float(ctrl.u_min),
