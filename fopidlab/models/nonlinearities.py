@@ -31,7 +31,7 @@ an explicit, cached, inlined branch per *builtin* class that calls that class's 
 returns NaN (the candidate is then flagged as diverged), never a silent identity; code 0 (:data:`NL_NONE`) is
 the explicit "no nonlinearity" used to pad chains. Front ends call :func:`kernel_for` before a kernel: it
 refuses unregistered codes with a clear error and, when a chain uses a plug-in, returns a variant of the
-kernel compiled once per registry version with ``nl_step_scalar`` re-bound to :func:`make_dispatch`'s
+kernel compiled once per registry state with ``nl_step_scalar`` re-bound to :func:`make_dispatch`'s
 generated dispatcher (builtins + plug-ins). The Python-side :meth:`Nonlinearity.apply` and
 :meth:`Nonlinearity.describing_function_numeric` run the same operator through the same mechanism, so there
 is no second implementation of any operator.
@@ -111,7 +111,6 @@ __all__ = [
     "REGISTRY",
     "register_nonlinearity",
     "unregister_nonlinearity",
-    "registry_version",
     "check_codes",
     "make_dispatch",
     "rebind_globals",
@@ -178,12 +177,6 @@ def _asin_term(r: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------------
 REGISTRY: dict[str, type[Nonlinearity]] = {}
 _BY_CODE: dict[int, type[Nonlinearity]] = {}
-_version = 0
-
-
-def registry_version() -> int:
-    """Incremented by every (un)registration: compiled plug-in dispatchers are cached per version."""
-    return _version
 
 
 def register_nonlinearity(cls: type[Nonlinearity]) -> type[Nonlinearity]:
@@ -192,7 +185,6 @@ def register_nonlinearity(cls: type[Nonlinearity]) -> type[Nonlinearity]:
     Checks the interface (``type_name``, at most :data:`N_PARAMS` ``param_names``, a numba ``operator``)
     and assigns ``cls.code`` from :data:`PLUGIN_CODE_START` on when the class does not fix one.
     """
-    global _version
     name = getattr(cls, "type_name", None)
     if not isinstance(name, str) or not name:
         raise TypeError(f"{cls.__name__}: a nonlinearity needs a type_name (its config 'type')")
@@ -214,19 +206,16 @@ def register_nonlinearity(cls: type[Nonlinearity]) -> type[Nonlinearity]:
         cls.code = code
     REGISTRY[name] = cls
     _BY_CODE[code] = cls
-    _version += 1
     return cls
 
 
 def unregister_nonlinearity(cls: type[Nonlinearity]) -> None:
     """Remove a plug-in (tests register throw-away classes); builtins cannot be removed."""
-    global _version
     if cls.code in BUILTIN_CODES:
         raise ValueError(f"{cls.__name__} is a builtin nonlinearity")
     if REGISTRY.get(cls.type_name) is cls:
         del REGISTRY[cls.type_name]
         del _BY_CODE[cls.code]
-        _version += 1
 
 
 def check_codes(codes: Iterable[int]) -> list[int]:
@@ -610,19 +599,26 @@ def rebind_globals(kernel: CPUDispatcher, names: dict[str, Any]) -> CPUDispatche
     )
     fn.__qualname__ = py.__qualname__
     fn.__module__ = py.__module__
-    return numba.njit(**kernel.targetoptions)(fn)
+    options = {k: v for k, v in kernel.targetoptions.items() if k != "nopython"}  # njit implies it
+    return numba.njit(**options)(fn)
 
 
-_DISPATCH: dict[int, CPUDispatcher] = {}
-_VARIANTS: dict[tuple[int, int], CPUDispatcher] = {}
+_DISPATCH: dict[frozenset, CPUDispatcher] = {}
+_VARIANTS: dict[tuple[int, frozenset], CPUDispatcher] = {}
+
+
+def _registry_key() -> frozenset:
+    """What a compiled dispatcher depends on: the registered (code, class) pairs. Re-registering the same
+    classes (a test's fixture) finds the variants compiled before."""
+    return frozenset(_BY_CODE.items())
 
 
 def registry_dispatch() -> CPUDispatcher:
-    """:func:`make_dispatch` of every registered class, compiled once per registry version."""
-    if _version not in _DISPATCH:
-        _DISPATCH.clear()
-        _DISPATCH[_version] = make_dispatch(_BY_CODE.values())
-    return _DISPATCH[_version]
+    """:func:`make_dispatch` of every registered class, compiled once per registry state."""
+    key = _registry_key()
+    if key not in _DISPATCH:
+        _DISPATCH[key] = make_dispatch(_BY_CODE.values())
+    return _DISPATCH[key]
 
 
 def kernel_for(
@@ -633,13 +629,13 @@ def kernel_for(
     """The kernel to run for a chain of nonlinearity ``codes``: ``kernel`` itself (cached, builtin dispatch)
     when every code is a builtin, else its variant with ``nl_step_scalar`` re-bound to
     :func:`registry_dispatch` (plus the globals ``extra(dispatch)`` returns, for helper functions that call
-    ``nl_step_scalar`` themselves), compiled once per registry version. Unregistered codes raise
+    ``nl_step_scalar`` themselves), compiled once per registry state. Unregistered codes raise
     ``ValueError`` before any kernel runs.
     """
     used = set(check_codes(codes))
     if used <= BUILTIN_CODES | {NL_NONE}:
         return kernel
-    key = (id(kernel), _version)
+    key = (id(kernel), _registry_key())
     if key not in _VARIANTS:
         disp = registry_dispatch()
         _VARIANTS[key] = rebind_globals(kernel, {"nl_step_scalar": disp, **(extra(disp) if extra else {})})

@@ -458,7 +458,7 @@ def _kernel(
 
 def kernel_for_codes(codes: np.ndarray):
     """The kernel for a nonlinearity chain: the cached :func:`_kernel` when every code is a builtin, else its
-    variant (compiled once per registry version) whose ``nl_step_scalar`` and ``_nl_stage`` dispatch the
+    variant (compiled once per registry state) whose ``nl_step_scalar`` and ``_nl_stage`` dispatch the
     registered plug-ins too. Unregistered codes raise ``ValueError`` here, before any kernel runs."""
     return kernel_for(
         _kernel, codes, lambda disp: {"_nl_stage": rebind_globals(_nl_stage, {"nl_step_scalar": disp})}
