@@ -56,8 +56,7 @@ from typing import Any
 import numpy as np
 import scipy.optimize
 
-from fopidlab.models.controllers import FOPID, Controller, NoController
-from fopidlab.models.fractional import exact_power_response
+from fopidlab.models.controllers import Controller, NoController
 from fopidlab.models.plants import Plant
 
 __all__ = [
@@ -172,22 +171,16 @@ def loop_gain_for(
 
     ``G(jw)`` is :meth:`Plant.freq_response` (exact ``e^{-jwL}``). ``C = C_e + C_y`` (with a zero reference
     the controller acts on ``e = -y`` through both of its inputs, so the derivative-on-measurement PI-D
-    form has the same loop gain as the derivative-on-error one). For a FOPID with ``exact_fractional`` the
-    powers are exact, ``kp + ki (jw)^-lam + kd (jw)^mu N_F / ((jw)^mu + N_F)`` (eq. 85 with
-    :func:`~fopidlab.models.fractional.exact_power_response`); otherwise (and for every other controller) the
-    controller's realization (Oustaloup filters for a FOPID) through its modal frequency response.
+    form has the same loop gain as the derivative-on-error one): the controller's own
+    :meth:`~fopidlab.models.controllers.Controller.frequency_response`. With ``exact_fractional`` a FOPID's
+    powers are exact, ``kp + ki (jw)^-lam + kd (jw)^mu N_F / ((jw)^mu + N_F)`` (eq. 85); otherwise (and for
+    every rational controller) it is the realization (Oustaloup filters for a FOPID) through its modal
+    frequency response; a sampled controller gives its z-domain response.
     """
     ctrl = NoController() if controller is None else controller
 
     def C(w: np.ndarray) -> np.ndarray:
-        if isinstance(ctrl, NoController):
-            return np.ones(w.shape, dtype=complex)
-        if isinstance(ctrl, FOPID) and exact_fractional:
-            kp, ki, kd, lam, mu = ctrl.theta()
-            smu = exact_power_response(mu, w)
-            return kp + ki * exact_power_response(-lam, w) + kd * smu * ctrl.N_F / (smu + ctrl.N_F)
-        ce, cy = ctrl.population_modes(ctrl.theta()[None, :]).row(0).freq_response(w)
-        return ce + cy
+        return ctrl.frequency_response(w, exact=exact_fractional)
 
     def L(w: Any) -> np.ndarray:
         arr = np.asarray(w, dtype=float)

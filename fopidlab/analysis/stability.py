@@ -37,7 +37,7 @@ import scipy.optimize
 import scipy.signal
 
 from fopidlab.errors import ConfigError
-from fopidlab.models.controllers import FOPID, PID, Controller
+from fopidlab.models.controllers import Controller
 from fopidlab.models.plants import Plant
 
 __all__ = ["continuous_controller", "matignon", "gain_crossovers", "stability_report"]
@@ -47,13 +47,11 @@ MAX_DEGREE = 3000
 
 
 def continuous_controller(ctrl: Controller) -> dict[str, float]:
-    """(kp, ki, kd, lam, mu, N_F) of the loop's controller in continuous form; N_F = inf: no filter."""
-    if isinstance(ctrl, FOPID):
-        return dict(kp=ctrl.kp, ki=ctrl.ki, kd=ctrl.kd, lam=ctrl.lam, mu=ctrl.mu, N_F=ctrl.N_F)
-    if isinstance(ctrl, PID):
-        return dict(kp=ctrl.kp, ki=ctrl.ki, kd=ctrl.kd, lam=1.0, mu=1.0, N_F=ctrl.N_F)
-    if getattr(ctrl, "type_name", "") == "discrete_fopid":
-        return dict(kp=ctrl.kp, ki=ctrl.ki, kd=ctrl.kd, lam=ctrl.lam, mu=ctrl.mu, N_F=math.inf)
+    """(kp, ki, kd, lam, mu, N_F) of the loop's controller in continuous form (its
+    :meth:`~fopidlab.models.controllers.Controller.fopid_form`); N_F = inf: no filter."""
+    form = ctrl.fopid_form()
+    if form is not None:
+        return form.gains()
     raise ConfigError(
         f"controller.type: stability needs a pid, fopid or discrete_fopid controller, got {ctrl.type_name!r}"
     )
@@ -234,6 +232,6 @@ def stability_report(plant: Plant, ctrl: Controller, q: float = 0.01) -> dict[st
     if wc is not None:
         phase = float(np.degrees(np.angle(loop_response(np.array([wc]))[0])))
         report["phase_margin_deg"] = 180.0 + phase if phase <= 0 else phase - 180.0
-    if getattr(ctrl, "sampled", False):
+    if ctrl.sampled:
         report["sampled_loop"] = _discrete_check(plant, ctrl)
     return report

@@ -16,12 +16,27 @@ The filtered fractional derivative ``s^mu N/(s^mu + N) = N / (1 + F)`` with ``F 
 poles of F (known exactly) and its poles are the roots of ``1 + F = 0``, found as the eigenvalues of F's
 diagonal-plus-rank-one closed-loop matrix and polished by Newton steps on the factored form.
 
-Adding a controller kind touches this file only: a class with ``param_names``, ``bounds`` handling and
-``modal(theta)``, registered in :data:`REGISTRY`.
+Adding a controller kind touches its own module only: a :class:`Controller` subclass registered in
+:data:`REGISTRY` that declares
+
+* ``type_name`` (the config's ``type``) and ``param_names`` (the tuned parameters, in ``theta`` order: the
+  tuning study's result columns and bounds use these names);
+* ``sampled`` (ClassVar bool): False for a continuous controller, simulated through its modes
+  (:meth:`Controller.population_modes`); True for a sampled one, which :mod:`fopidlab.sim.sampled` runs from
+  its ``T`` and ``coefficients()`` (the incremental law, see :class:`fopidlab.models.discrete.DiscreteFOPID`);
+* :meth:`Controller.frequency_response` ``(w, exact=...)``: C(jw) as the loop sees it; the default is the
+  realized (modal) response, a fractional controller also gives its exact s^alpha response, a sampled one its
+  z-domain response at z = e^{jwT};
+* ``approximated`` (ClassVar bool): its realization only approximates the exact response (Oustaloup), so
+  analyses report both variants;
+* :meth:`Controller.fopid_form` (kp + ki s^-lam + kd s^mu [N_F/(s^mu + N_F)], what Matignon's stability test
+  and the continuous realization need; None where the controller has no such form) and ``realize_kind``
+  (``"continuous"``, ``"incremental"`` or None: which realization :mod:`fopidlab.models.realize` writes).
 """
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -29,6 +44,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from fopidlab.errors import ConfigError
+from fopidlab.models.fractional import exact_power_response
 
 
 @dataclass
@@ -169,12 +185,37 @@ def _structure_groups(orders: np.ndarray) -> dict[tuple[int, bool], np.ndarray]:
     return {k: np.array(v) for k, v in groups.items()}
 
 
+@dataclass(frozen=True)
+class FopidForm:
+    """kp + ki s^-lam + kd s^mu D(s), D = N_F / (s^mu + N_F), or D = 1 for N_F = inf (no filter); with the
+    Oustaloup approximation (N, band) its realization uses."""
+
+    kp: float
+    ki: float
+    kd: float
+    lam: float
+    mu: float
+    N_F: float = math.inf
+    derivative_on: str = "error"
+    N: int = 5
+    band: tuple[float, float] = (1e-3, 1e3)
+
+    def gains(self) -> dict[str, float]:
+        """(kp, ki, kd, lam, mu, N_F) as a mapping (the stability report's ``controller``)."""
+        return dict(kp=self.kp, ki=self.ki, kd=self.kd, lam=self.lam, mu=self.mu, N_F=self.N_F)
+
+
 @dataclass
 class Controller(ABC):
-    """A controller form with named parameters; ``modal(theta)`` gives the simulator's form for one vector."""
+    """A controller form with named parameters; ``modal(theta)`` gives the simulator's form for one vector.
+
+    See the module docstring for what a subclass declares."""
 
     type_name: ClassVar[str]
     param_names: ClassVar[tuple[str, ...]]
+    sampled: ClassVar[bool] = False
+    approximated: ClassVar[bool] = False
+    realize_kind: ClassVar[str | None] = None
 
     def modal(self, theta: np.ndarray) -> Modes:
         """Modes of one parameter vector (the population path with one row: one implementation)."""
@@ -186,6 +227,17 @@ class Controller(ABC):
     @abstractmethod
     def population_modes(self, thetas: np.ndarray) -> ModeSet:
         """Modes of every row of ``thetas`` (P x n_params), vectorized over the population."""
+
+    def frequency_response(self, w: np.ndarray, *, exact: bool = False) -> np.ndarray:
+        """C(jw) = C_e + C_y, the controller's gain around the loop (zero reference: it acts on e = -y through
+        both inputs). This default is the realized (modal) response, exact for rational controllers;
+        ``exact`` matters only to controllers whose realization approximates (see ``approximated``)."""
+        ce, cy = self.modal(self.theta()).freq_response(np.asarray(w, dtype=float))
+        return ce + cy
+
+    def fopid_form(self) -> FopidForm | None:
+        """The controller as a (filtered) FOPID, for analyses built on that structure; None: not one."""
+        return None
 
 
 def _check_derivative_on(value: Any, name: str) -> str:
@@ -217,6 +269,11 @@ class PID(Controller):
     derivative_on: str = "error"
     type_name: ClassVar[str] = "pid"
     param_names: ClassVar[tuple[str, ...]] = ("kp", "ki", "kd")
+    realize_kind: ClassVar[str | None] = "continuous"
+
+    def fopid_form(self) -> FopidForm:
+        """lam = mu = 1 (the realization's Oustaloup defaults are then unused: integer powers are exact)."""
+        return FopidForm(self.kp, self.ki, self.kd, 1.0, 1.0, self.N_F, self.derivative_on)
 
     def __post_init__(self) -> None:
         _check_numbers(self, ("kp", "ki", "kd", "N_F"))
@@ -276,6 +333,27 @@ class FOPID(Controller):
     approximation: Approximation = field(default_factory=Approximation)
     type_name: ClassVar[str] = "fopid"
     param_names: ClassVar[tuple[str, ...]] = ("kp", "ki", "kd", "lam", "mu")
+    approximated: ClassVar[bool] = True
+    realize_kind: ClassVar[str | None] = "continuous"
+
+    def fopid_form(self) -> FopidForm:
+        ap = self.approximation
+        return FopidForm(
+            self.kp, self.ki, self.kd, self.lam, self.mu, self.N_F, self.derivative_on, ap.N, ap.band
+        )
+
+    def frequency_response(self, w: np.ndarray, *, exact: bool = False) -> np.ndarray:
+        """``exact``: kp + ki (jw)^-lam + kd (jw)^mu N_F / ((jw)^mu + N_F) (eq. 85, exact powers); else the
+        Oustaloup realization the simulator runs."""
+        if not exact:
+            return super().frequency_response(w)
+        w = np.asarray(w, dtype=float)
+        smu = exact_power_response(self.mu, w)
+        return (
+            self.kp
+            + self.ki * exact_power_response(-self.lam, w)
+            + self.kd * smu * self.N_F / (smu + self.N_F)
+        )
 
     def __post_init__(self) -> None:
         _check_numbers(self, ("kp", "ki", "kd", "lam", "mu", "N_F"))

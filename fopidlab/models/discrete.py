@@ -41,7 +41,7 @@ import numpy as np
 
 from fopidlab.errors import ConfigError
 from fopidlab.models import controllers as _controllers
-from fopidlab.models.controllers import Controller, ModeSet, stack_modes
+from fopidlab.models.controllers import Controller, FopidForm, ModeSet, stack_modes
 
 __all__ = [
     "DiscreteFOPID",
@@ -166,6 +166,7 @@ class DiscreteFOPID(Controller):
     type_name: ClassVar[str] = "discrete_fopid"
     param_names: ClassVar[tuple[str, ...]] = ("kp", "ki", "kd", "lam", "mu")
     sampled: ClassVar[bool] = True
+    realize_kind: ClassVar[str | None] = "incremental"
 
     def __post_init__(self) -> None:
         _controllers._check_numbers(self, ("kp", "ki", "kd", "lam", "mu", "T"))
@@ -239,6 +240,15 @@ class DiscreteFOPID(Controller):
         return kp + ki * s ** (-lam) + kd * s**mu
 
     # -- Controller interface -------------------------------------------------------------------------------
+    def frequency_response(self, w: np.ndarray, *, exact: bool = False) -> np.ndarray:
+        """The z-domain response C(e^{jwT}) (eq. 22, unrounded coefficients) whatever ``exact``: it is what
+        the sampled loop applies."""
+        return self.freq_response(w)
+
+    def fopid_form(self) -> FopidForm:
+        """The continuous FOPID it approximates, kp + ki s^-lam + kd s^mu (S&B eq. 1): no filter."""
+        return FopidForm(self.kp, self.ki, self.kd, self.lam, self.mu)
+
     def population_modes(self, thetas: np.ndarray) -> ModeSet:
         """A sampled controller has no continuous modal form: empty modes, after checking ``thetas``.
 

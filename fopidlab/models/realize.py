@@ -20,6 +20,7 @@ within 6e-8 of 1 and lose the pole.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from pathlib import Path
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from fopidlab.errors import ConfigError
-from fopidlab.models.controllers import FOPID, PID, Controller, Modes, negative_power_zpk
+from fopidlab.models.controllers import Controller, Modes, negative_power_zpk
 from fopidlab.models.discrete import DiscreteFOPID
 from fopidlab.models.fractional import RationalApprox, fractional_power
 
@@ -93,17 +94,15 @@ def modal_state_space(modes: Modes) -> dict[str, Any]:
     return {"form": "modal", "inputs": ["e", "-y"], "A": A, "B": B, "C": C, "D": D}
 
 
-def _continuous(ctrl: FOPID | PID) -> dict[str, Any]:
-    if isinstance(ctrl, FOPID):
-        kp, ki, kd, lam, mu = ctrl.kp, ctrl.ki, ctrl.kd, ctrl.lam, ctrl.mu
-        N, band = ctrl.approximation.N, ctrl.approximation.band
-    else:
-        kp, ki, kd, lam, mu = ctrl.kp, ctrl.ki, ctrl.kd, 1.0, 1.0
-        N, band = 5, (1e-3, 1e3)
+def _continuous(ctrl: Controller) -> dict[str, Any]:
+    """A continuous controller with a :meth:`~Controller.fopid_form` (``realize_kind = "continuous"``)."""
+    form = ctrl.fopid_form()
+    kp, ki, kd, lam, mu = form.kp, form.ki, form.kd, form.lam, form.mu
+    N, band = form.N, form.band
     out: dict[str, Any] = {
         "type": ctrl.type_name,
-        "parameters": {"kp": kp, "ki": ki, "kd": kd, "lam": lam, "mu": mu, "N_F": ctrl.N_F,
-                       "derivative_on": ctrl.derivative_on},
+        "parameters": {"kp": kp, "ki": ki, "kd": kd, "lam": lam, "mu": mu, "N_F": form.N_F,
+                       "derivative_on": form.derivative_on},
         "approximation": {"method": "oustaloup", "N": N, "band": list(band)},
     }  # fmt: skip
     out["elements"] = {
@@ -114,10 +113,7 @@ def _continuous(ctrl: FOPID | PID) -> dict[str, Any]:
     integral = _block(ki * float(g[0]), z[0], p[0])
     # the derivative branch alone (kp = ki = 0); its zeros are the poles of s^-mu (N / (1 + N s^-mu)), its
     # gain is matched to the modes' response at 1 rad/s
-    if isinstance(ctrl, FOPID):
-        der_modes = FOPID(N_F=ctrl.N_F, approximation=ctrl.approximation).modal(np.array([0, 0, kd, lam, mu]))
-    else:
-        der_modes = PID(N_F=ctrl.N_F).modal(np.array([0.0, 0.0, kd]))
+    der_modes = _derivative_branch(ctrl)
     poles = _full_conjugates(der_modes.poles[der_modes.c != 0])
     zeros = negative_power_zpk(np.array([mu]), N, band)[2][0].astype(complex) if poles.size else np.zeros(0)
     w0 = np.array([1.0])
@@ -137,6 +133,13 @@ def _continuous(ctrl: FOPID | PID) -> dict[str, Any]:
     return out
 
 
+def _derivative_branch(ctrl: Controller) -> Modes:
+    """Modes of the controller's derivative branch alone: the same controller with kp = ki = 0 (on the error,
+    the order the modes' response is summed in does not depend on it)."""
+    alone = dataclasses.replace(ctrl, kp=0.0, ki=0.0, derivative_on="error")
+    return alone.modal(alone.theta())
+
+
 def _discrete(ctrl: DiscreteFOPID) -> dict[str, Any]:
     w = ctrl.coefficients()
     return {
@@ -152,12 +155,17 @@ def _discrete(ctrl: DiscreteFOPID) -> dict[str, Any]:
 
 
 def realize_controller(ctrl: Controller) -> dict[str, Any]:
-    """Plain-data realization of the controller (see the module docstring)."""
-    if isinstance(ctrl, DiscreteFOPID):
-        return _discrete(ctrl)
-    if isinstance(ctrl, (FOPID, PID)):
-        return _continuous(ctrl)
-    raise ConfigError(f"controller.type: realize needs pid, fopid or discrete_fopid, got {ctrl.type_name!r}")
+    """Plain-data realization of the controller (see the module docstring), by its ``realize_kind``."""
+    return _realizer(ctrl)[0](ctrl)
+
+
+def _realizer(ctrl: Controller) -> tuple:
+    """(data, C source) writers of the controller's ``realize_kind``."""
+    if ctrl.realize_kind not in _REALIZERS:
+        raise ConfigError(
+            f"controller.type: realize needs pid, fopid or discrete_fopid, got {ctrl.type_name!r}"
+        )
+    return _REALIZERS[ctrl.realize_kind]
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -183,7 +191,7 @@ def _prefix(name: str) -> str:
     return p if p[0].isalpha() else f"c_{p}"
 
 
-def _c_discrete(ctrl: DiscreteFOPID, prefix: str, header: str) -> str:
+def _c_discrete(ctrl: DiscreteFOPID, prefix: str, header: str, ts: float | None = None) -> str:
     w = ctrl.coefficients()
     n = w.size
     P = prefix.upper()
@@ -259,7 +267,9 @@ def discretize_modes(ss: dict[str, Any], ts: float) -> dict[str, Any]:
     return {"am1": am1, "b": b, "kind": kind, "input": col, "C": C.ravel(), "D": np.asarray(ss["D"]).ravel()}
 
 
-def _c_continuous(ctrl: FOPID | PID, ts: float, prefix: str, header: str) -> str:
+def _c_continuous(ctrl: Controller, prefix: str, header: str, ts: float | None) -> str:
+    if ts is None or not ts > 0:
+        raise ConfigError("--ts: a continuous controller needs a sampling period > 0 for its C code")
     ss = modal_state_space(ctrl.modal(ctrl.theta()))
     d = discretize_modes(ss, ts)
     n = d["b"].size
@@ -326,13 +336,11 @@ def c_source(ctrl: Controller, name: str, ts: float | None = None) -> str:
         f" * Use: {prefix}_state_t s; {prefix}_init(&s); then every sample u = {prefix}_step(&s, r, y).\n"
         " */\n"
     )
-    if isinstance(ctrl, DiscreteFOPID):
-        return _c_discrete(ctrl, prefix, header)
-    if isinstance(ctrl, (FOPID, PID)):
-        if ts is None or not ts > 0:
-            raise ConfigError("--ts: a continuous controller needs a sampling period > 0 for its C code")
-        return _c_continuous(ctrl, ts, prefix, header)
-    raise ConfigError(f"controller.type: realize needs pid, fopid or discrete_fopid, got {kind!r}")
+    return _realizer(ctrl)[1](ctrl, prefix, header, ts)
+
+
+#: realize_kind -> (plain-data realization, C source)
+_REALIZERS = {"continuous": (_continuous, _c_continuous), "incremental": (_discrete, _c_discrete)}
 
 
 def realize(config: Any, out_dir: str | Path | None = None, ts: float | None = None) -> dict[str, Any]:
@@ -342,7 +350,7 @@ def realize(config: Any, out_dir: str | Path | None = None, ts: float | None = N
 
     ctrl = config.loop.controller
     data = realize_controller(ctrl)
-    if not isinstance(ctrl, DiscreteFOPID):
+    if not ctrl.sampled:
         ts = float(config.settings.dt) if ts is None else float(ts)
         data["ts"] = ts
     src = c_source(ctrl, config.name, ts)

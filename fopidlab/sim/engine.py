@@ -563,7 +563,7 @@ def simulate(
     if thetas is None:
         thetas = loop.controller.theta()[None, :]
     thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
-    if getattr(loop.controller, "sampled", False):
+    if loop.controller.sampled:
         # A sampled (discrete-time) controller in the continuous loop has its own kernel.
         from fopidlab.sim.sampled import simulate_sampled
 

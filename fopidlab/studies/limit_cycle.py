@@ -371,7 +371,7 @@ def run_limit_cycle(
         quench_outs.append((entry["name"], qout))
         variants = (
             [("exact s^alpha", True), ("oustaloup", False)]
-            if isinstance(ctrl, _controllers.FOPID)
+            if ctrl.approximated
             else [("rational (exact)", True)]
         )
         for realization, exact in variants:
@@ -400,7 +400,7 @@ def run_limit_cycle(
                     "closest_approach": clear[0],
                     "closest_w_rad_s": clear[1],
                     "closest_X": clear[2],
-                    "simulated_with": "oustaloup" if isinstance(ctrl, _controllers.FOPID) else "rational",
+                    "simulated_with": "oustaloup" if ctrl.approximated else "rational",
                     "sim_oscillating": qsim.oscillating,
                     "sim_u_amplitude": qsim.amplitude,
                     "sim_frequency_rad_s": qsim.frequency,
