@@ -10,7 +10,9 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -18,9 +20,12 @@ import pytest
 
 from fopidlab.config import config_from_dict, load_config, parse_yaml
 from fopidlab.errors import ConfigError
+from fopidlab.models import controllers
+from fopidlab.models.controllers import Controller, ModeSet
 from fopidlab.sim.engine import SimulationSettings, simulate
 from fopidlab.studies.tuning import (
     expand_groups,
+    gain_columns,
     parse_tuning,
     population_cost,
     run_group,
@@ -326,3 +331,49 @@ def test_time_offset_weights_by_t_plus_t0():
         parse_tuning(
             {"optimizers": ["PSO"], "costs": [{"ISE": {"time_offset": 1}}], "bounds": {"b": {"kp": [0, 1]}}}
         )
+
+
+# --------------------------------------------------------------------------------------------------------
+# result columns from the controller's own parameter names
+# --------------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class IdealPI(Controller):
+    """Kc (1 + 1 / (Ti s)), the ideal (ISA) PI: parameters named unlike kp..mu."""
+
+    Kc: float = 1.0
+    Ti: float = 1.0
+    type_name: ClassVar[str] = "ideal_pi"
+    param_names: ClassVar[tuple[str, ...]] = ("Kc", "Ti")
+
+    def population_modes(self, thetas: np.ndarray) -> ModeSet:
+        th = np.atleast_2d(np.asarray(thetas, dtype=float))
+        kc, ti = th[:, 0], th[:, 1]
+        poles = np.zeros((th.shape[0], 1), complex)  # the integrator, weight Kc / Ti
+        return ModeSet(poles, (kc / ti)[:, None].astype(complex), np.ones_like(poles, bool), kc, 0.0 * kc)
+
+
+def test_result_columns_follow_the_controllers_parameter_names(tmp_path, monkeypatch):
+    """results.csv and the best table carry Kc, Ti (not kp..mu); each row's values, re-simulated, give its
+    best cost (so they sit in the right columns); the shipped family keeps its kp..mu layout."""
+    monkeypatch.setitem(controllers.REGISTRY, "ideal_pi", IdealPI)
+    assert gain_columns(("kp", "ki", "kd")) == ("kp", "ki", "kd", "lam", "mu")  # PID: the paper layout
+    cfg = _config(
+        "name: ipi\nstudy: tuning\nplant: {type: dc_motor}\nnonlinearity: {type: backlash, H: 0.05}\n"
+        "controller: {type: ideal_pi}\nsimulation: {t_final: 2}\n"
+        "tuning: {optimizers: [PSO], costs: [IAE], repeats: 2, agents: 4, iterations: 2,\n"
+        "  bounds: {b: {Kc: [1, 20], Ti: [0.5, 5]}}, tables: {statistics: {b: t_stats}, best: t_best}}\n",
+        tmp_path,
+    )
+    run_tuning(cfg, tmp_path / "out", jobs=1, figures=False)
+    df = pd.read_csv(tmp_path / "out" / "results.csv")
+    assert list(df.columns) == [
+        "run_id", "study", "controller", "bounds", "cost", "optimizer", "repeat", "seed", "best_cost",
+        "Kc", "Ti", "n_evals", "wall_s", "status",
+    ]  # fmt: skip
+    assert (df["status"] == "ok").all() and df["Kc"].between(1, 20).all() and df["Ti"].between(0.5, 5).all()
+    out = simulate(cfg.loop, df[["Kc", "Ti"]].to_numpy(), cfg.settings)
+    np.testing.assert_allclose(out.iae, df["best_cost"], rtol=1e-12)
+    best = pd.read_csv(tmp_path / "out" / "t_best.csv")
+    assert {"Kc", "Ti"} <= set(best.columns) and not {"kp", "lam"} & set(best.columns)

@@ -91,14 +91,32 @@ __all__ = [
     "run_group",
     "run_tuning",
     "RESULT_COLUMNS",
+    "gain_columns",
+    "result_columns",
 ]
 
-#: columns of results.csv, in order (run_id first: the key)
-RESULT_COLUMNS = (
-    "run_id", "study", "controller", "bounds", "cost", "optimizer", "repeat", "seed", "best_cost",
-    "kp", "ki", "kd", "lam", "mu", "n_evals", "wall_s", "status",
-)  # fmt: skip
+#: the (F)OPID family's gain columns: a pid, fopid or discrete_fopid study's results share this layout
+#: (a PID's lam, mu stay empty), so that the paper's PID and FOPID tables line up column by column
 GAIN_COLUMNS = ("kp", "ki", "kd", "lam", "mu")
+_RUN_COLUMNS = ("run_id", "study", "controller", "bounds", "cost", "optimizer", "repeat", "seed", "best_cost")
+_TAIL_COLUMNS = ("n_evals", "wall_s", "status")
+
+
+def gain_columns(param_names: Iterable[str]) -> tuple[str, ...]:
+    """The gain columns of results.csv for a controller with these ``param_names``: the family layout
+    :data:`GAIN_COLUMNS` when they are among its names, else the controller's own names in its order (so a
+    parameter is never dropped)."""
+    names = tuple(param_names)
+    return GAIN_COLUMNS if set(names) <= set(GAIN_COLUMNS) else names
+
+
+def result_columns(param_names: Iterable[str]) -> tuple[str, ...]:
+    """Columns of results.csv, in order (run_id first: the key), for a controller's ``param_names``."""
+    return (*_RUN_COLUMNS, *gain_columns(param_names), *_TAIL_COLUMNS)
+
+
+#: columns of results.csv for the shipped (F)OPID-family controllers
+RESULT_COLUMNS = result_columns(GAIN_COLUMNS)
 STATISTICS = ("mean", "std", "max", "min")
 #: bump when a change alters the numbers of a run: parts written under another value are recomputed
 PART_FORMAT = 2
@@ -409,7 +427,7 @@ def expand_groups(config: Config, quick: bool = False) -> list[Group]:
     if not names:
         raise ConfigError(_where(config, "controller: the tuning study needs a controller with parameters"))
     loop_raw = {k: _plain(config.raw.get(k)) for k in ("plant", "nonlinearity", "controller")}
-    for name in ("kp", "ki", "kd", "lam", "mu"):  # tuned values, not part of the loop's identity
+    for name in names:  # tuned values, not part of the loop's identity
         if isinstance(loop_raw["controller"], dict):
             loop_raw["controller"].pop(name, None)
     groups = []
@@ -470,7 +488,7 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
         results = opt.minimize_many(fn, group.lower, group.upper, rngs)
         wall = (time.perf_counter() - t0) / len(results)
         for r, (rid, seed, res) in enumerate(zip(group.run_ids, group.seeds, results, strict=True)):
-            gains = dict.fromkeys(GAIN_COLUMNS)
+            gains = dict.fromkeys(gain_columns(group.param_names))
             for name, value in zip(group.param_names, res.best_x, strict=True):
                 gains[name] = float(value)
             status = "ok" if res.best_cost < cost.penalty else "infeasible"
@@ -489,7 +507,7 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
                 "repeat": r,
                 "seed": seed,
                 "best_cost": None,
-                **dict.fromkeys(GAIN_COLUMNS),
+                **dict.fromkeys(gain_columns(group.param_names)),
                 "n_evals": 0,
                 "wall_s": wall,
                 "status": f"error: {msg}",
@@ -536,11 +554,11 @@ def _estimated_cost(g: Group) -> float:
 # --------------------------------------------------------------------------------------------------------
 
 
-def _results_frame(rows: list[dict[str, Any]]):
+def _results_frame(rows: list[dict[str, Any]], param_names: Iterable[str]):
     import pandas as pd
 
-    df = pd.DataFrame(rows, columns=list(RESULT_COLUMNS))
-    for col in ("best_cost", *GAIN_COLUMNS, "wall_s"):
+    df = pd.DataFrame(rows, columns=list(result_columns(param_names)))
+    for col in ("best_cost", *gain_columns(param_names), "wall_s"):
         df[col] = pd.to_numeric(df[col], errors="coerce").astype(float)
     for col in ("repeat", "n_evals"):
         df[col] = df[col].astype(int)
@@ -854,7 +872,7 @@ def run_tuning(
 
     # -- results, convergence, tables: always rebuilt from the parts, in grid order
     rows = [row for g in groups for row in parts[g.gid]["rows"]]
-    df = _results_frame(rows)
+    df = _results_frame(rows, config.loop.controller.param_names)
     files = []
     _write_csv(df, out_dir / "results.csv")
     files.append(str(out_dir / "results.csv"))
