@@ -24,6 +24,7 @@ from typing import ClassVar
 import numba
 import numpy as np
 import pytest
+from test_nonlinearities import f_gvv  # [GVV68] f(r), the test suite's independent copy
 
 from fopidlab.config import loop_from_dict
 from fopidlab.diagnosis import simulate_open_loop
@@ -50,12 +51,6 @@ from fopidlab.models.nonlinearities import (
 )
 from fopidlab.models.plants import DcMotorPlant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
-
-
-def f_gvv(r):
-    """[GVV68] f(r) = (2/pi)(asin r + r sqrt(1-r^2)), saturating at 1 for r >= 1."""
-    r = np.minimum(np.asarray(r, dtype=float), 1.0)
-    return (2 / np.pi) * (np.arcsin(r) + r * np.sqrt(1 - r * r))
 
 
 @dataclass(frozen=True)
