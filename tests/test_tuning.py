@@ -10,18 +10,16 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 import pandas as pd
 import pytest
+from plugin_controllers import IdealPI
 
 from fopidlab.config import config_from_dict, load_config, parse_yaml
 from fopidlab.errors import ConfigError
 from fopidlab.models import controllers
-from fopidlab.models.controllers import Controller, ModeSet
 from fopidlab.sim.engine import SimulationSettings, simulate
 from fopidlab.studies.tuning import (
     expand_groups,
@@ -336,22 +334,6 @@ def test_time_offset_weights_by_t_plus_t0():
 # --------------------------------------------------------------------------------------------------------
 # result columns from the controller's own parameter names
 # --------------------------------------------------------------------------------------------------------
-
-
-@dataclass
-class IdealPI(Controller):
-    """Kc (1 + 1 / (Ti s)), the ideal (ISA) PI: parameters named unlike kp..mu."""
-
-    Kc: float = 1.0
-    Ti: float = 1.0
-    type_name: ClassVar[str] = "ideal_pi"
-    param_names: ClassVar[tuple[str, ...]] = ("Kc", "Ti")
-
-    def population_modes(self, thetas: np.ndarray) -> ModeSet:
-        th = np.atleast_2d(np.asarray(thetas, dtype=float))
-        kc, ti = th[:, 0], th[:, 1]
-        poles = np.zeros((th.shape[0], 1), complex)  # the integrator, weight Kc / Ti
-        return ModeSet(poles, (kc / ti)[:, None].astype(complex), np.ones_like(poles, bool), kc, 0.0 * kc)
 
 
 def test_result_columns_follow_the_controllers_parameter_names(tmp_path, monkeypatch):
