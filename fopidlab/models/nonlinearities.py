@@ -32,9 +32,10 @@ returns NaN (the candidate is then flagged as diverged), never a silent identity
 the explicit "no nonlinearity" used to pad chains. Front ends call :func:`kernel_for` before a kernel: it
 refuses unregistered codes with a clear error and, when a chain uses a plug-in, returns a variant of the
 kernel compiled once per registry state with ``nl_step_scalar`` re-bound to :func:`make_dispatch`'s
-generated dispatcher (builtins + plug-ins). The Python-side :meth:`Nonlinearity.apply` and
-:meth:`Nonlinearity.describing_function_numeric` run the same operator through the same mechanism, so there
-is no second implementation of any operator.
+generated dispatcher (builtins + plug-ins), cached on disk under a digest of the registered classes (a
+process that finds it loads it in about a second instead of compiling). The Python-side
+:meth:`Nonlinearity.apply` and :meth:`Nonlinearity.describing_function_numeric` run the same operator
+through the same mechanism, so there is no second implementation of any operator.
 
 Each builtin has an analytic (textbook) describing function :meth:`Nonlinearity.describing_function`,
 vectorised over the amplitude ``X`` of the sinusoidal input ``X sin(theta)``, and every class has the numeric
@@ -79,7 +80,9 @@ References: Gelb & Vander Velde, *Multiple-Input Describing Functions and Nonlin
 
 from __future__ import annotations
 
+import hashlib
 import inspect
+import marshal
 import math
 import types
 from abc import ABC
@@ -586,21 +589,36 @@ def make_dispatch(classes: Iterable[type[Nonlinearity]]) -> CPUDispatcher:
     return numba.njit(inline="always", fastmath=False)(namespace["dispatch"])
 
 
-def rebind_globals(kernel: CPUDispatcher, names: dict[str, Any]) -> CPUDispatcher:
-    """A fresh (uncached) njit of ``kernel``'s Python function with some of its globals replaced.
+def rebind_globals(
+    kernel: CPUDispatcher, names: dict[str, Any], cache_tag: str | None = None
+) -> CPUDispatcher:
+    """A fresh njit of ``kernel``'s Python function with some of its globals replaced.
 
     Numba resolves a global call at compile time, so this is how a compiled kernel is pointed at another
-    dispatcher without a second copy of its source. Not cached on disk: the cache entry is keyed by the
-    function's name and file, which the original already owns.
+    dispatcher without a second copy of its source. Numba's disk cache is keyed by the function's file,
+    qualified name and bytecode, not by its globals: a variant is cached only under a ``cache_tag`` that
+    identifies what its globals hold (appended to its qualified name), else it is compiled per process.
     """
     py = kernel.py_func
     fn = types.FunctionType(
         py.__code__, {**py.__globals__, **names}, py.__name__, py.__defaults__, py.__closure__
     )
-    fn.__qualname__ = py.__qualname__
+    fn.__qualname__ = py.__qualname__ if cache_tag is None else f"{py.__qualname__}__{cache_tag}"
     fn.__module__ = py.__module__
     options = {k: v for k, v in kernel.targetoptions.items() if k != "nopython"}  # njit implies it
-    return numba.njit(**options)(fn)
+    return numba.njit(cache=cache_tag is not None, **options)(fn)
+
+
+def _registry_digest() -> str:
+    """A digest of the dispatch generator and of every registered class's code and operator bytecode: the
+    cache tag of the variants compiled against :func:`registry_dispatch` (a changed or another plug-in gets
+    another cache entry). As in numba's own cache, functions an operator calls and globals it reads are not
+    part of it."""
+    h = hashlib.sha256(marshal.dumps(make_dispatch.__code__))
+    for code, cls in sorted(_BY_CODE.items()):
+        h.update(f"{code}:{cls.__module__}.{cls.__qualname__}:".encode())
+        h.update(marshal.dumps(cls.operator.py_func.__code__))
+    return h.hexdigest()[:16]
 
 
 _DISPATCH: dict[frozenset, CPUDispatcher] = {}
@@ -638,7 +656,8 @@ def kernel_for(
     key = (id(kernel), _registry_key())
     if key not in _VARIANTS:
         disp = registry_dispatch()
-        _VARIANTS[key] = rebind_globals(kernel, {"nl_step_scalar": disp, **(extra(disp) if extra else {})})
+        names = {"nl_step_scalar": disp, **(extra(disp) if extra else {})}
+        _VARIANTS[key] = rebind_globals(kernel, names, cache_tag=f"nl{_registry_digest()}")
     return _VARIANTS[key]
 
 
