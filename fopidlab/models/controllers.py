@@ -31,7 +31,8 @@ Adding a controller kind touches its own module only: a :class:`Controller` subc
   analyses report both variants;
 * :meth:`Controller.fopid_form` (kp + ki s^-lam + kd s^mu [N_F/(s^mu + N_F)], what Matignon's stability test
   and the continuous realization need; None where the controller has no such form) and ``realize_kind``
-  (``"continuous"``, ``"incremental"`` or None: which realization :mod:`fopidlab.models.realize` writes).
+  (which realization :mod:`fopidlab.models.realize` writes: ``"continuous"``, the modal form of a (F)OPID
+  with fields ``kp``, ``ki``, ``derivative_on``; ``"incremental"``, a sampled controller's law; None: none).
 """
 
 from __future__ import annotations
