@@ -283,7 +283,7 @@ def test_incubator_sampled_margins_match_python_control_zoh(incubator):
     Gz = control.sample_system(control.tf(num, den), T, method="zoh")
     D = num[0] / den[0] if len(num) == len(den) else 0.0
     Gs = Gz - D * control.tf([1.0, -1.0], [1.0, 0.0], T)
-    w = ctrl.coefficients()
+    w = ctrl.coefficients(rounded=False)
     Cz = control.tf(w, np.r_[1.0, -1.0, np.zeros(len(w) - 2)], T)
     gm, pm, _sm, wpc, wgc, _ws = control.stability_margins(Cz * Gs, returnall=True)
     samp = res.margins[0]

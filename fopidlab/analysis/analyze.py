@@ -99,9 +99,10 @@ def _corner_frequencies(loop: Loop) -> list[float]:
         out.append(1.0 / loop.plant.delay)
     out = out or [1.0]
     lo, hi = 1e-2 * min(out), 1e2 * max(out)
-    c = loop.controller
-    kp, ki, kd = (abs(float(getattr(c, k, 0.0))) for k in ("kp", "ki", "kd"))
-    lam, mu = float(getattr(c, "lam", 1.0)), float(getattr(c, "mu", 1.0))
+    form = loop.controller.fopid_form()
+    g = form.gains() if form is not None else {}
+    kp, ki, kd = (abs(float(g.get(k, 0.0))) for k in ("kp", "ki", "kd"))
+    lam, mu = float(g.get("lam", 1.0)), float(g.get("mu", 1.0))
     with np.errstate(over="ignore", divide="ignore"):
         if kp > 0 and ki > 0 and lam > 0:
             out.append(min(max((ki / kp) ** (1.0 / lam), lo), hi))
@@ -116,7 +117,7 @@ def frequency_band(loop: Loop, L: LoopGain | None = None) -> tuple[float, float]
     sampled controller the top is just below the Nyquist frequency pi/T."""
     corners = _corner_frequencies(loop)
     lo, hi = 1e-3 * min(corners), 1e2 * max(corners)
-    if getattr(loop.controller, "sampled", False):
+    if loop.controller.sampled:
         nyq = math.pi / float(loop.controller.T)
         return min(lo, 1e-3 * nyq), nyq * (1.0 - 1e-6)
     if L is not None:
@@ -135,7 +136,7 @@ def _frequency_plant(plant: Plant) -> Plant:
 def loop_variants(loop: Loop, w_range: tuple[float, float] | None = None) -> list[LoopVariant]:
     """The loop gains analysed (module docstring); the first is the primary one."""
     plant, ctrl = _frequency_plant(loop.plant), loop.controller
-    if getattr(ctrl, "sampled", False):
+    if ctrl.sampled:
         band = w_range or frequency_band(loop)
         c = continuous_controller(ctrl)
 
@@ -151,7 +152,7 @@ def loop_variants(loop: Loop, w_range: tuple[float, float] | None = None) -> lis
         return out
     exact = loop_gain_for(plant, ctrl, exact_fractional=True)
     band = w_range or frequency_band(loop, exact)
-    if hasattr(ctrl, "approximation"):  # a fractional controller: exact s^alpha and its realization
+    if ctrl.approximated:  # a fractional controller: exact s^alpha and its realization
         realized = loop_gain_for(plant, ctrl, exact_fractional=False)
         return [
             LoopVariant("exact", exact, band, "exact s^alpha and exact delay"),
@@ -407,12 +408,11 @@ def analyze_loop(
     variants = loop_variants(loop, w_range)
     notes: list[str] = []
     artefacts: list[LimitCycle] = []  # predicted at a threshold of the chain (see _at_threshold)
-    if getattr(loop.controller, "sampled", False):
+    if loop.controller.sampled:
         if variants[0].name != "sampled":
             notes.append("the dead time is not a multiple of T: the sampled loop is not analysed")
-        limits = [
-            k for k in ("u_min", "u_max", "adc_step", "decimals") if getattr(loop.controller, k) is not None
-        ]
+        own = ("u_min", "u_max", "adc_step", "decimals")
+        limits = [k for k in own if getattr(loop.controller, k, None) is not None]
         if limits:
             notes.append(
                 f"the controller's own limits ({', '.join(limits)}) are in the simulation only, not in the "
@@ -477,7 +477,7 @@ def analyze_loop(
     if simulate_cycle:
         # the simulator runs the realization: compare with the variant it runs (the last one listed for a
         # fractional controller, the sampled loop for a discrete one)
-        sim_variant = variants[-1].name if hasattr(loop.controller, "approximation") else variants[0].name
+        sim_variant = variants[-1].name if loop.controller.approximated else variants[0].name
         stable = [c for c in result.cycles.get(sim_variant, []) if c.stable and c not in artefacts]
         df = result.df if result.df is not None else (lambda X: np.ones_like(np.asarray(X, dtype=complex)))
         sim, out, sim_settings = _simulate_zero_input(loop, settings, df, stable, settle_fraction)

@@ -249,8 +249,8 @@ def loop_margins(
 
 
 def sampled_loop_gain(plant: Plant, ctrl: Controller) -> LoopGain | None:
-    """``w -> C(z) G(z)``, ``z = e^{jwT}``, for a sampled controller (``ctrl.sampled``): its ``C(z)`` with the
-    coefficients it runs (rounded as the MCU stores them) and the plant as it sees it
+    """``w -> C(z) G(z)``, ``z = e^{jwT}``, for a sampled controller (``ctrl.sampled``): its
+    ``frequency_response`` (the z-domain ``C(e^{jwT})``) and the plant as it sees it
     (:func:`fopidlab.analysis.stability.sampled_plant`); None when the dead time is not a multiple of T."""
     T = float(ctrl.T)
     gz = sampled_plant(plant, T)
@@ -262,6 +262,6 @@ def sampled_loop_gain(plant: Plant, ctrl: Controller) -> LoopGain | None:
         arr = np.asarray(w, dtype=float)
         z = np.exp(1j * arr * T)
         with np.errstate(divide="ignore", invalid="ignore"):
-            return ctrl.freq_response(arr, rounded=True) * np.polyval(gn, z) / np.polyval(gd, z)
+            return ctrl.frequency_response(arr) * np.polyval(gn, z) / np.polyval(gd, z)
 
     return L
