@@ -317,6 +317,18 @@ def test_paper_loop_equals_table2_and_the_limit_cycle_study():
     assert res.simulated.settled and res.simulated.amplitude == pytest.approx(0.17621, abs=1e-4)
 
 
+def test_cycle_at_the_play_is_flagged_as_an_artefact_and_not_simulated():
+    """configs/fopid_eq59.yaml (Dakua & Pati eq. 59): with the exact s^-0.0058 the Nyquist curve meets the
+    locus's far tail at X/H - 1 < 1e-3 and w < 1e-5 rad/s (the limit N -> 0 at X -> H); the analysis says so
+    and does not size the simulation by that "cycle" (the loop's own 20 s; it is quenched, as in Fig. 25)."""
+    res = analyze_loop(load_config(REPO / "configs" / "fopid_eq59.yaml"), simulate_step=False)
+    (c,) = res.cycles["exact"]
+    assert c.X / 0.05 - 1 < 1e-3 and c.w < 1e-5
+    assert [r["threshold_artefact"] for r in res.tables["limit_cycles"] if r["variant"] == "exact"] == [True]
+    assert any("artefact" in n for n in res.data["notes"])
+    assert res.data["simulation"]["t_final"] == 20.0 and not res.simulated.oscillating
+
+
 def _strict_json(text: str):
     def bad(token):
         raise AssertionError(f"non-standard JSON constant {token}")
