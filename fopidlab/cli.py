@@ -436,6 +436,61 @@ def stability(
             typer.echo(f"  sampled loop: not checked ({s['reason']})")
 
 
+def format_analysis(d: dict[str, Any]) -> list[str]:
+    """Human-readable lines for an ``analyze`` result (``AnalysisResult.data``)."""
+    lines = [f"{d['name']}: {d['loop_line']}"]
+    for s in d["margins"]:
+        lines.append(
+            f"  margins [{s['variant']}] on [{_g(s['w_min_rad_s'])}, {_g(s['w_max_rad_s'])}] rad/s: "
+            f"GM {_g(s['gain_margin'])} ({_g(s['gain_margin_db'], 4)} dB) at "
+            f"{_g(s['phase_crossover_rad_s'])} rad/s, PM {_g(s['phase_margin_deg'], 4)} deg at "
+            f"{_g(s['gain_crossover_rad_s'])} rad/s, "
+            f"delay margin {_g(s['delay_margin_s'])} s"
+        )
+        lines.append(
+            f"    Ms {_g(s['Ms'], 4)}, Mt {_g(s['Mt'], 4)}, bandwidth {_g(s['bandwidth_rad_s'])} rad/s; "
+            f"{s['n_gain_crossings']} gain and {s['n_phase_crossings']} phase crossing(s) (margins.csv)"
+        )
+    df = d["describing_function"]
+    if df["method"] == "none":
+        lines.append("  describing function: the loop has no nonlinearity")
+    else:
+        lines.append(
+            f"  describing function ({df['method']}), X in [{_g(df['X_range'][0])}, {_g(df['X_range'][1])}]:"
+        )
+        for variant, cycles in d["limit_cycles"].items():
+            if not cycles:
+                lines.append(f"    [{variant}] none: the Nyquist curve misses the -1/N(X) locus in the box")
+            for c in cycles:
+                st = "stable" if c["stable"] else "unstable"
+                lines.append(
+                    f"    [{variant}] X = {_g(c['amplitude'])}, w = {_g(c['frequency_rad_s'])} rad/s ({st})"
+                )
+    sim = d.get("simulation")
+    if sim:
+        head = f"  simulated from y(0) = {_g(sim['initial_output'])}, {_g(sim['t_final'])} s: "
+        if sim["oscillating"]:
+            lines.append(
+                head + f"X = {_g(sim['amplitude'])}, w = {_g(sim['frequency_rad_s'])} rad/s (settled)"
+            )
+        else:
+            lines.append(head + (sim["message"] or "no oscillation"))
+        for r in d["comparison"]:
+            if not sim["oscillating"]:
+                lines.append(
+                    f"    [{r['variant']}] the predicted stable cycle is not reached from this start"
+                )
+                continue
+            lines.append(
+                f"    [{r['variant']}] prediction vs simulation: "
+                f"amplitude {_g(r['amplitude_diff_pct'], 3)} %, "
+                f"frequency {_g(r['frequency_diff_pct'], 3)} %"
+            )
+    for note in d["notes"]:
+        lines.append(f"  note: {note}")
+    return lines
+
+
 @app.command()
 def analyze(
     config: ConfigArg,
@@ -454,7 +509,7 @@ def analyze(
     if as_json:
         typer.echo(result.to_json().rstrip())
         return
-    for line in result.report_lines():
+    for line in format_analysis(result.data):
         typer.echo(line)
     typer.echo(f"  wrote {', '.join(str(p) for p in files)}")
 
