@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,6 +69,9 @@ LoopGain = Callable[[np.ndarray], np.ndarray]
 
 #: steps of one zero-input simulation at most (the horizon is shortened, never the step refined, beyond)
 MAX_SIM_STEPS = 3_000_000
+#: an analytic DF slower than this per amplitude is tabulated on the X grid first (the global search
+#: evaluates it at ~10^6 amplitudes)
+SLOW_DF_S = 2e-5
 #: periods of the slowest predicted stable cycle the zero-input simulation covers at least
 SIM_PERIODS = 40
 
@@ -257,9 +261,20 @@ def _describing_function(loop: Loop, n_X: int):
     if not nls:
         return None
     X_range, extra = amplitude_box(nls)
-    if len(nls) == 1 and has_analytic_describing_function(nls[0]):
-        return describing_function_of(nls[0]), f"analytic ({nls[0].type_name})", X_range, extra
     grid = np.unique(np.concatenate([np.geomspace(*X_range, 2 * n_X), extra]))
+    if len(nls) == 1 and has_analytic_describing_function(nls[0]):
+        df = describing_function_of(nls[0])
+        probe = np.geomspace(*X_range, 200)
+        t0 = time.perf_counter()
+        df(probe)
+        if time.perf_counter() - t0 > 200 * SLOW_DF_S:  # e.g. the quantizer's sum over its steps
+            return (
+                tabulated_describing_function(df, grid),
+                f"analytic ({nls[0].type_name}, tabulated)",
+                X_range,
+                extra,
+            )
+        return df, f"analytic ({nls[0].type_name})", X_range, extra
     df = tabulated_describing_function(chain_describing_function(nls), grid)
     what = " -> ".join(nl.type_name for nl in nls)
     return df, f"numeric (first harmonic of the operator {what})", X_range, extra
@@ -462,7 +477,7 @@ def analyze_loop(
             "t_final": st.t_final, "dt": st.dt, "amplitude": st.amplitude,
             **response_summary(result.step, st),
         }  # fmt: skip
-    notes.append("disturbance response: not included (the engine has no disturbance input on this branch)")
+    notes.append("disturbance response: not included (the engine's disturbance inputs are not on main yet)")
     data["notes"] = notes
     result.tables = {
         "margins": rows_margins,
