@@ -212,14 +212,27 @@ def run(
         int, typer.Option("--jobs", "-j", help="Parallel worker processes (studies that use them).")
     ] = 2,
     quick: Annotated[bool, typer.Option("--quick", help="A reduced, fast version of the study.")] = False,
+    backend: Annotated[
+        str | None,
+        typer.Option(
+            "--backend",
+            help="local (--jobs processes here) or dask (the workers of --scheduler; default: "
+            "the config's runner section, else local).",
+        ),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option("--scheduler", help="Address of a running dask scheduler, tcp://HOST:PORT."),
+    ] = None,
 ) -> None:
     """Run the study the config names (its "study:" key, default simulate) and print its summary."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from fopidlab.config import load_config
     from fopidlab.studies import run_study
+    from fopidlab.studies.backends import with_runner
 
-    cfg = load_config(config)
+    cfg = with_runner(load_config(config), backend, scheduler)
     # The progress bar goes to stderr and only to a terminal: piped or captured output stays clean.
     with Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

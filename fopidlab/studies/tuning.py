@@ -31,8 +31,10 @@ iteration instead of ten of 30 (5-9 times the throughput). Each run keeps its ow
 candidate's simulated cost does not depend on the other candidates of the call, so the results are those of
 ten separate :meth:`minimize` calls (tested).
 
-Parallelism and resume. Groups (not repeats) are fanned out over ``--jobs`` joblib (loky) workers. Each group
-writes its rows and convergence histories atomically (a temporary file, then ``os.replace``) to
+Parallelism and resume. Groups (not repeats) are fanned out over ``--jobs`` joblib (loky) workers, or over
+the workers of a dask cluster (``runner: {backend: dask, scheduler: tcp://HOST:PORT}`` or ``--backend dask
+--scheduler ...``, see :mod:`fopidlab.studies.backends`). The driver writes each finished group's rows and
+convergence histories atomically (a temporary file, then ``os.replace``) to
 ``parts/<group id>.json``, together with a hash of everything that determines its numbers (loop, settings,
 budget, optimizer and cost parameters, package version). A rerun reuses every part whose hash matches and
 computes the rest, so a study killed at any moment (even by SIGKILL) loses only the groups in flight, and the
@@ -59,7 +61,7 @@ import re
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from importlib import metadata
@@ -75,6 +77,7 @@ from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.studies import register_runner
+from fopidlab.studies.backends import RunnerSpec, map_unordered, parse_runner
 from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
 from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
 from fopidlab.tuning.optimizers import get_optimizer
@@ -301,7 +304,7 @@ def parse_tuning(value: Any, path: str = "tuning") -> TuningSpec:
     )  # fmt: skip
 
 
-register_study("tuning", {"tuning": parse_tuning})
+register_study("tuning", {"tuning": parse_tuning, "runner": parse_runner})
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -507,8 +510,12 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
         "convergence": convergence,
     }
     if part_path is not None:
-        atomic_write(Path(part_path), json.dumps(part) + "\n")
+        _write_part(Path(part_path), part)
     return part
+
+
+def _write_part(path: Path, part: dict[str, Any]) -> None:
+    atomic_write(path, json.dumps(part) + "\n")
 
 
 def _part_path(parts_dir: Path, gid: str) -> Path:
@@ -779,9 +786,8 @@ def run_tuning(
 
     Silent: nothing is printed; ``progress`` (optional) is told about every finished group.
     """
-    from joblib import Parallel, delayed
-
     spec, settings = _effective(config, quick)
+    runner: RunnerSpec = config.sections.get("runner") or RunnerSpec()
     out_dir = Path(out_dir) / "quick" if quick else Path(out_dir)
     compare = _compare_loops(config, spec)
     groups = expand_groups(config, quick)
@@ -817,6 +823,7 @@ def run_tuning(
             "node": platform.node(),
         },  # fmt: skip
         "jobs": jobs,
+        "runner": runner.describe(),
         "started": started,
         "finished": None,
         "seeds": {rid: s for g in groups for rid, s in zip(g.run_ids, g.seeds, strict=True)},
@@ -837,19 +844,14 @@ def run_tuning(
         progress(done, len(groups), "")
     todo.sort(key=_estimated_cost, reverse=True)  # longest first; results do not depend on the order
     computed_sims = 0
-    if todo:
-        n_jobs = max(1, min(int(jobs), len(todo)))
-        tasks = (delayed(run_group)(g, str(_part_path(parts_dir, g.gid))) for g in todo)
-        if n_jobs == 1:
-            stream: Iterable[dict[str, Any]] = (run_group(g, _part_path(parts_dir, g.gid)) for g in todo)
-        else:
-            stream = Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")(tasks)
-        for part in stream:
-            parts[part["group_id"]] = part
-            computed_sims += part["n_sims"]
-            done += 1
-            if progress is not None:
-                progress(done, len(groups), part["group_id"])
+    # the workers (local processes or dask) only compute; the driver writes each part as it arrives
+    for part in map_unordered(run_group, todo, jobs, runner):
+        _write_part(_part_path(parts_dir, part["group_id"]), part)
+        parts[part["group_id"]] = part
+        computed_sims += part["n_sims"]
+        done += 1
+        if progress is not None:
+            progress(done, len(groups), part["group_id"])
     compute_wall = time.perf_counter() - t_start
 
     # -- results, convergence, tables: always rebuilt from the parts, in grid order

@@ -1,0 +1,185 @@
+"""Where a study's independent work units run: on this machine, or on the workers of a dask cluster.
+
+A study with parallel work (``study: tuning``: its lockstep groups) accepts a ``runner`` section::
+
+    runner:
+      backend: dask                     # local (default): --jobs joblib (loky) processes on this machine
+      scheduler: tcp://10.0.0.5:8786    # dask: the address of a running dask.distributed scheduler
+
+and ``fopidlab run CONFIG --backend dask --scheduler tcp://HOST:PORT`` overrides it. The dask backend is
+joblib's own (``joblib.parallel_config(backend="dask")`` with a :class:`distributed.Client`): the study code
+is the same ``Parallel`` loop for both, only the pool differs, and dask's scheduler balances the load and
+retries a task whose worker died. With dask, ``--jobs`` is not used: every worker thread of the cluster
+takes tasks.
+
+What travels: each task is sent as one pickled blob (the work unit and the function, by reference to the
+installed package), so the workers need the same fopidlab installed -- checked on connection -- and
+nothing else (no shared file system). The results come back to the driver, which writes them (the tuning
+study's ``parts/``): resume works the same on both backends.
+"""
+
+from __future__ import annotations
+
+import pickle
+import re
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
+from typing import Any, TypeVar
+
+from fopidlab import __version__
+from fopidlab.config import STUDY_SECTIONS, Config, section_mapping
+from fopidlab.errors import ConfigError
+
+__all__ = ["BACKENDS", "RUNNER_KEYS", "RunnerSpec", "parse_runner", "with_runner", "map_unordered"]
+
+BACKENDS = ("local", "dask")
+RUNNER_KEYS = ("backend", "scheduler")
+#: seconds to reach the scheduler, and to wait for a first worker, before giving up
+CONNECT_TIMEOUT_S = 30
+_ADDRESS_RE = re.compile(r"^[a-z][a-z0-9+]*://\S+$")
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+@dataclass(frozen=True)
+class RunnerSpec:
+    """The parsed ``runner`` section. ``origin`` names the fields in error messages (config or CLI)."""
+
+    backend: str = "local"
+    scheduler: str | None = None
+    origin: tuple[str, str] = ("runner.backend", "runner.scheduler")
+
+    def describe(self) -> dict[str, Any]:
+        return {"backend": self.backend, "scheduler": self.scheduler}
+
+
+def _checked(spec: RunnerSpec) -> RunnerSpec:
+    backend_field, scheduler_field = spec.origin
+    if spec.backend not in BACKENDS:
+        raise ConfigError(f"{backend_field}: must be one of {', '.join(BACKENDS)}, got {spec.backend!r}")
+    if spec.backend == "dask" and spec.scheduler is None:
+        raise ConfigError(f"{scheduler_field}: required with backend dask (tcp://HOST:PORT)")
+    if spec.backend == "local" and spec.scheduler is not None:
+        raise ConfigError(f"{scheduler_field}: applies to backend dask only (the backend is local)")
+    if spec.scheduler is not None and not _ADDRESS_RE.match(spec.scheduler):
+        raise ConfigError(f"{scheduler_field}: must be a scheduler address like tcp://HOST:PORT")
+    return spec
+
+
+def parse_runner(value: Any, path: str = "runner") -> RunnerSpec:
+    """Parse and check the ``runner`` section (absent or empty: the local backend)."""
+    d = section_mapping(value, path, RUNNER_KEYS)
+    for key in RUNNER_KEYS:
+        if key in d and not isinstance(d[key], str):
+            raise ConfigError(f"{path}.{key}: must be a string, got {d[key]!r}")
+    return _checked(
+        RunnerSpec(d.get("backend", "local"), d.get("scheduler"), (f"{path}.backend", f"{path}.scheduler"))
+    )
+
+
+def with_runner(config: Config, backend: str | None, scheduler: str | None) -> Config:
+    """``config`` with its runner section overridden by the ``--backend`` / ``--scheduler`` options.
+
+    ``--scheduler`` alone keeps the config's backend, or means dask when the config names none.
+    """
+    if backend is None and scheduler is None:
+        return config
+    if "runner" not in STUDY_SECTIONS.get(config.study, {}):
+        with_parallel = sorted(s for s, sections in STUDY_SECTIONS.items() if "runner" in sections)
+        raise ConfigError(
+            f"--backend/--scheduler: study {config.study!r} has no parallel work "
+            f"(only {', '.join(with_parallel)})"
+        )
+    base: RunnerSpec = config.sections.get("runner") or RunnerSpec()
+    if backend is None:
+        backend = "dask" if "runner" not in config.sections else base.backend
+    spec = RunnerSpec(
+        backend=backend,
+        scheduler=scheduler if scheduler is not None else (base.scheduler if backend == "dask" else None),
+        origin=("--backend", "--scheduler"),
+    )
+    return replace(config, sections={**config.sections, "runner": _checked(spec)})
+
+
+# --------------------------------------------------------------------------------------------------------
+# execution
+# --------------------------------------------------------------------------------------------------------
+
+
+def _call_pickled(blob: bytes) -> Any:
+    """Run ``func(item)`` from one pickled ``(func, item)`` (what a dask task carries, see map_unordered)."""
+    func, item = pickle.loads(blob)
+    return func(item)
+
+
+def _worker_version() -> str:
+    return __version__
+
+
+@contextmanager
+def _dask_client(spec: RunnerSpec) -> Iterator[Any]:
+    """A client of the scheduler, its workers checked to run this fopidlab; user errors as ConfigError."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ConfigError(
+            f"{spec.origin[0]}: dask needs the optional dependency distributed (pip install 'fopidlab[dask]')"
+        ) from None
+    field = spec.origin[1]
+    try:
+        client = Client(spec.scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        why = f"{type(exc).__name__}: {exc}"
+        raise ConfigError(f"{field}: cannot connect to {spec.scheduler} ({why})") from None
+    with client:
+        try:
+            client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
+            versions = client.run(_worker_version)
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(f"{field}: no usable worker at {spec.scheduler} ({exc})") from None
+        except Exception as exc:  # noqa: BLE001 - raised on a worker: it cannot import fopidlab
+            why = f"{type(exc).__name__}: {exc}"
+            raise ConfigError(
+                f"{field}: the workers of {spec.scheduler} cannot run fopidlab ({why}); install it on them"
+            ) from None
+        other = sorted({v for v in versions.values() if v != __version__})
+        if other:
+            raise ConfigError(
+                f"{field}: the workers run fopidlab {', '.join(other)}, this driver {__version__}: "
+                "results would not be comparable"
+            )
+        yield client
+
+
+def map_unordered(
+    func: Callable[[T], R], items: Iterable[T], jobs: int = 1, runner: RunnerSpec | None = None
+) -> Iterator[R]:
+    """``func(item)`` for every item, yielded as they finish (any order) on the ``runner``'s backend.
+
+    Local: in this process for ``jobs == 1``, else ``jobs`` loky processes. Dask: every worker thread of
+    the cluster; each task carries ``(func, item)`` pickled as bytes. (joblib's dask backend would scatter a
+    large object argument to ONE worker; if that worker died, the task could no longer be rerun elsewhere.
+    Bytes are not scattered, so dask can retry a task whose worker died.) ``func`` runs once per item: the
+    scheduler reruns a task only when its worker died before it returned.
+    """
+    from joblib import Parallel, delayed, parallel_config
+
+    items = list(items)
+    spec = runner or RunnerSpec()
+    if not items:
+        return
+    if spec.backend == "local":
+        n_jobs = max(1, min(int(jobs), len(items)))
+        if n_jobs == 1:
+            yield from (func(item) for item in items)
+            return
+        tasks = (delayed(func)(item) for item in items)
+        yield from Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")(tasks)
+        return
+    with _dask_client(spec) as client:
+        blobs = (pickle.dumps((func, item), protocol=pickle.HIGHEST_PROTOCOL) for item in items)
+        with parallel_config(backend="dask", client=client, wait_for_workers_timeout=CONNECT_TIMEOUT_S):
+            parallel = Parallel(n_jobs=-1, batch_size=1, return_as="generator_unordered")
+            yield from parallel(delayed(_call_pickled)(blob) for blob in blobs)
