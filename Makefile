@@ -19,9 +19,12 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/pytest -q
 
-## bench: kernel throughput on the paper's PID and FOPID loops
+## bench: kernel throughput on the paper's PID and FOPID loops, then docs/benchmarks.md and its plots: the
+## kernel against scipy and python-control on the same loop, cost vs population, horizon, Oustaloup N, modes
+## and workers (a few minutes)
 bench: $(STAMP)
 	$(BIN)/fopidlab bench --repeats 3
+	$(BIN)/python docs/benchmarks.py
 
 ## paper: slow paper-reproduction tests, the full PID + FOPID tuning studies (Tables 6-10; each prints its
 ## wall_s; a rerun resumes, so time a fresh run after rm -rf runs/backlash_pid runs/backlash_fopid), then

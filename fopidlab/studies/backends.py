@@ -12,8 +12,8 @@ is the same ``Parallel`` loop for both, only the pool differs, and dask's schedu
 retries a task whose worker died. With dask, ``--jobs`` is not used: every worker thread of the cluster
 takes tasks.
 
-What travels: each task is sent as one pickled blob (the work unit and the function, by reference to the
-installed package), so the workers need the same fopidlab installed -- checked on connection -- and
+What travels: each task is sent as one cloudpickled blob (the work unit and the function, by reference to
+the installed package), so the workers need the same fopidlab installed -- checked on connection -- and
 nothing else (no shared file system). The results come back to the driver, which writes them (the tuning
 study's ``parts/``): resume works the same on both backends.
 """
@@ -159,10 +159,10 @@ def map_unordered(
     """``func(item)`` for every item, yielded as they finish (any order) on the ``runner``'s backend.
 
     Local: in this process for ``jobs == 1``, else ``jobs`` loky processes. Dask: every worker thread of
-    the cluster; each task carries ``(func, item)`` pickled as bytes. (joblib's dask backend would scatter a
-    large object argument to ONE worker; if that worker died, the task could no longer be rerun elsewhere.
-    Bytes are not scattered, so dask can retry a task whose worker died.) ``func`` runs once per item: the
-    scheduler reruns a task only when its worker died before it returned.
+    the cluster; each task carries ``(func, item)`` cloudpickled to bytes. (joblib's dask backend would
+    scatter a large object argument to ONE worker; if that worker died, the task could no longer be rerun
+    elsewhere. Bytes are not scattered, so dask can retry a task whose worker died.) ``func`` runs once per
+    item: the scheduler reruns a task only when its worker died before it returned.
     """
     from joblib import Parallel, delayed, parallel_config
 
@@ -179,7 +179,9 @@ def map_unordered(
         yield from Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")(tasks)
         return
     with _dask_client(spec) as client:
-        blobs = (pickle.dumps((func, item), protocol=pickle.HIGHEST_PROTOCOL) for item in items)
+        import cloudpickle  # a dependency of distributed: functions of __main__ travel by value
+
+        blobs = (cloudpickle.dumps((func, item)) for item in items)
         with parallel_config(backend="dask", client=client, wait_for_workers_timeout=CONNECT_TIMEOUT_S):
             parallel = Parallel(n_jobs=-1, batch_size=1, return_as="generator_unordered")
             yield from parallel(delayed(_call_pickled)(blob) for blob in blobs)
