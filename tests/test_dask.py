@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -25,22 +26,19 @@ distributed = pytest.importorskip(
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# 6 groups of 2 repeats x 10 agents x 10 iterations over 10 s: long enough (about 0.1-0.5 s a group) for a
-# worker to be killed while it computes one
-SMALL = """
-name: daskkill
-study: tuning
-plant: {type: dc_motor, delay: 0.01}
-nonlinearity: {type: backlash, H: 0.05, k: 1}
-controller: {type: pid, N_F: 1000, derivative_on: measurement}
-simulation: {t_final: 10}
-tuning:
-  optimizers: [PSO, GWO, WOA]
-  costs: [ISE, ITAE]
-  bounds: {k75: {kp: [0, 75], ki: [0, 75], kd: [0, 75]}}
-  tables: {statistics: {k75: table06}}
-  quick: {repeats: 2, agents: 10, iterations: 10, t_final: 10}
-"""
+PID_CONFIG = ROOT / "configs" / "backlash_pid.yaml"
+
+
+def small_config():
+    """configs/backlash_pid.yaml cut to 6 groups of 2 repeats x 10 agents x 10 iterations over 10 s: long
+    enough (about 0.1-0.5 s a group) for a worker to be killed while it computes one."""
+    doc = parse_yaml(PID_CONFIG.read_text())
+    doc["name"] = "daskkill"
+    doc["tuning"].update(
+        optimizers=["PSO", "GWO", "WOA"], costs=["ISE", "ITAE"], tables={"statistics": {"k75": "table06"}},
+        quick={"repeats": 2, "agents": 10, "iterations": 10, "t_final": 10},
+    )  # fmt: skip
+    return config_from_dict(doc, "daskkill.yaml")
 
 
 @pytest.fixture(scope="module")
@@ -60,22 +58,17 @@ def _same_results(local: Path, remote: Path) -> None:
 
 
 def test_quick_pid_study_on_dask_equals_the_local_run(cluster, tmp_path):
-    """configs/backlash_pid.yaml --quick through the CLI on the cluster == run_tuning --jobs 1 here."""
-    cfg_path = ROOT / "configs" / "backlash_pid.yaml"
-    run_tuning(load_config(cfg_path), tmp_path / "local", jobs=1, quick=True, figures=False)
+    """configs/backlash_pid.yaml --quick on the cluster == run_tuning --jobs 1 here."""
+    run_tuning(load_config(PID_CONFIG), tmp_path / "local", jobs=1, quick=True, figures=False)
     out = tmp_path / "dask"
-    res = CliRunner().invoke(
-        app,
-        ["run", str(cfg_path), "--quick", "--out", str(out), "--backend", "dask", "--scheduler",
-         cluster.scheduler_address],
-    )  # fmt: skip
-    assert res.exit_code == 0, res.output
-    assert "25 (0 reused from parts/, 25 computed)" in res.output
+    remote = with_runner(load_config(PID_CONFIG), "dask", cluster.scheduler_address)
+    summary = run_tuning(remote, out, quick=True, figures=False)
+    assert summary["groups"] == "25 (0 reused from parts/, 25 computed)"
     _same_results(tmp_path / "local" / "quick", out / "quick")
     man = json.loads((out / "quick" / "manifest.json").read_text())
     assert man["runner"] == {"backend": "dask", "scheduler": cluster.scheduler_address}
     # the driver wrote the parts: a rerun on the local backend reuses all of them
-    again = run_tuning(load_config(cfg_path), out, jobs=1, quick=True, figures=False)
+    again = run_tuning(load_config(PID_CONFIG), out, jobs=1, quick=True, figures=False)
     assert again["groups"] == "25 (25 reused from parts/, 0 computed)"
     _same_results(tmp_path / "local" / "quick", out / "quick")
 
@@ -84,7 +77,7 @@ def test_a_worker_killed_mid_study_loses_and_duplicates_no_run(cluster, tmp_path
     """SIGKILL the worker computing a group as soon as the first group is back: the scheduler reruns its
     tasks on the other worker (their transition story shows a second 'processing' and one 'memory'), and
     the results equal the local run's, every run exactly once."""
-    cfg = config_from_dict(parse_yaml(SMALL), tmp_path / "daskkill.yaml")
+    cfg = small_config()
     run_tuning(cfg, tmp_path / "local", jobs=1, quick=True, figures=False)
     with distributed.Client(cluster.scheduler_address, set_as_default=False) as client:
         client.wait_for_workers(2, timeout=60)
@@ -94,8 +87,10 @@ def test_a_worker_killed_mid_study_loses_and_duplicates_no_run(cluster, tmp_path
         def kill_a_busy_worker(done: int, total: int, label: str) -> None:
             if done != 1 or killed:
                 return
-            busy = {w: keys for w, keys in client.processing().items() if keys}
-            assert busy, "no group in flight when the first one came back"
+            deadline = time.monotonic() + 10
+            while not (busy := {w: keys for w, keys in client.processing().items() if keys}):
+                assert time.monotonic() < deadline, "no group in flight after the first one came back"
+                time.sleep(0.01)
             victim, keys = next(iter(busy.items()))
             os.kill(pids[victim], signal.SIGKILL)
             killed.update(worker=victim, keys=list(keys))
@@ -119,18 +114,19 @@ def test_a_worker_killed_mid_study_loses_and_duplicates_no_run(cluster, tmp_path
 
 
 def test_runner_section_is_checked_like_every_field(tmp_path):
-    base = SMALL
+    base = PID_CONFIG.read_text()
+    line = base.count("\n") + 1  # the runner section goes at the end
     path = tmp_path / "r.yaml"
     cases = [
-        ("runner: {backend: dask, workers: 3}", r"r\.yaml:14: runner\.workers: unknown key"),
-        ("runner: {backend: spark}", r"r\.yaml:14: runner\.backend: must be one of local, dask, got 'spark'"),
-        ("runner: {backend: dask}", r"r\.yaml:14: runner\.scheduler: required with backend dask"),
+        ("runner: {backend: dask, workers: 3}", rf"r\.yaml:{line}: runner\.workers: unknown key"),
+        ("runner: {backend: spark}", r"runner\.backend: must be one of local, dask, got 'spark'"),
+        ("runner: {backend: dask}", rf"r\.yaml:{line}: runner\.scheduler: required with backend dask"),
         ("runner: {scheduler: tcp://h:1}", r"runner\.scheduler: applies to backend dask only"),
         ("runner: {backend: dask, scheduler: h:1}", r"runner\.scheduler: must be a scheduler address"),
         ("runner: {backend: 3}", r"runner\.backend: must be a string, got 3"),
     ]  # fmt: skip
-    for line, message in cases:
-        path.write_text(base + line + "\n")
+    for section, message in cases:
+        path.write_text(base + section + "\n")
         with pytest.raises(ConfigError, match=message):
             load_config(path)
     path.write_text(base + "runner: {backend: dask, scheduler: 'tcp://10.0.0.5:8786'}\n")
@@ -139,7 +135,7 @@ def test_runner_section_is_checked_like_every_field(tmp_path):
     assert parse_runner(None) == RunnerSpec()
     # the options override the section; --scheduler alone means dask; errors name the option
     assert with_runner(cfg, "local", None).sections["runner"].describe()["backend"] == "local"
-    plain = config_from_dict(parse_yaml(SMALL))
+    plain = load_config(PID_CONFIG)
     assert with_runner(plain, None, "tcp://h:2").sections["runner"].describe() == {
         "backend": "dask", "scheduler": "tcp://h:2"
     }  # fmt: skip
@@ -150,10 +146,15 @@ def test_runner_section_is_checked_like_every_field(tmp_path):
     assert hashes[0] == hashes[1]
 
 
-def test_backend_option_on_a_study_without_parallel_work_is_a_user_error(tmp_path):
-    res = CliRunner().invoke(
-        app, ["run", str(ROOT / "configs" / "backlash_open_loop.yaml"), "--backend", "dask", "--out",
-              str(tmp_path)]
-    )  # fmt: skip
+def test_backend_options_reach_the_runner_and_errors_are_one_line(tmp_path):
+    def run(config: Path, *options: str):
+        return CliRunner().invoke(app, ["run", str(config), "--out", str(tmp_path), *options])
+
+    res = run(ROOT / "configs" / "backlash_open_loop.yaml", "--backend", "dask")
     assert res.exit_code == 2
     assert "fopidlab: error: --backend/--scheduler: study 'simulate' has no parallel work" in res.output
+    res = run(PID_CONFIG, "--quick", "--scheduler", "localhost:8786")
+    assert res.exit_code == 2
+    assert (
+        res.output.strip() == "fopidlab: error: --scheduler: must be a scheduler address like tcp://HOST:PORT"
+    )

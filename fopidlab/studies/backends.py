@@ -159,9 +159,10 @@ def map_unordered(
     """``func(item)`` for every item, yielded as they finish (any order) on the ``runner``'s backend.
 
     Local: in this process for ``jobs == 1``, else ``jobs`` loky processes. Dask: every worker thread of
-    the cluster; each task carries ``(func, item)`` cloudpickled to bytes. (joblib's dask backend would
-    scatter a large object argument to ONE worker; if that worker died, the task could no longer be rerun
-    elsewhere. Bytes are not scattered, so dask can retry a task whose worker died.) ``func`` runs once per
+    the cluster; each task carries ``(func, item)`` cloudpickled to bytes. (joblib's dask backend scatters
+    an argument that dask sizes above 1 kB -- an array, a mapping -- to ONE worker; if that worker died,
+    the tasks that need it could not be rerun elsewhere. Bytes are never scattered, so the scheduler can
+    always retry a task whose worker died.) ``func`` runs once per
     item: the scheduler reruns a task only when its worker died before it returned.
     """
     from joblib import Parallel, delayed, parallel_config
