@@ -17,11 +17,16 @@ from typer.testing import CliRunner
 from fopidlab.cli import app
 from fopidlab.config import config_from_dict, load_config, parse_yaml
 from fopidlab.errors import ConfigError
+from fopidlab.studies import backends
 from fopidlab.studies.backends import RunnerSpec, parse_runner, with_runner
 from fopidlab.studies.tuning import expand_groups, run_tuning
 
-distributed = pytest.importorskip(
-    "distributed", reason="distributed is not installed (pip install '.[dask]')"
+try:
+    import distributed
+except ImportError:  # the optional extra fopidlab[dask]; the config and CLI checks below run without it
+    distributed = None
+needs_distributed = pytest.mark.skipif(
+    distributed is None, reason="distributed is not installed (pip install '.[dask]')"
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,6 +62,7 @@ def _same_results(local: Path, remote: Path) -> None:
         assert (local / name).read_bytes() == (remote / name).read_bytes(), name
 
 
+@needs_distributed
 def test_quick_pid_study_on_dask_equals_the_local_run(cluster, tmp_path):
     """configs/backlash_pid.yaml --quick on the cluster == run_tuning --jobs 1 here."""
     run_tuning(load_config(PID_CONFIG), tmp_path / "local", jobs=1, quick=True, figures=False)
@@ -73,6 +79,7 @@ def test_quick_pid_study_on_dask_equals_the_local_run(cluster, tmp_path):
     _same_results(tmp_path / "local" / "quick", out / "quick")
 
 
+@needs_distributed
 def test_a_worker_killed_mid_study_loses_and_duplicates_no_run(cluster, tmp_path):
     """SIGKILL the worker computing a group as soon as the first group is back: the scheduler reruns its
     tasks on the other worker (their transition story shows a second 'processing' and one 'memory'), and
@@ -158,3 +165,13 @@ def test_backend_options_reach_the_runner_and_errors_are_one_line(tmp_path):
     assert (
         res.output.strip() == "fopidlab: error: --scheduler: must be a scheduler address like tcp://HOST:PORT"
     )
+
+
+@needs_distributed
+def test_an_unreachable_scheduler_is_a_user_error(tmp_path, monkeypatch):
+    monkeypatch.setattr(backends, "CONNECT_TIMEOUT_S", 1)
+    res = CliRunner().invoke(
+        app, ["run", str(PID_CONFIG), "--quick", "--out", str(tmp_path), "--scheduler", "tcp://127.0.0.1:9"]
+    )
+    assert res.exit_code == 2
+    assert res.output.startswith("fopidlab: error: --scheduler: cannot connect to tcp://127.0.0.1:9 (")

@@ -24,7 +24,7 @@ import pickle
 import re
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
 from fopidlab import __version__
@@ -49,7 +49,7 @@ class RunnerSpec:
 
     backend: str = "local"
     scheduler: str | None = None
-    origin: tuple[str, str] = ("runner.backend", "runner.scheduler")
+    origin: tuple[str, str] = field(default=("runner.backend", "runner.scheduler"), compare=False)
 
     def describe(self) -> dict[str, Any]:
         return {"backend": self.backend, "scheduler": self.scheduler}
@@ -127,27 +127,27 @@ def _dask_client(spec: RunnerSpec) -> Iterator[Any]:
         raise ConfigError(
             f"{spec.origin[0]}: dask needs the optional dependency distributed (pip install 'fopidlab[dask]')"
         ) from None
-    field = spec.origin[1]
+    where = spec.origin[1]
     try:
         client = Client(spec.scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
         why = f"{type(exc).__name__}: {exc}"
-        raise ConfigError(f"{field}: cannot connect to {spec.scheduler} ({why})") from None
+        raise ConfigError(f"{where}: cannot connect to {spec.scheduler} ({why})") from None
     with client:
         try:
             client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
             versions = client.run(_worker_version)
         except (OSError, TimeoutError) as exc:
-            raise ConfigError(f"{field}: no usable worker at {spec.scheduler} ({exc})") from None
+            raise ConfigError(f"{where}: no usable worker at {spec.scheduler} ({exc})") from None
         except Exception as exc:  # noqa: BLE001 - raised on a worker: it cannot import fopidlab
             why = f"{type(exc).__name__}: {exc}"
             raise ConfigError(
-                f"{field}: the workers of {spec.scheduler} cannot run fopidlab ({why}); install it on them"
+                f"{where}: the workers of {spec.scheduler} cannot run fopidlab ({why}); install it on them"
             ) from None
         other = sorted({v for v in versions.values() if v != __version__})
         if other:
             raise ConfigError(
-                f"{field}: the workers run fopidlab {', '.join(other)}, this driver {__version__}: "
+                f"{where}: the workers run fopidlab {', '.join(other)}, this driver {__version__}: "
                 "results would not be comparable"
             )
         yield client
