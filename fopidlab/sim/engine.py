@@ -37,7 +37,6 @@ from dataclasses import dataclass, field
 
 import numba
 import numpy as np
-import scipy.linalg
 
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import Controller, ModeSet, NoController
@@ -52,6 +51,26 @@ from fopidlab.models.nonlinearities import (
     nl_step_scalar,
 )
 from fopidlab.models.plants import Plant
+from fopidlab.sim.discretization import foh_matrices, mode_coefficients, phi12
+
+# foh_matrices, mode_coefficients and phi12 live in fopidlab.sim.discretization; re-exported for old imports
+__all__ = [
+    "DEFAULT_AMPLITUDE",
+    "DEFAULT_DT",
+    "DEFAULT_T_FINAL",
+    "FINE_RATE_STEP",
+    "STATUS_DIVERGED",
+    "STATUS_OK",
+    "Loop",
+    "Outcome",
+    "SimulationSettings",
+    "foh_matrices",
+    "mode_coefficients",
+    "phi12",
+    "simulate",
+    "stage_schedule",
+    "start_level",
+]
 
 #: Paper defaults that neither paper states (Dakua & Pati give no horizon, solver or step). Chosen here, used
 #: everywhere a config leaves them out: unit step, 20 s horizon (every Table 7 / Table 10 response has settled
@@ -114,57 +133,6 @@ class Outcome:
     @property
     def e_rec(self) -> np.ndarray:
         return self.reference - self.y_rec
-
-
-# --------------------------------------------------------------------------------------------------------
-# Exact first-order-hold discretization
-# --------------------------------------------------------------------------------------------------------
-
-
-def foh_matrices(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Phi, G0, G1 with x[k+1] = Phi x[k] + G0 u[k] + G1 u[k+1] exact for u linear over the step."""
-    n, m = A.shape[0], B.shape[1]
-    M = np.zeros((n + 2 * m, n + 2 * m))
-    M[:n, :n] = A * h
-    M[:n, n : n + m] = B * h
-    M[n : n + m, n + m :] = np.eye(m)
-    E = scipy.linalg.expm(M)
-    Phi, Gam, Lam = E[:n, :n], E[:n, n : n + m], E[:n, n + m :]
-    return Phi, Gam - Lam, Lam
-
-
-def phi12(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """phi1 = (e^z - 1)/z and phi2 = (e^z - 1 - z)/z^2, accurate for small |z| (series) and complex z."""
-    z = np.asarray(z, dtype=complex)
-    small = np.abs(z) < 1e-2
-    zs = np.where(small, 0.0, z)
-    zs_safe = np.where(small, 1.0, zs)
-    ez = np.exp(zs)
-    phi1 = np.where(small, 1 + z / 2 + z**2 / 6 + z**3 / 24 + z**4 / 120, (ez - 1) / zs_safe)
-    phi2 = np.where(small, 0.5 + z / 6 + z**2 / 24 + z**3 / 120 + z**4 / 720, (ez - 1 - zs) / zs_safe**2)
-    return phi1, phi2
-
-
-def mode_coefficients(modes: ModeSet, h: float) -> tuple[np.ndarray, ...]:
-    """Per-mode (a, g, b_r, b1), arrays (P, M), of the shifted mode state the kernel carries.
-
-    A mode (its state scaled by its output weight, u = sum Re x) steps exactly for a piecewise-linear y as
-    x[k+1] = a x[k] + b_r r + b0 y[k] + b1 y[k+1]: the reference enters through the exact ZOH gain (it is
-    piecewise constant), the measurement through the FOH gains b0, b1. The kernel carries z = x - b1 y
-    instead, which steps as z[k+1] = a z[k] + g y[k] + b_r r with g = a b1 + b0: one coefficient less per
-    mode and no wait for y[k+1] (u then adds sum(b1) y[k+1]).
-    """
-    p = modes.poles
-    phi1, phi2 = phi12(p * h)
-    a = np.exp(p * h)
-    g1 = h * phi2
-    g0 = h * phi1 - g1
-    c = modes.c
-    b_r = np.where(modes.drive_e, c * (g0 + g1), 0.0)
-    inert = c == 0
-    a = np.where(inert, 0.0, a)
-    b0, b1 = -c * g0, -c * g1
-    return a, a * b1 + b0, b_r, b1
 
 
 # --------------------------------------------------------------------------------------------------------
