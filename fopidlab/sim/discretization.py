@@ -34,6 +34,7 @@ __all__ = [
     "modal_basis",
     "mode_coefficients",
     "phi12",
+    "split_delay",
     "zoh_matrices",
 ]
 
@@ -113,6 +114,14 @@ def foh_modal(A: np.ndarray, B: np.ndarray, h: float, modal: Modal = None) -> tu
     return Phi, g0, g1
 
 
+def split_delay(L: float, h: float) -> tuple[int, float]:
+    """A dead time as ``L = (Di + f) h`` with the integer ``Di`` and the fraction ``0 <= f < 1`` (a fraction
+    below 1e-9 is rounded to 0, so that a dead time that is a multiple of the step stays one)."""
+    Di = int(math.floor(L / h + 1e-9))
+    f = L / h - Di
+    return Di, (0.0 if f < 1e-9 else f)
+
+
 def delayed_input_weights(
     A: np.ndarray, B: np.ndarray, D: float, L: float, h: float, hold: str, modal: Modal = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -128,10 +137,7 @@ def delayed_input_weights(
     if hold not in ("zoh", "foh"):
         raise ValueError(f"hold must be 'zoh' or 'foh', not {hold!r}")
     n = A.shape[0]
-    Di = int(math.floor(L / h + 1e-9))
-    f = L / h - Di
-    if f < 1e-9:
-        f = 0.0
+    Di, f = split_delay(L, h)
     G = np.zeros((3, n))
     H = np.zeros(3)
     if n == 0:

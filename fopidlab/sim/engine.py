@@ -1,38 +1,65 @@
-"""Batched closed-loop simulation: one compiled kernel call simulates a whole population of controllers.
+"""Batched loop simulation: one compiled kernel call simulates a whole population of loops.
 
-The loop (Dakua & Pati Fig. 13)::
+The closed loop (Dakua & Pati Fig. 13), with the external signals of :mod:`fopidlab.sim.excitation`::
 
-    r --(+)--> e --> C(s) --> u --> [nonlinearities] --> v --> e^{-Ls} --> G(s) --> y
-        -^                                                                         |
-         '-------------------------------------------------------------------------'
+                                                                       d_u                 d_y
+    r --(+)--> e --> C(s) --> u --> [nonlinearities] --> v --> e^{-Ls} --(+)--> G(s) --(+)--> y
+        -^                                                                                     |
+         '-------------------------------------------------------------------------------------'
 
-Discretization, and why it is converged at the default step dt = 1e-3 s:
+API::
+
+    out = simulate(loop, thetas, settings)                       # unit step at t = 0 (the paper's case)
+    exc = Excitation(r=Signal.staircase([0, 3.7, 8.2], [1, -0.5, 2]), d_u=Signal.step(0.2, at=12))
+    out = simulate(loop, thetas, SimulationSettings(record_dt=0.01), excitation=exc)
+    out.y_rec, out.u_rec, out.r_rec                              # per-sample records every 10 ms
+    out = simulate(loop, thetas, settings, plants=[...], chains=[...])   # a plant, a chain per candidate
+    ol = simulate_open_loop(loops, u_measured, dt, hold="zoh")   # the feedback path open
+
+What is exact, and why the closed loop is converged at the default step dt = 1e-3 s
+(the matrices come from :mod:`fopidlab.sim.discretization`):
 
 * Every linear block is discretized *exactly* for a piecewise-linear input (first-order hold, ramp
   invariant): ``x[k+1] = Phi x[k] + G0 in[k] + G1 in[k+1]``. The plant and the controller modes keep their
   exact poles, so stiffness (the N_F = 1000 rad/s derivative filter, Oustaloup poles up to ~1e3 rad/s) costs
   no stability and no accuracy in the modes themselves.
-* The reference is piecewise constant, so the controller sees it through the exact zero-order-hold gain
-  ``G0 + G1``; only the smooth measurement ``y`` goes through the ramp interpolation.
-* What a fixed step cannot resolve is the *plant's input* right after a discontinuity (the step at t = 0, or
-  an initial output): a derivative on the error answers it with a kick that decays in 1/N_F = 1 ms, and the
-  plant would see that kick through a ramp interpolation of two samples. So the kernel starts with a fine
-  phase of ``substeps`` sub-steps per step, lasting until every fast controller mode has decayed by e^-10
-  *after* the dead time has carried the kick to the plant; then it continues at ``dt``. The fine phase costs
-  a few percent of the run.
-* The dead time is a ring buffer of the nonlinearity's output, read with linear interpolation (exact for the
-  first-order-hold signal model), so L need not be a multiple of dt.
+* The reference and the disturbances are piecewise constant: r enters the controller modes through the
+  exact zero-order-hold gain ``G0 + G1``, d_u the plant the same way (it is added at the plant, after the
+  dead time), d_y the measurement, which the modes see through the FOH (exact for a constant); only the
+  smooth output ``y`` goes through the ramp interpolation.
+* The jumps: at an event (t = 0, a reference step, an output-disturbance step) the controller output jumps
+  through its direct terms. The plant-input history keeps both limits there (the value after the jump and
+  the jump itself), so the delayed input is read with the left limit up to the jump and the right limit
+  after it: nothing is smeared over a step, for any dead time that is a multiple of the sub-step, and over
+  at most one fine sub-step otherwise.
+* What a fixed step cannot resolve is the plant's input right after such a jump: a derivative on the error
+  answers it with a kick of height ``kd N_F`` that decays in 1/N_F = 1 ms, and the plant would see it through
+  a ramp between two samples. So at *every* event the kernel restarts a sub-stepping schedule
+  (:func:`stage_schedule`): M0 = 2^k sub-steps per dt with ``rate * dt / M0 <= FINE_RATE_STEP`` for every
+  controller mode, then M0/2, ..., 1 as the fast modes decay by e^-10 *after* the dead time has carried the
+  kick to the plant. A reference step at t = 30 s is resolved like the one at t = 0 (~1800 sub-steps each for
+  the paper's loops). Between stages the input history is re-sampled onto the new grid: picked samples
+  going coarser, linear interpolation going finer (exact for the FOH signal model).
+* The dead time is a ring buffer of the nonlinearity's output read with linear interpolation, so L need not
+  be a multiple of dt.
 
-Streaming: with ``record="costs"`` only the integral costs (ISE, IAE, ITSE, ITAE by the trapezoidal rule at
-the full resolution), the peak, its time and a decimated output record (at most ~2000 samples, for step
-specifications) are kept; no P x steps array is ever allocated. A candidate whose output leaves
-``divergence_limit`` or turns non-finite is frozen and flagged (status 1); its costs become a finite penalty
-in :mod:`fopidlab.tuning.costs`.
+The open loop (:func:`simulate_open_loop`: a measured plant input through the nonlinearity chain, the dead
+time and the plant) needs no sub-steps: with the feedback path open nothing reacts to a jump, and the
+record's hold is exact at the record step -- ``hold="foh"`` (input linear between samples, as the closed
+loop) or ``hold="zoh"`` (input held; a dead time L = (D + f) h switches the held input f h into the sample).
+
+Streaming: with ``full=False`` only the integral costs (ISE, IAE, ITSE, ITAE by the trapezoidal rule at
+the full resolution, both limits at a jump), the peak, its time and a decimated output record (at most ~2000
+samples, for step specifications) are kept; no P x steps array is ever allocated. ``record_dt`` asks for
+per-sample records of y, u, v (and r) at that spacing instead. A candidate whose output leaves
+``divergence_limit`` times the loop's own scale (:func:`divergence_bound`) or turns non-finite is frozen and
+flagged (status 1); its costs become a finite penalty in :mod:`fopidlab.tuning.costs`.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numba
@@ -51,7 +78,15 @@ from fopidlab.models.nonlinearities import (
     nl_step_scalar,
 )
 from fopidlab.models.plants import Plant
-from fopidlab.sim.discretization import foh_matrices, mode_coefficients, phi12
+from fopidlab.sim.discretization import (
+    delayed_input_weights,
+    foh_matrices,
+    foh_modal,
+    mode_coefficients,
+    phi12,
+    split_delay,
+)
+from fopidlab.sim.excitation import Excitation, Signal
 
 # foh_matrices, mode_coefficients and phi12 live in fopidlab.sim.discretization; re-exported for old imports
 __all__ = [
@@ -61,13 +96,21 @@ __all__ = [
     "FINE_RATE_STEP",
     "STATUS_DIVERGED",
     "STATUS_OK",
+    "Excitation",
     "Loop",
+    "OpenLoopOutcome",
     "Outcome",
+    "Signal",
     "SimulationSettings",
+    "divergence_bound",
     "foh_matrices",
     "mode_coefficients",
     "phi12",
+    "plant_step",
+    "segment_plan",
     "simulate",
+    "simulate_loops",
+    "simulate_open_loop",
     "stage_schedule",
     "start_level",
 ]
@@ -79,8 +122,8 @@ DEFAULT_T_FINAL = 20.0
 DEFAULT_DT = 1e-3
 DEFAULT_AMPLITUDE = 1.0
 
-#: During the start transient every non-decayed controller mode has rate * sub-step <= FINE_RATE_STEP: the
-#: plant then sees the derivative kick through a trapezoid whose relative area error is ~FINE_RATE_STEP^2/12.
+#: During a transient every non-decayed controller mode has rate * sub-step <= FINE_RATE_STEP: the plant then
+#: sees the derivative kick through a trapezoid whose relative area error is ~FINE_RATE_STEP^2/12.
 FINE_RATE_STEP = 0.04
 
 STATUS_OK = 0
@@ -93,16 +136,22 @@ _FASTMATH = {"contract", "arcp", "nsz"}  # FMA contraction; no 'nnan'/'ninf' so 
 class SimulationSettings:
     t_final: float = DEFAULT_T_FINAL
     dt: float = DEFAULT_DT
-    reference: str = "step"  # "step" | "zero"
+    reference: str = "step"  # "step" | "zero"; an explicit Excitation given to simulate() overrides it
     amplitude: float = DEFAULT_AMPLITUDE
     initial_output: float = 0.0
     substeps: int = 0  # fine-phase sub-steps per dt; 0 = automatic
     record_points: int = 2000  # decimated record length when only costs are asked for
+    #: a candidate diverged once |y| > divergence_limit * the loop's own scale (see divergence_bound)
     divergence_limit: float = 1e6
+    record_dt: float | None = None  # per-sample records of y, u, v every record_dt (a multiple of dt)
 
     @property
     def r(self) -> float:
         return self.amplitude if self.reference == "step" else 0.0
+
+    def excitation(self) -> Excitation:
+        """The settings' own excitation: a step of ``amplitude`` at t = 0, or none (``reference: zero``)."""
+        return Excitation.step(self.amplitude) if self.reference == "step" else Excitation()
 
 
 @dataclass
@@ -126,17 +175,37 @@ class Outcome:
     status: np.ndarray
     t_rec: np.ndarray  # (n,)
     y_rec: np.ndarray  # (P, n)
-    reference: float
+    reference: float  # the reference at the end of the horizon (the step amplitude for a step)
     u_rec: np.ndarray | None = None  # (P, n), full records only
     v_rec: np.ndarray | None = None
+    r_rec: np.ndarray | None = None  # (n,), the reference at the record samples (right limits)
 
     @property
     def e_rec(self) -> np.ndarray:
-        return self.reference - self.y_rec
+        return (self.reference if self.r_rec is None else self.r_rec) - self.y_rec
+
+
+@dataclass
+class OpenLoopOutcome:
+    """Open-loop records, (P, N): the plant output y and the nonlinearity chain's output v at the samples."""
+
+    t: np.ndarray
+    y: np.ndarray
+    v: np.ndarray
+
+
+def divergence_bound(s: SimulationSettings, excitation: Excitation, input_scale: float = 0.0) -> float:
+    """The |y| beyond which a candidate counts as diverged: ``divergence_limit`` times the loop's own scale,
+    the largest of |r|, |d_u|, |d_y|, |y0| and ``input_scale`` (an open-loop input), floored at 1e-300.
+
+    Relative, so that a loop and the same loop scaled by 1e7 (a linear loop scales exactly) get the same
+    verdict; for the unit step it is today's 1e6."""
+    scale = max(1e-300, excitation.scale(), abs(s.initial_output), abs(input_scale))
+    return float(s.divergence_limit) * scale
 
 
 # --------------------------------------------------------------------------------------------------------
-# The kernel
+# The kernels
 # --------------------------------------------------------------------------------------------------------
 
 
@@ -162,65 +231,180 @@ def _nl_stage(code, p0, p1, v, state, nb):
             v[j], state[j] = nl_step_scalar(NL_QUANTIZER, p0[j], p1[j], v[j], state[j])
 
 
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, each):
+    """One exact plant step for a block of candidates: ``x <- Phi x + G0 w0 + G1 w1``, ``ynew = C x + D w1``
+    (w0, w1 the plant input at the step's start and end for the FOH; the two held values for a split ZOH).
+
+    The matrices carry the candidates on their last axis: length 1 for a plant shared by the population
+    (broadcast, the hot path) or one per candidate (``each``; block offset ``b0``)."""
+    if each:
+        for i in range(n):
+            for j in range(nb):
+                xtmp[i, j] = G0[i, b0 + j] * w0[j] + G1[i, b0 + j] * w1[j]
+            for l in range(n):
+                for j in range(nb):
+                    xtmp[i, j] += Phi[i, l, b0 + j] * xp[l, j]
+        for j in range(nb):
+            ynew[j] = Dp[b0 + j] * w1[j]
+        for i in range(n):
+            for j in range(nb):
+                xp[i, j] = xtmp[i, j]
+                ynew[j] += Cp[i, b0 + j] * xtmp[i, j]
+    else:
+        for i in range(n):
+            g0i = G0[i, 0]
+            g1i = G1[i, 0]
+            for j in range(nb):
+                xtmp[i, j] = g0i * w0[j] + g1i * w1[j]
+            for l in range(n):
+                pil = Phi[i, l, 0]
+                for j in range(nb):
+                    xtmp[i, j] += pil * xp[l, j]
+        d = Dp[0]
+        for j in range(nb):
+            ynew[j] = d * w1[j]
+        for i in range(n):
+            ci = Cp[i, 0]
+            for j in range(nb):
+                xp[i, j] = xtmp[i, j]
+                ynew[j] += ci * xtmp[i, j]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _regrid(ring, jring, jflag, R_old, M_old, ring2, jring2, jflag2, R_new, M_new, k_new, n_fill, nb):
+    """Re-sample the plant-input history (samples, jumps and jump flags) from the grid of ``M_old`` sub-steps
+    per dt onto that of ``M_new``, the ``n_fill`` samples before the current one (index ``k_new``) included.
+    Coarser: the samples are picked. Finer: linear interpolation, exact for the FOH signal model, with the
+    left limit at a jump. Before t = 0 the history is zero."""
+    for ib in range(k_new - n_fill, k_new + 1):
+        sb = ib % R_new
+        jflag2[sb] = False
+        if ib < 0:
+            for j in range(nb):
+                ring2[sb, j] = 0.0
+            continue
+        x = ib * M_old
+        ia = x // M_new
+        rem = x - ia * M_new
+        sa = ia % R_old
+        if rem == 0:
+            for j in range(nb):
+                ring2[sb, j] = ring[sa, j]
+            if jflag[sa]:
+                jflag2[sb] = True
+                for j in range(nb):
+                    jring2[sb, j] = jring[sa, j]
+        else:
+            fr = rem / M_new
+            sa1 = (ia + 1) % R_old
+            if jflag[sa1]:
+                for j in range(nb):
+                    ring2[sb, j] = (1.0 - fr) * ring[sa, j] + fr * (ring[sa1, j] - jring[sa1, j])
+            else:
+                for j in range(nb):
+                    ring2[sb, j] = (1.0 - fr) * ring[sa, j] + fr * ring[sa1, j]
+
+
 @numba.njit(cache=True, fastmath=_FASTMATH)
 def _kernel(
-    block, r, dt, stage_M, stage_n,
-    Phi_s, G0_s, G1_s, Cp, Dp, xp0, real_s, cplx_s,
-    dr, dy, codes, prm, nls0, L, rec_stride, div_limit,
+    block, dt, seg_lv, seg_n, seg_r, seg_du, seg_dy, lv_M,
+    Phi_l, G0_l, G1_l, Cp, Dp, xp0, Lp, real_l, cplx_l,
+    dr, dy, codes, prm, nls0, rec_stride, div_limit,
     out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, full,
 ):  # fmt: skip
     """Simulate all candidates, ``block`` at a time: a block's state stays in cache and every inner loop runs
-    over the block's candidates (contiguous, vectorizable). Stage ``q`` advances ``stage_n[q]`` steps of dt
-    in ``stage_M[q]`` sub-steps each, with its own exact coefficients (index q of the ``*_s`` arrays)."""
+    over the block's candidates (contiguous, vectorizable).
+
+    Segment ``q`` advances ``seg_n[q]`` steps of dt in ``lv_M[seg_lv[q]]`` sub-steps each, with that level's
+    exact coefficients (index ``seg_lv[q]`` of the ``*_l`` arrays), under the constant signal values
+    ``seg_r[q]``, ``seg_du[q]``, ``seg_dy[q]``; a change of r or d_y at a segment's start is an event.
+    Plant arrays carry the candidates on their last axis (length 1 = shared, see :func:`plant_step`)."""
     P = dr.shape[0]
-    n = Phi_s.shape[1]
-    Mr = real_s.shape[3]
-    Mc = cplx_s.shape[4]
+    n = Phi_l.shape[1]
+    each = Phi_l.shape[3] > 1
+    each_delay = Lp.shape[0] > 1
+    Mr = real_l.shape[3]
+    Mc = cplx_l.shape[4]
     S = codes.shape[0]
-    nst = stage_M.shape[0]
-    n_total = 0
+    nseg = seg_lv.shape[0]
+    nlv = lv_M.shape[0]
+    Lmax = 0.0
+    for j in range(Lp.shape[0]):
+        Lmax = max(Lmax, Lp[j])
+    # ring of the plant-input history per level: it always holds the last L + 3 dt (what any level reads and
+    # any re-grid needs), with room to spare for the samples written since
+    R_l = np.empty(nlv, dtype=np.int64)
+    F_l = np.empty(nlv, dtype=np.int64)
     Rmax = 2
-    for q in range(nst):
-        n_total += stage_n[q] * stage_M[q]
-        ratio = stage_M[q] // stage_M[q + 1] if q + 1 < nst else 1
-        Rq = int(math.floor(L / (dt / stage_M[q]) + 1e-9)) + 2 * ratio + 2
-        Rmax = max(Rmax, Rq)
+    for a in range(nlv):
+        hl = dt / lv_M[a]
+        F_l[a] = int(math.ceil((Lmax + 3.0 * dt) / hl)) + 2
+        R_l[a] = int(math.ceil((Lmax + 5.0 * dt) / hl)) + 4
+        Rmax = max(Rmax, R_l[a])
+    n_total = 0
+    for q in range(nseg):
+        n_total += seg_n[q] * lv_M[seg_lv[q]]
+    nb = block  # arrays are padded to whole blocks; padding candidates are inert
+    xp = np.empty((n, nb))
+    xtmp = np.empty((n, nb))
+    xr = np.zeros((Mr, nb))
+    xcr = np.zeros((Mc, nb))
+    xci = np.zeros((Mc, nb))
+    b1_prev_r = np.zeros((Mr, nb))
+    b1_prev_cr = np.zeros((Mc, nb))
+    b1_prev_ci = np.zeros((Mc, nb))
+    dy_eff = np.empty(nb)
+    ring = np.zeros((Rmax, nb))
+    jring = np.zeros((Rmax, nb))
+    jflag = np.zeros(Rmax, dtype=np.bool_)
+    ring2 = np.zeros((Rmax, nb))
+    jring2 = np.zeros((Rmax, nb))
+    jflag2 = np.zeros(Rmax, dtype=np.bool_)
+    y = np.empty(nb)
+    u = np.empty(nb)
+    v = np.empty(nb)
+    w0 = np.empty(nb)
+    w1 = np.empty(nb)
+    ynew = np.empty(nb)
+    acc = np.zeros((6, nb))
+    alive = np.ones(nb, dtype=np.bool_)
+    Di_b = np.zeros(nb, dtype=np.int64)
+    f_b = np.zeros(nb)
     for bi in range((P + block - 1) // block):
         b0 = bi * block
-        nb = block  # arrays are padded to whole blocks; padding candidates are inert
         b1 = b0 + nb
-        xp = np.empty((n, nb))
-        xtmp = np.empty((n, nb))
         for i in range(n):
             for j in range(nb):
-                xp[i, j] = xp0[i]
-        xr = np.zeros((Mr, nb))
-        xcr = np.zeros((Mc, nb))
-        xci = np.zeros((Mc, nb))
-        b1_prev_r = np.zeros((Mr, nb))
-        b1_prev_cr = np.zeros((Mc, nb))
-        b1_prev_ci = np.zeros((Mc, nb))
-        dy_eff = np.empty(nb)
+                xp[i, j] = xp0[i, b0 + j] if each else xp0[i, 0]
+        xr[:, :] = 0.0
+        xcr[:, :] = 0.0
+        xci[:, :] = 0.0
+        b1_prev_r[:, :] = 0.0
+        b1_prev_cr[:, :] = 0.0
+        b1_prev_ci[:, :] = 0.0
+        acc[:, :] = 0.0
+        alive[:] = True
         nls = np.ascontiguousarray(nls0[:, b0:b1])
         prm_b = np.ascontiguousarray(prm[:, :, b0:b1])  # (S, N_PARAMS, block)
         drb = np.ascontiguousarray(dr[b0:b1])
         dyb = np.ascontiguousarray(dy[b0:b1])
-        ring = np.zeros((Rmax, nb))
-        tmp = np.zeros((Rmax, nb))
-        y = np.empty(nb)
-        u = np.empty(nb)
-        v = np.empty(nb)
-        w0 = np.empty(nb)
-        w1 = np.empty(nb)
-        ynew = np.empty(nb)
-        acc = np.zeros((6, nb))
-        alive = np.ones(nb, dtype=np.bool_)
-        # t = 0: modes at rest, plant at its initial state, plant input history zero
-        h_first = dt / stage_M[0]
+        lv0 = seg_lv[0]
+        R = R_l[lv0]
+        for a in range(R):  # the history before t = 0 is zero
+            jflag[a] = False
+            for j in range(nb):
+                ring[a, j] = 0.0
+        # t = 0: modes at rest, plant at its initial state; the plant input jumps from its zero history
+        h_first = dt / lv_M[lv0]
+        r = seg_r[0]
+        dyo = seg_dy[0]
         for j in range(nb):
             yy = 0.0
             for i in range(n):
-                yy += Cp[i] * xp[i, j]
+                yy += (Cp[i, b0 + j] if each else Cp[i, 0]) * xp[i, j]
+            if dyo != 0.0:
+                yy += dyo
             y[j] = yy
             uu = drb[j] * r - dyb[j] * yy
             u[j] = uu
@@ -229,6 +413,7 @@ def _kernel(
                 nls[s, j] = st
             v[j] = uu
             ring[0, j] = uu
+            jring[0, j] = uu
             e = r - yy
             acc[0, j] = 0.5 * h_first * e * e
             acc[1, j] = 0.5 * h_first * abs(e)
@@ -238,102 +423,172 @@ def _kernel(
             if full:
                 rec_u[0, b0 + j] = u[j]
                 rec_v[0, b0 + j] = uu
+        jflag[0] = True
         step = 0  # global step counter (for the divergence check)
-        kidx = 0  # index of the current sample on the active stage's grid
-        t_base = 0.0  # time at the start of the stage
-        R = 2
-        for q in range(nst):
-            Mq = stage_M[q]
+        kidx = 0  # index of the current sample on the active level's grid
+        t_base = 0.0  # time at the start of the segment
+        lv_prev = -1
+        M_prev = lv_M[lv0]
+        Di = 0
+        f = 0.0
+        ra, rg, rbr, rb1 = real_l[lv0, 0, bi], real_l[lv0, 1, bi], real_l[lv0, 2, bi], real_l[lv0, 3, bi]
+        car, cai = cplx_l[lv0, 0, bi, 0], cplx_l[lv0, 0, bi, 1]
+        cgr, cgi = cplx_l[lv0, 1, bi, 0], cplx_l[lv0, 1, bi, 1]
+        cbrr, cbri = cplx_l[lv0, 2, bi, 0], cplx_l[lv0, 2, bi, 1]
+        cb1r, cb1i = cplx_l[lv0, 3, bi, 0], cplx_l[lv0, 3, bi, 1]
+        Phi, G0, G1 = Phi_l[lv0], G0_l[lv0], G1_l[lv0]
+        for q in range(nseg):
+            lv = seg_lv[q]
+            Mq = lv_M[lv]
             h = dt / Mq
-            Di = int(math.floor(L / h + 1e-9))
-            f = max(L / h - Di, 0.0)
-            ratio = stage_M[q] // stage_M[q + 1] if q + 1 < nst else 1
-            R_new = Di + 2 * ratio + 2
-            if q > 0:  # re-grid the input history from the previous (finer) stage's ring
-                up = stage_M[q - 1] // Mq
-                kidx = kidx // up
-                for a in range(R_new):
+            if Mq != M_prev:  # re-grid the input history onto this level's grid
+                k_new = (kidx * Mq) // M_prev
+                _regrid(ring, jring, jflag, R, M_prev, ring2, jring2, jflag2, R_l[lv], Mq, k_new, F_l[lv], nb)
+                ring, ring2 = ring2, ring
+                jring, jring2 = jring2, jring
+                jflag, jflag2 = jflag2, jflag
+                kidx = k_new
+            R = R_l[lv]
+            if lv != lv_prev:
+                if each_delay:
                     for j in range(nb):
-                        tmp[a, j] = 0.0
-                for jj in range(kidx - Di - 1, kidx + 1):
-                    if jj >= 0:
-                        for j in range(nb):
-                            tmp[jj % R_new, j] = ring[(jj * up) % R, j]
-                for a in range(R_new):
-                    for j in range(nb):
-                        ring[a, j] = tmp[a, j]
-            R = R_new
-            Phi = Phi_s[q]
-            G0 = G0_s[q]
-            G1 = G1_s[q]
-            ra, rg, rbr, rb1 = real_s[q, 0, bi], real_s[q, 1, bi], real_s[q, 2, bi], real_s[q, 3, bi]
-            car, cai = cplx_s[q, 0, bi, 0], cplx_s[q, 0, bi, 1]
-            cgr, cgi = cplx_s[q, 1, bi, 0], cplx_s[q, 1, bi, 1]
-            cbrr, cbri = cplx_s[q, 2, bi, 0], cplx_s[q, 2, bi, 1]
-            cb1r, cb1i = cplx_s[q, 3, bi, 0], cplx_s[q, 3, bi, 1]
-            # the carried state is z = x - b1 y with this stage's b1: shift it from the previous stage's
-            for m in range(Mr):
-                for j in range(nb):
-                    xr[m, j] -= (rb1[m, j] - b1_prev_r[m, j]) * y[j]
-                    b1_prev_r[m, j] = rb1[m, j]
-            for m in range(Mc):
-                for j in range(nb):
-                    xcr[m, j] -= (cb1r[m, j] - b1_prev_cr[m, j]) * y[j]
-                    xci[m, j] -= (cb1i[m, j] - b1_prev_ci[m, j]) * y[j]
-                    b1_prev_cr[m, j] = cb1r[m, j]
-                    b1_prev_ci[m, j] = cb1i[m, j]
-            for j in range(nb):
-                sb1 = 0.0
+                        Di_b[j] = int(math.floor(Lp[b0 + j] / h + 1e-9))
+                        f_b[j] = max(Lp[b0 + j] / h - Di_b[j], 0.0)
+                else:
+                    Di = int(math.floor(Lp[0] / h + 1e-9))
+                    f = max(Lp[0] / h - Di, 0.0)
+                Phi, G0, G1 = Phi_l[lv], G0_l[lv], G1_l[lv]
+                ra, rg, rbr, rb1 = real_l[lv, 0, bi], real_l[lv, 1, bi], real_l[lv, 2, bi], real_l[lv, 3, bi]
+                car, cai = cplx_l[lv, 0, bi, 0], cplx_l[lv, 0, bi, 1]
+                cgr, cgi = cplx_l[lv, 1, bi, 0], cplx_l[lv, 1, bi, 1]
+                cbrr, cbri = cplx_l[lv, 2, bi, 0], cplx_l[lv, 2, bi, 1]
+                cb1r, cb1i = cplx_l[lv, 3, bi, 0], cplx_l[lv, 3, bi, 1]
+                # the carried state is z = x - b1 y with this level's b1: shift it from the previous level's
                 for m in range(Mr):
-                    sb1 += rb1[m, j]
+                    for j in range(nb):
+                        xr[m, j] -= (rb1[m, j] - b1_prev_r[m, j]) * y[j]
+                        b1_prev_r[m, j] = rb1[m, j]
                 for m in range(Mc):
-                    sb1 += cb1r[m, j]
-                dy_eff[j] = dyb[j] - sb1
-            nsteps = stage_n[q] * Mq
-            if q + 1 < nst:
-                h_after = dt / stage_M[q + 1]
+                    for j in range(nb):
+                        xcr[m, j] -= (cb1r[m, j] - b1_prev_cr[m, j]) * y[j]
+                        xci[m, j] -= (cb1i[m, j] - b1_prev_ci[m, j]) * y[j]
+                        b1_prev_cr[m, j] = cb1r[m, j]
+                        b1_prev_ci[m, j] = cb1i[m, j]
+                for j in range(nb):
+                    sb1 = 0.0
+                    for m in range(Mr):
+                        sb1 += rb1[m, j]
+                    for m in range(Mc):
+                        sb1 += cb1r[m, j]
+                    dy_eff[j] = dyb[j] - sb1
+                lv_prev = lv
+            r = seg_r[q]
+            du = seg_du[q]
+            dyo = seg_dy[q]
+            if q > 0 and (r != seg_r[q - 1] or dyo != seg_dy[q - 1]):
+                # -- an event: r and/or d_y jump. y jumps with d_y (so does the carried z = x - b1 y), u
+                # through the direct terms; the history keeps the jump of v to be read with the right limits.
+                d_r = r - seg_r[q - 1]
+                d_y = dyo - seg_dy[q - 1]
+                if d_y != 0.0:
+                    for m in range(Mr):
+                        for j in range(nb):
+                            xr[m, j] -= rb1[m, j] * d_y
+                    for m in range(Mc):
+                        for j in range(nb):
+                            xcr[m, j] -= cb1r[m, j] * d_y
+                            xci[m, j] -= cb1i[m, j] * d_y
+                slot = kidx % R
+                for j in range(nb):
+                    e_m = seg_r[q - 1] - y[j]
+                    y[j] += d_y
+                    e_p = r - y[j]
+                    # the trapezoid at the jump: the previous step ended on e_m, this one starts on e_p
+                    acc[0, j] += 0.5 * h * (e_p * e_p - e_m * e_m)
+                    acc[1, j] += 0.5 * h * (abs(e_p) - abs(e_m))
+                    acc[2, j] += 0.5 * h * t_base * (e_p * e_p - e_m * e_m)
+                    acc[3, j] += 0.5 * h * t_base * (abs(e_p) - abs(e_m))
+                    if y[j] > acc[4, j]:
+                        acc[4, j] = y[j]
+                        acc[5, j] = t_base
+                    u[j] += drb[j] * d_r - dyb[j] * d_y
+                    v[j] = u[j]
+                for s in range(S):
+                    _nl_stage(codes[s], prm_b[s, 0], prm_b[s, 1], v, nls[s], nb)
+                for j in range(nb):
+                    jring[slot, j] = v[j] - ring[slot, j]
+                    ring[slot, j] = v[j]
+                jflag[slot] = True
+                if kidx % (Mq * rec_stride) == 0:
+                    rec_index = kidx // (Mq * rec_stride)
+                    if rec_index < rec_y.shape[0]:
+                        for j in range(nb):
+                            rec_y[rec_index, b0 + j] = y[j]
+                        if full:
+                            for j in range(nb):
+                                rec_u[rec_index, b0 + j] = u[j]
+                                rec_v[rec_index, b0 + j] = v[j]
+            nsteps = seg_n[q] * Mq
+            if q + 1 < nseg:
+                h_after = dt / lv_M[seg_lv[q + 1]]
             else:
                 h_after = 0.0
             for kk in range(nsteps):
                 step += 1
                 t_new = t_base + (kk + 1) * h
                 wgt = 0.5 * (h + (h if kk + 1 < nsteps else h_after))
-                # -- delayed plant inputs w(t_k), w(t_k+1) from the ring buffer (linear interpolation). The
-                # history is zero before t = 0 and may jump at t = 0 (a step through a proportional or
-                # derivative gain): a step *ending* at the jump uses the left limit (0), a step *starting*
+                # -- delayed plant inputs w(t_k - L), w(t_k+1 - L) from the ring buffer (linear interpolation)
+                # At a jump (flagged sample) a step *ending* there uses the left limit, a step *starting*
                 # there the right limit, so the jump is not smeared into a ramp over the preceding step.
-                i0 = kidx - Di
-                c0 = 1.0 if i0 - f >= 0.0 else 0.0
-                c1 = 1.0 if i0 + 1 - f > 0.0 else 0.0
-                s0 = i0 % R
-                s0m = (i0 - 1) % R
-                if Di >= 1:
-                    s1 = (i0 + 1) % R
+                if each_delay:
                     for j in range(nb):
-                        w0[j] = c0 * ((1.0 - f) * ring[s0, j] + f * ring[s0m, j])
-                        w1[j] = c1 * ((1.0 - f) * ring[s1, j] + f * ring[s0, j])
-                else:  # dead time shorter than one step: hold the latest sample (first-order accurate)
-                    sk = kidx % R
-                    for j in range(nb):
-                        w0[j] = c0 * ((1.0 - f) * ring[s0, j] + f * ring[s0m, j])
-                        w1[j] = ring[sk, j]
-                # -- plant
-                for i in range(n):
-                    g0i = G0[i, 0]
-                    g1i = G1[i, 0]
-                    for j in range(nb):
-                        xtmp[i, j] = g0i * w0[j] + g1i * w1[j]
-                    for l in range(n):
-                        pil = Phi[i, l]
+                        Dj = Di_b[j]
+                        fj = f_b[j]
+                        i0 = kidx - Dj
+                        s0 = i0 % R
+                        a0 = ring[s0, j]
+                        if fj > 0.0 and jflag[s0]:
+                            a0 -= jring[s0, j]
+                        w0[j] = (1.0 - fj) * a0 + fj * ring[(i0 - 1) % R, j]
+                        if Dj >= 1:
+                            s1 = (i0 + 1) % R
+                            a1 = ring[s1, j]
+                            if jflag[s1]:
+                                a1 -= jring[s1, j]
+                            w1[j] = (1.0 - fj) * a1 + fj * ring[s0, j]
+                        else:  # dead time shorter than one step: hold the latest sample (first-order)
+                            w1[j] = ring[kidx % R, j]
+                else:
+                    i0 = kidx - Di
+                    s0 = i0 % R
+                    s0m = (i0 - 1) % R
+                    if jflag[s0] and f > 0.0:
                         for j in range(nb):
-                            xtmp[i, j] += pil * xp[l, j]
-                for j in range(nb):
-                    ynew[j] = Dp * w1[j]
-                for i in range(n):
-                    ci = Cp[i]
+                            w0[j] = (1.0 - f) * (ring[s0, j] - jring[s0, j]) + f * ring[s0m, j]
+                    else:
+                        for j in range(nb):
+                            w0[j] = (1.0 - f) * ring[s0, j] + f * ring[s0m, j]
+                    if Di >= 1:
+                        s1 = (i0 + 1) % R
+                        if jflag[s1]:
+                            for j in range(nb):
+                                w1[j] = (1.0 - f) * (ring[s1, j] - jring[s1, j]) + f * ring[s0, j]
+                        else:
+                            for j in range(nb):
+                                w1[j] = (1.0 - f) * ring[s1, j] + f * ring[s0, j]
+                    else:  # dead time shorter than one step: hold the latest sample (first-order accurate)
+                        sk = kidx % R
+                        for j in range(nb):
+                            w1[j] = ring[sk, j]
+                if du != 0.0:  # input disturbance at the plant: held over the step, exact through G0 + G1
                     for j in range(nb):
-                        xp[i, j] = xtmp[i, j]
-                        ynew[j] += ci * xtmp[i, j]
+                        w0[j] += du
+                        w1[j] += du
+                # -- plant
+                plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, each)
+                if dyo != 0.0:
+                    for j in range(nb):
+                        ynew[j] += dyo
                 # -- controller modes: z[k+1] = a z[k] + g y[k] + b_r r; u = sum Re z + sum(b1) y[k+1] + ...
                 for j in range(nb):
                     u[j] = drb[j] * r - dy_eff[j] * ynew[j]
@@ -358,6 +613,7 @@ def _kernel(
                     _nl_stage(codes[s], prm_b[s, 0], prm_b[s, 1], v, nls[s], nb)
                 kidx += 1
                 slot = kidx % R
+                jflag[slot] = False
                 for j in range(nb):
                     ring[slot, j] = v[j]
                     yj = ynew[j]
@@ -372,7 +628,7 @@ def _kernel(
                     if yj > acc[4, j]:
                         acc[4, j] = yj
                         acc[5, j] = t_new
-                # -- decimated record (on the coarse grid)
+                # -- record (on the coarse grid)
                 if kidx % (Mq * rec_stride) == 0:
                     rec_index = kidx // (Mq * rec_stride)
                     if rec_index < rec_y.shape[0]:
@@ -397,13 +653,72 @@ def _kernel(
                                 xci[m, j] = 0.0
                             for a in range(Rmax):
                                 ring[a, j] = 0.0
+                                jring[a, j] = 0.0
                             y[j] = 0.0
             t_base += nsteps * h
+            M_prev = Mq
         for j in range(nb):
             for a in range(6):
                 out_acc[a, b0 + j] = acc[a, j]
             out_yfin[b0 + j] = y[j]
             out_status[b0 + j] = 0 if alive[j] else 1
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _open_loop_kernel(block, u, codes, prm, nls0, Phi, G0, G1, Cp, Dp, Di, f, foh, y_out, v_out):
+    """The open loop for every candidate, ``block`` at a time: the input samples ``u`` through the
+    nonlinearity chain (``v_out``), then the exact plant recursion behind each candidate's dead time
+    ``(Di + f) h`` (``y_out``; both (N, P_pad)). ``foh``: taps interpolated at t - L (first-order hold);
+    else the held samples before and after the switch f h into the step (zero-order hold, split G0/G1).
+    The input is zero before the record (a ramp to the first sample under the FOH)."""
+    N = u.shape[0]
+    P = y_out.shape[1]
+    n = Phi.shape[1]
+    S = codes.shape[0]
+    nb = block
+    xp = np.empty((n, nb))
+    xtmp = np.empty((n, nb))
+    vv = np.empty(nb)
+    w0 = np.empty(nb)
+    w1 = np.empty(nb)
+    ynew = np.empty(nb)
+    for bi in range((P + block - 1) // block):
+        b0 = bi * block
+        nls = np.ascontiguousarray(nls0[:, b0 : b0 + nb])
+        prm_b = np.ascontiguousarray(prm[:, :, b0 : b0 + nb])
+        for k in range(N):
+            for j in range(nb):
+                vv[j] = u[k]
+            for s in range(S):
+                _nl_stage(codes[s], prm_b[s, 0], prm_b[s, 1], vv, nls[s], nb)
+            for j in range(nb):
+                v_out[k, b0 + j] = vv[j]
+        xp[:, :] = 0.0
+        for j in range(nb):
+            y_out[0, b0 + j] = 0.0
+        for k in range(N - 1):
+            for j in range(nb):
+                D = Di[b0 + j]
+                fj = f[b0 + j]
+                ia = k - D - 1  # the samples around t_k - L and t_k+1 - L: ia, ia + 1, ia + 2
+                va = v_out[min(ia, N - 1), b0 + j] if ia >= 0 else 0.0
+                vb = v_out[min(ia + 1, N - 1), b0 + j] if ia + 1 >= 0 else 0.0
+                if foh:
+                    vc = v_out[min(ia + 2, N - 1), b0 + j] if ia + 2 >= 0 else 0.0
+                    w0[j] = fj * va + (1.0 - fj) * vb
+                    w1[j] = fj * vb + (1.0 - fj) * vc
+                else:
+                    w0[j] = va
+                    w1[j] = vb
+            plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, True)
+            if not foh:  # the held input at t_k+1 - L: the new sample once the switch is at the step's end
+                for j in range(nb):
+                    if f[b0 + j] == 0.0:
+                        ia2 = k + 1 - Di[b0 + j]
+                        vz = v_out[min(ia2, N - 1), b0 + j] if ia2 >= 0 else 0.0
+                        ynew[j] += Dp[b0 + j] * (vz - w1[j])
+            for j in range(nb):
+                y_out[k + 1, b0 + j] = ynew[j]
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -442,7 +757,7 @@ def _pack_modes(modes: ModeSet, h: float, block: int) -> tuple[np.ndarray, np.nd
 
 
 def start_level(modes: ModeSet, s: SimulationSettings) -> np.ndarray:
-    """Per candidate, the sub-step count M0 (a power of two, 1 = none) its fastest mode needs at the start.
+    """Per candidate, the sub-step count M0 (a power of two, 1 = none) its fastest mode needs at an event.
 
     A controller mode of rate lam is resolved at sub-step h when lam * h <= FINE_RATE_STEP.
     """
@@ -452,23 +767,14 @@ def start_level(modes: ModeSet, s: SimulationSettings) -> np.ndarray:
     return 2 ** np.minimum(k, 8)
 
 
-def stage_schedule(level: int | ModeSet, delay: float, s: SimulationSettings) -> list[tuple[int, int]]:
-    """Sub-stepping schedule [(sub-steps per dt, steps of dt), ...] resolving the start transient.
-
-    Right after t = 0 all modes are excited; a mode that needs more than M sub-steps has decayed by e^-10
-    after 10/lam, so the schedule halves M (``level``, level/2, ..., 1) as the fast modes die out, each stage
-    starting when the modes it no longer resolves have decayed *at the plant*, i.e. after the dead time as
-    well. ``level`` may be a ModeSet (then its most demanding candidate's level). ``substeps`` > 0 forces
-    one start stage of that many sub-steps.
-    """
-    total = int(round(s.t_final / s.dt))
-    if isinstance(level, ModeSet):  # the schedule that resolves every candidate of this population
-        level = int(start_level(level, s).max(initial=1))
+def _restart_stages(level: int, delay: float, s: SimulationSettings, n_avail: int) -> list[tuple[int, int]]:
+    """The sub-stepping stages [(M, steps of dt)] after one event, cut to the ``n_avail`` steps up to the
+    next event (see :func:`stage_schedule`)."""
     if s.substeps > 0:
         levels = [int(s.substeps)] if s.substeps > 1 else []
     else:
         if level <= 1:
-            return [(1, total)]
+            return [(1, n_avail)]
         levels = [2**k for k in range(int(round(math.log2(level))), 0, -1)]
     stages: list[tuple[int, int]] = []
     done = 0
@@ -476,13 +782,73 @@ def stage_schedule(level: int | ModeSet, delay: float, s: SimulationSettings) ->
         nxt = levels[i + 1] if i + 1 < len(levels) else 1
         # stage M lasts until the modes that the next level cannot resolve (lam > rho*nxt/dt) have decayed
         t_end = delay + 10.0 * s.dt / (FINE_RATE_STEP * nxt)
-        n_end = min(total, int(math.ceil(t_end / s.dt)) + 1)
+        n_end = min(n_avail, int(math.ceil(t_end / s.dt)) + 1)
         if n_end > done:
             stages.append((M, n_end - done))
             done = n_end
-    if done < total:
-        stages.append((1, total - done))
+    if done < n_avail:
+        stages.append((1, n_avail - done))
     return stages
+
+
+def stage_schedule(level: int | ModeSet, delay: float, s: SimulationSettings) -> list[tuple[int, int]]:
+    """Sub-stepping schedule [(sub-steps per dt, steps of dt), ...] resolving the transient after t = 0.
+
+    Right after an event all modes are excited; a mode that needs more than M sub-steps has decayed by e^-10
+    after 10/lam, so the schedule halves M (``level``, level/2, ..., 1) as the fast modes die out, each stage
+    starting when the modes it no longer resolves have decayed *at the plant*, i.e. after the dead time as
+    well. ``level`` may be a ModeSet (then its most demanding candidate's level). ``substeps`` > 0 forces
+    one start stage of that many sub-steps. The engine restarts this schedule at every event
+    (:func:`segment_plan`).
+    """
+    total = int(round(s.t_final / s.dt))
+    if isinstance(level, ModeSet):  # the schedule that resolves every candidate of this population
+        level = int(start_level(level, s).max(initial=1))
+    return _restart_stages(int(level), delay, s, total)
+
+
+def _grid_values(sig: Signal, dt: float, total: int) -> tuple[np.ndarray, np.ndarray]:
+    """A signal's changes on the grid: (indices, values), index 0 always present (the value at t = 0)."""
+    ki, vals = sig.on_grid(dt, total)
+    v0 = vals[ki == 0][-1] if np.any(ki == 0) else sig.initial
+    later = ki > 0
+    ki = np.concatenate([[0], ki[later]])
+    vals = np.concatenate([[v0], vals[later]])
+    keep = np.concatenate([[True], vals[1:] != vals[:-1]])
+    return ki[keep], vals[keep]
+
+
+def _value_at(grid: tuple[np.ndarray, np.ndarray], k: np.ndarray) -> np.ndarray:
+    ki, vals = grid
+    return vals[np.searchsorted(ki, k, side="right") - 1]
+
+
+def segment_plan(
+    excitation: Excitation, level: int, delay: float, s: SimulationSettings
+) -> list[tuple[int, int, float, float, float]]:
+    """The kernel's segments [(M sub-steps per dt, steps of dt, r, d_u, d_y), ...] over the horizon.
+
+    The sub-stepping schedule (:func:`stage_schedule`) restarts at t = 0 and at every change of r or d_y
+    (their jumps kick the controller's direct terms); a change of d_u only starts a new segment (it enters the
+    plant through the exact ZOH gain). For a single step at t = 0 this is the start schedule alone."""
+    total = int(round(s.t_final / s.dt))
+    grids = [_grid_values(sig, s.dt, total) for sig in (excitation.r, excitation.d_u, excitation.d_y)]
+    restarts = np.union1d(grids[0][0], grids[2][0])
+    breaks = set(grids[1][0].tolist())
+    pieces: list[tuple[int, int, int]] = []  # (start index, M, steps)
+    for i, k0 in enumerate(restarts):
+        k1 = int(restarts[i + 1]) if i + 1 < len(restarts) else total
+        start = int(k0)
+        for M, n in _restart_stages(level, delay, s, k1 - start):
+            cuts = sorted(b for b in breaks if start < b < start + n)
+            for a, b in zip([start, *cuts], [*cuts, start + n], strict=True):
+                pieces.append((a, M, b - a))
+            start += n
+    ks = np.array([p[0] for p in pieces], dtype=np.int64)
+    vals = [_value_at(g, ks) for g in grids]
+    return [
+        (M, n, float(vals[0][i]), float(vals[1][i]), float(vals[2][i])) for i, (_, M, n) in enumerate(pieces)
+    ]
 
 
 def simulate(
@@ -493,51 +859,99 @@ def simulate(
     full: bool = False,
     nl_params: np.ndarray | None = None,
     block: int = 256,
+    excitation: Excitation | None = None,
+    plants: Sequence[Plant] | None = None,
+    chains: Sequence[Sequence[Nonlinearity]] | None = None,
 ) -> Outcome:
     """Simulate the loop for every parameter vector in ``thetas`` (P x n_params) in one kernel call.
 
-    ``full=True`` records u, v, y at every step (for plots and response files); otherwise only the costs,
-    the peak and a decimated output record are kept. ``nl_params`` (n_nonlinearities x P x 4) overrides the
-    nonlinearities' parameters per candidate (model fitting).
+    ``excitation`` (default: the settings' step or zero reference) gives r, d_u and d_y as piecewise-constant
+    sequences. ``full=True`` records u, v, y at every step (for plots and response files),
+    ``settings.record_dt`` at that spacing; otherwise only the costs, the peak and a decimated output record
+    are kept.
+    Per candidate: ``plants`` (P plants: matrices, order, dead time may differ), ``chains`` (P nonlinearity
+    chains; candidates with different chains of operators run in separate kernel calls), ``nl_params``
+    (n_nonlinearities x P x N_PARAMS, overriding the chain's parameters; model fitting).
     """
     s = settings or SimulationSettings()
+    exc = excitation if excitation is not None else s.excitation()
     if thetas is None:
         thetas = loop.controller.theta()[None, :]
     thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+    P = thetas.shape[0]
     if getattr(loop.controller, "sampled", False):
+        if excitation is not None or plants is not None or chains is not None:
+            raise ConfigError("a sampled controller simulates a step with one plant and chain only")
         # A sampled (discrete-time) controller in the continuous loop has its own kernel.
         from fopidlab.sim.sampled import simulate_sampled
 
         return simulate_sampled(loop, thetas, s, full=full, nl_params=nl_params)
-    P = thetas.shape[0]
     if not (s.dt > 0 and s.t_final > 0):
         raise ConfigError("simulation.dt and simulation.t_final must be > 0")
-    n_coarse_total = int(round(s.t_final / s.dt))
-    if n_coarse_total < 2:
+    if int(round(s.t_final / s.dt)) < 2:
         raise ConfigError("simulation.t_final must be at least two steps of simulation.dt")
+    if plants is not None and len(plants) != P:
+        raise ValueError(f"simulate: {len(plants)} plants for {P} candidates")
+    if chains is not None and len(chains) != P:
+        raise ValueError(f"simulate: {len(chains)} nonlinearity chains for {P} candidates")
+    for plant in [loop.plant] if plants is None else plants:
+        D = plant.state_space()[3]
+        if D.size and float(D.ravel()[0]) != 0.0 and float(plant.delay) < s.dt:
+            raise ConfigError(
+                "plant: a biproper plant without dead time closes an algebraic loop; add plant.delay"
+            )
     modes = loop.controller.population_modes(thetas)
-    A, B, C, D = loop.plant.state_space()
-    Dp = float(D.ravel()[0]) if D.size else 0.0
-    L = float(loop.plant.delay)
-    if Dp != 0.0 and L < s.dt:
-        raise ConfigError(
-            "plant: a biproper plant without dead time closes an algebraic loop; add plant.delay"
-        )
-    # The start schedule depends on a candidate's own fastest mode. Candidates needing different schedules are
-    # simulated in separate kernel calls, so that every candidate's result depends on nothing but itself
-    # (not on which other candidates share the call).
+    # The schedule depends on a candidate's own fastest mode. Candidates needing different schedules (or
+    # different chains of operators) are simulated in separate kernel calls, so that every candidate's result
+    # depends on nothing but itself (not on which other candidates share the call).
     levels = start_level(modes, s) if s.substeps <= 0 else np.ones(P, dtype=int)
-    groups = [np.flatnonzero(levels == lv) for lv in np.unique(levels)]
+    chain_of = [list(loop.nonlinearities)] * P if chains is None else [list(c) for c in chains]
+    keys = [(int(lv), tuple(nl.code for nl in ch)) for lv, ch in zip(levels, chain_of, strict=True)]
+    groups = [np.array([i for i, k in enumerate(keys) if k == key]) for key in dict.fromkeys(keys)]
     parts = []
     for rows in groups:
         sub_nl = None if nl_params is None else np.asarray(nl_params, dtype=float)[:, rows]
-        stages = stage_schedule(int(levels[rows[0]]), L, s)
+        sub_plants = None if plants is None else [plants[i] for i in rows]
+        sub_chains = [chain_of[i] for i in rows]
         parts.append(
-            _simulate_group(loop, modes.take(rows), stages, s, full, sub_nl, block, (A, B, C, Dp, L))
+            _simulate_group(
+                loop,
+                modes.take(rows),
+                int(levels[rows[0]]),
+                s,
+                exc,
+                full,
+                sub_nl,
+                block,
+                sub_plants,
+                sub_chains,
+            )
         )
     if len(parts) == 1:
         return parts[0]
     return _merge(parts, groups, P)
+
+
+def simulate_loops(
+    loops: Sequence[Loop],
+    settings: SimulationSettings | None = None,
+    *,
+    excitation: Excitation | None = None,
+    full: bool = False,
+    block: int = 256,
+) -> Outcome:
+    """:func:`simulate` for a population given as loops: each loop its own plant, nonlinearity chain and
+    controller gains (``controller.theta()``), one controller structure (the first loop's)."""
+    if not loops:
+        raise ValueError("simulate_loops: no loops")
+    ctrl = loops[0].controller
+    if any(type(lp.controller) is not type(ctrl) for lp in loops):
+        raise ValueError("simulate_loops: the loops must share one controller structure")
+    thetas = np.array([lp.controller.theta() for lp in loops], dtype=float).reshape(len(loops), -1)
+    return simulate(
+        loops[0], thetas, settings, full=full, block=block, excitation=excitation,
+        plants=[lp.plant for lp in loops], chains=[lp.nonlinearities for lp in loops],
+    )  # fmt: skip
 
 
 def _merge(parts: list[Outcome], groups: list[np.ndarray], P: int) -> Outcome:
@@ -564,21 +978,62 @@ def _merge(parts: list[Outcome], groups: list[np.ndarray], P: int) -> Outcome:
         for part, rows in zip(parts, groups, strict=True):
             arr[rows] = getattr(part, name)
         out[name] = arr
-    return Outcome(t_rec=parts[0].t_rec, reference=parts[0].reference, **out)
+    return Outcome(t_rec=parts[0].t_rec, reference=parts[0].reference, r_rec=parts[0].r_rec, **out)
+
+
+def _contig(x) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(x), dtype=float)
+
+
+def _plant_arrays(plants: list[Plant], hs: list[float], y0: float, P_pad: int) -> tuple[np.ndarray, ...]:
+    """Per level h: Phi (nlv, n, n, K), G0, G1 (nlv, n, K); C (n, K), D (K,), x0 (n, K), L (K,), with K = 1
+    for one plant (broadcast by the kernel) or K = P_pad, padded to the largest order (zeros are inert)."""
+    K = 1 if len(plants) == 1 else P_pad
+    ss = {}
+    for p in plants:
+        ss.setdefault(id(p), (p, p.state_space()))
+    n = max(1, max(v[1][0].shape[0] for v in ss.values()))
+    nlv = len(hs)
+    Phi = np.zeros((nlv, n, n, K))
+    G0 = np.zeros((nlv, n, K))
+    G1 = np.zeros((nlv, n, K))
+    C = np.zeros((n, K))
+    D = np.zeros(K)
+    x0 = np.zeros((n, K))
+    L = np.zeros(K)
+    cache: dict[int, tuple] = {}
+    for j, p in enumerate(plants):
+        if id(p) not in cache:
+            A, B, Cm, Dm = ss[id(p)][1]
+            m = A.shape[0]
+            mats = [foh_matrices(A, B, h) for h in hs] if m else []
+            init = p.initial_state(y0) if y0 else np.zeros(m)
+            cache[id(p)] = (m, mats, Cm.ravel(), float(Dm.ravel()[0]) if Dm.size else 0.0, init)
+        m, mats, Cv, Dv, init = cache[id(p)]
+        for a, (Ph, g0, g1) in enumerate(mats):
+            Phi[a, :m, :m, j] = Ph
+            G0[a, :m, j] = g0[:, 0]
+            G1[a, :m, j] = g1[:, 0]
+        C[:m, j] = Cv
+        D[j] = Dv
+        x0[:m, j] = init
+        L[j] = float(p.delay)
+    return Phi, G0, G1, C, D, x0, L
 
 
 def _simulate_group(
     loop: Loop,
     modes: ModeSet,
-    stages: list[tuple[int, int]],
+    level: int,
     s: SimulationSettings,
+    exc: Excitation,
     full: bool,
     nl_params: np.ndarray | None,
     block: int,
-    plant_ss: tuple,
+    plants: list[Plant] | None,
+    chains: list[list[Nonlinearity]],
 ) -> Outcome:
-    """One kernel call for candidates sharing a sub-stepping schedule."""
-    A, B, C, Dp, L = plant_ss
+    """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators."""
     P = len(modes)
     n_coarse_total = int(round(s.t_final / s.dt))
     # Blocks of at most ``block`` candidates, balanced so that padding stays below one candidate per block
@@ -586,27 +1041,43 @@ def _simulate_group(
     n_blocks = -(-P // max(1, int(block)))
     block = -(-P // n_blocks)
     P_pad = -(-P // block) * block
-    Phi_s, G0_s, G1_s, real_s, cplx_s = [], [], [], [], []
-    for M, _n in stages:
-        Phi, G0, G1 = foh_matrices(A, B, s.dt / M)
-        real, cplx = _pack_modes(modes, s.dt / M, block)
-        Phi_s.append(Phi), G0_s.append(G0), G1_s.append(G1), real_s.append(real), cplx_s.append(cplx)
+    plant_list = [loop.plant] if plants is None else list(plants)
+    L_max = max(float(p.delay) for p in plant_list)
+    try:
+        segments = segment_plan(exc, level, L_max, s)
+    except ValueError as exc_err:
+        raise ConfigError(f"simulation: {exc_err}") from None
+    lv_M = sorted({seg[0] for seg in segments}, key=lambda M: -M)
+    lv_index = {M: i for i, M in enumerate(lv_M)}
+    hs = [s.dt / M for M in lv_M]
+    Phi, G0, G1, Cp, Dp, xp0, Lp = _plant_arrays(plant_list, hs, s.initial_output, P_pad)
+    packs = [_pack_modes(modes, h, block) for h in hs]
     dr = np.zeros(P_pad)
     dy = np.zeros(P_pad)
     dr[:P] = modes.d_e
     dy[:P] = modes.d_e + modes.d_y
-    S = len(loop.nonlinearities)
-    codes = np.array([nl.code for nl in loop.nonlinearities], dtype=np.int64)
+    chain = chains[0]
+    S = len(chain)
+    codes = np.array([nl.code for nl in chain], dtype=np.int64)
     prm = np.zeros((S, N_PARAMS, P_pad))
-    for i, nl in enumerate(loop.nonlinearities):
-        prm[i, :, :] = nl.params()[:, None]
+    for j, ch in enumerate(chains):
+        for i, nl in enumerate(ch):
+            prm[i, :, j] = nl.params()
+    prm[:, :, P:] = prm[:, :, :1] if P else 0.0
     if nl_params is not None:
         prm[:, :, :P] = np.asarray(nl_params, dtype=float).reshape(S, P, N_PARAMS).transpose(0, 2, 1)
-    nls0 = np.array([[nl.initial_state()] * P_pad for nl in loop.nonlinearities], dtype=float).reshape(
-        S, P_pad
-    )
-    xp0 = loop.plant.initial_state(s.initial_output) if s.initial_output else np.zeros(A.shape[0])
-    stride = 1 if full else max(1, int(math.ceil(n_coarse_total / s.record_points)))
+    nls0 = np.zeros((S, P_pad))
+    for j, ch in enumerate(chains):
+        for i, nl in enumerate(ch):
+            nls0[i, j] = nl.initial_state()
+    nls0[:, P:] = nls0[:, :1] if P else 0.0
+    if s.record_dt is not None:
+        stride = int(round(s.record_dt / s.dt))
+        if stride < 1 or abs(stride * s.dt - s.record_dt) > 1e-9 * s.record_dt:
+            raise ConfigError(f"simulation.record_dt must be a multiple of dt, got {s.record_dt!r}")
+        full = True
+    else:
+        stride = 1 if full else max(1, int(math.ceil(n_coarse_total / s.record_points)))
     n_rec = n_coarse_total // stride + 1
     rec_y = np.zeros((n_rec, P_pad))
     rec_u = np.zeros((n_rec, P_pad) if full else (1, 1))
@@ -614,24 +1085,106 @@ def _simulate_group(
     out_acc = np.zeros((6, P_pad))
     out_yfin = np.zeros(P_pad)
     out_status = np.zeros(P_pad, dtype=np.int8)
-
-    def c(x) -> np.ndarray:
-        return np.ascontiguousarray(np.asarray(x), dtype=float)
-
+    seg = np.array([[lv_index[M], n] for M, n, *_ in segments], dtype=np.int64)
+    vals = np.array([vals for *_, r, du, dyo in segments for vals in [(r, du, dyo)]], dtype=float)
     _kernel(
-        block, float(s.r), float(s.dt),
-        np.array([m for m, _ in stages], dtype=np.int64), np.array([k for _, k in stages], dtype=np.int64),
-        c(Phi_s), c(G0_s), c(G1_s), c(C.ravel()), Dp, c(xp0), c(real_s), c(cplx_s),
-        c(dr), c(dy), codes, c(prm), c(nls0), L, int(stride), float(s.divergence_limit),
-        out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, bool(full),
+        block, float(s.dt), np.ascontiguousarray(seg[:, 0]), np.ascontiguousarray(seg[:, 1]),
+        _contig(vals[:, 0]), _contig(vals[:, 1]), _contig(vals[:, 2]), np.array(lv_M, dtype=np.int64),
+        _contig(Phi), _contig(G0), _contig(G1), _contig(Cp), _contig(Dp), _contig(xp0), _contig(Lp),
+        _contig([p[0] for p in packs]), _contig([p[1] for p in packs]),
+        _contig(dr), _contig(dy), codes, _contig(prm), _contig(nls0), int(stride),
+        divergence_bound(s, exc), out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, bool(full),
     )  # fmt: skip
     t_rec = np.arange(n_rec) * stride * s.dt
     out_acc = out_acc[:, :P]
     status = out_status[:P].copy()
     status[~np.isfinite(out_acc).all(axis=0)] = STATUS_DIVERGED
+    r_grid = _grid_values(exc.r, s.dt, n_coarse_total)
+    single = exc.is_single_step
     return Outcome(
         ise=out_acc[0], iae=out_acc[1], itse=out_acc[2], itae=out_acc[3],
         y_peak=out_acc[4], t_peak=out_acc[5], y_final=out_yfin[:P].copy(), status=status,
-        t_rec=t_rec, y_rec=rec_y[:, :P].T.copy(), reference=float(s.r),
+        t_rec=t_rec, y_rec=rec_y[:, :P].T.copy(),
+        reference=float(_value_at(r_grid, np.array([n_coarse_total]))[0]),
         u_rec=rec_u[:, :P].T.copy() if full else None, v_rec=rec_v[:, :P].T.copy() if full else None,
+        r_rec=None if single else _value_at(r_grid, np.arange(n_rec) * stride),
     )  # fmt: skip
+
+
+def simulate_open_loop(
+    loops: Sequence[Loop],
+    u: np.ndarray,
+    dt: float,
+    hold: str = "foh",
+    *,
+    nl_params: np.ndarray | None = None,
+    block: int = 64,
+) -> OpenLoopOutcome:
+    """The feedback path open: the sampled input ``u`` (N samples, step ``dt``) through each loop's
+    nonlinearity chain, dead time and plant (its controller is ignored), every loop in one call per chain of
+    operators. ``hold``: "foh" (input linear between samples) or "zoh" (input held). ``nl_params``
+    (n_nonlinearities x P x N_PARAMS) overrides the chains' parameters. Exact for the hold at the record
+    step (no sub-steps are needed: nothing reacts to a jump)."""
+    if hold not in ("foh", "zoh"):
+        raise ConfigError(f"hold must be 'foh' or 'zoh', got {hold!r}")
+    u = _contig(u).ravel()
+    P, N = len(loops), u.size
+    chain_keys = [tuple(nl.code for nl in lp.nonlinearities) for lp in loops]
+    y = np.zeros((P, N))
+    v = np.zeros((P, N))
+    cache: dict[tuple, tuple] = {}
+    for key in dict.fromkeys(chain_keys):
+        rows = np.array([i for i, k in enumerate(chain_keys) if k == key])
+        Pg = rows.size
+        nb = max(1, min(int(block), Pg))
+        P_pad = -(-Pg // nb) * nb
+        mats = []
+        for i in rows:
+            plant = loops[i].plant
+            A, B, C, D = plant.state_space()
+            ck = (A.tobytes(), B.tobytes(), C.tobytes(), D.tobytes(), float(plant.delay), float(dt), hold)
+            if ck not in cache:
+                Dv = float(D.ravel()[0]) if D.size else 0.0
+                Di, f = split_delay(float(plant.delay), dt)
+                if not A.size:
+                    Ph, g0, g1 = np.zeros((0, 0)), np.zeros(0), np.zeros(0)
+                elif hold == "foh":
+                    Ph, g0, g1 = foh_modal(A, B, dt)
+                else:
+                    Ph, G, _, _ = delayed_input_weights(A, B, Dv, float(plant.delay), dt, "zoh")
+                    g0, g1 = G[0], G[1]
+                cache[ck] = (Ph, g0, g1, C.ravel(), Dv, Di, f)
+            mats.append(cache[ck])
+        n = max(1, max(m[0].shape[0] for m in mats))
+        Phi = np.zeros((n, n, P_pad))
+        G0 = np.zeros((n, P_pad))
+        G1 = np.zeros((n, P_pad))
+        Cp = np.zeros((n, P_pad))
+        Dp = np.zeros(P_pad)
+        Di_a = np.zeros(P_pad, dtype=np.int64)
+        f_a = np.zeros(P_pad)
+        for j, (Ph, g0, g1, Cv, Dv, Di, f) in enumerate(mats):
+            m = Ph.shape[0]
+            Phi[:m, :m, j], G0[:m, j], G1[:m, j], Cp[:m, j] = Ph, g0, g1, Cv
+            Dp[j], Di_a[j], f_a[j] = Dv, Di, f
+        chain = loops[rows[0]].nonlinearities
+        S = len(chain)
+        prm = np.zeros((S, N_PARAMS, P_pad))
+        nls0 = np.zeros((S, P_pad))
+        for j, i in enumerate(rows):
+            for s_, nl in enumerate(loops[i].nonlinearities):
+                prm[s_, :, j] = nl.params()
+                nls0[s_, j] = nl.initial_state()
+        if nl_params is not None:
+            prm[:, :, :Pg] = (
+                np.asarray(nl_params, dtype=float)[:, rows].reshape(S, Pg, N_PARAMS).transpose(0, 2, 1)
+            )
+        yo = np.zeros((N, P_pad))
+        vo = np.zeros((N, P_pad))
+        _open_loop_kernel(
+            nb, u, np.array([nl.code for nl in chain], dtype=np.int64), prm, nls0, Phi, G0, G1, Cp, Dp,
+            Di_a, f_a, hold == "foh", yo, vo,
+        )  # fmt: skip
+        y[rows] = yo[:, :Pg].T
+        v[rows] = vo[:, :Pg].T
+    return OpenLoopOutcome(t=np.arange(N) * dt, y=y, v=v)
