@@ -107,6 +107,7 @@ __all__ = [
     "mode_coefficients",
     "phi12",
     "plant_step",
+    "plant_step_each",
     "segment_plan",
     "simulate",
     "simulate_loops",
@@ -232,43 +233,54 @@ def _nl_stage(code, p0, p1, v, state, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
-def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, each):
-    """One exact plant step for a block of candidates: ``x <- Phi x + G0 w0 + G1 w1``, ``ynew = C x + D w1``
-    (w0, w1 the plant input at the step's start and end for the FOH; the two held values for a split ZOH).
+def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
+    """One exact plant step for a block of candidates sharing the plant: ``x <- Phi x + G0 w0 + G1 w1``,
+    ``ynew = C x + D w1`` (w0, w1 the plant input at the step's start and end for the FOH; the two held
+    values of a split ZOH step). ``Phi`` (n, n), ``G0``, ``G1``, ``Cp`` (n,), ``Dp`` a float."""
+    for i in range(n):
+        g0i = G0[i]
+        g1i = G1[i]
+        for j in range(nb):
+            xtmp[i, j] = g0i * w0[j] + g1i * w1[j]
+        for l in range(n):
+            pil = Phi[i, l]
+            for j in range(nb):
+                xtmp[i, j] += pil * xp[l, j]
+    for j in range(nb):
+        ynew[j] = Dp * w1[j]
+    for i in range(n):
+        ci = Cp[i]
+        for j in range(nb):
+            xp[i, j] = xtmp[i, j]
+            ynew[j] += ci * xtmp[i, j]
 
-    The matrices carry the candidates on their last axis: length 1 for a plant shared by the population
-    (broadcast, the hot path) or one per candidate (``each``; block offset ``b0``)."""
-    if each:
-        for i in range(n):
-            for j in range(nb):
-                xtmp[i, j] = G0[i, b0 + j] * w0[j] + G1[i, b0 + j] * w1[j]
-            for l in range(n):
-                for j in range(nb):
-                    xtmp[i, j] += Phi[i, l, b0 + j] * xp[l, j]
+
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
+    """:func:`plant_step` for candidates with their own plants: the matrices carry the block's candidates on
+    their last axis (``Phi`` (n, n, nb), ``G0``, ``G1``, ``Cp`` (n, nb), ``Dp`` (nb,))."""
+    for i in range(n):
         for j in range(nb):
-            ynew[j] = Dp[b0 + j] * w1[j]
-        for i in range(n):
+            xtmp[i, j] = G0[i, j] * w0[j] + G1[i, j] * w1[j]
+        for l in range(n):
             for j in range(nb):
-                xp[i, j] = xtmp[i, j]
-                ynew[j] += Cp[i, b0 + j] * xtmp[i, j]
-    else:
-        for i in range(n):
-            g0i = G0[i, 0]
-            g1i = G1[i, 0]
-            for j in range(nb):
-                xtmp[i, j] = g0i * w0[j] + g1i * w1[j]
-            for l in range(n):
-                pil = Phi[i, l, 0]
-                for j in range(nb):
-                    xtmp[i, j] += pil * xp[l, j]
-        d = Dp[0]
+                xtmp[i, j] += Phi[i, l, j] * xp[l, j]
+    for j in range(nb):
+        ynew[j] = Dp[j] * w1[j]
+    for i in range(n):
         for j in range(nb):
-            ynew[j] = d * w1[j]
-        for i in range(n):
-            ci = Cp[i, 0]
-            for j in range(nb):
-                xp[i, j] = xtmp[i, j]
-                ynew[j] += ci * xtmp[i, j]
+            xp[i, j] = xtmp[i, j]
+            ynew[j] += Cp[i, j] * xtmp[i, j]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0):
+    """:func:`plant_step_each` on the block at offset ``b0`` of population-wide arrays (kept out of line: the
+    rarer path must not bloat the kernel's hot loop)."""
+    plant_step_each(
+        Phi[:, :, b0 : b0 + nb], G0[:, b0 : b0 + nb], G1[:, b0 : b0 + nb], Cp[:, b0 : b0 + nb],
+        Dp[b0 : b0 + nb], xp, xtmp, w0, w1, ynew, n, nb,
+    )  # fmt: skip
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -307,6 +319,29 @@ def _regrid(ring, jring, jflag, R_old, M_old, ring2, jring2, jflag2, R_new, M_ne
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
+def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb):
+    """The delayed plant inputs w0 = w(t_k - L_j), w1 = w(t_k+1 - L_j) for candidates with their own dead
+    times (the shared-delay read of :func:`_kernel`, candidate by candidate; left limit before a jump)."""
+    for j in range(nb):
+        Dj = Di_b[j]
+        fj = f_b[j]
+        i0 = kidx - Dj
+        s0 = i0 % R
+        a0 = ring[s0, j]
+        if fj > 0.0 and jflag[s0]:
+            a0 -= jring[s0, j]
+        w0[j] = (1.0 - fj) * a0 + fj * ring[(i0 - 1) % R, j]
+        if Dj >= 1:
+            s1 = (i0 + 1) % R
+            a1 = ring[s1, j]
+            if jflag[s1]:
+                a1 -= jring[s1, j]
+            w1[j] = (1.0 - fj) * a1 + fj * ring[s0, j]
+        else:  # dead time shorter than one step: hold the latest sample (first-order)
+            w1[j] = ring[kidx % R, j]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _kernel(
     block, dt, seg_lv, seg_n, seg_r, seg_du, seg_dy, lv_M,
     Phi_l, G0_l, G1_l, Cp, Dp, xp0, Lp, real_l, cplx_l,
@@ -319,7 +354,8 @@ def _kernel(
     Segment ``q`` advances ``seg_n[q]`` steps of dt in ``lv_M[seg_lv[q]]`` sub-steps each, with that level's
     exact coefficients (index ``seg_lv[q]`` of the ``*_l`` arrays), under the constant signal values
     ``seg_r[q]``, ``seg_du[q]``, ``seg_dy[q]``; a change of r or d_y at a segment's start is an event.
-    Plant arrays carry the candidates on their last axis (length 1 = shared, see :func:`plant_step`)."""
+    Plant arrays carry the candidates on their last axis (length 1 = shared: :func:`plant_step`, else
+    :func:`plant_step_each`)."""
     P = dr.shape[0]
     n = Phi_l.shape[1]
     each = Phi_l.shape[3] > 1
@@ -355,11 +391,12 @@ def _kernel(
     b1_prev_cr = np.zeros((Mc, nb))
     b1_prev_ci = np.zeros((Mc, nb))
     dy_eff = np.empty(nb)
-    ring = np.zeros((Rmax, nb))
-    jring = np.zeros((Rmax, nb))
+    # (uninitialized: a block zeroes the rows it reads before writing them, a jump is read only where flagged)
+    ring = np.empty((Rmax, nb))
+    jring = np.empty((Rmax, nb))
     jflag = np.zeros(Rmax, dtype=np.bool_)
-    ring2 = np.zeros((Rmax, nb))
-    jring2 = np.zeros((Rmax, nb))
+    ring2 = np.empty((Rmax, nb))
+    jring2 = np.empty((Rmax, nb))
     jflag2 = np.zeros(Rmax, dtype=np.bool_)
     y = np.empty(nb)
     u = np.empty(nb)
@@ -437,6 +474,9 @@ def _kernel(
         cbrr, cbri = cplx_l[lv0, 2, bi, 0], cplx_l[lv0, 2, bi, 1]
         cb1r, cb1i = cplx_l[lv0, 3, bi, 0], cplx_l[lv0, 3, bi, 1]
         Phi, G0, G1 = Phi_l[lv0], G0_l[lv0], G1_l[lv0]
+        Phi1, G01, G11 = Phi[:, :, 0], G0[:, 0], G1[:, 0]
+        Cp1 = Cp[:, 0]
+        Dp1 = Dp[0]
         for q in range(nseg):
             lv = seg_lv[q]
             Mq = lv_M[lv]
@@ -458,6 +498,7 @@ def _kernel(
                     Di = int(math.floor(Lp[0] / h + 1e-9))
                     f = max(Lp[0] / h - Di, 0.0)
                 Phi, G0, G1 = Phi_l[lv], G0_l[lv], G1_l[lv]
+                Phi1, G01, G11 = Phi[:, :, 0], G0[:, 0], G1[:, 0]
                 ra, rg, rbr, rb1 = real_l[lv, 0, bi], real_l[lv, 1, bi], real_l[lv, 2, bi], real_l[lv, 3, bi]
                 car, cai = cplx_l[lv, 0, bi, 0], cplx_l[lv, 0, bi, 1]
                 cgr, cgi = cplx_l[lv, 1, bi, 0], cplx_l[lv, 1, bi, 1]
@@ -541,23 +582,7 @@ def _kernel(
                 # At a jump (flagged sample) a step *ending* there uses the left limit, a step *starting*
                 # there the right limit, so the jump is not smeared into a ramp over the preceding step.
                 if each_delay:
-                    for j in range(nb):
-                        Dj = Di_b[j]
-                        fj = f_b[j]
-                        i0 = kidx - Dj
-                        s0 = i0 % R
-                        a0 = ring[s0, j]
-                        if fj > 0.0 and jflag[s0]:
-                            a0 -= jring[s0, j]
-                        w0[j] = (1.0 - fj) * a0 + fj * ring[(i0 - 1) % R, j]
-                        if Dj >= 1:
-                            s1 = (i0 + 1) % R
-                            a1 = ring[s1, j]
-                            if jflag[s1]:
-                                a1 -= jring[s1, j]
-                            w1[j] = (1.0 - fj) * a1 + fj * ring[s0, j]
-                        else:  # dead time shorter than one step: hold the latest sample (first-order)
-                            w1[j] = ring[kidx % R, j]
+                    _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb)
                 else:
                     i0 = kidx - Di
                     s0 = i0 % R
@@ -585,7 +610,10 @@ def _kernel(
                         w0[j] += du
                         w1[j] += du
                 # -- plant
-                plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, each)
+                if each:
+                    _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0)
+                else:
+                    plant_step(Phi1, G01, G11, Cp1, Dp1, xp, xtmp, w0, w1, ynew, n, nb)
                 if dyo != 0.0:
                     for j in range(nb):
                         ynew[j] += dyo
@@ -710,7 +738,7 @@ def _open_loop_kernel(block, u, codes, prm, nls0, Phi, G0, G1, Cp, Dp, Di, f, fo
                 else:
                     w0[j] = va
                     w1[j] = vb
-            plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, True)
+            _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0)
             if not foh:  # the held input at t_k+1 - L: the new sample once the switch is at the step's end
                 for j in range(nb):
                     if f[b0 + j] == 0.0:
@@ -905,14 +933,16 @@ def simulate(
     # different chains of operators) are simulated in separate kernel calls, so that every candidate's result
     # depends on nothing but itself (not on which other candidates share the call).
     levels = start_level(modes, s) if s.substeps <= 0 else np.ones(P, dtype=int)
-    chain_of = [list(loop.nonlinearities)] * P if chains is None else [list(c) for c in chains]
-    keys = [(int(lv), tuple(nl.code for nl in ch)) for lv, ch in zip(levels, chain_of, strict=True)]
-    groups = [np.array([i for i, k in enumerate(keys) if k == key]) for key in dict.fromkeys(keys)]
+    if chains is None:
+        groups = [np.flatnonzero(levels == lv) for lv in np.unique(levels)]
+    else:
+        keys = [(int(lv), tuple(nl.code for nl in ch)) for lv, ch in zip(levels, chains, strict=True)]
+        groups = [np.array([i for i, k in enumerate(keys) if k == key]) for key in dict.fromkeys(keys)]
     parts = []
     for rows in groups:
         sub_nl = None if nl_params is None else np.asarray(nl_params, dtype=float)[:, rows]
         sub_plants = None if plants is None else [plants[i] for i in rows]
-        sub_chains = [chain_of[i] for i in rows]
+        sub_chains = [list(loop.nonlinearities)] if chains is None else [list(chains[i]) for i in rows]
         parts.append(
             _simulate_group(
                 loop,
@@ -1033,7 +1063,8 @@ def _simulate_group(
     plants: list[Plant] | None,
     chains: list[list[Nonlinearity]],
 ) -> Outcome:
-    """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators."""
+    """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators (``chains``:
+    one chain for the whole group, or one per candidate)."""
     P = len(modes)
     n_coarse_total = int(round(s.t_final / s.dt))
     # Blocks of at most ``block`` candidates, balanced so that padding stays below one candidate per block
@@ -1056,21 +1087,20 @@ def _simulate_group(
     dy = np.zeros(P_pad)
     dr[:P] = modes.d_e
     dy[:P] = modes.d_e + modes.d_y
-    chain = chains[0]
-    S = len(chain)
-    codes = np.array([nl.code for nl in chain], dtype=np.int64)
+    # ``chains``: one chain shared by the group, or one per candidate (same operators, own parameters)
+    S = len(chains[0])
+    codes = np.array([nl.code for nl in chains[0]], dtype=np.int64)
     prm = np.zeros((S, N_PARAMS, P_pad))
-    for j, ch in enumerate(chains):
-        for i, nl in enumerate(ch):
-            prm[i, :, j] = nl.params()
-    prm[:, :, P:] = prm[:, :, :1] if P else 0.0
+    nls0 = np.zeros((S, P_pad))
+    for i in range(S):
+        prm[i] = np.array([ch[i].params() for ch in chains]).T[
+            :, np.minimum(np.arange(P_pad), len(chains) - 1)
+        ]
+        nls0[i] = np.array([ch[i].initial_state() for ch in chains])[
+            np.minimum(np.arange(P_pad), len(chains) - 1)
+        ]
     if nl_params is not None:
         prm[:, :, :P] = np.asarray(nl_params, dtype=float).reshape(S, P, N_PARAMS).transpose(0, 2, 1)
-    nls0 = np.zeros((S, P_pad))
-    for j, ch in enumerate(chains):
-        for i, nl in enumerate(ch):
-            nls0[i, j] = nl.initial_state()
-    nls0[:, P:] = nls0[:, :1] if P else 0.0
     if s.record_dt is not None:
         stride = int(round(s.record_dt / s.dt))
         if stride < 1 or abs(stride * s.dt - s.record_dt) > 1e-9 * s.record_dt:
