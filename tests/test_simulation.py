@@ -5,18 +5,33 @@
   0.5 % at the default dt = 1e-3 s.
 * Backlash loop: the same kernel at dt/10 and at dt = 1e-5 s (dt -> 0) agree within 0.5 %.
 * The Fig. 1 loop's limit cycle (Dakua & Pati Table 2, digital simulation: 0.1770, 0.1510 rad/s).
+* Sequences (issue 10): a reference staircase, input and output disturbances and the open loop (both holds,
+  fractional dead time) against the same Radau reference within 1e-3; a reference step at t = 3 s is the
+  step at t = 0 shifted, bit for bit; a measured-like record's backlash is fitted back at the default step.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from reference_solver import reference_step
+from reference_solver import reference_open_loop, reference_response, reference_step
 
+from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import FOPID, PID, NoController
 from fopidlab.models.nonlinearities import Backlash, Saturation
 from fopidlab.models.plants import DcMotorPlant, TransferFunctionPlant
-from fopidlab.sim.engine import STATUS_DIVERGED, Loop, SimulationSettings, foh_matrices, simulate
+from fopidlab.sim.discretization import delayed_input_weights
+from fopidlab.sim.engine import (
+    STATUS_DIVERGED,
+    Excitation,
+    Loop,
+    Signal,
+    SimulationSettings,
+    foh_matrices,
+    simulate,
+    simulate_loops,
+    simulate_open_loop,
+)
 from fopidlab.sim.specs import step_info
 
 PLANT = DcMotorPlant()  # eq. 21, L = 0.01 s
@@ -203,3 +218,196 @@ def test_result_depends_only_on_the_candidate_itself():
         alone = simulate(loop, th[i : i + 1], s)
         assert together.ise[i] == alone.ise[0]
         np.testing.assert_array_equal(together.y_rec[i], alone.y_rec[0])
+
+
+# --------------------------------------------------------------------------------------------------------
+# sequences, disturbances, per-candidate plants, open loop (issue 10)
+# --------------------------------------------------------------------------------------------------------
+
+STAIRCASE = Signal.staircase([0.0, 3.7, 8.2, 12.0], [1.0, -0.5, 2.0, 0.5])
+
+
+def _costs_of(t, e, events):
+    """ISE, IAE, ITAE of a record by the trapezoidal rule per inter-event interval (the error jumps at an
+    event: left limit at an interval's end, right limit at the next one's start)."""
+    edges = np.concatenate([[0.0], [x for x in events if 0 < x < t[-1]], [t[-1]]])
+    out = np.zeros(3)
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        m = (t >= a - 1e-12) & (t <= b + 1e-12)
+        tt, ee = t[m], e[m].copy()
+        if b < t[-1]:  # the sample at b carries the right limit; the interval ends on the left one
+            ee[-1] = ee[-2] + (ee[-2] - ee[-3])  # continuous y: extrapolate the last step
+        out += [np.trapezoid(ee**2, tt), np.trapezoid(np.abs(ee), tt), np.trapezoid(tt * np.abs(ee), tt)]
+    return out
+
+
+def _sequence_check(kind, theta, ctrl, excitation, t_final, **ref_signals):
+    t, y, u = reference_response(
+        PLANT, kind, theta, derivative_on=ctrl.derivative_on, t_final=t_final, grid=1e-3, **ref_signals
+    )
+    s = SimulationSettings(t_final=t_final, record_dt=1e-3)
+    out = simulate(Loop(PLANT, ctrl), np.array([theta]), s, excitation=excitation)
+    np.testing.assert_allclose(out.t_rec, t, atol=1e-12)
+    assert np.max(np.abs(out.y_rec[0] - y)) < 1e-3 * np.max(np.abs(y))
+    assert np.max(np.abs(out.u_rec[0] - u)) < 1e-3 * np.max(np.abs(u))
+    return out, t, y
+
+
+@pytest.mark.parametrize(
+    ("kind", "theta"),
+    [
+        ("pid", (75.0, 0.0, 56.228)),
+        pytest.param("fopid", (3.8581, 0.6937, 75.0, 0.0058, 0.9998), marks=pytest.mark.slow),
+    ],
+)
+def test_reference_staircase_matches_radau(kind, theta):
+    """Steps at t = 0, 3.7, 8.2, 12 s with the derivative on the error (Table 7 ISE PID, eq. 59 FOPID): every
+    later kick is resolved like the first. y and u (with its kd N_F kicks) within 1e-3 of the Radau reference
+    at every 1 ms sample, the streamed ISE/IAE/ITAE within 1e-3 of the reference record's integrals."""
+    out, t, y = _sequence_check(
+        kind, theta, _controller(kind, "error"), Excitation(r=STAIRCASE), 13.0, r=STAIRCASE
+    )
+    ref = _costs_of(t, STAIRCASE.at(t) - y, STAIRCASE.times)
+    np.testing.assert_allclose([out.ise[0], out.iae[0], out.itae[0]], ref, rtol=1e-3)
+    np.testing.assert_allclose(out.r_rec, STAIRCASE.at(t))
+
+
+def test_disturbances_match_radau():
+    """An input (load) disturbance at the plant from t = 2 s and an output disturbance from t = 4 s (PID,
+    derivative on the measurement, which the output step kicks): y, u within 1e-3 of the Radau reference."""
+    d_u, d_y = Signal.step(-0.3, at=2.0), Signal.step(0.2, at=4.0)
+    exc = Excitation(r=Signal.step(1.0), d_u=d_u, d_y=d_y)
+    _sequence_check("pid", (75.0, 0.0, 56.228), PID(derivative_on="measurement"), exc, 6.0, d_u=d_u, d_y=d_y)
+
+
+def test_step_later_is_the_step_at_zero_shifted():
+    """A loop at rest answers a step at t = 3 s exactly as one at t = 0 (the sub-stepping restarts at every
+    event): bit-identical records, derivative kick and backlash included."""
+    loop = Loop(PLANT, PID(derivative_on="error"), [Backlash(H=0.05, k=1.0)])
+    th = np.array([[75.0, 0.0, 56.228]])
+    at0 = simulate(loop, th, SimulationSettings(t_final=4.0, record_dt=1e-3))
+    at3 = simulate(
+        loop, th, SimulationSettings(t_final=7.0, record_dt=1e-3), excitation=Excitation.step(1.0, 3.0)
+    )
+    np.testing.assert_array_equal(at3.y_rec[0, 3000:], at0.y_rec[0])
+    np.testing.assert_array_equal(at3.u_rec[0, 3001:], at0.u_rec[0, 1:])
+    assert at3.u_rec[0, 3000] == at0.u_rec[0, 0] == pytest.approx(75.0 + 56.228 * 1000.0)
+    assert np.all(at3.y_rec[0, :3000] == 0.0)
+    assert at0.ise[0] == pytest.approx(at3.ise[0], rel=1e-12)  # ISE is shift-invariant
+
+
+def test_backlash_fitted_back_from_a_record_at_the_default_step():
+    """Issue 10's measured case: DC servo (eq. 21) + 10 ms, PD on the error with N_F = 100, backlash H = 0.1,
+    a reference staircase, a record every 10 ms. The record simulated at dt = 0.1 ms is the 'data'; a least-
+    squares scan of H at the default 1 ms step finds it again (the diagnosis' old kernel gave 0.072)."""
+    loop = Loop(
+        PLANT, PID(kp=20.0, ki=0.0, kd=2.0, N_F=100.0, derivative_on="error"), [Backlash(H=0.1, k=1.0)]
+    )
+    r = Signal.staircase(
+        np.arange(0.0, 6.0, 0.5), [0.5, -0.3, 0.8, 0.2, 1.0, -0.6, 0.4, 0.0, 0.7, -0.2, 0.3, 0.9]
+    )
+    exc = Excitation(r=r)
+    th = loop.controller.theta()[None]
+    data = simulate(loop, th, SimulationSettings(t_final=6.0, dt=1e-4, record_dt=0.01), excitation=exc)
+    H = np.linspace(0.09, 0.11, 41)
+    nl = np.zeros((1, H.size, 4))
+    nl[0, :, 0], nl[0, :, 1] = H, 1.0
+    scan = simulate(
+        loop,
+        np.repeat(th, H.size, 0),
+        SimulationSettings(t_final=6.0, record_dt=0.01),
+        excitation=exc,
+        nl_params=nl,
+    )
+    sse = np.sum((scan.y_rec - data.y_rec) ** 2, axis=1)
+    assert abs(H[np.argmin(sse)] - 0.1) <= 0.005
+    assert np.max(np.abs(scan.y_rec[20] - data.y_rec[0])) < 1e-4 * np.ptp(data.y_rec)  # H = 0.1 itself
+
+
+@pytest.mark.parametrize("hold", ["foh", "zoh"])
+def test_open_loop_matches_radau_with_fractional_delay(hold):
+    """The open loop (input record every 10 ms through the dead time L = 13.7 ms = (1 + 0.37) T and the plant)
+    against Radau integrating the held / interpolated input piecewise: the ZOH split is exact (1e-6); the FOH
+    reads the delayed input linearly between t_k - L and t_k+1 - L, across the kink at a sample (measured
+    4e-5 of the output's range)."""
+    plant = DcMotorPlant(delay=0.0137)
+    rng = np.random.default_rng(3)
+    u = np.repeat(rng.uniform(-1, 1, 30), 10) + 0.2 * np.sin(np.arange(300) * 0.05)
+    out = simulate_open_loop([Loop(plant)], u, 0.01, hold)
+    ref = reference_open_loop(plant, u, 0.01, hold)
+    assert np.max(np.abs(out.y[0] - ref)) < (1e-6 if hold == "zoh" else 1e-4) * np.max(np.abs(ref))
+    np.testing.assert_array_equal(out.v[0], u)  # no nonlinearity
+
+
+def test_open_loop_nonlinearity_and_feedthrough():
+    """The chain acts on the input samples (a backlash per candidate); a biproper plant without dead time
+    passes the input through at t = 0 already (y(0) = D u(0))."""
+    bip = TransferFunctionPlant(num=[2.0, 1.0], den=[1.0, 1.0], delay=0.0)
+    u = np.linspace(1.0, 2.0, 50)
+    for hold in ("foh", "zoh"):
+        assert simulate_open_loop([Loop(bip)], u, 0.01, hold).y[0, 0] == pytest.approx(2.0)
+    loops = [Loop(PLANT, nonlinearities=[Backlash(H=h, k=1.0)]) for h in (0.0, 0.3)]
+    out = simulate_open_loop(loops, np.sin(np.arange(400) * 0.02), 0.01, "foh")
+    assert np.max(np.abs(out.v[1])) == pytest.approx(1.0 - 0.3, abs=1e-3)
+    assert not np.allclose(out.y[0], out.y[1])
+
+
+def test_zoh_split_of_a_fractional_delay_closed_form():
+    """Scalar plant x' = a x + v: the held input switches f h into the step; G[1] = Gamma((1-f) h) =
+    (e^{a(1-f)h} - 1)/a and G[0] + G[1] = Gamma(h) (exact ZOH)."""
+    a, h, L = -3.0, 0.1, 0.137  # L = (1 + 0.37) h
+    Phi, G, H, Di = delayed_input_weights(np.array([[a]]), np.array([[1.0]]), 0.0, L, h, "zoh")
+    assert Di == 1
+    assert G[1, 0] == pytest.approx((np.exp(a * 0.63 * h) - 1) / a, rel=1e-12)
+    assert G[0, 0] + G[1, 0] == pytest.approx((np.exp(a * h) - 1) / a, rel=1e-12)
+    assert Phi[0, 0] == pytest.approx(np.exp(a * h), rel=1e-14)
+
+
+def test_per_candidate_plants_and_chains():
+    """A population of different plants (gains, dead times, orders) and nonlinearity chains: each candidate
+    equals itself simulated alone; the same plant given per candidate equals the shared path exactly."""
+    th = np.array([[75.0, 0.0, 56.228]] * 3)
+    s = SimulationSettings(t_final=3.0)
+    ctrl = PID(derivative_on="measurement")
+    shared = simulate(Loop(PLANT, ctrl), th[:2], s)
+    each = simulate(Loop(PLANT, ctrl), th[:2], s, plants=[PLANT, DcMotorPlant()])
+    np.testing.assert_array_equal(each.y_rec, shared.y_rec)
+    plants = [
+        PLANT,
+        TransferFunctionPlant(num=[5.0], den=[1.0, 3.0, 0.0], delay=0.01),
+        DcMotorPlant(delay=0.01),
+    ]
+    chains = [[Backlash(H=0.05, k=1.0)], [Saturation(limit=5.0)], [Backlash(H=0.2, k=1.0)]]
+    loops = [
+        Loop(p, PID(kp=75.0, ki=0.0, kd=56.228, derivative_on="measurement"), c)
+        for p, c in zip(plants, chains, strict=True)
+    ]
+    together = simulate_loops(loops, s)
+    for i, lp in enumerate(loops):
+        alone = simulate(lp, th[:1], s)
+        np.testing.assert_allclose(together.y_rec[i], alone.y_rec[0], rtol=1e-12, atol=1e-12)
+        assert together.ise[i] == pytest.approx(alone.ise[0], rel=1e-12)
+
+
+def test_divergence_is_relative_to_the_loop_scale():
+    """pid_eq58 with amplitude 1e7 is a normal result (it reported DIVERGED with an absolute 1e6 limit): the
+    linear loop scales by 1e7 exactly; a truly unstable loop is still flagged at any amplitude."""
+    loop = Loop(PLANT, PID(derivative_on="measurement"))
+    th = np.array([[72.69, 0.0, 74.997]])
+    one = simulate(loop, th, SimulationSettings(t_final=5.0))
+    big = simulate(loop, th, SimulationSettings(t_final=5.0, amplitude=1e7))
+    assert big.status[0] == 0
+    np.testing.assert_allclose(big.y_rec, 1e7 * one.y_rec, rtol=1e-12, atol=1e-12 * 1e7)
+    assert big.ise[0] == pytest.approx(1e14 * one.ise[0], rel=1e-12)
+    unstable = Loop(TransferFunctionPlant(num=[1.0], den=[1.0, 1.0], delay=0.01), PID())
+    out = simulate(unstable, np.array([[-5.0, 0.0, 0.0]]), SimulationSettings(t_final=50, amplitude=1e7))
+    assert out.status[0] == STATUS_DIVERGED
+
+
+def test_signal_helpers_and_grid_check():
+    sig = Signal.from_samples([0.0, 0.0, 1.0, 1.0, -2.0], 0.01)
+    np.testing.assert_allclose(sig.times, [0.0, 0.02, 0.04])
+    np.testing.assert_allclose(sig.at([0.0, 0.019, 0.02, 0.05]), [0.0, 0.0, 1.0, -2.0])
+    loop = Loop(PLANT, PID())
+    with pytest.raises(ConfigError, match="not a multiple"):
+        simulate(loop, None, SimulationSettings(t_final=1.0), excitation=Excitation.step(1.0, 0.0005))
