@@ -61,6 +61,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numba
 import numpy as np
@@ -75,7 +76,9 @@ from fopidlab.models.nonlinearities import (
     NL_RELAY,
     NL_SATURATION,
     Nonlinearity,
+    kernel_for,
     nl_step_scalar,
+    rebind_globals,
 )
 from fopidlab.models.plants import Plant
 from fopidlab.sim.discretization import (
@@ -211,25 +214,39 @@ def divergence_bound(s: SimulationSettings, excitation: Excitation, input_scale:
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
-def _nl_stage(code, p0, p1, v, state, nb):
-    """Apply one nonlinearity to a block in place. The dispatch on ``code`` is hoisted out of the loop and
-    each loop calls the single operator definition with a literal code, so every loop is branch-free and
-    vectorizes."""
+def _nl_stage(code, prm, v, state, nb):
+    """Apply one nonlinearity (parameters ``prm``, shape (N_PARAMS, nb)) to a block in place. The dispatch on
+    a builtin ``code`` is hoisted out of the loop and each loop calls the single operator definition with a
+    literal code, so every loop is branch-free and vectorizes; any other code goes through the per-sample
+    dispatch (NaN for an unknown code, the plug-in's operator in :func:`kernel_for_codes`'s variant)."""
     if code == NL_BACKLASH:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_BACKLASH, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_BACKLASH, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
     elif code == NL_SATURATION:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_SATURATION, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_SATURATION, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
     elif code == NL_DEAD_ZONE:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_DEAD_ZONE, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_DEAD_ZONE, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
     elif code == NL_RELAY:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_RELAY, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_RELAY, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
     elif code == NL_QUANTIZER:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_QUANTIZER, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_QUANTIZER, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
+    else:
+        for j in range(nb):
+            v[j], state[j] = nl_step_scalar(code, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j])
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
@@ -446,7 +463,9 @@ def _kernel(
             uu = drb[j] * r - dyb[j] * yy
             u[j] = uu
             for s in range(S):
-                uu, st = nl_step_scalar(codes[s], prm_b[s, 0, j], prm_b[s, 1, j], uu, nls[s, j])
+                uu, st = nl_step_scalar(
+                    codes[s], prm_b[s, 0, j], prm_b[s, 1, j], prm_b[s, 2, j], prm_b[s, 3, j], uu, nls[s, j]
+                )
                 nls[s, j] = st
             v[j] = uu
             ring[0, j] = uu
@@ -560,7 +579,7 @@ def _kernel(
                     u[j] += drb[j] * d_r - dyb[j] * d_y
                     v[j] = u[j]
                 for s in range(S):
-                    _nl_stage(codes[s], prm_b[s, 0], prm_b[s, 1], v, nls[s], nb)
+                    _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
                 for j in range(nb):
                     jring[slot, j] = v[j] - ring[slot, j]
                     ring[slot, j] = v[j]
@@ -643,7 +662,7 @@ def _kernel(
                 for j in range(nb):
                     v[j] = u[j]
                 for s in range(S):
-                    _nl_stage(codes[s], prm_b[s, 0], prm_b[s, 1], v, nls[s], nb)
+                    _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
                 kidx += 1
                 slot = kidx % R
                 jflag[slot] = False
@@ -723,7 +742,7 @@ def _open_loop_kernel(block, u, codes, prm, nls0, Phi, G0, G1, Cp, Dp, Di, f, fo
             for j in range(nb):
                 vv[j] = u[k]
             for s in range(S):
-                _nl_stage(codes[s], prm_b[s, 0], prm_b[s, 1], vv, nls[s], nb)
+                _nl_stage(codes[s], prm_b[s], vv, nls[s], nb)
             for j in range(nb):
                 v_out[k, b0 + j] = vv[j]
         xp[:, :] = 0.0
@@ -754,6 +773,18 @@ def _open_loop_kernel(block, u, codes, prm, nls0, Phi, G0, G1, Cp, Dp, Di, f, fo
                         ynew[j] += Dp[b0 + j] * (vz - w1[j])
             for j in range(nb):
                 y_out[k + 1, b0 + j] = ynew[j]
+
+
+def kernel_for_codes(codes: np.ndarray, kernel: Any = None) -> Any:
+    """The kernel (:func:`_kernel`, or ``kernel``: :func:`_open_loop_kernel`) for a nonlinearity chain: the
+    cached kernel when every code is a builtin, else its variant (compiled once per registry state) whose
+    ``nl_step_scalar`` and ``_nl_stage`` dispatch the registered plug-ins too. Unregistered codes raise
+    ``ValueError`` here, before any kernel runs."""
+    return kernel_for(
+        _kernel if kernel is None else kernel,
+        codes,
+        lambda disp: {"_nl_stage": rebind_globals(_nl_stage, {"nl_step_scalar": disp})},
+    )
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -914,7 +945,7 @@ def simulate(
         thetas = loop.controller.theta()[None, :]
     thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
     P = thetas.shape[0]
-    if getattr(loop.controller, "sampled", False):
+    if loop.controller.sampled:
         if excitation is not None or plants is not None or chains is not None:
             raise ConfigError("a sampled controller simulates a step with one plant and chain only")
         # A sampled (discrete-time) controller in the continuous loop has its own kernel.
@@ -1124,7 +1155,7 @@ def _simulate_group(
     out_status = np.zeros(P_pad, dtype=np.int8)
     seg = np.array([[lv_index[M], n] for M, n, *_ in segments], dtype=np.int64)
     vals = np.array([vals for *_, r, du, dyo in segments for vals in [(r, du, dyo)]], dtype=float)
-    _kernel(
+    kernel_for_codes(codes)(
         block, float(s.dt), np.ascontiguousarray(seg[:, 0]), np.ascontiguousarray(seg[:, 1]),
         _contig(vals[:, 0]), _contig(vals[:, 1]), _contig(vals[:, 2]), np.array(lv_M, dtype=np.int64),
         _contig(Phi), _contig(G0), _contig(G1), _contig(Cp), _contig(Dp), _contig(xp0), _contig(Lp),
@@ -1218,8 +1249,9 @@ def simulate_open_loop(
             )
         yo = np.zeros((N, P_pad))
         vo = np.zeros((N, P_pad))
-        _open_loop_kernel(
-            nb, u, np.array([nl.code for nl in chain], dtype=np.int64), prm, nls0, Phi, G0, G1, Cp, Dp,
+        codes = np.array([nl.code for nl in chain], dtype=np.int64)
+        kernel_for_codes(codes, _open_loop_kernel)(
+            nb, u, codes, prm, nls0, Phi, G0, G1, Cp, Dp,
             Di_a, f_a, hold == "foh", yo, vo,
         )  # fmt: skip
         y[rows] = yo[:, :Pg].T
