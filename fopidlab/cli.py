@@ -261,10 +261,10 @@ def bench(
         f"dc_motor + backlash H=0.05, unit step, t_final {_g(st['t_final'])} s, dt {_g(st['dt'])} s, "
         f"{st['population']} random candidates in the paper's bounds, 1 thread"
     )
-    for kind in ("pid", "fopid"):
+    for kind in [k for k in result if k not in ("settings", "machine")]:
         r = result[kind]
         typer.echo(
-            f"  {kind:5s}: {r['sims_per_s']:10.1f} simulations/s, {r['agent_steps_per_s']:.3e} agent-steps/s "
+            f"  {kind:7s}: {r['sims_per_s']:10.1f} simulations/s, {r['agent_steps_per_s']:.3e} agent-steps/s "
             f"({r['steps']} steps; {r['seconds']:.3f} s for {r['population']}, "
             f"setup {r['setup_seconds']:.3f} s)"
         )

@@ -6,6 +6,11 @@ dt 1e-3 s). The population is ``population`` candidates drawn uniformly in the p
 K_P, K_I, K_D in [0, 75]; FOPID also lambda, mu in [0, 1]). The PID derivative acts on the measurement and
 the FOPID's on the error (the loops Tables 7 and 10 evidently used, see the papers' README).
 
+Two more cases exercise the engine's other paths on the PID loop: ``record`` drives it with a 6,000-sample
+reference staircase (a record every 10 ms over 60 s at dt = 1 ms, a new level every second: 60 events, each
+restarting the sub-stepping), ``plants`` gives every candidate its own plant (DC servo gain and dead time
+drawn within +-20 %, the per-candidate plant and delay path).
+
 The first call (numba compilation or loading of its cache) is made on a tiny run and not timed. The kernel
 is serial: the numbers are single-thread throughput. ``seconds`` is the whole :func:`simulate` call
 (including the per-candidate modal decomposition, reported separately as ``setup_seconds``).
@@ -24,9 +29,21 @@ import numpy as np
 from fopidlab.models.controllers import FOPID, PID
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.models.plants import DcMotorPlant
-from fopidlab.sim.engine import DEFAULT_DT, DEFAULT_T_FINAL, Loop, SimulationSettings, simulate
+from fopidlab.sim.engine import (
+    DEFAULT_DT,
+    DEFAULT_T_FINAL,
+    Excitation,
+    Loop,
+    Signal,
+    SimulationSettings,
+    simulate,
+)
 
-__all__ = ["BOUNDS", "bench_loop", "run_bench"]
+__all__ = ["BOUNDS", "KINDS", "bench_loop", "run_bench"]
+
+#: the timed cases: the paper's two tuning loops, then the PID loop on a reference record and with a plant
+#: per candidate
+KINDS = ("pid", "fopid", "record", "plants")
 
 #: the paper's search bounds per controller kind (name -> (low, high))
 BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
@@ -36,13 +53,13 @@ BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
 
 
 def bench_loop(kind: str) -> Loop:
-    """The paper's tuning loop for ``kind`` ('pid' or 'fopid')."""
-    if kind == "pid":
+    """The paper's tuning loop for ``kind`` ('pid' or 'fopid'; 'record' and 'plants' run the PID loop)."""
+    if kind in ("pid", "record", "plants"):
         controller = PID(N_F=1000.0, derivative_on="measurement")
     elif kind == "fopid":
         controller = FOPID(N_F=1000.0, derivative_on="error")
     else:
-        raise ValueError(f"unknown bench loop {kind!r} (pid, fopid)")
+        raise ValueError(f"unknown bench loop {kind!r} ({', '.join(KINDS)})")
     return Loop(plant=DcMotorPlant(), controller=controller, nonlinearities=[Backlash(H=0.05, k=1.0)])
 
 
@@ -53,11 +70,12 @@ def run_bench(
     t_final: float = DEFAULT_T_FINAL,
     dt: float = DEFAULT_DT,
     repeats: int = 1,
-    kinds: tuple[str, ...] = ("pid", "fopid"),
+    kinds: tuple[str, ...] = KINDS,
 ) -> dict[str, Any]:
     """Time :func:`simulate` on ``population`` random candidates for each loop; best of ``repeats``.
 
-    Returns ``{"settings": {...}, "machine": {...}, "pid": {...}, "fopid": {...}}`` where each loop entry has
+    Returns ``{"settings": {...}, "machine": {...}, "pid": {...}, "fopid": {...}, ...}`` (one entry per kind
+    of :data:`KINDS`; ``record`` runs its own 60 s horizon) where each loop entry has
     ``population``, ``steps`` (t_final / dt), ``seconds``, ``setup_seconds``, ``sims_per_s``,
     ``agent_steps_per_s`` (= sims_per_s * steps) and ``diverged`` (candidates flagged unstable).
     """
@@ -65,7 +83,6 @@ def run_bench(
         raise ValueError("population and repeats must be >= 1")
     rng = np.random.default_rng(seed)
     settings = SimulationSettings(t_final=t_final, dt=dt)
-    steps = int(round(t_final / dt))
     result: dict[str, Any] = {
         "settings": {
             "t_final": t_final,
@@ -84,8 +101,10 @@ def run_bench(
     }
     for kind in kinds:
         loop = bench_loop(kind)
-        lo, hi = (np.array(v) for v in zip(*BOUNDS[kind].values(), strict=True))
+        bounds = BOUNDS["fopid" if kind == "fopid" else "pid"]
+        lo, hi = (np.array(v) for v in zip(*bounds.values(), strict=True))
         thetas = rng.uniform(lo, hi, size=(population, lo.size))
+        run_settings, kw = _case(kind, settings, population, rng)
         simulate(loop, thetas[:2], SimulationSettings(t_final=10 * dt, dt=dt))  # compile / load cache
         best = best_setup = float("inf")
         out = None
@@ -94,16 +113,37 @@ def run_bench(
             loop.controller.population_modes(thetas)
             best_setup = min(best_setup, time.perf_counter() - t0)
             t0 = time.perf_counter()
-            out = simulate(loop, thetas, settings)
+            out = simulate(loop, thetas, run_settings, **kw)
             best = min(best, time.perf_counter() - t0)
         sims = population / best
+        case_steps = int(round(run_settings.t_final / dt))
         result[kind] = {
             "population": population,
-            "steps": steps,
+            "steps": case_steps,
             "seconds": best,
             "setup_seconds": best_setup,
             "sims_per_s": sims,
-            "agent_steps_per_s": sims * steps,
+            "agent_steps_per_s": sims * case_steps,
             "diverged": int(np.count_nonzero(out.status)) if out is not None else 0,
         }
     return result
+
+
+def _case(
+    kind: str, settings: SimulationSettings, population: int, rng: np.random.Generator
+) -> tuple[SimulationSettings, dict[str, Any]]:
+    """The settings and extra :func:`simulate` arguments of a bench case."""
+    if kind == "record":  # 6,000 record samples of 10 ms, a new reference level every second
+        n_rec, every = 6000, 100
+        levels = np.repeat(rng.uniform(-1.0, 1.0, n_rec // every), every)
+        ref = Signal.from_samples(levels, 0.01)
+        return SimulationSettings(t_final=n_rec * 0.01, dt=settings.dt, record_dt=0.01), {
+            "excitation": Excitation(r=ref)
+        }
+    if kind == "plants":  # each candidate its own DC servo: gain and dead time within +-20 %
+        base = DcMotorPlant()
+        gain = rng.uniform(0.8, 1.2, population)
+        delay = np.round(rng.uniform(0.8, 1.2, population) * base.delay / settings.dt) * settings.dt
+        plants = [DcMotorPlant(K_A=base.K_A * g, delay=float(d)) for g, d in zip(gain, delay, strict=True)]
+        return settings, {"plants": plants}
+    return settings, {}

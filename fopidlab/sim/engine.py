@@ -85,6 +85,7 @@ from fopidlab.sim.discretization import (
     delayed_input_weights,
     foh_matrices,
     foh_modal,
+    modal_basis,
     mode_coefficients,
     phi12,
     split_delay,
@@ -960,7 +961,7 @@ def simulate(
         raise ValueError(f"simulate: {len(plants)} plants for {P} candidates")
     if chains is not None and len(chains) != P:
         raise ValueError(f"simulate: {len(chains)} nonlinearity chains for {P} candidates")
-    for plant in [loop.plant] if plants is None else plants:
+    for plant in [loop.plant] if plants is None else {id(p): p for p in plants}.values():
         D = plant.state_space()[3]
         if D.size and float(D.ravel()[0]) != 0.0 and float(plant.delay) < s.dt:
             raise ConfigError(
@@ -1054,13 +1055,24 @@ def _contig(x) -> np.ndarray:
 
 
 def _plant_arrays(plants: list[Plant], hs: list[float], y0: float, P_pad: int) -> tuple[np.ndarray, ...]:
-    """Per level h: Phi (nlv, n, n, K), G0, G1 (nlv, n, K); C (n, K), D (K,), x0 (n, K), L (K,), with K = 1
-    for one plant (broadcast by the kernel) or K = P_pad, padded to the largest order (zeros are inert)."""
-    K = 1 if len(plants) == 1 else P_pad
-    ss = {}
+    """Per level h: Phi (nlv, n, n, K), G0, G1 (nlv, n, K); C (n, K), D (K,), x0 (n, K), L (K,).
+
+    K = 1 when all candidates have the same plant (the shared path, broadcast by the kernel; matrix
+    exponentials), else K = P_pad, padded to the largest order (zeros are inert), each distinct plant
+    discretized once, modally where its eigenbasis is well conditioned (a population of thousands of plants
+    must not cost thousands of matrix exponentials per level)."""
+    keyed: dict[tuple, tuple] = {}
+    by_id: dict[int, tuple] = {}
+    keys = []
     for p in plants:
-        ss.setdefault(id(p), (p, p.state_space()))
-    n = max(1, max(v[1][0].shape[0] for v in ss.values()))
+        if id(p) not in by_id:
+            A, B, Cm, Dm = p.state_space()
+            by_id[id(p)] = (A.tobytes(), B.tobytes(), Cm.tobytes(), Dm.tobytes(), A.shape, float(p.delay))
+            keyed.setdefault(by_id[id(p)], (p, (A, B, Cm, Dm)))
+        keys.append(by_id[id(p)])
+    shared = len(keyed) == 1
+    K = 1 if shared else P_pad
+    n = max(1, max(v[1][0].shape[0] for v in keyed.values()))
     nlv = len(hs)
     Phi = np.zeros((nlv, n, n, K))
     G0 = np.zeros((nlv, n, K))
@@ -1069,23 +1081,29 @@ def _plant_arrays(plants: list[Plant], hs: list[float], y0: float, P_pad: int) -
     D = np.zeros(K)
     x0 = np.zeros((n, K))
     L = np.zeros(K)
-    cache: dict[int, tuple] = {}
-    for j, p in enumerate(plants):
-        if id(p) not in cache:
-            A, B, Cm, Dm = ss[id(p)][1]
+    cache: dict[tuple, tuple] = {}
+    for j, key in enumerate(keys[:1] if shared else keys):
+        if key not in cache:
+            p, (A, B, Cm, Dm) = keyed[key]
             m = A.shape[0]
-            mats = [foh_matrices(A, B, h) for h in hs] if m else []
+            if not m:
+                mats = []
+            elif shared:
+                mats = [(Ph, g0[:, 0], g1[:, 0]) for Ph, g0, g1 in (foh_matrices(A, B, h) for h in hs)]
+            else:
+                modal = modal_basis(A, B)
+                mats = [foh_modal(A, B, h, modal) for h in hs]
             init = p.initial_state(y0) if y0 else np.zeros(m)
-            cache[id(p)] = (m, mats, Cm.ravel(), float(Dm.ravel()[0]) if Dm.size else 0.0, init)
-        m, mats, Cv, Dv, init = cache[id(p)]
+            cache[key] = (m, mats, Cm.ravel(), float(Dm.ravel()[0]) if Dm.size else 0.0, init, float(p.delay))
+        m, mats, Cv, Dv, init, delay = cache[key]
         for a, (Ph, g0, g1) in enumerate(mats):
             Phi[a, :m, :m, j] = Ph
-            G0[a, :m, j] = g0[:, 0]
-            G1[a, :m, j] = g1[:, 0]
+            G0[a, :m, j] = g0
+            G1[a, :m, j] = g1
         C[:m, j] = Cv
         D[j] = Dv
         x0[:m, j] = init
-        L[j] = float(p.delay)
+        L[j] = delay
     return Phi, G0, G1, C, D, x0, L
 
 
