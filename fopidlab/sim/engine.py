@@ -52,8 +52,8 @@ Streaming: with ``full=False`` only the integral costs (ISE, IAE, ITSE, ITAE by 
 the full resolution, both limits at a jump), the peak, its time and a decimated output record (at most ~2000
 samples, for step specifications) are kept; no P x steps array is ever allocated. ``record_dt`` asks for
 per-sample records of y, u, v (and r) at that spacing instead. A candidate whose output leaves
-``divergence_limit`` times the loop's own scale (:func:`divergence_bound`) or turns non-finite is frozen and
-flagged (status 1); its costs become a finite penalty in :mod:`fopidlab.tuning.costs`.
+``divergence_limit`` times the loop's excitation scale (:func:`divergence_bound`) or turns non-finite is
+frozen and flagged (status 1); its costs become a finite penalty in :mod:`fopidlab.tuning.costs`.
 """
 
 from __future__ import annotations
@@ -146,7 +146,7 @@ class SimulationSettings:
     initial_output: float = 0.0
     substeps: int = 0  # fine-phase sub-steps per dt; 0 = automatic
     record_points: int = 2000  # decimated record length when only costs are asked for
-    #: a candidate diverged once |y| > divergence_limit * the loop's own scale (see divergence_bound)
+    #: a candidate diverged once |y| > divergence_limit * the excitation's scale (see divergence_bound)
     divergence_limit: float = 1e6
     record_dt: float | None = None  # per-sample records of y, u, v every record_dt (a multiple of dt)
 
@@ -200,12 +200,15 @@ class OpenLoopOutcome:
 
 
 def divergence_bound(s: SimulationSettings, excitation: Excitation, input_scale: float = 0.0) -> float:
-    """The |y| beyond which a candidate counts as diverged: ``divergence_limit`` times the loop's own scale,
-    the largest of |r|, |d_u|, |d_y|, |y0| and ``input_scale`` (an open-loop input), floored at 1e-300.
+    """The |y| beyond which a candidate counts as diverged: ``divergence_limit`` times the loop's excitation
+    scale, the largest of 1, |r|, |d_u|, |d_y| and ``input_scale``.
 
-    Relative, so that a loop and the same loop scaled by 1e7 (a linear loop scales exactly) get the same
-    verdict; for the unit step it is today's 1e6."""
-    scale = max(1e-300, excitation.scale(), abs(s.initial_output), abs(input_scale))
+    Relative, so that a loop and the same loop driven 1e7 times harder (a linear loop scales exactly) get
+    the same verdict; the floor 1 keeps the absolute 1e6 of every unit-scale loop (all verdicts before this
+    rule are unchanged). The initial output is a state, not an excitation: a trajectory growing from it is
+    measured against the same bound (a loop started at y0 = 3000 beyond its unstable limit cycle is flagged
+    once it passes 1e6, tests/test_describing.py)."""
+    scale = max(1.0, excitation.scale(), abs(input_scale))
     return float(s.divergence_limit) * scale
 
 
