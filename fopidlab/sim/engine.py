@@ -304,6 +304,21 @@ def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0):
     )  # fmt: skip
 
 
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _record(rec_y, rec_u, rec_v, kidx, per, b0, y, u, v, nb, full):
+    """Store the block's y (and u, v for full records) when sample ``kidx`` of the active grid is record
+    sample ``kidx / per``."""
+    if kidx % per == 0:
+        rec_index = kidx // per
+        if rec_index < rec_y.shape[0]:
+            for j in range(nb):
+                rec_y[rec_index, b0 + j] = y[j]
+            if full:
+                for j in range(nb):
+                    rec_u[rec_index, b0 + j] = u[j]
+                    rec_v[rec_index, b0 + j] = v[j]
+
+
 @numba.njit(cache=True, fastmath=_FASTMATH)
 def _regrid(ring, jring, jflag, R_old, M_old, ring2, jring2, jflag2, R_new, M_new, k_new, n_fill, nb):
     """Re-sample the plant-input history (samples, jumps and jump flags) from the grid of ``M_old`` sub-steps
@@ -588,15 +603,7 @@ def _kernel(
                     jring[slot, j] = v[j] - ring[slot, j]
                     ring[slot, j] = v[j]
                 jflag[slot] = True
-                if kidx % (Mq * rec_stride) == 0:
-                    rec_index = kidx // (Mq * rec_stride)
-                    if rec_index < rec_y.shape[0]:
-                        for j in range(nb):
-                            rec_y[rec_index, b0 + j] = y[j]
-                        if full:
-                            for j in range(nb):
-                                rec_u[rec_index, b0 + j] = u[j]
-                                rec_v[rec_index, b0 + j] = v[j]
+                _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, b0, y, u, v, nb, full)  # the right limits
             nsteps = seg_n[q] * Mq
             if q + 1 < nseg:
                 h_after = dt / lv_M[seg_lv[q + 1]]
@@ -685,15 +692,7 @@ def _kernel(
                         acc[4, j] = yj
                         acc[5, j] = t_new
                 # -- record (on the coarse grid)
-                if kidx % (Mq * rec_stride) == 0:
-                    rec_index = kidx // (Mq * rec_stride)
-                    if rec_index < rec_y.shape[0]:
-                        for j in range(nb):
-                            rec_y[rec_index, b0 + j] = y[j]
-                        if full:
-                            for j in range(nb):
-                                rec_u[rec_index, b0 + j] = u[j]
-                                rec_v[rec_index, b0 + j] = v[j]
+                _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, b0, y, u, v, nb, full)
                 # -- divergence: freeze a candidate whose output left the limit (or is NaN)
                 if (step & 127) == 0 or step == n_total:
                     for j in range(nb):
