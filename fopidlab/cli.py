@@ -263,9 +263,9 @@ def bench(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the random candidates.")] = 0,
 ) -> None:
     """Time the batched kernel on the paper's PID and FOPID loops (single thread, compile call excluded)."""
-    from fopidlab.sim.bench import run_bench
+    from fopidlab.sim.bench import KINDS, run_bench
 
-    result = run_bench(population, repeats=repeats, seed=seed)
+    result = run_bench(population, repeats=repeats, seed=seed, kinds=KINDS)
     if as_json:
         typer.echo(json.dumps(result))
         return

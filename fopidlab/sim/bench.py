@@ -70,12 +70,12 @@ def run_bench(
     t_final: float = DEFAULT_T_FINAL,
     dt: float = DEFAULT_DT,
     repeats: int = 1,
-    kinds: tuple[str, ...] = KINDS,
+    kinds: tuple[str, ...] = ("pid", "fopid"),
 ) -> dict[str, Any]:
     """Time :func:`simulate` on ``population`` random candidates for each loop; best of ``repeats``.
 
     Returns ``{"settings": {...}, "machine": {...}, "pid": {...}, "fopid": {...}, ...}`` (one entry per kind
-    of :data:`KINDS`; ``record`` runs its own 60 s horizon) where each loop entry has
+    of ``kinds``, any of :data:`KINDS`; ``record`` runs its own 60 s horizon) where each loop entry has
     ``population``, ``steps`` (t_final / dt), ``seconds``, ``setup_seconds``, ``sims_per_s``,
     ``agent_steps_per_s`` (= sims_per_s * steps) and ``diverged`` (candidates flagged unstable).
     """
