@@ -263,9 +263,9 @@ def bench(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the random candidates.")] = 0,
 ) -> None:
     """Time the batched kernel on the paper's PID and FOPID loops (single thread, compile call excluded)."""
-    from fopidlab.sim.bench import run_bench
+    from fopidlab.sim.bench import KINDS, run_bench
 
-    result = run_bench(population, repeats=repeats, seed=seed)
+    result = run_bench(population, repeats=repeats, seed=seed, kinds=KINDS)
     if as_json:
         typer.echo(json.dumps(result))
         return
@@ -274,10 +274,10 @@ def bench(
         f"dc_motor + backlash H=0.05, unit step, t_final {_g(st['t_final'])} s, dt {_g(st['dt'])} s, "
         f"{st['population']} random candidates in the paper's bounds, 1 thread"
     )
-    for kind in ("pid", "fopid"):
+    for kind in [k for k in result if k not in ("settings", "machine")]:
         r = result[kind]
         typer.echo(
-            f"  {kind:5s}: {r['sims_per_s']:10.1f} simulations/s, {r['agent_steps_per_s']:.3e} agent-steps/s "
+            f"  {kind:7s}: {r['sims_per_s']:10.1f} simulations/s, {r['agent_steps_per_s']:.3e} agent-steps/s "
             f"({r['steps']} steps; {r['seconds']:.3f} s for {r['population']}, "
             f"setup {r['setup_seconds']:.3f} s)"
         )
