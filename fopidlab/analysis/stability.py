@@ -34,11 +34,11 @@ from typing import Any
 
 import numpy as np
 import scipy.optimize
-import scipy.signal
 
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import FOPID, PID, Controller
 from fopidlab.models.plants import Plant
+from fopidlab.sim.discretization import zoh_transfer_function
 
 __all__ = ["continuous_controller", "matignon", "gain_crossovers", "stability_report"]
 
@@ -177,16 +177,16 @@ def gain_crossovers(
 
 
 def _discrete_check(plant: Plant, ctrl: Controller) -> dict[str, Any]:
-    """Closed-loop poles of the sampled loop as :mod:`fopidlab.sim.sampled` simulates it: C(z) = W(z^-1) /
-    (1 - z^-1) (eq. 22) fed by y(kT^-), i.e. the plant's ZOH equivalent G(z) = Cd (zI - Ad)^-1 Bd + D with its
-    feedthrough delayed by one sample, G(z) - D (1 - z^-1), and the dead time (a multiple of T) as z^-d."""
+    """Closed-loop poles of the sampled loop as :func:`fopidlab.sim.engine.simulate` simulates it:
+    C(z) = W(z^-1) / (1 - z^-1) (eq. 22) fed by y(kT^-), i.e. the plant's ZOH equivalent
+    G(z) = Cd (zI - Ad)^-1 Bd + D with its feedthrough delayed by one sample, G(z) - D (1 - z^-1), and the
+    dead time (a multiple of T) as z^-d."""
     T = ctrl.T
     d = plant.delay / T
     if abs(d - round(d)) > 1e-9:
         return {"checked": False, "reason": "the plant's dead time is not a multiple of T"}
     A, B, C, D = plant.state_space()
-    numd, dend, _ = scipy.signal.cont2discrete((*scipy.signal.ss2tf(A, B, C, D),), T, method="zoh")
-    numd = np.atleast_1d(np.squeeze(numd))
+    numd, dend = zoh_transfer_function(A, B, C, D, T)
     Dp = float(D.ravel()[0]) if D.size else 0.0
     gn = np.polysub(np.polymul([1.0, 0.0], numd), Dp * np.polymul([1.0, -1.0], dend))  # z (G - D) + D
     gd = np.concatenate([np.polymul([1.0, 0.0], dend), np.zeros(int(round(d)))])  # z dend z^d

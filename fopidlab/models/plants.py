@@ -21,6 +21,7 @@ import scipy.linalg
 import scipy.signal
 
 from fopidlab.errors import ConfigError
+from fopidlab.sim.discretization import discrete_to_continuous_zoh
 
 
 def _as_float_list(value: Any, name: str) -> list[float]:
@@ -220,33 +221,6 @@ class ArxPlant(Plant):
 
     def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
         return discrete_to_continuous_zoh(*self.discrete_transfer_function(), self.ts)
-
-
-def discrete_to_continuous_zoh(
-    numz: np.ndarray, denz: np.ndarray, ts: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Inverse zero-order hold: the continuous (num, den) whose ZOH equivalent at ``ts`` is numz/denz.
-
-    Uses the matrix logarithm of the augmented discrete system [[Ad, Bd], [0, 1]]; requires no discrete pole
-    on the negative real axis (then no real continuous equivalent exists).
-    """
-    numz = np.trim_zeros(np.asarray(numz, dtype=float), "f")  # b0 = 0 is the usual ARX: a lower degree
-    Ad, Bd, Cd, Dd = scipy.signal.tf2ss(numz if numz.size else [0.0], denz)
-    n = Ad.shape[0]
-    poles = np.linalg.eigvals(Ad)
-    if np.any((np.abs(poles.imag) < 1e-12) & (poles.real <= 0)):
-        raise ConfigError("plant: an ARX pole on the negative real axis has no continuous ZOH equivalent")
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n] = Ad
-    M[:n, n:] = Bd
-    M[n, n] = 1.0
-    L = scipy.linalg.logm(M)
-    L = np.real_if_close(L, tol=1e6).real / ts
-    A, B = L[:n, :n], L[:n, n:]
-    num, den = scipy.signal.ss2tf(A, B, Cd, Dd)
-    num = num.ravel()
-    lead = np.flatnonzero(np.abs(num) > 1e-12 * np.abs(num).max())
-    return num[lead[0] :] if lead.size else num[-1:], den.ravel()
 
 
 REGISTRY: dict[str, type[Plant]] = {

@@ -13,7 +13,8 @@
 
 The C code (C99, ``float`` only, fixed coefficients, a state struct, an init and a step function, no dynamic
 memory) is what an 8-bit MCU (S&B's ATmega328p, 2 KB SRAM) needs. Modes are updated in delta form,
-``x += (a - 1) x + b in`` with ``a - 1 = expm1(p ts)`` stored: a slow Oustaloup pole (1e-3 rad/s at
+``x += (a - 1) x + b in`` with ``a - 1 = e^{p ts} - 1`` stored (computed without cancellation,
+:func:`fopidlab.sim.discretization.zoh_modes`): a slow Oustaloup pole (1e-3 rad/s at
 ts = 1 ms gives a = 1 - 1e-6) keeps its precision in single precision, where ``a`` itself would round to
 within 6e-8 of 1 and lose the pole.
 """
@@ -31,6 +32,7 @@ from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import FOPID, PID, Controller, Modes, negative_power_zpk
 from fopidlab.models.discrete import DiscreteFOPID
 from fopidlab.models.fractional import RationalApprox, fractional_power
+from fopidlab.sim.discretization import zoh_modes
 
 __all__ = ["realize_controller", "c_source", "realize"]
 
@@ -228,40 +230,40 @@ def _c_discrete(ctrl: DiscreteFOPID, prefix: str, header: str) -> str:
     return "".join(lines)
 
 
-def discretize_modes(ss: dict[str, Any], ts: float) -> dict[str, Any]:
-    """Exact ZOH discretization of the real modal form, mode by mode: per real mode (a - 1, b) with
-    a = e^{p ts}, b = (e^{p ts} - 1)/p; per complex pair the 2x2 rotation of a = e^{p ts}, b = (a - 1)/p."""
+def _mode_table(ss: dict[str, Any], ts: float) -> dict[str, Any]:
+    """The C code's per-state coefficients of the real modal form: the exact ZOH step of each mode
+    (:func:`fopidlab.sim.discretization.zoh_modes`), a real mode as (a - 1, b), a complex pair's two states
+    as the 2x2 rotation of a = e^{p ts} (Re(a) - 1, Im(a)) and b's real and imaginary parts."""
     A, B, C = np.asarray(ss["A"]), np.asarray(ss["B"]), np.asarray(ss["C"])
     n = A.shape[0]
+    first, pair = [], []  # the first state of every mode; whether it is a complex pair (2 states)
+    i = 0
+    while i < n:
+        first.append(i)
+        pair.append(i + 1 < n and A[i, i + 1] != 0.0)
+        i += 2 if pair[-1] else 1
+    poles = np.array(
+        [complex(A[i, i], A[i + 1, i]) if c else A[i, i] for i, c in zip(first, pair, strict=True)], complex
+    )
+    am1_m, b_m = zoh_modes(poles, ts)
     am1 = np.zeros((n, 2))  # per state: (Re(a) - 1, Im(a)) of its mode (Im 0 for real modes)
     b = np.zeros(n)
     kind = np.zeros(n, dtype=int)  # 0 real, 1 first of a pair (xr), 2 second (xi)
     col = np.zeros(n, dtype=int)
-    i = 0
-    while i < n:
-        if i + 1 < n and A[i, i + 1] != 0.0:
-            p = complex(A[i, i], A[i + 1, i])
-            a = np.exp(p * ts)
-            bb = np.expm1(p * ts) / p
-            # Re(a) - 1 = expm1(Re p ts) cos(Im p ts) - 2 sin^2(Im p ts / 2), without cancellation
-            re_m1 = math.expm1(p.real * ts) * math.cos(p.imag * ts) - 2 * math.sin(p.imag * ts / 2) ** 2
-            am1[i] = am1[i + 1] = (re_m1, a.imag)
+    for i, c, a1, bb in zip(first, pair, am1_m, b_m, strict=True):
+        col[i] = int(np.argmax(np.abs(B[i])))
+        if c:
+            am1[i] = am1[i + 1] = (a1.real, a1.imag)
             b[i], b[i + 1] = bb.real, bb.imag
-            kind[i], kind[i + 1] = 1, 2
-            col[i] = col[i + 1] = int(np.argmax(np.abs(B[i])))
-            i += 2
+            kind[i], kind[i + 1], col[i + 1] = 1, 2, col[i]
         else:
-            p = A[i, i]
-            am1[i, 0] = math.expm1(p * ts)
-            b[i] = math.expm1(p * ts) / p if p != 0.0 else ts
-            col[i] = int(np.argmax(np.abs(B[i])))
-            i += 1
+            am1[i, 0], b[i] = a1.real, bb.real
     return {"am1": am1, "b": b, "kind": kind, "input": col, "C": C.ravel(), "D": np.asarray(ss["D"]).ravel()}
 
 
 def _c_continuous(ctrl: FOPID | PID, ts: float, prefix: str, header: str) -> str:
     ss = modal_state_space(ctrl.modal(ctrl.theta()))
-    d = discretize_modes(ss, ts)
+    d = _mode_table(ss, ts)
     n = d["b"].size
     P = prefix.upper()
     lines = [header, f"#define {P}_NX {n}\n"]

@@ -20,8 +20,9 @@ Quality measures (as MATLAB's ``compare`` and ``resid``): the NRMSE fit
 free-run simulation from the measured input; residual whiteness (autocorrelation at lags 1..L) and
 independence from the input (cross-correlation at lags 0..L) against the 99 % band 2.58 / sqrt(N).
 
-ZOH conversions between the ARX (discrete) and the continuous model: :func:`continuous_to_discrete_zoh`
-and :func:`fopidlab.models.plants.discrete_to_continuous_zoh` (S&B eq. 30 <-> eq. 31).
+ZOH conversions between the ARX (discrete) and the continuous model (S&B eq. 30 <-> eq. 31):
+:func:`~fopidlab.sim.discretization.continuous_to_discrete_zoh` and
+:func:`~fopidlab.sim.discretization.discrete_to_continuous_zoh`, re-exported here.
 """
 
 from __future__ import annotations
@@ -34,11 +35,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import scipy.signal
 import yaml
 
 from fopidlab.errors import ConfigError
-from fopidlab.models.plants import ArxPlant, discrete_to_continuous_zoh
+from fopidlab.models.plants import ArxPlant
+from fopidlab.sim.discretization import continuous_to_discrete_zoh, discrete_to_continuous_zoh
 
 __all__ = [
     "ArxModel",
@@ -253,16 +254,6 @@ def residual_checks(residuals: np.ndarray, u: np.ndarray, max_lag: int = 25) -> 
         "white": bool(np.sum(np.abs(r_ee) > band) <= max(1, int(0.05 * L))),
         "independent": bool(np.sum(np.abs(r_eu) > band) <= max(1, int(0.05 * (L + 1)))),
     }
-
-
-def continuous_to_discrete_zoh(num: np.ndarray, den: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """ZOH equivalent at ``ts`` of num/den (descending powers of s) as (b, a) in powers of z^-1, a[0] = 1
-    (S&B eq. 31 -> eq. 30); the inverse is :func:`fopidlab.models.plants.discrete_to_continuous_zoh`."""
-    numd, dend, _ = scipy.signal.cont2discrete((np.asarray(num, float), np.asarray(den, float)), ts, "zoh")
-    numd = np.atleast_1d(np.squeeze(numd))
-    b = np.zeros(dend.size)
-    b[-numd.size :] = numd  # same length as the denominator: powers z^n .. z^0 = z^-0 .. z^-n after z^-n
-    return b / dend[0], dend / dend[0]
 
 
 def read_io_csv(path: str | Path, ts: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
