@@ -234,6 +234,6 @@ def stability_report(plant: Plant, ctrl: Controller, q: float = 0.01) -> dict[st
     if wc is not None:
         phase = float(np.degrees(np.angle(loop_response(np.array([wc]))[0])))
         report["phase_margin_deg"] = 180.0 + phase if phase <= 0 else phase - 180.0
-    if getattr(ctrl, "sampled", False):
+    if ctrl.sampled:
         report["sampled_loop"] = _discrete_check(plant, ctrl)
     return report

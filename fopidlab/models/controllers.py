@@ -175,6 +175,9 @@ class Controller(ABC):
 
     type_name: ClassVar[str]
     param_names: ClassVar[tuple[str, ...]]
+    #: a sampled (discrete-time) controller runs every T seconds and has no modal form: the engine simulates
+    #: it with its sampled-data variant (:func:`fopidlab.sim.engine.simulate`)
+    sampled: ClassVar[bool] = False
 
     def modal(self, theta: np.ndarray) -> Modes:
         """Modes of one parameter vector (the population path with one row: one implementation)."""

@@ -25,7 +25,7 @@ Multiplying eq. 20 by (1 - z^-1): w_j = K_p (d_j0 - d_j1) + K_i (f_j + f_{j-1})(
 tests/test_discrete.py shows where.
 
 :class:`DiscreteFOPID` is the config's ``{type: discrete_fopid, ...}``: a *sampled* controller
-(``sampled = True``), which :func:`fopidlab.sim.engine.simulate` hands to :mod:`fopidlab.sim.sampled`. It
+(``sampled = True``), which :func:`fopidlab.sim.engine.simulate` runs in its sampled-data variant. It
 models the MCU's limits of S&B Fig. 3: an A/D quantizer on the measurement (``adc_step``), the controller
 arithmetic rounded to ``decimals`` decimals, and output saturation (``u_min``/``u_max``, clamped inside the
 controller, so the stored u[k-1] is the clamped value: the velocity form then has no wind-up).
@@ -242,8 +242,8 @@ class DiscreteFOPID(Controller):
     def population_modes(self, thetas: np.ndarray) -> ModeSet:
         """A sampled controller has no continuous modal form: empty modes, after checking ``thetas``.
 
-        (Config validation realizes every controller once; :func:`fopidlab.sim.engine.simulate` hands sampled
-        controllers to :mod:`fopidlab.sim.sampled`, which uses :meth:`coefficients` instead.)"""
+        (Config validation realizes every controller once; :func:`fopidlab.sim.engine.simulate` runs sampled
+        controllers in its sampled-data variant, which uses :meth:`coefficients` instead.)"""
         th = self._check_theta(thetas)
         zeros = np.zeros(th.shape[0])
         return stack_modes([], zeros, zeros.copy())

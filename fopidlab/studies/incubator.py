@@ -350,7 +350,7 @@ def run_incubator(config: Config, out_dir: Path, quick: bool = False) -> dict[st
     """Run the study (see the module docstring) and return its summary."""
     spec: IncubatorSpec = config.sections.get("incubator", IncubatorSpec())
     ctrl = config.loop.controller
-    if not getattr(ctrl, "sampled", False) or getattr(ctrl, "type_name", "") != "discrete_fopid":
+    if not ctrl.sampled or ctrl.type_name != "discrete_fopid":
         raise ConfigError("controller.type: the incubator study tunes a discrete_fopid controller")
     budget = {k: getattr(spec, k) for k in ("realizations", "agents", "iterations")}
     if quick:
