@@ -48,6 +48,7 @@ __all__ = [
     "modal_basis",
     "mode_coefficients",
     "phi12",
+    "split_delay",
     "zoh_matrices",
     "zoh_modes",
     "zoh_transfer_function",
@@ -175,11 +176,12 @@ def mode_coefficients(modes: ModeSet, h: float) -> tuple[np.ndarray, ...]:
 # --------------------------------------------------------------------------------------------------------
 
 
-def delay_split(L: float, h: float) -> tuple[int, float]:
-    """(Di, f) with L = (Di + f) h, 0 <= f < 1; f below 1e-9 (a multiple of h up to round-off) is 0."""
+def split_delay(L: float, h: float) -> tuple[int, float]:
+    """A dead time as ``L = (Di + f) h`` with the integer ``Di`` and the fraction ``0 <= f < 1`` (a fraction
+    below 1e-9 is rounded to 0, so that a dead time that is a multiple of the step stays one)."""
     Di = int(math.floor(L / h + 1e-9))
     f = L / h - Di
-    return Di, (f if f >= 1e-9 else 0.0)
+    return Di, (0.0 if f < 1e-9 else f)
 
 
 def delayed_input_weights(
@@ -197,7 +199,7 @@ def delayed_input_weights(
     if hold not in ("zoh", "foh"):
         raise ValueError(f"hold must be 'zoh' or 'foh', not {hold!r}")
     n = A.shape[0]
-    Di, f = delay_split(L, h)
+    Di, f = split_delay(L, h)
     G = np.zeros((3, n))
     H = np.zeros(3)
     if n == 0:
