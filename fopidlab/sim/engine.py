@@ -451,13 +451,18 @@ def _kernel(
                 kidx = k_new
             R = R_l[lv]
             if lv != lv_prev:
+                # a fraction below 1e-9 is 0 (as discretization.split_delay): fastmath's reciprocal turns
+                # L / h of a whole multiple into Di + 2e-16 in the vectorized loop, which would read the
+                # jump's left limit
                 if each_delay:
                     for j in range(nb):
                         Di_b[j] = int(math.floor(Lp[b0 + j] / h + 1e-9))
-                        f_b[j] = max(Lp[b0 + j] / h - Di_b[j], 0.0)
+                        fr = Lp[b0 + j] / h - Di_b[j]
+                        f_b[j] = fr if fr >= 1e-9 else 0.0
                 else:
                     Di = int(math.floor(Lp[0] / h + 1e-9))
-                    f = max(Lp[0] / h - Di, 0.0)
+                    fr = Lp[0] / h - Di
+                    f = fr if fr >= 1e-9 else 0.0
                 Phi, G0, G1 = Phi_l[lv], G0_l[lv], G1_l[lv]
                 ra, rg, rbr, rb1 = real_l[lv, 0, bi], real_l[lv, 1, bi], real_l[lv, 2, bi], real_l[lv, 3, bi]
                 car, cai = cplx_l[lv, 0, bi, 0], cplx_l[lv, 0, bi, 1]
@@ -695,8 +700,10 @@ def _open_loop_kernel(block, u, codes, prm, nls0, Phi, G0, G1, Cp, Dp, Di, f, fo
             for j in range(nb):
                 v_out[k, b0 + j] = vv[j]
         xp[:, :] = 0.0
-        for j in range(nb):
-            y_out[0, b0 + j] = 0.0
+        for j in range(nb):  # y(0): the plant at rest, the feed-through of the input at 0 - L (right limit)
+            v0 = v_out[0, b0 + j] if Di[b0 + j] == 0 else 0.0
+            fj = f[b0 + j]
+            y_out[0, b0 + j] = Dp[b0 + j] * ((1.0 - fj) * v0 if foh else (v0 if fj == 0.0 else 0.0))
         for k in range(N - 1):
             for j in range(nb):
                 D = Di[b0 + j]
