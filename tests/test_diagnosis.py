@@ -51,20 +51,18 @@ from fopidlab.diagnosis import (
     autocorrelation,
     cross_correlation,
     diagnose,
-    discretize,
     extended_loop,
     load_data,
     nrmse_fit,
     residual_tests,
     simulate_closed_loop,
-    simulate_open_loop,
 )
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import FOPID, PID
 from fopidlab.models.discrete import DiscreteFOPID
 from fopidlab.models.nonlinearities import Backlash, DeadZone, Saturation
 from fopidlab.models.plants import ArxPlant, DcMotorPlant, TransferFunctionPlant
-from fopidlab.sim.engine import Loop, SimulationSettings, simulate
+from fopidlab.sim.engine import Loop, SimulationSettings, simulate, simulate_open_loop
 
 runner = CliRunner()
 REALDATA = Path(__file__).resolve().parents[2] / "shared" / "realdata"
@@ -288,7 +286,7 @@ def test_open_loop_simulator_is_exact(hold):
     u[:5] = 0.0  # at rest: no jump at t = 0 (where a held and an interpolated input differ by convention)
     # ZOH: a fractional dead time is exact; FOH: exact for whole samples (a fractional one is interpolated)
     plant = DcMotorPlant(delay=0.235 if hold == "zoh" else 0.2)
-    y = simulate_open_loop([Loop(plant)], u, dt, hold)[0]
+    y = simulate_open_loop([Loop(plant)], u, dt, hold).y[0]
     if hold == "zoh":
         ref = true_open_loop(Loop(plant), u, dt)
     else:
@@ -300,13 +298,15 @@ def test_open_loop_simulator_is_exact(hold):
     assert np.max(np.abs(y - ref)) <= 1e-6 * np.max(np.abs(ref))
 
 
-def test_discretize_splits_a_fractional_dead_time():
-    """L = 2.35 h: integer part 2, and the two ZOH input matrices sum to the delay-free one."""
-    plant = TransferFunctionPlant(num=[1.0], den=[1.0, 1.0], delay=0.235)
-    Phi, G, C, H, D = discretize(plant, 0.1, "zoh")
-    assert D == 2
-    assert G[0, 0] + G[1, 0] == pytest.approx(1.0 - math.exp(-0.1), rel=1e-12)
-    assert Phi[0, 0] == pytest.approx(math.exp(-0.1), rel=1e-12)
+def test_open_loop_biproper_plant_from_the_first_sample():
+    """The incubator's ARX (S&B eq. 30, b0 != 0: the output jumps with the held input) without dead time,
+    input nonzero from the first sample: y(0) = D u(0), as lsim on the 20 x finer held grid."""
+    rng = np.random.default_rng(4)
+    u = 50.0 + multilevel(rng, 200, (3, 12), 40.0)
+    loop = Loop(incubator_plant())
+    y = simulate_open_loop([loop], u, 100.0, "zoh").y[0]
+    ref = true_open_loop(loop, u, 100.0)
+    assert abs(y[0]) > 0.1 and np.max(np.abs(y - ref)) <= 1e-6 * np.max(np.abs(ref))
 
 
 @pytest.mark.parametrize(
@@ -327,10 +327,10 @@ def test_discretize_splits_a_fractional_dead_time():
     ],
     ids=["pid_measurement", "pid_error_saturation", "fopid_eq59", "short_delay"],
 )
-def test_closed_loop_kernel_matches_simulate(loop):
-    """The batched closed-loop kernel is the computation of fopidlab.sim.engine.simulate (same FOH
-    discretization, stage schedule and dead-time interpolation): agreement to round-off. The FOPID is
-    Dakua & Pati eq. 59."""
+def test_closed_loop_record_simulation_matches_simulate(loop):
+    """The record simulation (the engine with a plant and a chain per candidate, the reference as a sequence
+    of record samples) is the computation of fopidlab.sim.engine.simulate of the loop alone: agreement to
+    round-off. The FOPID is Dakua & Pati eq. 59."""
     dt, sub, N = 0.01, 10, 801
     out = simulate(
         loop, None, SimulationSettings(t_final=(N - 1) * dt, dt=dt / sub, amplitude=1.0), full=True

@@ -51,7 +51,7 @@ from fopidlab.diagnosis.report import (
 from fopidlab.diagnosis.retune import retune_controller, retune_on, spec_of
 from fopidlab.diagnosis.run import load_model, resolve_data_path, run_diagnosis
 from fopidlab.diagnosis.settings import DiagnosisSettings, RetuneSettings, SpecTarget, parse_diagnose_section
-from fopidlab.diagnosis.simulate import ModelSimulator, discretize, simulate_closed_loop, simulate_open_loop
+from fopidlab.diagnosis.simulate import ModelSimulator, simulate_closed_loop
 from fopidlab.diagnosis.specmatch import match_step_specs, run_spec_match
 from fopidlab.sysid.residuals import autocorrelation, cross_correlation, nrmse_fit, residual_tests
 
@@ -77,7 +77,6 @@ __all__ = [
     "cross_correlation",
     "diagnose",
     "diagnosis_summary",
-    "discretize",
     "extended_loop",
     "extended_model_document",
     "format_summary",
@@ -97,7 +96,6 @@ __all__ = [
     "run_diagnosis",
     "run_spec_match",
     "simulate_closed_loop",
-    "simulate_open_loop",
     "spec_of",
     "write_outputs",
 ]

@@ -28,6 +28,7 @@ checks every function against scipy.signal.cont2discrete, scipy.linalg.expm or a
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -67,15 +68,31 @@ _SERIES_RADIUS = 1e-2
 
 
 def foh_matrices(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Phi, G0, G1 with x[k+1] = Phi x[k] + G0 u[k] + G1 u[k+1] exact for u linear over the step."""
+    """Phi, G0, G1 with x[k+1] = Phi x[k] + G0 u[k] + G1 u[k+1] exact for u linear over the step.
+
+    Memoized (read-only results): a model fit simulates the same few plants at the same steps in every
+    call (the diagnosis' candidates, the engine's sub-stepping levels), and the exponential dominated."""
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    return _foh_cached(A.shape, B.shape, A.tobytes(), B.tobytes(), float(h))
+
+
+@functools.lru_cache(maxsize=4096)
+def _foh_cached(
+    a_shape: tuple[int, ...], b_shape: tuple[int, ...], a: bytes, b: bytes, h: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    A = np.frombuffer(a).reshape(a_shape)
+    B = np.frombuffer(b).reshape(b_shape)
     n, m = A.shape[0], B.shape[1]
     M = np.zeros((n + 2 * m, n + 2 * m))
     M[:n, :n] = A * h
     M[:n, n : n + m] = B * h
     M[n : n + m, n + m :] = np.eye(m)
     E = scipy.linalg.expm(M)
-    Phi, Gam, Lam = E[:n, :n], E[:n, n : n + m], E[:n, n + m :]
-    return Phi, Gam - Lam, Lam
+    out = (E[:n, :n].copy(), E[:n, n : n + m] - E[:n, n + m :], E[:n, n + m :].copy())
+    for x in out:
+        x.setflags(write=False)
+    return out
 
 
 def zoh_matrices(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:

@@ -899,7 +899,7 @@ def simulate(
         raise ValueError(f"simulate: {len(plants)} plants for {P} candidates")
     if chains is not None and len(chains) != P:
         raise ValueError(f"simulate: {len(chains)} nonlinearity chains for {P} candidates")
-    for plant in [loop.plant] if plants is None else plants:
+    for plant in {id(p): p for p in ([loop.plant] if plants is None else plants)}.values():  # each once
         D = plant.state_space()[3]
         if D.size and float(D.ravel()[0]) != 0.0 and float(plant.delay) < s.dt:
             raise ConfigError(
