@@ -36,7 +36,7 @@ import numpy as np
 import scipy.optimize
 
 from fopidlab.errors import ConfigError
-from fopidlab.models.controllers import FOPID, PID, Controller
+from fopidlab.models.controllers import Controller
 from fopidlab.models.plants import Plant
 from fopidlab.sim.discretization import zoh_transfer_function
 
@@ -47,13 +47,11 @@ MAX_DEGREE = 3000
 
 
 def continuous_controller(ctrl: Controller) -> dict[str, float]:
-    """(kp, ki, kd, lam, mu, N_F) of the loop's controller in continuous form; N_F = inf: no filter."""
-    if isinstance(ctrl, FOPID):
-        return dict(kp=ctrl.kp, ki=ctrl.ki, kd=ctrl.kd, lam=ctrl.lam, mu=ctrl.mu, N_F=ctrl.N_F)
-    if isinstance(ctrl, PID):
-        return dict(kp=ctrl.kp, ki=ctrl.ki, kd=ctrl.kd, lam=1.0, mu=1.0, N_F=ctrl.N_F)
-    if getattr(ctrl, "type_name", "") == "discrete_fopid":
-        return dict(kp=ctrl.kp, ki=ctrl.ki, kd=ctrl.kd, lam=ctrl.lam, mu=ctrl.mu, N_F=math.inf)
+    """(kp, ki, kd, lam, mu, N_F) of the loop's controller in continuous form (its
+    :meth:`~fopidlab.models.controllers.Controller.fopid_form`); N_F = inf: no filter."""
+    form = ctrl.fopid_form()
+    if form is not None:
+        return form.gains()
     raise ConfigError(
         f"controller.type: stability needs a pid, fopid or discrete_fopid controller, got {ctrl.type_name!r}"
     )

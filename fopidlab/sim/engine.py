@@ -61,6 +61,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numba
 import numpy as np
@@ -75,7 +76,9 @@ from fopidlab.models.nonlinearities import (
     NL_RELAY,
     NL_SATURATION,
     Nonlinearity,
+    kernel_for,
     nl_step_scalar,
+    rebind_globals,
 )
 from fopidlab.models.plants import Plant
 from fopidlab.sim.discretization import (
@@ -107,6 +110,7 @@ __all__ = [
     "mode_coefficients",
     "phi12",
     "plant_step",
+    "plant_step_each",
     "record_stride",
     "segment_plan",
     "simulate",
@@ -211,65 +215,90 @@ def divergence_bound(s: SimulationSettings, excitation: Excitation, input_scale:
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
-def _nl_stage(code, p0, p1, v, state, nb):
-    """Apply one nonlinearity to a block in place. The dispatch on ``code`` is hoisted out of the loop and
-    each loop calls the single operator definition with a literal code, so every loop is branch-free and
-    vectorizes."""
+def _nl_stage(code, prm, v, state, nb):
+    """Apply one nonlinearity (parameters ``prm``, shape (N_PARAMS, nb)) to a block in place. The dispatch on
+    a builtin ``code`` is hoisted out of the loop and each loop calls the single operator definition with a
+    literal code, so every loop is branch-free and vectorizes; any other code goes through the per-sample
+    dispatch (NaN for an unknown code, the plug-in's operator in :func:`kernel_for_codes`'s variant)."""
     if code == NL_BACKLASH:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_BACKLASH, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_BACKLASH, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
     elif code == NL_SATURATION:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_SATURATION, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_SATURATION, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
     elif code == NL_DEAD_ZONE:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_DEAD_ZONE, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_DEAD_ZONE, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
     elif code == NL_RELAY:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_RELAY, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_RELAY, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
     elif code == NL_QUANTIZER:
         for j in range(nb):
-            v[j], state[j] = nl_step_scalar(NL_QUANTIZER, p0[j], p1[j], v[j], state[j])
+            v[j], state[j] = nl_step_scalar(
+                NL_QUANTIZER, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j]
+            )
+    else:
+        for j in range(nb):
+            v[j], state[j] = nl_step_scalar(code, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j])
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
-def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, each):
-    """One exact plant step for a block of candidates: ``x <- Phi x + G0 w0 + G1 w1``, ``ynew = C x + D w1``
-    (w0, w1 the plant input at the step's start and end for the FOH; the two held values for a split ZOH).
+def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
+    """One exact plant step for a block of candidates sharing the plant: ``x <- Phi x + G0 w0 + G1 w1``,
+    ``ynew = C x + D w1`` (w0, w1 the plant input at the step's start and end for the FOH; the two held
+    values of a split ZOH step). ``Phi`` (n, n), ``G0``, ``G1``, ``Cp`` (n,), ``Dp`` a float."""
+    for i in range(n):
+        g0i = G0[i]
+        g1i = G1[i]
+        for j in range(nb):
+            xtmp[i, j] = g0i * w0[j] + g1i * w1[j]
+        for l in range(n):
+            pil = Phi[i, l]
+            for j in range(nb):
+                xtmp[i, j] += pil * xp[l, j]
+    for j in range(nb):
+        ynew[j] = Dp * w1[j]
+    for i in range(n):
+        ci = Cp[i]
+        for j in range(nb):
+            xp[i, j] = xtmp[i, j]
+            ynew[j] += ci * xtmp[i, j]
 
-    The matrices carry the candidates on their last axis: length 1 for a plant shared by the population
-    (broadcast, the hot path) or one per candidate (``each``; block offset ``b0``)."""
-    if each:
-        for i in range(n):
-            for j in range(nb):
-                xtmp[i, j] = G0[i, b0 + j] * w0[j] + G1[i, b0 + j] * w1[j]
-            for l in range(n):
-                for j in range(nb):
-                    xtmp[i, j] += Phi[i, l, b0 + j] * xp[l, j]
+
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
+    """:func:`plant_step` for candidates with their own plants: the matrices carry the block's candidates on
+    their last axis (``Phi`` (n, n, nb), ``G0``, ``G1``, ``Cp`` (n, nb), ``Dp`` (nb,))."""
+    for i in range(n):
         for j in range(nb):
-            ynew[j] = Dp[b0 + j] * w1[j]
-        for i in range(n):
+            xtmp[i, j] = G0[i, j] * w0[j] + G1[i, j] * w1[j]
+        for l in range(n):
             for j in range(nb):
-                xp[i, j] = xtmp[i, j]
-                ynew[j] += Cp[i, b0 + j] * xtmp[i, j]
-    else:
-        for i in range(n):
-            g0i = G0[i, 0]
-            g1i = G1[i, 0]
-            for j in range(nb):
-                xtmp[i, j] = g0i * w0[j] + g1i * w1[j]
-            for l in range(n):
-                pil = Phi[i, l, 0]
-                for j in range(nb):
-                    xtmp[i, j] += pil * xp[l, j]
-        d = Dp[0]
+                xtmp[i, j] += Phi[i, l, j] * xp[l, j]
+    for j in range(nb):
+        ynew[j] = Dp[j] * w1[j]
+    for i in range(n):
         for j in range(nb):
-            ynew[j] = d * w1[j]
-        for i in range(n):
-            ci = Cp[i, 0]
-            for j in range(nb):
-                xp[i, j] = xtmp[i, j]
-                ynew[j] += ci * xtmp[i, j]
+            xp[i, j] = xtmp[i, j]
+            ynew[j] += Cp[i, j] * xtmp[i, j]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0):
+    """:func:`plant_step_each` on the block at offset ``b0`` of population-wide arrays (kept out of line: the
+    rarer path must not bloat the kernel's hot loop)."""
+    plant_step_each(
+        Phi[:, :, b0 : b0 + nb], G0[:, b0 : b0 + nb], G1[:, b0 : b0 + nb], Cp[:, b0 : b0 + nb],
+        Dp[b0 : b0 + nb], xp, xtmp, w0, w1, ynew, n, nb,
+    )  # fmt: skip
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -308,6 +337,29 @@ def _regrid(ring, jring, jflag, R_old, M_old, ring2, jring2, jflag2, R_new, M_ne
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
+def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb):
+    """The delayed plant inputs w0 = w(t_k - L_j), w1 = w(t_k+1 - L_j) for candidates with their own dead
+    times (the shared-delay read of :func:`_kernel`, candidate by candidate; left limit before a jump)."""
+    for j in range(nb):
+        Dj = Di_b[j]
+        fj = f_b[j]
+        i0 = kidx - Dj
+        s0 = i0 % R
+        a0 = ring[s0, j]
+        if fj > 0.0 and jflag[s0]:
+            a0 -= jring[s0, j]
+        w0[j] = (1.0 - fj) * a0 + fj * ring[(i0 - 1) % R, j]
+        if Dj >= 1:
+            s1 = (i0 + 1) % R
+            a1 = ring[s1, j]
+            if jflag[s1]:
+                a1 -= jring[s1, j]
+            w1[j] = (1.0 - fj) * a1 + fj * ring[s0, j]
+        else:  # dead time shorter than one step: hold the latest sample (first-order)
+            w1[j] = ring[kidx % R, j]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _kernel(
     block, dt, seg_lv, seg_n, seg_r, seg_du, seg_dy, lv_M,
     Phi_l, G0_l, G1_l, Cp, Dp, xp0, Lp, real_l, cplx_l,
@@ -320,7 +372,8 @@ def _kernel(
     Segment ``q`` advances ``seg_n[q]`` steps of dt in ``lv_M[seg_lv[q]]`` sub-steps each, with that level's
     exact coefficients (index ``seg_lv[q]`` of the ``*_l`` arrays), under the constant signal values
     ``seg_r[q]``, ``seg_du[q]``, ``seg_dy[q]``; a change of r or d_y at a segment's start is an event.
-    Plant arrays carry the candidates on their last axis (length 1 = shared, see :func:`plant_step`)."""
+    Plant arrays carry the candidates on their last axis (length 1 = shared: :func:`plant_step`, else
+    :func:`plant_step_each`)."""
     P = dr.shape[0]
     n = Phi_l.shape[1]
     each = Phi_l.shape[3] > 1
@@ -356,11 +409,12 @@ def _kernel(
     b1_prev_cr = np.zeros((Mc, nb))
     b1_prev_ci = np.zeros((Mc, nb))
     dy_eff = np.empty(nb)
-    ring = np.zeros((Rmax, nb))
-    jring = np.zeros((Rmax, nb))
+    # (uninitialized: a block zeroes the rows it reads before writing them, a jump is read only where flagged)
+    ring = np.empty((Rmax, nb))
+    jring = np.empty((Rmax, nb))
     jflag = np.zeros(Rmax, dtype=np.bool_)
-    ring2 = np.zeros((Rmax, nb))
-    jring2 = np.zeros((Rmax, nb))
+    ring2 = np.empty((Rmax, nb))
+    jring2 = np.empty((Rmax, nb))
     jflag2 = np.zeros(Rmax, dtype=np.bool_)
     y = np.empty(nb)
     u = np.empty(nb)
@@ -410,7 +464,9 @@ def _kernel(
             uu = drb[j] * r - dyb[j] * yy
             u[j] = uu
             for s in range(S):
-                uu, st = nl_step_scalar(codes[s], prm_b[s, 0, j], prm_b[s, 1, j], uu, nls[s, j])
+                uu, st = nl_step_scalar(
+                    codes[s], prm_b[s, 0, j], prm_b[s, 1, j], prm_b[s, 2, j], prm_b[s, 3, j], uu, nls[s, j]
+                )
                 nls[s, j] = st
             v[j] = uu
             ring[0, j] = uu
@@ -438,6 +494,9 @@ def _kernel(
         cbrr, cbri = cplx_l[lv0, 2, bi, 0], cplx_l[lv0, 2, bi, 1]
         cb1r, cb1i = cplx_l[lv0, 3, bi, 0], cplx_l[lv0, 3, bi, 1]
         Phi, G0, G1 = Phi_l[lv0], G0_l[lv0], G1_l[lv0]
+        Phi1, G01, G11 = Phi[:, :, 0], G0[:, 0], G1[:, 0]
+        Cp1 = Cp[:, 0]
+        Dp1 = Dp[0]
         for q in range(nseg):
             lv = seg_lv[q]
             Mq = lv_M[lv]
@@ -464,6 +523,7 @@ def _kernel(
                     fr = Lp[0] / h - Di
                     f = fr if fr >= 1e-9 else 0.0
                 Phi, G0, G1 = Phi_l[lv], G0_l[lv], G1_l[lv]
+                Phi1, G01, G11 = Phi[:, :, 0], G0[:, 0], G1[:, 0]
                 ra, rg, rbr, rb1 = real_l[lv, 0, bi], real_l[lv, 1, bi], real_l[lv, 2, bi], real_l[lv, 3, bi]
                 car, cai = cplx_l[lv, 0, bi, 0], cplx_l[lv, 0, bi, 1]
                 cgr, cgi = cplx_l[lv, 1, bi, 0], cplx_l[lv, 1, bi, 1]
@@ -520,7 +580,7 @@ def _kernel(
                     u[j] += drb[j] * d_r - dyb[j] * d_y
                     v[j] = u[j]
                 for s in range(S):
-                    _nl_stage(codes[s], prm_b[s, 0], prm_b[s, 1], v, nls[s], nb)
+                    _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
                 for j in range(nb):
                     jring[slot, j] = v[j] - ring[slot, j]
                     ring[slot, j] = v[j]
@@ -547,23 +607,7 @@ def _kernel(
                 # At a jump (flagged sample) a step *ending* there uses the left limit, a step *starting*
                 # there the right limit, so the jump is not smeared into a ramp over the preceding step.
                 if each_delay:
-                    for j in range(nb):
-                        Dj = Di_b[j]
-                        fj = f_b[j]
-                        i0 = kidx - Dj
-                        s0 = i0 % R
-                        a0 = ring[s0, j]
-                        if fj > 0.0 and jflag[s0]:
-                            a0 -= jring[s0, j]
-                        w0[j] = (1.0 - fj) * a0 + fj * ring[(i0 - 1) % R, j]
-                        if Dj >= 1:
-                            s1 = (i0 + 1) % R
-                            a1 = ring[s1, j]
-                            if jflag[s1]:
-                                a1 -= jring[s1, j]
-                            w1[j] = (1.0 - fj) * a1 + fj * ring[s0, j]
-                        else:  # dead time shorter than one step: hold the latest sample (first-order)
-                            w1[j] = ring[kidx % R, j]
+                    _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb)
                 else:
                     i0 = kidx - Di
                     s0 = i0 % R
@@ -591,7 +635,10 @@ def _kernel(
                         w0[j] += du
                         w1[j] += du
                 # -- plant
-                plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, each)
+                if each:
+                    _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0)
+                else:
+                    plant_step(Phi1, G01, G11, Cp1, Dp1, xp, xtmp, w0, w1, ynew, n, nb)
                 if dyo != 0.0:
                     for j in range(nb):
                         ynew[j] += dyo
@@ -616,7 +663,7 @@ def _kernel(
                 for j in range(nb):
                     v[j] = u[j]
                 for s in range(S):
-                    _nl_stage(codes[s], prm_b[s, 0], prm_b[s, 1], v, nls[s], nb)
+                    _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
                 kidx += 1
                 slot = kidx % R
                 jflag[slot] = False
@@ -696,7 +743,7 @@ def _open_loop_kernel(block, u, codes, prm, nls0, Phi, G0, G1, Cp, Dp, Di, f, fo
             for j in range(nb):
                 vv[j] = u[k]
             for s in range(S):
-                _nl_stage(codes[s], prm_b[s, 0], prm_b[s, 1], vv, nls[s], nb)
+                _nl_stage(codes[s], prm_b[s], vv, nls[s], nb)
             for j in range(nb):
                 v_out[k, b0 + j] = vv[j]
         xp[:, :] = 0.0
@@ -718,7 +765,7 @@ def _open_loop_kernel(block, u, codes, prm, nls0, Phi, G0, G1, Cp, Dp, Di, f, fo
                 else:
                     w0[j] = va
                     w1[j] = vb
-            plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, True)
+            _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0)
             if not foh:  # the held input at t_k+1 - L: the new sample once the switch is at the step's end
                 for j in range(nb):
                     if f[b0 + j] == 0.0:
@@ -727,6 +774,18 @@ def _open_loop_kernel(block, u, codes, prm, nls0, Phi, G0, G1, Cp, Dp, Di, f, fo
                         ynew[j] += Dp[b0 + j] * (vz - w1[j])
             for j in range(nb):
                 y_out[k + 1, b0 + j] = ynew[j]
+
+
+def kernel_for_codes(codes: np.ndarray, kernel: Any = None) -> Any:
+    """The kernel (:func:`_kernel`, or ``kernel``: :func:`_open_loop_kernel`) for a nonlinearity chain: the
+    cached kernel when every code is a builtin, else its variant (compiled once per registry state) whose
+    ``nl_step_scalar`` and ``_nl_stage`` dispatch the registered plug-ins too. Unregistered codes raise
+    ``ValueError`` here, before any kernel runs."""
+    return kernel_for(
+        _kernel if kernel is None else kernel,
+        codes,
+        lambda disp: {"_nl_stage": rebind_globals(_nl_stage, {"nl_step_scalar": disp})},
+    )
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -910,14 +969,16 @@ def simulate(
     # different chains of operators) are simulated in separate kernel calls, so that every candidate's result
     # depends on nothing but itself (not on which other candidates share the call).
     levels = start_level(modes, s) if s.substeps <= 0 else np.ones(P, dtype=int)
-    chain_of = [list(loop.nonlinearities)] * P if chains is None else [list(c) for c in chains]
-    keys = [(int(lv), tuple(nl.code for nl in ch)) for lv, ch in zip(levels, chain_of, strict=True)]
-    groups = [np.array([i for i, k in enumerate(keys) if k == key]) for key in dict.fromkeys(keys)]
+    if chains is None:
+        groups = [np.flatnonzero(levels == lv) for lv in np.unique(levels)]
+    else:
+        keys = [(int(lv), tuple(nl.code for nl in ch)) for lv, ch in zip(levels, chains, strict=True)]
+        groups = [np.array([i for i, k in enumerate(keys) if k == key]) for key in dict.fromkeys(keys)]
     parts = []
     for rows in groups:
         sub_nl = None if nl_params is None else np.asarray(nl_params, dtype=float)[:, rows]
         sub_plants = None if plants is None else [plants[i] for i in rows]
-        sub_chains = [chain_of[i] for i in rows]
+        sub_chains = [list(loop.nonlinearities)] if chains is None else [list(chains[i]) for i in rows]
         parts.append(
             _simulate_group(
                 loop,
@@ -1038,7 +1099,8 @@ def _simulate_group(
     plants: list[Plant] | None,
     chains: list[list[Nonlinearity]],
 ) -> Outcome:
-    """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators."""
+    """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators (``chains``:
+    one chain for the whole group, or one per candidate)."""
     P = len(modes)
     n_coarse_total = int(round(s.t_final / s.dt))
     # Blocks of at most ``block`` candidates, balanced so that padding stays below one candidate per block
@@ -1061,21 +1123,20 @@ def _simulate_group(
     dy = np.zeros(P_pad)
     dr[:P] = modes.d_e
     dy[:P] = modes.d_e + modes.d_y
-    chain = chains[0]
-    S = len(chain)
-    codes = np.array([nl.code for nl in chain], dtype=np.int64)
+    # ``chains``: one chain shared by the group, or one per candidate (same operators, own parameters)
+    S = len(chains[0])
+    codes = np.array([nl.code for nl in chains[0]], dtype=np.int64)
     prm = np.zeros((S, N_PARAMS, P_pad))
-    for j, ch in enumerate(chains):
-        for i, nl in enumerate(ch):
-            prm[i, :, j] = nl.params()
-    prm[:, :, P:] = prm[:, :, :1] if P else 0.0
+    nls0 = np.zeros((S, P_pad))
+    for i in range(S):
+        prm[i] = np.array([ch[i].params() for ch in chains]).T[
+            :, np.minimum(np.arange(P_pad), len(chains) - 1)
+        ]
+        nls0[i] = np.array([ch[i].initial_state() for ch in chains])[
+            np.minimum(np.arange(P_pad), len(chains) - 1)
+        ]
     if nl_params is not None:
         prm[:, :, :P] = np.asarray(nl_params, dtype=float).reshape(S, P, N_PARAMS).transpose(0, 2, 1)
-    nls0 = np.zeros((S, P_pad))
-    for j, ch in enumerate(chains):
-        for i, nl in enumerate(ch):
-            nls0[i, j] = nl.initial_state()
-    nls0[:, P:] = nls0[:, :1] if P else 0.0
     if s.record_dt is not None:
         stride = int(round(s.record_dt / s.dt))
         if stride < 1 or abs(stride * s.dt - s.record_dt) > 1e-9 * s.record_dt:
@@ -1092,7 +1153,7 @@ def _simulate_group(
     out_status = np.zeros(P_pad, dtype=np.int8)
     seg = np.array([[lv_index[M], n] for M, n, *_ in segments], dtype=np.int64)
     vals = np.array([vals for *_, r, du, dyo in segments for vals in [(r, du, dyo)]], dtype=float)
-    _kernel(
+    kernel_for_codes(codes)(
         block, float(s.dt), np.ascontiguousarray(seg[:, 0]), np.ascontiguousarray(seg[:, 1]),
         _contig(vals[:, 0]), _contig(vals[:, 1]), _contig(vals[:, 2]), np.array(lv_M, dtype=np.int64),
         _contig(Phi), _contig(G0), _contig(G1), _contig(Cp), _contig(Dp), _contig(xp0), _contig(Lp),
@@ -1186,8 +1247,9 @@ def simulate_open_loop(
             )
         yo = np.zeros((N, P_pad))
         vo = np.zeros((N, P_pad))
-        _open_loop_kernel(
-            nb, u, np.array([nl.code for nl in chain], dtype=np.int64), prm, nls0, Phi, G0, G1, Cp, Dp,
+        codes = np.array([nl.code for nl in chain], dtype=np.int64)
+        kernel_for_codes(codes, _open_loop_kernel)(
+            nb, u, codes, prm, nls0, Phi, G0, G1, Cp, Dp,
             Di_a, f_a, hold == "foh", yo, vo,
         )  # fmt: skip
         y[rows] = yo[:, :Pg].T
@@ -1252,8 +1314,7 @@ def _sampled_kernel(
 ):  # fmt: skip
     """All candidates, ``block`` at a time (state arrays (n, block), candidate index innermost). The delayed
     held input is ``ua = v[k - Di - 1]`` on the first part of step k, ``ub = v[k - Di]`` on the rest (weights
-    Ga, Gb); the output at the step's start is C x + Hs[0] ua + Hs[1] ub (the right limit). The plant arrays
-    have :func:`plant_step`'s shared-plant layout (a last axis of length 1)."""
+    Ga, Gb); the output at the step's start is C x + Hs[0] ua + Hs[1] ub (the right limit)."""
     P = w.shape[1]
     n = Phi.shape[0]
     nw = w.shape[0]
@@ -1298,7 +1359,10 @@ def _sampled_kernel(
                 for j in range(nb):
                     vv = u[j]
                     for s in range(S):
-                        vv, st = nl_step_scalar(codes[s], prm[s, 0, b0 + j], prm[s, 1, b0 + j], vv, nls[s, j])
+                        c = b0 + j
+                        vv, st = nl_step_scalar(
+                            codes[s], prm[s, 0, c], prm[s, 1, c], prm[s, 2, c], prm[s, 3, c], vv, nls[s, j]
+                        )
                         nls[s, j] = st
                     v[j] = vv
             slot = k % R
@@ -1312,9 +1376,9 @@ def _sampled_kernel(
             for j in range(nb):
                 yy = y0 + Hs[0] * ua[j] + Hs[1] * ub[j]
                 for i in range(n):
-                    yy += Cp[i, 0] * xp[i, j]
+                    yy += Cp[i] * xp[i, j]
                 ys[j] = yy
-            plant_step(Phi, Ga, Gb, Cp, Dp, xp, xt, ua, ub, ye, n, nb, 0, False)
+            plant_step(Phi, Ga, Gb, Cp, Dp, xp, xt, ua, ub, ye, n, nb)
             for j in range(nb):
                 ye[j] += y0
             t1 = tk + h
@@ -1416,9 +1480,9 @@ def _simulate_sampled(
     scale = 10.0**ctrl.decimals if ctrl.decimals is not None else 0.0
 
     c = _contig
-    _sampled_kernel(
-        block, float(s.r), float(s.initial_output), n_total, n_sub, c(Phi[:, :, None]), c(G[0][:, None]),
-        c(G[1][:, None]), c(C.reshape(-1, 1)), c([Dp]), Di, c(H), c(w_pad), scale,
+    kernel_for(_sampled_kernel, codes)(
+        block, float(s.r), float(s.initial_output), n_total, n_sub, c(Phi), c(G[0]), c(G[1]), c(C.ravel()),
+        Dp, Di, c(H), c(w_pad), scale,
         float(ctrl.adc_step or 0.0), -np.inf if ctrl.u_min is None else float(ctrl.u_min),
         np.inf if ctrl.u_max is None else float(ctrl.u_max),
         codes, c(prm), c(nls0), int(stride), float(s.divergence_limit), h,
