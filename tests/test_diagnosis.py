@@ -6,9 +6,10 @@ plant -- the nominal model plus that effect -- and hands fopidlab only the nomin
 record: the true output plus Gaussian noise of 1 % of its standard deviation, quantized to 0.2 % of its
 range. The truth is simulated independently of the diagnosis' own simulators: open loop by scipy's ``lsim``
 on a 20 x finer zero-order-hold grid (the dead time a shift on that grid), closed loop by
-:func:`fopidlab.sim.engine.simulate` at a 40 x finer step (the diagnosis runs its own batched kernel at a
-10 x finer step). The diagnosis must name the cause and estimate its parameter within the stated tolerance
-(the issue's: a dead time within one sample or 10 %, whichever is larger; a backlash H within 20 %).
+:func:`fopidlab.sim.engine.simulate` at a 40 x finer step (the diagnosis runs the engine with a plant per
+candidate at a 10 x finer step). The diagnosis must name the cause and estimate its parameter within the
+stated tolerance (the issue's: a dead time within one sample or 10 %, whichever is larger; a backlash H
+within 20 %).
 
 Plants and loops (reference values):
 
