@@ -52,8 +52,8 @@ Streaming: with ``full=False`` only the integral costs (ISE, IAE, ITSE, ITAE by 
 the full resolution, both limits at a jump), the peak, its time and a decimated output record (at most ~2000
 samples, for step specifications) are kept; no P x steps array is ever allocated. ``record_dt`` asks for
 per-sample records of y, u, v (and r) at that spacing instead. A candidate whose output leaves
-``divergence_limit`` times the loop's own scale (:func:`divergence_bound`) or turns non-finite is frozen and
-flagged (status 1); its costs become a finite penalty in :mod:`fopidlab.tuning.costs`.
+``divergence_limit`` times the loop's excitation scale (:func:`divergence_bound`) or turns non-finite is
+frozen and flagged (status 1); its costs become a finite penalty in :mod:`fopidlab.tuning.costs`.
 """
 
 from __future__ import annotations
@@ -85,6 +85,7 @@ from fopidlab.sim.discretization import (
     delayed_input_weights,
     foh_matrices,
     foh_modal,
+    modal_basis,
     mode_coefficients,
     phi12,
     split_delay,
@@ -146,7 +147,7 @@ class SimulationSettings:
     initial_output: float = 0.0
     substeps: int = 0  # fine-phase sub-steps per dt; 0 = automatic
     record_points: int = 2000  # decimated record length when only costs are asked for
-    #: a candidate diverged once |y| > divergence_limit * the loop's own scale (see divergence_bound)
+    #: a candidate diverged once |y| > divergence_limit * the excitation's scale (see divergence_bound)
     divergence_limit: float = 1e6
     record_dt: float | None = None  # per-sample records of y, u, v every record_dt (a multiple of dt)
 
@@ -200,12 +201,15 @@ class OpenLoopOutcome:
 
 
 def divergence_bound(s: SimulationSettings, excitation: Excitation, input_scale: float = 0.0) -> float:
-    """The |y| beyond which a candidate counts as diverged: ``divergence_limit`` times the loop's own scale,
-    the largest of |r|, |d_u|, |d_y|, |y0| and ``input_scale`` (an open-loop input), floored at 1e-300.
+    """The |y| beyond which a candidate counts as diverged: ``divergence_limit`` times the loop's excitation
+    scale, the largest of 1, |r|, |d_u|, |d_y| and ``input_scale``.
 
-    Relative, so that a loop and the same loop scaled by 1e7 (a linear loop scales exactly) get the same
-    verdict; for the unit step it is today's 1e6."""
-    scale = max(1e-300, excitation.scale(), abs(s.initial_output), abs(input_scale))
+    Relative, so that a loop and the same loop driven 1e7 times harder (a linear loop scales exactly) get
+    the same verdict; the floor 1 keeps the absolute 1e6 of every unit-scale loop (all verdicts before this
+    rule are unchanged). The initial output is a state, not an excitation: a trajectory growing from it is
+    measured against the same bound (a loop started at y0 = 3000 beyond its unstable limit cycle is flagged
+    once it passes 1e6, tests/test_describing.py)."""
+    scale = max(1.0, excitation.scale(), abs(input_scale))
     return float(s.divergence_limit) * scale
 
 
@@ -958,7 +962,7 @@ def simulate(
         raise ValueError(f"simulate: {len(plants)} plants for {P} candidates")
     if chains is not None and len(chains) != P:
         raise ValueError(f"simulate: {len(chains)} nonlinearity chains for {P} candidates")
-    for plant in {id(p): p for p in ([loop.plant] if plants is None else plants)}.values():  # each once
+    for plant in [loop.plant] if plants is None else {id(p): p for p in plants}.values():
         D = plant.state_space()[3]
         if D.size and float(D.ravel()[0]) != 0.0 and float(plant.delay) < s.dt:
             raise ConfigError(
@@ -1052,13 +1056,24 @@ def _contig(x) -> np.ndarray:
 
 
 def _plant_arrays(plants: list[Plant], hs: list[float], y0: float, P_pad: int) -> tuple[np.ndarray, ...]:
-    """Per level h: Phi (nlv, n, n, K), G0, G1 (nlv, n, K); C (n, K), D (K,), x0 (n, K), L (K,), with K = 1
-    for one plant (broadcast by the kernel) or K = P_pad, padded to the largest order (zeros are inert)."""
-    K = 1 if len(plants) == 1 else P_pad
-    ss = {}
+    """Per level h: Phi (nlv, n, n, K), G0, G1 (nlv, n, K); C (n, K), D (K,), x0 (n, K), L (K,).
+
+    K = 1 when all candidates have the same plant (the shared path, broadcast by the kernel; matrix
+    exponentials), else K = P_pad, padded to the largest order (zeros are inert), each distinct plant
+    discretized once, modally where its eigenbasis is well conditioned (a population of thousands of plants
+    must not cost thousands of matrix exponentials per level)."""
+    keyed: dict[tuple, tuple] = {}
+    by_id: dict[int, tuple] = {}
+    keys = []
     for p in plants:
-        ss.setdefault(id(p), (p, p.state_space()))
-    n = max(1, max(v[1][0].shape[0] for v in ss.values()))
+        if id(p) not in by_id:
+            A, B, Cm, Dm = p.state_space()
+            by_id[id(p)] = (A.tobytes(), B.tobytes(), Cm.tobytes(), Dm.tobytes(), A.shape, float(p.delay))
+            keyed.setdefault(by_id[id(p)], (p, (A, B, Cm, Dm)))
+        keys.append(by_id[id(p)])
+    shared = len(keyed) == 1
+    K = 1 if shared else P_pad
+    n = max(1, max(v[1][0].shape[0] for v in keyed.values()))
     nlv = len(hs)
     Phi = np.zeros((nlv, n, n, K))
     G0 = np.zeros((nlv, n, K))
@@ -1067,23 +1082,29 @@ def _plant_arrays(plants: list[Plant], hs: list[float], y0: float, P_pad: int) -
     D = np.zeros(K)
     x0 = np.zeros((n, K))
     L = np.zeros(K)
-    cache: dict[int, tuple] = {}
-    for j, p in enumerate(plants):
-        if id(p) not in cache:
-            A, B, Cm, Dm = ss[id(p)][1]
+    cache: dict[tuple, tuple] = {}
+    for j, key in enumerate(keys[:1] if shared else keys):
+        if key not in cache:
+            p, (A, B, Cm, Dm) = keyed[key]
             m = A.shape[0]
-            mats = [foh_matrices(A, B, h) for h in hs] if m else []
+            if not m:
+                mats = []
+            elif shared:
+                mats = [(Ph, g0[:, 0], g1[:, 0]) for Ph, g0, g1 in (foh_matrices(A, B, h) for h in hs)]
+            else:
+                modal = modal_basis(A, B)
+                mats = [foh_modal(A, B, h, modal) for h in hs]
             init = p.initial_state(y0) if y0 else np.zeros(m)
-            cache[id(p)] = (m, mats, Cm.ravel(), float(Dm.ravel()[0]) if Dm.size else 0.0, init)
-        m, mats, Cv, Dv, init = cache[id(p)]
+            cache[key] = (m, mats, Cm.ravel(), float(Dm.ravel()[0]) if Dm.size else 0.0, init, float(p.delay))
+        m, mats, Cv, Dv, init, delay = cache[key]
         for a, (Ph, g0, g1) in enumerate(mats):
             Phi[a, :m, :m, j] = Ph
-            G0[a, :m, j] = g0[:, 0]
-            G1[a, :m, j] = g1[:, 0]
+            G0[a, :m, j] = g0
+            G1[a, :m, j] = g1
         C[:m, j] = Cv
         D[j] = Dv
         x0[:m, j] = init
-        L[j] = float(p.delay)
+        L[j] = delay
     return Phi, G0, G1, C, D, x0, L
 
 
