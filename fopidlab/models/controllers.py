@@ -22,7 +22,8 @@ Adding a controller kind touches its own module only: a :class:`Controller` subc
 * ``type_name`` (the config's ``type``) and ``param_names`` (the tuned parameters, in ``theta`` order: the
   tuning study's result columns and bounds use these names);
 * ``sampled`` (ClassVar bool): False for a continuous controller, simulated through its modes
-  (:meth:`Controller.population_modes`); True for a sampled one, which :mod:`fopidlab.sim.sampled` runs from
+  (:meth:`Controller.population_modes`); True for a sampled one, which the engine's sampled-data variant
+  (:func:`fopidlab.sim.engine.simulate`) runs from
   its ``T`` and ``coefficients()`` (the incremental law, see :class:`fopidlab.models.discrete.DiscreteFOPID`);
 * :meth:`Controller.frequency_response` ``(w, exact=...)``: C(jw) as the loop sees it; the default is the
   realized (modal) response, a fractional controller also gives its exact s^alpha response, a sampled one its

@@ -279,7 +279,7 @@ class Nonlinearity(ABC):
         """
         arr = np.asarray(u, dtype=np.float64)
         s0 = self.initial_state() if state is None else float(state)
-        kernel = kernel_for(_apply_kernel, [self.code])
+        kernel = kernel_for(_apply_sequence, [self.code])
         out, s = kernel(self.code, self.params(), np.ascontiguousarray(arr.ravel()), s0)
         out = out.reshape(arr.shape)
         return (out, float(s)) if return_state else out
@@ -314,7 +314,7 @@ class Nonlinearity(ABC):
             raise ValueError(f"n_samples must be an integer >= 8, got {n_samples!r}")
         arr, scalar = _amplitudes(X)
         flat = np.ascontiguousarray(np.atleast_1d(arr).ravel())
-        kernel = kernel_for(_df_numeric_kernel, [self.code])
+        kernel = kernel_for(_df_first_harmonic, [self.code])
         out = kernel(self.code, self.params(), flat, int(n_samples), self.initial_state())
         out = out.reshape(arr.shape)
         return out[()] if scalar else out
@@ -662,7 +662,7 @@ def kernel_for(
 
 
 @numba.njit(cache=True, fastmath=False)
-def _apply_kernel(code, prm, u, state):
+def _apply_sequence(code, prm, u, state):
     out = np.empty(u.shape[0])
     s = state
     p0, p1, p2, p3 = prm[0], prm[1], prm[2], prm[3]
@@ -673,7 +673,7 @@ def _apply_kernel(code, prm, u, state):
 
 
 @numba.njit(cache=True, fastmath=False)
-def _df_numeric_kernel(code, prm, amplitudes, n_samples, state0):
+def _df_first_harmonic(code, prm, amplitudes, n_samples, state0):
     """First harmonic of the operator's response to X sin(theta), for every X.
 
     One warm-up period (memory settles onto the periodic orbit) then one period of n_samples points

@@ -1,33 +1,48 @@
 """Exact discretization of the loop's linear blocks: one module for every simulator of the project.
 
-The batched engine (:mod:`fopidlab.sim.engine`), the sampled-controller kernel, the diagnosis' record
-simulations, the realizations and the system identification all step linear time-invariant blocks over a
-step ``h`` under an assumed input signal model. Everything here is exact for that model:
+The batched engine (:mod:`fopidlab.sim.engine`, its continuous and its sampled-controller kernels), the
+diagnosis' record simulations, the controller realizations (:mod:`fopidlab.models.realize`) and the system
+identification (:mod:`fopidlab.sysid.arx`, :class:`fopidlab.models.plants.ArxPlant`) all step linear
+time-invariant blocks over a step ``h`` under an assumed input signal model. Everything here is exact for
+that model:
 
 * first-order hold (FOH, ramp invariant; the input is linear between samples):
   ``x[k+1] = Phi x[k] + G0 u[k] + G1 u[k+1]`` (:func:`foh_matrices`, modally :func:`foh_modal`);
 * zero-order hold (ZOH; the input is held): ``x[k+1] = Phi x[k] + Gamma(h) u[k]`` (:func:`zoh_matrices`,
-  :func:`gamma_tau` for a part ``tau`` of the step);
+  :func:`gamma_tau` for a part ``tau`` of the step, :func:`zoh_modes` per first-order mode, and the
+  transfer-function conversions :func:`continuous_to_discrete_zoh` / :func:`discrete_to_continuous_zoh`);
 * a dead time ``L = (D + f) h`` that is not a multiple of the step, for either hold
   (:func:`delayed_input_weights`): the ZOH input switches ``f h`` into the sample, the FOH input is the
   linear interpolation of the delayed samples;
 * a controller reduced to first-order modes (:func:`mode_coefficients`): each mode's exact step for a
-  piecewise-linear measurement and a piecewise-constant reference, through ``phi1``, ``phi2``
-  (:func:`phi12`), which stay accurate for the slow and the complex modes of the Oustaloup filters.
+  piecewise-linear measurement and a piecewise-constant reference.
+
+Where the matrix exponential of an augmented matrix is the general method, a diagonal (modal) form
+replaces it with the scalar functions phi1(z) = (e^z - 1)/z and phi2(z) = (e^z - 1 - z)/z^2 of the
+eigenvalues (:func:`phi12`, the one implementation: its series near z = 0 keeps an integrator, the slow
+Oustaloup poles and the complex fractional-oscillator modes exact, where e^z - 1 would cancel). The modal
+path is used where it is faster: a controller's modes (already diagonal), a realization's modes, and a
+dead-time grid on one plant (one eigendecomposition, then a few flops per delay). tests/test_discretization.py
+checks every function against scipy.signal.cont2discrete, scipy.linalg.expm or a fine-step integration.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 import scipy.linalg
+import scipy.signal
 
+from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import ModeSet
 
 __all__ = [
     "Modal",
+    "continuous_to_discrete_zoh",
     "delayed_input_weights",
+    "discrete_to_continuous_zoh",
     "foh_matrices",
     "foh_modal",
     "gamma_tau",
@@ -36,22 +51,48 @@ __all__ = [
     "phi12",
     "split_delay",
     "zoh_matrices",
+    "zoh_modes",
+    "zoh_transfer_function",
 ]
 
 #: (eigenvalues, V, V^-1 B) of a diagonalizable A with a well-conditioned eigenbasis, else None
 Modal = tuple[np.ndarray, np.ndarray, np.ndarray] | None
 
+#: |z| below which phi1, phi2 use their Taylor series (5 terms: truncation error < |z|^5 / 120 ~ 1e-12)
+_SERIES_RADIUS = 1e-2
+
+
+# --------------------------------------------------------------------------------------------------------
+# Matrix exponential of the augmented matrix (general A)
+# --------------------------------------------------------------------------------------------------------
+
 
 def foh_matrices(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Phi, G0, G1 with x[k+1] = Phi x[k] + G0 u[k] + G1 u[k+1] exact for u linear over the step."""
+    """Phi, G0, G1 with x[k+1] = Phi x[k] + G0 u[k] + G1 u[k+1] exact for u linear over the step.
+
+    Memoized (read-only results): a model fit simulates the same few plants at the same steps in every
+    call (the diagnosis' candidates, the engine's sub-stepping levels), and the exponential dominated."""
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    return _foh_cached(A.shape, B.shape, A.tobytes(), B.tobytes(), float(h))
+
+
+@functools.lru_cache(maxsize=4096)
+def _foh_cached(
+    a_shape: tuple[int, ...], b_shape: tuple[int, ...], a: bytes, b: bytes, h: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    A = np.frombuffer(a).reshape(a_shape)
+    B = np.frombuffer(b).reshape(b_shape)
     n, m = A.shape[0], B.shape[1]
     M = np.zeros((n + 2 * m, n + 2 * m))
     M[:n, :n] = A * h
     M[:n, n : n + m] = B * h
     M[n : n + m, n + m :] = np.eye(m)
     E = scipy.linalg.expm(M)
-    Phi, Gam, Lam = E[:n, :n], E[:n, n : n + m], E[:n, n + m :]
-    return Phi, Gam - Lam, Lam
+    out = (E[:n, :n].copy(), E[:n, n : n + m] - E[:n, n + m :], E[:n, n + m :].copy())
+    for x in out:
+        x.setflags(write=False)
+    return out
 
 
 def zoh_matrices(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -64,10 +105,15 @@ def zoh_matrices(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np
     return E[:n, :n], E[:n, n:]
 
 
+# --------------------------------------------------------------------------------------------------------
+# Modal form: phi functions of the eigenvalues
+# --------------------------------------------------------------------------------------------------------
+
+
 def phi12(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """phi1 = (e^z - 1)/z and phi2 = (e^z - 1 - z)/z^2, accurate for small |z| (series) and complex z."""
     z = np.asarray(z, dtype=complex)
-    small = np.abs(z) < 1e-2
+    small = np.abs(z) < _SERIES_RADIUS
     zs = np.where(small, 0.0, z)
     zs_safe = np.where(small, 1.0, zs)
     ez = np.exp(zs)
@@ -89,14 +135,11 @@ def modal_basis(A: np.ndarray, B: np.ndarray, max_cond: float = 1e6) -> Modal:
 
 def gamma_tau(A: np.ndarray, B: np.ndarray, tau: float, modal: Modal = None) -> np.ndarray:
     """Gamma(tau) = int_0^tau e^{A s} ds B (single input, shape (n,)), modally when ``modal`` is given:
-    V diag(tau phi1(lambda tau)) V^-1 B (phi1's series near 0, so an integrator's lambda = 0 is exact)."""
+    V diag(tau phi1(lambda tau)) V^-1 B (an integrator's lambda = 0 is exact through phi1's series)."""
     if modal is None:
         return zoh_matrices(A, B, tau)[1][:, 0]
     lam, V, W = modal
-    z = lam * tau
-    small = np.abs(z) < 1e-3
-    zs = np.where(small, 1.0, z)
-    phi1 = np.where(small, 1.0 + z / 2.0 + z * z / 6.0 + z**3 / 24.0, np.expm1(zs) / zs)
+    phi1, _ = phi12(lam * tau)
     return np.real(V @ (tau * phi1 * W))
 
 
@@ -112,6 +155,42 @@ def foh_modal(A: np.ndarray, B: np.ndarray, h: float, modal: Modal = None) -> tu
     g1 = np.real(V @ (h * phi2 * W))
     g0 = np.real(V @ (h * phi1 * W)) - g1
     return Phi, g0, g1
+
+
+def zoh_modes(poles: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per first-order mode x' = p x + in, the exact ZOH step x[k+1] = x[k] + (a - 1) x[k] + b in[k] as
+    (a - 1, b) = (z phi1(z), h phi1(z)), z = p h: ``a - 1`` without the cancellation of e^z - 1, which a
+    single-precision realization of a slow pole needs (a itself rounds to 1)."""
+    z = np.asarray(poles, dtype=complex) * h
+    phi1, _ = phi12(z)
+    return z * phi1, h * phi1
+
+
+def mode_coefficients(modes: ModeSet, h: float) -> tuple[np.ndarray, ...]:
+    """Per-mode (a, g, b_r, b1), arrays (P, M), of the shifted mode state the engine carries.
+
+    A mode (its state scaled by its output weight, u = sum Re x) steps exactly for a piecewise-linear y as
+    x[k+1] = a x[k] + b_r r + b0 y[k] + b1 y[k+1]: the reference enters through the exact ZOH gain (it is
+    piecewise constant), the measurement through the FOH gains b0, b1. The engine carries z = x - b1 y
+    instead, which steps as z[k+1] = a z[k] + g y[k] + b_r r with g = a b1 + b0: one coefficient less per
+    mode and no wait for y[k+1] (u then adds sum(b1) y[k+1]).
+    """
+    p = modes.poles
+    phi1, phi2 = phi12(p * h)
+    a = np.exp(p * h)
+    g1 = h * phi2
+    g0 = h * phi1 - g1
+    c = modes.c
+    b_r = np.where(modes.drive_e, c * (g0 + g1), 0.0)
+    inert = c == 0
+    a = np.where(inert, 0.0, a)
+    b0, b1 = -c * g0, -c * g1
+    return a, a * b1 + b0, b_r, b1
+
+
+# --------------------------------------------------------------------------------------------------------
+# Dead time that is not a multiple of the step
+# --------------------------------------------------------------------------------------------------------
 
 
 def split_delay(L: float, h: float) -> tuple[int, float]:
@@ -160,23 +239,53 @@ def delayed_input_weights(
     return Phi, G, H, Di
 
 
-def mode_coefficients(modes: ModeSet, h: float) -> tuple[np.ndarray, ...]:
-    """Per-mode (a, g, b_r, b1), arrays (P, M), of the shifted mode state the engine carries.
+# --------------------------------------------------------------------------------------------------------
+# Transfer functions: ZOH equivalent and its inverse
+# --------------------------------------------------------------------------------------------------------
 
-    A mode (its state scaled by its output weight, u = sum Re x) steps exactly for a piecewise-linear y as
-    x[k+1] = a x[k] + b_r r + b0 y[k] + b1 y[k+1]: the reference enters through the exact ZOH gain (it is
-    piecewise constant), the measurement through the FOH gains b0, b1. The engine carries z = x - b1 y
-    instead, which steps as z[k+1] = a z[k] + g y[k] + b_r r with g = a b1 + b0: one coefficient less per
-    mode and no wait for y[k+1] (u then adds sum(b1) y[k+1]).
+
+def zoh_transfer_function(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, ts: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(num, den) in powers of z of the state space's ZOH equivalent at ``ts`` (den monic)."""
+    Ad, Bd = zoh_matrices(np.atleast_2d(A), np.atleast_2d(B), ts)
+    num, den = scipy.signal.ss2tf(Ad, Bd, C, D)
+    return np.atleast_1d(np.squeeze(num)), den
+
+
+def continuous_to_discrete_zoh(num: np.ndarray, den: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """ZOH equivalent at ``ts`` of num/den (descending powers of s) as (b, a) in powers of z^-1, a[0] = 1
+    (S&B eq. 31 -> eq. 30); the inverse is :func:`discrete_to_continuous_zoh`."""
+    ss = scipy.signal.tf2ss(np.asarray(num, float), np.asarray(den, float))
+    numd, dend = zoh_transfer_function(*ss, ts)
+    b = np.zeros(dend.size)
+    b[-numd.size :] = numd  # same length as the denominator: powers z^n .. z^0 = z^-0 .. z^-n after z^-n
+    return b / dend[0], dend / dend[0]
+
+
+def discrete_to_continuous_zoh(
+    numz: np.ndarray, denz: np.ndarray, ts: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse zero-order hold: the continuous (num, den) whose ZOH equivalent at ``ts`` is numz/denz.
+
+    Uses the matrix logarithm of the augmented discrete system [[Ad, Bd], [0, 1]] (the inverse of
+    :func:`zoh_matrices`' exponential); requires no discrete pole on the negative real axis (then no real
+    continuous equivalent exists).
     """
-    p = modes.poles
-    phi1, phi2 = phi12(p * h)
-    a = np.exp(p * h)
-    g1 = h * phi2
-    g0 = h * phi1 - g1
-    c = modes.c
-    b_r = np.where(modes.drive_e, c * (g0 + g1), 0.0)
-    inert = c == 0
-    a = np.where(inert, 0.0, a)
-    b0, b1 = -c * g0, -c * g1
-    return a, a * b1 + b0, b_r, b1
+    numz = np.trim_zeros(np.asarray(numz, dtype=float), "f")  # b0 = 0 is the usual ARX: a lower degree
+    Ad, Bd, Cd, Dd = scipy.signal.tf2ss(numz if numz.size else [0.0], denz)
+    n = Ad.shape[0]
+    poles = np.linalg.eigvals(Ad)
+    if np.any((np.abs(poles.imag) < 1e-12) & (poles.real <= 0)):
+        raise ConfigError("plant: an ARX pole on the negative real axis has no continuous ZOH equivalent")
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = Ad
+    M[:n, n:] = Bd
+    M[n, n] = 1.0
+    Lg = scipy.linalg.logm(M)
+    Lg = np.real_if_close(Lg, tol=1e6).real / ts
+    A, B = Lg[:n, :n], Lg[:n, n:]
+    num, den = scipy.signal.ss2tf(A, B, Cd, Dd)
+    num = num.ravel()
+    lead = np.flatnonzero(np.abs(num) > 1e-12 * np.abs(num).max())
+    return num[lead[0] :] if lead.size else num[-1:], den.ravel()
