@@ -190,8 +190,8 @@ def sampled_plant(plant: Plant, T: float) -> tuple[np.ndarray, np.ndarray] | Non
 
 
 def _discrete_check(plant: Plant, ctrl: Controller) -> dict[str, Any]:
-    """Closed-loop poles of the sampled loop as :func:`fopidlab.sim.engine.simulate` simulates it: C(z) = W(z^-1) /
-    (1 - z^-1) (eq. 22) times :func:`sampled_plant`."""
+    """Closed-loop poles of the sampled loop as :func:`fopidlab.sim.engine.simulate` simulates it:
+    C(z) = W(z^-1) / (1 - z^-1) (eq. 22) times :func:`sampled_plant`."""
     T = ctrl.T
     gz = sampled_plant(plant, T)
     if gz is None:
