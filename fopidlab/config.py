@@ -38,8 +38,9 @@ Studies: :data:`STUDY_SECTIONS` maps a study name to the extra top-level section
 parser ``(value, path) -> parsed``); the parsed sections end up in :attr:`Config.sections`. Other studies
 (tuning, limit_cycle, ...) register themselves with :func:`register_study`.
 
-YAML: the loader is ``yaml.SafeLoader`` plus line tracking, duplicate-key rejection, and YAML 1.2 floats
-(``1e-3`` is a number, not the string PyYAML's YAML 1.1 resolver would make of it).
+YAML: the loader is ``yaml.SafeLoader`` plus line tracking, duplicate-key rejection, YAML 1.2 numbers
+(``1e-3`` is a number, ``010`` is 10, ``1:30`` is a string: not what PyYAML's YAML 1.1 resolvers make of
+them) and the size limits of :mod:`fopidlab.limits` (document bytes, nodes after alias expansion).
 """
 
 from __future__ import annotations
@@ -57,7 +58,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from fopidlab.errors import ConfigError
+from fopidlab import limits as _limits
+from fopidlab.errors import ConfigError, brief
 from fopidlab.models import controllers as _controllers
 from fopidlab.models import discrete as _discrete  # noqa: F401 (registers the discrete_fopid controller)
 from fopidlab.models import nonlinearities as _nonlinearities
@@ -74,6 +76,7 @@ __all__ = [
     "load_config",
     "loop_from_dict",
     "parse_yaml",
+    "check_sizes",
     "register_study",
     "settings_from_dict",
 ]
@@ -143,20 +146,102 @@ def _construct_sequence(loader: _LineLoader, node: yaml.SequenceNode) -> LineLis
 
 _LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 _LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _construct_sequence)
-# YAML 1.2 floats without a dot (1e-3, 1E3, -2e+5); PyYAML (YAML 1.1) would read them as strings.
-_LineLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
+
+# Numbers as YAML 1.2 (core schema) reads them. PyYAML's YAML 1.1 resolvers read ``010`` as 8 (octal),
+# ``1:30`` as 90 (base 60) and ``1e-3`` as a string; here ``010`` is 10, ``0o10`` 8, ``0x10`` 16, ``1:30``
+# a string (so a number field says so) and ``1e-3`` a float. Underscores between digits are kept
+# (``1_000``), as the loader always accepted them; ``.inf`` / ``.nan`` stay floats (then refused as
+# non-finite where a finite number is needed).
+_INT_TAG, _FLOAT_TAG = "tag:yaml.org,2002:int", "tag:yaml.org,2002:float"
+_LineLoader.yaml_implicit_resolvers = {
+    first: [(tag, rx) for tag, rx in resolvers if tag not in (_INT_TAG, _FLOAT_TAG)]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_DIGITS = r"[0-9](?:_?[0-9])*"
+_INT_RE = re.compile(rf"^(?:[-+]?{_DIGITS}|0o[0-7]+|0x[0-9a-fA-F]+)$")
+_FLOAT_RE = re.compile(
+    rf"^(?:[-+]?(?:\.{_DIGITS}|{_DIGITS}\.(?:{_DIGITS})?|{_DIGITS})(?:[eE][-+]?[0-9]+)?"
+    r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
 )
+_LineLoader.add_implicit_resolver(_INT_TAG, _INT_RE, list("-+0123456789"))
+_LineLoader.add_implicit_resolver(_FLOAT_TAG, _FLOAT_RE, list("-+0123456789."))
+
+#: the longest integer literal read as a number (Python refuses to parse more than 4300 digits)
+MAX_INT_DIGITS = 4300
+
+
+def _construct_int(loader: _LineLoader, node: yaml.ScalarNode) -> int:
+    text = loader.construct_scalar(node).replace("_", "")
+    if text.startswith(("0o", "0x")):
+        return int(text[2:], 8 if text[1] == "o" else 16)
+    if len(text) > MAX_INT_DIGITS:
+        raise ConfigError(f"{node.start_mark.line + 1}: an integer of {len(text)} digits is out of range")
+    return int(text)  # decimal, leading zeros included: 010 is 10
+
+
+def _construct_float(loader: _LineLoader, node: yaml.ScalarNode) -> float:
+    text = loader.construct_scalar(node).replace("_", "").lower()
+    if text.endswith("nan"):
+        return math.nan
+    if text.endswith("inf"):
+        return -math.inf if text.startswith("-") else math.inf
+    return float(text)
+
+
+_LineLoader.add_constructor(_INT_TAG, _construct_int)
+_LineLoader.add_constructor(_FLOAT_TAG, _construct_float)
+
+
+def _expanded_size(root: yaml.Node, limit: int) -> None:
+    """Refuse a document whose node tree, with every alias expanded, has more than ``limit`` nodes (a
+    "billion laughs" alias bomb is a few hundred bytes that expand to 10^9 nodes), or an alias that refers to
+    its own ancestor (a recursive document). Linear in the composed (unexpanded) graph."""
+    sizes: dict[int, int] = {}
+    on_path: set[int] = set()
+
+    def size(node: yaml.Node) -> int:
+        key = id(node)
+        if key in sizes:
+            return sizes[key]
+        if key in on_path:
+            raise ConfigError(f"{node.start_mark.line + 1}: a recursive alias (a node that contains itself)")
+        total = 1
+        if isinstance(node, (yaml.SequenceNode, yaml.MappingNode)):
+            on_path.add(key)
+            pairs = node.value if isinstance(node, yaml.MappingNode) else [(child,) for child in node.value]
+            for child in (n for pair in pairs for n in pair):
+                total += size(child)
+                if total > limit:
+                    break
+            on_path.discard(key)
+        sizes[key] = total
+        return total
+
+    if size(root) > limit:
+        raise ConfigError(
+            f"the document expands (its aliases included) to more than {limit} nodes, the limit "
+            f"({_limits.raise_hint('yaml_nodes')})"
+        )
 
 
 def parse_yaml(text: str, source: str = "<config>") -> Any:
-    """Parse YAML text into :class:`LineDict` / :class:`LineList` trees; syntax errors -> ConfigError."""
+    """Parse YAML text into :class:`LineDict` / :class:`LineList` trees; syntax errors -> ConfigError.
+
+    The document may not exceed the size limits of :mod:`fopidlab.limits` (bytes, nodes after alias
+    expansion) and may not be nested deeper than Python's recursion allows.
+    """
+    limits = _limits.current()
+    if len(text) > limits.document_bytes:
+        raise _limits.refuse(source, f"{len(text)} characters", "document_bytes", limits)
+    loader = _LineLoader(text)
     try:
-        return yaml.load(text, Loader=_LineLoader)  # noqa: S506 - a SafeLoader subclass
-    except ConfigError as exc:  # duplicate key, raised with its line
-        raise ConfigError(f"{source}:{exc}") from None
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _expanded_size(node, limits.yaml_nodes)
+        return loader.construct_document(node)
+    except ConfigError as exc:  # duplicate key, long integer ... raised with its line
+        raise ConfigError(f"{source}:{exc}" if str(exc)[:1].isdigit() else f"{source}: {exc}") from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = f"{source}:{mark.line + 1}" if mark is not None else source
@@ -165,6 +250,10 @@ def parse_yaml(text: str, source: str = "<config>") -> Any:
         raise ConfigError(f"{where}: YAML syntax error: {what}{col}") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{source}: YAML error: {' '.join(str(exc).split())}") from None
+    except RecursionError:
+        raise ConfigError(f"{source}: the document is nested too deeply") from None
+    finally:
+        loader.dispose()
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -233,15 +322,19 @@ def _describe(value: Any) -> str:
         return f"the boolean {str(value).lower()}"
     if isinstance(value, (dict, list)):
         return f"a {'mapping' if isinstance(value, dict) else 'list'}"
-    return repr(value)
+    return brief(value)
 
 
 def _number(value: Any, path: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{path}: must be a number, got {_describe(value)}")
-    if not math.isfinite(value):
-        raise ConfigError(f"{path}: must be a finite number, got {value!r}")
-    return float(value)
+    try:
+        x = float(value)
+    except OverflowError:  # an integer beyond the float range (a 310-digit gain)
+        x = math.inf
+    if not math.isfinite(x):
+        raise ConfigError(f"{path}: must be a finite number, got {brief(value)}")
+    return x
 
 
 def _integer(value: Any, path: str) -> int:
@@ -379,7 +472,29 @@ def _build_registered(registry: dict[str, type], value: Any, path: str, default:
 # --------------------------------------------------------------------------------------------------------
 
 
+def _check_orders(value: Any, path: str) -> None:
+    """Refuse a plant or controller whose size fields exceed the ``order`` limit (:mod:`fopidlab.limits`)
+    before it is built: realizing a degree-10^5 polynomial or N = 10^4 Oustaloup pairs takes gigabytes."""
+    if not isinstance(value, dict):
+        return
+    lim = _limits.current()
+    for key in ("num", "den", "a", "b"):
+        coefs = value.get(key)
+        if isinstance(coefs, list) and len(coefs) - 1 > lim.order:
+            raise _limits.refuse(f"{path}.{key}", f"{len(coefs)} coefficients (degree {len(coefs) - 1})",
+                                 "order", lim)  # fmt: skip
+    approx = value.get("approximation")
+    N = approx.get("N") if isinstance(approx, dict) else None
+    if isinstance(N, int) and not isinstance(N, bool) and N > lim.order:
+        pairs = f"N = {brief(N)} ({brief(2 * N + 1)} pole-zero pairs)"
+        raise _limits.refuse(f"{path}.approximation.N", pairs, "order", lim)
+    M = value.get("M")
+    if isinstance(M, int) and not isinstance(M, bool) and M > lim.order:
+        raise _limits.refuse(f"{path}.M", f"a memory of M = {brief(M)} samples", "order", lim)
+
+
 def _plant(value: Any) -> _plants.Plant:
+    _check_orders(value, "plant")
     plant = _build_registered(_plants.REGISTRY, value, "plant")
     try:
         plant.state_space()
@@ -417,6 +532,7 @@ def _nonlinearity_list(value: Any) -> list[_nonlinearities.Nonlinearity]:
 def _controller(value: Any) -> _controllers.Controller:
     if value is None:
         return _controllers.NoController()
+    _check_orders(value, "controller")
     ctrl = _build_registered(_controllers.REGISTRY, value, "controller")
     try:
         ctrl.modal(ctrl.theta())
@@ -454,7 +570,7 @@ def _settings(value: Any) -> SimulationSettings:
             kw[key] = _number(d[key], f"simulation.{key}")
     for key in ("t_final", "dt"):
         if key in kw and kw[key] <= 0:
-            raise ConfigError(f"simulation.{key}: must be > 0, got {d[key]!r}")
+            raise ConfigError(f"simulation.{key}: must be > 0, got {brief(d[key])}")
     if "reference" in d:
         ref = d["reference"]
         if ref not in REFERENCES:
@@ -467,12 +583,23 @@ def _settings(value: Any) -> SimulationSettings:
         if kw["substeps"] < 0:
             raise ConfigError(f"simulation.substeps: must be >= 0 (0 = automatic), got {kw['substeps']}")
     s = SimulationSettings(**kw)
+    _limits.check_simulation(s.t_final, s.dt, substeps=max(1, s.substeps))
     if round(s.t_final / s.dt) < 2:
         key = "t_final" if "t_final" in d else "dt"
         raise ConfigError(
             f"simulation.{key}: t_final must be at least two steps of dt ({s.t_final} < 2 * {s.dt})"
         )
     return s
+
+
+def check_sizes(loop: Loop, settings: SimulationSettings) -> None:
+    """Refuse a loop and settings whose simulation would exceed the size limits (:mod:`fopidlab.limits`):
+    the dead-time buffer of one full-record simulation. The engine checks again with the population."""
+    arx = hasattr(loop.plant, "delay_samples")
+    _limits.check_simulation(
+        settings.t_final, settings.dt, delay=float(loop.plant.delay), substeps=max(1, settings.substeps),
+        delay_field="plant.delay_samples" if arx else "plant.delay",
+    )  # fmt: skip
 
 
 def loop_from_dict(d: Any, where: str | None = None) -> Loop:
@@ -570,6 +697,7 @@ def _config(doc: Any, label: str | None, default_name: str | None) -> Config:
     description = _string(d.get("description", ""), "description")
     loop = _loop(d)
     settings = _settings(d.get("simulation"))
+    check_sizes(loop, settings)
     sections = {key: parser(d[key], key) for key, parser in extra.items() if key in d}
     source = Path(label) if label is not None else None
     return Config(
