@@ -10,44 +10,121 @@ code 2, no traceback. Any other exception is a bug and keeps its traceback.
 from __future__ import annotations
 
 import functools
+import importlib
 import json
 import math
 import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from typer.core import TyperGroup
 
 from fopidlab import __version__
 from fopidlab.errors import ConfigError
 
 EXIT_USER_ERROR = 2
 
+#: the longest error message printed (a message that quotes a huge value is cut, never a page long)
+MAX_MESSAGE_CHARS = 500
+
+# click's exceptions, from wherever this typer takes click (typer >= 0.20 vendors it as typer._click)
+_click_exceptions = importlib.import_module(typer.BadParameter.__module__)
+
+
+def _one_line(message: str) -> str:
+    text = " ".join(str(message).split())
+    if len(text) > MAX_MESSAGE_CHARS:
+        text = text[: MAX_MESSAGE_CHARS - 5] + " ..."
+    return text
+
 
 def _fail(message: str) -> typer.Exit:
-    typer.echo(f"fopidlab: error: {' '.join(str(message).split())}", err=True)
+    typer.echo(f"fopidlab: error: {_one_line(message)}", err=True)
     return typer.Exit(EXIT_USER_ERROR)
 
 
+def _report_warnings(caught: list[warnings.WarningMessage]) -> None:
+    """One stderr line for the numerical warnings of a successful command (numpy's overflow / invalid value
+    in a diverging simulation ...): how many, and the first. Plotting warnings (matplotlib) are not about
+    the results and are dropped; so is everything when the command failed (the error line is the news)."""
+    numeric = [w for w in caught if not w.filename.replace("\\", "/").count("/matplotlib/")]
+    if not numeric:
+        return
+    first = numeric[0]
+    more = f" and {len(numeric) - 1} more" if len(numeric) > 1 else ""
+    typer.echo(
+        f"fopidlab: warning: {first.category.__name__}: {_one_line(str(first.message))}{more} "
+        "(numerical; the results above are complete)",
+        err=True,
+    )
+
+
 def _user_errors(func: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn user errors into one line on stderr and exit code 2."""
+    """Turn user errors into one line on stderr and exit code 2; collect the library's warnings (printed
+    after a successful command as one summary line, see :func:`_report_warnings`)."""
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return func(*args, **kwargs)
-        except ConfigError as exc:
-            raise _fail(str(exc)) from None
-        except OSError as exc:  # e.g. an --out folder that cannot be created or written
-            what = exc.strerror or str(exc)
-            raise _fail(f"{exc.filename}: {what}" if exc.filename else what) from None
+        with warnings.catch_warnings(record=True) as caught:
+            if not sys.warnoptions:  # python -W ... asks for the raw warnings: then leave them alone
+                warnings.simplefilter("default")
+            try:
+                result = func(*args, **kwargs)
+            except ConfigError as exc:
+                raise _fail(str(exc)) from None
+            except OSError as exc:  # e.g. an --out folder that cannot be created or written
+                what = exc.strerror or str(exc)
+                raise _fail(f"{exc.filename}: {what}" if exc.filename else what) from None
+        if not sys.warnoptions:
+            _report_warnings(caught)
+        else:
+            for w in caught:
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        return result
 
     return wrapper
 
 
+class _Group(TyperGroup):
+    """The command group: click's usage errors (a bad option value, an unknown option, a missing argument)
+    become the same one line and exit code 2 as every other user error, instead of a boxed paragraph."""
+
+    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
+        try:
+            rv = super().main(*args, standalone_mode=False, **kwargs)
+        except _click_exceptions.NoArgsIsHelpError as exc:  # bare ``fopidlab``: the help, as before
+            if not standalone_mode:
+                raise
+            exc.show()
+            sys.exit(exc.exit_code)
+        except _click_exceptions.ClickException as exc:
+            if not standalone_mode:
+                raise
+            hint = ""
+            ctx = getattr(exc, "ctx", None)
+            if isinstance(exc, _click_exceptions.UsageError) and ctx is not None:
+                hint = f" (see '{ctx.command_path} --help')"
+            message = _one_line(exc.format_message())
+            typer.echo(f"fopidlab: error: {message.rstrip('.') if hint else message}{hint}", err=True)
+            sys.exit(EXIT_USER_ERROR if isinstance(exc, _click_exceptions.UsageError) else exc.exit_code)
+        except _click_exceptions.Abort:
+            if not standalone_mode:
+                raise
+            typer.echo("fopidlab: aborted", err=True)
+            sys.exit(1)
+        if standalone_mode:
+            sys.exit(rv if isinstance(rv, int) else 0)
+        return rv
+
+
 class _App(typer.Typer):
-    """Typer app whose every command is wrapped by :func:`_user_errors`."""
+    """Typer app whose every command is wrapped by :func:`_user_errors` and whose group is :class:`_Group`."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(cls=_Group, **kwargs)
 
     def command(self, *args: Any, **kwargs: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
         register = super().command(*args, **kwargs)

@@ -715,7 +715,10 @@ def load_config(path: str | Path) -> Config:
     if p.is_dir():
         raise ConfigError(f"{label}: is a directory, not a config file")
     try:
-        text = p.read_text(encoding="utf-8")
+        lim = _limits.current()
+        if p.stat().st_size > lim.document_bytes:  # before reading it: a config is a few kB
+            raise _limits.refuse(label, f"a file of {p.stat().st_size} bytes", "document_bytes", lim)
+        text = p.read_text(encoding="utf-8-sig")  # a byte-order mark is not part of the document
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{label}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
     except OSError as exc:

@@ -40,6 +40,7 @@ import numpy as np
 import scipy.linalg
 
 from fopidlab.errors import ConfigError
+from fopidlab.limits import check_simulation
 from fopidlab.models.controllers import Controller, ModeSet, NoController
 from fopidlab.models.nonlinearities import (
     N_PARAMS,
@@ -536,6 +537,8 @@ def simulate(
     if thetas is None:
         thetas = loop.controller.theta()[None, :]
     thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+    check_simulation(s.t_final, s.dt, delay=float(loop.plant.delay), substeps=max(1, s.substeps),
+                     candidates=thetas.shape[0], full=full)  # fmt: skip
     if getattr(loop.controller, "sampled", False):
         # A sampled (discrete-time) controller in the continuous loop has its own kernel.
         from fopidlab.sim.sampled import simulate_sampled
@@ -552,13 +555,14 @@ def simulate(
     Dp = float(D.ravel()[0]) if D.size else 0.0
     L = float(loop.plant.delay)
     if Dp != 0.0 and L < s.dt:
-        raise ConfigError(
-            "plant: a biproper plant without dead time closes an algebraic loop; add plant.delay"
-        )
+        key = "plant.delay_samples" if hasattr(loop.plant, "delay_samples") else "plant.delay"
+        raise ConfigError(f"plant: a biproper plant without dead time closes an algebraic loop; add {key}")
     # The start schedule depends on a candidate's own fastest mode. Candidates needing different schedules are
     # simulated in separate kernel calls, so that every candidate's result depends on nothing but itself
     # (not on which other candidates share the call).
     levels = start_level(modes, s) if s.substeps <= 0 else np.ones(P, dtype=int)
+    check_simulation(s.t_final, s.dt, delay=L, substeps=max(int(levels.max()), s.substeps), candidates=P,
+                     full=full)  # fmt: skip
     groups = [np.flatnonzero(levels == lv) for lv in np.unique(levels)]
     parts = []
     for rows in groups:
