@@ -1,32 +1,92 @@
-"""Small file helpers shared by the studies."""
+"""File helpers shared by the studies and commands: atomic outputs and the run-folder lock.
+
+Every output file is written atomically (a temporary file in the same folder, flushed and fsynced, then
+``os.replace``): a reader, a crash or a SIGKILL sees the old file or the new one, never half of one. A run
+folder is locked while a study writes into it, so that a second run into the same ``--out`` stops with a
+clear message instead of deleting the first one's temporary files.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
+import json
 import os
 import tempfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
+
+from fopidlab.errors import ConfigError
+
+try:  # POSIX; elsewhere a run folder is not locked
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
+
+__all__ = [
+    "LOCK_NAME",
+    "atomic_open",
+    "atomic_write",
+    "atomic_write_bytes",
+    "run_folder_lock",
+    "save_figure",
+    "write_json",
+    "write_rows_csv",
+]
 
 
-def atomic_write(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that a reader (or a crash) sees the old file or the new, never half."""
+@contextlib.contextmanager
+def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
+    """``with atomic_open(p) as fh: ...`` writes ``fh`` to a temporary file next to ``p`` and moves it onto
+    ``p`` when the block ends without an exception (the temporary file is removed otherwise). ``mode`` is
+    ``"w"`` (UTF-8 text) or ``"wb"``."""
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_open: mode must be 'w' or 'wb', got {mode!r}")
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        with os.fdopen(fd, mode, **({"encoding": "utf-8"} if mode == "w" else {})) as fh:
+            yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, 0o644)  # mkstemp creates 0600; results are meant to be read by others
         os.replace(tmp, path)
     except BaseException:
-        try:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
-        except OSError:
-            pass
         raise
+
+
+def atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that a reader (or a crash) sees the old file or the new, never half."""
+    with atomic_open(path, "w") as fh:
+        fh.write(text)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """:func:`atomic_write` for bytes."""
+    with atomic_open(path, "wb") as fh:
+        fh.write(data)
+
+
+def write_json(
+    path: Path, obj: Any, default: Callable[[Any], Any] | None = None, indent: int | None = 2,
+    allow_nan: bool = True,
+) -> None:  # fmt: skip
+    """``obj`` as JSON with one trailing newline, atomically (``allow_nan=False``: strict JSON, a NaN or an
+    infinity is a ValueError instead of the non-standard ``NaN`` / ``Infinity`` tokens)."""
+    atomic_write(Path(path), json.dumps(obj, indent=indent, default=default, allow_nan=allow_nan) + "\n")
+
+
+def save_figure(fig: Any, path: Path, **kwargs: Any) -> None:
+    """``fig.savefig`` atomically (the format from the file suffix, as matplotlib would pick it)."""
+    path = Path(path)
+    kwargs.setdefault("format", path.suffix.lstrip(".") or "png")
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, **kwargs)
 
 
 def write_rows_csv(path: Path, rows: list[dict[str, Any]], digits: int = 10) -> None:
@@ -41,3 +101,42 @@ def write_rows_csv(path: Path, rows: list[dict[str, Any]], digits: int = 10) -> 
     for r in rows:
         w.writerow({k: (f"{v:.{digits}g}" if isinstance(v, float) else v) for k, v in r.items()})
     atomic_write(Path(path), buf.getvalue())
+
+
+#: the lock file of a run folder (holds the pid of the process that writes into the folder)
+LOCK_NAME = ".fopidlab.lock"
+
+
+@contextlib.contextmanager
+def run_folder_lock(folder: str | Path) -> Iterator[Path]:
+    """Hold an exclusive lock on ``folder`` (created if missing) while the block runs.
+
+    A second process that asks for the same folder gets a :class:`ConfigError` naming the holder's pid
+    instead of waiting or interfering. The lock is an ``fcntl.flock`` on ``folder/.fopidlab.lock``: the
+    kernel releases it when its holder exits, even by SIGKILL, so a stale lock file never blocks a rerun.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK_NAME
+    if fcntl is None:  # pragma: no cover - no advisory locks on this platform
+        yield path
+        return
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+            raise ConfigError(
+                f"{folder}: another fopidlab run (pid {holder}) is writing into this folder; wait for it to "
+                "finish or give another --out"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        try:
+            yield path
+        finally:
+            os.ftruncate(fd, 0)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)

@@ -107,11 +107,15 @@ def _sparse_roots(Q: np.ndarray) -> np.ndarray:
     return (np.abs(tau)[:, None] ** (1.0 / g) * np.exp(1j * np.angle(tau)[:, None] / g) * branches).ravel()
 
 
+def _check_q(q: float) -> None:
+    if not (0.0 < q <= 1.0) or abs(1.0 / q - round(1.0 / q)) > 1e-9:
+        raise ConfigError(f"--q: the commensurate order must be 1/n for an integer n >= 1, got {q!r}")
+
+
 def matignon(num: np.ndarray, den: np.ndarray, c: dict[str, float], q: float = 0.01) -> dict[str, Any]:
     """Matignon's test of the unity-feedback loop of plant num/den (descending powers of s) and controller
     ``c`` (:func:`continuous_controller`) in the plane sigma = s^q (S&B eqs. 13-15)."""
-    if not (0.0 < q <= 1.0) or abs(1.0 / q - round(1.0 / q)) > 1e-9:
-        raise ConfigError(f"--q: the commensurate order must be 1/n for an integer n >= 1, got {q!r}")
+    _check_q(q)
     n1 = int(round(1.0 / q))
     nl, nm = int(round(c["lam"] / q)), int(round(c["mu"] / q))
     kp, ki, kd, NF = c["kp"], c["ki"], c["kd"], c["N_F"]
@@ -204,6 +208,7 @@ def _discrete_check(plant: Plant, ctrl: Controller) -> dict[str, Any]:
 
 def stability_report(plant: Plant, ctrl: Controller, q: float = 0.01) -> dict[str, Any]:
     """Matignon's test, the gain crossover(s) and the phase margin of the config's loop (plain data)."""
+    _check_q(q)  # also when a dead time skips the test: a bad --q is never silently ignored
     c = continuous_controller(ctrl)
     num, den = plant.transfer_function()
     L = float(plant.delay)

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_write, write_json
 from fopidlab.models.controllers import FOPID, PID, Controller, Modes, negative_power_zpk
 from fopidlab.models.discrete import DiscreteFOPID
 from fopidlab.models.fractional import RationalApprox, fractional_power
@@ -329,8 +330,10 @@ def c_source(ctrl: Controller, name: str, ts: float | None = None) -> str:
     if isinstance(ctrl, DiscreteFOPID):
         return _c_discrete(ctrl, prefix, header)
     if isinstance(ctrl, (FOPID, PID)):
-        if ts is None or not ts > 0:
-            raise ConfigError("--ts: a continuous controller needs a sampling period > 0 for its C code")
+        if ts is None or not (math.isfinite(ts) and ts > 0):
+            raise ConfigError(
+                f"--ts: a continuous controller needs a finite sampling period > 0 for its C code, got {ts}"
+            )
         return _c_continuous(ctrl, ts, prefix, header)
     raise ConfigError(f"controller.type: realize needs pid, fopid or discrete_fopid, got {kind!r}")
 
@@ -338,8 +341,6 @@ def c_source(ctrl: Controller, name: str, ts: float | None = None) -> str:
 def realize(config: Any, out_dir: str | Path | None = None, ts: float | None = None) -> dict[str, Any]:
     """Realize ``config``'s controller; write ``realization.json`` and ``<name>_controller.c`` under
     ``out_dir`` (when given). ``ts`` defaults to ``simulation.dt`` for a continuous controller."""
-    import json
-
     ctrl = config.loop.controller
     data = realize_controller(ctrl)
     if not isinstance(ctrl, DiscreteFOPID):
@@ -352,6 +353,6 @@ def realize(config: Any, out_dir: str | Path | None = None, ts: float | None = N
         out.mkdir(parents=True, exist_ok=True)
         jpath, cpath = out / "realization.json", out / f"{_prefix(config.name)}_controller.c"
         data["files"] = [str(jpath), str(cpath)]
-        jpath.write_text(json.dumps(data, indent=2) + "\n")
-        cpath.write_text(src)
+        write_json(jpath, data)
+        atomic_write(cpath, src)
     return data

@@ -11,7 +11,6 @@ stride).
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ import numpy as np
 
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_open, save_figure, write_json
 from fopidlab.sim.engine import Loop, simulate
 from fopidlab.sim.response import response_summary, response_table
 from fopidlab.studies import register_runner
@@ -28,6 +28,7 @@ __all__ = ["MAX_CSV_ROWS", "describe_loop", "simulate_study"]
 
 MAX_CSV_ROWS = 100_001
 CSV_COLUMNS = ("t", "r", "e", "u", "v", "y")
+
 
 def describe_loop(loop: Loop) -> dict[str, Any]:
     """Plain-data description of a loop (types and parameters), for summaries."""
@@ -78,7 +79,7 @@ def _plot(table: dict[str, np.ndarray], path: Path, title: str) -> None:
         ax2.set_ylabel("plant input (symlog)")
     ax2.legend(loc="best")
     ax2.grid(True, alpha=0.3)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -107,10 +108,11 @@ def simulate_study(config: Config, out_dir: Path, *, csv_every: int | None = Non
     csv_path = out_dir / "response.csv"
     png_path = out_dir / "response.png"
     json_path = out_dir / "summary.json"
-    np.savetxt(
-        csv_path, np.column_stack([sub[c] for c in CSV_COLUMNS]), delimiter=",", fmt="%.10g",
-        header=",".join(CSV_COLUMNS), comments="",
-    )  # fmt: skip
+    with atomic_open(csv_path) as fh:
+        np.savetxt(
+            fh, np.column_stack([sub[c] for c in CSV_COLUMNS]), delimiter=",", fmt="%.10g",
+            header=",".join(CSV_COLUMNS), comments="",
+        )  # fmt: skip
     _plot(sub, png_path, f"{config.name}: {describe_loop(config.loop)['controller']['type']} controller")
     s = config.settings
     summary: dict[str, Any] = {
@@ -130,7 +132,7 @@ def simulate_study(config: Config, out_dir: Path, *, csv_every: int | None = Non
         "csv_rows": int(sub["t"].size),
         "files": [str(csv_path), str(png_path), str(json_path)],
     }
-    json_path.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+    write_json(json_path, summary, default=_json_default)
     return summary
 
 

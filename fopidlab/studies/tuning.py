@@ -71,8 +71,8 @@ import numpy as np
 from fopidlab import __version__
 from fopidlab.config import Config, load_config, register_study
 from fopidlab.config import _locate as _locate_error
-from fopidlab.errors import ConfigError
-from fopidlab.io import atomic_write
+from fopidlab.errors import ConfigError, brief
+from fopidlab.io import atomic_write, run_folder_lock
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.studies import register_runner
 from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
@@ -154,7 +154,7 @@ def _plain(value: Any) -> Any:
 
 def _int(value: Any, path: str, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{path}: must be an integer, got {value!r}")
+        raise ConfigError(f"{path}: must be an integer, got {brief(value)}")
     if value < minimum:
         raise ConfigError(f"{path}: must be >= {minimum}, got {value}")
     return int(value)
@@ -162,7 +162,7 @@ def _int(value: Any, path: str, minimum: int) -> int:
 
 def _num(value: Any, path: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{path}: must be a finite number, got {value!r}")
+        raise ConfigError(f"{path}: must be a finite number, got {brief(value)}")
     return float(value)
 
 
@@ -181,14 +181,14 @@ def _named_list(value: Any, path: str, registry: dict[str, Any], what: str) -> l
             if params is None:
                 params = {}
             if not isinstance(params, dict):
-                raise ConfigError(f"{where}.{name}: must be a mapping of parameters, got {params!r}")
+                raise ConfigError(f"{where}.{name}: must be a mapping of parameters, got {brief(params)}")
             params = _plain(params)
         else:
             raise ConfigError(
                 f"{where}: must be a {what} name or a one-key mapping {{NAME: {{param: value}}}}"
             )
         if not isinstance(name, str) or name.upper() not in by_upper:
-            raise ConfigError(f"{where}: unknown {what} {name!r} (known: {', '.join(registry)})")
+            raise ConfigError(f"{where}: unknown {what} {brief(name)} (known: {', '.join(registry)})")
         canonical = by_upper[name.upper()]
         if canonical in (n for n, _ in out):
             raise ConfigError(f"{where}: {what} {canonical} given twice")
@@ -271,6 +271,7 @@ def parse_tuning(value: Any, path: str = "tuning") -> TuningSpec:
         best_table = tables["best"]
         if not isinstance(best_table, str) or not _NAME_RE.match(best_table):
             raise ConfigError(f"{path}.tables.best: must be a file stem (letters, digits, _)")
+    _check_table_names(stats_tables, best_table, path)
 
     quick = QuickBudget()
     q = value.get("quick", {}) or {}
@@ -299,6 +300,28 @@ def parse_tuning(value: Any, path: str = "tuning") -> TuningSpec:
         iterations=iterations, statistics_tables=stats_tables, best_table=best_table, quick=quick,
         compare=list(compare),
     )  # fmt: skip
+
+
+#: file stems the study (and ``fopidlab stats``) write into the run folder: a table may not take one
+RESERVED_STEMS = ("results", "convergence", "manifest", "stats", "stats_pairwise")
+
+
+def _check_table_names(statistics: dict[str, str], best: str | None, path: str) -> None:
+    """Each table its own file: no reserved stem (a table named ``results`` would replace results.csv), no
+    stem twice (compared without case, as a case-insensitive file system would)."""
+    named = [(f"{path}.tables.statistics.{bid}", stem) for bid, stem in statistics.items()]
+    if best is not None:
+        named.append((f"{path}.tables.best", best))
+    seen: dict[str, str] = {}
+    for where, stem in named:
+        if stem.lower() in RESERVED_STEMS:
+            raise ConfigError(
+                f"{where}: {stem!r} is the name of a file the study writes ({', '.join(RESERVED_STEMS)}); "
+                "choose another"
+            )
+        if stem.lower() in seen:
+            raise ConfigError(f"{where}: {stem!r} is already the table of {seen[stem.lower()]}")
+        seen[stem.lower()] = where
 
 
 register_study("tuning", {"tuning": parse_tuning})
@@ -515,15 +538,53 @@ def _part_path(parts_dir: Path, gid: str) -> Path:
     return parts_dir / f"{gid}.json"
 
 
-def _load_part(path: Path, spec_hash: str) -> dict[str, Any] | None:
-    """A finished part with the expected hash, or None (missing, unreadable, or from another spec)."""
+def _load_part(path: Path, group: Group) -> dict[str, Any] | None:
+    """A finished part of ``group`` with the expected hash and contents, or None: missing, unreadable, from
+    another spec, or corrupt (edited rows, a truncated convergence history ...) -- then it is recomputed."""
     try:
         part = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    if not isinstance(part, dict) or part.get("spec_hash") != spec_hash or part.get("format") != PART_FORMAT:
+    if not isinstance(part, dict) or part.get("spec_hash") != group.spec_hash:
         return None
-    return part
+    if part.get("format") != PART_FORMAT:
+        return None
+    return part if _part_is_sound(part, group) else None
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _part_is_sound(part: dict[str, Any], group: Group) -> bool:
+    """The rows of ``part`` are the group's runs, in order, with the result columns and typed values, and
+    each run that did not fail has a convergence history of numbers."""
+    rows, conv = part.get("rows"), part.get("convergence")
+    if not (isinstance(rows, list) and isinstance(conv, dict) and len(rows) == len(group.run_ids)):
+        return False
+    if part.get("group_id") != group.gid or not _is_number(part.get("n_sims")):
+        return False
+    for r, (row, rid, seed) in enumerate(zip(rows, group.run_ids, group.seeds, strict=True)):
+        if not isinstance(row, dict) or set(row) != set(RESULT_COLUMNS):
+            return False
+        if (row["run_id"], row["repeat"], row["seed"]) != (rid, r, seed):
+            return False
+        if not isinstance(row["status"], str):
+            return False
+        if any(row[k] != v for k, v in group.coords.items()):
+            return False
+        if not all(row[k] is None or _is_number(row[k]) for k in ("best_cost", *GAIN_COLUMNS, "wall_s")):
+            return False
+        if not (isinstance(row["n_evals"], int) and row["n_evals"] >= 0):
+            return False
+        if row["status"] not in ("ok", "infeasible") and not row["status"].startswith("error: "):
+            return False
+        history = conv.get(rid)
+        if not row["status"].startswith("error: ") and not (
+            isinstance(history, list) and history and all(_is_number(v) for v in history)
+        ):
+            return False
+    return True
 
 
 def _estimated_cost(g: Group) -> float:
@@ -777,14 +838,24 @@ def run_tuning(
 ) -> dict[str, Any]:
     """Run (or resume) the tuning study of ``config`` under ``out_dir`` and write its files; return a summary.
 
-    Silent: nothing is printed; ``progress`` (optional) is told about every finished group.
+    Silent: nothing is printed; ``progress`` (optional) is told about every finished group. A second run
+    into the same folder while this one holds it is a ConfigError (:func:`fopidlab.io.run_folder_lock`).
     """
-    from joblib import Parallel, delayed
-
     spec, settings = _effective(config, quick)
     out_dir = Path(out_dir) / "quick" if quick else Path(out_dir)
     compare = _compare_loops(config, spec)
     groups = expand_groups(config, quick)
+    with run_folder_lock(out_dir):  # one run per folder: the next line deletes temporary files
+        return _run_locked(config, out_dir, jobs, quick, spec, settings, compare, groups, progress, figures)
+
+
+def _run_locked(
+    config: Config, out_dir: Path, jobs: int, quick: bool, spec: TuningSpec, settings: SimulationSettings,
+    compare: list[tuple[str, Loop]], groups: list[Group], progress: Progress | None, figures: bool,
+) -> dict[str, Any]:  # fmt: skip
+    """:func:`run_tuning`'s work, while it holds the run folder's lock."""
+    from joblib import Parallel, delayed
+
     parts_dir = out_dir / "parts"
     parts_dir.mkdir(parents=True, exist_ok=True)
     # temporary files left by a run killed while writing (one run per folder at a time)
@@ -826,7 +897,7 @@ def run_tuning(
     parts: dict[str, dict[str, Any]] = {}
     todo: list[Group] = []
     for g in groups:
-        part = _load_part(_part_path(parts_dir, g.gid), g.spec_hash)
+        part = _load_part(_part_path(parts_dir, g.gid), g)
         if part is not None:
             parts[g.gid] = part
         else:

@@ -27,7 +27,6 @@ and :func:`fopidlab.models.plants.discrete_to_continuous_zoh` (S&B eq. 30 <-> eq
 from __future__ import annotations
 
 import csv
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +37,7 @@ import scipy.signal
 import yaml
 
 from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_open, atomic_write, write_json
 from fopidlab.models.plants import ArxPlant, discrete_to_continuous_zoh
 
 __all__ = [
@@ -272,7 +272,7 @@ def read_io_csv(path: str | Path, ts: float | None = None) -> tuple[np.ndarray, 
     if not p.is_file():
         raise ConfigError(f"--data: {path}: no such file")
     try:
-        with p.open(newline="", encoding="utf-8") as fh:
+        with p.open(newline="", encoding="utf-8-sig") as fh:  # -sig: a byte-order mark is not the header
             rows = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"--data: {path}: cannot be read ({exc})") from None
@@ -290,10 +290,12 @@ def read_io_csv(path: str | Path, ts: float | None = None) -> tuple[np.ndarray, 
     if data.ndim != 2 or data.shape[1] != len(header) or not np.all(np.isfinite(data)):
         raise ConfigError(f"--data: {path}: every row needs {len(header)} finite numbers")
     u, y = data[:, header.index("u")], data[:, header.index("y")]
+    if data.shape[0] < 2:
+        raise ConfigError(f"--data: {path}: {data.shape[0]} data row(s); identification needs at least 2")
     if "t" in header:
         t = data[:, header.index("t")]
         dt = np.diff(t)
-        if dt.size == 0 or np.any(dt <= 0) or not np.allclose(dt, dt[0], rtol=1e-6):
+        if np.any(dt <= 0) or not np.allclose(dt, dt[0], rtol=1e-6):
             raise ConfigError(f"--data: {path}: column t must be uniformly increasing")
         ts_t = float(dt[0])
         if ts is not None and not math.isclose(ts, ts_t, rel_tol=1e-6):
@@ -367,10 +369,11 @@ def identify(
             + f") from {data}\n# simulation fit {report['simulation']['fit_percent']:.2f} %, "
             f"RMSE {report['simulation']['rmse']:.4g}; use as the 'plant' section of a config\n"
         )
-        model_path.write_text(header + yaml.safe_dump({"plant": model.plant_dict()}, sort_keys=False))
+        atomic_write(model_path, header + yaml.safe_dump({"plant": model.plant_dict()}, sort_keys=False))
         t = np.arange(y.size) * ts
-        np.savetxt(out / "comparison.csv", np.column_stack([t, u, y, y_pred, y_sim]), delimiter=",",
-                   header="t,u,y,y_pred,y_sim", comments="", fmt="%.10g")  # fmt: skip
+        with atomic_open(out / "comparison.csv") as fh:
+            np.savetxt(fh, np.column_stack([t, u, y, y_pred, y_sim]), delimiter=",",
+                       header="t,u,y,y_pred,y_sim", comments="", fmt="%.10g")  # fmt: skip
         report["files"] = [str(model_path), str(out / "comparison.csv"), str(out / "identification.json")]
-        (out / "identification.json").write_text(json.dumps(report, indent=2) + "\n")
+        write_json(out / "identification.json", report)
     return report
