@@ -298,8 +298,14 @@ def _split_field(message: str) -> tuple[str | None, str]:
     return None, message
 
 
+#: a quoted value of more than 60 characters inside a message (a plug-in's ``{value!r}`` of a huge string)
+_LONG_QUOTE_RE = re.compile(r"'([^']{60})[^']{20,}'")
+
+
 def _locate(message: str, doc: Any, source: str | None) -> str:
-    """'<source>:<line>: <field>: <what>' for an error message that starts with a field name."""
+    """'<source>:<line>: <field>: <what>' for an error message that starts with a field name; long quoted
+    values in it are elided (``'xxxx...' (5000 characters)``)."""
+    message = _LONG_QUOTE_RE.sub(lambda m: f"'{m.group(1)}...' ({len(m.group(0)) - 2} characters)", message)
     name, rest = _split_field(message)
     if name is None:
         line = getattr(doc, "line", None) if doc is not None else None

@@ -48,10 +48,12 @@ class _BriefRepr(reprlib.Repr):
 
 
 def _int_text(x: int, limit: int) -> str:
-    digits = int(abs(x).bit_length() * math.log10(2)) + 1
-    if digits > limit:
-        return f"a {digits}-digit integer"
-    return str(x)
+    estimate = int(abs(x).bit_length() * math.log10(2)) + 1  # exact or one too many
+    if estimate > 4000:  # beyond what str() converts quickly (and Python's 4300-digit guard)
+        return f"an integer of about {estimate} digits"
+    text = str(x)
+    digits = len(text.lstrip("-"))
+    return f"a {digits}-digit integer" if digits > limit else text
 
 
 def _float_text(x: float) -> str:

@@ -69,7 +69,7 @@ from typing import Any
 import numpy as np
 
 from fopidlab import __version__
-from fopidlab.config import Config, load_config, register_study
+from fopidlab.config import Config, check_sizes, load_config, register_study
 from fopidlab.config import _locate as _locate_error
 from fopidlab.errors import ConfigError, brief
 from fopidlab.io import atomic_write, run_folder_lock
@@ -417,6 +417,10 @@ def _effective(config: Config, quick: bool) -> tuple[TuningSpec, SimulationSetti
         q = spec.quick
         spec = replace(spec, repeats=q.repeats, agents=q.agents, iterations=q.iterations)
         settings.t_final = q.t_final
+        try:  # the size limits, checked at load for the full budget, for the quick horizon
+            check_sizes(config.loop, settings)
+        except ConfigError as exc:
+            raise ConfigError(_where(config, f"tuning.quick.t_final: {exc}")) from None
     return spec, settings
 
 
