@@ -76,6 +76,8 @@ __all__ = [
     "load_config",
     "loop_from_dict",
     "parse_yaml",
+    "plain_name",
+    "read_document",
     "check_sizes",
     "register_study",
     "settings_from_dict",
@@ -671,6 +673,15 @@ class Config:
 _BAD_NAME = re.compile(r"[/\\\x00]")
 
 
+def plain_name(value: Any, path: str = "name") -> str:
+    """A ``name:`` that becomes a file or folder name (``runs/<name>/``): a non-empty string that is a plain
+    file name, so that ``../x`` or ``/tmp/x`` cannot write outside the run folder."""
+    name = _string(value, path).strip()
+    if not name or name in (".", "..") or _BAD_NAME.search(name):
+        raise ConfigError(f"{path}: must be a non-empty string without path separators, got {brief(name)}")
+    return name
+
+
 def config_from_dict(
     doc: Any, source: str | Path | None = None, *, default_name: str | None = None
 ) -> Config:
@@ -696,10 +707,7 @@ def _config(doc: Any, label: str | None, default_name: str | None) -> Config:
             raise ConfigError(
                 f"{key}: unknown top-level key for study {study!r} (allowed: {', '.join(allowed)})"
             )
-    name = d.get("name", default_name if default_name is not None else "config")
-    name = _string(name, "name").strip()
-    if not name or name in (".", "..") or _BAD_NAME.search(name):
-        raise ConfigError(f"name: must be a non-empty string without path separators, got {name!r}")
+    name = plain_name(d.get("name", default_name if default_name is not None else "config"))
     description = _string(d.get("description", ""), "description")
     loop = _loop(d)
     settings = _settings(d.get("simulation"))
@@ -712,25 +720,31 @@ def _config(doc: Any, label: str | None, default_name: str | None) -> Config:
     )  # fmt: skip
 
 
-def load_config(path: str | Path) -> Config:
-    """Read, parse and validate a YAML config file. Every problem is a one-line :class:`ConfigError`."""
+def read_document(path: str | Path, what: str = "config file") -> Any:
+    """Read and parse a YAML file (a config, a model): missing files, directories, files over the size limit,
+    non-UTF-8 text and YAML errors are one-line :class:`ConfigError`; a byte-order mark is ignored."""
     p = Path(path)
     label = str(path)
     if not p.exists():
         raise ConfigError(f"{label}: no such file")
     if p.is_dir():
-        raise ConfigError(f"{label}: is a directory, not a config file")
+        raise ConfigError(f"{label}: is a directory, not a {what}")
     try:
         lim = _limits.current()
-        if p.stat().st_size > lim.document_bytes:  # before reading it: a config is a few kB
-            raise _limits.refuse(label, f"a file of {p.stat().st_size} bytes", "document_bytes", lim)
+        size = p.stat().st_size
+        if size > lim.document_bytes:  # before reading it: a config is a few kB
+            raise _limits.refuse(label, f"a file of {size} bytes", "document_bytes", lim)
         text = p.read_text(encoding="utf-8-sig")  # a byte-order mark is not part of the document
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{label}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
     except OSError as exc:
         raise ConfigError(f"{label}: cannot be read ({exc.strerror})") from None
-    doc = parse_yaml(text, label)
-    return config_from_dict(doc, label, default_name=p.stem)
+    return parse_yaml(text, label)
+
+
+def load_config(path: str | Path) -> Config:
+    """Read, parse and validate a YAML config file. Every problem is a one-line :class:`ConfigError`."""
+    return config_from_dict(read_document(path), str(path), default_name=Path(path).stem)
 
 
 # the library defaults a config falls back to (documented in the README's defaults table)

@@ -38,17 +38,17 @@ __all__ = [
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
+def atomic_open(path: str | Path, mode: str = "w", newline: str | None = None) -> Iterator[IO[Any]]:
     """``with atomic_open(p) as fh: ...`` writes ``fh`` to a temporary file next to ``p`` and moves it onto
     ``p`` when the block ends without an exception (the temporary file is removed otherwise). ``mode`` is
-    ``"w"`` (UTF-8 text) or ``"wb"``."""
+    ``"w"`` (UTF-8 text, ``newline`` as for :func:`open`) or ``"wb"``."""
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_open: mode must be 'w' or 'wb', got {mode!r}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, mode, **({"encoding": "utf-8"} if mode == "w" else {})) as fh:
+        with os.fdopen(fd, mode, **({"encoding": "utf-8", "newline": newline} if mode == "w" else {})) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())

@@ -46,7 +46,7 @@ import numpy as np
 
 from fopidlab.config import Config, register_study
 from fopidlab.errors import ConfigError
-from fopidlab.io import write_rows_csv
+from fopidlab.io import atomic_write, save_figure, write_rows_csv
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.specs import StepSpecs, step_info
 from fopidlab.studies import register_runner
@@ -322,7 +322,7 @@ def _fig_runs(path: Path, loop: Loop, s: SimulationSettings, run: dict[str, Any]
     a2.set_yscale("log"), a2.set_xlabel("iteration"), a2.set_ylabel(run["cost"].name)
     a2.set_title("(b) convergence of the objective")
     fig.suptitle(title)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -337,7 +337,7 @@ def _fig_compare(path: Path, loop: Loop, s: SimulationSettings, rows: dict[str, 
     a1.set_ylabel("temperature [degC]"), a1.legend(loc="lower right"), a1.grid(alpha=0.3)
     a2.set_ylabel("heater command"), a2.set_xlabel("t [s]"), a2.grid(alpha=0.3)
     a1.set_title("best g_best per objective (S&B Fig. 8) and S&B's Table II controller")
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -459,7 +459,7 @@ def run_incubator(config: Config, out_dir: Path, quick: bool = False) -> dict[st
     }
     files.append(out / "summary.json")
     summary["files"] = [str(f) for f in files]
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=str) + "\n")
     return summary
 
 

@@ -45,6 +45,7 @@ from fopidlab.analysis.describing import (
 )
 from fopidlab.config import Config, config_from_dict, register_study, section_mapping
 from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_open, atomic_write, save_figure
 from fopidlab.models import controllers as _controllers
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
@@ -234,7 +235,7 @@ def _primary(cycles: list[LimitCycle]) -> LimitCycle | None:
 
 
 def _write_csv(path: Path, columns: list[str], rows: list[dict[str, Any]]) -> None:
-    with path.open("w", newline="", encoding="utf-8") as fh:
+    with atomic_open(path, newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
         w.writeheader()
         for r in rows:
@@ -498,7 +499,7 @@ def run_limit_cycle(
         ["table", "case", "method", "quantity", "ours", "paper", "rel_diff_pct", "above_2pct", "note"],
         comp,
     )
-    (out / "comparison.md").write_text(_comparison_md(comp, quench_rows, base), encoding="utf-8")
+    atomic_write(out / "comparison.md", _comparison_md(comp, quench_rows, base))
 
     # ---- figures
     _plot_nyquist(out / "nyquist.png", base, delay_cases, H_cases, quench_cases, sec)
@@ -535,7 +536,7 @@ def run_limit_cycle(
         "files": sorted(p.name for p in out.iterdir()),
     }
     summary["files"] = sorted({*summary["files"], "summary.json"})
-    (out / "summary.json").write_text(json.dumps(_json(summary), indent=2), encoding="utf-8")
+    atomic_write(out / "summary.json", json.dumps(_json(summary), indent=2))
     return _json(summary)
 
 
@@ -861,7 +862,7 @@ def _plot_nyquist(path, base, delay_cases, H_cases, quench_cases, sec) -> None:
     ax.plot(loc.real, loc.imag, "k--", label="-1/N(X)")
     frame(ax, "Fig. 25: C(jω)G(jω) with the paper's controllers", b2)
     ax.legend(loc="lower left", fontsize=7)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -885,7 +886,7 @@ def _plot_zero_input(path, base_out, delay_cases, delay_outs, Hs, H_out) -> None
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="upper right", fontsize=8)
     axs[-1].set_xlabel("t [s]")
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -917,7 +918,7 @@ def _plot_step(path, plant, ctrl, H0, k0, sec, dt, quick) -> None:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="lower right", fontsize=8)
     axs[-1].set_xlabel("t [s]")
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -937,5 +938,5 @@ def _plot_quench(path, outs) -> None:
         ax.legend(loc="upper right", fontsize=8)
         ax.set_ylabel("y [rad]")
     axs[-1].set_xlabel("t [s]")
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)

@@ -31,7 +31,7 @@ from fopidlab.analysis.describing import simulated_limit_cycles
 from fopidlab.analysis.loopshape import ACCEPT, PARAMS, LoopSpec, design, evaluate, is_feasible, multistart
 from fopidlab.config import Config, config_from_dict, register_study, section_mapping
 from fopidlab.errors import ConfigError
-from fopidlab.io import write_rows_csv
+from fopidlab.io import atomic_write, save_figure, write_rows_csv
 from fopidlab.models import controllers as _controllers
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
@@ -368,7 +368,7 @@ def run_loop_shaping(
         summary["table17"] = _table17(cfg, sec, out_dir)
     if sec["robustness"]:
         summary["robustness_rows"] = len(_robustness(cfg, sec, out_dir))
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    atomic_write(out_dir / "summary.json", json.dumps(summary, indent=2))
     return summary
 
 
@@ -514,7 +514,7 @@ def _plot_responses(path: Path, title: str, loops: list[tuple[str, Loop]], sec: 
         ax.legend(loc="best", fontsize=8)
     ax1.set_xlabel("t [s]")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 

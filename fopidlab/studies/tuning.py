@@ -72,7 +72,7 @@ from fopidlab import __version__
 from fopidlab.config import Config, check_sizes, load_config, register_study
 from fopidlab.config import _locate as _locate_error
 from fopidlab.errors import ConfigError, brief
-from fopidlab.io import atomic_write, run_folder_lock
+from fopidlab.io import atomic_write, run_folder_lock, save_figure
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.studies import register_runner
 from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
@@ -734,7 +734,7 @@ def _figures(
             ax.legend(loc="best")
             ax.set_title(f"{c}, box {bid}: median over repeats, band min..max")
             p = fig_dir / f"convergence_{bid}_{c}.png"
-            fig.savefig(p, dpi=110)
+            save_figure(fig, p, dpi=110)
             plt.close(fig)
             written.append(str(p))
     # responses of the best controllers (Figs. 15-18) and the comparison with other configs (Fig. 19)
@@ -763,7 +763,7 @@ def _figures(
             what = "zero input, y(0) = 1" if ref == "zero" else "unit step"
             ax.set_title(f"best controllers per cost ({what})")
             p = fig_dir / f"{kind}_best.png"
-            fig.savefig(p, dpi=110)
+            save_figure(fig, p, dpi=110)
             plt.close(fig)
             written.append(str(p))
     return written
