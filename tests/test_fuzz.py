@@ -12,6 +12,7 @@ import os
 import tracemalloc
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -20,6 +21,7 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from fopidlab.config import COMMON_KEYS, STUDY_SECTIONS, config_from_dict, parse_yaml  # noqa: E402
+from fopidlab.diagnosis.data import load_data  # noqa: E402
 from fopidlab.errors import ConfigError  # noqa: E402
 from fopidlab.models import controllers, nonlinearities, plants  # noqa: E402
 from fopidlab.sysid.arx import read_io_csv  # noqa: E402
@@ -132,14 +134,41 @@ CSV_HEADERS = st.lists(st.sampled_from(["t", "u", "y", "r", "T", " u ", "x", "\u
 @given(CSV_HEADERS, st.lists(st.lists(CSV_CELLS, max_size=6), max_size=30), st.booleans(),
        st.one_of(st.none(), st.floats(allow_nan=True, allow_infinity=True)))  # fmt: skip
 def test_generated_data_files_load_or_raise_config_error(header, rows, bom, ts):
+    """identify's reader (``read_io_csv``) and diagnose's (``load_data``, open and closed loop)."""
     text = ("\ufeff" if bom else "") + ",".join(header) + "\n" + "".join(",".join(r) + "\n" for r in rows)
     path = Path(os.environ.get("TMPDIR", "/tmp")) / f"fopidlab-fuzz-{os.getpid()}.csv"
     path.write_text(text, encoding="utf-8")
     try:
-        u, y, got_ts = read_io_csv(path, ts)
+        try:
+            u, y, got_ts = read_io_csv(path, ts)
+        except ConfigError as exc:
+            assert str(exc).strip()
+        else:
+            assert u.shape == y.shape and u.size >= 2 and got_ts > 0 and math.isfinite(got_ts)
+        for kind in ("open", "closed"):
+            try:
+                data = load_data(path, kind)
+            except ConfigError as exc:
+                assert str(exc).strip()
+            else:
+                assert data.t.size >= 50 and data.dt > 0 and np.all(np.isfinite(data.y))
+    finally:
+        path.unlink(missing_ok=True)
+
+
+@FUZZ
+@given(st.integers(min_value=0, max_value=120), st.lists(CSV_CELLS, min_size=3, max_size=3), st.booleans())
+def test_near_valid_diagnosis_records_load_or_raise_config_error(n, bad_row, jitter):
+    """Records near the loader's thresholds (50 samples, 1 % time jitter) with one generated bad row."""
+    rows = [f"{k * 0.5 + (1e-3 * (k % 3) if jitter else 0.0)},{float(k > 5)},{0.01 * k}" for k in range(n)]
+    rows.insert(n // 2, ",".join(bad_row))
+    path = Path(os.environ.get("TMPDIR", "/tmp")) / f"fopidlab-fuzz-d-{os.getpid()}.csv"
+    path.write_text("t,u,y\n" + "\n".join(rows) + "\n", encoding="utf-8")
+    try:
+        data = load_data(path, "open")
     except ConfigError as exc:
         assert str(exc).strip()
     else:
-        assert u.shape == y.shape and u.size >= 2 and got_ts > 0 and math.isfinite(got_ts)
+        assert data.t.size >= 50 and np.all(np.diff(data.t) > 0)
     finally:
         path.unlink(missing_ok=True)

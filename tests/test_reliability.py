@@ -21,6 +21,7 @@ from typer.testing import CliRunner
 from fopidlab import cli as cli_module
 from fopidlab.cli import app
 from fopidlab.config import load_config, parse_yaml
+from fopidlab.diagnosis.data import load_data
 from fopidlab.errors import ConfigError, brief
 from fopidlab.io import atomic_open, atomic_write, run_folder_lock
 from fopidlab.studies.tuning import run_tuning
@@ -85,6 +86,9 @@ FOPID_N = "plant: {type: dc_motor}\ncontroller: {type: fopid, kp: 1, ki: 1, kd: 
 ARX = "plant: {type: arx, a: [1, -0.9], b: [0, 0.1], ts: 1, delay_samples: 1000000000}\n"
 ARX_BIPROPER = "plant: {type: arx, a: [1, -0.5], b: [1, 0.5], ts: 0.01}\n"
 DATA = "t,u,y\n" + "".join(f"{k},{k % 3 > 0:d},{0.1 * (k % 5)}\n" for k in range(40))
+DIAG_DATA = "t,u,y\n" + "".join(f"{k}.0,{float(k >= 5)},{0.1 * max(0, k - 5)}\n" for k in range(80))
+MODEL = "plant: {type: transfer_function, num: [1], den: [10, 1]}\n"
+DIAGNOSE = ["diagnose", "--model", "m.yaml", "--data", "d.csv"]
 BIG_LIMITS = {"FOPIDLAB_MAX_STEPS": "1e10", "FOPIDLAB_MAX_RECORD_SAMPLES": "2e9"}
 LOCK_MESSAGE = (
     "another fopidlab run (pid {pid}) is writing into this folder; "
@@ -181,6 +185,14 @@ CASES = [
          ["identify", "--data", "d.csv", "--na", "1", "--nb", "1", "--out", "out"], None),
     Case("data", "identify: a one-row CSV", {"d.csv": "t,u,y\n0,1,2\n"}, ["identify", "--data", "d.csv"],
          r"--data: d\.csv: 1 data row\(s\); identification needs at least 2"),
+    Case("data", "diagnose: a model file whose name is ../escape",
+         {"m.yaml": "name: ../escape\n" + MODEL, "d.csv": DIAG_DATA}, DIAGNOSE,
+         r"m\.yaml:1: name: must be a non-empty string without path separators, got '\.\./escape'"),
+    Case("data", "diagnose: time that goes back (plain numbers in the message)",
+         {"m.yaml": MODEL, "d.csv": DIAG_DATA.replace("\n50.0,", "\n1.0,")}, DIAGNOSE,
+         r"d\.csv: time column 't' is not strictly increasing \(row 51: 1\.0 after 49\.0\)"),
+    Case("data", "diagnose: a one-row file", {"m.yaml": MODEL, "d.csv": "t,u,y\n0,1,2\n"}, DIAGNOSE,
+         r"d\.csv: too few samples \(1\); at least 50"),
     # -- the command line
     Case("command line", "--jobs abc", {"cfg.yaml": PID}, [*RUN, "--jobs", "abc"],
          r"Invalid value for '--jobs' / '-j'.*\(see 'fopidlab run --help'\)"),
@@ -261,6 +273,13 @@ def test_special_floats_and_a_bom_config(tmp_path):
     path = tmp_path / "bom.yaml"
     path.write_bytes(b"\xef\xbb\xbf" + PID.encode())  # an editor's byte-order mark
     assert load_config(path).settings.t_final == 2.0
+
+
+def test_diagnosis_data_with_a_bom(tmp_path):
+    path = tmp_path / "d.csv"
+    path.write_text("\ufeff" + DIAG_DATA, encoding="utf-8")
+    data = load_data(path, "open")
+    assert data.t.size == 80 and data.dt == 1.0 and data.u[10] == 1.0
 
 
 def test_brief_formats_values_briefly():

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from fopidlab.diagnosis.settings import DiagnosisSettings
-from fopidlab.errors import ConfigError
+from fopidlab.errors import ConfigError, brief
 
 MIN_SAMPLES = 50
 
@@ -70,7 +70,7 @@ def load_data(path: str | Path, kind: str, settings: DiagnosisSettings | None = 
     if p.is_dir():
         raise ConfigError(f"{label}: is a directory, not a CSV file")
     try:
-        df = pd.read_csv(p, skipinitialspace=True)
+        df = pd.read_csv(p, skipinitialspace=True, encoding="utf-8-sig")  # a byte-order mark is no header
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{label}: not a readable CSV file ({' '.join(str(exc).split())})") from None
     df.columns = [str(c).strip() for c in df.columns]
@@ -112,8 +112,8 @@ def load_data(path: str | Path, kind: str, settings: DiagnosisSettings | None = 
         i = int(np.flatnonzero(d <= 0)[0])
         raise ConfigError(
             f"{label}: time column {roles['t']!r} is not strictly increasing "
-            f"(row {i + 2}: {t[i + 1]!r} after "
-            f"{t[i]!r})"
+            f"(row {i + 2}: {brief(t[i + 1])} after "
+            f"{brief(t[i])})"
         )
     med = float(np.median(d))
     jitter = float(np.max(np.abs(d - med)) / med)

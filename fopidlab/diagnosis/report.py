@@ -18,6 +18,7 @@ from fopidlab.diagnosis.data import reference_step
 from fopidlab.diagnosis.export import jsonable, loop_to_dict
 from fopidlab.diagnosis.extensions import EXTENSIONS
 from fopidlab.diagnosis.fit import Diagnosis
+from fopidlab.io import atomic_write, save_figure
 
 
 def extended_model_document(diag: Diagnosis, name: str) -> dict[str, Any]:
@@ -139,7 +140,7 @@ def plot_compare(diag: Diagnosis, path: Path, title: str) -> None:
     ax2.set_xlabel("t [s]")
     ax2.legend(loc="best", fontsize=8)
     ax2.grid(True, alpha=0.3)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -162,7 +163,7 @@ def plot_residuals(diag: Diagnosis, path: Path) -> None:
         ax.set_title(f"{label}: cross-correlation with the input (99 % band)")
         ax.set_xlabel("lag [samples]")
         ax.grid(True, alpha=0.3)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -180,7 +181,7 @@ def plot_candidates(diag: Diagnosis, path: Path) -> None:
     ax.set_xlabel("held-out fit [%] (green: significant)")
     ax.legend(loc="lower left", fontsize=8)
     ax.grid(True, axis="x", alpha=0.3)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -355,9 +356,9 @@ def write_outputs(diag: Diagnosis, out_dir: Path, name: str) -> dict[str, Any]:
     )
     if diag.offset:
         header += f"# Output offset {diag.offset:.6g}: a measurement bias, not part of the loop below.\n"
-    files["yaml"].write_text(header + yaml.safe_dump(jsonable(doc), sort_keys=False))
-    files["json"].write_text(json.dumps(jsonable(summary), indent=2) + "\n")
-    files["report"].write_text(report_markdown(diag, summary, name))
+    atomic_write(files["yaml"], header + yaml.safe_dump(jsonable(doc), sort_keys=False))
+    atomic_write(files["json"], json.dumps(jsonable(summary), indent=2) + "\n")
+    atomic_write(files["report"], report_markdown(diag, summary, name))
     plot_compare(diag, files["compare"], name)
     plot_residuals(diag, files["residuals"])
     plot_candidates(diag, files["candidates"])

@@ -10,7 +10,7 @@ import copy
 from pathlib import Path
 from typing import Any
 
-from fopidlab.config import _locate, loop_from_dict, parse_yaml
+from fopidlab.config import _locate, loop_from_dict, plain_name, read_document
 from fopidlab.diagnosis.data import load_data
 from fopidlab.diagnosis.fit import diagnose
 from fopidlab.diagnosis.report import write_outputs
@@ -30,15 +30,7 @@ def load_model(path: str | Path) -> tuple[Loop, DiagnosisSettings, str]:
 
     p = Path(path)
     label = str(path)
-    if not p.exists():
-        raise ConfigError(f"{label}: no such model file")
-    if p.is_dir():
-        raise ConfigError(f"{label}: is a directory, not a model file")
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{label}: cannot be read ({exc})") from None
-    doc = parse_yaml(text, label)
+    doc = read_document(p, "model file")  # the config's reader: size limit, BOM, one-line errors
     if not isinstance(doc, dict):
         raise ConfigError(f"{label}: expected a mapping with at least a 'plant' section")
     for key in doc:
@@ -51,10 +43,10 @@ def load_model(path: str | Path) -> tuple[Loop, DiagnosisSettings, str]:
     loop = loop_from_dict(doc, label)
     try:
         settings = parse_diagnose_section(doc.get("diagnose"))
+        name = plain_name(doc.get("name", p.stem))  # runs/diagnose_<name>/: never ../ or an absolute path
     except ConfigError as exc:
         raise ConfigError(_locate(str(exc), doc, label)) from None
-    name = doc.get("name", p.stem)
-    return loop, settings, str(name)
+    return loop, settings, name
 
 
 def resolve_data_path(data: str | Path, base: Path | None) -> Path:

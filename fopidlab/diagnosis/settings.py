@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from fopidlab.diagnosis.extensions import EXTENSIONS
-from fopidlab.errors import ConfigError
+from fopidlab.errors import ConfigError, brief
 
 
 @dataclass
@@ -75,15 +75,15 @@ _RETUNE_KEYS = tuple(f.name for f in dataclasses.fields(RetuneSettings))
 
 def _num(value: Any, path: str, *, lo: float | None = None, strict: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{path}: must be a finite number, got {value!r}")
+        raise ConfigError(f"{path}: must be a finite number, got {brief(value)}")
     if lo is not None and (value < lo or (strict and value == lo)):
-        raise ConfigError(f"{path}: must be {'>' if strict else '>='} {lo:g}, got {value!r}")
+        raise ConfigError(f"{path}: must be {'>' if strict else '>='} {lo:g}, got {brief(value)}")
     return float(value)
 
 
 def _int(value: Any, path: str, lo: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        raise ConfigError(f"{path}: must be an integer >= {lo}, got {value!r}")
+        raise ConfigError(f"{path}: must be an integer >= {lo}, got {brief(value)}")
     return int(value)
 
 
@@ -92,7 +92,7 @@ def parse_diagnose_section(value: Any, path: str = "diagnose") -> DiagnosisSetti
     if value is None:
         return DiagnosisSettings()
     if not isinstance(value, dict):
-        raise ConfigError(f"{path}: must be a mapping, got {value!r}")
+        raise ConfigError(f"{path}: must be a mapping, got {brief(value)}")
     s = DiagnosisSettings()
     for key, v in value.items():
         p = f"{path}.{key}"
@@ -100,7 +100,7 @@ def parse_diagnose_section(value: Any, path: str = "diagnose") -> DiagnosisSetti
             raise ConfigError(f"{p}: unknown key (allowed: {', '.join(_SECTION_KEYS)})")
         if key == "data":
             if not isinstance(v, str) or not v:
-                raise ConfigError(f"{p}: must be a file path, got {v!r}")
+                raise ConfigError(f"{p}: must be a file path, got {brief(v)}")
             s.data = v
         elif key == "columns":
             if not isinstance(v, dict):
@@ -120,15 +120,15 @@ def parse_diagnose_section(value: Any, path: str = "diagnose") -> DiagnosisSetti
                 raise ConfigError(f"{p}: must be [t_start, t_end]")
             a, b = _num(v[0], f"{p}[0]"), _num(v[1], f"{p}[1]")
             if not a < b:
-                raise ConfigError(f"{p}: t_start must be < t_end, got {v!r}")
+                raise ConfigError(f"{p}: t_start must be < t_end, got {brief(v)}")
             s.t_range = (a, b)
         elif key == "hold":
             if v not in ("zoh", "foh"):
-                raise ConfigError(f"{p}: must be zoh or foh, got {v!r}")
+                raise ConfigError(f"{p}: must be zoh or foh, got {brief(v)}")
             s.hold = v
         elif key == "split":
             if v not in ("blocks", "time"):
-                raise ConfigError(f"{p}: must be blocks or time, got {v!r}")
+                raise ConfigError(f"{p}: must be blocks or time, got {brief(v)}")
             s.split = v
         elif key in ("blocks", "max_lag", "substeps", "grid", "beam"):
             setattr(s, key, _int(v, p, {"blocks": 2, "max_lag": 1, "substeps": 1, "grid": 5, "beam": 1}[key]))
@@ -137,7 +137,7 @@ def parse_diagnose_section(value: Any, path: str = "diagnose") -> DiagnosisSetti
         elif key == "fit_fraction":
             s.fit_fraction = _num(v, p, lo=0.0, strict=True)
             if s.fit_fraction >= 1.0:
-                raise ConfigError(f"{p}: must be < 1, got {v!r}")
+                raise ConfigError(f"{p}: must be < 1, got {brief(v)}")
         elif key == "alpha":
             s.alpha = _num(v, p, lo=0.0, strict=True)
         elif key == "despike":
@@ -210,7 +210,7 @@ def _parse_retune(v: Any, p: str) -> RetuneSettings:
             r.enabled = val
         elif key in ("cost", "algorithm"):
             if not isinstance(val, str):
-                raise ConfigError(f"{q}: must be a name, got {val!r}")
+                raise ConfigError(f"{q}: must be a name, got {brief(val)}")
             setattr(r, key, val)
         elif key in ("agents", "iterations", "repeats"):
             setattr(r, key, _int(val, q, 2 if key == "agents" else 1))
@@ -224,6 +224,6 @@ def _parse_retune(v: Any, p: str) -> RetuneSettings:
                     raise ConfigError(f"{q}.{name}: must be [low, high]")
                 lo, hi = _num(b[0], f"{q}.{name}[0]"), _num(b[1], f"{q}.{name}[1]")
                 if not lo < hi:
-                    raise ConfigError(f"{q}.{name}: low must be < high, got {b!r}")
+                    raise ConfigError(f"{q}.{name}: low must be < high, got {brief(b)}")
                 r.bounds[str(name)] = (lo, hi)
     return r

@@ -22,6 +22,7 @@ from fopidlab.diagnosis.report import fmt, pyplot
 from fopidlab.diagnosis.retune import retune_on, spec_of
 from fopidlab.diagnosis.settings import DiagnosisSettings, SpecTarget
 from fopidlab.diagnosis.simulate import simulate_variants
+from fopidlab.io import atomic_write, save_figure
 from fopidlab.models.plants import ArxPlant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.threads import one_blas_thread
@@ -222,12 +223,13 @@ def run_spec_match(
             "initial_output": s.initial_output,
         },
     }
-    files[2].write_text(
+    atomic_write(
+        files[2],
         f"# Extended model written by `fopidlab diagnose` (spec matching): {effects}\n"
-        + yaml.safe_dump(jsonable(doc), sort_keys=False)
+        + yaml.safe_dump(jsonable(doc), sort_keys=False),
     )
-    files[0].write_text(json.dumps(jsonable(summary), indent=2) + "\n")
-    files[1].write_text(_spec_report(summary, name))
+    atomic_write(files[0], json.dumps(jsonable(summary), indent=2) + "\n")
+    atomic_write(files[1], _spec_report(summary, name))
     _plot_spec_match(nominal, extended, retune, s, files[3], name)
     _plot_scans(res, files[4])
     return jsonable(summary)
@@ -297,7 +299,7 @@ def _plot_spec_match(
     ax.set_title(title)
     ax.legend(loc="best", fontsize=8)
     ax.grid(True, alpha=0.3)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -325,5 +327,5 @@ def _plot_scans(res: dict[str, Any], path: Path) -> None:
             ax.grid(True, alpha=0.3)
             if nme in ("dead_time", "lag") and np.any(x > 0):
                 ax.set_xscale("symlog", linthresh=float(np.min(x[x > 0])))
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
