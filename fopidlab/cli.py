@@ -48,9 +48,13 @@ def _fail(message: str) -> typer.Exit:
 
 def _report_warnings(caught: list[warnings.WarningMessage]) -> None:
     """One stderr line for the numerical warnings of a successful command (numpy's overflow / invalid value
-    in a diverging simulation ...): how many, and the first. Plotting warnings (matplotlib) are not about
-    the results and are dropped; so is everything when the command failed (the error line is the news)."""
-    numeric = [w for w in caught if not w.filename.replace("\\", "/").count("/matplotlib/")]
+    in a diverging simulation, scipy's badly conditioned coefficients ...): how many, and the first. Other
+    warnings (matplotlib's about a plot's layout or scale) are not about the results and are dropped; so is
+    everything when the command failed (the error line is the news)."""
+    numeric = [
+        w for w in caught
+        if issubclass(w.category, RuntimeWarning) or w.category.__module__.startswith(("numpy", "scipy"))
+    ]  # fmt: skip
     if not numeric:
         return
     first = numeric[0]

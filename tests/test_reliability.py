@@ -389,6 +389,8 @@ def test_a_tampered_part_is_recomputed(tmp_path):
 def _command(*, fail: bool):
     @cli_module._user_errors
     def command() -> None:
+        # a plotting warning (not about the results: dropped), then a numerical one (summarised)
+        warnings.warn("Attempt to set non-positive ylim on a log-scaled axis", UserWarning, stacklevel=1)
         warnings.warn("overflow encountered in multiply", RuntimeWarning, stacklevel=1)
         print("result")
         if fail:
