@@ -338,7 +338,8 @@ def test_every_output_is_written_atomically(command, tmp_path, monkeypatch):
     result = runner.invoke(app, command)
     assert result.exit_code == 0, result.stderr
     written = sorted(str(p.resolve()) for p in (tmp_path / "out").rglob("*") if p.is_file())
-    assert written and sorted(set(moved)) == written
+    out = str((tmp_path / "out").resolve())
+    assert written and sorted({m for m in moved if m.startswith(out)}) == written  # caches elsewhere too
 
 
 def test_a_second_run_into_a_locked_folder_is_refused(tmp_path, monkeypatch):
