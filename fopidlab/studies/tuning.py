@@ -31,8 +31,10 @@ iteration instead of ten of 30 (5-9 times the throughput). Each run keeps its ow
 candidate's simulated cost does not depend on the other candidates of the call, so the results are those of
 ten separate :meth:`minimize` calls (tested).
 
-Parallelism and resume. Groups (not repeats) are fanned out over ``--jobs`` joblib (loky) workers. Each group
-writes its rows and convergence histories atomically (a temporary file, then ``os.replace``) to
+Parallelism and resume. Groups (not repeats) are fanned out over ``--jobs`` joblib (loky) workers, or over
+the workers of a dask cluster (``runner: {backend: dask, scheduler: tcp://HOST:PORT}`` or ``--backend dask
+--scheduler ...``, see :mod:`fopidlab.studies.backends`). The driver writes each finished group's rows and
+convergence histories atomically (a temporary file, then ``os.replace``) to
 ``parts/<group id>.json``, together with a hash of everything that determines its numbers (loop, settings,
 budget, optimizer and cost parameters, package version). A rerun reuses every part whose hash matches and
 computes the rest, so a study killed at any moment (even by SIGKILL) loses only the groups in flight, and the
@@ -75,6 +77,7 @@ from fopidlab.errors import ConfigError, brief
 from fopidlab.io import atomic_write, run_folder_lock, save_figure
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.studies import register_runner
+from fopidlab.studies.backends import RunnerSpec, map_unordered, parse_runner
 from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
 from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
 from fopidlab.tuning.optimizers import get_optimizer
@@ -342,7 +345,7 @@ def _check_table_names(statistics: dict[str, str], best: str | None, path: str) 
         seen[stem.lower()] = where
 
 
-register_study("tuning", {"tuning": parse_tuning})
+register_study("tuning", {"tuning": parse_tuning, "runner": parse_runner})
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -552,8 +555,12 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
         "convergence": convergence,
     }
     if part_path is not None:
-        atomic_write(Path(part_path), json.dumps(part) + "\n")
+        _write_part(Path(part_path), part)
     return part
+
+
+def _write_part(path: Path, part: dict[str, Any]) -> None:
+    atomic_write(path, json.dumps(part) + "\n")
 
 
 def _part_path(parts_dir: Path, gid: str) -> Path:
@@ -587,7 +594,7 @@ def _part_is_sound(part: dict[str, Any], group: Group) -> bool:
     if part.get("group_id") != group.gid or not _is_number(part.get("n_sims")):
         return False
     for r, (row, rid, seed) in enumerate(zip(rows, group.run_ids, group.seeds, strict=True)):
-        if not isinstance(row, dict) or set(row) != set(RESULT_COLUMNS):
+        if not isinstance(row, dict) or set(row) != set(result_columns(group.param_names)):
             return False
         if (row["run_id"], row["repeat"], row["seed"]) != (rid, r, seed):
             return False
@@ -595,7 +602,8 @@ def _part_is_sound(part: dict[str, Any], group: Group) -> bool:
             return False
         if any(row[k] != v for k, v in group.coords.items()):
             return False
-        if not all(row[k] is None or _is_number(row[k]) for k in ("best_cost", *GAIN_COLUMNS, "wall_s")):
+        numeric = ("best_cost", *gain_columns(group.param_names), "wall_s")
+        if not all(row[k] is None or _is_number(row[k]) for k in numeric):
             return False
         if not (isinstance(row["n_evals"], int) and row["n_evals"] >= 0):
             return False
@@ -864,20 +872,22 @@ def run_tuning(
     into the same folder while this one holds it is a ConfigError (:func:`fopidlab.io.run_folder_lock`).
     """
     spec, settings = _effective(config, quick)
+    runner: RunnerSpec = config.sections.get("runner") or RunnerSpec()
     out_dir = Path(out_dir) / "quick" if quick else Path(out_dir)
     compare = _compare_loops(config, spec)
     groups = expand_groups(config, quick)
     with run_folder_lock(out_dir):  # one run per folder: the next line deletes temporary files
-        return _run_locked(config, out_dir, jobs, quick, spec, settings, compare, groups, progress, figures)
+        return _run_locked(
+            config, out_dir, jobs, quick, spec, settings, compare, groups, progress, figures, runner
+        )
 
 
 def _run_locked(
     config: Config, out_dir: Path, jobs: int, quick: bool, spec: TuningSpec, settings: SimulationSettings,
     compare: list[tuple[str, Loop]], groups: list[Group], progress: Progress | None, figures: bool,
+    runner: RunnerSpec,
 ) -> dict[str, Any]:  # fmt: skip
     """:func:`run_tuning`'s work, while it holds the run folder's lock."""
-    from joblib import Parallel, delayed
-
     parts_dir = out_dir / "parts"
     parts_dir.mkdir(parents=True, exist_ok=True)
     # temporary files left by a run killed while writing (one run per folder at a time)
@@ -910,6 +920,7 @@ def _run_locked(
             "node": platform.node(),
         },  # fmt: skip
         "jobs": jobs,
+        "runner": runner.describe(),
         "started": started,
         "finished": None,
         "seeds": {rid: s for g in groups for rid, s in zip(g.run_ids, g.seeds, strict=True)},
@@ -930,19 +941,14 @@ def _run_locked(
         progress(done, len(groups), "")
     todo.sort(key=_estimated_cost, reverse=True)  # longest first; results do not depend on the order
     computed_sims = 0
-    if todo:
-        n_jobs = max(1, min(int(jobs), len(todo)))
-        tasks = (delayed(run_group)(g, str(_part_path(parts_dir, g.gid))) for g in todo)
-        if n_jobs == 1:
-            stream: Iterable[dict[str, Any]] = (run_group(g, _part_path(parts_dir, g.gid)) for g in todo)
-        else:
-            stream = Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")(tasks)
-        for part in stream:
-            parts[part["group_id"]] = part
-            computed_sims += part["n_sims"]
-            done += 1
-            if progress is not None:
-                progress(done, len(groups), part["group_id"])
+    # the workers (local processes or dask) only compute; the driver writes each part as it arrives
+    for part in map_unordered(run_group, todo, jobs, runner):
+        _write_part(_part_path(parts_dir, part["group_id"]), part)
+        parts[part["group_id"]] = part
+        computed_sims += part["n_sims"]
+        done += 1
+        if progress is not None:
+            progress(done, len(groups), part["group_id"])
     compute_wall = time.perf_counter() - t_start
 
     # -- results, convergence, tables: always rebuilt from the parts, in grid order
