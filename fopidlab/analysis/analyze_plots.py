@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from fopidlab.io import save_figure
+
 __all__ = ["write_figures"]
 
 
@@ -56,7 +58,7 @@ def _bode(res: Any, path: Path) -> None:
     a1.set_title(f"{res.name}: loop gain without the nonlinearities (o gain, □ phase crossings)", fontsize=10)
     for ax in (a1, a2):
         ax.grid(True, which="both", alpha=0.3)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -115,7 +117,7 @@ def _nyquist(res: Any, path: Path) -> None:
     for ax, (r, what) in zip(axs, panels, strict=True):
         _nyquist_panel(ax, res, r, what, colors)
     fig.suptitle(f"{res.name}: Nyquist curve, -1/N(X) and the predicted cycles (filled: stable)", fontsize=10)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -140,7 +142,7 @@ def _step(res: Any, path: Path) -> None:
     a2.legend(loc="best", fontsize=8)
     for ax in (a1, a2):
         ax.grid(True, alpha=0.3)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -179,7 +181,7 @@ def _zero_input(res: Any, path: Path) -> None:
     for ax in (a1, a2):
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
