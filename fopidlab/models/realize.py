@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_write, write_json
 from fopidlab.models.controllers import Controller, Modes, negative_power_zpk
 from fopidlab.models.discrete import DiscreteFOPID
 from fopidlab.models.fractional import RationalApprox, fractional_power
@@ -270,8 +271,10 @@ def _mode_table(ss: dict[str, Any], ts: float) -> dict[str, Any]:
 
 
 def _c_continuous(ctrl: Controller, prefix: str, header: str, ts: float | None) -> str:
-    if ts is None or not ts > 0:
-        raise ConfigError("--ts: a continuous controller needs a sampling period > 0 for its C code")
+    if ts is None or not (math.isfinite(ts) and ts > 0):
+        raise ConfigError(
+            f"--ts: a continuous controller needs a finite sampling period > 0 for its C code, got {ts}"
+        )
     ss = modal_state_space(ctrl.modal(ctrl.theta()))
     d = _mode_table(ss, ts)
     n = d["b"].size
@@ -348,8 +351,6 @@ _REALIZERS = {"continuous": (_continuous, _c_continuous), "incremental": (_discr
 def realize(config: Any, out_dir: str | Path | None = None, ts: float | None = None) -> dict[str, Any]:
     """Realize ``config``'s controller; write ``realization.json`` and ``<name>_controller.c`` under
     ``out_dir`` (when given). ``ts`` defaults to ``simulation.dt`` for a continuous controller."""
-    import json
-
     ctrl = config.loop.controller
     data = realize_controller(ctrl)
     if not ctrl.sampled:
@@ -362,6 +363,6 @@ def realize(config: Any, out_dir: str | Path | None = None, ts: float | None = N
         out.mkdir(parents=True, exist_ok=True)
         jpath, cpath = out / "realization.json", out / f"{_prefix(config.name)}_controller.c"
         data["files"] = [str(jpath), str(cpath)]
-        jpath.write_text(json.dumps(data, indent=2) + "\n")
-        cpath.write_text(src)
+        write_json(jpath, data)
+        atomic_write(cpath, src)
     return data

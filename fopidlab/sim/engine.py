@@ -67,6 +67,7 @@ import numba
 import numpy as np
 
 from fopidlab.errors import ConfigError
+from fopidlab.limits import check_simulation
 from fopidlab.models.controllers import Controller, ModeSet, NoController
 from fopidlab.models.nonlinearities import (
     N_PARAMS,
@@ -948,6 +949,8 @@ def simulate(
     if thetas is None:
         thetas = loop.controller.theta()[None, :]
     thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+    check_simulation(s.t_final, s.dt, delay=float(loop.plant.delay), substeps=max(1, s.substeps),
+                     candidates=thetas.shape[0], full=full)  # fmt: skip
     P = thetas.shape[0]
     if loop.controller.sampled:  # a discrete-time controller: the sampled-data variant below
         if excitation is not None or plants is not None or chains is not None:
@@ -964,14 +967,18 @@ def simulate(
     for plant in [loop.plant] if plants is None else {id(p): p for p in plants}.values():
         D = plant.state_space()[3]
         if D.size and float(D.ravel()[0]) != 0.0 and float(plant.delay) < s.dt:
+            key = "plant.delay_samples" if hasattr(plant, "delay_samples") else "plant.delay"
             raise ConfigError(
-                "plant: a biproper plant without dead time closes an algebraic loop; add plant.delay"
+                f"plant: a biproper plant without dead time closes an algebraic loop; add {key}"
             )
     modes = loop.controller.population_modes(thetas)
     # The schedule depends on a candidate's own fastest mode. Candidates needing different schedules (or
     # different chains of operators) are simulated in separate kernel calls, so that every candidate's result
     # depends on nothing but itself (not on which other candidates share the call).
     levels = start_level(modes, s) if s.substeps <= 0 else np.ones(P, dtype=int)
+    delays = [float(loop.plant.delay)] if plants is None else [float(p.delay) for p in plants]
+    check_simulation(s.t_final, s.dt, delay=max(delays), substeps=max(int(levels.max()), s.substeps),
+                     candidates=P, full=full)  # fmt: skip
     if chains is None:
         groups = [np.flatnonzero(levels == lv) for lv in np.unique(levels)]
     else:
