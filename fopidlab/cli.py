@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import functools
 import json
-import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -89,84 +88,9 @@ def _main(
 # --------------------------------------------------------------------------------------------------------
 
 
-def _g(value: Any, digits: int = 5) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "n/a"
-    if isinstance(value, float):
-        return f"{value:.{digits}g}"
-    return str(value)
-
-
-def _loop_line(loop: dict[str, Any]) -> str:
-    def params(d: dict[str, Any], keys: tuple[str, ...]) -> str:
-        return ", ".join(f"{k}={_g(d[k])}" for k in keys if k in d)
-
-    plant = loop["plant"]["type"]
-    nls = " + ".join(
-        f"{nl['type']}({', '.join(f'{k}={_g(v)}' for k, v in nl.items() if k != 'type')})"
-        for nl in loop["nonlinearity"]
-    )
-    c = loop["controller"]
-    ctrl = c["type"]
-    if ctrl != "none":
-        ctrl += (
-            f"({params(c, ('kp', 'ki', 'kd', 'lam', 'mu', 'N_F'))}; derivative on {c.get('derivative_on')})"
-        )
-    return " -> ".join(p for p in (ctrl, nls, plant) if p)
-
-
-def format_simulate_summary(s: dict[str, Any]) -> list[str]:
-    """Human-readable lines for a ``simulate`` summary."""
-    st = s["settings"]
-    lines = [f"{s['name']}: {_loop_line(s['loop'])}"]
-    ref = f"unit step x {_g(st['amplitude'])}" if st["reference"] == "step" else "zero reference"
-    lines.append(
-        f"  {ref}, initial output {_g(st['initial_output'])}, "
-        f"t_final {_g(st['t_final'])} s, dt {_g(st['dt'])} s"
-    )
-    if s["status"] != "ok":
-        lines.append("  DIVERGED: the output left the divergence limit (unstable loop)")
-    lines.append(f"  final value {_g(s['y_final'])}, peak {_g(s['y_peak'])} at t = {_g(s['t_peak'])} s")
-    lines.append(f"  ISE {_g(s['ise'])}, IAE {_g(s['iae'])}, ITSE {_g(s['itse'])}, ITAE {_g(s['itae'])}")
-    if "step" in s:
-        p = s["step"]
-        lines.append(
-            f"  rise time {_g(p['rise_time'])} s, settling time {_g(p['settling_time'])} s (2 %), "
-            f"overshoot {_g(p['overshoot_pct'])} %, steady-state error {_g(p['steady_state_error'])}"
-        )
-    if "oscillation" in s:
-        o = s["oscillation"]
-        if o["frequency"] is not None:
-            w0, w1 = o["window"]
-            lines.append(
-                f"  steady oscillation of e over [{_g(w0)}, {_g(w1)}] s ({o['n_periods']} periods): "
-                f"amplitude (fundamental) {_g(o['amplitude'])}, half peak-to-peak {_g(o['half_p2p'])}, "
-                f"frequency {_g(o['frequency'])} rad/s (period {_g(o['period'])} s)"
-            )
-        lines.append("  settled" if o["settled"] else f"  {o['message']}")
-    lines.append(
-        f"  wrote {', '.join(s['files'])}"
-        + (f" (csv: every {s['csv_stride']} samples)" if s.get("csv_stride", 1) > 1 else "")
-    )
-    return lines
-
-
-def _generic_lines(summary: dict[str, Any], indent: str = "") -> list[str]:
-    lines = []
-    for key, value in summary.items():
-        if isinstance(value, dict):
-            lines.append(f"{indent}{key}:")
-            lines.extend(_generic_lines(value, indent + "  "))
-        else:
-            lines.append(f"{indent}{key}: {_g(value) if isinstance(value, float) else value}")
-    return lines
-
-
-def _print_summary(summary: dict[str, Any]) -> None:
-    lines = (
-        format_simulate_summary(summary) if summary.get("study") == "simulate" else _generic_lines(summary)
-    )
-    for line in lines:
+def _print(result: Any) -> None:
+    """Print a result object's lines (each library result has ``summary_lines``)."""
+    for line in result.summary_lines():
         typer.echo(line)
 
 
@@ -198,10 +122,12 @@ def simulate(
 ) -> None:
     """Simulate the config's loop once: response.csv (t, r, e, u, v, y), response.png and a summary."""
     from fopidlab.config import load_config
-    from fopidlab.studies.simulate import simulate_study
+    from fopidlab.studies.simulate import simulate_config
 
     cfg = load_config(config)
-    _print_summary(simulate_study(cfg, _out_dir(out, cfg), csv_every=every))
+    result = simulate_config(cfg, csv_every=every)
+    result.write(_out_dir(out, cfg))
+    _print(result)
 
 
 @app.command()
@@ -230,8 +156,8 @@ def run(
         def progress(done: int, total: int, label: str) -> None:
             bar.update(task, completed=done, total=total, description=f"{cfg.name} {label}".strip())
 
-        summary = run_study(cfg, _out_dir(out, cfg), jobs=jobs, quick=quick, progress=progress)
-    _print_summary(summary)
+        result = run_study(cfg, _out_dir(out, cfg), jobs=jobs, quick=quick, progress=progress)
+    _print(result)
 
 
 def _stderr_console():
@@ -250,24 +176,13 @@ def bench(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the random candidates.")] = 0,
 ) -> None:
     """Time the batched kernel on the paper's PID and FOPID loops (single thread, compile call excluded)."""
-    from fopidlab.sim.bench import run_bench
+    from fopidlab.studies.commands import bench as run_bench
 
     result = run_bench(population, repeats=repeats, seed=seed)
     if as_json:
-        typer.echo(json.dumps(result))
+        typer.echo(json.dumps(result.summary))
         return
-    st = result["settings"]
-    typer.echo(
-        f"dc_motor + backlash H=0.05, unit step, t_final {_g(st['t_final'])} s, dt {_g(st['dt'])} s, "
-        f"{st['population']} random candidates in the paper's bounds, 1 thread"
-    )
-    for kind in ("pid", "fopid"):
-        r = result[kind]
-        typer.echo(
-            f"  {kind:5s}: {r['sims_per_s']:10.1f} simulations/s, {r['agent_steps_per_s']:.3e} agent-steps/s "
-            f"({r['steps']} steps; {r['seconds']:.3f} s for {r['population']}, "
-            f"setup {r['setup_seconds']:.3f} s)"
-        )
+    _print(result)
 
 
 @app.command()
@@ -280,38 +195,9 @@ def stats(
 ) -> None:
     """Print a tuning run's tables; per cost Friedman's test, mean ranks, pairwise Wilcoxon (Holm) and the
     best optimiser with its significance; writes stats.csv and stats_pairwise.csv into RUN_DIR."""
-    from fopidlab.tuning.stats import run_stats
+    from fopidlab.studies.commands import stats as run_stats
 
-    res = run_stats(run_dir, alpha=alpha, digits=digits)
-
-    def fmt(v: Any) -> str:
-        return _g(float(v), 5) if isinstance(v, (int, float)) and not isinstance(v, bool) else str(v)
-
-    for stem, table in res["tables"].items():
-        typer.echo(f"{stem}:")
-        shown = table.drop(columns=[c for c in ("run_id",) if c in table.columns])
-        typer.echo(shown.to_string(index=False, float_format=lambda v: _g(float(v), 5)))
-        typer.echo("")
-    typer.echo(
-        f"Friedman over the repeats; pairwise Wilcoxon, Holm; alpha = {res['alpha']}, "
-        f"costs at {res['digits']} significant digits:"
-    )
-    for row in res["summary"].to_dict("records"):
-        ranks = ", ".join(
-            f"{k[len('mean_rank_') :]} {fmt(v)}" for k, v in row.items() if k.startswith("mean_rank_")
-        )
-        if row["best_significant"]:
-            verdict = "significant"
-        else:
-            tied = row["not_significantly_worse"]
-            verdict = "not significant"
-            if tied:
-                verdict += f" (not significantly worse: {tied.replace(';', ', ')})"
-        typer.echo(
-            f"  {row['bounds']} {row['cost']}: chi2 {fmt(row['friedman_chi2'])}, p {fmt(row['friedman_p'])} "
-            f"(n = {row['n_repeats']}); mean ranks {ranks}; best {row['best'] or 'n/a'}: {verdict}"
-        )
-    typer.echo(f"  wrote {', '.join(res['files'])}")
+    _print(run_stats(run_dir, alpha=alpha, digits=digits))
 
 
 @app.command()
@@ -332,7 +218,8 @@ def diagnose(
     quick: Annotated[bool, typer.Option("--quick", help="Coarser grids and a smaller re-tuning.")] = False,
 ) -> None:
     """What the model gets wrong on measured data, the cause (a fitted model extension) and the gain."""
-    from fopidlab.diagnosis import format_summary, load_model, resolve_data_path, run_diagnosis
+    from fopidlab.diagnosis import load_model, resolve_data_path
+    from fopidlab.studies.diagnose import diagnose_record
 
     loop, settings, name = load_model(model)
     if data is None:
@@ -340,19 +227,12 @@ def diagnose(
             raise ConfigError("--data: required (or diagnose.data in the model file)")
         data = resolve_data_path(settings.data, model.parent)
     out_dir = out if out is not None else Path("runs") / f"diagnose_{name}"
-    for line in format_summary(run_diagnosis(loop, settings, data, out_dir, name, quick=quick)):
-        typer.echo(line)
+    _print(diagnose_record(loop, settings, data, name, out_dir=out_dir, quick=quick))
 
 
 # --------------------------------------------------------------------------------------------------------
 # embedded FOPID: realization, stability, identification (Sousa & Barreto)
 # --------------------------------------------------------------------------------------------------------
-
-
-def _poly_str(c: list[float]) -> str:
-    n = len(c) - 1
-    return " + ".join(f"{v:.4g} s^{n - i}" if n - i > 1 else (f"{v:.4g} s" if n - i == 1 else f"{v:.4g}")
-                      for i, v in enumerate(c))  # fmt: skip
 
 
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as one JSON object.")]
@@ -371,27 +251,15 @@ def realize(
     """Realize the config's controller: realization.json (Oustaloup tf/zpk/ss or the discrete w coefficients)
     and a self-contained C file (state struct + step function) for a microcontroller."""
     from fopidlab.config import load_config
-    from fopidlab.models.realize import realize as realize_controller
+    from fopidlab.studies.commands import realize as realize_controller
 
     cfg = load_config(config)
-    data = realize_controller(cfg, _out_dir(out, cfg), ts=ts)
+    result = realize_controller(cfg, ts=ts)
+    result.write(_out_dir(out, cfg))
     if as_json:
-        typer.echo(json.dumps(data))
+        typer.echo(json.dumps(result.summary))
         return
-    typer.echo(f"{data['name']}: {data['type']} controller")
-    if data["type"] == "discrete_fopid":
-        p, g = data["parameters"], data["gains"]
-        alpha = _g(data["alpha"], 8)
-        typer.echo(f"  T = {_g(p['T'])} s, M = {p['M']}, wc = {_g(p['wc'])} rad/s, alpha = {alpha}")
-        typer.echo(f"  Kp = {_g(g['Kp'], 8)}, Ki = {_g(g['Ki'], 8)}, Kd = {_g(g['Kd'], 8)}  (eq. 21)")
-        typer.echo("  " + ", ".join(f"w{j} = {_g(w, 8)}" for j, w in enumerate(data["w"])) + "  (eq. 22)")
-    else:
-        for label, element in data["elements"].items():
-            typer.echo(f"  {label} ~= ({_poly_str(element['tf']['num'])})")
-            typer.echo(f"      / ({_poly_str(element['tf']['den'])})")
-        n = len(data["controller"]["A"])
-        typer.echo(f"  controller: {n} states (modal form); C code at ts = {_g(data['ts'])} s")
-    typer.echo(f"  wrote {', '.join(data['files'])}")
+    _print(result)
 
 
 @app.command()
@@ -401,39 +269,14 @@ def stability(
     q: Annotated[float, typer.Option("--q", help="Commensurate order q = 1/n (sigma = s^q).")] = 0.01,
 ) -> None:
     """Matignon's stability test of the config's loop (plant + continuous FOPID) and its gain crossover."""
-    from fopidlab.analysis.stability import stability_report
     from fopidlab.config import load_config
+    from fopidlab.studies.commands import stability as stability_of
 
-    cfg = load_config(config)
-    rep = stability_report(cfg.loop.plant, cfg.loop.controller, q=q)
+    result = stability_of(load_config(config), q=q)
     if as_json:
-        typer.echo(json.dumps(rep))
+        typer.echo(json.dumps(result.summary))
         return
-    c = rep["controller"]
-    gains = ", ".join(f"{k} {_g(c[k])}" for k in ("kp", "ki", "kd", "lam", "mu"))
-    typer.echo(f"{cfg.name}: {gains}" + ("" if c["N_F"] is None else f", N_F {_g(c['N_F'])}"))
-    m = rep["matignon"]
-    if m["checked"]:
-        o = m["orders_used"]
-        verdict = "stable" if m["stable"] else f"UNSTABLE ({m['n_unstable']} roots in the unstable sector)"
-        typer.echo(f"  Matignon, q = {_g(m['q'])} (orders used: lam {_g(o['lam'])}, mu {_g(o['mu'])}), "
-                   f"deg Q(sigma) = {m['degree']}")  # fmt: skip
-        terms = " + ".join(f"{c:.6g} sigma^{k}" for k, c in m["polynomial"]).replace("+ -", "- ")
-        typer.echo(f"  Q(sigma) = {terms}")
-        typer.echo(f"  min |arg sigma| = {m['min_abs_arg']:.6g} vs q pi/2 = {m['threshold']:.6g}: {verdict}")
-    else:
-        typer.echo(f"  Matignon: not checked ({m['reason']})")
-    if rep["wc"] is not None:
-        pm = _g(rep["phase_margin_deg"], 4)
-        typer.echo(f"  gain crossover wc = {rep['wc']:.6g} rad/s, phase margin {pm} deg")
-    s = rep.get("sampled_loop")
-    if s is not None:
-        if s["checked"]:
-            state = "stable" if s["stable"] else ("marginal" if s["marginal"] else "UNSTABLE")
-            rho = s["spectral_radius"]
-            typer.echo(f"  sampled loop (T = {_g(s['T'])} s): spectral radius {rho:.6g}: {state}")
-        else:
-            typer.echo(f"  sampled loop: not checked ({s['reason']})")
+    _print(result)
 
 
 @app.command()
@@ -450,30 +293,15 @@ def identify(
 ) -> None:
     """Identify an ARX model (S&B sec. II); writes model.yaml (a config 'plant' section), identification.json
     and comparison.csv (default folder runs/identify_<data stem>/)."""
-    from fopidlab.sysid.arx import identify as identify_arx
+    from fopidlab.studies.commands import identify as identify_arx
 
     out_dir = out if out is not None else Path("runs") / f"identify_{Path(data).stem}"
-    rep = identify_arx(data, na=na, nb=nb, delay=delay, forgetting=forgetting, method=method, ts=ts,
-                       out_dir=out_dir)  # fmt: skip
+    result = identify_arx(data, na=na, nb=nb, delay=delay, forgetting=forgetting, method=method, ts=ts)
+    result.write(out_dir)
     if as_json:
-        typer.echo(json.dumps(rep))
+        typer.echo(json.dumps(result.summary))
         return
-    fg = f", forgetting {_g(forgetting)}" if method == "rls" else ""
-    typer.echo(f"{rep['data']}: {rep['samples']} samples at ts = {_g(rep['ts'])} s; ARX na={na} nb={nb} "
-               f"delay={delay} by {method}{fg}")  # fmt: skip
-    typer.echo("  a = [" + ", ".join(f"{v:.6g}" for v in rep["a"]) + "]")
-    typer.echo("  b = [" + ", ".join(f"{v:.6g}" for v in rep["b"]) + "]")
-    for kind in ("prediction", "simulation"):
-        f = rep[kind]
-        typer.echo(f"  {kind}: fit {f['fit_percent']:.2f} % (NRMSE), RMSE {f['rmse']:.4g}")
-    r = rep["residuals"]
-    white = "white" if r["white"] else "NOT white"
-    indep = "independent" if r["independent"] else "NOT independent"
-    typer.echo(f"  residuals: autocorrelation max {r['autocorr_max']:.3g} ({r['autocorr_outside']} of "
-               f"{r['max_lag']} lags outside +-{r['band_99']:.3g}: {white}); cross-correlation with u max "
-               f"{r['crosscorr_max']:.3g} ({indep})")  # fmt: skip
-    typer.echo(f"  {'stable' if rep['stable'] else 'UNSTABLE'} model, DC gain {_g(rep['dc_gain'])}")
-    typer.echo(f"  wrote {', '.join(rep['files'])}")
+    _print(result)
 
 
 def main() -> None:  # pragma: no cover - ``python -m fopidlab.cli``

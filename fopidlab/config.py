@@ -45,7 +45,9 @@ YAML: the loader is ``yaml.SafeLoader`` plus line tracking, duplicate-key reject
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
+import pkgutil
 import re
 import types
 import typing
@@ -76,6 +78,7 @@ __all__ = [
     "parse_yaml",
     "register_study",
     "settings_from_dict",
+    "study_sections",
 ]
 
 # --------------------------------------------------------------------------------------------------------
@@ -502,7 +505,7 @@ def _loop(d: dict) -> Loop:
 SectionParser = Callable[[Any, str], Any]
 
 #: study name -> {extra top-level section name -> parser(value, path) -> parsed value}
-STUDY_SECTIONS: dict[str, dict[str, SectionParser]] = {"simulate": {}}
+STUDY_SECTIONS: dict[str, dict[str, SectionParser]] = {}
 DEFAULT_STUDY = "simulate"
 
 COMMON_KEYS = ("name", "description", "study", "plant", "nonlinearity", "controller", "simulation")
@@ -519,6 +522,33 @@ def register_study(name: str, sections: dict[str, SectionParser] | None = None) 
     if clash:
         raise ValueError(f"study {name!r}: sections {sorted(clash)} are common keys")
     STUDY_SECTIONS[name] = dict(sections or {})
+
+
+#: the package of the study plug-ins: ``study: NAME`` is the module ``STUDY_PACKAGE.NAME``, which registers
+#: itself on import. The config loader imports it when it first meets the name (the studies import this
+#: module, not the other way round), so loading a config never depends on what was imported before.
+STUDY_PACKAGE = "fopidlab.studies"
+_STUDY_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+
+
+def study_sections(name: str) -> dict[str, SectionParser] | None:
+    """The sections of ``study: <name>`` (importing its module on first use), None for an unknown study."""
+    if name not in STUDY_SECTIONS and _STUDY_NAME.match(name):
+        module = f"{STUDY_PACKAGE}.{name}"
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+    return STUDY_SECTIONS.get(name)
+
+
+def known_studies() -> list[str]:
+    """Every study name: the registered ones and the modules of :data:`STUDY_PACKAGE` (each imported)."""
+    package = importlib.import_module(STUDY_PACKAGE)
+    for info in pkgutil.iter_modules(package.__path__):
+        study_sections(info.name)
+    return list(STUDY_SECTIONS)
 
 
 @dataclass
@@ -554,9 +584,9 @@ def _config(doc: Any, label: str | None, default_name: str | None) -> Config:
         raise ConfigError("config: the file is empty; expected a mapping with at least a 'plant' section")
     d = _mapping(doc, "config")
     study = d.get("study", DEFAULT_STUDY)
-    if not isinstance(study, str) or study not in STUDY_SECTIONS:
-        raise ConfigError(f"study: must be one of {', '.join(STUDY_SECTIONS)}, got {_describe(study)}")
-    extra = STUDY_SECTIONS[study]
+    extra = study_sections(study) if isinstance(study, str) else None
+    if extra is None:
+        raise ConfigError(f"study: must be one of {', '.join(known_studies())}, got {_describe(study)}")
     allowed = [*COMMON_KEYS, *extra]
     for key in d:
         if key not in allowed:

@@ -2200,17 +2200,9 @@ def retune_on(
             ]
         )
         c0 = float(f(theta0[None, :])[0])
-    elif out_dir is None:
-        import tempfile
-
-        with tempfile.TemporaryDirectory() as tmp:
-            run_tuning(cfg, Path(tmp), jobs=1, figures=False)
-            df = pd.read_csv(Path(tmp) / "results.csv")
-        where = None
-    else:
-        where = Path(out_dir) / "retune"
-        run_tuning(cfg, where, jobs=1, figures=False)
-        df = pd.read_csv(where / "results.csv")
+    else:  # the tuning study's result; its files (and resumable parts) under DIR/retune/ when written
+        where = Path(out_dir) / "retune" if out_dir is not None else None
+        df = run_tuning(cfg, where, jobs=1, figures=False).results
     if not cost.needs_specs:
         c0 = float(np.asarray(cost(simulate(loop, theta0[None, :], sim)))[0])
     ok = df[df["status"] == "ok"]

@@ -29,9 +29,9 @@ def atomic_write(path: Path, text: str) -> None:
         raise
 
 
-def write_rows_csv(path: Path, rows: list[dict[str, Any]], digits: int = 10) -> None:
-    """Long-format rows (dicts, possibly with different keys) as one CSV, atomically: the columns are the
-    union of the rows' keys in first-seen order, floats written with ``digits`` significant digits."""
+def rows_csv(rows: list[dict[str, Any]], digits: int = 10) -> str:
+    """Long-format rows (dicts, possibly with different keys) as CSV text: the columns are the union of the
+    rows' keys in first-seen order, floats with ``digits`` significant digits."""
     columns: list[str] = []
     for r in rows:
         columns += [k for k in r if k not in columns]
@@ -40,4 +40,9 @@ def write_rows_csv(path: Path, rows: list[dict[str, Any]], digits: int = 10) -> 
     w.writeheader()
     for r in rows:
         w.writerow({k: (f"{v:.{digits}g}" if isinstance(v, float) else v) for k, v in r.items()})
-    atomic_write(Path(path), buf.getvalue())
+    return buf.getvalue()
+
+
+def write_rows_csv(path: Path, rows: list[dict[str, Any]], digits: int = 10) -> None:
+    """:func:`rows_csv` written to ``path`` atomically."""
+    atomic_write(Path(path), rows_csv(rows, digits))

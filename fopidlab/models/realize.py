@@ -338,8 +338,6 @@ def c_source(ctrl: Controller, name: str, ts: float | None = None) -> str:
 def realize(config: Any, out_dir: str | Path | None = None, ts: float | None = None) -> dict[str, Any]:
     """Realize ``config``'s controller; write ``realization.json`` and ``<name>_controller.c`` under
     ``out_dir`` (when given). ``ts`` defaults to ``simulation.dt`` for a continuous controller."""
-    import json
-
     ctrl = config.loop.controller
     data = realize_controller(ctrl)
     if not isinstance(ctrl, DiscreteFOPID):
@@ -348,10 +346,19 @@ def realize(config: Any, out_dir: str | Path | None = None, ts: float | None = N
     src = c_source(ctrl, config.name, ts)
     data = {"name": config.name, **data}
     if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        jpath, cpath = out / "realization.json", out / f"{_prefix(config.name)}_controller.c"
-        data["files"] = [str(jpath), str(cpath)]
-        jpath.write_text(json.dumps(data, indent=2) + "\n")
-        cpath.write_text(src)
+        write_realization(data, src, out_dir)
     return data
+
+
+def write_realization(data: dict[str, Any], src: str, out_dir: str | Path) -> list[str]:
+    """Write ``realization.json`` (``data``, with its ``files`` added) and the C file ``src`` under
+    ``out_dir``; return the two paths."""
+    import json
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    jpath, cpath = out / "realization.json", out / f"{_prefix(data['name'])}_controller.c"
+    data["files"] = [str(jpath), str(cpath)]
+    jpath.write_text(json.dumps(data, indent=2) + "\n")
+    cpath.write_text(src)
+    return data["files"]

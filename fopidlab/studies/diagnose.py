@@ -33,39 +33,130 @@ the tuning study's files under ``retune/``.
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
-from fopidlab.config import Config, register_study
+from fopidlab.config import Config
 from fopidlab.diagnosis import (
+    Diagnosis,
     DiagnosisSettings,
     compact_summary,
+    diagnose,
+    diagnosis_summary,
+    format_summary,
+    load_data,
     parse_diagnose_section,
     resolve_data_path,
-    run_diagnosis,
+    retune_controller,
     run_spec_match,
+    write_outputs,
 )
+from fopidlab.diagnosis import _jsonable as jsonable
 from fopidlab.errors import ConfigError
-from fopidlab.studies import register_runner
+from fopidlab.models.controllers import NoController
+from fopidlab.sim.engine import Loop
+from fopidlab.studies.base import Progress, Result, Study, plain_lines
 
-__all__ = ["diagnose_runner"]
-
-register_study("diagnose", {"diagnose": parse_diagnose_section})
+__all__ = ["DiagnoseResult", "DiagnoseStudy", "SpecMatchResult", "diagnose_record"]
 
 
-def diagnose_runner(config: Config, out_dir: Path, jobs: int, quick: bool) -> dict[str, Any]:
+class DiagnoseResult(Result):
+    """A diagnosis of a measured record: ``diagnosis`` (the fitted extension, the candidates, residual tests,
+    predictions), ``summary`` (diagnosis.json's content) and, written, diagnosis.json, report.md,
+    extended_model.yaml and the figures. ``compact`` prints the headline (``fopidlab run``) instead of the
+    report lines (``fopidlab diagnose``)."""
+
+    def __init__(self, diagnosis: Diagnosis, name: str, *, compact: bool = False) -> None:
+        super().__init__(jsonable(diagnosis_summary(diagnosis, name)))
+        self.diagnosis = diagnosis
+        self.name = name
+        self.compact = compact
+
+    @property
+    def tables(self) -> dict[str, Any]:
+        import pandas as pd
+
+        d = self.diagnosis
+        record = {"t": d.data.t, "y": d.data.y, "y_nominal": d.y_nominal, "y_extended": d.y_extended}
+        return {"record": pd.DataFrame(record), "candidates": pd.DataFrame(self.summary["candidates"])}
+
+    def write(self, out_dir: str | Path) -> list[str]:
+        self.out_dir = Path(out_dir)
+        self.summary = write_outputs(self.diagnosis, self.out_dir, self.name)
+        self.files = list(self.summary["files"])
+        return self.files
+
+    def summary_lines(self) -> list[str]:
+        if self.compact:
+            return plain_lines(compact_summary({**self.summary, "files": self.files}))
+        return format_summary({**self.summary, "files": self.files})
+
+
+class SpecMatchResult(Result):
+    """``diagnose.target``: which extension reproduces published step numbers (written while computed:
+    :func:`fopidlab.diagnosis.run_spec_match` renders its files itself)."""
+
+    def summary_lines(self) -> list[str]:
+        return plain_lines(compact_summary(self.summary))
+
+
+def diagnose_record(
+    nominal: Loop,
+    settings: DiagnosisSettings,
+    data: str | Path,
+    name: str,
+    *,
+    out_dir: str | Path | None = None,
+    quick: bool = False,
+    compact: bool = False,
+) -> DiagnoseResult:
+    """Diagnose ``nominal`` on the record ``data`` and re-tune its controller on the extended model (closed
+    loop); ``out_dir`` given, write the result there (the re-tuning's tuning study under ``retune/``).
+    ``quick`` coarsens the grids and the re-tuning budget."""
+    s = copy.deepcopy(settings)
+    if quick:
+        s.grid = min(s.grid, 17)
+        s.retune.agents = min(s.retune.agents, 6)
+        s.retune.iterations = min(s.retune.iterations, 5)
+    kind = "open" if isinstance(nominal.controller, NoController) else "closed"
+    diag = diagnose(nominal, load_data(data, kind, s), s)
+    diag.retune = retune_controller(diag, Path(out_dir) if out_dir is not None else None, name)
+    result = DiagnoseResult(diag, name, compact=compact)
+    if out_dir is not None:
+        result.write(out_dir)
+    return result
+
+
+class DiagnoseStudy(Study):
     """``study: diagnose``: diagnose the config's model against ``diagnose.data`` (``jobs`` is not used;
-    ``quick`` coarsens the grids and the re-tuning budget)."""
-    settings: DiagnosisSettings = config.sections.get("diagnose") or DiagnosisSettings()
-    if settings.target is not None and settings.data is None:
-        return compact_summary(
-            run_spec_match(config.loop, config.settings, settings, out_dir, config.name, quick=quick)
+    ``quick`` coarsens the grids and the re-tuning budget). Overrides :meth:`Study.run`: the re-tuning
+    study's files go under ``out_dir/retune/``."""
+
+    name = "diagnose"
+    sections = {"diagnose": parse_diagnose_section}
+
+    def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> Result:
+        return self.run(config, None, jobs, quick, progress)
+
+    def run(
+        self, config: Config, out_dir: str | Path | None = None, jobs: int = 1, quick: bool = False,
+        progress: Progress | None = None,
+    ) -> Result:  # fmt: skip
+        settings: DiagnosisSettings = config.sections.get("diagnose") or DiagnosisSettings()
+        if settings.target is not None and settings.data is None:
+            if out_dir is None:
+                raise ConfigError("diagnose.target: spec matching writes its files: give an output folder")
+            summary = run_spec_match(
+                config.loop, config.settings, settings, out_dir, config.name, quick=quick
+            )
+            result = SpecMatchResult(summary)
+            result.out_dir, result.files = Path(out_dir), list(summary["files"])
+            return result
+        if settings.data is None:
+            raise ConfigError(f"{config.source or 'config'}: diagnose.data: required for study 'diagnose'")
+        base = config.source.parent if config.source is not None else None
+        data = resolve_data_path(settings.data, base)
+        return diagnose_record(
+            config.loop, settings, data, config.name, out_dir=out_dir, quick=quick, compact=True
         )
-    if settings.data is None:
-        raise ConfigError(f"{config.source or 'config'}: diagnose.data: required for study 'diagnose'")
-    base = config.source.parent if config.source is not None else None
-    data = resolve_data_path(settings.data, base)
-    return compact_summary(run_diagnosis(config.loop, settings, data, out_dir, config.name, quick=quick))
-
-
-register_runner("diagnose", diagnose_runner)

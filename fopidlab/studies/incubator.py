@@ -39,17 +39,18 @@ import dataclasses
 import json
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from fopidlab.config import Config, register_study
+from fopidlab.config import Config
 from fopidlab.errors import ConfigError
-from fopidlab.io import write_rows_csv
+from fopidlab.io import rows_csv
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.specs import StepSpecs, step_info
-from fopidlab.studies import register_runner
+from fopidlab.studies.base import Outputs, Progress, Result, Study
 from fopidlab.studies.tuning import run_key, seed_of
 from fopidlab.tuning.costs import Cost, get_cost
 from fopidlab.tuning.optimizers import get_optimizer
@@ -177,9 +178,6 @@ def parse_incubator(value: Any, path: str = "incubator") -> IncubatorSpec:
             raise ConfigError(f"{path}.quick: allowed keys are realizations, agents, iterations")
         spec.quick = {**spec.quick, **{k: _int(v, f"{path}.quick.{k}") for k, v in q.items()}}
     return spec
-
-
-register_study("incubator", {"incubator": parse_incubator})
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -346,8 +344,32 @@ def _fig_compare(path: Path, loop: Loop, s: SimulationSettings, rows: dict[str, 
 # --------------------------------------------------------------------------------------------------------
 
 
-def run_incubator(config: Config, out_dir: Path, quick: bool = False) -> dict[str, Any]:
-    """Run the study (see the module docstring) and return its summary."""
+class IncubatorResult(Result):
+    """The incubator study: every run (``results``), convergence, Tables I-II, the sensitivity rows;
+    written as CSV files, the figures of S&B Figs. 6-8 and summary.json."""
+
+    def __init__(self, summary: dict[str, Any], outputs: Outputs, rows: dict[str, list[dict[str, Any]]]):
+        super().__init__(summary, outputs)
+        self.rows = rows
+
+    @property
+    def tables(self) -> dict[str, Any]:
+        import pandas as pd
+
+        return {name: pd.DataFrame(rows) for name, rows in self.rows.items()}
+
+    def write(self, out_dir: str | Path) -> list[str]:
+        files = super().write(out_dir)
+        path = Path(out_dir) / "summary.json"
+        self.summary["files"] = [*files, str(path)]
+        path.write_text(json.dumps(self.summary, indent=2, default=str) + "\n")
+        self.files = self.summary["files"]
+        return self.files
+
+
+def run_incubator(config: Config, out_dir: str | Path | None = None, quick: bool = False) -> IncubatorResult:
+    """Run the study (see the module docstring); write it under ``out_dir`` (``out_dir/quick`` for
+    ``quick``) when given."""
     spec: IncubatorSpec = config.sections.get("incubator", IncubatorSpec())
     ctrl = config.loop.controller
     if not getattr(ctrl, "sampled", False) or getattr(ctrl, "type_name", "") != "discrete_fopid":
@@ -355,8 +377,7 @@ def run_incubator(config: Config, out_dir: Path, quick: bool = False) -> dict[st
     budget = {k: getattr(spec, k) for k in ("realizations", "agents", "iterations")}
     if quick:
         budget = {**budget, **spec.quick}
-    out = Path(out_dir) / "quick" if quick else Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    outputs = Outputs()
     t0 = time.perf_counter()
     loop, s = config.loop, config.settings
     runs = _tune(loop, s, spec, budget, config.name)
@@ -373,8 +394,8 @@ def run_incubator(config: Config, out_dir: Path, quick: bool = False) -> dict[st
                             **dict(zip(PARAMS, map(float, r.best_x), strict=True)), **ev[i]})  # fmt: skip
             conv += [{"cost": cname, "realization": i, "iteration": t, "best_cost": float(v)}
                      for t, v in enumerate(r.history)]  # fmt: skip
-    write_rows_csv(out / "results.csv", results)
-    write_rows_csv(out / "convergence.csv", conv)
+    outputs.add_text("results.csv", rows_csv(results))
+    outputs.add_text("convergence.csv", rows_csv(conv))
 
     # Tables I and II
     best = {c: np.asarray(run["best"].best_x) for c, run in runs.items()}
@@ -397,8 +418,8 @@ def run_incubator(config: Config, out_dir: Path, quick: bool = False) -> dict[st
                     "best_cost": runs[c]["best"].best_cost})  # fmt: skip
     tI.append(table1_row("S&B Table II controller", ev_best[-1], PAPER["tableI"]["JRT"]))
     tII.append({"cost": "S&B Table II (J_RT)", **PAPER["tableII"]})
-    write_rows_csv(out / "tableI.csv", tI)
-    write_rows_csv(out / "tableII.csv", tII)
+    outputs.add_text("tableI.csv", rows_csv(tI))
+    outputs.add_text("tableII.csv", rows_csv(tII))
 
     # sensitivity.csv: Table I against each unstated choice (Table II controller, and re-tuned)
     sens: list[dict[str, Any]] = []
@@ -419,22 +440,17 @@ def run_incubator(config: Config, out_dir: Path, quick: bool = False) -> dict[st
                     sens.append({**row0, "controller": f"re-tuned {c}", **dict(zip(PARAMS, map(float, th),
                                  strict=True)), **e})  # fmt: skip
     if sens:
-        write_rows_csv(out / "sensitivity.csv", sens)
+        outputs.add_text("sensitivity.csv", rows_csv(sens))
 
     # figures
-    files = [out / n for n in ("results.csv", "convergence.csv", "tableI.csv", "tableII.csv")]
-    if sens:
-        files.append(out / "sensitivity.csv")
     for c, fname, fig in (
         ("JITSE", "fig6_jitse.png", "S&B Fig. 6: J_ITSE"),
         ("JRT", "fig7_jrt.png", "S&B Fig. 7: J_RT"),
     ):
         if c in runs:
-            _fig_runs(out / fname, loop, s, runs[c], fig)
-            files.append(out / fname)
-    _fig_compare(out / "fig8_compare.png", loop, s, {**{f"best {c}": th for c, th in best.items()},
-                                                     "S&B Table II": table2})  # fmt: skip
-    files.append(out / "fig8_compare.png")
+            outputs.add_figure(fname, partial(_fig_runs, loop=loop, s=s, run=runs[c], title=fig))
+    compared = {**{f"best {c}": th for c, th in best.items()}, "S&B Table II": table2}
+    outputs.add_figure("fig8_compare.png", partial(_fig_compare, loop=loop, s=s, rows=compared))
     summary = {
         "study": "incubator",
         "name": config.name,
@@ -456,16 +472,29 @@ def run_incubator(config: Config, out_dir: Path, quick: bool = False) -> dict[st
         "tableII": {r["cost"]: {k: r[k] for k in PARAMS} for r in tII},
         "paper": PAPER,
         "wall_s": time.perf_counter() - t0,
+        "files": [],
     }
-    files.append(out / "summary.json")
-    summary["files"] = [str(f) for f in files]
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
-    return summary
+    tables = {"results": results, "convergence": conv, "tableI": tI, "tableII": tII, "sensitivity": sens}
+    result = IncubatorResult(summary, outputs, tables)
+    if out_dir is not None:
+        result.write(Path(out_dir) / "quick" if quick else Path(out_dir))
+    return result
 
 
-def _runner(config: Config, out_dir: Path, jobs: int, quick: bool) -> dict[str, Any]:
-    """``study: incubator`` (single process: the whole study is a few seconds of simulation)."""
-    return run_incubator(config, out_dir, quick=quick)
+class IncubatorStudy(Study):
+    """``study: incubator`` (single process: the whole study is a few seconds of simulation). Writes under
+    ``out_dir/quick`` for ``quick``."""
 
+    name = "incubator"
+    sections = {"incubator": parse_incubator}
 
-register_runner("incubator", _runner)
+    def compute(
+        self, config: Config, *, jobs: int, quick: bool, progress: Progress | None
+    ) -> IncubatorResult:
+        return run_incubator(config, None, quick=quick)
+
+    def run(
+        self, config: Config, out_dir: str | Path | None = None, jobs: int = 1, quick: bool = False,
+        progress: Progress | None = None,
+    ) -> IncubatorResult:  # fmt: skip
+        return run_incubator(config, out_dir, quick=quick)

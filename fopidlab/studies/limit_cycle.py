@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import math
 from pathlib import Path
@@ -43,14 +44,21 @@ from fopidlab.analysis.describing import (
     loop_gain_for,
     simulated_limit_cycles,
 )
-from fopidlab.config import Config, config_from_dict, register_study, section_mapping
+from fopidlab.config import Config, config_from_dict, section_mapping
 from fopidlab.errors import ConfigError
 from fopidlab.models import controllers as _controllers
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
-from fopidlab.studies import register_runner
+from fopidlab.studies.base import Outputs, Progress, Result, Study
 
-__all__ = ["DEFAULTS", "parse_limit_cycle_section", "run_limit_cycle", "REFERENCE_FILE"]
+__all__ = [
+    "DEFAULTS",
+    "parse_limit_cycle_section",
+    "run_limit_cycle",
+    "REFERENCE_FILE",
+    "LimitCycleResult",
+    "LimitCycleStudy",
+]
 
 REFERENCE_FILE = Path(__file__).resolve().parent.parent / "reference" / "dakua_pati_tables.json"
 
@@ -214,9 +222,6 @@ def parse_limit_cycle_section(value: Any, path: str = _PATH) -> dict[str, Any]:
     return out
 
 
-register_study("limit_cycle", {"limit_cycle": parse_limit_cycle_section})
-
-
 # --------------------------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------------------------
@@ -233,12 +238,13 @@ def _primary(cycles: list[LimitCycle]) -> LimitCycle | None:
     return max(stable, key=lambda c: c.X) if stable else None
 
 
-def _write_csv(path: Path, columns: list[str], rows: list[dict[str, Any]]) -> None:
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: _fmt(r.get(k)) for k in columns})
+def _csv_text(columns: list[str], rows: list[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _fmt(r.get(k)) for k in columns})
+    return buf.getvalue()
 
 
 def _fmt(v: Any) -> Any:
@@ -308,9 +314,34 @@ def _analyse(label, plant, controller, H, k, sec, quick, exact=True) -> _Case:
     return _Case(label, plant.delay, H, a, g, None, L, xr)
 
 
+class LimitCycleResult(Result):
+    """Tables 2-4 (analytical, graphical, simulated cycles), every predicted cycle, the quench study and
+    the comparison with the paper; written as CSV files, comparison.md, figures and summary.json."""
+
+    def __init__(self, summary: dict[str, Any], outputs: Outputs, rows: dict[str, list[dict[str, Any]]]):
+        super().__init__(summary, outputs)
+        self.rows = rows
+
+    @property
+    def tables(self) -> dict[str, Any]:
+        import pandas as pd
+
+        return {name: pd.DataFrame(rows) for name, rows in self.rows.items()}
+
+    def write(self, out_dir: str | Path) -> list[str]:
+        out = Path(out_dir)
+        super().write(out)
+        self.summary["out_dir"] = str(out)
+        self.summary["files"] = sorted({*(p.name for p in out.iterdir()), "summary.json"})
+        self.summary = _json(self.summary)
+        (out / "summary.json").write_text(json.dumps(self.summary, indent=2), encoding="utf-8")
+        self.files = [str(out / name) for name in self.summary["files"]]
+        return self.files
+
+
 def run_limit_cycle(
-    config: Config | dict, out_dir: Path, jobs: int = 1, quick: bool = False
-) -> dict[str, Any]:
+    config: Config | dict, out_dir: str | Path | None = None, jobs: int = 1, quick: bool = False
+) -> LimitCycleResult:
     """Run the study (see the module docstring); ``config`` is a loaded :class:`~fopidlab.config.Config` or
     the parsed YAML mapping. ``jobs`` is accepted for the CLI's signature; every computation here is a
     fraction of a second (the simulations run as populations in one kernel call each), so it is unused.
@@ -322,8 +353,7 @@ def run_limit_cycle(
     nls = cfg.loop.nonlinearities
     if len(nls) != 1 or not isinstance(nls[0], Backlash):
         raise ConfigError("nonlinearity: the limit_cycle study needs exactly one backlash (Tables 2-4)")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    outputs = Outputs()
     base_plant = cfg.loop.plant
     base_ctrl = cfg.loop.controller
     H0, k0 = nls[0].H, nls[0].k
@@ -436,11 +466,11 @@ def run_limit_cycle(
         return rows
 
     t2 = rows_for(base)
-    _write_csv(out / "table02.csv", ["method", "amplitude", "frequency_rad_s"], t2)
+    outputs.add_text("table02.csv", _csv_text(["method", "amplitude", "frequency_rad_s"], t2))
     t3 = [r for c, Ld in zip(delay_cases, sec["delays"], strict=True) for r in rows_for(c, "delay_s", Ld)]
-    _write_csv(out / "table03.csv", ["delay_s", "method", "amplitude", "frequency_rad_s"], t3)
+    outputs.add_text("table03.csv", _csv_text(["delay_s", "method", "amplitude", "frequency_rad_s"], t3))
     t4 = [r for c, H in zip(H_cases, Hs, strict=True) for r in rows_for(c, "H", H)]
-    _write_csv(out / "table04.csv", ["H", "method", "amplitude", "frequency_rad_s"], t4)
+    outputs.add_text("table04.csv", _csv_text(["H", "method", "amplitude", "frequency_rad_s"], t4))
 
     # ---- every predicted cycle
     lc_rows = []
@@ -468,47 +498,56 @@ def run_limit_cycle(
                 lc_rows.append(
                     {**common, **x.as_dict(), "harmonic_ratio_3w": _harmonic_ratio(c.loop_gain, x.w)}
                 )
-    _write_csv(
-        out / "limit_cycles.csv",
-        [
-            "table",
-            "case",
-            "controller",
-            "delay_s",
-            "H",
-            "method",
-            "amplitude",
-            "frequency_rad_s",
-            "stable",
-            "criterion",
-            "residual",
-            "loeb_sine",
-            "re",
-            "im",
-            "harmonic_ratio_3w",
-        ],
-        lc_rows,
-    )
-    _write_csv(out / "quench.csv", list(quench_rows[0]) if quench_rows else ["controller"], quench_rows)
+    lc_columns = [
+        "table",
+        "case",
+        "controller",
+        "delay_s",
+        "H",
+        "method",
+        "amplitude",
+        "frequency_rad_s",
+        "stable",
+        "criterion",
+        "residual",
+        "loeb_sine",
+        "re",
+        "im",
+        "harmonic_ratio_3w",
+    ]
+    outputs.add_text("limit_cycles.csv", _csv_text(lc_columns, lc_rows))
+    quench_columns = list(quench_rows[0]) if quench_rows else ["controller"]
+    outputs.add_text("quench.csv", _csv_text(quench_columns, quench_rows))
 
     # ---- comparison with the paper
     comp = _comparison(ref, t2, t3, t4, sec, base, delay_cases, H_cases, H0)
-    _write_csv(
-        out / "comparison.csv",
-        ["table", "case", "method", "quantity", "ours", "paper", "rel_diff_pct", "above_2pct", "note"],
-        comp,
-    )
-    (out / "comparison.md").write_text(_comparison_md(comp, quench_rows, base), encoding="utf-8")
+    comp_columns = [
+        "table",
+        "case",
+        "method",
+        "quantity",
+        "ours",
+        "paper",
+        "rel_diff_pct",
+        "above_2pct",
+        "note",
+    ]
+    outputs.add_text("comparison.csv", _csv_text(comp_columns, comp))
+    outputs.add_text("comparison.md", _comparison_md(comp, quench_rows, base))
 
     # ---- figures
-    _plot_nyquist(out / "nyquist.png", base, delay_cases, H_cases, quench_cases, sec)
-    _plot_zero_input(out / "zero_input.png", base_out, delay_cases, delay_outs, Hs, H_out)
-    _plot_step(out / "step.png", base_plant, base_ctrl, H0, k0, sec, dt, quick)
-    _plot_quench(out / "quench.png", quench_outs)
+    outputs.add_figure(
+        "nyquist.png", lambda p: _plot_nyquist(p, base, delay_cases, H_cases, quench_cases, sec)
+    )
+    outputs.add_figure(
+        "zero_input.png", lambda p: _plot_zero_input(p, base_out, delay_cases, delay_outs, Hs, H_out)
+    )
+    outputs.add_figure("step.png", lambda p: _plot_step(p, base_plant, base_ctrl, H0, k0, sec, dt, quick))
+    outputs.add_figure("quench.png", lambda p: _plot_quench(p, quench_outs))
 
     summary = {
         "study": "limit_cycle",
-        "out_dir": str(out),
+        "out_dir": None,
         "table02": t2,
         "table03": t3,
         "table04": t4,
@@ -532,18 +571,26 @@ def run_limit_cycle(
             if r["above_2pct"]
         ],
         "settings": {"dt": dt, "t_final_sim": sec["t_final_sim"], "quick": quick, "jobs": jobs},
-        "files": sorted(p.name for p in out.iterdir()),
+        "files": [],
     }
-    summary["files"] = sorted({*summary["files"], "summary.json"})
-    (out / "summary.json").write_text(json.dumps(_json(summary), indent=2), encoding="utf-8")
-    return _json(summary)
+    tables = {"table02": t2, "table03": t3, "table04": t4, "limit_cycles": lc_rows, "quench": quench_rows,
+              "comparison": comp}  # fmt: skip
+    result = LimitCycleResult(_json(summary), outputs, tables)
+    if out_dir is not None:
+        result.write(out_dir)
+    return result
 
 
-def _runner(config: Config, out_dir: Path, jobs: int, quick: bool) -> dict[str, Any]:
-    return run_limit_cycle(config, out_dir, jobs, quick)
+class LimitCycleStudy(Study):
+    """``study: limit_cycle``: Tables 2-4 and the quench of Fig. 25 (see the module docstring)."""
 
+    name = "limit_cycle"
+    sections = {"limit_cycle": parse_limit_cycle_section}
 
-register_runner("limit_cycle", _runner)
+    def compute(
+        self, config: Config, *, jobs: int, quick: bool, progress: Progress | None
+    ) -> LimitCycleResult:
+        return run_limit_cycle(config, None, jobs, quick)
 
 
 # --------------------------------------------------------------------------------------------------------

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -29,16 +30,23 @@ import numpy as np
 
 from fopidlab.analysis.describing import simulated_limit_cycles
 from fopidlab.analysis.loopshape import ACCEPT, PARAMS, LoopSpec, design, evaluate, is_feasible, multistart
-from fopidlab.config import Config, config_from_dict, register_study, section_mapping
+from fopidlab.config import Config, config_from_dict, section_mapping
 from fopidlab.errors import ConfigError
-from fopidlab.io import write_rows_csv
+from fopidlab.io import rows_csv
 from fopidlab.models import controllers as _controllers
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.sim.specs import step_info
-from fopidlab.studies import register_runner
+from fopidlab.studies.base import Outputs, Progress, Result, Study
 
-__all__ = ["DEFAULTS", "parse_loop_shaping_section", "run_loop_shaping", "REFERENCE_FILE"]
+__all__ = [
+    "DEFAULTS",
+    "parse_loop_shaping_section",
+    "run_loop_shaping",
+    "REFERENCE_FILE",
+    "LoopShapingResult",
+    "LoopShapingStudy",
+]
 
 REFERENCE_FILE = Path(__file__).resolve().parent.parent / "reference" / "dakua_pati_loopshaping.json"
 
@@ -154,9 +162,6 @@ def parse_loop_shaping_section(value: Any, path: str = _PATH) -> dict[str, Any]:
     return out
 
 
-register_study("loop_shaping", {"loop_shaping": parse_loop_shaping_section})
-
-
 def _bounds(kind: str) -> list[tuple[float, float]]:
     """Sec. 5.2.1/5.2.2: gains in [0, 75], orders in [0, 1]."""
     return [(0.0, 75.0)] * 3 + ([(0.0, 1.0)] * 2 if kind == "fopid" else [])
@@ -231,9 +236,31 @@ def _row(sec, names, source, objective, x0, p, obj, ev, converged, sim) -> dict[
     return row
 
 
+class LoopShapingResult(Result):
+    """Tables 11-16 (paper rows re-evaluated, our designs), the design-X sweep, Table 17 and the robustness
+    rows; written as CSV files, figures/ and summary.json."""
+
+    def __init__(self, summary: dict[str, Any], outputs: Outputs, rows: dict[str, list[dict[str, Any]]]):
+        super().__init__(summary, outputs)
+        self.rows = rows
+
+    @property
+    def tables(self) -> dict[str, Any]:
+        import pandas as pd
+
+        return {name: pd.DataFrame(rows) for name, rows in self.rows.items()}
+
+    def write(self, out_dir: str | Path) -> list[str]:
+        files = super().write(out_dir)
+        path = Path(out_dir) / "summary.json"
+        path.write_text(json.dumps(self.summary, indent=2))
+        self.files = [*files, str(path)]
+        return self.files
+
+
 def run_loop_shaping(
-    config: Config | dict, out_dir: Path, jobs: int = 1, quick: bool = False
-) -> dict[str, Any]:
+    config: Config | dict, out_dir: str | Path | None = None, jobs: int = 1, quick: bool = False
+) -> LoopShapingResult:
     """Run the study (module docstring). ``quick`` skips the multi-start and the X sweep."""
     cfg = config if isinstance(config, Config) else config_from_dict(config)
     if cfg.study != "loop_shaping":
@@ -242,8 +269,8 @@ def run_loop_shaping(
     nls = cfg.loop.nonlinearities
     if len(nls) != 1 or not isinstance(nls[0], Backlash):
         raise ConfigError("nonlinearity: loop_shaping needs exactly one backlash")
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    outputs = Outputs()
+    tables: dict[str, list[dict[str, Any]]] = {}
     ref = json.loads(REFERENCE_FILE.read_text())["tables"]
     kind = sec["kind"]
     names = PARAMS[kind]
@@ -318,22 +345,24 @@ def run_loop_shaping(
                             simulation_check(cfg, sec, best["params"]),
                         )
                     )
-        write_rows_csv(out_dir / f"{tab['name']}.csv", rows, digits=6)
+        tables[tab["name"]] = rows
+        outputs.add_text(f"{tab['name']}.csv", rows_csv(rows, digits=6))
         shown = [r for r in rows if r["source"] == "paper_reported"][:2] + [
             r for r in rows if r["source"] != "paper_reported" and r["converged"]
         ][:3]
-        _plot_responses(
-            out_dir / "figures" / f"{tab['name']}.png",
-            f"{tab['name']} (phase margin {tab['phase_margin']:g} deg)",
-            [
+        draw = partial(
+            _plot_responses,
+            title=f"{tab['name']} (phase margin {tab['phase_margin']:g} deg)",
+            loops=[
                 (
                     f"{r['source']} {r['objective_form']}: " + ", ".join(f"{n}={r[n]:.4g}" for n in names),
                     Loop(cfg.loop.plant, _controller(sec, [r[n] for n in names]), list(nls)),
                 )
                 for r in shown
             ],
-            sec,
+            sec=sec,
         )
+        outputs.add_figure(f"figures/{tab['name']}.png", draw)
         summary["tables"][tab["name"]] = {
             "phase_margin": tab["phase_margin"],
             "paper_rows_feasible": sum(1 for r in rows if r["source"] == "paper_reported" and r["converged"]),
@@ -363,13 +392,17 @@ def run_loop_shaping(
                     row.update({n: r["params"][i] for i, n in enumerate(names)})
                     row.update(objective=r["objective"], converged=r["converged"])
                     rows.append(row)
-        write_rows_csv(out_dir / "design_X.csv", rows, digits=6)
+        tables["design_X"] = rows
+        outputs.add_text("design_X.csv", rows_csv(rows, digits=6))
     if sec["table17"]:
-        summary["table17"] = _table17(cfg, sec, out_dir)
+        summary["table17"] = tables["table17"] = _table17(cfg, sec, outputs)
     if sec["robustness"]:
-        summary["robustness_rows"] = len(_robustness(cfg, sec, out_dir))
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    return summary
+        tables["robustness"] = _robustness(cfg, sec, outputs)
+        summary["robustness_rows"] = len(tables["robustness"])
+    result = LoopShapingResult(summary, outputs, tables)
+    if out_dir is not None:
+        result.write(out_dir)
+    return result
 
 
 _T17_KEYS = (
@@ -381,7 +414,7 @@ _T17_KEYS = (
 )
 
 
-def _table17(cfg: Config, sec: dict[str, Any], out_dir: Path) -> list[dict[str, Any]]:
+def _table17(cfg: Config, sec: dict[str, Any], outputs: Outputs) -> list[dict[str, Any]]:
     """Table 17: unit-step specifications of each listed controller beside the paper's column of that name
     (the i-th controller is compared with the i-th column of the reference's Table 17)."""
     ref = json.loads(REFERENCE_FILE.read_text())["tables"]["table17"]
@@ -403,7 +436,7 @@ def _table17(cfg: Config, sec: dict[str, Any], out_dir: Path) -> list[dict[str, 
             if col is not None:
                 row[f"paper_{key}"] = ref[key][col]
         rows.append(row)
-    write_rows_csv(out_dir / "table17.csv", rows, digits=6)
+    outputs.add_text("table17.csv", rows_csv(rows, digits=6))
     return rows
 
 
@@ -413,7 +446,7 @@ def _make(entry: dict[str, Any]) -> _controllers.Controller:
     )
 
 
-def _robustness(cfg: Config, sec: dict[str, Any], out_dir: Path) -> list[dict[str, Any]]:
+def _robustness(cfg: Config, sec: dict[str, Any], outputs: Outputs) -> list[dict[str, Any]]:
     """Sec. 6 (Figs. 26-29): each controller x delay L x backlash H. Zero-input residual oscillation from
     y(0) = 1, the describing-function cycles (exact s^alpha, :func:`find_limit_cycles`), IAE and settling
     time of the unit step, and the margins and M_s of the linear loop C(jw) G(jw) (backlash removed, N = 1,
@@ -468,18 +501,21 @@ def _robustness(cfg: Config, sec: dict[str, Any], out_dir: Path) -> list[dict[st
                         **{f"linear_{k2}": v2 for k2, v2 in margins.items()},
                     }
                 )
-    write_rows_csv(out_dir / "robustness.csv", rows, digits=6)
+    outputs.add_text("robustness.csv", rows_csv(rows, digits=6))
     L0, H0 = sec["robustness_delays"][0], sec["robustness_H"][len(sec["robustness_H"]) // 2]
     cases = [(f"L = {L:g} s", L, H0) for L in sec["robustness_delays"][1:]]
     cases += [(f"H = {H:g}", L0, H) for H in sec["robustness_H"] if H != H0]
     for label, L, H in cases:  # Figs. 26-27 (delays) and 28-29 (backlash widths)
         plant = dataclasses.replace(cfg.loop.plant, delay=L)
-        _plot_responses(
-            out_dir / "figures" / f"robustness_L{L:g}_H{H:g}.png",
-            f"robustness, {label}",
-            [(entry["name"], Loop(plant, _make(entry), [Backlash(H, k)])) for entry in sec["robustness"]],
-            {**sec, "zero_input_t_final": sec["robustness_t_final"]},
+        draw = partial(
+            _plot_responses,
+            title=f"robustness, {label}",
+            loops=[
+                (entry["name"], Loop(plant, _make(entry), [Backlash(H, k)])) for entry in sec["robustness"]
+            ],
+            sec={**sec, "zero_input_t_final": sec["robustness_t_final"]},
         )
+        outputs.add_figure(f"figures/robustness_L{L:g}_H{H:g}.png", draw)
     return rows
 
 
@@ -518,8 +554,13 @@ def _plot_responses(path: Path, title: str, loops: list[tuple[str, Loop]], sec: 
     plt.close(fig)
 
 
-def _runner(config: Config, out_dir: Path, jobs: int, quick: bool) -> dict[str, Any]:
-    return run_loop_shaping(config, out_dir, jobs, quick)
+class LoopShapingStudy(Study):
+    """``study: loop_shaping``: Tables 11-17 and the robustness figures (see the module docstring)."""
 
+    name = "loop_shaping"
+    sections = {"loop_shaping": parse_loop_shaping_section}
 
-register_runner("loop_shaping", _runner)
+    def compute(
+        self, config: Config, *, jobs: int, quick: bool, progress: Progress | None
+    ) -> LoopShapingResult:
+        return run_loop_shaping(config, None, jobs, quick)

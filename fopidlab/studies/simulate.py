@@ -11,23 +11,29 @@ stride).
 
 from __future__ import annotations
 
+import io
 import json
 import math
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
-from fopidlab.sim.engine import Loop, simulate
+from fopidlab.sim.engine import Loop, Outcome, simulate
 from fopidlab.sim.response import response_summary, response_table
-from fopidlab.studies import register_runner
+from fopidlab.studies.base import Outputs, Progress, Result, Study, fmt
 
-__all__ = ["MAX_CSV_ROWS", "describe_loop", "simulate_study"]
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = ["MAX_CSV_ROWS", "SimulateResult", "SimulateStudy", "describe_loop", "simulate_config"]
 
 MAX_CSV_ROWS = 100_001
 CSV_COLUMNS = ("t", "r", "e", "u", "v", "y")
+
 
 def describe_loop(loop: Loop) -> dict[str, Any]:
     """Plain-data description of a loop (types and parameters), for summaries."""
@@ -90,9 +96,94 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-def simulate_study(config: Config, out_dir: Path, *, csv_every: int | None = None) -> dict[str, Any]:
-    """Simulate ``config``'s loop once (full record), write response.csv / response.png / summary.json under
-    ``out_dir`` and return the summary dict."""
+def _loop_line(loop: dict[str, Any]) -> str:
+    def params(d: dict[str, Any], keys: tuple[str, ...]) -> str:
+        return ", ".join(f"{k}={fmt(d[k])}" for k in keys if k in d)
+
+    plant = loop["plant"]["type"]
+    nls = " + ".join(
+        f"{nl['type']}({', '.join(f'{k}={fmt(v)}' for k, v in nl.items() if k != 'type')})"
+        for nl in loop["nonlinearity"]
+    )
+    c = loop["controller"]
+    ctrl = c["type"]
+    if ctrl != "none":
+        ctrl += (
+            f"({params(c, ('kp', 'ki', 'kd', 'lam', 'mu', 'N_F'))}; derivative on {c.get('derivative_on')})"
+        )
+    return " -> ".join(p for p in (ctrl, nls, plant) if p)
+
+
+class SimulateResult(Result):
+    """One simulation of a config's loop: ``record`` (t, r, e, u, v, y at every step), ``outcome`` (the
+    simulator's), ``summary`` (final value, peak, integral costs, step / oscillation measures) and the
+    files ``response.csv`` (every ``summary["csv_stride"]``-th sample), ``response.png``, ``summary.json``."""
+
+    def __init__(
+        self, summary: dict[str, Any], record: dict[str, np.ndarray], outcome: Outcome, outputs: Outputs
+    ) -> None:
+        super().__init__(summary, outputs)
+        self.record = record
+        self.outcome = outcome
+
+    @property
+    def tables(self) -> dict[str, pd.DataFrame]:
+        import pandas as pd
+
+        return {"response": pd.DataFrame({c: self.record[c] for c in CSV_COLUMNS})}
+
+    def write(self, out_dir: str | Path) -> list[str]:
+        files = super().write(out_dir)
+        json_path = Path(out_dir) / "summary.json"
+        self.summary["files"] = [*files, str(json_path)]
+        json_path.write_text(json.dumps(self.summary, indent=2, default=_json_default) + "\n")
+        self.files = self.summary["files"]
+        return self.files
+
+    def summary_lines(self) -> list[str]:
+        s = self.summary
+        st = s["settings"]
+        lines = [f"{s['name']}: {_loop_line(s['loop'])}"]
+        ref = f"unit step x {fmt(st['amplitude'])}" if st["reference"] == "step" else "zero reference"
+        lines.append(
+            f"  {ref}, initial output {fmt(st['initial_output'])}, "
+            f"t_final {fmt(st['t_final'])} s, dt {fmt(st['dt'])} s"
+        )
+        if s["status"] != "ok":
+            lines.append("  DIVERGED: the output left the divergence limit (unstable loop)")
+        lines.append(
+            f"  final value {fmt(s['y_final'])}, peak {fmt(s['y_peak'])} at t = {fmt(s['t_peak'])} s"
+        )
+        lines.append(
+            f"  ISE {fmt(s['ise'])}, IAE {fmt(s['iae'])}, ITSE {fmt(s['itse'])}, ITAE {fmt(s['itae'])}"
+        )
+        if "step" in s:
+            p = s["step"]
+            lines.append(
+                f"  rise time {fmt(p['rise_time'])} s, settling time {fmt(p['settling_time'])} s (2 %), "
+                f"overshoot {fmt(p['overshoot_pct'])} %, steady-state error {fmt(p['steady_state_error'])}"
+            )
+        if "oscillation" in s:
+            o = s["oscillation"]
+            if o["frequency"] is not None:
+                w0, w1 = o["window"]
+                lines.append(
+                    f"  steady oscillation of e over [{fmt(w0)}, {fmt(w1)}] s ({o['n_periods']} periods): "
+                    f"amplitude (fundamental) {fmt(o['amplitude'])}, half peak-to-peak {fmt(o['half_p2p'])}, "
+                    f"frequency {fmt(o['frequency'])} rad/s (period {fmt(o['period'])} s)"
+                )
+            lines.append("  settled" if o["settled"] else f"  {o['message']}")
+        if self.files:
+            lines.append(
+                f"  wrote {', '.join(self.files)}"
+                + (f" (csv: every {s['csv_stride']} samples)" if s.get("csv_stride", 1) > 1 else "")
+            )
+        return lines
+
+
+def simulate_config(config: Config, *, csv_every: int | None = None) -> SimulateResult:
+    """Simulate ``config``'s loop once (full record); ``csv_every`` is the stride of response.csv (default:
+    at most :data:`MAX_CSV_ROWS` rows)."""
     if csv_every is not None and (
         isinstance(csv_every, bool) or not isinstance(csv_every, int) or csv_every < 1
     ):
@@ -102,16 +193,15 @@ def simulate_study(config: Config, out_dir: Path, *, csv_every: int | None = Non
     n = table["t"].size
     stride = csv_every or max(1, math.ceil((n - 1) / (MAX_CSV_ROWS - 1)))
     sub = {k: v[::stride] for k, v in table.items()}
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    csv_path = out_dir / "response.csv"
-    png_path = out_dir / "response.png"
-    json_path = out_dir / "summary.json"
+    buf = io.StringIO()
     np.savetxt(
-        csv_path, np.column_stack([sub[c] for c in CSV_COLUMNS]), delimiter=",", fmt="%.10g",
+        buf, np.column_stack([sub[c] for c in CSV_COLUMNS]), delimiter=",", fmt="%.10g",
         header=",".join(CSV_COLUMNS), comments="",
     )  # fmt: skip
-    _plot(sub, png_path, f"{config.name}: {describe_loop(config.loop)['controller']['type']} controller")
+    outputs = Outputs()
+    outputs.add_text("response.csv", buf.getvalue())
+    title = f"{config.name}: {describe_loop(config.loop)['controller']['type']} controller"
+    outputs.add_figure("response.png", partial(_plot, sub, title=title))
     s = config.settings
     summary: dict[str, Any] = {
         "study": "simulate",
@@ -128,15 +218,14 @@ def simulate_study(config: Config, out_dir: Path, *, csv_every: int | None = Non
         **response_summary(outcome, s),
         "csv_stride": stride,
         "csv_rows": int(sub["t"].size),
-        "files": [str(csv_path), str(png_path), str(json_path)],
     }
-    json_path.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
-    return summary
+    return SimulateResult(summary, table, outcome, outputs)
 
 
-def _simulate_runner(config: Config, out_dir: Path, jobs: int, quick: bool) -> dict[str, Any]:
+class SimulateStudy(Study):
     """``study: simulate``: one simulation (``jobs`` and ``quick`` do not apply)."""
-    return simulate_study(config, out_dir)
 
+    name = "simulate"
 
-register_runner("simulate", _simulate_runner)
+    def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> SimulateResult:
+        return simulate_config(config)

@@ -62,6 +62,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
+from functools import partial
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -69,12 +70,12 @@ from typing import Any
 import numpy as np
 
 from fopidlab import __version__
-from fopidlab.config import Config, load_config, register_study
+from fopidlab.config import Config, load_config
 from fopidlab.config import _locate as _locate_error
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
-from fopidlab.studies import register_runner
+from fopidlab.studies.base import Outputs, Progress, Result, Study
 from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
 from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
 from fopidlab.tuning.optimizers import get_optimizer
@@ -90,6 +91,8 @@ __all__ = [
     "expand_groups",
     "run_group",
     "run_tuning",
+    "TuningResult",
+    "TuningStudy",
     "RESULT_COLUMNS",
 ]
 
@@ -299,9 +302,6 @@ def parse_tuning(value: Any, path: str = "tuning") -> TuningSpec:
         iterations=iterations, statistics_tables=stats_tables, best_table=best_table, quick=quick,
         compare=list(compare),
     )  # fmt: skip
-
-
-register_study("tuning", {"tuning": parse_tuning})
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -626,8 +626,8 @@ def best_table(loop: Loop, settings: SimulationSettings, best: list[dict[str, An
     return pd.DataFrame(records, columns=cols)
 
 
-def _write_csv(df, path: Path) -> None:
-    atomic_write(path, df.to_csv(index=False, lineterminator="\n"))
+def _csv_text(df) -> str:
+    return df.to_csv(index=False, lineterminator="\n")
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -635,73 +635,84 @@ def _write_csv(df, path: Path) -> None:
 # --------------------------------------------------------------------------------------------------------
 
 
-def _figures(
-    out_dir: Path, loop: Loop, settings: SimulationSettings, df, conv, best: list[dict[str, Any]],
-    spec: TuningSpec, compare: list[tuple[str, Loop]],
-) -> list[str]:  # fmt: skip
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig_dir = out_dir / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    costs = [c for c, _ in spec.costs]
+    return plt
+
+
+def _draw_convergence(path: Path, df, conv, bid: str, cost: str, optimizers: list[str]) -> None:
+    """Median best-so-far over the repeats, band min..max, per optimiser (one figure per cost and box)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    for o in optimizers:
+        ids = df.loc[(df["bounds"] == bid) & (df["cost"] == cost) & (df["optimizer"] == o), "run_id"]
+        curves = [conv[i] for i in ids if i in conv]
+        if not curves:
+            continue
+        H = np.array(curves)
+        it = np.arange(H.shape[1])
+        (line,) = ax.plot(it, np.median(H, axis=0), lw=1.4, label=o)
+        ax.fill_between(it, H.min(axis=0), H.max(axis=0), color=line.get_color(), alpha=0.15, lw=0)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(f"best {cost} so far")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="best")
+    ax.set_title(f"{cost}, box {bid}: median over repeats, band min..max")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _draw_best(
+    path: Path, loop: Loop, settings: SimulationSettings, best: list[dict[str, Any]],
+    compare: list[tuple[str, Loop]], ref: str, y0: float,
+) -> None:  # fmt: skip
+    """Responses of the best controllers (Figs. 15-18) and of the configs to compare with (Fig. 19)."""
+    plt = _pyplot()
+    names = loop.controller.param_names
+    th = np.array([[b[n] for n in names] for b in best], dtype=float)
+    labels = [f"{b['row']}: " + ", ".join(f"{n}={b[n]:.4g}" for n in names) for b in best]
+    s = copy.copy(settings)
+    s.reference, s.initial_output = ref, y0
+    o = simulate(loop, th, s, full=True)
+    extra = [(label, simulate(cl, None, s, full=True)) for label, cl in compare]
+    fig, ax = plt.subplots(figsize=(8, 5), constrained_layout=True)
+    for i, label in enumerate(labels):
+        ax.plot(o.t_rec, o.y_rec[i], lw=1.1, label=label)
+    for label, oc in extra:
+        ax.plot(oc.t_rec, oc.y_rec[0], "k--", lw=1.1, label=label)
+    if ref == "step":
+        ax.axhline(1.0, color="gray", lw=0.8, ls=":")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("y")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=7)
+    what = "zero input, y(0) = 1" if ref == "zero" else "unit step"
+    ax.set_title(f"best controllers per cost ({what})")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _add_figures(
+    outputs: Outputs, loop: Loop, settings: SimulationSettings, df, conv, best: list[dict[str, Any]],
+    spec: TuningSpec, compare: list[tuple[str, Loop]],
+) -> None:  # fmt: skip
+    """The study's figures, drawn when the result is written: convergence per cost and box, responses."""
     optimizers = [o for o, _ in spec.optimizers]
-    # convergence: median best-so-far over the repeats, band min..max, per optimiser (one figure per cost/box)
     for bid in spec.bounds:
-        for c in costs:
-            fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
-            for o in optimizers:
-                ids = df.loc[(df["bounds"] == bid) & (df["cost"] == c) & (df["optimizer"] == o), "run_id"]
-                curves = [conv[i] for i in ids if i in conv]
-                if not curves:
-                    continue
-                H = np.array(curves)
-                it = np.arange(H.shape[1])
-                (line,) = ax.plot(it, np.median(H, axis=0), lw=1.4, label=o)
-                ax.fill_between(it, H.min(axis=0), H.max(axis=0), color=line.get_color(), alpha=0.15, lw=0)
-            ax.set_xlabel("iteration")
-            ax.set_ylabel(f"best {c} so far")
-            ax.set_yscale("log")
-            ax.grid(True, which="both", alpha=0.3)
-            ax.legend(loc="best")
-            ax.set_title(f"{c}, box {bid}: median over repeats, band min..max")
-            p = fig_dir / f"convergence_{bid}_{c}.png"
-            fig.savefig(p, dpi=110)
-            plt.close(fig)
-            written.append(str(p))
-    # responses of the best controllers (Figs. 15-18) and the comparison with other configs (Fig. 19)
+        for c, _ in spec.costs:
+            draw = partial(_draw_convergence, df=df, conv=conv, bid=bid, cost=c, optimizers=optimizers)
+            outputs.add_figure(f"figures/convergence_{bid}_{c}.png", draw)
     if best:
-        names = loop.controller.param_names
-        th = np.array([[b[n] for n in names] for b in best], dtype=float)
-        labels = [f"{b['row']}: " + ", ".join(f"{n}={b[n]:.4g}" for n in names) for b in best]
         for kind, ref, y0 in (("zero_input", "zero", 1.0), ("step", "step", 0.0)):
-            s = copy.copy(settings)
-            s.reference, s.initial_output = ref, y0
-            o = simulate(loop, th, s, full=True)
-            extra = []
-            for label, cl in compare:
-                extra.append((label, simulate(cl, None, s, full=True)))
-            fig, ax = plt.subplots(figsize=(8, 5), constrained_layout=True)
-            for i, label in enumerate(labels):
-                ax.plot(o.t_rec, o.y_rec[i], lw=1.1, label=label)
-            for label, oc in extra:
-                ax.plot(oc.t_rec, oc.y_rec[0], "k--", lw=1.1, label=label)
-            if ref == "step":
-                ax.axhline(1.0, color="gray", lw=0.8, ls=":")
-            ax.set_xlabel("t [s]")
-            ax.set_ylabel("y")
-            ax.grid(True, alpha=0.3)
-            ax.legend(loc="best", fontsize=7)
-            what = "zero input, y(0) = 1" if ref == "zero" else "unit step"
-            ax.set_title(f"best controllers per cost ({what})")
-            p = fig_dir / f"{kind}_best.png"
-            fig.savefig(p, dpi=110)
-            plt.close(fig)
-            written.append(str(p))
-    return written
+            draw = partial(
+                _draw_best, loop=loop, settings=settings, best=best, compare=compare, ref=ref, y0=y0
+            )
+            outputs.add_figure(f"figures/{kind}_best.png", draw)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -753,9 +764,6 @@ def _json(obj: Any) -> str:
 # the runner
 # --------------------------------------------------------------------------------------------------------
 
-Progress = Callable[[int, int, str], None]
-"""``progress(done, total, group_id)``: called after each finished group (the CLI draws a bar with it)."""
-
 
 def _compare_loops(config: Config, spec: TuningSpec) -> list[tuple[str, Loop]]:
     base = config.source.parent if config.source is not None else Path(".")
@@ -766,34 +774,81 @@ def _compare_loops(config: Config, spec: TuningSpec) -> list[tuple[str, Loop]]:
     return out
 
 
+class TuningResult(Result):
+    """A tuning study: ``results`` (one row per run), ``convergence`` (run id -> best cost per iteration),
+    the paper-style tables, the best runs, the manifest; written as results.csv, convergence.csv, the
+    tables, figures/ and manifest.json (the manifest last: its ``finished`` marks a complete folder)."""
+
+    def __init__(
+        self, summary: dict[str, Any], outputs: Outputs, results, convergence: dict[str, list[float]],
+        paper_tables: dict[str, Any], best: list[dict[str, Any]], manifest: dict[str, Any], compute_s: float,
+    ) -> None:  # fmt: skip
+        super().__init__(summary, outputs)
+        self.results = results
+        self.convergence = convergence
+        self.paper_tables = paper_tables
+        self.best = best
+        self.manifest = manifest
+        self._compute_s = compute_s
+
+    @property
+    def tables(self) -> dict[str, Any]:
+        import pandas as pd
+
+        conv = pd.DataFrame(
+            [
+                (rid, it, v)
+                for rid in self.results["run_id"]
+                for it, v in enumerate(self.convergence.get(rid, []))
+            ],
+            columns=["run_id", "iteration", "best_cost"],
+        )
+        return {"results": self.results, "convergence": conv, **self.paper_tables}
+
+    def write(self, out_dir: str | Path) -> list[str]:
+        t0 = time.perf_counter()
+        files = super().write(out_dir)
+        manifest_path = Path(out_dir) / "manifest.json"
+        wall = self._compute_s + time.perf_counter() - t0
+        self.manifest["finished"] = _now()
+        self.manifest["wall_s"] = wall
+        atomic_write(manifest_path, _json(self.manifest))
+        self.files = [*files, str(manifest_path)]
+        self.summary.update(out=str(out_dir), wall_s=round(wall, 2), files=self.files)
+        return self.files
+
+
 def run_tuning(
     config: Config,
-    out_dir: Path,
+    out_dir: str | Path | None = None,
     jobs: int = 2,
     quick: bool = False,
     *,
     progress: Progress | None = None,
     figures: bool = True,
-) -> dict[str, Any]:
-    """Run (or resume) the tuning study of ``config`` under ``out_dir`` and write its files; return a summary.
+) -> TuningResult:
+    """Run the tuning study of ``config``; return its result. Silent: nothing is printed; ``progress``
+    (optional) is told about every finished group.
 
-    Silent: nothing is printed; ``progress`` (optional) is told about every finished group.
+    With ``out_dir`` (``out_dir/quick`` for ``quick``) the study resumes from and keeps its groups in
+    ``parts/`` there, and the result is written there; without, everything stays in memory.
     """
     from joblib import Parallel, delayed
 
     spec, settings = _effective(config, quick)
-    out_dir = Path(out_dir) / "quick" if quick else Path(out_dir)
+    if out_dir is not None:
+        out_dir = Path(out_dir) / "quick" if quick else Path(out_dir)
     compare = _compare_loops(config, spec)
     groups = expand_groups(config, quick)
-    parts_dir = out_dir / "parts"
-    parts_dir.mkdir(parents=True, exist_ok=True)
-    # temporary files left by a run killed while writing (one run per folder at a time)
-    for stale in parts_dir.glob(".*.tmp"):
-        stale.unlink(missing_ok=True)
+    parts_dir = out_dir / "parts" if out_dir is not None else None
+    if parts_dir is not None:
+        parts_dir.mkdir(parents=True, exist_ok=True)
+        # temporary files left by a run killed while writing (one run per folder at a time)
+        for stale in parts_dir.glob(".*.tmp"):
+            stale.unlink(missing_ok=True)
     started = _now()
     t_start = time.perf_counter()
 
-    manifest_path = out_dir / "manifest.json"
     manifest: dict[str, Any] = {
         "study": "tuning",
         "name": config.name,
@@ -821,12 +876,16 @@ def run_tuning(
         "finished": None,
         "seeds": {rid: s for g in groups for rid, s in zip(g.run_ids, g.seeds, strict=True)},
     }
-    atomic_write(manifest_path, _json(manifest))
+    if out_dir is not None:
+        atomic_write(out_dir / "manifest.json", _json(manifest))
+
+    def part_path(g: Group) -> Path | None:
+        return _part_path(parts_dir, g.gid) if parts_dir is not None else None
 
     parts: dict[str, dict[str, Any]] = {}
     todo: list[Group] = []
     for g in groups:
-        part = _load_part(_part_path(parts_dir, g.gid), g.spec_hash)
+        part = _load_part(part_path(g), g.spec_hash) if parts_dir is not None else None
         if part is not None:
             parts[g.gid] = part
         else:
@@ -839,10 +898,10 @@ def run_tuning(
     computed_sims = 0
     if todo:
         n_jobs = max(1, min(int(jobs), len(todo)))
-        tasks = (delayed(run_group)(g, str(_part_path(parts_dir, g.gid))) for g in todo)
         if n_jobs == 1:
-            stream: Iterable[dict[str, Any]] = (run_group(g, _part_path(parts_dir, g.gid)) for g in todo)
+            stream: Iterable[dict[str, Any]] = (run_group(g, part_path(g)) for g in todo)
         else:
+            tasks = (delayed(run_group)(g, None if parts_dir is None else str(part_path(g))) for g in todo)
             stream = Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")(tasks)
         for part in stream:
             parts[part["group_id"]] = part
@@ -855,9 +914,8 @@ def run_tuning(
     # -- results, convergence, tables: always rebuilt from the parts, in grid order
     rows = [row for g in groups for row in parts[g.gid]["rows"]]
     df = _results_frame(rows)
-    files = []
-    _write_csv(df, out_dir / "results.csv")
-    files.append(str(out_dir / "results.csv"))
+    outputs = Outputs()
+    outputs.add_text("results.csv", _csv_text(df))
     conv: dict[str, list[float]] = {}
     for g in groups:
         conv.update(parts[g.gid]["convergence"])
@@ -865,59 +923,59 @@ def run_tuning(
     for rid in df["run_id"]:
         for it, v in enumerate(conv.get(rid, [])):
             lines.append(f'"{rid}",{it},{v!r}')
-    atomic_write(out_dir / "convergence.csv", "\n".join(lines) + "\n")
-    files.append(str(out_dir / "convergence.csv"))
+    outputs.add_text("convergence.csv", "\n".join(lines) + "\n")
 
     costs = [c for c, _ in spec.costs]
     optimizers = [o for o, _ in spec.optimizers]
-    bounds_ids = list(spec.bounds)
     tables: dict[str, Any] = {}
     for bid, stem in spec.statistics_tables.items():
-        t = statistics_table(df, bid, costs, optimizers)
-        tables[stem] = t
-        _write_csv(t, out_dir / f"{stem}.csv")
-        files.append(str(out_dir / f"{stem}.csv"))
-    best = best_runs(df, bounds_ids, costs)
+        tables[stem] = statistics_table(df, bid, costs, optimizers)
+        outputs.add_text(f"{stem}.csv", _csv_text(tables[stem]))
+    best = best_runs(df, list(spec.bounds), costs)
     if spec.best_table is not None:
-        t = best_table(config.loop, settings, best)
-        tables[spec.best_table] = t
-        _write_csv(t, out_dir / f"{spec.best_table}.csv")
-        files.append(str(out_dir / f"{spec.best_table}.csv"))
+        tables[spec.best_table] = best_table(config.loop, settings, best)
+        outputs.add_text(f"{spec.best_table}.csv", _csv_text(tables[spec.best_table]))
     if figures:
-        files.extend(_figures(out_dir, config.loop, settings, df, conv, best, spec, compare))
+        _add_figures(outputs, config.loop, settings, df, conv, best, spec, compare)
 
-    wall = time.perf_counter() - t_start
-    n_failed = int((df["status"] != "ok").sum())
-    manifest["finished"] = _now()
-    manifest["wall_s"] = wall
+    manifest["wall_s"] = None  # set when written
     manifest["compute_wall_s"] = compute_wall
     manifest["groups"] = {"total": len(groups), "reused": reused, "computed": len(groups) - reused}
     manifest["computed_simulations"] = computed_sims
-    atomic_write(manifest_path, _json(manifest))
-    files.append(str(manifest_path))
-
     summary: dict[str, Any] = {
         "study": "tuning",
         "name": config.name,
-        "out": str(out_dir),
+        "out": None,
         "runs": int(len(df)),
-        "failed_runs": n_failed,
+        "failed_runs": int((df["status"] != "ok").sum()),
         "groups": f"{len(groups)} ({reused} reused from parts/, {len(groups) - reused} computed)",
         "budget": f"{spec.agents} agents x {spec.iterations} iterations x {spec.repeats} repeats",
         "simulations_computed": computed_sims,
-        "wall_s": round(wall, 2),
+        "wall_s": round(time.perf_counter() - t_start, 2),
         "sims_per_s": round(computed_sims / compute_wall, 1) if computed_sims and compute_wall > 0 else None,
         "best": {b["row"]: f"{b['best_cost']:.6g} ({b['optimizer']}, repeat {b['repeat']})" for b in best},
-        "files": files,
+        "files": [],
     }
-    return summary
+    result = TuningResult(
+        summary, outputs, df, conv, tables, best, manifest, compute_s=time.perf_counter() - t_start
+    )
+    if out_dir is not None:
+        result.write(out_dir)
+    return result
 
 
-def _tuning_runner(
-    config: Config, out_dir: Path, jobs: int, quick: bool, progress: Progress | None = None
-) -> dict[str, Any]:
-    """``study: tuning``: the grid of bounds x cost x optimizer x repeat (see the module docstring)."""
-    return run_tuning(config, out_dir, jobs, quick, progress=progress)
+class TuningStudy(Study):
+    """``study: tuning``: the grid of bounds x cost x optimizer x repeat (see the module docstring). Its
+    computation needs the output folder (``parts/``, to resume), so it overrides :meth:`Study.run`."""
 
+    name = "tuning"
+    sections = {"tuning": parse_tuning}
 
-register_runner("tuning", _tuning_runner)
+    def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> TuningResult:
+        return run_tuning(config, None, jobs, quick, progress=progress)
+
+    def run(
+        self, config: Config, out_dir: str | Path | None = None, jobs: int = 1, quick: bool = False,
+        progress: Progress | None = None,
+    ) -> TuningResult:  # fmt: skip
+        return run_tuning(config, out_dir, jobs, quick, progress=progress)

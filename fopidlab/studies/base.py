@@ -1,0 +1,213 @@
+"""Studies and their results: what ``fopidlab run CONFIG`` does, as a library.
+
+A study is a :class:`Study` subclass in a module ``fopidlab/studies/<name>.py``: its ``name`` (the config's
+``study:``), its config ``sections`` (top-level section name -> parser) and :meth:`Study.compute`. Defining
+the subclass registers it, here (:data:`STUDIES`) and with the config loader
+(:func:`fopidlab.config.register_study`); the config loader imports ``fopidlab.studies.<name>`` itself the
+first time it meets ``study: <name>`` (:func:`fopidlab.config.study_sections`), so a config loads whatever
+was imported before. Adding a study is one module here; nothing else changes.
+
+A run returns a :class:`Result`: everything it computed, in memory -- ``tables`` (name -> DataFrame),
+``summary`` (the plain-data headline ``fopidlab run`` prints) and its files, held as rendered text or as
+figures still to draw (:class:`Outputs`) until :meth:`Result.write` puts them in a folder. So
+``study.run(config, out_dir)`` is the CLI (compute, then write the files of today), ``study.run(config)``
+the Python API (nothing written). The library never prints.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
+
+from fopidlab.config import STUDY_SECTIONS, Config, SectionParser, register_study, study_sections
+from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_write
+
+if TYPE_CHECKING:  # pandas is imported by the studies only when a table is built
+    import pandas as pd
+
+__all__ = [
+    "STUDIES",
+    "Outputs",
+    "Progress",
+    "Result",
+    "Study",
+    "fmt",
+    "get_study",
+    "plain_lines",
+    "run_study",
+]
+
+Progress = Callable[[int, int, str], None]
+"""``progress(done, total, label)``: what a long study reports as it goes (the CLI draws a bar with it)."""
+
+Draw = Callable[[Path], None]
+"""A figure still to draw: ``draw(path)`` renders it into ``path``."""
+
+
+# --------------------------------------------------------------------------------------------------------
+# results
+# --------------------------------------------------------------------------------------------------------
+
+
+class Outputs:
+    """A result's files before they are written: relative name -> text, or a figure to draw at write time
+    (figures cost a simulation or a plot each: nothing is drawn for a result that is never written)."""
+
+    def __init__(self) -> None:
+        self._files: dict[str, str | Draw] = {}
+
+    def add_text(self, name: str, text: str) -> None:
+        self._files[name] = text
+
+    def add_figure(self, name: str, draw: Draw) -> None:
+        self._files[name] = draw
+
+    def names(self) -> list[str]:
+        return list(self._files)
+
+    def text(self, name: str) -> str:
+        """The content of a text file (KeyError for a figure or an unknown name)."""
+        item = self._files[name]
+        if not isinstance(item, str):
+            raise KeyError(f"{name} is a figure, not a text file")
+        return item
+
+    def write(self, out_dir: str | Path) -> list[Path]:
+        """Write every file under ``out_dir`` (text atomically), in the order they were added."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        written = []
+        for name, item in self._files.items():
+            path = out / name
+            path.parent.mkdir(parents=True, exist_ok=True)
+            if isinstance(item, str):
+                atomic_write(path, item)
+            else:
+                item(path)
+            written.append(path)
+        return written
+
+
+class Result:
+    """What a study or a command computed. ``summary`` is plain data (JSON-able); ``write(out_dir)`` writes
+    the files and records them in ``files``; ``summary_lines()`` is what the CLI prints."""
+
+    def __init__(self, summary: dict[str, Any], outputs: Outputs | None = None) -> None:
+        self.summary = summary
+        self.outputs = outputs if outputs is not None else Outputs()
+        self.files: list[str] = []
+        self.out_dir: Path | None = None
+
+    @property
+    def tables(self) -> dict[str, pd.DataFrame]:
+        """Name -> DataFrame of the result's tables (the CSV files it writes, as data)."""
+        return {}
+
+    def to_frame(self) -> pd.DataFrame:
+        """The result's main table (the first of :attr:`tables`)."""
+        tables = self.tables
+        if not tables:
+            raise ValueError(f"{type(self).__name__} has no tables")
+        return next(iter(tables.values()))
+
+    def write(self, out_dir: str | Path) -> list[str]:
+        """Write the result's files under ``out_dir``; return (and remember in ``files``) their paths."""
+        self.out_dir = Path(out_dir)
+        self.files = [str(p) for p in self.outputs.write(self.out_dir)]
+        return self.files
+
+    def summary_lines(self) -> list[str]:
+        """Human-readable lines (``fopidlab run`` prints them)."""
+        return plain_lines(self.summary)
+
+    def __repr__(self) -> str:
+        keys = ", ".join(self.tables) if type(self).tables is not Result.tables else ""
+        return f"<{type(self).__name__} {self.summary.get('name', '')!s} tables: {keys or '-'}>"
+
+
+def fmt(value: Any, digits: int = 5) -> str:
+    """A number for people: ``digits`` significant digits, ``n/a`` for None or a non-finite value."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def plain_lines(summary: dict[str, Any], indent: str = "") -> list[str]:
+    """A nested summary dict as indented ``key: value`` lines."""
+    lines = []
+    for key, value in summary.items():
+        if isinstance(value, dict):
+            lines.append(f"{indent}{key}:")
+            lines.extend(plain_lines(value, indent + "  "))
+        else:
+            lines.append(f"{indent}{key}: {fmt(value) if isinstance(value, float) else value}")
+    return lines
+
+
+# --------------------------------------------------------------------------------------------------------
+# studies
+# --------------------------------------------------------------------------------------------------------
+
+#: study name -> its Study class (filled as the study modules are imported)
+STUDIES: dict[str, type[Study]] = {}
+
+
+class Study(ABC):
+    """One ``study:`` of a config. A subclass sets ``name`` and ``sections`` and implements :meth:`compute`
+    (or :meth:`run`, when its computation itself needs the output folder, e.g. to resume)."""
+
+    name: ClassVar[str]
+    sections: ClassVar[dict[str, SectionParser]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "name" in cls.__dict__:
+            register_study(cls.name, cls.sections)
+            STUDIES[cls.name] = cls
+
+    @abstractmethod
+    def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> Result:
+        """Compute the study (silently, writing nothing)."""
+
+    def run(
+        self,
+        config: Config,
+        out_dir: str | Path | None = None,
+        jobs: int = 1,
+        quick: bool = False,
+        progress: Progress | None = None,
+    ) -> Result:
+        """Compute and, given ``out_dir``, write the result's files there."""
+        result = self.compute(config, jobs=jobs, quick=quick, progress=progress)
+        if out_dir is not None:
+            result.write(out_dir)
+        return result
+
+
+def get_study(name: str) -> Study:
+    """The study ``name`` (its module imported if needed)."""
+    study_sections(name)
+    cls = STUDIES.get(name)
+    if cls is None:
+        known = ", ".join(sorted(set(STUDIES) & set(STUDY_SECTIONS)))
+        raise ConfigError(f"study: {name!r} has no runner (runnable: {known})")
+    return cls()
+
+
+def run_study(
+    config: Config,
+    out_dir: str | Path | None = None,
+    jobs: int = 1,
+    quick: bool = False,
+    progress: Progress | None = None,
+) -> Result:
+    """Run the study ``config.study`` names (see :meth:`Study.run`)."""
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError(f"--jobs: must be an integer >= 1, got {jobs!r}")
+    return get_study(config.study).run(config, out_dir, jobs=jobs, quick=quick, progress=progress)
