@@ -1,3 +1,31 @@
-"""fopidlab: a command-line lab for fractional-order PID (PI^lambda D^mu) control research."""
+"""fopidlab: a command-line lab for fractional-order PID (PI^lambda D^mu) control research.
+
+The Python API (docs/api.md) is :mod:`fopidlab.api`, re-exported here on first use (``fl.simulate``,
+``fl.run``, ...): importing the package stays cheap, so ``fopidlab --help`` does not load the numerics.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
 
 __version__ = "0.1.0"
+
+#: the names of :mod:`fopidlab.api` available as ``fopidlab.<name>``
+API = (
+    "bench", "diagnose", "identify", "incubator", "limit_cycles", "load", "loop_shaping", "realize", "run",
+    "simulate", "stability", "stats", "tune",
+)  # fmt: skip
+
+__all__ = ["API", "__version__", *API]
+
+
+def __getattr__(name: str) -> Any:
+    """``fopidlab.simulate`` and the other API functions, imported from :mod:`fopidlab.api` on first use."""
+    if name in API:
+        return getattr(importlib.import_module("fopidlab.api"), name)
+    raise AttributeError(f"module 'fopidlab' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *API})

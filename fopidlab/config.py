@@ -548,7 +548,7 @@ def known_studies() -> list[str]:
     package = importlib.import_module(STUDY_PACKAGE)
     for info in pkgutil.iter_modules(package.__path__):
         study_sections(info.name)
-    return list(STUDY_SECTIONS)
+    return sorted(STUDY_SECTIONS)
 
 
 @dataclass

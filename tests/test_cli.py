@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from fopidlab import __version__, studies
 from fopidlab.cli import app
-from fopidlab.config import STUDY_SECTIONS
+from fopidlab.config import STUDY_SECTIONS, known_studies
 from fopidlab.studies import simulate as simulate_module
 
 REPO = Path(__file__).resolve().parents[1]
@@ -111,23 +111,26 @@ def test_run_dispatches_on_study(tmp_path):
     result = runner.invoke(app, ["run", str(cfg), "--out", str(out), "--jobs", "2", "--quick"])
     assert result.exit_code == 0, result.output
     assert (out / "response.csv").exists() and (out / "response.png").exists()
-    assert set(studies.RUNNERS) >= set(STUDY_SECTIONS)
+    # every registered study has a Study class (each module of fopidlab/studies/ imported by the listing)
+    assert set(known_studies()) == set(studies.STUDIES) >= {"simulate", "tuning", "limit_cycle", "diagnose"}
 
 
 def test_run_registered_study(tmp_path, monkeypatch):
     calls = []
 
-    def fake(config, out_dir, jobs, quick):
-        calls.append((config.name, out_dir, jobs, quick))
-        return {"study": "fake", "best": {"cost": 0.5}}
+    class Fake(studies.Study):  # no ``name`` in the body: registered by hand below, undone after the test
+        def compute(self, config, *, jobs, quick, progress):
+            calls.append((config.name, jobs, quick))
+            return studies.Result({"study": "fake", "best": {"cost": 0.5}})
 
     monkeypatch.setitem(STUDY_SECTIONS, "fake", {})
-    monkeypatch.setitem(studies.RUNNERS, "fake", fake)
+    monkeypatch.setitem(studies.STUDIES, "fake", Fake)
     cfg = _config(tmp_path, "study: fake\nplant: {type: dc_motor}\n", name="f")
     result = runner.invoke(app, ["run", str(cfg), "-j", "3", "--out", str(tmp_path / "x")])
     assert result.exit_code == 0, result.output
-    assert calls == [("f", tmp_path / "x", 3, False)]
+    assert calls == [("f", 3, False)]
     assert "cost: 0.5" in result.stdout
+    assert (tmp_path / "x").is_dir()  # the (empty) result was written there
 
 
 def test_run_bad_jobs_is_one_line(tmp_path):

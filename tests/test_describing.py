@@ -461,7 +461,7 @@ def test_study_quick(tmp_path):
             ],
         },
     }
-    summary = run_limit_cycle(doc, tmp_path, quick=True)
+    summary = run_limit_cycle(doc, tmp_path, quick=True).summary
     for name in (
         "table02.csv",
         "table03.csv",

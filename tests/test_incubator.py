@@ -102,7 +102,7 @@ def _quick_config(tmp_path: Path) -> Path:
 
 def test_quick_study_writes_tables_sensitivity_and_figures(tmp_path):
     cfg = load_config(_quick_config(tmp_path))
-    summary = run_study(cfg, tmp_path / "out")
+    summary = run_study(cfg, tmp_path / "out").summary
     out = tmp_path / "out"
     for name in ("tableI.csv", "tableII.csv", "results.csv", "convergence.csv", "sensitivity.csv",
                  "fig6_jitse.png", "fig7_jrt.png", "fig8_compare.png", "summary.json"):  # fmt: skip
@@ -122,7 +122,7 @@ def test_quick_study_writes_tables_sensitivity_and_figures(tmp_path):
     assert len(results) == 4 and len({r["seed"] for r in results}) == 4
     assert summary["budget"] == {"realizations": 2, "agents": 4, "iterations": 2}
     # the same config gives the same numbers (seeded by run keys)
-    again = run_study(cfg, tmp_path / "again")
+    again = run_study(cfg, tmp_path / "again").summary
     assert again["tableII"] == summary["tableII"]
 
 

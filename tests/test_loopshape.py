@@ -148,7 +148,7 @@ def test_runner_quick(tmp_path):
         step_t_final=30,
         objectives=["flat"],
     )
-    summary = run_loop_shaping(config_from_dict(raw), tmp_path, quick=True)
+    summary = run_loop_shaping(config_from_dict(raw), tmp_path, quick=True).summary
     assert (tmp_path / "table11.csv").exists()
     assert summary["tables"]["table11"]["paper_rows_feasible"] == 0
     assert summary["tables"]["table11"]["our_rows_converged"] == 5
@@ -159,7 +159,7 @@ def test_table17_loop_shaping_pid(tmp_path):
     raw = dict(load_config("configs/table17.yaml").raw)
     entries = raw["loop_shaping"]["table17"]
     raw["loop_shaping"] = dict(raw["loop_shaping"], table17=entries[:4], table17_t_final=60)
-    rows = run_loop_shaping(config_from_dict(raw), tmp_path)["table17"]
+    rows = run_loop_shaping(config_from_dict(raw), tmp_path).summary["table17"]
     eq71 = rows[3]
     assert eq71["paper_column"] == "pid_loop_shaping"
     assert eq71["rise_time_s"] == pytest.approx(2.1361, rel=0.02)

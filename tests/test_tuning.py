@@ -143,7 +143,7 @@ def test_quick_pid_run_writes_the_files(quick_pid_runs):
     assert man["quick"] is True and man["finished"] is not None and len(man["seeds"]) == 50
     assert man["seeds"][df["run_id"][0]] == int(df["seed"][0])
     assert {"config_hash", "versions", "git", "machine", "started"} <= set(man)
-    assert summary["failed_runs"] == 0
+    assert summary.summary["failed_runs"] == 0 and summary.files[-1] == str(out / "manifest.json")
 
 
 def test_jobs_do_not_change_results(quick_pid_runs):

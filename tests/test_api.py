@@ -1,0 +1,100 @@
+"""The Python API and the result objects: docs/api.md runs as written, results written by ``write`` are the
+files of the CLI, config loading does not depend on import order, ``import fopidlab`` stays cheap."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import fopidlab as fl
+from fopidlab.studies import Result, Study, get_study
+
+ROOT = Path(__file__).resolve().parents[1]
+PYTHON_BLOCK = re.compile(r"^```python\n(.*?)^```", re.S | re.M)
+
+
+def _fresh_python(code: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+    return subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True)
+
+
+def test_docs_api_examples_run(tmp_path, monkeypatch):
+    """Every ```python block of docs/api.md, in order, in one namespace, in a temporary folder + configs/."""
+    blocks = PYTHON_BLOCK.findall((ROOT / "docs" / "api.md").read_text(encoding="utf-8"))
+    assert len(blocks) >= 5
+    shutil.copytree(ROOT / "configs", tmp_path / "configs")
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {"__name__": "docs_api"}
+    for i, block in enumerate(blocks):
+        exec(compile(block, f"docs/api.md block {i + 1}", "exec"), namespace)  # noqa: S102
+    # what the examples promise: the files of the CLI and the diagnosis of the missing dead time
+    assert {p.name for p in (tmp_path / "out" / "pid_eq58").iterdir()} == {
+        "response.csv", "response.png", "summary.json",
+    }  # fmt: skip
+    tiny = tmp_path / "out" / "tiny"
+    assert (tiny / "parts").is_dir() and (tiny / "results.csv").exists()
+    # the record was made with an 8-sample (0.8 s) dead time the nominal model lacks (docs/api.md)
+    diag = namespace["diag"]
+    assert diag.summary["cause"] == "dead_time"
+    assert diag.summary["parameters"]["dead_time"] == pytest.approx(0.8, abs=0.1)
+
+
+def test_load_config_needs_no_prior_import():
+    """A tuning config loads in a fresh interpreter that imported nothing but fopidlab.config."""
+    done = _fresh_python(
+        "from fopidlab.config import load_config; c = load_config('configs/backlash_pid.yaml');"
+        "print(c.study, sorted(c.sections))"
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["tuning", "['tuning']"]
+
+
+def test_import_fopidlab_is_cheap():
+    """``import fopidlab`` (what ``fopidlab --help`` pays first) loads no numerics; the API loads on use."""
+    done = _fresh_python(
+        "import sys, fopidlab as fl; heavy = [m for m in ('numpy', 'numba', 'pandas', 'scipy') if m in "
+        "sys.modules]; print(heavy); fl.load; print('fopidlab.api' in sys.modules)"
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split("\n")[:2] == ["[]", "True"]
+
+
+def test_simulate_result_write_matches_cli(tmp_path):
+    """The result's table is the full record; write() gives the files of ``fopidlab simulate``."""
+    from typer.testing import CliRunner
+
+    from fopidlab.cli import app
+
+    cfg = fl.load(ROOT / "configs" / "pid_eq58.yaml")
+    res = fl.simulate(cfg, t_final=1.0)
+    assert res.files == [] and not (tmp_path / "api").exists()  # nothing written yet
+    res.write(tmp_path / "api")
+    df = res.to_frame()
+    written = pd.read_csv(tmp_path / "api" / "response.csv")
+    np.testing.assert_allclose(written.to_numpy(), df.to_numpy(), rtol=1e-9, atol=1e-12)  # %.10g
+    assert res.summary["files"][-1].endswith("summary.json")
+    out = tmp_path / "cli"
+    cli = CliRunner().invoke(app, ["simulate", str(ROOT / "configs" / "pid_eq58.yaml"), "--out", str(out)])
+    assert cli.exit_code == 0, cli.output
+    full = fl.simulate(cfg)
+    full.write(tmp_path / "api_full")
+    assert (tmp_path / "api_full" / "response.csv").read_bytes() == (out / "response.csv").read_bytes()
+    assert "\n".join(full.summary_lines()).replace(str(tmp_path / "api_full"), str(out)) + "\n" == cli.stdout
+
+
+def test_study_classes_replace_the_runners():
+    """Each study of configs/ is a Study subclass; running a study without a folder writes nothing."""
+    for name in ("simulate", "tuning", "limit_cycle", "loop_shaping", "incubator", "diagnose"):
+        study = get_study(name)
+        assert isinstance(study, Study) and study.name == name
+    result = fl.run(ROOT / "configs" / "pid_eq58.yaml")
+    assert isinstance(result, Result) and result.files == [] and result.summary["study"] == "simulate"
+    with pytest.raises(ValueError, match="no tables"):
+        Result({"study": "x"}).to_frame()
