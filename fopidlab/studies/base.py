@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -30,6 +31,7 @@ if TYPE_CHECKING:  # pandas is imported by the studies only when a table is buil
     import pandas as pd
 
 __all__ = [
+    "RESULT",
     "STUDIES",
     "Outputs",
     "Progress",
@@ -92,15 +94,21 @@ class Outputs:
         return written
 
 
+RESULT = {"kw_only": True, "repr": False, "eq": False}
+"""How every result dataclass is declared: keyword fields (a subclass adds its own after the defaults
+here), the short :meth:`Result.__repr__`, identity equality (the fields hold DataFrames and arrays)."""
+
+
+@dataclass(**RESULT)
 class Result:
     """What a study or a command computed. ``summary`` is plain data (JSON-able); ``write(out_dir)`` writes
-    the files and records them in ``files``; ``summary_lines()`` is what the CLI prints."""
+    the files and records them in ``files`` (and the folder in ``out_dir``); ``summary_lines()`` is what the
+    CLI prints."""
 
-    def __init__(self, summary: dict[str, Any], outputs: Outputs | None = None) -> None:
-        self.summary = summary
-        self.outputs = outputs if outputs is not None else Outputs()
-        self.files: list[str] = []
-        self.out_dir: Path | None = None
+    summary: dict[str, Any]
+    outputs: Outputs = field(default_factory=Outputs)
+    files: list[str] = field(default_factory=list)
+    out_dir: Path | None = None
 
     @property
     def tables(self) -> dict[str, pd.DataFrame]:

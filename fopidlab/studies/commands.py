@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +16,7 @@ from fopidlab.io import atomic_write
 from fopidlab.models.realize import c_source, write_realization
 from fopidlab.models.realize import realize as realize_report
 from fopidlab.sim.bench import run_bench
-from fopidlab.studies.base import Result, fmt
+from fopidlab.studies.base import RESULT, Result, fmt
 from fopidlab.sysid.arx import identify as identify_report
 from fopidlab.tuning.stats import DEFAULT_ALPHA, DEFAULT_DIGITS, run_stats
 
@@ -31,6 +32,7 @@ def _poly_str(c: list[float]) -> str:
                       for i, v in enumerate(c))  # fmt: skip
 
 
+@dataclass(**RESULT)
 class BenchResult(Result):
     """Throughput of the batched kernel (:func:`fopidlab.sim.bench.run_bench`)."""
 
@@ -59,9 +61,10 @@ class BenchResult(Result):
 
 def bench(population: int = 1000, *, repeats: int = 1, seed: int = 0) -> BenchResult:
     """Time the kernel on the paper's PID and FOPID loops (``population`` random candidates each)."""
-    return BenchResult(run_bench(population, repeats=repeats, seed=seed))
+    return BenchResult(summary=run_bench(population, repeats=repeats, seed=seed))
 
 
+@dataclass(**RESULT)
 class StatsResult(Result):
     """Friedman / Wilcoxon-Holm comparison of the optimisers of a tuning run (``summary`` holds the
     DataFrames ``summary`` and ``pairwise``, the run's tables, ``alpha`` and ``digits``)."""
@@ -121,18 +124,15 @@ def stats(
     """The statistics of the tuning run in ``run_dir`` (its ``stats.csv`` and ``stats_pairwise.csv``
     written there, as :func:`fopidlab.tuning.stats.run_stats` does)."""
     res = run_stats(run_dir, alpha=alpha, digits=digits)
-    result = StatsResult(res)
-    result.files, result.out_dir = list(res["files"]), Path(run_dir)
-    return result
+    return StatsResult(summary=res, files=list(res["files"]), out_dir=Path(run_dir))
 
 
+@dataclass(**RESULT)
 class RealizeResult(Result):
     """A controller's realization (Oustaloup tf/zpk/ss, or the discrete w coefficients) and its C code;
     written as ``realization.json`` and ``<name>_controller.c``."""
 
-    def __init__(self, summary: dict[str, Any], c_code: str) -> None:
-        super().__init__(summary)
-        self.c_code = c_code
+    c_code: str
 
     def write(self, out_dir: str | Path) -> list[str]:
         self.out_dir = Path(out_dir)
@@ -166,15 +166,16 @@ class RealizeResult(Result):
 def realize(config: Config, *, ts: float | None = None) -> RealizeResult:
     """Realize ``config``'s controller (``ts``: the C code's sampling period, default ``simulation.dt``)."""
     data = realize_report(config, None, ts=ts)
-    return RealizeResult(data, c_source(config.loop.controller, config.name, data.get("ts", ts)))
+    return RealizeResult(
+        summary=data, c_code=c_source(config.loop.controller, config.name, data.get("ts", ts))
+    )
 
 
+@dataclass(**RESULT)
 class StabilityResult(Result):
     """Matignon's test and the gain crossover of a config's loop (and the sampled loop's spectral radius)."""
 
-    def __init__(self, summary: dict[str, Any], name: str) -> None:
-        super().__init__(summary)
-        self.name = name
+    name: str
 
     def write(self, out_dir: str | Path) -> list[str]:
         self.out_dir = Path(out_dir)
@@ -220,17 +221,17 @@ class StabilityResult(Result):
 
 def stability(config: Config, *, q: float = 0.01) -> StabilityResult:
     """Matignon's test (commensurate order ``q``) of ``config``'s plant and continuous FOPID."""
-    return StabilityResult(stability_report(config.loop.plant, config.loop.controller, q=q), config.name)
+    report = stability_report(config.loop.plant, config.loop.controller, q=q)
+    return StabilityResult(summary=report, name=config.name)
 
 
+@dataclass(**RESULT)
 class IdentifyResult(Result):
     """An identified ARX model: coefficients, fits, residual checks; written as model.yaml (a config
     ``plant`` section), identification.json and comparison.csv. The writer re-runs the identification
     (milliseconds) through :func:`fopidlab.sysid.arx.identify`, which renders those files."""
 
-    def __init__(self, summary: dict[str, Any], options: dict[str, Any]) -> None:
-        super().__init__(summary)
-        self.options = options
+    options: dict[str, Any]  # the arguments of fopidlab.sysid.arx.identify
 
     def write(self, out_dir: str | Path) -> list[str]:
         self.out_dir = Path(out_dir)
@@ -267,4 +268,4 @@ def identify(
     """Identify an ARX model from the CSV ``data`` (columns u, y and t, or give ``ts``)."""
     options = {"data": data, "na": na, "nb": nb, "delay": delay, "forgetting": forgetting, "method": method,
                "ts": ts}  # fmt: skip
-    return IdentifyResult(identify_report(**options), options)
+    return IdentifyResult(summary=identify_report(**options), options=options)

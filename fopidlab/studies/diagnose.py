@@ -34,6 +34,7 @@ the tuning study's files under ``retune/``.
 from __future__ import annotations
 
 import copy
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -56,22 +57,21 @@ from fopidlab.diagnosis import _jsonable as jsonable
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import NoController
 from fopidlab.sim.engine import Loop
-from fopidlab.studies.base import Progress, Result, Study, plain_lines
+from fopidlab.studies.base import RESULT, Progress, Result, Study, plain_lines
 
 __all__ = ["DiagnoseResult", "DiagnoseStudy", "SpecMatchResult", "diagnose_record"]
 
 
+@dataclass(**RESULT)
 class DiagnoseResult(Result):
     """A diagnosis of a measured record: ``diagnosis`` (the fitted extension, the candidates, residual tests,
     predictions), ``summary`` (diagnosis.json's content) and, written, diagnosis.json, report.md,
     extended_model.yaml and the figures. ``compact`` prints the headline (``fopidlab run``) instead of the
     report lines (``fopidlab diagnose``)."""
 
-    def __init__(self, diagnosis: Diagnosis, name: str, *, compact: bool = False) -> None:
-        super().__init__(jsonable(diagnosis_summary(diagnosis, name)))
-        self.diagnosis = diagnosis
-        self.name = name
-        self.compact = compact
+    diagnosis: Diagnosis
+    name: str
+    compact: bool = False
 
     @property
     def tables(self) -> dict[str, Any]:
@@ -93,6 +93,7 @@ class DiagnoseResult(Result):
         return format_summary({**self.summary, "files": self.files})
 
 
+@dataclass(**RESULT)
 class SpecMatchResult(Result):
     """``diagnose.target``: which extension reproduces published step numbers (written while computed:
     :func:`fopidlab.diagnosis.run_spec_match` renders its files itself)."""
@@ -122,7 +123,8 @@ def diagnose_record(
     kind = "open" if isinstance(nominal.controller, NoController) else "closed"
     diag = diagnose(nominal, load_data(data, kind, s), s)
     diag.retune = retune_controller(diag, Path(out_dir) if out_dir is not None else None, name)
-    result = DiagnoseResult(diag, name, compact=compact)
+    summary = jsonable(diagnosis_summary(diag, name))
+    result = DiagnoseResult(summary=summary, diagnosis=diag, name=name, compact=compact)
     if out_dir is not None:
         result.write(out_dir)
     return result
@@ -150,9 +152,7 @@ class DiagnoseStudy(Study):
             summary = run_spec_match(
                 config.loop, config.settings, settings, out_dir, config.name, quick=quick
             )
-            result = SpecMatchResult(summary)
-            result.out_dir, result.files = Path(out_dir), list(summary["files"])
-            return result
+            return SpecMatchResult(summary=summary, out_dir=Path(out_dir), files=list(summary["files"]))
         if settings.data is None:
             raise ConfigError(f"{config.source or 'config'}: diagnose.data: required for study 'diagnose'")
         base = config.source.parent if config.source is not None else None

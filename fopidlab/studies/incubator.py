@@ -50,7 +50,7 @@ from fopidlab.errors import ConfigError
 from fopidlab.io import rows_csv
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.specs import StepSpecs, step_info
-from fopidlab.studies.base import Outputs, Progress, Result, Study
+from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study
 from fopidlab.studies.tuning import run_key, seed_of
 from fopidlab.tuning.costs import Cost, get_cost
 from fopidlab.tuning.optimizers import get_optimizer
@@ -344,13 +344,12 @@ def _fig_compare(path: Path, loop: Loop, s: SimulationSettings, rows: dict[str, 
 # --------------------------------------------------------------------------------------------------------
 
 
+@dataclass(**RESULT)
 class IncubatorResult(Result):
     """The incubator study: every run (``results``), convergence, Tables I-II, the sensitivity rows;
     written as CSV files, the figures of S&B Figs. 6-8 and summary.json."""
 
-    def __init__(self, summary: dict[str, Any], outputs: Outputs, rows: dict[str, list[dict[str, Any]]]):
-        super().__init__(summary, outputs)
-        self.rows = rows
+    rows: dict[str, list[dict[str, Any]]]  # table name -> its rows (the CSV file's)
 
     @property
     def tables(self) -> dict[str, Any]:
@@ -475,7 +474,7 @@ def run_incubator(config: Config, out_dir: str | Path | None = None, quick: bool
         "files": [],
     }
     tables = {"results": results, "convergence": conv, "tableI": tI, "tableII": tII, "sensitivity": sens}
-    result = IncubatorResult(summary, outputs, tables)
+    result = IncubatorResult(summary=summary, outputs=outputs, rows=tables)
     if out_dir is not None:
         result.write(Path(out_dir) / "quick" if quick else Path(out_dir))
     return result

@@ -49,7 +49,7 @@ from fopidlab.errors import ConfigError
 from fopidlab.models import controllers as _controllers
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
-from fopidlab.studies.base import Outputs, Progress, Result, Study
+from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study
 
 __all__ = [
     "DEFAULTS",
@@ -314,13 +314,12 @@ def _analyse(label, plant, controller, H, k, sec, quick, exact=True) -> _Case:
     return _Case(label, plant.delay, H, a, g, None, L, xr)
 
 
+@dataclasses.dataclass(**RESULT)
 class LimitCycleResult(Result):
     """Tables 2-4 (analytical, graphical, simulated cycles), every predicted cycle, the quench study and
     the comparison with the paper; written as CSV files, comparison.md, figures and summary.json."""
 
-    def __init__(self, summary: dict[str, Any], outputs: Outputs, rows: dict[str, list[dict[str, Any]]]):
-        super().__init__(summary, outputs)
-        self.rows = rows
+    rows: dict[str, list[dict[str, Any]]]  # table name -> its rows (the CSV file's)
 
     @property
     def tables(self) -> dict[str, Any]:
@@ -575,7 +574,7 @@ def run_limit_cycle(
     }
     tables = {"table02": t2, "table03": t3, "table04": t4, "limit_cycles": lc_rows, "quench": quench_rows,
               "comparison": comp}  # fmt: skip
-    result = LimitCycleResult(_json(summary), outputs, tables)
+    result = LimitCycleResult(summary=_json(summary), outputs=outputs, rows=tables)
     if out_dir is not None:
         result.write(out_dir)
     return result

@@ -37,7 +37,7 @@ from fopidlab.models import controllers as _controllers
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.sim.specs import step_info
-from fopidlab.studies.base import Outputs, Progress, Result, Study
+from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study
 
 __all__ = [
     "DEFAULTS",
@@ -236,13 +236,12 @@ def _row(sec, names, source, objective, x0, p, obj, ev, converged, sim) -> dict[
     return row
 
 
+@dataclasses.dataclass(**RESULT)
 class LoopShapingResult(Result):
     """Tables 11-16 (paper rows re-evaluated, our designs), the design-X sweep, Table 17 and the robustness
     rows; written as CSV files, figures/ and summary.json."""
 
-    def __init__(self, summary: dict[str, Any], outputs: Outputs, rows: dict[str, list[dict[str, Any]]]):
-        super().__init__(summary, outputs)
-        self.rows = rows
+    rows: dict[str, list[dict[str, Any]]]  # table name -> its rows (the CSV file's)
 
     @property
     def tables(self) -> dict[str, Any]:
@@ -399,7 +398,7 @@ def run_loop_shaping(
     if sec["robustness"]:
         tables["robustness"] = _robustness(cfg, sec, outputs)
         summary["robustness_rows"] = len(tables["robustness"])
-    result = LoopShapingResult(summary, outputs, tables)
+    result = LoopShapingResult(summary=summary, outputs=outputs, rows=tables)
     if out_dir is not None:
         result.write(out_dir)
     return result

@@ -14,6 +14,7 @@ from __future__ import annotations
 import io
 import json
 import math
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,7 +25,7 @@ from fopidlab.config import Config
 from fopidlab.errors import ConfigError
 from fopidlab.sim.engine import Loop, Outcome, simulate
 from fopidlab.sim.response import response_summary, response_table
-from fopidlab.studies.base import Outputs, Progress, Result, Study, fmt
+from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study, fmt
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -114,17 +115,14 @@ def _loop_line(loop: dict[str, Any]) -> str:
     return " -> ".join(p for p in (ctrl, nls, plant) if p)
 
 
+@dataclass(**RESULT)
 class SimulateResult(Result):
     """One simulation of a config's loop: ``record`` (t, r, e, u, v, y at every step), ``outcome`` (the
     simulator's), ``summary`` (final value, peak, integral costs, step / oscillation measures) and the
     files ``response.csv`` (every ``summary["csv_stride"]``-th sample), ``response.png``, ``summary.json``."""
 
-    def __init__(
-        self, summary: dict[str, Any], record: dict[str, np.ndarray], outcome: Outcome, outputs: Outputs
-    ) -> None:
-        super().__init__(summary, outputs)
-        self.record = record
-        self.outcome = outcome
+    record: dict[str, np.ndarray]
+    outcome: Outcome
 
     @property
     def tables(self) -> dict[str, pd.DataFrame]:
@@ -219,7 +217,7 @@ def simulate_config(config: Config, *, csv_every: int | None = None) -> Simulate
         "csv_stride": stride,
         "csv_rows": int(sub["t"].size),
     }
-    return SimulateResult(summary, table, outcome, outputs)
+    return SimulateResult(summary=summary, outputs=outputs, record=table, outcome=outcome)
 
 
 class SimulateStudy(Study):

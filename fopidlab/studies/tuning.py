@@ -75,7 +75,7 @@ from fopidlab.config import _locate as _locate_error
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
-from fopidlab.studies.base import Outputs, Progress, Result, Study
+from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study
 from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
 from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
 from fopidlab.tuning.optimizers import get_optimizer
@@ -774,22 +774,18 @@ def _compare_loops(config: Config, spec: TuningSpec) -> list[tuple[str, Loop]]:
     return out
 
 
+@dataclass(**RESULT)
 class TuningResult(Result):
     """A tuning study: ``results`` (one row per run), ``convergence`` (run id -> best cost per iteration),
     the paper-style tables, the best runs, the manifest; written as results.csv, convergence.csv, the
     tables, figures/ and manifest.json (the manifest last: its ``finished`` marks a complete folder)."""
 
-    def __init__(
-        self, summary: dict[str, Any], outputs: Outputs, results, convergence: dict[str, list[float]],
-        paper_tables: dict[str, Any], best: list[dict[str, Any]], manifest: dict[str, Any], compute_s: float,
-    ) -> None:  # fmt: skip
-        super().__init__(summary, outputs)
-        self.results = results
-        self.convergence = convergence
-        self.paper_tables = paper_tables
-        self.best = best
-        self.manifest = manifest
-        self._compute_s = compute_s
+    results: Any  # pandas.DataFrame, the rows of results.csv
+    convergence: dict[str, list[float]]
+    paper_tables: dict[str, Any]  # file stem -> DataFrame
+    best: list[dict[str, Any]]
+    manifest: dict[str, Any]
+    compute_s: float  # wall time of the computation (the written manifest adds the writing)
 
     @property
     def tables(self) -> dict[str, Any]:
@@ -809,7 +805,7 @@ class TuningResult(Result):
         t0 = time.perf_counter()
         files = super().write(out_dir)
         manifest_path = Path(out_dir) / "manifest.json"
-        wall = self._compute_s + time.perf_counter() - t0
+        wall = self.compute_s + time.perf_counter() - t0
         self.manifest["finished"] = _now()
         self.manifest["wall_s"] = wall
         atomic_write(manifest_path, _json(self.manifest))
@@ -957,8 +953,9 @@ def run_tuning(
         "files": [],
     }
     result = TuningResult(
-        summary, outputs, df, conv, tables, best, manifest, compute_s=time.perf_counter() - t_start
-    )
+        summary=summary, outputs=outputs, results=df, convergence=conv, paper_tables=tables, best=best,
+        manifest=manifest, compute_s=time.perf_counter() - t_start,
+    )  # fmt: skip
     if out_dir is not None:
         result.write(out_dir)
     return result
