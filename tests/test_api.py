@@ -40,6 +40,10 @@ def test_docs_api_examples_run(tmp_path, monkeypatch):
     }  # fmt: skip
     tiny = tmp_path / "out" / "tiny"
     assert (tiny / "parts").is_dir() and (tiny / "results.csv").exists()
+    # the in-memory tuning (no parts/) has the numbers of the written, resumable one (wall_s aside)
+    written = pd.read_csv(tiny / "results.csv").drop(columns="wall_s")
+    in_memory = namespace["tuned"].results.drop(columns="wall_s")
+    pd.testing.assert_frame_equal(written, in_memory, check_dtype=False)
     # the record was made with an 8-sample (0.8 s) dead time the nominal model lacks (docs/api.md)
     diag = namespace["diag"]
     assert diag.summary["cause"] == "dead_time"
@@ -98,3 +102,19 @@ def test_study_classes_replace_the_runners():
     assert isinstance(result, Result) and result.files == [] and result.summary["study"] == "simulate"
     with pytest.raises(ValueError, match="no tables"):
         Result({"study": "x"}).to_frame()
+
+
+def test_outputs_write_text_and_deferred_figures(tmp_path):
+    """Files are written in the order added; a figure is drawn only when written, into its path."""
+    from fopidlab.studies import Outputs
+
+    drawn = []
+    outputs = Outputs()
+    outputs.add_text("a.csv", "x\n1\n")
+    outputs.add_figure("figures/f.png", lambda path: (drawn.append(path), path.write_bytes(b"png")))
+    assert outputs.names() == ["a.csv", "figures/f.png"] and outputs.text("a.csv") == "x\n1\n" and not drawn
+    with pytest.raises(KeyError):
+        outputs.text("figures/f.png")
+    paths = outputs.write(tmp_path / "o")
+    assert paths == [tmp_path / "o" / "a.csv", tmp_path / "o" / "figures" / "f.png"] == [paths[0], *drawn]
+    assert (tmp_path / "o" / "a.csv").read_text() == "x\n1\n"

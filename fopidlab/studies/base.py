@@ -36,6 +36,7 @@ __all__ = [
     "Outputs",
     "Progress",
     "Result",
+    "RowsResult",
     "Study",
     "fmt",
     "get_study",
@@ -135,6 +136,19 @@ class Result:
     def __repr__(self) -> str:
         keys = ", ".join(self.tables) if type(self).tables is not Result.tables else ""
         return f"<{type(self).__name__} {self.summary.get('name', '')!s} tables: {keys or '-'}>"
+
+
+@dataclass(**RESULT)
+class RowsResult(Result):
+    """A result whose tables are lists of row dicts (a study's long-format CSV files, by name)."""
+
+    rows: dict[str, list[dict[str, Any]]]
+
+    @property
+    def tables(self) -> dict[str, pd.DataFrame]:
+        import pandas as pd
+
+        return {name: pd.DataFrame(rows) for name, rows in self.rows.items()}
 
 
 def fmt(value: Any, digits: int = 5) -> str:

@@ -50,7 +50,7 @@ from fopidlab.errors import ConfigError
 from fopidlab.io import rows_csv
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.specs import StepSpecs, step_info
-from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study
+from fopidlab.studies.base import RESULT, Outputs, Progress, RowsResult, Study
 from fopidlab.studies.tuning import run_key, seed_of
 from fopidlab.tuning.costs import Cost, get_cost
 from fopidlab.tuning.optimizers import get_optimizer
@@ -345,17 +345,9 @@ def _fig_compare(path: Path, loop: Loop, s: SimulationSettings, rows: dict[str, 
 
 
 @dataclass(**RESULT)
-class IncubatorResult(Result):
+class IncubatorResult(RowsResult):
     """The incubator study: every run (``results``), convergence, Tables I-II, the sensitivity rows;
     written as CSV files, the figures of S&B Figs. 6-8 and summary.json."""
-
-    rows: dict[str, list[dict[str, Any]]]  # table name -> its rows (the CSV file's)
-
-    @property
-    def tables(self) -> dict[str, Any]:
-        import pandas as pd
-
-        return {name: pd.DataFrame(rows) for name, rows in self.rows.items()}
 
     def write(self, out_dir: str | Path) -> list[str]:
         files = super().write(out_dir)

@@ -49,7 +49,7 @@ from fopidlab.errors import ConfigError
 from fopidlab.models import controllers as _controllers
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
-from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study
+from fopidlab.studies.base import RESULT, Outputs, Progress, RowsResult, Study
 
 __all__ = [
     "DEFAULTS",
@@ -315,17 +315,9 @@ def _analyse(label, plant, controller, H, k, sec, quick, exact=True) -> _Case:
 
 
 @dataclasses.dataclass(**RESULT)
-class LimitCycleResult(Result):
+class LimitCycleResult(RowsResult):
     """Tables 2-4 (analytical, graphical, simulated cycles), every predicted cycle, the quench study and
     the comparison with the paper; written as CSV files, comparison.md, figures and summary.json."""
-
-    rows: dict[str, list[dict[str, Any]]]  # table name -> its rows (the CSV file's)
-
-    @property
-    def tables(self) -> dict[str, Any]:
-        import pandas as pd
-
-        return {name: pd.DataFrame(rows) for name, rows in self.rows.items()}
 
     def write(self, out_dir: str | Path) -> list[str]:
         out = Path(out_dir)

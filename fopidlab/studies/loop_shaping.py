@@ -37,7 +37,7 @@ from fopidlab.models import controllers as _controllers
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.sim.specs import step_info
-from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study
+from fopidlab.studies.base import RESULT, Outputs, Progress, RowsResult, Study
 
 __all__ = [
     "DEFAULTS",
@@ -237,17 +237,9 @@ def _row(sec, names, source, objective, x0, p, obj, ev, converged, sim) -> dict[
 
 
 @dataclasses.dataclass(**RESULT)
-class LoopShapingResult(Result):
+class LoopShapingResult(RowsResult):
     """Tables 11-16 (paper rows re-evaluated, our designs), the design-X sweep, Table 17 and the robustness
     rows; written as CSV files, figures/ and summary.json."""
-
-    rows: dict[str, list[dict[str, Any]]]  # table name -> its rows (the CSV file's)
-
-    @property
-    def tables(self) -> dict[str, Any]:
-        import pandas as pd
-
-        return {name: pd.DataFrame(rows) for name, rows in self.rows.items()}
 
     def write(self, out_dir: str | Path) -> list[str]:
         files = super().write(out_dir)
