@@ -101,7 +101,7 @@ def test_study_classes_replace_the_runners():
     result = fl.run(ROOT / "configs" / "pid_eq58.yaml")
     assert isinstance(result, Result) and result.files == [] and result.summary["study"] == "simulate"
     with pytest.raises(ValueError, match="no tables"):
-        Result({"study": "x"}).to_frame()
+        Result(summary={"study": "x"}).to_frame()
 
 
 def test_outputs_write_text_and_deferred_figures(tmp_path):

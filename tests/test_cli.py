@@ -121,7 +121,7 @@ def test_run_registered_study(tmp_path, monkeypatch):
     class Fake(studies.Study):  # no ``name`` in the body: registered by hand below, undone after the test
         def compute(self, config, *, jobs, quick, progress):
             calls.append((config.name, jobs, quick))
-            return studies.Result({"study": "fake", "best": {"cost": 0.5}})
+            return studies.Result(summary={"study": "fake", "best": {"cost": 0.5}})
 
     monkeypatch.setitem(STUDY_SECTIONS, "fake", {})
     monkeypatch.setitem(studies.STUDIES, "fake", Fake)
