@@ -76,21 +76,28 @@ def test_simulate_result_write_matches_cli(tmp_path):
 
     from fopidlab.cli import app
 
-    cfg = fl.load(ROOT / "configs" / "pid_eq58.yaml")
-    res = fl.simulate(cfg, t_final=1.0)
+    short = tmp_path / "short.yaml"  # configs/pid_eq58.yaml over 2 s
+    short.write_text((ROOT / "configs" / "pid_eq58.yaml").read_text().replace("t_final: 20", "t_final: 2"))
+    cfg = fl.load(short)
+    res = fl.simulate(cfg)
     assert res.files == [] and not (tmp_path / "api").exists()  # nothing written yet
-    res.write(tmp_path / "api")
-    df = res.to_frame()
+    files = res.write(tmp_path / "api")
+    assert (
+        [Path(f).name for f in files]
+        == ["response.csv", "response.png", "summary.json"]
+        == [Path(f).name for f in res.summary["files"]]
+    )
     written = pd.read_csv(tmp_path / "api" / "response.csv")
-    np.testing.assert_allclose(written.to_numpy(), df.to_numpy(), rtol=1e-9, atol=1e-12)  # %.10g
-    assert res.summary["files"][-1].endswith("summary.json")
+    np.testing.assert_allclose(written.to_numpy(), res.to_frame().to_numpy(), rtol=1e-9, atol=1e-12)  # %.10g
     out = tmp_path / "cli"
-    cli = CliRunner().invoke(app, ["simulate", str(ROOT / "configs" / "pid_eq58.yaml"), "--out", str(out)])
+    cli = CliRunner().invoke(app, ["simulate", str(short), "--out", str(out)])
     assert cli.exit_code == 0, cli.output
-    full = fl.simulate(cfg)
-    full.write(tmp_path / "api_full")
-    assert (tmp_path / "api_full" / "response.csv").read_bytes() == (out / "response.csv").read_bytes()
-    assert "\n".join(full.summary_lines()).replace(str(tmp_path / "api_full"), str(out)) + "\n" == cli.stdout
+    for name in ("response.csv", "summary.json"):
+        api_text = (tmp_path / "api" / name).read_text().replace(str(tmp_path / "api"), str(out))
+        assert api_text == (out / name).read_text(), name
+    assert "\n".join(res.summary_lines()).replace(str(tmp_path / "api"), str(out)) + "\n" == cli.stdout
+    shorter = fl.simulate(cfg, t_final=1.0)  # a keyword override of one simulation setting
+    assert shorter.summary["settings"]["t_final"] == 1.0 and len(shorter.to_frame()) == 1001
 
 
 def test_study_classes_replace_the_runners():
