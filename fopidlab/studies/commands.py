@@ -10,6 +10,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from fopidlab.analysis.stability import stability_report
 from fopidlab.config import Config
 from fopidlab.io import atomic_write
@@ -17,7 +19,7 @@ from fopidlab.models.realize import c_source, write_realization
 from fopidlab.models.realize import realize as realize_report
 from fopidlab.sim.bench import run_bench
 from fopidlab.studies.base import RESULT, Result, fmt
-from fopidlab.sysid.arx import identify as identify_report
+from fopidlab.sysid.arx import ArxFit, fit_arx
 from fopidlab.tuning.stats import DEFAULT_ALPHA, DEFAULT_DIGITS, run_stats
 
 __all__ = [
@@ -227,23 +229,32 @@ def stability(config: Config, *, q: float = 0.01) -> StabilityResult:
 
 @dataclass(**RESULT)
 class IdentifyResult(Result):
-    """An identified ARX model: coefficients, fits, residual checks; written as model.yaml (a config
-    ``plant`` section), identification.json and comparison.csv. The writer re-runs the identification
-    (milliseconds) through :func:`fopidlab.sysid.arx.identify`, which renders those files."""
+    """An identified ARX model: coefficients, fits, residual checks (``summary``), the model and the record
+    (``fit``); written as model.yaml (a config ``plant`` section), identification.json and comparison.csv."""
 
-    options: dict[str, Any]  # the arguments of fopidlab.sysid.arx.identify
+    fit: ArxFit
+
+    @property
+    def tables(self) -> dict[str, Any]:
+        import pandas as pd
+
+        f = self.fit
+        t = np.arange(f.y.size) * self.summary["ts"]
+        return {
+            "comparison": pd.DataFrame({"t": t, "u": f.u, "y": f.y, "y_pred": f.y_pred, "y_sim": f.y_sim})
+        }
 
     def write(self, out_dir: str | Path) -> list[str]:
         self.out_dir = Path(out_dir)
-        self.summary = identify_report(**self.options, out_dir=out_dir)
-        self.files = list(self.summary["files"])
+        self.files = self.fit.write(out_dir)
         return self.files
 
     def summary_lines(self) -> list[str]:
-        rep, o = self.summary, self.options
-        fg = f", forgetting {fmt(o['forgetting'])}" if o["method"] == "rls" else ""
+        rep, o = self.summary, self.summary["orders"]
+        method = rep["method"]
+        fg = f", forgetting {fmt(rep['forgetting'])}" if method == "rls" else ""
         lines = [f"{rep['data']}: {rep['samples']} samples at ts = {fmt(rep['ts'])} s; ARX na={o['na']} "
-                 f"nb={o['nb']} delay={o['delay']} by {o['method']}{fg}"]  # fmt: skip
+                 f"nb={o['nb']} delay={o['delay']} by {method}{fg}"]  # fmt: skip
         lines.append("  a = [" + ", ".join(f"{v:.6g}" for v in rep["a"]) + "]")
         lines.append("  b = [" + ", ".join(f"{v:.6g}" for v in rep["b"]) + "]")
         for kind in ("prediction", "simulation"):
@@ -266,6 +277,5 @@ def identify(
     method: str = "rls", ts: float | None = None,
 ) -> IdentifyResult:  # fmt: skip
     """Identify an ARX model from the CSV ``data`` (columns u, y and t, or give ``ts``)."""
-    options = {"data": data, "na": na, "nb": nb, "delay": delay, "forgetting": forgetting, "method": method,
-               "ts": ts}  # fmt: skip
-    return IdentifyResult(summary=identify_report(**options), options=options)
+    fit = fit_arx(data, na=na, nb=nb, delay=delay, forgetting=forgetting, method=method, ts=ts)
+    return IdentifyResult(summary=fit.report, fit=fit)

@@ -51,6 +51,8 @@ __all__ = [
     "continuous_to_discrete_zoh",
     "discrete_to_continuous_zoh",
     "read_io_csv",
+    "ArxFit",
+    "fit_arx",
     "identify",
 ]
 
@@ -304,7 +306,43 @@ def read_io_csv(path: str | Path, ts: float | None = None) -> tuple[np.ndarray, 
     return u, y, float(ts)
 
 
-def identify(
+@dataclass
+class ArxFit:
+    """An identification's report (plain data) and what its files are made of: the model and the record with
+    its one-step predictions and free-run simulation."""
+
+    report: dict[str, Any]
+    model: ArxModel
+    u: np.ndarray
+    y: np.ndarray
+    y_pred: np.ndarray
+    y_sim: np.ndarray
+
+    def write(self, out_dir: str | Path) -> list[str]:
+        """Write ``model.yaml`` (a config ``plant`` section), ``comparison.csv`` and ``identification.json``
+        (the report with ``files`` added) under ``out_dir``; return their paths."""
+        report, o = self.report, self.report["orders"]
+        method, forgetting = report["method"], report["forgetting"]
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        model_path = out / "model.yaml"
+        header = (
+            f"# ARX model identified by fopidlab identify ({method}, na={o['na']}, nb={o['nb']}, "
+            f"delay={o['delay']}"
+            + (f", forgetting={forgetting}" if method == "rls" else "")
+            + f") from {report['data']}\n# simulation fit {report['simulation']['fit_percent']:.2f} %, "
+            f"RMSE {report['simulation']['rmse']:.4g}; use as the 'plant' section of a config\n"
+        )
+        model_path.write_text(header + yaml.safe_dump({"plant": self.model.plant_dict()}, sort_keys=False))
+        t = np.arange(self.y.size) * report["ts"]
+        np.savetxt(out / "comparison.csv", np.column_stack([t, self.u, self.y, self.y_pred, self.y_sim]),
+                   delimiter=",", header="t,u,y,y_pred,y_sim", comments="", fmt="%.10g")  # fmt: skip
+        report["files"] = [str(model_path), str(out / "comparison.csv"), str(out / "identification.json")]
+        (out / "identification.json").write_text(json.dumps(report, indent=2) + "\n")
+        return report["files"]
+
+
+def fit_arx(
     data: str | Path,
     *,
     na: int = 2,
@@ -313,11 +351,9 @@ def identify(
     forgetting: float = 1.0,
     method: str = "rls",
     ts: float | None = None,
-    out_dir: str | Path | None = None,
     p0: float = 1e4,
-) -> dict[str, Any]:
-    """Identify an ARX model from a CSV of input/output samples; write ``model.yaml`` (a ``plant`` section,
-    loadable in a config), ``identification.json`` and ``comparison.csv`` under ``out_dir``."""
+) -> ArxFit:
+    """Identify an ARX model from a CSV of input/output samples (nothing written; see :func:`identify`)."""
     if method not in ("rls", "ls"):
         raise ConfigError(f"--method: must be rls or ls, got {method!r}")
     u, y, ts = read_io_csv(data, ts)
@@ -357,20 +393,24 @@ def identify(
     if hist is not None:
         last = hist[-max(1, hist.shape[0] // 4) :]
         report["rls_spread_last_quarter"] = [float(x) for x in last.std(axis=0)]
+    return ArxFit(report=report, model=model, u=u, y=y, y_pred=y_pred, y_sim=y_sim)
+
+
+def identify(
+    data: str | Path,
+    *,
+    na: int = 2,
+    nb: int = 3,
+    delay: int = 0,
+    forgetting: float = 1.0,
+    method: str = "rls",
+    ts: float | None = None,
+    out_dir: str | Path | None = None,
+    p0: float = 1e4,
+) -> dict[str, Any]:
+    """Identify an ARX model from a CSV of input/output samples; write ``model.yaml`` (a ``plant`` section,
+    loadable in a config), ``identification.json`` and ``comparison.csv`` under ``out_dir``."""
+    fit = fit_arx(data, na=na, nb=nb, delay=delay, forgetting=forgetting, method=method, ts=ts, p0=p0)
     if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        model_path = out / "model.yaml"
-        header = (
-            f"# ARX model identified by fopidlab identify ({method}, na={na}, nb={nb}, delay={delay}"
-            + (f", forgetting={forgetting}" if method == "rls" else "")
-            + f") from {data}\n# simulation fit {report['simulation']['fit_percent']:.2f} %, "
-            f"RMSE {report['simulation']['rmse']:.4g}; use as the 'plant' section of a config\n"
-        )
-        model_path.write_text(header + yaml.safe_dump({"plant": model.plant_dict()}, sort_keys=False))
-        t = np.arange(y.size) * ts
-        np.savetxt(out / "comparison.csv", np.column_stack([t, u, y, y_pred, y_sim]), delimiter=",",
-                   header="t,u,y,y_pred,y_sim", comments="", fmt="%.10g")  # fmt: skip
-        report["files"] = [str(model_path), str(out / "comparison.csv"), str(out / "identification.json")]
-        (out / "identification.json").write_text(json.dumps(report, indent=2) + "\n")
-    return report
+        fit.write(out_dir)
+    return fit.report
