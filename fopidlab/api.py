@@ -152,9 +152,15 @@ def stability(config: ConfigLike, q: float = 0.01) -> commands.StabilityResult:
     return commands.stability(_config(config), q=q)
 
 
-def stats(run_dir: str | Path, alpha: float = 0.05, digits: int | None = 6) -> commands.StatsResult:
-    """Friedman / Wilcoxon-Holm statistics of a written tuning run (writes stats.csv there, as the CLI)."""
-    return commands.stats(run_dir, alpha=alpha, digits=digits)
+def stats(
+    run_dir: str | Path, out: str | Path | None = None, alpha: float = 0.05, digits: int | None = 6
+) -> commands.StatsResult:
+    """Friedman / Wilcoxon-Holm statistics of a written tuning run (``out``: where to write stats.csv and
+    stats_pairwise.csv; the CLI writes them into ``run_dir``)."""
+    result = commands.stats(run_dir, alpha=alpha, digits=digits)
+    if out is not None:
+        result.write(out)
+    return result
 
 
 def bench(population: int = 1000, repeats: int = 1, seed: int = 0) -> commands.BenchResult:

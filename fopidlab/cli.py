@@ -197,7 +197,9 @@ def stats(
     best optimiser with its significance; writes stats.csv and stats_pairwise.csv into RUN_DIR."""
     from fopidlab.studies.commands import stats as run_stats
 
-    _print(run_stats(run_dir, alpha=alpha, digits=digits))
+    result = run_stats(run_dir, alpha=alpha, digits=digits)
+    result.write(run_dir)
+    _print(result)
 
 
 @app.command()

@@ -20,7 +20,7 @@ from fopidlab.models.realize import realize as realize_report
 from fopidlab.sim.bench import run_bench
 from fopidlab.studies.base import RESULT, Result, fmt
 from fopidlab.sysid.arx import ArxFit, fit_arx
-from fopidlab.tuning.stats import DEFAULT_ALPHA, DEFAULT_DIGITS, run_stats
+from fopidlab.tuning.stats import DEFAULT_ALPHA, DEFAULT_DIGITS, optimizer_stats, write_stats
 
 __all__ = [
     "BenchResult", "IdentifyResult", "RealizeResult", "StabilityResult", "StatsResult", "bench", "identify",
@@ -76,12 +76,8 @@ class StatsResult(Result):
         return {"stats": self.summary["summary"], "stats_pairwise": self.summary["pairwise"]}
 
     def write(self, out_dir: str | Path) -> list[str]:
-        out = Path(out_dir)
-        self.out_dir = out
-        self.files = []
-        for stem, table in self.tables.items():
-            atomic_write(out / f"{stem}.csv", table.to_csv(index=False, lineterminator="\n"))
-            self.files.append(str(out / f"{stem}.csv"))
+        self.out_dir = Path(out_dir)
+        self.files = write_stats(self.summary, out_dir)
         return self.files
 
     def summary_lines(self) -> list[str]:
@@ -123,10 +119,8 @@ class StatsResult(Result):
 def stats(
     run_dir: str | Path, *, alpha: float = DEFAULT_ALPHA, digits: int | None = DEFAULT_DIGITS
 ) -> StatsResult:
-    """The statistics of the tuning run in ``run_dir`` (its ``stats.csv`` and ``stats_pairwise.csv``
-    written there, as :func:`fopidlab.tuning.stats.run_stats` does)."""
-    res = run_stats(run_dir, alpha=alpha, digits=digits)
-    return StatsResult(summary=res, files=list(res["files"]), out_dir=Path(run_dir))
+    """The statistics of the tuning run in ``run_dir`` (nothing written; ``write(run_dir)`` is the CLI)."""
+    return StatsResult(summary=optimizer_stats(run_dir, alpha=alpha, digits=digits))
 
 
 @dataclass(**RESULT)

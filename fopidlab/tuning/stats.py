@@ -41,7 +41,7 @@ import scipy.stats
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
 
-__all__ = ["holm", "compare_optimizers", "load_results", "run_stats"]
+__all__ = ["holm", "compare_optimizers", "load_results", "optimizer_stats", "run_stats", "write_stats"]
 
 DEFAULT_ALPHA = 0.05
 #: costs are compared at this many significant digits (ties below: see :func:`compare_optimizers`)
@@ -169,11 +169,11 @@ def compare_optimizers(
     return pd.DataFrame(summary_rows), pd.DataFrame(pair_rows)
 
 
-def run_stats(
+def optimizer_stats(
     run_dir: str | Path, alpha: float = DEFAULT_ALPHA, digits: int | None = DEFAULT_DIGITS
 ) -> dict[str, Any]:
-    """Compute the tests for ``RUN_DIR/results.csv``, write ``stats.csv`` and ``stats_pairwise.csv`` there
-    and return ``{"summary", "pairwise", "tables": {stem: DataFrame of RUN_DIR/table*.csv}, "files"}``."""
+    """The tests for ``RUN_DIR/results.csv`` (nothing written): ``{"summary", "pairwise", "tables": {stem:
+    DataFrame of RUN_DIR/table*.csv}, "alpha", "digits"}``."""
     if not (isinstance(alpha, float) and 0.0 < alpha < 1.0):
         raise ConfigError(f"--alpha: must be in (0, 1), got {alpha!r}")
     run_dir = Path(run_dir)
@@ -181,9 +181,22 @@ def run_stats(
     if digits is not None and (isinstance(digits, bool) or not isinstance(digits, int) or digits < 1):
         raise ConfigError(f"--digits: must be an integer >= 1, got {digits!r}")
     summary, pairwise = compare_optimizers(df, alpha, digits)
-    files = [run_dir / "stats.csv", run_dir / "stats_pairwise.csv"]
-    atomic_write(files[0], summary.to_csv(index=False, lineterminator="\n"))
-    atomic_write(files[1], pairwise.to_csv(index=False, lineterminator="\n"))
     tables = {p.stem: pd.read_csv(p) for p in sorted(run_dir.glob("table*.csv"))}
-    return {"summary": summary, "pairwise": pairwise, "tables": tables, "files": [str(f) for f in files],
-            "alpha": alpha, "digits": digits}  # fmt: skip
+    return {"summary": summary, "pairwise": pairwise, "tables": tables, "alpha": alpha, "digits": digits}
+
+
+def write_stats(stats: dict[str, Any], out_dir: str | Path) -> list[str]:
+    """Write ``stats.csv`` (the summary) and ``stats_pairwise.csv`` under ``out_dir``; return their paths."""
+    files = [Path(out_dir) / "stats.csv", Path(out_dir) / "stats_pairwise.csv"]
+    atomic_write(files[0], stats["summary"].to_csv(index=False, lineterminator="\n"))
+    atomic_write(files[1], stats["pairwise"].to_csv(index=False, lineterminator="\n"))
+    return [str(f) for f in files]
+
+
+def run_stats(
+    run_dir: str | Path, alpha: float = DEFAULT_ALPHA, digits: int | None = DEFAULT_DIGITS
+) -> dict[str, Any]:
+    """:func:`optimizer_stats`, its ``stats.csv`` and ``stats_pairwise.csv`` written into ``run_dir``
+    (returned with their paths under ``files``)."""
+    stats = optimizer_stats(run_dir, alpha, digits)
+    return {**stats, "files": write_stats(stats, run_dir)}
