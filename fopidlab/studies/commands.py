@@ -112,7 +112,8 @@ class StatsResult(Result):
                 f"p {num(row['friedman_p'])} (n = {row['n_repeats']}); mean ranks {ranks}; "
                 f"best {row['best'] or 'n/a'}: {verdict}"
             )
-        lines.append(f"  wrote {', '.join(self.files)}")
+        if self.files:
+            lines.append(f"  wrote {', '.join(self.files)}")
         return lines
 
 
