@@ -53,11 +53,12 @@ from fopidlab.diagnosis import (
     run_spec_match,
     write_outputs,
 )
-from fopidlab.diagnosis import _jsonable as jsonable
+from fopidlab.diagnosis.export import jsonable
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import NoController
 from fopidlab.sim.engine import Loop
 from fopidlab.studies.base import RESULT, Progress, Result, Study, plain_lines
+from fopidlab.threads import one_blas_thread
 
 __all__ = ["DiagnoseResult", "DiagnoseStudy", "SpecMatchResult", "diagnose_record"]
 
@@ -102,6 +103,7 @@ class SpecMatchResult(Result):
         return plain_lines(compact_summary(self.summary))
 
 
+@one_blas_thread
 def diagnose_record(
     nominal: Loop,
     settings: DiagnosisSettings,
