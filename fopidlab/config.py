@@ -35,8 +35,10 @@ into one line naming the file, the line and the field::
     configs/x.yaml:12: plant.den: must be a non-empty list of numbers
 
 Studies: :data:`STUDY_SECTIONS` maps a study name to the extra top-level sections it accepts (section name ->
-parser ``(value, path) -> parsed``); the parsed sections end up in :attr:`Config.sections`. Other studies
-(tuning, limit_cycle, ...) register themselves with :func:`register_study`.
+parser ``(value, path) -> parsed``); the parsed sections end up in :attr:`Config.sections`. The studies
+(``fopidlab/studies/<name>.py``) register themselves with :func:`register_study` when imported, and this
+module imports ``study: <name>``'s module the first time a config names it (:func:`study_sections`): the
+studies depend on this module, never the reverse, and a config loads whatever was imported before.
 
 YAML: the loader is ``yaml.SafeLoader`` plus line tracking, duplicate-key rejection, and YAML 1.2 floats
 (``1e-3`` is a number, not the string PyYAML's YAML 1.1 resolver would make of it).

@@ -222,14 +222,10 @@ def get_study(name: str) -> Study:
     return cls()
 
 
-def run_study(
-    config: Config,
-    out_dir: str | Path | None = None,
-    jobs: int = 1,
-    quick: bool = False,
-    progress: Progress | None = None,
-) -> Result:
-    """Run the study ``config.study`` names (see :meth:`Study.run`)."""
+def run_study(config: Config, out_dir: str | Path | None = None, **options: Any) -> Result:
+    """Run the study ``config.study`` names; ``options`` (``jobs``, ``quick``, ``progress``) as
+    :meth:`Study.run`."""
+    jobs = options.get("jobs", 1)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ConfigError(f"--jobs: must be an integer >= 1, got {jobs!r}")
-    return get_study(config.study).run(config, out_dir, jobs=jobs, quick=quick, progress=progress)
+    return get_study(config.study).run(config, out_dir, **options)

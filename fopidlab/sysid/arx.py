@@ -359,21 +359,11 @@ def fit_arx(
     return ArxFit(report=report, model=model, u=u, y=y, y_pred=y_pred, y_sim=y_sim)
 
 
-def identify(
-    data: str | Path,
-    *,
-    na: int = 2,
-    nb: int = 3,
-    delay: int = 0,
-    forgetting: float = 1.0,
-    method: str = "rls",
-    ts: float | None = None,
-    out_dir: str | Path | None = None,
-    p0: float = 1e4,
-) -> dict[str, Any]:
-    """Identify an ARX model from a CSV of input/output samples; write ``model.yaml`` (a ``plant`` section,
-    loadable in a config), ``identification.json`` and ``comparison.csv`` under ``out_dir``."""
-    fit = fit_arx(data, na=na, nb=nb, delay=delay, forgetting=forgetting, method=method, ts=ts, p0=p0)
+def identify(data: str | Path, *, out_dir: str | Path | None = None, **options: Any) -> dict[str, Any]:
+    """Identify an ARX model from a CSV of input/output samples (``options``: those of :func:`fit_arx`);
+    write ``model.yaml`` (a ``plant`` section, loadable in a config), ``identification.json`` and
+    ``comparison.csv`` under ``out_dir``."""
+    fit = fit_arx(data, **options)
     if out_dir is not None:
         fit.write(out_dir)
     return fit.report
