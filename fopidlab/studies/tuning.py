@@ -934,7 +934,8 @@ def run_tuning(
     if figures:
         _add_figures(outputs, config.loop, settings, df, conv, best, spec, compare)
 
-    manifest["wall_s"] = None  # set when written
+    manifest["finished"] = _now()  # both again when written (the manifest of a folder counts the writing)
+    manifest["wall_s"] = time.perf_counter() - t_start
     manifest["compute_wall_s"] = compute_wall
     manifest["groups"] = {"total": len(groups), "reused": reused, "computed": len(groups) - reused}
     manifest["computed_simulations"] = computed_sims
