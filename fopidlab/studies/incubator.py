@@ -363,7 +363,7 @@ def run_incubator(config: Config, out_dir: str | Path | None = None, quick: bool
     ``quick``) when given."""
     spec: IncubatorSpec = config.sections.get("incubator", IncubatorSpec())
     ctrl = config.loop.controller
-    if not getattr(ctrl, "sampled", False) or getattr(ctrl, "type_name", "") != "discrete_fopid":
+    if not ctrl.sampled or ctrl.type_name != "discrete_fopid":
         raise ConfigError("controller.type: the incubator study tunes a discrete_fopid controller")
     budget = {k: getattr(spec, k) for k in ("realizations", "agents", "iterations")}
     if quick:
