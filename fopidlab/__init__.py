@@ -7,7 +7,6 @@ The Python API (docs/api.md) is :mod:`fopidlab.api`, re-exported here on first u
 from __future__ import annotations
 
 import importlib
-from typing import Any
 
 __version__ = "0.1.0"
 
@@ -20,7 +19,7 @@ API = (
 __all__ = ["API", "__version__", *API]
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     """``fopidlab.simulate`` and the other API functions, imported from :mod:`fopidlab.api` on first use."""
     if name in API:
         return getattr(importlib.import_module("fopidlab.api"), name)
