@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_write
 from fopidlab.models.controllers import Controller, Modes, negative_power_zpk
 from fopidlab.models.discrete import DiscreteFOPID
 from fopidlab.models.fractional import RationalApprox, fractional_power
@@ -367,6 +368,6 @@ def write_realization(data: dict[str, Any], src: str, out_dir: str | Path) -> li
     out.mkdir(parents=True, exist_ok=True)
     jpath, cpath = out / "realization.json", out / f"{_prefix(data['name'])}_controller.c"
     data["files"] = [str(jpath), str(cpath)]
-    jpath.write_text(json.dumps(data, indent=2) + "\n")
-    cpath.write_text(src)
+    atomic_write(jpath, json.dumps(data, indent=2) + "\n")
+    atomic_write(cpath, src)
     return data["files"]

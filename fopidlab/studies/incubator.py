@@ -47,7 +47,7 @@ import numpy as np
 
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
-from fopidlab.io import rows_csv
+from fopidlab.io import atomic_write, rows_csv
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.specs import StepSpecs, step_info
 from fopidlab.studies.base import RESULT, Outputs, Progress, RowsResult, Study
@@ -353,7 +353,7 @@ class IncubatorResult(RowsResult):
         files = super().write(out_dir)
         path = Path(out_dir) / "summary.json"
         self.summary["files"] = [*files, str(path)]
-        path.write_text(json.dumps(self.summary, indent=2, default=str) + "\n")
+        atomic_write(path, json.dumps(self.summary, indent=2, default=str) + "\n")
         self.files = self.summary["files"]
         return self.files
 

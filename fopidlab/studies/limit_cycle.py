@@ -46,6 +46,7 @@ from fopidlab.analysis.describing import (
 )
 from fopidlab.config import Config, config_from_dict, section_mapping
 from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_write
 from fopidlab.models import controllers as _controllers
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
@@ -325,7 +326,7 @@ class LimitCycleResult(RowsResult):
         self.summary["out_dir"] = str(out)
         self.summary["files"] = sorted({*(p.name for p in out.iterdir()), "summary.json"})
         self.summary = _json(self.summary)
-        (out / "summary.json").write_text(json.dumps(self.summary, indent=2), encoding="utf-8")
+        atomic_write(out / "summary.json", json.dumps(self.summary, indent=2))
         self.files = [str(out / name) for name in self.summary["files"]]
         return self.files
 

@@ -32,7 +32,7 @@ from fopidlab.analysis.describing import simulated_limit_cycles
 from fopidlab.analysis.loopshape import ACCEPT, PARAMS, LoopSpec, design, evaluate, is_feasible, multistart
 from fopidlab.config import Config, config_from_dict, section_mapping
 from fopidlab.errors import ConfigError
-from fopidlab.io import rows_csv
+from fopidlab.io import atomic_write, rows_csv
 from fopidlab.models import controllers as _controllers
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
@@ -244,7 +244,7 @@ class LoopShapingResult(RowsResult):
     def write(self, out_dir: str | Path) -> list[str]:
         files = super().write(out_dir)
         path = Path(out_dir) / "summary.json"
-        path.write_text(json.dumps(self.summary, indent=2))
+        atomic_write(path, json.dumps(self.summary, indent=2))
         self.files = [*files, str(path)]
         return self.files
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_write
 from fopidlab.sim.engine import Loop, Outcome, simulate
 from fopidlab.sim.response import response_summary, response_table
 from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study, fmt
@@ -134,7 +135,7 @@ class SimulateResult(Result):
         files = super().write(out_dir)
         json_path = Path(out_dir) / "summary.json"
         self.summary["files"] = [*files, str(json_path)]
-        json_path.write_text(json.dumps(self.summary, indent=2, default=_json_default) + "\n")
+        atomic_write(json_path, json.dumps(self.summary, indent=2, default=_json_default) + "\n")
         self.files = self.summary["files"]
         return self.files
 

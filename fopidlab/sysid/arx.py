@@ -39,6 +39,7 @@ import scipy.signal
 import yaml
 
 from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_write
 from fopidlab.models.plants import ArxPlant, discrete_to_continuous_zoh
 from fopidlab.sysid.residuals import nrmse_fit, residual_checks
 
@@ -296,12 +297,12 @@ class ArxFit:
             + f") from {report['data']}\n# simulation fit {report['simulation']['fit_percent']:.2f} %, "
             f"RMSE {report['simulation']['rmse']:.4g}; use as the 'plant' section of a config\n"
         )
-        model_path.write_text(header + yaml.safe_dump({"plant": self.model.plant_dict()}, sort_keys=False))
+        atomic_write(model_path, header + yaml.safe_dump({"plant": self.model.plant_dict()}, sort_keys=False))
         t = np.arange(self.y.size) * report["ts"]
         np.savetxt(out / "comparison.csv", np.column_stack([t, self.u, self.y, self.y_pred, self.y_sim]),
                    delimiter=",", header="t,u,y,y_pred,y_sim", comments="", fmt="%.10g")  # fmt: skip
         report["files"] = [str(model_path), str(out / "comparison.csv"), str(out / "identification.json")]
-        (out / "identification.json").write_text(json.dumps(report, indent=2) + "\n")
+        atomic_write(out / "identification.json", json.dumps(report, indent=2) + "\n")
         return report["files"]
 
 
