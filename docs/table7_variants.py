@@ -30,7 +30,6 @@ from pathlib import Path
 
 import numpy as np
 
-import fopidlab.studies  # noqa: F401 (registers study: tuning)
 from fopidlab.config import load_config
 from fopidlab.sim.engine import SimulationSettings, simulate
 from fopidlab.tuning.costs import outcome_specs, zlg_value
