@@ -44,6 +44,14 @@ def test_docs_api_examples_run(tmp_path, monkeypatch):
     written = pd.read_csv(tiny / "results.csv").drop(columns="wall_s")
     in_memory = namespace["tuned"].results.drop(columns="wall_s")
     pd.testing.assert_frame_equal(written, in_memory, check_dtype=False)
+    # Oustaloup with N = 5 (configs/fopid_eq59.yaml): 2N + 1 = 11 zeros and 11 poles per fractional element
+    zpk = namespace["rz"].to_frame()
+    assert zpk.groupby(["element", "kind"]).size().tolist() == [11, 11, 11, 11]
+    # the roots table is the report's Matignon test: its smallest |arg| and its count in the unstable sector
+    st = namespace["st"]
+    roots, m = st.to_frame(), st.summary["matignon"]
+    assert len(roots) == m["degree"] and roots["abs_arg"].min() == pytest.approx(m["min_abs_arg"], rel=1e-12)
+    assert int(roots["unstable_sector"].sum()) == m["n_unstable"]
     # the record was made with an 8-sample (0.8 s) dead time the nominal model lacks (docs/api.md)
     diag = namespace["diag"]
     assert diag.summary["cause"] == "dead_time"

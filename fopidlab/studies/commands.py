@@ -131,6 +131,22 @@ class RealizeResult(Result):
 
     c_code: str
 
+    @property
+    def tables(self) -> dict[str, Any]:
+        """``w`` (the discrete law's coefficients) or, per Oustaloup element, its zeros and poles."""
+        import pandas as pd
+
+        data = self.summary
+        if data["type"] == "discrete_fopid":
+            return {"w": pd.DataFrame({"j": range(len(data["w"])), "w": data["w"]})}
+        rows = [
+            {"element": label, "kind": kind, "re": re, "im": im}
+            for label, element in data["elements"].items()
+            for kind in ("zeros", "poles")
+            for re, im in element["zpk"][kind]
+        ]
+        return {"zpk": pd.DataFrame(rows, columns=["element", "kind", "re", "im"])}
+
     def write(self, out_dir: str | Path) -> list[str]:
         self.out_dir = Path(out_dir)
         self.files = write_realization(self.summary, self.c_code, out_dir)
@@ -173,6 +189,20 @@ class StabilityResult(Result):
     """Matignon's test and the gain crossover of a config's loop (and the sampled loop's spectral radius)."""
 
     name: str
+
+    @property
+    def tables(self) -> dict[str, Any]:
+        """``roots``: the roots of Q(sigma) with |arg sigma| against q pi/2 (when Matignon's test ran)."""
+        import pandas as pd
+
+        m = self.summary["matignon"]
+        if not m["checked"]:
+            return {}
+        roots = np.array(m["roots"], dtype=float).reshape(-1, 2)
+        args = np.abs(np.arctan2(roots[:, 1], roots[:, 0]))
+        frame = pd.DataFrame({"re": roots[:, 0], "im": roots[:, 1], "abs_arg": args})
+        frame["unstable_sector"] = frame["abs_arg"] <= m["threshold"]
+        return {"roots": frame}
 
     def write(self, out_dir: str | Path) -> list[str]:
         self.out_dir = Path(out_dir)
