@@ -99,6 +99,12 @@ class SpecMatchResult(Result):
     """``diagnose.target``: which extension reproduces published step numbers (written while computed:
     :func:`fopidlab.diagnosis.run_spec_match` renders its files itself)."""
 
+    @property
+    def tables(self) -> dict[str, Any]:
+        import pandas as pd
+
+        return {"candidates": pd.DataFrame(self.summary["candidates"])}
+
     def summary_lines(self) -> list[str]:
         return plain_lines(compact_summary(self.summary))
 
