@@ -31,8 +31,10 @@ iteration instead of ten of 30 (5-9 times the throughput). Each run keeps its ow
 candidate's simulated cost does not depend on the other candidates of the call, so the results are those of
 ten separate :meth:`minimize` calls (tested).
 
-Parallelism and resume. Groups (not repeats) are fanned out over ``--jobs`` joblib (loky) workers. Each group
-writes its rows and convergence histories atomically (a temporary file, then ``os.replace``) to
+Parallelism and resume. Groups (not repeats) are fanned out over ``--jobs`` joblib (loky) workers, or over
+the workers of a dask cluster (``runner: {backend: dask, scheduler: tcp://HOST:PORT}`` or ``--backend dask
+--scheduler ...``, see :mod:`fopidlab.studies.backends`). The driver writes each finished group's rows and
+convergence histories atomically (a temporary file, then ``os.replace``) to
 ``parts/<group id>.json``, together with a hash of everything that determines its numbers (loop, settings,
 budget, optimizer and cost parameters, package version). A rerun reuses every part whose hash matches and
 computes the rest, so a study killed at any moment (even by SIGKILL) loses only the groups in flight, and the
@@ -75,6 +77,7 @@ from fopidlab.config import _locate as _locate_error
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
+from fopidlab.studies.backends import RunnerSpec, map_unordered, parse_runner
 from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study
 from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
 from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
@@ -525,8 +528,12 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
         "convergence": convergence,
     }
     if part_path is not None:
-        atomic_write(Path(part_path), json.dumps(part) + "\n")
+        _write_part(Path(part_path), part)
     return part
+
+
+def _write_part(path: Path, part: dict[str, Any]) -> None:
+    atomic_write(path, json.dumps(part) + "\n")
 
 
 def _part_path(parts_dir: Path, gid: str) -> Path:
@@ -847,9 +854,8 @@ def run_tuning(
     With ``out_dir`` (``out_dir/quick`` for ``quick``) the study resumes from and keeps its groups in
     ``parts/`` there, and the result is written there; without, everything stays in memory.
     """
-    from joblib import Parallel, delayed
-
     spec, settings = _effective(config, quick)
+    runner: RunnerSpec = config.sections.get("runner") or RunnerSpec()
     if out_dir is not None:
         out_dir = Path(out_dir) / "quick" if quick else Path(out_dir)
     compare = _compare_loops(config, spec)
@@ -886,6 +892,7 @@ def run_tuning(
             "node": platform.node(),
         },  # fmt: skip
         "jobs": jobs,
+        "runner": runner.describe(),
         "started": started,
         "finished": None,
         "seeds": {rid: s for g in groups for rid, s in zip(g.run_ids, g.seeds, strict=True)},
@@ -893,13 +900,10 @@ def run_tuning(
     if out_dir is not None:
         atomic_write(out_dir / "manifest.json", _json(manifest))
 
-    def part_path(g: Group) -> Path | None:
-        return _part_path(parts_dir, g.gid) if parts_dir is not None else None
-
     parts: dict[str, dict[str, Any]] = {}
     todo: list[Group] = []
     for g in groups:
-        part = _load_part(part_path(g), g.spec_hash) if parts_dir is not None else None
+        part = _load_part(_part_path(parts_dir, g.gid), g.spec_hash) if parts_dir is not None else None
         if part is not None:
             parts[g.gid] = part
         else:
@@ -910,19 +914,15 @@ def run_tuning(
         progress(done, len(groups), "")
     todo.sort(key=_estimated_cost, reverse=True)  # longest first; results do not depend on the order
     computed_sims = 0
-    if todo:
-        n_jobs = max(1, min(int(jobs), len(todo)))
-        if n_jobs == 1:
-            stream: Iterable[dict[str, Any]] = (run_group(g, part_path(g)) for g in todo)
-        else:
-            tasks = (delayed(run_group)(g, None if parts_dir is None else str(part_path(g))) for g in todo)
-            stream = Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")(tasks)
-        for part in stream:
-            parts[part["group_id"]] = part
-            computed_sims += part["n_sims"]
-            done += 1
-            if progress is not None:
-                progress(done, len(groups), part["group_id"])
+    # the workers (local processes or dask) only compute; the driver writes each part as it arrives
+    for part in map_unordered(run_group, todo, jobs, runner):
+        if parts_dir is not None:
+            _write_part(_part_path(parts_dir, part["group_id"]), part)
+        parts[part["group_id"]] = part
+        computed_sims += part["n_sims"]
+        done += 1
+        if progress is not None:
+            progress(done, len(groups), part["group_id"])
     compute_wall = time.perf_counter() - t_start
 
     # -- results, convergence, tables: always rebuilt from the parts, in grid order
@@ -985,7 +985,7 @@ class TuningStudy(Study):
     computation needs the output folder (``parts/``, to resume), so it overrides :meth:`Study.run`."""
 
     name = "tuning"
-    sections = {"tuning": parse_tuning}
+    sections = {"tuning": parse_tuning, "runner": parse_runner}
 
     def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> TuningResult:
         return run_tuning(config, None, jobs, quick, progress=progress)
