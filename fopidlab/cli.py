@@ -20,6 +20,7 @@ import typer
 
 from fopidlab import __version__
 from fopidlab.errors import ConfigError
+from fopidlab.text import fmt
 
 EXIT_USER_ERROR = 2
 
@@ -299,14 +300,14 @@ def format_analysis(d: dict[str, Any]) -> list[str]:
     lines = [f"{d['name']}: {d['loop_line']}"]
     for s in d["margins"]:
         lines.append(
-            f"  margins [{s['variant']}] on [{_g(s['w_min_rad_s'])}, {_g(s['w_max_rad_s'])}] rad/s: "
-            f"GM {_g(s['gain_margin'])} ({_g(s['gain_margin_db'], 4)} dB) at "
-            f"{_g(s['phase_crossover_rad_s'])} rad/s, PM {_g(s['phase_margin_deg'], 4)} deg at "
-            f"{_g(s['gain_crossover_rad_s'])} rad/s, "
-            f"delay margin {_g(s['delay_margin_s'])} s"
+            f"  margins [{s['variant']}] on [{fmt(s['w_min_rad_s'])}, {fmt(s['w_max_rad_s'])}] rad/s: "
+            f"GM {fmt(s['gain_margin'])} ({fmt(s['gain_margin_db'], 4)} dB) at "
+            f"{fmt(s['phase_crossover_rad_s'])} rad/s, PM {fmt(s['phase_margin_deg'], 4)} deg at "
+            f"{fmt(s['gain_crossover_rad_s'])} rad/s, "
+            f"delay margin {fmt(s['delay_margin_s'])} s"
         )
         lines.append(
-            f"    Ms {_g(s['Ms'], 4)}, Mt {_g(s['Mt'], 4)}, bandwidth {_g(s['bandwidth_rad_s'])} rad/s; "
+            f"    Ms {fmt(s['Ms'], 4)}, Mt {fmt(s['Mt'], 4)}, bandwidth {fmt(s['bandwidth_rad_s'])} rad/s; "
             f"{s['n_gain_crossings']} gain and {s['n_phase_crossings']} phase crossing(s) (margins.csv)"
         )
     df = d["describing_function"]
@@ -314,7 +315,8 @@ def format_analysis(d: dict[str, Any]) -> list[str]:
         lines.append("  describing function: the loop has no nonlinearity")
     else:
         lines.append(
-            f"  describing function ({df['method']}), X in [{_g(df['X_range'][0])}, {_g(df['X_range'][1])}]:"
+            f"  describing function ({df['method']}), "
+            f"X in [{fmt(df['X_range'][0])}, {fmt(df['X_range'][1])}]:"
         )
         for variant, cycles in d["limit_cycles"].items():
             if not cycles:
@@ -322,14 +324,14 @@ def format_analysis(d: dict[str, Any]) -> list[str]:
             for c in cycles:
                 st = "stable" if c["stable"] else "unstable"
                 lines.append(
-                    f"    [{variant}] X = {_g(c['amplitude'])}, w = {_g(c['frequency_rad_s'])} rad/s ({st})"
+                    f"    [{variant}] X = {fmt(c['amplitude'])}, w = {fmt(c['frequency_rad_s'])} rad/s ({st})"
                 )
     sim = d.get("simulation")
     if sim:
-        head = f"  simulated from y(0) = {_g(sim['initial_output'])}, {_g(sim['t_final'])} s: "
+        head = f"  simulated from y(0) = {fmt(sim['initial_output'])}, {fmt(sim['t_final'])} s: "
         if sim["oscillating"]:
             lines.append(
-                head + f"X = {_g(sim['amplitude'])}, w = {_g(sim['frequency_rad_s'])} rad/s (settled)"
+                head + f"X = {fmt(sim['amplitude'])}, w = {fmt(sim['frequency_rad_s'])} rad/s (settled)"
             )
         else:
             lines.append(head + (sim["message"] or "no oscillation"))
@@ -341,8 +343,8 @@ def format_analysis(d: dict[str, Any]) -> list[str]:
                 continue
             lines.append(
                 f"    [{r['variant']}] prediction vs simulation: "
-                f"amplitude {_g(r['amplitude_diff_pct'], 3)} %, "
-                f"frequency {_g(r['frequency_diff_pct'], 3)} %"
+                f"amplitude {fmt(r['amplitude_diff_pct'], 3)} %, "
+                f"frequency {fmt(r['frequency_diff_pct'], 3)} %"
             )
     for note in d["notes"]:
         lines.append(f"  note: {note}")
@@ -357,7 +359,6 @@ def analyze(
 ) -> None:
     """Margins of the linear loop (every crossing), describing-function limit cycles, the simulated cycle
     beside them, Bode / Nyquist / step figures: analysis.json, CSV tables and PNGs in DIR."""
-    import fopidlab.studies  # noqa: F401 (registers every study, so any config loads)
     from fopidlab.analysis.analyze import analyze_loop
     from fopidlab.config import load_config
 

@@ -16,7 +16,6 @@ the Python API (nothing written). The library never prints.
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -26,6 +25,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from fopidlab.config import STUDY_SECTIONS, Config, SectionParser, register_study, study_sections
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
+from fopidlab.text import fmt, plain_lines
 
 if TYPE_CHECKING:  # pandas is imported by the studies only when a table is built
     import pandas as pd
@@ -149,27 +149,6 @@ class RowsResult(Result):
         import pandas as pd
 
         return {name: pd.DataFrame(rows) for name, rows in self.rows.items()}
-
-
-def fmt(value: Any, digits: int = 5) -> str:
-    """A number for people: ``digits`` significant digits, ``n/a`` for None or a non-finite value."""
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "n/a"
-    if isinstance(value, float):
-        return f"{value:.{digits}g}"
-    return str(value)
-
-
-def plain_lines(summary: dict[str, Any], indent: str = "") -> list[str]:
-    """A nested summary dict as indented ``key: value`` lines."""
-    lines = []
-    for key, value in summary.items():
-        if isinstance(value, dict):
-            lines.append(f"{indent}{key}:")
-            lines.extend(plain_lines(value, indent + "  "))
-        else:
-            lines.append(f"{indent}{key}: {fmt(value) if isinstance(value, float) else value}")
-    return lines
 
 
 # --------------------------------------------------------------------------------------------------------

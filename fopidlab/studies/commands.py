@@ -18,8 +18,9 @@ from fopidlab.io import atomic_write
 from fopidlab.models.realize import c_source, write_realization
 from fopidlab.models.realize import realize as realize_report
 from fopidlab.sim.bench import run_bench
-from fopidlab.studies.base import RESULT, Result, fmt
+from fopidlab.studies.base import RESULT, Result
 from fopidlab.sysid.arx import ArxFit, fit_arx
+from fopidlab.text import fmt
 from fopidlab.tuning.stats import DEFAULT_ALPHA, DEFAULT_DIGITS, optimizer_stats, write_stats
 
 __all__ = [

@@ -57,7 +57,8 @@ from fopidlab.diagnosis.export import jsonable
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import NoController
 from fopidlab.sim.engine import Loop
-from fopidlab.studies.base import RESULT, Progress, Result, Study, plain_lines
+from fopidlab.studies.base import RESULT, Progress, Result, Study
+from fopidlab.text import plain_lines
 from fopidlab.threads import one_blas_thread
 
 __all__ = ["DiagnoseResult", "DiagnoseStudy", "SpecMatchResult", "diagnose_record"]

@@ -26,7 +26,8 @@ from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
 from fopidlab.sim.engine import Loop, Outcome, simulate
 from fopidlab.sim.response import response_summary, response_table
-from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study, fmt
+from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study
+from fopidlab.text import fmt
 
 if TYPE_CHECKING:
     import pandas as pd
