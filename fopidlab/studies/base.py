@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from fopidlab.config import STUDY_SECTIONS, Config, SectionParser, register_study, study_sections
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
-from fopidlab.text import fmt, plain_lines
+from fopidlab.text import plain_lines
 
 if TYPE_CHECKING:  # pandas is imported by the studies only when a table is built
     import pandas as pd
@@ -38,9 +38,7 @@ __all__ = [
     "Result",
     "RowsResult",
     "Study",
-    "fmt",
     "get_study",
-    "plain_lines",
     "run_study",
 ]
 
