@@ -27,7 +27,6 @@ import pytest
 from test_nonlinearities import f_gvv  # [GVV68] f(r), the test suite's independent copy
 
 from fopidlab.config import loop_from_dict
-from fopidlab.diagnosis import simulate_open_loop
 from fopidlab.models.controllers import PID
 from fopidlab.models.discrete import DiscreteFOPID
 from fopidlab.models.nonlinearities import (
@@ -42,7 +41,7 @@ from fopidlab.models.nonlinearities import (
     Quantizer,
     Relay,
     Saturation,
-    _apply_kernel,
+    _apply_sequence,
     make_dispatch,
     nl_step_scalar,
     nonlinearity_from_dict,
@@ -50,7 +49,7 @@ from fopidlab.models.nonlinearities import (
     unregister_nonlinearity,
 )
 from fopidlab.models.plants import DcMotorPlant, TransferFunctionPlant
-from fopidlab.sim.engine import Loop, SimulationSettings, simulate
+from fopidlab.sim.engine import Loop, SimulationSettings, simulate, simulate_open_loop
 
 
 @dataclass(frozen=True)
@@ -111,7 +110,7 @@ def test_builtin_dispatch_covers_exactly_the_builtin_classes():
 
 
 def test_unknown_code_in_a_kernel_gives_nan_and_front_ends_refuse_it(plugin):
-    out, _ = _apply_kernel(plugin.code, np.ones(N_PARAMS), np.linspace(-1, 1, 5), 0.0)  # builtin dispatch
+    out, _ = _apply_sequence(plugin.code, np.ones(N_PARAMS), np.linspace(-1, 1, 5), 0.0)  # builtin dispatch
     assert np.isnan(out).all()
     nl = plugin(0.1, 2.0, -0.5, 0.5)
     unregister_nonlinearity(plugin)
@@ -221,6 +220,6 @@ def test_plugin_in_the_sampled_and_open_loop_kernels(plugin):
     np.testing.assert_allclose(got.y_rec, ref.y_rec, rtol=1e-12, atol=1e-12)
     assert got.v_rec.max() == pytest.approx(200.0)  # the upper bound (p3) acts
     u = np.sin(np.linspace(0, 12, 400)) * 3
-    a = simulate_open_loop([Loop(DcMotorPlant(), nonlinearities=[plugin(0.3, 2.0, -1.0, 1.5)])], u, 1e-3)
-    b = simulate_open_loop([Loop(DcMotorPlant(), nonlinearities=_chain(0.3, 2.0, -1.0, 1.5))], u, 1e-3)
+    a = simulate_open_loop([Loop(DcMotorPlant(), nonlinearities=[plugin(0.3, 2.0, -1.0, 1.5)])], u, 1e-3).y
+    b = simulate_open_loop([Loop(DcMotorPlant(), nonlinearities=_chain(0.3, 2.0, -1.0, 1.5))], u, 1e-3).y
     np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15)

@@ -17,7 +17,7 @@ from fopidlab.config import Config
 from fopidlab.io import atomic_write
 from fopidlab.models.realize import c_source, write_realization
 from fopidlab.models.realize import realize as realize_report
-from fopidlab.sim.bench import run_bench
+from fopidlab.sim.bench import KINDS, run_bench
 from fopidlab.studies.base import RESULT, Result
 from fopidlab.sysid.arx import ArxFit, fit_arx
 from fopidlab.text import fmt
@@ -43,7 +43,7 @@ class BenchResult(Result):
     def tables(self) -> dict[str, Any]:
         import pandas as pd
 
-        kinds = [k for k in ("pid", "fopid") if k in self.summary]
+        kinds = [k for k in self.summary if k not in ("settings", "machine")]
         return {"bench": pd.DataFrame([{"loop": k, **self.summary[k]} for k in kinds])}
 
     def summary_lines(self) -> list[str]:
@@ -52,10 +52,10 @@ class BenchResult(Result):
             f"dc_motor + backlash H=0.05, unit step, t_final {fmt(st['t_final'])} s, dt {fmt(st['dt'])} s, "
             f"{st['population']} random candidates in the paper's bounds, 1 thread"
         ]
-        for kind in ("pid", "fopid"):
+        for kind in [k for k in self.summary if k not in ("settings", "machine")]:
             r = self.summary[kind]
             lines.append(
-                f"  {kind:5s}: {r['sims_per_s']:10.1f} simulations/s, {r['agent_steps_per_s']:.3e} "
+                f"  {kind:7s}: {r['sims_per_s']:10.1f} simulations/s, {r['agent_steps_per_s']:.3e} "
                 f"agent-steps/s ({r['steps']} steps; {r['seconds']:.3f} s for {r['population']}, "
                 f"setup {r['setup_seconds']:.3f} s)"
             )
@@ -64,7 +64,7 @@ class BenchResult(Result):
 
 def bench(population: int = 1000, *, repeats: int = 1, seed: int = 0) -> BenchResult:
     """Time the kernel on the paper's PID and FOPID loops (``population`` random candidates each)."""
-    return BenchResult(summary=run_bench(population, repeats=repeats, seed=seed))
+    return BenchResult(summary=run_bench(population, repeats=repeats, seed=seed, kinds=KINDS))
 
 
 @dataclass(**RESULT)
