@@ -89,9 +89,9 @@ def save_figure(fig: Any, path: Path, **kwargs: Any) -> None:
         fig.savefig(fh, **kwargs)
 
 
-def write_rows_csv(path: Path, rows: list[dict[str, Any]], digits: int = 10) -> None:
-    """Long-format rows (dicts, possibly with different keys) as one CSV, atomically: the columns are the
-    union of the rows' keys in first-seen order, floats written with ``digits`` significant digits."""
+def rows_csv(rows: list[dict[str, Any]], digits: int = 10) -> str:
+    """Long-format rows (dicts, possibly with different keys) as CSV text: the columns are the union of the
+    rows' keys in first-seen order, floats with ``digits`` significant digits."""
     columns: list[str] = []
     for r in rows:
         columns += [k for k in r if k not in columns]
@@ -100,7 +100,12 @@ def write_rows_csv(path: Path, rows: list[dict[str, Any]], digits: int = 10) -> 
     w.writeheader()
     for r in rows:
         w.writerow({k: (f"{v:.{digits}g}" if isinstance(v, float) else v) for k, v in r.items()})
-    atomic_write(Path(path), buf.getvalue())
+    return buf.getvalue()
+
+
+def write_rows_csv(path: Path, rows: list[dict[str, Any]], digits: int = 10) -> None:
+    """:func:`rows_csv` written to ``path`` atomically."""
+    atomic_write(Path(path), rows_csv(rows, digits))
 
 
 #: the lock file of a run folder (holds the pid of the process that writes into the folder)

@@ -68,13 +68,13 @@ def test_quick_pid_study_on_dask_equals_the_local_run(cluster, tmp_path):
     run_tuning(load_config(PID_CONFIG), tmp_path / "local", jobs=1, quick=True, figures=False)
     out = tmp_path / "dask"
     remote = with_runner(load_config(PID_CONFIG), "dask", cluster.scheduler_address)
-    summary = run_tuning(remote, out, quick=True, figures=False)
+    summary = run_tuning(remote, out, quick=True, figures=False).summary
     assert summary["groups"] == "25 (0 reused from parts/, 25 computed)"
     _same_results(tmp_path / "local" / "quick", out / "quick")
     man = json.loads((out / "quick" / "manifest.json").read_text())
     assert man["runner"] == {"backend": "dask", "scheduler": cluster.scheduler_address}
     # the driver wrote the parts: a rerun on the local backend reuses all of them
-    again = run_tuning(load_config(PID_CONFIG), out, jobs=1, quick=True, figures=False)
+    again = run_tuning(load_config(PID_CONFIG), out, jobs=1, quick=True, figures=False).summary
     assert again["groups"] == "25 (25 reused from parts/, 0 computed)"
     _same_results(tmp_path / "local" / "quick", out / "quick")
 
@@ -105,7 +105,7 @@ def test_a_worker_killed_mid_study_loses_and_duplicates_no_run(cluster, tmp_path
         remote = with_runner(cfg, "dask", cluster.scheduler_address)
         summary = run_tuning(
             remote, tmp_path / "dask", quick=True, figures=False, progress=kill_a_busy_worker
-        )
+        ).summary
 
         def stories(dask_scheduler, keys):
             return {k: [(start, finish) for _, start, finish, *_ in dask_scheduler.story(k)] for k in keys}

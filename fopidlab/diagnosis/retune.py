@@ -9,7 +9,6 @@ reproduction (docs/reproduction.md) matches Sousa & Barreto's Table I.
 from __future__ import annotations
 
 import math
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -26,6 +25,7 @@ from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import NoController
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.sim.specs import step_info
+from fopidlab.studies.tuning import run_key, run_tuning, seed_of
 from fopidlab.threads import one_blas_thread
 from fopidlab.tuning.costs import get_cost
 from fopidlab.tuning.optimizers import get_optimizer
@@ -77,10 +77,6 @@ def retune_on(
     step characteristics on the extended (and the nominal) model. A step-characteristics cost (J_RT, ZLG)
     is minimised by the same population search directly, with set-point step specs (see the comment).
     """
-    # Imported here, not at the top: fopidlab.studies imports this package (study: diagnose), so a
-    # module-level import of the tuning study would be an import circle.
-    from fopidlab.studies.tuning import run_key, run_tuning, seed_of
-
     ctrl = nominal.controller
     if not r.enabled or isinstance(ctrl, NoController):
         return None
@@ -142,15 +138,9 @@ def retune_on(
             ]
         )
         c0 = float(f(theta0[None, :])[0])
-    elif out_dir is None:
-        with tempfile.TemporaryDirectory() as tmp:
-            run_tuning(cfg, Path(tmp), jobs=1, figures=False)
-            df = pd.read_csv(Path(tmp) / "results.csv")
-        where = None
-    else:
-        where = Path(out_dir) / "retune"
-        run_tuning(cfg, where, jobs=1, figures=False)
-        df = pd.read_csv(where / "results.csv")
+    else:  # the tuning study's result object; its files (and resumable parts) under DIR/retune/ if given
+        where = Path(out_dir) / "retune" if out_dir is not None else None
+        df = run_tuning(cfg, where, jobs=1, figures=False).results
     if not cost.needs_specs:
         c0 = float(np.asarray(cost(simulate(loop, theta0[None, :], sim)))[0])
     ok = df[df["status"] == "ok"]

@@ -359,10 +359,17 @@ def realize(config: Any, out_dir: str | Path | None = None, ts: float | None = N
     src = c_source(ctrl, config.name, ts)
     data = {"name": config.name, **data}
     if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        jpath, cpath = out / "realization.json", out / f"{_prefix(config.name)}_controller.c"
-        data["files"] = [str(jpath), str(cpath)]
-        write_json(jpath, data)
-        atomic_write(cpath, src)
+        write_realization(data, src, out_dir)
     return data
+
+
+def write_realization(data: dict[str, Any], src: str, out_dir: str | Path) -> list[str]:
+    """Write ``realization.json`` (``data``, with its ``files`` added) and the C file ``src`` under
+    ``out_dir``; return the two paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    jpath, cpath = out / "realization.json", out / f"{_prefix(data['name'])}_controller.c"
+    data["files"] = [str(jpath), str(cpath)]
+    write_json(jpath, data)
+    atomic_write(cpath, src)
+    return data["files"]
