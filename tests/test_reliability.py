@@ -375,11 +375,11 @@ def test_a_tampered_part_is_recomputed(tmp_path):
     for bad in tampered:
         part_path.write_text(json.dumps(bad))
         again = run_tuning(cfg, tmp_path / "run", jobs=1, figures=False)
-        assert again["groups"] == "1 (0 reused from parts/, 1 computed)"
+        assert again.summary["groups"] == "1 (0 reused from parts/, 1 computed)"
         rows = (tmp_path / "run" / "results.csv").read_text().splitlines()
         assert [r.split(",")[:9] for r in rows] == [r.split(",")[:9] for r in results.splitlines()]
-    assert first["groups"] == "1 (0 reused from parts/, 1 computed)"
-    assert run_tuning(cfg, tmp_path / "run", jobs=1, figures=False)["groups"].startswith("1 (1 reused")
+    assert first.summary["groups"] == "1 (0 reused from parts/, 1 computed)"
+    assert run_tuning(cfg, tmp_path / "run", jobs=1, figures=False).summary["groups"].startswith("1 (1 reused")
 
 
 # --------------------------------------------------------------------------------------------------------
