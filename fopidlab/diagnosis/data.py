@@ -17,6 +17,7 @@ import pandas as pd
 
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.errors import ConfigError
+from fopidlab.sysid.adequacy import check_sample_count, check_varies
 
 MIN_SAMPLES = 50
 
@@ -175,6 +176,30 @@ def load_data(path: str | Path, kind: str, settings: DiagnosisSettings | None = 
         resampled=resampled,
         outliers=n_out,
     )
+
+
+def validate_record(data: Data, n_params: int) -> None:
+    """Refuse a record that cannot support a diagnosis (one :class:`ConfigError` line, exit 2 at the CLI): a
+    constant or all-zero output, an input (open loop) or reference (closed loop) that never leaves its offset,
+    fewer than 4 samples per parameter of the nominal model and its two extensions. Why before fitting: on
+    such a record every candidate's held-out score is noise or zero, and the selection would still name one."""
+    label = data.source
+    check_varies(data.y + data.y_offset, "the output y", label)
+    if data.kind == "open":
+        assert data.u is not None
+        if not np.any(data.u):
+            raise ConfigError(
+                f"{label}: the input u never leaves its offset {data.u_offset:.6g}: the record does not excite "
+                "the model (nothing to diagnose)"
+            )
+    else:
+        assert data.r is not None
+        if not np.any(data.r):
+            raise ConfigError(
+                f"{label}: the reference r never leaves the output offset {data.y_offset:.6g}: the record "
+                "does not excite the loop (nothing to diagnose)"
+            )
+    check_sample_count(data.n, n_params, label)
 
 
 def _despike(y: np.ndarray, k: float, half: int = 3) -> tuple[np.ndarray, int]:

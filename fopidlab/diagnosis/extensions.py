@@ -22,7 +22,7 @@ from fopidlab.models.nonlinearities import Backlash, DeadZone, Nonlinearity, Qua
 from fopidlab.models.plants import ArxPlant, DcMotorPlant, Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop
 
-CAUSES = ("none", "dead_time", "lag", "gain", "offset", "backlash", "dead_zone", "saturation", "quantization")
+CAUSES = ("none", "unexplained", "dead_time", "lag", "gain", "offset", "backlash", "dead_zone", "saturation", "quantization")
 
 
 @dataclass

@@ -31,16 +31,17 @@ import numpy as np
 import scipy.optimize
 import scipy.stats
 
-from fopidlab.diagnosis.data import Data
+from fopidlab.diagnosis.data import Data, validate_record
 from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import EXTENSIONS, extended_loop, resolvable
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.diagnosis.simulate import ModelSimulator
 from fopidlab.errors import ConfigError
+from fopidlab.models.plants import ArxPlant, Plant
 from fopidlab.sim.engine import Loop
 from fopidlab.sim.response import measure_oscillation
 from fopidlab.sim.specs import step_info
-from fopidlab.sysid.residuals import nrmse_fit, residual_tests, tau_int
+from fopidlab.sysid.residuals import level_correlations, nrmse_fit, residual_tests, tau_int
 from fopidlab.threads import one_blas_thread
 
 
@@ -268,6 +269,10 @@ class Diagnosis:
     settings: DiagnosisSettings
     steps: list[str] = field(default_factory=list)
     retune: dict[str, Any] | None = None
+    #: ``none`` (residuals pass MATLAB resid's 99 % tests, nothing to add), ``cause`` (an extension explains
+    #: the record significantly) or ``unexplained`` (the residual tests fail and no extension helps enough)
+    verdict: str = "none"
+    pointers: list[str] = field(default_factory=list)  # what the nominal residual points at, in words
 
     @property
     def gain(self) -> float:
@@ -282,6 +287,7 @@ class Diagnosis:
 def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = None) -> Diagnosis:
     """Diagnose the discrepancy between ``nominal`` and ``data`` (see the module docstring)."""
     s = settings or DiagnosisSettings()
+    validate_record(data, _parameter_count(nominal.plant) + 2)
     sim = ModelSimulator(nominal, data, s)
     fitter = Fitter(sim, s)
     names = list(s.extensions or EXTENSIONS)
@@ -373,6 +379,16 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     inp = data.input
     res_nom = residual_tests(data.y - y_nom, inp, s.max_lag, data.kind)
     res_ext = residual_tests(data.y - y_ext, inp, s.max_lag, data.kind)
+    verdict = "cause" if effects else ("none" if res_nom["passes"] else "unexplained")
+    if verdict == "unexplained":
+        cause = "unexplained"
+        steps.append(
+            "the nominal model's residuals fail MATLAB resid's 99 % tests "
+            f"({len(res_nom['autocorrelation_outside'])} of {res_nom['max_lag']} autocorrelation lags outside "
+            f"the band, {res_nom['allowed_outside']} allowed by chance) and no extension of the catalogue "
+            "explains them significantly: unexplained"
+        )
+    pointers = residual_pointers(data, y_nom, res_nom, s.max_lag)
     metrics = _metrics(data, sim, y_nom, y_ext, fitter, u_nom, u_ext)
     ext_loop, offset = extended_loop(nominal, effects, gain_in_plant=True)
     return Diagnosis(
@@ -395,7 +411,67 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         nominal=nominal,
         settings=s,
         steps=steps,
+        verdict=verdict,
+        pointers=pointers,
     )
+
+
+def residual_pointers(
+    data: Data, y_model: np.ndarray, rt: dict[str, Any], max_lag: int
+) -> list[str]:
+    """What a residual points at, in words (the report's list when the verdict is ``unexplained``): lags
+    outside the 99 % band, and correlation with the input level, the model output's level and time (each
+    tested with the sample size corrected for the residual's colour, :func:`level_correlations`)."""
+    e = data.y - y_model
+    out: list[str] = []
+    acf = rt["autocorrelation_outside"]
+    if len(acf) > rt["allowed_outside"]:
+        out.append(
+            f"autocorrelation outside the 99 % band (+-{rt['bound_99']:.3g}) at {len(acf)} of {rt['max_lag']} "
+            f"lags (first {acf[0]}): the residual is coloured, a dynamic the model lacks or a disturbance"
+        )
+    past = [k for k in rt["cross_correlation_outside"] if k >= 0]
+    if past:
+        out.append(
+            f"cross-correlation with past inputs outside the band at lags {_lag_ranges(past)}: the model's "
+            "response to the input is wrong there"
+        )
+    signals = {
+        "the input level": data.u if data.u is not None else data.input,
+        "the output level (the model's)": y_model,
+        "time": data.t,
+    }
+    for c in level_correlations(e, signals, max_lag):
+        if c["significant"]:
+            sign = "grows" if c["r"] > 0 else "falls"
+            out.append(
+                f"the residual {sign} with {c['name']} (r = {c['r']:+.2f}, 99 % band +-{c['bound']:.2f} with "
+                f"{c['n_eff']:.0f} effective samples)"
+            )
+    return out
+
+
+def _lag_ranges(lags: list[int]) -> str:
+    """[1, 2, 3, 7] -> '1-3, 7'."""
+    parts: list[str] = []
+    start = prev = lags[0]
+    for k in [*lags[1:], None]:
+        if k is not None and k == prev + 1:
+            prev = k
+            continue
+        parts.append(f"{start}" if start == prev else f"{start}-{prev}")
+        if k is not None:
+            start = prev = k
+    return ", ".join(parts)
+
+
+def _parameter_count(plant: Plant) -> int:
+    """Coefficients of the nominal plant (what a re-fit would estimate): ARX a[1:] and b, else the transfer
+    function's numerator and monic denominator."""
+    if isinstance(plant, ArxPlant):
+        return len(plant.a) - 1 + len(plant.b)
+    num, den = plant.transfer_function()
+    return int(np.trim_zeros(np.atleast_1d(num), "f").size + np.atleast_1d(den).size - 1)
 
 
 def _grow_pairs(

@@ -50,7 +50,9 @@ def diagnosis_summary(diag: Diagnosis, name: str) -> dict[str, Any]:
     return {
         "study": "diagnose",
         "name": name,
+        "verdict": diag.verdict,
         "cause": diag.cause,
+        "pointers": diag.pointers,
         "parameters": diag.parameters,
         "fit_before": diag.fit_before,
         "fit_after": diag.fit_after,
@@ -220,10 +222,21 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
     L.append("")
     L.append("## Finding")
     L.append("")
-    if not diag.parameters:
+    if diag.verdict == "unexplained":
+        rt = diag.residual_nominal
         L.append(
-            "**Cause: none.** No extension of the catalogue improves the held-out fit "
-            "significantly: the nominal "
+            "**Verdict: unexplained.** The nominal model's residuals fail MATLAB `resid`'s 99 % tests "
+            f"(autocorrelation outside the band at {len(rt['autocorrelation_outside'])} of {rt['max_lag']} "
+            f"lags, {rt['allowed_outside']} allowed by chance), and no extension of the catalogue improves "
+            f"the held-out fit ({diag.fit_before:.2f} %) significantly. The residuals point at:"
+        )
+        L.append("")
+        for p in diag.pointers or ["nothing more specific than the failed whiteness test"]:
+            L.append(f"- {p}")
+    elif not diag.parameters:
+        L.append(
+            "**Verdict: none.** The residuals pass MATLAB `resid`'s 99 % tests (white, uncorrelated with past "
+            "inputs) and no extension of the catalogue improves the held-out fit significantly: the nominal "
             f"model explains the record up to noise (held-out fit {diag.fit_before:.2f} %)."
         )
     else:
@@ -369,6 +382,7 @@ def compact_summary(summary: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {
         "study": "diagnose",
         "name": summary["name"],
+        "verdict": summary.get("verdict"),
         "cause": summary["cause"] if isinstance(summary["cause"], str) else " + ".join(summary["cause"]),
         "parameters": summary["parameters"],
         "fit_before": summary["fit_before"],
@@ -415,6 +429,8 @@ def format_summary(summary: dict[str, Any]) -> list[str]:
         lines.append("  overshoot / settling: " + "; ".join(parts))
     for s in summary["selection"]:
         lines.append(f"  {s}")
+    if summary.get("verdict") == "unexplained":
+        lines.extend(f"  the residual points at: {p}" for p in summary.get("pointers", []))
     rt = summary.get("retune")
     if rt:
         sp0 = rt["on_extended_model"]["nominal_controller"]

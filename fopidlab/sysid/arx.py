@@ -40,6 +40,7 @@ import yaml
 
 from fopidlab.errors import ConfigError
 from fopidlab.models.plants import ArxPlant, discrete_to_continuous_zoh
+from fopidlab.sysid.adequacy import check_exciting, check_sample_count, check_varies
 from fopidlab.sysid.residuals import nrmse_fit, residual_checks
 
 __all__ = [
@@ -267,6 +268,15 @@ def read_io_csv(path: str | Path, ts: float | None = None) -> tuple[np.ndarray, 
     return u, y, float(ts)
 
 
+def _check_identifiable(u: np.ndarray, y: np.ndarray, na: int, nb: int, delay: int, label: str) -> None:
+    """Refuse a record that cannot determine an ARX(na, nb, delay) model (see :mod:`fopidlab.sysid.adequacy`):
+    a constant input or output, fewer than 4 equations per parameter, an input not exciting of order nb."""
+    check_varies(u, "the input u", label)
+    check_varies(y, "the output y", label)
+    check_sample_count(y.size - max(na, delay + nb - 1), na + nb, label)
+    check_exciting(u, nb, "the input u", label)
+
+
 def identify(
     data: str | Path,
     *,
@@ -284,6 +294,7 @@ def identify(
     if method not in ("rls", "ls"):
         raise ConfigError(f"--method: must be rls or ls, got {method!r}")
     u, y, ts = read_io_csv(data, ts)
+    _check_identifiable(u, y, na, nb, delay, f"--data: {data}")
     ls = least_squares_arx(u, y, na, nb, delay, ts)
     if method == "rls":
         model, hist = rls_arx(u, y, na, nb, delay, forgetting=forgetting, p0=p0, ts=ts)

@@ -15,6 +15,7 @@ import math
 from typing import Any
 
 import numpy as np
+import scipy.stats
 
 BOUND_99 = 2.58  # 99 % two-sided normal quantile, as MATLAB's resid draws its confidence band
 
@@ -67,6 +68,32 @@ def tau_int(e: np.ndarray, max_lag: int) -> float:
             break
         tot += 2.0 * rho[k]
     return tot
+
+
+def chance_exceedances(n_lags: int, level: float = 0.01, confidence: float = 0.99) -> int:
+    """How many of ``n_lags`` correlation lags a white residual leaves outside the 99 % band with probability
+    ``confidence``: the binomial(n_lags, 0.01) quantile (2 of MATLAB resid's 25 lags). More than this and the
+    residual test fails at the 1 % level."""
+    return int(scipy.stats.binom.ppf(confidence, n_lags, level))
+
+
+def level_correlations(
+    e: np.ndarray, signals: dict[str, np.ndarray], max_lag: int
+) -> list[dict[str, Any]]:
+    """Correlation of the residual with each signal's level (input, model output, time, ...), tested against
+    the 99 % band ``2.58 / sqrt(N_eff)`` with the sample size corrected for the residual's autocorrelation
+    (:func:`tau_int`): a residual that grows with the output level points at a sensor range or an output
+    nonlinearity, one that grows with time at a drift. Each entry: name, r, bound, significant."""
+    n_eff = max(3.0, e.size / tau_int(e, max_lag))
+    bound = BOUND_99 / math.sqrt(n_eff)
+    ec = e - e.mean()
+    out = []
+    for name, x in signals.items():
+        xc = np.asarray(x, dtype=float) - float(np.mean(x))
+        den = math.sqrt(float(np.dot(ec, ec)) * float(np.dot(xc, xc)))
+        r = float(np.dot(ec, xc)) / den if den > 0 else 0.0
+        out.append({"name": name, "r": r, "bound": bound, "n_eff": n_eff, "significant": abs(r) > bound})
+    return out
 
 
 def residual_tests(e: np.ndarray, u: np.ndarray, max_lag: int, kind: str) -> dict[str, Any]:
@@ -127,10 +154,14 @@ def residual_tests(e: np.ndarray, u: np.ndarray, max_lag: int, kind: str) -> dic
                 "correlation spreads to both sides (MATLAB's resid has the same caveat)"
             )
         )
+    allowed = chance_exceedances(K)
+    past = [k for k in ccf_out if k >= 0]
     return {
         "n": int(N),
         "max_lag": K,
         "bound_99": float(bound),
+        "allowed_outside": allowed,
+        "passes": bool(len(acf_out) <= allowed and len(past) <= chance_exceedances(K + 1)),
         "autocorrelation": [float(v) for v in acf],
         "cross_correlation": [float(v) for v in ccf],
         "cross_correlation_lags": [int(k) for k in lags],
