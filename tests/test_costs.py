@@ -62,8 +62,14 @@ def _piecewise_response(tr, ts, mp_pct, ess, reference=1.0):
     mp = mp_pct / 100.0
     ta = 9.0 / 8.0 * tr
     if mp <= 0.02:
-        pts = [(0, 0), (ta, 0.9 * yf), (ts, 0.98 * yf), (ts + tr, yf * (1 + mp)), (ts + 2 * tr, yf),
-               (ts + 10 * tr, yf)]
+        pts = [
+            (0, 0),
+            (ta, 0.9 * yf),
+            (ts, 0.98 * yf),
+            (ts + tr, yf * (1 + mp)),
+            (ts + 2 * tr, yf),
+            (ts + 10 * tr, yf),
+        ]
     else:
         tp = 0.5 * (ta + ts)
         tx = tp + (ts - tp) * mp / (mp - 0.02)

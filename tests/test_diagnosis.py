@@ -423,7 +423,7 @@ def test_hidden_effect_incubator_closed_loop(effect):
 def test_null_case_is_none(scenario):
     """The nominal model explains the record up to noise: no false alarm."""
     d, _ = _check_case(scenario, ())
-    assert d.cause == "none"
+    assert d.cause == "none" and d.verdict == "none" and d.residual_nominal["passes"]
     assert d.residual_nominal["white"] or len(d.residual_nominal["autocorrelation_outside"]) <= 3
 
 
@@ -581,7 +581,7 @@ def test_cli_open_loop_outputs(tmp_path):
     assert d["cause"] == "backlash"
     assert d["parameters"]["backlash"] == pytest.approx(truth["backlash"], rel=0.2)
     assert d["gain"] == pytest.approx(d["fit_after"] - d["fit_before"])
-    assert len([c for c in d["candidates"] if not c["on_top_of"]]) == 8  # the whole catalogue was tried
+    assert len([c for c in d["candidates"] if not c["on_top_of"]]) == 9  # the whole catalogue was tried
     for name in ("report.md", "compare.png", "residuals.png", "candidates.png", "extended_model.yaml"):
         assert (out / name).stat().st_size > 0
     assert "backlash" in (out / "report.md").read_text()
@@ -700,3 +700,122 @@ def test_spec_matching_recovers_a_dead_time(tmp_path):
     assert summary["cause"] == "dead_time"
     cfg = load_config(tmp_path / "extended_model.yaml")
     assert cfg.loop.plant.delay == pytest.approx(0.01 + summary["parameters"]["dead_time"])
+
+
+# --------------------------------------------------------------------------------------------------------
+# verdicts: none / cause / unexplained; effects outside the catalogue; the sensor range
+# --------------------------------------------------------------------------------------------------------
+
+
+def first_order_case(kind: str, seed: int, noise: float) -> tuple[Loop, Data, float]:
+    """A first-order plant 2 / (5 s + 1) (dt 0.5 s, 800 samples, multilevel input), the record changed by an
+    effect on the output side: ``clip`` (the sensor's range ends at 60 % of the true peak), ``disturbance``
+    (a slow sinusoid of 30 % of the output's spread: a load the model does not know) or ``wiener`` (a static
+    output nonlinearity y + 0.3 y^2). Returns (nominal loop, record, the clipping limit or nan)."""
+    rng = np.random.default_rng(zlib.crc32(f"first_order|{kind}|{seed}".encode()))
+    loop = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]))
+    N, dt = 800, 0.5
+    u = multilevel(rng, N, (20, 60), 1.0)
+    y = true_open_loop(loop, u, dt)
+    limit = math.nan
+    if kind == "clip":
+        limit = 0.6 * float(y.max())
+        y = np.minimum(y, limit)
+    elif kind == "disturbance":
+        y = y + 0.3 * np.std(y) * np.sin(2 * np.pi * np.arange(N) * dt / 150.0)
+    elif kind == "wiener":
+        y = y + 0.3 * y**2
+    y = y + rng.normal(0.0, noise * float(np.std(y)), N)
+    data = Data(t=np.arange(N) * dt, y=y, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
+                source=f"first_order/{kind}/{seed}")  # fmt: skip
+    return loop, data, limit
+
+
+@pytest.mark.parametrize(
+    "kind, seed, noise",
+    [("disturbance", 0, 0.01), ("disturbance", 1, 0.05), ("wiener", 0, 0.01), ("wiener", 1, 0.05)],
+)
+def test_out_of_catalogue_effect_is_unexplained(kind, seed, noise):
+    """An effect the catalogue does not have is never ``none``: the residual fails resid's tests (or stays
+    predictable from the input after the best partial extension) and the verdict is ``unexplained``."""
+    loop, data, _ = first_order_case(kind, seed, noise)
+    d = diagnose(loop, data)
+    assert d.verdict == "unexplained", (d.cause, d.parameters, d.steps)
+    assert d.pointers and any("autocorrelation outside" in p for p in d.pointers)
+    if d.parameters:  # a partial explanation (the Wiener map's mean looks like an offset): flagged as partial
+        assert d.remaining["predictable"]
+
+
+@pytest.mark.parametrize("seed, noise", [(0, 0.01), (1, 0.05)])
+def test_sensor_clipping_is_named(seed, noise):
+    """A linear model of a process whose measurement is clipped at the top by the sensor range: the cause is
+    the sensor range, its limit within 10 % of the truth, the extended model explains the record."""
+    loop, data, limit = first_order_case("clip", seed, noise)
+    d = diagnose(loop, data)
+    assert d.verdict == "cause" and d.cause == "sensor_clip", (d.cause, d.parameters, d.steps)
+    assert d.parameters["sensor_clip"] == pytest.approx(limit, rel=0.10)
+    assert d.fit_after > d.fit_before + 10.0
+
+
+def test_unexplained_report_claims_no_fit(tmp_path):
+    """The report of an ``unexplained`` record says so and lists what the residual points at."""
+    loop, data, _ = first_order_case("disturbance", 0, 0.01)
+    d = diagnose(loop, data)
+    from fopidlab.diagnosis import write_outputs
+
+    summary = write_outputs(d, tmp_path, "disturbed")
+    text = (tmp_path / "report.md").read_text()
+    assert summary["verdict"] == "unexplained" and summary["cause"] == "unexplained"
+    assert "**Verdict: unexplained.**" in text and "up to noise" not in text
+    assert "autocorrelation outside the 99 % band" in text
+
+
+def test_chance_exceedances_is_the_binomial_quantile():
+    """resid's 25 lags at 1 % each: P(X <= 1) = 0.974 < 0.99 <= P(X <= 2) = 0.998 (binomial(25, 0.01))."""
+    from fopidlab.sysid.residuals import chance_exceedances
+
+    assert chance_exceedances(25) == 2 and chance_exceedances(10) == 1
+    p1 = sum(math.comb(25, k) * 0.01**k * 0.99 ** (25 - k) for k in range(2))
+    assert p1 < 0.99
+
+
+# --------------------------------------------------------------------------------------------------------
+# records that cannot support a diagnosis: one line, exit 2
+# --------------------------------------------------------------------------------------------------------
+
+
+def _rows(u, y, dt=0.5):
+    return [f"{k * dt},{a},{b}" for k, (a, b) in enumerate(zip(u, y, strict=True))]
+
+
+@pytest.mark.parametrize(
+    "u, y, message",
+    [
+        (np.zeros(80), np.zeros(80), "the output y is zero over the whole record"),
+        (np.r_[np.zeros(10), np.ones(70)], np.full(80, 3.0), "the output y is constant (3)"),
+        (np.zeros(80), np.linspace(0, 1, 80), "the input u never leaves its offset"),
+    ],
+    ids=["all_zero", "constant_y", "zero_input"],
+)
+def test_record_that_cannot_be_diagnosed(tmp_path, model_file, u, y, message):
+    data = _write_csv(tmp_path / "data.csv", "t,u,y", _rows(u, y))
+    result = runner.invoke(
+        app, ["diagnose", "--model", str(model_file), "--data", str(data), "--out", str(tmp_path / "out")]
+    )
+    assert result.exit_code == 2, result.output
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("fopidlab: error:"), result.output
+    assert message in lines[0]
+
+
+def test_too_few_samples_for_the_models_order(tmp_path):
+    """A 12th-order model (12 + 13 coefficients, 2 effects: 27 parameters, 108 samples) on 60 samples."""
+    model = tmp_path / "m.yaml"
+    den = [float(c) for c in np.poly(-np.arange(1.0, 13.0))]
+    model.write_text(yaml.safe_dump({"plant": {"type": "transfer_function", "num": [1.0] * 13, "den": den}}))
+    u = np.r_[np.zeros(5), np.ones(55)]
+    data = _write_csv(tmp_path / "d.csv", "t,u,y", _rows(u, np.cumsum(u) * 0.01))
+    result = runner.invoke(
+        app, ["diagnose", "--model", str(model), "--data", str(data), "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 2 and "too few samples (60) for a model with 27 parameters" in result.output

@@ -185,3 +185,47 @@ def test_cli_identify(tmp_path):
     assert "simulation: fit" in res.output and (tmp_path / "model.yaml").is_file()
     res = CliRunner().invoke(app, ["identify", "--data", str(tmp_path / "missing.csv")])
     assert res.exit_code == 2 and "--data" in res.output
+
+
+def test_excitation_order():
+    """Rank of the lagged-input matrix (Ljung sec. 13.2): a constant is exciting of order 1, one sinusoid of
+    order 2, a maximal-length PRBS of every order below its period."""
+    from fopidlab.sysid.adequacy import excitation_order
+
+    t = np.arange(400)
+    assert excitation_order(np.ones(400), 5) == 1
+    assert excitation_order(np.sin(0.3 * t), 5) == 2
+    assert excitation_order(prbs(400, np.random.default_rng(3), order=7, levels=(-1.0, 1.0)), 5) == 5
+    assert excitation_order(np.zeros(400), 5) == 0
+
+
+@pytest.mark.parametrize(
+    "u, y, message",
+    [
+        ("const", "ok", "the input u is constant (1)"),
+        ("ok", "zero", "the output y is zero over the whole record"),
+        ("sine", "ok", "persistently exciting of order 2"),
+        ("short", "short", "too few samples"),
+    ],
+)
+def test_identify_refuses_records_without_information(tmp_path, u, y, message):
+    """A constant input (today: a 92.8 % 'fit' and an unstable model), an all-zero output, one sinusoid for
+    three input coefficients, 12 samples for 5 parameters: one line, exit 2, no model written."""
+    from typer.testing import CliRunner
+
+    from fopidlab.cli import app
+
+    n = 12 if u == "short" else 300
+    k = np.arange(n)
+    pr = prbs(n, np.random.default_rng(5), order=7, levels=(-1.0, 1.0))
+    uu = {"const": np.ones(n), "sine": np.sin(0.3 * k), "ok": pr, "short": pr}[u]
+    yy = np.zeros(n) if y == "zero" else np.convolve(uu, [0.0, 0.5, 0.3])[:n] + 0.01 * np.cos(1.7 * k)
+    csv = tmp_path / "d.csv"
+    np.savetxt(csv, np.column_stack([k * 1.0, uu, yy]), delimiter=",", header="t,u,y", comments="")
+    res = CliRunner().invoke(
+        app, ["identify", "--data", str(csv), "--na", "2", "--nb", "3", "--out", str(tmp_path / "o")]
+    )
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("fopidlab: error:") and message in lines[0], res.output
+    assert not (tmp_path / "o" / "model.yaml").exists()

@@ -182,15 +182,16 @@ def validate_record(data: Data, n_params: int) -> None:
     """Refuse a record that cannot support a diagnosis (one :class:`ConfigError` line, exit 2 at the CLI): a
     constant or all-zero output, an input (open loop) or reference (closed loop) that never leaves its offset,
     fewer than 4 samples per parameter of the nominal model and its two extensions. Why before fitting: on
-    such a record every candidate's held-out score is noise or zero, and the selection would still name one."""
+    such a record every candidate's held-out score is noise or zero, and the selection would still name
+    one."""
     label = data.source
     check_varies(data.y + data.y_offset, "the output y", label)
     if data.kind == "open":
         assert data.u is not None
         if not np.any(data.u):
             raise ConfigError(
-                f"{label}: the input u never leaves its offset {data.u_offset:.6g}: the record does not excite "
-                "the model (nothing to diagnose)"
+                f"{label}: the input u never leaves its offset {data.u_offset:.6g}: the record does not "
+                "excite the model (nothing to diagnose)"
             )
     else:
         assert data.r is not None

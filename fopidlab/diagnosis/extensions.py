@@ -22,7 +22,19 @@ from fopidlab.models.nonlinearities import Backlash, DeadZone, Nonlinearity, Qua
 from fopidlab.models.plants import ArxPlant, DcMotorPlant, Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop
 
-CAUSES = ("none", "unexplained", "dead_time", "lag", "gain", "offset", "backlash", "dead_zone", "saturation", "quantization")
+CAUSES = (
+    "none",
+    "unexplained",
+    "dead_time",
+    "lag",
+    "gain",
+    "offset",
+    "backlash",
+    "dead_zone",
+    "saturation",
+    "quantization",
+    "sensor_clip",
+)
 
 
 @dataclass
@@ -34,6 +46,7 @@ class Context:
     u_scale: float  # typical magnitude of the actuator-side signal (99.5th percentile of |u|)
     y_scale: float = 1.0  # standard deviation of the measured output
     u_typical: float = 1.0  # median |u|: the level the actuator mostly works at
+    y_max: float = math.inf  # largest measured output (deviation units): where a sensor's range can end
 
 
 #: Smallest effect a record resolves (below it an extension is reported but never named): a dead time or lag
@@ -53,6 +66,8 @@ def resolvable(name: str, value: float, ctx: Context) -> bool:
         return abs(value) >= 0.01 * ctx.y_scale
     if name == "saturation":
         return value <= 0.98 * ctx.u_scale
+    if name == "sensor_clip":
+        return True  # a limit above the model's peak changes nothing and is never significant
     return value >= 0.02 * ctx.u_typical
 
 
@@ -177,6 +192,34 @@ class QuantizationExt(Extension):
         return 0.0, 0.5 * ctx.u_scale
 
 
+class SensorClipExt(Extension):
+    """The measurement saturates at the top of the sensor's range: ``y_meas = min(y, limit)``. An output-side
+    effect, distinct from an actuator saturation (which clips the input, so both signs and the dynamics after
+    it); open-loop records only (in a loop the controller would act on the clipped value)."""
+
+    name = "sensor_clip"
+    label = "sensor range (upper limit of the measured output)"
+    unit = "output units"
+    neutral = math.inf
+    description = "the sensor's range ends below the true output (the measurement is clipped at the top)"
+
+    def bounds(self, ctx: Context) -> tuple[float, float]:
+        top = ctx.y_max if math.isfinite(ctx.y_max) else 1.0
+        return top - 2.0 * ctx.y_scale, top + 0.05 * ctx.y_scale
+
+    def grid(self, ctx: Context, n: int) -> np.ndarray:
+        lo, hi = self.bounds(ctx)
+        return np.linspace(lo, hi, n)
+
+
+def apply_output_effects(effect_sets: list[dict[str, float]], y: np.ndarray) -> np.ndarray:
+    """The sensor-side effects on simulated outputs ``y`` (P, N), one effect set per row: the output offset is
+    added, then the sensor range clips (the offset is the sensor's bias, the range its electronics')."""
+    off = np.array([float(e.get("offset", 0.0)) for e in effect_sets])[:, None]
+    top = np.array([float(e.get("sensor_clip", math.inf)) for e in effect_sets])[:, None]
+    return np.minimum(y + off, top)
+
+
 EXTENSIONS: dict[str, Extension] = {
     e.name: e
     for e in (
@@ -188,8 +231,12 @@ EXTENSIONS: dict[str, Extension] = {
         DeadZoneExt(),
         SaturationExt(),
         QuantizationExt(),
+        SensorClipExt(),
     )
 }
+
+#: extensions acting on the measured output, outside the loop (not part of the extended loop's sections)
+OUTPUT_EFFECTS = ("offset", "sensor_clip")
 
 
 def _plant_with_gain(plant: Plant, g: float) -> Plant:

@@ -153,6 +153,8 @@ class Fitter:
         _, hi_b = ext.bounds(self.sim.ctx)
         if name == "saturation" and best >= 0.999 * hi_b:
             best = math.inf
+        if name == "sensor_clip" and best >= hi_b - 1e-3 * (hi_b - float(grid[0])):
+            best = math.inf  # at the top of its range: no limit
         return {**base, name: float(best)}
 
     def _zoom(self, base: dict[str, float], name: str, grid: np.ndarray, best: float, rounds: int) -> float:
@@ -190,7 +192,7 @@ class Fitter:
             g = np.sort(np.unique(EXTENSIONS[k].grid(self.sim.ctx, self.s.grid)))
             first = float(g[g > 0][0]) if np.any(g > 0) else 1.0
             scale[k] = abs(effects[k]) if effects[k] != 0 else first
-        floor = {k: (1e-9 if k in ("gain", "saturation") else 0.0) for k in names}
+        floor = {k: {"gain": 1e-9, "saturation": 1e-9, "sensor_clip": -math.inf}.get(k, 0.0) for k in names}
 
         def make(x: np.ndarray) -> dict[str, float]:
             c = dict(effects)
@@ -245,6 +247,53 @@ class Fitter:
         return c
 
 
+def remaining_structure(
+    fitter: Fitter, yhat: np.ndarray, u: np.ndarray, settings: DiagnosisSettings
+) -> dict[str, Any]:
+    """Is the residual of a model still predictable from the input? A generic correction (the input at lags
+    0, 1, 2, 4, ... up to ``max_lag``, the model output, and piecewise-linear maps of the input's and the
+    output's levels: unmodelled dynamics and level-dependent gains of either side) is fitted to the residual
+    by least squares on the fit blocks and scored on the held-out blocks with the diagnosis' own F test
+    (effective sample size, ``alpha``, ``min_improvement``). Why: an extension can be significant against the
+    nominal model and still leave the input-output relation wrong (an offset standing in for a static output
+    nonlinearity's mean); then the catalogue has not explained the record, and the verdict is
+    ``unexplained``. Time is not in the basis: a drift is a disturbance, not a model error."""
+    y = fitter.y
+    e = y - yhat
+    lags = [0] + [k for k in (1, 2, 4, 8, 16, 32) if k <= settings.max_lag]
+    n = e.size
+    L = max(lags)
+    cols = [np.concatenate([np.zeros(k), u[: n - k]]) for k in lags]
+    cols.append(yhat)
+    for x in (
+        u,
+        yhat,
+    ):  # piecewise-linear level maps (hinges at the quartiles): they do not extrapolate wildly
+        cols += [np.maximum(x - q, 0.0) for q in np.percentile(x, (25, 50, 75))]
+    cols.append(np.ones(n))
+    X = np.column_stack(cols)
+    valid = np.arange(n) >= L
+    fit = fitter.fit_mask & valid
+    hold = fitter.hold_mask & valid
+    scale = np.maximum(np.max(np.abs(X[fit]), axis=0), 1e-300)
+    theta, *_ = np.linalg.lstsq(X[fit] / scale, e[fit], rcond=None)
+    pred = (X / scale) @ theta
+    e_hold = e[hold]
+    sse0 = float(np.sum((e_hold - np.mean(e[fit])) ** 2))
+    sse1 = float(np.sum((e_hold - pred[hold]) ** 2))
+    k = X.shape[1] - 1
+    n_eff = max(k + 2.0, hold.sum() / tau_int(e_hold - pred[hold], settings.max_lag))
+    rel = (sse0 - sse1) / sse0 if sse0 > 0 else 0.0
+    f_stat = ((sse0 - sse1) / k) / (sse1 / (n_eff - k)) if sse1 > 0 and sse0 > sse1 else 0.0
+    p = float(scipy.stats.f.sf(f_stat, k, n_eff - k)) if f_stat > 0 else 1.0
+    return {
+        "relative_improvement": float(rel),
+        "p_value": p,
+        "n_eff": float(n_eff),
+        "predictable": bool(p < settings.alpha and rel >= settings.min_improvement),
+    }
+
+
 @dataclass
 class Diagnosis:
     """The result of :func:`diagnose` (plain data plus the predictions for figures)."""
@@ -272,7 +321,8 @@ class Diagnosis:
     #: ``none`` (residuals pass MATLAB resid's 99 % tests, nothing to add), ``cause`` (an extension explains
     #: the record significantly) or ``unexplained`` (the residual tests fail and no extension helps enough)
     verdict: str = "none"
-    pointers: list[str] = field(default_factory=list)  # what the nominal residual points at, in words
+    pointers: list[str] = field(default_factory=list)  # what the final residual points at, in words
+    remaining: dict[str, Any] = field(default_factory=dict)  # :func:`remaining_structure` of the final model
 
     @property
     def gain(self) -> float:
@@ -292,6 +342,11 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     fitter = Fitter(sim, s)
     names = list(s.extensions or EXTENSIONS)
     steps: list[str] = []
+    if data.kind == "closed" and "sensor_clip" in names:
+        names.remove("sensor_clip")
+        steps.append(
+            "not tried: sensor_clip -- on a closed loop the controller would act on the clipped value"
+        )
     skipped = _unidentifiable(data, names)
     if skipped:
         names = [n for n in names if n not in skipped]
@@ -380,15 +435,26 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     res_nom = residual_tests(data.y - y_nom, inp, s.max_lag, data.kind)
     res_ext = residual_tests(data.y - y_ext, inp, s.max_lag, data.kind)
     verdict = "cause" if effects else ("none" if res_nom["passes"] else "unexplained")
-    if verdict == "unexplained":
+    remaining = remaining_structure(fitter, y_ext, inp, s)
+    if effects and remaining["predictable"]:
+        verdict = "unexplained"
+        steps.append(
+            f"but {' + '.join(effects)} explains the record only in part: its residual is still predictable "
+            f"from the input (a generic input correction lowers its held-out SSE by "
+            f"{100 * remaining['relative_improvement']:.0f} %, p = {remaining['p_value']:.2g}): unexplained, "
+            "the effect found is a partial explanation"
+        )
+    elif verdict == "unexplained":
         cause = "unexplained"
         steps.append(
             "the nominal model's residuals fail MATLAB resid's 99 % tests "
-            f"({len(res_nom['autocorrelation_outside'])} of {res_nom['max_lag']} autocorrelation lags outside "
-            f"the band, {res_nom['allowed_outside']} allowed by chance) and no extension of the catalogue "
-            "explains them significantly: unexplained"
+            f"({len(res_nom['autocorrelation_outside'])} of {res_nom['max_lag']} autocorrelation lags "
+            f"outside the band, {res_nom['allowed_outside']} allowed by chance) and no extension of the "
+            "catalogue explains them significantly: unexplained"
         )
-    pointers = residual_pointers(data, y_nom, res_nom, s.max_lag)
+    pointers = residual_pointers(
+        data, y_ext if effects else y_nom, res_ext if effects else res_nom, s.max_lag
+    )
     metrics = _metrics(data, sim, y_nom, y_ext, fitter, u_nom, u_ext)
     ext_loop, offset = extended_loop(nominal, effects, gain_in_plant=True)
     return Diagnosis(
@@ -413,12 +479,11 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         steps=steps,
         verdict=verdict,
         pointers=pointers,
+        remaining=remaining,
     )
 
 
-def residual_pointers(
-    data: Data, y_model: np.ndarray, rt: dict[str, Any], max_lag: int
-) -> list[str]:
+def residual_pointers(data: Data, y_model: np.ndarray, rt: dict[str, Any], max_lag: int) -> list[str]:
     """What a residual points at, in words (the report's list when the verdict is ``unexplained``): lags
     outside the 99 % band, and correlation with the input level, the model output's level and time (each
     tested with the sample size corrected for the residual's colour, :func:`level_correlations`)."""
@@ -427,8 +492,9 @@ def residual_pointers(
     acf = rt["autocorrelation_outside"]
     if len(acf) > rt["allowed_outside"]:
         out.append(
-            f"autocorrelation outside the 99 % band (+-{rt['bound_99']:.3g}) at {len(acf)} of {rt['max_lag']} "
-            f"lags (first {acf[0]}): the residual is coloured, a dynamic the model lacks or a disturbance"
+            f"autocorrelation outside the 99 % band (+-{rt['bound_99']:.3g}) at {len(acf)} of "
+            f"{rt['max_lag']} lags (first {acf[0]}): the residual is coloured, a dynamic the model lacks or "
+            "a disturbance"
         )
     past = [k for k in rt["cross_correlation_outside"] if k >= 0]
     if past:
@@ -525,7 +591,17 @@ def _pairs_without_single(
 
 #: Tie-break among candidates that explain the held-out data equally well (held-out SSE within
 #: :data:`TIE_TOLERANCE` of the best): the simpler, more common explanation first.
-PARSIMONY = ("gain", "offset", "dead_time", "lag", "dead_zone", "saturation", "backlash", "quantization")
+PARSIMONY = (
+    "gain",
+    "offset",
+    "dead_time",
+    "lag",
+    "dead_zone",
+    "saturation",
+    "backlash",
+    "quantization",
+    "sensor_clip",
+)
 
 TIE_TOLERANCE = 0.02
 

@@ -28,6 +28,11 @@ def extended_model_document(diag: Diagnosis, name: str) -> dict[str, Any]:
     desc = f"nominal model of {name} extended by fopidlab diagnose ({effects})"
     if diag.offset:
         desc += f"; the measured output carries an offset of {diag.offset:.6g} (not part of the loop)"
+    if math.isfinite(diag.parameters.get("sensor_clip", math.inf)):
+        desc += (
+            f"; the sensor clips the measured output at {diag.parameters['sensor_clip'] + d.y_offset:.6g} "
+            "(not part of the loop)"
+        )
     doc["description"] = desc
     doc["study"] = "simulate"
     doc.update(loop_to_dict(diag.extended))
@@ -235,9 +240,9 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
             L.append(f"- {p}")
     elif not diag.parameters:
         L.append(
-            "**Verdict: none.** The residuals pass MATLAB `resid`'s 99 % tests (white, uncorrelated with past "
-            "inputs) and no extension of the catalogue improves the held-out fit significantly: the nominal "
-            f"model explains the record up to noise (held-out fit {diag.fit_before:.2f} %)."
+            "**Verdict: none.** The residuals pass MATLAB `resid`'s 99 % tests (white, uncorrelated with "
+            "past inputs) and no extension of the catalogue improves the held-out fit significantly: the "
+            f"nominal model explains the record up to noise (held-out fit {diag.fit_before:.2f} %)."
         )
     else:
         parts = [f"{k} ({EXTENSIONS[k].label} = {_fmt_param(k, v)})" for k, v in diag.parameters.items()]

@@ -34,7 +34,7 @@ import numpy as np
 import scipy.linalg
 
 from fopidlab.diagnosis.data import Data, reference_step
-from fopidlab.diagnosis.extensions import Context, extended_loop
+from fopidlab.diagnosis.extensions import Context, apply_output_effects, extended_loop
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.errors import ConfigError
 from fopidlab.models.nonlinearities import N_PARAMS, nl_step_scalar
@@ -535,6 +535,7 @@ class ModelSimulator:
             u_scale=u_scale if u_scale > 0 else 1.0,
             y_scale=float(np.std(data.y)) or 1.0,
             u_typical=u_typ if u_typ > 0 else u_scale or 1.0,
+            y_max=float(np.max(data.y)),
         )
 
     def _u_nominal(self) -> np.ndarray:
@@ -547,16 +548,13 @@ class ModelSimulator:
     def run(self, effect_sets: Sequence[dict[str, float]], want_u: bool = False) -> tuple[np.ndarray, Any]:
         """(y (P, N), u (P, N) or None) for each effect set (a dict extension -> parameter)."""
         self.n_calls += 1
-        loops, offsets = [], []
-        for eff in effect_sets:
-            lp, off = extended_loop(self.nominal, eff, gain_in_plant=False)
-            loops.append(lp)
-            offsets.append(off)
-        off = np.asarray(offsets)[:, None]
+        loops = [extended_loop(self.nominal, eff, gain_in_plant=False)[0] for eff in effect_sets]
+        off = np.asarray([float(e.get("offset", 0.0)) for e in effect_sets])[:, None]
         d = self.data
         if not self.closed:
             assert d.u is not None
-            return simulate_open_loop(loops, d.u, d.dt, self.settings.hold) + off, None
+            y_open = simulate_open_loop(loops, d.u, d.dt, self.settings.hold)
+            return apply_output_effects(list(effect_sets), y_open), None
         assert d.r is not None
         i0 = self.step.index
         y = np.zeros((len(loops), d.n))

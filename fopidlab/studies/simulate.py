@@ -29,6 +29,7 @@ __all__ = ["MAX_CSV_ROWS", "describe_loop", "simulate_study"]
 MAX_CSV_ROWS = 100_001
 CSV_COLUMNS = ("t", "r", "e", "u", "v", "y")
 
+
 def describe_loop(loop: Loop) -> dict[str, Any]:
     """Plain-data description of a loop (types and parameters), for summaries."""
 

@@ -28,8 +28,8 @@ def check_varies(x: np.ndarray, what: str, label: str) -> None:
         raise ConfigError(f"{label}: {what} is zero over the whole record: nothing to identify or diagnose")
     if x.size and float(np.ptp(x)) <= 1e-12 * max(1.0, float(np.max(np.abs(x)))):
         raise ConfigError(
-            f"{label}: {what} is constant ({float(x[0]):.6g}) over the whole record: it carries no information "
-            "on the model's dynamics"
+            f"{label}: {what} is constant ({float(x[0]):.6g}) over the whole record: it carries no "
+            "information on the model's dynamics"
         )
 
 

@@ -77,9 +77,7 @@ def chance_exceedances(n_lags: int, level: float = 0.01, confidence: float = 0.9
     return int(scipy.stats.binom.ppf(confidence, n_lags, level))
 
 
-def level_correlations(
-    e: np.ndarray, signals: dict[str, np.ndarray], max_lag: int
-) -> list[dict[str, Any]]:
+def level_correlations(e: np.ndarray, signals: dict[str, np.ndarray], max_lag: int) -> list[dict[str, Any]]:
     """Correlation of the residual with each signal's level (input, model output, time, ...), tested against
     the 99 % band ``2.58 / sqrt(N_eff)`` with the sample size corrected for the residual's autocorrelation
     (:func:`tau_int`): a residual that grows with the output level points at a sensor range or an output

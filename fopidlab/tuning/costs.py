@@ -209,17 +209,34 @@ def _ess(ess, mode: str) -> np.ndarray:
     return np.abs(e) if mode == "abs" else e
 
 
-def zlg_value(rise_time, settling_time, overshoot_pct, ess, *, beta: float = 1.5,
-              overshoot_unit: str = "fraction", ess_mode: str = "abs") -> np.ndarray:
+def zlg_value(
+    rise_time,
+    settling_time,
+    overshoot_pct,
+    ess,
+    *,
+    beta: float = 1.5,
+    overshoot_unit: str = "fraction",
+    ess_mode: str = "abs",
+) -> np.ndarray:
     """Dakua & Pati eq. (57) from step characteristics (``overshoot_pct`` in percent, ``ess`` signed)."""
     w = np.exp(-beta)
     mp = _overshoot(overshoot_pct, overshoot_unit)
-    return (1.0 - w) * (mp + _ess(ess, ess_mode)) + w * (np.asarray(settling_time, float)
-                                                        - np.asarray(rise_time, float))
+    return (1.0 - w) * (mp + _ess(ess, ess_mode)) + w * (
+        np.asarray(settling_time, float) - np.asarray(rise_time, float)
+    )
 
 
-def jrt_value(rise_time, settling_time, overshoot_pct, ess, *, r: float = -0.2,
-              overshoot_unit: str = "percent", ess_mode: str = "abs") -> np.ndarray:
+def jrt_value(
+    rise_time,
+    settling_time,
+    overshoot_pct,
+    ess,
+    *,
+    r: float = -0.2,
+    overshoot_unit: str = "percent",
+    ess_mode: str = "abs",
+) -> np.ndarray:
     """Sousa & Barreto eq. (27) from step characteristics (``overshoot_pct`` in percent, ``ess`` signed)."""
     er = np.exp(-r)
     ms = _overshoot(overshoot_pct, overshoot_unit)
@@ -233,15 +250,21 @@ class SpecCost(Cost):
     needs_specs = True
     needs_record = True
 
-    def __init__(self, *, settling_threshold: float = 0.02, rise_limits: tuple[float, float] = (0.1, 0.9),
-                 penalty: float | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        settling_threshold: float = 0.02,
+        rise_limits: tuple[float, float] = (0.1, 0.9),
+        penalty: float | None = None,
+    ) -> None:
         super().__init__(penalty=penalty)
         self.settling_threshold = float(settling_threshold)
         self.rise_limits = (float(rise_limits[0]), float(rise_limits[1]))
 
     def specs_of(self, outcome: SimOutcome) -> StepSpecs:
-        return outcome_specs(outcome, settling_threshold=self.settling_threshold,
-                             rise_limits=self.rise_limits)
+        return outcome_specs(
+            outcome, settling_threshold=self.settling_threshold, rise_limits=self.rise_limits
+        )
 
     def evaluate(self, outcome: SimOutcome, specs: StepSpecs | None = None) -> np.ndarray:
         """``specs``, when given, must have been computed with this cost's thresholds."""
@@ -252,8 +275,11 @@ class SpecCost(Cost):
         """Raw cost from step characteristics."""
 
     def params(self) -> dict[str, Any]:
-        return {"settling_threshold": self.settling_threshold, "rise_limits": self.rise_limits,
-                **super().params()}
+        return {
+            "settling_threshold": self.settling_threshold,
+            "rise_limits": self.rise_limits,
+            **super().params(),
+        }
 
 
 def _check_choice(value: str, choices: tuple[str, ...], what: str) -> str:
@@ -287,21 +313,39 @@ class ZLG(SpecCost):
 
     name = "ZLG"
 
-    def __init__(self, beta: float = 1.5, *, overshoot_unit: str = "fraction", ess_mode: str = "abs",
-                 settling_threshold: float = 0.02, rise_limits: tuple[float, float] = (0.1, 0.9),
-                 penalty: float | None = None) -> None:
+    def __init__(
+        self,
+        beta: float = 1.5,
+        *,
+        overshoot_unit: str = "fraction",
+        ess_mode: str = "abs",
+        settling_threshold: float = 0.02,
+        rise_limits: tuple[float, float] = (0.1, 0.9),
+        penalty: float | None = None,
+    ) -> None:
         super().__init__(settling_threshold=settling_threshold, rise_limits=rise_limits, penalty=penalty)
         self.beta = float(beta)
         self.overshoot_unit = _check_choice(overshoot_unit, _OVERSHOOT_UNITS, "overshoot_unit")
         self.ess_mode = _check_choice(ess_mode, _ESS_MODES, "ess_mode")
 
     def from_specs(self, specs: StepSpecs) -> np.ndarray:
-        return zlg_value(specs.rise_time, specs.settling_time, specs.overshoot_pct, specs.steady_state_error,
-                         beta=self.beta, overshoot_unit=self.overshoot_unit, ess_mode=self.ess_mode)
+        return zlg_value(
+            specs.rise_time,
+            specs.settling_time,
+            specs.overshoot_pct,
+            specs.steady_state_error,
+            beta=self.beta,
+            overshoot_unit=self.overshoot_unit,
+            ess_mode=self.ess_mode,
+        )
 
     def params(self) -> dict[str, Any]:
-        return {"beta": self.beta, "overshoot_unit": self.overshoot_unit, "ess_mode": self.ess_mode,
-                **super().params()}
+        return {
+            "beta": self.beta,
+            "overshoot_unit": self.overshoot_unit,
+            "ess_mode": self.ess_mode,
+            **super().params(),
+        }
 
 
 class JRT(SpecCost):
@@ -317,21 +361,39 @@ class JRT(SpecCost):
 
     name = "JRT"
 
-    def __init__(self, r: float = -0.2, *, overshoot_unit: str = "percent", ess_mode: str = "abs",
-                 settling_threshold: float = 0.02, rise_limits: tuple[float, float] = (0.1, 0.9),
-                 penalty: float | None = None) -> None:
+    def __init__(
+        self,
+        r: float = -0.2,
+        *,
+        overshoot_unit: str = "percent",
+        ess_mode: str = "abs",
+        settling_threshold: float = 0.02,
+        rise_limits: tuple[float, float] = (0.1, 0.9),
+        penalty: float | None = None,
+    ) -> None:
         super().__init__(settling_threshold=settling_threshold, rise_limits=rise_limits, penalty=penalty)
         self.r = float(r)
         self.overshoot_unit = _check_choice(overshoot_unit, _OVERSHOOT_UNITS, "overshoot_unit")
         self.ess_mode = _check_choice(ess_mode, _ESS_MODES, "ess_mode")
 
     def from_specs(self, specs: StepSpecs) -> np.ndarray:
-        return jrt_value(specs.rise_time, specs.settling_time, specs.overshoot_pct, specs.steady_state_error,
-                         r=self.r, overshoot_unit=self.overshoot_unit, ess_mode=self.ess_mode)
+        return jrt_value(
+            specs.rise_time,
+            specs.settling_time,
+            specs.overshoot_pct,
+            specs.steady_state_error,
+            r=self.r,
+            overshoot_unit=self.overshoot_unit,
+            ess_mode=self.ess_mode,
+        )
 
     def params(self) -> dict[str, Any]:
-        return {"r": self.r, "overshoot_unit": self.overshoot_unit, "ess_mode": self.ess_mode,
-                **super().params()}
+        return {
+            "r": self.r,
+            "overshoot_unit": self.overshoot_unit,
+            "ess_mode": self.ess_mode,
+            **super().params(),
+        }
 
 
 class JITSE(Cost):
