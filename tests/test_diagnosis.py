@@ -655,6 +655,7 @@ def test_single_level_input_leaves_nonlinearities_out():
         "lag",
         "gain",
         "offset",
+        "sensor_clip",  # an output-side effect: a clipped step is not a scaled step
     }
 
 
@@ -819,3 +820,63 @@ def test_too_few_samples_for_the_models_order(tmp_path):
         app, ["diagnose", "--model", str(model), "--data", str(data), "--out", str(tmp_path)]
     )
     assert result.exit_code == 2 and "too few samples (60) for a model with 27 parameters" in result.output
+
+
+# --------------------------------------------------------------------------------------------------------
+# parametric vs structural: the re-fit-only candidate (an ARX model fitted without the process' dead time)
+# --------------------------------------------------------------------------------------------------------
+
+
+def wrong_delay_case(seed: int, noise: float, delay: int, den: list[float]) -> tuple[Loop, Data]:
+    """The issue's measured situation, seeded: a process 2 / den(s) with a dead time of ``delay`` samples
+    (dt 1 s, 1000 samples, multilevel input, noise ``noise`` x std(y)); the user's nominal model is an
+    ARX(2, 2) fitted by least squares to the record *without* an input delay."""
+    from fopidlab.sysid.arx import least_squares_arx
+
+    rng = np.random.default_rng(zlib.crc32(f"wrong_delay|{seed}|{delay}|{den}".encode()))
+    dt, N = 1.0, 1000
+    u = multilevel(rng, N, (10, 40), 1.0)
+    y = true_open_loop(Loop(TransferFunctionPlant(num=[2.0], den=den, delay=delay * dt)), u, dt)
+    y = y + rng.normal(0.0, noise * float(np.std(y)), N)
+    nominal = Loop(least_squares_arx(u, y, 2, 2, 0, dt).to_plant())
+    data = Data(t=np.arange(N) * dt, y=y, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
+                source=f"wrong_delay/{delay}/{seed}")  # fmt: skip
+    return nominal, data
+
+
+@pytest.mark.parametrize(
+    "seed, noise, delay, den",
+    [(0, 0.01, 3, [10.0, 1.0]), (3, 0.05, 5, [10.0, 1.0]), (2, 0.02, 3, [30.0, 13.0, 1.0])],
+    ids=["fopdt_3", "fopdt_5_noisy", "second_order_3"],
+)
+def test_refit_names_the_missing_dead_time(tmp_path, seed, noise, delay, den):
+    """The re-fit (delayest + arxstruc on the fit blocks) beats every extension on top of the wrong model;
+    the verdict names the dead time within one sample, and the extended model written is the re-fitted
+    ARX with that delay."""
+    nominal, data = wrong_delay_case(seed, noise, delay, den)
+    d = diagnose(nominal, data)
+    assert d.refit is not None, d.steps
+    assert d.cause == "dead_time" and abs(d.parameters["dead_time"] - delay * data.dt) <= data.dt, (
+        d.parameters
+    )
+    assert d.fit_after > d.fit_before + 5.0
+    assert any("re-fit only, no new effect" in st and "chosen" in st for st in d.steps)
+    from fopidlab.diagnosis import write_outputs
+
+    write_outputs(d, tmp_path, "wrong_delay")
+    cfg = load_config(tmp_path / "extended_model.yaml")
+    assert cfg.loop.plant.type_name == "arx" and cfg.loop.plant.delay_samples == d.refit["structure"]["nk"]
+    np.testing.assert_allclose(cfg.loop.plant.a, d.refit["a"])
+    assert "re-fitting the nominal model" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_refit_adds_no_dead_time_when_there_is_none(seed):
+    """A second-order process without dead time and the ARX(2, 2) fitted to it: the re-fit may raise the
+    orders (an equation-error ARX needs more to simulate well), but any dead time it names is within one
+    sample of the truth, 0."""
+    nominal, data = wrong_delay_case(seed, 0.01, 0, [30.0, 13.0, 1.0])
+    d = diagnose(nominal, data)
+    assert d.parameters.get("dead_time", 0.0) <= data.dt, (d.cause, d.parameters, d.steps)
+    if d.refit is not None:
+        assert d.fit_after > d.fit_before or d.cause == "refit"

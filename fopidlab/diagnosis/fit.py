@@ -34,6 +34,7 @@ import scipy.stats
 from fopidlab.diagnosis.data import Data, validate_record
 from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import EXTENSIONS, extended_loop, resolvable
+from fopidlab.diagnosis.refit import Refit, refit_arx
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.diagnosis.simulate import ModelSimulator
 from fopidlab.errors import ConfigError
@@ -321,6 +322,7 @@ class Diagnosis:
     #: ``none`` (residuals pass MATLAB resid's 99 % tests, nothing to add), ``cause`` (an extension explains
     #: the record significantly) or ``unexplained`` (the residual tests fail and no extension helps enough)
     verdict: str = "none"
+    refit: dict[str, Any] | None = None  # the re-fitted nominal model when it was chosen (:class:`Refit`)
     pointers: list[str] = field(default_factory=list)  # what the final residual points at, in words
     remaining: dict[str, Any] = field(default_factory=dict)  # :func:`remaining_structure` of the final model
 
@@ -417,15 +419,22 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         else:
             steps.append(f"no second effect improves on {first} significantly")
     effects = dict(chosen.effects) if chosen is not None else {}
+    refit = _try_refit(nominal, data, fitter, s, chosen.sse_hold if chosen is not None else ref0, steps)
+    if refit is not None:  # the re-fitted model explains the record better than any extension
+        effects = {"dead_time": refit.dead_time_change} if refit.dead_time_change else {}
     # order the effects by selection, report
     y_ext, u_ext = sim.run([effects], want_u=True)
     y_nom, u_nom = sim.run([{}], want_u=True)
     y_ext, y_nom = y_ext[0], y_nom[0]
+    if refit is not None:
+        y_ext = refit.y
     hold = fitter.hold_mask
     fit_before = nrmse_fit(data.y[hold], y_nom[hold])
-    fit_after = nrmse_fit(data.y[hold], y_ext[hold]) if effects else fit_before
+    fit_after = nrmse_fit(data.y[hold], y_ext[hold]) if effects or refit is not None else fit_before
     cause: str | list[str]
-    if not effects:
+    if refit is not None and not effects:
+        cause = "refit"
+    elif not effects:
         cause = "none"
     elif len(effects) == 1:
         cause = next(iter(effects))
@@ -434,12 +443,12 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     inp = data.input
     res_nom = residual_tests(data.y - y_nom, inp, s.max_lag, data.kind)
     res_ext = residual_tests(data.y - y_ext, inp, s.max_lag, data.kind)
-    verdict = "cause" if effects else ("none" if res_nom["passes"] else "unexplained")
+    verdict = "cause" if effects or refit else ("none" if res_nom["passes"] else "unexplained")
     remaining = remaining_structure(fitter, y_ext, inp, s)
-    if effects and remaining["predictable"]:
+    if (effects or refit) and remaining["predictable"]:
         verdict = "unexplained"
         steps.append(
-            f"but {' + '.join(effects)} explains the record only in part: its residual is still predictable "
+            f"but {' + '.join(effects) or 'the re-fit'} explains the record only in part: its residual is still predictable "
             f"from the input (a generic input correction lowers its held-out SSE by "
             f"{100 * remaining['relative_improvement']:.0f} %, p = {remaining['p_value']:.2g}): unexplained, "
             "the effect found is a partial explanation"
@@ -457,6 +466,8 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     )
     metrics = _metrics(data, sim, y_nom, y_ext, fitter, u_nom, u_ext)
     ext_loop, offset = extended_loop(nominal, effects, gain_in_plant=True)
+    if refit is not None:  # the re-fitted plant, its delay included
+        ext_loop = Loop(refit.plant, nominal.controller, list(nominal.nonlinearities))
     return Diagnosis(
         cause=cause,
         parameters={k: float(v) for k, v in effects.items()},
@@ -480,7 +491,31 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         verdict=verdict,
         pointers=pointers,
         remaining=remaining,
+        refit=None if refit is None else refit.to_dict(),
     )
+
+
+def _try_refit(
+    nominal: Loop, data: Data, fitter: Fitter, s: DiagnosisSettings, best_sse: float, steps: list[str]
+) -> Refit | None:
+    """The re-fit-only candidate (:mod:`fopidlab.diagnosis.refit`, ARX models on open-loop records at their
+    own sampling time): returned when it is significant against the nominal model (the same F test and
+    minimum improvement as an extension) and its held-out SSE is below the best extension's by more than the
+    tie tolerance (a re-fit has more parameters); else None, with the comparison in ``steps``."""
+    if not isinstance(nominal.plant, ArxPlant) or nominal.nonlinearities:
+        return None
+    refit = refit_arx(nominal.plant, data, fitter.fit_mask, fitter.hold_mask, s.max_lag)
+    if refit is None:
+        return None
+    significant = refit.p_value < s.alpha and refit.rel_improvement >= s.min_improvement
+    better = refit.sse_hold < best_sse * (1.0 - TIE_TOLERANCE)
+    verdict = "chosen" if significant and better else "not chosen"
+    steps.append(
+        f"re-fit only, no new effect ({refit.describe()}): held-out fit {refit.fit_hold:.1f} %, held-out SSE "
+        f"{100 * (refit.sse_hold / best_sse - 1):+.1f} % against the best extension or the nominal "
+        f"(p = {refit.p_value:.2g} against the nominal): {verdict}"
+    )
+    return refit if significant and better else None
 
 
 def residual_pointers(data: Data, y_model: np.ndarray, rt: dict[str, Any], max_lag: int) -> list[str]:

@@ -58,6 +58,7 @@ def diagnosis_summary(diag: Diagnosis, name: str) -> dict[str, Any]:
         "verdict": diag.verdict,
         "cause": diag.cause,
         "pointers": diag.pointers,
+        "refit": diag.refit,
         "parameters": diag.parameters,
         "fit_before": diag.fit_before,
         "fit_after": diag.fit_after,
@@ -227,7 +228,26 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
     L.append("")
     L.append("## Finding")
     L.append("")
-    if diag.verdict == "unexplained":
+    if diag.refit is not None:
+        rf = diag.refit
+        what = (
+            f"a dead time of {rf['dead_time_change']:+.4g} s the nominal model lacks"
+            if rf["dead_time_change"]
+            else "mis-estimated coefficients (no new mechanism)"
+        )
+        L.append(
+            f"**Cause: {what}, found by re-fitting the nominal model** ({rf['description']}; "
+            f"{'re-fit only, no new effect' if diag.verdict != 'unexplained' else 'a partial explanation'})."
+        )
+        L.append("")
+        L.append(
+            f"Held-out fit (NRMSE, as MATLAB's `compare`): {diag.fit_before:.2f} % nominal -> "
+            f"{diag.fit_after:.2f} % re-fitted (held-out SSE -{100 * rf['relative_improvement']:.1f} %, "
+            f"p = {rf['p_value']:.2g}); the extended model written is the re-fitted one, "
+            f"a = {[round(x, 6) for x in rf['a']]}, b = {[round(x, 6) for x in rf['b']]}, "
+            f"delay {rf['structure']['nk']} samples."
+        )
+    elif diag.verdict == "unexplained":
         rt = diag.residual_nominal
         L.append(
             "**Verdict: unexplained.** The nominal model's residuals fail MATLAB `resid`'s 99 % tests "
