@@ -448,8 +448,8 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     if (effects or refit) and remaining["predictable"]:
         verdict = "unexplained"
         steps.append(
-            f"but {' + '.join(effects) or 'the re-fit'} explains the record only in part: its residual is still predictable "
-            f"from the input (a generic input correction lowers its held-out SSE by "
+            f"but {' + '.join(effects) or 'the re-fit'} explains the record only in part: its residual is "
+            f"still predictable from the input (a generic input correction lowers its held-out SSE by "
             f"{100 * remaining['relative_improvement']:.0f} %, p = {remaining['p_value']:.2g}): unexplained, "
             "the effect found is a partial explanation"
         )
