@@ -771,6 +771,17 @@ def test_unexplained_report_claims_no_fit(tmp_path):
     assert "autocorrelation outside the 99 % band" in text
 
 
+def test_short_record_verdict():
+    """61 samples (the TCLab 10 s record's length): too short for the remaining-structure test's correction
+    (14 terms), which then claims nothing; the verdict still comes from the residual tests."""
+    loop, data, _ = first_order_case("disturbance", 0, 0.01)
+    n = 61
+    short = Data(t=data.t[:n], y=data.y[:n], u=data.u[:n], r=None, dt=data.dt, kind="open", y_offset=0.0,
+                 u_offset=0.0, source="short")  # fmt: skip
+    d = diagnose(loop, short)
+    assert d.verdict in ("none", "unexplained", "cause") and d.remaining["predictable"] is False
+
+
 def test_chance_exceedances_is_the_binomial_quantile():
     """resid's 25 lags at 1 % each: P(X <= 1) = 0.974 < 0.99 <= P(X <= 2) = 0.998 (binomial(25, 0.01))."""
     from fopidlab.sysid.residuals import chance_exceedances

@@ -276,6 +276,8 @@ def remaining_structure(
     valid = np.arange(n) >= L
     fit = fitter.fit_mask & valid
     hold = fitter.hold_mask & valid
+    if min(fit.sum(), hold.sum()) < 4 * X.shape[1]:  # too short a record to test the correction on
+        return {"relative_improvement": 0.0, "p_value": 1.0, "n_eff": float(hold.sum()), "predictable": False}
     scale = np.maximum(np.max(np.abs(X[fit]), axis=0), 1e-300)
     theta, *_ = np.linalg.lstsq(X[fit] / scale, e[fit], rcond=None)
     pred = (X / scale) @ theta

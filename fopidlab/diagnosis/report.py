@@ -407,7 +407,7 @@ def compact_summary(summary: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {
         "study": "diagnose",
         "name": summary["name"],
-        "verdict": summary.get("verdict"),
+        "verdict": summary.get("verdict", "cause" if summary["parameters"] else "none"),
         "cause": summary["cause"] if isinstance(summary["cause"], str) else " + ".join(summary["cause"]),
         "parameters": summary["parameters"],
         "fit_before": summary["fit_before"],
