@@ -276,6 +276,11 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
             f"{diag.fit_after:.2f} % "
             f"extended, a gain of {diag.gain:+.2f} points."
         )
+        if diag.pointers:
+            L.append("")
+            L.append("What the extended model's residual still points at (not explained by the catalogue):")
+            L.append("")
+            L.extend(f"- {p}" for p in diag.pointers)
     L.append("")
     for line in diag.steps:
         L.append(f"- {line}")
