@@ -891,3 +891,21 @@ def test_refit_adds_no_dead_time_when_there_is_none(seed):
     assert d.parameters.get("dead_time", 0.0) <= data.dt, (d.cause, d.parameters, d.steps)
     if d.refit is not None:
         assert d.fit_after > d.fit_before or d.cause == "refit"
+
+
+# --------------------------------------------------------------------------------------------------------
+# uncertainty: profile-likelihood intervals
+# --------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("effect", ["dead_zone", "gain", "dead_time"])
+def test_profile_interval_covers_the_truth(effect):
+    """The 95 % profile-likelihood interval of the named effect's parameter contains the hidden value, is
+    narrower than 10 % of it (the record resolves it), and does not reach the ends of the search range."""
+    nominal, data, truth = make_case("servo_open", (effect,), 0)
+    d = diagnose(nominal, data)
+    iv = d.intervals[effect]
+    assert iv["low"] <= truth[effect] <= iv["high"], (truth, iv)
+    assert iv["low"] <= d.parameters[effect] <= iv["high"]
+    assert iv["high"] - iv["low"] < 0.1 * truth[effect]
+    assert not iv["at_lower_bound"] and not iv["at_upper_bound"]

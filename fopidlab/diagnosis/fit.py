@@ -216,6 +216,48 @@ class Fitter:
         best = make(res.x) if res.fun <= f(x0) else make(x0)
         return {k: best[k] for k in effects}
 
+    def profile_interval(self, effects: dict[str, float], name: str, level: float = 0.95) -> dict[str, Any]:
+        """Profile-likelihood interval of one effect's parameter, the others held at their estimates: the
+        values whose fit-block SSE stays below ``SSE_min (1 + F_level(1, N_eff - 1) / (N_eff - 1))`` (the
+        likelihood-ratio bound for Gaussian errors, N_eff corrected for the residual's colour). One batched
+        simulation over the extension's whole search range plus a fine grid around the estimate. An interval
+        that reaches an end of the range is flagged: the parameter is only bounded by the data on that side
+        (a dead zone as wide as the largest input step that does not move the plant is a lower bound)."""
+        ext = EXTENSIONS[name]
+        est = effects[name]
+        lo, hi = ext.bounds(self.sim.ctx)
+        coarse = np.sort(np.unique(ext.grid(self.sim.ctx, self.s.grid)))
+        span = max(abs(est) * 0.2, float(np.median(np.diff(coarse))) if coarse.size > 1 else 1.0)
+        fine = np.linspace(est - span, est + span, 41) if math.isfinite(est) else np.array([])
+        vals = np.unique(np.concatenate([coarse, fine]))
+        vals = vals[(vals >= lo) & (vals <= hi)] if math.isfinite(lo) and math.isfinite(hi) else vals
+        limit = math.nan
+        n_eff = math.nan
+        for _ in range(3):  # the range, then twice the bracket of the interval's ends (41 points each)
+            cands = self._offset_closed_form([{**effects, name: float(v)} for v in vals])
+            sse_fit, _, yh = self.evaluate(cands)
+            i_best = int(np.argmin(sse_fit))
+            if not math.isfinite(limit):
+                e = (self.y - yh[i_best])[self.fit_mask]
+                n_eff = max(3.0, e.size / tau_int(e, self.s.max_lag))
+                f_q = float(scipy.stats.f.ppf(level, 1, n_eff - 1))
+                limit = float(sse_fit[i_best]) * (1.0 + f_q / (n_eff - 1))
+            idx = np.flatnonzero(sse_fit <= limit)
+            if idx.size == 0:
+                idx = np.array([i_best])
+            low, high = float(vals[idx.min()]), float(vals[idx.max()])
+            a = float(vals[max(idx.min() - 1, 0)])
+            b = float(vals[min(idx.max() + 1, vals.size - 1)])
+            vals = np.unique(np.concatenate([np.linspace(a, low, 21), np.linspace(high, b, 21), [low, high]]))
+        return {
+            "low": low,
+            "high": high,
+            "level": level,
+            "n_eff": float(n_eff),
+            "at_lower_bound": bool(math.isfinite(lo) and low <= lo + 1e-12 * max(1.0, abs(lo))),
+            "at_upper_bound": bool(math.isfinite(hi) and high >= hi - 1e-12 * max(1.0, abs(hi))),
+        }
+
     def score(
         self, effects: dict[str, float], ref_sse: float, base: tuple[str, ...] = (), k: int = 1
     ) -> Candidate:
@@ -325,6 +367,8 @@ class Diagnosis:
     #: the record significantly) or ``unexplained`` (the residual tests fail and no extension helps enough)
     verdict: str = "none"
     refit: dict[str, Any] | None = None  # the re-fitted nominal model when it was chosen (:class:`Refit`)
+    #: 95 % profile-likelihood interval of each effect's parameter (:meth:`Fitter.profile_interval`)
+    intervals: dict[str, dict[str, Any]] = field(default_factory=dict)
     pointers: list[str] = field(default_factory=list)  # what the final residual points at, in words
     remaining: dict[str, Any] = field(default_factory=dict)  # :func:`remaining_structure` of the final model
 
@@ -467,6 +511,11 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         data, y_ext if effects else y_nom, res_ext if effects else res_nom, s.max_lag
     )
     metrics = _metrics(data, sim, y_nom, y_ext, fitter, u_nom, u_ext)
+    intervals = {
+        k: fitter.profile_interval(effects, k)
+        for k, v in effects.items()
+        if refit is None and k != "offset" and math.isfinite(v)
+    }
     ext_loop, offset = extended_loop(nominal, effects, gain_in_plant=True)
     if refit is not None:  # the re-fitted plant, its delay included
         ext_loop = Loop(refit.plant, nominal.controller, list(nominal.nonlinearities))
@@ -494,6 +543,7 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         pointers=pointers,
         remaining=remaining,
         refit=None if refit is None else refit.to_dict(),
+        intervals=intervals,
     )
 
 

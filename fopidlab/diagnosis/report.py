@@ -59,6 +59,7 @@ def diagnosis_summary(diag: Diagnosis, name: str) -> dict[str, Any]:
         "cause": diag.cause,
         "pointers": diag.pointers,
         "refit": diag.refit,
+        "intervals": diag.intervals,
         "parameters": diag.parameters,
         "fit_before": diag.fit_before,
         "fit_after": diag.fit_after,
@@ -270,6 +271,18 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
         L.append("")
         for k in diag.parameters:
             L.append(f"- {k}: {EXTENSIONS[k].description}.")
+            iv = diag.intervals.get(k)
+            if iv:
+                side = [w for w, f in (("lower", iv["at_lower_bound"]), ("upper", iv["at_upper_bound"])) if f]
+                L.append(
+                    f"  95 % profile-likelihood interval [{iv['low']:.4g}, {iv['high']:.4g}]"
+                    + (
+                        f" -- reaches the {' and '.join(side)} end of the search range: only bounded by "
+                        "the data on that side"
+                        if side
+                        else ""
+                    )
+                )
         L.append("")
         L.append(
             f"Held-out fit (NRMSE, as MATLAB's `compare`): {diag.fit_before:.2f} % nominal -> "
