@@ -509,6 +509,11 @@ def _good_rows(n: int = 60) -> list[str]:
     ids=["missing_column", "nan", "non_numeric", "non_monotonic", "irregular", "too_few"],
 )
 def test_bad_data_exit_2_one_line(tmp_path, model_file, header, rows, message):
+    _assert_diagnose_refuses(tmp_path, model_file, header, rows, message)
+
+
+def _assert_diagnose_refuses(tmp_path: Path, model_file: Path, header: str, rows: list[str], message: str):
+    """``fopidlab diagnose`` on this CSV: exit 2 and one line ``fopidlab: error: ...`` containing message."""
     data = _write_csv(tmp_path / "data.csv", header, rows)
     result = runner.invoke(
         app, ["diagnose", "--model", str(model_file), "--data", str(data), "--out", str(tmp_path / "out")]
@@ -810,14 +815,7 @@ def _rows(u, y, dt=0.5):
     ids=["all_zero", "constant_y", "zero_input"],
 )
 def test_record_that_cannot_be_diagnosed(tmp_path, model_file, u, y, message):
-    data = _write_csv(tmp_path / "data.csv", "t,u,y", _rows(u, y))
-    result = runner.invoke(
-        app, ["diagnose", "--model", str(model_file), "--data", str(data), "--out", str(tmp_path / "out")]
-    )
-    assert result.exit_code == 2, result.output
-    lines = [ln for ln in result.output.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("fopidlab: error:"), result.output
-    assert message in lines[0]
+    _assert_diagnose_refuses(tmp_path, model_file, "t,u,y", _rows(u, y), message)
 
 
 def test_too_few_samples_for_the_models_order(tmp_path):
