@@ -465,7 +465,10 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         else:
             steps.append(f"no second effect improves on {first} significantly")
     effects = dict(chosen.effects) if chosen is not None else {}
-    refit = _try_refit(nominal, data, fitter, s, chosen.sse_hold if chosen is not None else ref0, steps)
+    best_ext = min(candidates, key=lambda c: c.sse_hold) if candidates else None
+    refit = _try_refit(
+        nominal, data, fitter, s, chosen.sse_hold if chosen is not None else ref0, best_ext, steps
+    )
     if refit is not None:  # the re-fitted model explains the record better than any extension
         effects = {"dead_time": refit.dead_time_change} if refit.dead_time_change else {}
     # order the effects by selection, report
@@ -548,7 +551,13 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
 
 
 def _try_refit(
-    nominal: Loop, data: Data, fitter: Fitter, s: DiagnosisSettings, best_sse: float, steps: list[str]
+    nominal: Loop,
+    data: Data,
+    fitter: Fitter,
+    s: DiagnosisSettings,
+    best_sse: float,
+    best_ext: Candidate | None,
+    steps: list[str],
 ) -> Refit | None:
     """The re-fit-only candidate (:mod:`fopidlab.diagnosis.refit`, ARX models on open-loop records at their
     own sampling time): returned when it is significant against the nominal model (the same F test and
@@ -562,9 +571,15 @@ def _try_refit(
     significant = refit.p_value < s.alpha and refit.rel_improvement >= s.min_improvement
     better = refit.sse_hold < best_sse * (1.0 - TIE_TOLERANCE)
     verdict = "chosen" if significant and better else "not chosen"
+    ext_txt = (
+        f"; the best extension on the nominal model, {' + '.join(best_ext.effects)}, reaches "
+        f"{best_ext.fit_hold:.1f} %"
+        if best_ext is not None
+        else ""
+    )
     steps.append(
-        f"re-fit only, no new effect ({refit.describe()}): held-out fit {refit.fit_hold:.1f} %, held-out SSE "
-        f"{100 * (refit.sse_hold / best_sse - 1):+.1f} % against the best extension or the nominal "
+        f"re-fit only, no new effect ({refit.describe()}): held-out fit {refit.fit_hold:.1f} %{ext_txt}; "
+        f"held-out SSE {100 * (refit.sse_hold / best_sse - 1):+.1f} % against the chosen model "
         f"(p = {refit.p_value:.2g} against the nominal): {verdict}"
     )
     return refit if significant and better else None
