@@ -907,3 +907,26 @@ def test_profile_interval_covers_the_truth(effect):
     assert iv["low"] <= d.parameters[effect] <= iv["high"]
     assert iv["high"] - iv["low"] < 0.1 * truth[effect]
     assert not iv["at_lower_bound"] and not iv["at_upper_bound"]
+
+
+@pytest.mark.slow
+def test_wrong_structure_and_out_of_catalogue_sweep():
+    """Seeds 10-12 x noise 1 % and 3 %: (a) ARX(2, 2) fitted without the process' dead time -- a first-order
+    process with 3 or 5 samples of dead time: the re-fit names it within one sample in every case; a
+    second-order process with 4 samples: within two (the equation-error ARX's first input coefficient is
+    small there and the delay search absorbs it: 5 or 6 samples, measured 2026-12-15, 4 of 6 within one);
+    (b) a sensor clipped at 60 % of the true peak: named, the limit within 10 %; (c) a load disturbance and a
+    static output nonlinearity (out of the catalogue): ``unexplained``, never ``none``."""
+    for seed in (10, 11, 12):
+        for noise in (0.01, 0.03):
+            for delay, den, tol in ((3, [10.0, 1.0], 1), (5, [10.0, 1.0], 1), (4, [30.0, 13.0, 1.0], 2)):
+                nominal, data = wrong_delay_case(seed, noise, delay, den)
+                d = diagnose(nominal, data)
+                assert d.cause == "dead_time" and d.refit is not None, (seed, noise, delay, d.steps)
+                assert abs(d.parameters["dead_time"] - delay * data.dt) <= tol * data.dt
+            loop, data, limit = first_order_case("clip", seed, noise)
+            d = diagnose(loop, data)
+            assert d.cause == "sensor_clip" and d.parameters["sensor_clip"] == pytest.approx(limit, rel=0.1)
+            for kind in ("disturbance", "wiener"):
+                loop, data, _ = first_order_case(kind, seed, noise)
+                assert diagnose(loop, data).verdict == "unexplained", (kind, seed, noise)
