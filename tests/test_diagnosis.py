@@ -424,7 +424,7 @@ def test_hidden_effect_incubator_closed_loop(effect):
 def test_null_case_is_none(scenario):
     """The nominal model explains the record up to noise: no false alarm."""
     d, _ = _check_case(scenario, ())
-    assert d.cause == "none"
+    assert d.cause == "none" and d.verdict == "none" and d.residual_nominal["passes"]
     assert d.residual_nominal["white"] or len(d.residual_nominal["autocorrelation_outside"]) <= 3
 
 
@@ -510,6 +510,11 @@ def _good_rows(n: int = 60) -> list[str]:
     ids=["missing_column", "nan", "non_numeric", "non_monotonic", "irregular", "too_few"],
 )
 def test_bad_data_exit_2_one_line(tmp_path, model_file, header, rows, message):
+    _assert_diagnose_refuses(tmp_path, model_file, header, rows, message)
+
+
+def _assert_diagnose_refuses(tmp_path: Path, model_file: Path, header: str, rows: list[str], message: str):
+    """``fopidlab diagnose`` on this CSV: exit 2 and one line ``fopidlab: error: ...`` containing message."""
     data = _write_csv(tmp_path / "data.csv", header, rows)
     result = runner.invoke(
         app, ["diagnose", "--model", str(model_file), "--data", str(data), "--out", str(tmp_path / "out")]
@@ -582,7 +587,7 @@ def test_cli_open_loop_outputs(tmp_path):
     assert d["cause"] == "backlash"
     assert d["parameters"]["backlash"] == pytest.approx(truth["backlash"], rel=0.2)
     assert d["gain"] == pytest.approx(d["fit_after"] - d["fit_before"])
-    assert len([c for c in d["candidates"] if not c["on_top_of"]]) == 8  # the whole catalogue was tried
+    assert len([c for c in d["candidates"] if not c["on_top_of"]]) == 9  # the whole catalogue was tried
     for name in ("report.md", "compare.png", "residuals.png", "candidates.png", "extended_model.yaml"):
         assert (out / name).stat().st_size > 0
     assert "backlash" in (out / "report.md").read_text()
@@ -656,6 +661,7 @@ def test_single_level_input_leaves_nonlinearities_out():
         "lag",
         "gain",
         "offset",
+        "sensor_clip",  # an output-side effect: a clipped step is not a scaled step
     }
 
 
@@ -701,3 +707,227 @@ def test_spec_matching_recovers_a_dead_time(tmp_path):
     assert summary["cause"] == "dead_time"
     cfg = load_config(tmp_path / "extended_model.yaml")
     assert cfg.loop.plant.delay == pytest.approx(0.01 + summary["parameters"]["dead_time"])
+
+
+# --------------------------------------------------------------------------------------------------------
+# verdicts: none / cause / unexplained; effects outside the catalogue; the sensor range
+# --------------------------------------------------------------------------------------------------------
+
+
+def first_order_case(kind: str, seed: int, noise: float) -> tuple[Loop, Data, float]:
+    """A first-order plant 2 / (5 s + 1) (dt 0.5 s, 800 samples, multilevel input), the record changed by an
+    effect on the output side: ``clip`` (the sensor's range ends at 60 % of the true peak), ``disturbance``
+    (a slow sinusoid of 30 % of the output's spread: a load the model does not know) or ``wiener`` (a static
+    output nonlinearity y + 0.3 y^2). Returns (nominal loop, record, the clipping limit or nan)."""
+    rng = np.random.default_rng(zlib.crc32(f"first_order|{kind}|{seed}".encode()))
+    loop = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]))
+    N, dt = 800, 0.5
+    u = multilevel(rng, N, (20, 60), 1.0)
+    y = true_open_loop(loop, u, dt)
+    limit = math.nan
+    if kind == "clip":
+        limit = 0.6 * float(y.max())
+        y = np.minimum(y, limit)
+    elif kind == "disturbance":
+        y = y + 0.3 * np.std(y) * np.sin(2 * np.pi * np.arange(N) * dt / 150.0)
+    elif kind == "wiener":
+        y = y + 0.3 * y**2
+    y = y + rng.normal(0.0, noise * float(np.std(y)), N)
+    data = Data(t=np.arange(N) * dt, y=y, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
+                source=f"first_order/{kind}/{seed}")  # fmt: skip
+    return loop, data, limit
+
+
+@pytest.mark.parametrize(
+    "kind, seed, noise",
+    [("disturbance", 0, 0.01), ("disturbance", 1, 0.05), ("wiener", 0, 0.01), ("wiener", 1, 0.05)],
+)
+def test_out_of_catalogue_effect_is_unexplained(kind, seed, noise):
+    """An effect the catalogue does not have is never ``none``: the residual fails resid's tests (or stays
+    predictable from the input after the best partial extension) and the verdict is ``unexplained``."""
+    loop, data, _ = first_order_case(kind, seed, noise)
+    d = diagnose(loop, data)
+    assert d.verdict == "unexplained", (d.cause, d.parameters, d.steps)
+    assert d.pointers and any("autocorrelation outside" in p for p in d.pointers)
+    if d.parameters:  # a partial explanation (the Wiener map's mean looks like an offset): flagged as partial
+        assert d.remaining["predictable"]
+
+
+@pytest.mark.parametrize("seed, noise", [(0, 0.01), (1, 0.05)])
+def test_sensor_clipping_is_named(seed, noise):
+    """A linear model of a process whose measurement is clipped at the top by the sensor range: the cause is
+    the sensor range, its limit within 10 % of the truth, the extended model explains the record."""
+    loop, data, limit = first_order_case("clip", seed, noise)
+    d = diagnose(loop, data)
+    assert d.verdict == "cause" and d.cause == "sensor_clip", (d.cause, d.parameters, d.steps)
+    assert d.parameters["sensor_clip"] == pytest.approx(limit, rel=0.10)
+    assert d.fit_after > d.fit_before + 10.0
+
+
+def test_unexplained_report_claims_no_fit(tmp_path):
+    """The report of an ``unexplained`` record says so and lists what the residual points at."""
+    loop, data, _ = first_order_case("disturbance", 0, 0.01)
+    d = diagnose(loop, data)
+    from fopidlab.diagnosis import write_outputs
+
+    summary = write_outputs(d, tmp_path, "disturbed")
+    text = (tmp_path / "report.md").read_text()
+    assert summary["verdict"] == "unexplained" and summary["cause"] == "unexplained"
+    assert "**Verdict: unexplained.**" in text and "up to noise" not in text
+    assert "autocorrelation outside the 99 % band" in text
+
+
+def test_short_record_verdict():
+    """61 samples (the TCLab 10 s record's length): too short for the remaining-structure test's correction
+    (14 terms), which then claims nothing; the verdict still comes from the residual tests."""
+    loop, data, _ = first_order_case("disturbance", 0, 0.01)
+    n = 61
+    short = Data(t=data.t[:n], y=data.y[:n], u=data.u[:n], r=None, dt=data.dt, kind="open", y_offset=0.0,
+                 u_offset=0.0, source="short")  # fmt: skip
+    d = diagnose(loop, short)
+    assert d.verdict in ("none", "unexplained", "cause") and d.remaining["predictable"] is False
+
+
+def test_chance_exceedances_is_the_binomial_quantile():
+    """resid's 25 lags at 1 % each: P(X <= 1) = 0.974 < 0.99 <= P(X <= 2) = 0.998 (binomial(25, 0.01))."""
+    from fopidlab.sysid.residuals import chance_exceedances
+
+    assert chance_exceedances(25) == 2 and chance_exceedances(10) == 1
+    p1 = sum(math.comb(25, k) * 0.01**k * 0.99 ** (25 - k) for k in range(2))
+    assert p1 < 0.99
+
+
+# --------------------------------------------------------------------------------------------------------
+# records that cannot support a diagnosis: one line, exit 2
+# --------------------------------------------------------------------------------------------------------
+
+
+def _rows(u, y, dt=0.5):
+    return [f"{k * dt},{a},{b}" for k, (a, b) in enumerate(zip(u, y, strict=True))]
+
+
+@pytest.mark.parametrize(
+    "u, y, message",
+    [
+        (np.zeros(80), np.zeros(80), "the output y is zero over the whole record"),
+        (np.r_[np.zeros(10), np.ones(70)], np.full(80, 3.0), "the output y is constant (3)"),
+        (np.zeros(80), np.linspace(0, 1, 80), "the input u never leaves its offset"),
+    ],
+    ids=["all_zero", "constant_y", "zero_input"],
+)
+def test_record_that_cannot_be_diagnosed(tmp_path, model_file, u, y, message):
+    _assert_diagnose_refuses(tmp_path, model_file, "t,u,y", _rows(u, y), message)
+
+
+def test_too_few_samples_for_the_models_order(tmp_path):
+    """A 12th-order model (12 + 13 coefficients, 2 effects: 27 parameters, 108 samples) on 60 samples."""
+    model = tmp_path / "m.yaml"
+    den = [float(c) for c in np.poly(-np.arange(1.0, 13.0))]
+    model.write_text(yaml.safe_dump({"plant": {"type": "transfer_function", "num": [1.0] * 13, "den": den}}))
+    u = np.r_[np.zeros(5), np.ones(55)]
+    data = _write_csv(tmp_path / "d.csv", "t,u,y", _rows(u, np.cumsum(u) * 0.01))
+    result = runner.invoke(
+        app, ["diagnose", "--model", str(model), "--data", str(data), "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 2 and "too few samples (60) for a model with 27 parameters" in result.output
+
+
+# --------------------------------------------------------------------------------------------------------
+# parametric vs structural: the re-fit-only candidate (an ARX model fitted without the process' dead time)
+# --------------------------------------------------------------------------------------------------------
+
+
+def wrong_delay_case(seed: int, noise: float, delay: int, den: list[float]) -> tuple[Loop, Data]:
+    """The issue's measured situation, seeded: a process 2 / den(s) with a dead time of ``delay`` samples
+    (dt 1 s, 1000 samples, multilevel input, noise ``noise`` x std(y)); the user's nominal model is an
+    ARX(2, 2) fitted by least squares to the record *without* an input delay."""
+    from fopidlab.sysid.arx import least_squares_arx
+
+    rng = np.random.default_rng(zlib.crc32(f"wrong_delay|{seed}|{delay}|{den}".encode()))
+    dt, N = 1.0, 1000
+    u = multilevel(rng, N, (10, 40), 1.0)
+    y = true_open_loop(Loop(TransferFunctionPlant(num=[2.0], den=den, delay=delay * dt)), u, dt)
+    y = y + rng.normal(0.0, noise * float(np.std(y)), N)
+    nominal = Loop(least_squares_arx(u, y, 2, 2, 0, dt).to_plant())
+    data = Data(t=np.arange(N) * dt, y=y, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
+                source=f"wrong_delay/{delay}/{seed}")  # fmt: skip
+    return nominal, data
+
+
+@pytest.mark.parametrize(
+    "seed, noise, delay, den",
+    [(0, 0.01, 3, [10.0, 1.0]), (3, 0.05, 5, [10.0, 1.0]), (2, 0.02, 3, [30.0, 13.0, 1.0])],
+    ids=["fopdt_3", "fopdt_5_noisy", "second_order_3"],
+)
+def test_refit_names_the_missing_dead_time(tmp_path, seed, noise, delay, den):
+    """The re-fit (delayest + arxstruc on the fit blocks) beats every extension on top of the wrong model;
+    the verdict names the dead time within one sample, and the extended model written is the re-fitted
+    ARX with that delay."""
+    nominal, data = wrong_delay_case(seed, noise, delay, den)
+    d = diagnose(nominal, data)
+    assert d.refit is not None, d.steps
+    assert d.cause == "dead_time" and abs(d.parameters["dead_time"] - delay * data.dt) <= data.dt, (
+        d.parameters
+    )
+    assert d.fit_after > d.fit_before + 5.0
+    assert any("re-fit only, no new effect" in st and "chosen" in st for st in d.steps)
+    from fopidlab.diagnosis import write_outputs
+
+    write_outputs(d, tmp_path, "wrong_delay")
+    cfg = load_config(tmp_path / "extended_model.yaml")
+    assert cfg.loop.plant.type_name == "arx" and cfg.loop.plant.delay_samples == d.refit["structure"]["nk"]
+    np.testing.assert_allclose(cfg.loop.plant.a, d.refit["a"])
+    assert "re-fitting the nominal model" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_refit_adds_no_dead_time_when_there_is_none(seed):
+    """A second-order process without dead time and the ARX(2, 2) fitted to it: the re-fit may raise the
+    orders (an equation-error ARX needs more to simulate well), but any dead time it names is within one
+    sample of the truth, 0."""
+    nominal, data = wrong_delay_case(seed, 0.01, 0, [30.0, 13.0, 1.0])
+    d = diagnose(nominal, data)
+    assert d.parameters.get("dead_time", 0.0) <= data.dt, (d.cause, d.parameters, d.steps)
+    if d.refit is not None:
+        assert d.fit_after > d.fit_before or d.cause == "refit"
+
+
+# --------------------------------------------------------------------------------------------------------
+# uncertainty: profile-likelihood intervals
+# --------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("effect", ["dead_zone", "gain", "dead_time"])
+def test_profile_interval_covers_the_truth(effect):
+    """The 95 % profile-likelihood interval of the named effect's parameter contains the hidden value, is
+    narrower than 10 % of it (the record resolves it), and does not reach the ends of the search range."""
+    nominal, data, truth = make_case("servo_open", (effect,), 0)
+    d = diagnose(nominal, data)
+    iv = d.intervals[effect]
+    assert iv["low"] <= truth[effect] <= iv["high"], (truth, iv)
+    assert iv["low"] <= d.parameters[effect] <= iv["high"]
+    assert iv["high"] - iv["low"] < 0.1 * truth[effect]
+    assert not iv["at_lower_bound"] and not iv["at_upper_bound"]
+
+
+@pytest.mark.slow
+def test_wrong_structure_and_out_of_catalogue_sweep():
+    """Seeds 10-12 x noise 1 % and 3 %: (a) ARX(2, 2) fitted without the process' dead time -- a first-order
+    process with 3 or 5 samples of dead time: the re-fit names it within one sample in every case; a
+    second-order process with 4 samples: within two (the equation-error ARX's first input coefficient is
+    small there and the delay search absorbs it: 5 or 6 samples, measured 2026-12-15, 4 of 6 within one);
+    (b) a sensor clipped at 60 % of the true peak: named, the limit within 10 %; (c) a load disturbance and a
+    static output nonlinearity (out of the catalogue): ``unexplained``, never ``none``."""
+    for seed in (10, 11, 12):
+        for noise in (0.01, 0.03):
+            for delay, den, tol in ((3, [10.0, 1.0], 1), (5, [10.0, 1.0], 1), (4, [30.0, 13.0, 1.0], 2)):
+                nominal, data = wrong_delay_case(seed, noise, delay, den)
+                d = diagnose(nominal, data)
+                assert d.cause == "dead_time" and d.refit is not None, (seed, noise, delay, d.steps)
+                assert abs(d.parameters["dead_time"] - delay * data.dt) <= tol * data.dt
+            loop, data, limit = first_order_case("clip", seed, noise)
+            d = diagnose(loop, data)
+            assert d.cause == "sensor_clip" and d.parameters["sensor_clip"] == pytest.approx(limit, rel=0.1)
+            for kind in ("disturbance", "wiener"):
+                loop, data, _ = first_order_case(kind, seed, noise)
+                assert diagnose(loop, data).verdict == "unexplained", (kind, seed, noise)

@@ -31,16 +31,18 @@ import numpy as np
 import scipy.optimize
 import scipy.stats
 
-from fopidlab.diagnosis.data import Data
+from fopidlab.diagnosis.data import Data, validate_record
 from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import EXTENSIONS, extended_loop, resolvable
+from fopidlab.diagnosis.refit import Refit, refit_arx
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.diagnosis.simulate import ModelSimulator
 from fopidlab.errors import ConfigError
+from fopidlab.models.plants import ArxPlant, Plant
 from fopidlab.sim.engine import Loop
 from fopidlab.sim.response import measure_oscillation
 from fopidlab.sim.specs import step_info
-from fopidlab.sysid.residuals import nrmse_fit, residual_tests, tau_int
+from fopidlab.sysid.residuals import level_correlations, nrmse_fit, residual_tests, tau_int
 from fopidlab.threads import one_blas_thread
 
 
@@ -152,6 +154,8 @@ class Fitter:
         _, hi_b = ext.bounds(self.sim.ctx)
         if name == "saturation" and best >= 0.999 * hi_b:
             best = math.inf
+        if name == "sensor_clip" and best >= hi_b - 1e-3 * (hi_b - float(grid[0])):
+            best = math.inf  # at the top of its range: no limit
         return {**base, name: float(best)}
 
     def _zoom(self, base: dict[str, float], name: str, grid: np.ndarray, best: float, rounds: int) -> float:
@@ -189,7 +193,7 @@ class Fitter:
             g = np.sort(np.unique(EXTENSIONS[k].grid(self.sim.ctx, self.s.grid)))
             first = float(g[g > 0][0]) if np.any(g > 0) else 1.0
             scale[k] = abs(effects[k]) if effects[k] != 0 else first
-        floor = {k: (1e-9 if k in ("gain", "saturation") else 0.0) for k in names}
+        floor = {k: {"gain": 1e-9, "saturation": 1e-9, "sensor_clip": -math.inf}.get(k, 0.0) for k in names}
 
         def make(x: np.ndarray) -> dict[str, float]:
             c = dict(effects)
@@ -211,6 +215,48 @@ class Fitter:
         )
         best = make(res.x) if res.fun <= f(x0) else make(x0)
         return {k: best[k] for k in effects}
+
+    def profile_interval(self, effects: dict[str, float], name: str, level: float = 0.95) -> dict[str, Any]:
+        """Profile-likelihood interval of one effect's parameter, the others held at their estimates: the
+        values whose fit-block SSE stays below ``SSE_min (1 + F_level(1, N_eff - 1) / (N_eff - 1))`` (the
+        likelihood-ratio bound for Gaussian errors, N_eff corrected for the residual's colour). One batched
+        simulation over the extension's whole search range plus a fine grid around the estimate. An interval
+        that reaches an end of the range is flagged: the parameter is only bounded by the data on that side
+        (a dead zone as wide as the largest input step that does not move the plant is a lower bound)."""
+        ext = EXTENSIONS[name]
+        est = effects[name]
+        lo, hi = ext.bounds(self.sim.ctx)
+        coarse = np.sort(np.unique(ext.grid(self.sim.ctx, self.s.grid)))
+        span = max(abs(est) * 0.2, float(np.median(np.diff(coarse))) if coarse.size > 1 else 1.0)
+        fine = np.linspace(est - span, est + span, 41) if math.isfinite(est) else np.array([])
+        vals = np.unique(np.concatenate([coarse, fine]))
+        vals = vals[(vals >= lo) & (vals <= hi)] if math.isfinite(lo) and math.isfinite(hi) else vals
+        limit = math.nan
+        n_eff = math.nan
+        for _ in range(3):  # the range, then twice the bracket of the interval's ends (41 points each)
+            cands = self._offset_closed_form([{**effects, name: float(v)} for v in vals])
+            sse_fit, _, yh = self.evaluate(cands)
+            i_best = int(np.argmin(sse_fit))
+            if not math.isfinite(limit):
+                e = (self.y - yh[i_best])[self.fit_mask]
+                n_eff = max(3.0, e.size / tau_int(e, self.s.max_lag))
+                f_q = float(scipy.stats.f.ppf(level, 1, n_eff - 1))
+                limit = float(sse_fit[i_best]) * (1.0 + f_q / (n_eff - 1))
+            idx = np.flatnonzero(sse_fit <= limit)
+            if idx.size == 0:
+                idx = np.array([i_best])
+            low, high = float(vals[idx.min()]), float(vals[idx.max()])
+            a = float(vals[max(idx.min() - 1, 0)])
+            b = float(vals[min(idx.max() + 1, vals.size - 1)])
+            vals = np.unique(np.concatenate([np.linspace(a, low, 21), np.linspace(high, b, 21), [low, high]]))
+        return {
+            "low": low,
+            "high": high,
+            "level": level,
+            "n_eff": float(n_eff),
+            "at_lower_bound": bool(math.isfinite(lo) and low <= lo + 1e-12 * max(1.0, abs(lo))),
+            "at_upper_bound": bool(math.isfinite(hi) and high >= hi - 1e-12 * max(1.0, abs(hi))),
+        }
 
     def score(
         self, effects: dict[str, float], ref_sse: float, base: tuple[str, ...] = (), k: int = 1
@@ -244,6 +290,55 @@ class Fitter:
         return c
 
 
+def remaining_structure(
+    fitter: Fitter, yhat: np.ndarray, u: np.ndarray, settings: DiagnosisSettings
+) -> dict[str, Any]:
+    """Is the residual of a model still predictable from the input? A generic correction (the input at lags
+    0, 1, 2, 4, ... up to ``max_lag``, the model output, and piecewise-linear maps of the input's and the
+    output's levels: unmodelled dynamics and level-dependent gains of either side) is fitted to the residual
+    by least squares on the fit blocks and scored on the held-out blocks with the diagnosis' own F test
+    (effective sample size, ``alpha``, ``min_improvement``). Why: an extension can be significant against the
+    nominal model and still leave the input-output relation wrong (an offset standing in for a static output
+    nonlinearity's mean); then the catalogue has not explained the record, and the verdict is
+    ``unexplained``. Time is not in the basis: a drift is a disturbance, not a model error."""
+    y = fitter.y
+    e = y - yhat
+    lags = [0] + [k for k in (1, 2, 4, 8, 16, 32) if k <= settings.max_lag]
+    n = e.size
+    L = max(lags)
+    cols = [np.concatenate([np.zeros(k), u[: n - k]]) for k in lags]
+    cols.append(yhat)
+    for x in (
+        u,
+        yhat,
+    ):  # piecewise-linear level maps (hinges at the quartiles): they do not extrapolate wildly
+        cols += [np.maximum(x - q, 0.0) for q in np.percentile(x, (25, 50, 75))]
+    cols.append(np.ones(n))
+    X = np.column_stack(cols)
+    valid = np.arange(n) >= L
+    fit = fitter.fit_mask & valid
+    hold = fitter.hold_mask & valid
+    if min(fit.sum(), hold.sum()) < 4 * X.shape[1]:  # too short a record to test the correction on
+        return {"relative_improvement": 0.0, "p_value": 1.0, "n_eff": float(hold.sum()), "predictable": False}
+    scale = np.maximum(np.max(np.abs(X[fit]), axis=0), 1e-300)
+    theta, *_ = np.linalg.lstsq(X[fit] / scale, e[fit], rcond=None)
+    pred = (X / scale) @ theta
+    e_hold = e[hold]
+    sse0 = float(np.sum((e_hold - np.mean(e[fit])) ** 2))
+    sse1 = float(np.sum((e_hold - pred[hold]) ** 2))
+    k = X.shape[1] - 1
+    n_eff = max(k + 2.0, hold.sum() / tau_int(e_hold - pred[hold], settings.max_lag))
+    rel = (sse0 - sse1) / sse0 if sse0 > 0 else 0.0
+    f_stat = ((sse0 - sse1) / k) / (sse1 / (n_eff - k)) if sse1 > 0 and sse0 > sse1 else 0.0
+    p = float(scipy.stats.f.sf(f_stat, k, n_eff - k)) if f_stat > 0 else 1.0
+    return {
+        "relative_improvement": float(rel),
+        "p_value": p,
+        "n_eff": float(n_eff),
+        "predictable": bool(p < settings.alpha and rel >= settings.min_improvement),
+    }
+
+
 @dataclass
 class Diagnosis:
     """The result of :func:`diagnose` (plain data plus the predictions for figures)."""
@@ -268,6 +363,14 @@ class Diagnosis:
     settings: DiagnosisSettings
     steps: list[str] = field(default_factory=list)
     retune: dict[str, Any] | None = None
+    #: ``none`` (residuals pass MATLAB resid's 99 % tests, nothing to add), ``cause`` (an extension explains
+    #: the record significantly) or ``unexplained`` (the residual tests fail and no extension helps enough)
+    verdict: str = "none"
+    refit: dict[str, Any] | None = None  # the re-fitted nominal model when it was chosen (:class:`Refit`)
+    #: 95 % profile-likelihood interval of each effect's parameter (:meth:`Fitter.profile_interval`)
+    intervals: dict[str, dict[str, Any]] = field(default_factory=dict)
+    pointers: list[str] = field(default_factory=list)  # what the final residual points at, in words
+    remaining: dict[str, Any] = field(default_factory=dict)  # :func:`remaining_structure` of the final model
 
     @property
     def gain(self) -> float:
@@ -282,10 +385,16 @@ class Diagnosis:
 def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = None) -> Diagnosis:
     """Diagnose the discrepancy between ``nominal`` and ``data`` (see the module docstring)."""
     s = settings or DiagnosisSettings()
+    validate_record(data, _parameter_count(nominal.plant) + 2)
     sim = ModelSimulator(nominal, data, s)
     fitter = Fitter(sim, s)
     names = list(s.extensions or EXTENSIONS)
     steps: list[str] = []
+    if data.kind == "closed" and "sensor_clip" in names:
+        names.remove("sensor_clip")
+        steps.append(
+            "not tried: sensor_clip -- on a closed loop the controller would act on the clipped value"
+        )
     skipped = _unidentifiable(data, names)
     if skipped:
         names = [n for n in names if n not in skipped]
@@ -356,15 +465,25 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         else:
             steps.append(f"no second effect improves on {first} significantly")
     effects = dict(chosen.effects) if chosen is not None else {}
+    best_ext = min(candidates, key=lambda c: c.sse_hold) if candidates else None
+    refit = _try_refit(
+        nominal, data, fitter, s, chosen.sse_hold if chosen is not None else ref0, best_ext, steps
+    )
+    if refit is not None:  # the re-fitted model explains the record better than any extension
+        effects = {"dead_time": refit.dead_time_change} if refit.dead_time_change else {}
     # order the effects by selection, report
     y_ext, u_ext = sim.run([effects], want_u=True)
     y_nom, u_nom = sim.run([{}], want_u=True)
     y_ext, y_nom = y_ext[0], y_nom[0]
+    if refit is not None:
+        y_ext = refit.y
     hold = fitter.hold_mask
     fit_before = nrmse_fit(data.y[hold], y_nom[hold])
-    fit_after = nrmse_fit(data.y[hold], y_ext[hold]) if effects else fit_before
+    fit_after = nrmse_fit(data.y[hold], y_ext[hold]) if effects or refit is not None else fit_before
     cause: str | list[str]
-    if not effects:
+    if refit is not None and not effects:
+        cause = "refit"
+    elif not effects:
         cause = "none"
     elif len(effects) == 1:
         cause = next(iter(effects))
@@ -373,8 +492,36 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     inp = data.input
     res_nom = residual_tests(data.y - y_nom, inp, s.max_lag, data.kind)
     res_ext = residual_tests(data.y - y_ext, inp, s.max_lag, data.kind)
+    verdict = "cause" if effects or refit else ("none" if res_nom["passes"] else "unexplained")
+    remaining = remaining_structure(fitter, y_ext, inp, s)
+    if (effects or refit) and remaining["predictable"]:
+        verdict = "unexplained"
+        steps.append(
+            f"but {' + '.join(effects) or 'the re-fit'} explains the record only in part: its residual is "
+            f"still predictable from the input (a generic input correction lowers its held-out SSE by "
+            f"{100 * remaining['relative_improvement']:.0f} %, p = {remaining['p_value']:.2g}): unexplained, "
+            "the effect found is a partial explanation"
+        )
+    elif verdict == "unexplained":
+        cause = "unexplained"
+        steps.append(
+            "the nominal model's residuals fail MATLAB resid's 99 % tests "
+            f"({len(res_nom['autocorrelation_outside'])} of {res_nom['max_lag']} autocorrelation lags "
+            f"outside the band, {res_nom['allowed_outside']} allowed by chance) and no extension of the "
+            "catalogue explains them significantly: unexplained"
+        )
+    pointers = residual_pointers(
+        data, y_ext if effects else y_nom, res_ext if effects else res_nom, s.max_lag
+    )
     metrics = _metrics(data, sim, y_nom, y_ext, fitter, u_nom, u_ext)
+    intervals = {
+        k: fitter.profile_interval(effects, k)
+        for k, v in effects.items()
+        if refit is None and k != "offset" and math.isfinite(v)
+    }
     ext_loop, offset = extended_loop(nominal, effects, gain_in_plant=True)
+    if refit is not None:  # the re-fitted plant, its delay included
+        ext_loop = Loop(refit.plant, nominal.controller, list(nominal.nonlinearities))
     return Diagnosis(
         cause=cause,
         parameters={k: float(v) for k, v in effects.items()},
@@ -395,7 +542,104 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         nominal=nominal,
         settings=s,
         steps=steps,
+        verdict=verdict,
+        pointers=pointers,
+        remaining=remaining,
+        refit=None if refit is None else refit.to_dict(),
+        intervals=intervals,
     )
+
+
+def _try_refit(
+    nominal: Loop,
+    data: Data,
+    fitter: Fitter,
+    s: DiagnosisSettings,
+    best_sse: float,
+    best_ext: Candidate | None,
+    steps: list[str],
+) -> Refit | None:
+    """The re-fit-only candidate (:mod:`fopidlab.diagnosis.refit`, ARX models on open-loop records at their
+    own sampling time): returned when it is significant against the nominal model (the same F test and
+    minimum improvement as an extension) and its held-out SSE is below the best extension's by more than the
+    tie tolerance (a re-fit has more parameters); else None, with the comparison in ``steps``."""
+    if not isinstance(nominal.plant, ArxPlant) or nominal.nonlinearities:
+        return None
+    refit = refit_arx(nominal.plant, data, fitter.fit_mask, fitter.hold_mask, s.max_lag)
+    if refit is None:
+        return None
+    significant = refit.p_value < s.alpha and refit.rel_improvement >= s.min_improvement
+    better = refit.sse_hold < best_sse * (1.0 - TIE_TOLERANCE)
+    verdict = "chosen" if significant and better else "not chosen"
+    ext_txt = (
+        f"; the best extension on the nominal model, {' + '.join(best_ext.effects)}, reaches "
+        f"{best_ext.fit_hold:.1f} %"
+        if best_ext is not None
+        else ""
+    )
+    steps.append(
+        f"re-fit only, no new effect ({refit.describe()}): held-out fit {refit.fit_hold:.1f} %{ext_txt}; "
+        f"held-out SSE {100 * (refit.sse_hold / best_sse - 1):+.1f} % against the chosen model "
+        f"(p = {refit.p_value:.2g} against the nominal): {verdict}"
+    )
+    return refit if significant and better else None
+
+
+def residual_pointers(data: Data, y_model: np.ndarray, rt: dict[str, Any], max_lag: int) -> list[str]:
+    """What a residual points at, in words (the report's list when the verdict is ``unexplained``): lags
+    outside the 99 % band, and correlation with the input level, the model output's level and time (each
+    tested with the sample size corrected for the residual's colour, :func:`level_correlations`)."""
+    e = data.y - y_model
+    out: list[str] = []
+    acf = rt["autocorrelation_outside"]
+    if len(acf) > rt["allowed_outside"]:
+        out.append(
+            f"autocorrelation outside the 99 % band (+-{rt['bound_99']:.3g}) at {len(acf)} of "
+            f"{rt['max_lag']} lags (first {acf[0]}): the residual is coloured, a dynamic the model lacks or "
+            "a disturbance"
+        )
+    past = [k for k in rt["cross_correlation_outside"] if k >= 0]
+    if past:
+        out.append(
+            f"cross-correlation with past inputs outside the band at lags {_lag_ranges(past)}: the model's "
+            "response to the input is wrong there"
+        )
+    signals = {
+        "the input level": data.u if data.u is not None else data.input,
+        "the output level (the model's)": y_model,
+        "time": data.t,
+    }
+    for c in level_correlations(e, signals, max_lag):
+        if c["significant"]:
+            sign = "grows" if c["r"] > 0 else "falls"
+            out.append(
+                f"the residual {sign} with {c['name']} (r = {c['r']:+.2f}, 99 % band +-{c['bound']:.2f} with "
+                f"{c['n_eff']:.0f} effective samples)"
+            )
+    return out
+
+
+def _lag_ranges(lags: list[int]) -> str:
+    """[1, 2, 3, 7] -> '1-3, 7'."""
+    parts: list[str] = []
+    start = prev = lags[0]
+    for k in [*lags[1:], None]:
+        if k is not None and k == prev + 1:
+            prev = k
+            continue
+        parts.append(f"{start}" if start == prev else f"{start}-{prev}")
+        if k is not None:
+            start = prev = k
+    return ", ".join(parts)
+
+
+def _parameter_count(plant: Plant) -> int:
+    """Coefficients of the nominal plant (what a re-fit would estimate): ARX a[1:] and b, else the transfer
+    function's numerator and monic denominator."""
+    if isinstance(plant, ArxPlant):
+        return len(plant.a) - 1 + len(plant.b)
+    num, den = plant.transfer_function()
+    return int(np.trim_zeros(np.atleast_1d(num), "f").size + np.atleast_1d(den).size - 1)
 
 
 def _grow_pairs(
@@ -449,7 +693,17 @@ def _pairs_without_single(
 
 #: Tie-break among candidates that explain the held-out data equally well (held-out SSE within
 #: :data:`TIE_TOLERANCE` of the best): the simpler, more common explanation first.
-PARSIMONY = ("gain", "offset", "dead_time", "lag", "dead_zone", "saturation", "backlash", "quantization")
+PARSIMONY = (
+    "gain",
+    "offset",
+    "dead_time",
+    "lag",
+    "dead_zone",
+    "saturation",
+    "backlash",
+    "quantization",
+    "sensor_clip",
+)
 
 TIE_TOLERANCE = 0.02
 

@@ -29,6 +29,11 @@ def extended_model_document(diag: Diagnosis, name: str) -> dict[str, Any]:
     desc = f"nominal model of {name} extended by fopidlab diagnose ({effects})"
     if diag.offset:
         desc += f"; the measured output carries an offset of {diag.offset:.6g} (not part of the loop)"
+    if math.isfinite(diag.parameters.get("sensor_clip", math.inf)):
+        desc += (
+            f"; the sensor clips the measured output at {diag.parameters['sensor_clip'] + d.y_offset:.6g} "
+            "(not part of the loop)"
+        )
     doc["description"] = desc
     doc["study"] = "simulate"
     doc.update(loop_to_dict(diag.extended))
@@ -51,7 +56,11 @@ def diagnosis_summary(diag: Diagnosis, name: str) -> dict[str, Any]:
     return {
         "study": "diagnose",
         "name": name,
+        "verdict": diag.verdict,
         "cause": diag.cause,
+        "pointers": diag.pointers,
+        "refit": diag.refit,
+        "intervals": diag.intervals,
         "parameters": diag.parameters,
         "fit_before": diag.fit_before,
         "fit_after": diag.fit_after,
@@ -221,11 +230,41 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
     L.append("")
     L.append("## Finding")
     L.append("")
-    if not diag.parameters:
+    if diag.refit is not None:
+        rf = diag.refit
+        what = (
+            f"a dead time of {rf['dead_time_change']:+.4g} s the nominal model lacks"
+            if rf["dead_time_change"]
+            else "mis-estimated coefficients (no new mechanism)"
+        )
         L.append(
-            "**Cause: none.** No extension of the catalogue improves the held-out fit "
-            "significantly: the nominal "
-            f"model explains the record up to noise (held-out fit {diag.fit_before:.2f} %)."
+            f"**Cause: {what}, found by re-fitting the nominal model** ({rf['description']}; "
+            f"{'re-fit only, no new effect' if diag.verdict != 'unexplained' else 'a partial explanation'})."
+        )
+        L.append("")
+        L.append(
+            f"Held-out fit (NRMSE, as MATLAB's `compare`): {diag.fit_before:.2f} % nominal -> "
+            f"{diag.fit_after:.2f} % re-fitted (held-out SSE -{100 * rf['relative_improvement']:.1f} %, "
+            f"p = {rf['p_value']:.2g}); the extended model written is the re-fitted one, "
+            f"a = {[round(x, 6) for x in rf['a']]}, b = {[round(x, 6) for x in rf['b']]}, "
+            f"delay {rf['structure']['nk']} samples."
+        )
+    elif diag.verdict == "unexplained":
+        rt = diag.residual_nominal
+        L.append(
+            "**Verdict: unexplained.** The nominal model's residuals fail MATLAB `resid`'s 99 % tests "
+            f"(autocorrelation outside the band at {len(rt['autocorrelation_outside'])} of {rt['max_lag']} "
+            f"lags, {rt['allowed_outside']} allowed by chance), and no extension of the catalogue improves "
+            f"the held-out fit ({diag.fit_before:.2f} %) significantly. The residuals point at:"
+        )
+        L.append("")
+        for p in diag.pointers or ["nothing more specific than the failed whiteness test"]:
+            L.append(f"- {p}")
+    elif not diag.parameters:
+        L.append(
+            "**Verdict: none.** The residuals pass MATLAB `resid`'s 99 % tests (white, uncorrelated with "
+            "past inputs) and no extension of the catalogue improves the held-out fit significantly: the "
+            f"nominal model explains the record up to noise (held-out fit {diag.fit_before:.2f} %)."
         )
     else:
         parts = [f"{k} ({EXTENSIONS[k].label} = {_fmt_param(k, v)})" for k, v in diag.parameters.items()]
@@ -233,12 +272,29 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
         L.append("")
         for k in diag.parameters:
             L.append(f"- {k}: {EXTENSIONS[k].description}.")
+            iv = diag.intervals.get(k)
+            if iv:
+                side = [w for w, f in (("lower", iv["at_lower_bound"]), ("upper", iv["at_upper_bound"])) if f]
+                L.append(
+                    f"  95 % profile-likelihood interval [{iv['low']:.4g}, {iv['high']:.4g}]"
+                    + (
+                        f" -- reaches the {' and '.join(side)} end of the search range: only bounded by "
+                        "the data on that side"
+                        if side
+                        else ""
+                    )
+                )
         L.append("")
         L.append(
             f"Held-out fit (NRMSE, as MATLAB's `compare`): {diag.fit_before:.2f} % nominal -> "
             f"{diag.fit_after:.2f} % "
             f"extended, a gain of {diag.gain:+.2f} points."
         )
+        if diag.pointers:
+            L.append("")
+            L.append("What the extended model's residual still points at (not explained by the catalogue):")
+            L.append("")
+            L.extend(f"- {p}" for p in diag.pointers)
     L.append("")
     for line in diag.steps:
         L.append(f"- {line}")
@@ -370,6 +426,7 @@ def compact_summary(summary: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {
         "study": "diagnose",
         "name": summary["name"],
+        "verdict": summary.get("verdict", "cause" if summary["parameters"] else "none"),
         "cause": summary["cause"] if isinstance(summary["cause"], str) else " + ".join(summary["cause"]),
         "parameters": summary["parameters"],
         "fit_before": summary["fit_before"],
@@ -416,6 +473,8 @@ def format_summary(summary: dict[str, Any]) -> list[str]:
         lines.append("  overshoot / settling: " + "; ".join(parts))
     for s in summary["selection"]:
         lines.append(f"  {s}")
+    if summary.get("verdict") == "unexplained":
+        lines.extend(f"  the residual points at: {p}" for p in summary.get("pointers", []))
     rt = summary.get("retune")
     if rt:
         sp0 = rt["on_extended_model"]["nominal_controller"]
