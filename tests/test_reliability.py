@@ -379,7 +379,8 @@ def test_a_tampered_part_is_recomputed(tmp_path):
         rows = (tmp_path / "run" / "results.csv").read_text().splitlines()
         assert [r.split(",")[:9] for r in rows] == [r.split(",")[:9] for r in results.splitlines()]
     assert first.summary["groups"] == "1 (0 reused from parts/, 1 computed)"
-    assert run_tuning(cfg, tmp_path / "run", jobs=1, figures=False).summary["groups"].startswith("1 (1 reused")
+    last = run_tuning(cfg, tmp_path / "run", jobs=1, figures=False)
+    assert last.summary["groups"].startswith("1 (1 reused")
 
 
 # --------------------------------------------------------------------------------------------------------
