@@ -35,6 +35,6 @@ paper: $(STAMP)
 	set -e; for c in $(TUNING_CONFIGS); do $(BIN)/fopidlab run "$$c" --jobs 2; done
 	set -e; for c in $(filter-out $(TUNING_CONFIGS),$(wildcard configs/*.yaml)); do $(BIN)/fopidlab run "$$c"; done
 
-## lint: ruff (rules and line length in pyproject.toml)
+## lint: ruff and mypy on the package (rules and settings in pyproject.toml)
 lint: $(STAMP)
-	$(BIN)/ruff check .
+	$(BIN)/ruff check . && $(BIN)/mypy fopidlab

@@ -25,17 +25,17 @@ import matplotlib
 import numpy as np
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from fopidlab.config import load_config  # noqa: E402
-from fopidlab.models.controllers import FOPID, Approximation  # noqa: E402
-from fopidlab.models.nonlinearities import Backlash  # noqa: E402
-from fopidlab.models.plants import DcMotorPlant  # noqa: E402
-from fopidlab.sim.bench import BOUNDS, bench_loop, run_bench  # noqa: E402
-from fopidlab.sim.engine import Loop, SimulationSettings, simulate  # noqa: E402
-from fopidlab.sim.peers import TABLE7_ISE_PID, control_step, scipy_step  # noqa: E402
-from fopidlab.studies.backends import RunnerSpec, map_unordered  # noqa: E402
-from fopidlab.studies.tuning import expand_groups  # noqa: E402
+from fopidlab.config import load_config
+from fopidlab.models.controllers import FOPID, Approximation
+from fopidlab.models.nonlinearities import Backlash
+from fopidlab.models.plants import DcMotorPlant
+from fopidlab.sim.bench import BOUNDS, bench_loop, run_bench
+from fopidlab.sim.engine import Loop, SimulationSettings, simulate
+from fopidlab.sim.peers import TABLE7_ISE_PID, control_step, scipy_step
+from fopidlab.studies.backends import RunnerSpec, map_unordered
+from fopidlab.studies.tuning import expand_groups
 
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent

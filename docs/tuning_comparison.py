@@ -36,7 +36,7 @@ def statistics(run: Path, stem: str) -> list[str]:
             row = ours[(ours["cost"] == cost) & (ours["statistic"] == stat)].iloc[0]
             cells = [f"{g(row[o])} / {g(paper[cost][stat][i])}" for i, o in enumerate(OPT)]
             out.append(f"| {cost} | {stat} | " + " | ".join(cells) + " |")
-    return out + [""]
+    return [*out, ""]
 
 
 def best(run: Path, stem: str) -> list[str]:
@@ -56,7 +56,7 @@ def best(run: Path, stem: str) -> list[str]:
         specs = [f"{g(r[k])} / {g(p.get(k, float('nan')))}" for k in ("Tr", "Ts", "Mp")]
         j = f"{g(r['best_cost'])} / {g(pj) if pj is not None else ''}"
         out.append(f"| {r['row']} | {j} | {r['optimizer']} | " + " | ".join(cells + specs) + " |")
-    return out + [""]
+    return [*out, ""]
 
 
 def main(runs: list[str]) -> None:

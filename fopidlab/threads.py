@@ -19,7 +19,6 @@ _BLAS_SUFFIXES = ("", "64_", "_")
 def _openblas_handles() -> list[tuple[Any, Any]]:
     """(get, set) num-threads functions of every OpenBLAS loaded in this process (numpy's and scipy's wheels
     bundle their own), found through /proc/self/maps; empty elsewhere."""
-
     try:
         with open("/proc/self/maps") as fh:
             paths = sorted({ln.split()[-1] for ln in fh if "openblas" in ln.split()[-1].lower()})

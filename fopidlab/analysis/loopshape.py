@@ -96,7 +96,7 @@ def controller_response(kind: str, p, w) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _plant_dlog(plant: DcMotorPlant, w: np.ndarray) -> np.ndarray:
-    """d ln G(jw) / dw of the rational part times exp(-jwL)."""
+    """D ln G(jw) / dw of the rational part times exp(-jwL)."""
     num, den = plant.transfer_function()
     s = 1j * w
     dlog_ds = (
@@ -115,7 +115,7 @@ def loop_response(spec: LoopSpec, kind: str, p, w) -> np.ndarray:
 
 
 def phase_slope(spec: LoopSpec, kind: str, p, w) -> np.ndarray:
-    """d Arg T / dw [rad per rad/s] = Im(d ln T/dw); N(X) is constant in w (eq. 77)."""
+    """D Arg T / dw [rad per rad/s] = Im(d ln T/dw); N(X) is constant in w (eq. 77)."""
     w = np.atleast_1d(np.asarray(w, dtype=float))
     C, dC = controller_response(kind, p, w)
     return np.imag(_plant_dlog(spec.plant, w) + dC / C)

@@ -62,7 +62,6 @@ def load_data(path: str | Path, kind: str, settings: DiagnosisSettings | None = 
     :data:`JITTER_TOL` of the median step is tolerated: the record is then interpolated onto the uniform grid,
     the input by holding its last value so its steps stay steps).
     """
-
     s = settings or DiagnosisSettings()
     p = Path(path)
     label = str(path)

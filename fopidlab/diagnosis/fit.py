@@ -184,7 +184,6 @@ class Fitter:
         their magnitude (each evaluation one simulation). Why not coordinate descent: two effects can trade
         off along a narrow curved valley (a dead zone against a dead time on an integrating plant), where
         one-at-a-time searches stall; the simplex follows the valley."""
-
         names = [k for k, v in effects.items() if k != "offset" and math.isfinite(v)]
         if not names:
             return self._offset_closed_form([dict(effects)])[0] if "offset" in effects else dict(effects)

@@ -131,7 +131,7 @@ def refit_arx(
     fits: dict[tuple[int, int, int], tuple[float, np.ndarray, np.ndarray]] = {}
 
     def mdl(key: tuple[int, int, int]) -> float:
-        """selstruc's MDL criterion on the held-out prediction loss: V (1 + d log N / N)."""
+        """Selstruc's MDL criterion on the held-out prediction loss: V (1 + d log N / N)."""
         if key not in fits:
             got = _fit_structure(u, y, *key, fit_mask, hold_mask)
             if got is None:

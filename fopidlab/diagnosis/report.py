@@ -388,7 +388,6 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
 
 def write_outputs(diag: Diagnosis, out_dir: Path, name: str) -> dict[str, Any]:
     """Write diagnosis.json, extended_model.yaml, report.md and the figures; return the summary."""
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = diagnosis_summary(diag, name)

@@ -27,7 +27,6 @@ MODEL_KEYS = ("name", "description", "study", "plant", "nonlinearity", "controll
 def load_model(path: str | Path) -> tuple[Loop, DiagnosisSettings, str]:
     """MODEL.yaml -> (nominal loop, diagnose settings, name): the config schema's plant / nonlinearity /
     controller, plus an optional ``diagnose`` section (columns, offsets, options)."""
-
     p = Path(path)
     label = str(path)
     doc = read_document(p, "model file")  # the config's reader: size limit, BOM, one-line errors

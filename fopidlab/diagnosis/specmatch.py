@@ -174,7 +174,6 @@ def run_spec_match(
     """``diagnose.target`` without a record: which extension reproduces the measured overshoot and settling
     time (:func:`match_step_specs`), the extended model, and the controller re-tuned on it. Writes
     diagnosis.json, report.md, extended_model.yaml, spec_match.png, scans.png (and retune/)."""
-
     assert settings.target is not None
     target = copy.deepcopy(settings.target)
     r = copy.deepcopy(settings.retune)

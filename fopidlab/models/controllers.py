@@ -274,7 +274,7 @@ class PID(Controller):
     realize_kind: ClassVar[str | None] = "continuous"
 
     def fopid_form(self) -> FopidForm:
-        """lam = mu = 1 (the realization's Oustaloup defaults are then unused: integer powers are exact)."""
+        """Lam = mu = 1 (the realization's Oustaloup defaults are then unused: integer powers are exact)."""
         return FopidForm(self.kp, self.ki, self.kd, 1.0, 1.0, self.N_F, self.derivative_on)
 
     def __post_init__(self) -> None:

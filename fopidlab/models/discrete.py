@@ -71,7 +71,7 @@ def tustin_series(a: float | np.ndarray, M: int) -> np.ndarray:
 
 
 def tustin_alpha(T: float, wc: float | None) -> float:
-    """alpha = w_c / tan(w_c T / 2) (S&B eq. 17); ``wc=None`` is the plain Tustin limit 2 / T."""
+    """Alpha = w_c / tan(w_c T / 2) (S&B eq. 17); ``wc=None`` is the plain Tustin limit 2 / T."""
     if wc is None:
         return 2.0 / T
     return wc / math.tan(wc * T / 2.0)
@@ -198,7 +198,7 @@ class DiscreteFOPID(Controller):
     # -- coefficients ------------------------------------------------------------------------------------
     @property
     def alpha(self) -> float:
-        """alpha of eq. 17."""
+        """Alpha of eq. 17."""
         return tustin_alpha(self.T, self.wc)
 
     def gains(self, theta: np.ndarray | None = None) -> dict[str, float]:
@@ -234,7 +234,7 @@ class DiscreteFOPID(Controller):
         return np.polyval(coef[::-1], zinv) / (1.0 - zinv)
 
     def continuous_freq_response(self, w: np.ndarray, theta: np.ndarray | None = None) -> np.ndarray:
-        """kp + ki (jw)^-lam + kd (jw)^mu (S&B eq. 1), the controller the discrete one approximates."""
+        """Kp + ki (jw)^-lam + kd (jw)^mu (S&B eq. 1), the controller the discrete one approximates."""
         kp, ki, kd, lam, mu = (float(x) for x in (self.theta() if theta is None else theta)[:5])
         s = 1j * np.asarray(w, dtype=float)
         return kp + ki * s ** (-lam) + kd * s**mu

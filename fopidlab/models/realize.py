@@ -51,7 +51,7 @@ def _full_conjugates(poles: np.ndarray) -> np.ndarray:
 
 
 def _block(gain: float, zeros: np.ndarray, poles: np.ndarray) -> dict[str, Any]:
-    """tf (descending powers, den monic), zpk and a state space of gain * prod(s - z) / prod(s - p)."""
+    """Tf (descending powers, den monic), zpk and a state space of gain * prod(s - z) / prod(s - p)."""
     zeros = np.asarray(zeros, dtype=complex)
     poles = np.asarray(poles, dtype=complex)
     num = gain * np.real(np.poly(zeros)) if zeros.size else np.array([gain])

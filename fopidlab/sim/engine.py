@@ -814,7 +814,7 @@ def _pack_modes(modes: ModeSet, h: float, block: int) -> tuple[np.ndarray, np.nd
         count = mask.sum(axis=1)
         width = int(count.max()) if P else 0
         order = np.argsort(~mask, axis=1, kind="stable")[:, :width]  # selected modes first, in order
-        picked = np.take_along_axis(coeffs, np.broadcast_to(order, (4,) + order.shape), axis=2)
+        picked = np.take_along_axis(coeffs, np.broadcast_to(order, (4, *order.shape)), axis=2)
         valid = np.arange(width)[None, :] < count[:, None]
         picked = np.where(valid[None], picked, 0.0)
         out = np.zeros((4, nblk * block, width), complex)
@@ -1050,7 +1050,7 @@ def _merge(parts: list[Outcome], groups: list[np.ndarray], P: int) -> Outcome:
         if first is None:
             out[name] = None
             continue
-        arr = np.empty((P,) + first.shape[1:], dtype=first.dtype)
+        arr = np.empty((P, *first.shape[1:]), dtype=first.dtype)
         for part, rows in zip(parts, groups, strict=True):
             arr[rows] = getattr(part, name)
         out[name] = arr

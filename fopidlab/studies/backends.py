@@ -139,7 +139,7 @@ def _dask_client(spec: RunnerSpec) -> Iterator[Any]:
             versions = client.run(_worker_version)
         except (OSError, TimeoutError) as exc:
             raise ConfigError(f"{where}: no usable worker at {spec.scheduler} ({exc})") from None
-        except Exception as exc:  # noqa: BLE001 - raised on a worker: it cannot import fopidlab
+        except Exception as exc:
             why = f"{type(exc).__name__}: {exc}"
             raise ConfigError(
                 f"{where}: the workers of {spec.scheduler} cannot run fopidlab ({why}); install it on them"

@@ -94,11 +94,12 @@ class Outputs:
 
 
 RESULT = {"kw_only": True, "repr": False, "eq": False}
-"""How every result dataclass is declared: keyword fields (a subclass adds its own after the defaults
+"""The flags every result dataclass spells out literally in ``@dataclass(...)`` (a type checker reads only
+literal flags, not ``**RESULT``): keyword fields (a subclass adds its own after the defaults
 here), the short :meth:`Result.__repr__`, identity equality (the fields hold DataFrames and arrays)."""
 
 
-@dataclass(**RESULT)
+@dataclass(kw_only=True, repr=False, eq=False)
 class Result:
     """What a study or a command computed. ``summary`` is plain data (JSON-able); ``write(out_dir)`` writes
     the files and records them in ``files`` (and the folder in ``out_dir``); ``summary_lines()`` is what the
@@ -136,7 +137,7 @@ class Result:
         return f"<{type(self).__name__} {self.summary.get('name', '')!s} tables: {keys or '-'}>"
 
 
-@dataclass(**RESULT)
+@dataclass(kw_only=True, repr=False, eq=False)
 class RowsResult(Result):
     """A result whose tables are lists of row dicts (a study's long-format CSV files, by name)."""
 

@@ -18,7 +18,7 @@ from fopidlab.io import atomic_write
 from fopidlab.models.realize import c_source, write_realization
 from fopidlab.models.realize import realize as realize_report
 from fopidlab.sim.bench import KINDS, run_bench
-from fopidlab.studies.base import RESULT, Result
+from fopidlab.studies.base import Result
 from fopidlab.sysid.arx import ArxFit, fit_arx
 from fopidlab.text import fmt
 from fopidlab.tuning.stats import DEFAULT_ALPHA, DEFAULT_DIGITS, optimizer_stats, write_stats
@@ -35,7 +35,7 @@ def _poly_str(c: list[float]) -> str:
                       for i, v in enumerate(c))  # fmt: skip
 
 
-@dataclass(**RESULT)
+@dataclass(kw_only=True, repr=False, eq=False)
 class BenchResult(Result):
     """Throughput of the batched kernel (:func:`fopidlab.sim.bench.run_bench`)."""
 
@@ -67,7 +67,7 @@ def bench(population: int = 1000, *, repeats: int = 1, seed: int = 0) -> BenchRe
     return BenchResult(summary=run_bench(population, repeats=repeats, seed=seed, kinds=KINDS))
 
 
-@dataclass(**RESULT)
+@dataclass(kw_only=True, repr=False, eq=False)
 class StatsResult(Result):
     """Friedman / Wilcoxon-Holm comparison of the optimisers of a tuning run (``summary`` holds the
     DataFrames ``summary`` and ``pairwise``, the run's tables, ``alpha`` and ``digits``)."""
@@ -125,7 +125,7 @@ def stats(
     return StatsResult(summary=optimizer_stats(run_dir, alpha=alpha, digits=digits))
 
 
-@dataclass(**RESULT)
+@dataclass(kw_only=True, repr=False, eq=False)
 class RealizeResult(Result):
     """A controller's realization (Oustaloup tf/zpk/ss, or the discrete w coefficients) and its C code;
     written as ``realization.json`` and ``<name>_controller.c``."""
@@ -185,7 +185,7 @@ def realize(config: Config, *, ts: float | None = None) -> RealizeResult:
     )
 
 
-@dataclass(**RESULT)
+@dataclass(kw_only=True, repr=False, eq=False)
 class StabilityResult(Result):
     """Matignon's test and the gain crossover of a config's loop (and the sampled loop's spectral radius)."""
 
@@ -253,7 +253,7 @@ def stability(config: Config, *, q: float = 0.01) -> StabilityResult:
     return StabilityResult(summary=report, name=config.name)
 
 
-@dataclass(**RESULT)
+@dataclass(kw_only=True, repr=False, eq=False)
 class IdentifyResult(Result):
     """An identified ARX model: coefficients, fits, residual checks (``summary``), the model and the record
     (``fit``); written as model.yaml (a config ``plant`` section), identification.json and comparison.csv."""

@@ -57,14 +57,14 @@ from fopidlab.diagnosis.export import jsonable
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import NoController
 from fopidlab.sim.engine import Loop
-from fopidlab.studies.base import RESULT, Progress, Result, Study
+from fopidlab.studies.base import Progress, Result, Study
 from fopidlab.text import plain_lines
 from fopidlab.threads import one_blas_thread
 
 __all__ = ["DiagnoseResult", "DiagnoseStudy", "SpecMatchResult", "diagnose_record"]
 
 
-@dataclass(**RESULT)
+@dataclass(kw_only=True, repr=False, eq=False)
 class DiagnoseResult(Result):
     """A diagnosis of a measured record: ``diagnosis`` (the fitted extension, the candidates, residual tests,
     predictions), ``summary`` (diagnosis.json's content) and, written, diagnosis.json, report.md,
@@ -95,7 +95,7 @@ class DiagnoseResult(Result):
         return format_summary({**self.summary, "files": self.files})
 
 
-@dataclass(**RESULT)
+@dataclass(kw_only=True, repr=False, eq=False)
 class SpecMatchResult(Result):
     """``diagnose.target``: which extension reproduces published step numbers (written while computed:
     :func:`fopidlab.diagnosis.run_spec_match` renders its files itself)."""

@@ -50,7 +50,7 @@ from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, rows_csv, save_figure
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.specs import StepSpecs, step_info
-from fopidlab.studies.base import RESULT, Outputs, Progress, RowsResult, Study
+from fopidlab.studies.base import Outputs, Progress, RowsResult, Study
 from fopidlab.studies.tuning import run_key, seed_of
 from fopidlab.tuning.costs import Cost, get_cost
 from fopidlab.tuning.optimizers import get_optimizer
@@ -344,7 +344,7 @@ def _fig_compare(path: Path, loop: Loop, s: SimulationSettings, rows: dict[str, 
 # --------------------------------------------------------------------------------------------------------
 
 
-@dataclass(**RESULT)
+@dataclass(kw_only=True, repr=False, eq=False)
 class IncubatorResult(RowsResult):
     """The incubator study: every run (``results``), convergence, Tables I-II, the sensitivity rows;
     written as CSV files, the figures of S&B Figs. 6-8 and summary.json."""

@@ -50,7 +50,7 @@ from fopidlab.io import atomic_write, save_figure
 from fopidlab.models import controllers as _controllers
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
-from fopidlab.studies.base import RESULT, Outputs, Progress, RowsResult, Study
+from fopidlab.studies.base import Outputs, Progress, RowsResult, Study
 
 __all__ = [
     "DEFAULTS",
@@ -283,7 +283,7 @@ def _json(v: Any) -> Any:
 
 
 def _decimate(t: np.ndarray, *ys: np.ndarray, n: int = 20000):
-    k = max(1, int(math.ceil(t.size / n)))
+    k = max(1, math.ceil(t.size / n))
     return (t[::k], *(y[::k] for y in ys))
 
 
@@ -315,7 +315,7 @@ def _analyse(label, plant, controller, H, k, sec, quick, exact=True) -> _Case:
     return _Case(label, plant.delay, H, a, g, None, L, xr)
 
 
-@dataclasses.dataclass(**RESULT)
+@dataclasses.dataclass(kw_only=True, repr=False, eq=False)
 class LimitCycleResult(RowsResult):
     """Tables 2-4 (analytical, graphical, simulated cycles), every predicted cycle, the quench study and
     the comparison with the paper; written as CSV files, comparison.md, figures and summary.json."""

@@ -37,7 +37,7 @@ from fopidlab.models import controllers as _controllers
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.sim.specs import step_info
-from fopidlab.studies.base import RESULT, Outputs, Progress, RowsResult, Study
+from fopidlab.studies.base import Outputs, Progress, RowsResult, Study
 
 __all__ = [
     "DEFAULTS",
@@ -236,7 +236,7 @@ def _row(sec, names, source, objective, x0, p, obj, ev, converged, sim) -> dict[
     return row
 
 
-@dataclasses.dataclass(**RESULT)
+@dataclasses.dataclass(kw_only=True, repr=False, eq=False)
 class LoopShapingResult(RowsResult):
     """Tables 11-16 (paper rows re-evaluated, our designs), the design-X sweep, Table 17 and the robustness
     rows; written as CSV files, figures/ and summary.json."""

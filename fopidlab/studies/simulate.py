@@ -26,7 +26,7 @@ from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, save_figure
 from fopidlab.sim.engine import Loop, Outcome, simulate
 from fopidlab.sim.response import response_summary, response_table
-from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study
+from fopidlab.studies.base import Outputs, Progress, Result, Study
 from fopidlab.text import fmt
 
 if TYPE_CHECKING:
@@ -117,7 +117,7 @@ def _loop_line(loop: dict[str, Any]) -> str:
     return " -> ".join(p for p in (ctrl, nls, plant) if p)
 
 
-@dataclass(**RESULT)
+@dataclass(kw_only=True, repr=False, eq=False)
 class SimulateResult(Result):
     """One simulation of a config's loop: ``record`` (t, r, e, u, v, y at every step), ``outcome`` (the
     simulator's), ``summary`` (final value, peak, integral costs, step / oscillation measures) and the
@@ -213,7 +213,7 @@ def simulate_config(config: Config, *, csv_every: int | None = None) -> Simulate
             "reference": s.reference,
             "amplitude": s.amplitude,
             "initial_output": s.initial_output,
-        },  # fmt: skip
+        },
         "loop": describe_loop(config.loop),
         **response_summary(outcome, s),
         "csv_stride": stride,

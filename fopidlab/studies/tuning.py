@@ -78,7 +78,7 @@ from fopidlab.errors import ConfigError, brief
 from fopidlab.io import atomic_write, run_folder_lock, save_figure
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.studies.backends import RunnerSpec, map_unordered, parse_runner
-from fopidlab.studies.base import RESULT, Outputs, Progress, Result, Study
+from fopidlab.studies.base import Outputs, Progress, Result, Study
 from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
 from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
 from fopidlab.tuning.optimizers import get_optimizer
@@ -527,7 +527,7 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
                 **gains, "n_evals": int(res.n_evals), "wall_s": wall, "status": status,
             })  # fmt: skip
             convergence[rid] = [float(v) for v in res.history]
-    except Exception as exc:  # noqa: BLE001 - recorded as the runs' status, see the docstring
+    except Exception as exc:
         wall = (time.perf_counter() - t0) / max(1, len(group.run_ids))
         msg = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
         rows = [
@@ -541,7 +541,7 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
                 "n_evals": 0,
                 "wall_s": wall,
                 "status": f"error: {msg}",
-            }  # fmt: skip
+            }
             for r, (rid, seed) in enumerate(zip(group.run_ids, group.seeds, strict=True))
         ]
         convergence = {}
@@ -865,7 +865,7 @@ def _compare_loops(config: Config, spec: TuningSpec) -> list[tuple[str, Loop]]:
     return out
 
 
-@dataclass(**RESULT)
+@dataclass(kw_only=True, repr=False, eq=False)
 class TuningResult(Result):
     """A tuning study: ``results`` (one row per run), ``convergence`` (run id -> best cost per iteration),
     the paper-style tables, the best runs, the manifest; written as results.csv, convergence.csv, the
@@ -964,7 +964,7 @@ def _run_groups(
             "agents": spec.agents,
             "iterations": spec.iterations,
             "settings": _settings_dict(settings),
-        },  # fmt: skip
+        },
         "versions": _versions(),
         "git": _git_commit(),
         "machine": {
@@ -973,7 +973,7 @@ def _run_groups(
             "processor": platform.processor(),
             "cpu_count": os.cpu_count(),
             "node": platform.node(),
-        },  # fmt: skip
+        },
         "jobs": jobs,
         "runner": runner.describe(),
         "started": started,
@@ -1044,7 +1044,7 @@ def _run_groups(
         "study": "tuning",
         "name": config.name,
         "out": None,
-        "runs": int(len(df)),
+        "runs": len(df),
         "failed_runs": int((df["status"] != "ok").sum()),
         "groups": f"{len(groups)} ({reused} reused from parts/, {len(groups) - reused} computed)",
         "budget": f"{spec.agents} agents x {spec.iterations} iterations x {spec.repeats} repeats",
