@@ -36,7 +36,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -62,6 +62,9 @@ from fopidlab.io import atomic_write, write_rows_csv
 from fopidlab.models.plants import Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.response import response_summary, response_table
+
+if TYPE_CHECKING:
+    from fopidlab.models.discrete import DiscreteFOPID
 
 __all__ = ["AnalysisResult", "LoopVariant", "analyze_loop", "frequency_band", "loop_variants"]
 
@@ -122,7 +125,7 @@ def frequency_band(loop: Loop, L: LoopGain | None = None) -> tuple[float, float]
     corners = _corner_frequencies(loop)
     lo, hi = 1e-3 * min(corners), 1e2 * max(corners)
     if loop.controller.sampled:
-        nyq = math.pi / float(loop.controller.T)
+        nyq = math.pi / float(cast("DiscreteFOPID", loop.controller).T)
         return min(lo, 1e-3 * nyq), nyq * (1.0 - 1e-6)
     if L is not None:
         while hi < 1e8 and abs(complex(L(np.array([hi]))[0])) > 0.3:
@@ -151,7 +154,8 @@ def loop_variants(loop: Loop, w_range: tuple[float, float] | None = None) -> lis
         out = []
         Ls = sampled_loop_gain(plant, ctrl)
         if Ls is not None:
-            out.append(LoopVariant("sampled", Ls, band, f"C(z) G_zoh(z), z = e^(jwT), T = {ctrl.T:g} s"))
+            T = cast("DiscreteFOPID", ctrl).T
+            out.append(LoopVariant("sampled", Ls, band, f"C(z) G_zoh(z), z = e^(jwT), T = {T:g} s"))
         out.append(LoopVariant("continuous", continuous, band, "kp + ki s^-lam + kd s^mu (S&B eq. 1)"))
         return out
     exact = loop_gain_for(plant, ctrl, exact_fractional=True)
@@ -443,17 +447,17 @@ def analyze_loop(
             "message": sim.message,
         }
         for vname, cycles in result.cycles.items():
-            c = _nearest_stable([c for c in cycles if c not in artefacts], sim)
-            if c is not None:
+            near = _nearest_stable([c for c in cycles if c not in artefacts], sim)
+            if near is not None:
                 comparison.append(
                     {
                         "variant": vname,
-                        "predicted_amplitude": c.X,
-                        "predicted_frequency_rad_s": c.w,
+                        "predicted_amplitude": near.X,
+                        "predicted_frequency_rad_s": near.w,
                         "simulated_amplitude": sim.amplitude if sim.oscillating else math.nan,
                         "simulated_frequency_rad_s": sim.frequency if sim.oscillating else math.nan,
-                        "amplitude_diff_pct": _pct(c.X, sim.amplitude) if sim.oscillating else math.nan,
-                        "frequency_diff_pct": _pct(c.w, sim.frequency) if sim.oscillating else math.nan,
+                        "amplitude_diff_pct": _pct(near.X, sim.amplitude) if sim.oscillating else math.nan,
+                        "frequency_diff_pct": _pct(near.w, sim.frequency) if sim.oscillating else math.nan,
                         "simulated_with": sim_variant,
                         "settled": sim.settled,
                     }

@@ -505,7 +505,7 @@ def _segment_intersections(A: np.ndarray, B: np.ndarray, chunk: int = 512):
     Segments of A inside the disk around the origin that no segment of B enters are skipped."""
     dA = np.diff(A)
     dB = np.diff(B)
-    out = []
+    out: list[tuple[int, float, int, float]] = []
     okB = np.isfinite(B[:-1]) & np.isfinite(B[1:])
     if not np.any(okB):
         return out

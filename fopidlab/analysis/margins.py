@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import scipy.optimize
@@ -34,6 +34,9 @@ import scipy.optimize
 from fopidlab.analysis.stability import gain_crossovers, sampled_plant
 from fopidlab.models.controllers import Controller
 from fopidlab.models.plants import Plant
+
+if TYPE_CHECKING:
+    from fopidlab.models.discrete import DiscreteFOPID
 
 __all__ = [
     "GainCrossing",
@@ -252,7 +255,7 @@ def sampled_loop_gain(plant: Plant, ctrl: Controller) -> LoopGain | None:
     """``w -> C(z) G(z)``, ``z = e^{jwT}``, for a sampled controller (``ctrl.sampled``): its
     ``frequency_response`` (the z-domain ``C(e^{jwT})``) and the plant as it sees it
     (:func:`fopidlab.analysis.stability.sampled_plant`); None when the dead time is not a multiple of T."""
-    T = float(ctrl.T)
+    T = float(cast("DiscreteFOPID", ctrl).T)  # a sampled controller
     gz = sampled_plant(plant, T)
     if gz is None:
         return None

@@ -30,7 +30,7 @@ rational plant without dead time.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import scipy.optimize
@@ -39,6 +39,9 @@ from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import Controller
 from fopidlab.models.plants import Plant
 from fopidlab.sim.discretization import zoh_transfer_function
+
+if TYPE_CHECKING:
+    from fopidlab.models.discrete import DiscreteFOPID
 
 __all__ = ["continuous_controller", "matignon", "gain_crossovers", "sampled_plant", "stability_report"]
 
@@ -196,6 +199,7 @@ def sampled_plant(plant: Plant, T: float) -> tuple[np.ndarray, np.ndarray] | Non
 def _discrete_check(plant: Plant, ctrl: Controller) -> dict[str, Any]:
     """Closed-loop poles of the sampled loop as :func:`fopidlab.sim.engine.simulate` simulates it:
     C(z) = W(z^-1) / (1 - z^-1) (eq. 22) times :func:`sampled_plant`."""
+    ctrl = cast("DiscreteFOPID", ctrl)  # only a sampled controller reaches here
     T = ctrl.T
     gz = sampled_plant(plant, T)
     if gz is None:

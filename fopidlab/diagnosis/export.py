@@ -50,7 +50,7 @@ def loop_to_dict(loop: Loop) -> dict[str, Any]:
     c = loop.controller
     if not isinstance(c, NoController):
         ctrl = {"type": c.type_name}
-        for f in dataclasses.fields(c):  # type: ignore[arg-type]
+        for f in dataclasses.fields(c):
             if f.init:
                 ctrl[f.name] = _plain(getattr(c, f.name))
         out["controller"] = ctrl

@@ -76,7 +76,7 @@ def match_step_specs(nominal: Loop, settings: SimulationSettings, target: SpecTa
     h = float(getattr(nominal.controller, "T", s.dt))
     ctx = Context(dt=h, T=s.t_final, u_scale=u_scale)
     scans: dict[str, Any] = {}
-    singles = []
+    singles: list[dict[str, Any]] = []
     for name in target.extensions:
         ext = EXTENSIONS[name]
         grid = np.sort(np.unique(ext.grid(ctx, target.grid)))
@@ -116,7 +116,7 @@ def match_step_specs(nominal: Loop, settings: SimulationSettings, target: SpecTa
                 "distance": best[3],
             }
         )
-    pairs = []
+    pairs: list[dict[str, Any]] = []
     for a_name, b_name in target.pairs:
         n2 = max(11, target.grid // 2)
         ga = np.sort(np.unique(EXTENSIONS[a_name].grid(ctx, n2)))
@@ -142,14 +142,14 @@ def match_step_specs(nominal: Loop, settings: SimulationSettings, target: SpecTa
         c, o, t_, d = min(res, key=lambda r: r[3])
         pairs.append({"effects": c, "overshoot_pct": o, "settling_time": t_, "distance": d})
     everything = singles + pairs
-    best = min(everything, key=lambda r: r["distance"]) if everything else None
+    overall = min(everything, key=lambda r: r["distance"]) if everything else None
     return {
         "target": {"overshoot_pct": target.overshoot_pct, "settling_time": target.settling_time},
         "nominal": {"overshoot_pct": finite_or_none(os0), "settling_time": finite_or_none(ts0)},
         "horizon": s.t_final,
         "singles": [jsonable(x) for x in singles],
         "pairs": [jsonable(x) for x in pairs],
-        "best": jsonable(best),
+        "best": jsonable(overall),
         "scans": scans,
         "settings": s,
     }

@@ -213,7 +213,7 @@ class DiscreteFOPID(Controller):
         th = self.theta() if thetas is None else np.asarray(thetas, dtype=float)
         w = w_coefficients(th, self.T, self.M, self.wc)
         if rounded:
-            w = round_half_away(w, self.decimals)
+            w = round_half_away(w, self.decimals)  # type: ignore[assignment]  # an array in, an array out
         return w[0] if th.ndim == 1 else w
 
     def _check_theta(self, thetas: np.ndarray) -> np.ndarray:

@@ -100,6 +100,7 @@ def modal_state_space(modes: Modes) -> dict[str, Any]:
 def _continuous(ctrl: Controller) -> dict[str, Any]:
     """A continuous controller with a :meth:`~Controller.fopid_form` (``realize_kind = "continuous"``)."""
     form = ctrl.fopid_form()
+    assert form is not None  # realize_kind "continuous" controllers have one
     kp, ki, kd, lam, mu = form.kp, form.ki, form.kd, form.lam, form.mu
     N, band = form.N, form.band
     out: dict[str, Any] = {
@@ -120,7 +121,7 @@ def _continuous(ctrl: Controller) -> dict[str, Any]:
     poles = _full_conjugates(der_modes.poles[der_modes.c != 0])
     zeros = negative_power_zpk(np.array([mu]), N, band)[2][0].astype(complex) if poles.size else np.zeros(0)
     w0 = np.array([1.0])
-    h = sum(der_modes.freq_response(w0))[0]
+    h = sum(der_modes.freq_response(w0))[0]  # type: ignore[index]  # the branch has modes: an array
     shape = np.prod(1j * w0[0] - zeros) / np.prod(1j * w0[0] - poles) if poles.size else 1.0
     derivative = _block(float(np.real(h / shape)), zeros, poles)
     out["branches"] = {
@@ -139,7 +140,7 @@ def _continuous(ctrl: Controller) -> dict[str, Any]:
 def _derivative_branch(ctrl: Controller) -> Modes:
     """Modes of the controller's derivative branch alone: the same controller with kp = ki = 0 (on the error,
     the order the modes' response is summed in does not depend on it)."""
-    alone = dataclasses.replace(ctrl, kp=0.0, ki=0.0, derivative_on="error")
+    alone = dataclasses.replace(ctrl, kp=0.0, ki=0.0, derivative_on="error")  # type: ignore[call-arg]  # a PID or FOPID
     return alone.modal(alone.theta())
 
 
@@ -207,7 +208,7 @@ def _c_discrete(ctrl: DiscreteFOPID, prefix: str, header: str, ts: float | None 
         f"void {prefix}_init({prefix}_state_t *s)\n{{\n    int j;\n    s->u = 0.0f;\n"
         f"    for (j = 0; j < {P}_NW; ++j) {{\n        s->e[j] = 0.0f;\n    }}\n}}\n\n"
     )
-    if rnd:
+    if ctrl.decimals is not None:
         scale = f"{10.0**ctrl.decimals:.1f}f"
         lines.append(
             f"/* Round half away from zero to {ctrl.decimals} decimals (S&B: six-decimal arithmetic).\n"

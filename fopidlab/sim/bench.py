@@ -26,7 +26,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from fopidlab.models.controllers import FOPID, PID
+from fopidlab.models.controllers import FOPID, PID, Controller
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.models.plants import DcMotorPlant
 from fopidlab.sim.engine import (
@@ -55,7 +55,7 @@ BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
 def bench_loop(kind: str) -> Loop:
     """The paper's tuning loop for ``kind`` ('pid' or 'fopid'; 'record' and 'plants' run the PID loop)."""
     if kind in ("pid", "record", "plants"):
-        controller = PID(N_F=1000.0, derivative_on="measurement")
+        controller: Controller = PID(N_F=1000.0, derivative_on="measurement")
     elif kind == "fopid":
         controller = FOPID(N_F=1000.0, derivative_on="error")
     else:

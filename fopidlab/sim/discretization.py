@@ -81,8 +81,8 @@ def foh_matrices(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np
 def _foh_cached(
     a_shape: tuple[int, ...], b_shape: tuple[int, ...], a: bytes, b: bytes, h: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    A = np.frombuffer(a).reshape(a_shape)
-    B = np.frombuffer(b).reshape(b_shape)
+    A: np.ndarray = np.frombuffer(a).reshape(a_shape)
+    B: np.ndarray = np.frombuffer(b).reshape(b_shape)
     n, m = A.shape[0], B.shape[1]
     M = np.zeros((n + 2 * m, n + 2 * m))
     M[:n, :n] = A * h
@@ -256,8 +256,8 @@ def zoh_transfer_function(
 def continuous_to_discrete_zoh(num: np.ndarray, den: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
     """ZOH equivalent at ``ts`` of num/den (descending powers of s) as (b, a) in powers of z^-1, a[0] = 1
     (S&B eq. 31 -> eq. 30); the inverse is :func:`discrete_to_continuous_zoh`."""
-    ss = scipy.signal.tf2ss(np.asarray(num, float), np.asarray(den, float))
-    numd, dend = zoh_transfer_function(*ss, ts)
+    A, B, C, D = scipy.signal.tf2ss(np.asarray(num, float), np.asarray(den, float))
+    numd, dend = zoh_transfer_function(A, B, C, D, ts)
     b = np.zeros(dend.size)
     b[-numd.size :] = numd  # same length as the denominator: powers z^n .. z^0 = z^-0 .. z^-n after z^-n
     return b / dend[0], dend / dend[0]

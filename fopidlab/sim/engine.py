@@ -61,7 +61,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numba
 import numpy as np
@@ -92,6 +92,9 @@ from fopidlab.sim.discretization import (
     split_delay,
 )
 from fopidlab.sim.excitation import Excitation, Signal
+
+if TYPE_CHECKING:
+    from fopidlab.models.discrete import DiscreteFOPID
 
 # foh_matrices, mode_coefficients and phi12 live in fopidlab.sim.discretization; re-exported for old imports
 __all__ = [
@@ -987,8 +990,8 @@ def simulate(
     parts = []
     for rows in groups:
         sub_nl = None if nl_params is None else np.asarray(nl_params, dtype=float)[:, rows]
-        sub_plants = None if plants is None else [plants[i] for i in rows]
-        sub_chains = [list(loop.nonlinearities)] if chains is None else [list(chains[i]) for i in rows]
+        sub_plants = None if plants is None else [plants[int(i)] for i in rows]
+        sub_chains = [list(loop.nonlinearities)] if chains is None else [list(chains[int(i)]) for i in rows]
         parts.append(
             _simulate_group(
                 loop,
@@ -1032,7 +1035,7 @@ def simulate_loops(
 
 def _merge(parts: list[Outcome], groups: list[np.ndarray], P: int) -> Outcome:
     """Reassemble the outcomes of candidate groups in the population's order."""
-    out = {}
+    out: dict[str, Any] = {}
     for name in (
         "ise",
         "iae",
@@ -1093,6 +1096,7 @@ def _plant_arrays(plants: list[Plant], hs: list[float], y0: float, P_pad: int) -
         if key not in cache:
             p, (A, B, Cm, Dm) = keyed[key]
             m = A.shape[0]
+            mats: list[tuple[np.ndarray, ...]]
             if not m:
                 mats = []
             elif shared:
@@ -1467,7 +1471,7 @@ def _simulate_sampled(
     y(t^-) at a spacing that divides T or is a multiple of it.
     """
     s = settings
-    ctrl = loop.controller
+    ctrl = cast("DiscreteFOPID", loop.controller)  # the sampled path runs only sampled controllers
     if not (s.dt > 0 and s.t_final > 0):
         raise ConfigError("simulation.dt and simulation.t_final must be > 0")
     T = float(ctrl.T)

@@ -55,7 +55,7 @@ def _upward_crossings(t: np.ndarray, x: np.ndarray, hyst: float) -> np.ndarray:
         for k in idx:
             if last_deep[k] > prev:
                 keep.append(k)
-                prev = k
+                prev = int(k)
         idx = np.asarray(keep, dtype=int)
     x0, x1 = x[idx], x[idx + 1]
     frac = np.where(x1 != x0, -x0 / (x1 - x0), 0.0)

@@ -198,7 +198,7 @@ def step_specs(
     """
     kw = {}
     if cost is not None and hasattr(cost, "settling_threshold"):
-        kw = {"settling_threshold": cost.settling_threshold, "rise_limits": cost.rise_limits}
+        kw = {"settling_threshold": cost.settling_threshold, "rise_limits": cost.rise_limits}  # type: ignore[attr-defined]  # a settling-time cost
     sp = step_info(
         out.t_rec, out.y_rec, y_final=out.reference if spec.spec_final == "reference" else None,
         y0=s.initial_output if spec.spec_origin == "initial" else 0.0, reference=out.reference,
@@ -283,7 +283,7 @@ def _with(
         setattr(s, key, float(value))
     else:
         setattr(loop.controller, key, value)
-        loop.controller.__post_init__()
+        loop.controller.__post_init__()  # type: ignore[attr-defined]  # every controller is a checked dataclass
     return loop, s, sp
 
 
@@ -327,6 +327,7 @@ def _fig_runs(path: Path, loop: Loop, s: SimulationSettings, run: dict[str, Any]
 def _fig_compare(path: Path, loop: Loop, s: SimulationSettings, rows: dict[str, np.ndarray]) -> None:
     plt = _plt()
     out = simulate(loop, np.array(list(rows.values())), s, full=True)
+    assert out.v_rec is not None  # full=True records v
     fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6.5), constrained_layout=True)
     for i, label in enumerate(rows):
         a1.plot(out.t_rec, out.y_rec[i], lw=1.3, ls="--" if "S&B" in label else "-", label=label)

@@ -366,7 +366,7 @@ def run_limit_cycle(
     # ---- Table 3: delays (one simulation per plant)
     delay_cases, delay_outs = [], []
     for Ld in sec["delays"]:
-        plant = dataclasses.replace(base_plant, delay=Ld)
+        plant = dataclasses.replace(base_plant, delay=Ld)  # type: ignore[type-var]  # every plant is a dataclass
         c = _analyse(f"L={Ld:g}", plant, base_ctrl, H0, k0, sec, quick)
         (c.sim,), o = simulated_limit_cycles(Loop(plant, base_ctrl, [Backlash(H0, k0)]), **sim_kw)
         delay_cases.append(c)
@@ -435,6 +435,7 @@ def run_limit_cycle(
     # ---- tables
     def rows_for(case: _Case, key: str | None = None, value: float | None = None) -> list[dict[str, Any]]:
         pa, pg = _primary(case.analytical), _primary(case.graphical)
+        assert case.sim is not None  # every case is simulated above
         rows = [
             {
                 "method": "analytical",
@@ -598,6 +599,7 @@ def _comparison(ref, t2, t3, t4, sec, base, delay_cases, H_cases, H0) -> list[di
 
     def df_gap(case: _Case) -> float:
         pa = _primary(case.analytical)
+        assert case.sim is not None  # every case is simulated
         return _rel(pa.X, case.sim.amplitude) if pa and case.sim.oscillating else float("nan")
 
     def add(table, case_label, method, quantity, ours, paper, note_fn):
@@ -890,7 +892,7 @@ def _plot_nyquist(path, base, delay_cases, H_cases, quench_cases, sec) -> None:
     # (d) Fig. 25: with controllers
     ax = axs[1, 1]
     b2 = (-6.0, 1.0, -6.0, 1.0)
-    seen = {}
+    seen: dict[str, Any] = {}
     for entry, realization, c in quench_cases:
         col = seen.setdefault(entry["name"], colors[len(seen) % len(colors)])
         z = _nyq(c.loop_gain, wr)

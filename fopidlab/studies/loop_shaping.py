@@ -173,7 +173,7 @@ def _controller(sec: dict[str, Any], p) -> _controllers.Controller:
     d = dict(zip(names, [float(x) for x in p], strict=True))
     if kind == "pid":
         return _controllers.PID(**d, N_F=sec["N_F"], derivative_on=sec["derivative_on"] or "measurement")
-    return _controllers.FOPID(**d, N_F=sec["N_F"], derivative_on=sec["derivative_on"] or "error")
+    return _controllers.FOPID(**d, N_F=sec["N_F"], derivative_on=sec["derivative_on"] or "error")  # type: ignore[arg-type]  # d: the five gains
 
 
 def simulation_check(cfg: Config, sec: dict[str, Any], p) -> dict[str, Any]:
@@ -270,8 +270,8 @@ def run_loop_shaping(
 
     def spec_for(pm: float, X: float | None = None) -> LoopSpec:
         return LoopSpec(
-            plant=cfg.loop.plant,
-            backlash=nls[0],
+            plant=cfg.loop.plant,  # type: ignore[arg-type]  # any plant with a frequency response
+            backlash=nls[0],  # type: ignore[arg-type]  # the one Backlash, checked above
             design_X=sec["design_X"] if X is None else X,
             wc=sec["wc"],
             phase_margin_deg=pm,
@@ -445,12 +445,12 @@ def _robustness(cfg: Config, sec: dict[str, Any], outputs: Outputs) -> list[dict
     from fopidlab.analysis.describing import find_limit_cycles, loop_gain_for
     from fopidlab.analysis.loopshape import loop_margins
 
-    k = cfg.loop.nonlinearities[0].k
+    k = cfg.loop.nonlinearities[0].k  # type: ignore[attr-defined]  # the one Backlash (run_loop_shaping)
     rows = []
     for entry in sec["robustness"]:
         ctrl = _make(entry)
         for L in sec["robustness_delays"]:
-            plant = dataclasses.replace(cfg.loop.plant, delay=L)
+            plant = dataclasses.replace(cfg.loop.plant, delay=L)  # type: ignore[type-var]  # plants are dataclasses
             lg = loop_gain_for(plant, ctrl, exact_fractional=True)
             margins = loop_margins(lg)
             for H in sec["robustness_H"]:
@@ -497,7 +497,7 @@ def _robustness(cfg: Config, sec: dict[str, Any], outputs: Outputs) -> list[dict
     cases = [(f"L = {L:g} s", L, H0) for L in sec["robustness_delays"][1:]]
     cases += [(f"H = {H:g}", L0, H) for H in sec["robustness_H"] if H != H0]
     for label, L, H in cases:  # Figs. 26-27 (delays) and 28-29 (backlash widths)
-        plant = dataclasses.replace(cfg.loop.plant, delay=L)
+        plant = dataclasses.replace(cfg.loop.plant, delay=L)  # type: ignore[type-var]  # plants are dataclasses
         draw = partial(
             _plot_responses,
             title=f"robustness, {label}",

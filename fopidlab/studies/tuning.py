@@ -198,6 +198,7 @@ def _named_list(value: Any, path: str, registry: dict[str, Any], what: str) -> l
     out: list[tuple[str, dict]] = []
     for i, item in enumerate(value):
         where = f"{path}[{i}]"
+        params: dict[str, Any] | None
         if isinstance(item, str):
             name, params = item, {}
         elif isinstance(item, dict) and len(item) == 1:
