@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import control
 import numpy as np
 import pytest
 import scipy.optimize
+from conftest import REPO
 from typer.testing import CliRunner
 
 import fopidlab.studies  # noqa: F401  (registers the studies, as the CLI does)
@@ -41,7 +41,6 @@ from fopidlab.config import config_from_dict, load_config
 from fopidlab.models.nonlinearities import Backlash, Relay, Saturation
 from fopidlab.models.plants import DcMotorPlant
 
-REPO = Path(__file__).resolve().parents[1]
 FOPDT = {"type": "transfer_function", "num": [2.0], "den": [10.0, 1.0], "delay": 0.5}
 K, TAU, LD = 2.0, 10.0, 0.5
 

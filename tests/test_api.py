@@ -12,11 +12,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import REPO
 
 import fopidlab as fl
 from fopidlab.studies import Result, Study, get_study
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 PYTHON_BLOCK = re.compile(r"^```python\n(.*?)^```", re.S | re.M)
 
 

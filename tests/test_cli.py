@@ -15,7 +15,6 @@ from fopidlab.cli import app
 from fopidlab.config import STUDY_SECTIONS, known_studies
 from fopidlab.studies import simulate as simulate_module
 
-REPO = Path(__file__).resolve().parents[1]
 runner = CliRunner()
 
 SHORT_PID = """\

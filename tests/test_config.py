@@ -12,6 +12,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from conftest import REPO
 from typer.testing import CliRunner
 
 from fopidlab import config as cfgmod
@@ -30,7 +31,6 @@ from fopidlab.models.nonlinearities import Backlash, Saturation
 from fopidlab.models.plants import ArxPlant, DcMotorPlant, TransferFunctionPlant
 from fopidlab.sim.engine import DEFAULT_DT, DEFAULT_T_FINAL
 
-REPO = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((REPO / "configs").glob("*.yaml"))
 
 GOOD_MIN = """\

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import REPO
 from typer.testing import CliRunner
 
 from fopidlab.cli import app
@@ -29,7 +30,7 @@ needs_distributed = pytest.mark.skipif(
     distributed is None, reason="distributed is not installed (pip install '.[dask]')"
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 PID_CONFIG = ROOT / "configs" / "backlash_pid.yaml"
 

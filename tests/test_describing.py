@@ -14,12 +14,12 @@ from __future__ import annotations
 import json
 import math
 import warnings
-from pathlib import Path
 
 import control
 import numpy as np
 import pytest
 import scipy.optimize
+from conftest import REPO
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -39,7 +39,6 @@ from fopidlab.models.nonlinearities import Backlash, Saturation
 from fopidlab.models.plants import DcMotorPlant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop
 
-REPO = Path(__file__).resolve().parents[1]
 REF = json.loads((REPO / "fopidlab" / "reference" / "dakua_pati_tables.json").read_text())
 H0 = 0.05
 XR = (H0 * (1 + 1e-9), 1000 * H0)

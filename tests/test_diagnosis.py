@@ -41,6 +41,7 @@ import numpy as np
 import pytest
 import scipy.signal
 import yaml
+from conftest import REALDATA, REPO
 from typer.testing import CliRunner
 
 from fopidlab.cli import app
@@ -66,7 +67,6 @@ from fopidlab.models.plants import ArxPlant, DcMotorPlant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate, simulate_open_loop
 
 runner = CliRunner()
-REALDATA = Path(__file__).resolve().parents[2] / "shared" / "realdata"
 
 EFFECTS = ("dead_time", "lag", "backlash", "dead_zone", "saturation", "gain")
 
@@ -674,7 +674,7 @@ def test_real_recordings_under_a_minute(tmp_path, config, monkeypatch):
     """Acceptance: ``fopidlab diagnose`` runs on each real recording in under a minute."""
     import time
 
-    repo = Path(__file__).resolve().parents[1]
+    repo = REPO
     monkeypatch.chdir(repo)
     t0 = time.perf_counter()
     result = runner.invoke(app, ["run", f"configs/{config}", "--out", str(tmp_path / "o")])

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import SB_T, SB_TABLE2, SB_WC
 
 from fopidlab.config import config_from_dict
 from fopidlab.errors import ConfigError
@@ -25,9 +26,7 @@ from fopidlab.models.discrete import (
 )
 
 # S&B Table II (the J_RT optimum) and the crossover of section VII-A
-TABLE2 = dict(kp=0.0063584, ki=0.084473, kd=0.098577, lam=0.97507, mu=0.6848)
-WC = 0.0022266  # S&B sec. VII-A, rad/s
-T = 100.0  # S&B sec. VI: T_c = 100 s
+TABLE2, WC, T = SB_TABLE2, SB_WC, SB_T
 
 
 def _binom(a: float, k: int) -> float:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO, SB_TABLE2_THETA
 
 from fopidlab.config import config_from_dict, load_config, parse_yaml
 from fopidlab.errors import ConfigError
@@ -18,8 +19,8 @@ from fopidlab.studies.incubator import IncubatorSpec, step_specs
 from fopidlab.tuning.costs import JRT
 from fopidlab.tuning.optimizers import PSO
 
-ROOT = Path(__file__).resolve().parents[1]
-TABLE2 = np.array([0.0063584, 0.084473, 0.098577, 0.97507, 0.6848])  # S&B Table II
+ROOT = REPO
+TABLE2 = SB_TABLE2_THETA
 TABLE1_JRT = (4412.1988, 6468.20, 1.181)  # S&B Table I, J_RT row: rise, settling [s], overshoot [%]
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.signal
+from conftest import REPO
 
 from fopidlab.config import config_from_dict, load_config
 from fopidlab.errors import ConfigError
@@ -19,7 +20,7 @@ from fopidlab.models.discrete import incremental_law, round_half_away
 from fopidlab.models.fractional import fractional_power
 from fopidlab.models.realize import c_source, modal_state_space, realize, realize_controller
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 CC = shutil.which("cc") or shutil.which("gcc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]

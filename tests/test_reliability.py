@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+from conftest import REPO
 from typer.testing import CliRunner
 
 from fopidlab import cli as cli_module
@@ -26,7 +27,6 @@ from fopidlab.errors import ConfigError, brief
 from fopidlab.io import atomic_open, atomic_write, run_folder_lock
 from fopidlab.studies.tuning import run_tuning
 
-REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "errors.md"
 runner = CliRunner()
 

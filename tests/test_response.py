@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO
 
 from fopidlab.config import load_config
 from fopidlab.sim.engine import simulate
 from fopidlab.sim.response import measure_oscillation, response_summary, response_table
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 def test_sine_amplitude_frequency_and_offset():

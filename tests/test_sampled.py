@@ -10,12 +10,11 @@ input).
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import scipy.linalg
 import scipy.signal
+from conftest import REPO, SB_EQ31, SB_T, SB_TABLE2_THETA, SB_WC
 
 from fopidlab.config import load_config
 from fopidlab.models.discrete import DiscreteFOPID, round_half_away
@@ -26,9 +25,7 @@ from fopidlab.studies.incubator import IncubatorSpec, step_specs
 from fopidlab.tuning.costs import JITSE, JRT
 
 # S&B eq. 31 (denominator read as s^2 + 0.0005834 s + 1.282e-8, papers/README.md) and Table II
-EQ31 = dict(num=[0.0044, 6.99e-5, 3.30e-9], den=[1.0, 0.0005834, 1.282e-8])
-TABLE2 = np.array([0.0063584, 0.084473, 0.098577, 0.97507, 0.6848])
-WC, T = 0.0022266, 100.0  # S&B sec. VII-A and sec. VI
+EQ31, TABLE2, WC, T = SB_EQ31, SB_TABLE2_THETA, SB_WC, SB_T
 
 
 def _ctrl(**kw) -> DiscreteFOPID:
@@ -209,7 +206,7 @@ def test_incubator_loop_against_fine_step_integration():
     final value -- against the independent RK4 integration at T / 100, within 1e-3 relative. (Measured: the
     specifications, costs, peak and final value agree to < 5e-12; the streamed integrals to < 1e-5, the
     trapezoidal rule at the simulation step of 10 s against the reference's 1 s.)"""
-    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "incubator_table2.yaml")
+    cfg = load_config(REPO / "configs" / "incubator_table2.yaml")
     loop, s = cfg.loop, cfg.settings
     out = simulate(loop, TABLE2[None, :], s)
     fine = 100

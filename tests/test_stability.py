@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO, SB_EQ31, SB_TABLE2
 
 from fopidlab.analysis.stability import matignon, stability_report
 from fopidlab.errors import ConfigError
@@ -16,9 +16,9 @@ from fopidlab.models.plants import ArxPlant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 
 # S&B Table II, eq. 30 (ARX at Ts = 1000 s), eq. 31 (its continuous ZOH equivalent, as printed)
-TABLE2 = dict(kp=0.0063584, ki=0.084473, kd=0.098577, lam=0.97507, mu=0.6848)
+TABLE2 = SB_TABLE2
 EQ30 = dict(a=[1.0, -1.5483, 0.5580], b=[0.0044, 0.0455, -0.0474], ts=1000.0)
-EQ31 = dict(num=[0.0044, 6.99e-5, 3.30e-9], den=[1.0, 0.0005834, 1.282e-8])
+EQ31 = SB_EQ31
 PAPER_MIN_ARG = 0.017794  # S&B sec. VII-A
 PAPER_THRESHOLD = 0.015708  # S&B sec. VII-A, q pi / 2 with q = 0.01
 PAPER_WC = 0.0022266  # S&B sec. VII-A, rad/s
@@ -141,7 +141,7 @@ def test_cli_stability(tmp_path):
 
     from fopidlab.cli import app
 
-    cfg = str(Path(__file__).resolve().parents[1] / "configs" / "incubator_table2.yaml")
+    cfg = str(REPO / "configs" / "incubator_table2.yaml")
     res = CliRunner().invoke(app, ["stability", cfg])
     assert res.exit_code == 0, res.output
     assert "min |arg sigma| = 0.0177942 vs q pi/2 = 0.015708: stable" in res.output

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import REPO
 from plugin_controllers import IdealPI
 
 from fopidlab.config import config_from_dict, load_config, parse_yaml
@@ -35,7 +36,7 @@ from fopidlab.tuning.costs import get_cost, outcome_specs
 from fopidlab.tuning.optimizers import REGISTRY, get_optimizer
 from fopidlab.tuning.stats import compare_optimizers, holm
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 REFERENCE = json.loads((ROOT / "fopidlab" / "reference" / "dakua_pati_tuning.json").read_text())
 
 
