@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import REPO
 from typer.testing import CliRunner
 
 from fopidlab import __version__, studies
@@ -166,3 +167,15 @@ def test_bench_text():
     assert result.exit_code == 0, result.output
     assert "simulations/s" in result.stdout and "agent-steps/s" in result.stdout
     assert "pid" in result.stdout and "fopid" in result.stdout
+
+
+def test_simulate_refuses_a_controller_without_values(tmp_path):
+    """Issue 11 item 4: `simulate` on a tuning config (its controller has no gains) used to run with
+    kp = ki = kd = 0; now one line, exit 2, naming the missing parameters."""
+    config = str(REPO / "configs" / "backlash_pid.yaml")
+    result = runner.invoke(app, ["simulate", config, "--out", str(tmp_path)])
+    assert result.exit_code == 2
+    assert result.stderr.strip().splitlines() == [
+        "fopidlab: error: controller: no value for any of kp, ki, kd (a tuning config's controller is a "
+        "template the study fills in); give the gains to simulate it"
+    ]

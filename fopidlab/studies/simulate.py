@@ -181,6 +181,21 @@ class SimulateResult(Result):
         return lines
 
 
+def _check_controller_has_values(config: Config) -> None:
+    """Refuse a controller none of whose parameters the document gives: a tuning config's controller is the
+    template its study fills in, and simulating it would silently run with every gain 0."""
+    if not config.raw:  # a loop built in Python (fopidlab.simulate(loop)): its controller holds its values
+        return
+    names = config.loop.controller.param_names
+    section = config.raw.get("controller")
+    given = section if isinstance(section, dict) else {}
+    if names and not any(n in given for n in names):
+        raise ConfigError(
+            f"controller: no value for any of {', '.join(names)} (a tuning config's controller is a template "
+            "the study fills in); give the gains to simulate it"
+        )
+
+
 def simulate_config(config: Config, *, csv_every: int | None = None) -> SimulateResult:
     """Simulate ``config``'s loop once (full record); ``csv_every`` is the stride of response.csv (default:
     at most :data:`MAX_CSV_ROWS` rows)."""
@@ -188,6 +203,7 @@ def simulate_config(config: Config, *, csv_every: int | None = None) -> Simulate
         isinstance(csv_every, bool) or not isinstance(csv_every, int) or csv_every < 1
     ):
         raise ConfigError(f"--every: must be an integer >= 1, got {csv_every!r}")
+    _check_controller_has_values(config)
     outcome = simulate(config.loop, settings=config.settings, full=True)
     table = response_table(outcome)
     n = table["t"].size
