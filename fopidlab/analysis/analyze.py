@@ -49,6 +49,7 @@ from fopidlab.analysis.describing import (
     characteristic_amplitudes,
     describing_function_of,
     find_limit_cycles,
+    graphical_limit_cycles,
     has_analytic_describing_function,
     loop_gain_for,
     simulated_limit_cycles,
@@ -61,12 +62,21 @@ from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, write_rows_csv
 from fopidlab.models.plants import Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
+from fopidlab.sim.excitation import Excitation, Signal
 from fopidlab.sim.response import response_summary, response_table
+from fopidlab.sim.specs import step_info
 
 if TYPE_CHECKING:
     from fopidlab.models.discrete import DiscreteFOPID
 
-__all__ = ["AnalysisResult", "LoopVariant", "analyze_loop", "frequency_band", "loop_variants"]
+__all__ = [
+    "AnalysisResult",
+    "AnalyzeOptions",
+    "LoopVariant",
+    "analyze_loop",
+    "frequency_band",
+    "loop_variants",
+]
 
 LoopGain = Callable[[np.ndarray], np.ndarray]
 
@@ -77,6 +87,55 @@ MAX_SIM_STEPS = 3_000_000
 SLOW_DF_S = 2e-5
 #: periods of the slowest predicted stable cycle the zero-input simulation covers at least
 SIM_PERIODS = 40
+
+
+#: |y| beyond which a step response counts as diverged for its settling time (NaN then)
+STEP_BOUND = 1e3
+
+
+@dataclass(frozen=True)
+class AnalyzeOptions:
+    """What a config's ``analyze`` section sets (None: the automatic choice of :func:`analyze_loop`).
+
+    ``w_range``: the frequency band of the margins and the DF search; ``X_range_over``: the amplitude box in
+    units of the chain's largest characteristic amplitude (backlash H, relay level ...); ``n_X``, ``n_w``:
+    the search grids; ``graphical``: also the polyline intersections of the Nyquist curve and the locus
+    (:func:`~fopidlab.analysis.describing.graphical_limit_cycles`, the paper's second method);
+    ``zero_input_t_final``: a fixed zero-input horizon at ``simulation.dt`` (default: ``simulation.t_final``
+    lengthened to :data:`SIM_PERIODS` periods of the slowest predicted cycle); ``settle_fraction``: the part
+    of that record discarded before measuring; ``step_t_final``: the step response's horizon (default
+    ``simulation.t_final``); ``disturbance``: also the response to an input-disturbance step of the step's
+    amplitude at half the horizon; ``figures``: draw the PNGs."""
+
+    w_range: tuple[float, float] | None = None
+    X_range_over: tuple[float, float] | None = None
+    n_X: int | None = None
+    n_w: int | None = None
+    graphical: bool = False
+    zero_input_t_final: float | None = None
+    settle_fraction: float | None = None
+    step_t_final: float | None = None
+    simulate_cycle: bool = True
+    simulate_step: bool = True
+    disturbance: bool = True
+    figures: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("w_range", "X_range_over"):
+            rng = getattr(self, name)
+            if rng is not None and not 0 < rng[0] < rng[1]:
+                raise ConfigError(f"analyze.{name}: must be [low, high] with 0 < low < high, got {list(rng)}")
+        for name, low in (("n_X", 50), ("n_w", 100)):
+            n = getattr(self, name)
+            if n is not None and n < low:
+                raise ConfigError(f"analyze.{name}: must be an integer >= {low}, got {n}")
+        for name in ("zero_input_t_final", "step_t_final"):
+            t = getattr(self, name)
+            if t is not None and not t > 0:
+                raise ConfigError(f"analyze.{name}: must be > 0, got {t}")
+        sf = self.settle_fraction
+        if sf is not None and not 0.0 <= sf < 1.0:
+            raise ConfigError(f"analyze.settle_fraction: must lie in [0, 1), got {sf}")
 
 
 @dataclass
@@ -208,6 +267,9 @@ class AnalysisResult:
     step: Outcome | None = field(repr=False, default=None)
     df: Callable[[np.ndarray], np.ndarray] | None = field(repr=False, default=None)
     X_range: tuple[float, float] = (math.nan, math.nan)
+    graphical: list[LimitCycle] | None = field(repr=False, default=None)
+    disturbance: Outcome | None = field(repr=False, default=None)
+    figures: bool = True
 
     def to_json(self) -> str:
         return json.dumps(_jsonable(self.data), indent=2, allow_nan=False) + "\n"
@@ -221,7 +283,8 @@ class AnalysisResult:
             path = out / f"{name}.csv"
             write_rows_csv(path, [{k: _csv(v) for k, v in r.items()} for r in rows])
             files.append(path)
-        files += write_figures(self, out)
+        if self.figures:
+            files += write_figures(self, out)
         path = out / "analysis.json"
         self.data["files"] = [p.name for p in files] + [path.name]
         atomic_write(path, self.to_json())
@@ -259,12 +322,17 @@ def _loop_line(loop: Loop) -> str:
     return f"{ctrl} controller -> {nls} -> {loop.plant.type_name} plant (delay {loop.plant.delay:g} s)"
 
 
-def _describing_function(loop: Loop, n_X: int):
-    """(df, method, X_range, extra X points) of the loop's chain, or None without a nonlinearity."""
+def _describing_function(loop: Loop, n_X: int, X_range_over: tuple[float, float] | None = None):
+    """(df, method, X_range, extra X points) of the loop's chain, or None without a nonlinearity.
+    ``X_range_over``: the amplitude box in units of the chain's largest characteristic amplitude (a box
+    that scales with the backlash's H, as Dakua & Pati's Table 4 needs), instead of :func:`amplitude_box`."""
     nls = loop.nonlinearities
     if not nls:
         return None
     X_range, extra = amplitude_box(nls)
+    if X_range_over is not None:
+        scale = max(characteristic_amplitudes(nls), default=1.0)
+        X_range, extra = (scale * X_range_over[0], scale * X_range_over[1]), np.array([])
     grid = np.unique(np.concatenate([np.geomspace(*X_range, 2 * n_X), extra]))
     if len(nls) == 1 and has_analytic_describing_function(nls[0]):
         df = describing_function_of(nls[0])
@@ -290,9 +358,17 @@ def _output_amplitude(loop: Loop, df, c: LimitCycle) -> float:
     return float(G * abs(complex(df(np.array([c.X]))[0])) * c.X)
 
 
-def _simulate_zero_input(loop, settings, df, stable: list[LimitCycle], settle_fraction: float):
+def _simulate_zero_input(
+    loop, settings, df, stable: list[LimitCycle], settle_fraction: float, t_fixed: float | None = None
+):
+    """The zero-input simulation: over ``t_fixed`` at the settings' dt when given, else over the settings'
+    horizon, lengthened to :data:`SIM_PERIODS` periods of the slowest predicted stable cycle."""
     y0 = settings.initial_output
     t_final, dt = settings.t_final, settings.dt
+    if t_fixed is not None:
+        if y0 == 0.0:
+            y0 = max((_output_amplitude(loop, df, c) for c in stable), default=1.0)
+        stable, t_final = [], t_fixed
     if stable:
         t_final = max(t_final, SIM_PERIODS * 2.0 * math.pi / min(c.w for c in stable))
         dt_cycle = 2.0 * math.pi / max(c.w for c in stable) / 400.0  # 400 samples per period
@@ -329,6 +405,87 @@ def _nearest_stable(cycles: list[LimitCycle], sim: SimulatedCycle) -> LimitCycle
     return min(stable, key=lambda c: abs(math.log(c.X / sim.amplitude)) + abs(math.log(c.w / sim.frequency)))
 
 
+def _primary(cycles: list[LimitCycle], artefacts: list[LimitCycle]) -> LimitCycle | None:
+    """The cycle a table reports: the stable one of largest amplitude (the attracting oscillation)."""
+    stable = [c for c in cycles if c.stable and c not in artefacts]
+    return max(stable, key=lambda c: c.X) if stable else None
+
+
+def _cycles_table(res: AnalysisResult, variant: str, artefacts: list[LimitCycle]) -> list[dict[str, Any]]:
+    """One row per method (analytical, graphical when computed, simulation): the amplitude and frequency of
+    the primary cycle (NaN: none), Dakua & Pati's Table 2 layout."""
+    nan = math.nan
+    rows = []
+    methods = [("analytical", res.cycles.get(variant))]
+    if res.graphical is not None:
+        methods.append(("graphical", res.graphical))
+    for method, cycles in methods:
+        if cycles is None:
+            continue
+        c = _primary(cycles, artefacts)
+        rows.append({"method": method, "amplitude": c.X if c else nan, "frequency_rad_s": c.w if c else nan})
+    sim = res.simulated
+    if sim is not None:
+        rows.append(
+            {
+                "method": "simulation",
+                "amplitude": sim.amplitude if sim.oscillating else nan,
+                "frequency_rad_s": sim.frequency if sim.oscillating else nan,
+            }
+        )
+    return rows
+
+
+def _overview(res: AnalysisResult, variant: str, artefacts: list[LimitCycle]) -> dict[str, Any]:
+    """The analysis in one row (a sweep stacks them): the primary variant's linear margins, the DF cycles,
+    the zero-input simulation, the step response's IAE and settling time (NaN when |y| left
+    :data:`STEP_BOUND`)."""
+    nan = math.nan
+    cycles = res.cycles.get(variant, [])
+    stable = [c for c in cycles if c.stable]
+    row: dict[str, Any] = {
+        "df_cycles": len(cycles) if res.df is not None else 0,
+        "df_stable_cycles": len(stable),
+        "df_X": max((c.X for c in stable), default=nan),
+        "df_w_rad_s": max(stable, key=lambda c: c.X).w if stable else nan,
+    }
+    sim = res.simulated
+    if sim is not None:
+        row.update(
+            residual_oscillation=float(sim.residual_oscillation),
+            oscillating=bool(sim.oscillating),
+            sim_amplitude=sim.amplitude if sim.oscillating else nan,
+            sim_frequency_rad_s=sim.frequency if sim.oscillating else nan,
+        )
+    step = res.step
+    if step is not None:
+        y = np.asarray(step.y_rec)[0]
+        ts = nan
+        if np.all(np.isfinite(y)) and np.max(np.abs(y)) < STEP_BOUND:
+            ts = float(step_info(np.asarray(step.t_rec), y).settling_time[0])
+        row.update(IAE=float(np.asarray(step.iae).ravel()[0]), settling_time_s=ts)
+    summary = next(m for m in res.margins if m.variant == variant).summary()
+    row.update({f"linear_{k}": v for k, v in summary.items() if k != "variant"})
+    return row
+
+
+def _disturbance_response(loop: Loop, st: SimulationSettings) -> tuple[Outcome, dict[str, Any]]:
+    """The step response with an input (load) disturbance step of the step's amplitude at half the horizon,
+    at the plant input (:mod:`fopidlab.sim.excitation`): how the loop rejects a load change."""
+    at = 0.5 * st.t_final
+    exc = Excitation(r=Signal.step(st.amplitude), d_u=Signal.step(st.amplitude, at))
+    out = simulate(loop, settings=st, full=True, excitation=exc)
+    y = np.asarray(out.y_rec)[0]
+    t = np.asarray(out.t_rec)
+    before, after = y[(t >= 0.9 * at) & (t < at)], y[t >= at]
+    info = {
+        "disturbance": "input", "at_s": at, "amplitude": st.amplitude,
+        "peak_deviation": float(np.max(np.abs(after - before[-1]))) if before.size and after.size else None,
+        "y_final": float(y[-1]),
+    }  # fmt: skip
+    return out, info
+
+
 def _pct(ours: float, ref: float) -> float:
     return 100.0 * (ours - ref) / ref if ref and math.isfinite(ours) and math.isfinite(ref) else math.nan
 
@@ -343,12 +500,20 @@ def analyze_loop(
     simulate_cycle: bool = True,
     simulate_step: bool = True,
     settle_fraction: float = 2.0 / 3.0,
+    options: AnalyzeOptions | None = None,
 ) -> AnalysisResult:
     """Margins, describing-function limit cycles, the simulated cycle and the step response of the loop.
 
     ``config``: a loaded :class:`~fopidlab.config.Config` (its loop, settings and name) or a bare
     :class:`~fopidlab.sim.engine.Loop` (``settings`` default :class:`SimulationSettings`). ``w_range``
-    overrides :func:`frequency_band`; ``n_X`` is the amplitude grid of the DF search."""
+    overrides :func:`frequency_band`; ``n_X`` is the amplitude grid of the DF search. ``options`` (a
+    config's ``analyze`` section) overrides these and sets the rest (:class:`AnalyzeOptions`)."""
+    opt = options if options is not None else AnalyzeOptions()
+    w_range = opt.w_range or w_range
+    n_X = opt.n_X or n_X
+    settle_fraction = opt.settle_fraction if opt.settle_fraction is not None else settle_fraction
+    simulate_cycle = simulate_cycle and opt.simulate_cycle
+    simulate_step = simulate_step and opt.simulate_step
     if isinstance(config, Config):
         loop, settings, name = config.loop, settings or config.settings, name or config.name
     elif isinstance(config, Loop):
@@ -383,10 +548,10 @@ def analyze_loop(
         "margins": [m.summary() for m in margins],
         "crossings": rows_margins,
     }
-    result = AnalysisResult(name, data, {}, variants, margins)
+    result = AnalysisResult(name, data, {}, variants, margins, figures=opt.figures)
 
     # ---- describing function
-    dfinfo = _describing_function(loop, n_X)
+    dfinfo = _describing_function(loop, n_X, opt.X_range_over)
     cycle_rows: list[dict[str, Any]] = []
     if dfinfo is None:
         data["describing_function"] = {"method": "none", "X_range": None}
@@ -397,11 +562,14 @@ def analyze_loop(
         data["describing_function"] = {"method": method, "X_range": list(X_range)}
         thresholds = characteristic_amplitudes(loop.nonlinearities)
         for v in variants:
-            n_w = max(6000, margin_grid_size(v.w_range, delay, per_decade=600))
+            n_w = opt.n_w or max(6000, margin_grid_size(v.w_range, delay, per_decade=600))
             cycles = find_limit_cycles(
-                v.L, df, X_range=X_range, w_range=v.w_range, n_X=n_X, n_w=n_w, X_points=extra
-            )
+                v.L, df, X_range=X_range, w_range=v.w_range, n_X=n_X, n_w=n_w,
+                X_points=extra if extra.size else None,
+            )  # fmt: skip
             result.cycles[v.name] = cycles
+            if opt.graphical and v is variants[0]:
+                result.graphical = graphical_limit_cycles(v.L, df, X_range=X_range, w_range=v.w_range)
             for c in cycles:
                 at = _at_threshold(c, thresholds)
                 cycle_rows.append({"variant": v.name, **c.as_dict(), "threshold_artefact": at is not None})
@@ -432,7 +600,9 @@ def analyze_loop(
         sim_variant = variants[-1].name if loop.controller.approximated else variants[0].name
         stable = [c for c in result.cycles.get(sim_variant, []) if c.stable and c not in artefacts]
         df = result.df if result.df is not None else (lambda X: np.ones_like(np.asarray(X, dtype=complex)))
-        sim, out, sim_settings = _simulate_zero_input(loop, settings, df, stable, settle_fraction)
+        sim, out, sim_settings = _simulate_zero_input(
+            loop, settings, df, stable, settle_fraction, opt.zero_input_t_final
+        )
         result.simulated, result.zero_input = sim, out
         data["simulation"] = {
             **sim_settings,
@@ -474,6 +644,8 @@ def analyze_loop(
     # ---- step response
     if simulate_step:
         st = dataclasses.replace(settings, reference="step", initial_output=0.0)
+        if opt.step_t_final is not None:
+            st = dataclasses.replace(st, t_final=opt.step_t_final)
         if settings.reference != "step":
             st = dataclasses.replace(st, amplitude=1.0)
         result.step = simulate(loop, settings=st, full=True)
@@ -481,7 +653,8 @@ def analyze_loop(
             "t_final": st.t_final, "dt": st.dt, "amplitude": st.amplitude,
             **response_summary(result.step, st),
         }  # fmt: skip
-    notes.append("disturbance response: not included (the engine's disturbance inputs are not on main yet)")
+        if opt.disturbance:
+            result.disturbance, data["disturbance_response"] = _disturbance_response(loop, st)
     data["notes"] = notes
     result.tables = {
         "margins": rows_margins,
@@ -489,6 +662,8 @@ def analyze_loop(
         "limit_cycles": cycle_rows,
         "prediction_vs_simulation": comparison,
     }
+    result.tables["cycles"] = _cycles_table(result, variants[0].name, artefacts)
+    result.tables["overview"] = [_overview(result, variants[0].name, artefacts)]
     if result.step is not None:
         result.tables["step_response"] = [
             dict(zip(("t", "r", "e", "u", "v", "y"), row, strict=True))

@@ -1,5 +1,6 @@
 """Figures of :class:`fopidlab.analysis.analyze.AnalysisResult`: Bode, Nyquist with the -1/N(X) locus and
-the predicted cycles, the step response (y, r; u, v) and the zero-input response beside the prediction.
+the predicted cycles, the step response (y, r; u, v), the step and input-disturbance responses (y; u, v)
+and the zero-input response beside the prediction.
 
 matplotlib is imported when a figure is drawn (it is slow to import and the analysis itself needs none).
 """
@@ -146,6 +147,34 @@ def _step(res: Any, path: Path) -> None:
     plt.close(fig)
 
 
+def _disturbance(res: Any, path: Path) -> None:
+    """The step response beside the same step with an input-disturbance step at half the horizon: y and r
+    above, u (controller output) and v (plant input) below."""
+    plt = _plt()
+    info = res.data["disturbance_response"]
+    fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(9, 7), constrained_layout=True)
+    for o, what, ls in ((res.step, "step", "-"), (res.disturbance, "step + input disturbance", "--")):
+        t = o.t_rec
+        a1.plot(t, o.y_rec[0], ls, lw=1.2, label=f"y, {what}")
+        a2.plot(t, o.u_rec[0], ls, lw=1, label=f"u, {what}")
+        a2.plot(t, o.v_rec[0], ls, lw=1, label=f"v, {what}")
+    a1.plot(res.step.t_rec, np.full_like(res.step.t_rec, res.step.reference), "k:", lw=1, label="r")
+    for ax in (a1, a2):
+        ax.axvline(info["at_s"], color="k", lw=0.6, alpha=0.5)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    a1.set_ylabel("output")
+    a2.set_ylabel("u, v")
+    a2.set_xlabel("t [s]")
+    a1.set_title(
+        f"{res.name}: step, and an input disturbance d_u = {info['amplitude']:.3g} "
+        f"at t = {info['at_s']:.3g} s",
+        fontsize=10,
+    )
+    save_figure(fig, path, dpi=110)
+    plt.close(fig)
+
+
 def _zero_input(res: Any, path: Path) -> None:
     plt = _plt()
     o, sim = res.zero_input, res.simulated
@@ -186,13 +215,15 @@ def _zero_input(res: Any, path: Path) -> None:
 
 
 def write_figures(res: Any, out: Path) -> list[Path]:
-    """bode.png and nyquist.png always; step.png and zero_input.png when those were simulated."""
+    """bode.png and nyquist.png always; step.png, zero_input.png and disturbance.png when those were
+    simulated."""
     files = []
     for name, draw, needed in (
         ("bode.png", _bode, True),
         ("nyquist.png", _nyquist, True),
         ("step.png", _step, res.step is not None),
         ("zero_input.png", _zero_input, res.zero_input is not None),
+        ("disturbance.png", _disturbance, res.disturbance is not None and res.step is not None),
     ):
         if needed:
             draw(res, out / name)

@@ -16,13 +16,21 @@ the Python API (nothing written). The library never prints.
 
 from __future__ import annotations
 
+import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from fopidlab.config import STUDY_SECTIONS, Config, SectionParser, register_study, study_sections
+from fopidlab.config import (
+    STUDY_PACKAGE,
+    STUDY_SECTIONS,
+    Config,
+    SectionParser,
+    register_study,
+    study_sections,
+)
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
 from fopidlab.text import plain_lines
@@ -156,6 +164,8 @@ class RowsResult(Result):
 
 #: study name -> its Study class (filled as the study modules are imported)
 STUDIES: dict[str, type[Study]] = {}
+#: top-level section -> the Study class that runs a config's study under it (``sweep``)
+WRAPPERS: dict[str, type[Study]] = {}
 
 
 class Study(ABC):
@@ -164,10 +174,15 @@ class Study(ABC):
 
     name: ClassVar[str]
     sections: ClassVar[dict[str, SectionParser]] = {}
+    #: a study that runs another one (``sweep``: the config's own study at every point of its ``sweep:``
+    #: section): registered in :data:`WRAPPERS`, not as a ``study:`` of its own
+    wraps: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
-        if "name" in cls.__dict__:
+        if "name" in cls.__dict__ and cls.wraps:
+            WRAPPERS[cls.name] = cls
+        elif "name" in cls.__dict__:
             register_study(cls.name, cls.sections)
             STUDIES[cls.name] = cls
 
@@ -206,4 +221,15 @@ def run_study(config: Config, out_dir: str | Path | None = None, **options: Any)
     jobs = options.get("jobs", 1)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ConfigError(f"--jobs: must be an integer >= 1, got {jobs!r}")
-    return get_study(config.study).run(config, out_dir, **options)
+    study = get_study(config.study)
+    if config.sweep is not None:
+        study = _wrapper("sweep")(study)  # type: ignore[call-arg]  # a wrapper takes the study it runs
+    return study.run(config, out_dir, **options)
+
+
+def _wrapper(section: str) -> type[Study]:
+    """The Study class that runs a config's study under ``section`` (its module ``fopidlab.studies.<section>``
+    imported on first use, the way the config loader imports a study's module)."""
+    if section not in WRAPPERS:
+        importlib.import_module(f"{STUDY_PACKAGE}.{section}")
+    return WRAPPERS[section]

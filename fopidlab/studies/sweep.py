@@ -1,0 +1,245 @@
+"""Sweeps: the ``sweep:`` section of any config runs the config's study at every point of a grid (or a zip)
+over config paths, and writes one long table per table of the study with the swept coordinates in front.
+
+A config such as::
+
+    study: analyze
+    plant: {type: dc_motor, delay: 0.01}
+    nonlinearity: {type: backlash, H: 0.05}
+    sweep:
+      grid: {plant.delay: [0.01, 0.1, 0.5], nonlinearity.H: [0.005, 0.05, 0.25]}
+      tables:
+        table03: {from: cycles, where: {nonlinearity.H: 0.05}, columns: {delay_s: plant.delay, X: amplitude}}
+
+is expanded and validated point by point when it is loaded (:class:`fopidlab.config.Sweep`). Running it
+(:class:`SweepStudy`, which :func:`fopidlab.studies.base.run_study` picks for a config with a sweep) writes
+
+* ``points/<coordinates>/`` -- the study's own files for each point, the folder named by the point's sorted
+  coordinates (``nonlinearity.H=0.05,plant.delay=0.1``), and ``point.json`` (its key and tables) written
+  last, atomically: a point whose ``point.json`` carries the same key is not computed again when the sweep
+  is rerun into the same folder (an interrupted sweep resumes; a changed point, or ``--quick``, recomputes);
+* ``<table>.csv`` -- every table of the study, all points stacked, the coordinates as the first columns;
+* ``<name>.csv`` for each ``sweep.tables`` entry -- a derived table: the rows of a long table that match
+  ``where``, the ``columns`` selected and renamed (``new_name: source column``), floats with ``digits``
+  significant digits, and, with ``reference``, the reference table's ``values`` beside ours (``paper_<v>``)
+  with the relative difference (``diff_pct_<v>``), matched on the ``match`` columns;
+* ``sweep.json`` -- the axes, the points and their folders, the tables written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+
+from fopidlab.config import Config, Sweep, SweepPoint
+from fopidlab.errors import ConfigError
+from fopidlab.io import atomic_write, rows_csv
+from fopidlab.studies.base import Outputs, Progress, Result, RowsResult, Study
+
+__all__ = ["POINT_FILE", "SweepResult", "SweepStudy", "derived_table", "point_folder", "point_key"]
+
+#: the file that marks a point as done (written last), with its key and its tables
+POINT_FILE = "point.json"
+#: bumped when what a point stores changes: an older point.json is then recomputed, not read
+FORMAT_VERSION = 1
+_UNSAFE = re.compile(r"[^A-Za-z0-9._=,+-]+")
+_PACKAGE_ROOT = Path(__file__).resolve().parent.parent.parent
+
+
+def point_folder(point: SweepPoint) -> str:
+    """The point's folder name: its coordinates sorted by path, ``path=label`` joined by commas (characters
+    other than letters, digits and ``._=,+-`` become ``_``)."""
+    text = ",".join(f"{path}={point.coordinates[path]}" for path in sorted(point.coordinates))
+    return _UNSAFE.sub("_", text)
+
+
+def point_key(study: str, point: SweepPoint, quick: bool) -> str:
+    """The point's cache key: the study, the point's whole config document (its coordinates included) and
+    ``quick``; a rerun reuses a finished point only when its key is unchanged."""
+    ident = {"version": FORMAT_VERSION, "study": study, "quick": quick, "document": point.document}
+    return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode("utf-8")).hexdigest()
+
+
+def _plain(v: Any) -> Any:
+    """A table cell as JSON data (NaN -> None; numpy scalars -> Python ones)."""
+    if hasattr(v, "item") and not isinstance(v, (list, dict, str)):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def _records(result: Result) -> dict[str, list[dict[str, Any]]]:
+    return {
+        name: [{str(k): _plain(v) for k, v in row.items()} for row in frame.to_dict("records")]
+        for name, frame in result.tables.items()
+    }
+
+
+def _load_point(path: Path, key: str) -> dict[str, list[dict[str, Any]]] | None:
+    """The tables of a finished point (None when absent, unreadable or of another key)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or data.get("key") != key or not isinstance(data.get("tables"), dict):
+        return None
+    return data["tables"]
+
+
+def _match(value: Any, wanted: Any) -> bool:
+    if isinstance(wanted, (int, float)) and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return math.isclose(float(value), float(wanted), rel_tol=1e-12, abs_tol=0.0)
+    return str(value) == str(wanted)
+
+
+def _reference_rows(spec: dict[str, Any], source: Path | None) -> list[dict[str, Any]]:
+    """The rows of ``spec['table']`` in the reference JSON file (``{table: {rows: [...]}}`` or a list)."""
+    path = Path(spec["file"])
+    if not path.is_absolute():
+        near = (source.parent / path) if source is not None else path
+        path = near if near.exists() else _PACKAGE_ROOT / path
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"sweep.tables: reference file {spec['file']}: cannot be read ({exc})") from None
+    table = doc.get(spec["table"]) if isinstance(doc, dict) else None
+    rows = table.get("rows") if isinstance(table, dict) else table
+    if not isinstance(rows, list):
+        raise ConfigError(f"sweep.tables: reference {spec['file']} has no table {spec['table']!r}")
+    return rows
+
+
+def derived_table(
+    long_rows: list[dict[str, Any]], spec: dict[str, Any], source: Path | None = None
+) -> list[dict[str, Any]]:
+    """A ``sweep.tables`` entry computed from its long table (module docstring): filter, select and rename,
+    then the reference values beside ours. A reference row matches on every ``match`` column that it has."""
+    rows = [r for r in long_rows if all(_match(r.get(k), v) for k, v in spec["where"].items())]
+    cols = spec["columns"] or {k: k for k in (long_rows[0] if long_rows else {})}
+    for new, src in cols.items():
+        if long_rows and src not in long_rows[0]:
+            known = ", ".join(long_rows[0])
+            raise ConfigError(
+                f"sweep.tables: column {new}: {src!r} is not a column of {spec['from']} ({known})"
+            )
+    out = [{new: r.get(src) for new, src in cols.items()} for r in rows]
+    ref = spec.get("reference")
+    if ref:
+        paper = _reference_rows(ref, source)
+        for r in out:
+            hit = next(
+                (p for p in paper if all(_match(r.get(k), p[k]) for k in ref["match"] if k in p)),
+                None,
+            )
+            for v in ref["values"]:
+                pv = hit.get(v) if hit is not None else None
+                r[f"paper_{v}"] = pv
+                ours = r.get(v)
+                ok = isinstance(pv, (int, float)) and isinstance(ours, (int, float)) and pv != 0
+                r[f"diff_pct_{v}"] = 100.0 * (ours - pv) / pv if ok else None  # type: ignore[operator]
+    return out
+
+
+def _csv(rows: list[dict[str, Any]], digits: int) -> str:
+    cells = [{k: ("" if v is None else ("true" if v is True else "false" if v is False else v))
+              for k, v in r.items()} for r in rows]  # fmt: skip
+    return rows_csv(cells, digits=digits)
+
+
+@dataclass(kw_only=True, repr=False, eq=False)
+class SweepResult(RowsResult):
+    """A sweep's long tables and derived tables (name -> rows) and ``sweep.json`` in ``summary``."""
+
+
+class SweepStudy(Study):
+    """Runs ``inner`` (the config's own study) at every point of the config's sweep (module docstring)."""
+
+    name: ClassVar[str] = "sweep"
+    wraps = True
+
+    def __init__(self, inner: Study) -> None:
+        self.inner = inner
+
+    def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> SweepResult:
+        return self._sweep(config, None, jobs, quick, progress)
+
+    def run(
+        self,
+        config: Config,
+        out_dir: str | Path | None = None,
+        jobs: int = 1,
+        quick: bool = False,
+        progress: Progress | None = None,
+    ) -> SweepResult:
+        return self._sweep(config, Path(out_dir) if out_dir is not None else None, jobs, quick, progress)
+
+    def _sweep(
+        self, config: Config, out: Path | None, jobs: int, quick: bool, progress: Progress | None
+    ) -> SweepResult:
+        sweep = config.sweep
+        if sweep is None:
+            raise ConfigError("sweep: the config has no sweep section")
+        long: dict[str, list[dict[str, Any]]] = {}
+        folders, reused = [], 0
+        total = len(sweep.points)
+        for n, point in enumerate(sweep.points):
+            folder = point_folder(point)
+            folders.append(folder)
+            key = point_key(self.inner.name, point, quick)
+            tables = None
+            if out is not None:
+                tables = _load_point(out / "points" / folder / POINT_FILE, key)
+                reused += tables is not None
+            if tables is None:
+                target = out / "points" / folder if out is not None else None
+                result = self.inner.run(point.config, target, jobs=jobs, quick=quick)
+                tables = _records(result)
+                if target is not None:
+                    doc = {"key": key, "coordinates": point.coordinates, "tables": tables}
+                    atomic_write(target / POINT_FILE, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+            for name, rows in tables.items():
+                long.setdefault(name, []).extend({**point.coordinates, **r} for r in rows)
+            if progress is not None:
+                progress(n + 1, total, folder)
+        return self._result(config, sweep, long, folders, reused, out)
+
+    def _result(
+        self,
+        config: Config,
+        sweep: Sweep,
+        long: dict[str, list[dict[str, Any]]],
+        folders: list[str],
+        reused: int,
+        out: Path | None,
+    ) -> SweepResult:
+        outputs = Outputs()
+        tables = dict(long)
+        for name, rows in long.items():
+            outputs.add_text(f"{name}.csv", _csv(rows, 10))
+        for name, spec in sweep.tables.items():
+            if spec["from"] not in long:
+                known = ", ".join(long) or "none"
+                raise ConfigError(f"sweep.tables.{name}.from: {spec['from']!r} is not a table of the study "
+                                  f"({known})")  # fmt: skip
+            tables[name] = derived_table(long[spec["from"]], spec, config.source)
+            outputs.add_text(f"{name}.csv", _csv(tables[name], spec["digits"]))
+        summary = {
+            "name": config.name,
+            "study": f"{self.inner.name} over a sweep",
+            "axes": {a.path: a.labels for a in sweep.axes},
+            "points": len(sweep.points),
+            "points_reused": reused,
+            "point_folders": [f"points/{f}" for f in folders],
+            "tables": list(tables),
+        }
+        outputs.add_text("sweep.json", json.dumps(summary, indent=2) + "\n")
+        result = SweepResult(summary=summary, outputs=outputs, rows=tables)
+        if out is not None:
+            result.write(out)
+        return result
