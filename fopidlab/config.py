@@ -850,12 +850,12 @@ def _set_path(doc: dict, path: str, value: Any) -> None:
                 node = node[i]
 
 
-def _axis_label(value: Any, path: str) -> Any:
+def _axis_label(value: Any, path: str, axis: str) -> Any:
     if isinstance(value, bool) or value is None:
         return str(value).lower()
     if isinstance(value, (int, float, str)):
         return value
-    raise ConfigError(f"{path}: a mapping or list value needs its label in sweep.names.<path>")
+    raise ConfigError(f"{path}: a mapping or list value needs its label in sweep.names.{axis}")
 
 
 def _sweep_axes(d: dict) -> list[SweepAxis]:
@@ -883,9 +883,9 @@ def _sweep_axes(d: dict) -> list[SweepAxis]:
                 labels = names[path]
                 if not isinstance(labels, list) or len(labels) != len(values):
                     raise ConfigError(f"sweep.names.{path}: must be a list of {len(values)} labels")
-                labels = [_axis_label(x, f"sweep.names.{path}") for x in labels]
+                labels = [_axis_label(x, f"sweep.names.{path}", path) for x in labels]
             else:
-                labels = [_axis_label(x, where) for x in values]
+                labels = [_axis_label(x, where, path) for x in values]
             if len({str(x) for x in labels}) != len(labels):
                 raise ConfigError(f"{where}: labels must be distinct, got {labels!r}")
             axes.append(SweepAxis(path, _plain(values), labels, kind == "zip"))

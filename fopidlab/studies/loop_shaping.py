@@ -72,11 +72,6 @@ DEFAULTS: dict[str, Any] = {
     # empty: not written. ``table17_t_final`` must cover the uncontrolled loop's 499 s settling.
     "table17": [],
     "table17_t_final": 1500.0,
-    # robustness (sec. 6, Figs. 26-29): every controller x delay x backlash H; empty: not written
-    "robustness": [],
-    "robustness_delays": [0.01, 0.1, 0.5],
-    "robustness_H": [0.005, 0.05, 0.25],
-    "robustness_t_final": 300.0,
 }
 
 _PATH = "loop_shaping"
@@ -96,7 +91,7 @@ def parse_loop_shaping_section(value: Any, path: str = _PATH) -> dict[str, Any]:
         if v["kind"] not in PARAMS:
             raise ConfigError(f"{path}.kind: must be pid or fopid, got {v['kind']!r}")
         out["kind"] = v["kind"]
-    for key in ("table17", "robustness"):
+    for key in ("table17",):
         if key not in v:
             continue
         t17 = v[key]
@@ -111,12 +106,6 @@ def parse_loop_shaping_section(value: Any, path: str = _PATH) -> dict[str, Any]:
         except (TypeError, ValueError, ConfigError) as exc:
             raise ConfigError(f"{path}.{key}: {exc}") from None
         out[key] = [dict(c) for c in t17]
-    for key in ("robustness_delays", "robustness_H"):
-        if key in v:
-            vals = v[key]
-            if not isinstance(vals, list) or not vals:
-                raise ConfigError(f"{path}.{key}: a non-empty list of numbers, got {vals!r}")
-            out[key] = [_num(x, f"{path}.{key}") for x in vals]
     for key in (
         "design_X",
         "wc",
@@ -127,7 +116,6 @@ def parse_loop_shaping_section(value: Any, path: str = _PATH) -> dict[str, Any]:
         "step_t_final",
         "dt",
         "table17_t_final",
-        "robustness_t_final",
     ):
         if key in v:
             out[key] = _num(v[key], f"{path}.{key}")
@@ -238,8 +226,8 @@ def _row(sec, names, source, objective, x0, p, obj, ev, converged, sim) -> dict[
 
 @dataclasses.dataclass(kw_only=True, repr=False, eq=False)
 class LoopShapingResult(RowsResult):
-    """Tables 11-16 (paper rows re-evaluated, our designs), the design-X sweep, Table 17 and the robustness
-    rows; written as CSV files, figures/ and summary.json."""
+    """Tables 11-16 (paper rows re-evaluated, our designs), the design-X sweep and Table 17; written as CSV
+    files, figures/ and summary.json."""
 
     def write(self, out_dir: str | Path) -> list[str]:
         files = super().write(out_dir)
@@ -387,9 +375,6 @@ def run_loop_shaping(
         outputs.add_text("design_X.csv", rows_csv(rows, digits=6))
     if sec["table17"]:
         summary["table17"] = tables["table17"] = _table17(cfg, sec, outputs)
-    if sec["robustness"]:
-        tables["robustness"] = _robustness(cfg, sec, outputs)
-        summary["robustness_rows"] = len(tables["robustness"])
     result = LoopShapingResult(summary=summary, outputs=outputs, rows=tables)
     if out_dir is not None:
         result.write(out_dir)
@@ -431,85 +416,6 @@ def _table17(cfg: Config, sec: dict[str, Any], outputs: Outputs) -> list[dict[st
     return rows
 
 
-def _make(entry: dict[str, Any]) -> _controllers.Controller:
-    return _controllers.REGISTRY[entry["type"]](
-        **{k: x for k, x in entry.items() if k not in ("name", "type")}
-    )
-
-
-def _robustness(cfg: Config, sec: dict[str, Any], outputs: Outputs) -> list[dict[str, Any]]:
-    """Sec. 6 (Figs. 26-29): each controller x delay L x backlash H. Zero-input residual oscillation from
-    y(0) = 1, the describing-function cycles (exact s^alpha, :func:`find_limit_cycles`), IAE and settling
-    time of the unit step, and the margins and M_s of the linear loop C(jw) G(jw) (backlash removed, N = 1,
-    exact delay and s^alpha), which is what "margins computed exactly" can mean for a loop with backlash."""
-    from fopidlab.analysis.describing import find_limit_cycles, loop_gain_for
-    from fopidlab.analysis.loopshape import loop_margins
-
-    k = cfg.loop.nonlinearities[0].k  # type: ignore[attr-defined]  # the one Backlash (run_loop_shaping)
-    rows = []
-    for entry in sec["robustness"]:
-        ctrl = _make(entry)
-        for L in sec["robustness_delays"]:
-            plant = dataclasses.replace(cfg.loop.plant, delay=L)  # type: ignore[type-var]  # plants are dataclasses
-            lg = loop_gain_for(plant, ctrl, exact_fractional=True)
-            margins = loop_margins(lg)
-            for H in sec["robustness_H"]:
-                bl = Backlash(H, k)
-                loop = Loop(plant, ctrl, [bl])
-                (cyc,), _ = simulated_limit_cycles(
-                    loop,
-                    t_final=sec["robustness_t_final"],
-                    dt=sec["dt"],
-                    initial_output=1.0,
-                    settle_fraction=0.5,
-                )
-                cycles = find_limit_cycles(
-                    lg, bl, X_range=(H * (1 + 1e-9), 1000 * H), w_range=(1e-4, 1e4), n_X=500, n_w=2000
-                )
-                stable = [c for c in cycles if c.stable]
-                o = simulate(
-                    loop,
-                    ctrl.theta()[None, :],
-                    SimulationSettings(t_final=sec["step_t_final"], dt=sec["dt"], reference="step"),
-                    full=True,
-                )
-                y = np.asarray(o.y_rec)[0]
-                ts = float("nan")
-                if np.all(np.isfinite(y)) and np.max(np.abs(y)) < 1e3:
-                    ts = float(step_info(np.asarray(o.t_rec), y).settling_time[0])
-                rows.append(
-                    {
-                        "controller": entry["name"],
-                        "delay_s": L,
-                        "H": H,
-                        "residual_oscillation": float(cyc.residual_oscillation),
-                        "oscillating": bool(cyc.oscillating),
-                        "df_cycles": len(cycles),
-                        "df_stable_cycles": len(stable),
-                        "df_X": max((c.X for c in stable), default=float("nan")),
-                        "IAE": float(np.asarray(o.iae).ravel()[0]),
-                        "settling_time_s": ts,
-                        **{f"linear_{k2}": v2 for k2, v2 in margins.items()},
-                    }
-                )
-    outputs.add_text("robustness.csv", rows_csv(rows, digits=6))
-    L0, H0 = sec["robustness_delays"][0], sec["robustness_H"][len(sec["robustness_H"]) // 2]
-    cases = [(f"L = {L:g} s", L, H0) for L in sec["robustness_delays"][1:]]
-    cases += [(f"H = {H:g}", L0, H) for H in sec["robustness_H"] if H != H0]
-    for label, L, H in cases:  # Figs. 26-27 (delays) and 28-29 (backlash widths)
-        plant = dataclasses.replace(cfg.loop.plant, delay=L)  # type: ignore[type-var]  # plants are dataclasses
-        draw = partial(
-            _plot_responses,
-            title=f"robustness, {label}",
-            loops=[
-                (entry["name"], Loop(plant, _make(entry), [Backlash(H, k)])) for entry in sec["robustness"]
-            ],
-            sec={**sec, "zero_input_t_final": sec["robustness_t_final"]},
-        )
-        outputs.add_figure(f"figures/robustness_L{L:g}_H{H:g}.png", draw)
-    return rows
-
-
 def _plot_responses(path: Path, title: str, loops: list[tuple[str, Loop]], sec: dict[str, Any]) -> None:
     """Zero-input response from y(0) = 1 (top) and unit-step response (bottom) of each labelled loop, the
     paper's way of showing whether a controller quenches the limit cycle (Figs. 20-23, 26-29)."""
@@ -546,7 +452,8 @@ def _plot_responses(path: Path, title: str, loops: list[tuple[str, Loop]], sec: 
 
 
 class LoopShapingStudy(Study):
-    """``study: loop_shaping``: Tables 11-17 and the robustness figures (see the module docstring)."""
+    """``study: loop_shaping``: Tables 11-17 (see the module docstring). The robustness study of section 6
+    is ``configs/robustness.yaml``, ``study: analyze`` over a sweep."""
 
     name = "loop_shaping"
     sections = {"loop_shaping": parse_loop_shaping_section}
