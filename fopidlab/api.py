@@ -20,13 +20,12 @@ from fopidlab.studies import commands
 from fopidlab.studies.base import Progress, Result, run_study
 from fopidlab.studies.diagnose import DiagnoseResult, diagnose_record
 from fopidlab.studies.incubator import IncubatorResult, run_incubator
-from fopidlab.studies.limit_cycle import LimitCycleResult, run_limit_cycle
 from fopidlab.studies.loop_shaping import LoopShapingResult, run_loop_shaping
 from fopidlab.studies.simulate import SimulateResult, simulate_config
 from fopidlab.studies.tuning import TuningResult, run_tuning
 
 __all__ = [
-    "bench", "diagnose", "identify", "incubator", "limit_cycles", "load", "loop_shaping", "realize", "run",
+    "analyze", "bench", "diagnose", "identify", "incubator", "load", "loop_shaping", "realize", "run",
     "simulate", "stability", "stats", "tune",
 ]  # fmt: skip
 
@@ -97,9 +96,13 @@ def tune(
     return run_tuning(_config(config), out, jobs, quick, progress=progress, figures=figures)
 
 
-def limit_cycles(config: ConfigLike, out: str | Path | None = None, quick: bool = False) -> LimitCycleResult:
-    """The limit-cycle study (Tables 2-4, quench) of a ``study: limit_cycle`` config."""
-    return run_limit_cycle(_config(config), out, quick=quick)
+def analyze(config: ConfigLike, out: str | Path | None = None, quick: bool = False) -> Result:
+    """``study: analyze`` of a config: :class:`~fopidlab.studies.analyze.AnalyzeStudyResult` for one loop,
+    a :class:`~fopidlab.studies.sweep.SweepResult` over its ``sweep:`` (Tables 2-4: limit_cycle.yaml)."""
+    cfg = _config(config)
+    if cfg.study != "analyze":
+        raise ConfigError(f"study: fl.analyze needs study: analyze, got {cfg.study!r}")
+    return run_study(cfg, out, quick=quick)
 
 
 def loop_shaping(config: ConfigLike, out: str | Path | None = None, quick: bool = False) -> LoopShapingResult:

@@ -449,7 +449,7 @@ def analyze(
     from fopidlab.config import load_config
 
     cfg = load_config(config)
-    result = analyze_loop(cfg)
+    result = analyze_loop(cfg, options=cfg.sections.get("analyze"))
     files = result.write(_out_dir(out, cfg))
     if as_json:
         typer.echo(result.to_json().rstrip())

@@ -111,7 +111,7 @@ def test_simulate_result_write_matches_cli(tmp_path):
 
 def test_study_classes_replace_the_runners():
     """Each study of configs/ is a Study subclass; running a study without a folder writes nothing."""
-    for name in ("simulate", "tuning", "limit_cycle", "loop_shaping", "incubator", "diagnose"):
+    for name in ("simulate", "tuning", "analyze", "loop_shaping", "incubator", "diagnose"):
         study = get_study(name)
         assert isinstance(study, Study) and study.name == name
     result = fl.run(ROOT / "configs" / "pid_eq58.yaml")

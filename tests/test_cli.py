@@ -112,7 +112,7 @@ def test_run_dispatches_on_study(tmp_path):
     assert result.exit_code == 0, result.output
     assert (out / "response.csv").exists() and (out / "response.png").exists()
     # every registered study has a Study class (each module of fopidlab/studies/ imported by the listing)
-    assert set(known_studies()) == set(studies.STUDIES) >= {"simulate", "tuning", "limit_cycle", "diagnose"}
+    assert set(known_studies()) == set(studies.STUDIES) >= {"simulate", "tuning", "analyze", "diagnose"}
 
 
 def test_run_registered_study(tmp_path, monkeypatch):

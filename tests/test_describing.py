@@ -1,4 +1,5 @@
-"""Limit cycles by the describing function (fopidlab.analysis.describing) and the limit_cycle study.
+"""Limit cycles by the describing function (fopidlab.analysis.describing); Tables 2-4 as a sweep of
+``study: analyze`` (configs/limit_cycle.yaml) are tested in tests/test_sweep.py.
 
 References:
 * [DP24] Dakua & Pati (2024), Int. J. Automotive Sci. Tech. 8(4): sec. 4, Table 2 (X0 = 0.1794, w0 = 0.1512
@@ -12,7 +13,6 @@ References:
 from __future__ import annotations
 
 import json
-import math
 import warnings
 
 import control
@@ -23,7 +23,6 @@ from conftest import REPO
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import fopidlab.studies  # noqa: F401  (registers study: limit_cycle, as the CLI does before loading a config)
 from fopidlab.analysis.describing import (
     find_limit_cycles,
     graphical_limit_cycles,
@@ -31,8 +30,6 @@ from fopidlab.analysis.describing import (
     simulated_limit_cycle,
     simulated_limit_cycles,
 )
-from fopidlab.config import config_from_dict, load_config, parse_yaml
-from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import FOPID, PID
 from fopidlab.models.fractional import exact_power_response
 from fopidlab.models.nonlinearities import Backlash, Saturation
@@ -405,84 +402,3 @@ def test_python_control_invents_crossings_where_none_exist():
     assert any(a < 0 for a, _ in theirs)
     ours = find_limit_cycles(_ours(G), Backlash(H0), X_range=XR, w_range=WR)
     assert ours[0].X / H0 == pytest.approx(1.0085, abs=1e-4) and ours[0].residual < 1e-10
-
-
-# --------------------------------------------------------------------------------------------------------
-# the study and its config
-# --------------------------------------------------------------------------------------------------------
-
-
-def test_config_section_registered_and_validated():
-    cfg = load_config(REPO / "configs" / "limit_cycle.yaml")
-    sec = cfg.sections["limit_cycle"]
-    assert sec["delays"] == [0.01, 0.1, 0.5] and sec["backlash_H"] == [0.005, 0.05, 0.25]
-    assert [c["name"] for c in sec["quench_controllers"]][:2] == ["PID eq. 58", "PID eq. 71"]
-    bad = "study: limit_cycle\nplant: {type: dc_motor}\nnonlinearity: {type: backlash, H: 0.05}\n"
-    with pytest.raises(ConfigError, match="limit_cycle.delayz"):
-        config_from_dict(parse_yaml(bad + "limit_cycle: {delayz: [0.1]}\n"))
-    with pytest.raises(ConfigError, match=r"limit_cycle.X_range_over_H"):
-        config_from_dict(parse_yaml(bad + "limit_cycle: {X_range_over_H: [0.5, 10]}\n"))
-    with pytest.raises(ConfigError, match=r"quench_controllers\[0\]"):
-        config_from_dict(
-            parse_yaml(bad + "limit_cycle: {quench_controllers: [{name: x, type: pid, kq: 1}]}\n")
-        )
-
-
-def test_study_quick(tmp_path):
-    from fopidlab.studies.limit_cycle import run_limit_cycle
-
-    doc = {
-        "study": "limit_cycle",
-        "plant": {"type": "dc_motor", "delay": 0.01},
-        "nonlinearity": {"type": "backlash", "H": 0.05, "k": 1},
-        "simulation": {"reference": "zero", "initial_output": 1.0, "dt": 1e-3},
-        "limit_cycle": {
-            "delays": [0.01, 0.5],
-            "backlash_H": [0.05, 0.25],
-            "quench_controllers": [
-                {
-                    "name": "PID eq. 58",
-                    "type": "pid",
-                    "kp": 72.69,
-                    "ki": 0.0,
-                    "kd": 74.997,
-                    "derivative_on": "measurement",
-                },
-                {
-                    "name": "FOPID eq. 59",
-                    "type": "fopid",
-                    "kp": 3.8581,
-                    "ki": 0.6937,
-                    "lam": 0.0058,
-                    "kd": 75.0,
-                    "mu": 0.9998,
-                },
-            ],
-        },
-    }
-    summary = run_limit_cycle(doc, tmp_path, quick=True).summary
-    for name in (
-        "table02.csv",
-        "table03.csv",
-        "table04.csv",
-        "limit_cycles.csv",
-        "quench.csv",
-        "comparison.csv",
-        "comparison.md",
-        "nyquist.png",
-        "zero_input.png",
-        "step.png",
-        "quench.png",
-        "summary.json",
-    ):
-        assert (tmp_path / name).stat().st_size > 0, name
-    t2 = {r["method"]: r for r in summary["table02"]}
-    assert t2["analytical"]["amplitude"] == pytest.approx(0.1794, abs=5e-4)
-    assert t2["simulation"]["frequency_rad_s"] == pytest.approx(0.1510, rel=0.015)
-    q = {(r["controller"], r["realization"]): r for r in summary["quench"]}
-    assert q[("FOPID eq. 59", "exact s^alpha")]["prediction"].startswith("no limit cycle")
-    assert q[("FOPID eq. 59", "oustaloup")]["sim_oscillating"] is False
-    assert q[("PID eq. 58", "rational (exact)")]["sim_oscillating"] is True
-    lc = (tmp_path / "limit_cycles.csv").read_text()
-    assert "no limit cycle" in lc and "unstable" in lc
-    assert math.isfinite(t2["graphical"]["amplitude"])

@@ -183,23 +183,3 @@ def test_loop_margins_exact():
     assert 180 + math.degrees(cmath.phase(Lc)) == pytest.approx(m["phase_margin_deg"], abs=1e-9)
     m2 = loop_margins(loop_gain_for(DcMotorPlant(delay=0.01 + m["delay_margin_s"]), pid))
     assert m2["phase_margin_deg"] == pytest.approx(0.0, abs=1e-6)
-
-
-def test_robustness_rows(tmp_path):
-    """Sec. 6 / Fig. 27: at L = 0.5 s the optimization PID (eq. 58) loses stability; FOPID eq. 81 does not."""
-    raw = dict(load_config("configs/robustness.yaml").raw)
-    ctrls = raw["loop_shaping"]["robustness"]
-    raw["loop_shaping"] = dict(
-        raw["loop_shaping"],
-        robustness=[ctrls[0], ctrls[3]],
-        robustness_delays=[0.5],
-        robustness_H=[0.05],
-        robustness_t_final=100,
-        step_t_final=30,
-    )
-    run_loop_shaping(config_from_dict(raw), tmp_path)
-    import csv
-
-    rows = list(csv.DictReader((tmp_path / "robustness.csv").open()))
-    assert float(rows[0]["linear_phase_margin_deg"]) < 0 < float(rows[1]["linear_phase_margin_deg"])
-    assert float(rows[1]["residual_oscillation"]) < 0.05 < float(rows[0]["residual_oscillation"])

@@ -383,3 +383,22 @@ def test_robustness_rows(tmp_path):
         got = [float(r[k]) for k in ("residual_oscillation", "IAE", "settling_time_s",
                                      "linear_phase_margin_deg", "linear_gain_margin_dB")]  # fmt: skip
         assert got == pytest.approx(want, rel=5e-6)
+
+
+def test_paper_configs_load_as_sweeps():
+    """configs/limit_cycle.yaml: Table 3's delays x Table 4's widths [DP24], 9 points; robustness.yaml:
+    4 controllers x 3 x 3; an ``analyze`` key or value the options refuse is one line naming it."""
+    cfg = load_config(REPO / "configs" / "limit_cycle.yaml")
+    assert {a.path: a.labels for a in cfg.sweep.axes} == {
+        "plant.delay": [0.01, 0.1, 0.5], "nonlinearity.H": [0.005, 0.05, 0.25],
+    }  # fmt: skip
+    assert cfg.sections["analyze"].X_range_over == (1.000000001, 1000.0) and cfg.sections["analyze"].graphical
+    rob = load_config(REPO / "configs" / "robustness.yaml")
+    assert len(rob.sweep.points) == 36 and rob.sweep.points[9].coordinates["controller"] == "FOPID eq. 59"
+    bad = "study: analyze\nplant: {type: dc_motor}\nanalyze:\n  "
+    with pytest.raises(ConfigError, match=r"cfg.yaml:4: analyze.X_range_overr: unknown key"):
+        _load(bad + "X_range_overr: [1, 2]\n")
+    with pytest.raises(ConfigError, match=r"cfg.yaml:4: analyze.w_range: must be \[low, high\] with 0 < low"):
+        _load(bad + "w_range: [10, 1]\n")
+    with pytest.raises(ConfigError, match=r"analyze.n_X: must be an integer >= 50"):
+        _load(bad + "n_X: 3\n")

@@ -653,7 +653,11 @@ def analyze_loop(
             "t_final": st.t_final, "dt": st.dt, "amplitude": st.amplitude,
             **response_summary(result.step, st),
         }  # fmt: skip
-        if opt.disturbance:
+        if opt.disturbance and loop.controller.sampled:
+            notes.append(
+                "disturbance response: not simulated (the sampled loop's simulation takes a step only)"
+            )
+        elif opt.disturbance:
             result.disturbance, data["disturbance_response"] = _disturbance_response(loop, st)
     data["notes"] = notes
     result.tables = {

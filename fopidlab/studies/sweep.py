@@ -207,7 +207,7 @@ class SweepStudy(Study):
                 long.setdefault(name, []).extend({**point.coordinates, **r} for r in rows)
             if progress is not None:
                 progress(n + 1, total, folder)
-        return self._result(config, sweep, long, folders, reused, out)
+        return self._result(config, sweep, long, folders, reused, out, quick)
 
     def _result(
         self,
@@ -217,6 +217,7 @@ class SweepStudy(Study):
         folders: list[str],
         reused: int,
         out: Path | None,
+        quick: bool,
     ) -> SweepResult:
         outputs = Outputs()
         tables = dict(long)
@@ -232,13 +233,14 @@ class SweepStudy(Study):
         summary = {
             "name": config.name,
             "study": f"{self.inner.name} over a sweep",
+            "quick": quick,
             "axes": {a.path: a.labels for a in sweep.axes},
             "points": len(sweep.points),
             "points_reused": reused,
-            "point_folders": [f"points/{f}" for f in folders],
             "tables": list(tables),
         }
-        outputs.add_text("sweep.json", json.dumps(summary, indent=2) + "\n")
+        folders_doc = {"point_folders": [f"points/{f}" for f in folders]}
+        outputs.add_text("sweep.json", json.dumps({**summary, **folders_doc}, indent=2) + "\n")
         result = SweepResult(summary=summary, outputs=outputs, rows=tables)
         if out is not None:
             result.write(out)
