@@ -11,8 +11,10 @@ References (each test names the one it uses):
   'poly' method on a discrete transfer function built by ``control.sample_system`` (an independent ZOH).
 * [SB] Sousa & Barreto sec. VII-A: the gain crossover w_c = 0.0022266 rad/s of the Table II loop, as
   fopidlab.analysis.stability reports it.
-* [DP24] Dakua & Pati (2024) Table 2: analytical X0 = 0.1794, w0 = 0.1512 rad/s (the limit_cycle study's
-  search, fopidlab.analysis.describing.find_limit_cycles with configs/limit_cycle.yaml's box and grids).
+* [DP24] Dakua & Pati (2024) Table 2: analytical X0 = 0.1794, w0 = 0.1512 rad/s (the search of
+  configs/limit_cycle.yaml, fopidlab.analysis.describing.find_limit_cycles with its analyze box and grids).
+* [FV] the final-value theorem on the P loop C = kp, G(0) = K: y = kp K r / (1 + kp K) before an input
+  disturbance d, (kp K r + K d) / (1 + kp K) after it.
 """
 
 from __future__ import annotations
@@ -54,7 +56,7 @@ def _config(**sections):
     return config_from_dict({"name": "user_loop", "plant": FOPDT, **sections})
 
 
-#: the limit_cycle study's search for Table 2 (configs/limit_cycle.yaml: X in H [1 + 1e-9, 1000], H = 0.05)
+#: the search for Table 2 (configs/limit_cycle.yaml's analyze section: X in H [1 + 1e-9, 1000], H = 0.05)
 TABLE2_BOX = dict(X_range=(0.05 * (1 + 1e-9), 50.0), w_range=(1e-4, 1e4), n_X=2000, n_w=6000)
 
 
@@ -384,3 +386,17 @@ def test_cli_analyze_bad_input_one_line_exit_2(tmp_path, args, message):
     assert r.exit_code == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("fopidlab: error:") and message in lines[0]
+
+
+def test_disturbance_response_final_values_and_figure(tmp_path):
+    """[FV] kp = 1 on the FOPDT: y settles at 2/3 after the unit step and at 4/3 after the unit input
+    disturbance at half the horizon; disturbance.png is drawn."""
+    cfg = _config(controller={"type": "pid", "kp": 1.0, "ki": 0.0, "kd": 0.0}, simulation={"t_final": 80.0})
+    res = analyze_loop(cfg, simulate_cycle=False)
+    info = res.data["disturbance_response"]
+    assert info["at_s"] == 40.0 and info["y_final"] == pytest.approx(4.0 / 3.0, rel=1e-6)
+    t, y = res.disturbance.t_rec, res.disturbance.y_rec[0]
+    assert y[np.searchsorted(t, 39.9)] == pytest.approx(2.0 / 3.0, rel=1e-5)  # the tail: ~2e-6 at 40 s
+    assert res.step.y_rec[0][-1] == pytest.approx(2.0 / 3.0, rel=1e-6)  # the step alone, no disturbance
+    files = [p.name for p in res.write(tmp_path)]
+    assert "disturbance.png" in files and (tmp_path / "disturbance.png").stat().st_size > 0
