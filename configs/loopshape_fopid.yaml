@@ -32,7 +32,6 @@ loop_shaping:
   objectives: [paper, flat]
   multistart: 20
   seed: 1
-  design_X_sweep: [0.06, 0.1, 0.1794, 0.3, 1.0]
   N_F: 1000
   derivative_on: error        # the paper's FOPID loop (papers README, Table 10)
   zero_input_t_final: 300

@@ -1,7 +1,7 @@
 # Dakua & Pati (2024), section 5.2.1, eqs. 60-62 and 65-71, Tables 11-13: PID loop shaping of
 # T(jw) = G(jw) C(jw) N(X) (plant eq. 21 with the exact delay L = 0.01 s, backlash H = 0.05, k = 1) with
 # w_c = 1 rad/s and phi_m = 60, 65, 70 deg, K_P, K_I, K_D in [0, 75]. The paper's N(X) amplitude is not
-# stated: we design at X = 0.1794 (Table 2, the Fig. 1 limit cycle); design_X.csv shows how the result moves.
+# stated: we design at X = 0.1794 (Table 2, the Fig. 1 limit cycle); configs/design_x_pid.yaml shows how it moves.
 # Starts: the paper's initial guesses (fopidlab/reference/dakua_pati_loopshaping.json) plus a multi-start.
 # Run: fopidlab run configs/loopshape_pid.yaml  ->  table11.csv, table12.csv, table13.csv
 name: loopshape_pid
@@ -29,7 +29,6 @@ loop_shaping:
   objectives: [paper, flat]   # paper: minimize eq. 70 (= -dArgT/dw); flat: minimize (dArgT/dw)^2 (eq. 62)
   multistart: 20
   seed: 1
-  design_X_sweep: [0.06, 0.1, 0.1794, 0.3, 1.0]
   N_F: 1000
   derivative_on: measurement  # the paper's PID loop (papers README, Table 7)
   zero_input_t_final: 300

@@ -952,13 +952,14 @@ def _sweep(d: dict, label: str | None, name: str) -> Sweep:
     grid = [a for a in axes if not a.zipped]
     zipped = [a for a in axes if a.zipped]
     n_zip = len(zipped[0].values) if zipped else 1
+    n_points = math.prod(len(a.values) for a in grid) * n_zip
+    if n_points > _SWEEP_MAX_POINTS:
+        raise ConfigError(f"sweep: {n_points} points, more than {_SWEEP_MAX_POINTS}")
     combos = [
         [*g, *[(a, j) for a in zipped]]
         for g in itertools.product(*[[(a, i) for i in range(len(a.values))] for a in grid])
         for j in range(n_zip)
     ]
-    if len(combos) > _SWEEP_MAX_POINTS:
-        raise ConfigError(f"sweep: {len(combos)} points, more than {_SWEEP_MAX_POINTS}")
     base = {k: _plain(v) for k, v in d.items() if k != "sweep"}
     points = []
     for combo in combos:

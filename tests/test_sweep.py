@@ -113,6 +113,13 @@ def test_zip_lengths_and_labels_are_checked():
                           "    controller: [{type: pid, kp: 1}, {type: pid, kp: 2}]\n")  # fmt: skip
     with pytest.raises(ConfigError, match=r"needs its label in sweep.names.controller"):
         _load(whole)
+    many = "\n".join(
+        f"    {k}: {list(range(100, 111))}"
+        for k in ("controller.kd", "controller.N_F", "analyze.n_X", "analyze.n_w")
+    )
+    huge = CHEAP.replace("    plant.delay: [0.5, 1.0]", "    plant.delay: [0.5, 1.0]\n" + many)
+    with pytest.raises(ConfigError, match=r"sweep: 87846 points, more than 10000"):  # 2 x 11^4 x 3
+        _load(huge)  # refused before any point is built
     cfg = _load(whole + "  names: {controller: [soft, hard]}\n")
     assert [p.coordinates["controller"] for p in cfg.sweep.points[:2]] == ["soft", "hard"]
 
@@ -402,3 +409,29 @@ def test_paper_configs_load_as_sweeps():
         _load(bad + "w_range: [10, 1]\n")
     with pytest.raises(ConfigError, match=r"analyze.n_X: must be an integer >= 50"):
         _load(bad + "n_X: 3\n")
+
+
+def test_design_x_sweep_designs_meet_their_specs_at_their_own_X(tmp_path):
+    """configs/design_x_pid.yaml on two amplitudes: each converged paper-start design meets eqs. 60-61 at
+    its own X when re-evaluated (fopidlab.analysis.loopshape.evaluate, phase within 1e-3 deg of 60, |T(jwc)|
+    within 1e-4 of 1: the study's convergence tolerances), and the X = 0.3 design differs from the X = 0.1794
+    one (N(X) moves the constraints) [docs/reproduction.md, design amplitude]."""
+    from fopidlab.analysis.loopshape import LoopSpec, evaluate
+    from fopidlab.models.nonlinearities import Backlash
+    from fopidlab.models.plants import DcMotorPlant
+
+    cfg = _paper_config("design_x_pid", loop_shaping__objectives=["paper"])
+    raw = dict(cfg.raw, sweep=dict(cfg.raw["sweep"], grid={"loop_shaping.design_X": [0.1794, 0.3]}))
+    res = run_study(config_from_dict(raw), tmp_path)
+    rows = res.tables["design_X"].to_dict("records")
+    assert {r["design_X"] for r in rows} == {0.1794, 0.3} and "Tr" not in res.tables["table11"]
+    converged = [r for r in rows if r["converged"]]
+    assert {r["design_X"] for r in converged} == {0.1794, 0.3}
+    for r in converged:
+        spec = LoopSpec(plant=DcMotorPlant(delay=0.01), backlash=Backlash(0.05), design_X=r["design_X"],
+                        wc=1.0, phase_margin_deg=60.0)  # fmt: skip
+        ev = evaluate(spec, "pid", [r["kp"], r["ki"], r["kd"]])
+        assert ev["phase_margin_deg"] == pytest.approx(60.0, abs=1e-3)
+        assert ev["gain_at_wc"] == pytest.approx(1.0, abs=1e-4)
+    by_x = {r["design_X"]: r["kp"] for r in converged}
+    assert abs(by_x[0.3] - by_x[0.1794]) > 0.1

@@ -6,8 +6,10 @@
   paper's own converged values, evaluated but not re-optimized), the converged parameters, the objective,
   each constraint's residual, ``converged``, and a simulation check: zero-input response from y(0) = 1
   (limit cycle quenched?, residual oscillation) and unit-step specifications (Tr, Ts, Mp, Ess);
-* ``design_X.csv`` — how the paper-start designs of the first table move with the design amplitude X;
 * ``summary.json``.
+
+How the designs move with the design amplitude X (the paper does not state it): ``configs/design_x_pid.yaml``
+and ``configs/design_x_fopid.yaml``, this study over a sweep of ``loop_shaping.design_X``.
 
 Why both objective forms: the issue asks for the flat-phase condition eq. 62 as the objective (``flat``:
 (dArg T/dw)^2); the paper's printed objective values are the signed eq. 70/78 expression (= -dArg T/dw),
@@ -62,7 +64,7 @@ DEFAULTS: dict[str, Any] = {
     "objectives": ["paper", "flat"],
     "multistart": 20,
     "seed": 1,
-    "design_X_sweep": [0.06, 0.1, 0.1794, 0.3, 1.0],
+    "simulation_check": True,  # the zero-input and step check of every row (False: the design only)
     "N_F": 1000.0,
     "derivative_on": None,  # default: measurement for PID, error for FOPID
     "zero_input_t_final": 300.0,
@@ -141,8 +143,11 @@ def parse_loop_shaping_section(value: Any, path: str = _PATH) -> dict[str, Any]:
             if isinstance(v[key], bool) or not isinstance(v[key], int) or v[key] < 0:
                 raise ConfigError(f"{path}.{key}: must be an integer >= 0, got {v[key]!r}")
             out[key] = v[key]
-    if "design_X_sweep" in v:
-        out["design_X_sweep"] = [_num(x, f"{path}.design_X_sweep") for x in v["design_X_sweep"]]
+    if "simulation_check" in v:
+        if not isinstance(v["simulation_check"], bool):
+            got = v["simulation_check"]
+            raise ConfigError(f"{path}.simulation_check: must be true or false, got {got!r}")
+        out["simulation_check"] = v["simulation_check"]
     if "derivative_on" in v:
         if v["derivative_on"] not in ("error", "measurement"):
             raise ConfigError(f"{path}.derivative_on: error or measurement, got {v['derivative_on']!r}")
@@ -165,7 +170,10 @@ def _controller(sec: dict[str, Any], p) -> _controllers.Controller:
 
 
 def simulation_check(cfg: Config, sec: dict[str, Any], p) -> dict[str, Any]:
-    """Zero-input response from y(0) = 1 (quench) and unit-step specs of one controller (config's loop)."""
+    """Zero-input response from y(0) = 1 (quench) and unit-step specs of one controller (config's loop);
+    nothing with ``simulation_check: false`` (a sweep over the design amplitude needs the designs only)."""
+    if not sec["simulation_check"]:
+        return {}
     ctrl = _controller(sec, p)
     loop = Loop(cfg.loop.plant, ctrl, list(cfg.loop.nonlinearities))
     (cyc,), _ = simulated_limit_cycles(
@@ -240,7 +248,7 @@ class LoopShapingResult(RowsResult):
 def run_loop_shaping(
     config: Config | dict, out_dir: str | Path | None = None, jobs: int = 1, quick: bool = False
 ) -> LoopShapingResult:
-    """Run the study (module docstring). ``quick`` skips the multi-start and the X sweep."""
+    """Run the study (module docstring). ``quick`` skips the multi-start."""
     cfg = config if isinstance(config, Config) else config_from_dict(config)
     if cfg.study != "loop_shaping":
         raise ConfigError(f"study: run_loop_shaping needs study: loop_shaping, got {cfg.study!r}")
@@ -353,26 +361,6 @@ def run_loop_shaping(
             "our_rows": sum(1 for r in rows if r["source"] != "paper_reported"),
         }
 
-    if not quick and sec["tables"] and sec["design_X_sweep"]:
-        tab = sec["tables"][0]
-        rows = []
-        for X in sec["design_X_sweep"]:
-            spec = spec_for(tab["phase_margin"], X)
-            for x0 in ref[tab["name"]]["initial"]:
-                for objective in sec["objectives"]:
-                    r = design(spec, kind, x0, bounds, objective)
-                    row = {
-                        "design_X": X,
-                        "N_abs": abs(spec.N),
-                        "N_arg_deg": math.degrees(np.angle(spec.N)),
-                        "objective_form": objective,
-                    }
-                    row.update({f"init_{n}": x0[i] for i, n in enumerate(names)})
-                    row.update({n: r["params"][i] for i, n in enumerate(names)})
-                    row.update(objective=r["objective"], converged=r["converged"])
-                    rows.append(row)
-        tables["design_X"] = rows
-        outputs.add_text("design_X.csv", rows_csv(rows, digits=6))
     if sec["table17"]:
         summary["table17"] = tables["table17"] = _table17(cfg, sec, outputs)
     result = LoopShapingResult(summary=summary, outputs=outputs, rows=tables)
