@@ -725,8 +725,10 @@ def config_from_dict(
     try:
         return _config(doc, label, default_name)
     except _LocatedError as exc:  # a sweep point's error, already placed at its line
-        where = label if label is not None else "line"
-        raise ConfigError(f"{where}:{exc.line}: {exc}" if label else f"line {exc.line}: {exc}") from None
+        line = f"line {exc.line}" if exc.line is not None else None
+        if label is not None:
+            line = f"{label}:{exc.line}" if exc.line is not None else label
+        raise ConfigError(f"{line}: {exc}" if line else str(exc)) from None
     except ConfigError as exc:
         raise ConfigError(_locate(str(exc), doc, label)) from None
 
