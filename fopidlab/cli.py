@@ -26,6 +26,8 @@ from fopidlab.errors import ConfigError
 from fopidlab.text import fmt
 
 EXIT_USER_ERROR = 2
+#: exit code of a study that finished but some of whose runs failed (their reasons on stderr)
+EXIT_RUNS_FAILED = 3
 
 #: the longest error message printed (a message that quotes a huge value is cut, never a page long)
 MAX_MESSAGE_CHARS = 500
@@ -258,6 +260,12 @@ def run(
 
         result = run_study(cfg, _out_dir(out, cfg), jobs=jobs, quick=quick, progress=progress)
     _print(result)
+    failures = result.failures()
+    if failures:
+        typer.echo(f"fopidlab: {sum(failures.values())} run(s) failed, by reason:", err=True)
+        for reason, count in failures.items():
+            typer.echo(f"  {count} x {_one_line(reason)}", err=True)
+        raise typer.Exit(EXIT_RUNS_FAILED)
 
 
 def _stderr_console():
@@ -342,20 +350,36 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as one J
 
 @app.command()
 def realize(
-    config: ConfigArg,
+    config: Annotated[
+        Path,
+        typer.Argument(
+            help="YAML config file, or the folder of a tuning run (then its best/<box>_<cost>.yaml)."
+        ),
+    ],
     out: OutOpt = None,
     as_json: JsonOpt = False,
     ts: Annotated[
         float | None,
         typer.Option("--ts", help="Sampling period of a continuous controller's C code (default: dt)."),
     ] = None,
+    cost: Annotated[
+        str | None, typer.Option("--cost", help="With a run folder: the cost of the best controller.")
+    ] = None,
+    box: Annotated[
+        str | None, typer.Option("--box", help="With a run folder: the bounds box of the best controller.")
+    ] = None,
 ) -> None:
     """Realize the config's controller: realization.json (Oustaloup tf/zpk/ss or the discrete w coefficients)
-    and a self-contained C file (state struct + step function) for a microcontroller."""
+    and a self-contained C file (state struct + step function) for a microcontroller. Given a tuning run's
+    folder, the controller of its best/<box>_<cost>.yaml (--cost, --box pick one when there are several)."""
     from fopidlab.config import load_config
     from fopidlab.studies.commands import realize as realize_controller
+    from fopidlab.studies.commands import resolve_config
 
-    cfg = load_config(config)
+    path = resolve_config(config, cost=cost, box=box)
+    if path != config and not as_json:
+        typer.echo(f"{path}:")
+    cfg = load_config(path)
     result = realize_controller(cfg, ts=ts)
     result.write(_out_dir(out, cfg))
     if as_json:

@@ -75,6 +75,7 @@ __all__ = [
     "Config",
     "LineDict",
     "LineList",
+    "STUDY_CHECKS",
     "STUDY_SECTIONS",
     "config_from_dict",
     "load_config",
@@ -640,25 +641,37 @@ def _loop(d: dict) -> Loop:
 # --------------------------------------------------------------------------------------------------------
 
 SectionParser = Callable[[Any, str], Any]
+ConfigCheck = Callable[["Config"], None]
 
 #: study name -> {extra top-level section name -> parser(value, path) -> parsed value}
 STUDY_SECTIONS: dict[str, dict[str, SectionParser]] = {}
+#: study name -> a check of the whole loaded config (its sections against the loop), run at load time
+STUDY_CHECKS: dict[str, ConfigCheck] = {}
 DEFAULT_STUDY = "simulate"
 
 COMMON_KEYS = ("name", "description", "study", "plant", "nonlinearity", "controller", "simulation")
 
 
-def register_study(name: str, sections: dict[str, SectionParser] | None = None) -> None:
+def register_study(
+    name: str, sections: dict[str, SectionParser] | None = None, check: ConfigCheck | None = None
+) -> None:
     """Make ``study: <name>`` valid, with its extra top-level sections and their parsers.
 
     A parser receives the section's value (a :class:`LineDict` for a mapping) and its path, returns the
     parsed value (stored in :attr:`Config.sections`) and raises :class:`ConfigError` messages that start
-    with the offending field (``tuning.iterations: must be ...``); the line is added for it.
+    with the offending field (``tuning.iterations: must be ...``); the line is added for it. ``check``
+    (optional) receives the built :class:`Config`, for what a section alone cannot tell (a bound against
+    the controller's parameters, a horizon against ``simulation.dt``): its errors get their line too, so
+    they surface when the config is loaded, not inside a worker.
     """
     clash = set(sections or {}) & set(COMMON_KEYS)
     if clash:
         raise ValueError(f"study {name!r}: sections {sorted(clash)} are common keys")
     STUDY_SECTIONS[name] = dict(sections or {})
+    if check is None:
+        STUDY_CHECKS.pop(name, None)
+    else:
+        STUDY_CHECKS[name] = check
 
 
 #: the package of the study plug-ins: ``study: NAME`` is the module ``STUDY_PACKAGE.NAME``, which registers
@@ -746,10 +759,14 @@ def _config(doc: Any, label: str | None, default_name: str | None) -> Config:
     check_sizes(loop, settings)
     sections = {key: parser(d[key], key) for key, parser in extra.items() if key in d}
     source = Path(label) if label is not None else None
-    return Config(
+    config = Config(
         raw=d, name=name, loop=loop, settings=settings, study=study, description=description, source=source,
         sections=sections,
     )  # fmt: skip
+    check = STUDY_CHECKS.get(study)
+    if check is not None:
+        check(config)
+    return config
 
 
 def read_document(path: str | Path, what: str = "config file") -> Any:

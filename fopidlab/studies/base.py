@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from fopidlab.config import STUDY_SECTIONS, Config, SectionParser, register_study, study_sections
+from fopidlab.config import STUDY_SECTIONS, Config, ConfigCheck, SectionParser, register_study, study_sections
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
 from fopidlab.text import plain_lines
@@ -132,6 +132,11 @@ class Result:
         """Human-readable lines (``fopidlab run`` prints them)."""
         return plain_lines(self.summary)
 
+    def failures(self) -> dict[str, int]:
+        """Failed runs of a study, reason -> count (empty: none failed); ``fopidlab run`` exits with code 3
+        and prints them when there are any."""
+        return {}
+
     def __repr__(self) -> str:
         keys = ", ".join(self.tables) if type(self).tables is not Result.tables else ""
         return f"<{type(self).__name__} {self.summary.get('name', '')!s} tables: {keys or '-'}>"
@@ -164,11 +169,13 @@ class Study(ABC):
 
     name: ClassVar[str]
     sections: ClassVar[dict[str, SectionParser]] = {}
+    #: optional check of the whole loaded config (see :func:`fopidlab.config.register_study`)
+    check: ClassVar[ConfigCheck | None] = None
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
         if "name" in cls.__dict__:
-            register_study(cls.name, cls.sections)
+            register_study(cls.name, cls.sections, cls.check)
             STUDIES[cls.name] = cls
 
     @abstractmethod

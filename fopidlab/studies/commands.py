@@ -14,18 +14,20 @@ import numpy as np
 
 from fopidlab.analysis.stability import stability_report
 from fopidlab.config import Config
+from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
 from fopidlab.models.realize import c_source, write_realization
 from fopidlab.models.realize import realize as realize_report
 from fopidlab.sim.bench import KINDS, run_bench
 from fopidlab.studies.base import Result
+from fopidlab.studies.tuning import best_config_path
 from fopidlab.sysid.arx import ArxFit, fit_arx
 from fopidlab.text import fmt
 from fopidlab.tuning.stats import DEFAULT_ALPHA, DEFAULT_DIGITS, optimizer_stats, write_stats
 
 __all__ = [
     "BenchResult", "IdentifyResult", "RealizeResult", "StabilityResult", "StatsResult", "bench", "identify",
-    "realize", "stability", "stats",
+    "realize", "resolve_config", "stability", "stats",
 ]  # fmt: skip
 
 
@@ -175,6 +177,19 @@ class RealizeResult(Result):
         if self.files:
             lines.append(f"  wrote {', '.join(self.files)}")
         return lines
+
+
+def resolve_config(target: str | Path, *, cost: str | None = None, box: str | None = None) -> Path:
+    """The config file a command acts on: ``target`` itself, or for a tuning run's folder the
+    ``best/<box>_<cost>.yaml`` that ``cost`` and ``box`` pick (absent or ambiguous: a ConfigError listing
+    the choices, :func:`~fopidlab.studies.tuning.best_config_path`)."""
+    path = Path(target)
+    if path.is_dir():
+        return best_config_path(path, cost=cost, box=box)
+    if cost is not None or box is not None:
+        flags = " and ".join(f for f, v in (("--cost", cost), ("--box", box)) if v is not None)
+        raise ConfigError(f"{flags}: only with the folder of a tuning run, not with the config file {path}")
+    return path
 
 
 def realize(config: Config, *, ts: float | None = None) -> RealizeResult:

@@ -52,6 +52,7 @@ column that differs between two executions of the same study.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import json
 import math
@@ -160,10 +161,11 @@ class TuningSpec:
     best_table: str | None = None
     quick: QuickBudget = field(default_factory=QuickBudget)
     compare: list[str] = field(default_factory=list)
+    fixed: dict[str, float] = field(default_factory=dict)
 
 
 TUNING_KEYS = (
-    "optimizers", "costs", "repeats", "agents", "iterations", "bounds", "tables", "quick", "compare",
+    "optimizers", "costs", "repeats", "agents", "iterations", "bounds", "fixed", "tables", "quick", "compare",
 )  # fmt: skip
 
 
@@ -188,6 +190,19 @@ def _num(value: Any, path: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ConfigError(f"{path}: must be a finite number, got {brief(value)}")
     return float(value)
+
+
+def _check_finite(value: Any, path: str) -> None:
+    """Refuse a NaN or infinite number anywhere in an optimiser's or cost's parameters (``beta: .nan``
+    would otherwise make every candidate's cost NaN, found only inside a worker)."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite(v, f"{path}.{k}")
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            _check_finite(v, f"{path}[{i}]")
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{path}: must be a finite number, got {brief(value)}")
 
 
 def _named_list(value: Any, path: str, registry: dict[str, Any], what: str) -> list[tuple[str, dict]]:
@@ -217,6 +232,7 @@ def _named_list(value: Any, path: str, registry: dict[str, Any], what: str) -> l
         canonical = by_upper[name.upper()]
         if canonical in (n for n, _ in out):
             raise ConfigError(f"{where}: {what} {canonical} given twice")
+        _check_finite(params, f"{where}.{name}")
         out.append((canonical, params))
     return out
 
@@ -240,11 +256,7 @@ def parse_tuning(value: Any, path: str = "tuning") -> TuningSpec:
     repeats = _int(value.get("repeats", 10), f"{path}.repeats", 1)
     agents = _int(value.get("agents", 30), f"{path}.agents", 1)
     iterations = _int(value.get("iterations", 100), f"{path}.iterations", 1)
-    for i, (name, params) in enumerate(optimizers):
-        try:
-            get_optimizer(name, n_agents=agents, n_iter=iterations, **params)
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"{path}.optimizers[{i}]: {name}: {exc}") from None
+    _check_optimizers(optimizers, agents, iterations, f"{path}.optimizers")
     for i, (name, params) in enumerate(costs):
         params = dict(params)
         offset = params.pop("time_offset", 0.0)
@@ -269,11 +281,23 @@ def parse_tuning(value: Any, path: str = "tuning") -> TuningSpec:
         bounds[bid] = {}
         for pname, lohi in box.items():
             if not isinstance(lohi, list) or len(lohi) != 2:
-                raise ConfigError(f"{where}.{pname}: must be [low, high]")
+                raise ConfigError(f"{where}.{pname}: must be [low, high] (or [value, value]: fixed)")
             lo, hi = _num(lohi[0], f"{where}.{pname}"), _num(lohi[1], f"{where}.{pname}")
-            if not lo < hi:
-                raise ConfigError(f"{where}.{pname}: low must be below high, got [{lo}, {hi}]")
+            if lo > hi:
+                raise ConfigError(
+                    f"{where}.{pname}: low must not exceed high, got [{lo}, {hi}] ([value, value] fixes it)"
+                )
             bounds[bid][str(pname)] = (lo, hi)
+    raw_fixed = value.get("fixed", {}) or {}
+    if not isinstance(raw_fixed, dict):
+        raise ConfigError(f"{path}.fixed: must be a mapping parameter: value, e.g. {{kd: 0}}")
+    fixed = {str(k): _num(v, f"{path}.fixed.{k}") for k, v in raw_fixed.items()}
+    for bid, box in bounds.items():
+        both = [n for n in box if n in fixed]
+        if both:
+            raise ConfigError(
+                f"{path}.bounds.{bid}.{both[0]}: also in {path}.fixed; a parameter is bounded or fixed"
+            )
 
     stats_tables: dict[str, str] = {}
     best_table = None
@@ -316,6 +340,7 @@ def parse_tuning(value: Any, path: str = "tuning") -> TuningSpec:
         if kw["t_final"] <= 0:
             raise ConfigError(f"{path}.quick.t_final: must be > 0")
     quick = replace(quick, **kw)
+    _check_optimizers(optimizers, quick.agents, quick.iterations, f"{path}.quick", "the --quick budget")
 
     compare = value.get("compare", []) or []
     if not isinstance(compare, list) or not all(isinstance(c, str) for c in compare):
@@ -323,8 +348,23 @@ def parse_tuning(value: Any, path: str = "tuning") -> TuningSpec:
     return TuningSpec(
         optimizers=optimizers, costs=costs, bounds=bounds, repeats=repeats, agents=agents,
         iterations=iterations, statistics_tables=stats_tables, best_table=best_table, quick=quick,
-        compare=list(compare),
+        compare=list(compare), fixed=fixed,
     )  # fmt: skip
+
+
+def _check_optimizers(
+    optimizers: list[tuple[str, dict[str, Any]]], agents: int, iterations: int, path: str, budget: str = ""
+) -> None:
+    """Instantiate each optimiser with this budget, so that a bad hyperparameter or a swarm too small for
+    it (GWO needs 3 agents) fails at load time with the field's line, not in a worker."""
+    for i, (name, params) in enumerate(optimizers):
+        try:
+            get_optimizer(name, n_agents=agents, n_iter=iterations, **params)
+        except (TypeError, ValueError) as exc:
+            if budget:  # the quick budget: name the quick key that is too small
+                key = "agents" if "agents" in str(exc) else "iterations"
+                raise ConfigError(f"{path}.{key}: {name} with {budget}: {exc}") from None
+            raise ConfigError(f"{path}[{i}]: {name}: {exc}") from None
 
 
 #: file stems the study (and ``fopidlab stats``) write into the run folder: a table may not take one
@@ -404,6 +444,120 @@ def _hash(obj: Any) -> str:
 # --------------------------------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class SearchBox:
+    """One box of ``tuning.bounds`` resolved against the controller: the searched parameters and their
+    bounds, and the fixed ones with their values (a degenerate bound ``[v, v]``, ``tuning.fixed``, or the
+    value the controller section gives)."""
+
+    name: str
+    param_names: tuple[str, ...]  # every parameter of the controller, in theta order
+    free: tuple[str, ...]  # the searched ones, in theta order
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    fixed: dict[str, float]
+
+    def full_thetas(self, free_thetas: np.ndarray) -> np.ndarray:
+        """Parameter vectors of the controller (P x all) from the searched coordinates (P x free)."""
+        free_thetas = np.atleast_2d(np.asarray(free_thetas, dtype=float))
+        template = np.array([self.fixed.get(n, np.nan) for n in self.param_names])
+        full = np.repeat(template[None, :], free_thetas.shape[0], axis=0)
+        full[:, [self.param_names.index(n) for n in self.free]] = free_thetas
+        return full
+
+
+def resolve_boxes(config: Config, spec: TuningSpec) -> list[SearchBox]:
+    """Each box of ``spec`` against ``config``'s controller; every problem a ConfigError naming the field.
+
+    A parameter of the controller is searched when its box bounds it with low < high; otherwise it is fixed,
+    at ``[v, v]``, at ``tuning.fixed``'s value, or at the value the config's controller section gives (in
+    that order); a parameter none of these gives, or a name the controller does not have, is an error. Each
+    bound and fixed value is checked by building the controller with it (a FOPID's orders lie in [0, 2]).
+    """
+    ctrl = config.loop.controller
+    names = tuple(ctrl.param_names)
+    if not names:
+        raise ConfigError("controller: the tuning study needs a controller with parameters")
+    section = config.raw.get("controller")
+    given = section if isinstance(section, dict) else {}
+    known = f"(the parameters of {ctrl.type_name}: {', '.join(names)})"
+    for n in spec.fixed:
+        if n not in names:
+            raise ConfigError(f"tuning.fixed.{n}: unknown parameter {known}")
+        _check_value(ctrl, n, spec.fixed[n], f"tuning.fixed.{n}")
+    boxes = []
+    for bid, box in spec.bounds.items():
+        where = f"tuning.bounds.{bid}"
+        for n in box:
+            if n not in names:
+                raise ConfigError(f"{where}.{n}: unknown parameter {known}")
+        free, lower, upper, fixed, missing = [], [], [], {}, []
+        for n in names:
+            if n in box:
+                lo, hi = box[n]
+                for v in (lo, hi):
+                    _check_value(ctrl, n, v, f"{where}.{n}")
+                if lo < hi:
+                    free.append(n)
+                    lower.append(lo)
+                    upper.append(hi)
+                else:
+                    fixed[n] = lo
+            elif n in spec.fixed:
+                fixed[n] = spec.fixed[n]
+            elif n in given:
+                fixed[n] = float(getattr(ctrl, n))
+            else:
+                missing.append(n)
+        if missing:
+            raise ConfigError(
+                f"{where}: {', '.join(missing)} neither bounded nor fixed: give {missing[0]}: [low, high] to "
+                f"search it, or fix it by {missing[0]}: [v, v], tuning.fixed or the controller section"
+            )
+        if not free:
+            raise ConfigError(f"{where}: nothing to search, every parameter is fixed (give one low < high)")
+        boxes.append(SearchBox(bid, names, tuple(free), tuple(lower), tuple(upper), fixed))
+    return boxes
+
+
+def _check_value(ctrl: Any, name: str, value: float, where: str) -> None:
+    """The controller accepts ``value`` for ``name`` (its own checks, by building it with the value)."""
+    if not dataclasses.is_dataclass(ctrl):
+        return
+    try:
+        dataclasses.replace(ctrl, **{name: value})
+    except (ConfigError, ValueError, TypeError) as exc:
+        raise ConfigError(f"{where}: {value:g} is not a value {ctrl.type_name} accepts ({exc})") from None
+
+
+def _check_quick_horizon(config: Config, spec: TuningSpec) -> None:
+    """The --quick horizon is at least two steps of dt and within the size limits."""
+    settings = copy.copy(config.settings)
+    settings.t_final = spec.quick.t_final
+    if round(settings.t_final / settings.dt) < 2:
+        raise ConfigError(
+            f"tuning.quick.t_final: must be at least two steps of simulation.dt "
+            f"({settings.t_final:g} < 2 * {settings.dt:g})"
+        )
+    try:  # the size limits, checked at load for the full budget, for the quick horizon
+        check_sizes(config.loop, settings)
+    except ConfigError as exc:
+        raise ConfigError(f"tuning.quick.t_final: {exc}") from None
+
+
+def check_tuning(config: Config) -> None:
+    """The load-time check of a tuning config (:func:`fopidlab.config.register_study`'s ``check``): the
+    section is there, every box resolves against the controller, and an explicit ``tuning.quick.t_final``
+    fits ``simulation.dt`` (the default 5 s is checked when --quick runs: it may not fit a slow loop)."""
+    spec = config.sections.get("tuning")
+    if spec is None:
+        raise ConfigError("tuning: required for study 'tuning'")
+    resolve_boxes(config, spec)
+    quick = config.raw.get("tuning", {}).get("quick") or {}
+    if isinstance(quick, dict) and "t_final" in quick:
+        _check_quick_horizon(config, spec)
+
+
 @dataclass
 class Group:
     """One (bounds, cost, optimizer) cell of the grid: its ``repeats`` runs are evaluated in lockstep."""
@@ -417,12 +571,13 @@ class Group:
     cost: str
     cost_params: dict[str, Any]
     param_names: tuple[str, ...]
-    lower: list[float]
+    lower: list[float]  # of the searched parameters (box.free)
     upper: list[float]
     agents: int
     iterations: int
     loop: Loop
     settings: SimulationSettings
+    box: SearchBox
     spec_hash: str = ""
 
 
@@ -437,13 +592,24 @@ def _effective(config: Config, quick: bool) -> tuple[TuningSpec, SimulationSetti
     settings = copy.copy(config.settings)
     if quick:
         q = spec.quick
+        try:
+            _check_quick_horizon(config, spec)
+        except ConfigError as exc:
+            raise ConfigError(_where(config, str(exc))) from None
         spec = replace(spec, repeats=q.repeats, agents=q.agents, iterations=q.iterations)
         settings.t_final = q.t_final
-        try:  # the size limits, checked at load for the full budget, for the quick horizon
-            check_sizes(config.loop, settings)
-        except ConfigError as exc:
-            raise ConfigError(_where(config, f"tuning.quick.t_final: {exc}")) from None
     return spec, settings
+
+
+def quick_changes(config: Config) -> dict[str, str]:
+    """What --quick shortens (or lengthens): key -> "full -> quick", only the keys that change."""
+    spec = config.sections["tuning"]
+    q = spec.quick
+    pairs = {
+        "repeats": (spec.repeats, q.repeats), "agents": (spec.agents, q.agents),
+        "iterations": (spec.iterations, q.iterations), "t_final": (config.settings.t_final, q.t_final),
+    }  # fmt: skip
+    return {k: f"{a:g} -> {b:g}" + (" s" if k == "t_final" else "") for k, (a, b) in pairs.items() if a != b}
 
 
 def _where(config: Config, message: str) -> str:
@@ -454,24 +620,22 @@ def expand_groups(config: Config, quick: bool = False) -> list[Group]:
     """The study's groups in grid order (bounds, cost, optimizer as the config lists them)."""
     spec, settings = _effective(config, quick)
     ctrl = config.loop.controller
+    try:
+        boxes = resolve_boxes(config, spec)
+    except ConfigError as exc:
+        raise ConfigError(_where(config, str(exc))) from None
     names = tuple(ctrl.param_names)
-    if not names:
-        raise ConfigError(_where(config, "controller: the tuning study needs a controller with parameters"))
     loop_raw = {k: _plain(config.raw.get(k)) for k in ("plant", "nonlinearity", "controller")}
-    for name in names:  # tuned values, not part of the loop's identity
+    for name in names:  # tuned (or fixed, hashed with the box) values, not part of the loop's identity
         if isinstance(loop_raw["controller"], dict):
             loop_raw["controller"].pop(name, None)
     groups = []
-    for bid, box in spec.bounds.items():
-        missing = [n for n in names if n not in box]
-        extra = [n for n in box if n not in names]
-        if missing or extra:
-            what = f"missing {', '.join(missing)}" if missing else f"unknown {', '.join(extra)}"
-            raise ConfigError(
-                _where(config, f"tuning.bounds.{bid}: must bound exactly {', '.join(names)} ({what})")
-            )
-        lower = [box[n][0] for n in names]
-        upper = [box[n][1] for n in names]
+    for box in boxes:
+        bid, lower, upper = box.name, list(box.lower), list(box.upper)
+        # an all-searched box hashes as before fixed parameters existed (its parts stay valid)
+        hashed_bounds: list[Any] = [names, lower, upper]
+        if box.fixed:
+            hashed_bounds = [list(box.free), lower, upper, dict(sorted(box.fixed.items()))]
         for cname, cparams in spec.costs:
             for oname, oparams in spec.optimizers:
                 coords = {
@@ -484,14 +648,14 @@ def expand_groups(config: Config, quick: bool = False) -> list[Group]:
                     seeds=[seed_of(k) for k in run_ids],
                     optimizer=oname, optimizer_params=dict(oparams), cost=cname, cost_params=dict(cparams),
                     param_names=names, lower=lower, upper=upper, agents=spec.agents,
-                    iterations=spec.iterations, loop=config.loop, settings=settings,
+                    iterations=spec.iterations, loop=config.loop, settings=settings, box=box,
                 )  # fmt: skip
                 g.spec_hash = _hash(
                     {
                         "format": PART_FORMAT, "version": __version__, "loop": loop_raw,
                         "settings": _settings_dict(settings), "group": g.gid, "runs": run_ids,
                         "optimizer": [oname, oparams, spec.agents, spec.iterations], "cost": [cname, cparams],
-                        "bounds": [names, lower, upper],
+                        "bounds": hashed_bounds,
                     }
                 )  # fmt: skip
                 groups.append(g)
@@ -514,13 +678,18 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
         params = dict(group.cost_params)
         offset = float(params.pop("time_offset", 0.0))
         cost = get_cost(group.cost, **params)
-        fn = population_cost(group.loop, group.settings, cost, offset)
+        full_cost = population_cost(group.loop, group.settings, cost, offset)
+        box = group.box
+
+        def fn(free_thetas: np.ndarray) -> np.ndarray:  # the optimiser searches the free parameters only
+            return full_cost(box.full_thetas(free_thetas))
+
         rngs = [np.random.default_rng(s) for s in group.seeds]
         results = opt.minimize_many(fn, group.lower, group.upper, rngs)
         wall = (time.perf_counter() - t0) / len(results)
         for r, (rid, seed, res) in enumerate(zip(group.run_ids, group.seeds, results, strict=True)):
             gains = dict.fromkeys(gain_columns(group.param_names))
-            for name, value in zip(group.param_names, res.best_x, strict=True):
+            for name, value in zip(group.param_names, box.full_thetas(res.best_x)[0], strict=True):
                 gains[name] = float(value)
             status = "ok" if res.best_cost < cost.penalty else "infeasible"
             rows.append({
@@ -579,6 +748,11 @@ def _load_part(path: Path, group: Group) -> dict[str, Any] | None:
         return None
     if part.get("format") != PART_FORMAT:
         return None
+    rows = part.get("rows")
+    if isinstance(rows, list) and any(
+        isinstance(row, dict) and str(row.get("status", "")).startswith("error: ") for row in rows
+    ):
+        return None  # a failed group is never done: a rerun retries it
     return part if _part_is_sound(part, group) else None
 
 
@@ -620,7 +794,7 @@ def _part_is_sound(part: dict[str, Any], group: Group) -> bool:
 
 def _estimated_cost(g: Group) -> float:
     """Relative work of a group, for dispatching the longest first (better load balance at the end)."""
-    return len(g.param_names) * (1.1 if COSTS[g.cost].needs_specs else 1.0)
+    return len(g.box.free) * (1.1 if COSTS[g.cost].needs_specs else 1.0)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -720,6 +894,91 @@ def best_table(loop: Loop, settings: SimulationSettings, best: list[dict[str, An
 
 def _csv_text(df) -> str:
     return df.to_csv(index=False, lineterminator="\n")
+
+
+# --------------------------------------------------------------------------------------------------------
+# best/<box>_<cost>.yaml: the loop with the best controller, a config every other command takes
+# --------------------------------------------------------------------------------------------------------
+
+#: folder of a run's best-controller configs, ``best/<box>_<cost>.yaml``
+BEST_DIR = "best"
+
+
+def best_config(config: Config, settings: SimulationSettings, best: dict[str, Any]) -> dict[str, Any]:
+    """The config document of ``config``'s loop with the controller of the ``best`` run (a row of
+    :func:`best_runs`): every parameter filled in, the horizon the cost was computed over, ``study:
+    simulate``. Plant, nonlinearity and the rest of the controller and simulation sections are the tuning
+    config's own, so the loop is the one that was tuned."""
+    raw = config.raw
+    names = config.loop.controller.param_names
+    section = _plain(raw.get("controller") or {})
+    ctrl = {"type": section.pop("type", config.loop.controller.type_name)}
+    ctrl.update({n: float(best[n]) for n in names})
+    ctrl.update({k: v for k, v in section.items() if k not in names})
+    sim = _plain(raw.get("simulation") or {})
+    for key in ("t_final", "dt", "amplitude", "initial_output"):
+        sim[key] = float(getattr(settings, key))
+    if isinstance(settings.reference, str):
+        sim.setdefault("reference", settings.reference)
+    doc: dict[str, Any] = {
+        "name": f"{config.name}_{best['bounds']}_{best['cost']}",
+        "description": (
+            f"the best {best['cost']} controller of tuning study {config.name}, box {best['bounds']} "
+            f"({best['optimizer']}, repeat {int(best['repeat'])}): {best['cost']} = {best['best_cost']!r}"
+        ),
+        "study": "simulate",
+        "plant": _plain(raw["plant"]),
+    }
+    if raw.get("nonlinearity") is not None:
+        doc["nonlinearity"] = _plain(raw["nonlinearity"])
+    doc["controller"] = ctrl
+    doc["simulation"] = sim
+    return doc
+
+
+def best_config_text(config: Config, settings: SimulationSettings, best: dict[str, Any], quick: bool) -> str:
+    """:func:`best_config` as YAML, with a header saying where it comes from."""
+    import yaml
+
+    source = str(config.source) if config.source is not None else "(a config built in Python)"
+    head = [
+        f"# written by fopidlab {__version__}: the best {best['cost']} run of box {best['bounds']} of the",
+        f"# tuning study {config.name} ({source}), run {best['run_id']}",
+        f"# {best['cost']} = {best['best_cost']!r} over t_final = {settings.t_final:g} s"
+        + (" (a --quick run: shortened budget and horizon)" if quick else ""),
+        "# fopidlab simulate / analyze / realize / stability take this file as it is",
+    ]
+    body = yaml.safe_dump(best_config(config, settings, best), sort_keys=False, default_flow_style=None)
+    return "\n".join(head) + "\n" + body
+
+
+def best_config_path(run_dir: str | Path, cost: str | None = None, box: str | None = None) -> Path:
+    """The ``best/<box>_<cost>.yaml`` of the tuning run in ``run_dir`` that ``cost`` and ``box`` pick (either
+    may be left out when it leaves one file). A folder without ``best/`` but with ``quick/best/`` (only a
+    --quick run was made) uses that. Absent or ambiguous: a ConfigError listing the choices."""
+    run = Path(run_dir)
+    folder = run / BEST_DIR
+    if not folder.is_dir() and (run / "quick" / BEST_DIR).is_dir():
+        folder = run / "quick" / BEST_DIR
+    stems = sorted(p.stem for p in folder.glob("*.yaml")) if folder.is_dir() else []
+    if not stems:
+        raise ConfigError(
+            f"{run}: no {BEST_DIR}/<box>_<cost>.yaml in this folder (a tuning run writes them: "
+            "fopidlab run CONFIG, then give its run folder)"
+        )
+    picked = [
+        st for st in stems
+        if (cost is None or st.upper().endswith(f"_{cost.upper()}"))
+        and (box is None or st.startswith(f"{box}_"))
+    ]  # fmt: skip
+    if len(picked) == 1:
+        return folder / f"{picked[0]}.yaml"
+    asked = " ".join(f"--{k} {v}" for k, v in (("cost", cost), ("box", box)) if v is not None)
+    what = f"nothing matches {asked}" if not picked else f"{len(picked)} best controllers"
+    choices = ", ".join(picked or stems)
+    raise ConfigError(
+        f"{folder}: {what}; choose one with --cost COST and/or --box BOX among {choices} (<box>_<cost>)"
+    )
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -893,6 +1152,12 @@ class TuningResult(Result):
         )
         return {"results": self.results, "convergence": conv, **self.paper_tables}
 
+    def failures(self) -> dict[str, int]:
+        """Runs that did not give a controller, by status: ``infeasible`` (every candidate diverged) or
+        ``error: ...`` (the optimisation raised; the group is retried by the next run)."""
+        failed = self.results.loc[self.results["status"] != "ok", "status"]
+        return {str(k): int(v) for k, v in failed.value_counts(sort=False).items()}
+
     def write(self, out_dir: str | Path) -> list[str]:
         t0 = time.perf_counter()
         files = super().write(out_dir)
@@ -1030,6 +1295,9 @@ def _run_groups(
         tables[stem] = statistics_table(df, bid, costs, optimizers)
         outputs.add_text(f"{stem}.csv", _csv_text(tables[stem]))
     best = best_runs(df, list(spec.bounds), costs)
+    best_files = [f"{BEST_DIR}/{b['bounds']}_{b['cost']}.yaml" for b in best]
+    for b, name in zip(best, best_files, strict=True):
+        outputs.add_text(name, best_config_text(config, settings, b, quick))
     if spec.best_table is not None:
         tables[spec.best_table] = best_table(config.loop, settings, best)
         outputs.add_text(f"{spec.best_table}.csv", _csv_text(tables[spec.best_table]))
@@ -1042,8 +1310,9 @@ def _run_groups(
     manifest["groups"] = {"total": len(groups), "reused": reused, "computed": len(groups) - reused}
     manifest["computed_simulations"] = computed_sims
     summary: dict[str, Any] = {
-        "study": "tuning",
+        "study": "tuning (quick)" if quick else "tuning",
         "name": config.name,
+        **({"quick": _quick_line(config)} if quick else {}),
         "out": None,
         "runs": len(df),
         "failed_runs": int((df["status"] != "ok").sum()),
@@ -1053,6 +1322,7 @@ def _run_groups(
         "wall_s": round(time.perf_counter() - t_start, 2),
         "sims_per_s": round(computed_sims / compute_wall, 1) if computed_sims and compute_wall > 0 else None,
         "best": {b["row"]: f"{b['best_cost']:.6g} ({b['optimizer']}, repeat {b['repeat']})" for b in best},
+        "best_configs": ", ".join(best_files) if best_files else "none (no run succeeded)",
         "files": [],
     }
     result = TuningResult(
@@ -1064,12 +1334,19 @@ def _run_groups(
     return result
 
 
+def _quick_line(config: Config) -> str:
+    changes = quick_changes(config)
+    shortened = ", ".join(f"{k} {v}" for k, v in changes.items()) or "nothing (the budget is the full one)"
+    return f"a reduced run (--quick), outputs under quick/; shortened: {shortened}"
+
+
 class TuningStudy(Study):
     """``study: tuning``: the grid of bounds x cost x optimizer x repeat (see the module docstring). Its
     computation needs the output folder (``parts/``, to resume), so it overrides :meth:`Study.run`."""
 
     name = "tuning"
     sections = {"tuning": parse_tuning, "runner": parse_runner}
+    check = staticmethod(check_tuning)
 
     def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> TuningResult:
         return run_tuning(config, None, jobs, quick, progress=progress)
