@@ -218,11 +218,9 @@ def test_config_errors_are_one_line_with_the_field(tmp_path):
     base = KILL_CONFIG.replace("name: killme\n", "")
     with pytest.raises(ConfigError, match=r"x\.yaml:8: tuning\.optimizers\[2\]: unknown optimizer 'GWX'"):
         _config(base.replace("[ALO, PSO, GWO]", "[ALO, PSO, GWX]"), tmp_path, "x")
-    cfg = _config(base.replace("kd: [0, 75]}}", "}}"), tmp_path, "y")
-    with pytest.raises(
-        ConfigError, match=r"tuning\.bounds\.k75: must bound exactly kp, ki, kd \(missing kd\)"
-    ):
-        expand_groups(cfg)
+    # a parameter neither bounded nor fixed: caught when the config is loaded (issue 11 item 3)
+    with pytest.raises(ConfigError, match=r"y\.yaml:10: tuning\.bounds\.k75: kd neither bounded nor fixed"):
+        _config(base.replace("kd: [0, 75]}}", "}}"), tmp_path, "y")
     with pytest.raises(ConfigError, match=r"tuning\.quick\.speed: unknown key"):
         _config(base.replace("t_final: 8}", "speed: 8}"), tmp_path, "z")
     with pytest.raises(ConfigError, match=r"tuning: required"):
