@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.optimize import brentq
 from typer.testing import CliRunner
 
 from fopidlab.cli import app
@@ -155,6 +156,29 @@ def test_best_config_is_taken_by_stability(tmp_path):
     best = load_config(run_dir / "quick" / "best" / "g3_ITAE.yaml").loop.controller
     assert (rep["controller"]["lam"], rep["controller"]["mu"]) == (0.9, 0.6)
     assert rep["controller"]["kp"] == best.kp
+
+
+def test_best_config_is_taken_by_analyze(tmp_path):
+    """The PI loop's best/*.yaml as it is for `analyze`; its phase margin against an independent
+    calculation: L(jw) = (kp + ki/(jw)) 2 e^{-0.5 jw} / (10 jw + 1) (kd = 0: the derivative branch is zero),
+    the gain crossover by brentq on |L| = 1, PM = 180 deg + arg L(jwc)."""
+    run_dir = tmp_path / "run"
+    assert _invoke("run", _write(tmp_path, FOPDT_PI), "--out", run_dir, "--quick", "-j", "1").exit_code == 0
+    best = run_dir / "quick" / "best" / "k5_IAE.yaml"
+    res = _invoke("analyze", best, "--out", tmp_path / "an")
+    assert res.exit_code == 0, res.output
+    (exact,) = [m for m in json.loads((tmp_path / "an" / "analysis.json").read_text())["margins"]
+                if m["variant"] == "exact"]  # fmt: skip
+    c = load_config(best).loop.controller
+
+    def loop_gain(w: float) -> complex:
+        s = 1j * w
+        return (c.kp + c.ki / s) * 2.0 * np.exp(-0.5 * s) / (10.0 * s + 1.0)
+
+    wc = brentq(lambda w: abs(loop_gain(w)) - 1.0, 1e-3, 100.0)
+    pm = 180.0 + np.degrees(np.angle(loop_gain(wc)))
+    assert exact["gain_crossover_rad_s"] == pytest.approx(wc, rel=1e-6)
+    assert exact["phase_margin_deg"] == pytest.approx(pm, rel=1e-6)
 
 
 def test_realize_run_dir_lists_the_choices(tmp_path):

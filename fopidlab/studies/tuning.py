@@ -1,7 +1,8 @@
 """``study: tuning`` -- the metaheuristic tuning study of Dakua & Pati (2024), section 5.1 (Tables 5-10).
 
-A config with ``study: tuning`` gives the loop (plant, nonlinearity, controller form: its ``kp``, ``ki`` ...
-are ignored, its ``N_F``, ``derivative_on`` and ``approximation`` fixed) and a ``tuning`` section::
+A config with ``study: tuning`` gives the loop (plant, nonlinearity, controller form: its ``N_F``,
+``derivative_on``, ``approximation`` ... fixed; a parameter it gives is a fixed value for the boxes that do
+not bound it) and a ``tuning`` section::
 
     tuning:
       optimizers: [ALO, PSO, GWO, WOA, MFO]    # a name, or {NAME: {hyperparameter: value}}
@@ -9,13 +10,23 @@ are ignored, its ``N_F``, ``derivative_on`` and ``approximation`` fixed) and a `
       repeats: 10                              # independent runs per (bounds, cost, optimizer)
       agents: 30
       iterations: 100
-      bounds:                                  # one or more named boxes, every controller parameter
+      bounds:                                  # one or more named boxes of controller parameters
         lm01: {kp: [0, 75], ki: [0, 75], kd: [0, 75], lam: [0, 1], mu: [0, 1]}
+        pi: {kp: [0, 75], ki: [0, 75], lam: [1, 1]}   # [v, v] fixes a parameter in this box
+      fixed: {kd: 0}                           # optional: fixed in every box that does not bound it
       tables:                                  # optional: file stems of the paper-style tables
         statistics: {lm01: table08}            #   cost x (mean, std, max, min) x optimizer per box
         best: table10                          #   the best run per cost (and box) with its step specs
       quick: {repeats: 2, agents: 6, iterations: 5, t_final: 5}   # the --quick budget (these defaults)
       compare: [pid_eq58.yaml]                 # optional: simulate-study configs overlaid in figures
+
+Any controller, any subset of its parameters. The optimisers search the parameters a box bounds with
+low < high; the rest are fixed: at ``[v, v]``, else at ``tuning.fixed``'s value, else at the value the
+controller section gives; a parameter none of these gives is an error (:func:`resolve_boxes`). A PI is the PID
+with ``kd`` fixed at 0, a FOPID with fixed orders a box without ``lam`` and ``mu``; results.csv still has a
+column per parameter (fixed ones filled in). Every bound and fixed value is checked against the controller,
+and the ``--quick`` budget against the optimisers and ``simulation.dt``, when the config is loaded
+(:func:`check_tuning`), so these errors are one line with the field's line, never a failed worker.
 
 Grid and identity. The study expands bounds x cost x optimizer x repeat. A run's identity is its sorted
 coordinate string, ``bounds=lm01,controller=fopid,cost=ISE,optimizer=GWO,repeat=3,study=backlash_fopid``:
@@ -43,10 +54,18 @@ tables -- always rebuilt from the parts -- equal an uninterrupted run's. ``--qui
 
 Outputs (``runs/<name>/`` by default): ``results.csv`` (one row per run, every run, failures included with
 their ``status``), ``convergence.csv`` (run id, iteration, best cost so far), the tables the config names,
+``best/<box>_<cost>.yaml`` (the loop with the best controller of that box and cost: a complete ``study:
+simulate`` config, every parameter filled in, the horizon the cost was computed over; ``fopidlab simulate``,
+``analyze``, ``realize`` and ``stability`` take it as it is, ``fopidlab realize RUN_DIR`` picks it),
 ``figures/`` (convergence per cost, zero-input and step responses of the best controllers: Figs. 15-19) and
 ``manifest.json`` (config and hash, package versions, git commit, seeds, start and end time, machine).
 ``wall_s`` of a run is its group's wall time divided by the group's runs (they ran together): the only
 column that differs between two executions of the same study.
+
+Failures. A run whose optimisation raised is a row with ``status = "error: ..."`` (and no gains); one whose
+every candidate diverged is ``infeasible``. :meth:`TuningResult.failures` counts them per reason (``fopidlab
+run`` prints the counts and exits with code 3), and a part with an error row is never reused: a rerun
+retries the group. A ``--quick`` run's summary says so and lists what it shortened.
 """
 
 from __future__ import annotations
