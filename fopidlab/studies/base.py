@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from fopidlab.config import STUDY_SECTIONS, Config, ConfigCheck, SectionParser, register_study, study_sections
+from fopidlab.config import STUDY_SECTIONS, Config, SectionParser, register_study, study_sections
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
 from fopidlab.text import plain_lines
@@ -169,8 +169,12 @@ class Study(ABC):
 
     name: ClassVar[str]
     sections: ClassVar[dict[str, SectionParser]] = {}
-    #: optional check of the whole loaded config (see :func:`fopidlab.config.register_study`)
-    check: ClassVar[ConfigCheck | None] = None
+
+    @staticmethod
+    def check(config: Config) -> None:
+        """Check the whole loaded config (its sections against the loop) at load time; raise ConfigError
+        messages that start with the field (see :func:`fopidlab.config.register_study`). Default: none."""
+        return None
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)

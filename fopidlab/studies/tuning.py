@@ -96,6 +96,7 @@ from fopidlab.config import Config, check_sizes, load_config
 from fopidlab.config import _locate as _locate_error
 from fopidlab.errors import ConfigError, brief
 from fopidlab.io import atomic_write, run_folder_lock, save_figure
+from fopidlab.models.controllers import Controller
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.studies.backends import RunnerSpec, map_unordered, parse_runner
 from fopidlab.studies.base import Outputs, Progress, Result, Study
@@ -539,10 +540,8 @@ def resolve_boxes(config: Config, spec: TuningSpec) -> list[SearchBox]:
     return boxes
 
 
-def _check_value(ctrl: Any, name: str, value: float, where: str) -> None:
+def _check_value(ctrl: Controller, name: str, value: float, where: str) -> None:
     """The controller accepts ``value`` for ``name`` (its own checks, by building it with the value)."""
-    if not dataclasses.is_dataclass(ctrl):
-        return
     try:
         dataclasses.replace(ctrl, **{name: value})
     except (ConfigError, ValueError, TypeError) as exc:
@@ -1365,7 +1364,10 @@ class TuningStudy(Study):
 
     name = "tuning"
     sections = {"tuning": parse_tuning, "runner": parse_runner}
-    check = staticmethod(check_tuning)
+
+    @staticmethod
+    def check(config: Config) -> None:
+        check_tuning(config)
 
     def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> TuningResult:
         return run_tuning(config, None, jobs, quick, progress=progress)
