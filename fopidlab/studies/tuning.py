@@ -954,8 +954,12 @@ def best_config(config: Config, settings: SimulationSettings, best: dict[str, An
     return doc
 
 
-def best_config_text(config: Config, settings: SimulationSettings, best: dict[str, Any], quick: bool) -> str:
-    """:func:`best_config` as YAML, with a header saying where it comes from."""
+def best_config_text(
+    config: Config, settings: SimulationSettings, best: dict[str, Any], quick: bool,
+    cost_params: dict[str, Any] | None = None,
+) -> str:  # fmt: skip
+    """:func:`best_config` as YAML, with a header saying where it comes from (and the cost's parameters: a
+    ``time_offset`` cost is not the plain integral that ``simulate`` reports)."""
     import yaml
 
     source = str(config.source) if config.source is not None else "(a config built in Python)"
@@ -963,6 +967,7 @@ def best_config_text(config: Config, settings: SimulationSettings, best: dict[st
         f"# written by fopidlab {__version__}: the best {best['cost']} run of box {best['bounds']} of the",
         f"# tuning study {config.name} ({source}), run {best['run_id']}",
         f"# {best['cost']} = {best['best_cost']!r} over t_final = {settings.t_final:g} s"
+        + (f", cost parameters {json.dumps(cost_params)}" if cost_params else "")
         + (" (a --quick run: shortened budget and horizon)" if quick else ""),
         "# fopidlab simulate / analyze / realize / stability take this file as it is",
     ]
@@ -1314,8 +1319,9 @@ def _run_groups(
         outputs.add_text(f"{stem}.csv", _csv_text(tables[stem]))
     best = best_runs(df, list(spec.bounds), costs)
     best_files = [f"{BEST_DIR}/{b['bounds']}_{b['cost']}.yaml" for b in best]
+    cost_params = dict(spec.costs)
     for b, name in zip(best, best_files, strict=True):
-        outputs.add_text(name, best_config_text(config, settings, b, quick))
+        outputs.add_text(name, best_config_text(config, settings, b, quick, cost_params[b["cost"]]))
     if spec.best_table is not None:
         tables[spec.best_table] = best_table(config.loop, settings, best)
         outputs.add_text(f"{spec.best_table}.csv", _csv_text(tables[spec.best_table]))
