@@ -104,15 +104,28 @@ def _invoke(*args: str):
     return result
 
 
-@pytest.mark.parametrize("name", sorted(LOOPS))
-def test_user_loop_quick_tuning_to_simulate_and_realize(tmp_path, name):
-    text, cost, box, free, fixed = LOOPS[name]
-    config = _write(tmp_path, text, name)
-    run_dir = tmp_path / "run"
-    res = _invoke("run", config, "--out", run_dir, "--quick", "--jobs", "1")
-    assert res.exit_code == 0, res.output
-    assert "study: tuning (quick)" in res.stdout and "shortened:" in res.stdout
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    """name -> (config file, run folder) of the loop's quick tuning study through the CLI, run once."""
+    done: dict[str, tuple[Path, Path]] = {}
 
+    def get(name: str) -> tuple[Path, Path]:
+        if name not in done:
+            folder = tmp_path_factory.mktemp(name)
+            config = _write(folder, LOOPS[name][0], name)
+            res = _invoke("run", config, "--out", folder / "run", "--quick", "--jobs", "1")
+            assert res.exit_code == 0, res.output
+            assert "study: tuning (quick)" in res.stdout and "shortened:" in res.stdout
+            done[name] = (config, folder / "run")
+        return done[name]
+
+    return get
+
+
+@pytest.mark.parametrize("name", sorted(LOOPS))
+def test_user_loop_quick_tuning_to_simulate_and_realize(tmp_path, quick_run, name):
+    _, cost, box, free, fixed = LOOPS[name]
+    _, run_dir = quick_run(name)
     df = pd.read_csv(run_dir / "quick" / "results.csv")
     assert (df["status"] == "ok").all() and len(df) == 2 * df["cost"].nunique()
     for p, (lo, hi) in free.items():
@@ -145,11 +158,9 @@ def test_user_loop_quick_tuning_to_simulate_and_realize(tmp_path, name):
     assert done.returncode == 0, done.stderr.decode()
 
 
-def test_best_config_is_taken_by_stability(tmp_path):
+def test_best_config_is_taken_by_stability(quick_run):
     """The FOPID loop's best/*.yaml as it is for `stability` (Matignon's test needs the gains it holds)."""
-    run_dir = tmp_path / "run"
-    res = _invoke("run", _write(tmp_path, THIRD_FOPID), "--out", run_dir, "--quick", "--jobs", "1")
-    assert res.exit_code == 0, res.output
+    _, run_dir = quick_run("third_fopid")
     res = _invoke("stability", run_dir / "quick" / "best" / "g3_ITAE.yaml", "--json")
     assert res.exit_code == 0, res.output
     rep = json.loads(res.stdout)
@@ -158,12 +169,11 @@ def test_best_config_is_taken_by_stability(tmp_path):
     assert rep["controller"]["kp"] == best.kp
 
 
-def test_best_config_is_taken_by_analyze(tmp_path):
+def test_best_config_is_taken_by_analyze(tmp_path, quick_run):
     """The PI loop's best/*.yaml as it is for `analyze`; its phase margin against an independent
     calculation: L(jw) = (kp + ki/(jw)) 2 e^{-0.5 jw} / (10 jw + 1) (kd = 0: the derivative branch is zero),
     the gain crossover by brentq on |L| = 1, PM = 180 deg + arg L(jwc)."""
-    run_dir = tmp_path / "run"
-    assert _invoke("run", _write(tmp_path, FOPDT_PI), "--out", run_dir, "--quick", "-j", "1").exit_code == 0
+    _, run_dir = quick_run("fopdt_pi")
     best = run_dir / "quick" / "best" / "k5_IAE.yaml"
     res = _invoke("analyze", best, "--out", tmp_path / "an")
     assert res.exit_code == 0, res.output
@@ -181,9 +191,8 @@ def test_best_config_is_taken_by_analyze(tmp_path):
     assert exact["phase_margin_deg"] == pytest.approx(pm, rel=1e-6)
 
 
-def test_realize_run_dir_lists_the_choices(tmp_path):
-    run_dir = tmp_path / "run"
-    assert _invoke("run", _write(tmp_path, FOPDT_PI), "--out", run_dir, "--quick", "-j", "1").exit_code == 0
+def test_realize_run_dir_lists_the_choices(tmp_path, quick_run):
+    config, run_dir = quick_run("fopdt_pi")
     res = _invoke("realize", run_dir, "--out", tmp_path / "r")
     assert res.exit_code == 2
     assert res.stderr.strip().splitlines() == [
@@ -194,7 +203,7 @@ def test_realize_run_dir_lists_the_choices(tmp_path):
     assert res.exit_code == 2 and "nothing matches --cost ITAE" in res.stderr and "k5_ISE" in res.stderr
     res = _invoke("realize", tmp_path, "--out", tmp_path / "r")
     assert res.exit_code == 2 and "no best/<box>_<cost>.yaml in this folder" in res.stderr
-    res = _invoke("realize", tmp_path / "loop.yaml", "--box", "k5")
+    res = _invoke("realize", config, "--box", "k5")
     assert res.exit_code == 2 and "--box: only with the folder of a tuning run" in res.stderr
 
 
