@@ -484,6 +484,34 @@ def identify(
     _print(result)
 
 
+@app.command()
+def schema(
+    section: Annotated[
+        str | None,
+        typer.Argument(
+            help="A section (simulation, tuning, ...) or a kind (plant, controller); default: all."
+        ),
+    ] = None,
+    markdown: Annotated[bool, typer.Option("--markdown", help="Print Markdown tables.")] = False,
+    readme: Annotated[
+        Path | None,
+        typer.Option("--readme", help="Rewrite this README's generated schema section instead of printing."),
+    ] = None,
+) -> None:
+    """Every config section and key with its type, default and meaning, from the schema code."""
+    from fopidlab.schema import schema as list_schema
+    from fopidlab.schema import update_readme
+
+    if readme is not None:
+        if section is not None:
+            raise _fail("--readme writes the whole schema; give no SECTION")
+        changed = update_readme(readme)
+        typer.echo(f"{readme}: schema section {'updated' if changed else 'already up to date'}")
+        return
+    listing = list_schema(section)
+    typer.echo(listing.markdown() if markdown else listing.text(), nl=False)
+
+
 def main() -> None:  # pragma: no cover - ``python -m fopidlab.cli``
     app()
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from fopidlab.diagnosis.extensions import EXTENSIONS
 from fopidlab.errors import ConfigError, brief
@@ -20,6 +20,20 @@ from fopidlab.errors import ConfigError, brief
 @dataclass
 class RetuneSettings:
     """Re-tuning of the controller on the extended model (closed-loop data only)."""
+
+    param_docs: ClassVar[dict[str, Any]] = {
+        "enabled": "re-tune at all (`retune: false` is short for enabled: false)",
+        "cost": "the cost of the re-tuning (a tuning cost name)",
+        "algorithm": "the optimizer (a tuning optimizer name)",
+        "agents": "population size (>= 2)",
+        "iterations": "iterations (>= 1)",
+        "repeats": "independent runs, the best kept (>= 1)",
+        "bounds": (
+            "{param: [low, high]}",
+            "search box per controller parameter; empty: around the current gains",
+        ),
+        "t_final": "simulated horizon, s; null: the record's length after the step",
+    }
 
     enabled: bool = True
     cost: str = "ITAE"
@@ -35,6 +49,14 @@ class RetuneSettings:
 class SpecTarget:
     """Measured step characteristics to reproduce when no record exists (only the published numbers)."""
 
+    param_docs: ClassVar[dict[str, Any]] = {
+        "overshoot_pct": "measured overshoot, % (>= 0)",
+        "settling_time": "measured settling time, s (> 0)",
+        "extensions": "candidate model extensions to fit the two numbers with",
+        "pairs": ("[[extension, extension], ...]", "pairs of extensions tried together"),
+        "grid": "grid points per extension parameter (>= 5)",
+    }
+
     overshoot_pct: float
     settling_time: float
     extensions: tuple[str, ...] = ("dead_time", "lag", "gain")
@@ -45,6 +67,29 @@ class SpecTarget:
 @dataclass
 class DiagnosisSettings:
     """Options of a diagnosis (the ``diagnose`` section of a config or model file)."""
+
+    param_docs: ClassVar[dict[str, Any]] = {
+        "data": "CSV file of the measured record (relative to the config)",
+        "columns": ("{t, u, y, r: column name}", "which CSV column holds each role"),
+        "y_offset": ("number or initial", "subtracted from the measured output; initial: its first sample"),
+        "u_offset": "subtracted from the measured input",
+        "t_range": "[t_start, t_end], s: the part of the record used",
+        "hold": ("zoh | foh", "how the measured input is held between samples"),
+        "split": ("blocks | time", "fit / held-out split: interleaved blocks, or the first part in time"),
+        "blocks": "number of blocks of the blocks split (>= 2)",
+        "fit_fraction": "fraction of the record used to fit, in (0, 1)",
+        "max_lag": "largest lag of the residual tests (>= 1)",
+        "alpha": "significance level of the residual tests (calibrated on null cases)",
+        "min_improvement": "an extension must lower the held-out SSE by this fraction",
+        "extensions": ("[name, ...]", "the candidate causes tried (empty: the whole catalogue)"),
+        "max_effects": "most extensions combined in one verdict (>= 0)",
+        "beam": "beam width of the search over combinations (>= 1)",
+        "despike": "> 0: replace output samples further than this many MADs from a running median",
+        "substeps": "simulation sub-steps per sample (>= 1)",
+        "grid": "grid points per extension parameter (>= 5)",
+        "retune": ("true, false or mapping", "re-tune the controller on the extended model (keys below)"),
+        "target": ("mapping or null", "step specs to match instead of a record (keys below)"),
+    }
 
     data: str | None = None
     columns: dict[str, str] = field(default_factory=dict)  # role (t, u, y, r) -> column name

@@ -218,6 +218,8 @@ class Controller(ABC):
     sampled: ClassVar[bool] = False
     approximated: ClassVar[bool] = False
     realize_kind: ClassVar[str | None] = None
+    #: config key -> its one-line meaning, or (type, meaning): what ``fopidlab schema`` and the README print
+    param_docs: ClassVar[dict[str, Any]] = {}
 
     def modal(self, theta: np.ndarray) -> Modes:
         """Modes of one parameter vector (the population path with one row: one implementation)."""
@@ -270,6 +272,13 @@ class PID(Controller):
     N_F: float = 1000.0
     derivative_on: str = "error"
     type_name: ClassVar[str] = "pid"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "kp": "proportional gain",
+        "ki": "integral gain (ki/s)",
+        "kd": "derivative gain (kd N_F s/(s + N_F))",
+        "N_F": "derivative filter bandwidth N_F, rad/s (> 0; .inf: no filter)",
+        "derivative_on": ("error | measurement", "the derivative acts on e = r - y, or on -y (PI-D)"),
+    }
     param_names: ClassVar[tuple[str, ...]] = ("kp", "ki", "kd")
     realize_kind: ClassVar[str | None] = "continuous"
 
@@ -298,6 +307,14 @@ class PID(Controller):
 
 @dataclass
 class Approximation:
+    """The realization of ``s^alpha`` in a simulated FOPID: Oustaloup's filter of ``2N + 1`` pole-zero pairs
+    on ``band``."""
+
+    param_docs: ClassVar[dict[str, Any]] = {
+        "method": ("oustaloup", "the approximation (Oustaloup's recursive filter)"),
+        "N": "order: 2N + 1 pole-zero pairs (>= 1)",
+        "band": "[w_low, w_high], rad/s: where the filter follows s^alpha (0 < w_low < w_high)",
+    }
     method: str = "oustaloup"
     N: int = 5
     band: tuple[float, float] = (1e-3, 1e3)
@@ -334,6 +351,16 @@ class FOPID(Controller):
     derivative_on: str = "error"
     approximation: Approximation = field(default_factory=Approximation)
     type_name: ClassVar[str] = "fopid"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "kp": "proportional gain",
+        "ki": "integral gain (ki s^-lam)",
+        "kd": "derivative gain (kd s^mu N_F/(s^mu + N_F))",
+        "lam": "integral order lambda, in [0, 2]",
+        "mu": "derivative order mu, in [0, 2]",
+        "N_F": "derivative filter N_F/(s^mu + N_F) (eqs. 83, 85; > 0)",
+        "derivative_on": ("error | measurement", "the derivative acts on e = r - y, or on -y (PI-D)"),
+        "approximation": "how s^alpha is realized in simulation (the analyses also use the exact s^alpha)",
+    }
     param_names: ClassVar[tuple[str, ...]] = ("kp", "ki", "kd", "lam", "mu")
     approximated: ClassVar[bool] = True
     realize_kind: ClassVar[str | None] = "continuous"

@@ -164,6 +164,20 @@ class DiscreteFOPID(Controller):
     adc_step: float | None = None
     decimals: int | None = None
     type_name: ClassVar[str] = "discrete_fopid"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "kp": "proportional gain (continuous, S&B Comment 1)",
+        "ki": "integral gain (continuous)",
+        "kd": "derivative gain (continuous)",
+        "lam": "integral order lambda, in [0, 2]",
+        "mu": "derivative order mu, in [0, 2]",
+        "T": "sampling period, s (> 0)",
+        "M": "memory: samples of the fractional terms' expansion (>= 0)",
+        "wc": "rad/s where the modified Tustin map is exact, in (0, pi/T); null: plain Tustin",
+        "u_min": "lower clamp of the controller output (the MCU's); null: none",
+        "u_max": "upper clamp of the controller output; null: none",
+        "adc_step": "measurement quantizer step (midtread ADC); null: none",
+        "decimals": "rounding of coefficients, error and output to this many decimals; null: none",
+    }
     param_names: ClassVar[tuple[str, ...]] = ("kp", "ki", "kd", "lam", "mu")
     sampled: ClassVar[bool] = True
     realize_kind: ClassVar[str | None] = "incremental"

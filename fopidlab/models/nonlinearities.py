@@ -249,6 +249,8 @@ class Nonlinearity(ABC):
     param_names: ClassVar[tuple[str, ...]] = ()
     #: validation rule of each parameter (a key of :data:`RULES`), applied by ``__post_init__``
     param_rules: ClassVar[dict[str, str]] = {}
+    #: config key -> its one-line meaning, or (type, meaning): what ``fopidlab schema`` and the README print
+    param_docs: ClassVar[dict[str, Any]] = {}
     #: ``op(p0, p1, p2, p3, u, state) -> (v, state)``, a ``@staticmethod @numba.njit`` function
     operator: ClassVar[Any]
     is_static: ClassVar[bool] = True  # memoryless (state unused)
@@ -341,6 +343,10 @@ class Backlash(Nonlinearity):
     k: float = 1.0
 
     type_name: ClassVar[str] = "backlash"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "H": "half-width of the play (>= 0)",
+        "k": "slope (> 0)",
+    }
     code: ClassVar[int] = NL_BACKLASH
     param_names: ClassVar[tuple[str, ...]] = ("H", "k")
     param_rules: ClassVar[dict[str, str]] = {"H": "nonneg", "k": "pos"}
@@ -375,6 +381,11 @@ class Saturation(Nonlinearity):
     limit: float | None = field(default=None, compare=False)
 
     type_name: ClassVar[str] = "saturation"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "lower": "lower output limit (with upper; or give limit)",
+        "upper": "upper output limit (> lower)",
+        "limit": "symmetric limit: clip to [-limit, limit] (> 0; instead of lower/upper)",
+    }
     code: ClassVar[int] = NL_SATURATION
     param_names: ClassVar[tuple[str, ...]] = ("lower", "upper")
 
@@ -434,6 +445,10 @@ class DeadZone(Nonlinearity):
     k: float = 1.0
 
     type_name: ClassVar[str] = "dead_zone"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "width": "half-width of the dead band (>= 0)",
+        "k": "slope outside the band (> 0)",
+    }
     code: ClassVar[int] = NL_DEAD_ZONE
     param_names: ClassVar[tuple[str, ...]] = ("width", "k")
     param_rules: ClassVar[dict[str, str]] = {"width": "nonneg", "k": "pos"}
@@ -461,6 +476,10 @@ class Relay(Nonlinearity):
     hysteresis: float = 0.0
 
     type_name: ClassVar[str] = "relay"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "M": "output level: the relay outputs +M or -M",
+        "hysteresis": "switching threshold h: +M once u > h, -M once u < -h (>= 0; 0 = ideal relay)",
+    }
     code: ClassVar[int] = NL_RELAY
     param_names: ClassVar[tuple[str, ...]] = ("M", "hysteresis")
     param_rules: ClassVar[dict[str, str]] = {"M": "pos", "hysteresis": "nonneg"}
@@ -491,6 +510,9 @@ class Quantizer(Nonlinearity):
     step: float
 
     type_name: ClassVar[str] = "quantizer"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "step": "quantization step q (> 0; midtread, half steps round up)",
+    }
     code: ClassVar[int] = NL_QUANTIZER
     param_names: ClassVar[tuple[str, ...]] = ("step",)
     param_rules: ClassVar[dict[str, str]] = {"step": "pos"}

@@ -42,6 +42,8 @@ class Plant(ABC):
 
     type_name: ClassVar[str]
     delay: float
+    #: config key -> its one-line meaning, or (type, meaning): what ``fopidlab schema`` and the README print
+    param_docs: ClassVar[dict[str, Any]] = {}
 
     @abstractmethod
     def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
@@ -99,6 +101,11 @@ class TransferFunctionPlant(Plant):
     den: list[float]
     delay: float = 0.0
     type_name: ClassVar[str] = "transfer_function"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "num": "numerator coefficients, descending powers of s",
+        "den": "denominator coefficients, descending powers of s (deg num <= deg den)",
+        "delay": "input dead time L, s (>= 0; exact e^{-sL})",
+    }
 
     def __post_init__(self) -> None:
         self.num = _as_float_list(self.num, "plant.num")
@@ -146,6 +153,18 @@ class DcMotorPlant(Plant):
     n: float = 0.5
     delay: float = 0.01
     type_name: ClassVar[str] = "dc_motor"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "R_A": "armature resistance, ohm (Table 1)",
+        "L_A": "armature inductance, H (Table 1)",
+        "K_A": "amplifier gain (Table 1)",
+        "K_B": "back-emf constant, V s/rad (Table 1)",
+        "K_T": "torque constant, N m/A (Table 1)",
+        "K_PO": "potentiometer gain, V/rad (Table 1)",
+        "J": "load inertia, kg m^2 (Table 1)",
+        "B": "viscous friction, N m s/rad (eq. 21's value; Table 1's 0.0025 is a misprint)",
+        "n": "gear ratio (Table 1)",
+        "delay": "input dead time L, s (>= 0)",
+    }
 
     def __post_init__(self) -> None:
         for name in ("R_A", "L_A", "K_A", "K_B", "K_T", "K_PO", "J", "B", "n"):
@@ -192,6 +211,12 @@ class ArxPlant(Plant):
     ts: float
     delay_samples: int = 0
     type_name: ClassVar[str] = "arx"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "a": "A(z^-1) coefficients [1, a1, a2, ...] (a0 must be 1)",
+        "b": "B(z^-1) coefficients [b0, b1, ...]",
+        "ts": "sampling period, s (> 0)",
+        "delay_samples": "input delay in samples (a dead time of delay_samples * ts)",
+    }
     delay: float = field(init=False, default=0.0)
 
     def __post_init__(self) -> None:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
 from fopidlab import __version__
-from fopidlab.config import STUDY_SECTIONS, Config, section_mapping
+from fopidlab.config import STUDY_SECTIONS, Config, KeyDoc, document_section, schema_keys, section_mapping
 from fopidlab.errors import ConfigError
 
 __all__ = ["BACKENDS", "RUNNER_KEYS", "RunnerSpec", "parse_runner", "with_runner", "map_unordered"]
@@ -186,3 +186,24 @@ def map_unordered(
         with parallel_config(backend="dask", client=client, wait_for_workers_timeout=CONNECT_TIMEOUT_S):
             parallel = Parallel(n_jobs=-1, batch_size=1, return_as="generator_unordered")
             yield from parallel(delayed(_call_pickled)(blob) for blob in blobs)
+
+
+#: the ``runner`` section's documentation (``fopidlab schema runner``)
+RUNNER_DOCS: dict[str, KeyDoc] = {
+    "backend": (
+        " | ".join(BACKENDS),
+        "local",
+        "where the groups of runs execute: --jobs workers, or a dask cluster",
+    ),
+    "scheduler": (
+        "string or null",
+        None,
+        "the dask scheduler's address, tcp://HOST:PORT (backend dask only)",
+    ),
+}
+
+document_section(
+    "runner",
+    "where a study's runs execute (docs/cluster.md)",
+    lambda s: schema_keys(s, RUNNER_KEYS, RUNNER_DOCS),
+)

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fopidlab.config import Config
+from fopidlab.config import Config, dataclass_keys, document_section
 from fopidlab.diagnosis import (
     Diagnosis,
     DiagnosisSettings,
@@ -169,3 +169,10 @@ class DiagnoseStudy(Study):
         return diagnose_record(
             config.loop, settings, data, config.name, out_dir=out_dir, quick=quick, compact=True
         )
+
+
+document_section(
+    "diagnose",
+    "what a model gets wrong on measured data (also the `diagnose` section of a model file)",
+    lambda section: dataclass_keys(section, DiagnosisSettings),
+)

@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from fopidlab.config import Config
+from fopidlab.config import Config, KeyDoc, SchemaKey, dataclass_keys, document_section
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, rows_csv, save_figure
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
@@ -172,6 +172,10 @@ def parse_incubator(value: Any, path: str = "incubator") -> IncubatorSpec:
             if not isinstance(v, list) or not v:
                 raise ConfigError(f"{path}.sensitivity.{k}: must be a non-empty list of values")
             spec.sensitivity[k] = list(v)
+    if "retune" in value:
+        if not isinstance(value["retune"], bool):
+            raise ConfigError(f"{path}.retune: must be true or false")
+        spec.retune = value["retune"]
     if "quick" in value:
         q = value["quick"]
         if not isinstance(q, dict) or set(q) - {"realizations", "agents", "iterations"}:
@@ -490,3 +494,40 @@ class IncubatorStudy(Study):
         progress: Progress | None = None,
     ) -> IncubatorResult:  # fmt: skip
         return run_incubator(config, out_dir, quick=quick)
+
+
+#: the ``incubator`` section's documentation (``fopidlab schema incubator``); keys: IncubatorSpec's fields
+INCUBATOR_DOCS: dict[str, KeyDoc] = {
+    "optimizer": (
+        "name or {NAME: {param: value}}",
+        "PSO",
+        "the optimizer and its hyperparameters (S&B: PSO)",
+    ),
+    "agents": "population size (>= 2)",
+    "iterations": "iterations per tuning (>= 1)",
+    "realizations": "independent tunings per cost (>= 1)",
+    "costs": ("[name or {NAME: {param: value}}, ...]", "the costs tuned for (S&B: J_ITSE and J_RT)"),
+    "bounds": ("{kp, ki, kd, lam, mu: [low, high]}", "the search box, every FOPID parameter"),
+    "spec_origin": (
+        " | ".join(CHOICES["spec_origin"]),
+        "step specs measured from y = 0 (MATLAB) or from y(0)",
+    ),
+    "spec_final": (
+        " | ".join(CHOICES["spec_final"]),
+        "the step's final value: the set-point or the last sample",
+    ),
+    "sensitivity": (
+        "{name: [value, ...]}",
+        f"one-at-a-time sweeps of {', '.join(SENSITIVE)}; `retune: false` keeps the gains",
+    ),
+    "retune": "re-tune at every sensitivity point (also sensitivity.retune); false: keep the tuned gains",
+    "quick": ("{realizations, agents, iterations}", "the --quick budget"),
+}
+
+
+def _incubator_keys(section: str) -> list[SchemaKey]:
+    names = [f.name for f in dataclasses.fields(IncubatorSpec) if f.name != "optimizer_params"]
+    return dataclass_keys(section, IncubatorSpec, INCUBATOR_DOCS, names=names)
+
+
+document_section("incubator", "Sousa & Barreto's neonatal incubator study (Tables I-II)", _incubator_keys)

@@ -44,7 +44,7 @@ from fopidlab.analysis.describing import (
     loop_gain_for,
     simulated_limit_cycles,
 )
-from fopidlab.config import Config, config_from_dict, section_mapping
+from fopidlab.config import Config, KeyDoc, config_from_dict, defaults_keys, document_section, section_mapping
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, save_figure
 from fopidlab.models import controllers as _controllers
@@ -980,3 +980,29 @@ def _plot_quench(path, outs) -> None:
     axs[-1].set_xlabel("t [s]")
     save_figure(fig, path, dpi=110)
     plt.close(fig)
+
+
+#: the ``limit_cycle`` section's documentation (``fopidlab schema limit_cycle``); keys: :data:`DEFAULTS`
+LIMIT_CYCLE_DOCS: dict[str, KeyDoc] = {
+    "delays": "plant delays L of Table 3, s (empty: no Table 3)",
+    "backlash_H": "backlash half-widths H of Table 4",
+    "X_range_over_H": "amplitude search box [low, high] in units of H (low > 1: N = 0 for X <= H)",
+    "w_range": "frequency search box [low, high], rad/s",
+    "n_X": "amplitude grid of the graphical method (>= 50)",
+    "n_w": "frequency grid of the graphical method (>= 100)",
+    "t_final_sim": "zero-input horizon, s (the Fig. 1 cycle needs about 500 s to settle)",
+    "settle_fraction": "leading fraction of the record discarded before measuring, in [0, 1)",
+    "step_t_final": "step-response horizon (Figs. 6, 9, 12), s",
+    "quench_t_final": "horizon of the quench runs with the controllers (Fig. 25), s",
+    "quench_controllers": (
+        "[{name, type, params...}, ...]",
+        "the paper's PID and FOPID of eqs. 58, 59, 71, 81",
+        "controllers whose zero-input quench is checked (quench.csv)",
+    ),
+}
+
+document_section(
+    "limit_cycle",
+    "Dakua & Pati sec. 4: describing-function limit cycles (Tables 2-4, Figs. 4-12, 25)",
+    lambda section: defaults_keys(section, DEFAULTS, LIMIT_CYCLE_DOCS),
+)

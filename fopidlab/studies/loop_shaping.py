@@ -30,7 +30,7 @@ import numpy as np
 
 from fopidlab.analysis.describing import simulated_limit_cycles
 from fopidlab.analysis.loopshape import ACCEPT, PARAMS, LoopSpec, design, evaluate, is_feasible, multistart
-from fopidlab.config import Config, config_from_dict, section_mapping
+from fopidlab.config import Config, KeyDoc, config_from_dict, defaults_keys, document_section, section_mapping
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, rows_csv, save_figure
 from fopidlab.models import controllers as _controllers
@@ -555,3 +555,39 @@ class LoopShapingStudy(Study):
         self, config: Config, *, jobs: int, quick: bool, progress: Progress | None
     ) -> LoopShapingResult:
         return run_loop_shaping(config, None, jobs, quick)
+
+
+#: the ``loop_shaping`` section's documentation (``fopidlab schema loop_shaping``); keys: :data:`DEFAULTS`
+LOOP_SHAPING_DOCS: dict[str, KeyDoc] = {
+    "kind": ("pid | fopid", "the controller designed"),
+    "design_X": "describing-function amplitude the design linearizes the backlash at (Table 2)",
+    "wc": "gain crossover frequency, rad/s (eq. 60)",
+    "A_N_dB": ("number or null", "noise attenuation at w_t, dB (eq. 63); null: not imposed"),
+    "w_t": "frequency of the noise constraint, rad/s",
+    "B_D_dB": ("number or null", "disturbance rejection at w_s, dB (eq. 64); null: not imposed"),
+    "w_s": "frequency of the disturbance constraint, rad/s",
+    "tables": ("[{name, phase_margin}, ...]", "tables designed: name (table11 ...) and phase margin, deg"),
+    "objectives": "objective forms: paper (signed eq. 70/78) and/or flat ((dArg T/dw)^2, eq. 62)",
+    "multistart": "random starts beside the paper's initial guess (>= 0)",
+    "seed": "seed of the random starts",
+    "design_X_sweep": "design amplitudes of design_X.csv",
+    "N_F": "derivative filter of the designed controller",
+    "derivative_on": (
+        "error | measurement or null", "the derivative's input; null: measurement for PID, error for FOPID",
+    ),
+    "zero_input_t_final": "horizon of the zero-input check, s",
+    "step_t_final": "horizon of the step check, s",
+    "dt": "time step of the checks, s",
+    "table17": ("[{name, type, params...}, ...]", "controllers whose step specs form Table 17; empty: none"),
+    "table17_t_final": "Table 17 horizon, s (covers the uncontrolled loop's 499 s settling)",
+    "robustness": ("[{name, type, params...}, ...]", "robustness controllers (Figs. 26-29); empty: none"),
+    "robustness_delays": "plant delays of the robustness study, s",
+    "robustness_H": "backlash half-widths of the robustness study",
+    "robustness_t_final": "horizon of the robustness runs, s",
+}  # fmt: skip
+
+document_section(
+    "loop_shaping",
+    "Dakua & Pati sec. 5.2: loop-shaping design of PID / FOPID (Tables 11-17, robustness)",
+    lambda section: defaults_keys(section, DEFAULTS, LOOP_SHAPING_DOCS),
+)

@@ -72,7 +72,17 @@ from typing import Any
 import numpy as np
 
 from fopidlab import __version__
-from fopidlab.config import Config, check_sizes, load_config
+from fopidlab.config import (
+    REQUIRED,
+    Config,
+    KeyDoc,
+    SchemaKey,
+    check_sizes,
+    dataclass_keys,
+    document_section,
+    load_config,
+    schema_keys,
+)
 from fopidlab.config import _locate as _locate_error
 from fopidlab.errors import ConfigError, brief
 from fopidlab.io import atomic_write, run_folder_lock, save_figure
@@ -1079,3 +1089,56 @@ class TuningStudy(Study):
         progress: Progress | None = None,
     ) -> TuningResult:  # fmt: skip
         return run_tuning(config, out_dir, jobs, quick, progress=progress)
+
+
+# --------------------------------------------------------------------------------------------------------
+# the ``tuning`` section's documentation (``fopidlab schema tuning``): the keys are the parser's TUNING_KEYS
+# --------------------------------------------------------------------------------------------------------
+
+TUNING_DOCS: dict[str, KeyDoc] = {
+    "optimizers": (
+        "[name or {NAME: {param: value}}, ...]", REQUIRED,
+        f"the metaheuristics, with optional hyperparameters (known: {', '.join(OPTIMIZERS)})",
+    ),
+    "costs": (
+        "[name or {NAME: {param: value}}, ...]", REQUIRED,
+        f"the cost functions ({', '.join(COSTS)}); ITSE/ITAE take time_offset: weight t + offset",
+    ),
+    "repeats": ("integer", TuningSpec.repeats, "independent runs per (bounds, cost, optimizer), >= 1"),
+    "agents": ("integer", TuningSpec.agents, "population size, >= 1"),
+    "iterations": ("integer", TuningSpec.iterations, "iterations per run, >= 1"),
+    "bounds": (
+        "{BOX: {param: [low, high]}}", REQUIRED,
+        "named search boxes over the controller's parameters (its param names), low < high",
+    ),
+    "tables": ("mapping", "{}", "file stems of the paper-style tables (keys below)"),
+    "tables.statistics": (
+        "{BOX: file stem}", "{}", "cost x (mean, std, max, min) x optimizer table per box (Tables 6, 8, 9)",
+    ),
+    "tables.best": ("file stem or null", None, "best run per cost and box, step specs (Tables 7, 10)"),
+    "quick": ("mapping", "", "the --quick budget (keys below)"),
+    "compare": ("[string, ...]", [], "simulate configs (relative paths) overlaid in the figures"),
+}  # fmt: skip
+
+QUICK_DOCS: dict[str, KeyDoc] = {
+    "repeats": "runs per group under --quick",
+    "agents": "population under --quick",
+    "iterations": "iterations under --quick",
+    "t_final": "horizon under --quick, s (> 0)",
+}
+
+
+def _tuning_keys(section: str) -> list[SchemaKey]:
+    rows = schema_keys(section, TUNING_KEYS, TUNING_DOCS)
+    quick = dataclass_keys(section, QuickBudget, QUICK_DOCS, prefix="quick.")
+    tables = schema_keys(section, ("tables.statistics", "tables.best"), TUNING_DOCS)
+    out: list[SchemaKey] = []
+    for row in rows:
+        out.append(row)
+        out.extend({"quick": quick, "tables": tables}.get(row.key, []))
+    return out
+
+
+document_section(
+    "tuning", "the tuning study's grid: optimizers x costs x bounds x repeats (Tables 5-10)", _tuning_keys
+)
