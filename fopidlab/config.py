@@ -40,6 +40,14 @@ parser ``(value, path) -> parsed``); the parsed sections end up in :attr:`Config
 module imports ``study: <name>``'s module the first time a config names it (:func:`study_sections`): the
 studies depend on this module, never the reverse, and a config loads whatever was imported before.
 
+The schema documents itself (``fopidlab schema``, :mod:`fopidlab.schema`): :func:`schema_sections` lists
+every section from the declarations the validators use -- a plug-in class's fields (their annotations and
+defaults) with the one-line meanings of its ``param_docs``, :data:`COMMON_KEYS` and :data:`SIMULATION_KEYS`
+with :data:`COMMON_DOCS` and :data:`SIMULATION_DOCS`, and each study section as its module documents it
+beside its parser (:func:`document_section`). A key added to a declaration is listed at once (with an empty
+meaning until documented, which the tests refuse); the README's schema section is regenerated with
+``fopidlab schema --readme README.md``.
+
 YAML: the loader is ``yaml.SafeLoader`` plus line tracking, duplicate-key rejection, YAML 1.2 numbers
 (``1e-3`` is a number, ``010`` is 10, ``1:30`` is a string: not what PyYAML's YAML 1.1 resolvers make of
 them) and the size limits of :mod:`fopidlab.limits` (document bytes, nodes after alias expansion).
@@ -87,6 +95,20 @@ __all__ = [
     "register_study",
     "settings_from_dict",
     "study_sections",
+    # the schema's documentation (fopidlab.schema prints it)
+    "KeyDoc",
+    "REQUIRED",
+    "SchemaKey",
+    "SchemaSection",
+    "COMMON_DOCS",
+    "SIMULATION_DOCS",
+    "SECTION_DOCS",
+    "core_sections",
+    "dataclass_keys",
+    "defaults_keys",
+    "document_section",
+    "schema_keys",
+    "schema_sections",
 ]
 
 # --------------------------------------------------------------------------------------------------------
@@ -893,7 +915,8 @@ def schema_keys(
 ) -> list[SchemaKey]:
     """The rows of the keys a validator accepts (``names``, its own list of allowed keys): the type and the
     default from the declaration where it has them (``types``: annotations, ``defaults``), else from the
-    documentation ``docs``; a key without documentation gets an empty meaning (tests refuse it)."""
+    documentation ``docs``; a key without documentation gets an empty meaning (tests refuse it). A key's
+    sub-keys documented as ``"key.sub"`` in ``docs`` follow it (a section inside the section)."""
     types, defaults = types or {}, defaults or {}
     rows = []
     for name in names:
@@ -901,6 +924,8 @@ def schema_keys(
         label = doc_type if doc_type is not None else type_label(types.get(name, Any))
         default = doc_default if doc_default is not _NO_VALUE else defaults.get(name, _NO_VALUE)
         rows.append(SchemaKey(section, name, label, default_label(default), meaning))
+        subs = [k for k in docs if k.startswith(f"{name}.")]
+        rows.extend(schema_keys(section, subs, docs) if subs else [])
     return rows
 
 
@@ -1004,9 +1029,11 @@ SIMULATION_DOCS: dict[str, KeyDoc] = {
 
 
 def _plugin_keys(section: str, cls: type) -> list[SchemaKey]:
+    """A plug-in's keys as its loader reads them: a nonlinearity's constructor arguments (with their
+    defaults: Saturation's ``lower``/``upper`` or ``limit``), a plant's or controller's init fields."""
     if cls in _nonlinearities.REGISTRY.values():
         allowed, _required_keys = _nonlinearities._config_keys(cls)
-        signature = inspect.signature(cls.__init__).parameters
+        signature = inspect.signature(cls).parameters
         defaults = {
             k: signature[k].default for k in allowed if signature[k].default is not inspect.Parameter.empty
         }
@@ -1059,4 +1086,7 @@ def schema_sections() -> list[SchemaSection]:
         meaning, keys = SECTION_DOCS.get(section, ("", lambda _name: []))
         users = tuple(s for s in studies if section in STUDY_SECTIONS[s])
         out.append(SchemaSection(section, meaning, tuple(keys(section)), users))
+    for section, (meaning, keys) in SECTION_DOCS.items():  # a documented section every study accepts
+        if section not in seen:
+            out.append(SchemaSection(section, meaning, tuple(keys(section))))
     return out

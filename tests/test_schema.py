@@ -150,6 +150,20 @@ def test_a_new_key_appears_by_being_declared(monkeypatch):
     assert schema("simulation").rows()[-1].meaning == "measurement noise"
 
 
+def test_a_new_section_and_sub_keys_appear_by_being_documented(monkeypatch):
+    """A section every study accepts (a future ``sweep``) is listed once documented, its ``key.sub`` docs
+    right after their key."""
+    docs = {"grid": ("mapping", "{}", "the grid"), "grid.mode": ("grid | zip", "grid", "how axes combine")}
+    monkeypatch.setitem(
+        config.SECTION_DOCS, "sweep_x", ("a sweep", lambda s: config.schema_keys(s, ["grid"], docs))
+    )
+    (sec,) = schema("sweep_x").sections
+    assert sec.studies == () and [(k.key, k.type, k.default) for k in sec.keys] == [
+        ("grid", "mapping", "{}"),
+        ("grid.mode", "grid | zip", "grid"),
+    ]
+
+
 def test_section_selection():
     assert [s.name for s in schema("plant").sections] == [f"plant type: {k}" for k in plants.REGISTRY]
     assert [s.name for s in schema("relay").sections] == ["nonlinearity type: relay"]

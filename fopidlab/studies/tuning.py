@@ -1116,7 +1116,7 @@ TUNING_DOCS: dict[str, KeyDoc] = {
         "{BOX: file stem}", "{}", "cost x (mean, std, max, min) x optimizer table per box (Tables 6, 8, 9)",
     ),
     "tables.best": ("file stem or null", None, "best run per cost and box, step specs (Tables 7, 10)"),
-    "quick": ("mapping", "", "the --quick budget (keys below)"),
+    "quick": ("mapping", QuickBudget(), "the --quick budget (keys below)"),
     "compare": ("[string, ...]", [], "simulate configs (relative paths) overlaid in the figures"),
 }  # fmt: skip
 
@@ -1129,13 +1129,11 @@ QUICK_DOCS: dict[str, KeyDoc] = {
 
 
 def _tuning_keys(section: str) -> list[SchemaKey]:
-    rows = schema_keys(section, TUNING_KEYS, TUNING_DOCS)
     quick = dataclass_keys(section, QuickBudget, QUICK_DOCS, prefix="quick.")
-    tables = schema_keys(section, ("tables.statistics", "tables.best"), TUNING_DOCS)
     out: list[SchemaKey] = []
-    for row in rows:
+    for row in schema_keys(section, TUNING_KEYS, TUNING_DOCS):
         out.append(row)
-        out.extend({"quick": quick, "tables": tables}.get(row.key, []))
+        out.extend(quick if row.key == "quick" else [])
     return out
 
 
