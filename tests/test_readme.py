@@ -35,11 +35,18 @@ def test_every_listed_command_has_help(command):
 
 @pytest.mark.parametrize(
     "argv",
-    [["--version"], ["schema"], ["schema", "tuning", "--markdown"], ["stability", "configs/pid_eq58.yaml"]],
+    [
+        ["--version"],
+        ["schema"],
+        ["schema", "tuning", "--markdown"],
+        ["stability", "configs/pid_eq58.yaml"],
+        ["simulate", "configs/pid_eq58.yaml", "--out", "{out}"],
+        ["realize", "configs/fopid_eq59.yaml", "--out", "{out}"],
+    ],
 )
-def test_cheap_commands_run_as_written(argv, monkeypatch):
+def test_cheap_commands_run_as_written(argv, monkeypatch, tmp_path):
     monkeypatch.chdir(ROOT)
-    res = runner.invoke(app, argv)
+    res = runner.invoke(app, [a.format(out=tmp_path) for a in argv])
     assert res.exit_code == 0, res.output
 
 
