@@ -276,7 +276,7 @@ class PID(Controller):
         "kp": "proportional gain",
         "ki": "integral gain (ki/s)",
         "kd": "derivative gain (kd N_F s/(s + N_F))",
-        "N_F": "derivative filter bandwidth N_F, rad/s (> 0; .inf: no filter)",
+        "N_F": "derivative filter bandwidth N_F, rad/s (> 0)",
         "derivative_on": ("error | measurement", "the derivative acts on e = r - y, or on -y (PI-D)"),
     }
     param_names: ClassVar[tuple[str, ...]] = ("kp", "ki", "kd")
