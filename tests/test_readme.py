@@ -57,11 +57,14 @@ def test_named_configs_exist_and_load():
         load_config(ROOT / path)
 
 
-def test_schema_example_is_a_valid_config():
-    section = README[README.index("## Config schema") :]
-    example = re.search(r"```yaml\n(.*?)```", section, re.S).group(1)
-    cfg = config_from_dict(yaml.safe_load(example))
-    assert cfg.loop.controller.type_name == "fopid" and cfg.loop.nonlinearities[0].type_name == "backlash"
+def test_yaml_examples_are_valid_configs():
+    """Every YAML block of the README with a plant (the schema example, the tuning example) loads."""
+    blocks = [yaml.safe_load(b) for b in re.findall(r"```yaml\n(.*?)```", README, re.S)]
+    configs = [config_from_dict(b) for b in blocks if isinstance(b, dict) and "plant" in b]
+    assert len(configs) >= 1
+    schema_example = configs[[b.get("study", "simulate") for b in blocks if "plant" in b].index("simulate")]
+    assert schema_example.loop.controller.type_name == "fopid"
+    assert schema_example.loop.nonlinearities[0].type_name == "backlash"
 
 
 def test_make_targets_exist():

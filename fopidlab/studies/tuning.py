@@ -1413,8 +1413,9 @@ TUNING_DOCS: dict[str, KeyDoc] = {
     "iterations": ("integer", TuningSpec.iterations, "iterations per run, >= 1"),
     "bounds": (
         "{BOX: {param: [low, high]}}", REQUIRED,
-        "named search boxes over the controller's parameters (its param names), low < high",
+        "named boxes over the controller's parameters: [low, high] searches one, [v, v] fixes it",
     ),
+    "fixed": ("{param: value}", "{}", "values of parameters a box does not bound (else the controller's)"),
     "tables": ("mapping", "{}", "file stems of the paper-style tables (keys below)"),
     "tables.statistics": (
         "{BOX: file stem}", "{}", "cost x (mean, std, max, min) x optimizer table per box (Tables 6, 8, 9)",
