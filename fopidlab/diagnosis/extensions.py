@@ -1,11 +1,23 @@
 """The catalogue of model extensions a diagnosis tries, and the extended loop they build.
 
 Each extension (dead time, extra first-order lag, gain error, output offset, backlash, dead zone, actuator
-saturation, input quantization) has one or two scalar parameters, a neutral value (the nominal model), a
-search range derived from the record (:class:`Context`) and a smallest size the record resolves
-(:func:`resolvable`): below it an effect is reported but never named. :func:`extended_loop` applies a set of
-effects to the nominal loop: plant changes (gain, delay, lag) go into the plant, input nonlinearities are
-put in front of it, an output offset stays outside the loop.
+saturation, input quantization; on the sensor side the sensor range, a sensor lag and the sensor's
+resolution; level-dependent gains as a static input map, Hammerstein, or output map, Wiener) has one scalar
+parameter, a neutral value (the nominal model), a search range derived from the record (:class:`Context`)
+and a smallest size the record resolves (:func:`resolvable`): below it an effect is reported but never named.
+:func:`extended_loop` applies a set of effects to the nominal loop: plant changes (gain, delay, lag, sensor
+lag) go into the plant, input nonlinearities are put in front of it; the static maps of the measured output
+(:func:`apply_output_effects`) and of the measured input (:func:`apply_input_effects`) act outside the
+engine's loop, which is why they are tried on open-loop records only (:attr:`Extension.open_loop_only`).
+
+Where a sensor effect sits in a closed loop: the controller sees the *measured* output. A sensor lag H(s)
+then gives ``y_meas = H P u`` with ``u = C (r - y_meas)``, and an extra plant lag gives ``y_meas = P H u``
+with the same ``u``: for a linear plant the two are one operator on (r, u, y_meas), in open and in closed
+loop alike, and the engine simulates the sensor lag exactly as a plant lag. They differ only where a
+nonlinearity sits between the two places (an actuator lag in front of a saturation or backlash, a Wiener map
+ahead of the sensor), which this catalogue does not simulate: the diagnosis names them as a pair the record
+cannot separate (:attr:`Extension.same_record_as`). A static map of the output (clip, resolution, Wiener)
+inside the feedback path needs an element the engine does not have, so those are open-loop only.
 """
 
 from __future__ import annotations
@@ -13,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -34,6 +47,10 @@ CAUSES = (
     "saturation",
     "quantization",
     "sensor_clip",
+    "sensor_lag",
+    "sensor_quant",
+    "output_map",
+    "input_map",
 )
 
 
@@ -47,6 +64,8 @@ class Context:
     y_scale: float = 1.0  # standard deviation of the measured output
     u_typical: float = 1.0  # median |u|: the level the actuator mostly works at
     y_max: float = math.inf  # largest measured output (deviation units): where a sensor's range can end
+    y_peak: float = 1.0  # largest |measured output| (deviation units): the level a Wiener map is scaled by
+    y_origin: float = 0.0  # the output offset removed from the record: a sensor's resolution grid is absolute
 
 
 #: Smallest effect a record resolves (below it an extension is reported but never named): a dead time or lag
@@ -68,6 +87,12 @@ def resolvable(name: str, value: float, ctx: Context) -> bool:
         return value <= 0.98 * ctx.u_scale
     if name == "sensor_clip":
         return True  # a limit above the model's peak changes nothing and is never significant
+    if name == "sensor_lag":
+        return value >= 0.25 * ctx.dt
+    if name == "sensor_quant":
+        return value >= 0.02 * ctx.y_scale
+    if name in ("output_map", "input_map"):
+        return abs(value) >= 0.02  # the gain at the peak level changes by at least 2 %
     return value >= 0.02 * ctx.u_typical
 
 
@@ -83,6 +108,13 @@ class Extension(ABC):
     neutral: ClassVar[float] = 0.0
     log_grid: ClassVar[bool] = False
     description: ClassVar[str]
+    #: an effect in the feedback path that the engine's loop has no element for (a static map of the measured
+    #: output or of the input outside the actuator chain): tried on open-loop records only
+    open_loop_only: ClassVar[bool] = False
+    #: the extension whose simulated record this one's equals for every parameter value (one operator on the
+    #: record): not tried separately when both are in the catalogue, and named as a pair the record cannot
+    #: separate when the other is found
+    same_record_as: ClassVar[str | None] = None
 
     @abstractmethod
     def bounds(self, ctx: Context) -> tuple[float, float]:
@@ -197,6 +229,7 @@ class SensorClipExt(Extension):
     effect, distinct from an actuator saturation (which clips the input, so both signs and the dynamics after
     it); open-loop records only (in a loop the controller would act on the clipped value)."""
 
+    open_loop_only = True
     name = "sensor_clip"
     label = "sensor range (upper limit of the measured output)"
     unit = "output units"
@@ -212,12 +245,87 @@ class SensorClipExt(Extension):
         return np.linspace(lo, hi, n)
 
 
-def apply_output_effects(effect_sets: list[dict[str, float]], y: np.ndarray) -> np.ndarray:
-    """The sensor-side effects on simulated outputs ``y`` (P, N), one effect set per row: the output offset is
-    added, then the sensor range clips (the offset is the sensor's bias, the range its electronics')."""
-    off = np.array([float(e.get("offset", 0.0)) for e in effect_sets])[:, None]
-    top = np.array([float(e.get("sensor_clip", math.inf)) for e in effect_sets])[:, None]
-    return np.minimum(y + off, top)
+class SensorLagExt(Lag):
+    """A first-order filter on the measured output (a thermocouple's sheath, a filtered transmitter).
+    Simulated as a plant lag, which it equals on the record (module docstring: the controller of a closed loop
+    sees the measured output either way)."""
+
+    name = "sensor_lag"
+    label = "sensor time constant (first-order filter on the measured output)"
+    description = "a slow sensor: the measured output is the true one through 1/(tau s + 1)"
+    same_record_as = "lag"
+
+
+class SensorQuantExt(Extension):
+    """The sensor's resolution: ``y_meas = q round((y + y0) / q) - y0`` on the absolute scale (``y0`` the
+    offset removed from the record), an A/D converter or a display's last digit. Open-loop records only (a
+    controller would act on the quantized value)."""
+
+    name = "sensor_quant"
+    label = "sensor resolution (quantization step of the measured output)"
+    unit = "output units"
+    open_loop_only = True
+    description = "a coarse sensor resolution (the measured output moves in steps)"
+
+    def bounds(self, ctx: Context) -> tuple[float, float]:
+        return 0.0, 0.5 * ctx.y_scale
+
+    def grid(self, ctx: Context, n: int) -> np.ndarray:
+        lo, hi = self.bounds(ctx)
+        return np.linspace(lo, hi, n)
+
+
+class OutputMapExt(Extension):
+    """A level-dependent gain on the output side (a Wiener model: a linear plant followed by a static map), as
+    a tank's level against its volume: ``y_meas = y + c y^2 / y_peak`` (deviation variables, ``y_peak`` the
+    largest measured |y|): the local gain is ``1 + 2 c y / y_peak``, the map is monotonic over the record's
+    range for |c| <= 1/2, and the gain error (a separate extension) is its linear part."""
+
+    name = "output_map"
+    label = "level-dependent output gain c (Wiener map y + c y^2 / y_peak)"
+    unit = "-"
+    open_loop_only = True
+    description = "a static output nonlinearity: the process' gain changes with its output level (Wiener)"
+
+    def bounds(self, ctx: Context) -> tuple[float, float]:
+        return -0.5, 0.5
+
+
+class InputMapExt(OutputMapExt):
+    """A level-dependent gain on the input side (a Hammerstein model: a static map ahead of a linear plant),
+    as a valve's characteristic: ``v = u + c u^2 / u_scale`` (deviation variables, ``u_scale`` the input's
+    99.5th percentile magnitude), applied to the measured input. Open-loop records only: in a loop it would
+    sit between the controller and the actuator chain, where the engine has no such element."""
+
+    name = "input_map"
+    label = "level-dependent input gain c (Hammerstein map u + c u^2 / u_scale)"
+    description = "a static input nonlinearity: the process' gain changes with the input level (Hammerstein)"
+
+
+def _column(effect_sets: Sequence[dict[str, float]], name: str, default: float) -> np.ndarray:
+    return np.array([float(e.get(name, default)) for e in effect_sets])[:, None]
+
+
+def apply_output_effects(effect_sets: Sequence[dict[str, float]], y: np.ndarray, ctx: Context) -> np.ndarray:
+    """The output-side static effects on simulated outputs ``y`` (P, N), one effect set per row, in the order
+    the signal meets them: the process' own output map (Wiener), then the sensor's bias (offset), its range
+    (clip) and its resolution (quantization, on the absolute scale)."""
+    c = _column(effect_sets, "output_map", 0.0)
+    if np.any(c != 0.0):
+        y = y + c * y * y / ctx.y_peak
+    y = np.minimum(y + _column(effect_sets, "offset", 0.0), _column(effect_sets, "sensor_clip", math.inf))
+    q = _column(effect_sets, "sensor_quant", 0.0)
+    if np.any(q > 0.0):
+        qs = np.where(q > 0.0, q, 1.0)
+        y = np.where(q > 0.0, qs * np.round((y + ctx.y_origin) / qs) - ctx.y_origin, y)
+    return y
+
+
+def apply_input_effects(effects: dict[str, float], u: np.ndarray, ctx: Context) -> np.ndarray:
+    """The measured input through the input map (Hammerstein), if any. Exact with a held input (zero-order
+    hold: a static map of a held sample is held); with ``hold: foh`` the mapped samples are interpolated."""
+    c = float(effects.get("input_map", 0.0))
+    return u + c * u * u / ctx.u_scale if c else u
 
 
 EXTENSIONS: dict[str, Extension] = {
@@ -232,11 +340,15 @@ EXTENSIONS: dict[str, Extension] = {
         SaturationExt(),
         QuantizationExt(),
         SensorClipExt(),
+        SensorLagExt(),
+        SensorQuantExt(),
+        OutputMapExt(),
+        InputMapExt(),
     )
 }
 
-#: extensions acting on the measured output, outside the loop (not part of the extended loop's sections)
-OUTPUT_EFFECTS = ("offset", "sensor_clip")
+#: extensions acting on the measured signals, outside the loop (not part of the extended loop's sections)
+OUTPUT_EFFECTS = ("offset", "sensor_clip", "sensor_quant", "output_map", "input_map")
 
 
 def _plant_with_gain(plant: Plant, g: float) -> Plant:
@@ -297,7 +409,9 @@ def extended_loop(
     backlash (in the drive train, next to the plant). An extension of a kind the nominal chain already has
     re-estimates that element's parameter instead of adding a second one. The gain error multiplies the
     plant (``gain_in_plant``; batched, it is a dead zone of width 0 and slope g at the
-    end of the chain, which is the same operator for a linear plant).
+    end of the chain, which is the same operator for a linear plant). The output and input maps, the
+    sensor's range and resolution act outside the loop (:func:`apply_output_effects`,
+    :func:`apply_input_effects`); only the offset is returned.
     """
     plant = nominal.plant
     if "dead_time" in effects:
@@ -306,6 +420,8 @@ def extended_loop(
         plant = _plant_with_gain(plant, float(effects["gain"]))
     if "lag" in effects:
         plant = _plant_with_lag(plant, float(effects["lag"]))
+    if "sensor_lag" in effects:  # the same operator on the measured output (module docstring)
+        plant = _plant_with_lag(plant, float(effects["sensor_lag"]))
     nls: list[Nonlinearity] = list(nominal.nonlinearities)
     kinds = {type(nl): i for i, nl in enumerate(nls)}
 

@@ -34,6 +34,7 @@ import scipy.stats
 from fopidlab.diagnosis.data import Data, validate_record
 from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import EXTENSIONS, extended_loop, resolvable
+from fopidlab.diagnosis.identifiability import identifiability, tried_extensions
 from fopidlab.diagnosis.refit import Refit, refit_arx
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.diagnosis.simulate import ModelSimulator
@@ -192,7 +193,7 @@ class Fitter:
             g = np.sort(np.unique(EXTENSIONS[k].grid(self.sim.ctx, self.s.grid)))
             first = float(g[g > 0][0]) if np.any(g > 0) else 1.0
             scale[k] = abs(effects[k]) if effects[k] != 0 else first
-        floor = {k: {"gain": 1e-9, "saturation": 1e-9, "sensor_clip": -math.inf}.get(k, 0.0) for k in names}
+        floor = {k: _FLOORS.get(k, 0.0) for k in names}
 
         def make(x: np.ndarray) -> dict[str, float]:
             c = dict(effects)
@@ -289,6 +290,10 @@ class Fitter:
         return c
 
 
+#: lowest value the joint refinement may give a parameter (default 0: sizes)
+_FLOORS = {"gain": 1e-9, "saturation": 1e-9, "sensor_clip": -math.inf, "output_map": -0.5, "input_map": -0.5}
+
+
 def remaining_structure(
     fitter: Fitter, yhat: np.ndarray, u: np.ndarray, settings: DiagnosisSettings
 ) -> dict[str, Any]:
@@ -370,6 +375,8 @@ class Diagnosis:
     intervals: dict[str, dict[str, Any]] = field(default_factory=dict)
     pointers: list[str] = field(default_factory=list)  # what the final residual points at, in words
     remaining: dict[str, Any] = field(default_factory=dict)  # :func:`remaining_structure` of the final model
+    #: what the record cannot pin down (:func:`fopidlab.diagnosis.identifiability.identifiability`)
+    identifiability: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def gain(self) -> float:
@@ -389,11 +396,8 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     fitter = Fitter(sim, s)
     names = list(s.extensions or EXTENSIONS)
     steps: list[str] = []
-    if data.kind == "closed" and "sensor_clip" in names:
-        names.remove("sensor_clip")
-        steps.append(
-            "not tried: sensor_clip -- on a closed loop the controller would act on the clipped value"
-        )
+    names, skipped_notes = tried_extensions(names, data.kind)
+    steps.extend(skipped_notes)
     skipped = _unidentifiable(data, names)
     if skipped:
         names = [n for n in names if n not in skipped]
@@ -518,6 +522,8 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         for k, v in effects.items()
         if refit is None and k != "offset" and math.isfinite(v)
     }
+    chosen_effects = effects if refit is None else {}
+    notes = identifiability(fitter, chosen_effects, intervals, candidates, s.alpha, s.max_lag)
     ext_loop, offset = extended_loop(nominal, effects, gain_in_plant=True)
     if refit is not None:  # the re-fitted plant, its delay included
         ext_loop = Loop(refit.plant, nominal.controller, list(nominal.nonlinearities))
@@ -546,6 +552,7 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         remaining=remaining,
         refit=None if refit is None else refit.to_dict(),
         intervals=intervals,
+        identifiability=notes,
     )
 
 
@@ -702,6 +709,10 @@ PARSIMONY = (
     "backlash",
     "quantization",
     "sensor_clip",
+    "sensor_lag",
+    "output_map",
+    "input_map",
+    "sensor_quant",
 )
 
 TIE_TOLERANCE = 0.02

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from fopidlab.diagnosis.data import Data, reference_step
-from fopidlab.diagnosis.extensions import Context, apply_output_effects, extended_loop
+from fopidlab.diagnosis.extensions import Context, apply_input_effects, apply_output_effects, extended_loop
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.errors import ConfigError
 from fopidlab.models.nonlinearities import N_PARAMS
@@ -119,6 +119,8 @@ class ModelSimulator:
             y_scale=float(np.std(data.y)) or 1.0,
             u_typical=u_typ if u_typ > 0 else u_scale or 1.0,
             y_max=float(np.max(data.y)),
+            y_peak=float(np.max(np.abs(data.y))) or 1.0,
+            y_origin=float(data.y_offset),
         )
 
     def _u_nominal(self) -> np.ndarray:
@@ -141,8 +143,15 @@ class ModelSimulator:
         d = self.data
         if not self.closed:
             assert d.u is not None
-            y_open = simulate_open_loop(loops, d.u, d.dt, self.settings.hold).y
-            return apply_output_effects(list(effect_sets), y_open), None
+            # one engine call per input map (the measured input through it; most sets share the unmapped one)
+            by_map: dict[float, list[int]] = {}
+            for i, eff in enumerate(effect_sets):
+                by_map.setdefault(float(eff.get("input_map", 0.0)), []).append(i)
+            y_open = np.zeros((len(loops), d.n))
+            for idx in by_map.values():
+                u = apply_input_effects(effect_sets[idx[0]], d.u, self.ctx)
+                y_open[idx] = simulate_open_loop([loops[i] for i in idx], u, d.dt, self.settings.hold).y
+            return apply_output_effects(effect_sets, y_open, self.ctx), None
         assert d.r is not None
         i0 = self.step.index
         y = np.zeros((len(loops), d.n))
