@@ -47,6 +47,7 @@ from typer.testing import CliRunner
 from fopidlab.cli import app
 from fopidlab.config import load_config
 from fopidlab.diagnosis import (
+    EXTENSIONS,
     Data,
     DiagnosisSettings,
     RetuneSettings,
@@ -587,7 +588,8 @@ def test_cli_open_loop_outputs(tmp_path):
     assert d["cause"] == "backlash"
     assert d["parameters"]["backlash"] == pytest.approx(truth["backlash"], rel=0.2)
     assert d["gain"] == pytest.approx(d["fit_after"] - d["fit_before"])
-    assert len([c for c in d["candidates"] if not c["on_top_of"]]) == 9  # the whole catalogue was tried
+    # the whole catalogue was tried (sensor_lag is the same record as lag: not simulated separately)
+    assert len([c for c in d["candidates"] if not c["on_top_of"]]) == len(EXTENSIONS) - 1
     for name in ("report.md", "compare.png", "residuals.png", "candidates.png", "extended_model.yaml"):
         assert (out / name).stat().st_size > 0
     assert "backlash" in (out / "report.md").read_text()
@@ -661,7 +663,9 @@ def test_single_level_input_leaves_nonlinearities_out():
         "lag",
         "gain",
         "offset",
-        "sensor_clip",  # an output-side effect: a clipped step is not a scaled step
+        "sensor_clip",  # output-side effects: a clipped, quantized or curved step is not a scaled step
+        "sensor_quant",
+        "output_map",
     }
 
 
@@ -732,6 +736,8 @@ def first_order_case(kind: str, seed: int, noise: float) -> tuple[Loop, Data, fl
         y = y + 0.3 * np.std(y) * np.sin(2 * np.pi * np.arange(N) * dt / 150.0)
     elif kind == "wiener":
         y = y + 0.3 * y**2
+    elif kind == "resonance":  # an unmodelled lightly damped mode (0.5 rad/s, damping 0.1) in series
+        y = true_open_loop(Loop(TransferFunctionPlant(num=[2.0], den=[20.0, 6.0, 5.4, 1.0])), u, dt)
     y = y + rng.normal(0.0, noise * float(np.std(y)), N)
     data = Data(t=np.arange(N) * dt, y=y, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
                 source=f"first_order/{kind}/{seed}")  # fmt: skip

@@ -268,7 +268,7 @@ class SensorQuantExt(Extension):
     description = "a coarse sensor resolution (the measured output moves in steps)"
 
     def bounds(self, ctx: Context) -> tuple[float, float]:
-        return 0.0, 0.5 * ctx.y_scale
+        return 0.0, 1.0 * ctx.y_scale
 
     def grid(self, ctx: Context, n: int) -> np.ndarray:
         lo, hi = self.bounds(ctx)

@@ -739,7 +739,7 @@ def _unidentifiable(data: Data, names: list[str]) -> list[str]:
     levels = np.unique(np.round(data.u, 12))
     if levels.size > 2:
         return []
-    return [n for n in ("backlash", "dead_zone", "saturation", "quantization") if n in names]
+    return [n for n in ("backlash", "dead_zone", "saturation", "quantization", "input_map") if n in names]
 
 
 def _is_step_like(data: Data) -> bool:

@@ -14,11 +14,14 @@ than its numbers look, so that the report names the alternatives instead of gues
 * **same record** -- two extensions that are one operator on the record (a sensor lag and a plant lag,
   :mod:`fopidlab.diagnosis.extensions`): only one is simulated, both are named;
 * **confounded** -- two effects whose estimates would correlate at ``|rho| >= 0.95`` (variance inflation
-  ``1 / (1 - rho^2) >= 10``, the usual collinearity threshold): ``rho`` from the linearised simulation
-  (finite-difference sensitivities of the simulated output on the fit blocks, ``rho = -cos(s_a, s_b)``),
+  ``1 / (1 - rho^2) >= 10``, the usual collinearity threshold) *and* one of which, with the other free, is
+  not resolved from its neutral value (95 % marginal interval): ``rho`` and the standard errors from the
+  linearised simulation (finite-difference sensitivities of the simulated output on the fit blocks),
   evaluated where both effects are active (both in the chosen cause, or the chosen effect and a second one
   whose fitted size in the pair stage the record resolves). Offset and gain on a single input level are the
-  textbook case: the record determines ``offset + gain x level``, not each;
+  textbook case: once the response has settled the record determines ``offset + gain x level``, not each,
+  and only the transient (from rest, the output before the response is the offset) separates them -- how
+  well depends on the noise, which is why the test is on the standard errors and not on ``rho`` alone;
 * **indistinguishable** -- another single extension explains the held-out blocks as well (its held-out SSE
   not significantly above the chosen one's: the diagnosis' F test at ``alpha`` on the difference).
 """
@@ -106,11 +109,14 @@ def _step(name: str, value: float, ctx: Context) -> float:
     return 1e-3 * (hi - lo)
 
 
-def _correlations(
-    fitter: _Fitter, points: list[tuple[dict[str, float], str, str]]
-) -> list[tuple[float, float, float]]:
-    """For each (effects, a, b): the estimate correlation of a and b at ``effects`` from forward-difference
-    sensitivities on the fit blocks (one batched simulation for all), and the two sensitivities' norms."""
+def _pair_statistics(
+    fitter: _Fitter, points: list[tuple[dict[str, float], str, str]], max_lag: int
+) -> list[dict[str, float]]:
+    """For each (effects, a, b): the linearised least-squares statistics of a and b at ``effects`` (one
+    batched simulation for all): forward-difference sensitivities ``s_a, s_b`` of the simulated output on the
+    fit blocks, the estimate correlation ``rho = -cos(s_a, s_b)`` and each parameter's marginal standard error
+    with the other free, ``sigma / (|s| sqrt(1 - rho^2))``, sigma from the residual at ``effects`` inflated
+    by its integrated autocorrelation time (coloured residuals carry fewer independent samples)."""
     ctx = fitter.sim.ctx
     sets: list[dict[str, float]] = []
     for eff, a, b in points:
@@ -125,10 +131,14 @@ def _correlations(
         sa = ((ya - y0) / _step(a, eff[a], ctx))[m]
         sb = ((yb - y0) / _step(b, eff[b], ctx))[m]
         na, nb = float(np.linalg.norm(sa)), float(np.linalg.norm(sb))
-        if not (math.isfinite(na) and math.isfinite(nb)) or na == 0.0 or nb == 0.0:
-            out.append((math.nan, na, nb))
+        e = (fitter.y - y0)[m]
+        if not (math.isfinite(na) and math.isfinite(nb) and np.all(np.isfinite(e))) or na == 0.0 or nb == 0.0:
+            out.append({"rho": math.nan, "se_a": math.nan, "se_b": math.nan})
             continue
-        out.append((-float(sa @ sb) / (na * nb), na, nb))
+        rho = -float(sa @ sb) / (na * nb)
+        sigma = float(np.sqrt(np.mean(e * e) * tau_int(e, max_lag)))
+        shrink = math.sqrt(max(1.0 - rho * rho, 1e-300))
+        out.append({"rho": rho, "se_a": sigma / (na * shrink), "se_b": sigma / (nb * shrink)})
     return out
 
 
@@ -192,7 +202,7 @@ def identifiability(
                     f"{k} = {_fmt(v)} is also {partner} = {_fmt(v)})"
                 )
                 notes.append(_note("same_record", [k, partner], text))
-    notes += _confounded(fitter, effects, candidates)
+    notes += _confounded(fitter, effects, candidates, max_lag)
     notes += _indistinguishable(fitter, effects, candidates, alpha, max_lag)
     return notes
 
@@ -205,7 +215,12 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}"
 
 
-def _confounded(fitter: _Fitter, effects: dict[str, float], candidates: list[Any]) -> list[dict[str, Any]]:
+def _confounded(
+    fitter: _Fitter, effects: dict[str, float], candidates: list[Any], max_lag: int
+) -> list[dict[str, Any]]:
+    """Pairs of active effects whose estimates correlate at ``|rho| >= CONFOUNDED`` and of which at least one
+    is not resolved with the other free (its 95 % marginal interval contains its neutral value): the record
+    cannot say how much of the misfit is which."""
     ctx = fitter.sim.ctx
     points: list[tuple[dict[str, float], str, str]] = []
     names = [k for k, v in effects.items() if _active(k, v, ctx)]
@@ -215,26 +230,37 @@ def _confounded(fitter: _Fitter, effects: dict[str, float], candidates: list[Any
     if len(effects) == 1 and names:
         a = names[0]
         for c in candidates:
-            if set(c.effects) - {a} and a in c.effects and len(c.effects) == 2:
+            if a in c.effects and len(c.effects) == 2:
                 b = next(k for k in c.effects if k != a)
                 if _active(b, c.effects[b], ctx):
                     points.append((dict(c.effects), a, b))
     if not points:
         return []
     out = []
-    for (eff, a, b), (rho, _, _) in zip(points, _correlations(fitter, points), strict=True):
-        if math.isfinite(rho) and abs(rho) >= CONFOUNDED:
-            where = (
-                "in the chosen model"
-                if set(eff) == set(effects)
-                else f"where both are fitted ({a} = {_fmt(eff[a])}, {b} = {_fmt(eff[b])})"
-            )
-            text = (
-                f"{a} and {b} cannot be separated on this record: their estimates correlate at {rho:+.3f} "
-                f"{where} (variance inflation {1.0 / max(1.0 - rho * rho, 1e-12):.0f}); the value of {a} "
-                f"absorbs any {b}; a record with more input levels or a known operating point separates them"
-            )
-            out.append(_note("confounded", [a, b], text, correlation=rho))
+    for (eff, a, b), st in zip(points, _pair_statistics(fitter, points, max_lag), strict=True):
+        rho = st["rho"]
+        if not (math.isfinite(rho) and abs(rho) >= CONFOUNDED):
+            continue
+        unresolved = [
+            k
+            for k, se in ((a, st["se_a"]), (b, st["se_b"]))
+            if abs(eff[k] - EXTENSIONS[k].neutral) < 1.96 * se
+        ]
+        if not unresolved:
+            continue
+        where = (
+            "in the chosen model"
+            if set(eff) == set(effects)
+            else f"where both are fitted ({a} = {_fmt(eff[a])}, {b} = {_fmt(eff[b])})"
+        )
+        text = (
+            f"{a} and {b} cannot be separated on this record: their estimates correlate at {rho:+.3f} "
+            f"{where} (variance inflation {1.0 / max(1.0 - rho * rho, 1e-12):.0f}), and with the other free "
+            f"{' and '.join(unresolved)} is not resolved from no effect (standard errors {a} "
+            f"{_fmt(st['se_a'])}, {b} {_fmt(st['se_b'])}): the value of {a} absorbs any {b}; a record with "
+            "more input levels or a known operating point separates them"
+        )
+        out.append(_note("confounded", [a, b], text, correlation=rho, se_a=st["se_a"], se_b=st["se_b"]))
     return out
 
 

@@ -34,6 +34,11 @@ def extended_model_document(diag: Diagnosis, name: str) -> dict[str, Any]:
             f"; the sensor clips the measured output at {diag.parameters['sensor_clip'] + d.y_offset:.6g} "
             "(not part of the loop)"
         )
+    for key in ("sensor_quant", "output_map", "input_map"):
+        if diag.parameters.get(key):
+            desc += f"; {EXTENSIONS[key].label} = {diag.parameters[key]:.6g} (not part of the loop)"
+    if diag.parameters.get("sensor_lag"):
+        desc += f"; the sensor lag {diag.parameters['sensor_lag']:.6g} s is in the plant (the same record)"
     doc["description"] = desc
     doc["study"] = "simulate"
     doc.update(loop_to_dict(diag.extended))
@@ -61,6 +66,7 @@ def diagnosis_summary(diag: Diagnosis, name: str) -> dict[str, Any]:
         "pointers": diag.pointers,
         "refit": diag.refit,
         "intervals": diag.intervals,
+        "identifiability": diag.identifiability,
         "parameters": diag.parameters,
         "fit_before": diag.fit_before,
         "fit_after": diag.fit_after,
@@ -201,7 +207,7 @@ def _cause_text(diag: Diagnosis) -> str:
 
 
 def _fmt_param(name: str, v: float) -> str:
-    if name in ("dead_time", "lag"):
+    if name in ("dead_time", "lag", "sensor_lag"):
         return f"{v:.4g} s"
     if name == "gain":
         return f"x{v:.4g}"
@@ -295,6 +301,11 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
             L.append("What the extended model's residual still points at (not explained by the catalogue):")
             L.append("")
             L.extend(f"- {p}" for p in diag.pointers)
+    if diag.identifiability:
+        L.append("")
+        L.append("What this record cannot pin down:")
+        L.append("")
+        L.extend(f"- {n['text']}" for n in diag.identifiability)
     L.append("")
     for line in diag.steps:
         L.append(f"- {line}")
@@ -472,6 +483,7 @@ def format_summary(summary: dict[str, Any]) -> list[str]:
         lines.append("  overshoot / settling: " + "; ".join(parts))
     for s in summary["selection"]:
         lines.append(f"  {s}")
+    lines.extend(f"  cannot pin down: {n['text']}" for n in summary.get("identifiability", []))
     if summary.get("verdict") == "unexplained":
         lines.extend(f"  the residual points at: {p}" for p in summary.get("pointers", []))
     rt = summary.get("retune")

@@ -1276,6 +1276,7 @@ def simulate_open_loop(
             prm[:, :, :Pg] = (
                 np.asarray(nl_params, dtype=float)[:, rows].reshape(S, Pg, N_PARAMS).transpose(0, 2, 1)
             )
+        prm[:, :, Pg:] = prm[:, :, :1]  # padded lanes run the first set: a zero quantizer step would divide
         yo = np.zeros((N, P_pad))
         vo = np.zeros((N, P_pad))
         codes = np.array([nl.code for nl in chain], dtype=np.int64)

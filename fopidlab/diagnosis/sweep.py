@@ -1,0 +1,301 @@
+"""The seeded sweep of docs/case-studies.md: hidden effects, sizes, noise levels and record lengths drawn from
+seeds, each record diagnosed with only the nominal model, and the confusion table and parameter errors.
+
+The records are simulated independently of the diagnosis' own simulators where a linear method exists:
+open loop by scipy's ``lsim`` on a 20 x finer zero-order-hold grid, the closed PI loop with a sensor lag in
+its feedback path by scipy's ``lsim`` of the closed-loop transfer function ``C P H / (1 + C P H)``; the
+nonlinear closed loops (backlash, dead zone, saturation) by the engine at a 40 x finer step than the
+diagnosis' 10 x. Measured output: the true one plus Gaussian noise of ``noise`` x its standard deviation.
+
+Scenarios (each a null case and every effect listed):
+
+* ``first_order_open`` -- 2 / (5 s + 1), dt 0.5 s, a multilevel input (levels uniform in [-1, 1], held 20-60
+  samples), 300 (short) or 1200 (long) samples: sensor range, sensor lag, sensor resolution, Wiener and
+  Hammerstein level-dependent gains, dead time; out of the catalogue a slow load disturbance and an
+  unmodelled resonance (must be ``unexplained``, never ``none``);
+* ``staircase_closed`` -- an integrating servo 1 / (s (0.5 s + 1)) under a PID with the derivative on the
+  error (k_p 2, k_i 0.2, k_d 0.5, N_F 100), a reference staircase of 6 levels, dt 0.05 s, 600 or 1200
+  samples: backlash, dead zone, actuator saturation, dead time;
+* ``pi_sensor_lag`` -- 2 / (5 s + 1) under a PI (k_p 2, k_i 0.5) whose controller sees the measured output
+  through a sensor lag, staircase reference, dt 0.1 s: the sensor lag (or the plant lag it equals).
+
+A case counts as right when the effects named are the hidden ones, or when the hidden one is named in an
+identifiability note of the same record together with the one found (a sensor lag found as the plant lag
+with the note that the record cannot separate them). The out-of-catalogue cases are right when the verdict
+is ``unexplained``.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.signal
+
+from fopidlab.diagnosis.data import Data
+from fopidlab.diagnosis.extensions import extended_loop
+from fopidlab.diagnosis.fit import diagnose
+from fopidlab.models.controllers import PID
+from fopidlab.models.plants import TransferFunctionPlant
+from fopidlab.sim.engine import Loop, SimulationSettings, simulate_loops
+from fopidlab.sim.excitation import Excitation, Signal
+
+OUT_OF_CATALOGUE = ("disturbance", "resonance")
+
+#: effect -> (low, high) of the size drawn (a map coefficient's sign is drawn too)
+OPEN_RANGES: dict[str, tuple[float, float]] = {
+    "sensor_clip": (0.5, 0.8),  # x the true peak
+    "sensor_lag": (1.0, 4.0),
+    "sensor_quant": (0.3, 0.6),  # x std(y): >= 10 noise sigmas (finer, it acts as white measurement noise)
+    "output_map": (0.15, 0.4),
+    "input_map": (0.15, 0.4),
+    "dead_time": (1.0, 4.0),
+}
+CLOSED_RANGES: dict[str, tuple[float, float]] = {
+    "backlash": (0.05, 0.2),
+    "dead_zone": (0.05, 0.2),
+    "saturation": (0.5, 2.0),
+    "dead_time": (0.05, 0.2),
+}
+
+
+@dataclass
+class SweepCase:
+    scenario: str
+    hidden: str  # an extension, "none", or an out-of-catalogue effect
+    truth: dict[str, float]
+    seed: int
+    noise: float
+    n: int
+    nominal: Loop
+    data: Data
+
+
+@dataclass
+class SweepRow:
+    case: SweepCase
+    found: str
+    verdict: str
+    parameters: dict[str, float]
+    right: bool
+    errors: dict[str, float] = field(default_factory=dict)  # relative (dead time: in samples)
+    notes: list[str] = field(default_factory=list)
+
+
+def _rng(*key: Any) -> np.random.Generator:
+    return np.random.default_rng(zlib.crc32("|".join(map(str, key)).encode()))
+
+
+def multilevel(rng: np.random.Generator, n: int, hold: tuple[int, int], amp: float) -> np.ndarray:
+    """Levels uniform in [-amp, amp], each held for a random number of samples in ``hold``."""
+    u = np.zeros(n)
+    k = 0
+    while k < n:
+        m = int(rng.integers(*hold))
+        u[k : k + m] = rng.uniform(-amp, amp)
+        k += m
+    return u
+
+
+def lsim_zoh(num: list[float], den: list[float], u: np.ndarray, dt: float, delay: float = 0.0) -> np.ndarray:
+    """Scipy's ``lsim`` of num/den on a 20 x finer grid, the input held, the delay a shift on that grid."""
+    fine = 20
+    h = dt / fine
+    uf = np.repeat(np.asarray(u, float), fine)
+    shift = int(round(delay / h))
+    uf = np.concatenate([np.zeros(shift), uf])[: uf.size]
+    _, yf, _ = scipy.signal.lsim((num, den), uf, np.arange(uf.size) * h, interp=False)
+    return yf[::fine][: u.size]
+
+
+def _record(y: np.ndarray, rng: np.random.Generator, noise: float) -> np.ndarray:
+    return y + rng.normal(0.0, noise * float(np.std(y)), y.size)
+
+
+def first_order_open(hidden: str, seed: int, noise: float, n: int) -> SweepCase:
+    rng = _rng("first_order_open", hidden, seed, noise, n)
+    dt = 0.5
+    nominal = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]))
+    u = multilevel(rng, n, (20, 60), 1.0)
+    truth: dict[str, float] = {}
+    lo, hi = OPEN_RANGES.get(hidden, (0.0, 0.0))
+    size = float(rng.uniform(lo, hi))
+    sign = 1.0 if rng.random() < 0.5 else -1.0
+    num, den, delay, u_in = [2.0], [5.0, 1.0], 0.0, u
+    if hidden == "sensor_lag":
+        den = list(np.polymul(den, [size, 1.0]))
+        truth["sensor_lag"] = size
+    elif hidden == "dead_time":
+        delay = size
+        truth["dead_time"] = size
+    elif hidden == "input_map":
+        u_scale = float(np.percentile(np.abs(u), 99.5))
+        u_in = u + sign * size * u * u / u_scale
+        truth["input_map"] = sign * size
+    elif hidden == "resonance":  # an unmodelled mode at 0.5 rad/s, damping 0.1, in series
+        den = list(np.polymul(den, [4.0, 0.4, 1.0]))
+    y = lsim_zoh(num, den, u_in, dt, delay)
+    if hidden == "disturbance":  # a slow load the model does not know: 30 % of the output's spread
+        y = y + 0.3 * float(np.std(y)) * np.sin(2 * np.pi * np.arange(n) * dt / 150.0)
+    if hidden == "sensor_clip":
+        truth["sensor_clip"] = size * float(y.max())
+        y = np.minimum(y, truth["sensor_clip"])
+    meas = _record(y, rng, noise)
+    if hidden == "output_map":
+        peak = float(np.max(np.abs(y)))
+        meas = _record(y + sign * size * y * y / peak, rng, noise)
+        truth["output_map"] = sign * size * float(np.max(np.abs(meas))) / peak  # on the measured peak
+    if hidden == "sensor_quant":
+        q = size * float(np.std(y))
+        meas = q * np.round(meas / q)
+        truth["sensor_quant"] = q
+    data = Data(t=np.arange(n) * dt, y=meas, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
+                source=f"first_order_open/{hidden}/{seed}")  # fmt: skip
+    return SweepCase("first_order_open", hidden, truth, seed, noise, n, nominal, data)
+
+
+def staircase(rng: np.random.Generator, n: int, steps: int) -> np.ndarray:
+    levels = rng.uniform(-1.0, 1.0, steps)
+    levels[0] = 1.0
+    return levels[np.minimum(np.arange(n) * steps // n, steps - 1)]
+
+
+def staircase_closed(hidden: str, seed: int, noise: float, n: int) -> SweepCase:
+    rng = _rng("staircase_closed", hidden, seed, noise, n)
+    dt = 0.05
+    nominal = Loop(
+        TransferFunctionPlant(num=[1.0], den=[0.5, 1.0, 0.0]),
+        PID(kp=2.0, ki=0.2, kd=0.5, N_F=100.0, derivative_on="error"),
+    )
+    truth: dict[str, float] = {}
+    if hidden in CLOSED_RANGES:
+        truth[hidden] = float(rng.uniform(*CLOSED_RANGES[hidden]))
+    r = staircase(rng, n, 6 if n >= 1000 else 4)
+    true_loop, _ = extended_loop(nominal, truth)
+    st = SimulationSettings(t_final=(n - 1) * dt, dt=dt / 40, record_dt=dt)
+    out = simulate_loops([true_loop], st, excitation=Excitation(r=Signal.from_samples(r, dt)))
+    y = _record(out.y_rec[0][:n], rng, noise)
+    data = Data(t=np.arange(n) * dt, y=y, u=None, r=r, dt=dt, kind="closed", y_offset=0.0, u_offset=0.0,
+                source=f"staircase_closed/{hidden}/{seed}")  # fmt: skip
+    return SweepCase("staircase_closed", hidden, truth, seed, noise, n, nominal, data)
+
+
+def pi_sensor_lag(hidden: str, seed: int, noise: float, n: int) -> SweepCase:
+    """The controller sees the output through the sensor lag H: y_meas / r = C P H / (1 + C P H) (scipy)."""
+    rng = _rng("pi_sensor_lag", hidden, seed, noise, n)
+    dt, kp, ki = 0.1, 2.0, 0.5
+    nominal = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]), PID(kp=kp, ki=ki, kd=0.0))
+    tau = float(rng.uniform(0.5, 2.0)) if hidden == "sensor_lag" else 0.0
+    truth = {"sensor_lag": tau} if tau else {}
+    r = staircase(rng, n, 6 if n >= 1000 else 4)
+    cp_num = np.polymul([kp, ki], [2.0])  # C P = (kp s + ki) 2 / (s (5 s + 1))
+    cp_den = np.polymul([1.0, 0.0], [5.0, 1.0])
+    h_den = [tau, 1.0] if tau else [1.0]
+    den = np.polyadd(np.polymul(cp_den, h_den), cp_num)
+    y = _record(lsim_zoh(list(cp_num), list(den), r, dt), rng, noise)
+    data = Data(t=np.arange(n) * dt, y=y, u=None, r=r, dt=dt, kind="closed", y_offset=0.0, u_offset=0.0,
+                source=f"pi_sensor_lag/{hidden}/{seed}")  # fmt: skip
+    return SweepCase("pi_sensor_lag", hidden, truth, seed, noise, n, nominal, data)
+
+
+SCENARIOS: dict[str, tuple[Callable[[str, int, float, int], SweepCase], tuple[str, ...], tuple[int, int]]] = {
+    "first_order_open": (first_order_open, ("none", *OPEN_RANGES, *OUT_OF_CATALOGUE), (300, 1200)),
+    "staircase_closed": (staircase_closed, ("none", *CLOSED_RANGES), (600, 1200)),
+    "pi_sensor_lag": (pi_sensor_lag, ("none", "sensor_lag"), (300, 1200)),
+}
+
+
+def cases(seeds: tuple[int, ...], noises: tuple[float, ...]) -> Iterator[SweepCase]:
+    """Every scenario x hidden effect x seed x noise level; the record is short or long by turns."""
+    for make, hidden, lengths in SCENARIOS.values():
+        for h in hidden:
+            for i, (seed, noise) in enumerate((s, z) for s in seeds for z in noises):
+                yield make(h, seed, noise, lengths[i % 2])
+
+
+def judge(case: SweepCase, d: Any) -> SweepRow:
+    """Right or wrong (module docstring), and the relative errors of the hidden parameters found."""
+    named = set(d.parameters)
+    paired = {p for n in d.identifiability if n["kind"] in ("same_record",) for p in n["parameters"]}
+    found = "+".join(sorted(named)) if named else d.verdict if d.verdict == "unexplained" else "none"
+    if case.hidden in OUT_OF_CATALOGUE:
+        right = d.verdict == "unexplained"
+    elif case.hidden == "none":
+        right = not named and d.verdict != "cause"
+    else:
+        right = named == set(case.truth) or (
+            len(named) == 1 and set(case.truth) <= paired and named <= paired
+        )
+    errors = {}
+    for k, v in case.truth.items():
+        est = d.parameters.get(k)
+        if est is None and k == "sensor_lag":
+            est = d.parameters.get("lag")
+        if est is None:
+            continue
+        errors[k] = abs(est - v) / case.data.dt if k == "dead_time" else abs(est - v) / abs(v)
+    return SweepRow(
+        case, found, d.verdict, dict(d.parameters), right, errors, [n["text"] for n in d.identifiability]
+    )
+
+
+def run_sweep(seeds: tuple[int, ...] = (10, 11), noises: tuple[float, ...] = (0.01, 0.03)) -> list[SweepRow]:
+    return [judge(c, diagnose(c.nominal, c.data)) for c in cases(seeds, noises)]
+
+
+def confusion(rows: list[SweepRow]) -> dict[tuple[str, str, str], int]:
+    """(scenario, hidden, found) -> count."""
+    table: dict[tuple[str, str, str], int] = {}
+    for r in rows:
+        key = (r.case.scenario, r.case.hidden, r.found)
+        table[key] = table.get(key, 0) + 1
+    return table
+
+
+def summary_markdown(rows: list[SweepRow]) -> str:
+    """The confusion table and the parameter errors as docs/case-studies.md shows them."""
+    lines = ["| scenario | hidden | cases | found (count) | right |", "|---|---|---|---|---|"]
+    by: dict[tuple[str, str], list[SweepRow]] = {}
+    for r in rows:
+        by.setdefault((r.case.scenario, r.case.hidden), []).append(r)
+    for (sc, h), rs in by.items():
+        found: dict[str, int] = {}
+        for r in rs:
+            found[r.found] = found.get(r.found, 0) + 1
+        txt = ", ".join(f"{k} {v}" for k, v in sorted(found.items()))
+        lines.append(f"| {sc} | {h} | {len(rs)} | {txt} | {sum(r.right for r in rs)} |")
+    right = sum(r.right for r in rows)
+    lines += ["", f"{right} of {len(rows)} right ({100 * right / len(rows):.1f} %).", ""]
+    lines += ["| parameter | cases | median error | max error |", "|---|---|---|---|"]
+    errs: dict[str, list[float]] = {}
+    for r in rows:
+        for k, e in r.errors.items():
+            errs.setdefault(k, []).append(e)
+    for k, es in sorted(errs.items()):
+        unit = " samples" if k == "dead_time" else " %"
+        scale = 1.0 if k == "dead_time" else 100.0
+        lines.append(
+            f"| {k} | {len(es)} | {scale * float(np.median(es)):.3g}{unit} | {scale * max(es):.3g}{unit} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def acceptance(rows: list[SweepRow]) -> dict[str, Any]:
+    """The issue's acceptance numbers on a sweep."""
+    effect = [r for r in rows if r.case.hidden != "none"]
+    null = [r for r in rows if r.case.hidden == "none"]
+    sized = [(k, e) for r in rows for k, e in r.errors.items()]
+    tol = {"dead_time": 1.0, "backlash": 0.1, "dead_zone": 0.1, "saturation": 0.1}
+    return {
+        "cases": len(rows),
+        "right_fraction": sum(r.right for r in rows) / max(1, len(rows)),
+        "none_on_effect": sum(r.found == "none" for r in effect),
+        "effect_on_null": sum(bool(r.parameters) for r in null),
+        "size_misses": [(k, e) for k, e in sized if k in tol and not e <= tol[k]],
+        "worst_error": {k: max(e for kk, e in sized if kk == k) for k in {k for k, _ in sized}},
+        "finite": all(math.isfinite(e) for _, e in sized),
+    }
