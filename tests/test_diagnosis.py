@@ -722,7 +722,9 @@ def first_order_case(kind: str, seed: int, noise: float) -> tuple[Loop, Data, fl
     """A first-order plant 2 / (5 s + 1) (dt 0.5 s, 800 samples, multilevel input), the record changed by an
     effect on the output side: ``clip`` (the sensor's range ends at 60 % of the true peak), ``disturbance``
     (a slow sinusoid of 30 % of the output's spread: a load the model does not know) or ``wiener`` (a static
-    output nonlinearity y + 0.3 y^2). Returns (nominal loop, record, the clipping limit or nan)."""
+    output nonlinearity y + 0.3 y^2, beyond the catalogue's Wiener map's range) or ``resonance`` (an
+    unmodelled mode at 0.5 rad/s, damping 0.1, in series). Returns (nominal loop, record, the clipping
+    limit or nan)."""
     rng = np.random.default_rng(zlib.crc32(f"first_order|{kind}|{seed}".encode()))
     loop = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]))
     N, dt = 800, 0.5
@@ -746,7 +748,7 @@ def first_order_case(kind: str, seed: int, noise: float) -> tuple[Loop, Data, fl
 
 @pytest.mark.parametrize(
     "kind, seed, noise",
-    [("disturbance", 0, 0.01), ("disturbance", 1, 0.05), ("wiener", 0, 0.01), ("wiener", 1, 0.05)],
+    [("disturbance", 0, 0.01), ("disturbance", 1, 0.05), ("resonance", 0, 0.01), ("resonance", 1, 0.05)],
 )
 def test_out_of_catalogue_effect_is_unexplained(kind, seed, noise):
     """An effect the catalogue does not have is never ``none``: the residual fails resid's tests (or stays
@@ -755,7 +757,7 @@ def test_out_of_catalogue_effect_is_unexplained(kind, seed, noise):
     d = diagnose(loop, data)
     assert d.verdict == "unexplained", (d.cause, d.parameters, d.steps)
     assert d.pointers and any("autocorrelation outside" in p for p in d.pointers)
-    if d.parameters:  # a partial explanation (the Wiener map's mean looks like an offset): flagged as partial
+    if d.parameters:  # a partial explanation: flagged as partial
         assert d.remaining["predictable"]
 
 
@@ -923,7 +925,8 @@ def test_wrong_structure_and_out_of_catalogue_sweep():
     second-order process with 4 samples: within two (the equation-error ARX's first input coefficient is
     small there and the delay search absorbs it: 5 or 6 samples, measured 2026-12-15, 4 of 6 within one);
     (b) a sensor clipped at 60 % of the true peak: named, the limit within 10 %; (c) a load disturbance and a
-    static output nonlinearity (out of the catalogue): ``unexplained``, never ``none``."""
+    unmodelled resonance (out of the catalogue): ``unexplained`` for the disturbance, never ``none`` for
+    either (a Wiener map is in the catalogue now: tests/test_diagnosis_catalogue.py)."""
     for seed in (10, 11, 12):
         for noise in (0.01, 0.03):
             for delay, den, tol in ((3, [10.0, 1.0], 1), (5, [10.0, 1.0], 1), (4, [30.0, 13.0, 1.0], 2)):
@@ -934,6 +937,9 @@ def test_wrong_structure_and_out_of_catalogue_sweep():
             loop, data, limit = first_order_case("clip", seed, noise)
             d = diagnose(loop, data)
             assert d.cause == "sensor_clip" and d.parameters["sensor_clip"] == pytest.approx(limit, rel=0.1)
-            for kind in ("disturbance", "wiener"):
-                loop, data, _ = first_order_case(kind, seed, noise)
-                assert diagnose(loop, data).verdict == "unexplained", (kind, seed, noise)
+            loop, data, _ = first_order_case("disturbance", seed, noise)
+            assert diagnose(loop, data).verdict == "unexplained", (seed, noise)
+            # an unmodelled resonance: never "none" (a dead time can stand in for its phase lag in part,
+            # docs/case-studies.md, "Validation: sensor effects ...")
+            loop, data, _ = first_order_case("resonance", seed, noise)
+            assert diagnose(loop, data).verdict != "none", (seed, noise)

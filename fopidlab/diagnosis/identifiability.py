@@ -14,8 +14,10 @@ than its numbers look, so that the report names the alternatives instead of gues
 * **same record** -- two extensions that are one operator on the record (a sensor lag and a plant lag,
   :mod:`fopidlab.diagnosis.extensions`): only one is simulated, both are named;
 * **confounded** -- two effects whose estimates would correlate at ``|rho| >= 0.95`` (variance inflation
-  ``1 / (1 - rho^2) >= 10``, the usual collinearity threshold) *and* one of which, with the other free, is
-  not resolved from its neutral value (95 % marginal interval): ``rho`` and the standard errors from the
+  ``1 / (1 - rho^2) >= 10``, the usual collinearity threshold) *and* which the record does not separate: one
+  of the two, with the other free, not resolved from its neutral value (95 % marginal interval), or the
+  second one not significant on top of the chosen one (the selection's own test): ``rho`` and the standard
+  errors from the
   linearised simulation (finite-difference sensitivities of the simulated output on the fit blocks),
   evaluated where both effects are active (both in the chosen cause, or the chosen effect and a second one
   whose fitted size in the pair stage the record resolves). Offset and gain on a single input level are the
@@ -218,9 +220,10 @@ def _fmt(v: float) -> str:
 def _confounded(
     fitter: _Fitter, effects: dict[str, float], candidates: list[Any], max_lag: int
 ) -> list[dict[str, Any]]:
-    """Pairs of active effects whose estimates correlate at ``|rho| >= CONFOUNDED`` and of which at least one
-    is not resolved with the other free (its 95 % marginal interval contains its neutral value): the record
-    cannot say how much of the misfit is which."""
+    """Pairs of active effects whose estimates correlate at ``|rho| >= CONFOUNDED`` where the record does not
+    separate them: both in the chosen model, one of them not resolved with the other free (its 95 % marginal
+    interval contains its neutral value); or the chosen effect and a second one that the selection fitted on
+    top of it and found not significant -- then the chosen estimate may carry the other's share."""
     ctx = fitter.sim.ctx
     points: list[tuple[dict[str, float], str, str]] = []
     names = [k for k, v in effects.items() if _active(k, v, ctx)]
@@ -241,24 +244,28 @@ def _confounded(
         rho = st["rho"]
         if not (math.isfinite(rho) and abs(rho) >= CONFOUNDED):
             continue
-        unresolved = [
-            k
-            for k, se in ((a, st["se_a"]), (b, st["se_b"]))
-            if abs(eff[k] - EXTENSIONS[k].neutral) < 1.96 * se
-        ]
-        if not unresolved:
-            continue
-        where = (
-            "in the chosen model"
-            if set(eff) == set(effects)
-            else f"where both are fitted ({a} = {_fmt(eff[a])}, {b} = {_fmt(eff[b])})"
-        )
+        vif = 1.0 / max(1.0 - rho * rho, 1e-12)
+        if set(eff) == set(effects):
+            unresolved = [
+                k
+                for k, se in ((a, st["se_a"]), (b, st["se_b"]))
+                if abs(eff[k] - EXTENSIONS[k].neutral) < 1.96 * se
+            ]
+            if not unresolved:
+                continue
+            why = (
+                f"their estimates correlate at {rho:+.3f} in the chosen model (variance inflation "
+                f"{vif:.0f}), and with the other free {' and '.join(unresolved)} is not resolved from none "
+                f"(standard errors {a} {_fmt(st['se_a'])}, {b} {_fmt(st['se_b'])})"
+            )
+        else:
+            why = (
+                f"fitted together ({a} = {_fmt(eff[a])}, {b} = {_fmt(eff[b])}) their estimates correlate at "
+                f"{rho:+.3f} (variance inflation {vif:.0f}) and {b} on top of {a} is not significant"
+            )
         text = (
-            f"{a} and {b} cannot be separated on this record: their estimates correlate at {rho:+.3f} "
-            f"{where} (variance inflation {1.0 / max(1.0 - rho * rho, 1e-12):.0f}), and with the other free "
-            f"{' and '.join(unresolved)} is not resolved from no effect (standard errors {a} "
-            f"{_fmt(st['se_a'])}, {b} {_fmt(st['se_b'])}): the value of {a} absorbs any {b}; a record with "
-            "more input levels or a known operating point separates them"
+            f"{a} and {b} cannot be separated on this record: {why}; the value of {a} may carry a share of "
+            f"{b} -- a record with more input levels or a known operating point separates them"
         )
         out.append(_note("confounded", [a, b], text, correlation=rho, se_a=st["se_a"], se_b=st["se_b"]))
     return out

@@ -86,7 +86,7 @@ class SweepRow:
     notes: list[str] = field(default_factory=list)
 
 
-def _rng(*key: Any) -> np.random.Generator:
+def case_rng(*key: Any) -> np.random.Generator:
     return np.random.default_rng(zlib.crc32("|".join(map(str, key)).encode()))
 
 
@@ -116,15 +116,19 @@ def _record(y: np.ndarray, rng: np.random.Generator, noise: float) -> np.ndarray
     return y + rng.normal(0.0, noise * float(np.std(y)), y.size)
 
 
-def first_order_open(hidden: str, seed: int, noise: float, n: int) -> SweepCase:
-    rng = _rng("first_order_open", hidden, seed, noise, n)
+def first_order_open(hidden: str, seed: int, noise: float, n: int, size: float | None = None) -> SweepCase:
+    """One open-loop case (module docstring); ``size`` fixes the hidden effect's size (not drawn)."""
+    rng = case_rng("first_order_open", hidden, seed, noise, n)
     dt = 0.5
     nominal = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]))
     u = multilevel(rng, n, (20, 60), 1.0)
     truth: dict[str, float] = {}
     lo, hi = OPEN_RANGES.get(hidden, (0.0, 0.0))
-    size = float(rng.uniform(lo, hi))
+    drawn = float(rng.uniform(lo, hi))
     sign = 1.0 if rng.random() < 0.5 else -1.0
+    if size is not None:
+        drawn, sign = abs(size), math.copysign(1.0, size)
+    size = drawn
     num, den, delay, u_in = [2.0], [5.0, 1.0], 0.0, u
     if hidden == "sensor_lag":
         den = list(np.polymul(den, [size, 1.0]))
@@ -164,8 +168,9 @@ def staircase(rng: np.random.Generator, n: int, steps: int) -> np.ndarray:
     return levels[np.minimum(np.arange(n) * steps // n, steps - 1)]
 
 
-def staircase_closed(hidden: str, seed: int, noise: float, n: int) -> SweepCase:
-    rng = _rng("staircase_closed", hidden, seed, noise, n)
+def staircase_closed(hidden: str, seed: int, noise: float, n: int, size: float | None = None) -> SweepCase:
+    """One staircase closed-loop case (module docstring); ``size`` fixes the hidden effect's size."""
+    rng = case_rng("staircase_closed", hidden, seed, noise, n)
     dt = 0.05
     nominal = Loop(
         TransferFunctionPlant(num=[1.0], den=[0.5, 1.0, 0.0]),
@@ -173,7 +178,8 @@ def staircase_closed(hidden: str, seed: int, noise: float, n: int) -> SweepCase:
     )
     truth: dict[str, float] = {}
     if hidden in CLOSED_RANGES:
-        truth[hidden] = float(rng.uniform(*CLOSED_RANGES[hidden]))
+        drawn = float(rng.uniform(*CLOSED_RANGES[hidden]))
+        truth[hidden] = drawn if size is None else size
     r = staircase(rng, n, 6 if n >= 1000 else 4)
     true_loop, _ = extended_loop(nominal, truth)
     st = SimulationSettings(t_final=(n - 1) * dt, dt=dt / 40, record_dt=dt)
@@ -186,7 +192,7 @@ def staircase_closed(hidden: str, seed: int, noise: float, n: int) -> SweepCase:
 
 def pi_sensor_lag(hidden: str, seed: int, noise: float, n: int) -> SweepCase:
     """The controller sees the output through the sensor lag H: y_meas / r = C P H / (1 + C P H) (scipy)."""
-    rng = _rng("pi_sensor_lag", hidden, seed, noise, n)
+    rng = case_rng("pi_sensor_lag", hidden, seed, noise, n)
     dt, kp, ki = 0.1, 2.0, 0.5
     nominal = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]), PID(kp=kp, ki=ki, kd=0.0))
     tau = float(rng.uniform(0.5, 2.0)) if hidden == "sensor_lag" else 0.0
