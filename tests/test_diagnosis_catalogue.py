@@ -15,7 +15,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fopidlab.diagnosis import Data, diagnose, extended_loop, simulate_closed_loop, write_outputs
+from fopidlab.diagnosis import (
+    Data,
+    DiagnosisSettings,
+    diagnose,
+    extended_loop,
+    simulate_closed_loop,
+    write_outputs,
+)
 from fopidlab.diagnosis.identifiability import held_levels
 from fopidlab.diagnosis.sweep import (
     acceptance,
@@ -69,11 +76,11 @@ def test_sensor_lag_in_the_feedback_path():
     (noise-free: the two are one operator), and the diagnosis names it, within 10 %, with the note; the
     output-side maps that would sit in the feedback path are left out."""
     c = pi_sensor_lag("sensor_lag", 10, 0.0, 1200)
-    tau = c.truth["sensor_lag"]
-    lp, _ = extended_loop(c.nominal, {"lag": tau})
+    lp, _ = extended_loop(c.nominal, {"lag": c.truth["sensor_lag"]})
     y, _ = simulate_closed_loop([lp], c.data.r, c.data.dt, 10)
     assert np.max(np.abs(y[0] - c.data.y)) < 1e-3 * np.ptp(c.data.y)
     c = pi_sensor_lag("sensor_lag", 10, 0.01, 1200)
+    tau = c.truth["sensor_lag"]
     d = diagnose(c.nominal, c.data)
     assert d.cause == "lag" and d.parameters["lag"] == pytest.approx(tau, rel=0.10), (d.cause, d.parameters)
     assert frozenset(("lag", "sensor_lag")) in _kinds(d)["same_record"]
@@ -166,14 +173,17 @@ def test_offset_and_gain_separated_by_the_transient():
 
 
 def test_a_gain_beyond_the_search_range_is_flagged_on_its_bound():
-    """A gain error of x5 behind a model whose search range ends at x4: the estimate sits on the bound and
-    the note says the truth may lie beyond it."""
+    """A gain error of x5 behind a model whose search range ends at x4 (one effect allowed: a second one
+    refined jointly is not held to the range): the estimate sits on the bound and the note says the truth
+    may lie beyond it."""
     rng = case_rng("on_bound", 0)
     n, dt = 800, 0.5
     u = multilevel(rng, n, (20, 60), 1.0)
     y = lsim_zoh([10.0], [5.0, 1.0], u, dt) + rng.normal(0.0, 0.01, n)
     data = Data(t=np.arange(n) * dt, y=y, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0)
-    d = diagnose(Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0])), data)
+    d = diagnose(
+        Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0])), data, DiagnosisSettings(max_effects=1)
+    )
     assert d.parameters.get("gain") == pytest.approx(4.0, rel=1e-6), (d.cause, d.parameters)
     assert any(n["kind"] == "on_bound" and n["parameters"] == ["gain"] for n in d.identifiability)
 

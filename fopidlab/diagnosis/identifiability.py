@@ -50,25 +50,29 @@ _NOT_SMOOTH = ("sensor_clip", "sensor_quant", "quantization")
 
 
 class _Simulator(Protocol):
-    ctx: Context
-    data: Any
+    @property
+    def ctx(self) -> Context: ...
+
+    @property
+    def data(self) -> Any: ...
 
     def run(self, effect_sets: Any, want_u: bool = False) -> tuple[np.ndarray, Any]: ...
 
 
 class _Fitter(Protocol):
-    sim: _Simulator
-    y: np.ndarray
-    fit_mask: np.ndarray
-    hold_mask: np.ndarray
+    """What the notes need of :class:`fopidlab.diagnosis.fit.Fitter` (which imports this module)."""
 
+    @property
+    def sim(self) -> _Simulator: ...
 
-class _Candidate(Protocol):
-    effects: dict[str, float]
-    sse_hold: float
-    significant: bool
-    n_eff: float
-    base: tuple[str, ...]
+    @property
+    def y(self) -> np.ndarray: ...
+
+    @property
+    def fit_mask(self) -> np.ndarray: ...
+
+    @property
+    def hold_mask(self) -> np.ndarray: ...
 
 
 def tried_extensions(names: list[str], kind: str) -> tuple[list[str], list[str]]:
