@@ -60,6 +60,7 @@ from fopidlab.diagnosis import (
     residual_tests,
     simulate_closed_loop,
 )
+from fopidlab.diagnosis.sweep import multilevel  # levels uniform in [-amp, amp], random holds
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import FOPID, PID
 from fopidlab.models.discrete import DiscreteFOPID
@@ -203,18 +204,6 @@ def true_closed_loop(loop: Loop, N: int, dt: float, amplitude: float, fine: int 
     out = simulate(loop, None, st, full=True)
     pos = np.searchsorted(out.t_rec, np.arange(N) * dt - 1e-6 * dt / fine)
     return out.y_rec[0, pos]
-
-
-def multilevel(rng: np.random.Generator, N: int, hold: tuple[int, int], amp: float) -> np.ndarray:
-    """Random levels uniform in [-amp, amp], each held for a random number of samples in ``hold``: several
-    levels of both signs, so that gain, dead zone, saturation and backlash are distinguishable."""
-    u = np.zeros(N)
-    k = 0
-    while k < N:
-        n = int(rng.integers(*hold))
-        u[k : k + n] = rng.uniform(-amp, amp)
-        k += n
-    return u
 
 
 def case_seed(scenario: str, effects: tuple[str, ...], seed: int) -> int:

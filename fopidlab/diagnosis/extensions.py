@@ -270,10 +270,6 @@ class SensorQuantExt(Extension):
     def bounds(self, ctx: Context) -> tuple[float, float]:
         return 0.0, 1.0 * ctx.y_scale
 
-    def grid(self, ctx: Context, n: int) -> np.ndarray:
-        lo, hi = self.bounds(ctx)
-        return np.linspace(lo, hi, n)
-
 
 class OutputMapExt(Extension):
     """A level-dependent gain on the output side (a Wiener model: a linear plant followed by a static map), as
