@@ -1,28 +1,46 @@
 """The seeded diagnosis sweep of docs/case-studies.md ("Validation: sensor effects, level-dependent gains,
 closed-loop staircases"): the confusion table and the parameter errors, printed as markdown.
 
-    PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py            # seeds 10 11, noise 1 % and 3 %
-    PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py --rows     # and every case's line
+    PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py                 # seeds 10 11, noise 1 % and 3 %
+    PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py --rows          # and every case's line as it ends
+    PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py --scenario staircase_closed --save part.pkl
+    PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py --combine part1.pkl part2.pkl   # parts in parallel
 
 The same sweep is the slow test ``tests/test_diagnosis_catalogue.py::test_seeded_sweep_acceptance``.
 """
 
 from __future__ import annotations
 
-import sys
+import argparse
+import pickle
 import time
 
-from fopidlab.diagnosis.sweep import acceptance, run_sweep, summary_markdown
+from fopidlab.diagnosis.sweep import SCENARIOS, acceptance, run_sweep, summary_markdown
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rows", action="store_true")
+    ap.add_argument("--scenario", action="append", choices=list(SCENARIOS))
+    ap.add_argument("--save")
+    ap.add_argument("--combine", nargs="+")
+    args = ap.parse_args()
     t0 = time.perf_counter()
-    rows = run_sweep()
-    if "--rows" in sys.argv:
-        for r in rows:
-            c = r.case
-            print(f"{c.scenario} {c.hidden} seed {c.seed} noise {c.noise} n {c.n}: {r.verdict} {r.found} "
-                  f"{r.parameters} truth {c.truth} right {r.right}")  # fmt: skip
+    rows = []
+    if args.combine:
+        for path in args.combine:
+            with open(path, "rb") as fh:
+                rows += pickle.load(fh)
+    else:
+        for r in run_sweep(scenarios=tuple(args.scenario or SCENARIOS)):
+            rows.append(r)
+            if args.rows:
+                c = r.case
+                print(f"{c.scenario} {c.hidden} seed {c.seed} noise {c.noise} n {c.n}: {r.verdict} {r.found} "
+                      f"{r.parameters} truth {c.truth} right {r.right}", flush=True)  # fmt: skip
+    if args.save:
+        with open(args.save, "wb") as fh:
+            pickle.dump(rows, fh)
     print(summary_markdown(rows))
     print(acceptance(rows))
     print(f"wall {time.perf_counter() - t0:.0f} s")

@@ -193,7 +193,7 @@ def test_seeded_sweep_acceptance():
     """The issue's acceptance on the seeded sweep (docs/case-studies.md): the cause right in >= 95 % of the
     cases, ``none`` never claimed when an effect is present, no effect claimed on a null case, dead times
     within one sample and backlash / dead-zone / saturation sizes within 10 %."""
-    rows = run_sweep()
+    rows = list(run_sweep())
     print("\n" + summary_markdown(rows))
     acc = acceptance(rows)
     assert acc["right_fraction"] >= 0.95, acc

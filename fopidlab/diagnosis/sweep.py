@@ -215,9 +215,11 @@ SCENARIOS: dict[str, tuple[Callable[[str, int, float, int], SweepCase], tuple[st
 }
 
 
-def cases(seeds: tuple[int, ...], noises: tuple[float, ...]) -> Iterator[SweepCase]:
+def cases(
+    seeds: tuple[int, ...], noises: tuple[float, ...], scenarios: tuple[str, ...] = tuple(SCENARIOS)
+) -> Iterator[SweepCase]:
     """Every scenario x hidden effect x seed x noise level; the record is short or long by turns."""
-    for make, hidden, lengths in SCENARIOS.values():
+    for make, hidden, lengths in (SCENARIOS[s] for s in scenarios):
         for h in hidden:
             for i, (seed, noise) in enumerate((s, z) for s in seeds for z in noises):
                 yield make(h, seed, noise, lengths[i % 2])
@@ -249,8 +251,14 @@ def judge(case: SweepCase, d: Any) -> SweepRow:
     )
 
 
-def run_sweep(seeds: tuple[int, ...] = (10, 11), noises: tuple[float, ...] = (0.01, 0.03)) -> list[SweepRow]:
-    return [judge(c, diagnose(c.nominal, c.data)) for c in cases(seeds, noises)]
+def run_sweep(
+    seeds: tuple[int, ...] = (10, 11),
+    noises: tuple[float, ...] = (0.01, 0.03),
+    scenarios: tuple[str, ...] = tuple(SCENARIOS),
+) -> Iterator[SweepRow]:
+    """Diagnose every case of :func:`cases`, one judged row at a time."""
+    for c in cases(seeds, noises, scenarios):
+        yield judge(c, diagnose(c.nominal, c.data))
 
 
 def confusion(rows: list[SweepRow]) -> dict[tuple[str, str, str], int]:
