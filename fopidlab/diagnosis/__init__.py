@@ -8,7 +8,8 @@ measured record, :func:`diagnose`
    the measured output: NRMSE fit as MATLAB's ``compare``, RMSE, step characteristics or the steady
    oscillation, and MATLAB-``resid``-style residual tests;
 2. fits every extension of a catalogue (:data:`EXTENSIONS`: dead time, extra first-order lag, gain error,
-   output offset, backlash, dead zone, actuator saturation, input quantization), each one or two scalar
+   output offset, backlash, dead zone, actuator saturation, input quantization, the sensor's range, lag and
+   resolution, Wiener and Hammerstein level-dependent gains), each one or two scalar
    parameters, on the *fit* part of the record and scores it on the *held-out* part;
 3. names a cause only when its held-out improvement is significant, else ``none``; a second effect is added
    by forward selection with a beam;
@@ -26,11 +27,13 @@ The package, one module per step (each imports only the ones before it):
 * :mod:`.data` -- loading and cleaning a record;
 * :mod:`.simulate` -- the record simulators (open and closed loop) and :class:`ModelSimulator`;
 * :mod:`.export` -- JSON-able values and the loop as config sections;
+* :mod:`.identifiability` -- what a record cannot pin down (bounds, data-bounded sizes, inseparable pairs);
 * :mod:`.fit` -- fitting, the significance test and the selection (:func:`diagnose`);
 * :mod:`.retune` -- re-tuning the controller on the extended model;
 * :mod:`.report` -- diagnosis.json, report.md, extended_model.yaml, figures, the printed summary;
 * :mod:`.specmatch` -- spec matching without a record;
-* :mod:`.run` -- the entry points (:func:`load_model`, :func:`run_diagnosis`).
+* :mod:`.run` -- the entry points (:func:`load_model`, :func:`run_diagnosis`);
+* :mod:`.sweep` -- the seeded validation sweep (docs/case-studies.md, docs/diagnosis_sweep.py).
 
 The residual statistics live in :mod:`fopidlab.sysid.residuals` (shared with the ARX identification), the
 BLAS thread switch in :mod:`fopidlab.threads`.
