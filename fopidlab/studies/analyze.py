@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from fopidlab.analysis.analyze import AnalysisResult, AnalyzeOptions, analyze_loop
-from fopidlab.config import Config, section_mapping
+from fopidlab.config import Config, KeyDoc, dataclass_keys, document_section, section_mapping
 from fopidlab.errors import ConfigError
 from fopidlab.studies.base import Progress, Result, Study
 
@@ -112,3 +112,27 @@ class AnalyzeStudy(Study):
             "notes": analysis.data["notes"],
         }
         return AnalyzeStudyResult(summary=summary, analysis=analysis)
+
+
+#: the ``analyze`` section's documentation (``fopidlab schema analyze``); keys: AnalyzeOptions' fields
+ANALYZE_DOCS: dict[str, KeyDoc] = {
+    "w_range": ("[low, high] or null", "band of the margins and the DF search, rad/s; null: automatic"),
+    "X_range_over": ("[low, high] or null", "DF amplitude box in units of the chain's largest characteristic "
+                     "amplitude (backlash H, relay M ...); null: automatic"),
+    "n_X": "amplitude grid of the DF search (>= 50; null: 2000)",
+    "n_w": "frequency grid of the DF search (>= 100; null: from the band and the delay)",
+    "graphical": "also the Nyquist / locus polyline intersections (the paper's 2nd method)",
+    "zero_input_t_final": "fixed zero-input horizon, s; null: t_final, lengthened to 40 periods",
+    "settle_fraction": "leading part of the zero-input record discarded before measuring, in [0, 1)",
+    "step_t_final": "step-response horizon, s; null: simulation.t_final",
+    "simulate_cycle": "simulate the zero-input response beside the prediction",
+    "simulate_step": "simulate the step response",
+    "disturbance": "also the step with an input-disturbance step at half the horizon (disturbance.png)",
+    "figures": "draw the PNGs",
+}  # fmt: skip
+
+document_section(
+    "analyze",
+    "what `fopidlab analyze` computes, as a study (Tables 2-4, quench and robustness over sweeps)",
+    lambda section: dataclass_keys(section, AnalyzeOptions, ANALYZE_DOCS),
+)
