@@ -25,7 +25,7 @@ from __future__ import annotations
 from typing import Any
 
 from fopidlab.tuning.optimizers.alo import ALO
-from fopidlab.tuning.optimizers.base import CostFn, Optimizer, OptimResult, State
+from fopidlab.tuning.optimizers.base import CostFn, Optimizer, OptimResult, State, StoppableCost
 from fopidlab.tuning.optimizers.gwo import GWO
 from fopidlab.tuning.optimizers.mfo import MFO
 from fopidlab.tuning.optimizers.pso import PSO
@@ -58,5 +58,6 @@ __all__ = [
     "Optimizer",
     "OptimResult",
     "State",
+    "StoppableCost",
     "get_optimizer",
 ]

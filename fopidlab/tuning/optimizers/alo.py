@@ -108,6 +108,11 @@ class ALO(Optimizer):
         walks = self.random_walk(centres, iteration, state.n_iter, state.lower, state.upper, rng)
         return 0.5 * (walks[:P] + walks[P:])
 
+    def cutoff(self, state: State) -> float:
+        """The worst antlion's cost: an ant at or above it does not become an antlion (ties favour the
+        antlions). The roulette wheel reads the antlions' costs only, which stay exact."""
+        return float(state.memory["antlions_f"][-1])
+
     def update(self, state: State, x_new: np.ndarray, f_new: np.ndarray) -> None:
         m = state.memory
         m["antlions_x"], m["antlions_f"] = best_of_union(

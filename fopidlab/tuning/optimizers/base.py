@@ -15,11 +15,22 @@ costs, so the caller decides how populations are evaluated; :meth:`Optimizer.min
     for t in 1..n_iter:
         x_new <- step(state, t, rng)                        # the algorithm's update (abstract)
         x_new <- repair(x_new, state)                       # bounds handling (default: clip)
-        f_new <- cost(x_new)                                # one vectorised evaluation (yield / send)
+        c     <- max(cutoff(state), best_cost)              # per candidate: where its exact cost stops mattering
+        f_new <- cost(x_new, c)                             # one vectorised evaluation (yield / send)
         update(state, x_new, f_new)                         # default: replace population (no greedy)
         best-so-far tracking, history[t]
 
 Budget: ``n_agents * (n_iter + 1)`` cost evaluations for every registered algorithm.
+
+Early stopping (exact). Each algorithm declares, from its state, per candidate of the next population, the
+*cutoff*: a value such that any exact cost at or above it leads to the same decisions as any other value at
+or above it (:meth:`Optimizer.cutoff`; default +inf: every value matters). A cost wrapped in
+:class:`StoppableCost` receives the cutoffs and may return, for a candidate whose exact cost is >= its cutoff,
+any value >= the cutoff instead (a monotone integral cost stops simulating it once its running integral has
+passed the cutoff, see :func:`fopidlab.studies.tuning.population_cost`); below the cutoff it must return the
+exact value. The cutoff is never below the best-so-far cost, so best tracking is unaffected: best_x,
+best_cost, history and every later population are identical with and without early stopping; only
+``final_cost`` (the last population's values) may then hold such lower bounds.
 
 Randomness: every random number is drawn from the ``rng`` argument (a ``numpy.random.Generator``);
 no global random state is used, so a seed fully determines a run.
@@ -31,7 +42,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field
 from numbers import Integral, Real
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -39,9 +50,34 @@ from numpy.typing import ArrayLike
 CostFn = Callable[[np.ndarray], np.ndarray]
 """Vectorised cost: ``(P, D)`` positions -> ``(P,)`` finite costs (failures mapped to a finite penalty)."""
 
-Search = Generator[np.ndarray, np.ndarray, "OptimResult"]
-"""An optimisation in ask/tell form: yields populations ``(P, D)``, is sent their costs ``(P,)``, returns the
-:class:`OptimResult` (see :meth:`Optimizer.search`)."""
+
+
+class StoppableCost:
+    """A vectorised cost that accepts per-candidate cutoffs: ``fn(x (P, D), cutoff (P,)) -> (P,)``.
+
+    Contract: where the exact cost of row i is below ``cutoff[i]`` the exact cost is returned; elsewhere any
+    value >= ``cutoff[i]`` may be (so the evaluation of that row may stop early). Called with one argument
+    (as a plain :data:`CostFn`), it evaluates every row exactly.
+    """
+
+    def __init__(self, fn: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> None:
+        self.fn = fn
+
+    def __call__(self, x: np.ndarray, cutoff: np.ndarray | None = None) -> np.ndarray:
+        return self.fn(x, np.full(x.shape[0], np.inf) if cutoff is None else cutoff)
+
+
+class Ask(NamedTuple):
+    """What a search asks for: a population ``x`` ``(P, D)`` and, per row, the cutoff above which its exact
+    cost does not matter (see :class:`StoppableCost`)."""
+
+    x: np.ndarray
+    cutoff: np.ndarray
+
+
+Search = Generator[Ask, np.ndarray, "OptimResult"]
+"""An optimisation in ask/tell form: yields :class:`Ask` (population ``(P, D)`` and cutoffs ``(P,)``), is sent
+the costs ``(P,)``, returns the :class:`OptimResult` (see :meth:`Optimizer.search`)."""
 
 
 @dataclass
@@ -55,7 +91,8 @@ class OptimResult:
         history: best-so-far cost after the initial population (index 0) and after each iteration,
             shape ``(n_iter + 1,)``; non-increasing.
         final_x: last evaluated population, shape ``(n_agents, D)``.
-        final_cost: its costs, shape ``(n_agents,)``.
+        final_cost: its costs, shape ``(n_agents,)`` (with a :class:`StoppableCost`, a value at or above
+            its cutoff may be a lower bound of the exact cost).
         algorithm: registry name of the algorithm.
         hyper: all hyperparameters used (``n_agents``, ``n_iter`` and the algorithm's own).
     """
@@ -169,7 +206,7 @@ class Optimizer(ABC):
         return f"{type(self).__name__}({args})"
 
     def minimize(
-        self, cost: CostFn, lower: ArrayLike, upper: ArrayLike, rng: np.random.Generator
+        self, cost: CostFn | StoppableCost, lower: ArrayLike, upper: ArrayLike, rng: np.random.Generator
     ) -> OptimResult:
         """Minimise ``cost`` over the box ``[lower, upper]``.
 
@@ -186,7 +223,7 @@ class Optimizer(ABC):
 
     def minimize_many(
         self,
-        cost: CostFn,
+        cost: CostFn | StoppableCost,
         lower: ArrayLike,
         upper: ArrayLike,
         rngs: Sequence[np.random.Generator],
@@ -222,7 +259,7 @@ class Optimizer(ABC):
 
         x = lo + rng.random((P, D)) * (hi - lo)
         x = np.clip(x, lo, hi)  # guards the rounding of lo + u (hi - lo) at u -> 1
-        f = yield x
+        f = yield Ask(x, np.full(P, np.inf))
         n_evals = P
         i = int(np.argmin(f))
         state = State(x=x, cost=f, best_x=x[i].copy(), best_cost=float(f[i]), lower=lo, upper=hi, n_iter=T)
@@ -235,7 +272,7 @@ class Optimizer(ABC):
             if x_new.shape != (P, D):
                 raise RuntimeError(f"{self.name}.step returned shape {x_new.shape}, expected {(P, D)}")
             x_new = self.repair(x_new, state)
-            f_new = yield x_new
+            f_new = yield Ask(x_new, self._cutoffs(state))
             n_evals += P
             self.update(state, x_new, f_new)
             i = int(np.argmin(f_new))
@@ -255,7 +292,23 @@ class Optimizer(ABC):
             hyper=self.hyperparameters(),
         )
 
+    def _cutoffs(self, state: State) -> np.ndarray:
+        """The algorithm's cutoffs, never below the best-so-far cost (which the base class compares with)."""
+        c = self.cutoff(state)
+        if c is None:
+            return np.full(state.n_agents, np.inf)
+        c = np.broadcast_to(np.asarray(c, dtype=float), (state.n_agents,))
+        return np.maximum(c, state.best_cost)
+
     # ------------------------------------------------------------------ algorithm hooks
+    def cutoff(self, state: State) -> np.ndarray | float | None:
+        """Per candidate of the population about to be evaluated (after :meth:`step`), the value at or above
+        which its exact cost cannot change :meth:`update` or the next :meth:`step` (a scalar for all, or
+        ``(P,)``); ``None`` (default): every value matters, no early stop. Must be exact, not a heuristic:
+        an algorithm whose decisions read every value (a roulette wheel over the new population) returns
+        ``None``."""
+        return None
+
     def initialize(self, state: State, rng: np.random.Generator) -> None:  # noqa: B027 (optional hook)
         """Set up ``state.memory`` after the initial population has been evaluated (default: nothing)."""
 
@@ -292,7 +345,7 @@ def _check_bounds(lower: ArrayLike, upper: ArrayLike) -> tuple[np.ndarray, np.nd
     return lo.copy(), hi.copy()
 
 
-def drive(searches: Sequence[Search], cost: CostFn) -> list[OptimResult]:
+def drive(searches: Sequence[Search], cost: CostFn | StoppableCost) -> list[OptimResult]:
     """Run ask/tell searches (:meth:`Optimizer.search`) to completion, all together.
 
     Each round concatenates the populations of the searches still running into ONE cost call, validates
@@ -303,37 +356,42 @@ def drive(searches: Sequence[Search], cost: CostFn) -> list[OptimResult]:
     """
     searches = list(searches)
     results: list[OptimResult | None] = [None] * len(searches)
-    pending: dict[int, np.ndarray] = {}
+    pending: dict[int, Ask] = {}
     for k, s in enumerate(searches):
         try:
-            pending[k] = _population(next(s), k)
+            pending[k] = _ask(next(s), k)
         except StopIteration as stop:  # pragma: no cover - a search always asks at least once
             results[k] = stop.value
     while pending:
         keys = list(pending)
-        pops = [pending[k] for k in keys]
-        f_all = _evaluate(cost, pops[0] if len(pops) == 1 else np.concatenate(pops))
+        asks = [pending[k] for k in keys]
+        pops = [a.x for a in asks]
+        if len(asks) == 1:
+            x_all, c_all = asks[0]
+        else:
+            x_all, c_all = np.concatenate(pops), np.concatenate([a.cutoff for a in asks])
+        f_all = _evaluate(cost, x_all, c_all)
         pending = {}
         start = 0
         for k, x in zip(keys, pops, strict=True):
             f = f_all[start : start + x.shape[0]]
             start += x.shape[0]
             try:
-                pending[k] = _population(searches[k].send(f.copy() if len(pops) > 1 else f), k)
+                pending[k] = _ask(searches[k].send(f.copy() if len(pops) > 1 else f), k)
             except StopIteration as stop:
                 results[k] = stop.value
     return results  # type: ignore[return-value]
 
 
-def _population(x: Any, k: int) -> np.ndarray:
-    x = np.asarray(x, dtype=float)
+def _ask(ask: Ask, k: int) -> Ask:
+    x = np.asarray(ask.x, dtype=float)
     if x.ndim != 2:
         raise RuntimeError(f"search {k} yielded a population of shape {x.shape}, expected (P, D)")
-    return x
+    return Ask(x, np.asarray(ask.cutoff, dtype=float))
 
 
-def _evaluate(cost: CostFn, x: np.ndarray) -> np.ndarray:
-    f = np.asarray(cost(x.copy()), dtype=float)
+def _evaluate(cost: CostFn | StoppableCost, x: np.ndarray, cutoff: np.ndarray) -> np.ndarray:
+    f = np.asarray(cost(x.copy(), cutoff.copy()) if isinstance(cost, StoppableCost) else cost(x.copy()), float)
     if f.shape != (x.shape[0],):
         raise ValueError(f"cost must return shape ({x.shape[0]},) for {x.shape[0]} positions, got {f.shape}")
     if not np.all(np.isfinite(f)):

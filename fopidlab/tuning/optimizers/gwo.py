@@ -52,6 +52,11 @@ class GWO(Optimizer):
         Xk = L - A * np.abs(C * L - x[None])
         return Xk.mean(axis=0)
 
+    def cutoff(self, state: State) -> float:
+        """The delta wolf's cost: a wolf at or above it does not enter the leaders (ties favour the leaders),
+        and the pack's own costs are read nowhere else."""
+        return float(state.memory["leaders_f"][-1])
+
     def update(self, state: State, x_new: np.ndarray, f_new: np.ndarray) -> None:
         m = state.memory
         m["leaders_x"], m["leaders_f"] = best_of_union(m["leaders_x"], m["leaders_f"], x_new, f_new, 3)

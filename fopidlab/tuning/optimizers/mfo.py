@@ -59,6 +59,11 @@ class MFO(Optimizer):
         s = (r - 1.0) * rng.random(x.shape) + 1.0
         return np.abs(F - x) * np.exp(self.b * s) * np.cos(2.0 * np.pi * s) + F
 
+    def cutoff(self, state: State) -> float:
+        """The worst flame's cost: a moth at or above it does not become a flame (ties favour the flames),
+        and the moths' own costs are read nowhere else."""
+        return float(state.memory["flames_f"][-1])
+
     def update(self, state: State, x_new: np.ndarray, f_new: np.ndarray) -> None:
         m = state.memory
         m["flames_x"], m["flames_f"] = best_of_union(

@@ -116,6 +116,10 @@ class PSO(Optimizer):
         m["v"] = v
         return x_new
 
+    def cutoff(self, state: State) -> np.ndarray:
+        """A particle's personal best: only a strictly better cost moves it (and g is the best of them)."""
+        return state.memory["p_f"]
+
     def update(self, state: State, x_new: np.ndarray, f_new: np.ndarray) -> None:
         m = state.memory
         better = f_new < m["p_f"]

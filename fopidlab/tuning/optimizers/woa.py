@@ -66,3 +66,7 @@ class WOA(Optimizer):
         spiral = np.abs(x_best - x) * np.exp(self.b * l) * np.cos(2.0 * np.pi * l) + x_best
         shrink = np.where(np.abs(A) < 1.0, encircle, search)
         return np.where(p < self.p_spiral, shrink, spiral)
+
+    def cutoff(self, state: State) -> float:
+        """The best-so-far cost: the update reads positions and X* only, never the pack's costs."""
+        return state.best_cost
