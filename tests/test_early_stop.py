@@ -9,7 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import CONFIGS
 
+from fopidlab.config import load_config
+from fopidlab.sim.engine import STATUS_STOPPED, EarlyStop, SimulationSettings, simulate
+from fopidlab.sim.excitation import Excitation, Signal
+from fopidlab.studies.tuning import population_cost, seed_of
+from fopidlab.tuning.costs import get_cost
 from fopidlab.tuning.optimizers import REGISTRY, StoppableCost, get_optimizer
 from fopidlab.tuning.optimizers.base import Optimizer, State
 
@@ -70,13 +76,15 @@ def test_lockstep_cutoffs_are_per_search(name: str) -> None:
     lo, hi = -5.12 * np.ones(3), 5.12 * np.ones(3)
     seeds = (11, 12, 13)
     exact = [opt.minimize(rastrigin, lo, hi, np.random.default_rng(s)) for s in seeds]
-    many = opt.minimize_many(StoppableCost(Lossy("cutoff")), lo, hi, [np.random.default_rng(s) for s in seeds])
+    many = opt.minimize_many(
+        StoppableCost(Lossy("cutoff")), lo, hi, [np.random.default_rng(s) for s in seeds]
+    )
     for a, b in zip(exact, many, strict=True):
         _same(a, b)
 
 
 def test_cutoff_never_below_best_and_default_is_none() -> None:
-    """An algorithm without a cutoff gets +inf (no early stop); a declared cutoff is raised to the best cost."""
+    """No declared cutoff: +inf (no early stop); a declared cutoff is raised to the best cost."""
 
     class Lazy(Optimizer):
         name = "LAZY"
@@ -93,3 +101,85 @@ def test_cutoff_never_below_best_and_default_is_none() -> None:
                lower=np.zeros(1), upper=np.ones(1), n_iter=1)  # fmt: skip
     assert np.all(Lazy(3, 1)._cutoffs(st) == np.inf)
     np.testing.assert_array_equal(Low(3, 1)._cutoffs(st), [1.0, 1.0, 1.0])
+
+
+# ---------------------------------------------------------------------------------------------- the kernel
+
+
+def _fopid_population(P: int, seed: int):
+    cfg = load_config(CONFIGS / "backlash_fopid.yaml")
+    rng = np.random.default_rng(seed)
+    thetas = rng.random((P, 5)) * np.array([75.0, 75.0, 75.0, 2.0, 2.0])
+    return cfg.loop, thetas
+
+
+@pytest.mark.parametrize("weights", [(1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (1.0, 0.0, 1.0, 0.0)])
+def test_kernel_stops_exactly_past_the_bound(weights) -> None:
+    """A candidate below its bound is simulated exactly (every output, records included, bit for bit, although
+    its lanes were compacted); one stopped early reports a partial cost above its bound and below the exact
+    one. Bounds: the median of the exact costs, so that about half stop (at various times) and the blocks
+    (P = 70, block 32: 3 blocks of 24) compact several times."""
+    loop, thetas = _fopid_population(70, 5)
+    s = SimulationSettings(t_final=4.0)
+    full = simulate(loop, thetas, s, block=32)
+    w = np.array(weights)
+    exact = w @ np.stack([full.ise, full.iae, full.itse, full.itae])
+    at = np.full(70, np.median(exact[full.status == 0]))
+    at[::7] = np.inf  # some never stop
+    out = simulate(loop, thetas, s, block=32, early_stop=EarlyStop(weights, at))
+    part = w @ np.stack([out.ise, out.iae, out.itse, out.itae])
+    stopped = out.status == STATUS_STOPPED
+    assert 10 < stopped.sum() < 60
+    live = out.status == 0
+    assert np.array_equal(live, (full.status == 0) & ~stopped)
+    for name in ("ise", "iae", "itse", "itae", "y_peak", "t_peak", "y_final"):
+        np.testing.assert_array_equal(getattr(out, name)[live], getattr(full, name)[live], err_msg=name)
+    np.testing.assert_array_equal(out.y_rec[live], full.y_rec[live])
+    assert np.all(exact[stopped] >= at[stopped]) and np.all(part[stopped] > at[stopped])
+    assert np.all(part[stopped] <= exact[stopped] * (1 + 1e-12))
+    # a stopped candidate's values are its own: the same alone as in the population
+    i = int(np.flatnonzero(stopped)[0])
+    alone = simulate(loop, thetas[i : i + 1], s, early_stop=EarlyStop(weights, at[i : i + 1]))
+    assert alone.status[0] == STATUS_STOPPED and alone.ise[0] == out.ise[i] and alone.itae[0] == out.itae[i]
+
+
+def test_no_early_stop_after_a_later_reference_jump() -> None:
+    """A jump of r lowers the running integrals by its trapezoid correction: no stop before the last jump."""
+    loop, thetas = _fopid_population(8, 6)
+    s = SimulationSettings(t_final=4.0)
+    until_jump = simulate(loop, thetas, SimulationSettings(t_final=3.0))  # ISE over [0, 3 s]
+    ok = (until_jump.status == 0) & (until_jump.ise < 100.0)  # (one unstable candidate grows past 1e10)
+    stop = EarlyStop((1.0, 0.0, 0.0, 0.0), 0.5 * until_jump.ise)  # passed well before 3 s
+    one_step = simulate(loop, thetas, s, early_stop=stop)
+    assert np.all(one_step.status[ok] == STATUS_STOPPED) and np.all(one_step.ise[ok] < until_jump.ise[ok])
+    exc = Excitation(r=Signal.staircase([0.0, 3.0], [1.0, 0.5]))
+    jumped = simulate(loop, thetas, s, excitation=exc, early_stop=stop)
+    assert np.all(jumped.status[ok] == STATUS_STOPPED) and np.all(jumped.ise[ok] >= until_jump.ise[ok])
+
+
+def test_early_stop_rejects_negative_weights() -> None:
+    with pytest.raises(ValueError, match="nonnegative"):
+        EarlyStop((1.0, -1.0, 0.0, 0.0), np.zeros(1))
+
+
+# ---------------------------------------------------------------------------------------------- the study
+
+
+@pytest.mark.parametrize("cost_name", ["ISE", "ITAE", "ZLG"])
+def test_study_groups_equal_with_and_without_early_stop(cost_name: str) -> None:
+    """The tuning study's objective stops candidates early for integral costs only, and every optimiser's
+    results (best gains, best cost, convergence) equal those of the full simulations (FOPID, lambda, mu in
+    [0, 2], 2 s horizon, 3 repeats of 8 agents x 6 iterations)."""
+    cfg = load_config(CONFIGS / "backlash_fopid.yaml")
+    s = SimulationSettings(t_final=2.0)
+    cost = get_cost(cost_name)
+    fn = population_cost(cfg.loop, s, cost, 1.0 if cost_name == "ITAE" else 0.0)
+    assert isinstance(fn, StoppableCost) == (cost_name != "ZLG")
+    lo, hi = [0.0] * 5, [75.0, 75.0, 75.0, 2.0, 2.0]
+    for name in NAMES:
+        opt = get_optimizer(name, n_agents=8, n_iter=6)
+        rngs = [[np.random.default_rng(seed_of(f"es={name},{r}")) for r in range(3)] for _ in range(2)]
+        exact = opt.minimize_many(lambda x: fn(x), lo, hi, rngs[0])
+        stopped = opt.minimize_many(fn, lo, hi, rngs[1])
+        for a, b in zip(exact, stopped, strict=True):
+            _same(a, b)

@@ -60,7 +60,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, cast
 
 import numba
@@ -104,6 +104,8 @@ __all__ = [
     "FINE_RATE_STEP",
     "STATUS_DIVERGED",
     "STATUS_OK",
+    "STATUS_STOPPED",
+    "EarlyStop",
     "Excitation",
     "Loop",
     "OpenLoopOutcome",
@@ -138,6 +140,7 @@ FINE_RATE_STEP = 0.04
 
 STATUS_OK = 0
 STATUS_DIVERGED = 1
+STATUS_STOPPED = 2  # stopped early (EarlyStop): partial integrals, already above the candidate's bound
 
 _FASTMATH = {"contract", "arcp", "nsz"}  # FMA contraction; no 'nnan'/'ninf' so divergence checks stay valid
 
@@ -169,6 +172,26 @@ class Loop:
     plant: Plant
     controller: Controller = field(default_factory=NoController)
     nonlinearities: list[Nonlinearity] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class EarlyStop:
+    """Stop simulating candidate i once ``weights . (ise, iae, itse, itae)`` so far exceeds ``at[i]``.
+
+    Why: a tuning optimiser needs a candidate's exact cost only below a cutoff (see
+    :meth:`fopidlab.tuning.optimizers.base.Optimizer.cutoff`), and with nonnegative weights the running
+    integrals only grow, so once past ``at[i]`` the final value is too: the candidate is frozen (as a diverged
+    one), its status is :data:`STATUS_STOPPED`, its integrals are the partial ones, and a block whose
+    candidates have all stopped (or diverged) ends there. Checked every 128 steps, and only where no reference
+    or output-disturbance jump is still to come (a jump's trapezoid correction can lower the integrals).
+    """
+
+    weights: tuple[float, float, float, float]
+    at: np.ndarray  # (P,)
+
+    def __post_init__(self) -> None:
+        if len(self.weights) != 4 or min(self.weights) < 0.0 or not np.all(np.isfinite(self.weights)):
+            raise ValueError("EarlyStop.weights: four finite nonnegative weights of ise, iae, itse, itae")
 
 
 @dataclass
@@ -310,18 +333,69 @@ def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
-def _record(rec_y, rec_u, rec_v, kidx, per, b0, y, u, v, nb, full):
+def _record(rec_y, rec_u, rec_v, kidx, per, cand, y, u, v, nb, full):
     """Store the block's y (and u, v for full records) when sample ``kidx`` of the active grid is record
-    sample ``kidx / per``."""
+    sample ``kidx / per`` (lane j holds candidate ``cand[j]``)."""
     if kidx % per == 0:
         rec_index = kidx // per
         if rec_index < rec_y.shape[0]:
             for j in range(nb):
-                rec_y[rec_index, b0 + j] = y[j]
+                rec_y[rec_index, cand[j]] = y[j]
             if full:
                 for j in range(nb):
-                    rec_u[rec_index, b0 + j] = u[j]
-                    rec_v[rec_index, b0 + j] = v[j]
+                    rec_u[rec_index, cand[j]] = u[j]
+                    rec_v[rec_index, cand[j]] = v[j]
+
+
+@numba.njit(cache=True)
+def _gather_modes(real_l, cplx_l, lv, bi, cand, b0, nb, rl, cl):
+    """Level ``lv``'s mode coefficients of the block's lanes into ``rl`` (4, Mr, block), ``cl`` (4, 2, Mc,
+    block): lane j holds candidate ``cand[j]`` (a copy, so that early stop can compact the lanes)."""
+    for k in range(4):
+        for m in range(rl.shape[1]):
+            for j in range(nb):
+                rl[k, m, j] = real_l[lv, k, bi, m, cand[j] - b0]
+        for c in range(2):
+            for m in range(cl.shape[2]):
+                for j in range(nb):
+                    cl[k, c, m, j] = cplx_l[lv, k, bi, c, m, cand[j] - b0]
+
+
+@numba.njit(cache=True)
+def _compact(alive, frozen, cand, nb, R, lanes2, lanes1, prm_b, ring, jring):
+    """Early stop: move the block's live lanes to the front, in order, dropping the frozen ones (already
+    written out); returns the new lane count. ``lanes2``: the (rows, block) lane arrays, ``lanes1`` the
+    (block,) ones; only the R ring rows the active level uses are live."""
+    k = 0
+    for j in range(nb):
+        if not alive[j]:
+            continue
+        if k != j:
+            for arr in lanes2:
+                for i in range(arr.shape[0]):
+                    arr[i, k] = arr[i, j]
+            for arr in lanes1:
+                arr[k] = arr[j]
+            for sidx in range(prm_b.shape[0]):
+                for i in range(prm_b.shape[1]):
+                    prm_b[sidx, i, k] = prm_b[sidx, i, j]
+            for i in range(R):
+                ring[i, k] = ring[i, j]
+                jring[i, k] = jring[i, j]
+            cand[k] = cand[j]
+            alive[k] = True
+            frozen[k] = False
+        k += 1
+    return k
+
+
+@numba.njit(cache=True)
+def _write_lane(j, cand, acc, y, alive, stopped, out_acc, out_yfin, out_status):
+    """A lane's outputs into its candidate's column (status 0 live, 1 diverged, 2 stopped early)."""
+    for a in range(acc.shape[0]):
+        out_acc[a, cand[j]] = acc[a, j]
+    out_yfin[cand[j]] = y[j]
+    out_status[cand[j]] = 0 if alive[j] else (2 if stopped[j] else 1)
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -386,7 +460,7 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb):
 def _kernel(
     block, dt, seg_lv, seg_n, seg_r, seg_du, seg_dy, lv_M,
     Phi_l, G0_l, G1_l, Cp, Dp, xp0, Lp, real_l, cplx_l,
-    dr, dy, codes, prm, nls0, rec_stride, div_limit,
+    dr, dy, codes, prm, nls0, rec_stride, div_limit, stop_w, stop_at,
     out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, full,
 ):  # fmt: skip
     """Simulate all candidates, ``block`` at a time: a block's state stays in cache and every inner loop runs
@@ -396,7 +470,8 @@ def _kernel(
     exact coefficients (index ``seg_lv[q]`` of the ``*_l`` arrays), under the constant signal values
     ``seg_r[q]``, ``seg_du[q]``, ``seg_dy[q]``; a change of r or d_y at a segment's start is an event.
     Plant arrays carry the candidates on their last axis (length 1 = shared: :func:`plant_step`, else
-    :func:`plant_step_each`)."""
+    :func:`plant_step_each`). ``stop_w`` (4,) all zero: no early stop; else see :class:`EarlyStop`
+    (``stop_at`` per candidate, -inf for the padding)."""
     P = dr.shape[0]
     n = Phi_l.shape[1]
     each = Phi_l.shape[3] > 1
@@ -447,11 +522,31 @@ def _kernel(
     ynew = np.empty(nb)
     acc = np.zeros((6, nb))
     alive = np.ones(nb, dtype=np.bool_)
+    # early stop: only from the segment after the last jump of r or d_y on (the integrals then only grow)
+    stopping = stop_w[0] + stop_w[1] + stop_w[2] + stop_w[3] > 0.0
+    q_free = 0
+    for q in range(1, nseg):
+        if seg_r[q] != seg_r[q - 1] or seg_dy[q] != seg_dy[q - 1]:
+            q_free = q
+    stopped = np.zeros(nb, dtype=np.bool_)
+    frozen = np.zeros(nb, dtype=np.bool_)  # written out when frozen (early stop), so its values are its own
+    # lanes can be compacted (early stop) where nothing but the lane arrays is per candidate
+    compacting = stopping and not each and not each_delay
+    cand = np.empty(nb, dtype=np.int64)  # lane j simulates candidate cand[j]
+    rl = np.empty((4, Mr, nb))
+    cl = np.empty((4, 2, Mc, nb))
+    ra, rg, rbr, rb1 = rl[0], rl[1], rl[2], rl[3]
+    car, cai, cgr, cgi = cl[0, 0], cl[0, 1], cl[1, 0], cl[1, 1]
+    cbrr, cbri, cb1r, cb1i = cl[2, 0], cl[2, 1], cl[3, 0], cl[3, 1]
+    block_nb = nb
     Di_b = np.zeros(nb, dtype=np.int64)
     f_b = np.zeros(nb)
     for bi in range((P + block - 1) // block):
         b0 = bi * block
+        nb = block_nb
         b1 = b0 + nb
+        for j in range(nb):
+            cand[j] = b0 + j
         for i in range(n):
             for j in range(nb):
                 xp[i, j] = xp0[i, b0 + j] if each else xp0[i, 0]
@@ -463,6 +558,9 @@ def _kernel(
         b1_prev_ci[:, :] = 0.0
         acc[:, :] = 0.0
         alive[:] = True
+        stopped[:] = False
+        frozen[:] = False
+        done = False
         nls = np.ascontiguousarray(nls0[:, b0:b1])
         prm_b = np.ascontiguousarray(prm[:, :, b0:b1])  # (S, N_PARAMS, block)
         drb = np.ascontiguousarray(dr[b0:b1])
@@ -511,11 +609,7 @@ def _kernel(
         M_prev = lv_M[lv0]
         Di = 0
         f = 0.0
-        ra, rg, rbr, rb1 = real_l[lv0, 0, bi], real_l[lv0, 1, bi], real_l[lv0, 2, bi], real_l[lv0, 3, bi]
-        car, cai = cplx_l[lv0, 0, bi, 0], cplx_l[lv0, 0, bi, 1]
-        cgr, cgi = cplx_l[lv0, 1, bi, 0], cplx_l[lv0, 1, bi, 1]
-        cbrr, cbri = cplx_l[lv0, 2, bi, 0], cplx_l[lv0, 2, bi, 1]
-        cb1r, cb1i = cplx_l[lv0, 3, bi, 0], cplx_l[lv0, 3, bi, 1]
+        _gather_modes(real_l, cplx_l, lv0, bi, cand, b0, nb, rl, cl)
         Phi, G0, G1 = Phi_l[lv0], G0_l[lv0], G1_l[lv0]
         Phi1, G01, G11 = Phi[:, :, 0], G0[:, 0], G1[:, 0]
         Cp1 = Cp[:, 0]
@@ -547,11 +641,7 @@ def _kernel(
                     f = fr if fr >= 1e-9 else 0.0
                 Phi, G0, G1 = Phi_l[lv], G0_l[lv], G1_l[lv]
                 Phi1, G01, G11 = Phi[:, :, 0], G0[:, 0], G1[:, 0]
-                ra, rg, rbr, rb1 = real_l[lv, 0, bi], real_l[lv, 1, bi], real_l[lv, 2, bi], real_l[lv, 3, bi]
-                car, cai = cplx_l[lv, 0, bi, 0], cplx_l[lv, 0, bi, 1]
-                cgr, cgi = cplx_l[lv, 1, bi, 0], cplx_l[lv, 1, bi, 1]
-                cbrr, cbri = cplx_l[lv, 2, bi, 0], cplx_l[lv, 2, bi, 1]
-                cb1r, cb1i = cplx_l[lv, 3, bi, 0], cplx_l[lv, 3, bi, 1]
+                _gather_modes(real_l, cplx_l, lv, bi, cand, b0, nb, rl, cl)
                 # the carried state is z = x - b1 y with this level's b1: shift it from the previous level's
                 for m in range(Mr):
                     for j in range(nb):
@@ -608,7 +698,8 @@ def _kernel(
                     jring[slot, j] = v[j] - ring[slot, j]
                     ring[slot, j] = v[j]
                 jflag[slot] = True
-                _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, b0, y, u, v, nb, full)  # the right limits
+                # the right limits
+                _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, cand, y, u, v, nb, full)
             nsteps = seg_n[q] * Mq
             if q + 1 < nseg:
                 h_after = dt / lv_M[seg_lv[q + 1]]
@@ -697,9 +788,16 @@ def _kernel(
                         acc[4, j] = yj
                         acc[5, j] = t_new
                 # -- record (on the coarse grid)
-                _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, b0, y, u, v, nb, full)
+                _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, cand, y, u, v, nb, full)
                 # -- divergence: freeze a candidate whose output left the limit (or is NaN)
                 if (step & 127) == 0 or step == n_total:
+                    if stopping and q >= q_free:  # early stop: freeze a candidate past its bound
+                        for j in range(nb):
+                            run = stop_w[0] * acc[0, j] + stop_w[1] * acc[1, j]
+                            run += stop_w[2] * acc[2, j] + stop_w[3] * acc[3, j]
+                            if alive[j] and run > stop_at[cand[j]]:
+                                alive[j] = False
+                                stopped[j] = True
                     for j in range(nb):
                         if alive[j] and not (abs(y[j]) < div_limit):
                             alive[j] = False
@@ -715,13 +813,31 @@ def _kernel(
                                 ring[a, j] = 0.0
                                 jring[a, j] = 0.0
                             y[j] = 0.0
+                    if stopping:  # a block whose candidates all stopped or diverged ends here; else the
+                        n_live = 0  # live lanes move to the front once an eighth of them is frozen
+                        for j in range(nb):
+                            if alive[j]:
+                                n_live += 1
+                            elif not frozen[j]:
+                                _write_lane(j, cand, acc, y, alive, stopped, out_acc, out_yfin, out_status)
+                                frozen[j] = True
+                        if n_live == 0:
+                            done = True
+                            break
+                        if compacting and n_live <= nb - max(1, nb // 8):
+                            nb = _compact(
+                                alive, frozen, cand, nb, R,
+                                (acc, xp, xr, xcr, xci, b1_prev_r, b1_prev_cr, b1_prev_ci, nls),
+                                (y, u, v, dy_eff, drb, dyb), prm_b, ring, jring,
+                            )  # fmt: skip
+                            _gather_modes(real_l, cplx_l, lv, bi, cand, b0, nb, rl, cl)
+            if done:
+                break
             t_base += nsteps * h
             M_prev = Mq
         for j in range(nb):
-            for a in range(6):
-                out_acc[a, b0 + j] = acc[a, j]
-            out_yfin[b0 + j] = y[j]
-            out_status[b0 + j] = 0 if alive[j] else 1
+            if not frozen[j]:
+                _write_lane(j, cand, acc, y, alive, stopped, out_acc, out_yfin, out_status)
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -936,6 +1052,7 @@ def simulate(
     excitation: Excitation | None = None,
     plants: Sequence[Plant] | None = None,
     chains: Sequence[Sequence[Nonlinearity]] | None = None,
+    early_stop: EarlyStop | None = None,
 ) -> Outcome:
     """Simulate the loop for every parameter vector in ``thetas`` (P x n_params) in one kernel call.
 
@@ -945,7 +1062,9 @@ def simulate(
     are kept.
     Per candidate: ``plants`` (P plants: matrices, order, dead time may differ), ``chains`` (P nonlinearity
     chains; candidates with different chains of operators run in separate kernel calls), ``nl_params``
-    (n_nonlinearities x P x N_PARAMS, overriding the chain's parameters; model fitting).
+    (n_nonlinearities x P x N_PARAMS, overriding the chain's parameters; model fitting). ``early_stop``:
+    stop a candidate once its weighted integrals pass its bound (:class:`EarlyStop`; continuous controllers
+    only, a sampled one ignores it).
     """
     s = settings or SimulationSettings()
     exc = excitation if excitation is not None else s.excitation()
@@ -1004,6 +1123,7 @@ def simulate(
                 block,
                 sub_plants,
                 sub_chains,
+                None if early_stop is None else replace(early_stop, at=np.asarray(early_stop.at)[rows]),
             )
         )
     if len(parts) == 1:
@@ -1129,6 +1249,7 @@ def _simulate_group(
     block: int,
     plants: list[Plant] | None,
     chains: list[list[Nonlinearity]],
+    early_stop: EarlyStop | None = None,
 ) -> Outcome:
     """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators (``chains``:
     one chain for the whole group, or one per candidate)."""
@@ -1182,6 +1303,9 @@ def _simulate_group(
     out_acc = np.zeros((6, P_pad))
     out_yfin = np.zeros(P_pad)
     out_status = np.zeros(P_pad, dtype=np.int8)
+    stop_w = np.zeros(4) if early_stop is None else np.array(early_stop.weights, dtype=float)
+    stop_at = np.full(P_pad, -np.inf)
+    stop_at[:P] = np.inf if early_stop is None else early_stop.at
     seg = np.array([[lv_index[M], n] for M, n, *_ in segments], dtype=np.int64)
     vals = np.array([vals for *_, r, du, dyo in segments for vals in [(r, du, dyo)]], dtype=float)
     kernel_for_codes(codes)(
@@ -1190,7 +1314,8 @@ def _simulate_group(
         _contig(Phi), _contig(G0), _contig(G1), _contig(Cp), _contig(Dp), _contig(xp0), _contig(Lp),
         _contig([p[0] for p in packs]), _contig([p[1] for p in packs]),
         _contig(dr), _contig(dy), codes, _contig(prm), _contig(nls0), int(stride),
-        divergence_bound(s, exc), out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, bool(full),
+        divergence_bound(s, exc), stop_w, stop_at, out_acc, out_yfin, out_status, rec_y, rec_u, rec_v,
+        bool(full),
     )  # fmt: skip
     t_rec = np.arange(n_rec) * stride * s.dt
     out_acc = out_acc[:, :P]

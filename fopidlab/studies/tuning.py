@@ -76,12 +76,12 @@ from fopidlab.config import Config, check_sizes, load_config
 from fopidlab.config import _locate as _locate_error
 from fopidlab.errors import ConfigError, brief
 from fopidlab.io import atomic_write, run_folder_lock, save_figure
-from fopidlab.sim.engine import Loop, SimulationSettings, simulate
+from fopidlab.sim.engine import EarlyStop, Loop, SimulationSettings, simulate
 from fopidlab.studies.backends import RunnerSpec, map_unordered, parse_runner
 from fopidlab.studies.base import Outputs, Progress, Result, Study
 from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
 from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
-from fopidlab.tuning.optimizers import get_optimizer
+from fopidlab.tuning.optimizers import StoppableCost, get_optimizer
 
 __all__ = [
     "QuickBudget",
@@ -370,7 +370,7 @@ TIME_OFFSET_BASE = {"ITSE": "ise", "ITAE": "iae"}
 
 def population_cost(
     loop: Loop, settings: SimulationSettings, cost: Cost, time_offset: float = 0.0
-) -> Callable[[np.ndarray], np.ndarray]:
+) -> Callable[[np.ndarray], np.ndarray] | StoppableCost:
     """The optimisers' vectorised cost: one costs-only simulation of the whole population, then ``cost``.
 
     Spec-based costs (ZLG) read the decimated output record with the full-resolution peak merged in (the
@@ -382,17 +382,46 @@ def population_cost(
     whose step is applied at t0 on a clock that starts at 0 (Simulink's Step block applies it at t = 1 s by
     default), computed exactly as ``ITSE + t0 ISE`` / ``ITAE + t0 IAE`` because the error is zero before the
     step. docs/reproduction.md shows that Dakua & Pati's printed ITSE values are those with t0 = 1 s.
+
+    An integral cost (nonnegative weights of the accumulators, t0 >= 0 included) comes back as a
+    :class:`StoppableCost`: a candidate stops once its running cost passes its optimiser's cutoff
+    (:class:`~fopidlab.sim.engine.EarlyStop`, docs/simulation.md "Early stopping"), so the optimisers' results
+    are those of the full simulations.
     """
     base = TIME_OFFSET_BASE.get(cost.name) if time_offset else None
+    weights = stop_weights(cost, time_offset)
 
-    def evaluate(thetas: np.ndarray) -> np.ndarray:
-        out = simulate(loop, thetas, settings)
+    def evaluate(thetas: np.ndarray, cutoff: np.ndarray | None = None) -> np.ndarray:
+        stop = None if weights is None or cutoff is None else EarlyStop(weights, stop_bound(cutoff))
+        out = simulate(loop, thetas, settings, early_stop=stop)
         if base is not None:
             attr = cost.name.lower()
             out = replace(out, **{attr: getattr(out, attr) + time_offset * getattr(out, base)})
         return cost(out)
 
-    return evaluate
+    return evaluate if weights is None else StoppableCost(evaluate)
+
+
+def stop_weights(cost: Cost, time_offset: float = 0.0) -> tuple[float, float, float, float] | None:
+    """The accumulator weights of ``cost`` with its time offset (``ITSE + t0 ISE``), or ``None`` where the
+    cost is no nonnegative combination of them (no early stop)."""
+    w = cost.integral_weights()
+    if w is None or time_offset < 0.0:
+        return None
+    base = TIME_OFFSET_BASE.get(cost.name) if time_offset else None
+    if base is None:
+        return w
+    out = list(w)
+    out[("ise", "iae", "itse", "itae").index(base)] += time_offset
+    return (out[0], out[1], out[2], out[3])
+
+
+def stop_bound(cutoff: np.ndarray) -> np.ndarray:
+    """The kernel's stop level for an optimiser's cutoff: a relative 1e-12 above it, so that the cost
+    computed afterwards from the partial integrals (in another order, without the kernel's FMA contraction)
+    is still at or above the cutoff: that is all the optimiser's exactness needs."""
+    c = np.asarray(cutoff, dtype=float)
+    return c + 1e-12 * np.abs(c)
 
 
 def _hash(obj: Any) -> str:

@@ -29,6 +29,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from fopidlab.sim.engine import STATUS_STOPPED
 from fopidlab.sim.specs import StepSpecs, step_info
 
 __all__ = [
@@ -95,11 +96,15 @@ class SimOutcome(Protocol):
 
 
 def apply_penalty(values, status=None, penalty: float = PENALTY) -> np.ndarray:
-    """Replace values with ``penalty`` where ``status != 0`` or not finite; clip the rest at ``penalty``."""
+    """Replace values with ``penalty`` where ``status != 0`` or not finite; clip the rest at ``penalty``.
+
+    A candidate stopped early (``STATUS_STOPPED``) keeps its value: a partial integral, a lower bound of the
+    exact one that is already past the bound the optimiser compares it with."""
     v = np.array(values, dtype=float, ndmin=1)
     bad = ~np.isfinite(v)
     if status is not None:
-        bad |= np.asarray(status).reshape(v.shape) != 0
+        st = np.asarray(status).reshape(v.shape)
+        bad |= (st != 0) & (st != STATUS_STOPPED)
     return np.where(bad, penalty, np.minimum(v, penalty))
 
 
@@ -149,6 +154,12 @@ class Cost(ABC):
     def evaluate(self, outcome: SimOutcome, specs: StepSpecs | None = None) -> np.ndarray:
         """Raw (P,) cost values; may contain NaN/inf, which ``__call__`` maps to the penalty."""
 
+    def integral_weights(self) -> tuple[float, float, float, float] | None:
+        """The weights w when this cost is ``w . (ise, iae, itse, itae)`` with w >= 0: a running sum of
+        nonnegative terms, so a candidate may stop once its partial sum passes a bound (see
+        :class:`fopidlab.sim.engine.EarlyStop`); ``None`` for a cost without that property (spec-based)."""
+        return None
+
     def params(self) -> dict[str, Any]:
         """Constructor parameters of this instance (for run records)."""
         return {"penalty": self.penalty}
@@ -165,6 +176,14 @@ class IntegralCost(Cost):
 
     def evaluate(self, outcome: SimOutcome, specs: StepSpecs | None = None) -> np.ndarray:
         return np.asarray(getattr(outcome, self.attr), dtype=float)
+
+    def integral_weights(self) -> tuple[float, float, float, float]:
+        w = [0.0, 0.0, 0.0, 0.0]
+        w[_ACCUMULATORS.index(self.attr)] = 1.0
+        return (w[0], w[1], w[2], w[3])
+
+
+_ACCUMULATORS = ("ise", "iae", "itse", "itae")
 
 
 class ISE(IntegralCost):

@@ -15,7 +15,7 @@ costs, so the caller decides how populations are evaluated; :meth:`Optimizer.min
     for t in 1..n_iter:
         x_new <- step(state, t, rng)                        # the algorithm's update (abstract)
         x_new <- repair(x_new, state)                       # bounds handling (default: clip)
-        c     <- max(cutoff(state), best_cost)              # per candidate: where its exact cost stops mattering
+        c     <- max(cutoff(state), best_cost)              # per candidate: above it no value matters
         f_new <- cost(x_new, c)                             # one vectorised evaluation (yield / send)
         update(state, x_new, f_new)                         # default: replace population (no greedy)
         best-so-far tracking, history[t]
@@ -49,7 +49,6 @@ from numpy.typing import ArrayLike
 
 CostFn = Callable[[np.ndarray], np.ndarray]
 """Vectorised cost: ``(P, D)`` positions -> ``(P,)`` finite costs (failures mapped to a finite penalty)."""
-
 
 
 class StoppableCost:
@@ -391,7 +390,8 @@ def _ask(ask: Ask, k: int) -> Ask:
 
 
 def _evaluate(cost: CostFn | StoppableCost, x: np.ndarray, cutoff: np.ndarray) -> np.ndarray:
-    f = np.asarray(cost(x.copy(), cutoff.copy()) if isinstance(cost, StoppableCost) else cost(x.copy()), float)
+    stoppable = isinstance(cost, StoppableCost)
+    f = np.asarray(cost(x.copy(), cutoff.copy()) if stoppable else cost(x.copy()), dtype=float)
     if f.shape != (x.shape[0],):
         raise ValueError(f"cost must return shape ({x.shape[0]},) for {x.shape[0]} positions, got {f.shape}")
     if not np.all(np.isfinite(f)):
