@@ -140,7 +140,7 @@ FINE_RATE_STEP = 0.04
 
 STATUS_OK = 0
 STATUS_DIVERGED = 1
-STATUS_STOPPED = 2  # stopped early (EarlyStop): partial integrals, already above the candidate's bound
+STATUS_STOPPED = -1  # stopped early (EarlyStop): partial integrals past its bound; not a failure
 
 _FASTMATH = {"contract", "arcp", "nsz"}  # FMA contraction; no 'nnan'/'ninf' so divergence checks stay valid
 
@@ -391,11 +391,11 @@ def _compact(alive, frozen, cand, nb, R, lanes2, lanes1, prm_b, ring, jring):
 
 @numba.njit(cache=True)
 def _write_lane(j, cand, acc, y, alive, stopped, out_acc, out_yfin, out_status):
-    """A lane's outputs into its candidate's column (status 0 live, 1 diverged, 2 stopped early)."""
+    """A lane's outputs into its candidate's column (status 0 live, 1 diverged, -1 stopped early)."""
     for a in range(acc.shape[0]):
         out_acc[a, cand[j]] = acc[a, j]
     out_yfin[cand[j]] = y[j]
-    out_status[cand[j]] = 0 if alive[j] else (2 if stopped[j] else 1)
+    out_status[cand[j]] = 0 if alive[j] else (-1 if stopped[j] else 1)
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)

@@ -80,7 +80,8 @@ class SimOutcome(Protocol):
 
     Arrays are per population member (P,) unless noted; ``t_rec`` (n,) and ``y_rec`` (P, n) are the decimated
     output record; ``y_peak``/``t_peak`` the output's extreme and its time tracked at full resolution;
-    ``status`` int8, 0 = ok, nonzero = diverged/NaN; ``reference`` the step amplitude.
+    ``status`` int8, 0 = ok, -1 = stopped early (a partial integral), other = diverged/NaN; ``reference``
+    the step amplitude.
     """
 
     ise: np.ndarray
@@ -96,7 +97,8 @@ class SimOutcome(Protocol):
 
 
 def apply_penalty(values, status=None, penalty: float = PENALTY) -> np.ndarray:
-    """Replace values with ``penalty`` where ``status != 0`` or not finite; clip the rest at ``penalty``.
+    """Replace values with ``penalty`` where ``status`` is a failure (nonzero, not ``STATUS_STOPPED``) or not
+    finite; clip the rest at ``penalty``.
 
     A candidate stopped early (``STATUS_STOPPED``) keeps its value: a partial integral, a lower bound of the
     exact one that is already past the bound the optimiser compares it with."""

@@ -5,8 +5,9 @@ only writes its population update) without mealpy's per-agent evaluation and par
 the whole population is evaluated in ONE call of a vectorised cost function, which is what the
 compiled batch simulator of :mod:`fopidlab` needs.
 
-Loop owned by :meth:`Optimizer.search` (an ask/tell generator: it yields every population and is sent its
-costs, so the caller decides how populations are evaluated; :meth:`Optimizer.minimize` drives one search,
+Loop owned by :meth:`Optimizer.search` (an ask/tell generator: it yields every population with its cutoffs and
+is sent its costs, so the caller decides how populations are evaluated; :meth:`Optimizer.minimize` drives one
+search,
 :meth:`Optimizer.minimize_many` drives several in lockstep with one concatenated cost call per iteration)::
 
     x  <- uniform(lower, upper), shape (n_agents, D)        # initial population
@@ -390,8 +391,10 @@ def _ask(ask: Ask, k: int) -> Ask:
 
 
 def _evaluate(cost: CostFn | StoppableCost, x: np.ndarray, cutoff: np.ndarray) -> np.ndarray:
-    stoppable = isinstance(cost, StoppableCost)
-    f = np.asarray(cost(x.copy(), cutoff.copy()) if stoppable else cost(x.copy()), dtype=float)
+    if isinstance(cost, StoppableCost):
+        f = np.asarray(cost(x.copy(), cutoff.copy()), dtype=float)
+    else:
+        f = np.asarray(cost(x.copy()), dtype=float)
     if f.shape != (x.shape[0],):
         raise ValueError(f"cost must return shape ({x.shape[0]},) for {x.shape[0]} positions, got {f.shape}")
     if not np.all(np.isfinite(f)):
