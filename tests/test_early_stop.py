@@ -183,3 +183,24 @@ def test_study_groups_equal_with_and_without_early_stop(cost_name: str) -> None:
         stopped = opt.minimize_many(fn, lo, hi, rngs[1])
         for a, b in zip(exact, stopped, strict=True):
             _same(a, b)
+
+
+def test_run_group_passes_the_cutoffs_to_the_simulator(monkeypatch) -> None:
+    """The study's group runner keeps the objective stoppable (it maps free to full parameters in between):
+    an ISE group's simulations get cutoffs after the first iteration, a ZLG group's never."""
+    import fopidlab.studies.tuning as tuning
+
+    seen: list[bool] = []
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("early_stop") is not None)
+        return simulate(*args, **kwargs)
+
+    monkeypatch.setattr(tuning, "simulate", spy)
+    groups = tuning.expand_groups(load_config(CONFIGS / "backlash_pid.yaml"), quick=True)
+    for cost_name, expect in (("ISE", True), ("ZLG", False)):
+        seen.clear()
+        g = next(g for g in groups if g.cost == cost_name and g.optimizer == "PSO")
+        part = tuning.run_group(g)
+        assert all(row["status"] == "ok" for row in part["rows"])
+        assert seen and any(seen) == expect

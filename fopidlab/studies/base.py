@@ -132,6 +132,11 @@ class Result:
         """Human-readable lines (``fopidlab run`` prints them)."""
         return plain_lines(self.summary)
 
+    def failures(self) -> dict[str, int]:
+        """Failed runs of a study, reason -> count (empty: none failed); ``fopidlab run`` exits with code 3
+        and prints them when there are any."""
+        return {}
+
     def __repr__(self) -> str:
         keys = ", ".join(self.tables) if type(self).tables is not Result.tables else ""
         return f"<{type(self).__name__} {self.summary.get('name', '')!s} tables: {keys or '-'}>"
@@ -165,10 +170,16 @@ class Study(ABC):
     name: ClassVar[str]
     sections: ClassVar[dict[str, SectionParser]] = {}
 
+    @staticmethod
+    def check(config: Config) -> None:
+        """Check the whole loaded config (its sections against the loop) at load time; raise ConfigError
+        messages that start with the field (see :func:`fopidlab.config.register_study`). Default: none."""
+        return None
+
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
         if "name" in cls.__dict__:
-            register_study(cls.name, cls.sections)
+            register_study(cls.name, cls.sections, cls.check)
             STUDIES[cls.name] = cls
 
     @abstractmethod
