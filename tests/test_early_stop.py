@@ -14,6 +14,7 @@ from conftest import CONFIGS
 from fopidlab.config import load_config
 from fopidlab.sim.engine import STATUS_STOPPED, EarlyStop, SimulationSettings, simulate
 from fopidlab.sim.excitation import Excitation, Signal
+from fopidlab.studies import tuning
 from fopidlab.studies.tuning import population_cost, seed_of
 from fopidlab.tuning.costs import get_cost
 from fopidlab.tuning.optimizers import REGISTRY, StoppableCost, get_optimizer
@@ -188,8 +189,6 @@ def test_study_groups_equal_with_and_without_early_stop(cost_name: str) -> None:
 def test_run_group_passes_the_cutoffs_to_the_simulator(monkeypatch) -> None:
     """The study's group runner keeps the objective stoppable (it maps free to full parameters in between):
     an ISE group's simulations get cutoffs after the first iteration, a ZLG group's never."""
-    import fopidlab.studies.tuning as tuning
-
     seen: list[bool] = []
 
     def spy(*args, **kwargs):
