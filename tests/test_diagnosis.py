@@ -47,6 +47,7 @@ from typer.testing import CliRunner
 from fopidlab.cli import app
 from fopidlab.config import load_config
 from fopidlab.diagnosis import (
+    EXTENSIONS,
     Data,
     DiagnosisSettings,
     RetuneSettings,
@@ -59,6 +60,7 @@ from fopidlab.diagnosis import (
     residual_tests,
     simulate_closed_loop,
 )
+from fopidlab.diagnosis.sweep import multilevel  # levels uniform in [-amp, amp], random holds
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import FOPID, PID
 from fopidlab.models.discrete import DiscreteFOPID
@@ -202,18 +204,6 @@ def true_closed_loop(loop: Loop, N: int, dt: float, amplitude: float, fine: int 
     out = simulate(loop, None, st, full=True)
     pos = np.searchsorted(out.t_rec, np.arange(N) * dt - 1e-6 * dt / fine)
     return out.y_rec[0, pos]
-
-
-def multilevel(rng: np.random.Generator, N: int, hold: tuple[int, int], amp: float) -> np.ndarray:
-    """Random levels uniform in [-amp, amp], each held for a random number of samples in ``hold``: several
-    levels of both signs, so that gain, dead zone, saturation and backlash are distinguishable."""
-    u = np.zeros(N)
-    k = 0
-    while k < N:
-        n = int(rng.integers(*hold))
-        u[k : k + n] = rng.uniform(-amp, amp)
-        k += n
-    return u
 
 
 def case_seed(scenario: str, effects: tuple[str, ...], seed: int) -> int:
@@ -587,7 +577,8 @@ def test_cli_open_loop_outputs(tmp_path):
     assert d["cause"] == "backlash"
     assert d["parameters"]["backlash"] == pytest.approx(truth["backlash"], rel=0.2)
     assert d["gain"] == pytest.approx(d["fit_after"] - d["fit_before"])
-    assert len([c for c in d["candidates"] if not c["on_top_of"]]) == 9  # the whole catalogue was tried
+    # the whole catalogue was tried (sensor_lag is the same record as lag: not simulated separately)
+    assert len([c for c in d["candidates"] if not c["on_top_of"]]) == len(EXTENSIONS) - 1
     for name in ("report.md", "compare.png", "residuals.png", "candidates.png", "extended_model.yaml"):
         assert (out / name).stat().st_size > 0
     assert "backlash" in (out / "report.md").read_text()
@@ -661,7 +652,9 @@ def test_single_level_input_leaves_nonlinearities_out():
         "lag",
         "gain",
         "offset",
-        "sensor_clip",  # an output-side effect: a clipped step is not a scaled step
+        "sensor_clip",  # output-side effects: a clipped, quantized or curved step is not a scaled step
+        "sensor_quant",
+        "output_map",
     }
 
 
@@ -718,7 +711,9 @@ def first_order_case(kind: str, seed: int, noise: float) -> tuple[Loop, Data, fl
     """A first-order plant 2 / (5 s + 1) (dt 0.5 s, 800 samples, multilevel input), the record changed by an
     effect on the output side: ``clip`` (the sensor's range ends at 60 % of the true peak), ``disturbance``
     (a slow sinusoid of 30 % of the output's spread: a load the model does not know) or ``wiener`` (a static
-    output nonlinearity y + 0.3 y^2). Returns (nominal loop, record, the clipping limit or nan)."""
+    output nonlinearity y + 0.3 y^2, beyond the catalogue's Wiener map's range) or ``resonance`` (an
+    unmodelled mode at 0.5 rad/s, damping 0.1, in series). Returns (nominal loop, record, the clipping
+    limit or nan)."""
     rng = np.random.default_rng(zlib.crc32(f"first_order|{kind}|{seed}".encode()))
     loop = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]))
     N, dt = 800, 0.5
@@ -732,6 +727,8 @@ def first_order_case(kind: str, seed: int, noise: float) -> tuple[Loop, Data, fl
         y = y + 0.3 * np.std(y) * np.sin(2 * np.pi * np.arange(N) * dt / 150.0)
     elif kind == "wiener":
         y = y + 0.3 * y**2
+    elif kind == "resonance":  # an unmodelled lightly damped mode (0.5 rad/s, damping 0.1) in series
+        y = true_open_loop(Loop(TransferFunctionPlant(num=[2.0], den=[20.0, 6.0, 5.4, 1.0])), u, dt)
     y = y + rng.normal(0.0, noise * float(np.std(y)), N)
     data = Data(t=np.arange(N) * dt, y=y, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
                 source=f"first_order/{kind}/{seed}")  # fmt: skip
@@ -740,7 +737,7 @@ def first_order_case(kind: str, seed: int, noise: float) -> tuple[Loop, Data, fl
 
 @pytest.mark.parametrize(
     "kind, seed, noise",
-    [("disturbance", 0, 0.01), ("disturbance", 1, 0.05), ("wiener", 0, 0.01), ("wiener", 1, 0.05)],
+    [("disturbance", 0, 0.01), ("disturbance", 1, 0.05), ("resonance", 0, 0.01), ("resonance", 1, 0.05)],
 )
 def test_out_of_catalogue_effect_is_unexplained(kind, seed, noise):
     """An effect the catalogue does not have is never ``none``: the residual fails resid's tests (or stays
@@ -749,7 +746,7 @@ def test_out_of_catalogue_effect_is_unexplained(kind, seed, noise):
     d = diagnose(loop, data)
     assert d.verdict == "unexplained", (d.cause, d.parameters, d.steps)
     assert d.pointers and any("autocorrelation outside" in p for p in d.pointers)
-    if d.parameters:  # a partial explanation (the Wiener map's mean looks like an offset): flagged as partial
+    if d.parameters:  # a partial explanation: flagged as partial
         assert d.remaining["predictable"]
 
 
@@ -917,7 +914,8 @@ def test_wrong_structure_and_out_of_catalogue_sweep():
     second-order process with 4 samples: within two (the equation-error ARX's first input coefficient is
     small there and the delay search absorbs it: 5 or 6 samples, measured 2026-12-15, 4 of 6 within one);
     (b) a sensor clipped at 60 % of the true peak: named, the limit within 10 %; (c) a load disturbance and a
-    static output nonlinearity (out of the catalogue): ``unexplained``, never ``none``."""
+    unmodelled resonance (out of the catalogue): ``unexplained`` for the disturbance, never ``none`` for
+    either (a Wiener map is in the catalogue now: tests/test_diagnosis_catalogue.py)."""
     for seed in (10, 11, 12):
         for noise in (0.01, 0.03):
             for delay, den, tol in ((3, [10.0, 1.0], 1), (5, [10.0, 1.0], 1), (4, [30.0, 13.0, 1.0], 2)):
@@ -928,6 +926,9 @@ def test_wrong_structure_and_out_of_catalogue_sweep():
             loop, data, limit = first_order_case("clip", seed, noise)
             d = diagnose(loop, data)
             assert d.cause == "sensor_clip" and d.parameters["sensor_clip"] == pytest.approx(limit, rel=0.1)
-            for kind in ("disturbance", "wiener"):
-                loop, data, _ = first_order_case(kind, seed, noise)
-                assert diagnose(loop, data).verdict == "unexplained", (kind, seed, noise)
+            loop, data, _ = first_order_case("disturbance", seed, noise)
+            assert diagnose(loop, data).verdict == "unexplained", (seed, noise)
+            # an unmodelled resonance: never "none" (a dead time can stand in for its phase lag in part,
+            # docs/case-studies.md, "Validation: sensor effects ...")
+            loop, data, _ = first_order_case("resonance", seed, noise)
+            assert diagnose(loop, data).verdict != "none", (seed, noise)
