@@ -33,7 +33,25 @@ Adding a controller kind touches its own module only: a :class:`Controller` subc
 * :meth:`Controller.fopid_form` (kp + ki s^-lam + kd s^mu [N_F/(s^mu + N_F)], what Matignon's stability test
   and the continuous realization need; None where the controller has no such form) and ``realize_kind``
   (which realization :mod:`fopidlab.models.realize` writes: ``"continuous"``, the modal form of a (F)OPID
-  with fields ``kp``, ``ki``, ``derivative_on``; ``"incremental"``, a sampled controller's law; None: none).
+  with fields ``kp``, ``ki``, ``derivative_on``; ``"incremental"``, a sampled controller's law; None: none);
+* optionally an ``anti_windup`` field (:class:`AntiWindup`) and :meth:`Controller.integrating_weights`, the
+  modes its integral branch is realized by (PID and FOPID have both).
+
+Anti-windup (when a saturation follows the controller, ``controller.anti_windup``): the engine computes
+``v_sat = sat(u)`` with the saturation's limits and either
+
+* **back-calculation** with gain kb: the integral branch's input becomes ``e + (kb / ki) (v_sat - u)``, i.e.
+  ``ki/s e`` -> ``1/s (ki e + kb (v_sat - u))`` (Astrom & Hagglund, *Advanced PID Control*, 2006, sec. 3.5).
+  For the FOPID's fractional integral ``ki s^-lam`` the same correction enters the fractional operator:
+  ``s^-lam (ki e + kb (v_sat - u))``. In the modal form ``ki s^-lam`` is ``sum_i c_i / (s - p_i)`` (+ the
+  Oustaloup filter's direct term when lam < 1) with ``c_i = ki w_i`` and ``w_i`` the residues of the
+  realized ``s^-lam`` alone; so mode i receives ``kb w_i (v_sat - u)``. For a PID ``w = 1`` on its integrator
+  (the textbook law). The direct term (a fraction of ``s^-lam``'s high-frequency gain) gets no correction: it
+  would close an algebraic loop through the saturation, and it holds no state that could wind up. The
+  correction is held over each step from its start (one step of delay, 1 ms by default).
+* **clamping** (conditional integration): while saturated (``u != v_sat``) with the error driving further
+  into saturation (``e (u - v_sat) > 0``), the integrating modes take no input for the step
+  (``x[k+1] = e^{p h} x[k]``: an exact integrator holds, an Oustaloup mode relaxes as it would with e = 0).
 """
 
 from __future__ import annotations
@@ -187,6 +205,32 @@ def _structure_groups(orders: np.ndarray) -> dict[tuple[int, bool], np.ndarray]:
     return {k: np.array(v) for k, v in groups.items()}
 
 
+ANTI_WINDUP_METHODS = ("back_calculation", "clamping")
+
+
+@dataclass
+class AntiWindup:
+    """``controller.anti_windup``: ``{method: back_calculation, gain: kb}`` or ``{method: clamping}`` (see
+    the module docstring). The saturation must be the loop's first nonlinearity."""
+
+    method: str
+    gain: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.method not in ANTI_WINDUP_METHODS:
+            raise ConfigError(
+                f"controller.anti_windup.method must be one of {', '.join(ANTI_WINDUP_METHODS)}, got "
+                f"{self.method!r}"
+            )
+        if self.method == "back_calculation":
+            g = self.gain
+            if isinstance(g, bool) or not isinstance(g, (int, float)) or not (math.isfinite(g) and g > 0):
+                raise ConfigError(f"controller.anti_windup.gain must be a number > 0 (kb), got {g!r}")
+            self.gain = float(g)
+        elif self.gain is not None:
+            raise ConfigError("controller.anti_windup.gain: only for method back_calculation")
+
+
 @dataclass(frozen=True)
 class FopidForm:
     """kp + ki s^-lam + kd s^mu D(s), D = N_F / (s^mu + N_F), or D = 1 for N_F = inf (no filter); with the
@@ -241,6 +285,22 @@ class Controller(ABC):
         """The controller as a (filtered) FOPID, for analyses built on that structure; None: not one."""
         return None
 
+    def integrating_weights(self, thetas: np.ndarray) -> np.ndarray:
+        """(P, M) real: the weight w_i with which mode i of :meth:`population_modes` receives the integral
+        branch's input (anti-windup feeds kb w_i (v_sat - u) into it), 0 for every other mode."""
+        raise ConfigError(f"controller.anti_windup: not available for type {self.type_name!r}")
+
+
+def _integral_only(controller: Controller, thetas: np.ndarray, ki_index: int) -> np.ndarray:
+    """The integrating weights of a (F)OPID: the mode weights of the same parameters with ki = 1 and every
+    other gain 0 (kp is a direct term, kd = 0 empties the derivative modes), so c_i = w_i."""
+    th = np.array(np.atleast_2d(thetas), dtype=float)
+    names = controller.param_names
+    for i, name in enumerate(names):
+        if name in ("kp", "ki", "kd"):
+            th[:, i] = 1.0 if i == ki_index else 0.0
+    return controller.population_modes(th).c.real.copy()
+
 
 def _check_derivative_on(value: Any, name: str) -> str:
     if value not in ("error", "measurement"):
@@ -269,9 +329,14 @@ class PID(Controller):
     kd: float = 0.0
     N_F: float = 1000.0
     derivative_on: str = "error"
+    anti_windup: AntiWindup | None = None
     type_name: ClassVar[str] = "pid"
     param_names: ClassVar[tuple[str, ...]] = ("kp", "ki", "kd")
     realize_kind: ClassVar[str | None] = "continuous"
+
+    def integrating_weights(self, thetas: np.ndarray) -> np.ndarray:
+        """1 on the integrator (the textbook back-calculation ``1/s (ki e + kb (v - u))``)."""
+        return _integral_only(self, thetas, 1)
 
     def fopid_form(self) -> FopidForm:
         """Lam = mu = 1 (the realization's Oustaloup defaults are then unused: integer powers are exact)."""
@@ -282,6 +347,8 @@ class PID(Controller):
         if self.N_F <= 0:
             raise ConfigError(f"controller.N_F must be > 0, got {self.N_F!r}")
         _check_derivative_on(self.derivative_on, "controller.derivative_on")
+        if isinstance(self.anti_windup, dict):
+            self.anti_windup = AntiWindup(**self.anti_windup)
 
     def population_modes(self, thetas: np.ndarray) -> ModeSet:
         th = np.atleast_2d(np.asarray(thetas, dtype=float))
@@ -333,10 +400,15 @@ class FOPID(Controller):
     N_F: float = 1000.0
     derivative_on: str = "error"
     approximation: Approximation = field(default_factory=Approximation)
+    anti_windup: AntiWindup | None = None
     type_name: ClassVar[str] = "fopid"
     param_names: ClassVar[tuple[str, ...]] = ("kp", "ki", "kd", "lam", "mu")
     approximated: ClassVar[bool] = True
     realize_kind: ClassVar[str | None] = "continuous"
+
+    def integrating_weights(self, thetas: np.ndarray) -> np.ndarray:
+        """The residues of the realized ``s^-lam`` on its modes (see the module docstring)."""
+        return _integral_only(self, thetas, 1)
 
     def fopid_form(self) -> FopidForm:
         ap = self.approximation
@@ -367,6 +439,8 @@ class FOPID(Controller):
         _check_derivative_on(self.derivative_on, "controller.derivative_on")
         if isinstance(self.approximation, dict):
             self.approximation = Approximation(**self.approximation)
+        if isinstance(self.anti_windup, dict):
+            self.anti_windup = AntiWindup(**self.anti_windup)
 
     def population_modes(self, thetas: np.ndarray) -> ModeSet:
         """Vectorized over candidates sharing a realization structure (same integer parts of lam, mu)."""

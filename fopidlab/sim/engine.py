@@ -154,13 +154,18 @@ class SimulationSettings:
     #: a candidate diverged once |y| > divergence_limit * the excitation's scale (see divergence_bound)
     divergence_limit: float = 1e6
     record_dt: float | None = None  # per-sample records of y, u, v every record_dt (a multiple of dt)
+    #: the loop's inputs when they are more than a step at t = 0 (a config's reference, disturbances, noise)
+    inputs: Excitation | None = None
 
     @property
     def r(self) -> float:
         return self.amplitude if self.reference == "step" else 0.0
 
     def excitation(self) -> Excitation:
-        """The settings' own excitation: a step of ``amplitude`` at t = 0, or none (``reference: zero``)."""
+        """The settings' own excitation: ``inputs`` if given, else a step of ``amplitude`` at t = 0, or none
+        (``reference: zero``)."""
+        if self.inputs is not None:
+            return self.inputs
         return Excitation.step(self.amplitude) if self.reference == "step" else Excitation()
 
 
@@ -189,6 +194,10 @@ class Outcome:
     u_rec: np.ndarray | None = None  # (P, n), full records only
     v_rec: np.ndarray | None = None
     r_rec: np.ndarray | None = None  # (n,), the reference at the record samples (right limits)
+    #: when the reference first changes and its value before: the costs are measured from t_change (with
+    #: time t - t_change), the step specifications from the change (fopidlab.sim.specs.change_info)
+    t_change: float = 0.0
+    r_before: float = 0.0
 
     @property
     def e_rec(self) -> np.ndarray:
@@ -213,7 +222,7 @@ def divergence_bound(s: SimulationSettings, excitation: Excitation, input_scale:
     rule are unchanged). The initial output is a state, not an excitation: a trajectory growing from it is
     measured against the same bound (a loop started at y0 = 3000 beyond its unstable limit cycle is flagged
     once it passes 1e6, tests/test_describing.py)."""
-    scale = max(1.0, excitation.scale(), abs(input_scale))
+    scale = max(1.0, excitation.scale(s.t_final), abs(input_scale))
     return float(s.divergence_limit) * scale
 
 
@@ -382,12 +391,80 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb):
             w1[j] = ring[kidx % R, j]
 
 
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def noise_at(noise, k_c, kk, Mq):
+    """The noise at sub-step ``kk`` of a segment starting at sample ``k_c`` (``Mq`` sub-steps per sample),
+    linear between the samples."""
+    i = k_c + kk // Mq
+    fr = (kk % Mq) / Mq
+    return noise[i] if fr == 0.0 else noise[i] + fr * (noise[i + 1] - noise[i])
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _mode_inputs(
+    xr, xcr, xci, u, y, ynew, d_rk, rbs, cbsr, cbsi, ra, rg, rb1, cgr, cgi, dy_eff,
+    noise, k_c, kk, Mq, has_noise, aw_mode, aw_c, raw, xr_held, Mr, Mc, nb,
+):  # fmt: skip
+    """What the plain mode step of :func:`_kernel` leaves out, added to the new states and to u (kept out of
+    line: a loop without ramp, noise or anti-windup never runs it):
+
+    * a ramp: ``d_rk = r[k+1] - r[k]`` through the error-driven modes' FOH gain ``b_s = c g1``;
+    * noise: the modes see ``y + n`` (``g n[k]`` into the state, ``-(d_y - sum b1) n[k+1]`` into u);
+    * back-calculation (``aw_mode`` 1): ``aw_c = v_sat - u`` of the step's start through each integrating
+      mode's gain ``raw = kb w (g0 + g1)`` (held over the step);
+    * clamping (``aw_mode`` 2): where ``aw_c`` is 1 the integrating modes (``raw != 0``) take no input this
+      step, ``x[k+1] = a x[k]`` (``xr_held`` = x[k] with the true y; the measured one adds b1 n[k])."""
+    if d_rk != 0.0:
+        for m in range(Mr):
+            for j in range(nb):
+                d = rbs[m, j] * d_rk
+                xr[m, j] += d
+                u[j] += d
+        for m in range(Mc):
+            for j in range(nb):
+                xcr[m, j] += cbsr[m, j] * d_rk
+                xci[m, j] += cbsi[m, j] * d_rk
+                u[j] += cbsr[m, j] * d_rk
+    n0 = 0.0
+    n1 = 0.0
+    if has_noise:
+        n0 = noise_at(noise, k_c, kk, Mq)
+        n1 = noise_at(noise, k_c, kk + 1, Mq)
+        for j in range(nb):
+            u[j] -= dy_eff[j] * n1
+        for m in range(Mr):
+            for j in range(nb):
+                d = rg[m, j] * n0
+                xr[m, j] += d
+                u[j] += d
+        for m in range(Mc):
+            for j in range(nb):
+                xcr[m, j] += cgr[m, j] * n0
+                xci[m, j] += cgi[m, j] * n0
+                u[j] += cgr[m, j] * n0
+    if aw_mode == 1:
+        for m in range(Mr):
+            for j in range(nb):
+                d = raw[m, j] * aw_c[j]
+                xr[m, j] += d
+                u[j] += d
+    elif aw_mode == 2:
+        for m in range(Mr):
+            for j in range(nb):
+                if raw[m, j] != 0.0 and aw_c[j] != 0.0:
+                    # z[k+1] = a x[k] - b1 y_meas[k+1], x[k] = z[k] + b1 y_meas[k]
+                    z_new = ra[m, j] * (xr_held[m, j] + rb1[m, j] * n0) - rb1[m, j] * (ynew[j] + n1)
+                    u[j] += z_new - xr[m, j]
+                    xr[m, j] = z_new
+
+
 @numba.njit(cache=True, fastmath=_FASTMATH)
 def _kernel(
     block, dt, seg_lv, seg_n, seg_r, seg_du, seg_dy, lv_M,
     Phi_l, G0_l, G1_l, Cp, Dp, xp0, Lp, real_l, cplx_l,
     dr, dy, codes, prm, nls0, rec_stride, div_limit,
     out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, full,
+    seg_rs, seg_rj, noise, t_c0, aw_mode,
 ):  # fmt: skip
     """Simulate all candidates, ``block`` at a time: a block's state stays in cache and every inner loop runs
     over the block's candidates (contiguous, vectorizable).
@@ -396,7 +473,15 @@ def _kernel(
     exact coefficients (index ``seg_lv[q]`` of the ``*_l`` arrays), under the constant signal values
     ``seg_r[q]``, ``seg_du[q]``, ``seg_dy[q]``; a change of r or d_y at a segment's start is an event.
     Plant arrays carry the candidates on their last axis (length 1 = shared: :func:`plant_step`, else
-    :func:`plant_step_each`)."""
+    :func:`plant_step_each`).
+
+    Inputs (:func:`_input_arrays`): within segment ``q`` the reference is ``seg_r[q] + seg_rs[q] (t - t_q)``
+    (a ramp enters the modes through their FOH gain, row 4 of the mode coefficients) and ``seg_rj[q]`` is its
+    jump at the segment's start (an event); ``noise`` (empty: none) holds n(k dt), linear between samples,
+    added to the fed-back y only; the costs weight the samples from ``t_c0`` on, with time ``t - t_c0``;
+    ``aw_mode`` 1 (back-calculation: row 5 of the real modes' coefficients is the gain of v_sat - u into
+    each integrating mode) or 2 (clamping: row 5 != 0 marks the integrating modes), the saturation being the
+    chain's first stage."""
     P = dr.shape[0]
     n = Phi_l.shape[1]
     each = Phi_l.shape[3] > 1
@@ -449,6 +534,9 @@ def _kernel(
     alive = np.ones(nb, dtype=np.bool_)
     Di_b = np.zeros(nb, dtype=np.int64)
     f_b = np.zeros(nb)
+    has_noise = noise.shape[0] > 0
+    aw_c = np.zeros(nb)  # anti-windup: v_sat - u of the step's start, or 1.0 where integration stops
+    xr_held = np.zeros((Mr, nb))
     for bi in range((P + block - 1) // block):
         b0 = bi * block
         b1 = b0 + nb
@@ -477,6 +565,8 @@ def _kernel(
         h_first = dt / lv_M[lv0]
         r = seg_r[0]
         dyo = seg_dy[0]
+        n_now = noise[0] if has_noise else 0.0
+        w_first = 0.5 * h_first if t_c0 <= 0.0 else 0.0
         for j in range(nb):
             yy = 0.0
             for i in range(n):
@@ -484,7 +574,7 @@ def _kernel(
             if dyo != 0.0:
                 yy += dyo
             y[j] = yy
-            uu = drb[j] * r - dyb[j] * yy
+            uu = drb[j] * r - dyb[j] * (yy + n_now)
             u[j] = uu
             for s in range(S):
                 uu, st = nl_step_scalar(
@@ -495,8 +585,8 @@ def _kernel(
             ring[0, j] = uu
             jring[0, j] = uu
             e = r - yy
-            acc[0, j] = 0.5 * h_first * e * e
-            acc[1, j] = 0.5 * h_first * abs(e)
+            acc[0, j] = w_first * e * e
+            acc[1, j] = w_first * abs(e)
             acc[4, j] = yy
             acc[5, j] = 0.0
             rec_y[0, b0 + j] = yy
@@ -520,6 +610,10 @@ def _kernel(
         Phi1, G01, G11 = Phi[:, :, 0], G0[:, 0], G1[:, 0]
         Cp1 = Cp[:, 0]
         Dp1 = Dp[0]
+        rbs, raw = real_l[lv0, 4, bi], real_l[lv0, 5, bi]
+        cbsr, cbsi = cplx_l[lv0, 4, bi, 0], cplx_l[lv0, 4, bi, 1]
+        r_end = seg_r[0]  # the reference at the end of the previous step
+        k_c = 0  # index of the segment's first sample on the dt grid (the noise's grid)
         for q in range(nseg):
             lv = seg_lv[q]
             Mq = lv_M[lv]
@@ -552,15 +646,19 @@ def _kernel(
                 cgr, cgi = cplx_l[lv, 1, bi, 0], cplx_l[lv, 1, bi, 1]
                 cbrr, cbri = cplx_l[lv, 2, bi, 0], cplx_l[lv, 2, bi, 1]
                 cb1r, cb1i = cplx_l[lv, 3, bi, 0], cplx_l[lv, 3, bi, 1]
-                # the carried state is z = x - b1 y with this level's b1: shift it from the previous level's
+                rbs, raw = real_l[lv, 4, bi], real_l[lv, 5, bi]
+                cbsr, cbsi = cplx_l[lv, 4, bi, 0], cplx_l[lv, 4, bi, 1]
+                # the carried state is z = x - b1 y (y as measured) with this level's b1: shift it from the
+                # previous level's
+                n_now = noise[k_c] if has_noise else 0.0
                 for m in range(Mr):
                     for j in range(nb):
-                        xr[m, j] -= (rb1[m, j] - b1_prev_r[m, j]) * y[j]
+                        xr[m, j] -= (rb1[m, j] - b1_prev_r[m, j]) * (y[j] + n_now)
                         b1_prev_r[m, j] = rb1[m, j]
                 for m in range(Mc):
                     for j in range(nb):
-                        xcr[m, j] -= (cb1r[m, j] - b1_prev_cr[m, j]) * y[j]
-                        xci[m, j] -= (cb1i[m, j] - b1_prev_ci[m, j]) * y[j]
+                        xcr[m, j] -= (cb1r[m, j] - b1_prev_cr[m, j]) * (y[j] + n_now)
+                        xci[m, j] -= (cb1i[m, j] - b1_prev_ci[m, j]) * (y[j] + n_now)
                         b1_prev_cr[m, j] = cb1r[m, j]
                         b1_prev_ci[m, j] = cb1i[m, j]
                 for j in range(nb):
@@ -572,12 +670,13 @@ def _kernel(
                     dy_eff[j] = dyb[j] - sb1
                 lv_prev = lv
             r = seg_r[q]
+            rs = seg_rs[q]
             du = seg_du[q]
             dyo = seg_dy[q]
-            if q > 0 and (r != seg_r[q - 1] or dyo != seg_dy[q - 1]):
+            if q > 0 and (seg_rj[q] != 0.0 or dyo != seg_dy[q - 1]):
                 # -- an event: r and/or d_y jump. y jumps with d_y (so does the carried z = x - b1 y), u
                 # through the direct terms; the history keeps the jump of v to be read with the right limits.
-                d_r = r - seg_r[q - 1]
+                d_r = seg_rj[q]
                 d_y = dyo - seg_dy[q - 1]
                 if d_y != 0.0:
                     for m in range(Mr):
@@ -588,15 +687,17 @@ def _kernel(
                             xcr[m, j] -= cb1r[m, j] * d_y
                             xci[m, j] -= cb1i[m, j] * d_y
                 slot = kidx % R
+                w_ev = 0.5 * h if t_base >= t_c0 - 1e-9 * dt else 0.0  # no cost before the reference change
+                t_ev = t_base - t_c0 if t_base > t_c0 else 0.0
                 for j in range(nb):
-                    e_m = seg_r[q - 1] - y[j]
+                    e_m = r_end - y[j]
                     y[j] += d_y
                     e_p = r - y[j]
                     # the trapezoid at the jump: the previous step ended on e_m, this one starts on e_p
-                    acc[0, j] += 0.5 * h * (e_p * e_p - e_m * e_m)
-                    acc[1, j] += 0.5 * h * (abs(e_p) - abs(e_m))
-                    acc[2, j] += 0.5 * h * t_base * (e_p * e_p - e_m * e_m)
-                    acc[3, j] += 0.5 * h * t_base * (abs(e_p) - abs(e_m))
+                    acc[0, j] += w_ev * (e_p * e_p - e_m * e_m)
+                    acc[1, j] += w_ev * (abs(e_p) - abs(e_m))
+                    acc[2, j] += w_ev * t_ev * (e_p * e_p - e_m * e_m)
+                    acc[3, j] += w_ev * t_ev * (abs(e_p) - abs(e_m))
                     if y[j] > acc[4, j]:
                         acc[4, j] = y[j]
                         acc[5, j] = t_base
@@ -614,10 +715,32 @@ def _kernel(
                 h_after = dt / lv_M[seg_lv[q + 1]]
             else:
                 h_after = 0.0
+            r_k1 = r
             for kk in range(nsteps):
                 step += 1
                 t_new = t_base + (kk + 1) * h
-                wgt = 0.5 * (h + (h if kk + 1 < nsteps else h_after))
+                h_right = h if kk + 1 < nsteps else h_after
+                wgt = 0.5 * (h + h_right)
+                t_w = t_new - t_c0  # the costs' clock starts at the reference change
+                if t_w <= 1e-9 * dt:
+                    wgt = 0.5 * h_right if t_w > -1e-9 * dt else 0.0
+                    t_w = 0.0
+                r_k = r  # the reference at the step's start and end (a ramp moves within the segment)
+                r_k1 = r
+                if rs != 0.0:
+                    r_k = r + rs * (kk * h)  # (not (kk + 1) * h: t_new's product must keep its FMA)
+                    r_k1 = r_k + rs * h
+                if aw_mode == 1:  # back-calculation: kb (v_sat - u) of the step's start, held over the step
+                    for j in range(nb):
+                        aw_c[j] = min(max(u[j], prm_b[0, 0, j]), prm_b[0, 1, j]) - u[j]
+                elif aw_mode == 2:  # clamping: saturated and the error drives further into saturation
+                    for j in range(nb):
+                        over = u[j] - min(max(u[j], prm_b[0, 0, j]), prm_b[0, 1, j])
+                        e_meas = r_k - y[j] - (noise_at(noise, k_c, kk, Mq) if has_noise else 0.0)
+                        aw_c[j] = 1.0 if over * e_meas > 0.0 else 0.0
+                    for m in range(Mr):
+                        for j in range(nb):
+                            xr_held[m, j] = xr[m, j] + rb1[m, j] * y[j]  # x = z + b1 y (true y: noise below)
                 # -- delayed plant inputs w(t_k - L), w(t_k+1 - L) from the ring buffer (linear interpolation)
                 # At a jump (flagged sample) a step *ending* there uses the left limit, a step *starting*
                 # there the right limit, so the jump is not smeared into a ramp over the preceding step.
@@ -659,21 +782,26 @@ def _kernel(
                         ynew[j] += dyo
                 # -- controller modes: z[k+1] = a z[k] + g y[k] + b_r r; u = sum Re z + sum(b1) y[k+1] + ...
                 for j in range(nb):
-                    u[j] = drb[j] * r - dy_eff[j] * ynew[j]
+                    u[j] = drb[j] * r_k1 - dy_eff[j] * ynew[j]
                 for m in range(Mr):
                     for j in range(nb):
-                        x = ra[m, j] * xr[m, j] + rg[m, j] * y[j] + rbr[m, j] * r
+                        x = ra[m, j] * xr[m, j] + rg[m, j] * y[j] + rbr[m, j] * r_k
                         xr[m, j] = x
                         u[j] += x
                 for m in range(Mc):
                     for j in range(nb):
                         xre = xcr[m, j]
                         xim = xci[m, j]
-                        nre = car[m, j] * xre - cai[m, j] * xim + cgr[m, j] * y[j] + cbrr[m, j] * r
-                        nim = car[m, j] * xim + cai[m, j] * xre + cgi[m, j] * y[j] + cbri[m, j] * r
+                        nre = car[m, j] * xre - cai[m, j] * xim + cgr[m, j] * y[j] + cbrr[m, j] * r_k
+                        nim = car[m, j] * xim + cai[m, j] * xre + cgi[m, j] * y[j] + cbri[m, j] * r_k
                         xcr[m, j] = nre
                         xci[m, j] = nim
                         u[j] += nre
+                if rs != 0.0 or has_noise or aw_mode != 0:
+                    _mode_inputs(
+                        xr, xcr, xci, u, y, ynew, r_k1 - r_k, rbs, cbsr, cbsi, ra, rg, rb1, cgr, cgi, dy_eff,
+                        noise, k_c, kk, Mq, has_noise, aw_mode, aw_c, raw, xr_held, Mr, Mc, nb,
+                    )  # fmt: skip
                 # -- nonlinearities in order
                 for j in range(nb):
                     v[j] = u[j]
@@ -686,13 +814,13 @@ def _kernel(
                     ring[slot, j] = v[j]
                     yj = ynew[j]
                     y[j] = yj
-                    e = r - yj
+                    e = r_k1 - yj
                     e2 = e * e
                     ea = abs(e)
                     acc[0, j] += wgt * e2
                     acc[1, j] += wgt * ea
-                    acc[2, j] += wgt * t_new * e2
-                    acc[3, j] += wgt * t_new * ea
+                    acc[2, j] += wgt * t_w * e2
+                    acc[3, j] += wgt * t_w * ea
                     if yj > acc[4, j]:
                         acc[4, j] = yj
                         acc[5, j] = t_new
@@ -717,6 +845,8 @@ def _kernel(
                             y[j] = 0.0
             t_base += nsteps * h
             M_prev = Mq
+            k_c += seg_n[q]
+            r_end = r_k1
         for j in range(nb):
             for a in range(6):
                 out_acc[a, b0 + j] = acc[a, j]
@@ -800,15 +930,23 @@ def kernel_for_codes(codes: np.ndarray, kernel: Any = None) -> Any:
 # --------------------------------------------------------------------------------------------------------
 
 
-def _pack_modes(modes: ModeSet, h: float, block: int) -> tuple[np.ndarray, np.ndarray]:
-    """Block-major coefficient arrays, real and complex modes apart.
+def _pack_modes(
+    modes: ModeSet, h: float, block: int, windup: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Block-major coefficient arrays, real and complex modes apart: a, g, b_r, b1 (:func:`mode_coefficients`),
+    the ramp gain b_s = c g1 of the error-driven modes (a reference linear over the step: the FOH's
+    c (g0 r[k] + g1 r[k+1]) = b_r r[k] + b_s (r[k+1] - r[k])), and the anti-windup row ``windup`` (P, M)
+    (0 where none).
 
-    Shapes: real (4, n_blocks, Mr, block), complex (4, n_blocks, 2 [re, im], Mc, block); the population is
+    Shapes: real (6, n_blocks, Mr, block), complex (6, n_blocks, 2 [re, im], Mc, block); the population is
     padded to whole blocks, and candidates with fewer modes of a kind get inert modes (all coefficients 0).
     """
     P = len(modes)
     nblk = (P + block - 1) // block
-    coeffs = np.stack(mode_coefficients(modes, h))  # (4, P, M)
+    a, g, b_r, b1 = mode_coefficients(modes, h)
+    b_s = np.where(modes.drive_e & (modes.c != 0), -b1, 0.0)
+    aw = np.zeros(b1.shape, complex) if windup is None else np.asarray(windup, complex)
+    coeffs = np.stack([a, g, b_r, b1, b_s, aw])  # (6, P, M)
     tol = 1e-12 * np.maximum(1.0, np.abs(modes.poles))
     is_cplx = (np.abs(modes.poles.imag) > tol) & (modes.c != 0)
     is_real = ~is_cplx & (modes.c != 0)
@@ -817,16 +955,17 @@ def _pack_modes(modes: ModeSet, h: float, block: int) -> tuple[np.ndarray, np.nd
         count = mask.sum(axis=1)
         width = int(count.max()) if P else 0
         order = np.argsort(~mask, axis=1, kind="stable")[:, :width]  # selected modes first, in order
-        picked = np.take_along_axis(coeffs, np.broadcast_to(order, (4, *order.shape)), axis=2)
+        nc = coeffs.shape[0]
+        picked = np.take_along_axis(coeffs, np.broadcast_to(order, (nc, *order.shape)), axis=2)
         valid = np.arange(width)[None, :] < count[:, None]
         picked = np.where(valid[None], picked, 0.0)
-        out = np.zeros((4, nblk * block, width), complex)
+        out = np.zeros((nc, nblk * block, width), complex)
         out[:, :P] = picked
-        return out.reshape(4, nblk, block, width).transpose(0, 1, 3, 2)  # (4, nblk, width, block)
+        return out.reshape(nc, nblk, block, width).transpose(0, 1, 3, 2)  # (nc, nblk, width, block)
 
     real = gather(is_real).real
     cplx = gather(is_cplx)
-    cplx = np.stack([cplx.real, cplx.imag], axis=2)  # (4, nblk, 2, Mc, block)
+    cplx = np.stack([cplx.real, cplx.imag], axis=2)  # (6, nblk, 2, Mc, block)
     return np.ascontiguousarray(real), np.ascontiguousarray(cplx)
 
 
@@ -897,18 +1036,59 @@ def _value_at(grid: tuple[np.ndarray, np.ndarray], k: np.ndarray) -> np.ndarray:
     return vals[np.searchsorted(ki, k, side="right") - 1]
 
 
+def _reference_at(pieces: tuple[np.ndarray, ...], k: np.ndarray, dt: float) -> np.ndarray:
+    """The reference at the grid indices ``k`` from its pieces (:meth:`Signal.pieces_on_grid`)."""
+    rk, rv, rsl, _ = pieces
+    i = np.searchsorted(rk, k, side="right") - 1
+    return np.where(rsl[i] != 0.0, rv[i] + rsl[i] * ((k - rk[i]) * dt), rv[i])
+
+
+@dataclass(frozen=True)
+class Windup:
+    """A population's anti-windup (:class:`fopidlab.models.controllers.AntiWindup`) in the kernel's terms:
+    ``code`` 1 back-calculation, 2 clamping; ``weights`` (P, M), the share of the integral branch's input
+    each mode receives (:meth:`Controller.integrating_weights`), 0 for the other modes; ``gain`` kb."""
+
+    code: int
+    weights: np.ndarray
+    gain: float = 0.0
+
+    @classmethod
+    def of(cls, controller: Controller, thetas: np.ndarray) -> Windup | None:
+        aw = getattr(controller, "anti_windup", None)
+        if aw is None:
+            return None
+        weights = controller.integrating_weights(thetas)
+        return cls(1 if aw.method == "back_calculation" else 2, weights, float(aw.gain or 0.0))
+
+    def take(self, rows: np.ndarray) -> Windup:
+        return Windup(self.code, self.weights[rows], self.gain)
+
+    def row(self, modes: ModeSet, h: float) -> np.ndarray:
+        """The kernel's anti-windup row at the step h: back-calculation, kb w (g0 + g1) (the exact gain of a
+        correction held over the step into the mode z' = p z + w kb (v - u), g0 + g1 = h phi1(p h));
+        clamping, 1 on the integrating modes."""
+        if self.code == 2:
+            return (self.weights != 0).astype(float)
+        phi1, _ = phi12(modes.poles * h)
+        return np.where(self.weights != 0, self.gain * self.weights * h * phi1, 0.0)
+
+
 def segment_plan(
     excitation: Excitation, level: int, delay: float, s: SimulationSettings
-) -> list[tuple[int, int, float, float, float]]:
-    """The kernel's segments [(M sub-steps per dt, steps of dt, r, d_u, d_y), ...] over the horizon.
+) -> list[tuple[int, int, float, float, float, float, float]]:
+    """The kernel's segments [(M sub-steps per dt, steps of dt, r, d_u, d_y, r's slope, r's jump), ...] over
+    the horizon (r: its value at the segment's start; jump: at the start, 0 if none).
 
-    The sub-stepping schedule (:func:`stage_schedule`) restarts at t = 0 and at every change of r or d_y
-    (their jumps kick the controller's direct terms); a change of d_u only starts a new segment (it enters the
-    plant through the exact ZOH gain). For a single step at t = 0 this is the start schedule alone."""
+    The sub-stepping schedule (:func:`stage_schedule`) restarts at t = 0 and at every jump of r or change of
+    d_y (they kick the controller's direct terms); a change of d_u or of r's slope only starts a new segment
+    (d_u enters the plant through the exact ZOH gain, a ramp is continuous). For a single step at t = 0 this
+    is the start schedule alone."""
     total = int(round(s.t_final / s.dt))
-    grids = [_grid_values(sig, s.dt, total) for sig in (excitation.r, excitation.d_u, excitation.d_y)]
-    restarts = np.union1d(grids[0][0], grids[2][0])
-    breaks = set(grids[1][0].tolist())
+    rk, rv, rsl, rjp = excitation.r.pieces_on_grid(s.dt, total)
+    grids = [_grid_values(sig, s.dt, total) for sig in (excitation.d_u, excitation.d_y)]
+    restarts = np.union1d(rk[(rjp != 0.0) | (rk == 0)], grids[1][0])
+    breaks = set(grids[0][0].tolist()) | set(rk.tolist())
     pieces: list[tuple[int, int, int]] = []  # (start index, M, steps)
     for i, k0 in enumerate(restarts):
         k1 = int(restarts[i + 1]) if i + 1 < len(restarts) else total
@@ -920,8 +1100,13 @@ def segment_plan(
             start += n
     ks = np.array([p[0] for p in pieces], dtype=np.int64)
     vals = [_value_at(g, ks) for g in grids]
+    ir = np.searchsorted(rk, ks, side="right") - 1  # the reference's piece of each segment
+    r_start = np.where(rsl[ir] != 0.0, rv[ir] + rsl[ir] * ((ks - rk[ir]) * s.dt), rv[ir])
+    r_jump = np.where(rk[ir] == ks, rjp[ir], 0.0)
+    r_jump[0] = 0.0
     return [
-        (M, n, float(vals[0][i]), float(vals[1][i]), float(vals[2][i])) for i, (_, M, n) in enumerate(pieces)
+        (M, n, float(r_start[i]), float(vals[0][i]), float(vals[1][i]), float(rsl[ir[i]]), float(r_jump[i]))
+        for i, (_, M, n) in enumerate(pieces)
     ]
 
 
@@ -982,6 +1167,7 @@ def simulate(
     delays = [float(loop.plant.delay)] if plants is None else [float(p.delay) for p in plants]
     check_simulation(s.t_final, s.dt, delay=max(delays), substeps=max(int(levels.max()), s.substeps),
                      candidates=P, full=full)  # fmt: skip
+    windup = Windup.of(loop.controller, thetas)
     if chains is None:
         groups = [np.flatnonzero(levels == lv) for lv in np.unique(levels)]
     else:
@@ -1004,6 +1190,7 @@ def simulate(
                 block,
                 sub_plants,
                 sub_chains,
+                None if windup is None else windup.take(rows),
             )
         )
     if len(parts) == 1:
@@ -1035,7 +1222,7 @@ def simulate_loops(
 
 def _merge(parts: list[Outcome], groups: list[np.ndarray], P: int) -> Outcome:
     """Reassemble the outcomes of candidate groups in the population's order."""
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = {"t_change": parts[0].t_change, "r_before": parts[0].r_before}
     for name in (
         "ise",
         "iae",
@@ -1129,9 +1316,10 @@ def _simulate_group(
     block: int,
     plants: list[Plant] | None,
     chains: list[list[Nonlinearity]],
+    windup: Windup | None = None,
 ) -> Outcome:
     """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators (``chains``:
-    one chain for the whole group, or one per candidate)."""
+    one chain for the whole group, or one per candidate); ``windup``: the group's anti-windup."""
     P = len(modes)
     n_coarse_total = int(round(s.t_final / s.dt))
     # Blocks of at most ``block`` candidates, balanced so that padding stays below one candidate per block
@@ -1149,7 +1337,7 @@ def _simulate_group(
     lv_index = {M: i for i, M in enumerate(lv_M)}
     hs = [s.dt / M for M in lv_M]
     Phi, G0, G1, Cp, Dp, xp0, Lp = _plant_arrays(plant_list, hs, s.initial_output, P_pad)
-    packs = [_pack_modes(modes, h, block) for h in hs]
+    packs = [_pack_modes(modes, h, block, None if windup is None else windup.row(modes, h)) for h in hs]
     dr = np.zeros(P_pad)
     dy = np.zeros(P_pad)
     dr[:P] = modes.d_e
@@ -1183,7 +1371,12 @@ def _simulate_group(
     out_yfin = np.zeros(P_pad)
     out_status = np.zeros(P_pad, dtype=np.int8)
     seg = np.array([[lv_index[M], n] for M, n, *_ in segments], dtype=np.int64)
-    vals = np.array([vals for *_, r, du, dyo in segments for vals in [(r, du, dyo)]], dtype=float)
+    vals = np.array([sg[2:] for sg in segments], dtype=float)  # r, d_u, d_y, r's slope, r's jump
+    if windup is not None and (S == 0 or codes[0] != NL_SATURATION):
+        raise ConfigError("controller.anti_windup: needs a saturation right after the controller (the first "
+                          "nonlinearity)")  # fmt: skip
+    noise = exc.noise.samples(n_coarse_total + 2) if exc.noise is not None else np.zeros(0)
+    t_change, r_before = exc.reference_change()
     kernel_for_codes(codes)(
         block, float(s.dt), np.ascontiguousarray(seg[:, 0]), np.ascontiguousarray(seg[:, 1]),
         _contig(vals[:, 0]), _contig(vals[:, 1]), _contig(vals[:, 2]), np.array(lv_M, dtype=np.int64),
@@ -1191,20 +1384,23 @@ def _simulate_group(
         _contig([p[0] for p in packs]), _contig([p[1] for p in packs]),
         _contig(dr), _contig(dy), codes, _contig(prm), _contig(nls0), int(stride),
         divergence_bound(s, exc), out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, bool(full),
+        _contig(vals[:, 3]), _contig(vals[:, 4]), _contig(noise), float(t_change),
+        0 if windup is None else windup.code,
     )  # fmt: skip
     t_rec = np.arange(n_rec) * stride * s.dt
     out_acc = out_acc[:, :P]
     status = out_status[:P].copy()
     status[~np.isfinite(out_acc).all(axis=0)] = STATUS_DIVERGED
-    r_grid = _grid_values(exc.r, s.dt, n_coarse_total)
+    r_pieces = exc.r.pieces_on_grid(s.dt, n_coarse_total)
     single = exc.is_single_step
     return Outcome(
         ise=out_acc[0], iae=out_acc[1], itse=out_acc[2], itae=out_acc[3],
         y_peak=out_acc[4], t_peak=out_acc[5], y_final=out_yfin[:P].copy(), status=status,
         t_rec=t_rec, y_rec=rec_y[:, :P].T.copy(),
-        reference=float(_value_at(r_grid, np.array([n_coarse_total]))[0]),
+        reference=float(_reference_at(r_pieces, np.array([n_coarse_total]), s.dt)[0]),
         u_rec=rec_u[:, :P].T.copy() if full else None, v_rec=rec_v[:, :P].T.copy() if full else None,
-        r_rec=None if single else _value_at(r_grid, np.arange(n_rec) * stride),
+        r_rec=None if single else _reference_at(r_pieces, np.arange(n_rec) * stride, s.dt),
+        t_change=t_change, r_before=r_before,
     )  # fmt: skip
 
 
