@@ -21,9 +21,12 @@ ones)::
     simulation:                     # optional; defaults from fopidlab.sim.engine (t_final 20 s, dt 1e-3 s,
       t_final: 20                   #   unit step)
       dt: 1.0e-3
-      reference: step               #   step | zero
-      amplitude: 1
+      reference: step               #   step | zero | ramp | {type: step, amplitude, time}
+      amplitude: 1                  #   | {type: ramp, slope, time} | {csv: FILE, column: r, ...}
       initial_output: 0
+      disturbances:                 #   steps: at input (the plant's input) or output
+        - {at: input, time: 5, amplitude: 0.2}
+      noise: {std: 0.01, seed: 1}   #   measurement noise on the fed-back y
 
 The plant and controller keys are not listed here a second time: they are the constructor fields of the
 registered classes (``dataclasses.fields`` and their type annotations), so registering a new kind (a future
@@ -47,8 +50,10 @@ them) and the size limits of :mod:`fopidlab.limits` (document bytes, nodes after
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import importlib
+import itertools
 import math
 import pkgutil
 import re
@@ -69,6 +74,7 @@ from fopidlab.models import discrete as _discrete  # noqa: F401 (registers the d
 from fopidlab.models import nonlinearities as _nonlinearities
 from fopidlab.models import plants as _plants
 from fopidlab.sim import engine as _simulation
+from fopidlab.sim import excitation as _excitation
 from fopidlab.sim.engine import Loop, SimulationSettings
 
 __all__ = [
@@ -557,22 +563,173 @@ def _controller(value: Any) -> _controllers.Controller:
 
 
 #: keys of the ``simulation`` section (defaults: fopidlab.sim.engine.SimulationSettings)
-SIMULATION_KEYS = ("t_final", "dt", "reference", "amplitude", "initial_output", "substeps")
-REFERENCES = ("step", "zero")
+SIMULATION_KEYS = (
+    "t_final", "dt", "reference", "amplitude", "initial_output", "substeps", "disturbances", "noise",
+)  # fmt: skip
+REFERENCES = ("step", "zero", "ramp")
+#: the keys of a mapping ``simulation.reference`` per kind (``csv`` is the kind of a mapping with ``csv:``)
+REFERENCE_KEYS = {
+    "step": ("type", "amplitude", "time"),
+    "ramp": ("type", "slope", "time"),
+    "csv": ("csv", "column", "time_column", "hold"),
+}
+DISTURBANCE_KEYS = ("at", "time", "amplitude")
+NOISE_KEYS = ("std", "seed")
 
 
-def settings_from_dict(value: Any, where: str | None = None) -> SimulationSettings:
+def settings_from_dict(value: Any, where: str | None = None, base: Path | None = None) -> SimulationSettings:
     """The ``simulation`` section -> :class:`SimulationSettings` (absent keys keep the library defaults).
 
-    ``where`` (a file name) only serves the error messages of a mapping without line information.
+    ``where`` (a file name) only serves the error messages of a mapping without line information; ``base``
+    is the folder a ``reference: {csv: FILE}`` is relative to (default: the current one).
     """
     try:
-        return _settings(value)
+        return _settings(value, base)
     except ConfigError as exc:
         raise ConfigError(_locate(str(exc), {"simulation": value}, where)) from None
 
 
-def _settings(value: Any) -> SimulationSettings:
+def _read_reference_csv(d: dict, base: Path | None) -> _excitation.Signal:
+    """``reference: {csv: FILE, column: r, time_column: t, hold: linear}``: a recorded reference, linear
+    between its samples (``hold: linear``, the default: a sampled continuous signal, no jumps) or held from
+    each sample to the next (``hold: step``). Every problem is one line naming the file."""
+    path = Path(_string(d["csv"], "simulation.reference.csv"))
+    if base is not None and not path.is_absolute():
+        path = base / path
+    column = _string(d.get("column", "r"), "simulation.reference.column")
+    t_col = _string(d.get("time_column", "t"), "simulation.reference.time_column")
+    hold = d.get("hold", "linear")
+    if hold not in ("linear", "step"):
+        raise ConfigError(f"simulation.reference.hold: must be linear or step, got {_describe(hold)}")
+    where = f"simulation.reference.csv: {path}"
+    if not path.is_file():
+        raise ConfigError(f"{where}: no such file")
+    lim = _limits.current()
+    size, most = path.stat().st_size, 64 * lim.document_bytes  # a record of ~10^6 samples
+    if size > most:
+        raise ConfigError(f"{where}: a file of {size} bytes, more than the {most} a reference may have")
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.reader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ConfigError(f"{where}: cannot be read ({exc})") from None
+    if not rows:
+        raise ConfigError(f"{where}: the file is empty")
+    header = [h.strip() for h in rows[0]]
+    for name in (t_col, column):
+        if name not in header:
+            raise ConfigError(f"{where}: no column {name!r} (columns: {', '.join(header)})")
+    it, ix = header.index(t_col), header.index(column)
+    t, x = [], []
+    for line, row in enumerate(rows[1:], start=2):
+        if not any(c.strip() for c in row):
+            continue
+        try:
+            tv, xv = float(row[it]), float(row[ix])
+        except (IndexError, ValueError):
+            raise ConfigError(f"{where}:{line}: not a number in column {t_col!r} or {column!r}") from None
+        if not (math.isfinite(tv) and math.isfinite(xv)):
+            raise ConfigError(f"{where}:{line}: {t_col} = {tv}, {column} = {xv}: must be finite (no NaN)")
+        t.append(tv)
+        x.append(xv)
+    if not t:
+        raise ConfigError(f"{where}: no data rows")
+    if any(b <= a for a, b in itertools.pairwise(t)):
+        raise ConfigError(f"{where}: column {t_col!r} must be strictly increasing")
+    return _excitation.Signal.from_record(np.array(t), np.array(x), hold)
+
+
+def _reference(value: Any, d: dict, base: Path | None) -> tuple[str, _excitation.Signal | None]:
+    """``simulation.reference`` -> (its kind, the reference signal; None for the plain step at 0 and zero,
+    which :class:`SimulationSettings` describes by itself)."""
+    path = "simulation.reference"
+    if not isinstance(value, dict):
+        if value not in REFERENCES:
+            kinds = ", ".join(REFERENCES)
+            raise ConfigError(f"{path}: must be one of {kinds} or a mapping, got {_describe(value)}")
+        return value, (_excitation.Signal.ramp(1.0) if value == "ramp" else None)
+    kind = "csv" if "csv" in value else value.get("type")
+    if kind not in ("step", "ramp", "csv"):
+        raise ConfigError(f"{path}.type: must be step or ramp (or give csv: FILE), got {_describe(kind)}")
+    _check_keys(value, REFERENCE_KEYS[kind], path, f"reference {kind!r}")
+    if kind == "csv":
+        return "csv", _read_reference_csv(value, base)
+    t0 = _number(value.get("time", 0.0), f"{path}.time")
+    if t0 < 0:
+        raise ConfigError(f"{path}.time: must be >= 0, got {brief(t0)}")
+    if kind == "ramp":
+        return "ramp", _excitation.Signal.ramp(_number(value.get("slope", 1.0), f"{path}.slope"), t0)
+    if "amplitude" in value and "amplitude" in d:
+        raise ConfigError(f"{path}.amplitude: given twice (also as simulation.amplitude)")
+    amp = value.get("amplitude", d.get("amplitude", _simulation.DEFAULT_AMPLITUDE))
+    amp = _number(amp, f"{path}.amplitude")
+    return "step", (_excitation.Signal.step(amp, t0) if t0 > 0 else None)
+
+
+def _disturbances(value: Any) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+    """``simulation.disturbances``: a list of ``{at: input | output, time, amplitude}`` steps -> the input
+    and the output steps."""
+    if not isinstance(value, list):
+        raise ConfigError(f"simulation.disturbances: must be a list of mappings, got {_describe(value)}")
+    steps: dict[str, list[tuple[float, float]]] = {"input": [], "output": []}
+    for i, item in enumerate(value):
+        path = f"simulation.disturbances[{i}]"
+        dd = _mapping(item, path)
+        _check_keys(dd, DISTURBANCE_KEYS, path)
+        for key in DISTURBANCE_KEYS:
+            if key not in dd:
+                raise ConfigError(f"{path}.{key}: required")
+        at = dd["at"]
+        if at not in steps:
+            raise ConfigError(f"{path}.at: must be input or output, got {_describe(at)}")
+        t = _number(dd["time"], f"{path}.time")
+        if t < 0:
+            raise ConfigError(f"{path}.time: must be >= 0, got {brief(t)}")
+        steps[at].append((t, _number(dd["amplitude"], f"{path}.amplitude")))
+    return steps["input"], steps["output"]
+
+
+def _noise(value: Any) -> _excitation.Noise:
+    d = _mapping(value, "simulation.noise")
+    _check_keys(d, NOISE_KEYS, "simulation.noise")
+    if "std" not in d:
+        raise ConfigError("simulation.noise.std: required")
+    std = _number(d["std"], "simulation.noise.std")
+    if std < 0:
+        raise ConfigError(f"simulation.noise.std: must be >= 0, got {brief(std)}")
+    seed = _integer(d.get("seed", 0), "simulation.noise.seed")
+    if seed < 0:
+        raise ConfigError(f"simulation.noise.seed: must be >= 0, got {seed}")
+    return _excitation.Noise(std, seed)
+
+
+def _inputs(d: dict, base: Path | None, s: SimulationSettings) -> None:
+    """The reference, disturbances and noise of the ``simulation`` section into ``s`` (``reference`` its
+    kind; ``inputs`` the excitation when it is more than the plain step at 0 or zero reference). Event times
+    must lie on the dt grid (checked here, not at the first simulation)."""
+    kind, r = _reference(d["reference"], d, base) if "reference" in d else ("step", None)
+    if kind == "step" and isinstance(d.get("reference"), dict) and "amplitude" in d["reference"]:
+        s.amplitude = _number(d["reference"]["amplitude"], "simulation.reference.amplitude")
+    s.reference = kind
+    d_u, d_y = _disturbances(d["disturbances"]) if "disturbances" in d else ([], [])
+    noise = _noise(d["noise"]) if "noise" in d else None
+    if r is None and not d_u and not d_y and noise is None:
+        return
+    if r is None:
+        r = _excitation.Signal.step(s.amplitude) if kind == "step" else _excitation.Signal()
+    exc = _excitation.Excitation(
+        r=r, d_u=_excitation.disturbance_signal(d_u), d_y=_excitation.disturbance_signal(d_y), noise=noise
+    )
+    n = int(round(s.t_final / s.dt))
+    for key, sig in (("reference", exc.r), ("disturbances", exc.d_u), ("disturbances", exc.d_y)):
+        try:
+            sig.pieces_on_grid(s.dt, n)
+        except ValueError as err:
+            raise ConfigError(f"simulation.{key}: {err}") from None
+    s.inputs = exc
+
+
+def _settings(value: Any, base: Path | None = None) -> SimulationSettings:
     if value is None:
         return SimulationSettings()
     d = _mapping(value, "simulation")
@@ -584,13 +741,6 @@ def _settings(value: Any) -> SimulationSettings:
     for key in ("t_final", "dt"):
         if key in kw and kw[key] <= 0:
             raise ConfigError(f"simulation.{key}: must be > 0, got {brief(d[key])}")
-    if "reference" in d:
-        ref = d["reference"]
-        if ref not in REFERENCES:
-            raise ConfigError(
-                f"simulation.reference: must be one of {', '.join(REFERENCES)}, got {_describe(ref)}"
-            )
-        kw["reference"] = ref
     if "substeps" in d:
         kw["substeps"] = _integer(d["substeps"], "simulation.substeps")
         if kw["substeps"] < 0:
@@ -602,6 +752,7 @@ def _settings(value: Any) -> SimulationSettings:
         raise ConfigError(
             f"simulation.{key}: t_final must be at least two steps of dt ({s.t_final} < 2 * {s.dt})"
         )
+    _inputs(d, base, s)
     return s
 
 
@@ -742,7 +893,7 @@ def _config(doc: Any, label: str | None, default_name: str | None) -> Config:
     name = plain_name(d.get("name", default_name if default_name is not None else "config"))
     description = _string(d.get("description", ""), "description")
     loop = _loop(d)
-    settings = _settings(d.get("simulation"))
+    settings = _settings(d.get("simulation"), Path(label).parent if label is not None else None)
     check_sizes(loop, settings)
     sections = {key: parser(d[key], key) for key, parser in extra.items() if key in d}
     source = Path(label) if label is not None else None

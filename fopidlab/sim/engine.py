@@ -933,10 +933,10 @@ def kernel_for_codes(codes: np.ndarray, kernel: Any = None) -> Any:
 def _pack_modes(
     modes: ModeSet, h: float, block: int, windup: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Block-major coefficient arrays, real and complex modes apart: a, g, b_r, b1 (:func:`mode_coefficients`),
-    the ramp gain b_s = c g1 of the error-driven modes (a reference linear over the step: the FOH's
-    c (g0 r[k] + g1 r[k+1]) = b_r r[k] + b_s (r[k+1] - r[k])), and the anti-windup row ``windup`` (P, M)
-    (0 where none).
+    """Block-major coefficient arrays, real and complex modes apart: a, g, b_r, b1 (see
+    :func:`mode_coefficients`), the ramp gain b_s = c g1 of the error-driven modes (a reference linear
+    over the step: the FOH's c (g0 r[k] + g1 r[k+1]) = b_r r[k] + b_s (r[k+1] - r[k])), and the
+    anti-windup row ``windup`` (P, M) (0 where none).
 
     Shapes: real (6, n_blocks, Mr, block), complex (6, n_blocks, 2 [re, im], Mc, block); the population is
     padded to whole blocks, and candidates with fewer modes of a kind get inert modes (all coefficients 0).

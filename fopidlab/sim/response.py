@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from fopidlab.sim.engine import Outcome, SimulationSettings
-from fopidlab.sim.specs import step_info
+from fopidlab.sim.specs import change_info
 
 __all__ = ["measure_oscillation", "response_summary", "response_table"]
 
@@ -197,7 +197,7 @@ def response_table(outcome: Outcome, index: int = 0) -> dict[str, np.ndarray]:
         raise ValueError("response_table needs a full record: simulate(..., full=True)")
     t = outcome.t_rec
     y = outcome.y_rec[index]
-    r = np.full_like(t, outcome.reference)
+    r = np.full_like(t, outcome.reference) if outcome.r_rec is None else outcome.r_rec
     return {"t": t, "r": r, "e": r - y, "u": outcome.u_rec[index], "v": outcome.v_rec[index], "y": y}
 
 
@@ -210,10 +210,13 @@ def _f(value: Any) -> float | None:
 def response_summary(outcome: Outcome, settings: SimulationSettings, index: int = 0) -> dict[str, Any]:
     """Summary of one candidate's response, as a plain dict.
 
-    Always: ``reference`` ('step' or 'zero'), ``status`` ('ok' or 'diverged'), ``y_final``, ``y_peak``,
-    ``t_peak``, ``ise``, ``iae``, ``itse``, ``itae``. For a step reference also the MATLAB ``stepinfo``
-    characteristics (``rise_time``, ``settling_time``, ``overshoot_pct``, ``steady_state_error``, ...); for a
-    zero reference the steady oscillation of the error (:func:`measure_oscillation`) under ``oscillation``.
+    Always: ``reference`` ('step', 'zero', 'ramp' or 'csv'), ``status`` ('ok' or 'diverged'),
+    ``y_final``, ``y_peak``, ``t_peak``, ``ise``, ``iae``, ``itse``, ``itae``. For a step reference also the
+    MATLAB ``stepinfo`` characteristics (``rise_time``, ``settling_time``, ``overshoot_pct``,
+    ``steady_state_error``, ...) of the response to the reference change (from t0 for a step at t0,
+    :func:`fopidlab.sim.specs.change_info`); for a ramp or a recorded reference the final tracking error
+    under ``tracking``; for a zero reference the steady oscillation of the error
+    (:func:`measure_oscillation`) under ``oscillation``.
     NaN values become None.
     """
     i = index
@@ -233,11 +236,21 @@ def response_summary(outcome: Outcome, settings: SimulationSettings, index: int 
     if out["status"] != "ok":
         return out
     if settings.reference == "step":
-        specs = step_info(
-            t, y, y0=settings.initial_output, reference=settings.r, peak=outcome.y_peak[i : i + 1],
-            peak_time=outcome.t_peak[i : i + 1],
+        specs = change_info(
+            t, y, t_change=outcome.t_change, y0=settings.initial_output, reference=outcome.reference,
+            peak=outcome.y_peak[i : i + 1], peak_time=outcome.t_peak[i : i + 1],
         )  # fmt: skip
         out["step"] = {k: _f(v) for k, v in specs.row(0).items()}
+        if outcome.t_change > 0.0:
+            out["step"]["t_change"] = float(outcome.t_change)
+    elif settings.reference in ("ramp", "csv"):
+        # tracking: the error at the end of the horizon (a type-1 loop's steady ramp error)
+        out["tracking"] = {
+            "final_error": _f(outcome.e_rec[i, -1]),
+            "max_abs_error_last_10pct": _f(
+                np.max(np.abs(outcome.e_rec[i, t >= t[0] + 0.9 * (t[-1] - t[0])]))
+            ),
+        }
     else:
         osc = measure_oscillation(t, outcome.reference - y)
         osc = {k: (_f(v) if isinstance(v, float) else v) for k, v in osc.items()}

@@ -33,6 +33,10 @@ excursion from ``yinit`` and its time), and it is merged with the record.
 Additionally ``steady_state_error = reference - yfinal`` (signed, as Dakua & Pati's Table 7 reports E_ss,
 e.g. -0.00067).
 
+A reference change at t0 > 0 (:func:`change_info`): the same characteristics of the response from t0 on,
+with time measured from t0 and ``yinit`` the output at t0 (per row), so that the overshoot is relative to the
+change the output makes (``yfinal - y(t0)``) and the rise and settling times count from the change.
+
 Degenerate responses: a row containing NaN or inf, or one that never moves away from ``yinit``
 (``|yfinal - yinit|`` below ``degenerate_tol`` times the response's scale) gets NaN for every characteristic;
 no exception is raised, callers map NaN to penalties. A response that never reaches the upper rise level has
@@ -45,7 +49,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["StepSpecs", "step_info"]
+__all__ = ["StepSpecs", "change_info", "step_info"]
 
 
 @dataclass
@@ -243,3 +247,35 @@ def step_info(
         transient_time=_mask(transient_time),
         y_final=_mask(yfin_s),
     )
+
+
+def change_info(
+    t,
+    y,
+    *,
+    t_change: float = 0.0,
+    y0=0.0,
+    reference=1.0,
+    peak=None,
+    peak_time=None,
+    **options,
+) -> StepSpecs:
+    """:func:`step_info` of the response to a reference change at ``t_change``: for ``t_change <= 0`` exactly
+    :func:`step_info` (``y0`` the initial offset); later, the record from ``t_change`` on, time counted from
+    there and ``yinit`` = y(t_change) per row (``y0`` unused), a ``peak`` merged only where it lies after the
+    change. ``options``: :func:`step_info`'s thresholds."""
+    if t_change <= 0.0:
+        return step_info(t, y, y0=y0, reference=reference, peak=peak, peak_time=peak_time, **options)
+    t = np.asarray(t, dtype=float)
+    Y = _as_population(y, t.size)
+    k0 = int(np.searchsorted(t, t_change - 1e-9 * max(1.0, abs(t_change))))
+    if t.size - k0 < 2:
+        raise ValueError(f"the reference changes at t = {t_change}, too late for a response in the record")
+    if peak is not None and peak_time is not None:
+        late = np.asarray(peak_time, dtype=float) >= t_change
+        peak = np.where(late, peak, np.nan)
+        peak_time = np.where(late, np.asarray(peak_time, dtype=float) - t_change, np.nan)
+    return step_info(
+        t[k0:] - t_change, Y[:, k0:], y0=Y[:, k0], reference=reference, peak=peak, peak_time=peak_time,
+        **options,
+    )  # fmt: skip

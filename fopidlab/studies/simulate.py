@@ -24,7 +24,7 @@ import numpy as np
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, save_figure
-from fopidlab.sim.engine import Loop, Outcome, simulate
+from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.response import response_summary, response_table
 from fopidlab.studies.base import Outputs, Progress, Result, Study
 from fopidlab.text import fmt
@@ -111,8 +111,15 @@ def _loop_line(loop: dict[str, Any]) -> str:
     c = loop["controller"]
     ctrl = c["type"]
     if ctrl != "none":
+        aw = c.get("anti_windup")
+        windup = (
+            ""
+            if not aw
+            else f"; anti-windup {aw['method']}" + (f" kb={fmt(aw['gain'])}" if aw.get("gain") else "")
+        )
         ctrl += (
-            f"({params(c, ('kp', 'ki', 'kd', 'lam', 'mu', 'N_F'))}; derivative on {c.get('derivative_on')})"
+            f"({params(c, ('kp', 'ki', 'kd', 'lam', 'mu', 'N_F'))}; derivative on {c.get('derivative_on')}"
+            f"{windup})"
         )
     return " -> ".join(p for p in (ctrl, nls, plant) if p)
 
@@ -144,9 +151,8 @@ class SimulateResult(Result):
         s = self.summary
         st = s["settings"]
         lines = [f"{s['name']}: {_loop_line(s['loop'])}"]
-        ref = f"unit step x {fmt(st['amplitude'])}" if st["reference"] == "step" else "zero reference"
         lines.append(
-            f"  {ref}, initial output {fmt(st['initial_output'])}, "
+            f"  {_inputs_text(st)}, initial output {fmt(st['initial_output'])}, "
             f"t_final {fmt(st['t_final'])} s, dt {fmt(st['dt'])} s"
         )
         if s["status"] != "ok":
@@ -162,6 +168,12 @@ class SimulateResult(Result):
             lines.append(
                 f"  rise time {fmt(p['rise_time'])} s, settling time {fmt(p['settling_time'])} s (2 %), "
                 f"overshoot {fmt(p['overshoot_pct'])} %, steady-state error {fmt(p['steady_state_error'])}"
+            )
+        if "tracking" in s:
+            tr = s["tracking"]
+            lines.append(
+                f"  tracking error at t_final {fmt(tr['final_error'])}, largest |e| over the last 10 % "
+                f"{fmt(tr['max_abs_error_last_10pct'])}"
             )
         if "oscillation" in s:
             o = s["oscillation"]
@@ -179,6 +191,50 @@ class SimulateResult(Result):
                 + (f" (csv: every {s['csv_stride']} samples)" if s.get("csv_stride", 1) > 1 else "")
             )
         return lines
+
+
+def inputs_summary(s: SimulationSettings) -> dict[str, Any]:
+    """The loop's inputs as plain data: the reference (kind, step time / ramp slope / record length), the
+    disturbance steps and the noise."""
+    exc = s.excitation()
+    t0, _ = exc.reference_change()
+    ref: dict[str, Any] = {"kind": s.reference, "t_change": t0}
+    if s.reference == "step":
+        ref["amplitude"] = s.amplitude
+    elif s.reference == "ramp":
+        ref["slope"] = float(exc.r.slopes[0]) if exc.r.slopes is not None and exc.r.slopes.size else 0.0
+    elif s.reference == "csv":
+        ref["samples"] = int(exc.r.times.size)
+    dist = [
+        {"at": at, "time": float(tm), "level": float(v)}
+        for at, sig in (("input", exc.d_u), ("output", exc.d_y))
+        for tm, v in zip(sig.times, sig.values, strict=True)
+    ]
+    noise = None if exc.noise is None else {"std": exc.noise.std, "seed": exc.noise.seed}
+    return {"reference": ref, "disturbances": dist, "noise": noise}
+
+
+def _inputs_text(st: dict[str, Any]) -> str:
+    """'unit step x 1 at t = 2 s, input disturbance 0.2 from 5 s, noise std 0.01 (seed 1)' and the like."""
+    ref = st["inputs"]["reference"]
+    kind = ref["kind"]
+    at = f" at t = {fmt(ref['t_change'])} s" if ref["t_change"] > 0 else ""
+    if kind == "step":
+        parts = [f"unit step x {fmt(ref['amplitude'])}{at}"]
+    elif kind == "ramp":
+        parts = [f"ramp of slope {fmt(ref['slope'])}{' from' + at[3:] if at else ''}"]
+    elif kind == "csv":
+        parts = [f"recorded reference ({ref['samples']} samples)"]
+    else:
+        parts = ["zero reference"]
+    parts += [
+        f"{d['at']} disturbance {fmt(d['level'])} from {fmt(d['time'])} s"
+        for d in st["inputs"]["disturbances"]
+    ]
+    noise = st["inputs"]["noise"]
+    if noise is not None:
+        parts.append(f"measurement noise std {fmt(noise['std'])} (seed {noise['seed']})")
+    return ", ".join(parts)
 
 
 def _check_controller_has_values(config: Config) -> None:
@@ -229,6 +285,7 @@ def simulate_config(config: Config, *, csv_every: int | None = None) -> Simulate
             "reference": s.reference,
             "amplitude": s.amplitude,
             "initial_output": s.initial_output,
+            "inputs": inputs_summary(s),
         },
         "loop": describe_loop(config.loop),
         **response_summary(outcome, s),

@@ -4,6 +4,8 @@ Every cost maps a batched simulation outcome (see :class:`SimOutcome`) to a (P,)
 
 * ``ISE``, ``IAE``, ``ITSE``, ``ITAE``: Dakua & Pati (2024) eqs. (53)-(56), the integrals of e^2, |e|,
   t e^2 and t |e| over [0, t_sim], read from the simulator's accumulators (computed at full resolution there).
+  For a reference that first changes at t0 > 0 (a later step, a ramp's start) the simulator integrates over
+  [t0, t_sim] with the time ``t - t0``, so a step at t0 costs what the same step at 0 costs.
 * ``ZLG``: Dakua & Pati eq. (57), after Zwe-Lee Gaing (2004),
   ``J = (1 - e^-beta) (Mp + Ess) + e^-beta (Ts - Tr)``, beta = 1.5 (:class:`ZLG` documents the unit choices
   and the comparison with the paper's Table 7).
@@ -15,7 +17,8 @@ Every cost maps a batched simulation outcome (see :class:`SimOutcome`) to a (P,)
 
 Step characteristics for ``ZLG`` and ``JRT`` are MATLAB ``stepinfo`` definitions (:mod:`fopidlab.sim.specs`)
 evaluated on the decimated record ``t_rec``/``y_rec`` with the peak tracked at full resolution merged in;
-``yfinal`` is the last recorded sample and ``Ess = reference - yfinal``.
+``yfinal`` is the last recorded sample and ``Ess = reference - yfinal``; for a reference change at t0 > 0,
+from t0 on with time from t0 and relative to y(t0) (:func:`fopidlab.sim.specs.change_info`).
 
 Penalties: where ``status != 0`` (the simulation diverged or produced NaN) or the value is not finite (e.g. a
 response that never reaches 90 % of its final value has no rise time), the cost is ``penalty``; finite values
@@ -29,7 +32,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from fopidlab.sim.specs import StepSpecs, step_info
+from fopidlab.sim.specs import StepSpecs, change_info
 
 __all__ = [
     "PENALTY",
@@ -109,10 +112,13 @@ def outcome_specs(
     settling_threshold: float = 0.02,
     rise_limits: tuple[float, float] = (0.1, 0.9),
 ) -> StepSpecs:
-    """MATLAB-``stepinfo`` characteristics of an outcome's record, with the full-resolution peak merged in."""
-    return step_info(
+    """MATLAB-``stepinfo`` characteristics of an outcome's record, with the full-resolution peak merged in,
+    of the response to the reference change (at ``outcome.t_change``, 0 unless the outcome says otherwise:
+    :func:`fopidlab.sim.specs.change_info`)."""
+    return change_info(
         outcome.t_rec,
         outcome.y_rec,
+        t_change=float(getattr(outcome, "t_change", 0.0)),
         reference=float(outcome.reference),
         settling_threshold=settling_threshold,
         rise_limits=rise_limits,
