@@ -659,8 +659,8 @@ def _reference(value: Any, d: dict, base: Path | None) -> tuple[str, _excitation
         raise ConfigError(f"{path}.time: must be >= 0, got {brief(t0)}")
     if kind == "ramp":
         return "ramp", _excitation.Signal.ramp(_number(value.get("slope", 1.0), f"{path}.slope"), t0)
-    if "amplitude" in value and "amplitude" in d:
-        raise ConfigError(f"{path}.amplitude: given twice (also as simulation.amplitude)")
+    if "amplitude" in value and "amplitude" in d and value["amplitude"] != d["amplitude"]:
+        raise ConfigError(f"{path}.amplitude: differs from simulation.amplitude (give one)")
     amp = value.get("amplitude", d.get("amplitude", _simulation.DEFAULT_AMPLITUDE))
     amp = _number(amp, f"{path}.amplitude")
     return "step", (_excitation.Signal.step(amp, t0) if t0 > 0 else None)

@@ -427,7 +427,10 @@ class Group:
 
 
 def _settings_dict(s: SimulationSettings) -> dict[str, Any]:
-    return {k: getattr(s, k) for k in s.__dataclass_fields__}
+    d = {k: getattr(s, k) for k in s.__dataclass_fields__ if k != "inputs"}  # (the keys of before)
+    if s.inputs is not None:  # a reference record, disturbances, noise: by content (a repr elides arrays)
+        d["inputs"] = s.inputs.digest()
+    return d
 
 
 def _effective(config: Config, quick: bool) -> tuple[TuningSpec, SimulationSettings]:
@@ -770,6 +773,8 @@ def _draw_best(
     labels = [f"{b['row']}: " + ", ".join(f"{n}={b[n]:.4g}" for n in names) for b in best]
     s = copy.copy(settings)
     s.reference, s.initial_output = ref, y0
+    if ref == "zero":  # the zero-input figure: none of the config's inputs
+        s.inputs = None
     o = simulate(loop, th, s, full=True)
     extra = [(label, simulate(cl, None, s, full=True)) for label, cl in compare]
     fig, ax = plt.subplots(figsize=(8, 5), constrained_layout=True)
