@@ -103,7 +103,7 @@ BAD: dict[str, tuple[str, str, int | None]] = {
         "controller.derivative_on",
         2,
     ),
-    "bad_reference": ("plant: {type: dc_motor}\nsimulation:\n  reference: ramp\n", "simulation.reference", 3),
+    "bad_reference": ("plant: {type: dc_motor}\nsimulation:\n  reference: sine\n", "simulation.reference", 3),
     "dt_zero": ("plant: {type: dc_motor}\nsimulation:\n  dt: 0\n", "simulation.dt: must be > 0", 3),
     "unknown_sim_key": (
         "plant: {type: dc_motor}\nsimulation:\n  horizon: 3\n",
