@@ -400,6 +400,22 @@ def noise_at(noise, k_c, kk, Mq):
     return noise[i] if fr == 0.0 else noise[i] + fr * (noise[i + 1] - noise[i])
 
 
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _drive(xr, xcr, xci, u, br, bcr, bci, x, Mr, Mc, nb):
+    """Add the scalar input ``x`` through the gains ``br`` (real modes), ``bcr + i bci`` (complex modes) to
+    the mode states and to u (which takes the real parts)."""
+    for m in range(Mr):
+        for j in range(nb):
+            d = br[m, j] * x
+            xr[m, j] += d
+            u[j] += d
+    for m in range(Mc):
+        for j in range(nb):
+            xcr[m, j] += bcr[m, j] * x
+            xci[m, j] += bci[m, j] * x
+            u[j] += bcr[m, j] * x
+
+
 @numba.njit(cache=True, fastmath=_FASTMATH)
 def _mode_inputs(
     xr, xcr, xci, u, y, ynew, d_rk, rbs, cbsr, cbsi, ra, rg, rb1, cgr, cgi, dy_eff,
@@ -415,16 +431,7 @@ def _mode_inputs(
     * clamping (``aw_mode`` 2): where ``aw_c`` is 1 the integrating modes (``raw != 0``) take no input this
       step, ``x[k+1] = a x[k]`` (``xr_held`` = x[k] with the true y; the measured one adds b1 n[k])."""
     if d_rk != 0.0:
-        for m in range(Mr):
-            for j in range(nb):
-                d = rbs[m, j] * d_rk
-                xr[m, j] += d
-                u[j] += d
-        for m in range(Mc):
-            for j in range(nb):
-                xcr[m, j] += cbsr[m, j] * d_rk
-                xci[m, j] += cbsi[m, j] * d_rk
-                u[j] += cbsr[m, j] * d_rk
+        _drive(xr, xcr, xci, u, rbs, cbsr, cbsi, d_rk, Mr, Mc, nb)
     n0 = 0.0
     n1 = 0.0
     if has_noise:
@@ -432,16 +439,7 @@ def _mode_inputs(
         n1 = noise_at(noise, k_c, kk + 1, Mq)
         for j in range(nb):
             u[j] -= dy_eff[j] * n1
-        for m in range(Mr):
-            for j in range(nb):
-                d = rg[m, j] * n0
-                xr[m, j] += d
-                u[j] += d
-        for m in range(Mc):
-            for j in range(nb):
-                xcr[m, j] += cgr[m, j] * n0
-                xci[m, j] += cgi[m, j] * n0
-                u[j] += cgr[m, j] * n0
+        _drive(xr, xcr, xci, u, rg, cgr, cgi, n0, Mr, Mc, nb)
     if aw_mode == 1:
         for m in range(Mr):
             for j in range(nb):

@@ -172,7 +172,7 @@ def _controller(sec: dict[str, Any], p) -> _controllers.Controller:
     names = PARAMS[kind]
     d = dict(zip(names, [float(x) for x in p], strict=True))
     if kind == "pid":
-        return _controllers.PID(**d, N_F=sec["N_F"], derivative_on=sec["derivative_on"] or "measurement")
+        return _controllers.PID(**d, N_F=sec["N_F"], derivative_on=sec["derivative_on"] or "measurement")  # type: ignore[arg-type]  # d: the three gains
     return _controllers.FOPID(**d, N_F=sec["N_F"], derivative_on=sec["derivative_on"] or "error")  # type: ignore[arg-type]  # d: the five gains
 
 
