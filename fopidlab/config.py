@@ -783,6 +783,12 @@ def _loop(d: dict) -> Loop:
     plant = _plant(d["plant"])
     nls = _nonlinearity_list(d.get("nonlinearity"))
     ctrl = _controller(d.get("controller"))
+    if getattr(ctrl, "anti_windup", None) is not None and not (
+        nls and isinstance(nls[0], _nonlinearities.Saturation)
+    ):
+        raise ConfigError(
+            "controller.anti_windup: needs a saturation right after the controller (the first nonlinearity)"
+        )
     return Loop(plant=plant, controller=ctrl, nonlinearities=nls)
 
 

@@ -336,6 +336,19 @@ def test_config_input_errors(sim, message):
         _cfg(sim)
 
 
+def test_config_anti_windup_errors():
+    """Refused when the config is loaded, with the line: no saturation first, an unknown method, no gain."""
+    no_sat = USER_LOOP.replace(
+        "nonlinearity: {type: saturation, limit: 1}", "nonlinearity: {type: backlash, H: 0.1}"
+    )
+    with pytest.raises(ConfigError, match=r"<c>:4: controller.anti_windup: needs a saturation right after"):
+        config_from_dict(parse_yaml(no_sat), "<c>")
+    with pytest.raises(ConfigError, match="anti_windup.method: must be one of back_calculation, clamping"):
+        _cfg("", loop=USER_LOOP.replace("back_calculation, gain: 1", "tracking"))
+    with pytest.raises(ConfigError, match="anti_windup.gain: must be a number > 0"):
+        _cfg("", loop=USER_LOOP.replace(", gain: 1", ""))
+
+
 def test_csv_reference(tmp_path):
     """A recorded reference, linear between its samples: the samples (0, 0), (10, 5) are the ramp of slope
     0.5, so the loop answers exactly as to ``reference: ramp`` (1e-12); after the last sample it holds."""

@@ -1139,8 +1139,8 @@ def simulate(
                      candidates=thetas.shape[0], full=full)  # fmt: skip
     P = thetas.shape[0]
     if loop.controller.sampled:  # a discrete-time controller: the sampled-data variant below
-        if excitation is not None or plants is not None or chains is not None:
-            raise ConfigError("a sampled controller simulates a step with one plant and chain only")
+        if excitation is not None or s.inputs is not None or plants is not None or chains is not None:
+            raise ConfigError("a sampled controller simulates a step at t = 0 with one plant and chain only")
         return _simulate_sampled(loop, thetas, s, full=full, nl_params=nl_params)
     if not (s.dt > 0 and s.t_final > 0):
         raise ConfigError("simulation.dt and simulation.t_final must be > 0")
