@@ -24,7 +24,7 @@ import scipy.integrate
 import scipy.signal
 from conftest import REPO
 
-from fopidlab.config import config_from_dict, parse_yaml
+from fopidlab.config import config_from_dict, load_config, parse_yaml
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import FOPID, PID, AntiWindup
 from fopidlab.models.nonlinearities import Saturation
@@ -422,3 +422,7 @@ def test_tuning_with_anti_windup_and_inputs_runs_and_tunes(tmp_path):
     assert again.iae[0] == pytest.approx(float(best["best_cost"]), rel=1e-12)
     hand = simulate(cfg.loop, np.array([[0.5, 0.05, 0.0]]), cfg.settings)
     assert float(best["best_cost"]) < hand.iae[0]
+    # best/<box>_<cost>.yaml keeps the inputs and the anti-windup: simulated, the same IAE
+    (yaml_path,) = (tmp_path / "run" / "quick" / "best").glob("*.yaml")
+    again = simulate_config(load_config(yaml_path))
+    assert again.summary["iae"] == pytest.approx(float(best["best_cost"]), rel=1e-12)

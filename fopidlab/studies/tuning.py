@@ -941,6 +941,9 @@ def best_config(config: Config, settings: SimulationSettings, best: dict[str, An
         sim[key] = float(getattr(settings, key))
     if isinstance(settings.reference, str):
         sim.setdefault("reference", settings.reference)
+    ref = sim.get("reference")
+    if isinstance(ref, dict) and isinstance(ref.get("csv"), str) and config.source is not None:
+        ref["csv"] = str((Path(config.source).parent / ref["csv"]).resolve())  # best/ is in another folder
     doc: dict[str, Any] = {
         "name": f"{config.name}_{best['bounds']}_{best['cost']}",
         "description": (
