@@ -114,7 +114,7 @@ def _sim(loop, theta, t_final, exc=None, record=1e-2, **kw):
 def test_ramp_tracking_of_a_type1_loop_matches_the_velocity_error_and_solve_ivp():
     """G = e^{-0.1 s}/(s (s + 1)), PD on the error (kp = 2, kd = 0.5, N_F = 100): type 1, K_v = kp = 2, so a
     ramp of slope 0.5 from t = 1 s leaves e_ss = 0.5 / 2 = 0.25 (Ogata sec. 5-8). The whole response within
-    2e-5 of the solve_ivp reference (:func:`_reference_loop`), which checks the ramp's first-order-hold gain
+    5e-6 of the solve_ivp reference (:func:`_reference_loop`), which checks the ramp's first-order-hold gain
     through the derivative's filter mode (a ramp as a staircase of 1 ms steps would be off by ~1e-3)."""
     plant = TransferFunctionPlant(num=[1.0], den=[1.0, 1.0, 0.0], delay=0.1)
     theta = (2.0, 0.0, 0.5)
@@ -124,7 +124,7 @@ def test_ramp_tracking_of_a_type1_loop_matches_the_velocity_error_and_solve_ivp(
     t, y = _reference_loop([1.0], [1.0, 1.0, 0.0], 0.1, *theta, 8.0, r=ramp, kinks=(1.0,))
     k = t.size
     np.testing.assert_allclose(out.t_rec[:k], t, atol=1e-9)
-    assert np.max(np.abs(out.y_rec[0][:k] - y)) < 2e-5
+    assert np.max(np.abs(out.y_rec[0][:k] - y)) < 5e-6  # measured 6.6e-7
     np.testing.assert_allclose(out.r_rec, [ramp(x) for x in out.t_rec], atol=1e-12)
     # a ramp is continuous: no kick in u at its start (a step would kick by kd N_F)
     assert np.max(np.abs(np.diff(out.u_rec[0][:300]))) < 0.5
@@ -132,27 +132,27 @@ def test_ramp_tracking_of_a_type1_loop_matches_the_velocity_error_and_solve_ivp(
 
 def test_disturbance_rejection_matches_an_independent_solve_ivp():
     """The FOPDT loop with the PI, no saturation: a step at 0, an input (load) disturbance -0.3 at 20 s and an
-    output disturbance 0.2 at 30 s. y within 1e-4 of the solve_ivp reference (:func:`_fopdt_loop`) at
+    output disturbance 0.2 at 30 s. y within 1e-6 of the solve_ivp reference (:func:`_fopdt_loop`) at
     every 10 ms sample (the engine's FOH of the plant input is second order in dt = 1 ms)."""
     exc = Excitation(r=Signal.step(1.0), d_u=Signal.step(-0.3, at=20.0), d_y=Signal.step(0.2, at=30.0))
     out = _sim(Loop(FOPDT, PID()), PI_GAINS, 40.0, exc)
     t, y = _fopdt_loop(*PI_GAINS[:2], 0.0, 40.0, du=(20.0, -0.3), dy=(30.0, 0.2))
     np.testing.assert_allclose(out.t_rec, t, atol=1e-9)
-    assert np.max(np.abs(out.y_rec[0] - y)) < 1e-4
+    assert np.max(np.abs(out.y_rec[0] - y)) < 1e-6  # measured 5.9e-8
     # the load disturbance is being rejected (integral action): its deviation is down to a fifth by 30 s
     dev = np.abs(out.y_rec[0][(t >= 20.0) & (t < 30.0)] - 1.0)
     assert dev.max() > 0.03 and dev[-1] < 0.2 * dev.max()
 
 
 def test_back_calculation_matches_an_independent_solve_ivp():
-    """FOPDT + saturation +-1 + PI with back-calculation kb = 1: y within 2e-3 of the solve_ivp reference of
+    """FOPDT + saturation +-1 + PI with back-calculation kb = 1: y within 5e-4 of the solve_ivp reference of
     the same loop (the engine holds the correction kb (v - u) over each 1 ms step from its start: first order
     in dt there), and far from the loop without anti-windup."""
     loop = Loop(FOPDT, PID(anti_windup=AntiWindup("back_calculation", 1.0)), [SAT])
     out = _sim(loop, PI_GAINS, 40.0)
     t, y = _fopdt_loop(*PI_GAINS[:2], 1.0, 40.0, limit=1.0)
     err = np.max(np.abs(out.y_rec[0] - y))
-    assert err < 2e-3
+    assert err < 5e-4  # measured 5.4e-5
     _, y_wound = _fopdt_loop(*PI_GAINS[:2], 0.0, 40.0, limit=1.0)
     assert np.max(np.abs(y_wound - y)) > 50 * err
     plain = _sim(Loop(FOPDT, PID(), [SAT]), PI_GAINS, 40.0)
