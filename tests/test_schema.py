@@ -143,11 +143,11 @@ def test_tuning_defaults_are_the_parsers():
 def test_a_new_key_appears_by_being_declared(monkeypatch):
     """Adding a key where the validator declares it lists it at once (undocumented until it gets a meaning,
     which :func:`test_every_key_and_section_is_documented` demands)."""
-    monkeypatch.setattr(config, "SIMULATION_KEYS", (*config.SIMULATION_KEYS, "noise"))
+    monkeypatch.setattr(config, "SIMULATION_KEYS", (*config.SIMULATION_KEYS, "jitter"))
     rows = {k.key: k for k in schema("simulation").rows()}
-    assert "noise" in rows and rows["noise"].meaning == ""
-    monkeypatch.setitem(config.SIMULATION_DOCS, "noise", ("mapping", "null", "measurement noise"))
-    assert schema("simulation").rows()[-1].meaning == "measurement noise"
+    assert "jitter" in rows and rows["jitter"].meaning == ""
+    monkeypatch.setitem(config.SIMULATION_DOCS, "jitter", ("mapping", "null", "sampling jitter"))
+    assert schema("simulation").rows()[-1].meaning == "sampling jitter"
 
 
 def test_a_new_section_and_sub_keys_appear_by_being_documented(monkeypatch):

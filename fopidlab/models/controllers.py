@@ -220,7 +220,7 @@ class AntiWindup:
         ),
         "gain": "kb, back-calculation only (> 0)",
     }
-    method: str
+    method: str = "back_calculation"
     gain: float | None = None
 
     def __post_init__(self) -> None:

@@ -161,6 +161,26 @@ class SimulationSettings:
     def r(self) -> float:
         return self.amplitude if self.reference == "step" else 0.0
 
+    @property
+    def disturbances(self) -> list[dict[str, Any]]:
+        """The disturbance steps of ``inputs`` as a config gives them: ``{at, time, amplitude}``."""
+        if self.inputs is None:
+            return []
+        out = []
+        for at, sig in (("input", self.inputs.d_u), ("output", self.inputs.d_y)):
+            steps = np.diff(np.concatenate([[sig.initial], sig.values]))
+            out += [
+                {"at": at, "time": float(t), "amplitude": float(a)}
+                for t, a in zip(sig.times, steps, strict=True)
+            ]
+        return out
+
+    @property
+    def noise(self) -> dict[str, Any] | None:
+        """The measurement noise of ``inputs`` as a config gives it: ``{std, seed}``, or None."""
+        n = None if self.inputs is None else self.inputs.noise
+        return None if n is None else {"std": n.std, "seed": n.seed}
+
     def excitation(self) -> Excitation:
         """The settings' own excitation: ``inputs`` if given, else a step of ``amplitude`` at t = 0, or none
         (``reference: zero``)."""
