@@ -12,8 +12,11 @@ import pytest
 from conftest import CONFIGS
 
 from fopidlab.config import load_config
-from fopidlab.sim.engine import STATUS_STOPPED, EarlyStop, SimulationSettings, simulate
-from fopidlab.sim.excitation import Excitation, Signal
+from fopidlab.models.controllers import FOPID, AntiWindup
+from fopidlab.models.nonlinearities import Saturation
+from fopidlab.models.plants import TransferFunctionPlant
+from fopidlab.sim.engine import STATUS_STOPPED, EarlyStop, Loop, SimulationSettings, simulate
+from fopidlab.sim.excitation import Excitation, Noise, Signal
 from fopidlab.studies import tuning
 from fopidlab.studies.tuning import population_cost, seed_of
 from fopidlab.tuning.costs import get_cost
@@ -203,3 +206,29 @@ def test_run_group_passes_the_cutoffs_to_the_simulator(monkeypatch) -> None:
         part = tuning.run_group(g)
         assert all(row["status"] == "ok" for row in part["rows"])
         assert seen and any(seen) == expect
+
+
+@pytest.mark.parametrize("method", ["back_calculation", "clamping"])
+def test_compaction_carries_the_inputs_lanes(method: str) -> None:
+    """Early stop compacts a block's lanes; the anti-windup row and the ramp gain of the modes move with their
+    candidate. Reference: the same population simulated without early stop (the exact costs), on the
+    issue's user loop 2 e^{-0.5 s}/(10 s + 1) + saturation +-1 + FOPID with anti-windup, a ramp on top of the
+    step and measurement noise: every live candidate bit-identical, every stopped one above its bound."""
+    plant = TransferFunctionPlant(num=[2.0], den=[10.0, 1.0], delay=0.5)
+    kb = 1.0 if method == "back_calculation" else None
+    loop = Loop(plant, FOPID(anti_windup=AntiWindup(method, kb)), [Saturation(limit=1.0)])
+    rng = np.random.default_rng(11)
+    thetas = np.column_stack([rng.uniform(1, 8, 60), rng.uniform(0.2, 2, 60), rng.uniform(0, 2, 60),
+                              rng.uniform(0.7, 1.2, 60), rng.uniform(0.3, 1.0, 60)])  # fmt: skip
+    exc = Excitation(r=Signal.ramp(0.05, at=0.0, initial=1.0), noise=Noise(0.01, 3))
+    s = SimulationSettings(t_final=8.0, dt=0.01)
+    full = simulate(loop, thetas, s, block=32, excitation=exc)
+    at = np.full(60, np.median(full.iae[full.status == 0]))
+    out = simulate(loop, thetas, s, block=32, excitation=exc, early_stop=EarlyStop((0.0, 1.0, 0.0, 0.0), at))
+    stopped = out.status == STATUS_STOPPED
+    live = out.status == 0
+    assert 10 < stopped.sum() < 50
+    for name in ("ise", "iae", "itse", "itae", "y_peak", "y_final"):
+        np.testing.assert_array_equal(getattr(out, name)[live], getattr(full, name)[live], err_msg=name)
+    assert np.all(out.iae[stopped] > at[stopped])
+    assert np.all(out.iae[stopped] <= full.iae[stopped] * (1 + 1e-12))
