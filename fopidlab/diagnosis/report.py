@@ -19,6 +19,7 @@ from fopidlab.diagnosis.export import jsonable, loop_to_dict
 from fopidlab.diagnosis.extensions import EXTENSIONS
 from fopidlab.diagnosis.fit import Diagnosis
 from fopidlab.io import atomic_write, save_figure
+from fopidlab.text import fmt as text_fmt
 
 
 def extended_model_document(diag: Diagnosis, name: str) -> dict[str, Any]:
@@ -209,11 +210,8 @@ def _fmt_param(name: str, v: float) -> str:
 
 
 def fmt(v: Any, digits: int = 4) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "n/a"
-    if isinstance(v, float):
-        return f"{v:.{digits}g}"
-    return str(v)
+    """:func:`fopidlab.text.fmt` at the report's default of four significant digits."""
+    return text_fmt(v, digits)
 
 
 def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:

@@ -1,19 +1,18 @@
-"""Entry points: the model file, the data path and one diagnosis run from record to written outputs.
+"""Entry points: the model file, the data path and one diagnosis run from record to re-tuned controller.
 
-``fopidlab diagnose`` and ``study: diagnose`` both come through here, so both read the same model file
-schema and write the same outputs.
+``fopidlab diagnose``, ``study: diagnose`` and ``fl.diagnose`` all come through here (by way of
+:func:`fopidlab.studies.diagnose.diagnose_record`), so they read the same model file schema and run the same
+steps.
 """
 
 from __future__ import annotations
 
 import copy
 from pathlib import Path
-from typing import Any
 
 from fopidlab.config import _locate, loop_from_dict, plain_name, read_document
 from fopidlab.diagnosis.data import load_data
-from fopidlab.diagnosis.fit import diagnose
-from fopidlab.diagnosis.report import write_outputs
+from fopidlab.diagnosis.fit import Diagnosis, diagnose
 from fopidlab.diagnosis.retune import retune_controller
 from fopidlab.diagnosis.settings import DiagnosisSettings, parse_diagnose_section
 from fopidlab.errors import ConfigError
@@ -63,19 +62,22 @@ def run_diagnosis(
     nominal: Loop,
     settings: DiagnosisSettings,
     data_path: str | Path,
-    out_dir: str | Path,
     name: str,
     *,
+    out_dir: str | Path | None = None,
     quick: bool = False,
-) -> dict[str, Any]:
-    """Load the record, diagnose, re-tune (closed loop with a controller), write every output."""
+) -> Diagnosis:
+    """Load the record, diagnose, re-tune the controller on the extended model (closed loop with a
+    controller; its tuning study's files under ``out_dir/retune/`` when ``out_dir`` is given). ``quick``
+    coarsens the grids and the re-tuning budget. Writing the outputs is the caller's
+    (:func:`fopidlab.diagnosis.report.write_outputs`; :func:`fopidlab.studies.diagnose.diagnose_record`
+    wraps this in a result object)."""
     kind = "open" if isinstance(nominal.controller, NoController) else "closed"
     s = copy.deepcopy(settings)
     if quick:
         s.grid = min(s.grid, 17)
         s.retune.agents = min(s.retune.agents, 6)
         s.retune.iterations = min(s.retune.iterations, 5)
-    data = load_data(data_path, kind, s)
-    diag = diagnose(nominal, data, s)
-    diag.retune = retune_controller(diag, Path(out_dir), name)
-    return write_outputs(diag, Path(out_dir), name)
+    diag = diagnose(nominal, load_data(data_path, kind, s), s)
+    diag.retune = retune_controller(diag, Path(out_dir) if out_dir is not None else None, name)
+    return diag

@@ -44,9 +44,12 @@ What is exact, and why the closed loop is converged at the default step dt = 1e-
   be a multiple of dt.
 
 The open loop (:func:`simulate_open_loop`: a measured plant input through the nonlinearity chain, the dead
-time and the plant) needs no sub-steps: with the feedback path open nothing reacts to a jump, and the
-record's hold is exact at the record step -- ``hold="foh"`` (input linear between samples, as the closed
-loop) or ``hold="zoh"`` (input held; a dead time L = (D + f) h switches the held input f h into the sample).
+time and the plant) is the same kernel with the feedback path open: no controller, the measured input in
+front of the chain, each sample entering the plant-input history before the step that reads it. It needs
+no sub-steps (nothing reacts to a jump: one level, M = 1), and the record's hold is exact at the record
+step -- ``hold="foh"`` (input linear between samples: the history's linear interpolation) or ``hold="zoh"``
+(input held: every sample is a jump, read with its left and right limits; a dead time L = (D + f) h
+switches the held input f h into the sample, the split ZOH pair of the plant step).
 
 Streaming: with ``full=False`` only the integral costs (ISE, IAE, ITSE, ITAE by the trapezoidal rule at
 the full resolution, both limits at a jump), the peak, its time and a decimated output record (at most ~2000
@@ -140,6 +143,7 @@ STATUS_OK = 0
 STATUS_DIVERGED = 1
 
 _FASTMATH = {"contract", "arcp", "nsz"}  # FMA contraction; no 'nnan'/'ninf' so divergence checks stay valid
+_NO_INPUT = np.zeros(0)  # the kernel's measured input of a closed loop: none (the feedback path closed)
 
 
 @dataclass
@@ -360,26 +364,45 @@ def _regrid(ring, jring, jflag, R_old, M_old, ring2, jring2, jflag2, R_new, M_ne
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
-def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb):
+def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead):
     """The delayed plant inputs w0 = w(t_k - L_j), w1 = w(t_k+1 - L_j) for candidates with their own dead
-    times (the shared-delay read of :func:`_kernel`, candidate by candidate; left limit before a jump)."""
+    times (the shared-delay read of :func:`_kernel`, candidate by candidate; left limit before a jump).
+    ``ahead``: the sample at t_k+1 is in the history already (the open loop). The slots are offsets from the
+    current one (no integer division per candidate: 0 <= Di < R)."""
+    sk = kidx % R
     for j in range(nb):
         Dj = Di_b[j]
         fj = f_b[j]
-        i0 = kidx - Dj
-        s0 = i0 % R
+        s0 = sk - Dj
+        if s0 < 0:
+            s0 += R
+        sm = s0 - 1 if s0 > 0 else R - 1
         a0 = ring[s0, j]
         if fj > 0.0 and jflag[s0]:
             a0 -= jring[s0, j]
-        w0[j] = (1.0 - fj) * a0 + fj * ring[(i0 - 1) % R, j]
-        if Dj >= 1:
-            s1 = (i0 + 1) % R
+        w0[j] = (1.0 - fj) * a0 + fj * ring[sm, j]
+        if Dj >= 1 or ahead:
+            s1 = s0 + 1 if s0 + 1 < R else 0
             a1 = ring[s1, j]
             if jflag[s1]:
                 a1 -= jring[s1, j]
             w1[j] = (1.0 - fj) * a1 + fj * ring[s0, j]
         else:  # dead time shorter than one step: hold the latest sample (first-order)
-            w1[j] = ring[kidx % R, j]
+            w1[j] = ring[sk, j]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _store_input(ring, jring, jflag, R, k, v, held, nb):
+    """Sample ``k`` of the plant-input history: ``v``; ``held`` (a zero-order hold) makes it a jump from the
+    sample before (the left limit, the value held up to it)."""
+    slot = k % R
+    if held:
+        prev = (k - 1) % R
+        for j in range(nb):
+            jring[slot, j] = v[j] - ring[prev, j]
+    for j in range(nb):
+        ring[slot, j] = v[j]
+    jflag[slot] = held
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -387,7 +410,7 @@ def _kernel(
     block, dt, seg_lv, seg_n, seg_r, seg_du, seg_dy, lv_M,
     Phi_l, G0_l, G1_l, Cp, Dp, xp0, Lp, real_l, cplx_l,
     dr, dy, codes, prm, nls0, rec_stride, div_limit,
-    out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, full,
+    out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, full, u_in, u_held,
 ):  # fmt: skip
     """Simulate all candidates, ``block`` at a time: a block's state stays in cache and every inner loop runs
     over the block's candidates (contiguous, vectorizable).
@@ -396,8 +419,16 @@ def _kernel(
     exact coefficients (index ``seg_lv[q]`` of the ``*_l`` arrays), under the constant signal values
     ``seg_r[q]``, ``seg_du[q]``, ``seg_dy[q]``; a change of r or d_y at a segment's start is an event.
     Plant arrays carry the candidates on their last axis (length 1 = shared: :func:`plant_step`, else
-    :func:`plant_step_each`)."""
+    :func:`plant_step_each`).
+
+    The feedback path open (:func:`simulate_open_loop`): ``u_in`` (one value per step of dt, empty for a
+    closed loop) replaces the controller in front of the nonlinearity chain, each sample entering the input
+    history before the step that reads it (a dead time under one step reads the sample at the step's end);
+    ``u_held``: each sample is held (a jump at every sample), else linear between samples (the ramp from the
+    zero history to the first sample included)."""
     P = dr.shape[0]
+    n_in = u_in.shape[0]
+    held = n_in > 0 and u_held  # (a closed loop's history is continuous but at its events)
     n = Phi_l.shape[1]
     each = Phi_l.shape[3] > 1
     each_delay = Lp.shape[0] > 1
@@ -485,6 +516,8 @@ def _kernel(
                 yy += dyo
             y[j] = yy
             uu = drb[j] * r - dyb[j] * yy
+            if n_in > 0:
+                uu = u_in[0]
             u[j] = uu
             for s in range(S):
                 uu, st = nl_step_scalar(
@@ -503,7 +536,7 @@ def _kernel(
             if full:
                 rec_u[0, b0 + j] = u[j]
                 rec_v[0, b0 + j] = uu
-        jflag[0] = True
+        jflag[0] = n_in == 0 or held
         step = 0  # global step counter (for the divergence check)
         kidx = 0  # index of the current sample on the active level's grid
         t_base = 0.0  # time at the start of the segment
@@ -618,11 +651,18 @@ def _kernel(
                 step += 1
                 t_new = t_base + (kk + 1) * h
                 wgt = 0.5 * (h + (h if kk + 1 < nsteps else h_after))
+                if n_in > 0:  # open loop: the next input sample through the chain, into the history
+                    uk = u_in[kidx + 1]
+                    for j in range(nb):
+                        v[j] = uk
+                    for s in range(S):
+                        _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
+                    _store_input(ring, jring, jflag, R, kidx + 1, v, held, nb)
                 # -- delayed plant inputs w(t_k - L), w(t_k+1 - L) from the ring buffer (linear interpolation)
                 # At a jump (flagged sample) a step *ending* there uses the left limit, a step *starting*
                 # there the right limit, so the jump is not smeared into a ramp over the preceding step.
                 if each_delay:
-                    _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb)
+                    _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, n_in > 0)
                 else:
                     i0 = kidx - Di
                     s0 = i0 % R
@@ -633,7 +673,7 @@ def _kernel(
                     else:
                         for j in range(nb):
                             w0[j] = (1.0 - f) * ring[s0, j] + f * ring[s0m, j]
-                    if Di >= 1:
+                    if Di >= 1 or n_in > 0:
                         s1 = (i0 + 1) % R
                         if jflag[s1]:
                             for j in range(nb):
@@ -674,14 +714,15 @@ def _kernel(
                         xcr[m, j] = nre
                         xci[m, j] = nim
                         u[j] += nre
-                # -- nonlinearities in order
-                for j in range(nb):
-                    v[j] = u[j]
-                for s in range(S):
-                    _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
+                # -- nonlinearities in order (the open loop's input went through them before the step)
+                if n_in == 0:
+                    for j in range(nb):
+                        v[j] = u[j]
+                    for s in range(S):
+                        _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
                 kidx += 1
                 slot = kidx % R
-                jflag[slot] = False
+                jflag[slot] = held
                 for j in range(nb):
                     ring[slot, j] = v[j]
                     yj = ynew[j]
@@ -724,70 +765,11 @@ def _kernel(
             out_status[b0 + j] = 0 if alive[j] else 1
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
-def _open_loop_kernel(block, u, codes, prm, nls0, Phi, G0, G1, Cp, Dp, Di, f, foh, y_out, v_out):
-    """The open loop for every candidate, ``block`` at a time: the input samples ``u`` through the
-    nonlinearity chain (``v_out``), then the exact plant recursion behind each candidate's dead time
-    ``(Di + f) h`` (``y_out``; both (N, P_pad)). ``foh``: taps interpolated at t - L (first-order hold);
-    else the held samples before and after the switch f h into the step (zero-order hold, split G0/G1).
-    The input is zero before the record (a ramp to the first sample under the FOH)."""
-    N = u.shape[0]
-    P = y_out.shape[1]
-    n = Phi.shape[1]
-    S = codes.shape[0]
-    nb = block
-    xp = np.empty((n, nb))
-    xtmp = np.empty((n, nb))
-    vv = np.empty(nb)
-    w0 = np.empty(nb)
-    w1 = np.empty(nb)
-    ynew = np.empty(nb)
-    for bi in range((P + block - 1) // block):
-        b0 = bi * block
-        nls = np.ascontiguousarray(nls0[:, b0 : b0 + nb])
-        prm_b = np.ascontiguousarray(prm[:, :, b0 : b0 + nb])
-        for k in range(N):
-            for j in range(nb):
-                vv[j] = u[k]
-            for s in range(S):
-                _nl_stage(codes[s], prm_b[s], vv, nls[s], nb)
-            for j in range(nb):
-                v_out[k, b0 + j] = vv[j]
-        xp[:, :] = 0.0
-        for j in range(nb):  # y(0): the plant at rest, the feed-through of the input at 0 - L (right limit)
-            v0 = v_out[0, b0 + j] if Di[b0 + j] == 0 else 0.0
-            fj = f[b0 + j]
-            y_out[0, b0 + j] = Dp[b0 + j] * ((1.0 - fj) * v0 if foh else (v0 if fj == 0.0 else 0.0))
-        for k in range(N - 1):
-            for j in range(nb):
-                D = Di[b0 + j]
-                fj = f[b0 + j]
-                ia = k - D - 1  # the samples around t_k - L and t_k+1 - L: ia, ia + 1, ia + 2
-                va = v_out[min(ia, N - 1), b0 + j] if ia >= 0 else 0.0
-                vb = v_out[min(ia + 1, N - 1), b0 + j] if ia + 1 >= 0 else 0.0
-                if foh:
-                    vc = v_out[min(ia + 2, N - 1), b0 + j] if ia + 2 >= 0 else 0.0
-                    w0[j] = fj * va + (1.0 - fj) * vb
-                    w1[j] = fj * vb + (1.0 - fj) * vc
-                else:
-                    w0[j] = va
-                    w1[j] = vb
-            _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0)
-            if not foh:  # the held input at t_k+1 - L: the new sample once the switch is at the step's end
-                for j in range(nb):
-                    if f[b0 + j] == 0.0:
-                        ia2 = k + 1 - Di[b0 + j]
-                        vz = v_out[min(ia2, N - 1), b0 + j] if ia2 >= 0 else 0.0
-                        ynew[j] += Dp[b0 + j] * (vz - w1[j])
-            for j in range(nb):
-                y_out[k + 1, b0 + j] = ynew[j]
-
-
 def kernel_for_codes(codes: np.ndarray, kernel: Any = None) -> Any:
-    """The kernel (:func:`_kernel`, or ``kernel``: :func:`_open_loop_kernel`) for a nonlinearity chain: the
-    cached kernel when every code is a builtin, else its variant (compiled once per registry state) whose
-    ``nl_step_scalar`` and ``_nl_stage`` dispatch the registered plug-ins too. Unregistered codes raise
-    ``ValueError`` here, before any kernel runs."""
+    """The kernel (:func:`_kernel`, or ``kernel``) for a nonlinearity chain: the cached kernel when every
+    code is a builtin, else its variant (compiled once per registry state) whose ``nl_step_scalar`` and
+    ``_nl_stage`` dispatch the registered plug-ins too. Unregistered codes raise ``ValueError`` here, before
+    any kernel runs."""
     return kernel_for(
         _kernel if kernel is None else kernel,
         codes,
@@ -1191,6 +1173,7 @@ def _simulate_group(
         _contig([p[0] for p in packs]), _contig([p[1] for p in packs]),
         _contig(dr), _contig(dy), codes, _contig(prm), _contig(nls0), int(stride),
         divergence_bound(s, exc), out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, bool(full),
+        _NO_INPUT, False,
     )  # fmt: skip
     t_rec = np.arange(n_rec) * stride * s.dt
     out_acc = out_acc[:, :P]
@@ -1218,52 +1201,56 @@ def simulate_open_loop(
     block: int = 64,
 ) -> OpenLoopOutcome:
     """The feedback path open: the sampled input ``u`` (N samples, step ``dt``) through each loop's
-    nonlinearity chain, dead time and plant (its controller is ignored), every loop in one call per chain of
-    operators. ``hold``: "foh" (input linear between samples) or "zoh" (input held). ``nl_params``
-    (n_nonlinearities x P x N_PARAMS) overrides the chains' parameters. Exact for the hold at the record
-    step (no sub-steps are needed: nothing reacts to a jump)."""
+    nonlinearity chain, dead time and plant (its controller is ignored), every loop in one engine call
+    (:func:`_kernel` with the measured input in the controller's place) per chain of operators. ``hold``:
+    "foh" (input linear between samples) or "zoh" (input held: every sample is a jump of the plant-input
+    history, read with its left and right limits). ``nl_params`` (n_nonlinearities x P x N_PARAMS) overrides
+    the chains' parameters. Exact for the hold at the record step, so no sub-steps (nothing reacts to a
+    jump): one level, M = 1. The plant is at rest at t = 0, the input zero before the record; the record
+    holds the right limits (a biproper plant's output at a held input's switch). A candidate whose output
+    turns non-finite predicts NaN."""
     if hold not in ("foh", "zoh"):
         raise ConfigError(f"hold must be 'foh' or 'zoh', got {hold!r}")
     u = _contig(u).ravel()
     P, N = len(loops), u.size
-    chain_keys = [tuple(nl.code for nl in lp.nonlinearities) for lp in loops]
     y = np.zeros((P, N))
     v = np.zeros((P, N))
+    if not (P and N):
+        return OpenLoopOutcome(t=np.arange(N) * dt, y=y, v=v)
+    chain_keys = [tuple(nl.code for nl in lp.nonlinearities) for lp in loops]
     cache: dict[tuple, tuple] = {}
     for key in dict.fromkeys(chain_keys):
         rows = np.array([i for i, k in enumerate(chain_keys) if k == key])
         Pg = rows.size
-        nb = max(1, min(int(block), Pg))
-        P_pad = -(-Pg // nb) * nb
-        mats = []
+        n_blocks = -(-Pg // max(1, int(block)))
+        nb = -(-Pg // n_blocks)
+        P_pad = n_blocks * nb
+        keys = []
         for i in rows:
             plant = loops[i].plant
             A, B, C, D = plant.state_space()
-            ck = (A.tobytes(), B.tobytes(), C.tobytes(), D.tobytes(), float(plant.delay), float(dt), hold)
+            ck = (A.tobytes(), B.tobytes(), C.tobytes(), D.tobytes(), A.shape, float(plant.delay))
             if ck not in cache:
                 Dv = float(D.ravel()[0]) if D.size else 0.0
-                Di, f = split_delay(float(plant.delay), dt)
                 if not A.size:
                     Ph, g0, g1 = np.zeros((0, 0)), np.zeros(0), np.zeros(0)
                 elif hold == "foh":
                     Ph, g0, g1 = foh_modal(A, B, dt)
-                else:
+                else:  # the held input switches f dt into the step: the split ZOH pair
                     Ph, G, _, _ = delayed_input_weights(A, B, Dv, float(plant.delay), dt, "zoh")
                     g0, g1 = G[0], G[1]
-                cache[ck] = (Ph, g0, g1, C.ravel(), Dv, Di, f)
-            mats.append(cache[ck])
+                cache[ck] = (Ph, g0, g1, C.ravel(), Dv, float(plant.delay))
+            keys.append(ck)
+        shared = len(set(keys)) == 1  # one plant (and dead time): the engine's shared plant step
+        mats = [cache[keys[0]]] if shared else [cache[k] for k in keys]
+        K = 1 if shared else P_pad
         n = max(1, max(m[0].shape[0] for m in mats))
-        Phi = np.zeros((n, n, P_pad))
-        G0 = np.zeros((n, P_pad))
-        G1 = np.zeros((n, P_pad))
-        Cp = np.zeros((n, P_pad))
-        Dp = np.zeros(P_pad)
-        Di_a = np.zeros(P_pad, dtype=np.int64)
-        f_a = np.zeros(P_pad)
-        for j, (Ph, g0, g1, Cv, Dv, Di, f) in enumerate(mats):
+        Phi, G0, G1 = np.zeros((1, n, n, K)), np.zeros((1, n, K)), np.zeros((1, n, K))
+        Cp, Dp, Lp = np.zeros((n, K)), np.zeros(K), np.zeros(K)
+        for j, (Ph, g0, g1, Cv, Dv, L) in enumerate(mats):
             m = Ph.shape[0]
-            Phi[:m, :m, j], G0[:m, j], G1[:m, j], Cp[:m, j] = Ph, g0, g1, Cv
-            Dp[j], Di_a[j], f_a[j] = Dv, Di, f
+            Phi[0, :m, :m, j], G0[0, :m, j], G1[0, :m, j], Cp[:m, j] = Ph, g0, g1, Cv
+            Dp[j], Lp[j] = Dv, L
         chain = loops[rows[0]].nonlinearities
         S = len(chain)
         prm = np.zeros((S, N_PARAMS, P_pad))
@@ -1276,16 +1263,46 @@ def simulate_open_loop(
             prm[:, :, :Pg] = (
                 np.asarray(nl_params, dtype=float)[:, rows].reshape(S, Pg, N_PARAMS).transpose(0, 2, 1)
             )
-        yo = np.zeros((N, P_pad))
-        vo = np.zeros((N, P_pad))
         codes = np.array([nl.code for nl in chain], dtype=np.int64)
-        kernel_for_codes(codes, _open_loop_kernel)(
-            nb, u, codes, prm, nls0, Phi, G0, G1, Cp, Dp,
-            Di_a, f_a, hold == "foh", yo, vo,
+        one = np.ones(1, dtype=np.int64)
+        zero = np.zeros(1)
+        rec_y = np.zeros((N, P_pad))
+        rec_u = np.zeros((N, P_pad))
+        rec_v = np.zeros((N, P_pad))
+        status = np.zeros(P_pad, dtype=np.int8)
+        kernel_for_codes(codes)(
+            nb, float(dt), np.zeros(1, dtype=np.int64), np.array([N - 1], dtype=np.int64), zero, zero, zero,
+            one, Phi, G0, G1, Cp, Dp, np.zeros((n, K)), Lp,
+            np.zeros((1, 4, n_blocks, 0, nb)), np.zeros((1, 4, n_blocks, 2, 0, nb)),
+            np.zeros(P_pad), np.zeros(P_pad), codes, prm, nls0, 1, np.inf,
+            np.zeros((6, P_pad)), np.zeros(P_pad), status, rec_y, rec_u, rec_v, True, u, hold == "zoh",
         )  # fmt: skip
-        y[rows] = yo[:, :Pg].T
-        v[rows] = vo[:, :Pg].T
+        yg, vg = rec_y[:, :Pg].T, rec_v[:, :Pg].T
+        for j in range(Pg):
+            Dv, L = mats[0 if shared else j][4:]
+            if Dv != 0.0:
+                _feed_through_right_limits(yg[j], vg[j], Dv, L, dt, hold)
+        yg[status[:Pg] != 0] = np.nan
+        y[rows] = yg
+        v[rows] = vg
     return OpenLoopOutcome(t=np.arange(N) * dt, y=y, v=v)
+
+
+def _feed_through_right_limits(
+    y: np.ndarray, v: np.ndarray, D: float, L: float, dt: float, hold: str
+) -> None:
+    """A biproper plant's open-loop record at the right limits, in place: the engine's output at a sample is
+    C x + D w(t_k - L) with w's left limit at a jump (and the plant at rest, w = 0, at t = 0); the record
+    holds what follows the jump. ZOH with a dead time of whole samples: every sample is one, of
+    v[k - Di] - v[k - Di - 1]; the FOH input is continuous but at t = 0 (w jumps to (1 - f) v[0] when
+    L < dt)."""
+    Di, f = split_delay(L, dt)
+    if hold == "foh":
+        if Di == 0:
+            y[0] += D * (1.0 - f) * v[0]
+    elif f == 0.0 and Di < y.size:
+        jump = np.diff(v, prepend=0.0)
+        y[Di:] += D * jump[: y.size - Di]
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -1468,7 +1485,8 @@ def _simulate_sampled(
     """:func:`simulate` for a sampled controller (see the section comment above), every row of ``thetas``.
 
     Same contract and :class:`Outcome` as the continuous loop, so the costs work unchanged; the record is
-    y(t^-) at a spacing that divides T or is a multiple of it.
+    y(t^-) at a spacing that divides T or is a multiple of it. Divergence: the engine's relative rule
+    (:func:`divergence_bound`), the output offset y0 counted in the loop's scale (the output is absolute).
     """
     s = settings
     ctrl = cast("DiscreteFOPID", loop.controller)  # the sampled path runs only sampled controllers
@@ -1516,7 +1534,7 @@ def _simulate_sampled(
         Dp, Di, c(H), c(w_pad), scale,
         float(ctrl.adc_step or 0.0), -np.inf if ctrl.u_min is None else float(ctrl.u_min),
         np.inf if ctrl.u_max is None else float(ctrl.u_max),
-        codes, c(prm), c(nls0), int(stride), float(s.divergence_limit), h,
+        codes, c(prm), c(nls0), int(stride), divergence_bound(s, s.excitation(), s.initial_output), h,
         out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, bool(full),
     )  # fmt: skip
     if full:  # the command held from t = 0 on: the first update happens at t = 0

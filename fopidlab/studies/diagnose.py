@@ -33,7 +33,6 @@ the tuning study's files under ``retune/``.
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,23 +42,19 @@ from fopidlab.diagnosis import (
     Diagnosis,
     DiagnosisSettings,
     compact_summary,
-    diagnose,
     diagnosis_summary,
     format_summary,
-    load_data,
     parse_diagnose_section,
     resolve_data_path,
-    retune_controller,
+    run_diagnosis,
     run_spec_match,
     write_outputs,
 )
 from fopidlab.diagnosis.export import jsonable
 from fopidlab.errors import ConfigError
-from fopidlab.models.controllers import NoController
 from fopidlab.sim.engine import Loop
 from fopidlab.studies.base import Progress, Result, Study
 from fopidlab.text import plain_lines
-from fopidlab.threads import one_blas_thread
 
 __all__ = ["DiagnoseResult", "DiagnoseStudy", "SpecMatchResult", "diagnose_record"]
 
@@ -110,7 +105,6 @@ class SpecMatchResult(Result):
         return plain_lines(compact_summary(self.summary))
 
 
-@one_blas_thread
 def diagnose_record(
     nominal: Loop,
     settings: DiagnosisSettings,
@@ -122,16 +116,9 @@ def diagnose_record(
     compact: bool = False,
 ) -> DiagnoseResult:
     """Diagnose ``nominal`` on the record ``data`` and re-tune its controller on the extended model (closed
-    loop); ``out_dir`` given, write the result there (the re-tuning's tuning study under ``retune/``).
-    ``quick`` coarsens the grids and the re-tuning budget."""
-    s = copy.deepcopy(settings)
-    if quick:
-        s.grid = min(s.grid, 17)
-        s.retune.agents = min(s.retune.agents, 6)
-        s.retune.iterations = min(s.retune.iterations, 5)
-    kind = "open" if isinstance(nominal.controller, NoController) else "closed"
-    diag = diagnose(nominal, load_data(data, kind, s), s)
-    diag.retune = retune_controller(diag, Path(out_dir) if out_dir is not None else None, name)
+    loop; :func:`fopidlab.diagnosis.run_diagnosis`); ``out_dir`` given, write the result there (the
+    re-tuning's tuning study under ``retune/``). ``quick`` coarsens the grids and the re-tuning budget."""
+    diag = run_diagnosis(nominal, settings, data, name, out_dir=out_dir, quick=quick)
     summary = jsonable(diagnosis_summary(diag, name))
     result = DiagnoseResult(summary=summary, diagnosis=diag, name=name, compact=compact)
     if out_dir is not None:
