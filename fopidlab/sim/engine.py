@@ -61,6 +61,7 @@ frozen and flagged (status 1); its costs become a finite penalty in :mod:`fopidl
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -783,6 +784,29 @@ def kernel_for_codes(codes: np.ndarray, kernel: Any = None) -> Any:
 
 
 def _pack_modes(modes: ModeSet, h: float, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_pack_rows`, memoized for a population of one controller (the record fits of the diagnosis:
+    many plants, one controller, many small calls, each of which would repack the same modes per level)."""
+    P = len(modes)
+    if P > 1 and all(np.all(x == x[:1]) for x in (modes.poles, modes.c, modes.drive_e)):
+        row = tuple((x.dtype.str, x[0].tobytes()) for x in (modes.poles, modes.c, modes.drive_e))
+        return _pack_one_controller(row, P, float(h), int(block))
+    return _pack_rows(modes, h, block)
+
+
+@functools.lru_cache(maxsize=256)
+def _pack_one_controller(
+    row: tuple[tuple[str, bytes], ...], P: int, h: float, block: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The packed modes of ``P`` copies of one controller's modes ``row`` ((dtype, bytes) of its poles,
+    weights and reference flags), read-only."""
+    poles, c, drive_e = (np.repeat(np.frombuffer(b, dtype=t)[None, :], P, axis=0) for t, b in row)
+    packed = _pack_rows(ModeSet(poles, c, drive_e, np.zeros(P), np.zeros(P)), h, block)
+    for x in packed:
+        x.setflags(write=False)
+    return packed
+
+
+def _pack_rows(modes: ModeSet, h: float, block: int) -> tuple[np.ndarray, np.ndarray]:
     """Block-major coefficient arrays, real and complex modes apart.
 
     Shapes: real (4, n_blocks, Mr, block), complex (4, n_blocks, 2 [re, im], Mc, block); the population is
@@ -949,8 +973,10 @@ def simulate(
         raise ValueError(f"simulate: {len(plants)} plants for {P} candidates")
     if chains is not None and len(chains) != P:
         raise ValueError(f"simulate: {len(chains)} nonlinearity chains for {P} candidates")
-    for plant in [loop.plant] if plants is None else {id(p): p for p in plants}.values():
-        D = plant.state_space()[3]
+    distinct = {id(p): p for p in ([loop.plant] if plants is None else plants)}
+    spaces = {key: p.state_space() for key, p in distinct.items()}  # once per plant and call
+    for key, plant in distinct.items():
+        D = spaces[key][3]
         if D.size and float(D.ravel()[0]) != 0.0 and float(plant.delay) < s.dt:
             key = "plant.delay_samples" if hasattr(plant, "delay_samples") else "plant.delay"
             raise ConfigError(
@@ -986,6 +1012,7 @@ def simulate(
                 block,
                 sub_plants,
                 sub_chains,
+                spaces,
             )
         )
     if len(parts) == 1:
@@ -1046,20 +1073,25 @@ def _contig(x) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(x), dtype=float)
 
 
-def _plant_arrays(plants: list[Plant], hs: list[float], y0: float, P_pad: int) -> tuple[np.ndarray, ...]:
-    """Per level h: Phi (nlv, n, n, K), G0, G1 (nlv, n, K); C (n, K), D (K,), x0 (n, K), L (K,).
+def _plant_arrays(
+    plants: list[Plant], hs: list[float], y0: float, P_pad: int, spaces: dict[int, tuple] | None = None
+) -> tuple[np.ndarray, ...]:
+    """Per level h: Phi (nlv, n, n, K), G0, G1 (nlv, n, K); C (n, K), D (K,), x0 (n, K); L (1,) or (P_pad,).
 
-    K = 1 when all candidates have the same plant (the shared path, broadcast by the kernel; matrix
-    exponentials), else K = P_pad, padded to the largest order (zeros are inert), each distinct plant
-    discretized once, modally where its eigenbasis is well conditioned (a population of thousands of plants
-    must not cost thousands of matrix exponentials per level)."""
+    K = 1 when all candidates have the same plant matrices (the shared path, broadcast by the kernel; matrix
+    exponentials), their dead times may differ (L per candidate then), else K = P_pad, padded to the
+    largest order (zeros are inert), each distinct plant discretized once, modally where its eigenbasis is
+    well conditioned (a population of thousands of plants must not cost thousands of matrix exponentials
+    per level; the modal matrices are memoized across calls, as the exponentials are). ``spaces``: the
+    plants' state spaces by ``id``, where the caller has them already."""
+    spaces = {} if spaces is None else spaces
     keyed: dict[tuple, tuple] = {}
     by_id: dict[int, tuple] = {}
     keys = []
     for p in plants:
         if id(p) not in by_id:
-            A, B, Cm, Dm = p.state_space()
-            by_id[id(p)] = (A.tobytes(), B.tobytes(), Cm.tobytes(), Dm.tobytes(), A.shape, float(p.delay))
+            A, B, Cm, Dm = spaces[id(p)] if id(p) in spaces else p.state_space()
+            by_id[id(p)] = (A.tobytes(), B.tobytes(), Cm.tobytes(), Dm.tobytes(), A.shape)
             keyed.setdefault(by_id[id(p)], (p, (A, B, Cm, Dm)))
         keys.append(by_id[id(p)])
     shared = len(keyed) == 1
@@ -1072,7 +1104,8 @@ def _plant_arrays(plants: list[Plant], hs: list[float], y0: float, P_pad: int) -
     C = np.zeros((n, K))
     D = np.zeros(K)
     x0 = np.zeros((n, K))
-    L = np.zeros(K)
+    delays = np.array([float(p.delay) for p in plants])
+    L = delays[:1].copy() if np.all(delays == delays[0]) else np.pad(delays, (0, P_pad - delays.size))
     cache: dict[tuple, tuple] = {}
     for j, key in enumerate(keys[:1] if shared else keys):
         if key not in cache:
@@ -1084,11 +1117,10 @@ def _plant_arrays(plants: list[Plant], hs: list[float], y0: float, P_pad: int) -
             elif shared:
                 mats = [(Ph, g0[:, 0], g1[:, 0]) for Ph, g0, g1 in (foh_matrices(A, B, h) for h in hs)]
             else:
-                modal = modal_basis(A, B)
-                mats = [foh_modal(A, B, h, modal) for h in hs]
+                mats = _foh_modal_levels(A.shape, A.tobytes(), B.shape, B.tobytes(), tuple(hs))
             init = p.initial_state(y0) if y0 else np.zeros(m)
-            cache[key] = (m, mats, Cm.ravel(), float(Dm.ravel()[0]) if Dm.size else 0.0, init, float(p.delay))
-        m, mats, Cv, Dv, init, delay = cache[key]
+            cache[key] = (m, mats, Cm.ravel(), float(Dm.ravel()[0]) if Dm.size else 0.0, init)
+        m, mats, Cv, Dv, init = cache[key]
         for a, (Ph, g0, g1) in enumerate(mats):
             Phi[a, :m, :m, j] = Ph
             G0[a, :m, j] = g0
@@ -1096,8 +1128,24 @@ def _plant_arrays(plants: list[Plant], hs: list[float], y0: float, P_pad: int) -
         C[:m, j] = Cv
         D[j] = Dv
         x0[:m, j] = init
-        L[j] = delay
     return Phi, G0, G1, C, D, x0, L
+
+
+@functools.lru_cache(maxsize=1024)
+def _foh_modal_levels(
+    a_shape: tuple[int, ...], a: bytes, b_shape: tuple[int, ...], b: bytes, hs: tuple[float, ...]
+) -> list[tuple[np.ndarray, ...]]:
+    """The modal FOH matrices of one plant at every level (read-only): a record's candidates recur across the
+    calls of a fit, and each call would otherwise repeat an eigendecomposition and a matrix inverse per
+    level and plant."""
+    A: np.ndarray = np.frombuffer(a).reshape(a_shape)
+    B: np.ndarray = np.frombuffer(b).reshape(b_shape)
+    modal = modal_basis(A, B)
+    mats = [foh_modal(A, B, h, modal) for h in hs]
+    for level in mats:
+        for x in level:
+            x.setflags(write=False)
+    return mats
 
 
 def _simulate_group(
@@ -1111,9 +1159,10 @@ def _simulate_group(
     block: int,
     plants: list[Plant] | None,
     chains: list[list[Nonlinearity]],
+    spaces: dict[int, tuple] | None = None,
 ) -> Outcome:
     """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators (``chains``:
-    one chain for the whole group, or one per candidate)."""
+    one chain for the whole group, or one per candidate; ``spaces``: the plants' state spaces by id)."""
     P = len(modes)
     n_coarse_total = int(round(s.t_final / s.dt))
     # Blocks of at most ``block`` candidates, balanced so that padding stays below one candidate per block
@@ -1130,7 +1179,7 @@ def _simulate_group(
     lv_M = sorted({seg[0] for seg in segments}, key=lambda M: -M)
     lv_index = {M: i for i, M in enumerate(lv_M)}
     hs = [s.dt / M for M in lv_M]
-    Phi, G0, G1, Cp, Dp, xp0, Lp = _plant_arrays(plant_list, hs, s.initial_output, P_pad)
+    Phi, G0, G1, Cp, Dp, xp0, Lp = _plant_arrays(plant_list, hs, s.initial_output, P_pad, spaces)
     packs = [_pack_modes(modes, h, block) for h in hs]
     dr = np.zeros(P_pad)
     dy = np.zeros(P_pad)
