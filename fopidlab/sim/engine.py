@@ -423,10 +423,10 @@ def _kernel(
     :func:`plant_step_each`).
 
     The feedback path open (:func:`simulate_open_loop`, one level, M = 1): ``u_in`` (one value per step of
-    dt, empty for a closed loop) replaces the controller in front of the nonlinearity chain, each sample entering the input
-    history before the step that reads it (a dead time under one step reads the sample at the step's end);
-    ``u_held``: each sample is held (a jump at every sample), else linear between samples (the ramp from the
-    zero history to the first sample included)."""
+    dt, empty for a closed loop) replaces the controller in front of the nonlinearity chain, each sample
+    entering the input history before the step that reads it (a dead time under one step reads the sample
+    at the step's end); ``u_held``: each sample is held (a jump at every sample), else linear between
+    samples (the ramp from the zero history to the first sample included)."""
     P = dr.shape[0]
     n_in = u_in.shape[0]
     held = n_in > 0 and u_held  # (a closed loop's history is continuous but at its events)
