@@ -975,8 +975,8 @@ def simulate(
         raise ValueError(f"simulate: {len(chains)} nonlinearity chains for {P} candidates")
     distinct = {id(p): p for p in ([loop.plant] if plants is None else plants)}
     spaces = {key: p.state_space() for key, p in distinct.items()}  # once per plant and call
-    for key, plant in distinct.items():
-        D = spaces[key][3]
+    for pid, plant in distinct.items():
+        D = spaces[pid][3]
         if D.size and float(D.ravel()[0]) != 0.0 and float(plant.delay) < s.dt:
             key = "plant.delay_samples" if hasattr(plant, "delay_samples") else "plant.delay"
             raise ConfigError(
