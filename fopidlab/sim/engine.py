@@ -1312,6 +1312,7 @@ def simulate_open_loop(
             prm[:, :, :Pg] = (
                 np.asarray(nl_params, dtype=float)[:, rows].reshape(S, Pg, N_PARAMS).transpose(0, 2, 1)
             )
+        prm[:, :, Pg:] = prm[:, :, :1]  # padded lanes run the first set: a zero quantizer step would divide
         codes = np.array([nl.code for nl in chain], dtype=np.int64)
         one = np.ones(1, dtype=np.int64)
         zero = np.zeros(1)

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fopidlab.config import Config
+from fopidlab.config import Config, dataclass_keys, document_section
 from fopidlab.diagnosis import (
     Diagnosis,
     DiagnosisSettings,
@@ -156,3 +156,10 @@ class DiagnoseStudy(Study):
         return diagnose_record(
             config.loop, settings, data, config.name, out_dir=out_dir, quick=quick, compact=True
         )
+
+
+document_section(
+    "diagnose",
+    "what a model gets wrong on measured data (also the `diagnose` section of a model file)",
+    lambda section: dataclass_keys(section, DiagnosisSettings),
+)
