@@ -870,7 +870,8 @@ def test_refit_names_the_missing_dead_time(tmp_path, seed, noise, delay, den):
         d.parameters
     )
     assert d.fit_after > d.fit_before + 5.0
-    assert any("re-fit only, no new effect" in st and "chosen" in st for st in d.steps)
+    assert d.explanation["chosen"] == "parametric", d.steps
+    assert any(st.startswith("parametric vs structural: mis-estimated parameters") for st in d.steps)
     from fopidlab.diagnosis import write_outputs
 
     write_outputs(d, tmp_path, "wrong_delay")

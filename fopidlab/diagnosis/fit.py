@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -34,7 +35,7 @@ import scipy.stats
 from fopidlab.diagnosis.data import Data, validate_record
 from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import EXTENSIONS, extended_loop, resolvable
-from fopidlab.diagnosis.refit import Refit, refit_arx
+from fopidlab.diagnosis.refit import Refit, TfParameters, check_refit_names, fit_parameters, refit_arx
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.diagnosis.simulate import ModelSimulator
 from fopidlab.errors import ConfigError
@@ -81,6 +82,22 @@ class Candidate:
     significant: bool = False
     base: tuple[str, ...] = ()
     resolvable: bool = True
+    #: the re-fitted nominal plant this candidate's effects sit on (None: the model as given), its change in
+    #: words, the number of its re-estimated parameters, and the fitter that simulates it
+    plant: Plant | None = None
+    plant_change: str = ""
+    n_plant: int = 0
+    fitter: Fitter | None = field(default=None, repr=False)
+    refit_detail: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_parameters(self) -> int:
+        return len(self.effects) + self.n_plant
+
+    def label(self) -> str:
+        """The candidate in words: its effects, and whether the nominal model was re-fitted with them."""
+        eff = " + ".join(self.effects) if self.effects else "no new effect"
+        return f"{eff}, model re-fitted" if self.plant is not None else f"{eff} on the model as given"
 
     def to_dict(self) -> dict[str, Any]:
         def f(v: float) -> float | None:
@@ -88,6 +105,8 @@ class Candidate:
 
         return {
             "extension": [k for k in self.effects if k not in self.base],
+            "refit": self.plant is not None,
+            "refit_change": self.plant_change or None,
             "on_top_of": list(self.base),
             "parameters": {k: f(v) for k, v in self.effects.items()},
             "fit_heldout": f(self.fit_hold),
@@ -365,7 +384,10 @@ class Diagnosis:
     #: ``none`` (residuals pass MATLAB resid's 99 % tests, nothing to add), ``cause`` (an extension explains
     #: the record significantly) or ``unexplained`` (the residual tests fail and no extension helps enough)
     verdict: str = "none"
-    refit: dict[str, Any] | None = None  # the re-fitted nominal model when it was chosen (:class:`Refit`)
+    refit: dict[str, Any] | None = None  # the re-fitted nominal model when chosen (:func:`_refit_summary`)
+    #: parametric vs structural: the best effect on the model as given, the re-fit only and the best effect
+    #: with the model re-fitted, and which was chosen (:func:`_parametric_vs_structural`)
+    explanation: dict[str, Any] = field(default_factory=dict)
     #: 95 % profile-likelihood interval of each effect's parameter (:meth:`Fitter.profile_interval`)
     intervals: dict[str, dict[str, Any]] = field(default_factory=dict)
     pointers: list[str] = field(default_factory=list)  # what the final residual points at, in words
@@ -385,6 +407,7 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     """Diagnose the discrepancy between ``nominal`` and ``data`` (see the module docstring)."""
     s = settings or DiagnosisSettings()
     validate_record(data, _parameter_count(nominal.plant) + 2)
+    check_refit_names(s.refit.fix, nominal.plant)
     sim = ModelSimulator(nominal, data, s)
     fitter = Fitter(sim, s)
     names = list(s.extensions or EXTENSIONS)
@@ -463,24 +486,22 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
             chosen = pair
         else:
             steps.append(f"no second effect improves on {first} significantly")
-    effects = dict(chosen.effects) if chosen is not None else {}
-    best_ext = min(candidates, key=lambda c: c.sse_hold) if candidates else None
-    refit = _try_refit(
-        nominal, data, fitter, s, chosen.sse_hold if chosen is not None else ref0, best_ext, steps
-    )
-    if refit is not None:  # the re-fitted model explains the record better than any extension
-        effects = {"dead_time": refit.dead_time_change} if refit.dead_time_change else {}
-    # order the effects by selection, report
-    y_ext, u_ext = sim.run([effects], want_u=True)
+    final, arx, explanation = _parametric_vs_structural(nominal, data, fitter, s, ref0, stage1, chosen, steps)
+    candidates.extend(explanation.pop("joint", []))
+    applied = dict(final.effects) if final is not None else {}  # the effects simulated on final's plant
+    effects = dict(applied)  # the effects reported
+    if final is not None and final.plant is not None and not applied:
+        shift = _delay_change(nominal.plant, final, arx)
+        effects = {"dead_time": shift} if shift else {}
+    f_final = final.fitter if final is not None and final.fitter is not None else fitter
+    y_ext, u_ext = f_final.sim.run([applied], want_u=True)
     y_nom, u_nom = sim.run([{}], want_u=True)
     y_ext, y_nom = y_ext[0], y_nom[0]
-    if refit is not None:
-        y_ext = refit.y
     hold = fitter.hold_mask
     fit_before = nrmse_fit(data.y[hold], y_nom[hold])
-    fit_after = nrmse_fit(data.y[hold], y_ext[hold]) if effects or refit is not None else fit_before
+    fit_after = nrmse_fit(data.y[hold], y_ext[hold]) if final is not None else fit_before
     cause: str | list[str]
-    if refit is not None and not effects:
+    if final is not None and not effects:
         cause = "refit"
     elif not effects:
         cause = "none"
@@ -491,9 +512,9 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     inp = data.input
     res_nom = residual_tests(data.y - y_nom, inp, s.max_lag, data.kind)
     res_ext = residual_tests(data.y - y_ext, inp, s.max_lag, data.kind)
-    verdict = "cause" if effects or refit else ("none" if res_nom["passes"] else "unexplained")
+    verdict = "cause" if final is not None else ("none" if res_nom["passes"] else "unexplained")
     remaining = remaining_structure(fitter, y_ext, inp, s)
-    if (effects or refit) and remaining["predictable"]:
+    if final is not None and remaining["predictable"]:
         verdict = "unexplained"
         steps.append(
             f"but {' + '.join(effects) or 'the re-fit'} explains the record only in part: its residual is "
@@ -510,17 +531,20 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
             "catalogue explains them significantly: unexplained"
         )
     pointers = residual_pointers(
-        data, y_ext if effects else y_nom, res_ext if effects else res_nom, s.max_lag
+        data, y_ext if final is not None else y_nom, res_ext if final is not None else res_nom, s.max_lag
     )
     metrics = _metrics(data, sim, y_nom, y_ext, fitter, u_nom, u_ext)
     intervals = {
-        k: fitter.profile_interval(effects, k)
-        for k, v in effects.items()
-        if refit is None and k != "offset" and math.isfinite(v)
+        k: f_final.profile_interval(applied, k)
+        for k, v in applied.items()
+        if k != "offset" and math.isfinite(v)
     }
-    ext_loop, offset = extended_loop(nominal, effects, gain_in_plant=True)
-    if refit is not None:  # the re-fitted plant, its delay included
-        ext_loop = Loop(refit.plant, nominal.controller, list(nominal.nonlinearities))
+    base_loop = (
+        nominal
+        if final is None or final.plant is None
+        else Loop(final.plant, nominal.controller, list(nominal.nonlinearities))
+    )
+    ext_loop, offset = extended_loop(base_loop, applied, gain_in_plant=True)
     return Diagnosis(
         cause=cause,
         parameters={k: float(v) for k, v in effects.items()},
@@ -544,44 +568,226 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         verdict=verdict,
         pointers=pointers,
         remaining=remaining,
-        refit=None if refit is None else refit.to_dict(),
+        refit=_refit_summary(final, arx, ref0),
         intervals=intervals,
+        explanation=explanation,
     )
 
 
-def _try_refit(
+def _refit_effects(fitter: Fitter, effects: dict[str, float]) -> dict[str, float]:
+    """A candidate's effects fitted again on ``fitter``'s (re-fitted) plant: one effect over its whole range
+    (the same grid and zoom as on the model as given), two jointly from their values."""
+    if not effects:
+        return {}
+    if len(effects) == 1:
+        return fitter.fit_one({}, next(iter(effects)))
+    return fitter.refine(dict(effects))
+
+
+def _run_on(sim: ModelSimulator, batch: list[tuple[Plant, dict[str, float]]]) -> np.ndarray:
+    """The outputs of each (plant, effects) of ``batch`` (one batched simulation)."""
+    return sim.run([e for _, e in batch], plants=[p for p, _ in batch])[0]
+
+
+def _joint_tf(
+    fitter: Fitter, params: TfParameters, effects: dict[str, float], ref0: float, s: DiagnosisSettings
+) -> Candidate | None:
+    """One candidate with the transfer function's parameters re-estimated jointly: the plant's parameters by
+    least squares with the effects held, the effects over their whole range on that plant (the same grid
+    search as on the model as given: a global start, the effects may be non-smooth in their parameters),
+    then plant and effects together by least squares from there (a time constant and a dead time trade off
+    along a narrow valley that alternating fits crawl along). None when every plant parameter is fixed or
+    carried by the effect."""
+    carried = [n for n, e in (("gain", "gain"), ("delay", "dead_time")) if e in effects]
+    p = params.without(carried)
+    if not p.free:
+        return None
+    run = partial(_run_on, fitter.sim)
+    x, eff = fit_parameters(run, p, fitter.y, fitter.fit_mask, effects=effects)
+    if effects:
+        eff = _refit_effects(Fitter(fitter.sim.with_plant(p.plant(x)), s), eff)
+        x, eff = fit_parameters(run, p, fitter.y, fitter.fit_mask, x, effects=eff, max_nfev=40)
+    sub = Fitter(fitter.sim.with_plant(p.plant(x)), s)
+    if "offset" in eff:
+        eff = sub._offset_closed_form([eff])[0]
+    c = sub.score(eff, ref0, k=len(eff) + len(p.free))
+    c.plant, c.plant_change, c.n_plant, c.fitter = p.plant(x), p.describe(x), len(p.free), sub
+    c.refit_detail = {
+        "kind": "transfer_function",
+        "free": list(p.free),
+        "fixed": list(p.fixed),
+        "nominal_parameters": p.nominal_values(),
+        "parameters": p.values(x),
+    }
+    return c
+
+
+def _joint_candidates(
     nominal: Loop,
     data: Data,
     fitter: Fitter,
     s: DiagnosisSettings,
-    best_sse: float,
-    best_ext: Candidate | None,
+    ref0: float,
+    effect_sets: list[dict[str, float]],
+) -> tuple[list[Candidate], Refit | None]:
+    """Every effect set (the first one empty: the re-fit only) fitted with the nominal model's parameters
+    re-estimated. ARX models: the structure search (:func:`refit_arx`) once, then each effect fitted on the
+    re-fitted ARX; transfer functions: :func:`_joint_tf` per effect set."""
+    plant = nominal.plant
+    if isinstance(plant, ArxPlant):
+        arx = refit_arx(plant, data, fitter.fit_mask, fitter.hold_mask, s.max_lag, s.refit.fix)
+        if arx is None:
+            return [], None
+        sub = Fitter(fitter.sim.with_plant(arx.plant), s)
+        out = []
+        for eff in effect_sets:
+            eff2 = _refit_effects(sub, eff)
+            c = sub.score(eff2, ref0, k=len(eff2) + arx.n_parameters)
+            c.plant, c.plant_change, c.n_plant, c.fitter = arx.plant, arx.describe(), arx.n_parameters, sub
+            c.refit_detail = {"kind": "arx", **arx.to_dict()}
+            out.append(c)
+        return out, arx
+    params = TfParameters(plant, s.refit.fix, delay_unit=data.dt)
+    joint = [_joint_tf(fitter, params, eff, ref0, s) for eff in effect_sets]
+    return [c for c in joint if c is not None], None
+
+
+def _beats(c: Candidate, base: Candidate, s: DiagnosisSettings) -> tuple[bool, float]:
+    """Does ``c`` (more parameters) explain the held-out data significantly better than ``base``? The same
+    F test and minimum relative improvement as an extension against the nominal model; (verdict, p)."""
+    if not (math.isfinite(c.sse_hold) and c.sse_hold > 0 and c.sse_hold < base.sse_hold):
+        return False, 1.0
+    dk = max(1, c.n_parameters - base.n_parameters)
+    dof = max(1.0, c.n_eff - c.n_parameters)
+    f_stat = ((base.sse_hold - c.sse_hold) / dk) / (c.sse_hold / dof)
+    p = float(scipy.stats.f.sf(f_stat, dk, dof))
+    rel = (base.sse_hold - c.sse_hold) / base.sse_hold
+    return bool(p < s.alpha and rel >= s.min_improvement), p
+
+
+def _parametric_vs_structural(
+    nominal: Loop,
+    data: Data,
+    fitter: Fitter,
+    s: DiagnosisSettings,
+    ref0: float,
+    singles: list[Candidate],
+    chosen: Candidate | None,
     steps: list[str],
-) -> Refit | None:
-    """The re-fit-only candidate (:mod:`fopidlab.diagnosis.refit`, ARX models on open-loop records at their
-    own sampling time): returned when it is significant against the nominal model (the same F test and
-    minimum improvement as an extension) and its held-out SSE is below the best extension's by more than the
-    tie tolerance (a re-fit has more parameters); else None, with the comparison in ``steps``."""
-    if not isinstance(nominal.plant, ArxPlant) or nominal.nonlinearities:
-        return None
-    refit = refit_arx(nominal.plant, data, fitter.fit_mask, fitter.hold_mask, s.max_lag)
-    if refit is None:
-        return None
-    significant = refit.p_value < s.alpha and refit.rel_improvement >= s.min_improvement
-    better = refit.sse_hold < best_sse * (1.0 - TIE_TOLERANCE)
-    verdict = "chosen" if significant and better else "not chosen"
-    ext_txt = (
-        f"; the best extension on the nominal model, {' + '.join(best_ext.effects)}, reaches "
-        f"{best_ext.fit_hold:.1f} %"
-        if best_ext is not None
-        else ""
+) -> tuple[Candidate | None, Refit | None, dict[str, Any]]:
+    """Every candidate fitted a second time with the nominal model re-estimated (:func:`_joint_candidates`),
+    then the choice between the three explanations: *structural* (the best effect on the model as given,
+    ``chosen``), *parametric* (the re-fit only, no new effect: a mis-estimated model) and *both* (an effect
+    with the model re-fitted). The re-fit only replaces the structural choice when it is significant against
+    the nominal model and its held-out SSE is lower by more than the tie tolerance (it has more
+    parameters); an effect with the re-fit replaces either when it beats it by the F test (:func:`_beats`).
+    Returns (the final candidate or None, the ARX structure search when it was used, the comparison)."""
+    if not s.refit.enabled or (nominal.nonlinearities and isinstance(nominal.plant, ArxPlant)):
+        return chosen, None, {}
+    sets = [{}] + [dict(c.effects) for c in singles]
+    if chosen is not None and len(chosen.effects) > 1:
+        sets.append(dict(chosen.effects))
+    joint, arx = _joint_candidates(nominal, data, fitter, s, ref0, sets)
+    only = next((c for c in joint if not c.effects), None)
+    if only is None:
+        return chosen, None, {"joint": joint}
+    with_effect = [c for c in joint if c.effects and c.significant]
+    both = _pick(with_effect) if with_effect else None
+    base = chosen
+    if only.significant and (base is None or only.sse_hold < base.sse_hold * (1.0 - TIE_TOLERANCE)):
+        base = only
+    final, p_both = base, math.nan
+    if both is not None:
+        better, p_both = _beats(both, base, s) if base is not None else (True, both.p_value)
+        final = both if better else base
+    kind = None if final is None else "structural" if final.plant is None else "parametric"
+    if final is not None and final.plant is not None and final.effects:
+        kind = "both"
+
+    def row(c: Candidate | None) -> dict[str, Any] | None:
+        if c is None:
+            return None
+        return {
+            "label": c.label(),
+            "fit_heldout": finite_or_none(c.fit_hold),
+            "sse_heldout": finite_or_none(c.sse_hold),
+            "relative_improvement": finite_or_none(c.rel_improvement),
+            "p_value": finite_or_none(c.p_value),
+            "parameters": c.n_parameters,
+            "significant": c.significant,
+            "refit_change": c.plant_change or None,
+        }
+
+    best_given = chosen or (min(singles, key=lambda c: c.sse_hold) if singles else None)
+    best_joint = min([c for c in joint if c.effects], key=lambda c: c.sse_hold, default=None)
+    words = _explain(kind, best_given, only, both or best_joint, ref0)
+    steps.append(words)
+    explanation = {
+        "chosen": kind,
+        "as_given": row(best_given),
+        "refit_only": row(only),
+        "effect_with_refit": row(both or best_joint),
+        "p_effect_with_refit_vs_chosen": finite_or_none(p_both),
+        "summary": words,
+        "joint": joint,
+    }
+    return final, arx if final is not None and final.plant is not None else None, explanation
+
+
+def _explain(
+    kind: str | None, given: Candidate | None, only: Candidate, both: Candidate | None, ref0: float
+) -> str:
+    """The parametric-vs-structural comparison in one sentence (the report's and the steps')."""
+
+    def part(c: Candidate | None, what: str) -> str:
+        if c is None:
+            return f"{what}: none"
+        sse = 100 * (c.sse_hold / ref0 - 1)
+        return f"{what} ({c.label()}): held-out fit {c.fit_hold:.1f} %, SSE {sse:+.1f} %"
+
+    head = {
+        None: "neither explains the record significantly",
+        "structural": "a missing mechanism explains the record (structural)",
+        "parametric": "mis-estimated parameters explain the record (parametric: re-fit only, no new effect)",
+        "both": "a missing mechanism with the model's parameters re-estimated explains the record (both)",
+    }[kind]
+    change = f"; the re-fit: {only.plant_change}" if only.plant_change else ""
+    return (
+        f"parametric vs structural: {head} -- "
+        f"{part(given, 'best effect on the model as given')}; {part(only, 're-fit only')}; "
+        f"{part(both, 'best effect with the model re-fitted')}{change}"
     )
-    steps.append(
-        f"re-fit only, no new effect ({refit.describe()}): held-out fit {refit.fit_hold:.1f} %{ext_txt}; "
-        f"held-out SSE {100 * (refit.sse_hold / best_sse - 1):+.1f} % against the chosen model "
-        f"(p = {refit.p_value:.2g} against the nominal): {verdict}"
+
+
+def _delay_change(plant: Plant, final: Candidate, arx: Refit | None) -> float:
+    """The dead time a re-fit alone changed (a delay search on an ARX, a transfer function's own dead time),
+    when it is at least half a sample: what the re-fit names as the cause."""
+    if arx is not None:
+        return arx.dead_time_change
+    assert final.plant is not None
+    shift = float(final.plant.delay - plant.delay)
+    dt = final.fitter.sim.data.dt if final.fitter is not None else math.inf
+    return shift if abs(shift) >= 0.5 * dt else 0.0
+
+
+def _refit_summary(final: Candidate | None, arx: Refit | None, ref0: float) -> dict[str, Any] | None:
+    """diagnosis.json's ``refit``: the re-fitted nominal model of the final candidate (None: none)."""
+    if final is None or final.plant is None:
+        return None
+    out = dict(final.refit_detail)
+    if arx is None:
+        num, den = final.plant.transfer_function()
+        out.update(num=[float(c) for c in num], den=[float(c) for c in den], delay=float(final.plant.delay))
+        out["description"] = final.plant_change
+    out.update(
+        fit_heldout=finite_or_none(final.fit_hold),
+        sse_heldout=finite_or_none(final.sse_hold),
+        sse_heldout_nominal=finite_or_none(ref0),
+        relative_improvement=finite_or_none(final.rel_improvement),
+        p_value=finite_or_none(final.p_value),
+        with_effects=list(final.effects),
     )
-    return refit if significant and better else None
+    return out
 
 
 def residual_pointers(data: Data, y_model: np.ndarray, rt: dict[str, Any], max_lag: int) -> list[str]:

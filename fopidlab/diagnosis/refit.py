@@ -1,41 +1,88 @@
 """Re-fitting the nominal model's own parameters: a mis-estimated model or a missing mechanism?
 
 Users bring models fitted under the wrong structure (an ARX model fitted with no input delay to a process
-with a dead time). An extension added on top of such a model can only partly make up for it (a gain and a
-fractional dead time standing in for the right delay), so the diagnosis also scores a *re-fit only* candidate:
-the nominal model's structure searched and its coefficients re-estimated on the same fit blocks, scored on the
-same held-out blocks. For an ARX model the search is MATLAB's ``delayest`` then ``arxstruc``: the input delay
-nk over 0..10 (or twice the nominal's) at the nominal orders, then the orders na, nb over 1..4 at that delay;
-each structure's coefficients by least squares on the fit blocks' equations, its score the one-step
-prediction loss on the held-out blocks' equations (arxstruc's) penalised by ``selstruc``'s MDL criterion
-``V (1 + d log N / N)``. The chosen structure is then compared with the nominal model and the extensions on
-the held-out squared error of the free-run simulation from rest, as every candidate is.
+with a dead time, a first-order model fitted to a second-order process). An extension added on top of such a
+model can only partly make up for it (a gain and a fractional dead time standing in for the right delay), so
+the diagnosis fits every candidate twice: on the model as given, and with the nominal model's own parameters
+re-estimated jointly with the effect (:func:`fopidlab.diagnosis.fit.diagnose`); the *re-fit only* candidate
+(no new effect) is one of them. This module holds what is specific to the model kind:
 
-The dead time a delay change means is reported the way ``delayest`` does: a first input coefficient at lag nk
-is a dead time of ``(nk - 1) ts`` behind the zero-order hold's one sample.
+* **ARX** (:func:`refit_arx`): the structure search of MATLAB's ``delayest`` then ``arxstruc``. The input
+  delay nk over 0..10 (or twice the nominal's) at the nominal orders, by ``selstruc``'s MDL criterion
+  ``V (1 + d log N / N)`` on the held-out one-step prediction loss (arxstruc's score); then the orders na, nb
+  over 1..4 and the delays within two samples of that one, each structure's coefficients by least squares on
+  the fit blocks, scored by the same MDL criterion on the *held-out free-run simulation* error (the score
+  every candidate of the diagnosis gets). The few best are refined by output-error least squares (the
+  simulation error on the fit blocks, from the least-squares start) and scored again. Why the simulation
+  score: an equation-error ARX fitted to a record with output noise is biased, and when the process' first
+  input coefficient is small (a second-order process: ``b_1 ~ K ts^2 / (2 tau_1 tau_2)``) the one-step
+  prediction loss hardly changes when the delay grows by a sample and that coefficient is dropped -- the
+  delay search then overshoots by one or two samples; the free-run simulation does see the missing sample.
+  The dead time a delay change means is reported the way ``delayest`` does: a first input coefficient at
+  lag nk is a dead time of ``(nk - 1) ts`` behind the zero-order hold's one sample.
+* **Transfer functions** (:class:`TfParameters`, :func:`fit_plant`): ``G(s) = K N(s) / D(s) e^{-sL}`` with
+  N and D normalised so that their lowest-order nonzero coefficient is 1 (then K is the static gain, or the
+  velocity gain of an integrating plant, and for ``K / (tau s + 1)`` the coefficient ``den[0]`` is the time
+  constant). The free parameters are K, every other nonzero coefficient and, when the model has one, its own
+  dead time L (a model without one gets its dead time from the ``dead_time`` extension); zeros of N and D
+  stay zero (the structure). Each is varied on a log scale (``p = p0 exp(x)``: signs kept, time constants
+  positive) by Gauss-Newton least squares (:func:`scipy.optimize.least_squares`) of the fit blocks'
+  simulation error, the Jacobian by forward differences in one batched simulation. ``diagnose.refit.fix``
+  names the parameters that stay at the nominal values.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import scipy.optimize
 import scipy.signal
 import scipy.stats
 
 from fopidlab.diagnosis.data import Data
-from fopidlab.models.plants import ArxPlant
+from fopidlab.errors import ConfigError
+from fopidlab.models.plants import ArxPlant, Plant, TransferFunctionPlant
 from fopidlab.sysid.arx import arx_regressors
 from fopidlab.sysid.residuals import nrmse_fit, tau_int
 
 MAX_ORDER = 4  # arxstruc's usual na, nb range 1..4
+OE_REFINED = 6  # orders refined by output-error least squares (the best by the least-squares score)
+
+#: The ARX parameters ``diagnose.refit.fix`` may name: ``delay`` (nk stays the nominal's), ``orders`` (na
+#: and nb stay the nominal's); the coefficients are always re-estimated when the re-fit runs.
+ARX_PARAMETERS = ("delay", "orders")
+
+
+def refit_parameter_names(plant: Plant) -> tuple[str, ...]:
+    """What ``diagnose.refit.fix`` may name for this plant."""
+    if isinstance(plant, ArxPlant):
+        return ARX_PARAMETERS
+    return TfParameters(plant).names
+
+
+def check_refit_names(fix: Sequence[str], plant: Plant, path: str = "diagnose.refit.fix") -> None:
+    """A name in ``fix`` the plant does not have: one line naming the field and the allowed names."""
+    allowed = refit_parameter_names(plant)
+    for i, name in enumerate(fix):
+        if name not in allowed:
+            raise ConfigError(
+                f"{path}[{i}]: unknown parameter {name!r} for a {plant.type_name} plant "
+                f"(one of {', '.join(allowed)})"
+            )
+
+
+# --------------------------------------------------------------------------------------------------------
+# ARX: the structure search
+# --------------------------------------------------------------------------------------------------------
 
 
 @dataclass
 class Refit:
-    """The best re-fitted structure and how it scores against the nominal model."""
+    """The best re-fitted ARX structure and how it scores against the nominal model."""
 
     plant: ArxPlant
     na: int
@@ -50,6 +97,10 @@ class Refit:
     rel_improvement: float
     n_eff: float
     structures: list[dict[str, Any]]
+
+    @property
+    def n_parameters(self) -> int:
+        return self.na + self.nb
 
     @property
     def dead_time_change(self) -> float:
@@ -90,6 +141,13 @@ def simulate_arx(a: np.ndarray, b: np.ndarray, nk: int, u: np.ndarray) -> np.nda
     return scipy.signal.lfilter(np.concatenate([np.zeros(nk), b]), a, u)
 
 
+def negative_real_poles(a: Sequence[float]) -> np.ndarray:
+    """The poles of ``A(z^-1)`` on the closed negative real axis (z = 0 included): they have no continuous
+    ZOH equivalent (:func:`fopidlab.sim.discretization.discrete_to_continuous_zoh` refuses them)."""
+    poles = np.roots(np.asarray(a, dtype=float))
+    return np.sort(poles[(np.abs(poles.imag) < 1e-9) & (poles.real <= 0)].real)
+
+
 def _fit_structure(
     u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, fit_mask: np.ndarray, hold_mask: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, float, int] | None:
@@ -101,8 +159,7 @@ def _fit_structure(
         return None
     theta, *_ = np.linalg.lstsq(X[rows], y[k0:][rows], rcond=None)
     b, a = theta[:nb], np.concatenate([[1.0], theta[nb:]])
-    poles = np.roots(a)
-    if np.any(np.abs(poles) >= 1.0):  # an unstable fit cannot be simulated on the record
+    if np.any(np.abs(np.roots(a)) >= 1.0):  # an unstable fit cannot be simulated on the record
         return None
     h = hold_mask[k0:]
     loss = float(np.mean((y[k0:][h] - X[h] @ theta) ** 2))
@@ -110,64 +167,114 @@ def _fit_structure(
 
 
 def _loadable(a: np.ndarray) -> bool:
-    """No pole on the negative real axis: the ARX has a continuous ZOH equivalent, which the simulator (and
-    ``fopidlab simulate`` on the extended model) needs."""
-    poles = np.roots(a)
-    return not np.any((np.abs(poles.imag) < 1e-9) & (poles.real < 0))
+    """Stable and no pole on the negative real axis: the ARX has a continuous ZOH equivalent, which the
+    simulator (and ``fopidlab simulate`` on the extended model) needs."""
+    return bool(np.all(np.abs(np.roots(a)) < 1.0)) and negative_real_poles(a).size == 0
+
+
+def _output_error(
+    u: np.ndarray, y: np.ndarray, a: np.ndarray, b: np.ndarray, nk: int, fit_mask: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Output-error refinement of an ARX's coefficients: least squares of the free-run simulation error on
+    the fit blocks, from the equation-error estimate; the start is kept when the refinement does not lower
+    the error."""
+    nb = b.size
+    scale = float(np.std(y)) or 1.0
+
+    def resid(theta: np.ndarray) -> np.ndarray:
+        aa = np.concatenate([[1.0], theta[nb:]])
+        if np.any(np.abs(np.roots(aa)) >= 1.0):
+            return np.full(int(fit_mask.sum()), 1e3 * scale)
+        return (y - simulate_arx(aa, theta[:nb], nk, u))[fit_mask]
+
+    theta0 = np.concatenate([b, a[1:]])
+    r0 = resid(theta0)
+    try:
+        res = scipy.optimize.least_squares(resid, theta0, method="trf", max_nfev=40 * theta0.size)
+    except (ValueError, np.linalg.LinAlgError):
+        return a, b
+    a1 = np.concatenate([[1.0], res.x[nb:]])
+    if float(res.fun @ res.fun) >= float(r0 @ r0):
+        return a, b
+    return a1, res.x[:nb].copy()
 
 
 def refit_arx(
-    plant: ArxPlant, data: Data, fit_mask: np.ndarray, hold_mask: np.ndarray, max_lag: int
+    plant: ArxPlant,
+    data: Data,
+    fit_mask: np.ndarray,
+    hold_mask: np.ndarray,
+    max_lag: int,
+    fix: Sequence[str] = (),
 ) -> Refit | None:
     """The delay and order search (module docstring) for an open-loop record sampled at the model's own
-    ``ts``; None when it does not apply (another sampling time, closed loop)."""
+    ``ts``; None when it does not apply (another sampling time, closed loop) or finds no loadable model.
+    ``fix``: ``delay`` keeps nk, ``orders`` keeps na and nb."""
     if data.kind != "open" or data.u is None or not math.isclose(data.dt, plant.ts, rel_tol=1e-6):
         return None
     u, y = data.u, data.y
     na0, nb0, nk0 = len(plant.a) - 1, len(plant.b), plant.delay_samples
     y_nom = simulate_arx(np.asarray(plant.a), np.asarray(plant.b), nk0, u)
     sse0 = float(np.sum((y - y_nom)[hold_mask] ** 2))
-    rows: list[dict[str, Any]] = []
-    fits: dict[tuple[int, int, int], tuple[float, np.ndarray, np.ndarray]] = {}
+    n_hold = int(hold_mask.sum())
 
-    def mdl(key: tuple[int, int, int]) -> float:
-        """Selstruc's MDL criterion on the held-out prediction loss: V (1 + d log N / N)."""
-        if key not in fits:
-            got = _fit_structure(u, y, *key, fit_mask, hold_mask)
-            if got is None:
-                fits[key] = (math.inf, np.ones(1), np.zeros(1))
-            else:
-                a, b, loss, n = got
-                d = key[0] + key[1]
-                fits[key] = (loss * (1.0 + d * math.log(n) / n), a, b)
-                rows.append({"na": key[0], "nb": key[1], "nk": key[2], "mdl_heldout": fits[key][0]})
-        return fits[key][0]
+    def mdl(v: float, d: int, n: int) -> float:
+        """Selstruc's MDL criterion: V (1 + d log N / N)."""
+        return v * (1.0 + d * math.log(n) / n)
 
-    def fits_a(key: tuple[int, int, int]) -> np.ndarray:
-        mdl(key)
-        return fits[key][1]
+    def simulated(na: int, nb: int, k: int, refine: bool) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """(MDL of the held-out simulation error, a, b) of one structure, least squares on the fit blocks
+        then (``refine``) output error; None when its least-squares fit is unstable."""
+        got = _fit_structure(u, y, na, nb, k, fit_mask, hold_mask)
+        if got is None:  # a start with a negative real pole is kept: the refinement may move it
+            return None
+        a, b = _output_error(u, y, got[0], got[1], k, fit_mask) if refine else (got[0], got[1])
+        sse = float(np.sum((y - simulate_arx(a, b, k, u))[hold_mask] ** 2))
+        return mdl(sse / n_hold, na + nb, n_hold), a, b
 
-    nk_max = max(10, 2 * nk0)
-    nk = min(range(nk_max + 1), key=lambda k: mdl((na0, nb0, k)))  # delayest: the delay at the nominal orders
-    orders = [(na, nb, nk) for na in range(1, MAX_ORDER + 1) for nb in range(1, MAX_ORDER + 1)]
-    # arxstruc + selstruc('mdl') at that delay, among the structures the simulator can load
-    key = min([*orders, (na0, nb0, nk)], key=lambda k: mdl(k) if _loadable(fits_a(k)) else math.inf)
-    crit, a, b = fits[key]
-    if not math.isfinite(crit):
+    # delayest: the delay at the nominal orders (every delay the same number of coefficients)
+    nk = nk0
+    if "delay" not in fix:
+        by_delay = {k: simulated(na0, nb0, k, True) for k in range(max(10, 2 * nk0) + 1)}
+        ok = {k: v[0] for k, v in by_delay.items() if v is not None}
+        nk = min(ok, key=lambda k: ok[k]) if ok else nk0
+    # arxstruc + selstruc at that delay: least squares for every order, output error for the best few
+    orders = (
+        [(na0, nb0)]
+        if "orders" in fix
+        else [(na, nb) for na in range(1, MAX_ORDER + 1) for nb in range(1, MAX_ORDER + 1)]
+    )
+    scored = []
+    for na, nb in orders:
+        got = simulated(na, nb, nk, False)
+        if got is not None:
+            scored.append((got[0], na, nb))
+    scored.sort()
+    refined = []
+    for _, na, nb in scored[:OE_REFINED]:
+        got = simulated(na, nb, nk, True)
+        if got is not None and _loadable(got[1]):
+            refined.append((got[0], na, nb, nk, got[1], got[2]))
+    if not refined:
         return None
-    yh = simulate_arx(a, b, key[2], u)
+    _, na, nb, k, a, b = min(refined, key=lambda r: r[0])
+    rows = [
+        {"na": r[1], "nb": r[2], "nk": r[3], "mdl_heldout_simulation": r[0], "output_error": True}
+        for r in sorted(refined, key=lambda r: r[0])
+    ]
+    yh = simulate_arx(a, b, k, u)
     sse1 = float(np.sum((y - yh)[hold_mask] ** 2))
     e = (y - yh)[hold_mask]
-    k = key[0] + key[1]
-    n_eff = max(k + 2.0, e.size / tau_int(e, max_lag))
+    d = na + nb
+    n_eff = max(d + 2.0, e.size / tau_int(e, max_lag))
     rel = (sse0 - sse1) / sse0 if sse0 > 0 else 0.0
-    f_stat = ((sse0 - sse1) / k) / (sse1 / (n_eff - k)) if sse1 > 0 and sse0 > sse1 else 0.0
-    p = float(scipy.stats.f.sf(f_stat, k, n_eff - k)) if f_stat > 0 else 1.0
+    f_stat = ((sse0 - sse1) / d) / (sse1 / (n_eff - d)) if sse1 > 0 and sse0 > sse1 else 0.0
+    p = float(scipy.stats.f.sf(f_stat, d, n_eff - d)) if f_stat > 0 else 1.0
     return Refit(
-        plant=ArxPlant(a=[float(x) for x in a], b=[float(x) for x in b], ts=plant.ts, delay_samples=key[2]),
-        na=key[0],
-        nb=key[1],
-        nk=key[2],
+        plant=ArxPlant(a=[float(x) for x in a], b=[float(x) for x in b], ts=plant.ts, delay_samples=k),
+        na=na,
+        nb=nb,
+        nk=k,
         nominal=(na0, nb0, nk0),
         sse_hold=sse1,
         sse_hold_nominal=sse0,
@@ -176,5 +283,167 @@ def refit_arx(
         p_value=p,
         rel_improvement=float(rel),
         n_eff=float(n_eff),
-        structures=sorted(rows, key=lambda r: r["mdl_heldout"])[:10],
+        structures=rows,
     )
+
+
+# --------------------------------------------------------------------------------------------------------
+# transfer functions: gain, coefficients, own dead time
+# --------------------------------------------------------------------------------------------------------
+
+
+class TfParameters:
+    """A plant's transfer function as ``K N(s) / D(s) e^{-sL}`` (module docstring) and its free parameters.
+
+    Names: ``gain``, ``num[i]`` / ``den[i]`` (index into the normalised coefficient lists, descending powers
+    of s as the config writes them), ``delay`` (only when the model has a dead time of its own)."""
+
+    def __init__(self, plant: Plant, fix: Sequence[str] = (), delay_unit: float = 1.0) -> None:
+        num, den = plant.transfer_function()
+        num = np.trim_zeros(np.asarray(num, dtype=float), "f")
+        den = np.trim_zeros(np.asarray(den, dtype=float), "f")
+        jn, jd = int(np.flatnonzero(num)[-1]), int(np.flatnonzero(den)[-1])
+        self.gain0 = float(num[jn] / den[jd])
+        self.num0, self.den0 = num / num[jn], den / den[jd]
+        self.delay0 = float(plant.delay)
+        self._slots: list[tuple[str, str, int]] = [("gain", "gain", 0)]
+        self._slots += [(f"num[{i}]", "num", i) for i in range(num.size) if i != jn and num[i] != 0]
+        self._slots += [(f"den[{i}]", "den", i) for i in range(den.size) if i != jd and den[i] != 0]
+        if self.delay0 > 0:
+            self._slots.append(("delay", "delay", 0))
+        self.delay_unit = delay_unit  # the delay's offset is additive, in these units (the sample time)
+        self.names = tuple(s[0] for s in self._slots)
+        self.fixed = tuple(n for n in self.names if n in fix)
+        self.free = tuple(n for n in self.names if n not in fix)
+
+    def without(self, names: Sequence[str]) -> TfParameters:
+        """The same model with ``names`` fixed as well (a parameter an extension already carries: the gain
+        error is the gain, an added dead time the delay)."""
+        out = object.__new__(TfParameters)
+        out.__dict__.update(self.__dict__)
+        out.fixed = tuple(n for n in self.names if n in self.fixed or n in names)
+        out.free = tuple(n for n in self.names if n not in out.fixed)
+        return out
+
+    def nominal_values(self) -> dict[str, float]:
+        return self.values(np.zeros(len(self.free)))
+
+    def values(self, x: np.ndarray) -> dict[str, float]:
+        """Every parameter's value (name -> value) at the offsets ``x`` of the free ones (log scale; the delay
+        additive in ``delay_unit``)."""
+        step = dict(zip(self.free, np.asarray(x, dtype=float), strict=True))
+        out = {}
+        for name, kind, i in self._slots:
+            base = {"gain": self.gain0, "delay": self.delay0}.get(
+                kind, self.num0[i] if kind == "num" else self.den0[i]
+            )
+            if kind == "delay":
+                out[name] = max(0.0, float(base + self.delay_unit * step.get(name, 0.0)))
+            else:
+                out[name] = float(base * math.exp(step.get(name, 0.0)))
+        return out
+
+    def plant(self, x: np.ndarray) -> TransferFunctionPlant:
+        v = self.values(x)
+        num, den = self.num0.copy(), self.den0.copy()
+        for name, kind, i in self._slots:
+            if kind == "num":
+                num[i] = v[name]
+            elif kind == "den":
+                den[i] = v[name]
+        return TransferFunctionPlant(
+            num=[float(c) for c in v["gain"] * num],
+            den=[float(c) for c in den],
+            delay=v["delay"] if "delay" in v else 0.0,
+        )
+
+    def describe(self, x: np.ndarray) -> str:
+        """The changes in words: every free parameter that moved by more than 0.5 %, and the time constants
+        (real poles) or natural frequencies and damping (complex pairs) before and after."""
+        v0, v1 = self.nominal_values(), self.values(x)
+        moved = [f"{n} {v0[n]:.4g} -> {v1[n]:.4g}" for n in self.free if abs(v1[n] / v0[n] - 1) > 5e-3]
+        before, after = _pole_words(self.den0), _pole_words(self.plant(x).transfer_function()[1])
+        if before != after:
+            moved.append(f"poles {before} -> {after}")
+        return ", ".join(moved) if moved else "parameters unchanged"
+
+
+def _pole_words(den: np.ndarray) -> str:
+    """Time constants of the real poles, (wn, zeta) of the complex pairs, integrators counted."""
+    words = []
+    for p in sorted(np.roots(den), key=lambda p: (abs(p), p.imag)):
+        if abs(p) < 1e-12:
+            words.append("integrator")
+        elif abs(p.imag) < 1e-9 * abs(p):
+            words.append(f"tau {-1.0 / p.real:.4g} s")
+        elif p.imag > 0:
+            words.append(f"wn {abs(p):.4g} rad/s zeta {-p.real / abs(p):.3g}")
+    return "[" + ", ".join(words) + "]"
+
+
+def fit_parameters(
+    run: Callable[[list[tuple[Plant, dict[str, float]]]], np.ndarray],
+    params: TfParameters,
+    y: np.ndarray,
+    fit_mask: np.ndarray,
+    x0: np.ndarray | None = None,
+    effects: dict[str, float] | None = None,
+    max_nfev: int = 25,
+) -> tuple[np.ndarray, dict[str, float]]:
+    """Least squares of the fit blocks' simulation error over ``params.free`` (the plant's log-scale offsets,
+    module docstring; the dead time additive in samples, bounded at zero) and, jointly, the positive finite
+    parameters of ``effects`` (log scale; an offset additive in output units; zero and infinite values stay:
+    an absent effect or a limit never reached). ``run`` simulates a batch of (plant, effects) and returns
+    their outputs, (batch, N); the forward-difference Jacobian is one batched call. Returns (x, effects)."""
+    effects = dict(effects or {})
+    x0 = np.zeros(len(params.free)) if x0 is None else np.asarray(x0, dtype=float)
+    moved = [k for k, v in effects.items() if math.isfinite(v) and (v > 0 or k == "offset")]
+    if not params.free and not moved:
+        return x0, effects
+    y_scale = float(np.std(y)) or 1.0
+    big = 1e3 * y_scale
+    i_delay = params.free.index("delay") if "delay" in params.free else -1
+    m = len(params.free)
+
+    def unpack(z: np.ndarray) -> tuple[Plant, dict[str, float]]:
+        e = dict(effects)
+        for k, zi in zip(moved, z[m:], strict=True):
+            e[k] = effects[k] + y_scale * zi if k == "offset" else effects[k] * math.exp(zi)
+        return params.plant(z[:m]), e
+
+    def resid_of(yh: np.ndarray) -> np.ndarray:
+        r = (y - yh)[fit_mask]
+        return r if np.all(np.isfinite(r)) else np.full(r.size, big)
+
+    cache: dict[bytes, np.ndarray] = {}
+
+    def fun(z: np.ndarray) -> np.ndarray:
+        key = np.asarray(z, dtype=float).tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = resid_of(run([unpack(z)])[0])
+        return cache[key]
+
+    h = 1e-4
+
+    def jac(z: np.ndarray) -> np.ndarray:
+        r0 = fun(z)
+        eye = np.eye(z.size)
+        Y = run([unpack(z + h * eye[i]) for i in range(z.size)])
+        return np.column_stack([(resid_of(Y[i]) - r0) / h for i in range(z.size)])
+
+    z0 = np.concatenate([x0, np.zeros(len(moved))])
+    lower = np.full(z0.size, -np.inf)
+    if i_delay >= 0:  # the delay's offset is additive (params.plant): it may reach zero, not below
+        lower[i_delay] = -params.delay0 / params.delay_unit
+    z0 = np.maximum(z0, lower + 1e-12)
+    try:
+        res = scipy.optimize.least_squares(
+            fun, z0, jac=jac, method="trf", max_nfev=max_nfev, bounds=(lower, np.inf)
+        )
+    except (ValueError, np.linalg.LinAlgError, ConfigError):
+        return x0, effects
+    r_best, r_start = res.fun, fun(z0)
+    z = res.x if float(r_best @ r_best) < float(r_start @ r_start) else z0
+    plant_x = z[:m]
+    return plant_x, unpack(z)[1]

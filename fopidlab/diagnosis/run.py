@@ -13,6 +13,7 @@ from typing import Any
 from fopidlab.config import _locate, loop_from_dict, plain_name, read_document
 from fopidlab.diagnosis.data import load_data
 from fopidlab.diagnosis.fit import diagnose
+from fopidlab.diagnosis.refit import check_refit_names
 from fopidlab.diagnosis.report import write_outputs
 from fopidlab.diagnosis.retune import retune_controller
 from fopidlab.diagnosis.settings import DiagnosisSettings, parse_diagnose_section
@@ -42,6 +43,7 @@ def load_model(path: str | Path) -> tuple[Loop, DiagnosisSettings, str]:
     loop = loop_from_dict(doc, label)
     try:
         settings = parse_diagnose_section(doc.get("diagnose"))
+        check_refit_names(settings.refit.fix, loop.plant)
         name = plain_name(doc.get("name", p.stem))  # runs/diagnose_<name>/: never ../ or an absolute path
     except ConfigError as exc:
         raise ConfigError(_locate(str(exc), doc, label)) from None

@@ -32,6 +32,16 @@ class RetuneSettings:
 
 
 @dataclass
+class RefitSettings:
+    """Re-fitting the nominal model's own parameters with every candidate (:mod:`fopidlab.diagnosis.refit`):
+    ``fix`` names the parameters that stay as given (a transfer function's ``gain``, ``num[i]``, ``den[i]``,
+    ``delay``; an ARX model's ``delay``, ``orders``), checked against the plant when the model is loaded."""
+
+    enabled: bool = True
+    fix: tuple[str, ...] = ()
+
+
+@dataclass
 class SpecTarget:
     """Measured step characteristics to reproduce when no record exists (only the published numbers)."""
 
@@ -65,6 +75,7 @@ class DiagnosisSettings:
     substeps: int = 10
     grid: int = 33
     retune: RetuneSettings = field(default_factory=RetuneSettings)
+    refit: RefitSettings = field(default_factory=RefitSettings)
     target: SpecTarget | None = None  # spec matching instead of a record (no data)
 
 
@@ -155,6 +166,8 @@ def parse_diagnose_section(value: Any, path: str = "diagnose") -> DiagnosisSetti
             s.extensions = tuple(v)
         elif key == "retune":
             s.retune = _parse_retune(v, p)
+        elif key == "refit":
+            s.refit = _parse_refit(v, p)
         elif key == "target":
             s.target = _parse_target(v, p)
     return s
@@ -191,6 +204,30 @@ def _parse_target(v: Any, p: str) -> SpecTarget:
     if "grid" in v:
         t.grid = _int(v["grid"], f"{p}.grid", 5)
     return t
+
+
+def _parse_refit(v: Any, p: str) -> RefitSettings:
+    """``refit: true | false | {enabled: bool, fix: [names]}``; the names are checked against the plant by
+    :func:`fopidlab.diagnosis.refit.check_refit_names` (they depend on it)."""
+    r = RefitSettings()
+    if isinstance(v, bool):
+        r.enabled = v
+        return r
+    if not isinstance(v, dict):
+        raise ConfigError(f"{p}: must be true, false or a mapping (enabled, fix), got {brief(v)}")
+    for key, val in v.items():
+        q = f"{p}.{key}"
+        if key == "enabled":
+            if not isinstance(val, bool):
+                raise ConfigError(f"{q}: must be true or false, got {brief(val)}")
+            r.enabled = val
+        elif key == "fix":
+            if not isinstance(val, list) or any(not isinstance(x, str) or not x for x in val):
+                raise ConfigError(f"{q}: must be a list of parameter names, got {brief(val)}")
+            r.fix = tuple(val)
+        else:
+            raise ConfigError(f"{q}: unknown key (allowed: enabled, fix)")
+    return r
 
 
 def _parse_retune(v: Any, p: str) -> RetuneSettings:

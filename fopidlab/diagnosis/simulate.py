@@ -23,6 +23,7 @@ candidate models:
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -91,17 +92,20 @@ def simulate_variants(
         yield idx, simulate(lp, thetas, settings, full=full, nl_params=nl_params)
 
 
+def engine_plant(plant: Plant) -> Plant:
+    """An ARX model as its continuous ZOH equivalent (one matrix logarithm, so the engine does not redo it
+    for every candidate); any other plant as it is."""
+    if not isinstance(plant, ArxPlant):
+        return plant
+    num, den = plant.transfer_function()
+    return TransferFunctionPlant(num=[float(c) for c in num], den=[float(c) for c in den], delay=plant.delay)
+
+
 class ModelSimulator:
     """Simulates candidate models (effect sets) on one record: predictions of y (and u) at its samples."""
 
     def __init__(self, nominal: Loop, data: Data, settings: DiagnosisSettings) -> None:
-        if isinstance(nominal.plant, ArxPlant):  # its continuous equivalent once (a matrix logarithm)
-            num, den = nominal.plant.transfer_function()
-            plant = TransferFunctionPlant(
-                num=[float(c) for c in num], den=[float(c) for c in den], delay=nominal.plant.delay
-            )
-            nominal = Loop(plant, nominal.controller, list(nominal.nonlinearities))
-        self.nominal = nominal
+        self.nominal = Loop(engine_plant(nominal.plant), nominal.controller, list(nominal.nonlinearities))
         self.data = data
         self.settings = settings
         self.closed = data.kind == "closed"
@@ -128,13 +132,29 @@ class ModelSimulator:
         _, u = self.run([{}], want_u=True)
         return u[0]
 
-    def run(self, effect_sets: Sequence[dict[str, float]], want_u: bool = False) -> tuple[np.ndarray, Any]:
-        """(y (P, N), u (P, N) or None) for each effect set (a dict extension -> parameter)."""
+    def with_plant(self, plant: Plant) -> ModelSimulator:
+        """The same record and search ranges with another nominal plant (a re-fitted one): the ranges stay
+        the original model's, so both fits search the same effect sizes."""
+        other = copy.copy(self)
+        other.nominal = Loop(engine_plant(plant), self.nominal.controller, list(self.nominal.nonlinearities))
+        return other
+
+    def run(
+        self,
+        effect_sets: Sequence[dict[str, float]],
+        want_u: bool = False,
+        plants: Sequence[Plant] | None = None,
+    ) -> tuple[np.ndarray, Any]:
+        """(y (P, N), u (P, N) or None) for each effect set (a dict extension -> parameter), each on the
+        nominal plant or, given ``plants``, on its own (a re-fit's Jacobian: one batched call)."""
         self.n_calls += 1
         loops = []
         shared: dict[str, Plant] = {}  # one object per distinct plant: the engine discretizes each once
-        for eff in effect_sets:
-            lp = extended_loop(self.nominal, eff, gain_in_plant=False)[0]
+        for i, eff in enumerate(effect_sets):
+            nominal = self.nominal
+            if plants is not None:
+                nominal = Loop(engine_plant(plants[i]), nominal.controller, nominal.nonlinearities)
+            lp = extended_loop(nominal, eff, gain_in_plant=False)[0]
             lp.plant = shared.setdefault(plant_key(lp.plant), lp.plant)
             loops.append(lp)
         off = np.asarray([float(e.get("offset", 0.0)) for e in effect_sets])[:, None]
