@@ -23,6 +23,7 @@ tried (two effects that only show together).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import partial
@@ -35,7 +36,15 @@ import scipy.stats
 from fopidlab.diagnosis.data import Data, validate_record
 from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import EXTENSIONS, extended_loop, resolvable
-from fopidlab.diagnosis.refit import Refit, TfParameters, check_refit_names, fit_parameters, refit_arx
+from fopidlab.diagnosis.refit import (
+    Refit,
+    TfParameters,
+    check_refit_names,
+    fit_parameters,
+    negative_real_poles,
+    refit_arx,
+    simulate_arx,
+)
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.diagnosis.simulate import ModelSimulator
 from fopidlab.errors import ConfigError
@@ -122,6 +131,14 @@ class Candidate:
         }
 
 
+def fit_blocks(n: int, settings: DiagnosisSettings) -> np.ndarray:
+    """The fit part of an ``n``-sample record (the module docstring's split); the rest is held out."""
+    if settings.split == "time":
+        return np.arange(n) < int(round(settings.fit_fraction * n))
+    block = np.minimum((np.arange(n) * settings.blocks) // n, settings.blocks - 1)
+    return block % 2 == 0
+
+
 class Fitter:
     """Fits extension parameters on the fit mask and scores models on the held-out mask."""
 
@@ -129,13 +146,7 @@ class Fitter:
         self.sim = sim
         self.s = settings
         self.y = sim.data.y
-        n = self.y.size
-        if settings.split == "time":
-            cut = int(round(settings.fit_fraction * n))
-            self.fit_mask = np.arange(n) < cut
-        else:
-            block = np.minimum((np.arange(n) * settings.blocks) // n, settings.blocks - 1)
-            self.fit_mask = block % 2 == 0
+        self.fit_mask = fit_blocks(self.y.size, settings)
         self.hold_mask = ~self.fit_mask
 
     def sse(self, yhat: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -408,6 +419,8 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     s = settings or DiagnosisSettings()
     validate_record(data, _parameter_count(nominal.plant) + 2)
     check_refit_names(s.refit.fix, nominal.plant)
+    if isinstance(nominal.plant, ArxPlant) and negative_real_poles(nominal.plant.a).size:
+        return _diagnose_discrete_arx(nominal, data, s)
     sim = ModelSimulator(nominal, data, s)
     fitter = Fitter(sim, s)
     names = list(s.extensions or EXTENSIONS)
@@ -572,6 +585,67 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         intervals=intervals,
         explanation=explanation,
     )
+
+
+def _diagnose_discrete_arx(nominal: Loop, data: Data, s: DiagnosisSettings) -> Diagnosis:
+    """An ARX model with a pole on the negative real axis (an equation-error fit's artefact, common on noisy
+    records) has no continuous equivalent, so the engine cannot run it, nor an extension on it. It is kept
+    discrete: scored by its own difference equation on an open-loop record at its sampling time, and the
+    catalogue is tried on the re-fitted ARX (:func:`refit_arx`, which only returns structures without such a
+    pole). The diagnosis of the re-fitted model is then reported against the model as given."""
+    plant = nominal.plant
+    assert isinstance(plant, ArxPlant)
+    poles = ", ".join(f"{p:.4g}" for p in negative_real_poles(plant.a))
+    what = (
+        f"plant: the ARX model has a pole at z = {poles} on the negative real axis, which no continuous "
+        "system has as its zero-order-hold equivalent"
+    )
+    if data.kind != "open" or data.u is None or nominal.nonlinearities or not math.isclose(data.dt, plant.ts):
+        got = "a closed-loop record" if data.kind != "open" else f"a record sampled every {data.dt:g} s"
+        if nominal.nonlinearities:
+            got = "a model with a nonlinearity"
+        raise ConfigError(
+            f"{what}: it can be diagnosed only as its own difference equation, on an open-loop record "
+            f"sampled at its ts = {plant.ts:g} s without a nonlinearity (got {got}); re-identify the model "
+            "(fopidlab identify) or give it as a transfer function"
+        )
+    fit = fit_blocks(data.n, s)
+    hold = ~fit
+    refit = refit_arx(plant, data, fit, hold, s.max_lag, s.refit.fix) if s.refit.enabled else None
+    if refit is None:
+        raise ConfigError(
+            f"{what}, and no re-fitted ARX structure without such a pole simulates the record "
+            "(diagnose.refit is off or finds none); re-identify the model or give it as a transfer function"
+        )
+    inner = dataclasses.replace(s, refit=dataclasses.replace(s.refit, enabled=False))
+    d = diagnose(Loop(refit.plant, nominal.controller, []), data, inner)
+    y_nom = simulate_arx(np.asarray(plant.a), np.asarray(plant.b), plant.delay_samples, data.u)
+    d.nominal, d.y_nominal = nominal, y_nom
+    d.fit_before = nrmse_fit(data.y[hold], y_nom[hold])
+    d.residual_nominal = residual_tests(data.y - y_nom, data.input, s.max_lag, data.kind)
+    for label, mask in (("all", np.ones(data.n, bool)), ("heldout", hold), ("fit", fit)):
+        d.metrics[label]["fit_nominal"] = finite_or_none(nrmse_fit(data.y[mask], y_nom[mask]))
+        d.metrics[label]["rmse_nominal"] = float(np.sqrt(np.mean((data.y - y_nom)[mask] ** 2)))
+    significant = refit.p_value < s.alpha and refit.rel_improvement >= s.min_improvement
+    d.refit = {"kind": "arx", **refit.to_dict(), "with_effects": list(d.parameters)}
+    kind = "both" if d.parameters else "parametric"
+    if not d.parameters and significant:
+        shift = refit.dead_time_change
+        d.parameters = {"dead_time": shift} if shift else {}
+        d.cause = "dead_time" if shift else "refit"
+        d.verdict = "cause" if d.verdict == "none" else d.verdict
+    elif not d.parameters:
+        kind = "none"
+        d.verdict = "none" if d.residual_nominal["passes"] else "unexplained"
+        d.cause = d.verdict
+    words = (
+        f"{what}: the model is kept discrete -- scored by its own difference equation (held-out fit "
+        f"{d.fit_before:.1f} %), the catalogue tried on the re-fitted ARX ({refit.describe()}, held-out fit "
+        f"{refit.fit_hold:.1f} %, p = {refit.p_value:.2g} against the model as given), which has one"
+    )
+    d.steps.insert(0, words)
+    d.explanation = {"chosen": kind, "summary": words, "discrete_nominal": True}
+    return d
 
 
 def _refit_effects(fitter: Fitter, effects: dict[str, float]) -> dict[str, float]:

@@ -50,6 +50,7 @@ from fopidlab.sysid.arx import arx_regressors
 from fopidlab.sysid.residuals import nrmse_fit, tau_int
 
 MAX_ORDER = 4  # arxstruc's usual na, nb range 1..4
+LOG_RANGE = 20.0  # a re-fitted parameter stays within a factor e^20 of its start
 OE_REFINED = 6  # orders refined by output-error least squares (the best by the least-squares score)
 
 #: The ARX parameters ``diagnose.refit.fix`` may name: ``delay`` (nk stays the nominal's), ``orders`` (na
@@ -166,10 +167,12 @@ def _fit_structure(
     return a, b, loss, int(h.sum())
 
 
-def _loadable(a: np.ndarray) -> bool:
-    """Stable and no pole on the negative real axis: the ARX has a continuous ZOH equivalent, which the
-    simulator (and ``fopidlab simulate`` on the extended model) needs."""
-    return bool(np.all(np.abs(np.roots(a)) < 1.0)) and negative_real_poles(a).size == 0
+def _loadable(a: np.ndarray, nb: int) -> bool:
+    """Stable and no pole on the closed negative real axis: the ARX has a continuous ZOH equivalent, which
+    the simulator (and ``fopidlab simulate`` on the extended model) needs. ``ArxPlant`` pads A(z^-1) to the
+    length of B(z^-1), so ``nb > na + 1`` puts poles at z = 0 (pure delays, which have none either)."""
+    padded = np.concatenate([a, np.zeros(max(0, nb - a.size))])
+    return bool(np.all(np.abs(np.roots(a)) < 1.0)) and negative_real_poles(padded).size == 0
 
 
 def _output_error(
@@ -251,10 +254,12 @@ def refit_arx(
             scored.append((got[0], na, nb))
     scored.sort()
     refined = []
-    for _, na, nb in scored[:OE_REFINED]:
+    for _, na, nb in scored:  # the best few that the simulator can load
         got = simulated(na, nb, nk, True)
-        if got is not None and _loadable(got[1]):
+        if got is not None and _loadable(got[1], nb):
             refined.append((got[0], na, nb, nk, got[1], got[2]))
+        if len(refined) == OE_REFINED:
+            break
     if not refined:
         return None
     _, na, nb, k, a, b = min(refined, key=lambda r: r[0])
@@ -433,13 +438,17 @@ def fit_parameters(
         return np.column_stack([(resid_of(Y[i]) - r0) / h for i in range(z.size)])
 
     z0 = np.concatenate([x0, np.zeros(len(moved))])
-    lower = np.full(z0.size, -np.inf)
+    # log-scale offsets within a factor e^20 (no overflow on a wild step); additive ones unbounded
+    lower, upper = np.full(z0.size, -LOG_RANGE), np.full(z0.size, LOG_RANGE)
     if i_delay >= 0:  # the delay's offset is additive (params.plant): it may reach zero, not below
-        lower[i_delay] = -params.delay0 / params.delay_unit
-    z0 = np.maximum(z0, lower + 1e-12)
+        lower[i_delay], upper[i_delay] = -params.delay0 / params.delay_unit, np.inf
+    for j, k in enumerate(moved):
+        if k == "offset":
+            lower[m + j], upper[m + j] = -np.inf, np.inf
+    z0 = np.clip(z0, lower + 1e-12, upper - 1e-12)
     try:
         res = scipy.optimize.least_squares(
-            fun, z0, jac=jac, method="trf", max_nfev=max_nfev, bounds=(lower, np.inf)
+            fun, z0, jac=jac, method="trf", max_nfev=max_nfev, bounds=(lower, upper)
         )
     except (ValueError, np.linalg.LinAlgError, ConfigError):
         return x0, effects

@@ -60,6 +60,7 @@ def diagnosis_summary(diag: Diagnosis, name: str) -> dict[str, Any]:
         "cause": diag.cause,
         "pointers": diag.pointers,
         "refit": diag.refit,
+        "explanation": diag.explanation,
         "intervals": diag.intervals,
         "parameters": diag.parameters,
         "fit_before": diag.fit_before,
@@ -216,6 +217,38 @@ def fmt(v: Any, digits: int = 4) -> str:
     return str(v)
 
 
+def _refit_model(rf: dict[str, Any]) -> str:
+    """The re-fitted nominal plant's coefficients in words."""
+    if rf.get("kind") == "arx":
+        return (
+            f"a = {[round(x, 6) for x in rf['a']]}, b = {[round(x, 6) for x in rf['b']]}, "
+            f"delay {rf['structure']['nk']} samples"
+        )
+    return (
+        f"num = {[float(f'{x:.6g}') for x in rf['num']]}, den = {[float(f'{x:.6g}') for x in rf['den']]}, "
+        f"delay {rf['delay']:.4g} s"
+    )
+
+
+def _explanation_table(ex: dict[str, Any]) -> str:
+    """The three explanations' held-out fits, one line each (the best effect on the model as given, the
+    re-fit only, the best effect with the model re-fitted), and which was chosen."""
+    rows = []
+    for key, what in (
+        ("as_given", "best effect on the model as given"),
+        ("refit_only", "re-fit only, no new effect"),
+        ("effect_with_refit", "best effect with the model re-fitted"),
+    ):
+        r = ex.get(key)
+        if r is not None:
+            rows.append(
+                f"{what}: {r['label']}, held-out fit {fmt(r['fit_heldout'])} %, "
+                f"{r['parameters']} parameter(s){'' if r['significant'] else ' (not significant)'}"
+            )
+    chosen = ex.get("chosen") or "none of them"
+    return f"chosen: **{chosen}**." + "".join(f"\n- {r}" for r in rows)
+
+
 def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
     d = diag.data
     L: list[str] = [f"# Model-discrepancy diagnosis: {name}", ""]
@@ -230,12 +263,13 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
     L.append("")
     L.append("## Finding")
     L.append("")
-    if diag.refit is not None:
+    if diag.refit is not None and not diag.refit.get("with_effects"):
         rf = diag.refit
+        shift = diag.parameters.get("dead_time", 0.0)
         what = (
-            f"a dead time of {rf['dead_time_change']:+.4g} s the nominal model lacks"
-            if rf["dead_time_change"]
-            else "mis-estimated coefficients (no new mechanism)"
+            f"a dead time of {shift:+.4g} s the nominal model lacks"
+            if shift
+            else "mis-estimated parameters (no new mechanism)"
         )
         L.append(
             f"**Cause: {what}, found by re-fitting the nominal model** ({rf['description']}; "
@@ -245,9 +279,7 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
         L.append(
             f"Held-out fit (NRMSE, as MATLAB's `compare`): {diag.fit_before:.2f} % nominal -> "
             f"{diag.fit_after:.2f} % re-fitted (held-out SSE -{100 * rf['relative_improvement']:.1f} %, "
-            f"p = {rf['p_value']:.2g}); the extended model written is the re-fitted one, "
-            f"a = {[round(x, 6) for x in rf['a']]}, b = {[round(x, 6) for x in rf['b']]}, "
-            f"delay {rf['structure']['nk']} samples."
+            f"p = {rf['p_value']:.2g}); the extended model written is the re-fitted one, {_refit_model(rf)}."
         )
     elif diag.verdict == "unexplained":
         rt = diag.residual_nominal
@@ -290,11 +322,21 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
             f"{diag.fit_after:.2f} % "
             f"extended, a gain of {diag.gain:+.2f} points."
         )
+        if diag.refit is not None:
+            L.append("")
+            L.append(
+                f"Fitted with the nominal model's own parameters re-estimated ({diag.refit['description']}): "
+                "the extended model written is the re-fitted one with the effects, "
+                f"{_refit_model(diag.refit)}."
+            )
         if diag.pointers:
             L.append("")
             L.append("What the extended model's residual still points at (not explained by the catalogue):")
             L.append("")
             L.extend(f"- {p}" for p in diag.pointers)
+    if diag.explanation:
+        L.append("")
+        L.append(f"Parametric vs structural: {_explanation_table(diag.explanation)}")
     L.append("")
     for line in diag.steps:
         L.append(f"- {line}")
