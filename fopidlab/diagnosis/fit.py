@@ -663,6 +663,42 @@ def _run_on(sim: ModelSimulator, batch: list[tuple[Plant, dict[str, float]]]) ->
     return sim.run([e for _, e in batch], plants=[p for p, _ in batch])[0]
 
 
+#: Effects that trade off against the plant's own dynamics (a lag against a time constant and a dead time,
+#: a dead time against a time constant): their joint fit starts from a profile over their range.
+TRADING = ("dead_time", "lag")
+PROFILE_POINTS = 6
+
+
+def _profile_start(
+    fitter: Fitter, p: TfParameters, name: str, x: np.ndarray, eff: dict[str, float]
+) -> tuple[np.ndarray, dict[str, float]]:
+    """A start for the joint fit of an effect that trades off against the plant's dynamics: the plant
+    re-fitted (a few Gauss-Newton steps) at a few sizes of the effect spread geometrically over its range,
+    and at its current size; the best on the fit blocks. Why: on a model fitted under the wrong structure
+    the best size of the effect *with the model as given* is often the neutral one (a first-order-plus-dead-
+    time model already bends its delay and time constant around a missing pole), while the joint optimum
+    lies across a ridge -- the missing pole at its true size with the stand-in delay gone."""
+    lo, hi = EXTENSIONS[name].bounds(fitter.sim.ctx)
+    sizes = [eff[name], *np.geomspace(max(lo, 0.5 * fitter.sim.ctx.dt), 0.5 * hi, PROFILE_POINTS)]
+    run = partial(_run_on, fitter.sim)
+    best: tuple[float, np.ndarray, dict[str, float]] | None = None
+    for v in sizes:
+        trial = {**eff, name: float(v)}
+        xi, _ = fit_parameters(
+            partial(_run_held, fitter.sim, trial), p, fitter.y, fitter.fit_mask, x, max_nfev=8
+        )
+        sse = float(fitter.sse(run([(p.plant(xi), trial)]), fitter.fit_mask)[0])
+        if best is None or sse < best[0]:
+            best = (sse, xi, trial)
+    assert best is not None
+    return best[1], best[2]
+
+
+def _run_held(sim: ModelSimulator, effects: dict[str, float], batch: list[tuple[Plant, Any]]) -> np.ndarray:
+    """Each plant of ``batch`` with the same ``effects`` held (a plant-only fit at a given effect size)."""
+    return sim.run([effects] * len(batch), plants=[p for p, _ in batch])[0]
+
+
 def _joint_tf(
     fitter: Fitter, params: TfParameters, effects: dict[str, float], ref0: float, s: DiagnosisSettings
 ) -> Candidate | None:
@@ -678,8 +714,11 @@ def _joint_tf(
         return None
     run = partial(_run_on, fitter.sim)
     x, eff = fit_parameters(run, p, fitter.y, fitter.fit_mask, effects=effects)
-    if effects:
+    if len(effects) == 1 and next(iter(effects)) in TRADING:
+        x, eff = _profile_start(fitter, p, next(iter(effects)), x, eff)
+    elif effects:
         eff = _refit_effects(Fitter(fitter.sim.with_plant(p.plant(x)), s), eff)
+    if effects:
         x, eff = fit_parameters(run, p, fitter.y, fitter.fit_mask, x, effects=eff, max_nfev=40)
     sub = Fitter(fitter.sim.with_plant(p.plant(x)), s)
     if "offset" in eff:
@@ -794,7 +833,7 @@ def _parametric_vs_structural(
 
     best_given = chosen or (min(singles, key=lambda c: c.sse_hold) if singles else None)
     best_joint = min([c for c in joint if c.effects], key=lambda c: c.sse_hold, default=None)
-    words = _explain(kind, best_given, only, both or best_joint, ref0)
+    words = _explain(kind, best_given, only, both or best_joint, ref0, final)
     steps.append(words)
     explanation = {
         "chosen": kind,
@@ -809,7 +848,12 @@ def _parametric_vs_structural(
 
 
 def _explain(
-    kind: str | None, given: Candidate | None, only: Candidate, both: Candidate | None, ref0: float
+    kind: str | None,
+    given: Candidate | None,
+    only: Candidate,
+    both: Candidate | None,
+    ref0: float,
+    final: Candidate | None,
 ) -> str:
     """The parametric-vs-structural comparison in one sentence (the report's and the steps')."""
 
@@ -825,7 +869,8 @@ def _explain(
         "parametric": "mis-estimated parameters explain the record (parametric: re-fit only, no new effect)",
         "both": "a missing mechanism with the model's parameters re-estimated explains the record (both)",
     }[kind]
-    change = f"; the re-fit: {only.plant_change}" if only.plant_change else ""
+    refitted = final if final is not None and final.plant is not None else only
+    change = f"; the re-fit ({refitted.label()}): {refitted.plant_change}" if refitted.plant_change else ""
     return (
         f"parametric vs structural: {head} -- "
         f"{part(given, 'best effect on the model as given')}; {part(only, 're-fit only')}; "

@@ -180,7 +180,10 @@ def plot_residuals(diag: Diagnosis, path: Path) -> None:
 def plot_candidates(diag: Diagnosis, path: Path) -> None:
     plt = pyplot()
     first = [c for c in diag.candidates if not c.base]
-    labels = [c.to_dict()["extension"][0] for c in first]
+    labels = [
+        (c.to_dict()["extension"] or ["re-fit only"])[0] + (", re-fitted" if c.plant is not None else "")
+        for c in first
+    ]
     fits = [c.fit_hold if math.isfinite(c.fit_hold) else np.nan for c in first]
     colors = ["tab:green" if c.significant else "tab:gray" for c in first]
     fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)

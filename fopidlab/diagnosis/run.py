@@ -19,6 +19,7 @@ from fopidlab.diagnosis.retune import retune_controller
 from fopidlab.diagnosis.settings import DiagnosisSettings, parse_diagnose_section
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import NoController
+from fopidlab.models.plants import ArxPlant
 from fopidlab.sim.engine import Loop
 from fopidlab.threads import one_blas_thread
 
@@ -40,7 +41,7 @@ def load_model(path: str | Path) -> tuple[Loop, DiagnosisSettings, str]:
                     f"{key}: unknown top-level key for a model (allowed: {', '.join(MODEL_KEYS)})", doc, label
                 )
             )
-    loop = loop_from_dict(doc, label)
+    loop = _loop_keeping_discrete_arx(doc, label)
     try:
         settings = parse_diagnose_section(doc.get("diagnose"))
         check_refit_names(settings.refit.fix, loop.plant)
@@ -48,6 +49,22 @@ def load_model(path: str | Path) -> tuple[Loop, DiagnosisSettings, str]:
     except ConfigError as exc:
         raise ConfigError(_locate(str(exc), doc, label)) from None
     return loop, settings, name
+
+
+def _loop_keeping_discrete_arx(doc: dict[str, Any], label: str) -> Loop:
+    """The config's loop, except that an ARX plant with a pole on the negative real axis (which the config
+    refuses: it has no continuous equivalent for the simulator) is kept as it is -- the diagnosis runs it
+    as its own difference equation (:func:`fopidlab.diagnosis.fit.diagnose`) and says so."""
+    try:
+        return loop_from_dict(doc, label)
+    except ConfigError as exc:
+        plant = doc.get("plant")
+        if not (isinstance(plant, dict) and plant.get("type") == "arx" and "negative real axis" in str(exc)):
+            raise
+    # the rest of the loop checked as the config checks it, with a placeholder plant
+    loop = loop_from_dict({**doc, "plant": {"type": "transfer_function", "num": [1.0], "den": [1.0]}}, label)
+    loop.plant = ArxPlant(**{k: v for k, v in plant.items() if k != "type"})
+    return loop
 
 
 def resolve_data_path(data: str | Path, base: Path | None) -> Path:

@@ -1,0 +1,276 @@
+"""Parametric vs structural: the diagnosis fits every candidate twice, on the model as given and with the
+nominal model's own parameters re-estimated (fopidlab.diagnosis.refit, issue 12 item 1).
+
+Seeded cases of models fitted under the wrong structure. The "measured" record is simulated independently of
+the diagnosis (scipy ``lsim`` on a 20 x finer zero-order-hold grid, :func:`test_diagnosis.true_open_loop`)
+plus Gaussian noise; the user's nominal model is fitted to that record by least squares under the wrong
+structure (scipy ``least_squares`` on the same independent simulator, a delay grid for an FOPDT model, or
+ARX least squares without the input delay). The diagnosis must name the missing mechanism -- the dead time
+within one sample, the missing pole's time constant within 15 % -- and re-estimate the model's own parameters
+back to the process' (the process' gain 2 and time constants are the reference values: they generated the
+record).
+"""
+
+from __future__ import annotations
+
+import functools
+import zlib
+
+import numpy as np
+import pytest
+import scipy.optimize
+import yaml
+from test_diagnosis import multilevel, true_open_loop, wrong_delay_case
+from typer.testing import CliRunner
+
+from fopidlab.cli import app
+from fopidlab.config import load_config
+from fopidlab.diagnosis import Data, DiagnosisSettings, diagnose, parse_diagnose_section, write_outputs
+from fopidlab.diagnosis.refit import TfParameters, negative_real_poles, refit_arx
+from fopidlab.errors import ConfigError
+from fopidlab.models.plants import ArxPlant, DcMotorPlant, TransferFunctionPlant
+from fopidlab.sim.engine import Loop
+
+runner = CliRunner()
+
+
+@functools.cache
+def tf_case(
+    seed: int, noise: float, den: tuple[float, ...], delay: float, model: str
+) -> tuple[Loop, Data, np.ndarray]:
+    """A process 2 e^{-delay s} / den(s) (dt 1 s, 600 samples, multilevel input, noise ``noise`` x std(y))
+    and the user's model fitted to the record by least squares: ``first_order`` K / (tau s + 1) without a
+    delay, ``fopdt`` K e^{-Ls} / (tau s + 1) (L on a 0.5 s grid, the best). Returns (nominal, record,
+    fitted [K, tau, L])."""
+    rng = np.random.default_rng(zlib.crc32(f"tf_refit|{seed}|{den}|{delay}".encode()))
+    dt, N = 1.0, 600
+    u = multilevel(rng, N, (15, 50), 1.0)
+    y = true_open_loop(Loop(TransferFunctionPlant(num=[2.0], den=list(den), delay=delay)), u, dt)
+    y = y + rng.normal(0.0, noise * float(np.std(y)), N)
+
+    def sim(K: float, tau: float, L: float) -> np.ndarray:
+        return true_open_loop(Loop(TransferFunctionPlant(num=[K], den=[tau, 1.0], delay=L)), u, dt, fine=10)
+
+    best = (np.inf, [1.0, 1.0, 0.0])
+    for L in np.arange(0.0, 5.01, 0.5) if model == "fopdt" else [0.0]:
+        r = scipy.optimize.least_squares(
+            lambda q, L=L: sim(q[0], q[1], L) - y, [1.0, 5.0], bounds=([0.01, 0.1], [100.0, 100.0])
+        )
+        if r.cost < best[0]:
+            best = (r.cost, [float(r.x[0]), float(r.x[1]), float(L)])
+    K, tau, L = best[1]
+    nominal = Loop(TransferFunctionPlant(num=[K], den=[tau, 1.0], delay=L))
+    data = Data(t=np.arange(N) * dt, y=y, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
+                source=f"tf_refit/{model}/{seed}")  # fmt: skip
+    return nominal, data, np.array(best[1])
+
+
+# --------------------------------------------------------------------------------------------------------
+# the transfer function's parameters
+# --------------------------------------------------------------------------------------------------------
+
+
+def test_tf_parameters_normalise_at_the_lowest_order_coefficient():
+    """2 / (30 s^2 + 13 s + 1): K = 2, den[0] = 30, den[1] = 13 (already normalised); plant(0) is the model;
+    an offset log 2 on the gain doubles the numerator (hand calculation). The DC servo (an integrator,
+    Dakua & Pati eq. 21: den 0.2025 s^3 + 20.2522 s^2 + 1.025 s, num 0.6) has the velocity gain
+    0.6 / 1.025 and its own dead time (0.01 s) as parameters."""
+    p = TfParameters(TransferFunctionPlant(num=[2.0], den=[30.0, 13.0, 1.0]))
+    assert p.names == ("gain", "den[0]", "den[1]")
+    assert p.nominal_values() == pytest.approx({"gain": 2.0, "den[0]": 30.0, "den[1]": 13.0})
+    num, den = p.plant(np.zeros(3)).transfer_function()
+    np.testing.assert_allclose(num, [2.0 / 30.0])
+    np.testing.assert_allclose(den, [1.0, 13.0 / 30.0, 1.0 / 30.0])
+    assert p.plant(np.array([np.log(2.0), 0.0, 0.0])).transfer_function()[0] == pytest.approx([4.0 / 30.0])
+    servo = TfParameters(DcMotorPlant(), delay_unit=0.01)
+    assert servo.names == ("gain", "den[0]", "den[1]", "delay")
+    assert servo.nominal_values()["gain"] == pytest.approx(0.6 / 1.025, rel=1e-4)
+    assert servo.nominal_values()["den[0]"] == pytest.approx(0.2025 / 1.025, rel=1e-3)
+    assert servo.values(np.array([0.0, 0.0, 0.0, -0.5]))["delay"] == pytest.approx(0.005)  # additive
+    fixed = TfParameters(DcMotorPlant(), fix=("delay", "gain"))
+    assert fixed.free == ("den[0]", "den[1]") and fixed.fixed == ("gain", "delay")
+
+
+# --------------------------------------------------------------------------------------------------------
+# transfer-function models fitted under the wrong structure
+# --------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed, noise", [(0, 0.02), (1, 0.05)])
+def test_tf_missing_dead_time_is_named_with_the_model_refitted(tmp_path, seed, noise):
+    """2 e^{-4s} / (10 s + 1) and a first-order model fitted without the dead time (its time constant grows
+    to ~15 s to mimic the delay). On the model as given the dead time is only partly right; with the model
+    re-fitted jointly the diagnosis names dead_time 4 s within one sample, the time constant back to 10 s
+    within 5 %, and writes that model."""
+    nominal, data, fitted = tf_case(seed, noise, (10.0, 1.0), 4.0, "first_order")
+    assert fitted[1] > 12.0  # the wrong model's time constant absorbed the delay
+    d = diagnose(nominal, data)
+    assert d.cause == "dead_time" and abs(d.parameters["dead_time"] - 4.0) <= data.dt, (d.parameters, d.steps)
+    assert d.explanation["chosen"] == "both", d.steps
+    assert d.refit["parameters"]["den[0]"] == pytest.approx(10.0, rel=0.05)
+    assert d.refit["parameters"]["gain"] == pytest.approx(2.0, rel=0.03)
+    given = d.explanation["as_given"]["fit_heldout"]
+    assert d.fit_after > given + 5.0  # re-fitting adds more than 5 points over the effect alone
+    write_outputs(d, tmp_path, "tf_delay")
+    plant = load_config(tmp_path / "extended_model.yaml").loop.plant
+    num, den = plant.transfer_function()
+    assert plant.delay == pytest.approx(d.parameters["dead_time"])
+    assert num[-1] / den[-1] == pytest.approx(d.refit["parameters"]["gain"], rel=1e-6)
+    assert "Parametric vs structural: chosen: **both**" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_tf_missing_pole_is_named_as_a_lag(seed):
+    """2 / ((10 s + 1)(4 s + 1)) and an FOPDT model fitted to it (the second pole absorbed by a dead time of
+    ~2.5 s). The joint re-fit names the missing pole: a lag, with {lag, den[0]} = {4, 10} s within 15 %, and
+    the model's stand-in dead time shrinks below half a sample."""
+    nominal, data, fitted = tf_case(seed, 0.02, (40.0, 14.0, 1.0), 0.0, "fopdt")
+    assert fitted[2] >= 1.5
+    d = diagnose(nominal, data)
+    assert d.cause == "lag", (d.cause, d.parameters, d.steps)
+    taus = sorted([d.parameters["lag"], d.refit["parameters"]["den[0]"]])
+    assert taus == pytest.approx([4.0, 10.0], rel=0.15)
+    assert d.refit["parameters"]["delay"] < 0.5 * data.dt
+
+
+def test_tf_misestimated_model_is_parametric():
+    """2 / (10 s + 1) with the model 1.5 / (14 s + 1): no mechanism is missing. The re-fit only (no new
+    effect) wins, the cause is ``refit`` with the gain and time constant back within 3 % and no effect named;
+    with ``diagnose.refit.fix: [den[0]]`` the time constant stays 14 and a mechanism is needed instead."""
+    _, data, _ = tf_case(2, 0.02, (10.0, 1.0), 0.0, "first_order")
+    nominal = Loop(TransferFunctionPlant(num=[1.5], den=[14.0, 1.0]))
+    d = diagnose(nominal, data)
+    assert d.cause == "refit" and d.parameters == {}, (d.cause, d.parameters, d.steps)
+    assert d.explanation["chosen"] == "parametric"
+    assert d.refit["parameters"]["gain"] == pytest.approx(2.0, rel=0.03)
+    assert d.refit["parameters"]["den[0]"] == pytest.approx(10.0, rel=0.03)
+    assert d.fit_after > 95.0 > d.fit_before
+    s = parse_diagnose_section({"refit": {"fix": ["den[0]"]}})
+    fixed = diagnose(nominal, data, s)
+    assert fixed.refit is None or fixed.refit["parameters"]["den[0]"] == pytest.approx(14.0)
+    assert fixed.explanation["refit_only"]["refit_change"].startswith("gain 1.5 ->")
+
+
+# --------------------------------------------------------------------------------------------------------
+# ARX: the delay and order search
+# --------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed, noise", [(10, 0.01), (12, 0.03)])
+def test_arx_delay_of_a_second_order_process_within_one_sample(seed, noise):
+    """2 e^{-4s} / (30 s^2 + 13 s + 1) and the ARX(2, 2) fitted without the delay: the one-step prediction
+    loss cannot tell nk = 5 from 6 or 7 (the first input coefficient K ts^2 / (2 tau_1 tau_2) ~ 0.03 is
+    small), the held-out output-error simulation can: the dead time (nk - 1) ts = 4 s within one sample
+    (before the output-error scoring: 5 or 6 s on these seeds, measured 2026-12-15)."""
+    nominal, data = wrong_delay_case(seed, noise, 4, [30.0, 13.0, 1.0])
+    n = data.n
+    fit = np.minimum((np.arange(n) * 16) // n, 15) % 2 == 0
+    r = refit_arx(nominal.plant, data, fit, ~fit, 25)
+    assert r is not None and abs(r.dead_time_change - 4.0) <= data.dt, r.describe()
+    assert negative_real_poles(np.r_[r.plant.a, np.zeros(max(0, r.nb - r.na - 1))]).size == 0
+    assert r.fit_hold > 94.0
+
+
+def test_arx_missing_pole_is_named():
+    """A second-order process 2 / (30 s^2 + 13 s + 1) (poles 10 s and 3 s) and an ARX(1, 1) fitted to it by
+    least squares: the order search adds the missing pole (na >= 2) and says so."""
+    from fopidlab.sysid.arx import least_squares_arx
+
+    _, data = wrong_delay_case(4, 0.01, 0, [30.0, 13.0, 1.0])
+    nominal = Loop(least_squares_arx(data.u, data.y, 1, 1, 1, data.dt).to_plant())
+    d = diagnose(nominal, data)
+    assert d.refit is not None and d.refit["structure"]["na"] >= 2, d.steps
+    assert "more pole(s)" in d.refit["description"]
+    assert d.fit_after > d.fit_before + 5.0
+
+
+def test_arx_with_a_negative_real_pole_is_kept_discrete(tmp_path):
+    """The ARX(2, 2) fitted without the delay to a noisy record (seed 8, 5 % noise) has a pole at z = -0.01:
+    no continuous equivalent. The diagnosis keeps it discrete (its difference equation scores it), re-fits
+    it, names the 4-sample dead time within one sample, and the CLI writes a loadable extended model; on a
+    record at another sampling time it refuses with one line that says why."""
+    nominal, data = wrong_delay_case(8, 0.05, 4, [30.0, 13.0, 1.0])
+    assert negative_real_poles(nominal.plant.a).size == 1
+    d = diagnose(nominal, data)
+    assert d.cause == "dead_time" and abs(d.parameters["dead_time"] - 4.0) <= data.dt
+    assert "kept discrete" in d.steps[0] and d.fit_after > d.fit_before + 10.0
+    model = tmp_path / "m.yaml"
+    p = nominal.plant
+    model.write_text(yaml.safe_dump({"plant": {"type": "arx", "a": p.a, "b": p.b, "ts": p.ts}}))
+    csv = tmp_path / "d.csv"
+    rows = [f"{t},{u},{y}" for t, u, y in zip(data.t, data.u, data.y, strict=True)]
+    csv.write_text("t,u,y\n" + "\n".join(rows) + "\n")
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["diagnose", "--model", str(model), "--data", str(csv), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    ext = load_config(next(out.rglob("extended_model.yaml"))).loop.plant
+    assert isinstance(ext, ArxPlant) and negative_real_poles(ext.a).size == 0
+    slow = Data(t=data.t * 2, y=data.y, u=data.u, r=None, dt=2.0, kind="open", y_offset=0.0, u_offset=0.0,
+                source="dt2")  # fmt: skip
+    with pytest.raises(ConfigError, match="only as its own difference equation.*sampled every 2 s"):
+        diagnose(nominal, slow)
+
+
+# --------------------------------------------------------------------------------------------------------
+# the diagnose.refit key
+# --------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "section, message",
+    [
+        ("refit: 3", "diagnose.refit: must be true, false or a mapping"),
+        ("refit: {bogus: 1}", "diagnose.refit.bogus: unknown key (allowed: enabled, fix)"),
+        ("refit: {enabled: yes please}", "diagnose.refit.enabled: must be true or false"),
+        ("refit: {fix: den}", "diagnose.refit.fix: must be a list of parameter names"),
+        (
+            "refit: {fix: [gain, tau]}",
+            "m.yaml:4: diagnose.refit.fix[1]: unknown parameter 'tau' for a transfer_function plant "
+            "(one of gain, den[0])",
+        ),
+    ],
+)
+def test_refit_key_errors_name_the_field(tmp_path, section, message):
+    """Schema errors of ``diagnose.refit``: one line, the field (and, for a parameter the plant does not
+    have, the line and the allowed names), exit 2."""
+    model = tmp_path / "m.yaml"
+    plant = "plant: {type: transfer_function, num: [2.0], den: [5.0, 1.0]}"
+    model.write_text(f"{plant}\ndiagnose:\n  max_lag: 20\n  {section}\n")
+    csv = tmp_path / "d.csv"
+    csv.write_text("t,u,y\n" + "\n".join(f"{k * 0.5},{float(k > 5)},{0.01 * k}" for k in range(80)) + "\n")
+    result = runner.invoke(
+        app, ["diagnose", "--model", str(model), "--data", str(csv), "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 2, result.output
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("fopidlab: error:") and message in lines[0], lines
+
+
+def test_refit_off_leaves_the_model_as_given():
+    """``refit: false``: no joint candidate, the structural answer of the model as given (the partial dead
+    time of the first-order case above)."""
+    nominal, data, _ = tf_case(0, 0.02, (10.0, 1.0), 4.0, "first_order")
+    d = diagnose(nominal, data, DiagnosisSettings(refit=parse_diagnose_section({"refit": False}).refit))
+    assert d.refit is None and d.explanation == {}
+    assert not any(c.plant is not None for c in d.candidates)
+
+
+@pytest.mark.slow
+def test_wrong_structure_sweep():
+    """Seeds 20-23 x noise 1 %, 3 %, 5 %: a first-order model fitted without the dead time (2 e^{-4s} /
+    (10 s + 1)) gets dead_time within one sample; an FOPDT fitted to a second-order process gets a lag (the
+    missing pole) within 15 %; the ARX(2, 2) fitted without the delay to the second-order process with 4
+    samples of dead time gets it within one sample."""
+    for seed in (20, 21, 22, 23):
+        for noise in (0.01, 0.03, 0.05):
+            nominal, data, _ = tf_case(seed, noise, (10.0, 1.0), 4.0, "first_order")
+            d = diagnose(nominal, data)
+            assert d.cause == "dead_time" and abs(d.parameters["dead_time"] - 4.0) <= 1.0, (seed, noise)
+            nominal, data, _ = tf_case(seed, noise, (40.0, 14.0, 1.0), 0.0, "fopdt")
+            d = diagnose(nominal, data)
+            assert d.cause == "lag", (seed, noise, d.steps)
+            taus = sorted([d.parameters["lag"], d.refit["parameters"]["den[0]"]])
+            assert taus == pytest.approx([4.0, 10.0], rel=0.15), (seed, noise, taus)
+            nominal, data = wrong_delay_case(seed, noise, 4, [30.0, 13.0, 1.0])
+            d = diagnose(nominal, data)
+            assert d.cause == "dead_time" and abs(d.parameters["dead_time"] - 4.0) <= 1.0, (seed, noise)
