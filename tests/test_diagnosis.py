@@ -587,7 +587,8 @@ def test_cli_open_loop_outputs(tmp_path):
     assert d["cause"] == "backlash"
     assert d["parameters"]["backlash"] == pytest.approx(truth["backlash"], rel=0.2)
     assert d["gain"] == pytest.approx(d["fit_after"] - d["fit_before"])
-    assert len([c for c in d["candidates"] if not c["on_top_of"]]) == 9  # the whole catalogue was tried
+    # the whole catalogue was tried on the model as given (and again with the model re-fitted)
+    assert len([c for c in d["candidates"] if not c["on_top_of"] and not c["refit"]]) == 9
     for name in ("report.md", "compare.png", "residuals.png", "candidates.png", "extended_model.yaml"):
         assert (out / name).stat().st_size > 0
     assert "backlash" in (out / "report.md").read_text()
@@ -656,7 +657,7 @@ def test_single_level_input_leaves_nonlinearities_out():
     )
     assert d.cause == "gain" and d.parameters["gain"] == pytest.approx(1.3, rel=0.01)
     assert any("not identifiable" in s for s in d.steps)
-    assert {c.to_dict()["extension"][0] for c in d.candidates if not c.base} == {
+    assert {c.to_dict()["extension"][0] for c in d.candidates if not c.base and c.plant is None} == {
         "dead_time",
         "lag",
         "gain",

@@ -40,8 +40,8 @@ def tf_case(
 ) -> tuple[Loop, Data, np.ndarray]:
     """A process 2 e^{-delay s} / den(s) (dt 1 s, 600 samples, multilevel input, noise ``noise`` x std(y))
     and the user's model fitted to the record by least squares: ``first_order`` K / (tau s + 1) without a
-    delay, ``fopdt`` K e^{-Ls} / (tau s + 1) (L on a 0.5 s grid, the best). Returns (nominal, record,
-    fitted [K, tau, L])."""
+    delay, ``fopdt`` K e^{-Ls} / (tau s + 1) (L on a 0.5 s grid, the best; simulated on a 4 x finer grid:
+    the user's fit need not be exact). Returns (nominal, record, fitted [K, tau, L])."""
     rng = np.random.default_rng(zlib.crc32(f"tf_refit|{seed}|{den}|{delay}".encode()))
     dt, N = 1.0, 600
     u = multilevel(rng, N, (15, 50), 1.0)
@@ -49,7 +49,7 @@ def tf_case(
     y = y + rng.normal(0.0, noise * float(np.std(y)), N)
 
     def sim(K: float, tau: float, L: float) -> np.ndarray:
-        return true_open_loop(Loop(TransferFunctionPlant(num=[K], den=[tau, 1.0], delay=L)), u, dt, fine=10)
+        return true_open_loop(Loop(TransferFunctionPlant(num=[K], den=[tau, 1.0], delay=L)), u, dt, fine=4)
 
     best = (np.inf, [1.0, 1.0, 0.0])
     for L in np.arange(0.0, 5.01, 0.5) if model == "fopdt" else [0.0]:

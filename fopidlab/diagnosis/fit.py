@@ -666,7 +666,7 @@ def _run_on(sim: ModelSimulator, batch: list[tuple[Plant, dict[str, float]]]) ->
 #: Effects that trade off against the plant's own dynamics (a lag against a time constant and a dead time,
 #: a dead time against a time constant): their joint fit starts from a profile over their range.
 TRADING = ("dead_time", "lag")
-PROFILE_POINTS = 6
+PROFILE_POINTS = 3
 
 
 def _profile_start(
@@ -685,7 +685,7 @@ def _profile_start(
     for v in sizes:
         trial = {**eff, name: float(v)}
         xi, _ = fit_parameters(
-            partial(_run_held, fitter.sim, trial), p, fitter.y, fitter.fit_mask, x, max_nfev=8
+            partial(_run_held, fitter.sim, trial), p, fitter.y, fitter.fit_mask, x, max_nfev=6
         )
         sse = float(fitter.sse(run([(p.plant(xi), trial)]), fitter.fit_mask)[0])
         if best is None or sse < best[0]:
@@ -719,7 +719,7 @@ def _joint_tf(
     elif effects:
         eff = _refit_effects(Fitter(fitter.sim.with_plant(p.plant(x)), s), eff)
     if effects:
-        x, eff = fit_parameters(run, p, fitter.y, fitter.fit_mask, x, effects=eff, max_nfev=40)
+        x, eff = fit_parameters(run, p, fitter.y, fitter.fit_mask, x, effects=eff, max_nfev=25)
     sub = Fitter(fitter.sim.with_plant(p.plant(x)), s)
     if "offset" in eff:
         eff = sub._offset_closed_form([eff])[0]
@@ -797,8 +797,16 @@ def _parametric_vs_structural(
     Returns (the final candidate or None, the ARX structure search when it was used, the comparison)."""
     if not s.refit.enabled or (nominal.nonlinearities and isinstance(nominal.plant, ArxPlant)):
         return chosen, None, {}
-    sets = [{}] + [dict(c.effects) for c in singles]
-    if chosen is not None and len(chosen.effects) > 1:
+    tried = singles
+    if data.kind == "closed":  # each closed-loop simulation costs ~10 open-loop ones: the chosen effect and
+        # the effects that trade off against the plant's dynamics only
+        tried = [c for c in singles if c is chosen or set(c.effects) & set(TRADING)]
+        steps.append(
+            "closed loop: the model is re-fitted with the chosen effect and with "
+            f"{' / '.join(TRADING)} only (the other candidates on the model as given)"
+        )
+    sets = [{}] + [dict(c.effects) for c in tried]
+    if chosen is not None and chosen not in tried:
         sets.append(dict(chosen.effects))
     joint, arx = _joint_candidates(nominal, data, fitter, s, ref0, sets)
     only = next((c for c in joint if not c.effects), None)

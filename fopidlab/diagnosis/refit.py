@@ -393,7 +393,7 @@ def fit_parameters(
     fit_mask: np.ndarray,
     x0: np.ndarray | None = None,
     effects: dict[str, float] | None = None,
-    max_nfev: int = 25,
+    max_nfev: int = 15,
 ) -> tuple[np.ndarray, dict[str, float]]:
     """Least squares of the fit blocks' simulation error over ``params.free`` (the plant's log-scale offsets,
     module docstring; the dead time additive in samples, bounded at zero) and, jointly, the positive finite

@@ -397,8 +397,10 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
         dct = c.to_dict()
         params = ", ".join(f"{k} = {fmt(v)}" for k, v in dct["parameters"].items())
         red = f"{100 * c.rel_improvement:.1f} %" if math.isfinite(c.rel_improvement) else "n/a"
+        ext = ", ".join(dct["extension"]) or "(re-fit only)"
+        ext += ", model re-fitted" if dct["refit"] else ""
         L.append(
-            f"| {', '.join(dct['extension'])} | {', '.join(dct['on_top_of']) or '-'} | {params} | "
+            f"| {ext} | {', '.join(dct['on_top_of']) or '-'} | {params} | "
             f"{fmt(c.fit_hold)} | {red} | {fmt(c.p_value, 2)} | {'yes' if c.significant else 'no'} |"
         )
     if diag.retune:
