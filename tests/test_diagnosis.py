@@ -915,14 +915,15 @@ def test_profile_interval_covers_the_truth(effect):
 @pytest.mark.slow
 def test_wrong_structure_and_out_of_catalogue_sweep():
     """Seeds 10-12 x noise 1 % and 3 %: (a) ARX(2, 2) fitted without the process' dead time -- a first-order
-    process with 3 or 5 samples of dead time: the re-fit names it within one sample in every case; a
-    second-order process with 4 samples: within two (the equation-error ARX's first input coefficient is
-    small there and the delay search absorbs it: 5 or 6 samples, measured 2026-12-15, 4 of 6 within one);
+    process with 3 or 5 samples of dead time, and a second-order process with 4 samples: the re-fit names
+    it within one sample in every case (the second-order one only since the delay search scores the
+    held-out output-error simulation: before, the equation-error ARX's small first input coefficient let it
+    absorb one or two samples, 4 of 6 within one, measured 2026-12-15);
     (b) a sensor clipped at 60 % of the true peak: named, the limit within 10 %; (c) a load disturbance and a
     static output nonlinearity (out of the catalogue): ``unexplained``, never ``none``."""
     for seed in (10, 11, 12):
         for noise in (0.01, 0.03):
-            for delay, den, tol in ((3, [10.0, 1.0], 1), (5, [10.0, 1.0], 1), (4, [30.0, 13.0, 1.0], 2)):
+            for delay, den, tol in ((3, [10.0, 1.0], 1), (5, [10.0, 1.0], 1), (4, [30.0, 13.0, 1.0], 1)):
                 nominal, data = wrong_delay_case(seed, noise, delay, den)
                 d = diagnose(nominal, data)
                 assert d.cause == "dead_time" and d.refit is not None, (seed, noise, delay, d.steps)
