@@ -206,46 +206,44 @@ def _parse_target(v: Any, p: str) -> SpecTarget:
     return t
 
 
+def _toggle_section(v: Any, p: str, obj: Any, keys: tuple[str, ...]) -> list[tuple[str, str, Any]]:
+    """A section that is ``true``, ``false`` or a mapping of ``keys`` (``retune``, ``refit``): a boolean or
+    the mapping's ``enabled`` sets ``obj.enabled``; returns the other (key, field path, value) items, an
+    unknown key refused with the allowed ones."""
+    if isinstance(v, bool):
+        obj.enabled = v
+        return []
+    if not isinstance(v, dict):
+        raise ConfigError(f"{p}: must be true, false or a mapping ({', '.join(keys)})")
+    items = []
+    for key, val in v.items():
+        q = f"{p}.{key}"
+        if key not in keys:
+            raise ConfigError(f"{q}: unknown key (allowed: {', '.join(keys)})")
+        if key != "enabled":
+            items.append((key, q, val))
+        elif not isinstance(val, bool):
+            raise ConfigError(f"{q}: must be true or false")
+        else:
+            obj.enabled = val
+    return items
+
+
 def _parse_refit(v: Any, p: str) -> RefitSettings:
     """``refit: true | false | {enabled: bool, fix: [names]}``; the names are checked against the plant by
     :func:`fopidlab.diagnosis.refit.check_refit_names` (they depend on it)."""
     r = RefitSettings()
-    if isinstance(v, bool):
-        r.enabled = v
-        return r
-    if not isinstance(v, dict):
-        raise ConfigError(f"{p}: must be true, false or a mapping (enabled, fix), got {brief(v)}")
-    for key, val in v.items():
-        q = f"{p}.{key}"
-        if key == "enabled":
-            if not isinstance(val, bool):
-                raise ConfigError(f"{q}: must be true or false, got {brief(val)}")
-            r.enabled = val
-        elif key == "fix":
-            if not isinstance(val, list) or any(not isinstance(x, str) or not x for x in val):
-                raise ConfigError(f"{q}: must be a list of parameter names, got {brief(val)}")
-            r.fix = tuple(val)
-        else:
-            raise ConfigError(f"{q}: unknown key (allowed: enabled, fix)")
+    for _key, q, val in _toggle_section(v, p, r, ("enabled", "fix")):
+        if not isinstance(val, list) or any(not isinstance(x, str) or not x for x in val):
+            raise ConfigError(f"{q}: must be a list of parameter names, got {brief(val)}")
+        r.fix = tuple(val)
     return r
 
 
 def _parse_retune(v: Any, p: str) -> RetuneSettings:
     r = RetuneSettings()
-    if isinstance(v, bool):
-        r.enabled = v
-        return r
-    if not isinstance(v, dict):
-        raise ConfigError(f"{p}: must be true, false or a mapping ({', '.join(_RETUNE_KEYS)})")
-    for key, val in v.items():
-        q = f"{p}.{key}"
-        if key not in _RETUNE_KEYS:
-            raise ConfigError(f"{q}: unknown key (allowed: {', '.join(_RETUNE_KEYS)})")
-        if key == "enabled":
-            if not isinstance(val, bool):
-                raise ConfigError(f"{q}: must be true or false")
-            r.enabled = val
-        elif key in ("cost", "algorithm"):
+    for key, q, val in _toggle_section(v, p, r, _RETUNE_KEYS):
+        if key in ("cost", "algorithm"):
             if not isinstance(val, str):
                 raise ConfigError(f"{q}: must be a name, got {brief(val)}")
             setattr(r, key, val)
