@@ -36,6 +36,7 @@ import scipy.stats
 from fopidlab.diagnosis.data import Data, validate_record
 from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import EXTENSIONS, extended_loop, resolvable
+from fopidlab.diagnosis.identifiability import identifiability, tried_extensions
 from fopidlab.diagnosis.refit import (
     Refit,
     TfParameters,
@@ -222,7 +223,7 @@ class Fitter:
             g = np.sort(np.unique(EXTENSIONS[k].grid(self.sim.ctx, self.s.grid)))
             first = float(g[g > 0][0]) if np.any(g > 0) else 1.0
             scale[k] = abs(effects[k]) if effects[k] != 0 else first
-        floor = {k: {"gain": 1e-9, "saturation": 1e-9, "sensor_clip": -math.inf}.get(k, 0.0) for k in names}
+        floor = {k: _FLOORS.get(k, 0.0) for k in names}
 
         def make(x: np.ndarray) -> dict[str, float]:
             c = dict(effects)
@@ -319,6 +320,10 @@ class Fitter:
         return c
 
 
+#: lowest value the joint refinement may give a parameter (default 0: sizes)
+_FLOORS = {"gain": 1e-9, "saturation": 1e-9, "sensor_clip": -math.inf, "output_map": -0.5, "input_map": -0.5}
+
+
 def remaining_structure(
     fitter: Fitter, yhat: np.ndarray, u: np.ndarray, settings: DiagnosisSettings
 ) -> dict[str, Any]:
@@ -403,6 +408,8 @@ class Diagnosis:
     intervals: dict[str, dict[str, Any]] = field(default_factory=dict)
     pointers: list[str] = field(default_factory=list)  # what the final residual points at, in words
     remaining: dict[str, Any] = field(default_factory=dict)  # :func:`remaining_structure` of the final model
+    #: what the record cannot pin down (:func:`fopidlab.diagnosis.identifiability.identifiability`)
+    identifiability: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def gain(self) -> float:
@@ -425,11 +432,8 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     fitter = Fitter(sim, s)
     names = list(s.extensions or EXTENSIONS)
     steps: list[str] = []
-    if data.kind == "closed" and "sensor_clip" in names:
-        names.remove("sensor_clip")
-        steps.append(
-            "not tried: sensor_clip -- on a closed loop the controller would act on the clipped value"
-        )
+    names, skipped_notes = tried_extensions(names, data.kind)
+    steps.extend(skipped_notes)
     skipped = _unidentifiable(data, names)
     if skipped:
         names = [n for n in names if n not in skipped]
@@ -558,6 +562,14 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         else Loop(final.plant, nominal.controller, list(nominal.nonlinearities))
     )
     ext_loop, offset = extended_loop(base_loop, applied, gain_in_plant=True)
+    notes = identifiability(
+        f_final,
+        applied,
+        intervals,
+        [c for c in candidates if c.plant is None] if final is None or final.plant is None else [],
+        s.alpha,
+        s.max_lag,
+    )
     return Diagnosis(
         cause=cause,
         parameters={k: float(v) for k, v in effects.items()},
@@ -584,6 +596,7 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         refit=_refit_summary(final, arx, ref0),
         intervals=intervals,
         explanation=explanation,
+        identifiability=notes,
     )
 
 
@@ -1035,6 +1048,10 @@ PARSIMONY = (
     "backlash",
     "quantization",
     "sensor_clip",
+    "sensor_lag",
+    "output_map",
+    "input_map",
+    "sensor_quant",
 )
 
 TIE_TOLERANCE = 0.02
@@ -1061,7 +1078,7 @@ def _unidentifiable(data: Data, names: list[str]) -> list[str]:
     levels = np.unique(np.round(data.u, 12))
     if levels.size > 2:
         return []
-    return [n for n in ("backlash", "dead_zone", "saturation", "quantization") if n in names]
+    return [n for n in ("backlash", "dead_zone", "saturation", "quantization", "input_map") if n in names]
 
 
 def _is_step_like(data: Data) -> bool:
