@@ -531,7 +531,15 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     res_ext = residual_tests(data.y - y_ext, inp, s.max_lag, data.kind)
     verdict = "cause" if final is not None else ("none" if res_nom["passes"] else "unexplained")
     remaining = remaining_structure(fitter, y_ext, inp, s)
-    if final is not None and remaining["predictable"]:
+    if final is not None and final.plant is not None and not res_ext["passes"]:
+        # a re-fitted model has the freedom to bend its own dynamics around an unmodelled one (a resonance
+        # fitted as a faster pole and a dead time): it is a cause only when it explains the record up to noise
+        verdict = "unexplained"
+        steps.append(
+            f"but the re-fitted model ({final.label()}) leaves residuals that fail MATLAB resid's 99 % "
+            "tests: unexplained, the re-fit is a partial explanation"
+        )
+    elif final is not None and remaining["predictable"]:
         verdict = "unexplained"
         steps.append(
             f"but {' + '.join(effects) or 'the re-fit'} explains the record only in part: its residual is "
