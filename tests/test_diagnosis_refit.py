@@ -178,10 +178,12 @@ def test_arx_missing_pole_is_named():
 
     _, data = wrong_delay_case(4, 0.01, 0, [30.0, 13.0, 1.0])
     nominal = Loop(least_squares_arx(data.u, data.y, 1, 1, 1, data.dt).to_plant())
-    d = diagnose(nominal, data)
-    assert d.refit is not None and d.refit["structure"]["na"] >= 2, d.steps
-    assert "more pole(s)" in d.refit["description"]
-    assert d.fit_after > d.fit_before + 5.0
+    n = data.n
+    fit = np.minimum((np.arange(n) * 16) // n, 15) % 2 == 0
+    r = refit_arx(nominal.plant, data, fit, ~fit, 25)
+    assert r is not None and r.na >= 2, r
+    assert "more pole(s)" in r.describe()
+    assert r.fit_hold > 90.0 and r.rel_improvement > 0.5
 
 
 def test_arx_with_a_negative_real_pole_is_kept_discrete(tmp_path):

@@ -531,15 +531,7 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     res_ext = residual_tests(data.y - y_ext, inp, s.max_lag, data.kind)
     verdict = "cause" if final is not None else ("none" if res_nom["passes"] else "unexplained")
     remaining = remaining_structure(fitter, y_ext, inp, s)
-    if final is not None and final.plant is not None and not res_ext["passes"]:
-        # a re-fitted model has the freedom to bend its own dynamics around an unmodelled one (a resonance
-        # fitted as a faster pole and a dead time): it is a cause only when it explains the record up to noise
-        verdict = "unexplained"
-        steps.append(
-            f"but the re-fitted model ({final.label()}) leaves residuals that fail MATLAB resid's 99 % "
-            "tests: unexplained, the re-fit is a partial explanation"
-        )
-    elif final is not None and remaining["predictable"]:
+    if final is not None and remaining["predictable"]:
         verdict = "unexplained"
         steps.append(
             f"but {' + '.join(effects) or 'the re-fit'} explains the record only in part: its residual is "
@@ -842,6 +834,16 @@ def _parametric_vs_structural(
     if both is not None:
         better, p_both = _beats(both, base, s) if base is not None else (True, both.p_value)
         final = both if better else base
+    if final is not None and final.plant is not None and final.fitter is not None:
+        y_re = final.fitter.sim.run([final.effects])[0][0]
+        if not residual_tests(data.y - y_re, data.input, s.max_lag, data.kind)["passes"]:
+            # a re-fitted model can bend its own dynamics around an unmodelled one (a resonance fitted as a
+            # faster pole and a dead time): it is accepted only when it explains the record up to noise
+            steps.append(
+                f"the re-fitted model ({final.label()}) leaves residuals that fail MATLAB resid's 99 % "
+                "tests: not accepted, the model as given is kept"
+            )
+            final = chosen
     kind = None if final is None else "structural" if final.plant is None else "parametric"
     if final is not None and final.plant is not None and final.effects:
         kind = "both"
