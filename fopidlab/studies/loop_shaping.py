@@ -6,8 +6,10 @@
   paper's own converged values, evaluated but not re-optimized), the converged parameters, the objective,
   each constraint's residual, ``converged``, and a simulation check: zero-input response from y(0) = 1
   (limit cycle quenched?, residual oscillation) and unit-step specifications (Tr, Ts, Mp, Ess);
-* ``design_X.csv`` — how the paper-start designs of the first table move with the design amplitude X;
 * ``summary.json``.
+
+How the designs move with the design amplitude X (the paper does not state it): ``configs/design_x_pid.yaml``
+and ``configs/design_x_fopid.yaml``, this study over a sweep of ``loop_shaping.design_X``.
 
 Why both objective forms: the issue asks for the flat-phase condition eq. 62 as the objective (``flat``:
 (dArg T/dw)^2); the paper's printed objective values are the signed eq. 70/78 expression (= -dArg T/dw),
@@ -62,7 +64,7 @@ DEFAULTS: dict[str, Any] = {
     "objectives": ["paper", "flat"],
     "multistart": 20,
     "seed": 1,
-    "design_X_sweep": [0.06, 0.1, 0.1794, 0.3, 1.0],
+    "simulation_check": True,  # the zero-input and step check of every row (False: the design only)
     "N_F": 1000.0,
     "derivative_on": None,  # default: measurement for PID, error for FOPID
     "zero_input_t_final": 300.0,
@@ -72,11 +74,6 @@ DEFAULTS: dict[str, Any] = {
     # empty: not written. ``table17_t_final`` must cover the uncontrolled loop's 499 s settling.
     "table17": [],
     "table17_t_final": 1500.0,
-    # robustness (sec. 6, Figs. 26-29): every controller x delay x backlash H; empty: not written
-    "robustness": [],
-    "robustness_delays": [0.01, 0.1, 0.5],
-    "robustness_H": [0.005, 0.05, 0.25],
-    "robustness_t_final": 300.0,
 }
 
 _PATH = "loop_shaping"
@@ -96,7 +93,7 @@ def parse_loop_shaping_section(value: Any, path: str = _PATH) -> dict[str, Any]:
         if v["kind"] not in PARAMS:
             raise ConfigError(f"{path}.kind: must be pid or fopid, got {v['kind']!r}")
         out["kind"] = v["kind"]
-    for key in ("table17", "robustness"):
+    for key in ("table17",):
         if key not in v:
             continue
         t17 = v[key]
@@ -111,12 +108,6 @@ def parse_loop_shaping_section(value: Any, path: str = _PATH) -> dict[str, Any]:
         except (TypeError, ValueError, ConfigError) as exc:
             raise ConfigError(f"{path}.{key}: {exc}") from None
         out[key] = [dict(c) for c in t17]
-    for key in ("robustness_delays", "robustness_H"):
-        if key in v:
-            vals = v[key]
-            if not isinstance(vals, list) or not vals:
-                raise ConfigError(f"{path}.{key}: a non-empty list of numbers, got {vals!r}")
-            out[key] = [_num(x, f"{path}.{key}") for x in vals]
     for key in (
         "design_X",
         "wc",
@@ -127,7 +118,6 @@ def parse_loop_shaping_section(value: Any, path: str = _PATH) -> dict[str, Any]:
         "step_t_final",
         "dt",
         "table17_t_final",
-        "robustness_t_final",
     ):
         if key in v:
             out[key] = _num(v[key], f"{path}.{key}")
@@ -153,8 +143,11 @@ def parse_loop_shaping_section(value: Any, path: str = _PATH) -> dict[str, Any]:
             if isinstance(v[key], bool) or not isinstance(v[key], int) or v[key] < 0:
                 raise ConfigError(f"{path}.{key}: must be an integer >= 0, got {v[key]!r}")
             out[key] = v[key]
-    if "design_X_sweep" in v:
-        out["design_X_sweep"] = [_num(x, f"{path}.design_X_sweep") for x in v["design_X_sweep"]]
+    if "simulation_check" in v:
+        if not isinstance(v["simulation_check"], bool):
+            got = v["simulation_check"]
+            raise ConfigError(f"{path}.simulation_check: must be true or false, got {got!r}")
+        out["simulation_check"] = v["simulation_check"]
     if "derivative_on" in v:
         if v["derivative_on"] not in ("error", "measurement"):
             raise ConfigError(f"{path}.derivative_on: error or measurement, got {v['derivative_on']!r}")
@@ -177,7 +170,10 @@ def _controller(sec: dict[str, Any], p) -> _controllers.Controller:
 
 
 def simulation_check(cfg: Config, sec: dict[str, Any], p) -> dict[str, Any]:
-    """Zero-input response from y(0) = 1 (quench) and unit-step specs of one controller (config's loop)."""
+    """Zero-input response from y(0) = 1 (quench) and unit-step specs of one controller (config's loop);
+    nothing with ``simulation_check: false`` (a sweep over the design amplitude needs the designs only)."""
+    if not sec["simulation_check"]:
+        return {}
     ctrl = _controller(sec, p)
     loop = Loop(cfg.loop.plant, ctrl, list(cfg.loop.nonlinearities))
     (cyc,), _ = simulated_limit_cycles(
@@ -238,8 +234,8 @@ def _row(sec, names, source, objective, x0, p, obj, ev, converged, sim) -> dict[
 
 @dataclasses.dataclass(kw_only=True, repr=False, eq=False)
 class LoopShapingResult(RowsResult):
-    """Tables 11-16 (paper rows re-evaluated, our designs), the design-X sweep, Table 17 and the robustness
-    rows; written as CSV files, figures/ and summary.json."""
+    """Tables 11-16 (paper rows re-evaluated, our designs), the design-X sweep and Table 17; written as CSV
+    files, figures/ and summary.json."""
 
     def write(self, out_dir: str | Path) -> list[str]:
         files = super().write(out_dir)
@@ -252,7 +248,7 @@ class LoopShapingResult(RowsResult):
 def run_loop_shaping(
     config: Config | dict, out_dir: str | Path | None = None, jobs: int = 1, quick: bool = False
 ) -> LoopShapingResult:
-    """Run the study (module docstring). ``quick`` skips the multi-start and the X sweep."""
+    """Run the study (module docstring). ``quick`` skips the multi-start."""
     cfg = config if isinstance(config, Config) else config_from_dict(config)
     if cfg.study != "loop_shaping":
         raise ConfigError(f"study: run_loop_shaping needs study: loop_shaping, got {cfg.study!r}")
@@ -365,31 +361,8 @@ def run_loop_shaping(
             "our_rows": sum(1 for r in rows if r["source"] != "paper_reported"),
         }
 
-    if not quick and sec["tables"] and sec["design_X_sweep"]:
-        tab = sec["tables"][0]
-        rows = []
-        for X in sec["design_X_sweep"]:
-            spec = spec_for(tab["phase_margin"], X)
-            for x0 in ref[tab["name"]]["initial"]:
-                for objective in sec["objectives"]:
-                    r = design(spec, kind, x0, bounds, objective)
-                    row = {
-                        "design_X": X,
-                        "N_abs": abs(spec.N),
-                        "N_arg_deg": math.degrees(np.angle(spec.N)),
-                        "objective_form": objective,
-                    }
-                    row.update({f"init_{n}": x0[i] for i, n in enumerate(names)})
-                    row.update({n: r["params"][i] for i, n in enumerate(names)})
-                    row.update(objective=r["objective"], converged=r["converged"])
-                    rows.append(row)
-        tables["design_X"] = rows
-        outputs.add_text("design_X.csv", rows_csv(rows, digits=6))
     if sec["table17"]:
         summary["table17"] = tables["table17"] = _table17(cfg, sec, outputs)
-    if sec["robustness"]:
-        tables["robustness"] = _robustness(cfg, sec, outputs)
-        summary["robustness_rows"] = len(tables["robustness"])
     result = LoopShapingResult(summary=summary, outputs=outputs, rows=tables)
     if out_dir is not None:
         result.write(out_dir)
@@ -431,85 +404,6 @@ def _table17(cfg: Config, sec: dict[str, Any], outputs: Outputs) -> list[dict[st
     return rows
 
 
-def _make(entry: dict[str, Any]) -> _controllers.Controller:
-    return _controllers.REGISTRY[entry["type"]](
-        **{k: x for k, x in entry.items() if k not in ("name", "type")}
-    )
-
-
-def _robustness(cfg: Config, sec: dict[str, Any], outputs: Outputs) -> list[dict[str, Any]]:
-    """Sec. 6 (Figs. 26-29): each controller x delay L x backlash H. Zero-input residual oscillation from
-    y(0) = 1, the describing-function cycles (exact s^alpha, :func:`find_limit_cycles`), IAE and settling
-    time of the unit step, and the margins and M_s of the linear loop C(jw) G(jw) (backlash removed, N = 1,
-    exact delay and s^alpha), which is what "margins computed exactly" can mean for a loop with backlash."""
-    from fopidlab.analysis.describing import find_limit_cycles, loop_gain_for
-    from fopidlab.analysis.loopshape import loop_margins
-
-    k = cfg.loop.nonlinearities[0].k  # type: ignore[attr-defined]  # the one Backlash (run_loop_shaping)
-    rows = []
-    for entry in sec["robustness"]:
-        ctrl = _make(entry)
-        for L in sec["robustness_delays"]:
-            plant = dataclasses.replace(cfg.loop.plant, delay=L)  # type: ignore[type-var]  # plants are dataclasses
-            lg = loop_gain_for(plant, ctrl, exact_fractional=True)
-            margins = loop_margins(lg)
-            for H in sec["robustness_H"]:
-                bl = Backlash(H, k)
-                loop = Loop(plant, ctrl, [bl])
-                (cyc,), _ = simulated_limit_cycles(
-                    loop,
-                    t_final=sec["robustness_t_final"],
-                    dt=sec["dt"],
-                    initial_output=1.0,
-                    settle_fraction=0.5,
-                )
-                cycles = find_limit_cycles(
-                    lg, bl, X_range=(H * (1 + 1e-9), 1000 * H), w_range=(1e-4, 1e4), n_X=500, n_w=2000
-                )
-                stable = [c for c in cycles if c.stable]
-                o = simulate(
-                    loop,
-                    ctrl.theta()[None, :],
-                    SimulationSettings(t_final=sec["step_t_final"], dt=sec["dt"], reference="step"),
-                    full=True,
-                )
-                y = np.asarray(o.y_rec)[0]
-                ts = float("nan")
-                if np.all(np.isfinite(y)) and np.max(np.abs(y)) < 1e3:
-                    ts = float(step_info(np.asarray(o.t_rec), y).settling_time[0])
-                rows.append(
-                    {
-                        "controller": entry["name"],
-                        "delay_s": L,
-                        "H": H,
-                        "residual_oscillation": float(cyc.residual_oscillation),
-                        "oscillating": bool(cyc.oscillating),
-                        "df_cycles": len(cycles),
-                        "df_stable_cycles": len(stable),
-                        "df_X": max((c.X for c in stable), default=float("nan")),
-                        "IAE": float(np.asarray(o.iae).ravel()[0]),
-                        "settling_time_s": ts,
-                        **{f"linear_{k2}": v2 for k2, v2 in margins.items()},
-                    }
-                )
-    outputs.add_text("robustness.csv", rows_csv(rows, digits=6))
-    L0, H0 = sec["robustness_delays"][0], sec["robustness_H"][len(sec["robustness_H"]) // 2]
-    cases = [(f"L = {L:g} s", L, H0) for L in sec["robustness_delays"][1:]]
-    cases += [(f"H = {H:g}", L0, H) for H in sec["robustness_H"] if H != H0]
-    for label, L, H in cases:  # Figs. 26-27 (delays) and 28-29 (backlash widths)
-        plant = dataclasses.replace(cfg.loop.plant, delay=L)  # type: ignore[type-var]  # plants are dataclasses
-        draw = partial(
-            _plot_responses,
-            title=f"robustness, {label}",
-            loops=[
-                (entry["name"], Loop(plant, _make(entry), [Backlash(H, k)])) for entry in sec["robustness"]
-            ],
-            sec={**sec, "zero_input_t_final": sec["robustness_t_final"]},
-        )
-        outputs.add_figure(f"figures/robustness_L{L:g}_H{H:g}.png", draw)
-    return rows
-
-
 def _plot_responses(path: Path, title: str, loops: list[tuple[str, Loop]], sec: dict[str, Any]) -> None:
     """Zero-input response from y(0) = 1 (top) and unit-step response (bottom) of each labelled loop, the
     paper's way of showing whether a controller quenches the limit cycle (Figs. 20-23, 26-29)."""
@@ -546,7 +440,8 @@ def _plot_responses(path: Path, title: str, loops: list[tuple[str, Loop]], sec: 
 
 
 class LoopShapingStudy(Study):
-    """``study: loop_shaping``: Tables 11-17 and the robustness figures (see the module docstring)."""
+    """``study: loop_shaping``: Tables 11-17 (see the module docstring). The robustness study of section 6
+    is ``configs/robustness.yaml``, ``study: analyze`` over a sweep."""
 
     name = "loop_shaping"
     sections = {"loop_shaping": parse_loop_shaping_section}
@@ -570,7 +465,7 @@ LOOP_SHAPING_DOCS: dict[str, KeyDoc] = {
     "objectives": "objective forms: paper (signed eq. 70/78) and/or flat ((dArg T/dw)^2, eq. 62)",
     "multistart": "random starts beside the paper's initial guess (>= 0)",
     "seed": "seed of the random starts",
-    "design_X_sweep": "design amplitudes of design_X.csv",
+    "simulation_check": "the zero-input and step check of every row (false: the designs only)",
     "N_F": "derivative filter of the designed controller",
     "derivative_on": (
         "error | measurement or null", "the derivative's input; null: measurement for PID, error for FOPID",
@@ -580,14 +475,10 @@ LOOP_SHAPING_DOCS: dict[str, KeyDoc] = {
     "dt": "time step of the checks, s",
     "table17": ("[{name, type, params...}, ...]", "controllers whose step specs form Table 17; empty: none"),
     "table17_t_final": "Table 17 horizon, s (covers the uncontrolled loop's 499 s settling)",
-    "robustness": ("[{name, type, params...}, ...]", "robustness controllers (Figs. 26-29); empty: none"),
-    "robustness_delays": "plant delays of the robustness study, s",
-    "robustness_H": "backlash half-widths of the robustness study",
-    "robustness_t_final": "horizon of the robustness runs, s",
 }  # fmt: skip
 
 document_section(
     "loop_shaping",
-    "Dakua & Pati sec. 5.2: loop-shaping design of PID / FOPID (Tables 11-17, robustness)",
+    "Dakua & Pati sec. 5.2: loop-shaping design of PID / FOPID (Tables 11-17)",
     lambda section: defaults_keys(section, DEFAULTS, LOOP_SHAPING_DOCS),
 )
