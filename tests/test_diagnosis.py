@@ -577,8 +577,9 @@ def test_cli_open_loop_outputs(tmp_path):
     assert d["cause"] == "backlash"
     assert d["parameters"]["backlash"] == pytest.approx(truth["backlash"], rel=0.2)
     assert d["gain"] == pytest.approx(d["fit_after"] - d["fit_before"])
-    # the whole catalogue was tried (sensor_lag is the same record as lag: not simulated separately)
-    assert len([c for c in d["candidates"] if not c["on_top_of"]]) == len(EXTENSIONS) - 1
+    # the whole catalogue was tried on the model as given (and again with the model re-fitted; sensor_lag is
+    # the same record as lag: not simulated separately)
+    assert len([c for c in d["candidates"] if not c["on_top_of"] and not c["refit"]]) == len(EXTENSIONS) - 1
     for name in ("report.md", "compare.png", "residuals.png", "candidates.png", "extended_model.yaml"):
         assert (out / name).stat().st_size > 0
     assert "backlash" in (out / "report.md").read_text()
@@ -647,7 +648,7 @@ def test_single_level_input_leaves_nonlinearities_out():
     )
     assert d.cause == "gain" and d.parameters["gain"] == pytest.approx(1.3, rel=0.01)
     assert any("not identifiable" in s for s in d.steps)
-    assert {c.to_dict()["extension"][0] for c in d.candidates if not c.base} == {
+    assert {c.to_dict()["extension"][0] for c in d.candidates if not c.base and c.plant is None} == {
         "dead_time",
         "lag",
         "gain",
@@ -867,7 +868,8 @@ def test_refit_names_the_missing_dead_time(tmp_path, seed, noise, delay, den):
         d.parameters
     )
     assert d.fit_after > d.fit_before + 5.0
-    assert any("re-fit only, no new effect" in st and "chosen" in st for st in d.steps)
+    assert d.explanation["chosen"] == "parametric", d.steps
+    assert any(st.startswith("parametric vs structural: mis-estimated parameters") for st in d.steps)
     from fopidlab.diagnosis import write_outputs
 
     write_outputs(d, tmp_path, "wrong_delay")
@@ -910,15 +912,16 @@ def test_profile_interval_covers_the_truth(effect):
 @pytest.mark.slow
 def test_wrong_structure_and_out_of_catalogue_sweep():
     """Seeds 10-12 x noise 1 % and 3 %: (a) ARX(2, 2) fitted without the process' dead time -- a first-order
-    process with 3 or 5 samples of dead time: the re-fit names it within one sample in every case; a
-    second-order process with 4 samples: within two (the equation-error ARX's first input coefficient is
-    small there and the delay search absorbs it: 5 or 6 samples, measured 2026-12-15, 4 of 6 within one);
+    process with 3 or 5 samples of dead time, and a second-order process with 4 samples: the re-fit names
+    it within one sample in every case (the second-order one only since the delay search scores the
+    held-out output-error simulation: before, the equation-error ARX's small first input coefficient let it
+    absorb one or two samples, 4 of 6 within one, measured 2026-12-15);
     (b) a sensor clipped at 60 % of the true peak: named, the limit within 10 %; (c) a load disturbance and a
     unmodelled resonance (out of the catalogue): ``unexplained`` for the disturbance, never ``none`` for
     either (a Wiener map is in the catalogue now: tests/test_diagnosis_catalogue.py)."""
     for seed in (10, 11, 12):
         for noise in (0.01, 0.03):
-            for delay, den, tol in ((3, [10.0, 1.0], 1), (5, [10.0, 1.0], 1), (4, [30.0, 13.0, 1.0], 2)):
+            for delay, den, tol in ((3, [10.0, 1.0], 1), (5, [10.0, 1.0], 1), (4, [30.0, 13.0, 1.0], 1)):
                 nominal, data = wrong_delay_case(seed, noise, delay, den)
                 d = diagnose(nominal, data)
                 assert d.cause == "dead_time" and d.refit is not None, (seed, noise, delay, d.steps)

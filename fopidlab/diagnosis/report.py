@@ -66,6 +66,7 @@ def diagnosis_summary(diag: Diagnosis, name: str) -> dict[str, Any]:
         "cause": diag.cause,
         "pointers": diag.pointers,
         "refit": diag.refit,
+        "explanation": diag.explanation,
         "intervals": diag.intervals,
         "identifiability": diag.identifiability,
         "parameters": diag.parameters,
@@ -186,7 +187,10 @@ def plot_residuals(diag: Diagnosis, path: Path) -> None:
 def plot_candidates(diag: Diagnosis, path: Path) -> None:
     plt = pyplot()
     first = [c for c in diag.candidates if not c.base]
-    labels = [c.to_dict()["extension"][0] for c in first]
+    labels = [
+        (c.to_dict()["extension"] or ["re-fit only"])[0] + (", re-fitted" if c.plant is not None else "")
+        for c in first
+    ]
     fits = [c.fit_hold if math.isfinite(c.fit_hold) else np.nan for c in first]
     colors = ["tab:green" if c.significant else "tab:gray" for c in first]
     fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
@@ -220,6 +224,38 @@ def fmt(v: Any, digits: int = 4) -> str:
     return text_fmt(v, digits)
 
 
+def _refit_model(rf: dict[str, Any]) -> str:
+    """The re-fitted nominal plant's coefficients in words."""
+    if rf.get("kind") == "arx":
+        return (
+            f"a = {[round(x, 6) for x in rf['a']]}, b = {[round(x, 6) for x in rf['b']]}, "
+            f"delay {rf['structure']['nk']} samples"
+        )
+    return (
+        f"num = {[float(f'{x:.6g}') for x in rf['num']]}, den = {[float(f'{x:.6g}') for x in rf['den']]}, "
+        f"delay {rf['delay']:.4g} s"
+    )
+
+
+def _explanation_table(ex: dict[str, Any]) -> str:
+    """The three explanations' held-out fits, one line each (the best effect on the model as given, the
+    re-fit only, the best effect with the model re-fitted), and which was chosen."""
+    rows = []
+    for key, what in (
+        ("as_given", "best effect on the model as given"),
+        ("refit_only", "re-fit only, no new effect"),
+        ("effect_with_refit", "best effect with the model re-fitted"),
+    ):
+        r = ex.get(key)
+        if r is not None:
+            rows.append(
+                f"{what}: {r['label']}, held-out fit {fmt(r['fit_heldout'])} %, "
+                f"{r['parameters']} parameter(s){'' if r['significant'] else ' (not significant)'}"
+            )
+    chosen = ex.get("chosen") or "none of them"
+    return f"chosen: **{chosen}**." + "".join(f"\n- {r}" for r in rows)
+
+
 def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
     d = diag.data
     L: list[str] = [f"# Model-discrepancy diagnosis: {name}", ""]
@@ -234,12 +270,13 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
     L.append("")
     L.append("## Finding")
     L.append("")
-    if diag.refit is not None:
+    if diag.refit is not None and not diag.refit.get("with_effects"):
         rf = diag.refit
+        shift = diag.parameters.get("dead_time", 0.0)
         what = (
-            f"a dead time of {rf['dead_time_change']:+.4g} s the nominal model lacks"
-            if rf["dead_time_change"]
-            else "mis-estimated coefficients (no new mechanism)"
+            f"a dead time of {shift:+.4g} s the nominal model lacks"
+            if shift
+            else "mis-estimated parameters (no new mechanism)"
         )
         L.append(
             f"**Cause: {what}, found by re-fitting the nominal model** ({rf['description']}; "
@@ -249,9 +286,7 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
         L.append(
             f"Held-out fit (NRMSE, as MATLAB's `compare`): {diag.fit_before:.2f} % nominal -> "
             f"{diag.fit_after:.2f} % re-fitted (held-out SSE -{100 * rf['relative_improvement']:.1f} %, "
-            f"p = {rf['p_value']:.2g}); the extended model written is the re-fitted one, "
-            f"a = {[round(x, 6) for x in rf['a']]}, b = {[round(x, 6) for x in rf['b']]}, "
-            f"delay {rf['structure']['nk']} samples."
+            f"p = {rf['p_value']:.2g}); the extended model written is the re-fitted one, {_refit_model(rf)}."
         )
     elif diag.verdict == "unexplained":
         rt = diag.residual_nominal
@@ -294,6 +329,13 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
             f"{diag.fit_after:.2f} % "
             f"extended, a gain of {diag.gain:+.2f} points."
         )
+        if diag.refit is not None:
+            L.append("")
+            L.append(
+                f"Fitted with the nominal model's own parameters re-estimated ({diag.refit['description']}): "
+                "the extended model written is the re-fitted one with the effects, "
+                f"{_refit_model(diag.refit)}."
+            )
         if diag.pointers:
             L.append("")
             L.append("What the extended model's residual still points at (not explained by the catalogue):")
@@ -304,6 +346,9 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
         L.append("What this record cannot pin down:")
         L.append("")
         L.extend(f"- {n['text']}" for n in diag.identifiability)
+    if diag.explanation:
+        L.append("")
+        L.append(f"Parametric vs structural: {_explanation_table(diag.explanation)}")
     L.append("")
     for line in diag.steps:
         L.append(f"- {line}")
@@ -361,8 +406,10 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
         dct = c.to_dict()
         params = ", ".join(f"{k} = {fmt(v)}" for k, v in dct["parameters"].items())
         red = f"{100 * c.rel_improvement:.1f} %" if math.isfinite(c.rel_improvement) else "n/a"
+        ext = ", ".join(dct["extension"]) or "(re-fit only)"
+        ext += ", model re-fitted" if dct["refit"] else ""
         L.append(
-            f"| {', '.join(dct['extension'])} | {', '.join(dct['on_top_of']) or '-'} | {params} | "
+            f"| {ext} | {', '.join(dct['on_top_of']) or '-'} | {params} | "
             f"{fmt(c.fit_hold)} | {red} | {fmt(c.p_value, 2)} | {'yes' if c.significant else 'no'} |"
         )
     if diag.retune:
