@@ -818,7 +818,7 @@ def _parametric_vs_structural(
             "closed loop: the model is re-fitted with the chosen effect and with "
             f"{' / '.join(TRADING)} only (the other candidates on the model as given)"
         )
-    sets = [{}] + [dict(c.effects) for c in tried]
+    sets: list[dict[str, float]] = [{}] + [dict(c.effects) for c in tried]
     if chosen is not None and chosen not in tried:
         sets.append(dict(chosen.effects))
     joint, arx = _joint_candidates(nominal, data, fitter, s, ref0, sets)

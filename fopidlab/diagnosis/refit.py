@@ -142,7 +142,7 @@ def simulate_arx(a: np.ndarray, b: np.ndarray, nk: int, u: np.ndarray) -> np.nda
     return scipy.signal.lfilter(np.concatenate([np.zeros(nk), b]), a, u)
 
 
-def negative_real_poles(a: Sequence[float]) -> np.ndarray:
+def negative_real_poles(a: Sequence[float] | np.ndarray) -> np.ndarray:
     """The poles of ``A(z^-1)`` on the closed negative real axis (z = 0 included): they have no continuous
     ZOH equivalent (:func:`fopidlab.sim.discretization.discrete_to_continuous_zoh` refuses them)."""
     poles = np.roots(np.asarray(a, dtype=float))
