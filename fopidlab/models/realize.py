@@ -17,6 +17,19 @@ memory) is what an 8-bit MCU (S&B's ATmega328p, 2 KB SRAM) needs. Modes are upda
 :func:`fopidlab.sim.discretization.zoh_modes`): a slow Oustaloup pole (1e-3 rad/s at
 ts = 1 ms gives a = 1 - 1e-6) keeps its precision in single precision, where ``a`` itself would round to
 within 6e-8 of 1 and lose the pole.
+
+Anti-windup (``controller.anti_windup``, a saturation [lo, hi] right after the controller; the limits become
+constants of the C file): the step computes u = C x + D in, v = min(max(u, lo), hi) and returns v, as the
+simulator does (:mod:`fopidlab.models.controllers`, :mod:`fopidlab.sim.engine`):
+
+* back-calculation (gain kb): each integrating state (a mode of ki s^-lam, state z with ki w_i z its share of
+  u, so ``c_i = ki w_i``) gets the input ``in + (kb w_i / c_i) (v - u)`` = ``e + (kb / ki) (v - u)``, the
+  correction of the step's start held over the step, through the same exact ZOH gain b as the error;
+* clamping: while ``(u - v) e > 0`` (saturated, the error driving further in) the integrating states take no
+  input for the step, ``x[k+1] = a x[k]``.
+
+A realization that cannot carry the anti-windup (an integrating mode that is complex) is refused with a
+:class:`~fopidlab.errors.ConfigError` rather than written without it.
 """
 
 from __future__ import annotations
@@ -34,9 +47,10 @@ from fopidlab.io import atomic_write, write_json
 from fopidlab.models.controllers import Controller, Modes, negative_power_zpk
 from fopidlab.models.discrete import DiscreteFOPID
 from fopidlab.models.fractional import RationalApprox, fractional_power
+from fopidlab.models.nonlinearities import Saturation
 from fopidlab.sim.discretization import zoh_modes
 
-__all__ = ["realize_controller", "c_source", "realize"]
+__all__ = ["realize_controller", "c_source", "realize", "saturation_limits", "windup_gains"]
 
 
 def _cplx(values: np.ndarray) -> list[list[float]]:
@@ -95,6 +109,36 @@ def modal_state_space(modes: Modes) -> dict[str, Any]:
         i += k
     D = np.array([[modes.d_e, modes.d_y]])
     return {"form": "modal", "inputs": ["e", "-y"], "A": A, "B": B, "C": C, "D": D}
+
+
+def saturation_limits(loop: Any) -> tuple[float, float] | None:
+    """(lower, upper) of the saturation right after the controller (the anti-windup's), None if none."""
+    nls = loop.nonlinearities
+    return (float(nls[0].lower), float(nls[0].upper)) if nls and isinstance(nls[0], Saturation) else None
+
+
+def windup_gains(ctrl: Controller) -> np.ndarray:
+    """Per state of :func:`modal_state_space`: the gain ``w_i / c_i`` (= 1 / ki) of ``v - u`` into an
+    integrating state (times kb for back-calculation; nonzero marks the states clamping stops), 0 on every
+    other state. Raises where an integrating mode is complex (the C code corrects real modes only)."""
+    theta = ctrl.theta()
+    modes = ctrl.modal(theta)
+    weights = ctrl.integrating_weights(theta[None, :])[0]
+    tol = 1e-12 * np.maximum(1.0, np.abs(modes.poles))
+    gains: list[float] = []
+    for p, c, w, t in zip(modes.poles, modes.c, weights, tol, strict=True):
+        if c == 0:
+            continue
+        if abs(p.imag) > t:
+            if w != 0:
+                raise ConfigError(
+                    f"controller.anti_windup: realize cannot carry it, an integrating mode (pole {p:.6g}) is "
+                    "complex; remove anti_windup to realize this controller"
+                )
+            gains += [0.0, 0.0]
+        else:
+            gains.append(float(w / c.real) if w != 0 else 0.0)
+    return np.array(gains)
 
 
 def _continuous(ctrl: Controller) -> dict[str, Any]:
@@ -271,7 +315,40 @@ def _mode_table(ss: dict[str, Any], ts: float) -> dict[str, Any]:
     return {"am1": am1, "b": b, "kind": kind, "input": col, "C": C.ravel(), "D": np.asarray(ss["D"]).ravel()}
 
 
-def _c_continuous(ctrl: Controller, prefix: str, header: str, ts: float | None) -> str:
+def _c_windup(ctrl: Controller, saturation: tuple[float, float] | None, n: int, P: str) -> tuple[str, str]:
+    """The anti-windup's constants and the expression of an integrating-capable real state's input
+    (``in[...]`` plain when the controller has none); see the module docstring."""
+    aw = getattr(ctrl, "anti_windup", None)
+    if aw is None:
+        return "", f"in[{P}_IN[i]]"
+    if saturation is None:
+        raise ConfigError(
+            "controller.anti_windup: realize needs the limits of the saturation right after the controller"
+        )
+    g = windup_gains(ctrl)
+    lo, hi = saturation
+    consts = (
+        f"/* anti-windup ({aw.method}) against the saturation [{lo:g}, {hi:g}] after the controller */\n"
+        f"#define {P}_U_MIN {_f(lo)}\n#define {P}_U_MAX {_f(hi)}\n"
+    )
+    if not n:
+        return consts, ""
+    if aw.method == "back_calculation":
+        consts += "/* gain of v - u into each state: kb w_i / c_i (kb / ki on the integral's states) */\n"
+        consts += _c_array(f"{P}_WINDUP", float(aw.gain) * g)
+        return consts, f"(in[{P}_IN[i]] + {P}_WINDUP[i] * (v_sat - u))"
+    flags = ", ".join("1" if x != 0 else "0" for x in g)
+    consts += (
+        f"/* 1: an integrating state (no input while clamped) */\n"
+        f"static const unsigned char {P}_WINDUP[{n}] = {{{flags}}};\n"
+    )
+    return consts, f"((clamped && {P}_WINDUP[i]) ? 0.0f : in[{P}_IN[i]])"
+
+
+def _c_continuous(
+    ctrl: Controller, prefix: str, header: str, ts: float | None,
+    saturation: tuple[float, float] | None = None,
+) -> str:  # fmt: skip
     if ts is None or not (math.isfinite(ts) and ts > 0):
         raise ConfigError(
             f"--ts: a continuous controller needs a finite sampling period > 0 for its C code, got {ts}"
@@ -292,6 +369,9 @@ def _c_continuous(ctrl: Controller, prefix: str, header: str, ts: float | None) 
         lines += [_c_array(f"{P}_A_IM", d["am1"][:, 1]),
                   f"/* 0: real mode, 1/2: real/imaginary part of a complex mode */\n"
                   f"static const unsigned char {P}_KIND[{n}] = {{{kinds}}};\n"]  # fmt: skip
+    aw_consts, vin = _c_windup(ctrl, saturation, n, P)
+    aw = getattr(ctrl, "anti_windup", None)
+    lines.append(aw_consts)
     nx = max(n, 1)
     lines.append(
         f"\ntypedef struct {{\n    float x[{nx}];\n}} {prefix}_state_t;\n\n"
@@ -300,22 +380,31 @@ def _c_continuous(ctrl: Controller, prefix: str, header: str, ts: float | None) 
     )
     decl = "    int i;\n" if n else ""
     body = (
-        decl + "    float in[2];\n    float u;\n    in[0] = r - y;\n    in[1] = -y;\n"
+        decl
+        + "    float in[2];\n    float u;\n"
+        + ("    float v_sat;\n" if aw else "")
+        + ("    int clamped;\n" if aw and aw.method == "clamping" and n else "")
+        + "    in[0] = r - y;\n    in[1] = -y;\n"
         f"    u = {_f(float(d['D'][0]))} * in[0] + {_f(float(d['D'][1]))} * in[1];\n"
     )
     if n:
         body += f"    for (i = 0; i < {P}_NX; ++i) {{\n        u += {P}_C[i] * s->x[i];\n    }}\n"
+    if aw:
+        body += f"    v_sat = u < {P}_U_MIN ? {P}_U_MIN : (u > {P}_U_MAX ? {P}_U_MAX : u);\n"
+        if aw.method == "clamping" and n:
+            body += "    clamped = (u - v_sat) * in[0] > 0.0f;\n"
     if n and not cplx:
         body += (
             f"    for (i = 0; i < {P}_NX; ++i) {{\n"
-            f"        s->x[i] += {P}_AM1[i] * s->x[i] + {P}_B[i] * in[{P}_IN[i]];\n    }}\n"
+            f"        s->x[i] += {P}_AM1[i] * s->x[i] + {P}_B[i] * {vin};\n    }}\n"
         )
     elif n:
+        vin_v = vin.replace(f"in[{P}_IN[i]]", "v")
         body += (
             f"    for (i = 0; i < {P}_NX; ++i) {{\n"
             f"        float v = in[{P}_IN[i]];\n"
             f"        if ({P}_KIND[i] == 0) {{\n"
-            f"            s->x[i] += {P}_AM1[i] * s->x[i] + {P}_B[i] * v;\n"
+            f"            s->x[i] += {P}_AM1[i] * s->x[i] + {P}_B[i] * {vin_v};\n"
             f"        }} else if ({P}_KIND[i] == 1) {{\n"
             f"            float xr = s->x[i];\n            float xi = s->x[i + 1];\n"
             f"            s->x[i] = xr + {P}_AM1[i] * xr - {P}_A_IM[i] * xi + {P}_B[i] * v;\n"
@@ -326,15 +415,24 @@ def _c_continuous(ctrl: Controller, prefix: str, header: str, ts: float | None) 
         body += "    (void)s;\n"
     lines.append(
         f"/* One sample (every ts = {ts:g} s): u[k] = C x[k] + D in[k], then x[k+1] = a x[k] + b in[k] per\n"
-        f" * mode (exact zero-order hold of the controller's modal form). */\n"
-        f"float {prefix}_step({prefix}_state_t *s, float r, float y)\n{{\n{body}    return u;\n}}\n"
+        f" * mode (exact zero-order hold of the controller's modal form)."
+        + (
+            "\n * Anti-windup: returns v_sat = sat(u), the integrating states corrected (see the header).\n"
+            if aw
+            else ""
+        )
+        + f" */\nfloat {prefix}_step({prefix}_state_t *s, float r, float y)\n{{\n{body}"
+        f"    return {'v_sat' if aw else 'u'};\n}}\n"
     )
     return "".join(lines)
 
 
-def c_source(ctrl: Controller, name: str, ts: float | None = None) -> str:
+def c_source(
+    ctrl: Controller, name: str, ts: float | None = None, saturation: tuple[float, float] | None = None
+) -> str:
     """The C99 implementation (see the module docstring); ``ts`` is the sampling period of a continuous
-    controller (a discrete one has its own T)."""
+    controller (a discrete one has its own T); ``saturation`` the (lower, upper) limits after the controller,
+    which its anti-windup needs (:func:`saturation_limits`)."""
     prefix = _prefix(name)
     kind = ctrl.type_name
     header = (
@@ -342,7 +440,12 @@ def c_source(ctrl: Controller, name: str, ts: float | None = None) -> str:
         f" * Use: {prefix}_state_t s; {prefix}_init(&s); then every sample u = {prefix}_step(&s, r, y).\n"
         " */\n"
     )
-    return _realizer(ctrl)[1](ctrl, prefix, header, ts)
+    writer = _realizer(ctrl)[1]
+    if getattr(ctrl, "anti_windup", None) is not None:
+        if ctrl.realize_kind != "continuous":
+            raise ConfigError(f"controller.anti_windup: realize cannot carry it for type {kind!r}")
+        return writer(ctrl, prefix, header, ts, saturation)
+    return writer(ctrl, prefix, header, ts)
 
 
 #: realize_kind -> (plain-data realization, C source)
@@ -357,7 +460,16 @@ def realize(config: Any, out_dir: str | Path | None = None, ts: float | None = N
     if not ctrl.sampled:
         ts = float(config.settings.dt) if ts is None else float(ts)
         data["ts"] = ts
-    src = c_source(ctrl, config.name, ts)
+    limits = saturation_limits(config.loop)
+    src = c_source(ctrl, config.name, ts, limits)
+    aw = getattr(ctrl, "anti_windup", None)
+    if aw is not None:
+        data["anti_windup"] = {
+            "method": aw.method, "gain": aw.gain, "limits": list(limits or ()),
+            "state_gains": windup_gains(ctrl).tolist(),
+            "note": "per state of controller: back-calculation adds kb * gain * (sat(u) - u) to its input; "
+                    "clamping: no input on a nonzero-gain state while (u - sat(u)) e > 0",
+        }  # fmt: skip
     data = {"name": config.name, **data}
     if out_dir is not None:
         write_realization(data, src, out_dir)

@@ -16,7 +16,7 @@ from fopidlab.analysis.stability import stability_report
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
-from fopidlab.models.realize import c_source, write_realization
+from fopidlab.models.realize import c_source, saturation_limits, write_realization
 from fopidlab.models.realize import realize as realize_report
 from fopidlab.sim.bench import KINDS, run_bench
 from fopidlab.studies.base import Result
@@ -196,7 +196,10 @@ def realize(config: Config, *, ts: float | None = None) -> RealizeResult:
     """Realize ``config``'s controller (``ts``: the C code's sampling period, default ``simulation.dt``)."""
     data = realize_report(config, None, ts=ts)
     return RealizeResult(
-        summary=data, c_code=c_source(config.loop.controller, config.name, data.get("ts", ts))
+        summary=data,
+        c_code=c_source(
+            config.loop.controller, config.name, data.get("ts", ts), saturation_limits(config.loop)
+        ),
     )
 
 
