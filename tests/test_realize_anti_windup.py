@@ -145,18 +145,20 @@ def test_c_anti_windup_matches_reference_and_stops_winding(tmp_path, windup):
     """kp 2, ki 0.5, kd 0.3 at ts = 10 ms: e = 1 for 10 s, then e = -0.5. Without anti-windup the integrator
     winds to ki * 10 s = 5 and u = -1 + 5 - 0.25 t' stays above 1 for t' = 12 s (1200 steps, by hand); with
     either anti-windup the output leaves saturation within a few steps."""
-    d = {"plant": FOPDT, "nonlinearity": SAT, "simulation": {"dt": TS},
-         "name": "aw", "controller": {"type": "pid", "kp": 2.0, "ki": 0.5, "kd": 0.3, "N_F": 100, "anti_windup": windup}}  # fmt: skip
+    pid = {"type": "pid", "kp": 2.0, "ki": 0.5, "kd": 0.3, "N_F": 100, "anti_windup": windup}
+    d = {"name": "aw", "plant": FOPDT, "nonlinearity": SAT, "simulation": {"dt": TS}, "controller": pid}
     cfg = config_from_dict(d)
     ctrl = cfg.loop.controller
     data = realize(cfg, tmp_path / "r")
     src = Path(data["files"][1]).read_text()
     v_c = _run_c(tmp_path, src, "aw", R, YS)
-    np.testing.assert_allclose(v_c, _reference(ctrl, -1.0, 1.0, YS), rtol=0, atol=1e-4)
+    # float vs double: ~eps_float of the largest |u| (the derivative kick kd N_F 1.5 = 45)
+    np.testing.assert_allclose(v_c, _reference(ctrl, -1.0, 1.0, YS), rtol=0, atol=2e-5)
 
     plain = dataclasses.replace(ctrl, anti_windup=None)
     (tmp_path / "plain").mkdir()
     u_plain = _run_c(tmp_path / "plain", c_source(plain, "plain", TS), "plain", R, YS)
+    # the wound-up float integrator (|x| up to 10, 2500 float additions of 1e-2 e) drifts ~1e-5 per 1e3 steps
     np.testing.assert_allclose(u_plain, _reference(plain, -1.0, 1.0, YS), rtol=0, atol=1e-4)
     back_plain = _steps_to_leave_saturation(np.clip(u_plain, -1.0, 1.0))
     back_aw = _steps_to_leave_saturation(v_c)
