@@ -5,6 +5,10 @@ errors (:class:`~fopidlab.errors.ConfigError`: a bad config, a missing file, a Y
 option value, or an output folder that cannot be written) are handled in one place, :func:`_user_errors`,
 which every command gets through :class:`_App`: ``fopidlab: error: <message>`` on stderr, one line, exit
 code 2, no traceback. Any other exception is a bug and keeps its traceback.
+
+Each command imports the library modules it calls inside its body: not to dodge an import circle (the
+package has none; every module imports at its top), but so that ``fopidlab --help`` and a mistyped option
+answer in a third of a second instead of paying for numba, scipy and pandas first.
 """
 
 from __future__ import annotations

@@ -59,6 +59,8 @@ import scipy.optimize
 from fopidlab.models.controllers import Controller, NoController
 from fopidlab.models.nonlinearities import Nonlinearity
 from fopidlab.models.plants import Plant
+from fopidlab.sim.engine import SimulationSettings, simulate
+from fopidlab.sim.response import measure_oscillation
 
 __all__ = [
     "LimitCycle",
@@ -678,9 +680,6 @@ def simulated_limit_cycles(
     be >= 1500 s with the default settle fraction. Returns (cycles, the
     :class:`~fopidlab.sim.engine.Outcome`).
     """
-    from fopidlab.sim.engine import SimulationSettings, simulate
-    from fopidlab.sim.response import measure_oscillation
-
     settings = SimulationSettings(t_final=t_final, dt=dt, reference="zero", initial_output=initial_output)
     if thetas is None:
         thetas = loop.controller.theta()[None, :]
