@@ -24,6 +24,7 @@ from fopidlab.diagnosis import (
     write_outputs,
 )
 from fopidlab.diagnosis.identifiability import held_levels
+from fopidlab.diagnosis.settings import RefitSettings
 from fopidlab.diagnosis.sweep import (
     acceptance,
     case_rng,
@@ -174,15 +175,18 @@ def test_offset_and_gain_separated_by_the_transient():
 
 def test_a_gain_beyond_the_search_range_is_flagged_on_its_bound():
     """A gain error of x5 behind a model whose search range ends at x4 (one effect allowed: a second one
-    refined jointly is not held to the range): the estimate sits on the bound and the note says the truth
-    may lie beyond it."""
+    refined jointly is not held to the range; the model as given, ``diagnose.refit: false``, else the re-fit
+    alone explains a gain error): the estimate sits on the bound and the note says the truth may
+    lie beyond it."""
     rng = case_rng("on_bound", 0)
     n, dt = 800, 0.5
     u = multilevel(rng, n, (20, 60), 1.0)
     y = lsim_zoh([10.0], [5.0, 1.0], u, dt) + rng.normal(0.0, 0.01, n)
     data = Data(t=np.arange(n) * dt, y=y, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0)
     d = diagnose(
-        Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0])), data, DiagnosisSettings(max_effects=1)
+        Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0])),
+        data,
+        DiagnosisSettings(max_effects=1, refit=RefitSettings(enabled=False)),
     )
     assert d.parameters.get("gain") == pytest.approx(4.0, rel=1e-6), (d.cause, d.parameters)
     assert any(n["kind"] == "on_bound" and n["parameters"] == ["gain"] for n in d.identifiability)
