@@ -26,7 +26,7 @@ from typer.testing import CliRunner
 from fopidlab.cli import app
 from fopidlab.config import config_from_dict, load_config
 from fopidlab.errors import ConfigError
-from fopidlab.models.controllers import FOPID, PID
+from fopidlab.models.controllers import FOPID, PID, negative_power_zpk
 from fopidlab.models.realize import c_source, modal_state_space, realize
 
 runner = CliRunner()
@@ -65,14 +65,26 @@ def _invoke(*args: object):
     return result
 
 
-def _reference(ctrl: PID, lo: float, hi: float, ys: np.ndarray) -> np.ndarray:
-    """sat(u[k]) of the PID's modal form (realize's modal_state_space: the integrator is the state with pole
-    0, u = ki z + ...), ZOH-discretized by scipy, with the anti-windup of A & H sec. 3.5 in double precision:
-    back-calculation z' = e + (kb / ki) (v - u), v - u of the step's start held over the step; clamping: the
-    integrator takes no input while (u - v) e > 0."""
+def _integral_states(ctrl: PID | FOPID, A: np.ndarray) -> np.ndarray:
+    """The states of ki s^-lam: a PID's integrator (pole 0); a FOPID's real states whose pole is one of the
+    Oustaloup poles of s^-lam (negative_power_zpk, the realization's integral branch)."""
+    real = np.abs(A - np.diag(np.diag(A))).sum(axis=0) + np.abs(A - np.diag(np.diag(A))).sum(axis=1) == 0
+    if isinstance(ctrl, FOPID):
+        ap = ctrl.approximation
+        poles = negative_power_zpk(np.array([ctrl.lam]), ap.N, ap.band)[2][0].real
+    else:
+        poles = np.array([0.0])
+    return real & np.isclose(np.diag(A)[:, None], poles[None, :], rtol=1e-9, atol=1e-12).any(axis=1)
+
+
+def _reference(ctrl: PID | FOPID, lo: float, hi: float, ys: np.ndarray) -> np.ndarray:
+    """sat(u[k]) of the controller's modal form (realize's modal_state_space: an integral state z with
+    u = ki w z + ...), ZOH-discretized by scipy, with the anti-windup of A & H sec. 3.5 in double precision:
+    back-calculation z' = e + (kb / ki) (v - u) on the states of ki s^-lam, v - u of the step's start held
+    over the step; clamping: those states take no input while (u - v) e > 0."""
     ss = modal_state_space(ctrl.modal(ctrl.theta()))
     A, B, C, D = ss["A"], ss["B"], ss["C"].ravel(), ss["D"].ravel()
-    integ = np.diag(A) == 0.0
+    integ = _integral_states(ctrl, A)
     aw = ctrl.anti_windup
     kb = aw.gain if aw is not None and aw.method == "back_calculation" else 0.0
     b_aw = np.where(integ, kb / ctrl.ki, 0.0)
@@ -165,6 +177,30 @@ def test_c_anti_windup_matches_reference_and_stops_winding(tmp_path, windup):
     assert abs(back_plain - 1200) <= 2
     assert back_aw <= 5
     assert u_plain[N_SAT - 1] == pytest.approx(2.0 + 0.5 * (N_SAT - 1) * TS, rel=1e-4)  # wound up
+
+
+@needs_cc
+@pytest.mark.parametrize("windup", [{"method": "back_calculation", "gain": 2.0}, {"method": "clamping"}])
+def test_c_anti_windup_of_a_fopid(tmp_path, windup):
+    """A FOPID (lam 0.9: seven Oustaloup integral modes; mu 1.5: complex derivative modes, the C code's 2x2
+    path) under an asymmetric saturation [-0.5, 2]: the correction reaches exactly the s^-lam states (gain
+    kb / ki) and the C output equals the reference."""
+    fo = {"type": "fopid", "kp": 2.0, "ki": 0.5, "kd": 0.3, "lam": 0.9, "mu": 1.5, "N_F": 100,
+          "approximation": {"N": 3, "band": [0.01, 100]}, "anti_windup": windup}  # fmt: skip
+    sat = {"type": "saturation", "lower": -0.5, "upper": 2.0}
+    cfg = config_from_dict({"name": "fo", "plant": FOPDT, "nonlinearity": sat, "simulation": {"dt": TS},
+                            "controller": fo})  # fmt: skip
+    ctrl = cfg.loop.controller
+    data = realize(cfg, tmp_path / "r")
+    integ = _integral_states(ctrl, np.array(data["controller"]["A"]))
+    assert integ.sum() == 7  # 2 N + 1 Oustaloup poles
+    gains = np.array(data["anti_windup"]["state_gains"])
+    np.testing.assert_allclose(gains[integ], 1.0 / ctrl.ki, rtol=1e-9)
+    assert np.all(gains[~integ] == 0.0)
+    v_c = _run_c(tmp_path, Path(data["files"][1]).read_text(), "fo", R, YS)
+    v_ref = _reference(ctrl, -0.5, 2.0, YS)
+    assert v_ref.max() == 2.0 and v_ref.min() == -0.5  # both limits are hit
+    np.testing.assert_allclose(v_c, v_ref, rtol=0, atol=1e-4)
 
 
 def test_anti_windup_needs_limits_and_real_integrating_modes(tmp_path, monkeypatch):

@@ -121,12 +121,13 @@ def windup_gains(ctrl: Controller) -> np.ndarray:
     """Per state of :func:`modal_state_space`: the gain ``w_i / c_i`` (= 1 / ki) of ``v - u`` into an
     integrating state (times kb for back-calculation; nonzero marks the states clamping stops), 0 on every
     other state. Raises where an integrating mode is complex (the C code corrects real modes only)."""
-    theta = ctrl.theta()
-    modes = ctrl.modal(theta)
-    weights = ctrl.integrating_weights(theta[None, :])[0]
-    tol = 1e-12 * np.maximum(1.0, np.abs(modes.poles))
+    theta = ctrl.theta()[None, :]
+    modes = ctrl.population_modes(theta)  # the weights' (padded) mode order; c == 0 is skipped as in
+    weights = ctrl.integrating_weights(theta)[0]  # modal_state_space(ctrl.modal(...))
+    poles, cs = modes.poles[0], modes.c[0]
+    tol = 1e-12 * np.maximum(1.0, np.abs(poles))
     gains: list[float] = []
-    for p, c, w, t in zip(modes.poles, modes.c, weights, tol, strict=True):
+    for p, c, w, t in zip(poles, cs, weights, tol, strict=True):
         if c == 0:
             continue
         if abs(p.imag) > t:
