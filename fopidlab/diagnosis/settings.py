@@ -51,6 +51,14 @@ class RefitSettings:
     ``fix`` names the parameters that stay as given (a transfer function's ``gain``, ``num[i]``, ``den[i]``,
     ``delay``; an ARX model's ``delay``, ``orders``), checked against the plant when the model is loaded."""
 
+    param_docs: ClassVar[dict[str, Any]] = {
+        "enabled": "re-fit at all (`refit: false` is short for enabled: false)",
+        "fix": (
+            "list of names",
+            "parameters kept as given: gain, num[i], den[i], delay (transfer function); delay, orders (ARX)",
+        ),
+    }
+
     enabled: bool = True
     fix: tuple[str, ...] = ()
 
@@ -98,6 +106,10 @@ class DiagnosisSettings:
         "substeps": "simulation sub-steps per sample (>= 1)",
         "grid": "grid points per extension parameter (>= 5)",
         "retune": ("true, false or mapping", "re-tune the controller on the extended model (keys below)"),
+        "refit": (
+            "true, false or mapping",
+            "re-estimate the nominal model's own parameters with every candidate (keys below)",
+        ),
         "target": ("mapping or null", "step specs to match instead of a record (keys below)"),
     }
 
