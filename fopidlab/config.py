@@ -962,7 +962,7 @@ def _config(doc: Any, label: str | None, default_name: str | None) -> Config:
 # --------------------------------------------------------------------------------------------------------
 
 #: keys of the ``sweep`` section
-SWEEP_KEYS = ("grid", "zip", "names", "tables")
+SWEEP_KEYS = ("grid", "zip", "each", "names", "tables")
 #: keys of one derived table of ``sweep.tables``
 SWEEP_TABLE_KEYS = ("from", "where", "columns", "digits", "reference")
 #: keys of a derived table's ``reference`` (a paper's table beside ours)
@@ -992,6 +992,13 @@ class SweepAxis:
     values: list[Any]
     labels: list[Any]
     zipped: bool
+    #: an ``each`` axis: varied one at a time, every other ``each`` path at the config's own value
+    alone: bool = False
+
+    @property
+    def kind(self) -> str:
+        """The axis' section in ``sweep``: grid, zip or each."""
+        return "each" if self.alone else "zip" if self.zipped else "grid"
 
 
 @dataclass
@@ -1060,7 +1067,7 @@ def _sweep_axes(d: dict) -> list[SweepAxis]:
     names = _mapping(d.get("names", {}), "sweep.names")
     axes: list[SweepAxis] = []
     zip_len = None
-    for kind in ("grid", "zip"):
+    for kind in ("grid", "zip", "each"):
         section = _mapping(d.get(kind, {}), f"sweep.{kind}")
         for path, values in section.items():
             where = f"sweep.{kind}.{path}"
@@ -1086,12 +1093,12 @@ def _sweep_axes(d: dict) -> list[SweepAxis]:
                 labels = [_axis_label(x, where, path) for x in values]
             if len({str(x) for x in labels}) != len(labels):
                 raise ConfigError(f"{where}: labels must be distinct, got {labels!r}")
-            axes.append(SweepAxis(path, _plain(values), labels, kind == "zip"))
+            axes.append(SweepAxis(path, _plain(values), labels, kind == "zip", kind == "each"))
     for path in names:
         if not any(a.path == path for a in axes):
             raise ConfigError(f"sweep.names.{path}: not a swept path")
     if not axes:
-        raise ConfigError("sweep: needs grid or zip with at least one path: [values]")
+        raise ConfigError("sweep: needs grid, zip or each with at least one path: [values]")
     return axes
 
 
@@ -1147,16 +1154,19 @@ def _sweep(d: dict, label: str | None, name: str) -> Sweep:
     _check_keys(sec, SWEEP_KEYS, "sweep")
     axes = _sweep_axes(sec)
     tables = _sweep_tables(sec)
-    grid = [a for a in axes if not a.zipped]
-    zipped = [a for a in axes if a.zipped]
+    grid = [a for a in axes if a.kind == "grid"]
+    zipped = [a for a in axes if a.kind == "zip"]
+    # one at a time: each value of each ``each`` axis alone (none when there is no such axis)
+    alone = [[(a, i)] for a in axes if a.kind == "each" for i in range(len(a.values))] or [[]]
     n_zip = len(zipped[0].values) if zipped else 1
-    n_points = math.prod(len(a.values) for a in grid) * n_zip
+    n_points = math.prod(len(a.values) for a in grid) * n_zip * len(alone)
     if n_points > _SWEEP_MAX_POINTS:
         raise ConfigError(f"sweep: {n_points} points, more than {_SWEEP_MAX_POINTS}")
     combos = [
-        [*g, *[(a, j) for a in zipped]]
+        [*g, *[(a, j) for a in zipped], *e]
         for g in itertools.product(*[[(a, i) for i in range(len(a.values))] for a in grid])
         for j in range(n_zip)
+        for e in alone
     ]
     base = {k: _plain(v) for k, v in d.items() if k != "sweep"}
     points = []
@@ -1166,21 +1176,35 @@ def _sweep(d: dict, label: str | None, name: str) -> Sweep:
             try:
                 _set_path(doc, axis.path, copy.deepcopy(axis.values[i]))
             except ConfigError as exc:
-                kind = "zip" if axis.zipped else "grid"
                 raise _LocatedError(
-                    f"sweep.{kind}.{axis.path}: {exc}", _axis_line(d, kind, axis.path, None)
+                    f"sweep.{axis.kind}.{axis.path}: {exc}", _axis_line(d, axis.kind, axis.path, None)
                 ) from None
         try:
             cfg = _config(doc, label, name)
         except ConfigError as exc:
             axis, i = _culprit(combo, str(exc))
-            kind = "zip" if axis.zipped else "grid"
             at = ", ".join(f"{a.path} = {a.labels[j]}" for a, j in combo)
             raise _LocatedError(
-                f"sweep.{kind}.{axis.path}[{i}]: at the point {at}: {exc}", _axis_line(d, kind, axis.path, i)
+                f"sweep.{axis.kind}.{axis.path}[{i}]: at the point {at}: {exc}",
+                _axis_line(d, axis.kind, axis.path, i),
             ) from None
-        points.append(SweepPoint({a.path: a.labels[i] for a, i in combo}, cfg, doc))
+        points.append(SweepPoint(_coordinates(combo), cfg, doc))
     return Sweep(axes, points, tables)
+
+
+#: the coordinates of a point's ``each`` axis: which path is varied, and its value's label
+EACH_COORDINATES = ("parameter", "value")
+
+
+def _coordinates(combo: list[tuple[SweepAxis, int]]) -> dict[str, Any]:
+    """A point's coordinates: ``path: label`` per grid or zip axis, and for the ``each`` axis varied here
+    ``parameter: path, value: label`` (the ``each`` paths differ from point to point, so they share two
+    columns instead of one each)."""
+    coords: dict[str, Any] = {}
+    for a, i in combo:
+        coords.update(dict(zip(EACH_COORDINATES, (a.path, a.labels[i]), strict=True)) if a.alone
+                      else {a.path: a.labels[i]})  # fmt: skip
+    return coords
 
 
 def _culprit(combo: list[tuple[SweepAxis, int]], message: str) -> tuple[SweepAxis, int]:

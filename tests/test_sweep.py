@@ -82,6 +82,29 @@ def test_points_grid_times_zip_in_order():
     )
 
 
+def test_each_varies_one_path_at_a_time_inside_the_grid():
+    """``sweep.each``: every value of every each path alone, the other each paths at the config's own values
+    (kp 1.0, ki 0.1), crossed with the grid (outermost); the point names its path and value."""
+    text = CHEAP.replace(
+        "  zip:\n    controller.kp: [1.0, 2.0, 3.0]\n    controller.ki: [0.1, 0.2, 0.3]\n",
+        "  each:\n    controller.kp: [2.0, 3.0]\n    controller.ki: [0.2]\n",
+    )
+    cfg = _load(text)
+    coords = [p.coordinates for p in cfg.sweep.points]
+    assert len(coords) == 2 * 3  # 2 delays x (2 + 1) one-at-a-time values
+    assert coords[0] == {"plant.delay": 0.5, "parameter": "controller.kp", "value": 2.0}
+    assert coords[5] == {"plant.delay": 1.0, "parameter": "controller.ki", "value": 0.2}
+    gains = [(p.config.loop.controller.kp, p.config.loop.controller.ki) for p in cfg.sweep.points[:3]]
+    assert gains == [(2.0, 0.1), (3.0, 0.1), (1.0, 0.2)]
+    assert (
+        sweep_module.point_folder(cfg.sweep.points[2]) == "parameter=controller.ki,plant.delay=0.5,value=0.2"
+    )
+    with pytest.raises(ConfigError, match=r"sweep.each.plant.delay: swept twice"):
+        _load(
+            text.replace("    controller.ki: [0.2]\n", "    controller.ki: [0.2]\n    plant.delay: [2.0]\n")
+        )
+
+
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
