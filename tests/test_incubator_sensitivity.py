@@ -75,8 +75,8 @@ def _same(a: object, b: object) -> bool:
 def test_sweep_gives_the_old_sensitivity_rows_of_the_table2_controller():
     """[old]: S&B's Table II controller at every point: the sweep's Table I rows equal the old code's, every
     column to rounding (1 ulp); at a point that changes nothing the tuned rows equal the old run's Table I
-    too. (The old code's re-tuned rows seed each point with its own run-key variant; the sweep's points share the
-    config's seeds, so those rows are not compared.)"""
+    too. (The old code's re-tuned rows seed each point with its own run-key variant; the sweep's points
+    share the config's seeds, so those rows are not compared.)"""
     old_doc, new_doc = _docs()
     old = run_study(config_from_dict(old_doc, "old.yaml"))
     new = run_study(config_from_dict(new_doc, "new.yaml"))
