@@ -1480,6 +1480,11 @@ SWEEP_DOCS: dict[str, KeyDoc] = {
         "{}",
         "paths whose equal-length lists go side by side",
     ),
+    "each": (
+        "{path: [values]}",
+        "{}",
+        "paths varied one at a time (the others at the config's values); coordinates `parameter`, `value`",
+    ),
     "names": (
         "{path: [labels]}",
         "{}",
