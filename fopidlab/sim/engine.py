@@ -679,7 +679,9 @@ def _kernel(
     Di_b = np.zeros(nb, dtype=np.int64)
     f_b = np.zeros(nb)
     has_noise = noise.shape[0] > 0
-    aw_c = np.zeros(nb)  # anti-windup: v_sat - u of the step's start, or 1.0 where integration stops
+    # anti-windup: v_sat - u of the step's start (or 1.0 where integration stops) and the states it holds;
+    # both rewritten at every step's start, so early stop's compaction need not carry them
+    aw_c = np.zeros(nb)
     xr_held = np.zeros((Mr, nb))
     for bi in range((P + block - 1) // block):
         b0 = bi * block
@@ -1013,8 +1015,8 @@ def _kernel(
                         if compacting and n_live <= nb - max(1, nb // 8):
                             nb = _compact(
                                 alive, frozen, cand, nb, R,
-                                (acc, xp, xr, xcr, xci, b1_prev_r, b1_prev_cr, b1_prev_ci, nls, xr_held),
-                                (y, u, v, dy_eff, drb, dyb, aw_c), prm_b, ring, jring,
+                                (acc, xp, xr, xcr, xci, b1_prev_r, b1_prev_cr, b1_prev_ci, nls),
+                                (y, u, v, dy_eff, drb, dyb), prm_b, ring, jring,
                             )  # fmt: skip
                             _gather_modes(real_l, cplx_l, lv, bi, cand, b0, nb, rl, cl)
             if done:
