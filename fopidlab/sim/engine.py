@@ -316,10 +316,98 @@ def _nl_stage(code, prm, v, state, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _plant_step1(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
+    """:func:`plant_step` of a first-order plant."""
+    p00, a0, b0, c0 = Phi[0, 0], G0[0], G1[0], Cp[0]
+    for j in range(nb):
+        wa = w0[j]
+        wb = w1[j]
+        x0 = xp[0, j]
+        t0 = a0 * wa + b0 * wb
+        t0 += p00 * x0
+        xp[0, j] = t0
+        yy = Dp * wb
+        yy += c0 * t0
+        ynew[j] = yy
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _plant_step2(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
+    """:func:`plant_step` of a second-order plant."""
+    p00, p01, p10, p11 = Phi[0, 0], Phi[0, 1], Phi[1, 0], Phi[1, 1]
+    a0, a1, b0, b1, c0, c1 = G0[0], G0[1], G1[0], G1[1], Cp[0], Cp[1]
+    for j in range(nb):
+        wa = w0[j]
+        wb = w1[j]
+        x0 = xp[0, j]
+        x1 = xp[1, j]
+        t0 = a0 * wa + b0 * wb
+        t0 += p00 * x0
+        t0 += p01 * x1
+        t1 = a1 * wa + b1 * wb
+        t1 += p10 * x0
+        t1 += p11 * x1
+        xp[0, j] = t0
+        xp[1, j] = t1
+        yy = Dp * wb
+        yy += c0 * t0
+        yy += c1 * t1
+        ynew[j] = yy
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _plant_step3(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
+    """:func:`plant_step` of a third-order plant (the DC servo, eq. 21)."""
+    p00, p01, p02 = Phi[0, 0], Phi[0, 1], Phi[0, 2]
+    p10, p11, p12 = Phi[1, 0], Phi[1, 1], Phi[1, 2]
+    p20, p21, p22 = Phi[2, 0], Phi[2, 1], Phi[2, 2]
+    a0, a1, a2 = G0[0], G0[1], G0[2]
+    b0, b1, b2 = G1[0], G1[1], G1[2]
+    c0, c1, c2 = Cp[0], Cp[1], Cp[2]
+    for j in range(nb):
+        wa = w0[j]
+        wb = w1[j]
+        x0 = xp[0, j]
+        x1 = xp[1, j]
+        x2 = xp[2, j]
+        t0 = a0 * wa + b0 * wb
+        t0 += p00 * x0
+        t0 += p01 * x1
+        t0 += p02 * x2
+        t1 = a1 * wa + b1 * wb
+        t1 += p10 * x0
+        t1 += p11 * x1
+        t1 += p12 * x2
+        t2 = a2 * wa + b2 * wb
+        t2 += p20 * x0
+        t2 += p21 * x1
+        t2 += p22 * x2
+        xp[0, j] = t0
+        xp[1, j] = t1
+        xp[2, j] = t2
+        yy = Dp * wb
+        yy += c0 * t0
+        yy += c1 * t1
+        yy += c2 * t2
+        ynew[j] = yy
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
 def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
     """One exact plant step for a block of candidates sharing the plant: ``x <- Phi x + G0 w0 + G1 w1``,
     ``ynew = C x + D w1`` (w0, w1 the plant input at the step's start and end for the FOH; the two held
     values of a split ZOH step). ``Phi`` (n, n), ``G0``, ``G1``, ``Cp`` (n,), ``Dp`` a float."""
+    # orders 1-3 (first- and second-order lags, the DC servo) in one pass over the block, the generic loop
+    # nest (n + n^2 + 1 + n passes) otherwise; the same arithmetic in the same order, so the same bits
+    if n == 3:
+        _plant_step3(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb)
+        return
+    if n == 2:
+        _plant_step2(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb)
+        return
+    if n == 1:
+        _plant_step1(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb)
+        return
     for i in range(n):
         g0i = G0[i]
         g1i = G1[i]
@@ -900,23 +988,26 @@ def _kernel(
                     i0 = kidx - Di
                     s0 = i0 % R
                     s0m = (i0 - 1) % R
-                    if jflag[s0] and f > 0.0:
-                        for j in range(nb):
-                            w0[j] = (1.0 - f) * (ring[s0, j] - jring[s0, j]) + f * ring[s0m, j]
-                    else:
-                        for j in range(nb):
-                            w0[j] = (1.0 - f) * ring[s0, j] + f * ring[s0m, j]
-                    if Di >= 1 or n_in > 0:
+                    jump0 = jflag[s0] and f > 0.0
+                    if Di >= 1 or n_in > 0:  # both reads in one pass (the jump tests are per step)
                         s1 = (i0 + 1) % R
-                        if jflag[s1]:
-                            for j in range(nb):
-                                w1[j] = (1.0 - f) * (ring[s1, j] - jring[s1, j]) + f * ring[s0, j]
-                        else:
-                            for j in range(nb):
-                                w1[j] = (1.0 - f) * ring[s1, j] + f * ring[s0, j]
+                        jump1 = jflag[s1]
+                        for j in range(nb):
+                            a0 = ring[s0, j]
+                            if jump0:
+                                a0 = a0 - jring[s0, j]
+                            a1 = ring[s1, j]
+                            if jump1:
+                                a1 = a1 - jring[s1, j]
+                            w0[j] = (1.0 - f) * a0 + f * ring[s0m, j]
+                            w1[j] = (1.0 - f) * a1 + f * ring[s0, j]
                     else:  # dead time shorter than one step: hold the latest sample (first-order accurate)
                         sk = kidx % R
                         for j in range(nb):
+                            a0 = ring[s0, j]
+                            if jump0:
+                                a0 = a0 - jring[s0, j]
+                            w0[j] = (1.0 - f) * a0 + f * ring[s0m, j]
                             w1[j] = ring[sk, j]
                 if du != 0.0:  # input disturbance at the plant: held over the step, exact through G0 + G1
                     for j in range(nb):
@@ -931,9 +1022,23 @@ def _kernel(
                     for j in range(nb):
                         ynew[j] += dyo
                 # -- controller modes: z[k+1] = a z[k] + g y[k] + b_r r; u = sum Re z + sum(b1) y[k+1] + ...
-                for j in range(nb):
-                    u[j] = drb[j] * r_k1 - dy_eff[j] * ynew[j]
-                for m in range(Mr):
+                # (two modes per pass over the block, u and y moving once for both; the first pass also
+                # starts u from its direct terms)
+                m = 0
+                while m + 1 < Mr:
+                    for j in range(nb):
+                        yj = y[j]
+                        x = ra[m, j] * xr[m, j] + rg[m, j] * yj + rbr[m, j] * r_k
+                        x2 = ra[m + 1, j] * xr[m + 1, j] + rg[m + 1, j] * yj + rbr[m + 1, j] * r_k
+                        xr[m, j] = x
+                        xr[m + 1, j] = x2
+                        u0 = u[j] if m > 0 else drb[j] * r_k1 - dy_eff[j] * ynew[j]
+                        u[j] = (u0 + x) + x2
+                    m += 2
+                if Mr < 2:
+                    for j in range(nb):
+                        u[j] = drb[j] * r_k1 - dy_eff[j] * ynew[j]
+                if m < Mr:
                     for j in range(nb):
                         x = ra[m, j] * xr[m, j] + rg[m, j] * y[j] + rbr[m, j] * r_k
                         xr[m, j] = x
