@@ -315,7 +315,51 @@ def _check_choice(value: str, choices: tuple[str, ...], what: str) -> str:
     return value
 
 
-class ZLG(SpecCost):
+class WeightedSpecCost(SpecCost):
+    """A cost of step characteristics with one weight between its time and its error terms (ZLG's beta,
+    JRT's r): the weight's name, the formula and the options are the subclass's; storing, evaluating and
+    reporting them is shared."""
+
+    #: the weight's keyword (an attribute of the cost and an argument of :attr:`formula`)
+    weight_name: ClassVar[str]
+    #: ``formula(rise, settling, overshoot_pct, ess, *, <weight_name>, overshoot_unit, ess_mode)``
+    formula: ClassVar[Any]
+
+    def _configure(
+        self,
+        weight: float,
+        overshoot_unit: str,
+        ess_mode: str,
+        settling_threshold: float,
+        rise_limits: tuple[float, float],
+        penalty: float | None,
+    ) -> None:
+        super().__init__(settling_threshold=settling_threshold, rise_limits=rise_limits, penalty=penalty)
+        setattr(self, self.weight_name, float(weight))
+        self.overshoot_unit = _check_choice(overshoot_unit, _OVERSHOOT_UNITS, "overshoot_unit")
+        self.ess_mode = _check_choice(ess_mode, _ESS_MODES, "ess_mode")
+
+    def from_specs(self, specs: StepSpecs) -> np.ndarray:
+        return type(self).formula(
+            specs.rise_time,
+            specs.settling_time,
+            specs.overshoot_pct,
+            specs.steady_state_error,
+            overshoot_unit=self.overshoot_unit,
+            ess_mode=self.ess_mode,
+            **{self.weight_name: getattr(self, self.weight_name)},
+        )
+
+    def params(self) -> dict[str, Any]:
+        return {
+            self.weight_name: getattr(self, self.weight_name),
+            "overshoot_unit": self.overshoot_unit,
+            "ess_mode": self.ess_mode,
+            **super().params(),
+        }
+
+
+class ZLG(WeightedSpecCost):
     """Dakua & Pati eq. (57) (Zwe-Lee Gaing's criterion): ``(1 - e^-beta)(Mp + Ess) + e^-beta (Ts - Tr)``.
 
     Tr = rise time (10-90 %), Ts = settling time (2 %), Mp = overshoot, Ess = steady-state error, all MATLAB
@@ -339,6 +383,8 @@ class ZLG(SpecCost):
     """
 
     name = "ZLG"
+    weight_name = "beta"
+    formula = staticmethod(zlg_value)
 
     def __init__(
         self,
@@ -350,32 +396,10 @@ class ZLG(SpecCost):
         rise_limits: tuple[float, float] = (0.1, 0.9),
         penalty: float | None = None,
     ) -> None:
-        super().__init__(settling_threshold=settling_threshold, rise_limits=rise_limits, penalty=penalty)
-        self.beta = float(beta)
-        self.overshoot_unit = _check_choice(overshoot_unit, _OVERSHOOT_UNITS, "overshoot_unit")
-        self.ess_mode = _check_choice(ess_mode, _ESS_MODES, "ess_mode")
-
-    def from_specs(self, specs: StepSpecs) -> np.ndarray:
-        return zlg_value(
-            specs.rise_time,
-            specs.settling_time,
-            specs.overshoot_pct,
-            specs.steady_state_error,
-            beta=self.beta,
-            overshoot_unit=self.overshoot_unit,
-            ess_mode=self.ess_mode,
-        )
-
-    def params(self) -> dict[str, Any]:
-        return {
-            "beta": self.beta,
-            "overshoot_unit": self.overshoot_unit,
-            "ess_mode": self.ess_mode,
-            **super().params(),
-        }
+        self._configure(beta, overshoot_unit, ess_mode, settling_threshold, rise_limits, penalty)
 
 
-class JRT(SpecCost):
+class JRT(WeightedSpecCost):
     """Sousa & Barreto eq. (27): ``1/(1+e^-r) (Ts + Ta) + e^-r/(1+e^-r) (Ms + Eep)``, r = -0.2.
 
     Ts = rise time (10-90 %), Ta = settling time (2 %), Ms = overshoot, Eep = steady-state error (MATLAB
@@ -387,6 +411,8 @@ class JRT(SpecCost):
     """
 
     name = "JRT"
+    weight_name = "r"
+    formula = staticmethod(jrt_value)
 
     def __init__(
         self,
@@ -398,29 +424,7 @@ class JRT(SpecCost):
         rise_limits: tuple[float, float] = (0.1, 0.9),
         penalty: float | None = None,
     ) -> None:
-        super().__init__(settling_threshold=settling_threshold, rise_limits=rise_limits, penalty=penalty)
-        self.r = float(r)
-        self.overshoot_unit = _check_choice(overshoot_unit, _OVERSHOOT_UNITS, "overshoot_unit")
-        self.ess_mode = _check_choice(ess_mode, _ESS_MODES, "ess_mode")
-
-    def from_specs(self, specs: StepSpecs) -> np.ndarray:
-        return jrt_value(
-            specs.rise_time,
-            specs.settling_time,
-            specs.overshoot_pct,
-            specs.steady_state_error,
-            r=self.r,
-            overshoot_unit=self.overshoot_unit,
-            ess_mode=self.ess_mode,
-        )
-
-    def params(self) -> dict[str, Any]:
-        return {
-            "r": self.r,
-            "overshoot_unit": self.overshoot_unit,
-            "ess_mode": self.ess_mode,
-            **super().params(),
-        }
+        self._configure(r, overshoot_unit, ess_mode, settling_threshold, rise_limits, penalty)
 
 
 class JITSE(Cost):
