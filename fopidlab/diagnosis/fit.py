@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 import scipy.optimize
+import scipy.signal
 import scipy.stats
 
 from fopidlab.diagnosis.data import Data, validate_record
@@ -324,17 +325,106 @@ class Fitter:
 _FLOORS = {"gain": 1e-9, "saturation": 1e-9, "sensor_clip": -math.inf, "output_map": -0.5, "input_map": -0.5}
 
 
+def _segments(mask: np.ndarray) -> list[slice]:
+    """The contiguous runs of ``mask`` (the fit blocks), as slices."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [slice(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def _lagged(x: np.ndarray, lags: range | list[int]) -> np.ndarray:
+    """Columns ``x(t - k)`` for each k of ``lags`` (zeros before the start)."""
+    n = x.size
+    return np.column_stack([np.concatenate([np.zeros(k), x[: n - k]]) for k in lags])
+
+
+def _heldout_test(
+    e: np.ndarray, pred: np.ndarray, fit: np.ndarray, hold: np.ndarray, k: int, settings: DiagnosisSettings
+) -> dict[str, Any]:
+    """A correction ``pred`` of the residual ``e`` (``k`` parameters fitted on ``fit``) scored on ``hold``
+    with the diagnosis' own F test: against the fit blocks' mean, the sample size corrected for the
+    corrected residual's colour, significant at ``alpha`` with at least ``min_improvement`` of the held-out
+    SSE."""
+    e_hold = e[hold]
+    sse0 = float(np.sum((e_hold - np.mean(e[fit])) ** 2))
+    sse1 = float(np.sum((e_hold - pred[hold]) ** 2))
+    n_eff = max(k + 2.0, hold.sum() / tau_int(e_hold - pred[hold], settings.max_lag))
+    rel = (sse0 - sse1) / sse0 if sse0 > 0 else 0.0
+    f_stat = ((sse0 - sse1) / k) / (sse1 / (n_eff - k)) if sse1 > 0 and sse0 > sse1 else 0.0
+    p = float(scipy.stats.f.sf(f_stat, k, n_eff - k)) if f_stat > 0 else 1.0
+    return {
+        "relative_improvement": float(rel),
+        "p_value": p,
+        "n_eff": float(n_eff),
+        "predictable": bool(p < settings.alpha and rel >= settings.min_improvement),
+    }
+
+
+def _stable(a: np.ndarray) -> np.ndarray:
+    """A denominator with its poles outside the unit circle reflected inside (same magnitude response)."""
+    r = np.roots(a)
+    if r.size == 0 or np.all(np.abs(r) < 0.999):
+        return a
+    r = np.where(np.abs(r) >= 1.0, 1.0 / np.conj(r), r)
+    r = np.where(np.abs(r) > 0.999, 0.999 * r / np.abs(r), r)
+    return np.real(np.poly(r))
+
+
+#: the generic output-error correction of :func:`remaining_structure`: poles, input terms (lags 0 .. nb-1)
+#: and Steiglitz-McBride iterations
+OE_POLES, OE_ZEROS, OE_ITERATIONS = 3, 3, 5
+
+
+def _output_error_correction(e: np.ndarray, u: np.ndarray, fit: np.ndarray) -> tuple[np.ndarray, int]:
+    """``B(q) / A(q) u`` fitted to the residual ``e`` on the fit blocks by the Steiglitz-McBride iteration
+    (MATLAB's ``stmcb``: ARX least squares on the signals prefiltered by the last ``1 / A``, which converges
+    towards the output-error fit), each fit block filtered on its own so that no held-out sample enters the
+    fit; then simulated from the input alone over the whole record. Returns the correction and the rows
+    from which it is scored (after the longest lag)."""
+    na, nb = OE_POLES, OE_ZEROS
+    lag = max(na, nb)
+    ec = e - float(np.mean(e[fit]))
+    uc = u - float(np.mean(u))
+    segs = [s for s in _segments(fit) if s.stop - s.start > 2 * lag]
+    a = np.ones(1)
+    b = np.zeros(nb)
+    if not segs:
+        return np.zeros_like(e), lag
+    for _ in range(OE_ITERATIONS + 1):
+        rows, target = [], []
+        for s in segs:
+            ef = scipy.signal.lfilter([1.0], a, ec[s])
+            uf = scipy.signal.lfilter([1.0], a, uc[s])
+            rows.append(np.column_stack([-_lagged(ef, range(1, na + 1)), _lagged(uf, range(nb))])[lag:])
+            target.append(ef[lag:])
+        theta, *_ = np.linalg.lstsq(np.vstack(rows), np.concatenate(target), rcond=None)
+        a = _stable(np.concatenate([[1.0], theta[:na]]))
+        b = theta[na:]
+    sim = scipy.signal.lfilter(b, a, uc)
+    design = np.column_stack([sim, np.ones(e.size)])  # its scale and the offset on the fit blocks
+    g, *_ = np.linalg.lstsq(design[fit], e[fit], rcond=None)
+    return design @ g, lag
+
+
 def remaining_structure(
     fitter: Fitter, yhat: np.ndarray, u: np.ndarray, settings: DiagnosisSettings
 ) -> dict[str, Any]:
-    """Is the residual of a model still predictable from the input? A generic correction (the input at lags
-    0, 1, 2, 4, ... up to ``max_lag``, the model output, and piecewise-linear maps of the input's and the
-    output's levels: unmodelled dynamics and level-dependent gains of either side) is fitted to the residual
-    by least squares on the fit blocks and scored on the held-out blocks with the diagnosis' own F test
-    (effective sample size, ``alpha``, ``min_improvement``). Why: an extension can be significant against the
-    nominal model and still leave the input-output relation wrong (an offset standing in for a static output
-    nonlinearity's mean); then the catalogue has not explained the record, and the verdict is
-    ``unexplained``. Time is not in the basis: a drift is a disturbance, not a model error."""
+    """Is the residual of a model still predictable from the input? Two generic corrections are fitted to
+    the residual on the fit blocks and scored on the held-out blocks with the diagnosis' own F test
+    (:func:`_heldout_test`: effective sample size, ``alpha``, ``min_improvement``):
+
+    * ``static``: least squares on the input at lags 0, 1, 2, 4, ... up to ``max_lag``, the model output, and
+      piecewise-linear maps of the input's and the output's levels (level-dependent gains of either side);
+    * ``dynamic``: a third-order output-error correction ``B(q) / A(q) u`` (:func:`_output_error_correction`),
+      simulated from the input alone. It reaches what the sparse lags miss: a lightly damped mode that rings
+      for tens of samples (an unmodelled resonance that a dead time has half absorbed by its phase lag). A
+      third order is the lowest that holds a resonant pair and a real pole; lower orders miss the ring after
+      a dead-time stand-in, higher ones change nothing on the sweep (docs/case-studies.md).
+
+    Why: an extension can be significant against the nominal model and still leave the input-output
+    relation wrong (an offset standing in for a static output nonlinearity's mean, a dead time for a
+    resonance's phase); then the catalogue has not explained the record, and the verdict is
+    ``unexplained``. Neither correction uses time or the past residual: a drift or a slow load is a
+    disturbance, which the input does not drive (it is :func:`noise_model_check`'s business)."""
     y = fitter.y
     e = y - yhat
     lags = [0] + [k for k in (1, 2, 4, 8, 16, 32) if k <= settings.max_lag]
@@ -352,24 +442,77 @@ def remaining_structure(
     valid = np.arange(n) >= L
     fit = fitter.fit_mask & valid
     hold = fitter.hold_mask & valid
-    if min(fit.sum(), hold.sum()) < 4 * X.shape[1]:  # too short a record to test the correction on
+    if min(fit.sum(), hold.sum()) < 4 * X.shape[1]:  # too short a record to test the corrections on
         return {"relative_improvement": 0.0, "p_value": 1.0, "n_eff": float(hold.sum()), "predictable": False}
     scale = np.maximum(np.max(np.abs(X[fit]), axis=0), 1e-300)
     theta, *_ = np.linalg.lstsq(X[fit] / scale, e[fit], rcond=None)
-    pred = (X / scale) @ theta
-    e_hold = e[hold]
-    sse0 = float(np.sum((e_hold - np.mean(e[fit])) ** 2))
-    sse1 = float(np.sum((e_hold - pred[hold]) ** 2))
-    k = X.shape[1] - 1
-    n_eff = max(k + 2.0, hold.sum() / tau_int(e_hold - pred[hold], settings.max_lag))
-    rel = (sse0 - sse1) / sse0 if sse0 > 0 else 0.0
-    f_stat = ((sse0 - sse1) / k) / (sse1 / (n_eff - k)) if sse1 > 0 and sse0 > sse1 else 0.0
-    p = float(scipy.stats.f.sf(f_stat, k, n_eff - k)) if f_stat > 0 else 1.0
+    static = _heldout_test(e, (X / scale) @ theta, fit, hold, X.shape[1] - 1, settings)
+    pred, lag = _output_error_correction(e, u, fitter.fit_mask)
+    after = np.arange(n) >= lag
+    dynamic = _heldout_test(
+        e, pred, fitter.fit_mask & after, fitter.hold_mask & after, OE_POLES + OE_ZEROS, settings
+    )
+    flagged = [t for t in (static, dynamic) if t["predictable"]]
+    lead = min(flagged or [static], key=lambda t: t["p_value"])
     return {
-        "relative_improvement": float(rel),
+        **lead,
+        "predictable": bool(flagged),
+        "by": ("static" if lead is static else "dynamic") if flagged else None,
+        "static": static,
+        "dynamic": dynamic,
+    }
+
+
+#: order of the autoregressive noise model of :func:`noise_model_check`
+NOISE_AR_ORDER = 2
+
+
+def _one_step_errors(e: np.ndarray, fit: np.ndarray, order: int) -> np.ndarray:
+    """One-step prediction errors of ``e`` by an AR(``order``) model with a constant, fitted by least squares
+    on the fit blocks' rows whose lags lie in the same block (no held-out sample enters the fit)."""
+    X = np.column_stack([_lagged(e, range(1, order + 1)), np.ones(e.size)])
+    rows = np.zeros(e.size, bool)
+    for s in _segments(fit):
+        rows[s.start + order : s.stop] = True
+    theta, *_ = np.linalg.lstsq(X[rows], e[rows], rcond=None)
+    return e - X @ theta
+
+
+def noise_model_check(
+    fitter: Fitter, y_nominal: np.ndarray, y_extended: np.ndarray, settings: DiagnosisSettings
+) -> dict[str, Any]:
+    """Does the extended model contradict a noise model? The held-out simulation error cannot tell a real
+    effect from one that bends the model's response towards a slow disturbance: with the disturbance's
+    correlation time longer than a block, the fit and held-out blocks share it, and a one-parameter effect
+    with a rugged fit (a coarse quantizer re-placing every input level) can follow it on both. The
+    prediction-error view can: each residual gets a low-order noise model (AR(2) with a constant, fitted on
+    the fit blocks: the lowest order that predicts a drift and a slow oscillation), and their one-step
+    prediction errors are compared on the held-out blocks, as a Box-Jenkins model with the deterministic part
+    fixed would be scored. If the effect is real the extended residual is the disturbance alone, while the
+    nominal residual is the same disturbance plus an input-driven misfit independent of it, which no
+    predictor from its past predicts better than the disturbance alone is predicted: the extended model's
+    one-step error is not larger than the nominal's. If it is significantly larger (the diagnosis' F test,
+    one-sided, ``alpha`` and ``min_improvement``), the effect has added an input-driven error the
+    disturbance model cannot predict: it fitted the disturbance, not the plant. The test only vetoes: on a
+    slow single-step record a smooth misfit is predictable from its own past, so a real effect may gain
+    nothing here (the TCLab 1 s gain error gains 2 %), and a gain is not asked for."""
+    fit, hold = fitter.fit_mask, fitter.hold_mask
+    order = NOISE_AR_ORDER
+    rows = hold & (np.arange(fitter.y.size) >= order)
+    if min(int(fit.sum()), int(rows.sum())) < 10 * (order + 1):
+        return {"relative_increase": 0.0, "p_value": 1.0, "n_eff": float(rows.sum()), "contradicted": False}
+    w_nom = _one_step_errors(fitter.y - y_nominal, fit, order)[rows]
+    w_ext = _one_step_errors(fitter.y - y_extended, fit, order)[rows]
+    s_nom, s_ext = float(np.sum(w_nom**2)), float(np.sum(w_ext**2))
+    n_eff = max(3.0, rows.sum() / tau_int(w_nom, settings.max_lag))
+    rel = (s_ext - s_nom) / s_nom if s_nom > 0 else 0.0
+    f_stat = (s_ext - s_nom) / (s_nom / (n_eff - 1)) if s_nom > 0 and s_ext > s_nom else 0.0
+    p = float(scipy.stats.f.sf(f_stat, 1, n_eff - 1)) if f_stat > 0 else 1.0
+    return {
+        "relative_increase": float(rel),
         "p_value": p,
         "n_eff": float(n_eff),
-        "predictable": bool(p < settings.alpha and rel >= settings.min_improvement),
+        "contradicted": bool(p < settings.alpha and rel >= settings.min_improvement),
     }
 
 
@@ -408,6 +551,8 @@ class Diagnosis:
     intervals: dict[str, dict[str, Any]] = field(default_factory=dict)
     pointers: list[str] = field(default_factory=list)  # what the final residual points at, in words
     remaining: dict[str, Any] = field(default_factory=dict)  # :func:`remaining_structure` of the final model
+    noise_model: dict[str, Any] = field(default_factory=dict)  # :func:`noise_model_check` of the final model
+    partial: str = ""  # why the effect found explains the record only in part (:func:`_partial_explanation`)
     #: what the record cannot pin down (:func:`fopidlab.diagnosis.identifiability.identifiability`)
     identifiability: list[dict[str, Any]] = field(default_factory=list)
 
@@ -531,13 +676,13 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     res_ext = residual_tests(data.y - y_ext, inp, s.max_lag, data.kind)
     verdict = "cause" if final is not None else ("none" if res_nom["passes"] else "unexplained")
     remaining = remaining_structure(fitter, y_ext, inp, s)
-    if final is not None and remaining["predictable"]:
+    noise_model = noise_model_check(fitter, y_nom, y_ext, s)
+    partial_reason = _partial_explanation(remaining, noise_model) if final is not None else None
+    if partial_reason is not None:
         verdict = "unexplained"
         steps.append(
-            f"but {' + '.join(effects) or 'the re-fit'} explains the record only in part: its residual is "
-            f"still predictable from the input (a generic input correction lowers its held-out SSE by "
-            f"{100 * remaining['relative_improvement']:.0f} %, p = {remaining['p_value']:.2g}): unexplained, "
-            "the effect found is a partial explanation"
+            f"but {' + '.join(effects) or 'the re-fit'} explains the record only in part: {partial_reason}: "
+            "unexplained, the effect found is a partial explanation (the lead)"
         )
     elif verdict == "unexplained":
         cause = "unexplained"
@@ -593,11 +738,39 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
         verdict=verdict,
         pointers=pointers,
         remaining=remaining,
+        noise_model=noise_model,
+        partial=partial_reason or "",
         refit=_refit_summary(final, arx, ref0),
         intervals=intervals,
         explanation=explanation,
         identifiability=notes,
     )
+
+
+def _partial_explanation(remaining: dict[str, Any], noise_model: dict[str, Any]) -> str | None:
+    """Why a significant extension still does not explain the record, in words, or None when it does: its
+    residual stays predictable from the input (:func:`remaining_structure`: the catalogue lacks part of the
+    input-output relation), or its one-step prediction error is significantly above the nominal model's
+    under a noise model (:func:`noise_model_check`: it stands in for a disturbance). Either way the record
+    holds something outside the catalogue, and the verdict is ``unexplained`` with the effect as its lead,
+    as the issue asks of out-of-catalogue effects (never a confident cause)."""
+    if remaining["predictable"]:
+        kind = (
+            "a generic output-error correction B(q)/A(q) u"
+            if remaining["by"] == "dynamic"
+            else "a generic input correction (input lags and level maps)"
+        )
+        return (
+            f"its residual is still predictable from the input ({kind} lowers its held-out SSE by "
+            f"{100 * remaining['relative_improvement']:.0f} %, p = {remaining['p_value']:.2g})"
+        )
+    if noise_model["contradicted"]:
+        return (
+            "with an AR(2) noise model on each residual its held-out one-step prediction error is "
+            f"{100 * noise_model['relative_increase']:.0f} % above the nominal model's "
+            f"(p = {noise_model['p_value']:.2g}): it follows a disturbance the input does not drive"
+        )
+    return None
 
 
 def _diagnose_discrete_arx(nominal: Loop, data: Data, s: DiagnosisSettings) -> Diagnosis:

@@ -64,6 +64,7 @@ def diagnosis_summary(diag: Diagnosis, name: str) -> dict[str, Any]:
         "name": name,
         "verdict": diag.verdict,
         "cause": diag.cause,
+        "partial": diag.partial or None,
         "pointers": diag.pointers,
         "refit": diag.refit,
         "explanation": diag.explanation,
@@ -288,6 +289,18 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
             f"{diag.fit_after:.2f} % re-fitted (held-out SSE -{100 * rf['relative_improvement']:.1f} %, "
             f"p = {rf['p_value']:.2g}); the extended model written is the re-fitted one, {_refit_model(rf)}."
         )
+    elif diag.verdict == "unexplained" and diag.partial:
+        parts = [f"{k} ({EXTENSIONS[k].label} = {_fmt_param(k, v)})" for k, v in diag.parameters.items()]
+        lead = " and ".join(parts) or "the re-fit"
+        L.append(
+            f"**Verdict: unexplained.** The best extension, {lead}, improves the held-out fit "
+            f"significantly ({diag.fit_before:.2f} % -> {diag.fit_after:.2f} %), but explains the record "
+            f"only in part: {diag.partial}. It is the lead, not the cause. The extended model's residuals "
+            "point at:"
+        )
+        L.append("")
+        for p in diag.pointers or ["nothing more specific than the failed whiteness test"]:
+            L.append(f"- {p}")
     elif diag.verdict == "unexplained":
         rt = diag.residual_nominal
         L.append(
