@@ -12,8 +12,11 @@ records) is ``test_seeded_sweep_acceptance`` (slow); its table is in docs/case-s
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
+import scipy.signal
 
 from fopidlab.diagnosis import (
     Data,
@@ -23,6 +26,7 @@ from fopidlab.diagnosis import (
     simulate_closed_loop,
     write_outputs,
 )
+from fopidlab.diagnosis.fit import _output_error_correction, fit_blocks, noise_model_check
 from fopidlab.diagnosis.identifiability import held_levels
 from fopidlab.diagnosis.settings import RefitSettings
 from fopidlab.diagnosis.sweep import (
@@ -87,6 +91,84 @@ def test_sensor_lag_in_the_feedback_path():
     assert frozenset(("lag", "sensor_lag")) in _kinds(d)["same_record"]
     for name in ("sensor_quant", "output_map", "input_map", "sensor_clip"):
         assert any(s.startswith(f"not tried: {name} -- on a closed loop") for s in d.steps)
+
+
+@pytest.mark.parametrize(
+    "hidden, seed, noise, n, lead, why",
+    [
+        ("disturbance", 11, 0.01, 300, "quantization", "noise_model"),
+        ("resonance", 11, 0.03, 1200, "dead_time", "dynamic"),
+    ],
+)
+def test_an_effect_that_explains_an_out_of_catalogue_record_in_part_is_unexplained(
+    hidden, seed, noise, n, lead, why
+):
+    """The seeded sweep's two former misses (docs/case-studies.md, "Validation: sensor effects ..."): a slow
+    load on a 300-sample record, which an input quantizer of 0.38 follows (held-out fit 81.9 -> 92.1 %), and
+    an unmodelled resonance, whose phase a dead time of 1.2 s half absorbs (68.1 -> 70.7 %). Each effect is
+    significant against the nominal model, but the quantizer's one-step prediction error under an AR(2)
+    noise model is far above the nominal model's, and the dead time's residual is still predictable from the
+    input by a third-order output-error correction: the verdict is ``unexplained`` with the effect as lead."""
+    c = first_order_open(hidden, seed, noise, n)
+    d = diagnose(c.nominal, c.data)
+    assert d.verdict == "unexplained" and set(d.parameters) == {lead}, (d.verdict, d.parameters, d.steps)
+    assert d.fit_after > d.fit_before + 2.0  # a significant improvement, yet only a part of the misfit
+    if why == "noise_model":
+        assert d.noise_model["contradicted"] and d.noise_model["relative_increase"] > 0.2
+        assert not d.remaining["predictable"]
+    else:
+        assert d.remaining["by"] == "dynamic" and d.remaining["dynamic"]["relative_improvement"] > 0.3
+        assert not d.remaining["static"]["predictable"] and not d.noise_model["contradicted"]
+    assert "explains the record only in part" in d.steps[-1] and d.partial
+
+
+def test_a_catalogue_effect_passes_both_partial_explanation_checks():
+    """The same scenario, seed and length with a dead time the catalogue has (2 / (5 s + 1), 3 % noise):
+    the dead time explains the record, so neither check fires -- its residual is white noise that the
+    output-error correction cannot predict, and its one-step prediction error is far below the nominal's."""
+    c = first_order_open("dead_time", 11, 0.03, 1200)
+    d = diagnose(c.nominal, c.data)
+    assert d.verdict == "cause" and d.cause == "dead_time", (d.verdict, d.parameters, d.steps)
+    assert abs(d.remaining["dynamic"]["relative_improvement"]) < 0.02 and not d.remaining["predictable"]
+    assert d.noise_model["relative_increase"] < -0.5 and not d.noise_model["contradicted"]
+
+
+def test_output_error_correction_recovers_a_filter():
+    """The Steiglitz-McBride correction on a noise-free residual ``e = B/A u`` (scipy's ``lfilter``, a
+    resonant pair at 0.9 e^{+-0.25j} and a real pole at 0.5) reproduces it on the held-out blocks, while on
+    white noise independent of the input it predicts nothing there."""
+    rng = np.random.default_rng(3)
+    n = 800
+    u = multilevel(rng, n, (5, 30), 1.0)
+    a = np.real(np.poly([0.9 * np.exp(0.25j), 0.9 * np.exp(-0.25j), 0.5]))
+    e = scipy.signal.lfilter([0.2, -0.1, 0.05], a, u)
+    fit = fit_blocks(n, DiagnosisSettings())
+    pred, lag = _output_error_correction(e, u, fit)
+    hold = ~fit & (np.arange(n) >= lag)
+    assert np.max(np.abs(pred - e)[hold]) < 1e-6 * np.ptp(e)
+    w = rng.normal(size=n)
+    pred, _ = _output_error_correction(w, u, fit)
+    assert np.sum((w - pred)[hold] ** 2) > 0.97 * np.sum((w - w[fit].mean())[hold] ** 2)
+
+
+def test_noise_model_check_vetoes_an_effect_that_follows_a_disturbance():
+    """A slow AR(2) disturbance d (poles 0.98 +- 0.05 j) plus white noise is the nominal residual; an
+    'extended' residual that adds an input-driven error to it (an effect fitted to d, not to the plant) has
+    a larger one-step prediction error and is contradicted; one that removes an input-driven error from it
+    (a real effect) is not."""
+    rng = np.random.default_rng(4)
+    n = 600
+    u = multilevel(rng, n, (20, 60), 1.0)
+    d = scipy.signal.lfilter([1.0], np.real(np.poly([0.98 + 0.05j, 0.98 - 0.05j])), rng.normal(0, 0.02, n))
+    misfit = scipy.signal.lfilter([0.0, 0.3], [1.0, -0.8], u)
+    y = d + rng.normal(0.0, 0.01, n)
+    fitter = SimpleNamespace(y=y, fit_mask=fit_blocks(n, DiagnosisSettings()))
+    fitter.hold_mask = ~fitter.fit_mask
+    s = DiagnosisSettings()
+    bad = noise_model_check(fitter, np.zeros(n), -misfit, s)  # the extended residual: y + misfit
+    assert bad["contradicted"] and bad["relative_increase"] > 1.0 and bad["p_value"] < 1e-6
+    good = noise_model_check(fitter, -misfit, np.zeros(n), s)  # the nominal residual: y + misfit
+    assert not good["contradicted"] and good["relative_increase"] < 0.0 and good["p_value"] == 1.0
 
 
 def test_backlash_in_a_staircase_loop_with_the_derivative_on_the_error():

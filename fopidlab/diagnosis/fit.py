@@ -375,34 +375,31 @@ OE_POLES, OE_ZEROS, OE_ITERATIONS = 3, 3, 5
 
 
 def _output_error_correction(e: np.ndarray, u: np.ndarray, fit: np.ndarray) -> tuple[np.ndarray, int]:
-    """``B(q) / A(q) u`` fitted to the residual ``e`` on the fit blocks by the Steiglitz-McBride iteration
-    (MATLAB's ``stmcb``: ARX least squares on the signals prefiltered by the last ``1 / A``, which converges
-    towards the output-error fit), each fit block filtered on its own so that no held-out sample enters the
-    fit; then simulated from the input alone over the whole record. Returns the correction and the rows
-    from which it is scored (after the longest lag)."""
+    """``(B(q) u + c) / A(q)`` fitted to the residual ``e`` on the fit blocks by the Steiglitz-McBride
+    iteration (MATLAB's ``stmcb``: the ARX equation ``A e = B u + c`` solved by least squares with its terms
+    prefiltered by the last ``1 / A``, which converges towards the output-error fit). Each fit block gives
+    the rows whose lags lie inside it, filtered on their own, so that no held-out sample enters the fit; the
+    correction is then simulated from the input alone over the whole record. Returns it and the first row it
+    is scored from (the longest lag)."""
     na, nb = OE_POLES, OE_ZEROS
     lag = max(na, nb)
-    ec = e - float(np.mean(e[fit]))
-    uc = u - float(np.mean(u))
-    segs = [s for s in _segments(fit) if s.stop - s.start > 2 * lag]
-    a = np.ones(1)
-    b = np.zeros(nb)
-    if not segs:
+    blocks = []
+    for s in _segments(fit):
+        if s.stop - s.start > 2 * lag:
+            es, us = e[s], u[s]
+            terms = [-_lagged(es, range(1, na + 1)), _lagged(us, range(nb)), np.ones((es.size, 1))]
+            blocks.append((np.column_stack(terms)[lag:], es[lag:]))
+    if not blocks:
         return np.zeros_like(e), lag
+    a = np.ones(1)
+    theta = np.zeros(na + nb + 1)
     for _ in range(OE_ITERATIONS + 1):
-        rows, target = [], []
-        for s in segs:
-            ef = scipy.signal.lfilter([1.0], a, ec[s])
-            uf = scipy.signal.lfilter([1.0], a, uc[s])
-            rows.append(np.column_stack([-_lagged(ef, range(1, na + 1)), _lagged(uf, range(nb))])[lag:])
-            target.append(ef[lag:])
-        theta, *_ = np.linalg.lstsq(np.vstack(rows), np.concatenate(target), rcond=None)
+        rows = np.vstack([scipy.signal.lfilter([1.0], a, X, axis=0) for X, _ in blocks])
+        target = np.concatenate([scipy.signal.lfilter([1.0], a, t) for _, t in blocks])
+        theta, *_ = np.linalg.lstsq(rows, target, rcond=None)
         a = _stable(np.concatenate([[1.0], theta[:na]]))
-        b = theta[na:]
-    sim = scipy.signal.lfilter(b, a, uc)
-    design = np.column_stack([sim, np.ones(e.size)])  # its scale and the offset on the fit blocks
-    g, *_ = np.linalg.lstsq(design[fit], e[fit], rcond=None)
-    return design @ g, lag
+    b, c = theta[na : na + nb], theta[-1]
+    return scipy.signal.lfilter(b, a, u) + scipy.signal.lfilter([c], a, np.ones(e.size)), lag
 
 
 def remaining_structure(
