@@ -22,7 +22,8 @@ Scenarios (each a null case and every effect listed):
 A case counts as right when the effects named are the hidden ones, or when the hidden one is named in an
 identifiability note of the same record together with the one found (a sensor lag found as the plant lag
 with the note that the record cannot separate them). The out-of-catalogue cases are right when the verdict
-is ``unexplained``.
+is ``unexplained``; an effect named with that verdict is its lead, a partial explanation (the table's
+"unexplained (lead ...)"), and counts on an in-catalogue case when it is the hidden one.
 """
 
 from __future__ import annotations
@@ -229,7 +230,9 @@ def judge(case: SweepCase, d: Any) -> SweepRow:
     """Right or wrong (module docstring), and the relative errors of the hidden parameters found."""
     named = set(d.parameters)
     paired = {p for n in d.identifiability if n["kind"] in ("same_record",) for p in n["parameters"]}
-    found = "+".join(sorted(named)) if named else d.verdict if d.verdict == "unexplained" else "none"
+    found = "+".join(sorted(named)) if named else "none"
+    if d.verdict == "unexplained":  # a named effect is then only the lead (a partial explanation)
+        found = f"unexplained (lead {found})" if named else "unexplained"
     if case.hidden in OUT_OF_CATALOGUE:
         right = d.verdict == "unexplained"
     elif case.hidden == "none":
