@@ -414,8 +414,9 @@ def remaining_structure(
     * ``dynamic``: a third-order output-error correction ``B(q) / A(q) u`` (:func:`_output_error_correction`),
       simulated from the input alone. It reaches what the sparse lags miss: a lightly damped mode that rings
       for tens of samples (an unmodelled resonance that a dead time has half absorbed by its phase lag). A
-      third order is the lowest that holds a resonant pair and a real pole; lower orders miss the ring after
-      a dead-time stand-in, higher ones change nothing on the sweep (docs/case-studies.md).
+      third order holds a resonant pair and a real pole; the order is not critical: orders 2 to 4 give the
+      same verdicts on the seeded sweep and the real records of docs/case-studies.md (the resonance flagged
+      at p <= 5e-11, every other case with a cause at p >= 0.004 against ``alpha`` = 1e-3).
 
     Why: an extension can be significant against the nominal model and still leave the input-output
     relation wrong (an offset standing in for a static output nonlinearity's mean, a dead time for a
