@@ -539,7 +539,8 @@ class Diagnosis:
     steps: list[str] = field(default_factory=list)
     retune: dict[str, Any] | None = None
     #: ``none`` (residuals pass MATLAB resid's 99 % tests, nothing to add), ``cause`` (an extension explains
-    #: the record significantly) or ``unexplained`` (the residual tests fail and no extension helps enough)
+    #: the record significantly) or ``unexplained`` (the residual tests fail and no extension helps enough, or
+    #: the extension found explains the record only in part: :func:`_partial_explanation`)
     verdict: str = "none"
     refit: dict[str, Any] | None = None  # the re-fitted nominal model when chosen (:func:`_refit_summary`)
     #: parametric vs structural: the best effect on the model as given, the re-fit only and the best effect
