@@ -1154,69 +1154,78 @@ def kernel_for_codes(codes: np.ndarray, kernel: Any = None) -> Any:
 # --------------------------------------------------------------------------------------------------------
 
 
-def _pack_modes(
-    modes: ModeSet, h: float, block: int, windup: np.ndarray | None = None
+def _pack_levels(
+    modes: ModeSet, hs: Sequence[float], block: int, windup: Windup | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_pack_rows`, memoized for a population of one controller without anti-windup (the record fits
-    of the diagnosis: many plants, one controller, many small calls, each of which would repack the same
-    modes per level)."""
+    """The kernel's mode coefficients at every level's step ``hs``: real (nlv, 6, n_blocks, Mr, block),
+    complex (nlv, 6, n_blocks, 2, Mc, block) (see :func:`_pack_rows`). A population of one controller without
+    anti-windup (the record fits of the diagnosis: many plants, one controller, many small calls) is
+    memoized per level."""
     P = len(modes)
     if windup is None and P > 1 and all(np.all(x == x[:1]) for x in (modes.poles, modes.c, modes.drive_e)):
         row = tuple((x.dtype.str, x[0].tobytes()) for x in (modes.poles, modes.c, modes.drive_e))
-        return _pack_one_controller(row, P, float(h), int(block))
-    return _pack_rows(modes, h, block, windup)
+        packs = [_pack_one_controller(row, P, float(h), int(block)) for h in hs]
+        return np.stack([p[0] for p in packs]), np.stack([p[1] for p in packs])
+    return _pack_rows(modes, hs, block, None if windup is None else [windup.row(modes, h) for h in hs])
 
 
 @functools.lru_cache(maxsize=256)
 def _pack_one_controller(
     row: tuple[tuple[str, bytes], ...], P: int, h: float, block: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The packed modes of ``P`` copies of one controller's modes ``row`` ((dtype, bytes) of its poles,
-    weights and reference flags), read-only."""
+    """The packed modes (one level) of ``P`` copies of one controller's modes ``row`` ((dtype, bytes) of its
+    poles, weights and reference flags), read-only."""
     poles, c, drive_e = (np.repeat(np.frombuffer(b, dtype=t)[None, :], P, axis=0) for t, b in row)
-    packed = _pack_rows(ModeSet(poles, c, drive_e, np.zeros(P), np.zeros(P)), h, block)
+    real, cplx = _pack_rows(ModeSet(poles, c, drive_e, np.zeros(P), np.zeros(P)), [h], block)
+    packed = (real[0], cplx[0])
     for x in packed:
         x.setflags(write=False)
     return packed
 
 
 def _pack_rows(
-    modes: ModeSet, h: float, block: int, windup: np.ndarray | None = None
+    modes: ModeSet, hs: Sequence[float], block: int, windup: Sequence[np.ndarray] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Block-major coefficient arrays, real and complex modes apart: a, g, b_r, b1 (see
+    """Block-major coefficient arrays per level, real and complex modes apart: a, g, b_r, b1 (see
     :func:`mode_coefficients`), the ramp gain b_s = c g1 of the error-driven modes (a reference linear
     over the step: the FOH's c (g0 r[k] + g1 r[k+1]) = b_r r[k] + b_s (r[k+1] - r[k])), and the
-    anti-windup row ``windup`` (P, M) (0 where none).
+    anti-windup row ``windup[level]`` (P, M) (0 where none).
 
-    Shapes: real (6, n_blocks, Mr, block), complex (6, n_blocks, 2 [re, im], Mc, block); the population is
-    padded to whole blocks, and candidates with fewer modes of a kind get inert modes (all coefficients 0).
+    Shapes: real (nlv, 6, n_blocks, Mr, block), complex (nlv, 6, n_blocks, 2 [re, im], Mc, block); the
+    population is padded to whole blocks, and candidates with fewer modes of a kind get inert modes (all
+    coefficients 0). Which modes are real or complex, and their order, is found once for all levels.
     """
     P = len(modes)
     nblk = (P + block - 1) // block
-    a, g, b_r, b1 = mode_coefficients(modes, h)
-    b_s = np.where(modes.drive_e & (modes.c != 0), -b1, 0.0)
-    aw = np.zeros(b1.shape, complex) if windup is None else np.asarray(windup, complex)
-    coeffs = np.stack([a, g, b_r, b1, b_s, aw])  # (6, P, M)
+    nlv = len(hs)
+    coeffs = np.empty((nlv, 6, *modes.poles.shape), complex)  # (nlv, 6, P, M)
+    for i, h in enumerate(hs):
+        a, g, b_r, b1 = mode_coefficients(modes, h)
+        coeffs[i, :4] = a, g, b_r, b1
+        coeffs[i, 4] = np.where(modes.drive_e & (modes.c != 0), -b1, 0.0)
+        coeffs[i, 5] = 0.0 if windup is None else windup[i]
     tol = 1e-12 * np.maximum(1.0, np.abs(modes.poles))
     is_cplx = (np.abs(modes.poles.imag) > tol) & (modes.c != 0)
     is_real = ~is_cplx & (modes.c != 0)
 
-    def gather(mask: np.ndarray) -> np.ndarray:
+    def gather(mask: np.ndarray, parts: tuple[Any, ...]) -> np.ndarray:
+        """The selected modes first, in order, as (nlv, 6, nblk, len(parts), width, block) of the parts
+        (real and/or imaginary) of their coefficients."""
         count = mask.sum(axis=1)
         width = int(count.max()) if P else 0
-        order = np.argsort(~mask, axis=1, kind="stable")[:, :width]  # selected modes first, in order
-        nc = coeffs.shape[0]
-        picked = np.take_along_axis(coeffs, np.broadcast_to(order, (nc, *order.shape)), axis=2)
-        valid = np.arange(width)[None, :] < count[:, None]
-        picked = np.where(valid[None], picked, 0.0)
-        out = np.zeros((nc, nblk * block, width), complex)
-        out[:, :P] = picked
-        return out.reshape(nc, nblk, block, width).transpose(0, 1, 3, 2)  # (nc, nblk, width, block)
+        out = np.zeros((nlv, 6, len(parts), nblk * block, width))
+        if width:
+            order = np.argsort(~mask, axis=1, kind="stable")[:, :width]
+            picked = np.take_along_axis(coeffs, np.broadcast_to(order, (nlv, 6, *order.shape)), axis=3)
+            valid = np.arange(width)[None, :] < count[:, None]
+            for k, part in enumerate(parts):
+                out[:, :, k, :P] = np.where(valid, part(picked), 0.0)
+        out = out.reshape(nlv, 6, len(parts), nblk, block, width)
+        return np.ascontiguousarray(out.transpose(0, 1, 3, 2, 5, 4))  # (nlv, 6, nblk, parts, width, block)
 
-    real = gather(is_real).real
-    cplx = gather(is_cplx)
-    cplx = np.stack([cplx.real, cplx.imag], axis=2)  # (6, nblk, 2, Mc, block)
-    return np.ascontiguousarray(real), np.ascontiguousarray(cplx)
+    real = gather(is_real, (np.real,))[:, :, :, 0]
+    cplx = gather(is_cplx, (np.real, np.imag))
+    return np.ascontiguousarray(real), cplx
 
 
 def start_level(modes: ModeSet, s: SimulationSettings) -> np.ndarray:
@@ -1618,7 +1627,7 @@ def _simulate_group(
     lv_index = {M: i for i, M in enumerate(lv_M)}
     hs = [s.dt / M for M in lv_M]
     Phi, G0, G1, Cp, Dp, xp0, Lp = _plant_arrays(plant_list, hs, s.initial_output, P_pad, spaces)
-    packs = [_pack_modes(modes, h, block, None if windup is None else windup.row(modes, h)) for h in hs]
+    real_l, cplx_l = _pack_levels(modes, hs, block, windup)
     dr = np.zeros(P_pad)
     dy = np.zeros(P_pad)
     dr[:P] = modes.d_e
@@ -1665,7 +1674,7 @@ def _simulate_group(
         block, float(s.dt), np.ascontiguousarray(seg[:, 0]), np.ascontiguousarray(seg[:, 1]),
         _contig(vals[:, 0]), _contig(vals[:, 1]), _contig(vals[:, 2]), np.array(lv_M, dtype=np.int64),
         _contig(Phi), _contig(G0), _contig(G1), _contig(Cp), _contig(Dp), _contig(xp0), _contig(Lp),
-        _contig([p[0] for p in packs]), _contig([p[1] for p in packs]),
+        real_l, cplx_l,
         _contig(dr), _contig(dy), codes, _contig(prm), _contig(nls0), int(stride),
         divergence_bound(s, exc), stop_w, stop_at, out_acc, out_yfin, out_status, rec_y, rec_u, rec_v,
         bool(full), _contig(vals[:, 3]), _contig(vals[:, 4]), _contig(noise), float(t_change),
