@@ -125,7 +125,7 @@ class _Group(TyperGroup):
             message = _one_line(exc.format_message())
             typer.echo(f"fopidlab: error: {message.rstrip('.') if hint else message}{hint}", err=True)
             sys.exit(EXIT_USER_ERROR if isinstance(exc, _click_exceptions.UsageError) else exc.exit_code)
-        except _click_exceptions.Abort:
+        except typer.Abort:  # (typer raises its own Abort, at an end of input)
             if not standalone_mode:
                 raise
             typer.echo("fopidlab: aborted", err=True)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -179,3 +181,20 @@ def test_simulate_refuses_a_controller_without_values(tmp_path):
         "fopidlab: error: controller: no value for any of kp, ki, kd (a tuning config's controller is a "
         "template the study fills in); give the gains to simulate it"
     ]
+
+
+def test_help_into_a_closed_pipe_exits_without_a_traceback():
+    """``fopidlab identify --help | head -1``: the reader goes away before the help is written. Click turns
+    the broken pipe into exit 1 with its streams silenced; the group's error handling must let that exit
+    through (it once crashed with a traceback looking up an exception class that typer does not have)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fopidlab.cli", "identify", "--help"],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # before the interpreter has started: the help's first write meets EPIPE
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) in (0, 1)
+    assert "Traceback" not in err
