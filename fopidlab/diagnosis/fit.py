@@ -38,10 +38,12 @@ from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import EXTENSIONS, extended_loop, resolvable
 from fopidlab.diagnosis.identifiability import identifiability, tried_extensions
 from fopidlab.diagnosis.refit import (
+    ARX_AROUND,
     Refit,
     TfParameters,
     check_refit_names,
     fit_parameters,
+    joint_arx,
     negative_real_poles,
     refit_arx,
     simulate_arx,
@@ -510,6 +512,8 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     if final is not None and final.plant is not None and not applied:
         shift = _delay_change(nominal.plant, final, arx)
         effects = {"dead_time": shift} if shift else {}
+    elif final is not None and final.refit_detail.get("dead_time_change"):  # an ARX re-fitted with an effect
+        effects["dead_time"] = float(final.refit_detail["dead_time_change"])  # and a changed delay: both named
     f_final = final.fitter if final is not None and final.fitter is not None else fitter
     y_ext, u_ext = f_final.sim.run([applied], want_u=True)
     y_nom, u_nom = sim.run([{}], want_u=True)
@@ -748,6 +752,65 @@ def _joint_tf(
     return c
 
 
+def _joint_arx(
+    sub: Fitter, arx: Refit, nominal: ArxPlant, effects: dict[str, float], ref0: float, s: DiagnosisSettings
+) -> Candidate | None:
+    """One candidate with the ARX's coefficients re-estimated jointly with ``effects`` (effects around the
+    difference equation only, :data:`ARX_AROUND`): the effects first fitted over their whole range on the
+    re-fitted ARX as it is (``sub``, the sequential fit: the same grid and zoom as on the model as given),
+    then the delay, the coefficients and the effects together from there (:func:`joint_arx`); scored by the
+    engine like every candidate. Open loop at the model's ``ts`` with a held input only (where the
+    difference equation is the extended model at the samples); elsewhere the sequential fit is the
+    candidate. None when the effect vanishes in the sequential fit (a limit never reached)."""
+    seq = _refit_effects(sub, effects)
+    if not all(math.isfinite(v) for v in seq.values()):
+        return None
+    data = sub.sim.data
+    joint = None
+    if s.hold == "zoh":
+        joint = joint_arx(arx, data, sub.fit_mask, sub.sim.ctx, seq, sub.sim.nominal.controller, s.refit.fix)
+    plant, eff = (joint.plant, joint.effects) if joint is not None else (arx.plant, seq)
+    fitter = Fitter(sub.sim.with_plant(plant), s) if joint is not None else sub
+    if "offset" in eff:
+        eff = fitter._offset_closed_form([eff])[0]
+    n = joint.n_parameters if joint is not None else arx.n_parameters
+    c = fitter.score(eff, ref0, k=len(eff) + n)
+    shift = (
+        joint.dead_time_change(nominal) if joint is not None else arx.dead_time_change
+    )  # the delay the joint fit chose, read as delayest reads it
+    change = arx.describe() if joint is None else _arx_change(arx, plant, shift)
+    c.plant, c.plant_change, c.n_plant, c.fitter = plant, change, n, fitter
+    c.refit_detail = {
+        "kind": "arx",
+        **arx.to_dict(),
+        "structure": {"na": len(plant.a) - 1, "nb": len(plant.b), "nk": plant.delay_samples},
+        "a": list(plant.a),
+        "b": list(plant.b),
+        "dead_time_change": shift,
+        "description": change,
+        "joint": joint is not None,
+        "sequential": {
+            "parameters": dict(seq),
+            "sse_fit": finite_or_none(joint.sequential_sse_fit) if joint is not None else None,
+        },
+        "delays_tried": joint.delays if joint is not None else [arx.nk],
+    }
+    return c
+
+
+def _arx_change(arx: Refit, plant: ArxPlant, shift: float) -> str:
+    """A jointly re-fitted ARX's change in words (:meth:`Refit.describe` with the joint fit's structure)."""
+    na0, nb0, nk0 = arx.nominal
+    na, nb = len(plant.a) - 1, len(plant.b)
+    parts = [f"ARX({na0},{nb0}) nk={nk0} -> ARX({na},{nb}) nk={plant.delay_samples}, coefficients "
+             "re-estimated with the effect"]  # fmt: skip
+    if shift:
+        parts.append(f"dead time {shift:+.4g} s")
+    if na > na0:
+        parts.append(f"{na - na0} more pole(s)")
+    return ", ".join(parts)
+
+
 def _joint_candidates(
     nominal: Loop,
     data: Data,
@@ -765,13 +828,18 @@ def _joint_candidates(
         if arx is None:
             return [], None
         sub = Fitter(fitter.sim.with_plant(arx.plant), s)
-        out = []
+        only = sub.score({}, ref0, k=arx.n_parameters)
+        only.plant, only.plant_change, only.n_plant, only.fitter = arx.plant, arx.describe(), arx.n_parameters, sub
+        only.refit_detail = {"kind": "arx", **arx.to_dict()}
+        out, seen = [only], {frozenset()}
         for eff in effect_sets:
-            eff2 = _refit_effects(sub, eff)
-            c = sub.score(eff2, ref0, k=len(eff2) + arx.n_parameters)
-            c.plant, c.plant_change, c.n_plant, c.fitter = arx.plant, arx.describe(), arx.n_parameters, sub
-            c.refit_detail = {"kind": "arx", **arx.to_dict()}
-            out.append(c)
+            around = frozenset(k for k in eff if k in ARX_AROUND)
+            if around in seen:  # the structure effects dropped (ARX_STRUCTURE): a set already fitted
+                continue
+            seen.add(around)
+            c = _joint_arx(sub, arx, plant, {k: v for k, v in eff.items() if k in around}, ref0, s)
+            if c is not None:
+                out.append(c)
         return out, arx
     params = TfParameters(plant, s.refit.fix, delay_unit=data.dt)
     joint = [_joint_tf(fitter, params, eff, ref0, s) for eff in effect_sets]

@@ -44,8 +44,10 @@ import scipy.signal
 import scipy.stats
 
 from fopidlab.diagnosis.data import Data
+from fopidlab.diagnosis.extensions import EXTENSIONS, Context, apply_input_effects, apply_output_effects, extended_loop
 from fopidlab.errors import ConfigError
 from fopidlab.models.plants import ArxPlant, Plant, TransferFunctionPlant
+from fopidlab.sim.engine import Loop
 from fopidlab.sysid.arx import arx_regressors
 from fopidlab.sysid.residuals import nrmse_fit, tau_int
 
@@ -221,10 +223,6 @@ def refit_arx(
     sse0 = float(np.sum((y - y_nom)[hold_mask] ** 2))
     n_hold = int(hold_mask.sum())
 
-    def mdl(v: float, d: int, n: int) -> float:
-        """Selstruc's MDL criterion: V (1 + d log N / N)."""
-        return v * (1.0 + d * math.log(n) / n)
-
     def simulated(na: int, nb: int, k: int, refine: bool) -> tuple[float, np.ndarray, np.ndarray] | None:
         """(MDL of the held-out simulation error, a, b) of one structure, least squares on the fit blocks
         then (``refine``) output error; None when its least-squares fit is unstable."""
@@ -290,6 +288,249 @@ def refit_arx(
         n_eff=float(n_eff),
         structures=rows,
     )
+
+
+# --------------------------------------------------------------------------------------------------------
+# ARX: the coefficients re-estimated jointly with an effect
+# --------------------------------------------------------------------------------------------------------
+
+#: Catalogue effects that sit *around* an ARX's difference equation: on the held input before it (the
+#: actuator chain and the input map) or on its output after it (the Wiener map, the sensor's bias, range and
+#: resolution). With a zero-order-hold input the extended model is then exactly "input side -> A y = z^-nk B u
+#: -> output side" at the samples (a static map or a play operator of a held sample is held), so the joint
+#: fit runs on the difference equation (:class:`ArxAround`), not on the engine.
+ARX_INPUT_SIDE = ("quantization", "saturation", "dead_zone", "backlash", "input_map")
+ARX_AROUND = (*ARX_INPUT_SIDE, "offset", "sensor_clip", "sensor_quant", "output_map")
+#: Effects that are part of an ARX's own structure, which the re-fit already estimates: a gain error is the
+#: scale of B, a dead time the delay nk (its fraction a change of B), a lag or a sensor lag (the same
+#: operator on a linear plant) one more pole. With the coefficients free they are not identifiable on top.
+ARX_STRUCTURE = ("gain", "dead_time", "lag", "sensor_lag")
+#: the joint fit's delay search: nk within DELAYS samples of the re-fit's (an input nonlinearity the linear
+#: structure search did not have shifts its delay: a backlash delays every reversal, a dead zone the start)
+DELAYS = 3
+JOINT_ROUNDS = 3  # alternations of the structure and the effects' sizes
+PROFILE_GRID = 9  # points of an effect's coarse profile (then Brent's search in the best bracket)
+INNER_NFEV = 12  # Gauss-Newton steps of one coefficient fit (warm started along the profile)
+POLISH_NFEV = 200  # ... and of the last one, at the joint optimum
+LEADING_SHARE = 0.05  # a leading input coefficient below this share of sum |b| is a zero (ArxJoint)
+
+
+def mdl(v: float, d: int, n: int) -> float:
+    """Selstruc's MDL criterion ``V (1 + d log N / N)`` of a loss V with d parameters on N samples."""
+    return v * (1.0 + d * math.log(n) / n)
+
+
+@dataclass
+class ArxJoint:
+    """An ARX re-fitted jointly with effects around it (:func:`joint_arx`), and the fit-block SSE of the
+    sequential fit it started from (the effects' sizes on the re-fitted ARX with its coefficients held)."""
+
+    plant: ArxPlant
+    effects: dict[str, float]
+    sse_fit: float
+    sequential_sse_fit: float
+    delays: list[int]
+
+    @property
+    def n_parameters(self) -> int:
+        return len(self.plant.a) - 1 + len(self.plant.b)
+
+    def dead_time_change(self, nominal: ArxPlant) -> float:
+        """The dead time against the nominal's (nk - 1) ts, read at the first input coefficient that carries
+        at least :data:`LEADING_SHARE` of B: the joint delay search may keep a shorter nk with a leading
+        coefficient that fits to zero (the same model, the dead time one sample longer)."""
+        b = np.abs(np.asarray(self.plant.b))
+        first = int(np.flatnonzero(b >= LEADING_SHARE * b.sum())[0]) if b.sum() > 0 else 0
+        nk = self.plant.delay_samples + first
+        return (max(nk - 1, 0) - max(nominal.delay_samples - 1, 0)) * self.plant.ts
+
+
+#: one point of the joint fit: (MDL of the fit-block SSE, (na, nb, nk), coefficients [b, a_1..], effects)
+Fitted = tuple[float, tuple[int, int, int], np.ndarray, dict[str, float]]
+
+
+class ArxAround:
+    """ARX difference equations with catalogue effects around them (:data:`ARX_AROUND`) on one open-loop
+    record: their simulation, and the output-error least squares of the coefficients (and of the output
+    offset, which enters linearly) at given effect sizes and structure, with the analytic Jacobian of the
+    difference equation (``dy/db_j = z^-(nk+j) u / A``, ``dy/da_i = -z^-i y / A``, times the output side's
+    slope; a sensor's resolution is passed straight through)."""
+
+    def __init__(self, u: np.ndarray, y: np.ndarray, fit_mask: np.ndarray, ctx: Context, controller: Any):
+        self.u, self.y, self.fit_mask, self.ctx = u, y, fit_mask, ctx
+        self._loop = Loop(TransferFunctionPlant(num=[1.0], den=[1.0]), controller, [])  # the chain's host
+        self._inputs: dict[tuple, np.ndarray] = {}
+
+    def input_signal(self, effects: dict[str, float]) -> np.ndarray:
+        """The measured input through the input map and the actuator chain of ``effects`` (in
+        :func:`fopidlab.diagnosis.extensions.extended_loop`'s order), cached per input-side setting."""
+        key = tuple(sorted((k, v) for k, v in effects.items() if k in ARX_INPUT_SIDE))
+        if key not in self._inputs:
+            w = apply_input_effects(effects, self.u, self.ctx)
+            for nl in extended_loop(self._loop, dict(key))[0].nonlinearities:
+                w = nl(w)
+            if len(self._inputs) > 64:  # a profile visits a few dozen sizes: the memory stays bounded
+                self._inputs.clear()
+            self._inputs[key] = np.asarray(w, dtype=float)
+        return self._inputs[key]
+
+    def output(self, x: np.ndarray, effects: dict[str, float]) -> np.ndarray:
+        return apply_output_effects([effects], x[None, :], self.ctx)[0]
+
+    def start(self, structure: tuple[int, int, int], effects: dict[str, float]) -> np.ndarray | None:
+        """Equation-error least squares of a structure on the effects' input (a start; None: unstable)."""
+        na, nb, nk = structure
+        w = self.input_signal(effects)
+        got = _fit_structure(w, self.y, na, nb, nk, self.fit_mask, self.fit_mask)
+        return None if got is None else np.concatenate([got[1], got[0][1:]])
+
+    def fit(
+        self,
+        effects: dict[str, float],
+        structure: tuple[int, int, int],
+        theta0: np.ndarray,
+        max_nfev: int = INNER_NFEV,
+    ) -> Fitted:
+        """Output-error least squares of the coefficients (and an offset) from ``theta0``: (MDL of the
+        fit-block SSE, structure, coefficients, effects with the fitted offset); the MDL is infinite when
+        the result is not loadable (:func:`_loadable`: the engine scores every candidate)."""
+        na, nb, nk = structure
+        y, mask, N = self.y, self.fit_mask, self.y.size
+        w = self.input_signal(effects)
+        with_offset = "offset" in effects
+        smooth = {k: v for k, v in effects.items() if k != "sensor_quant"}
+        h = 1e-6 * self.ctx.y_scale
+        big = 1e3 * self.ctx.y_scale
+
+        def unpack(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+            e = {**effects, "offset": float(z[-1])} if with_offset else effects
+            return np.concatenate([[1.0], z[nb : nb + na]]), z[:nb], e
+
+        def delayed(s: np.ndarray, d: int) -> np.ndarray:
+            return np.concatenate([np.zeros(d), s[: N - d]]) if d else s
+
+        def resid(z: np.ndarray) -> np.ndarray:
+            a, b, e = unpack(z)
+            if np.any(np.abs(np.roots(a)) >= 1.0):
+                return np.full(int(mask.sum()), big)
+            r = (y - self.output(simulate_arx(a, b, nk, w), e))[mask]
+            return r if np.all(np.isfinite(r)) else np.full(r.size, big)
+
+        def jac(z: np.ndarray) -> np.ndarray:
+            a, b, e = unpack(z)
+            x = simulate_arx(a, b, nk, w)
+            es = {**smooth, "offset": e["offset"]} if with_offset else smooth
+            g0 = self.output(x, es)
+            slope = (self.output(x + h, es) - g0) / h
+            wf, xf = scipy.signal.lfilter([1.0], a, w), scipy.signal.lfilter([1.0], a, x)
+            cols = [delayed(wf, nk + j) for j in range(nb)] + [-delayed(xf, i) for i in range(1, na + 1)]
+            J = np.column_stack(cols) * slope[:, None]
+            if with_offset:
+                J = np.column_stack([J, (self.output(x, {**es, "offset": e["offset"] + h}) - g0) / h])
+            J = -J[mask]
+            return np.where(np.isfinite(J), J, 0.0)
+
+        z0 = np.concatenate([theta0, [float(effects.get("offset", 0.0))]]) if with_offset else theta0
+        r0 = resid(z0)
+        z = z0
+        try:
+            res = scipy.optimize.least_squares(resid, z0, jac=jac, method="trf", max_nfev=max_nfev)
+            z = res.x if float(res.fun @ res.fun) < float(r0 @ r0) else z0
+        except (ValueError, np.linalg.LinAlgError):
+            pass
+        a, b, e = unpack(z)
+        r = resid(z)
+        ok = _loadable(a, nb) and not np.all(r == big)
+        score = mdl(float(r @ r), na + nb, int(mask.sum())) if ok else math.inf
+        return score, structure, z[: nb + na], dict(e)
+
+
+def _profile(at: Callable[[float], Fitted], name: str, best: Fitted, ctx: Context) -> Fitted:
+    """One effect's size profiled: ``at(size)`` (the coefficients re-fitted) on a coarse grid over its
+    range, then Brent's bounded search in the bracket around the best grid point (the fit SSE is sharp in a
+    backlash's size: 1.5 % off costs 4 % of it on the seeded case of tests/test_diagnosis_refit.py)."""
+    ext = EXTENSIONS[name]
+    lo, hi = ext.bounds(ctx)
+    grid = np.unique(np.concatenate([ext.grid(ctx, PROFILE_GRID), [best[3][name]]]))
+    grid = grid[(grid >= lo) & (grid <= hi)] if math.isfinite(lo) and math.isfinite(hi) else grid
+    for v in grid:
+        best = min(best, at(float(v)), key=lambda r: r[0])
+    i = int(np.argmin(np.abs(grid - best[3][name])))
+    a, b = float(grid[max(i - 1, 0)]), float(grid[min(i + 1, grid.size - 1)])
+    if b > a:
+        found = [best]
+
+        def score(v: float) -> float:
+            found.append(at(float(v)))
+            return found[-1][0] if math.isfinite(found[-1][0]) else 1e300
+
+        scipy.optimize.minimize_scalar(
+            score, bounds=(a, b), method="bounded", options={"xatol": 1e-3 * (b - a), "maxiter": 25}
+        )
+        best = min(found, key=lambda r: r[0])
+    return best
+
+
+def joint_arx(
+    refit: Refit,
+    data: Data,
+    fit_mask: np.ndarray,
+    ctx: Context,
+    effects: dict[str, float],
+    controller: Any,
+    fix: Sequence[str] = (),
+) -> ArxJoint | None:
+    """The re-fitted ARX's coefficients re-estimated jointly with ``effects`` (all in :data:`ARX_AROUND`;
+    their values the sequential fit's, on the re-fitted ARX as it is), on the fit blocks. Alternately: the
+    structure -- the delay nk within :data:`DELAYS` samples of the re-fit's and orders up to the re-fit's
+    (the linear search may have added a pole or a coefficient to mimic the nonlinearity; a first-order
+    process in an ARX(2, .) fits its second pole to zero, which no continuous equivalent has), by MDL on the
+    fit blocks; ``fix: [delay]`` / ``[orders]`` keep them -- and each effect's size profiled over its range
+    (:func:`_profile`), the coefficients (and an offset) by output-error least squares at every point, warm
+    started. Why a profile and not one least squares over everything: backlash, dead zone and the quantizers
+    are not smooth in their size, and the size the model as given prefers is often across a ridge from the
+    joint optimum (the linear fit's delay and poles already bend around the nonlinearity). None when no
+    loadable fit exists."""
+    assert data.u is not None
+    around = ArxAround(data.u, data.y, fit_mask, ctx, controller)
+    k_r = refit.nk
+    delays = [k_r] if "delay" in fix else list(range(max(0, k_r - DELAYS), k_r + DELAYS + 1))
+    orders = (
+        [(refit.na, refit.nb)]
+        if "orders" in fix
+        else [(na, nb) for na in range(1, refit.na + 1) for nb in range(1, refit.nb + 1)]
+    )
+    structures = [(na, nb, k) for k in delays for na, nb in orders]
+    r_struct = (refit.na, refit.nb, k_r)
+    theta_r = np.concatenate([refit.plant.b, refit.plant.a[1:]])
+    a_r, b_r = np.asarray(refit.plant.a), np.asarray(refit.plant.b)
+    r0 = (data.y - around.output(simulate_arx(a_r, b_r, k_r, around.input_signal(effects)), effects))[fit_mask]
+    best = around.fit(dict(effects), r_struct, theta_r)
+    names = [k for k in effects if k != "offset" and math.isfinite(effects[k])]
+
+    def state(f: Fitted) -> tuple:
+        return f[1], tuple(f[3].get(n) for n in names)
+
+    for _ in range(JOINT_ROUNDS):
+        before = state(best)
+        for st in structures:  # the structure at the current sizes, each from its own least-squares start
+            start = around.start(st, best[3]) if st != best[1] else None
+            if start is not None:
+                best = min(best, around.fit(best[3], st, start), key=lambda r: r[0])
+        for name in names:
+            best = _profile(lambda v, name=name: around.fit({**best[3], name: v}, best[1], best[2]), name,
+                            best, ctx)  # fmt: skip
+        if state(best) == before:
+            break
+    if not math.isfinite(best[0]):
+        return None
+    polished = around.fit(best[3], best[1], best[2], max_nfev=POLISH_NFEV)  # converged at the optimum
+    score, (na, nb, k), theta, eff = min(best, polished, key=lambda r: r[0])
+    plant = ArxPlant(a=[1.0, *(float(c) for c in theta[nb:])], b=[float(c) for c in theta[:nb]],
+                     ts=refit.plant.ts, delay_samples=int(k))  # fmt: skip
+    sse = float(np.sum((data.y - around.output(simulate_arx(np.asarray(plant.a), np.asarray(plant.b), k,
+                                                                around.input_signal(eff)), eff))[fit_mask] ** 2))  # fmt: skip
+    return ArxJoint(plant=plant, effects=eff, sse_fit=sse, sequential_sse_fit=float(r0 @ r0), delays=delays)
 
 
 # --------------------------------------------------------------------------------------------------------
