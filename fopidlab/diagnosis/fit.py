@@ -512,8 +512,9 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
     if final is not None and final.plant is not None and not applied:
         shift = _delay_change(nominal.plant, final, arx)
         effects = {"dead_time": shift} if shift else {}
-    elif final is not None and final.refit_detail.get("dead_time_change"):  # an ARX re-fitted with an effect
-        effects["dead_time"] = float(final.refit_detail["dead_time_change"])  # and a changed delay: both named
+    elif final is not None and final.refit_detail.get("dead_time_change"):
+        # an ARX re-fitted jointly with an effect and its delay changed: both are named
+        effects["dead_time"] = float(final.refit_detail["dead_time_change"])
     f_final = final.fitter if final is not None and final.fitter is not None else fitter
     y_ext, u_ext = f_final.sim.run([applied], want_u=True)
     y_nom, u_nom = sim.run([{}], want_u=True)
@@ -820,8 +821,11 @@ def _joint_candidates(
     effect_sets: list[dict[str, float]],
 ) -> tuple[list[Candidate], Refit | None]:
     """Every effect set (the first one empty: the re-fit only) fitted with the nominal model's parameters
-    re-estimated. ARX models: the structure search (:func:`refit_arx`) once, then each effect fitted on the
-    re-fitted ARX; transfer functions: :func:`_joint_tf` per effect set."""
+    re-estimated. ARX models: the structure search (:func:`refit_arx`) once (the re-fit only), then each
+    set's effects around the difference equation with the coefficients, delay and orders re-estimated
+    (:func:`_joint_arx`); the effects that are an ARX's own structure (gain, dead time, lag:
+    :data:`fopidlab.diagnosis.refit.ARX_STRUCTURE`) are dropped from a set -- the re-fit estimates them --
+    so a set of only those is the re-fit only. Transfer functions: :func:`_joint_tf` per effect set."""
     plant = nominal.plant
     if isinstance(plant, ArxPlant):
         arx = refit_arx(plant, data, fitter.fit_mask, fitter.hold_mask, s.max_lag, s.refit.fix)
@@ -829,12 +833,13 @@ def _joint_candidates(
             return [], None
         sub = Fitter(fitter.sim.with_plant(arx.plant), s)
         only = sub.score({}, ref0, k=arx.n_parameters)
-        only.plant, only.plant_change, only.n_plant, only.fitter = arx.plant, arx.describe(), arx.n_parameters, sub
+        only.plant, only.plant_change, only.n_plant = arx.plant, arx.describe(), arx.n_parameters
+        only.fitter = sub
         only.refit_detail = {"kind": "arx", **arx.to_dict()}
         out, seen = [only], {frozenset()}
         for eff in effect_sets:
             around = frozenset(k for k in eff if k in ARX_AROUND)
-            if around in seen:  # the structure effects dropped (ARX_STRUCTURE): a set already fitted
+            if around in seen:  # with the structure effects dropped: a set already fitted
                 continue
             seen.add(around)
             c = _joint_arx(sub, arx, plant, {k: v for k, v in eff.items() if k in around}, ref0, s)

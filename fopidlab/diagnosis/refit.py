@@ -44,7 +44,13 @@ import scipy.signal
 import scipy.stats
 
 from fopidlab.diagnosis.data import Data
-from fopidlab.diagnosis.extensions import EXTENSIONS, Context, apply_input_effects, apply_output_effects, extended_loop
+from fopidlab.diagnosis.extensions import (
+    EXTENSIONS,
+    Context,
+    apply_input_effects,
+    apply_output_effects,
+    extended_loop,
+)
 from fopidlab.errors import ConfigError
 from fopidlab.models.plants import ArxPlant, Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop
@@ -377,6 +383,14 @@ class ArxAround:
     def output(self, x: np.ndarray, effects: dict[str, float]) -> np.ndarray:
         return apply_output_effects([effects], x[None, :], self.ctx)[0]
 
+    def sse(self, plant: ArxPlant, effects: dict[str, float]) -> float:
+        """The fit blocks' squared simulation error of one ARX with ``effects`` around it."""
+        x = simulate_arx(
+            np.asarray(plant.a), np.asarray(plant.b), plant.delay_samples, self.input_signal(effects)
+        )
+        e = (self.y - self.output(x, effects))[self.fit_mask]
+        return float(e @ e)
+
     def start(self, structure: tuple[int, int, int], effects: dict[str, float]) -> np.ndarray | None:
         """Equation-error least squares of a structure on the effects' input (a start; None: unstable)."""
         na, nb, nk = structure
@@ -438,7 +452,7 @@ class ArxAround:
             z = res.x if float(res.fun @ res.fun) < float(r0 @ r0) else z0
         except (ValueError, np.linalg.LinAlgError):
             pass
-        a, b, e = unpack(z)
+        a, _, e = unpack(z)
         r = resid(z)
         ok = _loadable(a, nb) and not np.all(r == big)
         score = mdl(float(r @ r), na + nb, int(mask.sum())) if ok else math.inf
@@ -503,8 +517,6 @@ def joint_arx(
     structures = [(na, nb, k) for k in delays for na, nb in orders]
     r_struct = (refit.na, refit.nb, k_r)
     theta_r = np.concatenate([refit.plant.b, refit.plant.a[1:]])
-    a_r, b_r = np.asarray(refit.plant.a), np.asarray(refit.plant.b)
-    r0 = (data.y - around.output(simulate_arx(a_r, b_r, k_r, around.input_signal(effects)), effects))[fit_mask]
     best = around.fit(dict(effects), r_struct, theta_r)
     names = [k for k in effects if k != "offset" and math.isfinite(effects[k])]
 
@@ -518,19 +530,18 @@ def joint_arx(
             if start is not None:
                 best = min(best, around.fit(best[3], st, start), key=lambda r: r[0])
         for name in names:
-            best = _profile(lambda v, name=name: around.fit({**best[3], name: v}, best[1], best[2]), name,
-                            best, ctx)  # fmt: skip
+            now = best
+            best = _profile(lambda v, n=name, f=now: around.fit({**f[3], n: v}, f[1], f[2]), name, now, ctx)
         if state(best) == before:
             break
     if not math.isfinite(best[0]):
         return None
     polished = around.fit(best[3], best[1], best[2], max_nfev=POLISH_NFEV)  # converged at the optimum
-    score, (na, nb, k), theta, eff = min(best, polished, key=lambda r: r[0])
+    _, (_, nb, k), theta, eff = min(best, polished, key=lambda r: r[0])
     plant = ArxPlant(a=[1.0, *(float(c) for c in theta[nb:])], b=[float(c) for c in theta[:nb]],
                      ts=refit.plant.ts, delay_samples=int(k))  # fmt: skip
-    sse = float(np.sum((data.y - around.output(simulate_arx(np.asarray(plant.a), np.asarray(plant.b), k,
-                                                                around.input_signal(eff)), eff))[fit_mask] ** 2))  # fmt: skip
-    return ArxJoint(plant=plant, effects=eff, sse_fit=sse, sequential_sse_fit=float(r0 @ r0), delays=delays)
+    return ArxJoint(plant=plant, effects=eff, sse_fit=around.sse(plant, eff),
+                    sequential_sse_fit=around.sse(refit.plant, effects), delays=delays)  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------------------------
