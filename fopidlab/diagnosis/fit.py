@@ -769,7 +769,8 @@ def _joint_arx(
     data = sub.sim.data
     joint = None
     if s.hold == "zoh":
-        joint = joint_arx(arx, data, sub.fit_mask, sub.sim.ctx, seq, sub.sim.nominal.controller, s.refit.fix)
+        ctrl = sub.sim.nominal.controller
+        joint = joint_arx(arx, data, sub.fit_mask, sub.sim.ctx, seq, ctrl, s.refit.fix, s.min_improvement)
     plant, eff = (joint.plant, joint.effects) if joint is not None else (arx.plant, seq)
     fitter = Fitter(sub.sim.with_plant(plant), s) if joint is not None else sub
     if "offset" in eff:

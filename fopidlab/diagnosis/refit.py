@@ -316,7 +316,7 @@ ARX_STRUCTURE = ("gain", "dead_time", "lag", "sensor_lag")
 DELAYS = 3
 JOINT_ROUNDS = 3  # alternations of the structure and the effects' sizes
 PROFILE_GRID = 9  # points of an effect's coarse profile (then Brent's search in the best bracket)
-INNER_NFEV = 12  # Gauss-Newton steps of one coefficient fit (warm started along the profile)
+INNER_NFEV = 6  # Gauss-Newton steps of one coefficient fit (warm started along the profile)
 POLISH_NFEV = 200  # ... and of the last one, at the joint optimum
 LEADING_SHARE = 0.05  # a leading input coefficient below this share of sum |b| is a zero (ArxJoint)
 
@@ -381,6 +381,8 @@ class ArxAround:
         return self._inputs[key]
 
     def output(self, x: np.ndarray, effects: dict[str, float]) -> np.ndarray:
+        if not any(k in effects for k in ARX_AROUND[len(ARX_INPUT_SIDE) :]):
+            return x
         return apply_output_effects([effects], x[None, :], self.ctx)[0]
 
     def sse(self, plant: ArxPlant, effects: dict[str, float]) -> float:
@@ -445,24 +447,54 @@ class ArxAround:
             return np.where(np.isfinite(J), J, 0.0)
 
         z0 = np.concatenate([theta0, [float(effects.get("offset", 0.0))]]) if with_offset else theta0
-        r0 = resid(z0)
-        z = z0
-        try:
-            res = scipy.optimize.least_squares(resid, z0, jac=jac, method="trf", max_nfev=max_nfev)
-            z = res.x if float(res.fun @ res.fun) < float(r0 @ r0) else z0
-        except (ValueError, np.linalg.LinAlgError):
-            pass
+        z, r = gauss_newton(resid, jac, z0, max_nfev)
         a, _, e = unpack(z)
-        r = resid(z)
         ok = _loadable(a, nb) and not np.all(r == big)
         score = mdl(float(r @ r), na + nb, int(mask.sum())) if ok else math.inf
         return score, structure, z[: nb + na], dict(e)
 
 
-def _profile(at: Callable[[float], Fitted], name: str, best: Fitted, ctx: Context) -> Fitted:
+def gauss_newton(
+    resid: Callable[[np.ndarray], np.ndarray],
+    jac: Callable[[np.ndarray], np.ndarray],
+    z0: np.ndarray,
+    iterations: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Damped Gauss-Newton on ``|resid(z)|^2`` (the prediction-error method's iteration, Ljung, *System
+    Identification*, 2nd ed., sec. 10.2): the least-squares step of the Jacobian, halved until the loss
+    drops (at most 6 times), stopped after ``iterations`` steps or when a step gains less than 1e-9 of the
+    loss. Why not scipy's trust-region solver: this problem has a handful of parameters and an analytic
+    Jacobian, and the solver's own overhead per call was most of the joint fit's time. Returns (z, its
+    residual)."""
+    z, r = z0, resid(z0)
+    cost = float(r @ r)
+    for _ in range(iterations):
+        try:
+            step = np.linalg.lstsq(jac(z), -r, rcond=None)[0]
+        except np.linalg.LinAlgError:
+            break
+        for _halving in range(7):
+            z_new = z + step
+            r_new = resid(z_new)
+            c_new = float(r_new @ r_new)
+            if c_new < cost:
+                break
+            step = 0.5 * step
+        else:
+            break
+        gain, z, r, cost = cost - c_new, z_new, r_new, c_new
+        if gain <= 1e-9 * cost:
+            break
+    return z, r
+
+
+def _profile(
+    at: Callable[[float], Fitted], name: str, best: Fitted, ctx: Context, refine: bool = True
+) -> Fitted:
     """One effect's size profiled: ``at(size)`` (the coefficients re-fitted) on a coarse grid over its
-    range, then Brent's bounded search in the bracket around the best grid point (the fit SSE is sharp in a
-    backlash's size: 1.5 % off costs 4 % of it on the seeded case of tests/test_diagnosis_refit.py)."""
+    range, then (``refine``) Brent's bounded search in the bracket around the best grid point (the fit SSE
+    is sharp in a backlash's size: 1.5 % off costs 4 % of it on the seeded case of
+    tests/test_diagnosis_refit.py)."""
     ext = EXTENSIONS[name]
     lo, hi = ext.bounds(ctx)
     grid = np.unique(np.concatenate([ext.grid(ctx, PROFILE_GRID), [best[3][name]]]))
@@ -471,7 +503,7 @@ def _profile(at: Callable[[float], Fitted], name: str, best: Fitted, ctx: Contex
         best = min(best, at(float(v)), key=lambda r: r[0])
     i = int(np.argmin(np.abs(grid - best[3][name])))
     a, b = float(grid[max(i - 1, 0)]), float(grid[min(i + 1, grid.size - 1)])
-    if b > a:
+    if refine and b > a:
         found = [best]
 
         def score(v: float) -> float:
@@ -493,6 +525,8 @@ def joint_arx(
     effects: dict[str, float],
     controller: Any,
     fix: Sequence[str] = (),
+    screen: float = 0.05,
+    rounds: int = JOINT_ROUNDS,
 ) -> ArxJoint | None:
     """The re-fitted ARX's coefficients re-estimated jointly with ``effects`` (all in :data:`ARX_AROUND`;
     their values the sequential fit's, on the re-fitted ARX as it is), on the fit blocks. Alternately: the
@@ -514,7 +548,15 @@ def joint_arx(
         if "orders" in fix
         else [(na, nb) for na in range(1, refit.na + 1) for nb in range(1, refit.nb + 1)]
     )
-    structures = [(na, nb, k) for k in delays for na, nb in orders]
+
+    def structures(first: bool, now: tuple[int, int, int]) -> list[tuple[int, int, int]]:
+        """Every delay and order the first time; then the delays next to the current one at its orders,
+        and the orders at its delay."""
+        if first:
+            return [(na, nb, k) for k in delays for na, nb in orders]
+        near = [(now[0], now[1], k) for k in delays if abs(k - now[2]) == 1]
+        return near + [(na, nb, now[2]) for na, nb in orders if (na, nb) != now[:2]]
+
     r_struct = (refit.na, refit.nb, k_r)
     theta_r = np.concatenate([refit.plant.b, refit.plant.a[1:]])
     best = around.fit(dict(effects), r_struct, theta_r)
@@ -523,15 +565,25 @@ def joint_arx(
     def state(f: Fitted) -> tuple:
         return f[1], tuple(f[3].get(n) for n in names)
 
-    for _ in range(JOINT_ROUNDS):
+    def profiles(best: Fitted, refine: bool) -> Fitted:
+        for name in names:
+            now = best
+            best = _profile(lambda v, n=name, f=now: around.fit({**f[3], n: v}, f[1], f[2]), name, now, ctx,
+                            refine)  # fmt: skip
+        return best
+
+    # screening: the sizes on a coarse grid at the re-fit's structure; an effect that does not lower the
+    # re-fit only's fit-block error by ``screen`` there is not searched further (it stays as sequential)
+    best = profiles(best, refine=False)
+    if best[0] > (1.0 - screen) * around.fit({}, r_struct, theta_r)[0]:
+        rounds = 0
+    for round_ in range(rounds):
         before = state(best)
-        for st in structures:  # the structure at the current sizes, each from its own least-squares start
+        for st in structures(round_ == 0, best[1]):  # at the current sizes, each from its least-squares start
             start = around.start(st, best[3]) if st != best[1] else None
             if start is not None:
                 best = min(best, around.fit(best[3], st, start), key=lambda r: r[0])
-        for name in names:
-            now = best
-            best = _profile(lambda v, n=name, f=now: around.fit({**f[3], n: v}, f[1], f[2]), name, now, ctx)
+        best = profiles(best, refine=True)
         if state(best) == before:
             break
     if not math.isfinite(best[0]):
