@@ -828,13 +828,20 @@ ConfigCheck = Callable[["Config"], None]
 STUDY_SECTIONS: dict[str, dict[str, SectionParser]] = {}
 #: study name -> a check of the whole loaded config (its sections against the loop), run at load time
 STUDY_CHECKS: dict[str, ConfigCheck] = {}
+#: study name -> its own way to build the loop, given the config's (``study: diagnose`` keeps an ARX plant
+#: that has no continuous equivalent, which it runs as a difference equation)
+LoopBuilder = Callable[[dict, Callable[[dict], Loop]], Loop]
+STUDY_LOOPS: dict[str, LoopBuilder] = {}
 DEFAULT_STUDY = "simulate"
 
 COMMON_KEYS = ("name", "description", "study", "plant", "nonlinearity", "controller", "simulation", "sweep")
 
 
 def register_study(
-    name: str, sections: dict[str, SectionParser] | None = None, check: ConfigCheck | None = None
+    name: str,
+    sections: dict[str, SectionParser] | None = None,
+    check: ConfigCheck | None = None,
+    loop: LoopBuilder | None = None,
 ) -> None:
     """Make ``study: <name>`` valid, with its extra top-level sections and their parsers.
 
@@ -843,7 +850,8 @@ def register_study(
     with the offending field (``tuning.iterations: must be ...``); the line is added for it. ``check``
     (optional) receives the built :class:`Config`, for what a section alone cannot tell (a bound against
     the controller's parameters, a horizon against ``simulation.dt``): its errors get their line too, so
-    they surface when the config is loaded, not inside a worker.
+    they surface when the config is loaded, not inside a worker. ``loop`` (optional) builds the study's
+    loop from the document and the config's own builder (which it may call).
     """
     clash = set(sections or {}) & set(COMMON_KEYS)
     if clash:
@@ -853,6 +861,10 @@ def register_study(
         STUDY_CHECKS.pop(name, None)
     else:
         STUDY_CHECKS[name] = check
+    if loop is None:
+        STUDY_LOOPS.pop(name, None)
+    else:
+        STUDY_LOOPS[name] = loop
 
 
 #: the package of the study plug-ins: ``study: NAME`` is the module ``STUDY_PACKAGE.NAME``, which registers
@@ -941,7 +953,7 @@ def _config(doc: Any, label: str | None, default_name: str | None) -> Config:
             )
     name = plain_name(d.get("name", default_name if default_name is not None else "config"))
     description = _string(d.get("description", ""), "description")
-    loop = _loop(d)
+    loop = STUDY_LOOPS[study](d, _loop) if study in STUDY_LOOPS else _loop(d)
     settings = _settings(d.get("simulation"), Path(label).parent if label is not None else None)
     check_sizes(loop, settings)
     sections = {key: parser(d[key], key) for key, parser in extra.items() if key in d}

@@ -26,8 +26,20 @@ from typer.testing import CliRunner
 from fopidlab.cli import app
 from fopidlab.config import load_config
 from fopidlab.diagnosis import Data, DiagnosisSettings, diagnose, parse_diagnose_section, write_outputs
-from fopidlab.diagnosis.refit import TfParameters, negative_real_poles, refit_arx
+from fopidlab.diagnosis.extensions import EXTENSIONS
+from fopidlab.diagnosis.fit import fit_blocks
+from fopidlab.diagnosis.refit import (
+    ARX_AROUND,
+    ARX_STRUCTURE,
+    ArxAround,
+    TfParameters,
+    joint_arx,
+    negative_real_poles,
+    refit_arx,
+)
+from fopidlab.diagnosis.simulate import ModelSimulator
 from fopidlab.errors import ConfigError
+from fopidlab.models.nonlinearities import Backlash, DeadZone
 from fopidlab.models.plants import ArxPlant, DcMotorPlant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop
 
@@ -189,8 +201,10 @@ def test_arx_missing_pole_is_named():
 def test_arx_with_a_negative_real_pole_is_kept_discrete(tmp_path):
     """The ARX(2, 2) fitted without the delay to a noisy record (seed 8, 5 % noise) has a pole at z = -0.01:
     no continuous equivalent. The diagnosis keeps it discrete (its difference equation scores it), re-fits
-    it, names the 4-sample dead time within one sample, and the CLI writes a loadable extended model; on a
-    record at another sampling time it refuses with one line that says why."""
+    it, names the 4-sample dead time within one sample, and the CLI writes a loadable extended model; a
+    ``study: diagnose`` config with that model runs the same way under ``fopidlab run`` (the config would
+    refuse the plant for a simulation), with the note; on a record at another sampling time it refuses with
+    one line that says why."""
     nominal, data = wrong_delay_case(8, 0.05, 4, [30.0, 13.0, 1.0])
     assert negative_real_poles(nominal.plant.a).size == 1
     d = diagnose(nominal, data)
@@ -207,10 +221,105 @@ def test_arx_with_a_negative_real_pole_is_kept_discrete(tmp_path):
     assert result.exit_code == 0, result.output
     ext = load_config(next(out.rglob("extended_model.yaml"))).loop.plant
     assert isinstance(ext, ArxPlant) and negative_real_poles(ext.a).size == 0
+    # a study: diagnose config with that model loads (kept discrete) and fopidlab run says so, as above
+    config = tmp_path / "study.yaml"
+    study = {"study": "diagnose", "name": "negpole", "plant": {"type": "arx", "a": p.a, "b": p.b, "ts": p.ts},
+             "diagnose": {"data": str(csv)}}  # fmt: skip
+    config.write_text(yaml.safe_dump(study))
+    assert isinstance(load_config(config).loop.plant, ArxPlant)
+    ran = runner.invoke(app, ["run", str(config), "--quick", "--out", str(tmp_path / "run")])
+    assert ran.exit_code == 0, ran.output
+    assert "cause: dead_time" in ran.output and "note: plant: the ARX model has a pole" in ran.output
+    assert "kept discrete" in ran.output
     slow = Data(t=data.t * 2, y=data.y, u=data.u, r=None, dt=2.0, kind="open", y_offset=0.0, u_offset=0.0,
                 source="dt2")  # fmt: skip
     with pytest.raises(ConfigError, match="only as its own difference equation.*sampled every 2 s"):
         diagnose(nominal, slow)
+
+
+# --------------------------------------------------------------------------------------------------------
+# ARX: the coefficients re-estimated jointly with an effect
+# --------------------------------------------------------------------------------------------------------
+
+
+@functools.cache
+def arx_nonlinear_case(seed: int, nonlinearity: str) -> tuple[Loop, Data]:
+    """The issue's ARX situation with a mechanism on top: a process 2 e^{-3s} / (10 s + 1) behind a backlash
+    (half-width 0.2) or a dead zone (half-width 0.2) on the held input (dt 1 s, 1000 samples, multilevel
+    input in [-1, 1], noise 2 % of std(y)), simulated independently (:func:`test_diagnosis.true_open_loop`,
+    scipy ``lsim`` on a 20 x finer grid, the nonlinearity on the held samples); the user's nominal model is
+    an ARX(2, 2) least-squares fitted to the record *without* an input delay."""
+    from fopidlab.sysid.arx import least_squares_arx
+
+    rng = np.random.default_rng(zlib.crc32(f"arx_joint|{seed}|{nonlinearity}".encode()))
+    dt, N = 1.0, 1000
+    u = multilevel(rng, N, (10, 40), 1.0)
+    nl = Backlash(H=0.2) if nonlinearity == "backlash" else DeadZone(width=0.2)
+    y = true_open_loop(
+        Loop(TransferFunctionPlant(num=[2.0], den=[10.0, 1.0], delay=3.0), nonlinearities=[nl]), u, dt
+    )
+    y = y + rng.normal(0.0, 0.02 * float(np.std(y)), N)
+    nominal = Loop(least_squares_arx(u, y, 2, 2, 0, dt).to_plant())
+    data = Data(t=np.arange(N) * dt, y=y, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
+                source=f"arx_joint/{nonlinearity}/{seed}")  # fmt: skip
+    return nominal, data
+
+
+def test_arx_effects_around_the_difference_equation_match_the_engine():
+    """Every catalogue effect is either around an ARX's difference equation or part of its structure; the
+    joint fit's simulation (the difference equation with the effects around it) equals the engine's
+    simulation of the extended model (the ARX's continuous ZOH equivalent in the open-loop kernel) at the
+    samples, to 1e-9 of the output's scale: the two are independent implementations of one model."""
+    assert set(ARX_AROUND) | set(ARX_STRUCTURE) == set(EXTENSIONS)
+    assert not set(ARX_AROUND) & set(ARX_STRUCTURE)
+    nominal, data = arx_nonlinear_case(0, "backlash")
+    s = DiagnosisSettings()
+    sim = ModelSimulator(nominal, data, s)
+    plant = ArxPlant(a=[1.0, -1.2, 0.4], b=[0.05, 0.1], ts=1.0, delay_samples=3)
+    around = ArxAround(data.u, data.y, fit_blocks(data.n, s), sim.ctx, nominal.controller)
+    for effects in (
+        {"backlash": 0.15, "saturation": 0.7, "offset": 0.05, "sensor_clip": 1.2},
+        {"dead_zone": 0.1, "quantization": 0.05, "input_map": 0.2, "output_map": 0.1, "sensor_quant": 0.02},
+    ):
+        y_engine = sim.with_plant(plant).run([effects])[0][0]
+        np.testing.assert_allclose(
+            around.simulate(plant, effects), y_engine, atol=1e-9 * float(np.std(data.y))
+        )
+
+
+@pytest.mark.parametrize("nonlinearity", ["backlash", "dead_zone"])
+def test_arx_joint_refit_names_the_nonlinearity_and_the_dead_time(tmp_path, nonlinearity):
+    """The ARX(2, 2) fitted without the delay to a process with a dead time of 3 s and a backlash (or a dead
+    zone) of 0.2 (:func:`arx_nonlinear_case`; those values generated the record). The linear structure
+    search alone gets the delay wrong (the nonlinearity shifts the response), and the effect fitted on that
+    re-fitted ARX with its coefficients held (the sequential fit) is far off: backlash 0.126, dead zone
+    0.045, and neither is named (main before the joint fit: "unexplained", measured 2026-12-15). With the
+    coefficients, delay and orders re-estimated jointly the diagnosis names both the nonlinearity within 3 %
+    and the dead time within one sample, and writes that model. Seed 0: on seed 1 the dead-zone record's
+    noise fails MATLAB resid's cross-correlation test against the true model itself, which the re-fit's
+    acceptance test rightly refuses."""
+    nominal, data = arx_nonlinear_case(0, nonlinearity)
+    d = diagnose(nominal, data)
+    assert isinstance(d.cause, list) and set(d.cause) == {nonlinearity, "dead_time"}, (d.cause, d.steps)
+    assert d.parameters[nonlinearity] == pytest.approx(0.2, rel=0.03)
+    assert abs(d.parameters["dead_time"] - 3.0) <= data.dt
+    assert d.explanation["chosen"] == "both" and d.verdict == "cause"
+    assert d.refit["joint"] and d.refit["structure"]["na"] == 1  # the process' one pole
+    sequential = d.refit["sequential"]["parameters"][nonlinearity]
+    assert abs(sequential - 0.2) > 0.25 * 0.2, sequential
+    assert d.fit_after > 97.0 > d.explanation["as_given"]["fit_heldout"] + 10.0
+    if nonlinearity == "backlash":
+        write_outputs(d, tmp_path, "arx_backlash")
+        loop = load_config(tmp_path / "extended_model.yaml").loop
+        assert isinstance(loop.plant, ArxPlant) and loop.plant.a == pytest.approx(d.refit["a"])
+        assert [nl.H for nl in loop.nonlinearities] == pytest.approx([d.parameters["backlash"]])
+        # diagnose.refit.fix: [delay] keeps the re-fit's delay in the joint fit too
+        s = DiagnosisSettings()
+        fit = fit_blocks(data.n, s)
+        arx = refit_arx(nominal.plant, data, fit, ~fit, s.max_lag, ("delay",))
+        ctx = ModelSimulator(nominal, data, s).ctx
+        joint = joint_arx(arx, data, fit, ctx, {"backlash": 0.1}, nominal.controller, ("delay",))
+        assert joint.plant.delay_samples == arx.nk == 0 and joint.delays == [0]
 
 
 # --------------------------------------------------------------------------------------------------------

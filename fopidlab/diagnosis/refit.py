@@ -385,12 +385,16 @@ class ArxAround:
             return x
         return apply_output_effects([effects], x[None, :], self.ctx)[0]
 
-    def sse(self, plant: ArxPlant, effects: dict[str, float]) -> float:
-        """The fit blocks' squared simulation error of one ARX with ``effects`` around it."""
+    def simulate(self, plant: ArxPlant, effects: dict[str, float]) -> np.ndarray:
+        """One ARX with ``effects`` around it on the record's input."""
         x = simulate_arx(
             np.asarray(plant.a), np.asarray(plant.b), plant.delay_samples, self.input_signal(effects)
         )
-        e = (self.y - self.output(x, effects))[self.fit_mask]
+        return self.output(x, effects)
+
+    def sse(self, plant: ArxPlant, effects: dict[str, float]) -> float:
+        """The fit blocks' squared simulation error of one ARX with ``effects`` around it."""
+        e = (self.y - self.simulate(plant, effects))[self.fit_mask]
         return float(e @ e)
 
     def start(self, structure: tuple[int, int, int], effects: dict[str, float]) -> np.ndarray | None:

@@ -8,6 +8,7 @@ steps.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +42,7 @@ def load_model(path: str | Path) -> tuple[Loop, DiagnosisSettings, str]:
                     f"{key}: unknown top-level key for a model (allowed: {', '.join(MODEL_KEYS)})", doc, label
                 )
             )
-    loop = _loop_keeping_discrete_arx(doc, label)
+    loop = loop_keeping_discrete_arx(doc, lambda d: loop_from_dict(d, label))
     try:
         settings = parse_diagnose_section(doc.get("diagnose"))
         check_refit_names(settings.refit.fix, loop.plant)
@@ -51,18 +52,19 @@ def load_model(path: str | Path) -> tuple[Loop, DiagnosisSettings, str]:
     return loop, settings, name
 
 
-def _loop_keeping_discrete_arx(doc: dict[str, Any], label: str) -> Loop:
-    """The config's loop, except that an ARX plant with a pole on the negative real axis (which the config
-    refuses: it has no continuous equivalent for the simulator) is kept as it is -- the diagnosis runs it
-    as its own difference equation (:func:`fopidlab.diagnosis.fit.diagnose`) and says so."""
+def loop_keeping_discrete_arx(doc: dict[str, Any], build: Callable[[dict], Loop]) -> Loop:
+    """The config's loop (``build``), except that an ARX plant with a pole on the negative real axis (which
+    the config refuses: it has no continuous equivalent for the simulator) is kept as it is -- the diagnosis
+    runs it as its own difference equation (:func:`fopidlab.diagnosis.fit.diagnose`) and says so in its
+    first step. ``fopidlab diagnose`` and ``study: diagnose`` configs both load their model through here."""
     try:
-        return loop_from_dict(doc, label)
+        return build(doc)
     except ConfigError as exc:
         plant = doc.get("plant")
         if not (isinstance(plant, dict) and plant.get("type") == "arx" and "negative real axis" in str(exc)):
             raise
     # the rest of the loop checked as the config checks it, with a placeholder plant
-    loop = loop_from_dict({**doc, "plant": {"type": "transfer_function", "num": [1.0], "den": [1.0]}}, label)
+    loop = build({**doc, "plant": {"type": "transfer_function", "num": [1.0], "den": [1.0]}})
     loop.plant = ArxPlant(**{k: v for k, v in plant.items() if k != "type"})
     return loop
 

@@ -27,6 +27,7 @@ from fopidlab.config import (
     STUDY_PACKAGE,
     STUDY_SECTIONS,
     Config,
+    LoopBuilder,
     SectionParser,
     register_study,
     study_sections,
@@ -183,6 +184,9 @@ class Study(ABC):
     #: section): registered in :data:`WRAPPERS`, not as a ``study:`` of its own
     wraps: ClassVar[bool] = False
 
+    #: the study's own loop builder (:func:`fopidlab.config.register_study`'s ``loop``); None: the config's
+    build_loop: ClassVar[LoopBuilder | None] = None
+
     @staticmethod
     def check(config: Config) -> None:
         """Check the whole loaded config (its sections against the loop) at load time; raise ConfigError
@@ -194,7 +198,7 @@ class Study(ABC):
         if "name" in cls.__dict__ and cls.wraps:
             WRAPPERS[cls.name] = cls
         elif "name" in cls.__dict__:
-            register_study(cls.name, cls.sections, cls.check)
+            register_study(cls.name, cls.sections, cls.check, cls.build_loop)
             STUDIES[cls.name] = cls
 
     @abstractmethod

@@ -51,6 +51,7 @@ from fopidlab.diagnosis import (
     write_outputs,
 )
 from fopidlab.diagnosis.export import jsonable
+from fopidlab.diagnosis.run import loop_keeping_discrete_arx
 from fopidlab.errors import ConfigError
 from fopidlab.sim.engine import Loop
 from fopidlab.studies.base import Progress, Result, Study
@@ -86,7 +87,11 @@ class DiagnoseResult(Result):
 
     def summary_lines(self) -> list[str]:
         if self.compact:
-            return plain_lines(compact_summary({**self.summary, "files": self.files}))
+            head = compact_summary({**self.summary, "files": self.files})
+            if self.diagnosis.explanation.get("discrete_nominal"):  # the note fopidlab diagnose prints
+                files = head.pop("files")
+                head.update(note=self.diagnosis.steps[0], files=files)
+            return plain_lines(head)
         return format_summary({**self.summary, "files": self.files})
 
 
@@ -133,6 +138,8 @@ class DiagnoseStudy(Study):
 
     name = "diagnose"
     sections = {"diagnose": parse_diagnose_section}
+    #: an ARX model with a pole on the negative real axis is kept discrete, as ``fopidlab diagnose`` keeps it
+    build_loop = staticmethod(loop_keeping_discrete_arx)
 
     def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> Result:
         return self.run(config, None, jobs, quick, progress)
