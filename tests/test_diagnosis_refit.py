@@ -291,13 +291,12 @@ def test_arx_effects_around_the_difference_equation_match_the_engine():
 def test_arx_joint_refit_names_the_nonlinearity_and_the_dead_time(tmp_path, nonlinearity):
     """The ARX(2, 2) fitted without the delay to a process with a dead time of 3 s and a backlash (or a dead
     zone) of 0.2 (:func:`arx_nonlinear_case`; those values generated the record). The linear structure
-    search alone gets the delay wrong (the nonlinearity shifts the response), and the effect fitted on that
-    re-fitted ARX with its coefficients held (the sequential fit) is far off: backlash 0.126, dead zone
-    0.045, and neither is named (main before the joint fit: "unexplained", measured 2026-12-15). With the
-    coefficients, delay and orders re-estimated jointly the diagnosis names both the nonlinearity within 3 %
-    and the dead time within one sample, and writes that model. Seed 0: on seed 1 the dead-zone record's
-    noise fails MATLAB resid's cross-correlation test against the true model itself, which the re-fit's
-    acceptance test rightly refuses."""
+    search alone bends its delay and poles around the nonlinearity, and the effect fitted on that re-fitted
+    ARX with its coefficients held (the sequential fit) is far off: backlash 0.103, dead zone 0.043 on seed
+    0, and main before the joint fit named neither ("unexplained", measured 2026-12-15). With the
+    coefficients, delay and orders re-estimated jointly the diagnosis names the nonlinearity within 3 %
+    (0.1992, 0.2003) and the dead time within one sample (3 s), the process' single pole, and writes that
+    model (seeds 0-3 of both: 8 of 8 within 0.5 % and the dead time exact, docs/case-studies.md)."""
     nominal, data = arx_nonlinear_case(0, nonlinearity)
     d = diagnose(nominal, data)
     assert isinstance(d.cause, list) and set(d.cause) == {nonlinearity, "dead_time"}, (d.cause, d.steps)

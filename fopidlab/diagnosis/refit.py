@@ -20,6 +20,17 @@ re-estimated jointly with the effect (:func:`fopidlab.diagnosis.fit.diagnose`); 
   delay search then overshoots by one or two samples; the free-run simulation does see the missing sample.
   The dead time a delay change means is reported the way ``delayest`` does: a first input coefficient at
   lag nk is a dead time of ``(nk - 1) ts`` behind the zero-order hold's one sample.
+* **ARX jointly with an effect** (:func:`joint_arx`): the search above is linear, so a nonlinearity it
+  does not have bends its delay and poles (a backlash delays every reversal: the delay overshoots; a dead
+  zone holds the start). Each catalogue effect that sits around the difference equation (:data:`ARX_AROUND`:
+  the actuator chain and the input map before it, the Wiener map and the sensor after it) is fitted again
+  with the coefficients, the delay (within :data:`DELAYS` samples of the search's) and the orders (up to the
+  search's) re-estimated with it: each size profiled over its range, output-error least squares of the
+  coefficients at every point (damped Gauss-Newton with the difference equation's analytic Jacobian), run on
+  the difference equation itself -- with a held input exactly the extended model the engine scores. Gain,
+  dead time and lag are an ARX's own structure (:data:`ARX_STRUCTURE`) and are not fitted on top of free
+  coefficients. The coefficients are free as a whole (``refit: false`` keeps them as given); ``delay`` and
+  ``orders`` in ``diagnose.refit.fix`` hold in the joint fit as well.
 * **Transfer functions** (:class:`TfParameters`, :func:`fit_plant`): ``G(s) = K N(s) / D(s) e^{-sL}`` with
   N and D normalised so that their lowest-order nonzero coefficient is 1 (then K is the static gain, or the
   velocity gain of an integrating plant, and for ``K / (tau s + 1)`` the coefficient ``den[0]`` is the time
@@ -62,7 +73,9 @@ LOG_RANGE = 20.0  # a re-fitted parameter stays within a factor e^20 of its star
 OE_REFINED = 6  # orders refined by output-error least squares (the best by the least-squares score)
 
 #: The ARX parameters ``diagnose.refit.fix`` may name: ``delay`` (nk stays the nominal's), ``orders`` (na
-#: and nb stay the nominal's); the coefficients are always re-estimated when the re-fit runs.
+#: and nb stay the nominal's), in the structure search and in the joint fit with an effect; the coefficients
+#: are re-estimated as a whole whenever the re-fit runs (a coefficient of A or B alone has no meaning that
+#: survives a change of the delay or the orders), ``refit: false`` keeps them.
 ARX_PARAMETERS = ("delay", "orders")
 
 
