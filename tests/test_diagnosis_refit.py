@@ -243,12 +243,13 @@ def test_arx_with_a_negative_real_pole_is_kept_discrete(tmp_path):
 
 
 @functools.cache
-def arx_nonlinear_case(seed: int, nonlinearity: str) -> tuple[Loop, Data]:
+def arx_nonlinear_case(seed: int, nonlinearity: str, noise: float = 0.02) -> tuple[Loop, Data]:
     """The issue's ARX situation with a mechanism on top: a process 2 e^{-3s} / (10 s + 1) behind a backlash
     (half-width 0.2) or a dead zone (half-width 0.2) on the held input (dt 1 s, 1000 samples, multilevel
-    input in [-1, 1], noise 2 % of std(y)), simulated independently (:func:`test_diagnosis.true_open_loop`,
-    scipy ``lsim`` on a 20 x finer grid, the nonlinearity on the held samples); the user's nominal model is
-    an ARX(2, 2) least-squares fitted to the record *without* an input delay."""
+    input in [-1, 1], noise ``noise`` x std(y)), simulated independently
+    (:func:`test_diagnosis.true_open_loop`, scipy ``lsim`` on a 20 x finer grid, the nonlinearity on the
+    held samples); the user's nominal model is an ARX(2, 2) least-squares fitted to the record *without* an
+    input delay."""
     from fopidlab.sysid.arx import least_squares_arx
 
     rng = np.random.default_rng(zlib.crc32(f"arx_joint|{seed}|{nonlinearity}".encode()))
@@ -258,10 +259,10 @@ def arx_nonlinear_case(seed: int, nonlinearity: str) -> tuple[Loop, Data]:
     y = true_open_loop(
         Loop(TransferFunctionPlant(num=[2.0], den=[10.0, 1.0], delay=3.0), nonlinearities=[nl]), u, dt
     )
-    y = y + rng.normal(0.0, 0.02 * float(np.std(y)), N)
+    y = y + rng.normal(0.0, noise * float(np.std(y)), N)
     nominal = Loop(least_squares_arx(u, y, 2, 2, 0, dt).to_plant())
     data = Data(t=np.arange(N) * dt, y=y, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
-                source=f"arx_joint/{nonlinearity}/{seed}")  # fmt: skip
+                source=f"arx_joint/{nonlinearity}/{seed}/{noise}")  # fmt: skip
     return nominal, data
 
 
@@ -287,8 +288,8 @@ def test_arx_effects_around_the_difference_equation_match_the_engine():
         )
 
 
-@pytest.mark.parametrize("nonlinearity", ["backlash", "dead_zone"])
-def test_arx_joint_refit_names_the_nonlinearity_and_the_dead_time(tmp_path, nonlinearity):
+@pytest.mark.parametrize("nonlinearity, noise", [("backlash", 0.02), ("dead_zone", 0.02), ("backlash", 0.05)])
+def test_arx_joint_refit_names_the_nonlinearity_and_the_dead_time(tmp_path, nonlinearity, noise):
     """The ARX(2, 2) fitted without the delay to a process with a dead time of 3 s and a backlash (or a dead
     zone) of 0.2 (:func:`arx_nonlinear_case`; those values generated the record). The linear structure
     search alone bends its delay and poles around the nonlinearity, and the effect fitted on that re-fitted
@@ -296,8 +297,11 @@ def test_arx_joint_refit_names_the_nonlinearity_and_the_dead_time(tmp_path, nonl
     0, and main before the joint fit named neither ("unexplained", measured 2026-12-15). With the
     coefficients, delay and orders re-estimated jointly the diagnosis names the nonlinearity within 3 %
     (0.1992, 0.2003) and the dead time within one sample (3 s), the process' single pole, and writes that
-    model (seeds 0-3 of both: 8 of 8 within 0.5 % and the dead time exact, docs/case-studies.md)."""
-    nominal, data = arx_nonlinear_case(0, nonlinearity)
+    model (seeds 0-3 of both: 8 of 8 within 0.5 % and the dead time exact, docs/case-studies.md). At 5 %
+    noise the least-squares ARX(2, 2) has a pole on the negative real axis (z = -0.083): the model is kept
+    discrete and the joint fit runs on its re-fitted ARX the same way (main: backlash 0.187 + gain x 1.30,
+    no dead time)."""
+    nominal, data = arx_nonlinear_case(0, nonlinearity, noise)
     d = diagnose(nominal, data)
     assert isinstance(d.cause, list) and set(d.cause) == {nonlinearity, "dead_time"}, (d.cause, d.steps)
     assert d.parameters[nonlinearity] == pytest.approx(0.2, rel=0.03)
@@ -306,6 +310,9 @@ def test_arx_joint_refit_names_the_nonlinearity_and_the_dead_time(tmp_path, nonl
     assert d.refit["joint"] and d.refit["structure"]["na"] == 1  # the process' one pole
     sequential = d.refit["sequential"]["parameters"][nonlinearity]
     assert abs(sequential - 0.2) > 0.25 * 0.2, sequential
+    if negative_real_poles(nominal.plant.a).size:
+        assert noise == 0.05 and "kept discrete" in d.steps[0] and d.fit_after > 94.0
+        return
     assert d.fit_after > 97.0 > d.explanation["as_given"]["fit_heldout"] + 10.0
     if nonlinearity == "backlash":
         write_outputs(d, tmp_path, "arx_backlash")

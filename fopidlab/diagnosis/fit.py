@@ -23,7 +23,6 @@ tried (two effects that only show together).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import partial
@@ -425,7 +424,12 @@ class Diagnosis:
 @one_blas_thread
 def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = None) -> Diagnosis:
     """Diagnose the discrepancy between ``nominal`` and ``data`` (see the module docstring)."""
-    s = settings or DiagnosisSettings()
+    return _diagnose(nominal, data, settings or DiagnosisSettings())
+
+
+def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit | None = None) -> Diagnosis:
+    """:func:`diagnose`; ``arx_start``: an ARX structure search already done, whose result is ``nominal``
+    (the discrete path, :func:`_diagnose_discrete_arx`): the joint candidates start from it."""
     validate_record(data, _parameter_count(nominal.plant) + 2)
     check_refit_names(s.refit.fix, nominal.plant)
     if isinstance(nominal.plant, ArxPlant) and negative_real_poles(nominal.plant.a).size:
@@ -505,7 +509,9 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
             chosen = pair
         else:
             steps.append(f"no second effect improves on {first} significantly")
-    final, arx, explanation = _parametric_vs_structural(nominal, data, fitter, s, ref0, stage1, chosen, steps)
+    final, arx, explanation = _parametric_vs_structural(
+        nominal, data, fitter, s, ref0, stage1, chosen, steps, arx_start
+    )
     candidates.extend(explanation.pop("joint", []))
     applied = dict(final.effects) if final is not None else {}  # the effects simulated on final's plant
     effects = dict(applied)  # the effects reported
@@ -610,7 +616,8 @@ def _diagnose_discrete_arx(nominal: Loop, data: Data, s: DiagnosisSettings) -> D
     records) has no continuous equivalent, so the engine cannot run it, nor an extension on it. It is kept
     discrete: scored by its own difference equation on an open-loop record at its sampling time, and the
     catalogue is tried on the re-fitted ARX (:func:`refit_arx`, which only returns structures without such a
-    pole). The diagnosis of the re-fitted model is then reported against the model as given."""
+    pole), as it is and with its coefficients re-estimated jointly with each effect (:func:`_joint_arx`).
+    The diagnosis of the re-fitted model is then reported against the model as given."""
     plant = nominal.plant
     assert isinstance(plant, ArxPlant)
     poles = ", ".join(f"{p:.4g}" for p in negative_real_poles(plant.a))
@@ -635,8 +642,7 @@ def _diagnose_discrete_arx(nominal: Loop, data: Data, s: DiagnosisSettings) -> D
             f"{what}, and no re-fitted ARX structure without such a pole simulates the record "
             "(diagnose.refit is off or finds none); re-identify the model or give it as a transfer function"
         )
-    inner = dataclasses.replace(s, refit=dataclasses.replace(s.refit, enabled=False))
-    d = diagnose(Loop(refit.plant, nominal.controller, []), data, inner)
+    d = _diagnose(Loop(refit.plant, nominal.controller, []), data, s, arx_start=refit)
     y_nom = simulate_arx(np.asarray(plant.a), np.asarray(plant.b), plant.delay_samples, data.u)
     d.nominal, d.y_nominal = nominal, y_nom
     d.fit_before = nrmse_fit(data.y[hold], y_nom[hold])
@@ -645,7 +651,8 @@ def _diagnose_discrete_arx(nominal: Loop, data: Data, s: DiagnosisSettings) -> D
         d.metrics[label]["fit_nominal"] = finite_or_none(nrmse_fit(data.y[mask], y_nom[mask]))
         d.metrics[label]["rmse_nominal"] = float(np.sqrt(np.mean((data.y - y_nom)[mask] ** 2)))
     significant = refit.p_value < s.alpha and refit.rel_improvement >= s.min_improvement
-    d.refit = {"kind": "arx", **refit.to_dict(), "with_effects": list(d.parameters)}
+    if d.refit is None:  # the catalogue on the re-fitted ARX as it is (else: re-fitted with an effect)
+        d.refit = {"kind": "arx", **refit.to_dict(), "with_effects": list(d.parameters)}
     kind = "both" if d.parameters else "parametric"
     if not d.parameters and significant:
         shift = refit.dead_time_change
@@ -659,7 +666,8 @@ def _diagnose_discrete_arx(nominal: Loop, data: Data, s: DiagnosisSettings) -> D
     words = (
         f"{what}: the model is kept discrete -- scored by its own difference equation (held-out fit "
         f"{d.fit_before:.1f} %), the catalogue tried on the re-fitted ARX ({refit.describe()}, held-out fit "
-        f"{refit.fit_hold:.1f} %, p = {refit.p_value:.2g} against the model as given), which has one"
+        f"{refit.fit_hold:.1f} %, p = {refit.p_value:.2g} against the model as given), which has one, as it "
+        "is and with its coefficients re-estimated with each effect"
     )
     d.steps.insert(0, words)
     d.explanation = {"chosen": kind, "summary": words, "discrete_nominal": True}
@@ -754,7 +762,7 @@ def _joint_tf(
 
 
 def _joint_arx(
-    sub: Fitter, arx: Refit, nominal: ArxPlant, effects: dict[str, float], ref0: float, s: DiagnosisSettings
+    sub: Fitter, arx: Refit, effects: dict[str, float], ref0: float, s: DiagnosisSettings
 ) -> Candidate | None:
     """One candidate with the ARX's coefficients re-estimated jointly with ``effects`` (effects around the
     difference equation only, :data:`ARX_AROUND`): the effects first fitted over their whole range on the
@@ -778,7 +786,7 @@ def _joint_arx(
     n = joint.n_parameters if joint is not None else arx.n_parameters
     c = fitter.score(eff, ref0, k=len(eff) + n)
     shift = (
-        joint.dead_time_change(nominal) if joint is not None else arx.dead_time_change
+        joint.dead_time_change(arx.nominal[2]) if joint is not None else arx.dead_time_change
     )  # the delay the joint fit chose, read as delayest reads it
     change = arx.describe() if joint is None else _arx_change(arx, plant, shift)
     c.plant, c.plant_change, c.n_plant, c.fitter = plant, change, n, fitter
@@ -820,6 +828,7 @@ def _joint_candidates(
     s: DiagnosisSettings,
     ref0: float,
     effect_sets: list[dict[str, float]],
+    arx_start: Refit | None = None,
 ) -> tuple[list[Candidate], Refit | None]:
     """Every effect set (the first one empty: the re-fit only) fitted with the nominal model's parameters
     re-estimated. ARX models: the structure search (:func:`refit_arx`) once (the re-fit only), then each
@@ -829,7 +838,7 @@ def _joint_candidates(
     so a set of only those is the re-fit only. Transfer functions: :func:`_joint_tf` per effect set."""
     plant = nominal.plant
     if isinstance(plant, ArxPlant):
-        arx = refit_arx(plant, data, fitter.fit_mask, fitter.hold_mask, s.max_lag, s.refit.fix)
+        arx = arx_start or refit_arx(plant, data, fitter.fit_mask, fitter.hold_mask, s.max_lag, s.refit.fix)
         if arx is None:
             return [], None
         sub = Fitter(fitter.sim.with_plant(arx.plant), s)
@@ -843,7 +852,7 @@ def _joint_candidates(
             if around in seen:  # with the structure effects dropped: a set already fitted
                 continue
             seen.add(around)
-            c = _joint_arx(sub, arx, plant, {k: v for k, v in eff.items() if k in around}, ref0, s)
+            c = _joint_arx(sub, arx, {k: v for k, v in eff.items() if k in around}, ref0, s)
             if c is not None:
                 out.append(c)
         return out, arx
@@ -874,6 +883,7 @@ def _parametric_vs_structural(
     singles: list[Candidate],
     chosen: Candidate | None,
     steps: list[str],
+    arx_start: Refit | None = None,
 ) -> tuple[Candidate | None, Refit | None, dict[str, Any]]:
     """Every candidate fitted a second time with the nominal model re-estimated (:func:`_joint_candidates`),
     then the choice between the three explanations: *structural* (the best effect on the model as given,
@@ -895,7 +905,7 @@ def _parametric_vs_structural(
     sets: list[dict[str, float]] = [{}] + [dict(c.effects) for c in tried]
     if chosen is not None and chosen not in tried:
         sets.append(dict(chosen.effects))
-    joint, arx = _joint_candidates(nominal, data, fitter, s, ref0, sets)
+    joint, arx = _joint_candidates(nominal, data, fitter, s, ref0, sets, arx_start)
     only = next((c for c in joint if not c.effects), None)
     if only is None:
         return chosen, None, {"joint": joint}

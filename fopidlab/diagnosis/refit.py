@@ -354,14 +354,14 @@ class ArxJoint:
     def n_parameters(self) -> int:
         return len(self.plant.a) - 1 + len(self.plant.b)
 
-    def dead_time_change(self, nominal: ArxPlant) -> float:
+    def dead_time_change(self, nominal_nk: int) -> float:
         """The dead time against the nominal's (nk - 1) ts, read at the first input coefficient that carries
         at least :data:`LEADING_SHARE` of B: the joint delay search may keep a shorter nk with a leading
         coefficient that fits to zero (the same model, the dead time one sample longer)."""
         b = np.abs(np.asarray(self.plant.b))
         first = int(np.flatnonzero(b >= LEADING_SHARE * b.sum())[0]) if b.sum() > 0 else 0
         nk = self.plant.delay_samples + first
-        return (max(nk - 1, 0) - max(nominal.delay_samples - 1, 0)) * self.plant.ts
+        return (max(nk - 1, 0) - max(nominal_nk - 1, 0)) * self.plant.ts
 
 
 #: one point of the joint fit: (MDL of the fit-block SSE, (na, nb, nk), coefficients [b, a_1..], effects)
