@@ -41,6 +41,7 @@ from fopidlab.diagnosis.refit import (
     Refit,
     TfParameters,
     check_refit_names,
+    describe_arx_change,
     fit_parameters,
     joint_arx,
     negative_real_poles,
@@ -788,7 +789,8 @@ def _joint_arx(
     shift = (
         joint.dead_time_change(arx.nominal[2]) if joint is not None else arx.dead_time_change
     )  # the delay the joint fit chose, read as delayest reads it
-    change = arx.describe() if joint is None else _arx_change(arx, plant, shift)
+    how = "coefficients re-estimated with the effect"
+    change = arx.describe() if joint is None else describe_arx_change(arx.nominal, plant, shift, how)
     c.plant, c.plant_change, c.n_plant, c.fitter = plant, change, n, fitter
     c.refit_detail = {
         "kind": "arx",
@@ -806,19 +808,6 @@ def _joint_arx(
         "delays_tried": joint.delays if joint is not None else [arx.nk],
     }
     return c
-
-
-def _arx_change(arx: Refit, plant: ArxPlant, shift: float) -> str:
-    """A jointly re-fitted ARX's change in words (:meth:`Refit.describe` with the joint fit's structure)."""
-    na0, nb0, nk0 = arx.nominal
-    na, nb = len(plant.a) - 1, len(plant.b)
-    parts = [f"ARX({na0},{nb0}) nk={nk0} -> ARX({na},{nb}) nk={plant.delay_samples}, coefficients "
-             "re-estimated with the effect"]  # fmt: skip
-    if shift:
-        parts.append(f"dead time {shift:+.4g} s")
-    if na > na0:
-        parts.append(f"{na - na0} more pole(s)")
-    return ", ".join(parts)
 
 
 def _joint_candidates(

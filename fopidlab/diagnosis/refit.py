@@ -132,13 +132,7 @@ class Refit:
         return (max(self.nk - 1, 0) - max(self.nominal[2] - 1, 0)) * ts
 
     def describe(self) -> str:
-        na0, nb0, nk0 = self.nominal
-        parts = [f"ARX({na0},{nb0}) nk={nk0} -> ARX({self.na},{self.nb}) nk={self.nk}"]
-        if self.dead_time_change:
-            parts.append(f"dead time {self.dead_time_change:+.4g} s")
-        if self.na > na0:
-            parts.append(f"{self.na - na0} more pole(s)")
-        return ", ".join(parts)
+        return describe_arx_change(self.nominal, self.plant, self.dead_time_change)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -156,6 +150,22 @@ class Refit:
             "description": self.describe(),
             "structures": self.structures,
         }
+
+
+def describe_arx_change(
+    nominal: tuple[int, int, int], plant: ArxPlant, dead_time_change: float, how: str = ""
+) -> str:
+    """An ARX re-fit in words: the structure before and after, ``how`` (the coefficients re-estimated with
+    an effect), the dead time it changed and the poles it added."""
+    na0, nb0, nk0 = nominal
+    na, nb = len(plant.a) - 1, len(plant.b)
+    parts = [f"ARX({na0},{nb0}) nk={nk0} -> ARX({na},{nb}) nk={plant.delay_samples}"]
+    parts += [how] if how else []
+    if dead_time_change:
+        parts.append(f"dead time {dead_time_change:+.4g} s")
+    if na > na0:
+        parts.append(f"{na - na0} more pole(s)")
+    return ", ".join(parts)
 
 
 def simulate_arx(a: np.ndarray, b: np.ndarray, nk: int, u: np.ndarray) -> np.ndarray:
