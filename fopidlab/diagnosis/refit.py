@@ -339,8 +339,8 @@ ARX_STRUCTURE = ("gain", "dead_time", "lag", "sensor_lag")
 DELAYS = 3
 JOINT_ROUNDS = 3  # alternations of the structure and the effects' sizes
 PROFILE_GRID = 9  # points of an effect's coarse profile (then Brent's search in the best bracket)
-INNER_NFEV = 6  # Gauss-Newton steps of one coefficient fit (warm started along the profile)
-POLISH_NFEV = 200  # ... and of the last one, at the joint optimum
+INNER_STEPS = 6  # Gauss-Newton steps of one coefficient fit (warm started along the profile)
+POLISH_STEPS = 200  # ... and of the last one, at the joint optimum
 LEADING_SHARE = 0.05  # a leading input coefficient below this share of sum |b| is a zero (ArxJoint)
 
 
@@ -432,7 +432,7 @@ class ArxAround:
         effects: dict[str, float],
         structure: tuple[int, int, int],
         theta0: np.ndarray,
-        max_nfev: int = INNER_NFEV,
+        steps: int = INNER_STEPS,
     ) -> Fitted:
         """Output-error least squares of the coefficients (and an offset) from ``theta0``: (MDL of the
         fit-block SSE, structure, coefficients, effects with the fitted offset); the MDL is infinite when
@@ -474,7 +474,7 @@ class ArxAround:
             return np.where(np.isfinite(J), J, 0.0)
 
         z0 = np.concatenate([theta0, [float(effects.get("offset", 0.0))]]) if with_offset else theta0
-        z, r = gauss_newton(resid, jac, z0, max_nfev)
+        z, r = gauss_newton(resid, jac, z0, steps)
         a, _, e = unpack(z)
         ok = _loadable(a, nb) and not np.all(r == big)
         score = mdl(float(r @ r), na + nb, int(mask.sum())) if ok else math.inf
@@ -600,7 +600,8 @@ def joint_arx(
         return best
 
     # screening: the sizes on a coarse grid at the re-fit's structure; an effect that does not lower the
-    # re-fit only's fit-block error by ``screen`` there is not searched further (it stays as sequential)
+    # re-fit only's fit-block criterion by ``screen`` (the diagnosis' min_improvement) there is not searched
+    # further: that coarse fit is its candidate (bounded cost: most of the catalogue is absent on a record)
     best = profiles(best, refine=False)
     if best[0] > (1.0 - screen) * around.fit({}, r_struct, theta_r)[0]:
         rounds = 0
@@ -615,7 +616,7 @@ def joint_arx(
             break
     if not math.isfinite(best[0]):
         return None
-    polished = around.fit(best[3], best[1], best[2], max_nfev=POLISH_NFEV)  # converged at the optimum
+    polished = around.fit(best[3], best[1], best[2], steps=POLISH_STEPS)  # converged at the optimum
     _, (_, nb, k), theta, eff = min(best, polished, key=lambda r: r[0])
     plant = ArxPlant(a=[1.0, *(float(c) for c in theta[nb:])], b=[float(c) for c in theta[:nb]],
                      ts=refit.plant.ts, delay_samples=int(k))  # fmt: skip
