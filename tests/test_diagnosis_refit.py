@@ -33,6 +33,7 @@ from fopidlab.diagnosis.refit import (
     ARX_STRUCTURE,
     ArxAround,
     TfParameters,
+    gauss_newton,
     joint_arx,
     negative_real_poles,
     refit_arx,
@@ -286,6 +287,25 @@ def test_arx_effects_around_the_difference_equation_match_the_engine():
         np.testing.assert_allclose(
             around.simulate(plant, effects), y_engine, atol=1e-9 * float(np.std(data.y))
         )
+    # the output-error fit (analytic Jacobian through the sensor side) recovers an ARX and an offset exactly
+    # from a noise-free record of that model: a = [1, -0.9], b = [0.19] at nk = 4 (the ZOH equivalent of
+    # 2 e^{-3s}/(10 s + 1) to 3 digits), offset 0.05, behind a backlash 0.15 and a sensor range 1.0
+    truth = ArxPlant(a=[1.0, -0.9], b=[0.19], ts=1.0, delay_samples=4)
+    effects = {"backlash": 0.15, "offset": 0.05, "sensor_clip": 1.0}
+    exact = ArxAround(data.u, around.simulate(truth, effects), around.fit_mask, sim.ctx, nominal.controller)
+    score, _, theta, fitted = exact.fit({**effects, "offset": 0.0}, (1, 1, 4), np.array([0.15, -0.85]), 50)
+    np.testing.assert_allclose(theta, [0.19, -0.9], atol=1e-8)
+    assert fitted["offset"] == pytest.approx(0.05, abs=1e-8) and score < 1e-12
+
+
+def test_gauss_newton_reaches_the_least_squares_solution():
+    """The damped Gauss-Newton of the joint fit on y = exp(-k t), k = 0.3, from k = 0.05: exact data, so the
+    minimum is k = 0.3 with zero residual (hand calculation)."""
+    t = np.linspace(0.0, 10.0, 50)
+    y = np.exp(-0.3 * t)
+    z, r = gauss_newton(lambda z: y - np.exp(-z[0] * t), lambda z: (t * np.exp(-z[0] * t))[:, None],
+                        np.array([0.05]), 30)  # fmt: skip
+    assert z[0] == pytest.approx(0.3, abs=1e-10) and float(r @ r) < 1e-20
 
 
 @pytest.mark.parametrize("nonlinearity, noise", [("backlash", 0.02), ("dead_zone", 0.02), ("backlash", 0.05)])
