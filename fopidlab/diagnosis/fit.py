@@ -23,7 +23,6 @@ tried (two effects that only show together).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import partial
@@ -39,10 +38,13 @@ from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import EXTENSIONS, extended_loop, resolvable
 from fopidlab.diagnosis.identifiability import identifiability, tried_extensions
 from fopidlab.diagnosis.refit import (
+    ARX_AROUND,
     Refit,
     TfParameters,
     check_refit_names,
+    describe_arx_change,
     fit_parameters,
+    joint_arx,
     negative_real_poles,
     refit_arx,
     simulate_arx,
@@ -567,7 +569,12 @@ class Diagnosis:
 @one_blas_thread
 def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = None) -> Diagnosis:
     """Diagnose the discrepancy between ``nominal`` and ``data`` (see the module docstring)."""
-    s = settings or DiagnosisSettings()
+    return _diagnose(nominal, data, settings or DiagnosisSettings())
+
+
+def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit | None = None) -> Diagnosis:
+    """:func:`diagnose`; ``arx_start``: an ARX structure search already done, whose result is ``nominal``
+    (the discrete path, :func:`_diagnose_discrete_arx`): the joint candidates start from it."""
     validate_record(data, _parameter_count(nominal.plant) + 2)
     check_refit_names(s.refit.fix, nominal.plant)
     if isinstance(nominal.plant, ArxPlant) and negative_real_poles(nominal.plant.a).size:
@@ -647,13 +654,18 @@ def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = Non
             chosen = pair
         else:
             steps.append(f"no second effect improves on {first} significantly")
-    final, arx, explanation = _parametric_vs_structural(nominal, data, fitter, s, ref0, stage1, chosen, steps)
+    final, arx, explanation = _parametric_vs_structural(
+        nominal, data, fitter, s, ref0, stage1, chosen, steps, arx_start
+    )
     candidates.extend(explanation.pop("joint", []))
     applied = dict(final.effects) if final is not None else {}  # the effects simulated on final's plant
     effects = dict(applied)  # the effects reported
     if final is not None and final.plant is not None and not applied:
         shift = _delay_change(nominal.plant, final, arx)
         effects = {"dead_time": shift} if shift else {}
+    elif final is not None and final.refit_detail.get("dead_time_change"):
+        # an ARX re-fitted jointly with an effect and its delay changed: both are named
+        effects["dead_time"] = float(final.refit_detail["dead_time_change"])
     f_final = final.fitter if final is not None and final.fitter is not None else fitter
     y_ext, u_ext = f_final.sim.run([applied], want_u=True)
     y_nom, u_nom = sim.run([{}], want_u=True)
@@ -777,7 +789,8 @@ def _diagnose_discrete_arx(nominal: Loop, data: Data, s: DiagnosisSettings) -> D
     records) has no continuous equivalent, so the engine cannot run it, nor an extension on it. It is kept
     discrete: scored by its own difference equation on an open-loop record at its sampling time, and the
     catalogue is tried on the re-fitted ARX (:func:`refit_arx`, which only returns structures without such a
-    pole). The diagnosis of the re-fitted model is then reported against the model as given."""
+    pole), as it is and with its coefficients re-estimated jointly with each effect (:func:`_joint_arx`).
+    The diagnosis of the re-fitted model is then reported against the model as given."""
     plant = nominal.plant
     assert isinstance(plant, ArxPlant)
     poles = ", ".join(f"{p:.4g}" for p in negative_real_poles(plant.a))
@@ -802,8 +815,7 @@ def _diagnose_discrete_arx(nominal: Loop, data: Data, s: DiagnosisSettings) -> D
             f"{what}, and no re-fitted ARX structure without such a pole simulates the record "
             "(diagnose.refit is off or finds none); re-identify the model or give it as a transfer function"
         )
-    inner = dataclasses.replace(s, refit=dataclasses.replace(s.refit, enabled=False))
-    d = diagnose(Loop(refit.plant, nominal.controller, []), data, inner)
+    d = _diagnose(Loop(refit.plant, nominal.controller, []), data, s, arx_start=refit)
     y_nom = simulate_arx(np.asarray(plant.a), np.asarray(plant.b), plant.delay_samples, data.u)
     d.nominal, d.y_nominal = nominal, y_nom
     d.fit_before = nrmse_fit(data.y[hold], y_nom[hold])
@@ -812,7 +824,8 @@ def _diagnose_discrete_arx(nominal: Loop, data: Data, s: DiagnosisSettings) -> D
         d.metrics[label]["fit_nominal"] = finite_or_none(nrmse_fit(data.y[mask], y_nom[mask]))
         d.metrics[label]["rmse_nominal"] = float(np.sqrt(np.mean((data.y - y_nom)[mask] ** 2)))
     significant = refit.p_value < s.alpha and refit.rel_improvement >= s.min_improvement
-    d.refit = {"kind": "arx", **refit.to_dict(), "with_effects": list(d.parameters)}
+    if d.refit is None:  # the catalogue on the re-fitted ARX as it is (else: re-fitted with an effect)
+        d.refit = {"kind": "arx", **refit.to_dict(), "with_effects": list(d.parameters)}
     kind = "both" if d.parameters else "parametric"
     if not d.parameters and significant:
         shift = refit.dead_time_change
@@ -826,7 +839,8 @@ def _diagnose_discrete_arx(nominal: Loop, data: Data, s: DiagnosisSettings) -> D
     words = (
         f"{what}: the model is kept discrete -- scored by its own difference equation (held-out fit "
         f"{d.fit_before:.1f} %), the catalogue tried on the re-fitted ARX ({refit.describe()}, held-out fit "
-        f"{refit.fit_hold:.1f} %, p = {refit.p_value:.2g} against the model as given), which has one"
+        f"{refit.fit_hold:.1f} %, p = {refit.p_value:.2g} against the model as given), which has one, as it "
+        "is and with its coefficients re-estimated with each effect"
     )
     d.steps.insert(0, words)
     d.explanation = {"chosen": kind, "summary": words, "discrete_nominal": True}
@@ -920,6 +934,54 @@ def _joint_tf(
     return c
 
 
+def _joint_arx(
+    sub: Fitter, arx: Refit, effects: dict[str, float], ref0: float, s: DiagnosisSettings
+) -> Candidate | None:
+    """One candidate with the ARX's coefficients re-estimated jointly with ``effects`` (effects around the
+    difference equation only, :data:`ARX_AROUND`): the effects first fitted over their whole range on the
+    re-fitted ARX as it is (``sub``, the sequential fit: the same grid and zoom as on the model as given),
+    then the delay, the coefficients and the effects together from there (:func:`joint_arx`); scored by the
+    engine like every candidate. Open loop at the model's ``ts`` with a held input only (where the
+    difference equation is the extended model at the samples); elsewhere the sequential fit is the
+    candidate. None when the effect vanishes in the sequential fit (a limit never reached)."""
+    seq = _refit_effects(sub, effects)
+    if not all(math.isfinite(v) for v in seq.values()):
+        return None
+    data = sub.sim.data
+    joint = None
+    if s.hold == "zoh":
+        ctrl = sub.sim.nominal.controller
+        joint = joint_arx(arx, data, sub.fit_mask, sub.sim.ctx, seq, ctrl, s.refit.fix, s.min_improvement)
+    plant, eff = (joint.plant, joint.effects) if joint is not None else (arx.plant, seq)
+    fitter = Fitter(sub.sim.with_plant(plant), s) if joint is not None else sub
+    if "offset" in eff:
+        eff = fitter._offset_closed_form([eff])[0]
+    n = joint.n_parameters if joint is not None else arx.n_parameters
+    c = fitter.score(eff, ref0, k=len(eff) + n)
+    shift = (
+        joint.dead_time_change(arx.nominal[2]) if joint is not None else arx.dead_time_change
+    )  # the delay the joint fit chose, read as delayest reads it
+    how = "coefficients re-estimated with the effect"
+    change = arx.describe() if joint is None else describe_arx_change(arx.nominal, plant, shift, how)
+    c.plant, c.plant_change, c.n_plant, c.fitter = plant, change, n, fitter
+    c.refit_detail = {
+        "kind": "arx",
+        **arx.to_dict(),
+        "structure": {"na": len(plant.a) - 1, "nb": len(plant.b), "nk": plant.delay_samples},
+        "a": list(plant.a),
+        "b": list(plant.b),
+        "dead_time_change": shift,
+        "description": change,
+        "joint": joint is not None,
+        "sequential": {
+            "parameters": dict(seq),
+            "sse_fit": finite_or_none(joint.sequential_sse_fit) if joint is not None else None,
+        },
+        "delays_tried": joint.delays if joint is not None else [arx.nk],
+    }
+    return c
+
+
 def _joint_candidates(
     nominal: Loop,
     data: Data,
@@ -927,23 +989,33 @@ def _joint_candidates(
     s: DiagnosisSettings,
     ref0: float,
     effect_sets: list[dict[str, float]],
+    arx_start: Refit | None = None,
 ) -> tuple[list[Candidate], Refit | None]:
     """Every effect set (the first one empty: the re-fit only) fitted with the nominal model's parameters
-    re-estimated. ARX models: the structure search (:func:`refit_arx`) once, then each effect fitted on the
-    re-fitted ARX; transfer functions: :func:`_joint_tf` per effect set."""
+    re-estimated. ARX models: the structure search (:func:`refit_arx`) once (the re-fit only), then each
+    set's effects around the difference equation with the coefficients, delay and orders re-estimated
+    (:func:`_joint_arx`); the effects that are an ARX's own structure (gain, dead time, lag:
+    :data:`fopidlab.diagnosis.refit.ARX_STRUCTURE`) are dropped from a set -- the re-fit estimates them --
+    so a set of only those is the re-fit only. Transfer functions: :func:`_joint_tf` per effect set."""
     plant = nominal.plant
     if isinstance(plant, ArxPlant):
-        arx = refit_arx(plant, data, fitter.fit_mask, fitter.hold_mask, s.max_lag, s.refit.fix)
+        arx = arx_start or refit_arx(plant, data, fitter.fit_mask, fitter.hold_mask, s.max_lag, s.refit.fix)
         if arx is None:
             return [], None
         sub = Fitter(fitter.sim.with_plant(arx.plant), s)
-        out = []
+        only = sub.score({}, ref0, k=arx.n_parameters)
+        only.plant, only.plant_change, only.n_plant = arx.plant, arx.describe(), arx.n_parameters
+        only.fitter = sub
+        only.refit_detail = {"kind": "arx", **arx.to_dict()}
+        out, seen = [only], {frozenset()}
         for eff in effect_sets:
-            eff2 = _refit_effects(sub, eff)
-            c = sub.score(eff2, ref0, k=len(eff2) + arx.n_parameters)
-            c.plant, c.plant_change, c.n_plant, c.fitter = arx.plant, arx.describe(), arx.n_parameters, sub
-            c.refit_detail = {"kind": "arx", **arx.to_dict()}
-            out.append(c)
+            around = frozenset(k for k in eff if k in ARX_AROUND)
+            if around in seen:  # with the structure effects dropped: a set already fitted
+                continue
+            seen.add(around)
+            c = _joint_arx(sub, arx, {k: v for k, v in eff.items() if k in around}, ref0, s)
+            if c is not None:
+                out.append(c)
         return out, arx
     params = TfParameters(plant, s.refit.fix, delay_unit=data.dt)
     joint = [_joint_tf(fitter, params, eff, ref0, s) for eff in effect_sets]
@@ -972,6 +1044,7 @@ def _parametric_vs_structural(
     singles: list[Candidate],
     chosen: Candidate | None,
     steps: list[str],
+    arx_start: Refit | None = None,
 ) -> tuple[Candidate | None, Refit | None, dict[str, Any]]:
     """Every candidate fitted a second time with the nominal model re-estimated (:func:`_joint_candidates`),
     then the choice between the three explanations: *structural* (the best effect on the model as given,
@@ -993,7 +1066,7 @@ def _parametric_vs_structural(
     sets: list[dict[str, float]] = [{}] + [dict(c.effects) for c in tried]
     if chosen is not None and chosen not in tried:
         sets.append(dict(chosen.effects))
-    joint, arx = _joint_candidates(nominal, data, fitter, s, ref0, sets)
+    joint, arx = _joint_candidates(nominal, data, fitter, s, ref0, sets, arx_start)
     only = next((c for c in joint if not c.effects), None)
     if only is None:
         return chosen, None, {"joint": joint}
