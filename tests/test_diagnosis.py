@@ -935,3 +935,20 @@ def test_wrong_structure_and_out_of_catalogue_sweep():
             # docs/case-studies.md, "Validation: sensor effects ...")
             loop, data, _ = first_order_case("resonance", seed, noise)
             assert diagnose(loop, data).verdict != "none", (seed, noise)
+
+
+@pytest.mark.skipif(not REALDATA.exists(), reason="../shared/realdata not present")
+def test_tclab_10s_record_is_unexplained_with_a_second_lag_as_the_lead(tmp_path, monkeypatch):
+    """docs/case-studies.md, TCLab 10 s record (jckantor/cbe30338-book ``Model_Data.csv``, the data the
+    authors fitted their first-order model K = 0.6666 degC/%, tau = 181.65 s to): with K and tau re-fitted a
+    second lag of 26.5 s reaches a held-out fit of 98.1 % (88.3 % nominal; the authors' two-state model has a
+    second, sensor lag), but its residual is not white on 61 samples, so the re-fit is not accepted and the
+    verdict stays ``unexplained`` with that lag as the lead."""
+    monkeypatch.chdir(REPO)
+    result = runner.invoke(app, ["run", "configs/diagnose_tclab_10s.yaml", "--out", str(tmp_path / "o")])
+    assert result.exit_code == 0, result.output
+    d = json.loads((tmp_path / "o" / "diagnosis.json").read_text())
+    assert d["verdict"] == "unexplained" and d["fit_before"] == pytest.approx(88.3, abs=0.1)
+    lead = d["explanation"]["effect_with_refit"]
+    assert lead["label"] == "lag, model re-fitted" and lead["fit_heldout"] == pytest.approx(98.1, abs=0.2)
+    assert "den[0] 181.7 -> 145.1" in lead["refit_change"]

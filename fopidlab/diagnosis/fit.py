@@ -1007,7 +1007,8 @@ def _joint_candidates(
         only.plant, only.plant_change, only.n_plant = arx.plant, arx.describe(), arx.n_parameters
         only.fitter = sub
         only.refit_detail = {"kind": "arx", **arx.to_dict()}
-        out, seen = [only], {frozenset()}
+        out = [only]
+        seen: set[frozenset[str]] = {frozenset()}
         for eff in effect_sets:
             around = frozenset(k for k in eff if k in ARX_AROUND)
             if around in seen:  # with the structure effects dropped: a set already fitted
@@ -1081,12 +1082,25 @@ def _parametric_vs_structural(
         final = both if better else base
     if final is not None and final.plant is not None and final.fitter is not None:
         y_re = final.fitter.sim.run([final.effects])[0][0]
-        if not residual_tests(data.y - y_re, data.input, s.max_lag, data.kind)["passes"]:
+        y_nom = fitter.sim.run([{}])[0][0]
+        reason = _partial_explanation(
+            remaining_structure(fitter, y_re, data.input, s), noise_model_check(fitter, y_nom, y_re, s)
+        )
+        rt = residual_tests(data.y - y_re, data.input, s.max_lag, data.kind)
+        if reason is None and len(rt["autocorrelation_outside"]) > rt["allowed_outside"]:
+            reason = (
+                "its residual is not white: autocorrelation outside MATLAB resid's 99 % band at "
+                f"{len(rt['autocorrelation_outside'])} lags"
+            )
+        if reason is not None:
             # a re-fitted model can bend its own dynamics around an unmodelled one (a resonance fitted as a
-            # faster pole and a dead time): it is accepted only when it explains the record up to noise
+            # faster pole and a dead time): it is accepted only when it leaves white noise with nothing
+            # input-driven in it (the partial-explanation checks). Not resid's cross-correlation test: at low
+            # noise a right re-fit leaves the trace of the data's own sampling, correlated with the input
+            # but far below the noise in the residual's colour.
             steps.append(
-                f"the re-fitted model ({final.label()}) leaves residuals that fail MATLAB resid's 99 % "
-                "tests: not accepted, the model as given is kept"
+                f"the re-fitted model ({final.label()}) explains the record only in part ({reason}): not "
+                "accepted, the model as given is kept"
             )
             final = chosen
     kind = None if final is None else "structural" if final.plant is None else "parametric"

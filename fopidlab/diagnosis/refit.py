@@ -595,8 +595,11 @@ def joint_arx(
     def profiles(best: Fitted, refine: bool) -> Fitted:
         for name in names:
             now = best
-            best = _profile(lambda v, n=name, f=now: around.fit({**f[3], n: v}, f[1], f[2]), name, now, ctx,
-                            refine)  # fmt: skip
+
+            def at(v: float, n: str = name, f: Fitted = now) -> Fitted:
+                return around.fit({**f[3], n: v}, f[1], f[2])
+
+            best = _profile(at, name, now, ctx, refine)
         return best
 
     # screening: the sizes on a coarse grid at the re-fit's structure; an effect that does not lower the

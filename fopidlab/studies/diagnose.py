@@ -139,7 +139,7 @@ class DiagnoseStudy(Study):
     name = "diagnose"
     sections = {"diagnose": parse_diagnose_section}
     #: an ARX model with a pole on the negative real axis is kept discrete, as ``fopidlab diagnose`` keeps it
-    build_loop = staticmethod(loop_keeping_discrete_arx)
+    build_loop = staticmethod(loop_keeping_discrete_arx)  # type: ignore[assignment]  # a ClassVar callable
 
     def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> Result:
         return self.run(config, None, jobs, quick, progress)
