@@ -83,8 +83,8 @@ def test_quick_pid_study_on_dask_equals_the_local_run(cluster, tmp_path):
 @needs_distributed
 def test_a_worker_killed_mid_study_loses_and_duplicates_no_run(cluster, tmp_path):
     """SIGKILL the worker computing a group as soon as the first group is back: the scheduler reruns its
-    tasks on the other worker (their transition story shows a second 'processing' and one 'memory'), and
-    the results equal the local run's, every run exactly once."""
+    tasks on the other worker (their transition story shows a second 'processing'), and the results equal
+    the local run's, every run exactly once."""
     cfg = small_config()
     run_tuning(cfg, tmp_path / "local", jobs=1, quick=True, figures=False)
     with distributed.Client(cluster.scheduler_address, set_as_default=False) as client:
@@ -116,9 +116,12 @@ def test_a_worker_killed_mid_study_loses_and_duplicates_no_run(cluster, tmp_path
     df = pd.read_csv(tmp_path / "dask" / "quick" / "results.csv")
     assert len(df) == 12 and df["run_id"].is_unique and (df["status"] == "ok").all()
     _same_results(tmp_path / "local" / "quick", tmp_path / "dask" / "quick")
+    # every key of the victim went to a worker twice; it may have finished on the victim too (a group done
+    # between the pick and the kill: its result died with the worker and was computed again), which is why
+    # the exactly-once guarantee is the results table's, checked above, not the task story's
     for key, transitions in story.items():
         assert sum(finish == "processing" for _, finish in transitions) >= 2, (key, transitions)
-        assert sum(finish == "memory" for _, finish in transitions) == 1, (key, transitions)
+        assert sum(finish == "memory" for _, finish in transitions) >= 1, (key, transitions)
 
 
 def test_runner_section_is_checked_like_every_field(tmp_path):
