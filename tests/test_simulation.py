@@ -414,17 +414,18 @@ def test_signal_helpers_and_grid_check():
         simulate(loop, None, SimulationSettings(t_final=1.0), excitation=Excitation.step(1.0, 0.0005))
 
 
+@pytest.mark.parametrize("Dp", [0.0, 0.3])
 @pytest.mark.parametrize("n", [1, 2, 3])
-def test_fused_plant_step_is_the_generic_step_bit_for_bit(n):
-    """Plants of order 1-3 step in one fused pass over the block (:func:`plant_step`); its arithmetic must be
-    the generic loop nest's, operation for operation. The reference is the same plant padded with a fourth,
-    decoupled state whose coefficients are all zero (exact: ``t + 0 * 0 = t``), which takes the generic path:
-    the states and outputs must agree to the last bit, step after step."""
+def test_fused_plant_step_is_the_generic_step_bit_for_bit(n, Dp):
+    """Strictly proper plants of order 1-3 step in one fused pass over the block (:func:`plant_step`); its
+    arithmetic must be the generic loop nest's, operation for operation (biproper ones take the nest). The
+    reference is the same plant padded with a fourth, decoupled state whose coefficients are all zero (exact:
+    ``t + 0 * 0 = t``), which takes the generic path: the states and outputs must agree to the last bit, step
+    after step."""
     rng = np.random.default_rng(n)
     nb, steps = 37, 50
     Phi = 0.5 * rng.standard_normal((n, n)) / n + 0.4 * np.eye(n)
     G0, G1, Cp = rng.standard_normal(n), rng.standard_normal(n), rng.standard_normal(n)
-    Dp = 0.3
     pad = lambda a: np.pad(a, [(0, 1)] * a.ndim)  # noqa: E731
     fused = (Phi, G0, G1, Cp)
     generic = tuple(pad(a) for a in fused)

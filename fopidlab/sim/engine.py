@@ -316,7 +316,7 @@ def _nl_stage(code, prm, v, state, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
-def _plant_step1(Phi, G0, G1, Cp, biproper, xp, w0, w1, ynew, nb):
+def _plant_step1(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
     """:func:`plant_step` of a first-order plant."""
     p00, a0, b0, c0 = Phi[0, 0], G0[0], G1[0], Cp[0]
     for j in range(nb):
@@ -326,12 +326,13 @@ def _plant_step1(Phi, G0, G1, Cp, biproper, xp, w0, w1, ynew, nb):
         t0 = a0 * wa + b0 * wb
         t0 += p00 * x0
         xp[0, j] = t0
-        yy = (ynew[j] if biproper else 0.0) + c0 * t0
+        yy = Dp * wb  # (0: FMA contraction may fold either product of D w1 + c0 t0, both give c0 t0)
+        yy += c0 * t0
         ynew[j] = yy
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
-def _plant_step2(Phi, G0, G1, Cp, biproper, xp, w0, w1, ynew, nb):
+def _plant_step2(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
     """:func:`plant_step` of a second-order plant."""
     p00, p01, p10, p11 = Phi[0, 0], Phi[0, 1], Phi[1, 0], Phi[1, 1]
     a0, a1, b0, b1, c0, c1 = G0[0], G0[1], G1[0], G1[1], Cp[0], Cp[1]
@@ -348,13 +349,14 @@ def _plant_step2(Phi, G0, G1, Cp, biproper, xp, w0, w1, ynew, nb):
         t1 += p11 * x1
         xp[0, j] = t0
         xp[1, j] = t1
-        yy = (ynew[j] if biproper else 0.0) + c0 * t0
+        yy = Dp * wb  # (0: FMA contraction may fold either product of D w1 + c0 t0, both give c0 t0)
+        yy += c0 * t0
         yy += c1 * t1
         ynew[j] = yy
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
-def _plant_step3(Phi, G0, G1, Cp, biproper, xp, w0, w1, ynew, nb):
+def _plant_step3(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
     """:func:`plant_step` of a third-order plant (the DC servo, eq. 21)."""
     p00, p01, p02 = Phi[0, 0], Phi[0, 1], Phi[0, 2]
     p10, p11, p12 = Phi[1, 0], Phi[1, 1], Phi[1, 2]
@@ -383,7 +385,8 @@ def _plant_step3(Phi, G0, G1, Cp, biproper, xp, w0, w1, ynew, nb):
         xp[0, j] = t0
         xp[1, j] = t1
         xp[2, j] = t2
-        yy = (ynew[j] if biproper else 0.0) + c0 * t0
+        yy = Dp * wb  # (0: FMA contraction may fold either product of D w1 + c0 t0, both give c0 t0)
+        yy += c0 * t0
         yy += c1 * t1
         yy += c2 * t2
         ynew[j] = yy
@@ -394,21 +397,17 @@ def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
     """One exact plant step for a block of candidates sharing the plant: ``x <- Phi x + G0 w0 + G1 w1``,
     ``ynew = C x + D w1`` (w0, w1 the plant input at the step's start and end for the FOH; the two held
     values of a split ZOH step). ``Phi`` (n, n), ``G0``, ``G1``, ``Cp`` (n,), ``Dp`` a float."""
-    # orders 1-3 (first- and second-order lags, the DC servo) in one pass over the block, the generic loop
-    # nest (n + n^2 + 1 + n passes) otherwise; the same arithmetic in the same order, so the same bits. (D w1
-    # is rounded in memory first, as in the nest: in one expression FMA contraction would fold it instead.)
-    biproper = Dp != 0.0
-    if biproper and n <= 3:
-        for j in range(nb):
-            ynew[j] = Dp * w1[j]
-    if n == 3:
-        _plant_step3(Phi, G0, G1, Cp, biproper, xp, w0, w1, ynew, nb)
-        return
-    if n == 2:
-        _plant_step2(Phi, G0, G1, Cp, biproper, xp, w0, w1, ynew, nb)
-        return
-    if n == 1:
-        _plant_step1(Phi, G0, G1, Cp, biproper, xp, w0, w1, ynew, nb)
+    # strictly proper plants of order 1-3 (first- and second-order lags, the DC servo) in one pass over the
+    # block, the generic loop nest (n + n^2 + 1 + n passes) otherwise: the same arithmetic in the same order,
+    # so the same bits (a biproper plant's D w1 takes the nest: in the fused pass FMA contraction would fold
+    # it differently, and reading it back from memory there costs the pass its speed)
+    if Dp == 0.0 and 1 <= n <= 3:
+        if n == 3:
+            _plant_step3(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb)
+        elif n == 2:
+            _plant_step2(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb)
+        else:
+            _plant_step1(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb)
         return
     for i in range(n):
         g0i = G0[i]
