@@ -334,7 +334,7 @@ def main() -> None:
         f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min).",
         "**One run on one machine: read the ratios, not the absolute numbers.**"
         + (
-            " This machine was shared while it ran (load above its core count): every number is noisy, "
+            " This machine was busy when it started (load above half its core count): every number is noisy, "
             "by a factor of several; an idle rerun replaces them."
             if load[0] > 0.5 * (os.cpu_count() or 1)
             else ""
