@@ -9,6 +9,8 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || python3 -m venv $(VENV)
 	$(BIN)/python -m pip install -e '.[dev]'
+	@# compile the simulation kernel once, into numba's cache beside the source: a first command is then fast
+	$(BIN)/fopidlab bench --population 2 > /dev/null
 	touch $@
 
 ## run: the main job, the PID tuning study (Dakua & Pati Tables 6-7) -> runs/backlash_pid/ (resumes)

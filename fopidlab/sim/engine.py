@@ -279,7 +279,7 @@ def divergence_bound(s: SimulationSettings, excitation: Excitation, input_scale:
 # --------------------------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _nl_stage(code, prm, v, state, nb):
     """Apply one nonlinearity (parameters ``prm``, shape (N_PARAMS, nb)) to a block in place. The dispatch on
     a builtin ``code`` is hoisted out of the loop and each loop calls the single operator definition with a
@@ -315,7 +315,7 @@ def _nl_stage(code, prm, v, state, nb):
             v[j], state[j] = nl_step_scalar(code, prm[0, j], prm[1, j], prm[2, j], prm[3, j], v[j], state[j])
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _plant_step1(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
     """:func:`plant_step` of a first-order plant."""
     p00, a0, b0, c0 = Phi[0, 0], G0[0], G1[0], Cp[0]
@@ -331,7 +331,7 @@ def _plant_step1(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
         ynew[j] = yy
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _plant_step2(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
     """:func:`plant_step` of a second-order plant."""
     p00, p01, p10, p11 = Phi[0, 0], Phi[0, 1], Phi[1, 0], Phi[1, 1]
@@ -355,7 +355,7 @@ def _plant_step2(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
         ynew[j] = yy
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _plant_step3(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
     """:func:`plant_step` of a third-order plant (the DC servo, eq. 21)."""
     p00, p01, p02 = Phi[0, 0], Phi[0, 1], Phi[0, 2]
@@ -392,7 +392,7 @@ def _plant_step3(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
         ynew[j] = yy
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
     """One exact plant step for a block of candidates sharing the plant: ``x <- Phi x + G0 w0 + G1 w1``,
     ``ynew = C x + D w1`` (w0, w1 the plant input at the step's start and end for the FOH; the two held
@@ -427,7 +427,7 @@ def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
             ynew[j] += ci * xtmp[i, j]
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
     """:func:`plant_step` for candidates with their own plants: the matrices carry the block's candidates on
     their last axis (``Phi`` (n, n, nb), ``G0``, ``G1``, ``Cp`` (n, nb), ``Dp`` (nb,))."""
@@ -455,7 +455,7 @@ def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0):
     )  # fmt: skip
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _record(rec_y, rec_u, rec_v, kidx, per, cand, y, u, v, nb, full):
     """Store the block's y (and u, v for full records) when sample ``kidx`` of the active grid is record
     sample ``kidx / per`` (lane j holds candidate ``cand[j]``)."""
@@ -584,7 +584,7 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
             w1[j] = ring[sk, j]
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _store_input(ring, jring, jflag, R, k, v, held, nb):
     """Sample ``k`` of the plant-input history: ``v``; ``held`` (a zero-order hold) makes it a jump from the
     sample before (the left limit, the value held up to it)."""
@@ -598,7 +598,7 @@ def _store_input(ring, jring, jflag, R, k, v, held, nb):
     jflag[slot] = held
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def noise_at(noise, k_c, kk, Mq):
     """The noise at sub-step ``kk`` of a segment starting at sample ``k_c`` (``Mq`` sub-steps per sample),
     linear between the samples."""
@@ -607,7 +607,7 @@ def noise_at(noise, k_c, kk, Mq):
     return noise[i] if fr == 0.0 else noise[i] + fr * (noise[i + 1] - noise[i])
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _drive(xr, xcr, xci, u, br, bcr, bci, x, Mr, Mc, nb):
     """Add the scalar input ``x`` through the gains ``br`` (real modes), ``bcr + i bci`` (complex modes) to
     the mode states and to u (which takes the real parts)."""
@@ -1853,7 +1853,7 @@ def record_stride(n_total: int, n_sub: int, points: int) -> int:
     return n_sub * math.ceil(need / n_sub)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _round(x, scale):
     """Round half away from zero at 1/scale (scale <= 0: no rounding), as C's round(x * s) / s."""
     if scale <= 0.0:
