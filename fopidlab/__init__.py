@@ -1,7 +1,7 @@
 """fopidlab: a command-line lab for fractional-order PID (PI^lambda D^mu) control research.
 
-The Python API (docs/api.md) is :mod:`fopidlab.api`, re-exported here on first use (``fl.simulate``,
-``fl.run``, ...): importing the package stays cheap, so ``fopidlab --help`` does not load the numerics.
+The Python API (docs/api.md) is :mod:`fopidlab.api`, re-exported here on first use (``fl.Loop``,
+``fl.PID``, ``fl.simulate``, ``fl.analyze``, ...): importing the package stays cheap, so ``fopidlab --help`` does not load the numerics.
 """
 
 from __future__ import annotations
@@ -10,17 +10,28 @@ import importlib
 
 __version__ = "0.1.0"
 
-#: the names of :mod:`fopidlab.api` available as ``fopidlab.<name>``
+#: the names of :mod:`fopidlab.api` available as ``fopidlab.<name>`` (its ``__all__``: a test checks they agree)
 API = (
-    "bench", "diagnose", "identify", "incubator", "limit_cycles", "load", "loop_shaping", "realize", "run",
-    "simulate", "stability", "stats", "tune",
+    # domain objects
+    "Loop", "SimulationSettings", "Excitation", "Signal", "Noise",
+    "Plant", "TransferFunctionPlant", "DcMotorPlant", "ArxPlant",
+    "Controller", "NoController", "PID", "FOPID", "DiscreteFOPID", "Approximation", "AntiWindup",
+    "Nonlinearity", "Backlash", "Saturation", "DeadZone", "Relay", "Quantizer",
+    "Config", "AnalyzeOptions",
+    # results
+    "Result", "SimulateResult", "AnalyzeStudyResult", "FrequencyResponse", "TimeResponse", "MarginsResult",
+    "LimitCyclesResult",
+    # functions
+    "analyze", "bench", "diagnose", "frequency_response", "from_control", "identify", "incubator",
+    "limit_cycles", "load", "loop_shaping", "margins", "realize", "report", "run", "simulate", "stability",
+    "stats", "to_control", "tune",
 )  # fmt: skip
 
 __all__ = ["API", "__version__", *API]
 
 
 def __getattr__(name: str) -> object:
-    """``fopidlab.simulate`` and the other API functions, imported from :mod:`fopidlab.api` on first use."""
+    """``fopidlab.simulate`` and the other API names, imported from :mod:`fopidlab.api` on first use."""
     if name in API:
         return getattr(importlib.import_module("fopidlab.api"), name)
     raise AttributeError(f"module 'fopidlab' has no attribute {name!r}")

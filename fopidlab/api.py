@@ -1,22 +1,38 @@
-"""The Python API (``import fopidlab as fl``): each command and study, a function returning a result object.
+"""The Python API (``import fopidlab as fl``): the domain objects, and each command and study as a function
+returning a result object.
 
-Each function is silent and writes nothing unless given an output folder (``out``); its result has
-``summary`` (plain data), ``tables`` / ``to_frame()`` (DataFrames), ``write(out_dir)`` (the files the CLI
-writes) and ``summary_lines()`` (what the CLI prints). A ``config`` argument is a loaded
-:class:`~fopidlab.config.Config` or the path of a YAML config. See docs/api.md.
+The domain objects are python-control's style: build a :class:`Loop` from a plant, a controller and
+nonlinearities, then ``fl.simulate(loop)``, ``fl.analyze(loop)``, ``fl.margins(loop)``,
+``fl.limit_cycles(loop)``, ``fl.frequency_response(loop)``, ``fl.to_control(loop)``. Each function is silent
+and writes nothing unless given an output folder (``out``); every result has ``summary`` (plain data),
+``tables`` / ``to_frame()`` (DataFrames), ``plot()`` (a matplotlib Figure), ``write(out_dir)`` (the files
+the CLI writes) and ``summary_lines()`` (what the CLI prints). A ``config`` argument is a loaded
+:class:`~fopidlab.config.Config` or the path of a YAML config; its arguments are checked like the YAML
+(one :class:`~fopidlab.errors.ConfigError` naming the argument). See docs/api.md.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import Any
 
-from fopidlab.config import Config, load_config
+from fopidlab.analysis.analyze import AnalyzeOptions, analyze_loop
+from fopidlab.config import SIMULATION_KEYS, Config, load_config, settings_from_dict
 from fopidlab.diagnosis import load_model, resolve_data_path
-from fopidlab.errors import ConfigError
+from fopidlab.errors import ConfigError, brief
+from fopidlab.frequency import FrequencyResponse, frequency_response
+from fopidlab.interop import from_control, to_control
+from fopidlab.loopdata import LimitCyclesResult, MarginsResult, TimeResponse
+from fopidlab.models.controllers import FOPID, PID, AntiWindup, Approximation, Controller, NoController
+from fopidlab.models.discrete import DiscreteFOPID
+from fopidlab.models.nonlinearities import Backlash, DeadZone, Nonlinearity, Quantizer, Relay, Saturation
+from fopidlab.models.plants import ArxPlant, DcMotorPlant, Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop, SimulationSettings
+from fopidlab.sim.excitation import Excitation, Noise, Signal
 from fopidlab.studies import commands
+from fopidlab.studies.analyze import AnalyzeStudy, AnalyzeStudyResult
 from fopidlab.studies.base import Progress, Result, run_study
 from fopidlab.studies.diagnose import DiagnoseResult, diagnose_record
 from fopidlab.studies.incubator import IncubatorResult, run_incubator
@@ -25,20 +41,143 @@ from fopidlab.studies.simulate import SimulateResult, simulate_config
 from fopidlab.studies.tuning import TuningResult, run_tuning
 
 __all__ = [
-    "analyze", "bench", "diagnose", "identify", "incubator", "load", "loop_shaping", "realize", "run",
-    "simulate", "stability", "stats", "tune",
+    # domain objects
+    "Loop", "SimulationSettings", "Excitation", "Signal", "Noise",
+    "Plant", "TransferFunctionPlant", "DcMotorPlant", "ArxPlant",
+    "Controller", "NoController", "PID", "FOPID", "DiscreteFOPID", "Approximation", "AntiWindup",
+    "Nonlinearity", "Backlash", "Saturation", "DeadZone", "Relay", "Quantizer",
+    "Config", "AnalyzeOptions",
+    # results
+    "Result", "SimulateResult", "AnalyzeStudyResult", "FrequencyResponse", "TimeResponse", "MarginsResult",
+    "LimitCyclesResult",
+    # functions
+    "analyze", "bench", "diagnose", "frequency_response", "from_control", "identify", "incubator",
+    "limit_cycles", "load", "loop_shaping", "margins", "realize", "report", "run", "simulate", "stability",
+    "stats", "to_control", "tune",
 ]  # fmt: skip
 
 ConfigLike = Config | str | Path
 
+#: keyword arguments of simulate / analyze that are settings but no YAML key, and their checks
+_EXTRA_SETTINGS = ("record_points", "divergence_limit", "record_dt", "inputs")
+#: settings that describe the loop's inputs (given one, a SimulationSettings' own ``inputs`` are replaced)
+_INPUT_KEYS = ("reference", "amplitude", "disturbances", "noise")
+
 
 def load(path: str | Path) -> Config:
-    """Read and validate a YAML config (any study)."""
+    """Read and validate a YAML config (any study).
+
+    Parameters
+    ----------
+    path : str or Path
+        The YAML file.
+
+    Returns
+    -------
+    Config
+        The loop, the simulation settings and the study's sections.
+    """
     return load_config(path)
 
 
 def _config(config: ConfigLike) -> Config:
-    return config if isinstance(config, Config) else load_config(config)
+    if isinstance(config, Config):
+        return config
+    if not isinstance(config, (str, Path)):
+        raise ConfigError(
+            f"config: expected a Config or the path of a YAML file, got {type(config).__name__}"
+        )
+    return load_config(config)
+
+
+def _system(system: Any, what: str) -> Config:
+    """A Config for a config, a path or a bare Loop (named "loop", default settings)."""
+    if isinstance(system, Loop):
+        if not isinstance(system.plant, Plant):
+            raise ConfigError(f"{what}: Loop.plant must be a Plant, got {type(system.plant).__name__}")
+        if not isinstance(system.controller, Controller):
+            raise ConfigError(
+                f"{what}: Loop.controller must be a Controller, got {type(system.controller).__name__}"
+            )
+        if not all(isinstance(nl, Nonlinearity) for nl in system.nonlinearities):
+            raise ConfigError(f"{what}: Loop.nonlinearities must be a list of Nonlinearity objects")
+        return Config(raw={}, name="loop", loop=system, settings=SimulationSettings())
+    if isinstance(system, (Config, str, Path)):
+        return _config(system)
+    raise ConfigError(f"{what}: expected a Loop, a Config or a config path, got {type(system).__name__}")
+
+
+def _settings_doc(s: SimulationSettings) -> dict[str, Any]:
+    """The YAML ``simulation`` keys of plain settings (their inputs are kept apart, see _with_settings)."""
+    doc: dict[str, Any] = {
+        k: getattr(s, k) for k in ("t_final", "dt", "amplitude", "initial_output", "substeps")
+    }
+    if s.reference in ("step", "zero", "ramp"):
+        doc["reference"] = s.reference
+    return doc
+
+
+def _with_settings(
+    cfg: Config, settings: SimulationSettings | None, overrides: dict[str, Any], what: str
+) -> Config:
+    """``cfg`` with ``settings`` and keyword ``overrides`` applied, each checked as the YAML key of that
+    name would be (``simulation.t_final`` ...): one ConfigError naming the argument."""
+    if settings is not None and not isinstance(settings, SimulationSettings):
+        raise ConfigError(f"{what}: settings must be a SimulationSettings, got {type(settings).__name__}")
+    unknown = [k for k in overrides if k not in SIMULATION_KEYS and k not in _EXTRA_SETTINGS]
+    if unknown:
+        known = ", ".join((*SIMULATION_KEYS, *_EXTRA_SETTINGS))
+        raise ConfigError(f"{what}: unknown argument {unknown[0]!r} (simulation settings: {known})")
+    base = settings if settings is not None else cfg.settings
+    yaml_over = {k: v for k, v in overrides.items() if k in SIMULATION_KEYS}
+    if not yaml_over and settings is None and not overrides:
+        return cfg
+    st = base
+    if yaml_over:
+        if settings is None and isinstance(cfg.raw.get("simulation"), dict):
+            doc = dict(cfg.raw["simulation"])
+        else:
+            doc = _settings_doc(base)
+        if "reference" in yaml_over and isinstance(doc.get("reference"), dict) and "amplitude" in yaml_over:
+            doc.pop("amplitude", None)
+        doc.update(yaml_over)
+        folder = cfg.source.parent if cfg.source is not None else None
+        try:
+            parsed = settings_from_dict(doc, base=folder)
+        except ConfigError as exc:
+            raise ConfigError(f"{what}: {str(exc).removeprefix('simulation.')}") from None
+        keep_inputs = base.inputs is not None and not any(k in yaml_over for k in _INPUT_KEYS)
+        st = dataclasses.replace(
+            base,
+            **{
+                f.name: getattr(parsed, f.name)
+                for f in dataclasses.fields(parsed)
+                if f.name not in _EXTRA_SETTINGS
+            },
+            inputs=base.inputs if keep_inputs else parsed.inputs,
+        )
+    extra = {k: v for k, v in overrides.items() if k in _EXTRA_SETTINGS}
+    for key, value in extra.items():
+        _check_extra(key, value, what)
+    st = dataclasses.replace(st, **extra)
+    return dataclasses.replace(cfg, settings=st)
+
+
+def _check_extra(key: str, value: Any, what: str) -> None:
+    number = not isinstance(value, bool) and isinstance(value, (int, float))
+    if key == "record_points" and (isinstance(value, bool) or not isinstance(value, int) or value < 2):
+        raise ConfigError(f"{what}: record_points: must be an integer >= 2, got {brief(value)}")
+    if key == "divergence_limit" and not (number and math.isfinite(value) and value > 0):
+        raise ConfigError(f"{what}: divergence_limit: must be a number > 0, got {brief(value)}")
+    if key == "record_dt" and value is not None and not (number and math.isfinite(value) and value > 0):
+        raise ConfigError(f"{what}: record_dt: must be a number > 0 or None, got {brief(value)}")
+    if key == "inputs" and value is not None and not isinstance(value, Excitation):
+        raise ConfigError(f"{what}: inputs: must be an Excitation or None, got {type(value).__name__}")
+
+
+def _check_out(out: Any) -> None:
+    if out is not None and not isinstance(out, (str, Path)):
+        raise ConfigError(f"out: must be a folder path, got {type(out).__name__}")
 
 
 def simulate(
@@ -49,22 +188,36 @@ def simulate(
     csv_every: int | None = None,
     **overrides: Any,
 ) -> SimulateResult:
-    """Simulate a config's loop (or a :class:`~fopidlab.sim.engine.Loop`) once, with the full record.
+    """Simulate a loop once, with the full record (``fopidlab simulate``).
 
-    ``settings`` replaces the config's simulation settings, keyword ``overrides`` (``t_final=5``,
-    ``reference="zero"``, ...) change single fields of them.
+    Parameters
+    ----------
+    config : Loop, Config, str or Path
+        A loop, a loaded config or the path of one (its loop, settings and name).
+    settings : SimulationSettings, optional
+        Replaces the config's simulation settings (a bare loop: the defaults).
+    out : str or Path, optional
+        Write response.csv, response.png and summary.json there.
+    csv_every : int, optional
+        Stride of the written CSV (default: at most 100 001 rows).
+    **overrides
+        Single settings, checked like the YAML keys of the ``simulation`` section: ``t_final``, ``dt``,
+        ``reference`` (``"step"``, ``"zero"``, ``"ramp"`` or a mapping as in YAML), ``amplitude``,
+        ``initial_output``, ``substeps``, ``disturbances`` (a list of ``{at, time, amplitude}``),
+        ``noise`` (``{std, seed}``); and ``record_points``, ``divergence_limit``, ``record_dt``,
+        ``inputs`` (an :class:`Excitation`).
+
+    Returns
+    -------
+    SimulateResult
+        ``to_frame()`` (t, r, e, u, v, y at every step), ``summary`` (costs, step measures), ``plot()``.
     """
-    if isinstance(config, Loop):
-        cfg = Config(raw={}, name="loop", loop=config, settings=settings or SimulationSettings())
-    else:
-        cfg = _config(config)
-        if settings is not None:
-            cfg = dataclasses.replace(cfg, settings=settings)
-    if overrides:
-        try:
-            cfg = dataclasses.replace(cfg, settings=dataclasses.replace(cfg.settings, **overrides))
-        except TypeError as exc:
-            raise ConfigError(f"simulate: {exc}") from None
+    _check_out(out)
+    cfg = _with_settings(_system(config, "simulate"), settings, overrides, "simulate")
+    if csv_every is not None and (
+        isinstance(csv_every, bool) or not isinstance(csv_every, int) or csv_every < 1
+    ):
+        raise ConfigError(f"simulate: csv_every: must be an integer >= 1, got {brief(csv_every)}")
     result = simulate_config(cfg, csv_every=csv_every)
     if out is not None:
         result.write(out)
@@ -96,13 +249,164 @@ def tune(
     return run_tuning(_config(config), out, jobs, quick, progress=progress, figures=figures)
 
 
-def analyze(config: ConfigLike, out: str | Path | None = None, quick: bool = False) -> Result:
-    """``study: analyze`` of a config: :class:`~fopidlab.studies.analyze.AnalyzeStudyResult` for one loop,
-    a :class:`~fopidlab.studies.sweep.SweepResult` over its ``sweep:`` (Tables 2-4: limit_cycle.yaml)."""
-    cfg = _config(config)
-    if cfg.study != "analyze":
-        raise ConfigError(f"study: fl.analyze needs study: analyze, got {cfg.study!r}")
-    return run_study(cfg, out, quick=quick)
+def _options(options: AnalyzeOptions | dict[str, Any] | None, cfg: Config) -> AnalyzeOptions | None:
+    if options is None:
+        return cfg.sections.get("analyze")
+    if isinstance(options, AnalyzeOptions):
+        return options
+    if isinstance(options, dict):
+        from fopidlab.studies.analyze import parse_analyze_section
+
+        return parse_analyze_section(options, "options")
+    raise ConfigError(f"options: must be an AnalyzeOptions or a mapping, got {type(options).__name__}")
+
+
+def analyze(
+    config: ConfigLike | Loop,
+    out: str | Path | None = None,
+    quick: bool = False,
+    *,
+    settings: SimulationSettings | None = None,
+    options: AnalyzeOptions | dict[str, Any] | None = None,
+    **overrides: Any,
+) -> Result:
+    """Margins, describing-function limit cycles, the simulated cycle and the step response of a loop
+    (``fopidlab analyze``; ``study: analyze``).
+
+    Parameters
+    ----------
+    config : Loop, Config, str or Path
+        A loop or a config of any study (its loop, settings and ``analyze`` section).
+    out : str or Path, optional
+        Write analysis.json, the CSV tables and the figures there.
+    quick : bool
+        Half the search grids, no figures.
+    settings : SimulationSettings, optional
+        Replaces the config's simulation settings.
+    options : AnalyzeOptions or dict, optional
+        The ``analyze`` section's keys (``w_range``, ``n_X``, ``graphical``, ...), checked like the YAML.
+    **overrides
+        Single simulation settings, as :func:`simulate`.
+
+    Returns
+    -------
+    AnalyzeStudyResult or SweepResult
+        One loop's analysis (``summary``, ``tables``, ``plot()``: Bode, Nyquist and the step), or a sweep's
+        result for a ``study: analyze`` config with a ``sweep:`` section (Tables 2-4).
+    """
+    _check_out(out)
+    cfg = _with_settings(_system(config, "analyze"), settings, overrides, "analyze")
+    opts = _options(options, cfg)
+    if cfg.sweep is not None and cfg.study == "analyze" and options is None:
+        return run_study(cfg, out, quick=quick)
+    cfg = dataclasses.replace(cfg, study="analyze", sweep=None, sections={**cfg.sections, "analyze": opts})
+    result = AnalyzeStudy().compute(cfg, jobs=1, quick=bool(quick), progress=None)
+    if out is not None:
+        result.write(out)
+    return result
+
+
+def margins(config: ConfigLike | Loop, *, w_range: tuple[float, float] | None = None) -> MarginsResult:
+    """Gain, phase and delay margins, every crossing, Ms and Mt of the linear loop gain (nonlinearities
+    left out; the dead time exact).
+
+    Parameters
+    ----------
+    config : Loop, Config, str or Path
+        The loop.
+    w_range : (float, float), optional
+        The band searched, rad/s (default: found from the loop's corners).
+
+    Returns
+    -------
+    MarginsResult
+        ``summary["margins"]`` per variant (exact; oustaloup for a FOPID; sampled and continuous for a
+        discrete controller), tables ``margins_summary`` and ``crossings``, ``plot()`` a Bode plot.
+    """
+    from fopidlab.analysis.analyze import loop_variants
+    from fopidlab.analysis.margins import loop_margins
+
+    cfg = _system(config, "margins")
+    if w_range is not None:
+        AnalyzeOptions(w_range=_pair(w_range, "w_range"))
+    variants = loop_variants(cfg.loop, None if w_range is None else _pair(w_range, "w_range"))
+    delay = float(cfg.loop.plant.delay)
+    ms = [loop_margins(v.L, v.w_range, variant=v.name, delay=delay) for v in variants]
+    summary = {"name": cfg.name, "margins": [m.summary() for m in ms]}
+    return MarginsResult(summary=summary, margins=ms, variants=variants, delay=delay)
+
+
+def _pair(value: Any, name: str) -> tuple[float, float]:
+    if (
+        not isinstance(value, (list, tuple))
+        or len(value) != 2
+        or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)
+    ):
+        raise ConfigError(f"{name}: must be (low, high), got {brief(value)}")
+    lo, hi = float(value[0]), float(value[1])
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+        raise ConfigError(f"{name}: must be (low, high) with 0 < low < high, got {brief(value)}")
+    return lo, hi
+
+
+def limit_cycles(
+    config: ConfigLike | Loop,
+    *,
+    options: AnalyzeOptions | dict[str, Any] | None = None,
+) -> LimitCyclesResult:
+    """The describing-function limit cycles of a loop: every solution of ``1 + N(X) L(jw) = 0`` in the
+    amplitude box, with Loeb's stability criterion (no simulation).
+
+    Parameters
+    ----------
+    config : Loop, Config, str or Path
+        The loop (with one or more nonlinearities).
+    options : AnalyzeOptions or dict, optional
+        The search (``X_range_over``, ``w_range``, ``n_X``, ``n_w``), as the ``analyze`` section.
+
+    Returns
+    -------
+    LimitCyclesResult
+        ``cycles`` (variant -> list of LimitCycle: ``X``, ``w``, ``stable``), table ``limit_cycles``,
+        ``plot()`` the Nyquist curve with the -1/N(X) locus.
+    """
+    cfg = _system(config, "limit_cycles")
+    opts = _options(options, cfg) or AnalyzeOptions()
+    opts = dataclasses.replace(opts, simulate_cycle=False, simulate_step=False, figures=False)
+    analysis = analyze_loop(cfg, options=opts)
+    from fopidlab.loopdata import cycles_summary
+
+    summary = {
+        "name": cfg.name,
+        "describing_function": analysis.data["describing_function"],
+        "cycles": cycles_summary(analysis),
+    }
+    return LimitCyclesResult(summary=summary, analysis=analysis)
+
+
+def report(run_dirs: Any, out: str | Path | None = None) -> Any:
+    """One self-contained HTML page of one or more run folders (``fopidlab report``).
+
+    Parameters
+    ----------
+    run_dirs : str, Path or a list of them
+        Folders written by ``fopidlab run`` / ``simulate`` / ``analyze`` / ``diagnose`` (several: a
+        side-by-side comparison).
+    out : str or Path, optional
+        The HTML file to write (default: nothing written; ``write(path)`` later).
+
+    Returns
+    -------
+    Report
+        ``html`` (the page), ``summary`` (what each folder holds), ``write(path)``.
+    """
+    from fopidlab.report import build_report
+
+    dirs = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
+    rep = build_report(dirs)
+    if out is not None:
+        rep.write(out)
+    return rep
 
 
 def loop_shaping(config: ConfigLike, out: str | Path | None = None, quick: bool = False) -> LoopShapingResult:

@@ -27,7 +27,6 @@ from typer.core import TyperGroup
 
 from fopidlab import __version__
 from fopidlab.errors import ConfigError
-from fopidlab.text import fmt
 
 EXIT_USER_ERROR = 2
 #: exit code of a study that finished but some of whose runs failed (their reasons on stderr)
@@ -409,62 +408,6 @@ def stability(
     _print(result)
 
 
-def format_analysis(d: dict[str, Any]) -> list[str]:
-    """Human-readable lines for an ``analyze`` result (``AnalysisResult.data``)."""
-    lines = [f"{d['name']}: {d['loop_line']}"]
-    for s in d["margins"]:
-        lines.append(
-            f"  margins [{s['variant']}] on [{fmt(s['w_min_rad_s'])}, {fmt(s['w_max_rad_s'])}] rad/s: "
-            f"GM {fmt(s['gain_margin'])} ({fmt(s['gain_margin_db'], 4)} dB) at "
-            f"{fmt(s['phase_crossover_rad_s'])} rad/s, PM {fmt(s['phase_margin_deg'], 4)} deg at "
-            f"{fmt(s['gain_crossover_rad_s'])} rad/s, "
-            f"delay margin {fmt(s['delay_margin_s'])} s"
-        )
-        lines.append(
-            f"    Ms {fmt(s['Ms'], 4)}, Mt {fmt(s['Mt'], 4)}, bandwidth {fmt(s['bandwidth_rad_s'])} rad/s; "
-            f"{s['n_gain_crossings']} gain and {s['n_phase_crossings']} phase crossing(s) (margins.csv)"
-        )
-    df = d["describing_function"]
-    if df["method"] == "none":
-        lines.append("  describing function: the loop has no nonlinearity")
-    else:
-        lines.append(
-            f"  describing function ({df['method']}), "
-            f"X in [{fmt(df['X_range'][0])}, {fmt(df['X_range'][1])}]:"
-        )
-        for variant, cycles in d["limit_cycles"].items():
-            if not cycles:
-                lines.append(f"    [{variant}] none: the Nyquist curve misses the -1/N(X) locus in the box")
-            for c in cycles:
-                st = "stable" if c["stable"] else "unstable"
-                lines.append(
-                    f"    [{variant}] X = {fmt(c['amplitude'])}, w = {fmt(c['frequency_rad_s'])} rad/s ({st})"
-                )
-    sim = d.get("simulation")
-    if sim:
-        head = f"  simulated from y(0) = {fmt(sim['initial_output'])}, {fmt(sim['t_final'])} s: "
-        if sim["oscillating"]:
-            lines.append(
-                head + f"X = {fmt(sim['amplitude'])}, w = {fmt(sim['frequency_rad_s'])} rad/s (settled)"
-            )
-        else:
-            lines.append(head + (sim["message"] or "no oscillation"))
-        for r in d["comparison"]:
-            if not sim["oscillating"]:
-                lines.append(
-                    f"    [{r['variant']}] the predicted stable cycle is not reached from this start"
-                )
-                continue
-            lines.append(
-                f"    [{r['variant']}] prediction vs simulation: "
-                f"amplitude {fmt(r['amplitude_diff_pct'], 3)} %, "
-                f"frequency {fmt(r['frequency_diff_pct'], 3)} %"
-            )
-    for note in d["notes"]:
-        lines.append(f"  note: {note}")
-    return lines
-
-
 @app.command()
 def analyze(
     config: ConfigArg,
@@ -482,7 +425,7 @@ def analyze(
     if as_json:
         typer.echo(result.to_json().rstrip())
         return
-    for line in format_analysis(result.data):
+    for line in result.summary_lines():
         typer.echo(line)
     typer.echo(f"  wrote {', '.join(str(p) for p in files)}")
 

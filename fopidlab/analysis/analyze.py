@@ -65,6 +65,7 @@ from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.excitation import Excitation, Signal
 from fopidlab.sim.response import response_summary, response_table
 from fopidlab.sim.specs import step_info
+from fopidlab.text import fmt
 
 if TYPE_CHECKING:
     from fopidlab.models.discrete import DiscreteFOPID
@@ -73,6 +74,7 @@ __all__ = [
     "AnalysisResult",
     "AnalyzeOptions",
     "LoopVariant",
+    "analysis_lines",
     "analyze_loop",
     "frequency_band",
     "loop_variants",
@@ -274,6 +276,10 @@ class AnalysisResult:
     def to_json(self) -> str:
         return json.dumps(_jsonable(self.data), indent=2, allow_nan=False) + "\n"
 
+    def summary_lines(self) -> list[str]:
+        """What ``fopidlab analyze`` prints (:func:`analysis_lines`)."""
+        return analysis_lines(self.data)
+
     def write(self, out_dir: str | Path) -> list[Path]:
         """analysis.json, one CSV per table and the figures into ``out_dir``; returns the paths."""
         out = Path(out_dir)
@@ -289,6 +295,62 @@ class AnalysisResult:
         self.data["files"] = [p.name for p in files] + [path.name]
         atomic_write(path, self.to_json())
         return [*files, path]
+
+
+def analysis_lines(d: dict[str, Any]) -> list[str]:
+    """Human-readable lines of an analysis (``AnalysisResult.data``): what ``fopidlab analyze`` prints."""
+    lines = [f"{d['name']}: {d['loop_line']}"]
+    for s in d["margins"]:
+        lines.append(
+            f"  margins [{s['variant']}] on [{fmt(s['w_min_rad_s'])}, {fmt(s['w_max_rad_s'])}] rad/s: "
+            f"GM {fmt(s['gain_margin'])} ({fmt(s['gain_margin_db'], 4)} dB) at "
+            f"{fmt(s['phase_crossover_rad_s'])} rad/s, PM {fmt(s['phase_margin_deg'], 4)} deg at "
+            f"{fmt(s['gain_crossover_rad_s'])} rad/s, "
+            f"delay margin {fmt(s['delay_margin_s'])} s"
+        )
+        lines.append(
+            f"    Ms {fmt(s['Ms'], 4)}, Mt {fmt(s['Mt'], 4)}, bandwidth {fmt(s['bandwidth_rad_s'])} rad/s; "
+            f"{s['n_gain_crossings']} gain and {s['n_phase_crossings']} phase crossing(s) (margins.csv)"
+        )
+    df = d["describing_function"]
+    if df["method"] == "none":
+        lines.append("  describing function: the loop has no nonlinearity")
+    else:
+        lines.append(
+            f"  describing function ({df['method']}), "
+            f"X in [{fmt(df['X_range'][0])}, {fmt(df['X_range'][1])}]:"
+        )
+        for variant, cycles in d["limit_cycles"].items():
+            if not cycles:
+                lines.append(f"    [{variant}] none: the Nyquist curve misses the -1/N(X) locus in the box")
+            for c in cycles:
+                st = "stable" if c["stable"] else "unstable"
+                lines.append(
+                    f"    [{variant}] X = {fmt(c['amplitude'])}, w = {fmt(c['frequency_rad_s'])} rad/s ({st})"
+                )
+    sim = d.get("simulation")
+    if sim:
+        head = f"  simulated from y(0) = {fmt(sim['initial_output'])}, {fmt(sim['t_final'])} s: "
+        if sim["oscillating"]:
+            lines.append(
+                head + f"X = {fmt(sim['amplitude'])}, w = {fmt(sim['frequency_rad_s'])} rad/s (settled)"
+            )
+        else:
+            lines.append(head + (sim["message"] or "no oscillation"))
+        for r in d["comparison"]:
+            if not sim["oscillating"]:
+                lines.append(
+                    f"    [{r['variant']}] the predicted stable cycle is not reached from this start"
+                )
+                continue
+            lines.append(
+                f"    [{r['variant']}] prediction vs simulation: "
+                f"amplitude {fmt(r['amplitude_diff_pct'], 3)} %, "
+                f"frequency {fmt(r['frequency_diff_pct'], 3)} %"
+            )
+    for note in d["notes"]:
+        lines.append(f"  note: {note}")
+    return lines
 
 
 def _csv(v: Any) -> Any:

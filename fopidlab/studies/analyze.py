@@ -24,6 +24,7 @@ from fopidlab.studies.base import Progress, Result, Study
 
 if TYPE_CHECKING:
     import pandas as pd
+    from matplotlib.figure import Figure
 
 __all__ = ["AnalyzeStudy", "AnalyzeStudyResult", "parse_analyze_section"]
 
@@ -83,6 +84,16 @@ class AnalyzeStudyResult(Result):
         self.out_dir = Path(out_dir)
         self.files = [str(p) for p in self.analysis.write(self.out_dir)]
         return self.files
+
+    def summary_lines(self) -> list[str]:
+        """What ``fopidlab analyze`` prints: the margins, the predicted and the simulated cycles, notes."""
+        return self.analysis.summary_lines()
+
+    def plot(self) -> Figure:
+        """Bode and Nyquist (with -1/N(X) and the predicted cycles), the step response below."""
+        from fopidlab.loopdata import analysis_figure
+
+        return analysis_figure(self.analysis)
 
 
 class AnalyzeStudy(Study):

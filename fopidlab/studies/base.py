@@ -38,6 +38,7 @@ from fopidlab.text import plain_lines
 
 if TYPE_CHECKING:  # pandas is imported by the studies only when a table is built
     import pandas as pd
+    from matplotlib.figure import Figure
 
 __all__ = [
     "RESULT",
@@ -130,6 +131,14 @@ class Result:
         if not tables:
             raise ValueError(f"{type(self).__name__} has no tables")
         return next(iter(tables.values()))
+
+    def plot(self) -> Figure:
+        """A matplotlib figure of the result (not shown; made outside pyplot). This default draws the main
+        table's numeric columns (:func:`fopidlab.plotting.table_figure`); a result with a picture of its
+        own (a response, a convergence, a Bode plot) overrides it."""
+        from fopidlab.plotting import table_figure
+
+        return table_figure(self.to_frame(), title=str(self.summary.get("name", "")))
 
     def write(self, out_dir: str | Path) -> list[str]:
         """Write the result's files under ``out_dir``; return (and remember in ``files``) their paths."""

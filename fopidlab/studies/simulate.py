@@ -31,6 +31,7 @@ from fopidlab.text import fmt
 
 if TYPE_CHECKING:
     import pandas as pd
+    from matplotlib.figure import Figure
 
 __all__ = ["MAX_CSV_ROWS", "SimulateResult", "SimulateStudy", "describe_loop", "simulate_config"]
 
@@ -60,13 +61,12 @@ def describe_loop(loop: Loop) -> dict[str, Any]:
     }
 
 
-def _plot(table: dict[str, np.ndarray], path: Path, title: str) -> None:
-    import matplotlib
+def _figure(table: dict[str, np.ndarray], title: str) -> Figure:
+    """Y and r on top, u and v below (``SimulateResult.plot``, ``response.png``)."""
+    from fopidlab.plotting import new_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6), constrained_layout=True)
+    fig = new_figure(2, size=(8, 6))
+    ax1, ax2 = fig.axes
     t = table["t"]
     ax1.plot(t, table["r"], "k--", lw=1, label="r")
     ax1.plot(t, table["y"], lw=1.2, label="y")
@@ -87,8 +87,11 @@ def _plot(table: dict[str, np.ndarray], path: Path, title: str) -> None:
         ax2.set_ylabel("plant input (symlog)")
     ax2.legend(loc="best")
     ax2.grid(True, alpha=0.3)
-    save_figure(fig, path, dpi=120)
-    plt.close(fig)
+    return fig
+
+
+def _plot(table: dict[str, np.ndarray], path: Path, title: str) -> None:
+    save_figure(_figure(table, title), path, dpi=120)
 
 
 def _json_default(value: Any) -> Any:
@@ -138,6 +141,10 @@ class SimulateResult(Result):
         import pandas as pd
 
         return {"response": pd.DataFrame({c: self.record[c] for c in CSV_COLUMNS})}
+
+    def plot(self) -> Figure:
+        """The response: y and r on top, u and v below (every sample; ``response.png`` is the same)."""
+        return _figure(self.record, str(self.summary.get("name", "")))
 
     def write(self, out_dir: str | Path) -> list[str]:
         files = super().write(out_dir)
