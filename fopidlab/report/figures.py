@@ -1,0 +1,160 @@
+"""The report's figures, drawn from a run folder's tables and rendered as inline SVG.
+
+Why redraw instead of embedding the PNGs only: SVG stays sharp at any zoom and is text in the page; the
+run's own PNGs follow as images. Each figure gets its own ``svg.hashsalt`` so that the clip-path ids of
+several inline SVGs never collide in one page (they would clip one figure with another's rectangle).
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from fopidlab.plotting import new_figure, table_figure
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+    from fopidlab.report.collect import RunFolder
+
+__all__ = ["figures_of", "is_record", "svg"]
+
+#: points a time record is thinned to in a figure
+MAX_POINTS = 2000
+
+
+def svg(fig: Figure, salt: str) -> str:
+    """The figure as an ``<svg>`` element (no XML prolog), ids salted with ``salt``."""
+    import matplotlib
+
+    buf = io.StringIO()
+    with matplotlib.rc_context({"svg.hashsalt": salt, "svg.fonttype": "none"}):
+        fig.savefig(buf, format="svg")
+    text = buf.getvalue()
+    text = text[text.index("<svg") :]
+    text = re.sub(r"<metadata>.*?</metadata>", "", text, flags=re.S)
+    # ids matplotlib does not salt (glyphs, line ids): prefix them all, and their references
+    text = re.sub(r'id="([^"]+)"', rf'id="{salt}-\1"', text)
+    text = re.sub(r"url\(#([^)]+)\)", rf"url(#{salt}-\1)", text)
+    text = re.sub(r'xlink:href="#([^"]+)"', rf'xlink:href="#{salt}-\1"', text)
+    return re.sub(r'<svg ([^>]*?)width="[^"]*" height="[^"]*"', r'<svg \1width="100%"', text, count=1)
+
+
+def is_record(frame: pd.DataFrame) -> bool:
+    """A time record (a column t and more rows than a table shows): drawn, not listed."""
+    from fopidlab.report.collect import MAX_ROWS
+
+    return "t" in frame.columns and len(frame) > MAX_ROWS
+
+
+def _thin(frame: pd.DataFrame) -> pd.DataFrame:
+    step = max(1, len(frame) // MAX_POINTS)
+    return frame.iloc[::step]
+
+
+def _record(frame: pd.DataFrame, title: str) -> Figure:
+    f = _thin(frame)
+    top = [c for c in ("r", "y") if c in f.columns]
+    bottom = [c for c in ("u", "v") if c in f.columns]
+    other = [c for c in f.columns if c not in ("t", "e", *top, *bottom)]
+    fig = new_figure(2 if bottom else 1, size=(8.0, 5.0 if bottom else 3.2))
+    for c in top + other[:4]:
+        fig.axes[0].plot(f["t"], f[c], "k--" if c == "r" else "-", lw=1, label=c)
+    for c in bottom:
+        fig.axes[-1].plot(f["t"], f[c], lw=1, label=c)
+    fig.axes[-1].set_xlabel("t [s]")
+    for ax in fig.axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    fig.axes[0].set_title(title, fontsize=10)
+    return fig
+
+
+def _convergence(frame: pd.DataFrame, results: pd.DataFrame | None) -> Figure:
+    """Mean best cost per iteration of each optimizer (over its runs), min-max band."""
+    fig = new_figure(size=(8.0, 4.0))
+    ax = fig.axes[0]
+    opt = None
+    if results is not None and {"run_id", "optimizer"} <= set(results.columns):
+        opt = dict(zip(results["run_id"], results["optimizer"], strict=False))
+    frame = frame.assign(group=frame["run_id"].map(opt) if opt else frame["run_id"])
+    for name, g in frame.groupby("group"):
+        stats = g.groupby("iteration")["best_cost"].agg(["mean", "min", "max"])
+        ax.plot(stats.index, stats["mean"], label=str(name))
+        ax.fill_between(stats.index, stats["min"], stats["max"], alpha=0.2)
+    positive = bool((frame["best_cost"] > 0).all())
+    if positive:
+        ax.set_yscale("log")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("best cost (mean, min-max)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("convergence", fontsize=10)
+    return fig
+
+
+def _statistics(results: pd.DataFrame) -> Figure:
+    """The best cost of every run per optimizer (and cost, box): the spread the statistics test."""
+    fig = new_figure(size=(8.0, 4.0))
+    ax = fig.axes[0]
+    keys = [k for k in ("bounds", "cost", "optimizer") if k in results.columns]
+    groups = list(results.groupby(keys)) if keys else [("all", results)]
+    data = [g["best_cost"].to_numpy(dtype=float) for _, g in groups]
+    labels = [" ".join(map(str, k)) if isinstance(k, tuple) else str(k) for k, _ in groups]
+    ax.boxplot(data, showmeans=True)
+    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=30, ha="right", fontsize=7)
+    for i, d in enumerate(data, start=1):
+        ax.plot(np.full(d.size, i), d, "k.", ms=3)
+    ax.set_ylabel("best cost per run")
+    ax.grid(True, alpha=0.3)
+    ax.set_title("best cost over the repeats", fontsize=10)
+    return fig
+
+
+def _sweep(frame: pd.DataFrame, axes: list[str]) -> Figure | None:
+    from pandas.api.types import is_numeric_dtype
+
+    axis = next((a for a in axes if a in frame.columns and is_numeric_dtype(frame[a])), None)
+    if axis is None or len(frame) < 2:
+        return None
+    cols = [c for c in frame.columns if c != axis and c not in axes and is_numeric_dtype(frame[c])]
+    cols = [c for c in cols if frame[c].notna().any() and frame[c].nunique() > 1][:6]
+    if not cols:
+        return None
+    fig = new_figure(len(cols), size=(8.0, 1.8 * len(cols) + 0.8))
+    f = frame.sort_values(axis)
+    for ax, c in zip(fig.axes, cols, strict=True):
+        ax.plot(f[axis], f[c], "o-", ms=4)
+        ax.set_ylabel(c, fontsize=7)
+        ax.grid(True, alpha=0.3)
+    fig.axes[-1].set_xlabel(axis)
+    fig.axes[0].set_title("the sweep's overview along its first axis", fontsize=10)
+    return fig
+
+
+def figures_of(run: RunFolder, prefix: str) -> list[tuple[str, str]]:
+    """(caption, inline SVG) of every figure the report draws for ``run``."""
+    t = run.tables
+    figs: list[tuple[str, Any]] = []
+    if run.kind == "tuning":
+        if "convergence" in t and {"run_id", "iteration", "best_cost"} <= set(t["convergence"].columns):
+            figs.append(
+                ("convergence: best cost per iteration", _convergence(t["convergence"], t.get("results")))
+            )
+        if "results" in t and "best_cost" in t["results"].columns:
+            figs.append(("statistics: best cost of every run", _statistics(t["results"])))
+    if run.kind == "sweep" and "overview" in t:
+        fig = _sweep(t["overview"], list((run.marker.get("axes") or {}).keys()))
+        if fig is not None:
+            figs.append(("sweep: the overview table along the first axis", fig))
+    for name, frame in t.items():
+        if is_record(frame):
+            figs.append((f"{name}.csv ({len(frame)} samples)", _record(frame, name)))
+    if run.kind in ("loop_shaping", "tables") and not figs:
+        for name, frame in list(t.items())[:3]:
+            figs.append((f"{name}.csv", table_figure(frame, title=name)))
+    return [(caption, svg(fig, f"{prefix}f{i}")) for i, (caption, fig) in enumerate(figs)]
