@@ -1,7 +1,8 @@
 """fopidlab: a command-line lab for fractional-order PID (PI^lambda D^mu) control research.
 
 The Python API (docs/api.md) is :mod:`fopidlab.api`, re-exported here on first use (``fl.Loop``,
-``fl.PID``, ``fl.simulate``, ``fl.analyze``, ...): importing the package stays cheap, so ``fopidlab --help`` does not load the numerics.
+``fl.PID``, ``fl.simulate``, ``fl.analyze``, ...): importing the package stays cheap, so
+``fopidlab --help`` does not load the numerics.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import importlib
 
 __version__ = "0.1.0"
 
-#: the names of :mod:`fopidlab.api` available as ``fopidlab.<name>`` (its ``__all__``: a test checks they agree)
+#: the names of :mod:`fopidlab.api` available as ``fopidlab.<name>`` (its ``__all__``; a test compares)
 API = (
     # domain objects
     "Loop", "SimulationSettings", "Excitation", "Signal", "Noise",

@@ -400,7 +400,7 @@ def report(run_dirs: Any, out: str | Path | None = None) -> Any:
     Report
         ``html`` (the page), ``summary`` (what each folder holds), ``write(path)``.
     """
-    from fopidlab.report import build_report
+    from fopidlab.runreport import build_report
 
     dirs = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
     rep = build_report(dirs)

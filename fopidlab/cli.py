@@ -343,6 +343,33 @@ def diagnose(
     _print(diagnose_record(loop, settings, data, name, out_dir=out_dir, quick=quick))
 
 
+@app.command()
+def report(
+    run_dirs: Annotated[
+        list[Path],
+        typer.Argument(help="Run folders (several: a side-by-side comparison).", show_default=False),
+    ],
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", "-o", help="The HTML file (default: RUN_DIR/report.html; several: ./report.html)."
+        ),
+    ] = None,
+) -> None:
+    """One self-contained HTML page of run folders: tables, SVG figures, config, provenance."""
+    from fopidlab.runreport import build_report
+
+    rep = build_report(list(run_dirs))
+    target = (
+        out
+        if out is not None
+        else (run_dirs[0] / "report.html" if len(run_dirs) == 1 else Path("report.html"))
+    )
+    rep.write(target)
+    _print(rep)
+    typer.echo(f"  wrote {rep.files[0]}")
+
+
 # --------------------------------------------------------------------------------------------------------
 # embedded FOPID: realization, stability, identification (Sousa & Barreto)
 # --------------------------------------------------------------------------------------------------------

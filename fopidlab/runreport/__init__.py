@@ -19,8 +19,8 @@ from typing import Any
 
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
-from fopidlab.report.collect import RunFolder, read_run
-from fopidlab.report.html import render
+from fopidlab.runreport.collect import RunFolder, read_run
+from fopidlab.runreport.html import render
 
 __all__ = ["Report", "build_report", "read_run"]
 

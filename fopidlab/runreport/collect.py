@@ -54,7 +54,7 @@ class RunFolder:
 
     def headline(self) -> dict[str, str]:
         """A few facts for the side-by-side comparison (label -> text)."""
-        from fopidlab.report.headline import headline
+        from fopidlab.runreport.headline import headline
 
         return headline(self)
 
@@ -115,9 +115,8 @@ def _provenance(kind: str, marker: dict[str, Any]) -> dict[str, str]:
         prov["started / finished"] = f"{marker['started']} / {marker.get('finished', '?')}"
     machine = marker.get("machine")
     if isinstance(machine, dict):
-        prov["machine"] = (
-            f"{machine.get('node', '?')}: {machine.get('platform', '?')}, {machine.get('cpu_count', '?')} CPUs"
-        )
+        node, plat, cpus = (machine.get(k, "?") for k in ("node", "platform", "cpu_count"))
+        prov["machine"] = f"{node}: {plat}, {cpus} CPUs"
     else:
         prov["machine"] = "not recorded"
     if versions:

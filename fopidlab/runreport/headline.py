@@ -6,7 +6,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from fopidlab.report.collect import RunFolder
+    from fopidlab.runreport.collect import RunFolder
 
 __all__ = ["headline"]
 
@@ -57,8 +57,7 @@ def headline(run: RunFolder) -> dict[str, str]:
         out["design X"] = _g(m.get("design_X"))
         for name, s in (m.get("tables") or {}).items():
             if isinstance(s, dict):
-                out[name] = (
-                    f"PM {_g(s.get('phase_margin'))}: {s.get('our_rows_converged')}/{s.get('our_rows')} converged"
-                )
+                done, rows = s.get("our_rows_converged"), s.get("our_rows")
+                out[name] = f"PM {_g(s.get('phase_margin'))}: {done}/{rows} converged"
     out["tables"] = str(len(t))
     return out

@@ -1,4 +1,4 @@
-"""The report page: one HTML document, styles and figures inline (see :mod:`fopidlab.report`)."""
+"""The report page: one HTML document, styles and figures inline (see :mod:`fopidlab.runreport`)."""
 
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ import platform
 from typing import TYPE_CHECKING, Any
 
 from fopidlab import __version__
-from fopidlab.report.collect import MAX_ROWS
-from fopidlab.report.figures import figures_of, is_record
+from fopidlab.runreport.collect import MAX_ROWS
+from fopidlab.runreport.figures import figures_of, is_record
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from fopidlab.report.collect import RunFolder
+    from fopidlab.runreport.collect import RunFolder
 
 __all__ = ["render"]
 
@@ -101,9 +101,8 @@ def _config_text(config: Any) -> str:
 
 
 def _run_section(run: RunFolder, i: int, counts: dict[str, int]) -> str:
-    out = [
-        f'<section class="run" id="run{i}"><h2>{_esc(run.name)}<span class="kind">{_esc(run.kind)}</span></h2>'
-    ]
+    kind = f'<span class="kind">{_esc(run.kind)}</span>'
+    out = [f'<section class="run" id="run{i}"><h2>{_esc(run.name)}{kind}</h2>']
     out.append(f'<p class="note">{_esc(run.path)}</p>')
     out.append("<h3>Headline</h3>" + _pairs(run.headline(), f"run{i}-headline"))
     out.append("<h3>Provenance</h3>" + _pairs(run.provenance, f"run{i}-provenance"))
@@ -160,8 +159,8 @@ def _comparison(runs: list[RunFolder], counts: dict[str, int]) -> str:
     )
     out = [
         '<section class="compare" id="compare"><h2>Side by side</h2>',
-        f'<div class="scroll"><table data-table="comparison"><thead><tr>{head}</tr></thead><tbody>{rows}</tbody>'
-        "</table></div>",
+        f'<div class="scroll"><table data-table="comparison"><thead><tr>{head}</tr></thead>'
+        f"<tbody>{rows}</tbody></table></div>",
     ]
     counts["tables"] += 1
     common: list[str] = []
@@ -173,9 +172,8 @@ def _comparison(runs: list[RunFolder], counts: dict[str, int]) -> str:
             continue
         out.append(f'<h3>{_esc(name)}</h3><div class="side">')
         for i, r in having:
-            out.append(
-                f'<div><p class="note">{_esc(r.name)}</p>{table_html(r.tables[name], f"cmp-{i}-{name}", SIDE_ROWS)}</div>'
-            )
+            side = table_html(r.tables[name], f"cmp-{i}-{name}", SIDE_ROWS)
+            out.append(f'<div><p class="note">{_esc(r.name)}</p>{side}</div>')
             counts["tables"] += 1
         out.append("</div>")
     out.append("</section>")
@@ -194,10 +192,12 @@ def render(runs: list[RunFolder]) -> tuple[str, dict[str, int]]:
         body.append(_comparison(runs, counts))
     body += [_run_section(r, i, counts) for i, r in enumerate(runs)]
     page = f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><meta name="viewport" content="width=device-width, initial-scale=1">
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
 <title>fopidlab report: {_esc(title)}</title><style>{STYLE}</style></head>
 <body><header><h1>fopidlab report: {_esc(title)}</h1>
-<p>made {when} by fopidlab {_esc(__version__)} on {_esc(platform.node())} ({_esc(platform.platform())})</p></header>
+<p>made {when} by fopidlab {_esc(__version__)} on {_esc(platform.node())}
+({_esc(platform.platform())})</p></header>
 <main><nav>{nav}</nav>
 {chr(10).join(body)}
 </main><script>{CHECK}</script></body></html>

@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     import pandas as pd
     from matplotlib.figure import Figure
 
-    from fopidlab.report.collect import RunFolder
+    from fopidlab.runreport.collect import RunFolder
 
 __all__ = ["figures_of", "is_record", "svg"]
 
@@ -46,7 +46,7 @@ def svg(fig: Figure, salt: str) -> str:
 
 def is_record(frame: pd.DataFrame) -> bool:
     """A time record (a column t and more rows than a table shows): drawn, not listed."""
-    from fopidlab.report.collect import MAX_ROWS
+    from fopidlab.runreport.collect import MAX_ROWS
 
     return "t" in frame.columns and len(frame) > MAX_ROWS
 
@@ -54,6 +54,23 @@ def is_record(frame: pd.DataFrame) -> bool:
 def _thin(frame: pd.DataFrame) -> pd.DataFrame:
     step = max(1, len(frame) // MAX_POINTS)
     return frame.iloc[::step]
+
+
+def _record_by_point(frame: pd.DataFrame, title: str, axes: list[str]) -> Figure:
+    """A sweep's stacked records: y (and r) against t, one curve per point."""
+    fig = new_figure(size=(8.0, 3.6))
+    ax = fig.axes[0]
+    for key, g in list(frame.groupby(axes, sort=False))[:12]:
+        label = ", ".join(
+            f"{a}={v}" for a, v in zip(axes, key if isinstance(key, tuple) else (key,), strict=True)
+        )
+        f = _thin(g)
+        ax.plot(f["t"], f["y"] if "y" in f.columns else f.iloc[:, -1], lw=1, label=label)
+    ax.set_xlabel("t [s]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=7)
+    ax.set_title(title, fontsize=10)
+    return fig
 
 
 def _record(frame: pd.DataFrame, title: str) -> Figure:
@@ -151,8 +168,15 @@ def figures_of(run: RunFolder, prefix: str) -> list[tuple[str, str]]:
         fig = _sweep(t["overview"], list((run.marker.get("axes") or {}).keys()))
         if fig is not None:
             figs.append(("sweep: the overview table along the first axis", fig))
+    axes = [a for a in (run.marker.get("axes") or {}) if run.kind == "sweep"]
     for name, frame in t.items():
-        if is_record(frame):
+        if not is_record(frame):
+            continue
+        by = [a for a in axes if a in frame.columns]
+        if by:
+            caption = f"sweep: {name}.csv, one curve per point"
+            figs.append((caption, _record_by_point(frame, f"{name} per point", by)))
+        else:
             figs.append((f"{name}.csv ({len(frame)} samples)", _record(frame, name)))
     if run.kind in ("loop_shaping", "tables") and not figs:
         for name, frame in list(t.items())[:3]:
