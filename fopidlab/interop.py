@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from fopidlab.errors import ConfigError
-from fopidlab.models.controllers import PID, Controller, NoController
+from fopidlab.models.controllers import PID, Controller
 from fopidlab.models.discrete import DiscreteFOPID
 from fopidlab.models.plants import ArxPlant, Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop
@@ -204,8 +204,6 @@ def from_control(
     if kind == "controller":
         if dt is not None:
             raise ConfigError("controller: a discrete controller does not convert (give a continuous PID)")
-        if np.allclose(num, den * (num[-1] / den[-1])) and num.size == den.size and num[-1] == 1 == den[-1]:
-            return NoController()
         return _pid_from(num, den, derivative_on)
     if dt is None:
         return TransferFunctionPlant(num=num.tolist(), den=den.tolist(), delay=delay)

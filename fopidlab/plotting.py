@@ -12,7 +12,7 @@ if TYPE_CHECKING:
     import pandas as pd
     from matplotlib.figure import Figure
 
-__all__ = ["new_figure", "table_figure"]
+__all__ = ["convergence_figure", "new_figure", "table_figure"]
 
 
 def new_figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (8.0, 6.0)) -> Figure:
@@ -56,4 +56,28 @@ def table_figure(frame: pd.DataFrame, title: str = "", max_series: int = 8) -> F
     ax.grid(True, alpha=0.3)
     if title:
         ax.set_title(title, fontsize=10)
+    return fig
+
+
+def convergence_figure(frame: pd.DataFrame, results: pd.DataFrame | None = None) -> Figure:
+    """A tuning study's convergence (columns run_id, iteration, best_cost): the mean best cost per
+    iteration of each optimizer over its runs (``results`` maps run_id to optimizer), a min-max band."""
+    fig = new_figure(size=(8.0, 4.0))
+    ax = fig.axes[0]
+    opt = None
+    if results is not None and {"run_id", "optimizer"} <= set(results.columns):
+        opt = dict(zip(results["run_id"], results["optimizer"], strict=False))
+    frame = frame.assign(group=frame["run_id"].map(opt) if opt else frame["run_id"])
+    for name, g in frame.groupby("group"):
+        stats = g.groupby("iteration")["best_cost"].agg(["mean", "min", "max"])
+        ax.plot(stats.index, stats["mean"], label=str(name))
+        ax.fill_between(stats.index, stats["min"], stats["max"], alpha=0.2)
+    positive = bool((frame["best_cost"] > 0).all())
+    if positive:
+        ax.set_yscale("log")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("best cost (mean, min-max)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("convergence", fontsize=10)
     return fig

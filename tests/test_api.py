@@ -134,3 +134,200 @@ def test_outputs_write_text_and_deferred_figures(tmp_path):
     paths = outputs.write(tmp_path / "o")
     assert paths == [tmp_path / "o" / "a.csv", tmp_path / "o" / "figures" / "f.png"] == [paths[0], *drawn]
     assert (tmp_path / "o" / "a.csv").read_text() == "x\n1\n"
+
+
+# --------------------------------------------------------------------------------------------------------
+# the domain objects (issue 22)
+# --------------------------------------------------------------------------------------------------------
+
+def _pd_loop(delay: float = 0.0, backlash: bool = False):
+    """Dakua & Pati's PD of eq. 58 around the DC servo (eq. 21), optionally with dead time and backlash."""
+    return fl.Loop(
+        plant=fl.DcMotorPlant(delay=delay),
+        controller=fl.PID(kp=72.69, ki=0.0, kd=74.997, N_F=1000.0, derivative_on="measurement"),
+        nonlinearities=[fl.Backlash(H=0.05, k=1.0)] if backlash else [],
+    )
+
+
+def test_exported_names_are_the_api():
+    """``fopidlab.API`` is ``fopidlab.api.__all__``; each name is defined (or imported) in api.py and
+    resolves as ``fl.<name>``; every ``fl.<name>`` docs/api.md uses exists."""
+    import fopidlab.api as api
+
+    assert list(fl.API) == list(api.__all__)
+    assert len(set(fl.API)) == len(fl.API)
+    for name in fl.API:
+        assert getattr(fl, name) is getattr(api, name), name
+    used = set(re.findall(r"\bfl\.([A-Za-z_]\w*)", (ROOT / "docs" / "api.md").read_text(encoding="utf-8")))
+    assert used - {"API"} <= set(fl.API), sorted(used - set(fl.API))
+    assert {"Loop", "PID", "FOPID", "Backlash", "analyze", "margins", "limit_cycles", "frequency_response",
+            "to_control", "from_control", "report"} <= used  # fmt: skip
+    with pytest.raises(AttributeError):
+        fl.no_such_name  # noqa: B018
+
+
+def test_public_functions_document_parameters_and_returns():
+    """numpydoc Parameters / Returns sections on the API's new functions."""
+    import fopidlab.api as api
+
+    for name in ("load", "simulate", "analyze", "margins", "limit_cycles", "frequency_response", "to_control",
+                 "from_control", "report"):  # fmt: skip
+        doc = getattr(api, name).__doc__ or ""
+        assert "Parameters\n    ----------" in doc and "Returns\n    -------" in doc, name
+
+
+def test_analyze_a_bare_loop_in_a_fresh_python():
+    """The acceptance line: ``python -c "import fopidlab as fl; fl.analyze(fl.Loop(...))"``."""
+    done = _fresh_python(
+        "import fopidlab as fl; r = fl.analyze(fl.Loop(plant=fl.TransferFunctionPlant(num=[1.0], "
+        "den=[1.0, 1.0, 0.0]), controller=fl.PID(kp=2.0))); print(r.summary['study'], "
+        "round(r.tables['margins_summary']['phase_margin_deg'][0], 4))"
+    )
+    assert done.returncode == 0, done.stderr
+    # 2/(s(s+1)): |L| = 1 at w^4 + w^2 = 4, w = sqrt((sqrt(17) - 1)/2); PM = 180 - 90 - atan(w) deg
+    w = np.sqrt((np.sqrt(17.0) - 1.0) / 2.0)
+    assert done.stdout.split() == ["analyze", f"{round(90.0 - np.degrees(np.arctan(w)), 4)}"]
+
+
+def test_api_arguments_are_checked_like_the_yaml():
+    """Each bad argument: one ConfigError naming it (issue 22's list), not a zero reference, a
+    ZeroDivisionError or a TypeError."""
+    loop = _pd_loop()
+    for kwargs, field in (
+        ({"reference": "sine"}, "reference"), ({"amplitude": "1"}, "amplitude"),
+        ({"substeps": -1}, "substeps"), ({"dt": 0}, "dt"), ({"t_final": "x"}, "t_final"),
+        ({"t_fnal": 1.0}, "'t_fnal'"),
+        ({"record_points": 1}, "record_points"), ({"noise": {"std": -1}}, "noise.std"),
+    ):  # fmt: skip
+        with pytest.raises(
+            fl.errors.ConfigError, match=rf"^simulate: (unknown argument )?{re.escape(field)}"
+        ):
+            fl.simulate(loop, **kwargs)
+    with pytest.raises(fl.errors.ConfigError, match="^analyze: dt: must be > 0"):
+        fl.analyze(loop, dt=-1.0)
+    with pytest.raises(fl.errors.ConfigError, match=r"^options\.n_X: must be an integer"):
+        fl.analyze(loop, options={"n_X": "many"})
+    with pytest.raises(fl.errors.ConfigError, match="^simulate: expected a Loop"):
+        fl.simulate(42)
+    # what the YAML accepts, the API accepts: noise and disturbances (issue 22: noise was refused)
+    res = fl.simulate(loop, t_final=1.0, noise={"std": 0.01, "seed": 3},
+                      disturbances=[{"at": "input", "time": 0.5, "amplitude": 0.2}])  # fmt: skip
+    assert res.summary["settings"]["t_final"] == 1.0 and len(res.to_frame()) == 1001
+
+
+def test_frequency_response_phase_is_readable():
+    """The delayed servo's loop gain to 1e4 rad/s: the fully unwrapped phase falls below -5000 deg (the
+    dead time's -w L), the readable phase stays within a turn below the delay-free part and is the same
+    angle; where the delay's lag is small both agree."""
+    loop = _pd_loop(delay=0.01)
+    fr = fl.frequency_response(loop, w_range=(1e-3, 1e4), n=4000)
+    assert fr.phase_unwrapped_deg.min() < -5000.0
+    free = fl.frequency_response(_pd_loop(delay=0.0), fr.w)
+    assert fr.phase_deg.min() >= free.phase_deg.min() - 360.0 - 1e-9
+    np.testing.assert_allclose(np.exp(1j * np.radians(fr.phase_deg)), fr.values / fr.magnitude, atol=1e-9)
+    low = fr.w < 10.0  # lag 0.01 w < 0.1 rad
+    np.testing.assert_allclose(fr.phase_deg[low], free.phase_deg[low] - np.degrees(fr.w[low] * 0.01))
+    # an independent value: a first-order lag 1/(s + 1) has phase -atan(w)
+    lag = fl.frequency_response(fl.TransferFunctionPlant(num=[1.0], den=[1.0, 1.0]), w_range=(0.01, 100))
+    np.testing.assert_allclose(lag.phase_deg, -np.degrees(np.arctan(lag.w)), atol=1e-9)
+    frame = lag.to_frame()
+    assert list(frame.columns) == ["w", "re", "im", "magnitude", "magnitude_db", "phase_deg"]
+    np.testing.assert_allclose(frame["magnitude"], 1.0 / np.hypot(1.0, lag.w))
+
+
+def test_margins_agree_with_python_control():
+    """fl.margins of the delay-free PD loop = control.margin of fl.to_control(loop), an independent
+    implementation (python-control's crossing search on the rational L)."""
+    import control
+
+    loop = _pd_loop()
+    m = fl.margins(loop, w_range=(1e-3, 1e5))["exact"]
+    gm, pm, wpc, wgc = control.margin(fl.to_control(loop))
+    assert m.phase_margin.phase_margin_deg == pytest.approx(pm, rel=1e-6)
+    assert m.phase_margin.w == pytest.approx(wgc, rel=1e-6)
+    if np.isfinite(gm):
+        assert m.gain_margin.gain_margin == pytest.approx(gm, rel=1e-5)
+
+
+def test_to_control_matches_fopidlab_responses():
+    """The converted systems evaluate to fopidlab's own responses: plant, PID, the FOPID's Oustaloup
+    realization, the open and the closed loop; a dead time becomes a Padé approximant."""
+    import control
+
+    w = np.geomspace(1e-2, 1e3, 200)
+    loop = _pd_loop()
+    L = fl.to_control(loop)
+    np.testing.assert_allclose(L(1j * w), fl.frequency_response(loop, w).values, rtol=1e-8)
+    fopid = fl.FOPID(kp=3.8581, ki=0.6937, lam=0.5, kd=75.0, mu=0.9, N_F=1000.0)
+    C = fl.to_control(fopid)
+    np.testing.assert_allclose(np.ravel(C(1j * w)), fopid.frequency_response(w, exact=False), rtol=1e-7)
+    assert isinstance(C, control.StateSpace) and C.nstates == 2 * (2 * 5 + 1)  # two Oustaloup filters, N = 5
+    # closed loop r -> y with the derivative on the measurement: C_e P / (1 + C P), C_e = kp
+    P = fl.DcMotorPlant(delay=0.0)
+    T = fl.to_control(loop, closed=True)
+    Pw, Cw = P.freq_response(w), loop.controller.frequency_response(w)
+    np.testing.assert_allclose(np.ravel(T(1j * w)), 72.69 * Pw / (1.0 + Cw * Pw), rtol=1e-7)
+    delayed = fl.to_control(fl.DcMotorPlant(delay=0.01), pade=6)
+    slow = w < 20.0  # Padé (6, 6) of e^{-0.01 s}: |error| ~ (wL)^13, tiny below 20 rad/s
+    np.testing.assert_allclose(
+        delayed(1j * w[slow]), fl.DcMotorPlant(delay=0.01).freq_response(w[slow]), rtol=1e-6
+    )
+    with pytest.raises(fl.errors.ConfigError, match="pade"):
+        fl.to_control(fl.DcMotorPlant(delay=0.01), pade=0)
+
+
+def test_from_control_round_trips():
+    """Plant, PID, ARX (with its delay) and a loop come back from python-control with their coefficients."""
+    import control
+
+    plant = fl.TransferFunctionPlant(num=[2.0, 1.0], den=[1.0, 3.0, 2.0])
+    back = fl.from_control(fl.to_control(plant), delay=0.2)
+    np.testing.assert_allclose(back.transfer_function()[0], plant.transfer_function()[0])
+    np.testing.assert_allclose(back.transfer_function()[1], plant.transfer_function()[1])
+    assert back.delay == 0.2
+    pid = fl.PID(kp=3.0, ki=0.5, kd=0.2, N_F=50.0)
+    got = fl.from_control(control.tf(fl.to_control(pid)), kind="controller")
+    assert (got.kp, got.ki, got.kd, got.N_F) == pytest.approx((3.0, 0.5, 0.2, 50.0), rel=1e-9)
+    arx = fl.ArxPlant(a=[1.0, -0.9], b=[0.0, 0.1], ts=0.5, delay_samples=2)
+    again = fl.from_control(fl.to_control(arx))
+    assert again.a == pytest.approx(arx.a) and again.b == pytest.approx(arx.b)
+    assert (again.ts, again.delay_samples) == (0.5, 2)
+    loop = fl.from_control(control.tf([1.0], [1.0, 1.0, 0.0]), control.tf([2.0, 1.0], [1.0, 0.0]))
+    assert isinstance(loop, fl.Loop) and (loop.controller.kp, loop.controller.ki) == pytest.approx((2.0, 1.0))
+    with pytest.raises(fl.errors.ConfigError, match="not a PID"):
+        fl.from_control(control.tf([1.0], [1.0, 2.0, 5.0]), kind="controller")
+
+
+def test_every_result_plots_and_has_one_shape(tmp_path):
+    """simulate, analyze, margins, limit_cycles, frequency_response, a TimeResponse of an engine Outcome:
+    ``summary``, ``tables``, ``to_frame()``, ``plot()`` (a Figure) and ``write()``."""
+    from matplotlib.figure import Figure
+
+    from fopidlab.sim.engine import SimulationSettings, simulate
+    from fopidlab.sim.response import response_table
+
+    loop = _pd_loop(delay=0.01, backlash=True)
+    options = {"n_X": 100, "n_w": 500, "simulate_cycle": False, "step_t_final": 2.0, "disturbance": False,
+               "figures": False}  # fmt: skip
+    outcome = simulate(loop, settings=SimulationSettings(t_final=1.0), full=True)
+    results = {
+        "simulate": fl.simulate(loop, t_final=1.0),
+        "analyze": fl.analyze(loop, options=options),
+        "margins": fl.margins(loop),
+        "limit_cycles": fl.limit_cycles(loop, options={"n_X": 100, "n_w": 500}),
+        "frequency_response": fl.frequency_response(loop, n=200),
+        "time_response": fl.TimeResponse(outcome=outcome),
+    }
+    for name, res in results.items():
+        assert isinstance(res, fl.Result) and isinstance(res.summary, dict), name
+        assert isinstance(res.to_frame(), pd.DataFrame) and len(res.to_frame()) > 0, name
+        assert isinstance(res.plot(), Figure), name
+        files = res.write(tmp_path / name)
+        assert files and all(Path(f).exists() for f in files), name
+        assert res.summary_lines(), name
+    table = response_table(outcome)
+    np.testing.assert_array_equal(results["time_response"].to_frame()["y"], table["y"])
+    # the stable cycle of the PD loop with backlash (docs: Dakua & Pati Table 5's setting) is found
+    cycles = results["limit_cycles"].cycles["exact"]
+    assert any(c.stable for c in cycles)
+    assert results["analyze"].summary_lines()[0].startswith("loop: pid controller -> backlash")

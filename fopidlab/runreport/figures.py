@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fopidlab.plotting import new_figure, table_figure
+from fopidlab.plotting import convergence_figure, new_figure, table_figure
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -91,29 +91,6 @@ def _record(frame: pd.DataFrame, title: str) -> Figure:
     return fig
 
 
-def _convergence(frame: pd.DataFrame, results: pd.DataFrame | None) -> Figure:
-    """Mean best cost per iteration of each optimizer (over its runs), min-max band."""
-    fig = new_figure(size=(8.0, 4.0))
-    ax = fig.axes[0]
-    opt = None
-    if results is not None and {"run_id", "optimizer"} <= set(results.columns):
-        opt = dict(zip(results["run_id"], results["optimizer"], strict=False))
-    frame = frame.assign(group=frame["run_id"].map(opt) if opt else frame["run_id"])
-    for name, g in frame.groupby("group"):
-        stats = g.groupby("iteration")["best_cost"].agg(["mean", "min", "max"])
-        ax.plot(stats.index, stats["mean"], label=str(name))
-        ax.fill_between(stats.index, stats["min"], stats["max"], alpha=0.2)
-    positive = bool((frame["best_cost"] > 0).all())
-    if positive:
-        ax.set_yscale("log")
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("best cost (mean, min-max)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title("convergence", fontsize=10)
-    return fig
-
-
 def _statistics(results: pd.DataFrame) -> Figure:
     """The best cost of every run per optimizer (and cost, box): the spread the statistics test."""
     fig = new_figure(size=(8.0, 4.0))
@@ -159,9 +136,8 @@ def figures_of(run: RunFolder, prefix: str) -> list[tuple[str, str]]:
     figs: list[tuple[str, Any]] = []
     if run.kind == "tuning":
         if "convergence" in t and {"run_id", "iteration", "best_cost"} <= set(t["convergence"].columns):
-            figs.append(
-                ("convergence: best cost per iteration", _convergence(t["convergence"], t.get("results")))
-            )
+            conv = convergence_figure(t["convergence"], t.get("results"))
+            figs.append(("convergence: best cost per iteration", conv))
         if "results" in t and "best_cost" in t["results"].columns:
             figs.append(("statistics: best cost of every run", _statistics(t["results"])))
     if run.kind == "sweep" and "overview" in t:

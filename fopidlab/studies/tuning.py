@@ -1225,6 +1225,12 @@ class TuningResult(Result):
         )
         return {"results": self.results, "convergence": conv, **self.paper_tables}
 
+    def plot(self) -> Any:
+        """The convergence: mean best cost per iteration of each optimizer, min-max band (a Figure)."""
+        from fopidlab.plotting import convergence_figure
+
+        return convergence_figure(self.tables["convergence"], self.results)
+
     def failures(self) -> dict[str, int]:
         """Runs that did not give a controller, by status: ``infeasible`` (every candidate diverged) or
         ``error: ...`` (the optimisation raised; the group is retried by the next run)."""
