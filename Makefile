@@ -3,7 +3,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test bench paper lint
+.PHONY: run test bench paper lint report
 
 # (Re)install when pyproject.toml changes; the venv itself is created once.
 $(STAMP): pyproject.toml
@@ -16,6 +16,10 @@ $(STAMP): pyproject.toml
 ## run: the main job, the PID tuning study (Dakua & Pati Tables 6-7) -> runs/backlash_pid/ (resumes)
 run: $(STAMP)
 	$(BIN)/fopidlab run configs/backlash_pid.yaml --jobs 2
+
+## report: one HTML page of the main job's run folder (after `make run`) -> runs/backlash_pid/report.html
+report: $(STAMP)
+	$(BIN)/fopidlab report runs/backlash_pid
 
 ## test: the fast test suite (slow paper runs are excluded by pyproject's addopts)
 test: $(STAMP)

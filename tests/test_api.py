@@ -140,6 +140,7 @@ def test_outputs_write_text_and_deferred_figures(tmp_path):
 # the domain objects (issue 22)
 # --------------------------------------------------------------------------------------------------------
 
+
 def _pd_loop(delay: float = 0.0, backlash: bool = False):
     """Dakua & Pati's PD of eq. 58 around the DC servo (eq. 21), optionally with dead time and backlash."""
     return fl.Loop(

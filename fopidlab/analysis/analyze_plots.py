@@ -32,7 +32,10 @@ def _grid(w_range: tuple[float, float], n: int = 4000) -> np.ndarray:
 
 
 def _bode(res: Any, path: Path) -> None:
+    from fopidlab.frequency import display_phase  # the dead time's lag folded beyond a turn (not -9000 deg)
+
     plt = _plt()
+    delay = float(res.data["loop"]["plant"]["delay"])
     fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(9, 7), constrained_layout=True)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, (v, m) in enumerate(zip(res.variants, res.margins, strict=True)):
@@ -41,7 +44,7 @@ def _bode(res: Any, path: Path) -> None:
         z = np.asarray(v.L(w), dtype=complex)
         ls = "-" if i == 0 else "--"
         a1.semilogx(w, 20 * np.log10(np.abs(z)), ls, color=col, label=v.name)
-        a2.semilogx(w, np.degrees(np.unwrap(np.angle(z))), ls, color=col)
+        a2.semilogx(w, display_phase(w, z, delay), ls, color=col)
         for g in m.gain_crossings:
             a1.plot(g.w, 0.0, "o", color=col, ms=5)
         for p in m.phase_crossings:
@@ -54,7 +57,7 @@ def _bode(res: Any, path: Path) -> None:
     a1.axhline(0, color="k", lw=0.6)
     a1.set_ylabel("|L(jω)| [dB]")
     a1.legend(loc="upper right", fontsize=8)
-    a2.set_ylabel("arg L(jω) [deg] (unwrapped)")
+    a2.set_ylabel("arg L(jω) [deg]")
     a2.set_xlabel("ω [rad/s]")
     a1.set_title(f"{res.name}: loop gain without the nonlinearities (o gain, □ phase crossings)", fontsize=10)
     for ax in (a1, a2):
