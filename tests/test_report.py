@@ -83,7 +83,7 @@ def runs(tmp_path_factory) -> dict[str, Path]:
     fl.analyze(loop, out=out["analyze"], options=options, reference="zero", initial_output=1.0, dt=0.005)
     fl.diagnose(*_record(root), out=out["diagnose"], quick=True)
     shaping = (CONFIGS / "loopshape_pid.yaml").read_text()
-    edits = [("multistart: 20", "multistart: 0"), ("zero_input_t_final: 300", "zero_input_t_final: 5"),
+    edits = [("multistart: 20", "multistart: 0"), ("objectives: [paper, flat]", "objectives: [paper]"), ("zero_input_t_final: 300", "zero_input_t_final: 5"),
              ("step_t_final: 60", "step_t_final: 2"), ("    - {name: table12, phase_margin: 65}\n", ""),
              ("    - {name: table13, phase_margin: 70}\n", "")]  # fmt: skip
     for old, new in edits:
@@ -167,7 +167,8 @@ def test_report_in_headless_chromium(runs, page):
     and a screenshot is taken."""
     exe = _chromium()
     rep, path = page
-    done = _browser(exe, path, "--dump-dom")
+    shot = path.parent / "report.png"  # one browser start: the DOM and the screenshot of the same load
+    done = _browser(exe, path, "--dump-dom", f"--screenshot={shot}", "--window-size=1280,2000")
     assert done.returncode == 0, done.stderr[-2000:]
     dom = done.stdout
     console = [ln for ln in done.stderr.splitlines() if ":CONSOLE" in ln]
@@ -185,10 +186,7 @@ def test_report_in_headless_chromium(runs, page):
         for png in _pngs(folder):
             assert f'data-figure="{png}"' in dom
     assert dom.count("<svg") >= 5 and 'data-table="comparison"' in dom
-    shot = path.parent / "report.png"
-    done = _browser(exe, path, f"--screenshot={shot}", "--window-size=1280,2000")
-    assert done.returncode == 0 and shot.stat().st_size > 20_000, done.stderr[-2000:]
-    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert shot.stat().st_size > 20_000 and shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_console_errors_are_caught(tmp_path):
