@@ -134,12 +134,14 @@ def _with_settings(
         return cfg
     st = base
     if yaml_over:
-        if settings is None and isinstance(cfg.raw.get("simulation"), dict):
-            doc = dict(cfg.raw["simulation"])
-        else:
-            doc = _settings_doc(base)
-        if "reference" in yaml_over and isinstance(doc.get("reference"), dict) and "amplitude" in yaml_over:
-            doc.pop("amplitude", None)
+        # the settings' own scalars (they may differ from the raw document: a replaced settings object);
+        # the inputs, which plain settings cannot spell as YAML, from the document when some are overridden
+        doc = _settings_doc(base)
+        raw = cfg.raw.get("simulation") if settings is None else None
+        if base.inputs is not None and isinstance(raw, dict) and any(k in yaml_over for k in _INPUT_KEYS):
+            doc |= {k: raw[k] for k in ("reference", "disturbances", "noise") if k in raw}
+            if isinstance(doc.get("reference"), dict):
+                doc.pop("amplitude", None)
         doc.update(yaml_over)
         folder = cfg.source.parent if cfg.source is not None else None
         try:

@@ -332,3 +332,27 @@ def test_every_result_plots_and_has_one_shape(tmp_path):
     cycles = results["limit_cycles"].cycles["exact"]
     assert any(c.stable for c in cycles)
     assert results["analyze"].summary_lines()[0].startswith("loop: pid controller -> backlash")
+
+
+def test_overrides_keep_the_rest_of_the_settings(tmp_path):
+    """A keyword override changes one setting: a config's disturbances stay (also when the reference is
+    overridden), a replaced settings object's own values stay."""
+    import dataclasses
+
+    from fopidlab.api import _with_settings
+
+    text = (ROOT / "configs" / "pid_eq58.yaml").read_text()
+    assert "t_final: 20" in text
+    path = tmp_path / "dist.yaml"
+    path.write_text(
+        text.replace("t_final: 20", "t_final: 4\n  disturbances: [{at: input, time: 2, amplitude: 0.5}]")
+    )
+    cfg = fl.load(path)
+    step = [{"at": "input", "time": 2.0, "amplitude": 0.5}]
+    assert _with_settings(cfg, None, {"t_final": 3.0}, "simulate").settings.disturbances == step
+    zero = _with_settings(cfg, None, {"reference": "zero"}, "simulate").settings
+    assert zero.disturbances == step and zero.reference == "zero" and zero.t_final == 4.0
+    replaced = dataclasses.replace(cfg, settings=fl.SimulationSettings(t_final=3.0))
+    res = fl.simulate(replaced, dt=0.01)
+    assert (res.summary["settings"]["t_final"], res.summary["settings"]["dt"]) == (3.0, 0.01)
+    assert len(res.to_frame()) == 301
