@@ -83,8 +83,9 @@ def runs(tmp_path_factory) -> dict[str, Path]:
     fl.analyze(loop, out=out["analyze"], options=options, reference="zero", initial_output=1.0, dt=0.005)
     fl.diagnose(*_record(root), out=out["diagnose"], quick=True)
     shaping = (CONFIGS / "loopshape_pid.yaml").read_text()
-    edits = [("multistart: 20", "multistart: 0"), ("objectives: [paper, flat]", "objectives: [paper]"), ("zero_input_t_final: 300", "zero_input_t_final: 5"),
-             ("step_t_final: 60", "step_t_final: 2"), ("    - {name: table12, phase_margin: 65}\n", ""),
+    edits = [("multistart: 20", "multistart: 0"), ("objectives: [paper, flat]", "objectives: [paper]"),
+             ("zero_input_t_final: 300", "zero_input_t_final: 5"), ("step_t_final: 60", "step_t_final: 2"),
+             ("    - {name: table12, phase_margin: 65}\n", ""),
              ("    - {name: table13, phase_margin: 70}\n", "")]  # fmt: skip
     for old, new in edits:
         assert old in shaping
@@ -139,6 +140,13 @@ def test_report_cli_and_errors(runs, tmp_path):
     assert done.exit_code == 0, done.output
     assert (tmp_path / "a.html").read_text().startswith("<!DOCTYPE html>")
     assert done.stdout.splitlines()[-1] == f"  wrote {tmp_path / 'a.html'}"
+    two = CliRunner().invoke(
+        app, ["report", str(runs["tuning"]), str(runs["tuning"]), "-o", str(tmp_path / "b.html")]
+    )
+    assert two.exit_code == 0, two.output
+    page = (tmp_path / "b.html").read_text()  # two tuning runs: their convergences in one figure
+    assert 'data-figure="side by side: convergence of the tuning runs"' in page
+    assert page.count('data-table="cmp-') == 2 * len(_csv_tables(runs["tuning"]))  # each table side by side
     (tmp_path / "empty").mkdir()
     bad = CliRunner().invoke(app, ["report", str(tmp_path / "empty")])
     assert bad.exit_code == 2 and "holds no run" in bad.output and "Traceback" not in bad.output

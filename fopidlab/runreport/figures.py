@@ -21,7 +21,7 @@ if TYPE_CHECKING:
 
     from fopidlab.runreport.collect import RunFolder
 
-__all__ = ["figures_of", "is_record", "svg"]
+__all__ = ["comparison_figures", "figures_of", "is_record", "svg"]
 
 #: points a time record is thinned to in a figure
 MAX_POINTS = 2000
@@ -158,3 +158,23 @@ def figures_of(run: RunFolder, prefix: str) -> list[tuple[str, str]]:
         for name, frame in list(t.items())[:3]:
             figs.append((f"{name}.csv", table_figure(frame, title=name)))
     return [(caption, svg(fig, f"{prefix}f{i}")) for i, (caption, fig) in enumerate(figs)]
+
+
+def comparison_figures(runs: list[RunFolder]) -> list[tuple[str, str]]:
+    """Figures across runs: the convergence of every tuning run in one plot (each optimizer of each run)."""
+    import pandas as pd
+
+    parts, owners = [], []
+    for i, r in enumerate(runs):
+        conv, res = r.tables.get("convergence"), r.tables.get("results")
+        if r.kind != "tuning" or conv is None or res is None or "optimizer" not in res.columns:
+            continue
+        label = f"{r.name} [{i + 1}]"
+        parts.append(conv.assign(run_id=label + " " + conv["run_id"].astype(str)))
+        owners.append(res.assign(run_id=label + " " + res["run_id"].astype(str),
+                                 optimizer=label + " " + res["optimizer"].astype(str)))  # fmt: skip
+    if len(parts) < 2:
+        return []
+    fig = convergence_figure(pd.concat(parts, ignore_index=True), pd.concat(owners, ignore_index=True))
+    fig.axes[0].set_title("convergence of every tuning run (mean over repeats, min-max)", fontsize=10)
+    return [("side by side: convergence of the tuning runs", svg(fig, "cmpf0"))]

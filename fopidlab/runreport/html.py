@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 from fopidlab import __version__
 from fopidlab.runreport.collect import MAX_ROWS
-from fopidlab.runreport.figures import figures_of, is_record
+from fopidlab.runreport.figures import comparison_figures, figures_of, is_record
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -163,6 +163,11 @@ def _comparison(runs: list[RunFolder], counts: dict[str, int]) -> str:
         f"<tbody>{rows}</tbody></table></div>",
     ]
     counts["tables"] += 1
+    for caption, svg in comparison_figures(runs):
+        out.append(
+            f'<figure data-figure="{_esc(caption)}">{svg}<figcaption>{_esc(caption)}</figcaption></figure>'
+        )
+        counts["figures"] += 1
     common: list[str] = []
     for r in runs:
         common += [n for n, f in r.tables.items() if not is_record(f) and n not in common]
