@@ -233,7 +233,26 @@ def run(
     quick: bool = False,
     progress: Progress | None = None,
 ) -> Result:
-    """Run the study the config names (``study:``), like ``fopidlab run``; ``out`` given, write it there."""
+    """Run the study the config names (``study:``), like ``fopidlab run``.
+
+    Parameters
+    ----------
+    config : Config, str or Path
+        The config (any ``study:``; a ``sweep:`` section runs it at every point).
+    out : str or Path, optional
+        Write the run's files there (a tuning study resumes from it).
+    jobs : int
+        Worker processes (>= 1).
+    quick : bool
+        The study's quick variant (smaller budgets or grids).
+    progress : callable, optional
+        ``progress(done, total, label)`` as the study goes.
+
+    Returns
+    -------
+    Result
+        The study's result (``TuningResult``, ``SimulateResult``, ``SweepResult``, ...).
+    """
     return run_study(_config(config), out, jobs=jobs, quick=quick, progress=progress)
 
 
@@ -246,8 +265,28 @@ def tune(
     progress: Progress | None = None,
     figures: bool = True,
 ) -> TuningResult:
-    """The tuning study of a ``study: tuning`` config (``out``: resumable, written there; ``out/quick``
-    for ``quick``)."""
+    """The tuning study of a ``study: tuning`` config.
+
+    Parameters
+    ----------
+    config : Config, str or Path
+        A ``study: tuning`` config.
+    out : str or Path, optional
+        Resumable: finished groups kept in ``out/parts/`` (``out/quick`` for ``quick``), files written there.
+    jobs : int
+        Worker processes (>= 1).
+    quick : bool
+        A reduced budget.
+    progress : callable, optional
+        ``progress(done, total, label)``.
+    figures : bool
+        Draw the figures when written.
+
+    Returns
+    -------
+    TuningResult
+        ``results`` (one row per run), ``convergence``, the paper-style tables; ``plot()`` the convergence.
+    """
     return run_tuning(_config(config), out, jobs, quick, progress=progress, figures=figures)
 
 
@@ -329,8 +368,6 @@ def margins(config: ConfigLike | Loop, *, w_range: tuple[float, float] | None = 
     from fopidlab.analysis.margins import loop_margins
 
     cfg = _system(config, "margins")
-    if w_range is not None:
-        AnalyzeOptions(w_range=_pair(w_range, "w_range"))
     variants = loop_variants(cfg.loop, None if w_range is None else _pair(w_range, "w_range"))
     delay = float(cfg.loop.plant.delay)
     ms = [loop_margins(v.L, v.w_range, variant=v.name, delay=delay) for v in variants]
@@ -412,12 +449,42 @@ def report(run_dirs: Any, out: str | Path | None = None) -> Any:
 
 
 def loop_shaping(config: ConfigLike, out: str | Path | None = None, quick: bool = False) -> LoopShapingResult:
-    """The loop-shaping study (Tables 11-17, robustness) of a ``study: loop_shaping`` config."""
+    """The loop-shaping study (Tables 11-17) of a ``study: loop_shaping`` config.
+
+    Parameters
+    ----------
+    config : Config, str or Path
+        A ``study: loop_shaping`` config.
+    out : str or Path, optional
+        Write the tables and figures there.
+    quick : bool
+        Fewer starts, shorter simulations.
+
+    Returns
+    -------
+    LoopShapingResult
+        One table per phase-margin specification.
+    """
     return run_loop_shaping(_config(config), out, quick=quick)
 
 
 def incubator(config: ConfigLike, out: str | Path | None = None, quick: bool = False) -> IncubatorResult:
-    """The incubator study (Sousa & Barreto Tables I-II) of a ``study: incubator`` config."""
+    """The incubator study (Sousa & Barreto Tables I-II) of a ``study: incubator`` config.
+
+    Parameters
+    ----------
+    config : Config, str or Path
+        A ``study: incubator`` config.
+    out : str or Path, optional
+        Write the tables there.
+    quick : bool
+        A reduced budget.
+
+    Returns
+    -------
+    IncubatorResult
+        The PSO-tuned discrete FOPID and its tables.
+    """
     return run_incubator(_config(config), out, quick=quick)
 
 
@@ -427,8 +494,24 @@ def diagnose(
     out: str | Path | None = None,
     quick: bool = False,
 ) -> DiagnoseResult:
-    """Diagnose the nominal model file ``model`` on the measured CSV ``data`` (default: the model's
-    ``diagnose.data``), like ``fopidlab diagnose``."""
+    """What a nominal model gets wrong on a measured record, its cause and the gain (``fopidlab diagnose``).
+
+    Parameters
+    ----------
+    model : str or Path
+        The nominal model file (plant, optional nonlinearity and controller, ``diagnose:`` settings).
+    data : str or Path, optional
+        The measured CSV (default: the model's ``diagnose.data``).
+    out : str or Path, optional
+        Write diagnosis.json, report.md, the extended model and the figures there.
+    quick : bool
+        Coarser grids and a smaller re-tuning.
+
+    Returns
+    -------
+    DiagnoseResult
+        ``summary["cause"]``, the fitted parameters, the candidates table.
+    """
     loop, settings, name = load_model(model)
     if data is None:
         if settings.data is None:
@@ -438,8 +521,22 @@ def diagnose(
 
 
 def identify(data: str | Path, out: str | Path | None = None, **options: Any) -> commands.IdentifyResult:
-    """ARX identification of the CSV ``data`` (``na``, ``nb``, ``delay``, ``forgetting``, ``method``, ``ts``
-    as ``fopidlab identify``)."""
+    """ARX identification of a record (``fopidlab identify``).
+
+    Parameters
+    ----------
+    data : str or Path
+        CSV with columns u, y (and t, or give ``ts``).
+    out : str or Path, optional
+        Write model.yaml, identification.json and comparison.csv there.
+    **options
+        ``na``, ``nb``, ``delay``, ``forgetting``, ``method`` (``"rls"`` or ``"ls"``), ``ts``.
+
+    Returns
+    -------
+    IdentifyResult
+        ``summary["a"]``, ``["b"]``, ``["dc_gain"]``, the fit.
+    """
     result = commands.identify(data, **options)
     if out is not None:
         result.write(out)
@@ -449,7 +546,22 @@ def identify(data: str | Path, out: str | Path | None = None, **options: Any) ->
 def realize(
     config: ConfigLike, out: str | Path | None = None, ts: float | None = None
 ) -> commands.RealizeResult:
-    """The config's controller realized (transfer functions, state space, C code)."""
+    """The config's controller realized for implementation (``fopidlab realize``).
+
+    Parameters
+    ----------
+    config : Config, str or Path
+        A config with a pid, fopid or discrete_fopid controller.
+    out : str or Path, optional
+        Write realization.json and the C file there.
+    ts : float, optional
+        The C code's sampling period, s.
+
+    Returns
+    -------
+    RealizeResult
+        Transfer functions, zeros/poles/gain, state space and the C source.
+    """
     result = commands.realize(_config(config), ts=ts)
     if out is not None:
         result.write(out)
@@ -457,15 +569,44 @@ def realize(
 
 
 def stability(config: ConfigLike, q: float = 0.01) -> commands.StabilityResult:
-    """Matignon's stability test and the gain crossover of the config's loop."""
+    """Matignon's stability test and the gain crossover of the config's loop (``fopidlab stability``).
+
+    Parameters
+    ----------
+    config : Config, str or Path
+        The config (plant + continuous FOPID).
+    q : float
+        The commensurate order q = 1/n (sigma = s^q).
+
+    Returns
+    -------
+    StabilityResult
+        The roots table and ``summary["matignon"]``.
+    """
     return commands.stability(_config(config), q=q)
 
 
 def stats(
     run_dir: str | Path, out: str | Path | None = None, alpha: float = 0.05, digits: int | None = 6
 ) -> commands.StatsResult:
-    """Friedman / Wilcoxon-Holm statistics of a written tuning run (``out``: where to write stats.csv and
-    stats_pairwise.csv; the CLI writes them into ``run_dir``)."""
+    """Friedman / Wilcoxon-Holm statistics of a written tuning run (``fopidlab stats``).
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        A tuning run's folder.
+    out : str or Path, optional
+        Where to write stats.csv and stats_pairwise.csv (the CLI writes them into ``run_dir``).
+    alpha : float
+        The tests' significance level.
+    digits : int or None
+        Significant digits of the written tables.
+
+    Returns
+    -------
+    StatsResult
+        The test tables per cost.
+    """
     result = commands.stats(run_dir, alpha=alpha, digits=digits)
     if out is not None:
         result.write(out)
@@ -473,5 +614,20 @@ def stats(
 
 
 def bench(population: int = 1000, repeats: int = 1, seed: int = 0) -> commands.BenchResult:
-    """Throughput of the simulation kernel on the paper's loops."""
+    """Throughput of the simulation kernel on the paper's loops (``fopidlab bench``).
+
+    Parameters
+    ----------
+    population : int
+        Candidates simulated at once.
+    repeats : int
+        Timed rounds.
+    seed : int
+        Seed of the random candidates.
+
+    Returns
+    -------
+    BenchResult
+        Simulations per second of the PID and FOPID loops.
+    """
     return commands.bench(population, repeats=repeats, seed=seed)

@@ -168,11 +168,14 @@ def test_exported_names_are_the_api():
 
 
 def test_public_functions_document_parameters_and_returns():
-    """numpydoc Parameters / Returns sections on the API's new functions."""
+    """numpydoc Parameters / Returns sections on every API function."""
+    import inspect
+
     import fopidlab.api as api
 
-    for name in ("load", "simulate", "analyze", "margins", "limit_cycles", "frequency_response", "to_control",
-                 "from_control", "report"):  # fmt: skip
+    functions = [n for n in fl.API if inspect.isfunction(getattr(api, n))]
+    assert len(functions) == 19
+    for name in functions:
         doc = getattr(api, name).__doc__ or ""
         assert "Parameters\n    ----------" in doc and "Returns\n    -------" in doc, name
 
