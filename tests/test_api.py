@@ -59,7 +59,8 @@ def test_docs_api_examples_run(tmp_path, monkeypatch):
     assert diag.summary["parameters"]["dead_time"] == pytest.approx(0.8, abs=0.1)
     # the report of the tuning and the simulate folders (docs/api.md), and python-control's PM of L
     page = namespace["page"]
-    assert [r.kind for r in page.runs] == ["tuning", "simulate"] and (tmp_path / "out" / "report.html").exists()
+    assert [r.kind for r in page.runs] == ["tuning", "simulate"]
+    assert (tmp_path / "out" / "report.html").exists()
     assert namespace["pm"] == pytest.approx(namespace["m"].margins[0].phase_margin.phase_margin_deg, rel=1e-6)
 
 
