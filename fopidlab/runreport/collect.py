@@ -131,7 +131,7 @@ def _config(path: Path, kind: str, marker: dict[str, Any]) -> Any:
     (loop, settings, axes)."""
     if isinstance(marker.get("config"), dict):
         return marker["config"]
-    keep = ("loop", "settings", "axes", "variants", "design_X", "model", "data")
+    keep = ("loop", "nominal_model", "extended_model", "settings", "axes", "variants", "design_X", "data")
     found = {k: marker[k] for k in keep if k in marker}
     return found or None
 
