@@ -131,6 +131,7 @@ def test_report_reads_every_kind(runs, page):
         for png in _pngs(folder):
             assert f'data-figure="{png}"' in html, (folder.name, png)
     assert 'data-table="run3-candidates"' in html  # the diagnosis keeps its candidates in diagnosis.json
+    assert 'data-figure="diagnosis: held-out fit of every candidate extension"' in html
     assert "http://" not in html.replace("http://www.w3.org", "") and "https://" not in html
 
 

@@ -130,6 +130,33 @@ def _sweep(frame: pd.DataFrame, axes: list[str]) -> Figure | None:
     return fig
 
 
+def _candidates(frame: pd.DataFrame, nominal: float | None) -> Figure:
+    """A diagnosis's candidates: held-out fit of each extension (green: significant)."""
+    import json
+
+    def label(row: Any) -> str:
+        try:
+            ext = " + ".join(json.loads(row["extension"]))
+        except (TypeError, ValueError):
+            ext = str(row["extension"])
+        return ext + (", re-fitted" if row.get("refit") is True else "")
+
+    f = frame.head(30)
+    fig = new_figure(size=(8.0, 0.22 * len(f) + 1.4))
+    ax = fig.axes[0]
+    sig = f["significant"] if "significant" in f.columns else [False] * len(f)
+    colors = ["tab:green" if s is True or s == "True" else "tab:gray" for s in sig]
+    ax.barh(range(len(f)), f["fit_heldout"].to_numpy(dtype=float), color=colors)
+    ax.set_yticks(range(len(f)), [label(r) for _, r in f.iterrows()], fontsize=7)
+    if nominal is not None:
+        ax.axvline(nominal, color="k", ls="--", lw=1, label=f"nominal {nominal:.1f} %")
+        ax.legend(loc="lower right", fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlabel("held-out fit [%] (green: significant)")
+    ax.grid(True, axis="x", alpha=0.3)
+    return fig
+
+
 def figures_of(run: RunFolder, prefix: str) -> list[tuple[str, str]]:
     """(caption, inline SVG) of every figure the report draws for ``run``."""
     t = run.tables
@@ -144,6 +171,11 @@ def figures_of(run: RunFolder, prefix: str) -> list[tuple[str, str]]:
         fig = _sweep(t["overview"], list((run.marker.get("axes") or {}).keys()))
         if fig is not None:
             figs.append(("sweep: the overview table along the first axis", fig))
+    cand = t.get("candidates")
+    if run.kind == "diagnose" and cand is not None and {"extension", "fit_heldout"} <= set(cand.columns):
+        before = run.marker.get("fit_before")
+        nominal = float(before) if isinstance(before, (int, float)) else None
+        figs.append(("diagnosis: held-out fit of every candidate extension", _candidates(cand, nominal)))
     axes = [a for a in (run.marker.get("axes") or {}) if run.kind == "sweep"]
     for name, frame in t.items():
         if not is_record(frame):
