@@ -412,9 +412,15 @@ def stability(
 def format_analysis(d: dict[str, Any]) -> list[str]:
     """Human-readable lines for an ``analyze`` result (``AnalysisResult.data``)."""
     lines = [f"{d['name']}: {d['loop_line']}"]
+    from fopidlab.analysis.nyquist import verdict_text
+
+    for name, v in d.get("closed_loop", {}).items():
+        lines.append(f"  closed loop [{name}] by Nyquist: {verdict_text(v)}")
     for s in d["margins"]:
+        label = s.get("closed_loop")
+        of = "" if label in (None, "stable") else f" (closed loop {label}: not stability margins)"
         lines.append(
-            f"  margins [{s['variant']}] on [{fmt(s['w_min_rad_s'])}, {fmt(s['w_max_rad_s'])}] rad/s: "
+            f"  margins [{s['variant']}]{of} on [{fmt(s['w_min_rad_s'])}, {fmt(s['w_max_rad_s'])}] rad/s: "
             f"GM {fmt(s['gain_margin'])} ({fmt(s['gain_margin_db'], 4)} dB) at "
             f"{fmt(s['phase_crossover_rad_s'])} rad/s, PM {fmt(s['phase_margin_deg'], 4)} deg at "
             f"{fmt(s['gain_crossover_rad_s'])} rad/s, "

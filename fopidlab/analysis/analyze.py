@@ -56,6 +56,7 @@ from fopidlab.analysis.describing import (
     tabulated_describing_function,
 )
 from fopidlab.analysis.margins import Margins, loop_margins, margin_grid_size, sampled_loop_gain
+from fopidlab.analysis.nyquist import Verdict, loop_verdicts, verdict_columns
 from fopidlab.analysis.stability import continuous_controller, controller_response
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
@@ -270,6 +271,8 @@ class AnalysisResult:
     graphical: list[LimitCycle] | None = field(repr=False, default=None)
     disturbance: Outcome | None = field(repr=False, default=None)
     figures: bool = True
+    #: the primary closed-loop verdict (:func:`fopidlab.analysis.nyquist.loop_verdicts`)
+    verdict: Verdict | None = field(repr=False, default=None)
 
     def to_json(self) -> str:
         return json.dumps(_jsonable(self.data), indent=2, allow_nan=False) + "\n"
@@ -465,8 +468,40 @@ def _overview(res: AnalysisResult, variant: str, artefacts: list[LimitCycle]) ->
             ts = float(step_info(np.asarray(step.t_rec), y).settling_time[0])
         row.update(IAE=float(np.asarray(step.iae).ravel()[0]), settling_time_s=ts)
     summary = next(m for m in res.margins if m.variant == variant).summary()
+    row.update(verdict_columns(res.verdict))
+    row["cl_verdict"] = res.verdict.label if res.verdict is not None else None
     row.update({f"linear_{k}": v for k, v in summary.items() if k != "variant"})
     return row
+
+
+def _variant_verdicts(verdicts: dict[str, Verdict], names: list[str]) -> dict[str, dict[str, Any]]:
+    """Per margins variant, the closed loop's verdict as columns of margins_summary: ``closed_loop`` (the
+    label), ``cl_stable`` and ``cl_rhp_poles``. The ``oustaloup`` variant (the realization as simulated)
+    takes the rational cross-check of the exact verdict, which is that realization's closed loop."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in names:
+        v = verdicts.get(name)
+        if v is not None:
+            out[name] = {"closed_loop": v.label, **verdict_columns(v)}
+        elif name == "oustaloup" and "exact" in verdicts and verdicts["exact"].rational is not None:
+            r = verdicts["exact"].rational
+            n = r.get("n_rhp")
+            label = (
+                "undetermined"
+                if n is None
+                else (
+                    "stable"
+                    if r["stable"]
+                    else (
+                        "marginal"
+                        if r["marginal"] and n == 0
+                        else f"UNSTABLE ({n} closed-loop poles in the RHP)"
+                    )
+                )
+            )
+            out[name] = {"closed_loop": label, "cl_stable": None if n is None else bool(r["stable"]),
+                         "cl_rhp_poles": n}  # fmt: skip
+    return out
 
 
 def _disturbance_response(loop: Loop, st: SimulationSettings) -> tuple[Outcome, dict[str, Any]]:
@@ -538,6 +573,8 @@ def analyze_loop(
     delay = float(loop.plant.delay)
     margins = [loop_margins(v.L, v.w_range, variant=v.name, delay=delay) for v in variants]
     rows_margins = [r for m in margins for r in m.rows()]
+    verdicts = loop_verdicts(loop.plant, loop.controller)
+    closed = _variant_verdicts(verdicts, [v.name for v in variants])
     data: dict[str, Any] = {
         "name": name,
         "loop": _describe(loop),
@@ -545,10 +582,14 @@ def analyze_loop(
         "variants": [
             {"name": v.name, "description": v.description, "w_range": list(v.w_range)} for v in variants
         ],
-        "margins": [m.summary() for m in margins],
+        "margins": [{**m.summary(), **closed.get(m.variant, {})} for m in margins],
         "crossings": rows_margins,
+        "closed_loop": {name: v.as_dict() for name, v in verdicts.items()},
     }
     result = AnalysisResult(name, data, {}, variants, margins, figures=opt.figures)
+    result.verdict = next(iter(verdicts.values()), None)
+    if loop.nonlinearities:
+        notes.append("closed-loop verdict and margins: of the linear loop (the nonlinearities removed)")
 
     # ---- describing function
     dfinfo = _describing_function(loop, n_X, opt.X_range_over)

@@ -49,6 +49,7 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from fopidlab.analysis.stability import sampled_plant
 from fopidlab.models.controllers import Controller, FopidForm
 from fopidlab.models.fractional import fractional_power
 from fopidlab.models.plants import Plant
@@ -59,10 +60,12 @@ if TYPE_CHECKING:
 __all__ = [
     "Verdict",
     "closed_loop_verdict",
+    "loop_verdicts",
     "continuous_verdict",
     "rational_closed_loop_poles",
     "sampled_verdict",
     "verdict_columns",
+    "verdict_text",
 ]
 
 Fn = Callable[[np.ndarray], np.ndarray]
@@ -117,6 +120,7 @@ class Verdict:
         return "stable" if self.stable else f"UNSTABLE ({self.n_rhp} closed-loop poles {where})"
 
     def as_dict(self) -> dict[str, Any]:
+        """Plain JSON data (NaN: None)."""
         return {
             "method": "nyquist" + (" (z, unit circle)" if self.domain == "z" else " (s, D-contour)"),
             "stable": self.stable,
@@ -125,14 +129,28 @@ class Verdict:
             "n_rhp_open_loop": self.n_open_rhp,
             "encirclements_cw": self.encirclements,
             "marginal": self.marginal,
-            "min_abs_1_plus_L": self.min_distance,
+            "min_abs_1_plus_L": self.min_distance if math.isfinite(self.min_distance) else None,
             "indented_at": self.axis_poles,
             "contour_points": self.n_points,
-            "arc_radius": self.R,
+            "arc_radius": self.R if math.isfinite(self.R) else None,
             "reason": self.reason,
             "rational_check": self.rational,
             "rational_agrees": self.agrees,
         }
+
+
+def verdict_text(v: dict[str, Any]) -> str:
+    """'UNSTABLE (2 closed-loop poles in the RHP): N = 2, P = 0; rational check 2 (agrees)' and the like."""
+    text = v["verdict"]
+    if v["n_rhp_closed_loop"] is not None:
+        text += f": Z = N + P = {v['encirclements_cw']} + {v['n_rhp_open_loop']}"
+    if v["reason"]:
+        text += f" ({v['reason']})"
+    r = v.get("rational_check")
+    if r is not None and r.get("n_rhp") is not None:
+        agree = "agrees" if v["rational_agrees"] else "DISAGREES"
+        text += f"; rational approximation: {r['n_rhp']} unstable pole(s) ({agree})"
+    return text
 
 
 def verdict_columns(v: Verdict | None) -> dict[str, Any]:
@@ -526,8 +544,6 @@ def _pole_summary(poles: np.ndarray, info: dict[str, Any], domain: str) -> dict[
 def sampled_verdict(plant: Plant, ctrl: Controller) -> Verdict | None:
     """The Nyquist verdict of the sampled loop ``C(z) G_zoh(z)`` on the unit circle, with the roots of its
     characteristic polynomial as the cross-check; None when the dead time is not a multiple of T."""
-    from fopidlab.analysis.stability import sampled_plant
-
     T = float(cast("DiscreteFOPID", ctrl).T)
     gz = sampled_plant(plant, T)
     if gz is None:
@@ -600,3 +616,27 @@ def closed_loop_verdict(plant: Plant, ctrl: Controller, *, rational: bool = True
         if v is not None:
             return v
     return continuous_verdict(plant, ctrl, rational=rational)
+
+
+def _safe(fn: Callable[[], Verdict | None], domain: str) -> Verdict | None:
+    """A verdict that never raises: an unexpected numerical failure is an undetermined verdict."""
+    try:
+        return fn()
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        return Verdict(domain, None, None, 0, None, reason=f"not computed: {exc}")
+
+
+def loop_verdicts(plant: Plant, ctrl: Controller) -> dict[str, Verdict]:
+    """The verdicts of the loop's variants as :func:`fopidlab.analysis.analyze.loop_variants` names them:
+    ``exact`` for a continuous controller; ``sampled`` (z) and ``continuous`` (the FOPID it approximates,
+    in s) for a sampled one. The first is the primary verdict."""
+    out: dict[str, Verdict] = {}
+    if ctrl.sampled:
+        v = _safe(lambda: sampled_verdict(plant, ctrl), "z")
+        if v is not None:
+            out["sampled"] = v
+        c = _safe(lambda: continuous_verdict(plant, ctrl), "s")
+        out["continuous"] = cast(Verdict, c)
+        return out
+    out["exact"] = cast(Verdict, _safe(lambda: continuous_verdict(plant, ctrl), "s"))
+    return out

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from fopidlab.analysis.nyquist import loop_verdicts, verdict_text
 from fopidlab.analysis.stability import stability_report
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
@@ -251,6 +252,8 @@ class StabilityResult(Result):
             )
         else:
             lines.append(f"  Matignon: not checked ({m['reason']})")
+        for name, v in rep.get("nyquist", {}).items():
+            lines.append(f"  Nyquist [{name}]: {verdict_text(v)}")
         if rep["wc"] is not None:
             pm = fmt(rep["phase_margin_deg"], 4)
             lines.append(f"  gain crossover wc = {rep['wc']:.6g} rad/s, phase margin {pm} deg")
@@ -266,8 +269,11 @@ class StabilityResult(Result):
 
 
 def stability(config: Config, *, q: float = 0.01) -> StabilityResult:
-    """Matignon's test (commensurate order ``q``) of ``config``'s plant and continuous FOPID."""
+    """Matignon's test (commensurate order ``q``) of ``config``'s plant and continuous FOPID, and the
+    Nyquist verdict of the loop (every plant, dead time included; the sampled loop in z)."""
     report = stability_report(config.loop.plant, config.loop.controller, q=q)
+    verdicts = loop_verdicts(config.loop.plant, config.loop.controller)
+    report["nyquist"] = {name: v.as_dict() for name, v in verdicts.items()}
     return StabilityResult(summary=report, name=config.name)
 
 
