@@ -29,7 +29,19 @@ import numpy as np
 from fopidlab.sim.engine import Outcome, SimulationSettings
 from fopidlab.sim.specs import change_info
 
-__all__ = ["measure_oscillation", "response_summary", "response_table"]
+__all__ = [
+    "SETTLE_BAND",
+    "SETTLE_TAIL",
+    "measure_oscillation",
+    "response_summary",
+    "response_table",
+    "settled",
+]
+
+#: a step response is settled when, over the last :data:`SETTLE_TAIL` of the horizon after the change, it
+#: stays within :data:`SETTLE_BAND` of the step size around its final value (stepinfo's 2 % band)
+SETTLE_BAND = 0.02
+SETTLE_TAIL = 0.1
 
 _MIN_PERIODS = 4  # two per half for the settled check
 
@@ -191,6 +203,27 @@ def measure_oscillation(
     return out
 
 
+def settled(t, y, *, t_change: float = 0.0, y0=0.0, band: float = SETTLE_BAND, tail: float = SETTLE_TAIL):
+    """Per row of ``y`` (P x n, or one row): True when the response has settled within the horizon.
+
+    Why: an overshoot or a settling time measured against a final value the response has not reached yet
+    (a slow plant, a short horizon) is a number about the horizon, not the loop. Settled: over the last
+    ``tail`` of the horizon after ``t_change`` the response stays within ``band`` of the step size
+    ``|y_final - y(t_change)|`` (``|y_final - y0|`` for a change at 0; at least 1e-12) around ``y_final``
+    and is finite throughout."""
+    t = np.asarray(t, dtype=float)
+    Y = np.atleast_2d(np.asarray(y, dtype=float))
+    k0 = int(np.searchsorted(t, t_change - 1e-9 * max(1.0, abs(t_change)))) if t_change > 0 else 0
+    start = Y[:, k0] if t_change > 0 else np.broadcast_to(np.asarray(y0, dtype=float), (Y.shape[0],))
+    yf = Y[:, -1]
+    size = np.maximum(np.abs(yf - start), 1e-12)
+    window = t >= t[-1] - tail * (t[-1] - t[min(k0, t.size - 1)])
+    with np.errstate(invalid="ignore"):
+        dev = np.max(np.abs(Y[:, window] - yf[:, None]), axis=1)
+        ok = np.all(np.isfinite(Y), axis=1) & (dev <= band * size)
+    return ok
+
+
 def response_table(outcome: Outcome, index: int = 0) -> dict[str, np.ndarray]:
     """Columns t, r, e, u, v, y of one candidate's full record (``simulate(..., full=True)``)."""
     if outcome.u_rec is None or outcome.v_rec is None:
@@ -243,6 +276,13 @@ def response_summary(outcome: Outcome, settings: SimulationSettings, index: int 
         out["step"] = {k: _f(v) for k, v in specs.row(0).items()}
         if outcome.t_change > 0.0:
             out["step"]["t_change"] = float(outcome.t_change)
+        ok = bool(settled(t, y, t_change=outcome.t_change, y0=settings.initial_output)[0])
+        out["settled"] = ok
+        if not ok:
+            out["warnings"] = [
+                "not settled within the horizon: the overshoot and the settling time are measured against an "
+                "unsettled final value (lengthen simulation.t_final)"
+            ]
     elif settings.reference in ("ramp", "csv"):
         # tracking: the error at the end of the horizon (a type-1 loop's steady ramp error)
         out["tracking"] = {

@@ -5,6 +5,8 @@
   decimated to at most :data:`MAX_CSV_ROWS` rows (every k-th sample, k reported in the summary) unless a
   stride is given;
 * ``response.png``: y and r on top, u and v below;
+* ``metrics.csv``: the scalar results in one row (:func:`metrics_row`): a sweep stacks these rows into
+  its per-point ``metrics.csv``;
 * ``summary.json``: the summary (:func:`fopidlab.sim.response.response_summary` plus file names and the
 stride).
 """
@@ -21,9 +23,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fopidlab.analysis.nyquist import loop_verdicts, verdict_columns
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
-from fopidlab.io import atomic_write, save_figure
+from fopidlab.io import atomic_write, rows_csv, save_figure
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.response import response_summary, response_table
 from fopidlab.studies.base import Outputs, Progress, Result, Study
@@ -135,9 +138,14 @@ class SimulateResult(Result):
 
     @property
     def tables(self) -> dict[str, pd.DataFrame]:
+        """``response`` (the record) and ``metrics`` (one row: :func:`metrics_row`; a sweep stacks it into
+        its per-point metrics table)."""
         import pandas as pd
 
-        return {"response": pd.DataFrame({c: self.record[c] for c in CSV_COLUMNS})}
+        return {
+            "response": pd.DataFrame({c: self.record[c] for c in CSV_COLUMNS}),
+            "metrics": pd.DataFrame([metrics_row(self.summary)]),
+        }
 
     def write(self, out_dir: str | Path) -> list[str]:
         files = super().write(out_dir)
@@ -157,6 +165,9 @@ class SimulateResult(Result):
         )
         if s["status"] != "ok":
             lines.append("  DIVERGED: the output left the divergence limit (unstable loop)")
+        cl = s.get("closed_loop")
+        if cl is not None:
+            lines.append(f"  closed loop (linear part, {cl['method']}): {cl['verdict']}")
         lines.append(
             f"  final value {fmt(s['y_final'])}, peak {fmt(s['y_peak'])} at t = {fmt(s['t_peak'])} s"
         )
@@ -169,6 +180,8 @@ class SimulateResult(Result):
                 f"  rise time {fmt(p['rise_time'])} s, settling time {fmt(p['settling_time'])} s (2 %), "
                 f"overshoot {fmt(p['overshoot_pct'])} %, steady-state error {fmt(p['steady_state_error'])}"
             )
+        for w in s.get("warnings", []):
+            lines.append(f"  UNSETTLED: {w}")
         if "tracking" in s:
             tr = s["tracking"]
             lines.append(
@@ -191,6 +204,28 @@ class SimulateResult(Result):
                 + (f" (csv: every {s['csv_stride']} samples)" if s.get("csv_stride", 1) > 1 else "")
             )
         return lines
+
+
+#: the step characteristics a metrics row carries (None where the reference is not a step)
+_STEP_KEYS = ("rise_time", "settling_time", "overshoot_pct", "steady_state_error")
+
+
+def metrics_row(summary: dict[str, Any]) -> dict[str, Any]:
+    """The simulation's scalar results in one row (``metrics.csv``): status, final value and peak, the
+    integral costs, the step characteristics, ``settled`` (empty for a non-step reference), the
+    closed-loop verdict of the linear loop (``cl_stable``, ``cl_rhp_poles``) and the effort metrics."""
+    step = summary.get("step") or {}
+    row: dict[str, Any] = {
+        "status": summary["status"],
+        **{k: summary.get(k) for k in ("y_final", "y_peak", "t_peak", "ise", "iae", "itse", "itae")},
+        **{k: step.get(k) for k in _STEP_KEYS},
+        "settled": summary.get("settled"),
+    }
+    cl = summary.get("closed_loop") or {}
+    row["cl_stable"] = cl.get("cl_stable")
+    row["cl_rhp_poles"] = cl.get("cl_rhp_poles")
+    row.update(summary.get("effort") or {})
+    return row
 
 
 def inputs_summary(s: SimulationSettings) -> dict[str, Any]:
@@ -235,6 +270,10 @@ def _inputs_text(st: dict[str, Any]) -> str:
     if noise is not None:
         parts.append(f"measurement noise std {fmt(noise['std'])} (seed {noise['seed']})")
     return ", ".join(parts)
+
+
+def _cell(v: Any) -> Any:
+    return "" if v is None else ("true" if v is True else "false" if v is False else v)
 
 
 def _check_controller_has_values(config: Config) -> None:
@@ -292,6 +331,11 @@ def simulate_config(config: Config, *, csv_every: int | None = None) -> Simulate
         "csv_stride": stride,
         "csv_rows": int(sub["t"].size),
     }
+    verdict = next(iter(loop_verdicts(config.loop.plant, config.loop.controller).values()), None)
+    if verdict is not None:
+        summary["closed_loop"] = {"verdict": verdict.label, **verdict_columns(verdict),
+                                  "method": verdict.as_dict()["method"]}  # fmt: skip
+    outputs.add_text("metrics.csv", rows_csv([{k: _cell(v) for k, v in metrics_row(summary).items()}]))
     return SimulateResult(summary=summary, outputs=outputs, record=table, outcome=outcome)
 
 
