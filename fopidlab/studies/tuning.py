@@ -110,6 +110,7 @@ from fopidlab.models.controllers import Controller
 from fopidlab.sim.engine import EarlyStop, Loop, SimulationSettings, simulate
 from fopidlab.studies.backends import RunnerSpec, map_unordered, parse_runner
 from fopidlab.studies.base import Outputs, Progress, Result, Study
+from fopidlab.studies.row_metrics import METRIC_COLUMNS, row_metrics
 from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
 from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
 from fopidlab.tuning.optimizers import StoppableCost, get_optimizer
@@ -149,14 +150,14 @@ def gain_columns(param_names: Iterable[str]) -> tuple[str, ...]:
 
 def result_columns(param_names: Iterable[str]) -> tuple[str, ...]:
     """Columns of results.csv, in order (run_id first: the key), for a controller's ``param_names``."""
-    return (*_RUN_COLUMNS, *gain_columns(param_names), *_TAIL_COLUMNS)
+    return (*_RUN_COLUMNS, *gain_columns(param_names), *_TAIL_COLUMNS, *METRIC_COLUMNS)
 
 
 #: columns of results.csv for the shipped (F)OPID-family controllers
 RESULT_COLUMNS = result_columns(GAIN_COLUMNS)
 STATISTICS = ("mean", "std", "max", "min")
 #: bump when a change alters the numbers of a run: parts written under another value are recomputed
-PART_FORMAT = 2
+PART_FORMAT = 3
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_]+$")
 _FILE_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
@@ -750,6 +751,8 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
         rngs = [np.random.default_rng(s) for s in group.seeds]
         results = opt.minimize_many(objective, group.lower, group.upper, rngs)
         wall = (time.perf_counter() - t0) / len(results)
+        best = np.vstack([box.full_thetas(res.best_x) for res in results])
+        metrics = row_metrics(group.loop, group.settings, best)
         for r, (rid, seed, res) in enumerate(zip(group.run_ids, group.seeds, results, strict=True)):
             gains = dict.fromkeys(gain_columns(group.param_names))
             for name, value in zip(group.param_names, box.full_thetas(res.best_x)[0], strict=True):
@@ -757,7 +760,7 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
             status = "ok" if res.best_cost < cost.penalty else "infeasible"
             rows.append({
                 "run_id": rid, **group.coords, "repeat": r, "seed": seed, "best_cost": float(res.best_cost),
-                **gains, "n_evals": int(res.n_evals), "wall_s": wall, "status": status,
+                **gains, "n_evals": int(res.n_evals), "wall_s": wall, "status": status, **metrics[r],
             })  # fmt: skip
             convergence[rid] = [float(v) for v in res.history]
     except Exception as exc:
@@ -774,6 +777,7 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
                 "n_evals": 0,
                 "wall_s": wall,
                 "status": f"error: {msg}",
+                **dict.fromkeys(METRIC_COLUMNS),
             }
             for r, (rid, seed) in enumerate(zip(group.run_ids, group.seeds, strict=True))
         ]
@@ -947,11 +951,11 @@ def best_table(loop: Loop, settings: SimulationSettings, best: list[dict[str, An
     records = [
         {"row": b["row"], "cost": b["cost"], "bounds": b["bounds"], "optimizer": b["optimizer"],
          "repeat": int(b["repeat"]), "best_cost": b["best_cost"], **{n: b[n] for n in names}, **sp,
-         "run_id": b["run_id"]}
+         **{k: b.get(k) for k in METRIC_COLUMNS}, "run_id": b["run_id"]}
         for b, sp in zip(best, specs, strict=True)
     ]  # fmt: skip
     cols = ["row", "cost", "bounds", "optimizer", "repeat", "best_cost", *names]
-    cols += ["Tr", "Ts", "Mp", "Ess", "run_id"]
+    cols += ["Tr", "Ts", "Mp", "Ess", *METRIC_COLUMNS, "run_id"]
     return pd.DataFrame(records, columns=cols)
 
 
