@@ -17,7 +17,8 @@ not bound it) and a ``tuning`` section::
       tables:                                  # optional: file stems of the paper-style tables
         statistics: {lm01: table08}            #   cost x (mean, std, max, min) x optimizer per box
         best: table10                          #   the best run per cost (and box) with its step specs
-      quick: {repeats: 2, agents: 6, iterations: 5, t_final: 5}   # the --quick budget (these defaults)
+      quick: {repeats: 2, agents: 6, iterations: 5}   # the --quick budget (these defaults; t_final: the
+                                                      # config's horizon unless given)
       compare: [pid_eq58.yaml]                 # optional: simulate-study configs overlaid in figures
 
 Any controller, any subset of its parameters. The optimisers search the parameters a box bounds with
@@ -170,12 +171,14 @@ _FILE_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 @dataclass(frozen=True)
 class QuickBudget:
-    """The ``--quick`` budget: a few runs of a small swarm over a short horizon (smoke tests, CI)."""
+    """The ``--quick`` budget: a few runs of a small swarm (smoke tests, CI). The horizon stays the config's
+    unless ``t_final`` is given: a shorter one than a slow plant's response ranks controllers by a transient
+    (two controllers got the same IAE over the former default 5 s)."""
 
     repeats: int = 2
     agents: int = 6
     iterations: int = 5
-    t_final: float = 5.0
+    t_final: float | None = None
 
 
 @dataclass
@@ -366,7 +369,7 @@ def parse_tuning(value: Any, path: str = "tuning") -> TuningSpec:
     for key in ("repeats", "agents", "iterations"):
         if key in q:
             kw[key] = _int(q[key], f"{path}.quick.{key}", 1)
-    if "t_final" in q:
+    if q.get("t_final") is not None:
         kw["t_final"] = _num(q["t_final"], f"{path}.quick.t_final")
         if kw["t_final"] <= 0:
             raise ConfigError(f"{path}.quick.t_final: must be > 0")
@@ -589,7 +592,9 @@ def _check_value(ctrl: Controller, name: str, value: float, where: str) -> None:
 
 
 def _check_quick_horizon(config: Config, spec: TuningSpec) -> None:
-    """The --quick horizon is at least two steps of dt and within the size limits."""
+    """The --quick horizon (when one is given) is at least two steps of dt and within the size limits."""
+    if spec.quick.t_final is None:
+        return
     settings = copy.copy(config.settings)
     settings.t_final = spec.quick.t_final
     if round(settings.t_final / settings.dt) < 2:
@@ -606,13 +611,13 @@ def _check_quick_horizon(config: Config, spec: TuningSpec) -> None:
 def check_tuning(config: Config) -> None:
     """The load-time check of a tuning config (:func:`fopidlab.config.register_study`'s ``check``): the
     section is there, every box resolves against the controller, and an explicit ``tuning.quick.t_final``
-    fits ``simulation.dt`` (the default 5 s is checked when --quick runs: it may not fit a slow loop)."""
+    fits ``simulation.dt`` (without one --quick keeps the config's horizon)."""
     spec = config.sections.get("tuning")
     if spec is None:
         raise ConfigError("tuning: required for study 'tuning'")
     resolve_boxes(config, spec)
     quick = config.raw.get("tuning", {}).get("quick") or {}
-    if isinstance(quick, dict) and "t_final" in quick:
+    if isinstance(quick, dict) and quick.get("t_final") is not None:
         _check_quick_horizon(config, spec)
 
 
@@ -658,7 +663,8 @@ def _effective(config: Config, quick: bool) -> tuple[TuningSpec, SimulationSetti
         except ConfigError as exc:
             raise ConfigError(_where(config, str(exc))) from None
         spec = replace(spec, repeats=q.repeats, agents=q.agents, iterations=q.iterations)
-        settings.t_final = q.t_final
+        if q.t_final is not None:
+            settings.t_final = q.t_final
     return spec, settings
 
 
@@ -668,7 +674,8 @@ def quick_changes(config: Config) -> dict[str, str]:
     q = spec.quick
     pairs = {
         "repeats": (spec.repeats, q.repeats), "agents": (spec.agents, q.agents),
-        "iterations": (spec.iterations, q.iterations), "t_final": (config.settings.t_final, q.t_final),
+        "iterations": (spec.iterations, q.iterations),
+        "t_final": (config.settings.t_final, config.settings.t_final if q.t_final is None else q.t_final),
     }  # fmt: skip
     return {k: f"{a:g} -> {b:g}" + (" s" if k == "t_final" else "") for k, (a, b) in pairs.items() if a != b}
 
@@ -1473,7 +1480,7 @@ QUICK_DOCS: dict[str, KeyDoc] = {
     "repeats": "runs per group under --quick",
     "agents": "population under --quick",
     "iterations": "iterations under --quick",
-    "t_final": "horizon under --quick, s (> 0)",
+    "t_final": "horizon under --quick, s (> 0); null: the config's simulation.t_final",
 }
 
 
