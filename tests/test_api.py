@@ -37,7 +37,7 @@ def test_docs_api_examples_run(tmp_path, monkeypatch):
         exec(compile(block, f"docs/api.md block {i + 1}", "exec"), namespace)  # noqa: S102
     # what the examples promise: the files of the CLI and the diagnosis of the missing dead time
     assert {p.name for p in (tmp_path / "out" / "pid_eq58").iterdir()} == {
-        "response.csv", "response.png", "summary.json",
+        "response.csv", "response.png", "metrics.csv", "summary.json",
     }  # fmt: skip
     tiny = tmp_path / "out" / "tiny"
     assert (tiny / "parts").is_dir() and (tiny / "results.csv").exists()
@@ -93,7 +93,7 @@ def test_simulate_result_write_matches_cli(tmp_path):
     files = res.write(tmp_path / "api")
     assert (
         [Path(f).name for f in files]
-        == ["response.csv", "response.png", "summary.json"]
+        == ["response.csv", "response.png", "metrics.csv", "summary.json"]
         == [Path(f).name for f in res.summary["files"]]
     )
     written = pd.read_csv(tmp_path / "api" / "response.csv")

@@ -1,6 +1,7 @@
 """What every tuning row reports beside its cost: the closed-loop verdict of the tuned controller's linear
-loop (:mod:`fopidlab.analysis.nyquist`), whether its response settled within the horizon
-(:func:`fopidlab.sim.response.settled`) and, where the engine provides them, the effort metrics.
+loop (:mod:`fopidlab.analysis.nyquist`), whether its step response settled within the horizon
+(:func:`fopidlab.sim.response.settled`; empty for another reference) and the effort metrics
+(:mod:`fopidlab.sim.effort`).
 
 One batched simulation of the rows' parameter vectors under the run's own settings (the horizon, inputs and
 noise the cost saw); a failure of either part leaves its columns empty rather than failing the run.
@@ -14,13 +15,14 @@ from typing import Any
 import numpy as np
 
 from fopidlab.analysis.nyquist import loop_verdicts, verdict_columns
+from fopidlab.sim.effort import EFFORT_COLUMNS, effort_metrics
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.sim.response import settled
 
 __all__ = ["METRIC_COLUMNS", "row_metrics"]
 
 #: the columns :func:`row_metrics` adds to a tuning row, in order
-METRIC_COLUMNS: tuple[str, ...] = ("cl_stable", "cl_rhp_poles", "settled")
+METRIC_COLUMNS: tuple[str, ...] = ("cl_stable", "cl_rhp_poles", "settled", *EFFORT_COLUMNS)
 
 
 def _with_theta(loop: Loop, theta: np.ndarray) -> Any:
@@ -39,13 +41,16 @@ def row_metrics(loop: Loop, settings: SimulationSettings, thetas: np.ndarray) ->
         except Exception:  # an add-on column: a failure leaves it empty, never fails the run
             v = None
         rows[i].update(verdict_columns(v))
-    if not good or settings.reference != "step":
+    if not good:
         return rows
     try:
-        out = simulate(loop, th[good], settings)
+        out = simulate(loop, th[good], settings, full=True)
     except Exception:  # (as above)
         return rows
     ok = settled(out.t_rec, out.y_rec, t_change=out.t_change, y0=settings.initial_output)
+    effort = effort_metrics(out, settings)
     for k, i in enumerate(good):
-        rows[i]["settled"] = bool(ok[k]) and int(out.status[k]) == 0
+        if settings.reference == "step":
+            rows[i]["settled"] = bool(ok[k]) and int(out.status[k]) == 0
+        rows[i].update(effort[k])
     return rows

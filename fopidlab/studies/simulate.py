@@ -27,6 +27,7 @@ from fopidlab.analysis.nyquist import loop_verdicts, verdict_columns
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, rows_csv, save_figure
+from fopidlab.sim.effort import effort_metrics
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.response import response_summary, response_table
 from fopidlab.studies.base import Outputs, Progress, Result, Study
@@ -182,6 +183,14 @@ class SimulateResult(Result):
             )
         for w in s.get("warnings", []):
             lines.append(f"  UNSETTLED: {w}")
+        ef = s.get("effort")
+        if ef:
+            share = None if ef["sat_share"] is None else 100.0 * ef["sat_share"]
+            lines.append(
+                f"  effort: IE {fmt(ef['IE'])}, ISU {fmt(ef['ISU'])}, IAU {fmt(ef['IAU'])}, "
+                f"TV_u {fmt(ef['TV_u'])}, saturated {fmt(share)} % of the horizon, "
+                f"std of u after settling {fmt(ef['u_std'])}"
+            )
         if "tracking" in s:
             tr = s["tracking"]
             lines.append(
@@ -331,6 +340,7 @@ def simulate_config(config: Config, *, csv_every: int | None = None) -> Simulate
         "csv_stride": stride,
         "csv_rows": int(sub["t"].size),
     }
+    summary["effort"] = effort_metrics(outcome, s)[0]
     verdict = next(iter(loop_verdicts(config.loop.plant, config.loop.controller).values()), None)
     if verdict is not None:
         summary["closed_loop"] = {"verdict": verdict.label, **verdict_columns(verdict),
