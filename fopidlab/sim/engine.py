@@ -52,8 +52,9 @@ step -- ``hold="foh"`` (input linear between samples: the history's linear inter
 switches the held input f h into the sample, the split ZOH pair of the plant step).
 
 Streaming: with ``full=False`` only the integral costs (ISE, IAE, ITSE, ITAE by the trapezoidal rule at
-the full resolution, both limits at a jump), the peak, its time and a decimated output record (at most ~2000
-samples, for step specifications) are kept; no P x steps array is ever allocated. ``record_dt`` asks for
+the full resolution, both limits at a jump), the effort integrals (IE, the integrals of u^2 and
+|u - u_ss|, u's total variation, the time in saturation: :data:`EFFORT_FIELDS`, the same rule), the peak,
+its time and a decimated output record (at most ~2000 samples, for step specifications) are kept; no P x steps array is ever allocated. ``record_dt`` asks for
 per-sample records of y, u, v (and r) at that spacing instead. A candidate whose output leaves
 ``divergence_limit`` times the loop's excitation scale (:func:`divergence_bound`) or turns non-finite is
 frozen and flagged (status 1); its costs become a finite penalty in :mod:`fopidlab.tuning.costs`.
@@ -105,6 +106,7 @@ __all__ = [
     "DEFAULT_AMPLITUDE",
     "DEFAULT_DT",
     "DEFAULT_T_FINAL",
+    "EFFORT_FIELDS",
     "FINE_RATE_STEP",
     "STATUS_DIVERGED",
     "STATUS_OK",
@@ -144,6 +146,8 @@ FINE_RATE_STEP = 0.04
 
 STATUS_OK = 0
 STATUS_DIVERGED = 1
+#: rows of the kernel's accumulators: ISE, IAE, ITSE, ITAE, peak, peak time, IE, ISU, IAU, TVU, sat_time
+N_ACC = 11
 STATUS_STOPPED = -1  # stopped early (EarlyStop): partial integrals past its bound; not a failure
 
 _FASTMATH = {"contract", "arcp", "nsz"}  # FMA contraction; no 'nnan'/'ninf' so divergence checks stay valid
@@ -224,6 +228,22 @@ class EarlyStop:
             raise ValueError("EarlyStop.weights: four finite nonnegative weights of ise, iae, itse, itae")
 
 
+#: the effort fields of :class:`Outcome` (each (P,)):
+#:
+#: * ``ie``: the integral of e = r - y (signed; |ie| is IE), on the costs' clock (from the reference change);
+#: * ``isu``: the integral of u^2; ``iau``: of |u - u_ss|; ``tvu``: the total variation of u, the sum of
+#:   |u_k - u_(k-1)| over the simulated grid (sub-steps, the jump from rest at t = 0 and every jump at an
+#:   event included); ``sat_time``: the time during which a saturation stage of the nonlinearity chain clips
+#:   its input (0 without one); all four over the whole horizon [0, t_final];
+#: * ``u_ss``: the loop's steady-state control, u_ss = (r_f - d_y,f) / G(0) - d_u,f from the excitation's
+#:   final values and the plant's DC gain G(0) (1/G(0) = 0 for an integrating plant, so u_ss = -d_u,f; 0
+#:   for a plant with G(0) = 0, which has no steady state). The linear loop's value: a nonlinearity chain is
+#:   not inverted (a backlash's or a dead zone's steady state is not unique).
+#:
+#: u is the controller's output (before the nonlinearities, ``u_rec``), the command the effort is asked of.
+EFFORT_FIELDS = ("ie", "isu", "iau", "tvu", "sat_time", "u_ss")
+
+
 @dataclass
 class Outcome:
     """Costs and summaries of a population's responses (arrays of shape (P,) unless stated)."""
@@ -246,6 +266,20 @@ class Outcome:
     #: time t - t_change), the step specifications from the change (fopidlab.sim.specs.change_info)
     t_change: float = 0.0
     r_before: float = 0.0
+    #: effort and error integrals per candidate, at the full resolution (both limits at a jump), see
+    #: :data:`EFFORT_FIELDS`; NaN where a path does not compute them
+    ie: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    isu: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    iau: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    tvu: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sat_time: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    u_ss: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def __post_init__(self) -> None:
+        P = np.shape(self.ise)[0] if np.ndim(self.ise) else 0
+        for name in EFFORT_FIELDS:  # an Outcome built without them (a test's, an old caller's): NaN
+            if np.size(getattr(self, name)) != P:
+                setattr(self, name, np.full(P, np.nan))
 
     @property
     def e_rec(self) -> np.ndarray:
@@ -669,7 +703,7 @@ def _kernel(
     Phi_l, G0_l, G1_l, Cp, Dp, xp0, Lp, real_l, cplx_l,
     dr, dy, codes, prm, nls0, rec_stride, div_limit, stop_w, stop_at,
     out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, full,
-    seg_rs, seg_rj, noise, t_c0, aw_mode, u_in, u_held,
+    seg_rs, seg_rj, noise, t_c0, aw_mode, u_in, u_held, uss,
 ):  # fmt: skip
     """Simulate all candidates, ``block`` at a time: a block's state stays in cache and every inner loop runs
     over the block's candidates (contiguous, vectorizable).
@@ -693,7 +727,14 @@ def _kernel(
     dt, empty for a closed loop) replaces the controller in front of the nonlinearity chain, each sample
     entering the input history before the step that reads it (a dead time under one step reads the sample
     at the step's end); ``u_held``: each sample is held (a jump at every sample), else linear between
-    samples (the ramp from the zero history to the first sample included)."""
+    samples (the ramp from the zero history to the first sample included).
+
+    Accumulators (rows of ``out_acc``, :data:`N_ACC`): 0-3 ISE, IAE, ITSE, ITAE and 6 IE (the signed
+    integral of e) on the costs' clock (from ``t_c0``), 4-5 the peak and its time; the effort rows over
+    the whole horizon, by the same trapezoidal rule with both limits at a jump: 7 the integral of u^2, 8 of
+    |u - uss| (``uss`` per candidate, the loop's steady-state control), 9 the total variation of u (the
+    jump from rest at t = 0 and every jump at an event included), 10 the time during which a saturation
+    stage of the chain clips its input (the trapezoid of the clipping indicator)."""
     P = dr.shape[0]
     n_in = u_in.shape[0]
     held = n_in > 0 and u_held  # (a closed loop's history is continuous but at its events)
@@ -744,8 +785,16 @@ def _kernel(
     w0 = np.empty(nb)
     w1 = np.empty(nb)
     ynew = np.empty(nb)
-    acc = np.zeros((6, nb))
+    acc = np.zeros((N_ACC, nb))
     alive = np.ones(nb, dtype=np.bool_)
+    u_last = np.empty(nb)  # u at the previous sample (total variation)
+    clip = np.zeros(nb)  # 1.0 where a saturation stage clipped its input at the last sample
+    v_in = np.empty(nb)
+    clip_m = np.empty(nb)
+    has_sat = False
+    for s in range(S):
+        if codes[s] == NL_SATURATION:
+            has_sat = True
     # early stop: only from the segment after the last jump of r or d_y on (the integrals then only grow)
     stopping = stop_w[0] + stop_w[1] + stop_w[2] + stop_w[3] > 0.0
     q_free = 0
@@ -796,6 +845,7 @@ def _kernel(
         prm_b = np.ascontiguousarray(prm[:, :, b0:b1])  # (S, N_PARAMS, block)
         drb = np.ascontiguousarray(dr[b0:b1])
         dyb = np.ascontiguousarray(dy[b0:b1])
+        ussb = np.ascontiguousarray(uss[b0:b1])
         lv0 = seg_lv[0]
         R = R_l[lv0]
         for a in range(R):  # the history before t = 0 is zero
@@ -819,11 +869,15 @@ def _kernel(
             if n_in > 0:
                 uu = u_in[0]
             u[j] = uu
+            clipped = 0.0
             for s in range(S):
+                u_s = uu
                 uu, st = nl_step_scalar(
                     codes[s], prm_b[s, 0, j], prm_b[s, 1, j], prm_b[s, 2, j], prm_b[s, 3, j], uu, nls[s, j]
                 )
                 nls[s, j] = st
+                if codes[s] == NL_SATURATION and uu != u_s:
+                    clipped = 1.0
             v[j] = uu
             ring[0, j] = uu
             jring[0, j] = uu
@@ -832,6 +886,14 @@ def _kernel(
             acc[1, j] = w_first * abs(e)
             acc[4, j] = yy
             acc[5, j] = 0.0
+            acc[6, j] = w_first * e
+            u0 = u[j]
+            acc[7, j] = 0.5 * h_first * u0 * u0
+            acc[8, j] = 0.5 * h_first * abs(u0 - ussb[j])
+            acc[9, j] = abs(u0)  # the jump from rest
+            acc[10, j] = 0.5 * h_first * clipped
+            u_last[j] = u0
+            clip[j] = clipped
             rec_y[0, b0 + j] = yy
             if full:
                 rec_u[0, b0 + j] = u[j]
@@ -932,11 +994,29 @@ def _kernel(
                     if y[j] > acc[4, j]:
                         acc[4, j] = y[j]
                         acc[5, j] = t_base
+                    acc[6, j] += w_ev * (e_p - e_m)
+                    u_m = u[j]
                     u[j] += drb[j] * d_r - dyb[j] * d_y
+                    u_p = u[j]
+                    acc[7, j] += 0.5 * h * (u_p * u_p - u_m * u_m)
+                    acc[8, j] += 0.5 * h * (abs(u_p - ussb[j]) - abs(u_m - ussb[j]))
+                    acc[9, j] += abs(u_p - u_m)
+                    u_last[j] = u_p
                     v[j] = u[j]
+                    clip_m[j] = clip[j]  # (the clipping indicator before the jump)
+                    clip[j] = 0.0
                 for s in range(S):
-                    _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
+                    if has_sat and codes[s] == NL_SATURATION:
+                        for j in range(nb):
+                            v_in[j] = v[j]
+                        _nl_stage(NL_SATURATION, prm_b[s], v, nls[s], nb)
+                        for j in range(nb):
+                            if v[j] != v_in[j]:
+                                clip[j] = 1.0
+                    else:
+                        _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
                 for j in range(nb):
+                    acc[10, j] += 0.5 * h * (clip[j] - clip_m[j])
                     jring[slot, j] = v[j] - ring[slot, j]
                     ring[slot, j] = v[j]
                 jflag[slot] = True
@@ -953,6 +1033,7 @@ def _kernel(
                 t_new = t_base + (kk + 1) * h
                 h_right = h if kk + 1 < nsteps else h_after
                 wgt = 0.5 * (h + h_right)
+                w_all = wgt  # the effort integrals' weight (the whole horizon)
                 t_w = t_new - t_c0  # the costs' clock starts at the reference change
                 if t_w <= 1e-9 * dt:
                     wgt = 0.5 * h_right if t_w > -1e-9 * dt else 0.0
@@ -1062,8 +1143,19 @@ def _kernel(
                 if n_in == 0:
                     for j in range(nb):
                         v[j] = u[j]
+                    if has_sat:
+                        for j in range(nb):
+                            clip[j] = 0.0
                     for s in range(S):
-                        _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
+                        if has_sat and codes[s] == NL_SATURATION:
+                            for j in range(nb):
+                                v_in[j] = v[j]
+                            _nl_stage(NL_SATURATION, prm_b[s], v, nls[s], nb)
+                            for j in range(nb):
+                                if v[j] != v_in[j]:
+                                    clip[j] = 1.0
+                        else:
+                            _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
                 kidx += 1
                 slot = kidx % R
                 jflag[slot] = held
@@ -1081,6 +1173,14 @@ def _kernel(
                     if yj > acc[4, j]:
                         acc[4, j] = yj
                         acc[5, j] = t_new
+                    # effort (a pass of its own would cost a second sweep of the block)
+                    acc[6, j] += wgt * e
+                    uj = u[j]
+                    acc[7, j] += w_all * (uj * uj)
+                    acc[8, j] += w_all * abs(uj - ussb[j])
+                    acc[9, j] += abs(uj - u_last[j])
+                    u_last[j] = uj
+                    acc[10, j] += w_all * clip[j]
                 # -- record (on the coarse grid)
                 _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, cand, y, u, v, nb, full)
                 # -- divergence: freeze a candidate whose output left the limit (or is NaN)
@@ -1122,7 +1222,7 @@ def _kernel(
                             nb = _compact(
                                 alive, frozen, cand, nb, R,
                                 (acc, xp, xr, xcr, xci, b1_prev_r, b1_prev_cr, b1_prev_ci, nls),
-                                (y, u, v, dy_eff, drb, dyb), prm_b, ring, jring,
+                                (y, u, v, dy_eff, drb, dyb, ussb, u_last, clip), prm_b, ring, jring,
                             )  # fmt: skip
                             _gather_modes(real_l, cplx_l, lv, bi, cand, b0, nb, rl, cl)
             if done:
@@ -1500,6 +1600,7 @@ def _merge(parts: list[Outcome], groups: list[np.ndarray], P: int) -> Outcome:
         "y_rec",
         "u_rec",
         "v_rec",
+        *EFFORT_FIELDS,
     ):
         first = getattr(parts[0], name)
         if first is None:
@@ -1656,9 +1757,13 @@ def _simulate_group(
     rec_y = np.zeros((n_rec, P_pad))
     rec_u = np.zeros((n_rec, P_pad) if full else (1, 1))
     rec_v = np.zeros((n_rec, P_pad) if full else (1, 1))
-    out_acc = np.zeros((6, P_pad))
+    out_acc = np.zeros((N_ACC, P_pad))
     out_yfin = np.zeros(P_pad)
     out_status = np.zeros(P_pad, dtype=np.int8)
+    r_pieces = exc.r.pieces_on_grid(s.dt, n_coarse_total)
+    r_final = float(_reference_at(r_pieces, np.array([n_coarse_total]), s.dt)[0])
+    uss = np.zeros(P_pad)
+    uss[:P] = steady_control(plant_list, r_final, exc, s.t_final, P)
     stop_w = np.zeros(4) if early_stop is None else np.array(early_stop.weights, dtype=float)
     stop_at = np.full(P_pad, -np.inf)
     stop_at[:P] = np.inf if early_stop is None else early_stop.at
@@ -1677,23 +1782,47 @@ def _simulate_group(
         _contig(dr), _contig(dy), codes, _contig(prm), _contig(nls0), int(stride),
         divergence_bound(s, exc), stop_w, stop_at, out_acc, out_yfin, out_status, rec_y, rec_u, rec_v,
         bool(full), _contig(vals[:, 3]), _contig(vals[:, 4]), _contig(noise), float(t_change),
-        0 if windup is None else windup.code, _NO_INPUT, False,
+        0 if windup is None else windup.code, _NO_INPUT, False, uss,
     )  # fmt: skip
     t_rec = np.arange(n_rec) * stride * s.dt
     out_acc = out_acc[:, :P]
     status = out_status[:P].copy()
-    status[~np.isfinite(out_acc).all(axis=0)] = STATUS_DIVERGED
-    r_pieces = exc.r.pieces_on_grid(s.dt, n_coarse_total)
+    status[~np.isfinite(out_acc[:6]).all(axis=0)] = STATUS_DIVERGED
     single = exc.is_single_step
     return Outcome(
         ise=out_acc[0], iae=out_acc[1], itse=out_acc[2], itae=out_acc[3],
         y_peak=out_acc[4], t_peak=out_acc[5], y_final=out_yfin[:P].copy(), status=status,
-        t_rec=t_rec, y_rec=rec_y[:, :P].T.copy(),
-        reference=float(_reference_at(r_pieces, np.array([n_coarse_total]), s.dt)[0]),
+        t_rec=t_rec, y_rec=rec_y[:, :P].T.copy(), reference=r_final,
         u_rec=rec_u[:, :P].T.copy() if full else None, v_rec=rec_v[:, :P].T.copy() if full else None,
         r_rec=None if single else _reference_at(r_pieces, np.arange(n_rec) * stride, s.dt),
         t_change=t_change, r_before=r_before,
+        ie=out_acc[6], isu=out_acc[7], iau=out_acc[8], tvu=out_acc[9], sat_time=out_acc[10],
+        u_ss=uss[:P].copy(),
     )  # fmt: skip
+
+
+def plant_dc_inverse(plant: Plant) -> float:
+    """1 / G(0) of a plant: 0 for an integrating plant (its DC gain is infinite) and for one with G(0) = 0
+    (it has no steady-state control; :data:`EFFORT_FIELDS` takes u_ss = 0 there)."""
+    num, den = plant.transfer_function()
+    n0 = float(num[-1]) if len(num) else 0.0
+    d0 = float(den[-1]) if len(den) else 0.0
+    if n0 == 0.0 or d0 == 0.0:
+        return 0.0
+    return d0 / n0
+
+
+def steady_control(
+    plants: Sequence[Plant], r_final: float, exc: Excitation, t_final: float, P: int
+) -> np.ndarray:
+    """The loop's steady-state control u_ss per candidate (see :data:`EFFORT_FIELDS`): (P,) from one plant
+    or P plants."""
+    du = float(exc.d_u.at(t_final))
+    dy = float(exc.d_y.at(t_final))
+    inv = {id(p): plant_dc_inverse(p) for p in plants}
+    g = np.array([inv[id(p)] for p in plants])
+    out = (r_final - dy) * g - du
+    return np.broadcast_to(out, (P,)).copy() if out.size == 1 else out
 
 
 def simulate_open_loop(
@@ -1781,9 +1910,9 @@ def simulate_open_loop(
             one, Phi, G0, G1, Cp, Dp, np.zeros((n, K)), Lp,
             np.zeros((1, 6, n_blocks, 0, nb)), np.zeros((1, 6, n_blocks, 2, 0, nb)),
             np.zeros(P_pad), np.zeros(P_pad), codes, prm, nls0, 1, np.inf,
-            np.zeros(4), np.full(P_pad, np.inf), np.zeros((6, P_pad)), np.zeros(P_pad), status,
+            np.zeros(4), np.full(P_pad, np.inf), np.zeros((N_ACC, P_pad)), np.zeros(P_pad), status,
             rec_y, rec_u, rec_v, True,
-            zero, zero, _NO_INPUT, 0.0, 0, u, hold == "zoh",
+            zero, zero, _NO_INPUT, 0.0, 0, u, hold == "zoh", np.zeros(P_pad),
         )  # fmt: skip
         yg, vg = rec_y[:, :Pg].T, rec_v[:, :Pg].T
         for j in range(Pg):
