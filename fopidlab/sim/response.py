@@ -41,7 +41,7 @@ __all__ = [
 #: a step response is settled when, over the last :data:`SETTLE_TAIL` of the horizon after the change, it
 #: stays within :data:`SETTLE_BAND` of the step size around its final value (stepinfo's 2 % band)
 SETTLE_BAND = 0.02
-SETTLE_TAIL = 0.1
+SETTLE_TAIL = 0.2
 
 _MIN_PERIODS = 4  # two per half for the settled check
 
