@@ -211,3 +211,26 @@ def test_improper_loop_has_no_verdict():
     """A biproper delayed loop with |L(j inf)| > 1 (a neutral system): no verdict, and it says why."""
     v = continuous_verdict(TF([2.0, 1.0], [1.0, 1.0], delay=0.5), PID(kp=1.0))
     assert v.stable is None and "high frequency" in v.reason
+
+
+def test_improper_delay_free_continuous_form_matches_matignon():
+    """The continuous form kp + ki s^-lam + kd s^mu of a sampled FOPID (unfiltered) on biproper plants:
+    |L| grows without bound, the arc is followed like the axis, and the count equals Matignon's test
+    (orders on the q = 0.01 grid): S&B's Table II on eq. 31, and (s + 2)/(s - 1) with a weak and a strong
+    controller (f(s) = (s - 1) + (kp + kd s^0.5)(s + 2) + ... is -0.8 at s = 0 and > 0 at s = 1 for the
+    weak one: a real RHP root)."""
+    from conftest import SB_EQ31
+
+    cases = [
+        (SB_EQ31["num"], SB_EQ31["den"], {**SB_TABLE2, "lam": 0.98, "mu": 0.68}),
+        ([1.0, 2.0], [1.0, -1.0], dict(kp=0.1, ki=0.01, kd=0.1, lam=1.0, mu=0.5)),
+        ([1.0, 2.0], [1.0, -1.0], dict(kp=5.0, ki=0.01, kd=0.1, lam=1.0, mu=0.5)),
+    ]
+    seen = set()
+    for num, den, g in cases:
+        ctrl = DiscreteFOPID(**g, T=100.0)
+        v = continuous_verdict(TF(list(num), list(den)), ctrl)
+        m = matignon(np.array(num, float), np.array(den, float), ctrl.fopid_form().gains(), q=0.01)
+        assert v.stable is not None and v.stable == m["stable"], (g, v.as_dict()["reason"], m["n_unstable"])
+        seen.add(v.stable)
+    assert seen == {True, False}

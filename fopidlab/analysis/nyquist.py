@@ -20,8 +20,9 @@ Robustness of the count:
 * the arc radius ``R`` is chosen where the delay-free gain ``|C G0|`` has fallen below 0.5 for good, and
   ``|C G0| < 1`` is checked on the arc; then ``|L| < 1`` everywhere beyond (``|e^{-sL}| <= 1`` for
   ``Re s >= 0``), so no closed-loop pole lies outside and the arc adds less than a half-turn, taken exactly;
-  a loop whose gain does not fall below 1 at high frequency (improper, or neutral with a biproper delayed
-  plant) gets no verdict (``stable = None``) and says why;
+  a delay-free improper loop (an unfiltered ``s^mu`` outgrowing the plant's roll-off, S&B's continuous
+  form) has ``|L| > 2`` on a large arc instead, which is then followed like the axis; a delayed loop whose
+  gain does not fall below 1 at high frequency (neutral) gets no verdict (``stable = None``) and says why;
 * the count must come out an integer (within 0.05 turn) and the curve must stay away from -1
   (``min |1 + L| > 1e-6``, else the loop is *marginal*).
 
@@ -148,7 +149,7 @@ def verdict_text(v: dict[str, Any]) -> str:
         text += f" ({v['reason']})"
     r = v.get("rational_check")
     if r is not None and r.get("n_rhp") is not None:
-        agree = "agrees" if v["rational_agrees"] else "DISAGREES"
+        agree = {True: "agrees", False: "DISAGREES", None: "nothing to compare"}[v["rational_agrees"]]
         text += f"; rational approximation: {r['n_rhp']} unstable pole(s) ({agree})"
     return text
 
@@ -328,14 +329,20 @@ def continuous_verdict(plant: Plant, ctrl: Controller, *, rational: bool = True)
     mag = np.abs(CG0(1j * wg))
     big = np.flatnonzero(~(mag < 0.5))
     undetermined = Verdict("s", None, None, n_open, None, axis_poles=axis)
-    if big.size and big[-1] == wg.size - 1:
-        undetermined.reason = "|L(jw)| does not fall below 1 at high frequency (improper or neutral loop)"
-        return _with_rational(undetermined, plant, ctrl, rational)
-    R = float(max(10.0 * eps, 2.0 * wg[big[-1] + 1] if big.size else wg[0], 1.1 * max(axis, default=0.0)))
     theta = np.linspace(0.0, 0.5 * math.pi, 181)
-    if not np.all(np.abs(CG0(R * np.exp(1j * theta))) < 1.0):
-        undetermined.reason = f"|C G0| does not stay below 1 on the arc |s| = {R:.3g}"
-        return _with_rational(undetermined, plant, ctrl, rational)
+    growing = bool(big.size and big[-1] == wg.size - 1)  # |L| does not fall below 0.5 up to the grid's top
+    if growing:
+        # an improper delay-free loop (an unfiltered s^mu outgrowing the plant's roll-off): on a large arc
+        # |L| >> 1, so 1 + L has no zero beyond it and the arc's turn is counted like the axis'
+        R = float(wg[-1])
+        if delay > 0 or not np.all(np.abs(CG0(R * np.exp(1j * theta))) > 2.0):
+            undetermined.reason = "|L(jw)| does not fall below 1 at high frequency (improper or neutral loop)"
+            return _with_rational(undetermined, plant, ctrl, rational)
+    else:
+        R = float(max(10.0 * eps, 2.0 * wg[big[-1] + 1] if big.size else wg[0], 1.1 * max(axis, default=0.0)))
+        if not np.all(np.abs(CG0(R * np.exp(1j * theta))) < 1.0):
+            undetermined.reason = f"|C G0| does not stay below 1 on the arc |s| = {R:.3g}"
+            return _with_rational(undetermined, plant, ctrl, rational)
 
     def per_span(a: float, b: float) -> int:
         return int(60 * math.log10(b / a) + (b - a) * delay / 0.3) + 8
@@ -356,10 +363,14 @@ def continuous_verdict(plant: Plant, ctrl: Controller, *, rational: bool = True)
             f"the delay turns the phase {R * delay:.3g} rad below |L| < 0.5: too fast to follow"
         )
         return _with_rational(undetermined, plant, ctrl, rational)
+    if growing:  # the arc from j R down to R, followed like the axis
+        segs.append((lambda t: R * np.exp(0.5j * math.pi * (1.0 - t)), 64))
     delta, dmin, npts, ok = _count(F, segs)
-    # the arc: F stays in the right half plane (|L| < 1), so it turns by the principal difference
-    fa, fb = F(np.array([1j * R]))[0], F(np.array([R + 0j]))[0]
-    delta += float(np.angle(fb / fa))
+    if (
+        not growing
+    ):  # the arc: F stays in the right half plane (|L| < 1): it turns by the principal difference
+        fa, fb = F(np.array([1j * R]))[0], F(np.array([R + 0j]))[0]
+        delta += float(np.angle(fb / fa))
     turns = -delta / math.pi
     v = Verdict("s", None, None, n_open, None, min_distance=dmin, axis_poles=axis, n_points=npts, R=R)
     v.marginal = bool(dmin < MARGINAL)
