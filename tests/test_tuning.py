@@ -22,6 +22,7 @@ from fopidlab.config import config_from_dict, load_config, parse_yaml
 from fopidlab.errors import ConfigError
 from fopidlab.models import controllers
 from fopidlab.sim.engine import SimulationSettings, simulate
+from fopidlab.studies.row_metrics import METRIC_COLUMNS
 from fopidlab.studies.tuning import (
     expand_groups,
     gain_columns,
@@ -129,7 +130,7 @@ def test_quick_pid_run_writes_the_files(quick_pid_runs):
     df = pd.read_csv(out / "results.csv")
     assert list(df.columns) == [
         "run_id", "study", "controller", "bounds", "cost", "optimizer", "repeat", "seed", "best_cost",
-        "kp", "ki", "kd", "lam", "mu", "n_evals", "wall_s", "status",
+        "kp", "ki", "kd", "lam", "mu", "n_evals", "wall_s", "status", *METRIC_COLUMNS,
     ]  # fmt: skip
     assert len(df) == 5 * 5 * 2 and (df["status"] == "ok").all()
     assert (df["n_evals"] == 6 * 6).all()
@@ -351,7 +352,7 @@ def test_result_columns_follow_the_controllers_parameter_names(tmp_path, monkeyp
     df = pd.read_csv(tmp_path / "out" / "results.csv")
     assert list(df.columns) == [
         "run_id", "study", "controller", "bounds", "cost", "optimizer", "repeat", "seed", "best_cost",
-        "Kc", "Ti", "n_evals", "wall_s", "status",
+        "Kc", "Ti", "n_evals", "wall_s", "status", *METRIC_COLUMNS,
     ]  # fmt: skip
     assert (df["status"] == "ok").all() and df["Kc"].between(1, 20).all() and df["Ti"].between(0.5, 5).all()
     out = simulate(cfg.loop, df[["Kc", "Ti"]].to_numpy(), cfg.settings)
