@@ -633,8 +633,9 @@ def _safe(fn: Callable[[], Verdict | None], domain: str) -> Verdict | None:
     """A verdict that never raises: an unexpected numerical failure is an undetermined verdict."""
     try:
         return fn()
-    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-        return Verdict(domain, None, None, 0, None, reason=f"not computed: {exc}")
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError, AttributeError, TypeError) as exc:
+        # (a plug-in controller without the sampled interface, a numerical failure): no verdict, says why
+        return Verdict(domain, None, None, 0, None, reason=f"not computed: {type(exc).__name__}: {exc}")
 
 
 def loop_verdicts(plant: Plant, ctrl: Controller) -> dict[str, Verdict]:
