@@ -117,7 +117,11 @@ def _nyquist(res: Any, path: Path) -> None:
     axs = np.atleast_1d(axs)
     for ax, (r, what) in zip(axs, panels, strict=True):
         _nyquist_panel(ax, res, r, what, colors)
-    fig.suptitle(f"{res.name}: Nyquist curve, -1/N(X) and the predicted cycles (filled: stable)", fontsize=10)
+    v = getattr(res, "verdict", None)
+    verdict = f"\nclosed loop (Nyquist): {v.label}" if v is not None else ""
+    fig.suptitle(
+        f"{res.name}: Nyquist curve, -1/N(X) and the predicted cycles (filled: stable){verdict}", fontsize=9
+    )
     save_figure(fig, path, dpi=110)
     plt.close(fig)
 
