@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from fopidlab.analysis.analyze import AnalyzeOptions, analyze_loop
-from fopidlab.analysis.nyquist import continuous_verdict
 from fopidlab.analysis.analyze import analysis_lines as format_analysis
+from fopidlab.analysis.nyquist import continuous_verdict
 from fopidlab.config import config_from_dict, load_config
 from fopidlab.models.controllers import PID
 from fopidlab.models.plants import TransferFunctionPlant
