@@ -280,7 +280,7 @@ def test_invalid_minimize_arguments():
     with pytest.raises(ValueError, match="non-finite"):
         opt.minimize(lambda x: np.full(len(x), np.nan), [0.0], [1.0], rng)
     with pytest.raises(ValueError, match="shape"):
-        opt.minimize(lambda x: np.zeros((len(x), 2)), [0.0], [1.0], rng)
+        opt.minimize(lambda x: np.zeros((len(x), 3)), [0.0], [1.0], rng)
 
 
 # ----------------------------------------------------------------------------- algorithm details

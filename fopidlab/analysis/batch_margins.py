@@ -9,7 +9,8 @@ candidates (or over all crossings of all candidates at once).
 
 The loop gain is exact: ``L(jw) = C(jw) G(jw)`` with the plant's exact ``e^{-jwL}`` and, for the (F)OPID
 family, the exact fractional powers ``kp + ki (jw)^-lam + kd (jw)^mu N_F / ((jw)^mu + N_F)`` (eq. 85, the
-analysis's ``exact`` variant); any other continuous controller gives its own ``frequency_response(exact=True)``
+analysis's ``exact`` variant); any other continuous controller gives its own
+``frequency_response(exact=True)``
 per candidate. The conventions are :func:`~fopidlab.analysis.margins.loop_margins`'s (python-control's): the
 phase margin of smallest magnitude over all gain crossings, the gain margin closest to 1 in log over all phase
 crossings, ``Ms = max |1/(1 + L)|``, ``Mt = max |L/(1 + L)|``; a test compares the two on delayed and
@@ -55,7 +56,8 @@ class BatchLoopGain:
     def __init__(self, controller: Controller, thetas: np.ndarray, plants: Plant | Sequence[Plant]) -> None:
         if controller.sampled:
             raise ValueError(
-                "Ms, Mt, PM and GM constraints need a continuous-time controller (the sampled loop's margins: "
+                "Ms, Mt, PM and GM constraints need a continuous-time controller (the sampled loop's "
+                "margins: "
                 "fopidlab analyze)"
             )
         self.controller = controller

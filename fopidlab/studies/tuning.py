@@ -110,9 +110,14 @@ from fopidlab.models.controllers import Controller
 from fopidlab.sim.engine import EarlyStop, Loop, SimulationSettings, simulate
 from fopidlab.studies.backends import RunnerSpec, map_unordered, parse_runner
 from fopidlab.studies.base import Outputs, Progress, Result, Study
-from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
+from fopidlab.tuning.constraints import Constraints, parse_constraints
+from fopidlab.tuning.costs import COSTS, CompositeCost, Cost, get_cost, outcome_specs
+from fopidlab.tuning.family import FamilySpec, members, parse_family
+from fopidlab.tuning.optimizers import MULTI_OBJECTIVE, StoppableCost, get_optimizer
 from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
-from fopidlab.tuning.optimizers import StoppableCost, get_optimizer
+from fopidlab.tuning.optimizers.base import INFEASIBLE
+from fopidlab.tuning.pareto import parse_objectives
+from fopidlab.tuning.problem import TuningProblem
 
 __all__ = [
     "QuickBudget",
@@ -132,6 +137,8 @@ __all__ = [
     "result_columns",
 ]
 
+#: the bounds label of a family study's nominal-plant runs: ``<box>_nominal``
+NOMINAL_SUFFIX = "_nominal"
 #: the (F)OPID family's gain columns: a pid, fopid or discrete_fopid study's results share this layout
 #: (a PID's lam, mu stay empty), so that the paper's PID and FOPID tables line up column by column
 GAIN_COLUMNS = ("kp", "ki", "kd", "lam", "mu")
@@ -192,10 +199,14 @@ class TuningSpec:
     quick: QuickBudget = field(default_factory=QuickBudget)
     compare: list[str] = field(default_factory=list)
     fixed: dict[str, float] = field(default_factory=dict)
+    constraints: Constraints = field(default_factory=Constraints)
+    family: FamilySpec | None = None
+    objectives: list[str] = field(default_factory=list)
 
 
 TUNING_KEYS = (
     "optimizers", "costs", "repeats", "agents", "iterations", "bounds", "fixed", "tables", "quick", "compare",
+    "constraints", "family", "objectives",
 )  # fmt: skip
 
 
@@ -235,8 +246,19 @@ def _check_finite(value: Any, path: str) -> None:
         raise ConfigError(f"{path}: must be a finite number, got {brief(value)}")
 
 
+def _composite(item: Any, where: str) -> str | None:
+    """A composite cost ``{IAE: 1, TV_u: 0.05}`` (every value a number) -> its label, else None."""
+    if not (isinstance(item, dict) and item and all(_is_number(v) for v in item.values())):
+        return None
+    try:
+        return CompositeCost({str(k): v for k, v in item.items()}).name
+    except ValueError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
 def _named_list(value: Any, path: str, registry: dict[str, Any], what: str) -> list[tuple[str, dict]]:
-    """``[NAME, {NAME: {param: value}}, ...]`` -> [(canonical name, params)]; names checked, unique."""
+    """``[NAME, {NAME: {param: value}}, ...]`` -> [(canonical name, params)]; names checked, unique. Costs
+    may also be composite, ``{IAE: 1, TV_u: 0.05}`` (named by their label, ``IAE+0.05TV_u``)."""
     if not isinstance(value, list) or not value:
         raise ConfigError(f"{path}: must be a non-empty list of {what} names")
     by_upper = {k.upper(): k for k in registry}
@@ -244,6 +266,12 @@ def _named_list(value: Any, path: str, registry: dict[str, Any], what: str) -> l
     for i, item in enumerate(value):
         where = f"{path}[{i}]"
         params: dict[str, Any] | None
+        label = _composite(item, where) if what == "cost" else None
+        if label is not None:
+            if label in (n for n, _ in out):
+                raise ConfigError(f"{where}: {what} {label} given twice")
+            out.append((label, {}))
+            continue
         if isinstance(item, str):
             name, params = item, {}
         elif isinstance(item, dict) and len(item) == 1:
@@ -279,10 +307,12 @@ def parse_tuning(value: Any, path: str = "tuning") -> TuningSpec:
         if key not in TUNING_KEYS:
             raise ConfigError(f"{path}.{key}: unknown key (allowed: {', '.join(TUNING_KEYS)})")
     for key in ("optimizers", "costs", "bounds"):
-        if key not in value:
+        if key not in value and not (key == "costs" and "objectives" in value):
             raise ConfigError(f"{path}.{key}: required")
-    optimizers = _named_list(value["optimizers"], f"{path}.optimizers", OPTIMIZERS, "optimizer")
-    costs = _named_list(value["costs"], f"{path}.costs", COSTS, "cost")
+    optimizers = _named_list(
+        value["optimizers"], f"{path}.optimizers", {**OPTIMIZERS, **MULTI_OBJECTIVE}, "optimizer"
+    )
+    costs = _named_list(value["costs"], f"{path}.costs", COSTS, "cost") if "costs" in value else []
     repeats = _int(value.get("repeats", 10), f"{path}.repeats", 1)
     agents = _int(value.get("agents", 30), f"{path}.agents", 1)
     iterations = _int(value.get("iterations", 100), f"{path}.iterations", 1)
@@ -375,10 +405,13 @@ def parse_tuning(value: Any, path: str = "tuning") -> TuningSpec:
     compare = value.get("compare", []) or []
     if not isinstance(compare, list) or not all(isinstance(c, str) for c in compare):
         raise ConfigError(f"{path}.compare: must be a list of config file names (relative to this config)")
+    constraints = parse_constraints(value.get("constraints"), f"{path}.constraints")
+    family = parse_family(value.get("family"), f"{path}.family")
+    objectives = parse_objectives(value.get("objectives"), f"{path}.objectives", optimizers)
     return TuningSpec(
         optimizers=optimizers, costs=costs, bounds=bounds, repeats=repeats, agents=agents,
         iterations=iterations, statistics_tables=stats_tables, best_table=best_table, quick=quick,
-        compare=list(compare), fixed=fixed,
+        compare=list(compare), fixed=fixed, constraints=constraints, family=family, objectives=objectives,
     )  # fmt: skip
 
 
@@ -636,6 +669,20 @@ class Group:
     settings: SimulationSettings
     box: SearchBox
     spec_hash: str = ""
+    constraints: Constraints = field(default_factory=Constraints)
+    #: a plant family's member loops (robust tuning), None: the loop alone (also the family's nominal group)
+    members: list[Loop] | None = None
+    aggregate: str = "worst"
+    alpha: float = 0.0
+
+    def problem(self) -> TuningProblem:
+        """The group's vectorised evaluation (cost, constraints, family) over the full parameter vectors."""
+        params = dict(self.cost_params)
+        offset = float(params.pop("time_offset", 0.0))
+        return TuningProblem(
+            self.loop, self.settings, get_cost(self.cost, **params), offset, self.constraints, self.members,
+            self.aggregate, self.alpha,
+        )  # fmt: skip
 
 
 def _settings_dict(s: SimulationSettings) -> dict[str, Any]:
@@ -690,16 +737,26 @@ def expand_groups(config: Config, quick: bool = False) -> list[Group]:
         if isinstance(loop_raw["controller"], dict):
             loop_raw["controller"].pop(name, None)
     groups = []
+    roles: list[str | None] = [None]
+    fam_loops: list[Loop] | None = None
+    if spec.family is not None:
+        roles = ["family", "nominal"] if spec.family.nominal else ["family"]
+        fam_loops = [m.loop for m in members(config.raw, spec.family, config.name)]
     for box in boxes:
         bid, lower, upper = box.name, list(box.lower), list(box.upper)
         # an all-searched box hashes as before fixed parameters existed (its parts stay valid)
         hashed_bounds: list[Any] = [names, lower, upper]
         if box.fixed:
             hashed_bounds = [list(box.free), lower, upper, dict(sorted(box.fixed.items()))]
-        for cname, cparams in spec.costs:
-            for oname, oparams in spec.optimizers:
+        for cname, cparams, oname, oparams, role in (
+            (c, cp, o, op, r) for c, cp in spec.costs for o, op in spec.optimizers for r in roles
+        ):
+            if True:  # (the loops of before; the grid order is unchanged without a family)
+                # a family's nominal-plant comparison runs as box ``<box>_nominal`` (results.csv's columns
+                # stay those of every tuning study)
                 coords = {
-                    "study": config.name, "controller": ctrl.type_name, "bounds": bid, "cost": cname,
+                    "study": config.name, "controller": ctrl.type_name,
+                    "bounds": f"{bid}{NOMINAL_SUFFIX}" if role == "nominal" else bid, "cost": cname,
                     "optimizer": oname,
                 }  # fmt: skip
                 run_ids = [run_key(**coords, repeat=r) for r in range(spec.repeats)]
@@ -709,15 +766,22 @@ def expand_groups(config: Config, quick: bool = False) -> list[Group]:
                     optimizer=oname, optimizer_params=dict(oparams), cost=cname, cost_params=dict(cparams),
                     param_names=names, lower=lower, upper=upper, agents=spec.agents,
                     iterations=spec.iterations, loop=config.loop, settings=settings, box=box,
+                    constraints=spec.constraints, members=fam_loops if role == "family" else None,
+                    aggregate=spec.family.aggregate if spec.family else "worst",
+                    alpha=spec.family.alpha if spec.family else 0.0,
                 )  # fmt: skip
-                g.spec_hash = _hash(
-                    {
-                        "format": PART_FORMAT, "version": __version__, "loop": loop_raw,
-                        "settings": _settings_dict(settings), "group": g.gid, "runs": run_ids,
-                        "optimizer": [oname, oparams, spec.agents, spec.iterations], "cost": [cname, cparams],
-                        "bounds": hashed_bounds,
-                    }
-                )  # fmt: skip
+                hashed: dict[str, Any] = {
+                    "format": PART_FORMAT, "version": __version__, "loop": loop_raw,
+                    "settings": _settings_dict(settings), "group": g.gid, "runs": run_ids,
+                    "optimizer": [oname, oparams, spec.agents, spec.iterations], "cost": [cname, cparams],
+                    "bounds": hashed_bounds,
+                }  # fmt: skip
+                if spec.constraints:  # (absent keys: the parts of unconstrained studies stay valid)
+                    hashed["constraints"] = [spec.constraints.as_dict(), spec.constraints.w_range,
+                                             spec.constraints.points]  # fmt: skip
+                if role == "family" and spec.family is not None:
+                    hashed["family"] = spec.family.as_dict()
+                g.spec_hash = _hash(hashed)
                 groups.append(g)
     return groups
 
@@ -738,7 +802,10 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
         params = dict(group.cost_params)
         offset = float(params.pop("time_offset", 0.0))
         cost = get_cost(group.cost, **params)
-        full_cost = population_cost(group.loop, group.settings, cost, offset)
+        if group.constraints or group.members:
+            full_cost: Callable[[np.ndarray], np.ndarray] | StoppableCost = group.problem().as_cost()
+        else:
+            full_cost = population_cost(group.loop, group.settings, cost, offset)
         box = group.box
 
         def fn(free_thetas: np.ndarray, cutoff: np.ndarray | None = None) -> np.ndarray:
@@ -754,12 +821,15 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
             gains = dict.fromkeys(gain_columns(group.param_names))
             for name, value in zip(group.param_names, box.full_thetas(res.best_x)[0], strict=True):
                 gains[name] = float(value)
-            status = "ok" if res.best_cost < cost.penalty else "infeasible"
+            ok = res.best_objective < cost.penalty and res.feasible
+            status = "ok" if ok else "infeasible"
             rows.append({
-                "run_id": rid, **group.coords, "repeat": r, "seed": seed, "best_cost": float(res.best_cost),
-                **gains, "n_evals": int(res.n_evals), "wall_s": wall, "status": status,
+                "run_id": rid, **group.coords, "repeat": r, "seed": seed,
+                "best_cost": float(res.best_objective), **gains, "n_evals": int(res.n_evals), "wall_s": wall,
+                "status": status,
             })  # fmt: skip
-            convergence[rid] = [float(v) for v in res.history]
+            # keys of infeasible best-so-far candidates (>= INFEASIBLE) are no costs: NaN in convergence.csv
+            convergence[rid] = [float(v) if v < INFEASIBLE else math.nan for v in res.history]
     except Exception as exc:
         wall = (time.perf_counter() - t0) / max(1, len(group.run_ids))
         msg = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
@@ -857,7 +927,7 @@ def _part_is_sound(part: dict[str, Any], group: Group) -> bool:
 
 def _estimated_cost(g: Group) -> float:
     """Relative work of a group, for dispatching the longest first (better load balance at the end)."""
-    return len(g.box.free) * (1.1 if COSTS[g.cost].needs_specs else 1.0)
+    return len(g.box.free) * (1.1 if get_cost(g.cost).needs_specs else 1.0) * max(1, len(g.members or ()))
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -1261,6 +1331,10 @@ def run_tuning(
     into the same folder while one holds it is a ConfigError (:func:`fopidlab.io.run_folder_lock`).
     """
     spec, settings = _effective(config, quick)
+    if spec.objectives:  # multi-objective: Pareto fronts by NSGA-II (fopidlab.studies.tuning_pareto)
+        from fopidlab.studies.tuning_pareto import run_pareto
+
+        return run_pareto(config, out_dir, quick, figures=figures)  # type: ignore[return-value]
     runner: RunnerSpec = config.sections.get("runner") or RunnerSpec()
     if out_dir is not None:
         out_dir = Path(out_dir) / "quick" if quick else Path(out_dir)

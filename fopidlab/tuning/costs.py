@@ -20,6 +20,15 @@ evaluated on the decimated record ``t_rec``/``y_rec`` with the peak tracked at f
 ``yfinal`` is the last recorded sample and ``Ess = reference - yfinal``; for a reference change at t0 > 0,
 from t0 on with time from t0 and relative to y(t0) (:func:`fopidlab.sim.specs.change_info`).
 
+Effort terms (read from the simulator's effort accumulators, computed at full resolution there like the error
+integrals): ``IE`` = |integral of e| (for a load step d on a PI loop it is |d|/ki, the quantity Astrom &
+Hagglund's MIGO minimises), ``ISU`` = integral of u^2, ``IAU`` = integral of |u - u_final|, ``TV_u`` = total
+variation of u (sum of |u[k+1] - u[k]|), ``SAT`` = share of the horizon during which a saturation clips.
+
+Composite costs: :class:`CompositeCost` is a weighted sum of registered terms, ``{IAE: 1, TV_u: 0.05}`` in a
+config; its name is the label ``IAE+0.05TV_u`` (``get_cost`` parses it back), so the label is the cost's
+identity in results.csv, run keys and ``best/`` file names.
+
 Penalties: where ``status != 0`` (the simulation diverged or produced NaN) or the value is not finite (e.g. a
 response that never reaches 90 % of its final value has no rise time), the cost is ``penalty``; finite values
 above ``penalty`` are clipped to it, so the penalty is the worst value a cost can return.
@@ -27,6 +36,7 @@ above ``penalty`` are clipped to it, so the penalty is the worst value a cost ca
 
 from __future__ import annotations
 
+import re
 from abc import ABC, abstractmethod
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -49,6 +59,13 @@ __all__ = [
     "ZLG",
     "JRT",
     "JITSE",
+    "IE",
+    "ISU",
+    "IAU",
+    "TV_u",
+    "SAT",
+    "CompositeCost",
+    "composite_label",
     "COSTS",
     "register_cost",
     "get_cost",
@@ -220,6 +237,63 @@ class ITAE(IntegralCost):
 
     name = "ITAE"
     attr = "itae"
+
+
+class EffortCost(Cost):
+    """A control-effort integral accumulated by the simulator (attribute ``attr`` of the outcome), absolute
+    value taken where ``signed`` (IE); not stoppable (the kernel's early stop watches the error integrals)."""
+
+    attr: ClassVar[str]
+    signed: ClassVar[bool] = False
+
+    def evaluate(self, outcome: SimOutcome, specs: StepSpecs | None = None) -> np.ndarray:
+        value = getattr(outcome, self.attr, None)
+        if value is None:
+            raise ValueError(f"{self.name} needs the simulator's effort accumulator {self.attr!r}")
+        v = np.asarray(value, dtype=float)
+        return np.abs(v) if self.signed else v
+
+
+class IE(EffortCost):
+    """|integral of e(t)|: for a unit load step at the plant input of a stable PI loop, 1/ki (the final value
+    theorem: the integral of e is -d/ki), which MIGO (Astrom & Hagglund 2006, sec. 6.4) minimises."""
+
+    name = "IE"
+    attr = "ie"
+    signed = True
+
+
+class ISU(EffortCost):
+    """Integral of u(t)^2, the controller output before any nonlinearity."""
+
+    name = "ISU"
+    attr = "isu"
+
+
+class IAU(EffortCost):
+    """Integral of |u(t) - u_final|: the effort spent beyond the steady state's."""
+
+    name = "IAU"
+    attr = "iau"
+
+
+class TV_u(EffortCost):
+    """Total variation of u: the sum of |u[k+1] - u[k]| over the fine steps (noise amplification shows)."""
+
+    name = "TV_u"
+    attr = "tvu"
+
+
+class SAT(EffortCost):
+    """Share of the horizon (from the reference change on) during which a saturation clips, in [0, 1]."""
+
+    name = "SAT"
+    attr = "sat_time"
+
+    def evaluate(self, outcome: SimOutcome, specs: StepSpecs | None = None) -> np.ndarray:
+        t = np.asarray(outcome.t_rec, dtype=float)
+        span = float(t[-1]) - float(getattr(outcome, "t_change", 0.0)) if t.size else 0.0
+        return super().evaluate(outcome, specs) / span if span > 0 else np.full(len(outcome.status), np.nan)
 
 
 _OVERSHOOT_UNITS = ("fraction", "percent")
@@ -478,6 +552,80 @@ class JITSE(Cost):
         return {"sample_period": self.sample_period, **super().params()}
 
 
+def _weight_text(w: float) -> str:
+    text = f"{w:g}".replace("e+", "e")
+    return "" if text == "1" else text
+
+
+def composite_label(terms: dict[str, float]) -> str:
+    """``{IAE: 1, TV_u: 0.05}`` -> ``IAE+0.05TV_u`` (term order kept; a weight of 1 is left out)."""
+    return "+".join(f"{_weight_text(float(w))}{n}" for n, w in terms.items())
+
+
+_TERM_RE = re.compile(r"^((?:\d+\.?\d*|\.\d+)(?:e-?\d+)?)?([A-Za-z][A-Za-z0-9_]*)$")
+
+
+class CompositeCost(Cost):
+    """A weighted sum of registered costs, ``sum_i w_i J_i`` (``{IAE: 1, TV_u: 0.05}``), weights >= 0.
+
+    Each term's raw value is weighted and summed, then the penalty applies to the sum (a diverged candidate
+    costs ``penalty``). Step characteristics are computed once for all spec-based terms that share the
+    default thresholds. A sum of integral costs is itself an integral cost (its accumulator weights are the
+    weighted sum of the terms'), so the optimisers' early stop still applies to it.
+    """
+
+    name = "SUM"
+
+    def __init__(self, terms: dict[str, float], *, penalty: float | None = None) -> None:
+        super().__init__(penalty=penalty)
+        if not isinstance(terms, dict) or not terms:
+            raise ValueError("a composite cost needs at least one term, e.g. {IAE: 1, TV_u: 0.05}")
+        self.terms: dict[str, float] = {}
+        self._costs: list[tuple[float, Cost]] = []
+        for tname, w in terms.items():
+            if isinstance(w, bool) or not isinstance(w, (int, float)) or not np.isfinite(w) or w < 0:
+                raise ValueError(f"{tname}: a term's weight must be a finite number >= 0, got {w!r}")
+            c = get_cost(str(tname))
+            if isinstance(c, CompositeCost):
+                raise ValueError(f"{tname}: a composite cost cannot be a term")
+            self.terms[c.name] = float(w)
+            self._costs.append((float(w), c))
+        self.name = composite_label(self.terms)  # type: ignore[misc]
+        self.needs_specs = any(c.needs_specs for _, c in self._costs)  # type: ignore[misc]
+        self.needs_record = any(c.needs_record for _, c in self._costs)  # type: ignore[misc]
+
+    @classmethod
+    def from_label(cls, label: str, **params: Any) -> CompositeCost:
+        terms: dict[str, float] = {}
+        for part in label.split("+"):
+            m = _TERM_RE.match(part.strip())
+            if m is None:
+                raise ValueError(f"cannot read the term {part!r} of the composite cost {label!r}")
+            terms[m.group(2)] = float(m.group(1)) if m.group(1) else 1.0
+        return cls(terms, **params)
+
+    def evaluate(self, outcome: SimOutcome, specs: StepSpecs | None = None) -> np.ndarray:
+        total = np.zeros(len(np.atleast_1d(outcome.status)))
+        for w, c in self._costs:
+            if w == 0.0:
+                continue
+            shared = specs if isinstance(c, SpecCost) and c.settling_threshold == 0.02 else None
+            total = total + w * np.asarray(c.evaluate(outcome, shared), dtype=float)
+        return total
+
+    def integral_weights(self) -> tuple[float, float, float, float] | None:
+        out = np.zeros(4)
+        for w, c in self._costs:
+            cw = c.integral_weights()
+            if cw is None:
+                return None
+            out += w * np.asarray(cw)
+        return (float(out[0]), float(out[1]), float(out[2]), float(out[3]))
+
+    def params(self) -> dict[str, Any]:
+        return {"terms": dict(self.terms), **super().params()}
+
+
 COSTS: dict[str, type[Cost]] = {}
 
 
@@ -489,7 +637,7 @@ def register_cost(cls: type[Cost]) -> type[Cost]:
     return cls
 
 
-for _cls in (ISE, IAE, ITSE, ITAE, ZLG, JRT, JITSE):
+for _cls in (ISE, IAE, ITSE, ITAE, ZLG, JRT, JITSE, IE, ISU, IAU, TV_u, SAT):
     register_cost(_cls)
 
 
@@ -503,6 +651,8 @@ def get_cost(name: str, **params: Any) -> Cost:
     if cls is None:
         by_upper = {k.upper(): v for k, v in COSTS.items()}
         cls = by_upper.get(str(name).upper())
+    if cls is None and isinstance(name, str) and ("+" in name or name[:1].isdigit() or name[:1] == "."):
+        return CompositeCost.from_label(name, **params)
     if cls is None:
         raise ValueError(f"unknown cost {name!r}; valid costs: {', '.join(COSTS)}")
     return cls(**params)

@@ -28,10 +28,14 @@ from fopidlab.tuning.optimizers.alo import ALO
 from fopidlab.tuning.optimizers.base import CostFn, Optimizer, OptimResult, State, StoppableCost
 from fopidlab.tuning.optimizers.gwo import GWO
 from fopidlab.tuning.optimizers.mfo import MFO
+from fopidlab.tuning.optimizers.nsga2 import NSGA2
 from fopidlab.tuning.optimizers.pso import PSO
 from fopidlab.tuning.optimizers.woa import WOA
 
 REGISTRY: dict[str, type[Optimizer]] = {cls.name: cls for cls in (ALO, PSO, GWO, WOA, MFO)}
+#: multi-objective optimisers (their cost returns (P, k + 1): k objectives and the violation), kept apart
+#: from :data:`REGISTRY` because a single-objective study cannot use them
+MULTI_OBJECTIVE: dict[str, type[Optimizer]] = {NSGA2.name: NSGA2}
 
 
 def get_optimizer(name: str, **hyper: Any) -> Optimizer:
@@ -42,15 +46,18 @@ def get_optimizer(name: str, **hyper: Any) -> Optimizer:
         TypeError / ValueError: unknown or invalid hyperparameters.
     """
     key = name.upper()
-    if key not in REGISTRY:
-        raise KeyError(f"unknown optimiser {name!r}; available: {sorted(REGISTRY)}")
-    return REGISTRY[key](**hyper)
+    known = {**REGISTRY, **MULTI_OBJECTIVE}
+    if key not in known:
+        raise KeyError(f"unknown optimiser {name!r}; available: {sorted(known)}")
+    return known[key](**hyper)
 
 
 __all__ = [
     "ALO",
     "GWO",
     "MFO",
+    "NSGA2",
+    "MULTI_OBJECTIVE",
     "PSO",
     "WOA",
     "REGISTRY",

@@ -33,12 +33,26 @@ exact value. The cutoff is never below the best-so-far cost, so best tracking is
 best_cost, history and every later population are identical with and without early stopping; only
 ``final_cost`` (the last population's values) may then hold such lower bounds.
 
+Constraints (Deb's feasibility rule). A cost may return ``(P, 2)`` instead of ``(P,)``: per candidate its
+objective and its total constraint violation (>= 0; 0 = feasible). The base class turns the pair into one
+*feasibility key* (:func:`feasibility_key`): the objective for a feasible candidate, and for an infeasible one
+``INFEASIBLE * (1 + log1p(violation))``, above every finite objective a cost can return. Keys order the
+candidates exactly as Deb (2000) compares them -- a feasible candidate beats an infeasible one, two feasible
+ones compare by objective, two infeasible ones by violation -- so every comparison an algorithm makes on
+``state.cost`` (``<``, ``argmin``, sorting its memories) *is* Deb's rule, in every algorithm, with no code of
+its own. (ALO's roulette wheel reads cost magnitudes: an infeasible antlion gets a weight about 1e-300 of a
+feasible one's, i.e. it is picked only when no feasible antlion is left, still ordered by violation.) The
+cutoffs sent with a population are keys too: a cutoff below ``INFEASIBLE`` is an objective level (a candidate
+known to be infeasible is already past it, whatever its objective), one above it a violation level
+(:func:`violation_cutoff`). ``OptimResult.best_objective`` / ``best_violation`` give the best's pair.
+
 Randomness: every random number is drawn from the ``rng`` argument (a ``numpy.random.Generator``);
 no global random state is used, so a seed fully determines a run.
 """
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field
@@ -49,7 +63,30 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 CostFn = Callable[[np.ndarray], np.ndarray]
-"""Vectorised cost: ``(P, D)`` positions -> ``(P,)`` finite costs (failures mapped to a finite penalty)."""
+"""Vectorised cost: ``(P, D)`` positions -> ``(P,)`` finite costs (failures mapped to a finite penalty), or
+``(P, 2)``: objective and total constraint violation per candidate (Deb's rule, module docstring)."""
+
+INFEASIBLE: float = 1e300
+"""The feasibility key of an infeasible candidate starts here: above every finite objective (costs are
+clipped at their finite penalty, at most 1e15 for the shipped ones), and ``INFEASIBLE * (1 + log1p(v))``
+stays finite for any finite violation, so sums and means of keys (ALO's roulette) do not overflow."""
+
+
+def feasibility_key(objective: ArrayLike, violation: ArrayLike) -> np.ndarray:
+    """Deb's feasibility rule as one number per candidate (module docstring): smaller is better."""
+    f = np.asarray(objective, dtype=float)
+    v = np.asarray(violation, dtype=float)
+    return np.where(v > 0.0, INFEASIBLE * (1.0 + np.log1p(np.maximum(v, 0.0))), f)
+
+
+def violation_cutoff(cutoff: ArrayLike) -> np.ndarray:
+    """The violation level of a key cutoff: a candidate with a violation at or above it has a key at or
+    above the cutoff (so its objective does not matter); 0 for a cutoff below :data:`INFEASIBLE` (every
+    infeasible candidate is past it), +inf for an infinite cutoff."""
+    c = np.asarray(cutoff, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        v = np.expm1(c / INFEASIBLE - 1.0)
+    return np.where(c < INFEASIBLE, 0.0, np.where(np.isfinite(c), v, np.inf))
 
 
 class StoppableCost:
@@ -95,6 +132,9 @@ class OptimResult:
             its cutoff may be a lower bound of the exact cost).
         algorithm: registry name of the algorithm.
         hyper: all hyperparameters used (``n_agents``, ``n_iter`` and the algorithm's own).
+        best_objective, best_violation: the best's objective and constraint violation (a constrained cost,
+            see :func:`feasibility_key`; then ``best_cost``, ``history`` and ``final_cost`` are keys);
+            without constraints ``best_cost`` and 0.
     """
 
     best_x: np.ndarray
@@ -105,6 +145,14 @@ class OptimResult:
     final_cost: np.ndarray
     algorithm: str = ""
     hyper: dict[str, Any] = field(default_factory=dict)
+    best_objective: float = math.nan
+    best_violation: float = 0.0
+    #: what an algorithm adds to its result (:meth:`Optimizer.finalize`; NSGA-II: its Pareto front)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def feasible(self) -> bool:
+        return self.best_violation <= 0.0
 
 
 @dataclass
@@ -259,10 +307,13 @@ class Optimizer(ABC):
 
         x = lo + rng.random((P, D)) * (hi - lo)
         x = np.clip(x, lo, hi)  # guards the rounding of lo + u (hi - lo) at u -> 1
-        f = yield Ask(x, np.full(P, np.inf))
+        raw = yield Ask(x, np.full(P, np.inf))
+        f = self.fitness(raw)
         n_evals = P
-        i = int(np.argmin(f))
-        state = State(x=x, cost=f, best_x=x[i].copy(), best_cost=float(f[i]), lower=lo, upper=hi, n_iter=T)
+        k = self.rank_key(f)
+        i = int(np.argmin(k))
+        state = State(x=x, cost=f, best_x=x[i].copy(), best_cost=float(k[i]), lower=lo, upper=hi, n_iter=T)
+        best_pair = _pair(raw, i)
         history = np.empty(T + 1)
         history[0] = state.best_cost
         self.initialize(state, rng)
@@ -272,13 +323,16 @@ class Optimizer(ABC):
             if x_new.shape != (P, D):
                 raise RuntimeError(f"{self.name}.step returned shape {x_new.shape}, expected {(P, D)}")
             x_new = self.repair(x_new, state)
-            f_new = yield Ask(x_new, self._cutoffs(state))
+            raw = yield Ask(x_new, self._cutoffs(state))
+            f_new = self.fitness(raw)
             n_evals += P
             self.update(state, x_new, f_new)
-            i = int(np.argmin(f_new))
-            if f_new[i] < state.best_cost:
-                state.best_cost = float(f_new[i])
+            k = self.rank_key(f_new)
+            i = int(np.argmin(k))
+            if k[i] < state.best_cost:
+                state.best_cost = float(k[i])
                 state.best_x = x_new[i].copy()
+                best_pair = _pair(raw, i)
             history[t] = state.best_cost
 
         return OptimResult(
@@ -290,6 +344,9 @@ class Optimizer(ABC):
             final_cost=state.cost,
             algorithm=self.name,
             hyper=self.hyperparameters(),
+            best_objective=best_pair[0],
+            best_violation=best_pair[1],
+            extra=self.finalize(state),
         )
 
     def _cutoffs(self, state: State) -> np.ndarray:
@@ -301,6 +358,26 @@ class Optimizer(ABC):
         return np.maximum(c, state.best_cost)
 
     # ------------------------------------------------------------------ algorithm hooks
+    def fitness(self, raw: np.ndarray) -> np.ndarray:
+        """What ``state.cost`` holds for the evaluated values: the costs ``(P,)``, or for ``(P, 2)``
+        (objective, violation) Deb's feasibility keys (module docstring). A multi-objective algorithm
+        overrides it (and :meth:`rank_key`) to keep the objective vectors."""
+        if raw.ndim == 2 and raw.shape[1] != 2:
+            raise ValueError(
+                f"{self.name}: cost must return shape (P,) or (P, 2) (objective, violation), got {raw.shape}"
+            )
+        if raw.ndim == 2 and np.any(raw[:, 1] < 0.0):
+            raise ValueError("cost returned a negative constraint violation")
+        return _keys(raw)
+
+    def rank_key(self, f: np.ndarray) -> np.ndarray:
+        """``(P,)`` scalars the base class tracks the best-so-far and the history by (default: ``f``)."""
+        return f
+
+    def finalize(self, state: State) -> dict[str, Any]:
+        """Extra results of the algorithm after the last iteration (default: none)."""
+        return {}
+
     def cutoff(self, state: State) -> np.ndarray | float | None:
         """Per candidate of the population about to be evaluated (after :meth:`step`), the value at or above
         which its exact cost cannot change :meth:`update` or the next :meth:`step` (a scalar for all, or
@@ -328,6 +405,15 @@ class Optimizer(ABC):
         """Absorb the evaluated population (default: replace it, NO greedy selection)."""
         state.x = x_new
         state.cost = f_new
+
+
+def _keys(raw: np.ndarray) -> np.ndarray:
+    """Costs ``(P,)`` as they are, or ``(P, 2)`` (objective, violation) as feasibility keys."""
+    return raw if raw.ndim == 1 else feasibility_key(raw[:, 0], raw[:, 1])
+
+
+def _pair(raw: np.ndarray, i: int) -> tuple[float, float]:
+    return (float(raw[i]), 0.0) if raw.ndim == 1 else (float(raw[i, 0]), float(raw[i, -1]))
 
 
 def _check_bounds(lower: ArrayLike, upper: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -395,8 +481,11 @@ def _evaluate(cost: CostFn | StoppableCost, x: np.ndarray, cutoff: np.ndarray) -
         f = np.asarray(cost(x.copy(), cutoff.copy()), dtype=float)
     else:
         f = np.asarray(cost(x.copy()), dtype=float)
-    if f.shape != (x.shape[0],):
-        raise ValueError(f"cost must return shape ({x.shape[0]},) for {x.shape[0]} positions, got {f.shape}")
+    if f.ndim not in (1, 2) or f.shape[0] != x.shape[0] or (f.ndim == 2 and f.shape[1] < 2):
+        raise ValueError(
+            f"cost must return shape ({x.shape[0]},) (or ({x.shape[0]}, 2): objective, violation) for "
+            f"{x.shape[0]} positions, got {f.shape}"
+        )
     if not np.all(np.isfinite(f)):
         raise ValueError("cost returned non-finite values; map failed simulations to a finite penalty")
     return f
