@@ -112,7 +112,7 @@ from fopidlab.studies.backends import RunnerSpec, map_unordered, parse_runner
 from fopidlab.studies.base import Outputs, Progress, Result, Study
 from fopidlab.tuning.constraints import Constraints, parse_constraints
 from fopidlab.tuning.costs import COSTS, CompositeCost, Cost, get_cost, outcome_specs
-from fopidlab.tuning.family import FamilySpec, members, parse_family
+from fopidlab.tuning.family import FamilySpec, check_members, members, parse_family
 from fopidlab.tuning.optimizers import MULTI_OBJECTIVE, StoppableCost, get_optimizer
 from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
 from fopidlab.tuning.optimizers.base import INFEASIBLE
@@ -643,6 +643,13 @@ def check_tuning(config: Config) -> None:
     if spec is None:
         raise ConfigError("tuning: required for study 'tuning'")
     resolve_boxes(config, spec)
+    if spec.family is not None:
+        for bid in spec.bounds:
+            if bid.endswith(NOMINAL_SUFFIX):
+                raise ConfigError(f"tuning.bounds.{bid}: a family study names its nominal runs <box>_nominal")
+        check_members(config.raw, spec.family, config.name)
+    if spec.objectives and spec.family is not None:
+        raise ConfigError("tuning.family: not available with tuning.objectives (a Pareto study has one loop)")
     quick = config.raw.get("tuning", {}).get("quick") or {}
     if isinstance(quick, dict) and "t_final" in quick:
         _check_quick_horizon(config, spec)
@@ -1449,6 +1456,7 @@ def _run_groups(
     if spec.best_table is not None:
         tables[spec.best_table] = best_table(config.loop, settings, best)
         outputs.add_text(f"{spec.best_table}.csv", _csv_text(tables[spec.best_table]))
+    design_summary = _design_tables(config, settings, spec, df, best, costs, tables, outputs)
     if figures:
         _add_figures(outputs, config.loop, settings, df, conv, best, spec, compare)
 
@@ -1471,6 +1479,7 @@ def _run_groups(
         "sims_per_s": round(computed_sims / compute_wall, 1) if computed_sims and compute_wall > 0 else None,
         "best": {b["row"]: f"{b['best_cost']:.6g} ({b['optimizer']}, repeat {b['repeat']})" for b in best},
         "best_configs": ", ".join(best_files) if best_files else "none (no run succeeded)",
+        **design_summary,
         "files": [],
     }
     result = TuningResult(
@@ -1480,6 +1489,52 @@ def _run_groups(
     if out_dir is not None:
         result.write(out_dir)
     return result
+
+
+def _design_tables(
+    config: Config, settings: SimulationSettings, spec: TuningSpec, df, best: list[dict[str, Any]],
+    costs: list[str], tables: dict[str, Any], outputs: Outputs,
+) -> dict[str, Any]:  # fmt: skip
+    """constraints.csv and family.csv (:mod:`fopidlab.tuning.design_report`); the summary lines they add."""
+    import pandas as pd
+
+    from fopidlab.tuning.design_report import constraint_rows, family_rows
+
+    summary: dict[str, Any] = {}
+    if spec.constraints:
+        loops = [config.loop]
+        if spec.family is not None:
+            loops += [m.loop for m in members(config.raw, spec.family, config.name)]
+        rows = constraint_rows(loops, settings, spec.constraints, best)
+        tables["constraints"] = pd.DataFrame(rows)
+        outputs.add_text("constraints.csv", _csv_text(tables["constraints"]))
+        summary["constraints"] = (
+            f"{sum(r['holds'] for r in rows)} of {len(rows)} checks hold (constraints.csv; member 0 is the "
+            "nominal loop)" if rows else "no feasible best controller"
+        )  # fmt: skip
+    if spec.family is not None:
+        nominal_ids = [f"{bid}{NOMINAL_SUFFIX}" for bid in spec.bounds]
+        nominal = {
+            (b["bounds"][: -len(NOMINAL_SUFFIX)], b["cost"]): b for b in best_runs(df, nominal_ids, costs)
+        }
+        fam: list[dict[str, Any]] = []
+        for b in best:
+            params = dict(spec.costs).get(b["cost"], {})
+            rows, worst = family_rows(
+                config.raw, config.name, config.loop, settings, spec.family, spec.constraints, b["cost"],
+                params, b, nominal.get((b["bounds"], b["cost"])),
+            )  # fmt: skip
+            fam += [{"bounds": b["bounds"], "cost": b["cost"], **r} for r in rows]
+            n = int(worst["members"])
+            line = f"worst {b['cost']} on the {n}-member check grid: robust {worst['worst_robust']:.6g}"
+            if "worst_nominal" in worst:
+                line += f", nominal-tuned {worst['worst_nominal']:.6g}"
+                pct = worst["lower_by_pct"]
+                line += f" (robust {abs(pct):.1f} % {'lower' if pct >= 0 else 'higher'})"
+            summary[f"family {b['bounds']} {b['cost']}"] = line
+        tables["family"] = pd.DataFrame(fam)
+        outputs.add_text("family.csv", _csv_text(tables["family"]))
+    return summary
 
 
 def _quick_line(config: Config) -> str:
