@@ -17,8 +17,14 @@ crossings, ``Ms = max |1/(1 + L)|``, ``Mt = max |L/(1 + L)|``; a test compares t
 fractional loops. A loop without a gain crossing in the band has ``PM = +inf``, one without a phase
 crossing ``GM = +inf`` (nothing to violate a lower bound).
 
-Like every margin, these describe the closed loop only if it is stable; a constrained tuning also simulates
-each candidate, and a diverging one gets the cost's penalty.
+Like every margin, these describe the closed loop only if it is stable, so the batch also counts each loop's
+closed-loop poles in the right half plane, ``Z``, by the Nyquist criterion on the same grid (the argument
+principle on the half contour w = 0+ .. inf, indented around the n = lam + plant integrators at s = 0):
+``Z = P + n/2 - D/pi``, with P the plant's RHP poles and D the unwrapped phase change of ``1 + L(jw)`` from
+its low-frequency asymptote ``arg(K) - n pi/2`` to 0 at w -> inf (rounded to the nearest integer: the grid
+ends where ``|L| < 0.3``, so the phase left out on either side is well under pi/2). An unstable loop can have
+Ms <= 1.4 (its Nyquist curve encircles -1 far from it), which is why a constrained tuning asks for Z = 0 with
+any frequency-domain bound.
 """
 
 from __future__ import annotations
@@ -140,6 +146,8 @@ class BatchMargins:
     Mt: np.ndarray
     PM: np.ndarray
     GM: np.ndarray
+    #: closed-loop poles in the right half plane (Nyquist, module docstring); 0: the loop is stable
+    Z: np.ndarray
     w_Ms: np.ndarray
     w_PM: np.ndarray
     w_GM: np.ndarray
@@ -185,6 +193,7 @@ def batch_margins(
     out = {k: np.full(P, np.nan) for k in ("Ms", "Mt", "w_Ms", "w_Mt")}
     pm, wpm = np.full(P, np.inf), np.full(P, np.nan)
     gm, wgm = np.full(P, np.inf), np.full(P, np.nan)
+    Z = np.zeros(P, dtype=int)
     step = max(1, _CHUNK // n)
     for start in range(0, P, step):
         rows = np.arange(start, min(P, start + step))
@@ -194,9 +203,62 @@ def batch_margins(
             out[name][rows], out["w" + "_" + name][rows] = val, wk
         pm[rows], wpm[rows] = _phase_margins(L, rows, w, z)
         gm[rows], wgm[rows] = _gain_margins(L, rows, w, z)
+        Z[rows] = _rhp_poles(L, rows, z)
     return BatchMargins(
-        out["Ms"], out["Mt"], pm, gm, out["w_Ms"], wpm, wgm, (lo, hi), int(n)
+        out["Ms"], out["Mt"], pm, gm, Z, out["w_Ms"], wpm, wgm, (lo, hi), int(n)
     )  # fmt: skip
+
+
+def _low_frequency(L: BatchLoopGain, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row: the plant's RHP poles P, the low-frequency order n (controller integral order + plant
+    integrators) and the asymptotic phase of 1 + L at w -> 0+."""
+    P = np.zeros(rows.size)
+    n = np.zeros(rows.size)
+    theta0 = np.zeros(rows.size)
+    ids = np.array([id(L.plants[r]) for r in rows])
+    for key, (num, den, _delay) in L._tf.items():
+        sel = ids == key
+        if not np.any(sel):
+            continue
+        den = np.trim_zeros(np.asarray(den, dtype=float), "f")
+        num = np.trim_zeros(np.asarray(num, dtype=float), "f")
+        m = 0
+        while m < den.size - 1 and den[-1 - m] == 0.0:
+            m += 1
+        roots = np.roots(den[: den.size - m]) if den.size - m > 1 else np.zeros(0)
+        P[sel] = float(np.sum(roots.real > 0))
+        g_lf = num[-1] / den[-1 - m] if num.size and num[-1] != 0 else 0.0
+        r = rows[sel]
+        if L._fopid:
+            ki, lam, kp = L._k["ki"][r], L._k["lam"][r], L._k["kp"][r]
+        else:  # a general controller: its own response at a very low frequency
+            ki, lam, kp = (
+                np.zeros(r.size),
+                np.zeros(r.size),
+                np.real(L._controller(r, np.array([1e-12]), True)[:, 0]),
+            )
+        integral = (ki != 0) & (lam > 0)
+        n[sel] = m + np.where(integral, lam, 0.0)
+        k_lf = np.where(integral, ki, kp) * g_lf
+        theta0[sel] = np.where(
+            n[sel] > 0, np.angle(k_lf + 0j) - n[sel] * np.pi / 2, np.angle(1.0 + k_lf + 0j)
+        )
+    return P, n, theta0
+
+
+def _rhp_poles(L: BatchLoopGain, rows: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Closed-loop RHP poles of each row by the Nyquist criterion (module docstring)."""
+    P, n, theta0 = _low_frequency(L, rows)
+    with np.errstate(invalid="ignore"):
+        th = np.unwrap(np.angle(1.0 + z), axis=1)
+    start = th[:, 0] - _wrap(th[:, 0] - theta0)  # continued to its asymptote at w -> 0+
+    end = 2.0 * np.pi * np.round(th[:, -1] / (2.0 * np.pi))  # 1 + L -> 1 at w -> inf
+    Z = np.round(P + n / 2.0 - (end - start) / np.pi)
+    return np.where(np.all(np.isfinite(z), axis=1), Z, -1).astype(int)
+
+
+def _wrap(x: np.ndarray) -> np.ndarray:
+    return (x + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def _s_mag(z: np.ndarray) -> np.ndarray:

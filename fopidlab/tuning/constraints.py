@@ -10,6 +10,9 @@ A constraint bounds one *quantity* of a candidate from below (``min``), above (`
   definitions, :mod:`fopidlab.sim.specs`), and any registered cost by its name (``TV_u: {max: 5}``, ``SAT:
   {max: 0.1}``, ``IAE: {max: 2}``).
 
+Any frequency-domain bound also requires the closed loop to be stable: the number of closed-loop poles in the
+right half plane (Nyquist, :mod:`fopidlab.analysis.batch_margins`) is added to the violation.
+
 Violation. Each bound's violation is relative, ``max(0, q - max) / s`` or ``max(0, min - q) / s`` with
 ``s = |bound|`` (1 for a zero bound), so constraints of different units add up; the candidate's *total
 violation* is their sum (over every member of a plant family too), and a quantity that cannot be computed
@@ -121,19 +124,27 @@ class Constraints:
     def frequency_values(
         self, controller: Controller, thetas: np.ndarray, plants: Plant | Sequence[Plant]
     ) -> dict[str, np.ndarray]:
-        """The bounded frequency-domain quantities of every row (one batch: :func:`batch_margins`)."""
+        """The bounded frequency-domain quantities of every row, and ``Z``, its closed-loop RHP poles (one
+        batch: :func:`batch_margins`)."""
         if not self.frequency or len(thetas) == 0:
-            return {b.quantity: np.zeros(len(thetas)) for b in self.frequency}
+            return {b.quantity: np.zeros(len(thetas)) for b in (*self.frequency, Bound("Z"))}
         m = batch_margins(BatchLoopGain(controller, thetas, plants), self.w_range, self.points)
-        return {b.quantity: m.quantity(b.quantity) for b in self.frequency}
+        return {**{b.quantity: m.quantity(b.quantity) for b in self.frequency}, "Z": m.Z.astype(float)}
 
     def frequency_violation(
         self, controller: Controller, thetas: np.ndarray, plants: Plant | Sequence[Plant]
     ) -> np.ndarray:
+        """Summed relative violations of the frequency-domain bounds, plus ``Z`` (closed-loop RHP poles by
+        the Nyquist criterion): a margin bound means nothing for an unstable loop, so any frequency-domain
+        bound also asks for stability (``Z = 0``; a loop whose count failed violates by
+        :data:`UNDEFINED_VIOLATION`)."""
         vals = self.frequency_values(controller, thetas, plants)
         v = np.zeros(len(thetas))
         for b in self.frequency:
             v = v + b.violation(vals[b.quantity])
+        if self.frequency:
+            z = vals["Z"]
+            v = v + np.where(z < 0, UNDEFINED_VIOLATION, z)
         return v
 
     def time_values(self, outcome: SimOutcome, specs: StepSpecs | None = None) -> dict[str, np.ndarray]:
