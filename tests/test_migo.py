@@ -5,8 +5,8 @@ response method", J. Process Control 14, 2004): the PI controller that rejects a
 input best -- minimises IE = |integral of e|, which for a PI loop is 1/ki, i.e. maximises ki -- subject to the
 robustness constraint Ms <= 1.4. For FOPDT plants e^{-Ls}/(Ts + 1) at three L/T ratios, the study
 (``costs: [IE]``, ``constraints: {Ms: {max: 1.4}}``, PSO with Deb's feasibility rule) must agree within 2 % in
-ki with an optimum computed here independently: the exact frequency response on its own grid (no fopidlab code), a
-bounded scalar search over kp, and for each kp the largest ki with Ms <= 1.4 found by continuation from
+ki with an optimum computed here independently: the exact frequency response on its own grid (no fopidlab
+code), a bounded scalar search over kp, and for each kp the largest ki with Ms <= 1.4 found by continuation from
 ki = 0+ (the loop is stable there and Ms is continuous, so the first crossing of 1.4 bounds the stable
 feasible set) and bisection. The tuned controller's Ms is then checked with the same independent function.
 
