@@ -6,8 +6,8 @@ input best -- minimises IE = |integral of e|, which for a PI loop is 1/ki, i.e. 
 robustness constraint Ms <= 1.4. For FOPDT plants e^{-Ls}/(Ts + 1) at three L/T ratios, the study
 (``costs: [IE]``, ``constraints: {Ms: {max: 1.4}}``, PSO with Deb's feasibility rule) must agree within 2 % in
 ki with an optimum computed here independently: the exact frequency response on its own grid (no fopidlab
-code), a bounded scalar search over kp, and for each kp the largest ki with Ms <= 1.4 found by continuation from
-ki = 0+ (the loop is stable there and Ms is continuous, so the first crossing of 1.4 bounds the stable
+code), a bounded scalar search over kp, and for each kp the largest ki with Ms <= 1.4 found by continuation
+from ki = 0+ (the loop is stable there and Ms is continuous, so the first crossing of 1.4 bounds the stable
 feasible set) and bisection. The tuned controller's Ms is then checked with the same independent function.
 
 The AMIGO rules (Astrom & Hagglund 2004, eq. (13); 2006 eq. (7.5)), their published fit to MIGO for the PI
