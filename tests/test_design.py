@@ -8,6 +8,7 @@ import itertools
 
 import numpy as np
 import pytest
+import scipy.optimize
 
 from fopidlab.analysis.batch_margins import BatchLoopGain, batch_margins
 from fopidlab.analysis.describing import loop_gain_for
@@ -239,3 +240,31 @@ def test_nsga2_front_of_a_known_problem():
     again = opt.minimize(schaffer, [-5.0], [5.0], np.random.default_rng(1))
     assert np.array_equal(again.extra["front_f"], f)
     assert 0 <= knee(f) < len(f)
+
+
+def test_nyquist_count_against_roots_and_the_critical_gain():
+    """Z (closed-loop RHP poles) of the batch = the roots of the characteristic polynomial on rational PID
+    loops (stable, open-loop unstable and integrating plants), and on a delayed loop the P-control stability
+    limit of e^{-Ls}/(Ts + 1): kp_u = sqrt(1 + (w_u T)^2) with w_u L + atan(w_u T) = pi (Z = 0 below, 2
+    above, 4 past the second crossing)."""
+    rng = np.random.default_rng(0)
+    N = 20.0
+    for num, den in (([1.5], [24, 11, 1]), ([1.0, 2.0], [1, 1, -2]), ([2.0], [1, 3, 0])):
+        plant = TransferFunctionPlant(num, den, delay=0.0)
+        th = np.column_stack([rng.uniform(0, 6, 25), rng.uniform(0, 3, 25), rng.uniform(0, 3, 25)])
+        bm = batch_margins(BatchLoopGain(PID(N_F=N), th, plant))
+        for i, (kp, ki, kd) in enumerate(th):
+            cn = kp * np.array([1, N, 0]) + ki * np.array([0, 1, N]) + kd * N * np.array([1, 0, 0])
+            char = np.polyadd(np.polymul([1, N, 0], den), np.polymul(cn, num))
+            assert bm.Z[i] == int(np.sum(np.roots(char).real > 0))
+    L, T = 1.0, 1.0
+    # each phase crossing w_k L + atan(w_k T) = (2k - 1) pi with |L| = kp / sqrt(1 + (w_k T)^2) > 1 is one
+    # encirclement of -1 (two RHP poles)
+    wk = [scipy.optimize.brentq(lambda w, k=k: w * L + np.arctan(w * T) - (2 * k - 1) * np.pi, 1e-3, 100.0)
+          for k in (1, 2, 3)]  # fmt: skip
+    ku = np.hypot(1.0, wk[0] * T)
+    kps = np.array([0.98 * ku, 1.02 * ku, 6.0 * ku])
+    expected = [2 * sum(kp > np.hypot(1.0, w * T) for w in wk) for kp in kps]
+    th = np.column_stack([kps, np.zeros(3), np.zeros(3)])
+    z = batch_margins(BatchLoopGain(PID(), th, TransferFunctionPlant([1.0], [T, 1.0], delay=L))).Z
+    assert list(z) == expected == [0, 2, 4]
