@@ -1571,11 +1571,13 @@ class TuningStudy(Study):
 TUNING_DOCS: dict[str, KeyDoc] = {
     "optimizers": (
         "[name or {NAME: {param: value}}, ...]", REQUIRED,
-        f"the metaheuristics, with optional hyperparameters (known: {', '.join(OPTIMIZERS)})",
+        f"the metaheuristics, with optional hyperparameters (known: {', '.join(OPTIMIZERS)}; "
+        f"multi-objective: {', '.join(MULTI_OBJECTIVE)})",
     ),
     "costs": (
-        "[name or {NAME: {param: value}}, ...]", REQUIRED,
-        f"the cost functions ({', '.join(COSTS)}); ITSE/ITAE take time_offset: weight t + offset",
+        "[name or {NAME: {param: value}} or {TERM: weight, ...}, ...]", REQUIRED,
+        f"the cost functions ({', '.join(COSTS)}); ITSE/ITAE take time_offset: weight t + offset; "
+        "{IAE: 1, TV_u: 0.05} is a weighted sum of terms, named IAE+0.05TV_u (not required with objectives)",
     ),
     "repeats": ("integer", TuningSpec.repeats, "independent runs per (bounds, cost, optimizer), >= 1"),
     "agents": ("integer", TuningSpec.agents, "population size, >= 1"),
@@ -1592,6 +1594,30 @@ TUNING_DOCS: dict[str, KeyDoc] = {
     "tables.best": ("file stem or null", None, "best run per cost and box, step specs (Tables 7, 10)"),
     "quick": ("mapping", QuickBudget(), "the --quick budget (keys below)"),
     "compare": ("[string, ...]", [], "simulate configs (relative paths) overlaid in the figures"),
+    "constraints": (
+        "{QUANTITY: {min: a, max: b}}", "{}",
+        "bounds every candidate must meet, ranked by Deb's feasibility rule in every optimiser: Ms, Mt, PM "
+        "(deg), GM (ratio) from the exact loop gain (any of them also requires closed-loop stability), "
+        "overshoot (%), rise_time, settling_time, steady_state_error, or any cost by name (TV_u, SAT, ...)",
+    ),
+    "constraints.frequency_grid": (
+        "{band: [low, high], points: n}", "auto",
+        "the frequency grid of Ms, Mt, PM, GM (rad/s; default: from the plants, as dense as the delay needs)",
+    ),
+    "family": ("mapping or null", None, "robust tuning over a plant family (keys below)"),
+    "family.parameters": (
+        "{PATH: [low, high] or {values: [...]}}", REQUIRED,
+        "plant.* / nonlinearity* config paths (plant.gain scales the plant) with a range or samples",
+    ),
+    "family.sampling": ("grid | lhs | monte_carlo", "grid", "how members are drawn from the ranges"),
+    "family.points": ("integer", 3, "grid: points per range; lhs, monte_carlo: members in all (seeded)"),
+    "family.aggregate": ("mean | worst | {cvar: alpha}", "worst", "how a candidate's member costs combine"),
+    "family.nominal": ("boolean", True, "also tune the nominal plant alone (box BOX_nominal) for family.csv"),
+    "family.check_points": ("integer", 7, "per range: the dense grid family.csv checks both controllers on"),
+    "objectives": (
+        "[name, name(, name)] or null", None,
+        "2 or 3 objectives for a Pareto study (optimizers: [NSGA2]): costs by name, Ms or Mt",
+    ),
 }  # fmt: skip
 
 QUICK_DOCS: dict[str, KeyDoc] = {
