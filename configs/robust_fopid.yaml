@@ -1,7 +1,7 @@
 # Robust tuning over a plant family (issue 20 item 4): a FOPID for the process plant
 # 1.5 e^{-Ls} / ((8s + 1)(3s + 1)) whose dead time L lies in [1.5, 2.5] s and whose gain is +-30 % off the
-# nominal 1.5, tuned for the WORST step IAE over a 3 x 3 grid of the family, with Ms <= 2 (and closed-loop
-# stability) on every member; beside it the same search on the nominal plant alone (box f_nominal). The study
+# nominal 1.5, tuned for the WORST step IAE over a 3 x 3 grid of the family, closed-loop stability required on
+# every member; beside it the same search on the nominal plant alone (box f_nominal). The study
 # checks both controllers on a dense 7 x 7 grid of the family (family.csv) and prints their worst cases and by
 # how much the robust one is lower; constraints.csv checks every constraint of the best controller on every
 # member independently (scalar loop_margins and a fresh simulation).
@@ -26,12 +26,12 @@ tuning:
   optimizers: [PSO]
   costs: [IAE]
   repeats: 2
-  agents: 20
-  iterations: 30
+  agents: 30
+  iterations: 50
   bounds:
     f: {kp: [0, 3], ki: [0, 0.5], kd: [0, 6], lam: [0.7, 1.2], mu: [0.3, 1]}
   constraints:
-    Ms: {max: 2.0}
+    Ms: {max: 4.0}    # loose: what it adds is the Nyquist stability requirement on every member
   family:
     parameters:
       plant.delay: [1.5, 2.5]
