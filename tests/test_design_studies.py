@@ -1,0 +1,95 @@
+"""The constrained / robust / multi-objective tuning studies end to end, on tiny budgets (issue 20)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from fopidlab.config import config_from_dict, load_config
+from fopidlab.errors import ConfigError
+from fopidlab.studies.tuning import run_tuning
+from fopidlab.tuning.pareto import non_dominated
+
+PLANT = {"type": "transfer_function", "num": [1.5], "den": [24, 11, 1], "delay": 2.0}
+
+
+def _pareto_doc(**tuning):
+    return {
+        "name": "pareto_tiny", "study": "tuning", "plant": PLANT,
+        "nonlinearity": {"type": "saturation", "limit": 1.5},
+        "controller": {"type": "pid", "N_F": 10},
+        "simulation": {"t_final": 60, "dt": 0.05},
+        "tuning": {"optimizers": ["NSGA2"], "objectives": ["IAE", "TV_u", "Ms"], "repeats": 2, "agents": 8,
+                   "iterations": 3, "bounds": {"pid": {"kp": [0, 3], "ki": [0, 0.4], "kd": [0, 6]}},
+                   "constraints": {"Ms": {"max": 3.0}}, **tuning},
+    }  # fmt: skip
+
+
+def test_pareto_study_fronts_are_non_dominated(tmp_path):
+    res = run_tuning(config_from_dict(_pareto_doc()), tmp_path, jobs=1, figures=False)
+    fr = pd.read_csv(tmp_path / "pareto.csv")
+    objectives = ["IAE", "TV_u", "Ms"]
+    assert len(fr) > 0 and set(fr["repeat"]) == {0, 1}
+    for _r, sub in fr.groupby("repeat"):  # each repeat's front: no member dominates another
+        assert non_dominated(sub[objectives].to_numpy()).all()
+    merged = fr[fr["merged"] == 1][objectives].to_numpy()
+    assert non_dominated(merged).all()
+    # the merged flag is exactly the non-dominated set of all repeats' points
+    assert np.array_equal(non_dominated(fr[objectives].to_numpy()), fr["merged"].to_numpy() == 1)
+    assert (fr["Ms"] <= 3.0 + 1e-9).all()  # the constraint holds on every front point
+    hv = pd.read_csv(tmp_path / "hypervolume.csv")
+    per = hv[hv["repeat"].isin(["0", "1"])]["hypervolume"].to_numpy(float)
+    assert len(per) == 2 and np.all(per > 0)
+    assert hv.loc[hv["repeat"] == "mean", "hypervolume"].iloc[0] == pytest.approx(per.mean())
+    assert hv.loc[hv["repeat"] == "merged", "hypervolume"].iloc[0] >= per.max() - 1e-12
+    for stem in ("knee", "IAE", "TV_u", "Ms"):  # best/ configs load as simulate configs
+        cfg = load_config(tmp_path / "best" / f"pid_{stem}.yaml")
+        assert cfg.study == "simulate"
+    knee = yaml.safe_load((tmp_path / "best" / "pid_knee.yaml").read_text())["controller"]
+    assert any(np.allclose([knee["kp"], knee["ki"], knee["kd"]], row) for row in
+               fr[fr["merged"] == 1][["kp", "ki", "kd"]].to_numpy())  # fmt: skip
+    again = run_tuning(config_from_dict(_pareto_doc()), None, jobs=1, figures=False)
+    assert again.tables["pareto"].equals(res.tables["pareto"])  # seeded by the run keys
+
+
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        ({"objectives": ["IAE"]}, "tuning.objectives"),
+        ({"objectives": ["IAE", "Foo"]}, r"tuning.objectives\[1\]"),
+        ({"optimizers": ["PSO"]}, "tuning.optimizers"),
+        ({"constraints": {"Ms": {"max": "x"}}}, r"tuning.constraints.Ms.max"),
+    ],
+)
+def test_pareto_and_constraint_keys_name_the_field(change, field):
+    doc = _pareto_doc(**change)
+    with pytest.raises(ConfigError, match=field):
+        config_from_dict(doc)
+
+
+def test_family_study_writes_the_robust_and_nominal_comparison():
+    doc = {
+        "name": "family_tiny", "study": "tuning", "plant": PLANT, "controller": {"type": "pid", "kd": 0.0},
+        "simulation": {"t_final": 60, "dt": 0.05},
+        "tuning": {"optimizers": ["PSO"], "costs": [{"IAE": 1, "ISE": 0.5}], "repeats": 1, "agents": 6,
+                   "iterations": 3, "bounds": {"pi": {"kp": [0.05, 2], "ki": [0.01, 0.3]}},
+                   "constraints": {"Ms": {"max": 2.0}},
+                   "family": {"parameters": {"plant.delay": [1.5, 2.5], "plant.gain": {"values": [0.8, 1.2]}},
+                              "points": 2, "aggregate": {"cvar": 0.5}, "check_points": 3}},
+    }  # fmt: skip
+    res = run_tuning(config_from_dict(doc), None, jobs=1, figures=False)
+    df = res.results
+    assert set(df["bounds"]) == {"pi", "pi_nominal"} and set(df["cost"]) == {"IAE+0.5ISE"}
+    fam = res.tables["family"]
+    assert len(fam) == 3 * 2  # 3 delays x 2 gains on the check grid
+    # the robust controller's aggregate over the training members (delays 1.5, 2.5 x gains) is its best cost:
+    # recompute it from family.csv's members at those delays (CVaR 0.5 of 4 = mean of the worst 2)
+    train = fam[fam["plant.delay"].isin([1.5, 2.5])]["cost_robust"].to_numpy()
+    best = df.loc[df["bounds"] == "pi", "best_cost"].iloc[0]
+    assert df.loc[df["bounds"] == "pi", "status"].iloc[0] == "ok"
+    assert best == pytest.approx(np.sort(train)[-2:].mean(), rel=1e-9)
+    assert "worst IAE+0.5ISE on the 6-member check grid" in res.summary["family pi IAE+0.5ISE"]
+    cons = res.tables["constraints"]
+    assert set(cons["member"]) == {0, 1, 2, 3, 4}  # the nominal loop and the 4 training members
