@@ -22,6 +22,7 @@ Unlike the single-objective grid it keeps no ``parts/`` (a rerun recomputes); th
 from __future__ import annotations
 
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -122,7 +123,7 @@ def run_pareto(
             if figures:
                 outputs.add_figure(
                     f"figures/pareto_{box.name}.png",
-                    lambda path, _f=fronts, _m=mf, _k=kp: _draw(Path(path), _f, _m, _k, objectives),
+                    partial(_draw, fronts=fronts, merged=mf, k=kp, objectives=objectives),
                 )
     import pandas as pd
 
@@ -154,7 +155,7 @@ def run_pareto(
     return result
 
 
-def _draw(path: Path, fronts, merged: np.ndarray, k: int, objectives: list[str]) -> None:
+def _draw(path: Path, *, fronts, merged: np.ndarray, k: int, objectives: list[str]) -> None:
     from fopidlab.studies.tuning import _pyplot
 
     plt = _pyplot()
