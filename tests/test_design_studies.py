@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -12,6 +14,7 @@ from fopidlab.errors import ConfigError
 from fopidlab.studies.tuning import run_tuning
 from fopidlab.tuning.pareto import non_dominated
 
+ROOT = Path(__file__).resolve().parent.parent
 PLANT = {"type": "transfer_function", "num": [1.5], "den": [24, 11, 1], "delay": 2.0}
 
 
@@ -93,3 +96,28 @@ def test_family_study_writes_the_robust_and_nominal_comparison():
     assert "worst IAE+0.5ISE on the 6-member check grid" in res.summary["family pi IAE+0.5ISE"]
     cons = res.tables["constraints"]
     assert set(cons["member"]) == {0, 1, 2, 3, 4}  # the nominal loop and the 4 training members
+
+
+def test_robust_fopid_beats_the_nominal_tuned_one_on_its_worst_case():
+    """configs/robust_fopid.yaml on a small budget (16 agents x 15 iterations, the 2 x 2 corners of delay
+    [1.5, 2.5] x gain [0.7, 1.3] as the family, derivative order fixed at 1): on the dense 5 x 5 check grid
+    (family.csv, every member simulated afresh) the robust FOPID's worst IAE is lower than that of the FOPID
+    tuned on the nominal plant alone -- by about 20 % here (the full config: 23.5 %, docs/case-studies.md) --
+    and the summary states the figure family.csv gives."""
+    doc = yaml.safe_load((ROOT / "configs" / "robust_fopid.yaml").read_text(encoding="utf-8"))
+    doc["simulation"] = {"t_final": 100, "dt": 0.05}
+    doc["tuning"].update(repeats=1, agents=16, iterations=15)
+    doc["tuning"]["bounds"] = {
+        "f": {"kp": [0, 3], "ki": [0, 0.5], "kd": [0, 6], "lam": [0.8, 1.2], "mu": [1, 1]}
+    }
+    doc["tuning"]["family"].update(points=2, check_points=5)
+    res = run_tuning(config_from_dict(doc), None, jobs=1, figures=False)
+    fam = res.tables["family"]
+    assert len(fam) == 25 and (fam["violation_robust"] == 0).all()
+    worst_r, worst_n = fam["cost_robust"].max(), fam["cost_nominal"].max()
+    assert worst_r < 0.9 * worst_n
+    pct = 100 * (1 - worst_r / worst_n)
+    assert f"robust {pct:.1f} % lower" in res.summary["family f IAE"]
+    # the nominal-tuned controller is the better one on the nominal plant: the trade is real
+    nominal_row = fam[(fam["plant.delay"] == 2.0) & (fam["plant.gain"] == 1.0)].iloc[0]
+    assert nominal_row["cost_nominal"] < nominal_row["cost_robust"]
