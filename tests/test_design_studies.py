@@ -121,3 +121,41 @@ def test_robust_fopid_beats_the_nominal_tuned_one_on_its_worst_case():
     # the nominal-tuned controller is the better one on the nominal plant: the trade is real
     nominal_row = fam[(fam["plant.delay"] == 2.0) & (fam["plant.gain"] == 1.0)].iloc[0]
     assert nominal_row["cost_nominal"] < nominal_row["cost_robust"]
+
+
+def test_problem_early_stop_and_skips_are_exact():
+    """The constrained family problem with cutoffs (candidates the frequency-domain constraints already rule
+    out are not simulated; the others stop at the member level c or M c) gives the optimiser exactly the
+    decisions of the problem evaluated in full: the same best, history and final population."""
+    from fopidlab.models.controllers import PID
+    from fopidlab.models.plants import TransferFunctionPlant
+    from fopidlab.sim.engine import Loop, SimulationSettings
+    from fopidlab.tuning.constraints import parse_constraints
+    from fopidlab.tuning.costs import get_cost
+    from fopidlab.tuning.optimizers import get_optimizer
+    from fopidlab.tuning.optimizers.base import INFEASIBLE
+    from fopidlab.tuning.problem import TuningProblem
+
+    plants = [TransferFunctionPlant([k], [1.0, 1.0], delay=L) for k, L in ((0.8, 0.8), (1.2, 1.2))]
+    members = [Loop(p, PID()) for p in plants]
+    settings = SimulationSettings(t_final=20.0, dt=0.05)
+    for agg in ("worst", "mean"):
+        problem = TuningProblem(
+            members[0], settings, get_cost("IAE"), constraints=parse_constraints({"Ms": {"max": 1.6}}),
+            members=members, aggregate=agg,
+        )  # fmt: skip
+        def full(th, _p=problem):
+            return _p(np.column_stack([th, np.zeros(len(th))]))
+
+        def lazy(th, cutoff, _p=problem):
+            return _p(np.column_stack([th, np.zeros(len(th))]), cutoff)
+
+        from fopidlab.tuning.optimizers import StoppableCost
+
+        opt = get_optimizer("PSO", n_agents=8, n_iter=6)
+        a = opt.minimize(full, [0.05, 0.02], [1.5, 1.5], np.random.default_rng(4))
+        b = opt.minimize(StoppableCost(lazy), [0.05, 0.02], [1.5, 1.5], np.random.default_rng(4))
+        assert np.array_equal(a.best_x, b.best_x) and np.array_equal(a.history, b.history)
+        assert np.array_equal(a.final_x, b.final_x) and a.best_objective == b.best_objective
+        assert a.feasible  # the search went from infeasible keys to feasible ones: both cutoff kinds ran
+        assert a.history[0] >= INFEASIBLE > a.history[-1]
