@@ -268,3 +268,22 @@ def test_nyquist_count_against_roots_and_the_critical_gain():
     th = np.column_stack([kps, np.zeros(3), np.zeros(3)])
     z = batch_margins(BatchLoopGain(PID(), th, TransferFunctionPlant([1.0], [T, 1.0], delay=L))).Z
     assert list(z) == expected == [0, 2, 4]
+
+
+def test_effort_costs_read_the_accumulators():
+    """IE = |ie|, ISU, IAU, TV_u the accumulators as they are, SAT = sat_time over the horizon from the
+    reference change; a diverged candidate costs the penalty; a composite mixes them."""
+
+    class Out:
+        ie, isu, iau = np.array([-0.5, 2.0]), np.array([3.0, 4.0]), np.array([1.5, 0.5])
+        tvu, sat_time = np.array([7.0, 1.0]), np.array([2.5, 0.0])
+        t_rec, t_change, status = np.linspace(0.0, 20.0, 11), 10.0, np.array([0, 0])
+
+    o = Out()
+    assert list(get_cost("IE")(o)) == [0.5, 2.0]
+    assert list(get_cost("ISU")(o)) == [3.0, 4.0] and list(get_cost("IAU")(o)) == [1.5, 0.5]
+    assert list(get_cost("TV_u")(o)) == [7.0, 1.0]
+    assert list(get_cost("SAT")(o)) == [0.25, 0.0]  # 2.5 s of the 10 s from the change on
+    assert list(get_cost("ISU+0.5TV_u")(o)) == [3.0 + 3.5, 4.0 + 0.5]
+    o.status = np.array([0, 1])
+    assert get_cost("TV_u")(o)[1] == 1e6
