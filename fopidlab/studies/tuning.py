@@ -758,38 +758,37 @@ def expand_groups(config: Config, quick: bool = False) -> list[Group]:
         for cname, cparams, oname, oparams, role in (
             (c, cp, o, op, r) for c, cp in spec.costs for o, op in spec.optimizers for r in roles
         ):
-            if True:  # (the loops of before; the grid order is unchanged without a family)
-                # a family's nominal-plant comparison runs as box ``<box>_nominal`` (results.csv's columns
-                # stay those of every tuning study)
-                coords = {
-                    "study": config.name, "controller": ctrl.type_name,
-                    "bounds": f"{bid}{NOMINAL_SUFFIX}" if role == "nominal" else bid, "cost": cname,
-                    "optimizer": oname,
-                }  # fmt: skip
-                run_ids = [run_key(**coords, repeat=r) for r in range(spec.repeats)]
-                g = Group(
-                    gid=run_key(**coords), coords=coords, run_ids=run_ids,
-                    seeds=[seed_of(k) for k in run_ids],
-                    optimizer=oname, optimizer_params=dict(oparams), cost=cname, cost_params=dict(cparams),
-                    param_names=names, lower=lower, upper=upper, agents=spec.agents,
-                    iterations=spec.iterations, loop=config.loop, settings=settings, box=box,
-                    constraints=spec.constraints, members=fam_loops if role == "family" else None,
-                    aggregate=spec.family.aggregate if spec.family else "worst",
-                    alpha=spec.family.alpha if spec.family else 0.0,
-                )  # fmt: skip
-                hashed: dict[str, Any] = {
-                    "format": PART_FORMAT, "version": __version__, "loop": loop_raw,
-                    "settings": _settings_dict(settings), "group": g.gid, "runs": run_ids,
-                    "optimizer": [oname, oparams, spec.agents, spec.iterations], "cost": [cname, cparams],
-                    "bounds": hashed_bounds,
-                }  # fmt: skip
-                if spec.constraints:  # (absent keys: the parts of unconstrained studies stay valid)
-                    hashed["constraints"] = [spec.constraints.as_dict(), spec.constraints.w_range,
-                                             spec.constraints.points]  # fmt: skip
-                if role == "family" and spec.family is not None:
-                    hashed["family"] = spec.family.as_dict()
-                g.spec_hash = _hash(hashed)
-                groups.append(g)
+            # a family's nominal-plant comparison runs as box ``<box>_nominal`` (results.csv's columns
+            # stay those of every tuning study)
+            coords = {
+                "study": config.name, "controller": ctrl.type_name,
+                "bounds": f"{bid}{NOMINAL_SUFFIX}" if role == "nominal" else bid, "cost": cname,
+                "optimizer": oname,
+            }  # fmt: skip
+            run_ids = [run_key(**coords, repeat=r) for r in range(spec.repeats)]
+            g = Group(
+                gid=run_key(**coords), coords=coords, run_ids=run_ids,
+                seeds=[seed_of(k) for k in run_ids],
+                optimizer=oname, optimizer_params=dict(oparams), cost=cname, cost_params=dict(cparams),
+                param_names=names, lower=lower, upper=upper, agents=spec.agents,
+                iterations=spec.iterations, loop=config.loop, settings=settings, box=box,
+                constraints=spec.constraints, members=fam_loops if role == "family" else None,
+                aggregate=spec.family.aggregate if spec.family else "worst",
+                alpha=spec.family.alpha if spec.family else 0.0,
+            )  # fmt: skip
+            hashed: dict[str, Any] = {
+                "format": PART_FORMAT, "version": __version__, "loop": loop_raw,
+                "settings": _settings_dict(settings), "group": g.gid, "runs": run_ids,
+                "optimizer": [oname, oparams, spec.agents, spec.iterations], "cost": [cname, cparams],
+                "bounds": hashed_bounds,
+            }  # fmt: skip
+            if spec.constraints:  # (absent keys: the parts of unconstrained studies stay valid)
+                hashed["constraints"] = [spec.constraints.as_dict(), spec.constraints.w_range,
+                                         spec.constraints.points]  # fmt: skip
+            if role == "family" and spec.family is not None:
+                hashed["family"] = spec.family.as_dict()
+            g.spec_hash = _hash(hashed)
+            groups.append(g)
     return groups
 
 
