@@ -228,7 +228,8 @@ def test_jitse_penalty_and_validation():
 
 
 def test_registry_and_lookup():
-    assert set(COSTS) == {"ISE", "IAE", "ITSE", "ITAE", "ZLG", "JRT", "JITSE"} | {"IE", "ISU", "IAU", "TV_u", "SAT"}
+    effort = {"IE", "ISU", "IAU", "TV_u", "SAT"}
+    assert set(COSTS) == {"ISE", "IAE", "ITSE", "ITAE", "ZLG", "JRT", "JITSE"} | effort
     for name, cls in COSTS.items():
         assert issubclass(cls, Cost) and cls.name == name
         assert isinstance(get_cost(name), cls)
