@@ -49,8 +49,14 @@ _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
 def _power(gamma: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """(j w)^gamma for broadcastable gamma and w > 0 (principal branch)."""
-    return np.exp(gamma * np.log(w)) * np.exp(1j * gamma * (np.pi / 2.0))
+    """(j w)^gamma for broadcastable gamma and w > 0 (principal branch); exact integer powers +-1 when every
+    order is one (a PID), which is also several times faster."""
+    g = np.asarray(gamma)
+    if np.all(g == 1.0):
+        return np.broadcast_to(1j * w, np.broadcast_shapes(g.shape, np.shape(w)))
+    if np.all(g == -1.0):
+        return np.broadcast_to(1.0 / (1j * w), np.broadcast_shapes(g.shape, np.shape(w)))
+    return np.exp(g * np.log(w)) * np.exp(1j * g * (np.pi / 2.0))
 
 
 class BatchLoopGain:
@@ -75,7 +81,10 @@ class BatchLoopGain:
         self.plants = plist
         uniq: dict[int, Plant] = {id(p): p for p in plist}
         self._tf = {k: (*p.transfer_function(), float(p.delay)) for k, p in uniq.items()}
-        self._plant_rows = {k: np.array([i for i, p in enumerate(plist) if id(p) == k]) for k in uniq}
+        keys = list(uniq)
+        #: per row, the index of its plant in ``keys`` (one lookup per call, not one ``id`` per row)
+        self._pidx = np.array([keys.index(id(p)) for p in plist]) if len(keys) > 1 else np.zeros(P, int)
+        self._keys = keys
         names = tuple(controller.param_names)
         form = controller.fopid_form()
         self._fopid = form is not None and set(names) <= set(_FOPID_NAMES)
@@ -115,9 +124,10 @@ class BatchLoopGain:
     def _plant(self, rows: np.ndarray, w: np.ndarray, grid: bool) -> np.ndarray:
         shape = (rows.size, w.size) if grid else (rows.size,)
         out = np.empty(shape, dtype=complex)
-        ids = np.array([id(self.plants[r]) for r in rows])
-        for key, (num, den, delay) in self._tf.items():
-            sel = ids == key
+        idx = self._pidx[rows]
+        for j, key in enumerate(self._keys):
+            num, den, delay = self._tf[key]
+            sel = idx == j
             if not np.any(sel):
                 continue
             s = 1j * (w if grid else w[sel])
@@ -179,10 +189,15 @@ def batch_band(L: BatchLoopGain) -> tuple[float, float]:
 
 
 def batch_margins(
-    L: BatchLoopGain, w_range: tuple[float, float] | None = None, n: int | None = None
+    L: BatchLoopGain,
+    w_range: tuple[float, float] | None = None,
+    n: int | None = None,
+    quantities: tuple[str, ...] = ("Ms", "Mt", "PM", "GM"),
 ) -> BatchMargins:
-    """Ms, Mt, PM, GM of every row of ``L`` (module docstring); ``n`` grid points (default: as dense as
-    :func:`~fopidlab.analysis.margins.margin_grid_size` asks for the largest delay, at most 20 000)."""
+    """Ms, Mt, PM, GM and Z of every row of ``L`` (module docstring); ``n`` grid points (default: as dense
+    as :func:`~fopidlab.analysis.margins.margin_grid_size` asks for the largest delay, at most 20 000). Only
+    the ``quantities`` named are computed (the others stay NaN; Z always is): a constraint on Ms alone
+    skips the crossings' root finding."""
     lo, hi = batch_band(L) if w_range is None else (float(w_range[0]), float(w_range[1]))
     if not 0 < lo < hi:
         raise ValueError(f"w_range must satisfy 0 < low < high, got {(lo, hi)!r}")
@@ -191,18 +206,21 @@ def batch_margins(
     w = np.geomspace(lo, hi, n)
     P = L.size
     out = {k: np.full(P, np.nan) for k in ("Ms", "Mt", "w_Ms", "w_Mt")}
-    pm, wpm = np.full(P, np.inf), np.full(P, np.nan)
-    gm, wgm = np.full(P, np.inf), np.full(P, np.nan)
+    pm, wpm = np.full(P, np.inf if "PM" in quantities else np.nan), np.full(P, np.nan)
+    gm, wgm = np.full(P, np.inf if "GM" in quantities else np.nan), np.full(P, np.nan)
     Z = np.zeros(P, dtype=int)
     step = max(1, _CHUNK // n)
     for start in range(0, P, step):
         rows = np.arange(start, min(P, start + step))
         z = L.on_grid(w, rows)
         for name, fn in (("Ms", _s_mag), ("Mt", _t_mag)):
-            val, wk = _peaks(L, rows, w, fn(z), fn)
-            out[name][rows], out["w" + "_" + name][rows] = val, wk
-        pm[rows], wpm[rows] = _phase_margins(L, rows, w, z)
-        gm[rows], wgm[rows] = _gain_margins(L, rows, w, z)
+            if name in quantities:
+                val, wk = _peaks(L, rows, w, fn(z), fn)
+                out[name][rows], out["w" + "_" + name][rows] = val, wk
+        if "PM" in quantities:
+            pm[rows], wpm[rows] = _phase_margins(L, rows, w, z)
+        if "GM" in quantities:
+            gm[rows], wgm[rows] = _gain_margins(L, rows, w, z)
         Z[rows] = _rhp_poles(L, rows, z)
     return BatchMargins(
         out["Ms"], out["Mt"], pm, gm, Z, out["w_Ms"], wpm, wgm, (lo, hi), int(n)
@@ -215,9 +233,10 @@ def _low_frequency(L: BatchLoopGain, rows: np.ndarray) -> tuple[np.ndarray, np.n
     P = np.zeros(rows.size)
     n = np.zeros(rows.size)
     theta0 = np.zeros(rows.size)
-    ids = np.array([id(L.plants[r]) for r in rows])
-    for key, (num, den, _delay) in L._tf.items():
-        sel = ids == key
+    idx = L._pidx[rows]
+    for j, key in enumerate(L._keys):
+        num, den, _delay = L._tf[key]
+        sel = idx == j
         if not np.any(sel):
             continue
         den = np.trim_zeros(np.asarray(den, dtype=float), "f")

@@ -128,7 +128,8 @@ class Constraints:
         batch: :func:`batch_margins`)."""
         if not self.frequency or len(thetas) == 0:
             return {b.quantity: np.zeros(len(thetas)) for b in (*self.frequency, Bound("Z"))}
-        m = batch_margins(BatchLoopGain(controller, thetas, plants), self.w_range, self.points)
+        wanted = tuple(b.quantity for b in self.frequency)
+        m = batch_margins(BatchLoopGain(controller, thetas, plants), self.w_range, self.points, wanted)
         return {**{b.quantity: m.quantity(b.quantity) for b in self.frequency}, "Z": m.Z.astype(float)}
 
     def frequency_violation(

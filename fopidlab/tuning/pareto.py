@@ -87,8 +87,9 @@ class ParetoProblem:
             from fopidlab.analysis.batch_margins import BatchLoopGain, batch_margins
 
             c = self.constraints
+            wanted = tuple(dict.fromkeys([*freq, *(b.quantity for b in c.frequency)]))
             m = batch_margins(
-                BatchLoopGain(self.loop.controller, thetas, self.loop.plant), c.w_range, c.points
+                BatchLoopGain(self.loop.controller, thetas, self.loop.plant), c.w_range, c.points, wanted
             )
             for o in freq:
                 q = m.quantity(o)
