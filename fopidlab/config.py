@@ -271,8 +271,9 @@ def parse_yaml(text: str, source: str = "<config>") -> Any:
     limits = _limits.current()
     if len(text) > limits.document_bytes:
         raise _limits.refuse(source, f"{len(text)} characters", "document_bytes", limits)
-    loader = _LineLoader(text)
+    loader: _LineLoader | None = None
     try:
+        loader = _LineLoader(text)  # inside the try: its reader refuses control characters (ReaderError)
         node = loader.get_single_node()
         if node is None:
             return None
@@ -286,12 +287,19 @@ def parse_yaml(text: str, source: str = "<config>") -> Any:
         what = " ".join(str(p) for p in (exc.context, exc.problem) if p)
         col = f" (column {mark.column + 1})" if mark is not None else ""
         raise ConfigError(f"{where}: YAML syntax error: {what}{col}") from None
+    except yaml.reader.ReaderError as exc:  # a control character (NUL, BEL ...): name its line and code
+        line = text.count("\n", 0, exc.position) + 1
+        raise ConfigError(
+            f"{source}:{line}: YAML syntax error: the control character #x{exc.character:04x} is not allowed "
+            "in a YAML document"
+        ) from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{source}: YAML error: {' '.join(str(exc).split())}") from None
     except RecursionError:
         raise ConfigError(f"{source}: the document is nested too deeply") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 # --------------------------------------------------------------------------------------------------------

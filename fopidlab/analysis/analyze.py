@@ -55,7 +55,13 @@ from fopidlab.analysis.describing import (
     simulated_limit_cycles,
     tabulated_describing_function,
 )
-from fopidlab.analysis.margins import Margins, loop_margins, margin_grid_size, sampled_loop_gain
+from fopidlab.analysis.margins import (
+    Margins,
+    loop_margins,
+    margin_grid_size,
+    resolved_band_top,
+    sampled_loop_gain,
+)
 from fopidlab.analysis.stability import continuous_controller, controller_response
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
@@ -93,6 +99,12 @@ SIM_PERIODS = 40
 STEP_BOUND = 1e3
 
 
+#: the widest band / amplitude box a config may ask for (beyond it |L| and N(X) over- or underflow)
+RANGE_LIMITS = (1e-12, 1e12)
+#: the largest search grids (each grid point is a few complex arrays of the loop gain: 1e6 points ~ 50 MB)
+MAX_N_X, MAX_N_W = 100_000, 1_000_000
+
+
 @dataclass(frozen=True)
 class AnalyzeOptions:
     """What a config's ``analyze`` section sets (None: the automatic choice of :func:`analyze_loop`).
@@ -125,10 +137,16 @@ class AnalyzeOptions:
             rng = getattr(self, name)
             if rng is not None and not 0 < rng[0] < rng[1]:
                 raise ConfigError(f"analyze.{name}: must be [low, high] with 0 < low < high, got {list(rng)}")
-        for name, low in (("n_X", 50), ("n_w", 100)):
+        for name in ("w_range", "X_range_over"):
+            rng = getattr(self, name)
+            if rng is not None and not (RANGE_LIMITS[0] <= rng[0] and rng[1] <= RANGE_LIMITS[1]):
+                raise ConfigError(
+                    f"analyze.{name}: must lie within [{RANGE_LIMITS[0]:g}, {RANGE_LIMITS[1]:g}], got {list(rng)}"
+                )
+        for name, low, high in (("n_X", 50, MAX_N_X), ("n_w", 100, MAX_N_W)):
             n = getattr(self, name)
-            if n is not None and n < low:
-                raise ConfigError(f"analyze.{name}: must be an integer >= {low}, got {n}")
+            if n is not None and not low <= n <= high:
+                raise ConfigError(f"analyze.{name}: must be an integer in [{low}, {high}], got {n}")
         for name in ("zero_input_t_final", "step_t_final"):
             t = getattr(self, name)
             if t is not None and not t > 0:
@@ -186,8 +204,9 @@ def frequency_band(loop: Loop, L: LoopGain | None = None) -> tuple[float, float]
     if loop.controller.sampled:
         nyq = math.pi / float(cast("DiscreteFOPID", loop.controller).T)
         return min(lo, 1e-3 * nyq), nyq * (1.0 - 1e-6)
-    if L is not None:
-        while hi < 1e8 and abs(complex(L(np.array([hi]))[0])) > 0.3:
+    if L is not None:  # widened no further than the densest grid resolves the dead time's phase
+        top = resolved_band_top(lo, float(loop.plant.delay))
+        while hi < 1e8 and 10.0 * hi <= top and abs(complex(L(np.array([hi]))[0])) > 0.3:
             hi *= 10.0
     return lo, hi
 

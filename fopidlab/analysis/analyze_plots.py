@@ -42,10 +42,12 @@ def _bode(res: Any, path: Path) -> None:
         ls = "-" if i == 0 else "--"
         a1.semilogx(w, 20 * np.log10(np.abs(z)), ls, color=col, label=v.name)
         a2.semilogx(w, np.degrees(np.unwrap(np.angle(z))), ls, color=col)
-        for g in m.gain_crossings:
-            a1.plot(g.w, 0.0, "o", color=col, ms=5)
-        for p in m.phase_crossings:
-            a1.plot(p.w, -p.gain_margin_db, "s", color=col, mfc="none", ms=5)
+        # one call per kind: a dead-time loop has thousands of crossings (one plot call each took minutes)
+        if m.gain_crossings:
+            a1.plot([g.w for g in m.gain_crossings], [0.0] * len(m.gain_crossings), "o", color=col, ms=5)
+        if m.phase_crossings:
+            a1.plot([p.w for p in m.phase_crossings], [-p.gain_margin_db for p in m.phase_crossings], "s",
+                    color=col, mfc="none", ms=5, ls="none")  # fmt: skip
         pm, gm = m.phase_margin, m.gain_margin
         txt = [f"{v.name}:"]
         txt.append(f"PM {pm.phase_margin_deg:.3g}° at {pm.w:.3g}" if pm else "no gain crossover")

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 import scipy.optimize
 
-from fopidlab.analysis.stability import gain_crossovers, sampled_plant
+from fopidlab.analysis.stability import MAX_CROSSINGS, gain_crossovers, refine_roots, sampled_plant
 from fopidlab.models.controllers import Controller
 from fopidlab.models.plants import Plant
 
@@ -159,8 +159,25 @@ def margin_grid_size(w_range: tuple[float, float], delay: float, per_decade: int
     turns the phase by less than 0.5 rad between neighbours (so no phase crossing is stepped over)."""
     lo, hi = w_range
     span = math.log(hi / lo)
-    n = per_decade * span / math.log(10.0) + span * hi * delay / 0.5
-    return int(min(max(2000, math.ceil(n)), 400_000))
+    with np.errstate(over="ignore"):
+        n = per_decade * span / math.log(10.0) + span * float(np.float64(hi) * delay) / 0.5
+    return int(min(max(2000, math.ceil(min(n, MAX_GRID))), MAX_GRID))
+
+
+#: the densest margin grid
+MAX_GRID = 400_000
+
+
+def resolved_band_top(lo: float, delay: float, per_decade: int = 400) -> float:
+    """The highest frequency up to which a :data:`MAX_GRID` grid from ``lo`` still resolves the dead time
+    ``delay`` (0.5 rad of its phase between neighbours, :func:`margin_grid_size`): beyond it phase
+    crossings would be stepped over or aliased. Infinite without a delay."""
+    if delay <= 0:
+        return math.inf
+    hi = 10.0 * lo
+    while margin_grid_size((lo, hi * 2.0), delay, per_decade) < MAX_GRID and hi < 1e12:
+        hi *= 2.0
+    return hi
 
 
 def _phase_crossings(L: LoopGain, w: np.ndarray, z: np.ndarray) -> list[PhaseCrossing]:
@@ -169,21 +186,19 @@ def _phase_crossings(L: LoopGain, w: np.ndarray, z: np.ndarray) -> list[PhaseCro
     ok = np.isfinite(z)
     p0, p1 = phi[:-1], phi[1:]
     idx = np.nonzero(ok[:-1] & ok[1:] & (np.sign(p0) != np.sign(p1)) & (np.abs(p1 - p0) < np.pi))[0]
+    idx = idx[phi[idx + 1] != 0.0][:MAX_CROSSINGS]  # a root on a grid point: the next interval's left end
 
-    def f(x: float) -> float:
-        return float(np.angle(-complex(L(np.array([x]))[0])))
+    def f(x: np.ndarray) -> np.ndarray:
+        with np.errstate(invalid="ignore"):
+            return np.angle(-np.asarray(L(x), dtype=complex))
 
+    roots = refine_roots(f, w[idx], w[idx + 1])  # phi[i] == 0: the left end itself
+    L0s = np.asarray(L(roots), dtype=complex) if roots.size else np.zeros(0, complex)
     out = []
-    for i in idx:
-        if phi[i] == 0.0:
-            w0 = float(w[i])
-        elif phi[i + 1] == 0.0:
-            continue  # found as the left end of the next interval
-        else:
-            w0 = scipy.optimize.brentq(f, w[i], w[i + 1], xtol=1e-14 * w[i], rtol=4 * np.finfo(float).eps)
-        L0 = complex(L(np.array([w0]))[0])
+    for w0, L0 in zip(roots, L0s, strict=True):
+        L0 = complex(L0)
         if L0.real < 0 and abs(L0.imag) <= 1e-6 * abs(L0):
-            out.append(PhaseCrossing(w0, 1.0 / abs(L0) if L0 != 0 else math.inf, L0))
+            out.append(PhaseCrossing(float(w0), 1.0 / abs(L0) if L0 != 0 else math.inf, L0))
     return out
 
 

@@ -163,22 +163,59 @@ def matignon(num: np.ndarray, den: np.ndarray, c: dict[str, float], q: float = 0
     }
 
 
+#: the most crossings of one kind refined (the lowest in frequency): a loop whose gain never rolls off
+#: (a pure dead time) crosses once per 2 pi / L rad/s, millions of times on a wide band
+MAX_CROSSINGS = 2000
+#: |log|L|| below this on both ends of a grid interval: |L| = 1 to rounding, not an isolated crossing
+FLAT_LOG_GAIN = 1e-12
+
+
+def refine_roots(f, a: np.ndarray, b: np.ndarray, rtol: float = 1e-14) -> np.ndarray:
+    """Roots of the vectorised ``f`` in each bracket [a_i, b_i] (``f`` changes sign over it, or is 0 at an
+    end), by bisection on all brackets at once: one call of ``f`` per halving (~50 in all) instead of a
+    scalar root finder per bracket, and a bracket whose exact ends show no sign change after all (the grid's
+    vectorised evaluation rounded differently) keeps its better end instead of raising."""
+    a, b = np.array(a, dtype=float), np.array(b, dtype=float)
+    if a.size == 0:
+        return a
+    fa, fb = np.asarray(f(a), dtype=float), np.asarray(f(b), dtype=float)
+    root = np.where(np.abs(fa) <= np.abs(fb), a, b)
+    live = (fa != 0) & (fb != 0) & (np.sign(fa) != np.sign(fb)) & np.isfinite(fa) & np.isfinite(fb)
+    for _ in range(200):
+        if not np.any(live) or np.all((b - a)[live] <= rtol * a[live]):
+            break
+        m = 0.5 * (a + b)
+        fm = np.asarray(f(m), dtype=float)
+        left = live & (np.sign(fm) == np.sign(fa))
+        right = live & ~left
+        a, fa = np.where(left, m, a), np.where(left, fm, fa)
+        b = np.where(right, m, b)
+        live &= fm != 0
+        root = np.where(live | (fm == 0), m, root)
+    return np.where(live, 0.5 * (a + b), root)
+
+
 def gain_crossovers(
     loop_response, w_min: float = 1e-10, w_max: float = 1e6, n: int = 3201
 ) -> list[tuple[float, bool]]:
-    """All (w, downward) where |L(jw)| crosses 1 on [w_min, w_max] (log grid, then Brent's method);
-    ``downward``: |L| falls through 1 there."""
+    """All (w, downward) where |L(jw)| crosses 1 on [w_min, w_max] (log grid, then bisection to 1e-14,
+    :func:`refine_roots`); ``downward``: |L| falls through 1 there. At most :data:`MAX_CROSSINGS` (the
+    lowest); an interval where |L| = 1 to rounding at both ends (a pure dead time with unit gain) is not a
+    crossing."""
     w = np.logspace(math.log10(w_min), math.log10(w_max), n)
-    m = np.log(np.abs(loop_response(w)))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        m = np.log(np.abs(loop_response(w)))
 
-    def f(x: float) -> float:
-        return math.log(abs(loop_response(np.array([x]))[0]))
+    def f(x: np.ndarray) -> np.ndarray:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            return np.log(np.abs(np.asarray(loop_response(x), dtype=complex)))
 
-    out = []
-    for i in np.flatnonzero(np.sign(m[:-1]) != np.sign(m[1:])):
-        if np.isfinite(m[i]) and np.isfinite(m[i + 1]):
-            out.append((scipy.optimize.brentq(f, w[i], w[i + 1], xtol=1e-14 * w[i]), bool(m[i] > m[i + 1])))
-    return out
+    flat = (np.abs(m[:-1]) < FLAT_LOG_GAIN) & (np.abs(m[1:]) < FLAT_LOG_GAIN)
+    idx = np.flatnonzero(
+        (np.sign(m[:-1]) != np.sign(m[1:])) & np.isfinite(m[:-1]) & np.isfinite(m[1:]) & ~flat
+    )[:MAX_CROSSINGS]
+    roots = refine_roots(f, w[idx], w[idx + 1])
+    return [(float(r), bool(m[i] > m[i + 1])) for r, i in zip(roots, idx, strict=True)]
 
 
 def sampled_plant(plant: Plant, T: float) -> tuple[np.ndarray, np.ndarray] | None:
