@@ -669,7 +669,18 @@ def _read_reference_csv(d: dict, base: Path | None) -> _excitation.Signal:
         raise ConfigError(f"{where}: no data rows")
     if any(b <= a for a, b in itertools.pairwise(t)):
         raise ConfigError(f"{where}: column {t_col!r} must be strictly increasing")
-    return _excitation.Signal.from_record(np.array(t), np.array(x), hold)
+    ta, xa = np.array(t), np.array(x)
+    if hold == "linear" and ta.size > 1:
+        with np.errstate(over="ignore", invalid="ignore"):
+            slope = np.diff(xa) / np.diff(ta)
+        bad = np.flatnonzero(~np.isfinite(slope))
+        if bad.size:  # e.g. -1e308 then 1e308 0.1 s later: finite samples, an infinite slope between
+            i = int(bad[0])
+            raise ConfigError(
+                f"{where}: the linear hold between t = {ta[i]:g} and {ta[i + 1]:g} has an infinite slope "
+                f"({column} {xa[i]:g} -> {xa[i + 1]:g}); scale the reference or use hold: step"
+            )
+    return _excitation.Signal.from_record(ta, xa, hold)
 
 
 def _reference(value: Any, d: dict, base: Path | None) -> tuple[str, _excitation.Signal | None]:
@@ -754,12 +765,33 @@ def _inputs(d: dict, base: Path | None, s: SimulationSettings) -> None:
         r=r, d_u=_excitation.disturbance_signal(d_u), d_y=_excitation.disturbance_signal(d_y), noise=noise
     )
     n = int(round(s.t_final / s.dt))
+    _check_event_times(d, kind, s)
     for key, sig in (("reference", exc.r), ("disturbances", exc.d_u), ("disturbances", exc.d_y)):
         try:
             sig.pieces_on_grid(s.dt, n)
         except ValueError as err:
             raise ConfigError(f"simulation.{key}: {err}") from None
     s.inputs = exc
+
+
+def _check_event_times(d: dict, kind: str, s: SimulationSettings) -> None:
+    """A step or ramp of the reference needs two samples of response in the record (its specs are measured
+    from it); a disturbance must start within the horizon. Refused here, at load, not after the run."""
+    ref = d.get("reference")
+    if kind in ("step", "ramp") and isinstance(ref, dict):
+        t0 = _number(ref.get("time", 0.0), "simulation.reference.time")
+        if t0 > s.t_final - s.dt:
+            raise ConfigError(
+                f"simulation.reference.time: the {kind} at t = {t0:g} s leaves no response in the record "
+                f"(t_final = {s.t_final:g} s, dt = {s.dt:g} s); give a time before t_final - dt"
+            )
+    for i, item in enumerate(d.get("disturbances") or []):
+        t = _number(item["time"], f"simulation.disturbances[{i}].time")
+        if t >= s.t_final:
+            raise ConfigError(
+                f"simulation.disturbances[{i}].time: {t:g} s is not before t_final = {s.t_final:g} s "
+                "(the disturbance would never act)"
+            )
 
 
 def _settings(value: Any, base: Path | None = None) -> SimulationSettings:

@@ -17,7 +17,7 @@ import pandas as pd
 
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.errors import ConfigError, brief
-from fopidlab.sysid.adequacy import check_sample_count, check_varies
+from fopidlab.sysid.adequacy import check_magnitude, check_sample_count, check_varies
 
 MIN_SAMPLES = 50
 
@@ -184,6 +184,9 @@ def validate_record(data: Data, n_params: int) -> None:
     such a record every candidate's held-out score is noise or zero, and the selection would still name
     one."""
     label = data.source
+    for what, x in (("the output y", data.y), ("the input u", data.u), ("the reference r", data.r)):
+        if x is not None:
+            check_magnitude(x, what, label)
     check_varies(data.y + data.y_offset, "the output y", label)
     if data.kind == "open":
         assert data.u is not None

@@ -159,7 +159,7 @@ class Signal:
         merged. Raises ValueError for a piece starting off the grid."""
         assert self.slopes is not None
         self.on_grid(dt, n)  # the grid check
-        ki = np.round(self.times / dt).astype(np.int64)
+        ki = _grid_index(self.times, dt, n)
         jumps = self.jumps()
         keep = (ki > 0) & (ki < n)
         i0 = np.flatnonzero(ki <= 0)
@@ -179,7 +179,7 @@ class Signal:
         """Events as (indices k of t = k dt, values), those at k >= n dropped and those before 0 folded into
         the value at 0. Raises ValueError for an event time that is not a multiple of ``dt``."""
         k = self.times / dt
-        ki = np.round(k).astype(np.int64)
+        ki = _grid_index(self.times, dt, n)
         off = np.abs(k - ki) > 1e-6 * np.maximum(1.0, np.abs(k))
         if np.any(off & (ki >= 0) & (ki < n)):
             bad = self.times[off][0]
@@ -190,6 +190,13 @@ class Signal:
             last = np.concatenate([ki[1:] != ki[:-1], [True]])
             ki, vals = ki[last], vals[last]
         return ki, vals
+
+
+def _grid_index(times: np.ndarray, dt: float, n: int) -> np.ndarray:
+    """round(times / dt) as int64, clipped to [-1, n] first: an event beyond the horizon (t = 1e20 s is more
+    steps than int64 holds, and casting wrapped it onto k = 0, acting over the whole run) stays beyond it."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.round(np.clip(np.asarray(times, dtype=float) / dt, -1.0, float(n))).astype(np.int64)
 
 
 @dataclass(frozen=True)

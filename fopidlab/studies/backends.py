@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import pickle
 import re
+import socket
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
@@ -37,7 +39,9 @@ BACKENDS = ("local", "dask")
 RUNNER_KEYS = ("backend", "scheduler")
 #: seconds to reach the scheduler, and to wait for a first worker, before giving up
 CONNECT_TIMEOUT_S = 30
-_ADDRESS_RE = re.compile(r"^[a-z][a-z0-9+]*://\S+$")
+_ADDRESS_RE = re.compile(r"^tcp://(?P<host>\[[0-9a-fA-F:.]+\]|[A-Za-z0-9._-]+):(?P<port>[0-9]{1,5})$")
+#: seconds a peer that accepted the connection may take to say something unasked (a banner: not dask)
+BANNER_WAIT_S = 0.3
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -63,8 +67,16 @@ def _checked(spec: RunnerSpec) -> RunnerSpec:
         raise ConfigError(f"{scheduler_field}: required with backend dask (tcp://HOST:PORT)")
     if spec.backend == "local" and spec.scheduler is not None:
         raise ConfigError(f"{scheduler_field}: applies to backend dask only (the backend is local)")
-    if spec.scheduler is not None and not _ADDRESS_RE.match(spec.scheduler):
-        raise ConfigError(f"{scheduler_field}: must be a scheduler address like tcp://HOST:PORT")
+    if spec.scheduler is not None:
+        m = _ADDRESS_RE.match(spec.scheduler)
+        if spec.scheduler.split("://")[0] in ("tls", "ucx", "inproc", "ws", "wss"):
+            raise ConfigError(
+                f"{scheduler_field}: only tcp://HOST:PORT is supported (the {spec.scheduler.split('://')[0]}:// "
+                "protocol needs security or transport settings fopidlab does not take), got "
+                f"{spec.scheduler!r}"
+            )
+        if m is None or not 0 < int(m.group("port")) < 65536:
+            raise ConfigError(f"{scheduler_field}: must be a scheduler address like tcp://HOST:PORT")
     return spec
 
 
@@ -118,6 +130,60 @@ def _worker_version() -> str:
     return __version__
 
 
+def _probe(address: str, where: str) -> None:
+    """Reach ``address`` with a plain socket first, within :data:`CONNECT_TIMEOUT_S`: a refused or unreachable
+    port is one line at once (dask's client retried it for 30 s), and a peer that greets first (an SSH or
+    mail server: a dask scheduler waits for the client) is named, not read as dask frames ("out of
+    memory")."""
+    m = _ADDRESS_RE.match(address)
+    assert m is not None  # _checked
+    host, port = m.group("host").strip("[]"), int(m.group("port"))
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S) as sock:
+            sock.settimeout(BANNER_WAIT_S)
+            try:
+                banner = sock.recv(64)
+            except (TimeoutError, socket.timeout):
+                return  # silent until asked: maybe dask (the handshake decides, under a deadline)
+            except OSError:
+                return
+    except (TimeoutError, socket.timeout):
+        raise ConfigError(f"{where}: cannot connect to {address} (no answer within {CONNECT_TIMEOUT_S} s)") from None
+    except OSError as exc:
+        raise ConfigError(f"{where}: cannot connect to {address} ({exc.strerror or exc})") from None
+    if banner:
+        text = banner.decode("ascii", "replace").split("\n")[0].strip()[:40]
+        raise ConfigError(f"{where}: {address} is not a dask scheduler (it greets with {text!r})")
+
+
+def _connect(Client: Any, address: str, where: str) -> Any:
+    """``Client(address)`` under a hard deadline of twice :data:`CONNECT_TIMEOUT_S`: a peer that accepts and
+    never answers (or an HTTP server) hung dask's handshake for minutes; any failure of the handshake (a
+    reply parsed as frame sizes raised MemoryError) is one line."""
+    box: dict[str, Any] = {}
+
+    def work() -> None:
+        try:
+            box["client"] = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+        except BaseException as exc:  # noqa: BLE001  # reported below, in the calling thread
+            box["error"] = exc
+
+    thread = threading.Thread(target=work, name="fopidlab-dask-connect", daemon=True)
+    thread.start()
+    thread.join(2 * CONNECT_TIMEOUT_S)
+    if thread.is_alive():
+        raise ConfigError(
+            f"{where}: {address} accepted the connection but did not answer as a dask scheduler within "
+            f"{2 * CONNECT_TIMEOUT_S} s"
+        )
+    if "error" in box:
+        exc = box["error"]
+        if isinstance(exc, (OSError, TimeoutError, ValueError)):
+            raise ConfigError(f"{where}: cannot connect to {address} ({type(exc).__name__}: {exc})")
+        raise ConfigError(f"{where}: {address} did not answer as a dask scheduler ({type(exc).__name__})")
+    return box["client"]
+
+
 @contextmanager
 def _dask_client(spec: RunnerSpec) -> Iterator[Any]:
     """A client of the scheduler, its workers checked to run this fopidlab; user errors as ConfigError."""
@@ -128,11 +194,9 @@ def _dask_client(spec: RunnerSpec) -> Iterator[Any]:
             f"{spec.origin[0]}: dask needs the optional dependency distributed (pip install 'fopidlab[dask]')"
         ) from None
     where = spec.origin[1]
-    try:
-        client = Client(spec.scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as exc:
-        why = f"{type(exc).__name__}: {exc}"
-        raise ConfigError(f"{where}: cannot connect to {spec.scheduler} ({why})") from None
+    assert spec.scheduler is not None  # _checked: dask has an address
+    _probe(spec.scheduler, where)
+    client = _connect(Client, spec.scheduler, where)
     with client:
         try:
             client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)

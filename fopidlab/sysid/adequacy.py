@@ -21,6 +21,22 @@ RANK_TOL = 1e-8
 SAMPLES_PER_PARAMETER = 4
 
 
+#: the largest |value| a record may hold: the fits square and sum it (1e300 overflows, and a model of
+#: zeros or NaN fits came back with exit 0)
+MAX_MAGNITUDE = 1e100
+
+
+def check_magnitude(x: np.ndarray, what: str, label: str) -> None:
+    """Refuse a signal whose size overflows the least-squares sums (rescale its units instead)."""
+    x = np.asarray(x, dtype=float)
+    big = float(np.max(np.abs(x), initial=0.0))
+    if big > MAX_MAGNITUDE:
+        raise ConfigError(
+            f"{label}: {what} reaches {big:.3g}, above {MAX_MAGNITUDE:g}: its squares overflow the fit; "
+            "rescale the record (other units)"
+        )
+
+
 def check_varies(x: np.ndarray, what: str, label: str) -> None:
     """Refuse a signal that is all zero or constant: it cannot show a model's dynamics."""
     x = np.asarray(x, dtype=float)

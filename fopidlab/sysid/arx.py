@@ -41,7 +41,7 @@ from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_open, atomic_write, write_json
 from fopidlab.models.plants import ArxPlant
 from fopidlab.sim.discretization import continuous_to_discrete_zoh, discrete_to_continuous_zoh
-from fopidlab.sysid.adequacy import check_exciting, check_sample_count, check_varies
+from fopidlab.sysid.adequacy import check_exciting, check_magnitude, check_sample_count, check_varies
 from fopidlab.sysid.residuals import nrmse_fit, residual_checks
 
 __all__ = [
@@ -266,6 +266,8 @@ def read_io_csv(path: str | Path, ts: float | None = None) -> tuple[np.ndarray, 
 def _check_identifiable(u: np.ndarray, y: np.ndarray, na: int, nb: int, delay: int, label: str) -> None:
     """Refuse a record that cannot determine an ARX(na, nb, delay) model (see :mod:`fopidlab.sysid.adequacy`):
     a constant input or output, fewer than 4 equations per parameter, an input not exciting of order nb."""
+    check_magnitude(u, "the input u", label)
+    check_magnitude(y, "the output y", label)
     check_varies(u, "the input u", label)
     check_varies(y, "the output y", label)
     check_sample_count(y.size - max(na, delay + nb - 1), na + nb, label)

@@ -42,6 +42,8 @@ def cross_correlation(e: np.ndarray, u: np.ndarray, max_lag: int) -> np.ndarray:
     if den == 0.0:
         return out
     for i, k in enumerate(range(-max_lag, max_lag + 1)):
+        if abs(k) >= N:  # no overlap left (a short record: 50 samples and 25 lags of a sub-sampled fit)
+            continue
         if k >= 0:
             out[i] = float(np.dot(e[k:], u[: N - k])) / den
         else:
@@ -55,7 +57,8 @@ def autocorrelation(e: np.ndarray, max_lag: int) -> np.ndarray:
     den = float(np.dot(e, e))
     if den == 0.0:
         return np.zeros(max_lag + 1)
-    return np.array([float(np.dot(e[k:], e[: e.size - k])) / den for k in range(max_lag + 1)])
+    n = e.size  # lags at or beyond the record's length have no overlap: 0
+    return np.array([float(np.dot(e[k:], e[: n - k])) / den if k < n else 0.0 for k in range(max_lag + 1)])
 
 
 def tau_int(e: np.ndarray, max_lag: int) -> float:

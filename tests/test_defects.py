@@ -1,0 +1,276 @@
+"""The defects of issue 22's reliability pass, tried as a careless or hostile user would: each is one line on
+stderr and exit code 2, or a correct result (checked against an independent computation in the test).
+
+:data:`CASES` (one-line errors and plain results of the command line) are also rendered into docs/errors.md
+with tests/test_reliability.py's cases (``PYTHONPATH=. python tests/test_reliability.py`` rewrites it).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_reliability import PID, Case, check_case, run_case
+from typer.testing import CliRunner
+
+from fopidlab.cli import app
+from fopidlab.config import load_config
+from fopidlab.errors import ConfigError
+from fopidlab.studies import backends
+
+runner = CliRunner()
+SIM = ["simulate", "cfg.yaml", "--out", "out"]
+ANA = ["analyze", "cfg.yaml", "--out", "out"]
+#: a pure dead time e^{-s} under a proportional controller of gain 1: |L(jw)| = 1 at every frequency
+DEAD = "plant: {type: transfer_function, num: [1], den: [1], delay: 1}\n" \
+       "controller: {type: pid, kp: 1, ki: 0, kd: 0}\nsimulation: {t_final: 5, dt: 0.01}\n"  # fmt: skip
+DEAD_ANALYZE = "study: analyze\nanalyze: {figures: false, simulate_cycle: false, disturbance: false}\n"
+MODEL = "plant: {type: transfer_function, num: [1], den: [10, 1]}\n"
+DIAGNOSE = ["diagnose", "--model", "m.yaml", "--data", "d.csv", "--out", "out"]
+
+
+def _rows(n: int, scale: float = 1.0) -> str:
+    """An open-loop record: a unit step at t = 5 s into a ramp-like output, ``n`` samples, times ``scale``."""
+    return "t,u,y\n" + "".join(
+        f"{k}.0,{scale * float(k >= 5):g},{scale * 0.1 * max(0, k - 5):g}\n" for k in range(n)
+    )
+
+
+def _pid(old: str, new: str) -> dict[str, str]:
+    assert old in PID
+    return {"cfg.yaml": PID.replace(old, new)}
+
+
+CASES = [
+    # -- tracebacks before issue 22
+    Case("defects (issue 22)", "a config with a BEL control character", {"cfg.yaml": PID + 'description: "a\x07b"\n'},
+         SIM, r"cfg\.yaml:5: YAML syntax error: the control character #x0007 is not allowed"),
+    Case("defects (issue 22)", "a config with a NUL byte", {"cfg.yaml": "\x00" + PID}, SIM,
+         r"cfg\.yaml:1: YAML syntax error: the control character #x0000"),
+    Case("defects (issue 22)", "analyze.w_range: [1e-300, 1e300]",
+         {"cfg.yaml": DEAD + DEAD_ANALYZE.replace("{", "{w_range: [1.0e-300, 1.0e+300], ")}, ["run", "cfg.yaml"],
+         r"analyze\.w_range: must lie within \[1e-12, 1e\+12\], got \[1e-300, 1e\+300\]"),
+    Case("defects (issue 22)", "analyze.n_w: 1e9 (8 GB at once)",
+         {"cfg.yaml": DEAD + DEAD_ANALYZE.replace("{", "{n_w: 1000000000, ")}, ["run", "cfg.yaml"],
+         r"analyze\.n_w: must be an integer in \[100, 1000000\], got 1000000000"),
+    Case("defects (issue 22)", "analyze.n_X: 1e9",
+         {"cfg.yaml": DEAD + DEAD_ANALYZE.replace("{", "{n_X: 1000000000, ")}, ["run", "cfg.yaml"],
+         r"analyze\.n_X: must be an integer in \[50, 100000\]"),
+    Case("defects (issue 22)", "a reference CSV whose linear-hold slope overflows (+-1e308 in 0.1 s)",
+         {"cfg.yaml": PID.replace("dt: 1.0e-3", "dt: 1.0e-3, reference: {csv: r.csv}"),
+          "r.csv": "t,r\n0,-1e308\n0.1,1e308\n0.2,0\n"}, SIM,
+         r"simulation\.reference\.csv: r\.csv: the linear hold between t = 0 and 0\.1 has an infinite slope"),
+    Case("defects (issue 22)", "reference: {type: step, time: 5} with t_final: 2",
+         _pid("dt: 1.0e-3", "dt: 1.0e-3, reference: {type: step, time: 5}"), SIM,
+         r"cfg\.yaml:4: simulation\.reference\.time: the step at t = 5 s leaves no response in the record"),
+    Case("defects (issue 22)", "a ramp starting at t_final",
+         _pid("dt: 1.0e-3", "dt: 1.0e-3, reference: {type: ramp, time: 2}"), SIM,
+         r"simulation\.reference\.time: the ramp at t = 2 s leaves no response"),
+    Case("defects (issue 22)", "a disturbance at t = 1e20 s (beyond int64 steps)",
+         _pid("dt: 1.0e-3", "dt: 1.0e-3, disturbances: [{at: input, time: 1.0e+20, amplitude: 1}]"), SIM,
+         r"simulation\.disturbances\[0\]\.time: 1e\+20 s is not before t_final = 2 s"),
+    Case("defects (issue 22)", "identify: values of 1e300",
+         {"d.csv": "t,u,y\n" + "".join(f"{k},{(k % 3 > 0) * 1e300:g},{1e299 * (k % 5):g}\n" for k in range(40))},
+         ["identify", "--data", "d.csv", "--out", "out"],
+         r"--data: d\.csv: the input u reaches 1e\+300, above 1e\+100: its squares overflow the fit"),
+    Case("defects (issue 22)", "identify --na 1 --nb 1: values of 1e300",
+         {"d.csv": "t,u,y\n" + "".join(f"{k},{(k % 3 > 0) * 1e300:g},{1e299 * (k % 5):g}\n" for k in range(40))},
+         ["identify", "--data", "d.csv", "--na", "1", "--nb", "1", "--out", "out"], r"above 1e\+100"),
+    Case("defects (issue 22)", "diagnose: data scaled by 1e300", {"m.yaml": MODEL, "d.csv": _rows(80, 1e300)},
+         DIAGNOSE, r"d\.csv: the output y reaches 7\.4e\+300, above 1e\+100"),
+    *(
+        Case("defects (issue 22)", f"--scheduler {scheme}://...", {"cfg.yaml": PID}, ["run",
+             str(Path(__file__).resolve().parents[1] / "configs" / "backlash_pid.yaml"), "--quick", "--scheduler",
+             f"{scheme}://127.0.0.1:8786"], rf"--scheduler: only tcp://HOST:PORT is supported \(the {scheme}://")
+        for scheme in ("tls", "ucx")
+    ),
+    Case("defects (issue 22)", "--scheduler tcp://host:99999 (no such port)", {"cfg.yaml": PID},
+         ["run", str(Path(__file__).resolve().parents[1] / "configs" / "backlash_pid.yaml"), "--quick",
+          "--scheduler", "tcp://127.0.0.1:99999"], r"--scheduler: must be a scheduler address like tcp://HOST:PORT"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.title for c in CASES])
+def test_defect_is_one_line_or_a_result(case, tmp_path, monkeypatch):
+    check_case(case, *run_case(case, tmp_path, monkeypatch))
+
+
+# --------------------------------------------------------------------------------------------------------
+# correct results where there was a traceback, a runaway or nonsense
+# --------------------------------------------------------------------------------------------------------
+
+
+def _analyze(tmp_path: Path, text: str):
+    from fopidlab.analysis.analyze import AnalyzeOptions, analyze_loop
+
+    (tmp_path / "cfg.yaml").write_text(text)
+    opts = AnalyzeOptions(figures=False, simulate_cycle=False, simulate_step=False, disturbance=False)
+    return analyze_loop(load_config(tmp_path / "cfg.yaml"), options=opts)
+
+
+@pytest.mark.parametrize("kp", [0.5, 1.0])
+def test_analyze_of_a_pure_dead_time(tmp_path, kp):
+    """L = kp e^{-jw}: arg L = -180 deg at w = (2k + 1) pi, |L| = kp there, so the gain margin is 1 / kp at
+    w = pi (the first crossing); kp = 1 has |L| = 1 everywhere: no isolated gain crossing (it raised brentq's
+    ValueError), and the band is no wider than the grid resolves the delay (it took minutes)."""
+    t0 = time.perf_counter()
+    res = _analyze(tmp_path, DEAD.replace("kp: 1", f"kp: {kp}"))
+    assert time.perf_counter() - t0 < 20.0
+    m = res.margins[0]
+    assert m.gain_margin is not None
+    assert m.gain_margin.w == pytest.approx(math.pi, rel=1e-12)
+    assert m.gain_margin.gain_margin == pytest.approx(1.0 / kp, rel=1e-9)
+    ws = np.array([p.w for p in m.phase_crossings])
+    k = np.round((ws / math.pi - 1.0) / 2.0)
+    np.testing.assert_allclose(ws, (2.0 * k + 1.0) * math.pi, rtol=1e-12)  # every one an odd multiple of pi
+    assert np.all(np.diff(k) == 1) and k[0] == 0  # none stepped over
+    assert m.gain_crossings == []
+
+
+def test_analyze_of_a_dead_time_with_backlash_is_fast(tmp_path):
+    t0 = time.perf_counter()
+    res = _analyze(tmp_path, DEAD.replace("controller:", "nonlinearity: {type: backlash, H: 0.05, k: 1}\ncontroller:"))
+    assert time.perf_counter() - t0 < 30.0  # it took over 120 s
+    assert res.margins[0].gain_margin.gain_margin == pytest.approx(1.0, rel=1e-9)
+
+
+def test_refine_roots_equals_brentq():
+    """The vectorised bisection of the crossings against scipy's brentq on the same brackets."""
+    import scipy.optimize
+
+    from fopidlab.analysis.stability import refine_roots
+
+    a = np.array([0.5, 5.0, 6.5])
+    b = np.array([1.5, 6.0, 7.5])
+
+    def f(x):
+        return np.cos(x) - 0.1 * x
+
+    got = refine_roots(f, a, b)
+    want = [scipy.optimize.brentq(f, lo, hi, xtol=1e-15) for lo, hi in zip(a, b, strict=True)]
+    np.testing.assert_allclose(got, want, rtol=1e-13)
+    # a bracket without a sign change at its exact ends keeps its better end instead of raising
+    np.testing.assert_allclose(refine_roots(lambda x: x * x + 1e-3, np.array([-1.0]), np.array([0.01])), [0.01])
+
+
+def test_diagnose_on_exactly_the_minimum_of_50_samples(tmp_path, monkeypatch):
+    (tmp_path / "m.yaml").write_text(MODEL)
+    (tmp_path / "d.csv").write_text(_rows(50))
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(app, DIAGNOSE)
+    assert res.exit_code == 0, res.stderr
+    doc = json.loads((tmp_path / "out" / "diagnosis.json").read_text())
+    assert doc  # a diagnosis, not a ValueError in sysid/residuals.py
+
+
+def test_short_records_have_zero_correlation_beyond_their_length():
+    from fopidlab.sysid.residuals import autocorrelation, cross_correlation
+
+    e = np.array([1.0, -1.0, 2.0])
+    acf = autocorrelation(e, 5)
+    ec = e - e.mean()
+    assert acf[1] == pytest.approx(np.dot(ec[1:], ec[:-1]) / np.dot(ec, ec))
+    assert np.all(acf[3:] == 0.0)
+    ccf = cross_correlation(e, e, 5)
+    assert ccf.size == 11 and np.all(ccf[:3] == 0.0) and np.all(ccf[-3:] == 0.0)
+
+
+def test_a_csv_reference_sample_beyond_int64_steps_is_not_folded_onto_zero(tmp_path, monkeypatch):
+    """r = 0 at 0, 1 at 0.5 s, 2 at t = 1e300 (linear between): over [0, 2] s r climbs 0 -> 1 by 0.5 s and
+    then rises by 1 / 1e300 per second, i.e. stays 1; the cast to int64 steps put the 2 at t = 0."""
+    (tmp_path / "r.csv").write_text("t,r\n0,0\n0.5,1\n1e300,2\n")
+    (tmp_path / "cfg.yaml").write_text(PID.replace("dt: 1.0e-3", "dt: 1.0e-3, reference: {csv: r.csv}"))
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(app, SIM)
+    assert res.exit_code == 0, res.stderr
+    import pandas as pd
+
+    df = pd.read_csv(tmp_path / "out" / "response.csv")
+    np.testing.assert_allclose(df["r"], np.minimum(df["t"] / 0.5, 1.0), atol=1e-9)
+
+
+def test_event_indices_beyond_the_horizon_stay_beyond():
+    from fopidlab.sim.excitation import Signal
+
+    sig = Signal(np.array([0.5, 1e20, 1e300]), np.array([1.0, 5.0, 7.0]), 0.0)
+    k, v, _, _ = sig.pieces_on_grid(1e-3, 2000)
+    assert list(k) == [0, 500] and list(v) == [0.0, 1.0]
+    ki, vals = sig.on_grid(1e-3, 2000)
+    assert list(ki) == [500] and list(vals) == [1.0]
+
+
+# --------------------------------------------------------------------------------------------------------
+# dask: refusing, silent and chatty peers, each a prompt one-line error (short timeouts)
+# --------------------------------------------------------------------------------------------------------
+
+
+def _server(behaviour: str):
+    """A loopback TCP server that accepts and then stays silent, greets with a banner, or answers like an
+    HTTP server; returns (port, stop)."""
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    srv.settimeout(0.2)
+    stop = threading.Event()
+    conns: list[socket.socket] = []
+
+    def loop() -> None:
+        while not stop.is_set():
+            try:
+                c, _ = srv.accept()
+            except OSError:
+                continue
+            conns.append(c)
+            if behaviour == "banner":
+                c.sendall(b"SSH-2.0-OpenSSH_9.2\r\n")
+            elif behaviour == "http":
+                c.settimeout(2.0)
+                try:
+                    c.recv(4096)
+                    c.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
+                except OSError:
+                    pass
+        for c in conns:
+            c.close()
+        srv.close()
+
+    th = threading.Thread(target=loop, daemon=True)
+    th.start()
+    return srv.getsockname()[1], stop
+
+
+@pytest.mark.parametrize(
+    ("behaviour", "message"),
+    [
+        ("refused", r"cannot connect to tcp://127\.0\.0\.1:\d+ \(Connection refused\)"),
+        ("banner", r"is not a dask scheduler \(it greets with 'SSH-2\.0-OpenSSH_9\.2'\)"),
+        ("silent", r"(did not answer as a dask scheduler|cannot connect)"),
+        ("http", r"(did not answer as a dask scheduler|cannot connect)"),
+    ],
+)
+def test_a_scheduler_that_is_not_one_is_a_prompt_one_line_error(behaviour, message, monkeypatch):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(backends, "CONNECT_TIMEOUT_S", 1)
+    if behaviour == "refused":
+        s = socket.socket()
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        s.close()
+        stop = None
+    else:
+        port, stop = _server(behaviour)
+    spec = backends.RunnerSpec("dask", f"tcp://127.0.0.1:{port}", ("--backend", "--scheduler"))
+    t0 = time.perf_counter()
+    try:
+        with pytest.raises(ConfigError, match=message), backends._dask_client(spec):
+            pass
+    finally:
+        if stop is not None:
+            stop.set()
+    assert time.perf_counter() - t0 < 8.0  # 2 x the 1 s timeout and the banner wait, not minutes
