@@ -372,6 +372,9 @@ def realize(
     box: Annotated[
         str | None, typer.Option("--box", help="With a run folder: the bounds box of the best controller.")
     ] = None,
+    precision: Annotated[
+        str, typer.Option("--precision", help="The C code's real type: float (default) or double.")
+    ] = "float",
 ) -> None:
     """Realize the config's controller: realization.json (Oustaloup tf/zpk/ss or the discrete w coefficients)
     and a self-contained C file (state struct + step function) for a microcontroller. Given a tuning run's
@@ -384,7 +387,7 @@ def realize(
     if path != config and not as_json:
         typer.echo(f"{path}:")
     cfg = load_config(path)
-    result = realize_controller(cfg, ts=ts)
+    result = realize_controller(cfg, ts=ts, precision=precision)
     result.write(_out_dir(out, cfg))
     if as_json:
         typer.echo(json.dumps(result.summary))

@@ -212,3 +212,106 @@ def test_cli_realize(tmp_path):
                                    "--out", str(tmp_path)])  # fmt: skip
     data = json.loads(res.output)
     assert len(data["w"]) == 7 and (tmp_path / "incubator_table2_controller.c").is_file()
+
+
+# --------------------------------------------------------------------------------------------------------
+# precision: the float code's integrator does not drift (Kahan), and a double option (issue 22 item 4)
+# --------------------------------------------------------------------------------------------------------
+
+DRIFT_STEPS = 1_000_000
+PI_CONFIG = """\
+name: drift
+plant: {type: dc_motor}
+controller: {type: pid, kp: 1, ki: 1, kd: 0}
+simulation: {t_final: 1, dt: 1.0e-3}
+"""
+
+
+def _final_u(tmp_path: Path, src: str, prefix: str, steps: int, flags: tuple[str, ...] = ()) -> float:
+    """Compile ``src`` with a harness that runs ``steps`` samples of a constant error (r = 1, y = 0) and
+    prints the last u."""
+    (tmp_path / "ctrl.c").write_text(src)
+    (tmp_path / "main.c").write_text(
+        '#include <stdio.h>\n#include "ctrl.c"\n'
+        f"int main(void)\n{{\n    {prefix}_state_t s;\n    long k;\n    double u = 0.0;\n    {prefix}_init(&s);\n"
+        f"    for (k = 0; k < {steps}L; ++k) {{\n        u = (double){prefix}_step(&s, 1.0f, 0.0f);\n    }}\n"
+        '    printf("%.17g\\n", u);\n    return 0;\n}\n'
+    )
+    exe = tmp_path / "prog"
+    subprocess.run([CC, *CFLAGS, "-O2", *flags, "main.c", "-o", str(exe), "-lm"], cwd=tmp_path, check=True)
+    return float(subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout)
+
+
+@needs_cc
+def test_the_float_integrator_does_not_drift_over_a_million_samples(tmp_path):
+    """PI (kp = ki = 1) at ts = 1 ms under a constant error e = 1: the integrator's exact ZOH step is
+    x += ts e (pole 0: a - 1 = 0, b = ts), so after K samples u = kp e + ki ts (K - 1) = 1000.0 for
+    K = 1e6 (the output of sample K uses the state of K - 1 steps). A plain float running sum drifts by about
+    1.3 % there (float32 cumsum below, the C code before issue 22); the compensated float code and the
+    double code must not."""
+    cfg = config_from_dict(__import__("yaml").safe_load(PI_CONFIG), "drift.yaml")
+    exact = 1.0 + 1e-3 * (DRIFT_STEPS - 1)
+    naive = float(np.cumsum(np.full(DRIFT_STEPS - 1, np.float32(1e-3), dtype=np.float32), dtype=np.float32)[-1])
+    naive_drift = abs(1.0 + naive - exact) / exact
+    assert naive_drift > 5e-3  # the drift the plain float sum has (it is the 1.3 % of issue 22)
+    for precision, tol in (("float", 1e-6), ("double", 1e-12)):
+        src = c_source(cfg.loop.controller, "drift", 1e-3, None, precision)
+        assert ("double x[" in src) == (precision == "double")
+        u = _final_u(tmp_path, src, "drift", DRIFT_STEPS)
+        assert abs(u - exact) / exact < tol, (precision, u, exact, naive_drift)
+
+
+@needs_cc
+@pytest.mark.parametrize("cfg", ["incubator_table2.yaml", "fopid_eq59.yaml"])
+def test_double_c_file_compiles_with_wall_werror(tmp_path, cfg):
+    data = realize(load_config(ROOT / "configs" / cfg), tmp_path, precision="double")
+    src = Path(data["files"][1]).read_text()
+    assert data["precision"] == "double" and "float" not in src.replace("floor(", "")
+    subprocess.run([CC, *CFLAGS, "-c", data["files"][1], "-o", str(tmp_path / "ctrl.o")], check=True)
+
+
+@needs_cc
+def test_double_c_code_is_the_zoh_of_the_modal_form_to_double_precision(tmp_path):
+    """Eq. 86's FOPID at ts = 1 ms, as in test_continuous_c_code_is_the_zoh_of_the_modal_form: in double the C
+    code equals the same per-mode recursion in numpy float64 to 1e-12 of the largest term (float: 1e-6)."""
+    c = {"type": "fopid", "kp": 3.8581, "ki": 0.6937, "lam": 0.0058, "kd": 75.0, "mu": 0.9998, "N_F": 1000}
+    ctrl = config_from_dict({"plant": {"type": "dc_motor"}, "controller": c}).loop.controller
+    ts, n = 1e-3, 3000
+    ys = 0.8 * (1 - np.exp(-np.arange(n) * ts / 0.3)) + 0.05 * np.sin(np.arange(n) * ts * 20)
+    (tmp_path / "ctrl.c").write_text(c_source(ctrl, "fo", ts, None, "double"))
+    yv = ",\n".join(f"{y:.17e}" for y in ys)  # y in double (a float array rounds some y twice)
+    (tmp_path / "main.c").write_text(
+        '#include <stdio.h>\n#include "ctrl.c"\n'
+        f"static const double Y[{n}] = {{\n{yv}\n}};\n"
+        "int main(void)\n{\n    fo_state_t s;\n    int k;\n    fo_init(&s);\n"
+        f"    for (k = 0; k < {n}; ++k) {{\n"
+        '        printf("%.17g\\n", fo_step(&s, 1.0, Y[k]));\n    }\n    return 0;\n}\n'
+    )
+    subprocess.run([CC, *CFLAGS, "-O1", "main.c", "-o", "prog", "-lm"], cwd=tmp_path, check=True)
+    out = subprocess.run([str(tmp_path / "prog")], capture_output=True, text=True, check=True).stdout
+    u_c = np.array([float(v) for v in out.split()])
+    ss = modal_state_space(ctrl.modal(ctrl.theta()))
+    sysd = scipy.signal.cont2discrete((ss["A"], ss["B"], ss["C"], ss["D"]), ts, method="zoh")
+    yf = ys
+    _, u_ref, _ = scipy.signal.dlsim(sysd[:4] + (ts,), np.column_stack([1.0 - yf, -yf]))
+    biggest = np.abs(ss["D"]).max() * max(1.0, np.abs(ys).max())
+    # scipy's expm of the whole stiff modal matrix (poles 1e-3 ... 1e6 rad/s) is itself good to ~3e-8 of
+    # the largest term; the same per-mode recursion in numpy float64 is the double reference
+    np.testing.assert_allclose(u_c, u_ref.ravel(), rtol=0, atol=1e-7 * biggest)
+    from fopidlab.models.realize import _mode_table
+
+    m = _mode_table(ss, ts)
+    assert not np.any(m["kind"])  # real modes only (mu < 1)
+    x = np.zeros(m["b"].size)
+    u_np = np.empty(n)
+    for k in range(n):
+        inp = np.array([1.0 - yf[k], -yf[k]])
+        u_np[k] = m["D"] @ inp + m["C"] @ x
+        x = x + m["am1"][:, 0] * x + m["b"] * inp[m["input"]]
+    np.testing.assert_allclose(u_c, u_np, rtol=0, atol=1e-12 * biggest)
+
+
+def test_an_unknown_precision_is_refused():
+    cfg = load_config(ROOT / "configs" / "fopid_eq59.yaml")
+    with pytest.raises(ConfigError, match="--precision: must be float or double, got 'half'"):
+        c_source(cfg.loop.controller, "c", 1e-3, None, "half")

@@ -11,8 +11,12 @@
 * ``discrete_fopid`` (Sousa & Barreto eqs. 21-22, 29): K_p, K_i, K_d, alpha and the coefficients
   w_0 ... w_{M+1}; the C file implements u[k] = u[k-1] + w^T E[k] with the configured clamp and rounding.
 
-The C code (C99, ``float`` only, fixed coefficients, a state struct, an init and a step function, no dynamic
-memory) is what an 8-bit MCU (S&B's ATmega328p, 2 KB SRAM) needs. Modes are updated in delta form,
+The C code (C99, ``float`` by default or ``double`` with ``precision``, fixed coefficients, a state struct,
+an init and a step function, no dynamic memory) is what an 8-bit MCU (S&B's ATmega328p, 2 KB SRAM) needs.
+Every running sum (a mode's state, the discrete law's u) is updated with Kahan's compensated summation: in a
+plain float sum an integrator under a constant error drifts by ~1 % after 1e6 samples (each increment
+rounds to the state's ulp), compensated it stays within 1e-6 (tests/test_realize.py); on AVR ``double`` is
+float too, so compensation, not a wider type, is what keeps the integral there. Modes are updated in delta form,
 ``x += (a - 1) x + b in`` with ``a - 1 = e^{p ts} - 1`` stored (computed without cancellation,
 :func:`fopidlab.sim.discretization.zoh_modes`): a slow Oustaloup pole (1e-3 rad/s at
 ts = 1 ms gives a = 1 - 1e-6) keeps its precision in single precision, where ``a`` itself would round to
@@ -223,10 +227,29 @@ def _realizer(ctrl: Controller) -> tuple:
 
 
 def _f(x: float) -> str:
-    """A C float literal with 9 significant digits (round-trips an IEEE single)."""
+    """A C literal of the coefficient ``x``, written as a marker that :func:`_precision` turns into a float
+    literal with 9 significant digits (round-trips an IEEE single) or a double one with 17."""
     if not math.isfinite(x):
         raise ConfigError(f"controller: coefficient {x!r} is not finite")
-    return f"{x:.9e}f"
+    return f"@{x:.17e}@"
+
+
+#: the C code's real types
+PRECISIONS = ("float", "double")
+_MARK = re.compile(r"@([-+0-9.e]+)@")
+
+
+def _precision(src: str, precision: str) -> str:
+    """The generated code (written for ``float``, coefficients as markers) in ``precision``: ``float`` keeps
+    the type and writes 9-digit ``f`` literals; ``double`` swaps the type, ``floorf`` and the ``0.0f``-style
+    constants and writes 17-digit literals."""
+    if precision not in PRECISIONS:
+        raise ConfigError(f"--precision: must be float or double, got {precision!r}")
+    if precision == "float":
+        return _MARK.sub(lambda m: f"{float(m.group(1)):.9e}f", src)
+    src = _MARK.sub(lambda m: f"{float(m.group(1)):.17e}", src)
+    src = re.sub(r"\bfloat\b", "double", src).replace("floorf(", "floor(")
+    return re.sub(r"\b(\d+\.\d+)f\b", r"\1", src)
 
 
 def _c_array(name: str, values: np.ndarray) -> str:
@@ -248,9 +271,10 @@ def _c_discrete(ctrl: DiscreteFOPID, prefix: str, header: str, ts: float | None 
     lines = [header, "#include <math.h>\n" if rnd else "", f"#define {P}_NW {n}\n"]
     lines.append(_c_array(f"{P}_W", w))
     lines.append(
-        f"\n/* Controller state: the last output and the errors e[k] ... e[k-{n - 1}]. */\n"
-        f"typedef struct {{\n    float u;\n    float e[{P}_NW];\n}} {prefix}_state_t;\n\n"
-        f"void {prefix}_init({prefix}_state_t *s)\n{{\n    int j;\n    s->u = 0.0f;\n"
+        f"\n/* Controller state: the last output, the errors e[k] ... e[k-{n - 1}], and the rounding error of\n"
+        " * u's running sum (Kahan's compensated summation: u does not drift under a constant error). */\n"
+        f"typedef struct {{\n    float u;\n    float u_c;\n    float e[{P}_NW];\n}} {prefix}_state_t;\n\n"
+        f"void {prefix}_init({prefix}_state_t *s)\n{{\n    int j;\n    s->u = 0.0f;\n    s->u_c = 0.0f;\n"
         f"    for (j = 0; j < {P}_NW; ++j) {{\n        s->e[j] = 0.0f;\n    }}\n}}\n\n"
     )
     if ctrl.decimals is not None:
@@ -269,6 +293,7 @@ def _c_discrete(ctrl: DiscreteFOPID, prefix: str, header: str, ts: float | None 
         clamp += f"    if (u < {_f(ctrl.u_min)}) {{\n        u = {_f(ctrl.u_min)};\n    }}\n"
     if ctrl.u_max is not None:
         clamp += f"    if (u > {_f(ctrl.u_max)}) {{\n        u = {_f(ctrl.u_max)};\n    }}\n"
+    clamp_c = clamp.replace(";\n    }", ";\n        s->u_c = 0.0f;\n    }")  # a clamped u: no residue
     adc = (
         f"/* The measurement y comes from the A/D converter (quantizer step {ctrl.adc_step:g}). */\n"
         if ctrl.adc_step
@@ -279,8 +304,11 @@ def _c_discrete(ctrl: DiscreteFOPID, prefix: str, header: str, ts: float | None 
         f"float {prefix}_step({prefix}_state_t *s, float r, float y)\n{{\n    int j;\n    float du = 0.0f;\n"
         f"    float u;\n    for (j = {P}_NW - 1; j > 0; --j) {{\n        s->e[j] = s->e[j - 1];\n    }}\n"
         f"    s->e[0] = {r('r - y')};\n    for (j = 0; j < {P}_NW; ++j) {{\n"
-        f"        du += {P}_W[j] * s->e[j];\n    }}\n    u = {r('s->u + du')};\n{clamp}"
-        "    s->u = u;\n    return u;\n}\n"
+        f"        du += {P}_W[j] * s->e[j];\n    }}\n"
+        + (f"    u = {r('s->u + du')};\n{clamp}    s->u = u;\n    return u;\n}}\n" if rnd else
+           "    {\n        float d = du - s->u_c;\n        float t = s->u + d;\n"
+           "        s->u_c = (t - s->u) - d;\n        u = t;\n    }\n"
+           f"{clamp_c}    s->u = u;\n    return u;\n}}\n")
     )
     return "".join(lines)
 
@@ -375,9 +403,11 @@ def _c_continuous(
     lines.append(aw_consts)
     nx = max(n, 1)
     lines.append(
-        f"\ntypedef struct {{\n    float x[{nx}];\n}} {prefix}_state_t;\n\n"
+        "\n/* x: the modal states; c: the rounding error of each state's running sum (Kahan's compensated\n"
+        " * summation: an integrating state does not drift under a constant error, even in float). */\n"
+        f"typedef struct {{\n    float x[{nx}];\n    float c[{nx}];\n}} {prefix}_state_t;\n\n"
         f"void {prefix}_init({prefix}_state_t *s)\n{{\n    int i;\n"
-        f"    for (i = 0; i < {nx}; ++i) {{\n        s->x[i] = 0.0f;\n    }}\n}}\n\n"
+        f"    for (i = 0; i < {nx}; ++i) {{\n        s->x[i] = 0.0f;\n        s->c[i] = 0.0f;\n    }}\n}}\n\n"
     )
     decl = "    int i;\n" if n else ""
     body = (
@@ -397,7 +427,7 @@ def _c_continuous(
     if n and not cplx:
         body += (
             f"    for (i = 0; i < {P}_NX; ++i) {{\n"
-            f"        s->x[i] += {P}_AM1[i] * s->x[i] + {P}_B[i] * {vin};\n    }}\n"
+            f"        {prefix}_add(&s->x[i], &s->c[i], {P}_AM1[i] * s->x[i] + {P}_B[i] * {vin});\n    }}\n"
         )
     elif n:
         vin_v = vin.replace(f"in[{P}_IN[i]]", "v")
@@ -405,15 +435,23 @@ def _c_continuous(
             f"    for (i = 0; i < {P}_NX; ++i) {{\n"
             f"        float v = in[{P}_IN[i]];\n"
             f"        if ({P}_KIND[i] == 0) {{\n"
-            f"            s->x[i] += {P}_AM1[i] * s->x[i] + {P}_B[i] * {vin_v};\n"
+            f"            {prefix}_add(&s->x[i], &s->c[i], {P}_AM1[i] * s->x[i] + {P}_B[i] * {vin_v});\n"
             f"        }} else if ({P}_KIND[i] == 1) {{\n"
             f"            float xr = s->x[i];\n            float xi = s->x[i + 1];\n"
-            f"            s->x[i] = xr + {P}_AM1[i] * xr - {P}_A_IM[i] * xi + {P}_B[i] * v;\n"
-            f"            s->x[i + 1] = xi + {P}_A_IM[i] * xr + {P}_AM1[i] * xi + {P}_B[i + 1] * v;\n"
+            f"            {prefix}_add(&s->x[i], &s->c[i], {P}_AM1[i] * xr - {P}_A_IM[i] * xi + {P}_B[i] * v);\n"
+            f"            {prefix}_add(&s->x[i + 1], &s->c[i + 1], "
+            f"{P}_A_IM[i] * xr + {P}_AM1[i] * xi + {P}_B[i + 1] * v);\n"
             f"            ++i;\n        }}\n    }}\n"
         )
     else:
         body += "    (void)s;\n"
+    if n:
+        lines.append(
+            "/* x += d with Kahan's compensation c (c holds what the last additions lost to rounding;\n"
+            " * compile without -ffast-math, which would optimise it away). */\n"
+            f"static void {prefix}_add(float *x, float *c, float d)\n{{\n"
+            "    float y = d - *c;\n    float t = *x + y;\n    *c = (t - *x) - y;\n    *x = t;\n}\n\n"
+        )
     lines.append(
         f"/* One sample (every ts = {ts:g} s): u[k] = C x[k] + D in[k], then x[k+1] = a x[k] + b in[k] per\n"
         f" * mode (exact zero-order hold of the controller's modal form)."
@@ -429,15 +467,26 @@ def _c_continuous(
 
 
 def c_source(
-    ctrl: Controller, name: str, ts: float | None = None, saturation: tuple[float, float] | None = None
-) -> str:
+    ctrl: Controller, name: str, ts: float | None = None, saturation: tuple[float, float] | None = None,
+    precision: str = "float",
+) -> str:  # fmt: skip
     """The C99 implementation (see the module docstring); ``ts`` is the sampling period of a continuous
     controller (a discrete one has its own T); ``saturation`` the (lower, upper) limits after the controller,
-    which its anti-windup needs (:func:`saturation_limits`)."""
+    which its anti-windup needs (:func:`saturation_limits`); ``precision`` its real type, ``float`` (an 8-bit
+    MCU: there ``double`` is float too) or ``double``."""
+    if precision not in PRECISIONS:
+        raise ConfigError(f"--precision: must be float or double, got {precision!r}")
+    return _precision(_c_source(ctrl, name, ts, saturation), precision)
+
+
+def _c_source(
+    ctrl: Controller, name: str, ts: float | None, saturation: tuple[float, float] | None
+) -> str:
     prefix = _prefix(name)
     kind = ctrl.type_name
     header = (
-        f"/* {name}: {kind} controller, generated by fopidlab realize. Self-contained C99, float only.\n"
+        f"/* {name}: {kind} controller, generated by fopidlab realize. Self-contained C99, float (the\n"
+        " * running sums compensated, Kahan) or double.\n"
         f" * Use: {prefix}_state_t s; {prefix}_init(&s); then every sample u = {prefix}_step(&s, r, y).\n"
         " */\n"
     )
@@ -453,16 +502,20 @@ def c_source(
 _REALIZERS = {"continuous": (_continuous, _c_continuous), "incremental": (_discrete, _c_discrete)}
 
 
-def realize(config: Any, out_dir: str | Path | None = None, ts: float | None = None) -> dict[str, Any]:
+def realize(
+    config: Any, out_dir: str | Path | None = None, ts: float | None = None, precision: str = "float"
+) -> dict[str, Any]:
     """Realize ``config``'s controller; write ``realization.json`` and ``<name>_controller.c`` under
-    ``out_dir`` (when given). ``ts`` defaults to ``simulation.dt`` for a continuous controller."""
+    ``out_dir`` (when given). ``ts`` defaults to ``simulation.dt`` for a continuous controller;
+    ``precision``: the C code's real type (float or double)."""
     ctrl = config.loop.controller
     data = realize_controller(ctrl)
     if not ctrl.sampled:
         ts = float(config.settings.dt) if ts is None else float(ts)
         data["ts"] = ts
     limits = saturation_limits(config.loop)
-    src = c_source(ctrl, config.name, ts, limits)
+    src = c_source(ctrl, config.name, ts, limits, precision)
+    data["precision"] = precision
     aw = getattr(ctrl, "anti_windup", None)
     if aw is not None:
         data["anti_windup"] = {

@@ -192,13 +192,14 @@ def resolve_config(target: str | Path, *, cost: str | None = None, box: str | No
     return path
 
 
-def realize(config: Config, *, ts: float | None = None) -> RealizeResult:
-    """Realize ``config``'s controller (``ts``: the C code's sampling period, default ``simulation.dt``)."""
-    data = realize_report(config, None, ts=ts)
+def realize(config: Config, *, ts: float | None = None, precision: str = "float") -> RealizeResult:
+    """Realize ``config``'s controller (``ts``: the C code's sampling period, default ``simulation.dt``;
+    ``precision``: the C code's real type, float or double)."""
+    data = realize_report(config, None, ts=ts, precision=precision)
     return RealizeResult(
         summary=data,
         c_code=c_source(
-            config.loop.controller, config.name, data.get("ts", ts), saturation_limits(config.loop)
+            config.loop.controller, config.name, data.get("ts", ts), saturation_limits(config.loop), precision
         ),
     )
 
