@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import socket
 import threading
 import time
@@ -274,3 +275,121 @@ def test_a_scheduler_that_is_not_one_is_a_prompt_one_line_error(behaviour, messa
         if stop is not None:
             stop.set()
     assert time.perf_counter() - t0 < 8.0  # 2 x the 1 s timeout and the banner wait, not minutes
+
+
+# --------------------------------------------------------------------------------------------------------
+# sweeps
+# --------------------------------------------------------------------------------------------------------
+
+SWEEP_SIM = """\
+name: sw
+plant: {type: dc_motor}
+controller: {type: pid, kp: 1, ki: 0, kd: 0}
+simulation: {t_final: 0.2, dt: 1.0e-3, reference: {csv: r.csv}}
+sweep:
+  grid: {controller.kp: [1.0]}
+"""
+
+
+def _run(tmp_path: Path, text: str, *extra: str):
+    (tmp_path / "cfg.yaml").write_text(text)
+    return runner.invoke(app, ["run", str(tmp_path / "cfg.yaml"), "--out", str(tmp_path / "out"), *extra])
+
+
+def test_a_sweep_recomputes_a_point_whose_reference_csv_changed(tmp_path):
+    """The cache key hashed the CSV's path: the edited file's new r was ignored on the rerun."""
+    import pandas as pd
+
+    (tmp_path / "r.csv").write_text("t,r\n0,1\n1,1\n")
+    first = _run(tmp_path, SWEEP_SIM)
+    assert first.exit_code == 0, first.stderr
+    (tmp_path / "r.csv").write_text("t,r\n0,2\n1,2\n")
+    again = _run(tmp_path, SWEEP_SIM)
+    assert again.exit_code == 0, again.stderr
+    r = pd.read_csv(tmp_path / "out" / "response.csv")["r"]
+    assert r.iloc[-1] == 2.0  # the new reference, not the reused point's 1.0
+    same = _run(tmp_path, SWEEP_SIM)  # unchanged file: the point is reused
+    assert json.loads((tmp_path / "out" / "sweep.json").read_text())["points_reused"] == 1, same.stderr
+
+
+def test_two_labels_that_sanitize_alike_get_two_folders():
+    from fopidlab.config import config_from_dict, parse_yaml
+    from fopidlab.studies.sweep import point_folder
+
+    text = SWEEP_SIM.replace("reference: {csv: r.csv}", "reference: step").replace(
+        "grid: {controller.kp: [1.0]}",
+        "grid: {controller: [{type: pid, kp: 1}, {type: pid, kp: 2}, {type: pid, kp: 3}]}\n"
+        "  names: {controller: [PI D, PI/D, PI_D]}",
+    )
+    cfg = config_from_dict(parse_yaml(text, "cfg.yaml"), "cfg.yaml")
+    folders = [point_folder(p) for p in cfg.sweep.points]
+    assert len(set(folders)) == 3, folders
+    assert folders[2] == "controller=PI_D"  # a safe label keeps its plain name
+    assert all("/" not in f and " " not in f for f in folders)
+
+
+TABLES = SWEEP_SIM.replace("reference: {csv: r.csv}", "reference: step").replace(
+    "grid: {controller.kp: [1.0]}", "grid: {controller.kp: [1.0, 2.0]}\n  tables:\n    {spec}"
+)
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("response: {from: response}", r"cfg\.yaml:\d+: sweep\.tables\.response: 'response' is the name of a "
+                                       r"long table of the study"),
+        ("t1: {from: respons}", r"cfg\.yaml:\d+: sweep\.tables\.t1\.from: 'respons' is not a table of the study"),
+        ("t1: {from: response, where: {nope: 1}}", r"sweep\.tables\.t1\.where: 'nope' is not a column of response"),
+        ("t1: {from: response, columns: {a: nope}}", r"sweep\.tables\.t1\.columns\.a: 'nope' is not a column"),
+    ],
+)
+def test_sweep_tables_mistakes_are_one_line_after_the_first_point(tmp_path, spec, message):
+    res = _run(tmp_path, TABLES.replace("{spec}", spec))
+    assert res.exit_code == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and re.search(message, lines[0]), lines
+    # found on the first point: the second was never computed
+    assert not (tmp_path / "out" / "points" / "controller.kp=2.0").exists()
+
+
+TUNING_SWEEP = """\
+study: tuning
+name: tsw
+plant: {type: transfer_function, num: [1], den: [1, -5]}
+controller: {type: pid}
+simulation: {t_final: 5}
+tuning:
+  optimizers: [PSO]
+  costs: [ISE]
+  bounds: {tiny: {kp: [0, 0.001], ki: [0, 0.001], kd: [0, 0.001]}}
+  repeats: 1
+  agents: 3
+  iterations: 1
+sweep:
+  grid: {simulation.t_final: [5]}
+"""
+# (an unstable plant 1 / (s - 5) that gains below 1e-3 cannot stabilise: every run is 'infeasible')
+
+
+def test_a_tuning_sweep_with_infeasible_runs_exits_3_like_the_study_alone(tmp_path):
+    alone = _run(tmp_path, TUNING_SWEEP.split("sweep:")[0])
+    (tmp_path / "s").mkdir()
+    swept = _run(tmp_path / "s", TUNING_SWEEP)
+    assert alone.exit_code == 3, alone.stderr
+    assert swept.exit_code == 3, swept.stderr
+    assert "infeasible" in swept.stderr
+    rerun = _run(tmp_path / "s", TUNING_SWEEP)  # the point reused from point.json: still 3
+    assert rerun.exit_code == 3, rerun.stderr
+
+
+def test_realize_box_k_is_not_box_k_2(tmp_path):
+    from fopidlab.studies.tuning import best_config_path
+
+    best = tmp_path / "best"
+    best.mkdir()
+    for stem in ("k_ISE", "k_2_ISE", "k_2_IAE"):
+        (best / f"{stem}.yaml").write_text("")
+    assert best_config_path(tmp_path, box="k").name == "k_ISE.yaml"
+    assert best_config_path(tmp_path, box="k_2", cost="iae").name == "k_2_IAE.yaml"
+    with pytest.raises(ConfigError, match="2 best controllers"):
+        best_config_path(tmp_path, box="k_2")

@@ -32,9 +32,11 @@ import hashlib
 import json
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
+
+import numpy as np
 
 from fopidlab.config import Config, Sweep, SweepPoint
 from fopidlab.errors import ConfigError
@@ -53,15 +55,36 @@ _PACKAGE_ROOT = Path(__file__).resolve().parent.parent.parent
 
 def point_folder(point: SweepPoint) -> str:
     """The point's folder name: its coordinates sorted by path, ``path=label`` joined by commas (characters
-    other than letters, digits and ``._=,+-`` become ``_``)."""
+    other than letters, digits and ``._=,+-`` become ``_``). When that replacement changed the text, 8 hex
+    digits of the text's hash follow (``~1a2b3c4d``): labels "PI D" and "PI/D" would share one folder."""
     text = ",".join(f"{path}={point.coordinates[path]}" for path in sorted(point.coordinates))
-    return _UNSAFE.sub("_", text)
+    safe = _UNSAFE.sub("_", text)
+    if safe != text:
+        safe += "~" + hashlib.sha256(text.encode("utf-8")).hexdigest()[:8]
+    return safe
+
+
+def _inputs_digest(point: SweepPoint) -> str:
+    """A hash of the point's external signals as loaded (a ``reference: {csv: FILE}`` is in the document by
+    its path only: edit the file and the point must be recomputed)."""
+    exc = getattr(point.config.settings, "inputs", None)
+    if exc is None:
+        return ""
+    h = hashlib.sha256()
+    for sig in (exc.r, exc.d_u, exc.d_y):
+        for arr in (sig.times, sig.values, sig.slopes):
+            h.update(np.ascontiguousarray(arr, dtype=float).tobytes() if arr is not None else b"-")
+        h.update(repr(float(sig.initial)).encode())
+    h.update(repr(exc.noise).encode())
+    return h.hexdigest()
 
 
 def point_key(study: str, point: SweepPoint, quick: bool) -> str:
-    """The point's cache key: the study, the point's whole config document (its coordinates included) and
-    ``quick``; a rerun reuses a finished point only when its key is unchanged."""
-    ident = {"version": FORMAT_VERSION, "study": study, "quick": quick, "document": point.document}
+    """The point's cache key: the study, the point's whole config document (its coordinates included), the
+    content of the signals it reads from files, and ``quick``; a rerun reuses a finished point only when its
+    key is unchanged."""
+    ident = {"version": FORMAT_VERSION, "study": study, "quick": quick, "document": point.document,
+             "inputs": _inputs_digest(point)}  # fmt: skip
     return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode("utf-8")).hexdigest()
 
 
@@ -81,15 +104,56 @@ def _records(result: Result) -> dict[str, list[dict[str, Any]]]:
     }
 
 
-def _load_point(path: Path, key: str) -> dict[str, list[dict[str, Any]]] | None:
-    """The tables of a finished point (None when absent, unreadable or of another key)."""
+def _load_point(path: Path, key: str) -> tuple[dict[str, list[dict[str, Any]]], dict[str, int]] | None:
+    """The tables and failed runs of a finished point (None when absent, unreadable or of another key)."""
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
     if not isinstance(data, dict) or data.get("key") != key or not isinstance(data.get("tables"), dict):
         return None
-    return data["tables"]
+    failures = data.get("failures", {})
+    if not isinstance(failures, dict) or not all(isinstance(v, int) for v in failures.values()):
+        return None
+    return data["tables"], failures
+
+
+def _where(config: Config, name: str) -> str:
+    """``<file>:<line>: `` of ``sweep.tables.<name>`` in the config (what is known of it)."""
+    sweep = config.raw.get("sweep") if isinstance(config.raw, dict) else None
+    tables = sweep.get("tables") if isinstance(sweep, dict) else None
+    line = getattr(tables, "key_lines", {}).get(name, getattr(tables, "line", None))
+    src = str(config.source) if config.source is not None else None
+    if src is None:
+        return f"line {line}: " if line is not None else ""
+    return f"{src}:{line}: " if line is not None else f"{src}: "
+
+
+def check_tables(config: Config, sweep: Sweep, long: dict[str, list[dict[str, Any]]]) -> None:
+    """Refuse a ``sweep.tables`` entry that names a long table (it would replace ``<name>.csv``), takes rows
+    ``from`` a table the study does not write, or filters (``where``) or selects (``columns``) a column that
+    table lacks; checked on the first point's tables, before the other points run."""
+    for name, spec in sweep.tables.items():
+        at = _where(config, name)
+        if name in long:
+            raise ConfigError(f"{at}sweep.tables.{name}: {name!r} is the name of a long table of the study "
+                              f"({', '.join(long)}); choose another")  # fmt: skip
+        if spec["from"] not in long:
+            known = ", ".join(long) or "none"
+            raise ConfigError(f"{at}sweep.tables.{name}.from: {spec['from']!r} is not a table of the study "
+                              f"({known})")  # fmt: skip
+        rows = long[spec["from"]]
+        if not rows:
+            continue
+        cols = set(rows[0])
+        for key in spec["where"]:
+            if key not in cols:
+                raise ConfigError(f"{at}sweep.tables.{name}.where: {key!r} is not a column of {spec['from']} "
+                                  f"({', '.join(rows[0])})")  # fmt: skip
+        for new, src in spec["columns"].items():
+            if src not in cols:
+                raise ConfigError(f"{at}sweep.tables.{name}.columns.{new}: {src!r} is not a column of "
+                                  f"{spec['from']} ({', '.join(rows[0])})")  # fmt: skip
 
 
 def _match(value: Any, wanted: Any) -> bool:
@@ -154,7 +218,13 @@ def _csv(rows: list[dict[str, Any]], digits: int) -> str:
 
 @dataclass(kw_only=True, repr=False, eq=False)
 class SweepResult(RowsResult):
-    """A sweep's long tables and derived tables (name -> rows) and ``sweep.json`` in ``summary``."""
+    """A sweep's long tables and derived tables (name -> rows) and ``sweep.json`` in ``summary``;
+    ``failed``: the failed runs of every point (a tuning study's), reason -> count."""
+
+    failed: dict[str, int] = field(default_factory=dict)
+
+    def failures(self) -> dict[str, int]:
+        return dict(self.failed)
 
 
 class SweepStudy(Study):
@@ -187,27 +257,36 @@ class SweepStudy(Study):
             raise ConfigError("sweep: the config has no sweep section")
         long: dict[str, list[dict[str, Any]]] = {}
         folders, reused = [], 0
+        failures: dict[str, int] = {}
         total = len(sweep.points)
         for n, point in enumerate(sweep.points):
             folder = point_folder(point)
             folders.append(folder)
             key = point_key(self.inner.name, point, quick)
-            tables = None
+            loaded = None
             if out is not None:
-                tables = _load_point(out / "points" / folder / POINT_FILE, key)
-                reused += tables is not None
-            if tables is None:
+                loaded = _load_point(out / "points" / folder / POINT_FILE, key)
+                reused += loaded is not None
+            if loaded is None:
                 target = out / "points" / folder if out is not None else None
                 result = self.inner.run(point.config, target, jobs=jobs, quick=quick)
-                tables = _records(result)
+                tables, failed = _records(result), result.failures()
                 if target is not None:
-                    doc = {"key": key, "coordinates": point.coordinates, "tables": tables}
+                    doc = {"key": key, "coordinates": point.coordinates, "tables": tables, "failures": failed}
                     atomic_write(target / POINT_FILE, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+            else:
+                tables, failed = loaded
+            for reason, count in failed.items():  # a tuning point's infeasible runs: the sweep exits 3
+                failures[reason] = failures.get(reason, 0) + count
             for name, rows in tables.items():
                 long.setdefault(name, []).extend({**point.coordinates, **r} for r in rows)
+            if n == 0:
+                check_tables(config, sweep, long)
             if progress is not None:
                 progress(n + 1, total, folder)
-        return self._result(config, sweep, long, folders, reused, out, quick)
+        result = self._result(config, sweep, long, folders, reused, out, quick)
+        result.failed = failures
+        return result
 
     def _result(
         self,

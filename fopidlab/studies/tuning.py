@@ -1037,10 +1037,14 @@ def best_config_path(run_dir: str | Path, cost: str | None = None, box: str | No
             f"{run}: no {BEST_DIR}/<box>_<cost>.yaml in this folder (a tuning run writes them: "
             "fopidlab run CONFIG, then give its run folder)"
         )
+    def parts(stem: str) -> tuple[str, str]:  # <box>_<cost>: a cost name has no underscore, a box may
+        b, _, c = stem.rpartition("_")
+        return b, c
+
     picked = [
         st for st in stems
-        if (cost is None or st.upper().endswith(f"_{cost.upper()}"))
-        and (box is None or st.startswith(f"{box}_"))
+        if (cost is None or parts(st)[1].upper() == cost.upper())
+        and (box is None or parts(st)[0] == box)  # exactly: --box k is not k_2
     ]  # fmt: skip
     if len(picked) == 1:
         return folder / f"{picked[0]}.yaml"
