@@ -217,9 +217,12 @@ def simulate(
     from fopidlab.config import load_config
     from fopidlab.studies.simulate import simulate_config
 
+    from fopidlab.io import run_folder
+
     cfg = load_config(config)
     result = simulate_config(cfg, csv_every=every)
-    result.write(_out_dir(out, cfg))
+    with run_folder(_out_dir(out, cfg)) as folder:
+        result.write(folder)
     _print(result)
 
 
@@ -248,6 +251,7 @@ def run(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from fopidlab.config import load_config
+    from fopidlab.io import run_folder
     from fopidlab.studies import run_study
     from fopidlab.studies.backends import with_runner
 
@@ -262,7 +266,8 @@ def run(
         def progress(done: int, total: int, label: str) -> None:
             bar.update(task, completed=done, total=total, description=f"{cfg.name} {label}".strip())
 
-        result = run_study(cfg, _out_dir(out, cfg), jobs=jobs, quick=quick, progress=progress)
+        with run_folder(_out_dir(out, cfg)) as folder:  # a sweep, a simulate ... locked like a tuning run
+            result = run_study(cfg, folder, jobs=jobs, quick=quick, progress=progress)
     _print(result)
     failures = result.failures()
     if failures:
@@ -340,8 +345,12 @@ def diagnose(
         if settings.data is None:
             raise ConfigError("--data: required (or diagnose.data in the model file)")
         data = resolve_data_path(settings.data, model.parent)
+    from fopidlab.io import run_folder
+
     out_dir = out if out is not None else Path("runs") / f"diagnose_{name}"
-    _print(diagnose_record(loop, settings, data, name, out_dir=out_dir, quick=quick))
+    with run_folder(out_dir):
+        result = diagnose_record(loop, settings, data, name, out_dir=out_dir, quick=quick)
+    _print(result)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -479,9 +488,12 @@ def analyze(
     from fopidlab.analysis.analyze import analyze_loop
     from fopidlab.config import load_config
 
+    from fopidlab.io import run_folder
+
     cfg = load_config(config)
     result = analyze_loop(cfg, options=cfg.sections.get("analyze"))
-    files = result.write(_out_dir(out, cfg))
+    with run_folder(_out_dir(out, cfg)) as folder:
+        files = result.write(folder)
     if as_json:
         typer.echo(result.to_json().rstrip())
         return

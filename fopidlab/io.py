@@ -26,10 +26,13 @@ except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
 __all__ = [
+    "INCOMPLETE_NAME",
     "LOCK_NAME",
     "atomic_open",
+    "clean_temporary_files",
     "atomic_write",
     "atomic_write_bytes",
+    "run_folder",
     "run_folder_lock",
     "save_figure",
     "write_json",
@@ -113,6 +116,11 @@ def write_rows_csv(path: Path, rows: list[dict[str, Any]], digits: int = 10) -> 
 LOCK_NAME = ".fopidlab.lock"
 
 
+#: folders whose lock this process holds through :func:`run_folder` (a command's): a study that locks the
+#: folder the command already locked enters it again instead of blocking on its own lock
+_HELD: set[str] = set()
+
+
 @contextlib.contextmanager
 def run_folder_lock(folder: str | Path) -> Iterator[Path]:
     """Hold an exclusive lock on ``folder`` (created if missing) while the block runs.
@@ -120,13 +128,63 @@ def run_folder_lock(folder: str | Path) -> Iterator[Path]:
     A second process that asks for the same folder gets a :class:`ConfigError` naming the holder's pid
     instead of waiting or interfering. The lock is an ``fcntl.flock`` on ``folder/.fopidlab.lock``: the
     kernel releases it when its holder exits, even by SIGKILL, so a stale lock file never blocks a rerun.
+    Inside :func:`run_folder` of the same folder (the command's lock) it is entered again.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / LOCK_NAME
-    if fcntl is None:  # pragma: no cover - no advisory locks on this platform
+    if str(folder.resolve()) in _HELD or fcntl is None:  # the command holds it (or no advisory locks here)
         yield path
         return
+    with _flock(folder, path):
+        yield path
+
+
+#: the file that marks a run folder as being written (removed when the run's last file is in place)
+INCOMPLETE_NAME = "INCOMPLETE"
+
+
+def clean_temporary_files(folder: Path) -> int:
+    """Remove the ``.<name>.*.tmp`` files an interrupted atomic write left under ``folder`` (call it only
+    while holding the folder's lock: another run's files in flight look the same); return how many."""
+    n = 0
+    for stale in Path(folder).rglob(".*.tmp"):
+        if stale.is_file():
+            stale.unlink(missing_ok=True)
+            n += 1
+    return n
+
+
+@contextlib.contextmanager
+def run_folder(folder: str | Path) -> Iterator[Path]:
+    """Write a run into ``folder``: hold its lock (:func:`run_folder_lock`), remove the temporary files an
+    earlier, killed run left, and keep an ``INCOMPLETE`` file in it until the block ends without an exception.
+    A run killed while rewriting a folder that holds an earlier run so leaves the folder marked (the old
+    run's ``summary.json`` beside half of the new run's tables is not mistaken for a finished run)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    key = str(folder.resolve())
+    if key in _HELD:  # nested in this process's own run of the folder
+        yield folder
+        return
+    with run_folder_lock(folder):
+        _HELD.add(key)
+        try:
+            clean_temporary_files(folder)
+            marker = folder / INCOMPLETE_NAME
+            atomic_write(
+                marker,
+                f"fopidlab (pid {os.getpid()}) is writing this run; if no fopidlab run is, it was interrupted: "
+                "the files here are not one run's, rerun the command\n",
+            )
+            yield folder
+            marker.unlink(missing_ok=True)  # only after the block's last file (not on an exception)
+        finally:
+            _HELD.discard(key)
+
+
+@contextlib.contextmanager
+def _flock(folder: Path, path: Path) -> Iterator[None]:
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         try:
@@ -140,7 +198,7 @@ def run_folder_lock(folder: str | Path) -> Iterator[Path]:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
         try:
-            yield path
+            yield
         finally:
             os.ftruncate(fd, 0)
             fcntl.flock(fd, fcntl.LOCK_UN)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_reliability import PID, Case, check_case, run_case
+from test_reliability import PID, TUNING, Case, check_case, run_case
 from typer.testing import CliRunner
 
 from fopidlab.cli import app
@@ -86,14 +86,14 @@ CASES = [
     Case("defects (issue 22)", "diagnose: data scaled by 1e300", {"m.yaml": MODEL, "d.csv": _rows(80, 1e300)},
          DIAGNOSE, r"d\.csv: the output y reaches 7\.4e\+300, above 1e\+100"),
     *(
-        Case("defects (issue 22)", f"--scheduler {scheme}://...", {"cfg.yaml": PID}, ["run",
-             str(Path(__file__).resolve().parents[1] / "configs" / "backlash_pid.yaml"), "--quick", "--scheduler",
-             f"{scheme}://127.0.0.1:8786"], rf"--scheduler: only tcp://HOST:PORT is supported \(the {scheme}://")
+        Case("defects (issue 22)", f"--scheduler {scheme}://...", {"cfg.yaml": TUNING},
+             ["run", "cfg.yaml", "--scheduler", f"{scheme}://127.0.0.1:8786"],
+             rf"--scheduler: only tcp://HOST:PORT is supported \(the {scheme}://")
         for scheme in ("tls", "ucx")
     ),
-    Case("defects (issue 22)", "--scheduler tcp://host:99999 (no such port)", {"cfg.yaml": PID},
-         ["run", str(Path(__file__).resolve().parents[1] / "configs" / "backlash_pid.yaml"), "--quick",
-          "--scheduler", "tcp://127.0.0.1:99999"], r"--scheduler: must be a scheduler address like tcp://HOST:PORT"),
+    Case("defects (issue 22)", "--scheduler tcp://host:99999 (no such port)", {"cfg.yaml": TUNING},
+         ["run", "cfg.yaml", "--scheduler", "tcp://127.0.0.1:99999"],
+         r"--scheduler: must be a scheduler address like tcp://HOST:PORT"),
 ]  # fmt: skip
 
 
@@ -393,3 +393,95 @@ def test_realize_box_k_is_not_box_k_2(tmp_path):
     assert best_config_path(tmp_path, box="k_2", cost="iae").name == "k_2_IAE.yaml"
     with pytest.raises(ConfigError, match="2 best controllers"):
         best_config_path(tmp_path, box="k_2")
+
+
+# --------------------------------------------------------------------------------------------------------
+# run folders: locked, marked incomplete until the last file, temporary files of a killed run removed
+# --------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("command", ["simulate", "analyze", "run"])
+def test_every_command_locks_its_run_folder(tmp_path, monkeypatch, command):
+    from fopidlab.io import run_folder_lock
+
+    (tmp_path / "cfg.yaml").write_text(PID)
+    monkeypatch.chdir(tmp_path)
+    with run_folder_lock(tmp_path / "out"):  # another run holds the folder
+        res = runner.invoke(app, [command, "cfg.yaml", "--out", "out"])
+    assert res.exit_code == 2, res.stderr
+    assert "another fopidlab run (pid" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out" / "response.csv").exists()
+
+
+def test_diagnose_locks_its_run_folder(tmp_path, monkeypatch):
+    from fopidlab.io import run_folder_lock
+
+    (tmp_path / "m.yaml").write_text(MODEL)
+    (tmp_path / "d.csv").write_text(_rows(60))
+    monkeypatch.chdir(tmp_path)
+    with run_folder_lock(tmp_path / "out"):
+        res = runner.invoke(app, DIAGNOSE)
+    assert res.exit_code == 2 and "another fopidlab run" in res.stderr
+
+
+def test_a_run_killed_mid_write_leaves_the_folder_marked_and_a_rerun_cleans_up(tmp_path, monkeypatch):
+    """A run that dies after some of its files (here: the figure raises, as a SIGKILL would stop it) leaves
+    INCOMPLETE beside the old run's summary.json; the rerun removes the dot-temp files of the killed write
+    (also under figures/ and points/) and the marker."""
+    from fopidlab.io import INCOMPLETE_NAME
+
+    (tmp_path / "cfg.yaml").write_text(PID)
+    monkeypatch.chdir(tmp_path)
+    assert runner.invoke(app, SIM).exit_code == 0
+    out = tmp_path / "out"
+    assert (out / "summary.json").exists() and not (out / INCOMPLETE_NAME).exists()
+    stale = [out / ".response.csv.abc.tmp", out / "figures" / ".x.png.q.tmp", out / "points" / "p" / ".a.tmp"]
+    for p in stale:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text("half")
+
+    def crash(*args, **kwargs):
+        raise KeyboardInterrupt  # not an error the CLI turns into a line: the process dies here
+
+    with monkeypatch.context() as m:
+        m.setattr("fopidlab.studies.base.Outputs.write", lambda self, d: crash())
+        assert runner.invoke(app, SIM).exit_code != 0  # (click turns the interrupt into "aborted")
+    assert (out / INCOMPLETE_NAME).exists()  # the old summary.json is not taken for this run's
+    assert runner.invoke(app, SIM).exit_code == 0
+    assert not (out / INCOMPLETE_NAME).exists()
+    assert not any(p.exists() for p in stale)
+
+
+def test_diagnosis_json_is_written_after_its_figures(tmp_path, monkeypatch):
+    """On a full disk the first figure fails: diagnosis.json (which lists them) must not be there."""
+    from fopidlab.diagnosis import report
+
+    (tmp_path / "m.yaml").write_text(MODEL)
+    (tmp_path / "d.csv").write_text(_rows(60))
+    monkeypatch.chdir(tmp_path)
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device", str(tmp_path / "out" / "compare.png"))
+
+    monkeypatch.setattr(report, "plot_compare", full)
+    res = runner.invoke(app, DIAGNOSE)
+    assert res.exit_code == 2 and "No space left on device" in res.stderr
+    assert not (tmp_path / "out" / "diagnosis.json").exists()
+    assert (tmp_path / "out" / "INCOMPLETE").exists()
+
+
+def test_two_sweeps_into_one_folder_do_not_mix(tmp_path, monkeypatch):
+    """The second sweep into a folder another one is writing is refused (it mixed their tables)."""
+    from fopidlab.io import run_folder
+
+    text = SWEEP_SIM.replace("reference: {csv: r.csv}", "reference: step")
+    (tmp_path / "cfg.yaml").write_text(text)
+    monkeypatch.chdir(tmp_path)
+    with run_folder(tmp_path / "other" / ".." / "out"):  # the first sweep, by another path to the folder
+        pass
+    from fopidlab.io import run_folder_lock
+
+    with run_folder_lock(tmp_path / "out"):
+        res = runner.invoke(app, ["run", "cfg.yaml", "--out", "out"])
+    assert res.exit_code == 2 and "another fopidlab run" in res.stderr
+    assert runner.invoke(app, ["run", "cfg.yaml", "--out", "out"]).exit_code == 0

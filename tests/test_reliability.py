@@ -24,7 +24,7 @@ from fopidlab.cli import app
 from fopidlab.config import load_config, parse_yaml
 from fopidlab.diagnosis.data import load_data
 from fopidlab.errors import ConfigError, brief
-from fopidlab.io import atomic_open, atomic_write, run_folder_lock
+from fopidlab.io import LOCK_NAME, atomic_open, atomic_write, run_folder_lock
 from fopidlab.studies.tuning import run_tuning
 
 DOC = REPO / "docs" / "errors.md"
@@ -337,9 +337,11 @@ def test_every_output_is_written_atomically(command, tmp_path, monkeypatch):
     moved = _replaced(monkeypatch)
     result = runner.invoke(app, command)
     assert result.exit_code == 0, result.stderr
-    written = sorted(str(p.resolve()) for p in (tmp_path / "out").rglob("*") if p.is_file())
+    # the lock file is not an output; INCOMPLETE (written atomically too) is gone once the run finished
+    written = sorted(str(p.resolve()) for p in (tmp_path / "out").rglob("*") if p.is_file() and p.name != LOCK_NAME)
     out = str((tmp_path / "out").resolve())
-    assert written and sorted({m for m in moved if m.startswith(out)}) == written  # caches elsewhere too
+    moved_here = {m for m in moved if m.startswith(out) and os.path.exists(m)}
+    assert written and sorted(moved_here) == written  # caches elsewhere too
 
 
 def test_a_second_run_into_a_locked_folder_is_refused(tmp_path, monkeypatch):
@@ -451,8 +453,9 @@ A limit keeps a careless or hostile input from exhausting memory or time. Each i
 
 Numbers in YAML are read as YAML 1.2 reads them: `010` is 10 (not octal 8), `0o10` is 8, `0x10` 16, `1e-3`
 a float, `1:30` a string (not 90), `1_000` 1000. Outputs are written atomically (temporary file, then
-rename); a tuning run locks its folder (`.fopidlab.lock`) and recomputes a part file whose rows do not match
-its group.
+rename); every command locks its run folder (`.fopidlab.lock`; a second run into it is refused), removes
+the temporary files a killed run left there and keeps an `INCOMPLETE` file in it until its last file is
+written; a tuning run recomputes a part file whose rows do not match its group.
 
 ## Cases
 """
@@ -472,8 +475,10 @@ def render_doc(messages: list[tuple[Case, str]]) -> str:
 
 
 def _all_messages(tmp_root: Path, monkeypatch: pytest.MonkeyPatch) -> list[tuple[Case, str]]:
+    from test_defects import CASES as DEFECT_CASES  # issue 22's (that module imports this one's helpers)
+
     out = []
-    for i, case in enumerate(CASES):
+    for i, case in enumerate([*CASES, *DEFECT_CASES]):
         folder = tmp_root / f"case{i}"
         folder.mkdir()
         out.append((case, check_case(case, *run_case(case, folder, monkeypatch))))

@@ -430,7 +430,7 @@ def test_paper_configs_load_as_sweeps():
         _load(bad + "X_range_overr: [1, 2]\n")
     with pytest.raises(ConfigError, match=r"cfg.yaml:4: analyze.w_range: must be \[low, high\] with 0 < low"):
         _load(bad + "w_range: [10, 1]\n")
-    with pytest.raises(ConfigError, match=r"analyze.n_X: must be an integer >= 50"):
+    with pytest.raises(ConfigError, match=r"analyze.n_X: must be an integer in \[50, 100000\]"):
         _load(bad + "n_X: 3\n")
 
 

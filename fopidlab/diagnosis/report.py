@@ -481,11 +481,12 @@ def write_outputs(diag: Diagnosis, out_dir: Path, name: str) -> dict[str, Any]:
     if diag.offset:
         header += f"# Output offset {diag.offset:.6g}: a measurement bias, not part of the loop below.\n"
     atomic_write(files["yaml"], header + yaml.safe_dump(jsonable(doc), sort_keys=False))
-    atomic_write(files["json"], json.dumps(jsonable(summary), indent=2) + "\n")
     atomic_write(files["report"], report_markdown(diag, summary, name))
     plot_compare(diag, files["compare"], name)
     plot_residuals(diag, files["residuals"])
     plot_candidates(diag, files["candidates"])
+    # last: the record that lists the files (on a full disk a figure fails first and this is not written)
+    atomic_write(files["json"], json.dumps(jsonable(summary), indent=2) + "\n")
     return jsonable(summary)
 
 
