@@ -172,3 +172,138 @@ def test_near_valid_diagnosis_records_load_or_raise_config_error(n, bad_row, jit
         assert data.t.size >= 50 and np.all(np.diff(data.t) > 0)
     finally:
         path.unlink(missing_ok=True)
+
+
+# --------------------------------------------------------------------------------------------------------
+# issue 22: the fuzzer also drives reference CSVs, analyze and sweeps (each example run, not only loaded)
+# --------------------------------------------------------------------------------------------------------
+
+#: examples of the fuzz tests that run a study per example (an analysis takes ~0.1-1 s)
+RUN_EXAMPLES = max(10, EXAMPLES // 6)
+FUZZ_RUN = settings(FUZZ, max_examples=RUN_EXAMPLES, deadline=30000)
+SMALL_SIM = {"t_final": 0.05, "dt": 1e-3}
+REF_CELLS = st.one_of(
+    CSV_CELLS, st.sampled_from(["1e308", "-1e308", "1e300", "1e20", "0", "0.001", "0.0005", "0.05", "-1"]),
+)  # fmt: skip
+
+
+@FUZZ_RUN
+@given(st.lists(st.tuples(REF_CELLS, REF_CELLS), max_size=12), st.sampled_from(["linear", "step", "x"]),
+       st.booleans())  # fmt: skip
+def test_generated_reference_csvs_simulate_or_raise_config_error(rows, hold, header):
+    """A recorded reference: loads and simulates with a finite r, or is one ConfigError (it could overflow
+    the linear hold's slope, or sit at a time beyond int64 steps)."""
+    from fopidlab.sim.engine import simulate
+
+    folder = Path(os.environ.get("TMPDIR", "/tmp"))
+    path = folder / f"fopidlab-fuzz-ref-{os.getpid()}.csv"
+    text = ("t,r\n" if header else "") + "".join(f"{a},{b}\n" for a, b in rows)
+    path.write_text(text, encoding="utf-8")
+    doc = {**SEED, "simulation": {**SMALL_SIM, "reference": {"csv": path.name, "hold": hold}}}
+    try:
+        try:
+            cfg = config_from_dict(doc, folder / "fuzz.yaml")
+        except ConfigError as exc:
+            assert str(exc).strip()
+            return
+        out = simulate(cfg.loop, settings=cfg.settings, excitation=cfg.settings.inputs, full=True)
+        assert out.r_rec is not None and np.all(np.isfinite(out.r_rec))
+        # r as the signal says (an event beyond the horizon stays beyond it, not folded onto t = 0)
+        sig = cfg.settings.inputs.r
+        np.testing.assert_allclose(out.r_rec, sig.at(out.t_rec), rtol=1e-9, atol=1e-9 * max(1.0, sig.peak(1.0)))
+    finally:
+        path.unlink(missing_ok=True)
+
+
+ANALYZE_NUMBERS = st.one_of(
+    st.sampled_from([1e-300, 1e-12, 1e-3, 0.5, 1.0, 10.0, 1e3, 1e12, 1e300, 0, -1, math.inf, math.nan]),
+    st.integers(min_value=-5, max_value=10**10),
+)
+ANALYZE_SECTION = st.fixed_dictionaries(
+    {},
+    optional={
+        "w_range": st.lists(ANALYZE_NUMBERS, min_size=2, max_size=2),
+        "X_range_over": st.lists(ANALYZE_NUMBERS, min_size=2, max_size=2),
+        "n_X": ANALYZE_NUMBERS, "n_w": ANALYZE_NUMBERS,
+        "graphical": st.booleans(),
+    },
+)  # fmt: skip
+PLANTS = st.sampled_from([
+    {"type": "dc_motor", "delay": 0.01},
+    {"type": "transfer_function", "num": [1], "den": [1], "delay": 1},  # a pure dead time
+    {"type": "transfer_function", "num": [2], "den": [10, 1], "delay": 0.5},
+    {"type": "transfer_function", "num": [1], "den": [1, -1]},  # unstable
+])  # fmt: skip
+
+
+@FUZZ_RUN
+@given(ANALYZE_SECTION, PLANTS, st.sampled_from([0.1, 1.0, 50.0]), st.booleans())
+def test_generated_analyze_sections_analyze_or_raise_config_error(section, plant, kp, backlash):
+    """``study: analyze`` with a generated ``analyze`` section: a result (finite or NaN margins, never a
+    traceback), or one ConfigError, in bounded time (the FUZZ_RUN deadline)."""
+    from fopidlab.analysis.analyze import analyze_loop
+
+    doc: dict = {
+        "study": "analyze", "plant": plant, "controller": {"type": "pid", "kp": kp, "ki": 0.1, "kd": 0},
+        "simulation": {"t_final": 2, "dt": 1e-2},
+        "analyze": {**section, "figures": False, "simulate_cycle": False, "simulate_step": False,
+                    "disturbance": False},
+    }  # fmt: skip
+    if backlash:
+        doc["nonlinearity"] = {"type": "backlash", "H": 0.05, "k": 1}
+    try:
+        cfg = config_from_dict(doc, "fuzz.yaml")
+    except ConfigError as exc:
+        assert str(exc).strip()
+        return
+    res = analyze_loop(cfg, options=cfg.sections.get("analyze"))
+    for m in res.margins:
+        assert len(m.phase_crossings) <= 2000 and len(m.gain_crossings) <= 2000
+
+
+SWEEP_VALUES = st.one_of(
+    st.lists(st.one_of(numbers, st.sampled_from(WORDS), st.text(max_size=6)), max_size=4),
+    scalars,
+)
+SWEEP_PATHS = st.sampled_from(["controller.kp", "controller.ki", "plant.delay", "nonlinearity.H",
+                               "simulation.t_final", "controller", "nope.x", "name", "sweep", ""])  # fmt: skip
+SWEEP_SECTION = st.fixed_dictionaries(
+    {},
+    optional={
+        "grid": st.dictionaries(SWEEP_PATHS, SWEEP_VALUES, max_size=2),
+        "zip": st.dictionaries(SWEEP_PATHS, SWEEP_VALUES, max_size=2),
+        "names": st.dictionaries(SWEEP_PATHS, st.lists(st.text(max_size=6), max_size=3), max_size=1),
+        "tables": st.dictionaries(
+            st.sampled_from(["t1", "response", "", "../x"]),
+            st.fixed_dictionaries({"from": st.sampled_from(["response", "nope", 3])},
+                                  optional={"where": st.dictionaries(SWEEP_PATHS, numbers, max_size=1),
+                                            "columns": st.dictionaries(st.sampled_from(["a", "b"]),
+                                                                       st.sampled_from(["t", "y", "zz"]),
+                                                                       max_size=2)}),
+            max_size=2,
+        ),
+    },
+)  # fmt: skip
+
+
+@FUZZ_RUN
+@given(SWEEP_SECTION)
+def test_generated_sweeps_run_or_raise_config_error(section):
+    """A generated ``sweep`` section over a tiny simulate study: loads and runs (at most 4 points), or one
+    ConfigError, at load or from the first point (``sweep.tables`` mistakes)."""
+    from fopidlab.studies import run_study
+
+    doc = {**SEED, "simulation": dict(SMALL_SIM), "sweep": section}
+    try:
+        cfg = config_from_dict(doc, "fuzz.yaml")
+    except ConfigError as exc:
+        assert str(exc).strip()
+        return
+    if len(cfg.sweep.points) > 4:
+        return
+    try:
+        res = run_study(cfg)
+    except ConfigError as exc:
+        assert str(exc).strip()
+        return
+    assert "response" in res.tables
