@@ -151,7 +151,9 @@ def _probe(address: str, where: str) -> None:
         raise ConfigError(f"{where}: cannot connect to {address} (no answer within {CONNECT_TIMEOUT_S} s)") from None
     except OSError as exc:
         raise ConfigError(f"{where}: cannot connect to {address} ({exc.strerror or exc})") from None
-    if banner:
+    # a dask scheduler greets too, with its handshake: frames led by a little-endian 8-byte length (small);
+    # a text banner read that way is a length of petabytes (what dask then tried to allocate)
+    if banner and not (len(banner) >= 8 and int.from_bytes(banner[:8], "little") < 1 << 24):
         text = banner.decode("ascii", "replace").split("\n")[0].strip()[:40]
         raise ConfigError(f"{where}: {address} is not a dask scheduler (it greets with {text!r})")
 
