@@ -251,8 +251,8 @@ def _server(behaviour: str):
     [
         ("refused", r"cannot connect to tcp://127\.0\.0\.1:\d+ \(Connection refused\)"),
         ("banner", r"is not a dask scheduler \(it greets with 'SSH-2\.0-OpenSSH_9\.2'\)"),
-        ("silent", r"(did not answer as a dask scheduler|cannot connect)"),
-        ("http", r"(did not answer as a dask scheduler|cannot connect)"),
+        ("silent", r"accepted the connection but sent no dask handshake within 1 s \(not a dask scheduler\)"),
+        ("http", r"accepted the connection but sent no dask handshake within 1 s"),
     ],
 )
 def test_a_scheduler_that_is_not_one_is_a_prompt_one_line_error(behaviour, message, monkeypatch):

@@ -40,8 +40,9 @@ RUNNER_KEYS = ("backend", "scheduler")
 #: seconds to reach the scheduler, and to wait for a first worker, before giving up
 CONNECT_TIMEOUT_S = 30
 _ADDRESS_RE = re.compile(r"^tcp://(?P<host>\[[0-9a-fA-F:.]+\]|[A-Za-z0-9._-]+):(?P<port>[0-9]{1,5})$")
-#: seconds a peer that accepted the connection may take to say something unasked (a banner: not dask)
-BANNER_WAIT_S = 0.3
+#: seconds a peer that accepted the connection has to greet: a dask scheduler sends its handshake at once
+#: (distributed.comm.core's listener writes first); a silent peer or an HTTP server is not one
+GREETING_WAIT_S = 5.0
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -132,28 +133,35 @@ def _worker_version() -> str:
 
 def _probe(address: str, where: str) -> None:
     """Reach ``address`` with a plain socket first, within :data:`CONNECT_TIMEOUT_S`: a refused or unreachable
-    port is one line at once (dask's client retried it for 30 s), and a peer that greets first (an SSH or
-    mail server: a dask scheduler waits for the client) is named, not read as dask frames ("out of
-    memory")."""
+    port is one line at once (dask's client retried it for 30 s); a scheduler greets with its handshake, so
+    a peer that stays silent (it hung dask's client for minutes, an HTTP server's reply was read as frame
+    sizes: "out of memory") or greets with text (an SSH or mail server) is refused before any dask client
+    exists (a half-built one waits 60 s in its ``__del__``)."""
     m = _ADDRESS_RE.match(address)
     assert m is not None  # _checked
     host, port = m.group("host").strip("[]"), int(m.group("port"))
     try:
         with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S) as sock:
-            sock.settimeout(BANNER_WAIT_S)
+            wait = min(GREETING_WAIT_S, float(CONNECT_TIMEOUT_S))
+            sock.settimeout(wait)
             try:
                 banner = sock.recv(64)
             except (TimeoutError, socket.timeout):
-                return  # silent until asked: maybe dask (the handshake decides, under a deadline)
-            except OSError:
-                return
+                raise ConfigError(
+                    f"{where}: {address} accepted the connection but sent no dask handshake within {wait:g} s "
+                    "(not a dask scheduler)"
+                ) from None
+            except OSError as exc:
+                raise ConfigError(f"{where}: cannot connect to {address} ({exc.strerror or exc})") from None
     except (TimeoutError, socket.timeout):
         raise ConfigError(f"{where}: cannot connect to {address} (no answer within {CONNECT_TIMEOUT_S} s)") from None
     except OSError as exc:
         raise ConfigError(f"{where}: cannot connect to {address} ({exc.strerror or exc})") from None
     # a dask scheduler greets too, with its handshake: frames led by a little-endian 8-byte length (small);
     # a text banner read that way is a length of petabytes (what dask then tried to allocate)
-    if banner and not (len(banner) >= 8 and int.from_bytes(banner[:8], "little") < 1 << 24):
+    if not banner:
+        raise ConfigError(f"{where}: {address} closed the connection at once (not a dask scheduler)")
+    if not (len(banner) >= 8 and int.from_bytes(banner[:8], "little") < 1 << 24):
         text = banner.decode("ascii", "replace").split("\n")[0].strip()[:40]
         raise ConfigError(f"{where}: {address} is not a dask scheduler (it greets with {text!r})")
 
@@ -163,26 +171,31 @@ def _connect(Client: Any, address: str, where: str) -> Any:
     never answers (or an HTTP server) hung dask's handshake for minutes; any failure of the handshake (a
     reply parsed as frame sizes raised MemoryError) is one line."""
     box: dict[str, Any] = {}
+    done = threading.Event()
 
     def work() -> None:
         try:
             box["client"] = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
         except BaseException as exc:  # noqa: BLE001  # reported below, in the calling thread
-            box["error"] = exc
+            box["error"] = (type(exc).__name__, str(exc), isinstance(exc, (OSError, TimeoutError, ValueError)))
+            done.set()
+            # leaving this block frees the half-built client in this daemon thread: its __del__ waits out
+            # dask's close timeout (60 s) and prints "Exception ignored in Client.__del__" here, after the
+            # command has reported and exited, not in it
+            return
+        done.set()
 
-    thread = threading.Thread(target=work, name="fopidlab-dask-connect", daemon=True)
-    thread.start()
-    thread.join(2 * CONNECT_TIMEOUT_S)
-    if thread.is_alive():
+    threading.Thread(target=work, name="fopidlab-dask-connect", daemon=True).start()
+    if not done.wait(2 * CONNECT_TIMEOUT_S):
         raise ConfigError(
             f"{where}: {address} accepted the connection but did not answer as a dask scheduler within "
             f"{2 * CONNECT_TIMEOUT_S} s"
         )
     if "error" in box:
-        exc = box["error"]
-        if isinstance(exc, (OSError, TimeoutError, ValueError)):
-            raise ConfigError(f"{where}: cannot connect to {address} ({type(exc).__name__}: {exc})")
-        raise ConfigError(f"{where}: {address} did not answer as a dask scheduler ({type(exc).__name__})")
+        name, text, connecting = box["error"]
+        if connecting:
+            raise ConfigError(f"{where}: cannot connect to {address} ({name}: {text})")
+        raise ConfigError(f"{where}: {address} did not answer as a dask scheduler ({name})")
     return box["client"]
 
 
