@@ -68,6 +68,7 @@ import math
 import pkgutil
 import re
 import types
+from array import array
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -641,35 +642,9 @@ def _read_reference_csv(d: dict, base: Path | None) -> _excitation.Signal:
     size, most = path.stat().st_size, 64 * lim.document_bytes  # a record of ~10^6 samples
     if size > most:
         raise ConfigError(f"{where}: a file of {size} bytes, more than the {most} a reference may have")
-    try:
-        with path.open(newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise ConfigError(f"{where}: cannot be read ({exc})") from None
-    if not rows:
-        raise ConfigError(f"{where}: the file is empty")
-    header = [h.strip() for h in rows[0]]
-    for name in (t_col, column):
-        if name not in header:
-            raise ConfigError(f"{where}: no column {name!r} (columns: {', '.join(header)})")
-    it, ix = header.index(t_col), header.index(column)
-    t, x = [], []
-    for line, row in enumerate(rows[1:], start=2):
-        if not any(c.strip() for c in row):
-            continue
-        try:
-            tv, xv = float(row[it]), float(row[ix])
-        except (IndexError, ValueError):
-            raise ConfigError(f"{where}:{line}: not a number in column {t_col!r} or {column!r}") from None
-        if not (math.isfinite(tv) and math.isfinite(xv)):
-            raise ConfigError(f"{where}:{line}: {t_col} = {tv}, {column} = {xv}: must be finite (no NaN)")
-        t.append(tv)
-        x.append(xv)
-    if not t:
-        raise ConfigError(f"{where}: no data rows")
-    if any(b <= a for a, b in itertools.pairwise(t)):
+    ta, xa = _reference_columns(path, where, t_col, column)
+    if np.any(np.diff(ta) <= 0):
         raise ConfigError(f"{where}: column {t_col!r} must be strictly increasing")
-    ta, xa = np.array(t), np.array(x)
     if hold == "linear" and ta.size > 1:
         with np.errstate(over="ignore", invalid="ignore"):
             slope = np.diff(xa) / np.diff(ta)
@@ -681,6 +656,67 @@ def _read_reference_csv(d: dict, base: Path | None) -> _excitation.Signal:
                 f"({column} {xa[i]:g} -> {xa[i + 1]:g}); scale the reference or use hold: step"
             )
     return _excitation.Signal.from_record(ta, xa, hold)
+
+
+def _reference_columns(path: Path, where: str, t_col: str, column: str) -> tuple[np.ndarray, np.ndarray]:
+    """The two columns of a reference CSV as float arrays: pandas' C reader for a sound file (a 60 MB file
+    as Python lists of strings cost 1.5 GB and 22 s); a file it refuses, or one with a non-finite value, is
+    read again row by row, streamed, for the message naming the line."""
+    import pandas as pd
+
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            header = [h.strip() for h in next(csv.reader(fh), [])]
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ConfigError(f"{where}: cannot be read ({exc})") from None
+    if not header:
+        raise ConfigError(f"{where}: the file is empty")
+    for name in (t_col, column):
+        if name not in header:
+            raise ConfigError(f"{where}: no column {name!r} (columns: {', '.join(header)})")
+    it, ix = header.index(t_col), header.index(column)
+    try:
+        df = pd.read_csv(path, encoding="utf-8-sig", usecols=[it, ix], dtype=float, header=0,
+                         float_precision="round_trip")  # fmt: skip
+        cols = sorted({it, ix})
+        ta = df.iloc[:, cols.index(it)].to_numpy(dtype=float)
+        xa = df.iloc[:, cols.index(ix)].to_numpy(dtype=float)
+        if ta.size and np.all(np.isfinite(ta)) and np.all(np.isfinite(xa)):
+            return ta, xa
+    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError):
+        pass
+    return _reference_rows(path, where, t_col, column, it, ix)
+
+
+def _reference_rows(
+    path: Path, where: str, t_col: str, column: str, it: int, ix: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Row by row (streamed, not held as lists): the first bad row is one error with its line."""
+    t, x = array("d"), array("d")
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            next(reader, None)
+            for line, row in enumerate(reader, start=2):
+                if not any(c.strip() for c in row):
+                    continue
+                try:
+                    tv, xv = float(row[it]), float(row[ix])
+                except (IndexError, ValueError):
+                    raise ConfigError(
+                        f"{where}:{line}: not a number in column {t_col!r} or {column!r}"
+                    ) from None
+                if not (math.isfinite(tv) and math.isfinite(xv)):
+                    raise ConfigError(
+                        f"{where}:{line}: {t_col} = {tv}, {column} = {xv}: must be finite (no NaN)"
+                    )
+                t.append(tv)
+                x.append(xv)
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ConfigError(f"{where}: cannot be read ({exc})") from None
+    if not t:
+        raise ConfigError(f"{where}: no data rows")
+    return np.frombuffer(t, dtype=float).copy(), np.frombuffer(x, dtype=float).copy()
 
 
 def _reference(value: Any, d: dict, base: Path | None) -> tuple[str, _excitation.Signal | None]:

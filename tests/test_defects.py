@@ -485,3 +485,45 @@ def test_two_sweeps_into_one_folder_do_not_mix(tmp_path, monkeypatch):
         res = runner.invoke(app, ["run", "cfg.yaml", "--out", "out"])
     assert res.exit_code == 2 and "another fopidlab run" in res.stderr
     assert runner.invoke(app, ["run", "cfg.yaml", "--out", "out"]).exit_code == 0
+
+
+def test_a_large_reference_csv_is_read_in_bounded_memory(tmp_path):
+    """200 000 rows (4 MB): the rows as Python lists of strings took ~50 MB traced (a 60 MB file 1.5 GB);
+    the columns are read as float arrays now. The values are the file's (an independent np.loadtxt)."""
+    import tracemalloc
+
+    n = 200_000
+    t = np.arange(n) * 1e-3
+    path = tmp_path / "r.csv"
+    with path.open("w") as fh:
+        fh.write("t,r\n")
+        np.savetxt(fh, np.column_stack([t, np.sin(t)]), delimiter=",", fmt="%.10g")
+    (tmp_path / "cfg.yaml").write_text(PID.replace("dt: 1.0e-3", "dt: 1.0e-3, reference: {csv: r.csv}"))
+    tracemalloc.start()
+    try:
+        cfg = load_config(tmp_path / "cfg.yaml")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 20 * 2**20, f"{peak / 2**20:.0f} MiB"
+    ref = np.loadtxt(path, delimiter=",", skiprows=1)
+    sig = cfg.settings.inputs.r
+    np.testing.assert_array_equal(sig.times, ref[:, 0])
+    np.testing.assert_array_equal(sig.values, ref[:, 1])
+
+
+@pytest.mark.parametrize(
+    ("rows", "message"),
+    [
+        ("0,1\n0.5,x\n", r"r\.csv:3: not a number in column 't' or 'r'"),
+        ("0,1\n\n0.5,nan\n", r"r\.csv:4: t = 0\.5, r = nan: must be finite"),
+        ("0,1\n0.5\n", r"r\.csv:3: not a number"),
+        ("", r"r\.csv: no data rows"),
+        ("0,1\n0,2\n", r"column 't' must be strictly increasing"),
+    ],
+)
+def test_reference_csv_mistakes_still_name_their_line(tmp_path, rows, message):
+    (tmp_path / "r.csv").write_text("t,r\n" + rows)
+    (tmp_path / "cfg.yaml").write_text(PID.replace("dt: 1.0e-3", "dt: 1.0e-3, reference: {csv: r.csv}"))
+    with pytest.raises(ConfigError, match=message):
+        load_config(tmp_path / "cfg.yaml")
