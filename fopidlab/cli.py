@@ -215,9 +215,8 @@ def simulate(
 ) -> None:
     """Simulate the config's loop once: response.csv (t, r, e, u, v, y), response.png and a summary."""
     from fopidlab.config import load_config
-    from fopidlab.studies.simulate import simulate_config
-
     from fopidlab.io import run_folder
+    from fopidlab.studies.simulate import simulate_config
 
     cfg = load_config(config)
     result = simulate_config(cfg, csv_every=every)
@@ -487,7 +486,6 @@ def analyze(
     beside them, Bode / Nyquist / step figures: analysis.json, CSV tables and PNGs in DIR."""
     from fopidlab.analysis.analyze import analyze_loop
     from fopidlab.config import load_config
-
     from fopidlab.io import run_folder
 
     cfg = load_config(config)

@@ -68,8 +68,8 @@ import math
 import pkgutil
 import re
 import types
-from array import array
 import typing
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -676,8 +676,7 @@ def _reference_columns(path: Path, where: str, t_col: str, column: str) -> tuple
             raise ConfigError(f"{where}: no column {name!r} (columns: {', '.join(header)})")
     it, ix = header.index(t_col), header.index(column)
     try:
-        df = pd.read_csv(path, encoding="utf-8-sig", usecols=[it, ix], dtype=float, header=0,
-                         float_precision="round_trip")  # fmt: skip
+        df = pd.read_csv(path, encoding="utf-8-sig", usecols=[it, ix], dtype=float, header=0)
         cols = sorted({it, ix})
         ta = df.iloc[:, cols.index(it)].to_numpy(dtype=float)
         xa = df.iloc[:, cols.index(ix)].to_numpy(dtype=float)

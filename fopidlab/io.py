@@ -174,7 +174,8 @@ def run_folder(folder: str | Path) -> Iterator[Path]:
             marker = folder / INCOMPLETE_NAME
             atomic_write(
                 marker,
-                f"fopidlab (pid {os.getpid()}) is writing this run; if no fopidlab run is, it was interrupted: "
+                f"fopidlab (pid {os.getpid()}) is writing this run; if no fopidlab run is, it was "
+                "interrupted: "
                 "the files here are not one run's, rerun the command\n",
             )
             yield folder

@@ -43,6 +43,10 @@ def _rows(n: int, scale: float = 1.0) -> str:
     )
 
 
+#: an identification record of values near 1e300 (their squares overflow)
+BIG = "t,u,y\n" + "".join(f"{k},{(k % 3 > 0) * 1e300:g},{1e299 * (k % 5):g}\n" for k in range(40))
+
+
 def _pid(old: str, new: str) -> dict[str, str]:
     assert old in PID
     return {"cfg.yaml": PID.replace(old, new)}
@@ -50,12 +54,14 @@ def _pid(old: str, new: str) -> dict[str, str]:
 
 CASES = [
     # -- tracebacks before issue 22
-    Case("defects (issue 22)", "a config with a BEL control character", {"cfg.yaml": PID + 'description: "a\x07b"\n'},
+    Case("defects (issue 22)", "a config with a BEL control character",
+         {"cfg.yaml": PID + 'description: "a\x07b"\n'},
          SIM, r"cfg\.yaml:5: YAML syntax error: the control character #x0007 is not allowed"),
     Case("defects (issue 22)", "a config with a NUL byte", {"cfg.yaml": "\x00" + PID}, SIM,
          r"cfg\.yaml:1: YAML syntax error: the control character #x0000"),
     Case("defects (issue 22)", "analyze.w_range: [1e-300, 1e300]",
-         {"cfg.yaml": DEAD + DEAD_ANALYZE.replace("{", "{w_range: [1.0e-300, 1.0e+300], ")}, ["run", "cfg.yaml"],
+         {"cfg.yaml": DEAD + DEAD_ANALYZE.replace("{", "{w_range: [1.0e-300, 1.0e+300], ")},
+         ["run", "cfg.yaml"],
          r"analyze\.w_range: must lie within \[1e-12, 1e\+12\], got \[1e-300, 1e\+300\]"),
     Case("defects (issue 22)", "analyze.n_w: 1e9 (8 GB at once)",
          {"cfg.yaml": DEAD + DEAD_ANALYZE.replace("{", "{n_w: 1000000000, ")}, ["run", "cfg.yaml"],
@@ -77,11 +83,11 @@ CASES = [
          _pid("dt: 1.0e-3", "dt: 1.0e-3, disturbances: [{at: input, time: 1.0e+20, amplitude: 1}]"), SIM,
          r"simulation\.disturbances\[0\]\.time: 1e\+20 s is not before t_final = 2 s"),
     Case("defects (issue 22)", "identify: values of 1e300",
-         {"d.csv": "t,u,y\n" + "".join(f"{k},{(k % 3 > 0) * 1e300:g},{1e299 * (k % 5):g}\n" for k in range(40))},
+         {"d.csv": BIG},
          ["identify", "--data", "d.csv", "--out", "out"],
          r"--data: d\.csv: the input u reaches 1e\+300, above 1e\+100: its squares overflow the fit"),
     Case("defects (issue 22)", "identify --na 1 --nb 1: values of 1e300",
-         {"d.csv": "t,u,y\n" + "".join(f"{k},{(k % 3 > 0) * 1e300:g},{1e299 * (k % 5):g}\n" for k in range(40))},
+         {"d.csv": BIG},
          ["identify", "--data", "d.csv", "--na", "1", "--nb", "1", "--out", "out"], r"above 1e\+100"),
     Case("defects (issue 22)", "diagnose: data scaled by 1e300", {"m.yaml": MODEL, "d.csv": _rows(80, 1e300)},
          DIAGNOSE, r"d\.csv: the output y reaches 7\.4e\+300, above 1e\+100"),
@@ -136,7 +142,9 @@ def test_analyze_of_a_pure_dead_time(tmp_path, kp):
 
 def test_analyze_of_a_dead_time_with_backlash_is_fast(tmp_path):
     t0 = time.perf_counter()
-    res = _analyze(tmp_path, DEAD.replace("controller:", "nonlinearity: {type: backlash, H: 0.05, k: 1}\ncontroller:"))
+    res = _analyze(
+        tmp_path, DEAD.replace("controller:", "nonlinearity: {type: backlash, H: 0.05, k: 1}\ncontroller:")
+    )
     assert time.perf_counter() - t0 < 30.0  # it took over 120 s
     assert res.margins[0].gain_margin.gain_margin == pytest.approx(1.0, rel=1e-9)
 
@@ -157,7 +165,9 @@ def test_refine_roots_equals_brentq():
     want = [scipy.optimize.brentq(f, lo, hi, xtol=1e-15) for lo, hi in zip(a, b, strict=True)]
     np.testing.assert_allclose(got, want, rtol=1e-13)
     # a bracket without a sign change at its exact ends keeps its better end instead of raising
-    np.testing.assert_allclose(refine_roots(lambda x: x * x + 1e-3, np.array([-1.0]), np.array([0.01])), [0.01])
+    np.testing.assert_allclose(
+        refine_roots(lambda x: x * x + 1e-3, np.array([-1.0]), np.array([0.01])), [0.01]
+    )
 
 
 def test_diagnose_on_exactly_the_minimum_of_50_samples(tmp_path, monkeypatch):
@@ -336,11 +346,23 @@ TABLES = SWEEP_SIM.replace("reference: {csv: r.csv}", "reference: step").replace
 @pytest.mark.parametrize(
     ("spec", "message"),
     [
-        ("response: {from: response}", r"cfg\.yaml:\d+: sweep\.tables\.response: 'response' is the name of a "
-                                       r"long table of the study"),
-        ("t1: {from: respons}", r"cfg\.yaml:\d+: sweep\.tables\.t1\.from: 'respons' is not a table of the study"),
-        ("t1: {from: response, where: {nope: 1}}", r"sweep\.tables\.t1\.where: 'nope' is not a column of response"),
-        ("t1: {from: response, columns: {a: nope}}", r"sweep\.tables\.t1\.columns\.a: 'nope' is not a column"),
+        (
+            "response: {from: response}",
+            r"cfg\.yaml:\d+: sweep\.tables\.response: 'response' is the name of a "
+            r"long table of the study",
+        ),
+        (
+            "t1: {from: respons}",
+            r"cfg\.yaml:\d+: sweep\.tables\.t1\.from: 'respons' is not a table of the study",
+        ),
+        (
+            "t1: {from: response, where: {nope: 1}}",
+            r"sweep\.tables\.t1\.where: 'nope' is not a column of response",
+        ),
+        (
+            "t1: {from: response, columns: {a: nope}}",
+            r"sweep\.tables\.t1\.columns\.a: 'nope' is not a column",
+        ),
     ],
 )
 def test_sweep_tables_mistakes_are_one_line_after_the_first_point(tmp_path, spec, message):

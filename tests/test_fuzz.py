@@ -210,7 +210,9 @@ def test_generated_reference_csvs_simulate_or_raise_config_error(rows, hold, hea
         assert out.r_rec is not None and np.all(np.isfinite(out.r_rec))
         # r as the signal says (an event beyond the horizon stays beyond it, not folded onto t = 0)
         sig = cfg.settings.inputs.r
-        np.testing.assert_allclose(out.r_rec, sig.at(out.t_rec), rtol=1e-9, atol=1e-9 * max(1.0, sig.peak(1.0)))
+        np.testing.assert_allclose(
+            out.r_rec, sig.at(out.t_rec), rtol=1e-9, atol=1e-9 * max(1.0, sig.peak(1.0))
+        )
     finally:
         path.unlink(missing_ok=True)
 
@@ -265,8 +267,10 @@ SWEEP_VALUES = st.one_of(
     st.lists(st.one_of(numbers, st.sampled_from(WORDS), st.text(max_size=6)), max_size=4),
     scalars,
 )
-SWEEP_PATHS = st.sampled_from(["controller.kp", "controller.ki", "plant.delay", "nonlinearity.H",
-                               "simulation.t_final", "controller", "nope.x", "name", "sweep", ""])  # fmt: skip
+SWEEP_PATHS = st.sampled_from([
+    "controller.kp", "controller.ki", "plant.delay", "nonlinearity.H", "simulation.t_final", "controller",
+    "nope.x", "name", "sweep", "",
+])  # fmt: skip
 SWEEP_SECTION = st.fixed_dictionaries(
     {},
     optional={

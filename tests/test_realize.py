@@ -233,7 +233,8 @@ def _final_u(tmp_path: Path, src: str, prefix: str, steps: int, flags: tuple[str
     (tmp_path / "ctrl.c").write_text(src)
     (tmp_path / "main.c").write_text(
         '#include <stdio.h>\n#include "ctrl.c"\n'
-        f"int main(void)\n{{\n    {prefix}_state_t s;\n    long k;\n    double u = 0.0;\n    {prefix}_init(&s);\n"
+        f"int main(void)\n{{\n    {prefix}_state_t s;\n    long k;\n    double u = 0.0;\n"
+        f"    {prefix}_init(&s);\n"
         f"    for (k = 0; k < {steps}L; ++k) {{\n        u = (double){prefix}_step(&s, 1.0f, 0.0f);\n    }}\n"
         '    printf("%.17g\\n", u);\n    return 0;\n}\n'
     )
@@ -251,7 +252,9 @@ def test_the_float_integrator_does_not_drift_over_a_million_samples(tmp_path):
     double code must not."""
     cfg = config_from_dict(__import__("yaml").safe_load(PI_CONFIG), "drift.yaml")
     exact = 1.0 + 1e-3 * (DRIFT_STEPS - 1)
-    naive = float(np.cumsum(np.full(DRIFT_STEPS - 1, np.float32(1e-3), dtype=np.float32), dtype=np.float32)[-1])
+    naive = float(
+        np.cumsum(np.full(DRIFT_STEPS - 1, np.float32(1e-3), dtype=np.float32), dtype=np.float32)[-1]
+    )
     naive_drift = abs(1.0 + naive - exact) / exact
     assert naive_drift > 5e-3  # the drift the plain float sum has (it is the 1.3 % of issue 22)
     for precision, tol in (("float", 1e-6), ("double", 1e-12)):

@@ -338,7 +338,9 @@ def test_every_output_is_written_atomically(command, tmp_path, monkeypatch):
     result = runner.invoke(app, command)
     assert result.exit_code == 0, result.stderr
     # the lock file is not an output; INCOMPLETE (written atomically too) is gone once the run finished
-    written = sorted(str(p.resolve()) for p in (tmp_path / "out").rglob("*") if p.is_file() and p.name != LOCK_NAME)
+    written = sorted(
+        str(p.resolve()) for p in (tmp_path / "out").rglob("*") if p.is_file() and p.name != LOCK_NAME
+    )
     out = str((tmp_path / "out").resolve())
     moved_here = {m for m in moved if m.startswith(out) and os.path.exists(m)}
     assert written and sorted(moved_here) == written  # caches elsewhere too

@@ -141,7 +141,8 @@ class AnalyzeOptions:
             rng = getattr(self, name)
             if rng is not None and not (RANGE_LIMITS[0] <= rng[0] and rng[1] <= RANGE_LIMITS[1]):
                 raise ConfigError(
-                    f"analyze.{name}: must lie within [{RANGE_LIMITS[0]:g}, {RANGE_LIMITS[1]:g}], got {list(rng)}"
+                    f"analyze.{name}: must lie within [{RANGE_LIMITS[0]:g}, {RANGE_LIMITS[1]:g}], "
+                    f"got {list(rng)}"
                 )
         for name, low, high in (("n_X", 50, MAX_N_X), ("n_w", 100, MAX_N_W)):
             n = getattr(self, name)

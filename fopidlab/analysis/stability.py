@@ -33,7 +33,6 @@ import math
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
-import scipy.optimize
 
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import Controller

@@ -16,7 +16,8 @@ an init and a step function, no dynamic memory) is what an 8-bit MCU (S&B's ATme
 Every running sum (a mode's state, the discrete law's u) is updated with Kahan's compensated summation: in a
 plain float sum an integrator under a constant error drifts by ~1 % after 1e6 samples (each increment
 rounds to the state's ulp), compensated it stays within 1e-6 (tests/test_realize.py); on AVR ``double`` is
-float too, so compensation, not a wider type, is what keeps the integral there. Modes are updated in delta form,
+float too, so compensation, not a wider type, is what keeps the integral there. Modes are updated in delta
+form,
 ``x += (a - 1) x + b in`` with ``a - 1 = e^{p ts} - 1`` stored (computed without cancellation,
 :func:`fopidlab.sim.discretization.zoh_modes`): a slow Oustaloup pole (1e-3 rad/s at
 ts = 1 ms gives a = 1 - 1e-6) keeps its precision in single precision, where ``a`` itself would round to
@@ -271,8 +272,8 @@ def _c_discrete(ctrl: DiscreteFOPID, prefix: str, header: str, ts: float | None 
     lines = [header, "#include <math.h>\n" if rnd else "", f"#define {P}_NW {n}\n"]
     lines.append(_c_array(f"{P}_W", w))
     lines.append(
-        f"\n/* Controller state: the last output, the errors e[k] ... e[k-{n - 1}], and the rounding error of\n"
-        " * u's running sum (Kahan's compensated summation: u does not drift under a constant error). */\n"
+        f"\n/* Controller state: the last output, the errors e[k] ... e[k-{n - 1}], and the rounding error\n"
+        " * of u's running sum (Kahan's compensated summation: u does not drift under a constant error). */\n"
         f"typedef struct {{\n    float u;\n    float u_c;\n    float e[{P}_NW];\n}} {prefix}_state_t;\n\n"
         f"void {prefix}_init({prefix}_state_t *s)\n{{\n    int j;\n    s->u = 0.0f;\n    s->u_c = 0.0f;\n"
         f"    for (j = 0; j < {P}_NW; ++j) {{\n        s->e[j] = 0.0f;\n    }}\n}}\n\n"
@@ -305,10 +306,13 @@ def _c_discrete(ctrl: DiscreteFOPID, prefix: str, header: str, ts: float | None 
         f"    float u;\n    for (j = {P}_NW - 1; j > 0; --j) {{\n        s->e[j] = s->e[j - 1];\n    }}\n"
         f"    s->e[0] = {r('r - y')};\n    for (j = 0; j < {P}_NW; ++j) {{\n"
         f"        du += {P}_W[j] * s->e[j];\n    }}\n"
-        + (f"    u = {r('s->u + du')};\n{clamp}    s->u = u;\n    return u;\n}}\n" if rnd else
-           "    {\n        float d = du - s->u_c;\n        float t = s->u + d;\n"
-           "        s->u_c = (t - s->u) - d;\n        u = t;\n    }\n"
-           f"{clamp_c}    s->u = u;\n    return u;\n}}\n")
+        + (
+            f"    u = {r('s->u + du')};\n{clamp}    s->u = u;\n    return u;\n}}\n"
+            if rnd
+            else "    {\n        float d = du - s->u_c;\n        float t = s->u + d;\n"
+            "        s->u_c = (t - s->u) - d;\n        u = t;\n    }\n"
+            f"{clamp_c}    s->u = u;\n    return u;\n}}\n"
+        )
     )
     return "".join(lines)
 
@@ -438,7 +442,8 @@ def _c_continuous(
             f"            {prefix}_add(&s->x[i], &s->c[i], {P}_AM1[i] * s->x[i] + {P}_B[i] * {vin_v});\n"
             f"        }} else if ({P}_KIND[i] == 1) {{\n"
             f"            float xr = s->x[i];\n            float xi = s->x[i + 1];\n"
-            f"            {prefix}_add(&s->x[i], &s->c[i], {P}_AM1[i] * xr - {P}_A_IM[i] * xi + {P}_B[i] * v);\n"
+            f"            {prefix}_add(&s->x[i], &s->c[i], "
+            f"{P}_AM1[i] * xr - {P}_A_IM[i] * xi + {P}_B[i] * v);\n"
             f"            {prefix}_add(&s->x[i + 1], &s->c[i + 1], "
             f"{P}_A_IM[i] * xr + {P}_AM1[i] * xi + {P}_B[i + 1] * v);\n"
             f"            ++i;\n        }}\n    }}\n"
@@ -479,9 +484,7 @@ def c_source(
     return _precision(_c_source(ctrl, name, ts, saturation), precision)
 
 
-def _c_source(
-    ctrl: Controller, name: str, ts: float | None, saturation: tuple[float, float] | None
-) -> str:
+def _c_source(ctrl: Controller, name: str, ts: float | None, saturation: tuple[float, float] | None) -> str:
     prefix = _prefix(name)
     kind = ctrl.type_name
     header = (

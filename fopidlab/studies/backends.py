@@ -72,7 +72,8 @@ def _checked(spec: RunnerSpec) -> RunnerSpec:
         m = _ADDRESS_RE.match(spec.scheduler)
         if spec.scheduler.split("://")[0] in ("tls", "ucx", "inproc", "ws", "wss"):
             raise ConfigError(
-                f"{scheduler_field}: only tcp://HOST:PORT is supported (the {spec.scheduler.split('://')[0]}:// "
+                f"{scheduler_field}: only tcp://HOST:PORT is supported "
+                f"(the {spec.scheduler.split('://')[0]}:// "
                 "protocol needs security or transport settings fopidlab does not take), got "
                 f"{spec.scheduler!r}"
             )
@@ -146,15 +147,18 @@ def _probe(address: str, where: str) -> None:
             sock.settimeout(wait)
             try:
                 banner = sock.recv(64)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 raise ConfigError(
-                    f"{where}: {address} accepted the connection but sent no dask handshake within {wait:g} s "
+                    f"{where}: {address} accepted the connection but sent no dask handshake "
+                    f"within {wait:g} s "
                     "(not a dask scheduler)"
                 ) from None
             except OSError as exc:
                 raise ConfigError(f"{where}: cannot connect to {address} ({exc.strerror or exc})") from None
-    except (TimeoutError, socket.timeout):
-        raise ConfigError(f"{where}: cannot connect to {address} (no answer within {CONNECT_TIMEOUT_S} s)") from None
+    except TimeoutError:
+        raise ConfigError(
+            f"{where}: cannot connect to {address} (no answer within {CONNECT_TIMEOUT_S} s)"
+        ) from None
     except OSError as exc:
         raise ConfigError(f"{where}: cannot connect to {address} ({exc.strerror or exc})") from None
     # a dask scheduler greets too, with its handshake: frames led by a little-endian 8-byte length (small);
@@ -176,8 +180,12 @@ def _connect(Client: Any, address: str, where: str) -> Any:
     def work() -> None:
         try:
             box["client"] = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-        except BaseException as exc:  # noqa: BLE001  # reported below, in the calling thread
-            box["error"] = (type(exc).__name__, str(exc), isinstance(exc, (OSError, TimeoutError, ValueError)))
+        except BaseException as exc:  # reported below, in the calling thread
+            box["error"] = (
+                type(exc).__name__,
+                str(exc),
+                isinstance(exc, (OSError, TimeoutError, ValueError)),
+            )
             done.set()
             # leaving this block frees the half-built client in this daemon thread: its __del__ waits out
             # dask's close timeout (60 s) and prints "Exception ignored in Client.__del__" here, after the

@@ -1037,6 +1037,7 @@ def best_config_path(run_dir: str | Path, cost: str | None = None, box: str | No
             f"{run}: no {BEST_DIR}/<box>_<cost>.yaml in this folder (a tuning run writes them: "
             "fopidlab run CONFIG, then give its run folder)"
         )
+
     def parts(stem: str) -> tuple[str, str]:  # <box>_<cost>: a cost name has no underscore, a box may
         b, _, c = stem.rpartition("_")
         return b, c
