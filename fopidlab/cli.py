@@ -90,8 +90,8 @@ def _user_errors(func: Callable[..., Any]) -> Callable[..., Any]:
                 raise _fail(f"{exc.filename}: {what}" if exc.filename else what) from None
             except MemoryError:  # the size limits (docs/errors.md) should prevent it; if not, still one line
                 raise _fail(
-                    "out of memory; lower the run's size (t_final / dt, population, delay) or the limits "
-                    "FOPIDLAB_MAX_* (docs/errors.md)"
+                    "out of memory; lower the run's size (t_final / dt, population, delay, a record's "
+                    "length) or the limits FOPIDLAB_MAX_* (docs/errors.md)"
                 ) from None
         if not sys.warnoptions:
             _report_warnings(caught)

@@ -549,3 +549,20 @@ def test_reference_csv_mistakes_still_name_their_line(tmp_path, rows, message):
     (tmp_path / "cfg.yaml").write_text(PID.replace("dt: 1.0e-3", "dt: 1.0e-3, reference: {csv: r.csv}"))
     with pytest.raises(ConfigError, match=message):
         load_config(tmp_path / "cfg.yaml")
+
+
+def test_diagnose_refuses_a_record_longer_than_it_can_fit(tmp_path, monkeypatch):
+    """10^7 rows reached 3.1 GB and an out-of-memory line that blamed t_final / dt; the limit is checked
+    on the loaded record (lowered here so that the test file stays small)."""
+    from fopidlab.diagnosis import data as data_module
+
+    monkeypatch.setattr(data_module, "MAX_SAMPLES", 100)
+    (tmp_path / "m.yaml").write_text(MODEL)
+    (tmp_path / "d.csv").write_text(_rows(150))
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(app, DIAGNOSE)
+    assert res.exit_code == 2
+    assert res.stderr.strip() == (
+        "fopidlab: error: d.csv: 150 samples, more than the 100 a diagnosis fits (each candidate simulates "
+        "the whole record many times); decimate the record or give diagnose.t_range"
+    )

@@ -20,6 +20,9 @@ from fopidlab.errors import ConfigError, brief
 from fopidlab.sysid.adequacy import check_magnitude, check_sample_count, check_varies
 
 MIN_SAMPLES = 50
+#: the longest record diagnosed: every candidate fit simulates it many times (10^7 rows reached 3.1 GB in
+#: 13 s and then ran out of memory)
+MAX_SAMPLES = 1_000_000
 
 JITTER_TOL = 0.05  # sample-time jitter tolerated (relative to the median step) before "irregular time"
 
@@ -107,6 +110,11 @@ def load_data(path: str | Path, kind: str, settings: DiagnosisSettings | None = 
     t = cols["t"]
     if t.size < MIN_SAMPLES:
         raise ConfigError(f"{label}: too few samples ({t.size}); at least {MIN_SAMPLES} are needed")
+    if t.size > MAX_SAMPLES and s.t_range is None:
+        raise ConfigError(
+            f"{label}: {t.size} samples, more than the {MAX_SAMPLES} a diagnosis fits (each candidate "
+            "simulates the whole record many times); decimate the record or give diagnose.t_range"
+        )
     d = np.diff(t)
     if np.any(d <= 0):
         i = int(np.flatnonzero(d <= 0)[0])
@@ -131,6 +139,11 @@ def load_data(path: str | Path, kind: str, settings: DiagnosisSettings | None = 
         if t.size < MIN_SAMPLES:
             raise ConfigError(
                 f"{label}: too few samples ({t.size}) in t_range {list(s.t_range)}; at least {MIN_SAMPLES}"
+            )
+        if t.size > MAX_SAMPLES:
+            raise ConfigError(
+                f"{label}: {t.size} samples in t_range {list(s.t_range)}, more than the {MAX_SAMPLES} a "
+                "diagnosis fits; decimate the record or narrow t_range"
             )
     n = t.size
     dt = float((t[-1] - t[0]) / (n - 1))
