@@ -116,11 +116,12 @@ class AnalyzeStudy(Study):
 
 #: the ``analyze`` section's documentation (``fopidlab schema analyze``); keys: AnalyzeOptions' fields
 ANALYZE_DOCS: dict[str, KeyDoc] = {
-    "w_range": ("[low, high] or null", "band of the margins and the DF search, rad/s; null: automatic"),
+    "w_range": ("[low, high] or null", "band of the margins and the DF search, rad/s, within [1e-12, 1e12]; "
+                "null: automatic"),
     "X_range_over": ("[low, high] or null", "DF amplitude box in units of the chain's largest characteristic "
                      "amplitude (backlash H, relay M ...); null: automatic"),
-    "n_X": "amplitude grid of the DF search (>= 50; null: 2000)",
-    "n_w": "frequency grid of the DF search (>= 100; null: from the band and the delay)",
+    "n_X": "amplitude grid of the DF search (50 ... 100000; null: 2000)",
+    "n_w": "frequency grid of the DF search (100 ... 10^6; null: from the band and the delay)",
     "graphical": "also the Nyquist / locus polyline intersections (the paper's 2nd method)",
     "zero_input_t_final": "fixed zero-input horizon, s; null: t_final, lengthened to 40 periods",
     "settle_fraction": "leading part of the zero-input record discarded before measuring, in [0, 1)",
