@@ -566,3 +566,18 @@ def test_diagnose_refuses_a_record_longer_than_it_can_fit(tmp_path, monkeypatch)
         "fopidlab: error: d.csv: 150 samples, more than the 100 a diagnosis fits (each candidate simulates "
         "the whole record many times); decimate the record or give diagnose.t_range"
     )
+
+
+def test_a_sweep_keeps_a_long_record_decimated_like_simulate(tmp_path, monkeypatch):
+    """Each point's table of more than MAX_TABLE_ROWS rows is kept every k-th row and the last (as simulate
+    writes response.csv), not whole as row dicts (over 3 GB for one 5e6-step point)."""
+    import pandas as pd
+
+    from fopidlab.studies import sweep as sweep_module
+
+    monkeypatch.setattr(sweep_module, "MAX_TABLE_ROWS", 21)
+    text = SWEEP_SIM.replace("reference: {csv: r.csv}", "reference: step")  # 201 samples, t = 0 ... 0.2
+    res = _run(tmp_path, text)
+    assert res.exit_code == 0, res.stderr
+    t = pd.read_csv(tmp_path / "out" / "response.csv")["t"].to_numpy()
+    np.testing.assert_allclose(t, np.arange(21) * 0.01, atol=1e-12)  # every 10th sample, the last included

@@ -97,11 +97,21 @@ def _plain(v: Any) -> Any:
     return v
 
 
+#: the most rows a point keeps of one table (as ``fopidlab simulate`` writes a long record: every k-th
+#: sample and the last); a 5e6-step record kept whole as row dicts took over 3 GB for one point
+MAX_TABLE_ROWS = 100_001
+
+
 def _records(result: Result) -> dict[str, list[dict[str, Any]]]:
-    return {
-        name: [{str(k): _plain(v) for k, v in row.items()} for row in frame.to_dict("records")]
-        for name, frame in result.tables.items()
-    }
+    out = {}
+    for name, frame in result.tables.items():
+        n = len(frame)
+        if n > MAX_TABLE_ROWS:
+            step = math.ceil((n - 1) / (MAX_TABLE_ROWS - 1))
+            rows = list(range(0, n, step))
+            frame = frame.iloc[rows if rows[-1] == n - 1 else [*rows, n - 1]]
+        out[name] = [{str(k): _plain(v) for k, v in row.items()} for row in frame.to_dict("records")]
+    return out
 
 
 def _load_point(path: Path, key: str) -> tuple[dict[str, list[dict[str, Any]]], dict[str, int]] | None:
