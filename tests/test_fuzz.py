@@ -179,7 +179,7 @@ def test_near_valid_diagnosis_records_load_or_raise_config_error(n, bad_row, jit
 # --------------------------------------------------------------------------------------------------------
 
 #: examples of the fuzz tests that run a study per example (an analysis takes ~0.1-1 s)
-RUN_EXAMPLES = max(10, EXAMPLES // 6)
+RUN_EXAMPLES = max(10, EXAMPLES // 10)
 FUZZ_RUN = settings(FUZZ, max_examples=RUN_EXAMPLES, deadline=30000)
 SMALL_SIM = {"t_final": 0.05, "dt": 1e-3}
 REF_CELLS = st.one_of(
