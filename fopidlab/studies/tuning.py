@@ -17,7 +17,8 @@ not bound it) and a ``tuning`` section::
       tables:                                  # optional: file stems of the paper-style tables
         statistics: {lm01: table08}            #   cost x (mean, std, max, min) x optimizer per box
         best: table10                          #   the best run per cost (and box) with its step specs
-      quick: {repeats: 2, agents: 6, iterations: 5, t_final: 5}   # the --quick budget (these defaults)
+      quick: {repeats: 2, agents: 6, iterations: 5}   # the --quick budget (these defaults; t_final: the
+                                                      # config's horizon unless given)
       compare: [pid_eq58.yaml]                 # optional: simulate-study configs overlaid in figures
 
 Any controller, any subset of its parameters. The optimisers search the parameters a box bounds with
@@ -110,6 +111,7 @@ from fopidlab.models.controllers import Controller
 from fopidlab.sim.engine import EarlyStop, Loop, SimulationSettings, simulate
 from fopidlab.studies.backends import RunnerSpec, map_unordered, parse_runner
 from fopidlab.studies.base import Outputs, Progress, Result, Study
+from fopidlab.studies.row_metrics import METRIC_COLUMNS, row_metrics
 from fopidlab.tuning.costs import COSTS, Cost, get_cost, outcome_specs
 from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
 from fopidlab.tuning.optimizers import StoppableCost, get_optimizer
@@ -149,14 +151,14 @@ def gain_columns(param_names: Iterable[str]) -> tuple[str, ...]:
 
 def result_columns(param_names: Iterable[str]) -> tuple[str, ...]:
     """Columns of results.csv, in order (run_id first: the key), for a controller's ``param_names``."""
-    return (*_RUN_COLUMNS, *gain_columns(param_names), *_TAIL_COLUMNS)
+    return (*_RUN_COLUMNS, *gain_columns(param_names), *_TAIL_COLUMNS, *METRIC_COLUMNS)
 
 
 #: columns of results.csv for the shipped (F)OPID-family controllers
 RESULT_COLUMNS = result_columns(GAIN_COLUMNS)
 STATISTICS = ("mean", "std", "max", "min")
 #: bump when a change alters the numbers of a run: parts written under another value are recomputed
-PART_FORMAT = 2
+PART_FORMAT = 3
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_]+$")
 _FILE_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
@@ -169,12 +171,14 @@ _FILE_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 @dataclass(frozen=True)
 class QuickBudget:
-    """The ``--quick`` budget: a few runs of a small swarm over a short horizon (smoke tests, CI)."""
+    """The ``--quick`` budget: a few runs of a small swarm (smoke tests, CI). The horizon stays the config's
+    unless ``t_final`` is given: a shorter one than a slow plant's response ranks controllers by a transient
+    (two controllers got the same IAE over the former default 5 s)."""
 
     repeats: int = 2
     agents: int = 6
     iterations: int = 5
-    t_final: float = 5.0
+    t_final: float | None = None
 
 
 @dataclass
@@ -365,7 +369,7 @@ def parse_tuning(value: Any, path: str = "tuning") -> TuningSpec:
     for key in ("repeats", "agents", "iterations"):
         if key in q:
             kw[key] = _int(q[key], f"{path}.quick.{key}", 1)
-    if "t_final" in q:
+    if q.get("t_final") is not None:
         kw["t_final"] = _num(q["t_final"], f"{path}.quick.t_final")
         if kw["t_final"] <= 0:
             raise ConfigError(f"{path}.quick.t_final: must be > 0")
@@ -588,7 +592,9 @@ def _check_value(ctrl: Controller, name: str, value: float, where: str) -> None:
 
 
 def _check_quick_horizon(config: Config, spec: TuningSpec) -> None:
-    """The --quick horizon is at least two steps of dt and within the size limits."""
+    """The --quick horizon (when one is given) is at least two steps of dt and within the size limits."""
+    if spec.quick.t_final is None:
+        return
     settings = copy.copy(config.settings)
     settings.t_final = spec.quick.t_final
     if round(settings.t_final / settings.dt) < 2:
@@ -605,13 +611,13 @@ def _check_quick_horizon(config: Config, spec: TuningSpec) -> None:
 def check_tuning(config: Config) -> None:
     """The load-time check of a tuning config (:func:`fopidlab.config.register_study`'s ``check``): the
     section is there, every box resolves against the controller, and an explicit ``tuning.quick.t_final``
-    fits ``simulation.dt`` (the default 5 s is checked when --quick runs: it may not fit a slow loop)."""
+    fits ``simulation.dt`` (without one --quick keeps the config's horizon)."""
     spec = config.sections.get("tuning")
     if spec is None:
         raise ConfigError("tuning: required for study 'tuning'")
     resolve_boxes(config, spec)
     quick = config.raw.get("tuning", {}).get("quick") or {}
-    if isinstance(quick, dict) and "t_final" in quick:
+    if isinstance(quick, dict) and quick.get("t_final") is not None:
         _check_quick_horizon(config, spec)
 
 
@@ -657,7 +663,8 @@ def _effective(config: Config, quick: bool) -> tuple[TuningSpec, SimulationSetti
         except ConfigError as exc:
             raise ConfigError(_where(config, str(exc))) from None
         spec = replace(spec, repeats=q.repeats, agents=q.agents, iterations=q.iterations)
-        settings.t_final = q.t_final
+        if q.t_final is not None:
+            settings.t_final = q.t_final
     return spec, settings
 
 
@@ -667,7 +674,8 @@ def quick_changes(config: Config) -> dict[str, str]:
     q = spec.quick
     pairs = {
         "repeats": (spec.repeats, q.repeats), "agents": (spec.agents, q.agents),
-        "iterations": (spec.iterations, q.iterations), "t_final": (config.settings.t_final, q.t_final),
+        "iterations": (spec.iterations, q.iterations),
+        "t_final": (config.settings.t_final, config.settings.t_final if q.t_final is None else q.t_final),
     }  # fmt: skip
     return {k: f"{a:g} -> {b:g}" + (" s" if k == "t_final" else "") for k, (a, b) in pairs.items() if a != b}
 
@@ -750,6 +758,8 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
         rngs = [np.random.default_rng(s) for s in group.seeds]
         results = opt.minimize_many(objective, group.lower, group.upper, rngs)
         wall = (time.perf_counter() - t0) / len(results)
+        best = np.vstack([box.full_thetas(res.best_x) for res in results])
+        metrics = row_metrics(group.loop, group.settings, best)
         for r, (rid, seed, res) in enumerate(zip(group.run_ids, group.seeds, results, strict=True)):
             gains = dict.fromkeys(gain_columns(group.param_names))
             for name, value in zip(group.param_names, box.full_thetas(res.best_x)[0], strict=True):
@@ -757,7 +767,7 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
             status = "ok" if res.best_cost < cost.penalty else "infeasible"
             rows.append({
                 "run_id": rid, **group.coords, "repeat": r, "seed": seed, "best_cost": float(res.best_cost),
-                **gains, "n_evals": int(res.n_evals), "wall_s": wall, "status": status,
+                **gains, "n_evals": int(res.n_evals), "wall_s": wall, "status": status, **metrics[r],
             })  # fmt: skip
             convergence[rid] = [float(v) for v in res.history]
     except Exception as exc:
@@ -774,6 +784,7 @@ def run_group(group: Group, part_path: str | Path | None = None) -> dict[str, An
                 "n_evals": 0,
                 "wall_s": wall,
                 "status": f"error: {msg}",
+                **dict.fromkeys(METRIC_COLUMNS),
             }
             for r, (rid, seed) in enumerate(zip(group.run_ids, group.seeds, strict=True))
         ]
@@ -947,11 +958,11 @@ def best_table(loop: Loop, settings: SimulationSettings, best: list[dict[str, An
     records = [
         {"row": b["row"], "cost": b["cost"], "bounds": b["bounds"], "optimizer": b["optimizer"],
          "repeat": int(b["repeat"]), "best_cost": b["best_cost"], **{n: b[n] for n in names}, **sp,
-         "run_id": b["run_id"]}
+         **{k: b.get(k) for k in METRIC_COLUMNS}, "run_id": b["run_id"]}
         for b, sp in zip(best, specs, strict=True)
     ]  # fmt: skip
     cols = ["row", "cost", "bounds", "optimizer", "repeat", "best_cost", *names]
-    cols += ["Tr", "Ts", "Mp", "Ess", "run_id"]
+    cols += ["Tr", "Ts", "Mp", "Ess", *METRIC_COLUMNS, "run_id"]
     return pd.DataFrame(records, columns=cols)
 
 
@@ -1230,6 +1241,12 @@ class TuningResult(Result):
         )
         return {"results": self.results, "convergence": conv, **self.paper_tables}
 
+    def plot(self) -> Any:
+        """The convergence: mean best cost per iteration of each optimizer, min-max band (a Figure)."""
+        from fopidlab.plotting import convergence_figure
+
+        return convergence_figure(self.tables["convergence"], self.results)
+
     def failures(self) -> dict[str, int]:
         """Runs that did not give a controller, by status: ``infeasible`` (every candidate diverged) or
         ``error: ...`` (the optimisation raised; the group is retried by the next run)."""
@@ -1474,7 +1491,7 @@ QUICK_DOCS: dict[str, KeyDoc] = {
     "repeats": "runs per group under --quick",
     "agents": "population under --quick",
     "iterations": "iterations under --quick",
-    "t_final": "horizon under --quick, s (> 0)",
+    "t_final": "horizon under --quick, s (> 0); null: the config's simulation.t_final",
 }
 
 
