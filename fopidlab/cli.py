@@ -89,8 +89,8 @@ def _user_errors(func: Callable[..., Any]) -> Callable[..., Any]:
                 raise _fail(f"{exc.filename}: {what}" if exc.filename else what) from None
             except MemoryError:  # the size limits (docs/errors.md) should prevent it; if not, still one line
                 raise _fail(
-                    "out of memory; lower the run's size (t_final / dt, population, delay) or the limits "
-                    "FOPIDLAB_MAX_* (docs/errors.md)"
+                    "out of memory; lower the run's size (t_final / dt, population, delay, a record's "
+                    "length) or the limits FOPIDLAB_MAX_* (docs/errors.md)"
                 ) from None
         if not sys.warnoptions:
             _report_warnings(caught)
@@ -214,11 +214,13 @@ def simulate(
 ) -> None:
     """Simulate the config's loop once: response.csv (t, r, e, u, v, y), response.png and a summary."""
     from fopidlab.config import load_config
+    from fopidlab.io import run_folder
     from fopidlab.studies.simulate import simulate_config
 
     cfg = load_config(config)
     result = simulate_config(cfg, csv_every=every)
-    result.write(_out_dir(out, cfg))
+    with run_folder(_out_dir(out, cfg)) as folder:
+        result.write(folder)
     _print(result)
 
 
@@ -247,6 +249,7 @@ def run(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from fopidlab.config import load_config
+    from fopidlab.io import run_folder
     from fopidlab.studies import run_study
     from fopidlab.studies.backends import with_runner
 
@@ -261,7 +264,8 @@ def run(
         def progress(done: int, total: int, label: str) -> None:
             bar.update(task, completed=done, total=total, description=f"{cfg.name} {label}".strip())
 
-        result = run_study(cfg, _out_dir(out, cfg), jobs=jobs, quick=quick, progress=progress)
+        with run_folder(_out_dir(out, cfg)) as folder:  # a sweep, a simulate ... locked like a tuning run
+            result = run_study(cfg, folder, jobs=jobs, quick=quick, progress=progress)
     _print(result)
     failures = result.failures()
     if failures:
@@ -339,8 +343,12 @@ def diagnose(
         if settings.data is None:
             raise ConfigError("--data: required (or diagnose.data in the model file)")
         data = resolve_data_path(settings.data, model.parent)
+    from fopidlab.io import run_folder
+
     out_dir = out if out is not None else Path("runs") / f"diagnose_{name}"
-    _print(diagnose_record(loop, settings, data, name, out_dir=out_dir, quick=quick))
+    with run_folder(out_dir):
+        result = diagnose_record(loop, settings, data, name, out_dir=out_dir, quick=quick)
+    _print(result)
 
 
 @app.command()
@@ -398,6 +406,9 @@ def realize(
     box: Annotated[
         str | None, typer.Option("--box", help="With a run folder: the bounds box of the best controller.")
     ] = None,
+    precision: Annotated[
+        str, typer.Option("--precision", help="The C code's real type: float (default) or double.")
+    ] = "float",
 ) -> None:
     """Realize the config's controller: realization.json (Oustaloup tf/zpk/ss or the discrete w coefficients)
     and a self-contained C file (state struct + step function) for a microcontroller. Given a tuning run's
@@ -410,7 +421,7 @@ def realize(
     if path != config and not as_json:
         typer.echo(f"{path}:")
     cfg = load_config(path)
-    result = realize_controller(cfg, ts=ts)
+    result = realize_controller(cfg, ts=ts, precision=precision)
     result.write(_out_dir(out, cfg))
     if as_json:
         typer.echo(json.dumps(result.summary))
@@ -445,10 +456,12 @@ def analyze(
     beside them, Bode / Nyquist / step figures: analysis.json, CSV tables and PNGs in DIR."""
     from fopidlab.analysis.analyze import analyze_loop
     from fopidlab.config import load_config
+    from fopidlab.io import run_folder
 
     cfg = load_config(config)
     result = analyze_loop(cfg, options=cfg.sections.get("analyze"))
-    files = result.write(_out_dir(out, cfg))
+    with run_folder(_out_dir(out, cfg)) as folder:
+        files = result.write(folder)
     if as_json:
         typer.echo(result.to_json().rstrip())
         return

@@ -69,6 +69,7 @@ import pkgutil
 import re
 import types
 import typing
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -271,8 +272,9 @@ def parse_yaml(text: str, source: str = "<config>") -> Any:
     limits = _limits.current()
     if len(text) > limits.document_bytes:
         raise _limits.refuse(source, f"{len(text)} characters", "document_bytes", limits)
-    loader = _LineLoader(text)
+    loader: _LineLoader | None = None
     try:
+        loader = _LineLoader(text)  # inside the try: its reader refuses control characters (ReaderError)
         node = loader.get_single_node()
         if node is None:
             return None
@@ -286,12 +288,19 @@ def parse_yaml(text: str, source: str = "<config>") -> Any:
         what = " ".join(str(p) for p in (exc.context, exc.problem) if p)
         col = f" (column {mark.column + 1})" if mark is not None else ""
         raise ConfigError(f"{where}: YAML syntax error: {what}{col}") from None
+    except yaml.reader.ReaderError as exc:  # a control character (NUL, BEL ...): name its line and code
+        line = text.count("\n", 0, exc.position) + 1
+        raise ConfigError(
+            f"{source}:{line}: YAML syntax error: the control character #x{exc.character:04x} is not allowed "
+            "in a YAML document"
+        ) from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{source}: YAML error: {' '.join(str(exc).split())}") from None
     except RecursionError:
         raise ConfigError(f"{source}: the document is nested too deeply") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -633,35 +642,80 @@ def _read_reference_csv(d: dict, base: Path | None) -> _excitation.Signal:
     size, most = path.stat().st_size, 64 * lim.document_bytes  # a record of ~10^6 samples
     if size > most:
         raise ConfigError(f"{where}: a file of {size} bytes, more than the {most} a reference may have")
+    ta, xa = _reference_columns(path, where, t_col, column)
+    if np.any(np.diff(ta) <= 0):
+        raise ConfigError(f"{where}: column {t_col!r} must be strictly increasing")
+    if hold == "linear" and ta.size > 1:
+        with np.errstate(over="ignore", invalid="ignore"):
+            slope = np.diff(xa) / np.diff(ta)
+        bad = np.flatnonzero(~np.isfinite(slope))
+        if bad.size:  # e.g. -1e308 then 1e308 0.1 s later: finite samples, an infinite slope between
+            i = int(bad[0])
+            raise ConfigError(
+                f"{where}: the linear hold between t = {ta[i]:g} and {ta[i + 1]:g} has an infinite slope "
+                f"({column} {xa[i]:g} -> {xa[i + 1]:g}); scale the reference or use hold: step"
+            )
+    return _excitation.Signal.from_record(ta, xa, hold)
+
+
+def _reference_columns(path: Path, where: str, t_col: str, column: str) -> tuple[np.ndarray, np.ndarray]:
+    """The two columns of a reference CSV as float arrays: pandas' C reader for a sound file (a 60 MB file
+    as Python lists of strings cost 1.5 GB and 22 s); a file it refuses, or one with a non-finite value, is
+    read again row by row, streamed, for the message naming the line."""
+    import pandas as pd
+
     try:
         with path.open(newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
+            header = [h.strip() for h in next(csv.reader(fh), [])]
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise ConfigError(f"{where}: cannot be read ({exc})") from None
-    if not rows:
+    if not header:
         raise ConfigError(f"{where}: the file is empty")
-    header = [h.strip() for h in rows[0]]
     for name in (t_col, column):
         if name not in header:
             raise ConfigError(f"{where}: no column {name!r} (columns: {', '.join(header)})")
     it, ix = header.index(t_col), header.index(column)
-    t, x = [], []
-    for line, row in enumerate(rows[1:], start=2):
-        if not any(c.strip() for c in row):
-            continue
-        try:
-            tv, xv = float(row[it]), float(row[ix])
-        except (IndexError, ValueError):
-            raise ConfigError(f"{where}:{line}: not a number in column {t_col!r} or {column!r}") from None
-        if not (math.isfinite(tv) and math.isfinite(xv)):
-            raise ConfigError(f"{where}:{line}: {t_col} = {tv}, {column} = {xv}: must be finite (no NaN)")
-        t.append(tv)
-        x.append(xv)
+    try:
+        df = pd.read_csv(path, encoding="utf-8-sig", usecols=[it, ix], dtype=float, header=0)
+        cols = sorted({it, ix})
+        ta = df.iloc[:, cols.index(it)].to_numpy(dtype=float)
+        xa = df.iloc[:, cols.index(ix)].to_numpy(dtype=float)
+        if ta.size and np.all(np.isfinite(ta)) and np.all(np.isfinite(xa)):
+            return ta, xa
+    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError):
+        pass
+    return _reference_rows(path, where, t_col, column, it, ix)
+
+
+def _reference_rows(
+    path: Path, where: str, t_col: str, column: str, it: int, ix: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Row by row (streamed, not held as lists): the first bad row is one error with its line."""
+    t, x = array("d"), array("d")
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            next(reader, None)
+            for line, row in enumerate(reader, start=2):
+                if not any(c.strip() for c in row):
+                    continue
+                try:
+                    tv, xv = float(row[it]), float(row[ix])
+                except (IndexError, ValueError):
+                    raise ConfigError(
+                        f"{where}:{line}: not a number in column {t_col!r} or {column!r}"
+                    ) from None
+                if not (math.isfinite(tv) and math.isfinite(xv)):
+                    raise ConfigError(
+                        f"{where}:{line}: {t_col} = {tv}, {column} = {xv}: must be finite (no NaN)"
+                    )
+                t.append(tv)
+                x.append(xv)
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ConfigError(f"{where}: cannot be read ({exc})") from None
     if not t:
         raise ConfigError(f"{where}: no data rows")
-    if any(b <= a for a, b in itertools.pairwise(t)):
-        raise ConfigError(f"{where}: column {t_col!r} must be strictly increasing")
-    return _excitation.Signal.from_record(np.array(t), np.array(x), hold)
+    return np.frombuffer(t, dtype=float).copy(), np.frombuffer(x, dtype=float).copy()
 
 
 def _reference(value: Any, d: dict, base: Path | None) -> tuple[str, _excitation.Signal | None]:
@@ -746,12 +800,33 @@ def _inputs(d: dict, base: Path | None, s: SimulationSettings) -> None:
         r=r, d_u=_excitation.disturbance_signal(d_u), d_y=_excitation.disturbance_signal(d_y), noise=noise
     )
     n = int(round(s.t_final / s.dt))
+    _check_event_times(d, kind, s)
     for key, sig in (("reference", exc.r), ("disturbances", exc.d_u), ("disturbances", exc.d_y)):
         try:
             sig.pieces_on_grid(s.dt, n)
         except ValueError as err:
             raise ConfigError(f"simulation.{key}: {err}") from None
     s.inputs = exc
+
+
+def _check_event_times(d: dict, kind: str, s: SimulationSettings) -> None:
+    """A step or ramp of the reference needs two samples of response in the record (its specs are measured
+    from it); a disturbance must start within the horizon. Refused here, at load, not after the run."""
+    ref = d.get("reference")
+    if kind in ("step", "ramp") and isinstance(ref, dict):
+        t0 = _number(ref.get("time", 0.0), "simulation.reference.time")
+        if t0 > s.t_final - s.dt:
+            raise ConfigError(
+                f"simulation.reference.time: the {kind} at t = {t0:g} s leaves no response in the record "
+                f"(t_final = {s.t_final:g} s, dt = {s.dt:g} s); give a time before t_final - dt"
+            )
+    for i, item in enumerate(d.get("disturbances") or []):
+        t = _number(item["time"], f"simulation.disturbances[{i}].time")
+        if t >= s.t_final:
+            raise ConfigError(
+                f"simulation.disturbances[{i}].time: {t:g} s is not before t_final = {s.t_final:g} s "
+                "(the disturbance would never act)"
+            )
 
 
 def _settings(value: Any, base: Path | None = None) -> SimulationSettings:

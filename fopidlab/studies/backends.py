@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import pickle
 import re
+import socket
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
@@ -37,7 +39,10 @@ BACKENDS = ("local", "dask")
 RUNNER_KEYS = ("backend", "scheduler")
 #: seconds to reach the scheduler, and to wait for a first worker, before giving up
 CONNECT_TIMEOUT_S = 30
-_ADDRESS_RE = re.compile(r"^[a-z][a-z0-9+]*://\S+$")
+_ADDRESS_RE = re.compile(r"^tcp://(?P<host>\[[0-9a-fA-F:.]+\]|[A-Za-z0-9._-]+):(?P<port>[0-9]{1,5})$")
+#: seconds a peer that accepted the connection has to greet: a dask scheduler sends its handshake at once
+#: (distributed.comm.core's listener writes first); a silent peer or an HTTP server is not one
+GREETING_WAIT_S = 5.0
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -63,8 +68,17 @@ def _checked(spec: RunnerSpec) -> RunnerSpec:
         raise ConfigError(f"{scheduler_field}: required with backend dask (tcp://HOST:PORT)")
     if spec.backend == "local" and spec.scheduler is not None:
         raise ConfigError(f"{scheduler_field}: applies to backend dask only (the backend is local)")
-    if spec.scheduler is not None and not _ADDRESS_RE.match(spec.scheduler):
-        raise ConfigError(f"{scheduler_field}: must be a scheduler address like tcp://HOST:PORT")
+    if spec.scheduler is not None:
+        m = _ADDRESS_RE.match(spec.scheduler)
+        if spec.scheduler.split("://")[0] in ("tls", "ucx", "inproc", "ws", "wss"):
+            raise ConfigError(
+                f"{scheduler_field}: only tcp://HOST:PORT is supported "
+                f"(the {spec.scheduler.split('://')[0]}:// "
+                "protocol needs security or transport settings fopidlab does not take), got "
+                f"{spec.scheduler!r}"
+            )
+        if m is None or not 0 < int(m.group("port")) < 65536:
+            raise ConfigError(f"{scheduler_field}: must be a scheduler address like tcp://HOST:PORT")
     return spec
 
 
@@ -118,6 +132,81 @@ def _worker_version() -> str:
     return __version__
 
 
+def _probe(address: str, where: str) -> None:
+    """Reach ``address`` with a plain socket first, within :data:`CONNECT_TIMEOUT_S`: a refused or unreachable
+    port is one line at once (dask's client retried it for 30 s); a scheduler greets with its handshake, so
+    a peer that stays silent (it hung dask's client for minutes, an HTTP server's reply was read as frame
+    sizes: "out of memory") or greets with text (an SSH or mail server) is refused before any dask client
+    exists (a half-built one waits 60 s in its ``__del__``)."""
+    m = _ADDRESS_RE.match(address)
+    assert m is not None  # _checked
+    host, port = m.group("host").strip("[]"), int(m.group("port"))
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S) as sock:
+            wait = min(GREETING_WAIT_S, float(CONNECT_TIMEOUT_S))
+            sock.settimeout(wait)
+            try:
+                banner = sock.recv(64)
+            except TimeoutError:
+                raise ConfigError(
+                    f"{where}: {address} accepted the connection but sent no dask handshake "
+                    f"within {wait:g} s "
+                    "(not a dask scheduler)"
+                ) from None
+            except OSError as exc:
+                raise ConfigError(f"{where}: cannot connect to {address} ({exc.strerror or exc})") from None
+    except TimeoutError:
+        raise ConfigError(
+            f"{where}: cannot connect to {address} (no answer within {CONNECT_TIMEOUT_S} s)"
+        ) from None
+    except OSError as exc:
+        raise ConfigError(f"{where}: cannot connect to {address} ({exc.strerror or exc})") from None
+    # a dask scheduler greets too, with its handshake: frames led by a little-endian 8-byte length (small);
+    # a text banner read that way is a length of petabytes (what dask then tried to allocate)
+    if not banner:
+        raise ConfigError(f"{where}: {address} closed the connection at once (not a dask scheduler)")
+    if not (len(banner) >= 8 and int.from_bytes(banner[:8], "little") < 1 << 24):
+        text = banner.decode("ascii", "replace").split("\n")[0].strip()[:40]
+        raise ConfigError(f"{where}: {address} is not a dask scheduler (it greets with {text!r})")
+
+
+def _connect(Client: Any, address: str, where: str) -> Any:
+    """``Client(address)`` under a hard deadline of twice :data:`CONNECT_TIMEOUT_S`: a peer that accepts and
+    never answers (or an HTTP server) hung dask's handshake for minutes; any failure of the handshake (a
+    reply parsed as frame sizes raised MemoryError) is one line."""
+    box: dict[str, Any] = {}
+    done = threading.Event()
+
+    def work() -> None:
+        try:
+            box["client"] = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+        except BaseException as exc:  # reported below, in the calling thread
+            box["error"] = (
+                type(exc).__name__,
+                str(exc),
+                isinstance(exc, (OSError, TimeoutError, ValueError)),
+            )
+            done.set()
+            # leaving this block frees the half-built client in this daemon thread: its __del__ waits out
+            # dask's close timeout (60 s) and prints "Exception ignored in Client.__del__" here, after the
+            # command has reported and exited, not in it
+            return
+        done.set()
+
+    threading.Thread(target=work, name="fopidlab-dask-connect", daemon=True).start()
+    if not done.wait(2 * CONNECT_TIMEOUT_S):
+        raise ConfigError(
+            f"{where}: {address} accepted the connection but did not answer as a dask scheduler within "
+            f"{2 * CONNECT_TIMEOUT_S} s"
+        )
+    if "error" in box:
+        name, text, connecting = box["error"]
+        if connecting:
+            raise ConfigError(f"{where}: cannot connect to {address} ({name}: {text})")
+        raise ConfigError(f"{where}: {address} did not answer as a dask scheduler ({name})")
+    return box["client"]
+
+
 @contextmanager
 def _dask_client(spec: RunnerSpec) -> Iterator[Any]:
     """A client of the scheduler, its workers checked to run this fopidlab; user errors as ConfigError."""
@@ -128,11 +217,9 @@ def _dask_client(spec: RunnerSpec) -> Iterator[Any]:
             f"{spec.origin[0]}: dask needs the optional dependency distributed (pip install 'fopidlab[dask]')"
         ) from None
     where = spec.origin[1]
-    try:
-        client = Client(spec.scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as exc:
-        why = f"{type(exc).__name__}: {exc}"
-        raise ConfigError(f"{where}: cannot connect to {spec.scheduler} ({why})") from None
+    assert spec.scheduler is not None  # _checked: dask has an address
+    _probe(spec.scheduler, where)
+    client = _connect(Client, spec.scheduler, where)
     with client:
         try:
             client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
