@@ -3,7 +3,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test bench paper lint report
+.PHONY: run test bench paper lint report layers
 
 # (Re)install when pyproject.toml changes; the venv itself is created once.
 $(STAMP): pyproject.toml
@@ -44,3 +44,9 @@ paper: $(STAMP)
 ## lint: ruff and mypy on the package (rules and settings in pyproject.toml)
 lint: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/mypy fopidlab
+
+## layers: the package's layering (tools/check_layers.py, stdlib only): import circles (module-level, inside
+## functions and through importlib), modules over 800 lines, a module name used in two packages; exit 1 on any.
+## Not yet part of `lint`: the tree has circles and oversized modules to split first (issue 22, LAYERS_PLAN)
+layers:
+	python3 tools/check_layers.py fopidlab
