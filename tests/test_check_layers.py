@@ -114,7 +114,7 @@ def test_dynamic_imports_literal_constant_fstring_and_local(tmp_path):
         ),
     })
     graph = check_layers.LayerGraph(package)
-    dynamic = {(e.target, e.line) for e in graph.edges if e.kind == "dynamic"}
+    dynamic = {(e.target, e.line) for e in graph.edges if e.kind == "dynamic" and e.target != "pkg.plugins"}
     # line 8: the f-string names any direct submodule of pkg.plugins, so it is an edge to each
     assert dynamic == {("pkg.plugins.one", 5), ("pkg.reg", 6), ("pkg.plugins.one", 8), ("pkg.plugins.two", 8),
                        ("pkg.reg", 9)}
@@ -204,3 +204,20 @@ def test_text_report_lists_each_finding(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "circle: pkg.a -> pkg.b -> pkg.a" in out
     assert "pkg.b -> pkg.a" in out and "function@2" in out and out.rstrip().endswith("FAILED: cycles")
+
+
+def test_importing_a_submodule_runs_its_package_init(tmp_path, capsys):
+    """``from pkg.cfg.low import f`` runs pkg/cfg/__init__.py first: when that init imports the importer,
+    the circle is real although no module imports ``pkg.cfg`` itself (the facade trap of a split)."""
+    package = make_package(tmp_path, {
+        "cfg/__init__.py": "from pkg.studies.s import g\n",
+        "cfg/low.py": "def f():\n    pass\n",
+        "studies/s.py": "from pkg.cfg.low import f\ng = f\n",
+    })
+    code, report = run(package, capsys=capsys)
+    assert code == 1 and report["cycles"][0]["modules"] == ["pkg.cfg", "pkg.studies.s"]
+    assert run(package, "--no-parent-packages", capsys=capsys)[1]["cycles"] == []
+    # our own ancestors are not edges: pkg.cfg.low importing pkg.cfg.x does not re-run pkg/cfg/__init__
+    edges = {(s, t) for s, t, _ in edges_of(make_package(tmp_path / "b", {"cfg/low.py": "import pkg.cfg.x\n",
+                                                                        "cfg/x.py": ""}))}
+    assert edges == {("pkg.cfg.low", "pkg.cfg.x")}

@@ -182,9 +182,17 @@ class _Visitor(ast.NodeVisitor):
         owner = _owner(self.checker.modules, target)
         if owner is None or owner == self.module:
             return
-        self.checker.add_edge(
-            Edge(self.module, owner, self.checker.display(self.path), line, kind or self._kind())
-        )
+        where, kind = self.checker.display(self.path), kind or self._kind()
+        self.checker.add_edge(Edge(self.module, owner, where, line, kind))
+        if self.checker.parent_packages:
+            # importing a.b.c runs a/__init__ and a/b/__init__ first: an edge to each package on the way,
+            # except our own ancestors (already being imported when this module runs)
+            parts = owner.split(".")
+            mine = self.module.split(".")
+            for i in range(1, len(parts)):
+                package = ".".join(parts[:i])
+                if package != self.module and mine[:i] != parts[:i]:
+                    self.checker.add_edge(Edge(self.module, package, where, line, kind))
 
     def _function(self, node: ast.AST) -> None:
         self.function_depth += 1
@@ -481,9 +489,14 @@ class LayerGraph(ImportGraph):
     """The import graph of one package (parsed, never imported) and the findings of the checks on it."""
 
     def __init__(
-        self, package_dir: Path, include_type_checking: bool = False, without: Iterable[tuple[str, str]] = ()
+        self,
+        package_dir: Path,
+        include_type_checking: bool = False,
+        without: Iterable[tuple[str, str]] = (),
+        parent_packages: bool = True,
     ) -> None:
         self.package_dir = Path(package_dir)
+        self.parent_packages = parent_packages
         self.modules = discover(self.package_dir)
         super().__init__(self.modules, (), include_type_checking, without)
         self.private: list[dict[str, object]] = []
@@ -562,12 +575,13 @@ def check(
     allowed_names: Iterable[str] = (),
     include_type_checking: bool = False,
     without: Iterable[tuple[str, str]] = (),
+    parent_packages: bool = True,
 ) -> Report:
     """Run every check on ``package_dir``; ``Report.failed`` holds the ``fail_on`` checks with findings.
 
     ``without``: (importer, imported) module pairs whose imports are left out of the graph, to try a planned
     cut before making it."""
-    graph = LayerGraph(package_dir, include_type_checking=include_type_checking, without=without)
+    graph = LayerGraph(package_dir, include_type_checking, without, parent_packages)
     report = Report(modules=sum(1 for p in graph.modules.values() if not p.is_dir()), edges=len(graph.edges))
     report.cycles = graph.cycle_findings()
     report.layers = graph.layer_findings()
@@ -679,6 +693,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar="A:B",
         help="leave module A's imports of module B out of the graph (try a planned cut; repeatable)",
     )
+    parser.add_argument(
+        "--no-parent-packages",
+        action="store_true",
+        help="count `import a.b.c` as an edge to a.b.c only, not also to the packages a.b it runs first",
+    )
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
     parser.add_argument("-v", "--verbose", action="store_true", help="print the circle each edge closes")
     args = parser.parse_args(argv)
@@ -688,7 +707,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         report = check(
-            package, args.max_lines, args.fail_on, args.allow_name, args.include_type_checking, args.without
+            package,
+            args.max_lines,
+            args.fail_on,
+            args.allow_name,
+            args.include_type_checking,
+            args.without,
+            not args.no_parent_packages,
         )
     except SyntaxError as exc:
         print(f"check_layers: {exc.filename}:{exc.lineno}: {exc.msg}", file=sys.stderr)
