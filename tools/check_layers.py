@@ -13,11 +13,15 @@ What counts as an import (every one is an edge of the graph, with its file, line
   never executed);
 - ``from a import b`` is an edge to ``a.b`` when ``a.b`` is a module of the package, to ``a`` otherwise;
   relative imports are resolved against the importing module's package;
+- importing ``a.b.c`` runs ``a/__init__`` and ``a/b/__init__`` first: an edge to each of those packages too,
+  except the importer's own ancestors (``--no-parent-packages`` leaves them out). A package ``__init__``
+  that imports upward therefore closes a circle with every module that imports one of its submodules;
 - ``importlib.import_module(...)`` / ``import_module(...)`` / ``__import__(...)`` (``dynamic``) whose argument
   is a literal string, a module-level string constant (of this module, or imported from another module of the
-  package), or an f-string ``f"{PREFIX}.{name}"`` whose prefix resolves: the latter is an edge to every direct
-  submodule of ``PREFIX`` (the plug-in pattern, which imports whichever of them a config names). A dynamic
-  import whose target cannot be resolved is reported as ``unresolved``.
+  package), a local variable assigned once from one of those, or an f-string ``f"{PREFIX}.{name}"`` whose
+  prefix resolves: the latter is an edge to every direct submodule of ``PREFIX`` (the plug-in pattern,
+  which imports whichever of them a config names). A dynamic import whose target cannot be resolved is
+  reported as ``unresolved``.
 
 Checks (``--fail-on`` picks which make the exit status 1; all are reported):
 
@@ -32,6 +36,8 @@ Checks (``--fail-on`` picks which make the exit status 1; all are reported):
   ``__main__`` and ``--allow-name`` ones;
 - ``private``: ``from m import _name`` of a private name from another module (report only by default);
 - ``unresolved``: a dynamic import the checker could not resolve (report only by default).
+
+``--without A:B`` leaves module A's imports of module B out of the graph: try a planned cut before making it.
 """
 
 from __future__ import annotations
