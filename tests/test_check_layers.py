@@ -221,3 +221,16 @@ def test_importing_a_submodule_runs_its_package_init(tmp_path, capsys):
     edges = {(s, t) for s, t, _ in edges_of(make_package(tmp_path / "b", {"cfg/low.py": "import pkg.cfg.x\n",
                                                                         "cfg/x.py": ""}))}
     assert edges == {("pkg.cfg.low", "pkg.cfg.x")}
+
+
+def test_a_constant_re_exported_by_a_facade_still_resolves(tmp_path):
+    package = make_package(tmp_path, {
+        "low.py": "PACKAGE = 'pkg.plugins'\n", "facade.py": "from pkg.low import PACKAGE as P\n",
+        "plugins/one.py": "",
+        "user.py": "import importlib\nfrom pkg.facade import P\n"
+                   "def load(name):\n    importlib.import_module(f'{P}.{name}')\n    importlib.import_module(P)\n",
+    })
+    graph = check_layers.LayerGraph(package)
+    assert graph.unresolved == []
+    assert {e.target for e in graph.edges if e.source == "pkg.user" and e.kind == "dynamic"} == {
+        "pkg.plugins", "pkg.plugins.one"}

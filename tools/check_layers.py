@@ -516,8 +516,28 @@ class LayerGraph(ImportGraph):
             self.lines[name] = len(text.splitlines())
             trees[name] = ast.parse(text, filename=str(path))
         self.constants = {name: _string_constants(tree) for name, tree in trees.items()}
+        self._propagate_constants(trees)
         for name, tree in trees.items():
             _Visitor(self, name, self.modules[name]).visit(tree)
+
+    def _propagate_constants(self, trees: dict[str, ast.Module]) -> None:
+        """A string constant re-exported by ``from m import NAME`` at module level is a constant of the
+        re-exporting module too (a facade's ``STUDY_PACKAGE``), through chains of re-exports."""
+        for _ in range(8):
+            changed = False
+            for name, tree in trees.items():
+                for node in tree.body:
+                    if not isinstance(node, ast.ImportFrom):
+                        continue
+                    source = _resolve_relative(self.modules, name, node.level, node.module)
+                    known = self.constants.get(source or "", {})
+                    for alias in node.names:
+                        local = alias.asname or alias.name
+                        if alias.name in known and local not in self.constants[name]:
+                            self.constants[name][local] = known[alias.name]
+                            changed = True
+            if not changed:
+                return
 
     def display(self, path: Path) -> str:
         """``path`` relative to the working folder when it lies inside it (shorter reports)."""
