@@ -228,7 +228,8 @@ def test_a_constant_re_exported_by_a_facade_still_resolves(tmp_path):
         "low.py": "PACKAGE = 'pkg.plugins'\n", "facade.py": "from pkg.low import PACKAGE as P\n",
         "plugins/one.py": "",
         "user.py": "import importlib\nfrom pkg.facade import P\n"
-                   "def load(name):\n    importlib.import_module(f'{P}.{name}')\n    importlib.import_module(P)\n",
+                   "def load(name):\n    importlib.import_module(f'{P}.{name}')\n"
+                   "    importlib.import_module(P)\n",
     })
     graph = check_layers.LayerGraph(package)
     assert graph.unresolved == []
