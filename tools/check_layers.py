@@ -170,6 +170,7 @@ class _Visitor(ast.NodeVisitor):
         self.checker = checker
         self.module = module
         self.path = path
+        self.where = checker.display(path)  # resolved once: Path.resolve per import is slow
         self.function_depth = 0
         self.type_checking_depth = 0
         self.imported_names: dict[str, tuple[str, str]] = {}  # local name -> (module, attribute)
@@ -188,7 +189,7 @@ class _Visitor(ast.NodeVisitor):
         owner = _owner(self.checker.modules, target)
         if owner is None or owner == self.module:
             return
-        where, kind = self.checker.display(self.path), kind or self._kind()
+        where, kind = self.where, kind or self._kind()
         self.checker.add_edge(Edge(self.module, owner, where, line, kind))
         if self.checker.parent_packages:
             # importing a.b.c runs a/__init__ and a/b/__init__ first: an edge to each package on the way,
@@ -254,7 +255,7 @@ class _Visitor(ast.NodeVisitor):
                         {
                             "module": self.module,
                             "imports": f"{base}.{alias.name}",
-                            "where": f"{self.checker.display(self.path)}:{node.lineno}",
+                            "where": f"{self.where}:{node.lineno}",
                         }
                     )
             self.imported_names[alias.asname or alias.name] = (base, alias.name)
@@ -281,7 +282,7 @@ class _Visitor(ast.NodeVisitor):
             self.checker.unresolved.append(
                 {
                     "module": self.module,
-                    "where": f"{self.checker.display(self.path)}:{node.lineno}",
+                    "where": f"{self.where}:{node.lineno}",
                     "code": ast.unparse(node),
                 }
             )
@@ -300,7 +301,7 @@ class _Visitor(ast.NodeVisitor):
                 self.checker.unresolved.append(
                     {
                         "module": self.module,
-                        "where": f"{self.checker.display(self.path)}:{node.lineno}",
+                        "where": f"{self.where}:{node.lineno}",
                         "code": ast.unparse(node),
                     }
                 )
