@@ -151,10 +151,13 @@ def test_effort_on_every_path():
 
 
 def test_sampled_outcome_has_effort_fields():
-    """The sampled controller's outcome carries the same fields (computed in the one kernel)."""
+    """The sampled controller's outcome carries the same fields, computed in the one kernel (checked against
+    its record in tests/test_engine_sampled.py); u_ss counts the output offset y0 (y = y0 + G u)."""
     loop = Loop(
-        TransferFunctionPlant(num=[1.0], den=[1.0, 1.0]),
+        TransferFunctionPlant(num=[2.0], den=[1.0, 1.0]),
         DiscreteFOPID(kp=1.0, ki=0.5, kd=0.0, lam=1.0, mu=1.0, T=0.1),
     )
-    out = simulate(loop, None, SimulationSettings(t_final=5.0, dt=0.01))
-    assert out.ie.shape == (1,) and out.tvu.shape == (1,)
+    out = simulate(loop, None, SimulationSettings(t_final=5.0, dt=0.01, amplitude=3.0, initial_output=1.0))
+    assert out.u_ss[0] == pytest.approx((3.0 - 1.0) / 2.0)
+    for name in ("ie", "isu", "iau", "tvu"):
+        assert np.isfinite(getattr(out, name)[0]) and getattr(out, name)[0] != 0.0, name

@@ -54,8 +54,9 @@ switches the held input f h into the sample, the split ZOH pair of the plant ste
 Streaming: with ``full=False`` only the integral costs (ISE, IAE, ITSE, ITAE by the trapezoidal rule at
 the full resolution, both limits at a jump), the effort integrals (IE, the integrals of u^2 and
 |u - u_ss|, u's total variation, the time in saturation: :data:`EFFORT_FIELDS`, the same rule), the peak,
-its time and a decimated output record (at most ~2000 samples, for step specifications) are kept; no P x steps array is ever allocated. ``record_dt`` asks for
-per-sample records of y, u, v (and r) at that spacing instead. A candidate whose output leaves
+its time and a decimated output record (at most ~2000 samples, for step specifications) are kept; no
+P x steps array is ever allocated. ``record_dt`` asks for per-sample records of y, u, v (and r) at that
+spacing instead. A candidate whose output leaves
 ``divergence_limit`` times the loop's excitation scale (:func:`divergence_bound`) or turns non-finite is
 frozen and flagged (status 1); its costs become a finite penalty in :mod:`fopidlab.tuning.costs`.
 """
@@ -152,6 +153,7 @@ STATUS_STOPPED = -1  # stopped early (EarlyStop): partial integrals past its bou
 
 _FASTMATH = {"contract", "arcp", "nsz"}  # FMA contraction; no 'nnan'/'ninf' so divergence checks stay valid
 _NO_INPUT = np.zeros(0)  # the kernel's measured input of a closed loop: none (the feedback path closed)
+_NO_SAMPLER = (np.zeros((0, 1)), 1, np.zeros(5), np.zeros((2, 1)))  # a continuous loop's cw, c_sub, c_prm, Hs
 
 
 @dataclass
@@ -216,8 +218,9 @@ class EarlyStop:
     :meth:`fopidlab.tuning.optimizers.base.Optimizer.cutoff`), and with nonnegative weights the running
     integrals only grow, so once past ``at[i]`` the final value is too: the candidate is frozen (as a diverged
     one), its status is :data:`STATUS_STOPPED`, its integrals are the partial ones, and a block whose
-    candidates have all stopped (or diverged) ends there. Checked every 128 steps, and only where no reference
-    or output-disturbance jump is still to come (a jump's trapezoid correction can lower the integrals).
+    candidates have all stopped (or diverged) ends there. Checked every 128 steps (64 for a sampled
+    controller), and only where no reference or output-disturbance jump is still to come (a jump's
+    trapezoid correction can lower the integrals).
     """
 
     weights: tuple[float, float, float, float]
@@ -311,6 +314,15 @@ def divergence_bound(s: SimulationSettings, excitation: Excitation, input_scale:
 # --------------------------------------------------------------------------------------------------------
 # The kernels
 # --------------------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, fastmath=False)
+def _round(x, scale):
+    """Round half away from zero at 1/scale (scale <= 0: no rounding), as C's round(x * s) / s."""
+    if scale <= 0.0:
+        return x
+    a = math.floor(abs(x) * scale + 0.5) / scale
+    return a if x >= 0.0 else -a
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -697,13 +709,92 @@ def _mode_inputs(
                     xr[m, j] = z_new
 
 
+# The sampled controller's arithmetic: fastmath=False said explicitly (a callee without it inherits the
+# kernel's, numba's flag inheritance), so without FMA contraction. The MCU's rounding and A/D step are
+# discontinuous: an FMA's last bit flips a rounding, and the loop then differs by 1e-7 from a step-by-step
+# reference (tests/test_sampled.py). LLVM inlines them into the kernel with their own flags.
+
+
+@numba.njit(cache=True, fastmath=False)
+def _sampled_update(
+    hist, cwb, y, u, v, u_last, clip, acc, r_k, n_m, has_noise, adc, scale, lo, hi, nw, nb
+):  # fmt: skip
+    """The controller's update at t = kT from y(kT^-) (+ the noise ``n_m``, through the A/D step ``adc``):
+    the error history shifts, u += w . e (rounded at ``scale``, clamped to [lo, hi]), v = u for the chain;
+    u's total variation (``acc`` row 9) takes the update's jump."""
+    for m in range(nw - 1, 0, -1):
+        for j in range(nb):
+            hist[m, j] = hist[m - 1, j]
+    for j in range(nb):
+        ym = y[j]
+        if has_noise:
+            ym += n_m
+        if adc > 0.0:
+            ym = adc * math.floor(ym / adc + 0.5)
+        hist[0, j] = _round(r_k - ym, scale)
+    for j in range(nb):
+        du = 0.0
+        for m in range(nw):
+            du += cwb[m, j] * hist[m, j]
+        uu = _round(u[j] + du, scale)
+        u[j] = min(max(uu, lo), hi)
+        v[j] = u[j]
+        acc[9, j] += abs(u[j] - u_last[j])
+        u_last[j] = u[j]
+        clip[j] = 0.0
+
+
+@numba.njit(cache=True, fastmath=False)
+def _sampled_output(ys, w0, w1, Hs, Cp, xp, y0, dyo, each, b0, n, nb):
+    """The output at the step's start, its right limit: y0 + C x + the held inputs' feed-through (+ d_y)."""
+    for j in range(nb):
+        jj = b0 + j if each else 0
+        yy = y0 + Hs[0, jj] * w0[j] + Hs[1, jj] * w1[j]
+        for i in range(n):
+            yy += Cp[i, jj] * xp[i, j]
+        if dyo != 0.0:
+            yy += dyo
+        ys[j] = yy
+
+
+@numba.njit(cache=True, fastmath=False)
+def _sampled_costs(acc, ys, ye, y, r_k, r_k1, h, tk, t_c0, u, uss, clip, nb):
+    """One step's trapezoids, from y's right limit ``ys`` at its start ``tk`` to the left limit ``ye`` at
+    its end (the errors on the costs' clock, from ``t_c0``), the peak, and the held command's exact
+    integrals; then y = ye."""
+    t1 = tk + h
+    costed = tk >= t_c0 - 1e-9 * h
+    tk_c = tk - t_c0
+    t1_c = t1 - t_c0
+    for j in range(nb):
+        es = r_k - ys[j]
+        ee = r_k1 - ye[j]
+        if costed:
+            acc[0, j] += 0.5 * h * (es * es + ee * ee)
+            acc[1, j] += 0.5 * h * (abs(es) + abs(ee))
+            acc[2, j] += 0.5 * h * (tk_c * es * es + t1_c * ee * ee)
+            acc[3, j] += 0.5 * h * (tk_c * abs(es) + t1_c * abs(ee))
+            acc[6, j] += 0.5 * h * (es + ee)
+        if ys[j] > acc[4, j]:
+            acc[4, j] = ys[j]
+            acc[5, j] = tk
+        if ye[j] > acc[4, j]:
+            acc[4, j] = ye[j]
+            acc[5, j] = t1
+        uj = u[j]  # held over the step: its integrals are exact
+        acc[7, j] += h * (uj * uj)
+        acc[8, j] += h * abs(uj - uss[j])
+        acc[10, j] += h * clip[j]
+        y[j] = ye[j]
+
+
 @numba.njit(cache=True, fastmath=_FASTMATH)
 def _kernel(
     block, dt, seg_lv, seg_n, seg_r, seg_du, seg_dy, lv_M,
     Phi_l, G0_l, G1_l, Cp, Dp, xp0, Lp, real_l, cplx_l,
     dr, dy, codes, prm, nls0, rec_stride, div_limit, stop_w, stop_at,
     out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, full,
-    seg_rs, seg_rj, noise, t_c0, aw_mode, u_in, u_held, uss,
+    seg_rs, seg_rj, noise, t_c0, aw_mode, u_in, u_held, uss, cw, c_sub, c_prm, Hs,
 ):  # fmt: skip
     """Simulate all candidates, ``block`` at a time: a block's state stays in cache and every inner loop runs
     over the block's candidates (contiguous, vectorizable).
@@ -734,8 +825,22 @@ def _kernel(
     the whole horizon, by the same trapezoidal rule with both limits at a jump: 7 the integral of u^2, 8 of
     |u - uss| (``uss`` per candidate, the loop's steady-state control), 9 the total variation of u (the
     jump from rest at t = 0 and every jump at an event included), 10 the time during which a saturation
-    stage of the chain clips its input (the trapezoid of the clipping indicator)."""
+    stage of the chain clips its input (the trapezoid of the clipping indicator).
+
+    A sampled controller (``cw`` (nw, P) its difference equation's weights w_0 .. w_(nw-1) per candidate,
+    none: nw = 0): no modes, one level, the kernel's step ``dt`` is h = T / ``c_sub``; every ``c_sub`` steps
+    it updates u from the error history (``c_prm``: rounding scale, A/D step, u_min, u_max, the output offset
+    y0), the chain acts on the held command and the plant sees it behind the dead time through the split
+    ZOH pair (``G0``, ``G1`` per :func:`~fopidlab.sim.discretization.delayed_input_weights`, ``Hs`` (2, K)
+    its feed-through); the costs are each step's trapezoid from y's right limit at its start to the left
+    limit at its end, the record holds y(t^-) (see the sampled-data section below)."""
     P = dr.shape[0]
+    nw = cw.shape[0]
+    sampled = nw > 0
+    # divergence (and early stop) checked every 128 steps, every 64 for a sampled controller (its steps are
+    # samples: a loop of gains 50 on the S&B incubator overflows within 128 of them)
+    check_mask = 63 if sampled else 127
+    c_scale, c_adc, c_lo, c_hi, c_y0 = c_prm[0], c_prm[1], c_prm[2], c_prm[3], c_prm[4]
     n_in = u_in.shape[0]
     held = n_in > 0 and u_held  # (a closed loop's history is continuous but at its events)
     n = Phi_l.shape[1]
@@ -791,6 +896,8 @@ def _kernel(
     clip = np.zeros(nb)  # 1.0 where a saturation stage clipped its input at the last sample
     v_in = np.empty(nb)
     clip_m = np.empty(nb)
+    hist = np.zeros((nw, nb))  # a sampled controller's error history e[k], e[k-1], ...
+    ys = np.empty(nb)
     has_sat = False
     for s in range(S):
         if codes[s] == NL_SATURATION:
@@ -846,6 +953,8 @@ def _kernel(
         drb = np.ascontiguousarray(dr[b0:b1])
         dyb = np.ascontiguousarray(dy[b0:b1])
         ussb = np.ascontiguousarray(uss[b0:b1])
+        cwb = np.ascontiguousarray(cw[:, b0:b1])
+        hist[:, :] = 0.0
         lv0 = seg_lv[0]
         R = R_l[lv0]
         for a in range(R):  # the history before t = 0 is zero
@@ -859,6 +968,16 @@ def _kernel(
         n_now = noise[0] if has_noise else 0.0
         w_first = 0.5 * h_first if t_c0 <= 0.0 else 0.0
         for j in range(nb):
+            if sampled:  # the plant at rest at the output offset, no command before the first update
+                yy = c_y0 + dyo if dyo != 0.0 else c_y0
+                y[j] = yy
+                u[j] = 0.0
+                v[j] = 0.0
+                u_last[j] = 0.0
+                clip[j] = 0.0
+                acc[4, j] = yy
+                rec_y[0, b0 + j] = yy
+                continue
             yy = 0.0
             for i in range(n):
                 yy += (Cp[i, b0 + j] if each else Cp[i, 0]) * xp[i, j]
@@ -898,7 +1017,7 @@ def _kernel(
             if full:
                 rec_u[0, b0 + j] = u[j]
                 rec_v[0, b0 + j] = uu
-        jflag[0] = n_in == 0 or held
+        jflag[0] = (n_in == 0 or held) and not sampled
         step = 0  # global step counter (for the divergence check)
         kidx = 0  # index of the current sample on the active level's grid
         t_base = 0.0  # time at the start of the segment
@@ -966,7 +1085,7 @@ def _kernel(
             rs = seg_rs[q]
             du = seg_du[q]
             dyo = seg_dy[q]
-            if q > 0 and (seg_rj[q] != 0.0 or dyo != seg_dy[q - 1]):
+            if q > 0 and not sampled and (seg_rj[q] != 0.0 or dyo != seg_dy[q - 1]):
                 # -- an event: r and/or d_y jump. y jumps with d_y (so does the carried z = x - b1 y), u
                 # through the direct terms; the history keeps the jump of v to be read with the right limits.
                 d_r = seg_rj[q]
@@ -1043,148 +1162,211 @@ def _kernel(
                 if rs != 0.0:
                     r_k = r + rs * (kk * h)  # (not (kk + 1) * h: t_new's product must keep its FMA)
                     r_k1 = r_k + rs * h
-                if aw_mode == 1:  # back-calculation: kb (v_sat - u) of the step's start, held over the step
-                    for j in range(nb):
-                        aw_c[j] = min(max(u[j], prm_b[0, 0, j]), prm_b[0, 1, j]) - u[j]
-                elif aw_mode == 2:  # clamping: saturated and the error drives further into saturation
-                    for j in range(nb):
-                        over = u[j] - min(max(u[j], prm_b[0, 0, j]), prm_b[0, 1, j])
-                        e_meas = r_k - y[j] - (noise_at(noise, k_c, kk, Mq) if has_noise else 0.0)
-                        aw_c[j] = 1.0 if over * e_meas > 0.0 else 0.0
-                    for m in range(Mr):
-                        for j in range(nb):
-                            xr_held[m, j] = xr[m, j] + rb1[m, j] * y[j]  # x = z + b1 y (true y: noise below)
-                if n_in > 0:  # open loop: the next input sample through the chain, into the history
-                    uk = u_in[kidx + 1]
-                    for j in range(nb):
-                        v[j] = uk
-                    for s in range(S):
-                        _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
-                    _store_input(ring, jring, jflag, R, kidx + 1, v, held, nb)
-                # -- delayed plant inputs w(t_k - L), w(t_k+1 - L) from the ring buffer (linear interpolation)
-                # At a jump (flagged sample) a step *ending* there uses the left limit, a step *starting*
-                # there the right limit, so the jump is not smeared into a ramp over the preceding step.
-                if each_delay:
-                    _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, n_in > 0)
-                else:
-                    i0 = kidx - Di
-                    s0 = i0 % R
-                    s0m = (i0 - 1) % R
-                    jump0 = jflag[s0] and f > 0.0
-                    if Di >= 1 or n_in > 0:  # both reads in one pass (the jump tests are per step)
-                        s1 = (i0 + 1) % R
-                        jump1 = jflag[s1]
-                        for j in range(nb):
-                            a0 = ring[s0, j]
-                            if jump0:
-                                a0 = a0 - jring[s0, j]
-                            a1 = ring[s1, j]
-                            if jump1:
-                                a1 = a1 - jring[s1, j]
-                            w0[j] = (1.0 - f) * a0 + f * ring[s0m, j]
-                            w1[j] = (1.0 - f) * a1 + f * ring[s0, j]
-                    else:  # dead time shorter than one step: hold the latest sample (first-order accurate)
-                        sk = kidx % R
-                        for j in range(nb):
-                            a0 = ring[s0, j]
-                            if jump0:
-                                a0 = a0 - jring[s0, j]
-                            w0[j] = (1.0 - f) * a0 + f * ring[s0m, j]
-                            w1[j] = ring[sk, j]
-                if du != 0.0:  # input disturbance at the plant: held over the step, exact through G0 + G1
-                    for j in range(nb):
-                        w0[j] += du
-                        w1[j] += du
-                # -- plant
-                if each:
-                    _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0)
-                else:
-                    plant_step(Phi1, G01, G11, Cp1, Dp1, xp, xtmp, w0, w1, ynew, n, nb)
-                if dyo != 0.0:
-                    for j in range(nb):
-                        ynew[j] += dyo
-                # -- controller modes: z[k+1] = a z[k] + g y[k] + b_r r; u = sum Re z + sum(b1) y[k+1] + ...
-                # (two modes per pass over the block, u and y moving once for both; the first pass also
-                # starts u from its direct terms)
-                m = 0
-                while m + 1 < Mr:
-                    for j in range(nb):
-                        yj = y[j]
-                        x = ra[m, j] * xr[m, j] + rg[m, j] * yj + rbr[m, j] * r_k
-                        x2 = ra[m + 1, j] * xr[m + 1, j] + rg[m + 1, j] * yj + rbr[m + 1, j] * r_k
-                        xr[m, j] = x
-                        xr[m + 1, j] = x2
-                        u0 = u[j] if m > 0 else drb[j] * r_k1 - dy_eff[j] * ynew[j]
-                        u[j] = (u0 + x) + x2
-                    m += 2
-                if Mr < 2:
-                    for j in range(nb):
-                        u[j] = drb[j] * r_k1 - dy_eff[j] * ynew[j]
-                if m < Mr:
-                    for j in range(nb):
-                        x = ra[m, j] * xr[m, j] + rg[m, j] * y[j] + rbr[m, j] * r_k
-                        xr[m, j] = x
-                        u[j] += x
-                for m in range(Mc):
-                    for j in range(nb):
-                        xre = xcr[m, j]
-                        xim = xci[m, j]
-                        nre = car[m, j] * xre - cai[m, j] * xim + cgr[m, j] * y[j] + cbrr[m, j] * r_k
-                        nim = car[m, j] * xim + cai[m, j] * xre + cgi[m, j] * y[j] + cbri[m, j] * r_k
-                        xcr[m, j] = nre
-                        xci[m, j] = nim
-                        u[j] += nre
-                if rs != 0.0 or has_noise or aw_mode != 0:
-                    _mode_inputs(
-                        xr, xcr, xci, u, y, ynew, r_k1 - r_k, rbs, cbsr, cbsi, ra, rg, rb1, cgr, cgi, dy_eff,
-                        noise, k_c, kk, Mq, has_noise, aw_mode, aw_c, raw, xr_held, Mr, Mc, nb,
-                    )  # fmt: skip
-                # -- nonlinearities in order (the open loop's input went through them before the step)
-                if n_in == 0:
-                    for j in range(nb):
-                        v[j] = u[j]
-                    if has_sat:
-                        for j in range(nb):
-                            clip[j] = 0.0
-                    for s in range(S):
-                        if has_sat and codes[s] == NL_SATURATION:
+                if sampled:
+                    # -- a sampled controller (S&B eq. 29): at t = kT it reads y(kT^-) (with the noise,
+                    # through the A/D step), updates u from the error history, rounds and clamps it; the
+                    # chain acts on the held command once per update
+                    if kidx % c_sub == 0:
+                        n_m = noise_at(noise, k_c, kk, Mq) if has_noise else 0.0
+                        _sampled_update(
+                            hist, cwb, y, u, v, u_last, clip, acc, r_k, n_m, has_noise, c_adc, c_scale, c_lo,
+                            c_hi, nw, nb,
+                        )  # fmt: skip
+                        for s in range(S):
+                            if has_sat and codes[s] == NL_SATURATION:
+                                for j in range(nb):
+                                    v_in[j] = v[j]
+                                _nl_stage(NL_SATURATION, prm_b[s], v, nls[s], nb)
+                                for j in range(nb):
+                                    if v[j] != v_in[j]:
+                                        clip[j] = 1.0
+                            else:
+                                _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
+                        if kidx == 0 and full:  # the command held from t = 0 on
                             for j in range(nb):
-                                v_in[j] = v[j]
-                            _nl_stage(NL_SATURATION, prm_b[s], v, nls[s], nb)
+                                rec_u[0, cand[j]] = u[j]
+                                rec_v[0, cand[j]] = v[j]
+                    # -- the held input behind the dead time: v[k - Di - 1] on the step's first part,
+                    # v[k - Di] on the rest (the split ZOH pair G0, G1 of delayed_input_weights)
+                    slot = kidx % R
+                    for j in range(nb):
+                        ring[slot, j] = v[j]
+                    if each_delay:
+                        for j in range(nb):
+                            ia = kidx - Di_b[j] - 1
+                            w0[j] = ring[ia % R, j] if ia >= 0 else 0.0
+                            w1[j] = ring[(ia + 1) % R, j] if ia >= -1 else 0.0
+                    else:
+                        ia = kidx - Di - 1
+                        ib = kidx - Di
+                        for j in range(nb):
+                            w0[j] = ring[ia % R, j] if ia >= 0 else 0.0
+                            w1[j] = ring[ib % R, j] if ib >= 0 else 0.0
+                    # the output at the step's start, its right limit (a biproper plant's jumps with u)
+                    _sampled_output(ys, w0, w1, Hs, Cp, xp, c_y0, dyo, each, b0, n, nb)
+                    if du != 0.0:
+                        for j in range(nb):
+                            w0[j] += du
+                            w1[j] += du
+                    if each:
+                        _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0)
+                    else:
+                        plant_step(Phi1, G01, G11, Cp1, Dp1, xp, xtmp, w0, w1, ynew, n, nb)
+                    for j in range(nb):
+                        ynew[j] += c_y0
+                        if dyo != 0.0:
+                            ynew[j] += dyo
+                    kidx += 1
+                    # -- the costs: each step's trapezoid, from the right limit at its start to the left one
+                    # at its end
+                    tk = t_base + kk * h
+                    _sampled_costs(acc, ys, ynew, y, r_k, r_k1, h, tk, t_c0, u, ussb, clip, nb)
+                else:
+                    if aw_mode == 1:  # back-calculation: kb (v_sat - u) of the step's start, held over it
+                        for j in range(nb):
+                            aw_c[j] = min(max(u[j], prm_b[0, 0, j]), prm_b[0, 1, j]) - u[j]
+                    elif aw_mode == 2:  # clamping: saturated and the error drives further into saturation
+                        for j in range(nb):
+                            over = u[j] - min(max(u[j], prm_b[0, 0, j]), prm_b[0, 1, j])
+                            e_meas = r_k - y[j] - (noise_at(noise, k_c, kk, Mq) if has_noise else 0.0)
+                            aw_c[j] = 1.0 if over * e_meas > 0.0 else 0.0
+                        for m in range(Mr):
                             for j in range(nb):
-                                if v[j] != v_in[j]:
-                                    clip[j] = 1.0
-                        else:
+                                # x = z + b1 y (the true y: the noise below)
+                                xr_held[m, j] = xr[m, j] + rb1[m, j] * y[j]
+                    if n_in > 0:  # open loop: the next input sample through the chain, into the history
+                        uk = u_in[kidx + 1]
+                        for j in range(nb):
+                            v[j] = uk
+                        for s in range(S):
                             _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
-                kidx += 1
-                slot = kidx % R
-                jflag[slot] = held
-                for j in range(nb):
-                    ring[slot, j] = v[j]
-                    yj = ynew[j]
-                    y[j] = yj
-                    e = r_k1 - yj
-                    e2 = e * e
-                    ea = abs(e)
-                    acc[0, j] += wgt * e2
-                    acc[1, j] += wgt * ea
-                    acc[2, j] += wgt * t_w * e2
-                    acc[3, j] += wgt * t_w * ea
-                    if yj > acc[4, j]:
-                        acc[4, j] = yj
-                        acc[5, j] = t_new
-                    # effort (a pass of its own would cost a second sweep of the block)
-                    acc[6, j] += wgt * e
-                    uj = u[j]
-                    acc[7, j] += w_all * (uj * uj)
-                    acc[8, j] += w_all * abs(uj - ussb[j])
-                    acc[9, j] += abs(uj - u_last[j])
-                    u_last[j] = uj
-                    acc[10, j] += w_all * clip[j]
+                        _store_input(ring, jring, jflag, R, kidx + 1, v, held, nb)
+                    # -- delayed plant inputs w(t_k - L), w(t_k+1 - L) from the ring buffer (linear
+                    # interpolation)
+                    # At a jump (flagged sample) a step *ending* there uses the left limit, a step *starting*
+                    # there the right limit, so the jump is not smeared into a ramp over the preceding step.
+                    if each_delay:
+                        _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, n_in > 0)
+                    else:
+                        i0 = kidx - Di
+                        s0 = i0 % R
+                        s0m = (i0 - 1) % R
+                        jump0 = jflag[s0] and f > 0.0
+                        if Di >= 1 or n_in > 0:  # both reads in one pass (the jump tests are per step)
+                            s1 = (i0 + 1) % R
+                            jump1 = jflag[s1]
+                            for j in range(nb):
+                                a0 = ring[s0, j]
+                                if jump0:
+                                    a0 = a0 - jring[s0, j]
+                                a1 = ring[s1, j]
+                                if jump1:
+                                    a1 = a1 - jring[s1, j]
+                                w0[j] = (1.0 - f) * a0 + f * ring[s0m, j]
+                                w1[j] = (1.0 - f) * a1 + f * ring[s0, j]
+                        else:  # dead time under one step: hold the latest sample (first-order accurate)
+                            sk = kidx % R
+                            for j in range(nb):
+                                a0 = ring[s0, j]
+                                if jump0:
+                                    a0 = a0 - jring[s0, j]
+                                w0[j] = (1.0 - f) * a0 + f * ring[s0m, j]
+                                w1[j] = ring[sk, j]
+                    if du != 0.0:  # input disturbance at the plant: held over the step, exact through G0 + G1
+                        for j in range(nb):
+                            w0[j] += du
+                            w1[j] += du
+                    # -- plant
+                    if each:
+                        _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0)
+                    else:
+                        plant_step(Phi1, G01, G11, Cp1, Dp1, xp, xtmp, w0, w1, ynew, n, nb)
+                    if dyo != 0.0:
+                        for j in range(nb):
+                            ynew[j] += dyo
+                    # -- controller modes: z[k+1] = a z[k] + g y[k] + b_r r; u = sum Re z + sum(b1) y[k+1]
+                    # + ...
+                    # (two modes per pass over the block, u and y moving once for both; the first pass also
+                    # starts u from its direct terms)
+                    m = 0
+                    while m + 1 < Mr:
+                        for j in range(nb):
+                            yj = y[j]
+                            x = ra[m, j] * xr[m, j] + rg[m, j] * yj + rbr[m, j] * r_k
+                            x2 = ra[m + 1, j] * xr[m + 1, j] + rg[m + 1, j] * yj + rbr[m + 1, j] * r_k
+                            xr[m, j] = x
+                            xr[m + 1, j] = x2
+                            u0 = u[j] if m > 0 else drb[j] * r_k1 - dy_eff[j] * ynew[j]
+                            u[j] = (u0 + x) + x2
+                        m += 2
+                    if Mr < 2:
+                        for j in range(nb):
+                            u[j] = drb[j] * r_k1 - dy_eff[j] * ynew[j]
+                    if m < Mr:
+                        for j in range(nb):
+                            x = ra[m, j] * xr[m, j] + rg[m, j] * y[j] + rbr[m, j] * r_k
+                            xr[m, j] = x
+                            u[j] += x
+                    for m in range(Mc):
+                        for j in range(nb):
+                            xre = xcr[m, j]
+                            xim = xci[m, j]
+                            nre = car[m, j] * xre - cai[m, j] * xim + cgr[m, j] * y[j] + cbrr[m, j] * r_k
+                            nim = car[m, j] * xim + cai[m, j] * xre + cgi[m, j] * y[j] + cbri[m, j] * r_k
+                            xcr[m, j] = nre
+                            xci[m, j] = nim
+                            u[j] += nre
+                    if rs != 0.0 or has_noise or aw_mode != 0:
+                        _mode_inputs(
+                            xr, xcr, xci, u, y, ynew, r_k1 - r_k, rbs, cbsr, cbsi, ra, rg, rb1, cgr, cgi,
+                            dy_eff, noise, k_c, kk, Mq, has_noise, aw_mode, aw_c, raw, xr_held, Mr, Mc, nb,
+                        )  # fmt: skip
+                    # -- nonlinearities in order (the open loop's input went through them before the step)
+                    if n_in == 0:
+                        for j in range(nb):
+                            v[j] = u[j]
+                        if has_sat:
+                            for j in range(nb):
+                                clip[j] = 0.0
+                        for s in range(S):
+                            if has_sat and codes[s] == NL_SATURATION:
+                                for j in range(nb):
+                                    v_in[j] = v[j]
+                                _nl_stage(NL_SATURATION, prm_b[s], v, nls[s], nb)
+                                for j in range(nb):
+                                    if v[j] != v_in[j]:
+                                        clip[j] = 1.0
+                            else:
+                                _nl_stage(codes[s], prm_b[s], v, nls[s], nb)
+                    kidx += 1
+                    slot = kidx % R
+                    jflag[slot] = held
+                    for j in range(nb):
+                        ring[slot, j] = v[j]
+                        yj = ynew[j]
+                        y[j] = yj
+                        e = r_k1 - yj
+                        e2 = e * e
+                        ea = abs(e)
+                        acc[0, j] += wgt * e2
+                        acc[1, j] += wgt * ea
+                        acc[2, j] += wgt * t_w * e2
+                        acc[3, j] += wgt * t_w * ea
+                        if yj > acc[4, j]:
+                            acc[4, j] = yj
+                            acc[5, j] = t_new
+                        # effort (a pass of its own would cost a second sweep of the block)
+                        acc[6, j] += wgt * e
+                        uj = u[j]
+                        acc[7, j] += w_all * (uj * uj)
+                        acc[8, j] += w_all * abs(uj - ussb[j])
+                        acc[9, j] += abs(uj - u_last[j])
+                        u_last[j] = uj
+                        acc[10, j] += w_all * clip[j]
                 # -- record (on the coarse grid)
                 _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, cand, y, u, v, nb, full)
                 # -- divergence: freeze a candidate whose output left the limit (or is NaN)
-                if (step & 127) == 0 or step == n_total:
+                if (step & check_mask) == 0 or step == n_total:
                     if stopping and q >= q_free:  # early stop: freeze a candidate past its bound
                         for j in range(nb):
                             run = stop_w[0] * acc[0, j] + stop_w[1] * acc[1, j]
@@ -1207,6 +1389,12 @@ def _kernel(
                                 ring[a, j] = 0.0
                                 jring[a, j] = 0.0
                             y[j] = 0.0
+                            if sampled:  # at rest at the offset, the controller's memory cleared
+                                for m in range(nw):
+                                    hist[m, j] = 0.0
+                                u[j] = 0.0
+                                v[j] = 0.0
+                                y[j] = c_y0
                     if stopping:  # a block whose candidates all stopped or diverged ends here; else the
                         n_live = 0  # live lanes move to the front once an eighth of them is frozen
                         for j in range(nb):
@@ -1221,7 +1409,7 @@ def _kernel(
                         if compacting and n_live <= nb - max(1, nb // 8):
                             nb = _compact(
                                 alive, frozen, cand, nb, R,
-                                (acc, xp, xr, xcr, xci, b1_prev_r, b1_prev_cr, b1_prev_ci, nls),
+                                (acc, xp, xr, xcr, xci, b1_prev_r, b1_prev_cr, b1_prev_ci, nls, hist, cwb),
                                 (y, u, v, dy_eff, drb, dyb, ussb, u_last, clip), prm_b, ring, jring,
                             )  # fmt: skip
                             _gather_modes(real_l, cplx_l, lv, bi, cand, b0, nb, rl, cl)
@@ -1490,8 +1678,7 @@ def simulate(
     Per candidate: ``plants`` (P plants: matrices, order, dead time may differ), ``chains`` (P nonlinearity
     chains; candidates with different chains of operators run in separate kernel calls), ``nl_params``
     (n_nonlinearities x P x N_PARAMS, overriding the chain's parameters; model fitting). ``early_stop``:
-    stop a candidate once its weighted integrals pass its bound (:class:`EarlyStop`; continuous controllers
-    only, a sampled one ignores it).
+    stop a candidate once its weighted integrals pass its bound (:class:`EarlyStop`).
     """
     s = settings or SimulationSettings()
     exc = excitation if excitation is not None else s.excitation()
@@ -1501,18 +1688,16 @@ def simulate(
     check_simulation(s.t_final, s.dt, delay=float(loop.plant.delay), substeps=max(1, s.substeps),
                      candidates=thetas.shape[0], full=full)  # fmt: skip
     P = thetas.shape[0]
-    if loop.controller.sampled:  # a discrete-time controller: the sampled-data variant below
-        if excitation is not None or s.inputs is not None or plants is not None or chains is not None:
-            raise ConfigError("a sampled controller simulates a step at t = 0 with one plant and chain only")
-        return _simulate_sampled(loop, thetas, s, full=full, nl_params=nl_params)
     if not (s.dt > 0 and s.t_final > 0):
         raise ConfigError("simulation.dt and simulation.t_final must be > 0")
-    if int(round(s.t_final / s.dt)) < 2:
-        raise ConfigError("simulation.t_final must be at least two steps of simulation.dt")
     if plants is not None and len(plants) != P:
         raise ValueError(f"simulate: {len(plants)} plants for {P} candidates")
     if chains is not None and len(chains) != P:
         raise ValueError(f"simulate: {len(chains)} nonlinearity chains for {P} candidates")
+    if loop.controller.sampled:  # a discrete-time controller: the sampled-data section below
+        return _simulate_sampled(loop, thetas, s, exc, full, nl_params, block, plants, chains, early_stop)
+    if int(round(s.t_final / s.dt)) < 2:
+        raise ConfigError("simulation.t_final must be at least two steps of simulation.dt")
     distinct = {id(p): p for p in ([loop.plant] if plants is None else plants)}
     spaces = {key: p.state_space() for key, p in distinct.items()}  # once per plant and call
     for pid, plant in distinct.items():
@@ -1782,7 +1967,7 @@ def _simulate_group(
         _contig(dr), _contig(dy), codes, _contig(prm), _contig(nls0), int(stride),
         divergence_bound(s, exc), stop_w, stop_at, out_acc, out_yfin, out_status, rec_y, rec_u, rec_v,
         bool(full), _contig(vals[:, 3]), _contig(vals[:, 4]), _contig(noise), float(t_change),
-        0 if windup is None else windup.code, _NO_INPUT, False, uss,
+        0 if windup is None else windup.code, _NO_INPUT, False, uss, *_NO_SAMPLER,
     )  # fmt: skip
     t_rec = np.arange(n_rec) * stride * s.dt
     out_acc = out_acc[:, :P]
@@ -1912,7 +2097,7 @@ def simulate_open_loop(
             np.zeros(P_pad), np.zeros(P_pad), codes, prm, nls0, 1, np.inf,
             np.zeros(4), np.full(P_pad, np.inf), np.zeros((N_ACC, P_pad)), np.zeros(P_pad), status,
             rec_y, rec_u, rec_v, True,
-            zero, zero, _NO_INPUT, 0.0, 0, u, hold == "zoh", np.zeros(P_pad),
+            zero, zero, _NO_INPUT, 0.0, 0, u, hold == "zoh", np.zeros(P_pad), *_NO_SAMPLER,
         )  # fmt: skip
         yg, vg = rec_y[:, :Pg].T, rec_v[:, :Pg].T
         for j in range(Pg):
@@ -1943,10 +2128,12 @@ def _feed_through_right_limits(
 
 
 # --------------------------------------------------------------------------------------------------------
-# Sampled-data variant: a discrete-time controller (``Controller.sampled``) in the continuous loop
+# Sampled data: a discrete-time controller (``Controller.sampled``) in the continuous loop
 # --------------------------------------------------------------------------------------------------------
 #
-# The loop of Sousa & Barreto (S&B) Fig. 3, every candidate of a population in one compiled call::
+# The loop of Sousa & Barreto (S&B) Fig. 3, every candidate of a population in one call of the one kernel
+# (:func:`_kernel` with the controller's weights ``cw``: no modes, one level), with the continuous loop's
+# excitation (r, d_u at the plant, d_y, noise on the sampled y), early stop and per-candidate plants::
 #
 #     r --(+)--> e[k] --> [round] --> C(z) --> u[k] --> [round, clamp] --> ZOH --> [nonlinearities] --> v(t)
 #         -^                                                                                            |
@@ -1982,153 +2169,63 @@ def record_stride(n_total: int, n_sub: int, points: int) -> int:
     return n_sub * math.ceil(need / n_sub)
 
 
-@numba.njit(cache=True)
-def _round(x, scale):
-    """Round half away from zero at 1/scale (scale <= 0: no rounding), as C's round(x * s) / s."""
-    if scale <= 0.0:
-        return x
-    a = math.floor(abs(x) * scale + 0.5) / scale
-    return a if x >= 0.0 else -a
-
-
-@numba.njit(cache=True)
-def _sampled_kernel(
-    block, r, y0, n_total, n_sub, Phi, Ga, Gb, Cp, Dp, Di, Hs,
-    w, round_scale, adc, u_lo, u_hi, codes, prm, nls0, rec_stride, div_limit, h,
-    out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, full,
-):  # fmt: skip
-    """All candidates, ``block`` at a time (state arrays (n, block), candidate index innermost). The delayed
-    held input is ``ua = v[k - Di - 1]`` on the first part of step k, ``ub = v[k - Di]`` on the rest (weights
-    Ga, Gb); the output at the step's start is C x + Hs[0] ua + Hs[1] ub (the right limit)."""
-    P = w.shape[1]
-    n = Phi.shape[0]
-    nw = w.shape[0]
-    S = codes.shape[0]
-    R = Di + 2
-    for bi in range(P // block):
-        b0 = bi * block
-        nb = block
-        xp = np.zeros((n, nb))
-        xt = np.zeros((n, nb))
-        hist = np.zeros((nw, nb))
-        ring = np.zeros((R, nb))
-        u = np.zeros(nb)
-        v = np.zeros(nb)
-        ua = np.zeros(nb)
-        ub = np.zeros(nb)
-        ys = np.empty(nb)
-        ye = np.full(nb, y0)  # y(t^-) at the current grid point: the plant at rest at y0
-        acc = np.zeros((6, nb))
-        alive = np.ones(nb, dtype=np.bool_)
-        nls = nls0[:, b0 : b0 + nb].copy()
-        for j in range(nb):
-            acc[4, j] = y0
-            rec_y[0, b0 + j] = y0
-        for k in range(n_total):
-            tk = k * h
-            if k % n_sub == 0:  # controller update at t = kT from y(kT^-)
-                for m in range(nw - 1, 0, -1):
-                    for j in range(nb):
-                        hist[m, j] = hist[m - 1, j]
-                for j in range(nb):
-                    ym = ye[j]
-                    if adc > 0.0:
-                        ym = adc * math.floor(ym / adc + 0.5)
-                    hist[0, j] = _round(r - ym, round_scale)
-                for j in range(nb):
-                    du = 0.0
-                    for m in range(nw):
-                        du += w[m, b0 + j] * hist[m, j]
-                    uu = _round(u[j] + du, round_scale)
-                    u[j] = min(max(uu, u_lo), u_hi)
-                for j in range(nb):
-                    vv = u[j]
-                    for s in range(S):
-                        c = b0 + j
-                        vv, st = nl_step_scalar(
-                            codes[s], prm[s, 0, c], prm[s, 1, c], prm[s, 2, c], prm[s, 3, c], vv, nls[s, j]
-                        )
-                        nls[s, j] = st
-                    v[j] = vv
-            slot = k % R
-            for j in range(nb):
-                ring[slot, j] = v[j]
-            ia = k - Di - 1
-            ib = k - Di
-            for j in range(nb):
-                ua[j] = ring[ia % R, j] if ia >= 0 else 0.0
-                ub[j] = ring[ib % R, j] if ib >= 0 else 0.0
-            for j in range(nb):
-                yy = y0 + Hs[0] * ua[j] + Hs[1] * ub[j]
-                for i in range(n):
-                    yy += Cp[i] * xp[i, j]
-                ys[j] = yy
-            plant_step(Phi, Ga, Gb, Cp, Dp, xp, xt, ua, ub, ye, n, nb)
-            for j in range(nb):
-                ye[j] += y0
-            t1 = tk + h
-            for j in range(nb):
-                es = r - ys[j]
-                ee = r - ye[j]
-                acc[0, j] += 0.5 * h * (es * es + ee * ee)
-                acc[1, j] += 0.5 * h * (abs(es) + abs(ee))
-                acc[2, j] += 0.5 * h * (tk * es * es + t1 * ee * ee)
-                acc[3, j] += 0.5 * h * (tk * abs(es) + t1 * abs(ee))
-                if ys[j] > acc[4, j]:
-                    acc[4, j] = ys[j]
-                    acc[5, j] = tk
-                if ye[j] > acc[4, j]:
-                    acc[4, j] = ye[j]
-                    acc[5, j] = t1
-            if (k + 1) % rec_stride == 0:
-                ri = (k + 1) // rec_stride
-                if ri < rec_y.shape[0]:
-                    for j in range(nb):
-                        rec_y[ri, b0 + j] = ye[j]
-                    if full:
-                        for j in range(nb):
-                            rec_u[ri, b0 + j] = u[j]
-                            rec_v[ri, b0 + j] = v[j]
-            if (k & 63) == 63 or k == n_total - 1:
-                for j in range(nb):
-                    if alive[j] and not (abs(ye[j]) < div_limit):
-                        alive[j] = False
-                    if not alive[j]:
-                        for i in range(n):
-                            xp[i, j] = 0.0
-                        for m in range(nw):
-                            hist[m, j] = 0.0
-                        for a in range(R):
-                            ring[a, j] = 0.0
-                        u[j] = 0.0
-                        v[j] = 0.0
-                        ye[j] = y0
-        for j in range(nb):
-            for a in range(6):
-                out_acc[a, b0 + j] = acc[a, j]
-            out_yfin[b0 + j] = ye[j]
-            out_status[b0 + j] = 0 if alive[j] else 1
-
-
 def _simulate_sampled(
     loop: Loop,
     thetas: np.ndarray,
-    settings: SimulationSettings,
-    *,
-    full: bool = False,
-    nl_params: np.ndarray | None = None,
-    block: int = 64,
+    s: SimulationSettings,
+    exc: Excitation,
+    full: bool,
+    nl_params: np.ndarray | None,
+    block: int,
+    plants: Sequence[Plant] | None,
+    chains: Sequence[Sequence[Nonlinearity]] | None,
+    early_stop: EarlyStop | None,
 ) -> Outcome:
-    """:func:`simulate` for a sampled controller (see the section comment above), every row of ``thetas``.
+    """A sampled controller's population: one kernel call per chain of operators (as :func:`simulate`)."""
+    P = thetas.shape[0]
+    if chains is None:
+        groups = [np.arange(P)]
+    else:
+        keys = [tuple(nl.code for nl in ch) for ch in chains]
+        groups = [np.array([i for i, k in enumerate(keys) if k == key]) for key in dict.fromkeys(keys)]
+    parts = [
+        _simulate_sampled_group(
+            loop,
+            thetas[rows],
+            s,
+            exc,
+            full,
+            None if nl_params is None else np.asarray(nl_params, dtype=float)[:, rows],
+            block,
+            None if plants is None else [plants[int(i)] for i in rows],
+            [list(loop.nonlinearities)] if chains is None else [list(chains[int(i)]) for i in rows],
+            None if early_stop is None else replace(early_stop, at=np.asarray(early_stop.at)[rows]),
+        )
+        for rows in groups
+    ]
+    return parts[0] if len(parts) == 1 else _merge(parts, groups, P)
+
+
+def _simulate_sampled_group(
+    loop: Loop,
+    thetas: np.ndarray,
+    s: SimulationSettings,
+    exc: Excitation,
+    full: bool,
+    nl_params: np.ndarray | None,
+    block: int,
+    plants: list[Plant] | None,
+    chains: list[list[Nonlinearity]],
+    early_stop: EarlyStop | None = None,
+) -> Outcome:
+    """:func:`simulate` for a sampled controller (see the section comment above): one kernel call for
+    candidates sharing a chain of operators (``chains``: one for the group or one per candidate).
 
     Same contract and :class:`Outcome` as the continuous loop, so the costs work unchanged; the record is
     y(t^-) at a spacing that divides T or is a multiple of it. Divergence: the engine's relative rule
     (:func:`divergence_bound`), the output offset y0 counted in the loop's scale (the output is absolute).
     """
-    s = settings
     ctrl = cast("DiscreteFOPID", loop.controller)  # the sampled path runs only sampled controllers
-    if not (s.dt > 0 and s.t_final > 0):
-        raise ConfigError("simulation.dt and simulation.t_final must be > 0")
     T = float(ctrl.T)
     n_sub = max(1, math.ceil(T / s.dt - 1e-9))
     h = T / n_sub
@@ -2137,52 +2234,98 @@ def _simulate_sampled(
         raise ConfigError("simulation.t_final must be at least two simulation steps")
     P = thetas.shape[0]
     w = np.asarray(ctrl.coefficients(ctrl._check_theta(thetas)), dtype=float)  # (P, M + 2), rounded
-    A, B, C, D = loop.plant.state_space()
-    Dp = float(D.ravel()[0]) if D.size else 0.0
-    Phi, G, H, Di = delayed_input_weights(A, B, Dp, float(loop.plant.delay), h, "zoh")
     n_blocks = -(-P // max(1, int(block)))
     block = -(-P // n_blocks)
     P_pad = n_blocks * block
-    w_pad = np.zeros((w.shape[1], P_pad))
-    w_pad[:, :P] = w.T
-    S = len(loop.nonlinearities)
-    codes = np.array([nl.code for nl in loop.nonlinearities], dtype=np.int64)
+    cw = np.zeros((w.shape[1], P_pad))
+    cw[:, :P] = w.T
+    plant_list = [loop.plant] if plants is None else list(plants)
+    mats: dict[tuple, tuple] = {}
+    keys = []
+    for plant in plant_list:
+        A, B, C, D = plant.state_space()
+        key = (A.tobytes(), B.tobytes(), C.tobytes(), D.tobytes(), A.shape, float(plant.delay))
+        if key not in mats:
+            Dv = float(D.ravel()[0]) if D.size else 0.0
+            Phi1, G, H, _ = delayed_input_weights(A, B, Dv, float(plant.delay), h, "zoh")
+            mats[key] = (Phi1, G[0], G[1], C.ravel(), Dv, H[:2])
+        keys.append(key)
+    K = 1 if len(mats) == 1 else P_pad
+    n = max(1, max(m[0].shape[0] for m in mats.values()))
+    Phi, G0, G1 = np.zeros((1, n, n, K)), np.zeros((1, n, K)), np.zeros((1, n, K))
+    Cp, Dp, Hs = np.zeros((n, K)), np.zeros(K), np.zeros((2, K))
+    for j, key in enumerate(keys[:1] if K == 1 else keys):
+        Ph, ga, gb, Cv, Dv, Hv = mats[key]
+        m = Ph.shape[0]
+        Phi[0, :m, :m, j], G0[0, :m, j], G1[0, :m, j], Cp[:m, j] = Ph, ga, gb, Cv
+        Dp[j], Hs[:, j] = Dv, Hv
+    delays = np.array([float(p.delay) for p in plant_list])
+    Lp = delays[:1].copy() if np.all(delays == delays[0]) else np.pad(delays, (0, P_pad - delays.size))
+    S = len(chains[0])
+    codes = np.array([nl.code for nl in chains[0]], dtype=np.int64)
     prm = np.zeros((S, N_PARAMS, P_pad))
-    for i, nl in enumerate(loop.nonlinearities):
-        prm[i, :, :] = nl.params()[:, None]
+    nls0 = np.zeros((S, P_pad))
+    pick = np.minimum(np.arange(P_pad), len(chains) - 1)
+    for i in range(S):
+        prm[i] = np.array([ch[i].params() for ch in chains]).T[:, pick]
+        nls0[i] = np.array([ch[i].initial_state() for ch in chains])[pick]
     if nl_params is not None:
         prm[:, :, :P] = np.asarray(nl_params, dtype=float).reshape(S, P, N_PARAMS).transpose(0, 2, 1)
-    nls0 = np.array([[nl.initial_state()] * P_pad for nl in loop.nonlinearities], dtype=float).reshape(
-        S, P_pad
-    )
-    stride = 1 if full else record_stride(n_total, n_sub, s.record_points)
+    if s.record_dt is not None:
+        stride = int(round(s.record_dt / h))
+        if stride < 1 or abs(stride * h - s.record_dt) > 1e-9 * s.record_dt:
+            raise ConfigError(f"simulation.record_dt must be a multiple of the sampled step {h!r}")
+        full = True
+    else:
+        stride = 1 if full else record_stride(n_total, n_sub, s.record_points)
     n_rec = n_total // stride + 1
     rec_y = np.zeros((n_rec, P_pad))
     rec_u = np.zeros((n_rec, P_pad) if full else (1, 1))
     rec_v = np.zeros((n_rec, P_pad) if full else (1, 1))
-    out_acc = np.zeros((6, P_pad))
+    out_acc = np.zeros((N_ACC, P_pad))
     out_yfin = np.zeros(P_pad)
     out_status = np.zeros(P_pad, dtype=np.int8)
+    y0 = float(s.initial_output)
+    r_pieces = exc.r.pieces_on_grid(h, n_total)
+    r_final = float(_reference_at(r_pieces, np.array([n_total]), h)[0])
+    uss = np.zeros(P_pad)
+    uss[:P] = steady_control(plant_list, r_final - y0, exc, s.t_final, P)  # (the output is y0 + G u)
+    stop_w = np.zeros(4) if early_stop is None else np.array(early_stop.weights, dtype=float)
+    stop_at = np.full(P_pad, -np.inf)
+    stop_at[:P] = np.inf if early_stop is None else early_stop.at
+    try:
+        segments = segment_plan(exc, 1, float(delays.max()), replace(s, dt=h, substeps=0))
+    except ValueError as exc_err:
+        raise ConfigError(f"simulation: {exc_err}") from None
+    seg_n = np.array([sg[1] for sg in segments], dtype=np.int64)
+    vals = np.array([sg[2:] for sg in segments], dtype=float)  # r, d_u, d_y, r's slope, r's jump
+    noise = exc.noise.samples(n_total + 2) if exc.noise is not None else np.zeros(0)
+    t_change, r_before = exc.reference_change()
     scale = 10.0**ctrl.decimals if ctrl.decimals is not None else 0.0
-
+    c_prm = np.array([
+        scale, float(ctrl.adc_step or 0.0), -np.inf if ctrl.u_min is None else float(ctrl.u_min),
+        np.inf if ctrl.u_max is None else float(ctrl.u_max), y0,
+    ])  # fmt: skip
     c = _contig
-    kernel_for(_sampled_kernel, codes)(
-        block, float(s.r), float(s.initial_output), n_total, n_sub, c(Phi), c(G[0]), c(G[1]), c(C.ravel()),
-        Dp, Di, c(H), c(w_pad), scale,
-        float(ctrl.adc_step or 0.0), -np.inf if ctrl.u_min is None else float(ctrl.u_min),
-        np.inf if ctrl.u_max is None else float(ctrl.u_max),
-        codes, c(prm), c(nls0), int(stride), divergence_bound(s, s.excitation(), s.initial_output), h,
-        out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, bool(full),
+    kernel_for_codes(codes)(
+        block, h, np.zeros(seg_n.size, dtype=np.int64), seg_n, c(vals[:, 0]), c(vals[:, 1]), c(vals[:, 2]),
+        np.ones(1, dtype=np.int64), c(Phi), c(G0), c(G1), c(Cp), c(Dp), np.zeros((n, K)), c(Lp),
+        np.zeros((1, 6, n_blocks, 0, block)), np.zeros((1, 6, n_blocks, 2, 0, block)),
+        np.zeros(P_pad), np.zeros(P_pad), codes, c(prm), c(nls0), int(stride),
+        divergence_bound(s, exc, y0), stop_w, stop_at, out_acc, out_yfin, out_status, rec_y, rec_u, rec_v,
+        bool(full), c(vals[:, 3]), c(vals[:, 4]), c(noise), float(t_change), 0, _NO_INPUT, False, uss,
+        c(cw), int(n_sub), c_prm, c(Hs),
     )  # fmt: skip
-    if full:  # the command held from t = 0 on: the first update happens at t = 0
-        rec_u[0, :] = rec_u[1, :] if n_rec > 1 else 0.0
-        rec_v[0, :] = rec_v[1, :] if n_rec > 1 else 0.0
     out_acc = out_acc[:, :P]
     status = out_status[:P].copy()
-    status[~np.isfinite(out_acc).all(axis=0)] = STATUS_DIVERGED
+    status[~np.isfinite(out_acc[:6]).all(axis=0)] = STATUS_DIVERGED
     return Outcome(
         ise=out_acc[0], iae=out_acc[1], itse=out_acc[2], itae=out_acc[3],
         y_peak=out_acc[4], t_peak=out_acc[5], y_final=out_yfin[:P].copy(), status=status,
-        t_rec=np.arange(n_rec) * stride * h, y_rec=rec_y[:, :P].T.copy(), reference=float(s.r),
+        t_rec=np.arange(n_rec) * stride * h, y_rec=rec_y[:, :P].T.copy(), reference=r_final,
         u_rec=rec_u[:, :P].T.copy() if full else None, v_rec=rec_v[:, :P].T.copy() if full else None,
+        r_rec=None if exc.is_single_step else _reference_at(r_pieces, np.arange(n_rec) * stride, h),
+        t_change=t_change, r_before=r_before,
+        ie=out_acc[6], isu=out_acc[7], iau=out_acc[8], tvu=out_acc[9], sat_time=out_acc[10],
+        u_ss=uss[:P].copy(),
     )  # fmt: skip
