@@ -492,13 +492,92 @@ def plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
-def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0):
+def _plant_each1(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
+    """:func:`plant_step_each` of first-order strictly proper plants in one pass (the nest's arithmetic)."""
+    for j in range(nb):
+        c = b0 + j
+        wa = w0[j]
+        wb = w1[j]
+        t0 = G0[0, c] * wa + G1[0, c] * wb
+        t0 += Phi[0, 0, c] * xp[0, j]
+        xp[0, j] = t0
+        yy = 0.0 * wb
+        yy += Cp[0, c] * t0
+        ynew[j] = yy
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _plant_each2(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
+    """:func:`plant_step_each` of second-order strictly proper plants in one pass (the nest's arithmetic)."""
+    for j in range(nb):
+        c = b0 + j
+        wa = w0[j]
+        wb = w1[j]
+        x0 = xp[0, j]
+        x1 = xp[1, j]
+        t0 = G0[0, c] * wa + G1[0, c] * wb
+        t0 += Phi[0, 0, c] * x0
+        t0 += Phi[0, 1, c] * x1
+        t1 = G0[1, c] * wa + G1[1, c] * wb
+        t1 += Phi[1, 0, c] * x0
+        t1 += Phi[1, 1, c] * x1
+        xp[0, j] = t0
+        xp[1, j] = t1
+        yy = 0.0 * wb
+        yy += Cp[0, c] * t0
+        yy += Cp[1, c] * t1
+        ynew[j] = yy
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
+    """:func:`plant_step_each` of third-order strictly proper plants in one pass (the nest's arithmetic)."""
+    for j in range(nb):
+        c = b0 + j
+        wa = w0[j]
+        wb = w1[j]
+        x0 = xp[0, j]
+        x1 = xp[1, j]
+        x2 = xp[2, j]
+        t0 = G0[0, c] * wa + G1[0, c] * wb
+        t0 += Phi[0, 0, c] * x0
+        t0 += Phi[0, 1, c] * x1
+        t0 += Phi[0, 2, c] * x2
+        t1 = G0[1, c] * wa + G1[1, c] * wb
+        t1 += Phi[1, 0, c] * x0
+        t1 += Phi[1, 1, c] * x1
+        t1 += Phi[1, 2, c] * x2
+        t2 = G0[2, c] * wa + G1[2, c] * wb
+        t2 += Phi[2, 0, c] * x0
+        t2 += Phi[2, 1, c] * x1
+        t2 += Phi[2, 2, c] * x2
+        xp[0, j] = t0
+        xp[1, j] = t1
+        xp[2, j] = t2
+        yy = 0.0 * wb
+        yy += Cp[0, c] * t0
+        yy += Cp[1, c] * t1
+        yy += Cp[2, c] * t2
+        ynew[j] = yy
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused):
     """:func:`plant_step_each` on the block at offset ``b0`` of population-wide arrays (kept out of line: the
-    rarer path must not bloat the kernel's hot loop)."""
-    plant_step_each(
-        Phi[:, :, b0 : b0 + nb], G0[:, b0 : b0 + nb], G1[:, b0 : b0 + nb], Cp[:, b0 : b0 + nb],
-        Dp[b0 : b0 + nb], xp, xtmp, w0, w1, ynew, n, nb,
-    )  # fmt: skip
+    rarer path must not bloat the kernel's hot loop). ``fused``: every plant strictly proper (D = 0) of
+    order 1-3, one pass over the block with the nest's arithmetic in its order (the same bits, as the
+    shared :func:`plant_step`'s fused passes)."""
+    if fused and n == 3:
+        _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0)
+    elif fused and n == 2:
+        _plant_each2(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0)
+    elif fused and n == 1:
+        _plant_each1(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0)
+    else:
+        plant_step_each(
+            Phi[:, :, b0 : b0 + nb], G0[:, b0 : b0 + nb], G1[:, b0 : b0 + nb], Cp[:, b0 : b0 + nb],
+            Dp[b0 : b0 + nb], xp, xtmp, w0, w1, ynew, n, nb,
+        )  # fmt: skip
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -840,6 +919,10 @@ def _kernel(
     # divergence (and early stop) checked every 128 steps, every 64 for a sampled controller (its steps are
     # samples: a loop of gains 50 on the S&B incubator overflows within 128 of them)
     check_mask = 63 if sampled else 127
+    fused_each = 1 <= Phi_l.shape[1] <= 3  # per-candidate plants: one fused pass if all strictly proper
+    for j in range(Dp.shape[0]):
+        if Dp[j] != 0.0:
+            fused_each = False
     c_scale, c_adc, c_lo, c_hi, c_y0 = c_prm[0], c_prm[1], c_prm[2], c_prm[3], c_prm[4]
     n_in = u_in.shape[0]
     held = n_in > 0 and u_held  # (a closed loop's history is continuous but at its events)
@@ -1209,7 +1292,7 @@ def _kernel(
                             w0[j] += du
                             w1[j] += du
                     if each:
-                        _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0)
+                        _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
                     else:
                         plant_step(Phi1, G01, G11, Cp1, Dp1, xp, xtmp, w0, w1, ynew, n, nb)
                     for j in range(nb):
@@ -1278,7 +1361,7 @@ def _kernel(
                             w1[j] += du
                     # -- plant
                     if each:
-                        _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0)
+                        _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
                     else:
                         plant_step(Phi1, G01, G11, Cp1, Dp1, xp, xtmp, w0, w1, ynew, n, nb)
                     if dyo != 0.0:
