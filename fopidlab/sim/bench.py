@@ -9,7 +9,16 @@ the FOPID's on the error (the loops Tables 7 and 10 evidently used, see the pape
 Two more cases exercise the engine's other paths on the PID loop: ``record`` drives it with a 6,000-sample
 reference staircase (a record every 10 ms over 60 s at dt = 1 ms, a new level every second: 60 events, each
 restarting the sub-stepping), ``plants`` gives every candidate its own plant (DC servo gain and dead time
-drawn within +-20 %, the per-candidate plant and delay path).
+drawn within +-20 %, the per-candidate plant and delay path), ``sampled`` runs the PID loop's plant and
+backlash under a sampled controller (:class:`~fopidlab.models.discrete.DiscreteFOPID`, T = 10 ms, its
+5-sample memory; the same random gains and orders as the FOPID case).
+
+The speed references: the hand-written scalar numba kernels of ``shared/bench/speed_ref.py`` (one candidate
+at a time, one loop each: the PID loop and a FOPID loop with the bench's per-step work), found in the
+repository's parent folders or at ``$FOPIDLAB_SPEED_REF``. When found, every round times each case and then
+its reference right after it (interleaved, so that a change of the machine's load hits both), and the
+result carries ``ref_sims_per_s`` and ``ratio`` (the best of the rounds of each); the ``plants`` case
+carries ``ratio_to_shared``, its speed over the shared-plant ``pid`` case's.
 
 The first call (numba compilation or loading of its cache) is made on a tiny run and not timed. The kernel
 is serial: the numbers are single-thread throughput. ``seconds`` is the whole :func:`simulate` call
@@ -18,15 +27,22 @@ is serial: the numbers are single-thread throughput. ``seconds`` is the whole :f
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
+import io
 import os
 import platform
 import time
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numba
 import numpy as np
 
 from fopidlab.models.controllers import FOPID, PID, Controller
+from fopidlab.models.discrete import DiscreteFOPID
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.models.plants import DcMotorPlant
 from fopidlab.sim.engine import (
@@ -39,11 +55,14 @@ from fopidlab.sim.engine import (
     simulate,
 )
 
-__all__ = ["BOUNDS", "KINDS", "bench_loop", "run_bench"]
+__all__ = ["BOUNDS", "KINDS", "bench_loop", "find_reference", "run_bench"]
 
-#: the timed cases: the paper's two tuning loops, then the PID loop on a reference record and with a plant
-#: per candidate
-KINDS = ("pid", "fopid", "record", "plants")
+#: the timed cases: the paper's two tuning loops, then the PID loop on a reference record, with a plant
+#: per candidate, and under a sampled controller
+KINDS = ("pid", "fopid", "record", "plants", "sampled")
+
+#: the case each reference kernel of speed_ref.py times (its function name)
+REFERENCE_KERNELS = {"pid": "batch", "fopid": "batch_fopid"}
 
 #: the paper's search bounds per controller kind (name -> (low, high))
 BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
@@ -58,9 +77,48 @@ def bench_loop(kind: str) -> Loop:
         controller: Controller = PID(N_F=1000.0, derivative_on="measurement")
     elif kind == "fopid":
         controller = FOPID(N_F=1000.0, derivative_on="error")
+    elif kind == "sampled":
+        controller = DiscreteFOPID(T=0.01)
     else:
         raise ValueError(f"unknown bench loop {kind!r} ({', '.join(KINDS)})")
     return Loop(plant=DcMotorPlant(), controller=controller, nonlinearities=[Backlash(H=0.05, k=1.0)])
+
+
+def find_reference() -> Path | None:
+    """``$FOPIDLAB_SPEED_REF``, else the first ``shared/bench/speed_ref.py`` in this checkout's parent
+    folders (a worktree or a clone beside the project's shared folder), else None."""
+    env = os.environ.get("FOPIDLAB_SPEED_REF")
+    if env:
+        return Path(env) if Path(env).is_file() else None
+    for parent in Path(__file__).resolve().parents[2:]:
+        cand = parent / "shared" / "bench" / "speed_ref.py"
+        if cand.is_file():
+            return cand
+    return None
+
+
+def _load_reference(path: Path) -> ModuleType:
+    """Import speed_ref.py by path (it times itself once on import: its print is swallowed, its compiled
+    kernels and inputs are what the interleaved rounds use)."""
+    spec = importlib.util.spec_from_file_location("fopidlab_speed_ref", path)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot import {path}")
+    mod = importlib.util.module_from_spec(spec)
+    with contextlib.redirect_stdout(io.StringIO()):
+        spec.loader.exec_module(mod)
+    return mod
+
+
+def _reference_call(ref: ModuleType, kind: str, population: int, steps: int) -> Callable[[], Any]:
+    """A call of speed_ref's kernel for ``kind`` on ``population`` of its candidates (its 1000 repeated)."""
+    idx = np.arange(population) % ref.KP.shape[0]
+    KP, KI, KD = (np.ascontiguousarray(x[idx]) for x in (ref.KP, ref.KI, ref.KD))
+    if kind == "pid":
+        return lambda: ref.batch(
+            ref.Ad, ref.Bd, ref.Cv, steps, 10, 0.05, KP, KI, KD, 1000.0, ref.dt, 1.0, ref.dt
+        )
+    Aa, Gg = np.ascontiguousarray(ref.Aa[idx]), np.ascontiguousarray(ref.Gg[idx])
+    return lambda: ref.batch_fopid(ref.Ad, ref.Bd, ref.Cv, steps, 10, 0.05, KP, Aa, Gg, ref.dt, 1.0)
 
 
 def run_bench(
@@ -71,16 +129,23 @@ def run_bench(
     dt: float = DEFAULT_DT,
     repeats: int = 1,
     kinds: tuple[str, ...] = ("pid", "fopid"),
+    reference: Path | str | bool | None = True,
 ) -> dict[str, Any]:
-    """Time :func:`simulate` on ``population`` random candidates for each loop; best of ``repeats``.
+    """Time :func:`simulate` on ``population`` random candidates for each loop; best of ``repeats`` rounds,
+    the cases (and their references) interleaved in each round.
 
     Returns ``{"settings": {...}, "machine": {...}, "pid": {...}, "fopid": {...}, ...}`` (one entry per kind
     of ``kinds``, any of :data:`KINDS`; ``record`` runs its own 60 s horizon) where each loop entry has
     ``population``, ``steps`` (t_final / dt), ``seconds``, ``setup_seconds``, ``sims_per_s``,
-    ``agent_steps_per_s`` (= sims_per_s * steps) and ``diverged`` (candidates flagged unstable).
+    ``agent_steps_per_s`` (= sims_per_s * steps) and ``diverged`` (candidates flagged unstable), and, with a
+    reference (``reference``: True finds it, see :func:`find_reference`; a path; False/None none),
+    ``ref_sims_per_s`` and ``ratio`` for the cases :data:`REFERENCE_KERNELS` names; ``plants`` (with
+    ``pid``) has ``ratio_to_shared``.
     """
     if population < 1 or repeats < 1:
         raise ValueError("population and repeats must be >= 1")
+    ref_path = find_reference() if reference is True else (Path(reference) if reference else None)
+    ref = _load_reference(ref_path) if ref_path is not None else None
     rng = np.random.default_rng(seed)
     settings = SimulationSettings(t_final=t_final, dt=dt)
     result: dict[str, Any] = {
@@ -97,35 +162,57 @@ def run_bench(
             "processor": platform.processor() or platform.machine(),
             "cpu_count": os.cpu_count(),
             "threads": 1,
+            "reference": None if ref_path is None else str(ref_path),
         },
     }
+    cases = []
     for kind in kinds:
         loop = bench_loop(kind)
-        bounds = BOUNDS["fopid" if kind == "fopid" else "pid"]
+        bounds = BOUNDS["fopid" if kind in ("fopid", "sampled") else "pid"]
         lo, hi = (np.array(v) for v in zip(*bounds.values(), strict=True))
         thetas = rng.uniform(lo, hi, size=(population, lo.size))
         run_settings, kw = _case(kind, settings, population, rng)
         simulate(loop, thetas[:2], SimulationSettings(t_final=10 * dt, dt=dt))  # compile / load cache
-        best = best_setup = float("inf")
-        out = None
-        for _ in range(repeats):
+        steps = int(round(run_settings.t_final / dt))
+        ref_call = None
+        if ref is not None and kind in REFERENCE_KERNELS:
+            ref_call = _reference_call(ref, kind, population, steps)
+            ref_call()  # (compiled on import; one untimed call)
+        cases.append((kind, loop, thetas, run_settings, kw, steps, ref_call))
+    best = {kind: float("inf") for kind in kinds}
+    best_setup = dict(best)
+    best_ref = dict(best)
+    status: dict[str, np.ndarray] = {}
+    for _ in range(repeats):  # rounds: every case, then its reference, in each
+        for kind, loop, thetas, run_settings, kw, _steps, ref_call in cases:
             t0 = time.perf_counter()
-            loop.controller.population_modes(thetas)
-            best_setup = min(best_setup, time.perf_counter() - t0)
+            if kind != "sampled":
+                loop.controller.population_modes(thetas)
+            best_setup[kind] = min(best_setup[kind], time.perf_counter() - t0)
             t0 = time.perf_counter()
-            out = simulate(loop, thetas, run_settings, **kw)
-            best = min(best, time.perf_counter() - t0)
-        sims = population / best
-        case_steps = int(round(run_settings.t_final / dt))
-        result[kind] = {
+            status[kind] = simulate(loop, thetas, run_settings, **kw).status
+            best[kind] = min(best[kind], time.perf_counter() - t0)
+            if ref_call is not None:
+                t0 = time.perf_counter()
+                ref_call()
+                best_ref[kind] = min(best_ref[kind], time.perf_counter() - t0)
+    for kind, _loop, _thetas, _s, _kw, case_steps, ref_call in cases:
+        sims = population / best[kind]
+        entry: dict[str, Any] = {
             "population": population,
             "steps": case_steps,
-            "seconds": best,
-            "setup_seconds": best_setup,
+            "seconds": best[kind],
+            "setup_seconds": best_setup[kind],
             "sims_per_s": sims,
             "agent_steps_per_s": sims * case_steps,
-            "diverged": int(np.count_nonzero(out.status)) if out is not None else 0,
+            "diverged": int(np.count_nonzero(status[kind])),
         }
+        if ref_call is not None:
+            entry["ref_sims_per_s"] = population / best_ref[kind]
+            entry["ratio"] = sims / entry["ref_sims_per_s"]
+        result[kind] = entry
+    if "plants" in result and "pid" in result:
+        result["plants"]["ratio_to_shared"] = result["plants"]["sims_per_s"] / result["pid"]["sims_per_s"]
     return result
 
 

@@ -56,11 +56,22 @@ class BenchResult(Result):
         ]
         for kind in [k for k in self.summary if k not in ("settings", "machine")]:
             r = self.summary[kind]
+            extra = ""
+            if "ratio" in r:
+                extra = f"; reference {r['ref_sims_per_s']:.1f} sims/s, ratio {r['ratio']:.2f}x"
+            if "ratio_to_shared" in r:
+                extra = f"; {r['ratio_to_shared']:.2f}x the shared-plant pid case"
             lines.append(
                 f"  {kind:7s}: {r['sims_per_s']:10.1f} simulations/s, {r['agent_steps_per_s']:.3e} "
                 f"agent-steps/s ({r['steps']} steps; {r['seconds']:.3f} s for {r['population']}, "
-                f"setup {r['setup_seconds']:.3f} s)"
+                f"setup {r['setup_seconds']:.3f} s{extra})"
             )
+        ref = self.summary["machine"].get("reference")
+        lines.append(
+            f"  reference kernels: {ref} (interleaved with the cases, best of the rounds)"
+            if ref
+            else "  reference kernels: not found (shared/bench/speed_ref.py or $FOPIDLAB_SPEED_REF)"
+        )
         return lines
 
 
