@@ -28,10 +28,10 @@ is serial: the numbers are single-thread throughput. ``seconds`` is the whole :f
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import os
 import platform
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -99,13 +99,18 @@ def find_reference() -> Path | None:
 
 def _load_reference(path: Path) -> ModuleType:
     """Import speed_ref.py by path (it times itself once on import: its print is swallowed, its compiled
-    kernels and inputs are what the interleaved rounds use)."""
-    spec = importlib.util.spec_from_file_location("fopidlab_speed_ref", path)
-    if spec is None or spec.loader is None:
-        raise ImportError(f"cannot import {path}")
-    mod = importlib.util.module_from_spec(spec)
+    kernels and inputs are what the interleaved rounds use). Compiled without numba's cache: a cache
+    written under this module name would not load for ``python speed_ref.py`` (its module is __main__),
+    and the compile call is not timed anyway."""
+    name = "fopidlab_speed_ref"
+    if name in sys.modules:
+        return sys.modules[name]
+    source = path.read_text().replace("cache=True", "cache=False")
+    mod = ModuleType(name)
+    mod.__file__ = str(path)
+    sys.modules[name] = mod
     with contextlib.redirect_stdout(io.StringIO()):
-        spec.loader.exec_module(mod)
+        exec(compile(source, str(path), "exec"), mod.__dict__)
     return mod
 
 
