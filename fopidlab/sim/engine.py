@@ -1782,7 +1782,7 @@ def simulate(
     if int(round(s.t_final / s.dt)) < 2:
         raise ConfigError("simulation.t_final must be at least two steps of simulation.dt")
     distinct = {id(p): p for p in ([loop.plant] if plants is None else plants)}
-    spaces = {key: p.state_space() for key, p in distinct.items()}  # once per plant and call
+    spaces = {key: plant_state_space(p) for key, p in distinct.items()}  # once per plant and call
     for pid, plant in distinct.items():
         D = spaces[pid][3]
         if D.size and float(D.ravel()[0]) != 0.0 and float(plant.delay) < s.dt:
@@ -1881,6 +1881,40 @@ def _merge(parts: list[Outcome], groups: list[np.ndarray], P: int) -> Outcome:
     return Outcome(t_rec=parts[0].t_rec, reference=parts[0].reference, r_rec=parts[0].r_rec, **out)
 
 
+def plant_state_space(plant: Plant) -> tuple[np.ndarray, ...]:
+    """``plant.state_space()``, memoized by transfer function for the plants that do not override it: a
+    population of per-candidate plants (robust tuning's family, the bench's ``plants`` case) recurs across
+    calls, and tf2ss with the balancing costs ~0.3 ms a plant, which was a third of the plants case's call.
+    The arrays are the method's own (read-only)."""
+    if type(plant).state_space is not Plant.state_space:
+        return plant.state_space()
+    num, den = plant.transfer_function()
+    num, den = np.asarray(num, dtype=float), np.asarray(den, dtype=float)
+    return _tf_state_space(num.shape, num.tobytes(), den.shape, den.tobytes())
+
+
+@functools.lru_cache(maxsize=4096)
+def _tf_state_space(
+    num_shape: tuple[int, ...], num: bytes, den_shape: tuple[int, ...], den: bytes
+) -> tuple[np.ndarray, ...]:
+    """:meth:`Plant.state_space` of the transfer function (num, den) (read-only arrays)."""
+    tf = (np.frombuffer(num).reshape(num_shape).copy(), np.frombuffer(den).reshape(den_shape).copy())
+    out = Plant.state_space(cast(Plant, _TransferFunctionOnly(tf)))
+    for x in out:
+        x.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True)
+class _TransferFunctionOnly:
+    """What :meth:`Plant.state_space` reads of a plant: its transfer function."""
+
+    tf: tuple[np.ndarray, np.ndarray]
+
+    def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.tf
+
+
 def _contig(x) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(x), dtype=float)
 
@@ -1902,7 +1936,7 @@ def _plant_arrays(
     keys = []
     for p in plants:
         if id(p) not in by_id:
-            A, B, Cm, Dm = spaces[id(p)] if id(p) in spaces else p.state_space()
+            A, B, Cm, Dm = spaces[id(p)] if id(p) in spaces else plant_state_space(p)
             by_id[id(p)] = (A.tobytes(), B.tobytes(), Cm.tobytes(), Dm.tobytes(), A.shape)
             keyed.setdefault(by_id[id(p)], (p, (A, B, Cm, Dm)))
         keys.append(by_id[id(p)])
@@ -2326,7 +2360,7 @@ def _simulate_sampled_group(
     mats: dict[tuple, tuple] = {}
     keys = []
     for plant in plant_list:
-        A, B, C, D = plant.state_space()
+        A, B, C, D = plant_state_space(plant)
         key = (A.tobytes(), B.tobytes(), C.tobytes(), D.tobytes(), A.shape, float(plant.delay))
         if key not in mats:
             Dv = float(D.ravel()[0]) if D.size else 0.0
