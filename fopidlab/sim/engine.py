@@ -562,6 +562,63 @@ def _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
+def _plant_step_c(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused):
+    """:func:`plant_step` for plants that share Phi, G0, G1 (the same A and B: plants that differ in their
+    gain or zeros) with C and D per candidate (``Cp`` (n, P), ``Dp`` (P,), the block at ``b0``): the
+    per-candidate nest's arithmetic in its order, so its bits, with the shared coefficients in registers.
+    ``fused``: third order and D = 0, one pass."""
+    if fused and n == 3:
+        p00, p01, p02 = Phi[0, 0], Phi[0, 1], Phi[0, 2]
+        p10, p11, p12 = Phi[1, 0], Phi[1, 1], Phi[1, 2]
+        p20, p21, p22 = Phi[2, 0], Phi[2, 1], Phi[2, 2]
+        a0, a1, a2 = G0[0], G0[1], G0[2]
+        g0, g1, g2 = G1[0], G1[1], G1[2]
+        for j in range(nb):
+            c = b0 + j
+            wa = w0[j]
+            wb = w1[j]
+            x0 = xp[0, j]
+            x1 = xp[1, j]
+            x2 = xp[2, j]
+            t0 = a0 * wa + g0 * wb
+            t0 += p00 * x0
+            t0 += p01 * x1
+            t0 += p02 * x2
+            t1 = a1 * wa + g1 * wb
+            t1 += p10 * x0
+            t1 += p11 * x1
+            t1 += p12 * x2
+            t2 = a2 * wa + g2 * wb
+            t2 += p20 * x0
+            t2 += p21 * x1
+            t2 += p22 * x2
+            xp[0, j] = t0
+            xp[1, j] = t1
+            xp[2, j] = t2
+            yy = 0.0 * wb
+            yy += Cp[0, c] * t0
+            yy += Cp[1, c] * t1
+            yy += Cp[2, c] * t2
+            ynew[j] = yy
+        return
+    for i in range(n):
+        g0i = G0[i]
+        g1i = G1[i]
+        for j in range(nb):
+            xtmp[i, j] = g0i * w0[j] + g1i * w1[j]
+        for l in range(n):
+            pil = Phi[i, l]
+            for j in range(nb):
+                xtmp[i, j] += pil * xp[l, j]
+    for j in range(nb):
+        ynew[j] = Dp[b0 + j] * w1[j]
+    for i in range(n):
+        for j in range(nb):
+            xp[i, j] = xtmp[i, j]
+            ynew[j] += Cp[i, b0 + j] * xtmp[i, j]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused):
     """:func:`plant_step_each` on the block at offset ``b0`` of population-wide arrays (kept out of line: the
     rarer path must not bloat the kernel's hot loop). ``fused``: every plant strictly proper (D = 0) of
@@ -928,6 +985,7 @@ def _kernel(
     held = n_in > 0 and u_held  # (a closed loop's history is continuous but at its events)
     n = Phi_l.shape[1]
     each = Phi_l.shape[3] > 1
+    each_c = Cp.shape[1] > 1  # C, D (and the initial state) per candidate; Phi, G0, G1 too where ``each``
     each_delay = Lp.shape[0] > 1
     Mr = real_l.shape[3]
     Mc = cplx_l.shape[4]
@@ -994,7 +1052,7 @@ def _kernel(
     stopped = np.zeros(nb, dtype=np.bool_)
     frozen = np.zeros(nb, dtype=np.bool_)  # written out when frozen (early stop), so its values are its own
     # lanes can be compacted (early stop) where nothing but the lane arrays is per candidate
-    compacting = stopping and not each and not each_delay
+    compacting = stopping and not each_c and not each_delay
     cand = np.empty(nb, dtype=np.int64)  # lane j simulates candidate cand[j]
     rl = np.empty((6, Mr, nb))
     cl = np.empty((6, 2, Mc, nb))
@@ -1019,7 +1077,7 @@ def _kernel(
             cand[j] = b0 + j
         for i in range(n):
             for j in range(nb):
-                xp[i, j] = xp0[i, b0 + j] if each else xp0[i, 0]
+                xp[i, j] = xp0[i, b0 + j] if each_c else xp0[i, 0]
         xr[:, :] = 0.0
         xcr[:, :] = 0.0
         xci[:, :] = 0.0
@@ -1063,7 +1121,7 @@ def _kernel(
                 continue
             yy = 0.0
             for i in range(n):
-                yy += (Cp[i, b0 + j] if each else Cp[i, 0]) * xp[i, j]
+                yy += (Cp[i, b0 + j] if each_c else Cp[i, 0]) * xp[i, j]
             if dyo != 0.0:
                 yy += dyo
             y[j] = yy
@@ -1362,6 +1420,8 @@ def _kernel(
                     # -- plant
                     if each:
                         _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
+                    elif each_c:
+                        _plant_step_c(Phi1, G01, G11, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
                     else:
                         plant_step(Phi1, G01, G11, Cp1, Dp1, xp, xtmp, w0, w1, ynew, n, nb)
                     if dyo != 0.0:
@@ -1922,14 +1982,16 @@ def _contig(x) -> np.ndarray:
 def _plant_arrays(
     plants: list[Plant], hs: list[float], y0: float, P_pad: int, spaces: dict[int, tuple] | None = None
 ) -> tuple[np.ndarray, ...]:
-    """Per level h: Phi (nlv, n, n, K), G0, G1 (nlv, n, K); C (n, K), D (K,), x0 (n, K); L (1,) or (P_pad,).
+    """Per level h: Phi (nlv, n, n, K'), G0, G1 (nlv, n, K'); C (n, K), D (K,), x0 (n, K); L (1,) or (P_pad,).
 
     K = 1 when all candidates have the same plant matrices (the shared path, broadcast by the kernel; matrix
     exponentials), their dead times may differ (L per candidate then), else K = P_pad, padded to the
     largest order (zeros are inert), each distinct plant discretized once, modally where its eigenbasis is
     well conditioned (a population of thousands of plants must not cost thousands of matrix exponentials
-    per level; the modal matrices are memoized across calls, as the exponentials are). ``spaces``: the
-    plants' state spaces by ``id``, where the caller has them already."""
+    per level; the modal matrices are memoized across calls, as the exponentials are). Plants that differ
+    only in C and D (the same A and B: a gain, the zeros) share one Phi, G0, G1 (K = 1 there, the same modal
+    matrices each would get) with C, D, x0 per candidate. ``spaces``: the plants' state spaces by ``id``,
+    where the caller has them already."""
     spaces = {} if spaces is None else spaces
     keyed: dict[tuple, tuple] = {}
     by_id: dict[int, tuple] = {}
@@ -1941,12 +2003,15 @@ def _plant_arrays(
             keyed.setdefault(by_id[id(p)], (p, (A, B, Cm, Dm)))
         keys.append(by_id[id(p)])
     shared = len(keyed) == 1
-    K = 1 if shared else P_pad
+    # plants with the same A and B (they differ in C, D: gain, zeros) share their (modal) Phi, G0, G1
+    shared_ab = not shared and len({(k[0], k[1], k[4]) for k in keyed}) == 1
+    K = 1 if shared else P_pad  # C, D, x0
+    KA = 1 if shared or shared_ab else P_pad  # Phi, G0, G1
     n = max(1, max(v[1][0].shape[0] for v in keyed.values()))
     nlv = len(hs)
-    Phi = np.zeros((nlv, n, n, K))
-    G0 = np.zeros((nlv, n, K))
-    G1 = np.zeros((nlv, n, K))
+    Phi = np.zeros((nlv, n, n, KA))
+    G0 = np.zeros((nlv, n, KA))
+    G1 = np.zeros((nlv, n, KA))
     C = np.zeros((n, K))
     D = np.zeros(K)
     x0 = np.zeros((n, K))
@@ -1967,10 +2032,11 @@ def _plant_arrays(
             init = p.initial_state(y0) if y0 else np.zeros(m)
             cache[key] = (m, mats, Cm.ravel(), float(Dm.ravel()[0]) if Dm.size else 0.0, init)
         m, mats, Cv, Dv, init = cache[key]
-        for a, (Ph, g0, g1) in enumerate(mats):
-            Phi[a, :m, :m, j] = Ph
-            G0[a, :m, j] = g0
-            G1[a, :m, j] = g1
+        if j < KA:
+            for a, (Ph, g0, g1) in enumerate(mats):
+                Phi[a, :m, :m, j] = Ph
+                G0[a, :m, j] = g0
+                G1[a, :m, j] = g1
         C[:m, j] = Cv
         D[j] = Dv
         x0[:m, j] = init
