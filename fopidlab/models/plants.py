@@ -248,8 +248,172 @@ class ArxPlant(Plant):
         return discrete_to_continuous_zoh(*self.discrete_transfer_function(), self.ts)
 
 
+@dataclass
+class FractionalApproximation:
+    """How a fractional plant's realization is built (:meth:`fopidlab.models.fotf.FractionalTF.realize`)."""
+
+    band: tuple[float, float] | None = None
+    tol: float = 1e-4
+    modes_per_decade: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.band is not None:
+            wb, wh = self.band
+            if not (np.isfinite(wb) and np.isfinite(wh) and 0 < wb < wh):
+                raise ConfigError(f"plant.approximation.band must satisfy 0 < wb < wh, got {list(self.band)}")
+        if isinstance(self.tol, bool) or not isinstance(self.tol, (int, float)) or not 0 < self.tol < 1:
+            raise ConfigError(f"plant.approximation.tol must be a number in (0, 1), got {self.tol!r}")
+        m = self.modes_per_decade
+        if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not 0.5 <= m <= 100):
+            raise ConfigError(f"plant.approximation.modes_per_decade must be in [0.5, 100], got {m!r}")
+
+
+_APPROX_DOC = (
+    "mapping",
+    "realization the engine steps: band [wb, wh] rad/s (default: 4 decades beyond the plant's corners), "
+    "tol (relative frequency-response error on the band, default 1e-4), modes_per_decade (default: automatic)",
+)
+
+
+class FractionalPlant(Plant):
+    """A plant with fractional orders: exact G(jw) for analysis, a rational realization for simulation.
+
+    The engine steps :meth:`state_space`, the realization of :meth:`fotf` on ``approximation.band`` to
+    ``approximation.tol`` (module :mod:`fopidlab.models.fotf`); every frequency-domain analysis uses the exact
+    :meth:`freq_response`. :meth:`transfer_function` is the realization's expanded (num, den), for display
+    and for code that needs polynomials; prefer the other two."""
+
+    approximation: FractionalApproximation
+
+    @abstractmethod
+    def fotf(self) -> Any:
+        """The delay-free :class:`~fopidlab.models.fotf.FractionalTF`."""
+
+    def realization(self) -> Any:
+        from fopidlab.models.fotf import FractionalTF
+
+        g: FractionalTF = self.fotf()
+        a = self.approximation
+        try:
+            return g.realize(a.band, a.tol, a.modes_per_decade)
+        except ValueError as exc:
+            raise ConfigError(f"plant.approximation: {exc}") from None
+
+    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        r = self.realization()
+        return r.A.copy(), r.B.copy(), r.C.copy(), r.D.copy()
+
+    def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
+        g = self.fotf()
+        if g.is_integer_order:
+            num, den = g.polynomials()
+            num, den = np.trim_zeros(num, "f"), np.trim_zeros(den, "f")
+            return num / den[0], den / den[0]
+        return self.realization().tf()  # type: ignore[no-any-return]
+
+    def freq_response(self, w: np.ndarray | float) -> np.ndarray:
+        """G(jw) by the fractional formula, exact delay."""
+        w = np.asarray(w, dtype=float)
+        return self.fotf().freq_response(w) * np.exp(-1j * w * self.delay)  # type: ignore[no-any-return]
+
+    def terms(self) -> dict[str, list[list[float]]]:
+        """{"num": [[coef, order], ...], "den": [...]} (descending orders): what reports print."""
+        g = self.fotf()
+        return {"num": [[c, o] for c, o in g.num], "den": [[c, o] for c, o in g.den]}
+
+    def describe(self) -> str:
+        def side(terms: list[list[float]]) -> str:
+            return " + ".join(f"{c:.6g} s^{o:g}" if o else f"{c:.6g}" for c, o in terms).replace("+ -", "- ")
+
+        t = self.terms()
+        r = self.realization()
+        return (f"{self.type_name}: ({side(t['num'])}) / ({side(t['den'])}), delay={self.delay}; realized "
+                f"with {r.order} states on [{r.band[0]:.3g}, {r.band[1]:.3g}] rad/s, error {r.error:.2g}")  # fmt: skip
+
+
+def _orders_doc(what: str) -> str:
+    return f"{what} orders (real, >= 0), one per coefficient"
+
+
+@dataclass
+class FractionalTransferFunctionPlant(FractionalPlant):
+    """G(s) = sum_i num[i] s^num_orders[i] / sum_j den[j] s^den_orders[j] e^{-sL}; proper: the highest
+    numerator order is at most the highest denominator order. Stable or not, as given."""
+
+    num: list[float]
+    num_orders: list[float]
+    den: list[float]
+    den_orders: list[float]
+    delay: float = 0.0
+    approximation: FractionalApproximation = field(default_factory=FractionalApproximation)
+    type_name: ClassVar[str] = "fractional_transfer_function"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "num": "numerator coefficients b_i",
+        "num_orders": _orders_doc("numerator"),
+        "den": "denominator coefficients a_j",
+        "den_orders": _orders_doc("denominator") + " (max num order <= max den order)",
+        "delay": "input dead time L, s (>= 0; exact e^{-sL})",
+        "approximation": _APPROX_DOC,
+    }
+
+    def __post_init__(self) -> None:
+        from fopidlab.models.fotf import FractionalTF
+
+        for name in ("num", "num_orders", "den", "den_orders"):
+            setattr(self, name, _as_float_list(getattr(self, name), f"plant.{name}"))
+        _check_delay(self.delay, "plant.delay")
+        try:
+            self._g = FractionalTF.from_lists(self.num, self.num_orders, self.den, self.den_orders)
+        except ValueError as exc:
+            raise ConfigError(f"plant: {exc}") from None
+
+    def fotf(self) -> Any:
+        return self._g
+
+
+@dataclass
+class FopdtAlphaPlant(FractionalPlant):
+    """FOPDT-alpha process model K e^{-Ls} / (T s^alpha + 1): a step test's fractional first-order lag."""
+
+    K: float
+    T: float
+    alpha: float
+    delay: float = 0.0
+    approximation: FractionalApproximation = field(default_factory=FractionalApproximation)
+    type_name: ClassVar[str] = "fopdt_alpha"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "K": "static gain (!= 0)",
+        "T": "time constant T > 0 (s^alpha)",
+        "alpha": "order, 0 < alpha < 2 (alpha = 1: the FOPDT)",
+        "delay": "input dead time L, s (>= 0; exact e^{-sL})",
+        "approximation": _APPROX_DOC,
+    }
+
+    def __post_init__(self) -> None:
+        from fopidlab.models.fotf import FractionalTF
+
+        for name in ("K", "T", "alpha"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise ConfigError(f"plant.{name} must be a finite number, got {v!r}")
+            setattr(self, name, float(v))
+        if self.K == 0:
+            raise ConfigError("plant.K must be != 0")
+        if self.T <= 0:
+            raise ConfigError(f"plant.T must be > 0, got {self.T!r}")
+        if not 0 < self.alpha < 2:
+            raise ConfigError(f"plant.alpha must be in (0, 2) (stable), got {self.alpha!r}")
+        _check_delay(self.delay, "plant.delay")
+        self._g = FractionalTF.from_lists([self.K], [0.0], [self.T, 1.0], [self.alpha, 0.0])
+
+    def fotf(self) -> Any:
+        return self._g
+
+
 REGISTRY: dict[str, type[Plant]] = {
     TransferFunctionPlant.type_name: TransferFunctionPlant,
     DcMotorPlant.type_name: DcMotorPlant,
     ArxPlant.type_name: ArxPlant,
+    FractionalTransferFunctionPlant.type_name: FractionalTransferFunctionPlant,
+    FopdtAlphaPlant.type_name: FopdtAlphaPlant,
 }
