@@ -60,7 +60,7 @@ from fopidlab.analysis.stability import continuous_controller, controller_respon
 from fopidlab.config import Config
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, write_rows_csv
-from fopidlab.models.plants import Plant, TransferFunctionPlant
+from fopidlab.models.plants import FractionalPlant, Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.excitation import Excitation, Signal
 from fopidlab.sim.response import response_summary, response_table
@@ -158,9 +158,12 @@ def _corner_frequencies(loop: Loop) -> list[float]:
     corners (ki/kp)^(1/lam) and (kp/kd)^(1/mu), these clipped to two decades around the plant's (an order
     like lam = 0.0058 puts its corner at 1e-130 rad/s, where nothing happens). The derivative filter N_F is
     left out: far above the crossovers it only bends a |L| that is already small."""
-    num, den = loop.plant.transfer_function()
-    roots = np.concatenate([np.roots(num) if len(num) > 1 else [], np.roots(den) if len(den) > 1 else []])
-    out = [float(abs(r)) for r in roots if abs(r) > 1e-12]
+    if isinstance(loop.plant, FractionalPlant):  # its term corners and poles, not the realization's
+        out = list(loop.plant.fotf().corner_frequencies())
+    else:
+        num, den = loop.plant.transfer_function()
+        roots = np.concatenate([np.roots(num) if len(num) > 1 else [], np.roots(den) if len(den) > 1 else []])
+        out = [float(abs(r)) for r in roots if abs(r) > 1e-12]
     if loop.plant.delay > 0:
         out.append(1.0 / loop.plant.delay)
     out = out or [1.0]
@@ -194,7 +197,10 @@ def frequency_band(loop: Loop, L: LoopGain | None = None) -> tuple[float, float]
 
 def _frequency_plant(plant: Plant) -> Plant:
     """The plant's transfer function computed once, as a plain transfer-function plant with the same delay:
-    an ARX plant recomputes its continuous equivalent (a matrix logarithm) on every frequency response."""
+    an ARX plant recomputes its continuous equivalent (a matrix logarithm) on every frequency response. A
+    fractional plant is its own: its response is the exact formula, not its realization's polynomials."""
+    if isinstance(plant, FractionalPlant):
+        return plant
     num, den = plant.transfer_function()
     return TransferFunctionPlant(list(num), list(den), delay=float(plant.delay))
 
@@ -305,12 +311,16 @@ def _csv(v: Any) -> Any:
 
 
 def _describe(loop: Loop) -> dict[str, Any]:
-    num, den = loop.plant.transfer_function()
     ctrl = loop.controller
+    if isinstance(loop.plant, FractionalPlant):  # terms [coef, order] and the realization simulated
+        r = loop.plant.realization()
+        plant = {"type": loop.plant.type_name, **loop.plant.terms(), "delay": loop.plant.delay,
+                 "realization": {"states": r.order, "band": list(r.band), "error": r.error}}  # fmt: skip
+    else:
+        num, den = loop.plant.transfer_function()
+        plant = {"type": loop.plant.type_name, "num": list(num), "den": list(den), "delay": loop.plant.delay}
     return {
-        "plant": {
-            "type": loop.plant.type_name, "num": list(num), "den": list(den), "delay": loop.plant.delay,
-        },
+        "plant": plant,
         "nonlinearity": [nl.to_dict() for nl in loop.nonlinearities],
         "controller": {"type": ctrl.type_name, **dataclasses.asdict(ctrl)},
     }  # fmt: skip

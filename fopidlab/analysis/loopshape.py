@@ -33,7 +33,7 @@ from scipy.optimize import minimize
 
 from fopidlab.models.fractional import exact_power_response
 from fopidlab.models.nonlinearities import Backlash
-from fopidlab.models.plants import DcMotorPlant
+from fopidlab.models.plants import DcMotorPlant, FractionalPlant
 
 __all__ = [
     "LoopSpec",
@@ -96,7 +96,9 @@ def controller_response(kind: str, p, w) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _plant_dlog(plant: DcMotorPlant, w: np.ndarray) -> np.ndarray:
-    """D ln G(jw) / dw of the rational part times exp(-jwL)."""
+    """D ln G(jw) / dw of the rational part times exp(-jwL) (a fractional plant: of its exact formula)."""
+    if isinstance(plant, FractionalPlant):
+        return plant.dlog_dw(w)
     num, den = plant.transfer_function()
     s = 1j * w
     dlog_ds = (

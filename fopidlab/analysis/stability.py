@@ -37,7 +37,7 @@ import scipy.optimize
 
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import Controller
-from fopidlab.models.plants import Plant
+from fopidlab.models.plants import FractionalPlant, Plant
 from fopidlab.sim.discretization import zoh_transfer_function
 
 if TYPE_CHECKING:
@@ -113,9 +113,22 @@ def _check_q(q: float) -> None:
         raise ConfigError(f"--q: the commensurate order must be 1/n for an integer n >= 1, got {q!r}")
 
 
-def matignon(num: np.ndarray, den: np.ndarray, c: dict[str, float], q: float = 0.01) -> dict[str, Any]:
+def _terms_in_sigma(terms: list[list[float]], q: float, what: str) -> dict[int, float]:
+    """Fractional terms [[coef, order], ...] as {power of sigma: coefficient}; each order a multiple of q."""
+    out: dict[int, float] = {}
+    for c, o in terms:
+        k = int(round(o / q))
+        if abs(k * q - o) > 1e-9:
+            raise ConfigError(f"--q: the plant's {what} order {o:g} is not a multiple of q = {q:g}")
+        out[k] = out.get(k, 0.0) + float(c)
+    return out
+
+
+def matignon(num: np.ndarray, den: np.ndarray, c: dict[str, float], q: float = 0.01,
+             terms: dict[str, list[list[float]]] | None = None) -> dict[str, Any]:  # fmt: skip
     """Matignon's test of the unity-feedback loop of plant num/den (descending powers of s) and controller
-    ``c`` (:func:`continuous_controller`) in the plane sigma = s^q (S&B eqs. 13-15)."""
+    ``c`` (:func:`continuous_controller`) in the plane sigma = s^q (S&B eqs. 13-15). ``terms``: a fractional
+    plant's ``{"num": [[coef, order], ...], "den": ...}``, used instead of num/den."""
     _check_q(q)
     n1 = int(round(1.0 / q))
     nl, nm = int(round(c["lam"] / q)), int(round(c["mu"] / q))
@@ -130,7 +143,10 @@ def matignon(num: np.ndarray, den: np.ndarray, c: dict[str, float], q: float = 0
     lo = min(min(Cn, default=0), min(Cd))  # cancel a common sigma^k (e.g. ki = 0)
     Cn = {k - lo: v for k, v in Cn.items()}
     Cd = {k - lo: v for k, v in Cd.items()}
-    Gn, Gd = _poly_in_sigma(num, n1), _poly_in_sigma(den, n1)
+    if terms is not None:
+        Gn, Gd = _terms_in_sigma(terms["num"], q, "numerator"), _terms_in_sigma(terms["den"], q, "denominator")
+    else:
+        Gn, Gd = _poly_in_sigma(num, n1), _poly_in_sigma(den, n1)
     Qs = {k: v for k, v in _add(_mul(Gd, Cd), _mul(Gn, Cn)).items() if v != 0.0}
     n_zero = min(Qs)  # roots at sigma = 0 (poles at s = 0)
     degree = max(Qs) - n_zero
@@ -221,7 +237,8 @@ def stability_report(plant: Plant, ctrl: Controller, q: float = 0.01) -> dict[st
     """Matignon's test, the gain crossover(s) and the phase margin of the config's loop (plain data)."""
     _check_q(q)  # also when a dead time skips the test: a bad --q is never silently ignored
     c = continuous_controller(ctrl)
-    num, den = plant.transfer_function()
+    terms = plant.terms() if isinstance(plant, FractionalPlant) else None
+    num, den = (np.zeros(0), np.zeros(0)) if terms is not None else plant.transfer_function()
     L = float(plant.delay)
 
     def loop_response(w: np.ndarray) -> np.ndarray:
@@ -229,11 +246,12 @@ def stability_report(plant: Plant, ctrl: Controller, q: float = 0.01) -> dict[st
 
     cross = gain_crossovers(loop_response)
     shown = {**c, "N_F": None if math.isinf(c["N_F"]) else c["N_F"]}  # null: no derivative filter
-    report: dict[str, Any] = {"controller": shown, "plant": {"num": list(num), "den": list(den), "delay": L}}
+    shape = terms if terms is not None else {"num": list(num), "den": list(den)}
+    report: dict[str, Any] = {"controller": shown, "plant": {**shape, "delay": L}}
     if L > 0:
         report["matignon"] = {"checked": False, "reason": "Matignon's test needs a plant without dead time"}
     else:
-        m = matignon(num, den, c, q)
+        m = matignon(num, den, c, q, terms=terms)
         dominant = m["poles"][:4]
         report["matignon"] = {
             "checked": True,

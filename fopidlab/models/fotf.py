@@ -160,6 +160,15 @@ class FractionalTF:
         with np.errstate(divide="ignore", invalid="ignore"):
             return self.num_at(s) / self.den_at(s)
 
+    def dlog_ds(self, s: ArrayLike) -> np.ndarray:
+        """d ln G / ds = N'/N - D'/D."""
+        s_arr = np.asarray(s, dtype=complex)
+
+        def d(terms: tuple[tuple[float, float], ...]) -> np.ndarray:
+            return sum((c * o * _power(s_arr, o - 1.0) for c, o in terms if o != 0.0), np.zeros_like(s_arr))
+
+        return d(self.num) / self.num_at(s_arr) - d(self.den) / self.den_at(s_arr)
+
     def freq_response(self, w: ArrayLike) -> np.ndarray:
         """G(jw) by the formula (principal branch, (jw)^a = w^a e^{j a pi/2}); w < 0 gives the conjugate."""
         w_arr = np.asarray(w, dtype=float)

@@ -316,6 +316,10 @@ class FractionalPlant(Plant):
         w = np.asarray(w, dtype=float)
         return self.fotf().freq_response(w) * np.exp(-1j * w * self.delay)  # type: ignore[no-any-return]
 
+    def dlog_dw(self, w: np.ndarray) -> np.ndarray:
+        """d ln G(jw) / dw, exact: j (N'/N - D'/D - L) at s = jw (loop shaping's phase slope)."""
+        return 1j * (self.fotf().dlog_ds(1j * np.asarray(w, dtype=float)) - self.delay)  # type: ignore[no-any-return]
+
     def terms(self) -> dict[str, list[list[float]]]:
         """{"num": [[coef, order], ...], "den": [...]} (descending orders): what reports print."""
         g = self.fotf()
