@@ -316,6 +316,22 @@ class FractionalPlant(Plant):
         w = np.asarray(w, dtype=float)
         return self.fotf().freq_response(w) * np.exp(-1j * w * self.delay)  # type: ignore[no-any-return]
 
+    def realization_summary(self) -> dict[str, Any]:
+        """The rational approximation the engine steps, as plain data (``fopidlab realize``'s ``plant``):
+        its (A, B, C, D), size, band, error, and its poles; the expanded (num, den) only up to 30 states
+        (beyond, the coefficients are meaningless in floating point)."""
+        r = self.realization()
+        out: dict[str, Any] = {
+            "type": self.type_name, **self.terms(), "delay": self.delay, "states": r.order,
+            "band": list(r.band), "error": r.error, "modes_per_decade": r.modes_per_decade,
+            "cut_modes": r.modes, "principal_poles": r.poles, "integrators": r.integrators,
+            "ss": {k: np.asarray(v).tolist() for k, v in zip("ABCD", (r.A, r.B, r.C, r.D), strict=True)},
+        }  # fmt: skip
+        if r.order <= 30:
+            num, den = r.tf()
+            out["tf"] = {"num": num.tolist(), "den": den.tolist()}
+        return out
+
     def dlog_dw(self, w: np.ndarray) -> np.ndarray:
         """d ln G(jw) / dw, exact: j (N'/N - D'/D - L) at s = jw (loop shaping's phase slope)."""
         return 1j * (self.fotf().dlog_ds(1j * np.asarray(w, dtype=float)) - self.delay)  # type: ignore[no-any-return]

@@ -195,6 +195,8 @@ def resolve_config(target: str | Path, *, cost: str | None = None, box: str | No
 def realize(config: Config, *, ts: float | None = None) -> RealizeResult:
     """Realize ``config``'s controller (``ts``: the C code's sampling period, default ``simulation.dt``)."""
     data = realize_report(config, None, ts=ts)
+    if hasattr(config.loop.plant, "realization_summary"):  # a fractional plant: the realization it steps
+        data["plant"] = config.loop.plant.realization_summary()
     return RealizeResult(
         summary=data,
         c_code=c_source(
