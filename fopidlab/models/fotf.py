@@ -237,9 +237,20 @@ class FractionalTF:
         denominator; descending real part."""
         if "poles" in self._cache:
             return self._cache["poles"]
-        q, lam = self._sigma_roots(self.den)
-        keep = lam[np.abs(np.angle(lam)) < q * math.pi * (1.0 - 1e-9)] if q < 1.0 else lam
-        s = np.abs(keep) ** (1.0 / q) * np.exp(1j * np.angle(keep) / q)
+        if self.is_integer_order:  # no cut: every root of the polynomial but those at 0
+            r = np.roots(np.trim_zeros(self.polynomials()[1], "f"))
+            s = r[np.abs(r) > 1e-300].astype(complex)
+        elif len(self.den) == 2:  # a1 s^b1 + a0 s^b0: lambda = s^(b1-b0) = -a0/a1 on every branch, any orders
+            (a1, b1), (a0, b0) = self.den
+            g = b1 - b0
+            base = complex(-a0 / a1)
+            args = [math.atan2(0.0, base.real) + 2 * math.pi * m for m in range(-int(g) - 2, int(g) + 3)]
+            args = [a for a in args if abs(a) / g < math.pi * (1.0 - 1e-9)]
+            s = np.array([abs(base) ** (1.0 / g) * np.exp(1j * a / g) for a in args], dtype=complex)
+        else:
+            q, lam = self._sigma_roots(self.den)
+            keep = lam[np.abs(np.angle(lam)) < q * math.pi * (1.0 - 1e-9)] if q < 1.0 else lam
+            s = np.abs(keep) ** (1.0 / q) * np.exp(1j * np.angle(keep) / q)
         for _ in range(3):  # Newton on D(s): the roots of a degree-22 polynomial carry ~1e-10 relative error
             ds = self.den_at(s) / self._den_derivative(s)
             s = np.where(np.isfinite(ds), s - ds, s)

@@ -258,7 +258,8 @@ class FractionalApproximation:
 
     def __post_init__(self) -> None:
         if self.band is not None:
-            wb, wh = self.band
+            wb, wh = (float(v) for v in self.band)
+            self.band = (wb, wh)
             if not (np.isfinite(wb) and np.isfinite(wh) and 0 < wb < wh):
                 raise ConfigError(f"plant.approximation.band must satisfy 0 < wb < wh, got {list(self.band)}")
         if isinstance(self.tol, bool) or not isinstance(self.tol, (int, float)) or not 0 < self.tol < 1:
