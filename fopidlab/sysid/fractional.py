@@ -29,6 +29,7 @@ NAMES = ("K", "T", "alpha", "delay")
 #: the realization used while fitting: the band of the record, a coarser tolerance than simulation's
 FIT_TOL = 1e-3
 ALPHA_CI_LIMIT = 0.05
+ALPHA_SNAP = 0.02
 
 
 @dataclass
@@ -110,7 +111,10 @@ def _plant(K: float, T: float, alpha: float, L: float, band: tuple[float, float]
     from fopidlab.models.plants import FopdtAlphaPlant, FractionalApproximation
 
     approx = FractionalApproximation(band=band, tol=FIT_TOL)
-    return FopdtAlphaPlant(K=K, T=T, alpha=alpha, delay=L, approximation=approx)
+    # within ALPHA_SNAP of 1 the cut's density is a near-delta (a second-sheet pole next to the cut) that no
+    # affordable realization resolves: the model is the integer one there (alpha's FD step spans the window)
+    a = 1.0 if abs(alpha - 1.0) < ALPHA_SNAP else alpha
+    return FopdtAlphaPlant(K=K, T=T, alpha=a, delay=L, approximation=approx)
 
 
 def _simulate(thetas: np.ndarray, u: np.ndarray, dt: float, band: tuple[float, float]) -> np.ndarray:
@@ -176,7 +180,7 @@ def fit_fopdt_alpha(
     lo = np.array([-30.0 if i < 2 else (0.05 if i == 2 else 0.0) for i in free])
     hi = np.array([30.0 if i < 2 else (1.95 if i == 2 else 0.5 * horizon) for i in free])
     z0 = np.clip(z0, lo + 1e-9, hi - 1e-9)
-    steps = np.array([1e-4 if i < 2 else 1e-4 for i in free])
+    steps = np.array([2.5 * ALPHA_SNAP if i == 2 else 1e-4 for i in free])
     cache: dict[bytes, np.ndarray] = {}
 
     def residual(z: np.ndarray) -> np.ndarray:
