@@ -489,7 +489,9 @@ def analyze(
 
 @app.command()
 def identify(
-    data: Annotated[Path, typer.Option("--data", help="CSV with columns u, y (and t, or give --ts).")],
+    data: Annotated[
+        Path | None, typer.Option("--data", help="CSV with columns u, y (and t, or give --ts).")
+    ] = None,
     na: Annotated[int, typer.Option("--na", help="Order of A(z^-1).")] = 2,
     nb: Annotated[int, typer.Option("--nb", help="Number of b coefficients (b0 ... b_{nb-1}).")] = 3,
     delay: Annotated[int, typer.Option("--delay", help="Input delay in samples.")] = 0,
@@ -498,13 +500,42 @@ def identify(
     ts: Annotated[float | None, typer.Option("--ts", help="Sampling period when the data has no t.")] = None,
     out: OutOpt = None,
     as_json: JsonOpt = False,
+    model: Annotated[
+        str, typer.Option("--model", help="arx, or fopdt_alpha: K e^-Ls / (T s^alpha + 1) (output error).")
+    ] = "arx",
+    alpha: Annotated[
+        float | None, typer.Option("--alpha", help="fopdt_alpha: fix alpha instead of fitting it.")
+    ] = None,
+    freq: Annotated[
+        Path | None, typer.Option("--freq", help="fopdt_alpha from a CSV of w, magnitude, phase (deg).")
+    ] = None,
 ) -> None:
     """Identify an ARX model (S&B sec. II); writes model.yaml (a config 'plant' section), identification.json
-    and comparison.csv (default folder runs/identify_<data stem>/)."""
+    and comparison.csv (default folder runs/identify_<data stem>/). --model fopdt_alpha fits a FOPDT-alpha
+    to the record (or --freq data), with 95 % intervals and whether alpha is identifiable."""
     from fopidlab.studies.commands import identify as identify_arx
 
-    out_dir = out if out is not None else Path("runs") / f"identify_{Path(data).stem}"
-    result = identify_arx(data, na=na, nb=nb, delay=delay, forgetting=forgetting, method=method, ts=ts)
+    if data is None and freq is None:
+        raise ConfigError("--data: required (or --freq with --model fopdt_alpha)")
+    src = freq if data is None else data
+    out_dir = out if out is not None else Path("runs") / f"identify_{Path(src).stem}"
+    if model != "arx" or freq is not None:
+        from fopidlab.sysid import fractional as fsid
+
+        if model not in ("arx", "fopdt_alpha"):
+            raise ConfigError(f"--model: must be arx or fopdt_alpha, got {model!r}")
+        if freq is not None:
+            fit = fsid.fit_fopdt_alpha_frequency(*fsid.read_frequency(freq), alpha=alpha, source=str(freq))
+        else:
+            fit = fsid.fit_fopdt_alpha(*fsid.read_record(src, ts), alpha=alpha, source=str(src))
+        files = fit.write(out_dir)
+        if as_json:
+            typer.echo(json.dumps(fit.report))
+            return
+        for line in [*fit.summary_lines(), f"  wrote {', '.join(files)}"]:
+            typer.echo(line)
+        return
+    result = identify_arx(src, na=na, nb=nb, delay=delay, forgetting=forgetting, method=method, ts=ts)
     result.write(out_dir)
     if as_json:
         typer.echo(json.dumps(result.summary))

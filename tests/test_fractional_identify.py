@@ -1,0 +1,56 @@
+"""FOPDT-alpha identification: seeded records of K e^{-Ls}/(T s^alpha + 1) (simulated by the engine with
+the default realization, 1 % Gaussian noise of the step's output change) are fitted back; the truth is the
+seeded parameters. Frequency data: the exact formula sampled, fitted back."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from fopidlab.cli import app
+from fopidlab.models.plants import FopdtAlphaPlant
+from fopidlab.sim.engine import Loop, simulate_open_loop
+from fopidlab.sysid.fractional import fit_fopdt_alpha, fit_fopdt_alpha_frequency
+
+
+def _record(alpha: float, n: int = 1000, dt: float = 0.02, seed: int = 3):
+    t = np.arange(n) * dt
+    u = (t >= 1.0).astype(float)
+    y = simulate_open_loop([Loop(FopdtAlphaPlant(K=2.0, T=1.5, alpha=alpha, delay=0.5))], u, dt, "zoh").y[0]
+    return t, u, y + np.random.default_rng(seed).normal(0.0, 0.01 * 2.0, n), dt
+
+
+@pytest.mark.parametrize("alpha", [0.5, 1.5])
+def test_recovers_fopdt_alpha(alpha):
+    _t, u, y, dt = _record(alpha)
+    f = fit_fopdt_alpha(u, y, dt)
+    p = f.params
+    assert p["K"] == pytest.approx(2.0, rel=0.02) and p["T"] == pytest.approx(1.5, rel=0.02)
+    assert p["delay"] == pytest.approx(0.5, rel=0.02) and abs(p["alpha"] - alpha) < 0.02
+    assert f.alpha_identifiable and f.ci95["alpha"] < 0.05
+
+
+def test_short_record_alpha_not_identifiable():
+    """0.6 s after the dead time: the record never leaves the initial rise, so alpha and T trade off."""
+    _t, u, y, dt = _record(0.8, n=110)
+    f = fit_fopdt_alpha(u, y, dt)
+    assert not f.alpha_identifiable and "alpha" not in f.fixed
+
+
+def test_frequency_data_and_cli(tmp_path):
+    w = np.logspace(-2, 1.5, 60)
+    G = FopdtAlphaPlant(K=2.0, T=1.5, alpha=0.7, delay=0.4).freq_response(w)
+    f = fit_fopdt_alpha_frequency(w, G)
+    for k, v in {"K": 2.0, "T": 1.5, "alpha": 0.7, "delay": 0.4}.items():
+        assert f.params[k] == pytest.approx(v, rel=1e-6)
+    csv = tmp_path / "fr.csv"
+    np.savetxt(csv, np.column_stack([w, np.abs(G), np.degrees(np.unwrap(np.angle(G)))]), delimiter=",",
+               header="w,magnitude,phase", comments="")
+    res = CliRunner().invoke(app, ["identify", "--model", "fopdt_alpha", "--freq", str(csv), "--out",
+                                   str(tmp_path / "id"), "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["params"]["alpha"] == pytest.approx(0.7, rel=1e-6)
+    assert "fopdt_alpha" in (tmp_path / "id" / "model.yaml").read_text()
