@@ -147,3 +147,21 @@ def _case(
         plants = [DcMotorPlant(K_A=base.K_A * g, delay=float(d)) for g, d in zip(gain, delay, strict=True)]
         return settings, {"plants": plants}
     return settings, {}
+
+
+# The fractional-plant case (issue 21): the PID loop with the DC servo replaced by a FOPDT-alpha plant,
+# e^{-0.01 s} / (s^0.7 + 1), simulated as its default realization (approximation.tol 1e-4: ~30 states), so
+# its throughput beside "pid" is the price of a fractional plant in the one kernel.
+KINDS = (*KINDS, "fractional")
+_integer_bench_loop = bench_loop
+
+
+def bench_loop(kind: str) -> Loop:  # noqa: F811  # extends the loops above by the fractional case
+    """:func:`bench_loop` above, and 'fractional': the PID loop on a FOPDT-alpha plant."""
+    if kind != "fractional":
+        return _integer_bench_loop(kind)
+    from fopidlab.models.plants import FopdtAlphaPlant
+
+    plant = FopdtAlphaPlant(K=1.0, T=1.0, alpha=0.7, delay=0.01)
+    controller = PID(N_F=1000.0, derivative_on="measurement")
+    return Loop(plant=plant, controller=controller, nonlinearities=[Backlash(H=0.05, k=1.0)])
