@@ -517,7 +517,7 @@ def identify(
 
     if data is None and freq is None:
         raise ConfigError("--data: required (or --freq with --model fopdt_alpha)")
-    src = freq if data is None else data
+    src: Path = freq if data is None else data  # type: ignore[assignment]  # one of them is given
     out_dir = out if out is not None else Path("runs") / f"identify_{Path(src).stem}"
     if model != "arx" or freq is not None:
         from fopidlab.sysid import fractional as fsid

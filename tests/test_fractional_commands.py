@@ -77,7 +77,7 @@ def test_stability_matignon_on_the_fractional_plant(tmp_path):
     rep = json.loads(out)
     m = rep["matignon"]
     assert m["checked"] and m["stable"]
-    # Q(sigma) with q = 0.01: den_G Cd + num_G Cn, Cd = sigma^90 (sigma^50 + 100), the plant's s^0.7 = sigma^70
+    # Q(sigma), q = 0.01: den_G Cd + num_G Cn, Cd = sigma^90 (sigma^50 + 100), the plant's s^0.7 = sigma^70
     assert [210, 1.0] in m["polynomial"]
 
 
@@ -93,7 +93,9 @@ def test_realize_and_plant_export(tmp_path):
 def test_tuning_run(tmp_path):
     cfg = Path(__file__).parent.parent / "configs" / "fopdt_alpha_fopid.yaml"
     doc = yaml.safe_load(cfg.read_text())
-    doc["tuning"].update({"optimizers": ["PSO"], "costs": ["ISE"], "repeats": 1, "agents": 4, "iterations": 2})
+    doc["tuning"].update(
+        {"optimizers": ["PSO"], "costs": ["ISE"], "repeats": 1, "agents": 4, "iterations": 2}
+    )
     doc["simulation"]["t_final"] = 5.0
     _ok(["run", str(_write(tmp_path, doc)), "--out", str(tmp_path / "run")])
     assert any((tmp_path / "run").rglob("*.yaml"))
@@ -112,13 +114,19 @@ def test_diagnose_a_fractional_model(tmp_path):
     t = np.arange(n) * dt
     u = np.where((t // 3.0) % 2 == 0, 3.0, -1.0)
     coarse = {"band": [0.03, 30.0], "tol": 2e-3}  # a small realization: the diagnosis simulates it many times
-    plant = FopdtAlphaPlant(K=1.0, T=1.0, alpha=0.7, delay=0.1, approximation=FractionalApproximation(**coarse))
+    plant = FopdtAlphaPlant(
+        K=1.0, T=1.0, alpha=0.7, delay=0.1, approximation=FractionalApproximation(**coarse)
+    )
     from fopidlab.models.nonlinearities import Saturation
 
     y = simulate_open_loop([Loop(plant, nonlinearities=[Saturation(limit=2.0)])], u, dt, "zoh").y[0]
     y = y + np.random.default_rng(1).normal(0, 0.002, n)
     csv = tmp_path / "data.csv"
     np.savetxt(csv, np.column_stack([t, u, y]), delimiter=",", header="t,u,y", comments="")
-    model = _write(tmp_path, {"name": "frac", "plant": {**LOOP["plant"], "approximation": coarse}}, "model.yaml")
-    out = _ok(["diagnose", "--model", str(model), "--data", str(csv), "--out", str(tmp_path / "dg"), "--quick"])
+    model = _write(
+        tmp_path, {"name": "frac", "plant": {**LOOP["plant"], "approximation": coarse}}, "model.yaml"
+    )
+    out = _ok(
+        ["diagnose", "--model", str(model), "--data", str(csv), "--out", str(tmp_path / "dg"), "--quick"]
+    )
     assert "saturation" in out

@@ -47,10 +47,17 @@ def test_frequency_data_and_cli(tmp_path):
     for k, v in {"K": 2.0, "T": 1.5, "alpha": 0.7, "delay": 0.4}.items():
         assert f.params[k] == pytest.approx(v, rel=1e-6)
     csv = tmp_path / "fr.csv"
-    np.savetxt(csv, np.column_stack([w, np.abs(G), np.degrees(np.unwrap(np.angle(G)))]), delimiter=",",
-               header="w,magnitude,phase", comments="")
-    res = CliRunner().invoke(app, ["identify", "--model", "fopdt_alpha", "--freq", str(csv), "--out",
-                                   str(tmp_path / "id"), "--json"])
+    np.savetxt(
+        csv,
+        np.column_stack([w, np.abs(G), np.degrees(np.unwrap(np.angle(G)))]),
+        delimiter=",",
+        header="w,magnitude,phase",
+        comments="",
+    )
+    res = CliRunner().invoke(
+        app,
+        ["identify", "--model", "fopdt_alpha", "--freq", str(csv), "--out", str(tmp_path / "id"), "--json"],
+    )
     assert res.exit_code == 0, res.output
     assert json.loads(res.output)["params"]["alpha"] == pytest.approx(0.7, rel=1e-6)
     assert "fopdt_alpha" in (tmp_path / "id" / "model.yaml").read_text()

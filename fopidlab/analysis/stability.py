@@ -144,7 +144,8 @@ def matignon(num: np.ndarray, den: np.ndarray, c: dict[str, float], q: float = 0
     Cn = {k - lo: v for k, v in Cn.items()}
     Cd = {k - lo: v for k, v in Cd.items()}
     if terms is not None:
-        Gn, Gd = _terms_in_sigma(terms["num"], q, "numerator"), _terms_in_sigma(terms["den"], q, "denominator")
+        Gn = _terms_in_sigma(terms["num"], q, "numerator")
+        Gd = _terms_in_sigma(terms["den"], q, "denominator")
     else:
         Gn, Gd = _poly_in_sigma(num, n1), _poly_in_sigma(den, n1)
     Qs = {k: v for k, v in _add(_mul(Gd, Cd), _mul(Gn, Cn)).items() if v != 0.0}

@@ -8,8 +8,9 @@ the function's own spectral decomposition instead of from Oustaloup filters of e
   ``1/(s (s^0.5 + 1))`` keeps its true integrator;
 * ``H = d + sum_k r_k / (s - p_k) + integral_0^inf rho(x) / (s + x) dx``: ``d = H(inf)``, ``p_k`` the poles of
   the principal sheet (the roots of the commensurate polynomial with ``|arg lambda| < q pi``, the same roots
-  Matignon's test inspects), ``r_k`` their residues, and ``rho(x) = -Im H(x e^{i pi}) / pi`` the jump across the
-  branch cut on the negative real axis (Stieltjes / Titchmarsh; for ``s^-a``, ``rho = sin(a pi) x^-a / pi``);
+  Matignon's test inspects), ``r_k`` their residues, and ``rho(x) = -Im H(x e^{i pi}) / pi`` the jump
+  across the branch cut on the negative real axis (Stieltjes / Titchmarsh; for ``s^-a``,
+  ``rho = sin(a pi) x^-a / pi``);
 * the cut integral by the trapezoidal rule in ``u = ln x`` on the approximation band, one real mode per node,
   each tail beyond the band lumped into one mode (matched to the tail's weight). The trapezoidal rule in
   ``ln x`` converges geometrically (the integrand is analytic in the strip ``|Im u| < pi/2`` on the imaginary
@@ -23,7 +24,7 @@ complex pole pair.
 
 from __future__ import annotations
 
-import dataclasses
+import itertools
 import math
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -161,7 +162,7 @@ class FractionalTF:
             return self.num_at(s) / self.den_at(s)
 
     def dlog_ds(self, s: ArrayLike) -> np.ndarray:
-        """d ln G / ds = N'/N - D'/D."""
+        """D ln G / ds = N'/N - D'/D."""
         s_arr = np.asarray(s, dtype=complex)
 
         def d(terms: tuple[tuple[float, float], ...]) -> np.ndarray:
@@ -211,7 +212,7 @@ class FractionalTF:
         principal-sheet poles' magnitudes: where the function's behaviour changes."""
         out = []
         for terms in (self.num, self.den):
-            for (c1, o1), (c2, o2) in zip(terms[:-1], terms[1:], strict=True):
+            for (c1, o1), (c2, o2) in itertools.pairwise(terms):
                 out.append((abs(c2) / abs(c1)) ** (1.0 / (o1 - o2)))
         try:
             out.extend(float(abs(p)) for p in self.poles() if abs(p) > 0)
@@ -226,7 +227,9 @@ class FractionalTF:
         powers = [int(round(o / q)) for _, o in terms]
         lo, hi = min(powers), max(powers)
         if hi - lo > MAX_DEGREE:
-            raise ValueError(f"the commensurate polynomial has degree {hi - lo} (q = {q:g}; at most {MAX_DEGREE})")
+            raise ValueError(
+                f"the commensurate polynomial has degree {hi - lo} (q = {q:g}; at most {MAX_DEGREE})"
+            )
         P = np.zeros(hi - lo + 1)
         for (c, _), k in zip(terms, powers, strict=True):
             P[hi - k] += c
@@ -377,7 +380,7 @@ class FractionalTF:
         return blocks, n_modes, n_poles, k
 
     def _rho(self, x: np.ndarray, k: int) -> np.ndarray:
-        """-Im H(x e^{i pi}) / pi with the powers on the upper lip of the cut: (x e^{i pi})^a = x^a e^{i a pi}."""
+        """-Im H(x e^{i pi}) / pi, the powers on the cut's upper lip: (x e^{i pi})^a = x^a e^{i a pi}."""
         def at(terms: tuple[tuple[float, float], ...], shift: float) -> np.ndarray:
             return sum((c * x ** (o + shift) * np.exp(1j * math.pi * (o + shift)) for c, o in terms),
                        np.zeros(x.shape, complex))  # fmt: skip

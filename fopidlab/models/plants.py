@@ -272,7 +272,8 @@ class FractionalApproximation:
 _APPROX_DOC = (
     "mapping",
     "realization the engine steps: band [wb, wh] rad/s (default: 4 decades beyond the plant's corners), "
-    "tol (relative frequency-response error on the band, default 1e-4), modes_per_decade (default: automatic)",
+    "tol (relative frequency-response error on the band, default 1e-4), "
+    "modes_per_decade (default: automatic)",
 )
 
 
@@ -310,12 +311,12 @@ class FractionalPlant(Plant):
             num, den = g.polynomials()
             num, den = np.trim_zeros(num, "f"), np.trim_zeros(den, "f")
             return num / den[0], den / den[0]
-        return self.realization().tf()  # type: ignore[no-any-return]
+        return self.realization().tf()
 
     def freq_response(self, w: np.ndarray | float) -> np.ndarray:
         """G(jw) by the fractional formula, exact delay."""
         w = np.asarray(w, dtype=float)
-        return self.fotf().freq_response(w) * np.exp(-1j * w * self.delay)  # type: ignore[no-any-return]
+        return self.fotf().freq_response(w) * np.exp(-1j * w * self.delay)
 
     def realization_summary(self) -> dict[str, Any]:
         """The rational approximation the engine steps, as plain data (``fopidlab realize``'s ``plant``):
@@ -334,8 +335,8 @@ class FractionalPlant(Plant):
         return out
 
     def dlog_dw(self, w: np.ndarray) -> np.ndarray:
-        """d ln G(jw) / dw, exact: j (N'/N - D'/D - L) at s = jw (loop shaping's phase slope)."""
-        return 1j * (self.fotf().dlog_ds(1j * np.asarray(w, dtype=float)) - self.delay)  # type: ignore[no-any-return]
+        """D ln G(jw) / dw, exact: j (N'/N - D'/D - L) at s = jw (loop shaping's phase slope)."""
+        return 1j * (self.fotf().dlog_ds(1j * np.asarray(w, dtype=float)) - self.delay)
 
     def terms(self) -> dict[str, list[list[float]]]:
         """{"num": [[coef, order], ...], "den": [...]} (descending orders): what reports print."""
@@ -348,8 +349,9 @@ class FractionalPlant(Plant):
 
         t = self.terms()
         r = self.realization()
+        band = f"[{r.band[0]:.3g}, {r.band[1]:.3g}]"
         return (f"{self.type_name}: ({side(t['num'])}) / ({side(t['den'])}), delay={self.delay}; realized "
-                f"with {r.order} states on [{r.band[0]:.3g}, {r.band[1]:.3g}] rad/s, error {r.error:.2g}")  # fmt: skip
+                f"with {r.order} states on {band} rad/s, error {r.error:.2g}")  # fmt: skip
 
 
 def _orders_doc(what: str) -> str:

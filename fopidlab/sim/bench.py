@@ -43,7 +43,7 @@ __all__ = ["BOUNDS", "KINDS", "bench_loop", "run_bench"]
 
 #: the timed cases: the paper's two tuning loops, then the PID loop on a reference record and with a plant
 #: per candidate
-KINDS = ("pid", "fopid", "record", "plants")
+KINDS: tuple[str, ...] = ("pid", "fopid", "record", "plants")
 
 #: the paper's search bounds per controller kind (name -> (low, high))
 BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
@@ -156,7 +156,7 @@ KINDS = (*KINDS, "fractional")
 _integer_bench_loop = bench_loop
 
 
-def bench_loop(kind: str) -> Loop:  # noqa: F811  # extends the loops above by the fractional case
+def bench_loop(kind: str) -> Loop:  # type: ignore[no-redef]  # adds the fractional case
     """:func:`bench_loop` above, and 'fractional': the PID loop on a FOPDT-alpha plant."""
     if kind != "fractional":
         return _integer_bench_loop(kind)

@@ -55,7 +55,8 @@ class FractionalFit:
     def report(self) -> dict[str, Any]:
         return {"model": "fopdt_alpha", "source": self.source, "params": self.params, "ci95": self.ci95,
                 "fixed": list(self.fixed), "rmse": self.rmse, "fit_percent": self.fit_percent,
-                "alpha_identifiable": self.alpha_identifiable, "reason": self.reason, **self.extra}  # fmt: skip
+                "alpha_identifiable": self.alpha_identifiable, "reason": self.reason,
+                **self.extra}  # fmt: skip
 
     def write(self, out_dir: str | Path) -> list[str]:
         import json
@@ -90,7 +91,8 @@ def read_record(path: str | Path, ts: float | None = None) -> tuple[np.ndarray, 
         raise ConfigError(f"--data: cannot read {path} ({exc})") from None
     for col in ("u", "y"):
         if col not in df.columns:
-            raise ConfigError(f"--data: {path} has no column {col!r} (columns: {', '.join(map(str, df.columns))})")
+            cols = ", ".join(map(str, df.columns))
+            raise ConfigError(f"--data: {path} has no column {col!r} (columns: {cols})")
     u, y = df["u"].to_numpy(float), df["y"].to_numpy(float)
     if "t" in df.columns:
         t = df["t"].to_numpy(float)
@@ -120,7 +122,7 @@ def _plant(K: float, T: float, alpha: float, L: float, band: tuple[float, float]
 def _simulate(thetas: np.ndarray, u: np.ndarray, dt: float, band: tuple[float, float]) -> np.ndarray:
     from fopidlab.sim.engine import Loop, simulate_open_loop
 
-    loops = [Loop(_plant(*th, band=band)) for th in thetas]
+    loops = [Loop(_plant(th[0], th[1], th[2], th[3], band)) for th in thetas]
     return simulate_open_loop(loops, u, dt, "foh").y
 
 
@@ -160,7 +162,8 @@ def fit_fopdt_alpha(
     # a coarse start over alpha, T and L: one engine call for the whole grid, the best SSE wins
     grid = [[x0[0], T * x0[1], a, Lf * x0[3]]
             for a in ([alpha] if alpha is not None else np.arange(0.3, 1.91, 0.2))
-            for T in (0.5, 1.0, 2.0) for Lf in ((1.0,) if delay is not None else (0.5, 1.0, 1.5))]  # fmt: skip
+            for T in (0.5, 1.0, 2.0)
+            for Lf in ((1.0,) if delay is not None else (0.5, 1.0, 1.5))]  # fmt: skip
     sse = np.sum((_simulate(np.array(grid), u, dt, band) - y) ** 2, axis=1)
     x0 = np.array(grid[int(np.argmin(sse))])
     free = [i for i, nm in enumerate(NAMES) if nm not in fixed]
@@ -259,7 +262,6 @@ def fit_fopdt_alpha_frequency(w: np.ndarray, G: np.ndarray, *, alpha: float | No
 
     def model(p: np.ndarray) -> np.ndarray:
         lnK, lnT, a, L = p[0], p[1], (alpha if alpha is not None else p[2]), p[3]
-        s = 1j * w
         den = np.exp(lnT) * w**a * np.exp(1j * a * math.pi / 2) + 1.0
         return lnK - np.log(np.abs(den)) + 1j * (-np.unwrap(np.angle(den)) - w * L)
 
