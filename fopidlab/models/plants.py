@@ -255,6 +255,11 @@ class FractionalApproximation:
     band: tuple[float, float] | None = None
     tol: float = 1e-4
     modes_per_decade: float | None = None
+    param_docs: ClassVar[dict[str, Any]] = {
+        "band": "[wb, wh] rad/s where the realization must meet tol (null: 4 decades beyond the plant's corners)",
+        "tol": "max |G_r(jw) - G(jw)| / max |G| on the band (1e-4 gives step errors below 1e-4 of the step)",
+        "modes_per_decade": "branch-cut modes per decade (null: the fewest of 2, 3, 4.5, ... that meet tol)",
+    }
 
     def __post_init__(self) -> None:
         if self.band is not None:
@@ -360,8 +365,9 @@ def _orders_doc(what: str) -> str:
 
 @dataclass
 class FractionalTransferFunctionPlant(FractionalPlant):
-    """G(s) = sum_i num[i] s^num_orders[i] / sum_j den[j] s^den_orders[j] e^{-sL}; proper: the highest
-    numerator order is at most the highest denominator order. Stable or not, as given."""
+    """G(s) = sum_i num[i] s^num_orders[i] / sum_j den[j] s^den_orders[j] e^{-sL}, proper, stable or not.
+
+    Proper in the fractional sense: the highest numerator order is at most the highest denominator order."""
 
     num: list[float]
     num_orders: list[float]
