@@ -61,3 +61,16 @@ def test_frequency_data_and_cli(tmp_path):
     assert res.exit_code == 0, res.output
     assert json.loads(res.output)["params"]["alpha"] == pytest.approx(0.7, rel=1e-6)
     assert "fopdt_alpha" in (tmp_path / "id" / "model.yaml").read_text()
+
+
+def test_general_term_structure_from_frequency_data():
+    """Podlubny's plant sampled exactly: coefficients (orders fixed) and then the orders too come back."""
+    from fopidlab.models.plants import FractionalTransferFunctionPlant
+    from fopidlab.sysid.fractional import fit_fractional_tf
+
+    w = np.logspace(-2, 2, 80)
+    G = FractionalTransferFunctionPlant([1.0], [0.0], [0.8, 0.5, 1.0], [2.2, 0.9, 0.0]).freq_response(w)
+    f = fit_fractional_tf(w, G, num_orders=[0.0], den_orders=[2.2, 0.9, 0.0], delay=0.0)
+    assert f.den == pytest.approx([0.8, 0.5, 1.0], rel=1e-6) and f.num == pytest.approx([1.0], rel=1e-6)
+    g = fit_fractional_tf(w, G, num_orders=[0.0], den_orders=[2.0, 1.0, 0.0], free_orders=True, delay=0.0)
+    assert g.den_orders == pytest.approx([2.2, 0.9, 0.0], abs=1e-5)

@@ -291,3 +291,93 @@ def fit_fopdt_alpha_frequency(w: np.ndarray, G: np.ndarray, *, alpha: float | No
     rmse = float(np.sqrt(np.mean(r**2)))
     return FractionalFit(params, ci, fixed, rmse, float(100.0 * (1.0 - rmse / max(np.std(target), 1e-300))),
                          ok, reason, source, {"points": int(w.size)})  # fmt: skip
+
+
+@dataclass
+class TermFit:
+    """A fractional TF of given term structure fitted to data: coefficients, orders, delay, 95 % intervals."""
+
+    num: list[float]
+    num_orders: list[float]
+    den: list[float]
+    den_orders: list[float]
+    delay: float
+    ci95: dict[str, list[float]]
+    rmse: float
+
+    def plant_doc(self) -> dict[str, Any]:
+        return {"type": "fractional_transfer_function", "num": self.num, "num_orders": self.num_orders,
+                "den": self.den, "den_orders": self.den_orders, "delay": self.delay}  # fmt: skip
+
+
+def fit_fractional_tf(
+    w: np.ndarray | None = None, G: np.ndarray | None = None, *, u: np.ndarray | None = None,
+    y: np.ndarray | None = None, dt: float | None = None, num_orders: list[float], den_orders: list[float],
+    free_orders: bool = False, delay: float | None = None,
+) -> TermFit:  # fmt: skip
+    """Sum b_i s^num_orders[i] / (sum a_j s^den_orders[j]) e^{-sL} fitted to frequency data (``w``, ``G``:
+    least squares on ln G) or to a time record (``u``, ``y``, ``dt``: output error on the engine). The term
+    whose order is 0 in the denominator is normalised to 1 (it must exist); ``free_orders``: the orders are
+    fitted too (starting from the given ones); ``delay`` given: fixed."""
+    from fopidlab.models.fotf import FractionalTF
+    from fopidlab.models.plants import FractionalApproximation, FractionalTransferFunctionPlant
+
+    no, do = [float(o) for o in num_orders], [float(o) for o in den_orders]
+    if 0.0 not in do:
+        raise ConfigError("den_orders: needs a term of order 0 (it is normalised to 1)")
+    j0 = do.index(0.0)
+    nn, nd = len(no), len(do)
+    n_ord = (nn + nd - 1) if free_orders else 0  # the order-0 denominator term stays 0
+
+    def unpack(p: np.ndarray) -> tuple[list[float], list[float], list[float], list[float], float]:
+        b = list(p[:nn])
+        a = list(p[nn : nn + nd - 1])
+        a.insert(j0, 1.0)
+        if free_orders:
+            o = list(p[nn + nd - 1 : nn + nd - 1 + n_ord])
+            on, od = o[:nn], o[nn:]
+            od.insert(j0, 0.0)
+        else:
+            on, od = no, do
+        L = float(delay) if delay is not None else float(p[-1])
+        return b, [float(v) for v in on], a, [float(v) for v in od], L
+
+    p0 = np.concatenate([np.ones(nn), np.ones(nd - 1),
+                         (no + [o for i, o in enumerate(do) if i != j0]) if free_orders else [],
+                         [] if delay is not None else [0.0]])  # fmt: skip
+    lo = np.concatenate([np.full(nn + nd - 1, -1e6), np.zeros(n_ord), [] if delay is not None else [0.0]])
+    hi = np.concatenate([np.full(nn + nd - 1, 1e6), np.full(n_ord, 4.0), [] if delay is not None else [1e3]])
+    if w is not None and G is not None:
+        w = np.asarray(w, float)
+        target = np.log(np.abs(G)) + 1j * np.unwrap(np.angle(G))
+        b0 = float(np.abs(G[0]))
+        p0[:nn] = b0
+
+        def res(p: np.ndarray) -> np.ndarray:
+            b, on, a, od, L = unpack(p)
+            g = FractionalTF.from_lists(b, on, a, od).freq_response(w)
+            m = np.log(np.abs(g)) + 1j * (np.unwrap(np.angle(g)) - w * L)
+            d = m - target
+            return np.concatenate([d.real, d.imag])
+
+        sol = scipy.optimize.least_squares(res, p0, bounds=(lo, hi), xtol=1e-12, ftol=1e-14)
+    elif u is not None and y is not None and dt is not None:
+        from fopidlab.sim.engine import Loop, simulate_open_loop
+
+        band = (0.01 / (len(y) * dt), 10.0 / dt)
+        approx = FractionalApproximation(band=band, tol=FIT_TOL)
+
+        def res(p: np.ndarray) -> np.ndarray:
+            b, on, a, od, L = unpack(p)
+            plant = FractionalTransferFunctionPlant(b, on, a, od, delay=L, approximation=approx)
+            return simulate_open_loop([Loop(plant)], np.asarray(u, float), dt, "foh").y[0] - y
+
+        p0[:nn] = _start(np.asarray(u, float), np.asarray(y, float), dt)[0]
+        sol = scipy.optimize.least_squares(res, p0, bounds=(lo, hi), diff_step=1e-4, max_nfev=200)
+    else:
+        raise ConfigError("fit_fractional_tf: give w and G, or u, y and dt")
+    r = sol.fun
+    s2 = float(r @ r) / max(1, r.size - sol.x.size)
+    half = 1.96 * np.sqrt(np.abs(np.diag(s2 * np.linalg.pinv(sol.jac.T @ sol.jac))))
+    b, on, a, od, L = unpack(sol.x)
+    return TermFit(b, on, a, od, L, {"params": half.tolist()}, float(np.sqrt(np.mean(r**2))))
