@@ -256,7 +256,7 @@ class FractionalApproximation:
     tol: float = 1e-4
     modes_per_decade: float | None = None
     param_docs: ClassVar[dict[str, Any]] = {
-        "band": "[wb, wh] rad/s where the realization must meet tol (null: 4 decades past the plant's corners)",
+        "band": "[wb, wh] rad/s where the realization meets tol (null: 4 decades past the plant's corners)",
         "tol": "max |G_r(jw) - G(jw)| / max |G| on the band (1e-4 gives step errors below 1e-4 of the step)",
         "modes_per_decade": "branch-cut modes per decade (null: the fewest of 2, 3, 4.5, ... that meet tol)",
     }
