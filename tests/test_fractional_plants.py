@@ -165,3 +165,17 @@ def test_realization_meets_its_tolerance_and_keeps_integrators():
     assert np.sum(np.abs(np.linalg.eigvals(r.A)) < 1e-14) == 1  # the exact integrator
     fixed = g.realize(band=(1e-2, 1e2), modes_per_decade=2.0)
     assert fixed.modes_per_decade == 2.0 and fixed.band == (1e-2, 1e2)
+
+
+def test_gain_delay_lag_variants_stay_fractional():
+    """What the diagnosis' gain / dead-time / lag extensions need: exact variants, checked on the formula."""
+    p = FopdtAlphaPlant(K=2.0, T=1.5, alpha=0.6, delay=0.2)
+    w = np.logspace(-2, 2, 40)
+    base = 2.0 / (1.5 * _jw(0.6, w) + 1.0)
+    cases = [
+        (p.with_gain(3.0), 3.0 * base * np.exp(-0.2j * w)),
+        (p.with_delay(0.3), base * np.exp(-0.5j * w)),
+        (p.with_lag(0.4), base / (0.4j * w + 1.0) * np.exp(-0.2j * w)),
+    ]
+    for q, ref in cases:
+        assert np.max(np.abs(q.freq_response(w) - ref) / np.abs(ref)) < 1e-12
