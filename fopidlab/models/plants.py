@@ -342,9 +342,10 @@ class FractionalPlant(Plant):
     def with_gain(self, g: float) -> FractionalTransferFunctionPlant:
         """G G(s), still fractional (the diagnosis' gain extension: no expanded polynomials)."""
         t = self.terms()
-        return FractionalTransferFunctionPlant([g * c for c, _ in t["num"]], [o for _, o in t["num"]],
-                                               [c for c, _ in t["den"]], [o for _, o in t["den"]],
-                                               delay=self.delay, approximation=self.approximation)  # fmt: skip
+        return FractionalTransferFunctionPlant(
+            [g * c for c, _ in t["num"]], [o for _, o in t["num"]], [c for c, _ in t["den"]],
+            [o for _, o in t["den"]], delay=self.delay, approximation=self.approximation,
+        )
 
     def with_delay(self, extra: float) -> FractionalPlant:
         """G(s) e^{-s extra}."""
@@ -356,9 +357,10 @@ class FractionalPlant(Plant):
         """G(s) / (tau s + 1): the denominator's terms times (tau s + 1), orders shifted by one."""
         t = self.terms()
         den = [(tau * c, o + 1.0) for c, o in t["den"]] + [(c, o) for c, o in t["den"]]
-        return FractionalTransferFunctionPlant([c for c, _ in t["num"]], [o for _, o in t["num"]],
-                                               [c for c, _ in den], [o for _, o in den],
-                                               delay=self.delay, approximation=self.approximation)  # fmt: skip
+        return FractionalTransferFunctionPlant(
+            [c for c, _ in t["num"]], [o for _, o in t["num"]], [c for c, _ in den], [o for _, o in den],
+            delay=self.delay, approximation=self.approximation,
+        )
 
     def dlog_dw(self, w: np.ndarray) -> np.ndarray:
         """D ln G(jw) / dw, exact: j (N'/N - D'/D - L) at s = jw (loop shaping's phase slope)."""
