@@ -330,8 +330,8 @@ def fit_fractional_tf(
     n_ord = (nn + nd - 1) if free_orders else 0  # the order-0 denominator term stays 0
 
     def unpack(p: np.ndarray) -> tuple[list[float], list[float], list[float], list[float], float]:
-        b = list(p[:nn])
-        a = list(p[nn : nn + nd - 1])
+        b = [float(v) for v in p[:nn]]
+        a = [float(v) for v in p[nn : nn + nd - 1]]
         a.insert(j0, 1.0)
         if free_orders:
             o = list(p[nn + nd - 1 : nn + nd - 1 + n_ord])
