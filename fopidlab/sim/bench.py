@@ -58,8 +58,10 @@ from fopidlab.sim.engine import (
 __all__ = ["BOUNDS", "KINDS", "bench_loop", "find_reference", "run_bench"]
 
 #: the timed cases: the paper's two tuning loops, then the PID loop on a reference record, with a plant
-#: per candidate, and under a sampled controller
-KINDS = ("pid", "fopid", "record", "plants", "sampled")
+#: per candidate, under a sampled controller, and on a fractional plant (issue 21: the PID loop with the DC
+#: servo replaced by e^{-0.01 s} / (s^0.7 + 1), simulated as its default realization, approximation.tol 1e-4,
+#: ~30 states: its throughput beside "pid" is the price of a fractional plant in the one kernel)
+KINDS: tuple[str, ...] = ("pid", "fopid", "record", "plants", "sampled", "fractional")
 
 #: the case each reference kernel of speed_ref.py times (its function name)
 REFERENCE_KERNELS = {"pid": "batch", "fopid": "batch_fopid"}
@@ -72,7 +74,14 @@ BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
 
 
 def bench_loop(kind: str) -> Loop:
-    """The paper's tuning loop for ``kind`` ('pid' or 'fopid'; 'record' and 'plants' run the PID loop)."""
+    """The paper's tuning loop for ``kind`` ('pid' or 'fopid'; 'record' and 'plants' run the PID loop,
+    'fractional' the PID loop on a FOPDT-alpha plant)."""
+    if kind == "fractional":
+        from fopidlab.models.plants import FopdtAlphaPlant
+
+        plant = FopdtAlphaPlant(K=1.0, T=1.0, alpha=0.7, delay=0.01)
+        controller_f = PID(N_F=1000.0, derivative_on="measurement")
+        return Loop(plant=plant, controller=controller_f, nonlinearities=[Backlash(H=0.05, k=1.0)])
     if kind in ("pid", "record", "plants"):
         controller: Controller = PID(N_F=1000.0, derivative_on="measurement")
     elif kind == "fopid":
@@ -239,3 +248,4 @@ def _case(
         plants = [DcMotorPlant(K_A=base.K_A * g, delay=float(d)) for g, d in zip(gain, delay, strict=True)]
         return settings, {"plants": plants}
     return settings, {}
+

@@ -208,6 +208,8 @@ def realize(config: Config, *, ts: float | None = None, precision: str = "float"
     """Realize ``config``'s controller (``ts``: the C code's sampling period, default ``simulation.dt``;
     ``precision``: the C code's real type, float or double)."""
     data = realize_report(config, None, ts=ts, precision=precision)
+    if hasattr(config.loop.plant, "realization_summary"):  # a fractional plant: the realization it steps
+        data["plant"] = config.loop.plant.realization_summary()
     return RealizeResult(
         summary=data,
         c_code=c_source(
