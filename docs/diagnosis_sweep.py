@@ -5,6 +5,8 @@ closed-loop staircases"): the confusion table and the parameter errors, printed 
     PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py --rows          # and every case's line as it ends
     PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py --scenario staircase_closed --save part.pkl
     PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py --combine part1.pkl part2.pkl   # parts in parallel
+    PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py --coloured      # the noise model's calibration:
+        # 56 null and 56 dead-time records of 300 samples, AR(1) 0.5 / 0.8 / 0.95 and ARMA(2,1) noise
 
 The same sweep is the slow test ``tests/test_diagnosis_catalogue.py::test_seeded_sweep_acceptance``.
 """
@@ -15,7 +17,7 @@ import argparse
 import pickle
 import time
 
-from fopidlab.diagnosis.sweep import SCENARIOS, acceptance, run_sweep, summary_markdown
+from fopidlab.diagnosis.sweep import SCENARIOS, acceptance, coloured_sweep, run_sweep, summary_markdown
 
 
 def main() -> None:
@@ -24,6 +26,7 @@ def main() -> None:
     ap.add_argument("--scenario", action="append", choices=list(SCENARIOS))
     ap.add_argument("--save")
     ap.add_argument("--combine", nargs="+")
+    ap.add_argument("--coloured", action="store_true")
     args = ap.parse_args()
     t0 = time.perf_counter()
     rows = []
@@ -32,11 +35,12 @@ def main() -> None:
             with open(path, "rb") as fh:
                 rows += pickle.load(fh)
     else:
-        for r in run_sweep(scenarios=tuple(args.scenario or SCENARIOS)):
+        sweep = coloured_sweep() if args.coloured else run_sweep(scenarios=tuple(args.scenario or SCENARIOS))
+        for r in sweep:
             rows.append(r)
             if args.rows:
                 c = r.case
-                print(f"{c.scenario} {c.hidden} seed {c.seed} noise {c.noise} n {c.n}: {r.verdict} {r.found} "
+                print(f"{c.data.source} noise {c.noise} n {c.n}: {r.verdict} {r.found} "
                       f"{r.parameters} truth {c.truth} right {r.right}", flush=True)  # fmt: skip
     if args.save:
         with open(args.save, "wb") as fh:

@@ -37,6 +37,7 @@ from fopidlab.diagnosis.data import Data, validate_record
 from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import EXTENSIONS, extended_loop, resolvable
 from fopidlab.diagnosis.identifiability import identifiability, tried_extensions
+from fopidlab.diagnosis.noise import NoiseModel, fit_noise_model, prewhiten
 from fopidlab.diagnosis.refit import (
     ARX_AROUND,
     Refit,
@@ -56,7 +57,7 @@ from fopidlab.models.plants import ArxPlant, Plant
 from fopidlab.sim.engine import Loop
 from fopidlab.sim.response import measure_oscillation
 from fopidlab.sim.specs import step_info
-from fopidlab.sysid.residuals import level_correlations, nrmse_fit, residual_tests, tau_int
+from fopidlab.sysid.residuals import level_correlations, nrmse_fit, residual_tests
 from fopidlab.threads import one_blas_thread
 
 
@@ -90,8 +91,11 @@ class Candidate:
     f_stat: float = math.nan
     p_value: float = math.nan
     rel_improvement: float = math.nan
-    n_eff: float = math.nan
+    n_eff: float = math.nan  # held-out samples the test counts (no discount: the errors are prewhitened)
     bic: float = math.nan
+    #: held-out sum of squares of the one-step prediction errors under the candidate's own noise model
+    sse_white: float = math.nan
+    noise: NoiseModel | None = field(default=None, repr=False)
     significant: bool = False
     base: tuple[str, ...] = ()
     resolvable: bool = True
@@ -102,6 +106,11 @@ class Candidate:
     n_plant: int = 0
     fitter: Fitter | None = field(default=None, repr=False)
     refit_detail: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ref(self) -> tuple[float, float]:
+        """What another candidate is tested against: (held-out output-error SSE, prewhitened SSE)."""
+        return self.sse_hold, self.sse_white
 
     @property
     def n_parameters(self) -> int:
@@ -130,6 +139,8 @@ class Candidate:
             "p_value": f(self.p_value),
             "n_eff": f(self.n_eff),
             "bic_heldout": f(self.bic),
+            "sse_heldout_prewhitened": f(self.sse_white),
+            "noise_model": self.noise.describe() if self.noise is not None else None,
             "resolvable": bool(self.resolvable),
             "significant": bool(self.significant),
         }
@@ -251,8 +262,9 @@ class Fitter:
 
     def profile_interval(self, effects: dict[str, float], name: str, level: float = 0.95) -> dict[str, Any]:
         """Profile-likelihood interval of one effect's parameter, the others held at their estimates: the
-        values whose fit-block SSE stays below ``SSE_min (1 + F_level(1, N_eff - 1) / (N_eff - 1))`` (the
-        likelihood-ratio bound for Gaussian errors, N_eff corrected for the residual's colour). One batched
+        values whose fit-block SSE of the *prewhitened* errors (the estimate's noise model, held fixed) stays
+        below ``SSE_min (1 + F_level(1, N - 1) / (N - 1))`` (the likelihood-ratio bound for Gaussian
+        errors; prewhitened, the N fit samples need no discount for the residual's colour). One batched
         simulation over the extension's whole search range plus a fine grid around the estimate. An interval
         that reaches an end of the range is flagged: the parameter is only bounded by the data on that side
         (a dead zone as wide as the largest input step that does not move the plant is a lower bound)."""
@@ -265,14 +277,17 @@ class Fitter:
         vals = np.unique(np.concatenate([coarse, fine]))
         vals = vals[(vals >= lo) & (vals <= hi)] if math.isfinite(lo) and math.isfinite(hi) else vals
         limit = math.nan
-        n_eff = math.nan
+        n_eff = float(self.fit_mask.sum())
+        noise: NoiseModel | None = None
         for _ in range(3):  # the range, then twice the bracket of the interval's ends (41 points each)
             cands = self._offset_closed_form([{**effects, name: float(v)} for v in vals])
-            sse_fit, _, yh = self.evaluate(cands)
+            _, _, yh = self.evaluate(cands)
+            if noise is None:
+                sse_oe = self.sse(yh, self.fit_mask)
+                noise = fit_noise_model(self.y - yh[int(np.argmin(sse_oe))], self.fit_mask)
+            sse_fit = self._white_sse(yh, noise, self.fit_mask)
             i_best = int(np.argmin(sse_fit))
             if not math.isfinite(limit):
-                e = (self.y - yh[i_best])[self.fit_mask]
-                n_eff = max(3.0, e.size / tau_int(e, self.s.max_lag))
                 f_q = float(scipy.stats.f.ppf(level, 1, n_eff - 1))
                 limit = float(sse_fit[i_best]) * (1.0 + f_q / (n_eff - 1))
             idx = np.flatnonzero(sse_fit <= limit)
@@ -291,9 +306,30 @@ class Fitter:
             "at_upper_bound": bool(math.isfinite(hi) and high >= hi - 1e-12 * max(1.0, abs(hi))),
         }
 
+    @staticmethod
+    def _white_sse_rows(yh: np.ndarray) -> np.ndarray:
+        return np.where(np.all(np.isfinite(yh), axis=1), 0.0, np.inf)
+
+    def _white_sse(self, yh: np.ndarray, noise: NoiseModel, mask: np.ndarray) -> np.ndarray:
+        """Each prediction's prewhitened SSE on ``mask`` under one fixed noise model."""
+        bad = self._white_sse_rows(yh)
+        v = np.where(np.isfinite(yh), self.y[None, :] - yh, 0.0)
+        w = noise.whiten(v)[:, mask]
+        return np.sum(w * w, axis=1) + bad
+
     def score(
-        self, effects: dict[str, float], ref_sse: float, base: tuple[str, ...] = (), k: int = 1
+        self,
+        effects: dict[str, float],
+        ref: tuple[float, float],
+        base: tuple[str, ...] = (),
+        k: int = 1,
     ) -> Candidate:
+        """The candidate ``effects`` scored on the held-out blocks against ``ref`` (the output-error and the
+        prewhitened SSE of the model it extends, :attr:`Candidate.ref`): each fit carries its own noise
+        model (:func:`fopidlab.diagnosis.noise.prewhiten`, chosen by BIC on the fit blocks), and the test is
+        the F test of the prewhitened held-out errors, ``F = ((W0 - W1) / k) / (W1 / (N_h - k))``; relevant
+        only when the held-out output-error SSE drops by ``min_improvement`` too."""
+        ref_sse, ref_white = ref
         sse_fit, sse_hold, yh = self.evaluate([effects])
         s1 = float(sse_hold[0])
         yhat = yh[0]
@@ -304,17 +340,17 @@ class Fitter:
         )
         c = Candidate(effects=dict(effects), sse_fit=float(sse_fit[0]), sse_hold=s1, fit_hold=fit, base=base)
         n_h = int(self.hold_mask.sum())
-        if np.all(np.isfinite(yhat)):
-            e = (self.y - yhat)[self.hold_mask]
-            n_eff = max(float(k) + 2.0, n_h / tau_int(e, self.s.max_lag))
-        else:
-            n_eff = float(n_h)
-        c.n_eff = n_eff
-        if math.isfinite(s1) and s1 > 0 and math.isfinite(ref_sse):
+        c.n_eff = float(n_h)
+        wt = prewhiten(self.y - yhat, self.fit_mask, self.hold_mask)
+        c.sse_white, c.noise = wt.sse_white, wt.noise
+        w1 = wt.sse_white
+        if math.isfinite(s1) and s1 > 0 and math.isfinite(ref_sse) and w1 > 0 and math.isfinite(w1):
             c.rel_improvement = (ref_sse - s1) / ref_sse
-            c.f_stat = ((ref_sse - s1) / k) / (s1 / (n_eff - k))
-            c.p_value = float(scipy.stats.f.sf(c.f_stat, k, n_eff - k)) if c.f_stat > 0 else 1.0
-            c.bic = n_eff * math.log(s1 / n_h) + (len(effects)) * math.log(n_eff)
+            if math.isfinite(ref_white):
+                c.f_stat = ((ref_white - w1) / k) / (w1 / (n_h - k))
+                c.p_value = float(scipy.stats.f.sf(c.f_stat, k, n_h - k)) if c.f_stat > 0 else 1.0
+            n_noise = sum(wt.noise.order)
+            c.bic = n_h * math.log(w1 / n_h) + (len(effects) + n_noise) * math.log(n_h)
             c.significant = bool(c.p_value < self.s.alpha and c.rel_improvement >= self.s.min_improvement)
             c.resolvable = all(resolvable(n, v, self.sim.ctx) for n, v in effects.items())
             c.significant = c.significant and c.resolvable
@@ -340,18 +376,38 @@ def _lagged(x: np.ndarray, lags: range | list[int]) -> np.ndarray:
 
 
 def _heldout_test(
-    e: np.ndarray, pred: np.ndarray, fit: np.ndarray, hold: np.ndarray, k: int, settings: DiagnosisSettings
+    e: np.ndarray,
+    pred: np.ndarray,
+    cols: np.ndarray,
+    fit: np.ndarray,
+    hold: np.ndarray,
+    k: int,
+    settings: DiagnosisSettings,
 ) -> dict[str, Any]:
-    """A correction ``pred`` of the residual ``e`` (``k`` parameters fitted on ``fit``) scored on ``hold``
-    with the diagnosis' own F test: against the fit blocks' mean, the sample size corrected for the
-    corrected residual's colour, significant at ``alpha`` with at least ``min_improvement`` of the held-out
-    SSE."""
+    """A correction of the residual ``e`` (``k`` parameters fitted on ``fit``) scored on ``hold``: relevant
+    when its output-error fit ``pred`` lowers the held-out SSE (against the fit blocks' mean) by
+    ``min_improvement``; significant when the same regressors ``cols`` (n, m) predict the *prewhitened*
+    residual on the held-out blocks, F test at ``alpha``. Prewhitened (generalised least squares) with the
+    residual's own noise model, fitted on the fit blocks: under the null (the residual is noise the input
+    does not drive) its prewhitened errors are white and the F test is exact; a noise model that has
+    absorbed an input-driven misfit (a resonance's poles) still leaves that misfit's innovations, which the
+    prewhitened regressors predict. Why not each with its own noise model: an output-error correction of a
+    near-unit-root residual can raise the one-step error while it removes most of the simulation error."""
     e_hold = e[hold]
-    sse0 = float(np.sum((e_hold - np.mean(e[fit])) ** 2))
+    base = e - np.mean(e[fit])
+    sse0 = float(np.sum(base[hold] ** 2))
     sse1 = float(np.sum((e_hold - pred[hold]) ** 2))
-    n_eff = max(k + 2.0, hold.sum() / tau_int(e_hold - pred[hold], settings.max_lag))
+    nm = fit_noise_model(base, fit)
+    we = nm.whiten(e)
+    one = nm.whiten(np.ones(e.size))[:, None]
+    wx = np.column_stack([one, nm.whiten(cols.T).T])
+    t0, *_ = np.linalg.lstsq(one[fit], we[fit], rcond=None)
+    t1, *_ = np.linalg.lstsq(wx[fit], we[fit], rcond=None)
+    w0 = float(np.sum((we - one @ t0)[hold] ** 2))
+    w1 = float(np.sum((we - wx @ t1)[hold] ** 2))
+    n_eff = float(hold.sum())
     rel = (sse0 - sse1) / sse0 if sse0 > 0 else 0.0
-    f_stat = ((sse0 - sse1) / k) / (sse1 / (n_eff - k)) if sse1 > 0 and sse0 > sse1 else 0.0
+    f_stat = ((w0 - w1) / k) / (w1 / (n_eff - k)) if w1 > 0 and w0 > w1 else 0.0
     p = float(scipy.stats.f.sf(f_stat, k, n_eff - k)) if f_stat > 0 else 1.0
     return {
         "relative_improvement": float(rel),
@@ -446,11 +502,19 @@ def remaining_structure(
         return {"relative_improvement": 0.0, "p_value": 1.0, "n_eff": float(hold.sum()), "predictable": False}
     scale = np.maximum(np.max(np.abs(X[fit]), axis=0), 1e-300)
     theta, *_ = np.linalg.lstsq(X[fit] / scale, e[fit], rcond=None)
-    static = _heldout_test(e, (X / scale) @ theta, fit, hold, X.shape[1] - 1, settings)
+    static = _heldout_test(
+        e, (X / scale) @ theta, X[:, :-1] / scale[:-1], fit, hold, X.shape[1] - 1, settings
+    )
     pred, lag = _output_error_correction(e, u, fitter.fit_mask)
     after = np.arange(n) >= lag
     dynamic = _heldout_test(
-        e, pred, fitter.fit_mask & after, fitter.hold_mask & after, OE_POLES + OE_ZEROS, settings
+        e,
+        pred,
+        pred[:, None],
+        fitter.fit_mask & after,
+        fitter.hold_mask & after,
+        OE_POLES + OE_ZEROS,
+        settings,
     )
     flagged = [t for t in (static, dynamic) if t["predictable"]]
     lead = min(flagged or [static], key=lambda t: t["p_value"])
@@ -463,21 +527,6 @@ def remaining_structure(
     }
 
 
-#: order of the autoregressive noise model of :func:`noise_model_check`
-NOISE_AR_ORDER = 2
-
-
-def _one_step_errors(e: np.ndarray, fit: np.ndarray, order: int) -> np.ndarray:
-    """One-step prediction errors of ``e`` by an AR(``order``) model with a constant, fitted by least squares
-    on the fit blocks' rows whose lags lie in the same block (no held-out sample enters the fit)."""
-    X = np.column_stack([_lagged(e, range(1, order + 1)), np.ones(e.size)])
-    rows = np.zeros(e.size, bool)
-    for s in _segments(fit):
-        rows[s.start + order : s.stop] = True
-    theta, *_ = np.linalg.lstsq(X[rows], e[rows], rcond=None)
-    return e - X @ theta
-
-
 def noise_model_check(
     fitter: Fitter, y_nominal: np.ndarray, y_extended: np.ndarray, settings: DiagnosisSettings
 ) -> dict[str, Any]:
@@ -485,8 +534,8 @@ def noise_model_check(
     effect from one that bends the model's response towards a slow disturbance: with the disturbance's
     correlation time longer than a block, the fit and held-out blocks share it, and a one-parameter effect
     with a rugged fit (a coarse quantizer re-placing every input level) can follow it on both. The
-    prediction-error view can: each residual gets a low-order noise model (AR(2) with a constant, fitted on
-    the fit blocks: the lowest order that predicts a drift and a slow oscillation), and their one-step
+    prediction-error view can: each residual gets its noise model (:mod:`fopidlab.diagnosis.noise`, fitted on
+    the fit blocks), and their one-step
     prediction errors are compared on the held-out blocks, as a Box-Jenkins model with the deterministic part
     fixed would be scored. If the effect is real the extended residual is the disturbance alone, while the
     nominal residual is the same disturbance plus an input-driven misfit independent of it, which no
@@ -497,14 +546,12 @@ def noise_model_check(
     slow single-step record a smooth misfit is predictable from its own past, so a real effect may gain
     nothing here (the TCLab 1 s gain error gains 2 %), and a gain is not asked for."""
     fit, hold = fitter.fit_mask, fitter.hold_mask
-    order = NOISE_AR_ORDER
-    rows = hold & (np.arange(fitter.y.size) >= order)
-    if min(int(fit.sum()), int(rows.sum())) < 10 * (order + 1):
+    rows = hold & (np.arange(fitter.y.size) >= 3)
+    if min(int(fit.sum()), int(rows.sum())) < 30:
         return {"relative_increase": 0.0, "p_value": 1.0, "n_eff": float(rows.sum()), "contradicted": False}
-    w_nom = _one_step_errors(fitter.y - y_nominal, fit, order)[rows]
-    w_ext = _one_step_errors(fitter.y - y_extended, fit, order)[rows]
-    s_nom, s_ext = float(np.sum(w_nom**2)), float(np.sum(w_ext**2))
-    n_eff = max(3.0, rows.sum() / tau_int(w_nom, settings.max_lag))
+    s_nom = prewhiten(fitter.y - y_nominal, fit, rows).sse_white
+    s_ext = prewhiten(fitter.y - y_extended, fit, rows).sse_white
+    n_eff = float(rows.sum())
     rel = (s_ext - s_nom) / s_nom if s_nom > 0 else 0.0
     f_stat = (s_ext - s_nom) / (s_nom / (n_eff - 1)) if s_nom > 0 and s_ext > s_nom else 0.0
     p = float(scipy.stats.f.sf(f_stat, 1, n_eff - 1)) if f_stat > 0 else 1.0
@@ -592,12 +639,13 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
             f"not tried: {', '.join(skipped)} -- the input takes at most two levels, on which every static "
             "input nonlinearity acts as a gain error (not identifiable from this record)"
         )
-    _, sse_hold0, yh0 = fitter.evaluate([{}])
+    _, _, yh0 = fitter.evaluate([{}])
     if not np.all(np.isfinite(yh0[0])):
         raise ConfigError(
             "the nominal model's simulation of the record diverged; check the model and the data"
         )
-    ref0 = float(sse_hold0[0])
+    nominal_c = fitter.score({}, (math.inf, math.inf))
+    ref0 = nominal_c.ref
     candidates: list[Candidate] = []
     # stage 1: every extension alone
     stage1 = []
@@ -639,7 +687,7 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
             # a pair whose one-dimensional fit is not even half-way to a significant reduction is left as is
             if rank < 3 and sse_fit < chosen.sse_fit * (1.0 - 0.5 * s.min_improvement):
                 eff = fitter.refine(eff)
-            c = fitter.score(eff, chosen.sse_hold, base=(first,) if head == first else (head,))
+            c = fitter.score(eff, chosen.ref, base=(first,) if head == first else (head,))
             candidates.append(c)
             stage2.append(c)
         sig2 = [c for c in stage2 if c.significant]
@@ -683,10 +731,16 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
     else:
         cause = list(effects)
     inp = data.input
-    res_nom = residual_tests(data.y - y_nom, inp, s.max_lag, data.kind)
-    res_ext = residual_tests(data.y - y_ext, inp, s.max_lag, data.kind)
-    verdict = "cause" if final is not None else ("none" if res_nom["passes"] else "unexplained")
+    masks = (fitter.fit_mask, fitter.hold_mask)
+    res_nom = _resid(data.y - y_nom, inp, masks, s, data.kind)
+    res_ext = _resid(data.y - y_ext, inp, masks, s, data.kind)
+    # MATLAB resid's rule: the model as given stands ("none") when its prewhitened output error is
+    # uncorrelated with past inputs and no generic input correction predicts it (held-out, prewhitened:
+    # :func:`remaining_structure`, which sees a resonance that a noise model of the same poles half
+    # whitens); the error's colour is the noise model's (reported, not a verdict)
     remaining = remaining_structure(fitter, y_ext, inp, s)
+    io_free = bool(res_nom["passes"]) and not (final is None and remaining["predictable"])
+    verdict = "cause" if final is not None else ("none" if io_free else "unexplained")
     noise_model = noise_model_check(fitter, y_nom, y_ext, s)
     partial_reason = _partial_explanation(remaining, noise_model) if final is not None else None
     if partial_reason is not None:
@@ -697,11 +751,24 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
         )
     elif verdict == "unexplained":
         cause = "unexplained"
+        past = [k for k in res_nom["cross_correlation_outside"] if k >= 0]
+        why = (
+            f"correlates with past inputs (MATLAB resid's 99 % band exceeded at {len(past)} of "
+            f"{res_nom['max_lag'] + 1} lags)"
+            if not res_nom["passes"]
+            else f"is predictable from the input ({remaining['by']} correction, held-out SSE "
+            f"-{100 * remaining['relative_improvement']:.0f} %, p = {remaining['p_value']:.2g})"
+        )
         steps.append(
-            "the nominal model's residuals fail MATLAB resid's 99 % tests "
-            f"({len(res_nom['autocorrelation_outside'])} of {res_nom['max_lag']} autocorrelation lags "
-            f"outside the band, {res_nom['allowed_outside']} allowed by chance) and no extension of the "
-            "catalogue explains them significantly: unexplained"
+            "the nominal model's prewhitened output error (noise model "
+            f"{res_nom['noise_model']['description']}) {why} and no extension of the "
+            "catalogue explains it significantly: unexplained"
+        )
+    elif verdict == "none":
+        steps.append(
+            "the nominal model's prewhitened output error is uncorrelated with past inputs (MATLAB resid's "
+            "99 % band): nothing input-driven is missing; the error's colour is the noise model's, "
+            f"{res_nom['noise_model']['description']}"
         )
     pointers = residual_pointers(
         data, y_ext if final is not None else y_nom, res_ext if final is not None else res_nom, s.max_lag
@@ -777,7 +844,7 @@ def _partial_explanation(remaining: dict[str, Any], noise_model: dict[str, Any])
         )
     if noise_model["contradicted"]:
         return (
-            "with an AR(2) noise model on each residual its held-out one-step prediction error is "
+            "with a noise model on each residual its held-out one-step prediction error is "
             f"{100 * noise_model['relative_increase']:.0f} % above the nominal model's "
             f"(p = {noise_model['p_value']:.2g}): it follows a disturbance the input does not drive"
         )
@@ -819,7 +886,7 @@ def _diagnose_discrete_arx(nominal: Loop, data: Data, s: DiagnosisSettings) -> D
     y_nom = simulate_arx(np.asarray(plant.a), np.asarray(plant.b), plant.delay_samples, data.u)
     d.nominal, d.y_nominal = nominal, y_nom
     d.fit_before = nrmse_fit(data.y[hold], y_nom[hold])
-    d.residual_nominal = residual_tests(data.y - y_nom, data.input, s.max_lag, data.kind)
+    d.residual_nominal = _resid(data.y - y_nom, data.input, (fit, hold), s, data.kind)
     for label, mask in (("all", np.ones(data.n, bool)), ("heldout", hold), ("fit", fit)):
         d.metrics[label]["fit_nominal"] = finite_or_none(nrmse_fit(data.y[mask], y_nom[mask]))
         d.metrics[label]["rmse_nominal"] = float(np.sqrt(np.mean((data.y - y_nom)[mask] ** 2)))
@@ -899,7 +966,11 @@ def _run_held(sim: ModelSimulator, effects: dict[str, float], batch: list[tuple[
 
 
 def _joint_tf(
-    fitter: Fitter, params: TfParameters, effects: dict[str, float], ref0: float, s: DiagnosisSettings
+    fitter: Fitter,
+    params: TfParameters,
+    effects: dict[str, float],
+    ref0: tuple[float, float],
+    s: DiagnosisSettings,
 ) -> Candidate | None:
     """One candidate with the transfer function's parameters re-estimated jointly: the plant's parameters by
     least squares with the effects held, the effects over their whole range on that plant (the same grid
@@ -935,7 +1006,7 @@ def _joint_tf(
 
 
 def _joint_arx(
-    sub: Fitter, arx: Refit, effects: dict[str, float], ref0: float, s: DiagnosisSettings
+    sub: Fitter, arx: Refit, effects: dict[str, float], ref0: tuple[float, float], s: DiagnosisSettings
 ) -> Candidate | None:
     """One candidate with the ARX's coefficients re-estimated jointly with ``effects`` (effects around the
     difference equation only, :data:`ARX_AROUND`): the effects first fitted over their whole range on the
@@ -987,7 +1058,7 @@ def _joint_candidates(
     data: Data,
     fitter: Fitter,
     s: DiagnosisSettings,
-    ref0: float,
+    ref0: tuple[float, float],
     effect_sets: list[dict[str, float]],
     arx_start: Refit | None = None,
 ) -> tuple[list[Candidate], Refit | None]:
@@ -1025,12 +1096,15 @@ def _joint_candidates(
 
 def _beats(c: Candidate, base: Candidate, s: DiagnosisSettings) -> tuple[bool, float]:
     """Does ``c`` (more parameters) explain the held-out data significantly better than ``base``? The same
-    F test and minimum relative improvement as an extension against the nominal model; (verdict, p)."""
+    F test (on the prewhitened held-out errors) and minimum relative improvement (of the output-error SSE)
+    as an extension against the nominal model; (verdict, p)."""
     if not (math.isfinite(c.sse_hold) and c.sse_hold > 0 and c.sse_hold < base.sse_hold):
+        return False, 1.0
+    if not (math.isfinite(c.sse_white) and 0 < c.sse_white < base.sse_white):
         return False, 1.0
     dk = max(1, c.n_parameters - base.n_parameters)
     dof = max(1.0, c.n_eff - c.n_parameters)
-    f_stat = ((base.sse_hold - c.sse_hold) / dk) / (c.sse_hold / dof)
+    f_stat = ((base.sse_white - c.sse_white) / dk) / (c.sse_white / dof)
     p = float(scipy.stats.f.sf(f_stat, dk, dof))
     rel = (base.sse_hold - c.sse_hold) / base.sse_hold
     return bool(p < s.alpha and rel >= s.min_improvement), p
@@ -1041,7 +1115,7 @@ def _parametric_vs_structural(
     data: Data,
     fitter: Fitter,
     s: DiagnosisSettings,
-    ref0: float,
+    ref0: tuple[float, float],
     singles: list[Candidate],
     chosen: Candidate | None,
     steps: list[str],
@@ -1086,18 +1160,14 @@ def _parametric_vs_structural(
         reason = _partial_explanation(
             remaining_structure(fitter, y_re, data.input, s), noise_model_check(fitter, y_nom, y_re, s)
         )
-        rt = residual_tests(data.y - y_re, data.input, s.max_lag, data.kind)
-        if reason is None and len(rt["autocorrelation_outside"]) > rt["allowed_outside"]:
-            reason = (
-                "its residual is not white: autocorrelation outside MATLAB resid's 99 % band at "
-                f"{len(rt['autocorrelation_outside'])} lags"
-            )
         if reason is not None:
             # a re-fitted model can bend its own dynamics around an unmodelled one (a resonance fitted as a
-            # faster pole and a dead time): it is accepted only when it leaves white noise with nothing
-            # input-driven in it (the partial-explanation checks). Not resid's cross-correlation test: at low
+            # faster pole and a dead time): it is accepted only when it leaves nothing input-driven in its
+            # residual (the partial-explanation checks). The residual's colour is no reason to reject it:
+            # that is the noise model's business (a re-fit found the documented delay of a heater record
+            # and was thrown away for the colour of its noise). Not resid's cross-correlation test: at low
             # noise a right re-fit leaves the trace of the data's own sampling, correlated with the input
-            # but far below the noise in the residual's colour.
+            # but far below the noise.
             steps.append(
                 f"the re-fitted model ({final.label()}) explains the record only in part ({reason}): not "
                 "accepted, the model as given is kept"
@@ -1142,7 +1212,7 @@ def _explain(
     given: Candidate | None,
     only: Candidate,
     both: Candidate | None,
-    ref0: float,
+    ref0: tuple[float, float],
     final: Candidate | None,
 ) -> str:
     """The parametric-vs-structural comparison in one sentence (the report's and the steps')."""
@@ -1150,7 +1220,7 @@ def _explain(
     def part(c: Candidate | None, what: str) -> str:
         if c is None:
             return f"{what}: none"
-        sse = 100 * (c.sse_hold / ref0 - 1)
+        sse = 100 * (c.sse_hold / ref0[0] - 1)
         return f"{what} ({c.label()}): held-out fit {c.fit_hold:.1f} %, SSE {sse:+.1f} %"
 
     head = {
@@ -1179,7 +1249,9 @@ def _delay_change(plant: Plant, final: Candidate, arx: Refit | None) -> float:
     return shift if abs(shift) >= 0.5 * dt else 0.0
 
 
-def _refit_summary(final: Candidate | None, arx: Refit | None, ref0: float) -> dict[str, Any] | None:
+def _refit_summary(
+    final: Candidate | None, arx: Refit | None, ref0: tuple[float, float]
+) -> dict[str, Any] | None:
     """diagnosis.json's ``refit``: the re-fitted nominal model of the final candidate (None: none)."""
     if final is None or final.plant is None:
         return None
@@ -1191,7 +1263,7 @@ def _refit_summary(final: Candidate | None, arx: Refit | None, ref0: float) -> d
     out.update(
         fit_heldout=finite_or_none(final.fit_hold),
         sse_heldout=finite_or_none(final.sse_hold),
-        sse_heldout_nominal=finite_or_none(ref0),
+        sse_heldout_nominal=finite_or_none(ref0[0]),
         relative_improvement=finite_or_none(final.rel_improvement),
         p_value=finite_or_none(final.p_value),
         with_effects=list(final.effects),
@@ -1199,18 +1271,30 @@ def _refit_summary(final: Candidate | None, arx: Refit | None, ref0: float) -> d
     return out
 
 
+def _resid(
+    e: np.ndarray, u: np.ndarray, masks: tuple[np.ndarray, np.ndarray], s: DiagnosisSettings, kind: str
+) -> dict[str, Any]:
+    """MATLAB-resid-style tests of one fit's output error with its own noise model (chosen on the fit
+    blocks): the cross-correlation of the prewhitened error with past inputs tests the input-output model,
+    the output error's colour is reported with the noise model that carries it."""
+    wt = prewhiten(e, *masks)
+    out = residual_tests(e, u, s.max_lag, kind, w=wt.w if np.all(np.isfinite(wt.w)) else None)
+    out["noise_model"] = wt.noise.to_dict()
+    return out
+
+
 def residual_pointers(data: Data, y_model: np.ndarray, rt: dict[str, Any], max_lag: int) -> list[str]:
     """What a residual points at, in words (the report's list when the verdict is ``unexplained``): lags
     outside the 99 % band, and correlation with the input level, the model output's level and time (each
-    tested with the sample size corrected for the residual's colour, :func:`level_correlations`)."""
+    prewhitened by the residual's noise model, :func:`level_correlations`)."""
     e = data.y - y_model
     out: list[str] = []
-    acf = rt["autocorrelation_outside"]
+    acf = rt.get("prewhitened_autocorrelation_outside", rt["autocorrelation_outside"])
     if len(acf) > rt["allowed_outside"]:
         out.append(
-            f"autocorrelation outside the 99 % band (+-{rt['bound_99']:.3g}) at {len(acf)} of "
-            f"{rt['max_lag']} lags (first {acf[0]}): the residual is coloured, a dynamic the model lacks or "
-            "a disturbance"
+            f"the prewhitened error's autocorrelation is outside the 99 % band (+-{rt['bound_99']:.3g}) at "
+            f"{len(acf)} of {rt['max_lag']} lags (first {acf[0]}): the low-order noise model does not "
+            "whiten it (a disturbance of higher order, or a dynamic the model lacks)"
         )
     past = [k for k in rt["cross_correlation_outside"] if k >= 0]
     if past:
@@ -1223,7 +1307,9 @@ def residual_pointers(data: Data, y_model: np.ndarray, rt: dict[str, Any], max_l
         "the output level (the model's)": y_model,
         "time": data.t,
     }
-    for c in level_correlations(e, signals, max_lag):
+    nm = rt.get("noise_model")
+    whiten = NoiseModel(tuple(nm["a"]), tuple(nm["c"])).whiten if nm else None
+    for c in level_correlations(e, signals, whiten):
         if c["significant"]:
             sign = "grows" if c["r"] > 0 else "falls"
             out.append(
@@ -1279,7 +1365,7 @@ def _pairs_without_single(
     fitter: Fitter,
     stage1: list[Candidate],
     names: list[str],
-    ref0: float,
+    ref0: tuple[float, float],
     s: DiagnosisSettings,
     candidates: list[Candidate],
 ) -> Candidate | None:

@@ -37,7 +37,7 @@ import numpy as np
 import scipy.stats
 
 from fopidlab.diagnosis.extensions import EXTENSIONS, Context, resolvable
-from fopidlab.sysid.residuals import tau_int
+from fopidlab.diagnosis.noise import fit_noise_model
 
 #: estimate correlation from which two effects count as confounded (variance inflation >= 10)
 CONFOUNDED = 0.95
@@ -121,8 +121,9 @@ def _pair_statistics(
     """For each (effects, a, b): the linearised least-squares statistics of a and b at ``effects`` (one
     batched simulation for all): forward-difference sensitivities ``s_a, s_b`` of the simulated output on the
     fit blocks, the estimate correlation ``rho = -cos(s_a, s_b)`` and each parameter's marginal standard error
-    with the other free, ``sigma / (|s| sqrt(1 - rho^2))``, sigma from the residual at ``effects`` inflated
-    by its integrated autocorrelation time (coloured residuals carry fewer independent samples)."""
+    with the other free, ``sigma / (|s| sqrt(1 - rho^2))``; residual and sensitivities prewhitened by the
+    residual's noise model (:mod:`fopidlab.diagnosis.noise`: the statistics of a prediction-error fit, where
+    coloured errors need no effective-sample discount)."""
     ctx = fitter.sim.ctx
     sets: list[dict[str, float]] = []
     for eff, a, b in points:
@@ -134,15 +135,19 @@ def _pair_statistics(
     out = []
     for i, (eff, a, b) in enumerate(points):
         y0, ya, yb = yh[3 * i], yh[3 * i + 1], yh[3 * i + 2]
-        sa = ((ya - y0) / _step(a, eff[a], ctx))[m]
-        sb = ((yb - y0) / _step(b, eff[b], ctx))[m]
+        if not np.all(np.isfinite(yh[3 * i : 3 * i + 3])):
+            out.append({"rho": math.nan, "se_a": math.nan, "se_b": math.nan})
+            continue
+        nm = fit_noise_model(fitter.y - y0, m)
+        sa = nm.whiten((ya - y0) / _step(a, eff[a], ctx))[m]
+        sb = nm.whiten((yb - y0) / _step(b, eff[b], ctx))[m]
         na, nb = float(np.linalg.norm(sa)), float(np.linalg.norm(sb))
-        e = (fitter.y - y0)[m]
+        e = nm.whiten(fitter.y - y0)[m]
         if not (math.isfinite(na) and math.isfinite(nb) and np.all(np.isfinite(e))) or na == 0.0 or nb == 0.0:
             out.append({"rho": math.nan, "se_a": math.nan, "se_b": math.nan})
             continue
         rho = -float(sa @ sb) / (na * nb)
-        sigma = float(np.sqrt(np.mean(e * e) * tau_int(e, max_lag)))
+        sigma = float(np.sqrt(np.mean(e * e)))
         shrink = math.sqrt(max(1.0 - rho * rho, 1e-300))
         out.append({"rho": rho, "se_a": sigma / (na * shrink), "se_b": sigma / (nb * shrink)})
     return out
@@ -279,23 +284,22 @@ def _indistinguishable(
     fitter: _Fitter, effects: dict[str, float], candidates: list[Any], alpha: float, max_lag: int
 ) -> list[dict[str, Any]]:
     """Single extensions significant against the nominal whose held-out SSE is not significantly above the
-    chosen single one's (F(1, n_eff - 1) on the difference at ``alpha``)."""
+    chosen single one's (F(1, N - 1) on the difference of their prewhitened held-out SSEs at ``alpha``)."""
     if len(effects) != 1:
         return []
     a = next(iter(effects))
     singles = [c for c in candidates if not c.base and len(c.effects) == 1]
     chosen = next((c for c in singles if a in c.effects), None)
-    if chosen is None or not math.isfinite(chosen.sse_hold) or chosen.sse_hold <= 0:
+    if chosen is None or not math.isfinite(chosen.sse_white) or chosen.sse_white <= 0:
         return []
-    e = (fitter.y - fitter.sim.run([effects])[0][0])[fitter.hold_mask]
-    n_eff = max(3.0, e.size / tau_int(e, max_lag))
+    n_eff = float(fitter.hold_mask.sum())
     f_crit = float(scipy.stats.f.ppf(1.0 - alpha, 1, n_eff - 1))
     out = []
     for c in singles:
         b = next(iter(c.effects))
         if b == a or not c.significant:
             continue
-        f = (c.sse_hold - chosen.sse_hold) / (chosen.sse_hold / (n_eff - 1))
+        f = (c.sse_white - chosen.sse_white) / (chosen.sse_white / (n_eff - 1))
         if f < f_crit:
             text = (
                 f"{a} or {b}: {b} alone ({b} = {_fmt(c.effects[b])}) explains the held-out blocks as well "

@@ -21,8 +21,11 @@ Scenarios (each a null case and every effect listed):
 
 A case counts as right when the effects named are the hidden ones, or when the hidden one is named in an
 identifiability note of the same record together with the one found (a sensor lag found as the plant lag
-with the note that the record cannot separate them). The out-of-catalogue cases are right when the verdict
-is ``unexplained``; an effect named with that verdict is its lead, a partial explanation (the table's
+with the note that the record cannot separate them). The resonance is right when the verdict is
+``unexplained``; the slow load (a disturbance the input does not drive) when no cause is named: since the
+diagnosis carries a noise model, a disturbance is the noise model's colour, not a model error (``none`` with
+the coloured noise model reported, as MATLAB's ``resid`` passes a model whose error is uncorrelated with
+past inputs); an effect named with that verdict is its lead, a partial explanation (the table's
 "unexplained (lead ...)"), and counts on an in-catalogue case when it is the hidden one.
 """
 
@@ -113,13 +116,34 @@ def lsim_zoh(num: list[float], den: list[float], u: np.ndarray, dt: float, delay
     return yf[::fine][: u.size]
 
 
-def _record(y: np.ndarray, rng: np.random.Generator, noise: float) -> np.ndarray:
-    return y + rng.normal(0.0, noise * float(np.std(y)), y.size)
+#: coloured measurement noise of the calibration sweep (:func:`coloured_sweep`): (AR, MA polynomials)
+COLOURS: dict[str, tuple[list[float], list[float]]] = {
+    "white": ([1.0], [1.0]),
+    "ar1_0.5": ([1.0, -0.5], [1.0]),
+    "ar1_0.8": ([1.0, -0.8], [1.0]),
+    "ar1_0.95": ([1.0, -0.95], [1.0]),
+    "arma21": ([1.0, -1.2, 0.5], [1.0, 0.4]),  # poles 0.6 +- 0.37 j, zero -0.4
+}
 
 
-def first_order_open(hidden: str, seed: int, noise: float, n: int, size: float | None = None) -> SweepCase:
-    """One open-loop case (module docstring); ``size`` fixes the hidden effect's size (not drawn)."""
-    rng = case_rng("first_order_open", hidden, seed, noise, n)
+def _record(y: np.ndarray, rng: np.random.Generator, noise: float, colour: str = "white") -> np.ndarray:
+    """The measured output: ``y`` plus noise of ``noise`` x std(y), white or coloured (:data:`COLOURS`, the
+    filtered sequence started 500 samples early and scaled to that standard deviation)."""
+    sd = noise * float(np.std(y))
+    if colour == "white":
+        return y + rng.normal(0.0, sd, y.size)
+    a, c = COLOURS[colour]
+    v = scipy.signal.lfilter(c, a, rng.normal(0.0, 1.0, y.size + 500))[500:]
+    return y + sd * v / float(np.std(v))
+
+
+def first_order_open(
+    hidden: str, seed: int, noise: float, n: int, size: float | None = None, colour: str = "white"
+) -> SweepCase:
+    """One open-loop case (module docstring); ``size`` fixes the hidden effect's size (not drawn); ``colour``
+    the measurement noise's (:data:`COLOURS`; white draws the seeded sweep's records)."""
+    key: tuple[Any, ...] = ("first_order_open", hidden, seed, noise, n)
+    rng = case_rng(*key) if colour == "white" else case_rng(*key, colour)
     dt = 0.5
     nominal = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]))
     u = multilevel(rng, n, (20, 60), 1.0)
@@ -149,7 +173,7 @@ def first_order_open(hidden: str, seed: int, noise: float, n: int, size: float |
     if hidden == "sensor_clip":
         truth["sensor_clip"] = size * float(y.max())
         y = np.minimum(y, truth["sensor_clip"])
-    meas = _record(y, rng, noise)
+    meas = _record(y, rng, noise, colour)
     if hidden == "output_map":
         peak = float(np.max(np.abs(y)))
         meas = _record(y + sign * size * y * y / peak, rng, noise)
@@ -159,7 +183,7 @@ def first_order_open(hidden: str, seed: int, noise: float, n: int, size: float |
         meas = q * np.round(meas / q)
         truth["sensor_quant"] = q
     data = Data(t=np.arange(n) * dt, y=meas, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
-                source=f"first_order_open/{hidden}/{seed}")  # fmt: skip
+                source=f"first_order_open/{hidden}/{seed}/{colour}")  # fmt: skip
     return SweepCase("first_order_open", hidden, truth, seed, noise, n, nominal, data)
 
 
@@ -233,7 +257,11 @@ def judge(case: SweepCase, d: Any) -> SweepRow:
     found = "+".join(sorted(named)) if named else "none"
     if d.verdict == "unexplained":  # a named effect is then only the lead (a partial explanation)
         found = f"unexplained (lead {found})" if named else "unexplained"
-    if case.hidden in OUT_OF_CATALOGUE:
+    if case.hidden == "disturbance":
+        # a load the input does not drive is the noise model's business (MATLAB resid's rule): right when
+        # it is named as no plant effect -- ``none`` with a coloured noise model, or ``unexplained``
+        right = d.verdict != "cause"
+    elif case.hidden in OUT_OF_CATALOGUE:
         right = d.verdict == "unexplained"
     elif case.hidden == "none":
         right = not named and d.verdict != "cause"
@@ -261,6 +289,29 @@ def run_sweep(
 ) -> Iterator[SweepRow]:
     """Diagnose every case of :func:`cases`, one judged row at a time."""
     for c in cases(seeds, noises, scenarios):
+        yield judge(c, diagnose(c.nominal, c.data))
+
+
+def coloured_cases(
+    seeds: tuple[int, ...],
+    colours: tuple[str, ...] = ("ar1_0.5", "ar1_0.8", "ar1_0.95", "arma21"),
+    noises: tuple[float, ...] = (0.03, 0.1),
+    hidden: tuple[str, ...] = ("none", "dead_time"),
+    n: int = 300,
+) -> Iterator[SweepCase]:
+    """The calibration of the noise model: the open-loop scenario with coloured measurement noise, every
+    hidden effect x colour x seed x noise level, ``n`` samples (300: the short records of the issue)."""
+    for h in hidden:
+        for colour in colours:
+            for seed in seeds:
+                for z in noises:
+                    yield first_order_open(h, seed, z, n, colour=colour)
+
+
+def coloured_sweep(seeds: tuple[int, ...] = tuple(range(20, 27)), **kw: Any) -> Iterator[SweepRow]:
+    """Diagnose every case of :func:`coloured_cases` (default: 7 seeds x 4 colours x 2 noise levels = 56
+    null records and as many dead-time ones), one judged row at a time."""
+    for c in coloured_cases(seeds, **kw):
         yield judge(c, diagnose(c.nominal, c.data))
 
 

@@ -3,15 +3,19 @@
 One implementation of what MATLAB's ``compare`` and ``resid`` report: the NRMSE fit
 ``100 (1 - ||y - yhat|| / ||y - mean(y)||)`` %, the normalised residual autocorrelation and input-residual
 cross-correlation (means removed) against the 99 % band ``2.58 / sqrt(N)``, and the integrated
-autocorrelation time that corrects a test's sample size for coloured residuals. The two callers differ in
-what they conclude, not in what they compute: :func:`residual_tests` (diagnosis) names any lag outside the
-band and reads the pattern as a hint; :func:`residual_checks` (``fopidlab identify``) tolerates the ~1 % of
-lags a white sequence leaves outside the 99 % band (5 %, at least one).
+autocorrelation time (kept for ``fopidlab identify``'s summaries). The two callers differ in what they
+conclude, not in what they compute: :func:`residual_tests` (diagnosis) names any lag outside the band and
+reads the pattern as a hint; given the prewhitened error of a fit with a noise model (the diagnosis' own,
+:mod:`fopidlab.diagnosis.noise`) it tests the input-output model on that, as ``resid`` does for a
+Box-Jenkins model, and leaves the colour of the output error to the noise model;
+:func:`residual_checks` (``fopidlab identify``) tolerates the ~1 % of lags a white sequence leaves outside
+the 99 % band (5 %, at least one).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -77,31 +81,46 @@ def chance_exceedances(n_lags: int, level: float = 0.01, confidence: float = 0.9
     return int(scipy.stats.binom.ppf(confidence, n_lags, level))
 
 
-def level_correlations(e: np.ndarray, signals: dict[str, np.ndarray], max_lag: int) -> list[dict[str, Any]]:
+def level_correlations(
+    e: np.ndarray, signals: dict[str, np.ndarray], whiten: Callable[[np.ndarray], np.ndarray] | None = None
+) -> list[dict[str, Any]]:
     """Correlation of the residual with each signal's level (input, model output, time, ...), tested against
-    the 99 % band ``2.58 / sqrt(N_eff)`` with the sample size corrected for the residual's autocorrelation
-    (:func:`tau_int`): a residual that grows with the output level points at a sensor range or an output
-    nonlinearity, one that grows with time at a drift. Each entry: name, r, bound, significant."""
-    n_eff = max(3.0, e.size / tau_int(e, max_lag))
+    the 99 % band ``2.58 / sqrt(N)``: a residual that grows with the output level points at a sensor range
+    or an output nonlinearity, one that grows with time at a drift. ``whiten``: the residual's noise-model
+    inverse, applied to the residual and to each signal alike (Box & Jenkins' prewhitening: two coloured
+    series correlate by chance far beyond ``1 / sqrt(N)``, their prewhitened versions do not). Each entry:
+    name, r, bound, significant."""
+    f = whiten if whiten is not None else (lambda x: x)
+    n_eff = float(e.size)
     bound = BOUND_99 / math.sqrt(n_eff)
-    ec = e - e.mean()
+    ew = f(np.asarray(e, dtype=float) - float(np.mean(e)))
+    ec = ew - ew.mean()
     out = []
     for name, x in signals.items():
-        xc = np.asarray(x, dtype=float) - float(np.mean(x))
+        xw = f(np.asarray(x, dtype=float) - float(np.mean(x)))
+        xc = xw - float(np.mean(xw))
         den = math.sqrt(float(np.dot(ec, ec)) * float(np.dot(xc, xc)))
         r = float(np.dot(ec, xc)) / den if den > 0 else 0.0
         out.append({"name": name, "r": r, "bound": bound, "n_eff": n_eff, "significant": abs(r) > bound})
     return out
 
 
-def residual_tests(e: np.ndarray, u: np.ndarray, max_lag: int, kind: str) -> dict[str, Any]:
+def residual_tests(
+    e: np.ndarray, u: np.ndarray, max_lag: int, kind: str, w: np.ndarray | None = None
+) -> dict[str, Any]:
     """MATLAB-``resid``-style tests: residual autocorrelation (lags 1..K) and input-residual
     cross-correlation (lags -K..K) against the 99 % band ``2.58 / sqrt(N)``, and what the pattern suggests.
-    """
+
+    ``w``: the prewhitened error of the same fit (its noise model's one-step prediction errors). Then the
+    cross-correlation is ``w``'s (valid against ``1 / sqrt(N)`` whatever the input's colour, when ``w`` is
+    white), ``passes`` asks only that it be uncorrelated with past inputs (resid's test of the input-output
+    model), and ``w``'s own autocorrelation says whether the noise model is adequate
+    (``noise_model_adequate``). Without ``w`` the output error must be white too (an output-error model
+    with white noise)."""
     N = e.size
     K = int(min(max_lag, max(1, N // 4)))
     acf = autocorrelation(e, K)
-    ccf = cross_correlation(e, u, K)
+    ccf = cross_correlation(e if w is None else w, u, K)
     bound = BOUND_99 / math.sqrt(N)
     lags = np.arange(-K, K + 1)
     acf_out = [int(k) for k in range(1, K + 1) if abs(acf[k]) > bound]
@@ -154,12 +173,23 @@ def residual_tests(e: np.ndarray, u: np.ndarray, max_lag: int, kind: str) -> dic
         )
     allowed = chance_exceedances(K)
     past = [k for k in ccf_out if k >= 0]
+    io_ok = len(past) <= chance_exceedances(K + 1)
+    extra: dict[str, Any] = {}
+    if w is not None:
+        acf_w = autocorrelation(w, K)
+        w_out = [int(k) for k in range(1, K + 1) if abs(acf_w[k]) > bound]
+        extra = {
+            "prewhitened_autocorrelation_outside": w_out,
+            "noise_model_adequate": bool(len(w_out) <= allowed),
+            "cross_correlation_of": "prewhitened error",
+        }
     return {
+        **extra,
         "n": int(N),
         "max_lag": K,
         "bound_99": float(bound),
         "allowed_outside": allowed,
-        "passes": bool(len(acf_out) <= allowed and len(past) <= chance_exceedances(K + 1)),
+        "passes": bool(io_ok if w is not None else len(acf_out) <= allowed and io_ok),
         "autocorrelation": [float(v) for v in acf],
         "cross_correlation": [float(v) for v in ccf],
         "cross_correlation_lags": [int(k) for k in lags],

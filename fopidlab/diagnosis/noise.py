@@ -1,0 +1,186 @@
+"""The noise model every fit of the diagnosis carries (Box-Jenkins style): ``y = G u + H e``, ``H = C / A``.
+
+Why: a simulation-error fit judged by white-noise statistics treats the colour of a real disturbance as lost
+information (an "effective sample" of 25 of 144 held-out samples) and rejects a right re-fit because its
+residual is not white. A prediction-error method (Ljung, *System Identification*, 2nd ed., ch. 7 and 16;
+Box & Jenkins, ch. 11) instead gives the output error ``v = y - G u`` a low-order ARMA model and judges the
+dynamics by its one-step prediction errors ``w = (A / C) v``, white when the noise model is right.
+
+Here the deterministic part stays an output-error fit (consistent under coloured noise); for each fit the
+noise model is chosen by BIC among AR(0..3) and ARMA(1..2, 1), fitted to the output error on the *fit*
+blocks only (each contiguous block its own segment: no held-out sample enters it), and the held-out samples'
+prewhitened errors are the likelihood a candidate is scored by (:meth:`NoiseModel.whiten` runs over the
+whole record, so a held-out sample is predicted from its own past, fit and held-out alike, as a one-step
+predictor is). MATLAB ``resid``'s input test then reads the prewhitened error: with ``w`` white and
+independent of ``u`` its cross-correlation with ``u`` has variance ``1/N`` whatever the input's colour.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.signal
+
+#: (AR order, MA order) of the noise models tried; the lowest BIC wins
+ORDERS = ((0, 0), (1, 0), (2, 0), (3, 0), (1, 1), (2, 1))
+
+#: largest root magnitude a noise model's polynomials may have (stationary AR, invertible MA)
+MAX_ROOT = 0.995
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """ARMA(p, q) noise ``v = C(q) / A(q) w`` with ``w`` white of variance ``sigma2`` (on the fit blocks)."""
+
+    a: tuple[float, ...] = (1.0,)
+    c: tuple[float, ...] = (1.0,)
+    sigma2: float = math.nan
+    bic: float = math.nan
+
+    @property
+    def order(self) -> tuple[int, int]:
+        return len(self.a) - 1, len(self.c) - 1
+
+    @property
+    def white(self) -> bool:
+        return self.order == (0, 0)
+
+    def whiten(self, v: np.ndarray) -> np.ndarray:
+        """One-step prediction errors ``(A / C) v`` (the record starts at rest)."""
+        if self.white:
+            return np.asarray(v, dtype=float)
+        return scipy.signal.lfilter(np.asarray(self.a), np.asarray(self.c), v, axis=-1)
+
+    def describe(self) -> str:
+        p, q = self.order
+        if (p, q) == (0, 0):
+            return "white"
+        poles = np.roots(self.a) if p else np.array([])
+        slow = max((abs(r) for r in poles), default=0.0)
+        kind = f"AR({p})" if q == 0 else f"ARMA({p},{q})"
+        return f"{kind} (largest pole {slow:.3g}, one-step error variance {self.sigma2:.3g})"
+
+    def to_dict(self) -> dict[str, Any]:
+        p, q = self.order
+        return {
+            "ar_order": p,
+            "ma_order": q,
+            "a": [float(x) for x in self.a],
+            "c": [float(x) for x in self.c],
+            "sigma2": float(self.sigma2) if math.isfinite(self.sigma2) else None,
+            "bic": float(self.bic) if math.isfinite(self.bic) else None,
+            "description": self.describe(),
+        }
+
+
+def segments(mask: np.ndarray) -> list[slice]:
+    """The contiguous runs of ``mask``, as slices."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [slice(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def _contract(poly: np.ndarray) -> np.ndarray:
+    """A monic polynomial with its roots pulled inside ``MAX_ROOT`` (reflected when outside the circle)."""
+    if poly.size <= 1:
+        return poly
+    r = np.roots(poly)
+    if np.all(np.abs(r) <= MAX_ROOT):
+        return poly
+    r = np.where(np.abs(r) > 1.0, 1.0 / np.conj(r), r)
+    r = np.where(np.abs(r) > MAX_ROOT, MAX_ROOT * r / np.abs(r), r)
+    return np.real(np.poly(r))
+
+
+def _ar_ls(pieces: list[np.ndarray], p: int) -> np.ndarray:
+    """AR(p) by least squares on rows whose lags lie in the same piece: [1, a1..ap]."""
+    X, t = [], []
+    for v in pieces:
+        if v.size > p + 1:
+            X.append(np.column_stack([-v[p - k : v.size - k] for k in range(1, p + 1)]))
+            t.append(v[p:])
+    if not X:
+        return np.ones(1)
+    theta, *_ = np.linalg.lstsq(np.vstack(X), np.concatenate(t), rcond=None)
+    return _contract(np.concatenate([[1.0], theta]))
+
+
+def _css(pieces: list[np.ndarray], a: np.ndarray, c: np.ndarray, burn: int) -> np.ndarray:
+    """The prewhitened errors of every piece (its first ``burn`` samples left out)."""
+    return np.concatenate([scipy.signal.lfilter(a, c, v)[burn:] for v in pieces if v.size > burn])
+
+
+def fit_noise_model(
+    v: np.ndarray, mask: np.ndarray, orders: tuple[tuple[int, int], ...] = ORDERS
+) -> NoiseModel:
+    """The noise model of the output error ``v`` on the samples of ``mask`` (each run of it a segment), the
+    order by BIC (on the conditional sum of squares, the first 3 samples of each segment left out for all
+    orders so the BICs compare the same samples). AR orders by least squares; ARMA by the conditional sum of
+    squares by the iterated Hannan-Rissanen regression."""
+    v = np.asarray(v, dtype=float)
+    pieces = [v[s] for s in segments(mask)]
+    burn = max(max(p, q) for p, q in orders)
+    n = sum(max(0, x.size - burn) for x in pieces)
+    if n < 10 * (burn + 2) or not np.all(np.isfinite(v)):
+        s2 = float(np.mean(v[mask] ** 2)) if np.all(np.isfinite(v)) and mask.any() else math.nan
+        return NoiseModel(sigma2=s2)
+    best = None
+    for p, q in orders:
+        a = _ar_ls(pieces, p) if p else np.ones(1)
+        c = np.ones(1)
+        if q:
+            a, c = _arma(pieces, p, q, burn)
+        w = _css(pieces, a, c, burn)
+        s2 = float(np.mean(w * w))
+        if not (math.isfinite(s2) and s2 > 0):
+            continue
+        bic = n * math.log(s2) + (p + q) * math.log(n)
+        if best is None or bic < best.bic:
+            best = NoiseModel(tuple(float(x) for x in a), tuple(float(x) for x in c), s2, bic)
+    return best if best is not None else NoiseModel(sigma2=float(np.mean(v[mask] ** 2)))
+
+
+def _arma(pieces: list[np.ndarray], p: int, q: int, burn: int) -> tuple[np.ndarray, np.ndarray]:
+    """ARMA(p, q) by the iterated Hannan-Rissanen regression: a long AR's one-step errors stand for the
+    innovations, the ARMA regression on them is solved by least squares, and twice more with the innovations
+    of the ARMA just found (Hannan & Kavalieris' refinement, which approaches the conditional least-squares
+    fit without a nonlinear search; roots kept inside the circle)."""
+    a = _ar_ls(pieces, 10)
+    c = np.ones(1)
+    m = max(p, q) + 10
+    theta = np.zeros(p + q)
+    for _ in range(3):
+        X, t = [], []
+        for v in pieces:
+            if v.size > m + 1:
+                eps = scipy.signal.lfilter(a, c, v)
+                cols = [-v[m - k : v.size - k] for k in range(1, p + 1)]
+                cols += [eps[m - k : v.size - k] for k in range(1, q + 1)]
+                X.append(np.column_stack(cols))
+                t.append(v[m:])
+        if not X:
+            break
+        theta, *_ = np.linalg.lstsq(np.vstack(X), np.concatenate(t), rcond=None)
+        a = _contract(np.concatenate([[1.0], theta[:p]]))
+        c = _contract(np.concatenate([[1.0], theta[p:]]))
+    return a, c
+
+
+@dataclass(frozen=True)
+class Whitened:
+    """A fit's output error, its noise model, and its prewhitened held-out sum of squares."""
+
+    noise: NoiseModel
+    w: np.ndarray
+    sse_white: float
+
+
+def prewhiten(v: np.ndarray, fit_mask: np.ndarray, hold_mask: np.ndarray) -> Whitened:
+    """Noise model on the fit blocks, one-step errors over the record, their SSE on the held-out blocks."""
+    if not np.all(np.isfinite(v)):
+        return Whitened(NoiseModel(), np.full(v.shape, np.nan), math.inf)
+    nm = fit_noise_model(v, fit_mask)
+    w = nm.whiten(v)
+    return Whitened(nm, w, float(np.sum(w[hold_mask] ** 2)))
