@@ -51,6 +51,10 @@ CAUSES = (
     "sensor_quant",
     "output_map",
     "input_map",
+    "sensor_fold",
+    "sensor_hysteresis",
+    "sensor_drift",
+    "rate_limit",
 )
 
 
@@ -66,6 +70,8 @@ class Context:
     y_max: float = math.inf  # largest measured output (deviation units): where a sensor's range can end
     y_peak: float = 1.0  # largest |measured output| (deviation units): the level a Wiener map is scaled by
     y_origin: float = 0.0  # the output offset removed from the record: a sensor's resolution grid is absolute
+    y_min: float = -math.inf  # smallest measured output (deviation units): where a folding sensor's floor is
+    u_span: float = 1.0  # peak-to-peak of the actuator-side signal: the largest step a rate limit slows
 
 
 #: Smallest effect a record resolves (below it an extension is reported but never named): a dead time or lag
@@ -93,6 +99,14 @@ def resolvable(name: str, value: float, ctx: Context) -> bool:
         return value >= 0.02 * ctx.y_scale
     if name in ("output_map", "input_map"):
         return abs(value) >= 0.02  # the gain at the peak level changes by at least 2 %
+    if name == "sensor_fold":
+        return True  # a fold below the output's range changes nothing and is never significant
+    if name == "sensor_hysteresis":
+        return value >= 0.01 * ctx.y_scale
+    if name == "sensor_drift":
+        return abs(value) * ctx.T >= 0.02 * ctx.y_scale  # drifts by 2 % of the output's spread at least
+    if name == "rate_limit":
+        return value * 2.0 * ctx.dt <= ctx.u_span  # the largest step takes two samples at least
     return value >= 0.02 * ctx.u_typical
 
 
@@ -298,17 +312,130 @@ class InputMapExt(OutputMapExt):
     description = "a static input nonlinearity: the process' gain changes with the input level (Hammerstein)"
 
 
+class SensorFoldExt(Extension):
+    """A sign-blind (rectifying) sensor: ``y_meas = c + |y - c|``, the output folded about the level ``c``
+    (deviation units; an absolute zero at ``c = -y_origin``): a speed sensor that sees |omega|, an envelope
+    detector. Open-loop records only. Its search range sits at the bottom of the measured output, where a
+    fold leaves its floor; ``-inf`` is no fold."""
+
+    open_loop_only = True
+    name = "sensor_fold"
+    label = "fold level c of a sign-blind sensor (y_meas = c + |y - c|)"
+    unit = "output units"
+    neutral = -math.inf
+    description = "a sign-blind (rectifying) sensor: the measured output is |x| about a level"
+
+    def bounds(self, ctx: Context) -> tuple[float, float]:
+        bottom = ctx.y_min if math.isfinite(ctx.y_min) else -1.0
+        return bottom - 1.0 * ctx.y_scale, bottom + 0.5 * ctx.y_scale
+
+    def grid(self, ctx: Context, n: int) -> np.ndarray:
+        lo, hi = self.bounds(ctx)
+        return np.concatenate([[-math.inf], np.linspace(lo, hi, n)])
+
+
+class SensorHysteresisExt(Extension):
+    """Play (hysteresis) in the sensor path: ``y_meas = play_H(y)``, the backlash operator of half-width
+    ``H`` applied to the measured output (a pointer with friction, a magnetic sensor). Distinct from backlash
+    before the plant, which delays and flattens the *input* and so the plant's response to each reversal;
+    here the true output is only read with a lag of ``H`` after each reversal. Open-loop records only."""
+
+    open_loop_only = True
+    name = "sensor_hysteresis"
+    label = "sensor play (hysteresis) half-width H"
+    unit = "output units"
+    description = "hysteresis in the sensor path: the reading holds while the output reverses"
+
+    def bounds(self, ctx: Context) -> tuple[float, float]:
+        return 0.0, 0.5 * ctx.y_scale
+
+
+class SensorDriftExt(Extension):
+    """A sensor offset that drifts linearly: ``y_meas = y + d (t - T / 2)`` (centred on the record, so that
+    it is orthogonal to the constant offset, which stays a separate effect). Open-loop records only."""
+
+    open_loop_only = True
+    name = "sensor_drift"
+    label = "sensor drift rate d (y_meas = y + d (t - T/2))"
+    unit = "output units / s"
+    description = "a sensor offset that drifts linearly with time"
+
+    def bounds(self, ctx: Context) -> tuple[float, float]:
+        r = 2.0 * ctx.y_scale / max(ctx.T, ctx.dt)
+        return -r, r
+
+
+class RateLimitExt(Extension):
+    """An actuator rate limit: the command moves by at most ``r dt`` per sample (a slew-rate-limited drive,
+    a valve's stroking speed), applied to the measured input (open loop only, like the input map: in a
+    loop it would sit between the controller and the actuator chain). ``inf`` is no limit; the range runs
+    from the largest input step taken in one sample down to one taking a fifth of the record."""
+
+    open_loop_only = True
+    name = "rate_limit"
+    label = "actuator rate limit r"
+    unit = "input units / s"
+    neutral = math.inf
+    log_grid = True
+    description = "an actuator rate limit: steps of the command become ramps"
+
+    def bounds(self, ctx: Context) -> tuple[float, float]:
+        return ctx.u_span / (0.2 * max(ctx.T, ctx.dt)), ctx.u_span / ctx.dt
+
+    def grid(self, ctx: Context, n: int) -> np.ndarray:
+        lo, hi = self.bounds(ctx)
+        return np.geomspace(lo, hi, n)
+
+
+def rate_limited(u: np.ndarray, rate: float, dt: float) -> np.ndarray:
+    """``u`` through a rate limiter of ``rate`` per unit time, one step per sample of ``dt``, at rest at 0
+    (the record's zero state): ``v_k = v_{k-1} + clip(u_k - v_{k-1}, +-r dt)``."""
+    if not math.isfinite(rate):
+        return u
+    step = rate * dt
+    v = np.empty_like(u)
+    prev = 0.0
+    for k, x in enumerate(u):
+        prev = prev + min(max(x - prev, -step), step)
+        v[k] = prev
+    return v
+
+
+def _play(y: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """The play (backlash) operator of half-width ``h`` (P, 1) on each row of ``y`` (P, N), at rest at 0:
+    ``z <- min(max(z, y - h), y + h)`` (the engine's backlash operator, vectorised over the rows)."""
+    z = np.zeros(y.shape[0])
+    out = np.empty_like(y)
+    hh = h[:, 0]
+    for k in range(y.shape[1]):
+        z = np.minimum(np.maximum(z, y[:, k] - hh), y[:, k] + hh)
+        out[:, k] = z
+    return out
+
+
 def _column(effect_sets: Sequence[dict[str, float]], name: str, default: float) -> np.ndarray:
     return np.array([float(e.get(name, default)) for e in effect_sets])[:, None]
 
 
 def apply_output_effects(effect_sets: Sequence[dict[str, float]], y: np.ndarray, ctx: Context) -> np.ndarray:
-    """The output-side static effects on simulated outputs ``y`` (P, N), one effect set per row, in the order
-    the signal meets them: the process' own output map (Wiener), then the sensor's bias (offset), its range
-    (clip) and its resolution (quantization, on the absolute scale)."""
+    """The output-side effects on simulated outputs ``y`` (P, N), one effect set per row, in the order the
+    signal meets them: the process' own output map (Wiener), then the sensor's fold (a sign-blind sensor),
+    its play (hysteresis), its bias (offset) and drift, its range (clip) and its resolution (quantization,
+    on the absolute scale)."""
     c = _column(effect_sets, "output_map", 0.0)
     if np.any(c != 0.0):
         y = y + c * y * y / ctx.y_peak
+    fold = _column(effect_sets, "sensor_fold", -math.inf)
+    if np.any(np.isfinite(fold)):
+        f = np.where(np.isfinite(fold), fold, 0.0)
+        y = np.where(np.isfinite(fold), f + np.abs(y - f), y)
+    h = _column(effect_sets, "sensor_hysteresis", 0.0)
+    if np.any(h > 0.0):
+        y = np.where(h > 0.0, _play(y, h), y)
+    d = _column(effect_sets, "sensor_drift", 0.0)
+    if np.any(d != 0.0):
+        t = np.arange(y.shape[1]) * ctx.dt
+        y = y + d * (t - 0.5 * ctx.T)[None, :]
     y = np.minimum(y + _column(effect_sets, "offset", 0.0), _column(effect_sets, "sensor_clip", math.inf))
     q = _column(effect_sets, "sensor_quant", 0.0)
     if np.any(q > 0.0):
@@ -318,8 +445,10 @@ def apply_output_effects(effect_sets: Sequence[dict[str, float]], y: np.ndarray,
 
 
 def apply_input_effects(effects: dict[str, float], u: np.ndarray, ctx: Context) -> np.ndarray:
-    """The measured input through the input map (Hammerstein), if any. Exact with a held input (zero-order
-    hold: a static map of a held sample is held); with ``hold: foh`` the mapped samples are interpolated."""
+    """The measured input through the rate limit and the input map (Hammerstein), if any. Exact with a held
+    input (zero-order hold: a static map of a held sample is held); with ``hold: foh`` the mapped samples are
+    interpolated."""
+    u = rate_limited(u, float(effects.get("rate_limit", math.inf)), ctx.dt)
     c = float(effects.get("input_map", 0.0))
     return u + c * u * u / ctx.u_scale if c else u
 
@@ -340,11 +469,25 @@ EXTENSIONS: dict[str, Extension] = {
         SensorQuantExt(),
         OutputMapExt(),
         InputMapExt(),
+        SensorFoldExt(),
+        SensorHysteresisExt(),
+        SensorDriftExt(),
+        RateLimitExt(),
     )
 }
 
 #: extensions acting on the measured signals, outside the loop (not part of the extended loop's sections)
-OUTPUT_EFFECTS = ("offset", "sensor_clip", "sensor_quant", "output_map", "input_map")
+OUTPUT_EFFECTS = (
+    "offset",
+    "sensor_clip",
+    "sensor_quant",
+    "output_map",
+    "input_map",
+    "sensor_fold",
+    "sensor_hysteresis",
+    "sensor_drift",
+    "rate_limit",
+)
 
 
 def _plant_with_gain(plant: Plant, g: float) -> Plant:

@@ -201,11 +201,16 @@ class Fitter:
             best = math.inf
         if name == "sensor_clip" and best >= hi_b - 1e-3 * (hi_b - float(grid[0])):
             best = math.inf  # at the top of its range: no limit
+        if name == "rate_limit" and best >= 0.999 * hi_b:
+            best = math.inf  # as fast as a step in one sample: no limit
         return {**base, name: float(best)}
 
     def _zoom(self, base: dict[str, float], name: str, grid: np.ndarray, best: float, rounds: int) -> float:
         for _ in range(rounds):
             g = np.sort(np.unique(grid))
+            g = g[np.isfinite(g)]
+            if g.size == 0:
+                break
             i = int(np.argmin(np.abs(g - best)))
             a = g[max(i - 1, 0)]
             b = g[min(i + 1, g.size - 1)]
@@ -272,6 +277,7 @@ class Fitter:
         est = effects[name]
         lo, hi = ext.bounds(self.sim.ctx)
         coarse = np.sort(np.unique(ext.grid(self.sim.ctx, self.s.grid)))
+        coarse = coarse[np.isfinite(coarse)]
         span = max(abs(est) * 0.2, float(np.median(np.diff(coarse))) if coarse.size > 1 else 1.0)
         fine = np.linspace(est - span, est + span, 41) if math.isfinite(est) else np.array([])
         vals = np.unique(np.concatenate([coarse, fine]))
@@ -360,7 +366,16 @@ class Fitter:
 
 
 #: lowest value the joint refinement may give a parameter (default 0: sizes)
-_FLOORS = {"gain": 1e-9, "saturation": 1e-9, "sensor_clip": -math.inf, "output_map": -0.5, "input_map": -0.5}
+_FLOORS = {
+    "gain": 1e-9,
+    "saturation": 1e-9,
+    "sensor_clip": -math.inf,
+    "output_map": -0.5,
+    "input_map": -0.5,
+    "sensor_fold": -math.inf,
+    "sensor_drift": -math.inf,
+    "rate_limit": 1e-9,
+}
 
 
 def _segments(mask: np.ndarray) -> list[slice]:
@@ -1407,6 +1422,10 @@ PARSIMONY = (
     "output_map",
     "input_map",
     "sensor_quant",
+    "sensor_drift",
+    "rate_limit",
+    "sensor_hysteresis",
+    "sensor_fold",
 )
 
 TIE_TOLERANCE = 0.02

@@ -24,6 +24,7 @@ candidate models:
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -125,6 +126,8 @@ class ModelSimulator:
             y_max=float(np.max(data.y)),
             y_peak=float(np.max(np.abs(data.y))) or 1.0,
             y_origin=float(data.y_offset),
+            y_min=float(np.min(data.y)),
+            u_span=float(np.ptp(u_nom[np.isfinite(u_nom)])) if mag.size else 1.0,
         )
 
     def _u_nominal(self) -> np.ndarray:
@@ -164,9 +167,10 @@ class ModelSimulator:
         if not self.closed:
             assert d.u is not None
             # one engine call per input map (the measured input through it; most sets share the unmapped one)
-            by_map: dict[float, list[int]] = {}
+            by_map: dict[tuple[float, float], list[int]] = {}
             for i, eff in enumerate(effect_sets):
-                by_map.setdefault(float(eff.get("input_map", 0.0)), []).append(i)
+                key = (float(eff.get("input_map", 0.0)), float(eff.get("rate_limit", math.inf)))
+                by_map.setdefault(key, []).append(i)
             y_open = np.zeros((len(loops), d.n))
             for idx in by_map.values():
                 u = apply_input_effects(effect_sets[idx[0]], d.u, self.ctx)
