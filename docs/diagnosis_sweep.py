@@ -7,6 +7,7 @@ closed-loop staircases"): the confusion table and the parameter errors, printed 
     PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py --combine part1.pkl part2.pkl   # parts in parallel
     PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py --coloured      # the noise model's calibration:
         # 56 null and 56 dead-time records of 300 samples, AR(1) 0.5 / 0.8 / 0.95 and ARMA(2,1) noise
+    PYTHONPATH=. .venv/bin/python docs/diagnosis_sweep.py --mechanisms    # issue 18's new mechanisms
 
 The same sweep is the slow test ``tests/test_diagnosis_catalogue.py::test_seeded_sweep_acceptance``.
 """
@@ -17,7 +18,14 @@ import argparse
 import pickle
 import time
 
-from fopidlab.diagnosis.sweep import SCENARIOS, acceptance, coloured_sweep, run_sweep, summary_markdown
+from fopidlab.diagnosis.sweep import (
+    SCENARIOS,
+    acceptance,
+    coloured_sweep,
+    mechanism_sweep,
+    run_sweep,
+    summary_markdown,
+)
 
 
 def main() -> None:
@@ -27,6 +35,7 @@ def main() -> None:
     ap.add_argument("--save")
     ap.add_argument("--combine", nargs="+")
     ap.add_argument("--coloured", action="store_true")
+    ap.add_argument("--mechanisms", action="store_true")
     args = ap.parse_args()
     t0 = time.perf_counter()
     rows = []
@@ -35,7 +44,13 @@ def main() -> None:
             with open(path, "rb") as fh:
                 rows += pickle.load(fh)
     else:
-        sweep = coloured_sweep() if args.coloured else run_sweep(scenarios=tuple(args.scenario or SCENARIOS))
+        sweep = (
+            coloured_sweep()
+            if args.coloured
+            else mechanism_sweep()
+            if args.mechanisms
+            else run_sweep(scenarios=tuple(args.scenario or SCENARIOS))
+        )
         for r in sweep:
             rows.append(r)
             if args.rows:

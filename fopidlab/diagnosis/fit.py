@@ -398,21 +398,27 @@ def _heldout_test(
     hold: np.ndarray,
     k: int,
     settings: DiagnosisSettings,
+    corrected_noise: bool = False,
 ) -> dict[str, Any]:
     """A correction of the residual ``e`` (``k`` parameters fitted on ``fit``) scored on ``hold``: relevant
     when its output-error fit ``pred`` lowers the held-out SSE (against the fit blocks' mean) by
     ``min_improvement``; significant when the same regressors ``cols`` (n, m) predict the *prewhitened*
-    residual on the held-out blocks, F test at ``alpha``. Prewhitened (generalised least squares) with the
-    residual's own noise model, fitted on the fit blocks: under the null (the residual is noise the input
-    does not drive) its prewhitened errors are white and the F test is exact; a noise model that has
-    absorbed an input-driven misfit (a resonance's poles) still leaves that misfit's innovations, which the
-    prewhitened regressors predict. Why not each with its own noise model: an output-error correction of a
-    near-unit-root residual can raise the one-step error while it removes most of the simulation error."""
+    residual on the held-out blocks, F test at ``alpha``. Prewhitened (generalised least squares) with a
+    noise model fitted on the fit blocks: the residual's own, or (``corrected_noise``) the *corrected*
+    residual's ``e - pred``. Under the null (the residual is noise the input does not drive) the correction
+    is ~0, either noise model the residual's own, its prewhitened errors white and the F test exact. Under
+    the alternative the corrected residual's noise model is the one left once the input-driven misfit is
+    removed, where the residual's own has absorbed the misfit's poles (a resonance) and whitened much of it
+    away: the dynamic correction (one composite regressor simulated from the input) uses it; the static one
+    (16 free regressors, which can follow part of a slow disturbance on a short record and so whiten the
+    corrected residual beyond the noise) the residual's own. Why not each with its own noise model: an
+    output-error correction of a near-unit-root residual can raise the one-step error while it removes most
+    of the simulation error."""
     e_hold = e[hold]
     base = e - np.mean(e[fit])
     sse0 = float(np.sum(base[hold] ** 2))
     sse1 = float(np.sum((e_hold - pred[hold]) ** 2))
-    nm = fit_noise_model(base, fit)
+    nm = fit_noise_model(e - pred - np.mean((e - pred)[fit]) if corrected_noise else base, fit)
     we = nm.whiten(e)
     one = nm.whiten(np.ones(e.size))[:, None]
     wx = np.column_stack([one, nm.whiten(cols.T).T])
@@ -530,6 +536,7 @@ def remaining_structure(
         fitter.hold_mask & after,
         OE_POLES + OE_ZEROS,
         settings,
+        corrected_noise=True,
     )
     flagged = [t for t in (static, dynamic) if t["predictable"]]
     lead = min(flagged or [static], key=lambda t: t["p_value"])

@@ -41,7 +41,7 @@ import numpy as np
 import scipy.signal
 
 from fopidlab.diagnosis.data import Data
-from fopidlab.diagnosis.extensions import extended_loop
+from fopidlab.diagnosis.extensions import _play, extended_loop, rate_limited
 from fopidlab.diagnosis.fit import diagnose
 from fopidlab.models.controllers import PID
 from fopidlab.models.plants import TransferFunctionPlant
@@ -185,6 +185,62 @@ def first_order_open(
     data = Data(t=np.arange(n) * dt, y=meas, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
                 source=f"first_order_open/{hidden}/{seed}/{colour}")  # fmt: skip
     return SweepCase("first_order_open", hidden, truth, seed, noise, n, nominal, data)
+
+
+#: the mechanisms of issue 18 -> (low, high) of the size drawn: the fold level in output standard deviations
+#: (below zero), the sensor play in output standard deviations, the drift over the record in output standard
+#: deviations, the rate limit as the time (s) a full-range step takes
+MECHANISM_RANGES: dict[str, tuple[float, float]] = {
+    "sensor_fold": (0.2, 0.6),
+    "sensor_hysteresis": (0.1, 0.3),
+    "sensor_drift": (0.3, 1.0),
+    "rate_limit": (5.0, 20.0),
+}
+
+
+def mechanism_open(hidden: str, seed: int, noise: float, n: int, colour: str = "white") -> SweepCase:
+    """The open-loop scenario (2 / (5 s + 1), dt 0.5 s, multilevel input) with one of the issue-18
+    mechanisms hidden (:data:`MECHANISM_RANGES`), its size drawn from the seed. The rate limit acts on the
+    held input samples (one step per sample, :func:`fopidlab.diagnosis.extensions.rate_limited`, then scipy's
+    ``lsim``), the sensor effects on the true output (the play operator, the fold ``c + |y - c|``, the drift
+    ``d (t - T / 2)``) before the measurement noise."""
+    rng = case_rng("mechanism_open", hidden, seed, noise, n, colour)
+    dt = 0.5
+    nominal = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]))
+    u = multilevel(rng, n, (20, 60), 1.0)
+    lo, hi = MECHANISM_RANGES.get(hidden, (0.0, 0.0))
+    size = float(rng.uniform(lo, hi))
+    truth: dict[str, float] = {}
+    u_in = u
+    if hidden == "rate_limit":
+        truth["rate_limit"] = float(np.ptp(u)) / size
+        u_in = rate_limited(u, truth["rate_limit"], dt)
+    y = lsim_zoh([2.0], [5.0, 1.0], u_in, dt)
+    sd = float(np.std(y))
+    if hidden == "sensor_fold":
+        truth["sensor_fold"] = -size * sd
+        y = truth["sensor_fold"] + np.abs(y - truth["sensor_fold"])
+    elif hidden == "sensor_hysteresis":
+        truth["sensor_hysteresis"] = size * sd
+        y = _play(y[None, :], np.array([[size * sd]]))[0]
+    elif hidden == "sensor_drift":
+        truth["sensor_drift"] = size * sd / (n * dt)
+        y = y + truth["sensor_drift"] * (np.arange(n) * dt - 0.5 * (n - 1) * dt)
+    meas = _record(y, rng, noise, colour)
+    data = Data(t=np.arange(n) * dt, y=meas, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
+                source=f"mechanism_open/{hidden}/{seed}/{colour}")  # fmt: skip
+    return SweepCase("mechanism_open", hidden, truth, seed, noise, n, nominal, data)
+
+
+def mechanism_sweep(
+    seeds: tuple[int, ...] = (30, 31, 32), noises: tuple[float, ...] = (0.01, 0.03), n: int = 600
+) -> Iterator[SweepRow]:
+    """Every issue-18 mechanism x seed x noise level, diagnosed with the whole catalogue."""
+    for h in MECHANISM_RANGES:
+        for seed in seeds:
+            for z in noises:
+                c = mechanism_open(h, seed, z, n)
+                yield judge(c, diagnose(c.nominal, c.data))
 
 
 def staircase(rng: np.random.Generator, n: int, steps: int) -> np.ndarray:

@@ -1,0 +1,150 @@
+"""The diagnosis' own noise model (issue 18 item 1) and the mechanisms it added (item 2).
+
+Noise model: ARMA coefficients recovered from sequences filtered through known polynomials (the polynomials
+are the reference, scipy's ``lfilter`` the generator); resid's rule that a coloured disturbance is the noise
+model's business; the coloured-noise calibration cases of :mod:`fopidlab.diagnosis.sweep` (AR(1) up to
+0.95, ARMA(2,1)): no cause on null records, a dead time within one sample on 300-sample records. The full
+calibration (56 null records, 56 dead-time records) is ``test_coloured_noise_calibration`` (slow).
+
+Mechanisms: each hidden behind the linear first-order model (:func:`fopidlab.diagnosis.sweep.mechanism_open`,
+records simulated by scipy's ``lsim`` with the mechanism applied outside it), recovered within 10 % of its
+drawn size. The fast versions search the mechanism among the catalogue entries closest to it (the whole
+catalogue: ``test_mechanism_sweep``, slow).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from fopidlab.diagnosis import DiagnosisSettings, diagnose
+from fopidlab.diagnosis.extensions import _play, rate_limited
+from fopidlab.diagnosis.fit import Fitter, remaining_structure
+from fopidlab.diagnosis.noise import fit_noise_model, prewhiten
+from fopidlab.diagnosis.settings import RefitSettings
+from fopidlab.diagnosis.simulate import ModelSimulator
+from fopidlab.diagnosis.sweep import (
+    coloured_cases,
+    coloured_sweep,
+    first_order_open,
+    judge,
+    mechanism_open,
+    mechanism_sweep,
+)
+
+MASK = (np.arange(2000) * 16 // 2000) % 2 == 0
+
+
+@pytest.mark.parametrize(
+    "a, c, order",
+    [([1.0, -0.95], [1.0], (1, 0)), ([1.0, -1.2, 0.5], [1.0, 0.4], (2, 1)), ([1.0], [1.0], (0, 0))],
+)
+def test_noise_model_recovers_the_generating_polynomials(a, c, order):
+    """v = C / A w with w white (seeded): BIC picks the generating order on 1000 fit samples and the
+    coefficients come back within 0.08 (their standard errors are ~0.01-0.03 at this length)."""
+    rng = np.random.default_rng(7)
+    v = scipy.signal.lfilter(c, a, rng.normal(size=2000))
+    nm = fit_noise_model(v, MASK)
+    assert nm.order == order
+    assert np.allclose(nm.a, a, atol=0.08) and np.allclose(nm.c, c, atol=0.08)
+    w = nm.whiten(v)
+    assert abs(np.var(w[~MASK]) - 1.0) < 0.15  # the one-step errors are the unit innovations
+
+
+def test_prewhitened_errors_of_the_right_model_are_white_and_scale_free():
+    """Prewhitening AR(1) 0.95 noise: the held-out one-step errors' lag-1 autocorrelation is within the
+    99 % band (2.58 / sqrt(1000)), while the raw noise's is ~0.95."""
+    rng = np.random.default_rng(3)
+    v = scipy.signal.lfilter([1.0], [1.0, -0.95], rng.normal(size=2000))
+    w = prewhiten(v, MASK, ~MASK).w[~MASK]
+    r1 = float(np.corrcoef(w[1:], w[:-1])[0, 1])
+    assert abs(r1) < 2.58 / math.sqrt(w.size)
+    assert float(np.corrcoef(v[1:], v[:-1])[0, 1]) > 0.85
+
+
+def test_remaining_structure_sees_a_resonance_the_noise_model_half_whitens():
+    """An unmodelled resonance (0.5 rad/s, damping 0.1) behind the first-order model: the nominal's noise
+    model takes its poles, but the prewhitened generic output-error correction still predicts the held-out
+    errors (p < alpha); on the null record it does not."""
+    s = DiagnosisSettings()
+    for hidden, expected in (("resonance", True), ("none", False)):
+        c = first_order_open(hidden, 10, 0.03, 300)
+        f = Fitter(ModelSimulator(c.nominal, c.data, s), s)
+        yh = f.sim.run([{}])[0][0]
+        assert remaining_structure(f, yh, c.data.input, s)["predictable"] is expected
+
+
+@pytest.mark.parametrize("colour", ["ar1_0.95", "arma21"])
+def test_coloured_null_record_names_no_cause(colour):
+    """A null record of 300 samples with coloured noise of 10 % of the output's spread: no cause; the
+    nominal's noise model is coloured (reported), the verdict ``none``. The catalogue entries a slow
+    disturbance can mimic are searched (the whole catalogue: ``test_coloured_noise_calibration``)."""
+    case = next(coloured_cases((20,), colours=(colour,), noises=(0.1,), hidden=("none",)))
+    slow = ("dead_time", "lag", "gain", "offset", "sensor_drift", "sensor_lag")  # what coloured noise mimics
+    d = diagnose(
+        case.nominal, case.data, DiagnosisSettings(extensions=slow, refit=RefitSettings(enabled=False))
+    )
+    assert d.verdict == "none" and not d.parameters
+    assert d.residual_nominal["noise_model"]["ar_order"] >= 1
+
+
+def test_dead_time_in_ar1_095_noise_on_300_samples_within_one_sample():
+    """The issue's short record: a dead time (1-4 s, dt 0.5 s) behind the first-order model, AR(1) 0.95
+    noise of 10 % of the output's spread: named, within one sample."""
+    case = next(coloured_cases((21,), colours=("ar1_0.95",), noises=(0.1,), hidden=("dead_time",)))
+    d = diagnose(case.nominal, case.data)
+    row = judge(case, d)
+    assert d.verdict == "cause" and "dead_time" in d.parameters, d.steps
+    assert row.errors["dead_time"] <= 1.0
+
+
+@pytest.mark.slow
+def test_coloured_noise_calibration():
+    """56 null records (7 seeds x AR(1) 0.5 / 0.8 / 0.95, ARMA(2,1) x noise 3 %, 10 %), 300 samples: at
+    most 1 % false causes (none of 56); the 56 dead-time records named within one sample."""
+    rows = list(coloured_sweep())
+    null = [r for r in rows if r.case.hidden == "none"]
+    delay = [r for r in rows if r.case.hidden == "dead_time"]
+    assert len(null) >= 50
+    assert sum(r.verdict == "cause" for r in null) <= 0.01 * len(null)
+    assert all(r.right and r.errors.get("dead_time", math.inf) <= 1.0 for r in delay)
+
+
+def test_mechanism_operators_match_their_definitions():
+    """The rate limiter and the play operator against hand-worked sequences: a unit step limited to 0.25
+    per sample ramps 0.25, 0.5, 0.75, 1; a play of half-width 0.5 holds 0 until the input passes 0.5 and
+    holds 1.5 on the way down until the input passes 1."""
+    assert np.allclose(rate_limited(np.ones(5), 0.5, 0.5), [0.25, 0.5, 0.75, 1.0, 1.0])
+    x = np.array([0.0, 0.4, 1.0, 2.0, 1.8, 1.2, 0.5])
+    assert np.allclose(_play(x[None, :], np.array([[0.5]]))[0], [0.0, 0.0, 0.5, 1.5, 1.5, 1.5, 1.0])
+
+
+#: each mechanism with the catalogue entries that mimic it most (the fast tests' search)
+CONFUSERS = {
+    "sensor_fold": ("gain", "offset", "output_map", "sensor_clip"),
+    "sensor_hysteresis": ("dead_time", "lag", "backlash", "sensor_lag"),
+    "sensor_drift": ("offset", "gain", "lag"),
+    "rate_limit": ("dead_time", "lag", "sensor_lag", "backlash"),
+}
+
+
+@pytest.mark.parametrize("hidden", list(CONFUSERS))
+def test_mechanism_is_named_within_ten_percent(hidden):
+    """Each new mechanism hidden behind the first-order model (600 samples, noise 3 %): named among its
+    closest catalogue shapes, its size within 10 %."""
+    case = mechanism_open(hidden, 30, 0.03, 600)
+    s = DiagnosisSettings(extensions=(hidden, *CONFUSERS[hidden]), refit=RefitSettings(enabled=False))
+    d = diagnose(case.nominal, case.data, s)
+    assert d.verdict == "cause" and set(d.parameters) == {hidden}, d.steps
+    assert judge(case, d).errors[hidden] <= 0.10
+
+
+@pytest.mark.slow
+def test_mechanism_sweep():
+    """Every new mechanism x 3 seeds x noise 1 %, 3 %, the whole catalogue: named, within 10 %."""
+    rows = list(mechanism_sweep())
+    assert all(r.right for r in rows), [(r.case.data.source, r.found) for r in rows if not r.right]
+    assert all(e <= 0.10 for r in rows for e in r.errors.values())
