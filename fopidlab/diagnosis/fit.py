@@ -82,6 +82,11 @@ def _oscillation_metrics(t: np.ndarray, y: np.ndarray) -> dict | None:
     }
 
 
+#: what a candidate is tested against (:attr:`Candidate.ref`): held-out output-error SSE, held-out prewhitened
+#: SSE and the noise model of the model it extends (None: the nominal model's own score, no test)
+Ref = tuple[float, float, NoiseModel | None]
+
+
 @dataclass
 class Candidate:
     effects: dict[str, float]
@@ -108,9 +113,10 @@ class Candidate:
     refit_detail: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def ref(self) -> tuple[float, float]:
-        """What another candidate is tested against: (held-out output-error SSE, prewhitened SSE)."""
-        return self.sse_hold, self.sse_white
+    def ref(self) -> Ref:
+        """What another candidate is tested against: (held-out output-error SSE, prewhitened SSE, the noise
+        model that whitened it)."""
+        return self.sse_hold, self.sse_white, self.noise
 
     @property
     def n_parameters(self) -> int:
@@ -326,16 +332,19 @@ class Fitter:
     def score(
         self,
         effects: dict[str, float],
-        ref: tuple[float, float],
+        ref: Ref,
         base: tuple[str, ...] = (),
         k: int = 1,
     ) -> Candidate:
         """The candidate ``effects`` scored on the held-out blocks against ``ref`` (the output-error and the
         prewhitened SSE of the model it extends, :attr:`Candidate.ref`): each fit carries its own noise
         model (:func:`fopidlab.diagnosis.noise.prewhiten`, chosen by BIC on the fit blocks), and the test is
-        the F test of the prewhitened held-out errors, ``F = ((W0 - W1) / k) / (W1 / (N_h - k))``; relevant
-        only when the held-out output-error SSE drops by ``min_improvement`` too."""
-        ref_sse, ref_white = ref
+        the F test of the prewhitened held-out errors, ``F = ((W0 - W1) / k) / (W1 / (N_h - k))``, passed
+        both with each model's own noise model and with the reference's for both (the larger p counts: a
+        slow effect -- a drift, an offset -- can whiten a near-unit-root noise realisation's trend under its
+        own noise model, never under the reference's, where a real input-driven effect stays significant);
+        relevant only when the held-out output-error SSE drops by ``min_improvement`` too."""
+        ref_sse, ref_white, ref_noise = ref
         sse_fit, sse_hold, yh = self.evaluate([effects])
         s1 = float(sse_hold[0])
         yhat = yh[0]
@@ -355,6 +364,11 @@ class Fitter:
             if math.isfinite(ref_white):
                 c.f_stat = ((ref_white - w1) / k) / (w1 / (n_h - k))
                 c.p_value = float(scipy.stats.f.sf(c.f_stat, k, n_h - k)) if c.f_stat > 0 else 1.0
+                if ref_noise is not None:
+                    w_ref = float(np.sum(ref_noise.whiten(self.y - yhat)[self.hold_mask] ** 2))
+                    f_ref = ((ref_white - w_ref) / k) / (w_ref / (n_h - k)) if w_ref > 0 else 0.0
+                    p_ref = float(scipy.stats.f.sf(f_ref, k, n_h - k)) if f_ref > 0 else 1.0
+                    c.p_value = max(c.p_value, p_ref)
             n_noise = sum(wt.noise.order)
             c.bic = n_h * math.log(w1 / n_h) + (len(effects) + n_noise) * math.log(n_h)
             c.significant = bool(c.p_value < self.s.alpha and c.rel_improvement >= self.s.min_improvement)
@@ -478,7 +492,27 @@ def _output_error_correction(e: np.ndarray, u: np.ndarray, fit: np.ndarray) -> t
         theta, *_ = np.linalg.lstsq(rows, target, rcond=None)
         a = _stable(np.concatenate([[1.0], theta[:na]]))
     b, c = theta[na : na + nb], theta[-1]
-    return scipy.signal.lfilter(b, a, u) + scipy.signal.lfilter([c], a, np.ones(e.size)), lag
+    ones = np.ones(e.size)
+
+    def simulate(x: np.ndarray) -> np.ndarray:
+        aa = _stable(np.concatenate([[1.0], x[:na]]))
+        return scipy.signal.lfilter(x[na : na + nb], aa, u) + scipy.signal.lfilter([x[-1]], aa, ones)
+
+    # then the output-error fit itself (the correction simulated over the whole record from the input, its
+    # error counted on the fit blocks): the Steiglitz-McBride start restarts its filters in every short
+    # block and leaves much of a lightly damped mode unfitted
+    x0 = np.concatenate([a[1:], b, [c]])
+    mask = fit & (np.arange(e.size) >= lag)
+    try:
+        sol = scipy.optimize.least_squares(lambda x: (simulate(x) - e)[mask], x0, max_nfev=60)
+        x = (
+            sol.x
+            if np.all(np.isfinite(sol.fun)) and sol.cost <= 0.5 * np.sum((simulate(x0) - e)[mask] ** 2)
+            else x0
+        )
+    except (ValueError, np.linalg.LinAlgError):
+        x = x0
+    return simulate(x), lag
 
 
 def remaining_structure(
@@ -666,7 +700,7 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
         raise ConfigError(
             "the nominal model's simulation of the record diverged; check the model and the data"
         )
-    nominal_c = fitter.score({}, (math.inf, math.inf))
+    nominal_c = fitter.score({}, (math.inf, math.inf, None))
     ref0 = nominal_c.ref
     candidates: list[Candidate] = []
     # stage 1: every extension alone
@@ -991,7 +1025,7 @@ def _joint_tf(
     fitter: Fitter,
     params: TfParameters,
     effects: dict[str, float],
-    ref0: tuple[float, float],
+    ref0: Ref,
     s: DiagnosisSettings,
 ) -> Candidate | None:
     """One candidate with the transfer function's parameters re-estimated jointly: the plant's parameters by
@@ -1028,7 +1062,7 @@ def _joint_tf(
 
 
 def _joint_arx(
-    sub: Fitter, arx: Refit, effects: dict[str, float], ref0: tuple[float, float], s: DiagnosisSettings
+    sub: Fitter, arx: Refit, effects: dict[str, float], ref0: Ref, s: DiagnosisSettings
 ) -> Candidate | None:
     """One candidate with the ARX's coefficients re-estimated jointly with ``effects`` (effects around the
     difference equation only, :data:`ARX_AROUND`): the effects first fitted over their whole range on the
@@ -1080,7 +1114,7 @@ def _joint_candidates(
     data: Data,
     fitter: Fitter,
     s: DiagnosisSettings,
-    ref0: tuple[float, float],
+    ref0: Ref,
     effect_sets: list[dict[str, float]],
     arx_start: Refit | None = None,
 ) -> tuple[list[Candidate], Refit | None]:
@@ -1137,7 +1171,7 @@ def _parametric_vs_structural(
     data: Data,
     fitter: Fitter,
     s: DiagnosisSettings,
-    ref0: tuple[float, float],
+    ref0: Ref,
     singles: list[Candidate],
     chosen: Candidate | None,
     steps: list[str],
@@ -1234,7 +1268,7 @@ def _explain(
     given: Candidate | None,
     only: Candidate,
     both: Candidate | None,
-    ref0: tuple[float, float],
+    ref0: Ref,
     final: Candidate | None,
 ) -> str:
     """The parametric-vs-structural comparison in one sentence (the report's and the steps')."""
@@ -1271,9 +1305,7 @@ def _delay_change(plant: Plant, final: Candidate, arx: Refit | None) -> float:
     return shift if abs(shift) >= 0.5 * dt else 0.0
 
 
-def _refit_summary(
-    final: Candidate | None, arx: Refit | None, ref0: tuple[float, float]
-) -> dict[str, Any] | None:
+def _refit_summary(final: Candidate | None, arx: Refit | None, ref0: Ref) -> dict[str, Any] | None:
     """diagnosis.json's ``refit``: the re-fitted nominal model of the final candidate (None: none)."""
     if final is None or final.plant is None:
         return None
@@ -1387,7 +1419,7 @@ def _pairs_without_single(
     fitter: Fitter,
     stage1: list[Candidate],
     names: list[str],
-    ref0: tuple[float, float],
+    ref0: Ref,
     s: DiagnosisSettings,
     candidates: list[Candidate],
 ) -> Candidate | None:
