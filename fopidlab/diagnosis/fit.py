@@ -272,10 +272,12 @@ class Fitter:
         return {k: best[k] for k in effects}
 
     def profile_interval(self, effects: dict[str, float], name: str, level: float = 0.95) -> dict[str, Any]:
-        """Profile-likelihood interval of one effect's parameter, the others held at their estimates: the
-        values whose fit-block SSE of the *prewhitened* errors (the estimate's noise model, held fixed) stays
-        below ``SSE_min (1 + F_level(1, N - 1) / (N - 1))`` (the likelihood-ratio bound for Gaussian
-        errors; prewhitened, the N fit samples need no discount for the residual's colour). One batched
+        """Profile interval of one effect's parameter, the others held at their estimates: the values whose
+        fit-block output-error SSE stays below ``SSE_min + F_level(1, N - 1) v``, where ``v`` is the noise
+        variance the estimate's noise model ``H`` puts along the parameter's sensitivity ``s`` (the
+        likelihood-ratio bound of a linearised output-error fit in coloured noise: the estimate's variance
+        is ``s' Sigma s / (s' s)^2`` with ``Sigma = sigma^2 H H'``, so ``v = sigma^2 |H' s|^2 / |s|^2``;
+        white noise gives ``v = sigma^2``, the former ``SSE_min / N``; no effective-sample guess). One batched
         simulation over the extension's whole search range plus a fine grid around the estimate. An interval
         that reaches an end of the range is flagged: the parameter is only bounded by the data on that side
         (a dead zone as wide as the largest input step that does not move the plant is a lower bound)."""
@@ -290,18 +292,13 @@ class Fitter:
         vals = vals[(vals >= lo) & (vals <= hi)] if math.isfinite(lo) and math.isfinite(hi) else vals
         limit = math.nan
         n_eff = float(self.fit_mask.sum())
-        noise: NoiseModel | None = None
         for _ in range(3):  # the range, then twice the bracket of the interval's ends (41 points each)
             cands = self._offset_closed_form([{**effects, name: float(v)} for v in vals])
-            _, _, yh = self.evaluate(cands)
-            if noise is None:
-                sse_oe = self.sse(yh, self.fit_mask)
-                noise = fit_noise_model(self.y - yh[int(np.argmin(sse_oe))], self.fit_mask)
-            sse_fit = self._white_sse(yh, noise, self.fit_mask)
+            sse_fit, _, yh = self.evaluate(cands)
             i_best = int(np.argmin(sse_fit))
             if not math.isfinite(limit):
                 f_q = float(scipy.stats.f.ppf(level, 1, n_eff - 1))
-                limit = float(sse_fit[i_best]) * (1.0 + f_q / (n_eff - 1))
+                limit = float(sse_fit[i_best]) + f_q * self._variance_along(yh, vals, i_best)
             idx = np.flatnonzero(sse_fit <= limit)
             if idx.size == 0:
                 idx = np.array([i_best])
@@ -318,16 +315,25 @@ class Fitter:
             "at_upper_bound": bool(math.isfinite(hi) and high >= hi - 1e-12 * max(1.0, abs(hi))),
         }
 
-    @staticmethod
-    def _white_sse_rows(yh: np.ndarray) -> np.ndarray:
-        return np.where(np.all(np.isfinite(yh), axis=1), 0.0, np.inf)
-
-    def _white_sse(self, yh: np.ndarray, noise: NoiseModel, mask: np.ndarray) -> np.ndarray:
-        """Each prediction's prewhitened SSE on ``mask`` under one fixed noise model."""
-        bad = self._white_sse_rows(yh)
-        v = np.where(np.isfinite(yh), self.y[None, :] - yh, 0.0)
-        w = noise.whiten(v)[:, mask]
-        return np.sum(w * w, axis=1) + bad
+    def _variance_along(self, yh: np.ndarray, vals: np.ndarray, i_best: int) -> float:
+        """The noise variance along a parameter's sensitivity at the best of a profile's points (see
+        :meth:`profile_interval`): ``sigma^2 |H' s|^2 / |s|^2`` on the fit blocks, ``s`` by the difference
+        to the nearest other point, ``H`` the best point's noise model."""
+        m = self.fit_mask
+        e = self.y - yh[i_best]
+        noise = fit_noise_model(e, m)
+        sigma2 = float(np.mean(noise.whiten(e)[m] ** 2))
+        others = [j for j in range(vals.size) if j != i_best and np.all(np.isfinite(yh[j]))]
+        if not others:
+            return sigma2
+        j = min(others, key=lambda j: abs(float(vals[j]) - float(vals[i_best])))
+        sens = np.where(m, yh[j] - yh[i_best], 0.0)
+        n2 = float(np.dot(sens, sens))
+        if n2 <= 0.0 or noise.white:
+            return sigma2
+        # H' s: the noise filter C / A run backwards in time over the sensitivity
+        hs = scipy.signal.lfilter(np.asarray(noise.c), np.asarray(noise.a), sens[::-1])[::-1]
+        return sigma2 * float(np.dot(hs, hs)) / n2
 
     def score(
         self,
