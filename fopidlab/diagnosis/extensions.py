@@ -129,6 +129,10 @@ class Extension(ABC):
     #: record): not tried separately when both are in the catalogue, and named as a pair the record cannot
     #: separate when the other is found
     same_record_as: ClassVar[str | None] = None
+    #: an effect the input does not drive (a function of time alone): on a record with a near-unit-root
+    #: disturbance it is told from the disturbance only when it is significant under the noise model of the
+    #: model it extends too (:meth:`fopidlab.diagnosis.fit.Fitter.score`)
+    disturbance_like: ClassVar[bool] = False
 
     @abstractmethod
     def bounds(self, ctx: Context) -> tuple[float, float]:
@@ -355,6 +359,7 @@ class SensorDriftExt(Extension):
     it is orthogonal to the constant offset, which stays a separate effect). Open-loop records only."""
 
     open_loop_only = True
+    disturbance_like = True
     name = "sensor_drift"
     label = "sensor drift rate d (y_meas = y + d (t - T/2))"
     unit = "output units / s"

@@ -345,11 +345,14 @@ class Fitter:
         """The candidate ``effects`` scored on the held-out blocks against ``ref`` (the output-error and the
         prewhitened SSE of the model it extends, :attr:`Candidate.ref`): each fit carries its own noise
         model (:func:`fopidlab.diagnosis.noise.prewhiten`, chosen by BIC on the fit blocks), and the test is
-        the F test of the prewhitened held-out errors, ``F = ((W0 - W1) / k) / (W1 / (N_h - k))``, passed
-        both with each model's own noise model and with the reference's for both (the larger p counts: a
-        slow effect -- a drift, an offset -- can whiten a near-unit-root noise realisation's trend under its
-        own noise model, never under the reference's, where a real input-driven effect stays significant);
-        relevant only when the held-out output-error SSE drops by ``min_improvement`` too."""
+        the F test of the prewhitened held-out errors, ``F = ((W0 - W1) / k) / (W1 / (N_h - k))``, each
+        model with its own noise model (the likelihood ratio of two prediction-error models). An effect of
+        time alone (:attr:`Extension.disturbance_like`: a drift) must pass it under the reference's noise
+        model as well (the larger p counts): it can whiten the trend of a near-unit-root noise realisation
+        under its own. Not asked of input-driven effects: the reference's noise model, fitted to an error
+        that holds their misfit, is a high-pass that amplifies the white part of the noise and can whiten a
+        slow misfit away (a saturation explaining 97 % of a staircase loop's held-out error gains 0.03 %
+        under it). Relevant only when the held-out output-error SSE drops by ``min_improvement`` too."""
         ref_sse, ref_white, ref_noise = ref
         sse_fit, sse_hold, yh = self.evaluate([effects])
         s1 = float(sse_hold[0])
@@ -370,7 +373,9 @@ class Fitter:
             if math.isfinite(ref_white):
                 c.f_stat = ((ref_white - w1) / k) / (w1 / (n_h - k))
                 c.p_value = float(scipy.stats.f.sf(c.f_stat, k, n_h - k)) if c.f_stat > 0 else 1.0
-                if ref_noise is not None:
+                if ref_noise is not None and any(
+                    EXTENSIONS[n].disturbance_like for n in effects if n in EXTENSIONS
+                ):
                     w_ref = float(np.sum(ref_noise.whiten(self.y - yhat)[self.hold_mask] ** 2))
                     f_ref = ((ref_white - w_ref) / k) / (w_ref / (n_h - k)) if w_ref > 0 else 0.0
                     p_ref = float(scipy.stats.f.sf(f_ref, k, n_h - k)) if f_ref > 0 else 1.0

@@ -127,7 +127,8 @@ class ModelSimulator:
             y_peak=float(np.max(np.abs(data.y))) or 1.0,
             y_origin=float(data.y_offset),
             y_min=float(np.min(data.y)),
-            u_span=float(np.ptp(u_nom[np.isfinite(u_nom)])) if mag.size else 1.0,
+            # the record starts at rest at 0: a step from there is as large as the input's level
+            u_span=float(np.ptp(np.concatenate([[0.0], u_nom[np.isfinite(u_nom)]]))) or 1.0,
         )
 
     def _u_nominal(self) -> np.ndarray:
