@@ -741,12 +741,19 @@ def first_order_case(kind: str, seed: int, noise: float) -> tuple[Loop, Data, fl
     [("disturbance", 0, 0.01), ("disturbance", 1, 0.05), ("resonance", 0, 0.01), ("resonance", 1, 0.05)],
 )
 def test_out_of_catalogue_effect_is_unexplained(kind, seed, noise):
-    """An effect the catalogue does not have is never ``none``: the residual fails resid's tests (or stays
-    predictable from the input after the best partial extension) and the verdict is ``unexplained``."""
+    """An input-driven effect the catalogue does not have (the resonance) is never ``none``: its residual
+    stays predictable from the input (after the best partial extension too) and the verdict is
+    ``unexplained`` with pointers. A slow load the input does not drive (the disturbance) is the noise
+    model's business since issue 18 (MATLAB resid's rule): never a cause, its colour reported by a coloured
+    noise model."""
     loop, data, _ = first_order_case(kind, seed, noise)
     d = diagnose(loop, data)
+    if kind == "disturbance":
+        assert d.verdict != "cause", (d.cause, d.parameters, d.steps)
+        assert d.residual_nominal["noise_model"]["ar_order"] >= 1
+        return
     assert d.verdict == "unexplained", (d.cause, d.parameters, d.steps)
-    assert d.pointers and any("autocorrelation outside" in p for p in d.pointers)
+    assert d.pointers
     if d.parameters:  # a partial explanation: flagged as partial
         assert d.remaining["predictable"]
 
@@ -938,17 +945,17 @@ def test_wrong_structure_and_out_of_catalogue_sweep():
 
 
 @pytest.mark.skipif(not REALDATA.exists(), reason="../shared/realdata not present")
-def test_tclab_10s_record_is_unexplained_with_a_second_lag_as_the_lead(tmp_path, monkeypatch):
+def test_tclab_10s_record_names_the_second_lag(tmp_path, monkeypatch):
     """docs/case-studies.md, TCLab 10 s record (jckantor/cbe30338-book ``Model_Data.csv``, the data the
     authors fitted their first-order model K = 0.6666 degC/%, tau = 181.65 s to): with K and tau re-fitted a
     second lag of 26.5 s reaches a held-out fit of 98.1 % (88.3 % nominal; the authors' two-state model has a
-    second, sensor lag), but its residual is not white on 61 samples, so the re-fit is not accepted and the
-    verdict stays ``unexplained`` with that lag as the lead."""
+    second, sensor lag). Until issue 18 the re-fit was rejected because its residual is not white on 61
+    samples; with a noise model of its own the colour is the noise model's, and the lag is the cause."""
     monkeypatch.chdir(REPO)
     result = runner.invoke(app, ["run", "configs/diagnose_tclab_10s.yaml", "--out", str(tmp_path / "o")])
     assert result.exit_code == 0, result.output
     d = json.loads((tmp_path / "o" / "diagnosis.json").read_text())
-    assert d["verdict"] == "unexplained" and d["fit_before"] == pytest.approx(88.3, abs=0.1)
+    assert d["verdict"] == "cause" and d["fit_before"] == pytest.approx(88.3, abs=0.1)
     lead = d["explanation"]["effect_with_refit"]
     assert lead["label"] == "lag, model re-fitted" and lead["fit_heldout"] == pytest.approx(98.1, abs=0.2)
     assert "den[0] 181.7 -> 145.1" in lead["refit_change"]

@@ -129,9 +129,8 @@ class Extension(ABC):
     #: record): not tried separately when both are in the catalogue, and named as a pair the record cannot
     #: separate when the other is found
     same_record_as: ClassVar[str | None] = None
-    #: an effect the input does not drive (a function of time alone): on a record with a near-unit-root
-    #: disturbance it is told from the disturbance only when it is significant under the noise model of the
-    #: model it extends too (:meth:`fopidlab.diagnosis.fit.Fitter.score`)
+    #: an effect the input does not drive (a function of time alone): told from a slow disturbance only
+    #: when it moves the output by several residual standard deviations (``Fitter.score``)
     disturbance_like: ClassVar[bool] = False
 
     @abstractmethod

@@ -346,14 +346,15 @@ class Fitter:
         prewhitened SSE of the model it extends, :attr:`Candidate.ref`): each fit carries its own noise
         model (:func:`fopidlab.diagnosis.noise.prewhiten`, chosen by BIC on the fit blocks), and the test is
         the F test of the prewhitened held-out errors, ``F = ((W0 - W1) / k) / (W1 / (N_h - k))``, each
-        model with its own noise model (the likelihood ratio of two prediction-error models). An effect of
-        time alone (:attr:`Extension.disturbance_like`: a drift) must pass it under the reference's noise
-        model as well (the larger p counts): it can whiten the trend of a near-unit-root noise realisation
-        under its own. Not asked of input-driven effects: the reference's noise model, fitted to an error
-        that holds their misfit, is a high-pass that amplifies the white part of the noise and can whiten a
-        slow misfit away (a saturation explaining 97 % of a staircase loop's held-out error gains 0.03 %
-        under it). Relevant only when the held-out output-error SSE drops by ``min_improvement`` too."""
-        ref_sse, ref_white, ref_noise = ref
+        model with its own noise model (the likelihood ratio of two prediction-error models). Relevant only
+        when the held-out output-error SSE drops by ``min_improvement`` too. An effect of time alone
+        (:attr:`Extension.disturbance_like`: a drift) is resolvable only when it moves the output over the
+        record by :data:`DISTURBANCE_SPREAD` standard deviations of the candidate's own residual: a slow
+        disturbance's realisation has a trend of its own (an AR(1) 0.95 record of 300 samples gave a drift
+        of one standard deviation, "significant" beside a dead time). Why not the reference's noise model
+        for the test: fitted to an error that holds the misfit, it whitens a slow misfit away (a saturation
+        explaining 97 % of a staircase loop's held-out error gains 0.03 % under it; a drift nothing)."""
+        ref_sse, ref_white, _ = ref
         sse_fit, sse_hold, yh = self.evaluate([effects])
         s1 = float(sse_hold[0])
         yhat = yh[0]
@@ -373,22 +374,26 @@ class Fitter:
             if math.isfinite(ref_white):
                 c.f_stat = ((ref_white - w1) / k) / (w1 / (n_h - k))
                 c.p_value = float(scipy.stats.f.sf(c.f_stat, k, n_h - k)) if c.f_stat > 0 else 1.0
-                if ref_noise is not None and any(
-                    EXTENSIONS[n].disturbance_like for n in effects if n in EXTENSIONS
-                ):
-                    w_ref = float(np.sum(ref_noise.whiten(self.y - yhat)[self.hold_mask] ** 2))
-                    f_ref = ((ref_white - w_ref) / k) / (w_ref / (n_h - k)) if w_ref > 0 else 0.0
-                    p_ref = float(scipy.stats.f.sf(f_ref, k, n_h - k)) if f_ref > 0 else 1.0
-                    c.p_value = max(c.p_value, p_ref)
             n_noise = sum(wt.noise.order)
             c.bic = n_h * math.log(w1 / n_h) + (len(effects) + n_noise) * math.log(n_h)
             c.significant = bool(c.p_value < self.s.alpha and c.rel_improvement >= self.s.min_improvement)
             c.resolvable = all(resolvable(n, v, self.sim.ctx) for n, v in effects.items())
+            e_fit = (self.y - yhat)[self.fit_mask]
+            spread = DISTURBANCE_SPREAD * float(np.std(e_fit))
+            c.resolvable = c.resolvable and all(
+                abs(v) * self.sim.ctx.T >= spread
+                for n, v in effects.items()
+                if n in EXTENSIONS and EXTENSIONS[n].disturbance_like
+            )
             c.significant = c.significant and c.resolvable
         elif math.isfinite(s1) and s1 == 0.0:
             c.rel_improvement, c.p_value, c.significant = 1.0, 0.0, True
         return c
 
+
+#: how many standard deviations of a candidate's residual an effect of time alone must move the output by
+#: over the record to be told from a slow disturbance (:meth:`Fitter.score`)
+DISTURBANCE_SPREAD = 4.0
 
 #: lowest value the joint refinement may give a parameter (default 0: sizes)
 _FLOORS = {
@@ -1357,9 +1362,9 @@ def residual_pointers(data: Data, y_model: np.ndarray, rt: dict[str, Any], max_l
     acf = rt.get("prewhitened_autocorrelation_outside", rt["autocorrelation_outside"])
     if len(acf) > rt["allowed_outside"]:
         out.append(
-            f"the prewhitened error's autocorrelation is outside the 99 % band (+-{rt['bound_99']:.3g}) at "
-            f"{len(acf)} of {rt['max_lag']} lags (first {acf[0]}): the low-order noise model does not "
-            "whiten it (a disturbance of higher order, or a dynamic the model lacks)"
+            f"autocorrelation outside the 99 % band (+-{rt['bound_99']:.3g}) at {len(acf)} of "
+            f"{rt['max_lag']} lags of the prewhitened error (first {acf[0]}): the low-order noise model "
+            "does not whiten it (a disturbance of higher order, or a dynamic the model lacks)"
         )
     past = [k for k in rt["cross_correlation_outside"] if k >= 0]
     if past:
