@@ -96,16 +96,16 @@ def test_sensor_lag_in_the_feedback_path():
 @pytest.mark.parametrize(
     "hidden, seed, noise, n, lead, why",
     [
-        ("disturbance", 11, 0.01, 300, "quantization", "noise_model"),
         ("resonance", 11, 0.03, 1200, "dead_time", "dynamic"),
     ],
 )
 def test_an_effect_that_explains_an_out_of_catalogue_record_in_part_is_unexplained(
     hidden, seed, noise, n, lead, why
 ):
-    """The seeded sweep's two former misses (docs/case-studies.md, "Validation: sensor effects ..."): a slow
-    load on a 300-sample record, which an input quantizer of 0.38 follows (held-out fit 81.9 -> 92.1 %), and
-    an unmodelled resonance, whose phase a dead time of 1.2 s half absorbs (68.1 -> 70.7 %). Each effect is
+    """The seeded sweep's former miss (docs/case-studies.md, "Validation: sensor effects ..."): an
+    unmodelled resonance, whose phase a dead time of 1.2 s half absorbs (68.1 -> 70.7 %). (The other former
+    miss, a slow load that an input quantizer of 0.38 followed on a 300-sample record, names no effect since
+    issue 18: the quantizer is not significant against the nominal model under the noise models.) Each effect is
     significant against the nominal model, but the quantizer's one-step prediction error under an AR(2)
     noise model is far above the nominal model's, and the dead time's residual is still predictable from the
     input by a third-order output-error correction: the verdict is ``unexplained`` with the effect as lead."""
