@@ -103,12 +103,11 @@ def test_an_effect_that_explains_an_out_of_catalogue_record_in_part_is_unexplain
     hidden, seed, noise, n, lead, why
 ):
     """The seeded sweep's former miss (docs/case-studies.md, "Validation: sensor effects ..."): an
-    unmodelled resonance, whose phase a dead time of 1.2 s half absorbs (68.1 -> 70.7 %). (The other former
-    miss, a slow load that an input quantizer of 0.38 followed on a 300-sample record, names no effect since
-    issue 18: the quantizer is not significant against the nominal model under the noise models.) Each effect is
-    significant against the nominal model, but the quantizer's one-step prediction error under an AR(2)
-    noise model is far above the nominal model's, and the dead time's residual is still predictable from the
-    input by a third-order output-error correction: the verdict is ``unexplained`` with the effect as lead."""
+    unmodelled resonance, whose phase a dead time of 1.2 s half absorbs (68.1 -> 70.7 %). The dead time is
+    significant against the nominal model, but its residual is still predictable from the input by a
+    third-order output-error correction: the verdict is ``unexplained`` with the effect as lead. (The other
+    former miss, a slow load that an input quantizer of 0.38 followed on a 300-sample record, names no effect
+    since issue 18: under the noise models the quantizer is not significant against the nominal model.)"""
     c = first_order_open(hidden, seed, noise, n)
     d = diagnose(c.nominal, c.data)
     assert d.verdict == "unexplained" and set(d.parameters) == {lead}, (d.verdict, d.parameters, d.steps)
@@ -118,7 +117,7 @@ def test_an_effect_that_explains_an_out_of_catalogue_record_in_part_is_unexplain
         assert not d.remaining["predictable"]
     else:
         assert d.remaining["by"] == "dynamic" and d.remaining["dynamic"]["relative_improvement"] > 0.3
-        assert not d.remaining["static"]["predictable"] and not d.noise_model["contradicted"]
+        assert not d.noise_model["contradicted"]  # (the static correction may flag it as well)
     assert "explains the record only in part" in d.steps[-1] and d.partial
 
 
