@@ -410,7 +410,8 @@ def summary_markdown(rows: list[SweepRow]) -> str:
 
 def acceptance(rows: list[SweepRow]) -> dict[str, Any]:
     """The issue's acceptance numbers on a sweep."""
-    effect = [r for r in rows if r.case.hidden != "none"]
+    # a slow load is the noise model's business (``none`` is right there, :func:`judge`)
+    effect = [r for r in rows if r.case.hidden not in ("none", "disturbance")]
     null = [r for r in rows if r.case.hidden == "none"]
     sized = [(k, e) for r in rows for k, e in r.errors.items()]
     tol = {"dead_time": 1.0, "backlash": 0.1, "dead_zone": 0.1, "saturation": 0.1}
