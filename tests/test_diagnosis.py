@@ -770,16 +770,17 @@ def test_sensor_clipping_is_named(seed, noise):
 
 
 def test_unexplained_report_claims_no_fit(tmp_path):
-    """The report of an ``unexplained`` record says so and lists what the residual points at."""
-    loop, data, _ = first_order_case("disturbance", 0, 0.01)
+    """The report of an ``unexplained`` record says so and lists what the residual points at (an unmodelled
+    resonance: a slow load is the noise model's business since issue 18, ``none``)."""
+    loop, data, _ = first_order_case("resonance", 0, 0.01)
     d = diagnose(loop, data)
     from fopidlab.diagnosis import write_outputs
 
-    summary = write_outputs(d, tmp_path, "disturbed")
+    summary = write_outputs(d, tmp_path, "resonant")
     text = (tmp_path / "report.md").read_text()
-    assert summary["verdict"] == "unexplained" and summary["cause"] == "unexplained"
+    assert summary["verdict"] == "unexplained"
     assert "**Verdict: unexplained.**" in text and "up to noise" not in text
-    assert "autocorrelation outside the 99 % band" in text
+    assert d.pointers and all(p in text for p in d.pointers)
 
 
 def test_short_record_verdict():
