@@ -30,6 +30,7 @@ from fopidlab.diagnosis.extensions import EXTENSIONS
 from fopidlab.diagnosis.fit import fit_blocks
 from fopidlab.diagnosis.refit import (
     ARX_AROUND,
+    ARX_NOT_JOINT,
     ARX_STRUCTURE,
     ArxAround,
     TfParameters,
@@ -272,8 +273,10 @@ def test_arx_effects_around_the_difference_equation_match_the_engine():
     joint fit's simulation (the difference equation with the effects around it) equals the engine's
     simulation of the extended model (the ARX's continuous ZOH equivalent in the open-loop kernel) at the
     samples, to 1e-9 of the output's scale: the two are independent implementations of one model."""
-    assert set(ARX_AROUND) | set(ARX_STRUCTURE) == set(EXTENSIONS)
-    assert not set(ARX_AROUND) & set(ARX_STRUCTURE)
+    assert set(ARX_AROUND) | set(ARX_STRUCTURE) | set(ARX_NOT_JOINT) == set(EXTENSIONS)
+    assert not set(ARX_AROUND) & set(ARX_STRUCTURE) and not set(ARX_NOT_JOINT) & (
+        set(ARX_AROUND) | set(ARX_STRUCTURE)
+    )
     nominal, data = arx_nonlinear_case(0, "backlash")
     s = DiagnosisSettings()
     sim = ModelSimulator(nominal, data, s)
