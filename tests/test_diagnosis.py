@@ -656,6 +656,10 @@ def test_single_level_input_leaves_nonlinearities_out():
         "sensor_clip",  # output-side effects: a clipped, quantized or curved step is not a scaled step
         "sensor_quant",
         "output_map",
+        "sensor_fold",  # issue 18: a folded, held-back or drifting reading is not a scaled step either,
+        "sensor_hysteresis",
+        "sensor_drift",
+        "rate_limit",  # nor is a ramp where the step was
     }
 
 
