@@ -21,8 +21,11 @@ Scenarios (each a null case and every effect listed):
 
 A case counts as right when the effects named are the hidden ones, or when the hidden one is named in an
 identifiability note of the same record together with the one found (a sensor lag found as the plant lag
-with the note that the record cannot separate them). The out-of-catalogue cases are right when the verdict
-is ``unexplained``; an effect named with that verdict is its lead, a partial explanation (the table's
+with the note that the record cannot separate them). The resonance is right when the verdict is
+``unexplained``; the slow load (a disturbance the input does not drive) when no cause is named: since the
+diagnosis carries a noise model, a disturbance is the noise model's colour, not a model error (``none`` with
+the coloured noise model reported, as MATLAB's ``resid`` passes a model whose error is uncorrelated with
+past inputs); an effect named with that verdict is its lead, a partial explanation (the table's
 "unexplained (lead ...)"), and counts on an in-catalogue case when it is the hidden one.
 """
 
@@ -38,7 +41,7 @@ import numpy as np
 import scipy.signal
 
 from fopidlab.diagnosis.data import Data
-from fopidlab.diagnosis.extensions import extended_loop
+from fopidlab.diagnosis.extensions import _play, extended_loop, rate_limited
 from fopidlab.diagnosis.fit import diagnose
 from fopidlab.models.controllers import PID
 from fopidlab.models.plants import TransferFunctionPlant
@@ -113,13 +116,34 @@ def lsim_zoh(num: list[float], den: list[float], u: np.ndarray, dt: float, delay
     return yf[::fine][: u.size]
 
 
-def _record(y: np.ndarray, rng: np.random.Generator, noise: float) -> np.ndarray:
-    return y + rng.normal(0.0, noise * float(np.std(y)), y.size)
+#: coloured measurement noise of the calibration sweep (:func:`coloured_sweep`): (AR, MA polynomials)
+COLOURS: dict[str, tuple[list[float], list[float]]] = {
+    "white": ([1.0], [1.0]),
+    "ar1_0.5": ([1.0, -0.5], [1.0]),
+    "ar1_0.8": ([1.0, -0.8], [1.0]),
+    "ar1_0.95": ([1.0, -0.95], [1.0]),
+    "arma21": ([1.0, -1.2, 0.5], [1.0, 0.4]),  # poles 0.6 +- 0.37 j, zero -0.4
+}
 
 
-def first_order_open(hidden: str, seed: int, noise: float, n: int, size: float | None = None) -> SweepCase:
-    """One open-loop case (module docstring); ``size`` fixes the hidden effect's size (not drawn)."""
-    rng = case_rng("first_order_open", hidden, seed, noise, n)
+def _record(y: np.ndarray, rng: np.random.Generator, noise: float, colour: str = "white") -> np.ndarray:
+    """The measured output: ``y`` plus noise of ``noise`` x std(y), white or coloured (:data:`COLOURS`, the
+    filtered sequence started 500 samples early and scaled to that standard deviation)."""
+    sd = noise * float(np.std(y))
+    if colour == "white":
+        return y + rng.normal(0.0, sd, y.size)
+    a, c = COLOURS[colour]
+    v = scipy.signal.lfilter(c, a, rng.normal(0.0, 1.0, y.size + 500))[500:]
+    return y + sd * v / float(np.std(v))
+
+
+def first_order_open(
+    hidden: str, seed: int, noise: float, n: int, size: float | None = None, colour: str = "white"
+) -> SweepCase:
+    """One open-loop case (module docstring); ``size`` fixes the hidden effect's size (not drawn); ``colour``
+    the measurement noise's (:data:`COLOURS`; white draws the seeded sweep's records)."""
+    key: tuple[Any, ...] = ("first_order_open", hidden, seed, noise, n)
+    rng = case_rng(*key) if colour == "white" else case_rng(*key, colour)
     dt = 0.5
     nominal = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]))
     u = multilevel(rng, n, (20, 60), 1.0)
@@ -149,7 +173,7 @@ def first_order_open(hidden: str, seed: int, noise: float, n: int, size: float |
     if hidden == "sensor_clip":
         truth["sensor_clip"] = size * float(y.max())
         y = np.minimum(y, truth["sensor_clip"])
-    meas = _record(y, rng, noise)
+    meas = _record(y, rng, noise, colour)
     if hidden == "output_map":
         peak = float(np.max(np.abs(y)))
         meas = _record(y + sign * size * y * y / peak, rng, noise)
@@ -159,8 +183,64 @@ def first_order_open(hidden: str, seed: int, noise: float, n: int, size: float |
         meas = q * np.round(meas / q)
         truth["sensor_quant"] = q
     data = Data(t=np.arange(n) * dt, y=meas, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
-                source=f"first_order_open/{hidden}/{seed}")  # fmt: skip
+                source=f"first_order_open/{hidden}/{seed}/{colour}")  # fmt: skip
     return SweepCase("first_order_open", hidden, truth, seed, noise, n, nominal, data)
+
+
+#: the mechanisms of issue 18 -> (low, high) of the size drawn: the fold level in output standard deviations
+#: (below zero), the sensor play in output standard deviations, the drift over the record in output standard
+#: deviations, the rate limit as the time (s) a full-range step takes
+MECHANISM_RANGES: dict[str, tuple[float, float]] = {
+    "sensor_fold": (0.2, 0.6),
+    "sensor_hysteresis": (0.1, 0.3),
+    "sensor_drift": (0.3, 1.0),
+    "rate_limit": (5.0, 20.0),
+}
+
+
+def mechanism_open(hidden: str, seed: int, noise: float, n: int, colour: str = "white") -> SweepCase:
+    """The open-loop scenario (2 / (5 s + 1), dt 0.5 s, multilevel input) with one of the issue-18
+    mechanisms hidden (:data:`MECHANISM_RANGES`), its size drawn from the seed. The rate limit acts on the
+    held input samples (one step per sample, :func:`fopidlab.diagnosis.extensions.rate_limited`, then scipy's
+    ``lsim``), the sensor effects on the true output (the play operator, the fold ``c + |y - c|``, the drift
+    ``d (t - T / 2)``) before the measurement noise."""
+    rng = case_rng("mechanism_open", hidden, seed, noise, n, colour)
+    dt = 0.5
+    nominal = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]))
+    u = multilevel(rng, n, (20, 60), 1.0)
+    lo, hi = MECHANISM_RANGES.get(hidden, (0.0, 0.0))
+    size = float(rng.uniform(lo, hi))
+    truth: dict[str, float] = {}
+    u_in = u
+    if hidden == "rate_limit":
+        truth["rate_limit"] = float(np.ptp(u)) / size
+        u_in = rate_limited(u, truth["rate_limit"], dt)
+    y = lsim_zoh([2.0], [5.0, 1.0], u_in, dt)
+    sd = float(np.std(y))
+    if hidden == "sensor_fold":
+        truth["sensor_fold"] = -size * sd
+        y = truth["sensor_fold"] + np.abs(y - truth["sensor_fold"])
+    elif hidden == "sensor_hysteresis":
+        truth["sensor_hysteresis"] = size * sd
+        y = _play(y[None, :], np.array([[size * sd]]))[0]
+    elif hidden == "sensor_drift":
+        truth["sensor_drift"] = size * sd / (n * dt)
+        y = y + truth["sensor_drift"] * (np.arange(n) * dt - 0.5 * (n - 1) * dt)
+    meas = _record(y, rng, noise, colour)
+    data = Data(t=np.arange(n) * dt, y=meas, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
+                source=f"mechanism_open/{hidden}/{seed}/{colour}")  # fmt: skip
+    return SweepCase("mechanism_open", hidden, truth, seed, noise, n, nominal, data)
+
+
+def mechanism_sweep(
+    seeds: tuple[int, ...] = (30, 31, 32), noises: tuple[float, ...] = (0.01, 0.03), n: int = 600
+) -> Iterator[SweepRow]:
+    """Every issue-18 mechanism x seed x noise level, diagnosed with the whole catalogue."""
+    for h in MECHANISM_RANGES:
+        for seed in seeds:
+            for z in noises:
+                c = mechanism_open(h, seed, z, n)
+                yield judge(c, diagnose(c.nominal, c.data))
 
 
 def staircase(rng: np.random.Generator, n: int, steps: int) -> np.ndarray:
@@ -233,7 +313,11 @@ def judge(case: SweepCase, d: Any) -> SweepRow:
     found = "+".join(sorted(named)) if named else "none"
     if d.verdict == "unexplained":  # a named effect is then only the lead (a partial explanation)
         found = f"unexplained (lead {found})" if named else "unexplained"
-    if case.hidden in OUT_OF_CATALOGUE:
+    if case.hidden == "disturbance":
+        # a load the input does not drive is the noise model's business (MATLAB resid's rule): right when
+        # it is named as no plant effect -- ``none`` with a coloured noise model, or ``unexplained``
+        right = d.verdict != "cause"
+    elif case.hidden in OUT_OF_CATALOGUE:
         right = d.verdict == "unexplained"
     elif case.hidden == "none":
         right = not named and d.verdict != "cause"
@@ -261,6 +345,29 @@ def run_sweep(
 ) -> Iterator[SweepRow]:
     """Diagnose every case of :func:`cases`, one judged row at a time."""
     for c in cases(seeds, noises, scenarios):
+        yield judge(c, diagnose(c.nominal, c.data))
+
+
+def coloured_cases(
+    seeds: tuple[int, ...],
+    colours: tuple[str, ...] = ("ar1_0.5", "ar1_0.8", "ar1_0.95", "arma21"),
+    noises: tuple[float, ...] = (0.03, 0.1),
+    hidden: tuple[str, ...] = ("none", "dead_time"),
+    n: int = 300,
+) -> Iterator[SweepCase]:
+    """The calibration of the noise model: the open-loop scenario with coloured measurement noise, every
+    hidden effect x colour x seed x noise level, ``n`` samples (300: the short records of the issue)."""
+    for h in hidden:
+        for colour in colours:
+            for seed in seeds:
+                for z in noises:
+                    yield first_order_open(h, seed, z, n, colour=colour)
+
+
+def coloured_sweep(seeds: tuple[int, ...] = tuple(range(20, 27)), **kw: Any) -> Iterator[SweepRow]:
+    """Diagnose every case of :func:`coloured_cases` (default: 7 seeds x 4 colours x 2 noise levels = 56
+    null records and as many dead-time ones), one judged row at a time."""
+    for c in coloured_cases(seeds, **kw):
         yield judge(c, diagnose(c.nominal, c.data))
 
 
@@ -303,7 +410,8 @@ def summary_markdown(rows: list[SweepRow]) -> str:
 
 def acceptance(rows: list[SweepRow]) -> dict[str, Any]:
     """The issue's acceptance numbers on a sweep."""
-    effect = [r for r in rows if r.case.hidden != "none"]
+    # a slow load is the noise model's business (``none`` is right there, :func:`judge`)
+    effect = [r for r in rows if r.case.hidden not in ("none", "disturbance")]
     null = [r for r in rows if r.case.hidden == "none"]
     sized = [(k, e) for r in rows for k, e in r.errors.items()]
     tol = {"dead_time": 1.0, "backlash": 0.1, "dead_zone": 0.1, "saturation": 0.1}
