@@ -67,6 +67,20 @@ class _History:
         a, b, sol = self.pieces[i]
         return sol(min(t, b))
 
+    def many(self, t: np.ndarray) -> np.ndarray:
+        """``self(tk)`` for every tk, as columns: the same piece per point, each piece's dense output
+        evaluated once on all its points (a point-by-point loop cost seconds per reference)."""
+        idx = np.maximum(0, np.searchsorted(np.asarray(self.starts), t + 1e-15, side="right") - 1)
+        out = None
+        for i in np.unique(idx):
+            at = np.flatnonzero(idx == i)
+            a, b, sol = self.pieces[i]
+            z = sol(np.minimum(t[at], b))
+            if out is None:
+                out = np.empty((z.shape[0], len(t)))
+            out[:, at] = z
+        return out
+
 
 def _breakpoints(t_final: float, L: float, events: list[float]) -> np.ndarray:
     """Where the integration restarts: the events, the events a dead time later (the delayed input jumps) and
@@ -105,6 +119,12 @@ def reference_response(
 
     r_at, dy_at, du_at = scalar(r), scalar(d_y), scalar(d_u)
 
+    def many(sig: Signal, t: np.ndarray) -> np.ndarray:
+        """``scalar(sig)`` at every t."""
+        i = np.searchsorted(sig.times, t, side="right")
+        values = np.append(float(sig.initial), np.asarray(sig.values, float))
+        return values[i]  # i = 0: before the first event, the initial value
+
     def at(sig, t: float, eps: float) -> float:
         return sig(t + eps)  # inside an interval: the value on it (eps off the left end)
 
@@ -121,6 +141,16 @@ def reference_response(
     hist = _History()
     t_bp = _breakpoints(t_final, L, [float(x) for x in (*r.times, *d_y.times, *d_u.times) if 0 < x < t_final])
     z = np.zeros(n + nI + AD.shape[0])
+    # rhs's exact Jacobian: constant (the delayed input w reads the history, not z; e and d are -C x_p plus
+    # terms without z); given to Radau instead of its finite differences of rhs
+    nD = AD.shape[0]
+    jac = np.zeros((z.size, z.size))
+    jac[:n, :n] = A
+    jac[n : n + nI, :n] = -np.outer(BI[:, 0], C[0])
+    jac[n : n + nI, n : n + nI] = AI
+    jac[n + nI :, :n] = -np.outer(BD[:, 0], C[0])
+    jac[n + nI :, n + nI :] = AD
+    assert jac.shape == (n + nI + nD, n + nI + nD)
     for t0, t1 in zip(t_bp[:-1], t_bp[1:], strict=True):
         mid = 0.5 * (t0 + t1)  # the constant signal values on this interval
 
@@ -135,12 +165,17 @@ def reference_response(
             w = w_of(min(max(t, t0), t1)) + du_at(mid)
             return np.concatenate([A @ xp + B[:, 0] * w, AI @ xI + BI[:, 0] * e, AD @ xD + BD[:, 0] * d])
 
-        sol = scipy.integrate.solve_ivp(rhs, (t0, t1), z, **_TOL)
+        sol = scipy.integrate.solve_ivp(rhs, (t0, t1), z, jac=jac, **_TOL)
         z = sol.y[:, -1]
         hist.add(t0, t1, sol.sol)
     t = np.minimum(np.arange(0.0, t_final + grid / 2, grid), t_final)
-    y = np.array([(C @ hist(tk)[:n])[0] + dy_at(tk) for tk in t])
-    u = np.array([u_of(hist(tk), tk) for tk in t])
+    # y and u_of at every grid point, vectorized over the points (same formulas as parts and u_of)
+    Z = hist.many(t)
+    xp, xI, xD = Z[:n], Z[n : n + nI], Z[n + nI :]
+    y = (C @ xp)[0] + many(d_y, t)
+    e = many(r, t) - y
+    d = e if on_err else -y
+    u = kp * e + ki * ((CI @ xI)[0] + DI[0, 0] * e) + kd * ((CD @ xD)[0] + DD[0, 0] * d)
     return t, y, u
 
 
