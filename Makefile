@@ -17,9 +17,10 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/fopidlab run configs/backlash_pid.yaml --jobs 2
 
-## test: the fast test suite (slow paper runs are excluded by pyproject's addopts)
+## test: the fast test suite (slow paper runs are excluded by pyproject's addopts), on 2 pytest-xdist workers;
+## the modules marked xdist_group (module-scoped fixtures) each stay on one worker
 test: $(STAMP)
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n 2 --dist loadgroup
 
 ## bench: kernel throughput on the paper's PID and FOPID loops, then docs/benchmarks.md and its plots: the
 ## kernel against scipy and python-control on the same loop, cost vs population, horizon, Oustaloup N, modes

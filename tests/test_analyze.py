@@ -43,6 +43,10 @@ from fopidlab.config import config_from_dict, load_config
 from fopidlab.models.nonlinearities import Backlash, Relay, Saturation
 from fopidlab.models.plants import DcMotorPlant
 
+# module-scoped fixtures: under pytest-xdist (`make test`: -n 2 --dist loadgroup) the module stays on one
+# worker, so they are built once
+pytestmark = pytest.mark.xdist_group("test_analyze")
+
 FOPDT = {"type": "transfer_function", "num": [2.0], "den": [10.0, 1.0], "delay": 0.5}
 K, TAU, LD = 2.0, 10.0, 0.5
 

@@ -26,6 +26,10 @@ try:
     import distributed
 except ImportError:  # the optional extra fopidlab[dask]; the config and CLI checks below run without it
     distributed = None
+
+# module-scoped fixtures: under pytest-xdist (`make test`: -n 2 --dist loadgroup) the module stays on one
+# worker, so they are built once
+pytestmark = pytest.mark.xdist_group("test_dask")
 needs_distributed = pytest.mark.skipif(
     distributed is None, reason="distributed is not installed (pip install '.[dask]')"
 )

@@ -36,6 +36,10 @@ from fopidlab.models.nonlinearities import Backlash, Saturation
 from fopidlab.models.plants import DcMotorPlant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop
 
+# module-scoped fixtures: under pytest-xdist (`make test`: -n 2 --dist loadgroup) the module stays on one
+# worker, so they are built once
+pytestmark = pytest.mark.xdist_group("test_describing")
+
 REF = json.loads((REPO / "fopidlab" / "reference" / "dakua_pati_tables.json").read_text())
 H0 = 0.05
 XR = (H0 * (1 + 1e-9), 1000 * H0)

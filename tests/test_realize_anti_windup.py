@@ -29,6 +29,10 @@ from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import FOPID, PID, negative_power_zpk
 from fopidlab.models.realize import c_source, modal_state_space, realize
 
+# module-scoped fixtures: under pytest-xdist (`make test`: -n 2 --dist loadgroup) the module stays on one
+# worker, so they are built once
+pytestmark = pytest.mark.xdist_group("test_realize_anti_windup")
+
 runner = CliRunner()
 CC = shutil.which("cc") or shutil.which("gcc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")

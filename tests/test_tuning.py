@@ -36,6 +36,10 @@ from fopidlab.tuning.costs import get_cost, outcome_specs
 from fopidlab.tuning.optimizers import REGISTRY, get_optimizer
 from fopidlab.tuning.stats import compare_optimizers, holm
 
+# module-scoped fixtures: under pytest-xdist (`make test`: -n 2 --dist loadgroup) the module stays on one
+# worker, so they are built once
+pytestmark = pytest.mark.xdist_group("test_tuning")
+
 ROOT = REPO
 REFERENCE = json.loads((ROOT / "fopidlab" / "reference" / "dakua_pati_tuning.json").read_text())
 

@@ -35,6 +35,10 @@ from typer.testing import CliRunner
 
 from fopidlab.cli import app
 
+# module-scoped fixtures: under pytest-xdist (`make test`: -n 2 --dist loadgroup) the module stays on one
+# worker, so they are built once
+pytestmark = pytest.mark.xdist_group("test_user_loops_analyze")
+
 runner = CliRunner()
 
 K, TAU, LD = 2.0, 10.0, 0.5

@@ -27,6 +27,10 @@ from fopidlab.studies import tuning
 from fopidlab.studies.tuning import population_cost, run_tuning
 from fopidlab.tuning.costs import get_cost
 
+# module-scoped fixtures: under pytest-xdist (`make test`: -n 2 --dist loadgroup) the module stays on one
+# worker, so they are built once
+pytestmark = pytest.mark.xdist_group("test_user_loops_tuning")
+
 runner = CliRunner()
 CC = shutil.which("cc") or shutil.which("gcc")
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
