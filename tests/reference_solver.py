@@ -221,7 +221,8 @@ def reference_open_loop(plant, u: np.ndarray, T: float, hold: str) -> np.ndarray
             rhs = lambda t, x, w=w: A @ x + B[:, 0] * w  # noqa: E731
         else:
             rhs = lambda t, x: A @ x + B[:, 0] * inp(t, True)  # noqa: E731
-        x = scipy.integrate.solve_ivp(rhs, (a, b), x, method="Radau", rtol=1e-11, atol=1e-13).y[:, -1]
+        # jac: rhs's exact Jacobian A, instead of Radau's finite differences
+        x = scipy.integrate.solve_ivp(rhs, (a, b), x, method="Radau", jac=A, rtol=1e-11, atol=1e-13).y[:, -1]
         k = np.flatnonzero(np.abs(tk - b) < 1e-12)
         if k.size:
             y[k[0]] = (C @ x)[0] + Dd * inp(b, True)
