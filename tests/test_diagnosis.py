@@ -32,6 +32,7 @@ scenario.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import zlib
@@ -69,6 +70,8 @@ from fopidlab.models.plants import ArxPlant, DcMotorPlant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate, simulate_open_loop
 
 runner = CliRunner()
+#: the tests that share diagnosed_case's seeded cases: on one pytest-xdist worker, so each is diagnosed once
+same_cases = pytest.mark.xdist_group("diagnosis_seeded_cases")
 
 EFFECTS = ("dead_time", "lag", "backlash", "dead_zone", "saturation", "gain")
 
@@ -368,9 +371,17 @@ def test_residual_tests_white_and_delayed():
 # --------------------------------------------------------------------------------------------------------
 
 
-def _check_case(scenario: str, effects: tuple[str, ...], seed: int = 0):
+@functools.cache
+def diagnosed_case(scenario: str, effects: tuple[str, ...], seed: int):
+    """(nominal, data, truth, diagnose(nominal, data)) of :func:`make_case`, computed once per worker: the
+    same seeded case is checked by several tests (hidden effect, profile interval, extended model); the
+    diagnosis is deterministic and the tests only read it."""
     nominal, data, truth = make_case(scenario, effects, seed)
-    d = diagnose(nominal, data)
+    return nominal, data, truth, diagnose(nominal, data)
+
+
+def _check_case(scenario: str, effects: tuple[str, ...], seed: int = 0):
+    nominal, data, truth, d = diagnosed_case(scenario, effects, seed)
     assert _cause_set(d.cause) == (set(effects) or {"none"}), (truth, d.cause, d.parameters, d.steps)
     for name, true in truth.items():
         assert tolerance_ok(name, true, d.parameters[name], data.dt), (name, true, d.parameters[name])
@@ -381,11 +392,13 @@ def _check_case(scenario: str, effects: tuple[str, ...], seed: int = 0):
     return d, truth
 
 
+@same_cases
 @pytest.mark.parametrize("effect", EFFECTS)
 def test_hidden_effect_servo_open_loop(effect):
     _check_case("servo_open", (effect,))
 
 
+@same_cases
 @pytest.mark.parametrize("effect", EFFECTS)
 def test_hidden_effect_servo_closed_loop(effect):
     d, _ = _check_case("servo_closed", (effect,))
@@ -590,6 +603,7 @@ def test_cli_open_loop_outputs(tmp_path):
     assert sim.exit_code == 0, sim.output
 
 
+@same_cases
 def test_extended_model_reproduces_the_diagnosis(tmp_path):
     """Closed loop: ``fopidlab simulate`` on extended_model.yaml gives the diagnosis' extended prediction."""
     model, csv, truth = _export_case(tmp_path, "servo_closed", ("dead_time",))
@@ -602,8 +616,7 @@ def test_extended_model_reproduces_the_diagnosis(tmp_path):
     assert cfg.loop.plant.delay == pytest.approx(0.01 + d["parameters"]["dead_time"])
     sim = simulate(cfg.loop, None, cfg.settings, full=True)
     y_yaml = sim.y_rec[0, :: int(round(0.01 / cfg.settings.dt))]
-    nominal, data, _ = make_case("servo_closed", ("dead_time",), 0)
-    diag = diagnose(nominal, data)
+    nominal, data, _, diag = diagnosed_case("servo_closed", ("dead_time",), 0)
     assert np.max(np.abs(y_yaml[: data.n] - diag.y_extended)) < 1e-6
     rt = d["retune"]  # re-tuned by the tuning study on the extended model, never worse than the nominal
     assert rt is not None and (out / "retune" / "results.csv").exists()
@@ -896,12 +909,12 @@ def test_refit_adds_no_dead_time_when_there_is_none(seed):
 # --------------------------------------------------------------------------------------------------------
 
 
+@same_cases
 @pytest.mark.parametrize("effect", ["dead_zone", "gain", "dead_time"])
 def test_profile_interval_covers_the_truth(effect):
     """The 95 % profile-likelihood interval of the named effect's parameter contains the hidden value, is
     narrower than 10 % of it (the record resolves it), and does not reach the ends of the search range."""
-    nominal, data, truth = make_case("servo_open", (effect,), 0)
-    d = diagnose(nominal, data)
+    nominal, data, truth, d = diagnosed_case("servo_open", (effect,), 0)
     iv = d.intervals[effect]
     assert iv["low"] <= truth[effect] <= iv["high"], (truth, iv)
     assert iv["low"] <= d.parameters[effect] <= iv["high"]
