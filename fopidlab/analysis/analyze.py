@@ -337,9 +337,12 @@ def _describing_function(loop: Loop, n_X: int, X_range_over: tuple[float, float]
     if len(nls) == 1 and has_analytic_describing_function(nls[0]):
         df = describing_function_of(nls[0])
         probe = np.geomspace(*X_range, 200)
-        t0 = time.perf_counter()
+        # CPU time, not wall time: on a loaded machine (make test's 2 workers beside other work) a preempted
+        # probe of a fast DF (the relay's: 0.06 ms CPU, 2.7 ms wall measured) crossed the 4 ms threshold,
+        # and the tabulated DF moved the cycles by ~1e-5 (tests comparing at 1e-9 failed)
+        t0 = time.process_time()
         df(probe)
-        if time.perf_counter() - t0 > 200 * SLOW_DF_S:  # e.g. the quantizer's sum over its steps
+        if time.process_time() - t0 > 200 * SLOW_DF_S:  # e.g. the quantizer's sum over its steps
             return (
                 tabulated_describing_function(df, grid),
                 f"analytic ({nls[0].type_name}, tabulated)",
