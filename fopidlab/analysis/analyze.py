@@ -32,7 +32,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -91,9 +90,6 @@ LoopGain = Callable[[np.ndarray], np.ndarray]
 
 #: steps of one zero-input simulation at most (the horizon is shortened, never the step refined, beyond)
 MAX_SIM_STEPS = 3_000_000
-#: an analytic DF slower than this per amplitude is tabulated on the X grid first (the global search
-#: evaluates it at ~10^6 amplitudes)
-SLOW_DF_S = 2e-5
 #: periods of the slowest predicted stable cycle the zero-input simulation covers at least
 SIM_PERIODS = 40
 
@@ -437,13 +433,7 @@ def _describing_function(loop: Loop, n_X: int, X_range_over: tuple[float, float]
     grid = np.unique(np.concatenate([np.geomspace(*X_range, 2 * n_X), extra]))
     if len(nls) == 1 and has_analytic_describing_function(nls[0]):
         df = describing_function_of(nls[0])
-        probe = np.geomspace(*X_range, 200)
-        # CPU time, not wall time: on a loaded machine (make test's 2 workers beside other work) a preempted
-        # probe of a fast DF (the relay's: 0.06 ms CPU, 2.7 ms wall measured) crossed the 4 ms threshold,
-        # and the tabulated DF moved the cycles by ~1e-5 (tests comparing at 1e-9 failed)
-        t0 = time.process_time()
-        df(probe)
-        if time.process_time() - t0 > 200 * SLOW_DF_S:  # e.g. the quantizer's sum over its steps
+        if nls[0].costly_describing_function:  # e.g. the quantizer's sum over its steps
             return (
                 tabulated_describing_function(df, grid),
                 f"analytic ({nls[0].type_name}, tabulated)",

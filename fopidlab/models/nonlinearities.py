@@ -254,6 +254,9 @@ class Nonlinearity(ABC):
     #: ``op(p0, p1, p2, p3, u, state) -> (v, state)``, a ``@staticmethod @numba.njit`` function
     operator: ClassVar[Any]
     is_static: ClassVar[bool] = True  # memoryless (state unused)
+    #: the analytic DF is costly per amplitude (e.g. a sum over the quantizer's steps): analyze tabulates it
+    #: on its X grid first. A declared property, not a timing, so the cycles found do not depend on load.
+    costly_describing_function: ClassVar[bool] = False
 
     def __post_init__(self) -> None:
         for name, rule in self.param_rules.items():
@@ -514,6 +517,7 @@ class Quantizer(Nonlinearity):
         "step": "quantization step q (> 0; midtread, half steps round up)",
     }
     code: ClassVar[int] = NL_QUANTIZER
+    costly_describing_function: ClassVar[bool] = True  # a sum over every step below X
     param_names: ClassVar[tuple[str, ...]] = ("step",)
     param_rules: ClassVar[dict[str, str]] = {"step": "pos"}
 
