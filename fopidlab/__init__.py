@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import importlib
 
-__version__ = "0.1.0"
+from fopidlab.version import __version__
 
 #: the names of :mod:`fopidlab.api` available as ``fopidlab.<name>`` (its ``__all__``; a test compares)
 API = (

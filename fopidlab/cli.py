@@ -25,8 +25,8 @@ from typing import Annotated, Any
 import typer
 from typer.core import TyperGroup
 
-from fopidlab import __version__
 from fopidlab.errors import ConfigError
+from fopidlab.version import __version__
 
 EXIT_USER_ERROR = 2
 #: exit code of a study that finished but some of whose runs failed (their reasons on stderr)

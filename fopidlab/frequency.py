@@ -17,47 +17,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fopidlab.analysis.phase import display_phase
 from fopidlab.errors import ConfigError
 from fopidlab.plotting import new_figure
-from fopidlab.studies.base import Result
+from fopidlab.results import Result
 
 if TYPE_CHECKING:
     import pandas as pd
     from matplotlib.figure import Figure
 
 __all__ = ["FrequencyResponse", "display_phase", "frequency_grid", "frequency_response"]
-
-
-def display_phase(w: np.ndarray, values: np.ndarray, delay: float = 0.0) -> np.ndarray:
-    """The phase in degrees, unwrapped, the delay's lag folded back by whole turns beyond one turn (module
-    docstring).
-
-    Parameters
-    ----------
-    w : array
-        Frequencies, rad/s, increasing.
-    values : array of complex
-        The response at ``w`` (including the delay factor ``exp(-j w delay)``).
-    delay : float
-        The dead time in ``values``, s (0: none).
-
-    Returns
-    -------
-    array
-        The phase, degrees; the delay-free part starts in (-270, 90] deg.
-    """
-    w = np.asarray(w, dtype=float)
-    z = np.asarray(values, dtype=complex) * np.exp(1j * w * delay)
-    base = np.degrees(np.unwrap(np.angle(z)))
-    if base.size:
-        base = base - 360.0 * np.ceil((base[0] - 90.0) / 360.0)  # the start in (-270, 90]
-    total = base - np.degrees(w * delay)
-    if not base.size:
-        return total
-    floor = float(np.min(base)) - 360.0
-    below = total < floor
-    total[below] += 360.0 * np.ceil((floor - total[below]) / 360.0)
-    return total
 
 
 def frequency_grid(w_range: tuple[float, float], n: int = 2000) -> np.ndarray:

@@ -21,8 +21,8 @@ from fopidlab.errors import ConfigError
 from fopidlab.frequency import FrequencyResponse, frequency_grid
 from fopidlab.io import rows_csv, save_figure
 from fopidlab.plotting import new_figure
+from fopidlab.results import Result
 from fopidlab.sim.engine import Outcome
-from fopidlab.studies.base import Result
 from fopidlab.text import fmt
 
 if TYPE_CHECKING:

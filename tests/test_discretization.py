@@ -1,4 +1,4 @@
-"""fopidlab.sim.discretization against independent calculations.
+"""fopidlab.models.discretization against independent calculations.
 
 References: scipy.signal.cont2discrete (ZOH and FOH; its FOH realization is the shifted state
 xi = x - G1 u, so Bd = Phi G1 + G0 and Dd = D + C G1), scipy.linalg.expm of the augmented matrix (for the
@@ -16,8 +16,7 @@ import scipy.linalg
 import scipy.signal
 
 from fopidlab.models.controllers import FOPID, PID
-from fopidlab.models.plants import DcMotorPlant, TransferFunctionPlant
-from fopidlab.sim.discretization import (
+from fopidlab.models.discretization import (
     continuous_to_discrete_zoh,
     delayed_input_weights,
     discrete_to_continuous_zoh,
@@ -31,6 +30,7 @@ from fopidlab.sim.discretization import (
     zoh_modes,
     zoh_transfer_function,
 )
+from fopidlab.models.plants import DcMotorPlant, TransferFunctionPlant
 
 # plants with a biproper part (D != 0), an integrator (eq. 21, Dakua & Pati) and a complex pair
 PLANTS = {

@@ -5,8 +5,8 @@ import pytest
 import scipy.signal
 
 from fopidlab.errors import ConfigError
+from fopidlab.models.discretization import discrete_to_continuous_zoh
 from fopidlab.models.plants import ArxPlant, DcMotorPlant, TransferFunctionPlant
-from fopidlab.sim.discretization import discrete_to_continuous_zoh
 
 
 def test_dc_motor_gives_eq21():

@@ -18,9 +18,9 @@ from reference_solver import reference_open_loop, reference_response, reference_
 
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import FOPID, PID, NoController
+from fopidlab.models.discretization import delayed_input_weights
 from fopidlab.models.nonlinearities import Backlash, Saturation
 from fopidlab.models.plants import DcMotorPlant, TransferFunctionPlant
-from fopidlab.sim.discretization import delayed_input_weights
 from fopidlab.sim.engine import (
     STATUS_DIVERGED,
     Excitation,

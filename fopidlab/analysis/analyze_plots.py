@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from fopidlab.analysis.phase import display_phase
 from fopidlab.io import save_figure
 
 __all__ = ["write_figures"]
@@ -32,8 +33,7 @@ def _grid(w_range: tuple[float, float], n: int = 4000) -> np.ndarray:
 
 
 def _bode(res: Any, path: Path) -> None:
-    from fopidlab.frequency import display_phase  # the dead time's lag folded beyond a turn (not -9000 deg)
-
+    # display_phase: the dead time's lag folded beyond a turn (not -9000 deg)
     plt = _plt()
     delay = float(res.data["loop"]["plant"]["delay"])
     fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(9, 7), constrained_layout=True)

@@ -36,8 +36,8 @@ import numpy as np
 
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import Controller
+from fopidlab.models.discretization import zoh_transfer_function
 from fopidlab.models.plants import Plant
-from fopidlab.sim.discretization import zoh_transfer_function
 
 if TYPE_CHECKING:
     from fopidlab.models.discrete import DiscreteFOPID

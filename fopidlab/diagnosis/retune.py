@@ -25,10 +25,11 @@ from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import NoController
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.sim.specs import step_info
-from fopidlab.studies.tuning import run_key, run_tuning, seed_of
+from fopidlab.studies.tuning import run_key, seed_of
 from fopidlab.threads import one_blas_thread
 from fopidlab.tuning.costs import get_cost
 from fopidlab.tuning.optimizers import get_optimizer
+from fopidlab.tuning.tuner import Tuner, registered_tuner
 
 
 def _default_bounds(names: Sequence[str], theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -47,10 +48,10 @@ def _default_bounds(names: Sequence[str], theta: np.ndarray) -> tuple[np.ndarray
 
 
 def retune_controller(
-    diag: Diagnosis, out_dir: Path | None = None, name: str = "model"
+    diag: Diagnosis, out_dir: Path | None = None, name: str = "model", *, tune: Tuner | None = None
 ) -> dict[str, Any] | None:
-    """Re-tune the nominal controller on the extended model of a closed-loop record (see :func:`retune_on`),
-    over the record's horizon after the reference step."""
+    """Re-tune the nominal controller on the extended model of a closed-loop record (see :func:`retune_on`,
+    ``tune`` too), over the record's horizon after the reference step."""
     r = diag.settings.retune
     if not r.enabled or diag.data.kind != "closed" or not diag.parameters:
         return None
@@ -60,17 +61,25 @@ def retune_controller(
     T = r.t_final if r.t_final is not None else float(d.t[-1] - d.t[step.index])
     T = max(2 * dt, round(T / dt) * dt)
     sim = SimulationSettings(t_final=T, dt=dt, reference="step", amplitude=step.amplitude)
-    return retune_on(diag.nominal, diag.extended, r, sim, out_dir, name)
+    return retune_on(diag.nominal, diag.extended, r, sim, out_dir, name, tune=tune)
 
 
 @one_blas_thread
 def retune_on(
-    nominal: Loop, extended: Loop, r: RetuneSettings, sim: SimulationSettings, out_dir: Path | None, name: str
+    nominal: Loop,
+    extended: Loop,
+    r: RetuneSettings,
+    sim: SimulationSettings,
+    out_dir: Path | None,
+    name: str,
+    *,
+    tune: Tuner | None = None,
 ) -> dict[str, Any] | None:
     """Re-tune the nominal controller's parameters on the extended model.
 
-    Runs the tuning study (:func:`fopidlab.studies.tuning.run_tuning`, the ``study: tuning`` runner) on a
-    config built from the extended loop and the step ``sim``: ``retune.algorithm`` (default PSO) minimising
+    Runs the tuning study (``tune(config, out_dir)``; default: the runner the tuning study registered,
+    :mod:`fopidlab.tuning.tuner` -- the diagnosis does not import the study layer) on a config built
+    from the extended loop and the step ``sim``: ``retune.algorithm`` (default PSO) minimising
     ``retune.cost`` (default ITAE), in ``retune.bounds`` (default: gains in [0, 3 x nominal], orders within
     +-0.5 of the nominal ones), its files under ``DIR/retune/``. The nominal parameters stay the incumbent:
     the result is never worse than keeping them. Returns both controllers' parameters, costs and predicted
@@ -140,7 +149,12 @@ def retune_on(
         c0 = float(f(theta0[None, :])[0])
     else:  # the tuning study's result object; its files (and resumable parts) under DIR/retune/ if given
         where = Path(out_dir) / "retune" if out_dir is not None else None
-        df = run_tuning(cfg, where, jobs=1, figures=False).results
+        tuner = tune if tune is not None else registered_tuner()
+        if tuner is None:
+            raise ConfigError(
+                "diagnose.retune: needs the tuning study (run it through fopidlab.studies / fl.diagnose)"
+            )
+        df = tuner(cfg, where)
     if not cost.needs_specs:
         c0 = float(np.asarray(cost(simulate(loop, theta0[None, :], sim)))[0])
     ok = df[df["status"] == "ok"]

@@ -19,7 +19,7 @@ rounds to the state's ulp), compensated it stays within 1e-6 (tests/test_realize
 float too, so compensation, not a wider type, is what keeps the integral there. Modes are updated in delta
 form,
 ``x += (a - 1) x + b in`` with ``a - 1 = e^{p ts} - 1`` stored (computed without cancellation,
-:func:`fopidlab.sim.discretization.zoh_modes`): a slow Oustaloup pole (1e-3 rad/s at
+:func:`fopidlab.models.discretization.zoh_modes`): a slow Oustaloup pole (1e-3 rad/s at
 ts = 1 ms gives a = 1 - 1e-6) keeps its precision in single precision, where ``a`` itself would round to
 within 6e-8 of 1 and lose the pole.
 
@@ -51,9 +51,9 @@ from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, write_json
 from fopidlab.models.controllers import Controller, Modes, negative_power_zpk
 from fopidlab.models.discrete import DiscreteFOPID
+from fopidlab.models.discretization import zoh_modes
 from fopidlab.models.fractional import RationalApprox, fractional_power
 from fopidlab.models.nonlinearities import Saturation
-from fopidlab.sim.discretization import zoh_modes
 
 __all__ = ["realize_controller", "c_source", "realize", "saturation_limits", "windup_gains"]
 
@@ -319,7 +319,7 @@ def _c_discrete(ctrl: DiscreteFOPID, prefix: str, header: str, ts: float | None 
 
 def _mode_table(ss: dict[str, Any], ts: float) -> dict[str, Any]:
     """The C code's per-state coefficients of the real modal form: the exact ZOH step of each mode
-    (:func:`fopidlab.sim.discretization.zoh_modes`), a real mode as (a - 1, b), a complex pair's two states
+    (:func:`fopidlab.models.discretization.zoh_modes`), a real mode as (a - 1, b), a complex pair's two states
     as the 2x2 rotation of a = e^{p ts} (Re(a) - 1, Im(a)) and b's real and imaginary parts."""
     A, B, C = np.asarray(ss["A"]), np.asarray(ss["B"]), np.asarray(ss["C"])
     n = A.shape[0]

@@ -9,9 +9,9 @@ import math
 import platform
 from typing import TYPE_CHECKING, Any
 
-from fopidlab import __version__
 from fopidlab.runreport.collect import MAX_ROWS
 from fopidlab.runreport.figures import comparison_figures, figures_of, is_record
+from fopidlab.version import __version__
 
 if TYPE_CHECKING:
     import pandas as pd

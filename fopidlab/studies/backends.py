@@ -29,9 +29,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
-from fopidlab import __version__
 from fopidlab.config import STUDY_SECTIONS, Config, KeyDoc, document_section, schema_keys, section_mapping
 from fopidlab.errors import ConfigError
+from fopidlab.version import __version__
 
 __all__ = ["BACKENDS", "RUNNER_KEYS", "RunnerSpec", "parse_runner", "with_runner", "map_unordered"]
 

@@ -88,11 +88,10 @@ from datetime import datetime, timezone
 from functools import partial
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fopidlab import __version__
 from fopidlab.config import (
     REQUIRED,
     Config,
@@ -120,6 +119,11 @@ from fopidlab.tuning.optimizers import REGISTRY as OPTIMIZERS
 from fopidlab.tuning.optimizers.base import INFEASIBLE
 from fopidlab.tuning.pareto import parse_objectives
 from fopidlab.tuning.problem import TuningProblem
+from fopidlab.tuning.tuner import register_tuner
+from fopidlab.version import __version__
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "QuickBudget",
@@ -1376,6 +1380,14 @@ def run_tuning(
         return _run_groups(
             config, out_dir, jobs, quick, spec, settings, compare, groups, progress, figures, runner
         )
+
+
+def tuning_frame(config: Config, out_dir: Path | None) -> pd.DataFrame:
+    """The re-tune's runner (:mod:`fopidlab.tuning.tuner`): one process, no figures, the results table."""
+    return run_tuning(config, out_dir, jobs=1, figures=False).results
+
+
+register_tuner(tuning_frame)  # the diagnosis' re-tune runs the study through it, without importing it
 
 
 def _run_groups(

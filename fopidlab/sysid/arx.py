@@ -22,8 +22,8 @@ independence from the input (cross-correlation at lags 0..L) against the 99 % ba
 by :mod:`fopidlab.sysid.residuals` (the same statistics the diagnosis uses).
 
 ZOH conversions between the ARX (discrete) and the continuous model (S&B eq. 30 <-> eq. 31):
-:func:`~fopidlab.sim.discretization.continuous_to_discrete_zoh` and
-:func:`~fopidlab.sim.discretization.discrete_to_continuous_zoh`, re-exported here.
+:func:`~fopidlab.models.discretization.continuous_to_discrete_zoh` and
+:func:`~fopidlab.models.discretization.discrete_to_continuous_zoh`, re-exported here.
 """
 
 from __future__ import annotations
@@ -39,8 +39,8 @@ import yaml
 
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_open, atomic_write, write_json
+from fopidlab.models.discretization import continuous_to_discrete_zoh, discrete_to_continuous_zoh
 from fopidlab.models.plants import ArxPlant
-from fopidlab.sim.discretization import continuous_to_discrete_zoh, discrete_to_continuous_zoh
 from fopidlab.sysid.adequacy import check_exciting, check_magnitude, check_sample_count, check_varies
 from fopidlab.sysid.residuals import nrmse_fit, residual_checks
 
