@@ -173,7 +173,7 @@ def frequency_response(
     FrequencyResponse
         ``w``, the complex values and the dead time they contain.
     """
-    from fopidlab.config import Config
+    from fopidlab.configuration.document import Config
     from fopidlab.models.controllers import Controller
     from fopidlab.models.plants import Plant
     from fopidlab.sim.engine import Loop

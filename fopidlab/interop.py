@@ -100,7 +100,7 @@ def to_control(obj: Any, *, pade: int = 5, closed: bool = False, inputs: int = 1
     control.TransferFunction or control.StateSpace
         Continuous, or discrete with the plant's or controller's sampling period.
     """
-    from fopidlab.config import Config
+    from fopidlab.configuration.document import Config
 
     if isinstance(obj, Config):
         obj = obj.loop

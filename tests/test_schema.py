@@ -143,7 +143,9 @@ def test_tuning_defaults_are_the_parsers():
 def test_a_new_key_appears_by_being_declared(monkeypatch):
     """Adding a key where the validator declares it lists it at once (undocumented until it gets a meaning,
     which :func:`test_every_key_and_section_is_documented` demands)."""
-    monkeypatch.setattr(config, "SIMULATION_KEYS", (*config.SIMULATION_KEYS, "jitter"))
+    from fopidlab.configuration import keydocs  # the module whose schema listing reads SIMULATION_KEYS
+
+    monkeypatch.setattr(keydocs, "SIMULATION_KEYS", (*config.SIMULATION_KEYS, "jitter"))
     rows = {k.key: k for k in schema("simulation").rows()}
     assert "jitter" in rows and rows["jitter"].meaning == ""
     monkeypatch.setitem(config.SIMULATION_DOCS, "jitter", ("mapping", "null", "sampling jitter"))

@@ -64,7 +64,7 @@ from fopidlab.analysis.margins import (
 )
 from fopidlab.analysis.nyquist import Verdict, loop_verdicts, verdict_columns
 from fopidlab.analysis.stability import continuous_controller, controller_response
-from fopidlab.config import Config
+from fopidlab.configuration.document import Config
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, write_rows_csv
 from fopidlab.models.plants import Plant, TransferFunctionPlant

@@ -18,7 +18,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from fopidlab.analysis.analyze import AnalysisResult, AnalyzeOptions, analyze_loop
-from fopidlab.config import Config, KeyDoc, dataclass_keys, document_section, section_mapping
+from fopidlab.configuration.document import Config
+from fopidlab.configuration.fields import section_mapping
+from fopidlab.configuration.keydocs import KeyDoc, dataclass_keys, document_section
 from fopidlab.errors import ConfigError
 from fopidlab.studies.base import Progress, Result, Study
 

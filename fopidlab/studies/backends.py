@@ -29,7 +29,10 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
-from fopidlab.config import STUDY_SECTIONS, Config, KeyDoc, document_section, schema_keys, section_mapping
+from fopidlab.configuration.document import Config
+from fopidlab.configuration.fields import section_mapping
+from fopidlab.configuration.keydocs import KeyDoc, document_section, schema_keys
+from fopidlab.configuration.registry import STUDY_SECTIONS
 from fopidlab.errors import ConfigError
 from fopidlab.version import __version__
 

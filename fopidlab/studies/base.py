@@ -3,9 +3,9 @@
 A study is a :class:`Study` subclass in a module ``fopidlab/studies/<name>.py``: its ``name`` (the config's
 ``study:``), its config ``sections`` (top-level section name -> parser) and :meth:`Study.compute`. Defining
 the subclass registers it, here (:data:`STUDIES`) and with the config loader
-(:func:`fopidlab.config.register_study`); the config loader imports ``fopidlab.studies.<name>`` itself the
-first time it meets ``study: <name>`` (:func:`fopidlab.config.study_sections`), so a config loads whatever
-was imported before. Adding a study is one module here; nothing else changes.
+(:func:`fopidlab.configuration.registry.register_study`); :mod:`fopidlab.studies` imports every study module
+(an explicit list) and :mod:`fopidlab.config` imports :mod:`fopidlab.studies`, so a config loaded through it
+knows every study. Adding a study is one module here and its name on that list; nothing else changes.
 
 A run returns a :class:`Result` (:mod:`fopidlab.results`, re-exported here): everything it computed, in
 memory -- ``tables`` (name -> DataFrame),
@@ -17,15 +17,13 @@ the Python API (nothing written). The library never prints.
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Any, ClassVar
 
-from fopidlab.config import (
-    STUDY_PACKAGE,
+from fopidlab.configuration.document import Config
+from fopidlab.configuration.registry import (
     STUDY_SECTIONS,
-    Config,
     LoopBuilder,
     SectionParser,
     register_study,
@@ -103,7 +101,7 @@ class Study(ABC):
 
 
 def get_study(name: str) -> Study:
-    """The study ``name`` (its module imported if needed)."""
+    """The study ``name`` (registered when :mod:`fopidlab.studies` imported its module)."""
     study_sections(name)
     cls = STUDIES.get(name)
     if cls is None:
@@ -126,7 +124,5 @@ def run_study(config: Config, out_dir: str | Path | None = None, **options: Any)
 
 def _wrapper(section: str) -> type[Study]:
     """The Study class that runs a config's study under ``section`` (its module ``fopidlab.studies.<section>``
-    imported on first use, the way the config loader imports a study's module)."""
-    if section not in WRAPPERS:
-        importlib.import_module(f"{STUDY_PACKAGE}.{section}")
+    registered it: :mod:`fopidlab.studies` imports every study module)."""
     return WRAPPERS[section]

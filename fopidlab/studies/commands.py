@@ -14,7 +14,7 @@ import numpy as np
 
 from fopidlab.analysis.nyquist import loop_verdicts, verdict_text
 from fopidlab.analysis.stability import stability_report
-from fopidlab.config import Config
+from fopidlab.configuration.document import Config
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write
 from fopidlab.models.realize import c_source, saturation_limits, write_realization

@@ -37,7 +37,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fopidlab.config import Config, dataclass_keys, document_section
+from fopidlab.configuration.document import Config
+from fopidlab.configuration.keydocs import dataclass_keys, document_section
 from fopidlab.diagnosis import (
     Diagnosis,
     DiagnosisSettings,

@@ -45,7 +45,8 @@ from typing import Any
 
 import numpy as np
 
-from fopidlab.config import Config, KeyDoc, SchemaKey, dataclass_keys, document_section
+from fopidlab.configuration.document import Config
+from fopidlab.configuration.keydocs import KeyDoc, SchemaKey, dataclass_keys, document_section
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, rows_csv, save_figure
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate

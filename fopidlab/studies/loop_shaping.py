@@ -32,7 +32,9 @@ import numpy as np
 
 from fopidlab.analysis.describing import simulated_limit_cycles
 from fopidlab.analysis.loopshape import ACCEPT, PARAMS, LoopSpec, design, evaluate, is_feasible, multistart
-from fopidlab.config import Config, KeyDoc, config_from_dict, defaults_keys, document_section, section_mapping
+from fopidlab.configuration.document import Config, config_from_dict
+from fopidlab.configuration.fields import section_mapping
+from fopidlab.configuration.keydocs import KeyDoc, defaults_keys, document_section
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, rows_csv, save_figure
 from fopidlab.models import controllers as _controllers

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from fopidlab.analysis.nyquist import loop_verdicts, verdict_columns
-from fopidlab.config import Config
+from fopidlab.configuration.document import Config
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, rows_csv, save_figure
 from fopidlab.sim.effort import effort_metrics

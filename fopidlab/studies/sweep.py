@@ -38,7 +38,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from fopidlab.config import Config, Sweep, SweepPoint
+from fopidlab.configuration.document import Config
+from fopidlab.configuration.sweep_spec import Sweep, SweepPoint
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, rows_csv
 from fopidlab.studies.base import Outputs, Progress, Result, RowsResult, Study

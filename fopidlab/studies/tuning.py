@@ -92,18 +92,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fopidlab.config import (
+from fopidlab.configuration.builders import check_sizes
+from fopidlab.configuration.document import Config, load_config
+from fopidlab.configuration.keydocs import (
     REQUIRED,
-    Config,
     KeyDoc,
     SchemaKey,
-    check_sizes,
     dataclass_keys,
     document_section,
-    load_config,
     schema_keys,
 )
-from fopidlab.config import _locate as _locate_error
+from fopidlab.configuration.yaml_lines import locate as _locate_error
 from fopidlab.errors import ConfigError, brief
 from fopidlab.io import atomic_write, run_folder_lock, save_figure
 from fopidlab.models.controllers import Controller

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from fopidlab.config import Config
+from fopidlab.configuration.document import Config
 from fopidlab.studies.base import Outputs, RowsResult
 from fopidlab.tuning.optimizers import get_optimizer
 from fopidlab.tuning.pareto import ParetoProblem, hypervolume, knee, non_dominated, normalizer

@@ -39,7 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from fopidlab.config import _set_path, loop_from_dict
+from fopidlab.configuration.builders import loop_from_dict
+from fopidlab.configuration.sweep_spec import set_path as _set_path
 from fopidlab.errors import ConfigError, brief
 from fopidlab.models.plants import TransferFunctionPlant
 from fopidlab.sim.engine import Loop

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import pandas as pd
 
-    from fopidlab.config import Config
+    from fopidlab.configuration.document import Config
 
 __all__ = ["Tuner", "register_tuner", "registered_tuner"]
 
