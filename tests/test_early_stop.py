@@ -1,4 +1,4 @@
-"""Exact early stopping (fopidlab.tuning.optimizers.base, cutoffs; fopidlab.studies.tuning.population_cost).
+"""Exact early stopping (fopidlab.tuning.optimizers.base, cutoffs; fopidlab.tuning.runner.population_cost).
 
 The reference is each optimiser run without early stopping: with a :class:`StoppableCost` that returns, above
 a candidate's cutoff, a value as uninformative as the contract allows (the cutoff itself: the tie case, or
@@ -19,6 +19,7 @@ from fopidlab.sim.engine import STATUS_STOPPED, EarlyStop, Loop, SimulationSetti
 from fopidlab.sim.excitation import Excitation, Noise, Signal
 from fopidlab.studies import tuning
 from fopidlab.studies.tuning import population_cost, seed_of
+from fopidlab.tuning import runner
 from fopidlab.tuning.costs import get_cost
 from fopidlab.tuning.optimizers import REGISTRY, StoppableCost, get_optimizer
 from fopidlab.tuning.optimizers.base import Optimizer, State
@@ -198,7 +199,7 @@ def test_run_group_passes_the_cutoffs_to_the_simulator(monkeypatch) -> None:
         seen.append(kwargs.get("early_stop") is not None)
         return simulate(*args, **kwargs)
 
-    monkeypatch.setattr(tuning, "simulate", spy)
+    monkeypatch.setattr(runner, "simulate", spy)  # population_cost looks simulate up there
     groups = tuning.expand_groups(load_config(CONFIGS / "backlash_pid.yaml"), quick=True)
     for cost_name, expect in (("ISE", True), ("ZLG", False)):
         seen.clear()

@@ -22,7 +22,6 @@ from fopidlab.config import config_from_dict, load_config, parse_yaml
 from fopidlab.errors import ConfigError
 from fopidlab.models import controllers
 from fopidlab.sim.engine import SimulationSettings, simulate
-from fopidlab.studies.row_metrics import METRIC_COLUMNS
 from fopidlab.studies.tuning import (
     expand_groups,
     gain_columns,
@@ -35,6 +34,7 @@ from fopidlab.studies.tuning import (
 )
 from fopidlab.tuning.costs import get_cost, outcome_specs
 from fopidlab.tuning.optimizers import REGISTRY, get_optimizer
+from fopidlab.tuning.row_metrics import METRIC_COLUMNS
 from fopidlab.tuning.stats import compare_optimizers, holm
 
 ROOT = REPO

@@ -25,6 +25,7 @@ from fopidlab.config import load_config
 from fopidlab.errors import ConfigError
 from fopidlab.studies import tuning
 from fopidlab.studies.tuning import population_cost, run_tuning
+from fopidlab.tuning import runner as tuning_runner
 from fopidlab.tuning.costs import get_cost
 
 runner = CliRunner()
@@ -306,7 +307,7 @@ def test_failed_runs_exit_3_and_are_retried(tmp_path, monkeypatch):
             raise RuntimeError("simulated worker failure")
         return real(loop, settings, cost, time_offset)
 
-    monkeypatch.setattr(tuning, "population_cost", broken)
+    monkeypatch.setattr(tuning_runner, "population_cost", broken)  # run_group looks it up there
     out = tmp_path / "run"
     res = _invoke("run", config, "--out", out, "--quick", "--jobs", "1")
     assert res.exit_code == 3, res.output
@@ -315,7 +316,7 @@ def test_failed_runs_exit_3_and_are_retried(tmp_path, monkeypatch):
         "  2 x error: RuntimeError: simulated worker failure",
     ]
     assert "failed_runs: 2" in res.stdout
-    monkeypatch.setattr(tuning, "population_cost", real)
+    monkeypatch.setattr(tuning_runner, "population_cost", real)
     res = _invoke("run", config, "--out", out, "--quick", "--jobs", "1")
     assert res.exit_code == 0, res.output
     assert "groups: 2 (1 reused from parts/, 1 computed)" in res.stdout

@@ -25,10 +25,10 @@ from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import NoController
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.sim.specs import step_info
-from fopidlab.studies.tuning import run_key, seed_of
 from fopidlab.threads import one_blas_thread
 from fopidlab.tuning.costs import get_cost
 from fopidlab.tuning.optimizers import get_optimizer
+from fopidlab.tuning.runner import run_key, seed_of
 from fopidlab.tuning.tuner import Tuner, registered_tuner
 
 

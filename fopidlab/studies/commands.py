@@ -21,7 +21,7 @@ from fopidlab.models.realize import c_source, saturation_limits, write_realizati
 from fopidlab.models.realize import realize as realize_report
 from fopidlab.sim.bench import KINDS, run_bench
 from fopidlab.studies.base import Result
-from fopidlab.studies.tuning import best_config_path
+from fopidlab.studies.tuning_export import best_config_path
 from fopidlab.sysid.arx import ArxFit, fit_arx
 from fopidlab.text import fmt
 from fopidlab.tuning.stats import DEFAULT_ALPHA, DEFAULT_DIGITS, optimizer_stats, write_stats
@@ -183,7 +183,7 @@ class RealizeResult(Result):
 def resolve_config(target: str | Path, *, cost: str | None = None, box: str | None = None) -> Path:
     """The config file a command acts on: ``target`` itself, or for a tuning run's folder the
     ``best/<box>_<cost>.yaml`` that ``cost`` and ``box`` pick (absent or ambiguous: a ConfigError listing
-    the choices, :func:`~fopidlab.studies.tuning.best_config_path`)."""
+    the choices, :func:`~fopidlab.studies.tuning_export.best_config_path`)."""
     path = Path(target)
     if path.is_dir():
         return best_config_path(path, cost=cost, box=box)

@@ -52,9 +52,9 @@ from fopidlab.io import atomic_write, rows_csv, save_figure
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.specs import StepSpecs, step_info
 from fopidlab.studies.base import Outputs, Progress, RowsResult, Study
-from fopidlab.studies.tuning import run_key, seed_of
 from fopidlab.tuning.costs import Cost, get_cost
 from fopidlab.tuning.optimizers import get_optimizer
+from fopidlab.tuning.runner import run_key, seed_of
 
 __all__ = ["IncubatorSpec", "parse_incubator", "run_incubator", "PAPER"]
 

@@ -30,8 +30,11 @@ import numpy as np
 
 from fopidlab.configuration.document import Config
 from fopidlab.studies.base import Outputs, RowsResult
+from fopidlab.studies.tuning_export import BEST_DIR, _csv_text, _json, _pyplot, _versions, best_config_text
 from fopidlab.tuning.optimizers import get_optimizer
 from fopidlab.tuning.pareto import ParetoProblem, hypervolume, knee, non_dominated, normalizer
+from fopidlab.tuning.runner import _effective, run_key, seed_of
+from fopidlab.tuning.spec import resolve_boxes
 
 __all__ = ["run_pareto"]
 
@@ -40,10 +43,8 @@ def run_pareto(
     config: Config, out_dir: str | Path | None, quick: bool, *, figures: bool = True
 ) -> RowsResult:
     """Run the multi-objective tuning of ``config`` (module docstring); silent, returns the result."""
-    from fopidlab.studies import tuning as T
-
-    spec, settings = T._effective(config, quick)
-    boxes = T.resolve_boxes(config, spec)
+    spec, settings = _effective(config, quick)
+    boxes = resolve_boxes(config, spec)
     names = tuple(config.loop.controller.param_names)
     objectives = list(spec.objectives)
     label = "+".join(objectives)
@@ -63,8 +64,8 @@ def run_pareto(
         for oname, oparams in spec.optimizers:
             coords = {"study": config.name, "controller": config.loop.controller.type_name,
                       "bounds": box.name, "objectives": label, "optimizer": oname}  # fmt: skip
-            run_ids = [T.run_key(**coords, repeat=r) for r in range(spec.repeats)]
-            rseeds = [T.seed_of(k) for k in run_ids]
+            run_ids = [run_key(**coords, repeat=r) for r in range(spec.repeats)]
+            rseeds = [seed_of(k) for k in run_ids]
             seeds.update(zip(run_ids, rseeds, strict=True))
             opt = get_optimizer(oname, n_agents=spec.agents, n_iter=spec.iterations, **oparams)
             results = opt.minimize_many(fn, box.lower, box.upper, [np.random.default_rng(s) for s in rseeds])
@@ -107,11 +108,11 @@ def run_pareto(
             picks = {"knee": knee(mf), **{o: int(np.argmin(mf[:, j])) for j, o in enumerate(objectives)}}
             for what, i in picks.items():
                 best = {"bounds": box.name, "cost": what, "optimizer": oname, "repeat": 0,
-                        "run_id": f"{T.run_key(**coords)} (merged front)",
+                        "run_id": f"{run_key(**coords)} (merged front)",
                         "best_cost": ", ".join(f"{o} {mf[i, j]:.6g}" for j, o in enumerate(objectives)),
                         **{n: float(mx[i, j]) for j, n in enumerate(names)}}  # fmt: skip
                 outputs.add_text(
-                    f"{T.BEST_DIR}/{box.name}_{what}.yaml", T.best_config_text(config, settings, best, quick)
+                    f"{BEST_DIR}/{box.name}_{what}.yaml", best_config_text(config, settings, best, quick)
                 )
             kp = picks["knee"]
             summary_best[f"{box.name} knee"] = ", ".join(
@@ -139,15 +140,15 @@ def run_pareto(
         "front_points": int(len(fr)), "merged_front_points": int(fr["merged"].sum()) if len(fr) else 0,
         **summary_best, "simulations_computed": n_sims, "wall_s": round(wall, 2), "out": None, "files": [],
     }  # fmt: skip
-    outputs.add_text("pareto.csv", T._csv_text(fr))
-    outputs.add_text("hypervolume.csv", T._csv_text(hv))
+    outputs.add_text("pareto.csv", _csv_text(fr))
+    outputs.add_text("hypervolume.csv", _csv_text(hv))
     result = RowsResult(
         summary=summary, outputs=outputs,
         rows={"pareto": fr.to_dict("records"), "hypervolume": hv.to_dict("records")},
     )  # fmt: skip
     manifest = {"study": "tuning", "name": config.name, "quick": quick, "objectives": objectives,
-                "seeds": seeds, "versions": T._versions(), "wall_s": wall}  # fmt: skip
-    result.outputs.add_text("manifest.json", T._json(manifest))
+                "seeds": seeds, "versions": _versions(), "wall_s": wall}  # fmt: skip
+    result.outputs.add_text("manifest.json", _json(manifest))
     if out_dir is not None:
         out = Path(out_dir) / "quick" if quick else Path(out_dir)
         files = result.write(out)
@@ -156,8 +157,6 @@ def run_pareto(
 
 
 def _draw(path: Path, *, fronts, merged: np.ndarray, k: int, objectives: list[str]) -> None:
-    from fopidlab.studies.tuning import _pyplot
-
     plt = _pyplot()
     pairs = [(0, 1)] if len(objectives) == 2 else [(0, 1), (0, 2), (1, 2)]
     fig, axes = plt.subplots(1, len(pairs), figsize=(4.6 * len(pairs), 4.2), squeeze=False)

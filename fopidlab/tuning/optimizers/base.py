@@ -28,7 +28,7 @@ Early stopping (exact). Each algorithm declares, from its state, per candidate o
 or above it (:meth:`Optimizer.cutoff`; default +inf: every value matters). A cost wrapped in
 :class:`StoppableCost` receives the cutoffs and may return, for a candidate whose exact cost is >= its cutoff,
 any value >= the cutoff instead (a monotone integral cost stops simulating it once its running integral has
-passed the cutoff, see :func:`fopidlab.studies.tuning.population_cost`); below the cutoff it must return the
+passed the cutoff, see :func:`fopidlab.tuning.runner.population_cost`); below the cutoff it must return the
 exact value. The cutoff is never below the best-so-far cost, so best tracking is unaffected: best_x,
 best_cost, history and every later population are identical with and without early stopping; only
 ``final_cost`` (the last population's values) may then hold such lower bounds.
