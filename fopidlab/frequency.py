@@ -160,7 +160,7 @@ def frequency_response(
     w : array, optional
         Frequencies, rad/s (default: ``n`` log-spaced on ``w_range``).
     w_range : (float, float), optional
-        The band, rad/s; default: the loop's band (:func:`fopidlab.analysis.analyze.frequency_band`), or
+        The band, rad/s; default: the loop's band (:func:`fopidlab.analysis.band.frequency_band`), or
         [1e-3, 1e3] for a plant or a controller alone.
     n : int
         Number of frequencies when ``w`` is not given.
@@ -185,7 +185,7 @@ def frequency_response(
         if grid.size < 1 or not np.all(np.isfinite(grid)) or np.any(grid <= 0):
             raise ConfigError("w: must be positive finite frequencies, rad/s")
     if isinstance(system, Loop):
-        from fopidlab.analysis.analyze import frequency_band
+        from fopidlab.analysis.band import frequency_band
 
         if w is None:
             grid = frequency_grid(w_range or frequency_band(system), n)

@@ -171,7 +171,7 @@ class BatchMargins:
 def batch_band(L: BatchLoopGain) -> tuple[float, float]:
     """A band for the whole population: 1e-3 of the plants' lowest corner (poles, zeros, 1/L) to 1e2 of the
     highest, the top widened by decades (up to 1e8 rad/s) while some candidate's ``|L|`` there is above 0.3
-    (as :func:`fopidlab.analysis.analyze.frequency_band` does for one loop)."""
+    (as :func:`fopidlab.analysis.band.frequency_band` does for one loop)."""
     corners: list[float] = []
     for num, den, delay in L._tf.values():
         roots = np.concatenate([np.roots(num) if len(num) > 1 else [], np.roots(den) if len(den) > 1 else []])
