@@ -35,7 +35,7 @@ from fopidlab.sim.bench import BOUNDS, bench_loop, run_bench
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate
 from fopidlab.sim.peers import TABLE7_ISE_PID, control_step, scipy_step
 from fopidlab.studies.backends import RunnerSpec, map_unordered
-from fopidlab.studies.tuning import expand_groups
+from fopidlab.studies.tuning_study import expand_groups
 
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent

@@ -18,7 +18,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from fopidlab.analysis.analyze import AnalyzeOptions, analyze_loop
+from fopidlab.analysis.loop_analysis import AnalyzeOptions, analyze_loop
 from fopidlab.config import SIMULATION_KEYS, Config, load_config, settings_from_dict
 from fopidlab.diagnosis import load_model, resolve_data_path
 from fopidlab.errors import ConfigError, brief
@@ -38,7 +38,7 @@ from fopidlab.studies.diagnose import DiagnoseResult, diagnose_record
 from fopidlab.studies.incubator import IncubatorResult, run_incubator
 from fopidlab.studies.loop_shaping import LoopShapingResult, run_loop_shaping
 from fopidlab.studies.simulate import SimulateResult, simulate_config
-from fopidlab.studies.tuning import TuningResult, run_tuning
+from fopidlab.studies.tuning_study import TuningResult, run_tuning
 
 __all__ = [
     # domain objects
@@ -364,7 +364,7 @@ def margins(config: ConfigLike | Loop, *, w_range: tuple[float, float] | None = 
         ``summary["margins"]`` per variant (exact; oustaloup for a FOPID; sampled and continuous for a
         discrete controller), tables ``margins_summary`` and ``crossings``, ``plot()`` a Bode plot.
     """
-    from fopidlab.analysis.analyze import loop_variants
+    from fopidlab.analysis.loop_analysis import loop_variants
     from fopidlab.analysis.margins import loop_margins
 
     cfg = _system(config, "margins")

@@ -454,7 +454,7 @@ def analyze(
 ) -> None:
     """Margins of the linear loop (every crossing), describing-function limit cycles, the simulated cycle
     beside them, Bode / Nyquist / step figures: analysis.json, CSV tables and PNGs in DIR."""
-    from fopidlab.analysis.analyze import analyze_loop
+    from fopidlab.analysis.loop_analysis import analyze_loop
     from fopidlab.config import load_config
     from fopidlab.io import run_folder
 

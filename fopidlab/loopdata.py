@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fopidlab.analysis.analyze import AnalysisResult, LoopVariant
+from fopidlab.analysis.loop_analysis import AnalysisResult, LoopVariant
 from fopidlab.analysis.margins import Margins
 from fopidlab.errors import ConfigError
 from fopidlab.frequency import FrequencyResponse, frequency_grid
@@ -171,8 +171,9 @@ def analysis_figure(res: AnalysisResult) -> Figure:
 @dataclass(kw_only=True, repr=False, eq=False)
 class MarginsResult(Result):
     """Every gain and phase crossing of the linear loop gain (nonlinearities left out), per variant (exact,
-    oustaloup, sampled, continuous: :func:`fopidlab.analysis.analyze.loop_variants`): ``summary["margins"]``
-    the headline margins, tables ``margins_summary`` (one row per variant) and ``crossings``."""
+    oustaloup, sampled, continuous: :func:`fopidlab.analysis.loop_analysis.loop_variants`):
+    ``summary["margins"]`` the headline margins, tables ``margins_summary`` (one row per variant) and
+    ``crossings``."""
 
     margins: list[Margins]
     variants: list[LoopVariant]

@@ -30,13 +30,13 @@ from conftest import REPO
 from typer.testing import CliRunner
 
 import fopidlab.studies  # noqa: F401  (registers the studies, as the CLI does)
-from fopidlab.analysis.analyze import analyze_loop
 from fopidlab.analysis.describing import (
     chain_describing_function,
     find_limit_cycles,
     loop_gain_for,
     tabulated_describing_function,
 )
+from fopidlab.analysis.loop_analysis import analyze_loop
 from fopidlab.analysis.stability import stability_report
 from fopidlab.cli import app
 from fopidlab.config import config_from_dict, load_config

@@ -20,7 +20,7 @@ from fopidlab.config import config_from_dict, load_config, parse_yaml
 from fopidlab.errors import ConfigError
 from fopidlab.studies import backends
 from fopidlab.studies.backends import RunnerSpec, parse_runner, with_runner
-from fopidlab.studies.tuning import expand_groups, run_tuning
+from fopidlab.studies.tuning_study import expand_groups, run_tuning
 
 try:
     import distributed

@@ -114,7 +114,7 @@ def test_defect_is_one_line_or_a_result(case, tmp_path, monkeypatch):
 
 
 def _analyze(tmp_path: Path, text: str):
-    from fopidlab.analysis.analyze import AnalyzeOptions, analyze_loop
+    from fopidlab.analysis.loop_analysis import AnalyzeOptions, analyze_loop
 
     (tmp_path / "cfg.yaml").write_text(text)
     opts = AnalyzeOptions(figures=False, simulate_cycle=False, simulate_step=False, disturbance=False)
@@ -405,7 +405,7 @@ def test_a_tuning_sweep_with_infeasible_runs_exits_3_like_the_study_alone(tmp_pa
 
 
 def test_realize_box_k_is_not_box_k_2(tmp_path):
-    from fopidlab.studies.tuning import best_config_path
+    from fopidlab.studies.tuning_study import best_config_path
 
     best = tmp_path / "best"
     best.mkdir()

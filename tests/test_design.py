@@ -20,7 +20,7 @@ from fopidlab.tuning.constraints import Bound, parse_constraints
 from fopidlab.tuning.costs import CompositeCost, get_cost
 from fopidlab.tuning.family import aggregate, members, parse_family
 from fopidlab.tuning.optimizers import MULTI_OBJECTIVE, NSGA2, REGISTRY, StoppableCost, get_optimizer
-from fopidlab.tuning.optimizers.base import INFEASIBLE, feasibility_key, violation_cutoff
+from fopidlab.tuning.optimizers.optimizer import INFEASIBLE, feasibility_key, violation_cutoff
 from fopidlab.tuning.pareto import hypervolume, knee, non_dominated
 
 

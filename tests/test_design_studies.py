@@ -11,7 +11,7 @@ import yaml
 
 from fopidlab.config import config_from_dict, load_config
 from fopidlab.errors import ConfigError
-from fopidlab.studies.tuning import run_tuning
+from fopidlab.studies.tuning_study import run_tuning
 from fopidlab.tuning.pareto import non_dominated
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -133,7 +133,7 @@ def test_problem_early_stop_and_skips_are_exact():
     from fopidlab.tuning.constraints import parse_constraints
     from fopidlab.tuning.costs import get_cost
     from fopidlab.tuning.optimizers import get_optimizer
-    from fopidlab.tuning.optimizers.base import INFEASIBLE
+    from fopidlab.tuning.optimizers.optimizer import INFEASIBLE
     from fopidlab.tuning.problem import TuningProblem
 
     plants = [TransferFunctionPlant([k], [1.0, 1.0], delay=L) for k, L in ((0.8, 0.8), (1.2, 1.2))]

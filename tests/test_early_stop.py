@@ -1,4 +1,4 @@
-"""Exact early stopping (fopidlab.tuning.optimizers.base, cutoffs; fopidlab.tuning.runner.population_cost).
+"""Exact early stopping (fopidlab.tuning.optimizers.optimizer, cutoffs; tuning.runner.population_cost).
 
 The reference is each optimiser run without early stopping: with a :class:`StoppableCost` that returns, above
 a candidate's cutoff, a value as uninformative as the contract allows (the cutoff itself: the tie case, or
@@ -17,12 +17,12 @@ from fopidlab.models.nonlinearities import Saturation
 from fopidlab.models.plants import TransferFunctionPlant
 from fopidlab.sim.engine import STATUS_STOPPED, EarlyStop, Loop, SimulationSettings, simulate
 from fopidlab.sim.excitation import Excitation, Noise, Signal
-from fopidlab.studies import tuning
-from fopidlab.studies.tuning import population_cost, seed_of
+from fopidlab.studies import tuning_study as tuning
+from fopidlab.studies.tuning_study import population_cost, seed_of
 from fopidlab.tuning import runner
 from fopidlab.tuning.costs import get_cost
 from fopidlab.tuning.optimizers import REGISTRY, StoppableCost, get_optimizer
-from fopidlab.tuning.optimizers.base import Optimizer, State
+from fopidlab.tuning.optimizers.optimizer import Optimizer, State
 
 NAMES = sorted(REGISTRY)
 SHIFT = np.array([1.3, -2.1, 0.7])

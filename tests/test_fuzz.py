@@ -243,7 +243,7 @@ PLANTS = st.sampled_from([
 def test_generated_analyze_sections_analyze_or_raise_config_error(section, plant, kp, backlash):
     """``study: analyze`` with a generated ``analyze`` section: a result (finite or NaN margins, never a
     traceback), or one ConfigError, in bounded time (the FUZZ_RUN deadline)."""
-    from fopidlab.analysis.analyze import analyze_loop
+    from fopidlab.analysis.loop_analysis import analyze_loop
 
     doc: dict = {
         "study": "analyze", "plant": plant, "controller": {"type": "pid", "kp": kp, "ki": 0.1, "kd": 0},

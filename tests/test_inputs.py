@@ -33,7 +33,7 @@ from fopidlab.sim.engine import Excitation, Loop, SimulationSettings, simulate
 from fopidlab.sim.excitation import Noise, Signal
 from fopidlab.sim.specs import change_info, step_info
 from fopidlab.studies.simulate import simulate_config
-from fopidlab.studies.tuning import run_tuning
+from fopidlab.studies.tuning_study import run_tuning
 from fopidlab.tuning.costs import outcome_specs
 
 FOPDT = TransferFunctionPlant(num=[2.0], den=[10.0, 1.0], delay=0.5)  # the user loop

@@ -25,7 +25,7 @@ import pytest
 import scipy.optimize
 
 from fopidlab.config import config_from_dict
-from fopidlab.studies.tuning import run_tuning
+from fopidlab.studies.tuning_study import run_tuning
 
 T = 1.0
 

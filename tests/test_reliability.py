@@ -25,7 +25,7 @@ from fopidlab.config import load_config, parse_yaml
 from fopidlab.diagnosis.data import load_data
 from fopidlab.errors import ConfigError, brief
 from fopidlab.io import LOCK_NAME, atomic_open, atomic_write, run_folder_lock
-from fopidlab.studies.tuning import run_tuning
+from fopidlab.studies.tuning_study import run_tuning
 
 DOC = REPO / "docs" / "errors.md"
 runner = CliRunner()

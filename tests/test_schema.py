@@ -127,7 +127,7 @@ def test_plugin_defaults_are_the_constructors():
 
 
 def test_tuning_defaults_are_the_parsers():
-    from fopidlab.studies.tuning import parse_tuning
+    from fopidlab.studies.tuning_study import parse_tuning
 
     spec = parse_tuning(
         {"optimizers": ["PSO"], "costs": ["IAE"], "bounds": {"b": {"kp": [0, 1], "ki": [0, 1], "kd": [0, 1]}}}

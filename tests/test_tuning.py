@@ -22,7 +22,7 @@ from fopidlab.config import config_from_dict, load_config, parse_yaml
 from fopidlab.errors import ConfigError
 from fopidlab.models import controllers
 from fopidlab.sim.engine import SimulationSettings, simulate
-from fopidlab.studies.tuning import (
+from fopidlab.studies.tuning_study import (
     expand_groups,
     gain_columns,
     parse_tuning,

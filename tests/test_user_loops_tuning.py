@@ -23,8 +23,8 @@ from typer.testing import CliRunner
 from fopidlab.cli import app
 from fopidlab.config import load_config
 from fopidlab.errors import ConfigError
-from fopidlab.studies import tuning
-from fopidlab.studies.tuning import population_cost, run_tuning
+from fopidlab.studies import tuning_study as tuning
+from fopidlab.studies.tuning_study import population_cost, run_tuning
 from fopidlab.tuning import runner as tuning_runner
 from fopidlab.tuning.costs import get_cost
 

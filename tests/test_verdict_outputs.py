@@ -11,8 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fopidlab.analysis.analyze import AnalyzeOptions, analyze_loop
-from fopidlab.analysis.analyze import analysis_lines as format_analysis
+from fopidlab.analysis.loop_analysis import AnalyzeOptions, analyze_loop
+from fopidlab.analysis.loop_analysis import analysis_lines as format_analysis
 from fopidlab.analysis.nyquist import continuous_verdict
 from fopidlab.config import config_from_dict, load_config
 from fopidlab.models.controllers import PID
@@ -23,7 +23,7 @@ from fopidlab.sim.excitation import Excitation, Noise, Signal
 from fopidlab.sim.response import settled
 from fopidlab.studies.commands import stability
 from fopidlab.studies.simulate import simulate_config
-from fopidlab.studies.tuning import expand_groups, run_group
+from fopidlab.studies.tuning_study import expand_groups, run_group
 
 # the process plant 1.5 e^{-2s} / ((8s + 1)(3s + 1))
 PROCESS = {"type": "transfer_function", "num": [1.5], "den": [24.0, 11.0, 1.0], "delay": 2.0}

@@ -1,6 +1,6 @@
 """The frequency band of a loop (:func:`frequency_band`): from its corner frequencies (the plant's poles,
 zeros and delay, the controller's corners), widened while the loop gain is still above 0.3, or up to the
-Nyquist frequency of a sampled controller. Used by the loop analysis (:mod:`fopidlab.analysis.analyze`,
+Nyquist frequency of a sampled controller. Used by the loop analysis (:mod:`fopidlab.analysis.loop_analysis`,
 which re-exports it) and by :mod:`fopidlab.frequency` for a default grid.
 """
 

@@ -639,9 +639,9 @@ def _safe(fn: Callable[[], Verdict | None], domain: str) -> Verdict | None:
 
 
 def loop_verdicts(plant: Plant, ctrl: Controller) -> dict[str, Verdict]:
-    """The verdicts of the loop's variants as :func:`fopidlab.analysis.analyze.loop_variants` names them:
-    ``exact`` for a continuous controller; ``sampled`` (z) and ``continuous`` (the FOPID it approximates,
-    in s) for a sampled one. The first is the primary verdict."""
+    """The verdicts of the loop's variants as :func:`fopidlab.analysis.loop_analysis.loop_variants` names
+    them: ``exact`` for a continuous controller; ``sampled`` (z) and ``continuous`` (the FOPID it
+    approximates, in s) for a sampled one. The first is the primary verdict."""
     out: dict[str, Verdict] = {}
     if ctrl.sampled:
         v = _safe(lambda: sampled_verdict(plant, ctrl), "z")

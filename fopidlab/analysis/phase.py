@@ -1,5 +1,6 @@
 """The readable phase of a frequency response (:func:`display_phase`), pure numpy, below every layer that
-draws a Bode plot (:mod:`fopidlab.frequency` re-exports it; :mod:`fopidlab.analysis.analyze_plots` uses it).
+draws a Bode plot (:mod:`fopidlab.frequency` re-exports it; :mod:`fopidlab.analysis.loop_analysis_plots`
+uses it).
 
 Why a phase of its own: a dead time adds ``-w L`` to the phase without bound, so a fully unwrapped phase of
 the DC servo with L = 0.01 s reaches -9000 deg at 10^4 rad/s and flattens everything else on the plot.

@@ -19,7 +19,7 @@ from fopidlab.studies import (  # noqa: F401
     loop_shaping,
     simulate,
     sweep,
-    tuning,
+    tuning_study,
 )
 from fopidlab.studies.base import STUDIES, Outputs, Progress, Result, Study, get_study, run_study
 

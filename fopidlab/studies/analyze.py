@@ -1,8 +1,8 @@
-"""``study: analyze`` -- :func:`fopidlab.analysis.analyze.analyze_loop` as a study, so that a ``sweep:``
+"""``study: analyze`` -- :func:`fopidlab.analysis.loop_analysis.analyze_loop` as a study, so that a ``sweep:``
 section can run it at every point (Dakua & Pati's Tables 2-4 and the robustness table are such sweeps:
 ``configs/limit_cycle.yaml``, ``configs/robustness.yaml``).
 
-The optional ``analyze`` section sets :class:`~fopidlab.analysis.analyze.AnalyzeOptions` (the search box
+The optional ``analyze`` section sets :class:`~fopidlab.analysis.loop_analysis.AnalyzeOptions` (the search box
 and grids, the graphical method, fixed simulation horizons, figures). The result's tables are the
 analysis's own (``margins``, ``margins_summary``, ``limit_cycles``, ``prediction_vs_simulation``) and two
 made for sweeps: ``cycles`` (one row per method: analytical, graphical, simulation) and ``overview`` (the
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from fopidlab.analysis.analyze import AnalysisResult, AnalyzeOptions, analyze_loop
+from fopidlab.analysis.loop_analysis import AnalysisResult, AnalyzeOptions, analyze_loop
 from fopidlab.configuration.document import Config
 from fopidlab.configuration.fields import section_mapping
 from fopidlab.configuration.keydocs import KeyDoc, dataclass_keys, document_section

@@ -21,8 +21,8 @@ config's values are ignored), its T, M, wc and limits are fixed. An ``incubator`
       quick: {realizations: 2, agents: 4, iterations: 3}   # --quick: this budget, and no re-tuning
 
 Seeds: realization r of cost c has the seed of ``cost=<c>,realization=<r>,study=<name>`` (SHA-256, as in
-:mod:`fopidlab.studies.tuning`); the 20 realizations of a cost run in lockstep
-(:meth:`~fopidlab.tuning.optimizers.base.Optimizer.minimize_many`), one simulation of 200 candidates per
+:mod:`fopidlab.studies.tuning_study`); the 20 realizations of a cost run in lockstep
+(:meth:`~fopidlab.tuning.optimizers.optimizer.Optimizer.minimize_many`), one simulation of 200 candidates per
 iteration.
 
 Outputs: ``tableI.csv`` (rise time, settling time, overshoot, steady-state error and both costs of the best

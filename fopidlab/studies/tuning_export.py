@@ -1,6 +1,6 @@
 """The tuning study's files and provenance: CSV text, ``best/<box>_<cost>.yaml`` configs
 (:func:`best_config`, :func:`best_config_text`, :func:`best_config_path`), the manifest's package versions,
-git commit and times, and the lazy pyplot. Shared by :mod:`fopidlab.studies.tuning` and
+git commit and times, and the lazy pyplot. Shared by :mod:`fopidlab.studies.tuning_study` and
 :mod:`fopidlab.studies.tuning_pareto` (a module of its own so that neither imports the other).
 """
 

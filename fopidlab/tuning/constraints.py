@@ -18,7 +18,7 @@ Violation. Each bound's violation is relative, ``max(0, q - max) / s`` or ``max(
 violation* is their sum (over every member of a plant family too), and a quantity that cannot be computed
 (NaN: a diverged response without an overshoot) violates by :data:`UNDEFINED_VIOLATION`. The optimisers
 rank candidates by Deb's feasibility rule on (objective, total violation)
-(:func:`fopidlab.tuning.optimizers.base.feasibility_key`).
+(:func:`fopidlab.tuning.optimizers.optimizer.feasibility_key`).
 """
 
 from __future__ import annotations

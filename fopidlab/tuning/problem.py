@@ -10,7 +10,7 @@ explicit constraints (:mod:`fopidlab.tuning.constraints`):
    nonlinearity chains), the cost per member aggregated (``mean``, ``worst``, ``cvar``), the time-domain
    constraints per member, all violations summed;
 3. ``(P,)`` objectives without constraints, else ``(P, 2)`` (objective, total violation): the optimiser base
-   class ranks those by Deb's feasibility rule (:func:`fopidlab.tuning.optimizers.base.feasibility_key`).
+   class ranks those by Deb's feasibility rule (:func:`fopidlab.tuning.optimizers.optimizer.feasibility_key`).
 
 Early stop, exact. The optimisers send per candidate a cutoff (a feasibility key) at or above which its value
 does not matter. (a) A candidate whose frequency-domain violation alone already puts its key at or above the
@@ -31,7 +31,7 @@ from fopidlab.sim.engine import EarlyStop, Loop, SimulationSettings, simulate
 from fopidlab.tuning.constraints import Constraints
 from fopidlab.tuning.costs import Cost
 from fopidlab.tuning.family import aggregate
-from fopidlab.tuning.optimizers.base import INFEASIBLE, StoppableCost, feasibility_key
+from fopidlab.tuning.optimizers.optimizer import INFEASIBLE, StoppableCost, feasibility_key
 
 __all__ = ["TuningProblem", "MemberEvaluation", "TIME_OFFSET_BASE"]
 

@@ -3,8 +3,8 @@
 and their checkpoints (``parts/<group id>.json``, reused when their hash matches).
 
 Below the study layer, so that the diagnosis' re-tune and the incubator use it without importing a study;
-:mod:`fopidlab.studies.tuning` (the study: tables, figures, export) drives it. The module docstring there
-describes identity, lockstep, parallelism and resume.
+:mod:`fopidlab.studies.tuning_study` (the study: tables, figures, export) drives it. The module docstring
+there describes identity, lockstep, parallelism and resume.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from fopidlab.tuning.constraints import Constraints
 from fopidlab.tuning.costs import Cost, get_cost
 from fopidlab.tuning.family import members
 from fopidlab.tuning.optimizers import StoppableCost, get_optimizer
-from fopidlab.tuning.optimizers.base import INFEASIBLE
+from fopidlab.tuning.optimizers.optimizer import INFEASIBLE
 from fopidlab.tuning.problem import TuningProblem
 from fopidlab.tuning.row_metrics import METRIC_COLUMNS, row_metrics
 from fopidlab.version import __version__

@@ -2,7 +2,7 @@
 (:func:`resolve_boxes`) and load-time checks (:func:`check_tuning`), and the column layout of the results.
 
 Part of the tuning runner (``fopidlab.tuning``: spec, :mod:`fopidlab.tuning.runner`), below the study
-layer; the study itself (tables, figures, export) is :mod:`fopidlab.studies.tuning`, whose docstring
+layer; the study itself (tables, figures, export) is :mod:`fopidlab.studies.tuning_study`, whose docstring
 describes the section and the run.
 """
 

@@ -2,7 +2,7 @@
 
 :mod:`fopidlab.diagnosis.retune` re-tunes a controller with the tuning study (``study: tuning``: its
 results.csv and resumable parts under ``DIR/retune/``), but the diagnosis sits below the studies and must
-not import them (that was the import circle diagnosis -> studies.tuning -> ... -> diagnosis). So the
+not import them (that was the import circle diagnosis -> studies.tuning_study -> ... -> diagnosis). So the
 runner is passed in: :func:`fopidlab.diagnosis.retune.retune_on` takes ``tune=``, and when none is given
 uses the one the tuning study registered here when it was imported (:func:`register_tuner`) -- which it
 always is by then, since the retune config (``study: tuning``) is loaded through the study registry.

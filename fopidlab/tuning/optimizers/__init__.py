@@ -2,8 +2,9 @@
 
 Each algorithm follows its original paper (DOI in its class docstring) and evaluates the whole
 population in ONE call of a vectorised cost ``(P, D) -> (P,)``. The base class
-(:class:`~fopidlab.tuning.optimizers.base.Optimizer`) owns the loop, the budget ``n_agents * (n_iter + 1)``,
-bounds handling, best-so-far tracking and the history; each algorithm only writes its update.
+(:class:`~fopidlab.tuning.optimizers.optimizer.Optimizer`) owns the loop, the budget
+``n_agents * (n_iter + 1)``, bounds handling, best-so-far tracking and the history; each algorithm only
+writes its update.
 
 Note on mealpy: mealpy's "Original" PSO/GWO/WOA/MFO add a greedy replacement (an agent keeps its old
 position when the new one is worse). The papers have no such step -- agents move unconditionally and only
@@ -25,10 +26,10 @@ from __future__ import annotations
 from typing import Any
 
 from fopidlab.tuning.optimizers.alo import ALO
-from fopidlab.tuning.optimizers.base import CostFn, Optimizer, OptimResult, State, StoppableCost
 from fopidlab.tuning.optimizers.gwo import GWO
 from fopidlab.tuning.optimizers.mfo import MFO
 from fopidlab.tuning.optimizers.nsga2 import NSGA2
+from fopidlab.tuning.optimizers.optimizer import CostFn, Optimizer, OptimResult, State, StoppableCost
 from fopidlab.tuning.optimizers.pso import PSO
 from fopidlab.tuning.optimizers.woa import WOA
 

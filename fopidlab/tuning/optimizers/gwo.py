@@ -6,7 +6,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from fopidlab.tuning.optimizers.base import Optimizer, State, best_of_union, sort_by_cost
+from fopidlab.tuning.optimizers.optimizer import Optimizer, State, best_of_union, sort_by_cost
 
 
 class GWO(Optimizer):

@@ -2,7 +2,7 @@
 
 Multi-objective: the cost returns ``(P, k + 1)`` per candidate -- k objectives to minimise and, last, the
 total constraint violation (0 = feasible) -- and the algorithm keeps those vectors in ``state.cost``
-(:meth:`fitness`). It is written on :class:`~fopidlab.tuning.optimizers.base.Optimizer` like the
+(:meth:`fitness`). It is written on :class:`~fopidlab.tuning.optimizers.optimizer.Optimizer` like the
 single-objective algorithms: the base class owns the loop, the budget ``n_agents * (n_iter + 1)``, the
 bounds and the generator; this module writes the step (offspring) and the update (environmental selection)::
 
@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from fopidlab.tuning.optimizers.base import Optimizer, State, check_float, feasibility_key
+from fopidlab.tuning.optimizers.optimizer import Optimizer, State, check_float, feasibility_key
 
 __all__ = ["NSGA2", "non_dominated_sort", "crowding_distance", "dominates_matrix"]
 

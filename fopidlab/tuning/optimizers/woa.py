@@ -6,7 +6,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from fopidlab.tuning.optimizers.base import Optimizer, State, check_float
+from fopidlab.tuning.optimizers.optimizer import Optimizer, State, check_float
 
 
 class WOA(Optimizer):

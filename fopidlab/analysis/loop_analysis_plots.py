@@ -1,6 +1,6 @@
-"""Figures of :class:`fopidlab.analysis.analyze.AnalysisResult`: Bode, Nyquist with the -1/N(X) locus and
-the predicted cycles, the step response (y, r; u, v), the step and input-disturbance responses (y; u, v)
-and the zero-input response beside the prediction.
+"""Figures of :class:`fopidlab.analysis.loop_analysis.AnalysisResult`: Bode, Nyquist with the -1/N(X)
+locus and the predicted cycles, the step response (y, r; u, v), the step and input-disturbance responses
+(y; u, v) and the zero-input response beside the prediction.
 
 matplotlib is imported when a figure is drawn (it is slow to import and the analysis itself needs none).
 """

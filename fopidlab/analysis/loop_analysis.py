@@ -40,7 +40,6 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from fopidlab.analysis.analyze_plots import write_figures
 from fopidlab.analysis.band import frequency_band
 from fopidlab.analysis.describing import (
     LimitCycle,
@@ -56,6 +55,7 @@ from fopidlab.analysis.describing import (
     simulated_limit_cycles,
     tabulated_describing_function,
 )
+from fopidlab.analysis.loop_analysis_plots import write_figures
 from fopidlab.analysis.margins import (
     LoopGain,
     Margins,

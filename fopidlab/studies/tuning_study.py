@@ -37,11 +37,10 @@ order, the grid's other members or the number of workers. There is no global ran
 
 Lockstep. The batched simulator is slow per candidate on tiny populations (its per-step overhead is paid per
 call), so the ``repeats`` runs of one (bounds, cost, optimizer) *group* are driven together by
-:meth:`~fopidlab.tuning.optimizers.base.Optimizer.minimize_many`: one simulation of 10 x 30 = 300 candidates
-per
-iteration instead of ten of 30 (5-9 times the throughput). Each run keeps its own generator and state and a
-candidate's simulated cost does not depend on the other candidates of the call, so the results are those of
-ten separate :meth:`minimize` calls (tested).
+:meth:`~fopidlab.tuning.optimizers.optimizer.Optimizer.minimize_many`: one simulation of 10 x 30 = 300
+candidates per iteration instead of ten of 30 (5-9 times the throughput). Each run keeps its own generator
+and state and a candidate's simulated cost does not depend on the other candidates of the call, so the
+results are those of ten separate :meth:`minimize` calls (tested).
 
 Parallelism and resume. Groups (not repeats) are fanned out over ``--jobs`` joblib (loky) workers, or over
 the workers of a dask cluster (``runner: {backend: dask, scheduler: tcp://HOST:PORT}`` or ``--backend dask
