@@ -1,17 +1,26 @@
-"""The YAML config, the public entry: every name of :mod:`fopidlab.configuration` that callers use, and
+"""The YAML config, the public entry: every name of :mod:`fopidlab.configuration` that callers use, with
 every study registered.
 
 The code lives in the package :mod:`fopidlab.configuration`, one module per concern (its docstring has the
 schema): the YAML loader (``yaml_lines``), typed fields (``fields``), the loop and settings builders
 (``builders``), the study registry (``registry``), the sweep (``sweep_spec``), the loaded document
-(``document``) and the schema's documentation (``keydocs``). This module re-exports them and imports
-:mod:`fopidlab.studies` (each study registers its sections on import), so ``load_config`` here knows every
-study whatever was imported before. Modules below the study layer (and the studies themselves) import
-:mod:`fopidlab.configuration` directly: importing this module from there would be an import circle.
+(``document``) and the schema's documentation (``keydocs``). This module re-exports them; the functions that
+read the study registry (:func:`load_config`, :func:`config_from_dict`, :func:`study_sections`,
+:func:`known_studies`, :func:`schema_sections`) first import :mod:`fopidlab.studies` (each study registers
+its sections on import), so they know every study whatever was imported before -- on first call, not at
+import: ``fopidlab.diagnosis.run`` still imports this module, and the studies import the diagnosis.
+Modules below the study layer (and the studies themselves) import :mod:`fopidlab.configuration` directly.
 """
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+from typing import ParamSpec, TypeVar
+
+from fopidlab.configuration import document as _document
+from fopidlab.configuration import keydocs as _keydocs
+from fopidlab.configuration import registry as _registry
 from fopidlab.configuration.builders import (
     DISTURBANCE_KEYS,
     NOISE_KEYS,
@@ -22,7 +31,7 @@ from fopidlab.configuration.builders import (
     loop_from_dict,
     settings_from_dict,
 )
-from fopidlab.configuration.document import Config, config_from_dict, load_config, read_document
+from fopidlab.configuration.document import Config, read_document
 from fopidlab.configuration.fields import plain_name, section_mapping
 from fopidlab.configuration.keydocs import (
     COMMON_DOCS,
@@ -40,7 +49,6 @@ from fopidlab.configuration.keydocs import (
     defaults_keys,
     document_section,
     schema_keys,
-    schema_sections,
     type_label,
     value_type_label,
 )
@@ -53,9 +61,7 @@ from fopidlab.configuration.registry import (
     ConfigCheck,
     LoopBuilder,
     SectionParser,
-    known_studies,
     register_study,
-    study_sections,
 )
 from fopidlab.configuration.sweep_spec import (
     EACH_COORDINATES,
@@ -129,4 +135,25 @@ __all__ = [
     "locate",
 ]
 
-import fopidlab.studies  # noqa: F401  (the study registry: every study registers itself)
+P = ParamSpec("P")
+R = TypeVar("R")
+
+
+def _with_studies(fn: Callable[P, R]) -> Callable[P, R]:
+    """``fn`` after importing :mod:`fopidlab.studies`, the registry (a function-level import: at module level
+    it would run while ``fopidlab.diagnosis.run`` imports this module, before the diagnosis is defined)."""
+
+    @functools.wraps(fn)
+    def call(*args: P.args, **kwargs: P.kwargs) -> R:
+        import fopidlab.studies  # noqa: F401  (every study registers itself)
+
+        return fn(*args, **kwargs)
+
+    return call
+
+
+load_config = _with_studies(_document.load_config)
+config_from_dict = _with_studies(_document.config_from_dict)
+study_sections = _with_studies(_registry.study_sections)
+known_studies = _with_studies(_registry.known_studies)
+schema_sections = _with_studies(_keydocs.schema_sections)

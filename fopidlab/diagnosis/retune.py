@@ -16,7 +16,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fopidlab.configuration.document import config_from_dict
+from fopidlab.config import (
+    config_from_dict,  # the facade: it registers every study (the retune config is study: tuning)
+)
 from fopidlab.diagnosis.data import reference_step
 from fopidlab.diagnosis.export import finite_or_none, jsonable, loop_to_dict
 from fopidlab.diagnosis.fit import Diagnosis
