@@ -25,8 +25,8 @@ from typing import Annotated, Any
 import typer
 from typer.core import TyperGroup
 
-from fopidlab import __version__
 from fopidlab.errors import ConfigError
+from fopidlab.version import __version__
 
 EXIT_USER_ERROR = 2
 #: exit code of a study that finished but some of whose runs failed (their reasons on stderr)
@@ -454,7 +454,7 @@ def analyze(
 ) -> None:
     """Margins of the linear loop (every crossing), describing-function limit cycles, the simulated cycle
     beside them, Bode / Nyquist / step figures: analysis.json, CSV tables and PNGs in DIR."""
-    from fopidlab.analysis.analyze import analyze_loop
+    from fopidlab.analysis.loop_analysis import analyze_loop
     from fopidlab.config import load_config
     from fopidlab.io import run_folder
 

@@ -17,47 +17,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fopidlab.analysis.phase import display_phase
 from fopidlab.errors import ConfigError
 from fopidlab.plotting import new_figure
-from fopidlab.studies.base import Result
+from fopidlab.results import Result
 
 if TYPE_CHECKING:
     import pandas as pd
     from matplotlib.figure import Figure
 
 __all__ = ["FrequencyResponse", "display_phase", "frequency_grid", "frequency_response"]
-
-
-def display_phase(w: np.ndarray, values: np.ndarray, delay: float = 0.0) -> np.ndarray:
-    """The phase in degrees, unwrapped, the delay's lag folded back by whole turns beyond one turn (module
-    docstring).
-
-    Parameters
-    ----------
-    w : array
-        Frequencies, rad/s, increasing.
-    values : array of complex
-        The response at ``w`` (including the delay factor ``exp(-j w delay)``).
-    delay : float
-        The dead time in ``values``, s (0: none).
-
-    Returns
-    -------
-    array
-        The phase, degrees; the delay-free part starts in (-270, 90] deg.
-    """
-    w = np.asarray(w, dtype=float)
-    z = np.asarray(values, dtype=complex) * np.exp(1j * w * delay)
-    base = np.degrees(np.unwrap(np.angle(z)))
-    if base.size:
-        base = base - 360.0 * np.ceil((base[0] - 90.0) / 360.0)  # the start in (-270, 90]
-    total = base - np.degrees(w * delay)
-    if not base.size:
-        return total
-    floor = float(np.min(base)) - 360.0
-    below = total < floor
-    total[below] += 360.0 * np.ceil((floor - total[below]) / 360.0)
-    return total
 
 
 def frequency_grid(w_range: tuple[float, float], n: int = 2000) -> np.ndarray:
@@ -191,7 +160,7 @@ def frequency_response(
     w : array, optional
         Frequencies, rad/s (default: ``n`` log-spaced on ``w_range``).
     w_range : (float, float), optional
-        The band, rad/s; default: the loop's band (:func:`fopidlab.analysis.analyze.frequency_band`), or
+        The band, rad/s; default: the loop's band (:func:`fopidlab.analysis.band.frequency_band`), or
         [1e-3, 1e3] for a plant or a controller alone.
     n : int
         Number of frequencies when ``w`` is not given.
@@ -204,7 +173,7 @@ def frequency_response(
     FrequencyResponse
         ``w``, the complex values and the dead time they contain.
     """
-    from fopidlab.config import Config
+    from fopidlab.configuration.document import Config
     from fopidlab.models.controllers import Controller
     from fopidlab.models.plants import Plant
     from fopidlab.sim.engine import Loop
@@ -216,7 +185,7 @@ def frequency_response(
         if grid.size < 1 or not np.all(np.isfinite(grid)) or np.any(grid <= 0):
             raise ConfigError("w: must be positive finite frequencies, rad/s")
     if isinstance(system, Loop):
-        from fopidlab.analysis.analyze import frequency_band
+        from fopidlab.analysis.band import frequency_band
 
         if w is None:
             grid = frequency_grid(w_range or frequency_band(system), n)

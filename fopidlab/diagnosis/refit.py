@@ -175,7 +175,7 @@ def simulate_arx(a: np.ndarray, b: np.ndarray, nk: int, u: np.ndarray) -> np.nda
 
 def negative_real_poles(a: Sequence[float] | np.ndarray) -> np.ndarray:
     """The poles of ``A(z^-1)`` on the closed negative real axis (z = 0 included): they have no continuous
-    ZOH equivalent (:func:`fopidlab.sim.discretization.discrete_to_continuous_zoh` refuses them)."""
+    ZOH equivalent (:func:`fopidlab.models.discretization.discrete_to_continuous_zoh` refuses them)."""
     poles = np.roots(np.asarray(a, dtype=float))
     return np.sort(poles[(np.abs(poles.imag) < 1e-9) & (poles.real <= 0)].real)
 

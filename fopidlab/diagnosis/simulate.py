@@ -7,7 +7,7 @@ candidate models:
   nonlinearity chain, dead time and plant, discretized *exactly* at the data's sample time ``dt`` for a
   **zero-order-hold** input (``hold: zoh``, the default: a digital actuator holds each command for one
   sample); a dead time ``L = (D + f) dt`` with fractional part ``f`` is exact as well (the held input switches
-  inside the sample, :func:`fopidlab.sim.discretization.delayed_input_weights`). ``hold: foh`` treats the
+  inside the sample, :func:`fopidlab.models.discretization.delayed_input_weights`). ``hold: foh`` treats the
   input as piecewise linear between samples instead (a smooth analogue input), with the delayed input
   interpolated linearly. The record starts at rest: zero state, zero input before the first sample.
 * **Closed loop**, continuous controller: :func:`simulate_closed_loop`, the engine with a plant and a

@@ -21,7 +21,7 @@ import scipy.linalg
 import scipy.signal
 
 from fopidlab.errors import ConfigError
-from fopidlab.sim.discretization import discrete_to_continuous_zoh
+from fopidlab.models.discretization import discrete_to_continuous_zoh
 
 
 def _as_float_list(value: Any, name: str) -> list[float]:

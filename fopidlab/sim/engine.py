@@ -17,7 +17,7 @@ API::
     ol = simulate_open_loop(loops, u_measured, dt, hold="zoh")   # the feedback path open
 
 What is exact, and why the closed loop is converged at the default step dt = 1e-3 s
-(the matrices come from :mod:`fopidlab.sim.discretization`):
+(the matrices come from :mod:`fopidlab.models.discretization`):
 
 * Every linear block is discretized *exactly* for a piecewise-linear input (first-order hold, ramp
   invariant): ``x[k+1] = Phi x[k] + G0 in[k] + G1 in[k+1]``. The plant and the controller modes keep their
@@ -75,6 +75,15 @@ import numpy as np
 from fopidlab.errors import ConfigError
 from fopidlab.limits import check_simulation
 from fopidlab.models.controllers import Controller, ModeSet, NoController
+from fopidlab.models.discretization import (
+    delayed_input_weights,
+    foh_matrices,
+    foh_modal,
+    modal_basis,
+    mode_coefficients,
+    phi12,
+    split_delay,
+)
 from fopidlab.models.nonlinearities import (
     N_PARAMS,
     NL_BACKLASH,
@@ -88,21 +97,13 @@ from fopidlab.models.nonlinearities import (
     rebind_globals,
 )
 from fopidlab.models.plants import Plant
-from fopidlab.sim.discretization import (
-    delayed_input_weights,
-    foh_matrices,
-    foh_modal,
-    modal_basis,
-    mode_coefficients,
-    phi12,
-    split_delay,
-)
 from fopidlab.sim.excitation import Excitation, Signal
 
 if TYPE_CHECKING:
     from fopidlab.models.discrete import DiscreteFOPID
 
-# foh_matrices, mode_coefficients and phi12 live in fopidlab.sim.discretization; re-exported for old imports
+# foh_matrices, mode_coefficients and phi12 live in fopidlab.models.discretization; re-exported for old
+# imports
 __all__ = [
     "DEFAULT_AMPLITUDE",
     "DEFAULT_DT",
@@ -967,7 +968,7 @@ def _kernel(
     none: nw = 0): no modes, one level, the kernel's step ``dt`` is h = T / ``c_sub``; every ``c_sub`` steps
     it updates u from the error history (``c_prm``: rounding scale, A/D step, u_min, u_max, the output offset
     y0), the chain acts on the held command and the plant sees it behind the dead time through the split
-    ZOH pair (``G0``, ``G1`` per :func:`~fopidlab.sim.discretization.delayed_input_weights`, ``Hs`` (2, K)
+    ZOH pair (``G0``, ``G1`` per :func:`~fopidlab.models.discretization.delayed_input_weights`, ``Hs`` (2, K)
     its feed-through); the costs are each step's trapezoid from y's right limit at its start to the left
     limit at its end, the record holds y(t^-) (see the sampled-data section below)."""
     P = dr.shape[0]
@@ -2327,9 +2328,9 @@ def _feed_through_right_limits(
 #   and the MCU reads the A/D converter before it writes the new command), quantizes it, updates u, holds it.
 # * The loop's nonlinearities act on the held command; their input is constant between updates, so they are
 #   applied once per update.
-# * The plant is discretized exactly for its held input (ZOH, :mod:`fopidlab.sim.discretization`) at the step
-#   ``h = T / n_sub``, ``n_sub = ceil(T / simulation.dt)``; a dead time L that is not a multiple of h splits
-#   a step into two exact ZOH pieces (:func:`~fopidlab.sim.discretization.delayed_input_weights`). Between
+# * The plant is discretized exactly for its held input (ZOH, :mod:`fopidlab.models.discretization`) at the
+#   step ``h = T / n_sub``, ``n_sub = ceil(T / simulation.dt)``; a dead time L that is not a multiple of h splits
+#   a step into two exact ZOH pieces (:func:`~fopidlab.models.discretization.delayed_input_weights`). Between
 #   samples nothing is approximated, and the plant step is the continuous kernel's (:func:`plant_step`).
 # * Absolute outputs: ``simulation.initial_output`` is an *output offset* y0, ``y = y0 + G u``, with the plant
 #   at rest and zero input history before t = 0 (for an incremental model around ambient, S&B eq. 31, y0 is

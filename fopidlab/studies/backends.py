@@ -29,9 +29,12 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
-from fopidlab import __version__
-from fopidlab.config import STUDY_SECTIONS, Config, KeyDoc, document_section, schema_keys, section_mapping
+from fopidlab.configuration.document import Config
+from fopidlab.configuration.fields import section_mapping
+from fopidlab.configuration.keydocs import KeyDoc, document_section, schema_keys
+from fopidlab.configuration.registry import STUDY_SECTIONS
 from fopidlab.errors import ConfigError
+from fopidlab.version import __version__
 
 __all__ = ["BACKENDS", "RUNNER_KEYS", "RunnerSpec", "parse_runner", "with_runner", "map_unordered"]
 

@@ -21,8 +21,8 @@ config's values are ignored), its T, M, wc and limits are fixed. An ``incubator`
       quick: {realizations: 2, agents: 4, iterations: 3}   # --quick: this budget, and no re-tuning
 
 Seeds: realization r of cost c has the seed of ``cost=<c>,realization=<r>,study=<name>`` (SHA-256, as in
-:mod:`fopidlab.studies.tuning`); the 20 realizations of a cost run in lockstep
-(:meth:`~fopidlab.tuning.optimizers.base.Optimizer.minimize_many`), one simulation of 200 candidates per
+:mod:`fopidlab.studies.tuning_study`); the 20 realizations of a cost run in lockstep
+(:meth:`~fopidlab.tuning.optimizers.optimizer.Optimizer.minimize_many`), one simulation of 200 candidates per
 iteration.
 
 Outputs: ``tableI.csv`` (rise time, settling time, overshoot, steady-state error and both costs of the best
@@ -45,15 +45,16 @@ from typing import Any
 
 import numpy as np
 
-from fopidlab.config import Config, KeyDoc, SchemaKey, dataclass_keys, document_section
+from fopidlab.configuration.document import Config
+from fopidlab.configuration.keydocs import KeyDoc, SchemaKey, dataclass_keys, document_section
 from fopidlab.errors import ConfigError
 from fopidlab.io import atomic_write, rows_csv, save_figure
 from fopidlab.sim.engine import Loop, Outcome, SimulationSettings, simulate
 from fopidlab.sim.specs import StepSpecs, step_info
 from fopidlab.studies.base import Outputs, Progress, RowsResult, Study
-from fopidlab.studies.tuning import run_key, seed_of
 from fopidlab.tuning.costs import Cost, get_cost
 from fopidlab.tuning.optimizers import get_optimizer
+from fopidlab.tuning.runner import run_key, seed_of
 
 __all__ = ["IncubatorSpec", "parse_incubator", "run_incubator", "PAPER"]
 
