@@ -2331,7 +2331,8 @@ def _feed_through_right_limits(
 # * The plant is discretized exactly for its held input (ZOH, :mod:`fopidlab.models.discretization`) at the
 #   step ``h = T / n_sub``, ``n_sub = ceil(T / simulation.dt)``; a dead time L that is not a multiple of h
 #   splits a step into two exact ZOH pieces (:func:`~fopidlab.models.discretization.delayed_input_weights`).
-#   Between samples nothing is approximated, and the plant step is the continuous kernel's (:func:`plant_step`).
+#   Between samples nothing is approximated, and the plant step is the continuous kernel's
+#   (:func:`plant_step`).
 # * Absolute outputs: ``simulation.initial_output`` is an *output offset* y0, ``y = y0 + G u``, with the plant
 #   at rest and zero input history before t = 0 (for an incremental model around ambient, S&B eq. 31, y0 is
 #   the ambient temperature). For a plant with an integrator this is the continuous kernel's "at rest at
