@@ -17,6 +17,7 @@ import functools
 import importlib
 import json
 import sys
+import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -214,13 +215,15 @@ def simulate(
 ) -> None:
     """Simulate the config's loop once: response.csv (t, r, e, u, v, y), response.png and a summary."""
     from fopidlab.config import load_config
-    from fopidlab.io import run_folder
+    from fopidlab.io import note_provenance, run_folder
     from fopidlab.studies.simulate import simulate_config
 
     cfg = load_config(config)
+    started = time.time()
     result = simulate_config(cfg, csv_every=every)
-    with run_folder(_out_dir(out, cfg)) as folder:
+    with run_folder(_out_dir(out, cfg), started=started) as folder:
         result.write(folder)
+        note_provenance(folder, seeds=result.seeds())
     _print(result)
 
 
@@ -459,8 +462,9 @@ def analyze(
     from fopidlab.io import run_folder
 
     cfg = load_config(config)
+    started = time.time()
     result = analyze_loop(cfg, options=cfg.sections.get("analyze"))
-    with run_folder(_out_dir(out, cfg)) as folder:
+    with run_folder(_out_dir(out, cfg), started=started) as folder:
         files = result.write(folder)
     if as_json:
         typer.echo(result.to_json().rstrip())

@@ -14,6 +14,7 @@ import io
 import json
 import os
 import tempfile
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -30,6 +31,7 @@ __all__ = [
     "LOCK_NAME",
     "atomic_open",
     "clean_temporary_files",
+    "note_provenance",
     "atomic_write",
     "atomic_write_bytes",
     "run_folder",
@@ -155,20 +157,50 @@ def clean_temporary_files(folder: Path) -> int:
     return n
 
 
+#: provenance fields (``seeds``) noted for a folder while :func:`run_folder` holds it, written at its end
+_NOTES: dict[str, dict[str, Any]] = {}
+
+
+def note_provenance(folder: str | Path, *, seeds: Any = None, wall_s: float | None = None) -> None:
+    """Record the seeds (and, outside :func:`run_folder`, the wall time) of the run written into
+    ``folder``. Inside :func:`run_folder` the fields are kept for the ``provenance.json`` it writes at its
+    end (its own clock gives the wall time); outside (a result written from Python) ``provenance.json`` is
+    written now. The one place a run folder's provenance is written: no study writes its own."""
+    key = str(Path(folder).resolve())
+    if key in _HELD:
+        if seeds is not None:
+            _NOTES.setdefault(key, {})["seeds"] = seeds
+        return
+    from fopidlab.provenance import PROVENANCE_NAME, provenance
+
+    now = time.time()
+    wall = 0.0 if wall_s is None else float(wall_s)
+    record = provenance(started=now - wall, finished=now, wall_s=wall, seeds=seeds)
+    write_json(Path(folder) / PROVENANCE_NAME, record, default=str)
+
+
 @contextlib.contextmanager
-def run_folder(folder: str | Path) -> Iterator[Path]:
+def run_folder(folder: str | Path, started: float | None = None) -> Iterator[Path]:
     """Write a run into ``folder``: hold its lock (:func:`run_folder_lock`), remove the temporary files an
     earlier, killed run left, and keep an ``INCOMPLETE`` file in it until the block ends without an exception.
     A run killed while rewriting a folder that holds an earlier run so leaves the folder marked (the old
-    run's ``summary.json`` beside half of the new run's tables is not mistaken for a finished run)."""
+    run's ``summary.json`` beside half of the new run's tables is not mistaken for a finished run).
+
+    Its last file is ``provenance.json`` (:mod:`fopidlab.provenance`: version, commit, machine, the wall time
+    since ``started`` -- epoch seconds, default: entering the block -- and the seeds noted with
+    :func:`note_provenance`); the previous run's is removed on entry (it would describe another run)."""
+    t0 = time.time() if started is None else float(started)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     key = str(folder.resolve())
     if key in _HELD:  # nested in this process's own run of the folder
         yield folder
         return
+    from fopidlab.provenance import PROVENANCE_NAME, provenance
+
     with run_folder_lock(folder):
         _HELD.add(key)
+        _NOTES.pop(key, None)
         try:
             clean_temporary_files(folder)
             marker = folder / INCOMPLETE_NAME
@@ -178,10 +210,16 @@ def run_folder(folder: str | Path) -> Iterator[Path]:
                 "interrupted: "
                 "the files here are not one run's, rerun the command\n",
             )
+            (folder / PROVENANCE_NAME).unlink(missing_ok=True)
             yield folder
+            now = time.time()
+            seeds = _NOTES.get(key, {}).get("seeds")
+            record = provenance(started=t0, finished=now, wall_s=now - t0, seeds=seeds)
+            write_json(folder / PROVENANCE_NAME, record, default=str)
             marker.unlink(missing_ok=True)  # only after the block's last file (not on an exception)
         finally:
             _HELD.discard(key)
+            _NOTES.pop(key, None)
 
 
 @contextlib.contextmanager

@@ -5,7 +5,9 @@ The kind is told by the file that marks a finished run: ``manifest.json`` (a tun
 (a sweep), ``analysis.json`` (analyze), ``diagnosis.json`` (diagnose), ``summary.json`` with ``design_X``
 (loop shaping) or with ``settings`` (simulate); a folder with none of them is read as plain CSV tables.
 Provenance (version, commit, seeds, wall time, machine) is what the folder recorded: a tuning manifest has
-all of it; the other runs record less, and the report says what is missing instead of guessing.
+all of it; every run written through :func:`fopidlab.io.run_folder` has a ``provenance.json``
+(:mod:`fopidlab.provenance`), read where the marker lacks a field; an older folder with neither says what is
+missing instead of guessing.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from fopidlab.errors import ConfigError
+from fopidlab.provenance import PROVENANCE_NAME
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -94,15 +97,19 @@ def _text(value: Any) -> str:
 
 
 def _provenance(kind: str, marker: dict[str, Any]) -> dict[str, str]:
-    """Version, commit, seeds, wall time, machine as the folder recorded them."""
+    """Version, commit, seeds, wall time, machine as the folder recorded them (``marker``: the marker file's
+    fields over those of ``provenance.json``)."""
     prov: dict[str, str] = {}
     versions = marker.get("versions") or {}
     prov["fopidlab version"] = _text(versions.get("fopidlab"))
     git = marker.get("git") or {}
     commit = git.get("commit")
-    prov["commit"] = "not recorded" if not commit else f"{commit}{' (dirty)' if git.get('dirty') else ''}"
+    dirty = " (dirty)" if git.get("dirty") and not str(commit).endswith("-dirty") else ""
+    prov["commit"] = "not recorded" if not commit else f"{commit}{dirty}"
     seeds = marker.get("seeds")
-    if isinstance(seeds, dict) and seeds:
+    if isinstance(seeds, dict) and seeds and kind != "tuning" and len(seeds) <= 3:
+        prov["seeds"] = ", ".join(f"{k} {_text(v)}" for k, v in seeds.items())
+    elif isinstance(seeds, dict) and seeds:
         first = next(iter(seeds.items()))
         prov["seeds"] = f"{len(seeds)} runs, each its own seed (hash of its coordinates), e.g. {first[1]}"
     elif "seed" in marker:
@@ -188,6 +195,7 @@ def read_run(path: str | Path) -> RunFolder:
     if not p.is_dir():
         raise ConfigError(f"RUN_DIR: {p} is not a folder")
     kind, marker = _kind(p)
+    recorded = _json(p / PROVENANCE_NAME) if (p / PROVENANCE_NAME).is_file() else {}
     tables, skipped = _read_tables(p, kind)
     pngs = {}
     for png in sorted([*p.glob("*.png"), *p.glob("figures/*.png")]):
@@ -204,7 +212,7 @@ def read_run(path: str | Path) -> RunFolder:
         name=name,
         marker=marker,
         config=_config(p, kind, marker),
-        provenance=_provenance(kind, marker),
+        provenance=_provenance(kind, {**recorded, **{k: v for k, v in marker.items() if v is not None}}),
         tables=tables,
         skipped=skipped,
         pngs=pngs,

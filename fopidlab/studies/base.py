@@ -17,6 +17,7 @@ the Python API (nothing written). The library never prints.
 from __future__ import annotations
 
 import importlib
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,7 +34,7 @@ from fopidlab.config import (
     study_sections,
 )
 from fopidlab.errors import ConfigError
-from fopidlab.io import atomic_write
+from fopidlab.io import atomic_write, note_provenance
 from fopidlab.text import plain_lines
 
 if TYPE_CHECKING:  # pandas is imported by the studies only when a table is built
@@ -150,6 +151,11 @@ class Result:
         """Human-readable lines (``fopidlab run`` prints them)."""
         return plain_lines(self.summary)
 
+    def seeds(self) -> Any:
+        """The seeds the run used, plain data for its ``provenance.json`` (None: deterministic); a result
+        of a stochastic study overrides it."""
+        return None
+
     def failures(self) -> dict[str, int]:
         """Failed runs of a study, reason -> count (empty: none failed); ``fopidlab run`` exits with code 3
         and prints them when there are any."""
@@ -229,6 +235,12 @@ class Study(ABC):
         return result
 
 
+def _note(result: Result, out_dir: str | Path | None, t0: float) -> None:
+    """The run's seeds and wall time for the folder's ``provenance.json`` (:func:`fopidlab.io.note_provenance`)."""
+    if out_dir is not None:
+        note_provenance(out_dir, seeds=result.seeds(), wall_s=time.perf_counter() - t0)
+
+
 def get_study(name: str) -> Study:
     """The study ``name`` (its module imported if needed)."""
     study_sections(name)
@@ -248,7 +260,10 @@ def run_study(config: Config, out_dir: str | Path | None = None, **options: Any)
     study = get_study(config.study)
     if config.sweep is not None:
         study = _wrapper("sweep")(study)  # type: ignore[call-arg]  # a wrapper takes the study it runs
-    return study.run(config, out_dir, **options)
+    t0 = time.perf_counter()
+    result = study.run(config, out_dir, **options)
+    _note(result, out_dir, t0)
+    return result
 
 
 def _wrapper(section: str) -> type[Study]:

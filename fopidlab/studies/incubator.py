@@ -354,6 +354,10 @@ class IncubatorResult(RowsResult):
     """The incubator study: every run (``results``), convergence, Tables I-II, the sensitivity rows;
     written as CSV files, the figures of S&B Figs. 6-8 and summary.json."""
 
+    def seeds(self) -> Any:
+        """cost/realization -> its seed (the hash of its coordinates)."""
+        return {f"{r['cost']}/{r['realization']}": r["seed"] for r in self.rows.get("results", []) if "seed" in r}
+
     def write(self, out_dir: str | Path) -> list[str]:
         files = super().write(out_dir)
         path = Path(out_dir) / "summary.json"

@@ -237,6 +237,12 @@ class LoopShapingResult(RowsResult):
     """Tables 11-16 (paper rows re-evaluated, our designs), the design-X sweep and Table 17; written as CSV
     files, figures/ and summary.json."""
 
+    #: the seed of the random multistarts (None: none ran, the study is deterministic)
+    seed: int | None = None
+
+    def seeds(self) -> Any:
+        return None if self.seed is None else {"multistart": self.seed}
+
     def write(self, out_dir: str | Path) -> list[str]:
         files = super().write(out_dir)
         path = Path(out_dir) / "summary.json"
@@ -363,7 +369,8 @@ def run_loop_shaping(
 
     if sec["table17"]:
         summary["table17"] = tables["table17"] = _table17(cfg, sec, outputs)
-    result = LoopShapingResult(summary=summary, outputs=outputs, rows=tables)
+    seed = sec["seed"] if not quick and sec["multistart"] > 0 else None
+    result = LoopShapingResult(summary=summary, outputs=outputs, rows=tables, seed=seed)
     if out_dir is not None:
         result.write(out_dir)
     return result

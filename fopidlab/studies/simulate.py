@@ -155,6 +155,11 @@ class SimulateResult(Result):
         """The response: y and r on top, u and v below (every sample; ``response.png`` is the same)."""
         return _figure(self.record, str(self.summary.get("name", "")))
 
+    def seeds(self) -> Any:
+        """The measurement noise's seed (None: no noise, nothing random)."""
+        noise = (self.summary.get("inputs") or {}).get("noise")
+        return None if not noise else {"noise": noise.get("seed")}
+
     def write(self, out_dir: str | Path) -> list[str]:
         files = super().write(out_dir)
         json_path = Path(out_dir) / "summary.json"
