@@ -133,8 +133,13 @@ def diagnose_record(
 
 class DiagnoseStudy(Study):
     """``study: diagnose``: diagnose the config's model against ``diagnose.data`` (``jobs`` is not used;
-    ``quick`` coarsens the grids and the re-tuning budget). Overrides :meth:`Study.run`: the re-tuning
-    study's files go under ``out_dir/retune/``."""
+    ``quick`` coarsens the grids and the re-tuning budget).
+
+    :meth:`compute` computes and writes nothing (the re-tuning's tuning study runs in memory); :meth:`run`
+    given a folder computes with it, because the re-tuning's tuning study keeps its resumable files under
+    ``out_dir/retune/`` while it runs and spec matching (``diagnose.target``) renders its files as it goes,
+    and then writes the result there (the way :class:`fopidlab.studies.tuning.TuningStudy` resumes). Neither
+    calls the other."""
 
     name = "diagnose"
     sections = {"diagnose": parse_diagnose_section}
@@ -142,27 +147,36 @@ class DiagnoseStudy(Study):
     build_loop = staticmethod(loop_keeping_discrete_arx)  # type: ignore[assignment]  # a ClassVar callable
 
     def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> Result:
-        return self.run(config, None, jobs, quick, progress)
+        return _diagnose_config(config, None, quick)
 
     def run(
         self, config: Config, out_dir: str | Path | None = None, jobs: int = 1, quick: bool = False,
         progress: Progress | None = None,
     ) -> Result:  # fmt: skip
-        settings: DiagnosisSettings = config.sections.get("diagnose") or DiagnosisSettings()
-        if settings.target is not None and settings.data is None:
-            if out_dir is None:
-                raise ConfigError("diagnose.target: spec matching writes its files: give an output folder")
-            summary = run_spec_match(
-                config.loop, config.settings, settings, out_dir, config.name, quick=quick
-            )
-            return SpecMatchResult(summary=summary, out_dir=Path(out_dir), files=list(summary["files"]))
-        if settings.data is None:
-            raise ConfigError(f"{config.source or 'config'}: diagnose.data: required for study 'diagnose'")
-        base = config.source.parent if config.source is not None else None
-        data = resolve_data_path(settings.data, base)
-        return diagnose_record(
-            config.loop, settings, data, config.name, out_dir=out_dir, quick=quick, compact=True
-        )
+        if out_dir is None:
+            return self.compute(config, jobs=jobs, quick=quick, progress=progress)
+        result = _diagnose_config(config, Path(out_dir), quick)
+        if not result.files:  # spec matching wrote its files as it computed them
+            result.write(out_dir)
+        return result
+
+
+def _diagnose_config(config: Config, out_dir: Path | None, quick: bool) -> Result:
+    """The diagnosis (or spec matching) of ``config``; ``out_dir``: the folder the re-tuning's tuning study
+    (and spec matching, which needs one) writes into while computing -- the result itself is not written."""
+    settings: DiagnosisSettings = config.sections.get("diagnose") or DiagnosisSettings()
+    if settings.target is not None and settings.data is None:
+        if out_dir is None:
+            raise ConfigError("diagnose.target: spec matching writes its files: give an output folder")
+        summary = run_spec_match(config.loop, config.settings, settings, out_dir, config.name, quick=quick)
+        return SpecMatchResult(summary=summary, out_dir=out_dir, files=list(summary["files"]))
+    if settings.data is None:
+        raise ConfigError(f"{config.source or 'config'}: diagnose.data: required for study 'diagnose'")
+    base = config.source.parent if config.source is not None else None
+    data = resolve_data_path(settings.data, base)
+    diag = run_diagnosis(config.loop, settings, data, config.name, out_dir=out_dir, quick=quick)
+    summary = jsonable(diagnosis_summary(diag, config.name))
+    return DiagnoseResult(summary=summary, diagnosis=diag, name=config.name, compact=True)
 
 
 document_section(
