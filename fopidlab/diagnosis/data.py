@@ -17,7 +17,12 @@ import pandas as pd
 
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.errors import ConfigError, brief
-from fopidlab.sysid.adequacy import check_magnitude, check_sample_count, check_varies
+from fopidlab.sysid.adequacy import (
+    check_constant_input_is_a_step,
+    check_magnitude,
+    check_sample_count,
+    check_varies,
+)
 
 MIN_SAMPLES = 50
 #: the longest record diagnosed: every candidate fit simulates it many times (10^7 rows reached 3.1 GB in
@@ -208,6 +213,7 @@ def validate_record(data: Data, n_params: int) -> None:
                 f"{label}: the input u never leaves its offset {data.u_offset:.6g}: the record does not "
                 "excite the model (nothing to diagnose)"
             )
+        check_constant_input_is_a_step(data.u, data.y, "the input u", label)
     else:
         assert data.r is not None
         if not np.any(data.r):

@@ -100,6 +100,9 @@ class AnalyzeStudy(Study):
     """``study: analyze``: the analysis of ``fopidlab analyze`` (module docstring)."""
 
     name = "analyze"
+    table_names = (
+        "margins", "margins_summary", "limit_cycles", "prediction_vs_simulation", "cycles", "overview",
+    )
     sections = {"analyze": parse_analyze_section}
 
     def compute(

@@ -202,6 +202,12 @@ class Study(ABC):
     #: the study's own loop builder (:func:`fopidlab.config.register_study`'s ``loop``); None: the config's
     build_loop: ClassVar[LoopBuilder | None] = None
 
+    #: the names of the tables the study's result holds (:attr:`Result.tables`; a sweep stacks them into its
+    #: long tables): a sweep's ``sweep.tables`` is checked against them when the config is loaded (a typo
+    #: found with its file:line before any point runs). None: not declared (the names depend on the
+    #: config), checked on the sweep's first point instead.
+    table_names: ClassVar[tuple[str, ...] | None] = None
+
     @staticmethod
     def check(config: Config) -> None:
         """Check the whole loaded config (its sections against the loop) at load time; raise ConfigError
@@ -213,8 +219,13 @@ class Study(ABC):
         if "name" in cls.__dict__ and cls.wraps:
             WRAPPERS[cls.name] = cls
         elif "name" in cls.__dict__:
-            register_study(cls.name, cls.sections, cls.check, cls.build_loop)
+            register_study(cls.name, cls.sections, _with_sweep_check(cls), cls.build_loop)
             STUDIES[cls.name] = cls
+
+    @classmethod
+    def check_config(cls, config: Config, study: type[Study]) -> None:
+        """A wrapper's load-time check of a config of ``study`` it runs (default: none)."""
+        return None
 
     @abstractmethod
     def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> Result:
@@ -239,6 +250,19 @@ def _note(result: Result, out_dir: str | Path | None, t0: float) -> None:
     """The run's seeds and wall time for the folder's ``provenance.json`` (:func:`fopidlab.io.note_provenance`)."""
     if out_dir is not None:
         note_provenance(out_dir, seeds=result.seeds(), wall_s=time.perf_counter() - t0)
+
+
+def _with_sweep_check(cls: type[Study]) -> Callable[[Config], None]:
+    """The load-time check of ``cls``'s configs: the study's own :meth:`Study.check`, then, for a config
+    with a ``sweep`` section, its ``sweep.tables`` against the tables the study declares
+    (:attr:`Study.table_names`; the sweep's module does it, imported on first use like the runner)."""
+
+    def check(config: Config) -> None:
+        cls.check(config)
+        if config.sweep is not None and config.sweep.tables:
+            _wrapper("sweep").check_config(config, cls)
+
+    return check
 
 
 def get_study(name: str) -> Study:

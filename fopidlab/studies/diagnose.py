@@ -142,6 +142,7 @@ class DiagnoseStudy(Study):
     calls the other."""
 
     name = "diagnose"
+    table_names = ("record", "candidates")
     sections = {"diagnose": parse_diagnose_section}
     #: an ARX model with a pole on the negative real axis is kept discrete, as ``fopidlab diagnose`` keeps it
     build_loop = staticmethod(loop_keeping_discrete_arx)  # type: ignore[assignment]  # a ClassVar callable

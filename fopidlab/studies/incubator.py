@@ -486,6 +486,7 @@ class IncubatorStudy(Study):
     ``out_dir/quick`` for ``quick``."""
 
     name = "incubator"
+    table_names = ("results", "convergence", "tableI", "tableII", "sensitivity")
     sections = {"incubator": parse_incubator}
 
     def compute(

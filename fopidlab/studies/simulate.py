@@ -365,6 +365,7 @@ class SimulateStudy(Study):
     """``study: simulate``: one simulation (``jobs`` and ``quick`` do not apply)."""
 
     name = "simulate"
+    table_names = ("response", "metrics")
 
     def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> SimulateResult:
         return simulate_config(config)

@@ -166,6 +166,20 @@ def check_tables(config: Config, sweep: Sweep, long: dict[str, list[dict[str, An
                                   f"{spec['from']} ({', '.join(rows[0])})")  # fmt: skip
 
 
+def check_declared_tables(sweep: Sweep, names: tuple[str, ...]) -> None:
+    """Refuse at load a ``sweep.tables`` entry that names one of the study's tables ``names`` (it would
+    replace ``<name>.csv``) or takes rows ``from`` a table the study does not write. The messages start with
+    the field, so the config loader adds its file:line; a ``where`` or ``columns`` on a missing column is
+    found on the first point (:func:`check_tables`: the columns are known only then)."""
+    for name, spec in sweep.tables.items():
+        if name in names:
+            raise ConfigError(f"sweep.tables.{name}: {name!r} is the name of a long table of the study "
+                              f"({', '.join(names)}); choose another")  # fmt: skip
+        if spec["from"] not in names:
+            raise ConfigError(f"sweep.tables.{name}.from: {spec['from']!r} is not a table of the study "
+                              f"({', '.join(names) or 'none'})")  # fmt: skip
+
+
 def _match(value: Any, wanted: Any) -> bool:
     if isinstance(wanted, (int, float)) and isinstance(value, (int, float)) and not isinstance(value, bool):
         return math.isclose(float(value), float(wanted), rel_tol=1e-12, abs_tol=0.0)
@@ -245,6 +259,12 @@ class SweepStudy(Study):
 
     def __init__(self, inner: Study) -> None:
         self.inner = inner
+
+    @classmethod
+    def check_config(cls, config: Config, study: type[Study]) -> None:
+        """``sweep.tables`` against the tables ``study`` declares (:attr:`Study.table_names`), at load."""
+        if config.sweep is not None and study.table_names is not None:
+            check_declared_tables(config.sweep, study.table_names)
 
     def compute(self, config: Config, *, jobs: int, quick: bool, progress: Progress | None) -> SweepResult:
         return self._sweep(config, None, jobs, quick, progress)

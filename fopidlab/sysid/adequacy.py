@@ -49,6 +49,33 @@ def check_varies(x: np.ndarray, what: str, label: str) -> None:
         )
 
 
+#: a record's output must move by this many noise standard deviations under a constant input to be read as
+#: the step response from rest the simulation assumes (10: a change no noise of that size makes by chance)
+STEP_RESPONSE_SIGMAS = 10.0
+
+
+def check_constant_input_is_a_step(u: np.ndarray, y: np.ndarray, what: str, label: str) -> None:
+    """Refuse a record whose input never changes unless its output shows the step response from rest that a
+    simulation from zero state assumes (the input switched on at t = 0): the output's start and end levels
+    (means of the first and last 5 % of the samples) differ by more than :data:`STEP_RESPONSE_SIGMAS` noise
+    standard deviations (a robust one, from the sample-to-sample differences). A constant input with an
+    output already at its level (or noise around one) carries no input-output information: a gain error and
+    an offset explain it equally, and a fit would still name one."""
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if u.size < 2 or float(np.ptp(u)) > 1e-12 * max(1.0, float(np.max(np.abs(u)))):
+        return  # the input changes: it is an excitation of its own
+    k = max(3, y.size // 20)
+    moved = abs(float(np.mean(y[-k:])) - float(np.mean(y[:k])))
+    d = np.diff(y)
+    sigma = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / np.sqrt(2.0) if d.size else 0.0
+    if moved <= STEP_RESPONSE_SIGMAS * sigma or moved <= 1e-12 * max(1.0, float(np.max(np.abs(y)))):
+        raise ConfigError(
+            f"{label}: {what} is constant ({float(u[0]):.6g}) over the whole record and the output does not "
+            "respond as to a step from rest at t = 0: the record carries no input-output information"
+        )
+
+
 def check_sample_count(n: int, n_params: int, label: str) -> None:
     """Refuse fewer than :data:`SAMPLES_PER_PARAMETER` samples per estimated parameter."""
     need = SAMPLES_PER_PARAMETER * n_params
