@@ -157,7 +157,7 @@ class SimulateResult(Result):
 
     def seeds(self) -> Any:
         """The measurement noise's seed (None: no noise, nothing random)."""
-        noise = (self.summary.get("inputs") or {}).get("noise")
+        noise = ((self.summary.get("settings") or {}).get("inputs") or {}).get("noise")
         return None if not noise else {"noise": noise.get("seed")}
 
     def write(self, out_dir: str | Path) -> list[str]:
