@@ -80,8 +80,8 @@ def main(work: Path) -> None:
         replaces = [0]
         real = os.replace
 
-        def counting(src, dst, _real=real):
-            replaces[0] += 1
+        def counting(src, dst, _real=real, _n=replaces):
+            _n[0] += 1
             return _real(src, dst)
 
         probe = work / f"{command}_B"
@@ -120,7 +120,9 @@ def main(work: Path) -> None:
                 "tmp_files": sorted(n for n in now if n.endswith(".tmp")),
             })  # fmt: skip
         _write(new, folder)  # the rerun after the last kill: cleans up, unmarks
-        after = sorted(p.name for p in folder.rglob("*") if p.name.endswith(".tmp") or p.name == INCOMPLETE_NAME)
+        after = sorted(
+            p.name for p in folder.rglob("*") if p.name.endswith(".tmp") or p.name == INCOMPLETE_NAME
+        )
         report[command] = {"kills": rows, "after_rerun": after}
     json.dump(report, sys.stdout)
 

@@ -35,7 +35,8 @@ MODEL = "plant: {type: transfer_function, num: [1], den: [5, 1]}\n"
 
 
 def _csv(path: Path, t: np.ndarray, u: np.ndarray, y: np.ndarray) -> Path:
-    path.write_text("t,u,y\n" + "".join(f"{a:g},{b:.12g},{c:.12g}\n" for a, b, c in zip(t, u, y, strict=True)))
+    rows = (f"{a:g},{b:.12g},{c:.12g}\n" for a, b, c in zip(t, u, y, strict=True))
+    path.write_text("t,u,y\n" + "".join(rows))
     return path
 
 
@@ -68,7 +69,8 @@ def test_simulate_analyze_sweep_and_diagnose_record_their_provenance(tmp_path, m
     from fopidlab.runreport.collect import read_run
 
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "cfg.yaml").write_text(LOOP.replace("simulation: {", "simulation: {noise: {std: 0.01, seed: 7}, "))
+    noisy = LOOP.replace("simulation: {", "simulation: {noise: {std: 0.01, seed: 7}, ")
+    (tmp_path / "cfg.yaml").write_text(noisy)
     t0 = time.perf_counter()
     res = runner.invoke(app, ["simulate", "cfg.yaml", "--out", "sim"])
     assert res.exit_code == 0, res.stderr
@@ -128,7 +130,8 @@ def test_diagnose_study_compute_writes_nothing_and_does_not_call_run(tmp_path, m
     u = (t >= 5).astype(float)
     y = (1 - np.exp(-np.maximum(t - 6, 0) / 5)) * (t >= 6)  # the model's step response 1 s late
     _csv(tmp_path / "d.csv", t, u, y)
-    (tmp_path / "cfg.yaml").write_text(MODEL + "name: dg\nstudy: diagnose\ndiagnose: {data: d.csv, max_effects: 1}\n")
+    study_doc = "name: dg\nstudy: diagnose\ndiagnose: {data: d.csv, max_effects: 1}\n"
+    (tmp_path / "cfg.yaml").write_text(MODEL + study_doc)
     cfg = load_config(tmp_path / "cfg.yaml")
     before = sorted(p.name for p in tmp_path.rglob("*"))
     study = DiagnoseStudy()
@@ -228,8 +231,11 @@ def test_a_step_from_rest_at_t0_is_still_a_record():
 @pytest.mark.parametrize(
     ("spec", "message"),
     [
-        ("t1: {from: respons}", r"cfg\.yaml:8: sweep\.tables\.t1\.from: 'respons' is not a table of the study "
-                                r"\(response, metrics\)"),
+        (
+            "t1: {from: respons}",
+            r"cfg\.yaml:8: sweep\.tables\.t1\.from: 'respons' is not a table of the study "
+            r"\(response, metrics\)",
+        ),
         ("response: {from: response}", r"cfg\.yaml:8: sweep\.tables\.response: 'response' is the name of a "
                                        r"long table"),
     ],
@@ -237,7 +243,8 @@ def test_a_step_from_rest_at_t0_is_still_a_record():
 def test_sweep_tables_typos_are_refused_when_the_config_loads(tmp_path, spec, message):
     from fopidlab.config import load_config
 
-    (tmp_path / "cfg.yaml").write_text(LOOP + f"sweep:\n  grid: {{controller.kp: [1.0, 2.0]}}\n  tables:\n    {spec}\n")
+    sweep = f"sweep:\n  grid: {{controller.kp: [1.0, 2.0]}}\n  tables:\n    {spec}\n"
+    (tmp_path / "cfg.yaml").write_text(LOOP + sweep)
     with pytest.raises(ConfigError) as err:
         load_config(tmp_path / "cfg.yaml")  # nothing runs: the loader alone refuses it
     assert re.search(message, str(err.value)), str(err.value)

@@ -247,7 +247,8 @@ class Study(ABC):
 
 
 def _note(result: Result, out_dir: str | Path | None, t0: float) -> None:
-    """The run's seeds and wall time for the folder's ``provenance.json`` (:func:`fopidlab.io.note_provenance`)."""
+    """The run's seeds and wall time for the folder's ``provenance.json``
+    (:func:`fopidlab.io.note_provenance`)."""
     if out_dir is not None:
         note_provenance(out_dir, seeds=result.seeds(), wall_s=time.perf_counter() - t0)
 

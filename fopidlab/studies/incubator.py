@@ -356,7 +356,8 @@ class IncubatorResult(RowsResult):
 
     def seeds(self) -> Any:
         """cost/realization -> its seed (the hash of its coordinates)."""
-        return {f"{r['cost']}/{r['realization']}": r["seed"] for r in self.rows.get("results", []) if "seed" in r}
+        rows = self.rows.get("results", [])
+        return {f"{r['cost']}/{r['realization']}": r["seed"] for r in rows if "seed" in r}
 
     def write(self, out_dir: str | Path) -> list[str]:
         files = super().write(out_dir)
