@@ -457,7 +457,8 @@ Numbers in YAML are read as YAML 1.2 reads them: `010` is 10 (not octal 8), `0o1
 a float, `1:30` a string (not 90), `1_000` 1000. Outputs are written atomically (temporary file, then
 rename); every command locks its run folder (`.fopidlab.lock`; a second run into it is refused), removes
 the temporary files a killed run left there and keeps an `INCOMPLETE` file in it until its last file is
-written; a tuning run recomputes a part file whose rows do not match its group.
+written, the last being `provenance.json` (version, `git describe`, seeds, wall time, machine: what
+`fopidlab report` shows); a tuning run recomputes a part file whose rows do not match its group.
 
 ## Cases
 """
