@@ -475,7 +475,9 @@ def run_incubator(config: Config, out_dir: str | Path | None = None, quick: bool
         "wall_s": time.perf_counter() - t0,
         "files": [],
     }
-    tables = {"results": results, "convergence": conv, "tableI": tI, "tableII": tII, "sensitivity": sens}
+    tables = {"results": results, "convergence": conv, "tableI": tI, "tableII": tII}
+    if spec.sensitivity:  # only then a table of the study (a sweep may name its own derived table so)
+        tables["sensitivity"] = sens
     result = IncubatorResult(summary=summary, outputs=outputs, rows=tables)
     if out_dir is not None:
         result.write(Path(out_dir) / "quick" if quick else Path(out_dir))
@@ -487,7 +489,10 @@ class IncubatorStudy(Study):
     ``out_dir/quick`` for ``quick``."""
 
     name = "incubator"
-    table_names = ("results", "convergence", "tableI", "tableII", "sensitivity")
+    #: not declared: ``sensitivity`` is a table of the study only with an ``incubator.sensitivity`` section
+    #: (configs/incubator_sensitivity.yaml's sweep names its derived Table I rows so): checked on the first
+    #: point, where the tables are known
+    table_names = None
     sections = {"incubator": parse_incubator}
 
     def compute(
