@@ -121,6 +121,11 @@ class Result:
         """Human-readable lines (``fopidlab run`` prints them)."""
         return plain_lines(self.summary)
 
+    def seeds(self) -> Any:
+        """The seeds the run used, plain data for its ``provenance.json`` (None: deterministic); a result
+        of a stochastic study overrides it."""
+        return None
+
     def failures(self) -> dict[str, int]:
         """Failed runs of a study, reason -> count (empty: none failed); ``fopidlab run`` exits with code 3
         and prints them when there are any."""

@@ -355,6 +355,11 @@ class IncubatorResult(RowsResult):
     """The incubator study: every run (``results``), convergence, Tables I-II, the sensitivity rows;
     written as CSV files, the figures of S&B Figs. 6-8 and summary.json."""
 
+    def seeds(self) -> Any:
+        """cost/realization -> its seed (the hash of its coordinates)."""
+        rows = self.rows.get("results", [])
+        return {f"{r['cost']}/{r['realization']}": r["seed"] for r in rows if "seed" in r}
+
     def write(self, out_dir: str | Path) -> list[str]:
         files = super().write(out_dir)
         path = Path(out_dir) / "summary.json"
@@ -471,7 +476,9 @@ def run_incubator(config: Config, out_dir: str | Path | None = None, quick: bool
         "wall_s": time.perf_counter() - t0,
         "files": [],
     }
-    tables = {"results": results, "convergence": conv, "tableI": tI, "tableII": tII, "sensitivity": sens}
+    tables = {"results": results, "convergence": conv, "tableI": tI, "tableII": tII}
+    if spec.sensitivity:  # only then a table of the study (a sweep may name its own derived table so)
+        tables["sensitivity"] = sens
     result = IncubatorResult(summary=summary, outputs=outputs, rows=tables)
     if out_dir is not None:
         result.write(Path(out_dir) / "quick" if quick else Path(out_dir))
@@ -483,6 +490,10 @@ class IncubatorStudy(Study):
     ``out_dir/quick`` for ``quick``."""
 
     name = "incubator"
+    #: not declared: ``sensitivity`` is a table of the study only with an ``incubator.sensitivity`` section
+    #: (configs/incubator_sensitivity.yaml's sweep names its derived Table I rows so): checked on the first
+    #: point, where the tables are known
+    table_names = None
     sections = {"incubator": parse_incubator}
 
     def compute(
