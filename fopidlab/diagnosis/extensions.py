@@ -55,6 +55,7 @@ CAUSES = (
     "sensor_hysteresis",
     "sensor_drift",
     "rate_limit",
+    "friction",
 )
 
 
@@ -106,7 +107,9 @@ def resolvable(name: str, value: float, ctx: Context) -> bool:
     if name == "sensor_drift":
         return abs(value) * ctx.T >= 0.02 * ctx.y_scale  # drifts by 2 % of the output's spread at least
     if name == "rate_limit":
-        return value * 2.0 * ctx.dt <= ctx.u_span  # the largest step takes two samples at least
+        return value * 2.0 * ctx.dt <= ctx.u_span
+    if name == "friction":
+        return value >= 0.02 * ctx.u_typical  # the largest step takes two samples at least
     return value >= 0.02 * ctx.u_typical
 
 
@@ -391,6 +394,24 @@ class RateLimitExt(Extension):
         return np.geomspace(lo, hi, n)
 
 
+class FrictionExt(Extension):
+    """Coulomb friction at the actuator side of a force-in, velocity-out stage: the plant sees
+    ``u - Fc sign(y)``, y its own output (the velocity), and sticks while ``|u| < Fc`` at rest. Unlike a
+    dead zone (which subtracts the width from the *command*, whatever the plant does) the friction force
+    depends on the output's sign: it brakes a coasting stage and holds a reversal. Simulated by the engine's
+    closed loop with the measured input as its input disturbance (:mod:`fopidlab.diagnosis.friction`);
+    open-loop records only (in a loop the controller already occupies the engine's feedback path)."""
+
+    open_loop_only = True
+    name = "friction"
+    label = "Coulomb friction level Fc (plant input u - Fc sign(y))"
+    unit = "input units"
+    description = "Coulomb friction at the actuator (a force opposing the motion, sticking at rest)"
+
+    def bounds(self, ctx: Context) -> tuple[float, float]:
+        return 0.0, 0.9 * ctx.u_scale
+
+
 def rate_limited(u: np.ndarray, rate: float, dt: float) -> np.ndarray:
     """``u`` through a rate limiter of ``rate`` per unit time, one step per sample of ``dt``, at rest at 0
     (the record's zero state): ``v_k = v_{k-1} + clip(u_k - v_{k-1}, +-r dt)``."""
@@ -477,6 +498,7 @@ EXTENSIONS: dict[str, Extension] = {
         SensorHysteresisExt(),
         SensorDriftExt(),
         RateLimitExt(),
+        FrictionExt(),
     )
 }
 

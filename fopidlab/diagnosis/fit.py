@@ -1481,6 +1481,7 @@ PARSIMONY = (
     "rate_limit",
     "sensor_hysteresis",
     "sensor_fold",
+    "friction",
 )
 
 TIE_TOLERANCE = 0.02

@@ -32,6 +32,7 @@ import numpy as np
 
 from fopidlab.diagnosis.data import Data, reference_step
 from fopidlab.diagnosis.extensions import Context, apply_input_effects, apply_output_effects, extended_loop
+from fopidlab.diagnosis.friction import friction_outputs
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.errors import ConfigError
 from fopidlab.models.nonlinearities import N_PARAMS
@@ -175,7 +176,17 @@ class ModelSimulator:
             y_open = np.zeros((len(loops), d.n))
             for idx in by_map.values():
                 u = apply_input_effects(effect_sets[idx[0]], d.u, self.ctx)
-                y_open[idx] = simulate_open_loop([loops[i] for i in idx], u, d.dt, self.settings.hold).y
+                # Coulomb friction needs the plant's output in its input: the engine's closed loop runs it
+                fc = np.asarray([float(effect_sets[i].get("friction", 0.0)) for i in idx])
+                rub = [i for i, f in zip(idx, fc, strict=True) if f > 0]
+                free = [i for i, f in zip(idx, fc, strict=True) if not f > 0]
+                if free:
+                    y_open[free] = simulate_open_loop([loops[i] for i in free], u, d.dt, self.settings.hold).y
+                if rub:
+                    y_open[rub] = friction_outputs(
+                        [loops[i] for i in rub], u, d.dt, [effect_sets[i]["friction"] for i in rub],
+                        substeps=self.settings.substeps,
+                    )
             return apply_output_effects(effect_sets, y_open, self.ctx), None
         assert d.r is not None
         i0 = self.step.index

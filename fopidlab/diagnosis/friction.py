@@ -1,0 +1,94 @@
+"""Coulomb + viscous friction at the actuator side, simulated by the one engine (no simulator of its own).
+
+A force-in, velocity-out stage with friction sees ``u - Fc sign(y) - b y`` (y its output, the velocity):
+the friction is a feedback from the plant's *output* to its input, which an open-loop simulation (the
+measured input through a chain and the plant) has no path for. The engine's closed loop has exactly that
+path, so the record runs there with the roles swapped::
+
+    r = 0 --(+)--> e = -y --> P(kp = 1) --> [relay M = Fc] --> -Fc sign(y) --(+ d_u = u)--> G_b(s) --> y
+            -^                                                                                       |
+             '---------------------------------------------------------------------------------------'
+
+* the measured input enters as the engine's input disturbance ``d_u`` (added at the plant, after the dead
+  time), held over each sample (ZOH) and shifted by the plant's dead time (``Signal.from_samples`` with
+  ``t0 = L``: exact for any L, fractional ones included), so the friction acts on the plant side of the
+  delay, where the moving mass is;
+* the Coulomb term is the engine's ideal relay of level Fc behind a unit proportional "controller" on
+  ``e = -y``: ``-Fc sign(y)``. At rest with ``|u| < Fc`` the relay switches every sub-step and the output
+  chatters about zero with an amplitude of order ``Fc h |G|`` (h the sub-step): the stick phase, to the
+  engine's sub-step;
+* the viscous term is linear, so it is folded into the plant exactly: ``G_b = G / (1 + b G)``
+  (``num / (den + b num)``).
+
+Any nonlinearity chain of the candidate (a dead zone, a saturation in front of the friction) is applied to
+the measured input first (:func:`fopidlab.sim.engine.simulate_open_loop` records its output ``v``). The
+independent check is tests/test_diagnosis_friction.py (a fine Euler integration with an explicit stick
+rule).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from fopidlab.models.controllers import PID
+from fopidlab.models.nonlinearities import Relay
+from fopidlab.models.plants import Plant, TransferFunctionPlant
+from fopidlab.sim.engine import Loop, SimulationSettings, simulate_loops, simulate_open_loop
+from fopidlab.sim.excitation import Excitation, Signal
+
+
+def with_viscous(plant: Plant, b: float) -> TransferFunctionPlant:
+    """``G / (1 + b G)`` without the dead time (which the caller applies to the input): the viscous
+    feedback ``-b y`` closed around the plant, exactly."""
+    num, den = plant.transfer_function()
+    num = np.asarray(num, dtype=float)
+    den = np.asarray(den, dtype=float)
+    if b:
+        den = den + b * np.concatenate([np.zeros(den.size - num.size), num])
+    return TransferFunctionPlant(num=[float(c) for c in num], den=[float(c) for c in den])
+
+
+def friction_outputs(
+    loops: Sequence[Loop],
+    u: np.ndarray,
+    dt: float,
+    coulomb: Sequence[float],
+    viscous: Sequence[float] | None = None,
+    substeps: int = 10,
+) -> np.ndarray:
+    """(P, N): each loop's plant (its dead time, its nonlinearity chain in front) driven by the measured
+    input ``u`` (held over each sample of ``dt``) less the friction ``Fc_i sign(y) + b_i y`` of its own
+    output, simulated by the engine's closed loop at ``dt / substeps`` (module docstring). The record
+    starts at rest. A diverged candidate predicts NaN."""
+    u = np.ascontiguousarray(u, dtype=float)
+    N = u.size
+    P = len(loops)
+    b = np.zeros(P) if viscous is None else np.asarray(viscous, dtype=float)
+    y = np.full((P, N), np.nan)
+    settings = SimulationSettings(t_final=(N - 1) * dt, dt=dt / substeps, record_dt=dt)
+    # candidates that share the input seen by the plant (dead time, chain) are one batched engine call
+    groups: dict[tuple, list[int]] = {}
+    for i, lp in enumerate(loops):
+        chain_key = tuple((nl.code, *nl.params()) for nl in lp.nonlinearities)
+        groups.setdefault((float(lp.plant.delay), chain_key, float(coulomb[i]) > 0), []).append(i)
+    for idx in groups.values():
+        lp0 = loops[idx[0]]
+        v = u
+        if lp0.nonlinearities:
+            bare = Loop(TransferFunctionPlant(num=[1.0], den=[1.0, 1.0]), nonlinearities=list(lp0.nonlinearities))
+            v = simulate_open_loop([bare], u, dt, "zoh").v[0]
+        exc = Excitation(d_u=Signal.from_samples(v, dt, t0=float(lp0.plant.delay)))
+        batch = [
+            Loop(
+                with_viscous(loops[i].plant, float(b[i])),
+                PID(kp=1.0),
+                [Relay(M=float(coulomb[i]))] if coulomb[i] > 0 else [],
+            )
+            for i in idx
+        ]
+        out = simulate_loops(batch, settings, excitation=exc, full=True)
+        yy = out.y_rec[:, :N]
+        y[idx] = np.where((out.status != 0)[:, None], np.nan, yy)
+    return y

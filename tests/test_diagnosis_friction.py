@@ -1,0 +1,76 @@
+"""Coulomb + viscous friction at the actuator side (issue 18, item 2): the engine's friction loop
+(:mod:`fopidlab.diagnosis.friction`) against an independent integration, and the diagnosis naming it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fopidlab.diagnosis import diagnose
+from fopidlab.diagnosis.data import Data
+from fopidlab.diagnosis.friction import friction_outputs
+from fopidlab.diagnosis.settings import DiagnosisSettings, RefitSettings
+from fopidlab.models.plants import TransferFunctionPlant
+from fopidlab.sim.engine import Loop
+
+M, B = 2.0, 0.5  # the stage: m dv/dt = u - b v - friction, v the measured velocity (1 / (m s + b))
+
+
+def stage_oracle(u: np.ndarray, dt: float, fc: float, b_extra: float = 0.0, delay: int = 0) -> np.ndarray:
+    """The stage integrated by explicit Euler at dt / 400 with the textbook stick rule (Armstrong-Helouvry,
+    Dupont & Canudas de Wit 1994, the classical Coulomb model): at rest the stage stays stuck while the
+    net applied force is within +-Fc, and a velocity that would cross zero stops at zero. Independent of
+    the engine: no relay, no chattering."""
+    sub = 400
+    h = dt / sub
+    ud = np.concatenate([np.zeros(delay), u])[: u.size]
+    v, y = 0.0, np.zeros(u.size)
+    for k in range(u.size):
+        y[k] = v
+        for _ in range(sub):
+            f = ud[k] - (B + b_extra) * v
+            if v == 0.0 and abs(f) <= fc:
+                continue
+            vn = v + h * (f - fc * np.sign(v if v != 0.0 else f)) / M
+            v = 0.0 if v != 0.0 and np.sign(vn) != np.sign(v) else vn
+    return y
+
+
+def _input(rng: np.random.Generator, n: int, hold: int) -> np.ndarray:
+    return np.repeat(rng.uniform(-4.0, 4.0, -(-n // hold)), hold)[:n]
+
+
+def test_engine_friction_loop_matches_independent_integration():
+    """Coulomb 1.5 + viscous 0.3 on 1 / (2 s + 0.5) with a dead time of 2 samples, a random staircase
+    (sticking phases included): the engine's friction loop within 1.5 % of the output's spread of the
+    independent Euler integration (the engine's stick phase chatters by ~Fc h / m)."""
+    dt, n = 0.05, 240
+    u = _input(np.random.default_rng(5), n, 30)
+    plant = TransferFunctionPlant(num=[1.0], den=[M, B], delay=2 * dt)
+    y = friction_outputs([Loop(plant)], u, dt, [1.5], [0.3], substeps=10)[0]
+    ref = stage_oracle(u, dt, 1.5, 0.3, delay=2)
+    assert np.max(np.abs(y - ref)) <= 0.015 * np.ptp(ref)
+    assert np.mean(ref == 0.0) > 0.05  # the record does stick
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_friction_is_named_and_recovered(seed):
+    """The positioning stage of issue 18: force in, velocity out, the linear part known exactly, Coulomb
+    friction Fc drawn in [0.8, 2] (20 % to 50 % of the input's range), noise 2 % of the output's spread.
+    The diagnosis names friction (not a gain error, not a dead zone, not backlash) and recovers Fc
+    within 10 %."""
+    rng = np.random.default_rng(100 + seed)
+    dt, n = 0.1, 300
+    fc = float(rng.uniform(0.8, 2.0))
+    u = _input(rng, n, 25)
+    y = stage_oracle(u, dt, fc)
+    y = y + 0.02 * np.std(y) * rng.standard_normal(n)
+    data = Data(t=np.arange(n) * dt, y=y, u=u, r=None, dt=dt, kind="open", y_offset=0.0, u_offset=0.0,
+                source=f"friction/{seed}")  # fmt: skip
+    nominal = Loop(TransferFunctionPlant(num=[1.0], den=[M, B]))
+    s = DiagnosisSettings(
+        extensions=("friction", "gain", "dead_zone", "backlash"), refit=RefitSettings(enabled=False)
+    )
+    d = diagnose(nominal, data, s)
+    assert d.verdict == "cause" and set(d.parameters) == {"friction"}, d.steps
+    assert abs(d.parameters["friction"] / fc - 1.0) <= 0.10
