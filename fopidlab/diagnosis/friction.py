@@ -11,8 +11,8 @@ path, so the record runs there with the roles swapped::
 
 * the measured input enters as the engine's input disturbance ``d_u`` (added at the plant, after the dead
   time), held over each sample (ZOH) and shifted by the plant's dead time (``Signal.from_samples`` with
-  ``t0 = L``: exact for any L, fractional ones included), so the friction acts on the plant side of the
-  delay, where the moving mass is;
+  ``t0 = L`` rounded to the engine's sub-step ``dt / substeps``, where its events must sit: a tenth of a
+  sample at the default), so the friction acts on the plant side of the delay, where the moving mass is;
 * the Coulomb term is the engine's ideal relay of level Fc behind a unit proportional "controller" on
   ``e = -y``: ``-Fc sign(y)``. At rest with ``|u| < Fc`` the relay switches every sub-step and the output
   chatters about zero with an amplitude of order ``Fc h |G|`` (h the sub-step): the stick phase, to the
@@ -77,9 +77,11 @@ def friction_outputs(
         lp0 = loops[idx[0]]
         v = u
         if lp0.nonlinearities:
-            bare = Loop(TransferFunctionPlant(num=[1.0], den=[1.0, 1.0]), nonlinearities=list(lp0.nonlinearities))
-            v = simulate_open_loop([bare], u, dt, "zoh").v[0]
-        exc = Excitation(d_u=Signal.from_samples(v, dt, t0=float(lp0.plant.delay)))
+            unit = TransferFunctionPlant(num=[1.0], den=[1.0, 1.0])  # any plant: only the chain's v is used
+            v = simulate_open_loop([Loop(unit, nonlinearities=list(lp0.nonlinearities))], u, dt, "zoh").v[0]
+        # the engine's events sit on its sub-step grid: the dead time is resolved to dt / substeps
+        h = dt / substeps
+        exc = Excitation(d_u=Signal.from_samples(v, dt, t0=round(float(lp0.plant.delay) / h) * h))
         batch = [
             Loop(
                 with_viscous(loops[i].plant, float(b[i])),
