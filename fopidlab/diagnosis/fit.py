@@ -52,6 +52,7 @@ from fopidlab.diagnosis.refit import (
 )
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.diagnosis.simulate import ModelSimulator
+from fopidlab.diagnosis.staticmap import static_map_report
 from fopidlab.errors import ConfigError
 from fopidlab.models.plants import ArxPlant, Plant
 from fopidlab.sim.engine import Loop
@@ -675,6 +676,9 @@ class Diagnosis:
     partial: str = ""  # why the effect found explains the record only in part (:func:`_partial_explanation`)
     #: what the record cannot pin down (:func:`fopidlab.diagnosis.identifiability.identifiability`)
     identifiability: list[dict[str, Any]] = field(default_factory=list)
+    #: the piecewise-linear Hammerstein / Wiener maps and how much of their gain a named static effect
+    #: reaches (:func:`fopidlab.diagnosis.staticmap.static_map_report`; open-loop records)
+    static_map: dict[str, Any] = field(default_factory=dict)
 
     @property
     def gain(self) -> float:
@@ -865,7 +869,18 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
         s.alpha,
         s.max_lag,
     )
+    static: dict[str, Any] = {}
+    if data.kind == "open" and data.u is not None:
+        singles = [
+            (next(iter(c.effects)), c.sse_hold)
+            for c in candidates
+            if len(c.effects) == 1 and c.plant is None
+        ]
+        static = static_map_report(
+            sim.nominal, data.u, data.y, y_nom, data.dt, s.hold, fitter.fit_mask, hold, singles
+        )
     return Diagnosis(
+        static_map=static,
         cause=cause,
         parameters={k: float(v) for k, v in effects.items()},
         fit_before=fit_before,

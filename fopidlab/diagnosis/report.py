@@ -70,6 +70,7 @@ def diagnosis_summary(diag: Diagnosis, name: str) -> dict[str, Any]:
         "explanation": diag.explanation,
         "intervals": diag.intervals,
         "identifiability": diag.identifiability,
+        "static_map": diag.static_map,
         "parameters": diag.parameters,
         "fit_before": diag.fit_before,
         "fit_after": diag.fit_after,
@@ -257,6 +258,29 @@ def _explanation_table(ex: dict[str, Any]) -> str:
     return f"chosen: **{chosen}**." + "".join(f"\n- {r}" for r in rows)
 
 
+def _static_map_lines(sm: dict[str, Any]) -> list[str]:
+    """The catch-all static maps (:mod:`fopidlab.diagnosis.staticmap`): their gain, their shape, and how
+    much of it the best named static effect reaches."""
+    if not sm or not sm.get("maps"):
+        return []
+    L = ["", "## Any static map (piecewise-linear catch-all)", ""]
+    for m in sm["maps"]:
+        kind = "Hammerstein, of the input" if m["side"] == "input" else "Wiener, of the model's output"
+        r2 = m["resemblance_r2"][m["resembles"]]
+        L.append(
+            f"- {kind} ({len(m['knots'])} knots): held-out fit {fmt(m['fit_heldout_pct'])} %, SSE "
+            f"{-100 * m['sse_reduction']:+.1f} % against the nominal; resembles **{m['resembles']}** "
+            f"(R^2 {r2:.3f} of that shape on the map)"
+        )
+    ex = sm.get("explained")
+    if ex:
+        L.append(
+            f"- the best named static effect, {ex['named_effect']}, reaches {100 * ex['fraction']:.0f} % of "
+            f"the held-out SSE reduction of the best static map ({ex['map_side']} side)"
+        )
+    return L
+
+
 def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
     d = diag.data
     L: list[str] = [f"# Model-discrepancy diagnosis: {name}", ""]
@@ -365,6 +389,7 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
     L.append("")
     for line in diag.steps:
         L.append(f"- {line}")
+    L.extend(_static_map_lines(diag.static_map))
     L.append("")
     L.append("## What the nominal simulation gets wrong")
     L.append("")
