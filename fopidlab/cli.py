@@ -326,8 +326,13 @@ def diagnose(
         ),
     ],
     data: Annotated[
-        Path | None,
-        typer.Option("--data", "-d", help="Measured CSV: t and u, y (open loop) or r, y (closed loop)."),
+        list[Path] | None,
+        typer.Option(
+            "--data",
+            "-d",
+            help="Measured CSV: t and u, y (open loop) or r, y (closed loop). Given more than once (open "
+            "loop): the first is the estimation record, the others are held out (validation).",
+        ),
     ] = None,
     out: Annotated[
         Path | None, typer.Option("--out", "-o", help="Output folder (default: runs/diagnose_<model>/).")
@@ -339,10 +344,10 @@ def diagnose(
     from fopidlab.studies.diagnose import diagnose_record
 
     loop, settings, name = load_model(model)
-    if data is None:
+    if not data:
         if settings.data is None:
             raise ConfigError("--data: required (or diagnose.data in the model file)")
-        data = resolve_data_path(settings.data, model.parent)
+        data = [resolve_data_path(settings.data, model.parent)]
     from fopidlab.io import run_folder
 
     out_dir = out if out is not None else Path("runs") / f"diagnose_{name}"

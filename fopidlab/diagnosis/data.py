@@ -43,6 +43,14 @@ class Data:
     jitter: float = 0.0  # max |dt_k - dt| / dt of the raw time column
     resampled: bool = False
     outliers: int = 0  # output samples replaced by the running median (``despike``)
+    #: where each record starts when several are given (:func:`combine_records`); () for one record
+    starts: tuple[int, ...] = ()
+
+    @property
+    def segments(self) -> list[slice]:
+        """The records' sample ranges (one slice for a single record): each is simulated from rest."""
+        edges = [*(self.starts or (0,)), self.n]
+        return [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
     @property
     def n(self) -> int:
@@ -187,6 +195,47 @@ def load_data(path: str | Path, kind: str, settings: DiagnosisSettings | None = 
         jitter=jitter,
         resampled=resampled,
         outliers=n_out,
+    )
+
+
+def combine_records(records: list[Data]) -> Data:
+    """Several records of one process as one: the first the estimation record, the others the validation
+    records (:func:`fopidlab.diagnosis.fit.fit_blocks` fits on the first and scores on the rest), each
+    simulated from rest (:attr:`Data.segments`), each with its own offsets removed. Open loop only (a
+    closed-loop record's simulation follows its own reference from its first change); one sample time."""
+    if len(records) == 1:
+        return records[0]
+    first = records[0]
+    for d in records[1:]:
+        if d.kind != "open" or first.kind != "open":
+            raise ConfigError("--data: several records are supported for open-loop models only")
+        if abs(d.dt - first.dt) > JITTER_TOL * first.dt:
+            raise ConfigError(
+                f"{d.source}: sampled every {d.dt:g} s, the first record every {first.dt:g} s; "
+                "several records need one sample time"
+            )
+    starts, t, t0 = [], [], 0.0
+    n = 0
+    for d in records:
+        starts.append(n)
+        t.append(d.t + t0)
+        t0 += d.n * first.dt
+        n += d.n
+    us = [d.u for d in records]
+    return Data(
+        t=np.concatenate(t),
+        y=np.concatenate([d.y for d in records]),
+        u=None if any(u is None for u in us) else np.concatenate([u for u in us if u is not None]),
+        r=None,
+        dt=first.dt,
+        kind="open",
+        y_offset=first.y_offset,
+        u_offset=first.u_offset,
+        source=" + ".join(d.source for d in records),
+        jitter=max(d.jitter for d in records),
+        resampled=any(d.resampled for d in records),
+        outliers=sum(d.outliers for d in records),
+        starts=tuple(starts),
     )
 
 

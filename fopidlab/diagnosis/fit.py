@@ -153,8 +153,12 @@ class Candidate:
         }
 
 
-def fit_blocks(n: int, settings: DiagnosisSettings) -> np.ndarray:
-    """The fit part of an ``n``-sample record (the module docstring's split); the rest is held out."""
+def fit_blocks(n: int, settings: DiagnosisSettings, starts: tuple[int, ...] = ()) -> np.ndarray:
+    """The fit part of an ``n``-sample record (the module docstring's split); the rest is held out. Given
+    several records (``starts``, :func:`fopidlab.diagnosis.data.combine_records`), the fit is the first
+    record (the estimation record) and every other record is held out: scored on data the fit did not see."""
+    if len(starts) > 1:
+        return np.arange(n) < starts[1]
     if settings.split == "time":
         return np.arange(n) < int(round(settings.fit_fraction * n))
     block = np.minimum((np.arange(n) * settings.blocks) // n, settings.blocks - 1)
@@ -168,7 +172,7 @@ class Fitter:
         self.sim = sim
         self.s = settings
         self.y = sim.data.y
-        self.fit_mask = fit_blocks(self.y.size, settings)
+        self.fit_mask = fit_blocks(self.y.size, settings, sim.data.starts)
         self.hold_mask = ~self.fit_mask
 
     def sse(self, yhat: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -877,8 +881,9 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
             if len(c.effects) == 1 and c.plant is None
         ]
         static = static_map_report(
-            sim.nominal, data.u, data.y, y_nom, data.dt, s.hold, fitter.fit_mask, hold, singles
-        )
+            sim.nominal, data.u, data.y, y_nom, data.dt, s.hold, fitter.fit_mask, hold, singles,
+            segments=data.segments,
+        )  # fmt: skip
     return Diagnosis(
         static_map=static,
         cause=cause,

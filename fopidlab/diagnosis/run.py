@@ -8,12 +8,12 @@ steps.
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from fopidlab.config import _locate, loop_from_dict, plain_name, read_document
-from fopidlab.diagnosis.data import load_data
+from fopidlab.diagnosis.data import combine_records, load_data
 from fopidlab.diagnosis.fit import Diagnosis, diagnose
 from fopidlab.diagnosis.refit import check_refit_names
 from fopidlab.diagnosis.retune import retune_controller
@@ -83,15 +83,17 @@ def resolve_data_path(data: str | Path, base: Path | None) -> Path:
 def run_diagnosis(
     nominal: Loop,
     settings: DiagnosisSettings,
-    data_path: str | Path,
+    data_path: str | Path | Sequence[str | Path],
     name: str,
     *,
     out_dir: str | Path | None = None,
     quick: bool = False,
 ) -> Diagnosis:
-    """Load the record, diagnose, re-tune the controller on the extended model (closed loop with a
-    controller; its tuning study's files under ``out_dir/retune/`` when ``out_dir`` is given). ``quick``
-    coarsens the grids and the re-tuning budget. Writing the outputs is the caller's
+    """Load the record (several: the first the estimation record, the others held out,
+    :func:`fopidlab.diagnosis.data.combine_records`), diagnose, re-tune the controller on the extended
+    model (closed loop with a controller; its tuning study's files under ``out_dir/retune/`` when
+    ``out_dir`` is given). ``quick`` coarsens the grids and the re-tuning budget. Writing the outputs is
+    the caller's
     (:func:`fopidlab.diagnosis.report.write_outputs`; :func:`fopidlab.studies.diagnose.diagnose_record`
     wraps this in a result object)."""
     kind = "open" if isinstance(nominal.controller, NoController) else "closed"
@@ -100,6 +102,7 @@ def run_diagnosis(
         s.grid = min(s.grid, 17)
         s.retune.agents = min(s.retune.agents, 6)
         s.retune.iterations = min(s.retune.iterations, 5)
-    diag = diagnose(nominal, load_data(data_path, kind, s), s)
+    paths = [data_path] if isinstance(data_path, (str, Path)) else list(data_path)
+    diag = diagnose(nominal, combine_records([load_data(p, kind, s) for p in paths]), s)
     diag.retune = retune_controller(diag, Path(out_dir) if out_dir is not None else None, name)
     return diag

@@ -175,17 +175,9 @@ class ModelSimulator:
                 by_map.setdefault(key, []).append(i)
             y_open = np.zeros((len(loops), d.n))
             for idx in by_map.values():
-                u = apply_input_effects(effect_sets[idx[0]], d.u, self.ctx)
-                # Coulomb friction needs the plant's output in its input: the engine's closed loop runs it
-                fc = np.asarray([float(effect_sets[i].get("friction", 0.0)) for i in idx])
-                rub = [i for i, f in zip(idx, fc, strict=True) if f > 0]
-                free = [i for i, f in zip(idx, fc, strict=True) if not f > 0]
-                if free:
-                    y_open[free] = simulate_open_loop([loops[i] for i in free], u, d.dt, self.settings.hold).y
-                if rub:
-                    y_open[rub] = friction_outputs(
-                        [loops[i] for i in rub], u, d.dt, [effect_sets[i]["friction"] for i in rub],
-                        substeps=self.settings.substeps,
+                for seg in d.segments:  # each record from rest
+                    y_open[idx, seg] = self._open_segment(
+                        [loops[i] for i in idx], [effect_sets[i] for i in idx], d.u[seg]
                     )
             return apply_output_effects(effect_sets, y_open, self.ctx), None
         assert d.r is not None
@@ -199,6 +191,26 @@ class ModelSimulator:
         y[:, i0:] = yy
         u[:, i0:] = uu
         return y + off, (u if want_u else None)
+
+    def _open_segment(
+        self, loops: list[Loop], effect_sets: list[dict[str, float]], u_meas: np.ndarray
+    ) -> np.ndarray:
+        """(P, n): one open-loop record through ``loops``, which share one input map and rate limit (applied
+        to ``u_meas`` here); the sets with Coulomb friction through the engine's friction loop."""
+        u = apply_input_effects(effect_sets[0], u_meas, self.ctx)
+        y = np.zeros((len(loops), u.size))
+        # Coulomb friction needs the plant's output in its input: the engine's closed loop runs it
+        fc = [float(e.get("friction", 0.0)) for e in effect_sets]
+        rub = [i for i, f in enumerate(fc) if f > 0]
+        free = [i for i, f in enumerate(fc) if not f > 0]
+        d = self.data
+        if free:
+            y[free] = simulate_open_loop([loops[i] for i in free], u, d.dt, self.settings.hold).y
+        if rub:
+            y[rub] = friction_outputs(
+                [loops[i] for i in rub], u, d.dt, [fc[i] for i in rub], substeps=self.settings.substeps
+            )
+        return y
 
     def _sampled(self, loops: list[Loop]) -> tuple[np.ndarray, np.ndarray]:
         """A sampled (discrete-time) controller: :func:`fopidlab.sim.engine.simulate` (its sampled kernel),

@@ -163,6 +163,7 @@ def fit_static_maps(
     fit_mask: np.ndarray,
     hold_mask: np.ndarray,
     knots: int = KNOTS,
+    segments: Sequence[slice] | None = None,
 ) -> list[StaticMap]:
     """The Hammerstein and the Wiener piecewise-linear maps of an open-loop record (module docstring); the
     Hammerstein one needs an input of at least three levels (on two every map is a gain and an offset)."""
@@ -176,7 +177,10 @@ def fit_static_maps(
         kn = place_knots(x, knots)
         phi = hat_basis(x, kn)
         if side == "input":
-            cols = np.stack([simulate_open_loop([nominal], p, dt, hold).y[0] for p in phi])
+            cols = np.zeros_like(phi)
+            for seg in segments or [slice(0, u.size)]:  # each record from rest
+                sims = [simulate_open_loop([nominal], p, dt, hold).y[0] for p in phi[:, seg]]
+                cols[:, seg] = np.stack(sims)
         else:
             cols = phi
         vals, off, sse, yhat = _ls_map(cols, y, fit_mask, hold_mask)
@@ -229,11 +233,12 @@ def static_map_report(
     fit_mask: np.ndarray,
     hold_mask: np.ndarray,
     candidates: Sequence[tuple[str, float]],
+    segments: Sequence[slice] | None = None,
 ) -> dict[str, Any]:
     """What a diagnosis reports of the static maps (:func:`fit_static_maps`, :func:`explained_fraction`):
     plain data. ``candidates``: the single static-effect candidates on the model as given, (name, held-out
     SSE)."""
-    maps = fit_static_maps(nominal, u, y, y_nominal, dt, hold, fit_mask, hold_mask)
+    maps = fit_static_maps(nominal, u, y, y_nominal, dt, hold, fit_mask, hold_mask, segments=segments)
     sse_nom = float(np.sum((y - y_nominal)[hold_mask] ** 2))
     named = [(n, s) for n, s in candidates if n in STATIC_EFFECTS and math.isfinite(s)]
     return {

@@ -33,6 +33,7 @@ the tuning study's files under ``retune/``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -113,7 +114,7 @@ class SpecMatchResult(Result):
 def diagnose_record(
     nominal: Loop,
     settings: DiagnosisSettings,
-    data: str | Path,
+    data: str | Path | Sequence[str | Path],
     name: str,
     *,
     out_dir: str | Path | None = None,
