@@ -70,4 +70,13 @@ def test_cli_data_given_twice_scores_on_the_validation_record(tmp_path):
     assert d["cause"] == "dead_time", d["steps"] if "steps" in d else r.output
     assert abs(d["parameters"]["dead_time"] - 1.5) <= 0.5 * DT
     assert "est.csv + " in (out / "report.md").read_text()
-    assert "200 samples (held out)" in (out / "report.md").read_text()
+    assert "fit on the first (300 samples), scored on the others, 200 samples (held out)" in (
+        out / "report.md"
+    ).read_text()
+    closed = tmp_path / "c.yaml"
+    plant = {"type": "transfer_function", "num": NUM, "den": DEN}
+    closed.write_text(yaml.safe_dump({"name": "c", "plant": plant, "controller": {"type": "pid", "kp": 1.0}}))
+    for p in paths:
+        p.write_text(p.read_text().replace("t,u,y", "t,r,y"))
+    r = CliRunner().invoke(app, ["diagnose", "--model", str(closed), *args[3:], "--out", str(out)])
+    assert r.exit_code == 2 and "several records are supported for open-loop models only" in r.output

@@ -9,6 +9,7 @@ reference change (:func:`reference_step`).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,7 +51,7 @@ class Data:
     def segments(self) -> list[slice]:
         """The records' sample ranges (one slice for a single record): each is simulated from rest."""
         edges = [*(self.starts or (0,)), self.n]
-        return [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+        return [slice(a, b) for a, b in itertools.pairwise(edges)]
 
     @property
     def n(self) -> int:

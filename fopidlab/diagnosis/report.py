@@ -290,7 +290,13 @@ def report_markdown(diag: Diagnosis, summary: dict[str, Any], name: str) -> str:
         f"output offset {d.y_offset:.6g} removed, input offset {d.u_offset:.6g}"
         + (f"; {d.outliers} output dropouts replaced by the running median" if d.outliers else "")
         + ". "
-        f"Fit on alternate blocks, scored on the other {int(diag.hold_mask.sum())} samples (held out)."
+        + (
+            f"{len(d.starts)} records, each simulated from rest: fit on the first ({d.starts[1]} samples), "
+            f"scored on the others, {int(diag.hold_mask.sum())} samples (held out)."
+            if len(d.starts) > 1
+            else "Fit on alternate blocks, scored on the other "
+            f"{int(diag.hold_mask.sum())} samples (held out)."
+        )
     )
     L.append("")
     L.append("## Finding")
