@@ -51,6 +51,9 @@ def test_engine_friction_loop_matches_independent_integration():
     ref = stage_oracle(u, dt, 1.5, 0.3, delay=2)
     assert np.max(np.abs(y - ref)) <= 0.015 * np.ptp(ref)
     assert np.mean(ref == 0.0) > 0.05  # the record does stick
+    biproper = TransferFunctionPlant(num=[1.0, 1.0], den=[M, B])  # an algebraic loop with sign(y)
+    y2 = friction_outputs([Loop(biproper), Loop(plant)], u, dt, [1.5, 1.5], [0.0, 0.3], substeps=10)
+    assert np.all(np.isnan(y2[0])) and np.allclose(y2[1], y)
 
 
 @pytest.mark.parametrize("seed", [1, 2])

@@ -50,6 +50,11 @@ def with_viscous(plant: Plant, b: float) -> TransferFunctionPlant:
     return TransferFunctionPlant(num=[float(c) for c in num], den=[float(c) for c in den])
 
 
+def _biproper(plant: Plant) -> bool:
+    num, den = plant.transfer_function()
+    return np.trim_zeros(np.asarray(num, dtype=float), "f").size >= np.asarray(den).size
+
+
 def friction_outputs(
     loops: Sequence[Loop],
     u: np.ndarray,
@@ -61,7 +66,7 @@ def friction_outputs(
     """(P, N): each loop's plant (its dead time, its nonlinearity chain in front) driven by the measured
     input ``u`` (held over each sample of ``dt``) less the friction ``Fc_i sign(y) + b_i y`` of its own
     output, simulated by the engine's closed loop at ``dt / substeps`` (module docstring). The record
-    starts at rest. A diverged candidate predicts NaN."""
+    starts at rest. A diverged candidate, or one whose plant is biproper, predicts NaN."""
     u = np.ascontiguousarray(u, dtype=float)
     N = u.size
     P = len(loops)
@@ -73,7 +78,12 @@ def friction_outputs(
     for i, lp in enumerate(loops):
         chain_key = tuple((nl.code, *nl.params()) for nl in lp.nonlinearities)
         groups.setdefault((float(lp.plant.delay), chain_key, float(coulomb[i]) > 0), []).append(i)
-    for idx in groups.values():
+    for idx_all in groups.values():
+        # a biproper plant (force to velocity with a direct feedthrough) closes an algebraic loop with the
+        # friction's sign(y), which the engine's loop has no solver for: not simulated (NaN, never named)
+        idx = [i for i in idx_all if not _biproper(loops[i].plant)]
+        if not idx:
+            continue
         lp0 = loops[idx[0]]
         v = u
         if lp0.nonlinearities:
