@@ -1528,7 +1528,9 @@ def _unidentifiable(data: Data, names: list[str]) -> list[str]:
     levels = np.unique(np.round(data.u, 12))
     if levels.size > 2:
         return []
-    return [n for n in ("backlash", "dead_zone", "saturation", "quantization", "input_map") if n in names]
+    # Coulomb friction too: on a step from rest the output keeps one sign, so u - Fc sign(y) is a scaled step
+    static = ("backlash", "dead_zone", "saturation", "quantization", "input_map", "friction")
+    return [n for n in static if n in names]
 
 
 def _is_step_like(data: Data) -> bool:
