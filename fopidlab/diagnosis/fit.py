@@ -52,6 +52,7 @@ from fopidlab.diagnosis.refit import (
 )
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.diagnosis.simulate import ModelSimulator
+from fopidlab.diagnosis.staticmap import static_map_report
 from fopidlab.errors import ConfigError
 from fopidlab.models.plants import ArxPlant, Plant
 from fopidlab.sim.engine import Loop
@@ -152,8 +153,12 @@ class Candidate:
         }
 
 
-def fit_blocks(n: int, settings: DiagnosisSettings) -> np.ndarray:
-    """The fit part of an ``n``-sample record (the module docstring's split); the rest is held out."""
+def fit_blocks(n: int, settings: DiagnosisSettings, starts: tuple[int, ...] = ()) -> np.ndarray:
+    """The fit part of an ``n``-sample record (the module docstring's split); the rest is held out. Given
+    several records (``starts``, :func:`fopidlab.diagnosis.data.combine_records`), the fit is the first
+    record (the estimation record) and every other record is held out: scored on data the fit did not see."""
+    if len(starts) > 1:
+        return np.arange(n) < starts[1]
     if settings.split == "time":
         return np.arange(n) < int(round(settings.fit_fraction * n))
     block = np.minimum((np.arange(n) * settings.blocks) // n, settings.blocks - 1)
@@ -167,7 +172,7 @@ class Fitter:
         self.sim = sim
         self.s = settings
         self.y = sim.data.y
-        self.fit_mask = fit_blocks(self.y.size, settings)
+        self.fit_mask = fit_blocks(self.y.size, settings, sim.data.starts)
         self.hold_mask = ~self.fit_mask
 
     def sse(self, yhat: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -675,6 +680,9 @@ class Diagnosis:
     partial: str = ""  # why the effect found explains the record only in part (:func:`_partial_explanation`)
     #: what the record cannot pin down (:func:`fopidlab.diagnosis.identifiability.identifiability`)
     identifiability: list[dict[str, Any]] = field(default_factory=list)
+    #: the piecewise-linear Hammerstein / Wiener maps and how much of their gain a named static effect
+    #: reaches (:func:`fopidlab.diagnosis.staticmap.static_map_report`; open-loop records)
+    static_map: dict[str, Any] = field(default_factory=dict)
 
     @property
     def gain(self) -> float:
@@ -865,7 +873,19 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
         s.alpha,
         s.max_lag,
     )
+    static: dict[str, Any] = {}
+    if data.kind == "open" and data.u is not None:
+        singles = [
+            (next(iter(c.effects)), c.sse_hold)
+            for c in candidates
+            if len(c.effects) == 1 and c.plant is None
+        ]
+        static = static_map_report(
+            sim.nominal, data.u, data.y, y_nom, data.dt, s.hold, fitter.fit_mask, hold, singles,
+            segments=data.segments,
+        )  # fmt: skip
     return Diagnosis(
+        static_map=static,
         cause=cause,
         parameters={k: float(v) for k, v in effects.items()},
         fit_before=fit_before,
@@ -1481,6 +1501,7 @@ PARSIMONY = (
     "rate_limit",
     "sensor_hysteresis",
     "sensor_fold",
+    "friction",
 )
 
 TIE_TOLERANCE = 0.02
@@ -1507,7 +1528,9 @@ def _unidentifiable(data: Data, names: list[str]) -> list[str]:
     levels = np.unique(np.round(data.u, 12))
     if levels.size > 2:
         return []
-    return [n for n in ("backlash", "dead_zone", "saturation", "quantization", "input_map") if n in names]
+    # Coulomb friction too: on a step from rest the output keeps one sign, so u - Fc sign(y) is a scaled step
+    static = ("backlash", "dead_zone", "saturation", "quantization", "input_map", "friction")
+    return [n for n in static if n in names]
 
 
 def _is_step_like(data: Data) -> bool:
