@@ -40,7 +40,7 @@ def _results(command: str, work: Path):
 
         return simulate_config(_config(1.0)), simulate_config(_config(3.0))
     if command == "analyze":
-        from fopidlab.analysis.analyze import analyze_loop
+        from fopidlab.analysis.loop_analysis import analyze_loop
 
         a, b = _config(1.0, ANALYZE), _config(3.0, ANALYZE)
         return (analyze_loop(c, options=c.sections.get("analyze")) for c in (a, b))
