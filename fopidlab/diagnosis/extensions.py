@@ -32,7 +32,7 @@ from typing import ClassVar
 import numpy as np
 
 from fopidlab.models.nonlinearities import Backlash, DeadZone, Nonlinearity, Quantizer, Saturation
-from fopidlab.models.plants import ArxPlant, DcMotorPlant, Plant, TransferFunctionPlant
+from fopidlab.models.plants import ArxPlant, DcMotorPlant, FractionalPlant, Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop
 
 CAUSES = (
@@ -55,6 +55,7 @@ CAUSES = (
     "sensor_hysteresis",
     "sensor_drift",
     "rate_limit",
+    "fractional_order",
 )
 
 
@@ -83,6 +84,9 @@ class Context:
 def resolvable(name: str, value: float, ctx: Context) -> bool:
     if not math.isfinite(value):
         return False
+    own = EXTENSIONS[name].resolvable(value) if name in EXTENSIONS else None
+    if own is not None:  # a plug-in extension's own rule (fractional_order)
+        return own
     if name in ("dead_time", "lag"):
         return value >= 0.25 * ctx.dt
     if name == "gain":
@@ -144,6 +148,14 @@ class Extension(ABC):
         else:
             g = np.linspace(lo, hi, n)
         return np.unique(np.concatenate([g, [self.neutral]]))
+
+    def resolvable(self, value: float) -> bool | None:
+        """The smallest size the record resolves, where the extension has its own rule (None: :func:`resolvable`'s)."""
+        return None
+
+    def on_plant(self, plant: Plant, value: float) -> Plant:
+        """The plant a plug-in extension changes (:func:`extended_loop`; the built-in ones are applied there)."""
+        return plant
 
 
 class DeadTime(Extension):
@@ -497,6 +509,8 @@ OUTPUT_EFFECTS = (
 def _plant_with_gain(plant: Plant, g: float) -> Plant:
     if g == 1.0:
         return plant
+    if isinstance(plant, FractionalPlant):  # exact, no expanded polynomials of its realization
+        return plant.with_gain(g).realizable()
     if isinstance(plant, TransferFunctionPlant):
         return TransferFunctionPlant(num=[g * c for c in plant.num], den=list(plant.den), delay=plant.delay)
     if isinstance(plant, DcMotorPlant):
@@ -512,6 +526,8 @@ def _plant_with_gain(plant: Plant, g: float) -> Plant:
 def _plant_with_delay(plant: Plant, extra: float) -> Plant:
     if extra == 0.0:
         return plant
+    if isinstance(plant, FractionalPlant):
+        return plant.with_delay(extra)
     if isinstance(plant, (TransferFunctionPlant, DcMotorPlant)):
         return dataclasses.replace(plant, delay=plant.delay + extra)
     if isinstance(plant, ArxPlant):
@@ -532,6 +548,8 @@ def _plant_with_delay(plant: Plant, extra: float) -> Plant:
 def _plant_with_lag(plant: Plant, tau: float) -> Plant:
     if tau == 0.0:
         return plant
+    if isinstance(plant, FractionalPlant):
+        return plant.with_lag(tau).realizable()
     num, den = plant.transfer_function()
     den2 = np.convolve(den, [tau, 1.0])
     lead = den2[0]
@@ -557,6 +575,8 @@ def extended_loop(
     :func:`apply_input_effects`); only the offset is returned.
     """
     plant = nominal.plant
+    for name, v in effects.items():  # plug-in extensions that change the plant (fractional_order)
+        plant = EXTENSIONS[name].on_plant(plant, float(v)) if name in EXTENSIONS else plant
     if "dead_time" in effects:
         plant = _plant_with_delay(plant, float(effects["dead_time"]))
     if "gain" in effects and gain_in_plant:

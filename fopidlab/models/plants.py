@@ -274,6 +274,9 @@ class FractionalApproximation:
             raise ConfigError(f"plant.approximation.modes_per_decade must be in [0.5, 100], got {m!r}")
 
 
+#: the densest node density the automatic realization tries (fotf.FractionalTF.realize: 2 x 1.5^8)
+DENSEST_MODES_PER_DECADE = 2.0 * 1.5**8
+
 _APPROX_DOC = (
     "mapping",
     "realization the engine steps: band [wb, wh] rad/s (default: 4 decades beyond the plant's corners), "
@@ -338,6 +341,19 @@ class FractionalPlant(Plant):
             num, den = r.tf()
             out["tf"] = {"num": num.tolist(), "den": den.tolist()}
         return out
+
+    def realizable(self) -> FractionalPlant:
+        """This plant, or where its automatic realization misses its tolerance (an order next to an integer
+        puts a pole by the branch cut) a copy at the densest fixed node density, whatever its error: what a
+        search over orders (the diagnosis' ``fractional_order``) simulates instead of stopping."""
+        import dataclasses
+
+        try:
+            self.realization()
+            return self
+        except ConfigError:
+            a = dataclasses.replace(self.approximation, modes_per_decade=DENSEST_MODES_PER_DECADE)
+            return dataclasses.replace(self, approximation=a)  # type: ignore[type-var]
 
     def with_gain(self, g: float) -> FractionalTransferFunctionPlant:
         """G G(s), still fractional (the diagnosis' gain extension: no expanded polynomials)."""
