@@ -470,6 +470,44 @@ def analyze(
     typer.echo(f"  wrote {', '.join(str(p) for p in files)}")
 
 
+def _orders(text: str | None, flag: str) -> list[float]:
+    """A comma-separated list of orders (>= 0), or one clear error naming the flag."""
+    if text is None:
+        raise ConfigError(f"{flag}: required with --model fractional (comma-separated, e.g. '2.2,0.9,0')")
+    try:
+        out = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"{flag}: not a comma-separated list of numbers: {text!r}") from None
+    if not out or any(not (o >= 0 and o < 1e3) for o in out):
+        raise ConfigError(f"{flag}: orders must be numbers >= 0, got {text!r}")
+    return out
+
+
+def _identify_terms(fsid: Any, data: Path | None, freq: Path | None, ts: float | None, num: str | None,
+                    den: str | None, free: bool, delay: float | None, out_dir: Path, as_json: bool) -> None:
+    """``identify --model fractional``: the general term-structure fit, a plant YAML written."""
+    no, do = _orders(num, "--num-orders"), _orders(den, "--den-orders")
+    if max(no) > max(do):
+        raise ConfigError("--num-orders: the highest numerator order exceeds the denominator's (improper)")
+    if delay is not None and not delay >= 0:
+        raise ConfigError(f"--fixed-delay: must be >= 0, got {delay!r}")
+    if freq is not None:
+        w, G = fsid.read_frequency(freq)
+        fit = fsid.fit_fractional_tf(w, G, num_orders=no, den_orders=do, free_orders=free, delay=delay,
+                                     source=str(freq))  # fmt: skip
+    else:
+        assert data is not None
+        u, y, dt = fsid.read_record(data, ts)
+        fit = fsid.fit_fractional_tf(u=u, y=y, dt=dt, num_orders=no, den_orders=do, free_orders=free,
+                                     delay=delay, source=str(data))  # fmt: skip
+    files = fit.write(out_dir)
+    if as_json:
+        typer.echo(json.dumps(fit.report))
+        return
+    for line in [*fit.summary_lines(), f"  wrote {', '.join(files)}"]:
+        typer.echo(line)
+
+
 @app.command()
 def identify(
     data: Annotated[
@@ -484,8 +522,25 @@ def identify(
     out: OutOpt = None,
     as_json: JsonOpt = False,
     model: Annotated[
-        str, typer.Option("--model", help="arx, or fopdt_alpha: K e^-Ls / (T s^alpha + 1) (output error).")
+        str,
+        typer.Option(
+            "--model",
+            help="arx; fopdt_alpha: K e^-Ls / (T s^alpha + 1); fractional: a fractional TF of the term "
+            "structure --num-orders / --den-orders (output error, or --freq data).",
+        ),
     ] = "arx",
+    num_orders: Annotated[
+        str | None, typer.Option("--num-orders", help="fractional: numerator orders, e.g. '0' or '0.5,0'.")
+    ] = None,
+    den_orders: Annotated[
+        str | None, typer.Option("--den-orders", help="fractional: denominator orders, e.g. '2.2,0.9,0'.")
+    ] = None,
+    free_orders: Annotated[
+        bool, typer.Option("--free-orders", help="fractional: fit the orders too, from the given ones.")
+    ] = False,
+    fixed_delay: Annotated[
+        float | None, typer.Option("--fixed-delay", help="fractional: hold the dead time L (s) at this.")
+    ] = None,
     alpha: Annotated[
         float | None, typer.Option("--alpha", help="fopdt_alpha: fix alpha instead of fitting it.")
     ] = None,
@@ -505,8 +560,12 @@ def identify(
     if model != "arx" or freq is not None:
         from fopidlab.sysid import fractional as fsid
 
-        if model not in ("arx", "fopdt_alpha"):
-            raise ConfigError(f"--model: must be arx or fopdt_alpha, got {model!r}")
+        if model not in ("arx", "fopdt_alpha", "fractional"):
+            raise ConfigError(f"--model: must be arx, fopdt_alpha or fractional, got {model!r}")
+        if model == "fractional":
+            _identify_terms(fsid, data, freq, ts, num_orders, den_orders, free_orders, fixed_delay, out_dir,
+                            as_json)  # fmt: skip
+            return
         if freq is not None:
             fit = fsid.fit_fopdt_alpha_frequency(*fsid.read_frequency(freq), alpha=alpha, source=str(freq))
         else:

@@ -5,6 +5,7 @@ seeded parameters. Frequency data: the exact formula sampled, fitted back."""
 from __future__ import annotations
 
 import json
+import zlib
 
 import numpy as np
 import pytest
@@ -74,3 +75,40 @@ def test_general_term_structure_from_frequency_data():
     assert f.den == pytest.approx([0.8, 0.5, 1.0], rel=1e-6) and f.num == pytest.approx([1.0], rel=1e-6)
     g = fit_fractional_tf(w, G, num_orders=[0.0], den_orders=[2.0, 1.0, 0.0], free_orders=True, delay=0.0)
     assert g.den_orders == pytest.approx([2.2, 0.9, 0.0], abs=1e-5)
+
+
+def test_identify_cli_fractional_term_structure_podlubny(tmp_path):
+    """``identify --model fractional`` on a seeded step record of Podlubny's plant 1/(0.8 s^2.2 + 0.5 s^0.9
+    + 1) (IEEE TAC 1999; the record simulated by the engine at a 100 x tighter realization tolerance than
+    the fit's, 0.2 % noise): the coefficients are recovered within 1 % and the plant YAML loads."""
+    import yaml
+    from typer.testing import CliRunner
+
+    from fopidlab.cli import app
+    from fopidlab.models.plants import FractionalApproximation, FractionalTransferFunctionPlant
+    from fopidlab.sim.engine import Loop, simulate_open_loop
+
+    rng = np.random.default_rng(zlib.crc32(b"podlubny_identify"))
+    dt, n = 0.05, 400
+    u = np.ones(n)
+    u[:10] = 0.0
+    p = FractionalTransferFunctionPlant([1.0], [0.0], [0.8, 0.5, 1.0], [2.2, 0.9, 0.0],
+                                        approximation=FractionalApproximation(tol=1e-5))  # fmt: skip
+    y = simulate_open_loop([Loop(p)], u, dt, "zoh").y[0] + rng.normal(0.0, 0.002, n)
+    csv = tmp_path / "pod.csv"
+    csv.write_text("t,u,y\n" + "".join(f"{k * dt},{u[k]},{y[k]}\n" for k in range(n)))
+    out = tmp_path / "out"
+    r = CliRunner().invoke(app, ["identify", "--data", str(csv), "--model", "fractional", "--num-orders", "0",
+                                 "--den-orders", "2.2,0.9,0", "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    doc = yaml.safe_load((out / "model.yaml").read_text())["plant"]
+    assert doc["type"] == "fractional_transfer_function"
+    assert doc["den_orders"] == [2.2, 0.9, 0.0]
+    assert doc["num"][0] == pytest.approx(1.0, rel=0.01)
+    assert doc["den"][0] == pytest.approx(0.8, rel=0.01)
+    assert doc["den"][1] == pytest.approx(0.5, rel=0.01)
+    assert doc["delay"] < dt  # a held record reads as an FOH one delayed by dt / 2
+    FractionalTransferFunctionPlant(**{k: v for k, v in doc.items() if k != "type"})
+    bad = CliRunner().invoke(app, ["identify", "--data", str(csv), "--model", "fractional", "--num-orders",
+                                   "0", "--den-orders", "x,1"])  # fmt: skip
+    assert bad.exit_code == 2 and "--den-orders" in bad.output

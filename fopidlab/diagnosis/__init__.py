@@ -39,10 +39,10 @@ The residual statistics live in :mod:`fopidlab.sysid.residuals` (shared with the
 BLAS thread switch in :mod:`fopidlab.threads`.
 """
 
+from fopidlab.diagnosis import fractional_order as _fractional_order  # noqa: F401  (registers the extension)
 from fopidlab.diagnosis.data import Data, StepInfo, load_data, reference_step
 from fopidlab.diagnosis.export import loop_to_dict
 from fopidlab.diagnosis.extensions import CAUSES, EXTENSIONS, Context, Extension, extended_loop, resolvable
-from fopidlab.diagnosis import fractional_order as _fractional_order  # noqa: F401  (registers the extension)
 from fopidlab.diagnosis.fit import PARSIMONY, Candidate, Diagnosis, Fitter, diagnose
 from fopidlab.diagnosis.report import (
     compact_summary,

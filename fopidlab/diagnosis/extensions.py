@@ -150,11 +150,12 @@ class Extension(ABC):
         return np.unique(np.concatenate([g, [self.neutral]]))
 
     def resolvable(self, value: float) -> bool | None:
-        """The smallest size the record resolves, where the extension has its own rule (None: :func:`resolvable`'s)."""
+        """Whether the record resolves ``value``, where the extension has its own rule (None: see
+        :func:`resolvable`)."""
         return None
 
     def on_plant(self, plant: Plant, value: float) -> Plant:
-        """The plant a plug-in extension changes (:func:`extended_loop`; the built-in ones are applied there)."""
+        """The plant a plug-in extension changes (:func:`extended_loop`; the built-in ones act there)."""
         return plant
 
 

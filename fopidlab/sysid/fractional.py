@@ -30,6 +30,9 @@ NAMES = ("K", "T", "alpha", "delay")
 FIT_TOL = 1e-3
 ALPHA_CI_LIMIT = 0.05
 ALPHA_SNAP = 0.02
+#: free orders fitted to a time record are taken on this grid: the realization's poles need commensurate
+#: orders (base 0.01 keeps the commensurate polynomial's degree within fotf's limit for orders up to 4)
+ORDER_STEP = 0.01
 
 
 @dataclass
@@ -305,15 +308,48 @@ class TermFit:
     ci95: dict[str, list[float]]
     rmse: float
 
+    source: str = "data"
+
     def plant_doc(self) -> dict[str, Any]:
         return {"type": "fractional_transfer_function", "num": self.num, "num_orders": self.num_orders,
                 "den": self.den, "den_orders": self.den_orders, "delay": self.delay}  # fmt: skip
+
+    @property
+    def report(self) -> dict[str, Any]:
+        return {"model": "fractional", "source": self.source, "plant": self.plant_doc(), "ci95": self.ci95,
+                "rmse": self.rmse}  # fmt: skip
+
+    def write(self, out_dir: str | Path) -> list[str]:
+        """model.yaml (a config ``plant`` section) and identification.json, as :meth:`FractionalFit.write`."""
+        import json
+
+        import yaml
+
+        from fopidlab.io import atomic_write
+
+        out = Path(out_dir)
+        atomic_write(out / "model.yaml", yaml.safe_dump({"plant": self.plant_doc()}, sort_keys=False))
+        atomic_write(out / "identification.json", json.dumps(self.report, indent=2) + "\n")
+        return [str(out / "model.yaml"), str(out / "identification.json")]
+
+    def summary_lines(self) -> list[str]:
+        def side(c: list[float], o: list[float], ci: list[float], oc: list[float]) -> str:
+            return " + ".join(f"({v:.6g} +- {e:.2g}) s^({q:.4g} +- {eq:.2g})"
+                              for v, q, e, eq in zip(c, o, ci, oc, strict=True))  # fmt: skip
+
+        ci = self.ci95
+        return [
+            f"{self.source}: fractional TF, RMSE {self.rmse:.4g} (95 % intervals; 0: fixed)",
+            f"  num: {side(self.num, self.num_orders, ci['num'], ci['num_orders'])}",
+            f"  den: {side(self.den, self.den_orders, ci['den'], ci['den_orders'])}",
+            f"  L = {self.delay:.6g} +- {ci['delay']:.2g}",
+        ]
 
 
 def fit_fractional_tf(
     w: np.ndarray | None = None, G: np.ndarray | None = None, *, u: np.ndarray | None = None,
     y: np.ndarray | None = None, dt: float | None = None, num_orders: list[float], den_orders: list[float],
-    free_orders: bool = False, delay: float | None = None,
+    free_orders: bool = False, delay: float | None = None, source: str = "data",
 ) -> TermFit:  # fmt: skip
     """Sum b_i s^num_orders[i] / (sum a_j s^den_orders[j]) e^{-sL} fitted to frequency data (``w``, ``G``:
     least squares on ln G) or to a time record (``u``, ``y``, ``dt``: output error on the engine). The term
@@ -328,6 +364,7 @@ def fit_fractional_tf(
     j0 = do.index(0.0)
     nn, nd = len(no), len(do)
     n_ord = (nn + nd - 1) if free_orders else 0  # the order-0 denominator term stays 0
+    grid_orders = w is None or G is None
 
     def unpack(p: np.ndarray) -> tuple[list[float], list[float], list[float], list[float], float]:
         b = [float(v) for v in p[:nn]]
@@ -335,6 +372,8 @@ def fit_fractional_tf(
         a.insert(j0, 1.0)
         if free_orders:
             o = list(p[nn + nd - 1 : nn + nd - 1 + n_ord])
+            if grid_orders:  # the realization needs commensurate orders (base ORDER_STEP, module docstring)
+                o = [round(v / ORDER_STEP) * ORDER_STEP for v in o]
             on, od = o[:nn], o[nn:]
             od.insert(j0, 0.0)
         else:
@@ -369,15 +408,30 @@ def fit_fractional_tf(
 
         def res(p: np.ndarray) -> np.ndarray:
             b, on, a, od, L = unpack(p)
-            plant = FractionalTransferFunctionPlant(b, on, a, od, delay=L, approximation=approx)
+            plant = FractionalTransferFunctionPlant(b, on, a, od, delay=L, approximation=approx).realizable()
             return simulate_open_loop([Loop(plant)], np.asarray(u, float), dt, "foh").y[0] - y
 
         p0[:nn] = _start(np.asarray(u, float), np.asarray(y, float), dt)[0]
-        sol = scipy.optimize.least_squares(res, p0, bounds=(lo, hi), diff_step=1e-4, max_nfev=200)
+        # the orders' difference step spans two of their grid points; the others' is relative 1e-4
+        steps = np.full(p0.size, 1e-4)
+        io = slice(nn + nd - 1, nn + nd - 1 + n_ord)
+        steps[io] = 2.0 * ORDER_STEP / np.maximum(1.0, np.abs(p0[io]))
+        sol = scipy.optimize.least_squares(res, p0, bounds=(lo, hi), diff_step=steps, max_nfev=200)
     else:
         raise ConfigError("fit_fractional_tf: give w and G, or u, y and dt")
     r = sol.fun
     s2 = float(r @ r) / max(1, r.size - sol.x.size)
     half = 1.96 * np.sqrt(np.abs(np.diag(s2 * np.linalg.pinv(sol.jac.T @ sol.jac))))
     b, on, a, od, L = unpack(sol.x)
-    return TermFit(b, on, a, od, L, {"params": half.tolist()}, float(np.sqrt(np.mean(r**2))))
+    # the intervals in the parameters' places (0 where fixed: the normalised term, given orders or delay)
+    hb, ha = half[:nn].tolist(), half[nn : nn + nd - 1].tolist()
+    ha.insert(j0, 0.0)
+    if free_orders:
+        ho = half[nn + nd - 1 : nn + nd - 1 + n_ord].tolist()
+        hon, hod = ho[:nn], ho[nn:]
+        hod.insert(j0, 0.0)
+    else:
+        hon, hod = [0.0] * nn, [0.0] * nd
+    ci = {"num": hb, "den": ha, "num_orders": hon, "den_orders": hod,
+          "delay": 0.0 if delay is not None else float(half[-1]), "params": half.tolist()}  # fmt: skip
+    return TermFit(b, on, a, od, L, ci, float(np.sqrt(np.mean(r**2))), source)
