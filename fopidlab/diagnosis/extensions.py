@@ -136,6 +136,8 @@ class Extension(ABC):
     #: an effect the input does not drive (a function of time alone): told from a slow disturbance only
     #: when it moves the output by several residual standard deviations (``Fitter.score``)
     disturbance_like: ClassVar[bool] = False
+    #: tried only when named in ``diagnose.extensions`` (not in the default catalogue): a costly search
+    opt_in: ClassVar[bool] = False
 
     @abstractmethod
     def bounds(self, ctx: Context) -> tuple[float, float]:
@@ -152,6 +154,10 @@ class Extension(ABC):
     def resolvable(self, value: float) -> bool | None:
         """Whether the record resolves ``value``, where the extension has its own rule (None: see
         :func:`resolvable`)."""
+        return None
+
+    def profile_sizes(self, ctx: Context) -> list[float] | None:
+        """The sizes the joint re-fit starts from (None: a geometric spread, ``fit._profile_start``)."""
         return None
 
     def on_plant(self, plant: Plant, value: float) -> Plant:
@@ -492,6 +498,11 @@ EXTENSIONS: dict[str, Extension] = {
         RateLimitExt(),
     )
 }
+
+def default_catalogue() -> list[str]:
+    """The extensions a diagnosis tries when ``diagnose.extensions`` names none: all but the opt-in ones."""
+    return [n for n, e in EXTENSIONS.items() if not e.opt_in]
+
 
 #: extensions acting on the measured signals, outside the loop (not part of the extended loop's sections)
 OUTPUT_EFFECTS = (

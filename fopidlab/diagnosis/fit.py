@@ -35,7 +35,7 @@ import scipy.stats
 
 from fopidlab.diagnosis.data import Data, validate_record
 from fopidlab.diagnosis.export import finite_or_none
-from fopidlab.diagnosis.extensions import EXTENSIONS, extended_loop, resolvable
+from fopidlab.diagnosis.extensions import EXTENSIONS, default_catalogue, extended_loop, resolvable
 from fopidlab.diagnosis.identifiability import identifiability, tried_extensions
 from fopidlab.diagnosis.noise import NoiseModel, fit_noise_model, prewhiten
 from fopidlab.diagnosis.refit import (
@@ -700,7 +700,7 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
         return _diagnose_discrete_arx(nominal, data, s)
     sim = ModelSimulator(nominal, data, s)
     fitter = Fitter(sim, s)
-    names = list(s.extensions or EXTENSIONS)
+    names = list(s.extensions or default_catalogue())
     steps: list[str] = []
     names, skipped_notes = tried_extensions(names, data.kind)
     steps.extend(skipped_notes)
@@ -1003,7 +1003,7 @@ def _run_on(sim: ModelSimulator, batch: list[tuple[Plant, dict[str, float]]]) ->
 
 #: Effects that trade off against the plant's own dynamics (a lag against a time constant and a dead time,
 #: a dead time against a time constant): their joint fit starts from a profile over their range.
-TRADING = ("dead_time", "lag")
+TRADING = ("dead_time", "lag", "fractional_order")
 PROFILE_POINTS = 3
 
 
@@ -1017,7 +1017,8 @@ def _profile_start(
     time model already bends its delay and time constant around a missing pole), while the joint optimum
     lies across a ridge -- the missing pole at its true size with the stand-in delay gone."""
     lo, hi = EXTENSIONS[name].bounds(fitter.sim.ctx)
-    sizes = [eff[name], *np.geomspace(max(lo, 0.5 * fitter.sim.ctx.dt), 0.5 * hi, PROFILE_POINTS)]
+    own = EXTENSIONS[name].profile_sizes(fitter.sim.ctx)
+    sizes = [eff[name], *(own or np.geomspace(max(lo, 0.5 * fitter.sim.ctx.dt), 0.5 * hi, PROFILE_POINTS))]
     run = partial(_run_on, fitter.sim)
     best: tuple[float, np.ndarray, dict[str, float]] | None = None
     for v in sizes:

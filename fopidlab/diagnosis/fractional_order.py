@@ -13,6 +13,9 @@ long tail (``t^-alpha``) and its early rise (``t^alpha``), which an integer mode
 both ends; a missing lag changes only the early rise and a dead time only the start, so their re-fits fit
 better than an order change (the catalogue's own ``lag`` and ``dead_time`` win the held-out comparison).
 
+Opt-in (``diagnose.extensions: [fractional_order, lag, dead_time, ...]``): not in the default catalogue,
+whose every other candidate is an integer model; a full diagnosis with it is slow (minutes) as yet.
+
 Named only when alpha is resolvable: at least :data:`ALPHA_RESOLUTION` from 1 (within it the realization of
 ``s^alpha`` next to its integer neighbour is a near-delta on the branch cut that no affordable realization
 resolves, as in :mod:`fopidlab.sysid.fractional`), and, as every cause, when the held-out fit improves
@@ -85,6 +88,7 @@ class FractionalOrderExt(Extension):
     label = "order alpha of the slowest lag (tau s^alpha + 1)"
     unit = "-"
     neutral = 1.0
+    opt_in = True  # each candidate is a fractional realization (~30 states): named in diagnose.extensions
     description = (
         "fractional dynamics: the process' slowest lag has a non-integer order (diffusion, creep), "
         "an integer model of a fractional process"
@@ -101,6 +105,11 @@ class FractionalOrderExt(Extension):
 
     def resolvable(self, value: float) -> bool:
         return math.isfinite(value) and abs(value - 1.0) >= ALPHA_RESOLUTION
+
+    def profile_sizes(self, ctx: Context) -> list[float] | None:
+        """Both sides of 1: the first-order model re-fitted at alpha 0.5, 0.75, 1.25, 1.6 (a diffusive and a
+        sluggish-start process), as the missing lag's profile start (module docstring)."""
+        return [0.5, 0.75, 1.25, 1.6]
 
     def on_plant(self, plant: Plant, value: float) -> Plant:
         return fractional_slowest_lag(plant, value)

@@ -16,7 +16,7 @@ import yaml
 
 from fopidlab.diagnosis.data import reference_step
 from fopidlab.diagnosis.export import jsonable, loop_to_dict
-from fopidlab.diagnosis.extensions import EXTENSIONS
+from fopidlab.diagnosis.extensions import EXTENSIONS, default_catalogue
 from fopidlab.diagnosis.fit import Diagnosis
 from fopidlab.io import atomic_write, save_figure
 from fopidlab.text import fmt as text_fmt
@@ -101,7 +101,7 @@ def diagnosis_summary(diag: Diagnosis, name: str) -> dict[str, Any]:
             "min_improvement": diag.settings.min_improvement,
             "max_effects": diag.settings.max_effects,
             "substeps": diag.settings.substeps,
-            "extensions": list(diag.settings.extensions or EXTENSIONS),
+            "extensions": list(diag.settings.extensions or default_catalogue()),
         },
         "nominal_model": loop_to_dict(diag.nominal),
         "extended_model": loop_to_dict(diag.extended),

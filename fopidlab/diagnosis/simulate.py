@@ -35,7 +35,7 @@ from fopidlab.diagnosis.extensions import Context, apply_input_effects, apply_ou
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.errors import ConfigError
 from fopidlab.models.nonlinearities import N_PARAMS
-from fopidlab.models.plants import ArxPlant, Plant, TransferFunctionPlant
+from fopidlab.models.plants import ArxPlant, FractionalPlant, Plant, TransferFunctionPlant
 from fopidlab.sim.engine import (
     Loop,
     Outcome,
@@ -48,6 +48,9 @@ from fopidlab.sim.excitation import Excitation, Signal
 
 
 def plant_key(plant: Plant, with_delay: bool = True) -> str:
+    if isinstance(plant, FractionalPlant):  # its terms: expanding a realization's polynomials is slow
+        key = f"{type(plant).__name__}|{plant.terms()}|{plant.approximation}"
+        return f"{key}|{plant.delay!r}" if with_delay else key
     num, den = plant.transfer_function()
     key = f"{type(plant).__name__}|{np.asarray(num).tobytes().hex()}|{np.asarray(den).tobytes().hex()}"
     return f"{key}|{plant.delay!r}" if with_delay else key
