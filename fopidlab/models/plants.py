@@ -274,8 +274,9 @@ class FractionalApproximation:
             raise ConfigError(f"plant.approximation.modes_per_decade must be in [0.5, 100], got {m!r}")
 
 
-#: the densest node density the automatic realization tries (fotf.FractionalTF.realize: 2 x 1.5^8)
-DENSEST_MODES_PER_DECADE = 2.0 * 1.5**8
+#: the node density of :meth:`FractionalPlant.realizable`'s fallback: a moderate one, its error accepted
+#: (the densest the automatic search tries, 51 per decade, gives hundreds of states: minutes per search)
+DENSEST_MODES_PER_DECADE = 4.5
 
 _APPROX_DOC = (
     "mapping",
@@ -344,8 +345,9 @@ class FractionalPlant(Plant):
 
     def realizable(self) -> FractionalPlant:
         """This plant, or where its automatic realization misses its tolerance (an order next to an integer
-        puts a pole by the branch cut) a copy at the densest fixed node density, whatever its error: what a
-        search over orders (the diagnosis' ``fractional_order``) simulates instead of stopping."""
+        puts a pole by the branch cut) a copy at a fixed moderate node density, whatever its error: what a
+        search over orders (the diagnosis' ``fractional_order``, a free-order fit) simulates instead of
+        stopping."""
         import dataclasses
 
         try:
