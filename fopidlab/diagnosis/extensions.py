@@ -32,7 +32,7 @@ from typing import ClassVar
 import numpy as np
 
 from fopidlab.models.nonlinearities import Backlash, DeadZone, Nonlinearity, Quantizer, Saturation
-from fopidlab.models.plants import ArxPlant, DcMotorPlant, Plant, TransferFunctionPlant
+from fopidlab.models.plants import ArxPlant, DcMotorPlant, FractionalPlant, Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop
 
 CAUSES = (
@@ -56,6 +56,7 @@ CAUSES = (
     "sensor_drift",
     "rate_limit",
     "friction",
+    "fractional_order",
 )
 
 
@@ -84,6 +85,9 @@ class Context:
 def resolvable(name: str, value: float, ctx: Context) -> bool:
     if not math.isfinite(value):
         return False
+    own = EXTENSIONS[name].resolvable(value) if name in EXTENSIONS else None
+    if own is not None:  # a plug-in extension's own rule (fractional_order)
+        return own
     if name in ("dead_time", "lag"):
         return value >= 0.25 * ctx.dt
     if name == "gain":
@@ -135,6 +139,8 @@ class Extension(ABC):
     #: an effect the input does not drive (a function of time alone): told from a slow disturbance only
     #: when it moves the output by several residual standard deviations (``Fitter.score``)
     disturbance_like: ClassVar[bool] = False
+    #: tried only when named in ``diagnose.extensions`` (not in the default catalogue): a costly search
+    opt_in: ClassVar[bool] = False
 
     @abstractmethod
     def bounds(self, ctx: Context) -> tuple[float, float]:
@@ -147,6 +153,19 @@ class Extension(ABC):
         else:
             g = np.linspace(lo, hi, n)
         return np.unique(np.concatenate([g, [self.neutral]]))
+
+    def resolvable(self, value: float) -> bool | None:
+        """Whether the record resolves ``value``, where the extension has its own rule (None: see
+        :func:`resolvable`)."""
+        return None
+
+    def profile_sizes(self, ctx: Context) -> list[float] | None:
+        """The sizes the joint re-fit starts from (None: a geometric spread, ``fit._profile_start``)."""
+        return None
+
+    def on_plant(self, plant: Plant, value: float) -> Plant:
+        """The plant a plug-in extension changes (:func:`extended_loop`; the built-in ones act there)."""
+        return plant
 
 
 class DeadTime(Extension):
@@ -502,6 +521,11 @@ EXTENSIONS: dict[str, Extension] = {
     )
 }
 
+def default_catalogue() -> list[str]:
+    """The extensions a diagnosis tries when ``diagnose.extensions`` names none: all but the opt-in ones."""
+    return [n for n, e in EXTENSIONS.items() if not e.opt_in]
+
+
 #: extensions acting on the measured signals, outside the loop (not part of the extended loop's sections)
 OUTPUT_EFFECTS = (
     "offset",
@@ -519,6 +543,8 @@ OUTPUT_EFFECTS = (
 def _plant_with_gain(plant: Plant, g: float) -> Plant:
     if g == 1.0:
         return plant
+    if isinstance(plant, FractionalPlant):  # exact, no expanded polynomials of its realization
+        return plant.with_gain(g).realizable()
     if isinstance(plant, TransferFunctionPlant):
         return TransferFunctionPlant(num=[g * c for c in plant.num], den=list(plant.den), delay=plant.delay)
     if isinstance(plant, DcMotorPlant):
@@ -534,6 +560,8 @@ def _plant_with_gain(plant: Plant, g: float) -> Plant:
 def _plant_with_delay(plant: Plant, extra: float) -> Plant:
     if extra == 0.0:
         return plant
+    if isinstance(plant, FractionalPlant):
+        return plant.with_delay(extra)
     if isinstance(plant, (TransferFunctionPlant, DcMotorPlant)):
         return dataclasses.replace(plant, delay=plant.delay + extra)
     if isinstance(plant, ArxPlant):
@@ -554,6 +582,8 @@ def _plant_with_delay(plant: Plant, extra: float) -> Plant:
 def _plant_with_lag(plant: Plant, tau: float) -> Plant:
     if tau == 0.0:
         return plant
+    if isinstance(plant, FractionalPlant):
+        return plant.with_lag(tau).realizable()
     num, den = plant.transfer_function()
     den2 = np.convolve(den, [tau, 1.0])
     lead = den2[0]
@@ -579,6 +609,8 @@ def extended_loop(
     :func:`apply_input_effects`); only the offset is returned.
     """
     plant = nominal.plant
+    for name, v in effects.items():  # plug-in extensions that change the plant (fractional_order)
+        plant = EXTENSIONS[name].on_plant(plant, float(v)) if name in EXTENSIONS else plant
     if "dead_time" in effects:
         plant = _plant_with_delay(plant, float(effects["dead_time"]))
     if "gain" in effects and gain_in_plant:

@@ -274,6 +274,10 @@ class FractionalApproximation:
             raise ConfigError(f"plant.approximation.modes_per_decade must be in [0.5, 100], got {m!r}")
 
 
+#: the node density of :meth:`FractionalPlant.realizable`'s fallback: a moderate one, its error accepted
+#: (the densest the automatic search tries, 51 per decade, gives hundreds of states: minutes per search)
+DENSEST_MODES_PER_DECADE = 4.5
+
 _APPROX_DOC = (
     "mapping",
     "realization the engine steps: band [wb, wh] rad/s (default: 4 decades beyond the plant's corners), "
@@ -338,6 +342,20 @@ class FractionalPlant(Plant):
             num, den = r.tf()
             out["tf"] = {"num": num.tolist(), "den": den.tolist()}
         return out
+
+    def realizable(self) -> FractionalPlant:
+        """This plant, or where its automatic realization misses its tolerance (an order next to an integer
+        puts a pole by the branch cut) a copy at a fixed moderate node density, whatever its error: what a
+        search over orders (the diagnosis' ``fractional_order``, a free-order fit) simulates instead of
+        stopping."""
+        import dataclasses
+
+        try:
+            self.realization()
+            return self
+        except ConfigError:
+            a = dataclasses.replace(self.approximation, modes_per_decade=DENSEST_MODES_PER_DECADE)
+            return dataclasses.replace(self, approximation=a)  # type: ignore[type-var]
 
     def with_gain(self, g: float) -> FractionalTransferFunctionPlant:
         """G G(s), still fractional (the diagnosis' gain extension: no expanded polynomials)."""
