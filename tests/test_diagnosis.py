@@ -48,7 +48,6 @@ from typer.testing import CliRunner
 from fopidlab.cli import app
 from fopidlab.config import load_config
 from fopidlab.diagnosis import (
-    EXTENSIONS,
     Data,
     DiagnosisSettings,
     RetuneSettings,
@@ -61,6 +60,7 @@ from fopidlab.diagnosis import (
     residual_tests,
     simulate_closed_loop,
 )
+from fopidlab.diagnosis.extensions import default_catalogue
 from fopidlab.diagnosis.sweep import multilevel  # levels uniform in [-amp, amp], random holds
 from fopidlab.errors import ConfigError
 from fopidlab.models.controllers import FOPID, PID
@@ -590,9 +590,10 @@ def test_cli_open_loop_outputs(tmp_path):
     assert d["cause"] == "backlash"
     assert d["parameters"]["backlash"] == pytest.approx(truth["backlash"], rel=0.2)
     assert d["gain"] == pytest.approx(d["fit_after"] - d["fit_before"])
-    # the whole catalogue was tried on the model as given (and again with the model re-fitted; sensor_lag is
-    # the same record as lag: not simulated separately)
-    assert len([c for c in d["candidates"] if not c["on_top_of"] and not c["refit"]]) == len(EXTENSIONS) - 1
+    # the whole default catalogue (all but the opt-in fractional_order) was tried on the model as given (and
+    # again with the model re-fitted; sensor_lag is the same record as lag: not simulated separately)
+    as_given = [c for c in d["candidates"] if not c["on_top_of"] and not c["refit"]]
+    assert len(as_given) == len(default_catalogue()) - 1
     for name in ("report.md", "compare.png", "residuals.png", "candidates.png", "extended_model.yaml"):
         assert (out / name).stat().st_size > 0
     assert "backlash" in (out / "report.md").read_text()

@@ -332,8 +332,10 @@ ARX_INPUT_SIDE = ("quantization", "saturation", "dead_zone", "backlash", "input_
 ARX_AROUND = (*ARX_INPUT_SIDE, "offset", "sensor_clip", "sensor_quant", "output_map")
 #: Catalogue effects of issue 18 that the ARX joint fit does not carry yet (no :class:`ArxAround` code for
 #: them): on an ARX model they are tried as given and on the re-fitted ARX as it is, not jointly with its
-#: coefficients
-ARX_NOT_JOINT = ("sensor_fold", "sensor_hysteresis", "sensor_drift", "rate_limit", "friction")
+#: coefficients; ``fractional_order`` leaves an ARX model unchanged (it re-fits a continuous lag's order)
+ARX_NOT_JOINT = (
+    "sensor_fold", "sensor_hysteresis", "sensor_drift", "rate_limit", "friction", "fractional_order",
+)
 #: Effects that are part of an ARX's own structure, which the re-fit already estimates: a gain error is the
 #: scale of B, a dead time the delay nk (its fraction a change of B), a lag or a sensor lag (the same
 #: operator on a linear plant) one more pole. With the coefficients free they are not identifiable on top.
