@@ -285,3 +285,15 @@ def test_sigkill_mid_rewrite_never_leaves_the_old_marker_beside_new_files_unmark
                 assert row["incomplete"], (command, row)
         assert any(row["new_files"] for row in kills)  # the kills did land between new files
         assert got["after_rerun"] == [], (command, got["after_rerun"])
+
+
+def test_a_data_header_naming_a_column_twice_is_one_clean_error(tmp_path):
+    """'u' and ' u ' are one column once the header is stripped: refused, naming it (found by the fuzz
+    test)."""
+    from fopidlab.diagnosis.data import load_data
+    from fopidlab.errors import ConfigError
+
+    path = tmp_path / "d.csv"
+    path.write_text("t,u,y, u \n" + "".join(f"{0.1 * k},{k % 2},{0.5 * k},{k % 2}\n" for k in range(60)))
+    with pytest.raises(ConfigError, match=r"'u' more than once"):
+        load_data(path, "open")

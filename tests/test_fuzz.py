@@ -17,7 +17,7 @@ import pytest
 import yaml
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import HealthCheck, example, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from fopidlab.config import COMMON_KEYS, STUDY_SECTIONS, config_from_dict, parse_yaml  # noqa: E402
@@ -133,6 +133,8 @@ CSV_HEADERS = st.lists(st.sampled_from(["t", "u", "y", "r", "T", " u ", "x", "\u
 @FUZZ
 @given(CSV_HEADERS, st.lists(st.lists(CSV_CELLS, max_size=6), max_size=30), st.booleans(),
        st.one_of(st.none(), st.floats(allow_nan=True, allow_infinity=True)))  # fmt: skip
+# found by CI's run: 'u' and ' u ' are one name once stripped (pandas then hands back a frame, not a column)
+@example(header=["t", "u", "y", " u "], rows=[], bom=False, ts=None)
 def test_generated_data_files_load_or_raise_config_error(header, rows, bom, ts):
     """identify's reader (``read_io_csv``) and diagnose's (``load_data``, open and closed loop)."""
     text = ("\ufeff" if bom else "") + ",".join(header) + "\n" + "".join(",".join(r) + "\n" for r in rows)

@@ -92,6 +92,10 @@ def load_data(path: str | Path, kind: str, settings: DiagnosisSettings | None = 
         raise ConfigError(f"{label}: not a readable CSV file ({' '.join(str(exc).split())})") from None
     df.columns = [str(c).strip() for c in df.columns]
     roles = {"t": "t", "u": "u", "y": "y", "r": "r", **s.columns}
+    repeated = sorted({c for c in df.columns if list(df.columns).count(c) > 1} & set(roles.values()))
+    if repeated:  # 'u' and ' u ' are one column once stripped: which one is the input is not ours to guess
+        names = ", ".join(map(repr, repeated))
+        raise ConfigError(f"{label}: the header names column(s) {names} more than once")
     need = ("t", "u", "y") if kind == "open" else ("t", "r", "y")
     missing = [f"{role} (column {roles[role]!r})" for role in need if roles[role] not in df.columns]
     if missing:
