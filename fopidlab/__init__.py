@@ -16,6 +16,7 @@ API = (
     # domain objects
     "Loop", "SimulationSettings", "Excitation", "Signal", "Noise",
     "Plant", "TransferFunctionPlant", "DcMotorPlant", "ArxPlant",
+    "FractionalPlant", "FractionalTransferFunctionPlant", "FopdtAlphaPlant",
     "Controller", "NoController", "PID", "FOPID", "DiscreteFOPID", "Approximation", "AntiWindup",
     "Nonlinearity", "Backlash", "Saturation", "DeadZone", "Relay", "Quantizer",
     "Config", "AnalyzeOptions",

@@ -28,7 +28,15 @@ from fopidlab.loopdata import LimitCyclesResult, MarginsResult, TimeResponse
 from fopidlab.models.controllers import FOPID, PID, AntiWindup, Approximation, Controller, NoController
 from fopidlab.models.discrete import DiscreteFOPID
 from fopidlab.models.nonlinearities import Backlash, DeadZone, Nonlinearity, Quantizer, Relay, Saturation
-from fopidlab.models.plants import ArxPlant, DcMotorPlant, Plant, TransferFunctionPlant
+from fopidlab.models.plants import (
+    ArxPlant,
+    DcMotorPlant,
+    FopdtAlphaPlant,
+    FractionalPlant,
+    FractionalTransferFunctionPlant,
+    Plant,
+    TransferFunctionPlant,
+)
 from fopidlab.sim.engine import Loop, SimulationSettings
 from fopidlab.sim.excitation import Excitation, Noise, Signal
 from fopidlab.studies import commands
@@ -44,6 +52,7 @@ __all__ = [
     # domain objects
     "Loop", "SimulationSettings", "Excitation", "Signal", "Noise",
     "Plant", "TransferFunctionPlant", "DcMotorPlant", "ArxPlant",
+    "FractionalPlant", "FractionalTransferFunctionPlant", "FopdtAlphaPlant",
     "Controller", "NoController", "PID", "FOPID", "DiscreteFOPID", "Approximation", "AntiWindup",
     "Nonlinearity", "Backlash", "Saturation", "DeadZone", "Relay", "Quantizer",
     "Config", "AnalyzeOptions",
