@@ -21,6 +21,15 @@ from fopidlab.models.nonlinearities import (
     nl_step_scalar,
     rebind_globals,
 )
+from fopidlab.sim.kernel_chunk import (
+    CHUNK_MAX,
+    CHUNK_MIN_MODES,
+    _chunk_end,
+    _chunk_len,
+    _chunk_modes,
+    _chunk_plant,
+    _chunk_take,
+)
 from fopidlab.sim.kernel_steps import (
     _compact,
     _gather_modes,
@@ -48,7 +57,10 @@ from fopidlab.sim.loop import _FASTMATH, N_ACC
 #: of kernel_steps.py and the constants of loop.py, so a digest of those sources goes into its cache key
 #: (its qualified name): an edit there recompiles the kernel instead of loading a stale one
 _HELPER_SOURCES = hashlib.sha256(
-    b"".join((Path(__file__).parent / name).read_bytes() for name in ("kernel_steps.py", "loop.py"))
+    b"".join(
+        (Path(__file__).parent / name).read_bytes()
+        for name in ("kernel_steps.py", "kernel_chunk.py", "loop.py")
+    )
 ).hexdigest()[:12]
 
 
@@ -204,6 +216,12 @@ def _kernel(
     # both rewritten at every step's start, so early stop's compaction need not carry them
     aw_c = np.zeros(nb)
     xr_held = np.zeros((Mr, nb))
+    # many real modes: the plain continuous step runs in chunks of steps (kernel_chunk), y and u of a chunk's
+    # steps in these
+    chunking = not sampled and n_in == 0 and not each_delay and not has_noise and aw_mode == 0
+    chunking = chunking and Mc == 0 and Mr >= CHUNK_MIN_MODES
+    Yb = np.empty((CHUNK_MAX + 1, nb) if chunking else (1, 1))
+    Ub = np.empty((CHUNK_MAX, nb) if chunking else (1, 1))
     for bi in range((P + block - 1) // block):
         b0 = bi * block
         nb = block_nb
@@ -429,7 +447,37 @@ def _kernel(
             else:
                 h_after = 0.0
             r_k1 = r
+            chunky = chunking and rs == 0.0 and Di >= 2
+            kk_next = 0
             for kk in range(nsteps):
+                if kk < kk_next:  # (taken by the chunk before)
+                    continue
+                if chunky:  # the plain step of many modes, nc steps at once (kernel_chunk)
+                    nc = _chunk_len(kk, nsteps, kidx, Mq * rec_stride, step, check_mask, n_total, Di)
+                    if nc >= 2:
+                        _chunk_plant(
+                            nc, kidx, Di, f, R, ring, jring, jflag, du, dyo, each, each_c, fused_each, Phi,
+                            G0, G1, Phi1, G01, G11, Cp, Dp, Cp1, Dp1, xp, xtmp, w0, w1, y, Yb, n, nb, b0,
+                        )  # fmt: skip
+                        _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb)
+                        for c in range(nc):
+                            _chunk_take(Ub, c, u, v, clip, has_sat, nb)
+                            for s in range(S):  # (the chain as in the plain step)
+                                if has_sat and codes[s] == NL_SATURATION:
+                                    for j in range(nb):
+                                        v_in[j] = v[j]
+                                    _nl_stage(NL_SATURATION, prm_b, s, v, nls, nb)
+                                    for j in range(nb):
+                                        if v[j] != v_in[j]:
+                                            clip[j] = 1.0
+                                else:
+                                    _nl_stage(codes[s], prm_b, s, v, nls, nb)
+                            step, kidx = _chunk_end(
+                                kk + c, kidx, step, t_base, h, dt, t_c0, r, held, ring, jflag, R, v, y,
+                                Yb[c + 1], acc, u, ussb, u_last, clip, nb,
+                            )  # fmt: skip
+                        kk_next = kk + nc
+                        continue
                 step += 1
                 t_new = t_base + (kk + 1) * h
                 h_right = h if kk + 1 < nsteps else h_after

@@ -1,0 +1,166 @@
+"""The chunked step of :func:`fopidlab.sim.kernel._kernel` for controllers with many modes (the FOPID's
+Oustaloup modes): ``nc`` consecutive steps at a time, the modes of all of them in one pass per mode pair.
+
+Why: a step of the plain loop streams every mode's coefficients (a, g, b_r) and state of the whole block
+through L1 (22 modes x 4 rows x 2 KiB per block-step for the FOPID: L2 bandwidth bound, ~0.35 ns per
+mode and candidate-step). The plant sees the controller only through the dead time of ``Di`` >= 2 steps,
+so the plant's outputs of the next ``nc <= Di`` steps are known before any of their controller outputs:
+
+1. the plant steps ``nc`` times ahead (:func:`_chunk_plant`), each from the input history as it stands
+   (every sample it reads is older than the chunk), its outputs into ``Yb`` rows 1 .. nc (row 0: y);
+2. the modes take the ``nc`` steps mode pair by mode pair (:func:`_chunk_modes`): a pair's coefficient
+   rows are loaded once from L2 and stay in L1 over the chunk, u of every step gathered in ``Ub``;
+3. step by step, the kernel runs the nonlinearity chain on u (its own ``_nl_stage``: a plug-in variant of
+   the kernel rebinds it) and :func:`_chunk_end` stores the history's new sample and adds the costs.
+
+Every lane computes what the plain loop computes, in the same order (the mode sum u = ((u0 + x_0) + x_1)
++ ...), so the results are bit-identical to it; the kernel takes a chunk only for the plain continuous
+step (no ramp, noise, anti-windup, open loop, sampled controller, per-candidate dead time or complex
+mode) and never across a step that records, checks divergence or ends its segment.
+"""
+
+from __future__ import annotations
+
+import numba
+
+from fopidlab.sim.kernel_steps import (
+    _plant_step_c,
+    _plant_step_each,
+    _read_delayed,
+    _store_sample,
+    plant_step,
+)
+from fopidlab.sim.loop import _FASTMATH
+
+#: the longest chunk (steps): ``Yb`` (CHUNK_MAX + 1, block) and ``Ub`` (CHUNK_MAX, block) stay in L1/L2
+CHUNK_MAX = 16
+#: the fewest real modes for which the kernel chunks (a PID's 2 modes gain nothing from it)
+CHUNK_MIN_MODES = 6
+
+
+@numba.njit(cache=True)
+def _chunk_len(kk, nsteps, kidx, per, step, check_mask, n_total, Di):
+    """How many steps from sub-step ``kk`` on one chunk may take: none of them the segment's last, a
+    record sample (every ``per`` samples), a divergence check or the horizon's last step; at most ``Di``
+    (the plant reads only samples older than the chunk) and :data:`CHUNK_MAX`."""
+    nc = min(Di, CHUNK_MAX, nsteps - kk - 1, n_total - step - 1)
+    nc = min(nc, per - kidx % per - 1)
+    nc = min(nc, check_mask - (step & check_mask))
+    return nc
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _chunk_plant(
+    nc, kidx, Di, f, R, ring, jring, jflag, du, dyo, each, each_c, fused_each,
+    Phi, G0, G1, Phi1, G01, G11, Cp, Dp, Cp1, Dp1, xp, xtmp, w0, w1, y, Yb, n, nb, b0,
+):  # fmt: skip
+    """The plant's ``nc`` steps of a chunk (the kernel's shared-delay read, d_u, the plant, d_y): ``Yb[0]``
+    y, step c's output into ``Yb[c + 1]``."""
+    for j in range(nb):
+        Yb[0, j] = y[j]
+    for c in range(nc):
+        i0 = kidx + c - Di
+        s0 = i0 % R
+        s0m = (i0 - 1) % R
+        jump0 = jflag[s0] and f > 0.0
+        s1 = (i0 + 1) % R
+        jump1 = jflag[s1]
+        _read_delayed(ring, jring, s0, s0m, s1, jump0, jump1, f, w0, w1, nb)
+        if du != 0.0:
+            for j in range(nb):
+                w0[j] += du
+                w1[j] += du
+        ynew = Yb[c + 1]
+        if each:
+            _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
+        elif each_c:
+            _plant_step_c(Phi1, G01, G11, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
+        else:
+            plant_step(Phi1, G01, G11, Cp1, Dp1, xp, xtmp, w0, w1, ynew, n, nb)
+        if dyo != 0.0:
+            for j in range(nb):
+                ynew[j] += dyo
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb):
+    """The real modes' ``nc`` steps of a chunk under the constant reference ``r``: z[k+1] = a z[k] + g y[k]
+    + b_r r and u[k+1] = (drb r - dy_eff y[k+1]) + the sum of the modes in order, two modes per pass (the
+    plain step's arithmetic), a pair's rows reused from L1 over the chunk."""
+    for c in range(nc):
+        for j in range(nb):
+            Ub[c, j] = drb[j] * r - dy_eff[j] * Yb[c + 1, j]
+    m = 0
+    while m + 1 < Mr:
+        for c in range(nc):
+            for j in range(nb):
+                yj = Yb[c, j]
+                x = ra[m, j] * xr[m, j] + rg[m, j] * yj + rbr[m, j] * r
+                x2 = ra[m + 1, j] * xr[m + 1, j] + rg[m + 1, j] * yj + rbr[m + 1, j] * r
+                xr[m, j] = x
+                xr[m + 1, j] = x2
+                Ub[c, j] = (Ub[c, j] + x) + x2
+        m += 2
+    if m < Mr:
+        for c in range(nc):
+            for j in range(nb):
+                x = ra[m, j] * xr[m, j] + rg[m, j] * Yb[c, j] + rbr[m, j] * r
+                xr[m, j] = x
+                Ub[c, j] += x
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _chunk_take(Ub, c, u, v, clip, has_sat, nb):
+    """Step c's controller output into u and the chain's input v (a saturation's clipping flag reset)."""
+    for j in range(nb):
+        u[j] = Ub[c, j]
+        v[j] = u[j]
+    if has_sat:
+        for j in range(nb):
+            clip[j] = 0.0
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _chunk_end(
+    kc, kidx, step, t_base, h, dt, t_c0, r, held, ring, jflag, R, v, y, ynew, acc, u, ussb, u_last, clip, nb
+):  # fmt: skip
+    """The end of sub-step ``kc`` (not its segment's last) of a chunk: the history's new sample, y, the
+    costs, the peak and the effort (the plain step's passes and weights); returns the step count and the
+    sample index after it."""
+    step += 1
+    t_new = t_base + (kc + 1) * h
+    h_right = h
+    wgt = 0.5 * (h + h_right)
+    w_all = wgt
+    t_w = t_new - t_c0
+    if t_w <= 1e-9 * dt:
+        wgt = 0.5 * h_right if t_w > -1e-9 * dt else 0.0
+        t_w = 0.0
+    r_k1 = r
+    kidx += 1
+    slot = kidx % R
+    jflag[slot] = held
+    _store_sample(ring, slot, v, y, ynew, nb)
+    for j in range(nb):
+        e = r_k1 - y[j]
+        e2 = e * e
+        ea = abs(e)
+        acc[0, j] += wgt * e2
+        acc[1, j] += wgt * ea
+        acc[2, j] += wgt * t_w * e2
+        acc[3, j] += wgt * t_w * ea
+        acc[6, j] += wgt * e
+    for j in range(nb):
+        yj = y[j]
+        pk = acc[4, j]
+        up = yj > pk
+        acc[4, j] = yj if up else pk
+        acc[5, j] = t_new if up else acc[5, j]
+    for j in range(nb):
+        uj = u[j]
+        acc[7, j] += w_all * (uj * uj)
+        acc[8, j] += w_all * abs(uj - ussb[j])
+        acc[9, j] += abs(uj - u_last[j])
+        u_last[j] = uj
+        acc[10, j] += w_all * clip[j]
+    return step, kidx
