@@ -453,7 +453,7 @@ def _kernel(
                 if kk < kk_next:  # (taken by the chunk before)
                     continue
                 if chunky:  # the plain step of many modes, nc steps at once (kernel_chunk)
-                    nc = _chunk_len(kk, nsteps, kidx, Mq * rec_stride, step, check_mask, n_total, Di)
+                    nc = _chunk_len(kk, nsteps, step, check_mask, n_total, Di)
                     if nc >= 2:
                         _chunk_plant(
                             nc, kidx, Di, f, R, ring, jring, jflag, du, dyo, each, each_c, fused_each, Phi,
@@ -476,6 +476,8 @@ def _kernel(
                                 kk + c, kidx, step, t_base, h, dt, t_c0, r, held, ring, jflag, R, v, y,
                                 Yb[c + 1], acc, u, ussb, u_last, clip, nb,
                             )  # fmt: skip
+                            if kidx % (Mq * rec_stride) == 0:
+                                _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, cand, y, u, v, nb, full)
                         kk_next = kk + nc
                         continue
                 step += 1

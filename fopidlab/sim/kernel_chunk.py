@@ -16,7 +16,7 @@ so the plant's outputs of the next ``nc <= Di`` steps are known before any of th
 Every lane computes what the plain loop computes, in the same order (the mode sum u = ((u0 + x_0) + x_1)
 + ...), so the results are bit-identical to it; the kernel takes a chunk only for the plain continuous
 step (no ramp, noise, anti-windup, open loop, sampled controller, per-candidate dead time or complex
-mode) and never across a step that records, checks divergence or ends its segment.
+mode) and never across a step that checks divergence or ends its segment.
 """
 
 from __future__ import annotations
@@ -39,14 +39,12 @@ CHUNK_MIN_MODES = 6
 
 
 @numba.njit(cache=True)
-def _chunk_len(kk, nsteps, kidx, per, step, check_mask, n_total, Di):
+def _chunk_len(kk, nsteps, step, check_mask, n_total, Di):
     """How many steps from sub-step ``kk`` on one chunk may take: none of them the segment's last, a
-    record sample (every ``per`` samples), a divergence check or the horizon's last step; at most ``Di``
-    (the plant reads only samples older than the chunk) and :data:`CHUNK_MAX`."""
+    divergence check or the horizon's last step (the kernel records within a chunk); at most ``Di`` (the
+    plant reads only samples older than the chunk) and :data:`CHUNK_MAX`."""
     nc = min(Di, CHUNK_MAX, nsteps - kk - 1, n_total - step - 1)
-    nc = min(nc, per - kidx % per - 1)
-    nc = min(nc, check_mask - (step & check_mask))
-    return nc
+    return min(nc, check_mask - (step & check_mask))
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
