@@ -23,6 +23,7 @@ from fopidlab.models.nonlinearities import (
 )
 from fopidlab.sim.kernel_chunk import (
     CHUNK_MAX,
+    CHUNK_MIN_LANES,
     CHUNK_MIN_MODES,
     _chunk_end,
     _chunk_len,
@@ -452,7 +453,7 @@ def _kernel(
             for kk in range(nsteps):
                 if kk < kk_next:  # (taken by the chunk before)
                     continue
-                if chunky:  # the plain step of many modes, nc steps at once (kernel_chunk)
+                if chunky and nb >= CHUNK_MIN_LANES:  # the plain step of many modes, nc steps at once
                     nc = _chunk_len(kk, nsteps, step, check_mask, n_total, Di)
                     if nc >= 2:
                         _chunk_plant(

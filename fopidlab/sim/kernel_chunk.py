@@ -36,6 +36,10 @@ from fopidlab.sim.loop import _FASTMATH
 CHUNK_MAX = 16
 #: the fewest real modes for which the kernel chunks (a PID's 2 modes gain nothing from it)
 CHUNK_MIN_MODES = 6
+#: the fewest lanes (live candidates of a block) for which it chunks: a small block's modes stay in L1 over
+#: the plain steps anyway, and the chunk's extra passes cost more than they save (FOPID, 30 and 60
+#: candidates: 4-7 % slower chunked, 100 and more: 8-14 % faster; CPU time, interleaved)
+CHUNK_MIN_LANES = 48
 
 
 @numba.njit(cache=True)

@@ -93,18 +93,27 @@ def _pack_rows(
 
     def gather(mask: np.ndarray, parts: tuple[Any, ...]) -> np.ndarray:
         """The selected modes first, in order, as (nlv, 6, nblk, len(parts), width, block) of the parts
-        (real and/or imaginary) of their coefficients."""
+        (real and/or imaginary) of their coefficients. Where every candidate selects the same modes (one
+        controller structure: a tuning population) they are a column selection, written straight into
+        the block-major layout (a gather per candidate and a padded copy cost ~20 ms at P 200)."""
         count = mask.sum(axis=1)
         width = int(count.max()) if P else 0
-        out = np.zeros((nlv, 6, len(parts), nblk * block, width))
-        if width:
+        out = np.zeros((nlv, 6, nblk, len(parts), width, block))
+        if not width:
+            return out
+        if np.all(mask == mask[:1]):
+            picked = coeffs[:, :, :, np.flatnonzero(mask[0])]
+            valid = None
+        else:
             order = np.argsort(~mask, axis=1, kind="stable")[:, :width]
             picked = np.take_along_axis(coeffs, np.broadcast_to(order, (nlv, 6, *order.shape)), axis=3)
             valid = np.arange(width)[None, :] < count[:, None]
-            for k, part in enumerate(parts):
-                out[:, :, k, :P] = np.where(valid, part(picked), 0.0)
-        out = out.reshape(nlv, 6, len(parts), nblk, block, width)
-        return np.ascontiguousarray(out.transpose(0, 1, 3, 2, 5, 4))  # (nlv, 6, nblk, parts, width, block)
+        for k, part in enumerate(parts):
+            vals = part(picked) if valid is None else np.where(valid, part(picked), 0.0)  # (nlv, 6, P, width)
+            for b in range(nblk):
+                rows = vals[:, :, b * block : min(P, (b + 1) * block)]
+                out[:, :, b, k, :, : rows.shape[2]] = rows.transpose(0, 1, 3, 2)
+        return out
 
     real = gather(is_real, (np.real,))[:, :, :, 0]
     cplx = gather(is_cplx, (np.real, np.imag))
