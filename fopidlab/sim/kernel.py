@@ -28,6 +28,7 @@ from fopidlab.sim.kernel_chunk import (
     _chunk_end,
     _chunk_len,
     _chunk_modes,
+    _chunk_modes8,
     _chunk_plant,
     _chunk_take,
 )
@@ -223,6 +224,7 @@ def _kernel(
     chunking = chunking and Mc == 0 and Mr >= CHUNK_MIN_MODES
     Yb = np.empty((CHUNK_MAX + 1, nb) if chunking else (1, 1))
     Ub = np.empty((CHUNK_MAX, nb) if chunking else (1, 1))
+    rv8 = np.empty(8)
     for bi in range((P + block - 1) // block):
         b0 = bi * block
         nb = block_nb
@@ -455,12 +457,18 @@ def _kernel(
                     continue
                 if chunky and nb >= CHUNK_MIN_LANES:  # the plain step of many modes, nc steps at once
                     nc = _chunk_len(kk, nsteps, step, check_mask, n_total, Di)
+                    nc = 8 if nc >= 8 else nc
                     if nc >= 2:
                         _chunk_plant(
                             nc, kidx, Di, f, R, ring, jring, jflag, du, dyo, each, each_c, fused_each, Phi,
                             G0, G1, Phi1, G01, G11, Cp, Dp, Cp1, Dp1, xp, xtmp, w0, w1, y, Yb, n, nb, b0,
                         )  # fmt: skip
-                        _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb)
+                        if nc == 8:  # (unrolled: the states and coefficients in registers over the chunk)
+                            for c in range(8):
+                                rv8[c] = r
+                            _chunk_modes8(Yb, Ub, ra, rg, rbr, xr, rv8, drb, dy_eff, Mr, nb)
+                        else:
+                            _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb)
                         for c in range(nc):
                             _chunk_take(Ub, c, u, v, clip, has_sat, nb)
                             for s in range(S):  # (the chain as in the plain step)

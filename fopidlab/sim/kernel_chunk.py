@@ -112,6 +112,87 @@ def _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
+def _chunk_modes8(Yb, Ub, ra, rg, rbr, xr, rv, drb, dy_eff, Mr, nb):
+    """:func:`_chunk_modes` of a chunk of exactly 8 steps, unrolled: a mode pair's states and coefficients
+    stay in registers over the 8 steps and each pair is one vectorized pass over the block (one entry of
+    LLVM's overlap checks instead of eight). The same arithmetic per lane and step, in the same order. The
+    reference comes as ``rv`` (8 copies of r): with r itself the eight products b_r r are one common
+    subexpression, which then no longer contracts into each step's FMA (not the plain step's bits)."""
+    for c in range(8):
+        for j in range(nb):
+            Ub[c, j] = drb[j] * rv[c] - dy_eff[j] * Yb[c + 1, j]
+    m = 0
+    while m + 1 < Mr:
+        for j in range(nb):
+            a1 = ra[m, j]
+            g1 = rg[m, j]
+            c1 = rbr[m, j]
+            a2 = ra[m + 1, j]
+            g2 = rg[m + 1, j]
+            c2 = rbr[m + 1, j]
+            x = xr[m, j]
+            x2 = xr[m + 1, j]
+            yj = Yb[0, j]
+            x = a1 * x + g1 * yj + c1 * rv[0]
+            x2 = a2 * x2 + g2 * yj + c2 * rv[0]
+            Ub[0, j] = (Ub[0, j] + x) + x2
+            yj = Yb[1, j]
+            x = a1 * x + g1 * yj + c1 * rv[1]
+            x2 = a2 * x2 + g2 * yj + c2 * rv[1]
+            Ub[1, j] = (Ub[1, j] + x) + x2
+            yj = Yb[2, j]
+            x = a1 * x + g1 * yj + c1 * rv[2]
+            x2 = a2 * x2 + g2 * yj + c2 * rv[2]
+            Ub[2, j] = (Ub[2, j] + x) + x2
+            yj = Yb[3, j]
+            x = a1 * x + g1 * yj + c1 * rv[3]
+            x2 = a2 * x2 + g2 * yj + c2 * rv[3]
+            Ub[3, j] = (Ub[3, j] + x) + x2
+            yj = Yb[4, j]
+            x = a1 * x + g1 * yj + c1 * rv[4]
+            x2 = a2 * x2 + g2 * yj + c2 * rv[4]
+            Ub[4, j] = (Ub[4, j] + x) + x2
+            yj = Yb[5, j]
+            x = a1 * x + g1 * yj + c1 * rv[5]
+            x2 = a2 * x2 + g2 * yj + c2 * rv[5]
+            Ub[5, j] = (Ub[5, j] + x) + x2
+            yj = Yb[6, j]
+            x = a1 * x + g1 * yj + c1 * rv[6]
+            x2 = a2 * x2 + g2 * yj + c2 * rv[6]
+            Ub[6, j] = (Ub[6, j] + x) + x2
+            yj = Yb[7, j]
+            x = a1 * x + g1 * yj + c1 * rv[7]
+            x2 = a2 * x2 + g2 * yj + c2 * rv[7]
+            Ub[7, j] = (Ub[7, j] + x) + x2
+            xr[m, j] = x
+            xr[m + 1, j] = x2
+        m += 2
+    if m < Mr:
+        for j in range(nb):
+            a1 = ra[m, j]
+            g1 = rg[m, j]
+            c1 = rbr[m, j]
+            x = xr[m, j]
+            x = a1 * x + g1 * Yb[0, j] + c1 * rv[0]
+            Ub[0, j] += x
+            x = a1 * x + g1 * Yb[1, j] + c1 * rv[1]
+            Ub[1, j] += x
+            x = a1 * x + g1 * Yb[2, j] + c1 * rv[2]
+            Ub[2, j] += x
+            x = a1 * x + g1 * Yb[3, j] + c1 * rv[3]
+            Ub[3, j] += x
+            x = a1 * x + g1 * Yb[4, j] + c1 * rv[4]
+            Ub[4, j] += x
+            x = a1 * x + g1 * Yb[5, j] + c1 * rv[5]
+            Ub[5, j] += x
+            x = a1 * x + g1 * Yb[6, j] + c1 * rv[6]
+            Ub[6, j] += x
+            x = a1 * x + g1 * Yb[7, j] + c1 * rv[7]
+            Ub[7, j] += x
+            xr[m, j] = x
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _chunk_take(Ub, c, u, v, clip, has_sat, nb):
     """Step c's controller output into u and the chain's input v (a saturation's clipping flag reset)."""
     for j in range(nb):
