@@ -457,7 +457,6 @@ def _kernel(
                     continue
                 if chunky and nb >= CHUNK_MIN_LANES:  # the plain step of many modes, nc steps at once
                     nc = _chunk_len(kk, nsteps, step, check_mask, n_total, Di)
-                    nc = 8 if nc >= 8 else nc
                     if nc >= 2:
                         _chunk_plant(
                             nc, kidx, Di, f, R, ring, jring, jflag, du, dyo, each, each_c, fused_each, Phi,

@@ -32,8 +32,9 @@ from fopidlab.sim.kernel_steps import (
 )
 from fopidlab.sim.loop import _FASTMATH
 
-#: the longest chunk (steps): ``Yb`` (CHUNK_MAX + 1, block) and ``Ub`` (CHUNK_MAX, block) stay in L1/L2
-CHUNK_MAX = 16
+#: the longest chunk (steps; a chunk of this length takes the unrolled :func:`_chunk_modes8`): ``Yb``
+#: (CHUNK_MAX + 1, block) and ``Ub`` (CHUNK_MAX, block) stay in L1/L2
+CHUNK_MAX = 8
 #: the fewest real modes for which the kernel chunks (a PID's 2 modes gain nothing from it)
 CHUNK_MIN_MODES = 6
 #: the fewest lanes (live candidates of a block) for which it chunks: a small block's modes stay in L1 over
