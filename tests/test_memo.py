@@ -95,3 +95,21 @@ def test_delayed_input_weights_memo_is_bit_identical(hold):
     for x, y, z in zip(got[:3], again[:3], ref[:3], strict=True):
         assert x is y and x.tobytes() == z.tobytes() and not x.flags.writeable
     assert got[3] == ref[3] == 7
+
+
+def test_plant_coefficient_trim_equals_numpy():
+    """TransferFunctionPlant strips leading zeros without numpy's trim_zeros (a diagnosis builds ~10^4 plants
+    per case): the same arrays, bit for bit, as ``np.trim_zeros(np.asarray(v, float), "f")``, and the
+    plant's (num, den) as the numpy formula gives them."""
+    from fopidlab.models.plants import _trimmed
+
+    for v in ([0.0, 0.0, 1.0, 2.0], [-0.0, 3.0, 0.0], [0.0, 0.0], [1.0, 0.0, 0.0], [5e-324, 0.0, 1.0], [7.0]):
+        ref = np.trim_zeros(np.asarray(v, dtype=float), "f")
+        got = _trimmed(v)
+        assert got.tobytes() == ref.tobytes() and got.shape == ref.shape and got.dtype == ref.dtype
+    p = TransferFunctionPlant([0.0, 2.0, 1.0], [0.0, 4.0, 3.0, 2.0], delay=0.2)
+    num, den = p.transfer_function()
+    n_ref, d_ref = np.array([2.0, 1.0]), np.array([4.0, 3.0, 2.0])
+    assert num.tobytes() == (n_ref / 4.0).tobytes() and den.tobytes() == (d_ref / 4.0).tobytes()
+    num[0] = 99.0  # the caller's array: the plant is not touched
+    assert p.transfer_function()[0][0] == 0.5

@@ -13,6 +13,7 @@ register it in :data:`REGISTRY`.
 from __future__ import annotations
 
 import functools
+import math
 import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -31,10 +32,21 @@ def _as_float_list(value: Any, name: str) -> list[float]:
     for i, item in enumerate(value):
         if isinstance(item, bool) or not isinstance(item, (int, float)):
             raise ConfigError(f"{name}[{i}] must be a number, got {item!r}")
-        if not np.isfinite(item):
+        # math.isfinite for floats (numpy's scalar call costs ~1 us: the diagnosis builds ~10^4 plants per
+        # case); ints keep numpy's check (the same verdict, the same error for one too large for a float)
+        if not (math.isfinite(item) if isinstance(item, float) else np.isfinite(item)):
             raise ConfigError(f"{name}[{i}] must be finite, got {item!r}")
         out.append(float(item))
     return out
+
+
+def _trimmed(values: list[float]) -> np.ndarray:
+    """``np.trim_zeros(np.asarray(values, float), "f")`` for a list of floats, without numpy's per-call
+    overhead (~10 us; a diagnosis asks ~5 x 10^4 times): the leading exact zeros dropped."""
+    k = 0
+    while k < len(values) and values[k] == 0:
+        k += 1
+    return np.array(values[k:], dtype=float)
 
 
 @functools.lru_cache(maxsize=2048)
@@ -134,8 +146,8 @@ class TransferFunctionPlant(Plant):
     def __post_init__(self) -> None:
         self.num = _as_float_list(self.num, "plant.num")
         self.den = _as_float_list(self.den, "plant.den")
-        num = np.trim_zeros(np.asarray(self.num), "f")
-        den = np.trim_zeros(np.asarray(self.den), "f")
+        num = _trimmed(self.num)
+        den = _trimmed(self.den)
         if den.size == 0:
             raise ConfigError("plant.den must not be all zeros")
         if num.size == 0:
@@ -145,8 +157,8 @@ class TransferFunctionPlant(Plant):
         _check_delay(self.delay, "plant.delay")
 
     def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
-        num = np.trim_zeros(np.asarray(self.num, dtype=float), "f")
-        den = np.trim_zeros(np.asarray(self.den, dtype=float), "f")
+        num = _trimmed(self.num)
+        den = _trimmed(self.den)
         return num / den[0], den / den[0]
 
 
