@@ -48,6 +48,8 @@ def simulate_open_loop(
     if hold not in ("foh", "zoh"):
         raise ConfigError(f"hold must be 'foh' or 'zoh', got {hold!r}")
     u = _contig(u).ravel()
+    if not u.flags.writeable:  # a read-only input is another kernel signature: a second ~30 s numba compile
+        u = u.copy()
     P, N = len(loops), u.size
     y = np.zeros((P, N))
     v = np.zeros((P, N))
