@@ -19,10 +19,11 @@ References (each test names the one it uses):
 
 from __future__ import annotations
 
+# python-control (and the matplotlib.pyplot it imports, ~2 s) is imported in the tests that use it, not
+# here: every pytest-xdist worker imports every test module at collection
 import json
 import math
 
-import control
 import numpy as np
 import pytest
 import scipy.optimize
@@ -143,6 +144,7 @@ def sat_result():
 
 def test_saturation_pid_margins_match_python_control(sat_result):
     """[PC] on the exact frequency response: every phase crossing (w, GM) and the gain crossing (w, PM)."""
+    import control
     m = sat_result.margins[0]
     lo, hi = m.w_range
     w = np.geomspace(lo, hi, 10_000)  # python-control's FRD smoothing grows ~n^2: 10^4 points, ~1 s
@@ -281,6 +283,7 @@ def test_incubator_continuous_crossover_is_stability_wc(incubator):
 def test_incubator_sampled_margins_match_python_control_zoh(incubator):
     """[PC] 'poly' method on C(z) G(z) with G(z) from control.sample_system (independent ZOH), the
     feedthrough delayed by one sample as the sampled kernel reads y(kT^-)."""
+    import control
     cfg, res = incubator
     ctrl, plant = cfg.loop.controller, cfg.loop.plant
     T = ctrl.T

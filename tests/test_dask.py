@@ -4,6 +4,7 @@ every config field. The cluster is a real one on loopback: 2 worker processes of
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -22,16 +23,15 @@ from fopidlab.studies import backends
 from fopidlab.studies.backends import RunnerSpec, parse_runner, with_runner
 from fopidlab.studies.tuning_study import expand_groups, run_tuning
 
-try:
-    import distributed
-except ImportError:  # the optional extra fopidlab[dask]; the config and CLI checks below run without it
-    distributed = None
+# distributed (the optional extra fopidlab[dask]; the config and CLI checks below run without it) is imported
+# by the tests that use it, not here: its ~1 s import would run on every pytest-xdist worker at collection
+HAVE_DISTRIBUTED = importlib.util.find_spec("distributed") is not None
 
 # module-scoped fixtures: under pytest-xdist (`make test`: -n 2 --dist loadgroup) the module stays on one
 # worker, so they are built once
 pytestmark = pytest.mark.xdist_group("test_dask")
 needs_distributed = pytest.mark.skipif(
-    distributed is None, reason="distributed is not installed (pip install '.[dask]')"
+    not HAVE_DISTRIBUTED, reason="distributed is not installed (pip install '.[dask]')"
 )
 
 ROOT = REPO
@@ -53,6 +53,8 @@ def small_config():
 
 @pytest.fixture(scope="module")
 def cluster():
+    import distributed
+
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
     ) as c:
@@ -89,6 +91,8 @@ def test_a_worker_killed_mid_study_loses_and_duplicates_no_run(cluster, tmp_path
     """SIGKILL the worker computing a group as soon as the first group is back: the scheduler reruns its
     tasks on the other worker (their transition story shows a second 'processing'), and the results equal
     the local run's, every run exactly once."""
+    import distributed
+
     cfg = small_config()
     run_tuning(cfg, tmp_path / "local", jobs=1, quick=True, figures=False)
     with distributed.Client(cluster.scheduler_address, set_as_default=False) as client:

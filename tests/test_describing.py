@@ -12,10 +12,11 @@ References:
 
 from __future__ import annotations
 
+# python-control (and the matplotlib.pyplot it imports, ~2 s) is imported in the tests that use it, not
+# here: every pytest-xdist worker imports every test module at collection
 import json
 import warnings
 
-import control
 import numpy as np
 import pytest
 import scipy.optimize
@@ -325,6 +326,7 @@ def test_pid_quench_claim_does_not_hold(ctrl):
 
 
 def _ct_loop(controller=None, pade_order=3):
+    import control
     num, den = DcMotorPlant().transfer_function()
     G = control.tf(num, den) * control.tf(*control.pade(0.01, pade_order))
     if controller is None:
@@ -344,6 +346,7 @@ def _ours(sys):
 
 
 def _theirs(sys, F, A, omega=None):
+    import control
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return [
@@ -355,6 +358,7 @@ def _theirs(sys, F, A, omega=None):
 def test_python_control_same_crossing_on_pade_loop():
     """Fig. 1 loop with a 3rd-order Pade delay: both find the Table 2 cycle (python-control to its minimize
     tolerance, ~1e-6), and ours with the Pade delay equals ours with the exact delay to 1e-7 (L = 0.01 s)."""
+    import control
     G = _ct_loop()
     F = control.friction_backlash_nonlinearity(2 * H0)  # python-control's b is the full play width, 2 H
     A = np.geomspace(0.0505, 2.0, 120)  # above the near-play cycle: one crossing in this box
@@ -374,6 +378,7 @@ def test_python_control_duplicates_a_crossing():
     """4/(s(s+1)^2) with saturation crosses the locus at w = 1 exactly (G(j) = -2, N(X) = 1/2). With a
     frequency grid that contains w = 1 (logspace(-2, 2, 401)) python-control reports the crossing twice (a
     shared Nyquist vertex counts on both segments) and only to ~1e-5; ours reports it once, to round-off."""
+    import control
     G = control.tf([4], [1, 2, 1, 0])
     theirs = _theirs(
         G, control.saturation_nonlinearity(1), np.linspace(1, 5, 41), omega=np.logspace(-2, 2, 401)
@@ -393,6 +398,7 @@ def test_python_control_invents_crossings_where_none_exist():
     """The quenching FOPID (eq. 59, Oustaloup realization, Pade delay) misses the locus. With the amplitude
     grid linspace(0.0501, 2, 200) python-control's chords of the locus near X -> H cut across the Nyquist
     curve: it reports crossings, which its refinement then drives to negative amplitudes. Ours: none."""
+    import control
     sys = _ct_loop(FOPID59)
     F = control.friction_backlash_nonlinearity(2 * H0)
     theirs = _theirs(sys, F, np.linspace(0.0501, 2.0, 200))

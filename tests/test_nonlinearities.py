@@ -18,9 +18,10 @@ Measured analytic-vs-numeric errors (n_samples = 4096, one warm-up period):
   max |N - N_num| / S(X) ~ 7.7e-4 (= pi/n) where S(X) = 4 max|v| / (pi X) bounds |N| -> tolerance 1e-3 * S.
 """
 
+# python-control (and the matplotlib.pyplot it imports, ~2 s) is imported in the tests that use it, not
+# here: every pytest-xdist worker imports every test module at collection
 import math
 
-import control
 import numba
 import numpy as np
 import pytest
@@ -214,6 +215,7 @@ def test_quantizer_df_relay_sum():
 # --------------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("H", [0.05, 0.5])
 def test_backlash_vs_python_control(H):
+    import control
     pc = control.friction_backlash_nonlinearity(2 * H)
     X = np.concatenate([[H * 0.5, H], np.geomspace(H * 1.001, 100 * H, 40)])
     ours = Backlash(H=H).describing_function(X)
@@ -230,6 +232,7 @@ def test_backlash_vs_python_control(H):
 
 
 def test_saturation_vs_python_control():
+    import control
     pc = control.saturation_nonlinearity(0.7)
     X = np.concatenate([[0.1, 0.7], np.geomspace(0.71, 50, 30)])
     theirs = np.array([complex(pc.describing_function(x)) for x in X])
@@ -239,6 +242,7 @@ def test_saturation_vs_python_control():
 
 
 def test_asymmetric_saturation_numeric_first_harmonic():
+    import control
     lo, hi = -0.3, 0.8
     nl = Saturation(lower=lo, upper=hi)
     assert not nl.is_symmetric and not nl.is_odd_static
@@ -259,6 +263,7 @@ def test_asymmetric_saturation_numeric_first_harmonic():
 
 
 def test_relay_vs_python_control():
+    import control
     M, h = 1.2, 0.25
     pc = control.relay_hysteresis_nonlinearity(M, h)
     X = np.geomspace(h * 1.0001, 50 * h, 40)
@@ -285,6 +290,7 @@ def test_relay_vs_python_control():
 
 def test_numeric_df_vs_python_control_numeric():
     # python-control's own numeric DF of its backlash (try_method=False) vs ours
+    import control
     H = 0.1
     X = np.array([0.15, 0.3, 1.0])
     theirs = np.array(

@@ -23,10 +23,11 @@ Oracles:
 
 from __future__ import annotations
 
+# python-control (and the matplotlib.pyplot it imports, ~2 s) is imported in the tests that use it, not
+# here: every pytest-xdist worker imports every test module at collection
 import json
 import math
 
-import control
 import numpy as np
 import pytest
 import scipy.optimize
@@ -119,6 +120,7 @@ def _margins(data, variant):
 
 def _check_against_python_control(m, L):
     """[PC] on [NP] over the variant's band: GM and its crossover, PM and its crossover, delay margin."""
+    import control
     w = np.geomspace(m["w_min_rad_s"], m["w_max_rad_s"], 10_000)  # python-control's FRD cost grows ~n^2
     z = L(w)
     gm, pm, _sm, wpc, wgc, _ws = control.stability_margins((np.abs(z), np.degrees(np.angle(z)), w))
@@ -149,6 +151,8 @@ def test_discrete_loop_margins(analyzed):
     plant's feedthrough is zero), and the continuous FOPID it approximates against [PC] on [NP]. (Its 'poly'
     method is no oracle at this order: the 22-coefficient C(z) gives it spurious crossings, e.g. a "GM 4.17"
     at 1.258 rad/s where arg L = -135 deg.)"""
+    import control
+
     from fopidlab.models.discrete import DiscreteFOPID
 
     data = analyzed["d_discrete_fopid"]
