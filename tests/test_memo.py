@@ -113,3 +113,24 @@ def test_plant_coefficient_trim_equals_numpy():
     assert num.tobytes() == (n_ref / 4.0).tobytes() and den.tobytes() == (d_ref / 4.0).tobytes()
     num[0] = 99.0  # the caller's array: the plant is not touched
     assert p.transfer_function()[0][0] == 0.5
+
+
+def test_inverse_zoh_memo_is_bit_identical_copies_and_refuses_every_time():
+    """An ArxPlant's transfer function is the inverse ZOH (a matrix logarithm), asked at every frequency a
+    stability or margin search evaluates: memoized, each result equal bit for bit to the unmemoized body,
+    handed out as copies; a pole on the negative real axis is refused on every call."""
+    from fopidlab.errors import ConfigError
+    from fopidlab.models.plants import ArxPlant
+
+    p = ArxPlant(a=[1.0, -1.5, 0.56], b=[0.0, 0.3, 0.1], ts=0.1, delay_samples=2)
+    num, den = p.transfer_function()
+    ref_num, ref_den = dz._discrete_to_continuous_zoh(*p.discrete_transfer_function(), 0.1)
+    assert num.tobytes() == ref_num.tobytes() and den.tobytes() == ref_den.tobytes()
+    num[0] = 99.0  # the caller's copy: the memo is not touched
+    again = p.transfer_function()
+    assert again[0].tobytes() == ref_num.tobytes() and again[0].flags.writeable
+    assert dz._d2c_cached.cache_info().hits >= 1
+    bad = ArxPlant(a=[1.0, 0.5], b=[1.0], ts=0.1)  # the pole z = -0.5
+    for _ in range(2):
+        with pytest.raises(ConfigError, match="negative real axis"):
+            bad.transfer_function()

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 
 import numpy as np
 
@@ -309,10 +310,45 @@ def discrete_to_continuous_zoh(
     :func:`zoh_matrices`' exponential); requires no discrete pole on the negative real axis (then no real
     continuous equivalent exists).
     """
+    numz = np.ascontiguousarray(numz, dtype=float)
+    denz = np.ascontiguousarray(denz, dtype=float)
+    (num, den), caught = _d2c_cached(numz.shape, numz.tobytes(), denz.shape, denz.tobytes(), float(ts))
+    for message, category in caught:  # scipy's warnings (badly conditioned coefficients), on every call
+        warnings.warn(message, category, stacklevel=2)
+    return num.copy(), den.copy()
+
+
+@functools.lru_cache(maxsize=256)
+def _d2c_cached(
+    num_shape: tuple[int, ...], num: bytes, den_shape: tuple[int, ...], den: bytes, ts: float
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[tuple[str, type[Warning]], ...]]:
+    """:func:`discrete_to_continuous_zoh` memoized on the coefficients' bytes, with the warnings computing it
+    raised: an ARX plant's transfer function is this matrix logarithm, and a stability or margin sweep asks
+    for it at every frequency it evaluates (~100 times per command). A refusal is not memoized (it raises
+    before the logarithm, cheaply, with the warnings raised before it)."""
+    rec: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as rec:
+            warnings.simplefilter("always")
+            out = _discrete_to_continuous_zoh(
+                np.frombuffer(num).reshape(num_shape), np.frombuffer(den).reshape(den_shape), ts
+            )
+    except ConfigError:
+        for w in rec:
+            warnings.warn(str(w.message), w.category, stacklevel=3)
+        raise
+    for x in out:
+        x.setflags(write=False)
+    return out, tuple((str(w.message), w.category) for w in rec)
+
+
+def _discrete_to_continuous_zoh(
+    numz: np.ndarray, denz: np.ndarray, ts: float
+) -> tuple[np.ndarray, np.ndarray]:
     import scipy.linalg
     import scipy.signal
 
-    numz = np.trim_zeros(np.asarray(numz, dtype=float), "f")  # b0 = 0 is the usual ARX: a lower degree
+    numz = np.trim_zeros(numz, "f")  # b0 = 0 is the usual ARX: a lower degree
     Ad, Bd, Cd, Dd = scipy.signal.tf2ss(numz if numz.size else [0.0], denz)
     n = Ad.shape[0]
     poles = np.linalg.eigvals(Ad)
