@@ -89,39 +89,11 @@ def write_json(
 
 
 def save_figure(fig: Any, path: Path, **kwargs: Any) -> None:
-    """``fig.savefig`` atomically (the format from the file suffix, as matplotlib would pick it).
-
-    A PNG figure with a layout engine (the project's figures use ``constrained_layout``) is laid out once,
-    at the saving dpi, then saved with the engine off (and the engine restored): ``savefig`` would draw it
-    twice, a layout pass and a rendering pass that runs the layout again (~40 % of a figure's cost). The
-    same bytes: tests/test_save_figure.py compares both ways."""
+    """``fig.savefig`` atomically (the format from the file suffix, as matplotlib would pick it)."""
     path = Path(path)
     kwargs.setdefault("format", path.suffix.lstrip(".") or "png")
-    engine = fig.get_layout_engine()
     with atomic_open(path, "wb") as fh:
-        plain = kwargs["format"] != "png" or kwargs.get("bbox_inches") is not None
-        if engine is None or plain or _savefig_rc("savefig.bbox") is not None:
-            fig.savefig(fh, **kwargs)
-            return
-        dpi = kwargs.get("dpi", _savefig_rc("savefig.dpi"))
-        saved_dpi = fig.dpi
-        try:
-            fig.dpi = fig.dpi if dpi == "figure" else dpi
-            fig.draw_without_rendering()
-        finally:
-            fig.dpi = saved_dpi
-        fig.set_layout_engine("none")
-        try:
-            fig.savefig(fh, **kwargs)
-        finally:
-            fig.set_layout_engine(engine)
-
-
-def _savefig_rc(key: str) -> Any:
-    import matplotlib
-
-    rc: Any = matplotlib.rcParams
-    return rc[key]
+        fig.savefig(fh, **kwargs)
 
 
 def rows_csv(rows: list[dict[str, Any]], digits: int = 10) -> str:
