@@ -208,8 +208,14 @@ def test_sigkill_then_rerun_resumes_and_equals_an_uninterrupted_run(tmp_path):
     assert 1 <= len(before) < 9, "the kill must land mid-way"
     assert not (out / "quick" / "results.csv").exists()
 
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
+    # the rerun: the same command, in this process (a new interpreter and its two loky workers cost ~6 s CPU
+    # of imports; the killed run above is the subprocess whose CLI and workers die)
+    from typer.testing import CliRunner
+
+    from fopidlab.cli import app
+
+    done = CliRunner().invoke(app, cmd[3:])
+    assert done.exit_code == 0, done.output
     assert f"9 ({len(before)} reused" in done.stdout
     for name, mtime in before.items():  # finished groups were not repeated
         assert (parts / name).stat().st_mtime_ns == mtime
