@@ -377,16 +377,27 @@ def test_csv_reference(tmp_path):
     ],
 )
 def test_csv_reference_errors_are_one_line_exit_2(tmp_path, text, message):
+    """The first case through the console script (a real process: its stderr and exit status), the others
+    through the same CLI in-process (each console script costs ~2 s CPU of imports)."""
     (tmp_path / "ref.csv").write_text(text)
     cfg = tmp_path / "c.yaml"
     cfg.write_text(USER_LOOP + "simulation: {reference: {csv: ref.csv, column: r}}\n")
-    proc = subprocess.run(
-        [sys.executable, "-m", "fopidlab.cli", "simulate", str(cfg), "--out", str(tmp_path / "o")],
-        capture_output=True, text=True, cwd=REPO, timeout=300,
-    )  # fmt: skip
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("fopidlab: error:") and message in lines[0], proc.stderr
+    args = ["simulate", str(cfg), "--out", str(tmp_path / "o")]
+    if message == "no column 'r'":
+        cmd = [sys.executable, "-m", "fopidlab.cli", *args]
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=300)
+        code, err = proc.returncode, proc.stderr
+    else:
+        from typer.testing import CliRunner
+
+        from fopidlab.cli import app
+
+        res = CliRunner().invoke(app, args)
+        code, err = res.exit_code, res.stderr
+        assert "Traceback" not in res.output
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fopidlab: error:") and message in lines[0], err
 
 
 TUNING = """
