@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
+import numba
 import numpy as np
 
 from fopidlab.models.nonlinearities import Backlash, DeadZone, Nonlinearity, Quantizer, Saturation
@@ -436,11 +437,19 @@ def rate_limited(u: np.ndarray, rate: float, dt: float) -> np.ndarray:
     (the record's zero state): ``v_k = v_{k-1} + clip(u_k - v_{k-1}, +-r dt)``."""
     if not math.isfinite(rate):
         return u
-    step = rate * dt
+    return _rate_limited(np.ascontiguousarray(u, dtype=float), float(rate * dt))
+
+
+@numba.njit(cache=True)
+def _rate_limited(u: np.ndarray, step: float) -> np.ndarray:
+    """:func:`rate_limited`'s loop, compiled (a Python loop over the record was ~1 ms a call, and a rate
+    limit's fit makes hundreds): Python's ``min(max(d, -step), step)`` comparison for comparison."""
     v = np.empty_like(u)
     prev = 0.0
-    for k, x in enumerate(u):
-        prev = prev + min(max(x - prev, -step), step)
+    for k in range(u.size):
+        d = u[k] - prev
+        m = -step if -step > d else d  # max(d, -step): d unless -step > d
+        prev = prev + (step if step < m else m)  # min(m, step): m unless step < m
         v[k] = prev
     return v
 
@@ -448,12 +457,18 @@ def rate_limited(u: np.ndarray, rate: float, dt: float) -> np.ndarray:
 def _play(y: np.ndarray, h: np.ndarray) -> np.ndarray:
     """The play (backlash) operator of half-width ``h`` (P, 1) on each row of ``y`` (P, N), at rest at 0:
     ``z <- min(max(z, y - h), y + h)`` (the engine's backlash operator, vectorised over the rows)."""
-    z = np.zeros(y.shape[0])
+    return _play_rows(np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(h[:, 0], dtype=float))
+
+
+@numba.njit(cache=True)
+def _play_rows(y: np.ndarray, hh: np.ndarray) -> np.ndarray:
+    """:func:`_play`'s loop, compiled (NumPy's ``minimum`` / ``maximum``: a NaN propagates)."""
     out = np.empty_like(y)
-    hh = h[:, 0]
-    for k in range(y.shape[1]):
-        z = np.minimum(np.maximum(z, y[:, k] - hh), y[:, k] + hh)
-        out[:, k] = z
+    for p in range(y.shape[0]):
+        z = 0.0
+        for k in range(y.shape[1]):
+            z = np.minimum(np.maximum(z, y[p, k] - hh[p]), y[p, k] + hh[p])
+            out[p, k] = z
     return out
 
 

@@ -28,6 +28,7 @@ from fopidlab.diagnosis.arx_params import ARX_ENGINE_CARRIED, ArxParameters, loa
 from fopidlab.diagnosis.data import Data
 from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import EXTENSIONS, resolvable
+from fopidlab.diagnosis.lockstep import in_lockstep
 from fopidlab.diagnosis.noise import NoiseModel, fit_noise_model, prewhiten
 from fopidlab.diagnosis.refit import (
     ARX_AROUND,
@@ -597,7 +598,8 @@ def _joint_candidates(
                 out.append(c)
         return out, arx
     params = TfParameters(plant, s.refit.fix, delay_unit=data.dt)
-    joint = [_joint_tf(fitter, params, eff, ref0, s) for eff in effect_sets]
+    # independent fits: in lockstep, their simulations merged (one engine call per round)
+    joint = in_lockstep([partial(_joint_tf, fitter, params, eff, ref0, s) for eff in effect_sets], fitter.sim)
     return [c for c in joint if c is not None], None
 
 
@@ -612,16 +614,13 @@ def _joint_arx_closed(
     params = cast(TfParameters, ArxParameters(plant, s.refit.fix))
     if not params.free:
         return []
-    out, seen = [], []
+    seen: list[dict[str, float]] = []
     for eff in effect_sets:
         kept = {k: v for k, v in eff.items() if k not in ARX_ENGINE_CARRIED}
-        if kept in seen:
-            continue
-        seen.append(kept)
-        c = _joint_tf(fitter, params, kept, ref0, s)
-        if c is not None:
-            out.append(c)
-    return out
+        if kept not in seen:
+            seen.append(kept)
+    joint = in_lockstep([partial(_joint_tf, fitter, params, kept, ref0, s) for kept in seen], fitter.sim)
+    return [c for c in joint if c is not None]
 
 
 def _joint_arx_engine(

@@ -25,11 +25,13 @@ from __future__ import annotations
 
 import copy
 import math
+from collections import OrderedDict
 from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
 
+from fopidlab.diagnosis import lockstep
 from fopidlab.diagnosis.data import Data, reference_step
 from fopidlab.diagnosis.extensions import Context, apply_input_effects, apply_output_effects, extended_loop
 from fopidlab.diagnosis.friction import friction_outputs
@@ -110,6 +112,36 @@ def engine_plant(plant: Plant) -> Plant:
     return TransferFunctionPlant(num=[float(c) for c in num], den=[float(c) for c in den], delay=plant.delay)
 
 
+class SimulationMemo:
+    """The outputs of the engine calls already made on one record (:meth:`ModelSimulator.run`), least
+    recently used dropped first once they hold more than :data:`MEMO_VALUES` numbers (~32 MB): a diagnosis
+    of a 25,000-sample record makes ~1,000 calls."""
+
+    def __init__(self) -> None:
+        self._store: OrderedDict[tuple, tuple[np.ndarray, np.ndarray | None]] = OrderedDict()
+        self._size = 0
+
+    def get(self, key: tuple) -> tuple[np.ndarray, np.ndarray | None] | None:
+        hit = self._store.get(key)
+        if hit is not None:
+            self._store.move_to_end(key)
+        return hit
+
+    def put(self, key: tuple, value: tuple[np.ndarray, np.ndarray | None]) -> None:
+        size = sum(a.size for a in value if a is not None)
+        if size > MEMO_VALUES:
+            return
+        self._store[key] = value
+        self._size += size
+        while self._size > MEMO_VALUES:
+            _, old = self._store.popitem(last=False)
+            self._size -= sum(a.size for a in old if a is not None)
+
+
+#: what :class:`SimulationMemo` keeps at most, in float64 values
+MEMO_VALUES = 4_000_000
+
+
 class ModelSimulator:
     """Simulates candidate models (effect sets) on one record: predictions of y (and u) at its samples."""
 
@@ -119,6 +151,7 @@ class ModelSimulator:
         self.settings = settings
         self.closed = data.kind == "closed"
         self.n_calls = 0
+        self.memo = SimulationMemo()
         if self.closed:
             self.step = reference_step(data)
         u_nom = self._u_nominal()
@@ -160,8 +193,86 @@ class ModelSimulator:
         plants: Sequence[Plant] | None = None,
     ) -> tuple[np.ndarray, Any]:
         """(y (P, N), u (P, N) or None) for each effect set (a dict extension -> parameter), each on the
-        nominal plant or, given ``plants``, on its own (a re-fit's Jacobian: one batched call)."""
+        nominal plant or, given ``plants``, on its own (a re-fit's Jacobian: one batched call).
+
+        Memoized per record (:attr:`memo`, shared with :meth:`with_plant`'s copies): a fit asks for the same
+        batch again (a least-squares start scored after the fit, a re-fitted plant scored with its effects,
+        the nominal model for every comparison), about one call in ten. The key is the whole batch -- each
+        row's plant and effects, in order -- so a hit returns what the same engine call returned (a row's
+        arithmetic may depend on its batch: a shared plant takes the engine's shared-plant path)."""
         self.n_calls += 1
+        nominal_plant = self.nominal.plant
+        key = tuple(
+            (
+                plant_key(nominal_plant if plants is None else engine_plant(plants[i])),
+                tuple((k, float(v).hex()) for k, v in eff.items()),
+            )
+            for i, eff in enumerate(effect_sets)
+        )
+        hit = self.memo.get(key)
+        rounds = lockstep.current()
+        if hit is None and rounds is not None:  # a lockstep task: the round's merged call simulates it
+            y, u = rounds.submit(lockstep.worker_index(), (self, effect_sets, plants, key))
+        elif hit is None:
+            y, u = self._simulate(effect_sets, plants)
+            self.memo.put(key, (y, u))
+        else:
+            y, u = hit
+        return y.copy(), (u.copy() if want_u and u is not None else None)
+
+    def _simulate(
+        self, effect_sets: Sequence[dict[str, float]], plants: Sequence[Plant] | None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`run` without the memo: (y, u (closed loop) or None)."""
+        return self._finish(effect_sets, self._engine(self.loops(effect_sets, plants), effect_sets))
+
+    @staticmethod
+    def run_merged(
+        requests: Sequence[tuple[ModelSimulator, Sequence[dict[str, float]], list[Loop]]],
+    ) -> list[tuple[np.ndarray, np.ndarray | None]]:
+        """Several open-loop :meth:`run` batches (simulators of one record, copies by :meth:`with_plant`;
+        each batch's effect sets and its loops, :meth:`loops`) in one call of the engine per kernel group:
+        each batch's (y, u). Bit-identical to each batch run alone when they are :meth:`merge_groups`-
+        compatible; the output-side effects are applied per batch, as :meth:`run` does."""
+        first = requests[0][0]
+        loops: list[Loop] = []
+        effects: list[dict[str, float]] = []
+        for _, eff, lps in requests:
+            loops += lps
+            effects += list(eff)
+        y, u = first._engine(loops, effects)
+        out, i = [], 0
+        for sim, eff, _ in requests:
+            n = len(eff)
+            out.append(sim._finish(eff, (y[i : i + n], None if u is None else u[i : i + n])))
+            i += n
+        return out
+
+    def merge_groups(
+        self, effect_sets: Sequence[dict[str, float]], loops: list[Loop]
+    ) -> dict[tuple, str] | None:
+        """How a batch's rows fall into the open-loop engine's kernel calls: (input map, rate limit, chain
+        of operators) -> the one plant of that kernel call (its key), or ``""`` for several plants. Two
+        batches give bit-identical rows in one merged call (:meth:`run_merged`) when every kernel call they
+        share has the same one plant or several in both: the engine's shared-plant and per-candidate-plant
+        paths differ by a few ulps, which a fit stopped after a few iterations can amplify to per cent;
+        within a path a row depends on nothing but itself. None: not mergeable (a closed loop, whose
+        sub-step schedule follows the batch's longest dead time; Coulomb friction, run by the closed
+        loop)."""
+        if self.closed or any(float(e.get("friction", 0.0)) > 0 for e in effect_sets):
+            return None
+        plants: dict[tuple, set[str]] = {}
+        for eff, lp in zip(effect_sets, loops, strict=True):
+            group = (
+                float(eff.get("input_map", 0.0)),
+                float(eff.get("rate_limit", math.inf)),
+                tuple(nl.code for nl in lp.nonlinearities),
+            )
+            plants.setdefault(group, set()).add(plant_key(lp.plant))
+        return {g: next(iter(p)) if len(p) == 1 else "" for g, p in plants.items()}
+
+    def loops(self, effect_sets: Sequence[dict[str, float]], plants: Sequence[Plant] | None) -> list[Loop]:
+        """The extended loop of each effect set, on the nominal plant or its own (``plants``)."""
         loops = []
         shared: dict[str, Plant] = {}  # one object per distinct plant: the engine discretizes each once
         for i, eff in enumerate(effect_sets):
@@ -171,7 +282,13 @@ class ModelSimulator:
             lp = extended_loop(nominal, eff, gain_in_plant=False)[0]
             lp.plant = shared.setdefault(plant_key(lp.plant), lp.plant)
             loops.append(lp)
-        off = np.asarray([float(e.get("offset", 0.0)) for e in effect_sets])[:, None]
+        return loops
+
+    def _engine(
+        self, loops: list[Loop], effect_sets: Sequence[dict[str, float]]
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The engine's outputs of ``loops`` (open loop: before the output-side effects; closed loop: y and
+        u, before the offset)."""
         d = self.data
         if not self.closed:
             assert d.u is not None
@@ -186,7 +303,7 @@ class ModelSimulator:
                     y_open[idx, seg] = self._open_segment(
                         [loops[i] for i in idx], [effect_sets[i] for i in idx], d.u[seg]
                     )
-            return apply_output_effects(effect_sets, y_open, self.ctx), None
+            return y_open, None
         assert d.r is not None
         i0 = self.step.index
         y = np.zeros((len(loops), d.n))
@@ -197,7 +314,17 @@ class ModelSimulator:
             yy, uu = simulate_closed_loop(loops, d.r[i0:], d.dt, self.settings.substeps)
         y[:, i0:] = yy
         u[:, i0:] = uu
-        return y + off, (u if want_u else None)
+        return y, u
+
+    def _finish(
+        self, effect_sets: Sequence[dict[str, float]], raw: tuple[np.ndarray, np.ndarray | None]
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The engine's outputs with the output-side effects (open loop) or the offset (closed loop)."""
+        y, u = raw
+        if not self.closed:
+            return apply_output_effects(effect_sets, y, self.ctx), None
+        off = np.asarray([float(e.get("offset", 0.0)) for e in effect_sets])[:, None]
+        return y + off, u
 
     def _open_segment(
         self, loops: list[Loop], effect_sets: list[dict[str, float]], u_meas: np.ndarray

@@ -21,7 +21,7 @@ from fopidlab.models.nonlinearities import (
 )
 from fopidlab.sim.kernel import kernel_for_codes
 from fopidlab.sim.loop import _NO_INPUT, _NO_SAMPLER, N_ACC, OpenLoopOutcome
-from fopidlab.sim.packing import _contig
+from fopidlab.sim.packing import _contig, plant_state_space
 
 if TYPE_CHECKING:
     from fopidlab.sim.loop import Loop
@@ -64,7 +64,7 @@ def simulate_open_loop(
         keys = []
         for i in rows:
             plant = loops[i].plant
-            A, B, C, D = plant.state_space()
+            A, B, C, D = plant_state_space(plant)  # memoized (read-only): a fit repeats its plants
             ck = (A.tobytes(), B.tobytes(), C.tobytes(), D.tobytes(), A.shape, float(plant.delay))
             if ck not in cache:
                 Dv = float(D.ravel()[0]) if D.size else 0.0
