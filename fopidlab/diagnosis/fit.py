@@ -659,8 +659,9 @@ def _grow_pairs(
     fitter: Fitter, heads: list[Candidate], names: list[str]
 ) -> list[tuple[float, dict[str, float], str]]:
     """Every extension in ``names`` added to each single effect in ``heads`` (each pair once), fitted in one
-    dimension on top of the head's fit: (fit-part SSE, effects, head), best fit first."""
-    prelim: list[tuple[float, dict[str, float], str]] = []
+    dimension on top of the head's fit: (fit-part SSE, effects, head), best fit first. The pairs' fits are
+    independent: in lockstep (:func:`~fopidlab.diagnosis.lockstep.in_lockstep`)."""
+    jobs: list[tuple[dict[str, float], str, str]] = []
     seen: set[frozenset[str]] = set()
     for single in heads:
         head = next(iter(single.effects))
@@ -668,7 +669,27 @@ def _grow_pairs(
             if name == head or frozenset((head, name)) in seen:
                 continue
             seen.add(frozenset((head, name)))
-            eff = fitter.fit_one(dict(single.effects), name)
-            prelim.append((float(fitter.evaluate([eff])[0][0]), eff, head))
+            jobs.append((dict(single.effects), name, head))
+    fitted = in_lockstep([partial(_grow_one, fitter, base, name) for base, name, _ in jobs], fitter.sim)
+    prelim = [(sse, eff, head) for (sse, eff), (_, _, head) in zip(fitted, jobs, strict=True)]
     prelim.sort(key=lambda t: t[0])
     return prelim
+
+
+def _grow_one(fitter: Fitter, base: dict[str, float], name: str) -> tuple[float, dict[str, float]]:
+    eff = fitter.fit_one(base, name)
+    return float(fitter.evaluate([eff])[0][0]), eff
+
+
+def fit_and_score(fitter: Fitter, base: dict[str, float], name: str, ref: Ref) -> Candidate:
+    """Extension ``name`` fitted on top of ``base`` (:meth:`Fitter.fit_one`) and scored against ``ref``: one
+    candidate of the single-effect stage (a task for :func:`~fopidlab.diagnosis.lockstep.in_lockstep`)."""
+    return fitter.score(fitter.fit_one(base, name), ref)
+
+
+def refine_and_score(
+    fitter: Fitter, effects: dict[str, float], refine: bool, ref: Ref, base: tuple[str, ...], k: int = 1
+) -> Candidate:
+    """A pair refined jointly (:meth:`Fitter.refine`, when ``refine``) and scored against ``ref``: one
+    candidate of the pair stages (a task for :func:`~fopidlab.diagnosis.lockstep.in_lockstep`)."""
+    return fitter.score(fitter.refine(effects) if refine else effects, ref, base=base, k=k)

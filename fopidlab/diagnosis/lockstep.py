@@ -30,6 +30,11 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 
+#: the most rows of one kernel call in a merged call
+#: (:meth:`~fopidlab.diagnosis.replay.ModelSimulator.merge_groups`): a block of up to 35 lanes gave every
+#: lane bit-identical to the same row in a block of 10; 40 and more did not
+MERGE_ROWS = 24
+
 #: what a lockstep worker thread knows of itself (:func:`current`)
 _WORKER = threading.local()
 
@@ -38,22 +43,26 @@ Result = tuple[np.ndarray, "np.ndarray | None"]
 
 
 class _Rounds:
-    """The rounds of one :func:`in_lockstep`: the requests of the live tasks, their answers."""
+    """The rounds of one :func:`in_lockstep`: the requests of the live tasks, their answers. Each task waits
+    on an event of its own and only the serving thread on the condition (a shared condition woke every task
+    at every answer: ~n^2 wake-ups a round)."""
 
     def __init__(self, n: int) -> None:
         self.cond = threading.Condition()
         self.live = set(range(n))
         self.pending: dict[int, Request] = {}
         self.answers: dict[int, Result | BaseException] = {}
+        self.ready = [threading.Event() for _ in range(n)]
 
     def submit(self, i: int, request: Request) -> Result:
         """Task ``i``'s simulation: wait for its round, return its rows (or raise what its call raised)."""
+        self.ready[i].clear()
         with self.cond:
             self.pending[i] = request
-            self.cond.notify_all()
-            while i not in self.answers:
-                self.cond.wait()
-            got = self.answers.pop(i)
+            if len(self.pending) >= len(self.live):
+                self.cond.notify()
+        self.ready[i].wait()
+        got = self.answers.pop(i)
         if isinstance(got, BaseException):
             raise got
         return got
@@ -61,7 +70,8 @@ class _Rounds:
     def done(self, i: int) -> None:
         with self.cond:
             self.live.discard(i)
-            self.cond.notify_all()
+            if len(self.pending) >= len(self.live):
+                self.cond.notify()
 
     def serve(self) -> None:
         """The calling thread's loop: one merged engine call per round, until every task has finished."""
@@ -74,10 +84,9 @@ class _Rounds:
                 batch = sorted(self.pending.items())
                 self.pending.clear()
             answers = _execute([r for _, r in batch])
-            with self.cond:
-                for (i, _), a in zip(batch, answers, strict=True):
-                    self.answers[i] = a
-                self.cond.notify_all()
+            for (i, _), a in zip(batch, answers, strict=True):
+                self.answers[i] = a
+                self.ready[i].set()
 
 
 def _execute(requests: list[Request]) -> list[Result | BaseException]:
@@ -86,7 +95,7 @@ def _execute(requests: list[Request]) -> list[Result | BaseException]:
     task order; the others alone, and alone again when a merged call raises, so that an error reaches only
     the task whose call raised it."""
     out: list[Result | BaseException | None] = [None] * len(requests)
-    buckets: list[tuple[dict[tuple, str] | None, list[int]]] = []  # (kernel calls' plants, requests)
+    buckets: list[tuple[dict[tuple, tuple[str, int]] | None, list[int]]] = []  # (kernel calls, requests)
     loops = []
     for j, (sim, eff, plants, _) in enumerate(requests):
         try:
@@ -97,8 +106,9 @@ def _execute(requests: list[Request]) -> list[Result | BaseException]:
         groups = sim.merge_groups(eff, lps) if out[j] is None else None
         if groups is not None:
             for merged, members in buckets:
-                if merged is not None and all(merged.get(g, c) == c for g, c in groups.items()):
-                    merged.update(groups)
+                if merged is not None and _compatible(merged, groups):
+                    for g, (plant, rows) in groups.items():
+                        merged[g] = (plant, rows + merged[g][1] if g in merged else rows)
                     members.append(j)
                     break
             else:
@@ -130,6 +140,15 @@ def _execute(requests: list[Request]) -> list[Result | BaseException]:
             sim.memo.put(key, res)
     assert all(r is not None for r in out)
     return [r for r in out if r is not None]
+
+
+def _compatible(merged: dict[tuple, tuple[str, int]], groups: dict[tuple, tuple[str, int]]) -> bool:
+    """Can a request's kernel calls (``groups``) join a bucket's (``merged``) bit-identically: every shared
+    kernel call on the same one plant, or on several in both, and within :data:`MERGE_ROWS` rows?"""
+    for g, (plant, rows) in groups.items():
+        if g in merged and (merged[g][0] != plant or merged[g][1] + rows > MERGE_ROWS):
+            return False
+    return True
 
 
 def current() -> _Rounds | None:

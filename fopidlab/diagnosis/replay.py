@@ -152,6 +152,7 @@ class ModelSimulator:
         self.closed = data.kind == "closed"
         self.n_calls = 0
         self.memo = SimulationMemo()
+        self._nominal_plant_key: tuple[Plant, str] | None = None
         if self.closed:
             self.step = reference_step(data)
         u_nom = self._u_nominal()
@@ -179,6 +180,12 @@ class ModelSimulator:
         _, u = self.run([{}], want_u=True)
         return u[0]
 
+    def _nominal_key(self) -> str:
+        """:func:`plant_key` of the nominal plant (once per simulator: :meth:`with_plant` makes a new one)."""
+        if self._nominal_plant_key is None or self._nominal_plant_key[0] is not self.nominal.plant:
+            self._nominal_plant_key = (self.nominal.plant, plant_key(self.nominal.plant))
+        return self._nominal_plant_key[1]
+
     def with_plant(self, plant: Plant) -> ModelSimulator:
         """The same record and search ranges with another nominal plant (a re-fitted one): the ranges stay
         the original model's, so both fits search the same effect sizes."""
@@ -201,13 +208,12 @@ class ModelSimulator:
         row's plant and effects, in order -- so a hit returns what the same engine call returned (a row's
         arithmetic may depend on its batch: a shared plant takes the engine's shared-plant path)."""
         self.n_calls += 1
-        nominal_plant = self.nominal.plant
+        if plants is None:
+            pk = [self._nominal_key()] * len(effect_sets)
+        else:
+            pk = [plant_key(engine_plant(p)) for p in plants]
         key = tuple(
-            (
-                plant_key(nominal_plant if plants is None else engine_plant(plants[i])),
-                tuple((k, float(v).hex()) for k, v in eff.items()),
-            )
-            for i, eff in enumerate(effect_sets)
+            (pk[i], tuple((k, float(v).hex()) for k, v in eff.items())) for i, eff in enumerate(effect_sets)
         )
         hit = self.memo.get(key)
         rounds = lockstep.current()
@@ -250,26 +256,30 @@ class ModelSimulator:
 
     def merge_groups(
         self, effect_sets: Sequence[dict[str, float]], loops: list[Loop]
-    ) -> dict[tuple, str] | None:
+    ) -> dict[tuple, tuple[str, int]] | None:
         """How a batch's rows fall into the open-loop engine's kernel calls: (input map, rate limit, chain
-        of operators) -> the one plant of that kernel call (its key), or ``""`` for several plants. Two
-        batches give bit-identical rows in one merged call (:meth:`run_merged`) when every kernel call they
-        share has the same one plant or several in both: the engine's shared-plant and per-candidate-plant
-        paths differ by a few ulps, which a fit stopped after a few iterations can amplify to per cent;
-        within a path a row depends on nothing but itself. None: not mergeable (a closed loop, whose
-        sub-step schedule follows the batch's longest dead time; Coulomb friction, run by the closed
-        loop)."""
+        of operators) -> (the one plant of that kernel call (its key) or ``""`` for several plants, its
+        rows). Batches give bit-identical rows in one merged call (:meth:`run_merged`) when every kernel
+        call they share has the same one plant or several in all of them, and no kernel call, merged or
+        not, has more than :data:`~fopidlab.diagnosis.lockstep.MERGE_ROWS` rows: the engine's shared-plant
+        and per-candidate-plant paths differ by a few ulps, and so do the lanes of a wide block (from ~40
+        candidates a kernel call, the compiled lane loop's wide body), which a fit stopped after a few
+        iterations can amplify to per cent.
+        None: not mergeable (a closed loop, whose sub-step schedule follows the batch's longest dead time;
+        Coulomb friction, run by the closed loop; a kernel call of more rows than that)."""
         if self.closed or any(float(e.get("friction", 0.0)) > 0 for e in effect_sets):
             return None
-        plants: dict[tuple, set[str]] = {}
+        plants: dict[tuple, list[str]] = {}
         for eff, lp in zip(effect_sets, loops, strict=True):
             group = (
                 float(eff.get("input_map", 0.0)),
                 float(eff.get("rate_limit", math.inf)),
                 tuple(nl.code for nl in lp.nonlinearities),
             )
-            plants.setdefault(group, set()).add(plant_key(lp.plant))
-        return {g: next(iter(p)) if len(p) == 1 else "" for g, p in plants.items()}
+            plants.setdefault(group, []).append(plant_key(lp.plant))
+        if any(len(p) > lockstep.MERGE_ROWS for p in plants.values()):
+            return None
+        return {g: (p[0] if len(set(p)) == 1 else "", len(p)) for g, p in plants.items()}
 
     def loops(self, effect_sets: Sequence[dict[str, float]], plants: Sequence[Plant] | None) -> list[Loop]:
         """The extended loop of each effect set, on the nominal plant or its own (``plants``)."""

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -33,9 +34,12 @@ from fopidlab.diagnosis.fit import (
     _grow_pairs,
     _joint_candidates,
     _parameter_count,
+    fit_and_score,
     fit_blocks,
+    refine_and_score,
 )
 from fopidlab.diagnosis.identifiability import identifiability, tried_extensions
+from fopidlab.diagnosis.lockstep import in_lockstep
 from fopidlab.diagnosis.refit import (
     Refit,
     check_refit_names,
@@ -148,12 +152,8 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
     ref0 = nominal_c.ref
     candidates: list[Candidate] = []
     # stage 1: every extension alone
-    stage1 = []
-    for name in names:
-        eff = fitter.fit_one({}, name)
-        c = fitter.score(eff, ref0)
-        candidates.append(c)
-        stage1.append(c)
+    stage1 = in_lockstep([partial(fit_and_score, fitter, {}, name, ref0) for name in names], sim)
+    candidates.extend(stage1)
     chosen: Candidate | None = None
     sig = [c for c in stage1 if c.significant]
     if sig and s.max_effects >= 1:
@@ -183,13 +183,14 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
         heads = [c for c in sorted(sig, key=lambda c: c.sse_hold) if c.sse_hold <= 5.0 * chosen.sse_hold]
         # the pairs that fit best are refined jointly (the others keep their one-dimensional fit)
         prelim = _grow_pairs(fitter, heads[: s.beam], names)
+        jobs = []
         for rank, (sse_fit, eff, head) in enumerate(prelim):
             # a pair whose one-dimensional fit is not even half-way to a significant reduction is left as is
-            if rank < 3 and sse_fit < chosen.sse_fit * (1.0 - 0.5 * s.min_improvement):
-                eff = fitter.refine(eff)
-            c = fitter.score(eff, chosen.ref, base=(first,) if head == first else (head,))
-            candidates.append(c)
-            stage2.append(c)
+            refine = rank < 3 and sse_fit < chosen.sse_fit * (1.0 - 0.5 * s.min_improvement)
+            base = (first,) if head == first else (head,)
+            jobs.append(partial(refine_and_score, fitter, eff, refine, chosen.ref, base))
+        stage2 = in_lockstep(jobs, sim)  # independent fits: their simulations merged (fit.py)
+        candidates.extend(stage2)
         sig2 = [c for c in stage2 if c.significant]
         if sig2:
             pair = _pick(sig2)
@@ -649,15 +650,13 @@ def _pairs_without_single(
     if not prelim:
         return None
     sse_fit0 = float(fitter.evaluate([{}])[0][0])
-    pairs = []
+    jobs = []
     for rank, (sse_fit, eff, _head) in enumerate(prelim):
         if sse_fit >= sse_fit0 * (1.0 - s.min_improvement):
             break  # sorted: the rest improve the fit even less
-        if rank < 3:
-            eff = fitter.refine(eff)
-        c = fitter.score(eff, ref0, base=(), k=2)
-        candidates.append(c)
-        pairs.append(c)
+        jobs.append(partial(refine_and_score, fitter, eff, rank < 3, ref0, (), 2))
+    pairs = in_lockstep(jobs, fitter.sim)
+    candidates.extend(pairs)
     sig = [c for c in pairs if c.significant]
     return _pick(sig) if sig else None
 

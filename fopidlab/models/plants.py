@@ -145,9 +145,18 @@ class TransferFunctionPlant(Plant):
         _check_delay(self.delay, "plant.delay")
 
     def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
-        num = np.trim_zeros(np.asarray(self.num, dtype=float), "f")
-        den = np.trim_zeros(np.asarray(self.den, dtype=float), "f")
+        num = _trim_leading(np.asarray(self.num, dtype=float))
+        den = _trim_leading(np.asarray(self.den, dtype=float))
         return num / den[0], den / den[0]
+
+
+def _trim_leading(a: np.ndarray) -> np.ndarray:
+    """``np.trim_zeros(a, "f")`` for a short 1-D array, the same view: the diagnosis builds a transfer
+    function ~10,000 times a record, where trim_zeros' general machinery was a tenth of its time."""
+    for i, v in enumerate(a.tolist()):
+        if v != 0:
+            return a[i:]
+    return a[:0]
 
 
 def _check_delay(value: Any, name: str) -> None:
