@@ -1,0 +1,195 @@
+"""The diagnosis' simulation machinery made cheaper without changing a bit of its results: independent fits
+in lockstep with their simulations merged (fopidlab/diagnosis/lockstep.py), the per-record memo of
+simulations (replay.py), the compiled rate limiter and sensor play (extensions.py), the leading-zero trim of
+a transfer function (models/plants.py). Each reference is the computation it replaces, done in the test:
+the same fits run one after the other, the same batch simulated alone, the Python loops the compiled ones
+replaced, ``np.trim_zeros``."""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+
+import numpy as np
+import pytest
+
+import fopidlab.sim.open_loop as open_loop
+from benchmarks.diagnosis_sweep import multilevel
+from fopidlab.diagnosis.data import Data
+from fopidlab.diagnosis.extensions import _play, rate_limited
+from fopidlab.diagnosis.fit import Fitter, _joint_candidates, fit_and_score
+from fopidlab.diagnosis.lockstep import MERGE_ROWS, in_lockstep
+from fopidlab.diagnosis.replay import ModelSimulator
+from fopidlab.diagnosis.settings import DiagnosisSettings
+from fopidlab.models.plants import TransferFunctionPlant, _trim_leading
+from fopidlab.sim.engine import Loop
+
+
+def _record(n: int = 200, seed: int = 3) -> tuple[Loop, Data]:
+    """A first-order model (2 / (5 s + 1), dt 0.5 s) and a record of the same plant with a dead time of
+    1.3 s and a backlash of 0.1 (lsim-free: the engine simulates the truth; the tests compare the engine
+    with itself), 1 % noise."""
+    rng = np.random.default_rng(seed)
+    nominal = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0]))
+    u = multilevel(rng, n, (10, 30), 1.0)
+    data = Data(t=np.arange(n) * 0.5, y=np.zeros(n), u=u, r=None, dt=0.5, kind="open", y_offset=0.0,
+                u_offset=0.0, source="lockstep")  # fmt: skip
+    truth = ModelSimulator(nominal, data, DiagnosisSettings()).run([{"dead_time": 1.3, "backlash": 0.1}])[0][0]
+    data.y = truth + rng.normal(0.0, 0.01 * float(np.std(truth)), n)
+    return nominal, data
+
+
+def _sequential(tasks, sim=None):
+    return [t() for t in tasks]
+
+
+def _count_engine_calls(monkeypatch) -> list[int]:
+    calls = [0]
+    real = open_loop.simulate_open_loop
+
+    def counted(*a, **k):
+        calls[0] += 1
+        return real(*a, **k)
+
+    monkeypatch.setattr("fopidlab.diagnosis.replay.simulate_open_loop", counted)
+    return calls
+
+
+def _fingerprint(cands) -> list[tuple]:
+    return [(c.label(), c.sse_fit, c.sse_hold, c.sse_white, c.p_value, tuple(c.effects.items())) for c in cands]
+
+
+def test_refits_in_lockstep_equal_the_refits_one_after_the_other(monkeypatch):
+    """The joint re-fits of four effect sets (each a least-squares fit of the model with its effect, the
+    effect's grid search on the re-fitted model, a joint fit) give bit-identical candidates in lockstep and
+    one after the other, and the lockstep needs fewer engine calls (the Jacobians of the fits merged)."""
+    nominal, data = _record(n=120)
+    s = DiagnosisSettings()
+    sets = [{}, {"dead_time": 1.0}, {"backlash": 0.05}, {"gain": 1.1}]
+
+    def joint(lockstep: bool):
+        if not lockstep:
+            monkeypatch.setattr("fopidlab.diagnosis.fit.in_lockstep", _sequential)
+        calls = _count_engine_calls(monkeypatch)
+        sim = ModelSimulator(nominal, data, s)
+        fitter = Fitter(sim, s)
+        ref0 = fitter.score({}, (math.inf, math.inf, None)).ref
+        cands, _ = _joint_candidates(nominal, data, fitter, s, ref0, [dict(e) for e in sets])
+        monkeypatch.undo()
+        return _fingerprint(cands), calls[0]
+
+    together, n_together = joint(True)
+    alone, n_alone = joint(False)
+    assert together == alone
+    assert len(together) == 4 and all(np.isfinite(t[2]) for t in together)
+    assert n_together < 0.9 * n_alone, (n_together, n_alone)
+
+
+def test_single_effects_in_lockstep_equal_them_one_after_the_other():
+    """Stage 1 of the diagnosis (every effect alone, grid, zoom and score) in lockstep: bit-identical."""
+    nominal, data = _record(n=120, seed=5)
+    s = DiagnosisSettings()
+    names = ["dead_time", "lag", "backlash", "dead_zone", "offset", "sensor_clip", "rate_limit"]
+
+    def stage1(lockstep: bool):
+        sim = ModelSimulator(nominal, data, s)
+        fitter = Fitter(sim, s)
+        ref0 = fitter.score({}, (math.inf, math.inf, None)).ref
+        tasks = [partial(fit_and_score, fitter, {}, n, ref0) for n in names]
+        return _fingerprint(in_lockstep(tasks, sim) if lockstep else [t() for t in tasks])
+
+    assert stage1(True) == stage1(False)
+
+
+def test_a_task_error_is_raised_after_the_others_finish():
+    """A task that raises does not stall the others (their results are computed) and its error reaches the
+    caller; the first failing task's error first."""
+    nominal, data = _record(n=120)
+    sim = ModelSimulator(nominal, data, DiagnosisSettings())
+    done = []
+
+    def ok(k: float):
+        done.append(float(sim.run([{"gain": k}])[0][0].sum()))
+
+    def bad():
+        sim.run([{"gain": 1.2}])
+        raise ValueError("task 1 failed")
+
+    with pytest.raises(ValueError, match="task 1 failed"):
+        in_lockstep([partial(ok, 1.0), bad, partial(ok, 0.9)], sim)
+    assert len(done) == 2
+
+
+def test_merged_rows_are_bit_identical_and_the_memo_returns_copies():
+    """Batches merged into one engine call give each batch's rows bit-identical to the batch alone (several
+    Jacobian-like batches of per-candidate plants; grid batches on the nominal plant); a batch whose kernel
+    call would pass MERGE_ROWS rows is not merged. The memo answers a repeated batch with equal arrays
+    without the engine, and a caller's change to them does not reach it."""
+    nominal, data = _record(n=150)
+    sim = ModelSimulator(nominal, data, DiagnosisSettings())
+
+    def plants(f: float, k: int) -> list[TransferFunctionPlant]:
+        return [TransferFunctionPlant(num=[2.0 * f], den=[5.0 * (1 + 0.01 * i), 1.0]) for i in range(k)]
+
+    requests = [
+        (sim, [{}] * 3, plants(1.0, 3)),
+        (sim, [{"backlash": 0.1}] * 2, plants(1.1, 2)),
+        (sim, [{"offset": 0.1 * i} for i in range(5)], None),
+        (sim, [{"sensor_clip": 2.0 + i} for i in range(4)], None),
+    ]
+    loops = [r[0].loops(r[1], r[2]) for r in requests]
+    groups = [r[0].merge_groups(r[1], lp) for r, lp in zip(requests, loops, strict=True)]
+    assert groups[0] == {(0.0, math.inf, ()): ("", 3)}  # several plants: the per-candidate path
+    merged = ModelSimulator.run_merged([(r[0], r[1], lp) for r, lp in zip(requests[:2], loops[:2], strict=True)])
+    merged += ModelSimulator.run_merged([(r[0], r[1], lp) for r, lp in zip(requests[2:], loops[2:], strict=True)])
+    for (s_, eff, pl), (y, _) in zip(requests, merged, strict=True):
+        assert np.array_equal(y, s_._simulate(eff, pl)[0])
+    wide = [{"offset": 0.01 * i} for i in range(MERGE_ROWS + 1)]
+    assert sim.merge_groups(wide, sim.loops(wide, None)) is None
+
+    calls = [0]
+    real = sim._simulate
+
+    def counted(*a):
+        calls[0] += 1
+        return real(*a)
+
+    sim._simulate = counted  # type: ignore[method-assign]
+    y1 = sim.run([{"dead_time": 0.7}])[0]
+    y1[0, :] = 0.0
+    y2 = sim.run([{"dead_time": 0.7}])[0]
+    assert calls[0] == 1 and np.any(y2 != 0.0)
+    assert np.array_equal(y2, real([{"dead_time": 0.7}], None)[0])
+
+
+def test_compiled_loops_equal_the_python_loops():
+    """The rate limiter and the sensor play, compiled, against the Python loops they replaced (NaN and
+    infinite samples included), and the leading-zero trim against np.trim_zeros."""
+    rng = np.random.default_rng(11)
+
+    def rate_ref(u, step):
+        v, prev = np.empty_like(u), 0.0
+        for k, x in enumerate(u):
+            prev = prev + min(max(x - prev, -step), step)
+            v[k] = prev
+        return v
+
+    def play_ref(y, h):
+        z, out = np.zeros(y.shape[0]), np.empty_like(y)
+        for k in range(y.shape[1]):
+            z = np.minimum(np.maximum(z, y[:, k] - h[:, 0]), y[:, k] + h[:, 0])
+            out[:, k] = z
+        return out
+
+    for trial in range(20):
+        u = 3.0 * rng.normal(size=200)
+        y = rng.normal(size=(3, 200))
+        if trial % 4 == 0:
+            u[17], y[1, 40], y[2, 90:] = np.nan, np.nan, np.inf
+        rate = float(rng.uniform(0.05, 20.0))
+        h = rng.uniform(0.0, 0.5, size=(3, 1))
+        assert np.array_equal(rate_limited(u, rate, 0.1), rate_ref(u, rate * 0.1), equal_nan=True)
+        assert np.array_equal(_play(y, h), play_ref(y, h), equal_nan=True)
+    for a in ([0.0, 0.0, 2.0, 1.0], [1.0, 0.0], [-0.0, 3.0], [0.0, np.nan], [0.0, 0.0]):
+        x = np.asarray(a)
+        assert np.array_equal(_trim_leading(x), np.trim_zeros(x, "f"), equal_nan=True)
