@@ -34,7 +34,8 @@ def _record(n: int = 200, seed: int = 3) -> tuple[Loop, Data]:
     u = multilevel(rng, n, (10, 30), 1.0)
     data = Data(t=np.arange(n) * 0.5, y=np.zeros(n), u=u, r=None, dt=0.5, kind="open", y_offset=0.0,
                 u_offset=0.0, source="lockstep")  # fmt: skip
-    truth = ModelSimulator(nominal, data, DiagnosisSettings()).run([{"dead_time": 1.3, "backlash": 0.1}])[0][0]
+    truth_sim = ModelSimulator(nominal, data, DiagnosisSettings())
+    truth = truth_sim.run([{"dead_time": 1.3, "backlash": 0.1}])[0][0]
     data.y = truth + rng.normal(0.0, 0.01 * float(np.std(truth)), n)
     return nominal, data
 
@@ -61,8 +62,8 @@ def _fingerprint(cands) -> list[tuple]:
 
 def test_refits_in_lockstep_equal_the_refits_one_after_the_other(monkeypatch):
     """The joint re-fits of four effect sets (each a least-squares fit of the model with its effect, the
-    effect's grid search on the re-fitted model, a joint fit) give bit-identical candidates in lockstep and
-    one after the other, and the lockstep needs fewer engine calls (the Jacobians of the fits merged)."""
+    effect's grid search on the re-fitted model, a joint fit) give bit-identical candidates in lockstep
+    and one after the other, and the lockstep needs fewer engine calls (the fits' Jacobians merged)."""
     nominal, data = _record(n=120)
     s = DiagnosisSettings()
     sets = [{}, {"dead_time": 1.0}, {"backlash": 0.05}, {"gain": 1.1}]
@@ -140,8 +141,8 @@ def test_merged_rows_are_bit_identical_and_the_memo_returns_copies():
     loops = [r[0].loops(r[1], r[2]) for r in requests]
     groups = [r[0].merge_groups(r[1], lp) for r, lp in zip(requests, loops, strict=True)]
     assert groups[0] == {(0.0, math.inf, ()): ("", 3)}  # several plants: the per-candidate path
-    merged = ModelSimulator.run_merged([(r[0], r[1], lp) for r, lp in zip(requests[:2], loops[:2], strict=True)])
-    merged += ModelSimulator.run_merged([(r[0], r[1], lp) for r, lp in zip(requests[2:], loops[2:], strict=True)])
+    pairs = [(r[0], r[1], lp) for r, lp in zip(requests, loops, strict=True)]
+    merged = ModelSimulator.run_merged(pairs[:2]) + ModelSimulator.run_merged(pairs[2:])
     for (s_, eff, pl), (y, _) in zip(requests, merged, strict=True):
         assert np.array_equal(y, s_._simulate(eff, pl)[0])
     wide = [{"offset": 0.01 * i} for i in range(MERGE_ROWS + 1)]
