@@ -57,7 +57,8 @@ def _count_engine_calls(monkeypatch) -> list[int]:
 
 
 def _fingerprint(cands) -> list[tuple]:
-    return [(c.label(), c.sse_fit, c.sse_hold, c.sse_white, c.p_value, tuple(c.effects.items())) for c in cands]
+    return [(c.label(), c.sse_fit, c.sse_hold, c.sse_white, c.p_value, tuple(c.effects.items()))
+            for c in cands]  # fmt: skip
 
 
 def test_refits_in_lockstep_equal_the_refits_one_after_the_other(monkeypatch):
