@@ -307,8 +307,30 @@ def discrete_to_continuous_zoh(
 
     Uses the matrix logarithm of the augmented discrete system [[Ad, Bd], [0, 1]] (the inverse of
     :func:`zoh_matrices`' exponential); requires no discrete pole on the negative real axis (then no real
-    continuous equivalent exists).
+    continuous equivalent exists). Memoized on the coefficients' bytes (copies handed out; a refusal is
+    raised again every time): ``ArxPlant.transfer_function`` is this, and a diagnosis of an ARX model asks
+    for the same few plants' transfer functions thousands of times (a matrix logarithm each was ~80 % of
+    an open-loop ARX diagnosis).
     """
+    numz = np.ascontiguousarray(numz, dtype=float)
+    denz = np.ascontiguousarray(denz, dtype=float)
+    num, den = _d2c_cached(numz.shape, numz.tobytes(), denz.shape, denz.tobytes(), float(ts))
+    return num.copy(), den.copy()
+
+
+@functools.lru_cache(maxsize=4096)
+def _d2c_cached(
+    num_shape: tuple[int, ...], num: bytes, den_shape: tuple[int, ...], den: bytes, ts: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`discrete_to_continuous_zoh` memoized on its (immutable) arguments."""
+    return _discrete_to_continuous_zoh(
+        np.frombuffer(num).reshape(num_shape), np.frombuffer(den).reshape(den_shape), ts
+    )
+
+
+def _discrete_to_continuous_zoh(
+    numz: np.ndarray, denz: np.ndarray, ts: float
+) -> tuple[np.ndarray, np.ndarray]:
     import scipy.linalg
     import scipy.signal
 
