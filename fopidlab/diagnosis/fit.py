@@ -28,6 +28,7 @@ from fopidlab.diagnosis.arx_params import ARX_ENGINE_CARRIED, ArxParameters, loa
 from fopidlab.diagnosis.data import Data
 from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import EXTENSIONS, resolvable
+from fopidlab.diagnosis.lockstep import in_lockstep
 from fopidlab.diagnosis.noise import NoiseModel, fit_noise_model, prewhiten
 from fopidlab.diagnosis.refit import (
     ARX_AROUND,
@@ -597,7 +598,8 @@ def _joint_candidates(
                 out.append(c)
         return out, arx
     params = TfParameters(plant, s.refit.fix, delay_unit=data.dt)
-    joint = [_joint_tf(fitter, params, eff, ref0, s) for eff in effect_sets]
+    # independent fits: in lockstep, their simulations merged (one engine call per round)
+    joint = in_lockstep([partial(_joint_tf, fitter, params, eff, ref0, s) for eff in effect_sets], fitter.sim)
     return [c for c in joint if c is not None], None
 
 
@@ -612,16 +614,13 @@ def _joint_arx_closed(
     params = cast(TfParameters, ArxParameters(plant, s.refit.fix))
     if not params.free:
         return []
-    out, seen = [], []
+    seen: list[dict[str, float]] = []
     for eff in effect_sets:
         kept = {k: v for k, v in eff.items() if k not in ARX_ENGINE_CARRIED}
-        if kept in seen:
-            continue
-        seen.append(kept)
-        c = _joint_tf(fitter, params, kept, ref0, s)
-        if c is not None:
-            out.append(c)
-    return out
+        if kept not in seen:
+            seen.append(kept)
+    joint = in_lockstep([partial(_joint_tf, fitter, params, kept, ref0, s) for kept in seen], fitter.sim)
+    return [c for c in joint if c is not None]
 
 
 def _joint_arx_engine(
@@ -660,8 +659,9 @@ def _grow_pairs(
     fitter: Fitter, heads: list[Candidate], names: list[str]
 ) -> list[tuple[float, dict[str, float], str]]:
     """Every extension in ``names`` added to each single effect in ``heads`` (each pair once), fitted in one
-    dimension on top of the head's fit: (fit-part SSE, effects, head), best fit first."""
-    prelim: list[tuple[float, dict[str, float], str]] = []
+    dimension on top of the head's fit: (fit-part SSE, effects, head), best fit first. The pairs' fits are
+    independent: in lockstep (:func:`~fopidlab.diagnosis.lockstep.in_lockstep`)."""
+    jobs: list[tuple[dict[str, float], str, str]] = []
     seen: set[frozenset[str]] = set()
     for single in heads:
         head = next(iter(single.effects))
@@ -669,7 +669,27 @@ def _grow_pairs(
             if name == head or frozenset((head, name)) in seen:
                 continue
             seen.add(frozenset((head, name)))
-            eff = fitter.fit_one(dict(single.effects), name)
-            prelim.append((float(fitter.evaluate([eff])[0][0]), eff, head))
+            jobs.append((dict(single.effects), name, head))
+    fitted = in_lockstep([partial(_grow_one, fitter, base, name) for base, name, _ in jobs], fitter.sim)
+    prelim = [(sse, eff, head) for (sse, eff), (_, _, head) in zip(fitted, jobs, strict=True)]
     prelim.sort(key=lambda t: t[0])
     return prelim
+
+
+def _grow_one(fitter: Fitter, base: dict[str, float], name: str) -> tuple[float, dict[str, float]]:
+    eff = fitter.fit_one(base, name)
+    return float(fitter.evaluate([eff])[0][0]), eff
+
+
+def fit_and_score(fitter: Fitter, base: dict[str, float], name: str, ref: Ref) -> Candidate:
+    """Extension ``name`` fitted on top of ``base`` (:meth:`Fitter.fit_one`) and scored against ``ref``: one
+    candidate of the single-effect stage (a task for :func:`~fopidlab.diagnosis.lockstep.in_lockstep`)."""
+    return fitter.score(fitter.fit_one(base, name), ref)
+
+
+def refine_and_score(
+    fitter: Fitter, effects: dict[str, float], refine: bool, ref: Ref, base: tuple[str, ...], k: int = 1
+) -> Candidate:
+    """A pair refined jointly (:meth:`Fitter.refine`, when ``refine``) and scored against ``ref``: one
+    candidate of the pair stages (a task for :func:`~fopidlab.diagnosis.lockstep.in_lockstep`)."""
+    return fitter.score(fitter.refine(effects) if refine else effects, ref, base=base, k=k)

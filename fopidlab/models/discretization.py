@@ -308,7 +308,10 @@ def discrete_to_continuous_zoh(
 
     Uses the matrix logarithm of the augmented discrete system [[Ad, Bd], [0, 1]] (the inverse of
     :func:`zoh_matrices`' exponential); requires no discrete pole on the negative real axis (then no real
-    continuous equivalent exists).
+    continuous equivalent exists). Memoized on the coefficients' bytes (copies handed out; a refusal is
+    raised again every time): ``ArxPlant.transfer_function`` is this, and a diagnosis of an ARX model asks
+    for the same few plants' transfer functions thousands of times (a matrix logarithm each was ~80 % of
+    an open-loop ARX diagnosis).
     """
     numz = np.ascontiguousarray(numz, dtype=float)
     denz = np.ascontiguousarray(denz, dtype=float)
