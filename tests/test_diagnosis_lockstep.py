@@ -21,7 +21,7 @@ from fopidlab.diagnosis.fit import Fitter, _joint_candidates, fit_and_score
 from fopidlab.diagnosis.lockstep import MERGE_ROWS, in_lockstep
 from fopidlab.diagnosis.replay import ModelSimulator
 from fopidlab.diagnosis.settings import DiagnosisSettings
-from fopidlab.models.plants import TransferFunctionPlant, _trim_leading
+from fopidlab.models.plants import TransferFunctionPlant, _trimmed
 from fopidlab.sim.engine import Loop
 
 
@@ -194,4 +194,4 @@ def test_compiled_loops_equal_the_python_loops():
         assert np.array_equal(_play(y, h), play_ref(y, h), equal_nan=True)
     for a in ([0.0, 0.0, 2.0, 1.0], [1.0, 0.0], [-0.0, 3.0], [0.0, np.nan], [0.0, 0.0]):
         x = np.asarray(a)
-        assert np.array_equal(_trim_leading(x), np.trim_zeros(x, "f"), equal_nan=True)
+        assert np.array_equal(_trimmed(a), np.trim_zeros(x, "f"), equal_nan=True)

@@ -162,15 +162,6 @@ class TransferFunctionPlant(Plant):
         return num / den[0], den / den[0]
 
 
-def _trim_leading(a: np.ndarray) -> np.ndarray:
-    """``np.trim_zeros(a, "f")`` for a short 1-D array, the same view: the diagnosis builds a transfer
-    function ~10,000 times a record, where trim_zeros' general machinery was a tenth of its time."""
-    for i, v in enumerate(a.tolist()):
-        if v != 0:
-            return a[i:]
-    return a[:0]
-
-
 def _check_delay(value: Any, name: str) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
         raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
