@@ -207,22 +207,34 @@ MECHANISM_RANGES: dict[str, tuple[float, float]] = {
 STAGE_M, STAGE_B = 2.0, 0.5
 
 
-def stage_oracle(u: np.ndarray, dt: float, fc: float, b_extra: float = 0.0, delay: int = 0) -> np.ndarray:
+def stage_oracle(
+    u: np.ndarray,
+    dt: float,
+    fc: float,
+    b_extra: float = 0.0,
+    delay: int = 0,
+    fs: float | None = None,
+    vs: float = 1.0,
+) -> np.ndarray:
     """The stage integrated by explicit Euler at dt / 400 with the textbook stick rule (Armstrong-Helouvry,
     Dupont & Canudas de Wit 1994, the classical Coulomb model): at rest the stage stays stuck while the
     net applied force is within +-Fc, and a velocity that would cross zero stops at zero. Independent of
-    the engine: no relay, no chattering."""
+    the engine: no relay, no chattering. Given ``fs`` (> fc), the Stribeck curve of the same survey
+    (eq. 2.5): the stage breaks away only when the net force exceeds ``fs``, and sliding at velocity v it
+    feels ``fc + (fs - fc) exp(-(v / vs)^2)``."""
     sub = 400
     h = dt / sub
     ud = np.concatenate([np.zeros(delay), u])[: u.size]
+    f_static = fc if fs is None else fs
     v, y = 0.0, np.zeros(u.size)
     for k in range(u.size):
         y[k] = v
         for _ in range(sub):
             f = ud[k] - (STAGE_B + b_extra) * v
-            if v == 0.0 and abs(f) <= fc:
+            if v == 0.0 and abs(f) <= f_static:
                 continue
-            vn = v + h * (f - fc * np.sign(v if v != 0.0 else f)) / STAGE_M
+            level = fc if fs is None else fc + (fs - fc) * np.exp(-((v / vs) ** 2))
+            vn = v + h * (f - level * np.sign(v if v != 0.0 else f)) / STAGE_M
             v = 0.0 if v != 0.0 and np.sign(vn) != np.sign(v) else vn
     return y
 

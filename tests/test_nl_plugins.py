@@ -41,6 +41,7 @@ from fopidlab.models.nonlinearities import (
     Quantizer,
     Relay,
     Saturation,
+    Stribeck,
     _apply_sequence,
     make_dispatch,
     nl_step_scalar,
@@ -93,11 +94,11 @@ def _chain(w, k, lo, hi) -> list[Nonlinearity]:
     return [DeadZone(width=w, k=k), Saturation(lower=lo, upper=hi)]
 
 
-BUILTINS = (Backlash, Saturation, DeadZone, Relay, Quantizer)
+BUILTINS = (Backlash, Saturation, DeadZone, Relay, Quantizer, Stribeck)
 
 
 def test_builtin_dispatch_covers_exactly_the_builtin_classes():
-    assert BUILTIN_CODES == {cls.code for cls in BUILTINS} == {1, 2, 3, 4, 5}
+    assert BUILTIN_CODES == {cls.code for cls in BUILTINS} == {1, 2, 3, 4, 5, 6}
     rng = np.random.default_rng(0)
     by_code = {cls.code: cls for cls in BUILTINS}
     for code in range(-3, 3 * PLUGIN_CODE_START):

@@ -39,6 +39,7 @@ from fopidlab.models.nonlinearities import (
     Quantizer,
     Relay,
     Saturation,
+    Stribeck,
     nl_step,
     nonlinearity_from_dict,
 )
@@ -464,6 +465,7 @@ def test_from_dict_and_round_trip():
         DeadZone(width=0.1, k=3.0),
         Relay(M=2.0, hysteresis=0.1),
         Quantizer(step=0.01),
+        Stribeck(Fc=1.0, Fs=1.5, vs=0.2, b=0.1),
     ]
     for c in cases:
         d = c.to_dict()
@@ -472,7 +474,7 @@ def test_from_dict_and_round_trip():
         assert back == c and back.to_dict() == d
         np.testing.assert_array_equal(back.params(), c.params())
     assert Saturation(limit=1.0) == Saturation(lower=-1.0, upper=1.0)
-    assert set(REGISTRY) == {"backlash", "saturation", "dead_zone", "relay", "quantizer"}
+    assert set(REGISTRY) == {"backlash", "saturation", "dead_zone", "relay", "quantizer", "stribeck"}
 
 
 @pytest.mark.parametrize(

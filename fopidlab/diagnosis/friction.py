@@ -17,6 +17,9 @@ path, so the record runs there with the roles swapped::
   ``e = -y``: ``-Fc sign(y)``. At rest with ``|u| < Fc`` the relay switches every sub-step and the output
   chatters about zero with an amplitude of order ``Fc h |G|`` (h the sub-step): the stick phase, to the
   engine's sub-step;
+* a Stribeck curve (:class:`fopidlab.models.nonlinearities.Stribeck`: the level falls from the static
+  ``Fs = Fc + dF`` at rest to ``Fc`` over the Stribeck velocity ``vs``) takes the relay's place, the same
+  loop: ``-sign(y) (Fc + dF exp(-(y / vs)^2))``; at rest it chatters by ``Fs h |G|``;
 * the viscous term is linear, so it is folded into the plant exactly: ``G_b = G / (1 + b G)``
   (``num / (den + b num)``).
 
@@ -33,7 +36,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from fopidlab.models.controllers import PID
-from fopidlab.models.nonlinearities import Relay
+from fopidlab.models.nonlinearities import Nonlinearity, Relay, Stribeck
 from fopidlab.models.plants import Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate_loops, simulate_open_loop
 from fopidlab.sim.excitation import Excitation, Signal
@@ -62,22 +65,27 @@ def friction_outputs(
     coulomb: Sequence[float],
     viscous: Sequence[float] | None = None,
     substeps: int = 10,
+    stribeck: Sequence[tuple[float, float]] | None = None,
 ) -> np.ndarray:
     """(P, N): each loop's plant (its dead time, its nonlinearity chain in front) driven by the measured
     input ``u`` (held over each sample of ``dt``) less the friction ``Fc_i sign(y) + b_i y`` of its own
-    output, simulated by the engine's closed loop at ``dt / substeps`` (module docstring). The record
-    starts at rest. A diverged candidate, or one whose plant is biproper, predicts NaN."""
+    output, simulated by the engine's closed loop at ``dt / substeps`` (module docstring); given
+    ``stribeck`` ((dF_i, vs_i) per loop), a loop with ``dF_i > 0`` sees the Stribeck curve
+    ``sign(y) (Fc_i + dF_i exp(-(y / vs_i)^2))`` instead. The record starts at rest. A diverged
+    candidate, or one whose plant is biproper, predicts NaN."""
     u = np.ascontiguousarray(u, dtype=float)
     N = u.size
     P = len(loops)
     b = np.zeros(P) if viscous is None else np.asarray(viscous, dtype=float)
+    dip = [(0.0, 1.0)] * P if stribeck is None else [(float(a), float(v)) for a, v in stribeck]
     y = np.full((P, N), np.nan)
     settings = SimulationSettings(t_final=(N - 1) * dt, dt=dt / substeps, record_dt=dt)
     # candidates that share the input seen by the plant (dead time, chain) are one batched engine call
     groups: dict[tuple, list[int]] = {}
     for i, lp in enumerate(loops):
         chain_key = tuple((nl.code, *nl.params()) for nl in lp.nonlinearities)
-        groups.setdefault((float(lp.plant.delay), chain_key, float(coulomb[i]) > 0), []).append(i)
+        rubs = float(coulomb[i]) > 0 or dip[i][0] > 0
+        groups.setdefault((float(lp.plant.delay), chain_key, rubs, dip[i][0] > 0), []).append(i)
     for idx_all in groups.values():
         # a biproper plant (force to velocity with a direct feedthrough) closes an algebraic loop with the
         # friction's sign(y), which the engine's loop has no solver for: not simulated (NaN, never named)
@@ -93,14 +101,19 @@ def friction_outputs(
         h = dt / substeps
         exc = Excitation(d_u=Signal.from_samples(v, dt, t0=round(float(lp0.plant.delay) / h) * h))
         batch = [
-            Loop(
-                with_viscous(loops[i].plant, float(b[i])),
-                PID(kp=1.0),
-                [Relay(M=float(coulomb[i]))] if coulomb[i] > 0 else [],
-            )
+            Loop(with_viscous(loops[i].plant, float(b[i])), PID(kp=1.0), _friction_element(coulomb[i], dip[i]))
             for i in idx
         ]
         out = simulate_loops(batch, settings, excitation=exc, full=True)
         yy = out.y_rec[:, :N]
         y[idx] = np.where((out.status != 0)[:, None], np.nan, yy)
     return y
+
+
+def _friction_element(fc: float, dip: tuple[float, float]) -> list[Nonlinearity]:
+    """The loop's friction operator on ``e = -y``: the ideal relay of level ``fc`` (Coulomb), the Stribeck
+    curve where its excess static level ``dip[0]`` is positive, nothing without friction."""
+    dF, vs = dip
+    if dF > 0:
+        return [Stribeck(Fc=max(float(fc), 0.0), Fs=max(float(fc), 0.0) + float(dF), vs=max(float(vs), 1e-12))]
+    return [Relay(M=float(fc))] if fc > 0 else []

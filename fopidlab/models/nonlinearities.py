@@ -22,7 +22,7 @@ That is all: config parsing (:func:`nonlinearity_from_dict`, hence ``nonlinearit
 :meth:`~Nonlinearity.params`, :meth:`~Nonlinearity.initial_state` (0 unless overridden),
 :meth:`~Nonlinearity.to_dict`, :meth:`~Nonlinearity.apply`, the numeric describing function and the
 closed-loop kernels all follow from the class. ``code`` (the kernel's integer tag) is assigned by the
-registry unless the class fixes one (the builtins do, 1..5); ``is_static = False`` marks an operator with
+registry unless the class fixes one (the builtins do, 1..6); ``is_static = False`` marks an operator with
 memory, and a class whose constructor is not its parameter list writes its own ``__init__`` (see
 :class:`Saturation`).
 
@@ -52,6 +52,7 @@ saturation      2       lower                 upper               unused
 dead_zone       3       width (half-width)    k (slope)           unused
 relay           4       M (output level)      hysteresis h        last output (0 = not switched yet)
 quantizer       5       step q                --                  unused
+stribeck        6       Fc (Coulomb level)    Fs (static level)   unused; prm[2] vs, prm[3] b
 ==============  ======  ====================  ==================  =======
 
 Conventions (they matter when comparing with other tools):
@@ -68,6 +69,13 @@ Conventions (they matter when comparing with other tools):
 * Quantizer: midtread, ``v = q floor(u / q + 0.5)`` (half steps round up, towards +inf). The thresholds
   are at ``(i - 1/2) q``; at exact half steps this differs from ``np.round`` (half to even), a set of
   measure zero that does not change the DF.
+* Stribeck friction (Armstrong-Helouvry, Dupont & Canudas de Wit 1994, eq. 2.5; Olsson et al. 1998):
+  ``v = sign(u) (Fc + (Fs - Fc) exp(-(u / vs)^2)) + b u``, the friction force of a sliding contact as a
+  function of its velocity ``u``: the static level ``Fs`` at rest falls to the Coulomb level ``Fc`` over
+  the Stribeck velocity ``vs``, plus viscous friction ``b u``. Static (memoryless) and odd; ``v = 0`` at
+  ``u = 0`` exactly (the stick phase is the loop's business: a force-in, velocity-out loop chatters
+  about zero by one sub-step, as the ideal relay does). With ``Fs = Fc`` and ``b = 0`` it is the ideal
+  relay of level ``Fc`` except at ``u = 0``, where the relay holds its last output.
 * Saturation: ``v = clip(u, lower, upper)``, slope 1. Only symmetric saturation (``lower == -upper``)
   has the analytic odd-symmetric DF; for asymmetric bounds :meth:`Saturation.describing_function`
   raises ``NotImplementedError`` and :meth:`describing_function_numeric` returns the first harmonic of
@@ -111,6 +119,8 @@ __all__ = [
     "DeadZone",
     "Relay",
     "Quantizer",
+    "Stribeck",
+    "NL_STRIBECK",
     "REGISTRY",
     "register_nonlinearity",
     "unregister_nonlinearity",
@@ -123,6 +133,7 @@ __all__ = [
 
 NL_NONE = 0
 NL_BACKLASH, NL_SATURATION, NL_DEAD_ZONE, NL_RELAY, NL_QUANTIZER = 1, 2, 3, 4, 5
+NL_STRIBECK = 6
 N_PARAMS = 4
 #: codes the registry hands out to plug-ins that do not fix their own (the builtins keep 1..15 free)
 PLUGIN_CODE_START = 16
@@ -546,6 +557,58 @@ class Quantizer(Nonlinearity):
         return out
 
 
+@register_nonlinearity
+@dataclass(frozen=True)
+class Stribeck(Nonlinearity):
+    """Stribeck friction ``sign(u) (Fc + (Fs - Fc) exp(-(u / vs)^2)) + b u`` of a velocity ``u``.
+
+    A force that *falls* with speed from the static level ``Fs`` to the Coulomb level ``Fc`` (``Fs >= Fc``),
+    plus viscous friction ``b`` (module docstring). Why a builtin: no serial chain of the monotone builtins
+    (relay, dead zone, saturation, ...) decreases in |u|.
+    """
+
+    Fc: float
+    Fs: float
+    vs: float
+    b: float = 0.0
+
+    type_name: ClassVar[str] = "stribeck"
+    param_docs: ClassVar[dict[str, Any]] = {
+        "Fc": "Coulomb (sliding) friction level (>= 0)",
+        "Fs": "static (breakaway) friction level at zero speed (>= Fc)",
+        "vs": "Stribeck velocity: the speed over which the level falls from Fs to Fc (> 0)",
+        "b": "viscous friction coefficient: adds b u (>= 0)",
+    }
+    code: ClassVar[int] = NL_STRIBECK
+    param_names: ClassVar[tuple[str, ...]] = ("Fc", "Fs", "vs", "b")
+    param_rules: ClassVar[dict[str, str]] = {"Fc": "nonneg", "Fs": "nonneg", "vs": "pos", "b": "nonneg"}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.Fs < self.Fc:
+            raise ValueError(f"{_PREFIX}.Fs must be >= Fc, got Fs={self.Fs!r}, Fc={self.Fc!r}")
+
+    @staticmethod
+    @numba.njit(**_NL_OPTIONS)
+    def operator(p0, p1, p2, p3, u, state):
+        # vs <= 0 (never from a config: rule "pos") is read as no Stribeck dip, without a division by zero
+        r = u / p2 if p2 > 0.0 else 0.0
+        dip = math.exp(-r * r) if p2 > 0.0 else 0.0
+        return np.sign(u) * (p0 + (p1 - p0) * dip) + p3 * u, state
+
+    def _df(self, X):
+        # N = (4 / (pi X)) int_0^{pi/2} f(X sin t) sin t dt + b; the Stribeck term's integral
+        # int_0^{pi/2} exp(-a^2 sin^2 t) sin t dt = int_0^1 exp(-a^2 (1 - c^2)) dc = D(a) / a (c = cos t,
+        # D Dawson's integral, a = X / vs), so N = 4 Fc / (pi X) + 4 (Fs - Fc) D(a) / (pi X a) + b
+        # (-> 4 Fs / (pi X) for X << vs, the relay of level Fs; -> the Coulomb relay + b for X >> vs)
+        from scipy.special import dawsn
+
+        a = X / self.vs
+        return (
+            4.0 * self.Fc / (np.pi * X) + 4.0 * (self.Fs - self.Fc) * dawsn(a) / (np.pi * X * a) + self.b
+        ).astype(np.complex128)
+
+
 #: the codes :func:`nl_step_scalar` dispatches explicitly (the classes registered with this module)
 BUILTIN_CODES = frozenset(_BY_CODE)
 
@@ -557,6 +620,7 @@ _saturation_op = Saturation.operator
 _dead_zone_op = DeadZone.operator
 _relay_op = Relay.operator
 _quantizer_op = Quantizer.operator
+_stribeck_op = Stribeck.operator
 
 
 @numba.njit(**_NL_OPTIONS)
@@ -581,6 +645,8 @@ def nl_step_scalar(
         return _relay_op(p0, p1, p2, p3, u, state)
     elif code == NL_QUANTIZER:
         return _quantizer_op(p0, p1, p2, p3, u, state)
+    elif code == NL_STRIBECK:
+        return _stribeck_op(p0, p1, p2, p3, u, state)
     elif code == NL_NONE:
         return u, state
     return np.nan, state

@@ -21,6 +21,7 @@ from fopidlab.models.nonlinearities import (
     NL_QUANTIZER,
     NL_RELAY,
     NL_SATURATION,
+    NL_STRIBECK,
     nl_step_scalar,
 )
 from fopidlab.sim.loop import _FASTMATH
@@ -81,6 +82,11 @@ def _nl_stage(code, prm, s, v, state, nb):
         for j in range(nb):
             v[j], state[s, j] = nl_step_scalar(
                 NL_QUANTIZER, prm[s, 0, j], prm[s, 1, j], prm[s, 2, j], prm[s, 3, j], v[j], state[s, j]
+            )
+    elif code == NL_STRIBECK:
+        for j in range(nb):
+            v[j], state[s, j] = nl_step_scalar(
+                NL_STRIBECK, prm[s, 0, j], prm[s, 1, j], prm[s, 2, j], prm[s, 3, j], v[j], state[s, j]
             )
     else:
         for j in range(nb):
