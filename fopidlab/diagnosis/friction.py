@@ -101,7 +101,7 @@ def friction_outputs(
         h = dt / substeps
         exc = Excitation(d_u=Signal.from_samples(v, dt, t0=round(float(lp0.plant.delay) / h) * h))
         batch = [
-            Loop(with_viscous(loops[i].plant, float(b[i])), PID(kp=1.0), _friction_element(coulomb[i], dip[i]))
+            Loop(with_viscous(loops[i].plant, float(b[i])), PID(kp=1.0), _element(coulomb[i], dip[i]))
             for i in idx
         ]
         out = simulate_loops(batch, settings, excitation=exc, full=True)
@@ -110,10 +110,11 @@ def friction_outputs(
     return y
 
 
-def _friction_element(fc: float, dip: tuple[float, float]) -> list[Nonlinearity]:
+def _element(fc: float, dip: tuple[float, float]) -> list[Nonlinearity]:
     """The loop's friction operator on ``e = -y``: the ideal relay of level ``fc`` (Coulomb), the Stribeck
     curve where its excess static level ``dip[0]`` is positive, nothing without friction."""
     dF, vs = dip
+    level = max(float(fc), 0.0)
     if dF > 0:
-        return [Stribeck(Fc=max(float(fc), 0.0), Fs=max(float(fc), 0.0) + float(dF), vs=max(float(vs), 1e-12))]
+        return [Stribeck(Fc=level, Fs=level + float(dF), vs=max(float(vs), 1e-12))]
     return [Relay(M=float(fc))] if fc > 0 else []
