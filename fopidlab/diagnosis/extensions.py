@@ -27,10 +27,11 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
+from fopidlab.diagnosis.stribeck import fit_stribeck
 from fopidlab.models.nonlinearities import Backlash, DeadZone, Nonlinearity, Quantizer, Saturation
 from fopidlab.models.plants import ArxPlant, DcMotorPlant, FractionalPlant, Plant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop
@@ -56,6 +57,8 @@ CAUSES = (
     "sensor_drift",
     "rate_limit",
     "friction",
+    "stribeck",
+    "stribeck_velocity",
     "fractional_order",
 )
 
@@ -141,6 +144,9 @@ class Extension(ABC):
     disturbance_like: ClassVar[bool] = False
     #: tried only when named in ``diagnose.extensions`` (not in the default catalogue): a costly search
     opt_in: ClassVar[bool] = False
+    #: the effect this one refines (its parameters are fitted only on top of it, by that extension's
+    #: :meth:`after_fit`): never tried alone nor as the second effect of a pair
+    companion_of: ClassVar[str | None] = None
 
     @abstractmethod
     def bounds(self, ctx: Context) -> tuple[float, float]:
@@ -166,6 +172,12 @@ class Extension(ABC):
     def on_plant(self, plant: Plant, value: float) -> Plant:
         """The plant a plug-in extension changes (:func:`extended_loop`; the built-in ones act there)."""
         return plant
+
+    def after_fit(self, fitter: Any, effects: dict[str, float]) -> dict[str, float]:
+        """The effect set ``Fitter.fit_one`` returns once this extension's parameter is fitted: ``effects``
+        itself, or a refinement of it that a companion extension adds where it is significant (Coulomb
+        friction -> a Stribeck curve, :func:`fopidlab.diagnosis.stribeck.fit_stribeck`)."""
+        return effects
 
 
 class DeadTime(Extension):
@@ -430,6 +442,63 @@ class FrictionExt(Extension):
     def bounds(self, ctx: Context) -> tuple[float, float]:
         return 0.0, 0.9 * ctx.u_scale
 
+    def after_fit(self, fitter: Any, effects: dict[str, float]) -> dict[str, float]:
+        """Coulomb friction found: the Stribeck curve tried on top of it (when ``stribeck`` is in the
+        catalogue), kept only where it explains the record significantly better."""
+        names = fitter.s.extensions or default_catalogue()
+        if StribeckExt.name not in names or not effects.get(self.name, 0.0) > 0:
+            return effects
+        return fit_stribeck(fitter, effects, EXTENSIONS["stribeck_velocity"].bounds(fitter.sim.ctx))
+
+
+class StribeckExt(Extension):
+    """The Stribeck effect on top of Coulomb friction (Armstrong-Helouvry, Dupont & Canudas de Wit 1994):
+    the friction level falls with speed from the static (breakaway) level ``Fs = Fc + dF`` at rest to the
+    Coulomb level ``Fc`` over the Stribeck velocity ``vs`` (:class:`StribeckVelocityExt`):
+    ``u - sign(y) (Fc + dF exp(-(y / vs)^2))``. The parameter is ``dF = Fs - Fc`` (0: Coulomb). Fitted only
+    with friction, with its velocity (:func:`fopidlab.diagnosis.stribeck.fit_stribeck`), and kept only when
+    it beats Coulomb friction alone by the F test with its two parameters."""
+
+    open_loop_only = True
+    companion_of = "friction"
+    name = "stribeck"
+    label = "Stribeck excess of the static over the Coulomb friction level Fs - Fc"
+    unit = "input units"
+    description = (
+        "a Stribeck curve: the friction force falls with speed from a higher static (breakaway) level to "
+        "the Coulomb level"
+    )
+
+    def bounds(self, ctx: Context) -> tuple[float, float]:
+        return 0.0, 0.9 * ctx.u_scale
+
+    def resolvable(self, value: float) -> bool | None:
+        return None  # the friction level's rule (:func:`resolvable`: 2 % of the actuator's typical level)
+
+
+class StribeckVelocityExt(Extension):
+    """The Stribeck velocity ``vs`` of :class:`StribeckExt`: the speed (the plant's output) over which the
+    friction level falls from ``Fs`` to ``Fc``. Its range runs from 1 % to twice the largest measured |y|."""
+
+    open_loop_only = True
+    companion_of = "friction"
+    name = "stribeck_velocity"
+    label = "Stribeck velocity vs (the level falls as exp(-(y / vs)^2))"
+    unit = "output units"
+    log_grid = True
+    neutral = 1.0
+    description = "the speed over which a Stribeck curve falls from the static to the Coulomb level"
+
+    def bounds(self, ctx: Context) -> tuple[float, float]:
+        return 0.01 * ctx.y_peak, 2.0 * ctx.y_peak
+
+    def grid(self, ctx: Context, n: int) -> np.ndarray:
+        lo, hi = self.bounds(ctx)
+        return np.geomspace(lo, hi, n)
+
+    def resolvable(self, value: float) -> bool | None:
+        return bool(value > 0.0)
+
 
 def rate_limited(u: np.ndarray, rate: float, dt: float) -> np.ndarray:
     """``u`` through a rate limiter of ``rate`` per unit time, one step per sample of ``dt``, at rest at 0
@@ -518,6 +587,8 @@ EXTENSIONS: dict[str, Extension] = {
         SensorDriftExt(),
         RateLimitExt(),
         FrictionExt(),
+        StribeckExt(),
+        StribeckVelocityExt(),
     )
 }
 

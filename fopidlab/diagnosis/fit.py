@@ -180,7 +180,7 @@ class Fitter:
             best = math.inf  # at the top of its range: no limit
         if name == "rate_limit" and best >= 0.999 * hi_b:
             best = math.inf  # as fast as a step in one sample: no limit
-        return {**base, name: float(best)}
+        return ext.after_fit(self, {**base, name: float(best)})  # a companion's refinement (Stribeck)
 
     def _zoom(self, base: dict[str, float], name: str, grid: np.ndarray, best: float, rounds: int) -> float:
         for _ in range(rounds):

@@ -78,11 +78,15 @@ class _Fitter(Protocol):
 
 def tried_extensions(names: list[str], kind: str) -> tuple[list[str], list[str]]:
     """The extensions a diagnosis simulates on a record of ``kind`` and a line for each one left out: an
-    open-loop-only effect on a closed loop, an extension that makes the same record as another tried one."""
+    open-loop-only effect on a closed loop, an extension that makes the same record as another tried one.
+    A companion (:attr:`Extension.companion_of`: Stribeck on top of friction) is left out silently: its
+    partner's fit tries it."""
     out, notes = [], []
     for n in names:
         ext = EXTENSIONS[n]
-        if kind == "closed" and ext.open_loop_only:
+        if ext.companion_of is not None:
+            continue  # fitted on top of its partner where that is found (Extension.after_fit), never alone
+        elif kind == "closed" and ext.open_loop_only:
             notes.append(
                 f"not tried: {n} -- on a closed loop it sits in the feedback path (the controller would act "
                 "on the changed measurement), which the engine's loop has no element for"

@@ -203,19 +203,25 @@ class ModelSimulator:
         self, loops: list[Loop], effect_sets: list[dict[str, float]], u_meas: np.ndarray
     ) -> np.ndarray:
         """(P, n): one open-loop record through ``loops``, which share one input map and rate limit (applied
-        to ``u_meas`` here); the sets with Coulomb friction through the engine's friction loop."""
+        to ``u_meas`` here); the sets with (Coulomb or Stribeck) friction through the friction loop."""
         u = apply_input_effects(effect_sets[0], u_meas, self.ctx)
         y = np.zeros((len(loops), u.size))
         # Coulomb friction needs the plant's output in its input: the engine's closed loop runs it
         fc = [float(e.get("friction", 0.0)) for e in effect_sets]
-        rub = [i for i, f in enumerate(fc) if f > 0]
-        free = [i for i, f in enumerate(fc) if not f > 0]
+        dip = [(float(e.get("stribeck", 0.0)), float(e.get("stribeck_velocity", 1.0))) for e in effect_sets]
+        rub = [i for i, f in enumerate(fc) if f > 0 or dip[i][0] > 0]
+        free = [i for i in range(len(fc)) if i not in set(rub)]
         d = self.data
         if free:
             y[free] = simulate_open_loop([loops[i] for i in free], u, d.dt, self.settings.hold).y
         if rub:
             y[rub] = friction_outputs(
-                [loops[i] for i in rub], u, d.dt, [fc[i] for i in rub], substeps=self.friction_substeps
+                [loops[i] for i in rub],
+                u,
+                d.dt,
+                [fc[i] for i in rub],
+                substeps=self.friction_substeps,
+                stribeck=[dip[i] for i in rub],
             )
         return y
 

@@ -35,7 +35,8 @@ def extended_model_document(diag: Diagnosis, name: str) -> dict[str, Any]:
             f"; the sensor clips the measured output at {diag.parameters['sensor_clip'] + d.y_offset:.6g} "
             "(not part of the loop)"
         )
-    for key in ("sensor_quant", "output_map", "input_map", "friction"):  # no loop element of their own
+    # no loop element of their own
+    for key in ("sensor_quant", "output_map", "input_map", "friction", "stribeck", "stribeck_velocity"):
         if diag.parameters.get(key):
             desc += f"; {EXTENSIONS[key].label} = {diag.parameters[key]:.6g} (not part of the loop)"
     if diag.parameters.get("sensor_lag"):

@@ -102,6 +102,14 @@ import numba
 import numpy as np
 from numba.core.registry import CPUDispatcher
 
+# the config validation and DF helpers (their own module; the private names kept)
+from fopidlab.models.nl_validation import PREFIX as _PREFIX
+from fopidlab.models.nl_validation import RULES
+from fopidlab.models.nl_validation import amplitudes as _amplitudes
+from fopidlab.models.nl_validation import asin_term as _asin_term
+from fopidlab.models.nl_validation import pos as _pos
+from fopidlab.models.nl_validation import real as _real
+
 __all__ = [
     "NL_NONE",
     "NL_BACKLASH",
@@ -139,52 +147,6 @@ N_PARAMS = 4
 PLUGIN_CODE_START = 16
 
 _NL_OPTIONS = {"inline": "always", "cache": True, "fastmath": False}
-
-# --------------------------------------------------------------------------------------------------------
-# validation helpers
-# --------------------------------------------------------------------------------------------------------
-_PREFIX = "nonlinearity"
-
-
-def _real(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{_PREFIX}.{name} must be a real number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{_PREFIX}.{name} must be finite, got {value!r}")
-    return v
-
-
-def _nonneg(name: str, value: Any) -> float:
-    v = _real(name, value)
-    if v < 0:
-        raise ValueError(f"{_PREFIX}.{name} must be >= 0, got {value!r}")
-    return v
-
-
-def _pos(name: str, value: Any) -> float:
-    v = _real(name, value)
-    if v <= 0:
-        raise ValueError(f"{_PREFIX}.{name} must be > 0, got {value!r}")
-    return v
-
-
-#: the parameter rules a class may declare in ``param_rules``
-RULES: dict[str, Callable[[str, Any], float]] = {"real": _real, "nonneg": _nonneg, "pos": _pos}
-
-
-def _amplitudes(X) -> tuple[np.ndarray, bool]:
-    arr = np.asarray(X, dtype=float)
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"describing function amplitudes X must be finite and > 0, got {X!r}")
-    return arr, arr.ndim == 0
-
-
-def _asin_term(r: np.ndarray) -> np.ndarray:
-    """f(r) = (2/pi) (asin r + r sqrt(1 - r^2)) for 0 <= r <= 1 (Gelb & Vander Velde 1968)."""
-    r = np.clip(r, 0.0, 1.0)
-    return (2.0 / np.pi) * (np.arcsin(r) + r * np.sqrt(1.0 - r * r))
-
 
 # --------------------------------------------------------------------------------------------------------
 # the registry

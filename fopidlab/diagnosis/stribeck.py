@@ -1,0 +1,80 @@
+"""The Stribeck curve tried on top of Coulomb friction (issue 18, item 2: "and Stribeck, where the data
+support it").
+
+A Stribeck curve ``F(v) = sign(v) (Fc + (Fs - Fc) exp(-(v / vs)^2))`` (Armstrong-Helouvry, Dupont &
+Canudas de Wit 1994, eq. 2.5) has three parameters where Coulomb friction has one, and on a record that
+never slides slowly the two extra ones are not seen at all. So it is not a catalogue entry of its own
+that competes with every other effect: it is a refinement of a Coulomb friction the fit has found
+(:meth:`fopidlab.diagnosis.extensions.FrictionExt.after_fit`), kept only when
+
+* the Coulomb friction itself explains the record significantly better than the effects it sits on, and
+* the Stribeck curve beats the Coulomb level by the same F test on the prewhitened held-out errors that
+  judges every effect, with its **two** extra parameters (``dF = Fs - Fc`` and ``vs``), the same minimum
+  relative improvement, and a resolvable ``dF`` (2 % of the actuator's typical level).
+
+Otherwise plain Coulomb friction is reported. The effects the rest of the diagnosis sees are then three:
+``friction`` (Fc), ``stribeck`` (Fs - Fc) and ``stribeck_velocity`` (vs); the engine simulates them by
+the Stribeck operator in the friction loop's relay place (:mod:`fopidlab.diagnosis.friction`).
+
+The fit: a batched grid (Fc below the Coulomb-only level, which averages the falling curve; dF and vs
+over their ranges), then the fitter's joint Nelder-Mead refinement from the best points of a few distinct
+Stribeck velocities (the fit-block SSE has local minima along the dF-vs ridge: one start from a grid of
+seven velocities stopped at 14 times the truth's SSE on a seeded record). This module only calls the
+fitter it is given (no import of :mod:`fopidlab.diagnosis.fit`, which imports the catalogue).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+#: the grid of the joint start: Fc and dF as fractions of the Coulomb-only level, vs geometric points over
+#: its range (dF and vs trade off along a ridge -- a deeper, narrower dip -- so the grid is dense in both)
+FC_FRACTIONS = (0.5, 0.65, 0.8, 0.9, 1.0)
+DF_FRACTIONS = (0.15, 0.3, 0.5, 0.75, 1.1, 1.6)
+VS_POINTS = 12
+#: the joint refinement starts from the best grid point of this many distinct Stribeck velocities
+STARTS = 3
+#: the Nelder-Mead budget of each start (each evaluation one engine run of the friction loop)
+REFINE_EVALS = 120
+
+
+def fit_stribeck(
+    fitter: Any, effects: dict[str, float], vs_bounds: tuple[float, float]
+) -> dict[str, float]:
+    """``effects`` (with a Coulomb level ``friction`` > 0) refined by a Stribeck curve where the record
+    supports it (module docstring), else ``effects`` unchanged. ``fitter`` is a
+    :class:`fopidlab.diagnosis.fit.Fitter`; ``vs_bounds`` the Stribeck velocity's search range."""
+    fc0 = float(effects["friction"])
+    no_ref = (math.inf, math.inf, None)
+    below = {k: v for k, v in effects.items() if k != "friction"}
+    base_c = fitter.score(fitter._offset_closed_form([below])[0] if "offset" in below else below, no_ref)
+    coulomb = fitter.score(effects, base_c.ref, k=1)
+    if not coulomb.significant:  # no Coulomb friction to refine
+        return effects
+    lo, hi = vs_bounds
+    vs_grid = np.geomspace(lo, hi, VS_POINTS)
+    cands = [
+        {**effects, "friction": a * fc0, "stribeck": b * fc0, "stribeck_velocity": float(v)}
+        for a in FC_FRACTIONS
+        for b in DF_FRACTIONS
+        for v in vs_grid
+    ]
+    cands = fitter._offset_closed_form(cands)
+    sse_fit, _, _ = fitter.evaluate(cands)
+    if not np.any(np.isfinite(sse_fit)) or float(np.min(sse_fit)) >= coulomb.sse_fit:
+        return effects
+    # the best grid point of each Stribeck velocity, the STARTS best of those refined jointly
+    per_vs: dict[float, int] = {}
+    for i in np.argsort(np.where(np.isfinite(sse_fit), sse_fit, np.inf)):
+        per_vs.setdefault(cands[int(i)]["stribeck_velocity"], int(i))
+    starts = sorted(per_vs.values(), key=lambda i: float(sse_fit[i]))[:STARTS]
+    found = [fitter.refine(cands[i], max_evals=REFINE_EVALS) for i in starts]
+    sse_found, _, _ = fitter.evaluate(found)
+    best = found[int(np.argmin(sse_found))]
+    if not best.get("stribeck", 0.0) > 0:
+        return effects
+    c = fitter.score(best, coulomb.ref, base=("friction",), k=2)
+    return best if c.significant else effects
