@@ -196,6 +196,8 @@ MECHANISM_RANGES: dict[str, tuple[float, float]] = {
     "sensor_drift": (0.3, 1.0),
     "rate_limit": (5.0, 20.0),
     "friction": (0.8, 2.0),  # Coulomb level Fc on the friction stage (:func:`friction_stage`)
+    # a Stribeck curve on the same stage: Fc in [0.8, 1.5], Fs = Fc x [1.4, 1.8], vs in [0.3, 0.8]
+    "stribeck": (0.8, 1.5),
     # combinations of two (issue 18: "friction + an offset, a dead time + a saturation"): the second size
     # is drawn from the same seed (an offset of 0.3-1 output standard deviations; a saturation at 50-80 %
     # of the input's peak)
@@ -243,13 +245,19 @@ def friction_stage(hidden: str, seed: int, noise: float, n: int, colour: str = "
     """The positioning stage of issue 18 (force in, velocity out, the linear part 1 / (2 s + 0.5) known
     exactly, dt 0.1 s, a staircase force of random levels in [-4, 4] held 25 samples) with Coulomb friction
     Fc drawn in [0.8, 2] (:func:`stage_oracle`) and, for ``friction+offset``, a sensor offset of 0.3-1
-    output standard deviations (its sign drawn)."""
+    output standard deviations (its sign drawn); for ``stribeck`` a Stribeck curve (:data:`MECHANISM_RANGES`,
+    the stage's breakaway rule of :func:`stage_oracle`)."""
     rng = case_rng("friction_stage", hidden, seed, noise, n, colour)
     dt = 0.1
     fc = float(rng.uniform(*MECHANISM_RANGES[hidden]))
     u = np.repeat(rng.uniform(-4.0, 4.0, -(-n // 25)), 25)[:n]
-    y = stage_oracle(u, dt, fc)
     truth = {"friction": fc}
+    if hidden == "stribeck":  # the Stribeck curve: the static level and the velocity drawn after u
+        fs, vs = fc * float(rng.uniform(1.4, 1.8)), float(rng.uniform(0.3, 0.8))
+        truth.update(stribeck=fs - fc, stribeck_velocity=vs)
+        y = stage_oracle(u, dt, fc, fs=fs, vs=vs)
+    else:
+        y = stage_oracle(u, dt, fc)
     if hidden == "friction+offset":
         off = float(rng.uniform(0.3, 1.0)) * float(np.std(y)) * (1.0 if rng.random() < 0.5 else -1.0)
         truth["offset"] = off
@@ -267,7 +275,7 @@ def mechanism_open(hidden: str, seed: int, noise: float, n: int, colour: str = "
     held input samples (one step per sample, :func:`fopidlab.diagnosis.extensions.rate_limited`, then scipy's
     ``lsim``), the sensor effects on the true output (the play operator, the fold ``c + |y - c|``, the drift
     ``d (t - T / 2)``) before the measurement noise."""
-    if hidden.startswith("friction"):
+    if hidden.startswith("friction") or hidden == "stribeck":
         return friction_stage(hidden, seed, noise, n, colour)
     rng = case_rng("mechanism_open", hidden, seed, noise, n, colour)
     dt = 0.5
@@ -309,7 +317,7 @@ def mechanism_sweep(
     for h in MECHANISM_RANGES:
         for seed in seeds:
             for z in noises:
-                c = mechanism_open(h, seed, z, 300 if h.startswith("friction") else n)
+                c = mechanism_open(h, seed, z, 300 if h.startswith("friction") or h == "stribeck" else n)
                 yield judge(c, diagnose(c.nominal, c.data))
 
 
@@ -377,7 +385,8 @@ def cases(
 
 
 def judge(case: SweepCase, d: Any) -> SweepRow:
-    """Right or wrong (module docstring), and the relative errors of the hidden parameters found."""
+    """Right or wrong (module docstring), and the relative errors of the hidden parameters found (a Stribeck
+    curve's ``stribeck`` error is that of its static level Fs, the parameter the literature names)."""
     named = set(d.parameters)
     paired = {p for n in d.identifiability if n["kind"] in ("same_record",) for p in n["parameters"]}
     found = "+".join(sorted(named)) if named else "none"
@@ -403,6 +412,9 @@ def judge(case: SweepCase, d: Any) -> SweepRow:
         if est is None:
             continue
         errors[k] = abs(est - v) / case.data.dt if k == "dead_time" else abs(est - v) / abs(v)
+    if "stribeck" in errors:  # the Stribeck curve's size is its static level Fs = Fc + (Fs - Fc)
+        fs = case.truth["friction"] + case.truth["stribeck"]
+        errors["stribeck"] = abs(d.parameters["friction"] + d.parameters["stribeck"] - fs) / fs
     return SweepRow(
         case, found, d.verdict, dict(d.parameters), right, errors, [n["text"] for n in d.identifiability]
     )

@@ -46,8 +46,7 @@ def test_each_record_is_simulated_from_rest_and_the_others_are_held_out():
 def test_cli_data_given_twice_scores_on_the_validation_record(tmp_path):
     """``fopidlab diagnose --data est.csv --data val.csv``: a dead time of 1.5 s hidden in both records
     (300 + 200 samples, noise 2 %), named from the estimation record and scored on the validation record
-    alone (its 200 samples are the held-out samples); a closed-loop model with two records is one clear
-    error line."""
+    alone (its 200 samples are the held-out samples)."""
     rng = np.random.default_rng(11)
     paths = []
     for name, n in (("est.csv", 300), ("val.csv", 200)):
@@ -73,10 +72,4 @@ def test_cli_data_given_twice_scores_on_the_validation_record(tmp_path):
     assert "fit on the first (300 samples), scored on the others, 200 samples (held out)" in (
         out / "report.md"
     ).read_text()
-    closed = tmp_path / "c.yaml"
-    plant = {"type": "transfer_function", "num": NUM, "den": DEN}
-    closed.write_text(yaml.safe_dump({"name": "c", "plant": plant, "controller": {"type": "pid", "kp": 1.0}}))
-    for p in paths:
-        p.write_text(p.read_text().replace("t,u,y", "t,r,y"))
-    r = CliRunner().invoke(app, ["diagnose", "--model", str(closed), *args[3:], "--out", str(out)])
-    assert r.exit_code == 2 and "several records are supported for open-loop models only" in r.output
+    # several closed-loop records: tests/test_diagnosis_closed_direct.py (each from its own reference change)

@@ -211,14 +211,17 @@ def load_data(path: str | Path, kind: str, settings: DiagnosisSettings | None = 
 def combine_records(records: list[Data]) -> Data:
     """Several records of one process as one: the first the estimation record, the others the validation
     records (:func:`fopidlab.diagnosis.fit.fit_blocks` fits on the first and scores on the rest), each
-    simulated from rest (:attr:`Data.segments`), each with its own offsets removed. Open loop only (a
-    closed-loop record's simulation follows its own reference from its first change); one sample time."""
+    simulated from rest (:attr:`Data.segments`), each with its own offsets removed; closed-loop records
+    each from their own first reference change (:func:`segment_steps`). One kind, one sample time."""
     if len(records) == 1:
         return records[0]
     first = records[0]
     for d in records[1:]:
-        if d.kind != "open" or first.kind != "open":
-            raise ConfigError("--data: several records are supported for open-loop models only")
+        if d.kind != first.kind:
+            raise ConfigError(
+                f"{d.source}: a {d.kind}-loop record after a {first.kind}-loop one; several records "
+                "need one kind"
+            )
         if abs(d.dt - first.dt) > JITTER_TOL * first.dt:
             raise ConfigError(
                 f"{d.source}: sampled every {d.dt:g} s, the first record every {first.dt:g} s; "
@@ -232,13 +235,14 @@ def combine_records(records: list[Data]) -> Data:
         t0 += d.n * first.dt
         n += d.n
     us = [d.u for d in records]
+    rs = [d.r for d in records]
     return Data(
         t=np.concatenate(t),
         y=np.concatenate([d.y for d in records]),
         u=None if any(u is None for u in us) else np.concatenate([u for u in us if u is not None]),
-        r=None,
+        r=None if any(r is None for r in rs) else np.concatenate([r for r in rs if r is not None]),
         dt=first.dt,
-        kind="open",
+        kind=first.kind,
         y_offset=first.y_offset,
         u_offset=first.u_offset,
         source=" + ".join(d.source for d in records),
@@ -310,9 +314,20 @@ class StepInfo:
 
 
 def reference_step(data: Data) -> StepInfo:
-    """The start of the closed-loop simulation and the (first) reference step of the record."""
+    """The start of the closed-loop simulation and the (first) reference step of the record (of the first
+    record, when several are combined)."""
     assert data.r is not None
-    r = data.r
+    return _step_of(data.r[data.segments[0]])
+
+
+def segment_steps(data: Data) -> list[tuple[slice, StepInfo]]:
+    """Each record's sample range and its :func:`reference_step` (one entry for a single record): a
+    closed-loop record is simulated from its own first reference change, at rest."""
+    assert data.r is not None
+    return [(seg, _step_of(data.r[seg])) for seg in data.segments]
+
+
+def _step_of(r: np.ndarray) -> StepInfo:
     scale = max(1.0, float(np.max(np.abs(r))))
     changes = np.flatnonzero(np.abs(np.diff(r)) > 1e-9 * scale)
     if abs(r[0]) > 1e-6 * scale or changes.size == 0:

@@ -89,7 +89,8 @@ def tried_extensions(names: list[str], kind: str) -> tuple[list[str], list[str]]
         elif kind == "closed" and ext.open_loop_only:
             notes.append(
                 f"not tried: {n} -- on a closed loop it sits in the feedback path (the controller would act "
-                "on the changed measurement), which the engine's loop has no element for"
+                "on the changed measurement), which the engine's loop has no element for (with the measured "
+                "controller output u in the record, diagnose.closed_loop: direct tries it)"
             )
         elif ext.same_record_as is not None and ext.same_record_as in names:
             notes.append(

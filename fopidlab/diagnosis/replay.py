@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from fopidlab.diagnosis.data import Data, reference_step
+from fopidlab.diagnosis.data import Data, StepInfo, reference_step, segment_steps
 from fopidlab.diagnosis.extensions import Context, apply_input_effects, apply_output_effects, extended_loop
 from fopidlab.diagnosis.friction import friction_outputs
 from fopidlab.diagnosis.settings import DiagnosisSettings
@@ -121,6 +121,7 @@ class ModelSimulator:
         self.n_calls = 0
         if self.closed:
             self.step = reference_step(data)
+            self.seg_steps = segment_steps(data)
         u_nom = self._u_nominal()
         mag = np.abs(u_nom[np.isfinite(u_nom)])
         u_scale = float(np.percentile(mag, 99.5)) if mag.size else 1.0
@@ -188,15 +189,16 @@ class ModelSimulator:
                     )
             return apply_output_effects(effect_sets, y_open, self.ctx), None
         assert d.r is not None
-        i0 = self.step.index
         y = np.zeros((len(loops), d.n))
         u = np.zeros((len(loops), d.n))
-        if self.nominal.controller.sampled:
-            yy, uu = self._sampled(loops)
-        else:
-            yy, uu = simulate_closed_loop(loops, d.r[i0:], d.dt, self.settings.substeps)
-        y[:, i0:] = yy
-        u[:, i0:] = uu
+        for seg, st in self.seg_steps:  # each record from its first reference change, at rest
+            i0 = seg.start + st.index
+            if self.nominal.controller.sampled:
+                yy, uu = self._sampled(loops, seg, st)
+            else:
+                yy, uu = simulate_closed_loop(loops, d.r[i0 : seg.stop], d.dt, self.settings.substeps)
+            y[:, i0 : seg.stop] = yy
+            u[:, i0 : seg.stop] = uu
         return y + off, (u if want_u else None)
 
     def _open_segment(
@@ -235,16 +237,18 @@ class ModelSimulator:
         fine = FRICTION_SUBSTEPS if self.data.n <= FRICTION_FINE_SAMPLES else 0
         return max(self.settings.substeps, fine)
 
-    def _sampled(self, loops: list[Loop]) -> tuple[np.ndarray, np.ndarray]:
+    def _sampled(self, loops: list[Loop], seg: slice, st: StepInfo) -> tuple[np.ndarray, np.ndarray]:
         """A sampled (discrete-time) controller: :func:`fopidlab.sim.engine.simulate` (its sampled kernel),
-        one call per plant variant, the nonlinearity parameters batched. Its reference is one step."""
-        d, st = self.data, self.step
+        one call per plant variant, the nonlinearity parameters batched, on the record ``seg`` (its first
+        reference change ``st``). Its reference is one step."""
+        d = self.data
         if st.n_changes > (0 if st.index == 0 else 1):
             raise ConfigError(
                 f"{d.source}: the reference changes {st.n_changes} times; with a sampled controller the "
                 "closed-loop diagnosis simulates a single reference step"
             )
-        n_after = d.n - st.index
+        i0 = seg.start + st.index
+        n_after = seg.stop - i0
         h = d.dt / self.settings.substeps
         settings = SimulationSettings(
             t_final=(n_after - 1) * d.dt, dt=h, reference="step", amplitude=st.amplitude
@@ -253,7 +257,7 @@ class ModelSimulator:
         y = np.zeros((P, n_after))
         u = np.zeros((P, n_after))
         for idx, out in simulate_variants(loops, settings, full=True):
-            tt = d.t[st.index :] - d.t[st.index]
+            tt = d.t[i0 : seg.stop] - d.t[i0]
             pos = np.searchsorted(out.t_rec, tt - 1e-6 * h)
             pos = np.clip(pos, 0, out.t_rec.size - 1)
             yy = out.y_rec[:, pos]

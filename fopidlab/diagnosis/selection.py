@@ -23,6 +23,7 @@ import scipy.signal
 import scipy.stats
 
 from fopidlab.diagnosis.data import Data, validate_record
+from fopidlab.diagnosis.direct import as_direct, plant_record
 from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import default_catalogue, extended_loop
 from fopidlab.diagnosis.fit import (
@@ -115,8 +116,12 @@ class Diagnosis:
 
 @one_blas_thread
 def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = None) -> Diagnosis:
-    """Diagnose the discrepancy between ``nominal`` and ``data`` (see the module docstring)."""
-    return _diagnose(nominal, data, settings or DiagnosisSettings())
+    """Diagnose the discrepancy between ``nominal`` and ``data`` (see the module docstring); a closed-loop
+    record with ``closed_loop: direct`` as an open-loop record of the plant (:mod:`.direct`)."""
+    s = settings or DiagnosisSettings()
+    if data.kind == "closed" and s.closed_loop == "direct":
+        return as_direct(_diagnose(*plant_record(nominal, data), s))
+    return _diagnose(nominal, data, s)
 
 
 def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit | None = None) -> Diagnosis:

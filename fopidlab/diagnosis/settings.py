@@ -111,6 +111,11 @@ class DiagnosisSettings:
             "re-estimate the nominal model's own parameters with every candidate (keys below)",
         ),
         "target": ("mapping or null", "step specs to match instead of a record (keys below)"),
+        "closed_loop": (
+            "simulate | direct",
+            "a closed-loop record: replay the loop on the reference (simulate), or the plant on the measured "
+            "controller output u (direct: friction, sensor effects and static maps tried too)",
+        ),
     }
 
     data: str | None = None
@@ -134,6 +139,7 @@ class DiagnosisSettings:
     retune: RetuneSettings = field(default_factory=RetuneSettings)
     refit: RefitSettings = field(default_factory=RefitSettings)
     target: SpecTarget | None = None  # spec matching instead of a record (no data)
+    closed_loop: str = "simulate"  # simulate | direct (fopidlab.diagnosis.direct)
 
 
 _SECTION_KEYS = tuple(f.name for f in dataclasses.fields(DiagnosisSettings))
@@ -194,6 +200,10 @@ def parse_diagnose_section(value: Any, path: str = "diagnose") -> DiagnosisSetti
             if v not in ("zoh", "foh"):
                 raise ConfigError(f"{p}: must be zoh or foh, got {brief(v)}")
             s.hold = v
+        elif key == "closed_loop":
+            if v not in ("simulate", "direct"):
+                raise ConfigError(f"{p}: must be simulate or direct, got {brief(v)}")
+            s.closed_loop = v
         elif key == "split":
             if v not in ("blocks", "time"):
                 raise ConfigError(f"{p}: must be blocks or time, got {brief(v)}")
