@@ -43,6 +43,7 @@ import scipy.signal
 from fopidlab.diagnosis.data import Data
 from fopidlab.diagnosis.extensions import _play, extended_loop, rate_limited
 from fopidlab.diagnosis.selection import diagnose
+from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.models.controllers import PID
 from fopidlab.models.plants import TransferFunctionPlant
 from fopidlab.sim.engine import Loop, SimulationSettings, simulate_loops
@@ -77,6 +78,8 @@ class SweepCase:
     n: int
     nominal: Loop
     data: Data
+    #: the settings it is diagnosed with (None: the defaults; a closed-loop record diagnosed directly)
+    settings: DiagnosisSettings | None = None
 
 
 @dataclass
@@ -198,6 +201,11 @@ MECHANISM_RANGES: dict[str, tuple[float, float]] = {
     "friction": (0.8, 2.0),  # Coulomb level Fc on the friction stage (:func:`friction_stage`)
     # a Stribeck curve on the same stage: Fc in [0.8, 1.5], Fs = Fc x [1.4, 1.8], vs in [0.3, 0.8]
     "stribeck": (0.8, 1.5),
+    # the friction stage under a digital PI velocity loop (:func:`friction_closed`), diagnosed directly
+    # from the measured controller output (``diagnose.closed_loop: direct``): Coulomb Fc, and a Stribeck
+    # curve drawn as above
+    "friction_closed": (0.6, 1.2),
+    "stribeck_closed": (0.8, 1.5),
     # combinations of two (issue 18: "friction + an offset, a dead time + a saturation"): the second size
     # is drawn from the same seed (an offset of 0.3-1 output standard deviations; a saturation at 50-80 %
     # of the input's peak)
@@ -269,12 +277,79 @@ def friction_stage(hidden: str, seed: int, noise: float, n: int, colour: str = "
     return SweepCase("friction_stage", hidden, truth, seed, noise, n, nominal, data)
 
 
+#: the digital PI of the closed-loop friction stage (:func:`closed_stage_oracle`)
+STAGE_KP, STAGE_KI = 2.0, 1.0
+
+
+def closed_stage_oracle(
+    r: np.ndarray,
+    dt: float,
+    rng: np.random.Generator,
+    noise: float,
+    fc: float = 0.0,
+    dead_zone: float = 0.0,
+    fs: float | None = None,
+    vs: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(u, y_meas): the stage 1 / (m s + b) under a digital PI ``u_k = KP e_k + KI dt sum e`` on the
+    *measured* output (its noise, ``noise`` x the reference's spread, fed back), ``u`` held over each
+    sample through a dead zone of half-width ``dead_zone`` and against Coulomb friction ``fc`` (or the
+    Stribeck curve ``fs``, ``vs``), by :func:`stage_oracle`'s Euler integration and stick rule at dt / 400.
+    Independent of the engine."""
+    sub = 400
+    h = dt / sub
+    n = r.size
+    v, integ = 0.0, 0.0
+    y, u = np.zeros(n), np.zeros(n)
+    sd = noise * max(float(np.std(r)), 1e-12)
+    f_static = fc if fs is None else fs
+    for k in range(n):
+        y[k] = v + sd * rng.standard_normal()
+        e = r[k] - y[k]
+        integ += STAGE_KI * dt * e
+        u[k] = STAGE_KP * e + integ
+        f_in = float(np.sign(u[k]) * max(abs(u[k]) - dead_zone, 0.0))
+        for _ in range(sub):
+            f = f_in - STAGE_B * v
+            if v == 0.0 and abs(f) <= f_static:
+                continue
+            level = fc if fs is None else fc + (fs - fc) * np.exp(-((v / vs) ** 2))
+            vn = v + h * (f - level * np.sign(v if v != 0.0 else f)) / STAGE_M
+            v = 0.0 if v != 0.0 and np.sign(vn) != np.sign(v) else vn
+    return u, y
+
+
+def friction_closed(hidden: str, seed: int, noise: float, n: int) -> SweepCase:
+    """The friction stage in a digital PI velocity loop (:func:`closed_stage_oracle`; a reference staircase
+    of random levels in [-2, 2] held 30 samples, at rest for the first 5), Coulomb friction or a Stribeck
+    curve (:data:`MECHANISM_RANGES`), the record's ``r``, ``u`` (the controller's output) and ``y``; the
+    nominal model is the stage and the PI, diagnosed directly (``closed_loop: direct``)."""
+    rng = case_rng("friction_closed", hidden, seed, noise, n)
+    dt = 0.1
+    fc = float(rng.uniform(*MECHANISM_RANGES[hidden]))
+    r = np.repeat(rng.uniform(-2.0, 2.0, -(-n // 30)), 30)[:n]
+    r[:5] = 0.0
+    truth = {"friction": fc}
+    fs, vs = None, 1.0
+    if hidden == "stribeck_closed":
+        fs, vs = fc * float(rng.uniform(1.4, 1.8)), float(rng.uniform(0.3, 0.8))
+        truth.update(stribeck=fs - fc, stribeck_velocity=vs)
+    u, y = closed_stage_oracle(r, dt, rng, noise, fc=fc, fs=fs, vs=vs)
+    nominal = Loop(TransferFunctionPlant(num=[1.0], den=[STAGE_M, STAGE_B]), PID(kp=STAGE_KP, ki=STAGE_KI))
+    data = Data(t=np.arange(n) * dt, y=y, u=u, r=r, dt=dt, kind="closed", y_offset=0.0, u_offset=0.0,
+                source=f"friction_closed/{hidden}/{seed}")  # fmt: skip
+    return SweepCase("friction_closed", hidden, truth, seed, noise, n, nominal, data,
+                     DiagnosisSettings(closed_loop="direct"))  # fmt: skip
+
+
 def mechanism_open(hidden: str, seed: int, noise: float, n: int, colour: str = "white") -> SweepCase:
     """The open-loop scenario (2 / (5 s + 1), dt 0.5 s, multilevel input) with one of the issue-18
     mechanisms hidden (:data:`MECHANISM_RANGES`), its size drawn from the seed. The rate limit acts on the
     held input samples (one step per sample, :func:`fopidlab.diagnosis.extensions.rate_limited`, then scipy's
     ``lsim``), the sensor effects on the true output (the play operator, the fold ``c + |y - c|``, the drift
     ``d (t - T / 2)``) before the measurement noise."""
+    if hidden.endswith("_closed"):
+        return friction_closed(hidden, seed, noise, n)
     if hidden.startswith("friction") or hidden == "stribeck":
         return friction_stage(hidden, seed, noise, n, colour)
     rng = case_rng("mechanism_open", hidden, seed, noise, n, colour)
@@ -317,8 +392,8 @@ def mechanism_sweep(
     for h in MECHANISM_RANGES:
         for seed in seeds:
             for z in noises:
-                c = mechanism_open(h, seed, z, 300 if h.startswith("friction") or h == "stribeck" else n)
-                yield judge(c, diagnose(c.nominal, c.data))
+                c = mechanism_open(h, seed, z, 300 if h.startswith("friction") or "stribeck" in h else n)
+                yield judge(c, diagnose(c.nominal, c.data, c.settings))
 
 
 def staircase(rng: np.random.Generator, n: int, steps: int) -> np.ndarray:

@@ -2,15 +2,16 @@
 and several records. A closed-loop record with the measured controller output is diagnosed *directly*
 (``diagnose.closed_loop: direct``, :mod:`fopidlab.diagnosis.direct`: the plant driven by the measured u);
 several closed-loop records are replayed each from its own first reference change. The records are
-simulated here without the engine: a digital PI (sampled at dt, its output held) around the plant,
-integrated by explicit Euler at dt / 400 with the textbook stick rule for Coulomb friction."""
+simulated without the engine (:func:`benchmarks.diagnosis_sweep.closed_stage_oracle`): a digital PI
+(sampled at dt, its output held) around the plant, integrated by explicit Euler at dt / 400 with the
+textbook stick rule for Coulomb friction."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from benchmarks.diagnosis_sweep import STAGE_B, STAGE_M
+from benchmarks.diagnosis_sweep import STAGE_B, STAGE_KI, STAGE_KP, STAGE_M, closed_stage_oracle
 from fopidlab.diagnosis import diagnose
 from fopidlab.diagnosis.data import Data, combine_records
 from fopidlab.diagnosis.replay import ModelSimulator
@@ -20,42 +21,9 @@ from fopidlab.models.controllers import PID
 from fopidlab.models.plants import TransferFunctionPlant
 from fopidlab.sim.engine import Loop
 
-KP, KI = 2.0, 1.0
-
-
-def closed_stage(
-    r: np.ndarray,
-    dt: float,
-    rng: np.random.Generator,
-    noise: float,
-    fc: float = 0.0,
-    dead_zone: float = 0.0,
-    m: float = STAGE_M,
-    b: float = STAGE_B,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(u, y_meas): the first-order plant 1 / (m s + b) (the friction stage: force in, velocity out) under
-    a digital PI u_k = KP e_k + KI dt sum e (e on the *measured* output, whose noise the loop feeds back),
-    u held over each sample through a dead zone of half-width ``dead_zone`` and against Coulomb friction
-    ``fc`` (stuck while |force| <= fc at rest; a velocity that would cross zero stops there)."""
-    sub = 400
-    h = dt / sub
-    n = r.size
-    v, integ = 0.0, 0.0
-    y, u = np.zeros(n), np.zeros(n)
-    sd = noise * max(float(np.std(r)), 1e-12)
-    for k in range(n):
-        y[k] = v + sd * rng.standard_normal()
-        e = r[k] - y[k]
-        integ += KI * dt * e
-        u[k] = KP * e + integ
-        f_in = float(np.sign(u[k]) * max(abs(u[k]) - dead_zone, 0.0))
-        for _ in range(sub):
-            f = f_in - b * v
-            if v == 0.0 and abs(f) <= fc:
-                continue
-            vn = v + h * (f - fc * np.sign(v if v != 0.0 else f)) / m
-            v = 0.0 if v != 0.0 and np.sign(vn) != np.sign(v) else vn
-    return u, y
+# the stage and its digital PI, simulated without the engine: one definition, shared with the sweep
+KP, KI = STAGE_KP, STAGE_KI
+closed_stage = closed_stage_oracle
 
 
 def _staircase(rng: np.random.Generator, n: int, hold: int, amp: float) -> np.ndarray:
