@@ -9,8 +9,9 @@ measured record, :func:`diagnose`
    oscillation, and MATLAB-``resid``-style residual tests;
 2. fits every extension of a catalogue (:data:`EXTENSIONS`: dead time, extra first-order lag, gain error,
    output offset, backlash, dead zone, actuator saturation, input quantization, the sensor's range, lag and
-   resolution, Wiener and Hammerstein level-dependent gains), each one or two scalar
-   parameters, on the *fit* part of the record and scores it on the *held-out* part;
+   resolution, Wiener and Hammerstein level-dependent gains, Coulomb friction with its Stribeck
+   refinement, ...), each one or two scalar parameters, on the *fit* part of the record and scores it on
+   the *held-out* part;
 3. names a cause only when its held-out improvement is significant, else ``none``; a second effect is added
    by forward selection with a beam;
 4. builds the extended model (the nominal model plus the effects found, :func:`extended_loop`) that
@@ -26,7 +27,9 @@ The package, one module per step (each imports only the ones before it):
 * :mod:`.settings` -- the ``diagnose`` config section;
 * :mod:`.data` -- loading and cleaning a record;
 * :mod:`.replay` -- replaying a model on a record: the record simulators (open and closed loop) and
-  :class:`ModelSimulator`;
+  :class:`ModelSimulator`; :mod:`.friction` and :mod:`.stribeck` -- friction through the engine's loop and
+  the Stribeck curve tried on top of it; :mod:`.direct` -- a closed-loop record diagnosed from its measured
+  controller output (``closed_loop: direct``);
 * :mod:`.export` -- JSON-able values and the loop as config sections;
 * :mod:`.identifiability` -- what a record cannot pin down (bounds, data-bounded sizes, inseparable pairs);
 * :mod:`.fit` -- fitting the extensions (the fitter, the joint re-fit with the model's parameters);

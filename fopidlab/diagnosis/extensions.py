@@ -443,10 +443,11 @@ class FrictionExt(Extension):
         return 0.0, 0.9 * ctx.u_scale
 
     def after_fit(self, fitter: Any, effects: dict[str, float]) -> dict[str, float]:
-        """Coulomb friction found: the Stribeck curve tried on top of it (when ``stribeck`` is in the
-        catalogue), kept only where it explains the record significantly better."""
+        """Coulomb friction found alone: the Stribeck curve tried on top of it (when ``stribeck`` is in the
+        catalogue), kept only where it explains the record significantly better. Not on top of another
+        effect (a pair's second member is scored with one parameter: the Stribeck curve has two more)."""
         names = fitter.s.extensions or default_catalogue()
-        if StribeckExt.name not in names or not effects.get(self.name, 0.0) > 0:
+        if StribeckExt.name not in names or set(effects) != {self.name} or not effects[self.name] > 0:
             return effects
         return fit_stribeck(fitter, effects, EXTENSIONS["stribeck_velocity"].bounds(fitter.sim.ctx))
 

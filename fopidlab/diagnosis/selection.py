@@ -156,7 +156,7 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
     stage1 = []
     for name in names:
         eff = fitter.fit_one({}, name)
-        c = fitter.score(eff, ref0)
+        c = fitter.score(eff, ref0, k=len(eff))  # friction refined by a Stribeck curve: 3 parameters
         candidates.append(c)
         stage1.append(c)
     chosen: Candidate | None = None

@@ -7,7 +7,8 @@ never slides slowly the two extra ones are not seen at all. So it is not a catal
 that competes with every other effect: it is a refinement of a Coulomb friction the fit has found
 (:meth:`fopidlab.diagnosis.extensions.FrictionExt.after_fit`), kept only when
 
-* the Coulomb friction itself explains the record significantly better than the effects it sits on, and
+* the Coulomb friction (alone: not as the second effect of a pair, which is scored with one parameter)
+  explains the record significantly better than the nominal model, and
 * the Stribeck curve beats the Coulomb level by the same F test on the prewhitened held-out errors that
   judges every effect, with its **two** extra parameters (``dF = Fs - Fc`` and ``vs``), the same minimum
   relative improvement, and a resolvable ``dF`` (2 % of the actuator's typical level).
@@ -44,14 +45,12 @@ REFINE_EVALS = 120
 def fit_stribeck(
     fitter: Any, effects: dict[str, float], vs_bounds: tuple[float, float]
 ) -> dict[str, float]:
-    """``effects`` (with a Coulomb level ``friction`` > 0) refined by a Stribeck curve where the record
+    """``effects`` (a Coulomb level ``friction`` > 0 alone) refined by a Stribeck curve where the record
     supports it (module docstring), else ``effects`` unchanged. ``fitter`` is a
     :class:`fopidlab.diagnosis.fit.Fitter`; ``vs_bounds`` the Stribeck velocity's search range."""
     fc0 = float(effects["friction"])
-    no_ref = (math.inf, math.inf, None)
-    below = {k: v for k, v in effects.items() if k != "friction"}
-    base_c = fitter.score(fitter._offset_closed_form([below])[0] if "offset" in below else below, no_ref)
-    coulomb = fitter.score(effects, base_c.ref, k=1)
+    nominal = fitter.score({}, (math.inf, math.inf, None))
+    coulomb = fitter.score(effects, nominal.ref, k=1)
     if not coulomb.significant:  # no Coulomb friction to refine
         return effects
     lo, hi = vs_bounds
@@ -62,7 +61,6 @@ def fit_stribeck(
         for b in DF_FRACTIONS
         for v in vs_grid
     ]
-    cands = fitter._offset_closed_form(cands)
     sse_fit, _, _ = fitter.evaluate(cands)
     if not np.any(np.isfinite(sse_fit)) or float(np.min(sse_fit)) >= coulomb.sse_fit:
         return effects
