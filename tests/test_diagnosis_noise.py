@@ -173,12 +173,16 @@ def test_mechanism_is_named_within_ten_percent(hidden):
 
 @pytest.mark.slow
 def test_mechanism_sweep():
-    """Every new mechanism (sensor fold, play, drift, rate limit, Coulomb friction) and the combinations
-    friction + offset, dead time + saturation x 3 seeds x noise 1 %, 3 %, the whole catalogue: named,
-    each size within 10 %."""
+    """Every new mechanism (sensor fold, play, drift, rate limit, Coulomb friction, a Stribeck curve, both
+    in a closed loop diagnosed directly) and the combinations friction + offset, dead time + saturation
+    x 3 seeds x noise 1 %, 3 %, the whole catalogue: named, each size within 10 %."""
     rows = list(mechanism_sweep())
     assert all(r.right for r in rows), [(r.case.data.source, r.found) for r in rows if not r.right]
+    # the judge's relative errors (a Stribeck curve's ``stribeck`` is its static level Fs = Fc + (Fs - Fc))
     errors = [
-        abs(r.parameters[k] - v) / abs(v) for r in rows for k, v in r.case.truth.items() if k in r.parameters
+        r.errors[k] if k == "stribeck" else abs(r.parameters[k] - v) / abs(v)
+        for r in rows
+        for k, v in r.case.truth.items()
+        if k in r.parameters
     ]
     assert len(errors) == sum(len(r.case.truth) for r in rows) and max(errors) <= 0.10
