@@ -591,9 +591,10 @@ def test_cli_open_loop_outputs(tmp_path):
     assert d["parameters"]["backlash"] == pytest.approx(truth["backlash"], rel=0.2)
     assert d["gain"] == pytest.approx(d["fit_after"] - d["fit_before"])
     # the whole default catalogue (all but the opt-in fractional_order) was tried on the model as given (and
-    # again with the model re-fitted; sensor_lag is the same record as lag: not simulated separately)
+    # again with the model re-fitted; sensor_lag is the same record as lag: not simulated separately; the
+    # Stribeck companions stribeck, stribeck_velocity are fitted only on top of a friction found)
     as_given = [c for c in d["candidates"] if not c["on_top_of"] and not c["refit"]]
-    assert len(as_given) == len(default_catalogue()) - 1
+    assert len(as_given) == len(default_catalogue()) - 3
     for name in ("report.md", "compare.png", "residuals.png", "candidates.png", "extended_model.yaml"):
         assert (out / name).stat().st_size > 0
     assert "backlash" in (out / "report.md").read_text()

@@ -322,10 +322,17 @@ def refit_arx(
 ARX_INPUT_SIDE = ("quantization", "saturation", "dead_zone", "backlash", "input_map")
 ARX_OUTPUT_SIDE = ("offset", "sensor_clip", "sensor_quant", "output_map", "sensor_fold", "sensor_drift")
 ARX_AROUND = (*ARX_INPUT_SIDE, *ARX_OUTPUT_SIDE)
-#: Not carried by the ARX joint fit (a rate limit and friction act within a sample; the sensor's play is a
-#: per-sample loop, which doubled an ARX diagnosis' time in the joint fit; ``fractional_order`` leaves an
-#: ARX unchanged): tried as given and on the re-fitted ARX as it is
-ARX_NOT_JOINT = ("rate_limit", "friction", "fractional_order", "sensor_hysteresis")
+#: Not carried by the ARX joint fit (a rate limit and friction, Stribeck's too, act within a sample; the
+#: sensor's play is a per-sample loop, which doubled an ARX diagnosis' time in the joint fit;
+#: ``fractional_order`` leaves an ARX unchanged): tried as given and on the re-fitted ARX as it is
+ARX_NOT_JOINT = (
+    "rate_limit",
+    "friction",
+    "stribeck",
+    "stribeck_velocity",
+    "fractional_order",
+    "sensor_hysteresis",
+)
 #: A non-monotonic output map: the linear structure search, blind to it, says nothing of the structure
 #: under it, so its joint fit starts from the nominal ARX as well (:func:`joint_arx`)
 NON_MONOTONIC = ("sensor_fold",)
