@@ -35,6 +35,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from fopidlab import limits
 from fopidlab.models.controllers import PID
 from fopidlab.models.nonlinearities import Nonlinearity, Relay, Stribeck
 from fopidlab.models.plants import Plant, TransferFunctionPlant
@@ -100,13 +101,18 @@ def friction_outputs(
         # the engine's events sit on its sub-step grid: the dead time is resolved to dt / substeps
         h = dt / substeps
         exc = Excitation(d_u=Signal.from_samples(v, dt, t0=round(float(lp0.plant.delay) / h) * h))
-        batch = [
-            Loop(with_viscous(loops[i].plant, float(b[i])), PID(kp=1.0), _element(coulomb[i], dip[i]))
-            for i in idx
-        ]
-        out = simulate_loops(batch, settings, excitation=exc, full=True)
-        yy = out.y_rec[:, :N]
-        y[idx] = np.where((out.status != 0)[:, None], np.nan, yy)
+        # a full record keeps every sub-step: batches within the engine's record limit (a Stribeck grid of
+        # 360 candidates on a 2,000-sample record at 40 sub-steps passed it)
+        per_call = max(1, limits.current().record_samples // ((N - 1) * substeps + 1))
+        for k in range(0, len(idx), per_call):
+            part = idx[k : k + per_call]
+            batch = [
+                Loop(with_viscous(loops[i].plant, float(b[i])), PID(kp=1.0), _element(coulomb[i], dip[i]))
+                for i in part
+            ]
+            out = simulate_loops(batch, settings, excitation=exc, full=True)
+            yy = out.y_rec[:, :N]
+            y[part] = np.where((out.status != 0)[:, None], np.nan, yy)
     return y
 
 
