@@ -11,7 +11,8 @@ that competes with every other effect: it is a refinement of a Coulomb friction 
   explains the record significantly better than the nominal model, and
 * the Stribeck curve beats the Coulomb level by the same F test on the prewhitened held-out errors that
   judges every effect, with its **two** extra parameters (``dF = Fs - Fc`` and ``vs``), the same minimum
-  relative improvement, and a resolvable ``dF`` (2 % of the actuator's typical level).
+  relative improvement, and a resolvable ``dF`` (2 % of the actuator's typical level), at most twice the
+  Coulomb level (:data:`MAX_EXCESS`).
 
 Otherwise plain Coulomb friction is reported. The effects the rest of the diagnosis sees are then three:
 ``friction`` (Fc), ``stribeck`` (Fs - Fc) and ``stribeck_velocity`` (vs); the engine simulates them by
@@ -33,13 +34,22 @@ import numpy as np
 
 #: the grid of the joint start: Fc and dF as fractions of the Coulomb-only level, vs geometric points over
 #: its range (dF and vs trade off along a ridge -- a deeper, narrower dip -- so the grid is dense in both)
-FC_FRACTIONS = (0.5, 0.65, 0.8, 0.9, 1.0)
-DF_FRACTIONS = (0.15, 0.3, 0.5, 0.75, 1.1, 1.6)
-VS_POINTS = 12
+FC_FRACTIONS = (0.6, 0.8, 1.0)
+DF_FRACTIONS = (0.2, 0.45, 0.8, 1.3)
+VS_POINTS = 10
 #: the joint refinement starts from the best grid point of this many distinct Stribeck velocities
 STARTS = 3
 #: the Nelder-Mead budget of each start (each evaluation one engine run of the friction loop)
-REFINE_EVALS = 120
+REFINE_EVALS = 100
+#: the grid's best must lower the Coulomb fit's fit-block SSE by this share of ``min_improvement`` for the
+#: refinement to run: a curve that cannot come near the held-out test's threshold is not refined (a
+#: backlash record, where Coulomb friction is a significant stand-in, paid 10 s of CPU for nothing)
+PROMISE = 0.5
+#: the largest static excess ``Fs - Fc`` as a multiple of the Coulomb level (Fs <= 3 Fc): the curve refines a
+#: Coulomb friction, it does not replace it -- a tiny Coulomb level under a large narrow dip is another
+#: shape (on a backlash record of tests/test_diagnosis.py, Fc 0.04 under Fs - Fc 0.25 "beat" Coulomb
+#: friction alone); wide of the seeded records' 1.4-1.8
+MAX_EXCESS = 2.0
 
 
 def fit_stribeck(
@@ -61,8 +71,10 @@ def fit_stribeck(
         for b in DF_FRACTIONS
         for v in vs_grid
     ]
+    cands = [c for c in cands if c["stribeck"] <= MAX_EXCESS * c["friction"]]
     sse_fit, _, _ = fitter.evaluate(cands)
-    if not np.any(np.isfinite(sse_fit)) or float(np.min(sse_fit)) >= coulomb.sse_fit:
+    promise = coulomb.sse_fit * (1.0 - PROMISE * fitter.s.min_improvement)
+    if not np.any(np.isfinite(sse_fit)) or float(np.min(sse_fit)) >= promise:
         return effects
     # the best grid point of each Stribeck velocity, the STARTS best of those refined jointly
     per_vs: dict[float, int] = {}
@@ -72,7 +84,7 @@ def fit_stribeck(
     found = [fitter.refine(cands[i], max_evals=REFINE_EVALS) for i in starts]
     sse_found, _, _ = fitter.evaluate(found)
     best = found[int(np.argmin(sse_found))]
-    if not best.get("stribeck", 0.0) > 0:
+    if not 0.0 < best.get("stribeck", 0.0) <= MAX_EXCESS * best["friction"]:
         return effects
     c = fitter.score(best, coulomb.ref, base=("friction",), k=2)
     return best if c.significant else effects
