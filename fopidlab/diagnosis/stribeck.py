@@ -8,7 +8,7 @@ that competes with every other effect: it is a refinement of a Coulomb friction 
 (:meth:`fopidlab.diagnosis.extensions.FrictionExt.after_fit`), kept only when
 
 * the Coulomb friction (alone: not as the second effect of a pair, which is scored with one parameter)
-  explains the record significantly better than the nominal model, and
+  lowers the nominal model's held-out SSE by the minimum improvement, and
 * the Stribeck curve beats the Coulomb level by the same F test on the prewhitened held-out errors that
   judges every effect, with its **two** extra parameters (``dF = Fs - Fc`` and ``vs``), the same minimum
   relative improvement, and a resolvable ``dF`` (2 % of the actuator's typical level), at most twice the
@@ -61,7 +61,11 @@ def fit_stribeck(
     fc0 = float(effects["friction"])
     nominal = fitter.score({}, (math.inf, math.inf, None))
     coulomb = fitter.score(effects, nominal.ref, k=1)
-    if not coulomb.significant:  # no Coulomb friction to refine
+    # no Coulomb friction to refine: its held-out SSE not lower by the minimum improvement. Not its F test
+    # against the nominal: on a slow, step-shaped misfit (a PI loop's record diagnosed directly) the
+    # nominal's own noise model predicts most of it and a Coulomb level removing 99 % of the held-out SSE
+    # had p = 1 -- the known weakness of that test (docs/diagnosis.md); the curve's own test is below
+    if not (math.isfinite(coulomb.rel_improvement) and coulomb.rel_improvement >= fitter.s.min_improvement):
         return effects
     lo, hi = vs_bounds
     vs_grid = np.geomspace(lo, hi, VS_POINTS)
