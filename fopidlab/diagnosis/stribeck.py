@@ -37,8 +37,12 @@ import numpy as np
 FC_FRACTIONS = (0.6, 0.8, 1.0)
 DF_FRACTIONS = (0.2, 0.45, 0.8, 1.3)
 VS_POINTS = 10
-#: the joint refinement starts from the best grid point of this many distinct Stribeck velocities
+#: the joint refinement starts from the best grid point of this many distinct Stribeck velocities, on
+#: records of up to :data:`MULTI_START_SAMPLES` samples; one start on longer ones (each evaluation simulates
+#: the record at 40 sub-steps: three starts on a 2,000-sample backlash record, where the curve is tried and
+#: rejected, cost 8 s of CPU; a long record also pins the curve down better)
 STARTS = 3
+MULTI_START_SAMPLES = 1000
 #: the Nelder-Mead budget of each start (each evaluation one engine run of the friction loop)
 REFINE_EVALS = 100
 #: the grid's best must lower the Coulomb fit's fit-block SSE by this share of ``min_improvement`` for the
@@ -84,7 +88,8 @@ def fit_stribeck(
     per_vs: dict[float, int] = {}
     for i in np.argsort(np.where(np.isfinite(sse_fit), sse_fit, np.inf)):
         per_vs.setdefault(cands[int(i)]["stribeck_velocity"], int(i))
-    starts = sorted(per_vs.values(), key=lambda i: float(sse_fit[i]))[:STARTS]
+    n_starts = STARTS if fitter.y.size <= MULTI_START_SAMPLES else 1
+    starts = sorted(per_vs.values(), key=lambda i: float(sse_fit[i]))[:n_starts]
     found = [fitter.refine(cands[i], max_evals=REFINE_EVALS) for i in starts]
     sse_found, _, _ = fitter.evaluate(found)
     best = found[int(np.argmin(sse_found))]
