@@ -325,14 +325,8 @@ ARX_AROUND = (*ARX_INPUT_SIDE, *ARX_OUTPUT_SIDE)
 #: Not carried by the ARX joint fit (a rate limit and friction, Stribeck's too, act within a sample; the
 #: sensor's play is a per-sample loop, which doubled an ARX diagnosis' time in the joint fit;
 #: ``fractional_order`` leaves an ARX unchanged): tried as given and on the re-fitted ARX as it is
-ARX_NOT_JOINT = (
-    "rate_limit",
-    "friction",
-    "stribeck",
-    "stribeck_velocity",
-    "fractional_order",
-    "sensor_hysteresis",
-)
+ARX_NOT_JOINT = ("rate_limit", "friction", "stribeck", "stribeck_velocity", "fractional_order",
+                 "sensor_hysteresis")  # fmt: skip
 #: A non-monotonic output map: the linear structure search, blind to it, says nothing of the structure
 #: under it, so its joint fit starts from the nominal ARX as well (:func:`joint_arx`)
 NON_MONOTONIC = ("sensor_fold",)
