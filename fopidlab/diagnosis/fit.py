@@ -181,7 +181,7 @@ class Fitter:
             best = math.inf  # at the top of its range: no limit
         if name == "rate_limit" and best >= 0.999 * hi_b:
             best = math.inf  # as fast as a step in one sample: no limit
-        return {**base, name: float(best)}
+        return ext.after_fit(self, {**base, name: float(best)})  # a companion's refinement (Stribeck)
 
     def _zoom(self, base: dict[str, float], name: str, grid: np.ndarray, best: float, rounds: int) -> float:
         for _ in range(rounds):
@@ -684,7 +684,8 @@ def _grow_one(fitter: Fitter, base: dict[str, float], name: str) -> tuple[float,
 def fit_and_score(fitter: Fitter, base: dict[str, float], name: str, ref: Ref) -> Candidate:
     """Extension ``name`` fitted on top of ``base`` (:meth:`Fitter.fit_one`) and scored against ``ref``: one
     candidate of the single-effect stage (a task for :func:`~fopidlab.diagnosis.lockstep.in_lockstep`)."""
-    return fitter.score(fitter.fit_one(base, name), ref)
+    eff = fitter.fit_one(base, name)
+    return fitter.score(eff, ref, k=len(eff))  # friction refined by a Stribeck curve: 3 parameters
 
 
 def refine_and_score(
