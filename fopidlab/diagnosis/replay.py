@@ -267,8 +267,9 @@ class ModelSimulator:
         candidates a kernel call, the compiled lane loop's wide body), which a fit stopped after a few
         iterations can amplify to per cent.
         None: not mergeable (a closed loop, whose sub-step schedule follows the batch's longest dead time;
-        Coulomb friction, run by the closed loop; a kernel call of more rows than that)."""
-        if self.closed or any(float(e.get("friction", 0.0)) > 0 or float(e.get("stribeck", 0.0)) > 0 for e in effect_sets):
+        Coulomb or Stribeck friction, run by the friction loop; a kernel call of more rows than that)."""
+        rubbing = (e.get("friction", 0.0) > 0 or e.get("stribeck", 0.0) > 0 for e in effect_sets)
+        if self.closed or any(rubbing):
             return None
         plants: dict[tuple, list[str]] = {}
         for eff, lp in zip(effect_sets, loops, strict=True):
