@@ -63,7 +63,6 @@ frozen and flagged (status 1); its costs become a finite penalty in :mod:`fopidl
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import replace
 
@@ -111,14 +110,12 @@ from fopidlab.sim.packing import (
     Windup,
     _contig,
     _pack_levels,
-    _plant_arrays,
-    _reference_at,
     plant_state_space,
     segment_plan,
     stage_schedule,
     start_level,
-    steady_control,
 )
+from fopidlab.sim.plan import chain_plan, plant_plan, signal_plan
 from fopidlab.sim.sampled import _simulate_sampled, record_stride
 
 # The engine's public names, wherever their code lives (loop, kernel_steps, packing, open_loop, sampled:
@@ -289,7 +286,6 @@ def _simulate_group(
     one chain for the whole group, or one per candidate; ``spaces``: the plants' state spaces by id);
     ``windup``: the group's anti-windup."""
     P = len(modes)
-    n_coarse_total = int(round(s.t_final / s.dt))
     # Blocks of at most ``block`` candidates, balanced so that padding stays below one candidate per block
     # (full records are P x steps, and padded candidates cost as much as real ones).
     n_blocks = -(-P // max(1, int(block)))
@@ -297,82 +293,58 @@ def _simulate_group(
     P_pad = -(-P // block) * block
     plant_list = [loop.plant] if plants is None else list(plants)
     L_max = max(float(p.delay) for p in plant_list)
-    try:
-        segments = segment_plan(exc, level, L_max, s)
-    except ValueError as exc_err:
-        raise ConfigError(f"simulation: {exc_err}") from None
-    lv_M = sorted({seg[0] for seg in segments}, key=lambda M: -M)
-    lv_index = {M: i for i, M in enumerate(lv_M)}
-    hs = [s.dt / M for M in lv_M]
-    Phi, G0, G1, Cp, Dp, xp0, Lp = _plant_arrays(plant_list, hs, s.initial_output, P_pad, spaces)
-    real_l, cplx_l = _pack_levels(modes, hs, block, windup)
+    # what does not depend on the gains is memoized per loop structure (:mod:`fopidlab.sim.plan`)
+    sp = signal_plan(exc, level, L_max, s, full)
+    full = sp.full
+    if spaces is None:
+        spaces = {id(p): plant_state_space(p) for p in plant_list}
+    pp = plant_plan(plant_list, spaces, sp.hs, s.initial_output, P_pad)
+    cp = chain_plan(chains, P_pad)
+    real_l, cplx_l = _pack_levels(modes, sp.hs, block, windup)
     dr = np.zeros(P_pad)
     dy = np.zeros(P_pad)
     dr[:P] = modes.d_e
     dy[:P] = modes.d_e + modes.d_y
     # ``chains``: one chain shared by the group, or one per candidate (same operators, own parameters)
-    S = len(chains[0])
-    codes = np.array([nl.code for nl in chains[0]], dtype=np.int64)
-    prm = np.zeros((S, N_PARAMS, P_pad))
-    nls0 = np.zeros((S, P_pad))
-    for i in range(S):
-        prm[i] = np.array([ch[i].params() for ch in chains]).T[
-            :, np.minimum(np.arange(P_pad), len(chains) - 1)
-        ]
-        nls0[i] = np.array([ch[i].initial_state() for ch in chains])[
-            np.minimum(np.arange(P_pad), len(chains) - 1)
-        ]
+    codes = cp.codes
+    S = codes.shape[0]
+    prm, nls0 = cp.arrays()
     if nl_params is not None:
         prm[:, :, :P] = np.asarray(nl_params, dtype=float).reshape(S, P, N_PARAMS).transpose(0, 2, 1)
-    if s.record_dt is not None:
-        stride = int(round(s.record_dt / s.dt))
-        if stride < 1 or abs(stride * s.dt - s.record_dt) > 1e-9 * s.record_dt:
-            raise ConfigError(f"simulation.record_dt must be a multiple of dt, got {s.record_dt!r}")
-        full = True
-    else:
-        stride = 1 if full else max(1, int(math.ceil(n_coarse_total / s.record_points)))
-    n_rec = n_coarse_total // stride + 1
+    n_rec = sp.n_rec
     rec_y = np.zeros((n_rec, P_pad))
     rec_u = np.zeros((n_rec, P_pad) if full else (1, 1))
     rec_v = np.zeros((n_rec, P_pad) if full else (1, 1))
     out_acc = np.zeros((N_ACC, P_pad))
     out_yfin = np.zeros(P_pad)
     out_status = np.zeros(P_pad, dtype=np.int8)
-    r_pieces = exc.r.pieces_on_grid(s.dt, n_coarse_total)
-    r_final = float(_reference_at(r_pieces, np.array([n_coarse_total]), s.dt)[0])
-    uss = np.zeros(P_pad)
-    uss[:P] = steady_control(plant_list, r_final, exc, s.t_final, P)
+    uss = pp.steady_control(sp.r_final, exc, s.t_final, P)
     stop_w = np.zeros(4) if early_stop is None else np.array(early_stop.weights, dtype=float)
     stop_at = np.full(P_pad, -np.inf)
     stop_at[:P] = np.inf if early_stop is None else early_stop.at
-    seg = np.array([[lv_index[M], n] for M, n, *_ in segments], dtype=np.int64)
-    vals = np.array([sg[2:] for sg in segments], dtype=float)  # r, d_u, d_y, r's slope, r's jump
     if windup is not None and (S == 0 or codes[0] != NL_SATURATION):
         raise ConfigError("controller.anti_windup: needs a saturation right after the controller (the first "
                           "nonlinearity)")  # fmt: skip
-    noise = exc.noise.samples(n_coarse_total + 2) if exc.noise is not None else np.zeros(0)
-    t_change, r_before = exc.reference_change()
     kernel_for_codes(codes)(
-        block, float(s.dt), np.ascontiguousarray(seg[:, 0]), np.ascontiguousarray(seg[:, 1]),
-        _contig(vals[:, 0]), _contig(vals[:, 1]), _contig(vals[:, 2]), np.array(lv_M, dtype=np.int64),
-        _contig(Phi), _contig(G0), _contig(G1), _contig(Cp), _contig(Dp), _contig(xp0), _contig(Lp),
-        real_l, cplx_l,
-        _contig(dr), _contig(dy), codes, _contig(prm), _contig(nls0), int(stride),
-        divergence_bound(s, exc), stop_w, stop_at, out_acc, out_yfin, out_status, rec_y, rec_u, rec_v,
-        bool(full), _contig(vals[:, 3]), _contig(vals[:, 4]), _contig(noise), float(t_change),
+        block, float(s.dt), sp.seg_lv, sp.seg_n, sp.seg_r, sp.seg_du, sp.seg_dy, sp.lv_M,
+        pp.Phi, pp.G0, pp.G1, pp.Cp, pp.Dp, pp.xp0, pp.Lp, real_l, cplx_l,
+        _contig(dr), _contig(dy), codes, prm, nls0, int(sp.stride),
+        sp.div_limit, stop_w, stop_at, out_acc, out_yfin, out_status, rec_y, rec_u, rec_v,
+        bool(full), sp.seg_rs, sp.seg_rj, sp.noise, sp.t_change,
         0 if windup is None else windup.code, _NO_INPUT, False, uss, *_NO_SAMPLER,
     )  # fmt: skip
-    t_rec = np.arange(n_rec) * stride * s.dt
+    t_rec = sp.t_rec()
     out_acc = out_acc[:, :P]
     status = out_status[:P].copy()
     status[~np.isfinite(out_acc[:6]).all(axis=0)] = STATUS_DIVERGED
-    single = exc.is_single_step
+    r_final = sp.r_final
+    t_change, r_before = sp.t_change, sp.r_before
     return Outcome(
         ise=out_acc[0], iae=out_acc[1], itse=out_acc[2], itae=out_acc[3],
         y_peak=out_acc[4], t_peak=out_acc[5], y_final=out_yfin[:P].copy(), status=status,
         t_rec=t_rec, y_rec=rec_y[:, :P].T.copy(), reference=r_final,
         u_rec=rec_u[:, :P].T.copy() if full else None, v_rec=rec_v[:, :P].T.copy() if full else None,
-        r_rec=None if single else _reference_at(r_pieces, np.arange(n_rec) * stride, s.dt),
+        r_rec=None if sp.r_rec is None else sp.r_rec.copy(),
         t_change=t_change, r_before=r_before,
         ie=out_acc[6], isu=out_acc[7], iau=out_acc[8], tvu=out_acc[9], sat_time=out_acc[10],
         u_ss=uss[:P].copy(),
