@@ -70,6 +70,7 @@ import numpy as np
 
 from fopidlab.errors import ConfigError
 from fopidlab.limits import check_simulation
+from fopidlab.limits import current as current_limits
 from fopidlab.models.controllers import ModeSet
 from fopidlab.models.discretization import (
     foh_matrices,
@@ -115,7 +116,7 @@ from fopidlab.sim.packing import (
     stage_schedule,
     start_level,
 )
-from fopidlab.sim.plan import chain_plan, plant_plan, signal_plan
+from fopidlab.sim.plan import chain_plan, plant_plan, settings_excitation, signal_plan
 from fopidlab.sim.sampled import _simulate_sampled, record_stride
 
 # The engine's public names, wherever their code lives (loop, kernel_steps, packing, open_loop, sampled:
@@ -178,12 +179,13 @@ def simulate(
     stop a candidate once its weighted integrals pass its bound (:class:`EarlyStop`).
     """
     s = settings or SimulationSettings()
-    exc = excitation if excitation is not None else s.excitation()
+    exc = excitation if excitation is not None else settings_excitation(s)
     if thetas is None:
         thetas = loop.controller.theta()[None, :]
     thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+    limits = current_limits()
     check_simulation(s.t_final, s.dt, delay=float(loop.plant.delay), substeps=max(1, s.substeps),
-                     candidates=thetas.shape[0], full=full)  # fmt: skip
+                     candidates=thetas.shape[0], full=full, limits=limits)  # fmt: skip
     P = thetas.shape[0]
     if not (s.dt > 0 and s.t_final > 0):
         raise ConfigError("simulation.dt and simulation.t_final must be > 0")
@@ -211,7 +213,7 @@ def simulate(
     levels = start_level(modes, s) if s.substeps <= 0 else np.ones(P, dtype=int)
     delays = [float(loop.plant.delay)] if plants is None else [float(p.delay) for p in plants]
     check_simulation(s.t_final, s.dt, delay=max(delays), substeps=max(int(levels.max()), s.substeps),
-                     candidates=P, full=full)  # fmt: skip
+                     candidates=P, full=full, limits=limits)  # fmt: skip
     windup = Windup.of(loop.controller, thetas)
     if chains is None:
         groups = [np.flatnonzero(levels == lv) for lv in np.unique(levels)]

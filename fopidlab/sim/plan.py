@@ -84,6 +84,23 @@ def clear_plans() -> None:
         c.clear()
 
 
+_STEPS: dict[tuple[str, float], Excitation] = {}
+
+
+def settings_excitation(s: SimulationSettings) -> Excitation:
+    """``s.excitation()``, the default step (or zero reference) shared between calls: building its signals
+    was a tenth of a tuning call's setup. (The engine only reads it; frozen, like its signals.)"""
+    if s.inputs is not None:
+        return s.inputs
+    key = (s.reference, float(s.amplitude))
+    exc = _STEPS.get(key)
+    if exc is None:
+        if len(_STEPS) >= CACHE_SIZE:
+            _STEPS.clear()
+        exc = _STEPS[key] = s.excitation()
+    return exc
+
+
 def _signal_key(sig: Signal) -> tuple:
     slopes = None if sig.slopes is None else np.asarray(sig.slopes, dtype=float).tobytes()
     times, values = np.asarray(sig.times, dtype=float), np.asarray(sig.values, dtype=float)
