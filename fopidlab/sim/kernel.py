@@ -26,6 +26,7 @@ from fopidlab.sim.kernel_steps import (
     _gather_modes,
     _mode_inputs,
     _nl_stage,
+    _plant_step3,
     _plant_step_c,
     _plant_step_each,
     _read_delayed,
@@ -111,6 +112,9 @@ def _kernel(
     # samples: a loop of gains 50 on the S&B incubator overflows within 128 of them)
     check_mask = 63 if sampled else 127
     fused_each = 1 <= Phi_l.shape[1] <= 3  # per-candidate plants: one fused pass if all strictly proper
+    # a shared third-order strictly proper plant (the DC servo): plant_step's fused pass, without plant_step's
+    # call around it (numba passes every array as its fields: a call costs ~100 cycles a step)
+    fused3 = Phi_l.shape[1] == 3 and Phi_l.shape[3] == 1 and Cp.shape[1] == 1 and Dp[0] == 0.0
     for j in range(Dp.shape[0]):
         if Dp[j] != 0.0:
             fused_each = False
@@ -551,6 +555,8 @@ def _kernel(
                         _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
                     elif each_c:
                         _plant_step_c(Phi1, G01, G11, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
+                    elif fused3:  # (plant_step's own fused pass, called directly: one call less per step)
+                        _plant_step3(Phi1, G01, G11, Cp1, Dp1, xp, w0, w1, ynew, nb)
                     else:
                         plant_step(Phi1, G01, G11, Cp1, Dp1, xp, xtmp, w0, w1, ynew, n, nb)
                     if dyo != 0.0:
