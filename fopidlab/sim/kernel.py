@@ -26,6 +26,7 @@ from fopidlab.sim.kernel_steps import (
     _gather_modes,
     _mode_inputs,
     _nl_stage,
+    _plant_each3,
     _plant_step3,
     _plant_step_c,
     _plant_step_each,
@@ -551,7 +552,9 @@ def _kernel(
                             w0[j] += du
                             w1[j] += du
                     # -- plant
-                    if each:
+                    if each and fused_each and n == 3:  # (_plant_step_each's fused pass, one call less)
+                        _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0)
+                    elif each:
                         _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
                     elif each_c:
                         _plant_step_c(Phi1, G01, G11, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)

@@ -588,9 +588,26 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
             if jflag[a]:
                 plain = False
                 break
-    if plain:
-        _mirror_sync(mring, ring, mst, R, kidx, Di_b, nb)
-        _mirror_read(mring, sk, R, f_b, w0, w1, nb)
+    if plain:  # _mirror_sync then _mirror_read, written out here: two calls fewer a step (numba inlines
+        # neither, and a call passes every array argument as its fields)
+        lo = mst[1] + 1
+        if mst[0] == 0 or lo < kidx - R + 1:
+            lo = kidx - R + 1
+        for i in range(lo, kidx):
+            si = i % R
+            for j in range(nb):
+                r = si + Di_b[j]
+                r -= R * (r >= R)
+                mring[r, j] = ring[si, j]
+        mst[0] = 1
+        mst[1] = kidx - 1
+        rm = sk - 1 if sk > 0 else R - 1
+        r1 = sk + 1 if sk + 1 < R else 0
+        for j in range(nb):
+            fj = f_b[j]
+            a0 = mring[sk, j]
+            w0[j] = (1.0 - fj) * a0 + fj * mring[rm, j]
+            w1[j] = (1.0 - fj) * mring[r1, j] + fj * a0
         return
     for j in range(nb):
         Dj = Di_b[j]
