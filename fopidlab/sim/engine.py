@@ -220,11 +220,6 @@ def simulate(
     else:
         keys = [(int(lv), tuple(nl.code for nl in ch)) for lv, ch in zip(levels, chains, strict=True)]
         groups = [np.array([i for i, k in enumerate(keys) if k == key]) for key in dict.fromkeys(keys)]
-    if plants is not None and len(set(delays)) > 1:
-        # equal dead times on adjacent lanes: the kernel then reads a run of lanes from one row of the input
-        # history (no per-lane scatter into its skewed copy); the results go back in the population's order
-        dl = np.asarray(delays)
-        groups = [rows[np.argsort(dl[rows], kind="stable")] for rows in groups]
     parts = []
     for rows in groups:
         sub_nl = None if nl_params is None else np.asarray(nl_params, dtype=float)[:, rows]
@@ -247,7 +242,7 @@ def simulate(
                 spaces,
             )
         )
-    if len(parts) == 1 and np.array_equal(groups[0], np.arange(P)):
+    if len(parts) == 1:
         return parts[0]
     return _merge(parts, groups, P)
 

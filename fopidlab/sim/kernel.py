@@ -164,8 +164,7 @@ def _kernel(
     ring2 = np.empty((Rmax, nb))
     jring2 = np.empty((Rmax, nb))
     jflag2 = np.zeros(Rmax, dtype=np.bool_)
-    mst = np.zeros(7, dtype=np.int64)
-    runs = np.zeros(nb + 1, dtype=np.int64)  # lanes of equal dead times (per-candidate dead times)
+    mst = np.zeros(6, dtype=np.int64)
     y = np.empty(nb)
     u = np.empty(nb)
     v = np.empty(nb)
@@ -535,7 +534,7 @@ def _kernel(
                     # there the right limit, so the jump is not smeared into a ramp over the preceding step.
                     if each_delay:
                         _read_delayed_each(
-                            ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, n_in > 0, ring2, mst, runs
+                            ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, n_in > 0, ring2, mst
                         )
                     else:
                         i0 = kidx - Di

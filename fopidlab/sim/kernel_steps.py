@@ -553,7 +553,7 @@ def _mirror_read(mring, sk, R, f_b, w0, w1, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
-def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead, mring, mst, runs):
+def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead, mring, mst):
     """The delayed plant inputs w0 = w(t_k - L_j), w1 = w(t_k+1 - L_j) for candidates with their own dead
     times (the shared-delay read of :func:`_kernel`, candidate by candidate; left limit before a jump).
     ``ahead``: the sample at t_k+1 is in the history already (the open loop). The slots are offsets from the
@@ -561,30 +561,20 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
     (the slots sk - Dmax - 1 .. sk - Dmin + 1), only final ones (Dmin >= 2), at whole steps (no fraction)
     reads the skewed copy
     ``mring`` (:func:`_mirror_read`): the same values, the same arithmetic. ``mst``: the copy's state
-    (:func:`_mirror_sync`) and the block's Di bounds (reset, ``mst[0] = mst[2] = 0``, where Di may change).
-    Where few runs of adjacent lanes share their Di (the engine puts equal dead times side by side; ``runs``
-    their bounds, ``mst[6]`` their count), the same plain step reads each run from its own rows of the
-    history itself, and the skewed copy is not needed: no scattered store."""
+    (:func:`_mirror_sync`) and the block's Di bounds (reset, ``mst[0] = mst[2] = 0``, where Di may change)."""
     sk = kidx % R
     if mst[2] == 0:  # the block's bounds of Di and its fractions, once per segment (``mst[2]`` 0: unknown)
         dmin = R
         dmax = 0
         fmax = 0.0
-        n_runs = 1
-        runs[0] = 0
         for j in range(nb):
             dmin = min(dmin, Di_b[j])
             dmax = max(dmax, Di_b[j])
             fmax = max(fmax, f_b[j])
-            if j > 0 and Di_b[j] != Di_b[j - 1]:
-                runs[n_runs] = j
-                n_runs += 1
-        runs[n_runs] = nb
         mst[2] = 1
         mst[3] = dmin
         mst[4] = dmax
         mst[5] = 1 if fmax == 0.0 else 0
-        mst[6] = n_runs
     dmin = mst[3]
     dmax = mst[4]
     # (whole-step dead times only: with a fraction the vectorized pass contracts its FMAs otherwise than
@@ -598,19 +588,6 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
             if jflag[a]:
                 plain = False
                 break
-    if plain and 8 * mst[6] <= nb:  # runs of equal Di: the rows k - Di - 1 .. k - Di + 1 of each run
-        for q in range(mst[6]):
-            s0 = sk - Di_b[runs[q]]
-            if s0 < 0:
-                s0 += R
-            sm = s0 - 1 if s0 > 0 else R - 1
-            s1 = s0 + 1 if s0 + 1 < R else 0
-            for j in range(runs[q], runs[q + 1]):
-                fj = f_b[j]
-                a0 = ring[s0, j]
-                w0[j] = (1.0 - fj) * a0 + fj * ring[sm, j]
-                w1[j] = (1.0 - fj) * ring[s1, j] + fj * a0
-        return
     if plain:  # _mirror_sync then _mirror_read, written out here: two calls fewer a step (numba inlines
         # neither, and a call passes every array argument as its fields)
         lo = mst[1] + 1
