@@ -116,7 +116,7 @@ from fopidlab.sim.packing import (
     stage_schedule,
     start_level,
 )
-from fopidlab.sim.plan import chain_plan, plant_plan, settings_excitation, signal_plan
+from fopidlab.sim.plan import chain_plan, plant_facts, plant_plan, settings_excitation, signal_plan
 from fopidlab.sim.sampled import _simulate_sampled, record_stride
 
 # The engine's public names, wherever their code lives (loop, kernel_steps, packing, open_loop, sampled:
@@ -198,7 +198,9 @@ def simulate(
     if int(round(s.t_final / s.dt)) < 2:
         raise ConfigError("simulation.t_final must be at least two steps of simulation.dt")
     distinct = {id(p): p for p in ([loop.plant] if plants is None else plants)}
-    spaces = {key: plant_state_space(p) for key, p in distinct.items()}  # once per plant and call
+    facts = {key: plant_facts(p) for key, p in distinct.items()}  # once per plant and call
+    spaces = {key: f[0] for key, f in facts.items()}
+    dc_inverses = {key: f[1] for key, f in facts.items()}
     for pid, plant in distinct.items():
         D = spaces[pid][3]
         if D.size and float(D.ravel()[0]) != 0.0 and float(plant.delay) < s.dt:
@@ -240,6 +242,7 @@ def simulate(
                 None if early_stop is None else replace(early_stop, at=np.asarray(early_stop.at)[rows]),
                 None if windup is None else windup.take(rows),
                 spaces,
+                dc_inverses,
             )
         )
     if len(parts) == 1:
@@ -283,6 +286,7 @@ def _simulate_group(
     early_stop: EarlyStop | None = None,
     windup: Windup | None = None,
     spaces: dict[int, tuple] | None = None,
+    dc_inverses: dict[int, float] | None = None,
 ) -> Outcome:
     """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators (``chains``:
     one chain for the whole group, or one per candidate; ``spaces``: the plants' state spaces by id);
@@ -300,7 +304,7 @@ def _simulate_group(
     full = sp.full
     if spaces is None:
         spaces = {id(p): plant_state_space(p) for p in plant_list}
-    pp = plant_plan(plant_list, spaces, sp.hs, s.initial_output, P_pad)
+    pp = plant_plan(plant_list, spaces, sp.hs, s.initial_output, P_pad, dc_inverses)
     cp = chain_plan(chains, P_pad)
     real_l, cplx_l = _pack_levels(modes, sp.hs, block, windup)
     dr = np.zeros(P_pad)

@@ -34,7 +34,14 @@ from fopidlab.models.nonlinearities import N_PARAMS, Nonlinearity
 from fopidlab.models.plants import Plant
 from fopidlab.sim.excitation import Excitation, Signal
 from fopidlab.sim.loop import divergence_bound
-from fopidlab.sim.packing import _contig, _plant_arrays, _reference_at, plant_dc_inverse, segment_plan
+from fopidlab.sim.packing import (
+    _contig,
+    _plant_arrays,
+    _reference_at,
+    _tf_state_space,
+    plant_dc_inverse,
+    segment_plan,
+)
 
 if TYPE_CHECKING:
     from fopidlab.sim.loop import SimulationSettings
@@ -216,22 +223,39 @@ class PlantPlan:
         return uss
 
 
-def _plant_key(p: Plant, space: tuple, y0: float) -> tuple:
+def plant_facts(p: Plant) -> tuple[tuple[np.ndarray, ...], float]:
+    """(:func:`~fopidlab.sim.packing.plant_state_space`, :func:`~fopidlab.sim.packing.plant_dc_inverse`) of
+    a plant from one call of its ``transfer_function`` (it was called twice per plant and call: ~20 us a
+    plant, a tenth of a 1000-plant call's setup)."""
+    if type(p).state_space is not Plant.state_space:
+        return p.state_space(), plant_dc_inverse(p)
+    num, den = p.transfer_function()
+    num, den = np.asarray(num, dtype=float), np.asarray(den, dtype=float)
+    space = _tf_state_space(num.shape, num.tobytes(), den.shape, den.tobytes())
+    n0 = float(num[-1]) if len(num) else 0.0
+    d0 = float(den[-1]) if len(den) else 0.0
+    return space, (0.0 if n0 == 0.0 or d0 == 0.0 else d0 / n0)
+
+
+def _plant_key(p: Plant, space: tuple, dc_inverse: float, y0: float) -> tuple:
     A, B, C, D = space
     init = np.asarray(p.initial_state(y0), dtype=float).tobytes() if y0 else b""
     return (type(p), A.shape, A.tobytes(), B.tobytes(), C.tobytes(), D.tobytes(), float(p.delay),
-            plant_dc_inverse(p), init)  # fmt: skip
+            dc_inverse, init)  # fmt: skip
 
 
 def plant_plan(
-    plants: Sequence[Plant], spaces: dict[int, tuple], hs: Sequence[float], y0: float, P_pad: int
-) -> PlantPlan:
+    plants: Sequence[Plant], spaces: dict[int, tuple], hs: Sequence[float], y0: float, P_pad: int,
+    dc_inverses: dict[int, float] | None = None,
+) -> PlantPlan:  # fmt: skip
     """The plant arrays at the levels ``hs`` for a shared plant (``plants`` of length 1) or one per
-    candidate, memoized by the plants' content (their state spaces, dead times, DC gains, initial state)."""
+    candidate, memoized by the plants' content (their state spaces, dead times, DC gains, initial state).
+    ``spaces``, ``dc_inverses``: by ``id``, what :func:`plant_facts` gave (``dc_inverses`` None: computed)."""
     by_id: dict[int, tuple] = {}
     for p in plants:
         if id(p) not in by_id:
-            by_id[id(p)] = _plant_key(p, spaces[id(p)], y0)
+            inv = plant_dc_inverse(p) if dc_inverses is None else dc_inverses[id(p)]
+            by_id[id(p)] = _plant_key(p, spaces[id(p)], inv, y0)
     key = (tuple(by_id[id(p)] for p in plants), tuple(float(h) for h in hs), float(y0), int(P_pad))
     return _PLANTS.get(key, lambda: _build_plant_plan(plants, spaces, hs, y0, P_pad, by_id))
 
