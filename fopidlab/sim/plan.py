@@ -74,7 +74,7 @@ class _Lru:
             return value
         self.hits += 1
         self.data.move_to_end(key)
-        return value  # type: ignore[no-any-return]
+        return value
 
     def clear(self) -> None:
         self.data.clear()
