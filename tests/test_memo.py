@@ -95,3 +95,71 @@ def test_delayed_input_weights_memo_is_bit_identical(hold):
     for x, y, z in zip(got[:3], again[:3], ref[:3], strict=True):
         assert x is y and x.tobytes() == z.tobytes() and not x.flags.writeable
     assert got[3] == ref[3] == 7
+
+
+# --------------------------------------------------------------------------------------------------------
+# The engine's per-structure plans (fopidlab/sim/plan.py): a cached call must give what an uncached one gives
+# --------------------------------------------------------------------------------------------------------
+
+
+def _plan_case():
+    from fopidlab.models.controllers import PID
+    from fopidlab.models.nonlinearities import Backlash, Saturation
+    from fopidlab.models.plants import DcMotorPlant
+    from fopidlab.sim.engine import EarlyStop, Loop, SimulationSettings
+
+    rng = np.random.default_rng(3)
+    th = rng.uniform(0.0, 40.0, (12, 3))
+    plants = [DcMotorPlant(K_A=float(g), delay=float(d)) for g, d in zip(rng.uniform(0.8, 1.2, 12),
+              rng.choice([0.008, 0.01, 0.012], 12), strict=True)]  # fmt: skip
+    loop = Loop(DcMotorPlant(), PID(N_F=1000.0, derivative_on="measurement"),
+                [Saturation(limit=20.0), Backlash(H=0.05)])  # fmt: skip
+    return (
+        loop,
+        th,
+        plants,
+        SimulationSettings(t_final=0.5),
+        EarlyStop((1.0, 0.0, 0.0, 0.0), np.full(12, 0.2)),
+    )
+
+
+def _fields(out):
+    return [np.asarray(getattr(out, f)).tobytes() for f in ("ise", "itae", "y_final", "isu", "tvu", "status",
+                                                               "y_rec", "u_ss")]  # fmt: skip
+
+
+def test_engine_plans_hit_gives_the_uncached_bits():
+    """The second and third calls (every plan cached; the kernel writes into the chain state and, under early
+    stop's compaction, into the lanes' parameters, so these must be fresh copies) equal the first call after
+    the caches were emptied, bit for bit; shared plant, per-candidate plants, and early stop."""
+    from fopidlab.sim import plan
+    from fopidlab.sim.engine import EarlyStop, simulate
+
+    loop, th, plants, s, stop = _plan_case()
+    stop = EarlyStop(stop.weights, np.full(12, np.median(simulate(loop, th, s).ise)))  # half of them stop
+    assert 0 < np.count_nonzero(simulate(loop, th, s, early_stop=stop).status) < 12
+    for kw in ({}, {"plants": plants}, {"early_stop": stop}, {"plants": plants, "early_stop": stop}):
+        plan.clear_plans()
+        first = _fields(simulate(loop, th, s, **kw))
+        assert plan._SIGNALS.misses >= 1
+        hits = plan._SIGNALS.hits
+        again = [_fields(simulate(loop, th, s, **kw)) for _ in range(2)]
+        assert plan._SIGNALS.hits == hits + 2  # (the calls above found their plan)
+        assert again[0] == first and again[1] == first
+
+
+def test_engine_plans_follow_a_mutated_plant():
+    """Plants are mutable dataclasses: the plan is keyed by their content, so a plant changed in place (its
+    gain, its dead time) is simulated as changed -- the same bits as a fresh plant with those values."""
+    from fopidlab.models.plants import DcMotorPlant
+    from fopidlab.sim.engine import simulate
+
+    loop, th, _, s, _ = _plan_case()
+    simulate(loop, th, s)
+    loop.plant.K_A = 1.3
+    loop.plant.delay = 0.012
+    mutated = _fields(simulate(loop, th, s))
+    loop.plant = DcMotorPlant(K_A=1.3, delay=0.012)
+    assert _fields(simulate(loop, th, s)) == mutated
+    loop.plant = DcMotorPlant()
+    assert _fields(simulate(loop, th, s)) != mutated

@@ -73,7 +73,10 @@ class _Lru:
                 self.data.popitem(last=False)
             return value
         self.hits += 1
-        self.data.move_to_end(key)
+        try:
+            self.data.move_to_end(key)
+        except KeyError:  # (evicted meanwhile by another thread: the value is still valid)
+            pass
         return value
 
     def clear(self) -> None:
