@@ -62,8 +62,9 @@ def main(argv: list[str]) -> None:
             simulate(loop, th, s, early_stop=stop)
         best = min(best, (time.thread_time() - t) / n)
     rest = total - kern
-    print(f"{kind} P={P}: {1e3 * total:.2f} ms a call, kernel {1e3 * kern:.2f} ms, setup and outcome "
-          f"{1e3 * rest:.3f} ms ({100 * rest / total:.1f} %); a call stopped at step 128: {1e3 * best:.3f} ms")  # fmt: skip
+    line = f"{kind} P={P}: {1e3 * total:.2f} ms a call, kernel {1e3 * kern:.2f} ms, "
+    line += f"setup and outcome {1e3 * rest:.3f} ms ({100 * rest / total:.1f} %); "
+    print(line + f"stopped at step 128: {1e3 * best:.3f} ms")
 
 
 if __name__ == "__main__":
