@@ -163,3 +163,19 @@ def test_engine_plans_follow_a_mutated_plant():
     assert _fields(simulate(loop, th, s)) == mutated
     loop.plant = DcMotorPlant()
     assert _fields(simulate(loop, th, s)) != mutated
+
+
+def test_engine_plans_are_bounded_in_bytes(monkeypatch):
+    """A plan larger than the cache's byte budget is built, used and not kept (a fit's thousand fractional
+    plants must not pin gigabytes); the results are the cached call's bits."""
+    from fopidlab.sim import plan
+    from fopidlab.sim.engine import simulate
+
+    loop, th, plants, s, _ = _plan_case()
+    plan.clear_plans()
+    cached = _fields(simulate(loop, th, s, plants=plants))
+    assert len(plan._PLANTS.data) == 1 and 0 < plan._PLANTS.bytes <= plan.CACHE_BYTES
+    plan.clear_plans()
+    monkeypatch.setattr(plan._PLANTS, "max_bytes", 64)
+    assert _fields(simulate(loop, th, s, plants=plants)) == cached
+    assert len(plan._PLANTS.data) == 0 and plan._PLANTS.bytes == 0

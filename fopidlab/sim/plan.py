@@ -50,27 +50,42 @@ T = TypeVar("T")
 
 #: entries per cache (a study asks for a few structures; a model fit's plants recur across its calls)
 CACHE_SIZE = 64
+#: bytes of arrays per cache: a plan of 1000 per-candidate fractional plants (~30 states, 6 levels) holds
+#: ~40 MB, and a long horizon's noise samples as much; a plan larger than this is built and not kept
+CACHE_BYTES = 128 << 20
+
+
+def _nbytes(value: Any) -> int:
+    """The arrays' bytes of a plan (its dataclass fields)."""
+    fields = getattr(value, "__dataclass_fields__", {})
+    return sum(getattr(value, f).nbytes for f in fields if isinstance(getattr(value, f), np.ndarray))
 
 
 class _Lru:
-    """A small least-recently-used map (``functools.lru_cache`` hashes its arguments: here the key is
-    built by the caller, who then builds the value only on a miss)."""
+    """A small least-recently-used map, bounded in entries and in bytes (``functools.lru_cache`` hashes its
+    arguments: here the key is built by the caller, who then builds the value only on a miss)."""
 
-    def __init__(self, size: int) -> None:
+    def __init__(self, size: int, max_bytes: int = CACHE_BYTES) -> None:
         self.size = size
-        self.data: OrderedDict[Hashable, Any] = OrderedDict()
+        self.max_bytes = max_bytes
+        self.data: OrderedDict[Hashable, tuple[Any, int]] = OrderedDict()
+        self.bytes = 0
         self.hits = 0
         self.misses = 0
 
     def get(self, key: Hashable, build: Callable[[], T]) -> T:
         try:
-            value = self.data[key]
+            value, _ = self.data[key]
         except KeyError:
             self.misses += 1
             value = build()
-            self.data[key] = value
-            if len(self.data) > self.size:
-                self.data.popitem(last=False)
+            size = _nbytes(value)
+            if size <= self.max_bytes:
+                self.data[key] = (value, size)
+                self.bytes += size
+                while self.data and (len(self.data) > self.size or self.bytes > self.max_bytes):
+                    _, (_, old) = self.data.popitem(last=False)
+                    self.bytes -= old
             return value
         self.hits += 1
         try:
@@ -81,6 +96,7 @@ class _Lru:
 
     def clear(self) -> None:
         self.data.clear()
+        self.bytes = 0
 
 
 _SIGNALS = _Lru(CACHE_SIZE)
