@@ -176,32 +176,42 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
                 chosen = pair
     # stage 2: forward selection of a second effect with a beam: every extension is added to each of the
     # ``beam`` best significant single effects (a wrong first pick -- a lag standing in for dead time plus
-    # backlash -- is not a trap), and the best pair is tested against the best single effect.
+    # backlash -- is not a trap); each pair is tested against its own single effect (:func:`_second_effect`)
     if chosen is not None and s.max_effects >= 2 and len(chosen.effects) == 1:
         first = next(iter(chosen.effects))
         stage2 = []
         heads = [c for c in sorted(sig, key=lambda c: c.sse_hold) if c.sse_hold <= 5.0 * chosen.sse_hold]
+        by_head = {next(iter(c.effects)): c for c in heads[: s.beam]}
         # the pairs that fit best are refined jointly (the others keep their one-dimensional fit)
         prelim = _grow_pairs(fitter, heads[: s.beam], names)
         for rank, (sse_fit, eff, head) in enumerate(prelim):
             # a pair whose one-dimensional fit is not even half-way to a significant reduction is left as is
             if rank < 3 and sse_fit < chosen.sse_fit * (1.0 - 0.5 * s.min_improvement):
                 eff = fitter.refine(eff)
-            c = fitter.score(eff, chosen.ref, base=(first,) if head == first else (head,))
+            c = _second_effect(fitter, eff, by_head[head], chosen, s)
             candidates.append(c)
             stage2.append(c)
-        sig2 = [c for c in stage2 if c.significant]
+        alpha2 = s.alpha / max(1, len(stage2))
+        sig2 = [c for c in stage2 if c.significant and c.p_value < alpha2]
         if sig2:
             pair = _pick(sig2)
             names2 = list(pair.effects)
             steps.append(
                 f"second effect: {' + '.join(names2)} together "
                 f"(held-out SSE -{100 * pair.rel_improvement:.1f} % "
-                f"below {first} alone, p = {pair.p_value:.2g})"
+                f"below {pair.base[0]} alone, p = {pair.p_value:.2g}, the best of {len(stage2)} pairs "
+                f"tried: below alpha / {len(stage2)} = {alpha2:.2g})"
             )
             chosen = pair
         else:
-            steps.append(f"no second effect improves on {first} significantly")
+            best2 = min((c.p_value for c in stage2 if c.significant), default=math.nan)
+            extra = (
+                f" (the best pair reaches p = {best2:.2g}, not below alpha / {len(stage2)} = {alpha2:.2g} "
+                f"for the best of {len(stage2)} pairs tried)"
+                if math.isfinite(best2)
+                else ""
+            )
+            steps.append(f"no second effect improves on {first} significantly{extra}")
     final, arx, explanation = _parametric_vs_structural(
         nominal, data, fitter, s, ref0, stage1, chosen, steps, arx_start
     )
@@ -632,6 +642,24 @@ def _refit_summary(final: Candidate | None, arx: Refit | None, ref0: Ref) -> dic
     return out
 
 
+def _second_effect(
+    fitter: Fitter, effects: dict[str, float], head: Candidate, chosen: Candidate, s: DiagnosisSettings
+) -> Candidate:
+    """A pair scored as a second effect on top of its own single effect ``head`` (a nested model, one more
+    parameter: the F test of the prewhitened held-out errors, :meth:`Fitter.score`), and, when ``head`` is
+    not the ``chosen`` single effect, significantly better than that one too (:func:`_beats`). Why nested:
+    a pair grown on another head tested against the chosen effect credits the second effect with what its
+    own head explains beyond the chosen one (a dead time + a quantizer "p = 3e-8 below a rate limiter",
+    where the quantizer added nothing to the dead time). The caller tests the best pair at ``alpha / m``
+    for the ``m`` pairs tried (Bonferroni: forward selection reports the best of m tests, and at ``alpha``
+    each, 4 of 56 dead-time records with AR(1) 0.8-0.95 noise took a spurious second effect at
+    p = 3e-4-9e-4, docs/diagnosis.md)."""
+    c = fitter.score(effects, head.ref, base=tuple(head.effects))
+    if c.significant and head is not chosen:
+        c.significant = _beats(c, chosen, s)[0]
+    return c
+
+
 def _pairs_without_single(
     fitter: Fitter,
     stage1: list[Candidate],
@@ -689,10 +717,19 @@ TIE_TOLERANCE = 0.02
 
 
 def _pick(cands: list[Candidate]) -> Candidate:
-    """The best significant candidate; among those within 2 % of the best held-out SSE, the most parsimonious
-    (a gain error before an input quantizer that mimics it on a two-level input, ...)."""
-    best = min(c.sse_hold for c in cands)
-    close = [c for c in cands if c.sse_hold <= best * (1.0 + TIE_TOLERANCE)]
+    """The best significant candidate by the likelihood of its prewhitened held-out errors (the loss the
+    significance test reads; :attr:`Candidate.sse_white`); among those within 2 % of the best, the most
+    parsimonious (a gain error before an input quantizer that mimics it on a two-level input, ...). Why not
+    the output-error SSE: under coloured noise the two disagree, and the output-error SSE prefers the
+    candidate that follows one realisation of the disturbance (a lag of 1.52 s for a dead time of 1.47 s,
+    held-out SSE 12 % below the dead time's but its one-step errors 2.3 % above them, AR(1) 0.8 noise of
+    10 %: docs/diagnosis.md); under white noise they agree (the noise model is white)."""
+
+    def loss(c: Candidate) -> float:
+        return c.sse_white if math.isfinite(c.sse_white) else c.sse_hold
+
+    best = min(loss(c) for c in cands)
+    close = [c for c in cands if loss(c) <= best * (1.0 + TIE_TOLERANCE)]
 
     def rank(c: Candidate) -> int:
         new = [k for k in c.effects if k not in c.base]
