@@ -191,7 +191,10 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
             c = _second_effect(fitter, eff, by_head[head], chosen, s)
             candidates.append(c)
             stage2.append(c)
-        alpha2 = s.alpha / max(1, len(stage2))
+        # Bonferroni over the second effects tried (the catalogue less the first): the pairs of several
+        # heads ask the same question, "which effect is missing beside the first", once per head
+        m = len({k for c in stage2 for k in c.effects if k not in c.base})
+        alpha2 = s.alpha / max(1, m)
         sig2 = [c for c in stage2 if c.significant and c.p_value < alpha2]
         if sig2:
             pair = _pick(sig2)
@@ -199,15 +202,15 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
             steps.append(
                 f"second effect: {' + '.join(names2)} together "
                 f"(held-out SSE -{100 * pair.rel_improvement:.1f} % "
-                f"below {pair.base[0]} alone, p = {pair.p_value:.2g}, the best of {len(stage2)} pairs "
-                f"tried: below alpha / {len(stage2)} = {alpha2:.2g})"
+                f"below {pair.base[0]} alone, p = {pair.p_value:.2g}, below alpha / {m} = {alpha2:.2g} for "
+                f"the best of {m} second effects tried)"
             )
             chosen = pair
         else:
             best2 = min((c.p_value for c in stage2 if c.significant), default=math.nan)
             extra = (
-                f" (the best pair reaches p = {best2:.2g}, not below alpha / {len(stage2)} = {alpha2:.2g} "
-                f"for the best of {len(stage2)} pairs tried)"
+                f" (the best pair reaches p = {best2:.2g}, not below alpha / {m} = {alpha2:.2g} for the "
+                f"best of {m} second effects tried)"
                 if math.isfinite(best2)
                 else ""
             )
@@ -651,8 +654,8 @@ def _second_effect(
     a pair grown on another head tested against the chosen effect credits the second effect with what its
     own head explains beyond the chosen one (a dead time + a quantizer "p = 3e-8 below a rate limiter",
     where the quantizer added nothing to the dead time). The caller tests the best pair at ``alpha / m``
-    for the ``m`` pairs tried (Bonferroni: forward selection reports the best of m tests, and at ``alpha``
-    each, 4 of 56 dead-time records with AR(1) 0.8-0.95 noise took a spurious second effect at
+    for the ``m`` second effects tried (Bonferroni: forward selection reports the best of m tests; at
+    ``alpha`` each, 4 of 56 dead-time records with AR(1) 0.8-0.95 noise took a spurious second effect at
     p = 3e-4-9e-4, docs/diagnosis.md)."""
     c = fitter.score(effects, head.ref, base=tuple(head.effects))
     if c.significant and head is not chosen:
