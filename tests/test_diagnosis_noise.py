@@ -103,6 +103,24 @@ def test_dead_time_in_ar1_095_noise_on_300_samples_within_one_sample():
     assert row.errors["dead_time"] <= 1.0
 
 
+@pytest.mark.parametrize(
+    "seed, colour, noise",
+    [(24, "ar1_0.8", 0.1), (25, "ar1_0.8", 0.1), (26, "ar1_0.95", 0.1)],
+)
+def test_dead_time_in_coloured_noise_is_named_alone(seed, colour, noise):
+    """Three records of the coloured calibration (docs/diagnosis.md) that named a spurious second effect or
+    a lag before issue 18's nested second-effect test and likelihood pick: the dead time alone, within one
+    sample. Seed 24: dead time + a rate limit at p = 3.2e-4 against the dead time alone (now below
+    alpha / m for none of the m second effects tried); seed 25: a lag of 1.52 s (its held-out output-error
+    SSE 12 % below the dead time's, its prewhitened one 2.3 % above); seed 26: dead time + a quantizer
+    tested against a rate limit (p = 2.9e-8), where the quantizer added nothing to the dead time."""
+    case = next(coloured_cases((seed,), colours=(colour,), noises=(noise,), hidden=("dead_time",)))
+    d = diagnose(case.nominal, case.data)
+    row = judge(case, d)
+    assert d.verdict == "cause" and set(d.parameters) == {"dead_time"}, d.steps
+    assert row.errors["dead_time"] <= 1.0
+
+
 @functools.cache
 def coloured_rows() -> tuple:
     """The coloured-noise sweep once per session (352 s CPU): 7 seeds x AR(1) 0.5 / 0.8 / 0.95, ARMA(2,1) x
