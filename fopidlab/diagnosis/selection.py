@@ -673,19 +673,25 @@ def _pairs_without_single(
 ) -> Candidate | None:
     """Look-ahead for two effects neither of which is significant alone (a dead zone plus a dead time in a
     loop: each alone explains part of the error but leaves a coloured residual, together they explain it).
-    Pairs are grown from the ``beam`` singles that improved most, fitted and refined like stage 2, and
-    tested against the nominal model with 2 parameters."""
-    heads = [c for c in sorted(stage1, key=lambda c: c.sse_hold) if c.rel_improvement > 0][: s.beam]
+    Pairs are grown from the ``2 beam`` singles that improved most, fitted like stage 2, the 3 best and the
+    best of each head refined jointly, and tested against the nominal model with 2 parameters. Why wider
+    than stage 2: with no single effect significant the singles' ranking says little (a friction of
+    1.29 N fitted alone at 0.63 N, fifth of the singles, behind a sensor offset of one output standard
+    deviation), and a pair's one-dimensional fit on a badly fitted head is far from its joint optimum
+    (friction + offset: held-out SSE -70 % one-dimensional, -100 % refined; docs/diagnosis.md)."""
+    heads = [c for c in sorted(stage1, key=lambda c: c.sse_hold) if c.rel_improvement > 0][: 2 * s.beam]
     prelim = _grow_pairs(fitter, heads, names)
     if not prelim:
         return None
     sse_fit0 = float(fitter.evaluate([{}])[0][0])
     pairs = []
-    for rank, (sse_fit, eff, _head) in enumerate(prelim):
+    refined_heads: set[str] = set()
+    for rank, (sse_fit, eff, head) in enumerate(prelim):
         if sse_fit >= sse_fit0 * (1.0 - s.min_improvement):
             break  # sorted: the rest improve the fit even less
-        if rank < 3:
+        if rank < 3 or head not in refined_heads:
             eff = fitter.refine(eff)
+        refined_heads.add(head)
         c = fitter.score(eff, ref0, base=(), k=2)
         candidates.append(c)
         pairs.append(c)
