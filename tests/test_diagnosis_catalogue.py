@@ -96,16 +96,18 @@ def test_sensor_lag_in_the_feedback_path():
 @pytest.mark.parametrize(
     "hidden, seed, noise, n, lead, why",
     [
-        ("resonance", 11, 0.03, 1200, "dead_time", "dynamic"),
+        ("resonance", 11, 0.03, 1200, "lag", "dynamic"),
     ],
 )
 def test_an_effect_that_explains_an_out_of_catalogue_record_in_part_is_unexplained(
     hidden, seed, noise, n, lead, why
 ):
     """The seeded sweep's former miss (docs/case-studies.md, "Validation: sensor effects ..."): an
-    unmodelled resonance, whose phase a dead time of 1.2 s half absorbs (68.1 -> 70.7 %). The dead time is
-    significant against the nominal model, but its residual is still predictable from the input by a
-    third-order output-error correction: the verdict is ``unexplained`` with the effect as lead. (The other
+    unmodelled resonance, whose phase a dead time of 1.2 s or a lag of 0.97 s half absorbs (68.1 -> 70.7 %
+    with the dead time). Since issue 18 round 4 candidates are picked by their prewhitened held-out errors,
+    and the lag is the lead (the output-error SSE preferred the dead time). It is significant against the
+    nominal model, but its residual is still predictable from the input by a third-order output-error
+    correction: the verdict is ``unexplained`` with the effect as lead. (The other
     former miss, a slow load that an input quantizer of 0.38 followed on a 300-sample record, names no effect
     since issue 18: under the noise models the quantizer is not significant against the nominal model.)"""
     c = first_order_open(hidden, seed, noise, n)
