@@ -137,16 +137,14 @@ def test_coloured_noise_calibration():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 18 open: the dead time is within one sample in 55 of 56 records, but 5 of 56 are not named "
-    "alone (4 add a spurious second effect, 1 names a lag) -- docs/diagnosis.md",
-)
 def test_coloured_noise_delay_records_named_within_one_sample():
-    """The 56 dead-time records of the same sweep: each named (dead time alone) within one sample."""
+    """The 56 dead-time records of the same sweep: each names the dead time alone, within one sample
+    (docs/diagnosis.md, "The verdict statistics, round 4": 56 of 56; round 3 named a second effect on 4 and
+    a lag on 1, the strict xfail this test was)."""
     delay = [r for r in coloured_rows() if r.case.hidden == "dead_time"]
     assert len(delay) >= 50
-    assert all(r.right and r.errors.get("dead_time", math.inf) <= 1.0 for r in delay)
+    assert all(set(r.parameters) == {"dead_time"} for r in delay), [r.found for r in delay if not r.right]
+    assert all(r.right and r.errors["dead_time"] <= 1.0 for r in delay)
 
 
 def test_mechanism_operators_match_their_definitions():
