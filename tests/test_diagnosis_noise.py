@@ -187,6 +187,22 @@ def test_mechanism_is_named_within_ten_percent(hidden):
     assert set(errors) == set(names) and all(e <= 0.10 for e in errors.values()), errors
 
 
+def test_pair_with_no_single_effect_significant_is_found_behind_weaker_heads():
+    """Friction + a sensor offset of one output standard deviation (the friction stage, seed 31, noise 1 %:
+    the mechanism sweep's miss of round 3, docs/diagnosis.md): no single effect is significant, friction
+    alone (0.63 N for 1.29 N) ranks fifth of six singles by held-out SSE, so a look-ahead grown from the 3
+    best (saturation, gain, quantizer) never tries it; grown from 2 x beam heads with each head's best pair
+    refined, the pair is named, each size within 1 % (friction 1.2874 for 1.2855, offset -1.0834 for
+    -1.0821)."""
+    case = mechanism_open("friction+offset", 31, 0.01, 300)
+    catalogue = ("saturation", "gain", "quantization", "dead_zone", "friction", "offset")
+    d = diagnose(
+        case.nominal, case.data, DiagnosisSettings(extensions=catalogue, refit=RefitSettings(enabled=False))
+    )
+    assert d.verdict == "cause" and set(d.parameters) == {"friction", "offset"}, d.steps
+    assert all(e <= 0.01 for e in relative_errors(case, d).values()), relative_errors(case, d)
+
+
 @pytest.mark.slow
 def test_mechanism_sweep():
     """Every new mechanism (sensor fold, play, drift, rate limit, Coulomb friction) and the combinations
