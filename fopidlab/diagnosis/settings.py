@@ -101,7 +101,10 @@ class DiagnosisSettings:
         "min_improvement": "an extension must lower the held-out SSE by this fraction",
         "extensions": ("[name, ...]", "the candidate causes tried (empty: the whole catalogue)"),
         "max_effects": "most extensions combined in one verdict (>= 0)",
-        "beam": "beam width: how many of the best single effects a second one is tried on (>= 1)",
+        "beam": (
+            "beam width: how many of the best single effects a second one is tried on "
+            "(twice as many when no single effect is significant; >= 1)"
+        ),
         "despike": "> 0: replace output samples further than this many MADs from a running median",
         "substeps": "simulation sub-steps per sample (>= 1)",
         "grid": "grid points per extension parameter (>= 5)",
