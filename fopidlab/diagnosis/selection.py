@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -23,6 +24,7 @@ import scipy.signal
 import scipy.stats
 
 from fopidlab.diagnosis.data import Data, validate_record
+from fopidlab.diagnosis.direct import as_direct, plant_record
 from fopidlab.diagnosis.export import finite_or_none
 from fopidlab.diagnosis.extensions import default_catalogue, extended_loop
 from fopidlab.diagnosis.fit import (
@@ -33,9 +35,12 @@ from fopidlab.diagnosis.fit import (
     _grow_pairs,
     _joint_candidates,
     _parameter_count,
+    fit_and_score,
     fit_blocks,
+    refine_and_score,
 )
 from fopidlab.diagnosis.identifiability import identifiability, tried_extensions
+from fopidlab.diagnosis.lockstep import in_lockstep
 from fopidlab.diagnosis.refit import (
     Refit,
     check_refit_names,
@@ -115,8 +120,12 @@ class Diagnosis:
 
 @one_blas_thread
 def diagnose(nominal: Loop, data: Data, settings: DiagnosisSettings | None = None) -> Diagnosis:
-    """Diagnose the discrepancy between ``nominal`` and ``data`` (see the module docstring)."""
-    return _diagnose(nominal, data, settings or DiagnosisSettings())
+    """Diagnose the discrepancy between ``nominal`` and ``data`` (see the module docstring); a closed-loop
+    record with ``closed_loop: direct`` as an open-loop record of the plant (:mod:`.direct`)."""
+    s = settings or DiagnosisSettings()
+    if data.kind == "closed" and s.closed_loop == "direct":
+        return as_direct(_diagnose(*plant_record(nominal, data), s))
+    return _diagnose(nominal, data, s)
 
 
 def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit | None = None) -> Diagnosis:
@@ -148,12 +157,8 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
     ref0 = nominal_c.ref
     candidates: list[Candidate] = []
     # stage 1: every extension alone
-    stage1 = []
-    for name in names:
-        eff = fitter.fit_one({}, name)
-        c = fitter.score(eff, ref0)
-        candidates.append(c)
-        stage1.append(c)
+    stage1 = in_lockstep([partial(fit_and_score, fitter, {}, name, ref0) for name in names], sim)
+    candidates.extend(stage1)
     chosen: Candidate | None = None
     sig = [c for c in stage1 if c.significant]
     if sig and s.max_effects >= 1:
@@ -184,13 +189,17 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
         by_head = {next(iter(c.effects)): c for c in heads[: s.beam]}
         # the pairs that fit best are refined jointly (the others keep their one-dimensional fit)
         prelim = _grow_pairs(fitter, heads[: s.beam], names)
+        jobs, pair_heads = [], []
         for rank, (sse_fit, eff, head) in enumerate(prelim):
             # a pair whose one-dimensional fit is not even half-way to a significant reduction is left as is
-            if rank < 3 and sse_fit < chosen.sse_fit * (1.0 - 0.5 * s.min_improvement):
-                eff = fitter.refine(eff)
-            c = _second_effect(fitter, eff, by_head[head], chosen, s)
-            candidates.append(c)
-            stage2.append(c)
+            refine = rank < 3 and sse_fit < chosen.sse_fit * (1.0 - 0.5 * s.min_improvement)
+            h = by_head[head]  # each pair scored against its own single effect (:func:`_second_effect`)
+            jobs.append(partial(refine_and_score, fitter, eff, refine, h.ref, tuple(h.effects)))
+            pair_heads.append(h)
+        stage2 = in_lockstep(jobs, sim)  # independent fits: their simulations merged (fit.py)
+        for c, h in zip(stage2, pair_heads, strict=True):
+            _second_effect(c, h, chosen, s)
+        candidates.extend(stage2)
         # Bonferroni over the second effects tried (the catalogue less the first): the pairs of several
         # heads ask the same question, "which effect is missing beside the first", once per head
         m = len({k for c in stage2 for k in c.effects if k not in c.base})
@@ -645,22 +654,18 @@ def _refit_summary(final: Candidate | None, arx: Refit | None, ref0: Ref) -> dic
     return out
 
 
-def _second_effect(
-    fitter: Fitter, effects: dict[str, float], head: Candidate, chosen: Candidate, s: DiagnosisSettings
-) -> Candidate:
-    """A pair scored as a second effect on top of its own single effect ``head`` (a nested model, one more
-    parameter: the F test of the prewhitened held-out errors, :meth:`Fitter.score`), and, when ``head`` is
-    not the ``chosen`` single effect, significantly better than that one too (:func:`_beats`). Why nested:
-    a pair grown on another head tested against the chosen effect credits the second effect with what its
-    own head explains beyond the chosen one (a dead time + a quantizer "p = 3e-8 below a rate limiter",
-    where the quantizer added nothing to the dead time). The caller tests the best pair at ``alpha / m``
-    for the ``m`` second effects tried (Bonferroni: forward selection reports the best of m tests; at
-    ``alpha`` each, 4 of 56 dead-time records with AR(1) 0.8-0.95 noise took a spurious second effect at
-    p = 3e-4-9e-4, docs/diagnosis.md)."""
-    c = fitter.score(effects, head.ref, base=tuple(head.effects))
+def _second_effect(c: Candidate, head: Candidate, chosen: Candidate, s: DiagnosisSettings) -> None:
+    """A pair ``c`` scored as a second effect on top of its own single effect ``head`` (the caller scores it
+    against ``head.ref``: a nested model, one more parameter, the F test of the prewhitened held-out errors,
+    :meth:`Fitter.score`) must, when ``head`` is not the ``chosen`` single effect, be significantly better
+    than that one too (:func:`_beats`). Why nested: a pair grown on another head tested against the chosen
+    effect credits the second effect with what its own head explains beyond the chosen one (a dead time + a
+    quantizer "p = 3e-8 below a rate limiter", where the quantizer added nothing to the dead time). The
+    caller tests the best pair at ``alpha / m`` for the ``m`` second effects tried (Bonferroni: forward
+    selection reports the best of m tests; at ``alpha`` each, 4 of 56 dead-time records with AR(1) 0.8-0.95
+    noise took a spurious second effect at p = 3e-4-9e-4, docs/diagnosis.md)."""
     if c.significant and head is not chosen:
         c.significant = _beats(c, chosen, s)[0]
-    return c
 
 
 def _pairs_without_single(
@@ -684,17 +689,16 @@ def _pairs_without_single(
     if not prelim:
         return None
     sse_fit0 = float(fitter.evaluate([{}])[0][0])
-    pairs = []
+    jobs = []
     refined_heads: set[str] = set()
     for rank, (sse_fit, eff, head) in enumerate(prelim):
         if sse_fit >= sse_fit0 * (1.0 - s.min_improvement):
             break  # sorted: the rest improve the fit even less
-        if rank < 3 or head not in refined_heads:
-            eff = fitter.refine(eff)
+        refine = rank < 3 or head not in refined_heads
+        jobs.append(partial(refine_and_score, fitter, eff, refine, ref0, (), 2))
         refined_heads.add(head)
-        c = fitter.score(eff, ref0, base=(), k=2)
-        candidates.append(c)
-        pairs.append(c)
+    pairs = in_lockstep(jobs, fitter.sim)
+    candidates.extend(pairs)
     sig = [c for c in pairs if c.significant]
     return _pick(sig) if sig else None
 
