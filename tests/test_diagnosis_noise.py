@@ -103,6 +103,24 @@ def test_dead_time_in_ar1_095_noise_on_300_samples_within_one_sample():
     assert row.errors["dead_time"] <= 1.0
 
 
+@pytest.mark.parametrize(
+    "seed, colour, noise",
+    [(24, "ar1_0.8", 0.1), (25, "ar1_0.8", 0.1), (26, "ar1_0.95", 0.1)],
+)
+def test_dead_time_in_coloured_noise_is_named_alone(seed, colour, noise):
+    """Three records of the coloured calibration (docs/diagnosis.md) that named a spurious second effect or
+    a lag before issue 18's nested second-effect test and likelihood pick: the dead time alone, within one
+    sample. Seed 24: dead time + a rate limit at p = 3.2e-4 against the dead time alone (now below
+    alpha / m for none of the m second effects tried); seed 25: a lag of 1.52 s (its held-out output-error
+    SSE 12 % below the dead time's, its prewhitened one 2.3 % above); seed 26: dead time + a quantizer
+    tested against a rate limit (p = 2.9e-8), where the quantizer added nothing to the dead time."""
+    case = next(coloured_cases((seed,), colours=(colour,), noises=(noise,), hidden=("dead_time",)))
+    d = diagnose(case.nominal, case.data)
+    row = judge(case, d)
+    assert d.verdict == "cause" and set(d.parameters) == {"dead_time"}, d.steps
+    assert row.errors["dead_time"] <= 1.0
+
+
 @functools.cache
 def coloured_rows() -> tuple:
     """The coloured-noise sweep once per session (352 s CPU): 7 seeds x AR(1) 0.5 / 0.8 / 0.95, ARMA(2,1) x
@@ -119,16 +137,14 @@ def test_coloured_noise_calibration():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 18 open: the dead time is within one sample in 55 of 56 records, but 5 of 56 are not named "
-    "alone (4 add a spurious second effect, 1 names a lag) -- docs/diagnosis.md",
-)
 def test_coloured_noise_delay_records_named_within_one_sample():
-    """The 56 dead-time records of the same sweep: each named (dead time alone) within one sample."""
+    """The 56 dead-time records of the same sweep: each names the dead time alone, within one sample
+    (docs/diagnosis.md, "The verdict statistics, round 4": 56 of 56; round 3 named a second effect on 4 and
+    a lag on 1, the strict xfail this test was)."""
     delay = [r for r in coloured_rows() if r.case.hidden == "dead_time"]
     assert len(delay) >= 50
-    assert all(r.right and r.errors.get("dead_time", math.inf) <= 1.0 for r in delay)
+    assert all(set(r.parameters) == {"dead_time"} for r in delay), [r.found for r in delay if not r.right]
+    assert all(r.right and r.errors["dead_time"] <= 1.0 for r in delay)
 
 
 def test_mechanism_operators_match_their_definitions():
@@ -169,6 +185,22 @@ def test_mechanism_is_named_within_ten_percent(hidden):
     assert d.verdict == "cause" and set(d.parameters) == set(names), d.steps
     errors = relative_errors(case, d)
     assert set(errors) == set(names) and all(e <= 0.10 for e in errors.values()), errors
+
+
+def test_pair_with_no_single_effect_significant_is_found_behind_weaker_heads():
+    """Friction + a sensor offset of one output standard deviation (the friction stage, seed 31, noise 1 %:
+    the mechanism sweep's miss of round 3, docs/diagnosis.md): no single effect is significant, friction
+    alone (0.63 N for 1.29 N) ranks fifth of six singles by held-out SSE, so a look-ahead grown from the 3
+    best (saturation, gain, quantizer) never tries it; grown from 2 x beam heads with each head's best pair
+    refined, the pair is named, each size within 1 % (friction 1.2874 for 1.2855, offset -1.0834 for
+    -1.0821)."""
+    case = mechanism_open("friction+offset", 31, 0.01, 300)
+    catalogue = ("saturation", "gain", "quantization", "dead_zone", "friction", "offset")
+    d = diagnose(
+        case.nominal, case.data, DiagnosisSettings(extensions=catalogue, refit=RefitSettings(enabled=False))
+    )
+    assert d.verdict == "cause" and set(d.parameters) == {"friction", "offset"}, d.steps
+    assert all(e <= 0.01 for e in relative_errors(case, d).values()), relative_errors(case, d)
 
 
 @pytest.mark.slow

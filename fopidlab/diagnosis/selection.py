@@ -181,33 +181,49 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
                 chosen = pair
     # stage 2: forward selection of a second effect with a beam: every extension is added to each of the
     # ``beam`` best significant single effects (a wrong first pick -- a lag standing in for dead time plus
-    # backlash -- is not a trap), and the best pair is tested against the best single effect.
+    # backlash -- is not a trap); each pair is tested against its own single effect (:func:`_second_effect`)
     if chosen is not None and s.max_effects >= 2 and len(chosen.effects) == 1:
         first = next(iter(chosen.effects))
         stage2 = []
         heads = [c for c in sorted(sig, key=lambda c: c.sse_hold) if c.sse_hold <= 5.0 * chosen.sse_hold]
+        by_head = {next(iter(c.effects)): c for c in heads[: s.beam]}
         # the pairs that fit best are refined jointly (the others keep their one-dimensional fit)
         prelim = _grow_pairs(fitter, heads[: s.beam], names)
-        jobs = []
+        jobs, pair_heads = [], []
         for rank, (sse_fit, eff, head) in enumerate(prelim):
             # a pair whose one-dimensional fit is not even half-way to a significant reduction is left as is
             refine = rank < 3 and sse_fit < chosen.sse_fit * (1.0 - 0.5 * s.min_improvement)
-            base = (first,) if head == first else (head,)
-            jobs.append(partial(refine_and_score, fitter, eff, refine, chosen.ref, base))
+            h = by_head[head]  # each pair scored against its own single effect (:func:`_second_effect`)
+            jobs.append(partial(refine_and_score, fitter, eff, refine, h.ref, tuple(h.effects)))
+            pair_heads.append(h)
         stage2 = in_lockstep(jobs, sim)  # independent fits: their simulations merged (fit.py)
+        for c, h in zip(stage2, pair_heads, strict=True):
+            _second_effect(c, h, chosen, s)
         candidates.extend(stage2)
-        sig2 = [c for c in stage2 if c.significant]
+        # Bonferroni over the second effects tried (the catalogue less the first): the pairs of several
+        # heads ask the same question, "which effect is missing beside the first", once per head
+        m = len({k for c in stage2 for k in c.effects if k not in c.base})
+        alpha2 = s.alpha / max(1, m)
+        sig2 = [c for c in stage2 if c.significant and c.p_value < alpha2]
         if sig2:
             pair = _pick(sig2)
             names2 = list(pair.effects)
             steps.append(
                 f"second effect: {' + '.join(names2)} together "
                 f"(held-out SSE -{100 * pair.rel_improvement:.1f} % "
-                f"below {first} alone, p = {pair.p_value:.2g})"
+                f"below {pair.base[0]} alone, p = {pair.p_value:.2g}, below alpha / {m} = {alpha2:.2g} for "
+                f"the best of {m} second effects tried)"
             )
             chosen = pair
         else:
-            steps.append(f"no second effect improves on {first} significantly")
+            best2 = min((c.p_value for c in stage2 if c.significant), default=math.nan)
+            extra = (
+                f" (the best pair reaches p = {best2:.2g}, not below alpha / {m} = {alpha2:.2g} for the "
+                f"best of {m} second effects tried)"
+                if math.isfinite(best2)
+                else ""
+            )
+            steps.append(f"no second effect improves on {first} significantly{extra}")
     final, arx, explanation = _parametric_vs_structural(
         nominal, data, fitter, s, ref0, stage1, chosen, steps, arx_start
     )
@@ -638,6 +654,20 @@ def _refit_summary(final: Candidate | None, arx: Refit | None, ref0: Ref) -> dic
     return out
 
 
+def _second_effect(c: Candidate, head: Candidate, chosen: Candidate, s: DiagnosisSettings) -> None:
+    """A pair ``c`` scored as a second effect on top of its own single effect ``head`` (the caller scores it
+    against ``head.ref``: a nested model, one more parameter, the F test of the prewhitened held-out errors,
+    :meth:`Fitter.score`) must, when ``head`` is not the ``chosen`` single effect, be significantly better
+    than that one too (:func:`_beats`). Why nested: a pair grown on another head tested against the chosen
+    effect credits the second effect with what its own head explains beyond the chosen one (a dead time + a
+    quantizer "p = 3e-8 below a rate limiter", where the quantizer added nothing to the dead time). The
+    caller tests the best pair at ``alpha / m`` for the ``m`` second effects tried (Bonferroni: forward
+    selection reports the best of m tests; at ``alpha`` each, 4 of 56 dead-time records with AR(1) 0.8-0.95
+    noise took a spurious second effect at p = 3e-4-9e-4, docs/diagnosis.md)."""
+    if c.significant and head is not chosen:
+        c.significant = _beats(c, chosen, s)[0]
+
+
 def _pairs_without_single(
     fitter: Fitter,
     stage1: list[Candidate],
@@ -648,18 +678,25 @@ def _pairs_without_single(
 ) -> Candidate | None:
     """Look-ahead for two effects neither of which is significant alone (a dead zone plus a dead time in a
     loop: each alone explains part of the error but leaves a coloured residual, together they explain it).
-    Pairs are grown from the ``beam`` singles that improved most, fitted and refined like stage 2, and
-    tested against the nominal model with 2 parameters."""
-    heads = [c for c in sorted(stage1, key=lambda c: c.sse_hold) if c.rel_improvement > 0][: s.beam]
+    Pairs are grown from the ``2 beam`` singles that improved most, fitted like stage 2, the 3 best and the
+    best of each head refined jointly, and tested against the nominal model with 2 parameters. Why wider
+    than stage 2: with no single effect significant the singles' ranking says little (a friction of
+    1.29 N fitted alone at 0.63 N, fifth of the singles, behind a sensor offset of one output standard
+    deviation), and a pair's one-dimensional fit on a badly fitted head is far from its joint optimum
+    (friction + offset: held-out SSE -70 % one-dimensional, -100 % refined; docs/diagnosis.md)."""
+    heads = [c for c in sorted(stage1, key=lambda c: c.sse_hold) if c.rel_improvement > 0][: 2 * s.beam]
     prelim = _grow_pairs(fitter, heads, names)
     if not prelim:
         return None
     sse_fit0 = float(fitter.evaluate([{}])[0][0])
     jobs = []
-    for rank, (sse_fit, eff, _head) in enumerate(prelim):
+    refined_heads: set[str] = set()
+    for rank, (sse_fit, eff, head) in enumerate(prelim):
         if sse_fit >= sse_fit0 * (1.0 - s.min_improvement):
             break  # sorted: the rest improve the fit even less
-        jobs.append(partial(refine_and_score, fitter, eff, rank < 3, ref0, (), 2))
+        refine = rank < 3 or head not in refined_heads
+        jobs.append(partial(refine_and_score, fitter, eff, refine, ref0, (), 2))
+        refined_heads.add(head)
     pairs = in_lockstep(jobs, fitter.sim)
     candidates.extend(pairs)
     sig = [c for c in pairs if c.significant]
@@ -693,10 +730,19 @@ TIE_TOLERANCE = 0.02
 
 
 def _pick(cands: list[Candidate]) -> Candidate:
-    """The best significant candidate; among those within 2 % of the best held-out SSE, the most parsimonious
-    (a gain error before an input quantizer that mimics it on a two-level input, ...)."""
-    best = min(c.sse_hold for c in cands)
-    close = [c for c in cands if c.sse_hold <= best * (1.0 + TIE_TOLERANCE)]
+    """The best significant candidate by the likelihood of its prewhitened held-out errors (the loss the
+    significance test reads; :attr:`Candidate.sse_white`); among those within 2 % of the best, the most
+    parsimonious (a gain error before an input quantizer that mimics it on a two-level input, ...). Why not
+    the output-error SSE: under coloured noise the two disagree, and the output-error SSE prefers the
+    candidate that follows one realisation of the disturbance (a lag of 1.52 s for a dead time of 1.47 s,
+    held-out SSE 12 % below the dead time's but its one-step errors 2.3 % above them, AR(1) 0.8 noise of
+    10 %: docs/diagnosis.md); under white noise they agree (the noise model is white)."""
+
+    def loss(c: Candidate) -> float:
+        return c.sse_white if math.isfinite(c.sse_white) else c.sse_hold
+
+    best = min(loss(c) for c in cands)
+    close = [c for c in cands if loss(c) <= best * (1.0 + TIE_TOLERANCE)]
 
     def rank(c: Candidate) -> int:
         new = [k for k in c.effects if k not in c.base]
