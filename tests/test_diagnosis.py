@@ -641,12 +641,12 @@ def test_study_diagnose_config(tmp_path):
 def test_diagnose_section_errors(tmp_path):
     p = tmp_path / "m.yaml"
     p.write_text(
-        "plant: {type: transfer_function, num: [1], den: [1, 1]}\ndiagnose:\n  extensions: [stribeck]\n"
+        "plant: {type: transfer_function, num: [1], den: [1, 1]}\ndiagnose:\n  extensions: [stiction]\n"
     )
     result = runner.invoke(app, ["diagnose", "--model", str(p), "--data", "x.csv"])
     assert result.exit_code == 2
-    # (friction is a catalogue entry since issue 18; Stribeck friction is not)
-    assert "diagnose.extensions[0]: unknown extension 'stribeck'" in result.output
+    # (friction and its Stribeck curve are catalogue entries since issue 18; a made-up name is not)
+    assert "diagnose.extensions[0]: unknown extension 'stiction'" in result.output
     assert ":3:" in result.output  # the line of the offending key
 
 
