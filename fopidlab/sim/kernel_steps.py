@@ -525,49 +525,17 @@ def _store_sample(ring, slot, v, y, ynew, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
-def _mirror_sync(mring, ring, mst, R, kidx, Di_b, nb):
-    """The skewed copy of the plant-input history for per-candidate dead times: sample i of lane j in row
-    (i + Di_j) mod R, so that the samples a step reads (k - Di_j - 1 .. k - Di_j + 1) lie in the rows
-    k - 1 .. k + 1 of every lane. Copies the final samples (< ``kidx``) not yet copied (``mst``: valid flag,
-    the last copied sample; all R latest when invalid). One scattered store per lane and sample instead of
-    three gathered loads per lane and step."""
-    lo = mst[1] + 1
-    if mst[0] == 0 or lo < kidx - R + 1:
-        lo = kidx - R + 1
-    for i in range(lo, kidx):
-        si = i % R
-        for j in range(nb):
-            r = si + Di_b[j]
-            r -= R * (r >= R)  # (branch-free: the wrap differs from lane to lane, a branch mispredicts)
-            mring[r, j] = ring[si, j]
-    mst[0] = 1
-    mst[1] = kidx - 1
-
-
-@numba.njit(cache=True, fastmath=_FASTMATH)
-def _mirror_read(mring, sk, R, f_b, w0, w1, nb):
-    """:func:`_read_delayed_each` from the skewed copy (:func:`_mirror_sync`): three rows shared by all
-    lanes, so LLVM vectorizes it with plain loads (own function, as :func:`_read_delayed`). The arithmetic per
-    lane is :func:`_read_delayed_each`'s (checked bit for bit)."""
-    rm = sk - 1 if sk > 0 else R - 1
-    r1 = sk + 1 if sk + 1 < R else 0
-    for j in range(nb):
-        fj = f_b[j]
-        a0 = mring[sk, j]
-        w0[j] = (1.0 - fj) * a0 + fj * mring[rm, j]
-        w1[j] = (1.0 - fj) * mring[r1, j] + fj * a0
-
-
-@numba.njit(cache=True, fastmath=_FASTMATH)
 def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead, mring, mst):
     """The delayed plant inputs w0 = w(t_k - L_j), w1 = w(t_k+1 - L_j) for candidates with their own dead
     times (the shared-delay read of :func:`_kernel`, candidate by candidate; left limit before a jump).
     ``ahead``: the sample at t_k+1 is in the history already (the open loop). The slots are offsets from the
     current one (no integer division per candidate: 0 <= Di < R). A step whose lanes read no flagged sample
     (the slots sk - Dmax - 1 .. sk - Dmin + 1), only final ones (Dmin >= 2), at whole steps (no fraction)
-    reads the skewed copy
-    ``mring`` (:func:`_mirror_read`): the same values, the same arithmetic. ``mst``: the copy's state
-    (:func:`_mirror_sync`) and the block's Di bounds (reset, ``mst[0] = mst[2] = 0``, where Di may change)."""
+    reads the skewed copy ``mring``: the same values, the same arithmetic. The copy holds sample i of lane j
+    in row (i + Di_j) mod R, so the samples a step reads lie in rows k - 1 .. k + 1 of every lane: three rows
+    shared by all lanes, read with plain vectorized loads, and one scattered store per lane and sample
+    instead of three gathered loads per lane and step. ``mst``: the copy's state (valid flag, the last sample
+    copied) and the block's Di bounds (reset, ``mst[0] = mst[2] = 0``, where Di may change)."""
     sk = kidx % R
     if mst[2] == 0:  # the block's bounds of Di and its fractions, once per segment (``mst[2]`` 0: unknown)
         dmin = R
@@ -594,7 +562,7 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
             if jflag[a]:
                 plain = False
                 break
-    if plain:  # _mirror_sync then _mirror_read, written out here: two calls fewer a step (numba inlines
+    if plain:  # the copy's sync, then its read, written out here: two calls fewer a step (numba inlines
         # neither, and a call passes every array argument as its fields)
         lo = mst[1] + 1
         if mst[0] == 0 or lo < kidx - R + 1:
