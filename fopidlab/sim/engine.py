@@ -64,7 +64,6 @@ frozen and flagged (status 1); its costs become a finite penalty in :mod:`fopidl
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
 
 import numpy as np
 
@@ -105,6 +104,8 @@ from fopidlab.sim.loop import (
     SimulationSettings,
     _merge,
     divergence_bound,
+    group_inputs,
+    rows_by_key,
 )
 from fopidlab.sim.open_loop import simulate_open_loop
 from fopidlab.sim.packing import (
@@ -221,12 +222,11 @@ def simulate(
         groups = [np.flatnonzero(levels == lv) for lv in np.unique(levels)]
     else:
         keys = [(int(lv), tuple(nl.code for nl in ch)) for lv, ch in zip(levels, chains, strict=True)]
-        groups = [np.array([i for i, k in enumerate(keys) if k == key]) for key in dict.fromkeys(keys)]
+        groups = rows_by_key(keys)
     parts = []
     for rows in groups:
-        sub_nl = None if nl_params is None else np.asarray(nl_params, dtype=float)[:, rows]
-        sub_plants = None if plants is None else [plants[int(i)] for i in rows]
-        sub_chains = [list(loop.nonlinearities)] if chains is None else [list(chains[int(i)]) for i in rows]
+        sub = group_inputs(rows, loop, nl_params, plants, chains, early_stop)
+        sub_nl, sub_plants, sub_chains, sub_stop = sub
         parts.append(
             _simulate_group(
                 loop,
@@ -239,7 +239,7 @@ def simulate(
                 block,
                 sub_plants,
                 sub_chains,
-                None if early_stop is None else replace(early_stop, at=np.asarray(early_stop.at)[rows]),
+                sub_stop,
                 None if windup is None else windup.take(rows),
                 spaces,
                 dc_inverses,

@@ -8,7 +8,8 @@ without a circle; :mod:`fopidlab.sim.engine` re-exports every public name.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -195,6 +196,30 @@ def divergence_bound(s: SimulationSettings, excitation: Excitation, input_scale:
     once it passes 1e6, tests/test_describing.py)."""
     scale = max(1.0, excitation.scale(s.t_final), abs(input_scale))
     return float(s.divergence_limit) * scale
+
+
+def rows_by_key(keys: Sequence[Hashable]) -> list[np.ndarray]:
+    """The row indices of each distinct key, in the order the keys first appear: the population's groups
+    that share one kernel call (a chain of operators, a sub-step level)."""
+    return [np.array([i for i, k in enumerate(keys) if k == key]) for key in dict.fromkeys(keys)]
+
+
+def group_inputs(
+    rows: np.ndarray,
+    loop: Loop,
+    nl_params: np.ndarray | None,
+    plants: Sequence[Plant] | None,
+    chains: Sequence[Sequence[Nonlinearity]] | None,
+    early_stop: EarlyStop | None,
+) -> tuple[np.ndarray | None, list[Plant] | None, list[list[Nonlinearity]], EarlyStop | None]:
+    """The per-candidate inputs of one group's rows (:func:`rows_by_key`): nonlinearity parameters,
+    plants, chains (the loop's own when none is given) and early-stop times."""
+    return (
+        None if nl_params is None else np.asarray(nl_params, dtype=float)[:, rows],
+        None if plants is None else [plants[int(i)] for i in rows],
+        [list(loop.nonlinearities)] if chains is None else [list(chains[int(i)]) for i in rows],
+        None if early_stop is None else replace(early_stop, at=np.asarray(early_stop.at)[rows]),
+    )
 
 
 def _merge(parts: list[Outcome], groups: list[np.ndarray], P: int) -> Outcome:

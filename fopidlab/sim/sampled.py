@@ -22,7 +22,16 @@ from fopidlab.models.nonlinearities import (
 from fopidlab.models.plants import Plant
 from fopidlab.sim.excitation import Excitation
 from fopidlab.sim.kernel import kernel_for_codes
-from fopidlab.sim.loop import _NO_INPUT, N_ACC, STATUS_DIVERGED, Outcome, _merge, divergence_bound
+from fopidlab.sim.loop import (
+    _NO_INPUT,
+    N_ACC,
+    STATUS_DIVERGED,
+    Outcome,
+    _merge,
+    divergence_bound,
+    group_inputs,
+    rows_by_key,
+)
 from fopidlab.sim.packing import _contig, _reference_at, plant_state_space, segment_plan, steady_control
 
 if TYPE_CHECKING:
@@ -87,26 +96,16 @@ def _simulate_sampled(
 ) -> Outcome:
     """A sampled controller's population: one kernel call per chain of operators (as :func:`simulate`)."""
     P = thetas.shape[0]
-    if chains is None:
-        groups = [np.arange(P)]
-    else:
-        keys = [tuple(nl.code for nl in ch) for ch in chains]
-        groups = [np.array([i for i, k in enumerate(keys) if k == key]) for key in dict.fromkeys(keys)]
-    parts = [
-        _simulate_sampled_group(
-            loop,
-            thetas[rows],
-            s,
-            exc,
-            full,
-            None if nl_params is None else np.asarray(nl_params, dtype=float)[:, rows],
-            block,
-            None if plants is None else [plants[int(i)] for i in rows],
-            [list(loop.nonlinearities)] if chains is None else [list(chains[int(i)]) for i in rows],
-            None if early_stop is None else replace(early_stop, at=np.asarray(early_stop.at)[rows]),
+    groups = [np.arange(P)] if chains is None else rows_by_key([tuple(nl.code for nl in ch) for ch in chains])
+    parts = []
+    for rows in groups:
+        sub = group_inputs(rows, loop, nl_params, plants, chains, early_stop)
+        sub_nl, sub_plants, sub_chains, sub_stop = sub
+        parts.append(
+            _simulate_sampled_group(
+                loop, thetas[rows], s, exc, full, sub_nl, block, sub_plants, sub_chains, sub_stop
+            )
         )
-        for rows in groups
-    ]
     return parts[0] if len(parts) == 1 else _merge(parts, groups, P)
 
 
