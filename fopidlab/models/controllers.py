@@ -198,11 +198,80 @@ def negative_power_zpk(
 
 
 def _structure_groups(orders: np.ndarray) -> dict[tuple[int, bool], np.ndarray]:
-    groups: dict[tuple[int, bool], list[int]] = {}
-    for idx, o in enumerate(orders):
-        n, f = _power_structure(float(o))
-        groups.setdefault((n, f != 0.0), []).append(idx)
-    return {k: np.array(v) for k, v in groups.items()}
+    """The rows of each realization structure (:func:`_power_structure`'s integer part, and whether a
+    fraction remains), in order of first appearance (vectorized: a loop per row cost ~1 ms at P 300)."""
+    orders = np.asarray(orders, dtype=float)
+    n = np.where(orders >= 1.0, 1, 0)
+    frac = (orders - n) != 0.0
+    code = 2 * n + frac
+    groups: dict[tuple[int, bool], np.ndarray] = {}
+    for c in code[np.sort(np.unique(code, return_index=True)[1])]:
+        groups[(int(c) // 2, bool(c % 2))] = np.flatnonzero(code == c)
+    return groups
+
+
+def _polish_roots(roots: np.ndarray, Fk: np.ndarray, zc: np.ndarray, pc: np.ndarray) -> np.ndarray:
+    """Three Newton steps on 1 + F(s) = 0 in factored form (F = Fk prod(s - z) / prod(s - p)), row by row.
+
+    A row whose roots a step left bit for bit unchanged would repeat that step exactly, so it drops out of
+    the later steps (the same numbers as stepping every row three times, at a fraction of the work: most
+    rows settle after one or two steps). Each row's arithmetic is elementwise along it, so a row's result
+    does not depend on which other rows are stepped with it (checked in tests/test_controllers.py)."""
+    roots = roots.copy()
+    active = np.arange(roots.shape[0])
+    for _ in range(3):
+        if active.size == 0:
+            break
+        r = roots[active]
+        with np.errstate(all="ignore"):
+            dz = r[:, :, None] - zc[active][:, None, :]
+            dq = r[:, :, None] - pc[active][:, None, :]
+            Fs = Fk[active][:, None] * np.prod(dz, axis=2)
+            Fs = Fs / np.prod(dq, axis=2)
+            dlog = np.sum(1.0 / dz, axis=2)
+            dlog = dlog - np.sum(1.0 / dq, axis=2)
+            step = (1.0 + Fs) / (Fs * dlog)
+        ok = np.isfinite(step) & (np.abs(step) < 1e-3 * np.abs(r))
+        new = np.where(ok, r - step, r)
+        moved = (new.view(np.int64) != r.view(np.int64)).any(axis=1)
+        roots[active] = new
+        active = active[moved]
+    return roots
+
+
+def _derivative_group(
+    mu: np.ndarray, N: int, band: tuple[float, float], N_F: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Roots (G, n), folded residues (G, n) and direct terms (G,) of s^mu N_F / (s^mu + N_F) = N_F / (1 + F),
+    F = N_F s^-mu, for orders of one structure: the poles are the roots of 1 + F (eigenvalues of F's
+    closed-loop matrix, Newton-polished), the residues those of N_F / (1 + F) on them."""
+    gain, z, p = negative_power_zpk(mu, N, band)
+    Fk = gain * N_F
+    n = p.shape[1]
+    dF, rF = residues_batch(Fk, z, p)
+    Acl = np.zeros((len(mu), n, n))
+    Acl[:, np.arange(n), np.arange(n)] = p
+    Acl -= (rF.real / (1.0 + dF)[:, None])[:, None, :]
+    roots = np.linalg.eigvals(Acl).astype(complex)
+    pc = p.astype(complex)
+    roots = _polish_roots(roots, Fk, z.astype(complex), pc)
+    lead = 1.0 + Fk if z.shape[1] == n else np.ones(len(mu))
+    direct, res = residues_batch(N_F / lead, pc, roots)
+    return roots, fold_conjugates(roots, res), direct
+
+
+def _derivative_rows(
+    mu: np.ndarray, N: int, band: tuple[float, float], N_F: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_derivative_group` for the orders ``mu`` of one structure, each distinct order computed once (a
+    tuning population keeps many candidates at the bounds of mu): a row's result does not depend on the
+    other rows, so this is the batched computation's, bit for bit. (A memo across calls was tried: its
+    per-row bookkeeping cost more than the ~15 % of a study's orders it found again.)"""
+    uniq, inv = np.unique(mu, return_inverse=True)
+    if uniq.size == mu.size:
+        return _derivative_group(mu, N, band, N_F)
+    roots, folded, direct = _derivative_group(uniq, N, band, N_F)
+    return roots[inv], folded[inv], direct[inv]
 
 
 ANTI_WINDUP_METHODS = ("back_calculation", "clamping")
@@ -500,31 +569,14 @@ class FOPID(Controller):
             d_e[rows] += direct
             ip[rows, : p.shape[1]], ic[rows, : p.shape[1]] = p, res
         for rows in _structure_groups(mu).values():  # s^mu N/(s^mu + N) = N / (1 + F), F = N s^-mu
-            gain, z, p = negative_power_zpk(mu[rows], ap.N, ap.band)
-            Fk = gain * N_F
-            if p.shape[1] == 0:
-                d_der[rows] = N_F / (1.0 + Fk)
+            if float(mu[rows[0]]) == 0.0:  # s^0: F = N_F, no modes
+                gain = negative_power_zpk(mu[rows], ap.N, ap.band)[0]
+                d_der[rows] = N_F / (1.0 + gain * N_F)
                 continue
-            n = p.shape[1]
-            dF, rF = residues_batch(Fk, z, p)
-            Acl = np.zeros((len(rows), n, n))
-            Acl[:, np.arange(n), np.arange(n)] = p
-            Acl -= (rF.real / (1.0 + dF)[:, None])[:, None, :]
-            roots = np.linalg.eigvals(Acl).astype(complex)
-            zc, pc = z.astype(complex), p.astype(complex)
-            for _ in range(3):  # Newton polish of 1 + F(s) = 0 in factored form
-                with np.errstate(all="ignore"):
-                    Fs = Fk[:, None] * np.prod(roots[:, :, None] - zc[:, None, :], axis=2)
-                    Fs = Fs / np.prod(roots[:, :, None] - pc[:, None, :], axis=2)
-                    dlog = np.sum(1.0 / (roots[:, :, None] - zc[:, None, :]), axis=2)
-                    dlog = dlog - np.sum(1.0 / (roots[:, :, None] - pc[:, None, :]), axis=2)
-                    step = (1.0 + Fs) / (Fs * dlog)
-                ok = np.isfinite(step) & (np.abs(step) < 1e-3 * np.abs(roots))
-                roots = np.where(ok, roots - step, roots)
-            lead = 1.0 + Fk if z.shape[1] == n else np.ones(len(rows))
-            direct, res = residues_batch(N_F / lead, pc, roots)
+            roots, folded, direct = _derivative_rows(mu[rows], ap.N, ap.band, N_F)
+            n = roots.shape[1]
             d_der[rows] = direct
-            dp[rows, :n], dc[rows, :n] = roots, fold_conjugates(roots, res)
+            dp[rows, :n], dc[rows, :n] = roots, folded
         dc *= kd[:, None]
         d_der *= kd
         on_error = self.derivative_on == "error"

@@ -117,11 +117,33 @@ def phi12(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """phi1 = (e^z - 1)/z and phi2 = (e^z - 1 - z)/z^2, accurate for small |z| (series) and complex z."""
     z = np.asarray(z, dtype=complex)
     small = np.abs(z) < _SERIES_RADIUS
-    zs = np.where(small, 0.0, z)
-    zs_safe = np.where(small, 1.0, zs)
-    ez = np.exp(zs)
-    phi1 = np.where(small, 1 + z / 2 + z**2 / 6 + z**3 / 24 + z**4 / 120, (ez - 1) / zs_safe)
-    phi2 = np.where(small, 0.5 + z / 6 + z**2 / 24 + z**3 / 120 + z**4 / 720, (ez - 1 - zs) / zs_safe**2)
+    if z.ndim == 0:  # (a scalar: both branches, as the arrays' elements)
+        z = z[None]
+        small = small[None]
+        phi1, phi2 = _phi12_parts(z, small)
+        return phi1[0], phi2[0]
+    return _phi12_parts(z, small)
+
+
+def _phi12_parts(z: np.ndarray, small: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`phi12`'s series on the ``small`` elements and its closed form on the others, each formula
+    evaluated only where it is used (elementwise: the same numbers as evaluating both everywhere and
+    selecting, at half the work; checked in tests/test_discretization.py)."""
+    phi1 = np.empty_like(z)
+    phi2 = np.empty_like(z)
+    if small.all():
+        zs = z
+        phi1[...] = 1 + zs / 2 + zs**2 / 6 + zs**3 / 24 + zs**4 / 120
+        phi2[...] = 0.5 + zs / 6 + zs**2 / 24 + zs**3 / 120 + zs**4 / 720
+        return phi1, phi2
+    zs = z[small]
+    phi1[small] = 1 + zs / 2 + zs**2 / 6 + zs**3 / 24 + zs**4 / 120
+    phi2[small] = 0.5 + zs / 6 + zs**2 / 24 + zs**3 / 120 + zs**4 / 720
+    big = ~small
+    zb = z[big]
+    ez = np.exp(zb)
+    phi1[big] = (ez - 1) / zb
+    phi2[big] = (ez - 1 - zb) / zb**2
     return phi1, phi2
 
 

@@ -102,14 +102,17 @@ def _pack_rows(
         if not width:
             return out
         if np.all(mask == mask[:1]):
-            picked = coeffs[:, :, :, np.flatnonzero(mask[0])]
-            valid = None
-        else:
+            cols = np.flatnonzero(mask[0])
+            order = None
+        else:  # (each part gathered from its real view: half the bytes of gathering the complex values)
             order = np.argsort(~mask, axis=1, kind="stable")[:, :width]
-            picked = np.take_along_axis(coeffs, np.broadcast_to(order, (nlv, 6, *order.shape)), axis=3)
+            order = np.broadcast_to(order, (nlv, 6, *order.shape))
             valid = np.arange(width)[None, :] < count[:, None]
         for k, part in enumerate(parts):
-            vals = part(picked) if valid is None else np.where(valid, part(picked), 0.0)  # (nlv, 6, P, width)
+            if order is None:
+                vals = part(coeffs[:, :, :, cols])  # (nlv, 6, P, width)
+            else:
+                vals = np.where(valid, np.take_along_axis(part(coeffs), order, axis=3), 0.0)
             for b in range(nblk):
                 rows = vals[:, :, b * block : min(P, (b + 1) * block)]
                 out[:, :, b, k, :, : rows.shape[2]] = rows.transpose(0, 1, 3, 2)
