@@ -25,11 +25,14 @@ from fopidlab.sim.kernel_chunk import (
     CHUNK_MAX,
     CHUNK_MIN_LANES,
     CHUNK_MIN_MODES,
+    _chunk_clocks,
+    _chunk_costs8,
     _chunk_end,
     _chunk_len,
     _chunk_modes,
     _chunk_modes8,
     _chunk_plant,
+    _chunk_store,
     _chunk_take,
 )
 from fopidlab.sim.kernel_steps import (
@@ -230,6 +233,8 @@ def _kernel(
     Yb = np.empty((CHUNK_MAX + 1, nb) if chunking else (1, 1))
     Ub = np.empty((CHUNK_MAX, nb) if chunking else (1, 1))
     rv8 = np.empty(8)
+    Cb = np.empty((CHUNK_MAX, nb) if chunking else (1, 1))  # a chunk's clipping flags, step by step
+    Wc = np.empty((4, CHUNK_MAX))  # a chunk's step weights (_chunk_clocks)
     for bi in range((P + block - 1) // block):
         b0 = bi * block
         nb = block_nb
@@ -471,8 +476,32 @@ def _kernel(
                             for c in range(8):
                                 rv8[c] = r
                             _chunk_modes8(Yb, Ub, ra, rg, rbr, xr, rv8, drb, dy_eff, Mr, nb)
-                        else:
-                            _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb)
+                            # step by step the chain and the history; the costs of the 8 steps in one pass
+                            for c in range(8):
+                                _chunk_take(Ub, c, u, v, clip, has_sat, nb)
+                                for s in range(S):  # (the chain as in the plain step)
+                                    if has_sat and codes[s] == NL_SATURATION:
+                                        for j in range(nb):
+                                            v_in[j] = v[j]
+                                        _nl_stage(NL_SATURATION, prm_b, s, v, nls, nb)
+                                        for j in range(nb):
+                                            if v[j] != v_in[j]:
+                                                clip[j] = 1.0
+                                    else:
+                                        _nl_stage(codes[s], prm_b, s, v, nls, nb)
+                                kidx += 1
+                                slot = kidx % R
+                                jflag[slot] = held
+                                _chunk_store(ring, slot, v, clip, Cb, c, nb)
+                                if kidx % (Mq * rec_stride) == 0:
+                                    _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, cand, Yb[c + 1], u, v,
+                                            nb, full)  # fmt: skip
+                            _chunk_clocks(kk, t_base, h, dt, t_c0, Wc)
+                            _chunk_costs8(Wc, r, Yb, Ub, Cb, acc, ussb, u_last, y, nb)
+                            step += 8
+                            kk_next = kk + 8
+                            continue
+                        _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb)
                         for c in range(nc):
                             _chunk_take(Ub, c, u, v, clip, has_sat, nb)
                             for s in range(S):  # (the chain as in the plain step)

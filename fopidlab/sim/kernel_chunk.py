@@ -248,3 +248,243 @@ def _chunk_end(
         u_last[j] = uj
         acc[10, j] += w_all * clip[j]
     return step, kidx
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _chunk_clocks(kk, t_base, h, dt, t_c0, W):
+    """The weights of a chunk's 8 sub-steps kk .. kk + 7 (none its segment's last) into ``W`` (4, 8): the
+    costs' weight, the costs' time, the step's end time and the effort's weight (:func:`_chunk_end`'s)."""
+    for c in range(8):
+        t_new = t_base + (kk + c + 1) * h
+        h_right = h
+        wgt = 0.5 * (h + h_right)
+        w_all = wgt
+        t_w = t_new - t_c0
+        if t_w <= 1e-9 * dt:
+            wgt = 0.5 * h_right if t_w > -1e-9 * dt else 0.0
+            t_w = 0.0
+        W[0, c] = wgt
+        W[1, c] = t_w
+        W[2, c] = t_new
+        W[3, c] = w_all
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _chunk_store(ring, slot, v, clip, Cb, c, nb):
+    """Step c of a chunk of 8: v into the history's new sample ``slot``, the clipping flag into ``Cb[c]``
+    (the costs follow for the whole chunk in :func:`_chunk_costs8`)."""
+    for j in range(nb):
+        ring[slot, j] = v[j]
+        Cb[c, j] = clip[j]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _chunk_costs8(W, r, Yb, Ub, Cb, acc, ussb, u_last, y, nb):
+    """The costs, the peak and the effort of a chunk's 8 steps in one pass over the block, each lane's
+    accumulators in registers over the 8 steps (instead of three passes per step through ``acc``): step c's
+    output ``Yb[c + 1]``, controller output ``Ub[c]``, clipping flag ``Cb[c]``, its weights ``W[:, c]``
+    (:func:`_chunk_clocks`). Each accumulator adds the same terms in the same order as the plain step's
+    passes (:func:`_chunk_end`), so the sums are its bits; y ends on the chunk's last output."""
+    wg0 = W[0, 0]
+    wt0 = W[0, 0] * W[1, 0]
+    tn0 = W[2, 0]
+    wa0 = W[3, 0]
+    wg1 = W[0, 1]
+    wt1 = W[0, 1] * W[1, 1]
+    tn1 = W[2, 1]
+    wa1 = W[3, 1]
+    wg2 = W[0, 2]
+    wt2 = W[0, 2] * W[1, 2]
+    tn2 = W[2, 2]
+    wa2 = W[3, 2]
+    wg3 = W[0, 3]
+    wt3 = W[0, 3] * W[1, 3]
+    tn3 = W[2, 3]
+    wa3 = W[3, 3]
+    wg4 = W[0, 4]
+    wt4 = W[0, 4] * W[1, 4]
+    tn4 = W[2, 4]
+    wa4 = W[3, 4]
+    wg5 = W[0, 5]
+    wt5 = W[0, 5] * W[1, 5]
+    tn5 = W[2, 5]
+    wa5 = W[3, 5]
+    wg6 = W[0, 6]
+    wt6 = W[0, 6] * W[1, 6]
+    tn6 = W[2, 6]
+    wa6 = W[3, 6]
+    wg7 = W[0, 7]
+    wt7 = W[0, 7] * W[1, 7]
+    tn7 = W[2, 7]
+    wa7 = W[3, 7]
+    for j in range(nb):
+        a0 = acc[0, j]
+        a1 = acc[1, j]
+        a2 = acc[2, j]
+        a3 = acc[3, j]
+        a6 = acc[6, j]
+        a4 = acc[4, j]
+        a5 = acc[5, j]
+        a7 = acc[7, j]
+        a8 = acc[8, j]
+        a9 = acc[9, j]
+        a10 = acc[10, j]
+        ul = u_last[j]
+        us = ussb[j]
+        yj = Yb[1, j]
+        e = r - yj
+        e2 = e * e
+        ea = abs(e)
+        a0 += wg0 * e2
+        a1 += wg0 * ea
+        a2 += wt0 * e2
+        a3 += wt0 * ea
+        a6 += wg0 * e
+        up = yj > a4
+        a4 = yj if up else a4
+        a5 = tn0 if up else a5
+        uj = Ub[0, j]
+        a7 += wa0 * (uj * uj)
+        a8 += wa0 * abs(uj - us)
+        a9 += abs(uj - ul)
+        ul = uj
+        a10 += wa0 * Cb[0, j]
+        yj = Yb[2, j]
+        e = r - yj
+        e2 = e * e
+        ea = abs(e)
+        a0 += wg1 * e2
+        a1 += wg1 * ea
+        a2 += wt1 * e2
+        a3 += wt1 * ea
+        a6 += wg1 * e
+        up = yj > a4
+        a4 = yj if up else a4
+        a5 = tn1 if up else a5
+        uj = Ub[1, j]
+        a7 += wa1 * (uj * uj)
+        a8 += wa1 * abs(uj - us)
+        a9 += abs(uj - ul)
+        ul = uj
+        a10 += wa1 * Cb[1, j]
+        yj = Yb[3, j]
+        e = r - yj
+        e2 = e * e
+        ea = abs(e)
+        a0 += wg2 * e2
+        a1 += wg2 * ea
+        a2 += wt2 * e2
+        a3 += wt2 * ea
+        a6 += wg2 * e
+        up = yj > a4
+        a4 = yj if up else a4
+        a5 = tn2 if up else a5
+        uj = Ub[2, j]
+        a7 += wa2 * (uj * uj)
+        a8 += wa2 * abs(uj - us)
+        a9 += abs(uj - ul)
+        ul = uj
+        a10 += wa2 * Cb[2, j]
+        yj = Yb[4, j]
+        e = r - yj
+        e2 = e * e
+        ea = abs(e)
+        a0 += wg3 * e2
+        a1 += wg3 * ea
+        a2 += wt3 * e2
+        a3 += wt3 * ea
+        a6 += wg3 * e
+        up = yj > a4
+        a4 = yj if up else a4
+        a5 = tn3 if up else a5
+        uj = Ub[3, j]
+        a7 += wa3 * (uj * uj)
+        a8 += wa3 * abs(uj - us)
+        a9 += abs(uj - ul)
+        ul = uj
+        a10 += wa3 * Cb[3, j]
+        yj = Yb[5, j]
+        e = r - yj
+        e2 = e * e
+        ea = abs(e)
+        a0 += wg4 * e2
+        a1 += wg4 * ea
+        a2 += wt4 * e2
+        a3 += wt4 * ea
+        a6 += wg4 * e
+        up = yj > a4
+        a4 = yj if up else a4
+        a5 = tn4 if up else a5
+        uj = Ub[4, j]
+        a7 += wa4 * (uj * uj)
+        a8 += wa4 * abs(uj - us)
+        a9 += abs(uj - ul)
+        ul = uj
+        a10 += wa4 * Cb[4, j]
+        yj = Yb[6, j]
+        e = r - yj
+        e2 = e * e
+        ea = abs(e)
+        a0 += wg5 * e2
+        a1 += wg5 * ea
+        a2 += wt5 * e2
+        a3 += wt5 * ea
+        a6 += wg5 * e
+        up = yj > a4
+        a4 = yj if up else a4
+        a5 = tn5 if up else a5
+        uj = Ub[5, j]
+        a7 += wa5 * (uj * uj)
+        a8 += wa5 * abs(uj - us)
+        a9 += abs(uj - ul)
+        ul = uj
+        a10 += wa5 * Cb[5, j]
+        yj = Yb[7, j]
+        e = r - yj
+        e2 = e * e
+        ea = abs(e)
+        a0 += wg6 * e2
+        a1 += wg6 * ea
+        a2 += wt6 * e2
+        a3 += wt6 * ea
+        a6 += wg6 * e
+        up = yj > a4
+        a4 = yj if up else a4
+        a5 = tn6 if up else a5
+        uj = Ub[6, j]
+        a7 += wa6 * (uj * uj)
+        a8 += wa6 * abs(uj - us)
+        a9 += abs(uj - ul)
+        ul = uj
+        a10 += wa6 * Cb[6, j]
+        yj = Yb[8, j]
+        e = r - yj
+        e2 = e * e
+        ea = abs(e)
+        a0 += wg7 * e2
+        a1 += wg7 * ea
+        a2 += wt7 * e2
+        a3 += wt7 * ea
+        a6 += wg7 * e
+        up = yj > a4
+        a4 = yj if up else a4
+        a5 = tn7 if up else a5
+        uj = Ub[7, j]
+        a7 += wa7 * (uj * uj)
+        a8 += wa7 * abs(uj - us)
+        a9 += abs(uj - ul)
+        ul = uj
+        a10 += wa7 * Cb[7, j]
+        acc[0, j] = a0
+        acc[1, j] = a1
+        acc[2, j] = a2
+        acc[3, j] = a3
+        acc[6, j] = a6
+        acc[4, j] = a4
+        acc[5, j] = a5
+        acc[7, j] = a7
+        acc[8, j] = a8
+        acc[9, j] = a9
+        acc[10, j] = a10
+        u_last[j] = ul
+        y[j] = yj
