@@ -25,6 +25,7 @@ from fopidlab.sim.kernel_chunk import (
     CHUNK_MAX,
     CHUNK_MIN_LANES,
     CHUNK_MIN_MODES,
+    _chunk_chain8,
     _chunk_clocks,
     _chunk_costs8,
     _chunk_end,
@@ -32,8 +33,10 @@ from fopidlab.sim.kernel_chunk import (
     _chunk_modes,
     _chunk_modes8,
     _chunk_plant,
+    _chunk_ring8,
     _chunk_store,
     _chunk_take,
+    chain8_codes,
 )
 from fopidlab.sim.kernel_steps import (
     _compact,
@@ -235,6 +238,9 @@ def _kernel(
     rv8 = np.empty(8)
     Cb = np.empty((CHUNK_MAX, nb) if chunking else (1, 1))  # a chunk's clipping flags, step by step
     Wc = np.empty((4, CHUNK_MAX))  # a chunk's step weights (_chunk_clocks)
+    Vb = np.empty((CHUNK_MAX, nb) if chunking else (1, 1))  # a chunk's chain outputs (_chunk_chain8)
+    sl8 = np.empty(CHUNK_MAX, dtype=np.int64)
+    chain8 = chain8_codes(codes)
     for bi in range((P + block - 1) // block):
         b0 = bi * block
         nb = block_nb
@@ -476,8 +482,22 @@ def _kernel(
                             for c in range(8):
                                 rv8[c] = r
                             _chunk_modes8(Yb, Ub, ra, rg, rbr, xr, rv8, drb, dy_eff, Mr, nb)
-                            # step by step the chain and the history; the costs of the 8 steps in one pass
-                            for c in range(8):
+                            if chain8:  # the chain stage by stage over the 8 steps, then the history
+                                _chunk_chain8(codes, prm_b, nls, Ub, Vb, Cb, has_sat, clip, nb)
+                                k0 = kidx
+                                for c in range(8):
+                                    kidx += 1
+                                    slot = kidx % R
+                                    jflag[slot] = held
+                                    sl8[c] = slot
+                                _chunk_ring8(ring, sl8, Vb, Ub, Cb, u, v, clip, nb)
+                                per = Mq * rec_stride
+                                for c in range(8):
+                                    if (k0 + c + 1) % per == 0:
+                                        _record(rec_y, rec_u, rec_v, k0 + c + 1, per, cand, Yb[c + 1], Ub[c],
+                                                Vb[c], nb, full)  # fmt: skip
+                            # (else step by step the chain and the history); the 8 steps' costs in one pass
+                            for c in range(8 if not chain8 else 0):
                                 _chunk_take(Ub, c, u, v, clip, has_sat, nb)
                                 for s in range(S):  # (the chain as in the plain step)
                                     if has_sat and codes[s] == NL_SATURATION:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numba
 
+from fopidlab.models.nonlinearities import NL_BACKLASH, NL_SATURATION, nl_step_scalar
 from fopidlab.sim.kernel_steps import (
     _plant_step_c,
     _plant_step_each,
@@ -488,3 +489,125 @@ def _chunk_costs8(W, r, Yb, Ub, Cb, acc, ussb, u_last, y, nb):
         acc[10, j] = a10
         u_last[j] = ul
         y[j] = yj
+
+
+@numba.njit(cache=True)
+def chain8_codes(codes):
+    """Whether :func:`_chunk_chain8` runs this chain: backlash and saturation stages only (any other stage,
+    a plug-in's included, takes the per-step chain of the kernel's own ``_nl_stage``)."""
+    for s in range(codes.shape[0]):
+        if codes[s] != NL_BACKLASH and codes[s] != NL_SATURATION:
+            return False
+    return True
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _chunk_chain8(codes, prm, nls, Ub, Vb, Cb, has_sat, clip, nb):
+    """The nonlinearity chain over a chunk's 8 steps, stage by stage (:func:`chain8_codes`): ``Vb[c]`` the
+    chain's output of step c's controller output ``Ub[c]``, ``Cb[c]`` its clipping flag. A stage's memory
+    stays in a register over the 8 steps of a lane; every sample goes through the same operator as in the
+    per-step chain, in the same order, so the outputs and memories are its bits."""
+    for j in range(nb):
+        cj = 0.0 if has_sat else clip[j]
+        for c in range(8):
+            Vb[c, j] = Ub[c, j]
+            Cb[c, j] = cj
+    for s in range(codes.shape[0]):
+        if codes[s] == NL_BACKLASH:
+            _stage8_backlash(prm, s, nls, Vb, nb)
+        else:
+            _stage8_saturation(prm, s, nls, Vb, Cb, nb)
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _stage8_backlash(prm, s, nls, Vb, nb):
+    """Stage ``s`` (backlash) of :func:`_chunk_chain8`."""
+    for j in range(nb):
+        p0 = prm[s, 0, j]
+        p1 = prm[s, 1, j]
+        p2 = prm[s, 2, j]
+        p3 = prm[s, 3, j]
+        st = nls[s, j]
+        x0 = Vb[0, j]
+        x, st = nl_step_scalar(NL_BACKLASH, p0, p1, p2, p3, x0, st)
+        Vb[0, j] = x
+        x0 = Vb[1, j]
+        x, st = nl_step_scalar(NL_BACKLASH, p0, p1, p2, p3, x0, st)
+        Vb[1, j] = x
+        x0 = Vb[2, j]
+        x, st = nl_step_scalar(NL_BACKLASH, p0, p1, p2, p3, x0, st)
+        Vb[2, j] = x
+        x0 = Vb[3, j]
+        x, st = nl_step_scalar(NL_BACKLASH, p0, p1, p2, p3, x0, st)
+        Vb[3, j] = x
+        x0 = Vb[4, j]
+        x, st = nl_step_scalar(NL_BACKLASH, p0, p1, p2, p3, x0, st)
+        Vb[4, j] = x
+        x0 = Vb[5, j]
+        x, st = nl_step_scalar(NL_BACKLASH, p0, p1, p2, p3, x0, st)
+        Vb[5, j] = x
+        x0 = Vb[6, j]
+        x, st = nl_step_scalar(NL_BACKLASH, p0, p1, p2, p3, x0, st)
+        Vb[6, j] = x
+        x0 = Vb[7, j]
+        x, st = nl_step_scalar(NL_BACKLASH, p0, p1, p2, p3, x0, st)
+        Vb[7, j] = x
+        nls[s, j] = st
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _stage8_saturation(prm, s, nls, Vb, Cb, nb):
+    """Stage ``s`` (saturation) of :func:`_chunk_chain8`, its clipping flags into ``Cb``."""
+    for j in range(nb):
+        p0 = prm[s, 0, j]
+        p1 = prm[s, 1, j]
+        p2 = prm[s, 2, j]
+        p3 = prm[s, 3, j]
+        st = nls[s, j]
+        x0 = Vb[0, j]
+        x, st = nl_step_scalar(NL_SATURATION, p0, p1, p2, p3, x0, st)
+        Vb[0, j] = x
+        Cb[0, j] = 1.0 if x != x0 else Cb[0, j]
+        x0 = Vb[1, j]
+        x, st = nl_step_scalar(NL_SATURATION, p0, p1, p2, p3, x0, st)
+        Vb[1, j] = x
+        Cb[1, j] = 1.0 if x != x0 else Cb[1, j]
+        x0 = Vb[2, j]
+        x, st = nl_step_scalar(NL_SATURATION, p0, p1, p2, p3, x0, st)
+        Vb[2, j] = x
+        Cb[2, j] = 1.0 if x != x0 else Cb[2, j]
+        x0 = Vb[3, j]
+        x, st = nl_step_scalar(NL_SATURATION, p0, p1, p2, p3, x0, st)
+        Vb[3, j] = x
+        Cb[3, j] = 1.0 if x != x0 else Cb[3, j]
+        x0 = Vb[4, j]
+        x, st = nl_step_scalar(NL_SATURATION, p0, p1, p2, p3, x0, st)
+        Vb[4, j] = x
+        Cb[4, j] = 1.0 if x != x0 else Cb[4, j]
+        x0 = Vb[5, j]
+        x, st = nl_step_scalar(NL_SATURATION, p0, p1, p2, p3, x0, st)
+        Vb[5, j] = x
+        Cb[5, j] = 1.0 if x != x0 else Cb[5, j]
+        x0 = Vb[6, j]
+        x, st = nl_step_scalar(NL_SATURATION, p0, p1, p2, p3, x0, st)
+        Vb[6, j] = x
+        Cb[6, j] = 1.0 if x != x0 else Cb[6, j]
+        x0 = Vb[7, j]
+        x, st = nl_step_scalar(NL_SATURATION, p0, p1, p2, p3, x0, st)
+        Vb[7, j] = x
+        Cb[7, j] = 1.0 if x != x0 else Cb[7, j]
+        nls[s, j] = st
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _chunk_ring8(ring, sl, Vb, Ub, Cb, u, v, clip, nb):
+    """A chunk's 8 chain outputs into the history's samples ``sl[c]``; u, v and the clipping flag end on the
+    chunk's last step."""
+    for c in range(8):
+        slot = sl[c]
+        for j in range(nb):
+            ring[slot, j] = Vb[c, j]
+    for j in range(nb):
+        u[j] = Ub[7, j]
+        v[j] = Vb[7, j]
+        clip[j] = Cb[7, j]
