@@ -16,7 +16,10 @@ import scipy.integrate
 from fopidlab.models.fractional import RationalApprox, fractional_power, oustaloup
 from fopidlab.sim.excitation import Signal
 
-_TOL = {"method": "Radau", "rtol": 1e-10, "atol": 1e-12, "dense_output": True}
+#: converged far below the tests' 1e-3 .. 5e-3: the PID step response of test_simulation (Table 7 ISE gains,
+#: derivative on the error, 10 s) at rtol 1e-8 / atol 1e-10 differs from rtol 1e-10 / atol 1e-12 by at most
+#: 2.4e-11 (of y ~ 1), at 1.2 instead of 2.0 s CPU (measured 2026-12-24)
+_TOL = {"method": "Radau", "rtol": 1e-8, "atol": 1e-10, "dense_output": True}
 
 
 def _power(order: float) -> RationalApprox:
@@ -221,8 +224,10 @@ def reference_open_loop(plant, u: np.ndarray, T: float, hold: str) -> np.ndarray
             rhs = lambda t, x, w=w: A @ x + B[:, 0] * w  # noqa: E731
         else:
             rhs = lambda t, x: A @ x + B[:, 0] * inp(t, True)  # noqa: E731
-        # jac: rhs's exact Jacobian A, instead of Radau's finite differences
-        x = scipy.integrate.solve_ivp(rhs, (a, b), x, method="Radau", jac=A, rtol=1e-11, atol=1e-13).y[:, -1]
+        # jac: rhs's exact Jacobian A, instead of Radau's finite differences; rtol 1e-9 differs from 1e-11
+        # by 3.5e-15 (ZOH) and 1.3e-11 (FOH) of the output's range on test_simulation's record, at 45 % of
+        # the CPU
+        x = scipy.integrate.solve_ivp(rhs, (a, b), x, method="Radau", jac=A, rtol=1e-9, atol=1e-11).y[:, -1]
         k = np.flatnonzero(np.abs(tk - b) < 1e-12)
         if k.size:
             y[k[0]] = (C @ x)[0] + Dd * inp(b, True)

@@ -155,13 +155,13 @@ def test_bounds_budget_history(name):
 
 
 # ----------------------------------------------------------------------------- 5. mealpy oracle
-def _mealpy_model(name: str):
+def _mealpy_model(name: str, epoch: int = 100):
     mealpy = pytest.importorskip("mealpy")
     module = getattr(mealpy, name)
-    return getattr(module, f"Original{name}")(epoch=100, pop_size=30)
+    return getattr(module, f"Original{name}")(epoch=epoch, pop_size=30)
 
 
-def _mealpy_best(name: str, fn, lim: float, seeds) -> np.ndarray:
+def _mealpy_best(name: str, fn, lim: float, seeds, epoch: int = 100) -> np.ndarray:
     from mealpy import FloatVar
 
     out = []
@@ -172,7 +172,7 @@ def _mealpy_best(name: str, fn, lim: float, seeds) -> np.ndarray:
             "minmax": "min",
             "log_to": None,
         }
-        out.append(_mealpy_model(name).solve(problem, seed=int(s)).target.fitness)
+        out.append(_mealpy_model(name, epoch).solve(problem, seed=int(s)).target.fitness)
     return np.array(out)
 
 
@@ -181,31 +181,38 @@ def _mealpy_best(name: str, fn, lim: float, seeds) -> np.ndarray:
 MEALPY_MATCHED = {"PSO": {"w": 0.4, "w_damp": 1.0, "c1": 2.05, "c2": 2.05, "v_max_frac": 0.5}}
 
 
+@pytest.mark.parametrize("n_iter", [50, pytest.param(100, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("name", NAMES)
-def test_quality_matches_mealpy_rastrigin(name):
-    """Shifted Rastrigin D=5 in [-5.12, 5.12]^5, 30 x 100, 10 seeds each; ours vs mealpy ``Original*``.
+def test_quality_matches_mealpy_rastrigin(name, n_iter):
+    """Shifted Rastrigin D=5 in [-5.12, 5.12]^5, 30 agents x n_iter, 10 seeds each; ours vs mealpy
+    ``Original*`` with epoch = n_iter.
 
     Criterion (each algorithm): a one-sided Mann-Whitney U test of "ours is stochastically worse" does not
     reject at 1 %, the median of ours is at most 3x mealpy's, and ours beats random search with the same
-    budget (median 20.6). Measured medians (ours / mealpy): ALO 5.47/7.46, PSO 2.06/3.07, GWO 3.66/5.48,
-    WOA 11.7/21.2, MFO 1.99/5.98; smallest p = 0.69. Over three further seed sets of 10 the largest
-    median ratio was 2.0 and the smallest p 0.013.
+    budget (30 (n_iter + 1) points; median 20.6 at 100, 24.3 at 50).
+
+    * n_iter = 100 (``-m slow``): measured medians (ours / mealpy) ALO 5.47/7.46, PSO 2.06/3.07, GWO
+      3.66/5.48, WOA 11.7/21.2, MFO 1.99/5.98; smallest p = 0.69. Over three further seed sets of 10 the
+      largest median ratio was 2.0 and the smallest p 0.013.
+    * n_iter = 50 (``make test``; mealpy's ALO costs O(epoch^2) per run, 4x less): medians ALO 6.47/12.9,
+      PSO 4.83/4.01, GWO 4.18/4.69, WOA 14.4/19.5, MFO 3.98/9.62; smallest p = 0.31. Over three further
+      seed sets of 10 (mealpy seeds 10-39, ours 1010-1039) the largest median ratio was 1.72 (WOA) and the
+      smallest p 0.038 (WOA).
     """
     from scipy.stats import mannwhitneyu
 
     lim = 5.12
+    hyper = dict(MEALPY_MATCHED.get(name, {}), n_iter=n_iter)
     ours = np.array(
-        [
-            run(name, shifted_rastrigin, 5, lim, seed=1000 + s, **MEALPY_MATCHED.get(name, {})).best_cost
-            for s in range(10)
-        ]
+        [run(name, shifted_rastrigin, 5, lim, seed=1000 + s, **hyper).best_cost for s in range(10)]
     )
-    theirs = _mealpy_best(name, shifted_rastrigin, lim, range(10))
+    theirs = _mealpy_best(name, shifted_rastrigin, lim, range(10), epoch=n_iter)
     p = mannwhitneyu(ours, theirs, alternative="greater").pvalue
     assert p > 0.01, (ours, theirs, p)
     assert np.median(ours) <= 3.0 * np.median(theirs), (ours, theirs)
+    budget = 30 * (n_iter + 1)
     rs = np.array(
-        [shifted_rastrigin(np.random.default_rng(s).uniform(-lim, lim, (3030, 5))).min() for s in range(10)]
+        [shifted_rastrigin(np.random.default_rng(s).uniform(-lim, lim, (budget, 5))).min() for s in range(10)]
     )
     assert np.median(ours) < np.median(rs), (ours, rs)
 

@@ -1,6 +1,6 @@
 """The batched kernel against converged references (the foundation issue's accuracy requirement).
 
-* Linear loop (no backlash): an independent solver (scipy Radau, rtol 1e-10, dead time by the method of steps,
+* Linear loop (no backlash): an independent solver (scipy Radau, rtol 1e-8, dead time by the method of steps,
   controller from fractional.cascade_ss, see tests/reference_solver.py) — costs and step specs agree within
   0.5 % at the default dt = 1e-3 s.
 * Backlash loop: the same kernel at dt/10 and at dt = 1e-5 s (dt -> 0) agree within 0.5 %.
@@ -328,15 +328,15 @@ def test_backlash_fitted_back_from_a_record_at_the_default_step():
 @pytest.mark.parametrize("hold", ["foh", "zoh"])
 def test_open_loop_matches_radau_with_fractional_delay(hold):
     """The open loop (input record every 10 ms through the dead time L = 13.7 ms = (1 + 0.37) T and the plant)
-    against Radau integrating the held / interpolated input piecewise: the ZOH split is exact (1e-6); the FOH
-    reads the delayed input linearly between t_k - L and t_k+1 - L, across the kink at a sample (measured
-    4e-5 of the output's range)."""
+    against Radau integrating the held / interpolated input piecewise: the ZOH split is exact (measured
+    1.6e-15 of the output's range, asserted 1e-9); the FOH reads the delayed input linearly between t_k - L
+    and t_k+1 - L, across the kink at a sample (measured 3.7e-5 of the output's range)."""
     plant = DcMotorPlant(delay=0.0137)
     rng = np.random.default_rng(3)
     u = np.repeat(rng.uniform(-1, 1, 30), 10) + 0.2 * np.sin(np.arange(300) * 0.05)
     out = simulate_open_loop([Loop(plant)], u, 0.01, hold)
     ref = reference_open_loop(plant, u, 0.01, hold)
-    assert np.max(np.abs(out.y[0] - ref)) < (1e-6 if hold == "zoh" else 1e-4) * np.max(np.abs(ref))
+    assert np.max(np.abs(out.y[0] - ref)) < (1e-9 if hold == "zoh" else 1e-4) * np.max(np.abs(ref))
     np.testing.assert_array_equal(out.v[0], u)  # no nonlinearity
 
 

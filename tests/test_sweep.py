@@ -316,15 +316,25 @@ def _paper_config(name: str, **changes):
 
 def test_limit_cycle_tables_2_to_4(tmp_path):
     """[DP24] Table 2 from configs/limit_cycle.yaml on a 2 x 2 part of its grid; Tables 3 and 4 keep their
-    layout (delay_s / H, method, amplitude, frequency) with the paper's values beside."""
+    layout (delay_s / H, method, amplitude, frequency) with the paper's values beside.
+
+    Cheaper than the config (the full one: ``test_limit_cycle_table03_equals_main``, ``-m slow``): no step
+    response (no table reads it) and dt = 5 ms for the 1500 s zero-input record, which the config's comment
+    says is converged; measured here: the Table 2 simulated cycle 0.1762116045 at 0.1504178423 rad/s
+    against 0.176211613 at 0.1504178483 rad/s at the config's 1 ms (5e-8 relative), 1.3 s CPU instead of
+    ~6 s."""
     sweep = {"grid": {"plant.delay": [0.01, 0.5], "nonlinearity.H": [0.05, 0.25]}}
-    cfg = _paper_config("limit_cycle", analyze__figures=False)
-    raw = dict(cfg.raw, sweep=dict(cfg.raw["sweep"], **sweep))
+    cfg = _paper_config("limit_cycle", analyze__figures=False, analyze__simulate_step=False)
+    sim = dict(cfg.raw["simulation"], dt=5e-3)
+    raw = dict(cfg.raw, sweep=dict(cfg.raw["sweep"], **sweep), simulation=sim)
     res = run_study(config_from_dict(raw), tmp_path)
     t2 = {r["method"]: r for r in _read(tmp_path / "table02.csv")}
     assert float(t2["analytical"]["amplitude"]) == pytest.approx(0.1794, abs=5e-4)
     assert float(t2["analytical"]["frequency_rad_s"]) == pytest.approx(0.1512, abs=5e-4)
     assert float(t2["simulation"]["frequency_rad_s"]) == pytest.approx(0.1510, rel=0.015)
+    # [main] the 1 ms simulation's cycle (MAIN_TABLE03): the 5 ms record converged to it
+    assert float(t2["simulation"]["amplitude"]) == pytest.approx(0.176211613, rel=1e-6)
+    assert float(t2["simulation"]["frequency_rad_s"]) == pytest.approx(0.1504178483, rel=1e-6)
     assert float(t2["graphical"]["amplitude"]) == pytest.approx(
         float(t2["analytical"]["amplitude"]), rel=1e-2
     )
