@@ -8,10 +8,14 @@ fsynced, not yet moved: the worst moment), and record what the folder holds. Pri
 command -> {kills: [{k, signal, incomplete, old_marker, new_files, tmp_files}], after_rerun: the
 temporary and INCOMPLETE files left after a complete rewrite}. Forking after the computation
 keeps each kill at a few milliseconds (the kernel's SIGKILL of a real process, not a Python exception).
+The children do not render B's figures again: matplotlib's ``Figure.savefig`` hands them the bytes the
+probe write rendered, in the same order (the write path around it -- temporary file, fsync, ``os.replace``
+-- is the real one); rendering them in each of the ~24 children was most of this script's CPU.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import shutil
@@ -19,6 +23,7 @@ import signal
 import sys
 from pathlib import Path
 
+import matplotlib.figure
 import numpy as np
 
 from fopidlab.config import config_from_dict, parse_yaml
@@ -86,9 +91,18 @@ def main(work: Path) -> None:
 
         probe = work / f"{command}_B"
         shutil.copytree(pristine, probe)
-        os.replace = counting
+        rendered: list[bytes] = []
+        render = matplotlib.figure.Figure.savefig
+
+        def recording(fig, fh, *args, _render=render, _out=rendered, **kwargs):
+            buf = io.BytesIO()
+            _render(fig, buf, *args, **kwargs)
+            _out.append(buf.getvalue())
+            fh.write(_out[-1])
+
+        os.replace, matplotlib.figure.Figure.savefig = counting, recording
         _write(new, probe)
-        os.replace = real
+        os.replace, matplotlib.figure.Figure.savefig = real, render
         rows = []
         for k in range(1, replaces[0] + 1):
             shutil.rmtree(folder, ignore_errors=True)
@@ -103,7 +117,12 @@ def main(work: Path) -> None:
                         os.kill(os.getpid(), signal.SIGKILL)
                     return _real(src, dst)
 
-                os.replace = killing
+                replayed = iter(rendered)
+
+                def replaying(fig, fh, *args, _bytes=replayed, **kwargs):
+                    fh.write(next(_bytes))
+
+                os.replace, matplotlib.figure.Figure.savefig = killing, replaying
                 try:
                     _write(new, folder)
                 finally:
