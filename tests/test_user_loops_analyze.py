@@ -63,6 +63,12 @@ LOOPS = {
 }  # fmt: skip
 
 
+#: the loops whose figures are drawn too: between them they run every line of
+#: fopidlab/analysis/loop_analysis_plots.py that all four run (184 lines, traced with sys.settrace on
+#: 2026-12-24), and the figures were ~3/4 of this module's CPU; the other two write no PNG
+FIGURES = {"b_backlash_fopid", "c_saturation_pid"}
+
+
 @pytest.fixture(scope="module")
 def analyzed(tmp_path_factory):
     """Each loop's ``fopidlab analyze CONFIG --out DIR --json``, parsed (one run each for the module)."""
@@ -70,11 +76,15 @@ def analyzed(tmp_path_factory):
     for name, loop in LOOPS.items():
         folder = tmp_path_factory.mktemp(name)
         cfg = folder / f"{name}.yaml"
-        cfg.write_text(yaml.safe_dump(loop, sort_keys=False), encoding="utf-8")
+        doc = loop if name in FIGURES else {**loop, "study": "analyze", "analyze": {"figures": False}}
+        cfg.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
         res = runner.invoke(app, ["analyze", str(cfg), "--out", str(folder / "out"), "--json"])
         assert res.exit_code == 0 and res.exception is None, res.output
         out[name] = json.loads(res.stdout)
         assert (folder / "out" / "analysis.json").is_file()
+        pngs = {p.name for p in (folder / "out").glob("*.png")}
+        drawn = {"bode.png", "nyquist.png", "step.png", "zero_input.png"} <= pngs
+        assert drawn if name in FIGURES else not pngs, (name, pngs)
     return out
 
 
