@@ -59,7 +59,14 @@ numbers = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([1e-15, 1e300, 1e7, -1.0, 0.5, 1e-3, 20.0, math.inf]),
 )
-scalars = st.one_of(numbers, st.booleans(), st.none(), st.sampled_from(WORDS), st.text(max_size=20))
+#: st.text()'s default alphabet, every code point but the surrogates (category Cs), as a category filter:
+#: the default (``codec="utf-8"``) makes hypothesis tabulate the codec over all 1.1 M code points (~1.5 s
+#: CPU per process on a fresh clone); the same intervals, so the same derandomized examples
+CHARS = st.characters(exclude_categories=["Cs"])
+NAMES = st.text(alphabet=CHARS, max_size=6)
+scalars = st.one_of(
+    numbers, st.booleans(), st.none(), st.sampled_from(WORDS), st.text(alphabet=CHARS, max_size=20)
+)
 values = st.recursive(
     scalars,
     lambda inner: st.one_of(
@@ -266,7 +273,7 @@ def test_generated_analyze_sections_analyze_or_raise_config_error(section, plant
 
 
 SWEEP_VALUES = st.one_of(
-    st.lists(st.one_of(numbers, st.sampled_from(WORDS), st.text(max_size=6)), max_size=4),
+    st.lists(st.one_of(numbers, st.sampled_from(WORDS), NAMES), max_size=4),
     scalars,
 )
 SWEEP_PATHS = st.sampled_from([
@@ -278,7 +285,7 @@ SWEEP_SECTION = st.fixed_dictionaries(
     optional={
         "grid": st.dictionaries(SWEEP_PATHS, SWEEP_VALUES, max_size=2),
         "zip": st.dictionaries(SWEEP_PATHS, SWEEP_VALUES, max_size=2),
-        "names": st.dictionaries(SWEEP_PATHS, st.lists(st.text(max_size=6), max_size=3), max_size=1),
+        "names": st.dictionaries(SWEEP_PATHS, st.lists(NAMES, max_size=3), max_size=1),
         "tables": st.dictionaries(
             st.sampled_from(["t1", "response", "", "../x"]),
             st.fixed_dictionaries({"from": st.sampled_from(["response", "nope", 3])},
