@@ -14,6 +14,9 @@ $(STAMP): pyproject.toml
 	@# and what the test suite compiles beyond it (the kernel's variant for its nonlinearity plug-in, ~35 s
 	@# CPU): `make test` then compiles nothing, and its two workers never compile one variant at once
 	$(BIN)/python tests/warm_kernels.py
+	@# and pytest's assertion-rewritten test modules, into tests/__pycache__ (git-ignored): rewriting the ~80
+	@# test modules costs each `make test` worker ~5 s CPU of its collection (3.5 s instead of 8-9 s)
+	PYTHONDONTWRITEBYTECODE= $(BIN)/pytest -q --collect-only -p no:xdist > /dev/null
 	touch $@
 
 ## run: the main job, the PID tuning study (Dakua & Pati Tables 6-7) -> runs/backlash_pid/ (resumes)
@@ -26,9 +29,11 @@ report: $(STAMP)
 
 ## test: the fast test suite (slow paper runs are excluded by pyproject's addopts), on 2 pytest-xdist workers;
 ## the modules marked xdist_group (module-scoped fixtures, shared cases) each stay on one worker; prints the
-## 20 slowest tests (docs/performance.md, "The test suite's speed")
+## 20 slowest tests (docs/performance.md, "The test suite's speed"). Bytecode is written even where the
+## environment sets PYTHONDONTWRITEBYTECODE (this machine's shells do): without the cached, assertion-rewritten
+## test modules every worker, console-script test and joblib worker compiles its modules again
 test: $(STAMP)
-	$(BIN)/pytest -q -n 2 --dist loadgroup --durations=20
+	PYTHONDONTWRITEBYTECODE= $(BIN)/pytest -q -n 2 --dist loadgroup --durations=20
 
 ## bench: kernel throughput on the paper's PID and FOPID loops, then docs/benchmarks.md and its plots: the
 ## kernel against scipy and python-control on the same loop, cost vs population, horizon, Oustaloup N, modes
