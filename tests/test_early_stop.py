@@ -180,6 +180,8 @@ def test_study_groups_equal_with_and_without_early_stop(cost_name: str) -> None:
     cost = get_cost(cost_name)
     fn = population_cost(cfg.loop, s, cost, 1.0 if cost_name == "ITAE" else 0.0)
     assert isinstance(fn, StoppableCost) == (cost_name != "ZLG")
+    if cost_name == "ZLG":  # not stoppable: both runs below would call the same plain function
+        return
     lo, hi = [0.0] * 5, [75.0, 75.0, 75.0, 2.0, 2.0]
     for name in NAMES:
         opt = get_optimizer(name, n_agents=8, n_iter=6)

@@ -217,19 +217,25 @@ def test_quality_matches_mealpy_rastrigin(name, n_iter):
     assert np.median(ours) < np.median(rs), (ours, rs)
 
 
+@pytest.mark.parametrize("n_iter", [70, pytest.param(100, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("name", ["ALO", "GWO", "WOA", "MFO"])
-def test_quality_matches_mealpy_shifted_sphere(name):
-    """Shifted sphere D=5 in [-10, 10]^5, 10 seeds: median of ours within 1.5 decades of mealpy's (or better).
+def test_quality_matches_mealpy_shifted_sphere(name, n_iter):
+    """Shifted sphere D=5 in [-10, 10]^5, 30 agents x n_iter (mealpy: epoch = n_iter), 10 seeds: median of
+    ours within 1.5 decades of mealpy's (or better).
 
-    Measured log10(median ours / median mealpy): ALO +0.00, GWO +0.15, WOA +0.81, MFO -6.6 (mealpy's MFO
-    spirals surplus moths around the best flame and is greedy). Catches e.g. a WOA that draws the random
-    whale per agent instead of per coordinate (+2.1). PSO is not compared on the sphere: mealpy's greedy
-    position replacement speeds unimodal convergence by ~5 decades (1e-16 vs 1e-11 with equal settings),
-    a property of mealpy's variant, not of PSO.
+    Measured log10(median ours / median mealpy) at n_iter = 100 (``-m slow``): ALO +0.00, GWO +0.15, WOA
+    +0.81, MFO -6.6 (mealpy's MFO spirals surplus moths around the best flame and is greedy); at 70 (``make
+    test``, mealpy's ALO half the cost): over four seed sets of 10 (mealpy 0-39, ours 1000-1039) ALO -0.67 ..
+    +0.20, GWO +0.14 .. +0.40, WOA -0.36 .. +0.35, MFO -4.4 .. -3.0 (at 50 ALO reached +2.04: too short).
+    Catches e.g. a WOA that draws the random whale per agent instead of per coordinate (+2.1). PSO is not
+    compared on the sphere: mealpy's greedy position replacement speeds unimodal convergence by ~5 decades
+    (1e-16 vs 1e-11 with equal settings), a property of mealpy's variant, not of PSO.
     """
     lim = 10.0
-    ours = np.array([run(name, shifted_sphere, 5, lim, seed=1000 + s).best_cost for s in range(10)])
-    theirs = _mealpy_best(name, shifted_sphere, lim, range(10))
+    ours = np.array(
+        [run(name, shifted_sphere, 5, lim, seed=1000 + s, n_iter=n_iter).best_cost for s in range(10)]
+    )
+    theirs = _mealpy_best(name, shifted_sphere, lim, range(10), epoch=n_iter)
     assert np.log10(np.median(ours) / np.median(theirs)) < 1.5, (ours, theirs)
 
 
