@@ -16,7 +16,8 @@ $(STAMP): pyproject.toml
 	$(BIN)/python tests/warm_kernels.py
 	@# and pytest's assertion-rewritten test modules, into tests/__pycache__ (git-ignored): rewriting the ~80
 	@# test modules costs each `make test` worker ~5 s CPU of its collection (3.5 s instead of 8-9 s)
-	PYTHONDONTWRITEBYTECODE= $(BIN)/pytest -q --collect-only -p no:xdist > /dev/null
+	PYTHONDONTWRITEBYTECODE= $(BIN)/pytest -q --collect-only -p no:xdist > /dev/null \
+	  || echo "fopidlab: pytest --collect-only failed (make test shows why); the install itself is done" >&2
 	touch $@
 
 ## run: the main job, the PID tuning study (Dakua & Pati Tables 6-7) -> runs/backlash_pid/ (resumes)
