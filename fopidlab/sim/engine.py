@@ -64,6 +64,7 @@ frozen and flagged (status 1); its costs become a finite penalty in :mod:`fopidl
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -84,7 +85,7 @@ from fopidlab.models.nonlinearities import (
 from fopidlab.models.plants import Plant
 from fopidlab.sim.excitation import Excitation, Signal
 from fopidlab.sim.kernel import kernel_for_codes
-from fopidlab.sim.kernel_steps import plant_step, plant_step_each
+from fopidlab.sim.kernel_steps import RUN_MIN, plant_step, plant_step_each
 from fopidlab.sim.loop import (
     _NO_INPUT,
     _NO_SAMPLER,
@@ -272,6 +273,40 @@ def simulate_loops(
     )  # fmt: skip
 
 
+#: the outcome's per-candidate fields (first axis: the candidates)
+_PER_CANDIDATE = (
+    "ise", "iae", "itse", "itae", "y_peak", "t_peak", "y_final", "status", "y_rec", "u_rec", "v_rec",
+    *EFFORT_FIELDS,
+)  # fmt: skip
+
+
+def _delay_order(plants: list[Plant] | None, P: int, block: int, dt: float) -> np.ndarray | None:
+    """The order of a group's candidates in which the kernel runs them: within each block (the blocks of
+    :func:`_simulate_group`, their members unchanged) by dead time, stably, where the plants' dead times
+    differ, are whole steps of dt and repeat (at most one distinct dead time per ``RUN_MIN`` candidates of
+    a block): lanes of equal dead time are then adjacent and the kernel reads their delayed inputs run by
+    run with plain vector loads (:func:`~fopidlab.sim.kernel_steps._read_runs`) instead of a scattered copy
+    per lane. None: the group's order. A lane's result depends on nothing but its candidate and its block's
+    members (the kernel's arithmetic is per lane), so the order changes no bit of the outcome."""
+    if plants is None or P < 2 * RUN_MIN:
+        return None
+    L = np.array([float(p.delay) for p in plants])
+    if np.all(L == L[0]):
+        return None
+    steps = L / dt
+    if np.any(np.abs(steps - np.round(steps)) > 1e-9 * np.maximum(1.0, steps)):
+        return None
+    n_blocks = -(-P // max(1, int(block)))
+    b = -(-P // n_blocks)
+    for b0 in range(0, P, b):
+        if np.unique(L[b0 : b0 + b]).size * RUN_MIN > min(b, P - b0):
+            return None
+    order = np.concatenate([b0 + np.argsort(L[b0 : b0 + b], kind="stable") for b0 in range(0, P, b)])
+    if np.array_equal(order, np.arange(P)):
+        return None
+    return order
+
+
 def _simulate_group(
     loop: Loop,
     modes: ModeSet,
@@ -287,11 +322,27 @@ def _simulate_group(
     windup: Windup | None = None,
     spaces: dict[int, tuple] | None = None,
     dc_inverses: dict[int, float] | None = None,
+    ordered: bool = False,
 ) -> Outcome:
     """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators (``chains``:
     one chain for the whole group, or one per candidate; ``spaces``: the plants' state spaces by id);
-    ``windup``: the group's anti-windup."""
+    ``windup``: the group's anti-windup. Per-candidate dead times of whole steps: each block's candidates
+    run in the order of their dead times (:func:`_delay_order`), the outcome in the group's order."""
     P = len(modes)
+    order = None if ordered else _delay_order(plants, P, block, s.dt)
+    if order is not None:
+        out = _simulate_group(
+            loop, modes.take(order), level, s, exc, full,
+            None if nl_params is None else np.asarray(nl_params, dtype=float)[:, order], block,
+            [plants[int(i)] for i in order] if plants is not None else None,
+            [chains[int(i)] for i in order] if len(chains) == P and P > 1 else chains,
+            None if early_stop is None else replace(early_stop, at=np.asarray(early_stop.at)[order]),
+            None if windup is None else windup.take(order), spaces, dc_inverses, ordered=True,
+        )  # fmt: skip
+        inv = np.empty_like(order)
+        inv[order] = np.arange(P)
+        return replace(out, **{name: getattr(out, name)[inv] for name in _PER_CANDIDATE
+                               if getattr(out, name) is not None})  # fmt: skip
     # Blocks of at most ``block`` candidates, balanced so that padding stays below one candidate per block
     # (full records are P x steps, and padded candidates cost as much as real ones).
     n_blocks = -(-P // max(1, int(block)))

@@ -46,6 +46,7 @@ from fopidlab.sim.kernel_steps import (
     _read_delayed_hold,
     _record,
     _regrid,
+    _runs_to_copy,
     _sampled_costs,
     _sampled_output,
     _sampled_update,
@@ -178,7 +179,8 @@ def _kernel(
     ring2 = np.empty((Rmax, nb))
     jring2 = np.empty((Rmax, nb))
     jflag2 = np.zeros(Rmax, dtype=np.bool_)
-    mst = np.zeros(6, dtype=np.int64)
+    mst = np.zeros(8, dtype=np.int64)
+    runs = np.zeros((3, nb), dtype=np.int64)  # the per-candidate dead times' runs of lanes (_read_runs)
     y = np.empty(nb)
     u = np.empty(nb)
     v = np.empty(nb)
@@ -257,6 +259,7 @@ def _kernel(
         ussb = np.ascontiguousarray(uss[b0:b1])
         cwb = np.ascontiguousarray(cw[:, b0:b1])
         hist[:, :] = 0.0
+        mst[7] = 0
         lv0 = seg_lv[0]
         R = R_l[lv0]
         for a in range(R):  # the history before t = 0 is zero
@@ -592,7 +595,7 @@ def _kernel(
                     # there the right limit, so the jump is not smeared into a ramp over the preceding step.
                     if each_delay:
                         _read_delayed_each(
-                            ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, n_in > 0, ring2, mst
+                            ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, n_in > 0, ring2, mst, runs
                         )
                     else:
                         i0 = kidx - Di
@@ -724,6 +727,8 @@ def _kernel(
                         if alive[j] and not (abs(y[j]) < div_limit):
                             alive[j] = False
                         if not alive[j]:
+                            if each_delay and mst[6] > 0:  # (before the first lane's history is zeroed)
+                                _runs_to_copy(ring, R, kidx, Di_b, nb, ring2, mst)
                             for i in range(n):
                                 xp[i, j] = 0.0
                             for m in range(Mr):

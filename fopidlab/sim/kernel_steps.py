@@ -14,6 +14,7 @@ import math
 
 import llvmlite.binding as llvm
 import numba
+from numba import uint64
 
 from fopidlab.models.nonlinearities import (
     NL_BACKLASH,
@@ -227,9 +228,11 @@ def plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
 def _plant_each1(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
-    """:func:`plant_step_each` of first-order strictly proper plants in one pass (the nest's arithmetic)."""
-    for j in range(nb):
-        c = b0 + j
+    """:func:`plant_step_each` of first-order strictly proper plants in one pass (the nest's arithmetic).
+    Unsigned lane indices: see :func:`_plant_step_c`."""
+    ub0 = uint64(b0)
+    for j in range(uint64(nb)):
+        c = ub0 + j
         wa = w0[j]
         wb = w1[j]
         t0 = G0[0, c] * wa + G1[0, c] * wb
@@ -242,9 +245,11 @@ def _plant_each1(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
 def _plant_each2(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
-    """:func:`plant_step_each` of second-order strictly proper plants in one pass (the nest's arithmetic)."""
-    for j in range(nb):
-        c = b0 + j
+    """:func:`plant_step_each` of second-order strictly proper plants in one pass (the nest's arithmetic).
+    Unsigned lane indices: see :func:`_plant_step_c`."""
+    ub0 = uint64(b0)
+    for j in range(uint64(nb)):
+        c = ub0 + j
         wa = w0[j]
         wb = w1[j]
         x0 = xp[0, j]
@@ -265,9 +270,11 @@ def _plant_each2(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
 def _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
-    """:func:`plant_step_each` of third-order strictly proper plants in one pass (the nest's arithmetic)."""
-    for j in range(nb):
-        c = b0 + j
+    """:func:`plant_step_each` of third-order strictly proper plants in one pass (the nest's arithmetic).
+    Unsigned lane indices: see :func:`_plant_step_c`."""
+    ub0 = uint64(b0)
+    for j in range(uint64(nb)):
+        c = ub0 + j
         wa = w0[j]
         wb = w1[j]
         x0 = xp[0, j]
@@ -300,15 +307,21 @@ def _plant_step_c(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused)
     """:func:`plant_step` for plants that share Phi, G0, G1 (the same A and B: plants that differ in their
     gain or zeros) with C and D per candidate (``Cp`` (n, P), ``Dp`` (P,), the block at ``b0``): the
     per-candidate nest's arithmetic in its order, so its bits, with the shared coefficients in registers.
-    ``fused``: third order and D = 0, one pass."""
+    ``fused``: third order and D = 0, one pass.
+
+    The lanes are indexed with unsigned integers: numba wraps a negative signed index (``c = b0 + j`` may
+    be negative as far as LLVM knows), and that select per lane turned the loads of the per-candidate C into
+    gathers (the pass 2.5x as long as the shared plant's); unsigned, they are plain vector loads. The same
+    arithmetic in the same order (the same bits)."""
+    ub0 = uint64(b0)
     if fused and n == 3:
         p00, p01, p02 = Phi[0, 0], Phi[0, 1], Phi[0, 2]
         p10, p11, p12 = Phi[1, 0], Phi[1, 1], Phi[1, 2]
         p20, p21, p22 = Phi[2, 0], Phi[2, 1], Phi[2, 2]
         a0, a1, a2 = G0[0], G0[1], G0[2]
         g0, g1, g2 = G1[0], G1[1], G1[2]
-        for j in range(nb):
-            c = b0 + j
+        for j in range(uint64(nb)):
+            c = ub0 + j
             wa = w0[j]
             wb = w1[j]
             x0 = xp[0, j]
@@ -344,12 +357,12 @@ def _plant_step_c(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused)
             pil = Phi[i, l]
             for j in range(nb):
                 xtmp[i, j] += pil * xp[l, j]
-    for j in range(nb):
-        ynew[j] = Dp[b0 + j] * w1[j]
+    for j in range(uint64(nb)):
+        ynew[j] = Dp[ub0 + j] * w1[j]
     for i in range(n):
-        for j in range(nb):
+        for j in range(uint64(nb)):
             xp[i, j] = xtmp[i, j]
-            ynew[j] += Cp[i, b0 + j] * xtmp[i, j]
+            ynew[j] += Cp[i, ub0 + j] * xtmp[i, j]
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -524,8 +537,52 @@ def _store_sample(ring, slot, v, y, ynew, nb):
         y[j] = ynew[j]
 
 
+#: the run-by-run read of per-candidate dead times (:func:`_read_delayed_each`) is taken where the block's
+#: lanes form runs of equal dead time at least this long on average (fewer: the skewed copy)
+RUN_MIN = 8
+
+
 @numba.njit(cache=True, fastmath=_FASTMATH)
-def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead, mring, mst):
+def _read_runs(ring, jring, jflag, R, sk, runs, nr, ahead, w0, w1):
+    """:func:`_read_delayed_each` for lanes in runs of equal whole-step dead times: run q is the lanes
+    ``runs[0, q]`` .. ``runs[1, q] - 1``, all ``runs[2, q]`` steps behind, so each run reads three rows of
+    the history with plain vector loads, as the shared dead time's read (:func:`_read_delayed`), its jump
+    flags tested once per run. The fraction is 0 for every lane: w = 1 a + 0 b is exact whichever way FMA
+    contraction folds it, so these are the bits of the lane-by-lane loop. Unsigned lane indices (see
+    :func:`_plant_step_c`): with signed ones numba's wrap of a negative index made the loads gathers."""
+    for q in range(nr):
+        t0 = uint64(runs[0, q])
+        m = uint64(runs[1, q] - runs[0, q])
+        d = runs[2, q]
+        s0 = sk - d
+        if s0 < 0:
+            s0 += R
+        sm = uint64(s0 - 1 if s0 > 0 else R - 1)
+        u0 = uint64(s0)
+        if d >= 1 or ahead:
+            s1 = uint64(s0 + 1 if s0 + 1 < R else 0)
+            if jflag[s1]:
+                for jj in range(m):
+                    j = t0 + jj
+                    a0 = ring[u0, j]
+                    w0[j] = 1.0 * a0 + 0.0 * ring[sm, j]
+                    w1[j] = 1.0 * (ring[s1, j] - jring[s1, j]) + 0.0 * a0
+            else:
+                for jj in range(m):
+                    j = t0 + jj
+                    a0 = ring[u0, j]
+                    w0[j] = 1.0 * a0 + 0.0 * ring[sm, j]
+                    w1[j] = 1.0 * ring[s1, j] + 0.0 * a0
+        else:  # dead time shorter than one step: hold the latest sample (first-order)
+            uk = uint64(sk)
+            for jj in range(m):
+                j = t0 + jj
+                w0[j] = 1.0 * ring[u0, j] + 0.0 * ring[sm, j]
+                w1[j] = ring[uk, j]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead, mring, mst, runs):
     """The delayed plant inputs w0 = w(t_k - L_j), w1 = w(t_k+1 - L_j) for candidates with their own dead
     times (the shared-delay read of :func:`_kernel`, candidate by candidate; left limit before a jump).
     ``ahead``: the sample at t_k+1 is in the history already (the open loop). The slots are offsets from the
@@ -535,20 +592,51 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
     in row (i + Di_j) mod R, so the samples a step reads lie in rows k - 1 .. k + 1 of every lane: three rows
     shared by all lanes, read with plain vectorized loads, and one scattered store per lane and sample
     instead of three gathered loads per lane and step. ``mst``: the copy's state (valid flag, the last sample
-    copied) and the block's Di bounds (reset, ``mst[0] = mst[2] = 0``, where Di may change)."""
+    copied) and the block's Di bounds (reset, ``mst[0] = mst[2] = 0``, where Di may change).
+
+    Lanes in runs of equal whole-step dead times (the engine orders a block's candidates by dead time,
+    :func:`fopidlab.sim.engine._delay_order`): :func:`_read_runs`, no copy; ``runs`` (3, block) the runs,
+    ``mst[6]`` their count (0: not taken), ``mst[7]`` 1 once the block has left them (:func:`_runs_to_copy`;
+    0 at a block's start)."""
     sk = kidx % R
     if mst[2] == 0:  # the block's bounds of Di and its fractions, once per segment (``mst[2]`` 0: unknown)
         dmin = R
         dmax = 0
         fmax = 0.0
+        nr = 0
         for j in range(nb):
             dmin = min(dmin, Di_b[j])
             dmax = max(dmax, Di_b[j])
             fmax = max(fmax, f_b[j])
+            if j == 0 or Di_b[j] != Di_b[j - 1]:
+                runs[0, nr] = j
+                runs[2, nr] = Di_b[j]
+                if nr > 0:
+                    runs[1, nr - 1] = j
+                nr += 1
+        if nr > 0:
+            runs[1, nr - 1] = nb
         mst[2] = 1
         mst[3] = dmin
         mst[4] = dmax
         mst[5] = 1 if fmax == 0.0 else 0
+        mst[6] = nr if fmax == 0.0 and nr * RUN_MIN <= nb and mst[7] == 0 else 0
+    if mst[6] > 0:
+        # (the copy's bookkeeping as the copy's path keeps it, nothing copied: :func:`_runs_to_copy`)
+        if mst[3] >= 2 and mst[4] + 2 <= R:
+            plain = True
+            for off in range(mst[3] - 1, mst[4] + 2):
+                a = sk - off
+                if a < 0:
+                    a += R
+                if jflag[a]:
+                    plain = False
+                    break
+            if plain:
+                mst[0] = 1
+                mst[1] = kidx - 1
+        _read_runs(ring, jring, jflag, R, sk, runs, mst[6], ahead, w0, w1)
+        return
     dmin = mst[3]
     dmax = mst[4]
     # (whole-step dead times only: with a fraction the vectorized pass contracts its FMAs otherwise than
@@ -602,6 +690,25 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
             w1[j] = (1.0 - fj) * a1 + fj * ring[s0, j]
         else:  # dead time shorter than one step: hold the latest sample (first-order)
             w1[j] = ring[sk, j]
+
+
+@numba.njit(cache=True)
+def _runs_to_copy(ring, R, kidx, Di_b, nb, mring, mst):
+    """Leave the run-by-run read (:func:`_read_runs`) for the rest of the block, the skewed copy as the
+    copy's path would hold it now. Called where a lane's history is about to be zeroed (it diverged or
+    stopped): the copy's path reads a zeroed lane's older samples from the copy, which is not zeroed, and a
+    frozen lane's results are what it computes from them, so the block goes on with that path and its
+    copy. The copy holds the samples synced up to ``mst[1]`` (none if ``mst[0]`` is 0); those a later read
+    can reach (from kidx - R + 1 on) are still in the history, unchanged."""
+    if mst[0] == 1:
+        for i in range(max(mst[1] - R + 1, kidx - R + 1), mst[1] + 1):
+            si = i % R
+            for j in range(nb):
+                r = si + Di_b[j]
+                r -= R * (r >= R)
+                mring[r, j] = ring[si, j]
+    mst[6] = 0
+    mst[7] = 1
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
