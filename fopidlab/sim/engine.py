@@ -273,21 +273,15 @@ def simulate_loops(
     )  # fmt: skip
 
 
-#: the outcome's per-candidate fields (first axis: the candidates)
-_PER_CANDIDATE = (
-    "ise", "iae", "itse", "itae", "y_peak", "t_peak", "y_final", "status", "y_rec", "u_rec", "v_rec",
-    *EFFORT_FIELDS,
-)  # fmt: skip
-
-
 def _delay_order(plants: list[Plant] | None, P: int, block: int, dt: float) -> np.ndarray | None:
     """The order of a group's candidates in which the kernel runs them: within each block (the blocks of
     :func:`_simulate_group`, their members unchanged) by dead time, stably, where the plants' dead times
     differ, are whole steps of dt and repeat (at most one distinct dead time per ``RUN_MIN`` candidates of
     a block): lanes of equal dead time are then adjacent and the kernel reads their delayed inputs run by
-    run with plain vector loads (:func:`~fopidlab.sim.kernel_steps._read_runs`) instead of a scattered copy
-    per lane. None: the group's order. A lane's result depends on nothing but its candidate and its block's
-    members (the kernel's arithmetic is per lane), so the order changes no bit of the outcome."""
+    run with plain vector loads (:func:`~fopidlab.sim.kernel_steps._read_delayed_each`) instead of a
+    scattered copy per lane. None: the group's order. A lane's result depends on nothing but its candidate
+    and its block's members (the kernel's arithmetic is per lane), so the order changes no bit of the
+    outcome (checked against the group's order: tests/test_engine_plants.py)."""
     if plants is None or P < 2 * RUN_MIN:
         return None
     L = np.array([float(p.delay) for p in plants])
@@ -322,27 +316,26 @@ def _simulate_group(
     windup: Windup | None = None,
     spaces: dict[int, tuple] | None = None,
     dc_inverses: dict[int, float] | None = None,
-    ordered: bool = False,
+    inv: np.ndarray | None = None,
 ) -> Outcome:
     """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators (``chains``:
     one chain for the whole group, or one per candidate; ``spaces``: the plants' state spaces by id);
     ``windup``: the group's anti-windup. Per-candidate dead times of whole steps: each block's candidates
-    run in the order of their dead times (:func:`_delay_order`), the outcome in the group's order."""
+    run in the order of their dead times (:func:`_delay_order`), the outcome in the group's order (``inv``:
+    the candidates' rows in the order run, for the outcome)."""
     P = len(modes)
-    order = None if ordered else _delay_order(plants, P, block, s.dt)
+    order = None if inv is not None else _delay_order(plants, P, block, s.dt)
     if order is not None:
-        out = _simulate_group(
+        back = np.empty_like(order)
+        back[order] = np.arange(P)
+        return _simulate_group(
             loop, modes.take(order), level, s, exc, full,
             None if nl_params is None else np.asarray(nl_params, dtype=float)[:, order], block,
             [plants[int(i)] for i in order] if plants is not None else None,
             [chains[int(i)] for i in order] if len(chains) == P and P > 1 else chains,
             None if early_stop is None else replace(early_stop, at=np.asarray(early_stop.at)[order]),
-            None if windup is None else windup.take(order), spaces, dc_inverses, ordered=True,
+            None if windup is None else windup.take(order), spaces, dc_inverses, back,
         )  # fmt: skip
-        inv = np.empty_like(order)
-        inv[order] = np.arange(P)
-        return replace(out, **{name: getattr(out, name)[inv] for name in _PER_CANDIDATE
-                               if getattr(out, name) is not None})  # fmt: skip
     # Blocks of at most ``block`` candidates, balanced so that padding stays below one candidate per block
     # (full records are P x steps, and padded candidates cost as much as real ones).
     n_blocks = -(-P // max(1, int(block)))
@@ -396,6 +389,20 @@ def _simulate_group(
     status[~np.isfinite(out_acc[:6]).all(axis=0)] = STATUS_DIVERGED
     r_final = sp.r_final
     t_change, r_before = sp.t_change, sp.r_before
+    if inv is not None:  # (the rows back in the group's order: each array picked, as the copies below)
+        pick = {"ise": out_acc[0], "iae": out_acc[1], "itse": out_acc[2], "itae": out_acc[3],
+                "y_peak": out_acc[4], "t_peak": out_acc[5], "y_final": out_yfin[:P], "status": status,
+                "y_rec": rec_y[:, :P].T, "u_rec": rec_u[:, :P].T if full else None,
+                "v_rec": rec_v[:, :P].T if full else None, "ie": out_acc[6], "isu": out_acc[7],
+                "iau": out_acc[8], "tvu": out_acc[9], "sat_time": out_acc[10], "u_ss": uss[:P]}  # fmt: skip
+        return Outcome(
+            t_rec=t_rec,
+            reference=r_final,
+            r_rec=None if sp.r_rec is None else sp.r_rec.copy(),
+            t_change=t_change,
+            r_before=r_before,
+            **{name: None if x is None else x[inv] for name, x in pick.items()},
+        )
     return Outcome(
         ise=out_acc[0], iae=out_acc[1], itse=out_acc[2], itae=out_acc[3],
         y_peak=out_acc[4], t_peak=out_acc[5], y_final=out_yfin[:P].copy(), status=status,

@@ -180,7 +180,7 @@ def _kernel(
     jring2 = np.empty((Rmax, nb))
     jflag2 = np.zeros(Rmax, dtype=np.bool_)
     mst = np.zeros(8, dtype=np.int64)
-    runs = np.zeros((3, nb), dtype=np.int64)  # the per-candidate dead times' runs of lanes (_read_runs)
+    runs = np.zeros((3, nb), dtype=np.int64)  # lanes of equal per-candidate dead time (_read_delayed_each)
     y = np.empty(nb)
     u = np.empty(nb)
     v = np.empty(nb)

@@ -543,45 +543,6 @@ RUN_MIN = 8
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
-def _read_runs(ring, jring, jflag, R, sk, runs, nr, ahead, w0, w1):
-    """:func:`_read_delayed_each` for lanes in runs of equal whole-step dead times: run q is the lanes
-    ``runs[0, q]`` .. ``runs[1, q] - 1``, all ``runs[2, q]`` steps behind, so each run reads three rows of
-    the history with plain vector loads, as the shared dead time's read (:func:`_read_delayed`), its jump
-    flags tested once per run. The fraction is 0 for every lane: w = 1 a + 0 b is exact whichever way FMA
-    contraction folds it, so these are the bits of the lane-by-lane loop. Unsigned lane indices (see
-    :func:`_plant_step_c`): with signed ones numba's wrap of a negative index made the loads gathers."""
-    for q in range(nr):
-        t0 = uint64(runs[0, q])
-        m = uint64(runs[1, q] - runs[0, q])
-        d = runs[2, q]
-        s0 = sk - d
-        if s0 < 0:
-            s0 += R
-        sm = uint64(s0 - 1 if s0 > 0 else R - 1)
-        u0 = uint64(s0)
-        if d >= 1 or ahead:
-            s1 = uint64(s0 + 1 if s0 + 1 < R else 0)
-            if jflag[s1]:
-                for jj in range(m):
-                    j = t0 + jj
-                    a0 = ring[u0, j]
-                    w0[j] = 1.0 * a0 + 0.0 * ring[sm, j]
-                    w1[j] = 1.0 * (ring[s1, j] - jring[s1, j]) + 0.0 * a0
-            else:
-                for jj in range(m):
-                    j = t0 + jj
-                    a0 = ring[u0, j]
-                    w0[j] = 1.0 * a0 + 0.0 * ring[sm, j]
-                    w1[j] = 1.0 * ring[s1, j] + 0.0 * a0
-        else:  # dead time shorter than one step: hold the latest sample (first-order)
-            uk = uint64(sk)
-            for jj in range(m):
-                j = t0 + jj
-                w0[j] = 1.0 * ring[u0, j] + 0.0 * ring[sm, j]
-                w1[j] = ring[uk, j]
-
-
-@numba.njit(cache=True, fastmath=_FASTMATH)
 def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead, mring, mst, runs):
     """The delayed plant inputs w0 = w(t_k - L_j), w1 = w(t_k+1 - L_j) for candidates with their own dead
     times (the shared-delay read of :func:`_kernel`, candidate by candidate; left limit before a jump).
@@ -595,7 +556,7 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
     copied) and the block's Di bounds (reset, ``mst[0] = mst[2] = 0``, where Di may change).
 
     Lanes in runs of equal whole-step dead times (the engine orders a block's candidates by dead time,
-    :func:`fopidlab.sim.engine._delay_order`): :func:`_read_runs`, no copy; ``runs`` (3, block) the runs,
+    :func:`fopidlab.sim.engine._delay_order`): read run by run, no copy; ``runs`` (3, block) the runs,
     ``mst[6]`` their count (0: not taken), ``mst[7]`` 1 once the block has left them (:func:`_runs_to_copy`;
     0 at a block's start)."""
     sk = kidx % R
@@ -635,7 +596,40 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
             if plain:
                 mst[0] = 1
                 mst[1] = kidx - 1
-        _read_runs(ring, jring, jflag, R, sk, runs, mst[6], ahead, w0, w1)
+        # run by run: run q is the lanes runs[0, q] .. runs[1, q] - 1, all runs[2, q] steps behind, so each
+        # reads three rows of the history with plain vector loads (as the shared dead time's read), its jump
+        # flags tested once per run. Every fraction is 0: w = 1 a + 0 b is exact whichever way FMA
+        # contraction folds it, so these are the bits of the lane-by-lane loop below. Unsigned lane indices
+        # (see _plant_step_c). Written out here, not called: a call increfs and decrefs each array argument.
+        for q in range(mst[6]):
+            t0 = uint64(runs[0, q])
+            m = uint64(runs[1, q] - runs[0, q])
+            d = runs[2, q]
+            s0 = sk - d
+            if s0 < 0:
+                s0 += R
+            sm = uint64(s0 - 1 if s0 > 0 else R - 1)
+            u0 = uint64(s0)
+            if d >= 1 or ahead:
+                s1 = uint64(s0 + 1 if s0 + 1 < R else 0)
+                if jflag[s1]:
+                    for jj in range(m):
+                        j = t0 + jj
+                        a0 = ring[u0, j]
+                        w0[j] = 1.0 * a0 + 0.0 * ring[sm, j]
+                        w1[j] = 1.0 * (ring[s1, j] - jring[s1, j]) + 0.0 * a0
+                else:
+                    for jj in range(m):
+                        j = t0 + jj
+                        a0 = ring[u0, j]
+                        w0[j] = 1.0 * a0 + 0.0 * ring[sm, j]
+                        w1[j] = 1.0 * ring[s1, j] + 0.0 * a0
+            else:  # dead time shorter than one step: hold the latest sample (first-order)
+                uk = uint64(sk)
+                for jj in range(m):
+                    j = t0 + jj
+                    w0[j] = 1.0 * ring[u0, j] + 0.0 * ring[sm, j]
+                    w1[j] = ring[uk, j]
         return
     dmin = mst[3]
     dmax = mst[4]
@@ -694,8 +688,8 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
 
 @numba.njit(cache=True)
 def _runs_to_copy(ring, R, kidx, Di_b, nb, mring, mst):
-    """Leave the run-by-run read (:func:`_read_runs`) for the rest of the block, the skewed copy as the
-    copy's path would hold it now. Called where a lane's history is about to be zeroed (it diverged or
+    """Leave the run-by-run read (:func:`_read_delayed_each`) for the rest of the block, the skewed copy
+    as the copy's path would hold it now. Called where a lane's history is about to be zeroed (it diverged or
     stopped): the copy's path reads a zeroed lane's older samples from the copy, which is not zeroed, and a
     frozen lane's results are what it computes from them, so the block goes on with that path and its
     copy. The copy holds the samples synced up to ``mst[1]`` (none if ``mst[0]`` is 0); those a later read
