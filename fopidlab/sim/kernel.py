@@ -37,6 +37,7 @@ from fopidlab.sim.kernel_steps import (
     _gather_modes,
     _mode_inputs,
     _nl_stage,
+    _plant_c3,
     _plant_each3,
     _plant_step3,
     _plant_step_c,
@@ -44,6 +45,7 @@ from fopidlab.sim.kernel_steps import (
     _read_delayed,
     _read_delayed_each,
     _read_delayed_hold,
+    _read_runs,
     _record,
     _regrid,
     _runs_to_copy,
@@ -593,7 +595,9 @@ def _kernel(
                     # interpolation)
                     # At a jump (flagged sample) a step *ending* there uses the left limit, a step *starting*
                     # there the right limit, so the jump is not smeared into a ramp over the preceding step.
-                    if each_delay:
+                    if each_delay and mst[2] == 1 and mst[6] > 0:  # (runs of equal dead time, fewer arrays)
+                        _read_runs(ring, jring, jflag, R, kidx, runs, n_in > 0, w0, w1, mst)
+                    elif each_delay:
                         _read_delayed_each(
                             ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, n_in > 0, ring2, mst, runs
                         )
@@ -617,6 +621,8 @@ def _kernel(
                         _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0)
                     elif each:
                         _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
+                    elif each_c and fused_each and n == 3:  # (_plant_step_c's fused pass, fewer arrays)
+                        _plant_c3(Phi1, G01, G11, Cp, xp, w0, w1, ynew, nb, b0)
                     elif each_c:
                         _plant_step_c(Phi1, G01, G11, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
                     elif fused3:  # (plant_step's own fused pass, called directly: one call less per step)

@@ -303,6 +303,45 @@ def _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
+def _plant_c3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
+    """:func:`_plant_step_c`'s fused pass (third order, D = 0) with :func:`_plant_step3`'s arguments, for the
+    kernel to call directly (a call increfs and decrefs each array argument: two arrays fewer)."""
+    p00, p01, p02 = Phi[0, 0], Phi[0, 1], Phi[0, 2]
+    p10, p11, p12 = Phi[1, 0], Phi[1, 1], Phi[1, 2]
+    p20, p21, p22 = Phi[2, 0], Phi[2, 1], Phi[2, 2]
+    a0, a1, a2 = G0[0], G0[1], G0[2]
+    g0, g1, g2 = G1[0], G1[1], G1[2]
+    ub0 = uint64(b0)
+    for j in range(uint64(nb)):
+        c = ub0 + j
+        wa = w0[j]
+        wb = w1[j]
+        x0 = xp[0, j]
+        x1 = xp[1, j]
+        x2 = xp[2, j]
+        t0 = a0 * wa + g0 * wb
+        t0 += p00 * x0
+        t0 += p01 * x1
+        t0 += p02 * x2
+        t1 = a1 * wa + g1 * wb
+        t1 += p10 * x0
+        t1 += p11 * x1
+        t1 += p12 * x2
+        t2 = a2 * wa + g2 * wb
+        t2 += p20 * x0
+        t2 += p21 * x1
+        t2 += p22 * x2
+        xp[0, j] = t0
+        xp[1, j] = t1
+        xp[2, j] = t2
+        yy = 0.0 * wb
+        yy += Cp[0, c] * t0
+        yy += Cp[1, c] * t1
+        yy += Cp[2, c] * t2
+        ynew[j] = yy
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _plant_step_c(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused):
     """:func:`plant_step` for plants that share Phi, G0, G1 (the same A and B: plants that differ in their
     gain or zeros) with C and D per candidate (``Cp`` (n, P), ``Dp`` (P,), the block at ``b0``): the
@@ -542,6 +581,89 @@ def _store_sample(ring, slot, v, y, ynew, nb):
 RUN_MIN = 8
 
 
+@numba.njit(cache=True)
+def _delay_bounds(Di_b, f_b, nb, R, runs, mst):
+    """The block's bounds of Di (``mst[3]``, ``mst[4]``), whether every fraction is 0 (``mst[5]``) and its
+    runs of lanes of equal Di (``runs``, their count ``mst[6]``: 0 where the run-by-run read is not taken);
+    once per segment (``mst[2]`` 0: unknown)."""
+    dmin = R
+    dmax = 0
+    fmax = 0.0
+    nr = 0
+    for j in range(nb):
+        dmin = min(dmin, Di_b[j])
+        dmax = max(dmax, Di_b[j])
+        fmax = max(fmax, f_b[j])
+        if j == 0 or Di_b[j] != Di_b[j - 1]:
+            runs[0, nr] = j
+            runs[2, nr] = Di_b[j]
+            if nr > 0:
+                runs[1, nr - 1] = j
+            nr += 1
+    if nr > 0:
+        runs[1, nr - 1] = nb
+    mst[2] = 1
+    mst[3] = dmin
+    mst[4] = dmax
+    mst[5] = 1 if fmax == 0.0 else 0
+    mst[6] = nr if fmax == 0.0 and nr * RUN_MIN <= nb and mst[7] == 0 else 0
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _read_runs(ring, jring, jflag, R, kidx, runs, ahead, w0, w1, mst):
+    """:func:`_read_delayed_each` for lanes in runs of equal whole-step dead times (the engine orders a
+    block's candidates by dead time, :func:`fopidlab.sim.engine._delay_order`; ``runs``, ``mst[6]`` of
+    :func:`_delay_bounds`): run q is the lanes ``runs[0, q]`` .. ``runs[1, q] - 1``, all ``runs[2, q]``
+    steps behind, so each run reads three rows of the history with plain vector loads, as the shared dead
+    time's read (:func:`_read_delayed`), its jump flags tested once per run, and no skewed copy is kept.
+    Every fraction is 0: w = 1 a + 0 b is exact whichever way FMA contraction folds it, so these are the
+    bits of the lane-by-lane loop. Unsigned lane indices (see :func:`_plant_step_c`). Called by the kernel
+    directly (a call increfs and decrefs each array argument: ~10 ns each)."""
+    sk = kidx % R
+    # (the copy's bookkeeping as the copy's path keeps it, nothing copied: :func:`_runs_to_copy`)
+    if mst[3] >= 2 and mst[4] + 2 <= R:
+        plain = True
+        for off in range(mst[3] - 1, mst[4] + 2):
+            a = sk - off
+            if a < 0:
+                a += R
+            if jflag[a]:
+                plain = False
+                break
+        if plain:
+            mst[0] = 1
+            mst[1] = kidx - 1
+    for q in range(mst[6]):
+        t0 = uint64(runs[0, q])
+        m = uint64(runs[1, q] - runs[0, q])
+        d = runs[2, q]
+        s0 = sk - d
+        if s0 < 0:
+            s0 += R
+        sm = uint64(s0 - 1 if s0 > 0 else R - 1)
+        u0 = uint64(s0)
+        if d >= 1 or ahead:
+            s1 = uint64(s0 + 1 if s0 + 1 < R else 0)
+            if jflag[s1]:
+                for jj in range(m):
+                    j = t0 + jj
+                    a0 = ring[u0, j]
+                    w0[j] = 1.0 * a0 + 0.0 * ring[sm, j]
+                    w1[j] = 1.0 * (ring[s1, j] - jring[s1, j]) + 0.0 * a0
+            else:
+                for jj in range(m):
+                    j = t0 + jj
+                    a0 = ring[u0, j]
+                    w0[j] = 1.0 * a0 + 0.0 * ring[sm, j]
+                    w1[j] = 1.0 * ring[s1, j] + 0.0 * a0
+        else:  # dead time shorter than one step: hold the latest sample (first-order)
+            uk = uint64(sk)
+            for jj in range(m):
+                j = t0 + jj
+                w0[j] = 1.0 * ring[u0, j] + 0.0 * ring[sm, j]
+                w1[j] = ring[uk, j]
+
+
 @numba.njit(cache=True, fastmath=_FASTMATH)
 def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead, mring, mst, runs):
     """The delayed plant inputs w0 = w(t_k - L_j), w1 = w(t_k+1 - L_j) for candidates with their own dead
@@ -555,81 +677,14 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
     instead of three gathered loads per lane and step. ``mst``: the copy's state (valid flag, the last sample
     copied) and the block's Di bounds (reset, ``mst[0] = mst[2] = 0``, where Di may change).
 
-    Lanes in runs of equal whole-step dead times (the engine orders a block's candidates by dead time,
-    :func:`fopidlab.sim.engine._delay_order`): read run by run, no copy; ``runs`` (3, block) the runs,
-    ``mst[6]`` their count (0: not taken), ``mst[7]`` 1 once the block has left them (:func:`_runs_to_copy`;
+    Lanes in runs of equal whole-step dead times: :func:`_read_runs` (``runs`` (3, block) the runs,
+    ``mst[6]`` their count, 0: not taken; ``mst[7]`` 1 once the block has left them, :func:`_runs_to_copy`,
     0 at a block's start)."""
     sk = kidx % R
-    if mst[2] == 0:  # the block's bounds of Di and its fractions, once per segment (``mst[2]`` 0: unknown)
-        dmin = R
-        dmax = 0
-        fmax = 0.0
-        nr = 0
-        for j in range(nb):
-            dmin = min(dmin, Di_b[j])
-            dmax = max(dmax, Di_b[j])
-            fmax = max(fmax, f_b[j])
-            if j == 0 or Di_b[j] != Di_b[j - 1]:
-                runs[0, nr] = j
-                runs[2, nr] = Di_b[j]
-                if nr > 0:
-                    runs[1, nr - 1] = j
-                nr += 1
-        if nr > 0:
-            runs[1, nr - 1] = nb
-        mst[2] = 1
-        mst[3] = dmin
-        mst[4] = dmax
-        mst[5] = 1 if fmax == 0.0 else 0
-        mst[6] = nr if fmax == 0.0 and nr * RUN_MIN <= nb and mst[7] == 0 else 0
+    if mst[2] == 0:
+        _delay_bounds(Di_b, f_b, nb, R, runs, mst)
     if mst[6] > 0:
-        # (the copy's bookkeeping as the copy's path keeps it, nothing copied: :func:`_runs_to_copy`)
-        if mst[3] >= 2 and mst[4] + 2 <= R:
-            plain = True
-            for off in range(mst[3] - 1, mst[4] + 2):
-                a = sk - off
-                if a < 0:
-                    a += R
-                if jflag[a]:
-                    plain = False
-                    break
-            if plain:
-                mst[0] = 1
-                mst[1] = kidx - 1
-        # run by run: run q is the lanes runs[0, q] .. runs[1, q] - 1, all runs[2, q] steps behind, so each
-        # reads three rows of the history with plain vector loads (as the shared dead time's read), its jump
-        # flags tested once per run. Every fraction is 0: w = 1 a + 0 b is exact whichever way FMA
-        # contraction folds it, so these are the bits of the lane-by-lane loop below. Unsigned lane indices
-        # (see _plant_step_c). Written out here, not called: a call increfs and decrefs each array argument.
-        for q in range(mst[6]):
-            t0 = uint64(runs[0, q])
-            m = uint64(runs[1, q] - runs[0, q])
-            d = runs[2, q]
-            s0 = sk - d
-            if s0 < 0:
-                s0 += R
-            sm = uint64(s0 - 1 if s0 > 0 else R - 1)
-            u0 = uint64(s0)
-            if d >= 1 or ahead:
-                s1 = uint64(s0 + 1 if s0 + 1 < R else 0)
-                if jflag[s1]:
-                    for jj in range(m):
-                        j = t0 + jj
-                        a0 = ring[u0, j]
-                        w0[j] = 1.0 * a0 + 0.0 * ring[sm, j]
-                        w1[j] = 1.0 * (ring[s1, j] - jring[s1, j]) + 0.0 * a0
-                else:
-                    for jj in range(m):
-                        j = t0 + jj
-                        a0 = ring[u0, j]
-                        w0[j] = 1.0 * a0 + 0.0 * ring[sm, j]
-                        w1[j] = 1.0 * ring[s1, j] + 0.0 * a0
-            else:  # dead time shorter than one step: hold the latest sample (first-order)
-                uk = uint64(sk)
-                for jj in range(m):
-                    j = t0 + jj
-                    w0[j] = 1.0 * ring[u0, j] + 0.0 * ring[sm, j]
-                    w1[j] = ring[uk, j]
+        _read_runs(ring, jring, jflag, R, kidx, runs, ahead, w0, w1, mst)
         return
     dmin = mst[3]
     dmax = mst[4]
