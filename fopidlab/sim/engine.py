@@ -65,6 +65,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -395,13 +396,14 @@ def _simulate_group(
                 "y_rec": rec_y[:, :P].T, "u_rec": rec_u[:, :P].T if full else None,
                 "v_rec": rec_v[:, :P].T if full else None, "ie": out_acc[6], "isu": out_acc[7],
                 "iau": out_acc[8], "tvu": out_acc[9], "sat_time": out_acc[10], "u_ss": uss[:P]}  # fmt: skip
+        rows: dict[str, Any] = {name: None if x is None else x[inv] for name, x in pick.items()}
         return Outcome(
             t_rec=t_rec,
             reference=r_final,
             r_rec=None if sp.r_rec is None else sp.r_rec.copy(),
             t_change=t_change,
             r_before=r_before,
-            **{name: None if x is None else x[inv] for name, x in pick.items()},
+            **rows,
         )
     return Outcome(
         ise=out_acc[0], iae=out_acc[1], itse=out_acc[2], itae=out_acc[3],
