@@ -615,7 +615,8 @@ def _read_runs(ring, jring, jflag, R, kidx, runs, ahead, w0, w1, mst):
     block's candidates by dead time, :func:`fopidlab.sim.engine._delay_order`; ``runs``, ``mst[6]`` of
     :func:`_delay_bounds`): run q is the lanes ``runs[0, q]`` .. ``runs[1, q] - 1``, all ``runs[2, q]``
     steps behind, so each run reads three rows of the history with plain vector loads, as the shared dead
-    time's read (:func:`_read_delayed`), its jump flags tested once per run, and no skewed copy is kept.
+    time's read (:func:`_read_delayed`), its jump flags tested once per run, and no skewed copy is kept
+    (the runs in order of their lanes: each may run past its end into the next one's lanes).
     Every fraction is 0: w = 1 a + 0 b is exact whichever way FMA contraction folds it, so these are the
     bits of the lane-by-lane loop. Unsigned lane indices (see :func:`_plant_step_c`). Called by the kernel
     directly (a call increfs and decrefs each array argument: ~10 ns each)."""
@@ -633,9 +634,13 @@ def _read_runs(ring, jring, jflag, R, kidx, runs, ahead, w0, w1, mst):
         if plain:
             mst[0] = 1
             mst[1] = kidx - 1
+    unb = uint64(runs[1, mst[6] - 1])
     for q in range(mst[6]):
         t0 = uint64(runs[0, q])
-        m = uint64(runs[1, q] - runs[0, q])
+        # on past the run's end to a multiple of 32 lanes (clipped at the block's): the vectorized loop then
+        # has no scalar remainder, and the lanes past the end are rewritten by the runs after this one
+        e = t0 + ((uint64(runs[1, q] - runs[0, q]) + uint64(31)) & ~uint64(31))
+        m = (e if e < unb else unb) - t0
         d = runs[2, q]
         s0 = sk - d
         if s0 < 0:
