@@ -37,6 +37,7 @@ from fopidlab.sim.kernel_steps import (
     _gather_modes,
     _mode_inputs,
     _nl_stage,
+    _plant_c3,
     _plant_each3,
     _plant_step3,
     _plant_step_c,
@@ -44,8 +45,10 @@ from fopidlab.sim.kernel_steps import (
     _read_delayed,
     _read_delayed_each,
     _read_delayed_hold,
+    _read_runs,
     _record,
     _regrid,
+    _runs_to_copy,
     _sampled_costs,
     _sampled_output,
     _sampled_update,
@@ -178,7 +181,8 @@ def _kernel(
     ring2 = np.empty((Rmax, nb))
     jring2 = np.empty((Rmax, nb))
     jflag2 = np.zeros(Rmax, dtype=np.bool_)
-    mst = np.zeros(6, dtype=np.int64)
+    mst = np.zeros(8, dtype=np.int64)
+    runs = np.zeros((3, nb), dtype=np.int64)  # lanes of equal per-candidate dead time (_read_delayed_each)
     y = np.empty(nb)
     u = np.empty(nb)
     v = np.empty(nb)
@@ -257,6 +261,7 @@ def _kernel(
         ussb = np.ascontiguousarray(uss[b0:b1])
         cwb = np.ascontiguousarray(cw[:, b0:b1])
         hist[:, :] = 0.0
+        mst[7] = 0
         lv0 = seg_lv[0]
         R = R_l[lv0]
         for a in range(R):  # the history before t = 0 is zero
@@ -590,9 +595,11 @@ def _kernel(
                     # interpolation)
                     # At a jump (flagged sample) a step *ending* there uses the left limit, a step *starting*
                     # there the right limit, so the jump is not smeared into a ramp over the preceding step.
-                    if each_delay:
+                    if each_delay and mst[2] == 1 and mst[6] > 0:  # (runs of equal dead time, fewer arrays)
+                        _read_runs(ring, jring, jflag, R, kidx, runs, n_in > 0, w0, w1, mst)
+                    elif each_delay:
                         _read_delayed_each(
-                            ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, n_in > 0, ring2, mst
+                            ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, n_in > 0, ring2, mst, runs
                         )
                     else:
                         i0 = kidx - Di
@@ -614,6 +621,8 @@ def _kernel(
                         _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0)
                     elif each:
                         _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
+                    elif each_c and fused_each and n == 3:  # (_plant_step_c's fused pass, fewer arrays)
+                        _plant_c3(Phi1, G01, G11, Cp, xp, w0, w1, ynew, nb, b0)
                     elif each_c:
                         _plant_step_c(Phi1, G01, G11, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
                     elif fused3:  # (plant_step's own fused pass, called directly: one call less per step)
@@ -724,6 +733,8 @@ def _kernel(
                         if alive[j] and not (abs(y[j]) < div_limit):
                             alive[j] = False
                         if not alive[j]:
+                            if each_delay and mst[6] > 0:  # (before the first lane's history is zeroed)
+                                _runs_to_copy(ring, R, kidx, Di_b, nb, ring2, mst)
                             for i in range(n):
                                 xp[i, j] = 0.0
                             for m in range(Mr):
