@@ -1,4 +1,4 @@
-"""The FOPID call's setup fast paths (docs/performance.md, round 7) against the code they replaced.
+"""The FOPID call's setup fast paths (docs/performance.md, round 8) against the code they replaced.
 
 The references below are main's code before round 7 (commit b10e40d), copied verbatim: the derivative's
 roots for the whole population at once with three Newton steps on every row, the structure groups by a
