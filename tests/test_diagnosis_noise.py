@@ -15,6 +15,7 @@ catalogue: ``test_mechanism_sweep``, slow).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -32,8 +33,8 @@ from benchmarks.diagnosis_sweep import (
 )
 from fopidlab.diagnosis import DiagnosisSettings, diagnose
 from fopidlab.diagnosis.extensions import _play, rate_limited
-from fopidlab.diagnosis.fit import Fitter, remaining_structure
-from fopidlab.diagnosis.noise import fit_noise_model, prewhiten
+from fopidlab.diagnosis.fit import Fitter, prediction_error_estimate, remaining_structure
+from fopidlab.diagnosis.noise import NoiseModel, fit_noise_model, prewhiten
 from fopidlab.diagnosis.replay import ModelSimulator
 from fopidlab.diagnosis.settings import RefitSettings
 
@@ -105,20 +106,42 @@ def test_dead_time_in_ar1_095_noise_on_300_samples_within_one_sample():
 
 @pytest.mark.parametrize(
     "seed, colour, noise",
-    [(24, "ar1_0.8", 0.1), (25, "ar1_0.8", 0.1), (26, "ar1_0.95", 0.1)],
+    [(24, "ar1_0.8", 0.1), (25, "ar1_0.8", 0.1), (26, "ar1_0.95", 0.1), (23, "ar1_0.95", 0.1)],
 )
 def test_dead_time_in_coloured_noise_is_named_alone(seed, colour, noise):
-    """Three records of the coloured calibration (docs/diagnosis.md) that named a spurious second effect or
-    a lag before issue 18's nested second-effect test and likelihood pick: the dead time alone, within one
-    sample. Seed 24: dead time + a rate limit at p = 3.2e-4 against the dead time alone (now below
-    alpha / m for none of the m second effects tried); seed 25: a lag of 1.52 s (its held-out output-error
-    SSE 12 % below the dead time's, its prewhitened one 2.3 % above); seed 26: dead time + a quantizer
-    tested against a rate limit (p = 2.9e-8), where the quantizer added nothing to the dead time."""
+    """Four records of the coloured calibration (docs/diagnosis.md) that named a spurious second effect, a
+    lag or no cause before issue 18's nested second-effect test, likelihood pick and prediction-error
+    sizes: the dead time alone, within one sample. Seed 24: dead time + a rate limit at p = 3.2e-4 against
+    the dead time alone (now below alpha / m for none of the m second effects tried); seed 25: a lag of
+    1.52 s (its held-out output-error SSE 12 % below the dead time's, its prewhitened one 2.3 % above);
+    seed 26: dead time + a quantizer tested against a rate limit (p = 2.9e-8), where the quantizer added
+    nothing to the dead time; seed 23: `unexplained`, the dead time fitted 0.69 sample short by output
+    error and the static input correction still predicting that misfit."""
     case = next(coloured_cases((seed,), colours=(colour,), noises=(noise,), hidden=("dead_time",)))
     d = diagnose(case.nominal, case.data)
     row = judge(case, d)
     assert d.verdict == "cause" and set(d.parameters) == {"dead_time"}, d.steps
     assert row.errors["dead_time"] <= 1.0
+
+
+def test_prediction_error_size_under_slow_noise():
+    """The coloured calibration's dead-time record of seed 23 (AR(1) 0.95, 10 %, 300 samples; the truth is
+    the generator's): the output-error fit of the dead time on the fit blocks is 0.69 sample short, the
+    prediction-error estimate under that fit's own AR(1) noise model (:func:`prediction_error_estimate`)
+    within 0.2 sample, and it lowers the held-out prewhitened SSE. With a white noise model the two
+    criteria are one: nothing changes."""
+    case = next(coloured_cases((23,), colours=("ar1_0.95",), noises=(0.1,), hidden=("dead_time",)))
+    s = DiagnosisSettings()
+    f = Fitter(ModelSimulator(case.nominal, case.data, s), s)
+    ref0 = f.score({}, (math.inf, math.inf, None)).ref
+    oe = f.score(f.fit_one({}, "dead_time"), ref0)
+    truth, dt = case.truth["dead_time"], case.data.dt
+    assert abs(oe.effects["dead_time"] - truth) / dt > 0.5 and not oe.noise.white
+    pe, note = prediction_error_estimate(f, oe)
+    assert abs(pe["dead_time"] - truth) / dt < 0.2 and note.startswith("sizes estimated by prediction")
+    assert f.score(pe, ref0).sse_white < oe.sse_white
+    white = dataclasses.replace(oe, noise=NoiseModel(sigma2=1.0))
+    assert prediction_error_estimate(f, white) == (oe.effects, "")
 
 
 @functools.cache

@@ -14,6 +14,7 @@ The statistics that judge a fit are in :mod:`fopidlab.diagnosis.significance`, t
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from functools import partial
@@ -141,9 +142,33 @@ class Fitter:
         self.y = sim.data.y
         self.fit_mask = fit_blocks(self.y.size, settings, sim.data.starts)
         self.hold_mask = ~self.fit_mask
+        #: the noise model whose one-step prediction errors the SSEs sum (None: the output error;
+        #: :meth:`prediction_error`)
+        self.noise_filter: NoiseModel | None = None
+
+    def on_whole_record(self) -> Fitter:
+        """This fitter with every sample in its fit part: for a size estimated again on all the data once
+        the held-out test has decided that the effect is there (:func:`fopidlab.diagnosis.stribeck.
+        fit_stribeck`). Its held-out part is empty: it fits, it does not score."""
+        whole = copy.copy(self)
+        whole.fit_mask = np.ones_like(self.fit_mask)
+        whole.hold_mask = ~whole.fit_mask
+        return whole
+
+    def prediction_error(self, noise: NoiseModel) -> Fitter:
+        """This fitter with its loss the one-step prediction errors ``(A / C) (y - yhat)`` under ``noise``
+        (the prediction-error criterion of a Box-Jenkins model with its noise model held; Ljung 1999,
+        sec. 7.2): for an estimate under coloured noise (:func:`prediction_error_estimate`). It fits, it
+        does not score (:meth:`score` reads the output error through :meth:`evaluate`)."""
+        pe = copy.copy(self)
+        pe.noise_filter = noise
+        return pe
 
     def sse(self, yhat: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        e = (self.y[None, :] - yhat)[:, mask]
+        e = self.y[None, :] - yhat
+        if self.noise_filter is not None:
+            e = self.noise_filter.whiten(e)
+        e = e[:, mask]
         out = np.sum(e * e, axis=1)
         return np.where(np.isfinite(out), out, np.inf)
 
@@ -170,9 +195,17 @@ class Fitter:
         the bracket around the best grid point (each round one batched simulation)."""
         if name == "offset":
             return self._offset_closed_form([{**base, "offset": 0.0}])[0]
+        best = self.fit_range(base, name, rounds)
+        return EXTENSIONS[name].after_fit(self, {**base, name: best})  # a companion's refinement (Stribeck)
+
+    def fit_range(
+        self, base: dict[str, float], name: str, rounds: int = 3, incumbent: float | None = None
+    ) -> float:
+        """:meth:`fit_one`'s value of ``name`` (the grid, the zoom; ``inf`` for a limit at the top of its
+        range), without the companion's refinement; ``incumbent`` a value the grid must beat."""
         ext = EXTENSIONS[name]
         grid = np.sort(np.unique(ext.grid(self.sim.ctx, self.s.grid)))
-        best = self._search(base, name, grid)
+        best = self._search(base, name, grid, incumbent=incumbent)
         best = self._zoom(base, name, grid, best, rounds)
         _, hi_b = ext.bounds(self.sim.ctx)
         if name == "saturation" and best >= 0.999 * hi_b:
@@ -181,7 +214,7 @@ class Fitter:
             best = math.inf  # at the top of its range: no limit
         if name == "rate_limit" and best >= 0.999 * hi_b:
             best = math.inf  # as fast as a step in one sample: no limit
-        return ext.after_fit(self, {**base, name: float(best)})  # a companion's refinement (Stribeck)
+        return float(best)
 
     def _zoom(self, base: dict[str, float], name: str, grid: np.ndarray, best: float, rounds: int) -> float:
         for _ in range(rounds):
@@ -364,6 +397,50 @@ class Fitter:
         elif math.isfinite(s1) and s1 == 0.0:
             c.rel_improvement, c.p_value, c.significant = 1.0, 0.0, True
         return c
+
+
+def prediction_error_estimate(fitter: Fitter, c: Candidate) -> tuple[dict[str, float], str]:
+    """The chosen candidate's effect sizes estimated by prediction error under its coloured noise model,
+    and a line for the report (empty where the output-error sizes stand).
+
+    Why: every fit of the diagnosis is an output-error fit, consistent under coloured noise but not
+    efficient (Ljung 1999, sec. 8.3 and 9.3): under slow noise it follows the realisation of the
+    disturbance on the fit blocks. A dead time of 1.995 s under AR(1) 0.95 noise of 10 % (300 samples,
+    the coloured calibration's record of seed 23) was fitted 1.650 s, 0.69 sample short, and the static
+    input correction of :func:`remaining_structure` still predicted that misfit (held-out SSE -6 %, p =
+    1.7e-5): `unexplained`. The prediction-error criterion, the one-step errors ``(A / C) (y - yhat)``
+    summed on the fit blocks with the candidate's own noise model held (one step of the Box-Jenkins
+    iteration; :meth:`Fitter.prediction_error`), weighs the record by what the noise does not predict: 1.95 s
+    (0.09 sample), and the residual keeps no input-driven structure. The fit blocks only, so that the
+    checks on the held-out blocks stay out of sample; one effect by the same grid and zoom as its
+    output-error fit (its after-fit refinements aside), several jointly from their output-error values
+    (:meth:`Fitter.refine`), an offset by its closed form, a re-fitted plant held. Kept only where it
+    does not raise the held-out prewhitened SSE (the likelihood the selection compares candidates by):
+    an estimate from a noise model that holds some of the misfit is not taken on trust. White noise model:
+    the two criteria are the same, nothing to do."""
+    eff = dict(c.effects)
+    names = [k for k, v in eff.items() if k != "offset" and k in EXTENSIONS and math.isfinite(v)]
+    if c.noise is None or c.noise.white or not names:
+        return eff, ""
+    pe = fitter.prediction_error(c.noise)
+    if len(names) == 1:
+        name = names[0]
+        base = {k: v for k, v in eff.items() if k != name}
+        new = pe._offset_closed_form([{**eff, name: pe.fit_range(base, name, incumbent=eff[name])}])[0]
+    else:
+        new = pe.refine(eff)
+    _, _, yh = fitter.evaluate([new])
+    if not (np.all(np.isfinite(yh[0])) and all(math.isfinite(new[k]) for k in names)):
+        return eff, ""
+    w = prewhiten(fitter.y - yh[0], fitter.fit_mask, fitter.hold_mask)
+    if not w.sse_white <= c.sse_white or new == eff:
+        return eff, ""
+    sizes = ", ".join(f"{k} {eff[k]:.4g} -> {new[k]:.4g}" for k in names)
+    return new, (
+        f"sizes estimated by prediction error under the noise model {c.noise.describe()} (the one-step "
+        f"errors on the fit blocks, not the output error): {sizes}; held-out prewhitened SSE "
+        f"{c.sse_white:.4g} -> {w.sse_white:.4g}"
+    )
 
 
 def friction_chatter(sim: ModelSimulator, fc: float) -> float:

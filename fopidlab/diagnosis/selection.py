@@ -37,6 +37,7 @@ from fopidlab.diagnosis.fit import (
     _parameter_count,
     fit_and_score,
     fit_blocks,
+    prediction_error_estimate,
     refine_and_score,
 )
 from fopidlab.diagnosis.identifiability import identifiability, tried_extensions
@@ -228,7 +229,11 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
         nominal, data, fitter, s, ref0, stage1, chosen, steps, arx_start
     )
     candidates.extend(explanation.pop("joint", []))
+    f_final = final.fitter if final is not None and final.fitter is not None else fitter
     applied = dict(final.effects) if final is not None else {}  # the effects simulated on final's plant
+    if final is not None:  # under a coloured noise model, the sizes by prediction error (fit.py)
+        applied, pe_note = prediction_error_estimate(f_final, final)
+        steps.extend([pe_note] if pe_note else [])
     effects = dict(applied)  # the effects reported
     if final is not None and final.plant is not None and not applied:
         shift = _delay_change(nominal.plant, final, arx)
@@ -236,7 +241,6 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
     elif final is not None and final.refit_detail.get("dead_time_change"):
         # an ARX re-fitted jointly with an effect and its delay changed: both are named
         effects["dead_time"] = float(final.refit_detail["dead_time_change"])
-    f_final = final.fitter if final is not None and final.fitter is not None else fitter
     y_ext, u_ext = f_final.sim.run([applied], want_u=True)
     y_nom, u_nom = sim.run([{}], want_u=True)
     y_ext, y_nom = y_ext[0], y_nom[0]

@@ -23,6 +23,23 @@ over their ranges), then the fitter's joint Nelder-Mead refinement from the best
 Stribeck velocities (the fit-block SSE has local minima along the dF-vs ridge: one start from a grid of
 seven velocities stopped at 14 times the truth's SSE on a seeded record). This module only calls the
 fitter it is given (no import of :mod:`fopidlab.diagnosis.fit`, which imports the catalogue).
+
+The size: the held-out blocks decide *whether* the curve is there (the test above, on the fit blocks'
+estimate); its three parameters are then estimated again on *every* sample (:meth:`Fitter.on_whole_record`,
+Nelder-Mead from the fit blocks' optima and from the grid's best points by the whole record's SSE), as a
+model chosen by cross-validation is re-fitted on all the data. Why: along the dF-vs ridge half a record
+does not pin the shape down. On the mechanism sweep's stage record of seed 32 at 3 % noise (white; the
+engine's loop within 0.0009 rms of the independent integration at the truth, against a noise of 0.05) the
+fit blocks' least-squares optimum is Fs 22 % and vs 35 % off, its fit-block SSE below the truth's (0.325
+against 0.356), and the held-out blocks' own optimum has vs 31 % off; the whole record's optimum (the
+maximum-likelihood estimate under that white noise) is Fs 5 % and vs 1.4 % off. On the closed-loop record
+of seed 30 at 3 % the fit blocks hold two minima of nearly equal SSE (0.0519 at Fc 13 % and vs 26 % off,
+0.0522 within 1 % of the truth), and the whole record tells them apart (0.0919 against 0.0905); a start
+from the fit blocks' optimum alone stops in the far one's basin (the SSE of a stick-slip record is not
+smooth enough for a Gauss-Newton step to help), hence the grid's starts. What it costs: the held-out SSE
+the rest of the selection reads for this candidate has seen its held-out blocks (its three parameters:
+about 3 noise variances of some 150), and so have the checks of what its residual keeps; the curve has
+passed its own test on the fit blocks' estimate before.
 """
 
 from __future__ import annotations
@@ -80,20 +97,34 @@ def fit_stribeck(
         for v in vs_grid
     ]
     cands = [c for c in cands if c["stribeck"] <= MAX_EXCESS * c["friction"]]
-    sse_fit, _, _ = fitter.evaluate(cands)
+    sse_fit, sse_hold, _ = fitter.evaluate(cands)
     promise = coulomb.sse_fit * (1.0 - PROMISE * fitter.s.min_improvement)
     if not np.any(np.isfinite(sse_fit)) or float(np.min(sse_fit)) >= promise:
         return effects
-    # the best grid point of each Stribeck velocity, the STARTS best of those refined jointly
-    per_vs: dict[float, int] = {}
-    for i in np.argsort(np.where(np.isfinite(sse_fit), sse_fit, np.inf)):
-        per_vs.setdefault(cands[int(i)]["stribeck_velocity"], int(i))
     n_starts = STARTS if fitter.y.size <= MULTI_START_SAMPLES else 1
-    starts = sorted(per_vs.values(), key=lambda i: float(sse_fit[i]))[:n_starts]
-    found = [fitter.refine(cands[i], max_evals=REFINE_EVALS) for i in starts]
+    found = [fitter.refine(cands[i], max_evals=REFINE_EVALS) for i in _starts(cands, sse_fit, n_starts)]
     sse_found, _, _ = fitter.evaluate(found)
     best = found[int(np.argmin(sse_found))]
     if not 0.0 < best.get("stribeck", 0.0) <= MAX_EXCESS * best["friction"]:
         return effects
     c = fitter.score(best, coulomb.ref, base=("friction",), k=2)
-    return best if c.significant else effects
+    if not c.significant:
+        return effects
+    # decided on the held-out blocks: the curve is then estimated on every sample (module docstring, "the
+    # size"), from the fit blocks' optima and the grid's best points on the whole record (its SSE is the
+    # grid's two parts added: no new simulation)
+    whole = fitter.on_whole_record()
+    starts = found + [cands[i] for i in _starts(cands, sse_fit + sse_hold, n_starts)]
+    again = [whole.refine(e, max_evals=REFINE_EVALS) for e in starts]
+    sse_all, _, _ = whole.evaluate(again)
+    final = again[int(np.argmin(sse_all))]
+    return final if 0.0 < final.get("stribeck", 0.0) <= MAX_EXCESS * final["friction"] else best
+
+
+def _starts(cands: list[dict[str, float]], sse: np.ndarray, n: int) -> list[int]:
+    """The best grid point of each Stribeck velocity by ``sse``, the ``n`` best of those (a start per
+    distinct velocity: the local minima lie along the dF-vs ridge)."""
+    per_vs: dict[float, int] = {}
+    for i in np.argsort(np.where(np.isfinite(sse), sse, np.inf)):
+        per_vs.setdefault(cands[int(i)]["stribeck_velocity"], int(i))
+    return sorted(per_vs.values(), key=lambda i: float(sse[i]))[:n]
