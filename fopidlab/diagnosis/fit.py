@@ -417,10 +417,13 @@ def prediction_error_estimate(fitter: Fitter, c: Candidate) -> tuple[dict[str, f
     (:meth:`Fitter.refine`), an offset by its closed form, a re-fitted plant held. Kept only where it
     does not raise the held-out prewhitened SSE (the likelihood the selection compares candidates by):
     an estimate from a noise model that holds some of the misfit is not taken on trust. White noise model:
-    the two criteria are the same, nothing to do."""
+    the two criteria are the same, nothing to do. A companion's sizes (a Stribeck curve) are left as its
+    refinement estimated them: on the whole record, by this criterion where the noise is coloured
+    (:func:`fopidlab.diagnosis.stribeck.fit_stribeck`)."""
     eff = dict(c.effects)
     names = [k for k, v in eff.items() if k != "offset" and k in EXTENSIONS and math.isfinite(v)]
-    if c.noise is None or c.noise.white or not names:
+    companion = any(EXTENSIONS[k].companion_of for k in names)
+    if c.noise is None or c.noise.white or not names or companion:
         return eff, ""
     pe = fitter.prediction_error(c.noise)
     if len(names) == 1:

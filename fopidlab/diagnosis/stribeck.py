@@ -27,19 +27,20 @@ fitter it is given (no import of :mod:`fopidlab.diagnosis.fit`, which imports th
 The size: the held-out blocks decide *whether* the curve is there (the test above, on the fit blocks'
 estimate); its three parameters are then estimated again on *every* sample (:meth:`Fitter.on_whole_record`,
 Nelder-Mead from the fit blocks' optima and from the grid's best points by the whole record's SSE), as a
-model chosen by cross-validation is re-fitted on all the data. Why: along the dF-vs ridge half a record
-does not pin the shape down. On the mechanism sweep's stage record of seed 32 at 3 % noise (white; the
-engine's loop within 0.0009 rms of the independent integration at the truth, against a noise of 0.05) the
-fit blocks' least-squares optimum is Fs 22 % and vs 35 % off, its fit-block SSE below the truth's (0.325
-against 0.356), and the held-out blocks' own optimum has vs 31 % off; the whole record's optimum (the
-maximum-likelihood estimate under that white noise) is Fs 5 % and vs 1.4 % off. On the closed-loop record
-of seed 30 at 3 % the fit blocks hold two minima of nearly equal SSE (0.0519 at Fc 13 % and vs 26 % off,
-0.0522 within 1 % of the truth), and the whole record tells them apart (0.0919 against 0.0905); a start
-from the fit blocks' optimum alone stops in the far one's basin (the SSE of a stick-slip record is not
-smooth enough for a Gauss-Newton step to help), hence the grid's starts. What it costs: the held-out SSE
-the rest of the selection reads for this candidate has seen its held-out blocks (its three parameters:
-about 3 noise variances of some 150), and so have the checks of what its residual keeps; the curve has
-passed its own test on the fit blocks' estimate before.
+model chosen by cross-validation is re-fitted on all the data (by the one-step prediction errors under the
+curve's noise model where that is coloured: :meth:`Fitter.prediction_error`). Why: along the dF-vs ridge
+half a record does not pin the shape down. On the mechanism sweep's stage record of seed 32 at 3 % noise
+(white; the engine's loop within 0.0009 rms of the independent integration at the truth, against a noise of
+0.05) the fit blocks' least-squares optimum is Fs 22 % and vs 35 % off, its fit-block SSE below the truth's
+(0.325 against 0.356), and the held-out blocks' own optimum has vs 31 % off; the whole record's optimum (the
+maximum-likelihood estimate under that white noise) is Fs 5 % and vs 1.4 % off. On the closed-loop record of
+seed 30 at 3 % the fit blocks hold two minima of nearly equal SSE (0.0519 at Fc 13 % and vs 26 % off, 0.0522
+within 1 % of the truth), and the whole record tells them apart (0.0919 against 0.0905); a start from the
+fit blocks' optimum alone stops in the far one's basin (the SSE of a stick-slip record is not smooth enough
+for a Gauss-Newton step to help), hence the grid's starts. What it costs: the held-out SSE the rest of the
+selection reads for this candidate has seen its held-out blocks (its three parameters: about 3 noise
+variances of some 150), and so have the checks of what its residual keeps; the curve has passed its own test
+on the fit blocks' estimate before.
 """
 
 from __future__ import annotations
@@ -114,6 +115,8 @@ def fit_stribeck(
     # size"), from the fit blocks' optima and the grid's best points on the whole record (its SSE is the
     # grid's two parts added: no new simulation)
     whole = fitter.on_whole_record()
+    if c.noise is not None and not c.noise.white:  # the likelihood under a coloured noise: one-step errors
+        whole = whole.prediction_error(c.noise)
     starts = found + [cands[i] for i in _starts(cands, sse_fit + sse_hold, n_starts)]
     again = [whole.refine(e, max_evals=REFINE_EVALS) for e in starts]
     sse_all, _, _ = whole.evaluate(again)
