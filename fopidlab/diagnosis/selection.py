@@ -185,10 +185,10 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
     if chosen is not None and s.max_effects >= 2 and len(chosen.effects) == 1:
         first = next(iter(chosen.effects))
         stage2 = []
-        heads = [c for c in sorted(sig, key=lambda c: c.sse_hold) if c.sse_hold <= 5.0 * chosen.sse_hold]
-        by_head = {next(iter(c.effects)): c for c in heads[: s.beam]}
+        heads = _stage2_heads(stage1, chosen, s)
+        by_head = {next(iter(c.effects)): c for c in heads}
         # the pairs that fit best are refined jointly (the others keep their one-dimensional fit)
-        prelim = _grow_pairs(fitter, heads[: s.beam], names)
+        prelim = _grow_pairs(fitter, heads, names)
         jobs, pair_heads = [], []
         for rank, (sse_fit, eff, head) in enumerate(prelim):
             # a pair whose one-dimensional fit is not even half-way to a significant reduction is left as is
@@ -197,14 +197,14 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
             jobs.append(partial(refine_and_score, fitter, eff, refine, h.ref, tuple(h.effects)))
             pair_heads.append(h)
         stage2 = in_lockstep(jobs, sim)  # independent fits: their simulations merged (fit.py)
-        for c, h in zip(stage2, pair_heads, strict=True):
-            _second_effect(c, h, chosen, s)
+        # each pair's p against its own head and, on another head, against the chosen effect too
+        p_pair = [_second_effect(c, h, chosen, s) for c, h in zip(stage2, pair_heads, strict=True)]
         candidates.extend(stage2)
         # Bonferroni over the second effects tried (the catalogue less the first): the pairs of several
         # heads ask the same question, "which effect is missing beside the first", once per head
         m = len({k for c in stage2 for k in c.effects if k not in c.base})
         alpha2 = s.alpha / max(1, m)
-        sig2 = [c for c in stage2 if c.significant and c.p_value < alpha2]
+        sig2 = [c for c, p in zip(stage2, p_pair, strict=True) if c.significant and p < alpha2]
         if sig2:
             pair = _pick(sig2)
             names2 = list(pair.effects)
@@ -654,7 +654,7 @@ def _refit_summary(final: Candidate | None, arx: Refit | None, ref0: Ref) -> dic
     return out
 
 
-def _second_effect(c: Candidate, head: Candidate, chosen: Candidate, s: DiagnosisSettings) -> None:
+def _second_effect(c: Candidate, head: Candidate, chosen: Candidate, s: DiagnosisSettings) -> float:
     """A pair ``c`` scored as a second effect on top of its own single effect ``head`` (the caller scores it
     against ``head.ref``: a nested model, one more parameter, the F test of the prewhitened held-out errors,
     :meth:`Fitter.score`) must, when ``head`` is not the ``chosen`` single effect, be significantly better
@@ -663,9 +663,39 @@ def _second_effect(c: Candidate, head: Candidate, chosen: Candidate, s: Diagnosi
     quantizer "p = 3e-8 below a rate limiter", where the quantizer added nothing to the dead time). The
     caller tests the best pair at ``alpha / m`` for the ``m`` second effects tried (Bonferroni: forward
     selection reports the best of m tests; at ``alpha`` each, 4 of 56 dead-time records with AR(1) 0.8-0.95
-    noise took a spurious second effect at p = 3e-4-9e-4, docs/diagnosis.md)."""
+    noise took a spurious second effect at p = 3e-4-9e-4, docs/diagnosis.md). Returns the p value the
+    caller holds against ``alpha / m``: the larger of the two tests' (a pair on another head has to be the
+    best of m second effects beside the chosen effect as well as beside its own head -- with heads that are
+    not significant alone, :func:`_stage2_heads`, the test against the head is often no test at all)."""
+    p = c.p_value if math.isfinite(c.p_value) else 1.0
     if c.significant and head is not chosen:
-        c.significant = _beats(c, chosen, s)[0]
+        c.significant, p_chosen = _beats(c, chosen, s)
+        p = max(p, p_chosen)
+    return p
+
+
+def _stage2_heads(stage1: list[Candidate], chosen: Candidate, s: DiagnosisSettings) -> list[Candidate]:
+    """The single effects a second effect is grown on (forward selection's beam): the ``chosen`` one, the
+    ``beam`` significant singles of lowest held-out output-error SSE, and the ``beam`` singles of lowest
+    held-out output-error SSE that lower it by ``min_improvement``, significant or not (each within 5 x the
+    chosen one's SSE). Why the chosen one: it is picked by the prewhitened loss (:func:`_pick`), the heads by
+    the output error, and the two rankings differ when the misfit is large -- a dead time chosen by its
+    one-step errors (its noise model with a pole at 0.994 predicts its slow misfit) ranked 12th of the
+    singles by output error, and the pair dead time + saturation was never grown (docs/diagnosis.md).
+    Why heads that are not significant alone: when two effects are missing the right one alone can leave a
+    misfit its noise model predicts *worse* than the nominal's noise model predicts the nominal's (a
+    Coulomb level fitted without the sensor offset beside it: held-out output-error SSE -94 %, the best
+    single, but p = 1 by the prewhitened test), while a wrong single that passes leads to a wrong pair.
+    The search is wider, the test is not: a pair on a head other than the chosen one is tested against its
+    own head *and* must beat the chosen single (:func:`_second_effect`), at ``alpha / m``."""
+    within = [c for c in sorted(stage1, key=lambda c: c.sse_hold) if c.sse_hold <= 5.0 * chosen.sse_hold]
+    sig = [c for c in within if c.significant][: s.beam]
+    relevant = [c for c in within if c.rel_improvement >= s.min_improvement][: s.beam]
+    heads: list[Candidate] = []
+    for c in [chosen, *sig, *relevant]:
+        if all(next(iter(c.effects)) != next(iter(h.effects)) for h in heads):
+            heads.append(c)
+    return heads
 
 
 def _pairs_without_single(
