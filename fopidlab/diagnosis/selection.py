@@ -675,24 +675,27 @@ def _second_effect(c: Candidate, head: Candidate, chosen: Candidate, s: Diagnosi
 
 
 def _stage2_heads(stage1: list[Candidate], chosen: Candidate, s: DiagnosisSettings) -> list[Candidate]:
-    """The single effects a second effect is grown on (forward selection's beam): the ``chosen`` one, the
-    ``beam`` significant singles of lowest held-out output-error SSE, and the ``beam`` singles of lowest
-    held-out output-error SSE that lower it by ``min_improvement``, significant or not (each within 5 x the
-    chosen one's SSE). Why the chosen one: it is picked by the prewhitened loss (:func:`_pick`), the heads by
-    the output error, and the two rankings differ when the misfit is large -- a dead time chosen by its
-    one-step errors (its noise model with a pole at 0.994 predicts its slow misfit) ranked 12th of the
-    singles by output error, and the pair dead time + saturation was never grown (docs/diagnosis.md).
-    Why heads that are not significant alone: when two effects are missing the right one alone can leave a
-    misfit its noise model predicts *worse* than the nominal's noise model predicts the nominal's (a
-    Coulomb level fitted without the sensor offset beside it: held-out output-error SSE -94 %, the best
-    single, but p = 1 by the prewhitened test), while a wrong single that passes leads to a wrong pair.
-    The search is wider, the test is not: a pair on a head other than the chosen one is tested against its
-    own head *and* must beat the chosen single (:func:`_second_effect`), at ``alpha / m``."""
+    """The single effects a second effect is grown on (forward selection's beam): the ``chosen`` one; the
+    ``beam`` significant singles of lowest held-out output-error SSE (within 5 x the chosen one's); and the
+    ``beam`` singles of lowest held-out output-error SSE *below the chosen one's* that lower the nominal's
+    by ``min_improvement``, significant alone or not (where the output error prefers them to the chosen
+    effect; with one effect missing the chosen one is the best or near it, and this adds few heads).
+
+    Why the chosen one: it is picked by the prewhitened loss (:func:`_pick`), the other heads by the output
+    error, and the two rankings differ when much is missing -- a dead time chosen by its one-step errors
+    (its noise model, a pole at 0.994, predicts most of its slow misfit) ranked 12th of the singles by
+    output error, was no head, and the pair dead time + saturation was never grown (docs/diagnosis.md).
+    Why heads that are not significant alone: with two effects missing, the right one alone can leave a
+    misfit that its noise model predicts *worse* than the nominal's noise model predicts the nominal's
+    misfit (a Coulomb level fitted without the sensor offset beside it: held-out output-error SSE -94 %,
+    the best single, but p = 1 by the prewhitened test), while a wrong single that passes leads to a wrong
+    pair. The search is wider, the test is not: a pair on a head other than the chosen one is tested against
+    its own head *and* the chosen single, both at ``alpha / m`` (:func:`_second_effect`)."""
     within = [c for c in sorted(stage1, key=lambda c: c.sse_hold) if c.sse_hold <= 5.0 * chosen.sse_hold]
     sig = [c for c in within if c.significant][: s.beam]
-    relevant = [c for c in within if c.rel_improvement >= s.min_improvement][: s.beam]
+    better = [c for c in within if c.sse_hold < chosen.sse_hold and c.rel_improvement >= s.min_improvement]
     heads: list[Candidate] = []
-    for c in [chosen, *sig, *relevant]:
+    for c in [chosen, *sig, *better[: s.beam]]:
         if all(next(iter(c.effects)) != next(iter(h.effects)) for h in heads):
             heads.append(c)
     return heads
