@@ -190,9 +190,11 @@ def _diagnose(nominal: Loop, data: Data, s: DiagnosisSettings, arx_start: Refit 
         # the pairs that fit best are refined jointly (the others keep their one-dimensional fit)
         prelim = _grow_pairs(fitter, heads, names)
         jobs, pair_heads = [], []
-        for rank, (sse_fit, eff, head) in enumerate(prelim):
-            # a pair whose one-dimensional fit is not even half-way to a significant reduction is left as is
-            refine = rank < 3 and sse_fit < chosen.sse_fit * (1.0 - 0.5 * s.min_improvement)
+        for sse_fit, eff, head, rank in _ranked_on_head(prelim):
+            # a pair whose one-dimensional fit is not even half-way to a significant reduction is left as is;
+            # refined: the 3 best overall, the chosen head's 3 best and every other head's best
+            top = rank[0] < 3 or rank[1] < (3 if head == first else 1)
+            refine = top and sse_fit < chosen.sse_fit * (1.0 - 0.5 * s.min_improvement)
             h = by_head[head]  # each pair scored against its own single effect (:func:`_second_effect`)
             jobs.append(partial(refine_and_score, fitter, eff, refine, h.ref, tuple(h.effects)))
             pair_heads.append(h)
@@ -672,6 +674,25 @@ def _second_effect(c: Candidate, head: Candidate, chosen: Candidate, s: Diagnosi
         c.significant, p_chosen = _beats(c, chosen, s)
         p = max(p, p_chosen)
     return p
+
+
+def _ranked_on_head(
+    prelim: list[tuple[float, dict[str, float], str]],
+) -> list[tuple[float, dict[str, float], str, tuple[int, int]]]:
+    """Each grown pair (:func:`_grow_pairs`, best one-dimensional fit first) with its rank overall and among
+    the pairs of its own head. Why per head: a pair's one-dimensional fit sits on its head's size fitted
+    alone, which a missing second effect biases by a different amount on each head, so the overall ranking
+    of those fits compares unlike things. Forward selection from the chosen head alone refined its 3 best
+    pairs; with more heads (:func:`_stage2_heads`) the pairs of a head that fits the record's rough shape
+    (a dead zone for a Coulomb level) took those places: friction + offset (seed 30, 3 %), 4th overall and
+    2nd on the chosen friction head, was left at its one-dimensional fit (offset -0.34 for -0.66) and
+    friction alone was named."""
+    seen: dict[str, int] = {}
+    out = []
+    for i, (sse, eff, head) in enumerate(prelim):
+        out.append((sse, eff, head, (i, seen.get(head, 0))))
+        seen[head] = seen.get(head, 0) + 1
+    return out
 
 
 def _stage2_heads(stage1: list[Candidate], chosen: Candidate, s: DiagnosisSettings) -> list[Candidate]:
