@@ -206,21 +206,26 @@ def test_pair_with_no_single_effect_significant_is_found_behind_weaker_heads():
 @pytest.mark.parametrize(
     "hidden, seed, catalogue",
     [
-        # friction alone is the best single by held-out output-error SSE (-94 %) but p = 1 by the
-        # prewhitened test; the chosen single is a gain (as given, dead zone + sensor fold was named)
+        # friction alone is the best of the whole catalogue's singles by held-out output-error SSE (-94 %)
+        # but p = 1 by the prewhitened test; a gain is chosen, and dead zone + sensor fold was named
         ("friction+offset", 31, ("gain", "dead_zone", "sensor_fold", "friction", "offset", "saturation")),
-        # the chosen single (dead time, by its prewhitened loss) ranked 12th by output-error SSE and was no
-        # head; the saturation 5th (as given, gain + dead time was named)
+        # the chosen single (the dead time, by its prewhitened loss) is 13th of 17 by output-error SSE and
+        # was no head, nor the saturation (7th): gain + dead time was named
         ("dead_time+saturation", 32, ("dead_time", "saturation", "gain", "sensor_clip", "sensor_hysteresis")),
+        # friction is chosen; with a dead zone added as a head, its pairs took the refinement places and
+        # friction + offset (2nd on the friction head) kept its one-dimensional fit: friction alone was named
+        ("friction+offset", 30, ("friction", "offset", "dead_zone", "sensor_clip", "gain")),
     ],
 )
 def test_second_effect_is_grown_on_the_chosen_and_the_best_output_error_singles(hidden, seed, catalogue):
-    """The round-4 mechanism sweep's two misses (benchmarks/diagnosis_sweep.mechanism_open, noise 3 %; the
-    generator's drawn sizes are the truth): with the second effect grown on the chosen single effect and
-    on the singles of lowest held-out output-error SSE, significant alone or not
-    (``selection._stage2_heads``), the pair is named, each size within 1 % (measured: friction 1.8228 for
-    1.8173, offset 0.4516 for 0.4513; dead time 3.3979 s for 3.4055 s, saturation 0.6052 for 0.6062).
-    A reduced catalogue that holds the wrong pairs the full one named; the whole catalogue is
+    """The round-4 mechanism sweep's two misses (seeds 31 and 32) and the record that the wider beam first
+    broke (seed 30; benchmarks/diagnosis_sweep.mechanism_open, noise 3 %, the generator's drawn sizes the
+    truth): with the second effect grown on the chosen single effect and on the singles of lower held-out
+    output-error SSE, significant alone or not (``selection._stage2_heads``), and each head's best pairs
+    refined (``selection._ranked_on_head``), the pair is named, each size within 1 % (measured: friction
+    1.8228 for 1.8173, offset 0.4516 for 0.4513; dead time 3.3979 s for 3.4055 s, saturation 0.6052 for
+    0.6062; friction 1.1247 for 1.1214, offset -0.6587 for -0.6576). Each reduced catalogue holds the wrong
+    answer the code gave before (checked: each case fails there); the whole catalogue is
     ``test_mechanism_sweep`` (slow)."""
     case = mechanism_open(hidden, seed, 0.03, 300 if hidden.startswith("friction") else 600)
     s = DiagnosisSettings(extensions=catalogue, refit=RefitSettings(enabled=False))

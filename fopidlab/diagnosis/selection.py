@@ -704,7 +704,7 @@ def _stage2_heads(stage1: list[Candidate], chosen: Candidate, s: DiagnosisSettin
 
     Why the chosen one: it is picked by the prewhitened loss (:func:`_pick`), the other heads by the output
     error, and the two rankings differ when much is missing -- a dead time chosen by its one-step errors
-    (its noise model, a pole at 0.994, predicts most of its slow misfit) ranked 12th of the singles by
+    (its noise model, a pole at 0.994, predicts most of its slow misfit) ranked 13th of 17 singles by
     output error, was no head, and the pair dead time + saturation was never grown (docs/diagnosis.md).
     Why heads that are not significant alone: with two effects missing, the right one alone can leave a
     misfit that its noise model predicts *worse* than the nominal's noise model predicts the nominal's
