@@ -108,11 +108,15 @@ def test_sweep_over_alpha(tmp_path):
 
 
 def test_diagnose_a_fractional_model(tmp_path):
-    """An open-loop record of the FOPDT-alpha plant behind a saturation, diagnosed with the linear fractional
-    model: the command runs and names the saturation."""
+    """An open-loop record of the FOPDT-alpha plant behind a saturation (limit 2), diagnosed with the linear
+    fractional model: the command names the saturation and its limit. The input takes four levels (3, -1, 1,
+    -2.5; two beyond the limit): on two levels a saturation is a gain error and is not even tried. The
+    catalogue is the saturation's competitors on such a record (the other static input nonlinearities, a gain
+    error, a dead time): the lag on a fractional model (exact operator: test_fractional_diagnosis) is left out
+    because its realizations reach ~1400 states and cost ~20 s of CPU here (docs/performance.md)."""
     dt, n = 0.05, 240
     t = np.arange(n) * dt
-    u = np.where((t // 3.0) % 2 == 0, 3.0, -1.0)
+    u = np.array([3.0, -1.0, 1.0, -2.5])[(t // 1.5).astype(int) % 4]
     coarse = {"band": [0.03, 30.0], "tol": 2e-3}  # a small realization: the diagnosis simulates it many times
     plant = FopdtAlphaPlant(
         K=1.0, T=1.0, alpha=0.7, delay=0.1, approximation=FractionalApproximation(**coarse)
@@ -123,10 +127,20 @@ def test_diagnose_a_fractional_model(tmp_path):
     y = y + np.random.default_rng(1).normal(0, 0.002, n)
     csv = tmp_path / "data.csv"
     np.savetxt(csv, np.column_stack([t, u, y]), delimiter=",", header="t,u,y", comments="")
+    catalogue = ["saturation", "dead_zone", "backlash", "gain", "dead_time"]
     model = _write(
-        tmp_path, {"name": "frac", "plant": {**LOOP["plant"], "approximation": coarse}}, "model.yaml"
+        tmp_path,
+        {
+            "name": "frac",
+            "plant": {**LOOP["plant"], "approximation": coarse},
+            "diagnose": {"extensions": catalogue},
+        },
+        "model.yaml",
     )
     out = _ok(
         ["diagnose", "--model", str(model), "--data", str(csv), "--out", str(tmp_path / "dg"), "--quick"]
     )
-    assert "saturation" in out
+    assert "cause: saturation" in out
+    d = json.loads((tmp_path / "dg" / "diagnosis.json").read_text())
+    assert d["verdict"] == "cause" and d["cause"] == "saturation"
+    assert d["parameters"]["saturation"] == pytest.approx(2.0, rel=0.01)  # the record's limit, 2.0
