@@ -9,6 +9,12 @@ ARX least squares without the input delay). The diagnosis must name the missing 
 within one sample, the missing pole's time constant within 15 % -- and re-estimate the model's own parameters
 back to the process' (the process' gain 2 and time constants are the reference values: they generated the
 record).
+
+The diagnoses here try the default catalogue but the friction family (:data:`CATALOGUE`): friction is a
+force-to-velocity stage's effect (its tests: test_diagnosis_friction, test_diagnosis_stribeck, and the
+servo's hidden-effect cases in test_diagnosis), and each friction candidate runs the engine's closed loop at
+10 sub-steps: ~3/4 of an open-loop diagnosis' CPU on these records (test_tf_misestimated_model_is_parametric
+5.6 -> 1.2 s, the same verdict, re-fit and fit to the last digit, measured 2026-12-24).
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ from typer.testing import CliRunner
 from fopidlab.cli import app
 from fopidlab.config import load_config
 from fopidlab.diagnosis import Data, DiagnosisSettings, diagnose, parse_diagnose_section, write_outputs
-from fopidlab.diagnosis.extensions import EXTENSIONS
+from fopidlab.diagnosis.extensions import EXTENSIONS, default_catalogue
 from fopidlab.diagnosis.fit import fit_blocks
 from fopidlab.diagnosis.refit import (
     ARX_AROUND,
@@ -47,6 +53,9 @@ from fopidlab.models.plants import ArxPlant, DcMotorPlant, TransferFunctionPlant
 from fopidlab.sim.engine import Loop
 
 runner = CliRunner()
+#: the default catalogue but the friction family (module docstring)
+CATALOGUE = [e for e in default_catalogue() if e not in ("friction", "stribeck", "stribeck_velocity")]
+S = DiagnosisSettings(extensions=tuple(CATALOGUE))
 
 
 @functools.cache
@@ -127,7 +136,7 @@ def test_tf_missing_dead_time_is_named_with_the_model_refitted(tmp_path, seed, n
     within 5 %, and writes that model."""
     nominal, data, fitted = tf_case(seed, noise, (10.0, 1.0), 4.0, "first_order")
     assert fitted[1] > 12.0  # the wrong model's time constant absorbed the delay
-    d = diagnose(nominal, data)
+    d = diagnose(nominal, data, S)
     assert d.cause == "dead_time" and abs(d.parameters["dead_time"] - 4.0) <= data.dt, (d.parameters, d.steps)
     assert d.explanation["chosen"] == "both", d.steps
     assert d.refit["parameters"]["den[0]"] == pytest.approx(10.0, rel=0.05)
@@ -149,7 +158,7 @@ def test_tf_missing_pole_is_named_as_a_lag(seed):
     the model's stand-in dead time shrinks below half a sample."""
     nominal, data, fitted = tf_case(seed, 0.02, (40.0, 14.0, 1.0), 0.0, "fopdt")
     assert fitted[2] >= 1.5
-    d = diagnose(nominal, data)
+    d = diagnose(nominal, data, S)
     assert d.cause == "lag", (d.cause, d.parameters, d.steps)
     taus = sorted([d.parameters["lag"], d.refit["parameters"]["den[0]"]])
     assert taus == pytest.approx([4.0, 10.0], rel=0.15)
@@ -162,13 +171,13 @@ def test_tf_misestimated_model_is_parametric():
     with ``diagnose.refit.fix: [den[0]]`` the time constant stays 14 and a mechanism is needed instead."""
     _, data, _ = tf_case(2, 0.02, (10.0, 1.0), 0.0, "first_order")
     nominal = Loop(TransferFunctionPlant(num=[1.5], den=[14.0, 1.0]))
-    d = diagnose(nominal, data)
+    d = diagnose(nominal, data, S)
     assert d.cause == "refit" and d.parameters == {}, (d.cause, d.parameters, d.steps)
     assert d.explanation["chosen"] == "parametric"
     assert d.refit["parameters"]["gain"] == pytest.approx(2.0, rel=0.03)
     assert d.refit["parameters"]["den[0]"] == pytest.approx(10.0, rel=0.03)
     assert d.fit_after > 95.0 > d.fit_before
-    s = parse_diagnose_section({"refit": {"fix": ["den[0]"]}})
+    s = parse_diagnose_section({"refit": {"fix": ["den[0]"]}, "extensions": CATALOGUE})
     fixed = diagnose(nominal, data, s)
     assert fixed.refit is None or fixed.refit["parameters"]["den[0]"] == pytest.approx(14.0)
     assert fixed.explanation["refit_only"]["refit_change"].startswith("gain 1.5 ->")
@@ -218,12 +227,16 @@ def test_arx_with_a_negative_real_pole_is_kept_discrete(tmp_path):
     one line that says why."""
     nominal, data = wrong_delay_case(8, 0.05, 4, [30.0, 13.0, 1.0])
     assert negative_real_poles(nominal.plant.a).size == 1
-    d = diagnose(nominal, data)
+    d = diagnose(nominal, data, S)
     assert d.cause == "dead_time" and abs(d.parameters["dead_time"] - 4.0) <= data.dt
     assert "kept discrete" in d.steps[0] and d.fit_after > d.fit_before + 10.0
     model = tmp_path / "m.yaml"
     p = nominal.plant
-    model.write_text(yaml.safe_dump({"plant": {"type": "arx", "a": p.a, "b": p.b, "ts": p.ts}}))
+    model.write_text(
+        yaml.safe_dump(
+            {"plant": {"type": "arx", "a": p.a, "b": p.b, "ts": p.ts}, "diagnose": {"extensions": CATALOGUE}}
+        )
+    )
     csv = tmp_path / "d.csv"
     rows = [f"{t},{u},{y}" for t, u, y in zip(data.t, data.u, data.y, strict=True)]
     csv.write_text("t,u,y\n" + "\n".join(rows) + "\n")
@@ -235,7 +248,7 @@ def test_arx_with_a_negative_real_pole_is_kept_discrete(tmp_path):
     # a study: diagnose config with that model loads (kept discrete) and fopidlab run says so, as above
     config = tmp_path / "study.yaml"
     study = {"study": "diagnose", "name": "negpole", "plant": {"type": "arx", "a": p.a, "b": p.b, "ts": p.ts},
-             "diagnose": {"data": str(csv)}}  # fmt: skip
+             "diagnose": {"data": str(csv), "extensions": CATALOGUE}}  # fmt: skip
     config.write_text(yaml.safe_dump(study))
     assert isinstance(load_config(config).loop.plant, ArxPlant)
     ran = runner.invoke(app, ["run", str(config), "--quick", "--out", str(tmp_path / "run")])
@@ -335,7 +348,7 @@ def test_arx_joint_refit_names_the_nonlinearity_and_the_dead_time(tmp_path, nonl
     discrete and the joint fit runs on its re-fitted ARX the same way (main: backlash 0.187 + gain x 1.30,
     no dead time)."""
     nominal, data = arx_nonlinear_case(0, nonlinearity, noise)
-    d = diagnose(nominal, data)
+    d = diagnose(nominal, data, S)
     assert isinstance(d.cause, list) and set(d.cause) == {nonlinearity, "dead_time"}, (d.cause, d.steps)
     assert d.parameters[nonlinearity] == pytest.approx(0.2, rel=0.03)
     assert abs(d.parameters["dead_time"] - 3.0) <= data.dt
@@ -400,7 +413,7 @@ def test_refit_off_leaves_the_model_as_given():
     """``refit: false``: no joint candidate, the structural answer of the model as given (the partial dead
     time of the first-order case above)."""
     nominal, data, _ = tf_case(0, 0.02, (10.0, 1.0), 4.0, "first_order")
-    d = diagnose(nominal, data, DiagnosisSettings(refit=parse_diagnose_section({"refit": False}).refit))
+    d = diagnose(nominal, data, parse_diagnose_section({"refit": False, "extensions": CATALOGUE}))
     assert d.refit is None and d.explanation == {}
     assert not any(c.plant is not None for c in d.candidates)
 
