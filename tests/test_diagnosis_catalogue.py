@@ -8,6 +8,11 @@ engine at a 40 x finer step than the diagnosis' 10 x), noise a fraction of the o
 sizes drawn from the seed. Tolerances: 10 % on every size (the issue's for backlash, dead zone, saturation),
 one sample on a dead time. The full sweep (seeds 10, 11 x noise 1 %, 3 % x every scenario, short and long
 records) is ``test_seeded_sweep_acceptance`` (slow); its table is in docs/case-studies.md.
+
+The output-side cases and the lag / dead-time cases diagnose with the default catalogue but the friction
+family (:data:`NO_FRICTION`; each friction candidate runs the engine's closed loop at 10 sub-steps, ~1/3 to
+3/4 of an open-loop diagnosis' CPU). The input-side cases (the input map, the dead zone on the input levels,
+the closed-loop backlash), where a friction is a real competitor, keep the whole catalogue, as does the sweep.
 """
 
 from __future__ import annotations
@@ -37,12 +42,18 @@ from fopidlab.diagnosis import (
     simulate_closed_loop,
     write_outputs,
 )
+from fopidlab.diagnosis.extensions import default_catalogue
 from fopidlab.diagnosis.fit import _output_error_correction, fit_blocks, noise_model_check
 from fopidlab.diagnosis.identifiability import held_levels
 from fopidlab.diagnosis.settings import RefitSettings
 from fopidlab.models.nonlinearities import DeadZone
 from fopidlab.models.plants import TransferFunctionPlant
 from fopidlab.sim.engine import Loop
+
+#: the default catalogue but the friction family (module docstring)
+NO_FRICTION = DiagnosisSettings(
+    extensions=tuple(e for e in default_catalogue() if e not in ("friction", "stribeck", "stribeck_velocity"))
+)
 
 
 def _kinds(d) -> dict[str, list[frozenset[str]]]:
@@ -59,7 +70,7 @@ def test_sensor_resolution_and_level_dependent_gains_are_named(hidden, seed, noi
     """A coarse sensor resolution, a Wiener (output) and a Hammerstein (input) level-dependent gain hidden
     behind a linear first-order model: each is the cause, its size within 10 %."""
     c = first_order_open(hidden, seed, noise, 1200)
-    d = diagnose(c.nominal, c.data)
+    d = diagnose(c.nominal, c.data, None if hidden == "input_map" else NO_FRICTION)
     assert d.verdict == "cause" and d.cause == hidden, (d.cause, d.parameters, d.steps)
     assert d.parameters[hidden] == pytest.approx(c.truth[hidden], rel=0.10)
     assert d.fit_after > d.fit_before + 5.0
@@ -69,7 +80,7 @@ def test_sensor_lag_is_named_with_the_plant_lag_it_equals():
     """Open loop: a sensor lag and a plant lag are one operator on the record; the diagnosis finds the lag
     (its time constant within 10 %) and names the sensor lag as the alternative the record cannot rule out."""
     c = first_order_open("sensor_lag", 11, 0.03, 1200)
-    d = diagnose(c.nominal, c.data)
+    d = diagnose(c.nominal, c.data, NO_FRICTION)
     assert d.cause == "lag" and d.parameters["lag"] == pytest.approx(c.truth["sensor_lag"], rel=0.10)
     assert frozenset(("lag", "sensor_lag")) in _kinds(d)["same_record"]
     assert any("not tried separately: sensor_lag" in s for s in d.steps)
@@ -111,7 +122,7 @@ def test_an_effect_that_explains_an_out_of_catalogue_record_in_part_is_unexplain
     former miss, a slow load that an input quantizer of 0.38 followed on a 300-sample record, names no effect
     since issue 18: under the noise models the quantizer is not significant against the nominal model.)"""
     c = first_order_open(hidden, seed, noise, n)
-    d = diagnose(c.nominal, c.data)
+    d = diagnose(c.nominal, c.data, NO_FRICTION)
     assert d.verdict == "unexplained" and set(d.parameters) == {lead}, (d.verdict, d.parameters, d.steps)
     assert d.fit_after > d.fit_before + 2.0  # a significant improvement, yet only a part of the misfit
     if why == "noise_model":
@@ -128,7 +139,7 @@ def test_a_catalogue_effect_passes_both_partial_explanation_checks():
     the dead time explains the record, so neither check fires -- its residual is white noise that the
     output-error correction cannot predict, and its one-step prediction error is far below the nominal's."""
     c = first_order_open("dead_time", 11, 0.03, 1200)
-    d = diagnose(c.nominal, c.data)
+    d = diagnose(c.nominal, c.data, NO_FRICTION)
     assert d.verdict == "cause" and d.cause == "dead_time", (d.verdict, d.parameters, d.steps)
     # the output-error correction, fitted to white noise, changes the held-out SSE by less than the 5 %
     # a correction must gain to count (it overfits a little: -2.5 % here)
@@ -257,7 +268,7 @@ def test_offset_and_gain_separated_by_the_transient():
     rest separates them (before the heat arrives the output is the offset): both named, within 1 %, and no
     note that they are confounded."""
     loop, data = _single_level_case(1200, 2.0, 1.15, 0.05, 0.0)
-    d = diagnose(loop, data)
+    d = diagnose(loop, data, NO_FRICTION)
     assert set(d.parameters) == {"gain", "offset"}
     assert d.parameters["gain"] == pytest.approx(1.15, rel=0.01)
     assert d.parameters["offset"] == pytest.approx(2.0, rel=0.01)
