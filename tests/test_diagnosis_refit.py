@@ -20,6 +20,7 @@ servo's hidden-effect cases in test_diagnosis), and each friction candidate runs
 from __future__ import annotations
 
 import functools
+import json
 import zlib
 
 import numpy as np
@@ -227,9 +228,6 @@ def test_arx_with_a_negative_real_pole_is_kept_discrete(tmp_path):
     one line that says why."""
     nominal, data = wrong_delay_case(8, 0.05, 4, [30.0, 13.0, 1.0])
     assert negative_real_poles(nominal.plant.a).size == 1
-    d = diagnose(nominal, data, S)
-    assert d.cause == "dead_time" and abs(d.parameters["dead_time"] - 4.0) <= data.dt
-    assert "kept discrete" in d.steps[0] and d.fit_after > d.fit_before + 10.0
     model = tmp_path / "m.yaml"
     p = nominal.plant
     model.write_text(
@@ -243,6 +241,10 @@ def test_arx_with_a_negative_real_pole_is_kept_discrete(tmp_path):
     out = tmp_path / "out"
     result = runner.invoke(app, ["diagnose", "--model", str(model), "--data", str(csv), "--out", str(out)])
     assert result.exit_code == 0, result.output
+    # the diagnosis itself, read from the command's diagnosis.json (the library call it wraps, not run twice)
+    d = json.loads(next(out.rglob("diagnosis.json")).read_text())
+    assert d["cause"] == "dead_time" and abs(d["parameters"]["dead_time"] - 4.0) <= data.dt
+    assert "kept discrete" in d["selection"][0] and d["fit_after"] > d["fit_before"] + 10.0
     ext = load_config(next(out.rglob("extended_model.yaml"))).loop.plant
     assert isinstance(ext, ArxPlant) and negative_real_poles(ext.a).size == 0
     # a study: diagnose config with that model loads (kept discrete) and fopidlab run says so, as above
