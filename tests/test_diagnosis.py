@@ -74,6 +74,14 @@ runner = CliRunner()
 same_cases = pytest.mark.xdist_group("diagnosis_seeded_cases")
 
 EFFECTS = ("dead_time", "lag", "backlash", "dead_zone", "saturation", "gain")
+#: the default catalogue but the friction family, for the first-order and ARX records of thermal-type
+#: processes below (the output-side effects, the wrong dead time): a friction is a force-to-velocity stage's
+#: effect (its tests: test_diagnosis_friction, test_diagnosis_stribeck, and the servo cases here, which keep
+#: the whole catalogue), and each friction candidate runs the engine's closed loop at 10 sub-steps: ~1/3 to
+#: 3/4 of such a diagnosis' CPU, the same verdicts and numbers (2026-12-24). The slow sweeps keep it all.
+NO_FRICTION = DiagnosisSettings(
+    extensions=tuple(e for e in default_catalogue() if e not in ("friction", "stribeck", "stribeck_velocity"))
+)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -761,7 +769,7 @@ def diagnosed_first_order(kind: str, seed: int, noise: float):
     """(loop, data, diagnose(loop, data)) of :func:`first_order_case`, once per worker: the resonance case
     (seed 0) is read by two tests (``same_resonance``); the tests only read it."""
     loop, data, _ = first_order_case(kind, seed, noise)
-    return loop, data, diagnose(loop, data)
+    return loop, data, diagnose(loop, data, NO_FRICTION)
 
 
 same_resonance = pytest.mark.xdist_group("diagnosis_first_order_resonance")
@@ -794,7 +802,7 @@ def test_sensor_clipping_is_named(seed, noise):
     """A linear model of a process whose measurement is clipped at the top by the sensor range: the cause is
     the sensor range, its limit within 10 % of the truth, the extended model explains the record."""
     loop, data, limit = first_order_case("clip", seed, noise)
-    d = diagnose(loop, data)
+    d = diagnose(loop, data, NO_FRICTION)
     assert d.verdict == "cause" and d.cause == "sensor_clip", (d.cause, d.parameters, d.steps)
     assert d.parameters["sensor_clip"] == pytest.approx(limit, rel=0.10)
     assert d.fit_after > d.fit_before + 10.0
@@ -821,7 +829,7 @@ def test_short_record_verdict():
     n = 61
     short = Data(t=data.t[:n], y=data.y[:n], u=data.u[:n], r=None, dt=data.dt, kind="open", y_offset=0.0,
                  u_offset=0.0, source="short")  # fmt: skip
-    d = diagnose(loop, short)
+    d = diagnose(loop, short, NO_FRICTION)
     assert d.verdict in ("none", "unexplained", "cause") and d.remaining["predictable"] is False
 
 
@@ -901,7 +909,7 @@ def test_refit_names_the_missing_dead_time(tmp_path, seed, noise, delay, den):
     the verdict names the dead time within one sample, and the extended model written is the re-fitted
     ARX with that delay."""
     nominal, data = wrong_delay_case(seed, noise, delay, den)
-    d = diagnose(nominal, data)
+    d = diagnose(nominal, data, NO_FRICTION)
     assert d.refit is not None, d.steps
     assert d.cause == "dead_time" and abs(d.parameters["dead_time"] - delay * data.dt) <= data.dt, (
         d.parameters
@@ -924,7 +932,7 @@ def test_refit_adds_no_dead_time_when_there_is_none(seed):
     orders (an equation-error ARX needs more to simulate well), but any dead time it names is within one
     sample of the truth, 0."""
     nominal, data = wrong_delay_case(seed, 0.01, 0, [30.0, 13.0, 1.0])
-    d = diagnose(nominal, data)
+    d = diagnose(nominal, data, NO_FRICTION)
     assert d.parameters.get("dead_time", 0.0) <= data.dt, (d.cause, d.parameters, d.steps)
     if d.refit is not None:
         assert d.fit_after > d.fit_before or d.cause == "refit"
