@@ -14,7 +14,9 @@ The diagnoses here try the default catalogue but the friction family (:data:`CAT
 force-to-velocity stage's effect (its tests: test_diagnosis_friction, test_diagnosis_stribeck, and the
 servo's hidden-effect cases in test_diagnosis), and each friction candidate runs the engine's closed loop at
 10 sub-steps: ~3/4 of an open-loop diagnosis' CPU on these records (test_tf_misestimated_model_is_parametric
-5.6 -> 1.2 s, the same verdict, re-fit and fit to the last digit, measured 2026-12-24).
+5.6 -> 1.2 s, the same verdict, re-fit and fit to the last digit, measured 2026-12-24). The records with
+a backlash or a dead zone keep the whole catalogue: there a friction is a real competitor of the
+input-side effect.
 """
 
 from __future__ import annotations
@@ -350,7 +352,7 @@ def test_arx_joint_refit_names_the_nonlinearity_and_the_dead_time(tmp_path, nonl
     discrete and the joint fit runs on its re-fitted ARX the same way (main: backlash 0.187 + gain x 1.30,
     no dead time)."""
     nominal, data = arx_nonlinear_case(0, nonlinearity, noise)
-    d = diagnose(nominal, data, S)
+    d = diagnose(nominal, data)  # the whole catalogue: friction competes with an input-side effect
     assert isinstance(d.cause, list) and set(d.cause) == {nonlinearity, "dead_time"}, (d.cause, d.steps)
     assert d.parameters[nonlinearity] == pytest.approx(0.2, rel=0.03)
     assert abs(d.parameters["dead_time"] - 3.0) <= data.dt
