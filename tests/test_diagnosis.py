@@ -586,13 +586,21 @@ def _export_case(
     return model, csv, truth
 
 
-def test_cli_open_loop_outputs(tmp_path):
-    model, csv, truth = _export_case(tmp_path, "servo_open", ("backlash",))
+@same_cases
+def test_open_loop_outputs(tmp_path):
+    """The files of a diagnosis (what ``fopidlab diagnose`` writes: :func:`write_outputs` on its result) for
+    the servo_open backlash case, diagnosed once per worker (``diagnosed_case``, shared with
+    test_hidden_effect_servo_open_loop[backlash]); the command's own wiring (model and CSV loading, the
+    printed cause, diagnosis.json) is tested by test_fractional_commands.py::test_diagnose_a_fractional_model,
+    test_diagnosis_refit.py::test_arx_with_a_negative_real_pole_is_kept_discrete, test_diagnosis_records.py
+    and test_extended_model_reproduces_the_diagnosis below."""
+    from fopidlab.diagnosis import write_outputs
+
+    nominal, data, truth, diag = diagnosed_case("servo_open", ("backlash",), 0)
     out = tmp_path / "out"
-    result = runner.invoke(app, ["diagnose", "--model", str(model), "--data", str(csv), "--out", str(out)])
-    assert result.exit_code == 0, result.output
-    assert "cause: backlash" in result.output
+    summary = write_outputs(diag, out, "servo_open")
     d = json.loads((out / "diagnosis.json").read_text())
+    assert d["cause"] == summary["cause"]
     for key in ("cause", "parameters", "fit_before", "fit_after", "gain", "candidates", "residual_tests"):
         assert key in d
     assert d["cause"] == "backlash"
