@@ -642,16 +642,21 @@ def test_extended_model_reproduces_the_diagnosis(tmp_path):
 
 
 def test_study_diagnose_config(tmp_path):
-    """``study: diagnose`` in a config, run by ``fopidlab run``; the data path relative to the config."""
+    """``study: diagnose`` in a config, run by ``fopidlab run``; the data path relative to the config; its
+    ``extensions`` (the linear effects and the input nonlinearities: the whole catalogue on this record is
+    test_hidden_effect_incubator_open_loop's) and ``max_effects`` keys."""
     model, csv, truth = _export_case(tmp_path, "incubator_open", ("gain",))
     doc = yaml.safe_load(model.read_text())
-    doc.update({"name": "inc", "study": "diagnose", "diagnose": {"data": csv.name, "max_effects": 1}})
+    catalogue = ["dead_time", "lag", "gain", "offset", "backlash", "dead_zone", "saturation"]
+    diag = {"data": csv.name, "max_effects": 1, "extensions": catalogue}
+    doc.update({"name": "inc", "study": "diagnose", "diagnose": diag})
     cfg_path = tmp_path / "diag.yaml"
     cfg_path.write_text(yaml.safe_dump(doc))
     result = runner.invoke(app, ["run", str(cfg_path), "--out", str(tmp_path / "o")])
     assert result.exit_code == 0, result.output
     d = json.loads((tmp_path / "o" / "diagnosis.json").read_text())
     assert d["cause"] == "gain" and d["parameters"]["gain"] == pytest.approx(truth["gain"], rel=0.05)
+    assert d["settings"]["extensions"] == catalogue and d["settings"]["max_effects"] == 1
 
 
 def test_diagnose_section_errors(tmp_path):
