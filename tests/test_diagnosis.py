@@ -74,6 +74,14 @@ runner = CliRunner()
 same_cases = pytest.mark.xdist_group("diagnosis_seeded_cases")
 
 EFFECTS = ("dead_time", "lag", "backlash", "dead_zone", "saturation", "gain")
+#: the default catalogue but the friction family, for the first-order and ARX records of thermal-type
+#: processes below (the output-side effects, the wrong dead time): a friction is a force-to-velocity stage's
+#: effect (its tests: test_diagnosis_friction, test_diagnosis_stribeck, and the servo cases here, which keep
+#: the whole catalogue), and each friction candidate runs the engine's closed loop at 10 sub-steps: ~1/3 to
+#: 3/4 of such a diagnosis' CPU, the same verdicts and numbers (2026-12-24). The slow sweeps keep it all.
+NO_FRICTION = DiagnosisSettings(
+    extensions=tuple(e for e in default_catalogue() if e not in ("friction", "stribeck", "stribeck_velocity"))
+)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -578,13 +586,21 @@ def _export_case(
     return model, csv, truth
 
 
-def test_cli_open_loop_outputs(tmp_path):
-    model, csv, truth = _export_case(tmp_path, "servo_open", ("backlash",))
+@same_cases
+def test_open_loop_outputs(tmp_path):
+    """The files of a diagnosis (what ``fopidlab diagnose`` writes: :func:`write_outputs` on its result) for
+    the servo_open backlash case, diagnosed once per worker (``diagnosed_case``, shared with
+    test_hidden_effect_servo_open_loop[backlash]); the command's own wiring (model and CSV loading, the
+    printed cause, diagnosis.json) is tested by test_fractional_commands.py::test_diagnose_a_fractional_model,
+    test_diagnosis_refit.py::test_arx_with_a_negative_real_pole_is_kept_discrete, test_diagnosis_records.py
+    and test_extended_model_reproduces_the_diagnosis below."""
+    from fopidlab.diagnosis import write_outputs
+
+    nominal, data, truth, diag = diagnosed_case("servo_open", ("backlash",), 0)
     out = tmp_path / "out"
-    result = runner.invoke(app, ["diagnose", "--model", str(model), "--data", str(csv), "--out", str(out)])
-    assert result.exit_code == 0, result.output
-    assert "cause: backlash" in result.output
+    summary = write_outputs(diag, out, "servo_open")
     d = json.loads((out / "diagnosis.json").read_text())
+    assert d["cause"] == summary["cause"]
     for key in ("cause", "parameters", "fit_before", "fit_after", "gain", "candidates", "residual_tests"):
         assert key in d
     assert d["cause"] == "backlash"
@@ -626,16 +642,21 @@ def test_extended_model_reproduces_the_diagnosis(tmp_path):
 
 
 def test_study_diagnose_config(tmp_path):
-    """``study: diagnose`` in a config, run by ``fopidlab run``; the data path relative to the config."""
+    """``study: diagnose`` in a config, run by ``fopidlab run``; the data path relative to the config; its
+    ``extensions`` (the linear effects and the input nonlinearities: the whole catalogue on this record is
+    test_hidden_effect_incubator_open_loop's) and ``max_effects`` keys."""
     model, csv, truth = _export_case(tmp_path, "incubator_open", ("gain",))
     doc = yaml.safe_load(model.read_text())
-    doc.update({"name": "inc", "study": "diagnose", "diagnose": {"data": csv.name, "max_effects": 1}})
+    catalogue = ["dead_time", "lag", "gain", "offset", "backlash", "dead_zone", "saturation"]
+    diag = {"data": csv.name, "max_effects": 1, "extensions": catalogue}
+    doc.update({"name": "inc", "study": "diagnose", "diagnose": diag})
     cfg_path = tmp_path / "diag.yaml"
     cfg_path.write_text(yaml.safe_dump(doc))
     result = runner.invoke(app, ["run", str(cfg_path), "--out", str(tmp_path / "o")])
     assert result.exit_code == 0, result.output
     d = json.loads((tmp_path / "o" / "diagnosis.json").read_text())
     assert d["cause"] == "gain" and d["parameters"]["gain"] == pytest.approx(truth["gain"], rel=0.05)
+    assert d["settings"]["extensions"] == catalogue and d["settings"]["max_effects"] == 1
 
 
 def test_diagnose_section_errors(tmp_path):
@@ -761,7 +782,7 @@ def diagnosed_first_order(kind: str, seed: int, noise: float):
     """(loop, data, diagnose(loop, data)) of :func:`first_order_case`, once per worker: the resonance case
     (seed 0) is read by two tests (``same_resonance``); the tests only read it."""
     loop, data, _ = first_order_case(kind, seed, noise)
-    return loop, data, diagnose(loop, data)
+    return loop, data, diagnose(loop, data, NO_FRICTION)
 
 
 same_resonance = pytest.mark.xdist_group("diagnosis_first_order_resonance")
@@ -794,7 +815,7 @@ def test_sensor_clipping_is_named(seed, noise):
     """A linear model of a process whose measurement is clipped at the top by the sensor range: the cause is
     the sensor range, its limit within 10 % of the truth, the extended model explains the record."""
     loop, data, limit = first_order_case("clip", seed, noise)
-    d = diagnose(loop, data)
+    d = diagnose(loop, data, NO_FRICTION)
     assert d.verdict == "cause" and d.cause == "sensor_clip", (d.cause, d.parameters, d.steps)
     assert d.parameters["sensor_clip"] == pytest.approx(limit, rel=0.10)
     assert d.fit_after > d.fit_before + 10.0
@@ -821,7 +842,7 @@ def test_short_record_verdict():
     n = 61
     short = Data(t=data.t[:n], y=data.y[:n], u=data.u[:n], r=None, dt=data.dt, kind="open", y_offset=0.0,
                  u_offset=0.0, source="short")  # fmt: skip
-    d = diagnose(loop, short)
+    d = diagnose(loop, short, NO_FRICTION)
     assert d.verdict in ("none", "unexplained", "cause") and d.remaining["predictable"] is False
 
 
@@ -901,7 +922,7 @@ def test_refit_names_the_missing_dead_time(tmp_path, seed, noise, delay, den):
     the verdict names the dead time within one sample, and the extended model written is the re-fitted
     ARX with that delay."""
     nominal, data = wrong_delay_case(seed, noise, delay, den)
-    d = diagnose(nominal, data)
+    d = diagnose(nominal, data, NO_FRICTION)
     assert d.refit is not None, d.steps
     assert d.cause == "dead_time" and abs(d.parameters["dead_time"] - delay * data.dt) <= data.dt, (
         d.parameters
@@ -924,7 +945,7 @@ def test_refit_adds_no_dead_time_when_there_is_none(seed):
     orders (an equation-error ARX needs more to simulate well), but any dead time it names is within one
     sample of the truth, 0."""
     nominal, data = wrong_delay_case(seed, 0.01, 0, [30.0, 13.0, 1.0])
-    d = diagnose(nominal, data)
+    d = diagnose(nominal, data, NO_FRICTION)
     assert d.parameters.get("dead_time", 0.0) <= data.dt, (d.cause, d.parameters, d.steps)
     if d.refit is not None:
         assert d.fit_after > d.fit_before or d.cause == "refit"
