@@ -19,7 +19,7 @@ from fopidlab.models.controllers import FOPID, PID
 from fopidlab.models.nonlinearities import Backlash
 from fopidlab.models.plants import DcMotorPlant
 from fopidlab.sim.engine import EarlyStop, Loop, Outcome, SimulationSettings, simulate
-from fopidlab.sim.kernel_steps import RUN_MIN
+from fopidlab.sim.kernel_ring import RUN_MIN
 
 FIELDS = ("ise", "iae", "itse", "itae", "y_peak", "t_peak", "y_final", "status", "y_rec", "u_rec", "v_rec",
           "ie", "isu", "iau", "tvu", "sat_time", "u_ss")  # fmt: skip

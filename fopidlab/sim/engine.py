@@ -86,7 +86,8 @@ from fopidlab.models.nonlinearities import (
 from fopidlab.models.plants import Plant
 from fopidlab.sim.excitation import Excitation, Signal
 from fopidlab.sim.kernel import kernel_for_codes
-from fopidlab.sim.kernel_steps import RUN_MIN, plant_step, plant_step_each
+from fopidlab.sim.kernel_ring import RUN_MIN
+from fopidlab.sim.kernel_steps import plant_step, plant_step_each
 from fopidlab.sim.loop import (
     _NO_INPUT,
     _NO_SAMPLER,

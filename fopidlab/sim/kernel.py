@@ -38,6 +38,18 @@ from fopidlab.sim.kernel_chunk import (
     _chunk_take,
     chain8_codes,
 )
+from fopidlab.sim.kernel_ring import (
+    _read_delayed,
+    _read_delayed_each,
+    _read_delayed_hold,
+    _read_held,
+    _read_runs,
+    _regrid,
+    _ring_sizes,
+    _runs_to_copy,
+    _store_input,
+    _store_sample,
+)
 from fopidlab.sim.kernel_steps import (
     _compact,
     _gather_modes,
@@ -48,31 +60,24 @@ from fopidlab.sim.kernel_steps import (
     _plant_step3,
     _plant_step_c,
     _plant_step_each,
-    _read_delayed,
-    _read_delayed_each,
-    _read_delayed_hold,
-    _read_runs,
     _record,
-    _regrid,
-    _runs_to_copy,
     _sampled_costs,
     _sampled_output,
     _sampled_update,
-    _store_input,
-    _store_sample,
     _write_lane,
+    _zero_lane,
     noise_at,
     plant_step,
 )
 from fopidlab.sim.loop import _FASTMATH, N_ACC
 
 #: numba's disk cache of a function is checked against its own file only; the kernel compiles in the helpers
-#: of kernel_steps.py and the constants of loop.py, so a digest of those sources goes into its cache key
-#: (its qualified name): an edit there recompiles the kernel instead of loading a stale one
+#: of kernel_steps.py, kernel_ring.py, kernel_chunk.py and the constants of loop.py, so a digest of those
+#: sources goes into its cache key (its qualified name): an edit there recompiles the kernel
 _HELPER_SOURCES = hashlib.sha256(
     b"".join(
         (Path(__file__).parent / name).read_bytes()
-        for name in ("kernel_steps.py", "kernel_chunk.py", "loop.py")
+        for name in ("kernel_steps.py", "kernel_ring.py", "kernel_chunk.py", "loop.py")
     )
 ).hexdigest()[:12]
 
@@ -153,20 +158,7 @@ def _kernel(
     Mc = cplx_l.shape[4]
     S = codes.shape[0]
     nseg = seg_lv.shape[0]
-    nlv = lv_M.shape[0]
-    Lmax = 0.0
-    for j in range(Lp.shape[0]):
-        Lmax = max(Lmax, Lp[j])
-    # ring of the plant-input history per level: it always holds the last L + 3 dt (what any level reads and
-    # any re-grid needs), with room to spare for the samples written since
-    R_l = np.empty(nlv, dtype=np.int64)
-    F_l = np.empty(nlv, dtype=np.int64)
-    Rmax = 2
-    for a in range(nlv):
-        hl = dt / lv_M[a]
-        F_l[a] = int(math.ceil((Lmax + 3.0 * dt) / hl)) + 2
-        R_l[a] = int(math.ceil((Lmax + 5.0 * dt) / hl)) + 4
-        Rmax = max(Rmax, R_l[a])
+    R_l, F_l, Rmax = _ring_sizes(dt, lv_M, Lp)  # the plant-input history per level
     n_total = 0
     for q in range(nseg):
         n_total += seg_n[q] * lv_M[seg_lv[q]]
@@ -501,33 +493,10 @@ def _kernel(
                                     if (k0 + c + 1) % per == 0:
                                         _record(rec_y, rec_u, rec_v, k0 + c + 1, per, cand, Yb[c + 1], Ub[c],
                                                 Vb[c], nb, full)  # fmt: skip
-                            # (else step by step the chain and the history); the 8 steps' costs in one pass
-                            for c in range(8 if not chain8 else 0):
-                                _chunk_take(Ub, c, u, v, clip, has_sat, nb)
-                                for s in range(S):  # (the chain as in the plain step)
-                                    if has_sat and codes[s] == NL_SATURATION:
-                                        for j in range(nb):
-                                            v_in[j] = v[j]
-                                        _nl_stage(NL_SATURATION, prm_b, s, v, nls, nb)
-                                        for j in range(nb):
-                                            if v[j] != v_in[j]:
-                                                clip[j] = 1.0
-                                    else:
-                                        _nl_stage(codes[s], prm_b, s, v, nls, nb)
-                                kidx += 1
-                                slot = kidx % R
-                                jflag[slot] = held
-                                _chunk_store(ring, slot, v, clip, Cb, c, nb)
-                                if kidx % (Mq * rec_stride) == 0:
-                                    _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, cand, Yb[c + 1], u, v,
-                                            nb, full)  # fmt: skip
-                            _chunk_clocks(kk, t_base, h, dt, t_c0, Wc)
-                            _chunk_costs8(Wc, r, Yb, Ub, Cb, acc, ussb, u_last, y, nb)
-                            step += 8
-                            kk_next = kk + 8
-                            continue
-                        _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb)
-                        for c in range(nc):
+                        else:
+                            _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb)
+                        # (else step by step the chain and the history; a chunk of 8: its costs in one pass)
+                        for c in range(nc if not (nc == 8 and chain8) else 0):
                             _chunk_take(Ub, c, u, v, clip, has_sat, nb)
                             for s in range(S):  # (the chain as in the plain step)
                                 if has_sat and codes[s] == NL_SATURATION:
@@ -539,12 +508,23 @@ def _kernel(
                                             clip[j] = 1.0
                                 else:
                                     _nl_stage(codes[s], prm_b, s, v, nls, nb)
-                            step, kidx = _chunk_end(
-                                kk + c, kidx, step, t_base, h, dt, t_c0, r, held, ring, jflag, R, v, y,
-                                Yb[c + 1], acc, u, ussb, u_last, clip, nb,
-                            )  # fmt: skip
-                            if kidx % (Mq * rec_stride) == 0:
-                                _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, cand, y, u, v, nb, full)
+                            if nc == 8:
+                                kidx += 1
+                                slot = kidx % R
+                                jflag[slot] = held
+                                _chunk_store(ring, slot, v, clip, Cb, c, nb)
+                            else:
+                                step, kidx = _chunk_end(
+                                    kk + c, kidx, step, t_base, h, dt, t_c0, r, held, ring, jflag, R, v, y,
+                                    Yb[c + 1], acc, u, ussb, u_last, clip, nb,
+                                )  # fmt: skip
+                            if kidx % (Mq * rec_stride) == 0:  # (y is Yb[c + 1] after _chunk_end)
+                                _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, cand, Yb[c + 1], u, v,
+                                        nb, full)  # fmt: skip
+                        if nc == 8:
+                            _chunk_clocks(kk, t_base, h, dt, t_c0, Wc)
+                            _chunk_costs8(Wc, r, Yb, Ub, Cb, acc, ussb, u_last, y, nb)
+                            step += 8
                         kk_next = kk + nc
                         continue
                 step += 1
@@ -587,20 +567,7 @@ def _kernel(
                                 rec_v[0, cand[j]] = v[j]
                     # -- the held input behind the dead time: v[k - Di - 1] on the step's first part,
                     # v[k - Di] on the rest (the split ZOH pair G0, G1 of delayed_input_weights)
-                    slot = kidx % R
-                    for j in range(nb):
-                        ring[slot, j] = v[j]
-                    if each_delay:
-                        for j in range(nb):
-                            ia = kidx - Di_b[j] - 1
-                            w0[j] = ring[ia % R, j] if ia >= 0 else 0.0
-                            w1[j] = ring[(ia + 1) % R, j] if ia >= -1 else 0.0
-                    else:
-                        ia = kidx - Di - 1
-                        ib = kidx - Di
-                        for j in range(nb):
-                            w0[j] = ring[ia % R, j] if ia >= 0 else 0.0
-                            w1[j] = ring[ib % R, j] if ib >= 0 else 0.0
+                    _read_held(ring, R, kidx, v, Di, Di_b, each_delay, w0, w1, nb)
                     # the output at the step's start, its right limit (a biproper plant's jumps with u)
                     _sampled_output(ys, w0, w1, Hs, Cp, xp, c_y0, dyo, each, b0, n, nb)
                     if du != 0.0:
@@ -784,23 +751,7 @@ def _kernel(
                         if not alive[j]:
                             if each_delay and mst[6] > 0:  # (before the first lane's history is zeroed)
                                 _runs_to_copy(ring, R, kidx, Di_b, nb, ring2, mst)
-                            for i in range(n):
-                                xp[i, j] = 0.0
-                            for m in range(Mr):
-                                xr[m, j] = 0.0
-                            for m in range(Mc):
-                                xcr[m, j] = 0.0
-                                xci[m, j] = 0.0
-                            for a in range(R):  # (rows >= R are read by no level before rewritten)
-                                ring[a, j] = 0.0
-                                jring[a, j] = 0.0
-                            y[j] = 0.0
-                            if sampled:  # at rest at the offset, the controller's memory cleared
-                                for m in range(nw):
-                                    hist[m, j] = 0.0
-                                u[j] = 0.0
-                                v[j] = 0.0
-                                y[j] = c_y0
+                            _zero_lane(j, xp, xr, xcr, xci, ring, jring, R, y, u, v, hist, sampled, c_y0)
                     if stopping:  # a block whose candidates all stopped or diverged ends here; else the
                         n_live = 0  # live lanes move to the front once an eighth of them is frozen
                         for j in range(nb):

@@ -24,13 +24,8 @@ from __future__ import annotations
 import numba
 
 from fopidlab.models.nonlinearities import NL_BACKLASH, NL_SATURATION, nl_step_scalar
-from fopidlab.sim.kernel_steps import (
-    _plant_step_c,
-    _plant_step_each,
-    _read_delayed,
-    _store_sample,
-    plant_step,
-)
+from fopidlab.sim.kernel_ring import _read_delayed, _store_sample
+from fopidlab.sim.kernel_steps import _plant_step_c, _plant_step_each, plant_step
 from fopidlab.sim.loop import _FASTMATH
 
 #: the longest chunk (steps; a chunk of this length takes the unrolled :func:`_chunk_modes8`): ``Yb``
