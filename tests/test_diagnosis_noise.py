@@ -244,8 +244,8 @@ def test_second_effect_is_grown_on_the_chosen_and_the_best_output_error_singles(
     """The round-4 mechanism sweep's two misses (seeds 31 and 32) and the record that the wider beam first
     broke (seed 30; benchmarks/diagnosis_sweep.mechanism_open, noise 3 %, the generator's drawn sizes the
     truth): with the second effect grown on the chosen single effect and on the singles of lower held-out
-    output-error SSE, significant alone or not (``selection._stage2_heads``), and each head's best pairs
-    refined (``selection._ranked_on_head``), the pair is named, each size within 1 % (measured: friction
+    output-error SSE, significant alone or not (``choice._stage2_heads``), and each head's best pairs
+    refined (``choice._ranked_on_head``), the pair is named, each size within 1 % (measured: friction
     1.8228 for 1.8173, offset 0.4516 for 0.4513; dead time 3.3979 s for 3.4055 s, saturation 0.6052 for
     0.6062; friction 1.1247 for 1.1214, offset -0.6587 for -0.6576). Each reduced catalogue holds the wrong
     answer the code gave before (checked: each case fails there); the whole catalogue is

@@ -36,6 +36,7 @@ The package, one module per step (each imports only the ones before it):
 * :mod:`.significance` -- the statistics that judge a fit (held-out test, remaining input-driven structure,
   noise-model check);
 * :mod:`.selection` -- the selection of the cause and the verdict (:func:`diagnose`);
+* :mod:`.choice` -- the pick among candidates, the nested F test, forward selection's second step;
 * :mod:`.retune` -- re-tuning the controller on the extended model;
 * :mod:`.report` -- diagnosis.json, report.md, extended_model.yaml, figures, the printed summary;
 * :mod:`.specmatch` -- spec matching without a record;
@@ -49,6 +50,7 @@ BLAS thread switch in :mod:`fopidlab.threads`.
 """
 
 from fopidlab.diagnosis import fractional_order as _fractional_order  # noqa: F401  (registers the extension)
+from fopidlab.diagnosis.choice import PARSIMONY
 from fopidlab.diagnosis.data import Data, StepInfo, load_data, reference_step
 from fopidlab.diagnosis.export import loop_to_dict
 from fopidlab.diagnosis.extensions import CAUSES, EXTENSIONS, Context, Extension, extended_loop, resolvable
@@ -64,7 +66,7 @@ from fopidlab.diagnosis.report import (
 )
 from fopidlab.diagnosis.retune import retune_controller, retune_on, spec_of
 from fopidlab.diagnosis.run import load_model, resolve_data_path, run_diagnosis
-from fopidlab.diagnosis.selection import PARSIMONY, Diagnosis, diagnose
+from fopidlab.diagnosis.selection import Diagnosis, diagnose
 from fopidlab.diagnosis.settings import DiagnosisSettings, RetuneSettings, SpecTarget, parse_diagnose_section
 from fopidlab.diagnosis.specmatch import match_step_specs, run_spec_match
 from fopidlab.sysid.residuals import autocorrelation, cross_correlation, nrmse_fit, residual_tests
