@@ -352,41 +352,10 @@ def _plant_step_c(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused)
     be negative as far as LLVM knows), and that select per lane turned the loads of the per-candidate C into
     gathers (the pass 2.5x as long as the shared plant's); unsigned, they are plain vector loads. The same
     arithmetic in the same order (the same bits)."""
-    ub0 = uint64(b0)
-    if fused and n == 3:
-        p00, p01, p02 = Phi[0, 0], Phi[0, 1], Phi[0, 2]
-        p10, p11, p12 = Phi[1, 0], Phi[1, 1], Phi[1, 2]
-        p20, p21, p22 = Phi[2, 0], Phi[2, 1], Phi[2, 2]
-        a0, a1, a2 = G0[0], G0[1], G0[2]
-        g0, g1, g2 = G1[0], G1[1], G1[2]
-        for j in range(uint64(nb)):
-            c = ub0 + j
-            wa = w0[j]
-            wb = w1[j]
-            x0 = xp[0, j]
-            x1 = xp[1, j]
-            x2 = xp[2, j]
-            t0 = a0 * wa + g0 * wb
-            t0 += p00 * x0
-            t0 += p01 * x1
-            t0 += p02 * x2
-            t1 = a1 * wa + g1 * wb
-            t1 += p10 * x0
-            t1 += p11 * x1
-            t1 += p12 * x2
-            t2 = a2 * wa + g2 * wb
-            t2 += p20 * x0
-            t2 += p21 * x1
-            t2 += p22 * x2
-            xp[0, j] = t0
-            xp[1, j] = t1
-            xp[2, j] = t2
-            yy = 0.0 * wb
-            yy += Cp[0, c] * t0
-            yy += Cp[1, c] * t1
-            yy += Cp[2, c] * t2
-            ynew[j] = yy
+    if fused and n == 3:  # (the kernel calls the fused pass directly; here for the other callers)
+        _plant_c3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0)
         return
+    ub0 = uint64(b0)
     for i in range(n):
         g0i = G0[i]
         g1i = G1[i]
