@@ -39,7 +39,7 @@ CHUNK_MIN_MODES = 6
 CHUNK_MIN_LANES = 48
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _chunk_len(kk, nsteps, step, check_mask, n_total, Di):
     """How many steps from sub-step ``kk`` on one chunk may take: none of them the segment's last, a
     divergence check or the horizon's last step (the kernel records within a chunk); at most ``Di`` (the
@@ -48,7 +48,7 @@ def _chunk_len(kk, nsteps, step, check_mask, n_total, Di):
     return min(nc, check_mask - (step & check_mask))
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _chunk_plant(
     nc, kidx, Di, f, R, ring, jring, jflag, du, dyo, each, each_c, fused_each,
     Phi, G0, G1, Phi1, G01, G11, Cp, Dp, Cp1, Dp1, xp, xtmp, w0, w1, y, Yb, n, nb, b0,
@@ -81,7 +81,7 @@ def _chunk_plant(
                 ynew[j] += dyo
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb):
     """The real modes' ``nc`` steps of a chunk under the constant reference ``r``: z[k+1] = a z[k] + g y[k]
     + b_r r and u[k+1] = (drb r - dy_eff y[k+1]) + the sum of the modes in order, two modes per pass (the
@@ -108,7 +108,7 @@ def _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb):
                 Ub[c, j] += x
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _chunk_modes8(Yb, Ub, ra, rg, rbr, xr, rv, drb, dy_eff, Mr, nb):
     """:func:`_chunk_modes` of a chunk of exactly 8 steps, unrolled: a mode pair's states and coefficients
     stay in registers over the 8 steps and each pair is one vectorized pass over the block (one entry of
@@ -189,7 +189,7 @@ def _chunk_modes8(Yb, Ub, ra, rg, rbr, xr, rv, drb, dy_eff, Mr, nb):
             xr[m, j] = x
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _chunk_take(Ub, c, u, v, clip, has_sat, nb):
     """Step c's controller output into u and the chain's input v (a saturation's clipping flag reset)."""
     for j in range(nb):
@@ -200,7 +200,7 @@ def _chunk_take(Ub, c, u, v, clip, has_sat, nb):
             clip[j] = 0.0
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _chunk_end(
     kc, kidx, step, t_base, h, dt, t_c0, r, held, ring, jflag, R, v, y, ynew, acc, u, ussb, u_last, clip, nb
 ):  # fmt: skip
@@ -246,7 +246,7 @@ def _chunk_end(
     return step, kidx
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _chunk_clocks(kk, t_base, h, dt, t_c0, W):
     """The weights of a chunk's 8 sub-steps kk .. kk + 7 (none its segment's last) into ``W`` (4, 8): the
     costs' weight, the costs' time, the step's end time and the effort's weight (:func:`_chunk_end`'s)."""
@@ -265,7 +265,7 @@ def _chunk_clocks(kk, t_base, h, dt, t_c0, W):
         W[3, c] = w_all
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _chunk_store(ring, slot, v, clip, Cb, c, nb):
     """Step c of a chunk of 8: v into the history's new sample ``slot``, the clipping flag into ``Cb[c]``
     (the costs follow for the whole chunk in :func:`_chunk_costs8`)."""
@@ -274,7 +274,7 @@ def _chunk_store(ring, slot, v, clip, Cb, c, nb):
         Cb[c, j] = clip[j]
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _chunk_costs8(W, r, Yb, Ub, Cb, acc, ussb, u_last, y, nb):
     """The costs, the peak and the effort of a chunk's 8 steps in one pass over the block, each lane's
     accumulators in registers over the 8 steps (instead of three passes per step through ``acc``): step c's
@@ -486,7 +486,7 @@ def _chunk_costs8(W, r, Yb, Ub, Cb, acc, ussb, u_last, y, nb):
         y[j] = yj
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def chain8_codes(codes):
     """Whether :func:`_chunk_chain8` runs this chain: backlash and saturation stages only (any other stage,
     a plug-in's included, takes the per-step chain of the kernel's own ``_nl_stage``)."""
@@ -496,7 +496,7 @@ def chain8_codes(codes):
     return True
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _chunk_chain8(codes, prm, nls, Ub, Vb, Cb, has_sat, clip, nb):
     """The nonlinearity chain over a chunk's 8 steps, stage by stage (:func:`chain8_codes`): ``Vb[c]`` the
     chain's output of step c's controller output ``Ub[c]``, ``Cb[c]`` its clipping flag. A stage's memory
@@ -514,7 +514,7 @@ def _chunk_chain8(codes, prm, nls, Ub, Vb, Cb, has_sat, clip, nb):
             _stage8_saturation(prm, s, nls, Vb, Cb, nb)
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _stage8_backlash(prm, s, nls, Vb, nb):
     """Stage ``s`` (backlash) of :func:`_chunk_chain8`."""
     for j in range(nb):
@@ -550,7 +550,7 @@ def _stage8_backlash(prm, s, nls, Vb, nb):
         nls[s, j] = st
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _stage8_saturation(prm, s, nls, Vb, Cb, nb):
     """Stage ``s`` (saturation) of :func:`_chunk_chain8`, its clipping flags into ``Cb``."""
     for j in range(nb):
@@ -594,7 +594,7 @@ def _stage8_saturation(prm, s, nls, Vb, Cb, nb):
         nls[s, j] = st
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _chunk_ring8(ring, sl, Vb, Ub, Cb, u, v, clip, nb):
     """A chunk's 8 chain outputs into the history's samples ``sl[c]``; u, v and the clipping flag end on the
     chunk's last step."""

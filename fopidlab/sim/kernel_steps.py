@@ -42,7 +42,7 @@ for _opt in VECTORIZER_OPTIONS:
 # --------------------------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=False, _nrt=False)
 def _round(x, scale):
     """Round half away from zero at 1/scale (scale <= 0: no rounding), as C's round(x * s) / s."""
     if scale <= 0.0:
@@ -51,7 +51,7 @@ def _round(x, scale):
     return a if x >= 0.0 else -a
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _nl_stage(code, prm, s, v, state, nb):
     """Apply stage ``s`` of the chain (parameters ``prm[s]``, shape (N_PARAMS, nb), memory ``state[s]``) to a
     block in place (the stage by index, not as a view: a view costs two reference-count calls per step).
@@ -96,7 +96,7 @@ def _nl_stage(code, prm, s, v, state, nb):
             )
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _plant_step1(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
     """:func:`plant_step` of a first-order plant."""
     p00, a0, b0, c0 = Phi[0, 0], G0[0], G1[0], Cp[0]
@@ -112,7 +112,7 @@ def _plant_step1(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
         ynew[j] = yy
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _plant_step2(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
     """:func:`plant_step` of a second-order plant."""
     p00, p01, p10, p11 = Phi[0, 0], Phi[0, 1], Phi[1, 0], Phi[1, 1]
@@ -136,7 +136,7 @@ def _plant_step2(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
         ynew[j] = yy
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _plant_step3(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
     """:func:`plant_step` of a third-order plant (the DC servo, eq. 21)."""
     p00, p01, p02 = Phi[0, 0], Phi[0, 1], Phi[0, 2]
@@ -173,7 +173,7 @@ def _plant_step3(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
         ynew[j] = yy
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
     """One exact plant step for a block of candidates sharing the plant: ``x <- Phi x + G0 w0 + G1 w1``,
     ``ynew = C x + D w1`` (w0, w1 the plant input at the step's start and end for the FOH; the two held
@@ -208,7 +208,7 @@ def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
             ynew[j] += ci * xtmp[i, j]
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
     """:func:`plant_step` for candidates with their own plants: the matrices carry the block's candidates on
     their last axis (``Phi`` (n, n, nb), ``G0``, ``G1``, ``Cp`` (n, nb), ``Dp`` (nb,))."""
@@ -226,7 +226,7 @@ def plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
             ynew[j] += Cp[i, j] * xtmp[i, j]
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _plant_each1(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
     """:func:`plant_step_each` of first-order strictly proper plants in one pass (the nest's arithmetic).
     Unsigned lane indices: see :func:`_plant_step_c`."""
@@ -243,7 +243,7 @@ def _plant_each1(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
         ynew[j] = yy
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _plant_each2(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
     """:func:`plant_step_each` of second-order strictly proper plants in one pass (the nest's arithmetic).
     Unsigned lane indices: see :func:`_plant_step_c`."""
@@ -268,7 +268,7 @@ def _plant_each2(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
         ynew[j] = yy
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
     """:func:`plant_step_each` of third-order strictly proper plants in one pass (the nest's arithmetic).
     Unsigned lane indices: see :func:`_plant_step_c`."""
@@ -302,7 +302,7 @@ def _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
         ynew[j] = yy
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _plant_c3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
     """:func:`_plant_step_c`'s fused pass (third order, D = 0) with :func:`_plant_step3`'s arguments, for the
     kernel to call directly (a call increfs and decrefs each array argument: two arrays fewer)."""
@@ -341,7 +341,7 @@ def _plant_c3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
         ynew[j] = yy
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _plant_step_c(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused):
     """:func:`plant_step` for plants that share Phi, G0, G1 (the same A and B: plants that differ in their
     gain or zeros) with C and D per candidate (``Cp`` (n, P), ``Dp`` (P,), the block at ``b0``): the
@@ -373,7 +373,7 @@ def _plant_step_c(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused)
             ynew[j] += Cp[i, ub0 + j] * xtmp[i, j]
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused):
     """:func:`plant_step_each` on the block at offset ``b0`` of population-wide arrays (kept out of line: the
     rarer path must not bloat the kernel's hot loop). ``fused``: every plant strictly proper (D = 0) of
@@ -392,7 +392,7 @@ def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fus
         )  # fmt: skip
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _record(rec_y, rec_u, rec_v, kidx, per, cand, y, u, v, nb, full):
     """Store the block's y (and u, v for full records) when sample ``kidx`` of the active grid is record
     sample ``kidx / per`` (lane j holds candidate ``cand[j]``)."""
@@ -412,7 +412,7 @@ def _record(rec_y, rec_u, rec_v, kidx, per, cand, y, u, v, nb, full):
                     rec_v[rec_index, cand[j]] = v[j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _gather_modes(real_l, cplx_l, lv, bi, cand, b0, nb, rl, cl):
     """Level ``lv``'s mode coefficients of the block's lanes into ``rl`` (6, Mr, block), ``cl`` (6, 2, Mc,
     block): lane j holds candidate ``cand[j]`` (a copy, so that early stop can compact the lanes)."""
@@ -426,7 +426,7 @@ def _gather_modes(real_l, cplx_l, lv, bi, cand, b0, nb, rl, cl):
                     cl[k, c, m, j] = cplx_l[lv, k, bi, c, m, cand[j] - b0]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _compact(alive, frozen, cand, nb, R, lanes2, lanes1, prm_b, ring, jring):
     """Early stop: move the block's live lanes to the front, in order, dropping the frozen ones (already
     written out); returns the new lane count. ``lanes2``: the (rows, block) lane arrays, ``lanes1`` the
@@ -454,7 +454,7 @@ def _compact(alive, frozen, cand, nb, R, lanes2, lanes1, prm_b, ring, jring):
     return k
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _zero_lane(j, xp, xr, xcr, xci, ring, jring, R, y, u, v, hist, sampled, c_y0):
     """Lane ``j`` frozen (diverged or stopped) at rest: its plant, modes and input history zeroed (rows >= R
     are read by no level before rewritten); a sampled controller's lane at rest at the offset ``c_y0``, its
@@ -478,7 +478,7 @@ def _zero_lane(j, xp, xr, xcr, xci, ring, jring, R, y, u, v, hist, sampled, c_y0
         y[j] = c_y0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _write_lane(j, cand, acc, y, alive, stopped, out_acc, out_yfin, out_status):
     """A lane's outputs into its candidate's column (status 0 live, 1 diverged, -1 stopped early)."""
     for a in range(acc.shape[0]):
@@ -487,7 +487,7 @@ def _write_lane(j, cand, acc, y, alive, stopped, out_acc, out_yfin, out_status):
     out_status[cand[j]] = 0 if alive[j] else (-1 if stopped[j] else 1)
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def noise_at(noise, k_c, kk, Mq):
     """The noise at sub-step ``kk`` of a segment starting at sample ``k_c`` (``Mq`` sub-steps per sample),
     linear between the samples."""
@@ -496,7 +496,7 @@ def noise_at(noise, k_c, kk, Mq):
     return noise[i] if fr == 0.0 else noise[i] + fr * (noise[i + 1] - noise[i])
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _drive(xr, xcr, xci, u, br, bcr, bci, x, Mr, Mc, nb):
     """Add the scalar input ``x`` through the gains ``br`` (real modes), ``bcr + i bci`` (complex modes) to
     the mode states and to u (which takes the real parts)."""
@@ -512,7 +512,7 @@ def _drive(xr, xcr, xci, u, br, bcr, bci, x, Mr, Mc, nb):
             u[j] += bcr[m, j] * x
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _mode_inputs(
     xr, xcr, xci, u, y, ynew, d_rk, rbs, cbsr, cbsi, ra, rg, rb1, cgr, cgi, dy_eff,
     noise, k_c, kk, Mq, has_noise, aw_mode, aw_c, raw, xr_held, Mr, Mc, nb,
@@ -558,7 +558,7 @@ def _mode_inputs(
 # reference (tests/test_sampled.py). LLVM inlines them into the kernel with their own flags.
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=False, _nrt=False)
 def _sampled_update(
     hist, cwb, y, u, v, u_last, clip, acc, r_k, n_m, has_noise, adc, scale, lo, hi, nw, nb
 ):  # fmt: skip
@@ -587,7 +587,7 @@ def _sampled_update(
         clip[j] = 0.0
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=False, _nrt=False)
 def _sampled_output(ys, w0, w1, Hs, Cp, xp, y0, dyo, each, b0, n, nb):
     """The output at the step's start, its right limit: y0 + C x + the held inputs' feed-through (+ d_y)."""
     for j in range(nb):
@@ -600,7 +600,7 @@ def _sampled_output(ys, w0, w1, Hs, Cp, xp, y0, dyo, each, b0, n, nb):
         ys[j] = yy
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=False, _nrt=False)
 def _sampled_costs(acc, ys, ye, y, r_k, r_k1, h, tk, t_c0, u, uss, clip, nb):
     """One step's trapezoids, from y's right limit ``ys`` at its start ``tk`` to the left limit ``ye`` at
     its end (the errors on the costs' clock, from ``t_c0``), the peak, and the held command's exact
