@@ -611,6 +611,7 @@ def _kernel(
                     # interpolation)
                     # At a jump (flagged sample) a step *ending* there uses the left limit, a step *starting*
                     # there the right limit, so the jump is not smeared into a ramp over the preceding step.
+                    sk = kidx % R  # (the step's one integer division: the slots below wrap from it)
                     if each_delay and mst[2] == 1 and mst[6] > 0:  # (runs of equal dead time, fewer arrays)
                         _read_runs(ring, jring, jflag, R, kidx, runs, n_in > 0, w0, w1, mst)
                     elif each_delay:
@@ -618,16 +619,17 @@ def _kernel(
                             ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, n_in > 0, ring2, mst, runs
                         )
                     else:
-                        i0 = kidx - Di
-                        s0 = i0 % R
-                        s0m = (i0 - 1) % R
+                        # the slots of samples kidx - Di, one before and one after (0 <= Di < R - 2,
+                        # _ring_sizes)
+                        s0 = sk - Di if sk >= Di else sk - Di + R
+                        s0m = s0 - 1 if s0 > 0 else R - 1
                         jump0 = jflag[s0] and f > 0.0
                         if Di >= 1 or n_in > 0:  # both reads in one pass (the jump tests are per step)
-                            s1 = (i0 + 1) % R
+                            s1 = s0 + 1 if s0 + 1 < R else 0
                             jump1 = jflag[s1]
                             _read_delayed(ring, jring, s0, s0m, s1, jump0, jump1, f, w0, w1, nb)
                         else:  # dead time under one step: hold the latest sample (first-order accurate)
-                            _read_delayed_hold(ring, jring, s0, s0m, kidx % R, jump0, f, w0, w1, nb)
+                            _read_delayed_hold(ring, jring, s0, s0m, sk, jump0, f, w0, w1, nb)
                     if du != 0.0:  # input disturbance at the plant: held over the step, exact through G0 + G1
                         for j in range(nb):
                             w0[j] += du
@@ -704,7 +706,7 @@ def _kernel(
                             else:
                                 _nl_stage(codes[s], prm_b, s, v, nls, nb)
                     kidx += 1
-                    slot = kidx % R
+                    slot = sk + 1 if sk + 1 < R else 0
                     jflag[slot] = held
                     # -- the step's end in four short passes over the block (the history's new sample and y;
                     # the costs; the peak; the effort), each on few arrays: LLVM vectorizes a pass only where

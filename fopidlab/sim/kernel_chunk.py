@@ -57,12 +57,12 @@ def _chunk_plant(
     y, step c's output into ``Yb[c + 1]``."""
     for j in range(nb):
         Yb[0, j] = y[j]
+    sk = kidx % R
+    s0 = sk - Di if sk >= Di else sk - Di + R  # (sample kidx - Di's slot, then by wraps: 0 <= Di < R - 2)
     for c in range(nc):
-        i0 = kidx + c - Di
-        s0 = i0 % R
-        s0m = (i0 - 1) % R
+        s0m = s0 - 1 if s0 > 0 else R - 1
         jump0 = jflag[s0] and f > 0.0
-        s1 = (i0 + 1) % R
+        s1 = s0 + 1 if s0 + 1 < R else 0
         jump1 = jflag[s1]
         _read_delayed(ring, jring, s0, s0m, s1, jump0, jump1, f, w0, w1, nb)
         if du != 0.0:
@@ -79,6 +79,7 @@ def _chunk_plant(
         if dyo != 0.0:
             for j in range(nb):
                 ynew[j] += dyo
+        s0 = s1
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
