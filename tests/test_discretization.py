@@ -224,3 +224,30 @@ def test_zoh_transfer_function_conversions():
     n2, d2 = discrete_to_continuous_zoh(bz, az, 0.2)
     np.testing.assert_allclose(d2, [1.0, 3.0, 2.0], rtol=1e-9)
     np.testing.assert_allclose(n2, [0.5, 2.0, 1.0], rtol=1e-9)
+
+
+def test_spectral_log_agrees_with_logm_and_falls_back_on_a_repeated_eigenvalue():
+    """_real_log (the eigendecomposition) against scipy.linalg.logm on augmented ZOH matrices of seeded
+    continuous plants (real and complex poles, orders 1-4, ts 0.05-2: the round trip exp(log M) = M too),
+    and on an integrator's, whose eigenvalue 1 is repeated (logm's result, bit for bit)."""
+    import scipy.linalg
+
+    from fopidlab.models.discretization import _real_log
+
+    rng = np.random.default_rng(11)
+    for _ in range(60):
+        n = int(rng.integers(1, 5))
+        A = rng.normal(size=(n, n)) - 2.0 * np.eye(n)
+        B = rng.normal(size=(n, 1))
+        ts = float(rng.uniform(0.05, 2.0))
+        M = np.eye(n + 1)
+        E = scipy.linalg.expm(np.block([[A, B], [np.zeros((1, n + 1))]]) * ts)
+        M[:n, :] = E[:n, :]
+        if np.any((np.abs(np.linalg.eigvals(M).imag) < 1e-12) & (np.linalg.eigvals(M).real <= 0)):
+            continue
+        L = _real_log(M).real
+        ref = scipy.linalg.logm(M).real
+        np.testing.assert_allclose(L, ref, rtol=0, atol=1e-11 * max(1.0, np.abs(ref).max()))
+        np.testing.assert_allclose(scipy.linalg.expm(L), M, rtol=0, atol=1e-12)
+    M = np.array([[1.0, 0.1], [0.0, 1.0]])  # an integrator's ZOH (z = 1) beside the augmented 1
+    assert np.array_equal(_real_log(M), scipy.linalg.logm(M))

@@ -367,6 +367,30 @@ def _d2c_cached(
     return out, tuple((str(w.message), w.category) for w in rec)
 
 
+#: the spectral logarithm is taken where the eigenvalues are at least this far apart (relative to the
+#: largest) and the eigenvector matrix is at most this ill-conditioned; else scipy's logm
+_LOG_SEPARATION = 1e-6
+_LOG_CONDITION = 1e8
+
+
+def _real_log(M: np.ndarray) -> np.ndarray:
+    """The principal logarithm of a real matrix without eigenvalues on the closed negative real axis: by
+    its eigendecomposition, ``V diag(log w) V^-1``, where the eigenvalues are distinct and the eigenvectors
+    well conditioned (an ARX model's augmented ZOH matrix, almost always), else by ``scipy.linalg.logm``
+    (a repeated eigenvalue: an integrator beside the augmented 1). Why: logm's inverse scaling and squaring
+    is ~3 ms of Python on a 3 x 3 matrix, the eigendecomposition ~30 us, and a joint ARX refit converts
+    every Jacobian column's plant (4 of 5 of an open-loop ARX diagnosis's time went to logm). The two agree
+    to ~1e-14 relative on such matrices (tests/test_discretization.py)."""
+    import scipy.linalg
+
+    w, V = np.linalg.eig(M)
+    scale = max(1.0, float(np.max(np.abs(w))))
+    gaps = np.abs(w[:, None] - w[None, :]) + np.eye(w.size) * scale
+    if float(np.min(gaps)) > _LOG_SEPARATION * scale and np.linalg.cond(V) < _LOG_CONDITION:
+        return (V * np.log(w)) @ np.linalg.inv(V)
+    return scipy.linalg.logm(M)
+
+
 def _discrete_to_continuous_zoh(
     numz: np.ndarray, denz: np.ndarray, ts: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -383,7 +407,7 @@ def _discrete_to_continuous_zoh(
     M[:n, :n] = Ad
     M[:n, n:] = Bd
     M[n, n] = 1.0
-    Lg = scipy.linalg.logm(M)
+    Lg = _real_log(M)
     Lg = np.real_if_close(Lg, tol=1e6).real / ts
     A, B = Lg[:n, :n], Lg[:n, n:]
     num, den = scipy.signal.ss2tf(A, B, Cd, Dd)
