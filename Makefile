@@ -32,9 +32,11 @@ report: $(STAMP)
 ## the modules marked xdist_group (module-scoped fixtures, shared cases) each stay on one worker; prints the
 ## 20 slowest tests (docs/performance.md, "The test suite's speed"). Bytecode is written even where the
 ## environment sets PYTHONDONTWRITEBYTECODE (this machine's shells do): without the cached, assertion-rewritten
-## test modules every worker, console-script test and joblib worker compiles its modules again
+## test modules every worker, console-script test and joblib worker compiles its modules again. BLAS on one
+## thread per worker (as joblib's workers are): two workers on two cores, a BLAS thread pool only spins
 test: $(STAMP)
-	PYTHONDONTWRITEBYTECODE= $(BIN)/pytest -q -n 2 --dist loadgroup --durations=20
+	PYTHONDONTWRITEBYTECODE= OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 \
+	  $(BIN)/pytest -q -n 2 --dist loadgroup --durations=20
 
 ## bench: kernel throughput on the paper's PID and FOPID loops, then docs/benchmarks.md and its plots: the
 ## kernel against scipy and python-control on the same loop, cost vs population, horizon, Oustaloup N, modes
