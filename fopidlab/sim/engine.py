@@ -63,7 +63,7 @@ frozen and flagged (status 1); its costs become a finite penalty in :mod:`fopidl
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Hashable, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -120,7 +120,7 @@ from fopidlab.sim.packing import (
     stage_schedule,
     start_level,
 )
-from fopidlab.sim.plan import chain_plan, plant_facts, plant_plan, settings_excitation, signal_plan
+from fopidlab.sim.plan import chain_plan, plant_plan, plants_facts, settings_excitation, signal_plan
 from fopidlab.sim.sampled import _simulate_sampled, record_stride
 
 # The engine's public names, wherever their code lives (loop, kernel_steps, packing, open_loop, sampled:
@@ -202,12 +202,11 @@ def simulate(
     if int(round(s.t_final / s.dt)) < 2:
         raise ConfigError("simulation.t_final must be at least two steps of simulation.dt")
     distinct = {id(p): p for p in ([loop.plant] if plants is None else plants)}
-    facts = {key: plant_facts(p) for key, p in distinct.items()}  # once per plant and call
-    spaces = {key: f[0] for key, f in facts.items()}
-    dc_inverses = {key: f[1] for key, f in facts.items()}
-    for pid, plant in distinct.items():
-        D = spaces[pid][3]
-        if D.size and float(D.ravel()[0]) != 0.0 and float(plant.delay) < s.dt:
+    # once per plant object and call, or per plant value (memoized, :func:`plants_facts`)
+    spaces, dc_inverses, value_keys, biproper = plants_facts(list(distinct.values()))
+    for pid in biproper:
+        plant = distinct[pid]
+        if float(plant.delay) < s.dt:
             key = "plant.delay_samples" if hasattr(plant, "delay_samples") else "plant.delay"
             raise ConfigError(
                 f"plant: a biproper plant without dead time closes an algebraic loop; add {key}"
@@ -246,6 +245,7 @@ def simulate(
                 None if windup is None else windup.take(rows),
                 spaces,
                 dc_inverses,
+                value_keys=value_keys,
             )
         )
     if len(parts) == 1:
@@ -319,12 +319,14 @@ def _simulate_group(
     spaces: dict[int, tuple] | None = None,
     dc_inverses: dict[int, float] | None = None,
     inv: np.ndarray | None = None,
+    value_keys: dict[int, Hashable] | None = None,
 ) -> Outcome:
     """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators (``chains``:
     one chain for the whole group, or one per candidate; ``spaces``: the plants' state spaces by id);
     ``windup``: the group's anti-windup. Per-candidate dead times of whole steps: each block's candidates
     run in the order of their dead times (:func:`_delay_order`), the outcome in the group's order (``inv``:
-    the candidates' rows in the order run, for the outcome)."""
+    the candidates' rows in the order run, for the outcome); ``value_keys``: the plants' value keys by id
+    (:func:`~fopidlab.sim.plan.plants_facts`)."""
     P = len(modes)
     order = None if inv is not None else _delay_order(plants, P, block, s.dt)
     if order is not None:
@@ -336,7 +338,7 @@ def _simulate_group(
             [plants[int(i)] for i in order] if plants is not None else None,
             [chains[int(i)] for i in order] if len(chains) == P and P > 1 else chains,
             None if early_stop is None else replace(early_stop, at=np.asarray(early_stop.at)[order]),
-            None if windup is None else windup.take(order), spaces, dc_inverses, back,
+            None if windup is None else windup.take(order), spaces, dc_inverses, back, value_keys,
         )  # fmt: skip
     # Blocks of at most ``block`` candidates, balanced so that padding stays below one candidate per block
     # (full records are P x steps, and padded candidates cost as much as real ones).
@@ -350,7 +352,7 @@ def _simulate_group(
     full = sp.full
     if spaces is None:
         spaces = {id(p): plant_state_space(p) for p in plant_list}
-    pp = plant_plan(plant_list, spaces, sp.hs, s.initial_output, P_pad, dc_inverses)
+    pp = plant_plan(plant_list, spaces, sp.hs, s.initial_output, P_pad, dc_inverses, value_keys)
     cp = chain_plan(chains, P_pad)
     real_l, cplx_l = _pack_levels(modes, sp.hs, block, windup)
     dr = np.zeros(P_pad)

@@ -21,7 +21,10 @@ kernel never receives them (numba types a read-only array differently: it would 
 
 from __future__ import annotations
 
+import itertools
 import math
+import operator
+import struct
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
@@ -31,7 +34,7 @@ import numpy as np
 
 from fopidlab.errors import ConfigError
 from fopidlab.models.nonlinearities import N_PARAMS, Nonlinearity
-from fopidlab.models.plants import Plant
+from fopidlab.models.plants import DcMotorPlant, Plant, TransferFunctionPlant
 from fopidlab.sim.excitation import Excitation, Signal
 from fopidlab.sim.loop import divergence_bound
 from fopidlab.sim.packing import (
@@ -108,6 +111,7 @@ def clear_plans() -> None:
     """Forget every memoized plan (tests; a plug-in re-registered under another code)."""
     for c in (_SIGNALS, _PLANTS, _CHAINS):
         c.clear()
+    _FACTS.clear()
 
 
 _STEPS: dict[tuple[str, float], Excitation] = {}
@@ -246,14 +250,145 @@ def plant_facts(p: Plant) -> tuple[tuple[np.ndarray, ...], float]:
     """(:func:`~fopidlab.sim.packing.plant_state_space`, :func:`~fopidlab.sim.packing.plant_dc_inverse`) of
     a plant from one call of its ``transfer_function`` (it was called twice per plant and call: ~20 us a
     plant, a tenth of a 1000-plant call's setup)."""
+    return _plant_facts(p)[:2]
+
+
+def _plant_facts(p: Plant) -> tuple[tuple[np.ndarray, ...], float, bool]:
+    """:func:`plant_facts` and whether the plant's transfer function is finite (a plant whose coefficients
+    overflowed or divided by zero raised numpy's warnings computing them: it is never memoized by value)."""
     if type(p).state_space is not Plant.state_space:
-        return p.state_space(), plant_dc_inverse(p)
+        return p.state_space(), plant_dc_inverse(p), False
     num, den = p.transfer_function()
     num, den = np.asarray(num, dtype=float), np.asarray(den, dtype=float)
     space = _tf_state_space(num.shape, num.tobytes(), den.shape, den.tobytes())
     n0 = float(num[-1]) if len(num) else 0.0
     d0 = float(den[-1]) if len(den) else 0.0
-    return space, (0.0 if n0 == 0.0 or d0 == 0.0 else d0 / n0)
+    finite = bool(np.isfinite(num).all() and np.isfinite(den).all())
+    return space, (0.0 if n0 == 0.0 or d0 == 0.0 else d0 / n0), finite
+
+
+_DC_MOTOR_FIELDS = operator.attrgetter("R_A", "L_A", "K_A", "K_B", "K_T", "K_PO", "J", "B", "n", "delay")
+_DC_MOTOR_PACK = struct.Struct("10d").pack
+
+
+def _float_delay(d: Any) -> float | None:
+    """A dead time as the engine reads it (``float(p.delay)``) where that is exact and cannot fail."""
+    if type(d) is float:
+        return d
+    if type(d) is int and -(2**53) <= d <= 2**53:
+        return float(d)
+    return None
+
+
+def _dc_motor_values(p: Any) -> bytes | None:
+    """The float fields of a :class:`DcMotorPlant` as bytes (its transfer function reads nothing else), or
+    None where one is not a float (a field set after construction: the values' arithmetic could differ)."""
+    vals = _DC_MOTOR_FIELDS(p)
+    for v in vals[:9]:
+        if type(v) is not float:
+            return None
+    d = _float_delay(vals[9])
+    if d is None:
+        return None
+    return _DC_MOTOR_PACK(*vals[:9], d)
+
+
+def _dc_motors_values(plants: list[Any]) -> list[bytes | None]:
+    """:func:`_dc_motor_values` of many servos, in C loops where every field is a float (the usual case: the
+    constructor makes them floats, the dead time included in the bench's and robust design's families)."""
+    rows = list(map(_DC_MOTOR_FIELDS, plants))
+    if set(map(type, itertools.chain.from_iterable(rows))) == {float}:
+        return list(itertools.starmap(_DC_MOTOR_PACK, rows))
+    return [_dc_motor_values(p) for p in plants]
+
+
+def _tf_values(p: Any) -> bytes | None:
+    """A :class:`TransferFunctionPlant`'s coefficient lists (of floats) and dead time as bytes, the lists'
+    lengths first, or None (a field set after construction to something else)."""
+    num, den = p.num, p.den
+    if type(num) is not list or type(den) is not list:
+        return None
+    for v in num:
+        if type(v) is not float:
+            return None
+    for v in den:
+        if type(v) is not float:
+            return None
+    d = _float_delay(p.delay)
+    if d is None:
+        return None
+    return struct.pack(f"2q{len(num) + len(den) + 1}d", len(num), len(den), *num, *den, d)
+
+
+#: The plant types (exactly these, not subclasses) whose every input to the kernel -- the state space, 1/G(0),
+#: the initial state at any y0, the dead time -- is a function of their field values alone, and those values
+#: as bytes (None: not keyable this call). Keying a plant on them skips its transfer function, the state
+#: space's memo lookup and the arrays' bytes (~12 us a plant, ~2/3 of a 1000-plant call's setup); the key is
+#: finer than the content key of :func:`_plant_key` (equal values: equal arrays), so a hit is exactly what
+#: a content-keyed call builds. The dataclasses are mutable: the values are read in every call.
+_VALUE_KEYS: dict[type, Callable[[list[Any]], list[bytes | None]]] = {
+    DcMotorPlant: _dc_motors_values,
+    TransferFunctionPlant: lambda plants: [_tf_values(p) for p in plants],
+}
+
+#: value key -> (state space, 1/G(0), biproper) of the plants whose transfer function was finite
+_FACTS: dict[tuple[type, bytes | None], tuple[tuple[np.ndarray, ...], float, bool]] = {}
+#: entries of :data:`_FACTS` (a few robust families or record fits; cleared when full)
+FACTS_SIZE = 8192
+
+
+def plants_facts(
+    plants: Sequence[Plant],
+) -> tuple[dict[int, tuple], dict[int, float], dict[int, Hashable], list[int]]:
+    """By ``id`` for the distinct plant objects ``plants``: their state spaces and 1/G(0)
+    (:func:`plant_facts`), for the plants of :data:`_VALUE_KEYS` their value keys (for :func:`plant_plan`),
+    and the ids of the biproper plants (D != 0), in order. A value key seen before gives its plant's facts
+    without computing them. Only under numpy's default underflow handling ("ignore"): otherwise every
+    plant's transfer function is computed, as it may warn or raise."""
+    ids = list(map(id, plants))
+    keys: list[Any]
+    by_value = np.geterr()["under"] == "ignore"
+    types = set(map(type, plants))
+    values = _VALUE_KEYS.get(next(iter(types))) if len(types) == 1 and by_value else None
+    if values is not None:  # one plant type (a family): its values in one pass, then one lookup each
+        keys = list(zip(itertools.repeat(type(plants[0])), values(list(plants))))
+        hits: list[Any] = list(map(_FACTS.get, keys))
+        if None not in hits:  # every value seen before (a family re-used, or rebuilt with the same values)
+            return (dict(zip(ids, map(operator.itemgetter(0), hits), strict=True)),
+                    dict(zip(ids, map(operator.itemgetter(1), hits), strict=True)),
+                    dict(zip(ids, keys, strict=True)),
+                    list(itertools.compress(ids, map(operator.itemgetter(2), hits))))  # fmt: skip
+    else:
+        keys = [_value_key(p) if by_value else None for p in plants]
+    spaces: dict[int, tuple] = {}
+    inverses: dict[int, float] = {}
+    by_id: dict[int, Hashable] = {}
+    biproper: list[int] = []
+    for pid, p, key in zip(ids, plants, keys, strict=True):
+        hit = None if key is None or key[1] is None else _FACTS.get(key)
+        if hit is None:
+            space, inv, finite = _plant_facts(p)
+            D = space[3]
+            hit = (space, inv, bool(D.size and float(D.ravel()[0]) != 0.0))
+            # (a plant of a non-finite transfer function is computed again in every call, as before: its
+            # warnings every time)
+            if key is not None and key[1] is not None and finite:
+                if len(_FACTS) >= FACTS_SIZE:
+                    _FACTS.clear()
+                _FACTS[key] = hit
+                by_id[pid] = key
+        else:
+            by_id[pid] = key
+        spaces[pid], inverses[pid], bp = hit
+        if bp:
+            biproper.append(pid)
+    return spaces, inverses, by_id, biproper
+
+
+def _value_key(p: Plant) -> tuple[type, bytes | None] | None:
+    """A plant's value key (type, bytes of its values), or None (not a type of :data:`_VALUE_KEYS`)."""
+    values = _VALUE_KEYS.get(type(p))
+    return None if values is None else (type(p), values([p])[0])
 
 
 def _plant_key(p: Plant, space: tuple, dc_inverse: float, y0: float) -> tuple:
@@ -265,27 +400,37 @@ def _plant_key(p: Plant, space: tuple, dc_inverse: float, y0: float) -> tuple:
 
 def plant_plan(
     plants: Sequence[Plant], spaces: dict[int, tuple], hs: Sequence[float], y0: float, P_pad: int,
-    dc_inverses: dict[int, float] | None = None,
+    dc_inverses: dict[int, float] | None = None, value_keys: dict[int, Hashable] | None = None,
 ) -> PlantPlan:  # fmt: skip
     """The plant arrays at the levels ``hs`` for a shared plant (``plants`` of length 1) or one per
     candidate, memoized by the plants' content (their state spaces, dead times, DC gains, initial state).
-    ``spaces``, ``dc_inverses``: by ``id``, what :func:`plant_facts` gave (``dc_inverses`` None: computed)."""
-    by_id: dict[int, tuple] = {}
-    for p in plants:
-        if id(p) not in by_id:
-            inv = plant_dc_inverse(p) if dc_inverses is None else dc_inverses[id(p)]
-            by_id[id(p)] = _plant_key(p, spaces[id(p)], inv, y0)
-    key = (tuple(by_id[id(p)] for p in plants), tuple(float(h) for h in hs), float(y0), int(P_pad))
-    return _PLANTS.get(key, lambda: _build_plant_plan(plants, spaces, hs, y0, P_pad, by_id))
+    ``spaces``, ``dc_inverses``: by ``id``, what :func:`plant_facts` gave (``dc_inverses`` None: computed);
+    ``value_keys``: by ``id``, the value keys of :func:`plants_facts`, which stand for the content key (a
+    value key is a 2-tuple, a content key a 9-tuple: the two never compare equal)."""
+    ids = list(map(id, plants))
+    if dc_inverses is None:
+        dc_inverses = {pid: plant_dc_inverse(p) for pid, p in dict(zip(ids, plants, strict=True)).items()}
+    if value_keys is not None and all(map(value_keys.__contains__, ids)):
+        plant_keys = tuple(map(value_keys.__getitem__, ids))
+    else:
+        by_id: dict[int, Hashable] = {}
+        for pid, p in zip(ids, plants, strict=True):
+            if pid not in by_id:
+                vk = None if value_keys is None else value_keys.get(pid)
+                by_id[pid] = vk if vk is not None else _plant_key(p, spaces[pid], dc_inverses[pid], y0)
+        plant_keys = tuple(map(by_id.__getitem__, ids))
+    key = (plant_keys, tuple(float(h) for h in hs), float(y0), int(P_pad))
+    inverses = dc_inverses
+    return _PLANTS.get(key, lambda: _build_plant_plan(plants, spaces, hs, y0, P_pad, inverses))
 
 
 def _build_plant_plan(
     plants: Sequence[Plant], spaces: dict[int, tuple], hs: Sequence[float], y0: float, P_pad: int,
-    keys: dict[int, tuple],
+    inverses: dict[int, float],
 ) -> PlantPlan:  # fmt: skip
     arrays = _plant_arrays(list(plants), list(hs), y0, P_pad, spaces)
     inv = np.zeros(P_pad if len(plants) > 1 else 1)
-    inv[: len(plants)] = [keys[id(p)][7] for p in plants]
+    inv[: len(plants)] = [inverses[id(p)] for p in plants]
     Phi, G0, G1, Cp, Dp, xp0, Lp = (_contig(x) for x in arrays)
     return PlantPlan(Phi, G0, G1, Cp, Dp, xp0, Lp, inv, int(P_pad))
 
