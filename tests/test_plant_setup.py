@@ -250,6 +250,14 @@ def test_value_keys_only_for_float_fields_of_the_exact_types() -> None:
     # one family of servos: the batched values; a second call finds them all
     again = plan.plants_facts([copy.copy(servos[0]), copy.copy(servos[2])])
     assert list(again[2].values()) == [keys[id(servos[0])], keys[id(servos[2])]]
+    # a plant whose state space warns (tf2ss: a numerator within 1e-14 of 0) is not memoized by value: it
+    # goes through the state space's memo in every call, as before, so it warns whenever that computes it
+    mute = DcMotorPlant(K_A=0.0)
+    with pytest.warns(Warning, match="Badly conditioned"):
+        _tf_state_space.cache_clear()
+        first = plan.plants_facts([mute])
+    assert (DcMotorPlant, plan._dc_motor_values(mute)) not in plan._FACTS
+    assert first[2] == {} and plan.plants_facts([mute])[0][id(mute)] is first[0][id(mute)]
     # numpy told to act on underflow: every transfer function computed (it may warn or raise)
     with np.errstate(under="warn"):
         assert plan.plants_facts(servos)[2] == {}

@@ -254,8 +254,11 @@ def plant_facts(p: Plant) -> tuple[tuple[np.ndarray, ...], float]:
 
 
 def _plant_facts(p: Plant) -> tuple[tuple[np.ndarray, ...], float, bool]:
-    """:func:`plant_facts` and whether the plant's transfer function is finite (a plant whose coefficients
-    overflowed or divided by zero raised numpy's warnings computing them: it is never memoized by value)."""
+    """:func:`plant_facts` and whether the plant may be memoized by value: its transfer function and state
+    space finite (coefficients that overflowed or divided by zero raised numpy's warnings computing them),
+    monic, with a numerator that tf2ss does not trim (it warns of badly conditioned coefficients where the
+    leading one is within 1e-14 of 0: such a plant goes through the state space's memo in every call, as
+    before, so that it warns whenever that computes it)."""
     if type(p).state_space is not Plant.state_space:
         return p.state_space(), plant_dc_inverse(p), False
     num, den = p.transfer_function()
@@ -263,8 +266,11 @@ def _plant_facts(p: Plant) -> tuple[tuple[np.ndarray, ...], float, bool]:
     space = _tf_state_space(num.shape, num.tobytes(), den.shape, den.tobytes())
     n0 = float(num[-1]) if len(num) else 0.0
     d0 = float(den[-1]) if len(den) else 0.0
-    finite = bool(np.isfinite(num).all() and np.isfinite(den).all())
-    return space, (0.0 if n0 == 0.0 or d0 == 0.0 else d0 / n0), finite
+    clean = bool(
+        num.ndim == 1 and den.ndim == 1 and num.size and den.size and den[0] == 1.0 and abs(num[0]) > 1e-14
+        and np.isfinite(num).all() and np.isfinite(den).all() and all(np.isfinite(x).all() for x in space)
+    )  # fmt: skip
+    return space, (0.0 if n0 == 0.0 or d0 == 0.0 else d0 / n0), clean
 
 
 _DC_MOTOR_FIELDS = operator.attrgetter("R_A", "L_A", "K_A", "K_B", "K_T", "K_PO", "J", "B", "n", "delay")
@@ -331,7 +337,7 @@ _VALUE_KEYS: dict[type, Callable[[list[Any]], list[bytes | None]]] = {
     TransferFunctionPlant: lambda plants: [_tf_values(p) for p in plants],
 }
 
-#: value key -> (state space, 1/G(0), biproper) of the plants whose transfer function was finite
+#: value key -> (state space, 1/G(0), biproper) of the plants :func:`_plant_facts` found clean
 _FACTS: dict[tuple[type, bytes | None], tuple[tuple[np.ndarray, ...], float, bool]] = {}
 #: entries of :data:`_FACTS` (a few robust families or record fits; cleared when full)
 FACTS_SIZE = 8192
@@ -367,12 +373,10 @@ def plants_facts(
     for pid, p, key in zip(ids, plants, keys, strict=True):
         hit = None if key is None or key[1] is None else _FACTS.get(key)
         if hit is None:
-            space, inv, finite = _plant_facts(p)
+            space, inv, clean = _plant_facts(p)
             D = space[3]
             hit = (space, inv, bool(D.size and float(D.ravel()[0]) != 0.0))
-            # (a plant of a non-finite transfer function is computed again in every call, as before: its
-            # warnings every time)
-            if key is not None and key[1] is not None and finite:
+            if key is not None and key[1] is not None and clean:
                 if len(_FACTS) >= FACTS_SIZE:
                     _FACTS.clear()
                 _FACTS[key] = hit
