@@ -256,7 +256,7 @@ def test_value_keys_only_for_float_fields_of_the_exact_types() -> None:
     with pytest.warns(Warning, match="Badly conditioned"):
         _tf_state_space.cache_clear()
         first = plan.plants_facts([mute])
-    assert (DcMotorPlant, plan._dc_motor_values(mute)) not in plan._FACTS
+    assert (DcMotorPlant, mute.value_keys([mute])[0]) not in plan._FACTS
     assert first[2] == {} and plan.plants_facts([mute])[0][id(mute)] is first[0][id(mute)]
     # numpy told to act on underflow: every transfer function computed (it may warn or raise)
     with np.errstate(under="warn"):

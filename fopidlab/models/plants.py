@@ -13,9 +13,13 @@ register it in :data:`REGISTRY`.
 from __future__ import annotations
 
 import functools
+import itertools
 import math
+import operator
+import struct
 import warnings
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -83,6 +87,15 @@ class Plant(ABC):
     @abstractmethod
     def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
         """Delay-free (num, den), descending powers of s."""
+
+    @classmethod
+    def value_keys(cls, plants: Sequence[Plant]) -> list[bytes | None] | None:
+        """Each plant's field values as bytes, for a class whose every input to the engine -- the state space,
+        1/G(0), the initial state at any y0, the dead time -- is a function of them alone (the engine memoizes
+        a plant's setup by them: :func:`fopidlab.sim.plan.plants_facts`); an entry None where that plant's
+        values are not plain floats this call (a field set after construction). None: no value keys (the
+        default; the engine keys such a plant by its state space's bytes)."""
+        return None
 
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Delay-free continuous state space, balanced so the exact discretization is well conditioned."""
@@ -161,6 +174,38 @@ class TransferFunctionPlant(Plant):
         den = _trimmed(self.den)
         return num / den[0], den / den[0]
 
+    @classmethod
+    def value_keys(cls, plants: Sequence[Plant]) -> list[bytes | None] | None:
+        """The coefficient lists' lengths, the coefficients and the dead time (:meth:`Plant.value_keys`; this
+        class only: a subclass may compute its model otherwise)."""
+        if cls is not TransferFunctionPlant:
+            return None
+        return [_tf_values(p) for p in plants]
+
+
+def _float_delay(d: Any) -> float | None:
+    """A dead time as the engine reads it (``float(p.delay)``) where that is exact and cannot fail."""
+    if type(d) is float:
+        return d
+    if type(d) is int and -(2**53) <= d <= 2**53:
+        return float(d)
+    return None
+
+
+def _tf_values(p: Any) -> bytes | None:
+    """A :class:`TransferFunctionPlant`'s coefficient lists (of floats) and dead time as bytes, the lists'
+    lengths first, or None (a field set after construction to something else)."""
+    num, den = p.num, p.den
+    if type(num) is not list or type(den) is not list:
+        return None
+    for v in itertools.chain(num, den):
+        if type(v) is not float:
+            return None
+    d = _float_delay(p.delay)
+    if d is None:
+        return None
+    return struct.pack(f"2q{len(num) + len(den) + 1}d", len(num), len(den), *num, *den, d)
+
 
 def _check_delay(value: Any, name: str) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
@@ -225,12 +270,40 @@ class DcMotorPlant(Plant):
         )
         return np.array([gain]) / den[0], den / den[0]
 
+    @classmethod
+    def value_keys(cls, plants: Sequence[Plant]) -> list[bytes | None] | None:
+        """The nine physical parameters and the dead time (:meth:`Plant.value_keys`; this class only), in C
+        loops where every field is a float (the constructor makes them floats: the usual case)."""
+        if cls is not DcMotorPlant:
+            return None
+        rows = list(map(_DC_MOTOR_FIELDS, plants))
+        if set(map(type, itertools.chain.from_iterable(rows))) == {float}:
+            return list(itertools.starmap(_DC_MOTOR_PACK, rows))
+        return [_dc_motor_values(p) for p in plants]
+
     def raw_transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
         """(num, den) with the paper's normalisation (not monic), to compare with eq. 21."""
         num, den = self.transfer_function()
         lead = self.J * self.L_A
         return num * lead, den * lead
 
+
+
+_DC_MOTOR_FIELDS = operator.attrgetter("R_A", "L_A", "K_A", "K_B", "K_T", "K_PO", "J", "B", "n", "delay")
+_DC_MOTOR_PACK = struct.Struct("10d").pack
+
+
+def _dc_motor_values(p: Any) -> bytes | None:
+    """The float fields of a :class:`DcMotorPlant` as bytes (its transfer function reads nothing else), or
+    None where one is not a float (a field set after construction: the values' arithmetic could differ)."""
+    vals = _DC_MOTOR_FIELDS(p)
+    for v in vals[:9]:
+        if type(v) is not float:
+            return None
+    d = _float_delay(vals[9])
+    if d is None:
+        return None
+    return _DC_MOTOR_PACK(*vals[:9], d)
 
 @dataclass
 class ArxPlant(Plant):

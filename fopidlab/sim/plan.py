@@ -24,7 +24,6 @@ from __future__ import annotations
 import itertools
 import math
 import operator
-import struct
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
@@ -34,7 +33,7 @@ import numpy as np
 
 from fopidlab.errors import ConfigError
 from fopidlab.models.nonlinearities import N_PARAMS, Nonlinearity
-from fopidlab.models.plants import DcMotorPlant, Plant, TransferFunctionPlant
+from fopidlab.models.plants import Plant
 from fopidlab.sim.excitation import Excitation, Signal
 from fopidlab.sim.loop import divergence_bound
 from fopidlab.sim.packing import (
@@ -273,70 +272,6 @@ def _plant_facts(p: Plant) -> tuple[tuple[np.ndarray, ...], float, bool]:
     return space, (0.0 if n0 == 0.0 or d0 == 0.0 else d0 / n0), clean
 
 
-_DC_MOTOR_FIELDS = operator.attrgetter("R_A", "L_A", "K_A", "K_B", "K_T", "K_PO", "J", "B", "n", "delay")
-_DC_MOTOR_PACK = struct.Struct("10d").pack
-
-
-def _float_delay(d: Any) -> float | None:
-    """A dead time as the engine reads it (``float(p.delay)``) where that is exact and cannot fail."""
-    if type(d) is float:
-        return d
-    if type(d) is int and -(2**53) <= d <= 2**53:
-        return float(d)
-    return None
-
-
-def _dc_motor_values(p: Any) -> bytes | None:
-    """The float fields of a :class:`DcMotorPlant` as bytes (its transfer function reads nothing else), or
-    None where one is not a float (a field set after construction: the values' arithmetic could differ)."""
-    vals = _DC_MOTOR_FIELDS(p)
-    for v in vals[:9]:
-        if type(v) is not float:
-            return None
-    d = _float_delay(vals[9])
-    if d is None:
-        return None
-    return _DC_MOTOR_PACK(*vals[:9], d)
-
-
-def _dc_motors_values(plants: list[Any]) -> list[bytes | None]:
-    """:func:`_dc_motor_values` of many servos, in C loops where every field is a float (the usual case: the
-    constructor makes them floats, the dead time included in the bench's and robust design's families)."""
-    rows = list(map(_DC_MOTOR_FIELDS, plants))
-    if set(map(type, itertools.chain.from_iterable(rows))) == {float}:
-        return list(itertools.starmap(_DC_MOTOR_PACK, rows))
-    return [_dc_motor_values(p) for p in plants]
-
-
-def _tf_values(p: Any) -> bytes | None:
-    """A :class:`TransferFunctionPlant`'s coefficient lists (of floats) and dead time as bytes, the lists'
-    lengths first, or None (a field set after construction to something else)."""
-    num, den = p.num, p.den
-    if type(num) is not list or type(den) is not list:
-        return None
-    for v in num:
-        if type(v) is not float:
-            return None
-    for v in den:
-        if type(v) is not float:
-            return None
-    d = _float_delay(p.delay)
-    if d is None:
-        return None
-    return struct.pack(f"2q{len(num) + len(den) + 1}d", len(num), len(den), *num, *den, d)
-
-
-#: The plant types (exactly these, not subclasses) whose every input to the kernel -- the state space, 1/G(0),
-#: the initial state at any y0, the dead time -- is a function of their field values alone, and those values
-#: as bytes (None: not keyable this call). Keying a plant on them skips its transfer function, the state
-#: space's memo lookup and the arrays' bytes (~12 us a plant, ~2/3 of a 1000-plant call's setup); the key is
-#: finer than the content key of :func:`_plant_key` (equal values: equal arrays), so a hit is exactly what
-#: a content-keyed call builds. The dataclasses are mutable: the values are read in every call.
-_VALUE_KEYS: dict[type, Callable[[list[Any]], list[bytes | None]]] = {
-    DcMotorPlant: _dc_motors_values,
-    TransferFunctionPlant: lambda plants: [_tf_values(p) for p in plants],
-}
-
 #: value key -> (state space, 1/G(0), biproper) of the plants :func:`_plant_facts` found clean
 _FACTS: dict[tuple[type, bytes | None], tuple[tuple[np.ndarray, ...], float, bool]] = {}
 #: entries of :data:`_FACTS` (a few robust families or record fits; cleared when full)
@@ -347,17 +282,18 @@ def plants_facts(
     plants: Sequence[Plant],
 ) -> tuple[dict[int, tuple], dict[int, float], dict[int, Hashable], list[int]]:
     """By ``id`` for the distinct plant objects ``plants``: their state spaces and 1/G(0)
-    (:func:`plant_facts`), for the plants of :data:`_VALUE_KEYS` their value keys (for :func:`plant_plan`),
+    (:func:`plant_facts`), for the plants whose class has :meth:`~fopidlab.models.plants.Plant.value_keys`
+    their value keys (type, bytes; for :func:`plant_plan`),
     and the ids of the biproper plants (D != 0), in order. A value key seen before gives its plant's facts
     without computing them. Only under numpy's default underflow handling ("ignore"): otherwise every
     plant's transfer function is computed, as it may warn or raise."""
     ids = list(map(id, plants))
     keys: list[Any]
     by_value = np.geterr()["under"] == "ignore"
-    types = set(map(type, plants))
-    values = _VALUE_KEYS.get(next(iter(types))) if len(types) == 1 and by_value else None
+    types: set[type[Plant]] = set(map(type, plants))
+    values = next(iter(types)).value_keys(plants) if len(types) == 1 and by_value else None
     if values is not None:  # one plant type (a family): its values in one pass, then one lookup each
-        keys = list(zip(itertools.repeat(type(plants[0])), values(list(plants))))
+        keys = list(zip(itertools.repeat(type(plants[0])), values))
         hits: list[Any] = list(map(_FACTS.get, keys))
         if None not in hits:  # every value seen before (a family re-used, or rebuilt with the same values)
             return (dict(zip(ids, map(operator.itemgetter(0), hits), strict=True)),
@@ -390,9 +326,9 @@ def plants_facts(
 
 
 def _value_key(p: Plant) -> tuple[type, bytes | None] | None:
-    """A plant's value key (type, bytes of its values), or None (not a type of :data:`_VALUE_KEYS`)."""
-    values = _VALUE_KEYS.get(type(p))
-    return None if values is None else (type(p), values([p])[0])
+    """A plant's value key (type, bytes of its values), or None (its class has no value keys)."""
+    values = type(p).value_keys([p])
+    return None if values is None else (type(p), values[0])
 
 
 def _plant_key(p: Plant, space: tuple, dc_inverse: float, y0: float) -> tuple:
