@@ -66,11 +66,10 @@ def _docs() -> tuple[dict, dict]:
 
 def _same(a: object, b: object) -> bool:
     """Equal, to rounding: the old code evaluates S&B's controller in a batch of one, the study's Table I in
-    a batch of three, and numpy sums J_ITSE's samples in a shape-dependent order (measured: 1 ulp apart with
-    the incubator's ARX plant converted by scipy's logm, 3 ulp with its eigendecomposition; a reordered sum
-    of N terms differs by up to ~log2(N) ulp)."""
+    a batch of three (J_ITSE is summed row by row, so that its sum does not depend on the batch: equal since
+    round 9 of docs/performance.md; 1-3 ulp apart before, by a 2-D reduction's order)."""
     if isinstance(a, float) and isinstance(b, float):
-        return math.isnan(b) if math.isnan(a) else math.isclose(a, b, rel_tol=2e-15, abs_tol=0.0)
+        return math.isnan(b) if math.isnan(a) else math.isclose(a, b, rel_tol=4e-16, abs_tol=0.0)
     return a == b
 
 

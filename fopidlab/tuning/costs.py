@@ -546,7 +546,10 @@ class JITSE(Cost):
             w = np.clip((tk - t[i]) / (t[i + 1] - t[i]), 0.0, 1.0)
             ys = y[:, i] * (1.0 - w) + y[:, i + 1] * w
         e = float(outcome.reference) - ys
-        return np.sum((k * T) * e**2, axis=1)
+        terms = (k * T) * e**2
+        # row by row: a 2-D reduction sums in an order that depends on the number of rows (1-3 ulp apart
+        # between a candidate alone and in a batch); each row's own sum does not
+        return np.array([np.sum(row) for row in terms])
 
     def params(self) -> dict[str, Any]:
         return {"sample_period": self.sample_period, **super().params()}
