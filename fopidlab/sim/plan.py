@@ -245,19 +245,13 @@ class PlantPlan:
         return uss
 
 
-def plant_facts(p: Plant) -> tuple[tuple[np.ndarray, ...], float]:
-    """(:func:`~fopidlab.sim.packing.plant_state_space`, :func:`~fopidlab.sim.packing.plant_dc_inverse`) of
-    a plant from one call of its ``transfer_function`` (it was called twice per plant and call: ~20 us a
-    plant, a tenth of a 1000-plant call's setup)."""
-    return _plant_facts(p)[:2]
-
-
 def _plant_facts(p: Plant) -> tuple[tuple[np.ndarray, ...], float, bool]:
-    """:func:`plant_facts` and whether the plant may be memoized by value: its transfer function and state
-    space finite (coefficients that overflowed or divided by zero raised numpy's warnings computing them),
-    monic, with a numerator that tf2ss does not trim (it warns of badly conditioned coefficients where the
-    leading one is within 1e-14 of 0: such a plant goes through the state space's memo in every call, as
-    before, so that it warns whenever that computes it)."""
+    """(:func:`~fopidlab.sim.packing.plant_state_space`, :func:`~fopidlab.sim.packing.plant_dc_inverse`) of
+    a plant from one call of its ``transfer_function``, and whether the plant may be memoized by value: its
+    transfer function and state space finite (coefficients that overflowed or divided by zero raised numpy's
+    warnings computing them), monic, with a numerator that tf2ss does not trim (it warns of badly
+    conditioned coefficients where the leading one is within 1e-14 of 0: such a plant goes through the state
+    space's memo in every call, as before, so that it warns whenever that computes it)."""
     if type(p).state_space is not Plant.state_space:
         return p.state_space(), plant_dc_inverse(p), False
     num, den = p.transfer_function()
@@ -282,7 +276,7 @@ def plants_facts(
     plants: Sequence[Plant],
 ) -> tuple[dict[int, tuple], dict[int, float], dict[int, Hashable], list[int]]:
     """By ``id`` for the distinct plant objects ``plants``: their state spaces and 1/G(0)
-    (:func:`plant_facts`), for the plants whose class has :meth:`~fopidlab.models.plants.Plant.value_keys`
+    (:func:`_plant_facts`), for the plants whose class has :meth:`~fopidlab.models.plants.Plant.value_keys`
     their value keys (type, bytes; for :func:`plant_plan`),
     and the ids of the biproper plants (D != 0), in order. A value key seen before gives its plant's facts
     without computing them. Only under numpy's default underflow handling ("ignore"): otherwise every
@@ -344,7 +338,7 @@ def plant_plan(
 ) -> PlantPlan:  # fmt: skip
     """The plant arrays at the levels ``hs`` for a shared plant (``plants`` of length 1) or one per
     candidate, memoized by the plants' content (their state spaces, dead times, DC gains, initial state).
-    ``spaces``, ``dc_inverses``: by ``id``, what :func:`plant_facts` gave (``dc_inverses`` None: computed);
+    ``spaces``, ``dc_inverses``: by ``id``, what :func:`plants_facts` gave (``dc_inverses`` None: computed);
     ``value_keys``: by ``id``, the value keys of :func:`plants_facts`, which stand for the content key (a
     value key is a 2-tuple, a content key a 9-tuple: the two never compare equal)."""
     ids = list(map(id, plants))
