@@ -93,3 +93,67 @@ def test_arx_with_zero_b0_converts_silently(recwarn):
     numz, denz, _ = scipy.signal.cont2discrete((num, den), 1000.0, method="zoh")
     np.testing.assert_allclose(np.ravel(numz), [0.0, 0.0455, -0.0474], atol=1e-9)
     assert not [w for w in recwarn if "Badly conditioned" in str(w.message)]
+
+
+def _scipy_balanced_ss(num, den):
+    """The balanced controllable form as it was built before the fast path: scipy's tf2ss (its warnings
+    recorded) and matrix_balance's diagonal scaling."""
+    import warnings
+
+    import scipy.linalg
+
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        A, B, C, D = scipy.signal.tf2ss(num, den)
+    if A.size:
+        _, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+        A, B, C = A * scale[None, :] / scale[:, None], B / scale[:, None], C * scale[None, :]
+    return (A, B, C, D), tuple((str(w.message), w.category) for w in rec)
+
+
+def test_fast_controllable_form_is_scipys_bit_for_bit():
+    """The fast path of the plants' state space (fopidlab.models.plants._controllable_form and LAPACK's
+    gebal called directly) against scipy.signal.tf2ss + scipy.linalg.matrix_balance, the code it replaced:
+    the same arrays bit for bit and the same recorded warnings, on 3,000 seeded transfer functions of orders
+    0-5 with coefficients over 12 decades, trailing and leading zeros, a tiny leading numerator (scipy's
+    trim and warning), and an overflowing normalization (scipy's path)."""
+    import warnings
+
+    from fopidlab.models.plants import _balanced_ss, _controllable_form
+
+    rng = np.random.default_rng(19)
+    cases = [
+        (np.array([0.6]), np.array([0.2025, 20.2522, 1.025, 0.0])),  # Dakua & Pati eq. 21
+        (np.array([1.0, 2.0]), np.array([1.0, 3.0])),  # biproper
+        (np.array([2.0]), np.array([1.0])),  # a static gain
+        (np.array([1e300]), np.array([1e-300, 1.0])),  # overflow: scipy's path
+        (np.array([1e-16, 1.0]), np.array([1.0, 2.0, 3.0])),  # scipy trims and warns
+    ]
+    for _ in range(3000):
+        K = int(rng.integers(1, 7))
+        M = int(rng.integers(1, K + 1))
+        den = rng.normal(size=K) * 10.0 ** rng.uniform(-6, 6, K)
+        num = rng.normal(size=M) * 10.0 ** rng.uniform(-6, 6, M)
+        if rng.random() < 0.1:
+            den[-1] = 0.0
+        if rng.random() < 0.05:
+            num[0] = 0.0
+        if rng.random() < 0.05:
+            den[0] = 0.0
+        cases.append((num, den))
+    fast = 0
+    for num, den in cases:
+        fast += _controllable_form(num, den) is not None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                want = _scipy_balanced_ss(num, den)
+            except ValueError as err:
+                with pytest.raises(ValueError, match=str(err)[:40]):
+                    _balanced_ss.__wrapped__(num.shape, num.tobytes(), den.shape, den.tobytes())
+                continue
+            got = _balanced_ss.__wrapped__(num.shape, num.tobytes(), den.shape, den.tobytes())
+        assert got[1] == want[1], (num, den)
+        for g, w in zip(got[0], want[0], strict=True):
+            assert g.shape == w.shape and g.dtype == w.dtype and g.tobytes() == w.tobytes(), (num, den)
+    assert fast > 2000  # the fast path is the common one

@@ -64,16 +64,57 @@ def _balanced_ss(num_shape: tuple[int, ...], num: bytes, den_shape: tuple[int, .
 
     n_arr = np.frombuffer(num).reshape(num_shape)
     d_arr = np.frombuffer(den).reshape(den_shape)
-    with warnings.catch_warnings(record=True) as rec:
-        warnings.simplefilter("always")
-        A, B, C, D = scipy.signal.tf2ss(n_arr, d_arr)
+    fast = _controllable_form(n_arr, d_arr)
+    caught: tuple[tuple[str, type[Warning]], ...] = ()
+    if fast is not None:
+        A, B, C, D = fast
+        # LAPACK's xGEBAL as scipy.linalg.matrix_balance(A, permute=False) calls it, without its checks
+        # (A is finite here), and its scaling as that function separates it
+        _, lo, hi, ps, _info = scipy.linalg.lapack.dgebal(A, scale=1, permute=0)
+        scale = np.ones_like(ps, dtype=float)
+        scale[lo : hi + 1] = ps[lo : hi + 1]
+    else:
+        with warnings.catch_warnings(record=True) as rec:
+            warnings.simplefilter("always")
+            A, B, C, D = scipy.signal.tf2ss(n_arr, d_arr)
+        caught = tuple((str(w.message), w.category) for w in rec)
+        if A.size:
+            _, (scale, _perm) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
     if A.size:
         # Similarity scaling (diagonal balancing) keeps the companion form's entries within a few decades.
-        _, (scale, _perm) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
         A = A * scale[None, :] / scale[:, None]
         B = B / scale[:, None]
         C = C * scale[None, :]
-    return (A, B, C, D), tuple((str(w.message), w.category) for w in rec)
+    return (A, B, C, D), caught
+
+
+def _controllable_form(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, ...] | None:
+    """``scipy.signal.tf2ss(num, den)`` by its own arithmetic, for the common case where it warns of nothing
+    and trims nothing (1-D coefficients, ``den[0] != 0``, the normalized numerator's leading coefficient
+    above 1e-14 in size, a proper transfer function of order >= 1, every result finite); None otherwise
+    (scipy's call then, with its checks and warnings). Why: tf2ss's generality costs ~35 us a call, and a
+    diagnosis' Jacobians build ~10^5 new plants over the test suite (tests/test_plants.py compares the two
+    bit for bit)."""
+    if num.ndim != 1 or den.ndim != 1 or not 0 < num.size <= den.size or den.size < 2 or den[0] == 0:
+        return None
+    d0 = den[0]
+    with np.errstate(all="ignore"):  # (an overflow is left to scipy's call, which warns of it)
+        nn, dd = num / d0, den / d0  # (normalize's division)
+        if not abs(nn[0]) > 1e-14:
+            return None
+        K = dd.size
+        padded = np.zeros(K)
+        padded[K - nn.size :] = nn
+        A = np.zeros((K - 1, K - 1))
+        A[0] = -dd[1:]
+        A[np.arange(1, K - 1), np.arange(K - 2)] = 1.0
+        B = np.zeros((K - 1, 1))
+        B[0, 0] = 1.0
+        C = (padded[1:] - padded[0] * dd[1:])[None, :]
+    D = np.array([[padded[0]]])
+    if not (np.isfinite(A).all() and np.isfinite(C).all() and math.isfinite(D[0, 0])):
+        return None
+    return A, B, C, D
 
 
 class Plant(ABC):
