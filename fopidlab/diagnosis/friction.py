@@ -84,9 +84,8 @@ def friction_outputs(
     # candidates that share the input seen by the plant (dead time, chain) are one batched engine call
     groups: dict[tuple, list[int]] = {}
     for i, lp in enumerate(loops):
-        chain_key = tuple((nl.code, *nl.params()) for nl in lp.nonlinearities)
         rubs = float(coulomb[i]) > 0 or dip[i][0] > 0
-        groups.setdefault((float(lp.plant.delay), chain_key, rubs, dip[i][0] > 0), []).append(i)
+        groups.setdefault((*friction_call(lp, dip[i][0] > 0), rubs), []).append(i)
     for idx_all in groups.values():
         # a biproper plant (force to velocity with a direct feedthrough) closes an algebraic loop with the
         # friction's sign(y), which the engine's loop has no solver for: not simulated (NaN, never named)
@@ -103,7 +102,7 @@ def friction_outputs(
         exc = Excitation(d_u=Signal.from_samples(v, dt, t0=round(float(lp0.plant.delay) / h) * h))
         # a full record keeps every sub-step: batches within the engine's record limit (a Stribeck grid of
         # 360 candidates on a 2,000-sample record at 40 sub-steps passed it)
-        per_call = max(1, limits.current().record_samples // ((N - 1) * substeps + 1))
+        per_call = rows_per_call(N, substeps)
         for k in range(0, len(idx), per_call):
             part = idx[k : k + per_call]
             batch = [
@@ -114,6 +113,21 @@ def friction_outputs(
             yy = out.y_rec[:, :N]
             y[part] = np.where((out.status != 0)[:, None], np.nan, yy)
     return y
+
+
+def friction_call(loop: Loop, stribeck: bool) -> tuple:
+    """What decides the engine call a friction row of :func:`friction_outputs` runs in: the input its plant
+    sees (the dead time, the chain of operators and their parameters) and the friction operator (a Stribeck
+    curve or the Coulomb relay). A diagnosis merges the rows of one such call from independent fits
+    (:meth:`fopidlab.diagnosis.replay.ModelSimulator.merge_groups`)."""
+    chain_key = tuple((nl.code, *nl.params()) for nl in loop.nonlinearities)
+    return (float(loop.plant.delay), chain_key, stribeck)
+
+
+def rows_per_call(n_samples: int, substeps: int) -> int:
+    """The most friction rows of one engine call on a record of ``n_samples`` (each keeps its full record of
+    every sub-step, within the engine's record limit)."""
+    return max(1, limits.current().record_samples // ((n_samples - 1) * substeps + 1))
 
 
 def _element(fc: float, dip: tuple[float, float]) -> list[Nonlinearity]:

@@ -52,7 +52,33 @@ class _Rounds:
         self.live = set(range(n))
         self.pending: dict[int, Request] = {}
         self.answers: dict[int, Result | BaseException] = {}
-        self.ready = [threading.Event() for _ in range(n)]
+        self.ready = {i: threading.Event() for i in range(n)}
+        self.next_index = n
+        #: tasks waiting for tasks of their own (a nested :func:`in_lockstep`): not live, not finished
+        self.suspended = 0
+
+    def spawn(self, n: int) -> list[int]:
+        """``n`` new live tasks (a nested :func:`in_lockstep`'s), their indices."""
+        with self.cond:
+            ids = list(range(self.next_index, self.next_index + n))
+            self.next_index += n
+            for i in ids:
+                self.ready[i] = threading.Event()
+                self.live.add(i)
+            return ids
+
+    def suspend(self, i: int) -> None:
+        """Task ``i`` waits for its nested tasks: the rounds go on without it."""
+        with self.cond:
+            self.live.discard(i)
+            self.suspended += 1
+            if len(self.pending) >= len(self.live):
+                self.cond.notify()
+
+    def resume(self, i: int) -> None:
+        with self.cond:
+            self.live.add(i)
+            self.suspended -= 1
 
     def submit(self, i: int, request: Request) -> Result:
         """Task ``i``'s simulation: wait for its round, return its rows (or raise what its call raised)."""
@@ -77,7 +103,8 @@ class _Rounds:
         """The calling thread's loop: one merged engine call per round, until every task has finished."""
         while True:
             with self.cond:
-                while self.live and len(self.pending) < len(self.live):
+                # (no live task but a suspended one: its nested tasks have finished, it has not resumed)
+                while len(self.pending) < len(self.live) or (not self.live and self.suspended):
                     self.cond.wait()
                 if not self.live:
                     return
@@ -161,31 +188,41 @@ def worker_index() -> int:
 
 
 def in_lockstep(tasks: Sequence[Callable[[], T]], sim: ModelSimulator | None = None) -> list[T]:
-    """``[t() for t in tasks]``, the tasks advancing together (module docstring). Nested calls (a task that
-    starts tasks of its own), a single task and the tasks on a closed-loop record's ``sim`` (nothing to
-    merge: :meth:`~fopidlab.diagnosis.replay.ModelSimulator.merge_groups`) run directly. An exception of a
-    task is raised here, the first task's first, once every task has finished."""
-    if len(tasks) < 2 or current() is not None or (sim is not None and sim.closed):
+    """``[t() for t in tasks]``, the tasks advancing together (module docstring). A single task and the
+    tasks on a closed-loop record's ``sim`` (nothing to merge:
+    :meth:`~fopidlab.diagnosis.replay.ModelSimulator.merge_groups`) run directly. A nested call (a task
+    that starts tasks of its own: the Stribeck curve's starts within the friction candidate's fit) adds
+    its tasks to the rounds the calling task is in, which waits for them outside the rounds. An exception
+    of a task is raised here, the first task's first, once every task has finished."""
+    if len(tasks) < 2 or (sim is not None and sim.closed):
         return [t() for t in tasks]
-    rounds = _Rounds(len(tasks))
+    outer = current()
+    rounds = outer if outer is not None else _Rounds(len(tasks))
+    ids = rounds.spawn(len(tasks)) if outer is not None else list(range(len(tasks)))
     results: list[Any] = [None] * len(tasks)
     errors: list[BaseException | None] = [None] * len(tasks)
 
-    def work(i: int) -> None:
-        _WORKER.rounds, _WORKER.index = rounds, i
+    def work(k: int) -> None:
+        _WORKER.rounds, _WORKER.index = rounds, ids[k]
         try:
-            results[i] = tasks[i]()
+            results[k] = tasks[k]()
         except BaseException as err:
-            errors[i] = err
+            errors[k] = err
         finally:
-            rounds.done(i)
+            rounds.done(ids[k])
 
-    threads = [threading.Thread(target=work, args=(i,), daemon=True) for i in range(len(tasks))]
+    threads = [threading.Thread(target=work, args=(k,), daemon=True) for k in range(len(tasks))]
+    if outer is not None:
+        parent = worker_index()
+        rounds.suspend(parent)  # (after its tasks are live: the rounds never run dry in between)
     for t in threads:
         t.start()
-    rounds.serve()
+    if outer is None:
+        rounds.serve()
     for t in threads:
         t.join()
+    if outer is not None:
+        rounds.resume(parent)
     for err in errors:
         if err is not None:
             raise err

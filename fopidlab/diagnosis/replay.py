@@ -34,7 +34,7 @@ import numpy as np
 from fopidlab.diagnosis import lockstep
 from fopidlab.diagnosis.data import Data, StepInfo, reference_step, segment_steps
 from fopidlab.diagnosis.extensions import Context, apply_input_effects, apply_output_effects, extended_loop
-from fopidlab.diagnosis.friction import friction_outputs
+from fopidlab.diagnosis.friction import friction_call, friction_outputs, rows_per_call
 from fopidlab.diagnosis.settings import DiagnosisSettings
 from fopidlab.errors import ConfigError
 from fopidlab.models.nonlinearities import N_PARAMS
@@ -266,19 +266,25 @@ class ModelSimulator:
         and per-candidate-plant paths differ by a few ulps, and so do the lanes of a wide block (from ~40
         candidates a kernel call, the compiled lane loop's wide body), which a fit stopped after a few
         iterations can amplify to per cent.
+        A row with Coulomb or Stribeck friction runs in the friction loop's engine call of its
+        :func:`~fopidlab.diagnosis.friction.friction_call` (its own groups here).
         None: not mergeable (a closed loop, whose sub-step schedule follows the batch's longest dead time;
-        Coulomb or Stribeck friction, run by the friction loop; a kernel call of more rows than that)."""
-        rubbing = (e.get("friction", 0.0) > 0 or e.get("stribeck", 0.0) > 0 for e in effect_sets)
-        if self.closed or any(rubbing):
+        a kernel call of more rows than that; friction on a record too long for that many rows a call)."""
+        if self.closed:
             return None
         plants: dict[tuple, list[str]] = {}
+        rubbed = False
         for eff, lp in zip(effect_sets, loops, strict=True):
-            group = (
-                float(eff.get("input_map", 0.0)),
-                float(eff.get("rate_limit", math.inf)),
-                tuple(nl.code for nl in lp.nonlinearities),
-            )
+            base = (float(eff.get("input_map", 0.0)), float(eff.get("rate_limit", math.inf)))
+            dip = float(eff.get("stribeck", 0.0)) > 0
+            if float(eff.get("friction", 0.0)) > 0 or dip:
+                group = (*base, "friction", *friction_call(lp, dip))
+                rubbed = True
+            else:
+                group = (*base, tuple(nl.code for nl in lp.nonlinearities))
             plants.setdefault(group, []).append(plant_key(lp.plant))
+        if rubbed and rows_per_call(self.data.n, self.friction_substeps) < lockstep.MERGE_ROWS:
+            return None
         if any(len(p) > lockstep.MERGE_ROWS for p in plants.values()):
             return None
         return {g: (p[0] if len(set(p)) == 1 else "", len(p)) for g, p in plants.items()}

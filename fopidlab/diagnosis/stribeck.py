@@ -21,8 +21,10 @@ the Stribeck operator in the friction loop's relay place (:mod:`fopidlab.diagnos
 The fit: a batched grid (Fc below the Coulomb-only level, which averages the falling curve; dF and vs
 over their ranges), then the fitter's joint Nelder-Mead refinement from the best points of a few distinct
 Stribeck velocities (the fit-block SSE has local minima along the dF-vs ridge: one start from a grid of
-seven velocities stopped at 14 times the truth's SSE on a seeded record). This module only calls the
-fitter it is given (no import of :mod:`fopidlab.diagnosis.fit`, which imports the catalogue).
+seven velocities stopped at 14 times the truth's SSE on a seeded record), the starts in lockstep
+(:func:`fopidlab.diagnosis.lockstep.in_lockstep`: each a sequence of one-lane friction runs, merged into
+one engine call per round). This module only calls the fitter it is given (no import of
+:mod:`fopidlab.diagnosis.fit`, which imports the catalogue).
 
 The size: the held-out blocks decide *whether* the curve is there (the test above, on the fit blocks'
 estimate); its three parameters are then estimated again on *every* sample (:meth:`Fitter.on_whole_record`,
@@ -46,9 +48,12 @@ on the fit blocks' estimate before.
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import Any
 
 import numpy as np
+
+from fopidlab.diagnosis.lockstep import in_lockstep
 
 #: the grid of the joint start: Fc and dF as fractions of the Coulomb-only level, vs geometric points over
 #: its range (dF and vs trade off along a ridge -- a deeper, narrower dip -- so the grid is dense in both)
@@ -103,7 +108,9 @@ def fit_stribeck(
     if not np.any(np.isfinite(sse_fit)) or float(np.min(sse_fit)) >= promise:
         return effects
     n_starts = STARTS if fitter.y.size <= MULTI_START_SAMPLES else 1
-    found = [fitter.refine(cands[i], max_evals=REFINE_EVALS) for i in _starts(cands, sse_fit, n_starts)]
+    # the starts are independent: in lockstep, their simulations merged (one engine call per round)
+    refine = partial(fitter.refine, max_evals=REFINE_EVALS)
+    found = in_lockstep([partial(refine, cands[i]) for i in _starts(cands, sse_fit, n_starts)], fitter.sim)
     sse_found, _, _ = fitter.evaluate(found)
     best = found[int(np.argmin(sse_found))]
     if not 0.0 < best.get("stribeck", 0.0) <= MAX_EXCESS * best["friction"]:
@@ -118,7 +125,7 @@ def fit_stribeck(
     if c.noise is not None and not c.noise.white:  # the likelihood under a coloured noise: one-step errors
         whole = whole.prediction_error(c.noise)
     starts = found + [cands[i] for i in _starts(cands, sse_fit + sse_hold, n_starts)]
-    again = [whole.refine(e, max_evals=REFINE_EVALS) for e in starts]
+    again = in_lockstep([partial(whole.refine, e, max_evals=REFINE_EVALS) for e in starts], whole.sim)
     sse_all, _, _ = whole.evaluate(again)
     final = again[int(np.argmin(sse_all))]
     return final if 0.0 < final.get("stribeck", 0.0) <= MAX_EXCESS * final["friction"] else best
