@@ -164,6 +164,60 @@ def test_merged_rows_are_bit_identical_and_the_memo_returns_copies():
     assert np.array_equal(y2, real([{"dead_time": 0.7}], None)[0])
 
 
+def test_friction_rows_merge_bit_identically_and_nested_lockstep_equals_sequential(monkeypatch):
+    """Friction rows (Coulomb and Stribeck, the friction loop's engine calls) of independent batches merge
+    into one call with each batch's rows bit-identical to the batch alone, where every merged friction call
+    has one plant; a batch of another plant's friction rows is not merged with them. A task that starts
+    tasks of its own (a nested in_lockstep: the Stribeck curve's starts) gets the same results as the same
+    tasks one after the other, and its tasks' friction runs share engine calls."""
+    nominal, data = _record(n=120)
+    sim = ModelSimulator(nominal, data, DiagnosisSettings())
+    rub = [
+        [{"friction": 0.05}],
+        [{"friction": 0.08}, {"friction": 0.03, "stribeck": 0.04, "stribeck_velocity": 0.2}],
+        [{"friction": 0.02, "stribeck": 0.01, "stribeck_velocity": 0.5}, {"dead_time": 1.0}],
+    ]
+    loops = [sim.loops(e, None) for e in rub]
+    groups = [sim.merge_groups(e, lp) for e, lp in zip(rub, loops, strict=True)]
+    assert all(g is not None for g in groups)
+    merged = ModelSimulator.run_merged([(sim, e, lp) for e, lp in zip(rub, loops, strict=True)])
+    for eff, (y, _) in zip(rub, merged, strict=True):
+        assert np.array_equal(y, sim._simulate(eff, None)[0])
+    other = [TransferFunctionPlant(num=[2.1], den=[5.0, 1.0])]
+    g_other = sim.merge_groups(rub[0], sim.loops(rub[0], other))
+    assert g_other is not None and g_other.keys() == groups[0].keys()
+    assert next(iter(g_other.values()))[0] != next(iter(groups[0].values()))[0]  # another plant: apart
+
+    import fopidlab.diagnosis.friction as friction
+
+    calls = [0]
+    base = friction.simulate_loops
+
+    def counted(*a, **k):
+        calls[0] += 1
+        return base(*a, **k)
+
+    monkeypatch.setattr(friction, "simulate_loops", counted)
+
+    def fits(nested: bool):
+        s2 = ModelSimulator(nominal, data, DiagnosisSettings())
+        fitter = Fitter(s2, DiagnosisSettings())
+        starts = [{"friction": f, "stribeck": 0.02, "stribeck_velocity": 0.3} for f in (0.03, 0.06, 0.1)]
+
+        def parent():
+            tasks = [partial(fitter.refine, e, max_evals=12) for e in starts]
+            return in_lockstep(tasks, s2) if nested else [t() for t in tasks]
+
+        calls[0] = 0
+        out = in_lockstep([parent, partial(fitter.fit_one, {}, "gain")], s2)
+        return out, calls[0]
+
+    nested, n_nested = fits(True)
+    flat, n_flat = fits(False)
+    assert nested == flat
+    assert n_nested < 0.6 * n_flat, (n_nested, n_flat)
+
+
 def test_compiled_loops_equal_the_python_loops():
     """The rate limiter and the sensor play, compiled, against the Python loops they replaced (NaN and
     infinite samples included), and the leading-zero trim against np.trim_zeros."""
