@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any, cast
 
 import numpy as np
-import scipy.optimize
 import scipy.signal
 import scipy.stats
 
@@ -47,6 +47,7 @@ from fopidlab.diagnosis.significance import (  # noqa: F401  (importable from he
     noise_model_check,
     remaining_structure,
 )
+from fopidlab.diagnosis.simplex import nelder_mead
 from fopidlab.models.plants import ArxPlant, Plant
 from fopidlab.sim.engine import Loop
 from fopidlab.sysid.residuals import nrmse_fit
@@ -255,25 +256,24 @@ class Fitter:
             scale[k] = abs(effects[k]) if effects[k] != 0 else first
         floor = {k: _FLOORS.get(k, 0.0) for k in names}
 
-        def make(x: np.ndarray) -> dict[str, float]:
+        def raw(x: np.ndarray) -> dict[str, float]:
             c = dict(effects)
             for k, xi in zip(names, x, strict=True):
                 c[k] = max(floor[k], float(xi) * scale[k])
-            return self._offset_closed_form([c])[0]
+            return c
 
-        def f(x: np.ndarray) -> float:
-            sse = float(self.evaluate([make(x)])[0][0])
-            return sse if math.isfinite(sse) else 1e300
+        def make(x: np.ndarray) -> dict[str, float]:
+            return self._offset_closed_form([raw(x)])[0]
+
+        def f(points: Sequence[np.ndarray]) -> list[float]:  # one batched simulation of the points
+            sse = self.evaluate(self._offset_closed_form([raw(x) for x in points]))[0]
+            return [float(v) if math.isfinite(float(v)) else 1e300 for v in sse]
 
         x0 = np.array([effects[k] / scale[k] for k in names])
         simplex = [x0] + [x0 + 0.1 * np.eye(len(names))[i] for i in range(len(names))]
-        res = scipy.optimize.minimize(
-            f,
-            x0,
-            method="Nelder-Mead",
-            options={"initial_simplex": np.array(simplex), "xatol": 1e-4, "fatol": 0.0, "maxfev": max_evals},
-        )
-        best = make(res.x) if res.fun <= f(x0) else make(x0)
+        # scipy's Nelder-Mead, each iteration's trial points in one engine call (diagnosis/simplex.py)
+        x_best, f_best = nelder_mead(f, np.array(simplex), xatol=1e-4, fatol=0.0, maxfev=max_evals)
+        best = make(x_best) if f_best <= f([x0])[0] else make(x0)
         return {k: best[k] for k in effects}
 
     def profile_interval(self, effects: dict[str, float], name: str, level: float = 0.95) -> dict[str, Any]:
