@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
+import fopidlab.diagnosis.noise as noise
 from benchmarks.diagnosis_sweep import (
     coloured_cases,
     coloured_sweep,
@@ -273,3 +274,115 @@ def test_mechanism_sweep():
         if k in r.parameters
     ]
     assert len(errors) == sum(len(r.case.truth) for r in rows) and max(errors) <= 0.10
+
+
+# --------------------------------------------------------------------------------------------------------
+# the noise model's block-matrix fit against the per-block loops it replaced (fopidlab/diagnosis/noise.py)
+# --------------------------------------------------------------------------------------------------------
+
+# the per-block loops as they were (fopidlab/diagnosis/noise.py before _Pieces), verbatim but for the names
+
+def _old_ar_ls(pieces: list[np.ndarray], p: int) -> np.ndarray:
+    """AR(p) by least squares on rows whose lags lie in the same piece: [1, a1..ap]."""
+    X, t = [], []
+    for v in pieces:
+        if v.size > p + 1:
+            X.append(np.column_stack([-v[p - k : v.size - k] for k in range(1, p + 1)]))
+            t.append(v[p:])
+    if not X:
+        return np.ones(1)
+    theta, *_ = np.linalg.lstsq(np.vstack(X), np.concatenate(t), rcond=None)
+    return noise._contract(np.concatenate([[1.0], theta]))
+
+
+def _old_css(pieces: list[np.ndarray], a: np.ndarray, c: np.ndarray, burn: int) -> np.ndarray:
+    """The prewhitened errors of every piece (its first ``burn`` samples left out)."""
+    return np.concatenate([scipy.signal.lfilter(a, c, v)[burn:] for v in pieces if v.size > burn])
+
+
+def _old_fit_noise_model(
+    v: np.ndarray, mask: np.ndarray, orders: tuple[tuple[int, int], ...] = noise.ORDERS
+) -> NoiseModel:
+    """The noise model of the output error ``v`` on the samples of ``mask`` (each run of it a segment), the
+    order by BIC (on the conditional sum of squares, the first 3 samples of each segment left out for all
+    orders so the BICs compare the same samples). AR orders by least squares; ARMA by the conditional sum of
+    squares by the iterated Hannan-Rissanen regression."""
+    v = np.asarray(v, dtype=float)
+    pieces = [v[s] for s in noise.segments(mask)]
+    burn = max(max(p, q) for p, q in orders)
+    n = sum(max(0, x.size - burn) for x in pieces)
+    if n < 10 * (burn + 2) or not np.all(np.isfinite(v)):
+        s2 = float(np.mean(v[mask] ** 2)) if np.all(np.isfinite(v)) and mask.any() else math.nan
+        return noise.NoiseModel(sigma2=s2)
+    best = None
+    for p, q in orders:
+        a = _old_ar_ls(pieces, p) if p else np.ones(1)
+        c = np.ones(1)
+        if q:
+            a, c = _old_arma(pieces, p, q, burn)
+        w = _old_css(pieces, a, c, burn)
+        s2 = float(np.mean(w * w))
+        if not (math.isfinite(s2) and s2 > 0):
+            continue
+        bic = n * math.log(s2) + (p + q) * math.log(n)
+        if best is None or bic < best.bic:
+            best = noise.NoiseModel(tuple(float(x) for x in a), tuple(float(x) for x in c), s2, bic)
+    return best if best is not None else noise.NoiseModel(sigma2=float(np.mean(v[mask] ** 2)))
+
+
+def _old_arma(pieces: list[np.ndarray], p: int, q: int, burn: int) -> tuple[np.ndarray, np.ndarray]:
+    """ARMA(p, q) by the iterated Hannan-Rissanen regression: a long AR's one-step errors stand for the
+    innovations, the ARMA regression on them is solved by least squares, and twice more with the innovations
+    of the ARMA just found (Hannan & Kavalieris' refinement, which approaches the conditional least-squares
+    fit without a nonlinear search; roots kept inside the circle)."""
+    a = _old_ar_ls(pieces, 10)
+    c = np.ones(1)
+    m = max(p, q) + 10
+    theta = np.zeros(p + q)
+    for _ in range(3):
+        X, t = [], []
+        for v in pieces:
+            if v.size > m + 1:
+                eps = scipy.signal.lfilter(a, c, v)
+                cols = [-v[m - k : v.size - k] for k in range(1, p + 1)]
+                cols += [eps[m - k : v.size - k] for k in range(1, q + 1)]
+                X.append(np.column_stack(cols))
+                t.append(v[m:])
+        if not X:
+            break
+        theta, *_ = np.linalg.lstsq(np.vstack(X), np.concatenate(t), rcond=None)
+        a = noise._contract(np.concatenate([[1.0], theta[:p]]))
+        c = noise._contract(np.concatenate([[1.0], theta[p:]]))
+    return a, c
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_block_matrix_noise_fit_is_the_per_block_loops_bit_for_bit(seed):
+    """fit_noise_model on the fit blocks as one zero-padded matrix (regressions by index, lfilter over its
+    rows) against the per-block loops it replaced: the same model (coefficients, sigma2, BIC) bit for bit,
+    on seeded output errors (white, AR(2), ARMA(1,1), a slow drift) under masks of 1-40 blocks of 2-400
+    samples (blocks shorter than every filter, and than the AR(10) start, included)."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(300, 2500))
+    w = rng.normal(size=n)
+    kind = seed % 4
+    if kind == 1:
+        v = scipy.signal.lfilter([1.0], [1.0, -1.2, 0.5], w)
+    elif kind == 2:
+        v = scipy.signal.lfilter([1.0, 0.6], [1.0, -0.8], w)
+    elif kind == 3:
+        v = 0.1 * w + np.cumsum(rng.normal(size=n)) * 0.05
+    else:
+        v = w
+    for _ in range(4):
+        mask = np.zeros(n, dtype=bool)
+        i = 0
+        while i < n:
+            on = int(rng.integers(2, 400)) if rng.random() < 0.7 else int(rng.integers(2, 12))
+            mask[i : i + on] = rng.random() < 0.6
+            i += on + int(rng.integers(1, 60))
+        got = noise.fit_noise_model(v, mask)
+        want = _old_fit_noise_model(v, mask)
+        assert dataclasses.astuple(got) == dataclasses.astuple(want) or (
+            repr(dataclasses.astuple(got)) == repr(dataclasses.astuple(want))
+        ), (seed, got, want)

@@ -86,6 +86,9 @@ def _contract(poly: np.ndarray) -> np.ndarray:
     """A monic polynomial with its roots pulled inside ``MAX_ROOT`` (reflected when outside the circle)."""
     if poly.size <= 1:
         return poly
+    if poly.size == 2 and poly[0] != 0.0 and math.isfinite(poly[1] / poly[0]):
+        if abs(-poly[1] / poly[0]) <= MAX_ROOT:  # (np.roots' one root, its companion matrix's only entry)
+            return poly
     r = np.roots(poly)
     if np.all(np.abs(r) <= MAX_ROOT):
         return poly
@@ -94,22 +97,62 @@ def _contract(poly: np.ndarray) -> np.ndarray:
     return np.real(np.poly(r))
 
 
-def _ar_ls(pieces: list[np.ndarray], p: int) -> np.ndarray:
+class _Pieces:
+    """The fit blocks of a record (each a segment from rest), for regressions and filters over all of them at
+    once: the blocks as the rows of one zero-padded matrix. Why: the noise model is fitted for every
+    candidate a diagnosis scores (~2,600 fits over the test suite), and per-block numpy calls (~20 blocks,
+    each an ``lfilter`` and a ``column_stack`` per order and iteration) were most of a fit. The rows, the
+    regressions and the filtered samples are those of the per-block loops, in the same order, so every
+    result is bit-identical to them (tests/test_diagnosis_noise.py holds the loops verbatim): ``lfilter``
+    filters each row of a matrix as it filters that row alone, but for a moving-average filter longer than a
+    block (numpy's convolution then orders its sums otherwise), where the blocks are filtered one by one."""
+
+    def __init__(self, pieces: list[np.ndarray]) -> None:
+        self.pieces = pieces
+        self.lens = np.array([x.size for x in pieces], dtype=np.int64)
+        self.padded = np.zeros((len(pieces), int(self.lens.max()) if pieces else 0))
+        for i, x in enumerate(pieces):
+            self.padded[i, : x.size] = x
+        self._rows: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+    def rows(self, lag: int, min_size: int) -> tuple[np.ndarray, np.ndarray]:
+        """(block, sample) of every regression row of the blocks longer than ``min_size``: samples ``lag``
+        on, block by block."""
+        key = (lag, min_size)
+        if key not in self._rows:
+            keep = [i for i in range(len(self.pieces)) if self.lens[i] > min_size]
+            bi = [np.full(int(self.lens[i]) - lag, i, dtype=np.int64) for i in keep]
+            si = [np.arange(lag, int(self.lens[i]), dtype=np.int64) for i in keep]
+            empty = np.zeros(0, dtype=np.int64)
+            self._rows[key] = (np.concatenate(bi) if bi else empty, np.concatenate(si) if si else empty)
+        return self._rows[key]
+
+    def filtered(self, b: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """``lfilter(b, a, block)`` of every block from rest, as the rows of the padded matrix."""
+        if a.size == 1 and b.size >= int(self.lens.min()):  # (see the class docstring)
+            out = np.zeros_like(self.padded)
+            for i, x in enumerate(self.pieces):
+                out[i, : x.size] = scipy.signal.lfilter(b, a, x)
+            return out
+        return scipy.signal.lfilter(b, a, self.padded, axis=-1)
+
+
+def _ar_ls(blocks: _Pieces, p: int) -> np.ndarray:
     """AR(p) by least squares on rows whose lags lie in the same piece: [1, a1..ap]."""
-    X, t = [], []
-    for v in pieces:
-        if v.size > p + 1:
-            X.append(np.column_stack([-v[p - k : v.size - k] for k in range(1, p + 1)]))
-            t.append(v[p:])
-    if not X:
+    bi, si = blocks.rows(p, p + 1)
+    if not bi.size:
         return np.ones(1)
-    theta, *_ = np.linalg.lstsq(np.vstack(X), np.concatenate(t), rcond=None)
+    X = np.column_stack([-blocks.padded[bi, si - k] for k in range(1, p + 1)])
+    theta, *_ = np.linalg.lstsq(X, blocks.padded[bi, si], rcond=None)
     return _contract(np.concatenate([[1.0], theta]))
 
 
-def _css(pieces: list[np.ndarray], a: np.ndarray, c: np.ndarray, burn: int) -> np.ndarray:
+def _css(blocks: _Pieces, a: np.ndarray, c: np.ndarray, burn: int) -> np.ndarray:
     """The prewhitened errors of every piece (its first ``burn`` samples left out)."""
-    return np.concatenate([scipy.signal.lfilter(a, c, v)[burn:] for v in pieces if v.size > burn])
+    bi, si = blocks.rows(burn, burn)
+    if a.size == 1 and c.size == 1 and a[0] == 1.0 and c[0] == 1.0:  # white: lfilter's output is its input
+        return blocks.padded[bi, si]
+    return blocks.filtered(a, c)[bi, si]
 
 
 def fit_noise_model(
@@ -126,13 +169,14 @@ def fit_noise_model(
     if n < 10 * (burn + 2) or not np.all(np.isfinite(v)):
         s2 = float(np.mean(v[mask] ** 2)) if np.all(np.isfinite(v)) and mask.any() else math.nan
         return NoiseModel(sigma2=s2)
+    blocks = _Pieces(pieces)
     best = None
     for p, q in orders:
-        a = _ar_ls(pieces, p) if p else np.ones(1)
+        a = _ar_ls(blocks, p) if p else np.ones(1)
         c = np.ones(1)
         if q:
-            a, c = _arma(pieces, p, q, burn)
-        w = _css(pieces, a, c, burn)
+            a, c = _arma(blocks, p, q)
+        w = _css(blocks, a, c, burn)
         s2 = float(np.mean(w * w))
         if not (math.isfinite(s2) and s2 > 0):
             continue
@@ -142,27 +186,23 @@ def fit_noise_model(
     return best if best is not None else NoiseModel(sigma2=float(np.mean(v[mask] ** 2)))
 
 
-def _arma(pieces: list[np.ndarray], p: int, q: int, burn: int) -> tuple[np.ndarray, np.ndarray]:
+def _arma(blocks: _Pieces, p: int, q: int) -> tuple[np.ndarray, np.ndarray]:
     """ARMA(p, q) by the iterated Hannan-Rissanen regression: a long AR's one-step errors stand for the
     innovations, the ARMA regression on them is solved by least squares, and twice more with the innovations
     of the ARMA just found (Hannan & Kavalieris' refinement, which approaches the conditional least-squares
     fit without a nonlinear search; roots kept inside the circle)."""
-    a = _ar_ls(pieces, 10)
+    a = _ar_ls(blocks, 10)
     c = np.ones(1)
     m = max(p, q) + 10
-    theta = np.zeros(p + q)
+    bi, si = blocks.rows(m, m + 1)
+    if not bi.size:
+        return a, c
+    X_ar = [-blocks.padded[bi, si - k] for k in range(1, p + 1)]
+    target = blocks.padded[bi, si]
     for _ in range(3):
-        X, t = [], []
-        for v in pieces:
-            if v.size > m + 1:
-                eps = scipy.signal.lfilter(a, c, v)
-                cols = [-v[m - k : v.size - k] for k in range(1, p + 1)]
-                cols += [eps[m - k : v.size - k] for k in range(1, q + 1)]
-                X.append(np.column_stack(cols))
-                t.append(v[m:])
-        if not X:
-            break
-        theta, *_ = np.linalg.lstsq(np.vstack(X), np.concatenate(t), rcond=None)
+        eps = blocks.filtered(a, c)
+        X = np.column_stack(X_ar + [eps[bi, si - k] for k in range(1, q + 1)])
+        theta, *_ = np.linalg.lstsq(X, target, rcond=None)
         a = _contract(np.concatenate([[1.0], theta[:p]]))
         c = _contract(np.concatenate([[1.0], theta[p:]]))
     return a, c
