@@ -713,28 +713,29 @@ def _kernel(
                     # it can check its arrays for overlap at run time, and one fused pass over all 15 of them
                     # ran scalar (half the PID case's time). The arithmetic per lane is the fused pass's.
                     _store_sample(ring, slot, v, y, ynew, nb)
-                    for j in range(nb):
-                        e = r_k1 - y[j]
-                        e2 = e * e
-                        ea = abs(e)
-                        acc[0, j] += wgt * e2
-                        acc[1, j] += wgt * ea
-                        acc[2, j] += wgt * t_w * e2
-                        acc[3, j] += wgt * t_w * ea
-                        acc[6, j] += wgt * e
-                    for j in range(nb):
-                        yj = y[j]
-                        pk = acc[4, j]
-                        up = yj > pk
-                        acc[4, j] = yj if up else pk
-                        acc[5, j] = t_new if up else acc[5, j]
-                    for j in range(nb):
-                        uj = u[j]
-                        acc[7, j] += w_all * (uj * uj)
-                        acc[8, j] += w_all * abs(uj - ussb[j])
-                        acc[9, j] += abs(uj - u_last[j])
-                        u_last[j] = uj
-                        acc[10, j] += w_all * clip[j]
+                    if n_in == 0:  # (the open loop's outcome is y and v: no costs, no peak, no effort)
+                        for j in range(nb):
+                            e = r_k1 - y[j]
+                            e2 = e * e
+                            ea = abs(e)
+                            acc[0, j] += wgt * e2
+                            acc[1, j] += wgt * ea
+                            acc[2, j] += wgt * t_w * e2
+                            acc[3, j] += wgt * t_w * ea
+                            acc[6, j] += wgt * e
+                        for j in range(nb):
+                            yj = y[j]
+                            pk = acc[4, j]
+                            up = yj > pk
+                            acc[4, j] = yj if up else pk
+                            acc[5, j] = t_new if up else acc[5, j]
+                        for j in range(nb):
+                            uj = u[j]
+                            acc[7, j] += w_all * (uj * uj)
+                            acc[8, j] += w_all * abs(uj - ussb[j])
+                            acc[9, j] += abs(uj - u_last[j])
+                            u_last[j] = uj
+                            acc[10, j] += w_all * clip[j]
                 # -- record (on the coarse grid; tested here, not by a call per step)
                 if kidx % (Mq * rec_stride) == 0:
                     _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, cand, y, u, v, nb, full)
