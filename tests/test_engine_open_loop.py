@@ -57,3 +57,34 @@ def test_population_equals_each_loop_alone():
             alone = simulate_open_loop([lp], u, DT, hold)
             np.testing.assert_allclose(together.y[i], alone.y[0], rtol=1e-13, atol=1e-13)
             np.testing.assert_array_equal(together.v[i], alone.v[0])
+
+
+def test_record_only_runs_equal_the_full_runs_and_name_no_costs():
+    """``costs=False`` (the diagnosis' closed-loop replays and friction loops: the record is all they read)
+    leaves the record, y_final and the status of a full run bit for bit (PID and FOPID loops with a backlash
+    and a saturation, a reference step and an input disturbance, one diverging candidate), and its costs
+    are NaN, not stale numbers; early stopping needs the costs and is refused without them."""
+    from fopidlab.models.controllers import FOPID, PID
+    from fopidlab.sim.engine import EarlyStop, SimulationSettings, simulate
+    from fopidlab.sim.excitation import Excitation, Signal
+
+    plant = DcMotorPlant(delay=0.05)
+    s = SimulationSettings(t_final=3.0, dt=1e-3, record_dt=1e-2)
+    exc = Excitation(r=Signal.from_samples(np.repeat([0.0, 1.0, 0.5], 100), 0.01), d_u=Signal.constant(0.2))
+    chain = [Saturation(limit=2.0), Backlash(H=0.02)]
+    pid_gains = np.array([[5.0, 1.0, 0.5], [40.0, 30.0, 9.0], [1e5, 1e5, 500.0]])  # the last one diverges
+    cases = [
+        (Loop(plant, PID(kp=5.0, ki=1.0, kd=0.5), chain[1:]), pid_gains),
+        (Loop(plant, FOPID(kp=5.0, ki=1.0, kd=0.5, lam=0.9, mu=0.7), chain), None),
+    ]
+    for loop, thetas in cases:
+        full = simulate(loop, thetas, s, full=True, excitation=exc)
+        rec = simulate(loop, thetas, s, full=True, excitation=exc, costs=False)
+        for name in ("y_rec", "u_rec", "v_rec", "y_final", "status"):
+            assert np.asarray(getattr(rec, name)).tobytes() == np.asarray(getattr(full, name)).tobytes(), name
+        assert np.all(np.isnan(rec.ise)) and np.all(np.isnan(rec.tvu)) and np.all(np.isfinite(full.ise[:1]))
+    assert list(full.status) == [0]  # (the FOPID's one candidate)
+    assert list(simulate(cases[0][0], pid_gains, s, excitation=exc).status) == [0, 0, 1]
+    with pytest.raises(ValueError, match="early_stop needs the costs"):
+        stop = EarlyStop(weights=(1.0, 0.0, 0.0, 0.0), at=np.ones(3))
+        simulate(cases[0][0], cases[0][1], s, costs=False, early_stop=stop)

@@ -109,7 +109,7 @@ def friction_outputs(
                 Loop(with_viscous(loops[i].plant, float(b[i])), PID(kp=1.0), _element(coulomb[i], dip[i]))
                 for i in part
             ]
-            out = simulate_loops(batch, settings, excitation=exc, full=True)
+            out = simulate_loops(batch, settings, excitation=exc, full=True, costs=False)  # (the record only)
             yy = out.y_rec[:, :N]
             y[part] = np.where((out.status != 0)[:, None], np.nan, yy)
     return y

@@ -74,7 +74,8 @@ def simulate_closed_loop(
     r = np.ascontiguousarray(r, dtype=float)
     N = r.size
     settings = SimulationSettings(t_final=(N - 1) * dt, dt=dt / substeps, record_dt=dt)
-    out = simulate_loops(loops, settings, excitation=Excitation(r=Signal.from_samples(r, dt)), full=True)
+    exc = Excitation(r=Signal.from_samples(r, dt))
+    out = simulate_loops(loops, settings, excitation=exc, full=True, costs=False)  # (the record only)
     y = np.where((out.status != 0)[:, None], np.nan, out.y_rec)
     assert out.u_rec is not None  # full=True records u
     return y, out.u_rec

@@ -170,6 +170,7 @@ def simulate(
     plants: Sequence[Plant] | None = None,
     chains: Sequence[Sequence[Nonlinearity]] | None = None,
     early_stop: EarlyStop | None = None,
+    costs: bool = True,
 ) -> Outcome:
     """Simulate the loop for every parameter vector in ``thetas`` (P x n_params) in one kernel call.
 
@@ -180,7 +181,10 @@ def simulate(
     Per candidate: ``plants`` (P plants: matrices, order, dead time may differ), ``chains`` (P nonlinearity
     chains; candidates with different chains of operators run in separate kernel calls), ``nl_params``
     (n_nonlinearities x P x N_PARAMS, overriding the chain's parameters; model fitting). ``early_stop``:
-    stop a candidate once its weighted integrals pass its bound (:class:`EarlyStop`).
+    stop a candidate once its weighted integrals pass its bound (:class:`EarlyStop`). ``costs=False``: the
+    record is all the caller reads (the diagnosis' replays): a continuous controller's costs, peak and effort
+    are not integrated (NaN in the outcome; the status from the divergence check alone), ~a fifth of a small
+    block's step saved; a sampled controller integrates them anyway.
     """
     s = settings or SimulationSettings()
     exc = excitation if excitation is not None else settings_excitation(s)
@@ -197,6 +201,8 @@ def simulate(
         raise ValueError(f"simulate: {len(plants)} plants for {P} candidates")
     if chains is not None and len(chains) != P:
         raise ValueError(f"simulate: {len(chains)} nonlinearity chains for {P} candidates")
+    if not costs and early_stop is not None:
+        raise ValueError("simulate: early_stop needs the costs (costs=True)")
     if loop.controller.sampled:  # a discrete-time controller: the sampled-data section below
         return _simulate_sampled(loop, thetas, s, exc, full, nl_params, block, plants, chains, early_stop)
     if int(round(s.t_final / s.dt)) < 2:
@@ -246,6 +252,7 @@ def simulate(
                 spaces,
                 dc_inverses,
                 value_keys=value_keys,
+                costs=costs,
             )
         )
     if len(parts) == 1:
@@ -260,6 +267,7 @@ def simulate_loops(
     excitation: Excitation | None = None,
     full: bool = False,
     block: int = 256,
+    costs: bool = True,
 ) -> Outcome:
     """:func:`simulate` for a population given as loops: each loop its own plant, nonlinearity chain and
     controller gains (``controller.theta()``), one controller structure (the first loop's)."""
@@ -271,7 +279,7 @@ def simulate_loops(
     thetas = np.array([lp.controller.theta() for lp in loops], dtype=float).reshape(len(loops), -1)
     return simulate(
         loops[0], thetas, settings, full=full, block=block, excitation=excitation,
-        plants=[lp.plant for lp in loops], chains=[lp.nonlinearities for lp in loops],
+        plants=[lp.plant for lp in loops], chains=[lp.nonlinearities for lp in loops], costs=costs,
     )  # fmt: skip
 
 
@@ -320,6 +328,7 @@ def _simulate_group(
     dc_inverses: dict[int, float] | None = None,
     inv: np.ndarray | None = None,
     value_keys: dict[int, Hashable] | None = None,
+    costs: bool = True,
 ) -> Outcome:
     """One kernel call for candidates sharing a sub-stepping schedule and a chain of operators (``chains``:
     one chain for the whole group, or one per candidate; ``spaces``: the plants' state spaces by id);
@@ -338,7 +347,7 @@ def _simulate_group(
             [plants[int(i)] for i in order] if plants is not None else None,
             [chains[int(i)] for i in order] if len(chains) == P and P > 1 else chains,
             None if early_stop is None else replace(early_stop, at=np.asarray(early_stop.at)[order]),
-            None if windup is None else windup.take(order), spaces, dc_inverses, back, value_keys,
+            None if windup is None else windup.take(order), spaces, dc_inverses, back, value_keys, costs,
         )  # fmt: skip
     # Blocks of at most ``block`` candidates, balanced so that padding stays below one candidate per block
     # (full records are P x steps, and padded candidates cost as much as real ones).
@@ -385,12 +394,15 @@ def _simulate_group(
         _contig(dr), _contig(dy), codes, prm, nls0, int(sp.stride),
         sp.div_limit, stop_w, stop_at, out_acc, out_yfin, out_status, rec_y, rec_u, rec_v,
         bool(full), sp.seg_rs, sp.seg_rj, sp.noise, sp.t_change,
-        0 if windup is None else windup.code, _NO_INPUT, False, uss, *_NO_SAMPLER,
+        0 if windup is None else windup.code, _NO_INPUT, False, uss, *_NO_SAMPLER, bool(costs),
     )  # fmt: skip
     t_rec = sp.t_rec()
     out_acc = out_acc[:, :P]
     status = out_status[:P].copy()
-    status[~np.isfinite(out_acc[:6]).all(axis=0)] = STATUS_DIVERGED
+    if costs:
+        status[~np.isfinite(out_acc[:6]).all(axis=0)] = STATUS_DIVERGED
+    else:
+        out_acc = np.full_like(out_acc, np.nan)
     r_final = sp.r_final
     t_change, r_before = sp.t_change, sp.r_before
     if inv is not None:  # (the rows back in the group's order: each array picked, as the copies below)

@@ -94,7 +94,7 @@ def _kernel(
     Phi_l, G0_l, G1_l, Cp, Dp, xp0, Lp, real_l, cplx_l,
     dr, dy, codes, prm, nls0, rec_stride, div_limit, stop_w, stop_at,
     out_acc, out_yfin, out_status, rec_y, rec_u, rec_v, full,
-    seg_rs, seg_rj, noise, t_c0, aw_mode, u_in, u_held, uss, cw, c_sub, c_prm, Hs,
+    seg_rs, seg_rj, noise, t_c0, aw_mode, u_in, u_held, uss, cw, c_sub, c_prm, Hs, costs,
 ):  # fmt: skip
     """Simulate all candidates, ``block`` at a time: a block's state stays in cache and every inner loop runs
     over the block's candidates (contiguous, vectorizable).
@@ -133,7 +133,10 @@ def _kernel(
     y0), the chain acts on the held command and the plant sees it behind the dead time through the split
     ZOH pair (``G0``, ``G1`` per :func:`~fopidlab.models.discretization.delayed_input_weights`, ``Hs`` (2, K)
     its feed-through); the costs are each step's trapezoid from y's right limit at its start to the left
-    limit at its end, the record holds y(t^-) (see the sampled-data section below)."""
+    limit at its end, the record holds y(t^-) (see the sampled-data section below).
+
+    ``costs`` False: a continuous loop's plain steps leave the accumulators alone (a caller that reads the
+    record only: the open loop, the diagnosis' replays), ~a fifth of a small block's step."""
     P = dr.shape[0]
     nw = cw.shape[0]
     sampled = nw > 0
@@ -713,7 +716,7 @@ def _kernel(
                     # it can check its arrays for overlap at run time, and one fused pass over all 15 of them
                     # ran scalar (half the PID case's time). The arithmetic per lane is the fused pass's.
                     _store_sample(ring, slot, v, y, ynew, nb)
-                    if n_in == 0:  # (the open loop's outcome is y and v: no costs, no peak, no effort)
+                    if costs:  # (else the outcome is the record: no costs, no peak, no effort)
                         for j in range(nb):
                             e = r_k1 - y[j]
                             e2 = e * e

@@ -116,7 +116,7 @@ def simulate_open_loop(
             np.zeros(P_pad), np.zeros(P_pad), codes, prm, nls0, 1, np.inf,
             np.zeros(4), np.full(P_pad, np.inf), np.zeros((N_ACC, P_pad)), np.zeros(P_pad), status,
             rec_y, rec_u, rec_v, True,
-            zero, zero, _NO_INPUT, 0.0, 0, u, hold == "zoh", np.zeros(P_pad), *_NO_SAMPLER,
+            zero, zero, _NO_INPUT, 0.0, 0, u, hold == "zoh", np.zeros(P_pad), *_NO_SAMPLER, False,
         )  # fmt: skip
         yg, vg = rec_y[:, :Pg].T, rec_v[:, :Pg].T
         for j in range(Pg):

@@ -217,7 +217,7 @@ def _simulate_sampled_group(
         np.zeros(P_pad), np.zeros(P_pad), codes, c(prm), c(nls0), int(stride),
         divergence_bound(s, exc, y0), stop_w, stop_at, out_acc, out_yfin, out_status, rec_y, rec_u, rec_v,
         bool(full), c(vals[:, 3]), c(vals[:, 4]), c(noise), float(t_change), 0, _NO_INPUT, False, uss,
-        c(cw), int(n_sub), c_prm, c(Hs),
+        c(cw), int(n_sub), c_prm, c(Hs), True,
     )  # fmt: skip
     out_acc = out_acc[:, :P]
     status = out_status[:P].copy()
