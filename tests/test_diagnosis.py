@@ -71,7 +71,10 @@ from fopidlab.sim.engine import Loop, SimulationSettings, simulate, simulate_ope
 
 runner = CliRunner()
 #: the tests that share diagnosed_case's seeded cases: on one pytest-xdist worker, so each is diagnosed once
-same_cases = pytest.mark.xdist_group("diagnosis_seeded_cases")
+same_cases = pytest.mark.xdist_group("diagnosis_seeded_servo_open")
+#: the closed-loop cases share nothing with the open-loop ones: a group of their own (a worker need not run
+#: all ~50 s of seeded diagnoses in one piece while the other one idles at the end of `make test`)
+same_closed_cases = pytest.mark.xdist_group("diagnosis_seeded_servo_closed")
 
 EFFECTS = ("dead_time", "lag", "backlash", "dead_zone", "saturation", "gain")
 #: the default catalogue but the friction family, for the first-order and ARX records of thermal-type
@@ -406,7 +409,7 @@ def test_hidden_effect_servo_open_loop(effect):
     _check_case("servo_open", (effect,))
 
 
-@same_cases
+@same_closed_cases
 @pytest.mark.parametrize("effect", EFFECTS)
 def test_hidden_effect_servo_closed_loop(effect):
     d, _ = _check_case("servo_closed", (effect,))
@@ -621,7 +624,6 @@ def test_open_loop_outputs(tmp_path):
     assert sim.exit_code == 0, sim.output
 
 
-@same_cases
 def test_extended_model_reproduces_the_diagnosis(tmp_path):
     """Closed loop: ``fopidlab simulate`` on extended_model.yaml gives the diagnosis' extended prediction."""
     model, csv, truth = _export_case(tmp_path, "servo_closed", ("dead_time",))
