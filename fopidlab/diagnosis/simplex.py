@@ -50,19 +50,13 @@ def nelder_mead(
         calls[0] += 1
         return value
 
-    first = list(f_batch(list(sim[: min(N + 1, maxfev)])))
-    try:
-        for k in range(N + 1):
-            fsim[k] = take(first[k] if k < len(first) else np.nan)
-    except _Budget:
-        pass
-    finally:
+    n0 = min(N + 1, maxfev)  # (the vertices past the budget keep f = inf, as scipy's)
+    fsim[:n0] = list(f_batch(list(sim[:n0])))
+    calls[0] = n0
+    for _ in range(2):  # (scipy sorts the first simplex twice)
         ind = np.argsort(fsim)
         sim = np.take(sim, ind, 0)
         fsim = np.take(fsim, ind, 0)
-    ind = np.argsort(fsim)
-    fsim = np.take(fsim, ind, 0)
-    sim = np.take(sim, ind, 0)
     while calls[0] < maxfev:
         try:
             spread = np.max(np.ravel(np.abs(sim[1:] - sim[0])))
