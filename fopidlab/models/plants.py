@@ -60,7 +60,6 @@ def _balanced_ss(num_shape: tuple[int, ...], num: bytes, den_shape: tuple[int, .
     memoized on the coefficients' bytes: the diagnosis rebuilds the same candidate plants thousands of
     times (callers get copies, and the warnings again)."""
     import scipy.linalg
-    import scipy.signal
 
     n_arr = np.frombuffer(num).reshape(num_shape)
     d_arr = np.frombuffer(den).reshape(den_shape)
@@ -74,6 +73,8 @@ def _balanced_ss(num_shape: tuple[int, ...], num: bytes, den_shape: tuple[int, .
         scale = np.ones_like(ps, dtype=float)
         scale[lo : hi + 1] = ps[lo : hi + 1]
     else:
+        import scipy.signal  # (here only: importing it costs a fresh process ~0.8 s, scipy.stats with it)
+
         with warnings.catch_warnings(record=True) as rec:
             warnings.simplefilter("always")
             A, B, C, D = scipy.signal.tf2ss(n_arr, d_arr)
