@@ -157,3 +157,50 @@ def test_fast_controllable_form_is_scipys_bit_for_bit():
         for g, w in zip(got[0], want[0], strict=True):
             assert g.shape == w.shape and g.dtype == w.dtype and g.tobytes() == w.tobytes(), (num, den)
     assert fast > 2000  # the fast path is the common one
+
+
+def test_tf2ss_is_scipys_bit_for_bit():
+    """fopidlab.models.plants.tf2ss (the Nyquist verdicts' Pade sections use it) against scipy.signal.tf2ss:
+    the same arrays bit for bit, through the fast path ([4/4] Pade sections of e^{-s h}, analysis/nyquist.py's
+    _pade_ss, over five decades of h) and through scipy's own (a numerator that tf2ss trims, with its
+    warning; a 2-D numerator)."""
+    import warnings
+
+    from fopidlab.models.plants import tf2ss
+
+    cases = []
+    for h in np.geomspace(1e-3, 1e2, 40):
+        cases.append(([1.0, -20.0 / h, 180.0 / h**2, -840.0 / h**3, 1680.0 / h**4],
+                      [1.0, 20.0 / h, 180.0 / h**2, 840.0 / h**3, 1680.0 / h**4]))  # fmt: skip
+    cases += [([1e-16, 1.0], [1.0, 2.0, 3.0]), ([[1.0, 2.0]], [1.0, 3.0]), ([3.0], [2.0, 1.0])]
+    for num, den in cases:
+        with warnings.catch_warnings(record=True) as got_w:
+            warnings.simplefilter("always")
+            got = tf2ss(num, den)
+        with warnings.catch_warnings(record=True) as want_w:
+            warnings.simplefilter("always")
+            want = scipy.signal.tf2ss(num, den)
+        assert [str(w.message) for w in got_w] == [str(w.message) for w in want_w]
+        for g, w in zip(got, want, strict=True):
+            assert g.shape == w.shape and g.dtype == w.dtype and g.tobytes() == w.tobytes(), (num, den)
+
+
+def test_simulating_a_delayed_loop_never_imports_scipy_signal():
+    """A process that simulates a loop with a dead time and its verdicts (the Nyquist check's Pade sections)
+    never imports scipy.signal: that import (scipy.stats with it) was ~0.8 s of every `fopidlab simulate`,
+    `run` and joblib worker, a third of a small simulate's wall time."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from fopidlab.config import config_from_dict, parse_yaml\n"
+        "from fopidlab.studies.simulate import simulate_config\n"
+        "text = 'plant: {type: dc_motor, delay: 0.01}\\ncontroller: {type: pid, kp: 5, ki: 1, kd: 0.2}\\n'\n"
+        "doc = parse_yaml(text + 'simulation: {t_final: 1}\\n', 'c.yaml')\n"
+        "assert simulate_config(config_from_dict(doc, None)) is not None\n"
+        "print(sorted(m for m in sys.modules if m.startswith(('scipy.signal', 'scipy.stats'))))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "[]", out.stdout

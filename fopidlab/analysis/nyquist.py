@@ -48,12 +48,11 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 from fopidlab.analysis.stability import sampled_plant
 from fopidlab.models.controllers import Controller, FopidForm
 from fopidlab.models.fractional import fractional_power
-from fopidlab.models.plants import Plant
+from fopidlab.models.plants import Plant, tf2ss
 
 if TYPE_CHECKING:
     from fopidlab.models.discrete import DiscreteFOPID
@@ -464,7 +463,7 @@ def _pade_ss(delay: float, k: int) -> SS:
     # [4/4] Pade of e^{-x}, x = s h: (1680 - 840x + 180x^2 - 20x^3 + x^4) / (the same with +x)
     num = np.array([1.0, -20.0 / h, 180.0 / h**2, -840.0 / h**3, 1680.0 / h**4])
     den = np.array([1.0, 20.0 / h, 180.0 / h**2, 840.0 / h**3, 1680.0 / h**4])
-    one = scipy.signal.tf2ss(num, den)
+    one = tf2ss(num, den)  # (scipy.signal's, without importing it: a simulate's verdicts need it)
     sec: SS = tuple(np.atleast_2d(np.asarray(x, float)) for x in one)  # type: ignore[assignment]
     out = sec
     for _ in range(k - 1):

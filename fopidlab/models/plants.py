@@ -118,6 +118,18 @@ def _controllable_form(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, ..
     return A, B, C, D
 
 
+def tf2ss(num: Any, den: Any) -> tuple[np.ndarray, ...]:
+    """``scipy.signal.tf2ss(num, den)``, bit for bit: by :func:`_controllable_form` where that applies, so a
+    process that only simulates and analyses loops never imports scipy.signal (~0.8 s, scipy.stats with
+    it); scipy's own call (its checks, trimming and warnings) otherwise."""
+    fast = _controllable_form(np.asarray(num, dtype=float), np.asarray(den, dtype=float))
+    if fast is not None:
+        return fast
+    import scipy.signal
+
+    return tuple(scipy.signal.tf2ss(num, den))
+
+
 class Plant(ABC):
     """A SISO linear plant with an input delay."""
 
