@@ -235,3 +235,33 @@ def test_compaction_carries_the_inputs_lanes(method: str) -> None:
         np.testing.assert_array_equal(getattr(out, name)[live], getattr(full, name)[live], err_msg=name)
     assert np.all(out.iae[stopped] > at[stopped])
     assert np.all(out.iae[stopped] <= full.iae[stopped] * (1 + 1e-12))
+
+
+def test_a_costs_only_tuning_call_records_two_points_and_keeps_the_costs_bits():
+    """tuning/problem.costs_only_settings: a cost that is a sum of the kernel's error integrals runs its
+    tuning calls with a two-point record (the 2,001-point one was ~12 % of a P = 300 PID call, unread);
+    every accumulator, y_final and status are the same bits as with the full record, with and without early
+    stop, on Dakua & Pati's servo loop (backlash, dead time, FOPID with orders across [0, 2]). A spec cost
+    (ZLG), a record_dt and a caller whose constraints read the record keep their settings."""
+    from fopidlab.models.nonlinearities import Backlash
+    from fopidlab.models.plants import DcMotorPlant
+    from fopidlab.tuning.problem import costs_only_settings
+
+    loop = Loop(DcMotorPlant(delay=0.01), FOPID(N_F=1000.0), [Backlash(H=0.05)])
+    rng = np.random.default_rng(7)
+    thetas = np.column_stack([rng.uniform(0, 75, (60, 3)), rng.uniform(0, 2, (60, 2))])
+    s = SimulationSettings(t_final=2.0)
+    fast = costs_only_settings(s, get_cost("ITAE"))
+    assert fast.record_points == 1 and s.record_points == 2000
+    full = simulate(loop, thetas, s)
+    stop = EarlyStop((0.0, 0.0, 0.0, 1.0), np.full(60, np.median(full.itae)))
+    for es in (None, stop):
+        a, b = simulate(loop, thetas, s, early_stop=es), simulate(loop, thetas, fast, early_stop=es)
+        assert b.y_rec.shape == (60, 2) and a.y_rec.shape[1] > 1000
+        for f in ("ise", "iae", "itse", "itae", "y_peak", "t_peak", "y_final", "status", "ie", "isu", "iau",
+                  "tvu", "sat_time"):  # fmt: skip
+            assert getattr(a, f).tobytes() == getattr(b, f).tobytes(), f
+    assert costs_only_settings(s, get_cost("ZLG")) is s
+    assert costs_only_settings(s, get_cost("ISE"), record_needed=True) is s
+    with_dt = SimulationSettings(t_final=2.0, record_dt=0.01)
+    assert costs_only_settings(with_dt, get_cost("ISE")) is with_dt

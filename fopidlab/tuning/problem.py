@@ -33,10 +33,26 @@ from fopidlab.tuning.costs import Cost
 from fopidlab.tuning.family import aggregate
 from fopidlab.tuning.optimizers.optimizer import INFEASIBLE, StoppableCost, feasibility_key
 
-__all__ = ["TuningProblem", "MemberEvaluation", "TIME_OFFSET_BASE"]
+__all__ = ["TuningProblem", "MemberEvaluation", "TIME_OFFSET_BASE", "costs_only_settings"]
 
 #: the integral a time offset adds to each time-weighted cost: int (t + t0) e^2 = ITSE + t0 ISE, same for |e|
 TIME_OFFSET_BASE = {"ITSE": "ise", "ITAE": "iae"}
+
+
+def costs_only_settings(
+    settings: SimulationSettings, cost: Cost, record_needed: bool = False
+) -> SimulationSettings:
+    """``settings`` for a tuning call whose outcome is read by ``cost`` alone: a cost that is a sum of the
+    kernel's error integrals (:meth:`Cost.integral_weights`, what early stop relies on too) and reads neither
+    the output record nor step specs gets a record of two points instead of ``record_points`` (a P = 300 PID
+    call spent ~12 % of its time allocating, filling and transposing the unread 2,001-point record). The
+    accumulators do not depend on the record's grid, so the costs are the same bits. ``record_needed``
+    (time-domain constraints read it) or a ``record_dt``: unchanged."""
+    if record_needed or cost.needs_record or cost.needs_specs or settings.record_dt is not None:
+        return settings
+    if cost.integral_weights() is None:
+        return settings
+    return replace(settings, record_points=1)
 
 
 @dataclass
@@ -106,12 +122,13 @@ class TuningProblem:
             c = np.repeat(np.asarray(stop_at, dtype=float), M)
             stop = EarlyStop(weights, c + 1e-12 * np.abs(c))
         rep = np.repeat(thetas, M, axis=0)
+        settings = costs_only_settings(self.settings, self.cost, bool(self.constraints.time))
         if M == 1:
-            out = simulate(self.loop, rep, self.settings, early_stop=stop)
+            out = simulate(self.loop, rep, settings, early_stop=stop)
         else:
             same_chain = all(lp.nonlinearities is loops[0].nonlinearities for lp in loops)
             out = simulate(
-                loops[0], rep, self.settings, plants=[lp.plant for lp in loops] * P,
+                loops[0], rep, settings, plants=[lp.plant for lp in loops] * P,
                 chains=None if same_chain else [lp.nonlinearities for lp in loops] * P, early_stop=stop,
             )  # fmt: skip
         base = TIME_OFFSET_BASE.get(self.cost.name) if self.time_offset else None

@@ -31,7 +31,7 @@ from fopidlab.tuning.costs import Cost, get_cost
 from fopidlab.tuning.family import members
 from fopidlab.tuning.optimizers import StoppableCost, get_optimizer
 from fopidlab.tuning.optimizers.optimizer import INFEASIBLE
-from fopidlab.tuning.problem import TuningProblem
+from fopidlab.tuning.problem import TuningProblem, costs_only_settings
 from fopidlab.tuning.row_metrics import METRIC_COLUMNS, row_metrics
 from fopidlab.version import __version__
 
@@ -107,6 +107,7 @@ def population_cost(
     """
     base = TIME_OFFSET_BASE.get(cost.name) if time_offset else None
     weights = stop_weights(cost, time_offset)
+    settings = costs_only_settings(settings, cost)
 
     def evaluate(thetas: np.ndarray, cutoff: np.ndarray | None = None) -> np.ndarray:
         stop = None if weights is None or cutoff is None else EarlyStop(weights, stop_bound(cutoff))
