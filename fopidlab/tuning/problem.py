@@ -47,7 +47,8 @@ def costs_only_settings(
     the output record nor step specs gets a record of two points instead of ``record_points`` (a P = 300 PID
     call spent ~12 % of its time allocating, filling and transposing the unread 2,001-point record). The
     accumulators do not depend on the record's grid, so the costs are the same bits. ``record_needed``
-    (time-domain constraints read it) or a ``record_dt``: unchanged."""
+    (:attr:`Constraints.needs_record`: a constraint on a step spec or a record-reading cost) or a
+    ``record_dt``: unchanged."""
     if record_needed or cost.needs_record or cost.needs_specs or settings.record_dt is not None:
         return settings
     if cost.integral_weights() is None:
@@ -122,7 +123,7 @@ class TuningProblem:
             c = np.repeat(np.asarray(stop_at, dtype=float), M)
             stop = EarlyStop(weights, c + 1e-12 * np.abs(c))
         rep = np.repeat(thetas, M, axis=0)
-        settings = costs_only_settings(self.settings, self.cost, bool(self.constraints.time))
+        settings = costs_only_settings(self.settings, self.cost, self.constraints.needs_record)
         if M == 1:
             out = simulate(self.loop, rep, settings, early_stop=stop)
         else:
