@@ -16,28 +16,14 @@ import numba
 import numpy as np
 
 from fopidlab.models.nonlinearities import (
+    NL_BACKLASH,
     NL_SATURATION,
     kernel_for,
     nl_step_scalar,
     rebind_globals,
 )
-from fopidlab.sim.kernel_chunk import (
-    CHUNK_MAX,
-    CHUNK_MIN_LANES,
-    CHUNK_MIN_MODES,
-    _chunk_chain8,
-    _chunk_clocks,
-    _chunk_costs8,
-    _chunk_end,
-    _chunk_len,
-    _chunk_modes,
-    _chunk_modes8,
-    _chunk_plant,
-    _chunk_ring8,
-    _chunk_store,
-    _chunk_take,
-    chain8_codes,
-)
+from fopidlab.sim import kernel_chunk as kc
+from fopidlab.sim import kernel_tile as kt
 from fopidlab.sim.kernel_ring import (
     _read_delayed,
     _read_delayed_each,
@@ -77,7 +63,7 @@ from fopidlab.sim.loop import _FASTMATH, N_ACC
 _HELPER_SOURCES = hashlib.sha256(
     b"".join(
         (Path(__file__).parent / name).read_bytes()
-        for name in ("kernel_steps.py", "kernel_ring.py", "kernel_chunk.py", "loop.py")
+        for name in ("kernel_steps.py", "kernel_ring.py", "kernel_chunk.py", "kernel_tile.py", "loop.py")
     )
 ).hexdigest()[:12]
 
@@ -231,15 +217,19 @@ def _kernel(
     # many real modes: the plain continuous step runs in chunks of steps (kernel_chunk), y and u of a chunk's
     # steps in these
     chunking = not sampled and n_in == 0 and not each_delay and not has_noise and aw_mode == 0
-    chunking = chunking and Mc == 0 and Mr >= CHUNK_MIN_MODES
-    Yb = np.empty((CHUNK_MAX + 1, nb) if chunking else (1, 1))
-    Ub = np.empty((CHUNK_MAX, nb) if chunking else (1, 1))
+    chunking = chunking and Mc == 0 and Mr >= kc.CHUNK_MIN_MODES
+    Yb = np.empty((kc.CHUNK_MAX + 1, nb) if chunking else (1, 1))
+    Ub = np.empty((kc.CHUNK_MAX, nb) if chunking else (1, 1))
     rv8 = np.empty(8)
-    Cb = np.empty((CHUNK_MAX, nb) if chunking else (1, 1))  # a chunk's clipping flags, step by step
-    Wc = np.empty((4, CHUNK_MAX))  # a chunk's step weights (_chunk_clocks)
-    Vb = np.empty((CHUNK_MAX, nb) if chunking else (1, 1))  # a chunk's chain outputs (_chunk_chain8)
-    sl8 = np.empty(CHUNK_MAX, dtype=np.int64)
-    chain8 = chain8_codes(codes)
+    Cb = np.empty((kc.CHUNK_MAX, nb) if chunking else (1, 1))  # a chunk's clipping flags, step by step
+    Wc = np.empty((4, kc.CHUNK_MAX))  # a chunk's step weights (_chunk_clocks)
+    Vb = np.empty((kc.CHUNK_MAX, nb) if chunking else (1, 1))  # a chunk's chain outputs (_chunk_chain8)
+    sl8 = np.empty(kc.CHUNK_MAX, dtype=np.int64)
+    chain8 = kc.chain8_codes(codes)
+    # the PID's plain step on the DC servo's kind of loop (one backlash stage), a tile of lanes at a time
+    tiling = fused3 and Mr >= 2 and Mc == 0 and S == 1 and codes[0] == NL_BACKLASH and costs and not sampled
+    tiling = tiling and n_in == 0 and not each_delay and not has_noise and aw_mode == 0
+    ti, tf, tl = kt.tile_scratch(Mr)
     for bi in range((P + block - 1) // block):
         b0 = bi * block
         nb = block_nb
@@ -471,36 +461,46 @@ def _kernel(
             for kk in range(nsteps):
                 if kk < kk_next:  # (taken by the chunk before)
                     continue
-                if chunky and nb >= CHUNK_MIN_LANES:  # the plain step of many modes, nc steps at once
-                    nc = _chunk_len(kk, nsteps, step, check_mask, n_total, Di)
+                if tiling and rs == 0.0 and du == 0.0 and dyo == 0.0 and Di >= 1 and f == 0.0:
+                    nc = min(nsteps - kk - 1, n_total - step - 1, check_mask - (step & check_mask))
+                    if nc >= 1:
+                        kt._tile_shared(nc, kk, kidx, Di, f, R, jflag, held, t_base, h, t_c0, dt,
+                                        Mq * rec_stride, rec_y.shape[0], ti, tf)  # fmt: skip
+                        kt._tile_steps(nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp1, xp, xr, ra, rg,
+                                       rbr, Mr, y, u, v, u_last, clip, acc, nls, prm_b, drb, dy_eff, ussb, r,
+                                       rec_y, rec_u, rec_v, cand, full, nb)  # fmt: skip
+                        step, kidx, kk_next = step + nc, kidx + nc, kk + nc
+                        continue
+                if chunky and nb >= kc.CHUNK_MIN_LANES:  # the plain step of many modes, nc steps at once
+                    nc = kc._chunk_len(kk, nsteps, step, check_mask, n_total, Di)
                     if nc >= 2:
-                        _chunk_plant(
+                        kc._chunk_plant(
                             nc, kidx, Di, f, R, ring, jring, jflag, du, dyo, each, each_c, fused_each, Phi,
                             G0, G1, Phi1, G01, G11, Cp, Dp, Cp1, Dp1, xp, xtmp, w0, w1, y, Yb, n, nb, b0,
                         )  # fmt: skip
                         if nc == 8:  # (unrolled: the states and coefficients in registers over the chunk)
                             for c in range(8):
                                 rv8[c] = r
-                            _chunk_modes8(Yb, Ub, ra, rg, rbr, xr, rv8, drb, dy_eff, Mr, nb)
+                            kc._chunk_modes8(Yb, Ub, ra, rg, rbr, xr, rv8, drb, dy_eff, Mr, nb)
                             if chain8:  # the chain stage by stage over the 8 steps, then the history
-                                _chunk_chain8(codes, prm_b, nls, Ub, Vb, Cb, has_sat, clip, nb)
+                                kc._chunk_chain8(codes, prm_b, nls, Ub, Vb, Cb, has_sat, clip, nb)
                                 k0 = kidx
                                 for c in range(8):
                                     kidx += 1
                                     slot = kidx % R
                                     jflag[slot] = held
                                     sl8[c] = slot
-                                _chunk_ring8(ring, sl8, Vb, Ub, Cb, u, v, clip, nb)
+                                kc._chunk_ring8(ring, sl8, Vb, Ub, Cb, u, v, clip, nb)
                                 per = Mq * rec_stride
                                 for c in range(8):
                                     if (k0 + c + 1) % per == 0:
                                         _record(rec_y, rec_u, rec_v, k0 + c + 1, per, cand, Yb[c + 1], Ub[c],
                                                 Vb[c], nb, full)  # fmt: skip
                         else:
-                            _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb)
+                            kc._chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb)
                         # (else step by step the chain and the history; a chunk of 8: its costs in one pass)
                         for c in range(nc if not (nc == 8 and chain8) else 0):
-                            _chunk_take(Ub, c, u, v, clip, has_sat, nb)
+                            kc._chunk_take(Ub, c, u, v, clip, has_sat, nb)
                             for s in range(S):  # (the chain as in the plain step)
                                 if has_sat and codes[s] == NL_SATURATION:
                                     for j in range(nb):
@@ -515,9 +515,9 @@ def _kernel(
                                 kidx += 1
                                 slot = kidx % R
                                 jflag[slot] = held
-                                _chunk_store(ring, slot, v, clip, Cb, c, nb)
+                                kc._chunk_store(ring, slot, v, clip, Cb, c, nb)
                             else:
-                                step, kidx = _chunk_end(
+                                step, kidx = kc._chunk_end(
                                     kk + c, kidx, step, t_base, h, dt, t_c0, r, held, ring, jflag, R, v, y,
                                     Yb[c + 1], acc, u, ussb, u_last, clip, nb,
                                 )  # fmt: skip
@@ -525,8 +525,8 @@ def _kernel(
                                 _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, cand, Yb[c + 1], u, v,
                                         nb, full)  # fmt: skip
                         if nc == 8:
-                            _chunk_clocks(kk, t_base, h, dt, t_c0, Wc)
-                            _chunk_costs8(Wc, r, Yb, Ub, Cb, acc, ussb, u_last, y, nb)
+                            kc._chunk_clocks(kk, t_base, h, dt, t_c0, Wc)
+                            kc._chunk_costs8(Wc, r, Yb, Ub, Cb, acc, ussb, u_last, y, nb)
                             step += 8
                         kk_next = kk + nc
                         continue

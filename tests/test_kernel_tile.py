@@ -1,0 +1,105 @@
+"""The kernel's lane tiles (fopidlab/sim/kernel_tile.py, generated) against its plain step, bit for bit.
+
+The kernel takes the tile for a controller of real modes (a PID's two, a FOPID's Oustaloup modes) on a shared
+third-order plant behind a dead time of whole steps with one backlash stage (the DC servo loop of Dakua &
+Pati, eq. 20-21). The same loop with a second stage that
+passes every sample through unchanged -- a saturation at +-1e300, which never clips, so its clipping
+indicator stays 0 -- is not tiled: the plain step computes it. Both must give the same bits, for blocks that
+are whole tiles, a tile and a remainder, and a remainder alone (the generated scalar lane), with records,
+events, a cost clock started late and early stop's compaction. The independent computation here is the
+plain step of the same kernel.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fopidlab.models.controllers import FOPID, PID
+from fopidlab.models.nonlinearities import Backlash, Saturation
+from fopidlab.models.plants import DcMotorPlant
+from fopidlab.sim.engine import EarlyStop, Excitation, Loop, Signal, SimulationSettings, simulate
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _arrays(out: object) -> dict[str, np.ndarray]:
+    return {
+        f.name: getattr(out, f.name)
+        for f in dataclasses.fields(out)  # type: ignore[arg-type]
+        if isinstance(getattr(out, f.name), np.ndarray)
+    }
+
+
+def _loops(derivative_on: str, delay: float, fractional: bool = False) -> tuple[Loop, Loop]:
+    c = (FOPID if fractional else PID)(N_F=1000.0, derivative_on=derivative_on)
+    tiled = Loop(DcMotorPlant(delay=delay), c, [Backlash(H=0.05, k=1.0)])
+    plain = Loop(DcMotorPlant(delay=delay), c, [Backlash(H=0.05, k=1.0), Saturation(limit=1e300)])
+    return tiled, plain
+
+
+def _thetas(rng: np.random.Generator, P: int, fractional: bool) -> np.ndarray:
+    if fractional:  # kp, ki, kd, lambda, mu: 22 real Oustaloup modes and more per candidate
+        return rng.uniform([0.0, 0.0, 0.0, 0.0, 0.0], [75.0, 75.0, 75.0, 2.0, 2.0], (P, 5))
+    return rng.uniform([0.0, 0.0, 0.0], [75.0, 75.0, 75.0], (P, 3))
+
+
+@pytest.mark.parametrize(
+    ("P", "derivative_on", "case", "fractional"),
+    [
+        (70, "measurement", "step", False),  # 8 tiles and a remainder of 6
+        (7, "error", "step", False),  # the remainder alone
+        (24, "error", "record", False),  # whole tiles, a full record at every sample
+        (40, "measurement", "events", False),  # a reference change at 0.5 s (the costs' clock), d_y
+        (64, "error", "stop", False),  # early stop freezes lanes and compacts the block mid-run
+        (60, "error", "step", True),  # a FOPID's modes: the plain loop takes the chunked step
+        (13, "measurement", "stop", True),  # ... and the plain step
+    ],
+)
+def test_tiled_loop_equals_the_plain_step(P: int, derivative_on: str, case: str, fractional: bool) -> None:
+    rng = np.random.default_rng(11)
+    thetas = _thetas(rng, P, fractional)
+    tiled, plain = _loops(derivative_on, 0.01, fractional)
+    s = SimulationSettings(t_final=1.5, record_points=1500 if case == "record" else 150)
+    kw: dict[str, object] = {}
+    if case == "events":
+        kw["excitation"] = Excitation(r=Signal.step(1.0, at=0.5), d_y=Signal.step(-0.2, at=1.1))
+    if case == "stop":
+        ref = simulate(tiled, thetas, s)
+        kw["early_stop"] = EarlyStop((1.0, 0.0, 0.0, 0.0), np.quantile(ref.ise, 0.4) * np.ones(P))
+    a = _arrays(simulate(tiled, thetas, s, full=case == "record", **kw))
+    b = _arrays(simulate(plain, thetas, s, full=case == "record", **kw))
+    assert a.keys() == b.keys()
+    live = a["status"] == 0  # (a stopped lane's record after its stop depends on its block-mates)
+    for name in a:
+        x, y = a[name], b[name]
+        if name == "sat_time":  # the saturation never clips
+            assert not y.any()
+        if case == "stop" and x.ndim == 2:  # (a record: candidates x samples)
+            x, y = x[live], y[live]
+        assert x.tobytes() == y.tobytes(), name
+    if case == "stop":
+        assert 0 < np.count_nonzero(a["status"] == -1) < P
+
+
+def test_a_fractional_dead_time_takes_the_plain_step_and_keeps_its_bits() -> None:
+    """At a dead time between samples the kernel keeps the plain step (its vectorized read rounds the
+    interpolation as LLVM contracts it there); the two loops above still agree."""
+    rng = np.random.default_rng(5)
+    thetas = rng.uniform([0.0, 0.0, 0.0], [75.0, 75.0, 75.0], (20, 3))
+    tiled, plain = _loops("error", 0.0137)
+    s = SimulationSettings(t_final=1.0)
+    a, b = _arrays(simulate(tiled, thetas, s)), _arrays(simulate(plain, thetas, s))
+    for name in a:
+        assert a[name].tobytes() == b[name].tobytes(), name
+
+
+def test_the_module_is_what_its_generator_writes() -> None:
+    gen = REPO / "tools" / "gen_kernel_tile.py"
+    res = subprocess.run([sys.executable, str(gen), "--check"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
