@@ -75,8 +75,9 @@ TL_SOURCES = {
 class Lane:
     """One lane of a tile: its variables' suffix, its index expression, its place and the tile's width."""
 
-    def __init__(self, suffix: str, index: str, place: int, width: int) -> None:
+    def __init__(self, suffix: str, index: str, place: int, width: int, edge: bool = False) -> None:
         self.i, self.j, self.n, self.w = suffix, index, place, width
+        self.edge = edge  # the block's last tile: a lane that the previous tile holds keeps its values
 
     def t(self, name: str) -> str:
         return f"tl[{TL_ROWS.index(name) * self.w + self.n}]"
@@ -208,7 +209,7 @@ def lane_tail(ln: Lane) -> list[str]:
     i, j, t = ln.i, ln.j, ln.t
     return [
         f"v{i}, st{i} = _backlash({t('H')}, {t('kb')}, u{i}, st{i})",
-        f"ring[slot, {j}] = v{i}",
+        f"ring[slot, {j}] = _pick(keep{i}, v{i}, ring[slot, {j}])" if ln.edge else f"ring[slot, {j}] = v{i}",
         f"y{i} = yn{i}",
         f"e{i} = r - y{i}",
         f"e2{i} = e{i} * e{i}",
@@ -271,12 +272,24 @@ def phase(lanes: list[Lane], make: Callable[[Lane], list[str]], indent: int) -> 
     return out
 
 
+def guarded(lanes: list[Lane], make: Callable[[Lane], list[str]], indent: int) -> list[str]:
+    """``phase``, or in the edge tile each lane's statements under its ``keep`` flag (stores once a call or
+    at a record sample: a branch costs nothing there)."""
+    if not lanes[0].edge:
+        return phase(lanes, make, indent)
+    out: list[str] = []
+    for ln in lanes:
+        out.append(" " * indent + f"if keep{ln.i}:")
+        out += pack(make(ln), indent + 4)
+    return out
+
+
 def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     """The loads, the steps and the stores of one tile of ``lanes``."""
     d = indent + 4
-    w = 1 if len(lanes) == 1 else W
+    w = W
     out = phase(lanes, lane_load, indent)
-    mo0 = MODES0 if w == W else len(TL_ROWS)
+    mo0 = MODES0
     out += [" " * indent + "for m in range(Mr):", " " * d + f"mo = np.uint64({mo0} + m * {4 * w})"]
     out += phase(lanes, lane_mode_in, d)
     out += phase(lanes, lane_pair0_in, indent)
@@ -298,17 +311,17 @@ def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     out.append(" " * d + "if rk != _U0:  # (a record sample: its row + 1)")
     out.append(" " * (d + 4) + "ri = rk - _U1")
     out.append(" " * (d + 4) + "if ordered:  # (the lanes hold consecutive candidates: vector stores)")
-    out += phase(lanes, lane_record, d + 8)
+    out += guarded(lanes, lane_record, d + 8)
     out.append(" " * (d + 8) + "if full:")
-    out += phase(lanes, lane_record_full, d + 12)
+    out += guarded(lanes, lane_record_full, d + 12)
     out.append(" " * (d + 4) + "else:")
-    out += phase(lanes, lane_scatter, d + 8)
+    out += guarded(lanes, lane_scatter, d + 8)
     out.append(" " * (d + 8) + "if full:")
-    out += phase(lanes, lane_scatter_full, d + 12)
-    out += phase(lanes, lane_store, indent)
-    out += phase(lanes, lane_pair0_out, indent)
+    out += guarded(lanes, lane_scatter_full, d + 12)
+    out += guarded(lanes, lane_store, indent)
+    out += guarded(lanes, lane_pair0_out, indent)
     out += [" " * indent + "for m in range(2, Mr):", " " * d + f"mo = np.uint64({mo0} + m * {4 * w})"]
-    out += phase(lanes, lane_mode_out, d)
+    out += guarded(lanes, lane_mode_out, d)
     return out
 
 
@@ -392,16 +405,16 @@ def generate() -> str:
         "    g10, g11, g12 = G1[0, 0], G1[1, 0], G1[2, 0]",
         "    c0, c1, c2 = Cp[0, 0], Cp[1, 0], Cp[2, 0]",
         "    cf = 1.0 - f",
-        f"    n_tiles = nb // {W}",
+        f"    n_tiles = (nb + {W - 1}) // {W}  # (the kernel tiles blocks of nb >= {W} lanes)",
         "    cb = np.uint64(cand[0])",
         "    ordered = cand[nb - 1] - cand[0] == nb - 1",
-        "    for tb in range(n_tiles):",
-        f"        jb = np.uint64(tb * {W})",
+        "    for tb in range(n_tiles):  # the last tile ends with the block: lanes of the one before it are",
+        f"        t{W} = np.uint64(tb * {W})  # computed again there, their results not kept",
+        f"        jb = np.uint64(min(tb * {W}, nb - {W}))",
     ]
     body += pack([f"j_{n} = jb + _U{n}" for n in range(W)], 8)
-    body += tile_loop([Lane(f"_{n}", f"j_{n}", n, W) for n in range(W)], 8)
-    body += [f"    for jr in range(n_tiles * {W}, nb):"]
-    body += tile_loop([Lane("_r", "jr", 0, 1)], 8)
+    body += pack([f"keep_{n} = j_{n} >= t{W}" for n in range(W)], 8)
+    body += tile_loop([Lane(f"_{n}", f"j_{n}", n, W, edge=True) for n in range(W)], 8)
     return "\n".join(head + body) + "\n"
 
 

@@ -461,7 +461,7 @@ def _kernel(
             for kk in range(nsteps):
                 if kk < kk_next:  # (taken by the chunk before)
                     continue
-                if tiling and rs == 0.0 and du == 0.0 and dyo == 0.0 and Di >= 1 and f == 0.0:
+                if tiling and nb >= 8 and rs == 0.0 and du == 0.0 and dyo == 0.0 and Di >= 1 and f == 0.0:
                     nc = min(nsteps - kk - 1, n_total - step - 1, check_mask - (step & check_mask))
                     if nc >= 1:
                         kt._tile_shared(nc, kk, kidx, Di, f, R, jflag, held, t_base, h, t_c0, dt,

@@ -121,13 +121,16 @@ def _tile_steps(
     g10, g11, g12 = G1[0, 0], G1[1, 0], G1[2, 0]
     c0, c1, c2 = Cp[0, 0], Cp[1, 0], Cp[2, 0]
     cf = 1.0 - f
-    n_tiles = nb // 8
+    n_tiles = (nb + 7) // 8  # (the kernel tiles blocks of nb >= 8 lanes)
     cb = np.uint64(cand[0])
     ordered = cand[nb - 1] - cand[0] == nb - 1
-    for tb in range(n_tiles):
-        jb = np.uint64(tb * 8)
+    for tb in range(n_tiles):  # the last tile ends with the block: lanes of the one before it are
+        t8 = np.uint64(tb * 8)  # computed again there, their results not kept
+        jb = np.uint64(min(tb * 8, nb - 8))
         j_0 = jb + _U0; j_1 = jb + _U1; j_2 = jb + _U2; j_3 = jb + _U3; j_4 = jb + _U4; j_5 = jb + _U5
         j_6 = jb + _U6; j_7 = jb + _U7
+        keep_0 = j_0 >= t8; keep_1 = j_1 >= t8; keep_2 = j_2 >= t8; keep_3 = j_3 >= t8; keep_4 = j_4 >= t8
+        keep_5 = j_5 >= t8; keep_6 = j_6 >= t8; keep_7 = j_7 >= t8
         tl[0] = acc[0, j_0]; tl[1] = acc[0, j_1]; tl[2] = acc[0, j_2]; tl[3] = acc[0, j_3]
         tl[4] = acc[0, j_4]; tl[5] = acc[0, j_5]; tl[6] = acc[0, j_6]; tl[7] = acc[0, j_7]
         tl[8] = acc[1, j_0]; tl[9] = acc[1, j_1]; tl[10] = acc[1, j_2]; tl[11] = acc[1, j_3]
@@ -345,8 +348,14 @@ def _tile_steps(
             v_5, st_5 = _backlash(tl[93], tl[101], u_5, st_5)
             v_6, st_6 = _backlash(tl[94], tl[102], u_6, st_6)
             v_7, st_7 = _backlash(tl[95], tl[103], u_7, st_7)
-            ring[slot, j_0] = v_0; ring[slot, j_1] = v_1; ring[slot, j_2] = v_2; ring[slot, j_3] = v_3
-            ring[slot, j_4] = v_4; ring[slot, j_5] = v_5; ring[slot, j_6] = v_6; ring[slot, j_7] = v_7
+            ring[slot, j_0] = _pick(keep_0, v_0, ring[slot, j_0])
+            ring[slot, j_1] = _pick(keep_1, v_1, ring[slot, j_1])
+            ring[slot, j_2] = _pick(keep_2, v_2, ring[slot, j_2])
+            ring[slot, j_3] = _pick(keep_3, v_3, ring[slot, j_3])
+            ring[slot, j_4] = _pick(keep_4, v_4, ring[slot, j_4])
+            ring[slot, j_5] = _pick(keep_5, v_5, ring[slot, j_5])
+            ring[slot, j_6] = _pick(keep_6, v_6, ring[slot, j_6])
+            ring[slot, j_7] = _pick(keep_7, v_7, ring[slot, j_7])
             y_0 = yn_0; y_1 = yn_1; y_2 = yn_2; y_3 = yn_3; y_4 = yn_4; y_5 = yn_5; y_6 = yn_6; y_7 = yn_7
             e_0 = r - y_0; e_1 = r - y_1; e_2 = r - y_2; e_3 = r - y_3; e_4 = r - y_4; e_5 = r - y_5
             e_6 = r - y_6; e_7 = r - y_7
@@ -401,210 +410,152 @@ def _tile_steps(
             if rk != _U0:  # (a record sample: its row + 1)
                 ri = rk - _U1
                 if ordered:  # (the lanes hold consecutive candidates: vector stores)
-                    rec_y[ri, cb + j_0] = y_0; rec_y[ri, cb + j_1] = y_1; rec_y[ri, cb + j_2] = y_2
-                    rec_y[ri, cb + j_3] = y_3; rec_y[ri, cb + j_4] = y_4; rec_y[ri, cb + j_5] = y_5
-                    rec_y[ri, cb + j_6] = y_6; rec_y[ri, cb + j_7] = y_7
+                    if keep_0:
+                        rec_y[ri, cb + j_0] = y_0
+                    if keep_1:
+                        rec_y[ri, cb + j_1] = y_1
+                    if keep_2:
+                        rec_y[ri, cb + j_2] = y_2
+                    if keep_3:
+                        rec_y[ri, cb + j_3] = y_3
+                    if keep_4:
+                        rec_y[ri, cb + j_4] = y_4
+                    if keep_5:
+                        rec_y[ri, cb + j_5] = y_5
+                    if keep_6:
+                        rec_y[ri, cb + j_6] = y_6
+                    if keep_7:
+                        rec_y[ri, cb + j_7] = y_7
                     if full:
-                        rec_u[ri, cb + j_0] = u_0; rec_u[ri, cb + j_1] = u_1; rec_u[ri, cb + j_2] = u_2
-                        rec_u[ri, cb + j_3] = u_3; rec_u[ri, cb + j_4] = u_4; rec_u[ri, cb + j_5] = u_5
-                        rec_u[ri, cb + j_6] = u_6; rec_u[ri, cb + j_7] = u_7
-                        rec_v[ri, cb + j_0] = v_0; rec_v[ri, cb + j_1] = v_1; rec_v[ri, cb + j_2] = v_2
-                        rec_v[ri, cb + j_3] = v_3; rec_v[ri, cb + j_4] = v_4; rec_v[ri, cb + j_5] = v_5
-                        rec_v[ri, cb + j_6] = v_6; rec_v[ri, cb + j_7] = v_7
+                        if keep_0:
+                            rec_u[ri, cb + j_0] = u_0; rec_v[ri, cb + j_0] = v_0
+                        if keep_1:
+                            rec_u[ri, cb + j_1] = u_1; rec_v[ri, cb + j_1] = v_1
+                        if keep_2:
+                            rec_u[ri, cb + j_2] = u_2; rec_v[ri, cb + j_2] = v_2
+                        if keep_3:
+                            rec_u[ri, cb + j_3] = u_3; rec_v[ri, cb + j_3] = v_3
+                        if keep_4:
+                            rec_u[ri, cb + j_4] = u_4; rec_v[ri, cb + j_4] = v_4
+                        if keep_5:
+                            rec_u[ri, cb + j_5] = u_5; rec_v[ri, cb + j_5] = v_5
+                        if keep_6:
+                            rec_u[ri, cb + j_6] = u_6; rec_v[ri, cb + j_6] = v_6
+                        if keep_7:
+                            rec_u[ri, cb + j_7] = u_7; rec_v[ri, cb + j_7] = v_7
                 else:
-                    rec_y[ri, cand[j_0]] = y_0; rec_y[ri, cand[j_1]] = y_1; rec_y[ri, cand[j_2]] = y_2
-                    rec_y[ri, cand[j_3]] = y_3; rec_y[ri, cand[j_4]] = y_4; rec_y[ri, cand[j_5]] = y_5
-                    rec_y[ri, cand[j_6]] = y_6; rec_y[ri, cand[j_7]] = y_7
+                    if keep_0:
+                        rec_y[ri, cand[j_0]] = y_0
+                    if keep_1:
+                        rec_y[ri, cand[j_1]] = y_1
+                    if keep_2:
+                        rec_y[ri, cand[j_2]] = y_2
+                    if keep_3:
+                        rec_y[ri, cand[j_3]] = y_3
+                    if keep_4:
+                        rec_y[ri, cand[j_4]] = y_4
+                    if keep_5:
+                        rec_y[ri, cand[j_5]] = y_5
+                    if keep_6:
+                        rec_y[ri, cand[j_6]] = y_6
+                    if keep_7:
+                        rec_y[ri, cand[j_7]] = y_7
                     if full:
-                        rec_u[ri, cand[j_0]] = u_0; rec_u[ri, cand[j_1]] = u_1; rec_u[ri, cand[j_2]] = u_2
-                        rec_u[ri, cand[j_3]] = u_3; rec_u[ri, cand[j_4]] = u_4; rec_u[ri, cand[j_5]] = u_5
-                        rec_u[ri, cand[j_6]] = u_6; rec_u[ri, cand[j_7]] = u_7
-                        rec_v[ri, cand[j_0]] = v_0; rec_v[ri, cand[j_1]] = v_1; rec_v[ri, cand[j_2]] = v_2
-                        rec_v[ri, cand[j_3]] = v_3; rec_v[ri, cand[j_4]] = v_4; rec_v[ri, cand[j_5]] = v_5
-                        rec_v[ri, cand[j_6]] = v_6; rec_v[ri, cand[j_7]] = v_7
-        acc[0, j_0] = tl[0]; acc[0, j_1] = tl[1]; acc[0, j_2] = tl[2]; acc[0, j_3] = tl[3]
-        acc[0, j_4] = tl[4]; acc[0, j_5] = tl[5]; acc[0, j_6] = tl[6]; acc[0, j_7] = tl[7]
-        acc[1, j_0] = tl[8]; acc[1, j_1] = tl[9]; acc[1, j_2] = tl[10]; acc[1, j_3] = tl[11]
-        acc[1, j_4] = tl[12]; acc[1, j_5] = tl[13]; acc[1, j_6] = tl[14]; acc[1, j_7] = tl[15]
-        acc[2, j_0] = tl[16]; acc[2, j_1] = tl[17]; acc[2, j_2] = tl[18]; acc[2, j_3] = tl[19]
-        acc[2, j_4] = tl[20]; acc[2, j_5] = tl[21]; acc[2, j_6] = tl[22]; acc[2, j_7] = tl[23]
-        acc[3, j_0] = tl[24]; acc[3, j_1] = tl[25]; acc[3, j_2] = tl[26]; acc[3, j_3] = tl[27]
-        acc[3, j_4] = tl[28]; acc[3, j_5] = tl[29]; acc[3, j_6] = tl[30]; acc[3, j_7] = tl[31]
-        acc[4, j_0] = tl[32]; acc[4, j_1] = tl[33]; acc[4, j_2] = tl[34]; acc[4, j_3] = tl[35]
-        acc[4, j_4] = tl[36]; acc[4, j_5] = tl[37]; acc[4, j_6] = tl[38]; acc[4, j_7] = tl[39]
-        acc[5, j_0] = tl[40]; acc[5, j_1] = tl[41]; acc[5, j_2] = tl[42]; acc[5, j_3] = tl[43]
-        acc[5, j_4] = tl[44]; acc[5, j_5] = tl[45]; acc[5, j_6] = tl[46]; acc[5, j_7] = tl[47]
-        acc[6, j_0] = tl[48]; acc[6, j_1] = tl[49]; acc[6, j_2] = tl[50]; acc[6, j_3] = tl[51]
-        acc[6, j_4] = tl[52]; acc[6, j_5] = tl[53]; acc[6, j_6] = tl[54]; acc[6, j_7] = tl[55]
-        acc[7, j_0] = tl[56]; acc[7, j_1] = tl[57]; acc[7, j_2] = tl[58]; acc[7, j_3] = tl[59]
-        acc[7, j_4] = tl[60]; acc[7, j_5] = tl[61]; acc[7, j_6] = tl[62]; acc[7, j_7] = tl[63]
-        acc[8, j_0] = tl[64]; acc[8, j_1] = tl[65]; acc[8, j_2] = tl[66]; acc[8, j_3] = tl[67]
-        acc[8, j_4] = tl[68]; acc[8, j_5] = tl[69]; acc[8, j_6] = tl[70]; acc[8, j_7] = tl[71]
-        acc[9, j_0] = tl[72]; acc[9, j_1] = tl[73]; acc[9, j_2] = tl[74]; acc[9, j_3] = tl[75]
-        acc[9, j_4] = tl[76]; acc[9, j_5] = tl[77]; acc[9, j_6] = tl[78]; acc[9, j_7] = tl[79]
-        acc[10, j_0] = tl[80]; acc[10, j_1] = tl[81]; acc[10, j_2] = tl[82]; acc[10, j_3] = tl[83]
-        acc[10, j_4] = tl[84]; acc[10, j_5] = tl[85]; acc[10, j_6] = tl[86]; acc[10, j_7] = tl[87]
-        xp[0, j_0] = x0_0; xp[0, j_1] = x0_1; xp[0, j_2] = x0_2; xp[0, j_3] = x0_3; xp[0, j_4] = x0_4
-        xp[0, j_5] = x0_5; xp[0, j_6] = x0_6; xp[0, j_7] = x0_7
-        xp[1, j_0] = x1_0; xp[1, j_1] = x1_1; xp[1, j_2] = x1_2; xp[1, j_3] = x1_3; xp[1, j_4] = x1_4
-        xp[1, j_5] = x1_5; xp[1, j_6] = x1_6; xp[1, j_7] = x1_7
-        xp[2, j_0] = x2_0; xp[2, j_1] = x2_1; xp[2, j_2] = x2_2; xp[2, j_3] = x2_3; xp[2, j_4] = x2_4
-        xp[2, j_5] = x2_5; xp[2, j_6] = x2_6; xp[2, j_7] = x2_7
-        y[j_0] = y_0; y[j_1] = y_1; y[j_2] = y_2; y[j_3] = y_3; y[j_4] = y_4; y[j_5] = y_5; y[j_6] = y_6
-        y[j_7] = y_7
-        u[j_0] = u_0; u[j_1] = u_1; u[j_2] = u_2; u[j_3] = u_3; u[j_4] = u_4; u[j_5] = u_5; u[j_6] = u_6
-        u[j_7] = u_7
-        v[j_0] = v_0; v[j_1] = v_1; v[j_2] = v_2; v[j_3] = v_3; v[j_4] = v_4; v[j_5] = v_5; v[j_6] = v_6
-        v[j_7] = v_7
-        u_last[j_0] = ul_0; u_last[j_1] = ul_1; u_last[j_2] = ul_2; u_last[j_3] = ul_3; u_last[j_4] = ul_4
-        u_last[j_5] = ul_5; u_last[j_6] = ul_6; u_last[j_7] = ul_7
-        nls[0, j_0] = st_0; nls[0, j_1] = st_1; nls[0, j_2] = st_2; nls[0, j_3] = st_3; nls[0, j_4] = st_4
-        nls[0, j_5] = st_5; nls[0, j_6] = st_6; nls[0, j_7] = st_7
-        xr[0, j_0] = xa_0; xr[0, j_1] = xa_1; xr[0, j_2] = xa_2; xr[0, j_3] = xa_3; xr[0, j_4] = xa_4
-        xr[0, j_5] = xa_5; xr[0, j_6] = xa_6; xr[0, j_7] = xa_7
-        xr[1, j_0] = xb_0; xr[1, j_1] = xb_1; xr[1, j_2] = xb_2; xr[1, j_3] = xb_3; xr[1, j_4] = xb_4
-        xr[1, j_5] = xb_5; xr[1, j_6] = xb_6; xr[1, j_7] = xb_7
+                        if keep_0:
+                            rec_u[ri, cand[j_0]] = u_0; rec_v[ri, cand[j_0]] = v_0
+                        if keep_1:
+                            rec_u[ri, cand[j_1]] = u_1; rec_v[ri, cand[j_1]] = v_1
+                        if keep_2:
+                            rec_u[ri, cand[j_2]] = u_2; rec_v[ri, cand[j_2]] = v_2
+                        if keep_3:
+                            rec_u[ri, cand[j_3]] = u_3; rec_v[ri, cand[j_3]] = v_3
+                        if keep_4:
+                            rec_u[ri, cand[j_4]] = u_4; rec_v[ri, cand[j_4]] = v_4
+                        if keep_5:
+                            rec_u[ri, cand[j_5]] = u_5; rec_v[ri, cand[j_5]] = v_5
+                        if keep_6:
+                            rec_u[ri, cand[j_6]] = u_6; rec_v[ri, cand[j_6]] = v_6
+                        if keep_7:
+                            rec_u[ri, cand[j_7]] = u_7; rec_v[ri, cand[j_7]] = v_7
+        if keep_0:
+            acc[0, j_0] = tl[0]; acc[1, j_0] = tl[8]; acc[2, j_0] = tl[16]; acc[3, j_0] = tl[24]
+            acc[4, j_0] = tl[32]; acc[5, j_0] = tl[40]; acc[6, j_0] = tl[48]; acc[7, j_0] = tl[56]
+            acc[8, j_0] = tl[64]; acc[9, j_0] = tl[72]; acc[10, j_0] = tl[80]; xp[0, j_0] = x0_0
+            xp[1, j_0] = x1_0; xp[2, j_0] = x2_0; y[j_0] = y_0; u[j_0] = u_0; v[j_0] = v_0; u_last[j_0] = ul_0
+            nls[0, j_0] = st_0
+        if keep_1:
+            acc[0, j_1] = tl[1]; acc[1, j_1] = tl[9]; acc[2, j_1] = tl[17]; acc[3, j_1] = tl[25]
+            acc[4, j_1] = tl[33]; acc[5, j_1] = tl[41]; acc[6, j_1] = tl[49]; acc[7, j_1] = tl[57]
+            acc[8, j_1] = tl[65]; acc[9, j_1] = tl[73]; acc[10, j_1] = tl[81]; xp[0, j_1] = x0_1
+            xp[1, j_1] = x1_1; xp[2, j_1] = x2_1; y[j_1] = y_1; u[j_1] = u_1; v[j_1] = v_1; u_last[j_1] = ul_1
+            nls[0, j_1] = st_1
+        if keep_2:
+            acc[0, j_2] = tl[2]; acc[1, j_2] = tl[10]; acc[2, j_2] = tl[18]; acc[3, j_2] = tl[26]
+            acc[4, j_2] = tl[34]; acc[5, j_2] = tl[42]; acc[6, j_2] = tl[50]; acc[7, j_2] = tl[58]
+            acc[8, j_2] = tl[66]; acc[9, j_2] = tl[74]; acc[10, j_2] = tl[82]; xp[0, j_2] = x0_2
+            xp[1, j_2] = x1_2; xp[2, j_2] = x2_2; y[j_2] = y_2; u[j_2] = u_2; v[j_2] = v_2; u_last[j_2] = ul_2
+            nls[0, j_2] = st_2
+        if keep_3:
+            acc[0, j_3] = tl[3]; acc[1, j_3] = tl[11]; acc[2, j_3] = tl[19]; acc[3, j_3] = tl[27]
+            acc[4, j_3] = tl[35]; acc[5, j_3] = tl[43]; acc[6, j_3] = tl[51]; acc[7, j_3] = tl[59]
+            acc[8, j_3] = tl[67]; acc[9, j_3] = tl[75]; acc[10, j_3] = tl[83]; xp[0, j_3] = x0_3
+            xp[1, j_3] = x1_3; xp[2, j_3] = x2_3; y[j_3] = y_3; u[j_3] = u_3; v[j_3] = v_3; u_last[j_3] = ul_3
+            nls[0, j_3] = st_3
+        if keep_4:
+            acc[0, j_4] = tl[4]; acc[1, j_4] = tl[12]; acc[2, j_4] = tl[20]; acc[3, j_4] = tl[28]
+            acc[4, j_4] = tl[36]; acc[5, j_4] = tl[44]; acc[6, j_4] = tl[52]; acc[7, j_4] = tl[60]
+            acc[8, j_4] = tl[68]; acc[9, j_4] = tl[76]; acc[10, j_4] = tl[84]; xp[0, j_4] = x0_4
+            xp[1, j_4] = x1_4; xp[2, j_4] = x2_4; y[j_4] = y_4; u[j_4] = u_4; v[j_4] = v_4; u_last[j_4] = ul_4
+            nls[0, j_4] = st_4
+        if keep_5:
+            acc[0, j_5] = tl[5]; acc[1, j_5] = tl[13]; acc[2, j_5] = tl[21]; acc[3, j_5] = tl[29]
+            acc[4, j_5] = tl[37]; acc[5, j_5] = tl[45]; acc[6, j_5] = tl[53]; acc[7, j_5] = tl[61]
+            acc[8, j_5] = tl[69]; acc[9, j_5] = tl[77]; acc[10, j_5] = tl[85]; xp[0, j_5] = x0_5
+            xp[1, j_5] = x1_5; xp[2, j_5] = x2_5; y[j_5] = y_5; u[j_5] = u_5; v[j_5] = v_5; u_last[j_5] = ul_5
+            nls[0, j_5] = st_5
+        if keep_6:
+            acc[0, j_6] = tl[6]; acc[1, j_6] = tl[14]; acc[2, j_6] = tl[22]; acc[3, j_6] = tl[30]
+            acc[4, j_6] = tl[38]; acc[5, j_6] = tl[46]; acc[6, j_6] = tl[54]; acc[7, j_6] = tl[62]
+            acc[8, j_6] = tl[70]; acc[9, j_6] = tl[78]; acc[10, j_6] = tl[86]; xp[0, j_6] = x0_6
+            xp[1, j_6] = x1_6; xp[2, j_6] = x2_6; y[j_6] = y_6; u[j_6] = u_6; v[j_6] = v_6; u_last[j_6] = ul_6
+            nls[0, j_6] = st_6
+        if keep_7:
+            acc[0, j_7] = tl[7]; acc[1, j_7] = tl[15]; acc[2, j_7] = tl[23]; acc[3, j_7] = tl[31]
+            acc[4, j_7] = tl[39]; acc[5, j_7] = tl[47]; acc[6, j_7] = tl[55]; acc[7, j_7] = tl[63]
+            acc[8, j_7] = tl[71]; acc[9, j_7] = tl[79]; acc[10, j_7] = tl[87]; xp[0, j_7] = x0_7
+            xp[1, j_7] = x1_7; xp[2, j_7] = x2_7; y[j_7] = y_7; u[j_7] = u_7; v[j_7] = v_7; u_last[j_7] = ul_7
+            nls[0, j_7] = st_7
+        if keep_0:
+            xr[0, j_0] = xa_0; xr[1, j_0] = xb_0
+        if keep_1:
+            xr[0, j_1] = xa_1; xr[1, j_1] = xb_1
+        if keep_2:
+            xr[0, j_2] = xa_2; xr[1, j_2] = xb_2
+        if keep_3:
+            xr[0, j_3] = xa_3; xr[1, j_3] = xb_3
+        if keep_4:
+            xr[0, j_4] = xa_4; xr[1, j_4] = xb_4
+        if keep_5:
+            xr[0, j_5] = xa_5; xr[1, j_5] = xb_5
+        if keep_6:
+            xr[0, j_6] = xa_6; xr[1, j_6] = xb_6
+        if keep_7:
+            xr[0, j_7] = xa_7; xr[1, j_7] = xb_7
         for m in range(2, Mr):
             mo = np.uint64(136 + m * 32)
-            xr[m, j_0] = tl[mo + _U0]; xr[m, j_1] = tl[mo + _U1]; xr[m, j_2] = tl[mo + _U2]
-            xr[m, j_3] = tl[mo + _U3]; xr[m, j_4] = tl[mo + _U4]; xr[m, j_5] = tl[mo + _U5]
-            xr[m, j_6] = tl[mo + _U6]; xr[m, j_7] = tl[mo + _U7]
-    for jr in range(n_tiles * 8, nb):
-        tl[0] = acc[0, jr]
-        tl[1] = acc[1, jr]
-        tl[2] = acc[2, jr]
-        tl[3] = acc[3, jr]
-        tl[4] = acc[4, jr]
-        tl[5] = acc[5, jr]
-        tl[6] = acc[6, jr]
-        tl[7] = acc[7, jr]
-        tl[8] = acc[8, jr]
-        tl[9] = acc[9, jr]
-        tl[10] = acc[10, jr]
-        tl[11] = prm[0, 0, jr]
-        tl[12] = prm[0, 1, jr]
-        tl[13] = dy_eff[jr]
-        tl[14] = drb[jr]
-        tl[15] = ussb[jr]
-        tl[16] = clip[jr]
-        x0_r = xp[0, jr]
-        x1_r = xp[1, jr]
-        x2_r = xp[2, jr]
-        y_r = y[jr]
-        ul_r = u_last[jr]
-        st_r = nls[0, jr]
-        u_r = 0.0
-        v_r = 0.0
-        for m in range(Mr):
-            mo = np.uint64(17 + m * 4)
-            tl[mo + _U0] = xr[m, jr]
-            tl[mo + _U1] = ra[m, jr]
-            tl[mo + _U2] = rg[m, jr]
-            tl[mo + _U3] = rbr[m, jr]
-        xa_r = xr[0, jr]
-        xb_r = xr[1, jr]
-        for c in range(nc):
-            s0 = ti[0, c]; s0m = ti[1, c]; s1 = ti[2, c]; slot = ti[3, c]
-            jump0 = ti[4, c] != _U0; jump1 = ti[5, c] != _U0; rk = ti[6, c]
-            t_new = tf[0, c]; wgt = tf[1, c]; w_all = tf[2, c]; t_w = tf[3, c]
-            wt = wgt * t_w
-            q0_r = jring[s0, jr]
-            q1_r = jring[s1, jr]
-            r0_r = ring[s0, jr]
-            r1_r = ring[s1, jr]
-            a0_r = _pick(jump0, r0_r - q0_r, r0_r)
-            a1_r = _pick(jump1, r1_r - q1_r, r1_r)
-            wa_r = fma(cf, a0_r, f * ring[s0m, jr])
-            wb_r = fma(cf, a1_r, f * r0_r)
-            t0_r = fma(g00, wa_r, g10 * wb_r)
-            t0_r = fma(p00, x0_r, t0_r)
-            t0_r = fma(p01, x1_r, t0_r)
-            t0_r = fma(p02, x2_r, t0_r)
-            t1_r = fma(g01, wa_r, g11 * wb_r)
-            t1_r = fma(p10, x0_r, t1_r)
-            t1_r = fma(p11, x1_r, t1_r)
-            t1_r = fma(p12, x2_r, t1_r)
-            t2_r = fma(g02, wa_r, g12 * wb_r)
-            t2_r = fma(p20, x0_r, t2_r)
-            t2_r = fma(p21, x1_r, t2_r)
-            t2_r = fma(p22, x2_r, t2_r)
-            x0_r = t0_r
-            x1_r = t1_r
-            x2_r = t2_r
-            yn_r = fma(Dp, wb_r, c0 * t0_r)
-            yn_r = fma(c1, t1_r, yn_r)
-            yn_r = fma(c2, t2_r, yn_r)
-            u_r = fma(tl[14], r, -(tl[13] * yn_r))
-            mo = np.uint64(17)
-            xa_r = fma(tl[mo + _U3], r, fma(tl[mo + _U1], xa_r, tl[mo + _U2] * y_r))
-            xb_r = fma(tl[mo + _U7], r, fma(tl[mo + _U5], xb_r, tl[mo + _U6] * y_r))
-            u_r = (u_r + xa_r) + xb_r
-            mo += _U8; m = 2
-            while m + 1 < Mr:
-                za_r = fma(tl[mo + _U3], r, fma(tl[mo + _U1], tl[mo + _U0], tl[mo + _U2] * y_r))
-                zb_r = fma(tl[mo + _U7], r, fma(tl[mo + _U5], tl[mo + _U4], tl[mo + _U6] * y_r))
-                tl[mo + _U0] = za_r
-                tl[mo + _U4] = zb_r
-                u_r = (u_r + za_r) + zb_r
-                mo += _U8; m += 2
-            if m < Mr:
-                za_r = fma(tl[mo + _U3], r, fma(tl[mo + _U1], tl[mo + _U0], tl[mo + _U2] * y_r))
-                tl[mo + _U0] = za_r
-                u_r += za_r
-            v_r, st_r = _backlash(tl[11], tl[12], u_r, st_r)
-            ring[slot, jr] = v_r
-            y_r = yn_r
-            e_r = r - y_r
-            e2_r = e_r * e_r
-            ea_r = abs(e_r)
-            tl[0] = fma(wgt, e2_r, tl[0])
-            tl[1] = fma(wgt, ea_r, tl[1])
-            tl[2] = fma(wt, e2_r, tl[2])
-            tl[3] = fma(wt, ea_r, tl[3])
-            tl[6] = fma(wgt, e_r, tl[6])
-            pk_r = tl[4]
-            tp_r = tl[5]
-            up_r = y_r > pk_r
-            tl[4] = _pick(up_r, y_r, pk_r)
-            tl[5] = _pick(up_r, t_new, tp_r)
-            tl[7] = fma(w_all, u_r * u_r, tl[7])
-            tl[8] = fma(w_all, abs(u_r - tl[15]), tl[8])
-            tl[9] += abs(u_r - ul_r)
-            ul_r = u_r
-            tl[10] = fma(w_all, tl[16], tl[10])
-            if rk != _U0:  # (a record sample: its row + 1)
-                ri = rk - _U1
-                if ordered:  # (the lanes hold consecutive candidates: vector stores)
-                    rec_y[ri, cb + jr] = y_r
-                    if full:
-                        rec_u[ri, cb + jr] = u_r
-                        rec_v[ri, cb + jr] = v_r
-                else:
-                    rec_y[ri, cand[jr]] = y_r
-                    if full:
-                        rec_u[ri, cand[jr]] = u_r
-                        rec_v[ri, cand[jr]] = v_r
-        acc[0, jr] = tl[0]
-        acc[1, jr] = tl[1]
-        acc[2, jr] = tl[2]
-        acc[3, jr] = tl[3]
-        acc[4, jr] = tl[4]
-        acc[5, jr] = tl[5]
-        acc[6, jr] = tl[6]
-        acc[7, jr] = tl[7]
-        acc[8, jr] = tl[8]
-        acc[9, jr] = tl[9]
-        acc[10, jr] = tl[10]
-        xp[0, jr] = x0_r
-        xp[1, jr] = x1_r
-        xp[2, jr] = x2_r
-        y[jr] = y_r
-        u[jr] = u_r
-        v[jr] = v_r
-        u_last[jr] = ul_r
-        nls[0, jr] = st_r
-        xr[0, jr] = xa_r
-        xr[1, jr] = xb_r
-        for m in range(2, Mr):
-            mo = np.uint64(17 + m * 4)
-            xr[m, jr] = tl[mo + _U0]
+            if keep_0:
+                xr[m, j_0] = tl[mo + _U0]
+            if keep_1:
+                xr[m, j_1] = tl[mo + _U1]
+            if keep_2:
+                xr[m, j_2] = tl[mo + _U2]
+            if keep_3:
+                xr[m, j_3] = tl[mo + _U3]
+            if keep_4:
+                xr[m, j_4] = tl[mo + _U4]
+            if keep_5:
+                xr[m, j_5] = tl[mo + _U5]
+            if keep_6:
+                xr[m, j_6] = tl[mo + _U6]
+            if keep_7:
+                xr[m, j_7] = tl[mo + _U7]
