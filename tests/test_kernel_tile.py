@@ -59,6 +59,8 @@ def _thetas(rng: np.random.Generator, P: int, fractional: bool) -> np.ndarray:
         (64, "error", "stop", False),  # early stop freezes lanes and compacts the block mid-run
         (60, "error", "step", True),  # a FOPID's modes: the plain loop takes the chunked step
         (13, "measurement", "stop", True),  # ... and the plain step
+        (90, "error", "plants", False),  # a plant per candidate: gains and dead times (runs of lanes)
+        (64, "measurement", "plants", True),
     ],
 )
 def test_tiled_loop_equals_the_plain_step(P: int, derivative_on: str, case: str, fractional: bool) -> None:
@@ -69,6 +71,9 @@ def test_tiled_loop_equals_the_plain_step(P: int, derivative_on: str, case: str,
     kw: dict[str, object] = {}
     if case == "events":
         kw["excitation"] = Excitation(r=Signal.step(1.0, at=0.5), d_y=Signal.step(-0.2, at=1.1))
+    if case == "plants":  # C and the dead time (9 or 10 whole steps: runs of equal ones) per candidate
+        gains, delays = rng.uniform(0.8, 1.2, P), rng.integers(9, 11, P) * 1e-3
+        kw["plants"] = [DcMotorPlant(K_A=g, delay=float(d)) for g, d in zip(gains, delays, strict=True)]
     if case == "stop":
         ref = simulate(tiled, thetas, s)
         kw["early_stop"] = EarlyStop((1.0, 0.0, 0.0, 0.0), np.quantile(ref.ise, 0.4) * np.ones(P))

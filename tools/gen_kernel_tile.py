@@ -45,6 +45,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from fopidlab.sim.kernel_ring import _delay_bounds
 from fopidlab.sim.loop import _FASTMATH
 from fopidlab.sim.slp import compile_with_slp, fma
 
@@ -60,7 +61,7 @@ TILE_MAX = 128
 
 #: the tile's per-lane values kept in ``tl`` (one array, each value at a compile-time offset, so that the
 #: step addresses them all from one register): the accumulators, then what does not change over the steps
-TL_ROWS = [*(f"acc{a}" for a in range(11)), "H", "kb", "de", "dr", "us", "cl"]
+TL_ROWS = [*(f"acc{a}" for a in range(11)), "H", "kb", "de", "dr", "us", "cl", "c0", "c1", "c2"]
 #: then each mode's rows: its state, a, g and b_r (the mode m's four rows from offset MODES0 + 4 W m on)
 MODE_ROWS = ("x", "a", "g", "b")
 MODES0 = len(TL_ROWS) * W
@@ -68,7 +69,8 @@ MODES0 = len(TL_ROWS) * W
 TL_SOURCES = {
     **{f"acc{a}": f"acc[{a}, {{j}}]" for a in range(11)},
     "H": "prm[0, 0, {j}]", "kb": "prm[0, 1, {j}]", "de": "dy_eff[{j}]", "dr": "drb[{j}]", "us": "ussb[{j}]",
-    "cl": "clip[{j}]",
+    "cl": "clip[{j}]", "c0": "Cp[0, ({j} + cofs) * cmul]", "c1": "Cp[1, ({j} + cofs) * cmul]",
+    "c2": "Cp[2, ({j} + cofs) * cmul]",
 }  # fmt: skip
 
 
@@ -156,9 +158,9 @@ def lane_head(ln: Lane) -> list[str]:
         f"x0{i} = t0{i}",
         f"x1{i} = t1{i}",
         f"x2{i} = t2{i}",
-        f"yn{i} = fma(Dp, wb{i}, c0 * t0{i})",
-        f"yn{i} = fma(c1, t1{i}, yn{i})",
-        f"yn{i} = fma(c2, t2{i}, yn{i})",
+        f"yn{i} = fma(Dp, wb{i}, {t('c0')} * t0{i})",
+        f"yn{i} = fma({t('c1')}, t1{i}, yn{i})",
+        f"yn{i} = fma({t('c2')}, t2{i}, yn{i})",
         # u's direct terms (the modes follow: lane_pair, lane_odd)
         f"u{i} = fma({t('dr')}, r, -({t('de')} * yn{i}))",
     ]
@@ -325,6 +327,44 @@ def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     return out
 
 
+
+RUN = """
+
+@numba.njit(cache=True, _nrt=False)
+def tile_run(
+    kk, nsteps, step, check_mask, n_total, kidx, Di, f, R, jflag, held, t_base, h, t_c0, dt, per, each_delay,
+    runs, mst, Di_b, f_b, ti, tf, tl, jf, ring, jring, Phi, G0, G1, Cp, Dp, xp, xr, ra, rg, rbr, Mr, y, u, v,
+    u_last, clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, b0, each_c,
+):  # fmt: skip
+    \"\"\"The kernel's plain steps from sub-step ``kk`` on, tiled, up to the next step that checks divergence
+    or ends the segment or the horizon: their count (0: none taken -- no step left before it, or a dead
+    time under one step or between samples). A shared dead time is one run of lanes; dead times per
+    candidate (whole steps, the block's lanes in runs of equal ones, :func:`~fopidlab.sim.kernel_ring.
+    _delay_bounds`) are a run each.\"\"\"
+    nc = min(nsteps - kk - 1, n_total - step - 1, check_mask - (step & check_mask))
+    if each_delay:
+        if mst[2] == 0:
+            _delay_bounds(Di_b, f_b, nb, R, runs, mst)
+        if mst[6] == 0 or mst[3] < 1:
+            return 0
+    elif Di < 1 or f != 0.0:
+        return 0
+    if nc < 1:
+        return 0
+    for q in range(mst[6] if each_delay else 1):
+        d, lo, hi = (runs[2, q], runs[0, q], runs[1, q]) if each_delay else (Di, 0, nb)
+        _tile_shared(nc, kk, kidx, d, f, R, jflag, jf, held, t_base, h, t_c0, dt, per, rec_y.shape[0], ti, tf)
+        _tile_steps(
+            nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, ra, rg, rbr, Mr, y, u, v, u_last,
+            clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi, b0,
+            each_c,
+        )  # fmt: skip
+    for a in range(R):
+        jflag[a] = jf[a]
+    return nc
+"""
+
+
 def generate() -> str:
     consts = "\n".join(pack([f"_U{i} = np.uint64({i})" for i in range(8 * W + 1)], 0))
     note = "#: the tile's offsets, unsigned (an index numba need not wrap around)"
@@ -347,18 +387,24 @@ def generate() -> str:
         "",
         "",
         "@numba.njit(cache=True)",
-        "def tile_scratch(Mr):",
+        "def tile_scratch(Mr, R):",
         '    """The scratch of :func:`_tile_shared` and :func:`_tile_steps` (once per kernel call)."""',
         "    ti = np.empty((7, TILE_MAX), dtype=np.uint64)",
-        f"    return ti, np.empty((4, TILE_MAX)), np.empty({MODES0} + 4 * {W} * Mr)",
+        f"    tl = np.empty({MODES0} + 4 * {W} * Mr)",
+        "    return ti, np.empty((4, TILE_MAX)), tl, np.empty(R, dtype=np.bool_)",
         "",
         "",
         "@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)",
-        "def _tile_shared(nc, kk0, kidx, Di, f, R, jflag, held, t_base, h, t_c0, dt, per, n_rec, ti, tf):",
+        "def _tile_shared(nc, kk0, kidx, Di, f, R, jflag, jf, held, t_base, h, t_c0, dt, per, n_rec, ti,",
+        "                 tf):  # fmt: skip",
         '    """What every lane of the ``nc`` steps shares, step by step in the plain step\'s order: the',
         "    history's slots of samples k - Di - 1, k - Di, k - Di + 1 and k + 1 and the jump flags read",
         "    before the step writes its own (``ti`` rows 0-5), the record row + 1 after the step (row 6, 0:",
-        '    none), the step\'s end time, cost weight, effort weight and cost clock (``tf`` rows 0-3)."""',
+        "    none), the step's end time, cost weight, effort weight and cost clock (``tf`` rows 0-3). The",
+        "    jump flags evolve in ``jf`` from ``jflag`` as the steps write them (each run of lanes of its",
+        '    own dead time reads them as they stood: :func:`tile_run` writes ``jf`` back after the runs)."""',
+        "    for a in range(R):",
+        "        jf[a] = jflag[a]",
         "    sk = kidx % R",
         "    s0 = sk - Di if sk >= Di else sk - Di + R",
         "    for c in range(nc):",
@@ -377,9 +423,9 @@ def generate() -> str:
         "        ti[1, c] = s0m",
         "        ti[2, c] = s1",
         "        ti[3, c] = slot",
-        "        ti[4, c] = 1 if (jflag[s0] and f > 0.0) else 0",
-        "        ti[5, c] = 1 if jflag[s1] else 0",
-        "        jflag[slot] = held",
+        "        ti[4, c] = 1 if (jf[s0] and f > 0.0) else 0",
+        "        ti[5, c] = 1 if jf[s1] else 0",
+        "        jf[slot] = held",
         "        k1 = kidx + c + 1",
         "        ti[6, c] = k1 // per + 1 if k1 % per == 0 and k1 // per < n_rec else 0",
         "        tf[0, c] = t_new",
@@ -394,28 +440,32 @@ def generate() -> str:
         "@numba.njit(cache=True, fastmath=_NO_CONTRACT, _nrt=False)",
         "def _tile_steps(",
         "    nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, ra, rg, rbr, Mr, y, u, v, u_last,",
-        "    clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb,",
+        "    clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi, b0,",
+        "    each_c,",
         "):  # fmt: skip",
-        '    """The ``nc`` steps of every lane, tile by tile (the quantities they share from',
-        '    :func:`_tile_shared`; ``tl`` the tile\'s accumulators and coefficients)."""',
+        '    """The ``nc`` steps of lanes ``lo`` .. ``hi - 1`` (of ``nb`` >= 8), tile by tile (what they',
+        "    share from :func:`_tile_shared`; ``tl`` the tile's accumulators and coefficients; C per",
+        '    candidate where ``each_c``, candidate ``b0 + j`` in lane j)."""',
         "    p00, p01, p02 = Phi[0, 0, 0], Phi[0, 1, 0], Phi[0, 2, 0]",
         "    p10, p11, p12 = Phi[1, 0, 0], Phi[1, 1, 0], Phi[1, 2, 0]",
         "    p20, p21, p22 = Phi[2, 0, 0], Phi[2, 1, 0], Phi[2, 2, 0]",
         "    g00, g01, g02 = G0[0, 0], G0[1, 0], G0[2, 0]",
         "    g10, g11, g12 = G1[0, 0], G1[1, 0], G1[2, 0]",
-        "    c0, c1, c2 = Cp[0, 0], Cp[1, 0], Cp[2, 0]",
+        "    cofs = np.uint64(b0 if each_c else 0)",
+        "    cmul = np.uint64(1 if each_c else 0)",
         "    cf = 1.0 - f",
-        f"    n_tiles = (nb + {W - 1}) // {W}  # (the kernel tiles blocks of nb >= {W} lanes)",
+        f"    n_tiles = (hi - lo + {W - 1}) // {W}",
         "    cb = np.uint64(cand[0])",
         "    ordered = cand[nb - 1] - cand[0] == nb - 1",
-        "    for tb in range(n_tiles):  # the last tile ends with the block: lanes of the one before it are",
-        f"        t{W} = np.uint64(tb * {W})  # computed again there, their results not kept",
-        f"        jb = np.uint64(min(tb * {W}, nb - {W}))",
+        "    uhi = np.uint64(hi)",
+        "    for tb in range(n_tiles):  # the last tile ends with the lanes (or at lane 0): those of the",
+        f"        t{W} = np.uint64(lo + tb * {W})  # one before it, or past lo or hi, computed, not kept",
+        f"        jb = np.uint64(max(min(lo + tb * {W}, hi - {W}), 0))",
     ]
     body += pack([f"j_{n} = jb + _U{n}" for n in range(W)], 8)
-    body += pack([f"keep_{n} = j_{n} >= t{W}" for n in range(W)], 8)
+    body += pack([f"keep_{n} = j_{n} >= t{W} and j_{n} < uhi" for n in range(W)], 8)
     body += tile_loop([Lane(f"_{n}", f"j_{n}", n, W, edge=True) for n in range(W)], 8)
-    return "\n".join(head + body) + "\n"
+    return "\n".join(head + body) + RUN
 
 
 def main() -> int:

@@ -227,9 +227,9 @@ def _kernel(
     sl8 = np.empty(kc.CHUNK_MAX, dtype=np.int64)
     chain8 = kc.chain8_codes(codes)
     # the PID's plain step on the DC servo's kind of loop (one backlash stage), a tile of lanes at a time
-    tiling = fused3 and Mr >= 2 and Mc == 0 and S == 1 and codes[0] == NL_BACKLASH and costs and not sampled
-    tiling = tiling and n_in == 0 and not each_delay and not has_noise and aw_mode == 0
-    ti, tf, tl = kt.tile_scratch(Mr)
+    tiling = n == 3 and not each and fused_each and Mr >= 2 and Mc == 0 and S == 1 and codes[0] == NL_BACKLASH
+    tiling = tiling and costs and not sampled and n_in == 0 and not has_noise and aw_mode == 0
+    ti, tf, tl, jf = kt.tile_scratch(Mr, Rmax)
     for bi in range((P + block - 1) // block):
         b0 = bi * block
         nb = block_nb
@@ -461,14 +461,14 @@ def _kernel(
             for kk in range(nsteps):
                 if kk < kk_next:  # (taken by the chunk before)
                     continue
-                if tiling and nb >= 8 and rs == 0.0 and du == 0.0 and dyo == 0.0 and Di >= 1 and f == 0.0:
-                    nc = min(nsteps - kk - 1, n_total - step - 1, check_mask - (step & check_mask))
-                    if nc >= 1:
-                        kt._tile_shared(nc, kk, kidx, Di, f, R, jflag, held, t_base, h, t_c0, dt,
-                                        Mq * rec_stride, rec_y.shape[0], ti, tf)  # fmt: skip
-                        kt._tile_steps(nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp1, xp, xr, ra, rg,
-                                       rbr, Mr, y, u, v, u_last, clip, acc, nls, prm_b, drb, dy_eff, ussb, r,
-                                       rec_y, rec_u, rec_v, cand, full, nb)  # fmt: skip
+                if tiling and nb >= 8 and rs == 0.0 and du == 0.0 and dyo == 0.0:  # (the checks stay plain)
+                    nc = kt.tile_run(
+                        kk, nsteps, step, check_mask, n_total, kidx, Di, f, R, jflag, held, t_base, h, t_c0,
+                        dt, Mq * rec_stride, each_delay, runs, mst, Di_b, f_b, ti, tf, tl, jf, ring, jring,
+                        Phi, G0, G1, Cp, Dp1, xp, xr, ra, rg, rbr, Mr, y, u, v, u_last, clip, acc, nls, prm_b,
+                        drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, b0, each_c,
+                    )  # fmt: skip
+                    if nc > 0:
                         step, kidx, kk_next = step + nc, kidx + nc, kk + nc
                         continue
                 if chunky and nb >= kc.CHUNK_MIN_LANES:  # the plain step of many modes, nc steps at once

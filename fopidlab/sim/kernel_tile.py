@@ -22,6 +22,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from fopidlab.sim.kernel_ring import _delay_bounds
 from fopidlab.sim.loop import _FASTMATH
 from fopidlab.sim.slp import compile_with_slp, fma
 
@@ -63,18 +64,24 @@ def _pick(c, a, b):
 
 
 @numba.njit(cache=True)
-def tile_scratch(Mr):
+def tile_scratch(Mr, R):
     """The scratch of :func:`_tile_shared` and :func:`_tile_steps` (once per kernel call)."""
     ti = np.empty((7, TILE_MAX), dtype=np.uint64)
-    return ti, np.empty((4, TILE_MAX)), np.empty(136 + 4 * 8 * Mr)
+    tl = np.empty(160 + 4 * 8 * Mr)
+    return ti, np.empty((4, TILE_MAX)), tl, np.empty(R, dtype=np.bool_)
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
-def _tile_shared(nc, kk0, kidx, Di, f, R, jflag, held, t_base, h, t_c0, dt, per, n_rec, ti, tf):
+def _tile_shared(nc, kk0, kidx, Di, f, R, jflag, jf, held, t_base, h, t_c0, dt, per, n_rec, ti,
+                 tf):  # fmt: skip
     """What every lane of the ``nc`` steps shares, step by step in the plain step's order: the
     history's slots of samples k - Di - 1, k - Di, k - Di + 1 and k + 1 and the jump flags read
     before the step writes its own (``ti`` rows 0-5), the record row + 1 after the step (row 6, 0:
-    none), the step's end time, cost weight, effort weight and cost clock (``tf`` rows 0-3)."""
+    none), the step's end time, cost weight, effort weight and cost clock (``tf`` rows 0-3). The
+    jump flags evolve in ``jf`` from ``jflag`` as the steps write them (each run of lanes of its
+    own dead time reads them as they stood: :func:`tile_run` writes ``jf`` back after the runs)."""
+    for a in range(R):
+        jf[a] = jflag[a]
     sk = kidx % R
     s0 = sk - Di if sk >= Di else sk - Di + R
     for c in range(nc):
@@ -93,9 +100,9 @@ def _tile_shared(nc, kk0, kidx, Di, f, R, jflag, held, t_base, h, t_c0, dt, per,
         ti[1, c] = s0m
         ti[2, c] = s1
         ti[3, c] = slot
-        ti[4, c] = 1 if (jflag[s0] and f > 0.0) else 0
-        ti[5, c] = 1 if jflag[s1] else 0
-        jflag[slot] = held
+        ti[4, c] = 1 if (jf[s0] and f > 0.0) else 0
+        ti[5, c] = 1 if jf[s1] else 0
+        jf[slot] = held
         k1 = kidx + c + 1
         ti[6, c] = k1 // per + 1 if k1 % per == 0 and k1 // per < n_rec else 0
         tf[0, c] = t_new
@@ -110,27 +117,32 @@ def _tile_shared(nc, kk0, kidx, Di, f, R, jflag, held, t_base, h, t_c0, dt, per,
 @numba.njit(cache=True, fastmath=_NO_CONTRACT, _nrt=False)
 def _tile_steps(
     nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, ra, rg, rbr, Mr, y, u, v, u_last,
-    clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb,
+    clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi, b0,
+    each_c,
 ):  # fmt: skip
-    """The ``nc`` steps of every lane, tile by tile (the quantities they share from
-    :func:`_tile_shared`; ``tl`` the tile's accumulators and coefficients)."""
+    """The ``nc`` steps of lanes ``lo`` .. ``hi - 1`` (of ``nb`` >= 8), tile by tile (what they
+    share from :func:`_tile_shared`; ``tl`` the tile's accumulators and coefficients; C per
+    candidate where ``each_c``, candidate ``b0 + j`` in lane j)."""
     p00, p01, p02 = Phi[0, 0, 0], Phi[0, 1, 0], Phi[0, 2, 0]
     p10, p11, p12 = Phi[1, 0, 0], Phi[1, 1, 0], Phi[1, 2, 0]
     p20, p21, p22 = Phi[2, 0, 0], Phi[2, 1, 0], Phi[2, 2, 0]
     g00, g01, g02 = G0[0, 0], G0[1, 0], G0[2, 0]
     g10, g11, g12 = G1[0, 0], G1[1, 0], G1[2, 0]
-    c0, c1, c2 = Cp[0, 0], Cp[1, 0], Cp[2, 0]
+    cofs = np.uint64(b0 if each_c else 0)
+    cmul = np.uint64(1 if each_c else 0)
     cf = 1.0 - f
-    n_tiles = (nb + 7) // 8  # (the kernel tiles blocks of nb >= 8 lanes)
+    n_tiles = (hi - lo + 7) // 8
     cb = np.uint64(cand[0])
     ordered = cand[nb - 1] - cand[0] == nb - 1
-    for tb in range(n_tiles):  # the last tile ends with the block: lanes of the one before it are
-        t8 = np.uint64(tb * 8)  # computed again there, their results not kept
-        jb = np.uint64(min(tb * 8, nb - 8))
+    uhi = np.uint64(hi)
+    for tb in range(n_tiles):  # the last tile ends with the lanes (or at lane 0): those of the
+        t8 = np.uint64(lo + tb * 8)  # one before it, or past lo or hi, computed, not kept
+        jb = np.uint64(max(min(lo + tb * 8, hi - 8), 0))
         j_0 = jb + _U0; j_1 = jb + _U1; j_2 = jb + _U2; j_3 = jb + _U3; j_4 = jb + _U4; j_5 = jb + _U5
         j_6 = jb + _U6; j_7 = jb + _U7
-        keep_0 = j_0 >= t8; keep_1 = j_1 >= t8; keep_2 = j_2 >= t8; keep_3 = j_3 >= t8; keep_4 = j_4 >= t8
-        keep_5 = j_5 >= t8; keep_6 = j_6 >= t8; keep_7 = j_7 >= t8
+        keep_0 = j_0 >= t8 and j_0 < uhi; keep_1 = j_1 >= t8 and j_1 < uhi; keep_2 = j_2 >= t8 and j_2 < uhi
+        keep_3 = j_3 >= t8 and j_3 < uhi; keep_4 = j_4 >= t8 and j_4 < uhi; keep_5 = j_5 >= t8 and j_5 < uhi
+        keep_6 = j_6 >= t8 and j_6 < uhi; keep_7 = j_7 >= t8 and j_7 < uhi
         tl[0] = acc[0, j_0]; tl[1] = acc[0, j_1]; tl[2] = acc[0, j_2]; tl[3] = acc[0, j_3]
         tl[4] = acc[0, j_4]; tl[5] = acc[0, j_5]; tl[6] = acc[0, j_6]; tl[7] = acc[0, j_7]
         tl[8] = acc[1, j_0]; tl[9] = acc[1, j_1]; tl[10] = acc[1, j_2]; tl[11] = acc[1, j_3]
@@ -165,6 +177,18 @@ def _tile_steps(
         tl[124] = ussb[j_4]; tl[125] = ussb[j_5]; tl[126] = ussb[j_6]; tl[127] = ussb[j_7]
         tl[128] = clip[j_0]; tl[129] = clip[j_1]; tl[130] = clip[j_2]; tl[131] = clip[j_3]
         tl[132] = clip[j_4]; tl[133] = clip[j_5]; tl[134] = clip[j_6]; tl[135] = clip[j_7]
+        tl[136] = Cp[0, (j_0 + cofs) * cmul]; tl[137] = Cp[0, (j_1 + cofs) * cmul]
+        tl[138] = Cp[0, (j_2 + cofs) * cmul]; tl[139] = Cp[0, (j_3 + cofs) * cmul]
+        tl[140] = Cp[0, (j_4 + cofs) * cmul]; tl[141] = Cp[0, (j_5 + cofs) * cmul]
+        tl[142] = Cp[0, (j_6 + cofs) * cmul]; tl[143] = Cp[0, (j_7 + cofs) * cmul]
+        tl[144] = Cp[1, (j_0 + cofs) * cmul]; tl[145] = Cp[1, (j_1 + cofs) * cmul]
+        tl[146] = Cp[1, (j_2 + cofs) * cmul]; tl[147] = Cp[1, (j_3 + cofs) * cmul]
+        tl[148] = Cp[1, (j_4 + cofs) * cmul]; tl[149] = Cp[1, (j_5 + cofs) * cmul]
+        tl[150] = Cp[1, (j_6 + cofs) * cmul]; tl[151] = Cp[1, (j_7 + cofs) * cmul]
+        tl[152] = Cp[2, (j_0 + cofs) * cmul]; tl[153] = Cp[2, (j_1 + cofs) * cmul]
+        tl[154] = Cp[2, (j_2 + cofs) * cmul]; tl[155] = Cp[2, (j_3 + cofs) * cmul]
+        tl[156] = Cp[2, (j_4 + cofs) * cmul]; tl[157] = Cp[2, (j_5 + cofs) * cmul]
+        tl[158] = Cp[2, (j_6 + cofs) * cmul]; tl[159] = Cp[2, (j_7 + cofs) * cmul]
         x0_0 = xp[0, j_0]; x0_1 = xp[0, j_1]; x0_2 = xp[0, j_2]; x0_3 = xp[0, j_3]; x0_4 = xp[0, j_4]
         x0_5 = xp[0, j_5]; x0_6 = xp[0, j_6]; x0_7 = xp[0, j_7]
         x1_0 = xp[1, j_0]; x1_1 = xp[1, j_1]; x1_2 = xp[1, j_2]; x1_3 = xp[1, j_3]; x1_4 = xp[1, j_4]
@@ -180,7 +204,7 @@ def _tile_steps(
         u_0 = 0.0; u_1 = 0.0; u_2 = 0.0; u_3 = 0.0; u_4 = 0.0; u_5 = 0.0; u_6 = 0.0; u_7 = 0.0
         v_0 = 0.0; v_1 = 0.0; v_2 = 0.0; v_3 = 0.0; v_4 = 0.0; v_5 = 0.0; v_6 = 0.0; v_7 = 0.0
         for m in range(Mr):
-            mo = np.uint64(136 + m * 32)
+            mo = np.uint64(160 + m * 32)
             tl[mo + _U0] = xr[m, j_0]; tl[mo + _U1] = xr[m, j_1]; tl[mo + _U2] = xr[m, j_2]
             tl[mo + _U3] = xr[m, j_3]; tl[mo + _U4] = xr[m, j_4]; tl[mo + _U5] = xr[m, j_5]
             tl[mo + _U6] = xr[m, j_6]; tl[mo + _U7] = xr[m, j_7]
@@ -270,20 +294,21 @@ def _tile_steps(
             x1_7 = t1_7
             x2_0 = t2_0; x2_1 = t2_1; x2_2 = t2_2; x2_3 = t2_3; x2_4 = t2_4; x2_5 = t2_5; x2_6 = t2_6
             x2_7 = t2_7
-            yn_0 = fma(Dp, wb_0, c0 * t0_0); yn_1 = fma(Dp, wb_1, c0 * t0_1); yn_2 = fma(Dp, wb_2, c0 * t0_2)
-            yn_3 = fma(Dp, wb_3, c0 * t0_3); yn_4 = fma(Dp, wb_4, c0 * t0_4); yn_5 = fma(Dp, wb_5, c0 * t0_5)
-            yn_6 = fma(Dp, wb_6, c0 * t0_6); yn_7 = fma(Dp, wb_7, c0 * t0_7)
-            yn_0 = fma(c1, t1_0, yn_0); yn_1 = fma(c1, t1_1, yn_1); yn_2 = fma(c1, t1_2, yn_2)
-            yn_3 = fma(c1, t1_3, yn_3); yn_4 = fma(c1, t1_4, yn_4); yn_5 = fma(c1, t1_5, yn_5)
-            yn_6 = fma(c1, t1_6, yn_6); yn_7 = fma(c1, t1_7, yn_7)
-            yn_0 = fma(c2, t2_0, yn_0); yn_1 = fma(c2, t2_1, yn_1); yn_2 = fma(c2, t2_2, yn_2)
-            yn_3 = fma(c2, t2_3, yn_3); yn_4 = fma(c2, t2_4, yn_4); yn_5 = fma(c2, t2_5, yn_5)
-            yn_6 = fma(c2, t2_6, yn_6); yn_7 = fma(c2, t2_7, yn_7)
+            yn_0 = fma(Dp, wb_0, tl[136] * t0_0); yn_1 = fma(Dp, wb_1, tl[137] * t0_1)
+            yn_2 = fma(Dp, wb_2, tl[138] * t0_2); yn_3 = fma(Dp, wb_3, tl[139] * t0_3)
+            yn_4 = fma(Dp, wb_4, tl[140] * t0_4); yn_5 = fma(Dp, wb_5, tl[141] * t0_5)
+            yn_6 = fma(Dp, wb_6, tl[142] * t0_6); yn_7 = fma(Dp, wb_7, tl[143] * t0_7)
+            yn_0 = fma(tl[144], t1_0, yn_0); yn_1 = fma(tl[145], t1_1, yn_1); yn_2 = fma(tl[146], t1_2, yn_2)
+            yn_3 = fma(tl[147], t1_3, yn_3); yn_4 = fma(tl[148], t1_4, yn_4); yn_5 = fma(tl[149], t1_5, yn_5)
+            yn_6 = fma(tl[150], t1_6, yn_6); yn_7 = fma(tl[151], t1_7, yn_7)
+            yn_0 = fma(tl[152], t2_0, yn_0); yn_1 = fma(tl[153], t2_1, yn_1); yn_2 = fma(tl[154], t2_2, yn_2)
+            yn_3 = fma(tl[155], t2_3, yn_3); yn_4 = fma(tl[156], t2_4, yn_4); yn_5 = fma(tl[157], t2_5, yn_5)
+            yn_6 = fma(tl[158], t2_6, yn_6); yn_7 = fma(tl[159], t2_7, yn_7)
             u_0 = fma(tl[112], r, -(tl[104] * yn_0)); u_1 = fma(tl[113], r, -(tl[105] * yn_1))
             u_2 = fma(tl[114], r, -(tl[106] * yn_2)); u_3 = fma(tl[115], r, -(tl[107] * yn_3))
             u_4 = fma(tl[116], r, -(tl[108] * yn_4)); u_5 = fma(tl[117], r, -(tl[109] * yn_5))
             u_6 = fma(tl[118], r, -(tl[110] * yn_6)); u_7 = fma(tl[119], r, -(tl[111] * yn_7))
-            mo = np.uint64(136)
+            mo = np.uint64(160)
             xa_0 = fma(tl[mo + _U24], r, fma(tl[mo + _U8], xa_0, tl[mo + _U16] * y_0))
             xa_1 = fma(tl[mo + _U25], r, fma(tl[mo + _U9], xa_1, tl[mo + _U17] * y_1))
             xa_2 = fma(tl[mo + _U26], r, fma(tl[mo + _U10], xa_2, tl[mo + _U18] * y_2))
@@ -542,7 +567,7 @@ def _tile_steps(
         if keep_7:
             xr[0, j_7] = xa_7; xr[1, j_7] = xb_7
         for m in range(2, Mr):
-            mo = np.uint64(136 + m * 32)
+            mo = np.uint64(160 + m * 32)
             if keep_0:
                 xr[m, j_0] = tl[mo + _U0]
             if keep_1:
@@ -559,3 +584,36 @@ def _tile_steps(
                 xr[m, j_6] = tl[mo + _U6]
             if keep_7:
                 xr[m, j_7] = tl[mo + _U7]
+
+@numba.njit(cache=True, _nrt=False)
+def tile_run(
+    kk, nsteps, step, check_mask, n_total, kidx, Di, f, R, jflag, held, t_base, h, t_c0, dt, per, each_delay,
+    runs, mst, Di_b, f_b, ti, tf, tl, jf, ring, jring, Phi, G0, G1, Cp, Dp, xp, xr, ra, rg, rbr, Mr, y, u, v,
+    u_last, clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, b0, each_c,
+):  # fmt: skip
+    """The kernel's plain steps from sub-step ``kk`` on, tiled, up to the next step that checks divergence
+    or ends the segment or the horizon: their count (0: none taken -- no step left before it, or a dead
+    time under one step or between samples). A shared dead time is one run of lanes; dead times per
+    candidate (whole steps, the block's lanes in runs of equal ones, :func:`~fopidlab.sim.kernel_ring.
+    _delay_bounds`) are a run each."""
+    nc = min(nsteps - kk - 1, n_total - step - 1, check_mask - (step & check_mask))
+    if each_delay:
+        if mst[2] == 0:
+            _delay_bounds(Di_b, f_b, nb, R, runs, mst)
+        if mst[6] == 0 or mst[3] < 1:
+            return 0
+    elif Di < 1 or f != 0.0:
+        return 0
+    if nc < 1:
+        return 0
+    for q in range(mst[6] if each_delay else 1):
+        d, lo, hi = (runs[2, q], runs[0, q], runs[1, q]) if each_delay else (Di, 0, nb)
+        _tile_shared(nc, kk, kidx, d, f, R, jflag, jf, held, t_base, h, t_c0, dt, per, rec_y.shape[0], ti, tf)
+        _tile_steps(
+            nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, ra, rg, rbr, Mr, y, u, v, u_last,
+            clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi, b0,
+            each_c,
+        )  # fmt: skip
+    for a in range(R):
+        jflag[a] = jf[a]
+    return nc
