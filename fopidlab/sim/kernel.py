@@ -58,8 +58,8 @@ from fopidlab.sim.kernel_steps import (
 from fopidlab.sim.loop import _FASTMATH, N_ACC
 
 #: numba's disk cache of a function is checked against its own file only; the kernel compiles in the helpers
-#: of kernel_steps.py, kernel_ring.py, kernel_chunk.py and the constants of loop.py, so a digest of those
-#: sources goes into its cache key (its qualified name): an edit there recompiles the kernel
+#: of kernel_steps.py, kernel_ring.py, kernel_chunk.py, kernel_tile.py and loop.py's constants, so a digest
+#: of those sources goes into its cache key (its qualified name): an edit there recompiles the kernel
 _HELPER_SOURCES = hashlib.sha256(
     b"".join(
         (Path(__file__).parent / name).read_bytes()
@@ -226,7 +226,7 @@ def _kernel(
     Vb = np.empty((kc.CHUNK_MAX, nb) if chunking else (1, 1))  # a chunk's chain outputs (_chunk_chain8)
     sl8 = np.empty(kc.CHUNK_MAX, dtype=np.int64)
     chain8 = kc.chain8_codes(codes)
-    # the PID's plain step on the DC servo's kind of loop (one backlash stage), a tile of lanes at a time
+    # the plain step on the DC servo's kind of loop (modes, one backlash stage), a tile of lanes at a time
     tiling = n == 3 and not each and fused_each and Mr >= 2 and Mc == 0 and S == 1 and codes[0] == NL_BACKLASH
     tiling = tiling and costs and not sampled and n_in == 0 and not has_noise and aw_mode == 0
     ti, tf, tl, jf = kt.tile_scratch(Mr, Rmax)

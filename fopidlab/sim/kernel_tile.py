@@ -2,19 +2,21 @@
 
 The plain continuous step of :func:`fopidlab.sim.kernel._kernel`, ``nc`` steps at a time, a tile of
 8 lanes at a time with the steps as the inner loop: each lane's state stays in a register over the steps
-(LLVM's SLP vectorizer packs the 8 lanes' scalar code into vector instructions; this module is compiled
-with it on, :func:`fopidlab.sim.kernel_tile_build.slp_compile`), where the plain step streams the whole
-block through each of its passes.
+(LLVM's SLP vectorizer packs the 8 lanes' scalar code into vector instructions; this module's step is
+compiled with it on, :func:`fopidlab.sim.slp.compile_with_slp`), where the plain step streams the whole
+block through each of its passes (docs/performance.md, round 12).
 
 Every lane computes what the plain step computes, operation for operation and in the same order (the
 delayed read of :func:`~fopidlab.sim.kernel_ring._read_delayed`, :func:`~fopidlab.sim.kernel_steps.
-_plant_step3`, the mode pairs, the chain's backlash, the costs, the peak, the effort), so the results are
-bit-identical to it (tests/test_kernel_tile.py). The kernel takes it only for the loop it covers: a shared
-strictly proper third-order plant, a shared dead time of at least one step, real modes only, one backlash
-stage, no ramp, noise, disturbance, anti-windup, open loop or sampled controller, the costs on; and never
-for a step that checks divergence or ends its segment or the horizon (those stay plain steps). The
-quantities every lane shares (the history's slots and jump flags, the step weights and clocks, the record
-rows) are computed first, step by step in the plain step's order, into ``ti`` and ``tf``.
+_plant_step3`, the mode pairs, the chain's backlash, the costs, the peak, the effort), each FMA written out
+as the plain step's contraction makes it, so the results are bit-identical to it (tests/test_kernel_tile.py).
+The kernel takes it (:func:`tile_run`) only for the loops it covers: a strictly proper third-order plant
+with shared A and B (C and the dead time may be per candidate), a dead time of whole steps (at least one;
+per candidate: the block's lanes in runs of equal ones), real modes (two or more), one backlash stage, no
+ramp, noise, disturbance, anti-windup, open loop or sampled controller, the costs on, blocks of 8 lanes
+or more; and never for a step that checks divergence or ends its segment or the horizon (those stay plain
+steps). The quantities every lane shares (the history's slots and jump flags, the step weights and clocks,
+the record rows) are computed first, step by step in the plain step's order, into ``ti`` and ``tf``.
 """
 
 from __future__ import annotations
