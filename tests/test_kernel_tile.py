@@ -1,12 +1,13 @@
-"""The kernel's lane tiles (fopidlab/sim/kernel_tile.py, generated) against its plain step, bit for bit.
+"""The kernel's lane tiles (fopidlab/sim/kernel_tile.py, its step generated: kernel_tile_steps.py) against
+its plain step, bit for bit.
 
 The kernel takes the tile for a controller of real modes (a PID's two, a FOPID's Oustaloup modes) on a shared
 third-order plant behind a dead time of whole steps with one backlash stage (the DC servo loop of Dakua &
 Pati, eq. 20-21). The same loop with a second stage that
 passes every sample through unchanged -- a saturation at +-1e300, which never clips, so its clipping
 indicator stays 0 -- is not tiled: the plain step computes it. Both must give the same bits, for blocks that
-are whole tiles, a tile and a remainder, and a remainder alone (the generated scalar lane), with records,
-events, a cost clock started late and early stop's compaction. The independent computation here is the
+are whole tiles and blocks whose last tile overlaps the one before it, with records, events, a cost clock
+started late, early stop's compaction and per-candidate plants. The independent computation here is the
 plain step of the same kernel.
 """
 
@@ -52,8 +53,8 @@ def _thetas(rng: np.random.Generator, P: int, fractional: bool) -> np.ndarray:
 @pytest.mark.parametrize(
     ("P", "derivative_on", "case", "fractional"),
     [
-        (70, "measurement", "step", False),  # 8 tiles and a remainder of 6
-        (7, "error", "step", False),  # the remainder alone
+        (70, "measurement", "step", False),  # 8 tiles and one that overlaps the eighth by 2 lanes
+        (7, "error", "step", False),  # a block of fewer than 8 lanes: the plain step for both
         (24, "error", "record", False),  # whole tiles, a full record at every sample
         (40, "measurement", "events", False),  # a reference change at 0.5 s (the costs' clock), d_y
         (64, "error", "stop", False),  # early stop freezes lanes and compacts the block mid-run

@@ -58,12 +58,12 @@ from fopidlab.sim.kernel_steps import (
 from fopidlab.sim.loop import _FASTMATH, N_ACC
 
 #: numba's disk cache of a function is checked against its own file only; the kernel compiles in the helpers
-#: of kernel_steps.py, kernel_ring.py, kernel_chunk.py, kernel_tile.py and loop.py's constants, so a digest
+#: of kernel_steps.py, kernel_ring.py, kernel_chunk.py, kernel_tile*.py and loop.py's constants, so a digest
 #: of those sources goes into its cache key (its qualified name): an edit there recompiles the kernel
 _HELPER_SOURCES = hashlib.sha256(
     b"".join(
         (Path(__file__).parent / name).read_bytes()
-        for name in ("kernel_steps.py", "kernel_ring.py", "kernel_chunk.py", "kernel_tile.py", "loop.py")
+        for name in (*(f"kernel_{m}.py" for m in ("steps", "ring", "chunk", "tile", "tile_steps")), "loop.py")
     )
 ).hexdigest()[:12]
 

@@ -629,3 +629,19 @@ def _sampled_costs(acc, ys, ye, y, r_k, r_k1, h, tk, t_c0, u, uss, clip, nb):
         acc[8, j] += h * abs(uj - uss[j])
         acc[10, j] += h * clip[j]
         y[j] = ye[j]
+
+
+@numba.njit(cache=True, _nrt=False)
+def _backlash(H, k, u, state):
+    """The backlash operator (:class:`~fopidlab.models.nonlinearities.Backlash`) for the lane tiles
+    (:mod:`fopidlab.sim.kernel_tile_steps`), compiled as :func:`_nl_stage` compiles it: without fast-math
+    flags."""
+    z = min(max(state, u - H), u + H)
+    return k * z, z
+
+
+@numba.njit(cache=True, _nrt=False)
+def _pick(c, a, b):
+    """``a if c else b`` as a select, not a branch (for the lane tiles: a branch splits the lanes'
+    straight-line code, and the SLP vectorizer leaves it scalar)."""
+    return a if c else b
