@@ -80,16 +80,20 @@ TL_SOURCES = {
 class Lane:
     """One lane of a tile: its variables' suffix, its index expression, its place and the tile's width."""
 
-    def __init__(self, suffix: str, index: str, place: int, width: int, edge: bool = False) -> None:
-        self.i, self.j, self.n, self.w = suffix, index, place, width
-        self.edge = edge  # the block's last tile: a lane that the previous tile holds keeps its values
+    def __init__(self, suffix: str, index: str, place: int) -> None:
+        self.i, self.j, self.n = suffix, index, place
 
     def t(self, name: str) -> str:
-        return f"tl[{TL_ROWS.index(name) * self.w + self.n}]"
+        return f"tl[{TL_ROWS.index(name) * W + self.n}]"
 
     def mode(self, row: str, pair: int = 0) -> str:
         """Mode row ``row`` of the current mode (``pair`` 1: the next one), from the mode offset ``mo``."""
-        return f"tl[mo + _U{(MODE_ROWS.index(row) + 4 * pair) * self.w + self.n}]"
+        return f"tl[mo + _U{(MODE_ROWS.index(row) + 4 * pair) * W + self.n}]"
+
+    def mode_step(self, state: str, pair: int = 0) -> str:
+        """A real mode's update z <- a z + g y + b_r r (z the state ``state``), the kernel's contractions."""
+        m = self.mode
+        return f"fma({m('b', pair)}, r, fma({m('a', pair)}, {state}, {m('g', pair)} * y{self.i}))"
 
 
 def lane_load(ln: Lane) -> list[str]:
@@ -173,8 +177,8 @@ def lane_pair(ln: Lane) -> list[str]:
     """Two real modes, as the kernel's mode pair: z <- a z + g y + b_r r each, u <- (u + z_0) + z_1."""
     i, m = ln.i, ln.mode
     return [
-        f"za{i} = fma({m('b')}, r, fma({m('a')}, {m('x')}, {m('g')} * y{i}))",
-        f"zb{i} = fma({m('b', 1)}, r, fma({m('a', 1)}, {m('x', 1)}, {m('g', 1)} * y{i}))",
+        f"za{i} = {ln.mode_step(m('x'))}",
+        f"zb{i} = {ln.mode_step(m('x', 1), 1)}",
         f"{m('x')} = za{i}",
         f"{m('x', 1)} = zb{i}",
         f"u{i} = (u{i} + za{i}) + zb{i}",
@@ -183,10 +187,10 @@ def lane_pair(ln: Lane) -> list[str]:
 
 def lane_pair0(ln: Lane) -> list[str]:
     """The first mode pair, its states in registers over the steps (a PID's only two modes)."""
-    i, m = ln.i, ln.mode
+    i = ln.i
     return [
-        f"xa{i} = fma({m('b')}, r, fma({m('a')}, xa{i}, {m('g')} * y{i}))",
-        f"xb{i} = fma({m('b', 1)}, r, fma({m('a', 1)}, xb{i}, {m('g', 1)} * y{i}))",
+        f"xa{i} = {ln.mode_step(f'xa{i}')}",
+        f"xb{i} = {ln.mode_step(f'xb{i}', 1)}",
         f"u{i} = (u{i} + xa{i}) + xb{i}",
     ]
 
@@ -202,11 +206,7 @@ def lane_pair0_out(ln: Lane) -> list[str]:
 def lane_odd(ln: Lane) -> list[str]:
     """The last mode of an odd number."""
     i, m = ln.i, ln.mode
-    return [
-        f"za{i} = fma({m('b')}, r, fma({m('a')}, {m('x')}, {m('g')} * y{i}))",
-        f"{m('x')} = za{i}",
-        f"u{i} += za{i}",
-    ]
+    return [f"za{i} = {ln.mode_step(m('x'))}", f"{m('x')} = za{i}", f"u{i} += za{i}"]
 
 
 def lane_tail(ln: Lane) -> list[str]:
@@ -214,7 +214,7 @@ def lane_tail(ln: Lane) -> list[str]:
     i, j, t = ln.i, ln.j, ln.t
     return [
         f"v{i}, st{i} = _backlash({t('H')}, {t('kb')}, u{i}, st{i})",
-        f"ring[slot, {j}] = _pick(keep{i}, v{i}, ring[slot, {j}])" if ln.edge else f"ring[slot, {j}] = v{i}",
+        f"ring[slot, {j}] = _pick(keep{i}, v{i}, ring[slot, {j}])",  # (a lane not kept: the sample it has)
         f"y{i} = yn{i}",
         f"e{i} = r - y{i}",
         f"e2{i} = e{i} * e{i}",
@@ -235,14 +235,6 @@ def lane_tail(ln: Lane) -> list[str]:
         f"ul{i} = u{i}",
         f"{t('acc10')} = fma(w_all, {t('cl')}, {t('acc10')})",
     ]
-
-
-def lane_record(ln: Lane) -> list[str]:
-    return [f"rec_y[ri, cb + {ln.j}] = y{ln.i}"]
-
-
-def lane_record_full(ln: Lane) -> list[str]:
-    return [f"rec_u[ri, cb + {ln.j}] = u{ln.i}", f"rec_v[ri, cb + {ln.j}] = v{ln.i}"]
 
 
 def lane_scatter(ln: Lane) -> list[str]:
@@ -278,10 +270,8 @@ def phase(lanes: list[Lane], make: Callable[[Lane], list[str]], indent: int) -> 
 
 
 def guarded(lanes: list[Lane], make: Callable[[Lane], list[str]], indent: int) -> list[str]:
-    """``phase``, or in the edge tile each lane's statements under its ``keep`` flag (stores once a call or
-    at a record sample: a branch costs nothing there)."""
-    if not lanes[0].edge:
-        return phase(lanes, make, indent)
+    """Each lane's statements under its ``keep`` flag (the stores of a call's end or of a record sample: a
+    branch costs nothing there)."""
     out: list[str] = []
     for ln in lanes:
         out.append(" " * indent + f"if keep{ln.i}:")
@@ -292,40 +282,33 @@ def guarded(lanes: list[Lane], make: Callable[[Lane], list[str]], indent: int) -
 def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     """The loads, the steps and the stores of one tile of ``lanes``."""
     d = indent + 4
-    w = W
     out = phase(lanes, lane_load, indent)
-    mo0 = MODES0
-    out += [" " * indent + "for m in range(Mr):", " " * d + f"mo = np.uint64({mo0} + m * {4 * w})"]
+    out += [" " * indent + "for m in range(Mr):", " " * d + f"mo = np.uint64({MODES0} + m * {4 * W})"]
     out += phase(lanes, lane_mode_in, d)
     out += phase(lanes, lane_pair0_in, indent)
     out.append(" " * indent + "for c in range(nc):")
     out += pack(["s0 = ti[0, c]", "s0m = ti[1, c]", "s1 = ti[2, c]", "slot = ti[3, c]"], d)
     out += pack(["jump0 = ti[4, c] != _U0", "jump1 = ti[5, c] != _U0", "rk = ti[6, c]"], d)
-    out += pack(["t_new = tf[0, c]", "wgt = tf[1, c]", "w_all = tf[2, c]", "t_w = tf[3, c]"], d)
+    out += pack(["wgt = tf[0, c]", "t_w = tf[1, c]", "t_new = tf[2, c]", "w_all = tf[3, c]"], d)
     out += pack(["wt = wgt * t_w"], d)
     out += phase(lanes, lane_head, d)
-    out += pack([f"mo = np.uint64({mo0})"], d)
+    out += pack([f"mo = np.uint64({MODES0})"], d)
     out += phase(lanes, lane_pair0, d)
-    out += pack([f"mo += _U{8 * w}", "m = 2"], d)
+    out += pack([f"mo += _U{8 * W}", "m = 2"], d)
     out.append(" " * d + "while m + 1 < Mr:")
     out += phase(lanes, lane_pair, d + 4)
-    out += pack([f"mo += _U{8 * w}", "m += 2"], d + 4)
+    out += pack([f"mo += _U{8 * W}", "m += 2"], d + 4)
     out.append(" " * d + "if m < Mr:")
     out += phase(lanes, lane_odd, d + 4)
     out += phase(lanes, lane_tail, d)
     out.append(" " * d + "if rk != _U0:  # (a record sample: its row + 1)")
     out.append(" " * (d + 4) + "ri = rk - _U1")
-    out.append(" " * (d + 4) + "if ordered:  # (the lanes hold consecutive candidates: vector stores)")
-    out += guarded(lanes, lane_record, d + 8)
-    out.append(" " * (d + 8) + "if full:")
-    out += guarded(lanes, lane_record_full, d + 12)
-    out.append(" " * (d + 4) + "else:")
-    out += guarded(lanes, lane_scatter, d + 8)
-    out.append(" " * (d + 8) + "if full:")
-    out += guarded(lanes, lane_scatter_full, d + 12)
+    out += guarded(lanes, lane_scatter, d + 4)
+    out.append(" " * (d + 4) + "if full:")
+    out += guarded(lanes, lane_scatter_full, d + 8)
     out += guarded(lanes, lane_store, indent)
     out += guarded(lanes, lane_pair0_out, indent)
-    out += [" " * indent + "for m in range(2, Mr):", " " * d + f"mo = np.uint64({mo0} + m * {4 * w})"]
+    out += [" " * indent + "for m in range(2, Mr):", " " * d + f"mo = np.uint64({MODES0} + m * {4 * W})"]
     out += guarded(lanes, lane_mode_out, d)
     return out
 
@@ -358,8 +341,6 @@ def generate() -> str:
         "    cmul = np.uint64(1 if each_c else 0)",
         "    cf = 1.0 - f",
         f"    n_tiles = (hi - lo + {W - 1}) // {W}",
-        "    cb = np.uint64(cand[0])",
-        "    ordered = cand[nb - 1] - cand[0] == nb - 1",
         "    uhi = np.uint64(hi)",
         "    for tb in range(n_tiles):  # the last tile ends with the lanes (or at lane 0): those of the",
         f"        t{W} = np.uint64(lo + tb * {W})  # one before it, or past lo or hi, computed, not kept",
@@ -367,7 +348,7 @@ def generate() -> str:
     ]
     body += pack([f"j_{n} = jb + _U{n}" for n in range(W)], 8)
     body += pack([f"keep_{n} = j_{n} >= t{W} and j_{n} < uhi" for n in range(W)], 8)
-    body += tile_loop([Lane(f"_{n}", f"j_{n}", n, W, edge=True) for n in range(W)], 8)
+    body += tile_loop([Lane(f"_{n}", f"j_{n}", n) for n in range(W)], 8)
     return "\n".join(head + body) + "\n"
 
 

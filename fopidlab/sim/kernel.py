@@ -525,7 +525,7 @@ def _kernel(
                                 _record(rec_y, rec_u, rec_v, kidx, Mq * rec_stride, cand, Yb[c + 1], u, v,
                                         nb, full)  # fmt: skip
                         if nc == 8:
-                            kc._chunk_clocks(kk, t_base, h, dt, t_c0, Wc)
+                            kc._chunk_clocks(kk, 8, t_base, h, dt, t_c0, Wc)
                             kc._chunk_costs8(Wc, r, Yb, Ub, Cb, acc, ussb, u_last, y, nb)
                             step += 8
                         kk_next = kk + nc

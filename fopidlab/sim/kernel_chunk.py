@@ -248,10 +248,11 @@ def _chunk_end(
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
-def _chunk_clocks(kk, t_base, h, dt, t_c0, W):
-    """The weights of a chunk's 8 sub-steps kk .. kk + 7 (none its segment's last) into ``W`` (4, 8): the
-    costs' weight, the costs' time, the step's end time and the effort's weight (:func:`_chunk_end`'s)."""
-    for c in range(8):
+def _chunk_clocks(kk, n, t_base, h, dt, t_c0, W):
+    """The weights of ``n`` sub-steps kk .. kk + n - 1 (none its segment's last: a chunk's 8, a lane tile's
+    call) into ``W`` (4, n or more): the costs' weight, the costs' time, the step's end time and the effort's
+    weight, as the kernel's plain step computes them."""
+    for c in range(n):
         t_new = t_base + (kk + c + 1) * h
         h_right = h
         wgt = 0.5 * (h + h_right)

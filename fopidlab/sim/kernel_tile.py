@@ -10,6 +10,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from fopidlab.sim.kernel_chunk import _chunk_clocks
 from fopidlab.sim.kernel_ring import _delay_bounds
 from fopidlab.sim.kernel_tile_steps import TILE_W, TL_FIXED, _tile_steps
 from fopidlab.sim.loop import _FASTMATH
@@ -32,22 +33,15 @@ def _tile_shared(nc, kk0, kidx, Di, f, R, jflag, jf, held, t_base, h, t_c0, dt, 
     """What every lane of the ``nc`` steps shares, step by step in the plain step's order: the
     history's slots of samples k - Di - 1, k - Di, k - Di + 1 and k + 1 and the jump flags read
     before the step writes its own (``ti`` rows 0-5), the record row + 1 after the step (row 6, 0:
-    none), the step's end time, cost weight, effort weight and cost clock (``tf`` rows 0-3). The
-    jump flags evolve in ``jf`` from ``jflag`` as the steps write them (each run of lanes of its
+    none), and the steps' weights and clocks (``tf``: :func:`~fopidlab.sim.kernel_chunk._chunk_clocks`).
+    The jump flags evolve in ``jf`` from ``jflag`` as the steps write them (each run of lanes of its
     own dead time reads them as they stood: :func:`tile_run` writes ``jf`` back after the runs)."""
     for a in range(R):
         jf[a] = jflag[a]
     sk = kidx % R
     s0 = sk - Di if sk >= Di else sk - Di + R
+    _chunk_clocks(kk0, nc, t_base, h, dt, t_c0, tf)
     for c in range(nc):
-        kk = kk0 + c
-        t_new = t_base + (kk + 1) * h
-        wgt = 0.5 * (h + h)
-        w_all = wgt
-        t_w = t_new - t_c0
-        if t_w <= 1e-9 * dt:
-            wgt = 0.5 * h if t_w > -1e-9 * dt else 0.0
-            t_w = 0.0
         s0m = s0 - 1 if s0 > 0 else R - 1
         s1 = s0 + 1 if s0 + 1 < R else 0
         slot = sk + 1 if sk + 1 < R else 0
@@ -60,10 +54,6 @@ def _tile_shared(nc, kk0, kidx, Di, f, R, jflag, jf, held, t_base, h, t_c0, dt, 
         jf[slot] = held
         k1 = kidx + c + 1
         ti[6, c] = k1 // per + 1 if k1 % per == 0 and k1 // per < n_rec else 0
-        tf[0, c] = t_new
-        tf[1, c] = wgt
-        tf[2, c] = w_all
-        tf[3, c] = t_w
         sk = slot
         s0 = s1
 

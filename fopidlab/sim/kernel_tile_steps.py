@@ -71,8 +71,6 @@ def _tile_steps(
     cmul = np.uint64(1 if each_c else 0)
     cf = 1.0 - f
     n_tiles = (hi - lo + 7) // 8
-    cb = np.uint64(cand[0])
-    ordered = cand[nb - 1] - cand[0] == nb - 1
     uhi = np.uint64(hi)
     for tb in range(n_tiles):  # the last tile ends with the lanes (or at lane 0): those of the
         t8 = np.uint64(lo + tb * 8)  # one before it, or past lo or hi, computed, not kept
@@ -163,7 +161,7 @@ def _tile_steps(
         for c in range(nc):
             s0 = ti[0, c]; s0m = ti[1, c]; s1 = ti[2, c]; slot = ti[3, c]
             jump0 = ti[4, c] != _U0; jump1 = ti[5, c] != _U0; rk = ti[6, c]
-            t_new = tf[0, c]; wgt = tf[1, c]; w_all = tf[2, c]; t_w = tf[3, c]
+            wgt = tf[0, c]; t_w = tf[1, c]; t_new = tf[2, c]; w_all = tf[3, c]
             wt = wgt * t_w
             q0_0 = jring[s0, j_0]; q0_1 = jring[s0, j_1]; q0_2 = jring[s0, j_2]; q0_3 = jring[s0, j_3]
             q0_4 = jring[s0, j_4]; q0_5 = jring[s0, j_5]; q0_6 = jring[s0, j_6]; q0_7 = jring[s0, j_7]
@@ -373,74 +371,39 @@ def _tile_steps(
             tl[86] = fma(w_all, tl[134], tl[86]); tl[87] = fma(w_all, tl[135], tl[87])
             if rk != _U0:  # (a record sample: its row + 1)
                 ri = rk - _U1
-                if ordered:  # (the lanes hold consecutive candidates: vector stores)
+                if keep_0:
+                    rec_y[ri, cand[j_0]] = y_0
+                if keep_1:
+                    rec_y[ri, cand[j_1]] = y_1
+                if keep_2:
+                    rec_y[ri, cand[j_2]] = y_2
+                if keep_3:
+                    rec_y[ri, cand[j_3]] = y_3
+                if keep_4:
+                    rec_y[ri, cand[j_4]] = y_4
+                if keep_5:
+                    rec_y[ri, cand[j_5]] = y_5
+                if keep_6:
+                    rec_y[ri, cand[j_6]] = y_6
+                if keep_7:
+                    rec_y[ri, cand[j_7]] = y_7
+                if full:
                     if keep_0:
-                        rec_y[ri, cb + j_0] = y_0
+                        rec_u[ri, cand[j_0]] = u_0; rec_v[ri, cand[j_0]] = v_0
                     if keep_1:
-                        rec_y[ri, cb + j_1] = y_1
+                        rec_u[ri, cand[j_1]] = u_1; rec_v[ri, cand[j_1]] = v_1
                     if keep_2:
-                        rec_y[ri, cb + j_2] = y_2
+                        rec_u[ri, cand[j_2]] = u_2; rec_v[ri, cand[j_2]] = v_2
                     if keep_3:
-                        rec_y[ri, cb + j_3] = y_3
+                        rec_u[ri, cand[j_3]] = u_3; rec_v[ri, cand[j_3]] = v_3
                     if keep_4:
-                        rec_y[ri, cb + j_4] = y_4
+                        rec_u[ri, cand[j_4]] = u_4; rec_v[ri, cand[j_4]] = v_4
                     if keep_5:
-                        rec_y[ri, cb + j_5] = y_5
+                        rec_u[ri, cand[j_5]] = u_5; rec_v[ri, cand[j_5]] = v_5
                     if keep_6:
-                        rec_y[ri, cb + j_6] = y_6
+                        rec_u[ri, cand[j_6]] = u_6; rec_v[ri, cand[j_6]] = v_6
                     if keep_7:
-                        rec_y[ri, cb + j_7] = y_7
-                    if full:
-                        if keep_0:
-                            rec_u[ri, cb + j_0] = u_0; rec_v[ri, cb + j_0] = v_0
-                        if keep_1:
-                            rec_u[ri, cb + j_1] = u_1; rec_v[ri, cb + j_1] = v_1
-                        if keep_2:
-                            rec_u[ri, cb + j_2] = u_2; rec_v[ri, cb + j_2] = v_2
-                        if keep_3:
-                            rec_u[ri, cb + j_3] = u_3; rec_v[ri, cb + j_3] = v_3
-                        if keep_4:
-                            rec_u[ri, cb + j_4] = u_4; rec_v[ri, cb + j_4] = v_4
-                        if keep_5:
-                            rec_u[ri, cb + j_5] = u_5; rec_v[ri, cb + j_5] = v_5
-                        if keep_6:
-                            rec_u[ri, cb + j_6] = u_6; rec_v[ri, cb + j_6] = v_6
-                        if keep_7:
-                            rec_u[ri, cb + j_7] = u_7; rec_v[ri, cb + j_7] = v_7
-                else:
-                    if keep_0:
-                        rec_y[ri, cand[j_0]] = y_0
-                    if keep_1:
-                        rec_y[ri, cand[j_1]] = y_1
-                    if keep_2:
-                        rec_y[ri, cand[j_2]] = y_2
-                    if keep_3:
-                        rec_y[ri, cand[j_3]] = y_3
-                    if keep_4:
-                        rec_y[ri, cand[j_4]] = y_4
-                    if keep_5:
-                        rec_y[ri, cand[j_5]] = y_5
-                    if keep_6:
-                        rec_y[ri, cand[j_6]] = y_6
-                    if keep_7:
-                        rec_y[ri, cand[j_7]] = y_7
-                    if full:
-                        if keep_0:
-                            rec_u[ri, cand[j_0]] = u_0; rec_v[ri, cand[j_0]] = v_0
-                        if keep_1:
-                            rec_u[ri, cand[j_1]] = u_1; rec_v[ri, cand[j_1]] = v_1
-                        if keep_2:
-                            rec_u[ri, cand[j_2]] = u_2; rec_v[ri, cand[j_2]] = v_2
-                        if keep_3:
-                            rec_u[ri, cand[j_3]] = u_3; rec_v[ri, cand[j_3]] = v_3
-                        if keep_4:
-                            rec_u[ri, cand[j_4]] = u_4; rec_v[ri, cand[j_4]] = v_4
-                        if keep_5:
-                            rec_u[ri, cand[j_5]] = u_5; rec_v[ri, cand[j_5]] = v_5
-                        if keep_6:
-                            rec_u[ri, cand[j_6]] = u_6; rec_v[ri, cand[j_6]] = v_6
-                        if keep_7:
-                            rec_u[ri, cand[j_7]] = u_7; rec_v[ri, cand[j_7]] = v_7
+                        rec_u[ri, cand[j_7]] = u_7; rec_v[ri, cand[j_7]] = v_7
         if keep_0:
             acc[0, j_0] = tl[0]; acc[1, j_0] = tl[8]; acc[2, j_0] = tl[16]; acc[3, j_0] = tl[24]
             acc[4, j_0] = tl[32]; acc[5, j_0] = tl[40]; acc[6, j_0] = tl[48]; acc[7, j_0] = tl[56]
