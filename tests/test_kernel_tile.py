@@ -1,12 +1,12 @@
 """The kernel's lane tiles (fopidlab/sim/kernel_tile.py, its step generated: kernel_tile_steps.py) against
 its plain step, bit for bit.
 
-The kernel takes the tile for a controller of real modes (a PID's two, a FOPID's Oustaloup modes) on a shared
-third-order plant behind a dead time of whole steps with one backlash stage (the DC servo loop of Dakua &
-Pati, eq. 20-21). The same loop with a second stage that
-passes every sample through unchanged -- a saturation at +-1e300, which never clips, so its clipping
-indicator stays 0 -- is not tiled: the plain step computes it. Both must give the same bits, for blocks that
-are whole tiles and blocks whose last tile overlaps the one before it, with records, events, a cost clock
+The kernel takes the tile for a controller of two real modes or more (a PID's two, a FOPID's Oustaloup modes,
+and a FOPID's complex pair of derivative modes at mu > 1) on a shared third-order plant behind a dead time
+of whole steps with one backlash stage (the DC servo loop of Dakua & Pati, eq. 20-21). The same loop with a
+second stage that passes every sample through unchanged -- a saturation at +-1e300, which never clips, so
+its clipping indicator stays 0 -- is not tiled: the plain step computes it. Both must give the same bits,
+for blocks that are whole tiles and blocks whose last tile overlaps the one before it, with records, events, a cost clock
 started late, early stop's compaction and per-candidate plants. The independent computation here is the
 plain step of the same kernel.
 """
@@ -91,6 +91,29 @@ def test_tiled_loop_equals_the_plain_step(P: int, derivative_on: str, case: str,
         assert x.tobytes() == y.tobytes(), name
     if case == "stop":
         assert 0 < np.count_nonzero(a["status"] == -1) < P
+
+
+@pytest.mark.parametrize("case", ["step", "events"])
+def test_complex_modes_tiled_equal_the_plain_step(case: str) -> None:
+    """A FOPID of derivative order mu in (1, 2): 1 + N_F s^-mu has a complex pair of roots (Dakua & Pati's
+    second box, Table 9), the tile's complex modes; mixed with candidates of real modes only (their complex
+    slot padded) in one block of 37 lanes (an edge tile), with a full record."""
+    rng = np.random.default_rng(7)
+    thetas = rng.uniform([0.0, 0.0, 0.0, 0.0, 1.05], [75.0, 75.0, 75.0, 2.0, 2.0], (37, 5))
+    thetas[::3, 4] = rng.uniform(0.1, 0.9, thetas[::3].shape[0])  # real modes only
+    tiled, plain = _loops("error", 0.01, fractional=True)
+    poles = tiled.controller.population_modes(thetas).poles
+    cplx = (np.abs(poles.imag) > 0).any(axis=1)
+    assert 0 < np.count_nonzero(cplx) < len(thetas)  # both kinds in the block
+    s = SimulationSettings(t_final=1.2, record_points=1200)
+    kw: dict[str, object] = {}
+    if case == "events":
+        kw["excitation"] = Excitation(r=Signal.step(1.0, at=0.3), d_y=Signal.step(0.1, at=0.8))
+    a = _arrays(simulate(tiled, thetas, s, full=True, **kw))
+    b = _arrays(simulate(plain, thetas, s, full=True, **kw))
+    assert a.keys() == b.keys()
+    for name in a:
+        assert a[name].tobytes() == b[name].tobytes(), name
 
 
 def test_a_fractional_dead_time_takes_the_plain_step_and_keeps_its_bits() -> None:

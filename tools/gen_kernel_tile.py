@@ -35,12 +35,12 @@ _plant_step3`, the mode pairs, the chain's backlash, the costs, the peak, the ef
 as the plain step's contraction makes it, so the results are bit-identical to it (tests/test_kernel_tile.py).
 The kernel takes it (:func:`~fopidlab.sim.kernel_tile.tile_run`) only for the loops it covers: a strictly
 proper third-order plant with shared A and B (C and the dead time may be per candidate), a dead time of
-whole steps (at least one; per candidate: the block's lanes in runs of equal ones), real modes (two or
-more), one backlash stage, no ramp, noise, disturbance, anti-windup, open loop or sampled controller, the
-costs on, blocks of {W} lanes or more; and never for a step that checks divergence or ends its segment or
-the horizon (those stay plain steps). What every lane shares (the history's slots and jump flags, the step
-weights and clocks, the record rows) is computed first, step by step in the plain step's order, into ``ti``
-and ``tf`` (:func:`~fopidlab.sim.kernel_tile._tile_shared`).
+whole steps (at least one; per candidate: the block's lanes in runs of equal ones), two real modes or
+more (and complex ones), one backlash stage, no ramp, noise, disturbance, anti-windup, open loop or
+sampled controller, the costs on, blocks of {W} lanes or more; and never for a step that checks
+divergence or ends its segment or the horizon (those stay plain steps). What every lane shares (the
+history's slots and jump flags, the step weights and clocks, the record rows) is computed first, step by
+step in the plain step's order, into ``ti`` and ``tf`` (:func:`~fopidlab.sim.kernel_tile._tile_shared`).
 """
 
 from __future__ import annotations
@@ -65,8 +65,11 @@ TL_FIXED = {MODES0}
 #: the tile's per-lane values kept in ``tl`` (one array, each value at a compile-time offset, so that the
 #: step addresses them all from one register): the accumulators, then what does not change over the steps
 TL_ROWS = [*(f"acc{a}" for a in range(11)), "H", "kb", "de", "dr", "us", "cl", "c0", "c1", "c2"]
-#: then each mode's rows: its state, a, g and b_r (the mode m's four rows from offset MODES0 + 4 W m on)
+#: then each real mode's rows: its state, a, g and b_r (the mode m's four rows from offset MODES0 + 4 W m on)
 MODE_ROWS = ("x", "a", "g", "b")
+#: then each complex mode's rows (after the real modes', eight rows a mode): its state's real and imaginary
+#: parts, then a, g and b_r, each real and imaginary (the kernel's ``cl`` rows 0-2)
+CPLX_ROWS = ("xr", "xi", "ar", "ai", "gr", "gi", "br", "bi")
 MODES0 = len(TL_ROWS) * W
 #: where each comes from (lane index ``{j}``)
 TL_SOURCES = {
@@ -90,6 +93,10 @@ class Lane:
         """Mode row ``row`` of the current mode (``pair`` 1: the next one), from the mode offset ``mo``."""
         return f"tl[mo + _U{(MODE_ROWS.index(row) + 4 * pair) * W + self.n}]"
 
+    def cplx(self, row: str) -> str:
+        """Complex mode row ``row`` of the current complex mode, from its offset ``co``."""
+        return f"tl[co + _U{CPLX_ROWS.index(row) * W + self.n}]"
+
     def mode_step(self, state: str, pair: int = 0) -> str:
         """A real mode's update z <- a z + g y + b_r r (z the state ``state``), the kernel's contractions."""
         m = self.mode
@@ -112,12 +119,41 @@ def lane_load(ln: Lane) -> list[str]:
 
 
 def lane_mode_in(ln: Lane) -> list[str]:
-    sources = zip(MODE_ROWS, ("xr", "ra", "rg", "rbr"), strict=True)
-    return [f"{ln.mode(row)} = {src}[m, {ln.j}]" for row, src in sources]
+    sources = zip(MODE_ROWS, ("xr[m, ", "rl[0, m, ", "rl[1, m, ", "rl[2, m, "), strict=True)
+    return [f"{ln.mode(row)} = {src}{ln.j}]" for row, src in sources]
 
 
 def lane_mode_out(ln: Lane) -> list[str]:
     return [f"xr[m, {ln.j}] = {ln.mode('x')}"]
+
+
+#: where a complex mode's rows come from: its state, and the kernel's ``cl`` (a, g, b_r; re, im)
+CPLX_SOURCES = ("xcr[m, ", "xci[m, ", *(f"cl[{k}, {c}, m, " for k in range(3) for c in range(2)))
+
+
+def lane_cplx_in(ln: Lane) -> list[str]:
+    return [f"{ln.cplx(row)} = {src}{ln.j}]" for row, src in zip(CPLX_ROWS, CPLX_SOURCES, strict=True)]
+
+
+def lane_cplx_out(ln: Lane) -> list[str]:
+    return [f"xcr[m, {ln.j}] = {ln.cplx('xr')}", f"xci[m, {ln.j}] = {ln.cplx('xi')}"]
+
+
+def lane_cplx(ln: Lane) -> list[str]:
+    """A complex mode, as the kernel's: z <- a z + g y + b_r r in complex arithmetic (each part's sum in the
+    plain step's order and contractions), u <- u + Re z."""
+    i, c = ln.i, ln.cplx
+    return [
+        f"zr{i} = fma({c('ar')}, {c('xr')}, -({c('ai')} * {c('xi')}))",
+        f"zi{i} = fma({c('ar')}, {c('xi')}, {c('ai')} * {c('xr')})",
+        f"zr{i} = fma({c('gr')}, y{i}, zr{i})",
+        f"zi{i} = fma({c('gi')}, y{i}, zi{i})",
+        f"zr{i} = fma({c('br')}, r, zr{i})",
+        f"zi{i} = fma({c('bi')}, r, zi{i})",
+        f"{c('xr')} = zr{i}",
+        f"{c('xi')} = zi{i}",
+        f"u{i} += zr{i}",
+    ]
 
 
 def lane_store(ln: Lane) -> list[str]:
@@ -282,9 +318,12 @@ def guarded(lanes: list[Lane], make: Callable[[Lane], list[str]], indent: int) -
 def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     """The loads, the steps and the stores of one tile of ``lanes``."""
     d = indent + 4
+    cplx_offset = f"co = np.uint64({MODES0} + Mr * {4 * W} + m * {8 * W})"
     out = phase(lanes, lane_load, indent)
     out += [" " * indent + "for m in range(Mr):", " " * d + f"mo = np.uint64({MODES0} + m * {4 * W})"]
     out += phase(lanes, lane_mode_in, d)
+    out += [" " * indent + "for m in range(Mc):", " " * d + cplx_offset]
+    out += phase(lanes, lane_cplx_in, d)
     out += phase(lanes, lane_pair0_in, indent)
     out.append(" " * indent + "for c in range(nc):")
     out += pack(["s0 = ti[0, c]", "s0m = ti[1, c]", "s1 = ti[2, c]", "slot = ti[3, c]"], d)
@@ -300,6 +339,10 @@ def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     out += pack([f"mo += _U{8 * W}", "m += 2"], d + 4)
     out.append(" " * d + "if m < Mr:")
     out += phase(lanes, lane_odd, d + 4)
+    out += pack([f"co = np.uint64({MODES0} + Mr * {4 * W})"], d)
+    out.append(" " * d + "for _ in range(Mc):")
+    out += phase(lanes, lane_cplx, d + 4)
+    out += pack([f"co += _U{8 * W}"], d + 4)
     out += phase(lanes, lane_tail, d)
     out.append(" " * d + "if rk != _U0:  # (a record sample: its row + 1)")
     out.append(" " * (d + 4) + "ri = rk - _U1")
@@ -310,6 +353,8 @@ def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     out += guarded(lanes, lane_pair0_out, indent)
     out += [" " * indent + "for m in range(2, Mr):", " " * d + f"mo = np.uint64({MODES0} + m * {4 * W})"]
     out += guarded(lanes, lane_mode_out, d)
+    out += [" " * indent + "for m in range(Mc):", " " * d + cplx_offset]
+    out += guarded(lanes, lane_cplx_out, d)
     return out
 
 
@@ -325,9 +370,9 @@ def generate() -> str:
         "@compile_with_slp",
         "@numba.njit(cache=True, fastmath=_NO_CONTRACT, _nrt=False)",
         "def _tile_steps(",
-        "    nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, ra, rg, rbr, Mr, y, u, v, u_last,",
-        "    clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi, b0,",
-        "    each_c,",
+        "    nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, rl, Mr, xcr, xci, cl, Mc, y, u, v,",
+        "    u_last, clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi,",
+        "    b0, each_c,",
         "):  # fmt: skip",
         '    """The ``nc`` steps of lanes ``lo`` .. ``hi - 1`` (of ``nb`` >= 8), tile by tile (what they',
         "    share from :func:`~fopidlab.sim.kernel_tile._tile_shared`; ``tl`` the tile's accumulators and",

@@ -227,9 +227,9 @@ def _kernel(
     sl8 = np.empty(kc.CHUNK_MAX, dtype=np.int64)
     chain8 = kc.chain8_codes(codes)
     # the plain step on the DC servo's kind of loop (modes, one backlash stage), a tile of lanes at a time
-    tiling = n == 3 and not each and fused_each and Mr >= 2 and Mc == 0 and S == 1 and codes[0] == NL_BACKLASH
+    tiling = n == 3 and not each and fused_each and Mr >= 2 and S == 1 and codes[0] == NL_BACKLASH
     tiling = tiling and costs and not sampled and n_in == 0 and not has_noise and aw_mode == 0
-    ti, tf, tl, jf = kt.tile_scratch(Mr, Rmax)
+    ti, tf, tl, jf = kt.tile_scratch(Mr, Mc, Rmax)
     for bi in range((P + block - 1) // block):
         b0 = bi * block
         nb = block_nb
@@ -465,8 +465,8 @@ def _kernel(
                     nc = kt.tile_run(
                         kk, nsteps, step, check_mask, n_total, kidx, Di, f, R, jflag, held, t_base, h, t_c0,
                         dt, Mq * rec_stride, each_delay, runs, mst, Di_b, f_b, ti, tf, tl, jf, ring, jring,
-                        Phi, G0, G1, Cp, Dp1, xp, xr, ra, rg, rbr, Mr, y, u, v, u_last, clip, acc, nls, prm_b,
-                        drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, b0, each_c,
+                        Phi, G0, G1, Cp, Dp1, xp, xr, rl, Mr, xcr, xci, cl, Mc, y, u, v, u_last, clip, acc,
+                        nls, prm_b, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, b0, each_c,
                     )  # fmt: skip
                     if nc > 0:
                         step, kidx, kk_next = step + nc, kidx + nc, kk + nc

@@ -20,10 +20,11 @@ TILE_MAX = 128
 
 
 @numba.njit(cache=True)
-def tile_scratch(Mr, R):
-    """The scratch of :func:`_tile_shared` and :func:`_tile_steps` (once per kernel call)."""
+def tile_scratch(Mr, Mc, R):
+    """The scratch of :func:`_tile_shared` and :func:`_tile_steps` (once per kernel call; ``Mr`` real and
+    ``Mc`` complex modes)."""
     ti = np.empty((7, TILE_MAX), dtype=np.uint64)
-    tl = np.empty(TL_FIXED + 4 * TILE_W * Mr)
+    tl = np.empty(TL_FIXED + 4 * TILE_W * Mr + 8 * TILE_W * Mc)
     return ti, np.empty((4, TILE_MAX)), tl, np.empty(R, dtype=np.bool_)
 
 
@@ -61,8 +62,9 @@ def _tile_shared(nc, kk0, kidx, Di, f, R, jflag, jf, held, t_base, h, t_c0, dt, 
 @numba.njit(cache=True, _nrt=False)
 def tile_run(
     kk, nsteps, step, check_mask, n_total, kidx, Di, f, R, jflag, held, t_base, h, t_c0, dt, per, each_delay,
-    runs, mst, Di_b, f_b, ti, tf, tl, jf, ring, jring, Phi, G0, G1, Cp, Dp, xp, xr, ra, rg, rbr, Mr, y, u, v,
-    u_last, clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, b0, each_c,
+    runs, mst, Di_b, f_b, ti, tf, tl, jf, ring, jring, Phi, G0, G1, Cp, Dp, xp, xr, rl, Mr, xcr, xci, cl, Mc,
+    y, u, v, u_last, clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, b0,
+    each_c,
 ):  # fmt: skip
     """The kernel's plain steps from sub-step ``kk`` on, tiled, up to the next step that checks divergence
     or ends the segment or the horizon: their count (0: none taken -- no step left before it, or a dead
@@ -83,9 +85,9 @@ def tile_run(
         d, lo, hi = (runs[2, q], runs[0, q], runs[1, q]) if each_delay else (Di, 0, nb)
         _tile_shared(nc, kk, kidx, d, f, R, jflag, jf, held, t_base, h, t_c0, dt, per, rec_y.shape[0], ti, tf)
         _tile_steps(
-            nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, ra, rg, rbr, Mr, y, u, v, u_last,
-            clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi, b0,
-            each_c,
+            nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, rl, Mr, xcr, xci, cl, Mc, y, u, v,
+            u_last, clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi,
+            b0, each_c,
         )  # fmt: skip
     for a in range(R):
         jflag[a] = jf[a]

@@ -12,12 +12,12 @@ _plant_step3`, the mode pairs, the chain's backlash, the costs, the peak, the ef
 as the plain step's contraction makes it, so the results are bit-identical to it (tests/test_kernel_tile.py).
 The kernel takes it (:func:`~fopidlab.sim.kernel_tile.tile_run`) only for the loops it covers: a strictly
 proper third-order plant with shared A and B (C and the dead time may be per candidate), a dead time of
-whole steps (at least one; per candidate: the block's lanes in runs of equal ones), real modes (two or
-more), one backlash stage, no ramp, noise, disturbance, anti-windup, open loop or sampled controller, the
-costs on, blocks of 8 lanes or more; and never for a step that checks divergence or ends its segment or
-the horizon (those stay plain steps). What every lane shares (the history's slots and jump flags, the step
-weights and clocks, the record rows) is computed first, step by step in the plain step's order, into ``ti``
-and ``tf`` (:func:`~fopidlab.sim.kernel_tile._tile_shared`).
+whole steps (at least one; per candidate: the block's lanes in runs of equal ones), two real modes or
+more (and complex ones), one backlash stage, no ramp, noise, disturbance, anti-windup, open loop or
+sampled controller, the costs on, blocks of 8 lanes or more; and never for a step that checks
+divergence or ends its segment or the horizon (those stay plain steps). What every lane shares (the
+history's slots and jump flags, the step weights and clocks, the record rows) is computed first, step by
+step in the plain step's order, into ``ti`` and ``tf`` (:func:`~fopidlab.sim.kernel_tile._tile_shared`).
 """
 
 from __future__ import annotations
@@ -55,9 +55,9 @@ _U60 = np.uint64(60); _U61 = np.uint64(61); _U62 = np.uint64(62); _U63 = np.uint
 @compile_with_slp
 @numba.njit(cache=True, fastmath=_NO_CONTRACT, _nrt=False)
 def _tile_steps(
-    nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, ra, rg, rbr, Mr, y, u, v, u_last,
-    clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi, b0,
-    each_c,
+    nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, rl, Mr, xcr, xci, cl, Mc, y, u, v,
+    u_last, clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi,
+    b0, each_c,
 ):  # fmt: skip
     """The ``nc`` steps of lanes ``lo`` .. ``hi - 1`` (of ``nb`` >= 8), tile by tile (what they
     share from :func:`~fopidlab.sim.kernel_tile._tile_shared`; ``tl`` the tile's accumulators and
@@ -145,15 +145,47 @@ def _tile_steps(
             tl[mo + _U0] = xr[m, j_0]; tl[mo + _U1] = xr[m, j_1]; tl[mo + _U2] = xr[m, j_2]
             tl[mo + _U3] = xr[m, j_3]; tl[mo + _U4] = xr[m, j_4]; tl[mo + _U5] = xr[m, j_5]
             tl[mo + _U6] = xr[m, j_6]; tl[mo + _U7] = xr[m, j_7]
-            tl[mo + _U8] = ra[m, j_0]; tl[mo + _U9] = ra[m, j_1]; tl[mo + _U10] = ra[m, j_2]
-            tl[mo + _U11] = ra[m, j_3]; tl[mo + _U12] = ra[m, j_4]; tl[mo + _U13] = ra[m, j_5]
-            tl[mo + _U14] = ra[m, j_6]; tl[mo + _U15] = ra[m, j_7]
-            tl[mo + _U16] = rg[m, j_0]; tl[mo + _U17] = rg[m, j_1]; tl[mo + _U18] = rg[m, j_2]
-            tl[mo + _U19] = rg[m, j_3]; tl[mo + _U20] = rg[m, j_4]; tl[mo + _U21] = rg[m, j_5]
-            tl[mo + _U22] = rg[m, j_6]; tl[mo + _U23] = rg[m, j_7]
-            tl[mo + _U24] = rbr[m, j_0]; tl[mo + _U25] = rbr[m, j_1]; tl[mo + _U26] = rbr[m, j_2]
-            tl[mo + _U27] = rbr[m, j_3]; tl[mo + _U28] = rbr[m, j_4]; tl[mo + _U29] = rbr[m, j_5]
-            tl[mo + _U30] = rbr[m, j_6]; tl[mo + _U31] = rbr[m, j_7]
+            tl[mo + _U8] = rl[0, m, j_0]; tl[mo + _U9] = rl[0, m, j_1]; tl[mo + _U10] = rl[0, m, j_2]
+            tl[mo + _U11] = rl[0, m, j_3]; tl[mo + _U12] = rl[0, m, j_4]; tl[mo + _U13] = rl[0, m, j_5]
+            tl[mo + _U14] = rl[0, m, j_6]; tl[mo + _U15] = rl[0, m, j_7]
+            tl[mo + _U16] = rl[1, m, j_0]; tl[mo + _U17] = rl[1, m, j_1]; tl[mo + _U18] = rl[1, m, j_2]
+            tl[mo + _U19] = rl[1, m, j_3]; tl[mo + _U20] = rl[1, m, j_4]; tl[mo + _U21] = rl[1, m, j_5]
+            tl[mo + _U22] = rl[1, m, j_6]; tl[mo + _U23] = rl[1, m, j_7]
+            tl[mo + _U24] = rl[2, m, j_0]; tl[mo + _U25] = rl[2, m, j_1]; tl[mo + _U26] = rl[2, m, j_2]
+            tl[mo + _U27] = rl[2, m, j_3]; tl[mo + _U28] = rl[2, m, j_4]; tl[mo + _U29] = rl[2, m, j_5]
+            tl[mo + _U30] = rl[2, m, j_6]; tl[mo + _U31] = rl[2, m, j_7]
+        for m in range(Mc):
+            co = np.uint64(160 + Mr * 32 + m * 64)
+            tl[co + _U0] = xcr[m, j_0]; tl[co + _U1] = xcr[m, j_1]; tl[co + _U2] = xcr[m, j_2]
+            tl[co + _U3] = xcr[m, j_3]; tl[co + _U4] = xcr[m, j_4]; tl[co + _U5] = xcr[m, j_5]
+            tl[co + _U6] = xcr[m, j_6]; tl[co + _U7] = xcr[m, j_7]
+            tl[co + _U8] = xci[m, j_0]; tl[co + _U9] = xci[m, j_1]; tl[co + _U10] = xci[m, j_2]
+            tl[co + _U11] = xci[m, j_3]; tl[co + _U12] = xci[m, j_4]; tl[co + _U13] = xci[m, j_5]
+            tl[co + _U14] = xci[m, j_6]; tl[co + _U15] = xci[m, j_7]
+            tl[co + _U16] = cl[0, 0, m, j_0]; tl[co + _U17] = cl[0, 0, m, j_1]
+            tl[co + _U18] = cl[0, 0, m, j_2]; tl[co + _U19] = cl[0, 0, m, j_3]
+            tl[co + _U20] = cl[0, 0, m, j_4]; tl[co + _U21] = cl[0, 0, m, j_5]
+            tl[co + _U22] = cl[0, 0, m, j_6]; tl[co + _U23] = cl[0, 0, m, j_7]
+            tl[co + _U24] = cl[0, 1, m, j_0]; tl[co + _U25] = cl[0, 1, m, j_1]
+            tl[co + _U26] = cl[0, 1, m, j_2]; tl[co + _U27] = cl[0, 1, m, j_3]
+            tl[co + _U28] = cl[0, 1, m, j_4]; tl[co + _U29] = cl[0, 1, m, j_5]
+            tl[co + _U30] = cl[0, 1, m, j_6]; tl[co + _U31] = cl[0, 1, m, j_7]
+            tl[co + _U32] = cl[1, 0, m, j_0]; tl[co + _U33] = cl[1, 0, m, j_1]
+            tl[co + _U34] = cl[1, 0, m, j_2]; tl[co + _U35] = cl[1, 0, m, j_3]
+            tl[co + _U36] = cl[1, 0, m, j_4]; tl[co + _U37] = cl[1, 0, m, j_5]
+            tl[co + _U38] = cl[1, 0, m, j_6]; tl[co + _U39] = cl[1, 0, m, j_7]
+            tl[co + _U40] = cl[1, 1, m, j_0]; tl[co + _U41] = cl[1, 1, m, j_1]
+            tl[co + _U42] = cl[1, 1, m, j_2]; tl[co + _U43] = cl[1, 1, m, j_3]
+            tl[co + _U44] = cl[1, 1, m, j_4]; tl[co + _U45] = cl[1, 1, m, j_5]
+            tl[co + _U46] = cl[1, 1, m, j_6]; tl[co + _U47] = cl[1, 1, m, j_7]
+            tl[co + _U48] = cl[2, 0, m, j_0]; tl[co + _U49] = cl[2, 0, m, j_1]
+            tl[co + _U50] = cl[2, 0, m, j_2]; tl[co + _U51] = cl[2, 0, m, j_3]
+            tl[co + _U52] = cl[2, 0, m, j_4]; tl[co + _U53] = cl[2, 0, m, j_5]
+            tl[co + _U54] = cl[2, 0, m, j_6]; tl[co + _U55] = cl[2, 0, m, j_7]
+            tl[co + _U56] = cl[2, 1, m, j_0]; tl[co + _U57] = cl[2, 1, m, j_1]
+            tl[co + _U58] = cl[2, 1, m, j_2]; tl[co + _U59] = cl[2, 1, m, j_3]
+            tl[co + _U60] = cl[2, 1, m, j_4]; tl[co + _U61] = cl[2, 1, m, j_5]
+            tl[co + _U62] = cl[2, 1, m, j_6]; tl[co + _U63] = cl[2, 1, m, j_7]
         xa_0 = xr[0, j_0]; xa_1 = xr[0, j_1]; xa_2 = xr[0, j_2]; xa_3 = xr[0, j_3]; xa_4 = xr[0, j_4]
         xa_5 = xr[0, j_5]; xa_6 = xr[0, j_6]; xa_7 = xr[0, j_7]
         xb_0 = xr[1, j_0]; xb_1 = xr[1, j_1]; xb_2 = xr[1, j_2]; xb_3 = xr[1, j_3]; xb_4 = xr[1, j_4]
@@ -304,6 +336,47 @@ def _tile_steps(
                 tl[mo + _U4] = za_4; tl[mo + _U5] = za_5; tl[mo + _U6] = za_6; tl[mo + _U7] = za_7
                 u_0 += za_0; u_1 += za_1; u_2 += za_2; u_3 += za_3; u_4 += za_4; u_5 += za_5; u_6 += za_6
                 u_7 += za_7
+            co = np.uint64(160 + Mr * 32)
+            for _ in range(Mc):
+                zr_0 = fma(tl[co + _U16], tl[co + _U0], -(tl[co + _U24] * tl[co + _U8]))
+                zr_1 = fma(tl[co + _U17], tl[co + _U1], -(tl[co + _U25] * tl[co + _U9]))
+                zr_2 = fma(tl[co + _U18], tl[co + _U2], -(tl[co + _U26] * tl[co + _U10]))
+                zr_3 = fma(tl[co + _U19], tl[co + _U3], -(tl[co + _U27] * tl[co + _U11]))
+                zr_4 = fma(tl[co + _U20], tl[co + _U4], -(tl[co + _U28] * tl[co + _U12]))
+                zr_5 = fma(tl[co + _U21], tl[co + _U5], -(tl[co + _U29] * tl[co + _U13]))
+                zr_6 = fma(tl[co + _U22], tl[co + _U6], -(tl[co + _U30] * tl[co + _U14]))
+                zr_7 = fma(tl[co + _U23], tl[co + _U7], -(tl[co + _U31] * tl[co + _U15]))
+                zi_0 = fma(tl[co + _U16], tl[co + _U8], tl[co + _U24] * tl[co + _U0])
+                zi_1 = fma(tl[co + _U17], tl[co + _U9], tl[co + _U25] * tl[co + _U1])
+                zi_2 = fma(tl[co + _U18], tl[co + _U10], tl[co + _U26] * tl[co + _U2])
+                zi_3 = fma(tl[co + _U19], tl[co + _U11], tl[co + _U27] * tl[co + _U3])
+                zi_4 = fma(tl[co + _U20], tl[co + _U12], tl[co + _U28] * tl[co + _U4])
+                zi_5 = fma(tl[co + _U21], tl[co + _U13], tl[co + _U29] * tl[co + _U5])
+                zi_6 = fma(tl[co + _U22], tl[co + _U14], tl[co + _U30] * tl[co + _U6])
+                zi_7 = fma(tl[co + _U23], tl[co + _U15], tl[co + _U31] * tl[co + _U7])
+                zr_0 = fma(tl[co + _U32], y_0, zr_0); zr_1 = fma(tl[co + _U33], y_1, zr_1)
+                zr_2 = fma(tl[co + _U34], y_2, zr_2); zr_3 = fma(tl[co + _U35], y_3, zr_3)
+                zr_4 = fma(tl[co + _U36], y_4, zr_4); zr_5 = fma(tl[co + _U37], y_5, zr_5)
+                zr_6 = fma(tl[co + _U38], y_6, zr_6); zr_7 = fma(tl[co + _U39], y_7, zr_7)
+                zi_0 = fma(tl[co + _U40], y_0, zi_0); zi_1 = fma(tl[co + _U41], y_1, zi_1)
+                zi_2 = fma(tl[co + _U42], y_2, zi_2); zi_3 = fma(tl[co + _U43], y_3, zi_3)
+                zi_4 = fma(tl[co + _U44], y_4, zi_4); zi_5 = fma(tl[co + _U45], y_5, zi_5)
+                zi_6 = fma(tl[co + _U46], y_6, zi_6); zi_7 = fma(tl[co + _U47], y_7, zi_7)
+                zr_0 = fma(tl[co + _U48], r, zr_0); zr_1 = fma(tl[co + _U49], r, zr_1)
+                zr_2 = fma(tl[co + _U50], r, zr_2); zr_3 = fma(tl[co + _U51], r, zr_3)
+                zr_4 = fma(tl[co + _U52], r, zr_4); zr_5 = fma(tl[co + _U53], r, zr_5)
+                zr_6 = fma(tl[co + _U54], r, zr_6); zr_7 = fma(tl[co + _U55], r, zr_7)
+                zi_0 = fma(tl[co + _U56], r, zi_0); zi_1 = fma(tl[co + _U57], r, zi_1)
+                zi_2 = fma(tl[co + _U58], r, zi_2); zi_3 = fma(tl[co + _U59], r, zi_3)
+                zi_4 = fma(tl[co + _U60], r, zi_4); zi_5 = fma(tl[co + _U61], r, zi_5)
+                zi_6 = fma(tl[co + _U62], r, zi_6); zi_7 = fma(tl[co + _U63], r, zi_7)
+                tl[co + _U0] = zr_0; tl[co + _U1] = zr_1; tl[co + _U2] = zr_2; tl[co + _U3] = zr_3
+                tl[co + _U4] = zr_4; tl[co + _U5] = zr_5; tl[co + _U6] = zr_6; tl[co + _U7] = zr_7
+                tl[co + _U8] = zi_0; tl[co + _U9] = zi_1; tl[co + _U10] = zi_2; tl[co + _U11] = zi_3
+                tl[co + _U12] = zi_4; tl[co + _U13] = zi_5; tl[co + _U14] = zi_6; tl[co + _U15] = zi_7
+                u_0 += zr_0; u_1 += zr_1; u_2 += zr_2; u_3 += zr_3; u_4 += zr_4; u_5 += zr_5; u_6 += zr_6
+                u_7 += zr_7
+                co += _U64
             v_0, st_0 = _backlash(tl[88], tl[96], u_0, st_0); v_1, st_1 = _backlash(tl[89], tl[97], u_1, st_1)
             v_2, st_2 = _backlash(tl[90], tl[98], u_2, st_2); v_3, st_3 = _backlash(tl[91], tl[99], u_3, st_3)
             v_4, st_4 = _backlash(tl[92], tl[100], u_4, st_4)
@@ -486,3 +559,21 @@ def _tile_steps(
                 xr[m, j_6] = tl[mo + _U6]
             if keep_7:
                 xr[m, j_7] = tl[mo + _U7]
+        for m in range(Mc):
+            co = np.uint64(160 + Mr * 32 + m * 64)
+            if keep_0:
+                xcr[m, j_0] = tl[co + _U0]; xci[m, j_0] = tl[co + _U8]
+            if keep_1:
+                xcr[m, j_1] = tl[co + _U1]; xci[m, j_1] = tl[co + _U9]
+            if keep_2:
+                xcr[m, j_2] = tl[co + _U2]; xci[m, j_2] = tl[co + _U10]
+            if keep_3:
+                xcr[m, j_3] = tl[co + _U3]; xci[m, j_3] = tl[co + _U11]
+            if keep_4:
+                xcr[m, j_4] = tl[co + _U4]; xci[m, j_4] = tl[co + _U12]
+            if keep_5:
+                xcr[m, j_5] = tl[co + _U5]; xci[m, j_5] = tl[co + _U13]
+            if keep_6:
+                xcr[m, j_6] = tl[co + _U6]; xci[m, j_6] = tl[co + _U14]
+            if keep_7:
+                xcr[m, j_7] = tl[co + _U7]; xci[m, j_7] = tl[co + _U15]
