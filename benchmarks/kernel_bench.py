@@ -6,10 +6,12 @@ dt 1e-3 s). The population is ``population`` candidates drawn uniformly in the p
 K_P, K_I, K_D in [0, 75]; FOPID also lambda, mu in [0, 1]). The PID derivative acts on the measurement and
 the FOPID's on the error (the loops Tables 7 and 10 evidently used, see the papers' README).
 
-Two more cases exercise the engine's other paths on the PID loop: ``record`` drives it with a 6,000-sample
-reference staircase (a record every 10 ms over 60 s at dt = 1 ms, a new level every second: 60 events, each
-restarting the sub-stepping), ``plants`` gives every candidate its own plant (DC servo gain and dead time
-drawn within +-20 %, the per-candidate plant and delay path), ``sampled`` runs the PID loop's plant and
+``fopid2`` is the FOPID loop with the orders in [0, 2] (the paper's second box, Table 9: about half the
+candidates have a complex pair of derivative modes). More cases exercise the engine's other paths on the
+PID loop: ``record`` drives it with a 6,000-sample reference staircase (a record every 10 ms over 60 s at
+dt = 1 ms, a new level every second: 60 events, each restarting the sub-stepping), ``plants`` gives every
+candidate its own plant (DC servo gain and dead time drawn within +-20 %, the per-candidate plant and
+delay path), ``sampled`` runs the PID loop's plant and
 backlash under a sampled controller (:class:`~fopidlab.models.discrete.DiscreteFOPID`, T = 10 ms, its
 5-sample memory; the same random gains and orders as the FOPID case).
 
@@ -19,6 +21,11 @@ repository's parent folders or at ``$FOPIDLAB_SPEED_REF``. When found, every rou
 its reference right after it (interleaved, so that a change of the machine's load hits both), and the
 result carries ``ref_sims_per_s`` and ``ratio`` (the best of the rounds of each); the ``plants`` case
 carries ``ratio_to_shared``, its speed over the shared-plant ``pid`` case's.
+
+The cases simulate with the default settings: a 2,001-point record of y, u and v beside the costs. The
+reference kernels record nothing, and a tuning study's call records nothing but two points
+(:func:`~fopidlab.tuning.problem.costs_only_settings`): each case with a reference is also timed so
+(``costs_only_sims_per_s``, ``costs_only_ratio``), interleaved with the rest, the same candidates.
 
 The first call (numba compilation or loading of its cache) is made on a tiny run and not timed. The kernel
 is serial: the numbers are single-thread throughput. ``seconds`` is the whole :func:`simulate` call
@@ -54,6 +61,8 @@ from fopidlab.sim.engine import (
     SimulationSettings,
     simulate,
 )
+from fopidlab.tuning.costs import get_cost
+from fopidlab.tuning.problem import costs_only_settings
 
 __all__ = ["BOUNDS", "KINDS", "bench_loop", "find_reference", "run_bench"]
 
@@ -61,15 +70,17 @@ __all__ = ["BOUNDS", "KINDS", "bench_loop", "find_reference", "run_bench"]
 #: per candidate, under a sampled controller, and on a fractional plant (issue 21: the PID loop with the DC
 #: servo replaced by e^{-0.01 s} / (s^0.7 + 1), simulated as its default realization, approximation.tol 1e-4,
 #: ~30 states: its throughput beside "pid" is the price of a fractional plant in the one kernel)
-KINDS: tuple[str, ...] = ("pid", "fopid", "record", "plants", "sampled", "fractional")
+KINDS: tuple[str, ...] = ("pid", "fopid", "fopid2", "record", "plants", "sampled", "fractional")
 
-#: the case each reference kernel of speed_ref.py times (its function name)
-REFERENCE_KERNELS = {"pid": "batch", "fopid": "batch_fopid"}
+#: the case each reference kernel of speed_ref.py times (its function name; ``fopid2``'s candidates have
+#: the same 24 modes as ``fopid``'s, the per-step work of batch_fopid)
+REFERENCE_KERNELS = {"pid": "batch", "fopid": "batch_fopid", "fopid2": "batch_fopid"}
 
 #: the paper's search bounds per controller kind (name -> (low, high))
 BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
     "pid": {"kp": (0.0, 75.0), "ki": (0.0, 75.0), "kd": (0.0, 75.0)},
     "fopid": {"kp": (0.0, 75.0), "ki": (0.0, 75.0), "kd": (0.0, 75.0), "lam": (0.0, 1.0), "mu": (0.0, 1.0)},
+    "fopid2": {"kp": (0.0, 75.0), "ki": (0.0, 75.0), "kd": (0.0, 75.0), "lam": (0.0, 2.0), "mu": (0.0, 2.0)},
 }
 
 
@@ -84,7 +95,7 @@ def bench_loop(kind: str) -> Loop:
         return Loop(plant=plant, controller=controller_f, nonlinearities=[Backlash(H=0.05, k=1.0)])
     if kind in ("pid", "record", "plants"):
         controller: Controller = PID(N_F=1000.0, derivative_on="measurement")
-    elif kind == "fopid":
+    elif kind in ("fopid", "fopid2"):
         controller = FOPID(N_F=1000.0, derivative_on="error")
     elif kind == "sampled":
         controller = DiscreteFOPID(T=0.01)
@@ -182,7 +193,7 @@ def run_bench(
     cases = []
     for kind in kinds:
         loop = bench_loop(kind)
-        bounds = BOUNDS["fopid" if kind in ("fopid", "sampled") else "pid"]
+        bounds = BOUNDS["fopid" if kind == "sampled" else kind if kind in BOUNDS else "pid"]
         lo, hi = (np.array(v) for v in zip(*bounds.values(), strict=True))
         thetas = rng.uniform(lo, hi, size=(population, lo.size))
         run_settings, kw = _case(kind, settings, population, rng)
@@ -196,6 +207,8 @@ def run_bench(
     best = {kind: float("inf") for kind in kinds}
     best_setup = dict(best)
     best_ref = dict(best)
+    best_costs = dict(best)
+    costs_only = costs_only_settings(settings, get_cost("ISE"))
     status: dict[str, np.ndarray] = {}
     for _ in range(repeats):  # rounds: every case, then its reference, in each
         for kind, loop, thetas, run_settings, kw, _steps, ref_call in cases:
@@ -210,6 +223,9 @@ def run_bench(
                 t0 = time.perf_counter()
                 ref_call()
                 best_ref[kind] = min(best_ref[kind], time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                simulate(loop, thetas, costs_only, **kw)
+                best_costs[kind] = min(best_costs[kind], time.perf_counter() - t0)
     for kind, _loop, _thetas, _s, _kw, case_steps, ref_call in cases:
         sims = population / best[kind]
         entry: dict[str, Any] = {
@@ -224,6 +240,8 @@ def run_bench(
         if ref_call is not None:
             entry["ref_sims_per_s"] = population / best_ref[kind]
             entry["ratio"] = sims / entry["ref_sims_per_s"]
+            entry["costs_only_sims_per_s"] = population / best_costs[kind]
+            entry["costs_only_ratio"] = entry["costs_only_sims_per_s"] / entry["ref_sims_per_s"]
         result[kind] = entry
     if "plants" in result and "pid" in result:
         result["plants"]["ratio_to_shared"] = result["plants"]["sims_per_s"] / result["pid"]["sims_per_s"]

@@ -156,11 +156,14 @@ def test_bench_json_small_population():
     result = runner.invoke(app, ["bench", "--json", "--population", "4"])
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
-    for kind in ("pid", "fopid"):
+    for kind in ("pid", "fopid", "fopid2"):
         r = data[kind]
         assert r["population"] == 4 and r["steps"] == 20000
         assert r["sims_per_s"] > 0
         assert r["agent_steps_per_s"] == pytest.approx(r["sims_per_s"] * r["steps"])
+        if "ratio" in r:  # (the reference kernels found: the tuning study's call timed beside them too)
+            assert r["costs_only_sims_per_s"] > 0
+            assert r["costs_only_ratio"] == pytest.approx(r["costs_only_sims_per_s"] / r["ref_sims_per_s"])
     assert data["settings"]["t_final"] == 20.0 and data["settings"]["dt"] == 1e-3
 
 

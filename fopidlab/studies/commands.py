@@ -55,7 +55,11 @@ class BenchResult(Result):
             r = self.summary[kind]
             extra = ""
             if "ratio" in r:
-                extra = f"; reference {r['ref_sims_per_s']:.1f} sims/s, ratio {r['ratio']:.2f}x"
+                extra = (
+                    f"; reference {r['ref_sims_per_s']:.1f} sims/s, ratio {r['ratio']:.2f}x; costs only (a "
+                    f"tuning study's call) {r['costs_only_sims_per_s']:.1f} sims/s, "
+                    f"{r['costs_only_ratio']:.2f}x"
+                )
             if "ratio_to_shared" in r:
                 extra = f"; {r['ratio_to_shared']:.2f}x the shared-plant pid case"
             lines.append(
