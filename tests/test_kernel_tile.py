@@ -6,9 +6,9 @@ and a FOPID's complex pair of derivative modes at mu > 1) on a shared third-orde
 of whole steps with one backlash stage (the DC servo loop of Dakua & Pati, eq. 20-21). The same loop with a
 second stage that passes every sample through unchanged -- a saturation at +-1e300, which never clips, so
 its clipping indicator stays 0 -- is not tiled: the plain step computes it. Both must give the same bits,
-for blocks that are whole tiles and blocks whose last tile overlaps the one before it, with records, events, a cost clock
-started late, early stop's compaction and per-candidate plants. The independent computation here is the
-plain step of the same kernel.
+for blocks that are whole tiles and blocks whose last tile overlaps the one before it, with records, events,
+a cost clock started late, early stop's compaction and per-candidate plants. The independent computation
+here is the plain step of the same kernel.
 """
 
 from __future__ import annotations
