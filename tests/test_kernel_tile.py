@@ -117,8 +117,7 @@ def test_complex_modes_tiled_equal_the_plain_step(case: str) -> None:
 
 
 def test_a_fractional_dead_time_takes_the_plain_step_and_keeps_its_bits() -> None:
-    """At a dead time between samples the kernel keeps the plain step (its vectorized read rounds the
-    interpolation as LLVM contracts it there); the two loops above still agree."""
+    """At a dead time between samples the kernel keeps the plain step; the two loops above still agree."""
     rng = np.random.default_rng(5)
     thetas = rng.uniform([0.0, 0.0, 0.0], [75.0, 75.0, 75.0], (20, 3))
     tiled, plain = _loops("error", 0.0137)
@@ -126,6 +125,28 @@ def test_a_fractional_dead_time_takes_the_plain_step_and_keeps_its_bits() -> Non
     a, b = _arrays(simulate(tiled, thetas, s)), _arrays(simulate(plain, thetas, s))
     for name in a:
         assert a[name].tobytes() == b[name].tobytes(), name
+
+
+@pytest.mark.parametrize("jump", [False, True])
+def test_the_fractional_read_is_one_written_fma_on_every_lane(jump: bool) -> None:
+    """w0 = fma(1 - f, a0, f b) exactly, on the vectorized lanes and the scalar remainder alike (37 lanes):
+    left to LLVM's contraction, a process that compiled the kernel and one that loaded numba's cache rounded
+    it differently. The exact reference: the same sum in rationals, rounded once (Fraction -> float)."""
+    from fractions import Fraction
+
+    from fopidlab.sim.kernel_ring import _read_delayed
+
+    rng = np.random.default_rng(3)
+    nb, f = 37, 0.7000000000000011  # (a dead time of 13.7 steps: its fraction as the kernel computes it)
+    ring, jring = rng.normal(size=(4, nb)), rng.normal(size=(4, nb))
+    w0, w1 = np.empty(nb), np.empty(nb)
+    _read_delayed(ring, jring, 1, 0, 2, jump, jump, f, w0, w1, nb)
+    g = 1.0 - f
+    for j in range(nb):
+        a0 = ring[1, j] - jring[1, j] if jump else ring[1, j]
+        a1 = ring[2, j] - jring[2, j] if jump else ring[2, j]
+        assert w0[j] == float(Fraction(g) * Fraction(a0) + Fraction(f * ring[0, j])), j
+        assert w1[j] == float(Fraction(g) * Fraction(a1) + Fraction(f * ring[1, j])), j
 
 
 def test_the_module_is_what_its_generator_writes() -> None:

@@ -15,6 +15,7 @@ import numpy as np
 from numba import uint64
 
 from fopidlab.sim.loop import _FASTMATH
+from fopidlab.sim.slp import fma
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -99,11 +100,14 @@ def _read_delayed(ring, jring, s0, s0m, s1, jump0, jump1, f, w0, w1, nb):
     ``s0``, ``s0m`` (the one before), ``s1`` (after) interpolated at the fraction ``f``; at a jump (flagged
     sample: ``jump0`` at s0, only read when f > 0; ``jump1`` at s1) the left limit. The common step has no
     jump to read: a pass of its own. Its own function (compiled, vectorized, then inlined): written in the
-    kernel, LLVM vectorized these passes with gathers (a fifth of the FOPID case)."""
+    kernel, LLVM vectorized these passes with gathers (a fifth of the FOPID case). Each interpolation is one
+    written FMA, fma(1 - f, a, f b) (:func:`~fopidlab.sim.slp.fma`), here and in the reads below: left to
+    LLVM's contraction, a process that compiled the kernel and one that loaded numba's cached code rounded it
+    differently (docs/performance.md, round 13)."""
     if not (jump0 or jump1):
         for j in range(nb):
-            w0[j] = (1.0 - f) * ring[s0, j] + f * ring[s0m, j]
-            w1[j] = (1.0 - f) * ring[s1, j] + f * ring[s0, j]
+            w0[j] = fma(1.0 - f, ring[s0, j], f * ring[s0m, j])
+            w1[j] = fma(1.0 - f, ring[s1, j], f * ring[s0, j])
     else:
         for j in range(nb):
             a0 = ring[s0, j]
@@ -112,8 +116,8 @@ def _read_delayed(ring, jring, s0, s0m, s1, jump0, jump1, f, w0, w1, nb):
             a1 = ring[s1, j]
             if jump1:
                 a1 = a1 - jring[s1, j]
-            w0[j] = (1.0 - f) * a0 + f * ring[s0m, j]
-            w1[j] = (1.0 - f) * a1 + f * ring[s0, j]
+            w0[j] = fma(1.0 - f, a0, f * ring[s0m, j])
+            w1[j] = fma(1.0 - f, a1, f * ring[s0, j])
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
@@ -122,12 +126,12 @@ def _read_delayed_hold(ring, jring, s0, s0m, sk, jump0, f, w0, w1, nb):
     (first-order accurate)."""
     if not jump0:
         for j in range(nb):
-            w0[j] = (1.0 - f) * ring[s0, j] + f * ring[s0m, j]
+            w0[j] = fma(1.0 - f, ring[s0, j], f * ring[s0m, j])
             w1[j] = ring[sk, j]
     else:
         for j in range(nb):
             a0 = ring[s0, j] - jring[s0, j]
-            w0[j] = (1.0 - f) * a0 + f * ring[s0m, j]
+            w0[j] = fma(1.0 - f, a0, f * ring[s0m, j])
             w1[j] = ring[sk, j]
 
 
@@ -257,8 +261,7 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
         return
     dmin = mst[3]
     dmax = mst[4]
-    # (whole-step dead times only: with a fraction the vectorized pass contracts its FMAs otherwise than
-    # the scalar loop in the kernel, w differing by an ulp)
+    # (whole-step dead times only: the path this copy serves, measured and checked for them)
     plain = dmin >= 2 and dmax + 2 <= R and mst[5] == 1
     if plain:
         for off in range(dmin - 1, dmax + 2):
@@ -286,8 +289,8 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
         for j in range(nb):
             fj = f_b[j]
             a0 = mring[sk, j]
-            w0[j] = (1.0 - fj) * a0 + fj * mring[rm, j]
-            w1[j] = (1.0 - fj) * mring[r1, j] + fj * a0
+            w0[j] = fma(1.0 - fj, a0, fj * mring[rm, j])
+            w1[j] = fma(1.0 - fj, mring[r1, j], fj * a0)
         return
     for j in range(nb):
         Dj = Di_b[j]
@@ -299,13 +302,13 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
         a0 = ring[s0, j]
         if fj > 0.0 and jflag[s0]:
             a0 -= jring[s0, j]
-        w0[j] = (1.0 - fj) * a0 + fj * ring[sm, j]
+        w0[j] = fma(1.0 - fj, a0, fj * ring[sm, j])
         if Dj >= 1 or ahead:
             s1 = s0 + 1 if s0 + 1 < R else 0
             a1 = ring[s1, j]
             if jflag[s1]:
                 a1 -= jring[s1, j]
-            w1[j] = (1.0 - fj) * a1 + fj * ring[s0, j]
+            w1[j] = fma(1.0 - fj, a1, fj * ring[s0, j])
         else:  # dead time shorter than one step: hold the latest sample (first-order)
             w1[j] = ring[sk, j]
 
