@@ -2,10 +2,10 @@
 
     .venv/bin/python -m benchmarks.call_setup [KIND [P [CALLS]]]      # default pid 30 20
 
-``simulate`` on ``CALLS`` populations of ``P`` random gains of the bench loop ``KIND`` (pid or fopid), 20 s
-at 1 ms, as a tuning study calls it (one generation of its repeats in lockstep: P = repeats x agents); the
-kernel call is timed inside (thread time). Then the same calls with an early stop that freezes every
-candidate at the kernel's first check (step 128): the call is then nearly all setup (best of 5 rounds).
+``simulate`` on ``CALLS`` populations of ``P`` random gains of the bench loop ``KIND`` (pid, fopid or
+fopid2), 20 s at 1 ms, as a tuning study calls it (one generation of its repeats in lockstep: P = repeats x
+agents); the kernel call is timed inside (thread time). Then the same calls with an early stop that freezes
+every candidate at the kernel's first check (step 128): the call is then nearly all setup (best of 5 rounds).
 docs/performance.md (round 6) has the figures; run it beside another version of the engine, alternately.
 """
 
@@ -26,7 +26,7 @@ def main(argv: list[str]) -> None:
     P = int(argv[1]) if len(argv) > 1 else 30
     n = int(argv[2]) if len(argv) > 2 else 20
     loop = kb.bench_loop(kind)
-    lo, hi = np.array(list(kb.BOUNDS["fopid" if kind == "fopid" else "pid"].values())).T
+    lo, hi = np.array(list(kb.BOUNDS.get(kind, kb.BOUNDS["pid"]).values())).T
     rng = np.random.default_rng(0)
     s = SimulationSettings(t_final=20.0)
     thetas = [rng.uniform(lo, hi, (P, len(lo))) for _ in range(n)]
