@@ -206,3 +206,19 @@ def test_pack_rows_with_ragged_modes_is_each_candidates_own() -> None:
                 assert _same(real[lv, k, b, :, j], want)
             assert not real[lv, 5, b, :, j].any()
     assert cplx.shape[4] == int(((np.abs(modes.poles.imag) > tol) & (modes.c != 0)).sum(axis=1).max())
+
+
+@pytest.mark.parametrize(("lo", "hi"), [(0.01, 0.99), (1.01, 1.99)])
+def test_real_residues_equal_the_complex_ones(lo: float, hi: float) -> None:
+    """residues_batch on the Oustaloup filters' real zeros and poles (Dakua & Pati eqs. 12-14; its real
+    path) against the same call on complex copies (numpy's complex arithmetic), bit for bit: for ki s^-lam
+    and for F = N_F s^-mu, orders below 1 and above (an integrator pole at 0)."""
+    rng = np.random.default_rng(4)
+    orders = rng.uniform(lo, hi, 400)
+    gain, z, p = C.negative_power_zpk(orders, 5, (1e-3, 1e3))
+    for g in (rng.uniform(0.0, 75.0, 400) * gain, 1000.0 * gain):
+        d_real, r_real = C.residues_batch(g, z, p)
+        d_cplx, r_cplx = C.residues_batch(g, z.astype(complex), p.astype(complex))
+        assert d_real.tobytes() == d_cplx.tobytes()
+        assert r_real.real.tobytes() == r_cplx.real.tobytes()
+        assert not r_real.imag.any() and not r_cplx.imag.any()
