@@ -222,3 +222,38 @@ def test_real_residues_equal_the_complex_ones(lo: float, hi: float) -> None:
         assert d_real.tobytes() == d_cplx.tobytes()
         assert r_real.real.tobytes() == r_cplx.real.tobytes()
         assert not r_real.imag.any() and not r_cplx.imag.any()
+
+
+def test_real_newton_steps_equal_the_complex_ones() -> None:
+    """The derivative's Newton polish (1 + N_F s^-mu = 0, Dakua & Pati eq. 85 with Oustaloup's F): rows of
+    real roots step in real arithmetic (_polish_roots), bit for bit as numpy's complex arithmetic steps
+    them (every row through the complex path), for orders below 1, at 1 and above (complex pairs)."""
+    rng = np.random.default_rng(6)
+    mu = np.concatenate([rng.uniform(0.01, 0.99, 200), rng.uniform(1.01, 1.99, 200)])
+    for rows in C._structure_groups(mu).values():
+        gain, z, p = C.negative_power_zpk(mu[rows], 5, (1e-3, 1e3))
+        Fk = gain * 1000.0
+        dF, rF = C.residues_batch(Fk, z, p)
+        n = p.shape[1]
+        Acl = np.zeros((rows.size, n, n))
+        Acl[:, np.arange(n), np.arange(n)] = p
+        Acl -= (rF.real / (1.0 + dF)[:, None])[:, None, :]
+        roots = np.linalg.eigvals(Acl).astype(complex)
+        zc, pc = z.astype(complex), p.astype(complex)
+        fast = C._polish_roots(roots, Fk, zc, pc)
+        ref = C._newton_steps(roots, Fk, zc, pc, C._COMPLEX_OPS)
+        assert fast.tobytes() == ref.tobytes()
+        assert (roots.imag == 0).all(axis=1).any()  # (real rows: the real path taken)
+
+
+@pytest.mark.parametrize("n", [0, 1, 3, 4, 7, 11, 12, 13, 17])
+def test_real_sums_and_products_in_numpys_complex_order(n: int) -> None:
+    """The real path's sum and product over an axis against numpy's on the same values as complex (its
+    pairwise sum of complex values, its in-order product), bit for bit, on values spread over 10 decades
+    (where the order of a sum shows)."""
+    rng = np.random.default_rng(n)
+    x = rng.normal(size=(300, 12, n)) * np.exp(5.0 * rng.normal(size=(300, 12, n)))
+    assert C._sum_as_complex(x).tobytes() == np.sum(x + 0j, axis=-1).real.tobytes()
+    assert C._prod_in_order(x).tobytes() == np.prod(x + 0j, axis=-1).real.tobytes()
+    if n >= 8:  # (the test sees the order: a plain sum differs)
+        assert np.sum(x, axis=-1).tobytes() != np.sum(x + 0j, axis=-1).real.tobytes()

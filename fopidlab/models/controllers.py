@@ -240,7 +240,25 @@ def _polish_roots(roots: np.ndarray, Fk: np.ndarray, zc: np.ndarray, pc: np.ndar
     A row whose roots a step left bit for bit unchanged would repeat that step exactly, so it drops out of
     the later steps (the same numbers as stepping every row three times, at a fraction of the work: most
     rows settle after one or two steps). Each row's arithmetic is elementwise along it, so a row's result
-    does not depend on which other rows are stepped with it (checked in tests/test_controllers.py)."""
+    does not depend on which other rows are stepped with it (checked in tests/test_controllers.py): the rows
+    of real roots (orders mu <= 1) step in real arithmetic (:data:`_REAL_OPS`, numpy's complex arithmetic
+    operation for operation: tests/test_fopid_setup.py), the others in complex."""
+    roots = roots.copy()
+    real = ~(roots.imag != 0).any(axis=1)
+    rows = np.flatnonzero(real)
+    if rows.size:
+        roots[rows] = _newton_steps(roots.real[rows], Fk[rows], zc.real[rows], pc.real[rows], _REAL_OPS)
+    rows = np.flatnonzero(~real)
+    if rows.size:
+        roots[rows] = _newton_steps(roots[rows], Fk[rows], zc[rows], pc[rows], _COMPLEX_OPS)
+    return roots
+
+
+def _newton_steps(
+    roots: np.ndarray, Fk: np.ndarray, zc: np.ndarray, pc: np.ndarray, ops: tuple
+) -> np.ndarray:
+    """:func:`_polish_roots`' steps with ``ops`` = (product over the last axis, sum over it, quotient)."""
+    prod, total, quot = ops
     roots = roots.copy()
     active = np.arange(roots.shape[0])
     for _ in range(3):
@@ -250,17 +268,62 @@ def _polish_roots(roots: np.ndarray, Fk: np.ndarray, zc: np.ndarray, pc: np.ndar
         with np.errstate(all="ignore"):
             dz = r[:, :, None] - zc[active][:, None, :]
             dq = r[:, :, None] - pc[active][:, None, :]
-            Fs = Fk[active][:, None] * np.prod(dz, axis=2)
-            Fs = Fs / np.prod(dq, axis=2)
-            dlog = np.sum(1.0 / dz, axis=2)
-            dlog = dlog - np.sum(1.0 / dq, axis=2)
-            step = (1.0 + Fs) / (Fs * dlog)
+            Fs = Fk[active][:, None] * prod(dz)
+            Fs = quot(Fs, prod(dq))
+            dlog = total(quot(1.0, dz))
+            dlog = dlog - total(quot(1.0, dq))
+            step = quot(1.0 + Fs, Fs * dlog)
         ok = np.isfinite(step) & (np.abs(step) < 1e-3 * np.abs(r))
         new = np.where(ok, r - step, r)
         moved = (new.view(np.int64) != r.view(np.int64)).any(axis=1)
         roots[active] = new
         active = active[moved]
     return roots
+
+
+def _prod_in_order(a: np.ndarray) -> np.ndarray:
+    """Product over the last axis, left to right (numpy's complex product over an axis; 1 if empty)."""
+    if a.shape[-1] == 0:
+        return np.ones(a.shape[:-1])
+    out = a[..., 0].copy()
+    for k in range(1, a.shape[-1]):
+        out *= a[..., k]
+    return out
+
+
+def _sum_as_complex(a: np.ndarray) -> np.ndarray:
+    """Sum over the last axis in the order of numpy's pairwise sum of complex values: under
+    4 terms left to right; else four partial sums over blocks of 4, ((s0 + s1) + (s2 + s3)), then the rest
+    left to right."""
+    n = a.shape[-1]
+    if n == 0:
+        return np.zeros(a.shape[:-1])
+    if n < 4:
+        return _sum_in_order(a, 0, n)
+    parts = [a[..., k].copy() for k in range(4)]
+    i = 4
+    while i + 4 <= n:
+        for k in range(4):
+            parts[k] += a[..., i + k]
+        i += 4
+    out = (parts[0] + parts[1]) + (parts[2] + parts[3])
+    for k in range(i, n):
+        out += a[..., k]
+    return out
+
+
+def _sum_in_order(a: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """Sum of ``a[..., lo:hi]`` left to right."""
+    out = a[..., lo].copy()
+    for k in range(lo + 1, hi):
+        out += a[..., k]
+    return out
+
+
+#: :func:`_newton_steps`' operations on real rows (a complex product of real operands is the real product,
+#: Smith's quotient of them a (1/c)) and on complex ones
+_REAL_OPS = (_prod_in_order, _sum_as_complex, lambda a, b: a * (1.0 / b))
+_COMPLEX_OPS = (lambda a: np.prod(a, axis=-1), lambda a: np.sum(a, axis=-1), np.divide)
 
 
 def _derivative_group(
