@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from fopidlab.models import controllers as C
+from fopidlab.models import discretization as D
 from fopidlab.models.controllers import FOPID, ModeSet
 from fopidlab.models.discretization import _SERIES_RADIUS, mode_coefficients, phi12
 from fopidlab.sim.packing import _pack_rows
@@ -257,3 +258,23 @@ def test_real_sums_and_products_in_numpys_complex_order(n: int) -> None:
     assert C._prod_in_order(x).tobytes() == np.prod(x + 0j, axis=-1).real.tobytes()
     if n >= 8:  # (the test sees the order: a plain sum differs)
         assert np.sum(x, axis=-1).tobytes() != np.sum(x + 0j, axis=-1).real.tobytes()
+
+
+@pytest.mark.parametrize("h", [1e-3, 1e-3 / 32, 7e-4, 0.01])
+def test_real_mode_coefficients_equal_the_complex_ones(h: float) -> None:
+    """mode_coefficients of real poles (a PID's, a FOPID's with mu <= 1; Dakua & Pati eqs. 83, 85) in real
+    arithmetic against its complex path, bit for bit on every live mode (c != 0). An inert mode (c = 0:
+    padding, or ki = 0) is never packed (_pack_rows keeps the modes with c != 0); its coefficients are 0
+    in both, the sign of that 0 as each path's arithmetic leaves it."""
+    rng = np.random.default_rng(8)
+    th = rng.uniform([0.0, 0.0, 0.0, 0.0, 0.0], [75.0, 75.0, 75.0, 1.0, 1.0], (300, 5))
+    th[::4, 3], th[::7, 4], th[::9, 3], th[::5, 1] = 1.0, 1.0, 0.0, 0.0
+    pid = C.PID(N_F=1000.0, derivative_on="measurement")
+    for ctrl, thetas in ((FOPID(N_F=1000.0), th), (pid, th[:, :3])):
+        modes = ctrl.population_modes(thetas)
+        live = modes.c != 0
+        fast = D._mode_coefficients_real(modes.poles.real, modes.c.real, modes.drive_e, h)
+        ref = D._mode_coefficients_complex(modes, h)
+        for x, y in zip(fast, ref, strict=True):
+            assert x[live].tobytes() == y.real[live].tobytes()
+            assert not x[~live].any() and not y[~live].any() and not y.imag.any()

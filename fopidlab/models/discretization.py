@@ -199,7 +199,17 @@ def mode_coefficients(modes: ModeSet, h: float) -> tuple[np.ndarray, ...]:
     piecewise constant), the measurement through the FOH gains b0, b1. The engine carries z = x - b1 y
     instead, which steps as z[k+1] = a z[k] + g y[k] + b_r r with g = a b1 + b0: one coefficient less per
     mode and no wait for y[k+1] (u then adds sum(b1) y[k+1]).
+
+    Real poles and weights (a PID's, a FOPID's with mu <= 1) take :func:`_mode_coefficients_real`: the same
+    numbers, real arrays.
     """
+    if not modes.poles.imag.any() and not modes.c.imag.any():
+        return _mode_coefficients_real(modes.poles.real, modes.c.real, modes.drive_e, h)
+    return _mode_coefficients_complex(modes, h)
+
+
+def _mode_coefficients_complex(modes: ModeSet, h: float) -> tuple[np.ndarray, ...]:
+    """:func:`mode_coefficients` in complex arithmetic (any poles)."""
     p = modes.poles
     phi1, phi2 = phi12(p * h)
     a = np.exp(p * h)
@@ -209,6 +219,36 @@ def mode_coefficients(modes: ModeSet, h: float) -> tuple[np.ndarray, ...]:
     b_r = np.where(modes.drive_e, c * (g0 + g1), 0.0)
     inert = c == 0
     a = np.where(inert, 0.0, a)
+    b0, b1 = -c * g0, -c * g1
+    return a, a * b1 + b0, b_r, b1
+
+
+def _mode_coefficients_real(
+    p: np.ndarray, c: np.ndarray, drive_e: np.ndarray, h: float
+) -> tuple[np.ndarray, ...]:
+    """:func:`_mode_coefficients_complex` of real poles ``p`` and weights ``c``, operation for operation
+    numpy's complex arithmetic on them (tests/test_fopid_setup.py compares the two bit for bit): a complex
+    product of real operands is their real product, z**2, z**3, z**4 are z z, (z z) z, (z z)(z z), a
+    quotient is Smith's, a (1/b), not a / b, and the exponential is the complex one's (glibc's exp; numpy's
+    own real exp rounds 6 % of arguments otherwise)."""
+    z = p * h
+    e = np.exp(z.astype(complex)).real
+    small = np.abs(z) < _SERIES_RADIUS
+    phi1 = np.empty_like(z)
+    phi2 = np.empty_like(z)
+    zs = z[small]
+    z2 = zs * zs
+    z3, z4 = z2 * zs, z2 * z2
+    phi1[small] = 1 + zs * (1 / 2) + z2 * (1 / 6) + z3 * (1 / 24) + z4 * (1 / 120)
+    phi2[small] = 0.5 + zs * (1 / 6) + z2 * (1 / 24) + z3 * (1 / 120) + z4 * (1 / 720)
+    big = ~small
+    zb, eb = z[big], e[big]
+    phi1[big] = (eb - 1) * (1 / zb)
+    phi2[big] = (eb - 1 - zb) * (1 / (zb * zb))
+    g1 = h * phi2
+    g0 = h * phi1 - g1
+    b_r = np.where(drive_e, c * (g0 + g1), 0.0)
+    a = np.where(c == 0, 0.0, e)
     b0, b1 = -c * g0, -c * g1
     return a, a * b1 + b0, b_r, b1
 
