@@ -145,40 +145,21 @@ def residues_batch(gain: np.ndarray, zeros: np.ndarray, poles: np.ndarray) -> tu
     """Vectorized partial fractions of proper gain*prod(s-z)/prod(s-p) with distinct poles, product form.
 
     gain (G,), zeros (G, nz), poles (G, np) -> (direct (G,), residues (G, np)), complex. Real arrays (the
-    Oustaloup filters' zeros and poles) take :func:`_residues_real`: the same numbers, ~3.5x faster.
+    Oustaloup filters' zeros and poles) are computed in real arithmetic (:data:`_REAL_OPS`, numpy's complex
+    arithmetic on them operation for operation): the same numbers, ~3.5x faster (tests/test_fopid_setup.py).
     """
-    if np.isrealobj(gain) and np.isrealobj(zeros) and np.isrealobj(poles) and np.shape(poles)[1] > 0:
-        return _residues_real(np.asarray(gain, dtype=float), np.asarray(zeros, dtype=float),
-                              np.asarray(poles, dtype=float))  # fmt: skip
-    zeros = np.asarray(zeros, dtype=complex)
-    poles = np.asarray(poles, dtype=complex)
+    real = np.isrealobj(gain) and np.isrealobj(zeros) and np.isrealobj(poles)
+    dtype = float if real else complex
+    zeros = np.asarray(zeros, dtype=dtype)
+    poles = np.asarray(poles, dtype=dtype)
+    prod, _, quot = _REAL_OPS if real else _COMPLEX_OPS
     G, n = poles.shape
-    num = np.prod(poles[:, :, None] - zeros[:, None, :], axis=2)
+    num = prod(poles[:, :, None] - zeros[:, None, :])
     diff = poles[:, :, None] - poles[:, None, :]
     diff[:, np.arange(n), np.arange(n)] = 1.0
-    res = gain[:, None] * num / np.prod(diff, axis=2)
+    res = quot(gain[:, None] * num, prod(diff))
     direct = gain if zeros.shape[1] == n else np.zeros(G)
-    return np.asarray(direct, dtype=float), res
-
-
-def _residues_real(gain: np.ndarray, zeros: np.ndarray, poles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`residues_batch` of real arrays in real arithmetic, operation for operation numpy's complex one
-    on them: a complex product of real operands is their real product, a product over an axis runs in
-    order, and a quotient is Smith's, a (1/c) (not a / c). The residues come back complex, with 0 imaginary
-    parts (tests/test_fopid_setup.py compares the two paths bit for bit)."""
-    G, n = poles.shape
-    diffz = poles[:, :, None] - zeros[:, None, :]
-    num = np.ones((G, n)) if zeros.shape[1] == 0 else diffz[:, :, 0].copy()
-    for k in range(1, zeros.shape[1]):
-        num *= diffz[:, :, k]
-    diff = poles[:, :, None] - poles[:, None, :]
-    diff[:, np.arange(n), np.arange(n)] = 1.0
-    den = diff[:, :, 0].copy()
-    for k in range(1, n):
-        den *= diff[:, :, k]
-    res = (gain[:, None] * num) * (1.0 / den)
-    direct = gain if zeros.shape[1] == n else np.zeros(G)
-    return np.asarray(direct, dtype=float), res.astype(complex)
+    return np.asarray(direct, dtype=float), np.asarray(res, dtype=complex)
 
 
 def fold_conjugates(poles: np.ndarray, res: np.ndarray) -> np.ndarray:

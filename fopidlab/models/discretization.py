@@ -212,13 +212,17 @@ def _mode_coefficients_complex(modes: ModeSet, h: float) -> tuple[np.ndarray, ..
     """:func:`mode_coefficients` in complex arithmetic (any poles)."""
     p = modes.poles
     phi1, phi2 = phi12(p * h)
-    a = np.exp(p * h)
+    return _coefficients(np.exp(p * h), phi1, phi2, modes.c, modes.drive_e, h)
+
+
+def _coefficients(
+    e: np.ndarray, phi1: np.ndarray, phi2: np.ndarray, c: np.ndarray, drive_e: np.ndarray, h: float
+) -> tuple[np.ndarray, ...]:
+    """(a, g, b_r, b1) of :func:`mode_coefficients` from e^(p h), phi1 and phi2 of p h (either path)."""
     g1 = h * phi2
     g0 = h * phi1 - g1
-    c = modes.c
-    b_r = np.where(modes.drive_e, c * (g0 + g1), 0.0)
-    inert = c == 0
-    a = np.where(inert, 0.0, a)
+    b_r = np.where(drive_e, c * (g0 + g1), 0.0)
+    a = np.where(c == 0, 0.0, e)
     b0, b1 = -c * g0, -c * g1
     return a, a * b1 + b0, b_r, b1
 
@@ -245,12 +249,7 @@ def _mode_coefficients_real(
     zb, eb = z[big], e[big]
     phi1[big] = (eb - 1) * (1 / zb)
     phi2[big] = (eb - 1 - zb) * (1 / (zb * zb))
-    g1 = h * phi2
-    g0 = h * phi1 - g1
-    b_r = np.where(drive_e, c * (g0 + g1), 0.0)
-    a = np.where(c == 0, 0.0, e)
-    b0, b1 = -c * g0, -c * g1
-    return a, a * b1 + b0, b_r, b1
+    return _coefficients(e, phi1, phi2, c, drive_e, h)
 
 
 # --------------------------------------------------------------------------------------------------------
