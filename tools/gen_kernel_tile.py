@@ -171,18 +171,33 @@ def lane_store(ln: Lane) -> list[str]:
     ]
 
 
-def lane_head(ln: Lane) -> list[str]:
-    """One step of one lane up to the modes, operation for operation the plain step's (each FMA the one the
-    plain step's contraction makes: a sum's first product where both terms are products)."""
-    i, j, t = ln.i, ln.j, ln.t
+def lane_read(ln: Lane) -> list[str]:
+    """The delayed read's two samples of a step next to no jump (_read_delayed's left limits are the
+    samples themselves): the history only."""
+    i, j = ln.i, ln.j
+    return [f"r0{i} = ring[s0, {j}]", f"a0{i} = r0{i}", f"a1{i} = ring[s1, {j}]"]
+
+
+def lane_read_jumps(ln: Lane) -> list[str]:
+    """The delayed read's two samples of a step next to a jump (_read_delayed's left limits: the sample
+    less its jump, by select, as the plain step)."""
+    i, j = ln.i, ln.j
     return [
-        # the delayed read (_read_delayed: the jumps' left limits by select, not by branch)
         f"q0{i} = jring[s0, {j}]",
         f"q1{i} = jring[s1, {j}]",
         f"r0{i} = ring[s0, {j}]",
         f"r1{i} = ring[s1, {j}]",
         f"a0{i} = _pick(jump0, r0{i} - q0{i}, r0{i})",
         f"a1{i} = _pick(jump1, r1{i} - q1{i}, r1{i})",
+    ]
+
+
+def lane_head(ln: Lane) -> list[str]:
+    """One step of one lane up to the modes, operation for operation the plain step's (each FMA the one the
+    plain step's contraction makes: a sum's first product where both terms are products)."""
+    i, j, t = ln.i, ln.j, ln.t
+    return [
+        # (the delayed read's samples: lane_read_jumps or lane_read)
         f"wa{i} = fma(cf, a0{i}, f * ring[s0m, {j}])",
         f"wb{i} = fma(cf, a1{i}, f * r0{i})",
         # the plant (_plant_step3)
@@ -330,6 +345,12 @@ def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     out += pack(["jump0 = ti[4, c] != _U0", "jump1 = ti[5, c] != _U0", "rk = ti[6, c]"], d)
     out += pack(["wgt = tf[0, c]", "t_w = tf[1, c]", "t_new = tf[2, c]", "w_all = tf[3, c]"], d)
     out += pack(["wt = wgt * t_w"], d)
+    # the jump samples' reads only where a step is next to a jump (a closed loop: its events; read
+    # unconditionally, LLVM gathered them lane by lane, ~a fifth of the PID case's tile time)
+    out.append(" " * d + "if jump0 or jump1:")
+    out += phase(lanes, lane_read_jumps, d + 4)
+    out.append(" " * d + "else:")
+    out += phase(lanes, lane_read, d + 4)
     out += phase(lanes, lane_head, d)
     out += pack([f"mo = np.uint64({MODES0})"], d)
     out += phase(lanes, lane_pair0, d)

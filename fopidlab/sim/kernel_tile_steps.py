@@ -195,22 +195,30 @@ def _tile_steps(
             jump0 = ti[4, c] != _U0; jump1 = ti[5, c] != _U0; rk = ti[6, c]
             wgt = tf[0, c]; t_w = tf[1, c]; t_new = tf[2, c]; w_all = tf[3, c]
             wt = wgt * t_w
-            q0_0 = jring[s0, j_0]; q0_1 = jring[s0, j_1]; q0_2 = jring[s0, j_2]; q0_3 = jring[s0, j_3]
-            q0_4 = jring[s0, j_4]; q0_5 = jring[s0, j_5]; q0_6 = jring[s0, j_6]; q0_7 = jring[s0, j_7]
-            q1_0 = jring[s1, j_0]; q1_1 = jring[s1, j_1]; q1_2 = jring[s1, j_2]; q1_3 = jring[s1, j_3]
-            q1_4 = jring[s1, j_4]; q1_5 = jring[s1, j_5]; q1_6 = jring[s1, j_6]; q1_7 = jring[s1, j_7]
-            r0_0 = ring[s0, j_0]; r0_1 = ring[s0, j_1]; r0_2 = ring[s0, j_2]; r0_3 = ring[s0, j_3]
-            r0_4 = ring[s0, j_4]; r0_5 = ring[s0, j_5]; r0_6 = ring[s0, j_6]; r0_7 = ring[s0, j_7]
-            r1_0 = ring[s1, j_0]; r1_1 = ring[s1, j_1]; r1_2 = ring[s1, j_2]; r1_3 = ring[s1, j_3]
-            r1_4 = ring[s1, j_4]; r1_5 = ring[s1, j_5]; r1_6 = ring[s1, j_6]; r1_7 = ring[s1, j_7]
-            a0_0 = _pick(jump0, r0_0 - q0_0, r0_0); a0_1 = _pick(jump0, r0_1 - q0_1, r0_1)
-            a0_2 = _pick(jump0, r0_2 - q0_2, r0_2); a0_3 = _pick(jump0, r0_3 - q0_3, r0_3)
-            a0_4 = _pick(jump0, r0_4 - q0_4, r0_4); a0_5 = _pick(jump0, r0_5 - q0_5, r0_5)
-            a0_6 = _pick(jump0, r0_6 - q0_6, r0_6); a0_7 = _pick(jump0, r0_7 - q0_7, r0_7)
-            a1_0 = _pick(jump1, r1_0 - q1_0, r1_0); a1_1 = _pick(jump1, r1_1 - q1_1, r1_1)
-            a1_2 = _pick(jump1, r1_2 - q1_2, r1_2); a1_3 = _pick(jump1, r1_3 - q1_3, r1_3)
-            a1_4 = _pick(jump1, r1_4 - q1_4, r1_4); a1_5 = _pick(jump1, r1_5 - q1_5, r1_5)
-            a1_6 = _pick(jump1, r1_6 - q1_6, r1_6); a1_7 = _pick(jump1, r1_7 - q1_7, r1_7)
+            if jump0 or jump1:
+                q0_0 = jring[s0, j_0]; q0_1 = jring[s0, j_1]; q0_2 = jring[s0, j_2]; q0_3 = jring[s0, j_3]
+                q0_4 = jring[s0, j_4]; q0_5 = jring[s0, j_5]; q0_6 = jring[s0, j_6]; q0_7 = jring[s0, j_7]
+                q1_0 = jring[s1, j_0]; q1_1 = jring[s1, j_1]; q1_2 = jring[s1, j_2]; q1_3 = jring[s1, j_3]
+                q1_4 = jring[s1, j_4]; q1_5 = jring[s1, j_5]; q1_6 = jring[s1, j_6]; q1_7 = jring[s1, j_7]
+                r0_0 = ring[s0, j_0]; r0_1 = ring[s0, j_1]; r0_2 = ring[s0, j_2]; r0_3 = ring[s0, j_3]
+                r0_4 = ring[s0, j_4]; r0_5 = ring[s0, j_5]; r0_6 = ring[s0, j_6]; r0_7 = ring[s0, j_7]
+                r1_0 = ring[s1, j_0]; r1_1 = ring[s1, j_1]; r1_2 = ring[s1, j_2]; r1_3 = ring[s1, j_3]
+                r1_4 = ring[s1, j_4]; r1_5 = ring[s1, j_5]; r1_6 = ring[s1, j_6]; r1_7 = ring[s1, j_7]
+                a0_0 = _pick(jump0, r0_0 - q0_0, r0_0); a0_1 = _pick(jump0, r0_1 - q0_1, r0_1)
+                a0_2 = _pick(jump0, r0_2 - q0_2, r0_2); a0_3 = _pick(jump0, r0_3 - q0_3, r0_3)
+                a0_4 = _pick(jump0, r0_4 - q0_4, r0_4); a0_5 = _pick(jump0, r0_5 - q0_5, r0_5)
+                a0_6 = _pick(jump0, r0_6 - q0_6, r0_6); a0_7 = _pick(jump0, r0_7 - q0_7, r0_7)
+                a1_0 = _pick(jump1, r1_0 - q1_0, r1_0); a1_1 = _pick(jump1, r1_1 - q1_1, r1_1)
+                a1_2 = _pick(jump1, r1_2 - q1_2, r1_2); a1_3 = _pick(jump1, r1_3 - q1_3, r1_3)
+                a1_4 = _pick(jump1, r1_4 - q1_4, r1_4); a1_5 = _pick(jump1, r1_5 - q1_5, r1_5)
+                a1_6 = _pick(jump1, r1_6 - q1_6, r1_6); a1_7 = _pick(jump1, r1_7 - q1_7, r1_7)
+            else:
+                r0_0 = ring[s0, j_0]; r0_1 = ring[s0, j_1]; r0_2 = ring[s0, j_2]; r0_3 = ring[s0, j_3]
+                r0_4 = ring[s0, j_4]; r0_5 = ring[s0, j_5]; r0_6 = ring[s0, j_6]; r0_7 = ring[s0, j_7]
+                a0_0 = r0_0; a0_1 = r0_1; a0_2 = r0_2; a0_3 = r0_3; a0_4 = r0_4; a0_5 = r0_5; a0_6 = r0_6
+                a0_7 = r0_7
+                a1_0 = ring[s1, j_0]; a1_1 = ring[s1, j_1]; a1_2 = ring[s1, j_2]; a1_3 = ring[s1, j_3]
+                a1_4 = ring[s1, j_4]; a1_5 = ring[s1, j_5]; a1_6 = ring[s1, j_6]; a1_7 = ring[s1, j_7]
             wa_0 = fma(cf, a0_0, f * ring[s0m, j_0]); wa_1 = fma(cf, a0_1, f * ring[s0m, j_1])
             wa_2 = fma(cf, a0_2, f * ring[s0m, j_2]); wa_3 = fma(cf, a0_3, f * ring[s0m, j_3])
             wa_4 = fma(cf, a0_4, f * ring[s0m, j_4]); wa_5 = fma(cf, a0_5, f * ring[s0m, j_5])
