@@ -172,10 +172,20 @@ def lane_store(ln: Lane) -> list[str]:
 
 
 def lane_read(ln: Lane) -> list[str]:
-    """The delayed read's two samples of a step next to no jump (_read_delayed's left limits are the
-    samples themselves): the history only."""
+    """The delayed read of a step next to no jump (_read_delayed's left limits are the samples themselves)
+    at a fractional dead time: the samples interpolated."""
     i, j = ln.i, ln.j
-    return [f"r0{i} = ring[s0, {j}]", f"a0{i} = r0{i}", f"a1{i} = ring[s1, {j}]"]
+    return [
+        f"r0{i} = ring[s0, {j}]",
+        f"wa{i} = fma(cf, r0{i}, f * ring[s0m, {j}])",
+        f"wb{i} = fma(cf, ring[s1, {j}], f * r0{i})",
+    ]
+
+
+def lane_read_whole(ln: Lane) -> list[str]:
+    """The delayed read of a step next to no jump at a dead time of whole steps (f = 0): the samples."""
+    i, j = ln.i, ln.j
+    return [f"wa{i} = ring[s0, {j}]", f"wb{i} = ring[s1, {j}]"]
 
 
 def lane_read_jumps(ln: Lane) -> list[str]:
@@ -189,17 +199,17 @@ def lane_read_jumps(ln: Lane) -> list[str]:
         f"r1{i} = ring[s1, {j}]",
         f"a0{i} = _pick(jump0, r0{i} - q0{i}, r0{i})",
         f"a1{i} = _pick(jump1, r1{i} - q1{i}, r1{i})",
+        f"wa{i} = _pick(whole, a0{i}, fma(cf, a0{i}, f * ring[s0m, {j}]))",
+        f"wb{i} = _pick(whole, a1{i}, fma(cf, a1{i}, f * r0{i}))",
     ]
 
 
 def lane_head(ln: Lane) -> list[str]:
     """One step of one lane up to the modes, operation for operation the plain step's (each FMA the one the
     plain step's contraction makes: a sum's first product where both terms are products)."""
-    i, j, t = ln.i, ln.j, ln.t
+    i, t = ln.i, ln.t
     return [
-        # (the delayed read's samples: lane_read_jumps or lane_read)
-        f"wa{i} = fma(cf, a0{i}, f * ring[s0m, {j}])",
-        f"wb{i} = fma(cf, a1{i}, f * r0{i})",
+        # (the delayed read's wa, wb: lane_read_jumps, lane_read_whole or lane_read)
         # the plant (_plant_step3)
         f"t0{i} = fma(g00, wa{i}, g10 * wb{i})",
         f"t0{i} = fma(p00, x0{i}, t0{i})",
@@ -349,6 +359,8 @@ def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     # unconditionally, LLVM gathered them lane by lane, ~a fifth of the PID case's tile time)
     out.append(" " * d + "if jump0 or jump1:")
     out += phase(lanes, lane_read_jumps, d + 4)
+    out.append(" " * d + "elif whole:")
+    out += phase(lanes, lane_read_whole, d + 4)
     out.append(" " * d + "else:")
     out += phase(lanes, lane_read, d + 4)
     out += phase(lanes, lane_head, d)
@@ -406,6 +418,7 @@ def generate() -> str:
         "    cofs = np.uint64(b0 if each_c else 0)",
         "    cmul = np.uint64(1 if each_c else 0)",
         "    cf = 1.0 - f",
+        "    whole = f == 0.0  # (a dead time of whole steps: the read is the samples, _read_delayed)",
         f"    n_tiles = (hi - lo + {W - 1}) // {W}",
         "    uhi = np.uint64(hi)",
         "    for tb in range(n_tiles):  # the last tile ends with the lanes (or at lane 0): those of the",

@@ -103,8 +103,13 @@ def _read_delayed(ring, jring, s0, s0m, s1, jump0, jump1, f, w0, w1, nb):
     kernel, LLVM vectorized these passes with gathers (a fifth of the FOPID case). Each interpolation is one
     written FMA, fma(1 - f, a, f b) (:func:`~fopidlab.sim.slp.fma`), here and in the reads below: left to
     LLVM's contraction, a process that compiled the kernel and one that loaded numba's cached code rounded it
-    differently (docs/performance.md, round 13)."""
-    if not (jump0 or jump1):
+    differently (docs/performance.md, round 13). A dead time of whole steps (f = 0) reads the samples
+    themselves: fma(1, a, 0 b) is a but for a = -0 or b not finite (round 14)."""
+    if f == 0.0:  # (jump0 is only set for f > 0)
+        for j in range(nb):
+            w0[j] = ring[s0, j]
+            w1[j] = ring[s1, j] - jring[s1, j] if jump1 else ring[s1, j]
+    elif not (jump0 or jump1):
         for j in range(nb):
             w0[j] = fma(1.0 - f, ring[s0, j], f * ring[s0m, j])
             w1[j] = fma(1.0 - f, ring[s1, j], f * ring[s0, j])
@@ -124,7 +129,11 @@ def _read_delayed(ring, jring, s0, s0m, s1, jump0, jump1, f, w0, w1, nb):
 def _read_delayed_hold(ring, jring, s0, s0m, sk, jump0, f, w0, w1, nb):
     """:func:`_read_delayed` for a dead time under one step: w1 holds the latest sample ``sk``
     (first-order accurate)."""
-    if not jump0:
+    if f == 0.0:
+        for j in range(nb):
+            w0[j] = ring[s0, j]
+            w1[j] = ring[sk, j]
+    elif not jump0:
         for j in range(nb):
             w0[j] = fma(1.0 - f, ring[s0, j], f * ring[s0m, j])
             w1[j] = ring[sk, j]
@@ -185,9 +194,9 @@ def _read_runs(ring, jring, jflag, R, kidx, runs, ahead, w0, w1, mst):
     steps behind, so each run reads three rows of the history with plain vector loads, as the shared dead
     time's read (:func:`_read_delayed`), its jump flags tested once per run, and no skewed copy is kept
     (the runs in order of their lanes: each may run past its end into the next one's lanes).
-    Every fraction is 0: w = 1 a + 0 b is exact whichever way FMA contraction folds it, so these are the
-    bits of the lane-by-lane loop. Unsigned lane indices (see :func:`_plant_step_c`). Called by the kernel
-    directly (a call increfs and decrefs each array argument: ~10 ns each)."""
+    Every fraction is 0: w is the sample itself, as in the lane-by-lane loop. Unsigned lane indices (see
+    :func:`_plant_step_c`). Called by the kernel directly (a call increfs and decrefs each array argument:
+    ~10 ns each)."""
     sk = kidx % R
     # (the copy's bookkeeping as the copy's path keeps it, nothing copied: :func:`_runs_to_copy`)
     if mst[3] >= 2 and mst[4] + 2 <= R:
@@ -213,7 +222,6 @@ def _read_runs(ring, jring, jflag, R, kidx, runs, ahead, w0, w1, mst):
         s0 = sk - d
         if s0 < 0:
             s0 += R
-        sm = uint64(s0 - 1 if s0 > 0 else R - 1)
         u0 = uint64(s0)
         if d >= 1 or ahead:
             s1 = uint64(s0 + 1 if s0 + 1 < R else 0)
@@ -221,19 +229,19 @@ def _read_runs(ring, jring, jflag, R, kidx, runs, ahead, w0, w1, mst):
                 for jj in range(m):
                     j = t0 + jj
                     a0 = ring[u0, j]
-                    w0[j] = 1.0 * a0 + 0.0 * ring[sm, j]
-                    w1[j] = 1.0 * (ring[s1, j] - jring[s1, j]) + 0.0 * a0
+                    w0[j] = a0
+                    w1[j] = ring[s1, j] - jring[s1, j]
             else:
                 for jj in range(m):
                     j = t0 + jj
                     a0 = ring[u0, j]
-                    w0[j] = 1.0 * a0 + 0.0 * ring[sm, j]
-                    w1[j] = 1.0 * ring[s1, j] + 0.0 * a0
+                    w0[j] = a0
+                    w1[j] = ring[s1, j]
         else:  # dead time shorter than one step: hold the latest sample (first-order)
             uk = uint64(sk)
             for jj in range(m):
                 j = t0 + jj
-                w0[j] = 1.0 * ring[u0, j] + 0.0 * ring[sm, j]
+                w0[j] = ring[u0, j]
                 w1[j] = ring[uk, j]
 
 
@@ -289,8 +297,8 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
         for j in range(nb):
             fj = f_b[j]
             a0 = mring[sk, j]
-            w0[j] = fma(1.0 - fj, a0, fj * mring[rm, j])
-            w1[j] = fma(1.0 - fj, mring[r1, j], fj * a0)
+            w0[j] = a0 if fj == 0.0 else fma(1.0 - fj, a0, fj * mring[rm, j])
+            w1[j] = mring[r1, j] if fj == 0.0 else fma(1.0 - fj, mring[r1, j], fj * a0)
         return
     for j in range(nb):
         Dj = Di_b[j]
@@ -302,13 +310,13 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
         a0 = ring[s0, j]
         if fj > 0.0 and jflag[s0]:
             a0 -= jring[s0, j]
-        w0[j] = fma(1.0 - fj, a0, fj * ring[sm, j])
+        w0[j] = a0 if fj == 0.0 else fma(1.0 - fj, a0, fj * ring[sm, j])
         if Dj >= 1 or ahead:
             s1 = s0 + 1 if s0 + 1 < R else 0
             a1 = ring[s1, j]
             if jflag[s1]:
                 a1 -= jring[s1, j]
-            w1[j] = fma(1.0 - fj, a1, fj * ring[s0, j])
+            w1[j] = a1 if fj == 0.0 else fma(1.0 - fj, a1, fj * ring[s0, j])
         else:  # dead time shorter than one step: hold the latest sample (first-order)
             w1[j] = ring[sk, j]
 
