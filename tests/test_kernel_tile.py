@@ -149,6 +149,27 @@ def test_the_fractional_read_is_one_written_fma_on_every_lane(jump: bool) -> Non
         assert w1[j] == float(Fraction(g) * Fraction(a1) + Fraction(f * ring[1, j])), j
 
 
+@pytest.mark.parametrize("jump", [False, True])
+def test_a_whole_step_dead_time_reads_the_samples_themselves(jump: bool) -> None:
+    """f = 0 (a dead time of whole steps, docs/performance.md round 14): w0 and w1 are the history's samples
+    (w1 less its jump), bit for bit, on the vectorized lanes and the remainder, also where the former
+    fma(1, a, 0 b) was not a: a = -0 beside b >= 0 (it gave +0) and a beside a non-finite b (it gave NaN)."""
+    from fopidlab.sim.kernel_ring import _read_delayed, _read_delayed_hold
+
+    rng = np.random.default_rng(4)
+    nb = 37
+    ring, jring = rng.normal(size=(4, nb)), rng.normal(size=(4, nb))
+    ring[1, :5], ring[0, :5] = -0.0, 1.0  # a = -0 at s0 = 1, its neighbour s0m = 0 positive
+    ring[0, 5:9], ring[0, 9:12] = np.inf, np.nan
+    ring[2, 12:15], ring[1, 12:15] = -0.0, 2.0  # (w1's a = -0 at s1 = 2, its neighbour s0)
+    w0, w1 = np.empty(nb), np.empty(nb)
+    _read_delayed(ring, jring, 1, 0, 2, False, jump, 0.0, w0, w1, nb)
+    assert w0.tobytes() == ring[1].tobytes()
+    assert w1.tobytes() == (ring[2] - jring[2] if jump else ring[2]).tobytes()
+    _read_delayed_hold(ring, jring, 1, 0, 3, False, 0.0, w0, w1, nb)
+    assert w0.tobytes() == ring[1].tobytes() and w1.tobytes() == ring[3].tobytes()
+
+
 def test_the_module_is_what_its_generator_writes() -> None:
     gen = REPO / "tools" / "gen_kernel_tile.py"
     res = subprocess.run([sys.executable, str(gen), "--check"], capture_output=True, text=True)
