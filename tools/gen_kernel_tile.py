@@ -172,36 +172,17 @@ def lane_store(ln: Lane) -> list[str]:
 
 
 def lane_read(ln: Lane) -> list[str]:
-    """The delayed read of a step next to no jump (_read_delayed's left limits are the samples themselves)
-    at a fractional dead time: the samples interpolated."""
-    i, j = ln.i, ln.j
-    return [
-        f"r0{i} = ring[s0, {j}]",
-        f"wa{i} = fma(cf, r0{i}, f * ring[s0m, {j}])",
-        f"wb{i} = fma(cf, ring[s1, {j}], f * r0{i})",
-    ]
-
-
-def lane_read_whole(ln: Lane) -> list[str]:
-    """The delayed read of a step next to no jump at a dead time of whole steps (f = 0): the samples."""
+    """The delayed read of a step whose sample k - Di + 1 is no jump: the history's two samples themselves
+    (the tile runs at dead times of whole steps only, f = 0: _read_delayed's samples)."""
     i, j = ln.i, ln.j
     return [f"wa{i} = ring[s0, {j}]", f"wb{i} = ring[s1, {j}]"]
 
 
-def lane_read_jumps(ln: Lane) -> list[str]:
-    """The delayed read's two samples of a step next to a jump (_read_delayed's left limits: the sample
-    less its jump, by select, as the plain step)."""
+def lane_read_jump(ln: Lane) -> list[str]:
+    """The delayed read of a step next to a jump at sample k - Di + 1: its left limit, the sample less the
+    jump (_read_delayed at f = 0; at s0 the left limit is never read at f = 0)."""
     i, j = ln.i, ln.j
-    return [
-        f"q0{i} = jring[s0, {j}]",
-        f"q1{i} = jring[s1, {j}]",
-        f"r0{i} = ring[s0, {j}]",
-        f"r1{i} = ring[s1, {j}]",
-        f"a0{i} = _pick(jump0, r0{i} - q0{i}, r0{i})",
-        f"a1{i} = _pick(jump1, r1{i} - q1{i}, r1{i})",
-        f"wa{i} = _pick(whole, a0{i}, fma(cf, a0{i}, f * ring[s0m, {j}]))",
-        f"wb{i} = _pick(whole, a1{i}, fma(cf, a1{i}, f * r0{i}))",
-    ]
+    return [f"wa{i} = ring[s0, {j}]", f"wb{i} = ring[s1, {j}] - jring[s1, {j}]"]
 
 
 def lane_head(ln: Lane) -> list[str]:
@@ -209,7 +190,7 @@ def lane_head(ln: Lane) -> list[str]:
     plain step's contraction makes: a sum's first product where both terms are products)."""
     i, t = ln.i, ln.t
     return [
-        # (the delayed read's wa, wb: lane_read_jumps, lane_read_whole or lane_read)
+        # (the delayed read's wa, wb: lane_read or lane_read_jump)
         # the plant (_plant_step3)
         f"t0{i} = fma(g00, wa{i}, g10 * wb{i})",
         f"t0{i} = fma(p00, x0{i}, t0{i})",
@@ -351,16 +332,14 @@ def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     out += phase(lanes, lane_cplx_in, d)
     out += phase(lanes, lane_pair0_in, indent)
     out.append(" " * indent + "for c in range(nc):")
-    out += pack(["s0 = ti[0, c]", "s0m = ti[1, c]", "s1 = ti[2, c]", "slot = ti[3, c]"], d)
-    out += pack(["jump0 = ti[4, c] != _U0", "jump1 = ti[5, c] != _U0", "rk = ti[6, c]"], d)
+    out += pack(["s0 = ti[0, c]", "s1 = ti[1, c]", "slot = ti[2, c]", "jump1 = ti[3, c] != _U0"], d)
+    out += pack(["rk = ti[4, c]"], d)
     out += pack(["wgt = tf[0, c]", "t_w = tf[1, c]", "t_new = tf[2, c]", "w_all = tf[3, c]"], d)
     out += pack(["wt = wgt * t_w"], d)
-    # the jump samples' reads only where a step is next to a jump (a closed loop: its events; read
-    # unconditionally, LLVM gathered them lane by lane, ~a fifth of the PID case's tile time)
-    out.append(" " * d + "if jump0 or jump1:")
-    out += phase(lanes, lane_read_jumps, d + 4)
-    out.append(" " * d + "elif whole:")
-    out += phase(lanes, lane_read_whole, d + 4)
+    # the jump's history only on a step next to a jump (a closed loop: its events; read every step, LLVM
+    # gathered it lane by lane, ~a fifth of the PID case's tile time)
+    out.append(" " * d + "if jump1:")
+    out += phase(lanes, lane_read_jump, d + 4)
     out.append(" " * d + "else:")
     out += phase(lanes, lane_read, d + 4)
     out += phase(lanes, lane_head, d)
@@ -403,7 +382,7 @@ def generate() -> str:
         "@compile_with_slp",
         "@numba.njit(cache=True, fastmath=_NO_CONTRACT, _nrt=False)",
         "def _tile_steps(",
-        "    nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, rl, Mr, xcr, xci, cl, Mc, y, u, v,",
+        "    nc, ti, tf, tl, ring, jring, Phi, G0, G1, Cp, Dp, xp, xr, rl, Mr, xcr, xci, cl, Mc, y, u, v,",
         "    u_last, clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi,",
         "    b0, each_c,",
         "):  # fmt: skip",
@@ -417,8 +396,6 @@ def generate() -> str:
         "    g10, g11, g12 = G1[0, 0], G1[1, 0], G1[2, 0]",
         "    cofs = np.uint64(b0 if each_c else 0)",
         "    cmul = np.uint64(1 if each_c else 0)",
-        "    cf = 1.0 - f",
-        "    whole = f == 0.0  # (a dead time of whole steps: the read is the samples, _read_delayed)",
         f"    n_tiles = (hi - lo + {W - 1}) // {W}",
         "    uhi = np.uint64(hi)",
         "    for tb in range(n_tiles):  # the last tile ends with the lanes (or at lane 0): those of the",

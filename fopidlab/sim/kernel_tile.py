@@ -23,18 +23,18 @@ TILE_MAX = 128
 def tile_scratch(Mr, Mc, R):
     """The scratch of :func:`_tile_shared` and :func:`_tile_steps` (once per kernel call; ``Mr`` real and
     ``Mc`` complex modes)."""
-    ti = np.empty((7, TILE_MAX), dtype=np.uint64)
+    ti = np.empty((5, TILE_MAX), dtype=np.uint64)
     tl = np.empty(TL_FIXED + 4 * TILE_W * Mr + 8 * TILE_W * Mc)
     return ti, np.empty((4, TILE_MAX)), tl, np.empty(R, dtype=np.bool_)
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
-def _tile_shared(nc, kk0, kidx, Di, f, R, jflag, jf, held, t_base, h, t_c0, dt, per, n_rec, ti,
-                 tf):  # fmt: skip
+def _tile_shared(nc, kk0, kidx, Di, R, jflag, jf, held, t_base, h, t_c0, dt, per, n_rec, ti, tf):
     """What every lane of the ``nc`` steps shares, step by step in the plain step's order: the
-    history's slots of samples k - Di - 1, k - Di, k - Di + 1 and k + 1 and the jump flags read
-    before the step writes its own (``ti`` rows 0-5), the record row + 1 after the step (row 6, 0:
-    none), and the steps' weights and clocks (``tf``: :func:`~fopidlab.sim.kernel_chunk._chunk_clocks`).
+    history's slots of samples k - Di, k - Di + 1 and k + 1 and the jump flag of k - Di + 1 read before
+    the step writes its own (``ti`` rows 0-3; a dead time of whole steps reads no left limit at k - Di),
+    the record row + 1 after the step (row 4, 0: none), and the steps' weights and clocks (``tf``:
+    :func:`~fopidlab.sim.kernel_chunk._chunk_clocks`).
     The jump flags evolve in ``jf`` from ``jflag`` as the steps write them (each run of lanes of its
     own dead time reads them as they stood: :func:`tile_run` writes ``jf`` back after the runs)."""
     for a in range(R):
@@ -43,18 +43,15 @@ def _tile_shared(nc, kk0, kidx, Di, f, R, jflag, jf, held, t_base, h, t_c0, dt, 
     s0 = sk - Di if sk >= Di else sk - Di + R
     _chunk_clocks(kk0, nc, t_base, h, dt, t_c0, tf)
     for c in range(nc):
-        s0m = s0 - 1 if s0 > 0 else R - 1
         s1 = s0 + 1 if s0 + 1 < R else 0
         slot = sk + 1 if sk + 1 < R else 0
         ti[0, c] = s0
-        ti[1, c] = s0m
-        ti[2, c] = s1
-        ti[3, c] = slot
-        ti[4, c] = 1 if (jf[s0] and f > 0.0) else 0
-        ti[5, c] = 1 if jf[s1] else 0
+        ti[1, c] = s1
+        ti[2, c] = slot
+        ti[3, c] = 1 if jf[s1] else 0
         jf[slot] = held
         k1 = kidx + c + 1
-        ti[6, c] = k1 // per + 1 if k1 % per == 0 and k1 // per < n_rec else 0
+        ti[4, c] = k1 // per + 1 if k1 % per == 0 and k1 // per < n_rec else 0
         sk = slot
         s0 = s1
 
@@ -83,9 +80,9 @@ def tile_run(
         return 0
     for q in range(mst[6] if each_delay else 1):
         d, lo, hi = (runs[2, q], runs[0, q], runs[1, q]) if each_delay else (Di, 0, nb)
-        _tile_shared(nc, kk, kidx, d, f, R, jflag, jf, held, t_base, h, t_c0, dt, per, rec_y.shape[0], ti, tf)
+        _tile_shared(nc, kk, kidx, d, R, jflag, jf, held, t_base, h, t_c0, dt, per, rec_y.shape[0], ti, tf)
         _tile_steps(
-            nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, rl, Mr, xcr, xci, cl, Mc, y, u, v,
+            nc, ti, tf, tl, ring, jring, Phi, G0, G1, Cp, Dp, xp, xr, rl, Mr, xcr, xci, cl, Mc, y, u, v,
             u_last, clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi,
             b0, each_c,
         )  # fmt: skip

@@ -55,7 +55,7 @@ _U60 = np.uint64(60); _U61 = np.uint64(61); _U62 = np.uint64(62); _U63 = np.uint
 @compile_with_slp
 @numba.njit(cache=True, fastmath=_NO_CONTRACT, _nrt=False)
 def _tile_steps(
-    nc, ti, tf, tl, ring, jring, f, Phi, G0, G1, Cp, Dp, xp, xr, rl, Mr, xcr, xci, cl, Mc, y, u, v,
+    nc, ti, tf, tl, ring, jring, Phi, G0, G1, Cp, Dp, xp, xr, rl, Mr, xcr, xci, cl, Mc, y, u, v,
     u_last, clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi,
     b0, each_c,
 ):  # fmt: skip
@@ -69,8 +69,6 @@ def _tile_steps(
     g10, g11, g12 = G1[0, 0], G1[1, 0], G1[2, 0]
     cofs = np.uint64(b0 if each_c else 0)
     cmul = np.uint64(1 if each_c else 0)
-    cf = 1.0 - f
-    whole = f == 0.0  # (a dead time of whole steps: the read is the samples, _read_delayed)
     n_tiles = (hi - lo + 7) // 8
     uhi = np.uint64(hi)
     for tb in range(n_tiles):  # the last tile ends with the lanes (or at lane 0): those of the
@@ -192,59 +190,22 @@ def _tile_steps(
         xb_0 = xr[1, j_0]; xb_1 = xr[1, j_1]; xb_2 = xr[1, j_2]; xb_3 = xr[1, j_3]; xb_4 = xr[1, j_4]
         xb_5 = xr[1, j_5]; xb_6 = xr[1, j_6]; xb_7 = xr[1, j_7]
         for c in range(nc):
-            s0 = ti[0, c]; s0m = ti[1, c]; s1 = ti[2, c]; slot = ti[3, c]
-            jump0 = ti[4, c] != _U0; jump1 = ti[5, c] != _U0; rk = ti[6, c]
+            s0 = ti[0, c]; s1 = ti[1, c]; slot = ti[2, c]; jump1 = ti[3, c] != _U0
+            rk = ti[4, c]
             wgt = tf[0, c]; t_w = tf[1, c]; t_new = tf[2, c]; w_all = tf[3, c]
             wt = wgt * t_w
-            if jump0 or jump1:
-                q0_0 = jring[s0, j_0]; q0_1 = jring[s0, j_1]; q0_2 = jring[s0, j_2]; q0_3 = jring[s0, j_3]
-                q0_4 = jring[s0, j_4]; q0_5 = jring[s0, j_5]; q0_6 = jring[s0, j_6]; q0_7 = jring[s0, j_7]
-                q1_0 = jring[s1, j_0]; q1_1 = jring[s1, j_1]; q1_2 = jring[s1, j_2]; q1_3 = jring[s1, j_3]
-                q1_4 = jring[s1, j_4]; q1_5 = jring[s1, j_5]; q1_6 = jring[s1, j_6]; q1_7 = jring[s1, j_7]
-                r0_0 = ring[s0, j_0]; r0_1 = ring[s0, j_1]; r0_2 = ring[s0, j_2]; r0_3 = ring[s0, j_3]
-                r0_4 = ring[s0, j_4]; r0_5 = ring[s0, j_5]; r0_6 = ring[s0, j_6]; r0_7 = ring[s0, j_7]
-                r1_0 = ring[s1, j_0]; r1_1 = ring[s1, j_1]; r1_2 = ring[s1, j_2]; r1_3 = ring[s1, j_3]
-                r1_4 = ring[s1, j_4]; r1_5 = ring[s1, j_5]; r1_6 = ring[s1, j_6]; r1_7 = ring[s1, j_7]
-                a0_0 = _pick(jump0, r0_0 - q0_0, r0_0); a0_1 = _pick(jump0, r0_1 - q0_1, r0_1)
-                a0_2 = _pick(jump0, r0_2 - q0_2, r0_2); a0_3 = _pick(jump0, r0_3 - q0_3, r0_3)
-                a0_4 = _pick(jump0, r0_4 - q0_4, r0_4); a0_5 = _pick(jump0, r0_5 - q0_5, r0_5)
-                a0_6 = _pick(jump0, r0_6 - q0_6, r0_6); a0_7 = _pick(jump0, r0_7 - q0_7, r0_7)
-                a1_0 = _pick(jump1, r1_0 - q1_0, r1_0); a1_1 = _pick(jump1, r1_1 - q1_1, r1_1)
-                a1_2 = _pick(jump1, r1_2 - q1_2, r1_2); a1_3 = _pick(jump1, r1_3 - q1_3, r1_3)
-                a1_4 = _pick(jump1, r1_4 - q1_4, r1_4); a1_5 = _pick(jump1, r1_5 - q1_5, r1_5)
-                a1_6 = _pick(jump1, r1_6 - q1_6, r1_6); a1_7 = _pick(jump1, r1_7 - q1_7, r1_7)
-                wa_0 = _pick(whole, a0_0, fma(cf, a0_0, f * ring[s0m, j_0]))
-                wa_1 = _pick(whole, a0_1, fma(cf, a0_1, f * ring[s0m, j_1]))
-                wa_2 = _pick(whole, a0_2, fma(cf, a0_2, f * ring[s0m, j_2]))
-                wa_3 = _pick(whole, a0_3, fma(cf, a0_3, f * ring[s0m, j_3]))
-                wa_4 = _pick(whole, a0_4, fma(cf, a0_4, f * ring[s0m, j_4]))
-                wa_5 = _pick(whole, a0_5, fma(cf, a0_5, f * ring[s0m, j_5]))
-                wa_6 = _pick(whole, a0_6, fma(cf, a0_6, f * ring[s0m, j_6]))
-                wa_7 = _pick(whole, a0_7, fma(cf, a0_7, f * ring[s0m, j_7]))
-                wb_0 = _pick(whole, a1_0, fma(cf, a1_0, f * r0_0))
-                wb_1 = _pick(whole, a1_1, fma(cf, a1_1, f * r0_1))
-                wb_2 = _pick(whole, a1_2, fma(cf, a1_2, f * r0_2))
-                wb_3 = _pick(whole, a1_3, fma(cf, a1_3, f * r0_3))
-                wb_4 = _pick(whole, a1_4, fma(cf, a1_4, f * r0_4))
-                wb_5 = _pick(whole, a1_5, fma(cf, a1_5, f * r0_5))
-                wb_6 = _pick(whole, a1_6, fma(cf, a1_6, f * r0_6))
-                wb_7 = _pick(whole, a1_7, fma(cf, a1_7, f * r0_7))
-            elif whole:
+            if jump1:
+                wa_0 = ring[s0, j_0]; wa_1 = ring[s0, j_1]; wa_2 = ring[s0, j_2]; wa_3 = ring[s0, j_3]
+                wa_4 = ring[s0, j_4]; wa_5 = ring[s0, j_5]; wa_6 = ring[s0, j_6]; wa_7 = ring[s0, j_7]
+                wb_0 = ring[s1, j_0] - jring[s1, j_0]; wb_1 = ring[s1, j_1] - jring[s1, j_1]
+                wb_2 = ring[s1, j_2] - jring[s1, j_2]; wb_3 = ring[s1, j_3] - jring[s1, j_3]
+                wb_4 = ring[s1, j_4] - jring[s1, j_4]; wb_5 = ring[s1, j_5] - jring[s1, j_5]
+                wb_6 = ring[s1, j_6] - jring[s1, j_6]; wb_7 = ring[s1, j_7] - jring[s1, j_7]
+            else:
                 wa_0 = ring[s0, j_0]; wa_1 = ring[s0, j_1]; wa_2 = ring[s0, j_2]; wa_3 = ring[s0, j_3]
                 wa_4 = ring[s0, j_4]; wa_5 = ring[s0, j_5]; wa_6 = ring[s0, j_6]; wa_7 = ring[s0, j_7]
                 wb_0 = ring[s1, j_0]; wb_1 = ring[s1, j_1]; wb_2 = ring[s1, j_2]; wb_3 = ring[s1, j_3]
                 wb_4 = ring[s1, j_4]; wb_5 = ring[s1, j_5]; wb_6 = ring[s1, j_6]; wb_7 = ring[s1, j_7]
-            else:
-                r0_0 = ring[s0, j_0]; r0_1 = ring[s0, j_1]; r0_2 = ring[s0, j_2]; r0_3 = ring[s0, j_3]
-                r0_4 = ring[s0, j_4]; r0_5 = ring[s0, j_5]; r0_6 = ring[s0, j_6]; r0_7 = ring[s0, j_7]
-                wa_0 = fma(cf, r0_0, f * ring[s0m, j_0]); wa_1 = fma(cf, r0_1, f * ring[s0m, j_1])
-                wa_2 = fma(cf, r0_2, f * ring[s0m, j_2]); wa_3 = fma(cf, r0_3, f * ring[s0m, j_3])
-                wa_4 = fma(cf, r0_4, f * ring[s0m, j_4]); wa_5 = fma(cf, r0_5, f * ring[s0m, j_5])
-                wa_6 = fma(cf, r0_6, f * ring[s0m, j_6]); wa_7 = fma(cf, r0_7, f * ring[s0m, j_7])
-                wb_0 = fma(cf, ring[s1, j_0], f * r0_0); wb_1 = fma(cf, ring[s1, j_1], f * r0_1)
-                wb_2 = fma(cf, ring[s1, j_2], f * r0_2); wb_3 = fma(cf, ring[s1, j_3], f * r0_3)
-                wb_4 = fma(cf, ring[s1, j_4], f * r0_4); wb_5 = fma(cf, ring[s1, j_5], f * r0_5)
-                wb_6 = fma(cf, ring[s1, j_6], f * r0_6); wb_7 = fma(cf, ring[s1, j_7], f * r0_7)
             t0_0 = fma(g00, wa_0, g10 * wb_0); t0_1 = fma(g00, wa_1, g10 * wb_1)
             t0_2 = fma(g00, wa_2, g10 * wb_2); t0_3 = fma(g00, wa_3, g10 * wb_3)
             t0_4 = fma(g00, wa_4, g10 * wb_4); t0_5 = fma(g00, wa_5, g10 * wb_5)
