@@ -172,17 +172,19 @@ def lane_store(ln: Lane) -> list[str]:
 
 
 def lane_read(ln: Lane) -> list[str]:
-    """The delayed read of a step whose sample k - Di + 1 is no jump: the history's two samples themselves
-    (the tile runs at dead times of whole steps only, f = 0: _read_delayed's samples)."""
-    i, j = ln.i, ln.j
-    return [f"wa{i} = ring[s0, {j}]", f"wb{i} = ring[s1, {j}]"]
+    """The delayed read's first sample, k - Di: the history's sample itself (the tile runs at dead times of
+    whole steps only, f = 0, where _read_delayed reads no left limit there)."""
+    return [f"wa{ln.i} = ring[s0, {ln.j}]"]
 
 
-def lane_read_jump(ln: Lane) -> list[str]:
-    """The delayed read of a step next to a jump at sample k - Di + 1: its left limit, the sample less the
-    jump (_read_delayed at f = 0; at s0 the left limit is never read at f = 0)."""
-    i, j = ln.i, ln.j
-    return [f"wa{i} = ring[s0, {j}]", f"wb{i} = ring[s1, {j}] - jring[s1, {j}]"]
+def lane_read_next(ln: Lane) -> list[str]:
+    """The delayed read's second sample, k - Di + 1, next to no jump: the sample itself."""
+    return [f"wb{ln.i} = ring[s1, {ln.j}]"]
+
+
+def lane_read_next_jump(ln: Lane) -> list[str]:
+    """The second sample where it is a jump: its left limit, the sample less the jump (_read_delayed)."""
+    return [f"wb{ln.i} = ring[s1, {ln.j}] - jring[s1, {ln.j}]"]
 
 
 def lane_head(ln: Lane) -> list[str]:
@@ -190,7 +192,7 @@ def lane_head(ln: Lane) -> list[str]:
     plain step's contraction makes: a sum's first product where both terms are products)."""
     i, t = ln.i, ln.t
     return [
-        # (the delayed read's wa, wb: lane_read or lane_read_jump)
+        # (the delayed read's wa, wb: lane_read, then lane_read_next or lane_read_next_jump)
         # the plant (_plant_step3)
         f"t0{i} = fma(g00, wa{i}, g10 * wb{i})",
         f"t0{i} = fma(p00, x0{i}, t0{i})",
@@ -338,10 +340,11 @@ def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     out += pack(["wt = wgt * t_w"], d)
     # the jump's history only on a step next to a jump (a closed loop: its events; read every step, LLVM
     # gathered it lane by lane, ~a fifth of the PID case's tile time)
+    out += phase(lanes, lane_read, d)
     out.append(" " * d + "if jump1:")
-    out += phase(lanes, lane_read_jump, d + 4)
+    out += phase(lanes, lane_read_next_jump, d + 4)
     out.append(" " * d + "else:")
-    out += phase(lanes, lane_read, d + 4)
+    out += phase(lanes, lane_read_next, d + 4)
     out += phase(lanes, lane_head, d)
     out += pack([f"mo = np.uint64({MODES0})"], d)
     out += phase(lanes, lane_pair0, d)

@@ -105,10 +105,14 @@ def _read_delayed(ring, jring, s0, s0m, s1, jump0, jump1, f, w0, w1, nb):
     LLVM's contraction, a process that compiled the kernel and one that loaded numba's cached code rounded it
     differently (docs/performance.md, round 13). A dead time of whole steps (f = 0) reads the samples
     themselves: fma(1, a, 0 b) is a but for a = -0 or b not finite (round 14)."""
-    if f == 0.0:  # (jump0 is only set for f > 0)
+    if f == 0.0 and not jump1:  # (jump0 is only set for f > 0)
         for j in range(nb):
             w0[j] = ring[s0, j]
-            w1[j] = ring[s1, j] - jring[s1, j] if jump1 else ring[s1, j]
+            w1[j] = ring[s1, j]
+    elif f == 0.0:
+        for j in range(nb):
+            w0[j] = ring[s0, j]
+            w1[j] = ring[s1, j] - jring[s1, j]
     elif not (jump0 or jump1):
         for j in range(nb):
             w0[j] = fma(1.0 - f, ring[s0, j], f * ring[s0m, j])

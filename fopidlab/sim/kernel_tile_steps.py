@@ -194,16 +194,14 @@ def _tile_steps(
             rk = ti[4, c]
             wgt = tf[0, c]; t_w = tf[1, c]; t_new = tf[2, c]; w_all = tf[3, c]
             wt = wgt * t_w
+            wa_0 = ring[s0, j_0]; wa_1 = ring[s0, j_1]; wa_2 = ring[s0, j_2]; wa_3 = ring[s0, j_3]
+            wa_4 = ring[s0, j_4]; wa_5 = ring[s0, j_5]; wa_6 = ring[s0, j_6]; wa_7 = ring[s0, j_7]
             if jump1:
-                wa_0 = ring[s0, j_0]; wa_1 = ring[s0, j_1]; wa_2 = ring[s0, j_2]; wa_3 = ring[s0, j_3]
-                wa_4 = ring[s0, j_4]; wa_5 = ring[s0, j_5]; wa_6 = ring[s0, j_6]; wa_7 = ring[s0, j_7]
                 wb_0 = ring[s1, j_0] - jring[s1, j_0]; wb_1 = ring[s1, j_1] - jring[s1, j_1]
                 wb_2 = ring[s1, j_2] - jring[s1, j_2]; wb_3 = ring[s1, j_3] - jring[s1, j_3]
                 wb_4 = ring[s1, j_4] - jring[s1, j_4]; wb_5 = ring[s1, j_5] - jring[s1, j_5]
                 wb_6 = ring[s1, j_6] - jring[s1, j_6]; wb_7 = ring[s1, j_7] - jring[s1, j_7]
             else:
-                wa_0 = ring[s0, j_0]; wa_1 = ring[s0, j_1]; wa_2 = ring[s0, j_2]; wa_3 = ring[s0, j_3]
-                wa_4 = ring[s0, j_4]; wa_5 = ring[s0, j_5]; wa_6 = ring[s0, j_6]; wa_7 = ring[s0, j_7]
                 wb_0 = ring[s1, j_0]; wb_1 = ring[s1, j_1]; wb_2 = ring[s1, j_2]; wb_3 = ring[s1, j_3]
                 wb_4 = ring[s1, j_4]; wb_5 = ring[s1, j_5]; wb_6 = ring[s1, j_6]; wb_7 = ring[s1, j_7]
             t0_0 = fma(g00, wa_0, g10 * wb_0); t0_1 = fma(g00, wa_1, g10 * wb_1)
