@@ -122,6 +122,51 @@ def test_a_task_error_is_raised_after_the_others_finish():
     assert len(done) == 2
 
 
+def test_the_tasks_run_in_the_calling_thread_in_rounds_of_every_live_task(monkeypatch):
+    """The tasks are greenlets of the calling thread (no thread is started: one thread per task made every
+    round a convoy of GIL hand-offs, 30-50 % of a servo diagnosis' CPU, docs/performance.md round 15), and
+    a round holds one request of every live task: three tasks of two, three and one simulations make three
+    rounds of 3, 2 and 1 requests, in task order; a task that starts tasks of its own waits outside the
+    rounds while they run in them."""
+    import threading
+
+    import fopidlab.diagnosis.lockstep as ls
+
+    def no_thread(self):
+        raise AssertionError("in_lockstep started a thread")
+
+    monkeypatch.setattr(threading.Thread, "start", no_thread)
+    rounds: list[list[float]] = []
+    real_execute = ls._execute
+
+    def recorded(requests):
+        rounds.append([float(r[1][0]["gain"]) for r in requests])
+        return real_execute(requests)
+
+    monkeypatch.setattr(ls, "_execute", recorded)
+    nominal, data = _record(n=120)
+    sim = ModelSimulator(nominal, data, DiagnosisSettings())
+
+    def task(gains: list[float]) -> float:
+        return sum(float(sim.run([{"gain": g}])[0][0].sum()) for g in gains)
+
+    got = in_lockstep([partial(task, [1.1, 1.2]), partial(task, [2.1, 2.2, 2.3]), partial(task, [3.1])], sim)
+    assert rounds == [[1.1, 2.1, 3.1], [1.2, 2.2], [2.3]]
+    alone = ModelSimulator(nominal, data, DiagnosisSettings())
+    assert got == [sum(float(alone.run([{"gain": g}])[0][0].sum()) for g in gs)
+                   for gs in ([1.1, 1.2], [2.1, 2.2, 2.3], [3.1])]  # fmt: skip
+
+    rounds.clear()
+
+    def parent() -> float:  # 4.1, then two nested tasks (5.1, 5.2 and 6.1), then 4.2
+        first = task([4.1])
+        inner = in_lockstep([partial(task, [5.1, 5.2]), partial(task, [6.1])], sim)
+        return first + sum(inner) + task([4.2])
+
+    in_lockstep([parent, partial(task, [7.1, 7.2, 7.3, 7.4])], sim)
+    assert rounds == [[4.1, 7.1], [7.2, 5.1, 6.1], [7.3, 5.2], [4.2, 7.4]]  # (a round in task order)
+
+
 def test_merged_rows_are_bit_identical_and_the_memo_returns_copies():
     """Batches merged into one engine call give each batch's rows bit-identical to the batch alone (several
     Jacobian-like batches of per-candidate plants; grid batches on the nominal plant); a batch whose kernel

@@ -6,22 +6,28 @@ of small simulations -- one model for a least-squares residual, a handful for it
 engine's cost per call is nearly flat in the number of candidates it simulates (its per-step work is
 shared by a block of lanes): a record's diagnosis spent most of its time in calls of one to four lanes.
 
-:func:`in_lockstep` runs each task in a thread of its own; a task's call of
-:meth:`fopidlab.diagnosis.replay.ModelSimulator.run` is handed to the calling thread, which waits until every
-live task has asked for one (or finished), runs them as one merged engine call
-(:meth:`~fopidlab.diagnosis.replay.ModelSimulator.run_merged`) and hands each its rows. The threads never run
-a simulation themselves, and each task sees exactly the sequence of results it would see alone (a row's
-arithmetic only by the engine's per-candidate-plant path, within a few ulps of the same row simulated alone),
-so the result does not depend on the threads' timing. Why threads and not a rewrite of the fits as
-coroutines: the fits are scipy's (``least_squares``, ``minimize``), which call their objective themselves.
+:func:`in_lockstep` runs each task in a greenlet of its own (a coroutine with its own stack, in the
+calling thread); a task's call of :meth:`fopidlab.diagnosis.replay.ModelSimulator.run` switches back to
+the caller, which resumes every live task until each has asked for one (or finished), runs them as one
+merged engine call (:meth:`~fopidlab.diagnosis.replay.ModelSimulator.run_merged`) and resumes each with
+its rows. The tasks never run a simulation themselves, and each task sees exactly the sequence of results
+it would see alone (a row's arithmetic only by the engine's per-candidate-plant path, within a few ulps of
+the same row simulated alone). The schedule is fixed: tasks advance in index order, a round holds every
+live task's request.
+
+Why greenlets: the fits are scipy's (``least_squares``, ``minimize``), which call their objective
+themselves, so a task must be suspended inside that call; generators cannot, threads can but cost more
+than the merging saves. With one thread per task every round was a convoy of GIL and futex hand-offs
+(~300,000 context switches in four servo diagnoses, 30-50 % more CPU than the same fits run one after
+another: docs/performance.md, round 15); a greenlet switch is a stack swap in the same thread.
 """
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, TypeVar
 
+import greenlet
 import numpy as np
 
 if TYPE_CHECKING:
@@ -35,85 +41,99 @@ T = TypeVar("T")
 #: lane bit-identical to the same row in a block of 10; 40 and more did not
 MERGE_ROWS = 24
 
-#: what a lockstep worker thread knows of itself (:func:`current`)
-_WORKER = threading.local()
-
 Request = tuple["ModelSimulator", Sequence[dict[str, float]], "Sequence[Plant] | None", tuple]
 Result = tuple[np.ndarray, "np.ndarray | None"]
 
+#: what a task's greenlet is resumed with once its nested tasks have finished (:func:`in_lockstep`)
+_RESUMED = object()
+
+
+class _Task(greenlet.greenlet):
+    """A lockstep task: its rounds and index (what :func:`current` and :func:`worker_index` read)."""
+
+    rounds: _Rounds
+    index: int
+
 
 class _Rounds:
-    """The rounds of one :func:`in_lockstep`: the requests of the live tasks, their answers. Each task waits
-    on an event of its own and only the serving thread on the condition (a shared condition woke every task
-    at every answer: ~n^2 wake-ups a round)."""
+    """The rounds of one outermost :func:`in_lockstep`, served by the greenlet that called it: the
+    requests of the live tasks, and the tasks to resume next (each with the value its switch returns)."""
 
-    def __init__(self, n: int) -> None:
-        self.cond = threading.Condition()
-        self.live = set(range(n))
+    def __init__(self) -> None:
+        self.server = greenlet.getcurrent()
+        self.next_index = 0
+        self.live: set[int] = set()
+        self.tasks: dict[int, _Task] = {}
         self.pending: dict[int, Request] = {}
-        self.answers: dict[int, Result | BaseException] = {}
-        self.ready = {i: threading.Event() for i in range(n)}
-        self.next_index = n
-        #: tasks waiting for tasks of their own (a nested :func:`in_lockstep`): not live, not finished
-        self.suspended = 0
+        #: task index -> what it is resumed with (None: a task not started yet)
+        self.runnable: dict[int, Any] = {}
+        #: a suspended task (waiting for its nested tasks) -> how many of them are unfinished
+        self.waiting: dict[int, int] = {}
+        self.parent_of: dict[int, int] = {}
 
-    def spawn(self, n: int) -> list[int]:
-        """``n`` new live tasks (a nested :func:`in_lockstep`'s), their indices."""
-        with self.cond:
-            ids = list(range(self.next_index, self.next_index + n))
-            self.next_index += n
-            for i in ids:
-                self.ready[i] = threading.Event()
-                self.live.add(i)
-            return ids
-
-    def suspend(self, i: int) -> None:
-        """Task ``i`` waits for its nested tasks: the rounds go on without it."""
-        with self.cond:
-            self.live.discard(i)
-            self.suspended += 1
-            if len(self.pending) >= len(self.live):
-                self.cond.notify()
-
-    def resume(self, i: int) -> None:
-        with self.cond:
+    def spawn(self, work: Callable[[int], None], n: int, parent: int | None) -> list[int]:
+        """``n`` new live tasks running ``work(k)``, k = 0 .. n - 1, their indices."""
+        ids = list(range(self.next_index, self.next_index + n))
+        self.next_index += n
+        for k, i in enumerate(ids):
+            task = _Task(run=_bind(work, k), parent=self.server)
+            task.rounds, task.index = self, i
+            self.tasks[i] = task
             self.live.add(i)
-            self.suspended -= 1
+            self.runnable[i] = None
+            if parent is not None:
+                self.parent_of[i] = parent
+        return ids
 
     def submit(self, i: int, request: Request) -> Result:
         """Task ``i``'s simulation: wait for its round, return its rows (or raise what its call raised)."""
-        self.ready[i].clear()
-        with self.cond:
-            self.pending[i] = request
-            if len(self.pending) >= len(self.live):
-                self.cond.notify()
-        self.ready[i].wait()
-        got = self.answers.pop(i)
+        self.pending[i] = request
+        got = self.server.switch()
         if isinstance(got, BaseException):
             raise got
         return got
 
-    def done(self, i: int) -> None:
-        with self.cond:
-            self.live.discard(i)
-            if len(self.pending) >= len(self.live):
-                self.cond.notify()
+    def wait_nested(self, i: int, n: int) -> None:
+        """Task ``i`` waits for its ``n`` nested tasks: the rounds go on without it."""
+        self.live.discard(i)
+        self.waiting[i] = n
+        self.server.switch()
+
+    def _finished(self, i: int) -> None:
+        self.live.discard(i)
+        del self.tasks[i]
+        parent = self.parent_of.pop(i, None)
+        if parent is not None:
+            self.waiting[parent] -= 1
+            if not self.waiting[parent]:
+                del self.waiting[parent]
+                self.live.add(parent)
+                self.runnable[parent] = _RESUMED
 
     def serve(self) -> None:
-        """The calling thread's loop: one merged engine call per round, until every task has finished."""
+        """The calling greenlet's loop: resume the tasks in index order until every live one has asked for
+        a simulation, run the round as one merged engine call, until every task has finished."""
         while True:
-            with self.cond:
-                # (no live task but a suspended one: its nested tasks have finished, it has not resumed)
-                while len(self.pending) < len(self.live) or (not self.live and self.suspended):
-                    self.cond.wait()
-                if not self.live:
-                    return
-                batch = sorted(self.pending.items())
-                self.pending.clear()
+            while self.runnable:
+                i = min(self.runnable)
+                value = self.runnable.pop(i)
+                task = self.tasks[i]
+                task.switch(value) if value is not None else task.switch()
+                if task.dead:
+                    self._finished(i)
+            if not self.pending:
+                if self.live or self.waiting:  # (cannot happen: every live task is pending or runnable)
+                    raise RuntimeError("lockstep: live tasks that neither ask nor finish")
+                return
+            batch = sorted(self.pending.items())
+            self.pending.clear()
             answers = _execute([r for _, r in batch])
             for (i, _), a in zip(batch, answers, strict=True):
-                self.answers[i] = a
-                self.ready[i].set()
+                self.runnable[i] = a
+
+
+def _bind(work: Callable[[int], None], k: int) -> Callable[[], None]:
+    return lambda: work(k)
 
 
 def _execute(requests: list[Request]) -> list[Result | BaseException]:
@@ -179,12 +199,15 @@ def _compatible(merged: dict[tuple, tuple[str, int]], groups: dict[tuple, tuple[
 
 
 def current() -> _Rounds | None:
-    """The rounds this thread's simulations go to (None: not a lockstep task, simulate directly)."""
-    return getattr(_WORKER, "rounds", None)
+    """The rounds this greenlet's simulations go to (None: not a lockstep task, simulate directly)."""
+    g = greenlet.getcurrent()
+    return g.rounds if isinstance(g, _Task) else None
 
 
 def worker_index() -> int:
-    return int(_WORKER.index)
+    g = greenlet.getcurrent()
+    assert isinstance(g, _Task)
+    return g.index
 
 
 def in_lockstep(tasks: Sequence[Callable[[], T]], sim: ModelSimulator | None = None) -> list[T]:
@@ -197,32 +220,23 @@ def in_lockstep(tasks: Sequence[Callable[[], T]], sim: ModelSimulator | None = N
     if len(tasks) < 2 or (sim is not None and sim.closed):
         return [t() for t in tasks]
     outer = current()
-    rounds = outer if outer is not None else _Rounds(len(tasks))
-    ids = rounds.spawn(len(tasks)) if outer is not None else list(range(len(tasks)))
+    rounds = outer if outer is not None else _Rounds()
     results: list[Any] = [None] * len(tasks)
     errors: list[BaseException | None] = [None] * len(tasks)
 
     def work(k: int) -> None:
-        _WORKER.rounds, _WORKER.index = rounds, ids[k]
         try:
             results[k] = tasks[k]()
-        except BaseException as err:
-            errors[k] = err
-        finally:
-            rounds.done(ids[k])
+        except Exception as err:  # (raised below, in the caller, once every task has finished)
+            errors[k] = err  # (a KeyboardInterrupt reaches the serving greenlet at once, ending the rounds)
 
-    threads = [threading.Thread(target=work, args=(k,), daemon=True) for k in range(len(tasks))]
     if outer is not None:
         parent = worker_index()
-        rounds.suspend(parent)  # (after its tasks are live: the rounds never run dry in between)
-    for t in threads:
-        t.start()
-    if outer is None:
+        rounds.spawn(work, len(tasks), parent)
+        rounds.wait_nested(parent, len(tasks))
+    else:
+        rounds.spawn(work, len(tasks), None)
         rounds.serve()
-    for t in threads:
-        t.join()
-    if outer is not None:
-        rounds.resume(parent)
     for err in errors:
         if err is not None:
             raise err
