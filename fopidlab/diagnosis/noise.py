@@ -114,6 +114,8 @@ class _Pieces:
         for i, x in enumerate(pieces):
             self.padded[i, : x.size] = x
         self._rows: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        #: AR(p) fits by order (:func:`_ar_ls`): every ARMA order starts from the same AR(10)
+        self.ar: dict[int, np.ndarray] = {}
 
     def rows(self, lag: int, min_size: int) -> tuple[np.ndarray, np.ndarray]:
         """(block, sample) of every regression row of the blocks longer than ``min_size``: samples ``lag``
@@ -138,13 +140,19 @@ class _Pieces:
 
 
 def _ar_ls(blocks: _Pieces, p: int) -> np.ndarray:
-    """AR(p) by least squares on rows whose lags lie in the same piece: [1, a1..ap]."""
-    bi, si = blocks.rows(p, p + 1)
-    if not bi.size:
-        return np.ones(1)
-    X = np.column_stack([-blocks.padded[bi, si - k] for k in range(1, p + 1)])
-    theta, *_ = np.linalg.lstsq(X, blocks.padded[bi, si], rcond=None)
-    return _contract(np.concatenate([[1.0], theta]))
+    """AR(p) by least squares on rows whose lags lie in the same piece: [1, a1..ap] (once per order and
+    blocks: read-only, shared by the ARMA orders that start from it)."""
+    if p not in blocks.ar:
+        bi, si = blocks.rows(p, p + 1)
+        if not bi.size:
+            a = np.ones(1)
+        else:
+            X = np.column_stack([-blocks.padded[bi, si - k] for k in range(1, p + 1)])
+            theta, *_ = np.linalg.lstsq(X, blocks.padded[bi, si], rcond=None)
+            a = _contract(np.concatenate([[1.0], theta]))
+        a.setflags(write=False)
+        blocks.ar[p] = a
+    return blocks.ar[p]
 
 
 def _css(blocks: _Pieces, a: np.ndarray, c: np.ndarray, burn: int) -> np.ndarray:
@@ -172,10 +180,11 @@ def fit_noise_model(
     blocks = _Pieces(pieces)
     best = None
     for p, q in orders:
-        a = _ar_ls(blocks, p) if p else np.ones(1)
         c = np.ones(1)
         if q:
             a, c = _arma(blocks, p, q)
+        else:
+            a = _ar_ls(blocks, p) if p else np.ones(1)
         w = _css(blocks, a, c, burn)
         s2 = float(np.mean(w * w))
         if not (math.isfinite(s2) and s2 > 0):
