@@ -167,6 +167,28 @@ def test_the_tasks_run_in_the_calling_thread_in_rounds_of_every_live_task(monkey
     assert rounds == [[4.1, 7.1], [7.2, 5.1, 6.1], [7.3, 5.2], [4.2, 7.4]]  # (a round in task order)
 
 
+def test_an_interrupt_in_a_task_ends_the_rounds_at_once():
+    """A KeyboardInterrupt (Ctrl-C) raised in a task reaches the caller at once, the other tasks left
+    unfinished (an ordinary error waits for them: the test above), and a later lockstep runs normally."""
+    nominal, data = _record(n=120)
+    sim = ModelSimulator(nominal, data, DiagnosisSettings())
+    done = []
+
+    def slow():
+        for k in (1.0, 1.1, 1.2, 1.3):
+            sim.run([{"gain": k}])
+        done.append("slow")
+
+    def interrupted():
+        sim.run([{"gain": 0.9}])
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        in_lockstep([slow, interrupted], sim)
+    assert done == []
+    assert in_lockstep([lambda: 1, lambda: 2], sim) == [1, 2]
+
+
 def test_merged_rows_are_bit_identical_and_the_memo_returns_copies():
     """Batches merged into one engine call give each batch's rows bit-identical to the batch alone (several
     Jacobian-like batches of per-candidate plants; grid batches on the nominal plant); a batch whose kernel
