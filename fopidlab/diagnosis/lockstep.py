@@ -44,10 +44,6 @@ MERGE_ROWS = 24
 Request = tuple["ModelSimulator", Sequence[dict[str, float]], "Sequence[Plant] | None", tuple]
 Result = tuple[np.ndarray, "np.ndarray | None"]
 
-#: what a task's greenlet is resumed with once its nested tasks have finished (:func:`in_lockstep`)
-_RESUMED = object()
-
-
 class _Task(greenlet.greenlet):
     """A lockstep task: its rounds and index (what :func:`current` and :func:`worker_index` read)."""
 
@@ -65,7 +61,8 @@ class _Rounds:
         self.live: set[int] = set()
         self.tasks: dict[int, _Task] = {}
         self.pending: dict[int, Request] = {}
-        #: task index -> what it is resumed with (None: a task not started yet)
+        #: task index -> what its switch returns when it is resumed (its rows, or None: a task not started
+        #: yet, or one whose nested tasks have finished)
         self.runnable: dict[int, Any] = {}
         #: a suspended task (waiting for its nested tasks) -> how many of them are unfinished
         self.waiting: dict[int, int] = {}
@@ -108,7 +105,7 @@ class _Rounds:
             if not self.waiting[parent]:
                 del self.waiting[parent]
                 self.live.add(parent)
-                self.runnable[parent] = _RESUMED
+                self.runnable[parent] = None
 
     def serve(self) -> None:
         """The calling greenlet's loop: resume the tasks in index order until every live one has asked for
@@ -118,7 +115,7 @@ class _Rounds:
                 i = min(self.runnable)
                 value = self.runnable.pop(i)
                 task = self.tasks[i]
-                task.switch(value) if value is not None else task.switch()
+                task.switch(value)
                 if task.dead:
                     self._finished(i)
             if not self.pending:
@@ -132,8 +129,9 @@ class _Rounds:
                 self.runnable[i] = a
 
 
-def _bind(work: Callable[[int], None], k: int) -> Callable[[], None]:
-    return lambda: work(k)
+def _bind(work: Callable[[int], None], k: int) -> Callable[..., None]:
+    """A task's body; its first switch's value (None) is dropped."""
+    return lambda *_: work(k)
 
 
 def _execute(requests: list[Request]) -> list[Result | BaseException]:
