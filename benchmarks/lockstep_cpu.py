@@ -1,16 +1,19 @@
 """The diagnosis' lockstep, measured: CPU and context switches of a few seeded diagnoses with the fits in
 lockstep (their simulations merged, :mod:`fopidlab.diagnosis.lockstep`) or one after the other.
 
-    python -m benchmarks.lockstep_cpu [--sequential] [--repeats 1]
+    python -m benchmarks.lockstep_cpu [--sequential] [--gc-freeze] [--repeats 1]
 
 Prints one line per diagnosis (its CPU seconds, cause and parameters) and the totals: the process' CPU and
 its voluntary context switches (``getrusage``). docs/performance.md, round 15: one OS thread per task made
 ~300,000 switches in four servo diagnoses and cost more than the merging saved; as greenlets, none.
+``--gc-freeze``: what was imported before the diagnoses out of the cyclic garbage collector's reach
+(``gc.freeze``, as tests/conftest.py does for the test suite).
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import resource
 import time
 
@@ -29,8 +32,12 @@ CASES = (
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sequential", action="store_true", help="the fits one after the other, nothing merged")
+    ap.add_argument("--gc-freeze", action="store_true", help="gc.freeze() what is imported before the runs")
     ap.add_argument("--repeats", type=int, default=1)
     args = ap.parse_args()
+    if args.gc_freeze:
+        gc.collect()
+        gc.freeze()
     if args.sequential:
         import sys
 

@@ -3,6 +3,7 @@ with its source, so that no test file keeps its own copy."""
 
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,15 @@ SB_WC = 0.0022266
 SB_T = 100.0
 #: S&B eq. 31 (its denominator's misprint read as s^2 + 0.0005834 s + 1.282e-8, see shared/papers/README.md)
 SB_EQ31 = dict(num=[0.0044, 6.99e-5, 3.30e-9], den=[1.0, 0.0005834, 1.282e-8])
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Everything imported and collected so far (numba, scipy, matplotlib, the ~1,450 collected items) out
+    of the cyclic garbage collector's reach: each of its full collections walked that whole static heap
+    again, ~10-20 % of a diagnosis' CPU in a fresh process (``python -m benchmarks.lockstep_cpu --gc-freeze``;
+    gc.freeze is CPython's tool for this). The tests' own objects are collected as before."""
+    gc.collect()  # (what is garbage now is freed, not frozen)
+    gc.freeze()
 
 
 @pytest.fixture
