@@ -58,7 +58,7 @@ class _Rounds:
     def __init__(self) -> None:
         self.server = greenlet.getcurrent()
         self.next_index = 0
-        self.live: set[int] = set()
+        #: the unfinished tasks (the live ones and those waiting for their nested tasks)
         self.tasks: dict[int, _Task] = {}
         self.pending: dict[int, Request] = {}
         #: task index -> what its switch returns when it is resumed (its rows, or None: a task not started
@@ -68,19 +68,17 @@ class _Rounds:
         self.waiting: dict[int, int] = {}
         self.parent_of: dict[int, int] = {}
 
-    def spawn(self, work: Callable[[int], None], n: int, parent: int | None) -> list[int]:
-        """``n`` new live tasks running ``work(k)``, k = 0 .. n - 1, their indices."""
-        ids = list(range(self.next_index, self.next_index + n))
-        self.next_index += n
-        for k, i in enumerate(ids):
+    def spawn(self, work: Callable[[int], None], n: int, parent: int | None) -> None:
+        """``n`` new live tasks running ``work(k)``, k = 0 .. n - 1 (``parent``'s nested ones, or none)."""
+        for k in range(n):
+            i = self.next_index + k
             task = _Task(run=_bind(work, k), parent=self.server)
             task.rounds, task.index = self, i
             self.tasks[i] = task
-            self.live.add(i)
             self.runnable[i] = None
             if parent is not None:
                 self.parent_of[i] = parent
-        return ids
+        self.next_index += n
 
     def submit(self, i: int, request: Request) -> Result:
         """Task ``i``'s simulation: wait for its round, return its rows (or raise what its call raised)."""
@@ -92,19 +90,16 @@ class _Rounds:
 
     def wait_nested(self, i: int, n: int) -> None:
         """Task ``i`` waits for its ``n`` nested tasks: the rounds go on without it."""
-        self.live.discard(i)
         self.waiting[i] = n
         self.server.switch()
 
     def _finished(self, i: int) -> None:
-        self.live.discard(i)
         del self.tasks[i]
         parent = self.parent_of.pop(i, None)
         if parent is not None:
             self.waiting[parent] -= 1
             if not self.waiting[parent]:
                 del self.waiting[parent]
-                self.live.add(parent)
                 self.runnable[parent] = None
 
     def serve(self) -> None:
@@ -119,8 +114,8 @@ class _Rounds:
                 if task.dead:
                     self._finished(i)
             if not self.pending:
-                if self.live or self.waiting:  # (cannot happen: every live task is pending or runnable)
-                    raise RuntimeError("lockstep: live tasks that neither ask nor finish")
+                if self.tasks:  # (cannot happen: an unfinished task is pending, runnable or waiting on one)
+                    raise RuntimeError("lockstep: unfinished tasks that neither ask nor finish")
                 return
             batch = sorted(self.pending.items())
             self.pending.clear()
