@@ -33,6 +33,9 @@ Every lane computes what the plain step computes, operation for operation and in
 delayed read of :func:`~fopidlab.sim.kernel_ring._read_delayed`, :func:`~fopidlab.sim.kernel_steps.
 _plant_step3`, the mode pairs, the chain's backlash, the costs, the peak, the effort), each FMA written out
 as the plain step's contraction makes it, so the results are bit-identical to it (tests/test_kernel_tile.py).
+The costs, the peak and the effort are a second pass over the call's steps, from each step's y and u kept in
+``tl``: each accumulator is then a register, where the step loaded and stored all eleven every step (the tile
+is bound by its memory operations: docs/performance.md, round 16).
 The kernel takes it (:func:`~fopidlab.sim.kernel_tile.tile_run`) only for the loops it covers: a strictly
 proper third-order plant with shared A and B (C and the dead time may be per candidate), a dead time of
 whole steps (at least one; per candidate: the block's lanes in runs of equal ones), two real modes or
@@ -254,30 +257,53 @@ def lane_odd(ln: Lane) -> list[str]:
 
 
 def lane_tail(ln: Lane) -> list[str]:
-    """The chain's backlash, the history's new sample and y, the costs, the peak, the effort."""
-    i, j, t = ln.i, ln.j, ln.t
+    """The chain's backlash, the history's new sample and y; the step's y and u kept for the costs' pass
+    (:func:`lane_costs`, after the steps: the accumulators stay in registers there, where the step would
+    load and store each of them every step -- the tile's memory operations bound it)."""
+    i, j, n = ln.i, ln.j, ln.n
     return [
-        f"v{i}, st{i} = _backlash({t('H')}, {t('kb')}, u{i}, st{i})",
+        f"v{i}, st{i} = _backlash({ln.t('H')}, {ln.t('kb')}, u{i}, st{i})",
         f"ring[slot, {j}] = _pick(keep{i}, v{i}, ring[slot, {j}])",  # (a lane not kept: the sample it has)
         f"y{i} = yn{i}",
-        f"e{i} = r - y{i}",
+        f"tl[hc + _U{n}] = y{i}",
+        f"tl[hc + _U{W + n}] = u{i}",
+    ]
+
+
+#: the accumulators of the costs' pass, each a register over the steps (acc4: the peak, acc5: its time)
+ACC = range(11)
+
+
+def lane_costs_in(ln: Lane) -> list[str]:
+    return [f"a{k}{ln.i} = {ln.t(f'acc{k}')}" for k in ACC]
+
+
+def lane_costs_out(ln: Lane) -> list[str]:
+    return [f"{ln.t(f'acc{k}')} = a{k}{ln.i}" for k in ACC]
+
+
+def lane_costs(ln: Lane) -> list[str]:
+    """One step's costs, peak and effort from its y and u, in the step's order (the plain step's)."""
+    i, n, t = ln.i, ln.n, ln.t
+    return [
+        f"yc{i} = tl[hc + _U{n}]",
+        f"uc{i} = tl[hc + _U{W + n}]",
+        f"e{i} = r - yc{i}",
         f"e2{i} = e{i} * e{i}",
         f"ea{i} = abs(e{i})",
-        f"{t('acc0')} = fma(wgt, e2{i}, {t('acc0')})",
-        f"{t('acc1')} = fma(wgt, ea{i}, {t('acc1')})",
-        f"{t('acc2')} = fma(wt, e2{i}, {t('acc2')})",
-        f"{t('acc3')} = fma(wt, ea{i}, {t('acc3')})",
-        f"{t('acc6')} = fma(wgt, e{i}, {t('acc6')})",
-        f"pk{i} = {t('acc4')}",
-        f"tp{i} = {t('acc5')}",
-        f"up{i} = y{i} > pk{i}",
-        f"{t('acc4')} = _pick(up{i}, y{i}, pk{i})",
-        f"{t('acc5')} = _pick(up{i}, t_new, tp{i})",
-        f"{t('acc7')} = fma(w_all, u{i} * u{i}, {t('acc7')})",
-        f"{t('acc8')} = fma(w_all, abs(u{i} - {t('us')}), {t('acc8')})",
-        f"{t('acc9')} += abs(u{i} - ul{i})",
-        f"ul{i} = u{i}",
-        f"{t('acc10')} = fma(w_all, {t('cl')}, {t('acc10')})",
+        f"a0{i} = fma(wgt, e2{i}, a0{i})",
+        f"a1{i} = fma(wgt, ea{i}, a1{i})",
+        f"a2{i} = fma(wt, e2{i}, a2{i})",
+        f"a3{i} = fma(wt, ea{i}, a3{i})",
+        f"a6{i} = fma(wgt, e{i}, a6{i})",
+        f"up{i} = yc{i} > a4{i}",
+        f"a4{i} = _pick(up{i}, yc{i}, a4{i})",
+        f"a5{i} = _pick(up{i}, t_new, a5{i})",
+        f"a7{i} = fma(w_all, uc{i} * uc{i}, a7{i})",
+        f"a8{i} = fma(w_all, abs(uc{i} - {t('us')}), a8{i})",
+        f"a9{i} += abs(uc{i} - ul{i})",
+        f"ul{i} = uc{i}",
+        f"a10{i} = fma(w_all, {t('cl')}, a10{i})",
     ]
 
 
@@ -333,11 +359,10 @@ def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     out += [" " * indent + "for m in range(Mc):", " " * d + cplx_offset]
     out += phase(lanes, lane_cplx_in, d)
     out += phase(lanes, lane_pair0_in, indent)
+    out += pack([f"hb = np.uint64({MODES0} + Mr * {4 * W} + Mc * {8 * W})"], indent)
     out.append(" " * indent + "for c in range(nc):")
     out += pack(["s0 = ti[0, c]", "s1 = ti[1, c]", "slot = ti[2, c]", "jump1 = ti[3, c] != _U0"], d)
-    out += pack(["rk = ti[4, c]"], d)
-    out += pack(["wgt = tf[0, c]", "t_w = tf[1, c]", "t_new = tf[2, c]", "w_all = tf[3, c]"], d)
-    out += pack(["wt = wgt * t_w"], d)
+    out += pack(["rk = ti[4, c]", f"hc = hb + np.uint64(c * {2 * W})"], d)
     # the jump's history only on a step next to a jump (a closed loop: its events; read every step, LLVM
     # gathered it lane by lane, ~a fifth of the PID case's tile time)
     out += phase(lanes, lane_read, d)
@@ -364,6 +389,12 @@ def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     out += guarded(lanes, lane_scatter, d + 4)
     out.append(" " * (d + 4) + "if full:")
     out += guarded(lanes, lane_scatter_full, d + 8)
+    out += phase(lanes, lane_costs_in, indent)
+    out.append(" " * indent + "for c in range(nc):  # the costs' pass")
+    out += pack(["wgt = tf[0, c]", "t_w = tf[1, c]", "t_new = tf[2, c]", "w_all = tf[3, c]"], d)
+    out += pack(["wt = wgt * t_w", f"hc = hb + np.uint64(c * {2 * W})"], d)
+    out += phase(lanes, lane_costs, d)
+    out += phase(lanes, lane_costs_out, indent)
     out += guarded(lanes, lane_store, indent)
     out += guarded(lanes, lane_pair0_out, indent)
     out += [" " * indent + "for m in range(2, Mr):", " " * d + f"mo = np.uint64({MODES0} + m * {4 * W})"]

@@ -22,9 +22,9 @@ TILE_MAX = 128
 @numba.njit(cache=True)
 def tile_scratch(Mr, Mc, R):
     """The scratch of :func:`_tile_shared` and :func:`_tile_steps` (once per kernel call; ``Mr`` real and
-    ``Mc`` complex modes)."""
+    ``Mc`` complex modes; ``tl`` ends with a tile's y and u of each step, read by the costs' pass)."""
     ti = np.empty((5, TILE_MAX), dtype=np.uint64)
-    tl = np.empty(TL_FIXED + 4 * TILE_W * Mr + 8 * TILE_W * Mc)
+    tl = np.empty(TL_FIXED + 4 * TILE_W * Mr + 8 * TILE_W * Mc + 2 * TILE_W * TILE_MAX)
     return ti, np.empty((4, TILE_MAX)), tl, np.empty(R, dtype=np.bool_)
 
 

@@ -10,6 +10,9 @@ Every lane computes what the plain step computes, operation for operation and in
 delayed read of :func:`~fopidlab.sim.kernel_ring._read_delayed`, :func:`~fopidlab.sim.kernel_steps.
 _plant_step3`, the mode pairs, the chain's backlash, the costs, the peak, the effort), each FMA written out
 as the plain step's contraction makes it, so the results are bit-identical to it (tests/test_kernel_tile.py).
+The costs, the peak and the effort are a second pass over the call's steps, from each step's y and u kept in
+``tl``: each accumulator is then a register, where the step loaded and stored all eleven every step (the tile
+is bound by its memory operations: docs/performance.md, round 16).
 The kernel takes it (:func:`~fopidlab.sim.kernel_tile.tile_run`) only for the loops it covers: a strictly
 proper third-order plant with shared A and B (C and the dead time may be per candidate), a dead time of
 whole steps (at least one; per candidate: the block's lanes in runs of equal ones), two real modes or
@@ -189,11 +192,10 @@ def _tile_steps(
         xa_5 = xr[0, j_5]; xa_6 = xr[0, j_6]; xa_7 = xr[0, j_7]
         xb_0 = xr[1, j_0]; xb_1 = xr[1, j_1]; xb_2 = xr[1, j_2]; xb_3 = xr[1, j_3]; xb_4 = xr[1, j_4]
         xb_5 = xr[1, j_5]; xb_6 = xr[1, j_6]; xb_7 = xr[1, j_7]
+        hb = np.uint64(160 + Mr * 32 + Mc * 64)
         for c in range(nc):
             s0 = ti[0, c]; s1 = ti[1, c]; slot = ti[2, c]; jump1 = ti[3, c] != _U0
-            rk = ti[4, c]
-            wgt = tf[0, c]; t_w = tf[1, c]; t_new = tf[2, c]; w_all = tf[3, c]
-            wt = wgt * t_w
+            rk = ti[4, c]; hc = hb + np.uint64(c * 16)
             wa_0 = ring[s0, j_0]; wa_1 = ring[s0, j_1]; wa_2 = ring[s0, j_2]; wa_3 = ring[s0, j_3]
             wa_4 = ring[s0, j_4]; wa_5 = ring[s0, j_5]; wa_6 = ring[s0, j_6]; wa_7 = ring[s0, j_7]
             if jump1:
@@ -378,56 +380,10 @@ def _tile_steps(
             ring[slot, j_6] = _pick(keep_6, v_6, ring[slot, j_6])
             ring[slot, j_7] = _pick(keep_7, v_7, ring[slot, j_7])
             y_0 = yn_0; y_1 = yn_1; y_2 = yn_2; y_3 = yn_3; y_4 = yn_4; y_5 = yn_5; y_6 = yn_6; y_7 = yn_7
-            e_0 = r - y_0; e_1 = r - y_1; e_2 = r - y_2; e_3 = r - y_3; e_4 = r - y_4; e_5 = r - y_5
-            e_6 = r - y_6; e_7 = r - y_7
-            e2_0 = e_0 * e_0; e2_1 = e_1 * e_1; e2_2 = e_2 * e_2; e2_3 = e_3 * e_3; e2_4 = e_4 * e_4
-            e2_5 = e_5 * e_5; e2_6 = e_6 * e_6; e2_7 = e_7 * e_7
-            ea_0 = abs(e_0); ea_1 = abs(e_1); ea_2 = abs(e_2); ea_3 = abs(e_3); ea_4 = abs(e_4)
-            ea_5 = abs(e_5); ea_6 = abs(e_6); ea_7 = abs(e_7)
-            tl[0] = fma(wgt, e2_0, tl[0]); tl[1] = fma(wgt, e2_1, tl[1]); tl[2] = fma(wgt, e2_2, tl[2])
-            tl[3] = fma(wgt, e2_3, tl[3]); tl[4] = fma(wgt, e2_4, tl[4]); tl[5] = fma(wgt, e2_5, tl[5])
-            tl[6] = fma(wgt, e2_6, tl[6]); tl[7] = fma(wgt, e2_7, tl[7])
-            tl[8] = fma(wgt, ea_0, tl[8]); tl[9] = fma(wgt, ea_1, tl[9]); tl[10] = fma(wgt, ea_2, tl[10])
-            tl[11] = fma(wgt, ea_3, tl[11]); tl[12] = fma(wgt, ea_4, tl[12]); tl[13] = fma(wgt, ea_5, tl[13])
-            tl[14] = fma(wgt, ea_6, tl[14]); tl[15] = fma(wgt, ea_7, tl[15])
-            tl[16] = fma(wt, e2_0, tl[16]); tl[17] = fma(wt, e2_1, tl[17]); tl[18] = fma(wt, e2_2, tl[18])
-            tl[19] = fma(wt, e2_3, tl[19]); tl[20] = fma(wt, e2_4, tl[20]); tl[21] = fma(wt, e2_5, tl[21])
-            tl[22] = fma(wt, e2_6, tl[22]); tl[23] = fma(wt, e2_7, tl[23])
-            tl[24] = fma(wt, ea_0, tl[24]); tl[25] = fma(wt, ea_1, tl[25]); tl[26] = fma(wt, ea_2, tl[26])
-            tl[27] = fma(wt, ea_3, tl[27]); tl[28] = fma(wt, ea_4, tl[28]); tl[29] = fma(wt, ea_5, tl[29])
-            tl[30] = fma(wt, ea_6, tl[30]); tl[31] = fma(wt, ea_7, tl[31])
-            tl[48] = fma(wgt, e_0, tl[48]); tl[49] = fma(wgt, e_1, tl[49]); tl[50] = fma(wgt, e_2, tl[50])
-            tl[51] = fma(wgt, e_3, tl[51]); tl[52] = fma(wgt, e_4, tl[52]); tl[53] = fma(wgt, e_5, tl[53])
-            tl[54] = fma(wgt, e_6, tl[54]); tl[55] = fma(wgt, e_7, tl[55])
-            pk_0 = tl[32]; pk_1 = tl[33]; pk_2 = tl[34]; pk_3 = tl[35]; pk_4 = tl[36]; pk_5 = tl[37]
-            pk_6 = tl[38]; pk_7 = tl[39]
-            tp_0 = tl[40]; tp_1 = tl[41]; tp_2 = tl[42]; tp_3 = tl[43]; tp_4 = tl[44]; tp_5 = tl[45]
-            tp_6 = tl[46]; tp_7 = tl[47]
-            up_0 = y_0 > pk_0; up_1 = y_1 > pk_1; up_2 = y_2 > pk_2; up_3 = y_3 > pk_3; up_4 = y_4 > pk_4
-            up_5 = y_5 > pk_5; up_6 = y_6 > pk_6; up_7 = y_7 > pk_7
-            tl[32] = _pick(up_0, y_0, pk_0); tl[33] = _pick(up_1, y_1, pk_1); tl[34] = _pick(up_2, y_2, pk_2)
-            tl[35] = _pick(up_3, y_3, pk_3); tl[36] = _pick(up_4, y_4, pk_4); tl[37] = _pick(up_5, y_5, pk_5)
-            tl[38] = _pick(up_6, y_6, pk_6); tl[39] = _pick(up_7, y_7, pk_7)
-            tl[40] = _pick(up_0, t_new, tp_0); tl[41] = _pick(up_1, t_new, tp_1)
-            tl[42] = _pick(up_2, t_new, tp_2); tl[43] = _pick(up_3, t_new, tp_3)
-            tl[44] = _pick(up_4, t_new, tp_4); tl[45] = _pick(up_5, t_new, tp_5)
-            tl[46] = _pick(up_6, t_new, tp_6); tl[47] = _pick(up_7, t_new, tp_7)
-            tl[56] = fma(w_all, u_0 * u_0, tl[56]); tl[57] = fma(w_all, u_1 * u_1, tl[57])
-            tl[58] = fma(w_all, u_2 * u_2, tl[58]); tl[59] = fma(w_all, u_3 * u_3, tl[59])
-            tl[60] = fma(w_all, u_4 * u_4, tl[60]); tl[61] = fma(w_all, u_5 * u_5, tl[61])
-            tl[62] = fma(w_all, u_6 * u_6, tl[62]); tl[63] = fma(w_all, u_7 * u_7, tl[63])
-            tl[64] = fma(w_all, abs(u_0 - tl[120]), tl[64]); tl[65] = fma(w_all, abs(u_1 - tl[121]), tl[65])
-            tl[66] = fma(w_all, abs(u_2 - tl[122]), tl[66]); tl[67] = fma(w_all, abs(u_3 - tl[123]), tl[67])
-            tl[68] = fma(w_all, abs(u_4 - tl[124]), tl[68]); tl[69] = fma(w_all, abs(u_5 - tl[125]), tl[69])
-            tl[70] = fma(w_all, abs(u_6 - tl[126]), tl[70]); tl[71] = fma(w_all, abs(u_7 - tl[127]), tl[71])
-            tl[72] += abs(u_0 - ul_0); tl[73] += abs(u_1 - ul_1); tl[74] += abs(u_2 - ul_2)
-            tl[75] += abs(u_3 - ul_3); tl[76] += abs(u_4 - ul_4); tl[77] += abs(u_5 - ul_5)
-            tl[78] += abs(u_6 - ul_6); tl[79] += abs(u_7 - ul_7)
-            ul_0 = u_0; ul_1 = u_1; ul_2 = u_2; ul_3 = u_3; ul_4 = u_4; ul_5 = u_5; ul_6 = u_6; ul_7 = u_7
-            tl[80] = fma(w_all, tl[128], tl[80]); tl[81] = fma(w_all, tl[129], tl[81])
-            tl[82] = fma(w_all, tl[130], tl[82]); tl[83] = fma(w_all, tl[131], tl[83])
-            tl[84] = fma(w_all, tl[132], tl[84]); tl[85] = fma(w_all, tl[133], tl[85])
-            tl[86] = fma(w_all, tl[134], tl[86]); tl[87] = fma(w_all, tl[135], tl[87])
+            tl[hc + _U0] = y_0; tl[hc + _U1] = y_1; tl[hc + _U2] = y_2; tl[hc + _U3] = y_3; tl[hc + _U4] = y_4
+            tl[hc + _U5] = y_5; tl[hc + _U6] = y_6; tl[hc + _U7] = y_7
+            tl[hc + _U8] = u_0; tl[hc + _U9] = u_1; tl[hc + _U10] = u_2; tl[hc + _U11] = u_3
+            tl[hc + _U12] = u_4; tl[hc + _U13] = u_5; tl[hc + _U14] = u_6; tl[hc + _U15] = u_7
             if rk != _U0:  # (a record sample: its row + 1)
                 ri = rk - _U1
                 if keep_0:
@@ -463,6 +419,103 @@ def _tile_steps(
                         rec_u[ri, cand[j_6]] = u_6; rec_v[ri, cand[j_6]] = v_6
                     if keep_7:
                         rec_u[ri, cand[j_7]] = u_7; rec_v[ri, cand[j_7]] = v_7
+        a0_0 = tl[0]; a0_1 = tl[1]; a0_2 = tl[2]; a0_3 = tl[3]; a0_4 = tl[4]; a0_5 = tl[5]; a0_6 = tl[6]
+        a0_7 = tl[7]
+        a1_0 = tl[8]; a1_1 = tl[9]; a1_2 = tl[10]; a1_3 = tl[11]; a1_4 = tl[12]; a1_5 = tl[13]; a1_6 = tl[14]
+        a1_7 = tl[15]
+        a2_0 = tl[16]; a2_1 = tl[17]; a2_2 = tl[18]; a2_3 = tl[19]; a2_4 = tl[20]; a2_5 = tl[21]
+        a2_6 = tl[22]; a2_7 = tl[23]
+        a3_0 = tl[24]; a3_1 = tl[25]; a3_2 = tl[26]; a3_3 = tl[27]; a3_4 = tl[28]; a3_5 = tl[29]
+        a3_6 = tl[30]; a3_7 = tl[31]
+        a4_0 = tl[32]; a4_1 = tl[33]; a4_2 = tl[34]; a4_3 = tl[35]; a4_4 = tl[36]; a4_5 = tl[37]
+        a4_6 = tl[38]; a4_7 = tl[39]
+        a5_0 = tl[40]; a5_1 = tl[41]; a5_2 = tl[42]; a5_3 = tl[43]; a5_4 = tl[44]; a5_5 = tl[45]
+        a5_6 = tl[46]; a5_7 = tl[47]
+        a6_0 = tl[48]; a6_1 = tl[49]; a6_2 = tl[50]; a6_3 = tl[51]; a6_4 = tl[52]; a6_5 = tl[53]
+        a6_6 = tl[54]; a6_7 = tl[55]
+        a7_0 = tl[56]; a7_1 = tl[57]; a7_2 = tl[58]; a7_3 = tl[59]; a7_4 = tl[60]; a7_5 = tl[61]
+        a7_6 = tl[62]; a7_7 = tl[63]
+        a8_0 = tl[64]; a8_1 = tl[65]; a8_2 = tl[66]; a8_3 = tl[67]; a8_4 = tl[68]; a8_5 = tl[69]
+        a8_6 = tl[70]; a8_7 = tl[71]
+        a9_0 = tl[72]; a9_1 = tl[73]; a9_2 = tl[74]; a9_3 = tl[75]; a9_4 = tl[76]; a9_5 = tl[77]
+        a9_6 = tl[78]; a9_7 = tl[79]
+        a10_0 = tl[80]; a10_1 = tl[81]; a10_2 = tl[82]; a10_3 = tl[83]; a10_4 = tl[84]; a10_5 = tl[85]
+        a10_6 = tl[86]; a10_7 = tl[87]
+        for c in range(nc):  # the costs' pass
+            wgt = tf[0, c]; t_w = tf[1, c]; t_new = tf[2, c]; w_all = tf[3, c]
+            wt = wgt * t_w; hc = hb + np.uint64(c * 16)
+            yc_0 = tl[hc + _U0]; yc_1 = tl[hc + _U1]; yc_2 = tl[hc + _U2]; yc_3 = tl[hc + _U3]
+            yc_4 = tl[hc + _U4]; yc_5 = tl[hc + _U5]; yc_6 = tl[hc + _U6]; yc_7 = tl[hc + _U7]
+            uc_0 = tl[hc + _U8]; uc_1 = tl[hc + _U9]; uc_2 = tl[hc + _U10]; uc_3 = tl[hc + _U11]
+            uc_4 = tl[hc + _U12]; uc_5 = tl[hc + _U13]; uc_6 = tl[hc + _U14]; uc_7 = tl[hc + _U15]
+            e_0 = r - yc_0; e_1 = r - yc_1; e_2 = r - yc_2; e_3 = r - yc_3; e_4 = r - yc_4; e_5 = r - yc_5
+            e_6 = r - yc_6; e_7 = r - yc_7
+            e2_0 = e_0 * e_0; e2_1 = e_1 * e_1; e2_2 = e_2 * e_2; e2_3 = e_3 * e_3; e2_4 = e_4 * e_4
+            e2_5 = e_5 * e_5; e2_6 = e_6 * e_6; e2_7 = e_7 * e_7
+            ea_0 = abs(e_0); ea_1 = abs(e_1); ea_2 = abs(e_2); ea_3 = abs(e_3); ea_4 = abs(e_4)
+            ea_5 = abs(e_5); ea_6 = abs(e_6); ea_7 = abs(e_7)
+            a0_0 = fma(wgt, e2_0, a0_0); a0_1 = fma(wgt, e2_1, a0_1); a0_2 = fma(wgt, e2_2, a0_2)
+            a0_3 = fma(wgt, e2_3, a0_3); a0_4 = fma(wgt, e2_4, a0_4); a0_5 = fma(wgt, e2_5, a0_5)
+            a0_6 = fma(wgt, e2_6, a0_6); a0_7 = fma(wgt, e2_7, a0_7)
+            a1_0 = fma(wgt, ea_0, a1_0); a1_1 = fma(wgt, ea_1, a1_1); a1_2 = fma(wgt, ea_2, a1_2)
+            a1_3 = fma(wgt, ea_3, a1_3); a1_4 = fma(wgt, ea_4, a1_4); a1_5 = fma(wgt, ea_5, a1_5)
+            a1_6 = fma(wgt, ea_6, a1_6); a1_7 = fma(wgt, ea_7, a1_7)
+            a2_0 = fma(wt, e2_0, a2_0); a2_1 = fma(wt, e2_1, a2_1); a2_2 = fma(wt, e2_2, a2_2)
+            a2_3 = fma(wt, e2_3, a2_3); a2_4 = fma(wt, e2_4, a2_4); a2_5 = fma(wt, e2_5, a2_5)
+            a2_6 = fma(wt, e2_6, a2_6); a2_7 = fma(wt, e2_7, a2_7)
+            a3_0 = fma(wt, ea_0, a3_0); a3_1 = fma(wt, ea_1, a3_1); a3_2 = fma(wt, ea_2, a3_2)
+            a3_3 = fma(wt, ea_3, a3_3); a3_4 = fma(wt, ea_4, a3_4); a3_5 = fma(wt, ea_5, a3_5)
+            a3_6 = fma(wt, ea_6, a3_6); a3_7 = fma(wt, ea_7, a3_7)
+            a6_0 = fma(wgt, e_0, a6_0); a6_1 = fma(wgt, e_1, a6_1); a6_2 = fma(wgt, e_2, a6_2)
+            a6_3 = fma(wgt, e_3, a6_3); a6_4 = fma(wgt, e_4, a6_4); a6_5 = fma(wgt, e_5, a6_5)
+            a6_6 = fma(wgt, e_6, a6_6); a6_7 = fma(wgt, e_7, a6_7)
+            up_0 = yc_0 > a4_0; up_1 = yc_1 > a4_1; up_2 = yc_2 > a4_2; up_3 = yc_3 > a4_3; up_4 = yc_4 > a4_4
+            up_5 = yc_5 > a4_5; up_6 = yc_6 > a4_6; up_7 = yc_7 > a4_7
+            a4_0 = _pick(up_0, yc_0, a4_0); a4_1 = _pick(up_1, yc_1, a4_1); a4_2 = _pick(up_2, yc_2, a4_2)
+            a4_3 = _pick(up_3, yc_3, a4_3); a4_4 = _pick(up_4, yc_4, a4_4); a4_5 = _pick(up_5, yc_5, a4_5)
+            a4_6 = _pick(up_6, yc_6, a4_6); a4_7 = _pick(up_7, yc_7, a4_7)
+            a5_0 = _pick(up_0, t_new, a5_0); a5_1 = _pick(up_1, t_new, a5_1); a5_2 = _pick(up_2, t_new, a5_2)
+            a5_3 = _pick(up_3, t_new, a5_3); a5_4 = _pick(up_4, t_new, a5_4); a5_5 = _pick(up_5, t_new, a5_5)
+            a5_6 = _pick(up_6, t_new, a5_6); a5_7 = _pick(up_7, t_new, a5_7)
+            a7_0 = fma(w_all, uc_0 * uc_0, a7_0); a7_1 = fma(w_all, uc_1 * uc_1, a7_1)
+            a7_2 = fma(w_all, uc_2 * uc_2, a7_2); a7_3 = fma(w_all, uc_3 * uc_3, a7_3)
+            a7_4 = fma(w_all, uc_4 * uc_4, a7_4); a7_5 = fma(w_all, uc_5 * uc_5, a7_5)
+            a7_6 = fma(w_all, uc_6 * uc_6, a7_6); a7_7 = fma(w_all, uc_7 * uc_7, a7_7)
+            a8_0 = fma(w_all, abs(uc_0 - tl[120]), a8_0); a8_1 = fma(w_all, abs(uc_1 - tl[121]), a8_1)
+            a8_2 = fma(w_all, abs(uc_2 - tl[122]), a8_2); a8_3 = fma(w_all, abs(uc_3 - tl[123]), a8_3)
+            a8_4 = fma(w_all, abs(uc_4 - tl[124]), a8_4); a8_5 = fma(w_all, abs(uc_5 - tl[125]), a8_5)
+            a8_6 = fma(w_all, abs(uc_6 - tl[126]), a8_6); a8_7 = fma(w_all, abs(uc_7 - tl[127]), a8_7)
+            a9_0 += abs(uc_0 - ul_0); a9_1 += abs(uc_1 - ul_1); a9_2 += abs(uc_2 - ul_2)
+            a9_3 += abs(uc_3 - ul_3); a9_4 += abs(uc_4 - ul_4); a9_5 += abs(uc_5 - ul_5)
+            a9_6 += abs(uc_6 - ul_6); a9_7 += abs(uc_7 - ul_7)
+            ul_0 = uc_0; ul_1 = uc_1; ul_2 = uc_2; ul_3 = uc_3; ul_4 = uc_4; ul_5 = uc_5; ul_6 = uc_6
+            ul_7 = uc_7
+            a10_0 = fma(w_all, tl[128], a10_0); a10_1 = fma(w_all, tl[129], a10_1)
+            a10_2 = fma(w_all, tl[130], a10_2); a10_3 = fma(w_all, tl[131], a10_3)
+            a10_4 = fma(w_all, tl[132], a10_4); a10_5 = fma(w_all, tl[133], a10_5)
+            a10_6 = fma(w_all, tl[134], a10_6); a10_7 = fma(w_all, tl[135], a10_7)
+        tl[0] = a0_0; tl[1] = a0_1; tl[2] = a0_2; tl[3] = a0_3; tl[4] = a0_4; tl[5] = a0_5; tl[6] = a0_6
+        tl[7] = a0_7
+        tl[8] = a1_0; tl[9] = a1_1; tl[10] = a1_2; tl[11] = a1_3; tl[12] = a1_4; tl[13] = a1_5; tl[14] = a1_6
+        tl[15] = a1_7
+        tl[16] = a2_0; tl[17] = a2_1; tl[18] = a2_2; tl[19] = a2_3; tl[20] = a2_4; tl[21] = a2_5
+        tl[22] = a2_6; tl[23] = a2_7
+        tl[24] = a3_0; tl[25] = a3_1; tl[26] = a3_2; tl[27] = a3_3; tl[28] = a3_4; tl[29] = a3_5
+        tl[30] = a3_6; tl[31] = a3_7
+        tl[32] = a4_0; tl[33] = a4_1; tl[34] = a4_2; tl[35] = a4_3; tl[36] = a4_4; tl[37] = a4_5
+        tl[38] = a4_6; tl[39] = a4_7
+        tl[40] = a5_0; tl[41] = a5_1; tl[42] = a5_2; tl[43] = a5_3; tl[44] = a5_4; tl[45] = a5_5
+        tl[46] = a5_6; tl[47] = a5_7
+        tl[48] = a6_0; tl[49] = a6_1; tl[50] = a6_2; tl[51] = a6_3; tl[52] = a6_4; tl[53] = a6_5
+        tl[54] = a6_6; tl[55] = a6_7
+        tl[56] = a7_0; tl[57] = a7_1; tl[58] = a7_2; tl[59] = a7_3; tl[60] = a7_4; tl[61] = a7_5
+        tl[62] = a7_6; tl[63] = a7_7
+        tl[64] = a8_0; tl[65] = a8_1; tl[66] = a8_2; tl[67] = a8_3; tl[68] = a8_4; tl[69] = a8_5
+        tl[70] = a8_6; tl[71] = a8_7
+        tl[72] = a9_0; tl[73] = a9_1; tl[74] = a9_2; tl[75] = a9_3; tl[76] = a9_4; tl[77] = a9_5
+        tl[78] = a9_6; tl[79] = a9_7
+        tl[80] = a10_0; tl[81] = a10_1; tl[82] = a10_2; tl[83] = a10_3; tl[84] = a10_4; tl[85] = a10_5
+        tl[86] = a10_6; tl[87] = a10_7
         if keep_0:
             acc[0, j_0] = tl[0]; acc[1, j_0] = tl[8]; acc[2, j_0] = tl[16]; acc[3, j_0] = tl[24]
             acc[4, j_0] = tl[32]; acc[5, j_0] = tl[40]; acc[6, j_0] = tl[48]; acc[7, j_0] = tl[56]
