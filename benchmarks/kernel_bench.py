@@ -20,7 +20,9 @@ at a time, one loop each: the PID loop and a FOPID loop with the bench's per-ste
 repository's parent folders or at ``$FOPIDLAB_SPEED_REF``. When found, every round times each case and then
 its reference right after it (interleaved, so that a change of the machine's load hits both), and the
 result carries ``ref_sims_per_s`` and ``ratio`` (the best of the rounds of each); the ``plants`` case
-carries ``ratio_to_shared``, its speed over the shared-plant ``pid`` case's.
+carries ``ratio_to_shared``, its speed over the shared-plant ``pid`` case's, on the ``pid`` case's
+candidates and timed right after it in each round (timed after the ``record`` case, whose 6,000-sample
+records a call allocates, it ran ~25 % slower: docs/performance.md, round 16).
 
 The cases simulate with the default settings: a 2,001-point record of y, u and v beside the costs. The
 reference kernels record nothing, and a tuning study's call records nothing but two points
@@ -196,6 +198,10 @@ def run_bench(
         bounds = BOUNDS["fopid" if kind == "sampled" else kind if kind in BOUNDS else "pid"]
         lo, hi = (np.array(v) for v in zip(*bounds.values(), strict=True))
         thetas = rng.uniform(lo, hi, size=(population, lo.size))
+        if kind == "plants" and cases and cases[0][0] == "pid":
+            # the shared-plant case's candidates: its ratio_to_shared is then the price of per-candidate
+            # plants alone (other gains from the same bounds ran 0.79-0.98x of pid's speed on one machine)
+            thetas = cases[0][2]
         run_settings, kw = _case(kind, settings, population, rng)
         simulate(loop, thetas[:2], SimulationSettings(t_final=10 * dt, dt=dt))  # compile / load cache
         steps = int(round(run_settings.t_final / dt))
@@ -204,6 +210,9 @@ def run_bench(
             ref_call = _reference_call(ref, kind, population, steps)
             ref_call()  # (compiled on import; one untimed call)
         cases.append((kind, loop, thetas, run_settings, kw, steps, ref_call))
+    kinds_run = [c[0] for c in cases]
+    if "plants" in kinds_run and "pid" in kinds_run:  # timed right after the case it is compared with
+        cases.insert(kinds_run.index("pid") + 1, cases.pop(kinds_run.index("plants")))
     best = {kind: float("inf") for kind in kinds}
     best_setup = dict(best)
     best_ref = dict(best)
