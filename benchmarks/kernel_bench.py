@@ -192,7 +192,7 @@ def run_bench(
             "reference": None if ref_path is None else str(ref_path),
         },
     }
-    cases = []
+    cases: list[tuple[Any, ...]] = []
     for kind in kinds:
         loop = bench_loop(kind)
         bounds = BOUNDS["fopid" if kind == "sampled" else kind if kind in BOUNDS else "pid"]
