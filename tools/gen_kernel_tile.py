@@ -34,8 +34,8 @@ delayed read of :func:`~fopidlab.sim.kernel_ring._read_delayed`, :func:`~fopidla
 _plant_step3`, the mode pairs, the chain's backlash, the costs, the peak, the effort), each FMA written out
 as the plain step's contraction makes it, so the results are bit-identical to it (tests/test_kernel_tile.py).
 The costs, the peak and the effort are a second pass over the call's steps, from each step's y and u kept in
-``tl``: each accumulator is then a register, where the step loaded and stored all eleven every step (~20 % of
-the kernel on the bench's PID and FOPID loops: docs/performance.md, round 16).
+``tl``: each accumulator is then a register, where the step loaded and stored all eleven every step (the
+bench's PID call ~23 % faster, its FOPID call within the noise: docs/performance.md, round 16).
 The kernel takes it (:func:`~fopidlab.sim.kernel_tile.tile_run`) only for the loops it covers: a strictly
 proper third-order plant with shared A and B (C and the dead time may be per candidate), a dead time of
 whole steps (at least one; per candidate: the block's lanes in runs of equal ones), two real modes or
