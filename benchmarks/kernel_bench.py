@@ -198,10 +198,11 @@ def run_bench(
         bounds = BOUNDS["fopid" if kind == "sampled" else kind if kind in BOUNDS else "pid"]
         lo, hi = (np.array(v) for v in zip(*bounds.values(), strict=True))
         thetas = rng.uniform(lo, hi, size=(population, lo.size))
-        if kind == "plants" and cases and cases[0][0] == "pid":
+        shared = [c for c in cases if c[0] == "pid"]
+        if kind == "plants" and shared:
             # the shared-plant case's candidates: its ratio_to_shared is then the price of per-candidate
             # plants alone (other gains from the same bounds ran 0.79-0.98x of pid's speed on one machine)
-            thetas = cases[0][2]
+            thetas = shared[0][2]
         run_settings, kw = _case(kind, settings, population, rng)
         simulate(loop, thetas[:2], SimulationSettings(t_final=10 * dt, dt=dt))  # compile / load cache
         steps = int(round(run_settings.t_final / dt))

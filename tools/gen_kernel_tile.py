@@ -66,17 +66,19 @@ TL_FIXED = {MODES0}
 
 
 #: the tile's per-lane values kept in ``tl`` (one array, each value at a compile-time offset, so that the
-#: step addresses them all from one register): the accumulators, then what does not change over the steps
-TL_ROWS = [*(f"acc{a}" for a in range(11)), "H", "kb", "de", "dr", "us", "cl", "c0", "c1", "c2"]
+#: step addresses them all from one register): what does not change over the steps (the accumulators are the
+#: costs' pass's registers, read from and written to ``acc`` itself: :func:`lane_costs`)
+TL_ROWS = ["H", "kb", "de", "dr", "us", "cl", "c0", "c1", "c2"]
 #: then each real mode's rows: its state, a, g and b_r (the mode m's four rows from offset MODES0 + 4 W m on)
 MODE_ROWS = ("x", "a", "g", "b")
 #: then each complex mode's rows (after the real modes', eight rows a mode): its state's real and imaginary
 #: parts, then a, g and b_r, each real and imaginary (the kernel's ``cl`` rows 0-2)
 CPLX_ROWS = ("xr", "xi", "ar", "ai", "gr", "gi", "br", "bi")
 MODES0 = len(TL_ROWS) * W
+#: the kernel's accumulators (``acc`` rows), each a register over the costs' pass (4: the peak, 5: its time)
+ACC = range(11)
 #: where each comes from (lane index ``{j}``)
 TL_SOURCES = {
-    **{f"acc{a}": f"acc[{a}, {{j}}]" for a in range(11)},
     "H": "prm[0, 0, {j}]", "kb": "prm[0, 1, {j}]", "de": "dy_eff[{j}]", "dr": "drb[{j}]", "us": "ussb[{j}]",
     "cl": "clip[{j}]", "c0": "Cp[0, ({j} + cofs) * cmul]", "c1": "Cp[1, ({j} + cofs) * cmul]",
     "c2": "Cp[2, ({j} + cofs) * cmul]",
@@ -162,7 +164,7 @@ def lane_cplx(ln: Lane) -> list[str]:
 def lane_store(ln: Lane) -> list[str]:
     i, j = ln.i, ln.j
     return [
-        *(f"acc[{a}, {j}] = {ln.t(f'acc{a}')}" for a in range(11)),
+        *(f"acc[{k}, {j}] = a{k}{i}" for k in ACC),
         f"xp[0, {j}] = x0{i}",
         f"xp[1, {j}] = x1{i}",
         f"xp[2, {j}] = x2{i}",
@@ -270,16 +272,8 @@ def lane_tail(ln: Lane) -> list[str]:
     ]
 
 
-#: the accumulators of the costs' pass, each a register over the steps (acc4: the peak, acc5: its time)
-ACC = range(11)
-
-
 def lane_costs_in(ln: Lane) -> list[str]:
-    return [f"a{k}{ln.i} = {ln.t(f'acc{k}')}" for k in ACC]
-
-
-def lane_costs_out(ln: Lane) -> list[str]:
-    return [f"{ln.t(f'acc{k}')} = a{k}{ln.i}" for k in ACC]
+    return [f"a{k}{ln.i} = acc[{k}, {ln.j}]" for k in ACC]
 
 
 def lane_costs(ln: Lane) -> list[str]:
@@ -394,7 +388,6 @@ def tile_loop(lanes: list[Lane], indent: int) -> list[str]:
     out += pack(["wgt = tf[0, c]", "t_w = tf[1, c]", "t_new = tf[2, c]", "w_all = tf[3, c]"], d)
     out += pack(["wt = wgt * t_w", f"hc = hb + np.uint64(c * {2 * W})"], d)
     out += phase(lanes, lane_costs, d)
-    out += phase(lanes, lane_costs_out, indent)
     out += guarded(lanes, lane_store, indent)
     out += guarded(lanes, lane_pair0_out, indent)
     out += [" " * indent + "for m in range(2, Mr):", " " * d + f"mo = np.uint64({MODES0} + m * {4 * W})"]
@@ -421,8 +414,8 @@ def generate() -> str:
         "    b0, each_c,",
         "):  # fmt: skip",
         '    """The ``nc`` steps of lanes ``lo`` .. ``hi - 1`` (of ``nb`` >= 8), tile by tile (what they',
-        "    share from :func:`~fopidlab.sim.kernel_tile._tile_shared`; ``tl`` the tile's accumulators and",
-        '    coefficients; C per candidate where ``each_c``, candidate ``b0 + j`` in lane j)."""',
+        "    share from :func:`~fopidlab.sim.kernel_tile._tile_shared`; ``tl`` the tile's coefficients, mode",
+        '    states and step history; C per candidate where ``each_c``, candidate ``b0 + j`` in lane j)."""',
         "    p00, p01, p02 = Phi[0, 0, 0], Phi[0, 1, 0], Phi[0, 2, 0]",
         "    p10, p11, p12 = Phi[1, 0, 0], Phi[1, 1, 0], Phi[1, 2, 0]",
         "    p20, p21, p22 = Phi[2, 0, 0], Phi[2, 1, 0], Phi[2, 2, 0]",

@@ -37,7 +37,7 @@ _NO_CONTRACT = _FASTMATH - {"contract"}
 #: lanes of a tile
 TILE_W = 8
 #: the scratch ``tl``'s values before the modes' (:func:`fopidlab.sim.kernel_tile.tile_scratch`)
-TL_FIXED = 160
+TL_FIXED = 72
 
 #: the tile's offsets, unsigned (an index numba need not wrap around)
 _U0 = np.uint64(0); _U1 = np.uint64(1); _U2 = np.uint64(2); _U3 = np.uint64(3); _U4 = np.uint64(4)
@@ -63,8 +63,8 @@ def _tile_steps(
     b0, each_c,
 ):  # fmt: skip
     """The ``nc`` steps of lanes ``lo`` .. ``hi - 1`` (of ``nb`` >= 8), tile by tile (what they
-    share from :func:`~fopidlab.sim.kernel_tile._tile_shared`; ``tl`` the tile's accumulators and
-    coefficients; C per candidate where ``each_c``, candidate ``b0 + j`` in lane j)."""
+    share from :func:`~fopidlab.sim.kernel_tile._tile_shared`; ``tl`` the tile's coefficients, mode
+    states and step history; C per candidate where ``each_c``, candidate ``b0 + j`` in lane j)."""
     p00, p01, p02 = Phi[0, 0, 0], Phi[0, 1, 0], Phi[0, 2, 0]
     p10, p11, p12 = Phi[1, 0, 0], Phi[1, 1, 0], Phi[1, 2, 0]
     p20, p21, p22 = Phi[2, 0, 0], Phi[2, 1, 0], Phi[2, 2, 0]
@@ -82,52 +82,30 @@ def _tile_steps(
         keep_0 = j_0 >= t8 and j_0 < uhi; keep_1 = j_1 >= t8 and j_1 < uhi; keep_2 = j_2 >= t8 and j_2 < uhi
         keep_3 = j_3 >= t8 and j_3 < uhi; keep_4 = j_4 >= t8 and j_4 < uhi; keep_5 = j_5 >= t8 and j_5 < uhi
         keep_6 = j_6 >= t8 and j_6 < uhi; keep_7 = j_7 >= t8 and j_7 < uhi
-        tl[0] = acc[0, j_0]; tl[1] = acc[0, j_1]; tl[2] = acc[0, j_2]; tl[3] = acc[0, j_3]
-        tl[4] = acc[0, j_4]; tl[5] = acc[0, j_5]; tl[6] = acc[0, j_6]; tl[7] = acc[0, j_7]
-        tl[8] = acc[1, j_0]; tl[9] = acc[1, j_1]; tl[10] = acc[1, j_2]; tl[11] = acc[1, j_3]
-        tl[12] = acc[1, j_4]; tl[13] = acc[1, j_5]; tl[14] = acc[1, j_6]; tl[15] = acc[1, j_7]
-        tl[16] = acc[2, j_0]; tl[17] = acc[2, j_1]; tl[18] = acc[2, j_2]; tl[19] = acc[2, j_3]
-        tl[20] = acc[2, j_4]; tl[21] = acc[2, j_5]; tl[22] = acc[2, j_6]; tl[23] = acc[2, j_7]
-        tl[24] = acc[3, j_0]; tl[25] = acc[3, j_1]; tl[26] = acc[3, j_2]; tl[27] = acc[3, j_3]
-        tl[28] = acc[3, j_4]; tl[29] = acc[3, j_5]; tl[30] = acc[3, j_6]; tl[31] = acc[3, j_7]
-        tl[32] = acc[4, j_0]; tl[33] = acc[4, j_1]; tl[34] = acc[4, j_2]; tl[35] = acc[4, j_3]
-        tl[36] = acc[4, j_4]; tl[37] = acc[4, j_5]; tl[38] = acc[4, j_6]; tl[39] = acc[4, j_7]
-        tl[40] = acc[5, j_0]; tl[41] = acc[5, j_1]; tl[42] = acc[5, j_2]; tl[43] = acc[5, j_3]
-        tl[44] = acc[5, j_4]; tl[45] = acc[5, j_5]; tl[46] = acc[5, j_6]; tl[47] = acc[5, j_7]
-        tl[48] = acc[6, j_0]; tl[49] = acc[6, j_1]; tl[50] = acc[6, j_2]; tl[51] = acc[6, j_3]
-        tl[52] = acc[6, j_4]; tl[53] = acc[6, j_5]; tl[54] = acc[6, j_6]; tl[55] = acc[6, j_7]
-        tl[56] = acc[7, j_0]; tl[57] = acc[7, j_1]; tl[58] = acc[7, j_2]; tl[59] = acc[7, j_3]
-        tl[60] = acc[7, j_4]; tl[61] = acc[7, j_5]; tl[62] = acc[7, j_6]; tl[63] = acc[7, j_7]
-        tl[64] = acc[8, j_0]; tl[65] = acc[8, j_1]; tl[66] = acc[8, j_2]; tl[67] = acc[8, j_3]
-        tl[68] = acc[8, j_4]; tl[69] = acc[8, j_5]; tl[70] = acc[8, j_6]; tl[71] = acc[8, j_7]
-        tl[72] = acc[9, j_0]; tl[73] = acc[9, j_1]; tl[74] = acc[9, j_2]; tl[75] = acc[9, j_3]
-        tl[76] = acc[9, j_4]; tl[77] = acc[9, j_5]; tl[78] = acc[9, j_6]; tl[79] = acc[9, j_7]
-        tl[80] = acc[10, j_0]; tl[81] = acc[10, j_1]; tl[82] = acc[10, j_2]; tl[83] = acc[10, j_3]
-        tl[84] = acc[10, j_4]; tl[85] = acc[10, j_5]; tl[86] = acc[10, j_6]; tl[87] = acc[10, j_7]
-        tl[88] = prm[0, 0, j_0]; tl[89] = prm[0, 0, j_1]; tl[90] = prm[0, 0, j_2]; tl[91] = prm[0, 0, j_3]
-        tl[92] = prm[0, 0, j_4]; tl[93] = prm[0, 0, j_5]; tl[94] = prm[0, 0, j_6]; tl[95] = prm[0, 0, j_7]
-        tl[96] = prm[0, 1, j_0]; tl[97] = prm[0, 1, j_1]; tl[98] = prm[0, 1, j_2]; tl[99] = prm[0, 1, j_3]
-        tl[100] = prm[0, 1, j_4]; tl[101] = prm[0, 1, j_5]; tl[102] = prm[0, 1, j_6]; tl[103] = prm[0, 1, j_7]
-        tl[104] = dy_eff[j_0]; tl[105] = dy_eff[j_1]; tl[106] = dy_eff[j_2]; tl[107] = dy_eff[j_3]
-        tl[108] = dy_eff[j_4]; tl[109] = dy_eff[j_5]; tl[110] = dy_eff[j_6]; tl[111] = dy_eff[j_7]
-        tl[112] = drb[j_0]; tl[113] = drb[j_1]; tl[114] = drb[j_2]; tl[115] = drb[j_3]; tl[116] = drb[j_4]
-        tl[117] = drb[j_5]; tl[118] = drb[j_6]; tl[119] = drb[j_7]
-        tl[120] = ussb[j_0]; tl[121] = ussb[j_1]; tl[122] = ussb[j_2]; tl[123] = ussb[j_3]
-        tl[124] = ussb[j_4]; tl[125] = ussb[j_5]; tl[126] = ussb[j_6]; tl[127] = ussb[j_7]
-        tl[128] = clip[j_0]; tl[129] = clip[j_1]; tl[130] = clip[j_2]; tl[131] = clip[j_3]
-        tl[132] = clip[j_4]; tl[133] = clip[j_5]; tl[134] = clip[j_6]; tl[135] = clip[j_7]
-        tl[136] = Cp[0, (j_0 + cofs) * cmul]; tl[137] = Cp[0, (j_1 + cofs) * cmul]
-        tl[138] = Cp[0, (j_2 + cofs) * cmul]; tl[139] = Cp[0, (j_3 + cofs) * cmul]
-        tl[140] = Cp[0, (j_4 + cofs) * cmul]; tl[141] = Cp[0, (j_5 + cofs) * cmul]
-        tl[142] = Cp[0, (j_6 + cofs) * cmul]; tl[143] = Cp[0, (j_7 + cofs) * cmul]
-        tl[144] = Cp[1, (j_0 + cofs) * cmul]; tl[145] = Cp[1, (j_1 + cofs) * cmul]
-        tl[146] = Cp[1, (j_2 + cofs) * cmul]; tl[147] = Cp[1, (j_3 + cofs) * cmul]
-        tl[148] = Cp[1, (j_4 + cofs) * cmul]; tl[149] = Cp[1, (j_5 + cofs) * cmul]
-        tl[150] = Cp[1, (j_6 + cofs) * cmul]; tl[151] = Cp[1, (j_7 + cofs) * cmul]
-        tl[152] = Cp[2, (j_0 + cofs) * cmul]; tl[153] = Cp[2, (j_1 + cofs) * cmul]
-        tl[154] = Cp[2, (j_2 + cofs) * cmul]; tl[155] = Cp[2, (j_3 + cofs) * cmul]
-        tl[156] = Cp[2, (j_4 + cofs) * cmul]; tl[157] = Cp[2, (j_5 + cofs) * cmul]
-        tl[158] = Cp[2, (j_6 + cofs) * cmul]; tl[159] = Cp[2, (j_7 + cofs) * cmul]
+        tl[0] = prm[0, 0, j_0]; tl[1] = prm[0, 0, j_1]; tl[2] = prm[0, 0, j_2]; tl[3] = prm[0, 0, j_3]
+        tl[4] = prm[0, 0, j_4]; tl[5] = prm[0, 0, j_5]; tl[6] = prm[0, 0, j_6]; tl[7] = prm[0, 0, j_7]
+        tl[8] = prm[0, 1, j_0]; tl[9] = prm[0, 1, j_1]; tl[10] = prm[0, 1, j_2]; tl[11] = prm[0, 1, j_3]
+        tl[12] = prm[0, 1, j_4]; tl[13] = prm[0, 1, j_5]; tl[14] = prm[0, 1, j_6]; tl[15] = prm[0, 1, j_7]
+        tl[16] = dy_eff[j_0]; tl[17] = dy_eff[j_1]; tl[18] = dy_eff[j_2]; tl[19] = dy_eff[j_3]
+        tl[20] = dy_eff[j_4]; tl[21] = dy_eff[j_5]; tl[22] = dy_eff[j_6]; tl[23] = dy_eff[j_7]
+        tl[24] = drb[j_0]; tl[25] = drb[j_1]; tl[26] = drb[j_2]; tl[27] = drb[j_3]; tl[28] = drb[j_4]
+        tl[29] = drb[j_5]; tl[30] = drb[j_6]; tl[31] = drb[j_7]
+        tl[32] = ussb[j_0]; tl[33] = ussb[j_1]; tl[34] = ussb[j_2]; tl[35] = ussb[j_3]; tl[36] = ussb[j_4]
+        tl[37] = ussb[j_5]; tl[38] = ussb[j_6]; tl[39] = ussb[j_7]
+        tl[40] = clip[j_0]; tl[41] = clip[j_1]; tl[42] = clip[j_2]; tl[43] = clip[j_3]; tl[44] = clip[j_4]
+        tl[45] = clip[j_5]; tl[46] = clip[j_6]; tl[47] = clip[j_7]
+        tl[48] = Cp[0, (j_0 + cofs) * cmul]; tl[49] = Cp[0, (j_1 + cofs) * cmul]
+        tl[50] = Cp[0, (j_2 + cofs) * cmul]; tl[51] = Cp[0, (j_3 + cofs) * cmul]
+        tl[52] = Cp[0, (j_4 + cofs) * cmul]; tl[53] = Cp[0, (j_5 + cofs) * cmul]
+        tl[54] = Cp[0, (j_6 + cofs) * cmul]; tl[55] = Cp[0, (j_7 + cofs) * cmul]
+        tl[56] = Cp[1, (j_0 + cofs) * cmul]; tl[57] = Cp[1, (j_1 + cofs) * cmul]
+        tl[58] = Cp[1, (j_2 + cofs) * cmul]; tl[59] = Cp[1, (j_3 + cofs) * cmul]
+        tl[60] = Cp[1, (j_4 + cofs) * cmul]; tl[61] = Cp[1, (j_5 + cofs) * cmul]
+        tl[62] = Cp[1, (j_6 + cofs) * cmul]; tl[63] = Cp[1, (j_7 + cofs) * cmul]
+        tl[64] = Cp[2, (j_0 + cofs) * cmul]; tl[65] = Cp[2, (j_1 + cofs) * cmul]
+        tl[66] = Cp[2, (j_2 + cofs) * cmul]; tl[67] = Cp[2, (j_3 + cofs) * cmul]
+        tl[68] = Cp[2, (j_4 + cofs) * cmul]; tl[69] = Cp[2, (j_5 + cofs) * cmul]
+        tl[70] = Cp[2, (j_6 + cofs) * cmul]; tl[71] = Cp[2, (j_7 + cofs) * cmul]
         x0_0 = xp[0, j_0]; x0_1 = xp[0, j_1]; x0_2 = xp[0, j_2]; x0_3 = xp[0, j_3]; x0_4 = xp[0, j_4]
         x0_5 = xp[0, j_5]; x0_6 = xp[0, j_6]; x0_7 = xp[0, j_7]
         x1_0 = xp[1, j_0]; x1_1 = xp[1, j_1]; x1_2 = xp[1, j_2]; x1_3 = xp[1, j_3]; x1_4 = xp[1, j_4]
@@ -143,7 +121,7 @@ def _tile_steps(
         u_0 = 0.0; u_1 = 0.0; u_2 = 0.0; u_3 = 0.0; u_4 = 0.0; u_5 = 0.0; u_6 = 0.0; u_7 = 0.0
         v_0 = 0.0; v_1 = 0.0; v_2 = 0.0; v_3 = 0.0; v_4 = 0.0; v_5 = 0.0; v_6 = 0.0; v_7 = 0.0
         for m in range(Mr):
-            mo = np.uint64(160 + m * 32)
+            mo = np.uint64(72 + m * 32)
             tl[mo + _U0] = xr[m, j_0]; tl[mo + _U1] = xr[m, j_1]; tl[mo + _U2] = xr[m, j_2]
             tl[mo + _U3] = xr[m, j_3]; tl[mo + _U4] = xr[m, j_4]; tl[mo + _U5] = xr[m, j_5]
             tl[mo + _U6] = xr[m, j_6]; tl[mo + _U7] = xr[m, j_7]
@@ -157,7 +135,7 @@ def _tile_steps(
             tl[mo + _U27] = rl[2, m, j_3]; tl[mo + _U28] = rl[2, m, j_4]; tl[mo + _U29] = rl[2, m, j_5]
             tl[mo + _U30] = rl[2, m, j_6]; tl[mo + _U31] = rl[2, m, j_7]
         for m in range(Mc):
-            co = np.uint64(160 + Mr * 32 + m * 64)
+            co = np.uint64(72 + Mr * 32 + m * 64)
             tl[co + _U0] = xcr[m, j_0]; tl[co + _U1] = xcr[m, j_1]; tl[co + _U2] = xcr[m, j_2]
             tl[co + _U3] = xcr[m, j_3]; tl[co + _U4] = xcr[m, j_4]; tl[co + _U5] = xcr[m, j_5]
             tl[co + _U6] = xcr[m, j_6]; tl[co + _U7] = xcr[m, j_7]
@@ -192,7 +170,7 @@ def _tile_steps(
         xa_5 = xr[0, j_5]; xa_6 = xr[0, j_6]; xa_7 = xr[0, j_7]
         xb_0 = xr[1, j_0]; xb_1 = xr[1, j_1]; xb_2 = xr[1, j_2]; xb_3 = xr[1, j_3]; xb_4 = xr[1, j_4]
         xb_5 = xr[1, j_5]; xb_6 = xr[1, j_6]; xb_7 = xr[1, j_7]
-        hb = np.uint64(160 + Mr * 32 + Mc * 64)
+        hb = np.uint64(72 + Mr * 32 + Mc * 64)
         for c in range(nc):
             s0 = ti[0, c]; s1 = ti[1, c]; slot = ti[2, c]; jump1 = ti[3, c] != _U0
             rk = ti[4, c]; hc = hb + np.uint64(c * 16)
@@ -251,21 +229,21 @@ def _tile_steps(
             x1_7 = t1_7
             x2_0 = t2_0; x2_1 = t2_1; x2_2 = t2_2; x2_3 = t2_3; x2_4 = t2_4; x2_5 = t2_5; x2_6 = t2_6
             x2_7 = t2_7
-            yn_0 = fma(Dp, wb_0, tl[136] * t0_0); yn_1 = fma(Dp, wb_1, tl[137] * t0_1)
-            yn_2 = fma(Dp, wb_2, tl[138] * t0_2); yn_3 = fma(Dp, wb_3, tl[139] * t0_3)
-            yn_4 = fma(Dp, wb_4, tl[140] * t0_4); yn_5 = fma(Dp, wb_5, tl[141] * t0_5)
-            yn_6 = fma(Dp, wb_6, tl[142] * t0_6); yn_7 = fma(Dp, wb_7, tl[143] * t0_7)
-            yn_0 = fma(tl[144], t1_0, yn_0); yn_1 = fma(tl[145], t1_1, yn_1); yn_2 = fma(tl[146], t1_2, yn_2)
-            yn_3 = fma(tl[147], t1_3, yn_3); yn_4 = fma(tl[148], t1_4, yn_4); yn_5 = fma(tl[149], t1_5, yn_5)
-            yn_6 = fma(tl[150], t1_6, yn_6); yn_7 = fma(tl[151], t1_7, yn_7)
-            yn_0 = fma(tl[152], t2_0, yn_0); yn_1 = fma(tl[153], t2_1, yn_1); yn_2 = fma(tl[154], t2_2, yn_2)
-            yn_3 = fma(tl[155], t2_3, yn_3); yn_4 = fma(tl[156], t2_4, yn_4); yn_5 = fma(tl[157], t2_5, yn_5)
-            yn_6 = fma(tl[158], t2_6, yn_6); yn_7 = fma(tl[159], t2_7, yn_7)
-            u_0 = fma(tl[112], r, -(tl[104] * yn_0)); u_1 = fma(tl[113], r, -(tl[105] * yn_1))
-            u_2 = fma(tl[114], r, -(tl[106] * yn_2)); u_3 = fma(tl[115], r, -(tl[107] * yn_3))
-            u_4 = fma(tl[116], r, -(tl[108] * yn_4)); u_5 = fma(tl[117], r, -(tl[109] * yn_5))
-            u_6 = fma(tl[118], r, -(tl[110] * yn_6)); u_7 = fma(tl[119], r, -(tl[111] * yn_7))
-            mo = np.uint64(160)
+            yn_0 = fma(Dp, wb_0, tl[48] * t0_0); yn_1 = fma(Dp, wb_1, tl[49] * t0_1)
+            yn_2 = fma(Dp, wb_2, tl[50] * t0_2); yn_3 = fma(Dp, wb_3, tl[51] * t0_3)
+            yn_4 = fma(Dp, wb_4, tl[52] * t0_4); yn_5 = fma(Dp, wb_5, tl[53] * t0_5)
+            yn_6 = fma(Dp, wb_6, tl[54] * t0_6); yn_7 = fma(Dp, wb_7, tl[55] * t0_7)
+            yn_0 = fma(tl[56], t1_0, yn_0); yn_1 = fma(tl[57], t1_1, yn_1); yn_2 = fma(tl[58], t1_2, yn_2)
+            yn_3 = fma(tl[59], t1_3, yn_3); yn_4 = fma(tl[60], t1_4, yn_4); yn_5 = fma(tl[61], t1_5, yn_5)
+            yn_6 = fma(tl[62], t1_6, yn_6); yn_7 = fma(tl[63], t1_7, yn_7)
+            yn_0 = fma(tl[64], t2_0, yn_0); yn_1 = fma(tl[65], t2_1, yn_1); yn_2 = fma(tl[66], t2_2, yn_2)
+            yn_3 = fma(tl[67], t2_3, yn_3); yn_4 = fma(tl[68], t2_4, yn_4); yn_5 = fma(tl[69], t2_5, yn_5)
+            yn_6 = fma(tl[70], t2_6, yn_6); yn_7 = fma(tl[71], t2_7, yn_7)
+            u_0 = fma(tl[24], r, -(tl[16] * yn_0)); u_1 = fma(tl[25], r, -(tl[17] * yn_1))
+            u_2 = fma(tl[26], r, -(tl[18] * yn_2)); u_3 = fma(tl[27], r, -(tl[19] * yn_3))
+            u_4 = fma(tl[28], r, -(tl[20] * yn_4)); u_5 = fma(tl[29], r, -(tl[21] * yn_5))
+            u_6 = fma(tl[30], r, -(tl[22] * yn_6)); u_7 = fma(tl[31], r, -(tl[23] * yn_7))
+            mo = np.uint64(72)
             xa_0 = fma(tl[mo + _U24], r, fma(tl[mo + _U8], xa_0, tl[mo + _U16] * y_0))
             xa_1 = fma(tl[mo + _U25], r, fma(tl[mo + _U9], xa_1, tl[mo + _U17] * y_1))
             xa_2 = fma(tl[mo + _U26], r, fma(tl[mo + _U10], xa_2, tl[mo + _U18] * y_2))
@@ -324,7 +302,7 @@ def _tile_steps(
                 tl[mo + _U4] = za_4; tl[mo + _U5] = za_5; tl[mo + _U6] = za_6; tl[mo + _U7] = za_7
                 u_0 += za_0; u_1 += za_1; u_2 += za_2; u_3 += za_3; u_4 += za_4; u_5 += za_5; u_6 += za_6
                 u_7 += za_7
-            co = np.uint64(160 + Mr * 32)
+            co = np.uint64(72 + Mr * 32)
             for _ in range(Mc):
                 zr_0 = fma(tl[co + _U16], tl[co + _U0], -(tl[co + _U24] * tl[co + _U8]))
                 zr_1 = fma(tl[co + _U17], tl[co + _U1], -(tl[co + _U25] * tl[co + _U9]))
@@ -365,12 +343,10 @@ def _tile_steps(
                 u_0 += zr_0; u_1 += zr_1; u_2 += zr_2; u_3 += zr_3; u_4 += zr_4; u_5 += zr_5; u_6 += zr_6
                 u_7 += zr_7
                 co += _U64
-            v_0, st_0 = _backlash(tl[88], tl[96], u_0, st_0); v_1, st_1 = _backlash(tl[89], tl[97], u_1, st_1)
-            v_2, st_2 = _backlash(tl[90], tl[98], u_2, st_2); v_3, st_3 = _backlash(tl[91], tl[99], u_3, st_3)
-            v_4, st_4 = _backlash(tl[92], tl[100], u_4, st_4)
-            v_5, st_5 = _backlash(tl[93], tl[101], u_5, st_5)
-            v_6, st_6 = _backlash(tl[94], tl[102], u_6, st_6)
-            v_7, st_7 = _backlash(tl[95], tl[103], u_7, st_7)
+            v_0, st_0 = _backlash(tl[0], tl[8], u_0, st_0); v_1, st_1 = _backlash(tl[1], tl[9], u_1, st_1)
+            v_2, st_2 = _backlash(tl[2], tl[10], u_2, st_2); v_3, st_3 = _backlash(tl[3], tl[11], u_3, st_3)
+            v_4, st_4 = _backlash(tl[4], tl[12], u_4, st_4); v_5, st_5 = _backlash(tl[5], tl[13], u_5, st_5)
+            v_6, st_6 = _backlash(tl[6], tl[14], u_6, st_6); v_7, st_7 = _backlash(tl[7], tl[15], u_7, st_7)
             ring[slot, j_0] = _pick(keep_0, v_0, ring[slot, j_0])
             ring[slot, j_1] = _pick(keep_1, v_1, ring[slot, j_1])
             ring[slot, j_2] = _pick(keep_2, v_2, ring[slot, j_2])
@@ -419,28 +395,28 @@ def _tile_steps(
                         rec_u[ri, cand[j_6]] = u_6; rec_v[ri, cand[j_6]] = v_6
                     if keep_7:
                         rec_u[ri, cand[j_7]] = u_7; rec_v[ri, cand[j_7]] = v_7
-        a0_0 = tl[0]; a0_1 = tl[1]; a0_2 = tl[2]; a0_3 = tl[3]; a0_4 = tl[4]; a0_5 = tl[5]; a0_6 = tl[6]
-        a0_7 = tl[7]
-        a1_0 = tl[8]; a1_1 = tl[9]; a1_2 = tl[10]; a1_3 = tl[11]; a1_4 = tl[12]; a1_5 = tl[13]; a1_6 = tl[14]
-        a1_7 = tl[15]
-        a2_0 = tl[16]; a2_1 = tl[17]; a2_2 = tl[18]; a2_3 = tl[19]; a2_4 = tl[20]; a2_5 = tl[21]
-        a2_6 = tl[22]; a2_7 = tl[23]
-        a3_0 = tl[24]; a3_1 = tl[25]; a3_2 = tl[26]; a3_3 = tl[27]; a3_4 = tl[28]; a3_5 = tl[29]
-        a3_6 = tl[30]; a3_7 = tl[31]
-        a4_0 = tl[32]; a4_1 = tl[33]; a4_2 = tl[34]; a4_3 = tl[35]; a4_4 = tl[36]; a4_5 = tl[37]
-        a4_6 = tl[38]; a4_7 = tl[39]
-        a5_0 = tl[40]; a5_1 = tl[41]; a5_2 = tl[42]; a5_3 = tl[43]; a5_4 = tl[44]; a5_5 = tl[45]
-        a5_6 = tl[46]; a5_7 = tl[47]
-        a6_0 = tl[48]; a6_1 = tl[49]; a6_2 = tl[50]; a6_3 = tl[51]; a6_4 = tl[52]; a6_5 = tl[53]
-        a6_6 = tl[54]; a6_7 = tl[55]
-        a7_0 = tl[56]; a7_1 = tl[57]; a7_2 = tl[58]; a7_3 = tl[59]; a7_4 = tl[60]; a7_5 = tl[61]
-        a7_6 = tl[62]; a7_7 = tl[63]
-        a8_0 = tl[64]; a8_1 = tl[65]; a8_2 = tl[66]; a8_3 = tl[67]; a8_4 = tl[68]; a8_5 = tl[69]
-        a8_6 = tl[70]; a8_7 = tl[71]
-        a9_0 = tl[72]; a9_1 = tl[73]; a9_2 = tl[74]; a9_3 = tl[75]; a9_4 = tl[76]; a9_5 = tl[77]
-        a9_6 = tl[78]; a9_7 = tl[79]
-        a10_0 = tl[80]; a10_1 = tl[81]; a10_2 = tl[82]; a10_3 = tl[83]; a10_4 = tl[84]; a10_5 = tl[85]
-        a10_6 = tl[86]; a10_7 = tl[87]
+        a0_0 = acc[0, j_0]; a0_1 = acc[0, j_1]; a0_2 = acc[0, j_2]; a0_3 = acc[0, j_3]; a0_4 = acc[0, j_4]
+        a0_5 = acc[0, j_5]; a0_6 = acc[0, j_6]; a0_7 = acc[0, j_7]
+        a1_0 = acc[1, j_0]; a1_1 = acc[1, j_1]; a1_2 = acc[1, j_2]; a1_3 = acc[1, j_3]; a1_4 = acc[1, j_4]
+        a1_5 = acc[1, j_5]; a1_6 = acc[1, j_6]; a1_7 = acc[1, j_7]
+        a2_0 = acc[2, j_0]; a2_1 = acc[2, j_1]; a2_2 = acc[2, j_2]; a2_3 = acc[2, j_3]; a2_4 = acc[2, j_4]
+        a2_5 = acc[2, j_5]; a2_6 = acc[2, j_6]; a2_7 = acc[2, j_7]
+        a3_0 = acc[3, j_0]; a3_1 = acc[3, j_1]; a3_2 = acc[3, j_2]; a3_3 = acc[3, j_3]; a3_4 = acc[3, j_4]
+        a3_5 = acc[3, j_5]; a3_6 = acc[3, j_6]; a3_7 = acc[3, j_7]
+        a4_0 = acc[4, j_0]; a4_1 = acc[4, j_1]; a4_2 = acc[4, j_2]; a4_3 = acc[4, j_3]; a4_4 = acc[4, j_4]
+        a4_5 = acc[4, j_5]; a4_6 = acc[4, j_6]; a4_7 = acc[4, j_7]
+        a5_0 = acc[5, j_0]; a5_1 = acc[5, j_1]; a5_2 = acc[5, j_2]; a5_3 = acc[5, j_3]; a5_4 = acc[5, j_4]
+        a5_5 = acc[5, j_5]; a5_6 = acc[5, j_6]; a5_7 = acc[5, j_7]
+        a6_0 = acc[6, j_0]; a6_1 = acc[6, j_1]; a6_2 = acc[6, j_2]; a6_3 = acc[6, j_3]; a6_4 = acc[6, j_4]
+        a6_5 = acc[6, j_5]; a6_6 = acc[6, j_6]; a6_7 = acc[6, j_7]
+        a7_0 = acc[7, j_0]; a7_1 = acc[7, j_1]; a7_2 = acc[7, j_2]; a7_3 = acc[7, j_3]; a7_4 = acc[7, j_4]
+        a7_5 = acc[7, j_5]; a7_6 = acc[7, j_6]; a7_7 = acc[7, j_7]
+        a8_0 = acc[8, j_0]; a8_1 = acc[8, j_1]; a8_2 = acc[8, j_2]; a8_3 = acc[8, j_3]; a8_4 = acc[8, j_4]
+        a8_5 = acc[8, j_5]; a8_6 = acc[8, j_6]; a8_7 = acc[8, j_7]
+        a9_0 = acc[9, j_0]; a9_1 = acc[9, j_1]; a9_2 = acc[9, j_2]; a9_3 = acc[9, j_3]; a9_4 = acc[9, j_4]
+        a9_5 = acc[9, j_5]; a9_6 = acc[9, j_6]; a9_7 = acc[9, j_7]
+        a10_0 = acc[10, j_0]; a10_1 = acc[10, j_1]; a10_2 = acc[10, j_2]; a10_3 = acc[10, j_3]
+        a10_4 = acc[10, j_4]; a10_5 = acc[10, j_5]; a10_6 = acc[10, j_6]; a10_7 = acc[10, j_7]
         for c in range(nc):  # the costs' pass
             wgt = tf[0, c]; t_w = tf[1, c]; t_new = tf[2, c]; w_all = tf[3, c]
             wt = wgt * t_w; hc = hb + np.uint64(c * 16)
@@ -481,89 +457,59 @@ def _tile_steps(
             a7_2 = fma(w_all, uc_2 * uc_2, a7_2); a7_3 = fma(w_all, uc_3 * uc_3, a7_3)
             a7_4 = fma(w_all, uc_4 * uc_4, a7_4); a7_5 = fma(w_all, uc_5 * uc_5, a7_5)
             a7_6 = fma(w_all, uc_6 * uc_6, a7_6); a7_7 = fma(w_all, uc_7 * uc_7, a7_7)
-            a8_0 = fma(w_all, abs(uc_0 - tl[120]), a8_0); a8_1 = fma(w_all, abs(uc_1 - tl[121]), a8_1)
-            a8_2 = fma(w_all, abs(uc_2 - tl[122]), a8_2); a8_3 = fma(w_all, abs(uc_3 - tl[123]), a8_3)
-            a8_4 = fma(w_all, abs(uc_4 - tl[124]), a8_4); a8_5 = fma(w_all, abs(uc_5 - tl[125]), a8_5)
-            a8_6 = fma(w_all, abs(uc_6 - tl[126]), a8_6); a8_7 = fma(w_all, abs(uc_7 - tl[127]), a8_7)
+            a8_0 = fma(w_all, abs(uc_0 - tl[32]), a8_0); a8_1 = fma(w_all, abs(uc_1 - tl[33]), a8_1)
+            a8_2 = fma(w_all, abs(uc_2 - tl[34]), a8_2); a8_3 = fma(w_all, abs(uc_3 - tl[35]), a8_3)
+            a8_4 = fma(w_all, abs(uc_4 - tl[36]), a8_4); a8_5 = fma(w_all, abs(uc_5 - tl[37]), a8_5)
+            a8_6 = fma(w_all, abs(uc_6 - tl[38]), a8_6); a8_7 = fma(w_all, abs(uc_7 - tl[39]), a8_7)
             a9_0 += abs(uc_0 - ul_0); a9_1 += abs(uc_1 - ul_1); a9_2 += abs(uc_2 - ul_2)
             a9_3 += abs(uc_3 - ul_3); a9_4 += abs(uc_4 - ul_4); a9_5 += abs(uc_5 - ul_5)
             a9_6 += abs(uc_6 - ul_6); a9_7 += abs(uc_7 - ul_7)
             ul_0 = uc_0; ul_1 = uc_1; ul_2 = uc_2; ul_3 = uc_3; ul_4 = uc_4; ul_5 = uc_5; ul_6 = uc_6
             ul_7 = uc_7
-            a10_0 = fma(w_all, tl[128], a10_0); a10_1 = fma(w_all, tl[129], a10_1)
-            a10_2 = fma(w_all, tl[130], a10_2); a10_3 = fma(w_all, tl[131], a10_3)
-            a10_4 = fma(w_all, tl[132], a10_4); a10_5 = fma(w_all, tl[133], a10_5)
-            a10_6 = fma(w_all, tl[134], a10_6); a10_7 = fma(w_all, tl[135], a10_7)
-        tl[0] = a0_0; tl[1] = a0_1; tl[2] = a0_2; tl[3] = a0_3; tl[4] = a0_4; tl[5] = a0_5; tl[6] = a0_6
-        tl[7] = a0_7
-        tl[8] = a1_0; tl[9] = a1_1; tl[10] = a1_2; tl[11] = a1_3; tl[12] = a1_4; tl[13] = a1_5; tl[14] = a1_6
-        tl[15] = a1_7
-        tl[16] = a2_0; tl[17] = a2_1; tl[18] = a2_2; tl[19] = a2_3; tl[20] = a2_4; tl[21] = a2_5
-        tl[22] = a2_6; tl[23] = a2_7
-        tl[24] = a3_0; tl[25] = a3_1; tl[26] = a3_2; tl[27] = a3_3; tl[28] = a3_4; tl[29] = a3_5
-        tl[30] = a3_6; tl[31] = a3_7
-        tl[32] = a4_0; tl[33] = a4_1; tl[34] = a4_2; tl[35] = a4_3; tl[36] = a4_4; tl[37] = a4_5
-        tl[38] = a4_6; tl[39] = a4_7
-        tl[40] = a5_0; tl[41] = a5_1; tl[42] = a5_2; tl[43] = a5_3; tl[44] = a5_4; tl[45] = a5_5
-        tl[46] = a5_6; tl[47] = a5_7
-        tl[48] = a6_0; tl[49] = a6_1; tl[50] = a6_2; tl[51] = a6_3; tl[52] = a6_4; tl[53] = a6_5
-        tl[54] = a6_6; tl[55] = a6_7
-        tl[56] = a7_0; tl[57] = a7_1; tl[58] = a7_2; tl[59] = a7_3; tl[60] = a7_4; tl[61] = a7_5
-        tl[62] = a7_6; tl[63] = a7_7
-        tl[64] = a8_0; tl[65] = a8_1; tl[66] = a8_2; tl[67] = a8_3; tl[68] = a8_4; tl[69] = a8_5
-        tl[70] = a8_6; tl[71] = a8_7
-        tl[72] = a9_0; tl[73] = a9_1; tl[74] = a9_2; tl[75] = a9_3; tl[76] = a9_4; tl[77] = a9_5
-        tl[78] = a9_6; tl[79] = a9_7
-        tl[80] = a10_0; tl[81] = a10_1; tl[82] = a10_2; tl[83] = a10_3; tl[84] = a10_4; tl[85] = a10_5
-        tl[86] = a10_6; tl[87] = a10_7
+            a10_0 = fma(w_all, tl[40], a10_0); a10_1 = fma(w_all, tl[41], a10_1)
+            a10_2 = fma(w_all, tl[42], a10_2); a10_3 = fma(w_all, tl[43], a10_3)
+            a10_4 = fma(w_all, tl[44], a10_4); a10_5 = fma(w_all, tl[45], a10_5)
+            a10_6 = fma(w_all, tl[46], a10_6); a10_7 = fma(w_all, tl[47], a10_7)
         if keep_0:
-            acc[0, j_0] = tl[0]; acc[1, j_0] = tl[8]; acc[2, j_0] = tl[16]; acc[3, j_0] = tl[24]
-            acc[4, j_0] = tl[32]; acc[5, j_0] = tl[40]; acc[6, j_0] = tl[48]; acc[7, j_0] = tl[56]
-            acc[8, j_0] = tl[64]; acc[9, j_0] = tl[72]; acc[10, j_0] = tl[80]; xp[0, j_0] = x0_0
-            xp[1, j_0] = x1_0; xp[2, j_0] = x2_0; y[j_0] = y_0; u[j_0] = u_0; v[j_0] = v_0; u_last[j_0] = ul_0
-            nls[0, j_0] = st_0
+            acc[0, j_0] = a0_0; acc[1, j_0] = a1_0; acc[2, j_0] = a2_0; acc[3, j_0] = a3_0; acc[4, j_0] = a4_0
+            acc[5, j_0] = a5_0; acc[6, j_0] = a6_0; acc[7, j_0] = a7_0; acc[8, j_0] = a8_0; acc[9, j_0] = a9_0
+            acc[10, j_0] = a10_0; xp[0, j_0] = x0_0; xp[1, j_0] = x1_0; xp[2, j_0] = x2_0; y[j_0] = y_0
+            u[j_0] = u_0; v[j_0] = v_0; u_last[j_0] = ul_0; nls[0, j_0] = st_0
         if keep_1:
-            acc[0, j_1] = tl[1]; acc[1, j_1] = tl[9]; acc[2, j_1] = tl[17]; acc[3, j_1] = tl[25]
-            acc[4, j_1] = tl[33]; acc[5, j_1] = tl[41]; acc[6, j_1] = tl[49]; acc[7, j_1] = tl[57]
-            acc[8, j_1] = tl[65]; acc[9, j_1] = tl[73]; acc[10, j_1] = tl[81]; xp[0, j_1] = x0_1
-            xp[1, j_1] = x1_1; xp[2, j_1] = x2_1; y[j_1] = y_1; u[j_1] = u_1; v[j_1] = v_1; u_last[j_1] = ul_1
-            nls[0, j_1] = st_1
+            acc[0, j_1] = a0_1; acc[1, j_1] = a1_1; acc[2, j_1] = a2_1; acc[3, j_1] = a3_1; acc[4, j_1] = a4_1
+            acc[5, j_1] = a5_1; acc[6, j_1] = a6_1; acc[7, j_1] = a7_1; acc[8, j_1] = a8_1; acc[9, j_1] = a9_1
+            acc[10, j_1] = a10_1; xp[0, j_1] = x0_1; xp[1, j_1] = x1_1; xp[2, j_1] = x2_1; y[j_1] = y_1
+            u[j_1] = u_1; v[j_1] = v_1; u_last[j_1] = ul_1; nls[0, j_1] = st_1
         if keep_2:
-            acc[0, j_2] = tl[2]; acc[1, j_2] = tl[10]; acc[2, j_2] = tl[18]; acc[3, j_2] = tl[26]
-            acc[4, j_2] = tl[34]; acc[5, j_2] = tl[42]; acc[6, j_2] = tl[50]; acc[7, j_2] = tl[58]
-            acc[8, j_2] = tl[66]; acc[9, j_2] = tl[74]; acc[10, j_2] = tl[82]; xp[0, j_2] = x0_2
-            xp[1, j_2] = x1_2; xp[2, j_2] = x2_2; y[j_2] = y_2; u[j_2] = u_2; v[j_2] = v_2; u_last[j_2] = ul_2
-            nls[0, j_2] = st_2
+            acc[0, j_2] = a0_2; acc[1, j_2] = a1_2; acc[2, j_2] = a2_2; acc[3, j_2] = a3_2; acc[4, j_2] = a4_2
+            acc[5, j_2] = a5_2; acc[6, j_2] = a6_2; acc[7, j_2] = a7_2; acc[8, j_2] = a8_2; acc[9, j_2] = a9_2
+            acc[10, j_2] = a10_2; xp[0, j_2] = x0_2; xp[1, j_2] = x1_2; xp[2, j_2] = x2_2; y[j_2] = y_2
+            u[j_2] = u_2; v[j_2] = v_2; u_last[j_2] = ul_2; nls[0, j_2] = st_2
         if keep_3:
-            acc[0, j_3] = tl[3]; acc[1, j_3] = tl[11]; acc[2, j_3] = tl[19]; acc[3, j_3] = tl[27]
-            acc[4, j_3] = tl[35]; acc[5, j_3] = tl[43]; acc[6, j_3] = tl[51]; acc[7, j_3] = tl[59]
-            acc[8, j_3] = tl[67]; acc[9, j_3] = tl[75]; acc[10, j_3] = tl[83]; xp[0, j_3] = x0_3
-            xp[1, j_3] = x1_3; xp[2, j_3] = x2_3; y[j_3] = y_3; u[j_3] = u_3; v[j_3] = v_3; u_last[j_3] = ul_3
-            nls[0, j_3] = st_3
+            acc[0, j_3] = a0_3; acc[1, j_3] = a1_3; acc[2, j_3] = a2_3; acc[3, j_3] = a3_3; acc[4, j_3] = a4_3
+            acc[5, j_3] = a5_3; acc[6, j_3] = a6_3; acc[7, j_3] = a7_3; acc[8, j_3] = a8_3; acc[9, j_3] = a9_3
+            acc[10, j_3] = a10_3; xp[0, j_3] = x0_3; xp[1, j_3] = x1_3; xp[2, j_3] = x2_3; y[j_3] = y_3
+            u[j_3] = u_3; v[j_3] = v_3; u_last[j_3] = ul_3; nls[0, j_3] = st_3
         if keep_4:
-            acc[0, j_4] = tl[4]; acc[1, j_4] = tl[12]; acc[2, j_4] = tl[20]; acc[3, j_4] = tl[28]
-            acc[4, j_4] = tl[36]; acc[5, j_4] = tl[44]; acc[6, j_4] = tl[52]; acc[7, j_4] = tl[60]
-            acc[8, j_4] = tl[68]; acc[9, j_4] = tl[76]; acc[10, j_4] = tl[84]; xp[0, j_4] = x0_4
-            xp[1, j_4] = x1_4; xp[2, j_4] = x2_4; y[j_4] = y_4; u[j_4] = u_4; v[j_4] = v_4; u_last[j_4] = ul_4
-            nls[0, j_4] = st_4
+            acc[0, j_4] = a0_4; acc[1, j_4] = a1_4; acc[2, j_4] = a2_4; acc[3, j_4] = a3_4; acc[4, j_4] = a4_4
+            acc[5, j_4] = a5_4; acc[6, j_4] = a6_4; acc[7, j_4] = a7_4; acc[8, j_4] = a8_4; acc[9, j_4] = a9_4
+            acc[10, j_4] = a10_4; xp[0, j_4] = x0_4; xp[1, j_4] = x1_4; xp[2, j_4] = x2_4; y[j_4] = y_4
+            u[j_4] = u_4; v[j_4] = v_4; u_last[j_4] = ul_4; nls[0, j_4] = st_4
         if keep_5:
-            acc[0, j_5] = tl[5]; acc[1, j_5] = tl[13]; acc[2, j_5] = tl[21]; acc[3, j_5] = tl[29]
-            acc[4, j_5] = tl[37]; acc[5, j_5] = tl[45]; acc[6, j_5] = tl[53]; acc[7, j_5] = tl[61]
-            acc[8, j_5] = tl[69]; acc[9, j_5] = tl[77]; acc[10, j_5] = tl[85]; xp[0, j_5] = x0_5
-            xp[1, j_5] = x1_5; xp[2, j_5] = x2_5; y[j_5] = y_5; u[j_5] = u_5; v[j_5] = v_5; u_last[j_5] = ul_5
-            nls[0, j_5] = st_5
+            acc[0, j_5] = a0_5; acc[1, j_5] = a1_5; acc[2, j_5] = a2_5; acc[3, j_5] = a3_5; acc[4, j_5] = a4_5
+            acc[5, j_5] = a5_5; acc[6, j_5] = a6_5; acc[7, j_5] = a7_5; acc[8, j_5] = a8_5; acc[9, j_5] = a9_5
+            acc[10, j_5] = a10_5; xp[0, j_5] = x0_5; xp[1, j_5] = x1_5; xp[2, j_5] = x2_5; y[j_5] = y_5
+            u[j_5] = u_5; v[j_5] = v_5; u_last[j_5] = ul_5; nls[0, j_5] = st_5
         if keep_6:
-            acc[0, j_6] = tl[6]; acc[1, j_6] = tl[14]; acc[2, j_6] = tl[22]; acc[3, j_6] = tl[30]
-            acc[4, j_6] = tl[38]; acc[5, j_6] = tl[46]; acc[6, j_6] = tl[54]; acc[7, j_6] = tl[62]
-            acc[8, j_6] = tl[70]; acc[9, j_6] = tl[78]; acc[10, j_6] = tl[86]; xp[0, j_6] = x0_6
-            xp[1, j_6] = x1_6; xp[2, j_6] = x2_6; y[j_6] = y_6; u[j_6] = u_6; v[j_6] = v_6; u_last[j_6] = ul_6
-            nls[0, j_6] = st_6
+            acc[0, j_6] = a0_6; acc[1, j_6] = a1_6; acc[2, j_6] = a2_6; acc[3, j_6] = a3_6; acc[4, j_6] = a4_6
+            acc[5, j_6] = a5_6; acc[6, j_6] = a6_6; acc[7, j_6] = a7_6; acc[8, j_6] = a8_6; acc[9, j_6] = a9_6
+            acc[10, j_6] = a10_6; xp[0, j_6] = x0_6; xp[1, j_6] = x1_6; xp[2, j_6] = x2_6; y[j_6] = y_6
+            u[j_6] = u_6; v[j_6] = v_6; u_last[j_6] = ul_6; nls[0, j_6] = st_6
         if keep_7:
-            acc[0, j_7] = tl[7]; acc[1, j_7] = tl[15]; acc[2, j_7] = tl[23]; acc[3, j_7] = tl[31]
-            acc[4, j_7] = tl[39]; acc[5, j_7] = tl[47]; acc[6, j_7] = tl[55]; acc[7, j_7] = tl[63]
-            acc[8, j_7] = tl[71]; acc[9, j_7] = tl[79]; acc[10, j_7] = tl[87]; xp[0, j_7] = x0_7
-            xp[1, j_7] = x1_7; xp[2, j_7] = x2_7; y[j_7] = y_7; u[j_7] = u_7; v[j_7] = v_7; u_last[j_7] = ul_7
-            nls[0, j_7] = st_7
+            acc[0, j_7] = a0_7; acc[1, j_7] = a1_7; acc[2, j_7] = a2_7; acc[3, j_7] = a3_7; acc[4, j_7] = a4_7
+            acc[5, j_7] = a5_7; acc[6, j_7] = a6_7; acc[7, j_7] = a7_7; acc[8, j_7] = a8_7; acc[9, j_7] = a9_7
+            acc[10, j_7] = a10_7; xp[0, j_7] = x0_7; xp[1, j_7] = x1_7; xp[2, j_7] = x2_7; y[j_7] = y_7
+            u[j_7] = u_7; v[j_7] = v_7; u_last[j_7] = ul_7; nls[0, j_7] = st_7
         if keep_0:
             xr[0, j_0] = xa_0; xr[1, j_0] = xb_0
         if keep_1:
@@ -581,7 +527,7 @@ def _tile_steps(
         if keep_7:
             xr[0, j_7] = xa_7; xr[1, j_7] = xb_7
         for m in range(2, Mr):
-            mo = np.uint64(160 + m * 32)
+            mo = np.uint64(72 + m * 32)
             if keep_0:
                 xr[m, j_0] = tl[mo + _U0]
             if keep_1:
@@ -599,7 +545,7 @@ def _tile_steps(
             if keep_7:
                 xr[m, j_7] = tl[mo + _U7]
         for m in range(Mc):
-            co = np.uint64(160 + Mr * 32 + m * 64)
+            co = np.uint64(72 + Mr * 32 + m * 64)
             if keep_0:
                 xcr[m, j_0] = tl[co + _U0]; xci[m, j_0] = tl[co + _U8]
             if keep_1:
