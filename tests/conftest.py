@@ -32,6 +32,15 @@ def pytest_collection_finish(session: pytest.Session) -> None:
     gc.freeze is CPython's tool for this). The tests' own objects are collected as before."""
     gc.collect()  # (what is garbage now is freed, not frozen)
     gc.freeze()
+    # and a young generation of 100,000 container allocations instead of 700: the diagnosis and the numpy
+    # code under test allocate (and free, by reference counting) millions of small containers, and every
+    # 700 of them started a collection that finds almost nothing. Four pinned pairs on test_diagnosis_noise
+    # + test_diagnosis_catalogue: 3-8 % less CPU (docs/performance.md, round 17)
+    gc.set_threshold(*GC_THRESHOLDS)
+
+
+#: the collector's thresholds in the test workers (:func:`pytest_collection_finish`; CPython's are 700, 10, 10)
+GC_THRESHOLDS = (100_000, 100, 100)
 
 
 @pytest.fixture
