@@ -39,7 +39,7 @@ def pytest_collection_finish(session: pytest.Session) -> None:
     gc.set_threshold(*GC_THRESHOLDS)
 
 
-#: the collector's thresholds in the test workers (:func:`pytest_collection_finish`; CPython's are 700, 10, 10)
+#: the collector's thresholds in the test workers (:func:`pytest_collection_finish`; CPython's: 700, 10, 10)
 GC_THRESHOLDS = (100_000, 100, 100)
 
 

@@ -14,6 +14,10 @@ Tolerances were set after measuring (numpy PCG64 streams, seeds as below; 30 age
 
 from __future__ import annotations
 
+import json
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -161,7 +165,35 @@ def _mealpy_model(name: str, epoch: int = 100):
     return getattr(module, f"Original{name}")(epoch=epoch, pop_size=30)
 
 
-def _mealpy_best(name: str, fn, lim: float, seeds, epoch: int = 100) -> np.ndarray:
+#: mealpy's best fitnesses on the comparisons below, recorded with the mealpy of ``version`` (its runs are
+#: deterministic given the seed): mealpy's ALO costs O(epoch^2) a run, and the nine oracles of ``make test``
+#: were ~10 s of its CPU, ~3/4 of this file's. ``make test`` reads them where the installed mealpy is that
+#: version and recomputes one cheap case live (:func:`test_recorded_mealpy_oracle_is_live`); ``-m slow``
+#: recomputes them all; ``python tests/test_optimizers.py --record`` rewrites the file
+MEALPY_RECORD = Path(__file__).with_name("mealpy_oracle.json")
+
+
+def _oracle_key(name: str, fn, lim: float, seeds, epoch: int) -> str:
+    return f"{name}|{fn.__name__}|{lim!r}|{epoch}|{','.join(str(int(s)) for s in seeds)}"
+
+
+def _recorded() -> dict:
+    mealpy = pytest.importorskip("mealpy")
+    if not MEALPY_RECORD.is_file():
+        return {}
+    rec = json.loads(MEALPY_RECORD.read_text())
+    return rec["best"] if rec.get("mealpy") == mealpy.__version__ else {}
+
+
+def _mealpy_best(name: str, fn, lim: float, seeds, epoch: int = 100, live: bool = False) -> np.ndarray:
+    """mealpy's best fitness per seed: recorded (:data:`MEALPY_RECORD`) unless ``live`` or not recorded."""
+    hit = None if live else _recorded().get(_oracle_key(name, fn, lim, seeds, epoch))
+    if hit is not None:
+        return np.array(hit)
+    return _mealpy_live(name, fn, lim, seeds, epoch)
+
+
+def _mealpy_live(name: str, fn, lim: float, seeds, epoch: int) -> np.ndarray:
     from mealpy import FloatVar
 
     out = []
@@ -237,6 +269,54 @@ def test_quality_matches_mealpy_shifted_sphere(name, n_iter):
     )
     theirs = _mealpy_best(name, shifted_sphere, lim, range(10), epoch=n_iter)
     assert np.log10(np.median(ours) / np.median(theirs)) < 1.5, (ours, theirs)
+
+
+#: the oracles ``make test`` reads from :data:`MEALPY_RECORD`: (name, function, box half-width, epoch)
+ORACLE_CASES = [*((n, shifted_rastrigin, 5.12, 50) for n in NAMES)] + [
+    (n, shifted_sphere, 10.0, 70) for n in ("ALO", "GWO", "WOA", "MFO")
+]
+
+
+def test_recorded_mealpy_oracle_is_live():
+    """The record is what the installed mealpy computes: one of its cases (PSO's, ~0.3 s) recomputed live
+    equals it (to rounding: the record is JSON). A mealpy of another version reads no record at all."""
+    if not _recorded():
+        pytest.skip("no mealpy record for the installed mealpy version: every oracle runs live")
+    name, fn, lim, epoch = ORACLE_CASES[1]
+    assert name == "PSO"
+    np.testing.assert_allclose(
+        _mealpy_best(name, fn, lim, range(10), epoch),
+        _mealpy_best(name, fn, lim, range(10), epoch, live=True),
+        rtol=1e-12,
+        atol=1e-300,
+    )
+
+
+@pytest.mark.slow
+def test_recorded_mealpy_oracle_is_current():
+    """Every recorded oracle recomputed live (the ~10 s ``make test`` saves)."""
+    if not _recorded():
+        pytest.skip("no mealpy record for the installed mealpy version")
+    for name, fn, lim, epoch in ORACLE_CASES:
+        np.testing.assert_allclose(
+            _mealpy_best(name, fn, lim, range(10), epoch),
+            _mealpy_best(name, fn, lim, range(10), epoch, live=True),
+            rtol=1e-12,
+            atol=1e-300,
+            err_msg=name,
+        )
+
+
+def record_mealpy_oracle() -> None:
+    """Rewrite :data:`MEALPY_RECORD` with the installed mealpy's results on :data:`ORACLE_CASES`."""
+    import mealpy
+
+    best = {
+        _oracle_key(n, fn, lim, range(10), ep): _mealpy_live(n, fn, lim, range(10), ep).tolist()
+        for n, fn, lim, ep in ORACLE_CASES
+    }
+    doc = {"mealpy": mealpy.__version__, "numpy": np.__version__, "seeds": "0-9", "best": best}
+    MEALPY_RECORD.write_text(json.dumps(doc, indent=1) + "\n")
 
 
 # ----------------------------------------------------------------------------- 6. validation
@@ -334,3 +414,7 @@ def test_non_positive_costs_work():
     for name in NAMES:
         res = run(name, lambda x: sphere(x) - 5.0, 3, 10.0, seed=0)
         assert -5.0 <= res.best_cost < -5.0 + 1e-6, (name, res.best_cost)
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["--record"]:
+    record_mealpy_oracle()
