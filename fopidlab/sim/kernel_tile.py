@@ -19,12 +19,34 @@ from fopidlab.sim.loop import _FASTMATH
 TILE_MAX = 128
 
 
+#: doubles per cache line (64 bytes): the tile's 8 lanes of one value are one AVX-512 vector, one line
+LINE = 8
+
+
+@numba.njit(cache=True)
+def aligned1(n):
+    """``np.empty(n)`` starting on a cache line. An allocation is aligned to less, so a call's scratch
+    started on a line or not by chance, and where not every 8-lane load of it spanned two: the bench's
+    FOPID call took 160-221 ms against 158-167 ms aligned, in six pinned pairs (docs/performance.md,
+    round 17)."""
+    raw = np.empty(n + LINE)
+    off = (-(raw.ctypes.data // 8)) % LINE
+    return raw[off : off + n]
+
+
+@numba.njit(cache=True)
+def aligned2(n0, n1):
+    """``np.empty((n0, n1))`` starting on a cache line (:func:`aligned1`): with ``n1`` a multiple of 8
+    every row starts on one too."""
+    return aligned1(n0 * n1).reshape((n0, n1))
+
+
 @numba.njit(cache=True)
 def tile_scratch(Mr, Mc, R):
     """The scratch of :func:`_tile_shared` and :func:`_tile_steps` (once per kernel call; ``Mr`` real and
     ``Mc`` complex modes; ``tl`` ends with a tile's y and u of each step, read by the costs' pass)."""
     ti = np.empty((5, TILE_MAX), dtype=np.uint64)
-    tl = np.empty(TL_FIXED + 4 * TILE_W * Mr + 8 * TILE_W * Mc + 2 * TILE_W * TILE_MAX)
+    tl = aligned1(TL_FIXED + 4 * TILE_W * Mr + 8 * TILE_W * Mc + 2 * TILE_W * TILE_MAX)
     return ti, np.empty((4, TILE_MAX)), tl, np.empty(R, dtype=np.bool_)
 
 
