@@ -26,19 +26,12 @@ LINE = 8
 @numba.njit(cache=True)
 def aligned1(n):
     """``np.empty(n)`` starting on a cache line. An allocation is aligned to less, so a call's scratch
-    started on a line or not by chance, and where not every 8-lane load of it spanned two: the bench's
-    FOPID call took 160-221 ms against 158-167 ms aligned, in six pinned pairs (docs/performance.md,
-    round 17)."""
+    started on a line or not by chance, and where it did not, every 8-lane load of it spanned two lines:
+    the bench's FOPID call took 160-221 ms against 158-167 ms aligned, in six pinned pairs
+    (docs/performance.md, round 17)."""
     raw = np.empty(n + LINE)
     off = (-(raw.ctypes.data // 8)) % LINE
     return raw[off : off + n]
-
-
-@numba.njit(cache=True)
-def aligned2(n0, n1):
-    """``np.empty((n0, n1))`` starting on a cache line (:func:`aligned1`): with ``n1`` a multiple of 8
-    every row starts on one too."""
-    return aligned1(n0 * n1).reshape((n0, n1))
 
 
 @numba.njit(cache=True)
