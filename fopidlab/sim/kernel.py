@@ -7,9 +7,7 @@ See :mod:`fopidlab.sim.engine` for what is exact and why; the per-step pieces ar
 
 from __future__ import annotations
 
-import hashlib
 import math
-from pathlib import Path
 from typing import Any
 
 import numba
@@ -24,6 +22,7 @@ from fopidlab.models.nonlinearities import (
 )
 from fopidlab.sim import kernel_chunk as kc
 from fopidlab.sim import kernel_tile as kt
+from fopidlab.sim.kernel_key import keyed
 from fopidlab.sim.kernel_ring import (
     _read_delayed,
     _read_delayed_each,
@@ -57,24 +56,9 @@ from fopidlab.sim.kernel_steps import (
 )
 from fopidlab.sim.loop import _FASTMATH, N_ACC
 
-#: numba's disk cache of a function is checked against its own file only; the kernel compiles in the helpers
-#: of kernel_steps.py, kernel_ring.py, kernel_chunk.py, kernel_tile*.py and loop.py's constants, so a digest
-#: of those sources goes into its cache key (its qualified name): an edit there recompiles the kernel
-_HELPER_SOURCES = hashlib.sha256(
-    b"".join(
-        (Path(__file__).parent / name).read_bytes()
-        for name in (*(f"kernel_{m}.py" for m in ("steps", "ring", "chunk", "tile", "tile_steps")), "loop.py")
-    )
-).hexdigest()[:12]
-
-
-def _keyed(fn: Any) -> Any:
-    fn.__qualname__ = f"{fn.__qualname__}__{_HELPER_SOURCES}"
-    return fn
-
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
-@_keyed
+@keyed
 def _kernel(
     block, dt, seg_lv, seg_n, seg_r, seg_du, seg_dy, lv_M,
     Phi_l, G0_l, G1_l, Cp, Dp, xp0, Lp, real_l, cplx_l,

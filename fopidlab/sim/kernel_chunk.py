@@ -24,6 +24,7 @@ from __future__ import annotations
 import numba
 
 from fopidlab.models.nonlinearities import NL_BACKLASH, NL_SATURATION, nl_step_scalar
+from fopidlab.sim.kernel_key import keyed
 from fopidlab.sim.kernel_ring import _read_delayed, _store_sample
 from fopidlab.sim.kernel_steps import _plant_step_c, _plant_step_each, plant_step
 from fopidlab.sim.loop import _FASTMATH
@@ -40,6 +41,7 @@ CHUNK_MIN_LANES = 48
 
 
 @numba.njit(cache=True, _nrt=False)
+@keyed
 def _chunk_len(kk, nsteps, step, check_mask, n_total, Di):
     """How many steps from sub-step ``kk`` on one chunk may take: none of them the segment's last, a
     divergence check or the horizon's last step (the kernel records within a chunk); at most ``Di`` (the
@@ -49,6 +51,7 @@ def _chunk_len(kk, nsteps, step, check_mask, n_total, Di):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _chunk_plant(
     nc, kidx, Di, f, R, ring, jring, jflag, du, dyo, each, each_c, fused_each,
     Phi, G0, G1, Phi1, G01, G11, Cp, Dp, Cp1, Dp1, xp, xtmp, w0, w1, y, Yb, n, nb, b0,
@@ -83,6 +86,7 @@ def _chunk_plant(
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb):
     """The real modes' ``nc`` steps of a chunk under the constant reference ``r``: z[k+1] = a z[k] + g y[k]
     + b_r r and u[k+1] = (drb r - dy_eff y[k+1]) + the sum of the modes in order, two modes per pass (the
@@ -110,6 +114,7 @@ def _chunk_modes(nc, Yb, Ub, ra, rg, rbr, xr, r, drb, dy_eff, Mr, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _chunk_modes8(Yb, Ub, ra, rg, rbr, xr, rv, drb, dy_eff, Mr, nb):
     """:func:`_chunk_modes` of a chunk of exactly 8 steps, unrolled: a mode pair's states and coefficients
     stay in registers over the 8 steps and each pair is one vectorized pass over the block (one entry of
@@ -191,6 +196,7 @@ def _chunk_modes8(Yb, Ub, ra, rg, rbr, xr, rv, drb, dy_eff, Mr, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _chunk_take(Ub, c, u, v, clip, has_sat, nb):
     """Step c's controller output into u and the chain's input v (a saturation's clipping flag reset)."""
     for j in range(nb):
@@ -202,6 +208,7 @@ def _chunk_take(Ub, c, u, v, clip, has_sat, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _chunk_end(
     kc, kidx, step, t_base, h, dt, t_c0, r, held, ring, jflag, R, v, y, ynew, acc, u, ussb, u_last, clip, nb
 ):  # fmt: skip
@@ -248,6 +255,7 @@ def _chunk_end(
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _chunk_clocks(kk, n, t_base, h, dt, t_c0, W):
     """The weights of ``n`` sub-steps kk .. kk + n - 1 (none its segment's last: a chunk's 8, a lane tile's
     call) into ``W`` (4, n or more): the costs' weight, the costs' time, the step's end time and the effort's
@@ -268,6 +276,7 @@ def _chunk_clocks(kk, n, t_base, h, dt, t_c0, W):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _chunk_store(ring, slot, v, clip, Cb, c, nb):
     """Step c of a chunk of 8: v into the history's new sample ``slot``, the clipping flag into ``Cb[c]``
     (the costs follow for the whole chunk in :func:`_chunk_costs8`)."""
@@ -277,6 +286,7 @@ def _chunk_store(ring, slot, v, clip, Cb, c, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _chunk_costs8(W, r, Yb, Ub, Cb, acc, ussb, u_last, y, nb):
     """The costs, the peak and the effort of a chunk's 8 steps in one pass over the block, each lane's
     accumulators in registers over the 8 steps (instead of three passes per step through ``acc``): step c's
@@ -489,6 +499,7 @@ def _chunk_costs8(W, r, Yb, Ub, Cb, acc, ussb, u_last, y, nb):
 
 
 @numba.njit(cache=True, _nrt=False)
+@keyed
 def chain8_codes(codes):
     """Whether :func:`_chunk_chain8` runs this chain: backlash and saturation stages only (any other stage,
     a plug-in's included, takes the per-step chain of the kernel's own ``_nl_stage``)."""
@@ -499,6 +510,7 @@ def chain8_codes(codes):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _chunk_chain8(codes, prm, nls, Ub, Vb, Cb, has_sat, clip, nb):
     """The nonlinearity chain over a chunk's 8 steps, stage by stage (:func:`chain8_codes`): ``Vb[c]`` the
     chain's output of step c's controller output ``Ub[c]``, ``Cb[c]`` its clipping flag. A stage's memory
@@ -517,6 +529,7 @@ def _chunk_chain8(codes, prm, nls, Ub, Vb, Cb, has_sat, clip, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _stage8_backlash(prm, s, nls, Vb, nb):
     """Stage ``s`` (backlash) of :func:`_chunk_chain8`."""
     for j in range(nb):
@@ -553,6 +566,7 @@ def _stage8_backlash(prm, s, nls, Vb, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _stage8_saturation(prm, s, nls, Vb, Cb, nb):
     """Stage ``s`` (saturation) of :func:`_chunk_chain8`, its clipping flags into ``Cb``."""
     for j in range(nb):
@@ -597,6 +611,7 @@ def _stage8_saturation(prm, s, nls, Vb, Cb, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _chunk_ring8(ring, sl, Vb, Ub, Cb, u, v, clip, nb):
     """A chunk's 8 chain outputs into the history's samples ``sl[c]``; u, v and the clipping flag end on the
     chunk's last step."""

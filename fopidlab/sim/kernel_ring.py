@@ -14,11 +14,13 @@ import numba
 import numpy as np
 from numba import uint64
 
+from fopidlab.sim.kernel_key import keyed
 from fopidlab.sim.loop import _FASTMATH
 from fopidlab.sim.slp import fma
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
+@keyed
 def _ring_sizes(dt, lv_M, Lp):
     """Rows of the plant-input history per level: it always holds the last L + 3 dt (``F_l``: what any level
     reads and any re-grid needs; L the longest dead time of ``Lp``), with room to spare for the samples
@@ -39,6 +41,7 @@ def _ring_sizes(dt, lv_M, Lp):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _read_held(ring, R, kidx, v, Di, Di_b, each_delay, w0, w1, nb):
     """A sampled controller's held input behind the dead time: v into the history's sample ``kidx``, then
     v[k - Di - 1] on the step's first part (``w0``) and v[k - Di] on the rest (``w1``: the split ZOH pair
@@ -60,6 +63,7 @@ def _read_held(ring, R, kidx, v, Di, Di_b, each_delay, w0, w1, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _regrid(ring, jring, jflag, R_old, M_old, ring2, jring2, jflag2, R_new, M_new, k_new, n_fill, nb):
     """Re-sample the plant-input history (samples, jumps and jump flags) from the grid of ``M_old`` sub-steps
     per dt onto that of ``M_new``, the ``n_fill`` samples before the current one (index ``k_new``) included.
@@ -95,6 +99,7 @@ def _regrid(ring, jring, jflag, R_old, M_old, ring2, jring2, jflag2, R_new, M_ne
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _read_delayed(ring, jring, s0, s0m, s1, jump0, jump1, f, w0, w1, nb):
     """The shared dead time's plant inputs w0 = w(t_k - L), w1 = w(t_k+1 - L): the history's samples
     ``s0``, ``s0m`` (the one before), ``s1`` (after) interpolated at the fraction ``f``; at a jump (flagged
@@ -130,6 +135,7 @@ def _read_delayed(ring, jring, s0, s0m, s1, jump0, jump1, f, w0, w1, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _read_delayed_hold(ring, jring, s0, s0m, sk, jump0, f, w0, w1, nb):
     """:func:`_read_delayed` for a dead time under one step: w1 holds the latest sample ``sk``
     (first-order accurate)."""
@@ -149,6 +155,7 @@ def _read_delayed_hold(ring, jring, s0, s0m, sk, jump0, f, w0, w1, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _store_sample(ring, slot, v, y, ynew, nb):
     """The step's end: v into the history's new sample ``slot``, y <- ynew (own function, as
     :func:`_read_delayed`)."""
@@ -163,6 +170,7 @@ RUN_MIN = 8
 
 
 @numba.njit(cache=True, _nrt=False)
+@keyed
 def _delay_bounds(Di_b, f_b, nb, R, runs, mst):
     """The block's bounds of Di (``mst[3]``, ``mst[4]``), whether every fraction is 0 (``mst[5]``) and its
     runs of lanes of equal Di (``runs``, their count ``mst[6]``: 0 where the run-by-run read is not taken);
@@ -191,6 +199,7 @@ def _delay_bounds(Di_b, f_b, nb, R, runs, mst):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _read_runs(ring, jring, jflag, R, kidx, runs, ahead, w0, w1, mst):
     """:func:`_read_delayed_each` for lanes in runs of equal whole-step dead times (the engine orders a
     block's candidates by dead time, :func:`fopidlab.sim.engine._delay_order`; ``runs``, ``mst[6]`` of
@@ -250,6 +259,7 @@ def _read_runs(ring, jring, jflag, R, kidx, runs, ahead, w0, w1, mst):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead, mring, mst, runs):
     """The delayed plant inputs w0 = w(t_k - L_j), w1 = w(t_k+1 - L_j) for candidates with their own dead
     times (the shared-delay read of :func:`_kernel`, candidate by candidate; left limit before a jump).
@@ -326,6 +336,7 @@ def _read_delayed_each(ring, jring, jflag, R, kidx, Di_b, f_b, w0, w1, nb, ahead
 
 
 @numba.njit(cache=True, _nrt=False)
+@keyed
 def _runs_to_copy(ring, R, kidx, Di_b, nb, mring, mst):
     """Leave the run-by-run read (:func:`_read_delayed_each`) for the rest of the block, the skewed copy
     as the copy's path would hold it now. Called where a lane's history is about to be zeroed (it diverged or
@@ -345,6 +356,7 @@ def _runs_to_copy(ring, R, kidx, Di_b, nb, mring, mst):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _store_input(ring, jring, jflag, R, k, v, held, nb):
     """Sample ``k`` of the plant-input history: ``v``; ``held`` (a zero-order hold) makes it a jump from the
     sample before (the left limit, the value held up to it)."""

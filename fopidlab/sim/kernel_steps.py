@@ -25,6 +25,7 @@ from fopidlab.models.nonlinearities import (
     NL_STRIBECK,
     nl_step_scalar,
 )
+from fopidlab.sim.kernel_key import keyed
 from fopidlab.sim.loop import _FASTMATH
 
 #: LLVM's loop vectorizer proves lanes independent by runtime alias checks between the arrays a loop touches,
@@ -43,6 +44,7 @@ for _opt in VECTORIZER_OPTIONS:
 
 
 @numba.njit(cache=True, fastmath=False, _nrt=False)
+@keyed
 def _round(x, scale):
     """Round half away from zero at 1/scale (scale <= 0: no rounding), as C's round(x * s) / s."""
     if scale <= 0.0:
@@ -52,6 +54,7 @@ def _round(x, scale):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _nl_stage(code, prm, s, v, state, nb):
     """Apply stage ``s`` of the chain (parameters ``prm[s]``, shape (N_PARAMS, nb), memory ``state[s]``) to a
     block in place (the stage by index, not as a view: a view costs two reference-count calls per step).
@@ -97,6 +100,7 @@ def _nl_stage(code, prm, s, v, state, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _plant_step1(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
     """:func:`plant_step` of a first-order plant."""
     p00, a0, b0, c0 = Phi[0, 0], G0[0], G1[0], Cp[0]
@@ -113,6 +117,7 @@ def _plant_step1(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _plant_step2(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
     """:func:`plant_step` of a second-order plant."""
     p00, p01, p10, p11 = Phi[0, 0], Phi[0, 1], Phi[1, 0], Phi[1, 1]
@@ -137,6 +142,7 @@ def _plant_step2(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _plant_step3(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
     """:func:`plant_step` of a third-order plant (the DC servo, eq. 21)."""
     p00, p01, p02 = Phi[0, 0], Phi[0, 1], Phi[0, 2]
@@ -174,6 +180,7 @@ def _plant_step3(Phi, G0, G1, Cp, Dp, xp, w0, w1, ynew, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
     """One exact plant step for a block of candidates sharing the plant: ``x <- Phi x + G0 w0 + G1 w1``,
     ``ynew = C x + D w1`` (w0, w1 the plant input at the step's start and end for the FOH; the two held
@@ -209,6 +216,7 @@ def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
     """:func:`plant_step` for candidates with their own plants: the matrices carry the block's candidates on
     their last axis (``Phi`` (n, n, nb), ``G0``, ``G1``, ``Cp`` (n, nb), ``Dp`` (nb,))."""
@@ -227,6 +235,7 @@ def plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _plant_each1(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
     """:func:`plant_step_each` of first-order strictly proper plants in one pass (the nest's arithmetic).
     Unsigned lane indices: see :func:`_plant_step_c`."""
@@ -244,6 +253,7 @@ def _plant_each1(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _plant_each2(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
     """:func:`plant_step_each` of second-order strictly proper plants in one pass (the nest's arithmetic).
     Unsigned lane indices: see :func:`_plant_step_c`."""
@@ -269,6 +279,7 @@ def _plant_each2(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
     """:func:`plant_step_each` of third-order strictly proper plants in one pass (the nest's arithmetic).
     Unsigned lane indices: see :func:`_plant_step_c`."""
@@ -303,6 +314,7 @@ def _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _plant_c3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
     """:func:`_plant_step_c`'s fused pass (third order, D = 0) with :func:`_plant_step3`'s arguments, for the
     kernel to call directly (a call increfs and decrefs each array argument: two arrays fewer)."""
@@ -342,6 +354,7 @@ def _plant_c3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _plant_step_c(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused):
     """:func:`plant_step` for plants that share Phi, G0, G1 (the same A and B: plants that differ in their
     gain or zeros) with C and D per candidate (``Cp`` (n, P), ``Dp`` (P,), the block at ``b0``): the
@@ -374,6 +387,7 @@ def _plant_step_c(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused)
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused):
     """:func:`plant_step_each` on the block at offset ``b0`` of population-wide arrays (kept out of line: the
     rarer path must not bloat the kernel's hot loop). ``fused``: every plant strictly proper (D = 0) of
@@ -393,6 +407,7 @@ def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fus
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _record(rec_y, rec_u, rec_v, kidx, per, cand, y, u, v, nb, full):
     """Store the block's y (and u, v for full records) when sample ``kidx`` of the active grid is record
     sample ``kidx / per`` (lane j holds candidate ``cand[j]``)."""
@@ -413,6 +428,7 @@ def _record(rec_y, rec_u, rec_v, kidx, per, cand, y, u, v, nb, full):
 
 
 @numba.njit(cache=True, _nrt=False)
+@keyed
 def _gather_modes(real_l, cplx_l, lv, bi, cand, b0, nb, rl, cl):
     """Level ``lv``'s mode coefficients of the block's lanes into ``rl`` (6, Mr, block), ``cl`` (6, 2, Mc,
     block): lane j holds candidate ``cand[j]`` (a copy, so that early stop can compact the lanes)."""
@@ -427,6 +443,7 @@ def _gather_modes(real_l, cplx_l, lv, bi, cand, b0, nb, rl, cl):
 
 
 @numba.njit(cache=True, _nrt=False)
+@keyed
 def _compact(alive, frozen, cand, nb, R, lanes2, lanes1, prm_b, ring, jring):
     """Early stop: move the block's live lanes to the front, in order, dropping the frozen ones (already
     written out); returns the new lane count. ``lanes2``: the (rows, block) lane arrays, ``lanes1`` the
@@ -455,6 +472,7 @@ def _compact(alive, frozen, cand, nb, R, lanes2, lanes1, prm_b, ring, jring):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _zero_lane(j, xp, xr, xcr, xci, ring, jring, R, y, u, v, hist, sampled, c_y0):
     """Lane ``j`` frozen (diverged or stopped) at rest: its plant, modes and input history zeroed (rows >= R
     are read by no level before rewritten); a sampled controller's lane at rest at the offset ``c_y0``, its
@@ -479,6 +497,7 @@ def _zero_lane(j, xp, xr, xcr, xci, ring, jring, R, y, u, v, hist, sampled, c_y0
 
 
 @numba.njit(cache=True, _nrt=False)
+@keyed
 def _write_lane(j, cand, acc, y, alive, stopped, out_acc, out_yfin, out_status):
     """A lane's outputs into its candidate's column (status 0 live, 1 diverged, -1 stopped early)."""
     for a in range(acc.shape[0]):
@@ -488,6 +507,7 @@ def _write_lane(j, cand, acc, y, alive, stopped, out_acc, out_yfin, out_status):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def noise_at(noise, k_c, kk, Mq):
     """The noise at sub-step ``kk`` of a segment starting at sample ``k_c`` (``Mq`` sub-steps per sample),
     linear between the samples."""
@@ -497,6 +517,7 @@ def noise_at(noise, k_c, kk, Mq):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _drive(xr, xcr, xci, u, br, bcr, bci, x, Mr, Mc, nb):
     """Add the scalar input ``x`` through the gains ``br`` (real modes), ``bcr + i bci`` (complex modes) to
     the mode states and to u (which takes the real parts)."""
@@ -513,6 +534,7 @@ def _drive(xr, xcr, xci, u, br, bcr, bci, x, Mr, Mc, nb):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _mode_inputs(
     xr, xcr, xci, u, y, ynew, d_rk, rbs, cbsr, cbsi, ra, rg, rb1, cgr, cgi, dy_eff,
     noise, k_c, kk, Mq, has_noise, aw_mode, aw_c, raw, xr_held, Mr, Mc, nb,
@@ -559,6 +581,7 @@ def _mode_inputs(
 
 
 @numba.njit(cache=True, fastmath=False, _nrt=False)
+@keyed
 def _sampled_update(
     hist, cwb, y, u, v, u_last, clip, acc, r_k, n_m, has_noise, adc, scale, lo, hi, nw, nb
 ):  # fmt: skip
@@ -588,6 +611,7 @@ def _sampled_update(
 
 
 @numba.njit(cache=True, fastmath=False, _nrt=False)
+@keyed
 def _sampled_output(ys, w0, w1, Hs, Cp, xp, y0, dyo, each, b0, n, nb):
     """The output at the step's start, its right limit: y0 + C x + the held inputs' feed-through (+ d_y)."""
     for j in range(nb):
@@ -601,6 +625,7 @@ def _sampled_output(ys, w0, w1, Hs, Cp, xp, y0, dyo, each, b0, n, nb):
 
 
 @numba.njit(cache=True, fastmath=False, _nrt=False)
+@keyed
 def _sampled_costs(acc, ys, ye, y, r_k, r_k1, h, tk, t_c0, u, uss, clip, nb):
     """One step's trapezoids, from y's right limit ``ys`` at its start ``tk`` to the left limit ``ye`` at
     its end (the errors on the costs' clock, from ``t_c0``), the peak, and the held command's exact
@@ -632,6 +657,7 @@ def _sampled_costs(acc, ys, ye, y, r_k, r_k1, h, tk, t_c0, u, uss, clip, nb):
 
 
 @numba.njit(cache=True, _nrt=False)
+@keyed
 def _backlash(H, k, u, state):
     """The backlash operator (:class:`~fopidlab.models.nonlinearities.Backlash`) for the lane tiles
     (:mod:`fopidlab.sim.kernel_tile_steps`), compiled as :func:`_nl_stage` compiles it: without fast-math
@@ -641,6 +667,7 @@ def _backlash(H, k, u, state):
 
 
 @numba.njit(cache=True, _nrt=False)
+@keyed
 def _pick(c, a, b):
     """``a if c else b`` as a select, not a branch (for the lane tiles: a branch splits the lanes'
     straight-line code, and the SLP vectorizer leaves it scalar)."""

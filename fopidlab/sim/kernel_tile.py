@@ -11,6 +11,7 @@ import numba
 import numpy as np
 
 from fopidlab.sim.kernel_chunk import _chunk_clocks
+from fopidlab.sim.kernel_key import keyed
 from fopidlab.sim.kernel_ring import _delay_bounds
 from fopidlab.sim.kernel_tile_steps import TILE_W, TL_FIXED, _tile_steps
 from fopidlab.sim.loop import _FASTMATH
@@ -24,6 +25,7 @@ LINE = 8
 
 
 @numba.njit(cache=True)
+@keyed
 def aligned1(n):
     """``np.empty(n)`` starting on a cache line. An allocation is aligned to less, so a call's scratch
     started on a line or not by chance, and where it did not, every 8-lane load of it spanned two lines:
@@ -35,6 +37,7 @@ def aligned1(n):
 
 
 @numba.njit(cache=True)
+@keyed
 def tile_scratch(Mr, Mc, R):
     """The scratch of :func:`_tile_shared` and :func:`_tile_steps` (once per kernel call; ``Mr`` real and
     ``Mc`` complex modes; ``tl`` ends with a tile's y and u of each step, read by the costs' pass)."""
@@ -44,6 +47,7 @@ def tile_scratch(Mr, Mc, R):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _tile_shared(nc, kk0, kidx, Di, R, jflag, jf, held, t_base, h, t_c0, dt, per, n_rec, ti, tf):
     """What every lane of the ``nc`` steps shares, step by step in the plain step's order: the
     history's slots of samples k - Di, k - Di + 1 and k + 1 and the jump flag of k - Di + 1 read before
@@ -72,6 +76,7 @@ def _tile_shared(nc, kk0, kidx, Di, R, jflag, jf, held, t_base, h, t_c0, dt, per
 
 
 @numba.njit(cache=True, _nrt=False)
+@keyed
 def tile_run(
     kk, nsteps, step, check_mask, n_total, kidx, Di, f, R, jflag, held, t_base, h, t_c0, dt, per, each_delay,
     runs, mst, Di_b, f_b, ti, tf, tl, jf, ring, jring, Phi, G0, G1, Cp, Dp, xp, xr, rl, Mr, xcr, xci, cl, Mc,

@@ -28,6 +28,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from fopidlab.sim.kernel_key import keyed
 from fopidlab.sim.kernel_steps import _backlash, _pick
 from fopidlab.sim.loop import _FASTMATH
 from fopidlab.sim.slp import compile_with_slp, fma
@@ -57,6 +58,7 @@ _U60 = np.uint64(60); _U61 = np.uint64(61); _U62 = np.uint64(62); _U63 = np.uint
 
 @compile_with_slp
 @numba.njit(cache=True, fastmath=_NO_CONTRACT, _nrt=False)
+@keyed
 def _tile_steps(
     nc, ti, tf, tl, ring, jring, Phi, G0, G1, Cp, Dp, xp, xr, rl, Mr, xcr, xci, cl, Mc, y, u, v,
     u_last, clip, acc, nls, prm, drb, dy_eff, ussb, r, rec_y, rec_u, rec_v, cand, full, nb, lo, hi,
