@@ -81,9 +81,13 @@ def _pack_rows(
     P = len(modes)
     nblk = (P + block - 1) // block
     nlv = len(hs)
-    coeffs = np.empty((nlv, 6, *modes.poles.shape), complex)  # (nlv, 6, P, M)
-    for i, h in enumerate(hs):
-        a, g, b_r, b1 = mode_coefficients(modes, h)
+    levels = [mode_coefficients(modes, h) for h in hs]
+    # real arrays where every coefficient is real (a PID's, a FOPID's with mu <= 1: the same values, half the
+    # bytes to fill and gather: the bench's P 1000 FOPID packing 9.2 ms, 12.0 ms complex)
+    rows = [*(x for lv in levels for x in lv), *(windup or ())]
+    dtype = complex if any(np.iscomplexobj(x) for x in rows) else float
+    coeffs = np.empty((nlv, 6, *modes.poles.shape), dtype)  # (nlv, 6, P, M)
+    for i, (a, g, b_r, b1) in enumerate(levels):
         coeffs[i, :4] = a, g, b_r, b1
         coeffs[i, 4] = np.where(modes.drive_e & (modes.c != 0), -b1, 0.0)
         coeffs[i, 5] = 0.0 if windup is None else windup[i]
