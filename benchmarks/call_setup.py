@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import sys
 import time
+from typing import Any
 
 import numpy as np
 
 import benchmarks.kernel_bench as kb
-import fopidlab.sim.engine as engine
 from fopidlab.sim.engine import EarlyStop, SimulationSettings, simulate
 
 
@@ -31,20 +31,13 @@ def main(argv: list[str]) -> None:
     s = SimulationSettings(t_final=20.0)
     thetas = [rng.uniform(lo, hi, (P, len(lo))) for _ in range(n)]
     spent = [0.0]
-    kernel_for_codes = engine.kernel_for_codes
 
-    def timed(codes: np.ndarray):  # the kernel, its call timed
-        kernel = kernel_for_codes(codes)
+    def timed(kernel: Any, args: tuple[Any, ...]) -> None:  # the kernel, its call timed
+        t = time.thread_time()
+        kernel(*args)
+        spent[0] += time.thread_time() - t
 
-        def call(*args):
-            t = time.thread_time()
-            kernel(*args)
-            spent[0] += time.thread_time() - t
-
-        return call
-
-    engine.kernel_for_codes = timed  # type: ignore[assignment]
-    try:
+    with kb.kernel_calls(timed):
         simulate(loop, thetas[0], s)  # compile / load the cache
         spent[0] = 0.0
         t = time.thread_time()
@@ -52,8 +45,6 @@ def main(argv: list[str]) -> None:
             simulate(loop, th, s)
         total = (time.thread_time() - t) / n
         kern = spent[0] / n
-    finally:
-        engine.kernel_for_codes = kernel_for_codes
     stop = EarlyStop((1.0, 0.0, 0.0, 0.0), np.full(P, -1.0))
     best = np.inf
     for _ in range(5):

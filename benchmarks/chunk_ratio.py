@@ -17,7 +17,6 @@ from typing import Any
 import numpy as np
 
 import benchmarks.kernel_bench as kb
-import fopidlab.sim.engine as eng
 import fopidlab.sim.kernel as K
 from fopidlab.models.nonlinearities import rebind_globals
 from fopidlab.sim.engine import SimulationSettings, simulate
@@ -29,38 +28,30 @@ def main(argv: list[str]) -> None:
     current: list[Any] = [None]
     kernel_s = [0.0]
 
-    def timed(codes: np.ndarray) -> Any:
-        kernel = current[0]
+    def timed(_kernel: Any, args: tuple[Any, ...]) -> None:  # the variant under test, its call timed
+        t = time.thread_time()
+        current[0](*args)
+        kernel_s[0] += time.thread_time() - t
 
-        def call(*args: Any) -> None:
-            t = time.thread_time()
-            kernel(*args)
-            kernel_s[0] += time.thread_time() - t
-
-        return call
-
-    eng.kernel_for_codes = timed  # type: ignore[assignment]
     rng = np.random.default_rng(0)
     lo, hi = np.array(list(kb.BOUNDS["fopid"].values())).T
     loop = kb.bench_loop("fopid")
-    for kernel in variants.values():  # compile / load
-        current[0] = kernel
-        simulate(loop, rng.uniform(lo, hi, (4, 5)), SimulationSettings(t_final=0.05))
-    for P in sizes:
-        thetas = rng.uniform(lo, hi, (P, 5))
-        best: dict[str, tuple[float, float]] = {}
-        for _ in range(3):
-            for name, kernel in variants.items():
-                current[0] = kernel
-                kernel_s[0] = 0.0
-                t = time.thread_time()
-                simulate(loop, thetas, SimulationSettings())
-                best[name] = min(best.get(name, (np.inf, np.inf)), (time.thread_time() - t, kernel_s[0]))
-        print(
-            f"P {P}: "
-            + ", ".join(f"{n} call {c * 1e3:.1f} ms (kernel {k * 1e3:.1f} ms)" for n, (c, k) in best.items()),
-            flush=True,
-        )
+    with kb.kernel_calls(timed):
+        for kernel in variants.values():  # compile / load
+            current[0] = kernel
+            simulate(loop, rng.uniform(lo, hi, (4, 5)), SimulationSettings(t_final=0.05))
+        for P in sizes:
+            thetas = rng.uniform(lo, hi, (P, 5))
+            best: dict[str, tuple[float, float]] = {}
+            for _ in range(3):
+                for name, kernel in variants.items():
+                    current[0] = kernel
+                    kernel_s[0] = 0.0
+                    t = time.thread_time()
+                    simulate(loop, thetas, SimulationSettings())
+                    best[name] = min(best.get(name, (np.inf, np.inf)), (time.thread_time() - t, kernel_s[0]))
+            parts = (f"{n} call {c * 1e3:.1f} ms (kernel {k * 1e3:.1f} ms)" for n, (c, k) in best.items())
+            print(f"P {P}: " + ", ".join(parts), flush=True)
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -50,6 +50,7 @@ from typing import Any
 import numba
 import numpy as np
 
+import fopidlab.sim.engine as engine
 from fopidlab.models.controllers import FOPID, PID, Controller
 from fopidlab.models.discrete import DiscreteFOPID
 from fopidlab.models.nonlinearities import Backlash
@@ -66,7 +67,7 @@ from fopidlab.sim.engine import (
 from fopidlab.tuning.costs import get_cost
 from fopidlab.tuning.problem import costs_only_settings
 
-__all__ = ["BOUNDS", "KINDS", "bench_loop", "find_reference", "run_bench"]
+__all__ = ["BOUNDS", "KINDS", "bench_loop", "find_reference", "kernel_calls", "run_bench"]
 
 #: the timed cases: the paper's two tuning loops, then the PID loop on a reference record, with a plant
 #: per candidate, under a sampled controller, and on a fractional plant (issue 21: the PID loop with the DC
@@ -84,6 +85,24 @@ BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
     "fopid": {"kp": (0.0, 75.0), "ki": (0.0, 75.0), "kd": (0.0, 75.0), "lam": (0.0, 1.0), "mu": (0.0, 1.0)},
     "fopid2": {"kp": (0.0, 75.0), "ki": (0.0, 75.0), "kd": (0.0, 75.0), "lam": (0.0, 2.0), "mu": (0.0, 2.0)},
 }
+
+
+@contextlib.contextmanager
+def kernel_calls(on_call: Callable[[Any, tuple[Any, ...]], Any]) -> Iterator[None]:
+    """Within the block, every kernel call :func:`simulate` makes goes to ``on_call(kernel, args)`` instead
+    (``kernel``: the one it would have called; ``on_call`` runs it, times it, records it or stubs it): how
+    the benchmarks time or capture the kernel apart from the setup around it."""
+    real = engine.kernel_for_codes
+
+    def intercepted(codes: np.ndarray, kernel: Any = None) -> Any:
+        chosen = real(codes, kernel)
+        return lambda *args: on_call(chosen, args)
+
+    engine.kernel_for_codes = intercepted
+    try:
+        yield
+    finally:
+        engine.kernel_for_codes = real
 
 
 def bench_loop(kind: str) -> Loop:

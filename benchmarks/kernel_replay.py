@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 
 import benchmarks.kernel_bench as kb
-import fopidlab.sim.engine as engine
 from fopidlab.sim.engine import SimulationSettings, simulate
 from fopidlab.sim.kernel import kernel_for_codes
 from fopidlab.tuning.costs import get_cost
@@ -42,22 +41,13 @@ def capture(kind: str, population: int, path: Path, costs_only: bool = False) ->
     if costs_only:
         settings = costs_only_settings(settings, get_cost("ISE"))
     calls: list[tuple[Any, ...]] = []
-    real = engine.kernel_for_codes
 
-    def recording(codes: np.ndarray) -> Any:
-        kernel = real(codes)
+    def recording(kernel: Any, args: tuple[Any, ...]) -> None:
+        calls.append(args)
+        kernel(*args)
 
-        def call(*args: Any) -> Any:
-            calls.append(args)
-            return kernel(*args)
-
-        return call
-
-    engine.kernel_for_codes = recording  # type: ignore[assignment]
-    try:
+    with kb.kernel_calls(recording):
         simulate(loop, thetas, settings)
-    finally:
-        engine.kernel_for_codes = real
     path.write_bytes(pickle.dumps(calls))
     return len(calls)
 

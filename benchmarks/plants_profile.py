@@ -20,7 +20,6 @@ from typing import Any
 import numpy as np
 
 import benchmarks.kernel_bench as kb
-import fopidlab.sim.engine as eng
 from fopidlab.sim.engine import SimulationSettings, simulate
 
 #: the kernel's arguments by name (:func:`fopidlab.sim.kernel._kernel`), those the variants replace
@@ -34,16 +33,10 @@ def _capture(kind: str, P: int, T: float) -> tuple[Any, tuple, float]:
     """The kernel and its arguments of a ``simulate`` call of the bench case ``kind``, and the call's
     thread time (setup included; best of 3)."""
     seen: dict[str, Any] = {}
-    orig = eng.kernel_for_codes
 
-    def capturing(codes: np.ndarray, kernel: Any = None) -> Any:
-        k = orig(codes, kernel)
-
-        def call(*args: Any) -> None:
-            seen["kernel"], seen["args"] = k, args
-            k(*args)
-
-        return call
+    def capturing(kernel: Any, args: tuple[Any, ...]) -> None:
+        seen["kernel"], seen["args"] = kernel, args
+        kernel(*args)
 
     rng = np.random.default_rng(0)
     lo, hi = np.array(list(kb.BOUNDS["pid"].values())).T
@@ -51,16 +44,13 @@ def _capture(kind: str, P: int, T: float) -> tuple[Any, tuple, float]:
     s = SimulationSettings(t_final=T)
     loop = kb.bench_loop(kind)
     sk, extra = kb._case(kind, s, P, np.random.default_rng(1))
-    eng.kernel_for_codes = capturing
-    try:
+    with kb.kernel_calls(capturing):
         simulate(loop, thetas, sk, **extra)
         call_s = np.inf
         for _ in range(3):
             t = time.thread_time()
             simulate(loop, thetas, sk, **extra)
             call_s = min(call_s, time.thread_time() - t)
-    finally:
-        eng.kernel_for_codes = orig
     return seen["kernel"], seen["args"], call_s
 
 

@@ -19,7 +19,6 @@ from collections.abc import Callable
 import numpy as np
 
 import benchmarks.kernel_bench as kb
-import fopidlab.sim.engine as eng
 from fopidlab.models.plants import DcMotorPlant
 from fopidlab.sim.engine import SimulationSettings, simulate
 
@@ -43,9 +42,7 @@ def main(argv: list[str]) -> None:
     thetas = np.random.default_rng(0).uniform(lo, hi, (P, len(lo)))
     sk, extra = kb._case("plants", s, P, np.random.default_rng(1))
     plants = extra["plants"]
-    orig = eng.kernel_for_codes
-    eng.kernel_for_codes = lambda codes, kernel=None: lambda *a: None
-    try:
+    with kb.kernel_calls(lambda kernel, args: None):  # the kernel stubbed: the setup alone
         simulate(loop, thetas, sk, plants=plants)
         simulate(loop, thetas, sk)
         pid = _best(lambda: simulate(loop, thetas, sk), rounds)
@@ -54,8 +51,6 @@ def main(argv: list[str]) -> None:
         new = _best(lambda: simulate(loop, thetas, sk, plants=next(fresh)), rounds)
         ten = [plants[i % 10] for i in range(P)]
         repeated = _best(lambda: simulate(loop, thetas, sk, plants=ten), rounds)
-    finally:
-        eng.kernel_for_codes = orig
     print(f"setup ms (kernel stubbed, best of {rounds}): pid {pid:.2f}, plants: same objects {same:.2f}, "
           f"new objects {new:.2f}, 10 objects repeated {repeated:.2f}")  # fmt: skip
 
