@@ -34,6 +34,24 @@ def test_operator_is_the_stribeck_curve():
     np.testing.assert_array_equal(Stribeck(Fc=1.5, Fs=1.5, vs=1.0).apply(w), Relay(M=1.5).apply(w))
 
 
+def test_operator_past_the_dip_underflow_is_the_formula_bit_for_bit():
+    """Past (u / vs)^2 = 746 the operator skips exp: e^-746 < 2^-1075, so exp (glibc's, which math.exp and
+    the compiled operator call) rounds it to 0 exactly, and the skip changes no bit. Here the compiled
+    operator (nl_step, the kernel's dispatch) against the formula with math.exp on both sides of the
+    threshold and through exp's subnormal range (r^2 708-745), at Fc = 0 and Fs = 1e300 too (where the
+    subnormal dip alone is the level: a threshold inside that range fails here). The skip is what makes a
+    friction loop's small blocks fast: glibc's exp takes its underflow path for arguments under -708 (the
+    diagnosis' servo replays, docs/performance.md round 19)."""
+    for fc, fs, vs, b in ((1.0, 1.8, 0.5, 0.2), (0.0, 1e300, 0.01, 0.0), (0.3, 0.3, 2.0, 0.0)):
+        params = Stribeck(Fc=fc, Fs=fs, vs=vs, b=b).params()
+        for r in (*np.linspace(26.0, 28.0, 401), 27.31, 27.313, 27.314, 30.0, 1e3, 1e200):
+            for u in (r * vs, -r * vs):
+                want = math.copysign(1.0, u) * (fc + (fs - fc) * math.exp(-(u / vs) * (u / vs))) + b * u
+                got, _ = nl_step(NL_STRIBECK, params, u, 0.0)
+                assert got == want or (math.isnan(got) and math.isnan(want)), (fc, fs, vs, u, got, want)
+    assert math.exp(-746.0) == 0.0 and math.exp(-745.0) > 0.0  # the threshold's premise, on this libm
+
+
 def test_analytic_describing_function_matches_numeric_and_quadrature():
     """N(X) = 4 Fc / (pi X) + 4 (Fs - Fc) D(X / vs) / (pi X (X / vs)) + b (D Dawson's integral, derived in
     Stribeck._df) against (a) the numeric first harmonic of the operator (the project's fallback) and (b)

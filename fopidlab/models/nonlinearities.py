@@ -555,7 +555,9 @@ class Stribeck(Nonlinearity):
     def operator(p0, p1, p2, p3, u, state):
         # vs <= 0 (never from a config: rule "pos") is read as no Stribeck dip, without a division by zero
         r = u / p2 if p2 > 0.0 else 0.0
-        dip = math.exp(-r * r) if p2 > 0.0 else 0.0
+        rr = r * r
+        # (past r^2 = 746 the dip is exp's exact 0: e^-746 < 2^-1075, half the least subnormal)
+        dip = math.exp(-rr) if p2 > 0.0 and rr < 746.0 else 0.0
         return np.sign(u) * (p0 + (p1 - p0) * dip) + p3 * u, state
 
     def _df(self, X):
