@@ -174,35 +174,32 @@ def replay(path: Path, calls: int, lanes: int | None = None) -> tuple[float, int
     """(ms of thread time a kernel call, calls replayed per round) over ``calls`` rounds of the captured
     calls (those of ``lanes`` candidates only, if given), after one untimed round and the perf map."""
     keep_objects()
-    from fopidlab.sim.kernel import kernel_for_codes
+    from benchmarks.kernel_replay import loaded
 
-    captured = pickle.loads(path.read_bytes())
-    if lanes is not None:
-        captured = [a for a in captured if a[17].shape[0] == lanes]  # (argument 17: dr, one per candidate)
-    if not captured:
+    pairs = loaded(path, lanes)
+    if not pairs:
         raise SystemExit(f"no kernel call of {lanes} candidate(s) in {path}")
-    kernels = [kernel_for_codes(a[19]) for a in captured]  # (argument 19: the chain's codes)
-    for kernel, args in zip(kernels, captured, strict=True):
-        kernel(*args)
     write_perf_map()
     t = time.thread_time()
     for _ in range(calls):
-        for kernel, args in zip(kernels, captured, strict=True):
+        for kernel, args in pairs:
             kernel(*args)
-    return 1e3 * (time.thread_time() - t) / (calls * len(captured)), len(captured)
+    return 1e3 * (time.thread_time() - t) / (calls * len(pairs)), len(pairs)
 
 
 def main(argv: list[str]) -> None:
-    if len(argv) == 7 and argv[0] == "capture":
-        n = capture(argv[1], argv[2], int(argv[3]), float(argv[4]), int(argv[5]), Path(argv[6]))
-        print(f"{n} kernel call(s) -> {argv[6]}")
-    elif len(argv) in (2, 3, 4) and argv[0] == "replay":
-        rounds = int(argv[2]) if len(argv) > 2 else 10
-        ms, n = replay(Path(argv[1]), rounds, int(argv[3]) if len(argv) > 3 else None)
+    command, args = (argv[0], argv[1:]) if argv else ("", [])
+    if command == "capture" and len(args) == 6:
+        n = capture(args[0], args[1], int(args[2]), float(args[3]), int(args[4]), Path(args[5]))
+        print(f"{n} kernel call(s) -> {args[5]}")
+        return
+    if command == "replay" and 1 <= len(args) <= 3:
+        rounds = int(args[1]) if len(args) > 1 else 10
+        ms, n = replay(Path(args[0]), rounds, int(args[2]) if len(args) > 2 else None)
         print(f"{n} call(s) a round, {ms:.3f} ms a call (perf map: /tmp/perf-{os.getpid()}.map)")
-    else:
-        print(__doc__, file=sys.stderr)
-        raise SystemExit(2)
+        return
+    print(__doc__, file=sys.stderr)
+    raise SystemExit(2)
 
 
 if __name__ == "__main__":

@@ -52,16 +52,25 @@ def capture(kind: str, population: int, path: Path, costs_only: bool = False) ->
     return len(calls)
 
 
+def loaded(path: Path, lanes: int | None = None) -> list[tuple[Any, tuple[Any, ...]]]:
+    """(kernel, arguments) of each captured call of ``path`` (of ``lanes`` candidates only, if given), each
+    run once, untimed: the compilation, or the loading of numba's cache, is behind them."""
+    captured = pickle.loads(path.read_bytes())
+    if lanes is not None:
+        captured = [args for args in captured if args[17].shape[0] == lanes]  # (argument 17: dr)
+    pairs = [(kernel_for_codes(args[19]), args) for args in captured]  # (argument 19: the chain's codes)
+    for kernel, args in pairs:
+        kernel(*args)
+    return pairs
+
+
 def replay(path: Path, calls: int = 10) -> float:
     """The least thread time (s) of replaying the captured kernel calls, over ``calls`` replays."""
-    captured = pickle.loads(path.read_bytes())
-    kernels = [kernel_for_codes(args[19]) for args in captured]  # (argument 19: the chain's codes)
-    for kernel, args in zip(kernels, captured, strict=True):
-        kernel(*args)
+    pairs = loaded(path)
     best = np.inf
     for _ in range(calls):
         t = time.thread_time()
-        for kernel, args in zip(kernels, captured, strict=True):
+        for kernel, args in pairs:
             kernel(*args)
         best = min(best, time.thread_time() - t)
     return float(best)
