@@ -75,7 +75,7 @@ def _symbols(obj: bytes) -> list[tuple[int, int, str, str]]:
 
 
 def short_name(mangled: str) -> str:
-    """``module:function`` of a numba-mangled name (``_ZN8fopidlab3sim12kernel_steps11_plant_step3__...``)."""
+    """``module:function`` of a numba-mangled name (``_ZN8fopidlab3sim12kernel_steps26_plant_step3__...``)."""
     rest = mangled.removeprefix("cfunc.")
     if not rest.startswith("_ZN"):
         return mangled[:80]
