@@ -129,32 +129,16 @@ def dump_objects(folder: Path) -> list[Path]:
 @contextmanager
 def kernel_calls_recorded(calls: list[tuple[Any, ...]]) -> Iterator[None]:
     """Within the block every kernel call of the engine (closed loops and the open loop) runs as usual and
-    a copy of its argument tuple, taken before the call, is appended to ``calls``."""
-    import fopidlab.sim.engine as engine
-    import fopidlab.sim.open_loop as open_loop
+    a copy of its argument tuple, taken before the call, is appended to ``calls``
+    (:func:`benchmarks.kernel_bench.kernel_calls`)."""
+    from benchmarks.kernel_bench import kernel_calls
 
-    modules = (engine, open_loop)
-    real = [m.kernel_for_codes for m in modules]
+    def recording(kernel: Any, args: tuple[Any, ...]) -> Any:
+        calls.append(copy.deepcopy(args))  # (before the call: a kernel writes some of its inputs)
+        return kernel(*args)
 
-    def recording(choose: Any) -> Any:
-        def kernel_for_codes(codes: Any, kernel: Any = None) -> Any:
-            chosen = choose(codes, kernel)
-
-            def call(*args: Any) -> Any:
-                calls.append(copy.deepcopy(args))  # (before the call: a kernel writes some of its inputs)
-                return chosen(*args)
-
-            return call
-
-        return kernel_for_codes
-
-    for m, r in zip(modules, real, strict=True):
-        m.kernel_for_codes = recording(r)
-    try:
+    with kernel_calls(recording):
         yield
-    finally:
-        for m, r in zip(modules, real, strict=True):
-            m.kernel_for_codes = r
 
 
 def capture(scenario: str, hidden: str, seed: int, noise: float, n: int, path: Path) -> int:

@@ -89,20 +89,29 @@ BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
 
 @contextlib.contextmanager
 def kernel_calls(on_call: Callable[[Any, tuple[Any, ...]], Any]) -> Iterator[None]:
-    """Within the block, every kernel call :func:`simulate` makes goes to ``on_call(kernel, args)`` instead
-    (``kernel``: the one it would have called; ``on_call`` runs it, times it, records it or stubs it): how
-    the benchmarks time or capture the kernel apart from the setup around it."""
-    real = engine.kernel_for_codes
+    """Within the block, every kernel call the engine makes (:func:`simulate` and the open loop of
+    :func:`fopidlab.sim.open_loop.simulate_open_loop`) goes to ``on_call(kernel, args)`` instead (``kernel``:
+    the one it would have called; ``on_call`` runs it, times it, records it or stubs it): how the
+    benchmarks time or capture the kernel apart from the setup around it."""
+    import fopidlab.sim.open_loop as open_loop
 
-    def intercepted(codes: np.ndarray, kernel: Any = None) -> Any:
-        chosen = real(codes, kernel)
-        return lambda *args: on_call(chosen, args)
+    modules = (engine, open_loop)
+    real = [m.kernel_for_codes for m in modules]
 
-    engine.kernel_for_codes = intercepted
+    def intercepting(choose: Any) -> Any:
+        def intercepted(codes: np.ndarray, kernel: Any = None) -> Any:
+            chosen = choose(codes, kernel)
+            return lambda *args: on_call(chosen, args)
+
+        return intercepted
+
+    for m, r in zip(modules, real, strict=True):
+        m.kernel_for_codes = intercepting(r)
     try:
         yield
     finally:
-        engine.kernel_for_codes = real
+        for m, r in zip(modules, real, strict=True):
+            m.kernel_for_codes = r
 
 
 def bench_loop(kind: str) -> Loop:
