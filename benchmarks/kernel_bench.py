@@ -95,7 +95,7 @@ def kernel_calls(on_call: Callable[[Any, tuple[Any, ...]], Any]) -> Iterator[Non
     benchmarks time or capture the kernel apart from the setup around it."""
     import fopidlab.sim.open_loop as open_loop
 
-    modules = (engine, open_loop)
+    modules: tuple[ModuleType, ...] = (engine, open_loop)
     real = [m.kernel_for_codes for m in modules]
 
     def intercepting(choose: Any) -> Any:
@@ -106,12 +106,12 @@ def kernel_calls(on_call: Callable[[Any, tuple[Any, ...]], Any]) -> Iterator[Non
         return intercepted
 
     for m, r in zip(modules, real, strict=True):
-        m.kernel_for_codes = intercepting(r)
+        setattr(m, "kernel_for_codes", intercepting(r))  # noqa: B010 (a module's attribute, typed loosely)
     try:
         yield
     finally:
         for m, r in zip(modules, real, strict=True):
-            m.kernel_for_codes = r
+            setattr(m, "kernel_for_codes", r)  # noqa: B010
 
 
 def bench_loop(kind: str) -> Loop:
