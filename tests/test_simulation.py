@@ -438,3 +438,60 @@ def test_fused_plant_step_is_the_generic_step_bit_for_bit(n, Dp):
         plant_step(*generic, Dp, x_g, xt, w0, w1, y_g, n + 1, nb)
         assert np.array_equal(x_f, x_g[:n]) and np.array_equal(y_f, y_g)
     assert np.all(x_g[n] == 0.0)
+
+
+def _modal_phi(n: int, rng: np.random.Generator) -> np.ndarray:
+    """A tridiagonal Phi as a fractional plant's modal realization discretizes: real poles on the diagonal
+    and 2 x 2 blocks of complex pairs (every third state starts one), zero elsewhere."""
+    Phi = np.diag(rng.uniform(0.2, 0.99, n))
+    for i in range(0, n - 1, 3):
+        Phi[i, i + 1], Phi[i + 1, i] = rng.uniform(-0.3, 0.3, 2)
+    return Phi
+
+
+@pytest.mark.parametrize("kind", ["shared", "each_c", "each"])
+@pytest.mark.parametrize("n", [4, 7, 33])
+def test_band_plant_step_is_the_dense_nest_bit_for_bit(n, kind):
+    """A tridiagonal Phi (the modal realization of fractional plants: ~30 states, docs/performance.md round
+    21) steps by :func:`_plant_step_band`, three products a state instead of n: its states and outputs must
+    be the dense nest's (plant_step, _plant_step_c, plant_step_each) to the last bit, step after step, for a
+    plant shared by the block, with C and D per candidate, and wholly per candidate. And the kernel's test
+    for the band: true for such a Phi at every level, false with one entry off it."""
+    from fopidlab.sim.kernel_steps import (
+        _plant_step_band,
+        _plant_step_c,
+        _tridiagonal,
+        plant_step_each,
+    )
+
+    rng = np.random.default_rng(n)
+    nb, b0, steps = 37, 5, 40
+    P = b0 + nb
+    if kind == "each":
+        Phi = np.stack([_modal_phi(n, rng) for _ in range(P)], axis=2)
+        G0, G1 = rng.standard_normal((n, P)), rng.standard_normal((n, P))
+    else:
+        Phi = _modal_phi(n, rng)[:, :, None]
+        G0, G1 = rng.standard_normal((n, 1)), rng.standard_normal((n, 1))
+    shared = kind == "shared"
+    Cp = rng.standard_normal((n, 1 if shared else P))
+    Dp = rng.standard_normal(1 if shared else P)
+    x_b = rng.standard_normal((n, nb))
+    x_d = x_b.copy()
+    xt, y_b, y_d = np.empty((n, nb)), np.empty(nb), np.empty(nb)
+    for _ in range(steps):
+        w0, w1 = rng.standard_normal(nb), rng.standard_normal(nb)
+        _plant_step_band(Phi, G0, G1, Cp, Dp, x_b, xt, w0, w1, y_b, n, nb, b0, kind == "each", not shared)
+        if kind == "each":
+            lanes = slice(b0, b0 + nb)
+            plant_step_each(Phi[:, :, lanes], G0[:, lanes], G1[:, lanes], Cp[:, lanes], Dp[lanes], x_d, xt,
+                            w0, w1, y_d, n, nb)  # fmt: skip
+        elif kind == "each_c":
+            _plant_step_c(Phi[:, :, 0], G0[:, 0], G1[:, 0], Cp, Dp, x_d, xt, w0, w1, y_d, n, nb, b0, False)
+        else:
+            plant_step(Phi[:, :, 0], G0[:, 0], G1[:, 0], Cp[:, 0], Dp[0], x_d, xt, w0, w1, y_d, n, nb)
+        assert x_b.tobytes() == x_d.tobytes() and y_b.tobytes() == y_d.tobytes()
+    levels = np.stack([Phi, Phi])
+    assert _tridiagonal(levels)
+    levels[1, n - 1, 0, -1] = 1e-300  # one entry two places off the band, at one level and candidate
+    assert not _tridiagonal(levels)

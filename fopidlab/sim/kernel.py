@@ -43,12 +43,14 @@ from fopidlab.sim.kernel_steps import (
     _plant_c3,
     _plant_each3,
     _plant_step3,
+    _plant_step_band,
     _plant_step_c,
     _plant_step_each,
     _record,
     _sampled_costs,
     _sampled_output,
     _sampled_update,
+    _tridiagonal,
     _write_lane,
     _zero_lane,
     noise_at,
@@ -127,6 +129,7 @@ def _kernel(
     each = Phi_l.shape[3] > 1
     each_c = Cp.shape[1] > 1  # C, D (and the initial state) per candidate; Phi, G0, G1 too where ``each``
     each_delay = Lp.shape[0] > 1
+    band = n > 3 and _tridiagonal(Phi_l)  # a modal plant (a fractional one's): ~3n products a step, not n^2
     Mr = real_l.shape[3]
     Mc = cplx_l.shape[4]
     S = codes.shape[0]
@@ -459,8 +462,9 @@ def _kernel(
                     nc = kc._chunk_len(kk, nsteps, step, check_mask, n_total, Di)
                     if nc >= 2:
                         kc._chunk_plant(
-                            nc, kidx, Di, f, R, ring, jring, jflag, du, dyo, each, each_c, fused_each, Phi,
-                            G0, G1, Phi1, G01, G11, Cp, Dp, Cp1, Dp1, xp, xtmp, w0, w1, y, Yb, n, nb, b0,
+                            nc, kidx, Di, f, R, ring, jring, jflag, du, dyo, each, each_c, fused_each,
+                            Phi, G0, G1, Phi1, G01, G11, Cp, Dp, Cp1, Dp1, xp, xtmp, w0, w1, y, Yb, n, nb, b0,
+                            band,
                         )  # fmt: skip
                         if nc == 8:  # (unrolled: the states and coefficients in registers over the chunk)
                             for c in range(8):
@@ -561,7 +565,9 @@ def _kernel(
                         for j in range(nb):
                             w0[j] += du
                             w1[j] += du
-                    if each:
+                    if band:
+                        _plant_step_band(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, each, each_c)
+                    elif each:
                         _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
                     else:
                         plant_step(Phi1, G01, G11, Cp1, Dp1, xp, xtmp, w0, w1, ynew, n, nb)
@@ -622,7 +628,9 @@ def _kernel(
                             w0[j] += du
                             w1[j] += du
                     # -- plant
-                    if each and fused_each and n == 3:  # (_plant_step_each's fused pass, one call less)
+                    if band:
+                        _plant_step_band(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, each, each_c)
+                    elif each and fused_each and n == 3:  # (_plant_step_each's fused pass, one call less)
                         _plant_each3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0)
                     elif each:
                         _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)

@@ -26,7 +26,7 @@ import numba
 from fopidlab.models.nonlinearities import NL_BACKLASH, NL_SATURATION, nl_step_scalar
 from fopidlab.sim.kernel_key import keyed
 from fopidlab.sim.kernel_ring import _read_delayed, _store_sample
-from fopidlab.sim.kernel_steps import _plant_step_c, _plant_step_each, plant_step
+from fopidlab.sim.kernel_steps import _plant_step_band, _plant_step_c, _plant_step_each, plant_step
 from fopidlab.sim.loop import _FASTMATH
 
 #: the longest chunk (steps; a chunk of this length takes the unrolled :func:`_chunk_modes8`): ``Yb``
@@ -54,10 +54,10 @@ def _chunk_len(kk, nsteps, step, check_mask, n_total, Di):
 @keyed
 def _chunk_plant(
     nc, kidx, Di, f, R, ring, jring, jflag, du, dyo, each, each_c, fused_each,
-    Phi, G0, G1, Phi1, G01, G11, Cp, Dp, Cp1, Dp1, xp, xtmp, w0, w1, y, Yb, n, nb, b0,
+    Phi, G0, G1, Phi1, G01, G11, Cp, Dp, Cp1, Dp1, xp, xtmp, w0, w1, y, Yb, n, nb, b0, band,
 ):  # fmt: skip
     """The plant's ``nc`` steps of a chunk (the kernel's shared-delay read, d_u, the plant, d_y): ``Yb[0]``
-    y, step c's output into ``Yb[c + 1]``."""
+    y, step c's output into ``Yb[c + 1]`` (``band``: Phi tridiagonal, the kernel's ``_plant_step_band``)."""
     for j in range(nb):
         Yb[0, j] = y[j]
     sk = kidx % R
@@ -73,7 +73,9 @@ def _chunk_plant(
                 w0[j] += du
                 w1[j] += du
         ynew = Yb[c + 1]
-        if each:
+        if band:
+            _plant_step_band(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, each, each_c)
+        elif each:
             _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)
         elif each_c:
             _plant_step_c(Phi1, G01, G11, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused_each)

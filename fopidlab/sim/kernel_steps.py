@@ -388,6 +388,88 @@ def _plant_step_c(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused)
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 @keyed
+def _tridiagonal(Phi_l):
+    """Whether every level's Phi (levels, n, n, P) is zero off its three central diagonals: a fractional
+    plant's modal realization (its real poles on the diagonal, a complex pair a 2 x 2 block), where
+    :func:`_plant_step_band` does the dense nest's work of ~3n products instead of n^2."""
+    L, n, _, P = Phi_l.shape
+    for lv in range(L):
+        for i in range(n):
+            for l in range(n):
+                if l + 1 < i or l > i + 1:
+                    for c in range(P):
+                        if Phi_l[lv, i, l, c] != 0.0:
+                            return False
+    return True
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
+def _plant_step_band(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, each, each_c):
+    """The plant step of a tridiagonal Phi (:func:`_tridiagonal`; ``Phi`` (n, n, P or 1), ``G0``, ``G1``
+    (n, P or 1), ``Cp`` (n, P or 1), ``Dp`` (P or 1), the block at ``b0``; n >= 2): :func:`plant_step`'s,
+    :func:`_plant_step_c`'s or :func:`plant_step_each`'s nest (``each``: the plant per candidate,
+    ``each_c``: C and D per candidate), its operations in its order, less the products by Phi's exact zeros
+    off the band. Those add +-0 to a finite sum, so the values are the nest's (the kernel's ``nsz`` leaves
+    the sign of a zero unspecified in both); only a state already infinite, which the divergence check
+    ends, would have spread a NaN through them. A shared plant's new states take one pass over the block
+    each (the nest's n + 1), the output and the copy a second."""
+    ub0 = uint64(b0)
+    for i in range(n):
+        lo = i - 1 if i > 0 else 0
+        hi = i + 2 if i + 2 <= n else n
+        if each:
+            for j in range(uint64(nb)):
+                c = ub0 + j
+                t = G0[i, c] * w0[j] + G1[i, c] * w1[j]
+                for l in range(lo, hi):
+                    t += Phi[i, l, c] * xp[l, j]
+                xtmp[i, j] = t
+            continue
+        g0i = G0[i, 0]
+        g1i = G1[i, 0]
+        pm = Phi[i, i - 1, 0] if i > 0 else 0.0
+        pd = Phi[i, i, 0]
+        pu = Phi[i, i + 1, 0] if i + 1 < n else 0.0
+        if i == 0:
+            for j in range(nb):
+                t = g0i * w0[j] + g1i * w1[j]
+                t += pd * xp[i, j]
+                t += pu * xp[i + 1, j]
+                xtmp[i, j] = t
+        elif i + 1 < n:
+            for j in range(nb):
+                t = g0i * w0[j] + g1i * w1[j]
+                t += pm * xp[i - 1, j]
+                t += pd * xp[i, j]
+                t += pu * xp[i + 1, j]
+                xtmp[i, j] = t
+        else:
+            for j in range(nb):
+                t = g0i * w0[j] + g1i * w1[j]
+                t += pm * xp[i - 1, j]
+                t += pd * xp[i, j]
+                xtmp[i, j] = t
+    if each or each_c:
+        for j in range(uint64(nb)):
+            ynew[j] = Dp[ub0 + j] * w1[j]
+        for i in range(n):
+            for j in range(uint64(nb)):
+                xp[i, j] = xtmp[i, j]
+                ynew[j] += Cp[i, ub0 + j] * xtmp[i, j]
+    else:
+        d = Dp[0]
+        for j in range(nb):
+            ynew[j] = d * w1[j]
+        for i in range(n):
+            ci = Cp[i, 0]
+            for j in range(nb):
+                xp[i, j] = xtmp[i, j]
+                ynew[j] += ci * xtmp[i, j]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
 def _plant_step_each(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused):
     """:func:`plant_step_each` on the block at offset ``b0`` of population-wide arrays (kept out of line: the
     rarer path must not bloat the kernel's hot loop). ``fused``: every plant strictly proper (D = 0) of
