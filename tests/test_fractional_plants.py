@@ -179,3 +179,30 @@ def test_gain_delay_lag_variants_stay_fractional():
     ]
     for q, ref in cases:
         assert np.max(np.abs(q.freq_response(w) - ref) / np.abs(ref)) < 1e-12
+
+
+@pytest.mark.parametrize(
+    "plant",
+    [
+        FopdtAlphaPlant(K=1.0, T=1.0, alpha=0.7, delay=0.01),
+        FopdtAlphaPlant(K=2.0, T=0.5, alpha=1.3),
+        _podlubny(),
+    ],
+    ids=["fopdt_alpha_0.7", "fopdt_alpha_1.3", "podlubny"],
+)
+def test_the_realization_steps_as_a_band(plant):
+    """The realization is modal (real poles on A's diagonal, a complex pair a 2 x 2 block) and its exact
+    discretization at the kernel's sub-step levels keeps Phi tridiagonal, so the kernel steps it by
+    ``_plant_step_band``, ~3n products a state instead of n^2 (docs/performance.md round 21: the bench's
+    30-state case 420 -> ~2,700 sims/s). A realization that lost the structure would still be right, and
+    6x slower: this is its guard."""
+    from fopidlab.sim.kernel_steps import _tridiagonal
+    from fopidlab.sim.plan import _plant_arrays
+
+    A, B, C, D = plant.state_space()
+    assert A.shape[0] > 3
+    Phi = _plant_arrays([plant], [1e-3 / 2**k for k in range(6)], 0.0, 8, {id(plant): (A, B, C, D)})[0]
+    assert _tridiagonal(Phi)
+    assert np.count_nonzero(Phi[0, :, :, 0] - np.diag(np.diag(Phi[0, :, :, 0]))) == np.count_nonzero(
+        A - np.diag(np.diag(A))
+    )  # the complex pairs' blocks, no more
