@@ -416,15 +416,29 @@ def _plant_step_band(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, eac
     each (the nest's n + 1), the output and the copy a second."""
     ub0 = uint64(b0)
     for i in range(n):
-        lo = i - 1 if i > 0 else 0
-        hi = i + 2 if i + 2 <= n else n
-        if each:
-            for j in range(uint64(nb)):
-                c = ub0 + j
-                t = G0[i, c] * w0[j] + G1[i, c] * w1[j]
-                for l in range(lo, hi):
-                    t += Phi[i, l, c] * xp[l, j]
-                xtmp[i, j] = t
+        if each:  # (each of the band's terms written out: an inner loop kept the lanes scalar)
+            if i == 0:
+                for j in range(uint64(nb)):
+                    c = ub0 + j
+                    t = G0[0, c] * w0[j] + G1[0, c] * w1[j]
+                    t += Phi[0, 0, c] * xp[0, j]
+                    t += Phi[0, 1, c] * xp[1, j]
+                    xtmp[0, j] = t
+            elif i + 1 < n:
+                for j in range(uint64(nb)):
+                    c = ub0 + j
+                    t = G0[i, c] * w0[j] + G1[i, c] * w1[j]
+                    t += Phi[i, i - 1, c] * xp[i - 1, j]
+                    t += Phi[i, i, c] * xp[i, j]
+                    t += Phi[i, i + 1, c] * xp[i + 1, j]
+                    xtmp[i, j] = t
+            else:
+                for j in range(uint64(nb)):
+                    c = ub0 + j
+                    t = G0[i, c] * w0[j] + G1[i, c] * w1[j]
+                    t += Phi[i, i - 1, c] * xp[i - 1, j]
+                    t += Phi[i, i, c] * xp[i, j]
+                    xtmp[i, j] = t
             continue
         g0i = G0[i, 0]
         g1i = G1[i, 0]
