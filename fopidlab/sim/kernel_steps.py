@@ -368,7 +368,6 @@ def _plant_step_c(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused)
     if fused and n == 3:  # (the kernel calls the fused pass directly; here for the other callers)
         _plant_c3(Phi, G0, G1, Cp, xp, w0, w1, ynew, nb, b0)
         return
-    ub0 = uint64(b0)
     for i in range(n):
         g0i = G0[i]
         g1i = G1[i]
@@ -378,6 +377,15 @@ def _plant_step_c(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, fused)
             pil = Phi[i, l]
             for j in range(nb):
                 xtmp[i, j] += pil * xp[l, j]
+    _output_each_c(Cp, Dp, xp, xtmp, w1, ynew, n, nb, b0)
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
+def _output_each_c(Cp, Dp, xp, xtmp, w1, ynew, n, nb, b0):
+    """The nest's end with C and D per candidate (the block at ``b0``): ``xp <- xtmp``, ``ynew = D w1 +
+    sum C x`` in the states' order (:func:`_plant_step_c`, :func:`_plant_step_band`)."""
+    ub0 = uint64(b0)
     for j in range(uint64(nb)):
         ynew[j] = Dp[ub0 + j] * w1[j]
     for i in range(n):
@@ -465,12 +473,7 @@ def _plant_step_band(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, eac
                 t += pd * xp[i, j]
                 xtmp[i, j] = t
     if each or each_c:
-        for j in range(uint64(nb)):
-            ynew[j] = Dp[ub0 + j] * w1[j]
-        for i in range(n):
-            for j in range(uint64(nb)):
-                xp[i, j] = xtmp[i, j]
-                ynew[j] += Cp[i, ub0 + j] * xtmp[i, j]
+        _output_each_c(Cp, Dp, xp, xtmp, w1, ynew, n, nb, b0)
     else:
         d = Dp[0]
         for j in range(nb):
