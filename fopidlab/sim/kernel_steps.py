@@ -206,6 +206,14 @@ def plant_step(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb):
             pil = Phi[i, l]
             for j in range(nb):
                 xtmp[i, j] += pil * xp[l, j]
+    _output_shared(Cp, Dp, xp, xtmp, w1, ynew, n, nb)
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
+def _output_shared(Cp, Dp, xp, xtmp, w1, ynew, n, nb):
+    """The nest's end for a shared plant (``Cp`` (n,), ``Dp`` a float): ``xp <- xtmp``, ``ynew = D w1 +
+    sum C x`` in the states' order (:func:`plant_step`, :func:`_plant_step_band`)."""
     for j in range(nb):
         ynew[j] = Dp * w1[j]
     for i in range(n):
@@ -422,32 +430,11 @@ def _plant_step_band(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, eac
     the sign of a zero unspecified in both); only a state already infinite, which the divergence check
     ends, would have spread a NaN through them. A shared plant's new states take one pass over the block
     each (the nest's n + 1), the output and the copy a second."""
-    ub0 = uint64(b0)
+    if each:
+        _band_each(Phi, G0, G1, xp, xtmp, w0, w1, n, nb, b0)
+        _output_each_c(Cp, Dp, xp, xtmp, w1, ynew, n, nb, b0)
+        return
     for i in range(n):
-        if each:  # (each of the band's terms written out: an inner loop kept the lanes scalar)
-            if i == 0:
-                for j in range(uint64(nb)):
-                    c = ub0 + j
-                    t = G0[0, c] * w0[j] + G1[0, c] * w1[j]
-                    t += Phi[0, 0, c] * xp[0, j]
-                    t += Phi[0, 1, c] * xp[1, j]
-                    xtmp[0, j] = t
-            elif i + 1 < n:
-                for j in range(uint64(nb)):
-                    c = ub0 + j
-                    t = G0[i, c] * w0[j] + G1[i, c] * w1[j]
-                    t += Phi[i, i - 1, c] * xp[i - 1, j]
-                    t += Phi[i, i, c] * xp[i, j]
-                    t += Phi[i, i + 1, c] * xp[i + 1, j]
-                    xtmp[i, j] = t
-            else:
-                for j in range(uint64(nb)):
-                    c = ub0 + j
-                    t = G0[i, c] * w0[j] + G1[i, c] * w1[j]
-                    t += Phi[i, i - 1, c] * xp[i - 1, j]
-                    t += Phi[i, i, c] * xp[i, j]
-                    xtmp[i, j] = t
-            continue
         g0i = G0[i, 0]
         g1i = G1[i, 0]
         pm = Phi[i, i - 1, 0] if i > 0 else 0.0
@@ -472,17 +459,41 @@ def _plant_step_band(Phi, G0, G1, Cp, Dp, xp, xtmp, w0, w1, ynew, n, nb, b0, eac
                 t += pm * xp[i - 1, j]
                 t += pd * xp[i, j]
                 xtmp[i, j] = t
-    if each or each_c:
+    if each_c:
         _output_each_c(Cp, Dp, xp, xtmp, w1, ynew, n, nb, b0)
     else:
-        d = Dp[0]
-        for j in range(nb):
-            ynew[j] = d * w1[j]
-        for i in range(n):
-            ci = Cp[i, 0]
-            for j in range(nb):
-                xp[i, j] = xtmp[i, j]
-                ynew[j] += ci * xtmp[i, j]
+        _output_shared(Cp[:, 0], Dp[0], xp, xtmp, w1, ynew, n, nb)
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@keyed
+def _band_each(Phi, G0, G1, xp, xtmp, w0, w1, n, nb, b0):
+    """:func:`_plant_step_band`'s new states for a plant per candidate (candidate ``b0 + j`` in lane j) into
+    ``xtmp``, each of the band's terms written out (a loop over them kept the lanes scalar)."""
+    ub0 = uint64(b0)
+    for i in range(n):
+        if i == 0:
+            for j in range(uint64(nb)):
+                c = ub0 + j
+                t = G0[0, c] * w0[j] + G1[0, c] * w1[j]
+                t += Phi[0, 0, c] * xp[0, j]
+                t += Phi[0, 1, c] * xp[1, j]
+                xtmp[0, j] = t
+        elif i + 1 < n:
+            for j in range(uint64(nb)):
+                c = ub0 + j
+                t = G0[i, c] * w0[j] + G1[i, c] * w1[j]
+                t += Phi[i, i - 1, c] * xp[i - 1, j]
+                t += Phi[i, i, c] * xp[i, j]
+                t += Phi[i, i + 1, c] * xp[i + 1, j]
+                xtmp[i, j] = t
+        else:
+            for j in range(uint64(nb)):
+                c = ub0 + j
+                t = G0[i, c] * w0[j] + G1[i, c] * w1[j]
+                t += Phi[i, i - 1, c] * xp[i - 1, j]
+                t += Phi[i, i, c] * xp[i, j]
+                xtmp[i, j] = t
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
