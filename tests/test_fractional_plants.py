@@ -206,3 +206,20 @@ def test_the_realization_steps_as_a_band(plant):
     assert np.count_nonzero(Phi[0, :, :, 0] - np.diag(np.diag(Phi[0, :, :, 0]))) == np.count_nonzero(
         A - np.diag(np.diag(A))
     )  # the complex pairs' blocks, no more
+
+
+def test_the_state_and_its_scratch_lie_apart_modulo_4k():
+    """The band step reads the states' rows while it writes the next states': with the next states within a
+    row past the states' end modulo 4 KiB (where two arrays allocated one after the other land) it ran at
+    2.5x its time, 1,450 against 2,400-3,000 sims/s in the bench's fractional case (docs/performance.md
+    round 22). ``_state_pair`` places them [s, 4 KiB) apart for every block size the engine uses (s a row);
+    the two are C-contiguous and disjoint."""
+    from fopidlab.sim.kernel_ring import _state_pair
+
+    for n, nb in [(30, 250), (30, 256), (30, 200), (3, 8), (1, 1), (7, 129), (64, 64)]:
+        xp, xtmp = _state_pair(n, nb)
+        assert xp.shape == xtmp.shape == (n, nb)
+        assert xp.flags.c_contiguous and xtmp.flags.c_contiguous
+        gap = xtmp.ctypes.data - (xp.ctypes.data + xp.nbytes)
+        assert gap >= 0 and gap % 64 == 0, (n, nb, gap)
+        assert 8 * nb <= gap % 4096 < 4096, (n, nb, gap)

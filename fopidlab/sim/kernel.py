@@ -32,6 +32,7 @@ from fopidlab.sim.kernel_ring import (
     _regrid,
     _ring_sizes,
     _runs_to_copy,
+    _state_pair,
     _store_input,
     _store_sample,
 )
@@ -139,8 +140,7 @@ def _kernel(
     for q in range(nseg):
         n_total += seg_n[q] * lv_M[seg_lv[q]]
     nb = block  # arrays are padded to whole blocks; padding candidates are inert
-    xp = np.empty((n, nb))
-    xtmp = np.empty((n, nb))
+    xp, xtmp = _state_pair(n, nb)  # placed apart in memory: loads of xp not matched to stores of xtmp
     xr = np.zeros((Mr, nb))
     xcr = np.zeros((Mc, nb))
     xci = np.zeros((Mc, nb))

@@ -1,6 +1,7 @@
 """The plant input's history ring of the simulation kernel (:func:`fopidlab.sim.kernel._kernel`): its
 re-grid at a change of sub-step, the delayed reads of the dead time (shared, held, per candidate, and run
-by run for lanes of equal dead time) and the stores of each step's sample.
+by run for lanes of equal dead time) and the stores of each step's sample; and where the plant's state and its
+next-state scratch lie in memory (:func:`_state_pair`).
 
 Split from :mod:`fopidlab.sim.kernel_steps` (the other per-step pieces) to keep each module readable; like
 them, each works on one block of candidates with lanes innermost; the kernel's cache key digests this file.
@@ -38,6 +39,27 @@ def _ring_sizes(dt, lv_M, Lp):
         R_l[a] = int(math.ceil((Lmax + 5.0 * dt) / hl)) + 4
         Rmax = max(Rmax, R_l[a])
     return R_l, F_l, Rmax
+
+
+#: 4 KiB in doubles: loads and stores whose addresses agree in their low 12 bits are matched as dependent
+PAGE_DOUBLES = 512
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+@keyed
+def _state_pair(n, nb):
+    """The plant's states ``xp`` and the next states ``xtmp`` of a block, (n, nb) each, in one allocation,
+    ``xtmp`` starting about (s + 4 KiB) / 2 after ``xp``'s end (s = a row, nb doubles; a whole number of
+    cache lines, so within [s, 4 KiB) for the engine's blocks of up to 256 lanes).
+    Why: a step reads xp's rows while it writes xtmp's, and the core matches a load against the earlier
+    stores by the low 12 bits of their addresses. With xtmp within a row past xp's end modulo 4 KiB --
+    where two arrays allocated one after the other land -- the block's band step (a fractional plant's,
+    30 states x 250 lanes) ran at 2.5x its time (0.9-1.2 against 0.37-0.43 ns a state-lane, every gap
+    in 128-byte steps measured for nb 8-256; docs/performance.md, round 22)."""
+    gap = (nb + PAGE_DOUBLES) // 16 * 8 if nb < PAGE_DOUBLES else 8
+    size = n * nb
+    buf = np.empty(2 * size + gap)
+    return buf[:size].reshape((n, nb)), buf[size + gap : 2 * size + gap].reshape((n, nb))
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
