@@ -54,8 +54,8 @@ def _state_pair(n, nb):
     Why: a step reads xp's rows while it writes xtmp's, and the core matches a load against the earlier
     stores by the low 12 bits of their addresses. With xtmp within a row past xp's end modulo 4 KiB --
     where two arrays allocated one after the other land -- the block's band step (a fractional plant's,
-    30 states x 250 lanes) ran at 2.5x its time (0.8-1.25 against 0.3-0.43 ns a state-lane for every gap
-    in 128-byte steps and nb 8-256: ``python -m benchmarks.state_alias``; docs/performance.md, round 22)."""
+    30 states x 250 lanes) ran at 2.4-3.0x its time for blocks of 32-256 lanes, at every such gap
+    (``python -m benchmarks.state_alias``, gaps in 128-byte steps; docs/performance.md, round 22)."""
     gap = (nb + PAGE_DOUBLES) // 16 * 8 if nb < PAGE_DOUBLES else 8
     size = n * nb
     buf = np.empty(2 * size + gap)
