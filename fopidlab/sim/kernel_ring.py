@@ -41,7 +41,7 @@ def _ring_sizes(dt, lv_M, Lp):
     return R_l, F_l, Rmax
 
 
-#: 4 KiB in doubles: loads and stores whose addresses agree in their low 12 bits are matched as dependent
+#: 4 KiB in doubles: the period, in addresses, of the band step's slow placements (:func:`_state_pair`)
 PAGE_DOUBLES = 512
 
 
@@ -51,9 +51,9 @@ def _state_pair(n, nb):
     """The plant's states ``xp`` and the next states ``xtmp`` of a block, (n, nb) each, in one allocation,
     ``xtmp`` starting about (s + 4 KiB) / 2 after ``xp``'s end (s = a row, nb doubles; a whole number of
     cache lines, so within [s, 4 KiB) for the engine's blocks of up to 256 lanes).
-    Why: a step reads xp's rows while it writes xtmp's, and the core matches a load against the earlier
-    stores by the low 12 bits of their addresses. With xtmp within a row past xp's end modulo 4 KiB --
-    where two arrays allocated one after the other land -- the block's band step (a fractional plant's,
+    Why: a step reads xp's rows while it writes xtmp's, and (likely) the core holds a load back behind an
+    earlier store whose address agrees with it modulo 4 KiB. With xtmp within a row past xp's end modulo
+    4 KiB -- where two arrays allocated one after the other land -- the band step (a fractional plant's,
     30 states x 250 lanes) ran at 2.4-3.0x its time for blocks of 32-256 lanes, at every such gap
     (``python -m benchmarks.state_alias``, gaps in 128-byte steps; docs/performance.md, round 22)."""
     gap = (nb + PAGE_DOUBLES) // 16 * 8 if nb < PAGE_DOUBLES else 8
