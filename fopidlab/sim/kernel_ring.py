@@ -56,7 +56,7 @@ def _state_pair(n, nb):
     4 KiB -- where two arrays allocated one after the other land -- the band step (a fractional plant's,
     30 states x 250 lanes) ran at 2.4-3.0x its time for blocks of 32-256 lanes, at every such gap
     (``python -m benchmarks.state_alias``, gaps in 128-byte steps; docs/performance.md, round 22)."""
-    gap = (nb + PAGE_DOUBLES) // 16 * 8 if nb < PAGE_DOUBLES else 8
+    gap = (nb + PAGE_DOUBLES) // 16 * 8  # (a row of 4 KiB or more has no fast gap: any one is as good)
     size = n * nb
     buf = np.empty(2 * size + gap)
     return buf[:size].reshape((n, nb)), buf[size + gap : 2 * size + gap].reshape((n, nb))
