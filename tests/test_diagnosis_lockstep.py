@@ -63,8 +63,9 @@ def _fingerprint(cands) -> list[tuple]:
 
 def test_refits_in_lockstep_equal_the_refits_one_after_the_other(monkeypatch):
     """The joint re-fits of four effect sets (each a least-squares fit of the model with its effect, the
-    effect's grid search on the re-fitted model, a joint fit) give bit-identical candidates in lockstep
-    and one after the other, and the lockstep needs fewer engine calls (the fits' Jacobians merged)."""
+    effect's grid search on the re-fitted model -- for the dead time, a profile of plant re-fits at four
+    sizes, themselves in lockstep -- and a joint fit) give bit-identical candidates in lockstep and one
+    after the other, and the lockstep needs fewer engine calls (the fits' Jacobians merged)."""
     nominal, data = _record(n=120)
     s = DiagnosisSettings()
     sets = [{}, {"dead_time": 1.0}, {"backlash": 0.05}, {"gain": 1.1}]

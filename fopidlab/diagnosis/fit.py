@@ -517,18 +517,23 @@ def _profile_start(
     lo, hi = EXTENSIONS[name].bounds(fitter.sim.ctx)
     own = EXTENSIONS[name].profile_sizes(fitter.sim.ctx)
     sizes = [eff[name], *(own or np.geomspace(max(lo, 0.5 * fitter.sim.ctx.dt), 0.5 * hi, PROFILE_POINTS))]
-    run = partial(_run_on, fitter.sim)
-    best: tuple[float, np.ndarray, dict[str, float]] | None = None
-    for v in sizes:
-        trial = {**eff, name: float(v)}
-        xi, _ = fit_parameters(
-            partial(_run_held, fitter.sim, trial), p, fitter.y, fitter.fit_mask, x, max_nfev=6
-        )
-        sse = float(fitter.sse(run([(p.plant(xi), trial)]), fitter.fit_mask)[0])
-        if best is None or sse < best[0]:
-            best = (sse, xi, trial)
-    assert best is not None
+    # the sizes' fits are independent: in lockstep, their simulations merged (the same rows as one by one)
+    tasks = [partial(_profile_point, fitter, p, x, {**eff, name: float(v)}) for v in sizes]
+    fits = in_lockstep(tasks, fitter.sim)
+    best = fits[0]
+    for f in fits[1:]:
+        if f[0] < best[0]:
+            best = f
     return best[1], best[2]
+
+
+def _profile_point(
+    fitter: Fitter, p: TfParameters, x: np.ndarray, trial: dict[str, float]
+) -> tuple[float, np.ndarray, dict[str, float]]:
+    """One size of :func:`_profile_start`: the plant re-fitted with the effects ``trial`` held, its SSE."""
+    xi, _ = fit_parameters(partial(_run_held, fitter.sim, trial), p, fitter.y, fitter.fit_mask, x, max_nfev=6)
+    sse = float(fitter.sse(_run_on(fitter.sim, [(p.plant(xi), trial)]), fitter.fit_mask)[0])
+    return sse, xi, trial
 
 
 def _run_held(sim: ModelSimulator, effects: dict[str, float], batch: list[tuple[Plant, Any]]) -> np.ndarray:
