@@ -519,12 +519,8 @@ def _profile_start(
     sizes = [eff[name], *(own or np.geomspace(max(lo, 0.5 * fitter.sim.ctx.dt), 0.5 * hi, PROFILE_POINTS))]
     # the sizes' fits are independent: in lockstep, their simulations merged (the same rows as one by one)
     tasks = [partial(_profile_point, fitter, p, x, {**eff, name: float(v)}) for v in sizes]
-    fits = in_lockstep(tasks, fitter.sim)
-    best = fits[0]
-    for f in fits[1:]:
-        if f[0] < best[0]:
-            best = f
-    return best[1], best[2]
+    _, x_best, eff_best = min(in_lockstep(tasks, fitter.sim), key=lambda f: f[0])  # (the first of equals)
+    return x_best, eff_best
 
 
 def _profile_point(
