@@ -110,22 +110,24 @@ def _laid_out_once(fig: Any, kwargs: dict[str, Any]) -> Iterator[None]:
     drawing itself: two passes over every artist and tick label for one picture. Running the engine once
     beforehand, with the renderer ``savefig`` would use (Agg at that dpi), gives the same positions, so the
     same file (tests/test_figures_layout.py compares the bytes), at ~15-20 % less CPU a figure. Vector
-    formats (their renderers measure text at 72 dpi) and ``bbox_inches`` saves are left to matplotlib."""
-    engine = fig.get_layout_engine() if hasattr(fig, "get_layout_engine") else None
+    formats (their renderers measure text at 72 dpi), ``bbox_inches`` saves and rcParams that would give
+    the figure an engine back are left to matplotlib."""
+    import matplotlib
+
+    rc = matplotlib.rcParams
+    engine = fig.get_layout_engine()
     if (
         engine is None
         or not fig.axes
         or str(kwargs.get("format", "png")).lower() not in _RASTER_FORMATS
         or kwargs.get("bbox_inches") is not None
+        or rc["savefig.bbox"] == "tight"
+        or rc["figure.autolayout"]
+        or rc["figure.constrained_layout.use"]
     ):
         yield
         return
-    import matplotlib
-
-    if matplotlib.rcParams["savefig.bbox"] == "tight":
-        yield
-        return
-    dpi = kwargs.get("dpi") or matplotlib.rcParams["savefig.dpi"]
+    dpi = kwargs.get("dpi") or rc["savefig.dpi"]
     saved_dpi = fig.dpi
     if dpi != "figure":
         fig.dpi = float(dpi)
@@ -133,16 +135,11 @@ def _laid_out_once(fig: Any, kwargs: dict[str, Any]) -> Iterator[None]:
         engine.execute(fig)
     finally:
         fig.dpi = saved_dpi
-    fig.set_layout_engine(None if not _rc_layout(matplotlib.rcParams) else "none")
+    fig.set_layout_engine(None)  # (no engine at all: a 'none' placeholder would still get the pre-draw)
     try:
         yield
     finally:
         fig.set_layout_engine(engine)
-
-
-def _rc_layout(rc: Any) -> bool:
-    """Whether matplotlib's rcParams would give a figure without an engine one (then 'none' is kept)."""
-    return bool(rc["figure.autolayout"] or rc["figure.constrained_layout.use"])
 
 
 def rows_csv(rows: list[dict[str, Any]], digits: int = 10) -> str:

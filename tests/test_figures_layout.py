@@ -31,28 +31,33 @@ def _record_figure() -> Figure:
     return fig
 
 
-def _figures() -> dict[str, Figure]:
+def _table() -> Figure:
     frame = pd.DataFrame({"w": np.geomspace(0.1, 100.0, 50), "gain_db": np.linspace(20.0, -40.0, 50)})
+    return table_figure(frame, title="a table's columns")
+
+
+def _bars() -> Figure:
+    rows = pd.DataFrame(
+        {"optimizer": ["PSO", "GWO", "ALO"], "mean": [0.1, 0.2, 0.15], "std": [0.01, 0.0, 0.2]}
+    )
+    return table_figure(rows, title="text-indexed rows")
+
+
+def _convergence() -> Figure:
     conv = pd.DataFrame(
         {"run_id": np.repeat(["a", "b"], 30), "iteration": np.tile(np.arange(30), 2),
          "best_cost": np.concatenate([np.geomspace(1.0, 0.01, 30), np.geomspace(2.0, 0.02, 30)])}
     )  # fmt: skip
-    bars = pd.DataFrame(
-        {"optimizer": ["PSO", "GWO", "ALO"], "mean": [0.1, 0.2, 0.15], "std": [0.01, 0.0, 0.2]}
-    )
-    return {
-        "record": _record_figure(),
-        "table": table_figure(frame, title="a table's columns"),
-        "bars": table_figure(bars, title="text-indexed rows"),
-        "convergence": convergence_figure(conv),
-    }
+    return convergence_figure(conv)
 
 
-@pytest.mark.parametrize("name", ["record", "table", "bars", "convergence"])
+FIGURES = {"record": _record_figure, "table": _table, "bars": _bars, "convergence": _convergence}
+
+
+@pytest.mark.parametrize("name", list(FIGURES))
 @pytest.mark.parametrize("dpi", [110, 60])
 def test_save_figure_writes_the_bytes_savefig_writes(tmp_path, name, dpi):
-    mine = _figures()[name]
-    theirs = _figures()[name]
+    mine, theirs = FIGURES[name](), FIGURES[name]()
     save_figure(mine, tmp_path / "f.png", dpi=dpi)
     buf = io.BytesIO()
     theirs.savefig(buf, format="png", dpi=dpi)
@@ -79,3 +84,15 @@ def test_save_figure_draws_once_where_savefig_draws_twice(tmp_path):
     assert _draws(_record_figure(), lambda f: save_figure(f, tmp_path / "f.png", dpi=80)) == 1
     # a vector format, measured by its own renderer, is left to matplotlib (two draws, the same file)
     assert _draws(_record_figure(), lambda f: save_figure(f, tmp_path / "f.svg")) == 2
+
+
+def test_rcparams_that_give_an_engine_back_leave_the_save_to_matplotlib(tmp_path):
+    """With ``figure.constrained_layout.use`` set, switching the engine off would give the figure a new
+    one: save_figure then saves as savefig does (two draws, the same bytes)."""
+    import matplotlib
+
+    with matplotlib.rc_context({"figure.constrained_layout.use": True}):
+        assert _draws(_record_figure(), lambda f: save_figure(f, tmp_path / "f.png", dpi=80)) == 2
+        buf = io.BytesIO()
+        _record_figure().savefig(buf, format="png", dpi=80)
+    assert (tmp_path / "f.png").read_bytes() == buf.getvalue()
