@@ -109,7 +109,7 @@ def _laid_out_once(fig: Any, kwargs: dict[str, Any]) -> Iterator[None]:
     first draws the whole figure with rendering disabled, to lay it out, and then lays it out again in the
     drawing itself: two passes over every artist and tick label for one picture. Running the engine once
     beforehand, with the renderer ``savefig`` would use (Agg at that dpi), gives the same positions, so the
-    same file (tests/test_figures_layout.py compares the bytes), at ~15-20 % less CPU a figure. Vector
+    same file (tests/test_figures_layout.py compares the bytes), at ~10-20 % less CPU a figure. Vector
     formats (their renderers measure text at 72 dpi), ``bbox_inches`` saves and rcParams that would give
     the figure an engine back are left to matplotlib."""
     import matplotlib

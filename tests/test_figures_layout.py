@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from matplotlib.figure import Figure
+from matplotlib.layout_engine import ConstrainedLayoutEngine
 
 from fopidlab.io import save_figure
 from fopidlab.plotting import convergence_figure, new_figure, table_figure
@@ -63,7 +64,7 @@ def test_save_figure_writes_the_bytes_savefig_writes(tmp_path, name, dpi):
     theirs.savefig(buf, format="png", dpi=dpi)
     assert (tmp_path / "f.png").read_bytes() == buf.getvalue()
     # the engine is back: a later save of the same figure lays it out again as before
-    assert type(mine.get_layout_engine()).__name__ == "ConstrainedLayoutEngine"
+    assert isinstance(mine.get_layout_engine(), ConstrainedLayoutEngine)
 
 
 def _draws(fig: Figure, save) -> int:

@@ -222,4 +222,4 @@ def test_the_state_and_its_scratch_lie_apart_modulo_4k():
         assert xp.flags.c_contiguous and xtmp.flags.c_contiguous
         gap = xtmp.ctypes.data - (xp.ctypes.data + xp.nbytes)
         assert gap >= 0 and gap % 64 == 0, (n, nb, gap)
-        assert 8 * nb <= gap % 4096 < 4096, (n, nb, gap)
+        assert gap % 4096 >= 8 * nb, (n, nb, gap)  # (a row or more past xp's end, modulo 4 KiB)
