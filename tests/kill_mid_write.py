@@ -8,24 +8,28 @@ fsynced, not yet moved: the worst moment), and record what the folder holds. Pri
 command -> {kills: [{k, signal, incomplete, old_marker, new_files, tmp_files}], after_rerun: the
 temporary and INCOMPLETE files left after a complete rewrite}. Forking after the computation
 keeps each kill at a few milliseconds (the kernel's SIGKILL of a real process, not a Python exception).
-The children do not render B's figures again: matplotlib's ``Figure.savefig`` hands them the bytes the
-probe write rendered, in the same order (the write path around it -- temporary file, fsync, ``os.replace``
--- is the real one); rendering them in each of the ~24 children was most of this script's CPU.
+The children and the final rerun do not lay out or render B's figures again: matplotlib's
+``Figure.savefig`` hands them the bytes the probe write rendered, in the same order (the write path around
+it -- temporary file, fsync, ``os.replace`` -- is the real one); rendering them in each of the ~24 children
+was most of this script's CPU.
 """
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
 import shutil
 import signal
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import matplotlib.figure
 import numpy as np
 
+import fopidlab.io
 from fopidlab.config import config_from_dict, parse_yaml
 from fopidlab.io import INCOMPLETE_NAME, run_folder
 
@@ -64,6 +68,27 @@ def _results(command: str, work: Path):
         csv.write_text("t,u,y\n" + "".join(f"{a},{b},{c:.9g}\n" for a, b, c in zip(t, u, y, strict=True)))
         out.append(diagnose_record(loop, settings, csv, name, quick=True))
     return out
+
+
+@contextlib.contextmanager
+def _replayed(rendered: list[bytes]) -> Iterator[None]:
+    """B's figures written as the probe rendered them, in the same order: ``Figure.savefig`` writes the
+    recorded bytes and ``fopidlab.io`` does not lay the figure out for it (both were done for the probe)."""
+    replayed = iter(rendered)
+
+    def replaying(fig, fh, *args, **kwargs):
+        fh.write(next(replayed))
+
+    @contextlib.contextmanager
+    def not_laid_out(fig, kwargs):
+        yield
+
+    saved = matplotlib.figure.Figure.savefig, fopidlab.io._laid_out_once
+    matplotlib.figure.Figure.savefig, fopidlab.io._laid_out_once = replaying, not_laid_out
+    try:
+        yield
+    finally:
+        matplotlib.figure.Figure.savefig, fopidlab.io._laid_out_once = saved
 
 
 def _write(result, folder: Path) -> None:
@@ -117,14 +142,10 @@ def main(work: Path) -> None:
                         os.kill(os.getpid(), signal.SIGKILL)
                     return _real(src, dst)
 
-                replayed = iter(rendered)
-
-                def replaying(fig, fh, *args, _bytes=replayed, **kwargs):
-                    fh.write(next(_bytes))
-
-                os.replace, matplotlib.figure.Figure.savefig = killing, replaying
+                os.replace = killing
                 try:
-                    _write(new, folder)
+                    with _replayed(rendered):
+                        _write(new, folder)
                 finally:
                     os._exit(0)
             _, status = os.waitpid(pid, 0)
@@ -138,7 +159,8 @@ def main(work: Path) -> None:
                                     and "/." not in n and n != INCOMPLETE_NAME),
                 "tmp_files": sorted(n for n in now if n.endswith(".tmp")),
             })  # fmt: skip
-        _write(new, folder)  # the rerun after the last kill: cleans up, unmarks
+        with _replayed(rendered):
+            _write(new, folder)  # the rerun after the last kill: cleans up, unmarks
         after = sorted(
             p.name for p in folder.rglob("*") if p.name.endswith(".tmp") or p.name == INCOMPLETE_NAME
         )
