@@ -55,12 +55,40 @@ FRICTION_FINE_SAMPLES = 10_000
 
 
 def plant_key(plant: Plant, with_delay: bool = True) -> str:
+    """The plant's identity in the diagnosis' batches and memo: its type, its normalized transfer function's
+    bits (a fractional plant: its terms) and, ``with_delay``, its dead time."""
     if isinstance(plant, FractionalPlant):  # its terms: expanding a realization's polynomials is slow
         key = f"{type(plant).__name__}|{plant.terms()}|{plant.approximation}"
-        return f"{key}|{plant.delay!r}" if with_delay else key
-    num, den = plant.transfer_function()
-    key = f"{type(plant).__name__}|{np.asarray(num).tobytes().hex()}|{np.asarray(den).tobytes().hex()}"
+    elif type(plant) is TransferFunctionPlant:
+        key = _tf_key(plant)
+    else:
+        key = _coefficients_key(plant)
     return f"{key}|{plant.delay!r}" if with_delay else key
+
+
+def _coefficients_key(plant: Plant) -> str:
+    num, den = plant.transfer_function()
+    return f"{type(plant).__name__}|{np.asarray(num).tobytes().hex()}|{np.asarray(den).tobytes().hex()}"
+
+
+#: :func:`_coefficients_key` of transfer-function plants by their coefficient lists (a diagnosis asks ~10^4
+#: times per case, for a few hundred distinct plants); cleared when full
+_TF_KEYS: dict[tuple[tuple[float, ...], tuple[float, ...]], str] = {}
+_TF_KEYS_SIZE = 4096
+
+
+def _tf_key(plant: TransferFunctionPlant) -> str:
+    """:func:`_coefficients_key`, memoized on the coefficients' values. Lists holding a zero are not
+    memoized: 0.0 and -0.0 are equal keys with different bits (the key is the bits)."""
+    values = (tuple(plant.num), tuple(plant.den))
+    if 0.0 in values[0] or 0.0 in values[1]:
+        return _coefficients_key(plant)
+    key = _TF_KEYS.get(values)
+    if key is None:
+        if len(_TF_KEYS) >= _TF_KEYS_SIZE:
+            _TF_KEYS.clear()
+        key = _TF_KEYS[values] = _coefficients_key(plant)
+    return key
 
 
 def simulate_closed_loop(
