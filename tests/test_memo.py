@@ -218,3 +218,26 @@ def test_engine_plans_are_bounded_in_bytes(monkeypatch):
     monkeypatch.setattr(plan._PLANTS, "max_bytes", 64)
     assert _fields(simulate(loop, th, s, plants=plants)) == cached
     assert len(plan._PLANTS.data) == 0 and plan._PLANTS.bytes == 0
+
+
+def test_diagnosis_plant_key_memo_is_the_unmemoized_key():
+    """diagnosis.replay.plant_key memoizes a transfer-function plant's key on its coefficient lists: the key
+    of every plant is the one computed from its transfer function's bits, also after the plant is mutated,
+    and a signed zero (equal to 0.0, other bits) gets its own key."""
+    from fopidlab.diagnosis import replay
+
+    def fresh(p):
+        return f"{replay._coefficients_key(p)}|{p.delay!r}"
+
+    replay._TF_KEYS.clear()
+    p = TransferFunctionPlant(num=[2.0], den=[5.0, 6.0, 1.0], delay=0.3)
+    assert replay.plant_key(p) == replay.plant_key(p) == fresh(p)
+    assert len(replay._TF_KEYS) == 1
+    q = TransferFunctionPlant(num=[4.0], den=[10.0, 12.0, 2.0])  # the same normalized G: the same bits
+    assert replay.plant_key(q, with_delay=False) == replay.plant_key(p, with_delay=False)
+    p.den = [5.0, 6.0, 1.5]  # mutated: a new key, not the memoized one
+    assert replay.plant_key(p) == fresh(p)
+    assert replay.plant_key(p, with_delay=False) != replay.plant_key(q, with_delay=False)
+    plus, minus = (TransferFunctionPlant(num=[1.0, z], den=[1.0, 1.0, 1.0]) for z in (0.0, -0.0))
+    assert replay.plant_key(plus) == fresh(plus) != replay.plant_key(minus) == fresh(minus)
+    replay._TF_KEYS.clear()
