@@ -16,10 +16,10 @@ from fopidlab.plotting import convergence_figure, new_figure, table_figure
 
 
 def _record_figure() -> Figure:
-    """Two stacked axes of long records (shared x, legends at 'best', a log axis, a suptitle): the
+    """Two stacked axes of records (shared x, legends at 'best', a log axis, a suptitle): the
     layout-sensitive parts of the diagnosis' and the loop analysis' figures."""
     fig = new_figure(2, 1, size=(9.0, 6.5))
-    t = np.linspace(0.0, 20.0, 20_001)
+    t = np.linspace(0.0, 20.0, 2_001)
     a1, a2 = fig.axes
     a1.plot(t, np.sin(t), label="measured")
     a1.plot(t, 1e3 * np.cos(t), label="model")
