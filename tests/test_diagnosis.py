@@ -624,8 +624,11 @@ def test_open_loop_outputs(tmp_path):
     assert sim.exit_code == 0, sim.output
 
 
+@same_closed_cases
 def test_extended_model_reproduces_the_diagnosis(tmp_path):
-    """Closed loop: ``fopidlab simulate`` on extended_model.yaml gives the diagnosis' extended prediction."""
+    """Closed loop: ``fopidlab simulate`` on extended_model.yaml gives the diagnosis' extended prediction
+    (the in-process diagnosis of the same case: ``diagnosed_case``, shared with
+    test_hidden_effect_servo_closed_loop[dead_time] on its worker)."""
     model, csv, truth = _export_case(tmp_path, "servo_closed", ("dead_time",))
     out = tmp_path / "out"
     result = runner.invoke(app, ["diagnose", "--model", str(model), "--data", str(csv), "--out", str(out)])
