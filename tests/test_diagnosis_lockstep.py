@@ -317,3 +317,81 @@ def test_compiled_loops_equal_the_python_loops():
     for a in ([0.0, 0.0, 2.0, 1.0], [1.0, 0.0], [-0.0, 3.0], [0.0, np.nan], [0.0, 0.0]):
         x = np.asarray(a)
         assert np.array_equal(_trimmed(a), np.trim_zeros(x, "f"), equal_nan=True)
+
+
+def _closed_record(n: int = 150, seed: int = 4) -> tuple[Loop, Data]:
+    """A closed loop (2 / (5 s + 1) behind 0.2 s, a PID with a derivative, dt 0.1 s, 10 sub-steps) on two
+    reference steps, recorded with a dead time of 0.3 s more and a backlash of 0.05, 1 % noise."""
+    from fopidlab.models.controllers import PID
+
+    rng = np.random.default_rng(seed)
+    nominal = Loop(TransferFunctionPlant(num=[2.0], den=[5.0, 1.0], delay=0.2), PID(kp=1.5, ki=0.4, kd=0.3))
+    r = np.where(np.arange(n) >= 10, 1.0, 0.0) + np.where(np.arange(n) >= 80, 0.5, 0.0)
+    data = Data(t=np.arange(n) * 0.1, y=np.zeros(n), u=None, r=r, dt=0.1, kind="closed", y_offset=0.0,
+                u_offset=0.0, source="lockstep-closed")  # fmt: skip
+    truth = ModelSimulator(nominal, data, DiagnosisSettings()).run([{"dead_time": 0.3, "backlash": 0.05}])[0][
+        0
+    ]
+    data.y = truth + rng.normal(0.0, 0.01 * float(np.std(truth)), n)
+    return nominal, data
+
+
+def test_closed_loop_batches_merge_when_their_kernel_calls_share_the_schedule(monkeypatch):
+    """A closed-loop record's batches merge where each kernel call (a chain of operators) has the same one
+    plant or several in both and the same longest dead time (its sub-step schedule): the merged rows are
+    bit-identical to each batch alone; batches of another longest dead time do not merge. The single
+    effects' fits in lockstep equal them one after the other, in fewer engine calls."""
+    import fopidlab.diagnosis.lockstep as lockstep_module
+    import fopidlab.diagnosis.replay as replay
+
+    nominal, data = _closed_record()
+    s = DiagnosisSettings()
+    sim = ModelSimulator(nominal, data, s)
+
+    def plants(f: float, k: int) -> list[TransferFunctionPlant]:
+        return [
+            TransferFunctionPlant(num=[2.0 * f], den=[5.0 * (1 + 0.01 * i), 1.0], delay=0.2) for i in range(k)
+        ]
+
+    requests = [
+        (sim, [{}] * 3, plants(1.0, 3)),
+        (sim, [{"backlash": 0.1}] * 2, plants(1.1, 2)),
+        (sim, [{"offset": 0.1 * i} for i in range(4)], None),
+        (sim, [{"backlash": 0.02 * (i + 1)} for i in range(3)], None),
+    ]
+    loops = [r[0].loops(r[1], r[2]) for r in requests]
+    groups = [r[0].merge_groups(r[1], lp) for r, lp in zip(requests, loops, strict=True)]
+    assert groups[0] == {("closed", ()): ("|longest 0.2", 3)}  # several plants
+    assert groups[2] == {("closed", ()): (f"{replay.plant_key(nominal.plant)}|longest 0.2", 4)}
+    pairs = [(r[0], r[1], lp) for r, lp in zip(requests, loops, strict=True)]
+    merged = ModelSimulator.run_merged(pairs[:2]) + ModelSimulator.run_merged(pairs[2:])
+    for (s_, eff, pl), (y, u) in zip(requests, merged, strict=True):
+        alone = s_._simulate(eff, pl)
+        assert np.array_equal(y, alone[0]) and np.array_equal(u, alone[1])
+    later = [{"dead_time": 0.1}, {"dead_time": 0.2}]  # the nominal chain, a longer schedule
+    g_later = sim.merge_groups(later, sim.loops(later, None))
+    assert g_later == {("closed", ()): ("|longest 0.4", 2)}
+    assert not lockstep_module._compatible(dict(groups[0]), g_later)
+
+    def stage1(together: bool):
+        calls = [0]
+        real = replay.simulate_closed_loop
+
+        def counted(*a, **k):
+            calls[0] += 1
+            return real(*a, **k)
+
+        monkeypatch.setattr(replay, "simulate_closed_loop", counted)
+        sim = ModelSimulator(nominal, data, s)
+        fitter = Fitter(sim, s)
+        ref0 = fitter.score({}, (math.inf, math.inf, None)).ref
+        tasks = [
+            partial(fit_and_score, fitter, {}, n, ref0) for n in ("backlash", "dead_zone", "offset", "gain")
+        ]
+        got = _fingerprint(in_lockstep(tasks, sim) if together else [t() for t in tasks])
+        monkeypatch.undo()
+        return got, calls[0]
+
+    (together, n_together), (alone, n_alone) = stage1(True), stage1(False)
+    assert together == alone
+    assert n_together < n_alone, (n_together, n_alone)

@@ -130,10 +130,10 @@ def _bind(work: Callable[[int], None], k: int) -> Callable[..., None]:
 
 
 def _execute(requests: list[Request]) -> list[Result | BaseException]:
-    """Each request's (y, u): those whose rows stay bit-identical in one merged call (open loop, the same
-    kernel-call paths: :meth:`~fopidlab.diagnosis.replay.ModelSimulator.merge_groups`) merged, greedily in
-    task order; the others alone, and alone again when a merged call raises, so that an error reaches only
-    the task whose call raised it."""
+    """Each request's (y, u): those whose rows stay bit-identical in one merged call (the same kernel-call
+    paths and, in a closed loop, schedules: :meth:`~fopidlab.diagnosis.replay.ModelSimulator.merge_groups`)
+    merged, greedily in task order; the others alone, and alone again when a merged call raises, so that an
+    error reaches only the task whose call raised it."""
     out: list[Result | BaseException | None] = [None] * len(requests)
     buckets: list[tuple[dict[tuple, tuple[str, int]] | None, list[int]]] = []  # (kernel calls, requests)
     loops = []
@@ -205,12 +205,12 @@ def worker_index() -> int:
 
 def in_lockstep(tasks: Sequence[Callable[[], T]], sim: ModelSimulator | None = None) -> list[T]:
     """``[t() for t in tasks]``, the tasks advancing together (module docstring). A single task and the
-    tasks on a closed-loop record's ``sim`` (nothing to merge:
+    tasks on a closed-loop record of a sampled controller (one engine call per plant, nothing to merge:
     :meth:`~fopidlab.diagnosis.replay.ModelSimulator.merge_groups`) run directly. A nested call (a task
     that starts tasks of its own: the Stribeck curve's starts within the friction candidate's fit) adds
     its tasks to the rounds the calling task is in, which waits for them outside the rounds. An exception
     of a task is raised here, the first task's first, once every task has finished."""
-    if len(tasks) < 2 or (sim is not None and sim.closed):
+    if len(tasks) < 2 or (sim is not None and sim.closed and sim.nominal.controller.sampled):
         return [t() for t in tasks]
     outer = current()
     rounds = outer if outer is not None else _Rounds()

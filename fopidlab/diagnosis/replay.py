@@ -287,20 +287,22 @@ class ModelSimulator:
     def merge_groups(
         self, effect_sets: Sequence[dict[str, float]], loops: list[Loop]
     ) -> dict[tuple, tuple[str, int]] | None:
-        """How a batch's rows fall into the open-loop engine's kernel calls: (input map, rate limit, chain
-        of operators) -> (the one plant of that kernel call (its key) or ``""`` for several plants, its
-        rows). Batches give bit-identical rows in one merged call (:meth:`run_merged`) when every kernel
-        call they share has the same one plant or several in all of them, and no kernel call, merged or
-        not, has more than :data:`~fopidlab.diagnosis.lockstep.MERGE_ROWS` rows: the engine's shared-plant
-        and per-candidate-plant paths differ by a few ulps, and so do the lanes of a wide block (from ~40
+        """How a batch's rows fall into the engine's kernel calls -> (the one plant of that kernel call (its
+        key) or ``""`` for several plants, its rows). An open loop's kernel calls are (input map, rate
+        limit, chain of operators); a closed loop's its chains of operators, each with the sub-step schedule
+        of its longest dead time, which merged batches must then share too (it is part of the plant entry).
+        Batches give bit-identical rows in one merged call (:meth:`run_merged`) when every kernel call they
+        share has the same one plant or several in all of them, and no kernel call, merged or not, has more
+        than :data:`~fopidlab.diagnosis.lockstep.MERGE_ROWS` rows: the engine's shared-plant and
+        per-candidate-plant paths differ by a few ulps, and so do the lanes of a wide block (from ~40
         candidates a kernel call, the compiled lane loop's wide body), which a fit stopped after a few
         iterations can amplify to per cent.
         A row with Coulomb or Stribeck friction runs in the friction loop's engine call of its
         :func:`~fopidlab.diagnosis.friction.friction_call` (its own groups here).
-        None: not mergeable (a closed loop, whose sub-step schedule follows the batch's longest dead time;
-        a kernel call of more rows than that; friction on a record too long for that many rows a call)."""
+        None: not mergeable (a sampled controller, one engine call per plant; a kernel call of more rows
+        than that; friction on a record too long for that many rows a call)."""
         if self.closed:
-            return None
+            return self._closed_merge_groups(loops)
         plants: dict[tuple, list[str]] = {}
         rubbed = False
         for eff, lp in zip(effect_sets, loops, strict=True):
@@ -317,6 +319,22 @@ class ModelSimulator:
         if any(len(p) > lockstep.MERGE_ROWS for p in plants.values()):
             return None
         return {g: (p[0] if len(set(p)) == 1 else "", len(p)) for g, p in plants.items()}
+
+    def _closed_merge_groups(self, loops: list[Loop]) -> dict[tuple, tuple[str, int]] | None:
+        """:meth:`merge_groups` of a closed-loop batch: (chain of operators) -> (the one plant of that
+        kernel call or ``""`` for several, with the call's longest dead time; its rows)."""
+        if self.nominal.controller.sampled:
+            return None
+        plants: dict[tuple, list[str]] = {}
+        longest: dict[tuple, float] = {}
+        for lp in loops:
+            group = ("closed", tuple(nl.code for nl in lp.nonlinearities))
+            plants.setdefault(group, []).append(plant_key(lp.plant))
+            longest[group] = max(longest.get(group, 0.0), float(lp.plant.delay))
+        if any(len(p) > lockstep.MERGE_ROWS for p in plants.values()):
+            return None
+        one = {g: p[0] if len(set(p)) == 1 else "" for g, p in plants.items()}
+        return {g: (f"{one[g]}|longest {longest[g]!r}", len(p)) for g, p in plants.items()}
 
     def loops(self, effect_sets: Sequence[dict[str, float]], plants: Sequence[Plant] | None) -> list[Loop]:
         """The extended loop of each effect set, on the nominal plant or its own (``plants``)."""
