@@ -7,13 +7,13 @@ replaced, ``np.trim_zeros``."""
 
 from __future__ import annotations
 
+import importlib
 import math
 from functools import partial
 
 import numpy as np
 import pytest
 
-import fopidlab.sim.open_loop as open_loop
 from benchmarks.diagnosis_sweep import multilevel
 from fopidlab.diagnosis.data import Data
 from fopidlab.diagnosis.extensions import _play, rate_limited
@@ -44,15 +44,19 @@ def _sequential(tasks, sim=None):
     return [t() for t in tasks]
 
 
-def _count_engine_calls(monkeypatch) -> list[int]:
+def _count_engine_calls(
+    monkeypatch, target: str = "fopidlab.diagnosis.replay.simulate_open_loop"
+) -> list[int]:
+    """Count the calls of the function at ``target`` (a module's attribute, by its dotted path)."""
+    module, name = target.rsplit(".", 1)
+    real = getattr(importlib.import_module(module), name)
     calls = [0]
-    real = open_loop.simulate_open_loop
 
     def counted(*a, **k):
         calls[0] += 1
         return real(*a, **k)
 
-    monkeypatch.setattr("fopidlab.diagnosis.replay.simulate_open_loop", counted)
+    monkeypatch.setattr(target, counted)
     return calls
 
 
@@ -256,16 +260,7 @@ def test_friction_rows_merge_bit_identically_and_nested_lockstep_equals_sequenti
     assert g_other is not None and g_other.keys() == groups[0].keys()
     assert next(iter(g_other.values()))[0] != next(iter(groups[0].values()))[0]  # another plant: apart
 
-    import fopidlab.diagnosis.friction as friction
-
-    calls = [0]
-    base = friction.simulate_loops
-
-    def counted(*a, **k):
-        calls[0] += 1
-        return base(*a, **k)
-
-    monkeypatch.setattr(friction, "simulate_loops", counted)
+    calls = _count_engine_calls(monkeypatch, "fopidlab.diagnosis.friction.simulate_loops")
 
     def fits(nested: bool):
         s2 = ModelSimulator(nominal, data, DiagnosisSettings())
@@ -374,14 +369,7 @@ def test_closed_loop_batches_merge_when_their_kernel_calls_share_the_schedule(mo
     assert not lockstep_module._compatible(dict(groups[0]), g_later)
 
     def stage1(together: bool):
-        calls = [0]
-        real = replay.simulate_closed_loop
-
-        def counted(*a, **k):
-            calls[0] += 1
-            return real(*a, **k)
-
-        monkeypatch.setattr(replay, "simulate_closed_loop", counted)
+        calls = _count_engine_calls(monkeypatch, "fopidlab.diagnosis.replay.simulate_closed_loop")
         sim = ModelSimulator(nominal, data, s)
         fitter = Fitter(sim, s)
         ref0 = fitter.score({}, (math.inf, math.inf, None)).ref
