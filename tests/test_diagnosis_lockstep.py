@@ -383,3 +383,20 @@ def test_closed_loop_batches_merge_when_their_kernel_calls_share_the_schedule(mo
     (together, n_together), (alone, n_alone) = stage1(True), stage1(False)
     assert together == alone
     assert n_together < n_alone, (n_together, n_alone)
+
+
+def test_batches_of_two_records_in_one_round_are_not_merged():
+    """A round's requests merge only on one record (and one settings object): two simulators of records
+    of the same length, with kernel calls that would merge, each get their own record's rows."""
+    from fopidlab.diagnosis.lockstep import _execute
+
+    nominal, data_a = _record(n=120, seed=3)
+    _, data_b = _record(n=120, seed=8)
+    s = DiagnosisSettings()
+    sim_a, sim_b = ModelSimulator(nominal, data_a, s), ModelSimulator(nominal, data_b, s)
+    eff = [{"backlash": 0.05}, {"backlash": 0.1}]
+    assert sim_a.merge_groups(eff, sim_a.loops(eff, None)) == sim_b.merge_groups(eff, sim_b.loops(eff, None))
+    got = _execute([(sim_a, eff, None, ("a",)), (sim_b, eff, None, ("b",))])
+    for sim, (y, _) in zip((sim_a, sim_b), got, strict=True):
+        assert np.array_equal(y, sim._simulate(eff, None)[0])
+    assert not np.array_equal(got[0][0], got[1][0])  # (the two records' inputs differ)

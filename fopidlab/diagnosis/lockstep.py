@@ -135,7 +135,8 @@ def _execute(requests: list[Request]) -> list[Result | BaseException]:
     merged, greedily in task order; the others alone, and alone again when a merged call raises, so that an
     error reaches only the task whose call raised it."""
     out: list[Result | BaseException | None] = [None] * len(requests)
-    buckets: list[tuple[dict[tuple, tuple[str, int]] | None, list[int]]] = []  # (kernel calls, requests)
+    # (the record and settings simulated, kernel calls, requests): a merged call simulates one record
+    buckets: list[tuple[tuple[int, int], dict[tuple, tuple[str, int]] | None, list[int]]] = []
     loops = []
     for j, (sim, eff, plants, _) in enumerate(requests):
         try:
@@ -144,18 +145,19 @@ def _execute(requests: list[Request]) -> list[Result | BaseException]:
             out[j], lps = err, []
         loops.append(lps)
         groups = sim.merge_groups(eff, lps) if out[j] is None else None
+        record = (id(sim.data), id(sim.settings))
         if groups is not None:
-            for merged, members in buckets:
-                if merged is not None and _compatible(merged, groups):
+            for of, merged, members in buckets:
+                if of == record and merged is not None and _compatible(merged, groups):
                     for g, (plant, rows) in groups.items():
                         merged[g] = (plant, rows + merged[g][1] if g in merged else rows)
                     members.append(j)
                     break
             else:
-                buckets.append((dict(groups), [j]))
+                buckets.append((record, dict(groups), [j]))
         else:
-            buckets.append((None, [j]))
-    for _, members in buckets:
+            buckets.append((record, None, [j]))
+    for _, _, members in buckets:
         if len(members) > 1:
             head = requests[members[0]][0]
             got: list[Result] | None
