@@ -157,11 +157,20 @@ def reference_response(
     for t0, t1 in zip(t_bp[:-1], t_bp[1:], strict=True):
         mid = 0.5 * (t0 + t1)  # the constant signal values on this interval
 
-        def w_of(t, mid=mid):
-            ts = t - L
-            if ts < 0 or (ts <= 0 and mid - L < 0):
-                return 0.0
-            return u_of(hist(ts), ts, 1e-12 if mid - L > ts else -1e-12)
+        seen: dict[float, float] = {}  # this interval's delayed inputs by time
+
+        def w_of(t, mid=mid, seen=seen):
+            """The delayed plant input u(t - L), read off the history: a function of t alone, so each
+            collocation time's value is computed once for Radau's Newton iterations (~8 calls a step)."""
+            w = seen.get(t)
+            if w is None:
+                ts = t - L
+                if ts < 0 or (ts <= 0 and mid - L < 0):
+                    w = 0.0
+                else:
+                    w = u_of(hist(ts), ts, 1e-12 if mid - L > ts else -1e-12)
+                seen[t] = w
+            return w
 
         def rhs(t, z, mid=mid, w_of=w_of, t0=t0, t1=t1):
             xp, xI, xD, _, e, d = parts(z, mid, 0.0)
