@@ -192,8 +192,16 @@ def design(
     def unscale(z):
         return lo + span * np.clip(z, 0.0, 1.0)
 
+    seen: dict[tuple[bytes, float], complex] = {}  # T at the points just asked: both equalities read T(jw_c)
+
     def T_at(z, w):
-        return complex(loop_response(spec, kind, unscale(z), w)[0])
+        key = (np.asarray(z, dtype=float).tobytes(), float(w))
+        T = seen.get(key)
+        if T is None:
+            if len(seen) >= 16:
+                seen.clear()
+            T = seen[key] = complex(loop_response(spec, kind, unscale(z), w)[0])
+        return T
 
     def obj(z):
         sl = float(phase_slope(spec, kind, unscale(z), spec.wc)[0])
