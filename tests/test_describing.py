@@ -412,3 +412,47 @@ def test_python_control_invents_crossings_where_none_exist():
     assert any(a < 0 for a, _ in theirs)
     ours = find_limit_cycles(_ours(G), Backlash(H0), X_range=XR, w_range=WR)
     assert ours[0].X / H0 == pytest.approx(1.0085, abs=1e-4) and ours[0].residual < 1e-10
+
+
+def _all_pairs_intersections(A: np.ndarray, B: np.ndarray) -> list[tuple[int, float, int, float]]:
+    """Every segment of A against every segment of B, one pair at a time: the reference for the pruned
+    search (the same formulas for s and t; the half-open [0, 1), the last vertex of each curve closed)."""
+    out = []
+    for i in range(A.size - 1):
+        a0, da = A[i], A[i + 1] - A[i]
+        if not (np.isfinite(a0) and np.isfinite(da)):
+            continue
+        for j in range(B.size - 1):
+            b0, db = B[j], B[j + 1] - B[j]
+            if not (np.isfinite(b0) and np.isfinite(B[j + 1])):
+                continue
+            det = da.real * db.imag - da.imag * db.real
+            if det == 0:
+                continue
+            r = b0 - a0
+            s = (r.real * db.imag - r.imag * db.real) / det
+            t = (r.real * da.imag - r.imag * da.real) / det
+            s_ok = 0 <= s < 1 or (i == A.size - 2 and s == 1)
+            if s_ok and (0 <= t < 1 or (j == B.size - 2 and t == 1)):
+                out.append((i, float(s), j, float(t)))
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_pruned_segment_intersections_are_the_all_pairs_ones(seed):
+    """describing._segment_intersections skips the pairs whose bounding boxes are apart (and A's segments
+    inside the disk B never enters): the same hits, bits and order as testing every pair, also with
+    non-finite vertices and with the curves meeting at a vertex."""
+    from fopidlab.analysis.describing import _segment_intersections
+
+    rng = np.random.default_rng(seed)
+    A = np.cumsum(rng.normal(size=500) + 1j * rng.normal(size=500))
+    B = np.cumsum(rng.normal(size=60) + 1j * rng.normal(size=60))
+    A[rng.integers(0, A.size, 3)] = np.nan
+    B[rng.integers(0, B.size, 2)] = np.inf
+    B[30] = A[250]  # a shared vertex
+    with np.errstate(invalid="ignore"):
+        got = _segment_intersections(A, B, chunk=32)
+    want = _all_pairs_intersections(A, B)
+    assert len(want) > 10
+    assert got == want

@@ -504,7 +504,9 @@ def _adaptive_curve(
 def _segment_intersections(A: np.ndarray, B: np.ndarray, chunk: int = 512):
     """Intersections of polylines A and B (complex vertices): (i, s, j, t) with A[i] + s dA = B[j] + t dB and
     s, t in the half-open [0, 1) (a vertex shared by two segments counts once; the last vertex is closed).
-    Segments of A inside the disk around the origin that no segment of B enters are skipped."""
+    Segments of A inside the disk around the origin that no segment of B enters are skipped, and each chunk
+    of A's segments is tested only against B's segments whose bounding boxes meet the chunk's (widened by
+    :data:`_BOX_MARGIN` of the curves' scale): the same pairs' arithmetic, on the pairs that can meet."""
     dA = np.diff(A)
     dB = np.diff(B)
     out: list[tuple[int, float, int, float]] = []
@@ -517,19 +519,36 @@ def _segment_intersections(A: np.ndarray, B: np.ndarray, chunk: int = 512):
         tau = np.clip(-(np.conj(dB) * B[:-1]).real / np.maximum(np.abs(dB) ** 2, 1e-300), 0.0, 1.0)
     rB = float(np.min(np.abs(B[:-1] + tau * dB)[okB]))
     candidates = np.nonzero(np.maximum(np.abs(A[:-1]), np.abs(A[1:])) >= rB)[0]
+    # B's segment boxes (a non-finite segment has none: it meets nothing)
+    re_lo, re_hi = np.minimum(B[:-1].real, B[1:].real), np.maximum(B[:-1].real, B[1:].real)
+    im_lo, im_hi = np.minimum(B[:-1].imag, B[1:].imag), np.maximum(B[:-1].imag, B[1:].imag)
     for c0 in range(0, candidates.size, chunk):
         rows = candidates[c0 : c0 + chunk]
+        ends = np.concatenate([A[rows], A[rows + 1]])
+        ends = ends[np.isfinite(ends)]
+        if ends.size == 0:
+            continue
+        pad = _BOX_MARGIN * max(1.0, float(np.max(np.abs(ends))), rB)
+        cols = np.nonzero(
+            okB
+            & (re_hi >= ends.real.min() - pad)
+            & (re_lo <= ends.real.max() + pad)
+            & (im_hi >= ends.imag.min() - pad)
+            & (im_lo <= ends.imag.max() + pad)
+        )[0]
+        if cols.size == 0:
+            continue
         a0 = A[rows][:, None]
         da = dA[rows][:, None]
-        b0 = B[None, :-1]
-        db = dB[None, :]
+        b0 = B[cols][None, :]
+        db = dB[cols][None, :]
         det = da.real * db.imag - da.imag * db.real
         r = b0 - a0
         with np.errstate(divide="ignore", invalid="ignore"):
             s = (r.real * db.imag - r.imag * db.real) / det
             t = (r.real * da.imag - r.imag * da.real) / det
         last_a = (rows == dA.size - 1)[:, None]
-        last_b = (np.arange(dB.size) == dB.size - 1)[None, :]
+        last_b = (cols == dB.size - 1)[None, :]
         hit = (
             (det != 0)
             & (s >= 0)
@@ -537,10 +556,15 @@ def _segment_intersections(A: np.ndarray, B: np.ndarray, chunk: int = 512):
             & (t >= 0)
             & ((t < 1) | (last_b & (t <= 1)))
         )
-        hit &= okB[None, :] & np.isfinite(a0) & np.isfinite(da)
+        hit &= np.isfinite(a0) & np.isfinite(da)
         for ii, jj in zip(*np.nonzero(hit), strict=True):
-            out.append((int(rows[ii]), float(s[ii, jj]), int(jj), float(t[ii, jj])))
+            out.append((int(rows[ii]), float(s[ii, jj]), int(cols[jj]), float(t[ii, jj])))
     return out
+
+
+#: how far past a chunk's bounding box (relative to the curves' scale) B's segments are still tested: pairs
+#: farther apart cannot meet, and this margin keeps those a rounding error could call a hit
+_BOX_MARGIN = 1e-6
 
 
 def graphical_limit_cycles(
