@@ -324,9 +324,8 @@ def _closed_record(n: int = 150, seed: int = 4) -> tuple[Loop, Data]:
     r = np.where(np.arange(n) >= 10, 1.0, 0.0) + np.where(np.arange(n) >= 80, 0.5, 0.0)
     data = Data(t=np.arange(n) * 0.1, y=np.zeros(n), u=None, r=r, dt=0.1, kind="closed", y_offset=0.0,
                 u_offset=0.0, source="lockstep-closed")  # fmt: skip
-    truth = ModelSimulator(nominal, data, DiagnosisSettings()).run([{"dead_time": 0.3, "backlash": 0.05}])[0][
-        0
-    ]
+    truth_sim = ModelSimulator(nominal, data, DiagnosisSettings())
+    truth = truth_sim.run([{"dead_time": 0.3, "backlash": 0.05}])[0][0]
     data.y = truth + rng.normal(0.0, 0.01 * float(np.std(truth)), n)
     return nominal, data
 
