@@ -34,9 +34,13 @@ def _record(n: int = 200, seed: int = 3) -> tuple[Loop, Data]:
     u = multilevel(rng, n, (10, 30), 1.0)
     data = Data(t=np.arange(n) * 0.5, y=np.zeros(n), u=u, r=None, dt=0.5, kind="open", y_offset=0.0,
                 u_offset=0.0, source="lockstep")  # fmt: skip
-    truth_sim = ModelSimulator(nominal, data, DiagnosisSettings())
-    truth = truth_sim.run([{"dead_time": 1.3, "backlash": 0.1}])[0][0]
-    data.y = truth + rng.normal(0.0, 0.01 * float(np.std(truth)), n)
+    return _measured(nominal, data, {"dead_time": 1.3, "backlash": 0.1}, rng)
+
+
+def _measured(nominal: Loop, data: Data, truth: dict[str, float], rng) -> tuple[Loop, Data]:
+    """``data`` with its output the engine's simulation of the nominal loop with ``truth``, 1 % noise."""
+    y = ModelSimulator(nominal, data, DiagnosisSettings()).run([truth])[0][0]
+    data.y = y + rng.normal(0.0, 0.01 * float(np.std(y)), data.n)
     return nominal, data
 
 
@@ -324,10 +328,7 @@ def _closed_record(n: int = 150, seed: int = 4) -> tuple[Loop, Data]:
     r = np.where(np.arange(n) >= 10, 1.0, 0.0) + np.where(np.arange(n) >= 80, 0.5, 0.0)
     data = Data(t=np.arange(n) * 0.1, y=np.zeros(n), u=None, r=r, dt=0.1, kind="closed", y_offset=0.0,
                 u_offset=0.0, source="lockstep-closed")  # fmt: skip
-    truth_sim = ModelSimulator(nominal, data, DiagnosisSettings())
-    truth = truth_sim.run([{"dead_time": 0.3, "backlash": 0.05}])[0][0]
-    data.y = truth + rng.normal(0.0, 0.01 * float(np.std(truth)), n)
-    return nominal, data
+    return _measured(nominal, data, {"dead_time": 0.3, "backlash": 0.05}, rng)
 
 
 def test_closed_loop_batches_merge_when_their_kernel_calls_share_the_schedule(monkeypatch):
