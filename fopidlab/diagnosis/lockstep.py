@@ -207,12 +207,12 @@ def worker_index() -> int:
 
 def in_lockstep(tasks: Sequence[Callable[[], T]], sim: ModelSimulator | None = None) -> list[T]:
     """``[t() for t in tasks]``, the tasks advancing together (module docstring). A single task and the
-    tasks on a closed-loop record of a sampled controller (one engine call per plant, nothing to merge:
-    :meth:`~fopidlab.diagnosis.replay.ModelSimulator.merge_groups`) run directly. A nested call (a task
+    tasks on a record whose batches cannot merge (a sampled controller's closed loop:
+    :attr:`~fopidlab.diagnosis.replay.ModelSimulator.mergeable`) run directly. A nested call (a task
     that starts tasks of its own: the Stribeck curve's starts within the friction candidate's fit) adds
     its tasks to the rounds the calling task is in, which waits for them outside the rounds. An exception
     of a task is raised here, the first task's first, once every task has finished."""
-    if len(tasks) < 2 or (sim is not None and sim.closed and sim.nominal.controller.sampled):
+    if len(tasks) < 2 or (sim is not None and not sim.mergeable):
         return [t() for t in tasks]
     outer = current()
     rounds = outer if outer is not None else _Rounds()

@@ -301,6 +301,8 @@ class ModelSimulator:
         :func:`~fopidlab.diagnosis.friction.friction_call` (its own groups here).
         None: not mergeable (a sampled controller, one engine call per plant; a kernel call of more rows
         than that; friction on a record too long for that many rows a call)."""
+        if not self.mergeable:
+            return None
         if self.closed:
             return self._closed_merge_groups(loops)
         plants: dict[tuple, list[str]] = {}
@@ -323,8 +325,6 @@ class ModelSimulator:
     def _closed_merge_groups(self, loops: list[Loop]) -> dict[tuple, tuple[str, int]] | None:
         """:meth:`merge_groups` of a closed-loop batch: (chain of operators) -> (the one plant of that
         kernel call or ``""`` for several, with the call's longest dead time; its rows)."""
-        if self.nominal.controller.sampled:
-            return None
         plants: dict[tuple, list[str]] = {}
         longest: dict[tuple, float] = {}
         for lp in loops:
@@ -417,6 +417,12 @@ class ModelSimulator:
                 stribeck=[dip[i] for i in rub],
             )
         return y
+
+    @property
+    def mergeable(self) -> bool:
+        """Whether this record's batches can share engine calls (:meth:`merge_groups`): all but a sampled
+        controller's closed loop, which runs one engine call per plant (:meth:`_sampled`)."""
+        return not (self.closed and self.nominal.controller.sampled)
 
     @property
     def friction_substeps(self) -> int:
